@@ -1,0 +1,1 @@
+"""The magslam-warp command line (typer). Only this package touches argv, stdout and exit codes."""

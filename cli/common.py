@@ -1,0 +1,37 @@
+"""Shared pieces of the commands: the error boundary and small presentation helpers."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from typing import Callable, TypeVar
+
+import typer
+
+from magslam_warp.errors import MagslamError
+
+F = TypeVar("F", bound=Callable)
+
+
+def fail(message: str) -> typer.Exit:
+    """Print one error line on stderr and return the exit (code 2) to raise."""
+    typer.echo(f"magslam-warp: error: {message}", err=True)
+    return typer.Exit(code=2)
+
+
+def error_boundary(func: F) -> F:
+    """Wrap a command so that a MagslamError prints one line on stderr and exits with code 2."""
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except MagslamError as exc:
+            raise fail(str(exc)) from None
+        except KeyboardInterrupt:
+            typer.echo("magslam-warp: interrupted", err=True)
+            raise typer.Exit(code=130) from None
+    return wrapper  # type: ignore[return-value]
+
+
+def is_tty() -> bool:
+    return sys.stderr.isatty()

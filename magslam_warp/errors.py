@@ -1,0 +1,34 @@
+"""The one error type that the library raises for bad input, and how it names a place in a file."""
+
+from __future__ import annotations
+
+import os
+
+
+class MagslamError(Exception):
+    """Bad input or an impossible request.
+
+    The message is one line that names the file and the place in it (line, record or byte
+    offset) and says what was expected. The CLI prints it and exits with code 2.
+    """
+
+
+def where(path: str | os.PathLike | None, *, line: int | None = None, record: int | None = None,
+          offset: int | None = None) -> str:
+    """Format a location prefix such as ``log.txt:12`` or ``run.mcap: record 7 at byte 1024``."""
+    text = os.fspath(path) if path is not None else "<input>"
+    if line is not None:
+        text += f":{line}"
+    parts = []
+    if record is not None:
+        parts.append(f"record {record}")
+    if offset is not None:
+        parts.append(f"at byte {offset}")
+    if parts:
+        text += ": " + " ".join(parts)
+    return text
+
+
+def input_error(path: str | os.PathLike | None, message: str, **place: int | None) -> MagslamError:
+    """Build a :class:`MagslamError` whose message is ``<file>:<place>: <message>``."""
+    return MagslamError(f"{where(path, **place)}: {message}")

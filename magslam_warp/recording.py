@@ -1,0 +1,230 @@
+"""Recording: the one in-memory form of a robot log that every format reads into and writes from.
+
+One step is one laser scan. The control of step ``i`` moves the robot from its pose at step
+``i - 1`` to its pose at step ``i`` (for step 0, from the start pose); this is the paper's
+convention, where the ``CTRMAG`` line after a scan holds the time elapsed since the previous
+data point. A hijack flag on step ``i`` means the robot was moved, with no data, before step
+``i`` was taken: the control of a hijacked step carries no information about the move.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError
+
+POSE_KINDS = ("ground_truth", "reference")
+
+
+def _as(array, dtype, name: str, shape: tuple) -> np.ndarray:
+    out = np.ascontiguousarray(np.asarray(array, dtype=dtype))
+    if out.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, out.shape)):
+        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise MagslamError(f"Recording: {name} has shape {out.shape}, expected {want}")
+    return out
+
+
+@dataclass(eq=False)
+class Recording:
+    """A laser + odometry + magnetometer log, one entry per laser scan.
+
+    Attributes:
+        time: Scan time stamps [s], shape (steps,), float64, non-decreasing.
+        ranges: Measured ranges [m], shape (steps, beams), float32. Readings at or above
+            ``range_max`` (or equal to ``no_return``) are no-returns; NaN marks a dropout.
+        beam_angles: Beam angles in the body frame [rad], shape (beams,), float32, increasing.
+        range_min: Smallest valid range [m].
+        range_max: Largest valid range [m].
+        no_return: The value the sensor reports when a beam has no return [m]
+            (81.87 for the paper's SICK LMS200 logs), >= ``range_max``.
+        control: Motion-model input per step, shape (steps, 3), float32: dt [s] since the
+            previous step, forward speed [m/s], turn rate [rad/s] (counter-clockwise positive).
+        compass: Compass heading [rad] per step, shape (steps,), float32, NaN where absent.
+        mag: Magnetometer (Bx, By, Bz) in the body frame, sensor units (see
+            ``metadata["mag_unit"]``), shape (steps, 3), float32, NaN where absent.
+        hijack: True where a hijack happened before this step, shape (steps,), bool.
+        pose: Ground-truth or reference pose (x [m], y [m], yaw [rad]) per step, shape
+            (steps, 3), float32, or None. Rows may be NaN where a pose is missing.
+        pose_kind: ``"ground_truth"`` (a simulator or motion capture) or ``"reference"``
+            (for example a corrected CARMEN log), or None without poses.
+        metadata: Free-form strings: ``source``, ``sensor``, ``mag_unit``, ``world``, ...
+    """
+
+    time: np.ndarray
+    ranges: np.ndarray
+    beam_angles: np.ndarray
+    range_min: float
+    range_max: float
+    no_return: float
+    control: np.ndarray
+    compass: np.ndarray | None = None
+    mag: np.ndarray | None = None
+    hijack: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    pose_kind: str | None = None
+    metadata: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.ranges = _as(self.ranges, np.float32, "ranges", (None, None))
+        steps, beams = self.ranges.shape
+        if steps == 0:
+            raise MagslamError("Recording: no laser scans")
+        if beams < 2:
+            raise MagslamError(f"Recording: a scan needs at least 2 beams, got {beams}")
+        self.time = _as(self.time, np.float64, "time", (steps,))
+        self.beam_angles = _as(self.beam_angles, np.float32, "beam_angles", (beams,))
+        self.control = _as(self.control, np.float32, "control", (steps, 3))
+        nan = np.float32(np.nan)
+        self.compass = (np.full(steps, nan, np.float32) if self.compass is None
+                        else _as(self.compass, np.float32, "compass", (steps,)))
+        self.mag = (np.full((steps, 3), nan, np.float32) if self.mag is None
+                    else _as(self.mag, np.float32, "mag", (steps, 3)))
+        self.hijack = (np.zeros(steps, bool) if self.hijack is None
+                       else _as(self.hijack, bool, "hijack", (steps,)))
+        if self.pose is not None:
+            self.pose = _as(self.pose, np.float32, "pose", (steps, 3))
+            if self.pose_kind not in POSE_KINDS:
+                raise MagslamError(f"Recording: pose_kind must be one of {POSE_KINDS}, got {self.pose_kind!r}")
+        elif self.pose_kind is not None:
+            raise MagslamError("Recording: pose_kind given without poses")
+        self.range_min = float(self.range_min)
+        self.range_max = float(self.range_max)
+        self.no_return = float(self.no_return)
+        self.metadata = {str(k): str(v) for k, v in dict(self.metadata).items()}
+        self._validate()
+
+    def _validate(self) -> None:
+        if not np.all(np.isfinite(self.time)):
+            raise MagslamError("Recording: time holds non-finite values")
+        bad = np.flatnonzero(np.diff(self.time) < 0)
+        if bad.size:
+            raise MagslamError(f"Recording: time goes backwards at step {int(bad[0]) + 1}")
+        if not np.all(np.isfinite(self.control)):
+            step = int(np.flatnonzero(~np.all(np.isfinite(self.control), axis=1))[0])
+            raise MagslamError(f"Recording: control (dt, speed, turn rate) is not finite at step {step}")
+        if np.any(self.control[:, 0] < 0):
+            step = int(np.flatnonzero(self.control[:, 0] < 0)[0])
+            raise MagslamError(f"Recording: negative dt at step {step}")
+        if not np.all(np.isfinite(self.beam_angles)) or np.any(np.diff(self.beam_angles) <= 0):
+            raise MagslamError("Recording: beam_angles must be finite and increasing")
+        if not (np.isfinite(self.range_min) and np.isfinite(self.range_max) and 0 <= self.range_min < self.range_max):
+            raise MagslamError(f"Recording: need 0 <= range_min < range_max, got {self.range_min}, {self.range_max}")
+        if not (np.isfinite(self.no_return) and self.no_return >= self.range_max):
+            raise MagslamError(f"Recording: no_return ({self.no_return}) must be >= range_max ({self.range_max})")
+        if np.any(np.isinf(self.ranges)) or np.any(self.ranges[np.isfinite(self.ranges)] < 0):
+            raise MagslamError("Recording: ranges must be >= 0 (NaN marks a dropout, inf is not allowed)")
+        if self.pose is not None and np.any(np.isinf(self.pose)):
+            raise MagslamError("Recording: pose holds infinite values")
+
+    # --- derived views -------------------------------------------------------------------
+    @property
+    def step_count(self) -> int:
+        """Number of laser scans."""
+        return int(self.ranges.shape[0])
+
+    @property
+    def beam_count(self) -> int:
+        """Beams per scan."""
+        return int(self.ranges.shape[1])
+
+    @property
+    def has_mag(self) -> bool:
+        """True when any step has a planar magnetometer reading (Bx and By)."""
+        return bool(np.any(np.isfinite(self.mag[:, 0]) & np.isfinite(self.mag[:, 1])))
+
+    @property
+    def has_compass(self) -> bool:
+        return bool(np.any(np.isfinite(self.compass)))
+
+    @property
+    def mag_planar(self) -> np.ndarray:
+        """sqrt(Bx^2 + By^2) per step, the paper's rotation-invariant anomaly value; NaN where absent."""
+        return np.hypot(self.mag[:, 0], self.mag[:, 1]).astype(np.float32)
+
+    @property
+    def hijack_steps(self) -> np.ndarray:
+        """Indices of the steps that follow a hijack."""
+        return np.flatnonzero(self.hijack)
+
+    def segments(self) -> list[tuple[int, int]]:
+        """Half-open step ranges between hijacks, in order."""
+        cuts = [0, *[int(s) for s in self.hijack_steps if s > 0], self.step_count]
+        return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
+    def no_return_mask(self) -> np.ndarray:
+        """True where a reading is a no-return (>= range_max) or a dropout (NaN)."""
+        r = self.ranges
+        return ~np.isfinite(r) | (r >= np.float32(self.range_max))
+
+    def dead_reckoning(self, start=(0.0, 0.0, 0.0), restart_at_hijack: bool = True) -> np.ndarray:
+        """Integrate the control into poses (x, y, yaw), shape (steps, 3), float64.
+
+        Uses the same exact arc model as the motion kernel with no noise. At a hijack the
+        integration restarts from ``start`` when ``restart_at_hijack`` is true.
+        """
+        out = np.empty((self.step_count, 3))
+        x, y, th = (float(v) for v in start)
+        for i, (dt, v, w) in enumerate(self.control.astype(np.float64)):
+            if restart_at_hijack and self.hijack[i]:
+                x, y, th = (float(v) for v in start)
+            x, y, th = integrate_arc(x, y, th, v, w, dt)
+            out[i] = (x, y, th)
+        return out
+
+    def path_length(self) -> float:
+        """Distance travelled [m]: from the poses when present, else from the control."""
+        if self.pose is not None:
+            p = self.pose[:, :2].astype(np.float64)
+            d = np.hypot(*np.diff(p, axis=0).T)
+            keep = np.isfinite(d) & ~self.hijack[1:]
+            return float(d[keep].sum())
+        return float(np.sum(np.abs(self.control[:, 0].astype(np.float64) * self.control[:, 1])))
+
+    def slice(self, start: int, stop: int) -> "Recording":
+        """Steps ``start:stop`` as a new recording (a hijack on the first step is kept)."""
+        if not (0 <= start < stop <= self.step_count):
+            raise MagslamError(f"Recording: bad slice {start}:{stop} of {self.step_count} steps")
+        return self.select(np.arange(start, stop))
+
+    def select(self, steps: np.ndarray, hijack_at: np.ndarray | None = None) -> "Recording":
+        """The given steps (in order) as a new recording; ``hijack_at`` overrides the hijack flags."""
+        steps = np.asarray(steps, dtype=np.int64)
+        return dataclasses.replace(
+            self,
+            time=self.time[steps], ranges=self.ranges[steps], control=self.control[steps],
+            compass=self.compass[steps], mag=self.mag[steps],
+            hijack=self.hijack[steps] if hijack_at is None else hijack_at,
+            pose=None if self.pose is None else self.pose[steps],
+            metadata=dict(self.metadata),
+        )
+
+    def equals(self, other: "Recording") -> bool:
+        """Exact equality of every array (NaN equal to NaN) and of the scalar fields."""
+        def same(a, b):
+            if a is None or b is None:
+                return a is None and b is None
+            return a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+        return (same(self.time, other.time) and same(self.ranges, other.ranges)
+                and same(self.beam_angles, other.beam_angles) and same(self.control, other.control)
+                and same(self.compass, other.compass) and same(self.mag, other.mag)
+                and same(self.hijack, other.hijack) and same(self.pose, other.pose)
+                and self.pose_kind == other.pose_kind
+                and (self.range_min, self.range_max, self.no_return)
+                == (other.range_min, other.range_max, other.no_return))
+
+
+def integrate_arc(x: float, y: float, yaw: float, speed: float, turn_rate: float, dt: float):
+    """Exact constant-speed, constant-turn-rate motion over dt (straight line when turn_rate ~ 0)."""
+    if abs(turn_rate) < 1e-6:
+        return (x + speed * dt * np.cos(yaw), y + speed * dt * np.sin(yaw), wrap_angle(yaw))
+    r = speed / turn_rate
+    yaw2 = yaw + turn_rate * dt
+    return (x + r * (np.sin(yaw2) - np.sin(yaw)), y - r * (np.cos(yaw2) - np.cos(yaw)), wrap_angle(yaw2))
+
+
+def wrap_angle(a):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi if np.ndim(a) else (float(a) + np.pi) % (2 * np.pi) - np.pi

@@ -1,0 +1,1 @@
+"""magslam_warp.sim."""
