@@ -1,0 +1,26 @@
+"""Shared test set-up: a headless matplotlib, a quiet Warp, and the devices to test kernels on."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import pytest
+
+
+def _devices() -> list[str]:
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    return ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
+
+
+DEVICES = _devices()
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> str:
+    """Every Warp device present: the CPU always, CUDA when there is one."""
+    return request.param
