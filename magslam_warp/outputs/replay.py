@@ -1,0 +1,146 @@
+"""Host-side replay of a run's map building, for showing the map as it grows.
+
+The engine keeps only the final maps of a run. To show the occupancy and magnetic maps at every
+step (the Foxglove file), the map update is replayed here in NumPy from the run's estimated
+trajectory: at every schedule entry that was not processed during relocalization, the scan is
+inserted at the estimated pose, exactly as the paper does it after resampling ("the global map
+is updated according to the mean location among the new distribution").
+
+Occupancy update (log-odds, clamped): every beam with a valid return ``range_min <= r <
+range_max`` lowers the cells it crosses before the hit by ``logodds_free`` and raises the cell of
+the hit by ``logodds_occupied``; a no-return beam (``r >= range_max``) only clears cells up to
+``free_clear_limit`` m; NaN beams (dropouts) change nothing. Each cell is updated at most once
+per scan (a hit wins over a free crossing). The crossed cells are found by sampling each ray
+every ``cell_size / 3``, which visits the same cells as exact grid traversal except where a ray
+just clips a cell corner. This is a visualisation of the map, not the engine's own map: the
+engine's final map (``RunResult.occupancy``) stays the reference for every metric.
+
+Magnetic map: the planar magnitude sqrt(Bx^2 + By^2) of each step is added to the cell of the
+estimated position on the magnetic grid; a cell's value is the mean of its samples (NaN where
+no sample fell). The engine's approximation fill of missing cells is not replayed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Parameters of the replayed map update.
+
+    Attributes:
+        logodds_occupied: Log-odds added at a beam's hit cell (default 0.85, p = 0.70).
+        logodds_free: Log-odds added to a cell a beam crosses (default -0.4, p = 0.40).
+        logodds_min: Lower clamp (default -5).
+        logodds_max: Upper clamp (default 5).
+        free_clear_limit: No-return beams clear cells up to this distance [m] (default 4.0).
+    """
+
+    logodds_occupied: float = 0.85
+    logodds_free: float = -0.4
+    logodds_min: float = -5.0
+    logodds_max: float = 5.0
+    free_clear_limit: float = 4.0
+
+    @classmethod
+    def from_filter_config(cls, config) -> "ReplayConfig":
+        """Take the same-named fields of the engine's FilterConfig where it has them."""
+        names = {"logodds_occupied": ("logodds_occupied", "logodds_hit", "l_occ"),
+                 "logodds_free": ("logodds_free", "logodds_miss", "l_free"),
+                 "logodds_min": ("logodds_min", "l_min"),
+                 "logodds_max": ("logodds_max", "l_max"),
+                 "free_clear_limit": ("free_clear_limit",)}
+        values = {}
+        for field, candidates in names.items():
+            for name in candidates:
+                if config is not None and hasattr(config, name):
+                    values[field] = float(getattr(config, name))
+                    break
+        return cls(**values)
+
+
+class OccupancyReplay:
+    """A log-odds grid that scans are inserted into, one at a time.
+
+    Args:
+        grid: Geometry (``origin_x``, ``origin_y`` [m], ``cell_size`` [m], ``width``, ``height``).
+        beam_angles: Beam angles in the body frame [rad], shape (beams,).
+        range_min: Smallest valid range [m].
+        range_max: Readings at or above it are no-returns [m].
+        config: Update parameters.
+    """
+
+    def __init__(self, grid, beam_angles: np.ndarray, range_min: float, range_max: float,
+                 config: ReplayConfig = ReplayConfig()) -> None:
+        self.grid = grid
+        self.width, self.height = int(grid.width), int(grid.height)
+        self.cell_size = float(grid.cell_size)
+        self.origin = np.array([float(grid.origin_x), float(grid.origin_y)])
+        self.beam_angles = np.asarray(beam_angles, dtype=np.float64)
+        self.range_min, self.range_max = float(range_min), float(range_max)
+        self.config = config
+        self.logodds = np.zeros((self.height, self.width), np.float32)
+        step = self.cell_size / 3.0
+        self._samples = np.arange(0.0, self.range_max + step, step)
+
+    def insert(self, pose, ranges: np.ndarray) -> None:
+        """Insert one scan taken at ``pose`` (x [m], y [m], yaw [rad])."""
+        x, y, yaw = (float(v) for v in pose)
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(yaw)):
+            return
+        r = np.asarray(ranges, dtype=np.float64)
+        finite = np.isfinite(r)
+        hit = finite & (r >= self.range_min) & (r < self.range_max)
+        miss = finite & (r >= self.range_max)
+        free_len = np.where(hit, r, np.where(miss, min(self.config.free_clear_limit, self.range_max), 0.0))
+        angle = yaw + self.beam_angles
+        c, s = np.cos(angle), np.sin(angle)
+        # free samples: strictly before the end of each beam's free length
+        d = self._samples[None, :]
+        along = d < free_len[:, None]
+        fx = (x + d * c[:, None])[along]
+        fy = (y + d * s[:, None])[along]
+        free_cells = self._cells(fx, fy)
+        hit_cells = self._cells(x + r[hit] * c[hit], y + r[hit] * s[hit])
+        free_cells = np.setdiff1d(free_cells, hit_cells, assume_unique=True)
+        flat = self.logodds.reshape(-1)
+        cfg = self.config
+        flat[free_cells] = np.clip(flat[free_cells] + cfg.logodds_free, cfg.logodds_min, cfg.logodds_max)
+        flat[hit_cells] = np.clip(flat[hit_cells] + cfg.logodds_occupied, cfg.logodds_min, cfg.logodds_max)
+
+    def _cells(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        col = np.floor((px - self.origin[0]) / self.cell_size).astype(np.int64)
+        row = np.floor((py - self.origin[1]) / self.cell_size).astype(np.int64)
+        ok = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
+        return np.unique(row[ok] * self.width + col[ok])
+
+
+class MagneticReplay:
+    """Mean planar magnetic magnitude per cell of the magnetic grid, growing sample by sample."""
+
+    def __init__(self, grid) -> None:
+        self.grid = grid
+        self.width, self.height = int(grid.width), int(grid.height)
+        self.cell_size = float(grid.cell_size)
+        self.origin = np.array([float(grid.origin_x), float(grid.origin_y)])
+        self._sum = np.zeros((self.height, self.width))
+        self._count = np.zeros((self.height, self.width), np.int64)
+
+    def insert(self, pose, magnitude: float) -> None:
+        """Add one sample [sensor units] at the position of ``pose``; NaN samples are ignored."""
+        if not np.isfinite(magnitude) or not np.all(np.isfinite(np.asarray(pose[:2], float))):
+            return
+        col = int(np.floor((float(pose[0]) - self.origin[0]) / self.cell_size))
+        row = int(np.floor((float(pose[1]) - self.origin[1]) / self.cell_size))
+        if 0 <= col < self.width and 0 <= row < self.height:
+            self._sum[row, col] += float(magnitude)
+            self._count[row, col] += 1
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Mean magnitude per cell, NaN where no sample, shape (height, width)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), np.nan)
