@@ -157,12 +157,12 @@ def building_field(world: World, rng: np.random.Generator) -> MagneticField:
 
     # Floor steel: random places along the routes, a little to either side.
     dense, normals = _route_samples(world, 0.05)
-    count = rng.poisson(len(dense) * 0.05 / 0.8)
+    count = rng.poisson(len(dense) * 0.05 / 0.7)
     pick = rng.integers(0, len(dense), count)
     xy = dense[pick] + normals[pick] * rng.normal(0.0, 0.6, count)[:, None] \
         + rng.uniform(-0.025, 0.025, (count, 2))
     dip_pos.append(np.column_stack([xy, np.full(count, -0.4)]))
-    dip_mom.append(rng.lognormal(np.log(0.6), 0.7, count)[:, None] * _random_directions(rng, count))
+    dip_mom.append(rng.lognormal(np.log(0.9), 0.6, count)[:, None] * _random_directions(rng, count))
 
     # Equipment: strong dipoles 1.6-4 m off the routes.
     count = max(int(len(dense) * 0.05 / 4.0), 1)
