@@ -1,0 +1,214 @@
+"""run_sweep: plan a sweep, run its batches, evaluate them and fill the results store.
+
+Records are written as each batch finishes (curve file first, then the record line), so a sweep
+that stops part-way (a crash, Ctrl-C, a killed job) loses at most the batch in flight;
+``resume=True`` skips every run that has a record and runs only the others. The engine makes a
+run's random numbers depend only on its seed (not on its batch), so a resumed sweep gives the
+same records as an uninterrupted one (up to ``elapsed_s``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.recording import Recording
+from magslam_warp.sweep.executor import LocalExecutor, make_tasks, _reference_path
+from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
+                                     plan_recording)
+from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class SummaryRow:
+    """Per recording and mode: runs, loop-closure rate, median iterations to relocalize.
+
+    ``median_iterations`` counts never-relocalized runs as infinitely late; it is None when
+    half or more of the runs never relocalized (or none had a reference).
+    """
+
+    recording: str
+    mode: str
+    runs: int
+    evaluated: int
+    closed: int
+    median_iterations: float | None
+
+    @property
+    def closure_rate(self) -> float | None:
+        return self.closed / self.evaluated if self.evaluated else None
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did.
+
+    Attributes:
+        out_dir: The results store.
+        records: Every record in the store (resumed ones included), in write order.
+        new_runs: Records written by this call.
+        skipped_runs: Planned runs that already had a record (resume).
+        plans: The plan per recording.
+    """
+
+    out_dir: Path
+    records: list[dict]
+    new_runs: int
+    skipped_runs: int
+    plans: list[RecordingPlan]
+
+    def summary(self) -> list[SummaryRow]:
+        """One row per (recording, mode), in plan order."""
+        rows = []
+        for plan in self.plans:
+            for mode in dict.fromkeys(f.mode for f in plan.families):
+                recs = [r for r in self.records if r["recording"] == plan.source.name and r["mode"] == mode]
+                evald = [r for r in recs if r.get("loop_closed") is not None]
+                closed = [r for r in evald if r["loop_closed"]]
+                its = sorted(float(r["iterations_to_relocalize"]) if r["loop_closed"] else np.inf for r in evald)
+                med = float(np.median(its)) if evald else None
+                rows.append(SummaryRow(plan.source.name, mode, len(recs), len(evald), len(closed),
+                                       med if med is not None and np.isfinite(med) else None))
+        return rows
+
+
+def default_loader(source: RecordingSource) -> Recording:
+    """Load a recording with :func:`magslam_warp.io.load_recording`."""
+    from magslam_warp.io import load_recording
+
+    return load_recording(source.path, format=source.format)
+
+
+def software_versions() -> dict:
+    """Versions of magslam-warp, warp, numpy and python, and the platform."""
+    import magslam_warp
+
+    try:
+        import warp
+
+        warp_version = getattr(warp.config, "version", None) or getattr(warp, "__version__", None)
+    except ImportError:
+        warp_version = None
+    return {"magslam_warp": magslam_warp.__version__, "warp": warp_version, "numpy": np.__version__,
+            "python": sys.version.split()[0], "platform": platform.platform()}
+
+
+def device_name(requested: str) -> str:
+    """Name of the device the engine will use for ``requested`` (best effort)."""
+    try:
+        from magslam_warp.engine import resolve_device
+
+        dev = resolve_device(requested)
+    except Exception:                                 # engine absent or no such function yet
+        dev = requested
+    try:
+        import warp as wp
+
+        d = wp.get_device(None if str(dev) == "auto" else str(dev))
+        return f"{d.alias} ({d.name})"
+    except Exception:
+        return str(dev)
+
+
+def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: dict[str, Recording]) -> dict:
+    """The config.json object of a sweep."""
+    recs = []
+    for plan in plans:
+        rec = recordings[plan.source.name]
+        recs.append({"name": plan.source.name, "path": plan.source.path, "format": plan.source.format,
+                     "sha256": plan.source.sha256, "steps": rec.step_count, "pose_kind": rec.pose_kind,
+                     "hijack_kind": plan.hijack_kind, "note": plan.note,
+                     "hijack_points": [{"index": p.index, "kind": p.kind, "step": p.step, "entry": p.entry,
+                                        "gap": p.gap} for p in plan.points]})
+    return {"format": STORE_FORMAT, "sweep": config.to_json(), "recordings": recs,
+            "software": software_versions(),
+            "device": {"requested": config.device, "name": device_name(config.device)},
+            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+
+
+def run_sweep(config: SweepConfig, paths: Sequence[str | os.PathLike], *, resume: bool = False,
+              progress: Progress | None = None, executor: Any = None,
+              load: Callable[[RecordingSource], Recording] | None = None) -> SweepResult:
+    """Run every planned run of the recordings in ``paths`` that has no record yet.
+
+    Args:
+        config: The sweep configuration (``config.out_dir`` is the results store).
+        paths: Recording files or folders (see :func:`discover_recordings`).
+        resume: Continue the sweep already in ``out_dir`` (its config must match).
+        progress: Called with (records done, records planned) at the start and after each batch.
+        executor: Runs the tasks (default :class:`LocalExecutor`).
+        load: Reads a recording (default :func:`default_loader`).
+
+    Raises:
+        MagslamError: bad input, a store that refuses (see :meth:`ResultsStore.open`), or a
+            sweep with no runs at all.
+    """
+    sources = discover_recordings(paths)
+    return run_sources(config, sources, resume=resume, progress=progress, executor=executor, load=load)
+
+
+def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resume: bool = False,
+                progress: Progress | None = None, executor: Any = None,
+                load: Callable[[RecordingSource], Recording] | None = None) -> SweepResult:
+    """:func:`run_sweep` for already discovered recordings."""
+    load = load or default_loader
+    executor = executor or LocalExecutor()
+    recordings = {s.name: load(s) for s in sources}
+    plans = [plan_recording(s, recordings[s.name], config) for s in sources]
+    total = sum(len(p.run_ids) for p in plans)
+    if total == 0:
+        raise MagslamError("sweep: no runs planned (" + "; ".join(
+            f"{p.source.path}: {p.note}" for p in plans if p.note) + ")")
+    store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings), resume=resume)
+    planned = {i for p in plans for i in p.run_ids}
+    done = store.done & planned
+    skipped = len(done)
+    for plan in plans:
+        name = f"mag__{plan.source.name}"
+        if not (store.root / "figdata" / f"{name}.npz").exists():
+            arrays, meta = magnetic_profile(recordings[plan.source.name])
+            store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
+    if progress:
+        progress(len(done), total)
+    tasks = [t for p in plans for t in make_tasks(p, config, done)]
+    new = 0
+    by_path = {s.path: recordings[s.name] for s in sources}
+    for output in executor.map(tasks, lambda s: by_path[s.path]):
+        for name, (arrays, meta) in output.figdata.items():
+            store.write_figdata(name, arrays, meta)
+        for rec in output.records:
+            if rec["run_id"] in store.done:
+                continue
+            store.write_curve(rec["run_id"], output.curves[rec["run_id"]])
+            store.append(rec)
+            done.add(rec["run_id"])
+            new += 1
+        if progress:
+            progress(len(done), total)
+    return SweepResult(store.root, store.records, new, skipped, plans)
+
+
+def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]:
+    """Fig. 2 data: planar magnitude sqrt(Bx^2 + By^2) [sensor units] along the reference path.
+
+    ``s_m`` is the distance along the poses (hijack jumps not counted), or |speed| * dt summed
+    when the recording has no poses; ``xy`` holds the poses (NaN without).
+    """
+    s, xy = _reference_path(recording)
+    arrays = {"step": np.arange(recording.step_count, dtype=np.int64), "s_m": s,
+              "mag_planar": recording.mag_planar.astype(float),
+              "xy": xy if xy is not None else np.full((recording.step_count, 2), np.nan),
+              "hijack": recording.hijack.copy()}
+    meta = {"kind": "mag_profile", "mag_unit": recording.metadata.get("mag_unit", ""),
+            "path_from": "poses" if xy is not None else "odometry"}
+    return arrays, meta

@@ -1,0 +1,296 @@
+"""Sweep tasks and the executors that run them.
+
+A :class:`SweepTask` is one engine batch: one recording, one mode, a chunk of seeds (their run
+families: an injected-hijack parent with its forks, or one marked-hijack run). :func:`run_task`
+turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a pure function of
+the task and the recording: it writes nothing, so any executor can run it anywhere and hand the
+output back to the process that owns the results store.
+
+An executor has one method, ``map(tasks, load) -> iterator of TaskOutput`` (in any order, as they
+finish). :class:`LocalExecutor` runs tasks one after another in this process; a Ray executor
+or a one-process-per-GPU executor only has to implement the same ``map``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Iterator, Protocol
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.recording import Recording
+from magslam_warp.sweep import evaluate as ev
+from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
+                                     filter_hijack_particles, filter_particles, run_id)
+
+FIGURE_MODES = ("laser", "laser+mag")
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One engine batch.
+
+    Attributes:
+        source: The recording file.
+        hijack_kind: ``"marked"`` or ``"injected"``.
+        mode: Filter mode of every run in the batch.
+        families: Run families to run (a family's parent is always included with its forks).
+        wanted: Run ids to produce records for (others in the batch are already recorded).
+        config: The sweep configuration.
+        figures: Produce figure data (first seed, first hijack) in this task.
+    """
+
+    source: RecordingSource
+    hijack_kind: str
+    mode: str
+    families: tuple[Family, ...]
+    wanted: frozenset[str]
+    config: SweepConfig
+    figures: bool = False
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(sorted({f.seed for f in self.families}))
+
+    @property
+    def engine_runs(self) -> int:
+        return sum(len(f.runs) for f in self.families)
+
+
+@dataclass
+class TaskOutput:
+    """What a task produced.
+
+    Attributes:
+        task: The task.
+        records: Run records (CONTRACTS.md), without ``curve`` and ``elapsed_s`` filled in... see
+            :func:`run_task`: both are filled; ``curve`` is the store-relative path to write.
+        curves: run_id -> curve arrays (``iteration``, ``step``, ``position_error_m``, ``yaw_error_deg``).
+        figdata: name -> (arrays, meta) for ``figdata/``.
+        elapsed_s: Wall time of the engine batch [s].
+    """
+
+    task: SweepTask
+    records: list[dict]
+    curves: dict[str, dict[str, np.ndarray]]
+    figdata: dict[str, tuple[dict[str, np.ndarray], dict]] = field(default_factory=dict)
+    elapsed_s: float = 0.0
+
+
+class Executor(Protocol):
+    def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
+        """Run tasks, yielding each output as it finishes."""
+
+
+class LocalExecutor:
+    """Runs tasks in this process, in order; caches the last recording loaded.
+
+    Args:
+        engine: Module-like object with ``RunSpec`` and ``run_batch`` (default
+            :mod:`magslam_warp.engine`); tests pass a stand-in.
+    """
+
+    def __init__(self, engine: Any = None):
+        self.engine = engine
+
+    def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
+        cached: tuple[str, Recording] | None = None
+        for task in tasks:
+            if cached is None or cached[0] != task.source.path:
+                cached = (task.source.path, load(task.source))
+            yield run_task(task, cached[1], engine=self.engine)
+
+
+def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list[SweepTask]:
+    """Engine batches for the runs of ``plan`` that are not ``done``.
+
+    Runs of one (recording, mode) are packed seed after seed into batches of at most
+    ``config.batch_runs`` engine runs; a family larger than that is split into pieces that each
+    repeat the parent. Forks whose records are all done are left out; a family with nothing
+    left is skipped whole. The figure task is the one holding the first seed.
+    """
+    tasks: list[SweepTask] = []
+    first_seed = config.seeds[0]
+    for mode in config.modes:
+        pieces: list[Family] = []
+        for fam in plan.families:
+            if fam.mode != mode:
+                continue
+            todo = [r for r in fam.runs if r.points and any(i not in done for i in r.run_ids(fam.recording))]
+            if not todo:
+                continue
+            parent = [r for r in fam.runs if not r.points]
+            room = max(1, config.batch_runs - len(parent))
+            for i in range(0, len(todo), room):
+                pieces.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo[i:i + room])))
+        batch: list[Family] = []
+        for piece in pieces:
+            if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > config.batch_runs:
+                tasks.append(_task(plan, config, mode, batch, done, first_seed))
+                batch = []
+            batch.append(piece)
+        if batch:
+            tasks.append(_task(plan, config, mode, batch, done, first_seed))
+    return tasks
+
+
+def _task(plan, config, mode, families, done, first_seed) -> SweepTask:
+    wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
+    figures = mode in FIGURE_MODES and any(
+        f.seed == first_seed and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
+    return SweepTask(plan.source, plan.hijack_kind, mode, tuple(families), wanted, config, figures)
+
+
+def _default_engine():
+    import magslam_warp.engine as engine
+
+    return engine
+
+
+def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | None:
+    """Recording poses of ``steps`` as float64 (None when the recording has no poses)."""
+    if recording.pose is None:
+        return None
+    return recording.pose[np.asarray(steps, np.int64)].astype(np.float64)
+
+
+def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> TaskOutput:
+    """Run one engine batch and evaluate it (writes nothing).
+
+    Records get ``elapsed_s`` = the batch's wall time divided evenly among the records it
+    produced, and ``curve`` = the store path their curve goes to.
+    """
+    from magslam_warp.sweep.store import safe_name
+
+    engine = engine or _default_engine()
+    cfg = task.config
+    specs, index = [], {}
+    for fam in task.families:
+        for run in fam.runs:
+            index[(id(fam), run.key)] = len(specs)
+            fork_of = index[(id(fam), run.parent)] if run.parent else None
+            specs.append(engine.RunSpec(seed=run.seed, mode=run.mode, schedule=run.schedule,
+                                        hijack=run.hijack, fork_of=fork_of, fork_at=run.fork_at,
+                                        label=run.key))
+    t0 = time.perf_counter()
+    results = engine.run_batch(recording, cfg.filter, specs, device=cfg.device, max_bytes=cfg.max_bytes,
+                               keep_maps=True)
+    elapsed = time.perf_counter() - t0
+    if len(results) != len(specs):
+        raise MagslamError(f"engine returned {len(results)} results for {len(specs)} runs")
+
+    thresholds = ev.Thresholds(cfg.position_threshold_m, cfg.yaw_threshold_deg, int(cfg.hold_steps),
+                               cfg.reloc_budget)
+    full_s, full_xy = _reference_path(recording)
+    out = TaskOutput(task, [], {})
+    for fam in task.families:
+        parent_result = next((results[index[(id(fam), r.key)]] for r in fam.runs if not r.points), None)
+        for run in fam.runs:
+            if not run.points:
+                continue
+            ids = run.run_ids(fam.recording)
+            if not any(i in task.wanted for i in ids):
+                continue
+            res = results[index[(id(fam), run.key)]]
+            steps = np.asarray(res.steps, np.int64)
+            ref, ref_kind = reference_poses(recording, steps), recording.pose_kind
+            path_s, path_xy = full_s, full_xy
+            if ref is None and parent_result is not None:
+                ptraj = np.asarray(parent_result.trajectory, float)
+                pstep = np.asarray(parent_result.steps, np.int64)
+                lookup = np.full((recording.step_count, 3), np.nan)
+                lookup[pstep] = ptraj
+                ref, ref_kind = lookup[steps], "parent_run"
+                path_xy = lookup[:, :2]
+                path_s = ev.path_distance(path_xy)
+            if ref is None:
+                ref_kind = "none"
+            entries = [p.entry for p in run.points]
+            align, evals, ate = ev.evaluate_hijacks(res.trajectory, steps, entries, ref, thresholds)
+            consistency = None
+            if align is not None and res.occupancy is not None:
+                endpoints = ev.laser_endpoints(recording, steps, ref)
+                ref_occ, ref_grid = ev.endpoint_map(endpoints, float(res.grid.cell_size))
+                consistency = ev.map_consistency(res.occupancy, ev.Grid.of(res.grid), align, ref_occ, ref_grid)
+            for point, rid, evaluation in zip(run.points, ids, evals):
+                if rid not in task.wanted:
+                    continue
+                xy = path_xy[point.step] if path_xy is not None else None
+                rec = {
+                    "run_id": rid, "recording": fam.recording, "recording_path": task.source.path,
+                    "seed": run.seed, "mode": run.mode, "hijack_index": point.index,
+                    "hijack_kind": point.kind, "hijack_step": point.step, "hijack_gap": point.gap,
+                    "hijack_s_m": float(path_s[point.step]),
+                    "hijack_xy": None if xy is None or not np.all(np.isfinite(xy)) else [float(xy[0]), float(xy[1])],
+                    **{k: evaluation.metrics[k] for k in ("loop_closed", "iterations_to_relocalize")},
+                    "reloc_budget": thresholds.budget,
+                    **{k: evaluation.metrics[k] for k in ("post_hijack_median_error_m", "final_position_error_m",
+                                                          "final_yaw_error_deg")},
+                    "ate_m": ate, "map_consistency": consistency, "reference": ref_kind,
+                    "curve": f"curves/{safe_name(rid)}.npz", "thresholds": cfg.thresholds(),
+                    "particles": filter_particles(cfg.filter), "hijack_particles": filter_hijack_particles(cfg.filter),
+                    "elapsed_s": 0.0,
+                    "hijack_entry": point.entry, "post_hijack_iterations": evaluation.metrics["post_hijack_iterations"],
+                }
+                out.records.append(rec)
+                out.curves[rid] = evaluation.curve
+            if task.figures and fam.seed == task.config.seeds[0] and run.points[0].index == 0:
+                out.figdata.update(_figdata(task, fam.recording, run, res, align, ref, ids[0]))
+    share = elapsed / max(1, len(out.records))
+    for rec in out.records:
+        rec["elapsed_s"] = share
+    out.elapsed_s = elapsed
+    return out
+
+
+def _reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
+    """Distance along the recording's reference path per step [m], and its positions.
+
+    With poses: along the poses, hijack jumps not counted. Without: |speed| * dt summed (no
+    positions).
+    """
+    if recording.pose is not None:
+        xy = recording.pose[:, :2].astype(float)
+        return ev.path_distance(xy, recording.hijack), xy
+    moved = np.abs(recording.control[:, 0].astype(float) * recording.control[:, 1].astype(float))
+    moved[0] = 0.0
+    return np.cumsum(moved), None
+
+
+def _grid_array(grid) -> np.ndarray:
+    g = ev.Grid.of(grid)
+    return np.array([g.origin_x, g.origin_y, g.cell_size, g.width, g.height], float)
+
+
+def _figdata(task: SweepTask, recording_name: str, run: PlannedRun, res, align, ref, rid: str) -> dict:
+    """Fig. 6 particle snapshots and the Fig. 7 final map of a first-seed, first-hijack run."""
+    mode = run.mode
+    entry = run.points[0].entry
+    inverse = None
+    if align is not None:
+        c, s = np.cos(-align.theta), np.sin(-align.theta)
+        inverse = lambda p: np.array([c * (p[0] - align.tx) - s * (p[1] - align.ty),  # noqa: E731
+                                      s * (p[0] - align.tx) + c * (p[1] - align.ty),
+                                      ev.wrap(p[2] - align.theta)])
+    meta = {"run_id": rid, "recording": recording_name, "mode": mode, "seed": run.seed,
+            "hijack_index": run.points[0].index, "hijack_entry": entry}
+    grid = {"occupancy": np.asarray(res.occupancy) if res.occupancy is not None else np.zeros((0, 0)),
+            "grid": _grid_array(res.grid)}
+    out = {}
+    snaps = (res.snapshots or {}).get(entry, {})
+    arrays = {"iterations": np.array(sorted(snaps), np.int64), **grid}
+    for it in sorted(snaps):
+        arrays[f"particles_{it}"] = np.asarray(snaps[it], float)
+        true = ref[entry + it] if ref is not None and entry + it < len(ref) else np.full(3, np.nan)
+        arrays[f"true_pose_{it}"] = inverse(true) if inverse is not None else np.full(3, np.nan)
+    out[f"particles__{recording_name}__{mode}"] = (arrays, {**meta, "kind": "particles",
+                                                           "frame": "slam"})
+    maps = {**grid, "trajectory": np.asarray(res.trajectory, float), "steps": np.asarray(res.steps, np.int64),
+            "to_reference": np.array([align.theta, align.tx, align.ty]) if align is not None else np.full(3, np.nan)}
+    if res.mag_map is not None:
+        maps["mag_map"] = np.asarray(res.mag_map, float)
+        maps["mag_grid"] = _grid_array(res.mag_grid)
+    out[f"map__{recording_name}__{mode}"] = (maps, {**meta, "kind": "final_map", "frame": "slam"})
+    return out
