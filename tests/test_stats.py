@@ -219,3 +219,15 @@ def test_logrank_hand_example():
     assert p == pytest.approx(math.erfc(math.sqrt(chi2 / 2)))
     assert stats.logrank_test([1, 2], [1, 1], [1, 2], [1, 1]) == pytest.approx((0.0, 1.0))
     assert stats.logrank_test([5], [0], [5], [0]) == (0.0, 1.0)
+
+
+def test_pointwise_band():
+    curves = [([0, 1, 2], [1.0, 2.0, 3.0]), ([0, 2], [3.0, 5.0]), ([0, 1, 2, 3], [2.0, np.nan, 4.0, 9.0])]
+    it, med, q25, q75, count = stats.pointwise_band(curves)
+    np.testing.assert_array_equal(it, [0, 1, 2, 3])
+    np.testing.assert_array_equal(count, [3, 1, 3, 1])
+    np.testing.assert_allclose(med, [2.0, 2.0, 4.0, 9.0])
+    np.testing.assert_allclose(q25, [1.5, 2.0, 3.5, 9.0])
+    it, *_ = stats.pointwise_band(curves, min_count=2)
+    np.testing.assert_array_equal(it, [0, 2])
+    assert stats.pointwise_band([])[0].size == 0

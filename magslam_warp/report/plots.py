@@ -183,3 +183,126 @@ def plot_mag_along_path(ax, s_or_x: np.ndarray, magnitude: np.ndarray, label: st
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
     return ax
+
+
+def _offsets(count: int, spread: float) -> np.ndarray:
+    return (np.arange(count) - (count - 1) / 2.0) * spread if count > 1 else np.zeros(1)
+
+
+def plot_success_by_hijack(ax, rows: Sequence, *, title: str | None = None):
+    """Success rate per hijack point along the path, with Wilson 95% intervals, one series per mode.
+
+    Args:
+        ax: The matplotlib Axes.
+        rows: :class:`magslam_warp.report.tables.HijackRow` of one recording (any objects with
+            ``mode``, ``hijack_index``, ``hijack_s_m``, ``success_rate``, ``ci_low``, ``ci_high``).
+            Points are placed at ``hijack_s_m`` [m], or at the hijack index when it is unknown.
+        title: Axes title.
+
+    Returns:
+        The Axes.
+    """
+    rows = [r for r in rows if np.isfinite(r.success_rate)]
+    modes = list(dict.fromkeys(r.mode for r in rows))
+    use_s = bool(rows) and all(np.isfinite(r.hijack_s_m) for r in rows)
+    xs = np.array([r.hijack_s_m if use_s else r.hijack_index for r in rows], dtype=np.float64)
+    span = float(np.ptp(xs)) if xs.size > 1 else 1.0
+    for mode, dx in zip(modes, _offsets(len(modes), 0.012 * max(span, 1.0))):
+        sel = [r for r in rows if r.mode == mode]
+        x = np.array([r.hijack_s_m if use_s else r.hijack_index for r in sel], dtype=np.float64) + dx
+        y = np.array([r.success_rate for r in sel])
+        err = np.array([[r.success_rate - r.ci_low for r in sel], [r.ci_high - r.success_rate for r in sel]])
+        ax.errorbar(x, y, yerr=np.clip(err, 0, None), fmt="o-", ms=5, lw=1.2, capsize=3,
+                    color=mode_color(mode), label=mode_label(mode))
+    ax.set_xlabel("hijack location: distance along the reference path [m]" if use_s else "hijack point index")
+    ax.set_ylabel("loop-closure success rate")
+    ax.set_ylim(-0.03, 1.03)
+    ax.grid(True, alpha=0.3)
+    if title:
+        ax.set_title(title)
+    if modes:
+        ax.legend(loc="best", fontsize="small", title="95% Wilson interval", title_fontsize="x-small")
+    return ax
+
+
+def plot_error_curves(ax, bands: Mapping[str, tuple], *, threshold_m: float | None = None,
+                      reloc_iterations: int | None = None, title: str | None = None, log_y: bool = True):
+    """Position error against iterations after the hijack: median line and IQR band per mode.
+
+    Args:
+        ax: The matplotlib Axes.
+        bands: mode -> (iteration, median, q25, q75[, count]) as from
+            :func:`magslam_warp.report.stats.pointwise_band`.
+        threshold_m: Relocalization threshold D [m], drawn as a dashed line.
+        reloc_iterations: Iterations without map updates (K), drawn as a dotted vertical line.
+        title: Axes title.
+        log_y: Logarithmic error axis (errors span centimetres to tens of metres).
+
+    Returns:
+        The Axes.
+    """
+    for mode, band in bands.items():
+        it, med, q25, q75 = (np.asarray(a, dtype=np.float64) for a in band[:4])
+        if it.size == 0:
+            continue
+        color = mode_color(mode)
+        ax.fill_between(it, q25, q75, color=color, alpha=0.2, lw=0, step=None)
+        ax.plot(it, med, color=color, lw=1.6, label=f"{mode_label(mode)} (median, IQR band)")
+    if threshold_m is not None:
+        ax.axhline(threshold_m, color="black", ls="--", lw=0.9, label=f"threshold D = {threshold_m:g} m")
+    if reloc_iterations is not None:
+        ax.axvline(reloc_iterations, color="gray", ls=":", lw=1.0, label=f"map updates resume (K = {reloc_iterations})")
+    if log_y:
+        ax.set_yscale("log")
+    ax.set_xlabel("iterations after the hijack")
+    ax.set_ylabel("position error [m]")
+    ax.grid(True, which="both", alpha=0.25)
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="best", fontsize="small")
+    return ax
+
+
+def plot_survival(ax, curves: Mapping[str, object], *, budget: float | None = None, title: str | None = None):
+    """Kaplan-Meier curves of the time to relocalization per mode, with Greenwood bands.
+
+    Args:
+        ax: The matplotlib Axes.
+        curves: mode -> :class:`magslam_warp.report.stats.KaplanMeier`.
+        budget: Relocalization budget [iterations], where never-relocalized runs are censored.
+        title: Axes title.
+
+    Returns:
+        The Axes.
+    """
+    end = float(budget) if budget is not None else 0.0
+    for km in curves.values():
+        if km.time.size:
+            end = max(end, float(km.time.max()))
+        if km.censored_times.size:
+            end = max(end, float(km.censored_times.max()))
+    end = end or 1.0
+    for mode, km in curves.items():
+        color = mode_color(mode)
+        t = np.concatenate([[0.0], km.time, [end]])
+        s = np.concatenate([[1.0], km.survival, [km.survival[-1] if km.survival.size else 1.0]])
+        lo = np.concatenate([[1.0], km.low, [km.low[-1] if km.low.size else 1.0]])
+        hi = np.concatenate([[1.0], km.high, [km.high[-1] if km.high.size else 1.0]])
+        ok = np.isfinite(lo) & np.isfinite(hi)
+        ax.fill_between(t, np.where(ok, lo, s), np.where(ok, hi, s), step="post", color=color, alpha=0.18, lw=0)
+        med = "" if not np.isfinite(km.median) else f", median {km.median:g}"
+        ax.step(t, s, where="post", color=color, lw=1.6, label=f"{mode_label(mode)} (n = {km.n}{med})")
+        if km.censored_times.size:
+            cs = np.unique(km.censored_times)
+            ax.plot(cs, km.at(cs), ls="none", marker="|", ms=9, mew=1.5, color=color)
+    if budget is not None:
+        ax.axvline(budget, color="gray", ls=":", lw=1.0, label=f"budget ({budget:g}, censored: |)")
+    ax.set_xlim(0, end * 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("iterations after the hijack")
+    ax.set_ylabel("fraction of runs not yet relocalized")
+    ax.grid(True, alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="best", fontsize="small")
+    return ax

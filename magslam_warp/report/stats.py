@@ -361,3 +361,34 @@ def logrank_test(times_a, events_a, times_b, events_b) -> tuple[float, float]:
         return (0.0, 1.0)
     chi2 = (observed - expected) ** 2 / variance
     return (float(chi2), float(math.erfc(math.sqrt(chi2 / 2.0))))
+
+
+def pointwise_band(curves, min_count: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Median and quartiles across runs of curves sampled at integer iterations.
+
+    Args:
+        curves: Iterable of (iteration (m,), value (m,)) pairs; iterations are integers >= 0 and
+            may have gaps (a missing sample is simply absent from that run).
+        min_count: Iterations with fewer samples than this are dropped.
+
+    Returns:
+        (iteration, median, q25, q75, count), each of shape (k,).
+    """
+    pairs = [(np.asarray(i, dtype=np.float64).ravel(), np.asarray(v, dtype=np.float64).ravel()) for i, v in curves]
+    pairs = [(i[np.isfinite(v) & np.isfinite(i)].astype(np.int64), v[np.isfinite(v) & np.isfinite(i)])
+             for i, v in pairs]
+    pairs = [(i, v) for i, v in pairs if i.size]
+    empty = np.zeros(0)
+    if not pairs:
+        return empty, empty, empty, empty, empty.astype(np.int64)
+    width = int(max(i.max() for i, _ in pairs)) + 1
+    table = np.full((len(pairs), width), np.nan)
+    for row, (i, v) in enumerate(pairs):
+        table[row, i] = v
+    count = np.sum(np.isfinite(table), axis=0)
+    keep = count >= max(1, int(min_count))
+    its = np.flatnonzero(keep)
+    if its.size == 0:
+        return empty, empty, empty, empty, empty.astype(np.int64)
+    q25, med, q75 = np.nanpercentile(table[:, keep], [25.0, 50.0, 75.0], axis=0)
+    return its.astype(np.float64), med, q25, q75, count[keep]

@@ -1,0 +1,249 @@
+"""Reading a sweep results store (``DIR/config.json``, ``DIR/runs.jsonl``, ``curves/``, ``figdata/``).
+
+The layout and the run record keys are fixed in docs/CONTRACTS.md ("Sweep results store"). The
+report reads only the record keys listed there. ``runs.jsonl`` is appended one full line at a time,
+so a crash can leave a torn last line: it is skipped (and noted), while a malformed line anywhere
+else is an error naming the file and line. When a ``run_id`` appears twice (a resumed sweep), the
+last record wins.
+
+Figure data (``DIR/figdata/*.npz``, one file per run) is read by :func:`load_figdata`, which
+accepts these arrays (all optional except ``occupancy``):
+
+- ``run_id`` (0-d str) or ``mode``, ``recording``, ``seed``, ``hijack_index``: which run; without
+  them the file name stem is taken as the run id (``:`` may be written as ``_``).
+- ``occupancy`` (H, W) final log-odds map; ``occupancy_at_hijack`` (H, W) the map when the hijack
+  happened (background of the particle panels; the final map is used when absent).
+- ``grid`` = (origin_x, origin_y, cell_size) [m], or the scalars ``origin_x``, ``origin_y``,
+  ``cell_size``.
+- ``snapshot_iterations`` (k,) with ``snapshots`` (k, n, 3), or one array ``snapshot_<it>``
+  (n, 3) per iteration: particle poses after the hijack, map frame.
+- ``truth_poses`` (k, 3): ground-truth pose at each snapshot iteration, map frame;
+  ``estimates`` (k, 3): the filter estimate then.
+- ``trajectory`` (T, 3) estimate and ``reference`` (T, 3) reference poses, map frame.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError, input_error
+
+REQUIRED_KEYS = ("run_id", "recording", "seed", "mode", "hijack_index")
+
+
+@dataclass
+class Store:
+    """A results store read into memory.
+
+    Attributes:
+        path: The store directory.
+        config: ``config.json`` as a dict (empty when the file is missing, see ``notes``).
+        records: Run records in file order, one per ``run_id`` (the last one wins).
+        notes: Things the reader tolerated (torn last line, duplicate ids, missing config).
+    """
+
+    path: Path
+    config: dict
+    records: list[dict]
+    notes: list[str] = field(default_factory=list)
+
+
+def _parse_records(path: Path, notes: list[str]) -> list[dict]:
+    raw = path.read_bytes()
+    lines = raw.split(b"\n")
+    torn_tail = not raw.endswith(b"\n")
+    by_id: dict[str, dict] = {}
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        last = number == len(lines)   # only meaningful when the file does not end in a newline
+        try:
+            record = json.loads(line.decode("utf-8"))
+            if not isinstance(record, dict):
+                raise ValueError("not a JSON object")
+        except (ValueError, UnicodeDecodeError) as exc:
+            if last and torn_tail:
+                notes.append(f"{path}:{number}: torn last line ignored")
+                continue
+            raise input_error(path, f"malformed run record ({exc})", line=number) from None
+        missing = [k for k in REQUIRED_KEYS if k not in record]
+        if missing:
+            raise input_error(path, f"run record lacks {', '.join(missing)}", line=number)
+        if record["run_id"] in by_id:
+            notes.append(f"{path}:{number}: run {record['run_id']} recorded again; the later record is used")
+            del by_id[record["run_id"]]
+        by_id[record["run_id"]] = record
+    return list(by_id.values())
+
+
+def load_store(store_dir) -> Store:
+    """Read a results store.
+
+    Args:
+        store_dir: The sweep's output directory.
+
+    Returns:
+        The store with its configuration and records.
+
+    Raises:
+        MagslamError: The directory is missing, has no ``runs.jsonl``, holds no run records, or a
+            file in it is malformed.
+    """
+    root = Path(store_dir)
+    if not root.is_dir():
+        raise MagslamError(f"{root}: no such results store (not a directory)")
+    runs = root / "runs.jsonl"
+    config_path = root / "config.json"
+    if not runs.is_file():
+        raise MagslamError(f"{root}: not a results store (no runs.jsonl; run `magslam-warp sweep` first)")
+    notes: list[str] = []
+    config: dict = {}
+    if config_path.is_file():
+        try:
+            config = json.loads(config_path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise input_error(config_path, f"malformed JSON ({exc})") from None
+        if not isinstance(config, dict):
+            raise input_error(config_path, "expected a JSON object")
+    else:
+        notes.append(f"{config_path}: missing; configuration details are not reported")
+    records = _parse_records(runs, notes)
+    if not records:
+        raise MagslamError(f"{runs}: no run records (the sweep has not finished any run)")
+    return Store(path=root, config=config, records=records, notes=notes)
+
+
+def load_curve(store: Store, record: dict) -> dict[str, np.ndarray] | None:
+    """The post-hijack error curve of a run (``iteration``, ``position_error_m``, ``yaw_error_deg``).
+
+    Returns:
+        The arrays, or None when the record names no curve or its file is missing or unreadable.
+    """
+    rel = record.get("curve")
+    if not rel:
+        return None
+    path = store.path / rel
+    try:
+        with np.load(path) as data:
+            out = {k: np.asarray(data[k], dtype=np.float64) for k in ("iteration", "position_error_m")}
+            out["yaw_error_deg"] = (np.asarray(data["yaw_error_deg"], dtype=np.float64)
+                                    if "yaw_error_deg" in data else np.full_like(out["position_error_m"], np.nan))
+    except (OSError, KeyError, ValueError):
+        return None
+    return out
+
+
+@dataclass
+class FigData:
+    """Figure data of one run (see the module docstring for the file's arrays).
+
+    Attributes:
+        path: The ``.npz`` file.
+        run_id: Run id (from the file or its name).
+        mode: Filter mode ("" when unknown).
+        recording: Recording name ("" when unknown).
+        seed: Seed (None when unknown).
+        hijack_index: Hijack index (None when unknown).
+        occupancy: Final log-odds map, (H, W).
+        occupancy_at_hijack: Map at the hijack, (H, W), or None.
+        grid: Object with ``origin_x``, ``origin_y``, ``cell_size`` [m].
+        snapshots: Iteration after the hijack -> particle poses (n, 3), map frame.
+        truth_poses: Iteration -> ground-truth pose (3,), map frame.
+        estimates: Iteration -> estimate (3,), map frame.
+        trajectory: Estimated poses (T, 3) or None.
+        reference: Reference poses (T, 3) or None.
+    """
+
+    path: Path
+    run_id: str
+    mode: str
+    recording: str
+    seed: int | None
+    hijack_index: int | None
+    occupancy: np.ndarray
+    occupancy_at_hijack: np.ndarray | None
+    grid: SimpleNamespace
+    snapshots: dict[int, np.ndarray]
+    truth_poses: dict[int, np.ndarray]
+    estimates: dict[int, np.ndarray]
+    trajectory: np.ndarray | None
+    reference: np.ndarray | None
+
+
+_RUN_ID = re.compile(r"^(?P<rec>.+)[:_]s(?P<seed>\d+)[:_]h(?P<h>\d+)[:_](?P<mode>laser\+mag|laser|mag)$")
+
+
+def _scalar(data, key, cast, default=None):
+    if key not in data:
+        return default
+    value = np.asarray(data[key])
+    return cast(value.item() if value.ndim == 0 else value.ravel()[0])
+
+
+def _read_figdata(path: Path) -> FigData:
+    with np.load(path, allow_pickle=False) as data:
+        if "occupancy" not in data:
+            raise input_error(path, "figure data lacks the 'occupancy' map")
+        run_id = _scalar(data, "run_id", str, path.stem)
+        parsed = _RUN_ID.match(run_id) or _RUN_ID.match(path.stem)
+        guess = parsed.groupdict() if parsed else {}
+        if "grid" in data:
+            ox, oy, cs = (float(v) for v in np.asarray(data["grid"], dtype=np.float64).ravel()[:3])
+        elif all(k in data for k in ("origin_x", "origin_y", "cell_size")):
+            ox, oy, cs = (_scalar(data, k, float) for k in ("origin_x", "origin_y", "cell_size"))
+        else:
+            raise input_error(path, "figure data lacks 'grid' (origin_x, origin_y, cell_size)")
+        snaps: dict[int, np.ndarray] = {}
+        iters = np.asarray(data["snapshot_iterations"]).astype(int).ravel() if "snapshot_iterations" in data else None
+        if iters is not None and "snapshots" in data:
+            for i, arr in zip(iters, np.asarray(data["snapshots"])):
+                snaps[int(i)] = np.asarray(arr, dtype=np.float64)
+        for key in data.files:
+            m = re.fullmatch(r"(?:snapshot|particles)_(\d+)", key)
+            if m:
+                snaps[int(m.group(1))] = np.asarray(data[key], dtype=np.float64)
+
+        def per_iteration(key):
+            if key not in data or iters is None:
+                return {}
+            return {int(i): np.asarray(p, dtype=np.float64) for i, p in zip(iters, np.asarray(data[key]))}
+
+        seed = _scalar(data, "seed", int, int(guess["seed"]) if "seed" in guess else None)
+        hidx = _scalar(data, "hijack_index", int, int(guess["h"]) if "h" in guess else None)
+        return FigData(
+            path=path, run_id=run_id, mode=_scalar(data, "mode", str, guess.get("mode", "")),
+            recording=_scalar(data, "recording", str, guess.get("rec", "")), seed=seed, hijack_index=hidx,
+            occupancy=np.asarray(data["occupancy"], dtype=np.float64),
+            occupancy_at_hijack=(np.asarray(data["occupancy_at_hijack"], dtype=np.float64)
+                                 if "occupancy_at_hijack" in data else None),
+            grid=SimpleNamespace(origin_x=ox, origin_y=oy, cell_size=cs),
+            snapshots=dict(sorted(snaps.items())), truth_poses=per_iteration("truth_poses"),
+            estimates=per_iteration("estimates"),
+            trajectory=np.asarray(data["trajectory"], dtype=np.float64) if "trajectory" in data else None,
+            reference=np.asarray(data["reference"], dtype=np.float64) if "reference" in data else None,
+        )
+
+
+def load_figdata(store: Store) -> tuple[list[FigData], list[str]]:
+    """Read every ``figdata/*.npz`` of the store.
+
+    Returns:
+        (figure data sorted by file name, notes on files that could not be read).
+    """
+    folder = store.path / "figdata"
+    out: list[FigData] = []
+    notes: list[str] = []
+    for path in sorted(folder.glob("*.npz")) if folder.is_dir() else []:
+        try:
+            out.append(_read_figdata(path))
+        except MagslamError as exc:
+            notes.append(str(exc))
+        except (OSError, ValueError, KeyError) as exc:
+            notes.append(f"{path}: unreadable figure data ({exc})")
+    return out, notes
