@@ -261,3 +261,18 @@ def test_magnetic_replay_mean():
         rep.insert(pose, value)
     m = rep.mean
     assert m[0, 0] == 15.0 and m[1, 2] == 7.0 and np.isnan(m[0, 1]) and np.isnan(m[1, 0])
+
+
+def test_percent_is_kept_in_step_with_logodds():
+    rng = np.random.default_rng(4)
+    grid = Grid(-5.0, -5.0, 0.1, 100, 100)
+    rep = OccupancyReplay(grid, np.linspace(-1.5, 1.5, 31), 0.1, 8.0)
+    for k in range(15):
+        rep.insert((rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)), rng.uniform(0.2, 9.0, 31))
+        if k % 4 == 0:
+            rep.percent()
+    l = rep.logodds.astype(np.float64)
+    expect = np.rint(100.0 / (1.0 + np.exp(-l))).astype(np.int8)
+    expect[l == 0] = -1
+    np.testing.assert_array_equal(rep.percent(), expect)
+    assert np.sum(expect >= 0) > 500

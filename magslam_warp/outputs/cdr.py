@@ -136,41 +136,37 @@ def pose_stamped(stamp_ns: int, frame_id: str, pose) -> bytes:
 class PathEncoder:
     """``nav_msgs/msg/Path`` messages that grow by one pose per step.
 
-    The encoded bytes of each PoseStamped element are cached per alignment phase, so writing the
-    path at every one of T steps costs O(T^2) byte copies but only O(T) encodings.
+    The header (fixed frame id, so fixed length) and the element count sit at the same offsets
+    in every message, so the encoded PoseStamped elements form the same byte sequence in each:
+    they are encoded once, appended to a growing body, and every message is header + count +
+    body. Writing the path at each of T steps costs O(T) encodings and O(T^2) byte copies.
     """
 
     def __init__(self, frame_id: str) -> None:
         self.frame_id = frame_id
-        self._cache: dict[tuple[int, int], bytes] = {}
-        self._stamps: list[int] = []
-        self._poses: list[tuple[float, float, float]] = []
+        head = CdrBuffer()
+        head.header(0, frame_id)
+        head.u32(0)
+        self._start = len(head.data) - 4   # payload offset of the first element
+        self._body = bytearray()
+        self._count = 0
 
     def append(self, stamp_ns: int, pose) -> None:
-        self._stamps.append(int(stamp_ns))
-        self._poses.append(tuple(float(v) for v in pose))
+        frag = CdrBuffer(phase=(self._start + len(self._body)) % 8)
+        frag.header(int(stamp_ns), self.frame_id)
+        frag.pose(*(float(v) for v in pose))
+        self._body += frag.payload()
+        self._count += 1
 
     def __len__(self) -> int:
-        return len(self._poses)
+        return self._count
 
     def encode(self, stamp_ns: int) -> bytes:
         """The path of every pose appended so far, stamped ``stamp_ns``."""
         buf = CdrBuffer()
         buf.header(stamp_ns, self.frame_id)
-        buf.u32(len(self._poses))
-        parts = [bytes(buf.data)]
-        offset = len(buf.data) - 4
-        for i, pose in enumerate(self._poses):
-            key = (i, offset % 8)
-            element = self._cache.get(key)
-            if element is None:
-                frag = CdrBuffer(phase=offset % 8)
-                frag.header(self._stamps[i], self.frame_id)
-                frag.pose(*pose)
-                element = self._cache[key] = frag.payload()
-            parts.append(element)
-            offset += len(element)
-        return b"".join(parts)
+        buf.u32(self._count)
+        return bytes(buf.data) + self._body
 
 
 def laser_scan(stamp_ns: int, frame_id: str, angle_min: float, angle_max: float,

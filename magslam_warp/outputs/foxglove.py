@@ -149,13 +149,6 @@ def _uniform_beams(recording: Recording) -> bool:
     return bool(np.max(np.abs(a - (lo + inc * np.arange(a.size)))) < 1e-4)
 
 
-def _trinary_percent(logodds: np.ndarray) -> np.ndarray:
-    """OccupancyGrid data of a log-odds grid: probability in percent, -1 where log-odds is 0."""
-    p = np.rint(100.0 * logodds_to_probability(logodds)).astype(np.int8)
-    p[logodds == 0] = -1
-    return p
-
-
 def _mag_percent(mean: np.ndarray, lo: float, hi: float) -> np.ndarray:
     span = hi - lo if hi > lo else 1.0
     with np.errstate(invalid="ignore"):
@@ -308,7 +301,7 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, ma
                     g = s.occupancy.grid
                     out.write(f"/{s.ns}/map", "grid", stamp, cdr.occupancy_grid(
                         stamp, "map", float(g.cell_size), int(g.width), int(g.height),
-                        (float(g.origin_x), float(g.origin_y)), _trinary_percent(s.occupancy.logodds)))
+                        (float(g.origin_x), float(g.origin_y)), s.occupancy.percent()))
                     if s.magnetic is not None:
                         mg = s.magnetic.grid
                         out.write(f"/{s.ns}/mag_map", "grid", stamp, cdr.occupancy_grid(

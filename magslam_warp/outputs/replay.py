@@ -83,8 +83,10 @@ class OccupancyReplay:
         self.range_min, self.range_max = float(range_min), float(range_max)
         self.config = config
         self.logodds = np.zeros((self.height, self.width), np.float32)
-        step = self.cell_size / 3.0
-        self._samples = np.arange(0.0, self.range_max + step, step)
+        self._step = self.cell_size / 3.0
+        self._mask = np.zeros(self.width * self.height, bool)
+        self._percent = np.full((self.height, self.width), -1, np.int8)
+        self._touched: list[np.ndarray] = []
 
     def insert(self, pose, ranges: np.ndarray) -> None:
         """Insert one scan taken at ``pose`` (x [m], y [m], yaw [rad])."""
@@ -98,24 +100,44 @@ class OccupancyReplay:
         free_len = np.where(hit, r, np.where(miss, min(self.config.free_clear_limit, self.range_max), 0.0))
         angle = yaw + self.beam_angles
         c, s = np.cos(angle), np.sin(angle)
-        # free samples: strictly before the end of each beam's free length
-        d = self._samples[None, :]
-        along = d < free_len[:, None]
-        fx = (x + d * c[:, None])[along]
-        fy = (y + d * s[:, None])[along]
-        free_cells = self._cells(fx, fy)
+        # free samples every step along each beam, strictly before the end of its free length
+        count = np.ceil(free_len / self._step).astype(np.int64)
+        beam = np.repeat(np.arange(r.size), count)
+        first = np.cumsum(count) - count
+        d = (np.arange(beam.size) - first[beam]) * self._step
+        free_cells = self._cells(x + d * c[beam], y + d * s[beam])
         hit_cells = self._cells(x + r[hit] * c[hit], y + r[hit] * s[hit])
-        free_cells = np.setdiff1d(free_cells, hit_cells, assume_unique=True)
+        # a hit wins over a free crossing; duplicates in a fancy assignment write one value,
+        # so each cell changes at most once per scan
+        self._mask[hit_cells] = True
+        free_cells = free_cells[~self._mask[free_cells]]
+        self._mask[hit_cells] = False
         flat = self.logodds.reshape(-1)
         cfg = self.config
         flat[free_cells] = np.clip(flat[free_cells] + cfg.logodds_free, cfg.logodds_min, cfg.logodds_max)
         flat[hit_cells] = np.clip(flat[hit_cells] + cfg.logodds_occupied, cfg.logodds_min, cfg.logodds_max)
+        self._touched.append(free_cells)
+        self._touched.append(hit_cells)
+
+    def percent(self) -> np.ndarray:
+        """Occupancy probability in percent (int8 0-100, -1 where log-odds is 0), (height, width).
+
+        Kept up to date incrementally: only the cells changed since the last call are recomputed.
+        """
+        if self._touched:
+            cells = np.concatenate(self._touched)
+            self._touched.clear()
+            l = self.logodds.reshape(-1)[cells].astype(np.float64)
+            value = np.rint(100.0 - 100.0 / (1.0 + np.exp(np.clip(l, -700, 700)))).astype(np.int8)
+            value[l == 0] = -1
+            self._percent.reshape(-1)[cells] = value
+        return self._percent
 
     def _cells(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         col = np.floor((px - self.origin[0]) / self.cell_size).astype(np.int64)
         row = np.floor((py - self.origin[1]) / self.cell_size).astype(np.int64)
         ok = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
-        return np.unique(row[ok] * self.width + col[ok])
+        return row[ok] * self.width + col[ok]
 
 
 class MagneticReplay:
