@@ -73,12 +73,18 @@ def test_config_and_figdata(full):
     index = json.loads((out / "figdata" / "index.json").read_text())
     for name in RECS:
         for mode in ("laser", "laser+mag"):
-            assert f"particles__{name}__{mode}.npz" in index and f"map__{name}__{mode}.npz" in index
-        assert f"mag__{name}.npz" in index
-    with np.load(out / "figdata" / "particles__hall-txt__laser+mag.npz") as z:
-        assert list(z["iterations"]) == [0, 1, 2, 5, 10, 20, 40] and z["particles_5"].shape == (50, 3)
-        assert z["grid"].tolist() == [-10.0, -10.0, 0.1, 500, 200]
-    with np.load(out / "figdata" / "mag__hall-txt.npz") as z:
+            assert f"{name}_s0_h0_{mode}.npz" in index          # seed 0, first hijack, both modes
+        assert f"mag_profile/{name}.npz" in index
+    assert len(index) == 3 * 2 + 3
+    with np.load(out / "figdata" / "hall-txt_s0_h0_laser+mag.npz") as z:
+        assert str(z["run_id"]) == "hall-txt:s0:h0:laser+mag" and int(z["hijack_index"]) == 0
+        assert list(z["snapshot_iterations"]) == [0, 1, 2, 5, 10, 20, 40] and z["snapshots"].shape == (7, 50, 3)
+        assert z["grid"].tolist() == [-10.0, -10.0, 0.1, 500, 200] and z["occupancy"].shape == (200, 500)
+        # reference poses brought into the map frame coincide with the estimate before the hijack
+        h = int(z["hijack_entry"])
+        np.testing.assert_allclose(z["reference"][:h, :2], z["trajectory"][:h, :2], atol=0.1)
+        np.testing.assert_allclose(z["truth_poses"][-1], z["reference"][h + 40], atol=1e-9)
+    with np.load(out / "figdata" / "mag_profile" / "hall-txt.npz") as z:
         np.testing.assert_allclose(z["mag_planar"], RECS["hall-txt"].mag_planar, rtol=1e-6)
 
 

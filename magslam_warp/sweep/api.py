@@ -174,7 +174,7 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
     done = store.done & planned
     skipped = len(done)
     for plan in plans:
-        name = f"mag__{plan.source.name}"
+        name = f"mag_profile/{plan.source.name}"
         if not (store.root / "figdata" / f"{name}.npz").exists():
             arrays, meta = magnetic_profile(recordings[plan.source.name])
             store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})

@@ -265,32 +265,46 @@ def _grid_array(grid) -> np.ndarray:
 
 
 def _figdata(task: SweepTask, recording_name: str, run: PlannedRun, res, align, ref, rid: str) -> dict:
-    """Fig. 6 particle snapshots and the Fig. 7 final map of a first-seed, first-hijack run."""
-    mode = run.mode
+    """Figure data of a first-seed, first-hijack run: Fig. 6 particle snapshots, Fig. 7 final map.
+
+    One file per run, every pose in the run's map (SLAM) frame: ``occupancy`` (H, W) final
+    log-odds, ``grid`` (origin_x, origin_y, cell_size, width, height), ``snapshot_iterations``
+    (k,) with ``snapshots`` (k, n, 3) (or ``particles_<it>`` (n, 3) each when the counts differ),
+    ``truth_poses`` / ``estimates`` (k, 3) at those iterations, ``trajectory`` / ``reference``
+    (T, 3), ``to_reference`` (theta, tx, ty) of the alignment, ``mag_map`` / ``mag_grid``, and
+    the 0-d ``run_id``, ``recording``, ``mode``, ``seed``, ``hijack_index``, ``hijack_entry``.
+    """
     entry = run.points[0].entry
-    inverse = None
-    if align is not None:
-        c, s = np.cos(-align.theta), np.sin(-align.theta)
-        inverse = lambda p: np.array([c * (p[0] - align.tx) - s * (p[1] - align.ty),  # noqa: E731
-                                      s * (p[0] - align.tx) + c * (p[1] - align.ty),
-                                      ev.wrap(p[2] - align.theta)])
-    meta = {"run_id": rid, "recording": recording_name, "mode": mode, "seed": run.seed,
-            "hijack_index": run.points[0].index, "hijack_entry": entry}
-    grid = {"occupancy": np.asarray(res.occupancy) if res.occupancy is not None else np.zeros((0, 0)),
-            "grid": _grid_array(res.grid)}
-    out = {}
+    traj = np.asarray(res.trajectory, float)
+    if align is not None and ref is not None:
+        inv = ev.Rigid2D(-align.theta, 0.0, 0.0)
+        shifted = np.asarray(ref, float) - np.array([align.tx, align.ty, align.theta])
+        ref_map = inv.apply_poses(np.column_stack([shifted[:, :2], np.asarray(ref, float)[:, 2]]))
+    else:
+        ref_map = np.full_like(traj, np.nan)
     snaps = (res.snapshots or {}).get(entry, {})
-    arrays = {"iterations": np.array(sorted(snaps), np.int64), **grid}
-    for it in sorted(snaps):
-        arrays[f"particles_{it}"] = np.asarray(snaps[it], float)
-        true = ref[entry + it] if ref is not None and entry + it < len(ref) else np.full(3, np.nan)
-        arrays[f"true_pose_{it}"] = inverse(true) if inverse is not None else np.full(3, np.nan)
-    out[f"particles__{recording_name}__{mode}"] = (arrays, {**meta, "kind": "particles",
-                                                           "frame": "slam"})
-    maps = {**grid, "trajectory": np.asarray(res.trajectory, float), "steps": np.asarray(res.steps, np.int64),
-            "to_reference": np.array([align.theta, align.tx, align.ty]) if align is not None else np.full(3, np.nan)}
+    iters = sorted(int(i) for i in snaps)
+    rows = [min(entry + i, traj.shape[0] - 1) for i in iters]
+    arrays = {
+        "run_id": np.array(rid), "recording": np.array(recording_name), "mode": np.array(run.mode),
+        "seed": np.array(run.seed), "hijack_index": np.array(run.points[0].index),
+        "hijack_entry": np.array(entry),
+        "occupancy": np.asarray(res.occupancy, float) if res.occupancy is not None else np.zeros((0, 0)),
+        "grid": _grid_array(res.grid), "trajectory": traj, "reference": ref_map,
+        "steps": np.asarray(res.steps, np.int64),
+        "to_reference": (np.array([align.theta, align.tx, align.ty]) if align is not None
+                         else np.full(3, np.nan)),
+        "snapshot_iterations": np.array(iters, np.int64),
+        "truth_poses": ref_map[rows].reshape(-1, 3), "estimates": traj[rows].reshape(-1, 3),
+    }
+    parts = [np.asarray(snaps[i], float) for i in iters]
+    if parts and len({p.shape for p in parts}) == 1:
+        arrays["snapshots"] = np.stack(parts)
+    else:
+        arrays.update({f"particles_{i}": p for i, p in zip(iters, parts)})
     if res.mag_map is not None:
-        maps["mag_map"] = np.asarray(res.mag_map, float)
-        maps["mag_grid"] = _grid_array(res.mag_grid)
-    out[f"map__{recording_name}__{mode}"] = (maps, {**meta, "kind": "final_map", "frame": "slam"})
-    return out
+        arrays["mag_map"] = np.asarray(res.mag_map, float)
+        arrays["mag_grid"] = _grid_array(res.mag_grid)
+    meta = {"run_id": rid, "recording": recording_name, "mode": run.mode, "seed": run.seed,
+            "hijack_index": run.points[0].index, "kind": "run", "frame": "map"}
+    return {rid: (arrays, meta)}

@@ -179,12 +179,16 @@ class ResultsStore:
         return rel
 
     def write_figdata(self, name: str, arrays: dict[str, np.ndarray], meta: dict) -> str:
-        """Write ``figdata/<name>.npz`` atomically and list it in ``figdata/index.json``."""
-        rel = f"figdata/{safe_name(name)}.npz"
+        """Write ``figdata/<name>.npz`` atomically and list it in ``figdata/index.json``.
+
+        ``name`` may hold one ``/`` for a subfolder (each part is made safe with :func:`safe_name`).
+        """
+        inner = "/".join(safe_name(part) for part in name.split("/")) + ".npz"
+        rel = f"figdata/{inner}"
         _write_npz(self.root / rel, arrays)
         index_path = self.root / "figdata" / "index.json"
         index = json.loads(index_path.read_text(encoding="utf-8")) if index_path.exists() else {}
-        index[Path(rel).name] = meta
+        index[inner] = meta
         atomic_write_text(index_path, json.dumps(index, indent=2, sort_keys=True) + "\n")
         return rel
 
