@@ -1,9 +1,133 @@
-"""The `sweep` command (being built; see the issue that owns it)."""
+"""The `sweep` command: every recording x seed x hijack point x mode, into a results store."""
 
 from __future__ import annotations
 
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
+
+from magslam_warp.cli.common import error_boundary
+from magslam_warp.errors import MagslamError
+
+
+class ProgressBar:
+    """Runs done of total, rate and ETA on stderr: one redrawn line on a tty, plain lines otherwise."""
+
+    def __init__(self, stream=None, width: int = 30, min_interval_s: float = 0.2):
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.width = width
+        self.min_interval_s = min_interval_s
+        self.start: tuple[float, int] | None = None
+        self.last_draw = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if self.start is None:
+            self.start = (now, done)
+        t0, d0 = self.start
+        rate = (done - d0) / (now - t0) if now > t0 and done > d0 else None
+        eta = (total - done) / rate if rate else None
+        text = (f"{done}/{total} runs"
+                + (f"  {rate:.2f} runs/s" if rate else "")
+                + (f"  ETA {_duration(eta)}" if eta is not None and done < total else ""))
+        if self.tty:
+            if done < total and now - self.last_draw < self.min_interval_s:
+                return
+            filled = int(self.width * done / total) if total else self.width
+            self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {text}\033[K")
+            if done >= total:
+                self.stream.write("\n")
+        else:
+            self.stream.write(f"sweep: {text}\n")
+        self.stream.flush()
+        self.last_draw = now
+
+
+def _duration(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def _hijacks(text: str) -> str | int:
+    text = text.strip().lower()
+    if text in ("auto", "marked"):
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise MagslamError(f"sweep: --hijacks must be auto, marked or a number, got {text!r}") from None
+
+
+def summary_table(result) -> str:
+    """Per recording and mode: runs, loop-closure rate, median iterations to relocalize."""
+    rows = [("recording", "mode", "runs", "loop closed", "median iters")]
+    for row in result.summary():
+        rate = (f"{row.closed}/{row.evaluated} ({100 * row.closure_rate:.0f}%)"
+                if row.closure_rate is not None else "n/a")
+        med = f"{row.median_iterations:g}" if row.median_iterations is not None else "-"
+        rows.append((row.recording, row.mode, str(row.runs), rate, med))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
+             for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+@error_boundary
+def sweep(
+    paths: Annotated[list[Path], typer.Argument(help="Recording files, or folders searched for "
+                                                     ".txt .mslog .mcap .log .clf files.")],
+    seeds: Annotated[int, typer.Option(help="Seeds per recording, hijack point and mode (0..N-1).")] = 10,
+    hijacks: Annotated[str, typer.Option(help="'marked' (the recordings' own hijacks), K (inject K hijacks "
+                                              "spread along each recording) or 'auto' (marked where a "
+                                              "recording has hijacks, else 3 injected).")] = "auto",
+    hijack_gap: Annotated[int, typer.Option(help="Steps dropped after each injected hijack.")] = 100,
+    modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = "laser,laser+mag",
+    particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "
+                                                          "(default: the engine's).")] = None,
+    hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
+    reloc_iterations: Annotated[Optional[int], typer.Option(help="Iterations without map updates after a "
+                                                                 "hijack (default: the engine's).")] = None,
+    position_threshold: Annotated[float, typer.Option(help="D: relocalized when the position error is <= D m ...")] = 0.5,
+    yaw_threshold: Annotated[float, typer.Option(help="A: ... and the yaw error <= A degrees ...")] = 15.0,
+    hold_steps: Annotated[int, typer.Option(help="H: ... for H consecutive steps.")] = 50,
+    device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",
+    batch_runs: Annotated[int, typer.Option(help="Most engine runs per batch.")] = 64,
+    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("sweep-out"),
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out, skipping finished runs.")] = False,
+    no_report: Annotated[bool, typer.Option("--no-report", help="Do not write the report at the end.")] = False,
+) -> None:
+    """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
+    from magslam_warp.engine import FilterConfig
+    from magslam_warp.sweep import SweepConfig, run_sweep
+
+    changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
+               "reloc_iterations": reloc_iterations}
+    flt = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
+    if seeds < 1:
+        raise MagslamError(f"sweep: --seeds must be >= 1, got {seeds}")
+    config = SweepConfig(seeds=tuple(range(seeds)), hijacks=_hijacks(hijacks), hijack_gap=hijack_gap,
+                         modes=tuple(m.strip() for m in modes.split(",") if m.strip()), filter=flt,
+                         position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,
+                         hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
+    result = run_sweep(config, paths, resume=resume, progress=ProgressBar())
+    typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
+    typer.echo(summary_table(result))
+    if no_report:
+        return
+    try:
+        from magslam_warp.report import write_report
+    except ImportError:
+        typer.echo(f"report: run `magslam-warp report {result.out_dir}`")
+        return
+    written = write_report(result.out_dir)
+    typer.echo(f"report: {written}")
 
 
 def register(app: typer.Typer) -> None:
-    """Add the command to the app (filled in by the module's owner)."""
+    """Add the `sweep` command to the app."""
+    app.command("sweep")(sweep)
