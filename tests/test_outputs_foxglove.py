@@ -75,7 +75,8 @@ def make_result(rec, mode="laser", hijack_at=6, particles=50):
     reloc = np.zeros(n, bool)
     reloc[hijack_at:hijack_at + 3] = True
     rng = np.random.default_rng(1)
-    snaps = {hijack_at: {0: rng.uniform(-1, 1, (particles, 3)), 2: rng.uniform(-1, 1, (particles // 2, 3))}}
+    snaps = {hijack_at: {0: rng.uniform(-1, 1, (particles, 3)), 1: rng.uniform(-1, 1, (particles - 1, 3)),
+                          3: rng.uniform(-1, 1, (particles // 2, 3))}}
     return FakeResult(Spec(mode), np.arange(n), traj, reloc, snaps, Grid(-4.0, -4.0, 0.1, 80, 70),
                       Grid(-4.0, -4.0, 0.5, 16, 14))
 
@@ -121,7 +122,7 @@ def test_viz_channels_counts_and_samples(tmp_path):
     assert scan.angle_min == pytest.approx(-math.pi / 2) and scan.angle_increment == pytest.approx(math.pi / 8)
     # particles: full cloud at the snapshot iterations after the hijack, else the estimate
     sizes = [len(d.poses) for _, d in by_topic["/laser/particles"]]
-    assert sizes == [1] * 6 + [50, 1, 25] + [1] * 3
+    assert sizes == [1] * 6 + [49, 1, 25] + [1] * 3
     p = by_topic["/laser/particles"][0][1].poses[0]
     assert (p.position.x, p.orientation.w) == (pytest.approx(0.1), pytest.approx(1.0))
     # the path grows one pose per step

@@ -20,8 +20,10 @@ topic                  type                           content
                                                       record ``magslam`` gives lo, hi, unit)
 ``/NS/particles``      geometry_msgs/msg/PoseArray    the particle cloud where the engine kept
                                                       it: after a hijack, at the iterations of
-                                                      ``RunResult.snapshots``; at every other
-                                                      step the one estimated pose
+                                                      ``RunResult.snapshots`` (iteration k >= 1
+                                                      at the entry of the k-th resampling, the
+                                                      reset (k = 0) only if k = 1 is absent); at
+                                                      every other step the one estimated pose
 ``/NS/path``           nav_msgs/msg/Path              estimated trajectory up to the step
 ``/NS/scan``           sensor_msgs/msg/LaserScan      the step's scan in ``NS/base_link``
 ``/reference/path``    nav_msgs/msg/Path              ground truth / reference poses in the map
@@ -61,8 +63,8 @@ from mcap.writer import CompressionType, Writer
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError
 from magslam_warp.outputs import cdr
+from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.outputs.replay import MagneticReplay, OccupancyReplay, ReplayConfig
-from magslam_warp.outputs.rosmap import logodds_to_probability
 from magslam_warp.outputs.rosmsg import schema_text
 from magslam_warp.recording import Recording, wrap_angle
 
@@ -156,39 +158,6 @@ def _mag_percent(mean: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.where(np.isfinite(mean), scaled, -1).astype(np.int8)
 
 
-def _reference_in_map(recording: Recording, result) -> np.ndarray | None:
-    """Reference poses of every recording step moved into the SLAM frame of ``result``."""
-    if recording.pose is None:
-        return None
-    from magslam_warp.sweep.evaluate import rigid_fit
-
-    ref = recording.pose.astype(np.float64)
-    steps = np.asarray(result.steps)
-    est = np.asarray(result.trajectory, dtype=np.float64)
-    hijack = _run_hijacks(recording, result)
-    pre = np.arange(len(steps)) < (hijack[0] if hijack else len(steps))
-    ok = pre & np.all(np.isfinite(ref[steps]), axis=1) & np.all(np.isfinite(est), axis=1)
-    if not ok.any():
-        return None
-    to_ref = rigid_fit(est[ok, :2], ref[steps][ok, :2], est[ok, 2], ref[steps][ok, 2])
-    c, s = math.cos(-to_ref.theta), math.sin(-to_ref.theta)
-    xy = ref[:, :2] - np.array([to_ref.tx, to_ref.ty])
-    out = np.empty_like(ref)
-    out[:, 0] = c * xy[:, 0] - s * xy[:, 1]
-    out[:, 1] = s * xy[:, 0] + c * xy[:, 1]
-    out[:, 2] = wrap_angle(ref[:, 2] - to_ref.theta)
-    return out
-
-
-def _run_hijacks(recording: Recording, result) -> list[int]:
-    """Schedule entries of a run that follow a hijack."""
-    spec = getattr(result, "spec", None)
-    flags = getattr(spec, "hijack", None)
-    if flags is None:
-        flags = recording.hijack[np.asarray(result.steps)]
-    return [int(i) for i in np.flatnonzero(np.asarray(flags, bool))]
-
-
 def _odometry(recording: Recording, steps: np.ndarray, hijack_entries: Sequence[int]) -> np.ndarray:
     """Dead-reckoned poses along a schedule, restarted at (0, 0, 0) after each hijack."""
     from magslam_warp.recording import integrate_arc
@@ -217,12 +186,15 @@ class _RunStream:
         self.entry_of = {int(s): i for i, s in enumerate(self.steps)}
         self.trajectory = np.asarray(result.trajectory, dtype=np.float64)
         self.relocalizing = np.asarray(getattr(result, "relocalizing", np.zeros(len(self.steps), bool)), bool)
-        hijacks = _run_hijacks(recording, result)
+        hijacks = run_hijack_entries(recording, result)
         self.odom = _odometry(recording, self.steps, hijacks)
         self.particles: dict[int, np.ndarray] = {}
         for entry, by_iteration in (getattr(result, "snapshots", None) or {}).items():
-            for iteration, cloud in by_iteration.items():
-                self.particles[int(entry) + int(iteration)] = np.asarray(cloud, dtype=np.float64)
+            # iteration 0 is the uniform reset at the hijack entry, iteration k >= 1 the set after
+            # the k-th resampling (entry + k - 1); where both fall on one entry, k = 1 is shown
+            for iteration in sorted(by_iteration):
+                at = int(entry) + max(int(iteration) - 1, 0)
+                self.particles[at] = np.asarray(by_iteration[iteration], dtype=np.float64)
         self.occupancy = OccupancyReplay(result.grid, recording.beam_angles, recording.range_min,
                                          recording.range_max, replay_config)
         mag_grid = getattr(result, "mag_grid", None)
@@ -269,7 +241,7 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, ma
         for i, s in enumerate(streams):
             s.ns = f"{s.ns}_{i}"
     steps = np.unique(np.concatenate([s.steps for s in streams]))
-    reference = _reference_in_map(recording, results[0])
+    reference = reference_in_slam_frame(recording, results[0])
     ref_path = cdr.PathEncoder("map")
     lo_hi = {s.ns: s.mag_range(recording) for s in streams}
     scan_lo, scan_hi, scan_inc = _scan_geometry(recording)

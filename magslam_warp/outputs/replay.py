@@ -37,6 +37,7 @@ class ReplayConfig:
         logodds_min: Lower clamp (default -5).
         logodds_max: Upper clamp (default 5).
         free_clear_limit: No-return beams clear cells up to this distance [m] (default 4.0).
+        beam_stride: Insert every n-th beam (default 1).
     """
 
     logodds_occupied: float = 0.85
@@ -44,20 +45,21 @@ class ReplayConfig:
     logodds_min: float = -5.0
     logodds_max: float = 5.0
     free_clear_limit: float = 4.0
+    beam_stride: int = 1
 
     @classmethod
     def from_filter_config(cls, config) -> "ReplayConfig":
-        """Take the same-named fields of the engine's FilterConfig where it has them."""
-        names = {"logodds_occupied": ("logodds_occupied", "logodds_hit", "l_occ"),
-                 "logodds_free": ("logodds_free", "logodds_miss", "l_free"),
-                 "logodds_min": ("logodds_min", "l_min"),
-                 "logodds_max": ("logodds_max", "l_max"),
-                 "free_clear_limit": ("free_clear_limit",)}
+        """The map-update fields of the engine's FilterConfig (``log_odds_*``, ``free_clear_limit``,
+        ``map_beam_stride``), defaults for those it lacks."""
+        names = {"logodds_occupied": ("log_odds_occupied",), "logodds_free": ("log_odds_free",),
+                 "logodds_min": ("log_odds_min",), "logodds_max": ("log_odds_max",),
+                 "free_clear_limit": ("free_clear_limit",), "beam_stride": ("map_beam_stride",)}
         values = {}
         for field, candidates in names.items():
             for name in candidates:
                 if config is not None and hasattr(config, name):
-                    values[field] = float(getattr(config, name))
+                    value = getattr(config, name)
+                    values[field] = int(value) if field == "beam_stride" else float(value)
                     break
         return cls(**values)
 
@@ -79,7 +81,8 @@ class OccupancyReplay:
         self.width, self.height = int(grid.width), int(grid.height)
         self.cell_size = float(grid.cell_size)
         self.origin = np.array([float(grid.origin_x), float(grid.origin_y)])
-        self.beam_angles = np.asarray(beam_angles, dtype=np.float64)
+        self.beams = np.arange(0, len(beam_angles), max(int(config.beam_stride), 1))
+        self.beam_angles = np.asarray(beam_angles, dtype=np.float64)[self.beams]
         self.range_min, self.range_max = float(range_min), float(range_max)
         self.config = config
         self.logodds = np.zeros((self.height, self.width), np.float32)
@@ -93,7 +96,7 @@ class OccupancyReplay:
         x, y, yaw = (float(v) for v in pose)
         if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(yaw)):
             return
-        r = np.asarray(ranges, dtype=np.float64)
+        r = np.asarray(ranges, dtype=np.float64)[self.beams]
         finite = np.isfinite(r)
         hit = finite & (r >= self.range_min) & (r < self.range_max)
         miss = finite & (r >= self.range_max)
