@@ -125,7 +125,7 @@ def sweep(
         typer.echo(f"report: run `magslam-warp report {result.out_dir}`")
         return
     written = write_report(result.out_dir)
-    typer.echo(f"report: {written}")
+    typer.echo(f"report: {getattr(written, 'out_dir', written)}")
 
 
 def register(app: typer.Typer) -> None:

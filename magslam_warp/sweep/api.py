@@ -130,7 +130,10 @@ def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: di
                      "hijack_kind": plan.hijack_kind, "note": plan.note,
                      "hijack_points": [{"index": p.index, "kind": p.kind, "step": p.step, "entry": p.entry,
                                         "gap": p.gap} for p in plan.points]})
-    return {"format": STORE_FORMAT, "sweep": config.to_json(), "recordings": recs,
+    sweep = config.to_json()
+    # top-level copies of the keys a reader wants first (the report reads these)
+    mirrors = {k: sweep[k] for k in ("filter", "thresholds", "hijack_gap", "reloc_budget", "modes", "seeds")}
+    return {"format": STORE_FORMAT, "sweep": sweep, **mirrors, "recordings": recs,
             "software": software_versions(),
             "device": {"requested": config.device, "name": device_name(config.device)},
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
