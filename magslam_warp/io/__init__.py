@@ -1,1 +1,114 @@
-"""magslam_warp.io."""
+"""Recording formats: the paper's text log, MCAP (ROS 2 profile) and CARMEN logs.
+
+One module per format, each with ``read_<format>(path, **options) -> Recording`` and
+``write_<format>(recording, path)``. This package picks the module::
+
+    rec = load_recording("run.mcap")                  # format from the extension or the content
+    save_recording(rec, "run.txt")                     # atomic: temp file + rename
+    convert_file("run.clf", "run.mcap")                # load + save, returns the Recording
+
+Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN. Anything
+else is sniffed: the MCAP magic bytes, then CARMEN message names (FLASER, ROBOTLASER1, ODOM,
+PARAM, ...), then the text log's ``Laser`` / ``CTRMAG`` keywords.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Callable
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.io.carmen import read_carmen, write_carmen
+from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
+from magslam_warp.io.summary import summarize
+from magslam_warp.io.text import read_text, write_text
+from magslam_warp.recording import Recording
+
+FORMATS = ("text", "mcap", "carmen")
+EXTENSIONS = {".txt": "text", ".mslog": "text", ".mcap": "mcap", ".log": "carmen", ".clf": "carmen"}
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen}
+_WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
+    "text": write_text, "mcap": write_mcap, "carmen": write_carmen}
+_CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|RAWLASER[1-4])\s", re.M)
+_TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
+
+__all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
+           "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen"]
+
+
+def _check_format(format: str) -> str:
+    if format not in FORMATS:
+        raise MagslamError(f"unknown format {format!r}; expected one of {', '.join(FORMATS)}")
+    return format
+
+
+def format_from_extension(path: str | os.PathLike) -> str | None:
+    """The format that the file name's extension names, or None."""
+    return EXTENSIONS.get(Path(path).suffix.lower())
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """The format of an existing file: by extension, else by sniffing its first 64 KiB.
+
+    Raises:
+        MagslamError: The file cannot be read or looks like none of the formats.
+    """
+    by_ext = format_from_extension(path)
+    if by_ext is not None:
+        return by_ext
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+    except OSError as exc:
+        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if _CARMEN_LINE.search(head):
+        return "carmen"
+    if _TEXT_LINE.search(head):
+        return "text"
+    raise MagslamError(f"{os.fspath(path)}: unknown format (expected MCAP magic, CARMEN messages or "
+                       f"Laser/CTRMAG lines); name it with format=")
+
+
+def load_recording(path: str | os.PathLike, *, format: str | None = None, **options) -> Recording:
+    """Read a recording.
+
+    Args:
+        path: The file.
+        format: ``"text"``, ``"mcap"`` or ``"carmen"``; None detects it (:func:`detect_format`).
+        **options: Passed to the format's reader (e.g. ``scan_topic=`` for MCAP).
+
+    Raises:
+        MagslamError: ``<file>:<place>: <what was expected>`` for malformed input.
+    """
+    if not Path(path).is_file():
+        raise MagslamError(f"{os.fspath(path)}: no such file")
+    fmt = detect_format(path) if format is None else _check_format(format)
+    rec = _READERS[fmt](path, **options)
+    rec.metadata.setdefault("format", fmt)
+    return rec
+
+
+def save_recording(recording: Recording, path: str | os.PathLike, *, format: str | None = None) -> None:
+    """Write a recording atomically; the format comes from ``format`` or the extension of ``path``."""
+    fmt = format_from_extension(path) if format is None else _check_format(format)
+    if fmt is None:
+        raise MagslamError(f"{os.fspath(path)}: cannot tell the output format from the extension "
+                           f"(use .txt/.mslog, .mcap, .log/.clf, or name the format)")
+    _WRITERS[fmt](recording, path)
+
+
+def convert_file(src: str | os.PathLike, dst: str | os.PathLike, *, format: str | None = None,
+                 src_format: str | None = None, **options) -> Recording:
+    """Read ``src`` and write it to ``dst``; returns the recording that was converted.
+
+    Other outputs (for example a raw-sensor Foxglove MCAP) can be written from the returned
+    recording by the caller.
+    """
+    rec = load_recording(src, format=src_format, **options)
+    save_recording(rec, dst, format=format)
+    return rec

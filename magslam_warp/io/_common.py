@@ -1,0 +1,165 @@
+"""Helpers shared by the format modules: exact float text, beam-angle encoding, interpolation.
+
+Text formats write float32 values with the shortest decimal string that reads back (through
+Python's ``float`` and a cast to float32) to the same float32, so a write + read round trip is
+exact. Beam angles are stored compactly as ``(first, last)`` when ``numpy.linspace`` over them
+reproduces the float32 array exactly, else as an explicit list.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.recording import Recording, wrap_angle
+
+
+def format_float32(value) -> str:
+    """Shortest decimal text of a float32 that reads back to the same float32 ("nan" for NaN)."""
+    x = np.float32(value)
+    if np.isnan(x):
+        return "nan"
+    if np.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    positional = np.format_float_positional(x, unique=True, trim="-")
+    scientific = np.format_float_scientific(x, unique=True, trim="-")
+    for text in sorted((positional, scientific), key=len):
+        if np.float32(float(text)) == x:
+            return text
+    return repr(float(x))  # the float64 repr is exact for every float32
+
+
+def format_float32_array(values: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`format_float32`: an object array of strings with the input's shape.
+
+    Each distinct value is formatted once, which keeps large logs (where ranges repeat a lot)
+    fast to write.
+    """
+    flat = np.asarray(values, dtype=np.float32).ravel()
+    if flat.size == 0:
+        return np.empty(np.shape(values), dtype=object)
+    unique, inverse = np.unique(flat, return_inverse=True)
+    texts = np.array([format_float32(u) for u in unique], dtype=object)
+    return texts[inverse.ravel()].reshape(np.shape(values))
+
+
+def format_float64(value: float) -> str:
+    """``repr`` of a float64 (exact round trip); "nan" for NaN."""
+    value = float(value)
+    return "nan" if value != value else repr(value)
+
+
+def linspace_angles(first: float, last: float, count: int) -> np.ndarray:
+    """Beam angles [rad] evenly spaced from ``first`` to ``last``, as float32."""
+    return np.linspace(float(first), float(last), int(count)).astype(np.float32)
+
+
+def angles_are_linspace(angles: np.ndarray) -> bool:
+    """True when :func:`linspace_angles` over the end points reproduces ``angles`` exactly."""
+    angles = np.asarray(angles, dtype=np.float32)
+    return bool(np.array_equal(linspace_angles(float(angles[0]), float(angles[-1]), angles.size), angles))
+
+
+def make_recording(path: str | os.PathLike, **fields) -> Recording:
+    """Build a :class:`Recording`, prefixing any validation error with the file name."""
+    try:
+        return Recording(**fields)
+    except MagslamError as exc:
+        raise MagslamError(f"{os.fspath(path)}: {exc}") from None
+
+
+def interpolate(t_src: np.ndarray, values: np.ndarray, t_query: np.ndarray, *,
+                angle_columns: tuple[int, ...] = (), max_gap: float | None = None,
+                outside: str = "nan") -> np.ndarray:
+    """Linearly interpolate samples ``values`` (n, k) taken at sorted times ``t_src`` to ``t_query``.
+
+    A query that falls exactly on a sample returns that sample bit for bit, which is what makes
+    the writers' "one message per scan stamp" round trip exact. Angle columns are interpolated on
+    the circle (along the shorter arc).
+
+    Args:
+        t_src: Sample times [s], shape (n,), non-decreasing.
+        values: Samples, shape (n, k).
+        t_query: Query times [s], shape (m,).
+        angle_columns: Columns holding angles [rad].
+        max_gap: Queries between two samples further apart than this [s] give NaN.
+        outside: ``"nan"``: queries before the first or after the last sample give NaN;
+            ``"clamp"``: they take the nearest sample.
+
+    Returns:
+        Interpolated values, shape (m, k), float64.
+    """
+    t_src = np.asarray(t_src, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64).reshape(t_src.size, -1)
+    t_query = np.asarray(t_query, dtype=np.float64)
+    out = np.full((t_query.size, values.shape[1]), np.nan)
+    if t_src.size == 0 or t_query.size == 0:
+        return out
+    if t_src.size == 1:
+        hit = t_query == t_src[0]
+        if outside == "clamp":
+            hit[:] = True
+        out[hit] = values[0]
+        return out
+    i0 = np.clip(np.searchsorted(t_src, t_query, side="right") - 1, 0, t_src.size - 2)
+    i1 = i0 + 1
+    t0, t1 = t_src[i0], t_src[i1]
+    span = t1 - t0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(span > 0, (t_query - t0) / np.where(span > 0, span, 1.0), 0.0)
+    v0, v1 = values[i0], values[i1]
+    delta = v1 - v0
+    for c in angle_columns:
+        delta[:, c] = wrap_angle(delta[:, c])
+    mixed = v0 + w[:, None] * delta
+    res = np.where((w <= 0)[:, None], v0, np.where((w >= 1)[:, None], v1, mixed))
+    exact0, exact1 = t_query == t0, t_query == t1
+    res = np.where(exact0[:, None], v0, np.where(exact1[:, None], v1, res))
+    before, after = t_query < t_src[0], t_query > t_src[-1]
+    if outside == "clamp":
+        res[before] = values[0]
+        res[after] = values[-1]
+        ok = np.ones(t_query.size, bool)
+    else:
+        ok = ~(before | after)
+    if max_gap is not None:
+        ok &= (span <= max_gap) | exact0 | exact1
+    out[ok] = res[ok]
+    return out
+
+
+def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Forward speed [m/s] and turn rate [rad/s] per step from consecutive poses (x, y, yaw).
+
+    The speed is the travelled distance over dt, negative when the displacement points
+    backwards relative to the previous heading; the turn rate is the wrapped yaw change over dt.
+    Step 0 and steps with dt <= 0 get zero motion.
+
+    Returns:
+        Array (steps, 2) float64: speed, turn rate.
+    """
+    time = np.asarray(time, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    out = np.zeros((time.size, 2))
+    if time.size < 2:
+        return out
+    dt = np.diff(time)
+    d = np.diff(poses[:, :2], axis=0)
+    heading = poses[:-1, 2]
+    forward = d[:, 0] * np.cos(heading) + d[:, 1] * np.sin(heading)
+    dist = np.hypot(d[:, 0], d[:, 1])
+    dyaw = wrap_angle(np.diff(poses[:, 2]))
+    good = dt > 0
+    safe = np.where(good, dt, 1.0)
+    out[1:, 0] = np.where(good, np.where(forward < 0, -dist, dist) / safe, 0.0)
+    out[1:, 1] = np.where(good, dyaw / safe, 0.0)
+    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def parse_float(token: str) -> float:
+    """``float(token)`` that raises ValueError for tokens Python accepts but logs never hold."""
+    if "_" in token:
+        raise ValueError(token)
+    return float(token)

@@ -1,0 +1,736 @@
+"""MCAP files with the ROS 2 profile (CDR messages, ``ros2msg`` schemas), read and written.
+
+Topics are found by their schema name; each choice can be overridden with a reader option:
+
+=============  ============================================  ==========================================
+option         schema                                        default choice
+=============  ============================================  ==========================================
+scan_topic     ``sensor_msgs/msg/LaserScan``                 ``/scan``, else the only LaserScan topic
+odom_topic     ``nav_msgs/msg/Odometry`` (or                 ``/odom``, else the only Odometry topic
+               ``geometry_msgs/msg/TwistStamped``)           that is not ground truth, else TwistStamped
+mag_topic      ``sensor_msgs/msg/MagneticField``             the only MagneticField topic
+truth_topic    ``nav_msgs/msg/Odometry`` or                  a topic whose name holds ``truth``, ``gt``,
+               ``geometry_msgs/msg/PoseStamped``             ``mocap``, ``vicon`` or ``reference``
+hijack_topic   ``std_msgs/msg/Header`` or ``std_msgs/msg/Empty``   ``/magslam/hijack``
+=============  ============================================  ==========================================
+
+How a :class:`Recording` is built:
+
+* Each LaserScan is a step, at its header stamp (``sec + nanosec * 1e-9`` [s]). Steps are in stamp
+  order. ``dt[0] = 0``, ``dt[i] = stamp[i] - stamp[i-1]``. Beam angles ``angle_min + k *
+  angle_increment``; ``range_min`` / ``range_max`` from the first scan; ``no_return = range_max``.
+  +Inf readings (REP 117 "no return") become ``no_return``, -Inf ("too close") and NaN become NaN.
+* Motion: the odometry twist (linear.x, angular.z) linearly interpolated to the scan stamps
+  (clamped at the ends). When every twist is zero (or with ``motion="poses"``) the odometry poses
+  are interpolated to the scan stamps and differentiated between consecutive scans instead.
+  Without odometry the motion is zero.
+* Magnetometer: ``magnetic_field`` [T] linearly interpolated to the scan stamps and stored in uT
+  (``metadata["mag_unit"] = "uT"``); NaN outside the magnetometer's time span or where its two
+  neighbouring samples are more than ``mag_max_gap`` (0.5 s) apart. Compass: not carried (NaN).
+* Ground truth / reference: pose interpolated to the scan stamps (yaw on the circle, wrapped to
+  [-pi, pi]); NaN outside its span. ``pose_kind`` is ``reference`` when the topic name holds
+  ``reference`` (or the magslam metadata record says so), else ``ground_truth``.
+* Hijack: a message on the hijack topic (Header: its stamp; Empty: its log time) flags the first
+  scan at or after that time.
+* A metadata record named ``magslam`` (written by :func:`write_mcap`) carries what the messages
+  cannot: exact ``range_min`` / ``range_max`` / ``no_return``, explicit beam angles when they are
+  not evenly spaced, ``pose_kind``, ``mag_unit`` and the recording's metadata (``meta.<key>``).
+
+The reader streams: it walks the records once, decodes LaserScan / Odometry / MagneticField /
+TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.io.cdr` (other
+encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers in blocks of
+preallocated arrays. Every declared length is checked against the bytes that are really there
+before anything is allocated. A file that ends early (no footer: the writer never finished) is
+read as far as its last complete record, with a warning naming the file; broken records raise
+:class:`MagslamError` naming the record number and byte offset.
+
+The writer puts one Odometry (``/odom``), MagneticField (``/imu/mag``, when the recording has a
+magnetometer) and ground-truth Odometry (``/ground_truth``; ``/reference_pose`` for a reference)
+message at every scan stamp, so reading the file back gives the same arrays. Lost on the way:
+the compass, dt[0] (always 0), dt values that are not the float32 stamp differences, time below
+1 ns, and yaw outside [-pi, pi]. A magnetometer whose unit is not uT is written as if it were uT
+(the unit name is kept in the metadata record).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import re
+import struct
+import warnings
+import zlib
+from array import array
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from magslam_warp.atomic import atomic_write
+from magslam_warp.errors import MagslamError, where
+from magslam_warp.io import cdr
+from magslam_warp.io._common import (angles_are_linspace, format_float32, format_float64, interpolate,
+                                     make_recording, motion_from_poses, parse_float)
+from magslam_warp.io.ros2_msgdefs import full_definition
+from magslam_warp.recording import Recording
+
+MAGIC = b"\x89MCAP0\r\n"
+LASERSCAN = "sensor_msgs/msg/LaserScan"
+ODOMETRY = "nav_msgs/msg/Odometry"
+MAGNETIC = "sensor_msgs/msg/MagneticField"
+TWIST = "geometry_msgs/msg/TwistStamped"
+POSE = "geometry_msgs/msg/PoseStamped"
+HEADER = "std_msgs/msg/Header"
+EMPTY = "std_msgs/msg/Empty"
+HIJACK_TOPIC = "/magslam/hijack"
+BLOCK_ROWS = 8192
+MAX_CHUNK_BYTES = 1 << 31
+_TRUTH_NAME = re.compile(r"truth|(^|[/_])gt($|[/_])|mocap|vicon|reference", re.I)
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_METADATA = 0x0C
+_REC = struct.Struct("<BQ")
+_MSG = struct.Struct("<HIQQ")
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+
+
+def _short_schema(name: str) -> str:
+    """``sensor_msgs/LaserScan`` and ``sensor_msgs/msg/LaserScan`` -> ``sensor_msgs/msg/LaserScan``."""
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
+
+
+# --- container parsing -----------------------------------------------------------------------
+class _Corrupt(Exception):
+    """A malformed record; the reader turns it into a MagslamError with the place."""
+
+
+class _Cursor:
+    """Reads MCAP primitive fields from a bytes-like buffer, checking every length."""
+
+    __slots__ = ("buf", "pos", "end")
+
+    def __init__(self, buf, pos: int = 0, end: int | None = None):
+        self.buf, self.pos, self.end = buf, pos, len(buf) if end is None else end
+
+    def take(self, n: int):
+        if n < 0 or self.pos + n > self.end:
+            raise _Corrupt(f"field of {n} bytes runs past the end of its record")
+        out = self.buf[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+    def u16(self) -> int:
+        return _U16.unpack(self.take(2))[0]
+
+    def u32(self) -> int:
+        return _U32.unpack(self.take(4))[0]
+
+    def u64(self) -> int:
+        return _U64.unpack(self.take(8))[0]
+
+    def string(self) -> str:
+        raw = self.take(self.u32())
+        try:
+            return bytes(raw).decode("utf-8")
+        except UnicodeDecodeError:
+            raise _Corrupt("string is not UTF-8") from None
+
+    def bytes_(self):
+        return self.take(self.u32())
+
+    def string_map(self) -> dict[str, str]:
+        size = self.u32()
+        inner = _Cursor(self.take(size))
+        out = {}
+        while inner.pos < inner.end:
+            key = inner.string()
+            out[key] = inner.string()
+        return out
+
+
+@dataclass
+class _Channel:
+    topic: str
+    schema: str
+    encoding: str
+    schema_data: bytes
+    schema_encoding: str
+
+
+@dataclass
+class _Scans:
+    """LaserScan rows kept in blocks of BLOCK_ROWS, plus per-scan stamps."""
+    beams: int
+    fields: tuple
+    blocks: list = field(default_factory=list)
+    fill: int = 0
+    stamps: array = field(default_factory=lambda: array("d"))
+
+    def row(self) -> np.ndarray:
+        if not self.blocks or self.fill == BLOCK_ROWS:
+            self.blocks.append(np.empty((BLOCK_ROWS, self.beams), np.float32))
+            self.fill = 0
+        out = self.blocks[-1][self.fill]
+        self.fill += 1
+        return out
+
+    def count(self) -> int:
+        return len(self.stamps)
+
+    def ranges(self) -> np.ndarray:
+        n = self.count()
+        if len(self.blocks) == 1:
+            return self.blocks[0][:n]
+        out = np.empty((n, self.beams), np.float32)
+        at = 0
+        while self.blocks:
+            block = self.blocks.pop(0)
+            take = min(BLOCK_ROWS, n - at)
+            out[at:at + take] = block[:take]
+            at += take
+        return out
+
+
+class _Series:
+    """Numbers of one non-scan topic: stamp + k values per message."""
+
+    def __init__(self, width: int):
+        self.width = width
+        self.values = array("d")
+
+    def add(self, row) -> None:
+        self.values.extend(row)
+
+    def table(self) -> np.ndarray:
+        return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.width + 1)
+
+
+def _decoder_for(schema: str):
+    return {LASERSCAN: cdr.decode_laserscan, ODOMETRY: cdr.decode_odometry, MAGNETIC: cdr.decode_magnetic_field,
+            TWIST: cdr.decode_twist_stamped, POSE: cdr.decode_pose_stamped, HEADER: cdr.decode_header}.get(schema)
+
+
+def _generic_fields(schema: str, msg) -> tuple:
+    """The same tuple as the fast decoders, from an ``mcap_ros2`` decoded object."""
+    def stamp(h):
+        return h.stamp.sec + h.stamp.nanosec * 1e-9
+    if schema == LASERSCAN:
+        return (stamp(msg.header), (msg.angle_min, msg.angle_max, msg.angle_increment, msg.time_increment,
+                                    msg.scan_time, msg.range_min, msg.range_max),
+                np.asarray(msg.ranges, dtype=np.float32))
+    if schema == ODOMETRY:
+        p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+        return stamp(msg.header), p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z
+    if schema == MAGNETIC:
+        m = msg.magnetic_field
+        return stamp(msg.header), m.x, m.y, m.z
+    if schema == TWIST:
+        return stamp(msg.header), msg.twist.linear.x, msg.twist.angular.z
+    if schema == POSE:
+        p, q = msg.pose.position, msg.pose.orientation
+        return stamp(msg.header), p.x, p.y, q.x, q.y, q.z, q.w
+    if schema == HEADER:
+        return (stamp(msg),)
+    raise KeyError(schema)
+
+
+class _McapIngest:
+    """One streaming pass over an MCAP file."""
+
+    WANTED = (LASERSCAN, ODOMETRY, MAGNETIC, TWIST, POSE, HEADER, EMPTY)
+
+    def __init__(self, path, fh, size: int, scan_topic: str | None):
+        self.path, self.fh, self.size = path, fh, size
+        self.scan_topic = scan_topic
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict[int, _Channel] = {}
+        self.handlers: dict[int, object] = {}
+        self.scans: dict[int, _Scans] = {}
+        self.series: dict[int, _Series] = {}
+        self.metadata: dict[str, str] = {}
+        self.record = 0
+        self.offset = 0
+        self.inner = None
+        self.finished = False
+        self.truncated_at: int | None = None
+        self.generic = None
+
+    def fail(self, msg: str) -> MagslamError:
+        place = where(self.path, record=self.record, offset=self.offset)
+        if self.inner is not None:
+            place += f" (chunk record {self.inner[0]} at chunk byte {self.inner[1]})"
+        return MagslamError(f"{place}: {msg}")
+
+    # top level ---------------------------------------------------------------------------
+    def run(self) -> None:
+        fh = self.fh
+        if fh.read(8) != MAGIC:
+            raise MagslamError(f"{os.fspath(self.path)}: not an MCAP file (bad magic at byte 0)")
+        pos = 8
+        while True:
+            head = fh.read(9)
+            self.record += 1
+            self.offset = pos
+            if len(head) < 9:
+                self.truncated_at = pos
+                return
+            opcode, length = _REC.unpack(head)
+            if length > self.size - pos - 9:
+                self.truncated_at = pos
+                return
+            body = fh.read(length)
+            if len(body) < length:
+                self.truncated_at = pos
+                return
+            pos += 9 + length
+            try:
+                if opcode == _OP_FOOTER:
+                    self.finished = True
+                    return
+                if opcode == _OP_CHUNK:
+                    self._chunk(body)
+                elif opcode == _OP_METADATA:
+                    c = _Cursor(body)
+                    name = c.string()
+                    values = c.string_map()
+                    if name == "magslam":
+                        self.metadata.update(values)
+                elif opcode in (_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE):
+                    self._record(opcode, memoryview(body), 0, length)
+                elif opcode == 0 or opcode > 0x0F and opcode < 0x80:
+                    raise _Corrupt(f"unknown record opcode 0x{opcode:02x} (not an MCAP record)")
+            except _Corrupt as exc:
+                raise self.fail(str(exc)) from None
+            except (ValueError, struct.error) as exc:
+                raise self.fail(f"undecodable message: {exc}") from None
+
+    def _chunk(self, body: bytes) -> None:
+        c = _Cursor(body)
+        c.u64(), c.u64()  # message start / end time
+        size = c.u64()
+        crc = c.u32()
+        compression = c.string()
+        records = c.take(c.u64())
+        if size > MAX_CHUNK_BYTES:
+            raise _Corrupt(f"chunk declares {size} uncompressed bytes (limit {MAX_CHUNK_BYTES})")
+        if compression == "":
+            data = records
+        elif compression == "zstd":
+            import zstandard
+            try:
+                data = zstandard.ZstdDecompressor().decompress(bytes(records), max_output_size=max(size, 1))
+            except zstandard.ZstdError as exc:
+                raise _Corrupt(f"zstd chunk does not decompress: {exc}") from None
+        elif compression == "lz4":
+            import lz4.frame
+            try:
+                data = lz4.frame.decompress(bytes(records))
+            except RuntimeError as exc:
+                raise _Corrupt(f"lz4 chunk does not decompress: {exc}") from None
+        else:
+            raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
+        if len(data) != size:
+            raise _Corrupt(f"chunk holds {len(data)} bytes, its header declares {size}")
+        if crc and zlib.crc32(data) != crc:
+            raise _Corrupt("chunk CRC mismatch (corrupt data)")
+        view = memoryview(data)
+        pos, end, k = 0, len(data), 0
+        unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
+        handlers = self.handlers
+        while pos < end:
+            k += 1
+            if pos + 9 > end:
+                self.inner = (k, pos)
+                raise _Corrupt("chunk ends inside a record header")
+            opcode, length = unpack_rec(view, pos)
+            start, stop = pos + 9, pos + 9 + length
+            if stop > end:
+                self.inner = (k, pos)
+                raise _Corrupt(f"record of {length} bytes runs past the end of its chunk")
+            if opcode == _OP_MESSAGE:
+                if length < 22:
+                    self.inner = (k, pos)
+                    raise _Corrupt("message record shorter than its fixed fields")
+                channel_id = unpack_msg(view, start)[0]
+                handler = handlers.get(channel_id)
+                if handler is not None:
+                    try:
+                        handler(view[start + 22:stop], unpack_msg(view, start)[2])
+                    except (ValueError, struct.error) as exc:
+                        self.inner = (k, pos)
+                        raise _Corrupt(f"undecodable message on {self.channels[channel_id].topic}: {exc}") from None
+                elif channel_id not in self.channels:
+                    self.inner = (k, pos)
+                    raise _Corrupt(f"message on channel {channel_id}, which no Channel record defines")
+            elif opcode in (_OP_SCHEMA, _OP_CHANNEL):
+                try:
+                    self._record(opcode, view, start, stop)
+                except _Corrupt:
+                    self.inner = (k, pos)
+                    raise
+            pos = stop
+        self.inner = None
+
+    def _record(self, opcode: int, buf, start: int, stop: int) -> None:
+        c = _Cursor(buf, start, stop)
+        if opcode == _OP_SCHEMA:
+            sid = c.u16()
+            name, encoding, data = c.string(), c.string(), bytes(c.bytes_())
+            self.schemas[sid] = (name, encoding, data)
+        elif opcode == _OP_CHANNEL:
+            cid, sid = c.u16(), c.u16()
+            topic, encoding = c.string(), c.string()
+            c.string_map()
+            if cid in self.channels:
+                return
+            if sid != 0 and sid not in self.schemas:
+                raise _Corrupt(f"channel {topic!r} refers to schema {sid}, which no Schema record defines")
+            name, sch_enc, data = self.schemas.get(sid, ("", "", b""))
+            channel = _Channel(topic, _short_schema(name), encoding, data, sch_enc)
+            self.channels[cid] = channel
+            self._attach(cid, channel)
+        else:
+            if stop - start < 22:
+                raise _Corrupt("message record shorter than its fixed fields")
+            cid, _, log_time, _ = _MSG.unpack_from(buf, start)
+            handler = self.handlers.get(cid)
+            if handler is not None:
+                handler(buf[start + 22:stop], log_time)
+            elif cid not in self.channels:
+                raise _Corrupt(f"message on channel {cid}, which no Channel record defines")
+
+    # per-channel handlers --------------------------------------------------------------------
+    def _attach(self, cid: int, ch: _Channel) -> None:
+        if ch.schema not in self.WANTED or ch.encoding != "cdr":
+            return
+        if ch.schema == LASERSCAN and self.scan_topic is not None and ch.topic != self.scan_topic:
+            return
+        fast = _decoder_for(ch.schema)
+        schema = ch.schema
+
+        def decode(data):
+            out = fast(data) if fast is not None else None
+            if out is None:
+                out = _generic_fields(schema, self._generic_decoder(cid, ch)(bytes(data)))
+            return out
+
+        if schema == LASERSCAN:
+            self.handlers[cid] = self._scan_handler(cid, ch, decode)
+        elif schema == EMPTY:
+            series = self.series[cid] = _Series(0)
+            self.handlers[cid] = lambda data, log_time: series.add((log_time * 1e-9,))
+        else:
+            width = {ODOMETRY: 8, MAGNETIC: 3, TWIST: 2, POSE: 6, HEADER: 0}[schema]
+            series = self.series[cid] = _Series(width)
+            self.handlers[cid] = lambda data, log_time: series.add(decode(data))
+
+    def _scan_handler(self, cid: int, ch: _Channel, decode):
+        holder: dict[str, _Scans] = {}
+
+        def handle(data, log_time):
+            stamp, fields, ranges = decode(data)
+            scans = holder.get("s")
+            if scans is None:
+                if ranges.size < 2:
+                    raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
+                scans = holder["s"] = self.scans[cid] = _Scans(ranges.size, fields)
+            elif ranges.size != scans.beams:
+                raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
+                                 f"{scans.beams} like the first scan")
+            scans.row()[:] = ranges
+            scans.stamps.append(stamp)
+        return handle
+
+    def _generic_decoder(self, cid: int, ch: _Channel):
+        if self.generic is None:
+            self.generic = {}
+        dec = self.generic.get(cid)
+        if dec is None:
+            from mcap_ros2.decoder import DecoderFactory
+            from mcap.records import Schema
+            try:
+                dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema, encoding=ch.schema_encoding,
+                                                                 data=ch.schema_data))
+            except Exception as exc:  # the vendored IDL parser raises many types
+                raise ValueError(f"cannot parse the {ch.schema} schema: {exc}") from None
+            if dec is None:
+                raise ValueError(f"no decoder for {ch.schema} ({ch.schema_encoding})")
+            self.generic[cid] = dec
+
+        def safe(data):
+            try:
+                return dec(data)
+            except Exception as exc:  # the generic decoder raises assorted errors on bad bytes
+                raise ValueError(str(exc)) from None
+        return safe
+
+
+def _choose(path, kind: str, candidates: dict[int, str], override: str | None, preferred: tuple[str, ...],
+            required: bool = False) -> int | None:
+    """Channel id for one role: the override, else a preferred name, else the only candidate."""
+    if override is not None:
+        for cid, topic in candidates.items():
+            if topic == override:
+                return cid
+        raise MagslamError(f"{os.fspath(path)}: no {kind} topic {override!r} (found: "
+                           f"{', '.join(sorted(set(candidates.values()))) or 'none'})")
+    for name in preferred:
+        for cid, topic in candidates.items():
+            if topic == name:
+                return cid
+    if len(set(candidates.values())) == 1:
+        return next(iter(candidates))
+    if len(candidates) > 1:
+        raise MagslamError(f"{os.fspath(path)}: several {kind} topics ({', '.join(sorted(candidates.values()))}); "
+                           f"name one with {kind}_topic=")
+    if required:
+        raise MagslamError(f"{os.fspath(path)}: no {kind} topic (expected a {LASERSCAN} channel)")
+    return None
+
+
+def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_topic: str | None = None,
+              mag_topic: str | None = None, truth_topic: str | None = None, hijack_topic: str | None = None,
+              motion: str = "auto", mag_max_gap: float = 0.5) -> Recording:
+    """Read a ROS 2 MCAP recording (see the module docstring for what becomes what).
+
+    Args:
+        path: The ``.mcap`` file.
+        scan_topic, odom_topic, mag_topic, truth_topic, hijack_topic: Topic overrides.
+        motion: ``"auto"`` (twist, else differentiated poses), ``"twist"`` or ``"poses"``.
+        mag_max_gap: Largest gap [s] between magnetometer samples that is interpolated across.
+
+    Raises:
+        MagslamError: Bad magic, corrupt records (with record number and byte offset), missing or
+            ambiguous topics.
+    """
+    if motion not in ("auto", "twist", "poses"):
+        raise MagslamError(f"{os.fspath(path)}: motion must be 'auto', 'twist' or 'poses', got {motion!r}")
+    try:
+        size = Path(path).stat().st_size
+        fh = open(path, "rb", buffering=1 << 20)
+    except OSError as exc:
+        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    with fh:
+        ingest = _McapIngest(path, fh, size, scan_topic)
+        ingest.run()
+    scans_of = {cid: ingest.channels[cid].topic for cid in ingest.scans}
+    if not ingest.finished:
+        warnings.warn(f"{os.fspath(path)}: MCAP ends at byte {ingest.truncated_at} without a footer (the writer "
+                      f"did not finish); read the {sum(s.count() for s in ingest.scans.values())} scans before it",
+                      stacklevel=2)
+    if not scans_of:
+        found = sorted({c.topic for c in ingest.channels.values() if c.schema == LASERSCAN})
+        if scan_topic is not None and found:
+            raise MagslamError(f"{os.fspath(path)}: no scan topic {scan_topic!r} (found: {', '.join(found)})")
+        raise MagslamError(f"{os.fspath(path)}: no LaserScan messages (expected a {LASERSCAN} channel with data)")
+    scan_cid = _choose(path, "scan", scans_of, scan_topic, ("/scan",), required=True)
+    return _assemble(path, ingest, scan_cid, odom_topic, mag_topic, truth_topic, hijack_topic, motion, mag_max_gap)
+
+
+def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, truth_topic, hijack_topic,
+              motion: str, mag_max_gap: float) -> Recording:
+    meta = ingest.metadata
+    scans = ingest.scans.pop(scan_cid)
+    time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
+    ranges = scans.ranges()
+    del scans.blocks
+    if np.any(np.diff(time) < 0):
+        order = np.argsort(time, kind="stable")
+        time, ranges = time[order], ranges[order]
+    angle_min, _angle_max, increment, _ti, _st, range_min, range_max = (float(v) for v in scans.fields)
+
+    def meta_float(key: str, default: float) -> float:
+        if key not in meta:
+            return default
+        try:
+            return parse_float(meta[key])
+        except ValueError:
+            raise MagslamError(f"{os.fspath(path)}: metadata record magslam: {key} must be a number, "
+                               f"got {meta[key][:40]!r}") from None
+
+    range_min = meta_float("range_min", range_min)
+    range_max = meta_float("range_max", range_max)
+    no_return = meta_float("no_return", range_max)
+    ranges[np.isposinf(ranges)] = np.float32(no_return)  # REP 117: +Inf = no return
+    ranges[np.isneginf(ranges)] = np.nan  # -Inf = too close: treated as a dropout
+    if "beam_angles" in meta:
+        try:
+            angles = np.array([parse_float(t) for t in meta["beam_angles"].split()], np.float32)
+        except ValueError:
+            raise MagslamError(f"{os.fspath(path)}: metadata record magslam: beam_angles must be numbers") from None
+        if angles.size != ranges.shape[1]:
+            raise MagslamError(f"{os.fspath(path)}: metadata record magslam: {angles.size} beam angles for "
+                               f"{ranges.shape[1]} ranges")
+    else:
+        angles = (angle_min + increment * np.arange(ranges.shape[1], dtype=np.float64)).astype(np.float32)
+    steps = time.size
+    dt = np.zeros(steps, np.float32)
+    dt[1:] = np.diff(time).astype(np.float32)
+
+    topics = {cid: ingest.channels[cid].topic for cid in ingest.series}
+    schema_of = {cid: ingest.channels[cid].schema for cid in ingest.series}
+
+    def of(*schemas, truth: bool | None = None):
+        return {cid: t for cid, t in topics.items() if schema_of[cid] in schemas
+                and (truth is None or bool(_TRUTH_NAME.search(t)) == truth)}
+
+    truth_cands = of(ODOMETRY, POSE) if truth_topic is not None else of(ODOMETRY, POSE, truth=True)
+    truth_cid = _choose(path, "truth", truth_cands, truth_topic, ("/ground_truth",))
+    odom_cands = of(ODOMETRY) if odom_topic is not None else of(ODOMETRY, truth=False)
+    if odom_topic is not None:
+        odom_cands.update(of(TWIST))
+    odom_cid = _choose(path, "odom", odom_cands, odom_topic, ("/odom",))
+    if odom_cid is None:
+        odom_cid = _choose(path, "odom", of(TWIST), None, ("/odom",))
+    mag_cid = _choose(path, "mag", of(MAGNETIC), mag_topic, ("/imu/mag", "/mag"))
+    hijack_cands = of(HEADER, EMPTY)
+    hijack_cid = None
+    if hijack_topic is not None or HIJACK_TOPIC in hijack_cands.values():
+        hijack_cid = _choose(path, "hijack", hijack_cands, hijack_topic or HIJACK_TOPIC, ())
+
+    speed_turn = np.zeros((steps, 2))
+    if odom_cid is not None:
+        table = _sorted(ingest.series[odom_cid].table())
+        if table.shape[0]:
+            if schema_of[odom_cid] == ODOMETRY:
+                twist = table[:, [7, 8]]
+                use_poses = motion == "poses" or (motion == "auto" and not np.any(twist != 0))
+                if use_poses:
+                    yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
+                    poses = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time,
+                                        angle_columns=(2,), outside="clamp")
+                    speed_turn = motion_from_poses(time, poses)
+                else:
+                    speed_turn = interpolate(table[:, 0], twist, time, outside="clamp")
+            else:
+                if motion == "poses":
+                    raise MagslamError(f"{os.fspath(path)}: motion='poses' needs an Odometry topic, "
+                                       f"{topics[odom_cid]} is TwistStamped")
+                speed_turn = interpolate(table[:, 0], table[:, 1:3], time, outside="clamp")
+    mag = None
+    mag_unit = meta.get("mag_unit", "uT")
+    if mag_cid is not None:
+        table = _sorted(ingest.series[mag_cid].table())
+        mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap) * 1e6).astype(np.float32)
+    pose, pose_kind = None, None
+    if truth_cid is not None:
+        table = _sorted(ingest.series[truth_cid].table())
+        yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
+        pose = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time, angle_columns=(2,))
+        pose[:, 2] = np.where(np.isnan(pose[:, 2]), np.nan, (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        pose = pose.astype(np.float32)
+        default_kind = "reference" if "reference" in topics[truth_cid].lower() else "ground_truth"
+        pose_kind = meta.get("pose_kind", default_kind)
+        if pose_kind not in ("ground_truth", "reference"):
+            pose_kind = default_kind
+    hijack = np.zeros(steps, bool)
+    if hijack_cid is not None:
+        stamps = ingest.series[hijack_cid].table()[:, 0]
+        idx = np.searchsorted(time, stamps, side="left")
+        hijack[idx[idx < steps]] = True
+    metadata = {"source": "mcap", "scan_topic": ingest.channels[scan_cid].topic}
+    if mag is not None:
+        metadata["mag_unit"] = mag_unit
+    for key, value in meta.items():
+        if key.startswith("meta."):
+            metadata[key[5:]] = value
+    return make_recording(path, time=time, ranges=ranges, beam_angles=angles, range_min=range_min,
+                          range_max=range_max, no_return=no_return,
+                          control=np.column_stack([dt, speed_turn.astype(np.float32)]), mag=mag,
+                          hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata)
+
+
+def _sorted(table: np.ndarray) -> np.ndarray:
+    if table.shape[0] > 1 and np.any(np.diff(table[:, 0]) < 0):
+        return table[np.argsort(table[:, 0], kind="stable")]
+    return table
+
+
+# --- writer ----------------------------------------------------------------------------------
+def time_to_stamp(t: float) -> tuple[int, int]:
+    """(sec, nanosec) whose ``sec + nanosec * 1e-9`` is ``t`` (exactly when ``t`` is on a nanosecond)."""
+    sec = math.floor(t)
+    nsec = int(round((t - sec) * 1e9))
+    if nsec >= 1_000_000_000:
+        sec, nsec = sec + 1, nsec - 1_000_000_000
+    for cand in (nsec, nsec - 1, nsec + 1, nsec - 2, nsec + 2):
+        if 0 <= cand < 1_000_000_000 and sec + cand * 1e-9 == t:
+            return sec, cand
+    return sec, nsec
+
+
+def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: str = "zstd",
+               chunk_size: int = 1 << 20, frame_id: str = "laser") -> None:
+    """Write ``recording`` as a ROS 2 MCAP (atomically), one message per topic per scan stamp.
+
+    Args:
+        recording: The recording.
+        path: The ``.mcap`` file.
+        compression: Chunk compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
+        chunk_size: Target uncompressed chunk size [bytes].
+        frame_id: Frame of the scans and the magnetometer.
+    """
+    from mcap.writer import CompressionType, Writer
+
+    rec = recording
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    if compression not in kinds:
+        raise MagslamError(f"{os.fspath(path)}: compression must be zstd, lz4 or none, got {compression!r}")
+    stamps = [time_to_stamp(float(t)) for t in rec.time]
+    if any(not (-2**31 <= s < 2**31) for s, _ in stamps):
+        raise MagslamError(f"{os.fspath(path)}: time stamps do not fit ROS 2 int32 seconds")
+    angles = rec.beam_angles
+    n = rec.beam_count
+    increment = np.float32((np.float64(angles[-1]) - np.float64(angles[0])) / (n - 1))
+    rebuilt = (np.float64(np.float32(angles[0])) + np.float64(increment) * np.arange(n)).astype(np.float32)
+    meta = {"format_version": "1", "range_min": format_float64(rec.range_min),
+            "range_max": format_float64(rec.range_max), "no_return": format_float64(rec.no_return),
+            "mag_unit": rec.metadata.get("mag_unit", "uT")}
+    if not np.array_equal(rebuilt, angles):
+        meta["beam_angles"] = " ".join(format_float32(a) for a in angles)
+    if rec.pose is not None:
+        meta["pose_kind"] = rec.pose_kind
+    for key, value in rec.metadata.items():
+        if key not in ("source", "format", "scan_topic"):
+            meta[f"meta.{key}"] = str(value)
+    fields = (float(angles[0]), float(angles[-1]), float(increment), 0.0,
+              float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0,
+              float(rec.range_min), float(rec.range_max))
+    odom = rec.dead_reckoning(restart_at_hijack=False)
+    ranges = rec.ranges
+    with atomic_write(path, "wb") as fh:
+        writer = Writer(fh, chunk_size=chunk_size, compression=kinds[compression])
+        writer.start(profile="ros2", library="magslam-warp")
+
+        def channel(topic: str, datatype: str) -> int:
+            sid = writer.register_schema(datatype, "ros2msg", full_definition(datatype).encode())
+            return writer.register_channel(topic, "cdr", sid)
+
+        scan_ch = channel("/scan", LASERSCAN)
+        odom_ch = channel("/odom", ODOMETRY)
+        mag_ch = channel("/imu/mag", MAGNETIC) if rec.has_mag else None
+        truth_ch = None
+        if rec.pose is not None:
+            truth_ch = channel("/ground_truth" if rec.pose_kind == "ground_truth" else "/reference_pose", ODOMETRY)
+        hijack_ch = channel(HIJACK_TOPIC, HEADER) if rec.hijack.any() else None
+        writer.add_metadata("magslam", meta)
+        speed = rec.control[:, 1].astype(np.float64)
+        turn = rec.control[:, 2].astype(np.float64)
+        mag = rec.mag.astype(np.float64) * 1e-6
+        pose = None if rec.pose is None else rec.pose.astype(np.float64)
+        for i, (sec, nsec) in enumerate(stamps):
+            ns = max(0, sec * 1_000_000_000 + nsec)
+            if hijack_ch is not None and rec.hijack[i]:
+                writer.add_message(hijack_ch, ns, cdr.encode_header(sec, nsec, "map"), ns, i)
+            writer.add_message(scan_ch, ns, cdr.encode_laserscan(sec, nsec, frame_id, fields, ranges[i]), ns, i)
+            x, y, yaw = odom[i]
+            writer.add_message(odom_ch, ns, cdr.encode_odometry(sec, nsec, "odom", "base_link", x, y, yaw,
+                                                                speed[i], turn[i]), ns, i)
+            if mag_ch is not None:
+                writer.add_message(mag_ch, ns, cdr.encode_magnetic_field(sec, nsec, frame_id, *mag[i]), ns, i)
+            if truth_ch is not None:
+                px, py, pyaw = pose[i]
+                writer.add_message(truth_ch, ns, cdr.encode_odometry(sec, nsec, "map", "base_link", px, py, pyaw,
+                                                                     0.0, 0.0), ns, i)
+        writer.finish()
