@@ -1,0 +1,119 @@
+"""Laser weight of each particle: ray casting fused with the beam score, one thread per particle.
+
+Two models, chosen by ``laser_model``:
+
+* ``count`` (the paper): a beam matches when ``|expected - measured| < tolerance``; measured
+  ranges are capped at the cast maximum range R, and a no-return reading (>= the sensor's
+  ``range_max``) counts as R, so it matches exactly when the cast also reaches R. The log-weight
+  is ``matches / temperature`` (a softened count: the weight ratio of two particles is
+  ``exp(delta_matches / temperature)``).
+* ``beam`` (Thrun, Burgard & Fox, Probabilistic Robotics, 6.3): a mixture of a Gaussian around
+  the expected range, an exponential for short readings, a point mass at R and a uniform; the
+  log-weight is ``sum(log p) / temperature``.
+
+Dropouts (NaN) are skipped. Only every ``beam_stride``-th beam is scored. Expected ranges come
+from :func:`magslam_warp.kernels.raycast.cast_ray` (unknown cells are free).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from magslam_warp.kernels.raycast import cast_ray
+
+LASER_MODELS = {"count": 0, "beam": 1}
+"""Laser model names and their kernel codes."""
+
+
+@wp.kernel(enable_backward=False)
+def laser_score_kernel(
+    particles: wp.array2d(dtype=wp.vec3),
+    n_active: wp.array(dtype=wp.int32),
+    scoring: wp.array(dtype=wp.int32),
+    grid: wp.array(dtype=wp.uint8),
+    width: int,
+    height: int,
+    origin_x: float,
+    origin_y: float,
+    cell_size: float,
+    ranges: wp.array2d(dtype=wp.float32),
+    beam_angles: wp.array(dtype=wp.float32),
+    schedule: wp.array2d(dtype=wp.int32),
+    entry: wp.array(dtype=wp.int32),
+    beam_stride: int,
+    max_range: float,
+    range_max: float,
+    model: int,
+    tolerance: float,
+    temperature: float,
+    sigma_hit: float,
+    lambda_short: float,
+    z_hit: float,
+    z_short: float,
+    z_max: float,
+    z_rand: float,
+    logw: wp.array2d(dtype=wp.float32),
+):
+    run, p = wp.tid()
+    if scoring[run] == 0 or p >= n_active[run]:
+        logw[run, p] = 0.0
+        return
+    step = schedule[run, entry[0]]
+    pose = particles[run, p]
+    inv = 1.0 / cell_size
+    gx = (pose[0] - origin_x) * inv
+    gy = (pose[1] - origin_y) * inv
+    max_cells = max_range * inv
+    base = run * width * height
+    beams = beam_angles.shape[0]
+    score = float(0.0)
+    norm = 1.0 / (sigma_hit * wp.sqrt(2.0 * wp.pi))
+    for b in range(0, beams, beam_stride):
+        z = ranges[step, b]
+        if z != z:
+            continue
+        if z >= range_max or z > max_range:
+            z = max_range
+        a = pose[2] + beam_angles[b]
+        expected = cast_ray(grid, base, width, height, gx, gy, wp.cos(a), wp.sin(a), max_cells) * cell_size
+        expected = wp.min(expected, max_range)
+        if model == 0:
+            if wp.abs(expected - z) < tolerance:
+                score = score + 1.0
+        else:
+            d = (z - expected) / sigma_hit
+            prob = z_hit * norm * wp.exp(-0.5 * d * d) + z_rand / max_range
+            if z < expected:
+                prob = prob + z_short * lambda_short * wp.exp(-lambda_short * z) / (1.0 - wp.exp(-lambda_short * expected) + 1.0e-12)
+            if z >= max_range:
+                prob = prob + z_max
+            score = score + wp.log(prob)
+    logw[run, p] = score / temperature
+
+
+def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, logw, *,
+                       width: int, height: int, origin_x: float, origin_y: float, cell_size: float,
+                       beam_stride: int, max_range: float, range_max: float, model: int, tolerance: float,
+                       temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
+                       z_max: float, z_rand: float, device) -> None:
+    """Score every active particle of every scoring run against the scan of the current entry.
+
+    Args:
+        particles: Poses (x [m], y [m], yaw [rad]), shape (runs, particles).
+        n_active: Active particle count per run, shape (runs,).
+        scoring: 1 where the run uses the laser at this entry, shape (runs,).
+        grid: Flat byte occupancy grids of all runs (1 = occupied), shape (runs * height * width,).
+        ranges: Measured ranges [m], shape (steps, beams).
+        beam_angles: Beam angles in the body frame [rad], shape (beams,).
+        schedule: Recording step per (run, entry).
+        entry: Current schedule entry, shape (1,), on the device.
+        logw: Output laser log-weights, shape (runs, particles); 0 for inactive slots.
+        max_range: Cast maximum range R [m]; range_max: the sensor's no-return threshold [m].
+        model: A code of :data:`LASER_MODELS`.
+    """
+    wp.launch(laser_score_kernel, dim=particles.shape, device=device,
+              inputs=[particles, n_active, scoring, grid, int(width), int(height), float(origin_x),
+                      float(origin_y), float(cell_size), ranges, beam_angles, schedule, entry, int(beam_stride),
+                      float(max_range), float(range_max), int(model), float(tolerance), float(temperature),
+                      float(sigma_hit), float(lambda_short), float(z_hit), float(z_short), float(z_max),
+                      float(z_rand), logw])

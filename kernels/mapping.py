@@ -1,0 +1,185 @@
+"""Occupancy map update from the estimated pose (paper II.A.5): log-odds along every beam.
+
+Each beam of the entry's scan is traversed from the estimated pose with the same exact grid
+traversal as the ray cast. For a return in [range_min, range_max) the cell that holds the end
+point is *occupied* and every cell before it *free*; a no-return reading only clears cells whose
+entry distance is below ``free_clear_limit``; dropouts (NaN) and readings under range_min are
+skipped, as is everything outside the grid. A cell is updated at most once per scan: the first
+pass marks cells (``atomic_max``, occupied beats free), the second pass claims each mark with
+``atomic_exch`` and applies ``clamp(l + l_occ or l_free, l_min, l_max)`` exactly once, so the
+result does not depend on thread order. The byte grid used by the ray cast is refreshed in the
+same pass (1 where the log-odds exceed ``threshold``), and the per-run bounding box of the known
+(ever updated) cells grows with ``atomic_min``/``atomic_max``.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+MARK_FREE = wp.constant(1)
+MARK_OCCUPIED = wp.constant(2)
+
+
+@wp.kernel(enable_backward=False)
+def scan_update_kernel(
+    estimate: wp.array(dtype=wp.vec3),
+    mapping: wp.array(dtype=wp.int32),
+    schedule: wp.array2d(dtype=wp.int32),
+    entry: wp.array(dtype=wp.int32),
+    ranges: wp.array2d(dtype=wp.float32),
+    beam_angles: wp.array(dtype=wp.float32),
+    beam_stride: int,
+    width: int,
+    height: int,
+    origin_x: float,
+    origin_y: float,
+    cell_size: float,
+    range_min: float,
+    range_max: float,
+    free_clear_limit: float,
+    log_odds_occupied: float,
+    log_odds_free: float,
+    log_odds_min: float,
+    log_odds_max: float,
+    threshold: float,
+    phase: int,
+    mark: wp.array(dtype=wp.int32),
+    occupancy: wp.array(dtype=wp.float32),
+    cast: wp.array(dtype=wp.uint8),
+    bbox: wp.array2d(dtype=wp.int32),
+):
+    run, k = wp.tid()
+    if mapping[run] == 0:
+        return
+    b = k * beam_stride
+    if b >= beam_angles.shape[0]:
+        return
+    z = ranges[schedule[run, entry[0]], b]
+    if z != z or z < range_min:
+        return
+    hit = int(1)
+    d_end = z
+    if z >= range_max:
+        hit = 0
+        d_end = free_clear_limit
+    inv = 1.0 / cell_size
+    d_end = d_end * inv
+    pose = estimate[run]
+    gx = (pose[0] - origin_x) * inv
+    gy = (pose[1] - origin_y) * inv
+    a = pose[2] + beam_angles[b]
+    dx = wp.cos(a)
+    dy = wp.sin(a)
+    fw = float(width)
+    fh = float(height)
+    t_min = float(0.0)
+    t_max = float(1.0e30)
+    inv_dx = float(1.0e30)
+    inv_dy = float(1.0e30)
+    if dx != 0.0:
+        inv_dx = 1.0 / dx
+        t0 = (0.0 - gx) * inv_dx
+        t1 = (fw - gx) * inv_dx
+        t_min = wp.max(t_min, wp.min(t0, t1))
+        t_max = wp.min(t_max, wp.max(t0, t1))
+    elif gx < 0.0 or gx >= fw:
+        return
+    if dy != 0.0:
+        inv_dy = 1.0 / dy
+        t0 = (0.0 - gy) * inv_dy
+        t1 = (fh - gy) * inv_dy
+        t_min = wp.max(t_min, wp.min(t0, t1))
+        t_max = wp.min(t_max, wp.max(t0, t1))
+    elif gy < 0.0 or gy >= fh:
+        return
+    if t_min >= t_max or t_min > d_end:
+        return
+    px = gx + t_min * dx
+    py = gy + t_min * dy
+    ix = wp.clamp(int(wp.floor(px)), 0, width - 1)
+    iy = wp.clamp(int(wp.floor(py)), 0, height - 1)
+    sx = int(1)
+    sy = int(1)
+    t_next_x = float(1.0e30)
+    t_next_y = float(1.0e30)
+    if dx > 0.0:
+        t_next_x = t_min + (float(ix + 1) - px) * inv_dx
+    elif dx < 0.0:
+        t_next_x = t_min + (float(ix) - px) * inv_dx
+        sx = -1
+    if dy > 0.0:
+        t_next_y = t_min + (float(iy + 1) - py) * inv_dy
+    elif dy < 0.0:
+        t_next_y = t_min + (float(iy) - py) * inv_dy
+        sy = -1
+    delta_x = wp.abs(inv_dx)
+    delta_y = wp.abs(inv_dy)
+    base = run * width * height
+    t = t_min
+    while t < t_max and t < d_end:
+        t_next = wp.min(t_next_x, t_next_y)
+        value = MARK_FREE
+        last = int(0)
+        if hit == 1 and t_next >= d_end:
+            value = MARK_OCCUPIED
+            last = 1
+        idx = base + iy * width + ix
+        if phase == 0:
+            wp.atomic_max(mark, idx, value)
+        else:
+            old = wp.atomic_exch(mark, idx, 0)
+            if old != 0:
+                delta = log_odds_free
+                if old == MARK_OCCUPIED:
+                    delta = log_odds_occupied
+                l = wp.clamp(occupancy[idx] + delta, log_odds_min, log_odds_max)
+                occupancy[idx] = l
+                if l > threshold:
+                    cast[idx] = wp.uint8(1)
+                else:
+                    cast[idx] = wp.uint8(0)
+                wp.atomic_min(bbox, run, 0, ix)
+                wp.atomic_min(bbox, run, 1, iy)
+                wp.atomic_max(bbox, run, 2, ix)
+                wp.atomic_max(bbox, run, 3, iy)
+        if last == 1:
+            return
+        if t_next_x < t_next_y:
+            t = t_next_x
+            t_next_x = t_next_x + delta_x
+            ix = ix + sx
+            if ix < 0 or ix >= width:
+                return
+        else:
+            t = t_next_y
+            t_next_y = t_next_y + delta_y
+            iy = iy + sy
+            if iy < 0 or iy >= height:
+                return
+
+
+def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, mark, occupancy, cast, bbox, *,
+                       beam_stride: int, width: int, height: int, origin_x: float, origin_y: float,
+                       cell_size: float, range_min: float, range_max: float, free_clear_limit: float,
+                       log_odds_occupied: float, log_odds_free: float, log_odds_min: float,
+                       log_odds_max: float, threshold: float, device) -> None:
+    """Update the occupancy of every mapping run with its entry's scan at its estimated pose.
+
+    Args:
+        estimate: Estimated pose per run (x [m], y [m], yaw [rad]), shape (runs,).
+        mapping: 1 where the run updates its map at this entry, shape (runs,).
+        mark: Scratch marks, flat (runs * height * width,), all 0 between calls.
+        occupancy: Log-odds, flat (runs * height * width,), updated in place.
+        cast: Byte grid for the ray cast, flat, refreshed where occupancy changes.
+        bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
+        beam_stride: Map every ``beam_stride``-th beam.
+        free_clear_limit: Range [m] up to which a no-return reading clears cells.
+    """
+    beams = -(-beam_angles.shape[0] // int(beam_stride))
+    args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), int(width), int(height),
+            float(origin_x), float(origin_y), float(cell_size), float(range_min), float(range_max),
+            float(free_clear_limit), float(log_odds_occupied), float(log_odds_free), float(log_odds_min),
+            float(log_odds_max), float(threshold)]
+    for phase in (0, 1):
+        wp.launch(scan_update_kernel, dim=(estimate.shape[0], beams), device=device,
+                  inputs=args + [phase, mark, occupancy, cast, bbox])

@@ -1,0 +1,126 @@
+"""Per-run bookkeeping of one schedule entry: who is active, relocalising, mapping, resampling.
+
+The current entry index lives in a one-element device array that :func:`launch_advance`
+increments at the end of every step, so a captured step can be replayed without host input.
+Mode codes: bit 1 = laser scored, bit 2 = magnetic field scored (``laser`` 1, ``mag`` 2,
+``laser+mag`` 3).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+MODES = {"laser": 1, "mag": 2, "laser+mag": 3}
+"""Weighting mode names and their bit codes."""
+
+
+@wp.kernel(enable_backward=False)
+def begin_entry_kernel(entry: wp.array(dtype=wp.int32), length: wp.array(dtype=wp.int32),
+                       start: wp.array(dtype=wp.int32), hijack: wp.array2d(dtype=wp.int32),
+                       mode: wp.array(dtype=wp.int32), active: wp.array(dtype=wp.int32),
+                       reset: wp.array(dtype=wp.int32), moving: wp.array(dtype=wp.int32),
+                       laser_on: wp.array(dtype=wp.int32), mag_on: wp.array(dtype=wp.int32)):
+    run = wp.tid()
+    e = entry[0]
+    a = int(0)
+    if e < length[run] and e >= start[run]:
+        a = 1
+    r = int(0)
+    if a == 1 and e > 0 and hijack[run, e] != 0:
+        r = 1
+    active[run] = a
+    reset[run] = r
+    moving[run] = a * (1 - r)
+    laser_on[run] = a * (mode[run] & 1)
+    mag_on[run] = a * ((mode[run] >> 1) & 1)
+
+
+@wp.kernel(enable_backward=False)
+def decide_kernel(active: wp.array(dtype=wp.int32), ess: wp.array(dtype=wp.float32),
+                  spread: wp.array(dtype=wp.float32), particle_count: int, resample_ess_ratio: float,
+                  convergence_spread: float, n_active: wp.array(dtype=wp.int32),
+                  reloc_left: wp.array(dtype=wp.int32), n_out: wp.array(dtype=wp.int32),
+                  mapping: wp.array(dtype=wp.int32), resampling: wp.array(dtype=wp.int32),
+                  relocalizing: wp.array(dtype=wp.int32)):
+    run = wp.tid()
+    if active[run] == 0:
+        mapping[run] = 0
+        resampling[run] = 0
+        relocalizing[run] = 0
+        return
+    n = n_active[run]
+    m = n
+    left = reloc_left[run]
+    if left > 0:
+        relocalizing[run] = 1
+        mapping[run] = 0
+        left = left - 1
+        if convergence_spread > 0.0 and spread[run] < convergence_spread:
+            left = 0
+        if left == 0:
+            m = particle_count
+        reloc_left[run] = left
+    else:
+        relocalizing[run] = 0
+        mapping[run] = 1
+    n_out[run] = m
+    r = int(0)
+    if m != n or resample_ess_ratio >= 1.0 or ess[run] < resample_ess_ratio * float(n):
+        r = 1
+    resampling[run] = r
+
+
+@wp.kernel(enable_backward=False)
+def record_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=wp.int32),
+                  estimate: wp.array(dtype=wp.vec3), ess: wp.array(dtype=wp.float32),
+                  spread: wp.array(dtype=wp.float32), relocalizing: wp.array(dtype=wp.int32),
+                  trajectory: wp.array2d(dtype=wp.vec3), ess_log: wp.array2d(dtype=wp.float32),
+                  spread_log: wp.array2d(dtype=wp.float32), reloc_log: wp.array2d(dtype=wp.int32)):
+    run = wp.tid()
+    if active[run] == 0:
+        return
+    e = entry[0]
+    trajectory[run, e] = estimate[run]
+    ess_log[run, e] = ess[run]
+    spread_log[run, e] = spread[run]
+    reloc_log[run, e] = relocalizing[run]
+
+
+@wp.kernel(enable_backward=False)
+def advance_kernel(entry: wp.array(dtype=wp.int32)):
+    entry[0] = entry[0] + 1
+
+
+def launch_begin_entry(entry, length, start, hijack, mode, active, reset, moving, laser_on, mag_on, *,
+                       device) -> None:
+    """Flags per run for the current entry: active (inside its schedule and past its fork point),
+    reset (hijack before this entry; never at entry 0), moving (active and not reset) and the
+    scored terms of its mode."""
+    wp.launch(begin_entry_kernel, dim=length.shape[0], device=device,
+              inputs=[entry, length, start, hijack, mode, active, reset, moving, laser_on, mag_on])
+
+
+def launch_decide(active, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,
+                  particle_count: int, resample_ess_ratio: float, convergence_spread: float, device) -> None:
+    """After weighting: count down relocalisation, pick n_out, and decide mapping and resampling.
+
+    A relocalising run does not map; on its last relocalisation entry (or when its spread falls
+    below ``convergence_spread`` [m], if > 0) it resamples down to ``particle_count``. A run
+    resamples when its count changes, when ``resample_ess_ratio >= 1`` (every entry, the paper)
+    or when ESS < ratio * n.
+    """
+    wp.launch(decide_kernel, dim=active.shape[0], device=device,
+              inputs=[active, ess, spread, int(particle_count), float(resample_ess_ratio), float(convergence_spread),
+                      n_active, reloc_left, n_out, mapping, resampling, relocalizing])
+
+
+def launch_record(entry, active, estimate, ess, spread, relocalizing, trajectory, ess_log, spread_log, reloc_log, *,
+                  device) -> None:
+    """Store this entry's estimate, ESS, spread and relocalising flag in the (runs, entries) logs."""
+    wp.launch(record_kernel, dim=active.shape[0], device=device,
+              inputs=[entry, active, estimate, ess, spread, relocalizing, trajectory, ess_log, spread_log, reloc_log])
+
+
+def launch_advance(entry, *, device) -> None:
+    """Increment the device entry counter."""
+    wp.launch(advance_kernel, dim=1, device=device, inputs=[entry])

@@ -1,0 +1,74 @@
+"""Log-weights, their max / log-sum-exp normalisation and the effective sample size.
+
+Per particle ``log w = log p(L|x) + log p(B|x) + carry``: the mode decides which terms are
+scored (``laser``: laser only, ``laser+mag``: both, ``mag``: magnetic only; a term that is not
+scored is 0), and ``carry`` holds the normalised log-weights kept from the previous entry when
+adaptive resampling skipped a resample (0 otherwise). Normalisation works per run in tiles:
+``w = exp(log w - max)`` (so the largest weight is exactly 1), ``sum w``, and the effective sample
+size ``ESS = (sum w)^2 / sum w^2``. Inactive slots get ``log w = -inf`` and ``w = 0``.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from magslam_warp.kernels.tiles import TILE, TILE_BLOCK
+
+
+@wp.kernel(enable_backward=False)
+def combine_kernel(logw_laser: wp.array2d(dtype=wp.float32), logw_mag: wp.array2d(dtype=wp.float32),
+                   carry: wp.array2d(dtype=wp.float32), n_active: wp.array(dtype=wp.int32),
+                   active: wp.array(dtype=wp.int32), logw: wp.array2d(dtype=wp.float32)):
+    run, p = wp.tid()
+    if active[run] == 0 or p >= n_active[run]:
+        logw[run, p] = -wp.inf
+    else:
+        logw[run, p] = logw_laser[run, p] + logw_mag[run, p] + carry[run, p]
+
+
+@wp.kernel(enable_backward=False)
+def normalize_kernel(logw: wp.array2d(dtype=wp.float32), n_active: wp.array(dtype=wp.int32),
+                     active: wp.array(dtype=wp.int32), w: wp.array2d(dtype=wp.float32),
+                     log_max: wp.array(dtype=wp.float32), w_sum: wp.array(dtype=wp.float32),
+                     ess: wp.array(dtype=wp.float32)):
+    run = wp.tid()
+    if active[run] == 0:
+        return
+    chunks = (n_active[run] + TILE - 1) // TILE
+    m = float(-wp.inf)
+    for c in range(chunks):
+        t = wp.tile_load(logw[run], shape=TILE, offset=c * TILE)
+        m = wp.max(m, wp.tile_extract(wp.tile_max(t), 0))
+    if not (m > -wp.inf and m < wp.inf):
+        m = 0.0
+    s = float(0.0)
+    s2 = float(0.0)
+    for c in range(chunks):
+        t = wp.tile_load(logw[run], shape=TILE, offset=c * TILE)
+        e = wp.tile_map(wp.exp, t - wp.tile_ones(shape=TILE, dtype=wp.float32) * m)
+        wp.tile_store(w[run], e, offset=c * TILE)
+        s = s + wp.tile_extract(wp.tile_sum(e), 0)
+        s2 = s2 + wp.tile_extract(wp.tile_sum(wp.tile_map(wp.mul, e, e)), 0)
+    if not (s > 0.0):
+        # no finite weight at all: fall back to uniform weights over the active slots
+        n = n_active[run]
+        for p in range(n):
+            w[run, p] = 1.0
+        s = float(n)
+        s2 = float(n)
+    log_max[run] = m
+    w_sum[run] = s
+    ess[run] = s * s / s2
+
+
+def launch_combine(logw_laser, logw_mag, carry, n_active, active, logw, *, device) -> None:
+    """``logw = laser + mag + carry`` for active slots, ``-inf`` elsewhere; shapes (runs, particles)."""
+    wp.launch(combine_kernel, dim=logw.shape, device=device,
+              inputs=[logw_laser, logw_mag, carry, n_active, active, logw])
+
+
+def launch_normalize(logw, n_active, active, w, log_max, w_sum, ess, *, device) -> None:
+    """Per run: ``w = exp(logw - max)``, ``log_max``, ``w_sum`` = sum w and the ESS (runs,)."""
+    wp.launch_tiled(normalize_kernel, dim=[logw.shape[0]], device=device, block_dim=TILE_BLOCK,
+                    inputs=[logw, n_active, active, w, log_max, w_sum, ess])
+

@@ -1,0 +1,130 @@
+"""run_batch: split runs into chunks that fit the device, run each chunk, gather the results.
+
+Every run's state is independent of the others (its own slot of every array, random numbers
+from its own seed), the grid depends only on the recording and the configuration, and kernels
+never mix runs, so a run gives bit-identical results alone or inside any batch. Forks share a
+chunk with their parents (the whole fork tree moves together).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import warp as wp
+
+from magslam_warp.engine.config import FilterConfig
+from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run
+from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
+from magslam_warp.errors import MagslamError
+from magslam_warp.recording import Recording
+
+CPU_BUDGET_BYTES = 2 * 1024**3
+"""Memory budget of a chunk on the CPU [bytes]."""
+
+CUDA_FREE_FRACTION = 0.6
+"""Fraction of the free device memory a chunk may use on CUDA."""
+
+
+def resolve_device(name: str = "auto") -> str:
+    """A Warp device name for ``"auto"`` (CUDA when present, else CPU), ``"cpu"`` or ``"cuda:N"``."""
+    wp.init()
+    if name == "auto":
+        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+    if name == "cpu":
+        return "cpu"
+    if name == "cuda":
+        name = "cuda:0"
+    if name.startswith("cuda:") and name[5:].isdigit():
+        count = wp.get_cuda_device_count()
+        if int(name[5:]) >= count:
+            raise MagslamError(f"device {name!r}: this machine has {count} CUDA device(s)")
+        return name
+    raise MagslamError(f"unknown device {name!r}; use auto, cpu or cuda:N")
+
+
+def default_max_bytes(device: str) -> int:
+    """Chunk budget: a fraction of the free memory on CUDA, a fixed budget on the CPU."""
+    d = wp.get_device(device)
+    if d.is_cuda:
+        return int(d.free_memory * CUDA_FREE_FRACTION)
+    return CPU_BUDGET_BYTES
+
+
+def plan_chunks(groups: list[list[int]], per_run: int, max_bytes: int) -> list[list[int]]:
+    """Pack fork trees (lists of run indices) into chunks of at most ``max_bytes``, in order."""
+    chunks: list[list[int]] = []
+    current: list[int] = []
+    for group in groups:
+        if len(group) * per_run > max_bytes:
+            raise MagslamError(f"a fork tree of {len(group)} run(s) needs {len(group) * per_run} bytes, "
+                               f"over the chunk budget of {max_bytes} bytes")
+        if current and (len(current) + len(group)) * per_run > max_bytes:
+            chunks.append(current)
+            current = []
+        current = current + group
+    if current:
+        chunks.append(current)
+    return chunks
+
+
+def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *, device: str = "auto",
+              max_bytes: int | None = None, progress=None, keep_maps: bool = False,
+              snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> list[RunResult]:
+    """Run every RunSpec on ``recording`` and return one RunResult per run, in order.
+
+    Args:
+        recording: The recording.
+        config: Filter configuration.
+        runs: The runs; ``fork_of`` indexes this list.
+        device: ``"auto"``, ``"cpu"`` or ``"cuda:N"``.
+        max_bytes: Device memory per chunk [bytes]; default :func:`default_max_bytes`.
+        progress: Called as ``progress(done, total)`` in units of run-entries (schedule entries
+            times runs) as chunks advance; never reads device values.
+        keep_maps: Return the final occupancy and magnetic maps.
+        snapshot_iterations: Iterations after each hijack whose particles are returned.
+
+    Raises:
+        MagslamError: For a bad run, device or configuration, or a fork tree over the budget.
+    """
+    runs = list(runs)
+    if not runs:
+        return []
+    resolved = resolve_runs(recording, runs)
+    dev = resolve_device(device)
+    budget = default_max_bytes(dev) if max_bytes is None else int(max_bytes)
+    entries = max(r.schedule.size for r in resolved)
+    per_run = bytes_per_run(recording, config, entries, snapshot_iterations)
+    trees: dict[int, list[int]] = defaultdict(list)
+    for i in range(len(resolved)):
+        trees[fork_root(resolved, i)].append(i)
+    groups = [sorted(g) for _, g in sorted(trees.items(), key=lambda kv: min(kv[1]))]
+    total = sum(r.schedule.size for r in resolved)
+    done = 0
+    results: list[RunResult | None] = [None] * len(runs)
+    for chunk in plan_chunks(groups, per_run, budget):
+        local = {g: n for n, g in enumerate(chunk)}
+        specs = []
+        for g in chunk:
+            spec = resolved[g].spec
+            if spec.fork_of is not None:
+                spec = _with_parent(spec, local[spec.fork_of])
+            specs.append(spec)
+        engine = Engine(recording, config, specs, device=dev, snapshot_iterations=snapshot_iterations,
+                        keep_maps=keep_maps)
+        chunk_entries = sum(resolved[g].schedule.size for g in chunk)
+
+        def report(step, steps, base=done, n=chunk_entries):
+            if progress is not None:
+                progress(base + int(round(n * step / steps)), total)
+
+        for g, result in zip(chunk, engine.run(report)):
+            result.spec = runs[g]
+            results[g] = result
+        done += chunk_entries
+        del engine
+    return results  # type: ignore[return-value]
+
+
+def _with_parent(spec: RunSpec, parent: int) -> RunSpec:
+    from dataclasses import replace
+    return replace(spec, fork_of=parent)

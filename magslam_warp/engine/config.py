@@ -1,0 +1,154 @@
+"""FilterConfig: every tunable of the batched filter, with its default and unit, validated once."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from magslam_warp.errors import MagslamError
+
+LASER_MODEL_NAMES = ("count", "beam")
+RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
+MODE_NAMES = ("laser", "laser+mag", "mag")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Configuration of the particle-filter SLAM engine (SI units; magnetometer in sensor units).
+
+    Attributes:
+        particle_count: Particles per run while mapping (default 200).
+        hijack_particle_count: Particles per run after a hijack, spread over the mapped area
+            (default 3000); all particle arrays are allocated at this size.
+        reloc_iterations: K, entries processed without map updates after a hijack (default 40).
+        reloc_convergence_spread: End relocalisation early once the weighted RMS spread falls
+            below this [m]; 0 disables the test (default 0, off).
+        reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 1.5),
+            which keeps the large particle set diverse while the map is frozen.
+        speed_error: Half-width of the uniform speed noise [m/s] (default 0.03).
+        speed_error_ratio: Extra half-width per unit |speed| [1] (default 0.1).
+        turn_rate_error: Half-width of the uniform turn-rate noise [rad/s] (default 0.05).
+        turn_rate_error_ratio: Extra half-width per unit |turn rate| [1] (default 0.1).
+        compass_error: Yaw is clamped to within this of the compass heading [rad] where a compass
+            reading exists; 0 disables the compass (default 0, off). The compass is put into the
+            SLAM frame by the heading at the run's first schedule entry.
+        laser_model: ``"count"`` (the paper's matching-beam count) or ``"beam"`` (Thrun's beam
+            mixture) (default ``"count"``).
+        laser_tolerance: A beam matches when |expected - measured| < this [m] (default 0.15).
+        laser_temperature: Count model log-weight = matches / temperature [beams] (default 1.5).
+        beam_temperature: Beam model log-weight = sum log p / temperature (default 4.0).
+        beam_sigma: Beam model hit standard deviation [m] (default 0.1).
+        beam_lambda_short: Beam model short-reading rate [1/m] (default 0.5).
+        beam_z_hit: Beam model hit weight (default 0.8).
+        beam_z_short: Beam model short weight (default 0.05).
+        beam_z_max: Beam model max-range weight (default 0.05).
+        beam_z_rand: Beam model uniform weight (default 0.1).
+        beam_stride: Score every n-th beam (default 4).
+        max_range: Ray-cast maximum range R [m], capped by the sensor's range_max (default 8.0).
+        cell_size: Occupancy cell size [m] (default 0.1).
+        log_odds_occupied: Log-odds added to a hit cell (default 0.85).
+        log_odds_free: Log-odds added to a traversed cell (default -0.4).
+        log_odds_min: Lower clamp of the log-odds (default -4.0).
+        log_odds_max: Upper clamp of the log-odds (default 4.0).
+        occupied_threshold: A cell is occupied for the ray cast when its log-odds exceed this
+            (default 0.0, i.e. p > 0.5); unknown cells (log-odds 0) count as free.
+        free_clear_limit: A no-return reading clears cells up to this range [m] (default 4.0).
+        map_beam_stride: Map every n-th beam (default 1).
+        mag_cell_size: Magnetic map cell size [m] (default 0.2).
+        mag_sigma: Magnetic likelihood standard deviation [sensor units] (default 1.0).
+        mag_fill_radius: Unknown magnetic cells are filled from known cells within this [m]
+            (default 0.6).
+        resampler: ``"systematic"``, ``"stratified"`` or ``"multinomial"`` (default systematic).
+        resample_ess_ratio: Resample when ESS < ratio * n; >= 1 resamples at every entry, as the
+            paper does (default 1.0).
+        grid_margin: Drift margin added around the dead-reckoned path [m] (default 5.0).
+        grid_max_cells: Largest occupancy grid per run [cells] (default 16,000,000).
+        graph: Capture the step as a CUDA graph on CUDA devices (default True; ignored on CPU).
+    """
+
+    particle_count: int = 200
+    hijack_particle_count: int = 3000
+    reloc_iterations: int = 40
+    reloc_convergence_spread: float = 0.0
+    reloc_noise_scale: float = 1.5
+    speed_error: float = 0.03
+    speed_error_ratio: float = 0.1
+    turn_rate_error: float = 0.05
+    turn_rate_error_ratio: float = 0.1
+    compass_error: float = 0.0
+    laser_model: str = "count"
+    laser_tolerance: float = 0.15
+    laser_temperature: float = 1.5
+    beam_temperature: float = 4.0
+    beam_sigma: float = 0.1
+    beam_lambda_short: float = 0.5
+    beam_z_hit: float = 0.8
+    beam_z_short: float = 0.05
+    beam_z_max: float = 0.05
+    beam_z_rand: float = 0.1
+    beam_stride: int = 4
+    max_range: float = 8.0
+    cell_size: float = 0.1
+    log_odds_occupied: float = 0.85
+    log_odds_free: float = -0.4
+    log_odds_min: float = -4.0
+    log_odds_max: float = 4.0
+    occupied_threshold: float = 0.0
+    free_clear_limit: float = 4.0
+    map_beam_stride: int = 1
+    mag_cell_size: float = 0.2
+    mag_sigma: float = 1.0
+    mag_fill_radius: float = 0.6
+    resampler: str = "systematic"
+    resample_ess_ratio: float = 1.0
+    grid_margin: float = 5.0
+    grid_max_cells: int = 16_000_000
+    graph: bool = True
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def replace(self, **changes) -> "FilterConfig":
+        """A copy with some fields changed (validated); an unknown field is a MagslamError."""
+        names = {f.name for f in dataclasses.fields(self)}
+        bad = sorted(set(changes) - names)
+        if bad:
+            raise MagslamError(f"FilterConfig: unknown field(s) {', '.join(bad)}")
+        return dataclasses.replace(self, **changes)
+
+    def validate(self) -> None:
+        """Raise MagslamError naming the first bad field."""
+        def need(ok: bool, name: str, what: str) -> None:
+            if not ok:
+                raise MagslamError(f"FilterConfig: {name} = {getattr(self, name)!r}: {what}")
+
+        for name in ("particle_count", "hijack_particle_count", "beam_stride", "map_beam_stride", "grid_max_cells"):
+            value = getattr(self, name)
+            need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name, "must be an integer >= 1")
+        need(self.hijack_particle_count >= self.particle_count, "hijack_particle_count", "must be >= particle_count")
+        need(self.hijack_particle_count <= 1_000_000, "hijack_particle_count", "must be <= 1,000,000")
+        need(isinstance(self.reloc_iterations, int) and self.reloc_iterations >= 1, "reloc_iterations",
+             "must be an integer >= 1")
+        for name in ("reloc_convergence_spread", "speed_error", "speed_error_ratio", "turn_rate_error",
+                     "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max"):
+            value = getattr(self, name)
+            need(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, "must be >= 0")
+        for name in ("reloc_noise_scale", "laser_tolerance", "laser_temperature", "beam_temperature", "beam_sigma",
+                     "beam_lambda_short", "beam_z_hit", "beam_z_rand", "max_range", "cell_size", "log_odds_occupied",
+                     "free_clear_limit", "mag_cell_size", "mag_sigma", "mag_fill_radius", "resample_ess_ratio"):
+            value = getattr(self, name)
+            need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
+        need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
+        need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",
+             "must lie strictly between log_odds_min and log_odds_max")
+        need(self.laser_model in LASER_MODEL_NAMES, "laser_model", f"choose one of {', '.join(LASER_MODEL_NAMES)}")
+        need(self.resampler in RESAMPLER_NAMES, "resampler", f"choose one of {', '.join(RESAMPLER_NAMES)}")
+        need(self.mag_cell_size >= self.cell_size, "mag_cell_size", "must be >= cell_size")
+
+
+def check_mode(mode: str) -> str:
+    """Return ``mode`` if it is a weighting mode name, else raise MagslamError."""
+    if mode not in MODE_NAMES:
+        raise MagslamError(f"unknown mode {mode!r}; choose one of {', '.join(MODE_NAMES)}")
+    return mode

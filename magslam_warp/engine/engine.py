@@ -1,0 +1,346 @@
+"""Engine: one batch of filter runs on one device, advanced one schedule entry per step.
+
+``Engine.__init__`` allocates every array; ``Engine.step`` is a fixed sequence of named launch
+wrappers that read the entry index from a device counter, so on CUDA the sequence is captured
+once as two CUDA graphs (the hijack prologue and the main step) and replayed. The host only
+adds work it knows statically from the specs: fork copies at a fork's entry and particle
+snapshots at the snapshot entries after each hijack. Results stay on the device until
+:meth:`Engine.results` copies them back once.
+
+One entry, per run:
+  1. begin: flags (active, hijack reset, scored terms); a hijack resets the particles
+     uniformly over the known cells (kernels.hijack) and starts K relocalisation entries;
+  2. motion (skipped on the reset entry); 3. laser score (ray cast fused with the beam score)
+     and magnetic likelihood; 4. combine + normalise (ESS); 5. estimate (weighted mean, spread);
+  6. decide (relocalisation countdown, n_out, mapping, resampling); 7. prefix sum, sample,
+     commit; 8. map update from the estimate (occupancy, then magnetic accumulate + local
+     fill) unless relocalising; 9. record; 10. advance the entry counter.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections import defaultdict
+
+import numpy as np
+import warp as wp
+
+from magslam_warp.engine.config import FilterConfig
+from magslam_warp.engine.grid import cast_range, grids_for
+from magslam_warp.engine.runs import ResolvedRun, RunResult, fork_depth, resolve_runs
+from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
+                                       bytes_per_run_for)
+from magslam_warp.kernels.estimate import launch_estimate
+from magslam_warp.kernels.hijack import launch_hijack_reset
+from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
+from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
+from magslam_warp.kernels.mapping import launch_scan_update
+from magslam_warp.kernels.motion import launch_motion
+from magslam_warp.kernels.phase import (MODES, launch_advance, launch_begin_entry, launch_decide,
+                                        launch_record)
+from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
+from magslam_warp.kernels.tiles import padded
+from magslam_warp.kernels.weights import launch_combine, launch_normalize
+from magslam_warp.recording import Recording
+
+DEFAULT_SNAPSHOT_ITERATIONS = (0, 1, 2, 5, 10, 20, 40)
+
+
+def snapshot_plan(run: ResolvedRun, iterations) -> list[tuple[int, int, int, int]]:
+    """(hijack entry, iteration, entry taken, phase) of each snapshot of a run.
+
+    Phase 0 is taken right after the reset, phase 1 after the entry's resampling; iteration k >= 1
+    is taken after entry ``hijack + k - 1``. Snapshots that would fall past the schedule or after
+    the next hijack are skipped.
+    """
+    hijacks = [int(e) for e in np.flatnonzero(run.hijack) if e > 0]
+    plan = []
+    for n, h in enumerate(hijacks):
+        stop = hijacks[n + 1] if n + 1 < len(hijacks) else run.schedule.size
+        for k in sorted(set(int(i) for i in iterations)):
+            taken = h if k == 0 else h + k - 1
+            if k >= 0 and taken < stop:
+                plan.append((h, k, taken, 0 if k == 0 else 1))
+    return plan
+
+
+def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
+                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
+    """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
+    grid, mag_grid = grids_for(recording, config)
+    entries = recording.step_count if entries is None else int(entries)
+    hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
+    return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
+                             hijacks * len(tuple(snapshot_iterations)))
+
+
+class Engine:
+    """A batch of runs of one recording on one device.
+
+    Args:
+        recording: The recording every run consumes.
+        config: Filter configuration.
+        runs: The runs; forks must come with their parents.
+        device: A Warp device name (``"cpu"``, ``"cuda:0"``).
+        snapshot_iterations: Iterations after each hijack at which particles are kept.
+        keep_maps: Copy the final maps into the results.
+    """
+
+    def __init__(self, recording: Recording, config: FilterConfig, runs, *, device: str = "cpu",
+                 snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, keep_maps: bool = False,
+                 resolved: list[ResolvedRun] | None = None):
+        self.recording = recording
+        self.config = config
+        self.device = wp.get_device(device)
+        self.keep_maps = keep_maps
+        self.runs = resolved if resolved is not None else resolve_runs(recording, list(runs))
+        self.grid, self.mag_grid = grids_for(recording, config)
+        self.max_range = cast_range(recording, config)
+        self.run_count = len(self.runs)
+        self.entries = max(r.schedule.size for r in self.runs)
+        self.slots = padded(config.hijack_particle_count)
+        self.laser_model = LASER_MODELS[config.laser_model]
+        self.scheme = resampler_code(config.resampler)
+        self.entry_index = 0
+        self._plan_host_work(snapshot_iterations)
+        self.static = self._upload_runs()
+        self.data = self._upload_recording()
+        self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
+                                                 self.mag_grid, len(self.snapshot_slots), config.particle_count,
+                                                 self.device)
+        self._graphs = None
+        if self.device.is_cuda and config.graph:
+            self._graphs = (self._capture(self._prologue), self._capture(self._main))
+
+    # --- set-up --------------------------------------------------------------------------
+    def _plan_host_work(self, snapshot_iterations) -> None:
+        self.forks_at: dict[int, list[tuple[int, int]]] = defaultdict(list)
+        order = sorted(range(self.run_count), key=lambda i: fork_depth(self.runs, i))
+        for i in order:
+            spec = self.runs[i].spec
+            if spec.fork_of is not None:
+                self.forks_at[spec.fork_at].append((spec.fork_of, i))
+        self.snapshot_slots: list[tuple[int, int, int]] = []   # (run, hijack entry, iteration)
+        self.snapshots_at: dict[tuple[int, int], list[tuple[int, int]]] = defaultdict(list)
+        for i, run in enumerate(self.runs):
+            start = run.spec.fork_at if run.spec.fork_of is not None else 0
+            for h, k, taken, phase in snapshot_plan(run, snapshot_iterations):
+                if taken >= start:
+                    self.snapshots_at[(taken, phase)].append((i, len(self.snapshot_slots)))
+                    self.snapshot_slots.append((i, h, k))
+
+    def _upload_runs(self) -> RunArrays:
+        r, t = self.run_count, self.entries
+        schedule = np.zeros((r, t), np.int32)
+        hijack = np.zeros((r, t), np.int32)
+        offset = np.full(r, np.nan, np.float32)
+        for i, run in enumerate(self.runs):
+            schedule[i, :run.schedule.size] = run.schedule
+            hijack[i, :run.hijack.size] = run.hijack
+            heading = self.recording.compass[run.schedule[0]]
+            if self.config.compass_error > 0 and np.isfinite(heading):
+                offset[i] = heading
+        d = self.device
+
+        def arr(values, dtype=wp.int32):
+            return wp.array(np.asarray(values), dtype=dtype, device=d)
+
+        return RunArrays(
+            seeds=arr([int(run.spec.seed) for run in self.runs]),
+            mode=arr([MODES[run.spec.mode] for run in self.runs]),
+            length=arr([run.schedule.size for run in self.runs]),
+            start=arr([run.spec.fork_at if run.spec.fork_of is not None else 0 for run in self.runs]),
+            schedule=arr(schedule), hijack=arr(hijack), compass_offset=arr(offset, wp.float32))
+
+    def _upload_recording(self) -> RecordingArrays:
+        rec, d = self.recording, self.device
+        return RecordingArrays(
+            ranges=wp.array(rec.ranges, dtype=wp.float32, device=d),
+            beam_angles=wp.array(rec.beam_angles, dtype=wp.float32, device=d),
+            control=wp.array(rec.control, dtype=wp.float32, device=d),
+            compass=wp.array(rec.compass, dtype=wp.float32, device=d),
+            mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d))
+
+    def _capture(self, body):
+        with wp.ScopedCapture(device=self.device) as capture:
+            body(None)
+        return capture.graph
+
+    # --- the step ------------------------------------------------------------------------
+    def _stage(self, timings, name):
+        if timings is None:
+            return contextlib.nullcontext()
+        return _Timed(timings, name, self.device)
+
+    def _prologue(self, timings) -> None:
+        s, st, c, g, d = self.state, self.static, self.config, self.grid, self.device
+        with self._stage(timings, "begin"):
+            launch_begin_entry(s.entry, st.length, st.start, st.hijack, st.mode, s.active, s.reset, s.moving,
+                               s.laser_on, s.mag_on, device=d)
+        with self._stage(timings, "hijack"):
+            launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.particles, s.carry, s.n_active, s.reloc_left,
+                                origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
+                                hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
+                                reloc_iterations=c.reloc_iterations, device=d)
+
+    def _main(self, timings) -> None:
+        s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        with self._stage(timings, "motion"):
+            launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
+                          rd.control, rd.compass, st.compass_offset, speed_error=c.speed_error,
+                          speed_error_ratio=c.speed_error_ratio, turn_rate_error=c.turn_rate_error,
+                          turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
+                          compass_error=c.compass_error, device=d)
+        with self._stage(timings, "laser"):
+            launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, rd.ranges, rd.beam_angles, st.schedule,
+                               s.entry, s.logw_laser, width=g.width, height=g.height, origin_x=g.origin_x,
+                               origin_y=g.origin_y, cell_size=g.cell_size, beam_stride=c.beam_stride,
+                               max_range=self.max_range, range_max=self.recording.range_max, model=self.laser_model,
+                               tolerance=c.laser_tolerance,
+                               temperature=c.laser_temperature if self.laser_model == 0 else c.beam_temperature,
+                               sigma_hit=c.beam_sigma, lambda_short=c.beam_lambda_short, z_hit=c.beam_z_hit,
+                               z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, device=d)
+        with self._stage(timings, "mag"):
+            launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
+                                  s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
+                                  sigma=c.mag_sigma, device=d)
+        with self._stage(timings, "weights"):
+            launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
+            launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
+        with self._stage(timings, "estimate"):
+            launch_estimate(s.particles, s.w, s.n_active, s.active, s.estimate, s.spread, device=d)
+            launch_decide(s.active, s.ess, s.spread, s.n_active, s.reloc_left, s.n_out, s.mapping, s.resampling,
+                          s.relocalizing, particle_count=c.particle_count, resample_ess_ratio=c.resample_ess_ratio,
+                          convergence_spread=c.reloc_convergence_spread, device=d)
+        with self._stage(timings, "resample"):
+            launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
+            launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,
+                          s.resampled, scheme=self.scheme, device=d)
+            launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
+                          s.carry, s.n_active, device=d)
+        with self._stage(timings, "mapping"):
+            launch_scan_update(s.estimate, s.mapping, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
+                               s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, width=g.width,
+                               height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
+                               range_min=self.recording.range_min, range_max=self.recording.range_max,
+                               free_clear_limit=c.free_clear_limit, log_odds_occupied=c.log_odds_occupied,
+                               log_odds_free=c.log_odds_free, log_odds_min=c.log_odds_min,
+                               log_odds_max=c.log_odds_max, threshold=c.occupied_threshold, device=d)
+        with self._stage(timings, "mag_map"):
+            launch_mag_accumulate(s.estimate, s.mapping, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
+                                  s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
+                                  cell_size=mg.cell_size, device=d)
+            launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
+                                  fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)
+        with self._stage(timings, "record"):
+            launch_record(s.entry, s.active, s.estimate, s.ess, s.spread, s.relocalizing, s.trajectory, s.ess_log,
+                          s.spread_log, s.reloc_log, device=d)
+            launch_advance(s.entry, device=d)
+
+    def step(self, timings: dict | None = None) -> None:
+        """Process the next schedule entry of every run.
+
+        Args:
+            timings: When a dict, the step runs uncaptured with a device synchronisation around
+                every stage and adds each stage's seconds under its name.
+        """
+        e = self.entry_index
+        if e >= self.entries:
+            raise RuntimeError("Engine.step: every schedule is finished")
+        for parent, child in self.forks_at.get(e, ()):
+            with self._stage(timings, "fork"):
+                self._copy_slot(parent, child)
+        if self._graphs is not None and timings is None:
+            wp.capture_launch(self._graphs[0])
+        else:
+            self._prologue(timings)
+        self._take_snapshots(e, 0, timings)
+        if self._graphs is not None and timings is None:
+            wp.capture_launch(self._graphs[1])
+        else:
+            self._main(timings)
+        self._take_snapshots(e, 1, timings)
+        self.entry_index = e + 1
+
+    def run(self, progress=None) -> list[RunResult]:
+        """Step through every entry and return the results; ``progress(done, total)`` counts entries."""
+        every = max(1, self.entries // 100)
+        while self.entry_index < self.entries:
+            self.step()
+            if progress is not None and (self.entry_index % every == 0 or self.entry_index == self.entries):
+                progress(self.entry_index, self.entries)
+        return self.results()
+
+    # --- host-scheduled copies ---------------------------------------------------------
+    def _copy_slot(self, parent: int, child: int) -> None:
+        for name in FilterState.FORKED:
+            a = getattr(self.state, name)
+            flat = a.flatten() if a.ndim > 1 else a
+            n = flat.shape[0] // self.run_count
+            wp.copy(flat, flat, dest_offset=child * n, src_offset=parent * n, count=n)
+
+    def _take_snapshots(self, e: int, phase: int, timings) -> None:
+        todo = self.snapshots_at.get((e, phase))
+        if not todo:
+            return
+        s = self.state
+        with self._stage(timings, "snapshot"):
+            for run, slot in todo:
+                wp.copy(s.snapshots.flatten(), s.particles.flatten(), dest_offset=slot * self.slots, src_offset=run * self.slots,
+                        count=self.slots)
+                wp.copy(s.snapshot_counts, s.n_active, dest_offset=slot, src_offset=run, count=1)
+
+    # --- results -------------------------------------------------------------------------
+    def results(self) -> list[RunResult]:
+        """Copy the records (and maps with keep_maps) back and build one RunResult per run."""
+        s = self.state
+        traj = s.trajectory.numpy().astype(np.float64)
+        ess, spread, reloc = s.ess_log.numpy(), s.spread_log.numpy(), s.reloc_log.numpy()
+        snaps, counts = s.snapshots.numpy(), s.snapshot_counts.numpy()
+        occ = s.occupancy.numpy().reshape(self.run_count, self.grid.height, self.grid.width) if self.keep_maps else None
+        if self.keep_maps:
+            total, n = s.mag_sum.numpy(), s.mag_count.numpy()
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mag = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
+        own: list[dict] = [defaultdict(dict) for _ in self.runs]
+        for slot, (run, h, k) in enumerate(self.snapshot_slots):
+            own[run][h][k] = snaps[slot, :counts[slot]].copy()
+        results: list[RunResult | None] = [None] * self.run_count
+        for i in sorted(range(self.run_count), key=lambda j: fork_depth(self.runs, j)):
+            run = self.runs[i]
+            t = run.schedule.size
+            snapshots = {h: dict(v) for h, v in own[i].items()}
+            if run.spec.fork_of is not None:   # snapshots taken before the fork belong to the parent's history
+                for h, items in results[run.spec.fork_of].snapshots.items():
+                    for k, a in items.items():
+                        taken = h if k == 0 else h + k - 1
+                        if taken < run.spec.fork_at:
+                            snapshots.setdefault(h, {})[k] = a.copy()
+            results[i] = RunResult(
+                spec=run.spec, steps=run.schedule.astype(np.int64), trajectory=traj[i, :t].copy(),
+                ess=ess[i, :t].astype(np.float64), spread=spread[i, :t].astype(np.float64),
+                relocalizing=reloc[i, :t].astype(bool),
+                snapshots={h: dict(sorted(v.items())) for h, v in sorted(snapshots.items())},
+                occupancy=None if occ is None else occ[i].copy(), mag_map=None if occ is None else mag[i].copy(),
+                grid=self.grid, mag_grid=self.mag_grid)
+        return results  # type: ignore[return-value]
+
+    def bytes_per_run(self) -> int:
+        return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
+                                 len(self.snapshot_slots) // max(1, self.run_count))
+
+
+class _Timed:
+    """Context manager adding the synchronised wall time of a stage to ``timings[name]``."""
+
+    def __init__(self, timings: dict, name: str, device):
+        self.timings, self.name, self.device = timings, name, device
+
+    def __enter__(self):
+        wp.synchronize_device(self.device)
+        self.t0 = time.perf_counter()
+
+    def __exit__(self, *exc):
+        wp.synchronize_device(self.device)
+        self.timings[self.name] = self.timings.get(self.name, 0.0) + time.perf_counter() - self.t0

@@ -1,0 +1,162 @@
+"""Device arrays of a batch: allocated once, run-first, particle arrays at the hijack size.
+
+Shapes use R = runs, P = particle slots (the hijack particle count rounded up to a tile),
+T = longest schedule, H x W the occupancy grid, Hm x Wm the magnetic grid, S = steps of the
+recording, B = beams.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from magslam_warp.engine.grid import GridSpec
+
+BYTES_PER_PARTICLE = 12 * 2 + 4 * 7   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf
+BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark
+BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled
+BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack
+
+
+@dataclass
+class RunArrays:
+    """Static per-run inputs.
+
+    Attributes:
+        seeds: Run seeds, (R,) int32.
+        mode: Mode bit codes (see kernels.phase.MODES), (R,) int32.
+        length: Schedule length per run, (R,) int32.
+        start: First entry the run processes itself (fork_at for forks, else 0), (R,) int32.
+        schedule: Recording step per entry, (R, T) int32 (padded with 0).
+        hijack: 1 where a hijack precedes the entry, (R, T) int32.
+        compass_offset: Compass heading of the SLAM frame's yaw 0 [rad], NaN: unused, (R,) float32.
+    """
+
+    seeds: wp.array
+    mode: wp.array
+    length: wp.array
+    start: wp.array
+    schedule: wp.array
+    hijack: wp.array
+    compass_offset: wp.array
+
+
+@dataclass
+class RecordingArrays:
+    """The recording on the device: ranges [m] (S, B), beam angles [rad] (B,), control
+    (dt [s], speed [m/s], turn rate [rad/s]) (S, 3), compass [rad] (S,), planar magnitude
+    [sensor units] (S,), NaN where absent."""
+
+    ranges: wp.array
+    beam_angles: wp.array
+    control: wp.array
+    compass: wp.array
+    mag_planar: wp.array
+
+
+@dataclass
+class FilterState:
+    """Mutable filter state of every run.
+
+    Attributes:
+        entry: Current schedule entry, (1,) int32.
+        particles: Poses (x [m], y [m], yaw [rad]), (R, P) vec3; ``resampled`` the resampling output.
+        parents: Parent index per resampled slot, (R, P) int32.
+        carry: Normalised log-weights kept when a resample is skipped, (R, P) float32.
+        logw_laser, logw_mag, logw: Log-weights per term and in total, (R, P) float32.
+        w: exp(logw - max), (R, P); cdf: its inclusive prefix sum, (R, P).
+        n_active, n_out, reloc_left: Particle counts and relocalisation entries left, (R,) int32.
+        active, reset, moving, laser_on, mag_on, mapping, resampling, relocalizing: Entry flags (R,).
+        log_max, w_sum, ess, spread: Weight max, weight sum, ESS and spread [m], (R,) float32.
+        estimate: Weighted mean pose, (R,) vec3.
+        bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy), (R, 4) int32.
+        occupancy, cast, mark: Log-odds, byte grid (1 = occupied), update marks, flat (R*H*W,).
+        mag_sum, mag_count, mag_fill: Magnetic sums, counts and filled means (NaN unknown), (R, Hm, Wm).
+        mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
+        trajectory, ess_log, spread_log, reloc_log: Per-entry records, (R, T).
+        snapshots, snapshot_counts: Particle snapshots, (slots, P) vec3, and their counts (slots,).
+    """
+
+    entry: wp.array
+    particles: wp.array
+    resampled: wp.array
+    parents: wp.array
+    carry: wp.array
+    logw_laser: wp.array
+    logw_mag: wp.array
+    logw: wp.array
+    w: wp.array
+    cdf: wp.array
+    n_active: wp.array
+    n_out: wp.array
+    reloc_left: wp.array
+    active: wp.array
+    reset: wp.array
+    moving: wp.array
+    laser_on: wp.array
+    mag_on: wp.array
+    mapping: wp.array
+    resampling: wp.array
+    relocalizing: wp.array
+    log_max: wp.array
+    w_sum: wp.array
+    ess: wp.array
+    spread: wp.array
+    estimate: wp.array
+    bbox: wp.array
+    occupancy: wp.array
+    cast: wp.array
+    mark: wp.array
+    mag_sum: wp.array
+    mag_count: wp.array
+    mag_fill: wp.array
+    mag_touched: wp.array
+    trajectory: wp.array
+    ess_log: wp.array
+    spread_log: wp.array
+    reloc_log: wp.array
+    snapshots: wp.array
+    snapshot_counts: wp.array
+
+    # arrays whose slot a fork copies from its parent
+    FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
+              "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log")
+
+
+def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
+                   snapshot_slots: int, particle_count: int, device) -> FilterState:
+    """Allocate and initialise the state: every run at the origin with ``particle_count`` particles."""
+    def z(shape, dtype):
+        return wp.zeros(shape, dtype=dtype, device=device)
+
+    cells = runs * grid.cells
+    mag_shape = (runs, mag_grid.height, mag_grid.width)
+    bbox = np.tile(np.array([[2**30, 2**30, -1, -1]], np.int32), (runs, 1))
+    return FilterState(
+        entry=z(1, wp.int32),
+        particles=z((runs, slots), wp.vec3), resampled=z((runs, slots), wp.vec3), parents=z((runs, slots), wp.int32),
+        carry=z((runs, slots), wp.float32), logw_laser=z((runs, slots), wp.float32),
+        logw_mag=z((runs, slots), wp.float32), logw=z((runs, slots), wp.float32), w=z((runs, slots), wp.float32),
+        cdf=z((runs, slots), wp.float32),
+        n_active=wp.array(np.full(runs, particle_count, np.int32), device=device),
+        n_out=z(runs, wp.int32), reloc_left=z(runs, wp.int32), active=z(runs, wp.int32), reset=z(runs, wp.int32),
+        moving=z(runs, wp.int32), laser_on=z(runs, wp.int32), mag_on=z(runs, wp.int32), mapping=z(runs, wp.int32),
+        resampling=z(runs, wp.int32), relocalizing=z(runs, wp.int32),
+        log_max=z(runs, wp.float32), w_sum=z(runs, wp.float32), ess=z(runs, wp.float32), spread=z(runs, wp.float32),
+        estimate=z(runs, wp.vec3), bbox=wp.array(bbox, dtype=wp.int32, device=device),
+        occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(cells, wp.int32),
+        mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
+        mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device),
+        mag_touched=z(runs, wp.int32),
+        trajectory=z((runs, entries), wp.vec3), ess_log=z((runs, entries), wp.float32),
+        spread_log=z((runs, entries), wp.float32), reloc_log=z((runs, entries), wp.int32),
+        snapshots=z((max(snapshot_slots, 1), slots), wp.vec3), snapshot_counts=z(max(snapshot_slots, 1), wp.int32),
+    )
+
+
+def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int) -> int:
+    """Device bytes one run needs (state, maps, records and its snapshot buffers)."""
+    return (slots * BYTES_PER_PARTICLE + grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL
+            + entries * BYTES_PER_ENTRY + snapshot_slots * slots * 12 + 256)
