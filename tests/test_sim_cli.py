@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
+from magslam_warp.recording import wrap_angle
 from magslam_warp.sim import simulate
 
-io = pytest.importorskip("magslam_warp.io", reason="the io part provides save_recording/load_recording")
+from magslam_warp import io
 
 runner = CliRunner()
 
@@ -23,7 +25,17 @@ def test_simulate_writes_the_library_recording(tmp_path, suffix):
     back = io.load_recording(out)
     want = simulate("office-loop", 3, speed=0.6, mag_noise=0.5)
     assert back.step_count == want.step_count
-    assert back.equals(want)
+    if suffix == ".txt":
+        assert back.equals(want)
+    else:
+        # MCAP keeps everything but the compass and dt[0] (io/mcap_ros2.py); stamps are whole ns.
+        for name in ("ranges", "mag", "hijack", "beam_angles"):
+            np.testing.assert_array_equal(getattr(back, name), getattr(want, name), err_msg=name)
+        np.testing.assert_array_equal(back.control[1:], want.control[1:])
+        np.testing.assert_array_equal(back.pose[:, :2], want.pose[:, :2])
+        np.testing.assert_allclose(wrap_angle(back.pose[:, 2] - want.pose[:, 2]), 0.0, atol=1e-6)
+        np.testing.assert_allclose(back.time, want.time, rtol=0, atol=1e-9)
+        assert back.pose_kind == "ground_truth"
     assert back.metadata["world"] == "office-loop" and back.metadata["mag_unit"] == "uT"
 
 

@@ -159,7 +159,7 @@ def run_simulation(world: str, seed: int, **options) -> Simulation:
                               turn_scale=config.turn_scale, turn_bias=config.turn_bias)
     dt32 = true_control[:, 0].astype(np.float32)
     recording = Recording(
-        time=np.cumsum(dt32.astype(np.float64)),
+        time=np.cumsum(dt32.astype(np.float64)),     # exact: dt lies on the DT_QUANTUM grid
         ranges=ranges, beam_angles=sensors.BEAM_ANGLES,
         range_min=sensors.RANGE_MIN, range_max=config.max_range, no_return=sensors.NO_RETURN,
         control=np.column_stack([dt32, logged[:, 1:].astype(np.float32)]),

@@ -13,6 +13,10 @@ from magslam_warp.recording import integrate_arc, wrap_angle
 from magslam_warp.sim.worlds import Route
 
 _SAMPLE = 0.02  # [m] spacing of the densified reference path
+DT_QUANTUM = 2.0 ** -20
+"""Step durations are whole multiples of this [s] (~0.95 us): float32 holds them exactly, their
+float64 running sums are exact, and integer-nanosecond stamps (MCAP) round back to the same
+float32 differences."""
 
 
 def densify(route: Route) -> np.ndarray:
@@ -87,8 +91,9 @@ def drive(route: Route, rng: np.random.Generator, *, speed: float, dt: float, dt
         if idx >= len(path) - 2 or (not far.size and (dist_goal < 0.03 or abs(alpha) > np.pi / 2)):
             break
         wobble = 0.98 * wobble + rng.normal(0.0, 0.004)
-        # Rounded as the log stores it (float32, microseconds), so logged dt == true dt.
-        step_dt = float(np.float32(round(dt * (1.0 + rng.uniform(-dt_jitter, dt_jitter)), 6)))
+        # On a 2^-20 s (~1 us) grid: exact in float32 and in float64 running sums, so every format
+        # gives back the same dt and stamps (see DT_QUANTUM).
+        step_dt = round(dt * (1.0 + rng.uniform(-dt_jitter, dt_jitter)) / DT_QUANTUM) * DT_QUANTUM
         v = speed * (1.0 + wobble)
         reach = max(np.hypot(target[0] - x, target[1] - y), 1e-6)
         w = float(np.clip(2.0 * v * np.sin(alpha) / reach, -max_turn_rate, max_turn_rate))
