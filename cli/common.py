@@ -27,6 +27,11 @@ def error_boundary(func: F) -> F:
             return func(*args, **kwargs)
         except MagslamError as exc:
             raise fail(str(exc)) from None
+        except OSError as exc:
+            # A file that cannot be read or written (missing, permissions, disk full) is the
+            # user's to fix: one line naming it, not a traceback.
+            where = exc.filename if exc.filename is not None else "I/O"
+            raise fail(f"{where}: {exc.strerror or exc}") from None
         except KeyboardInterrupt:
             typer.echo("magslam-warp: interrupted", err=True)
             raise typer.Exit(code=130) from None

@@ -6,6 +6,7 @@ call the library and present the result, nothing more.
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -31,8 +32,21 @@ def _register_all() -> None:
 _register_all()
 
 
+def quiet_warp() -> None:
+    """Keep Warp's start-up banner and per-module load lines off the terminal.
+
+    MAGSLAM_WARP_VERBOSE=1 keeps them (useful when reporting a kernel-compilation problem).
+    """
+    if os.environ.get("MAGSLAM_WARP_VERBOSE"):
+        return
+    import warp as wp
+
+    wp.config.quiet = True
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI. Commands wrap their bodies in :func:`error_boundary`; this is the last net."""
+    quiet_warp()
     try:
         app(args=argv)
     except MagslamError as exc:
