@@ -1,9 +1,65 @@
-"""The `info` command (being built; see the issue that owns it)."""
+"""The `info` command: what a recording holds (steps, sensors, hijacks, extent)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
+
+from magslam_warp.cli.common import error_boundary
+
+
+def _text(summary: dict, path: str) -> str:
+    s = summary
+    sensors = ", ".join(name.replace("_", " ") for name, present in s["sensors"].items() if present)
+    hijacks = f"{s['hijacks']}" + (f" (before steps {', '.join(map(str, s['hijack_steps'][:20]))}"
+                                   + (", ..." if s["hijacks"] > 20 else "") + ")" if s["hijacks"] else "")
+    e = s["extent_m"]
+    rows = [
+        ("file", path),
+        ("format", s["format"]),
+        ("steps", f"{s['steps']}"),
+        ("duration", f"{s['duration_s']:.3f} s"),
+        ("beams", f"{s['beams']} over [{s['angle_min_deg']:.2f}, {s['angle_max_deg']:.2f}] deg"),
+        ("range", f"{s['range_min_m']:g} .. {s['range_max_m']:g} m (no return {s['no_return_m']:g} m, "
+                  f"{100 * s['no_return_fraction']:.1f}% of readings)"),
+        ("sensors", sensors + (f" (magnetometer in {s['mag_unit']})" if s["mag_unit"] else "")),
+        ("hijacks", hijacks),
+        ("segments", f"{s['segments']}"),
+        ("path length", f"{s['path_length_m']:.2f} m ({s['path_source']})"),
+        ("extent", f"x {e['x_min']:.2f} .. {e['x_max']:.2f} m, y {e['y_min']:.2f} .. {e['y_max']:.2f} m "
+                   f"({s['path_source']})"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
 def register(app: typer.Typer) -> None:
-    """Add the command to the app (filled in by the module's owner)."""
+    """Add the `info` command to the app."""
+
+    @app.command("info")
+    @error_boundary
+    def info(
+        file: Annotated[Path, typer.Argument(help="Recording: .txt/.mslog text log, .mcap, .log/.clf CARMEN.")],
+        format: Annotated[Optional[str], typer.Option("--format", help="Input format (text, mcap, carmen); "
+                                                      "default: from the extension or the content.")] = None,
+        as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+    ) -> None:
+        """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
+        import warnings
+
+        from magslam_warp.io import detect_format, load_recording, summarize
+
+        fmt = format or detect_format(file)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rec = load_recording(file, format=fmt)
+        for w in caught:
+            typer.echo(f"magslam-warp: warning: {w.message}", err=True)
+        summary = summarize(rec, format=fmt)
+        if as_json:
+            typer.echo(json.dumps({"file": str(file), **summary}, indent=2, sort_keys=True))
+        else:
+            typer.echo(_text(summary, str(file)))

@@ -8,6 +8,7 @@ reproduces the float32 array exactly, else as an explicit list.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -68,6 +69,21 @@ def make_recording(path: str | os.PathLike, **fields) -> Recording:
         return Recording(**fields)
     except MagslamError as exc:
         raise MagslamError(f"{os.fspath(path)}: {exc}") from None
+
+
+def checked(recording: Recording, path: str | os.PathLike) -> Recording:
+    """The recording, validated again before a writer uses it.
+
+    A Recording is validated when it is built, but its arrays can be replaced afterwards; a
+    writer must not turn such an inconsistent object into a file that reads back differently.
+
+    Raises:
+        MagslamError: ``<file>: cannot write: <what is wrong>``.
+    """
+    try:
+        return dataclasses.replace(recording)
+    except MagslamError as exc:
+        raise MagslamError(f"{os.fspath(path)}: cannot write: {exc}") from None
 
 
 def interpolate(t_src: np.ndarray, values: np.ndarray, t_query: np.ndarray, *,

@@ -55,7 +55,7 @@ import numpy as np
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import (angles_are_linspace, format_float32, format_float32_array,
+from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, interpolate, linspace_angles, make_recording,
                                      motion_from_poses, parse_float)
 from magslam_warp.recording import Recording
@@ -341,7 +341,7 @@ def _is_number(token: str) -> bool:
 
 def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "magslam") -> None:
     """Write ``recording`` as a CARMEN log with PARAM, ODOM, TRUEPOS and FLASER lines (atomically)."""
-    rec = recording
+    rec = checked(recording, path)
     lines = ["# CARMEN Logfile", "# file format is one message per line",
              "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp",
              "# written by magslam-warp; '# HIJACK' marks a hijack before the next laser message"]

@@ -70,8 +70,8 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
 from magslam_warp.io import cdr
-from magslam_warp.io._common import (angles_are_linspace, format_float32, format_float64, interpolate,
-                                     make_recording, motion_from_poses, parse_float)
+from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
+                                     interpolate, make_recording, motion_from_poses, parse_float)
 from magslam_warp.io.ros2_msgdefs import full_definition
 from magslam_warp.recording import Recording
 
@@ -673,7 +673,7 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
     """
     from mcap.writer import CompressionType, Writer
 
-    rec = recording
+    rec = checked(recording, path)
     kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     if compression not in kinds:
         raise MagslamError(f"{os.fspath(path)}: compression must be zstd, lz4 or none, got {compression!r}")

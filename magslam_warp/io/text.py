@@ -49,7 +49,7 @@ import numpy as np
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import (angles_are_linspace, format_float32, format_float32_array,
+from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, linspace_angles, make_recording, parse_float)
 from magslam_warp.recording import Recording
 
@@ -387,7 +387,7 @@ def write_text(recording: Recording, path: str | os.PathLike) -> None:
     with the float64 repr, so :func:`read_text` gives back an equal recording (see the module
     docstring for what the format cannot carry).
     """
-    rec = recording
+    rec = checked(recording, path)
     lines = ["# format: magslam-text 1"]
     angles = rec.beam_angles
     if angles_are_linspace(angles):

@@ -1,0 +1,171 @@
+"""Paper-style text log: the paper's Fig. 3 example, the grammar, headers and exact round trips."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from io_fixtures import PAPER_FIG3, describe_difference, make_recording
+from magslam_warp.errors import MagslamError
+from magslam_warp.io import load_recording, save_recording
+from magslam_warp.io.text import read_text, write_text
+
+FIG3_VALUES = [float(t) for line in PAPER_FIG3.splitlines()[:-1] for t in line.split()
+               if t not in ("Laser",)][1:]
+
+
+def write(tmp_path, text: str, name: str = "log.txt"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_fixture_is_the_paper_verbatim():
+    paper = open("/work/shared/paper/zhang-martin-magnetic-anomaly-slam.md", encoding="utf-8").read()
+    start = paper.index("Laser\t181")
+    end = paper.index("\n", paper.index("CTRMAG\t", start)) + 1
+    assert paper[start:end] == PAPER_FIG3
+
+
+def test_paper_example_declares_181_but_prints_178_readings(tmp_path):
+    # The figure as printed holds 178 numbers after "Laser 181": strict reading refuses it.
+    assert len(FIG3_VALUES) == 178
+    path = write(tmp_path, PAPER_FIG3, "fig3.txt")
+    with pytest.raises(MagslamError, match=r"fig3\.txt:16: Laser at line 1 declares 181 readings but only 178 came "
+                                           r"before 'CTRMAG'"):
+        read_text(path)
+
+
+def test_paper_example_parses_with_padding(tmp_path):
+    path = write(tmp_path, PAPER_FIG3, "fig3.txt")
+    with pytest.warns(UserWarning, match=r"fig3\.txt:1: Laser declares 181 readings but has 178"):
+        rec = read_text(path, short_scans="pad")
+    assert rec.step_count == 1 and rec.beam_count == 181
+    np.testing.assert_array_equal(rec.ranges[0, :178], np.array(FIG3_VALUES, np.float32))
+    assert np.isnan(rec.ranges[0, 178:]).all()
+    assert rec.ranges[0, 0] == np.float32(7.54) and rec.ranges[0, 11] == np.float32(6.9)
+    # Fig. 3 prints 81.87 thirteen times (1 + 5 on its 7th line, 6 on the 8th, 1 on the 9th) and 81.91 once
+    assert np.sum(rec.ranges[0] == np.float32(81.87)) == 13
+    assert np.sum(rec.ranges[0] == np.float32(81.91)) == 1
+    # every 81.87 / 81.91 status code counts as a no-return (range_max = 81.83)
+    big = rec.ranges[0] >= 81.0
+    assert np.array_equal(rec.no_return_mask()[0] & ~np.isnan(rec.ranges[0]), big)
+    np.testing.assert_array_equal(rec.control[0], np.array([0.080029, 0.295245, 0.0], np.float32))
+    assert rec.compass[0] == np.float32(np.radians(255.34))
+    np.testing.assert_array_equal(rec.mag[0, :2], np.array([-0.337986, -1.29203], np.float32))
+    assert np.isnan(rec.mag[0, 2])
+    assert rec.mag_planar[0] == pytest.approx(np.hypot(0.337986, 1.29203), rel=1e-6)
+    assert rec.time[0] == np.float64(np.float32(0.080029))
+    assert rec.metadata["mag_unit"] == "sensor units"
+    np.testing.assert_allclose(rec.beam_angles[[0, 90, 180]], [-np.pi / 2, 0, np.pi / 2], atol=1e-7)
+    assert rec.range_max == 81.83 and rec.no_return == 81.87
+
+
+def test_two_segments_with_hijack_wrapping_and_mixed_whitespace(tmp_path):
+    text = ("# a plain comment\n"
+            "Laser 3 1.5\t2.5\n   3.5\n"
+            "CTRMAG 0.1 0.5 0.01 90 10 20\n"
+            "GTPOSE 1 2 0.5\n"
+            "\n"
+            "HIJACK\n"
+            "Laser\t3\t4 5 6\n"
+            "CTRMAG\t0.2\t-0.5\t0\tnan\tnan\tnan\t7\n"
+            "GTPOSE 3 4 -1\n")
+    rec = read_text(write(tmp_path, text))
+    assert rec.step_count == 2
+    np.testing.assert_array_equal(rec.ranges, [[1.5, 2.5, 3.5], [4, 5, 6]])
+    np.testing.assert_array_equal(rec.hijack, [False, True])
+    assert rec.segments() == [(0, 1), (1, 2)]
+    np.testing.assert_allclose(rec.time, [0.1, np.float64(np.float32(0.1)) + np.float64(np.float32(0.2))])
+    assert rec.compass[0] == np.float32(np.pi / 2) and np.isnan(rec.compass[1])
+    assert np.isnan(rec.mag[1, :2]).all() and rec.mag[1, 2] == 7
+    assert rec.pose_kind == "ground_truth"
+    np.testing.assert_array_equal(rec.pose, np.array([[1, 2, 0.5], [3, 4, -1]], np.float32))
+
+
+def test_headers_set_geometry_units_and_metadata(tmp_path):
+    text = ("# beams: 5 90\n# range_max: 8\n# no_return: 8.191\n# mag_unit: uT\n# time0: 100\n"
+            "# pose_kind: reference\n# robot: stark\n"
+            "Laser 5 1 2 3 4 5\nCTRMAG 0.5 0 0 0 1 1\nGTPOSE 0 0 0\n"
+            "Laser 5 1 2 3 4 5\nCTRMAG 0.25 0 0 0 1 1\n")
+    rec = read_text(write(tmp_path, text))
+    np.testing.assert_allclose(rec.beam_angles, np.radians([-45, -22.5, 0, 22.5, 45]), atol=1e-7)
+    assert (rec.range_max, rec.no_return) == (8.0, 8.191)
+    np.testing.assert_array_equal(rec.time, [100.0, 100.25])
+    assert rec.metadata["mag_unit"] == "uT" and rec.metadata["robot"] == "stark"
+    assert rec.pose_kind == "reference" and np.isnan(rec.pose[1]).all()
+
+
+def test_angle_min_max_and_explicit_beam_angles(tmp_path):
+    rec = read_text(write(tmp_path, "# angle_min: -1\n# angle_max: 1\nLaser 3 1 1 1\nCTRMAG 0 0 0 0 0 0\n"))
+    np.testing.assert_array_equal(rec.beam_angles, np.array([-1, 0, 1], np.float32))
+    rec = read_text(write(tmp_path, "# beam_angles: -0.5 0.1 0.7\nLaser 3 1 1 1\nCTRMAG 0 0 0 0 0 0\n"))
+    np.testing.assert_array_equal(rec.beam_angles, np.array([-0.5, 0.1, 0.7], np.float32))
+
+
+@pytest.mark.parametrize("options", [
+    {}, {"pose_kind": "reference"}, {"pose_kind": None}, {"mag": "xy"}, {"mag": ""}, {"compass": False},
+    {"even_angles": False}, {"nan_pose_rows": (0, 4)}, {"hijack_at": (0, 3, 11)}, {"seed": 7, "steps": 40, "beams": 181},
+])
+def test_round_trip_is_exact(tmp_path, options):
+    rec = make_recording(**options)
+    path = tmp_path / "rt.mslog"
+    save_recording(rec, path)
+    back = load_recording(path)
+    assert rec.equals(back), describe_difference(rec, back)
+    assert back.metadata["sensor"] == "test scanner" and back.metadata["mag_unit"] == "uT"
+    assert back.metadata["format"] == "text"
+
+
+def test_round_trip_of_a_parsed_paper_log_is_stable(tmp_path):
+    # complete the scan to 181 readings on its last line (which starts with a tab, then 1.87 1.87)
+    text = PAPER_FIG3.replace("\n\t1.87\t1.87\t", "\n\t1.87\t1.87\t1\t2\t3\t")
+    assert text.count("\t1\t2\t3\t") == 1
+    first = read_text(write(tmp_path, text))
+    assert first.beam_count == 181
+    write_text(first, tmp_path / "again.txt")
+    assert first.equals(read_text(tmp_path / "again.txt"))
+
+
+def test_dropouts_are_written_as_no_return(tmp_path):
+    rec = make_recording(dropouts=True)
+    write_text(rec, tmp_path / "d.txt")
+    back = read_text(tmp_path / "d.txt")
+    assert back.ranges[0, 1] == np.float32(rec.no_return)
+    mask = ~np.isnan(rec.ranges)
+    np.testing.assert_array_equal(back.ranges[mask], rec.ranges[mask])
+
+
+def test_writer_refuses_an_inconsistent_recording(tmp_path):
+    rec = make_recording()
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    rec.ranges = rec.ranges[:, :3]  # inconsistent on purpose: beam_angles still has 9 entries
+    with pytest.raises(MagslamError, match=r"out\.txt: cannot write: Recording: beam_angles has shape \(9,\), "
+                                           r"expected \(3\)"):
+        write_text(rec, target)
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_writer_failing_half_way_leaves_the_old_file(tmp_path, monkeypatch):
+    import magslam_warp.io.text as text_module
+
+    rec = make_recording(steps=12)
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    calls = []
+    real = text_module.format_float64
+
+    def failing(value):
+        calls.append(value)
+        if len(calls) > 12:  # past the header: step lines have been written already
+            raise OSError(28, "No space left on device")
+        return real(value)
+
+    monkeypatch.setattr(text_module, "format_float64", failing)
+    with pytest.raises(OSError, match="No space left"):
+        write_text(rec, target)
+    assert len(calls) > 12
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
