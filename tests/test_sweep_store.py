@@ -93,3 +93,14 @@ def test_resume_ignores_informational_fields(tmp_path):
 def test_safe_name():
     assert safe_name("hallway-elevator-mcap:s3:h0:laser+mag") == "hallway-elevator-mcap_s3_h0_laser+mag"
     assert safe_name("a/b c") == "a_b_c"
+
+
+def test_resume_refusal_names_the_option_not_the_value_derived_from_it(tmp_path):
+    from magslam_warp.sweep.store import _diff
+
+    stored = {"sweep": {"reloc_budget": 20, "reloc_grace_steps": 10, "thresholds": {"hold_steps": 10}}}
+    asked = {"sweep": {"reloc_budget": 21, "reloc_grace_steps": 11, "thresholds": {"hold_steps": 11}}}
+    assert _diff(stored, asked) == "sweep.thresholds.hold_steps: 10 vs 11"
+    grace = {"sweep": {"reloc_budget": 25, "reloc_grace_steps": 15, "thresholds": {"hold_steps": 10}}}
+    assert _diff(stored, grace) == "sweep.reloc_grace_steps: 10 vs 15"
+    assert _diff(stored, stored) is None

@@ -33,6 +33,9 @@ STORE_FORMAT = "magslam-warp-sweep/1"
 # recording paths) is informational.
 COMPARED_SECTIONS = ("format", "sweep", "recordings")
 NOT_COMPARED_SWEEP_KEYS = ("out_dir",)
+# sweep keys computed from other options (reloc_budget = filter.reloc_iterations + grace; the grace
+# defaults to hold_steps): a difference there is reported only when no option differs.
+DERIVED_KEYS = ("sweep.reloc_grace_steps", "sweep.reloc_budget")   # most direct first
 
 
 def safe_name(run_id: str) -> str:
@@ -76,25 +79,32 @@ def read_runs(path: str | os.PathLike) -> tuple[list[dict], int]:
     return records, good
 
 
-def _diff(a, b, where: str = "") -> str | None:
-    """Dotted path and values of the first difference between two JSON values, or None."""
+def _diffs(a, b, where: str = ""):
+    """Dotted path and values of every difference between two JSON values, in key order."""
     if isinstance(a, dict) and isinstance(b, dict):
         for key in sorted(set(a) | set(b)):
             sub = f"{where}.{key}" if where else key
             if key not in a or key not in b:
-                return f"{sub}: {'missing' if key not in a else json.dumps(a[key])} vs " \
-                       f"{'missing' if key not in b else json.dumps(b[key])}"
-            d = _diff(a[key], b[key], sub)
-            if d:
-                return d
-        return None
-    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+                yield f"{sub}: {'missing' if key not in a else json.dumps(a[key])} vs " \
+                      f"{'missing' if key not in b else json.dumps(b[key])}"
+            else:
+                yield from _diffs(a[key], b[key], sub)
+    elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         for i, (x, y) in enumerate(zip(a, b)):
-            d = _diff(x, y, f"{where}[{i}]")
-            if d:
-                return d
-        return None
-    return None if a == b else f"{where}: {json.dumps(a)} vs {json.dumps(b)}"
+            yield from _diffs(x, y, f"{where}[{i}]")
+    elif a != b:
+        yield f"{where}: {json.dumps(a)} vs {json.dumps(b)}"
+
+
+def _diff(a, b) -> str | None:
+    """The difference to report first: one in an option the user sets, before one in a value
+    derived from options (:data:`DERIVED_KEYS`), so that changing ``--hold-steps`` names
+    ``hold_steps`` and not the ``reloc_budget`` that follows from it. None when equal."""
+    found = list(_diffs(a, b))
+    own = [d for d in found if not d.split(":", 1)[0].startswith(DERIVED_KEYS)]
+    rank = {k: i for i, k in enumerate(DERIVED_KEYS)}
+    derived = sorted(found, key=lambda d: rank.get(d.split(":", 1)[0], len(rank)))
+    return (own or derived or [None])[0]
 
 
 def _compared(config: dict) -> dict:
