@@ -15,12 +15,18 @@ PURPOSE_MOTION = wp.constant(1)
 PURPOSE_HIJACK = wp.constant(2)
 PURPOSE_RESAMPLE = wp.constant(3)
 
+# PCG multiplier and increment as typed uint32 constants: a bare literal above 2**31 - 1 would be
+# emitted as a wp::int32 constant (and draw a clang -Wconstant-conversion warning)
+PCG_MULTIPLIER = wp.constant(wp.uint32(747796405))
+PCG_INCREMENT = wp.constant(wp.uint32(2891336453))
+PCG_OUTPUT_MULTIPLIER = wp.constant(wp.uint32(277803737))
+
 
 @wp.func
 def pcg_hash(v: wp.uint32) -> wp.uint32:
     """PCG-RXS-M-XS hash (Jarzynski & Olano 2020), the one Warp's own ``rand_init`` uses."""
-    b = v * wp.uint32(747796405) + wp.uint32(2891336453)
-    c = ((b >> ((b >> wp.uint32(28)) + wp.uint32(4))) ^ b) * wp.uint32(277803737)
+    b = v * PCG_MULTIPLIER + PCG_INCREMENT
+    c = ((b >> ((b >> wp.uint32(28)) + wp.uint32(4))) ^ b) * PCG_OUTPUT_MULTIPLIER
     return (c >> wp.uint32(22)) ^ c
 
 

@@ -1,0 +1,111 @@
+"""Plain NumPy references of the Warp kernels in ``kernels/`` (float64 unless stated otherwise).
+
+Each function restates what a kernel documents, written the obvious way (loops, sorting,
+``np.searchsorted``) rather than the way the kernel does it, so that a test comparing the two
+checks the kernel and not a copy of it. The random streams are reproduced bit for bit, which
+lets the tests compare sampled motion, resampling and hijack resets exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import numpy as np
+
+MASK32 = 0xFFFFFFFF
+
+
+# --- random streams (kernels/rng.py and Warp's rand.h) -------------------------------------
+def pcg_hash(v) -> np.ndarray:
+    """PCG-RXS-M-XS hash of uint32 values (as uint64 arrays holding 32-bit values)."""
+    v = np.asarray(v, dtype=np.int64).astype(np.uint64) & np.uint64(MASK32)
+    b = (v * np.uint64(747796405) + np.uint64(2891336453)) & np.uint64(MASK32)
+    c = (((b >> ((b >> np.uint64(28)) + np.uint64(4))) ^ b) * np.uint64(277803737)) & np.uint64(MASK32)
+    return (c >> np.uint64(22)) ^ c
+
+
+def stream_state(seed, entry, purpose, index) -> np.ndarray:
+    """State of ``kernels.rng.stream(seed, entry, purpose, index)`` (broadcast over the inputs)."""
+    m = np.uint64(MASK32)
+    h = pcg_hash(seed)
+    h = pcg_hash((h + np.asarray(entry, np.uint64)) & m)
+    h = pcg_hash((h + np.asarray(purpose, np.uint64)) & m)
+    return pcg_hash((h + pcg_hash(index)) & m)   # wp.rand_init(seed=h, offset=index)
+
+
+def uniforms(seed, entry, purpose, index, count: int) -> np.ndarray:
+    """The first ``count`` ``wp.randf`` draws of each stream, shape (..., count), exact float32 values."""
+    state = stream_state(seed, entry, purpose, index)
+    out = []
+    for _ in range(count):
+        state = pcg_hash(state)
+        out.append((state >> np.uint64(8)).astype(np.float64) * 2.0**-24)
+    return np.stack(out, axis=-1)
+
+
+PURPOSE_MOTION, PURPOSE_HIJACK, PURPOSE_RESAMPLE = 1, 2, 3
+
+
+# --- statistics helpers --------------------------------------------------------------------
+def chi2_upper(dof: int, alpha: float) -> float:
+    """Upper ``alpha`` quantile of the chi-square distribution (Wilson-Hilferty; good for dof >= 10)."""
+    z = NormalDist().inv_cdf(1.0 - alpha)
+    k = float(dof)
+    return k * (1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k))) ** 3
+
+
+def chi2_lower(dof: int, alpha: float) -> float:
+    """Lower ``alpha`` quantile of the chi-square distribution (Wilson-Hilferty)."""
+    z = NormalDist().inv_cdf(alpha)
+    k = float(dof)
+    return k * (1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k))) ** 3
+
+
+def ks_uniform(samples, lo: float, hi: float) -> float:
+    """Kolmogorov-Smirnov statistic D of samples against U(lo, hi)."""
+    u = np.sort((np.asarray(samples, np.float64) - lo) / (hi - lo))
+    n = u.size
+    i = np.arange(1, n + 1)
+    return float(max(np.max(i / n - u), np.max(u - (i - 1) / n)))
+
+
+def ks_critical(n: int, alpha: float) -> float:
+    """Asymptotic KS critical value sqrt(-ln(alpha / 2) / 2) / sqrt(n)."""
+    return math.sqrt(-0.5 * math.log(alpha / 2.0)) / math.sqrt(n)
+
+
+# --- motion (kernels/motion.py) -------------------------------------------------------------
+def wrap_angle(a):
+    """Angles wrapped to [-pi, pi)."""
+    return (np.asarray(a, np.float64) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def arc(pose: np.ndarray, speed, turn_rate, dt) -> np.ndarray:
+    """Constant-speed, constant-turn-rate motion of poses (n, 3) over dt (straight below 1e-6 rad/s)."""
+    x, y, yaw = pose[..., 0], pose[..., 1], pose[..., 2]
+    speed = np.broadcast_to(np.asarray(speed, np.float64), x.shape)
+    turn_rate = np.broadcast_to(np.asarray(turn_rate, np.float64), x.shape)
+    straight = np.abs(turn_rate) < 1e-6
+    safe = np.where(straight, 1.0, turn_rate)
+    r = speed / safe
+    yaw2 = yaw + turn_rate * dt
+    xs = np.where(straight, x + speed * dt * np.cos(yaw), x + r * (np.sin(yaw2) - np.sin(yaw)))
+    ys = np.where(straight, y + speed * dt * np.sin(yaw), y - r * (np.cos(yaw2) - np.cos(yaw)))
+    return np.stack([xs, ys, wrap_angle(np.where(straight, yaw, yaw2))], axis=-1)
+
+
+def motion(pose, control, seed, entry, *, speed_error, speed_error_ratio, turn_rate_error,
+           turn_rate_error_ratio, scale=1.0, compass=None, compass_error=0.0) -> np.ndarray:
+    """The motion kernel for one run: poses (n, 3), control (dt, v, w), the run's seed and entry."""
+    dt, v, w = (float(c) for c in control)
+    n = pose.shape[0]
+    u = uniforms(seed, entry, PURPOSE_MOTION, np.arange(n), 2)
+    ev = scale * (speed_error + speed_error_ratio * abs(v))
+    ew = scale * (turn_rate_error + turn_rate_error_ratio * abs(w))
+    out = arc(pose, v + ev * (2.0 * u[:, 0] - 1.0), w + ew * (2.0 * u[:, 1] - 1.0), dt)
+    if compass is not None and compass_error > 0:
+        d = wrap_angle(out[:, 2] - compass)
+        out[:, 2] = np.where(d > compass_error, wrap_angle(compass + compass_error),
+                             np.where(d < -compass_error, wrap_angle(compass - compass_error), out[:, 2]))
+    return out
