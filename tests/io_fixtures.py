@@ -109,3 +109,155 @@ def describe_difference(a: Recording, b: Recording) -> str:
         if getattr(a, name) != getattr(b, name):
             out.append(f"{name}: {getattr(a, name)!r} != {getattr(b, name)!r}")
     return ", ".join(out) or "none"
+
+
+# --- MCAP files as ROS 2 (rosbag2) records them ------------------------------------------------
+T0 = 1_700_000_000.0
+"""Start of the synthetic ROS 2 bags [s since the epoch]."""
+
+
+def _stamp(t: float) -> dict:
+    ns = int(round(t * 1e9))
+    return {"sec": ns // 10**9, "nanosec": ns % 10**9}
+
+
+def _header(t: float, frame: str) -> dict:
+    return {"stamp": _stamp(t), "frame_id": frame}
+
+
+def _quat(yaw: float) -> dict:
+    return {"x": 0.0, "y": 0.0, "z": float(np.sin(yaw / 2)), "w": float(np.cos(yaw / 2))}
+
+
+def _vec(x=0.0, y=0.0, z=0.0) -> dict:
+    return {"x": float(x), "y": float(y), "z": float(z)}
+
+
+def bag_scan_times(scans: int = 20) -> np.ndarray:
+    """Scan stamps [s] of :func:`write_ros2_bag` (10 Hz, off the other sensors' sample grids)."""
+    ns = np.array([int(round((T0 + 0.013 + 0.1 * k) * 1e9)) for k in range(scans)])
+    return (ns // 10**9).astype(np.float64) + (ns % 10**9).astype(np.float64) * 1e-9
+
+
+def bag_twist(s):
+    """Forward speed [m/s] and turn rate [rad/s] of the bags' odometry at s seconds after T0 (linear in s)."""
+    return 0.2 + 0.05 * s, -0.1 + 0.02 * s
+
+
+def bag_field_tesla(s):
+    """The bags' magnetic field (x, y, z) [T] at s seconds after T0 (linear in s)."""
+    return 20e-6 + 1e-6 * s, -5e-6 + 2e-6 * s, -40e-6 + 0 * s
+
+
+def bag_truth(s):
+    """The bags' ground-truth pose (x, y, yaw) at s seconds after T0 (linear in s)."""
+    return 1.0 + 0.3 * s, 2.0 - 0.1 * s, 0.5 + 0.2 * s
+
+
+def write_ros2_bag(path, *, scans: int = 20, beams: int = 11, scan_topic: str | None = "/scan",
+                   extra_scan_topic: str | None = None, motion: str | None = "odometry",
+                   odom_topic: str = "/odom", mag_topics: tuple[str, ...] = ("/imu/mag",),
+                   mag_gap: tuple[float, float] | None = None, truth: str | None = "pose",
+                   truth_topic: str = "/mocap/pose", hijack_before: int | None = None,
+                   hijack_type: str = "header", chunk_size: int = 1 << 20, seed: int = 0) -> np.ndarray:
+    """Write an MCAP the way rosbag2 records one, with ``mcap_ros2``'s own (generic) serializer.
+
+    Schemas are the full ``.msg`` texts with comments and ``MSG:`` dependency sections; sensors
+    run at their own rates (scans 10 Hz, odometry 50 Hz, magnetometer 100 Hz, mocap 30 Hz) and
+    carry signals linear in time, so interpolation to the scan stamps has a closed-form answer
+    (see ``bag_twist``, ``bag_field_tesla``, ``bag_truth``). ``/tf`` and ``/rosout`` messages are
+    there to be ignored.
+
+    Args:
+        motion: ``"odometry"`` (twist + poses), ``"odometry-poses"`` (Odometry with zero twist,
+            poses integrating ``bag_twist``), ``"twist"`` (TwistStamped) or None.
+        mag_gap: (start, end) seconds after T0 without magnetometer messages.
+        truth: ``"pose"`` (PoseStamped), ``"odometry"`` (Odometry) or None.
+        hijack_before: Scan index whose stamp a hijack marker precedes.
+        hijack_type: ``"header"`` (std_msgs/Header, stamped) or ``"empty"`` (std_msgs/Empty, log time).
+
+    Returns:
+        The ranges written, shape (scans, beams), float32 (+inf: no return, -inf: too close, NaN).
+    """
+    from mcap_ros2.writer import Writer
+
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    rng = np.random.default_rng(seed)
+    ranges = rng.uniform(0.1, 9.0, (scans, beams)).astype(np.float32)
+    ranges[1, 2] = np.inf
+    ranges[2, 3] = -np.inf
+    ranges[3, 4] = np.nan
+    times = bag_scan_times(scans)
+    end = times[-1] - T0 + 0.1
+    events = []  # (t, order, topic, type, message)
+    for k, t in enumerate(times if scan_topic else ()):
+        events.append((t, 1, scan_topic, "sensor_msgs/msg/LaserScan", {
+            "header": _header(t, "laser"), "angle_min": -1.5, "angle_max": 1.5,
+            "angle_increment": 3.0 / (beams - 1), "time_increment": 0.0, "scan_time": 0.1,
+            "range_min": 0.05, "range_max": 10.0, "ranges": ranges[k].tolist(),
+            "intensities": [100.0] * beams}))
+        if extra_scan_topic:
+            events.append((t, 1, extra_scan_topic, "sensor_msgs/msg/LaserScan", {
+                "header": _header(t, "rear"), "angle_min": -1.0, "angle_max": 1.0,
+                "angle_increment": 2.0 / 4, "time_increment": 0.0, "scan_time": 0.1,
+                "range_min": 0.05, "range_max": 5.0, "ranges": [1.0, 2.0, 3.0, 4.0, 5.0], "intensities": []}))
+    x = y = yaw = 0.0
+    for j in range(int(end / 0.02) + 2):
+        s = j * 0.02 - 0.01
+        v, w = bag_twist(s)
+        if motion in ("odometry", "odometry-poses"):
+            twist = (v, w) if motion == "odometry" else (0.0, 0.0)
+            events.append((T0 + s, 0, odom_topic, "nav_msgs/msg/Odometry", {
+                "header": _header(T0 + s, "odom"), "child_frame_id": "base_link",
+                "pose": {"pose": {"position": _vec(x, y), "orientation": _quat(yaw)}, "covariance": [0.0] * 36},
+                "twist": {"twist": {"linear": _vec(twist[0]), "angular": _vec(z=twist[1])},
+                          "covariance": [0.0] * 36}}))
+        elif motion == "twist":
+            events.append((T0 + s, 0, odom_topic, "geometry_msgs/msg/TwistStamped", {
+                "header": _header(T0 + s, "base_link"), "twist": {"linear": _vec(v), "angular": _vec(z=w)}}))
+        x, y, yaw = x + v * 0.02 * np.cos(yaw), y + v * 0.02 * np.sin(yaw), yaw + w * 0.02
+    for j in range(int(end / 0.01) + 1):
+        s = 0.05 + j * 0.01
+        if mag_gap is not None and mag_gap[0] < s < mag_gap[1]:
+            continue
+        for topic in mag_topics:
+            events.append((T0 + s, 0, topic, "sensor_msgs/msg/MagneticField", {
+                "header": _header(T0 + s, "imu"), "magnetic_field": _vec(*bag_field_tesla(s)),
+                "magnetic_field_covariance": [0.0] * 9}))
+    for j in range(int(end * 30) + 2):
+        s = j / 30 - 0.02
+        px, py, pyaw = bag_truth(s)
+        if truth == "pose":
+            events.append((T0 + s, 0, truth_topic, "geometry_msgs/msg/PoseStamped", {
+                "header": _header(T0 + s, "map"), "pose": {"position": _vec(px, py), "orientation": _quat(pyaw)}}))
+        elif truth == "odometry":
+            events.append((T0 + s, 0, truth_topic, "nav_msgs/msg/Odometry", {
+                "header": _header(T0 + s, "map"), "child_frame_id": "base_link",
+                "pose": {"pose": {"position": _vec(px, py), "orientation": _quat(pyaw)}, "covariance": [0.0] * 36},
+                "twist": {"twist": {"linear": _vec(), "angular": _vec()}, "covariance": [0.0] * 36}}))
+    for j in range(int(end * 5)):
+        t = T0 + 0.2 * j
+        events.append((t, 0, "/tf", "tf2_msgs/msg/TFMessage", {"transforms": [{
+            "header": _header(t, "odom"), "child_frame_id": "base_link",
+            "transform": {"translation": _vec(1, 2), "rotation": _quat(0.3)}}]}))
+    events.append((T0, 0, "/rosout", "rcl_interfaces/msg/Log", {
+        "stamp": _stamp(T0), "level": 20, "name": "rosbag2_recorder", "msg": "Recording...",
+        "file": "recorder.cpp", "function": "record", "line": 42}))
+    if hijack_before is not None:
+        t = (times[hijack_before - 1] + times[hijack_before]) / 2
+        if hijack_type == "header":
+            events.append((t, 0, "/magslam/hijack", "std_msgs/msg/Header", _header(t, "map")))
+        else:
+            events.append((t, 0, "/magslam/hijack", "std_msgs/msg/Empty", {}))
+    events.sort(key=lambda e: (e[0], e[1]))
+    with open(path, "wb") as fh:
+        writer = Writer(fh, chunk_size=chunk_size)
+        schemas = {}
+        for t, _, topic, datatype, message in events:
+            if datatype not in schemas:
+                schemas[datatype] = writer.register_msgdef(datatype, full_definition(datatype))
+            ns = int(round(t * 1e9))
+            writer.write_message(topic, schemas[datatype], message, log_time=ns, publish_time=ns)
+        writer.finish()
+    return ranges

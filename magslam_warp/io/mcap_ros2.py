@@ -515,6 +515,9 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
         ingest = _McapIngest(path, fh, size, scan_topic)
         ingest.run()
     scans_of = {cid: ingest.channels[cid].topic for cid in ingest.scans}
+    if not ingest.finished and not scans_of:
+        raise MagslamError(f"{os.fspath(path)}: MCAP ends at byte {ingest.truncated_at} without a footer (the "
+                           f"writer did not finish), before any complete LaserScan message")
     if not ingest.finished:
         warnings.warn(f"{os.fspath(path)}: MCAP ends at byte {ingest.truncated_at} without a footer (the writer "
                       f"did not finish); read the {sum(s.count() for s in ingest.scans.values())} scans before it",
