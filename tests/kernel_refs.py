@@ -109,3 +109,47 @@ def motion(pose, control, seed, entry, *, speed_error, speed_error_ratio, turn_r
         out[:, 2] = np.where(d > compass_error, wrap_angle(compass + compass_error),
                              np.where(d < -compass_error, wrap_angle(compass - compass_error), out[:, 2]))
     return out
+
+
+# --- ray casting (kernels/raycast.py) -------------------------------------------------------
+def ray_cells(width: int, height: int, gx: float, gy: float, angle: float, t_stop: float):
+    """Cells (ix, iy, t_enter [cells]) crossed by the ray from (gx, gy) [cells] inside the grid box,
+    in order, for t_enter < t_stop.
+
+    Found by sorting every crossing of a grid line and taking the cell of each piece's midpoint,
+    not by stepping like the kernel does.
+    """
+    dx, dy = math.cos(angle), math.sin(angle)
+    t_min, t_max = 0.0, float(t_stop)
+    for g, d, size in ((gx, dx, width), (gy, dy, height)):
+        if abs(d) < 1e-300:
+            if g < 0 or g >= size:
+                return []
+            continue
+        t0, t1 = (0.0 - g) / d, (size - g) / d
+        t_min, t_max = max(t_min, min(t0, t1)), min(t_max, max(t0, t1))
+    if t_min >= t_max:
+        return []
+    cuts = [t_min]
+    for g, d in ((gx, dx), (gy, dy)):
+        if abs(d) < 1e-300:
+            continue
+        k = np.arange(math.floor(min(g + t_min * d, g + t_max * d)), math.ceil(max(g + t_min * d, g + t_max * d)) + 1)
+        t = (k - g) / d
+        cuts.extend(t[(t > t_min) & (t < t_max)].tolist())
+    cuts = np.unique(np.array(cuts))
+    ends = np.append(cuts[1:], t_max)
+    mid = (cuts + ends) / 2
+    ix = np.floor(gx + mid * dx).astype(int)
+    iy = np.floor(gy + mid * dy).astype(int)
+    keep = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
+    return [(int(a), int(b), float(t)) for a, b, t in zip(ix[keep], iy[keep], cuts[keep])]
+
+
+def cast(occupied: np.ndarray, gx: float, gy: float, angle: float, max_cells: float) -> float:
+    """Distance [cells] to the entry of the first occupied cell (0 inside one), else ``max_cells``."""
+    height, width = occupied.shape
+    for ix, iy, t in ray_cells(width, height, gx, gy, angle, max_cells):
+        if occupied[iy, ix]:
+            return t
+    return float(max_cells)
