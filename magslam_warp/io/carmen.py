@@ -188,7 +188,8 @@ class _CarmenParser:
         except ValueError:
             raise self.err(number, f"{tokens[0]} {what} must be an integer, got {tokens[at][:40]!r}") from None
         if n < 0 or at + 1 + n > len(tokens):
-            raise self.err(number, f"{tokens[0]} declares {n} {what.replace('count', '').strip()} "
+            noun = what.replace("count", "").strip() + "s"
+            raise self.err(number, f"{tokens[0]} declares {n} {noun} "
                                    f"but the line has only {len(tokens) - at - 1} more fields")
         return n
 
@@ -287,7 +288,7 @@ class _CarmenParser:
         bad = np.flatnonzero(np.diff(time) < 0)
         if bad.size:
             raise self.err(self.scan_line[int(bad[0]) + 1], "laser time stamp goes backwards "
-                                                           f"({time[bad[0] + 1]!r} after {time[bad[0]]!r})")
+                                                           f"({float(time[bad[0] + 1])!r} after {float(time[bad[0]])!r})")
         laser_pose, odom_pose = rows[:, 1:4], rows[:, 4:7]
         dt = np.zeros(time.size, np.float32)
         dt[1:] = np.diff(time).astype(np.float32)
