@@ -153,3 +153,38 @@ def cast(occupied: np.ndarray, gx: float, gy: float, angle: float, max_cells: fl
         if occupied[iy, ix]:
             return t
     return float(max_cells)
+
+
+# --- laser score (kernels/laser.py) ---------------------------------------------------------
+def laser_terms(occupied, origin, cell, pose, ranges, angles, *, beam_stride, max_range, range_max):
+    """(measured z, expected range) [m] of each scored beam of one particle, NaN dropouts removed.
+
+    Beam angles are added in float32 as the kernel does, so both cast the same direction.
+    """
+    max_cells = float(np.float32(max_range) / np.float32(cell))
+    gx, gy = (pose[0] - origin[0]) / cell, (pose[1] - origin[1]) / cell
+    zs, es = [], []
+    for b in range(0, len(angles), beam_stride):
+        z = float(ranges[b])
+        if math.isnan(z):
+            continue
+        if z >= range_max or z > max_range:
+            z = max_range
+        a = float(np.float32(pose[2]) + np.float32(angles[b]))
+        e = min(cast(occupied, gx, gy, a, max_cells) * cell, max_range)
+        zs.append(z)
+        es.append(e)
+    return np.array(zs), np.array(es)
+
+
+def count_score(z, e, tolerance, temperature) -> float:
+    """The paper's matching-beam count over the temperature."""
+    return float(np.count_nonzero(np.abs(e - z) < tolerance)) / temperature
+
+
+def beam_score(z, e, *, max_range, temperature, sigma_hit, lambda_short, z_hit, z_short, z_max, z_rand) -> float:
+    """Sum of the log beam-mixture probabilities (hit, short, max, random) over the temperature."""
+    p = z_hit * np.exp(-0.5 * ((z - e) / sigma_hit) ** 2) / (sigma_hit * math.sqrt(2 * math.pi)) + z_rand / max_range
+    short = z_short * lambda_short * np.exp(-lambda_short * z) / (1.0 - np.exp(-lambda_short * e) + 1e-12)
+    p = p + np.where(z < e, short, 0.0) + np.where(z >= max_range, z_max, 0.0)
+    return float(np.sum(np.log(p))) / temperature

@@ -1,0 +1,135 @@
+"""kernels/laser.py (through launch_laser_score): the paper's beam count and the beam mixture vs NumPy."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+import kernel_refs as ref
+from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
+
+ORIGIN = (-2.0, -1.5)
+CELL = 0.1
+W, H = 40, 30
+BEAMS = 37
+MAX_RANGE = 3.0
+RANGE_MAX = 5.0
+MIXTURE = dict(sigma_hit=0.1, lambda_short=0.5, z_hit=0.8, z_short=0.05, z_max=0.05, z_rand=0.1)
+
+
+def world(seed=0):
+    """Two runs' grids (walls of a box plus random clutter), particles near a true pose, a scan."""
+    rng = np.random.default_rng(seed)
+    grids = []
+    for _ in range(2):
+        g = rng.random((H, W)) < 0.04
+        g[0, :] = g[-1, :] = g[:, 0] = g[:, -1] = True
+        grids.append(g)
+    angles = np.linspace(-np.pi / 2, np.pi / 2, BEAMS).astype(np.float32)
+    truth = np.array([0.3, 0.2, 0.5])
+    _, expected = ref.laser_terms(grids[0], ORIGIN, CELL, truth, np.full(BEAMS, 1.0), angles, beam_stride=1,
+                                  max_range=RANGE_MAX, range_max=RANGE_MAX + 1)
+    scan = expected + rng.normal(0, 0.05, BEAMS)
+    scan[3] = np.nan                      # dropout
+    scan[5] = RANGE_MAX + 0.5             # no return (>= the sensor's range_max)
+    scan[8] = 4.0                         # a real return beyond the cast range: counts as R
+    particles = np.stack([truth + np.concatenate([rng.normal(0, 0.15, (64, 2)), rng.normal(0, 0.1, (64, 1))], 1)
+                          for _ in range(2)]).astype(np.float32)
+    return grids, angles, scan, particles
+
+
+def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, tolerance=0.15, n_active=(64, 64),
+          scoring=(1, 1), relocalizing=(0, 0), reloc_temperature_scale=3.0, device="cpu"):
+    runs, n = particles.shape[:2]
+    logw = wp.zeros((runs, n), dtype=wp.float32, device=device)
+
+    def i32(v):
+        return wp.array(np.asarray(v, np.int32), dtype=wp.int32, device=device)
+
+    launch_laser_score(wp.array(particles, dtype=wp.vec3, device=device), i32(n_active), i32(scoring),
+                       wp.array(np.concatenate([g.ravel() for g in grids]).astype(np.uint8), dtype=wp.uint8, device=device),
+                       wp.array(np.stack([np.zeros(BEAMS), scan]).astype(np.float32), dtype=wp.float32, device=device),
+                       wp.array(angles, dtype=wp.float32, device=device), i32(np.ones((runs, 1))), i32([0]),
+                       i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale, width=W, height=H, origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL,
+                       beam_stride=beam_stride, max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model],
+                       tolerance=tolerance, temperature=temperature, device=device, **MIXTURE)
+    return logw.numpy().astype(np.float64)
+
+
+def reference(grids, angles, scan, particles, *, model, temperature, beam_stride=1, tolerance=0.15):
+    """Reference log-weights and a mask of particles with no beam within 1e-4 of a decision edge."""
+    out = np.zeros(particles.shape[:2])
+    clear = np.ones(particles.shape[:2], bool)
+    for run in range(particles.shape[0]):
+        for p, pose in enumerate(particles[run].astype(np.float64)):
+            z, e = ref.laser_terms(grids[run], ORIGIN, CELL, pose, scan.astype(np.float32), angles,
+                                   beam_stride=beam_stride, max_range=MAX_RANGE, range_max=RANGE_MAX)
+            if model == "count":
+                out[run, p] = ref.count_score(z, e, tolerance, temperature)
+                clear[run, p] = not np.any(np.abs(np.abs(e - z) - tolerance) < 1e-4)
+            else:
+                out[run, p] = ref.beam_score(z, e, max_range=MAX_RANGE, temperature=temperature, **MIXTURE)
+                clear[run, p] = not np.any(np.abs(e - z) < 1e-4)
+    return out, clear
+
+
+def test_count_score_matches_the_reference_per_run_grid(device):
+    grids, angles, scan, particles = world()
+    for stride in (1, 3):
+        got = score(grids, angles, scan, particles, model="count", temperature=1.5, beam_stride=stride, device=device)
+        want, clear = reference(grids, angles, scan, particles, model="count", temperature=1.5, beam_stride=stride)
+        assert clear.mean() > 0.9
+        np.testing.assert_allclose(got[clear], want[clear], rtol=1e-6)
+        # the counts are integers over the temperature and vary between particles
+        counts = got * 1.5
+        np.testing.assert_allclose(counts, np.round(counts), atol=1e-4)
+        assert np.ptp(counts) >= 3
+    # the two runs see different grids
+    assert not np.array_equal(got[0], got[1])
+
+
+def test_beam_stride_scores_every_nth_beam_only():
+    grids, angles, scan, particles = world(1)
+    full = score(grids, angles, scan, particles, model="count", temperature=1.0)
+    sub = score(grids, angles, scan, particles, model="count", temperature=1.0, beam_stride=4)
+    scored = len(range(0, BEAMS, 4)) - sum(np.isnan(scan[b]) for b in range(0, BEAMS, 4))
+    assert np.all(sub <= scored) and np.all(sub <= full)
+    # with a 100 m tolerance every scored beam matches: counts equal the scored-beam counts
+    assert np.all(score(grids, angles, scan, particles, model="count", temperature=1.0, beam_stride=4,
+                        tolerance=100.0) == scored)
+    assert np.all(score(grids, angles, scan, particles, model="count", temperature=1.0,
+                        tolerance=100.0) == BEAMS - 1)
+
+
+def test_beam_mixture_matches_the_reference(device):
+    grids, angles, scan, particles = world(2)
+    got = score(grids, angles, scan, particles, model="beam", temperature=4.0, device=device)
+    want, clear = reference(grids, angles, scan, particles, model="beam", temperature=4.0)
+    assert clear.mean() > 0.9
+    np.testing.assert_allclose(got[clear], want[clear], rtol=2e-4, atol=2e-3)
+    # the particle nearest the truth scores among the best under both models
+    d = np.hypot(particles[0, :, 0] - 0.3, particles[0, :, 1] - 0.2) + np.abs(particles[0, :, 2] - 0.5)
+    assert np.argsort(-got[0]).tolist().index(int(np.argmin(d))) < 16
+
+
+def test_temperature_divides_the_log_weight():
+    grids, angles, scan, particles = world(3)
+    for model, t in (("count", 1.5), ("beam", 4.0)):
+        one = score(grids, angles, scan, particles, model=model, temperature=1.0)
+        np.testing.assert_allclose(score(grids, angles, scan, particles, model=model, temperature=t), one / t,
+                                   rtol=1e-6, atol=1e-6)
+
+
+def test_relocalizing_runs_score_at_the_scaled_temperature():
+    grids, angles, scan, particles = world(5)
+    mapping = score(grids, angles, scan, particles, model="count", temperature=1.5)
+    got = score(grids, angles, scan, particles, model="count", temperature=1.5, relocalizing=(0, 1),
+                reloc_temperature_scale=3.0)
+    np.testing.assert_array_equal(got[0], mapping[0])
+    np.testing.assert_allclose(got[1], mapping[1] / 3.0, rtol=1e-6)
+
+
+def test_inactive_slots_and_runs_not_scoring_get_zero():
+    grids, angles, scan, particles = world(4)
+    got = score(grids, angles, scan, particles, model="count", temperature=1.0, n_active=(10, 64), scoring=(1, 0))
+    assert np.all(got[0, 10:] == 0) and np.all(got[1] == 0) and np.all(got[0, :10] > 0)
