@@ -188,3 +188,38 @@ def beam_score(z, e, *, max_range, temperature, sigma_hit, lambda_short, z_hit, 
     short = z_short * lambda_short * np.exp(-lambda_short * z) / (1.0 - np.exp(-lambda_short * e) + 1e-12)
     p = p + np.where(z < e, short, 0.0) + np.where(z >= max_range, z_max, 0.0)
     return float(np.sum(np.log(p))) / temperature
+
+
+# --- magnetic map (kernels/magnetic.py) -----------------------------------------------------
+def mag_fill(total: np.ndarray, count: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Known cells: their mean; unknown ones: the 1/d^2-weighted mean of the known cells with
+    centre distance d <= radius [cells]; NaN when none. Arrays (H, W)."""
+    height, width = count.shape
+    mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    out = mean.copy()
+    ky, kx = np.nonzero(count > 0)
+    for iy in range(height):
+        for ix in range(width):
+            if count[iy, ix] > 0:
+                continue
+            d2 = (kx - ix) ** 2 + (ky - iy) ** 2
+            near = d2 <= radius_cells**2
+            if np.any(near):
+                w = 1.0 / d2[near]
+                out[iy, ix] = np.sum(w * mean[ky[near], kx[near]]) / np.sum(w)
+    return out
+
+
+def bilinear(values: np.ndarray, u: float, v: float) -> float:
+    """Bilinear value at (u, v) [cells] between the four surrounding cell centres (i + 0.5);
+    unknown (NaN) or outside corners are dropped and the rest renormalised; NaN when none is left."""
+    height, width = values.shape
+    i0, j0 = math.floor(u - 0.5), math.floor(v - 0.5)
+    au, av = (u - 0.5) - i0, (v - 0.5) - j0
+    num = den = 0.0
+    for i, wu in ((i0, 1 - au), (i0 + 1, au)):
+        for j, wv in ((j0, 1 - av), (j0 + 1, av)):
+            if 0 <= i < width and 0 <= j < height and wu * wv > 0 and not math.isnan(values[j, i]):
+                num += wu * wv * values[j, i]
+                den += wu * wv
+    return num / den if den > 0 else math.nan
