@@ -169,3 +169,109 @@ def test_writer_failing_half_way_leaves_the_old_file(tmp_path, monkeypatch):
     assert len(calls) > 12
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+GOOD = "Laser 3 1 2 3\nCTRMAG 0.1 0.2 0.3 10 1 2\n"
+
+
+@pytest.mark.parametrize("text, message", [
+    (GOOD + "FOO 1 2\n", r"log\.txt:3: unknown keyword 'FOO'; expected Laser, CTRMAG, GTPOSE or HIJACK"),
+    (GOOD + "1.5 2.5\n", r"log\.txt:3: numbers outside a Laser scan; expected a keyword"),
+    ("Laser\n", r"log\.txt:1: Laser needs a reading count N \(expected 'Laser N r1 \.\.\. rN'\)"),
+    ("Laser three 1 2 3\n", r"log\.txt:1: Laser reading count must be an integer, got 'three'"),
+    ("Laser 1 5\n", r"log\.txt:1: Laser reading count must be >= 2, got 1"),
+    (GOOD + "Laser 4 1 2 3 4\n", r"log\.txt:3: Laser has 4 readings, expected 3 like the first scan"),
+    ("Laser 3 1 2\n3 4\n", r"log\.txt:2: Laser at line 1 declares 3 readings but more follow"),
+    ("Laser 3 1 2\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:2: Laser at line 1 declares 3 readings but only 2 came "
+                                            r"before 'CTRMAG'"),
+    ("Laser 3 1 x 3\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: Laser reading 'x' is not a number"),
+    ("Laser 3 1 nan 3\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: Laser reading 2 is 'nan'; expected a finite range"),
+    ("Laser 3 1 inf 3\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: Laser reading 2 is 'inf'; expected a finite range"),
+    ("Laser 3 1 -2 3\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: Laser reading 2 is negative \(-2\)"),
+    ("Laser 3 1 1_0 3\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: Laser reading '1_0' is not a number"),
+    ("CTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: CTRMAG before any Laser scan"),
+    (GOOD + "CTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:3: CTRMAG without a Laser before it \(the previous scan already "
+                                      r"has its CTRMAG at line 2\)"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 0\n", r"log\.txt:2: CTRMAG needs 6 fields \(dt speed turn_rate compass_deg "
+                                            r"Bx By\) or 7 \(\+ Bz\), got 5"),
+    ("Laser 3 1 2 3\nCTRMAG fast 0 0 0 0 0\n", r"log\.txt:2: CTRMAG dt 'fast' is not a number"),
+    ("Laser 3 1 2 3\nCTRMAG nan 0 0 0 0 0\n", r"log\.txt:2: CTRMAG dt must be finite, got nan"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 inf 0 0 0\n", r"log\.txt:2: CTRMAG turn_rate must be finite, got inf"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 -inf 0\n", r"log\.txt:2: CTRMAG Bx must be finite or nan, got -inf"),
+    ("Laser 3 1 2 3\nCTRMAG -0.1 0 0 0 0 0\n", r"log\.txt:2: CTRMAG dt must be >= 0 \[s\], got -0.1"),
+    (GOOD + "HIJACK now\n" + GOOD, r"log\.txt:3: HIJACK takes no fields"),
+    ("Laser 3 1 2 3\nHIJACK\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:2: HIJACK between a Laser \(line 1\) and its CTRMAG"),
+    (GOOD + "HIJACK\n", r"log\.txt:3: HIJACK must be followed by a step \(Laser \+ CTRMAG\)"),
+    ("GTPOSE 1 2 3\n" + GOOD, r"log\.txt:1: GTPOSE must follow the CTRMAG line of a step"),
+    (GOOD + "GTPOSE 1 2 3\nGTPOSE 1 2 3\n", r"log\.txt:4: second GTPOSE for step 0"),
+    (GOOD + "GTPOSE 1 2\n", r"log\.txt:3: GTPOSE needs 3 fields \(x y yaw\), got 2"),
+    (GOOD + "GTPOSE 1 two 3\n", r"log\.txt:3: GTPOSE fields must be numbers \(x \[m\] y \[m\] yaw \[rad\]\)"),
+    (GOOD + "GTPOSE 1 inf 3\n", r"log\.txt:3: GTPOSE fields must be finite or nan"),
+    ("Laser 3 1 2\n", r"log\.txt:2: end of file: Laser at line 1 declares 3 readings, found 2"),
+    ("Laser 3 1 2 3\n", r"log\.txt:2: end of file: expected CTRMAG after the Laser at line 1"),
+    ("Laser 3 1 2 3\nLaser 3 1 2 3\n", r"log\.txt:2: expected CTRMAG after the Laser at line 1, got another Laser"),
+    ("# only a comment\n\n", r"log\.txt:1: no Laser scans found \(expected 'Laser N r1 \.\.\. rN' lines\)"),
+    ("# range_max: far\n" + GOOD, r"log\.txt:1: header range_max must be a number, got 'far'"),
+    ("# range_max: inf\n" + GOOD, r"log\.txt:1: header range_max must be finite, got 'inf'"),
+    ("# beams: 5 180\n" + GOOD, r"log\.txt:1: header beams says 5 beams, the scans have 3 readings"),
+    ("# beams: 3\n" + GOOD, r"log\.txt:1: header beams must be 'N fov_deg', got '3'"),
+    ("# beam_angles: 0 1\n" + GOOD, r"log\.txt:1: header beam_angles lists 2 angles, the scans have 3 readings"),
+    ("# beam_angles: 0 1 1\n" + GOOD, r"log\.txt:1: beam angles must be finite and increasing"),
+    ("# angle_min: 0\n" + GOOD, r"log\.txt:1: header needs both angle_min and angle_max \[rad\]"),
+    ("# pose_kind: mocap\n" + GOOD + "GTPOSE 0 0 0\n", r"log\.txt:1: header pose_kind must be ground_truth or "
+                                                        r"reference, got 'mocap'"),
+    ("# range_max: 90\n# no_return: 81.87\n" + GOOD, r"log\.txt: Recording: no_return \(81.87\) must be >= "
+                                                     r"range_max \(90.0\)"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0\nLaser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0\n# time0: x\n", None),
+])
+def test_malformed_text_names_file_line_and_expectation(tmp_path, text, message):
+    path = write(tmp_path, text)
+    if message is None:  # '#' lines after the first scan are comments, not headers
+        assert read_text(path).step_count == 2
+        return
+    with pytest.raises(MagslamError, match=message):
+        read_text(path)
+
+
+def test_declared_count_is_not_allocated(tmp_path):
+    # a crafted count must not allocate: the parser keeps only the readings really there
+    path = write(tmp_path, "Laser 999999999999 1 2\n")
+    with pytest.raises(MagslamError, match=r"log\.txt:2: end of file: Laser at line 1 declares 999999999999 "
+                                           r"readings, found 2"):
+        read_text(path)
+    with pytest.raises(MagslamError, match=r"log\.txt:2: end of file: Laser at line 1 declares 999999999999 "
+                                           r"readings, found 2 \(too few to pad"):
+        read_text(path, short_scans="pad")  # padding fills at most half a scan
+    path = write(tmp_path, "Laser 9 1 2 3 4\nCTRMAG 0 0 0 0 0 0\n")
+    with pytest.raises(MagslamError, match=r"log\.txt:2: Laser at line 1 declares 9 readings but only 4 came "
+                                           r"before 'CTRMAG' \(too few to pad"):
+        read_text(path, short_scans="pad")
+    path = write(tmp_path, "Laser 8 1 2 3 4\nCTRMAG 0 0 0 0 0 0\n")
+    with pytest.warns(UserWarning, match=r"log\.txt:1: Laser declares 8 readings but has 4"):
+        assert np.isnan(read_text(path, short_scans="pad").ranges[0, 4:]).all()
+
+
+def test_not_utf8_and_bad_options(tmp_path):
+    path = tmp_path / "log.txt"
+    path.write_bytes(b"Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0\n# caf\xe9\n")
+    with pytest.raises(MagslamError, match=r"log\.txt:3: not UTF-8 text \(expected a Laser/CTRMAG log\)"):
+        read_text(path)
+    path.write_text(GOOD)
+    with pytest.raises(MagslamError, match=r"log\.txt: short_scans must be 'error' or 'pad', got 'drop'"):
+        read_text(path, short_scans="drop")
+    with pytest.raises(MagslamError, match=r"log\.txt: unknown text reader options \['scan_topic'\]"):
+        read_text(path, scan_topic="/scan")
+
+
+def test_readings_wrap_across_any_number_of_lines(tmp_path):
+    values = [round(0.5 + 0.01 * k, 2) for k in range(181)]
+    body = "".join(("\n\t" if k % 7 == 0 else "  ") + str(v) for k, v in enumerate(values))
+    rec = read_text(write(tmp_path, f"LASER\t181{body}\nctrmag 0.08 0.3 0 0 1 2\n"))
+    np.testing.assert_array_equal(rec.ranges[0], np.array(values, np.float32))
+
+
+def test_keywords_are_case_insensitive_but_unknown_ones_name_the_line(tmp_path):
+    rec = read_text(write(tmp_path, "laser 3 1 2 3\nCtrMag 0.1 0 0 0 0 0\nhijack\nLASER 3 1 2 3\nCTRMAG 0 0 0 0 0 0\n"))
+    assert rec.hijack.tolist() == [False, True]
+    with pytest.raises(MagslamError, match=r"log\.txt:4: unknown keyword 'ODOM'"):
+        read_text(write(tmp_path, "# header: 1\n" + GOOD + "ODOM 1 2 3\n"))

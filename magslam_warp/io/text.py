@@ -68,8 +68,9 @@ def read_text(path: str | os.PathLike, *, short_scans: str = "error", **options)
         path: The ``.txt`` / ``.mslog`` file.
         short_scans: What to do with a ``Laser`` line that declares more readings than come
             before the next keyword: ``"error"`` (default), or ``"pad"``: fill the missing
-            trailing readings with NaN (dropouts) and warn. The paper's own Fig. 3 example
-            declares 181 readings but prints 178, so it needs ``"pad"``.
+            trailing readings with NaN (dropouts) and warn, when at least half of the
+            declared readings are there. The paper's own Fig. 3 example declares 181 readings
+            but prints 178, so it needs ``"pad"``.
 
     Raises:
         MagslamError: ``<file>:<line>: <what was expected>`` for any malformed input.
@@ -130,9 +131,9 @@ class _Parser:
             if self.laser is not None:
                 if _is_keyword(tokens[0]):
                     lno, n, got = self.laser
-                    if not self.pad_short or (self.beams is None and len(got) < 2):
+                    if not self._can_pad():
                         raise self.err(number, f"Laser at line {lno} declares {n} readings but only "
-                                               f"{len(got)} came before {tokens[0]!r}")
+                                               f"{len(got)} came before {tokens[0]!r}{self._pad_hint()}")
                     self._pad_scan()
                     self._keyword(number, tokens)
                     continue
@@ -140,11 +141,12 @@ class _Parser:
                 continue
             self._keyword(number, tokens)
         end = text.count("\n") + 1
-        if self.laser is not None and self.pad_short and (self.beams is not None or len(self.laser[2]) >= 2):
+        if self.laser is not None and self._can_pad():
             self._pad_scan()
         if self.laser is not None:
             lno, n, got = self.laser
-            raise self.err(end, f"end of file: Laser at line {lno} declares {n} readings, found {len(got)}")
+            raise self.err(end, f"end of file: Laser at line {lno} declares {n} readings, found {len(got)}"
+                                f"{self._pad_hint()}")
         if self.awaiting_ctrmag is not None:
             raise self.err(end, f"end of file: expected CTRMAG after the Laser at line {self.awaiting_ctrmag}")
         if self.pending_hijack:
@@ -156,6 +158,15 @@ class _Parser:
             warnings.warn(f"{os.fspath(self.path)}:{lno}: Laser declares {n} readings but has {found}; "
                           f"padded with NaN dropouts ({len(self.padded)} scan(s) padded)", stacklevel=3)
         return self._build()
+
+    def _can_pad(self) -> bool:
+        # Padding fills at most half a scan, so a crafted count (Laser 999999999999 1 2) can never
+        # make the reader allocate more than twice the readings that are really in the file.
+        _lno, n, got = self.laser
+        return self.pad_short and len(got) >= 2 and 2 * len(got) >= n
+
+    def _pad_hint(self) -> str:
+        return " (too few to pad: short_scans='pad' fills at most half a scan)" if self.pad_short else ""
 
     def _pad_scan(self) -> None:
         lno, n, got = self.laser
