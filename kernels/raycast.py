@@ -8,6 +8,15 @@ clipped to the grid box (slab test), then visits every cell it crosses in order 
 first occupied one (early exit) or at the maximum range. The returned range is the distance from
 the ray origin to the boundary where the ray enters the occupied cell (0 when it starts inside
 one). Grid coordinates are in cells: x = (world_x - origin_x) / cell_size.
+
+:func:`cast_ray_marched` is the same traversal accelerated by a distance field for a static map
+(the benchmarks' standalone cast): a byte per cell holding the chessboard (L-infinity) distance in
+cells to the nearest occupied cell, capped at 255, 0 on occupied cells. Where that distance is
+d >= 2 every cell within d - 1 of the current one is free, so the ray jumps (d - 1) / max(|dx|, |dy|)
+cells along its direction at once without skipping an occupied cell; next to obstacles it takes
+exact cell-by-cell steps. The result is the exact traversal's up to float32 rounding of the jump
+points. ``tiled`` stores the field in 8 x 8 cell tiles (64 bytes, row-major inside a tile), so a
+ray that moves in y stays in the same cache lines for several steps.
 """
 
 from __future__ import annotations
@@ -99,6 +108,125 @@ def cast_ray(grid: wp.array(dtype=wp.uint8), base: int, width: int, height: int,
     return max_cells
 
 
+TILE_CELLS = 8
+"""Edge of the square tiles of the tiled distance-field layout [cells]."""
+
+
+@wp.func
+def field_index(ix: int, iy: int, width: int, tiles_x: int, tiled: int) -> int:
+    """Flat index of cell (ix, iy) in a row-major (tiled = 0) or 8 x 8 tiled (tiled = 1) field."""
+    if tiled == 0:
+        return iy * width + ix
+    return (((iy >> 3) * tiles_x + (ix >> 3)) << 6) + ((iy & 7) << 3) + (ix & 7)
+
+
+@wp.func
+def cast_ray_marched(field: wp.array(dtype=wp.uint8), width: int, height: int, tiles_x: int, tiled: int,
+                     square: int, gx: float, gy: float, dx: float, dy: float, max_cells: float) -> float:
+    """Distance [cells] along the unit direction (dx, dy) from (gx, gy) to the first occupied cell.
+
+    Same result as :func:`cast_ray` (up to float32 rounding) on the grid whose occupied cells are
+    the zeros of ``field``.
+
+    Args:
+        field: Chessboard distance to the nearest occupied cell [cells], capped at 255 (0 =
+            occupied), row-major or tiled (see :func:`field_index`).
+        width: Cells along x.
+        height: Cells along y.
+        tiles_x: Tiles along x (``ceil(width / 8)``), used when ``tiled`` is 1.
+        tiled: 1 for the 8 x 8 tiled layout, 0 for row-major.
+        square: 1: jump to where the ray leaves the square of cells within d - 1 of this one (a
+            little farther than 0: jump (d - 1) / max(|dx|, |dy|)).
+        gx: Ray origin x [cells].
+        gy: Ray origin y [cells].
+        dx: Unit direction x.
+        dy: Unit direction y.
+        max_cells: Maximum range [cells]; returned when nothing is hit.
+    """
+    t_min = float(0.0)
+    t_max = max_cells
+    fw = float(width)
+    fh = float(height)
+    inv_dx = float(1.0e30)
+    inv_dy = float(1.0e30)
+    if dx != 0.0:
+        inv_dx = 1.0 / dx
+        t0 = (0.0 - gx) * inv_dx
+        t1 = (fw - gx) * inv_dx
+        t_min = wp.max(t_min, wp.min(t0, t1))
+        t_max = wp.min(t_max, wp.max(t0, t1))
+    elif gx < 0.0 or gx >= fw:
+        return max_cells
+    if dy != 0.0:
+        inv_dy = 1.0 / dy
+        t0 = (0.0 - gy) * inv_dy
+        t1 = (fh - gy) * inv_dy
+        t_min = wp.max(t_min, wp.min(t0, t1))
+        t_max = wp.min(t_max, wp.max(t0, t1))
+    elif gy < 0.0 or gy >= fh:
+        return max_cells
+    if t_min >= t_max:
+        return max_cells
+    # a jump of j cells of chessboard length covers j / max(|dx|, |dy|) along the ray
+    jump_scale = 1.0 / wp.max(wp.abs(dx), wp.abs(dy))
+    # cell boundary the ray crosses next, relative to the cell index: +1 moving up, 0 moving down
+    sx = int(1)
+    sy = int(1)
+    ox = float(1.0)
+    oy = float(1.0)
+    if dx < 0.0:
+        sx = -1
+        ox = 0.0
+    if dy < 0.0:
+        sy = -1
+        oy = 0.0
+    t = t_min
+    ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+    iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+    while True:
+        d = int(field[field_index(ix, iy, width, tiles_x, tiled)])
+        if d == 0:
+            return t
+        if d >= 2:
+            if square == 0:
+                t = t + float(d - 1) * jump_scale
+            else:
+                # leave the free square of the cells within d - 1 of this one
+                fd = float(d)
+                t_x = (float(ix) + ox * fd + (1.0 - ox) * (1.0 - fd) - gx) * inv_dx
+                t_y = (float(iy) + oy * fd + (1.0 - oy) * (1.0 - fd) - gy) * inv_dy
+                if dx == 0.0:
+                    t_x = 1.0e30
+                if dy == 0.0:
+                    t_y = 1.0e30
+                t = wp.max(t, wp.min(t_x, t_y))
+            if t >= t_max:
+                return max_cells
+            ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+            iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+        else:
+            # exact step to the next cell; crossing times measured from the origin (no drift)
+            t_x = (float(ix) + ox - gx) * inv_dx
+            t_y = (float(iy) + oy - gy) * inv_dy
+            if dx == 0.0:
+                t_x = 1.0e30
+            if dy == 0.0:
+                t_y = 1.0e30
+            if t_x < t_y:
+                t = wp.max(t, t_x)
+                ix = ix + sx
+                if ix < 0 or ix >= width:
+                    return max_cells
+            else:
+                t = wp.max(t, t_y)
+                iy = iy + sy
+                if iy < 0 or iy >= height:
+                    return max_cells
+            if t >= t_max:
+                return max_cells
+    return max_cells
+
+
 @wp.kernel(enable_backward=False)
 def cast_rays_kernel(grid: wp.array(dtype=wp.uint8), width: int, height: int,
                      origin_x: float, origin_y: float, cell_size: float,
@@ -113,7 +241,7 @@ def cast_rays_kernel(grid: wp.array(dtype=wp.uint8), width: int, height: int,
 
 
 def launch_cast_rays(grid, queries, ranges, *, width: int, height: int, origin_x: float, origin_y: float,
-                     cell_size: float, max_range: float, device) -> None:
+                     cell_size: float, max_range: float, device, block_dim: int = 256) -> None:
     """Cast one ray per query on a single byte grid (benchmarks and tests).
 
     Args:
@@ -122,6 +250,41 @@ def launch_cast_rays(grid, queries, ranges, *, width: int, height: int, origin_x
         ranges: Output expected ranges [m], shape (n,).
         max_range: Maximum range [m].
     """
-    wp.launch(cast_rays_kernel, dim=queries.shape[0], device=device,
+    wp.launch(cast_rays_kernel, dim=queries.shape[0], device=device, block_dim=block_dim,
               inputs=[grid, int(width), int(height), float(origin_x), float(origin_y), float(cell_size),
                       queries, float(max_range), ranges])
+
+
+@wp.kernel(enable_backward=False)
+def cast_rays_marched_kernel(field: wp.array(dtype=wp.uint8), width: int, height: int, tiles_x: int, tiled: int,
+                             square: int,
+                             origin_x: float, origin_y: float, cell_size: float,
+                             queries: wp.array(dtype=wp.vec3), max_range: float,
+                             ranges: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    q = queries[i]
+    inv = 1.0 / cell_size
+    t = cast_ray_marched(field, width, height, tiles_x, tiled, square, (q[0] - origin_x) * inv, (q[1] - origin_y) * inv,
+                         wp.cos(q[2]), wp.sin(q[2]), max_range * inv)
+    ranges[i] = t * cell_size
+
+
+def launch_cast_rays_marched(field, queries, ranges, *, width: int, height: int, tiled: bool, origin_x: float,
+                             origin_y: float, cell_size: float, max_range: float, device, square: bool = True,
+                             block_dim: int = 256) -> None:
+    """Cast one ray per query through a distance field (see :func:`cast_ray_marched`).
+
+    Args:
+        field: Chessboard distance field, 0 = occupied, shape (height * width,) row-major, or
+            (ceil(height / 8) * ceil(width / 8) * 64,) tiled.
+        queries: Ray origins and directions (x [m], y [m], angle [rad]), shape (n,).
+        ranges: Output expected ranges [m], shape (n,).
+        tiled: Whether ``field`` is in the 8 x 8 tiled layout.
+        square: Jump to the exit of the free square (True) or by the guaranteed d - 1 cells.
+        max_range: Maximum range [m].
+        block_dim: Threads per block on CUDA.
+    """
+    tiles_x = -(-int(width) // TILE_CELLS)
+    wp.launch(cast_rays_marched_kernel, dim=queries.shape[0], device=device, block_dim=block_dim,
+              inputs=[field, int(width), int(height), int(tiles_x), int(bool(tiled)), int(bool(square)), float(origin_x),
+                      float(origin_y), float(cell_size), queries, float(max_range), ranges])

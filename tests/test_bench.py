@@ -1,0 +1,149 @@
+"""The benchmark helpers and `magslam-warp bench`: the distance field, the NumPy reference, the
+marched kernels against it on every device, the map image reader and the raycast command."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import warp as wp
+from typer.testing import CliRunner
+
+from magslam_warp.cli.main import app
+from magslam_warp.errors import MagslamError
+from magslam_warp.kernels.raycast import launch_cast_rays, launch_cast_rays_marched
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"test_{name}", BENCH / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+br = _load("bench_raycast")
+
+
+def _random_map(rng, h=37, w=53, density=0.08):
+    occ = rng.random((h, w)) < density
+    occ[10:12, 5:40] = True          # a wall
+    occ[20:30, w - 8] = True
+    return occ
+
+
+def test_chessboard_distance_matches_brute_force():
+    rng = np.random.default_rng(1)
+    for density in (0.02, 0.1, 0.4):
+        occ = _random_map(rng, 29, 41, density)
+        got = br.chessboard_distance(occ)
+        oy, ox = np.nonzero(occ)
+        yy, xx = np.mgrid[0:occ.shape[0], 0:occ.shape[1]]
+        want = np.max(np.stack([np.abs(yy[..., None] - oy), np.abs(xx[..., None] - ox)]), axis=0).min(axis=2)
+        np.testing.assert_array_equal(got, np.minimum(want, 255))
+    assert br.chessboard_distance(np.zeros((3, 4), bool), cap=9).max() == 9
+
+
+def test_tile_field_layout():
+    values = np.arange(20 * 13).reshape(20, 13) % 251
+    flat = br.tile_field(values.astype(np.uint8))
+    tiles_x = 2
+    for iy, ix in [(0, 0), (7, 7), (8, 0), (0, 8), (19, 12), (13, 9)]:
+        index = ((iy // 8) * tiles_x + ix // 8) * 64 + (iy % 8) * 8 + ix % 8
+        assert flat[index] == values[iy, ix]
+
+
+def test_reference_cast_hand_cases():
+    occ = np.zeros((10, 10), bool)
+    occ[:, 7] = True                 # a wall at x in [7, 8) cells
+    occ[2, 2] = True
+    cell = 0.5
+    q = np.array([[2.25 * cell, 5.5 * cell, 0.0],            # +x: hits the wall 4.75 cells away
+                  [2.25 * cell, 5.5 * cell, np.pi],          # -x: leaves the grid -> max range
+                  [2.5 * cell, 2.5 * cell, 1.0],             # starts in an occupied cell -> 0
+                  [0.5 * cell, 0.5 * cell, np.pi / 4]],      # diagonal: enters cell (2, 2) at t = 1.5 sqrt 2
+                 np.float32)
+    got = br.reference_cast(occ, q, cell, max_range=20 * cell)
+    np.testing.assert_allclose(got / cell, [4.75, 20.0, 0.0, 1.5 * np.sqrt(2)], atol=1e-5)
+    short = br.reference_cast(occ, q[:1], cell, max_range=3 * cell)
+    assert short[0] == pytest.approx(3 * cell)
+
+
+@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled"])
+def test_kernels_agree_with_reference(device, method):
+    rng = np.random.default_rng(7)
+    occ = _random_map(rng)
+    cell, max_cells = 0.05, 40.0
+    q = br.random_free_queries(occ, 3000, cell, rng)
+    ref = br.reference_cast(occ, q, cell, max_cells * cell)
+    h, w = occ.shape
+    if method == "dda":
+        grid = wp.array(occ.astype(np.uint8).ravel(), dtype=wp.uint8, device=device)
+    else:
+        field = br.chessboard_distance(occ)
+        grid = wp.array(br.tile_field(field) if method.endswith("tiled") else field.ravel(), dtype=wp.uint8,
+                        device=device)
+    qd = wp.array(q, dtype=wp.vec3, device=device)
+    out = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
+    common = dict(width=w, height=h, origin_x=0.0, origin_y=0.0, cell_size=cell, max_range=max_cells * cell,
+                  device=device)
+    if method == "dda":
+        launch_cast_rays(grid, qd, out, **common)
+    else:
+        launch_cast_rays_marched(grid, qd, out, tiled=method.endswith("tiled"), square=method != "march", **common)
+    got = out.numpy()
+    assert not np.isnan(got).any()
+    err = np.abs(got - ref) / cell
+    assert err.max() <= 1.0                      # every ray within one cell of exact traversal
+    assert np.mean(err <= br.EXACT_CELLS) >= 0.99
+    assert (ref < max_cells * cell - 1e-6).mean() > 0.5   # the map is not all open space
+
+
+def test_load_occupancy_image_png_and_pgm(tmp_path):
+    from PIL import Image
+
+    pixels = np.full((4, 6), 250, np.uint8)
+    pixels[0, 1] = 10                 # top row of the image = largest y
+    Image.fromarray(pixels, mode="L").save(tmp_path / "m.png")
+    occ = br.load_occupancy_image(tmp_path / "m.png")
+    assert occ.shape == (4, 6) and occ.sum() == 1 and occ[3, 1]
+    (tmp_path / "m.pgm").write_bytes(b"P5\n6 4\n255\n" + pixels.tobytes())
+    np.testing.assert_array_equal(br.load_occupancy_image(tmp_path / "m.pgm"), occ)
+    (tmp_path / "bad.png").write_bytes(b"not an image")
+    with pytest.raises(MagslamError, match="bad.png"):
+        br.load_occupancy_image(tmp_path / "bad.png")
+    (tmp_path / "m.bmp").write_bytes(b"BM")
+    with pytest.raises(MagslamError, match="unsupported"):
+        br.load_occupancy_image(tmp_path / "m.bmp")
+
+
+def test_bench_raycast_command_prints_agreement_and_appends(tmp_path):
+    from PIL import Image
+
+    rng = np.random.default_rng(3)
+    occ = _random_map(rng, 40, 60)
+    Image.fromarray(np.where(occ[::-1], 0, 255).astype(np.uint8), mode="L").save(tmp_path / "tiny.png")
+    md = tmp_path / "B.md"
+    result = CliRunner().invoke(app, ["bench", "raycast", str(tmp_path / "tiny.png"), "--resolution", "0.1",
+                                      "--rays", "3000", "--max-range", "50", "--device", "cpu", "--repeats", "1",
+                                      "--sample", "500", "--transfer-rays", "0", "--append", str(md)])
+    assert result.exit_code == 0, result.output
+    for method in ("dda", "march", "march-exit", "march-exit-tiled"):
+        assert f"agreement {method}: " in result.output
+        assert "100.00% within one cell" in result.output.split(f"agreement {method}: ")[1].splitlines()[0]
+    text = md.read_text()
+    assert text.startswith("# Benchmarks") and "## Ray casting" in text and "Warp " in text and "| march " in text
+
+
+def test_bench_raycast_bad_input_is_one_line_error(tmp_path):
+    (tmp_path / "x.pgm").write_bytes(b"P7 nonsense")
+    result = CliRunner().invoke(app, ["bench", "raycast", str(tmp_path / "x.pgm"), "--device", "cpu"])
+    assert result.exit_code == 2
+    assert "x.pgm" in result.output and "Traceback" not in result.output
+    result = CliRunner().invoke(app, ["bench", "raycast", "--device", "cpu", "--methods", "warp-speed"])
+    assert result.exit_code == 2 and "warp-speed" in result.output
