@@ -223,3 +223,37 @@ def bilinear(values: np.ndarray, u: float, v: float) -> float:
                 num += wu * wv * values[j, i]
                 den += wu * wv
     return num / den if den > 0 else math.nan
+
+
+# --- occupancy map update (kernels/mapping.py) ----------------------------------------------
+def scan_marks(width, height, origin, cell, pose, ranges, angles, *, beam_stride, range_min, range_max,
+               free_clear_limit) -> np.ndarray:
+    """Marks (H, W) of one scan: 1 free, 2 occupied (occupied beats free), 0 untouched.
+
+    A return in [range_min, range_max) frees the cells the beam enters before its end point and
+    occupies the cell holding the end point (when that lies inside the grid); a no-return reading
+    frees the cells entered before ``free_clear_limit``; NaN and short readings are skipped.
+    Beam directions are formed in float32 as the kernel does.
+    """
+    marks = np.zeros((height, width), np.int8)
+    gx, gy = (pose[0] - origin[0]) / cell, (pose[1] - origin[1]) / cell
+    for b in range(0, len(angles), beam_stride):
+        z = float(ranges[b])
+        if math.isnan(z) or z < range_min:
+            continue
+        hit = z < range_max
+        d_end = (z if hit else free_clear_limit) / cell
+        a = float(np.float32(pose[2]) + np.float32(angles[b]))
+        cells = ray_cells(width, height, gx, gy, a, d_end)
+        ex, ey = gx + d_end * math.cos(a), gy + d_end * math.sin(a)
+        end_inside = 0 <= ex < width and 0 <= ey < height
+        for n, (ix, iy, _) in enumerate(cells):
+            occupied = hit and end_inside and n == len(cells) - 1
+            marks[iy, ix] = max(marks[iy, ix], 2 if occupied else 1)
+    return marks
+
+
+def apply_marks(log_odds: np.ndarray, marks: np.ndarray, *, occupied, free, lo, hi) -> np.ndarray:
+    """Each marked cell once: clamp(l + occupied or free, lo, hi)."""
+    delta = np.where(marks == 2, occupied, np.where(marks == 1, free, 0.0))
+    return np.where(marks > 0, np.clip(log_odds + delta, lo, hi), log_odds)

@@ -1,0 +1,160 @@
+"""kernels/mapping.py: log-odds occupancy update along every beam, cell for cell against NumPy."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+import kernel_refs as ref
+from magslam_warp.kernels.mapping import launch_scan_update
+
+ORIGIN = (-2.0, -1.5)
+CELL = 0.1
+W, H = 40, 30
+ODDS = dict(log_odds_occupied=0.85, log_odds_free=-0.4, log_odds_min=-1.0, log_odds_max=1.5)
+SENSOR = dict(range_min=0.05, range_max=3.0, free_clear_limit=1.2)
+
+
+class Maps:
+    """Occupancy state of a few runs, flat as the engine holds it."""
+
+    def __init__(self, runs, device="cpu"):
+        self.runs, self.device = runs, device
+        self.occupancy = wp.zeros(runs * H * W, dtype=wp.float32, device=device)
+        self.cast = wp.zeros(runs * H * W, dtype=wp.uint8, device=device)
+        self.mark = wp.zeros(runs * H * W, dtype=wp.int32, device=device)
+        self.bbox = wp.array(np.tile([[2**30, 2**30, -1, -1]], (runs, 1)).astype(np.int32), dtype=wp.int32,
+                             device=device)
+
+    def update(self, poses, scan, angles, mapping=None, beam_stride=1, threshold=0.0):
+        """Map one scan per run: ``scan`` is one row for every run, or one row per run (runs, beams)."""
+        d = self.device
+        rows = np.atleast_2d(np.asarray(scan, np.float32))
+        schedule = np.arange(self.runs) if rows.shape[0] == self.runs else np.zeros(self.runs)
+        launch_scan_update(wp.array(np.asarray(poses, np.float32), dtype=wp.vec3, device=d),
+                           wp.array(np.asarray(np.ones(self.runs) if mapping is None else mapping, np.int32),
+                                    dtype=wp.int32, device=d),
+                           wp.array(schedule.astype(np.int32).reshape(-1, 1), dtype=wp.int32, device=d),
+                           wp.zeros(1, dtype=wp.int32, device=d), wp.array(rows, dtype=wp.float32, device=d),
+                           wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=d), self.mark,
+                           self.occupancy, self.cast, self.bbox, beam_stride=beam_stride, width=W, height=H,
+                           origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, threshold=threshold, device=d,
+                           **SENSOR, **ODDS)
+
+    def log_odds(self):
+        return self.occupancy.numpy().reshape(self.runs, H, W).astype(np.float64)
+
+
+def marks_ref(pose, scan, angles, beam_stride=1):
+    return ref.scan_marks(W, H, ORIGIN, CELL, np.asarray(pose, np.float32).astype(np.float64),
+                          np.asarray(scan, np.float32), angles, beam_stride=beam_stride, **SENSOR)
+
+
+def clear_of_grid_lines(pose, angles, scan, margin=2e-3):
+    """Nudge returns whose end point lies within ``margin`` cells of a grid line (float32 vs float64)."""
+    scan = scan.copy()
+    p = np.asarray(pose, np.float32).astype(np.float64)
+    for b, z in enumerate(scan):
+        for _ in range(20):
+            if not (SENSOR["range_min"] <= z < SENSOR["range_max"]):
+                break
+            a = float(np.float32(p[2]) + np.float32(angles[b]))
+            ex, ey = (p[0] - ORIGIN[0] + z * math.cos(a)) / CELL, (p[1] - ORIGIN[1] + z * math.sin(a)) / CELL
+            if min(abs(ex - round(ex)), abs(ey - round(ey))) > margin:
+                break
+            z += 0.0037
+        scan[b] = z
+    return scan
+
+
+def test_three_scans_of_two_runs_match_the_reference_cell_for_cell(device):
+    """Random poses (one partly outside the grid) and scans mixing returns, no-returns, NaN and
+    short readings; three scans so the clamps at -1 and 1.5 are reached. Log-odds, the cast grid
+    (log-odds > 0) and the known-cell box match NumPy exactly; the marks are cleared again."""
+    rng = np.random.default_rng(0)
+    angles = np.linspace(-np.pi, np.pi, 73, endpoint=False).astype(np.float32)
+    maps = Maps(2, device)
+    want = np.zeros((2, H, W))
+    touched = np.zeros((2, H, W), bool)
+    for scan_no in range(3):
+        poses = np.array([[rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), rng.uniform(-np.pi, np.pi)],
+                          [1.6, 1.2, rng.uniform(-np.pi, np.pi)]])
+        scans = []
+        for r in range(2):
+            scan = rng.uniform(0.2, 2.5, angles.size)
+            scan[rng.random(angles.size) < 0.15] = 3.5          # no return
+            scan[rng.random(angles.size) < 0.05] = np.nan
+            scan[rng.random(angles.size) < 0.05] = 0.01         # under range_min
+            scans.append(clear_of_grid_lines(poses[r], angles, scan))
+        maps.update(poses, np.stack(scans), angles)
+        for r in range(2):
+            marks = marks_ref(poses[r], scans[r], angles)
+            want[r] = ref.apply_marks(want[r], marks, occupied=0.85, free=-0.4, lo=-1.0, hi=1.5)
+            touched[r] |= marks > 0
+        np.testing.assert_allclose(maps.log_odds(), want, atol=1e-6, err_msg=f"scan {scan_no}")
+    assert np.any(want == 1.5) and np.any(want == -1.0)
+    np.testing.assert_array_equal(maps.cast.numpy().reshape(2, H, W), (want > 0).astype(np.uint8))
+    assert np.all(maps.mark.numpy() == 0)
+    for r in range(2):
+        iy, ix = np.nonzero(touched[r])
+        np.testing.assert_array_equal(maps.bbox.numpy()[r], [ix.min(), iy.min(), ix.max(), iy.max()])
+
+
+def test_a_return_frees_the_cells_up_to_the_hit_and_occupies_the_hit_cell():
+    """One beam along +x from the centre of cell (5, 10), return at 1.23 m: cells 5..17 free, 17
+    holds the end point (x = 5.5 + 12.3 = 17.8 cells) and is occupied; nothing beyond."""
+    maps = Maps(1)
+    pose = (ORIGIN[0] + 5.5 * CELL, ORIGIN[1] + 10.5 * CELL, 0.0)
+    maps.update([pose], [1.23], [0.0])
+    l = maps.log_odds()[0]
+    np.testing.assert_allclose(l[10, 5:17], -0.4, rtol=1e-6)
+    np.testing.assert_allclose(l[10, 17], 0.85, rtol=1e-6)
+    assert np.count_nonzero(l) == 13
+
+
+def test_a_no_return_clears_only_up_to_the_limit():
+    """No return (3.5 m >= range_max): cells whose entry distance is below 1.2 m are freed, i.e.
+    cells 5..17 from x = 5.5 cells (cell 17 is entered at 11.5 cells, cell 18 at 12.5); nothing is
+    occupied."""
+    maps = Maps(1)
+    pose = (ORIGIN[0] + 5.5 * CELL, ORIGIN[1] + 10.5 * CELL, 0.0)
+    maps.update([pose], [3.5], [0.0])
+    l = maps.log_odds()[0]
+    np.testing.assert_allclose(l[10, 5:18], -0.4, rtol=1e-6)
+    assert np.count_nonzero(l) == 13 and l.max() == 0
+
+
+def test_each_cell_is_updated_once_per_scan_and_occupied_beats_free():
+    """A fan of 30 beams crosses the cells next to the robot many times: they are freed once
+    (-0.4, not -12); a beam ending in a cell that other beams pass through occupies it."""
+    maps = Maps(1)
+    pose = (ORIGIN[0] + 20.5 * CELL, ORIGIN[1] + 15.5 * CELL, 0.0)
+    angles = np.linspace(-0.05, 0.05, 30).astype(np.float32)
+    scan = np.full(30, 1.0)
+    scan[0] = 0.33                         # ends in cell 23 (x = 20.5 + 3.3 cells), which others cross
+    scan = clear_of_grid_lines(pose, angles, scan)
+    maps.update([pose], scan, angles)
+    l = maps.log_odds()[0]
+    assert l.min() >= -0.4 - 1e-6
+    np.testing.assert_allclose(l[15, 20:23], -0.4, rtol=1e-6)
+    np.testing.assert_allclose(l[15, 23], 0.85, rtol=1e-6)
+    np.testing.assert_allclose(l, ref.apply_marks(np.zeros((H, W)), marks_ref(pose, scan, angles), occupied=0.85,
+                                                  free=-0.4, lo=-1.0, hi=1.5), atol=1e-6)
+
+
+def test_beam_stride_and_non_mapping_runs():
+    rng = np.random.default_rng(1)
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 31).astype(np.float32)
+    pose = (0.1, 0.2, 0.3)
+    scan = clear_of_grid_lines(pose, angles, rng.uniform(0.5, 2.0, 31))
+    maps = Maps(2)
+    maps.update([pose, pose], scan, angles, mapping=[1, 0], beam_stride=3)
+    want = ref.apply_marks(np.zeros((H, W)), marks_ref(pose, scan, angles, beam_stride=3), occupied=0.85, free=-0.4,
+                           lo=-1.0, hi=1.5)
+    np.testing.assert_allclose(maps.log_odds()[0], want, atol=1e-6)
+    full = ref.apply_marks(np.zeros((H, W)), marks_ref(pose, scan, angles), occupied=0.85, free=-0.4, lo=-1.0, hi=1.5)
+    assert np.count_nonzero(want) < np.count_nonzero(full)
+    assert np.all(maps.log_odds()[1] == 0)
+    np.testing.assert_array_equal(maps.bbox.numpy()[1], [2**30, 2**30, -1, -1])
