@@ -14,7 +14,8 @@ from magslam_warp.errors import MagslamError
 
 
 class ProgressBar:
-    """Runs done of total, rate and ETA on stderr: one redrawn line on a tty, plain lines otherwise."""
+    """Runs done of total, tasks (engine batches) done of total, rate and ETA on stderr: one
+    redrawn line on a tty, plain lines otherwise."""
 
     def __init__(self, stream=None, width: int = 30, min_interval_s: float = 0.2):
         self.stream = stream or sys.stderr
@@ -24,7 +25,7 @@ class ProgressBar:
         self.start: tuple[float, int] | None = None
         self.last_draw = 0.0
 
-    def __call__(self, done: int, total: int) -> None:
+    def __call__(self, done: int, total: int, tasks: tuple[int, int] | None = None) -> None:
         now = time.monotonic()
         if self.start is None:
             self.start = (now, done)
@@ -32,6 +33,7 @@ class ProgressBar:
         rate = (done - d0) / (now - t0) if now > t0 and done > d0 else None
         eta = (total - done) / rate if rate else None
         text = (f"{done}/{total} runs"
+                + (f"  {tasks[0]}/{tasks[1]} tasks" if tasks else "")
                 + (f"  {rate:.2f} runs/s" if rate else "")
                 + (f"  ETA {_duration(eta)}" if eta is not None and done < total else ""))
         if self.tty:
@@ -95,7 +97,15 @@ def sweep(
     position_threshold: Annotated[float, typer.Option(help="D: relocalized when the position error is <= D m ...")] = 0.5,
     yaw_threshold: Annotated[float, typer.Option(help="A: ... and the yaw error <= A degrees ...")] = 15.0,
     hold_steps: Annotated[int, typer.Option(help="H: ... for H consecutive steps.")] = 50,
-    device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",
+    device: Annotated[str, typer.Option(help="Engine device: auto (every GPU, else the CPU), cpu, cuda:0, "
+                                              "or a list cuda:0,cuda:1 (one worker process each).")] = "auto",
+    executor: Annotated[str, typer.Option(help="Where the tasks run: local (this machine) or ray (a Ray "
+                                                "cluster, see docs/CLUSTER.md).")] = "local",
+    address: Annotated[Optional[str], typer.Option(help="Ray cluster address for --executor ray (default: "
+                                                         "RAY_ADDRESS, a cluster on this machine, or a new "
+                                                         "local one).")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="CPU worker processes for --executor local with "
+                                                        "--device cpu (default: run in this process).")] = None,
     batch_runs: Annotated[int, typer.Option(help="Most engine runs per batch.")] = 64,
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("sweep-out"),
     resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out, skipping finished runs.")] = False,
@@ -104,6 +114,7 @@ def sweep(
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
     from magslam_warp.engine import FilterConfig
     from magslam_warp.sweep import SweepConfig, run_sweep
+    from magslam_warp.sweep.executor import make_executor
 
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
@@ -114,7 +125,8 @@ def sweep(
                          modes=tuple(m.strip() for m in modes.split(",") if m.strip()), filter=flt,
                          position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,
                          hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
-    result = run_sweep(config, paths, resume=resume, progress=ProgressBar())
+    runner = make_executor(executor, device=device, workers=workers, address=address)
+    result = run_sweep(config, paths, resume=resume, progress=ProgressBar(), executor=runner)
     typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
     typer.echo(summary_table(result))
     if no_report:

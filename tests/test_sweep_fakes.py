@@ -143,3 +143,11 @@ def test_fake_world_matches_hallway_poses():
     rec = hallway(50)
     truth = np.stack([np.arange(50) * 0.1 + 0.1, np.zeros(50), np.zeros(50)], axis=1)
     np.testing.assert_allclose(WORLD.apply_poses(truth), rec.pose, atol=1e-5)
+
+
+def short_run_batch(recording, config, runs, **kw):
+    """An engine that loses a result: the sweep's deterministic error (never worth a retry)."""
+    return fake_run_batch(recording, config, runs, **kw)[:-1]
+
+
+BROKEN_ENGINE = SimpleNamespace(RunSpec=FakeRunSpec, run_batch=short_run_batch, FilterConfig=FakeFilterConfig)

@@ -92,7 +92,7 @@ def test_interrupted_and_resumed_sweep_equals_uninterrupted(full, tmp_path):
     _, result = full
     calls = []
 
-    def stop_after_three(done, total):
+    def stop_after_three(done, total, **_):
         calls.append(done)
         if len(calls) == 4:                       # the initial call + three batches
             raise KeyboardInterrupt
@@ -103,7 +103,7 @@ def test_interrupted_and_resumed_sweep_equals_uninterrupted(full, tmp_path):
     with pytest.raises(MagslamError, match="--resume"):
         sweep(tmp_path)
     seen = []
-    resumed = sweep(tmp_path, resume=True, progress=lambda d, t: seen.append((d, t)))
+    resumed = sweep(tmp_path, resume=True, progress=lambda d, t, **_: seen.append((d, t)))
     assert resumed.skipped_runs == len(part) and resumed.new_runs == len(result.records) - len(part)
     assert seen[0] == (len(part), len(result.records)) and seen[-1] == (len(result.records),) * 2
     assert strip(load_store(tmp_path)[1]) == strip(result.records)

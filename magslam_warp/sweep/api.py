@@ -26,7 +26,8 @@ from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig
                                      plan_recording)
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
 
-Progress = Callable[[int, int], None]
+# progress(runs done, runs planned, tasks=(tasks done, tasks planned)); tasks count this call's batches
+Progress = Callable[..., None]
 
 
 @dataclass(frozen=True)
@@ -120,8 +121,9 @@ def device_name(requested: str) -> str:
         return str(dev)
 
 
-def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: dict[str, Recording]) -> dict:
-    """The config.json object of a sweep."""
+def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: dict[str, Recording],
+                 executor: dict | None = None) -> dict:
+    """The config.json object of a sweep (``executor``: what the executor says of itself)."""
     recs = []
     for plan in plans:
         rec = recordings[plan.source.name]
@@ -136,6 +138,7 @@ def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: di
     return {"format": STORE_FORMAT, "sweep": sweep, **mirrors, "recordings": recs,
             "software": software_versions(),
             "device": {"requested": config.device, "name": device_name(config.device)},
+            "executor": executor or {"kind": "local", "workers": 0},
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
 
 
@@ -148,8 +151,9 @@ def run_sweep(config: SweepConfig, paths: Sequence[str | os.PathLike], *, resume
         config: The sweep configuration (``config.out_dir`` is the results store).
         paths: Recording files or folders (see :func:`discover_recordings`).
         resume: Continue the sweep already in ``out_dir`` (its config must match).
-        progress: Called with (records done, records planned) at the start and after each batch.
-        executor: Runs the tasks (default :class:`LocalExecutor`).
+        progress: Called with (records done, records planned, tasks=(batches done, batches to run))
+            at the start and after each batch.
+        executor: Runs the tasks (default :class:`LocalExecutor`; see :func:`make_executor`).
         load: Reads a recording (default :func:`default_loader`).
 
     Raises:
@@ -172,7 +176,9 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
     if total == 0:
         raise MagslamError("sweep: no runs planned (" + "; ".join(
             f"{p.source.path}: {p.note}" for p in plans if p.note) + ")")
-    store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings), resume=resume)
+    describe = getattr(executor, "describe", None)
+    store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings,
+                                                           describe() if describe else None), resume=resume)
     planned = {i for p in plans for i in p.run_ids}
     done = store.done & planned
     skipped = len(done)
@@ -181,10 +187,11 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
         if not (store.root / "figdata" / f"{name}.npz").exists():
             arrays, meta = magnetic_profile(recordings[plan.source.name])
             store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
-    if progress:
-        progress(len(done), total)
     tasks = [t for p in plans for t in make_tasks(p, config, done)]
+    if progress:
+        progress(len(done), total, tasks=(0, len(tasks)))
     new = 0
+    finished = 0
     by_path = {s.path: recordings[s.name] for s in sources}
     for output in executor.map(tasks, lambda s: by_path[s.path]):
         for name, (arrays, meta) in output.figdata.items():
@@ -196,8 +203,9 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
             store.append(rec)
             done.add(rec["run_id"])
             new += 1
+        finished += 1
         if progress:
-            progress(len(done), total)
+            progress(len(done), total, tasks=(finished, len(tasks)))
     return SweepResult(store.root, store.records, new, skipped, plans)
 
 

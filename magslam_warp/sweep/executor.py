@@ -7,8 +7,12 @@ the task and the recording: it writes nothing, so any executor can run it anywhe
 output back to the process that owns the results store.
 
 An executor has one method, ``map(tasks, load) -> iterator of TaskOutput`` (in any order, as they
-finish). :class:`LocalExecutor` runs tasks one after another in this process; a Ray executor
-or a one-process-per-GPU executor only has to implement the same ``map``.
+finish). :class:`LocalExecutor` runs tasks one after another in this process;
+:class:`~magslam_warp.sweep.workers.ProcessExecutor` runs them in one worker process per GPU (or
+per CPU worker) and :class:`~magslam_warp.sweep.ray_executor.RayExecutor` on a Ray cluster.
+:func:`make_executor` picks one from the CLI's ``--executor``, ``--device`` and ``--workers``.
+Because a run's numbers depend only on its seed and schedule (not on its batch or device
+placement), every executor fills the store with the same records (up to ``elapsed_s``).
 """
 
 from __future__ import annotations
@@ -95,12 +99,58 @@ class LocalExecutor:
     def __init__(self, engine: Any = None):
         self.engine = engine
 
+    def describe(self) -> dict:
+        """What config.json records about the executor."""
+        return {"kind": "local", "workers": 0}
+
     def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
         cached: tuple[str, Recording] | None = None
         for task in tasks:
             if cached is None or cached[0] != task.source.path:
                 cached = (task.source.path, load(task.source))
             yield run_task(task, cached[1], engine=self.engine)
+
+
+def make_executor(kind: str = "local", *, device: str = "auto", workers: int | None = None,
+                  address: str | None = None, engine: Any = None):
+    """The executor for ``--executor kind`` with ``--device`` and ``--workers``.
+
+    ``local``: ``--workers N`` (N >= 1) gives N single-threaded CPU worker processes; a device list
+    (``cuda:0,cuda:1``) gives one worker process per GPU, and so does ``auto`` on a machine with
+    several GPUs (all of them); anything else (one device, ``cpu``, ``auto`` with at most one GPU)
+    runs in this process. ``ray``: a :class:`~magslam_warp.sweep.ray_executor.RayExecutor`.
+
+    Raises:
+        MagslamError: an unknown kind, a bad device list, ``--workers`` with GPUs or with Ray, or
+            ``ray`` without Ray installed.
+    """
+    from magslam_warp.sweep import workers as wk
+
+    if kind not in ("local", "ray"):
+        raise MagslamError(f"sweep: --executor must be local or ray, got {kind!r}")
+    devices = wk.parse_devices(device)
+    if workers is not None and workers < 0:
+        raise MagslamError(f"sweep: --workers must be >= 0, got {workers}")
+    if kind == "ray":
+        if workers:
+            raise MagslamError("sweep: --workers is for --executor local; Ray places the tasks itself")
+        from magslam_warp.sweep.ray_executor import RayExecutor
+
+        return RayExecutor(address, device=device, engine=engine)
+    if address is not None:
+        raise MagslamError("sweep: --address is for --executor ray")
+    if workers:
+        if devices != ["cpu"] and not (devices == ["auto"] and wk.cuda_device_count() == 0):
+            raise MagslamError("sweep: --workers N runs N CPU processes (with --device cpu); GPUs get "
+                               "one worker each, choose them with --device cuda:0,cuda:1")
+        return wk.ProcessExecutor(["cpu"] * workers, engine=engine)
+    if len(devices) > 1:
+        return wk.ProcessExecutor(devices, engine=engine)
+    if devices == ["auto"]:
+        count = wk.cuda_device_count()
+        if count > 1:
+            return wk.ProcessExecutor([f"cuda:{i}" for i in range(count)], engine=engine)
+    return LocalExecutor(engine)
 
 
 def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list[SweepTask]:

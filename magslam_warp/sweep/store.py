@@ -29,10 +29,11 @@ from magslam_warp.atomic import atomic_write, atomic_write_text
 from magslam_warp.errors import MagslamError, input_error
 
 STORE_FORMAT = "magslam-warp-sweep/1"
-# config.json sections that must match on --resume; the rest (software, device name, out_dir,
-# recording paths) is informational.
+# config.json sections that must match on --resume; the rest (software, device name, executor,
+# out_dir, recording paths) is informational.
 COMPARED_SECTIONS = ("format", "sweep", "recordings")
-NOT_COMPARED_SWEEP_KEYS = ("out_dir",)
+# execution settings: they change how runs are packed into engine batches, never a record
+NOT_COMPARED_SWEEP_KEYS = ("out_dir", "batch_runs", "max_bytes")
 # sweep keys computed from other options (reloc_budget = filter.reloc_iterations + grace; the grace
 # defaults to hold_steps): a difference there is reported only when no option differs.
 DERIVED_KEYS = ("sweep.reloc_grace_steps", "sweep.reloc_budget")   # most direct first

@@ -1,0 +1,152 @@
+"""Running sweep tasks on a Ray cluster (the optional ``ray`` extra).
+
+:class:`RayExecutor` sends every task to the cluster as one Ray task and yields the outputs as
+they finish (``ray.wait``), so the driver process owns the results store exactly as in a local
+sweep: same records, same curves, same figure data, in completion order. Each recording is
+put into the object store once and shared by its tasks, so worker nodes need the magslam-warp
+package but not the recording files.
+
+Resources: where the cluster has GPUs (and ``--device`` is not ``cpu``) each task asks for
+``num_gpus=1`` and runs the engine on ``cuda:0``, which is the GPU Ray gave it (Ray sets
+``CUDA_VISIBLE_DEVICES`` and, for GPU tasks, starts a fresh worker process per task); otherwise
+each task asks for one CPU and runs on ``cpu``.
+
+Failures: a task whose worker dies or whose node is lost is retried by Ray (``max_retries``);
+so is one that raises a worker error (:data:`~magslam_warp.sweep.workers.RETRYABLE`, through
+``retry_exceptions``). A :class:`MagslamError` is not retried: it is an error in the input, so
+the sweep cancels what is left and stops with that one line. Failure injection for tests:
+see :mod:`magslam_warp.sweep.workers`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable, Iterator
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.recording import Recording
+from magslam_warp.sweep.workers import (DEFAULT_MAX_RETRIES, RETRYABLE, execute, injection_from_env, quiet_warp,
+                                        task_label)
+
+INSTALL_HINT = "install it with: pip install 'magslam-warp[ray]'"
+
+
+def import_ray():
+    """The ``ray`` module.
+
+    Raises:
+        MagslamError: Ray is not installed (the message says how to install it).
+    """
+    try:
+        import ray
+    except ImportError:
+        raise MagslamError(f"sweep: --executor ray needs Ray, which is not installed; {INSTALL_HINT}") from None
+    return ray
+
+
+def _ray_task(task, recording: Recording, engine: Any, device: str, inject):
+    """The body of one Ray task (runs on a worker)."""
+    quiet_warp()
+    return execute(task, recording, engine=engine, device=device, inject=inject)
+
+
+class RayExecutor:
+    """Runs tasks as Ray tasks on the cluster at ``address``.
+
+    Args:
+        address: Ray cluster address (``"auto"``, ``"ray://head:10001"``, ``"10.0.0.1:6379"``);
+            None: the ``RAY_ADDRESS`` variable, a cluster started on this machine, or a new local
+            one. Ignored when Ray is already initialised in this process.
+        device: The sweep's ``--device``: ``auto`` (GPUs where the cluster has them), ``cpu``, or
+            ``cuda`` (GPUs required).
+        engine: Engine module stand-in (picklable; default :mod:`magslam_warp.engine`).
+        max_retries: Ray retries per task (lost workers and :data:`RETRYABLE` errors).
+        inject: Failure injection (default: read the environment).
+    """
+
+    def __init__(self, address: str | None = None, *, device: str = "auto", engine: Any = None,
+                 max_retries: int = DEFAULT_MAX_RETRIES, inject: Any = "env"):
+        self.ray = import_ray()
+        if device not in ("auto", "cpu", "cuda", "cuda:0"):
+            raise MagslamError(f"sweep: --device {device!r} with --executor ray: Ray assigns the GPUs; "
+                               "use auto, cuda or cpu")
+        self.address = address
+        self.device = device
+        self.engine = engine
+        self.max_retries = int(max_retries)
+        self.inject = injection_from_env() if inject == "env" else inject
+        self._owns = False
+        self._resources: dict | None = None
+
+    def _connect(self) -> None:
+        ray = self.ray
+        if not ray.is_initialized():
+            try:
+                ray.init(address=self.address, logging_level="warning", log_to_driver=True)
+            except ConnectionError as exc:
+                raise MagslamError(f"sweep: cannot reach the Ray cluster at {self.address or 'auto'} ({exc})") from None
+            self._owns = True
+        self._resources = dict(ray.cluster_resources())
+
+    @property
+    def use_gpus(self) -> bool:
+        if self._resources is None:
+            self._connect()
+        gpus = float(self._resources.get("GPU", 0))
+        if self.device.startswith("cuda") and gpus < 1:
+            raise MagslamError(f"sweep: --device {self.device} but the Ray cluster has no GPUs "
+                               f"(resources: {self._resources}); use --device auto or cpu")
+        return self.device != "cpu" and gpus >= 1
+
+    def describe(self) -> dict:
+        """What config.json records about the executor (connects to the cluster)."""
+        gpu = self.use_gpus
+        res = self._resources or {}
+        return {"kind": "ray", "address": self.address, "gpus": float(res.get("GPU", 0)),
+                "cpus": float(res.get("CPU", 0)), "task_resources": {"num_gpus": 1} if gpu else {"num_cpus": 1}}
+
+    def map(self, tasks: Iterable, load: Callable[[Any], Recording]) -> Iterator:
+        ray = self.ray
+        tasks = list(tasks)
+        if not tasks:
+            return
+        gpu = self.use_gpus
+        remote = ray.remote(_ray_task).options(
+            num_gpus=1 if gpu else 0, num_cpus=1, max_retries=self.max_retries,
+            retry_exceptions=list(RETRYABLE), name="magslam-sweep-task")
+        device = "cuda:0" if gpu else "cpu"
+        refs: dict[str, Any] = {}
+        pending: dict[Any, int] = {}
+        try:
+            for i, task in enumerate(tasks):
+                key = task.source.path
+                if key not in refs:
+                    refs[key] = ray.put(load(task.source))
+                pending[remote.remote(task, refs[key], self.engine, device, self.inject)] = i
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    i = pending.pop(ref)
+                    try:
+                        out = ray.get(ref)
+                    except ray.exceptions.RayTaskError as exc:
+                        cause = getattr(exc, "cause", None)
+                        if isinstance(cause, MagslamError):
+                            raise MagslamError(str(cause)) from None
+                        if isinstance(cause, RETRYABLE):
+                            raise MagslamError(self._gave_up(tasks[i], f"{type(cause).__name__}: {cause}")) from None
+                        raise RuntimeError(f"sweep task {task_label(tasks[i])} failed on the Ray cluster:\n{exc}") from None
+                    except ray.exceptions.RayError as exc:            # worker or node lost, every retry
+                        raise MagslamError(self._gave_up(tasks[i], type(exc).__name__)) from None
+                    yield out
+        finally:
+            for ref in pending:                                    # stop what is left (an error, Ctrl-C)
+                ray.cancel(ref, force=True)
+            if self._owns:
+                ray.shutdown()
+                self._owns = False
+                self._resources = None
+
+    def _gave_up(self, task, why: str) -> str:
+        return (f"sweep: task {task_label(task)} failed on the Ray cluster {self.max_retries + 1} times "
+                f"(last: {why.splitlines()[0] if why else 'unknown'}); finished runs are in the store, "
+                "continue with --resume")

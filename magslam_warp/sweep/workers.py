@@ -1,0 +1,302 @@
+"""Running sweep tasks in worker processes: one per GPU, or N single-threaded CPU workers.
+
+:class:`ProcessExecutor` starts one worker process per device (``"cuda:1"``, ``"cpu"``, ...) with
+the ``spawn`` start method, hands each idle worker the next task and yields every
+:class:`~magslam_warp.sweep.executor.TaskOutput` as it comes back, so the process that owns the
+results store writes it. A CUDA worker sees only its own GPU (``CUDA_VISIBLE_DEVICES``) and runs
+the engine on ``cuda:0`` there; every worker runs its maths on one CPU thread (Warp's CPU
+kernels are serial; the BLAS/OpenMP thread variables are set to 1), so ``N`` CPU workers use
+``N`` cores. A recording is sent to a worker once, the first time one of its tasks goes there.
+
+Failures (shared with the Ray executor, see :func:`execute`): a :class:`MagslamError` in a task
+is a deterministic error of the input and stops the sweep at once with its own message; any
+other exception of a :data:`RETRYABLE` type, or a worker that dies, retries the task (up to
+``max_retries`` times, in a fresh process when it died).
+
+Testing the retries: with ``MAGSLAM_SWEEP_INJECT_FAILURE=raise:<file>`` (or ``exit:<file>``)
+in the environment of the sweep, the first task to start creates ``<file>`` and then raises a
+:class:`InjectedFailure` (or its process exits with status 3); later tasks see the file and run
+normally. The variable is read by the process that builds the executor and passed to the
+workers, so it works on a cluster too (the file must be on a shared path there).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import multiprocessing as mp
+import multiprocessing.connection
+import os
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Iterator
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.recording import Recording
+
+INJECT_ENV = "MAGSLAM_SWEEP_INJECT_FAILURE"
+# worker errors worth another try: CUDA/driver errors (Warp raises RuntimeError), I/O and memory
+RETRYABLE = (RuntimeError, OSError, MemoryError)
+DEFAULT_MAX_RETRIES = 3
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+class InjectedFailure(RuntimeError):
+    """The failure that :data:`INJECT_ENV` asks for (a retryable worker error)."""
+
+
+def injection_from_env(environ: dict | None = None) -> tuple[str, str] | None:
+    """``(action, marker file)`` from :data:`INJECT_ENV`, or None when unset.
+
+    Raises:
+        MagslamError: the variable is set but is not ``raise:<file>`` or ``exit:<file>``.
+    """
+    text = (environ if environ is not None else os.environ).get(INJECT_ENV, "")
+    if not text:
+        return None
+    action, _, marker = text.partition(":")
+    if action not in ("raise", "exit") or not marker:
+        raise MagslamError(f"{INJECT_ENV}={text!r}: expected raise:<file> or exit:<file>")
+    return action, marker
+
+
+def _maybe_fail(inject: tuple[str, str] | None) -> None:
+    if inject is None:
+        return
+    action, marker = inject
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        return                                        # already failed once
+    os.write(fd, f"{action} in pid {os.getpid()}\n".encode())
+    os.close(fd)
+    if action == "exit":
+        os._exit(3)
+    raise InjectedFailure(f"injected failure ({INJECT_ENV}, marker {marker})")
+
+
+def execute(task, recording: Recording, *, engine: Any = None, device: str | None = None,
+            inject: tuple[str, str] | None = None):
+    """Run one task where a worker runs it: :func:`run_task` on ``device`` (None: the task's own).
+
+    The device is an execution detail: it is swapped into the task's configuration here and
+    never reaches a record.
+    """
+    from magslam_warp.sweep.executor import run_task
+
+    _maybe_fail(inject)
+    if device is not None and device != task.config.device:
+        task = dataclasses.replace(task, config=dataclasses.replace(task.config, device=device))
+    return run_task(task, recording, engine=engine)
+
+
+def task_label(task) -> str:
+    """A short name of a task for messages: recording, mode and seeds."""
+    seeds = task.seeds
+    span = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
+    return f"{task.source.name} {task.mode} seeds {span}"
+
+
+def parse_devices(text: str) -> list[str]:
+    """``"cuda:0,cuda:1"`` -> ``["cuda:0", "cuda:1"]`` (a single name gives one entry).
+
+    Raises:
+        MagslamError: an empty entry, a repeated one, or a list that mixes ``auto``/``cpu`` with GPUs.
+    """
+    names = [n.strip() for n in str(text).split(",")]
+    if any(not n for n in names) or len(set(names)) != len(names):
+        raise MagslamError(f"--device {text!r}: expected auto, cpu, cuda:N or a list cuda:0,cuda:1")
+    if len(names) > 1 and not all(n.startswith("cuda:") and n[5:].isdigit() for n in names):
+        raise MagslamError(f"--device {text!r}: a device list names CUDA devices only (cuda:0,cuda:1)")
+    return names
+
+
+def cuda_device_count() -> int:
+    """CUDA devices Warp sees in this process (0 without Warp or CUDA)."""
+    try:
+        import warp as wp
+
+        wp.init()
+        return int(wp.get_cuda_device_count())
+    except Exception:                                 # no warp / no driver: a CPU machine
+        return 0
+
+
+def quiet_warp() -> None:
+    """Keep Warp's banner and module-load lines out of a worker's output (MAGSLAM_WARP_VERBOSE=1
+    keeps them). Warp 1.19 reads ``config.log_level``; older versions read ``config.quiet``."""
+    if os.environ.get("MAGSLAM_WARP_VERBOSE"):
+        return
+    try:
+        import warp as wp
+    except ImportError:
+        return
+    wp.config.quiet = True
+    if hasattr(wp.config, "log_level"):
+        wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
+
+
+# --- the worker process ----------------------------------------------------------------------
+def _worker_main(conn, device: str, engine: Any) -> None:
+    """Serve tasks from ``conn`` until it sends None: ``(key, recording | None, task, inject)``."""
+    quiet_warp()
+    cache: dict[str, Recording] = {}
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        key, recording, task, inject = msg
+        if recording is not None:
+            cache[key] = recording
+        try:
+            out = execute(task, cache[key], engine=engine, device=device, inject=inject)
+            conn.send(("ok", out))
+        except BaseException as exc:                 # sent back whole: the driver decides
+            conn.send(("error", {"type": type(exc).__name__, "message": str(exc),
+                                 "input_error": isinstance(exc, MagslamError),
+                                 "retryable": isinstance(exc, RETRYABLE),
+                                 "traceback": traceback.format_exc()}))
+
+
+@dataclass
+class _Slot:
+    """One worker process and what the driver knows about it."""
+
+    device: str
+    process: Any = None
+    conn: Any = None
+    sent: set = dataclasses.field(default_factory=set)
+    busy: int | None = None                          # index of the task it runs
+
+
+class ProcessExecutor:
+    """One worker process per entry of ``devices``; tasks go to whichever worker is free.
+
+    Args:
+        devices: Warp devices, one worker each (``["cuda:0", "cuda:1"]``, or ``["cpu"] * N``).
+        engine: Engine module stand-in (picklable; default :mod:`magslam_warp.engine`).
+        max_retries: Extra tries of a task after a retryable error or a dead worker.
+        inject: Failure injection (default: read :data:`INJECT_ENV`).
+    """
+
+    def __init__(self, devices: list[str], *, engine: Any = None, max_retries: int = DEFAULT_MAX_RETRIES,
+                 inject: tuple[str, str] | None | str = "env"):
+        if not devices:
+            raise MagslamError("sweep: a process executor needs at least one device")
+        self.devices = list(devices)
+        self.engine = engine
+        self.max_retries = int(max_retries)
+        self.inject = injection_from_env() if inject == "env" else inject
+        self.retries = 0                             # tasks re-run (for reports and tests)
+
+    def describe(self) -> dict:
+        """What config.json records about the executor."""
+        return {"kind": "local-processes", "workers": len(self.devices), "devices": self.devices}
+
+    def _start(self, slot: _Slot) -> None:
+        ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe()
+        env = {v: "1" for v in THREAD_VARS}
+        if slot.device.startswith("cuda:"):
+            env["CUDA_VISIBLE_DEVICES"] = slot.device[5:]
+            device = "cuda:0"
+        else:
+            env["CUDA_VISIBLE_DEVICES"] = ""
+            device = slot.device
+        saved = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)                       # a spawned child starts with this environment
+        try:
+            proc = ctx.Process(target=_worker_main, args=(child, device, self.engine), daemon=True,
+                               name=f"magslam-sweep-{slot.device}")
+            proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        child.close()
+        slot.process, slot.conn, slot.sent, slot.busy = proc, parent, set(), None
+
+    @staticmethod
+    def _stop(slot: _Slot, *, kill: bool = False) -> None:
+        if slot.process is None:
+            return
+        if not kill:
+            try:
+                slot.conn.send(None)
+            except (OSError, ValueError):
+                pass
+            slot.process.join(timeout=5)
+        if slot.process.is_alive():
+            slot.process.terminate()
+            slot.process.join(timeout=5)
+        slot.conn.close()
+        slot.process = slot.conn = None
+
+    def map(self, tasks: Iterable, load: Callable[[Any], Recording]) -> Iterator:
+        tasks = list(tasks)
+        if not tasks:
+            return
+        queue = collections.deque(range(len(tasks)))
+        tries = [0] * len(tasks)
+        slots = [_Slot(d) for d in self.devices[:max(1, len(tasks))]]
+        recordings: dict[str, Recording] = {}
+
+        def send(slot: _Slot, i: int) -> None:
+            task = tasks[i]
+            key = task.source.path
+            if key not in recordings:
+                recordings[key] = load(task.source)
+            first = key not in slot.sent
+            slot.conn.send((key, recordings[key] if first else None, task, self.inject))
+            slot.sent.add(key)
+            slot.busy = i
+
+        def retry(i: int, why: str) -> None:
+            tries[i] += 1
+            if tries[i] > self.max_retries:
+                raise MagslamError(f"sweep: task {task_label(tasks[i])} failed {tries[i]} times ({why}); "
+                                   "finished runs are in the store, continue with --resume")
+            self.retries += 1
+            queue.appendleft(i)
+
+        try:
+            for slot in slots:
+                self._start(slot)
+            while queue or any(s.busy is not None for s in slots):
+                for slot in slots:
+                    if slot.busy is None and queue:
+                        send(slot, queue.popleft())
+                busy = [s for s in slots if s.busy is not None]
+                ready = mp.connection.wait([s.conn for s in busy] + [s.process.sentinel for s in busy])
+                for slot in busy:
+                    if slot.conn not in ready and slot.process.sentinel not in ready:
+                        continue
+                    i = slot.busy
+                    try:
+                        status, payload = slot.conn.recv() if slot.conn.poll() else (None, None)
+                    except (EOFError, OSError):
+                        status, payload = None, None
+                    if status is None:               # the process died with the task
+                        code = slot.process.exitcode
+                        self._stop(slot, kill=True)
+                        self._start(slot)
+                        retry(i, f"worker on {slot.device} died with exit code {code}")
+                        continue
+                    slot.busy = None
+                    if status == "ok":
+                        yield payload
+                    elif payload["input_error"]:
+                        raise MagslamError(payload["message"])
+                    elif payload["retryable"]:
+                        retry(i, f"{payload['type']}: {payload['message']}")
+                    else:
+                        raise RuntimeError(f"sweep task {task_label(tasks[i])} failed in its worker on "
+                                           f"{slot.device}:\n{payload['traceback']}")
+        finally:
+            for slot in slots:                       # a busy worker is stopped, not waited for
+                self._stop(slot, kill=slot.busy is not None)
