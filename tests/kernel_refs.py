@@ -155,6 +155,29 @@ def cast(occupied: np.ndarray, gx: float, gy: float, angle: float, max_cells: fl
     return float(max_cells)
 
 
+def chessboard_field(occupied: np.ndarray, cap: int = 255) -> np.ndarray:
+    """uint8 (H, W): L-infinity distance [cells] to the nearest occupied cell (0 on one), by brute force."""
+    height, width = occupied.shape
+    oy, ox = np.nonzero(occupied)
+    iy, ix = np.mgrid[0:height, 0:width]
+    if oy.size == 0:
+        return np.full((height, width), cap, np.uint8)
+    d = np.max(np.abs(np.stack([ix[..., None] - ox, iy[..., None] - oy])), axis=0).min(axis=-1)
+    return np.minimum(d, cap).astype(np.uint8)
+
+
+def tiled(values: np.ndarray, tile: int = 8) -> np.ndarray:
+    """Flat layout of (H, W) values in tile x tile tiles (tiles row-major, cells row-major inside),
+    padded with the cap value 255."""
+    height, width = values.shape
+    th, tw = -(-height // tile), -(-width // tile)
+    out = np.full(th * tw * tile * tile, 255, values.dtype)
+    for y in range(height):
+        for x in range(width):
+            out[((y // tile) * tw + x // tile) * tile * tile + (y % tile) * tile + x % tile] = values[y, x]
+    return out
+
+
 # --- laser score (kernels/laser.py) ---------------------------------------------------------
 def laser_terms(occupied, origin, cell, pose, ranges, angles, *, beam_stride, max_range, range_max):
     """(measured z, expected range) [m] of each scored beam of one particle, NaN dropouts removed.

@@ -39,7 +39,7 @@ def world(seed=0):
 
 
 def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, tolerance=0.15, n_active=(64, 64),
-          scoring=(1, 1), relocalizing=(0, 0), reloc_temperature_scale=3.0, device="cpu"):
+          scoring=(1, 1), relocalizing=(0, 0), reloc_temperature_scale=3.0, reloc_tolerance=None, device="cpu"):
     runs, n = particles.shape[:2]
     logw = wp.zeros((runs, n), dtype=wp.float32, device=device)
 
@@ -50,7 +50,8 @@ def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, 
                        wp.array(np.concatenate([g.ravel() for g in grids]).astype(np.uint8), dtype=wp.uint8, device=device),
                        wp.array(np.stack([np.zeros(BEAMS), scan]).astype(np.float32), dtype=wp.float32, device=device),
                        wp.array(angles, dtype=wp.float32, device=device), i32(np.ones((runs, 1))), i32([0]),
-                       i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale, width=W, height=H, origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL,
+                       i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale,
+                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=W, height=H, origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL,
                        beam_stride=beam_stride, max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model],
                        tolerance=tolerance, temperature=temperature, device=device, **MIXTURE)
     return logw.numpy().astype(np.float64)
@@ -120,13 +121,18 @@ def test_temperature_divides_the_log_weight():
                                    rtol=1e-6, atol=1e-6)
 
 
-def test_relocalizing_runs_score_at_the_scaled_temperature():
+def test_relocalizing_runs_score_at_the_scaled_temperature_and_tolerance():
     grids, angles, scan, particles = world(5)
     mapping = score(grids, angles, scan, particles, model="count", temperature=1.5)
     got = score(grids, angles, scan, particles, model="count", temperature=1.5, relocalizing=(0, 1),
                 reloc_temperature_scale=3.0)
     np.testing.assert_array_equal(got[0], mapping[0])
     np.testing.assert_allclose(got[1], mapping[1] / 3.0, rtol=1e-6)
+    # and match within the relocalisation tolerance: 100 m lets every scored beam match
+    wide = score(grids, angles, scan, particles, model="count", temperature=1.0, relocalizing=(0, 1),
+                 reloc_temperature_scale=1.0, reloc_tolerance=100.0)
+    np.testing.assert_array_equal(wide[0], score(grids, angles, scan, particles, model="count", temperature=1.0)[0])
+    assert np.all(wide[1] == BEAMS - 1)
 
 
 def test_inactive_slots_and_runs_not_scoring_get_zero():
