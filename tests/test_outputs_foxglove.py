@@ -277,3 +277,22 @@ def test_percent_is_kept_in_step_with_logodds():
     expect[l == 0] = -1
     np.testing.assert_array_equal(rep.percent(), expect)
     assert np.sum(expect >= 0) > 500
+
+
+def test_particle_clouds_every_step(tmp_path):
+    rec = make_recording()
+    run = make_result(rec)
+    rng = np.random.default_rng(5)
+    clouds = [rng.normal(0, 1, (n, 3)).astype(np.float32) for n in [5] * 6 + [40, 40, 40] + [5] * 3]
+    write_viz_mcap(tmp_path / "v.mcap", rec, run, clouds=clouds)
+    _, msgs, _ = read_all(tmp_path / "v.mcap")
+    arrays = [d for topic, _, _, d in msgs if topic == "/laser/particles"]
+    assert [len(d.poses) for d in arrays] == [len(c) for c in clouds]
+    got = np.array([[p.position.x, p.position.y, 2 * math.atan2(p.orientation.z, p.orientation.w)]
+                    for p in arrays[7].poses])
+    np.testing.assert_allclose(got, clouds[7], atol=1e-6)
+    with pytest.raises(MagslamError, match="11 particle clouds for 12"):
+        write_viz_mcap(tmp_path / "w.mcap", rec, run, clouds=clouds[:-1])
+    with pytest.raises(MagslamError, match="2 particle tracks for 1 runs"):
+        write_viz_mcap(tmp_path / "w.mcap", rec, [run], clouds=[clouds, clouds])
+    assert not (tmp_path / "w.mcap").exists()

@@ -18,12 +18,15 @@ topic                  type                           content
                                                       cell scaled linearly to 0-100 over
                                                       [lo, hi] of the final map (the metadata
                                                       record ``magslam`` gives lo, hi, unit)
-``/NS/particles``      geometry_msgs/msg/PoseArray    the particle cloud where the engine kept
-                                                      it: after a hijack, at the iterations of
-                                                      ``RunResult.snapshots`` (iteration k >= 1
-                                                      at the entry of the k-th resampling, the
-                                                      reset (k = 0) only if k = 1 is absent); at
-                                                      every other step the one estimated pose
+``/NS/particles``      geometry_msgs/msg/PoseArray    the particle cloud after the step's
+                                                      resampling, every step, the uniform spread
+                                                      after a hijack and its collapse included
+                                                      (``clouds``, from
+                                                      :func:`~magslam_warp.outputs.particles.run_with_particles`);
+                                                      without ``clouds`` only where the engine
+                                                      kept them (``RunResult.snapshots``: iteration
+                                                      k >= 1 at the entry of the k-th resampling)
+                                                      and the one estimated pose elsewhere
 ``/NS/path``           nav_msgs/msg/Path              estimated trajectory up to the step
 ``/NS/scan``           sensor_msgs/msg/LaserScan      the step's scan in ``NS/base_link``
 ``/reference/path``    nav_msgs/msg/Path              ground truth / reference poses in the map
@@ -40,7 +43,10 @@ the map frame by the rigid 2-D fit of the first run's estimate on its pre-hijack
 
 ``map_every`` > 1 writes the two map topics only every that many steps (and at the last step),
 which keeps files of long runs with large maps small; every other channel keeps one message per
-step.
+step. Chunks are large (:data:`CHUNK_BYTES`) so that zstd sees consecutive messages of a topic
+together: a growing path or a slowly changing map repeats most of the previous message's bytes,
+which then cost almost nothing. Both modes of ``datasets/hallway-elevator.txt`` with a map per step
+(3.2 GB of messages): 331 MB with 1 MiB chunks, 79 MB with 8 MiB, 46 MB with 32 MiB.
 
 **Raw file** (:func:`write_raw_mcap`, for ``convert --foxglove``): ``/scan`` (LaserScan),
 ``/odom`` (Odometry: dead-reckoned pose in ``odom``, twist = logged speed and turn rate),
@@ -77,6 +83,8 @@ _TYPES = {
     "odom": "nav_msgs/msg/Odometry",
     "mag": "sensor_msgs/msg/MagneticField",
 }
+CHUNK_BYTES = 32 * 1024 * 1024
+"""MCAP chunk size [bytes] of the written files (see the module docstring)."""
 _TESLA_PER_UNIT = {"T": 1.0, "uT": 1e-6, "nT": 1e-9, "G": 1e-4, "mG": 1e-7}
 
 
@@ -92,8 +100,8 @@ class McapSummary:
 class _Out:
     """An MCAP writer with one channel per topic and a message counter."""
 
-    def __init__(self, fh) -> None:
-        self.writer = Writer(fh, compression=CompressionType.ZSTD)
+    def __init__(self, fh, chunk_size: int = CHUNK_BYTES) -> None:
+        self.writer = Writer(fh, compression=CompressionType.ZSTD, chunk_size=chunk_size)
         self.writer.start(profile="ros2", library="magslam-warp")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -177,7 +185,8 @@ def _odometry(recording: Recording, steps: np.ndarray, hijack_entries: Sequence[
 class _RunStream:
     """Per-run state while writing: replayed maps, path, odometry, particle snapshots."""
 
-    def __init__(self, recording: Recording, result, index: int, replay_config: ReplayConfig) -> None:
+    def __init__(self, recording: Recording, result, index: int, replay_config: ReplayConfig,
+                 clouds: Sequence[np.ndarray] | None = None) -> None:
         self.result = result
         self.ns = namespace(result, index)
         self.steps = np.asarray(result.steps, dtype=np.int64)
@@ -189,12 +198,18 @@ class _RunStream:
         hijacks = run_hijack_entries(recording, result)
         self.odom = _odometry(recording, self.steps, hijacks)
         self.particles: dict[int, np.ndarray] = {}
-        for entry, by_iteration in (getattr(result, "snapshots", None) or {}).items():
-            # iteration 0 is the uniform reset at the hijack entry, iteration k >= 1 the set after
-            # the k-th resampling (entry + k - 1); where both fall on one entry, k = 1 is shown
-            for iteration in sorted(by_iteration):
-                at = int(entry) + max(int(iteration) - 1, 0)
-                self.particles[at] = np.asarray(by_iteration[iteration], dtype=np.float64)
+        if clouds is not None:
+            if len(clouds) != len(self.steps):
+                raise MagslamError(f"write_viz_mcap: run {self.ns}: {len(clouds)} particle clouds for "
+                                   f"{len(self.steps)} schedule entries")
+            self.particles = dict(enumerate(clouds))
+        else:
+            for entry, by_iteration in (getattr(result, "snapshots", None) or {}).items():
+                # iteration 0 is the uniform reset at the hijack entry, iteration k >= 1 the set after
+                # the k-th resampling (entry + k - 1); where both fall on one entry, k = 1 is shown
+                for iteration in sorted(by_iteration):
+                    at = int(entry) + max(int(iteration) - 1, 0)
+                    self.particles[at] = np.asarray(by_iteration[iteration], dtype=np.float64)
         self.occupancy = OccupancyReplay(result.grid, recording.beam_angles, recording.range_min,
                                          recording.range_max, replay_config)
         mag_grid = getattr(result, "mag_grid", None)
@@ -213,9 +228,10 @@ class _RunStream:
         return float(values.min()), float(values.max())
 
 
-def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, map_every: int = 1,
+def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, clouds=None, map_every: int = 1,
                    replay_config: ReplayConfig | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> McapSummary:
+                   progress: Callable[[int, int], None] | None = None,
+                   chunk_size: int = CHUNK_BYTES) -> McapSummary:
     """Write a Foxglove MCAP showing one or more runs of the filter over time.
 
     Args:
@@ -223,20 +239,28 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, ma
         recording: The recording the runs consumed.
         results: One ``RunResult`` or a sequence of them (``steps``, ``trajectory``,
             ``relocalizing``, ``snapshots``, ``grid``, ``mag_grid``, ``mag_map``, ``spec``).
+        clouds: Per run, the particles (n, 3) after each schedule entry (None: the snapshots).
         map_every: Write the map topics every this many steps (and at the last step).
         replay_config: Parameters of the replayed map update (default: :class:`ReplayConfig`).
         progress: Called with (steps written, total steps).
+        chunk_size: MCAP chunk size [bytes].
 
     Returns:
         The message count per topic and the metadata record.
     """
-    results = [results] if hasattr(results, "trajectory") else list(results)
+    single = hasattr(results, "trajectory")
+    results = [results] if single else list(results)
+    if clouds is not None and single:
+        clouds = [clouds]
+    if clouds is not None and len(clouds) != len(results):
+        raise MagslamError(f"write_viz_mcap: {len(clouds)} particle tracks for {len(results)} runs")
     if not results:
         raise MagslamError("write_viz_mcap: no runs given")
     if map_every < 1:
         raise MagslamError(f"write_viz_mcap: map_every must be >= 1, got {map_every}")
     config = replay_config or ReplayConfig()
-    streams = [_RunStream(recording, r, i, config) for i, r in enumerate(results)]
+    streams = [_RunStream(recording, r, i, config, None if clouds is None else clouds[i])
+               for i, r in enumerate(results)]
     if len({s.ns for s in streams}) != len(streams):
         for i, s in enumerate(streams):
             s.ns = f"{s.ns}_{i}"
@@ -254,7 +278,7 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, ma
         metadata[f"{s.ns}.mag_map_lo"], metadata[f"{s.ns}.mag_map_hi"] = (repr(v) for v in lo_hi[s.ns])
         metadata[f"{s.ns}.mode"] = str(getattr(getattr(s.result, "spec", None), "mode", ""))
     with atomic_write(path, "wb") as fh:
-        out = _Out(fh)
+        out = _Out(fh, chunk_size)
         for k, step in enumerate(steps):
             step = int(step)
             stamp = _stamp(recording.time[step])
