@@ -114,7 +114,7 @@ class Recording:
             raise MagslamError(f"Recording: need 0 <= range_min < range_max, got {self.range_min}, {self.range_max}")
         if not (np.isfinite(self.no_return) and self.no_return >= self.range_max):
             raise MagslamError(f"Recording: no_return ({self.no_return}) must be >= range_max ({self.range_max})")
-        if np.any(np.isinf(self.ranges)) or np.any(self.ranges[np.isfinite(self.ranges)] < 0):
+        if np.any(np.isinf(self.ranges)) or np.any(self.ranges < 0):  # NaN < 0 is False: no copy
             raise MagslamError("Recording: ranges must be >= 0 (NaN marks a dropout, inf is not allowed)")
         if self.pose is not None and np.any(np.isinf(self.pose)):
             raise MagslamError("Recording: pose holds infinite values")
