@@ -121,9 +121,11 @@ def write_fake_store(root, *, torn_tail: bool = False, curves: bool = True, figd
             "seeds": list(range(10)), "hijacks": 2, "hijack_gap": 100, "modes": ["laser", "laser+mag"],
             "filter": {"particle_count": 300, "hijack_particle_count": 4000, "reloc_iterations": 10},
             "thresholds": dict(THRESHOLDS), "reloc_grace_steps": 50, "reloc_budget": BUDGET,
-            "device": "cpu", "versions": {"magslam_warp": "0.1.0", "warp": "1.19.0", "numpy": np.__version__},
-            "recordings": [{"name": n, "path": f"datasets/{n}.txt", "format": "text", "sha256": "ab" * 32}
-                           for n in DESIGN],
+            "device": {"requested": "cpu", "name": "cpu (CPU)"},
+            "software": {"magslam_warp": "0.1.0", "warp": "1.19.0", "numpy": "2.4.6", "python": "3.11.7",
+                         "platform": "Linux-test"},
+            "recordings": [{"name": n, "path": f"datasets/{n}.txt", "format": "text", "sha256": "ab" * 32,
+                            "steps": 900, "hijack_kind": "injected"} for n in DESIGN],
         }
         (root / "config.json").write_text(json.dumps(cfg, indent=1), encoding="utf-8")
     if figdata:

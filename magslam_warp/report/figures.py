@@ -1,14 +1,18 @@
 """The report's figures: built from a store and its summary with :mod:`plots`, saved as PNG + PDF.
 
-Each figure is written twice, ``figures/<name>.png`` (200 dpi) and ``figures/<name>.pdf``
-(vector; particle clouds rasterized to keep it small), through :func:`atomic_savefig`. A figure
-whose data the store lacks (no curves, no figure data, no recording with poses and a
-magnetometer) is skipped with a note saying why, never drawn empty.
+Each figure is drawn at the size it will have in a two-column paper (:mod:`style`: 3.5 in for
+one column, 7.16 in across both) with 8 pt text, and written twice through
+:func:`atomic_savefig`: ``figures/<name>.pdf`` (vector, TrueType fonts embedded, particle clouds
+rasterized to keep it small) and ``figures/<name>.png`` (300 dpi). Figures carry no titles (the
+caption says what they show); panels are lettered (a), (b), ... A figure whose data the store
+lacks (no curves, no figure data, no recording with poses and a magnetometer) is skipped with a
+note saying why, never drawn empty.
 """
 
 from __future__ import annotations
 
 import math
+import string
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,14 +21,17 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from magslam_warp.atomic import atomic_savefig
-from magslam_warp.errors import MagslamError
 from magslam_warp.report import plots, stats
-from magslam_warp.report.load import FigData, Store, load_curve, load_figdata
-from magslam_warp.report.passes import find_repeat_passes
+from magslam_warp.report.load import FigData, Store, load_curve, load_figdata, load_store_recordings
+from magslam_warp.report.passes import along_path, find_repeat_passes
+from magslam_warp.report.style import COLUMN_WIDTH_IN, PNG_DPI, TEXT_WIDTH_IN, paper_style
 from magslam_warp.report.tables import ALL, Summary, _mode_key
 
-PNG_DPI = 200
 PAPER_MODES = ("laser", "laser+mag")
+PARTICLE_PANELS = 4
+"""Most snapshot iterations shown in the particle figure (Fig. 6)."""
+MIN_CURVE_FRACTION = 0.5
+"""An iteration of the error figure is drawn when at least this fraction of a mode's runs has a sample."""
 
 
 @dataclass(frozen=True)
@@ -48,35 +55,69 @@ class FigureInfo:
 
 def _save(fig: Figure, folder: Path, name: str, title: str, caption: str) -> FigureInfo:
     png, pdf = folder / f"{name}.png", folder / f"{name}.pdf"
-    atomic_savefig(fig, png, dpi=PNG_DPI, bbox_inches="tight")
-    atomic_savefig(fig, pdf, bbox_inches="tight")
+    # No bbox_inches="tight": the figure keeps the exact width it was drawn for.
+    atomic_savefig(fig, png, dpi=PNG_DPI)
+    atomic_savefig(fig, pdf)
     return FigureInfo(name=name, title=title, caption=caption, png=png, pdf=pdf)
 
 
-def _map_panel_size(shape: tuple[int, int], width: float = 5.0) -> tuple[float, float]:
-    h, w = shape
-    return width, float(np.clip(width * h / max(w, 1) + 0.9, 1.8, 6.0))
+def panel_letter(i: int) -> str:
+    """(a), (b), ... for panel ``i``."""
+    return f"({string.ascii_lowercase[i % 26]})"
 
 
-def fig_success_by_hijack(summary: Summary, folder: Path) -> FigureInfo | None:
+def _n_text(counts: list[int]) -> str:
+    counts = sorted(set(counts))
+    if not counts:
+        return "no runs"
+    return f"{counts[0]} runs" if len(counts) == 1 else f"{counts[0]}-{counts[-1]} runs"
+
+
+def _figure_legend(fig: Figure, axes, ncol: int | None = None) -> None:
+    """One legend above all panels, from the first panel's handles."""
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside upper center", ncol=ncol or len(handles), frameon=False)
+
+
+def fig_success_by_hijack(summary: Summary, folder: Path, path_lengths: dict[str, float] | None = None
+                          ) -> FigureInfo | None:
     """Success rate per hijack point along the path, one panel per recording."""
-    recs = sorted({h.recording for h in summary.hijacks})
+    dup = summary.setup.get("same_data") or {}
+    recs = [r for r in sorted({h.recording for h in summary.hijacks}) if r not in dup]
     if not recs:
         return None
-    fig = Figure(figsize=(6.4, 3.6 * len(recs)), layout="constrained")
+    path_lengths = path_lengths or {}
+    ncol = 1 if len(recs) == 1 else 2
+    nrow = math.ceil(len(recs) / ncol)
+    width = COLUMN_WIDTH_IN if ncol == 1 else TEXT_WIDTH_IN
+    fig = Figure(figsize=(width, 0.45 + 1.75 * nrow), layout="constrained")
+    axes = fig.subplots(nrow, ncol, squeeze=False, sharey=True).ravel()
     for i, rec in enumerate(recs):
-        ax = fig.add_subplot(len(recs), 1, i + 1)
-        plots.plot_success_by_hijack(ax, [h for h in summary.hijacks if h.recording == rec], title=rec)
+        plots.plot_success_by_hijack(axes[i], [h for h in summary.hijacks if h.recording == rec],
+                                     title=f"{panel_letter(i)} {rec}", path_length_m=path_lengths.get(rec),
+                                     legend=False)
+        if i % ncol:
+            axes[i].set_ylabel("")
+    for ax in axes[len(recs):]:
+        ax.set_axis_off()
+    _figure_legend(fig, axes)
+    counts = [h.evaluated for h in summary.hijacks if h.recording in recs]
+    skipped = f" {', '.join(sorted(dup))} (same data as {', '.join(sorted(set(dup.values())))}) not shown." if dup else ""
     return _save(fig, folder, "success_by_hijack", "Success by hijack location",
-                 "Loop-closure success rate per hijack point, placed at the distance along the reference "
-                 "path where the robot reappears, per mode, with 95% Wilson intervals.")
+                 "Loop-closure success rate at each hijack point, placed at the distance along the reference "
+                 "path where the robot reappears (the x axis spans the whole path), per mode: markers are the "
+                 f"observed rates, bars 95% Wilson intervals ({_n_text(counts)} per point and mode)." + skipped)
 
 
 def fig_error_curves(store: Store, summary: Summary, folder: Path) -> tuple[FigureInfo | None, str | None]:
     """Median and IQR of the position error against iterations after the hijack, per mode."""
+    dup = summary.setup.get("same_data") or {}
     by_mode: dict[str, list] = defaultdict(list)
     missing = 0
     for rec in store.records:
+        if rec["recording"] in dup:
+            continue
         curve = load_curve(store, rec)
         if curve is None:
             missing += 1
@@ -85,40 +126,70 @@ def fig_error_curves(store: Store, summary: Summary, folder: Path) -> tuple[Figu
     note = f"{missing} run(s) have no readable curve file" if missing else None
     if not by_mode:
         return None, "error-curve figure skipped: no curve files (curves/*.npz)"
-    bands = {m: stats.pointwise_band(by_mode[m], min_count=max(1, math.ceil(0.1 * len(by_mode[m]))))
-             for m in sorted(by_mode, key=_mode_key)}
-    d = summary.setup.get("thresholds", {}).get("position_m")
+    th = summary.setup.get("thresholds") or {}
+    d, hold = th.get("position_m"), th.get("hold_steps")
     k = summary.setup.get("reloc_iterations")
-    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
-    plots.plot_error_curves(fig.add_subplot(), bands, threshold_m=d, reloc_iterations=k,
-                            title="Position error after the hijack (all runs)")
-    caption = ("Position error of the aligned estimate against the reference, by iteration after the hijack: "
-               "median over runs (line) and interquartile range (band), per mode; iterations where fewer "
-               "than 10% of a mode's runs have a sample are not drawn.")
+    budget = summary.setup.get("reloc_budget")
+    budget = budget if isinstance(budget, (int, float)) else None
+    # The verdict window: a hold must start by the budget and last H iterations.
+    horizon = budget + hold if budget is not None and isinstance(hold, (int, float)) else None
+    bands = {}
+    for m in sorted(by_mode, key=_mode_key):
+        it, med, q25, q75, count = stats.pointwise_band(
+            by_mode[m], min_count=max(1, math.ceil(MIN_CURVE_FRACTION * len(by_mode[m]))))
+        keep = it <= horizon if horizon is not None else np.ones(it.shape, bool)
+        bands[m] = (it[keep], med[keep], q25[keep], q75[keep], count[keep])
+    fig = Figure(figsize=(COLUMN_WIDTH_IN, 2.6), layout="constrained")
+    ax = fig.add_subplot()
+    plots.plot_error_curves(ax, bands, threshold_m=d, reloc_iterations=k, budget=budget, legend=False)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncol=3, frameon=False)
+    n = {m: len(v) for m, v in by_mode.items()}
+    window = (f" up to {horizon:g} iterations (budget {budget:g} + hold H = {hold:g}, the window in which the "
+              "verdict is made)" if horizon is not None else "")
+    caption = ("Position error of the aligned estimate against the reference after the hijack: median over runs "
+               f"(line) and interquartile range (band) per mode ({', '.join(f'{plots.mode_label(m)}: {c} runs' for m, c in n.items())}), "
+               f"drawn{window} where at least {MIN_CURVE_FRACTION:.0%} of a mode's runs have a sample. "
+               f"Dashed: threshold D; dotted: map updates resume (K); dash-dot: relocalization budget.")
     return _save(fig, folder, "error_curves", "Error after the hijack", caption), note
+
+
+def _pooled_scope(summary: Summary) -> str | None:
+    if any(r.recording == ALL for r in summary.modes):
+        return ALL
+    return summary.modes[0].recording if summary.modes else None
 
 
 def fig_survival(summary: Summary, folder: Path) -> FigureInfo | None:
     """Kaplan-Meier curves of iterations to relocalize, pooled over recordings."""
-    scope = ALL if any(r.recording == ALL for r in summary.modes) else (summary.modes[0].recording if summary.modes else None)
+    scope = _pooled_scope(summary)
     curves = {m: km for (rec, m), km in summary.survival.items() if rec == scope and km.n > 0}
     if not curves:
         return None
     budget = summary.setup.get("reloc_budget")
     budget = budget if isinstance(budget, (int, float)) else None
-    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
-    plots.plot_survival(fig.add_subplot(), dict(sorted(curves.items(), key=lambda kv: _mode_key(kv[0]))),
-                        budget=budget, title="Time to relocalization" + ("" if scope == ALL else f" ({scope})"))
+    fig = Figure(figsize=(COLUMN_WIDTH_IN, 2.6), layout="constrained")
+    ax = fig.add_subplot()
+    plots.plot_survival(ax, dict(sorted(curves.items(), key=lambda kv: _mode_key(kv[0]))), budget=budget,
+                        legend=False)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncol=1, frameon=False)
+    pair = next((p for p in summary.paired if p.recording == scope and p.mode == "laser+mag"), None)
+    test = (f" Log-rank test laser + magnetic vs laser only over {pair.comparison.n} pairs: chi2 = "
+            f"{pair.logrank_chi2:.3g}, p = {pair.logrank_p:.4g}."
+            if pair is not None and math.isfinite(pair.logrank_p) else "")
+    where = "all recordings" if scope == ALL else scope
     return _save(fig, folder, "survival", "Time to relocalization",
-                 "Kaplan-Meier estimate of the fraction of runs not yet relocalized against iterations after the "
-                 "hijack, per mode, with 95% Greenwood (log-log) bands; runs that never relocalized are censored "
-                 "at the relocalization budget (tick marks), not dropped.")
+                 f"Kaplan-Meier estimate of the fraction of runs not yet relocalized against iterations after the "
+                 f"hijack ({where}), per mode, with pointwise 95% Greenwood (log-log) bands; runs that never "
+                 "relocalized are censored at the relocalization budget (tick marks), not dropped." + test)
 
 
-def _figdata_pair(items: list[FigData]) -> tuple[tuple, dict[str, FigData]] | None:
+def _figdata_pair(items: list[FigData], skip: set[str] = frozenset()) -> tuple[tuple, dict[str, FigData]] | None:
     groups: dict[tuple, dict[str, FigData]] = defaultdict(dict)
     for fd in items:
-        groups[(fd.recording, fd.seed, fd.hijack_index)][fd.mode] = fd
+        if fd.recording not in skip:
+            groups[(fd.recording, fd.seed, fd.hijack_index)][fd.mode] = fd
     best = None
     for key, modes in sorted(groups.items(), key=lambda kv: str(kv[0])):
         if all(m in modes for m in PAPER_MODES):
@@ -128,14 +199,34 @@ def _figdata_pair(items: list[FigData]) -> tuple[tuple, dict[str, FigData]] | No
     return best
 
 
-def _pick_iterations(common: list[int], most: int = 5) -> list[int]:
+def _pick_iterations(common: list[int], most: int = PARTICLE_PANELS) -> list[int]:
     if len(common) <= most:
         return common
     picks = np.unique(np.round(np.linspace(0, len(common) - 1, most)).astype(int))
     return [common[i] for i in picks]
 
 
-def fig_particles(pair, folder: Path) -> FigureInfo | None:
+def _map_view(fds, margin_m: float = 1.0) -> tuple[float, float, float, float] | None:
+    boxes = [plots.known_extent(fd.occupancy, fd.grid, margin_m=margin_m,
+                                points=[p for p in (fd.trajectory, fd.reference) if p is not None]) for fd in fds]
+    boxes = [b for b in boxes if b is not None]
+    if not boxes:
+        return None
+    b = np.array(boxes)
+    return (b[:, 0].min(), b[:, 1].max(), b[:, 2].min(), b[:, 3].max())
+
+
+def _outcome(store: Store, fd: FigData) -> str:
+    rec = next((r for r in store.records if r["recording"] == fd.recording and r["mode"] == fd.mode
+                and r.get("seed") == fd.seed and r.get("hijack_index") == fd.hijack_index), None)
+    if rec is None or rec.get("loop_closed") is None:
+        return ""
+    if rec["loop_closed"]:
+        return f"closed after {rec.get('iterations_to_relocalize')} iterations"
+    return "not closed"
+
+
+def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
     """The paper's Fig. 6: particles after the hijack, rows iterations, columns modes."""
     key, modes = pair
     with_snaps = {m: fd for m, fd in modes.items() if fd.snapshots}
@@ -145,98 +236,124 @@ def fig_particles(pair, folder: Path) -> FigureInfo | None:
     iters = _pick_iterations(common)
     if not iters:
         return None
-    first = next(iter(with_snaps.values()))
-    bg0 = first.occupancy_at_hijack if first.occupancy_at_hijack is not None else first.occupancy
-    w, h = _map_panel_size(bg0.shape, 4.6)
-    fig = Figure(figsize=(w * len(with_snaps), h * len(iters)), layout="constrained")
+    view = _map_view(with_snaps.values())
+    ncol = len(with_snaps)
+    panel_w = (TEXT_WIDTH_IN if ncol > 1 else COLUMN_WIDTH_IN) / ncol
+    aspect = (view[3] - view[2]) / max(view[1] - view[0], 1e-9) if view else 0.5
+    panel_h = float(np.clip(panel_w * aspect, 0.6, 3.0)) + 0.35
+    fig = Figure(figsize=(panel_w * ncol, 0.3 + panel_h * len(iters)), layout="constrained")
+    axes = fig.subplots(len(iters), ncol, squeeze=False, sharex=True, sharey=True)
     for r, it in enumerate(iters):
         for c, (mode, fd) in enumerate(with_snaps.items()):
-            ax = fig.add_subplot(len(iters), len(with_snaps), r * len(with_snaps) + c + 1)
+            ax = axes[r, c]
             bg = fd.occupancy_at_hijack if fd.occupancy_at_hijack is not None else fd.occupancy
             plots.plot_particles(ax, bg, fd.grid, fd.snapshots[it], truth_pose=fd.truth_poses.get(it),
-                                 estimate=fd.estimates.get(it), title=f"{plots.mode_label(mode)}: iteration {it}",
-                                 color="#d62728", seed=r)
+                                 estimate=fd.estimates.get(it), seed=r, legend=False, show_spread=True,
+                                 title=f"{panel_letter(r * ncol + c)} {plots.mode_label(mode)}, iteration {it}")
+            if view:
+                ax.set_xlim(view[0], view[1])
+                ax.set_ylim(view[2], view[3])
+            if r < len(iters) - 1:
+                ax.set_xlabel("")
+            if c:
+                ax.set_ylabel("")
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], ls="none", marker="o", ms=3, color=plots.PARTICLE_COLOR, mew=0, label="particles"),
+               Line2D([], [], ls="none", marker="*", ms=8, color=plots.OKABE_ITO["yellow"], mec="black", mew=0.6,
+                      label="ground truth"),
+               Line2D([], [], ls="none", marker="o", ms=7, mfc="none", mec=plots.OKABE_ITO["sky_blue"], mew=1.0,
+                      label="estimate")]
+    fig.legend(handles=handles, loc="outside upper center", ncol=len(handles), frameon=False)
     rec, seed, hidx = key
+    outcomes = "; ".join(f"{plots.mode_label(m)}: {o}" for m, fd in with_snaps.items() if (o := _outcome(store, fd)))
+    counts = sorted({len(fd.snapshots[it]) for fd in with_snaps.values() for it in iters})
     return _save(fig, folder, "particles", "Particles after the hijack",
-                 f"Particles (red) over the map after the hijack ({rec}, seed {seed}, hijack {hidx}); rows are "
-                 "iterations after the hijack, columns the filter modes (the paper's Fig. 6); the star is the "
-                 "ground-truth pose.")
+                 f"Particles over the map built before the hijack ({rec}, seed {seed}, hijack {hidx}; "
+                 f"{' to '.join(map(str, counts))} particles, at most 5000 drawn), at several iterations after "
+                 "the hijack (rows) for each mode (columns), as in the paper's Fig. 6. Star: ground-truth "
+                 "pose (arrow: heading); circle: filter estimate; spread: RMS distance of the particles from "
+                 "their mean. White: free, black: occupied, grey: unknown."
+                 + (f" Outcome: {outcomes}." if outcomes else ""))
 
 
-def fig_final_maps(pair, folder: Path) -> FigureInfo | None:
-    """The paper's Fig. 7: final maps without and with magnetic data, side by side."""
+def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
+    """The paper's Fig. 7: final maps without and with magnetic data."""
     key, modes = pair
-    w, h = _map_panel_size(next(iter(modes.values())).occupancy.shape, 5.0)
-    fig = Figure(figsize=(w * len(modes), h), layout="constrained")
-    for c, (mode, fd) in enumerate(modes.items()):
-        plots.plot_occupancy(fig.add_subplot(1, len(modes), c + 1), fd.occupancy, fd.grid,
-                             trajectory=fd.trajectory, reference=fd.reference, title=plots.mode_label(mode))
+    view = _map_view(modes.values())
+    aspect = (view[3] - view[2]) / max(view[1] - view[0], 1e-9) if view else 0.5
+    stacked = aspect < 0.5 or len(modes) == 1          # wide maps: one above the other, full width
+    ncol, nrow = (1, len(modes)) if stacked else (len(modes), 1)
+    panel_w = TEXT_WIDTH_IN / ncol
+    panel_h = float(np.clip(panel_w * aspect, 0.8, 4.0)) + 0.4
+    fig = Figure(figsize=(TEXT_WIDTH_IN, 0.3 + panel_h * nrow), layout="constrained")
+    axes = fig.subplots(nrow, ncol, squeeze=False, sharex=True, sharey=True).ravel()
+    for i, (mode, fd) in enumerate(modes.items()):
+        ax = axes[i]
+        outcome = _outcome(store, fd)
+        plots.plot_occupancy(ax, fd.occupancy, fd.grid, trajectory=fd.trajectory, reference=fd.reference,
+                             title=f"{panel_letter(i)} {plots.mode_label(mode)}" + (f" ({outcome})" if outcome else ""),
+                             legend=False)
+        if fd.reference is not None and fd.hijack_entry is not None and 0 <= fd.hijack_entry < len(fd.reference):
+            p = fd.reference[fd.hijack_entry]
+            ax.plot(p[0], p[1], marker="v", ms=6, color=plots.OKABE_ITO["orange"], mec="black", mew=0.6,
+                    ls="none", label="robot reappears (hijack)")
+        if view:
+            ax.set_xlim(view[0], view[1])
+            ax.set_ylim(view[2], view[3])
+        if stacked and i < len(modes) - 1:
+            ax.set_xlabel("")
+        if not stacked and i:
+            ax.set_ylabel("")
+    _figure_legend(fig, axes)
     rec, seed, hidx = key
     return _save(fig, folder, "final_maps", "Final maps",
-                 f"Final occupancy maps ({rec}, seed {seed}, hijack {hidx}) per mode (the paper's Fig. 7): a "
-                 "failed loop closure maps the same place twice.")
+                 f"Final occupancy maps ({rec}, seed {seed}, hijack {hidx}) without and with magnetic data, as in "
+                 "the paper's Fig. 7, with the estimated and reference trajectories in the map frame; a failed "
+                 "loop closure maps the same place twice.")
 
 
-def _store_recordings(store: Store) -> tuple[dict, list[str]]:
-    """Load the store's recordings that have poses (for Fig. 2); notes say why others were not."""
-    entries = store.config.get("recordings") or []
-    if isinstance(entries, dict):
-        entries = [dict(v, name=k) if isinstance(v, dict) else {"name": k, "path": v} for k, v in entries.items()]
-    if not entries:
-        seen = {}
-        for r in store.records:
-            if r.get("recording_path"):
-                seen.setdefault(r["recording"], {"name": r["recording"], "path": r["recording_path"]})
-        entries = list(seen.values())
-    try:
-        from magslam_warp.io import load_recording
-    except ImportError:
-        return {}, ["magnetic-profile figure skipped: magslam_warp.io.load_recording is not available"]
-    out, notes = {}, []
-    for entry in entries:
-        if not isinstance(entry, dict) or not entry.get("path"):
-            continue
-        rel = Path(entry["path"])
-        candidates = [rel] if rel.is_absolute() else [rel, store.path / rel, store.path.parent / rel]
-        path = next((p for p in candidates if p.is_file()), None)
-        if path is None:
-            notes.append(f"recording {entry['path']} not found (for the magnetic-profile figure)")
-            continue
-        try:
-            kwargs = {"format": entry["format"]} if entry.get("format") else {}
-            out[str(entry.get("name", path.stem))] = load_recording(path, **kwargs)
-        except (MagslamError, OSError, TypeError) as exc:
-            notes.append(f"recording {path} not loaded for the magnetic-profile figure: {exc}")
-    return out, notes
-
-
-def fig_mag_passes(recordings: dict, folder: Path) -> tuple[FigureInfo | None, str | None]:
+def fig_mag_passes(recordings: dict, folder: Path, skip: set[str] = frozenset()
+                   ) -> tuple[FigureInfo | None, str | None]:
     """The paper's Fig. 2: planar magnitude along the hallway for two passes through one place."""
     for name, rec in sorted(recordings.items()):
-        if rec.pose is None or not rec.has_mag:
+        if name in skip or rec.pose is None or not rec.has_mag:
             continue
         passes = find_repeat_passes(rec.pose, rec.hijack)
         if passes is None:
             continue
         mag = rec.mag_planar.astype(np.float64)
         unit = rec.metadata.get("mag_unit", "sensor units")
-        fig = Figure(figsize=(6.4, 5.0), layout="constrained")
-        ax1 = fig.add_subplot(2, 1, 1)
-        ax2 = fig.add_subplot(2, 1, 2, sharex=ax1, sharey=ax1)
+        fig = Figure(figsize=(COLUMN_WIDTH_IN, 3.2), layout="constrained")
+        ax1, ax2 = fig.subplots(2, 1, sharex=True, sharey=True)
         xlabel = "position along the hallway axis [m]"
-        plots.plot_mag_along_path(ax1, passes.position_first, mag[passes.first],
-                                  f"(a) pass 1: steps {passes.first[0]}-{passes.first[-1]}",
-                                  color="#1f77b4", unit=unit, xlabel=xlabel)
-        plots.plot_mag_along_path(ax2, passes.position_second, mag[passes.second],
-                                  f"(b) pass 2: steps {passes.second[0]}-{passes.second[-1]}",
-                                  color="#ff7f0e", unit=unit, xlabel=xlabel)
-        ax1.set_title(f"Magnetic anomaly profile, two passes ({name}, {rec.pose_kind} poses)")
+        plots.plot_mag_along_path(ax1, passes.position_first, mag[passes.first], "first pass",
+                                  color=plots.OKABE_ITO["blue"], unit=unit, xlabel="", ylabel=False)
+        plots.plot_mag_along_path(ax2, passes.position_second, mag[passes.second], "second pass",
+                                  color=plots.OKABE_ITO["vermillion"], unit=unit, xlabel=xlabel, ylabel=False)
+        for ax, label, steps in ((ax1, "(a) first pass", passes.first), (ax2, "(b) second pass", passes.second)):
+            ax.set_title(f"{label}: steps {steps[0]}-{steps[-1]}", loc="left")
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+        fig.supylabel(plots.mag_axis_label(unit), fontsize=8)
+        kind = "ground-truth" if rec.pose_kind == "ground_truth" else str(rec.pose_kind)
         info = _save(fig, folder, "mag_two_passes", "Magnetic profile of two passes",
                      f"Planar magnetic magnitude sqrt(Bx^2 + By^2) against position along the hallway axis for two "
-                     f"traversals of the same place in {name}, found from the {rec.pose_kind} poses (the paper's "
-                     "Fig. 2): the anomaly pattern repeats between passes.")
+                     f"traversals of the same place in {name} ({kind} poses; as in the paper's Fig. 2): the anomaly "
+                     "pattern repeats between passes.")
         return info, None
     return None, "magnetic-profile figure skipped: no recording with poses and magnetometer revisits a place"
+
+
+def path_lengths(recordings: dict) -> dict[str, float]:
+    """Length of each recording's pose path [m] (hijacks add nothing); recordings without poses left out."""
+    out = {}
+    for name, rec in recordings.items():
+        if rec.pose is not None:
+            s = along_path(rec.pose[:, :2], rec.hijack)
+            if s.size and np.isfinite(s[-1]):
+                out[name] = float(s[-1])
+    return out
 
 
 def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | None = None
@@ -247,8 +364,8 @@ def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | N
         store: The loaded store.
         summary: Its summary (:func:`magslam_warp.report.tables.summarize`).
         folder: Output folder for ``<name>.png`` / ``<name>.pdf``.
-        recordings: name -> Recording for the magnetic-profile figure; None loads the store's
-            recordings from ``config.json`` (paths as given, or relative to the store).
+        recordings: name -> Recording for the path lengths and the magnetic-profile figure; None
+            loads the store's recordings (:func:`magslam_warp.report.load.load_store_recordings`).
 
     Returns:
         (written figures in report order, notes on skipped figures).
@@ -256,30 +373,32 @@ def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | N
     folder = Path(folder)
     figs: list[FigureInfo] = []
     notes: list[str] = []
-    if (f := fig_success_by_hijack(summary, folder)) is not None:
-        figs.append(f)
-    f, note = fig_error_curves(store, summary, folder)
-    figs += [f] if f else []
-    notes += [note] if note else []
-    if (f := fig_survival(summary, folder)) is not None:
-        figs.append(f)
-    items, fd_notes = load_figdata(store)
-    notes += fd_notes
-    pair = _figdata_pair(items)
-    if pair is None:
-        notes.append("particle and final-map figures skipped: no figure data (figdata/*.npz)")
-    else:
-        if (f := fig_particles(pair, folder)) is not None:
-            figs.append(f)
-        else:
-            notes.append("particle figure skipped: the figure data holds no particle snapshots")
-        figs.append(fig_final_maps(pair, folder))
     rec_notes: list[str] = []
     if recordings is None:
-        recordings, rec_notes = _store_recordings(store)
+        recordings, rec_notes = load_store_recordings(store)
         notes += rec_notes
-    f, note = fig_mag_passes(recordings, folder)
-    figs += [f] if f else []
-    if note and not any("figure skipped" in n for n in rec_notes):
-        notes.append(note)
+    dup = set(summary.setup.get("same_data") or {})
+    with paper_style():
+        if (f := fig_success_by_hijack(summary, folder, path_lengths(recordings))) is not None:
+            figs.append(f)
+        f, note = fig_error_curves(store, summary, folder)
+        figs += [f] if f else []
+        notes += [note] if note else []
+        if (f := fig_survival(summary, folder)) is not None:
+            figs.append(f)
+        items, fd_notes = load_figdata(store)
+        notes += fd_notes
+        pair = _figdata_pair(items, dup)
+        if pair is None:
+            notes.append("particle and final-map figures skipped: no figure data (figdata/*.npz)")
+        else:
+            if (f := fig_particles(store, pair, folder)) is not None:
+                figs.append(f)
+            else:
+                notes.append("particle figure skipped: the figure data holds no particle snapshots")
+            figs.append(fig_final_maps(store, pair, folder))
+        f, note = fig_mag_passes(recordings, folder, dup)
+        figs += [f] if f else []
+        if note and not rec_notes:
+            notes.append(note)
     return figs, notes

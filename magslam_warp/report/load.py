@@ -19,7 +19,8 @@ accepts these arrays (all optional except ``occupancy``):
   (n, 3) per iteration: particle poses after the hijack, map frame.
 - ``truth_poses`` (k, 3): ground-truth pose at each snapshot iteration, map frame;
   ``estimates`` (k, 3): the filter estimate then.
-- ``trajectory`` (T, 3) estimate and ``reference`` (T, 3) reference poses, map frame.
+- ``trajectory`` (T, 3) estimate and ``reference`` (T, 3) reference poses, map frame;
+  ``hijack_entry`` (0-d) the row of the hijack in them (where the robot reappears).
 """
 
 from __future__ import annotations
@@ -158,6 +159,7 @@ class FigData:
         estimates: Iteration -> estimate (3,), map frame.
         trajectory: Estimated poses (T, 3) or None.
         reference: Reference poses (T, 3) or None.
+        hijack_entry: Schedule entry (row of ``trajectory``) of the hijack, or None.
     """
 
     path: Path
@@ -174,6 +176,7 @@ class FigData:
     estimates: dict[int, np.ndarray]
     trajectory: np.ndarray | None
     reference: np.ndarray | None
+    hijack_entry: int | None = None
 
 
 _RUN_ID = re.compile(r"^(?P<rec>.+)[:_]s(?P<seed>\d+)[:_]h(?P<h>\d+)[:_](?P<mode>laser\+mag|laser|mag)$")
@@ -227,6 +230,7 @@ def _read_figdata(path: Path) -> FigData:
             estimates=per_iteration("estimates"),
             trajectory=np.asarray(data["trajectory"], dtype=np.float64) if "trajectory" in data else None,
             reference=np.asarray(data["reference"], dtype=np.float64) if "reference" in data else None,
+            hijack_entry=_scalar(data, "hijack_entry", int),
         )
 
 
@@ -247,3 +251,78 @@ def load_figdata(store: Store) -> tuple[list[FigData], list[str]]:
         except (OSError, ValueError, KeyError) as exc:
             notes.append(f"{path}: unreadable figure data ({exc})")
     return out, notes
+
+
+def load_store_recordings(store: Store) -> tuple[dict, list[str]]:
+    """Load the store's recordings (for the path lengths, Fig. 2 and the duplicate check).
+
+    Paths are taken from ``config.json`` (or the records' ``recording_path``), as given or
+    relative to the store or its parent. A recording that cannot be found or read is skipped
+    with a note: the report still stands on the records.
+
+    Returns:
+        (name -> Recording, notes).
+    """
+    entries = store.config.get("recordings") or []
+    if isinstance(entries, dict):
+        entries = [dict(v, name=k) if isinstance(v, dict) else {"name": k, "path": v} for k, v in entries.items()]
+    if not entries:
+        seen: dict[str, dict] = {}
+        for r in store.records:
+            if r.get("recording_path"):
+                seen.setdefault(r["recording"], {"name": r["recording"], "path": r["recording_path"]})
+        entries = list(seen.values())
+    from magslam_warp.io import load_recording
+
+    out, notes = {}, []
+    for entry in entries:
+        if not isinstance(entry, dict) or not entry.get("path"):
+            continue
+        rel = Path(entry["path"])
+        candidates = [rel] if rel.is_absolute() else [rel, store.path / rel, store.path.parent / rel]
+        path = next((p for p in candidates if p.is_file()), None)
+        if path is None:
+            notes.append(f"recording {entry['path']} not found (path lengths and the magnetic profile "
+                         "are drawn without it)")
+            continue
+        try:
+            kwargs = {"format": entry["format"]} if entry.get("format") else {}
+            out[str(entry.get("name", path.stem))] = load_recording(path, **kwargs)
+        except (MagslamError, OSError, TypeError, ValueError) as exc:
+            notes.append(f"recording {path} not loaded: {exc}")
+    return out, notes
+
+
+def sensor_fingerprint(recording) -> str:
+    """SHA-256 of a recording's laser ranges and magnetometer readings (float32 bytes).
+
+    Two files with the same fingerprint hold the same sensor data: the same recording written in
+    two formats (time stamps and odometry may differ in their last bits between formats).
+    """
+    import hashlib
+
+    h = hashlib.sha256()
+    ranges = np.ascontiguousarray(np.asarray(recording.ranges, dtype=np.float32))
+    h.update(str(ranges.shape).encode())
+    h.update(ranges.tobytes())
+    mag = getattr(recording, "mag", None)
+    if mag is not None:
+        h.update(np.ascontiguousarray(np.asarray(mag, dtype=np.float32)).tobytes())
+    return h.hexdigest()
+
+
+def same_data(recordings: dict) -> dict[str, str]:
+    """Recordings that duplicate another one's sensor data: name -> the name kept (first by name).
+
+    Pooled statistics count such a group once: runs on the same data with the same seeds are not
+    independent trials.
+    """
+    first: dict[str, str] = {}
+    out: dict[str, str] = {}
+    for name in sorted(recordings):
+        fp = sensor_fingerprint(recordings[name])
+        if fp in first:
+            out[name] = first[fp]
+        else:
+            first[fp] = name
+    return out

@@ -18,13 +18,22 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+# Okabe & Ito's colour-blind-safe palette (Okabe, Ito 2008; Wong, Nature Methods 8, 441, 2011).
+OKABE_ITO = {"black": "#000000", "orange": "#E69F00", "sky_blue": "#56B4E9", "green": "#009E73",
+             "yellow": "#F0E442", "blue": "#0072B2", "vermillion": "#D55E00", "purple": "#CC79A7"}
 MODE_COLORS: dict[str, str] = {
-    "laser": "#d62728",        # red: laser only, the paper's failing case
-    "laser+mag": "#1f77b4",    # blue: laser + magnetic anomalies
-    "mag": "#2ca02c",          # green: magnetic only
+    "laser": OKABE_ITO["vermillion"],       # laser only, the paper's failing case
+    "laser+mag": OKABE_ITO["blue"],         # laser + magnetic anomalies
+    "mag": OKABE_ITO["green"],              # magnetic only
 }
+# Marker and line style per mode as well, so that a greyscale print tells the modes apart.
+MODE_MARKERS: dict[str, str] = {"laser": "s", "laser+mag": "o", "mag": "^"}
+MODE_LINESTYLES: dict[str, str] = {"laser": "--", "laser+mag": "-", "mag": "-."}
 MODE_LABELS: dict[str, str] = {"laser": "laser only", "laser+mag": "laser + magnetic", "mag": "magnetic only"}
-_FALLBACK_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+PARTICLE_COLOR = OKABE_ITO["vermillion"]    # the paper's red dots
+ESTIMATE_COLOR = OKABE_ITO["blue"]
+REFERENCE_COLOR = OKABE_ITO["black"]
+_FALLBACK_COLORS = (OKABE_ITO["orange"], OKABE_ITO["sky_blue"], OKABE_ITO["purple"], OKABE_ITO["yellow"])
 
 
 def mode_color(mode: str) -> str:
@@ -32,6 +41,16 @@ def mode_color(mode: str) -> str:
     if mode in MODE_COLORS:
         return MODE_COLORS[mode]
     return _FALLBACK_COLORS[sum(map(ord, mode)) % len(_FALLBACK_COLORS)]
+
+
+def mode_marker(mode: str) -> str:
+    """The marker used for a filter mode."""
+    return MODE_MARKERS.get(mode, "D")
+
+
+def mode_linestyle(mode: str) -> str:
+    """The line style used for a filter mode."""
+    return MODE_LINESTYLES.get(mode, ":")
 
 
 def mode_label(mode: str) -> str:
@@ -65,8 +84,41 @@ def _xy(points) -> np.ndarray:
     return arr
 
 
+def known_extent(logodds: np.ndarray, grid, *, margin_m: float = 1.0, points: Sequence | None = None
+                 ) -> tuple[float, float, float, float] | None:
+    """Bounding box (xmin, xmax, ymin, ymax) [m] of the mapped cells (log-odds != 0) and ``points``.
+
+    Args:
+        logodds: Occupancy log-odds, shape (H, W).
+        grid: Object with ``origin_x``, ``origin_y``, ``cell_size`` [m].
+        margin_m: Added on every side [m].
+        points: Extra (n, 2|3) arrays of positions to include (trajectories), NaN rows ignored.
+
+    Returns:
+        The box, or None when nothing is mapped and no point is given.
+    """
+    lo = np.asarray(logodds)
+    cs = float(grid.cell_size)
+    boxes = []
+    rows, cols = np.nonzero(np.abs(np.nan_to_num(lo)) > 1e-6)
+    if rows.size:
+        boxes.append((grid.origin_x + cols.min() * cs, grid.origin_x + (cols.max() + 1) * cs,
+                      grid.origin_y + rows.min() * cs, grid.origin_y + (rows.max() + 1) * cs))
+    for pts in points or ():
+        arr = np.asarray(pts, dtype=np.float64)
+        if arr.ndim == 2 and arr.shape[1] >= 2:
+            arr = arr[np.all(np.isfinite(arr[:, :2]), axis=1)]
+            if len(arr):
+                boxes.append((arr[:, 0].min(), arr[:, 0].max(), arr[:, 1].min(), arr[:, 1].max()))
+    if not boxes:
+        return None
+    b = np.array(boxes, dtype=np.float64)
+    return (float(b[:, 0].min() - margin_m), float(b[:, 1].max() + margin_m),
+            float(b[:, 2].min() - margin_m), float(b[:, 3].max() + margin_m))
+
+
 def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | None = None,
-                   reference: np.ndarray | None = None, title: str | None = None):
+                   reference: np.ndarray | None = None, title: str | None = None, legend: bool = True):
     """Draw a log-odds occupancy map with optional estimated and reference trajectories.
 
     Args:
@@ -77,6 +129,7 @@ def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | No
         trajectory: Estimated poses (x [m], y [m][, yaw]) in the map frame, shape (n, 2|3).
         reference: Reference / ground-truth poses in the same frame, shape (n, 2|3).
         title: Axes title.
+        legend: Draw a legend of the trajectories.
 
     Returns:
         The Axes.
@@ -89,26 +142,26 @@ def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | No
     handles = False
     if reference is not None and len(reference):
         ref = _xy(reference)
-        ax.plot(ref[:, 0], ref[:, 1], color="#2ca02c", lw=1.0, ls="--", label="reference")
+        ax.plot(ref[:, 0], ref[:, 1], color=REFERENCE_COLOR, lw=0.9, ls=(0, (3, 2)), label="reference")
         handles = True
     if trajectory is not None and len(trajectory):
         tr = _xy(trajectory)
-        ax.plot(tr[:, 0], tr[:, 1], color="#ff7f0e", lw=1.0, label="estimate")
+        ax.plot(tr[:, 0], tr[:, 1], color=ESTIMATE_COLOR, lw=0.9, alpha=0.9, label="estimate")
         handles = True
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal")
     if title:
         ax.set_title(title)
-    if handles:
+    if handles and legend:
         ax.legend(loc="best", fontsize="small", framealpha=0.8)
     return ax
 
 
 def plot_particles(ax, logodds: np.ndarray, grid, particles: np.ndarray, *,
                    truth_pose: np.ndarray | None = None, estimate: np.ndarray | None = None,
-                   title: str | None = None, color: str = "#d62728", max_points: int = 5000,
-                   seed: int = 0):
+                   title: str | None = None, color: str = PARTICLE_COLOR, max_points: int = 5000,
+                   seed: int = 0, legend: bool = True, marker_size: float = 2.0, show_spread: bool = False):
     """Draw particles over the occupancy map (the paper's Fig. 6 panel).
 
     Args:
@@ -123,37 +176,49 @@ def plot_particles(ax, logodds: np.ndarray, grid, particles: np.ndarray, *,
         color: Particle color (red, as in the paper).
         max_points: At most this many particles are drawn (a seeded random subset).
         seed: Seed of the subset choice.
+        legend: Draw a legend.
+        marker_size: Particle marker area [pt^2].
+        show_spread: Write the RMS distance of the drawn particles from their mean [m] in a corner
+            (a cloud collapsed to one spot is otherwise a single dot).
 
     Returns:
         The Axes.
     """
-    plot_occupancy(ax, logodds, grid, title=title)
+    plot_occupancy(ax, logodds, grid, title=title, legend=False)
     pts = _xy(particles) if len(particles) else np.zeros((0, 2))
     if len(pts) > max_points:
         pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
-    ax.scatter(pts[:, 0], pts[:, 1], s=1.5, c=color, marker=".", linewidths=0, alpha=0.6,
-               label=f"particles ({len(particles)})", rasterized=True)
+    ax.scatter(pts[:, 0], pts[:, 1], s=marker_size, c=color, marker="o", linewidths=0, alpha=0.55,
+               label=f"particles ({len(particles)})", rasterized=True, zorder=4)
     span = grid_extent(np.shape(logodds), grid)
     arrow = 0.04 * max(span[1] - span[0], span[3] - span[2])
     if truth_pose is not None:
         t = np.asarray(truth_pose, dtype=np.float64).ravel()
-        ax.plot(t[0], t[1], marker="*", ms=11, color="#ffd700", mec="black", mew=0.8, ls="none",
-                label="ground truth")
+        ax.plot(t[0], t[1], marker="*", ms=8, color=OKABE_ITO["yellow"], mec="black", mew=0.6, ls="none",
+                label="ground truth", zorder=3)
         if t.size >= 3 and np.isfinite(t[2]):
             ax.annotate("", xy=(t[0] + arrow * np.cos(t[2]), t[1] + arrow * np.sin(t[2])),
                         xytext=(t[0], t[1]), arrowprops=dict(arrowstyle="->", color="black", lw=1.0))
     if estimate is not None:
         e = np.asarray(estimate, dtype=np.float64).ravel()
-        ax.plot(e[0], e[1], marker="x", ms=8, mew=2, color="#00bcd4", ls="none", label="estimate")
+        # hollow, so that a collapsed particle cloud under it stays visible
+        ax.plot(e[0], e[1], marker="o", ms=7, mew=1.0, mfc="none", mec=OKABE_ITO["sky_blue"], ls="none",
+                label="estimate", zorder=5)
+    if len(pts) and show_spread:
+        centre = pts[:, :2].mean(axis=0)
+        rms = float(np.sqrt(np.mean(np.sum((pts[:, :2] - centre) ** 2, axis=1))))
+        ax.text(0.01, 0.03, f"spread {rms:.2g} m", transform=ax.transAxes, fontsize="x-small", ha="left",
+                va="bottom", bbox=dict(boxstyle="square,pad=0.15", fc="white", ec="none", alpha=0.8), zorder=6)
     ax.set_xlim(span[0], span[1])
     ax.set_ylim(span[2], span[3])
-    ax.legend(loc="upper right", fontsize="x-small", framealpha=0.8, markerscale=1.0)
+    if legend:
+        ax.legend(loc="upper right", fontsize="x-small", framealpha=0.8, markerscale=1.0)
     return ax
 
 
 def plot_mag_along_path(ax, s_or_x: np.ndarray, magnitude: np.ndarray, label: str, *,
                         color: str | None = None, unit: str = "uT",
-                        xlabel: str = "position along the hallway [m]"):
+                        xlabel: str = "position along the hallway [m]", ylabel: bool = True):
     """Draw the planar magnetic magnitude sqrt(Bx^2 + By^2) against position (the paper's Fig. 2).
 
     Call once per pass; NaN readings are left as gaps.
@@ -167,6 +232,7 @@ def plot_mag_along_path(ax, s_or_x: np.ndarray, magnitude: np.ndarray, label: st
         color: Line color (matplotlib cycle when None).
         unit: Magnetometer unit for the y label (``Recording.metadata["mag_unit"]``).
         xlabel: X axis label.
+        ylabel: Label the y axis (False when the figure carries one shared label).
 
     Returns:
         The Axes.
@@ -176,21 +242,32 @@ def plot_mag_along_path(ax, s_or_x: np.ndarray, magnitude: np.ndarray, label: st
     if x.shape != m.shape:
         raise ValueError(f"position and magnitude differ in length: {x.shape} vs {m.shape}")
     order = np.argsort(x, kind="stable")
-    ax.plot(x[order], m[order], lw=1.2, label=label, **({"color": color} if color else {}))
+    ax.plot(x[order], m[order], lw=0.9, label=label, **({"color": color} if color else {}))
     ax.set_xlabel(xlabel)
-    shown = "µT" if unit == "uT" else unit
-    ax.set_ylabel(f"planar magnitude √(Bx² + By²) [{shown}]")
+    if ylabel:
+        ax.set_ylabel(mag_axis_label(unit))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
     return ax
+
+
+def mag_axis_label(unit: str = "uT") -> str:
+    """Axis label of the planar magnetic magnitude with its unit ("uT" is shown as µT)."""
+    shown = "µT" if unit == "uT" else unit
+    return f"planar magnitude √(Bx² + By²) [{shown}]"
 
 
 def _offsets(count: int, spread: float) -> np.ndarray:
     return (np.arange(count) - (count - 1) / 2.0) * spread if count > 1 else np.zeros(1)
 
 
-def plot_success_by_hijack(ax, rows: Sequence, *, title: str | None = None):
+def plot_success_by_hijack(ax, rows: Sequence, *, title: str | None = None,
+                           path_length_m: float | None = None, legend: bool = True):
     """Success rate per hijack point along the path, with Wilson 95% intervals, one series per mode.
+
+    Points are not joined by lines: hijack points are separate experiments, not a curve. Modes
+    at one point are dodged sideways by a small fixed fraction of the axis so that their
+    intervals do not hide each other.
 
     Args:
         ax: The matplotlib Axes.
@@ -198,6 +275,8 @@ def plot_success_by_hijack(ax, rows: Sequence, *, title: str | None = None):
             ``mode``, ``hijack_index``, ``hijack_s_m``, ``success_rate``, ``ci_low``, ``ci_high``).
             Points are placed at ``hijack_s_m`` [m], or at the hijack index when it is unknown.
         title: Axes title.
+        path_length_m: Length of the reference path [m]: the x axis then spans the whole path.
+        legend: Draw a legend.
 
     Returns:
         The Axes.
@@ -206,27 +285,40 @@ def plot_success_by_hijack(ax, rows: Sequence, *, title: str | None = None):
     modes = list(dict.fromkeys(r.mode for r in rows))
     use_s = bool(rows) and all(np.isfinite(r.hijack_s_m) for r in rows)
     xs = np.array([r.hijack_s_m if use_s else r.hijack_index for r in rows], dtype=np.float64)
-    span = float(np.ptp(xs)) if xs.size > 1 else 1.0
-    for mode, dx in zip(modes, _offsets(len(modes), 0.012 * max(span, 1.0))):
+    if use_s:
+        hi = max(float(path_length_m or 0.0), float(xs.max()) if xs.size else 0.0)
+        lo_x, hi_x = 0.0, hi if hi > 0 else 1.0
+        pad = 0.03 * (hi_x - lo_x)
+        lo_x, hi_x = lo_x - pad, hi_x + pad
+    else:
+        lo_x = float(xs.min()) - 0.5 if xs.size else -0.5
+        hi_x = float(xs.max()) + 0.5 if xs.size else 0.5
+    dodge = 0.012 * (hi_x - lo_x)
+    for mode, dx in zip(modes, _offsets(len(modes), dodge)):
         sel = [r for r in rows if r.mode == mode]
         x = np.array([r.hijack_s_m if use_s else r.hijack_index for r in sel], dtype=np.float64) + dx
         y = np.array([r.success_rate for r in sel])
         err = np.array([[r.success_rate - r.ci_low for r in sel], [r.ci_high - r.success_rate for r in sel]])
-        ax.errorbar(x, y, yerr=np.clip(err, 0, None), fmt="o-", ms=5, lw=1.2, capsize=3,
-                    color=mode_color(mode), label=mode_label(mode))
-    ax.set_xlabel("hijack location: distance along the reference path [m]" if use_s else "hijack point index")
+        ax.errorbar(x, y, yerr=np.clip(err, 0, None), fmt=mode_marker(mode), ls="none", ms=4, elinewidth=0.9,
+                    capsize=2.0, capthick=0.9, color=mode_color(mode), mec="black", mew=0.4,
+                    label=mode_label(mode))
+    ax.set_xlim(lo_x, hi_x)
+    if not use_s:
+        ax.set_xticks(sorted({int(r.hijack_index) for r in rows}))
+    ax.set_xlabel("hijack location along the reference path [m]" if use_s else "hijack point index")
     ax.set_ylabel("loop-closure success rate")
-    ax.set_ylim(-0.03, 1.03)
+    ax.set_ylim(-0.04, 1.04)
     ax.grid(True, alpha=0.3)
     if title:
         ax.set_title(title)
-    if modes:
-        ax.legend(loc="best", fontsize="small", title="95% Wilson interval", title_fontsize="x-small")
+    if modes and legend:
+        ax.legend(loc="best", title="mean, 95% Wilson interval")
     return ax
 
 
 def plot_error_curves(ax, bands: Mapping[str, tuple], *, threshold_m: float | None = None,
-                      reloc_iterations: int | None = None, title: str | None = None, log_y: bool = True):
+                      reloc_iterations: int | None = None, budget: float | None = None,
+                      title: str | None = None, log_y: bool = True, legend: bool = True):
     """Position error against iterations after the hijack: median line and IQR band per mode.
 
     Args:
@@ -235,8 +327,10 @@ def plot_error_curves(ax, bands: Mapping[str, tuple], *, threshold_m: float | No
             :func:`magslam_warp.report.stats.pointwise_band`.
         threshold_m: Relocalization threshold D [m], drawn as a dashed line.
         reloc_iterations: Iterations without map updates (K), drawn as a dotted vertical line.
+        budget: Relocalization budget [iterations] (a hold must start by then), a dash-dot line.
         title: Axes title.
         log_y: Logarithmic error axis (errors span centimetres to tens of metres).
+        legend: Draw a legend.
 
     Returns:
         The Axes.
@@ -246,24 +340,34 @@ def plot_error_curves(ax, bands: Mapping[str, tuple], *, threshold_m: float | No
         if it.size == 0:
             continue
         color = mode_color(mode)
-        ax.fill_between(it, q25, q75, color=color, alpha=0.2, lw=0, step=None)
-        ax.plot(it, med, color=color, lw=1.6, label=f"{mode_label(mode)} (median, IQR band)")
+        ax.fill_between(it, q25, q75, color=color, alpha=0.22, lw=0)
+        ax.plot(it, med, color=color, ls=mode_linestyle(mode), lw=1.3, label=f"{mode_label(mode)}",
+                zorder=3 if mode_linestyle(mode) != "-" else 2)
     if threshold_m is not None:
-        ax.axhline(threshold_m, color="black", ls="--", lw=0.9, label=f"threshold D = {threshold_m:g} m")
+        ax.axhline(threshold_m, color="black", ls="--", lw=0.7, label=f"D = {threshold_m:g} m")
     if reloc_iterations is not None:
-        ax.axvline(reloc_iterations, color="gray", ls=":", lw=1.0, label=f"map updates resume (K = {reloc_iterations})")
+        ax.axvline(reloc_iterations, color="0.4", ls=":", lw=0.9, label=f"K = {reloc_iterations:g}")
+    if budget is not None:
+        ax.axvline(budget, color="0.4", ls="-.", lw=0.8, label=f"budget = {budget:g}")
     if log_y:
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
         ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("iterations after the hijack")
     ax.set_ylabel("position error [m]")
-    ax.grid(True, which="both", alpha=0.25)
+    ax.grid(True, which="major", alpha=0.3)
     if title:
         ax.set_title(title)
-    ax.legend(loc="best", fontsize="small")
+    if legend:
+        ax.legend(loc="best")
     return ax
 
 
-def plot_survival(ax, curves: Mapping[str, object], *, budget: float | None = None, title: str | None = None):
+def plot_survival(ax, curves: Mapping[str, object], *, budget: float | None = None, title: str | None = None,
+                  legend: bool = True):
     """Kaplan-Meier curves of the time to relocalization per mode, with Greenwood bands.
 
     Args:
@@ -271,6 +375,7 @@ def plot_survival(ax, curves: Mapping[str, object], *, budget: float | None = No
         curves: mode -> :class:`magslam_warp.report.stats.KaplanMeier`.
         budget: Relocalization budget [iterations], where never-relocalized runs are censored.
         title: Axes title.
+        legend: Draw a legend.
 
     Returns:
         The Axes.
@@ -289,20 +394,24 @@ def plot_survival(ax, curves: Mapping[str, object], *, budget: float | None = No
         lo = np.concatenate([[1.0], km.low, [km.low[-1] if km.low.size else 1.0]])
         hi = np.concatenate([[1.0], km.high, [km.high[-1] if km.high.size else 1.0]])
         ok = np.isfinite(lo) & np.isfinite(hi)
-        ax.fill_between(t, np.where(ok, lo, s), np.where(ok, hi, s), step="post", color=color, alpha=0.18, lw=0)
+        ax.fill_between(t, np.where(ok, lo, s), np.where(ok, hi, s), step="post", color=color, alpha=0.2, lw=0)
         med = "" if not np.isfinite(km.median) else f", median {km.median:g}"
-        ax.step(t, s, where="post", color=color, lw=1.6, label=f"{mode_label(mode)} (n = {km.n}{med})")
+        # dashed series above solid ones, so that identical curves still show both
+        ax.step(t, s, where="post", color=color, ls=mode_linestyle(mode), lw=1.3,
+                zorder=3 if mode_linestyle(mode) != "-" else 2,
+                label=f"{mode_label(mode)} (n = {km.n}, {km.event_count} relocalized{med})")
         if km.censored_times.size:
             cs = np.unique(km.censored_times)
-            ax.plot(cs, km.at(cs), ls="none", marker="|", ms=9, mew=1.5, color=color)
+            ax.plot(cs, km.at(cs), ls="none", marker="|", ms=7, mew=1.2, color=color)
     if budget is not None:
-        ax.axvline(budget, color="gray", ls=":", lw=1.0, label=f"budget ({budget:g}, censored: |)")
+        ax.axvline(budget, color="0.4", ls="-.", lw=0.8, label=f"budget = {budget:g} (| censored)")
     ax.set_xlim(0, end * 1.02)
-    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.04)
     ax.set_xlabel("iterations after the hijack")
-    ax.set_ylabel("fraction of runs not yet relocalized")
+    ax.set_ylabel("fraction not yet relocalized")
     ax.grid(True, alpha=0.3)
     if title:
         ax.set_title(title)
-    ax.legend(loc="best", fontsize="small")
+    if legend:
+        ax.legend(loc="best")
     return ax

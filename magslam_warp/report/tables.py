@@ -8,7 +8,11 @@ Definitions used throughout:
 - **Iterations to relocalize** are summarised over the relocalized runs (median, IQR) and, with
   the never-relocalized runs censored at their ``reloc_budget``, by the Kaplan-Meier median.
 - The **paired comparison** matches runs of the baseline mode (laser) and another mode on
-  identical (recording, seed, hijack_index): same data, same seed, same hijack.
+  identical (recording, seed, hijack_index): same data, same seed, same hijack. The log-rank test
+  compares the two modes' times to relocalization over the same pairs.
+- **Pooled** rows (``recording == "all"``) count a recording once: a file that holds the same
+  sensor data as another one (the same recording in another format, see
+  :func:`magslam_warp.report.load.same_data`) is reported on its own but left out of the pool.
 """
 
 from __future__ import annotations
@@ -87,6 +91,9 @@ class PairRow:
         mode_rate: Compared mode's success rate over the pairs.
         comparison: Counts, exact McNemar p-value and the difference mode - baseline with its
             Newcombe (method 10) and Wald 95% intervals.
+        logrank_chi2: Log-rank statistic (1 degree of freedom) of the times to relocalization
+            over the same pairs, never-relocalized runs censored at the budget.
+        logrank_p: Its p-value (NaN when no pair has a time).
     """
 
     recording: str
@@ -95,6 +102,8 @@ class PairRow:
     baseline_rate: float
     mode_rate: float
     comparison: stats.PairedComparison
+    logrank_chi2: float = math.nan
+    logrank_p: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -230,12 +239,21 @@ def _mode_row(recording: str, mode: str, recs: list[dict], budget: float | None)
     return row, km
 
 
-def _pairs(recs: list[dict], baseline: str, mode: str) -> tuple[list[bool], list[bool]]:
+def _pairs(recs: list[dict], baseline: str, mode: str) -> tuple[list[dict], list[dict]]:
+    """Records of the two modes on identical (recording, seed, hijack_index), both with a verdict."""
     key = lambda r: (r["recording"], int(r["seed"]), int(r["hijack_index"]))  # noqa: E731
-    base = {key(r): success_of(r) for r in recs if r["mode"] == baseline}
-    other = {key(r): success_of(r) for r in recs if r["mode"] == mode}
-    common = sorted(k for k in base.keys() & other.keys() if base[k] is not None and other[k] is not None)
+    base = {key(r): r for r in recs if r["mode"] == baseline and success_of(r) is not None}
+    other = {key(r): r for r in recs if r["mode"] == mode and success_of(r) is not None}
+    common = sorted(base.keys() & other.keys())
     return [base[k] for k in common], [other[k] for k in common]
+
+
+def _logrank(base: list[dict], new: list[dict], budget: float | None) -> tuple[float, float]:
+    tb = [t for t in (censored_time(r, budget) for r in base) if t is not None]
+    tn = [t for t in (censored_time(r, budget) for r in new) if t is not None]
+    if not tb or not tn:
+        return (math.nan, math.nan)
+    return stats.logrank_test([t for t, _ in tb], [e for _, e in tb], [t for t, _ in tn], [e for _, e in tn])
 
 
 def _setup(store: Store) -> tuple[dict, list[str]]:
@@ -287,12 +305,14 @@ def _setup(store: Store) -> tuple[dict, list[str]]:
     return setup, notes
 
 
-def summarize(store: Store, *, baseline: str = BASELINE) -> Summary:
+def summarize(store: Store, *, baseline: str = BASELINE, same_as: dict[str, str] | None = None) -> Summary:
     """Aggregate a store into the report's tables.
 
     Args:
         store: The loaded results store.
         baseline: Mode every other mode is paired against.
+        same_as: Recording -> the recording whose sensor data it duplicates
+            (:func:`magslam_warp.report.load.same_data`); those are left out of the pooled rows.
 
     Returns:
         The summary (see :class:`Summary`).
@@ -301,13 +321,20 @@ def summarize(store: Store, *, baseline: str = BASELINE) -> Summary:
     recs = store.records
     budget = setup["reloc_budget"] if isinstance(setup["reloc_budget"], (int, float)) else None
     recordings = sorted({r["recording"] for r in recs})
+    same_as = {k: v for k, v in (same_as or {}).items() if k in recordings and v in recordings}
+    pooled = [n for n in recordings if n not in same_as]
+    setup["same_data"] = dict(sorted(same_as.items()))
+    setup["pooled_recordings"] = pooled
+    for dup, kept in sorted(same_as.items()):
+        notes.append(f"{dup} holds the same laser and magnetometer data as {kept} (another file format); "
+                     "it is reported on its own but counted once in the pooled rows")
     modes = sorted({r["mode"] for r in recs}, key=_mode_key)
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in recs:
         groups[(r["recording"], r["mode"])].append(r)
-        if len(recordings) > 1:
+        if len(pooled) > 1 and r["recording"] in pooled:
             groups[(ALL, r["mode"])].append(r)
-    scopes = recordings + ([ALL] if len(recordings) > 1 else [])
+    scopes = recordings + ([ALL] if len(pooled) > 1 else [])
     mode_rows, survival = [], {}
     for rec in scopes:
         for mode in modes:
@@ -319,12 +346,16 @@ def summarize(store: Store, *, baseline: str = BASELINE) -> Summary:
     if baseline in modes:
         for mode in (m for m in modes if m != baseline):
             for rec in scopes:
-                scope = [r for r in recs if rec == ALL or r["recording"] == rec]
-                base, new = _pairs(scope, baseline, mode)
+                scope = [r for r in recs if (r["recording"] in pooled if rec == ALL else r["recording"] == rec)]
+                base_recs, new_recs = _pairs(scope, baseline, mode)
+                base = [bool(success_of(r)) for r in base_recs]
+                new = [bool(success_of(r)) for r in new_recs]
                 cmp = stats.paired_comparison(base, new)
+                chi2, p_lr = _logrank(base_recs, new_recs, budget)
                 paired.append(PairRow(recording=rec, baseline=baseline, mode=mode,
                                       baseline_rate=float(np.mean(base)) if base else math.nan,
-                                      mode_rate=float(np.mean(new)) if new else math.nan, comparison=cmp))
+                                      mode_rate=float(np.mean(new)) if new else math.nan, comparison=cmp,
+                                      logrank_chi2=chi2, logrank_p=p_lr))
     hijacks = []
     by_point: dict[tuple[str, int, str], list[dict]] = defaultdict(list)
     for r in recs:

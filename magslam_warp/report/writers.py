@@ -24,7 +24,7 @@ from magslam_warp.atomic import atomic_write_text
 from magslam_warp.errors import MagslamError
 from magslam_warp.report import document as doc
 from magslam_warp.report.figures import FigureInfo, make_figures
-from magslam_warp.report.load import Store, load_store
+from magslam_warp.report.load import Store, load_store, load_store_recordings, same_data
 from magslam_warp.report.plots import mode_label
 from magslam_warp.report.tables import ALL, Summary, summarize
 
@@ -124,22 +124,75 @@ def _seeds_text(seeds: list[int]) -> str:
     return ", ".join(map(str, seeds))
 
 
+SOFTWARE_NAMES = {"magslam_warp": "magslam-warp", "magslam-warp": "magslam-warp", "warp": "Warp",
+                  "warp-lang": "Warp", "numpy": "NumPy", "python": "Python", "matplotlib": "Matplotlib"}
+
+
+def software_text(versions: dict) -> str:
+    """'magslam-warp 0.1.0, Warp 1.19.0, NumPy 2.4.6, Python 3.11.7, Matplotlib 3.11.2 (Linux-...)'.
+
+    ``versions`` is the store's ``software`` section (or a legacy ``versions`` section, possibly
+    nested one level); the report's own Matplotlib version is added when the store lacks it.
+    """
+    flat: dict[str, str] = {}
+    for k, v in versions.items():
+        if isinstance(v, dict):
+            flat.update({str(kk): str(vv) for kk, vv in v.items() if vv is not None})
+        elif v is not None:
+            flat[str(k)] = str(v)
+    platform_text = flat.pop("platform", None)
+    if not any(k.lower() == "matplotlib" for k in flat):
+        import matplotlib
+
+        flat["matplotlib"] = f"{matplotlib.__version__} (report)"
+    order = ["magslam_warp", "magslam-warp", "warp", "warp-lang", "numpy", "python", "matplotlib"]
+    keys = sorted(flat, key=lambda k: (order.index(k.lower()) if k.lower() in order else len(order), k))
+    text = ", ".join(f"{SOFTWARE_NAMES.get(k.lower(), k)} {flat[k]}" for k in keys)
+    return (text or "–") + (f" on {platform_text}" if platform_text else "")
+
+
+def device_text(device) -> str:
+    """The store's ``device`` section as text: 'cuda:0 (NVIDIA H100 80GB HBM3), requested auto'."""
+    if isinstance(device, dict):
+        name, req = device.get("name"), device.get("requested")
+        if name and req and str(req) not in str(name).split()[0:1]:
+            return f"{name}, requested {req}"
+        return str(name or req or "–")
+    return str(device) if device else "–"
+
+
+def _hijack_text(setup: dict) -> str:
+    recs = [r for r in setup.get("recordings") or [] if isinstance(r, dict)]
+    kinds = setup.get("hijack_kinds") or []
+    gap = setup.get("hijack_gap")
+    parts = []
+    if "marked" in kinds:
+        marked = [r.get("name", "?") for r in recs if r.get("hijack_kind") == "marked"]
+        parts.append("marked in the recording" + (f" ({', '.join(marked)})" if marked else ""))
+    if "injected" in kinds:
+        injected = [r.get("name", "?") for r in recs if r.get("hijack_kind") == "injected"]
+        parts.append("injected into a continuous recording" + (f" ({', '.join(injected)})" if injected else "")
+                     + f", dropping the {fmt_num(gap)} steps after each injected hijack")
+    parts += [k for k in kinds if k not in ("marked", "injected")]
+    return "; ".join(parts) or "–"
+
+
 def _setup_items(setup: dict) -> list[str]:
     th = setup.get("thresholds") or {}
     recs = setup.get("recordings") or []
     rec_text = "; ".join(
-        (f"{r.get('name', '?')} ({r.get('path', '?')}, sha256 {str(r.get('sha256', '?'))[:12]}…)"
+        (f"{r.get('name', '?')} ({r.get('path', '?')}, {fmt_num(r.get('steps'))} steps, "
+         f"sha256 {str(r.get('sha256', '?'))[:12]}…)"
          if isinstance(r, dict) else str(r)) for r in recs) or "–"
-    versions = setup.get("versions") or {}
-    flat_versions = []
-    for k, v in versions.items():
-        flat_versions += [f"{kk} {vv}" for kk, vv in v.items()] if isinstance(v, dict) else [f"{k}: {v}"]
     budget = setup.get("reloc_budget")
+    same = setup.get("same_data") or {}
+    same_text = ("" if not same else " " + "; ".join(
+        f"{d} holds the same sensor data as {k} (another format): it has its own rows but is counted once "
+        "in the pooled rows" for d, k in same.items()) + ".")
     return [
-        f"Recordings: {rec_text}.",
+        f"Recordings: {rec_text}.{same_text}",
         f"Modes: {', '.join(setup.get('modes', [])) or '–'}; seeds: {_seeds_text(setup.get('seeds', []))}; "
-        f"hijack points: {setup.get('hijack_points', '–')} ({', '.join(setup.get('hijack_kinds', [])) or '–'}, "
-        f"gap {fmt_num(setup.get('hijack_gap'))} steps); runs: {setup.get('runs', 0)}.",
+        f"hijack points: {setup.get('hijack_points', '–')} ({_hijack_text(setup)}); runs: {setup.get('runs', 0)}.",
         f"Relocalization thresholds: position D = {fmt_num(th.get('position_m'))} m, yaw A = "
         f"{fmt_num(th.get('yaw_deg'))} deg, held for H = {fmt_num(th.get('hold_steps'))} consecutive iterations.",
         f"Relocalization budget: {fmt_num(budget)} iterations after the hijack (K = "
@@ -148,7 +201,10 @@ def _setup_items(setup: dict) -> list[str]:
         f"Particles: {fmt_num(setup.get('particles'))} per run, {fmt_num(setup.get('hijack_particles'))} after a "
         "hijack (uniform reset over the map).",
         f"Reference: {', '.join(setup.get('references', [])) or '–'}.",
-        f"Device: {setup.get('device') or '–'}; software: {', '.join(flat_versions) or '–'}.",
+        "Map consistency: fraction of the final map's occupied cells (log-odds > log(0.65/0.35)), moved into "
+        "the reference frame by the pre-hijack alignment, that lie within 2 cells of a cell hit by a laser "
+        "endpoint seen from the reference poses; a place mapped twice lowers it.",
+        f"Device: {device_text(setup.get('device'))}; software: {software_text(setup.get('versions') or {})}.",
     ]
 
 
@@ -180,16 +236,18 @@ def paired_table(summary: Summary) -> doc.Table:
          fmt_pct(p.baseline_rate), fmt_pct(p.mode_rate), str(p.comparison.b), str(p.comparison.c),
          fmt_p(p.comparison.p_value),
          "–" if not math.isfinite(p.comparison.difference) else f"{100 * p.comparison.difference:+.1f} pp",
-         fmt_diff_ci(p.comparison.low, p.comparison.high), fmt_diff_ci(p.comparison.wald_low, p.comparison.wald_high))
+         fmt_diff_ci(p.comparison.low, p.comparison.high), fmt_p(p.logrank_p))
         for p in summary.paired)
     return doc.Table(
         caption="Paired comparison on identical (recording, seed, hijack point)",
         header=("Recording", "Comparison", "Pairs", "Baseline success", "Success", "b", "c",
-                "McNemar p (exact)", "Difference", "95% CI (Newcombe)", "95% CI (Wald)"),
+                "McNemar p (exact)", "Difference", "95% CI (Newcombe)", "Log-rank p"),
         rows=rows, align="llrrrrrrrrr", label="tab:magslam-paired",
         notes=("b: pairs where only the baseline closed the loop; c: pairs where only the compared mode did. "
                "p: exact two-sided McNemar (binomial) test on b and c. Difference: compared minus baseline "
-               "success rate; interval by Newcombe's method 10 (Wilson margins with the phi correlation).",))
+               "success rate; interval by Newcombe's method 10 (Wilson margins with the phi correlation; the "
+               "Wald interval is in paired.csv and summary.json). Log-rank: two-sided test of equal times to "
+               "relocalization over the same pairs, never-relocalized runs censored at the budget.",))
 
 
 def hijack_table(summary: Summary) -> doc.Table:
@@ -217,7 +275,8 @@ def _headline(summary: Summary) -> str:
         texts.append(f"On {_scope(p.recording)} ({c.n} pairs), laser + magnetic closed the loop in "
                      f"{fmt_pct(p.mode_rate)} of the runs against {fmt_pct(p.baseline_rate)} for laser only: a "
                      f"difference of {100 * c.difference:+.1f} percentage points (95% CI "
-                     f"{fmt_diff_ci(c.low, c.high)}); exact McNemar p = {fmt_p(c.p_value)} (b = {c.b}, c = {c.c}).")
+                     f"{fmt_diff_ci(c.low, c.high)}); exact McNemar p = {fmt_p(c.p_value)} (b = {c.b}, c = {c.c}); "
+                     f"log-rank p = {fmt_p(p.logrank_p)} for the time to relocalization.")
     return " ".join(texts) or "No paired laser vs laser+mag runs in this store."
 
 
@@ -229,7 +288,10 @@ METHODS = (
     "(two-sided binomial test on the discordant pairs) and the difference in paired success rates with "
     "Newcombe's (1998) method 10 interval; the Wald interval is given as a check.",
     "Time to relocalization is summarised by Kaplan-Meier curves in which runs that never relocalize are "
-    "censored at the budget, not dropped; bands are pointwise 95% Greenwood (log-log) intervals.",
+    "censored at the budget, not dropped; bands are pointwise 95% Greenwood (log-log) intervals; the two "
+    "modes' curves are compared with the log-rank test over the same pairs.",
+    "Pooled rows (all recordings) count each distinct recording once; the same recording in two file formats "
+    "is reported per file but pooled once, since its runs are not independent trials.",
 )
 
 
@@ -319,11 +381,6 @@ def _parse_formats(formats) -> tuple[str, ...]:
     return wanted
 
 
-def _readable(path: Path) -> None:
-    """Give a written file the usual permissions (the atomic writer's temp file is private)."""
-    os.chmod(path, 0o644)
-
-
 def write_report(store_dir, out_dir=None, formats=FORMATS, *, recordings: dict | None = None) -> ReportPaths:
     """Write the report of a results store.
 
@@ -332,8 +389,9 @@ def write_report(store_dir, out_dir=None, formats=FORMATS, *, recordings: dict |
         out_dir: Output directory; default ``store_dir/report``.
         formats: Any of "md", "html", "tex", "json", "csv" (a sequence or a comma-separated
             string). Figures are drawn when md, html or tex is asked for.
-        recordings: name -> Recording for the magnetic-profile figure; None loads the store's
-            recordings from the paths in ``config.json`` when they can be found.
+        recordings: name -> Recording for the duplicate check, the path lengths and the
+            magnetic-profile figure; None loads the store's recordings from the paths in
+            ``config.json`` when they can be found.
 
     Returns:
         The paths written, the notes and the summary.
@@ -343,11 +401,14 @@ def write_report(store_dir, out_dir=None, formats=FORMATS, *, recordings: dict |
     """
     wanted = _parse_formats(formats)
     store = load_store(store_dir)
-    summary = summarize(store)
+    rec_notes: list[str] = []
+    if recordings is None:
+        recordings, rec_notes = load_store_recordings(store)
+    summary = summarize(store, same_as=same_data(recordings))
     out = Path(out_dir) if out_dir is not None else store.path / "report"
     out.mkdir(parents=True, exist_ok=True)
     paths = ReportPaths(out_dir=out, summary=summary)
-    notes = list(summary.notes)
+    notes = list(summary.notes) + rec_notes
     figures: list[FigureInfo] = []
     if {"md", "html", "tex"} & set(wanted):
         figures, fig_notes = make_figures(store, summary, out / "figures", recordings=recordings)
@@ -382,6 +443,4 @@ def write_report(store_dir, out_dir=None, formats=FORMATS, *, recordings: dict |
         put("summary_csv", "summary.csv", csv_text([asdict(r) for r in summary.modes]))
         put("paired_csv", "paired.csv", csv_text(_paired_rows(summary)))
         put("hijacks_csv", "hijacks.csv", csv_text([asdict(h) for h in summary.hijacks]))
-    for p in paths.written():
-        _readable(p)
     return paths
