@@ -381,3 +381,29 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
         out.writer.add_metadata("magslam", metadata)
         out.writer.finish()
     return McapSummary(os.fspath(path), dict(out.counts), metadata)
+
+
+def convert_to_foxglove(src: str | os.PathLike, dst: str | os.PathLike, *, src_format: str | None = None,
+                        format: str | None = None) -> tuple[Recording, McapSummary]:
+    """Read a recording and write its raw sensors as a Foxglove MCAP (``convert --foxglove``).
+
+    Args:
+        src: The recording (any format :func:`magslam_warp.io.load_recording` reads).
+        dst: Output file; must end in ``.mcap``.
+        src_format: Input format (None: detected).
+        format: Must be None or ``"mcap"`` (the Foxglove file is always MCAP).
+
+    Returns:
+        The recording and what was written.
+    """
+    from magslam_warp.io import load_recording
+
+    if format not in (None, "mcap"):
+        raise MagslamError(f"convert --foxglove writes MCAP; --format {format} does not go with it")
+    if not os.fspath(dst).lower().endswith(".mcap"):
+        raise MagslamError(f"{dst}: a Foxglove file must end in .mcap")
+    recording = load_recording(src, format=src_format)
+    try:
+        return recording, write_raw_mcap(dst, recording)
+    except OSError as exc:
+        raise MagslamError(f"{dst}: cannot write ({exc.strerror or exc})") from None
