@@ -1,0 +1,216 @@
+"""Engine properties: determinism, run independence in a batch, forks == replays, relocalisation,
+memory estimate and chunking, and refusals of bad configurations (tiny recordings, CPU)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import warp as wp
+
+from magslam_warp.engine import Engine, FilterConfig, RunSpec, bytes_per_run, run_batch
+from magslam_warp.engine.state import FilterState
+from magslam_warp.errors import MagslamError
+from test_engine_support import make_recording
+
+CONFIG = FilterConfig(particle_count=32, hijack_particle_count=256, reloc_iterations=6)
+SNAPS = (0, 1, 2, 5)
+
+
+@pytest.fixture(scope="module")
+def plain():
+    """60 steps of the room loop, no hijack."""
+    return make_recording(60, seed=0)
+
+
+@pytest.fixture(scope="module")
+def hijacked():
+    """60 steps with the robot carried back to the start straight before step 36."""
+    return make_recording(60, seed=1, hijack_at=36)
+
+
+def run(recording, specs, config=CONFIG, **kw):
+    return run_batch(recording, config, specs, device="cpu", snapshot_iterations=SNAPS, **kw)
+
+
+def assert_same(a, b):
+    """Bit-identical results (trajectory, records, snapshots, maps)."""
+    np.testing.assert_array_equal(a.steps, b.steps)
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    np.testing.assert_array_equal(a.ess, b.ess)
+    np.testing.assert_array_equal(a.spread, b.spread)
+    np.testing.assert_array_equal(a.relocalizing, b.relocalizing)
+    assert a.snapshots.keys() == b.snapshots.keys()
+    for h in a.snapshots:
+        assert a.snapshots[h].keys() == b.snapshots[h].keys()
+        for k in a.snapshots[h]:
+            np.testing.assert_array_equal(a.snapshots[h][k], b.snapshots[h][k])
+    for name in ("occupancy", "mag_map"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None)
+        if x is not None:
+            np.testing.assert_array_equal(x, y)
+
+
+def test_same_seed_same_result_and_another_seed_another(hijacked):
+    spec = RunSpec(seed=7, mode="laser+mag")
+    a, = run(hijacked, [spec], keep_maps=True)
+    b, = run(hijacked, [spec], keep_maps=True)
+    assert_same(a, b)
+    c, = run(hijacked, [RunSpec(seed=8, mode="laser+mag")], keep_maps=True)
+    assert not np.array_equal(a.trajectory, c.trajectory)
+    assert a.trajectory.shape == (60, 3) and a.occupancy.shape == (a.grid.height, a.grid.width)
+
+
+def test_a_run_gives_the_same_result_alone_as_in_any_batch(hijacked):
+    """The run alone, then with runs of other seeds, modes, schedules (a part of the recording) and
+    hijack flags around it, then with every run in its own chunk (max_bytes)."""
+    target = RunSpec(seed=3, mode="laser+mag", label="target")
+    alone, = run(hijacked, [target], keep_maps=True)
+    flags = np.zeros(60, bool)
+    flags[20] = True
+    others = [RunSpec(seed=4, mode="mag"), RunSpec(seed=3, mode="laser", schedule=np.arange(10, 45)),
+              RunSpec(seed=9, mode="laser+mag", hijack=flags)]
+    batch = run(hijacked, [others[0], target, others[1], others[2]], keep_maps=True)
+    assert_same(alone, batch[1])
+    assert batch[2].trajectory.shape == (35, 3)
+    per_run = bytes_per_run(hijacked, CONFIG, snapshot_iterations=SNAPS)
+    chunked = run(hijacked, [others[0], target, others[2]], keep_maps=True, max_bytes=per_run)
+    assert_same(alone, chunked[1])
+    assert_same(batch[3], chunked[2])
+
+
+def test_a_fork_at_a_hijack_equals_a_replay_from_the_start(plain):
+    """Parent: no hijack. Fork at entry 30 with a hijack injected there, against a run of the same
+    seed and mode that replays all 60 entries with the same hijack flags; the parent is unchanged
+    by having a child."""
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    parent = RunSpec(seed=5, mode="laser+mag")
+    fork = RunSpec(seed=5, mode="laser+mag", hijack=flags, fork_of=0, fork_at=30)
+    replay = RunSpec(seed=5, mode="laser+mag", hijack=flags)
+    got = run(plain, [parent, fork, replay], keep_maps=True)
+    assert_same(got[1], got[2])
+    assert got[1].snapshots and 30 in got[1].snapshots
+    alone, = run(plain, [parent], keep_maps=True)
+    assert_same(alone, got[0])
+    np.testing.assert_array_equal(got[1].trajectory[:30], got[0].trajectory[:30])
+    assert not np.array_equal(got[1].trajectory[30:], got[0].trajectory[30:])
+
+
+def test_relocalisation_uses_the_hijack_count_freezes_the_map_and_returns_to_the_normal_count(hijacked):
+    """At the hijack (entry 36) the particles are reset over the mapped area with the larger
+    count; for K = 6 entries nothing is mapped; then the run is back to 32 particles and maps."""
+    engine = Engine(hijacked, CONFIG, [RunSpec(seed=2, mode="laser+mag")], device="cpu", snapshot_iterations=SNAPS)
+    s = engine.state
+    history = []
+    for e in range(60):
+        occ_before = s.occupancy.numpy().copy()
+        mag_before = s.mag_count.numpy().copy()
+        engine.step()
+        history.append((int(s.n_active.numpy()[0]), bool(np.array_equal(occ_before, s.occupancy.numpy())),
+                        bool(np.array_equal(mag_before, s.mag_count.numpy()))))
+    result, = engine.results()
+    reloc = np.flatnonzero(result.relocalizing)
+    np.testing.assert_array_equal(reloc, np.arange(36, 42))
+    for e, (n, occ_same, mag_same) in enumerate(history):
+        if 36 <= e < 42:
+            assert occ_same and mag_same, e
+            assert n == (256 if e < 41 else 32), e
+        else:
+            assert not occ_same, e            # every mapped entry changes the occupancy
+            assert n == 32, e
+    snaps = result.snapshots[36]
+    assert sorted(snaps) == [0, 1, 2, 5]
+    assert snaps[0].shape == (256, 3) and snaps[5].shape == (256, 3)
+    # the reset spreads over the mapped area: far wider than the tracked cloud before the hijack
+    assert np.ptp(snaps[0][:, 0]) > 3.0 and np.ptp(snaps[0][:, 2]) > 5.0
+    assert result.spread[36] > 5 * result.spread[30]
+
+
+def test_tracking_a_full_loop_without_hijack_stays_near_the_ground_truth():
+    """The 204-step room loop, laser and laser+mag, three seeds. The SLAM frame is the start pose
+    (0, -1, 0) (entry 0 applies control 0). Along the first straight no wall is in laser reach
+    ahead, so the estimate drifts along the track with the configured motion noise (measured up to
+    0.24 m over 4 recordings x 3 seeds x 2 modes); back at the start the loop is closed (final
+    error measured <= 0.12 m, yaw <= 0.9 deg). Asserted: max < 0.35 m, final < 0.2 m and 2 deg."""
+    loop = make_recording(204, seed=0)
+    truth = loop.pose - np.array([0.0, -1.0, 0.0])
+    specs = [RunSpec(seed=s, mode=m) for s in range(3) for m in ("laser+mag", "laser")]
+    for result in run(loop, specs):
+        err = np.hypot(*(result.trajectory[:, :2] - truth[:, :2]).T)
+        yaw = np.degrees(abs((result.trajectory[-1, 2] - truth[-1, 2] + np.pi) % (2 * np.pi) - np.pi))
+        assert err.max() < 0.35 and err[-1] < 0.2 and yaw < 2.0, (result.spec, err.max(), err[-1], yaw)
+
+
+def test_bytes_per_run_bounds_what_the_engine_allocates(hijacked):
+    """The reported bytes per run cover every per-run device array the engine allocates (within 10 %)
+    and grow with the particle and grid sizes."""
+    specs = [RunSpec(seed=s, mode="laser+mag") for s in range(3)]
+    engine = Engine(hijacked, CONFIG, specs, device="cpu", snapshot_iterations=SNAPS)
+    allocated = sum(getattr(engine.state, f.name).capacity for f in dataclasses.fields(FilterState)
+                    if f.name != "entry")
+    allocated += sum(getattr(engine.static, f.name).capacity for f in dataclasses.fields(engine.static))
+    per_run = engine.bytes_per_run()
+    assert allocated / 3 <= per_run <= 1.1 * allocated / 3
+    # the planning estimate (run_batch's chunking) leaves room for one more hijack's snapshots
+    planned = bytes_per_run(hijacked, CONFIG, snapshot_iterations=SNAPS)
+    assert per_run <= planned <= per_run + 256 * 12 * len(SNAPS)
+    bigger = bytes_per_run(hijacked, CONFIG.replace(hijack_particle_count=1024), snapshot_iterations=SNAPS)
+    finer = bytes_per_run(hijacked, CONFIG.replace(cell_size=0.05), snapshot_iterations=SNAPS)
+    assert bigger > per_run and finer > 3 * per_run // 2
+
+
+def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
+    per_run = bytes_per_run(plain, CONFIG, snapshot_iterations=SNAPS)
+    with pytest.raises(MagslamError, match="over the chunk budget"):
+        run(plain, [RunSpec(seed=1, mode="laser")], max_bytes=per_run - 1)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    with pytest.raises(MagslamError, match="fork tree of 2 run"):
+        run(plain, [RunSpec(seed=1, mode="laser"), RunSpec(seed=1, mode="laser", hijack=flags, fork_of=0,
+                                                            fork_at=30)], max_bytes=per_run + 10)
+
+
+@pytest.mark.parametrize("changes,message", [
+    (dict(particle_count=0), "particle_count"),
+    (dict(particle_count=2.5), "particle_count"),
+    (dict(particle_count=500, hijack_particle_count=300), "hijack_particle_count"),
+    (dict(reloc_iterations=0), "reloc_iterations"),
+    (dict(speed_error=-0.1), "speed_error"),
+    (dict(cell_size=0.0), "cell_size"),
+    (dict(mag_sigma=float("nan")), "mag_sigma"),
+    (dict(log_odds_free=0.4), "log_odds_free"),
+    (dict(occupied_threshold=9.0), "occupied_threshold"),
+    (dict(laser_model="lidar"), "laser_model"),
+    (dict(resampler="residual"), "resampler"),
+    (dict(mag_cell_size=0.05), "mag_cell_size"),
+])
+def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
+    with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):
+        FilterConfig(**changes)
+
+
+def test_unknown_config_fields_and_bad_runs_are_magslam_errors(plain):
+    with pytest.raises(MagslamError, match="unknown field"):
+        CONFIG.replace(particles=10)
+    bad = [
+        (RunSpec(seed=1, mode="both"), "unknown mode 'both'"),
+        (RunSpec(seed=-1, mode="laser"), "seed must be an integer"),
+        (RunSpec(seed=1, mode="laser", schedule=np.arange(50, 70)), "schedule holds steps outside"),
+        (RunSpec(seed=1, mode="laser", schedule=np.array([], int)), "schedule must be a non-empty"),
+        (RunSpec(seed=1, mode="laser", hijack=np.zeros(5, bool)), "hijack has 5 flags for 60"),
+        (RunSpec(seed=1, mode="laser", fork_of=0, fork_at=3), "fork_of must index another run"),
+    ]
+    for spec, message in bad:
+        with pytest.raises(MagslamError, match=message):
+            run(plain, [spec])
+    mismatch = RunSpec(seed=1, mode="laser", schedule=np.arange(1, 60), fork_of=0, fork_at=10)
+    with pytest.raises(MagslamError, match="must equal those of run 0"):
+        run(plain, [RunSpec(seed=1, mode="laser"), mismatch])
+    with pytest.raises(MagslamError, match="unknown device"):
+        run_batch(plain, CONFIG, [RunSpec(seed=1, mode="laser")], device="tpu")
+    if not wp.is_cuda_available():
+        with pytest.raises(MagslamError, match="CUDA device"):
+            run_batch(plain, CONFIG, [RunSpec(seed=1, mode="laser")], device="cuda:0")
