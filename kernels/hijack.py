@@ -1,26 +1,40 @@
-"""Hijack reset (paper II.B): particles spread uniformly over the mapped area.
+"""Hijack reset (paper II.B): particles spread uniformly over the mapped free space.
 
-At a hijack the run's particles are replaced by ``hijack_count`` particles with x, y uniform in
-the bounding box of the known cells (every cell the map update has touched so far, see
-:mod:`magslam_warp.kernels.mapping`) and yaw uniform in [-pi, pi); the run then relocalises for
-``reloc_iterations`` entries. When nothing has been mapped yet there is nothing to relocalise
-against: the run restarts at the SLAM origin with ``particle_count`` particles, as at step 0.
+At a hijack the run's particles are replaced by ``hijack_count`` particles with x, y uniform over
+the *free* known cells (log-odds below ``free_threshold``) and yaw uniform in [-pi, pi); the run
+then relocalises for ``reloc_iterations`` entries. Free cells are drawn by rejection: a point
+uniform in the bounding box of the known cells (every cell the map update has touched so far,
+see :mod:`magslam_warp.kernels.mapping`) is redrawn, up to ``tries`` times, until it falls in a
+free cell (the last draw is kept when none does). The corridor's free space is a fraction of
+that box (walls, the space seen past open doors, the box corners), so this multiplies the
+particle density where the robot can actually be, without changing the uniform prior over it.
+
+With a compass (``yaw_half_width`` > 0 and a finite ``compass_offset`` and reading) the yaw is
+instead uniform within ``yaw_half_width`` of the compass yaw ``wrap(compass - compass_offset)``
+(the compass array is in the counter-clockwise yaw sense, see :mod:`magslam_warp.engine.engine`).
+
+When nothing has been mapped yet there is nothing to relocalise against: the run restarts at
+the SLAM origin with ``particle_count`` particles, as at step 0.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.rng import PURPOSE_HIJACK, stream
 
 
 @wp.kernel(enable_backward=False)
 def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=wp.int32),
                         seeds: wp.array(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
-                        origin_x: float, origin_y: float, cell_size: float, hijack_count: int,
-                        particle_count: int, reloc_iterations: int, particles: wp.array2d(dtype=wp.vec3),
-                        carry: wp.array2d(dtype=wp.float32), n_active: wp.array(dtype=wp.int32),
-                        reloc_left: wp.array(dtype=wp.int32)):
+                        occupancy: wp.array(dtype=wp.float32), width: int, height: int,
+                        schedule: wp.array2d(dtype=wp.int32), compass: wp.array(dtype=wp.float32),
+                        compass_offset: wp.array(dtype=wp.float32), yaw_half_width: float,
+                        origin_x: float, origin_y: float, cell_size: float, free_threshold: float, tries: int,
+                        hijack_count: int, particle_count: int, reloc_iterations: int,
+                        particles: wp.array2d(dtype=wp.vec3), carry: wp.array2d(dtype=wp.float32),
+                        n_active: wp.array(dtype=wp.int32), reloc_left: wp.array(dtype=wp.int32)):
     run, p = wp.tid()
     if reset[run] == 0:
         return
@@ -39,28 +53,48 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=
         x1 = origin_x + float(bbox[run, 2] + 1) * cell_size
         y1 = origin_y + float(bbox[run, 3] + 1) * cell_size
         state = stream(seeds[run], entry[0], PURPOSE_HIJACK, p)
-        x = x0 + (x1 - x0) * wp.randf(state)
-        y = y0 + (y1 - y0) * wp.randf(state)
-        yaw = -wp.pi + 2.0 * wp.pi * wp.randf(state)
+        base = run * width * height
+        x = float(0.0)
+        y = float(0.0)
+        for t in range(tries):
+            x = x0 + (x1 - x0) * wp.randf(state)
+            y = y0 + (y1 - y0) * wp.randf(state)
+            ix = wp.clamp(int(wp.floor((x - origin_x) / cell_size)), 0, width - 1)
+            iy = wp.clamp(int(wp.floor((y - origin_y) / cell_size)), 0, height - 1)
+            if occupancy[base + iy * width + ix] < free_threshold:
+                break
+        u = wp.randf(state)
+        yaw = -wp.pi + 2.0 * wp.pi * u
+        heading = compass[schedule[run, entry[0]]]
+        offset = compass_offset[run]
+        if yaw_half_width > 0.0 and heading == heading and offset == offset:
+            yaw = wrap_angle(heading - offset + yaw_half_width * (2.0 * u - 1.0))
         particles[run, p] = wp.vec3(x, y, wp.min(yaw, wp.pi - 1.0e-6))
     if p == 0:
         n_active[run] = hijack_count
         reloc_left[run] = reloc_iterations
 
 
-def launch_hijack_reset(reset, bbox, seeds, entry, particles, carry, n_active, reloc_left, *, origin_x: float,
-                        origin_y: float, cell_size: float, hijack_count: int, particle_count: int,
-                        reloc_iterations: int, device) -> None:
-    """Reset the particles of every run flagged in ``reset`` (runs,) uniformly over its known cells.
+def launch_hijack_reset(reset, bbox, seeds, entry, occupancy, schedule, compass, compass_offset, particles, carry,
+                        n_active, reloc_left, *, width: int, height: int, origin_x: float, origin_y: float,
+                        cell_size: float, free_threshold: float, tries: int, yaw_half_width: float,
+                        hijack_count: int, particle_count: int, reloc_iterations: int, device) -> None:
+    """Reset the particles of every run flagged in ``reset`` (runs,) uniformly over its free known cells.
 
     Args:
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
+        occupancy: Flat log-odds grids of all runs, shape (runs * height * width,).
+        schedule: Recording step per (run, entry); compass: compass yaw [rad] per step (NaN absent);
+            compass_offset: compass yaw of the SLAM frame's yaw 0 per run (NaN: no compass).
         particles: Poses, shape (runs, particles), at least ``hijack_count`` wide.
         carry: Carried log-weights, zeroed for reset runs.
         n_active: Set to ``hijack_count`` (``particle_count`` when nothing is mapped).
         reloc_left: Set to ``reloc_iterations`` (0 when nothing is mapped).
+        free_threshold: A cell is free when its log-odds are below this; tries: rejection draws.
+        yaw_half_width: Yaw half-width around the compass [rad]; 0: yaw uniform in [-pi, pi).
     """
     wp.launch(hijack_reset_kernel, dim=particles.shape, device=device,
-              inputs=[reset, bbox, seeds, entry, float(origin_x), float(origin_y), float(cell_size),
-                      int(hijack_count), int(particle_count), int(reloc_iterations), particles, carry, n_active,
-                      reloc_left])
+              inputs=[reset, bbox, seeds, entry, occupancy, int(width), int(height), schedule, compass,
+                      compass_offset, float(yaw_half_width), float(origin_x), float(origin_y), float(cell_size),
+                      float(free_threshold), int(tries), int(hijack_count), int(particle_count),
+                      int(reloc_iterations), particles, carry, n_active, reloc_left])

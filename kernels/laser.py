@@ -11,6 +11,13 @@ Two models, chosen by ``laser_model``:
   the expected range, an exponential for short readings, a point mass at R and a uniform; the
   log-weight is ``sum(log p) / temperature``.
 
+While a run relocalises (``relocalizing`` > 0) the temperature is multiplied by
+``reloc_temperature_scale``: right after a hijack the particles are far apart and the count is
+a rugged function of the pose (a 1 deg yaw error moves an 8 m beam by 0.14 m, about the
+tolerance), so at the mapping temperature one scan would collapse the cloud onto whichever
+particle happened to fall closest to *some* place that looks alike, before the following scans
+and the magnetic term could tell the alike places apart.
+
 Dropouts (NaN) are skipped. Only every ``beam_stride``-th beam is scored. Expected ranges come
 from :func:`magslam_warp.kernels.raycast.cast_ray` (unknown cells are free).
 """
@@ -40,6 +47,9 @@ def laser_score_kernel(
     beam_angles: wp.array(dtype=wp.float32),
     schedule: wp.array2d(dtype=wp.int32),
     entry: wp.array(dtype=wp.int32),
+    relocalizing: wp.array(dtype=wp.int32),
+    reloc_temperature_scale: float,
+    reloc_tolerance: float,
     beam_stride: int,
     max_range: float,
     range_max: float,
@@ -66,6 +76,9 @@ def laser_score_kernel(
     max_cells = max_range * inv
     base = run * width * height
     beams = beam_angles.shape[0]
+    tol = tolerance
+    if relocalizing[run] != 0:
+        tol = reloc_tolerance
     score = float(0.0)
     norm = 1.0 / (sigma_hit * wp.sqrt(2.0 * wp.pi))
     for b in range(0, beams, beam_stride):
@@ -78,7 +91,7 @@ def laser_score_kernel(
         expected = cast_ray(grid, base, width, height, gx, gy, wp.cos(a), wp.sin(a), max_cells) * cell_size
         expected = wp.min(expected, max_range)
         if model == 0:
-            if wp.abs(expected - z) < tolerance:
+            if wp.abs(expected - z) < tol:
                 score = score + 1.0
         else:
             d = (z - expected) / sigma_hit
@@ -88,11 +101,15 @@ def laser_score_kernel(
             if z >= max_range:
                 prob = prob + z_max
             score = score + wp.log(prob)
-    logw[run, p] = score / temperature
+    t = temperature
+    if relocalizing[run] != 0:
+        t = temperature * reloc_temperature_scale
+    logw[run, p] = score / t
 
 
-def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, logw, *,
-                       width: int, height: int, origin_x: float, origin_y: float, cell_size: float,
+def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, relocalizing,
+                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int, origin_x: float,
+                       origin_y: float, cell_size: float,
                        beam_stride: int, max_range: float, range_max: float, model: int, tolerance: float,
                        temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
                        z_max: float, z_rand: float, device) -> None:
@@ -107,13 +124,15 @@ def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, 
         beam_angles: Beam angles in the body frame [rad], shape (beams,).
         schedule: Recording step per (run, entry).
         entry: Current schedule entry, shape (1,), on the device.
+        relocalizing: > 0 where the run relocalises (temperature x ``reloc_temperature_scale``).
         logw: Output laser log-weights, shape (runs, particles); 0 for inactive slots.
         max_range: Cast maximum range R [m]; range_max: the sensor's no-return threshold [m].
         model: A code of :data:`LASER_MODELS`.
     """
     wp.launch(laser_score_kernel, dim=particles.shape, device=device,
               inputs=[particles, n_active, scoring, grid, int(width), int(height), float(origin_x),
-                      float(origin_y), float(cell_size), ranges, beam_angles, schedule, entry, int(beam_stride),
+                      float(origin_y), float(cell_size), ranges, beam_angles, schedule, entry, relocalizing,
+                      float(reloc_temperature_scale), float(reloc_tolerance), int(beam_stride),
                       float(max_range), float(range_max), int(model), float(tolerance), float(temperature),
                       float(sigma_hit), float(lambda_short), float(z_hit), float(z_short), float(z_max),
                       float(z_rand), logw])

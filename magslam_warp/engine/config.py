@@ -21,18 +21,44 @@ class FilterConfig:
         particle_count: Particles per run while mapping (default 200).
         hijack_particle_count: Particles per run after a hijack, spread over the mapped area
             (default 3000); all particle arrays are allocated at this size.
-        reloc_iterations: K, entries processed without map updates after a hijack (default 40).
+        reloc_iterations: K, entries processed without map updates after a hijack (default 150:
+            12 s, about 3.6 m of driving at 0.3 m/s and 0.08 s a step). The paper lets the filter
+            run "for a number of iterations" on the following data; the magnetic term needs the
+            robot to cross a few anomalies (they change by 20-30 % over 3 m) before it can tell
+            the 5 m furniture period apart, and 40 entries (1 m) were not enough.
         reloc_convergence_spread: End relocalisation early once the weighted RMS spread falls
             below this [m]; 0 disables the test (default 0, off).
         reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 1.5),
             which keeps the large particle set diverse while the map is frozen.
+        reloc_temperature_scale: Factor on the laser temperature while relocalising (default 4:
+            6 beams per nat for the count model). Right after a hijack the particles sit far
+            apart and, at the mapping temperature (~30 nats between a good and a poor match of
+            ~45 beams), the first scan collapsed the whole cloud onto one look-alike place
+            before the magnetic term (a few nats per step) had any say.
+        reloc_laser_tolerance: Count-model match tolerance while relocalising [m] (default 0.4).
+            With 3000 particles over ~140 m^2 of corridor hardly one lies within the 0.15 m
+            mapping tolerance (and 1 deg of yaw moves an 8 m beam by 0.14 m), so the count is
+            a needle field; the wider tolerance gives the true place a basin the resampling and
+            motion noise can climb into. Mapping (tracking) keeps ``laser_tolerance``.
+        hijack_free_threshold: At a hijack, particles are drawn uniformly over the known cells
+            whose log-odds are below this (default -3.0: observed free at least ~8 times more
+            than occupied). The paper spreads them over "the entire map"; cells outside the
+            corridor that a rare no-return reading cleared once (log-odds -0.4) would otherwise
+            take 60 % of the particles (measured on hallway-elevator: 37 % landed in the
+            corridor with threshold 0, 82 % with -3, the rest in the lobby).
         speed_error: Half-width of the uniform speed noise [m/s] (default 0.03).
         speed_error_ratio: Extra half-width per unit |speed| [1] (default 0.1).
         turn_rate_error: Half-width of the uniform turn-rate noise [rad/s] (default 0.05).
         turn_rate_error_ratio: Extra half-width per unit |turn rate| [1] (default 0.1).
         compass_error: Yaw is clamped to within this of the compass heading [rad] where a compass
-            reading exists; 0 disables the compass (default 0, off). The compass is put into the
-            SLAM frame by the heading at the run's first schedule entry.
+            reading exists, and after a hijack the yaw is drawn within this of the compass
+            instead of over [-pi, pi); 0 disables the compass (default 0.7, 40 deg). The compass
+            (a clockwise heading) is put into the SLAM frame by the heading at the run's first
+            schedule entry. The paper feeds the compass to the motion model in both modes; it
+            is what rules out the 180-degree mirror of a corridor (which the laser cannot and
+            the magnetic term can only slowly). The simulated compass is distorted by the
+            anomalies: on hallway-elevator it deviates from the true relative heading by 8 deg
+            (median), 20 (p90), 32 (p99), 39 (max), so 40 deg rarely binds while mapping.
         laser_model: ``"count"`` (the paper's matching-beam count) or ``"beam"`` (Thrun's beam
             mixture) (default ``"count"``).
         laser_tolerance: A beam matches when |expected - measured| < this [m] (default 0.15).
@@ -69,14 +95,17 @@ class FilterConfig:
 
     particle_count: int = 200
     hijack_particle_count: int = 3000
-    reloc_iterations: int = 40
+    reloc_iterations: int = 150
     reloc_convergence_spread: float = 0.0
     reloc_noise_scale: float = 1.5
+    reloc_temperature_scale: float = 4.0
+    reloc_laser_tolerance: float = 0.4
+    hijack_free_threshold: float = -3.0
     speed_error: float = 0.03
     speed_error_ratio: float = 0.1
     turn_rate_error: float = 0.05
     turn_rate_error_ratio: float = 0.1
-    compass_error: float = 0.0
+    compass_error: float = 0.7
     laser_model: str = "count"
     laser_tolerance: float = 0.15
     laser_temperature: float = 1.5
@@ -134,7 +163,7 @@ class FilterConfig:
                      "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max"):
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, "must be >= 0")
-        for name in ("reloc_noise_scale", "laser_tolerance", "laser_temperature", "beam_temperature", "beam_sigma",
+        for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "laser_tolerance", "laser_temperature", "beam_temperature", "beam_sigma",
                      "beam_lambda_short", "beam_z_hit", "beam_z_rand", "max_range", "cell_size", "log_odds_occupied",
                      "free_clear_limit", "mag_cell_size", "mag_sigma", "mag_fill_radius", "resample_ess_ratio"):
             value = getattr(self, name)
@@ -142,6 +171,8 @@ class FilterConfig:
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",
              "must lie strictly between log_odds_min and log_odds_max")
+        need(isinstance(self.hijack_free_threshold, (int, float)) and self.log_odds_min < self.hijack_free_threshold
+             <= self.log_odds_max, "hijack_free_threshold", "must lie in (log_odds_min, log_odds_max]")
         need(self.laser_model in LASER_MODEL_NAMES, "laser_model", f"choose one of {', '.join(LASER_MODEL_NAMES)}")
         need(self.resampler in RESAMPLER_NAMES, "resampler", f"choose one of {', '.join(RESAMPLER_NAMES)}")
         need(self.mag_cell_size >= self.cell_size, "mag_cell_size", "must be >= cell_size")

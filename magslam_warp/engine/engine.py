@@ -45,6 +45,8 @@ from magslam_warp.kernels.weights import launch_combine, launch_normalize
 from magslam_warp.recording import Recording
 
 DEFAULT_SNAPSHOT_ITERATIONS = (0, 1, 2, 5, 10, 20, 40)
+HIJACK_FREE_TRIES = 64
+"""Rejection draws per particle for a free cell at a hijack reset (a miss keeps the last draw)."""
 
 
 def snapshot_plan(run: ResolvedRun, iterations) -> list[tuple[int, int, int, int]]:
@@ -138,7 +140,7 @@ class Engine:
         for i, run in enumerate(self.runs):
             schedule[i, :run.schedule.size] = run.schedule
             hijack[i, :run.hijack.size] = run.hijack
-            heading = self.recording.compass[run.schedule[0]]
+            heading = -self.recording.compass[run.schedule[0]]
             if self.config.compass_error > 0 and np.isfinite(heading):
                 offset[i] = heading
         d = self.device
@@ -159,7 +161,8 @@ class Engine:
             ranges=wp.array(rec.ranges, dtype=wp.float32, device=d),
             beam_angles=wp.array(rec.beam_angles, dtype=wp.float32, device=d),
             control=wp.array(rec.control, dtype=wp.float32, device=d),
-            compass=wp.array(rec.compass, dtype=wp.float32, device=d),
+            # the recording's compass turns clockwise (a compass heading); yaw turns counter-clockwise
+            compass=wp.array(-rec.compass, dtype=wp.float32, device=d),
             mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d))
 
     def _capture(self, body):
@@ -179,9 +182,11 @@ class Engine:
             launch_begin_entry(s.entry, st.length, st.start, st.hijack, st.mode, s.active, s.reset, s.moving,
                                s.laser_on, s.mag_on, device=d)
         with self._stage(timings, "hijack"):
-            launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.particles, s.carry, s.n_active, s.reloc_left,
-                                origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
-                                hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
+            launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
+                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left, width=g.width,
+                                height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
+                                free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
+                                yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
                                 reloc_iterations=c.reloc_iterations, device=d)
 
     def _main(self, timings) -> None:
@@ -194,7 +199,9 @@ class Engine:
                           compass_error=c.compass_error, device=d)
         with self._stage(timings, "laser"):
             launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, rd.ranges, rd.beam_angles, st.schedule,
-                               s.entry, s.logw_laser, width=g.width, height=g.height, origin_x=g.origin_x,
+                               s.entry, s.reloc_left, s.logw_laser, reloc_temperature_scale=c.reloc_temperature_scale,
+                               reloc_tolerance=c.reloc_laser_tolerance,
+                               width=g.width, height=g.height, origin_x=g.origin_x,
                                origin_y=g.origin_y, cell_size=g.cell_size, beam_stride=c.beam_stride,
                                max_range=self.max_range, range_max=self.recording.range_max, model=self.laser_model,
                                tolerance=c.laser_tolerance,
@@ -203,7 +210,7 @@ class Engine:
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, device=d)
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
-                                  s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
+                                  s.mag_stats, s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
                                   sigma=c.mag_sigma, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
@@ -229,7 +236,7 @@ class Engine:
                                log_odds_max=c.log_odds_max, threshold=c.occupied_threshold, device=d)
         with self._stage(timings, "mag_map"):
             launch_mag_accumulate(s.estimate, s.mapping, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
-                                  s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
+                                  s.mag_stats, s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
                                   cell_size=mg.cell_size, device=d)
             launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
                                   fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)
