@@ -110,6 +110,8 @@ def sweep(
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("sweep-out"),
     resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out, skipping finished runs.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Do not write the report at the end.")] = False,
+    viz_runs: Annotated[Optional[str], typer.Option(help="Also write a Foxglove MCAP (OUT/viz/) of these runs: "
+                                                         "comma-separated run ids, glob patterns or first:N.")] = None,
 ) -> None:
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
     from magslam_warp.engine import FilterConfig
@@ -125,10 +127,19 @@ def sweep(
                          modes=tuple(m.strip() for m in modes.split(",") if m.strip()), filter=flt,
                          position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,
                          hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
+    if viz_runs is not None:
+        from magslam_warp.sweep.viz import parse_selector
+
+        parse_selector(viz_runs)          # a typo fails now, not after the sweep
     runner = make_executor(executor, device=device, workers=workers, address=address)
     result = run_sweep(config, paths, resume=resume, progress=ProgressBar(), executor=runner)
     typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
     typer.echo(summary_table(result))
+    if viz_runs is not None:
+        from magslam_warp.sweep.viz import write_sweep_viz
+
+        files = write_sweep_viz(result, config, viz_runs)
+        typer.echo(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
     if no_report:
         return
     try:

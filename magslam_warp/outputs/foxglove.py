@@ -231,7 +231,7 @@ class _RunStream:
 def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, clouds=None, map_every: int = 1,
                    replay_config: ReplayConfig | None = None,
                    progress: Callable[[int, int], None] | None = None,
-                   chunk_size: int = CHUNK_BYTES) -> McapSummary:
+                   chunk_size: int = CHUNK_BYTES, metadata_extra: dict[str, str] | None = None) -> McapSummary:
     """Write a Foxglove MCAP showing one or more runs of the filter over time.
 
     Args:
@@ -244,6 +244,7 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
         replay_config: Parameters of the replayed map update (default: :class:`ReplayConfig`).
         progress: Called with (steps written, total steps).
         chunk_size: MCAP chunk size [bytes].
+        metadata_extra: Extra entries of the ``magslam`` metadata record.
 
     Returns:
         The message count per topic and the metadata record.
@@ -277,6 +278,7 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
     for s in streams:
         metadata[f"{s.ns}.mag_map_lo"], metadata[f"{s.ns}.mag_map_hi"] = (repr(v) for v in lo_hi[s.ns])
         metadata[f"{s.ns}.mode"] = str(getattr(getattr(s.result, "spec", None), "mode", ""))
+    metadata.update({str(k): str(v) for k, v in (metadata_extra or {}).items()})
     with atomic_write(path, "wb") as fh:
         out = _Out(fh, chunk_size)
         for k, step in enumerate(steps):
