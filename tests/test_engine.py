@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+import kernel_refs as ref
 from magslam_warp.engine import Engine, FilterConfig, RunSpec, bytes_per_run, run_batch
 from magslam_warp.engine.state import FilterState
 from magslam_warp.errors import MagslamError
@@ -127,6 +128,41 @@ def test_relocalisation_uses_the_hijack_count_freezes_the_map_and_returns_to_the
     # the reset spreads over the mapped area: far wider than the tracked cloud before the hijack
     assert np.ptp(snaps[0][:, 0]) > 3.0 and np.ptp(snaps[0][:, 2]) > 5.0
     assert result.spread[36] > 5 * result.spread[30]
+
+
+def test_final_maps_equal_a_numpy_replay_of_every_scan_at_the_recorded_estimates(hijacked):
+    """Occupancy: the NumPy beam update of every mapped entry's scan at that entry's estimate,
+    relocalisation entries skipped, equals the engine's final log-odds cell for cell, but for rays
+    passing within float32 rounding of a cell corner (float32 kernel vs float64 reference: measured
+    one such pair of diagonal cells in ~6000 touched over 54 full scans; at most 0.2 % allowed). Magnetic map:
+    the mean of the planar magnitudes of the entries whose estimate lies in each cell, NaN elsewhere."""
+    c = CONFIG.replace(map_beam_stride=3)
+    result, = run(hijacked, [RunSpec(seed=4, mode="laser+mag")], config=c, keep_maps=True)
+    g, mg = result.grid, result.mag_grid
+    occ = np.zeros((g.height, g.width))
+    samples: dict = {}
+    for e, step in enumerate(result.steps):
+        if result.relocalizing[e]:
+            continue
+        pose = result.trajectory[e]
+        marks = ref.scan_marks(g.width, g.height, (g.origin_x, g.origin_y), g.cell_size, pose,
+                               hijacked.ranges[step].astype(np.float32), hijacked.beam_angles,
+                               beam_stride=c.map_beam_stride, range_min=hijacked.range_min,
+                               range_max=hijacked.range_max, free_clear_limit=c.free_clear_limit)
+        occ = ref.apply_marks(occ, marks, occupied=c.log_odds_occupied, free=c.log_odds_free, lo=c.log_odds_min,
+                              hi=c.log_odds_max)
+        samples.setdefault(mg.cell_of(*pose[:2]), []).append(hijacked.mag_planar[step])
+    touched = np.count_nonzero(occ)
+    assert touched > 1000
+    mismatch = np.argwhere(np.abs(result.occupancy - occ) > 1e-5)
+    assert len(mismatch) <= 0.002 * touched
+    for iy, ix in mismatch:            # a corner case moves an update to a diagonal neighbour
+        near = mismatch[np.max(np.abs(mismatch - [iy, ix]), axis=1) == 1]
+        assert len(near) > 0, (iy, ix)
+    want = np.full((mg.height, mg.width), np.nan)
+    for (ix, iy), values in samples.items():
+        want[iy, ix] = np.mean(np.array(values, np.float32))
+    np.testing.assert_allclose(result.mag_map, want, rtol=1e-6)
 
 
 def test_tracking_a_full_loop_without_hijack_stays_near_the_ground_truth():

@@ -229,3 +229,7 @@ def test_relocalisation_countdown_then_back_to_the_normal_count():
     np.testing.assert_array_equal(left, [2, 0, 0])
     np.testing.assert_array_equal(n_out, [1000, 32, 32])
     np.testing.assert_array_equal(resampling, [0, 1, 1])
+
+
+def test_particle_arrays_are_padded_to_whole_tiles():
+    assert [padded(n) for n in (0, 1, 64, 65, 3000, 100_000)] == [64, 64, 64, 128, 3008, 100_032]
