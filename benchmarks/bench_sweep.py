@@ -4,7 +4,7 @@ Each job runs the real command line in a fresh Python process (``python -m
 magslam_warp.cli.main sweep ...``), so the time includes start-up, kernel loading, reading the
 recordings, every engine batch, evaluation and the report. The jobs:
 
-* ``main``: ``sweep DATASETS --seeds MAIN_SEEDS`` (the README's main job; 20 seeds by default);
+* ``main``: ``sweep DATASETS --seeds MAIN_SEEDS`` (the README main job, 2 seeds);
 * ``sweep``: ``sweep DATASETS --seeds SEEDS`` (100 by default: the issue's 60 s target on one GPU).
 
 ``--device`` and any ``--extra`` arguments (e.g. ``--executor local``) are passed to both. The
@@ -60,7 +60,7 @@ class SweepResult:
         return format_table(header, rows)
 
 
-def run_sweep_bench(datasets: str | Path = DEFAULT_DATASETS, *, device: str = "auto", jobs=JOBS, main_seeds: int = 20,
+def run_sweep_bench(datasets: str | Path = DEFAULT_DATASETS, *, device: str = "auto", jobs=JOBS, main_seeds: int = 2,
                     seeds: int = 100, extra: str = "", out_dir: str | Path | None = None,
                     timeout: float | None = None) -> SweepResult:
     """Run the jobs one after the other and time each (see the module docstring)."""
@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("datasets", nargs="?", default=str(DEFAULT_DATASETS))
     p.add_argument("--device", default="auto")
     p.add_argument("--jobs", default=",".join(JOBS))
-    p.add_argument("--main-seeds", type=int, default=20)
+    p.add_argument("--main-seeds", type=int, default=2)
     p.add_argument("--seeds", type=int, default=100)
     p.add_argument("--extra", default="", help="more sweep arguments, e.g. '--executor local'")
     p.add_argument("--out-dir", default=None)

@@ -134,7 +134,7 @@ def sweep(
     device: Annotated[str, typer.Option(help="auto, cpu or cuda:N.")] = "auto",
     jobs: Annotated[str, typer.Option(help="Comma-separated: main (README main job), sweep (--seeds N).")]
     = "main,sweep",
-    main_seeds: Annotated[int, typer.Option(help="Seeds of the main job.")] = 20,
+    main_seeds: Annotated[int, typer.Option(help="Seeds of the main job (the README main job: 2).")] = 2,
     seeds: Annotated[int, typer.Option(help="Seeds of the sweep job.")] = 100,
     extra: Annotated[str, typer.Option(help="More sweep arguments for both jobs, e.g. '--executor local'.")] = "",
     out_dir: Annotated[Optional[Path], typer.Option(help="Where the results stores go (default: a temp folder).")]

@@ -147,3 +147,27 @@ def test_bench_raycast_bad_input_is_one_line_error(tmp_path):
     assert "x.pgm" in result.output and "Traceback" not in result.output
     result = CliRunner().invoke(app, ["bench", "raycast", "--device", "cpu", "--methods", "warp-speed"])
     assert result.exit_code == 2 and "warp-speed" in result.output
+
+
+def test_bench_step_command_times_the_full_step(tmp_path):
+    md = tmp_path / "B.md"
+    result = CliRunner().invoke(app, ["bench", "step", "--device", "cpu", "--sizes", "2x64", "--entries", "2",
+                                      "--warmup", "2", "--append", str(md)])
+    assert result.exit_code == 0, result.output
+    row = [line for line in result.output.splitlines() if line.startswith("| 2 ")]
+    assert len(row) == 1
+    cells = [c.strip() for c in row[0].strip("|").split("|")]
+    assert cells[1] == "64" and float(cells[3]) > 0          # ms/step
+    # 2 runs x 64 particles x ceil(181 / 4) beams per step
+    assert float(cells[6]) == pytest.approx(2 * 64 * 46 / (float(cells[3]) / 1e3), rel=2e-3)
+    assert "laser" in cells[8]                                # the profiled shares name the stages
+    assert "## Filter step" in md.read_text()
+
+
+def test_bench_step_and_sweep_refuse_bad_arguments(tmp_path):
+    result = CliRunner().invoke(app, ["bench", "step", "--device", "cpu", "--sizes", "10by3"])
+    assert result.exit_code == 2 and "10by3" in result.output
+    result = CliRunner().invoke(app, ["bench", "sweep", str(tmp_path / "missing"), "--device", "cpu"])
+    assert result.exit_code == 2 and "missing" in result.output
+    result = CliRunner().invoke(app, ["bench", "sweep", "--device", "cpu", "--jobs", "lunch"])
+    assert result.exit_code == 2 and "lunch" in result.output

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The GPU measurements behind BENCHMARKS.md, in one call of the device tool (see benchmarks/NOTES.md).
+# Run on the GPU machine after `source .dev-wheels/c/install.sh` (../shared/device/prepare-warp-wheels.sh),
+# from outside the repository root:   R=$PWD; cd /tmp && bash $R/benchmarks/gpu_run.sh $R PART...
+# PART: raycast (kernel variants, block sizes, RangeLibc-size with transfers, one CPU thread),
+#       step (full filter step, 1 x 100 up to thousands of runs), sweep (main job + 100 seeds),
+#       local (the 100-seed sweep with --executor local --device cuda:0).
+# Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
+set -uo pipefail
+R=$1; shift
+OUT=${OUT:-/tmp/out}
+export PYTHONUNBUFFERED=1
+B=$OUT/BENCH.md
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm,clocks.max.sm --format=csv
+python3 -c "import warp as wp; wp.config.quiet = True; wp.init(); print('warp', wp.__version__, wp.get_device('cuda:0').name)"
+for part in "$@"; do
+  case $part in
+    raycast)
+      python3 $R/benchmarks/bench_raycast.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/raycast.log
+      for bd in 64 128 512; do
+        python3 $R/benchmarks/bench_raycast.py --device cuda:0 --methods march,march-exit,march-exit-tiled \
+          --block-dim $bd --transfer-rays 0 --sample 512 2>&1 | tee -a $OUT/raycast.log
+      done
+      python3 $R/benchmarks/bench_raycast.py --device cuda:0 --rays 67108864 --methods dda,march-exit --repeats 10 \
+        --transfer-rays 0 --append $B 2>&1 | tee -a $OUT/raycast.log
+      python3 $R/benchmarks/bench_raycast.py --device cuda:0 --rays 200000 --append $B 2>&1 | tee -a $OUT/raycast.log
+      python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 5 --transfer-rays 0 --append $B \
+        2>&1 | tee -a $OUT/raycast.log
+      ;;
+    step)
+      python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
+      ;;
+    sweep)
+      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --out-dir /tmp/bsweep --append $B \
+        2>&1 | tee -a $OUT/sweep.log
+      ;;
+    local)
+      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --jobs sweep --extra "--executor local" \
+        --out-dir /tmp/blocal --append $B 2>&1 | tee -a $OUT/sweep.log
+      ;;
+    *) echo "unknown part $part" ;;
+  esac
+done
