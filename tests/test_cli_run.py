@@ -183,9 +183,15 @@ def test_viz_mcap_channels_counts_and_samples(done, recording, reference_runs):
         # the grid's data is the message's last field: the raw tail of each message is its map
         tails = [np.frombuffer(data[-cells:], np.int8) for _, _, data in mcap.raw[f"/{ns}/map"]]
         np.testing.assert_array_equal(tails[-1], final)
+        # the map grows (a cell whose evidence sums back to log-odds 0 shows unknown again, so the
+        # count need not rise every step) and stands still while the run relocalizes
         known = [int(np.sum(t >= 0)) for t in tails]
-        assert known[0] > 0 and all(b >= a for a, b in zip(known, known[1:])) and known[-1] > 2 * known[0]
-        assert known[HIJACK - 1] == known[HIJACK] == known[HIJACK + RELOC - 2]     # frozen while relocalizing
+        assert 0 < known[0] and 2 * known[0] < known[HIJACK - 1] < known[-1]
+        frozen = np.flatnonzero(run.relocalizing)
+        assert frozen[0] == HIJACK and frozen.size == RELOC
+        for e in frozen:
+            np.testing.assert_array_equal(tails[e], tails[HIJACK - 1])
+        assert not np.array_equal(tails[frozen[-1] + 1], tails[HIJACK - 1])
         # the replayed map agrees with the engine's final map on most cells both call occupied
         engine_occ = run.occupancy.ravel() > 0.5
         replay_occ = final > 65
