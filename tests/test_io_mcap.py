@@ -305,3 +305,47 @@ def test_no_warning_for_a_complete_file(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         read_mcap(tmp_path / "bag.mcap")
+
+
+def _one_by_one(monkeypatch):
+    from magslam_warp.io import mcap_ros2
+
+    monkeypatch.setattr(mcap_ros2._McapIngest, "_batch", lambda self, *args: False)
+
+
+@pytest.mark.parametrize("bag", [
+    {"hijack_before": 7, "mag_gap": (0.5, 1.2)}, {"motion": "twist", "truth": "odometry", "hijack_type": "empty"},
+    {"motion": "odometry-poses", "chunk_size": 1500},
+])
+def test_batch_decoding_equals_message_by_message(tmp_path, monkeypatch, bag):
+    write_ros2_bag(tmp_path / "bag.mcap", **bag)
+    rec = _mcap_copy(make_recording(ns_time=True, compass=False, steps=40, beams=13, seed=9))
+    write_mcap(rec, tmp_path / "w.mcap", chunk_size=3000)
+    fast = [read_mcap(tmp_path / "bag.mcap"), read_mcap(tmp_path / "w.mcap")]
+    _one_by_one(monkeypatch)
+    slow = [read_mcap(tmp_path / "bag.mcap"), read_mcap(tmp_path / "w.mcap")]
+    for a, b in zip(fast, slow):
+        assert a.equals(b), describe_difference(a, b)
+    assert fast[1].equals(rec)
+
+
+def test_messages_of_varying_layout_in_one_chunk(tmp_path):
+    from mcap.writer import Writer
+
+    from magslam_warp.io import cdr
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    with open(tmp_path / "mixed.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        cid = w.register_channel("/scan", "cdr", sid)
+        for k in range(6):  # frame ids of different lengths: the batch is not uniform
+            data = cdr.encode_laserscan(10 + k, 5, "laser" + "_x" * (k % 3), (-1, 1, 1, 0, 0.1, 0, 5),
+                                        np.full(3, k, np.float32))
+            w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
+        w.finish()
+    rec = read_mcap(tmp_path / "mixed.mcap")
+    np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6))
+    np.testing.assert_array_equal(rec.time, 10 + np.arange(6) + 5e-9)

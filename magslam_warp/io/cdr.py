@@ -173,3 +173,107 @@ def encode_header(sec: int, nsec: int, frame_id: str) -> bytes:
 def yaw_from_quaternion(qx, qy, qz, qw):
     """Yaw [rad] (rotation about z) of quaternions; works on scalars and arrays."""
     return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+# --- batch decoders --------------------------------------------------------------------------
+# Messages of one channel in one chunk usually have the same length and layout (fixed frame
+# ids, fixed beam count). Gathered into an (n, length) uint8 array, their fields are read with
+# one NumPy view per field instead of a struct call per message. Each function returns None
+# when the batch is not uniform (or not CDR_LE), and the caller decodes message by message,
+# which also reports the exact message at fault.
+def _batch_header(rows: np.ndarray):
+    """(stamps float64 (n,), position after frame_id) of uniform std_msgs/Header messages, or None."""
+    n, length = rows.shape
+    if length < 16 or not (np.all(rows[:, 0] == 0) and np.all(rows[:, 1] == 1)):
+        return None
+    frame = rows[:, 12:16].copy().view("<u4")[:, 0]
+    if np.any(frame != frame[0]) or 16 + int(frame[0]) > length:
+        return None
+    sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.float64)
+    nsec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.float64)
+    return sec + nsec * 1e-9, 16 + int(frame[0])
+
+
+def _columns(rows: np.ndarray, pos: int, count: int, dtype: str) -> np.ndarray:
+    size = np.dtype(dtype).itemsize
+    return np.ascontiguousarray(rows[:, pos:pos + size * count]).view(dtype)
+
+
+def batch_laserscan(rows: np.ndarray):
+    """Uniform LaserScans -> (stamps (n,), fields (n, 7) float32, ranges (n, count) float32) or None."""
+    head = _batch_header(rows)
+    if head is None:
+        return None
+    stamps, pos = head
+    pos = _align(pos, 4)
+    if pos + 32 > rows.shape[1]:
+        return None
+    count = _columns(rows, pos + 28, 1, "<u4")[:, 0]
+    if np.any(count != count[0]) or pos + 32 + 4 * int(count[0]) > rows.shape[1]:
+        return None
+    fields = _columns(rows, pos, 7, "<f4")
+    return stamps, fields, _columns(rows, pos + 32, int(count[0]), "<f4")
+
+
+def batch_odometry(rows: np.ndarray):
+    """Uniform Odometry -> (n, 9): stamp, x, y, qx, qy, qz, qw, linear.x, angular.z; or None."""
+    head = _batch_header(rows)
+    if head is None:
+        return None
+    stamps, pos = head
+    pos = _align(pos, 4)
+    if pos + 4 > rows.shape[1]:
+        return None
+    child = _columns(rows, pos, 1, "<u4")[:, 0]
+    if np.any(child != child[0]):
+        return None
+    pos = _align(pos + 4 + int(child[0]), 8)
+    if pos + (7 + 36 + 6) * 8 > rows.shape[1]:
+        return None
+    pose = _columns(rows, pos, 7, "<f8")
+    twist = _columns(rows, pos + 43 * 8, 6, "<f8")
+    return np.column_stack([stamps, pose[:, 0], pose[:, 1], pose[:, 3:7], twist[:, 0], twist[:, 5]])
+
+
+def batch_magnetic_field(rows: np.ndarray):
+    """Uniform MagneticField -> (n, 4): stamp, x, y, z [T]; or None."""
+    head = _batch_header(rows)
+    if head is None:
+        return None
+    stamps, pos = head
+    pos = _align(pos, 8)
+    if pos + 24 > rows.shape[1]:
+        return None
+    return np.column_stack([stamps, _columns(rows, pos, 3, "<f8")])
+
+
+def batch_twist_stamped(rows: np.ndarray):
+    """Uniform TwistStamped -> (n, 3): stamp, linear.x, angular.z; or None."""
+    head = _batch_header(rows)
+    if head is None:
+        return None
+    stamps, pos = head
+    pos = _align(pos, 8)
+    if pos + 48 > rows.shape[1]:
+        return None
+    twist = _columns(rows, pos, 6, "<f8")
+    return np.column_stack([stamps, twist[:, 0], twist[:, 5]])
+
+
+def batch_pose_stamped(rows: np.ndarray):
+    """Uniform PoseStamped -> (n, 7): stamp, x, y, qx, qy, qz, qw; or None."""
+    head = _batch_header(rows)
+    if head is None:
+        return None
+    stamps, pos = head
+    pos = _align(pos, 8)
+    if pos + 56 > rows.shape[1]:
+        return None
+    pose = _columns(rows, pos, 7, "<f8")
+    return np.column_stack([stamps, pose[:, 0], pose[:, 1], pose[:, 3:7]])
+
+
+def batch_header(rows: np.ndarray):
+    """Uniform std_msgs/Header -> (n, 1): stamp; or None."""
+    head = _batch_header(rows)
+    return None if head is None else head[0][:, None]

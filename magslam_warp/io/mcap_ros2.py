@@ -85,6 +85,7 @@ HEADER = "std_msgs/msg/Header"
 EMPTY = "std_msgs/msg/Empty"
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
+BATCH_MESSAGES = 512  # per NumPy gather: its index array is 8 bytes per message byte
 MAX_CHUNK_BYTES = 1 << 31
 _TRUTH_NAME = re.compile(r"truth|(^|[/_])gt($|[/_])|mocap|vicon|reference", re.I)
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
@@ -175,6 +176,18 @@ class _Scans:
         self.fill += 1
         return out
 
+    def extend(self, ranges: np.ndarray, stamps: np.ndarray) -> None:
+        at = 0
+        while at < ranges.shape[0]:
+            if not self.blocks or self.fill == BLOCK_ROWS:
+                self.blocks.append(np.empty((BLOCK_ROWS, self.beams), np.float32))
+                self.fill = 0
+            take = min(BLOCK_ROWS - self.fill, ranges.shape[0] - at)
+            self.blocks[-1][self.fill:self.fill + take] = ranges[at:at + take]
+            self.fill += take
+            at += take
+        self.stamps.frombytes(np.ascontiguousarray(stamps, dtype=np.float64).tobytes())
+
     def count(self) -> int:
         return len(self.stamps)
 
@@ -201,6 +214,9 @@ class _Series:
 
     def add(self, row) -> None:
         self.values.extend(row)
+
+    def add_table(self, table: np.ndarray) -> None:
+        self.values.frombytes(np.ascontiguousarray(table, dtype=np.float64).tobytes())
 
     def table(self) -> np.ndarray:
         return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.width + 1)
@@ -255,6 +271,7 @@ class _McapIngest:
         self.finished = False
         self.truncated_at: int | None = None
         self.generic = None
+        self.batched: dict[int, object] = {}
 
     def fail(self, msg: str) -> MagslamError:
         place = where(self.path, record=self.record, offset=self.offset)
@@ -337,7 +354,8 @@ class _McapIngest:
         view = memoryview(data)
         pos, end, k = 0, len(data), 0
         unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
-        handlers = self.handlers
+        handlers, batched = self.handlers, self.batched
+        pending: dict[int, tuple[list, list, list, list]] = {}  # channel -> starts, stops, log times, (k, pos)
         while pos < end:
             k += 1
             if pos + 9 > end:
@@ -352,14 +370,17 @@ class _McapIngest:
                 if length < 22:
                     self.inner = (k, pos)
                     raise _Corrupt("message record shorter than its fixed fields")
-                channel_id = unpack_msg(view, start)[0]
-                handler = handlers.get(channel_id)
-                if handler is not None:
-                    try:
-                        handler(view[start + 22:stop], unpack_msg(view, start)[2])
-                    except (ValueError, struct.error) as exc:
-                        self.inner = (k, pos)
-                        raise _Corrupt(f"undecodable message on {self.channels[channel_id].topic}: {exc}") from None
+                channel_id, _seq, log_time, _pub = unpack_msg(view, start)
+                if channel_id in batched:
+                    lists = pending.get(channel_id)
+                    if lists is None:
+                        lists = pending[channel_id] = ([], [], [], [])
+                    lists[0].append(start + 22)
+                    lists[1].append(stop)
+                    lists[2].append(log_time)
+                    lists[3].append((k, pos))
+                elif channel_id in handlers:
+                    self._one(channel_id, view, start + 22, stop, log_time, k, pos)
                 elif channel_id not in self.channels:
                     self.inner = (k, pos)
                     raise _Corrupt(f"message on channel {channel_id}, which no Channel record defines")
@@ -370,7 +391,32 @@ class _McapIngest:
                     self.inner = (k, pos)
                     raise
             pos = stop
+        if pending:
+            raw = np.frombuffer(data, dtype=np.uint8)
+            for channel_id, (starts, stops, log_times, places) in pending.items():
+                for at in range(0, len(starts), BATCH_MESSAGES):
+                    part = slice(at, at + BATCH_MESSAGES)
+                    if not self._batch(channel_id, raw, starts[part], stops[part], log_times[part]):
+                        for a, b, t, (kk, pp) in zip(starts[part], stops[part], log_times[part], places[part]):
+                            self._one(channel_id, view, a, b, t, kk, pp)
         self.inner = None
+
+    def _one(self, channel_id: int, view, start: int, stop: int, log_time: int, k: int, pos: int) -> None:
+        """Decode one message of a chunk; errors name the chunk record."""
+        try:
+            self.handlers[channel_id](view[start:stop], log_time)
+        except (ValueError, struct.error) as exc:
+            self.inner = (k, pos)
+            raise _Corrupt(f"undecodable message on {self.channels[channel_id].topic}: {exc}") from None
+
+    def _batch(self, channel_id: int, raw: np.ndarray, starts: list, stops: list, log_times: list) -> bool:
+        """Decode messages of one channel with one NumPy view per field; False: not uniform, do one by one."""
+        length = stops[0] - starts[0]
+        starts_a = np.array(starts, dtype=np.int64)
+        if np.any(np.array(stops, dtype=np.int64) - starts_a != length):
+            return False
+        rows = raw[starts_a[:, None] + np.arange(length)]
+        return self.batched[channel_id](rows, log_times)
 
     def _record(self, opcode: int, buf, start: int, stop: int) -> None:
         c = _Cursor(buf, start, stop)
@@ -417,24 +463,55 @@ class _McapIngest:
 
         if schema == LASERSCAN:
             self.handlers[cid] = self._scan_handler(cid, ch, decode)
+            self.batched[cid] = self._scan_batch(cid)
         elif schema == EMPTY:
             series = self.series[cid] = _Series(0)
             self.handlers[cid] = lambda data, log_time: series.add((log_time * 1e-9,))
+
+            def empty_batch(rows, log_times):
+                series.add_table(np.array(log_times, dtype=np.uint64).astype(np.float64)[:, None] * 1e-9)
+                return True
+            self.batched[cid] = empty_batch
         else:
             width = {ODOMETRY: 8, MAGNETIC: 3, TWIST: 2, POSE: 6, HEADER: 0}[schema]
             series = self.series[cid] = _Series(width)
             self.handlers[cid] = lambda data, log_time: series.add(decode(data))
+            batch = {ODOMETRY: cdr.batch_odometry, MAGNETIC: cdr.batch_magnetic_field, TWIST: cdr.batch_twist_stamped,
+                     POSE: cdr.batch_pose_stamped, HEADER: cdr.batch_header}[schema]
+
+            def series_batch(rows, log_times):
+                table = batch(rows)
+                if table is None:
+                    return False
+                series.add_table(table)
+                return True
+            self.batched[cid] = series_batch
+
+    def _scan_batch(self, cid: int):
+        def handle(rows, log_times) -> bool:
+            out = cdr.batch_laserscan(rows)
+            if out is None:
+                return False
+            stamps, fields, ranges = out
+            scans = self.scans.get(cid)
+            if scans is None:
+                if ranges.shape[1] < 2:
+                    return False  # the one-by-one decoder reports it
+                scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]))
+            elif ranges.shape[1] != scans.beams:
+                return False
+            scans.extend(ranges, stamps)
+            return True
+        return handle
 
     def _scan_handler(self, cid: int, ch: _Channel, decode):
-        holder: dict[str, _Scans] = {}
-
         def handle(data, log_time):
             stamp, fields, ranges = decode(data)
-            scans = holder.get("s")
+            scans = self.scans.get(cid)
             if scans is None:
                 if ranges.size < 2:
                     raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
-                scans = holder["s"] = self.scans[cid] = _Scans(ranges.size, fields)
+                scans = self.scans[cid] = _Scans(ranges.size, fields)
             elif ranges.size != scans.beams:
                 raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
                                  f"{scans.beams} like the first scan")
