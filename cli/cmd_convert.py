@@ -1,9 +1,42 @@
-"""The `convert` command (being built; see the issue that owns it)."""
+"""The `convert` command: read a recording in one format and write it in another."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
+
+from magslam_warp.cli.common import error_boundary
 
 
 def register(app: typer.Typer) -> None:
-    """Add the command to the app (filled in by the module's owner)."""
+    """Add the `convert` command to the app."""
+
+    @app.command("convert")
+    @error_boundary
+    def convert(
+        src: Annotated[Path, typer.Argument(help="Input recording (.txt/.mslog, .mcap, .log/.clf).")],
+        dst: Annotated[Path, typer.Argument(help="Output file; its extension picks the format unless --format.")],
+        format: Annotated[Optional[str], typer.Option("--format", help="Output format: text, mcap or carmen.")] = None,
+        src_format: Annotated[Optional[str], typer.Option("--src-format", help="Input format; default: detected.")] = None,
+        foxglove: Annotated[bool, typer.Option("--foxglove", help="Write DST (.mcap) for viewing in Foxglove: the raw "
+                                               "scan, odometry, magnetic field, ground truth and tf.")] = False,
+    ) -> None:
+        """Convert a recording between the text log, MCAP (ROS 2) and CARMEN formats (written atomically)."""
+        import warnings
+
+        from magslam_warp.io import convert_file
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            if foxglove:
+                from magslam_warp.outputs.foxglove import convert_to_foxglove
+
+                rec, written = convert_to_foxglove(src, dst, src_format=src_format, format=format)
+            else:
+                rec = convert_file(src, dst, format=format, src_format=src_format)
+        for w in caught:
+            typer.echo(f"magslam-warp: warning: {w.message}", err=True)
+        typer.echo(f"{src} -> {dst}: {rec.step_count} steps, {rec.beam_count} beams"
+                   + (f"; Foxglove topics {', '.join(written.messages)}" if foxglove else ""))

@@ -144,7 +144,8 @@ def fig_error_curves(store: Store, summary: Summary, folder: Path) -> tuple[Figu
     plots.plot_error_curves(ax, bands, threshold_m=d, reloc_iterations=k, budget=budget, legend=False)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside upper center", ncol=3, frameon=False)
-    n = {m: len(v) for m, v in by_mode.items()}
+    # in mode order, not store order: parallel sweeps write records in completion order
+    n = {m: len(by_mode[m]) for m in sorted(by_mode, key=_mode_key)}
     window = (f" up to {horizon:g} iterations (budget {budget:g} + hold H = {hold:g}, the window in which the "
               "verdict is made)" if horizon is not None else "")
     caption = ("Position error of the aligned estimate against the reference after the hijack: median over runs "
