@@ -52,3 +52,18 @@ def assert_same_store(a: Path, b: Path) -> None:
             c["sweep"].pop(key)
         c.pop("software")
     assert ca == cb
+
+
+def report_of(out: Path):
+    """The report's files with the store's own path taken out; runs.csv rows sorted (they follow the
+    store, which is in completion order) and without the timing column."""
+    out = Path(out)
+    folder = out / "report"
+    files = {name: (folder / name).read_text().replace(str(out), "STORE")
+             for name in ("report.md", "table.tex", "summary.csv", "paired.csv", "hijacks.csv")}
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["setup"].pop("store") == str(out)
+    rows = (folder / "runs.csv").read_text().splitlines()
+    col = rows[0].split(",").index("elapsed_s")
+    runs = sorted(",".join(c for i, c in enumerate(r.split(",")) if i != col) for r in rows[1:])
+    return files, summary, rows[0], runs

@@ -15,7 +15,7 @@ from magslam_warp.sweep import SweepConfig, run_sources
 from magslam_warp.sweep.executor import LocalExecutor, make_executor
 from magslam_warp.sweep.plan import RecordingSource
 from magslam_warp.sweep.workers import INJECT_ENV, ProcessExecutor, injection_from_env, parse_devices
-from sweep_compare import assert_same_store, records
+from sweep_compare import assert_same_store, records, report_of
 from test_sweep_fakes import BROKEN_ENGINE, FAKE_ENGINE, FakeFilterConfig, hallway
 
 RECS = {"hall-txt": hallway(200), "nopose-txt": hallway(200, with_pose=False),
@@ -23,10 +23,10 @@ RECS = {"hall-txt": hallway(200), "nopose-txt": hallway(200, with_pose=False),
 SOURCES = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(RECS)]
 
 
-def fake_sweep(out, executor, *, resume=False, progress=None, **kw):
+def fake_sweep(out, executor, *, resume=False, progress=None, sources=SOURCES, **kw):
     kw = {"seeds": (0, 1, 2), "hijacks": "auto", "hijack_gap": 20, "hold_steps": 10, "batch_runs": 4,
           "filter": FakeFilterConfig(), **kw}
-    return run_sources(SweepConfig(out_dir=out, **kw), SOURCES, resume=resume, progress=progress,
+    return run_sources(SweepConfig(out_dir=out, **kw), sources, resume=resume, progress=progress,
                        executor=executor, load=lambda s: RECS[s.name])
 
 
@@ -48,6 +48,20 @@ def test_two_cpu_workers_fill_the_store_of_an_in_process_sweep(in_process, tmp_p
     assert [s[2][0] for s in seen] == list(range(len(seen)))
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["executor"] == {"kind": "local-processes", "workers": 2, "devices": ["cpu", "cpu"]}
+
+
+def test_report_does_not_depend_on_the_order_of_the_records(tmp_path):
+    import shutil
+
+    from magslam_warp.report import write_report
+
+    fake_sweep(tmp_path / "a", LocalExecutor(FAKE_ENGINE), sources=SOURCES[:1], seeds=(0, 1), hijacks=1)
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    runs = tmp_path / "b" / "runs.jsonl"
+    runs.write_text("".join(reversed(runs.read_text().splitlines(True))))   # as a parallel sweep may
+    write_report(tmp_path / "a")
+    write_report(tmp_path / "b")
+    assert report_of(tmp_path / "a") == report_of(tmp_path / "b")
 
 
 @pytest.mark.parametrize("action", ["raise", "exit"])
