@@ -7,7 +7,8 @@ Rows: every recording in the datasets folder as shipped (text log, MCAP), the sa
 converted to the other formats (in a temporary folder), and a large 181-beam MCAP made by
 repeating ``hallway.mcap`` (``--big`` scans) for the streaming target of issue 2 (>= 20,000
 scans/s; peak memory <= about twice the decoded arrays). Each time is the best of ``--repeats``
-reads after one warm-up read (imports, page cache). Peak memory is what ``tracemalloc`` sees
+reads after one warm-up read (imports, page cache), in wall time and in CPU time of this process
+(the fairer number on a shared machine). Peak memory is what ``tracemalloc`` sees
 (Python and NumPy allocations) during one read, beside the bytes of the arrays the Recording holds.
 """
 
@@ -42,12 +43,17 @@ class Row:
     beams: int
     size_mb: float
     seconds: float
+    cpu_seconds: float
     peak_mb: float | None = None
     arrays_mb: float | None = None
 
     @property
     def scans_per_s(self) -> float:
         return self.scans / self.seconds
+
+    @property
+    def scans_per_cpu_s(self) -> float:
+        return self.scans / self.cpu_seconds
 
 
 def format_table(header: list[str], rows: list[list[str]]) -> str:
@@ -65,17 +71,21 @@ def arrays_bytes(rec: Recording) -> int:
     return sum(a.nbytes for a in arrays) + (rec.pose.nbytes if rec.pose is not None else 0)
 
 
-def time_read(path: Path, fmt: str, repeats: int) -> tuple[Recording, float]:
-    """Best-of-``repeats`` wall time [s] of ``load_recording`` after one warm-up read."""
+def time_read(path: Path, fmt: str, repeats: int) -> tuple[Recording, float, float]:
+    """Best-of-``repeats`` wall and CPU (process) time [s] of ``load_recording`` after one warm-up read.
+
+    The CPU time is the fairer number on a shared machine: the reader is single-threaded.
+    """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rec = load_recording(path, format=fmt)
-        best = float("inf")
+        best = best_cpu = float("inf")
         for _ in range(repeats):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             rec = load_recording(path, format=fmt)
             best = min(best, time.perf_counter() - start)
-    return rec, best
+            best_cpu = min(best_cpu, time.process_time() - start_cpu)
+    return rec, best, best_cpu
 
 
 def peak_read(path: Path, fmt: str) -> float:
@@ -111,8 +121,8 @@ def run_ingest(datasets: Path = DEFAULT_DATASETS, *, repeats: int = 5, big: int 
         seen = set()
         for path in files:
             fmt = {".txt": "text", ".mcap": "mcap", ".clf": "carmen", ".log": "carmen"}[path.suffix]
-            rec, seconds = time_read(path, fmt, repeats)
-            rows.append(Row(path.name, fmt, rec.step_count, rec.beam_count, path.stat().st_size / 1e6, seconds))
+            rec, seconds, cpu = time_read(path, fmt, repeats)
+            rows.append(Row(path.name, fmt, rec.step_count, rec.beam_count, path.stat().st_size / 1e6, seconds, cpu))
             if path.stem in seen:
                 continue
             seen.add(path.stem)
@@ -121,9 +131,9 @@ def run_ingest(datasets: Path = DEFAULT_DATASETS, *, repeats: int = 5, big: int 
                     continue
                 copy = Path(tmp) / f"{path.stem}{ext}"
                 save_recording(rec, copy)
-                back, seconds = time_read(copy, other, repeats)
+                back, seconds, cpu = time_read(copy, other, repeats)
                 rows.append(Row(f"{copy.name} (converted)", other, back.step_count, back.beam_count,
-                                copy.stat().st_size / 1e6, seconds))
+                                copy.stat().st_size / 1e6, seconds, cpu))
         if big > 0:
             source = Path(datasets) / "hallway.mcap"
             if not source.exists():
@@ -131,16 +141,18 @@ def run_ingest(datasets: Path = DEFAULT_DATASETS, *, repeats: int = 5, big: int 
             long_rec = repeated(load_recording(source), big)
             path = Path(tmp) / f"long-{big}.mcap"
             save_recording(long_rec, path)
-            rec, seconds = time_read(path, "mcap", max(1, min(repeats, 3)))
+            rec, seconds, cpu = time_read(path, "mcap", max(1, min(repeats, 3)))
             rows.append(Row(f"{path.name} ({source.name} repeated)", "mcap", rec.step_count, rec.beam_count,
-                            path.stat().st_size / 1e6, seconds, peak_read(path, "mcap"), arrays_bytes(rec) / 1e6))
+                            path.stat().st_size / 1e6, seconds, cpu, peak_read(path, "mcap"),
+                            arrays_bytes(rec) / 1e6))
     return rows
 
 
 def table(rows: list[Row]) -> str:
-    header = ["file", "format", "scans", "beams", "MB", "read s", "scans/s", "peak MB / arrays MB"]
+    header = ["file", "format", "scans", "beams", "MB", "read s (wall)", "scans/s (wall)", "scans/s (CPU)",
+              "peak MB / arrays MB"]
     body = [[r.name, r.format, str(r.scans), str(r.beams), f"{r.size_mb:.1f}", f"{r.seconds:.3f}",
-             f"{r.scans_per_s:,.0f}",
+             f"{r.scans_per_s:,.0f}", f"{r.scans_per_cpu_s:,.0f}",
              "" if r.peak_mb is None else f"{r.peak_mb:.0f} / {r.arrays_mb:.0f} = {r.peak_mb / r.arrays_mb:.2f}"]
             for r in rows]
     return format_table(header, body)
@@ -170,7 +182,8 @@ def main(argv: list[str] | None = None) -> None:
     mcap = [r for r in rows if r.format == "mcap" and r.beams == 181]
     if mcap:
         print(f"\n181-beam MCAP: {min(r.scans_per_s for r in mcap):,.0f} to {max(r.scans_per_s for r in mcap):,.0f} "
-              f"scans/s (issue 2 target: >= 20,000)")
+              f"scans/s wall, {min(r.scans_per_cpu_s for r in mcap):,.0f} to "
+              f"{max(r.scans_per_cpu_s for r in mcap):,.0f} per CPU second (issue 2 target: >= 20,000)")
 
 
 if __name__ == "__main__":

@@ -349,3 +349,13 @@ def test_messages_of_varying_layout_in_one_chunk(tmp_path):
     rec = read_mcap(tmp_path / "mixed.mcap")
     np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6))
     np.testing.assert_array_equal(rec.time, 10 + np.arange(6) + 5e-9)
+
+
+def test_missing_magnetometer_and_truth_give_a_laser_odometry_recording(tmp_path):
+    write_ros2_bag(tmp_path / "bag.mcap", mag_topics=(), truth=None)
+    rec = read_mcap(tmp_path / "bag.mcap")
+    assert not rec.has_mag and np.isnan(rec.mag).all() and "mag_unit" not in rec.metadata
+    assert rec.pose is None and rec.pose_kind is None
+    assert np.any(rec.control[:, 1] != 0)
+    with pytest.raises(MagslamError, match=r"bag\.mcap: no mag topic '/imu/mag' \(found: none\)"):
+        read_mcap(tmp_path / "bag.mcap", mag_topic="/imu/mag")
