@@ -46,16 +46,21 @@ def register(app: typer.Typer) -> None:
         format: Annotated[Optional[str], typer.Option("--format", help="Input format (text, mcap, carmen); "
                                                       "default: from the extension or the content.")] = None,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+        option: Annotated[Optional[list[str]], typer.Option(
+            "--option", "-o", help="Reader option KEY=VALUE, repeatable: scan_topic, odom_topic, mag_topic, "
+                                   "truth_topic, hijack_topic, motion, mag_max_gap (MCAP); short_scans=pad "
+                                   "(text); laser, motion (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
         import warnings
 
-        from magslam_warp.io import detect_format, load_recording, summarize
+        from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
         fmt = format or detect_format(file)
+        options = parse_reader_options(fmt, option or [])
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            rec = load_recording(file, format=fmt)
+            rec = load_recording(file, format=fmt, **options)
         for w in caught:
             typer.echo(f"magslam-warp: warning: {w.message}", err=True)
         summary = summarize(rec, format=fmt)

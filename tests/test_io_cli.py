@@ -181,3 +181,43 @@ def test_cli_bad_input_table(tmp_path, make, args, message):
     result = runner.invoke(app, [a.format(d=d) for a in args])
     one_error_line(result, message)
     assert sorted(p.name for p in d.iterdir()) == before  # nothing written, no temp file left
+
+
+def test_info_reader_options_read_the_paper_example_and_pick_topics(tmp_path):
+    (tmp_path / "fig3.txt").write_text(PAPER_FIG3)
+    result = runner.invoke(app, ["info", str(tmp_path / "fig3.txt"), "-o", "short_scans=pad", "--json"])
+    assert result.exit_code == 0, result.output
+    got = json.loads(result.stdout)
+    assert (got["steps"], got["beams"], got["no_return_m"]) == (1, 181, 81.87)
+    assert got["no_return_fraction"] == pytest.approx((13 + 1 + 3) / 181)  # 81.87 x13, 81.91, 3 padded
+    assert "Laser declares 181 readings but has 178" in result.stderr
+    write_ros2_bag(tmp_path / "bag.mcap", extra_scan_topic="/rear/scan")
+    result = runner.invoke(app, ["info", str(tmp_path / "bag.mcap"), "--option", "scan-topic=/rear/scan",
+                                 "-o", "mag_max_gap=0.001", "--json"])
+    assert result.exit_code == 0, result.output
+    got = json.loads(result.stdout)
+    assert got["beams"] == 5 and got["sensors"]["magnetometer"] is False  # 10 ms samples, 1 ms max gap
+
+
+@pytest.mark.parametrize("args, message", [
+    (["-o", "short_scans"], "reader option 'short_scans': expected KEY=VALUE"),
+    (["-o", "scan_topic=/scan"], "unknown text reader option 'scan_topic'; expected short_scans"),
+])
+def test_info_bad_reader_options(text_log, args, message):
+    one_error_line(runner.invoke(app, ["info", str(text_log), *args]), message)
+
+
+def test_info_bad_mcap_option_value(tmp_path):
+    write_ros2_bag(tmp_path / "bag.mcap")
+    one_error_line(runner.invoke(app, ["info", str(tmp_path / "bag.mcap"), "-o", "mag_max_gap=wide"]),
+                   "reader option mag_max_gap: 'wide' is not a number")
+
+
+def test_load_recording_refuses_unknown_options_for_every_format(tmp_path, text_log):
+    from magslam_warp.errors import MagslamError
+
+    write_ros2_bag(tmp_path / "bag.mcap")
+    with pytest.raises(MagslamError, match=r"bag\.mcap: unknown mcap reader option\(s\) laser; expected scan_topic, "):
+        load_recording(tmp_path / "bag.mcap", laser="rear")
+    with pytest.raises(MagslamError, match=r"run\.txt: unknown text reader option\(s\) motion; expected short_scans"):
+        load_recording(text_log, motion="poses")

@@ -14,6 +14,7 @@ PARAM, ...), then the text log's ``Laser`` / ``CTRMAG`` keywords.
 
 from __future__ import annotations
 
+import inspect
 import os
 import re
 from pathlib import Path
@@ -36,6 +37,7 @@ _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|R
 _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
+           "reader_options", "parse_reader_options",
            "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen"]
 
 
@@ -88,9 +90,45 @@ def load_recording(path: str | os.PathLike, *, format: str | None = None, **opti
     if not Path(path).is_file():
         raise MagslamError(f"{os.fspath(path)}: no such file")
     fmt = detect_format(path) if format is None else _check_format(format)
+    known = reader_options(fmt)
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise MagslamError(f"{os.fspath(path)}: unknown {fmt} reader option(s) {', '.join(unknown)}; "
+                           f"expected {', '.join(known) or 'none'}")
     rec = _READERS[fmt](path, **options)
     rec.metadata.setdefault("format", fmt)
     return rec
+
+
+def reader_options(format: str) -> dict[str, object]:
+    """The options a format's reader takes, with their defaults."""
+    params = inspect.signature(_READERS[_check_format(format)]).parameters.values()
+    return {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
+def parse_reader_options(format: str, pairs: list[str]) -> dict[str, object]:
+    """``["scan_topic=/front/scan", "mag_max_gap=1"]`` -> reader options, typed like their defaults.
+
+    Raises:
+        MagslamError: A pair without ``=``, an option the reader does not take, or a number that is not one.
+    """
+    known = reader_options(format)
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key:
+            raise MagslamError(f"reader option {pair!r}: expected KEY=VALUE")
+        if key not in known:
+            raise MagslamError(f"unknown {format} reader option {key!r}; expected {', '.join(known) or 'none'}")
+        if isinstance(known[key], float):
+            try:
+                out[key] = float(value)
+            except ValueError:
+                raise MagslamError(f"reader option {key}: {value!r} is not a number") from None
+        else:
+            out[key] = value.strip()
+    return out
 
 
 def save_recording(recording: Recording, path: str | os.PathLike, *, format: str | None = None) -> None:
