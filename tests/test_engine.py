@@ -100,6 +100,22 @@ def test_a_fork_at_a_hijack_equals_a_replay_from_the_start(plain):
     assert not np.array_equal(got[1].trajectory[30:], got[0].trajectory[30:])
 
 
+def test_a_fork_in_the_middle_of_a_relocalisation_equals_a_replay(plain):
+    """Parent hijacked at entry 20 (K = 6); the fork takes over at entry 23, inside the parent's
+    relocalisation, and adds a second hijack at 45: it equals a replay with the fork's flags, its
+    snapshots of the first hijack included (those before entry 23 come from the parent's history)."""
+    first = np.zeros(60, bool)
+    first[20] = True
+    both = first.copy()
+    both[45] = True
+    got = run(plain, [RunSpec(seed=6, mode="laser", hijack=first),
+                      RunSpec(seed=6, mode="laser", hijack=both, fork_of=0, fork_at=23),
+                      RunSpec(seed=6, mode="laser", hijack=both)], config=CONFIG)
+    assert_same(got[1], got[2])
+    assert sorted(got[1].snapshots) == [20, 45] and sorted(got[1].snapshots[20]) == list(SNAPS)
+    np.testing.assert_array_equal(np.flatnonzero(got[1].relocalizing), np.r_[20:26, 45:51])
+
+
 def test_relocalisation_uses_the_hijack_count_freezes_the_map_and_returns_to_the_normal_count(hijacked):
     """At the hijack (entry 36) the particles are reset over the mapped area with the larger
     count; for K = 6 entries nothing is mapped; then the run is back to 32 particles and maps."""
@@ -225,6 +241,14 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):
+        FilterConfig(**changes)
+
+
+@pytest.mark.xfail(strict=True, reason="bug in engine/config.py: reloc_iterations accepts a bool (True counts as 1) "
+                   "and graph accepts any value (a truthy string such as 'no' turns capture on)")
+@pytest.mark.parametrize("changes", [dict(reloc_iterations=True), dict(graph="no")])
+def test_non_integer_iterations_and_non_bool_graph_are_refused(changes):
+    with pytest.raises(MagslamError, match="FilterConfig"):
         FilterConfig(**changes)
 
 
