@@ -80,3 +80,18 @@ def test_neighbouring_streams_and_successive_draws_are_uncorrelated():
     cells = np.bincount((base[:, 0] * 8).astype(int) * 8 + (base[:, 1] * 8).astype(int), minlength=64)
     chi2 = float(np.sum((cells - n / 64) ** 2 / (n / 64)))
     assert chi2 < ref.chi2_upper(63, 1e-3)
+
+
+GOLDEN = [  # (seed, entry, purpose, index) -> first draw, recorded from the kernel before the uint32-constant fix
+    ((0, 0, 1, 0), 0.5292696356773376), ((0, 1, 2, 1), 0.4622495770454407), ((0, 5, 1, 999), 0.5707870721817017),
+    ((12345, 2, 3, 2), 0.5390810370445251), ((2**31 - 1, 0, 1, 0), 0.832491397857666),
+    ((2**31 - 1, 5, 1, 999), 0.20178616046905518),
+]
+
+
+def test_golden_first_draws_are_unchanged(device):
+    """Seeded golden values: results recorded before the PCG constants became typed uint32 constants
+    (the stream must not change, or every seeded run in the repository would change with it)."""
+    keys = np.array([k for k, _ in GOLDEN])
+    got = draw(keys[:, 0], keys[:, 1], keys[:, 2], keys[:, 3], device)[:, 0]
+    np.testing.assert_array_equal(got, np.array([v for _, v in GOLDEN], np.float32))
