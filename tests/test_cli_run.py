@@ -81,6 +81,7 @@ def test_files_summary_and_console(done):
             assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["files"]) == expect - {"summary.json"}
+    assert summary["viz"]["messages"]["/laser/particles"] == STEPS and len(summary["viz"]["messages"]) == 12
     assert [m["mode"] for m in summary["modes"]] == ["laser", "laser+mag"]
     for m in summary["modes"]:
         assert m["steps"] == STEPS and 0 <= m["ate_m"] < 50

@@ -115,6 +115,7 @@ class RunReport:
     files: list[Path]
     filter_s: float
     device: str = ""
+    viz: object = None          # McapSummary of the Foxglove file, when written
 
     def to_json(self) -> dict:
         return {
@@ -124,7 +125,8 @@ class RunReport:
                        "steps": int(len(m.result.steps))} for m in self.modes],
             "segments": [{"label": s.spec.label, "steps": [int(s.steps[0]), int(s.steps[-1]) + 1]}
                          for s in self.segments],
-            "files": [p.name for p in self.files],
+            "files": [p.name if p.parent == self.out_dir else str(p) for p in self.files],
+            **({"viz": {"messages": self.viz.messages}} if self.viz is not None else {}),
         }
 
 
@@ -256,13 +258,15 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
         files.append(out / "reference.tum")
     if request.figures:
         files += _write_figures(recording, out, reports, segment_results, replay_config)
+    viz = None
     if request.viz is not None:
         viz_progress = None if progress is None else (lambda d, t: progress("viz", d, t))
-        _writing(request.viz, lambda: write_viz_mcap(
+        viz = _writing(request.viz, lambda: write_viz_mcap(
             request.viz, recording, [r.result for r in reports], clouds=clouds, map_every=request.viz_map_every,
             replay_config=replay_config, progress=viz_progress))
         files.append(Path(request.viz))
-    report = RunReport(out, reports, segment_results, files, filter_s, device=str(request.device))
+    report = RunReport(out, reports, segment_results, files, filter_s, device=str(request.device),
+                       viz=viz)
     atomic_write_text(out / "summary.json", json.dumps(_clean(report.to_json()), indent=2) + "\n")
     report.files.append(out / "summary.json")
     return report
