@@ -2,15 +2,16 @@
 
 N random queries (x, y, theta) are drawn in the free cells of the map (a uniform point inside a
 uniformly chosen free cell, a uniform angle), cast up to a maximum range given in cells, and
-timed per launch (CUDA events on a GPU, the wall clock on the CPU, after a warm-up launch that
-compiles the kernel). A random sample of the results is compared with :func:`reference_cast`, an
+timed per launch (CUDA events on a GPU, the process's CPU time on the CPU, after a warm-up
+launch that compiles the kernel). A random sample of the results is compared with :func:`reference_cast`, an
 exact grid traversal in float64 NumPy with the kernel's conventions; every marched result is also
 compared with the plain traversal kernel (``dda``) on the same queries.
 
 Methods: ``dda`` (:func:`~magslam_warp.kernels.raycast.cast_ray`, the engine's cast, on a byte
 grid), ``march`` (:func:`~magslam_warp.kernels.raycast.cast_ray_marched` on a row-major
 chessboard distance field, jumps of d - 1 cells), ``march-exit`` (jumps to the exit of the free
-square) and ``march-exit-tiled`` (the same on the field in 8 x 8 tiles).
+square), ``march-exit-tiled`` (the same on the field in 8 x 8 tiles) and ``two-level``
+(free-square jumps on a 4 x 4 block field first, the cell field only next to obstacles).
 
 Run as ``python benchmarks/bench_raycast.py [IMAGE] [options]`` or ``magslam-warp bench raycast``.
 """
@@ -33,7 +34,7 @@ from bench_common import append_markdown, format_table  # noqa: E402
 from magslam_warp.errors import MagslamError, input_error  # noqa: E402
 
 DEFAULT_MAP = Path(__file__).resolve().parent / "maps" / "floor-5cm.png"
-METHODS = ("dda", "march", "march-exit", "march-exit-tiled")
+METHODS = ("dda", "march", "march-exit", "march-exit-tiled", "two-level")
 EXACT_CELLS = 1.0e-2
 """A result is counted exact when it is within this many cells of the float64 reference (the float32
 rounding of a 500-cell ray is about 1e-3 cell)."""
@@ -112,6 +113,16 @@ def chessboard_distance(occ: np.ndarray, cap: int = 255) -> np.ndarray:
     for y in range(h - 2, -1, -1):
         d[y] = relax(d[y], d[y + 1])
     return np.minimum(d, cap).astype(np.uint8)
+
+
+def block_field(occ: np.ndarray, block: int = 4) -> np.ndarray:
+    """Chessboard distance in blocks between ``block`` x ``block`` blocks (0: the block holds an
+    occupied cell), uint8 (ceil(H / block), ceil(W / block))."""
+    h, w = occ.shape
+    bh, bw = -(-h // block), -(-w // block)
+    padded = np.zeros((bh * block, bw * block), bool)
+    padded[:h, :w] = occ
+    return chessboard_distance(padded.reshape(bh, block, bw, block).any(axis=(1, 3)))
 
 
 def tile_field(values: np.ndarray, tile: int = 8) -> np.ndarray:
@@ -246,10 +257,11 @@ def _time_launches(launch, device, repeats: int) -> float:
             wp.synchronize_event(end)
             times.append(wp.get_event_elapsed_time(start, end) / 1e3)
         else:
-            t0 = time.perf_counter()
+            # CPU time of this process (Warp runs CPU kernels on the calling thread): what one
+            # thread costs, without the waits that other processes on a shared machine add
+            t0 = time.process_time()
             launch()
-            wp.synchronize_device(device)
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
     return statistics.median(times)
 
 
@@ -276,7 +288,8 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
     import warp as wp
 
     from magslam_warp.engine import resolve_device
-    from magslam_warp.kernels.raycast import launch_cast_rays, launch_cast_rays_marched
+    from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_marched,
+                                              launch_cast_rays_two_level)
 
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
@@ -301,7 +314,8 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
     field_rows = chessboard_distance(occ)
     tiled = tile_field(field_rows)
     grids = {"dda": occ.astype(np.uint8).ravel(), "march": field_rows.ravel(), "march-exit": field_rows.ravel(),
-             "march-exit-tiled": tiled}
+             "march-exit-tiled": tiled, "two-level": field_rows.ravel()}
+    coarse = wp.array(block_field(occ).ravel(), dtype=wp.uint8, device=dev)
 
     q_dev = wp.array(queries, dtype=wp.vec3, device=dev)
     out = wp.empty(rays, dtype=wp.float32, device=dev)
@@ -315,6 +329,9 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
         if method == "dda":
             def launch(g=grid, qd=q_dev, o=out, c=common):
                 launch_cast_rays(g, qd, o, **c)
+        elif method == "two-level":
+            def launch(g=grid, qd=q_dev, o=out, c=common):
+                launch_cast_rays_two_level(coarse, g, qd, o, **c)
         else:
             def launch(g=grid, qd=q_dev, o=out, c=common, tiled=method.endswith("-tiled"),
                        square=method.startswith("march-exit")):

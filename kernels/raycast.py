@@ -227,6 +227,115 @@ def cast_ray_marched(field: wp.array(dtype=wp.uint8), width: int, height: int, t
     return max_cells
 
 
+BLOCK_SHIFT = wp.constant(2)
+"""Coarse blocks of the two-level field are 2**BLOCK_SHIFT = 4 cells on a side."""
+
+
+@wp.func
+def cast_ray_two_level(coarse: wp.array(dtype=wp.uint8), fine: wp.array(dtype=wp.uint8), width: int, height: int,
+                       coarse_width: int, gx: float, gy: float, dx: float, dy: float, max_cells: float) -> float:
+    """:func:`cast_ray_marched` (free-square jumps) with a coarse field first.
+
+    ``coarse`` holds, per 4 x 4 block, the chessboard distance in blocks to the nearest block
+    with an occupied cell (0: the block holds one); ``fine`` is the per-cell field, row-major.
+    Far from obstacles the ray jumps out of the free square of blocks (the coarse field is 16
+    times smaller, so it stays in L1/L2); only within a block of an obstacle does it read the
+    fine field.
+    """
+    t_min = float(0.0)
+    t_max = max_cells
+    fw = float(width)
+    fh = float(height)
+    inv_dx = float(1.0e30)
+    inv_dy = float(1.0e30)
+    if dx != 0.0:
+        inv_dx = 1.0 / dx
+        t0 = (0.0 - gx) * inv_dx
+        t1 = (fw - gx) * inv_dx
+        t_min = wp.max(t_min, wp.min(t0, t1))
+        t_max = wp.min(t_max, wp.max(t0, t1))
+    elif gx < 0.0 or gx >= fw:
+        return max_cells
+    if dy != 0.0:
+        inv_dy = 1.0 / dy
+        t0 = (0.0 - gy) * inv_dy
+        t1 = (fh - gy) * inv_dy
+        t_min = wp.max(t_min, wp.min(t0, t1))
+        t_max = wp.min(t_max, wp.max(t0, t1))
+    elif gy < 0.0 or gy >= fh:
+        return max_cells
+    if t_min >= t_max:
+        return max_cells
+    sx = int(1)
+    sy = int(1)
+    ox = float(1.0)
+    oy = float(1.0)
+    if dx < 0.0:
+        sx = -1
+        ox = 0.0
+    if dy < 0.0:
+        sy = -1
+        oy = 0.0
+    block = float(1 << BLOCK_SHIFT)
+    t = t_min
+    ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+    iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+    while True:
+        bx = ix >> BLOCK_SHIFT
+        by = iy >> BLOCK_SHIFT
+        db = int(coarse[by * coarse_width + bx])
+        if db >= 2:
+            fd = float(db)
+            t_x = ((float(bx) + ox * fd + (1.0 - ox) * (1.0 - fd)) * block - gx) * inv_dx
+            t_y = ((float(by) + oy * fd + (1.0 - oy) * (1.0 - fd)) * block - gy) * inv_dy
+            if dx == 0.0:
+                t_x = 1.0e30
+            if dy == 0.0:
+                t_y = 1.0e30
+            t = wp.max(t, wp.min(t_x, t_y))
+            if t >= t_max:
+                return max_cells
+            ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+            iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+            continue
+        d = int(fine[iy * width + ix])
+        if d == 0:
+            return t
+        if d >= 2:
+            fd = float(d)
+            t_x = (float(ix) + ox * fd + (1.0 - ox) * (1.0 - fd) - gx) * inv_dx
+            t_y = (float(iy) + oy * fd + (1.0 - oy) * (1.0 - fd) - gy) * inv_dy
+            if dx == 0.0:
+                t_x = 1.0e30
+            if dy == 0.0:
+                t_y = 1.0e30
+            t = wp.max(t, wp.min(t_x, t_y))
+            if t >= t_max:
+                return max_cells
+            ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+            iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+        else:
+            t_x = (float(ix) + ox - gx) * inv_dx
+            t_y = (float(iy) + oy - gy) * inv_dy
+            if dx == 0.0:
+                t_x = 1.0e30
+            if dy == 0.0:
+                t_y = 1.0e30
+            if t_x < t_y:
+                t = wp.max(t, t_x)
+                ix = ix + sx
+                if ix < 0 or ix >= width:
+                    return max_cells
+            else:
+                t = wp.max(t, t_y)
+                iy = iy + sy
+                if iy < 0 or iy >= height:
+                    return max_cells
+            if t >= t_max:
+                return max_cells
+    return max_cells
+
+
 @wp.kernel(enable_backward=False)
 def cast_rays_kernel(grid: wp.array(dtype=wp.uint8), width: int, height: int,
                      origin_x: float, origin_y: float, cell_size: float,
@@ -288,3 +397,34 @@ def launch_cast_rays_marched(field, queries, ranges, *, width: int, height: int,
     wp.launch(cast_rays_marched_kernel, dim=queries.shape[0], device=device, block_dim=block_dim,
               inputs=[field, int(width), int(height), int(tiles_x), int(bool(tiled)), int(bool(square)), float(origin_x),
                       float(origin_y), float(cell_size), queries, float(max_range), ranges])
+
+
+@wp.kernel(enable_backward=False)
+def cast_rays_two_level_kernel(coarse: wp.array(dtype=wp.uint8), fine: wp.array(dtype=wp.uint8), width: int,
+                               height: int, coarse_width: int, origin_x: float, origin_y: float, cell_size: float,
+                               queries: wp.array(dtype=wp.vec3), max_range: float,
+                               ranges: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    q = queries[i]
+    inv = 1.0 / cell_size
+    t = cast_ray_two_level(coarse, fine, width, height, coarse_width, (q[0] - origin_x) * inv,
+                           (q[1] - origin_y) * inv, wp.cos(q[2]), wp.sin(q[2]), max_range * inv)
+    ranges[i] = t * cell_size
+
+
+def launch_cast_rays_two_level(coarse, fine, queries, ranges, *, width: int, height: int, origin_x: float,
+                               origin_y: float, cell_size: float, max_range: float, device,
+                               block_dim: int = 256) -> None:
+    """Cast one ray per query through a two-level distance field (see :func:`cast_ray_two_level`).
+
+    Args:
+        coarse: Block field, shape (ceil(height / 4) * ceil(width / 4),), row-major.
+        fine: Cell field, shape (height * width,), row-major.
+        queries: Ray origins and directions (x [m], y [m], angle [rad]), shape (n,).
+        ranges: Output expected ranges [m], shape (n,).
+        max_range: Maximum range [m].
+    """
+    coarse_width = -(-int(width) // 4)
+    wp.launch(cast_rays_two_level_kernel, dim=queries.shape[0], device=device, block_dim=block_dim,
+              inputs=[coarse, fine, int(width), int(height), int(coarse_width), float(origin_x), float(origin_y),
+                      float(cell_size), queries, float(max_range), ranges])

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
 from magslam_warp.errors import MagslamError
-from magslam_warp.kernels.raycast import launch_cast_rays, launch_cast_rays_marched
+from magslam_warp.kernels.raycast import launch_cast_rays, launch_cast_rays_marched, launch_cast_rays_two_level
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -49,6 +49,15 @@ def test_chessboard_distance_matches_brute_force():
     assert br.chessboard_distance(np.zeros((3, 4), bool), cap=9).max() == 9
 
 
+def test_block_field_is_the_distance_between_blocks():
+    occ = np.zeros((13, 18), bool)
+    occ[5, 9] = True                    # block (1, 2) of the 4 x 4 blocks
+    got = br.block_field(occ)
+    assert got.shape == (4, 5)
+    by, bx = np.mgrid[0:4, 0:5]
+    np.testing.assert_array_equal(got, np.maximum(np.abs(by - 1), np.abs(bx - 2)))
+
+
 def test_tile_field_layout():
     values = np.arange(20 * 13).reshape(20, 13) % 251
     flat = br.tile_field(values.astype(np.uint8))
@@ -74,7 +83,7 @@ def test_reference_cast_hand_cases():
     assert short[0] == pytest.approx(3 * cell)
 
 
-@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled"])
+@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled", "two-level"])
 def test_kernels_agree_with_reference(device, method):
     rng = np.random.default_rng(7)
     occ = _random_map(rng)
@@ -94,6 +103,9 @@ def test_kernels_agree_with_reference(device, method):
                   device=device)
     if method == "dda":
         launch_cast_rays(grid, qd, out, **common)
+    elif method == "two-level":
+        coarse = wp.array(br.block_field(occ).ravel(), dtype=wp.uint8, device=device)
+        launch_cast_rays_two_level(coarse, grid, qd, out, **common)
     else:
         launch_cast_rays_marched(grid, qd, out, tiled=method.endswith("tiled"), square=method != "march", **common)
     got = out.numpy()
@@ -133,7 +145,7 @@ def test_bench_raycast_command_prints_agreement_and_appends(tmp_path):
                                       "--rays", "3000", "--max-range", "50", "--device", "cpu", "--repeats", "1",
                                       "--sample", "500", "--transfer-rays", "0", "--append", str(md)])
     assert result.exit_code == 0, result.output
-    for method in ("dda", "march", "march-exit", "march-exit-tiled"):
+    for method in br.METHODS:
         assert f"agreement {method}: " in result.output
         assert "100.00% within one cell" in result.output.split(f"agreement {method}: ")[1].splitlines()[0]
     text = md.read_text()
