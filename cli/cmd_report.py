@@ -32,7 +32,8 @@ def with_boundary(store: Path, formats: str, out: Optional[Path]) -> None:
         if c.n:
             typer.echo(f"{p.recording}: {p.mode} {100 * p.mode_rate:.1f}% vs {p.baseline} "
                        f"{100 * p.baseline_rate:.1f}% over {c.n} pairs, difference {100 * c.difference:+.1f} pp "
-                       f"(95% CI {100 * c.low:+.1f} to {100 * c.high:+.1f}), McNemar p = {c.p_value:.4g}")
+                       f"(95% CI {100 * c.low:+.1f} to {100 * c.high:+.1f}), McNemar p = {c.p_value:.4g}, "
+                       f"log-rank p = {p.logrank_p:.4g}")
     for note in paths.notes:
         typer.echo(f"note: {note}", err=True)
     typer.echo(f"wrote {len(paths.written())} files to {paths.out_dir}")

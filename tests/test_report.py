@@ -181,7 +181,7 @@ def test_csv_files(report):
 
 def test_markdown_states_setup_and_results(report):
     md = (report.out_dir / "report.md").read_text()
-    for text in ("D = 0.5 m", "A = 15 deg", "H = 50", "budget: 60 iterations", "K = 10",
+    for text in ("D = 0.5 m", "A = 15 deg", "H = 50", "budget: a hold must start within 60 iterations", "K = 10", "plus a grace of 50",
                  "300 per run, 4000 after a hijack", "runs: 60", "seeds: 0–9 (10 seeds)", "Device: cpu (CPU);",
                  "software: magslam-warp 0.1.0, Warp 1.19.0, NumPy 2.4.6, Python 3.11.7, Matplotlib ",
                  "on Linux-test", "sha256 abababababab", "dropping the 100 steps after each injected hijack", "| hall-a | laser only | 20 | 6/20 | 30.0% | 14.5–51.9% |",

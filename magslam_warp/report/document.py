@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import html
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +40,8 @@ class Table:
     align: str = ""
     label: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
+    group_first: bool = False
+    """LaTeX: print a repeated first-column value once and leave space between the groups."""
 
     def column_align(self) -> str:
         return (self.align or "l" * len(self.header)).ljust(len(self.header), "l")
@@ -52,6 +55,8 @@ class Figure:
     caption: str
     png: str
     pdf: str
+    wide: bool = False
+    """Drawn across both columns of a two-column paper (LaTeX ``figure*``)."""
 
 
 # --- Markdown ----------------------------------------------------------------------------------
@@ -133,10 +138,36 @@ _TEX_UNICODE = {"–": "--", "—": "---", "±": r"$\pm$", "≤": r"$\leq$", "�
                 "…": r"\ldots{}", "→": r"$\rightarrow$", "−": "-", "’": "'", "“": "``", "”": "''"}
 
 
+_NUMBER = re.compile(r"(?<![\w.])(?:(?P<msign>[+-]?)(?P<mant>\d+(?:\.\d+)?)e(?P<esign>[+-])0*(?P<exp>\d+)\b"
+                     r"|(?P<sign>[+-])(?=\d))")
+
+
 def tex_escape(text: str) -> str:
-    """Escape LaTeX specials and map the Unicode symbols the report uses to LaTeX."""
+    """Escape LaTeX specials and map the Unicode symbols the report uses to LaTeX.
+
+    Numbers are typeset as numbers: a sign before a digit becomes a math sign (``-65.8`` ->
+    ``$-$65.8``, not a hyphen) and ``7.629e-05`` becomes ``$7.629\\times10^{-5}$``.
+    """
+    text = str(text)
+    out, pos = [], 0
+    for m in _NUMBER.finditer(text):
+        out.append(_escape_plain(text[pos:m.start()]))
+        if m.group("sign"):
+            out.append(f"${m.group('sign')}$")
+        else:
+            exp = ("-" if m.group("esign") == "-" else "") + m.group("exp")
+            out.append(f"${m.group('msign')}{m.group('mant')}\\times10^{{{exp}}}$")
+        pos = m.end()
+    out.append(_escape_plain(text[pos:]))
+    return "".join(out)
+
+
+def _escape_plain(text: str) -> str:
     out = []
-    for ch in str(text):
+    for i, ch in enumerate(text):
+        if ch == "/" and not text[i + 1:i + 2].isdigit():
+            out.append("/\\allowbreak{}")      # long paths may break after a slash (not "6/20")
+            continue
         if ch in _TEX_SPECIAL:
             out.append(_TEX_SPECIAL[ch])
         elif ch in _TEX_UNICODE:
@@ -148,26 +179,57 @@ def tex_escape(text: str) -> str:
     return "".join(out)
 
 
-def render_tex_table(t: Table) -> str:
-    """A booktabs ``table`` environment, ready to paste (needs the booktabs and graphicx packages)."""
-    lines = [r"\begin{table}[htbp]", r"\centering", r"\small", f"\\caption{{{tex_escape(t.caption)}}}"]
+def render_tex_table(t: Table, *, star: bool = True) -> str:
+    """A booktabs table, ready to paste: ``table*`` (both columns of a two-column paper) by default.
+
+    Needs ``\\usepackage{booktabs}``. The table keeps the document's font size (footnotesize, no
+    scaling), so that its text matches the paper's other tables. ``star=False`` gives a plain
+    ``table`` placed here if possible (the one-column report document).
+    """
+    env = "table*" if star else "table"
+    lines = [f"\\begin{{{env}}}[{'tbp' if star else '!htbp'}]", r"\centering", r"\footnotesize", r"\setlength{\tabcolsep}{4pt}",
+             f"\\caption{{{tex_escape(t.caption)}}}"]
     if t.label:
         lines.append(f"\\label{{{t.label}}}")
-    lines += [r"\resizebox{\linewidth}{!}{%", f"\\begin{{tabular}}{{{t.column_align()}}}", r"\toprule",
+    lines += [f"\\begin{{tabular}}{{@{{}}{t.column_align()}@{{}}}}", r"\toprule",
               " & ".join(tex_escape(h) for h in t.header) + r" \\", r"\midrule"]
-    lines += [" & ".join(tex_escape(c) for c in row) + r" \\" for row in t.rows]
-    lines += [r"\bottomrule", r"\end{tabular}}"]
+    previous = None
+    for row in t.rows:
+        cells = [tex_escape(c) for c in row]
+        if t.group_first and cells:
+            if cells[0] == previous:
+                cells[0] = ""
+            else:
+                if previous is not None:
+                    lines.append(r"\addlinespace")
+                previous = cells[0]
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
     if t.notes:
-        lines.append(r"\par\smallskip\footnotesize " + " ".join(tex_escape(n) for n in t.notes))
-    lines.append(r"\end{table}")
+        lines += [r"\par\smallskip", r"\parbox{\linewidth}{\scriptsize " + " ".join(tex_escape(n) for n in t.notes) + "}"]
+    lines.append(f"\\end{{{env}}}")
+    return "\n".join(lines) + "\n"
+
+
+def render_tex_figure(f: Figure, *, label: str = "") -> str:
+    """A figure environment ready to paste into a two-column paper: ``figure*`` for a wide figure.
+
+    The PDF is included at its own size (it was drawn at the column or text width).
+    """
+    env = "figure*" if f.wide else "figure"
+    lines = [f"\\begin{{{env}}}[tbp]", r"\centering", f"\\includegraphics{{{f.pdf}}}",
+             f"\\caption{{{tex_escape(f.caption)}}}"]
+    if label:
+        lines.append(f"\\label{{{label}}}")
+    lines.append(f"\\end{{{env}}}")
     return "\n".join(lines) + "\n"
 
 
 def render_tex(blocks, *, title: str) -> str:
     """A complete LaTeX document (article, booktabs, graphicx)."""
-    out = [r"\documentclass[10pt]{article}", r"\usepackage[margin=2.2cm]{geometry}", r"\usepackage{booktabs}",
+    out = [r"\documentclass[10pt]{article}", r"\usepackage[letterpaper,margin=0.6in]{geometry}", r"\usepackage{booktabs}",
            r"\usepackage{graphicx}", r"\usepackage[T1]{fontenc}", r"\usepackage{lmodern}",
-           f"\\title{{{tex_escape(title)}}}", r"\date{}", r"\begin{document}", r"\maketitle"]
+           f"\\title{{{tex_escape(title)}}}", r"\author{}", r"\date{}", r"\begin{document}", r"\sloppy", r"\maketitle"]
     sections = {1: None, 2: "section", 3: "subsection", 4: "subsubsection"}
     for b in blocks:
         if isinstance(b, Heading):
@@ -178,11 +240,14 @@ def render_tex(blocks, *, title: str) -> str:
         elif isinstance(b, Bullets):
             out.append(r"\begin{itemize}" + "".join(f"\n\\item {tex_escape(i)}" for i in b.items) + "\n\\end{itemize}")
         elif isinstance(b, Table):
-            out.append(render_tex_table(b))
+            out.append(render_tex_table(b, star=False))
         elif isinstance(b, Figure):
-            out.append("\n".join([r"\begin{figure}[htbp]", r"\centering",
-                                  f"\\includegraphics[width=\\linewidth,height=0.8\\textheight,keepaspectratio]{{{b.pdf}}}",
+            # Figures are drawn at their print size (3.5 in or 7.16 in wide): included unscaled (a
+            # two-column paper puts the wide ones, ``Figure.wide``, in figure*).
+            env = "figure"
+            out.append("\n".join([f"\\begin{{{env}}}[!htbp]", r"\centering",
+                                  f"\\includegraphics{{{b.pdf}}}",
                                   f"\\caption{{\\textbf{{{tex_escape(b.title)}.}} {tex_escape(b.caption)}}}",
-                                  r"\end{figure}"]))
+                                  f"\\end{{{env}}}"]))
     out.append(r"\end{document}")
     return "\n".join(out) + "\n"

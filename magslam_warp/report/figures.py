@@ -44,6 +44,7 @@ class FigureInfo:
         caption: Caption text for the report.
         png: The PNG file.
         pdf: The PDF file.
+        wide: Drawn across both columns of a two-column paper.
     """
 
     name: str
@@ -51,6 +52,7 @@ class FigureInfo:
     caption: str
     png: Path
     pdf: Path
+    wide: bool = False
 
 
 def _save(fig: Figure, folder: Path, name: str, title: str, caption: str) -> FigureInfo:
@@ -58,7 +60,8 @@ def _save(fig: Figure, folder: Path, name: str, title: str, caption: str) -> Fig
     # No bbox_inches="tight": the figure keeps the exact width it was drawn for.
     atomic_savefig(fig, png, dpi=PNG_DPI)
     atomic_savefig(fig, pdf)
-    return FigureInfo(name=name, title=title, caption=caption, png=png, pdf=pdf)
+    wide = float(fig.get_figwidth()) > COLUMN_WIDTH_IN + 0.01
+    return FigureInfo(name=name, title=title, caption=caption, png=png, pdf=pdf, wide=wide)
 
 
 def panel_letter(i: int) -> str:

@@ -76,6 +76,13 @@ def _parse_records(path: Path, notes: list[str]) -> list[dict]:
         missing = [k for k in REQUIRED_KEYS if k not in record]
         if missing:
             raise input_error(path, f"run record lacks {', '.join(missing)}", line=number)
+        for key in ("seed", "hijack_index"):
+            if isinstance(record[key], bool) or not isinstance(record[key], int):
+                raise input_error(path, f"run record {key} must be an integer, got {record[key]!r}", line=number)
+        for key in ("run_id", "recording", "mode"):
+            if not isinstance(record[key], str) or not record[key]:
+                raise input_error(path, f"run record {key} must be a non-empty string, got {record[key]!r}",
+                                  line=number)
         if record["run_id"] in by_id:
             notes.append(f"{path}:{number}: run {record['run_id']} recorded again; the later record is used")
             del by_id[record["run_id"]]

@@ -295,6 +295,8 @@ def _setup(store: Store) -> tuple[dict, list[str]]:
         "thresholds": thresholds or {},
         "reloc_budget": cfg.get("reloc_budget", budgets[0] if len(budgets) == 1 else budgets or None),
         "reloc_iterations": flt.get("reloc_iterations"),
+        "reloc_grace_steps": cfg.get("reloc_grace_steps", (cfg.get("sweep") or {}).get("reloc_grace_steps")
+                                     if isinstance(cfg.get("sweep"), dict) else None),
         "particles": particles[0] if len(particles) == 1 else particles,
         "hijack_particles": hijack_particles[0] if len(hijack_particles) == 1 else hijack_particles,
         "references": sorted({str(r.get("reference")) for r in recs if r.get("reference") is not None}),

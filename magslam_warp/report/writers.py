@@ -3,7 +3,7 @@
 :func:`write_report` reads the store, aggregates it (:mod:`tables`), draws the figures
 (:mod:`figures`) and writes, into ``DIR/report/`` unless told otherwise::
 
-    report.md  report.html  report.tex  table.tex  summary.json
+    report.md  report.html  report.tex  table.tex  figures.tex  summary.json
     runs.csv  summary.csv  paired.csv  hijacks.csv  figures/<name>.png + .pdf
 
 Every file is written atomically (temp file + rename). Numbers in the text: rates as percentages
@@ -47,7 +47,8 @@ class ReportPaths:
         markdown: ``report.md``.
         html: ``report.html``.
         tex: ``report.tex`` (whole report).
-        table_tex: ``table.tex`` (the booktabs tables alone).
+        table_tex: ``table.tex`` (the booktabs tables alone, ``table*`` for a two-column paper).
+        figures_tex: ``figures.tex`` (the figures as ``figure`` / ``figure*`` with their captions).
         json: ``summary.json``.
         runs_csv: ``runs.csv``.
         summary_csv: ``summary.csv`` (per recording and mode).
@@ -63,6 +64,7 @@ class ReportPaths:
     html: Path | None = None
     tex: Path | None = None
     table_tex: Path | None = None
+    figures_tex: Path | None = None
     json: Path | None = None
     runs_csv: Path | None = None
     summary_csv: Path | None = None
@@ -74,7 +76,7 @@ class ReportPaths:
 
     def written(self) -> list[Path]:
         """Every file written, in a stable order."""
-        single = [self.markdown, self.html, self.tex, self.table_tex, self.json, self.runs_csv,
+        single = [self.markdown, self.html, self.tex, self.table_tex, self.figures_tex, self.json, self.runs_csv,
                   self.summary_csv, self.paired_csv, self.hijacks_csv]
         return [p for p in single if p is not None] + list(self.figures)
 
@@ -109,6 +111,13 @@ def fmt_num(x, digits: int = 3) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "–"
     return f"{x:.{digits}g}" if isinstance(x, float) else str(x)
+
+
+def fmt_fixed(x, decimals: int = 2) -> str:
+    """A number with a fixed number of decimals (one column, one precision); NaN/None -> '–'."""
+    if x is None or not math.isfinite(float(x)):
+        return "–"
+    return f"{float(x):.{decimals}f}"
 
 
 def _med_iqr(med: float, q25: float, q75: float) -> str:
@@ -195,15 +204,17 @@ def _setup_items(setup: dict) -> list[str]:
         f"hijack points: {setup.get('hijack_points', '–')} ({_hijack_text(setup)}); runs: {setup.get('runs', 0)}.",
         f"Relocalization thresholds: position D = {fmt_num(th.get('position_m'))} m, yaw A = "
         f"{fmt_num(th.get('yaw_deg'))} deg, held for H = {fmt_num(th.get('hold_steps'))} consecutive iterations.",
-        f"Relocalization budget: {fmt_num(budget)} iterations after the hijack (K = "
-        f"{fmt_num(setup.get('reloc_iterations'))} iterations without map updates, plus grace); runs that do not "
-        "relocalize within it are failures and are censored there in the survival analysis.",
+        f"Relocalization budget: a hold must start within {fmt_num(budget)} iterations after the hijack (K = "
+        f"{fmt_num(setup.get('reloc_iterations'))} iterations without map updates plus a grace of "
+        f"{fmt_num(setup.get('reloc_grace_steps'))}); runs that do not relocalize within it are failures and are "
+        "censored there in the survival analysis.",
         f"Particles: {fmt_num(setup.get('particles'))} per run, {fmt_num(setup.get('hijack_particles'))} after a "
         "hijack (uniform reset over the map).",
         f"Reference: {', '.join(setup.get('references', [])) or '–'}.",
         "Map consistency: fraction of the final map's occupied cells (log-odds > log(0.65/0.35)), moved into "
         "the reference frame by the pre-hijack alignment, that lie within 2 cells of a cell hit by a laser "
         "endpoint seen from the reference poses; a place mapped twice lowers it.",
+        "Filter: every FilterConfig value of the sweep is listed in summary.json (setup.filter).",
         f"Device: {device_text(setup.get('device'))}; software: {software_text(setup.get('versions') or {})}.",
     ]
 
@@ -212,54 +223,76 @@ def _scope(rec: str) -> str:
     return "all recordings" if rec == ALL else rec
 
 
+def _thresholds_text(setup: dict) -> str:
+    th = setup.get("thresholds") or {}
+    return (f"D = {fmt_num(th.get('position_m'))} m, A = {fmt_num(th.get('yaw_deg'))} deg, held for "
+            f"H = {fmt_num(th.get('hold_steps'))} iterations, starting within {fmt_num(setup.get('reloc_budget'))} "
+            "iterations of the hijack")
+
+
 def mode_table(summary: Summary) -> doc.Table:
     """Per recording and mode: success with Wilson CI, relocalization time, errors."""
     rows = tuple(
         (_scope(r.recording), mode_label(r.mode), str(r.evaluated), f"{r.successes}/{r.evaluated}",
          fmt_pct(r.success_rate), fmt_ci(r.ci_low, r.ci_high),
          _med_iqr(r.reloc_median, r.reloc_q25, r.reloc_q75), fmt_num(r.km_median),
-         fmt_num(r.post_hijack_error_median_m), fmt_num(r.map_consistency_median))
+         fmt_fixed(r.post_hijack_error_median_m, 2), fmt_fixed(r.map_consistency_median, 3))
         for r in summary.modes)
     return doc.Table(
-        caption="Loop closure after the hijack, per recording and mode",
-        header=("Recording", "Mode", "Runs", "Closed", "Success", "95% CI (Wilson)",
-                "Iter. to reloc. median [IQR]", "KM median", "Post-hijack err. median [m]", "Map consistency"),
-        rows=rows, align="llrrrrrrrr", label="tab:magslam-success",
-        notes=("Iterations to relocalize: median and IQR over the relocalized runs; KM median: Kaplan-Meier "
-               "median with never-relocalized runs censored at the budget (– when fewer than half relocalize).",))
+        caption=f"Loop closure after the hijack, per recording and mode ({summary.setup.get('runs', 0)} runs; "
+                f"closed: error within {_thresholds_text(summary.setup)})",
+        header=("Recording", "Mode", "Runs", "Closed", "Success", "95% CI", "Iter. median [IQR]", "KM median",
+                "Error [m]", "Map cons."),
+        rows=rows, align="llrrrrrrrr", label="tab:magslam-success", group_first=True,
+        notes=("95% CI: Wilson score interval of the success rate. Iter.: iterations from the hijack to "
+               "relocalization, median and interquartile range over the relocalized runs. KM median: "
+               "Kaplan-Meier median with never-relocalized runs censored at the budget (– when fewer than half "
+               "relocalize). Error: median over runs of each run's median position error after the hijack. "
+               "Map cons.: median map consistency (1 = every occupied cell on a reference wall).",))
 
 
 def paired_table(summary: Summary) -> doc.Table:
     """Paired comparison (same recording, seed and hijack point)."""
+    single = len({(p.baseline, p.mode) for p in summary.paired}) == 1
     rows = tuple(
-        (_scope(p.recording), f"{mode_label(p.mode)} vs {mode_label(p.baseline)}", str(p.comparison.n),
-         fmt_pct(p.baseline_rate), fmt_pct(p.mode_rate), str(p.comparison.b), str(p.comparison.c),
-         fmt_p(p.comparison.p_value),
-         "–" if not math.isfinite(p.comparison.difference) else f"{100 * p.comparison.difference:+.1f} pp",
-         fmt_diff_ci(p.comparison.low, p.comparison.high), fmt_p(p.logrank_p))
+        (_scope(p.recording),) + (() if single else (f"{mode_label(p.mode)} vs {mode_label(p.baseline)}",))
+        + (str(p.comparison.n), fmt_pct(p.baseline_rate), fmt_pct(p.mode_rate), str(p.comparison.b),
+           str(p.comparison.c), fmt_p(p.comparison.p_value),
+           "–" if not math.isfinite(p.comparison.difference) else f"{100 * p.comparison.difference:+.1f} pp",
+           fmt_diff_ci(p.comparison.low, p.comparison.high), fmt_p(p.logrank_p))
         for p in summary.paired)
+    first = summary.paired[0] if summary.paired else None
+    if single and first is not None:
+        what = f"{mode_label(first.mode)} against {mode_label(first.baseline)}"
+        rates = (mode_label(first.baseline).capitalize(), mode_label(first.mode).capitalize())
+    else:
+        what, rates = "each mode against laser only", ("Baseline", "Compared")
     return doc.Table(
-        caption="Paired comparison on identical (recording, seed, hijack point)",
-        header=("Recording", "Comparison", "Pairs", "Baseline success", "Success", "b", "c",
-                "McNemar p (exact)", "Difference", "95% CI (Newcombe)", "Log-rank p"),
-        rows=rows, align="llrrrrrrrrr", label="tab:magslam-paired",
+        caption=f"Paired comparison of {what} on identical (recording, seed, hijack point)",
+        header=("Recording",) + (() if single else ("Comparison",))
+        + ("Pairs",) + rates + ("b", "c", "McNemar p", "Difference", "95% CI", "Log-rank p"),
+        rows=rows, align="l" + ("" if single else "l") + "rrrrrrrrr", label="tab:magslam-paired",
         notes=("b: pairs where only the baseline closed the loop; c: pairs where only the compared mode did. "
-               "p: exact two-sided McNemar (binomial) test on b and c. Difference: compared minus baseline "
-               "success rate; interval by Newcombe's method 10 (Wilson margins with the phi correlation; the "
-               "Wald interval is in paired.csv and summary.json). Log-rank: two-sided test of equal times to "
-               "relocalization over the same pairs, never-relocalized runs censored at the budget.",))
+               "McNemar p: exact two-sided (binomial) test on b and c. Difference: compared minus baseline "
+               "success rate in percentage points; 95% CI by Newcombe's method 10 (Wilson margins with the phi "
+               "correlation; the Wald interval is in paired.csv and summary.json). Log-rank p: two-sided test of "
+               "equal times to relocalization over the same pairs, never-relocalized runs censored at the "
+               "budget.",))
 
 
 def hijack_table(summary: Summary) -> doc.Table:
     """Success per hijack point and mode."""
     rows = tuple(
-        (h.recording, str(h.hijack_index), fmt_num(h.hijack_s_m), mode_label(h.mode), f"{h.successes}/{h.evaluated}",
+        (h.recording, str(h.hijack_index), fmt_fixed(h.hijack_s_m, 1), mode_label(h.mode), f"{h.successes}/{h.evaluated}",
          fmt_pct(h.success_rate), fmt_ci(h.ci_low, h.ci_high), fmt_num(h.reloc_median))
         for h in summary.hijacks)
     return doc.Table(caption="Success by hijack point",
                      header=("Recording", "Hijack", "Along path [m]", "Mode", "Closed", "Success",
-                             "95% CI (Wilson)", "Iter. to reloc. median"),
-                     rows=rows, align="lrrlrrrr", label="tab:magslam-hijacks")
+                             "95% CI", "Iter. median"),
+                     rows=rows, align="lrrlrrrr", label="tab:magslam-hijacks", group_first=True,
+                     notes=("Along path: distance along the reference path of the place where the robot "
+                            "reappears. 95% CI: Wilson score interval. Iter. median: iterations to relocalize, "
+                            "median over the relocalized runs.",))
 
 
 def _headline(summary: Summary) -> str:
@@ -307,7 +340,7 @@ def build_blocks(summary: Summary, figures: list[FigureInfo], out_dir: Path, not
     if figures:
         blocks.append(doc.Heading(2, "Figures"))
         for f in figures:
-            blocks.append(doc.Figure(title=f.title, caption=f.caption,
+            blocks.append(doc.Figure(title=f.title, caption=f.caption, wide=f.wide,
                                      png=os.path.relpath(f.png, out_dir).replace(os.sep, "/"),
                                      pdf=os.path.relpath(f.pdf, out_dir).replace(os.sep, "/")))
     blocks += [doc.Heading(2, "Methods"), doc.Bullets(METHODS)]
@@ -428,10 +461,14 @@ def write_report(store_dir, out_dir=None, formats=FORMATS, *, recordings: dict |
     if "html" in wanted:
         put("html", "report.html", doc.render_html(blocks, title=title, base_dir=out))
     if "tex" in wanted:
-        tables = [mode_table(summary)] + ([paired_table(summary)] if summary.paired else [])
+        tables = [mode_table(summary)] + ([paired_table(summary)] if summary.paired else []) + [hijack_table(summary)]
         put("table_tex", "table.tex", "% requires \\usepackage{booktabs} and \\usepackage{graphicx}\n" +
             "\n".join(doc.render_tex_table(t) for t in tables))
         put("tex", "report.tex", doc.render_tex(blocks, title=title))
+        if figures:
+            put("figures_tex", "figures.tex", "% requires \\usepackage{graphicx}; paths relative to the report folder\n" +
+                "\n".join(doc.render_tex_figure(b, label=f"fig:magslam-{b.png.rsplit('/', 1)[-1].rsplit('.', 1)[0]}")
+                          for b in blocks if isinstance(b, doc.Figure)))
     if "json" in wanted:
         data = summary.to_json()
         data["figures"] = [{"name": f.name, "title": f.title, "caption": f.caption,
