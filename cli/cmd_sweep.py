@@ -104,8 +104,9 @@ def sweep(
     address: Annotated[Optional[str], typer.Option(help="Ray cluster address for --executor ray (default: "
                                                          "RAY_ADDRESS, a cluster on this machine, or a new "
                                                          "local one).")] = None,
-    workers: Annotated[Optional[int], typer.Option(help="CPU worker processes for --executor local with "
-                                                        "--device cpu (default: run in this process).")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="Worker processes for --executor local: N single-threaded "
+                                                        "CPU workers, or N spread over the GPUs (default: one per "
+                                                        "GPU where there are several, else this process).")] = None,
     batch_runs: Annotated[int, typer.Option(help="Most engine runs per batch.")] = 64,
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("sweep-out"),
     resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out, skipping finished runs.")] = False,

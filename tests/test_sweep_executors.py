@@ -98,10 +98,14 @@ def test_make_executor_choices(monkeypatch):
     monkeypatch.setattr(workers, "cuda_device_count", lambda: 3)
     auto = make_executor("local", device="auto")
     assert isinstance(auto, ProcessExecutor) and auto.devices == ["cuda:0", "cuda:1", "cuda:2"]
+    assert make_executor("local", device="auto", workers=4).devices == ["cuda:0", "cuda:1", "cuda:2", "cuda:0"]
+    assert make_executor("local", device="cpu", workers=3).devices == ["cpu"] * 3
     monkeypatch.setattr(workers, "cuda_device_count", lambda: 1)
     assert isinstance(make_executor("local", device="auto"), LocalExecutor)
+    assert make_executor("local", device="auto", workers=2).devices == ["cuda:0", "cuda:0"]
+    monkeypatch.setattr(workers, "cuda_device_count", lambda: 0)
+    assert make_executor("local", device="auto", workers=2).devices == ["cpu", "cpu"]
     for kwargs, message in [({"device": "cuda:0,cuda:0"}, "--device"), ({"device": "cpu,cuda:0"}, "CUDA devices only"),
-                            ({"device": "cuda:0,cuda:1", "workers": 2}, "--workers N runs N CPU"),
                             ({"device": "cpu", "address": "auto"}, "--address is for --executor ray"),
                             ({"device": "cpu", "workers": -1}, "--workers must be >= 0")]:
         with pytest.raises(MagslamError, match=message):

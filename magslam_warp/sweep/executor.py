@@ -115,14 +115,16 @@ def make_executor(kind: str = "local", *, device: str = "auto", workers: int | N
                   address: str | None = None, engine: Any = None):
     """The executor for ``--executor kind`` with ``--device`` and ``--workers``.
 
-    ``local``: ``--workers N`` (N >= 1) gives N single-threaded CPU worker processes; a device list
-    (``cuda:0,cuda:1``) gives one worker process per GPU, and so does ``auto`` on a machine with
-    several GPUs (all of them); anything else (one device, ``cpu``, ``auto`` with at most one GPU)
-    runs in this process. ``ray``: a :class:`~magslam_warp.sweep.ray_executor.RayExecutor`.
+    ``local``: the GPUs are those of a device list (``cuda:0,cuda:1``), or every GPU for ``auto``.
+    With several GPUs, one worker process each; ``--workers N`` gives N worker processes instead,
+    spread over the GPUs in turn (several per GPU can keep a GPU busier when batches are small),
+    or N single-threaded CPU workers on a machine without GPUs or with ``--device cpu``. Without
+    ``--workers`` and with one device (one GPU, ``cuda:N``, ``cpu``), the tasks run in this
+    process. ``ray``: a :class:`~magslam_warp.sweep.ray_executor.RayExecutor`.
 
     Raises:
-        MagslamError: an unknown kind, a bad device list, ``--workers`` with GPUs or with Ray, or
-            ``ray`` without Ray installed.
+        MagslamError: an unknown kind, a bad device list, ``--workers`` with Ray, ``--address``
+            without it, or ``ray`` without Ray installed.
     """
     from magslam_warp.sweep import workers as wk
 
@@ -139,17 +141,13 @@ def make_executor(kind: str = "local", *, device: str = "auto", workers: int | N
         return RayExecutor(address, device=device, engine=engine)
     if address is not None:
         raise MagslamError("sweep: --address is for --executor ray")
-    if workers:
-        if devices != ["cpu"] and not (devices == ["auto"] and wk.cuda_device_count() == 0):
-            raise MagslamError("sweep: --workers N runs N CPU processes (with --device cpu); GPUs get "
-                               "one worker each, choose them with --device cuda:0,cuda:1")
-        return wk.ProcessExecutor(["cpu"] * workers, engine=engine)
-    if len(devices) > 1:
-        return wk.ProcessExecutor(devices, engine=engine)
     if devices == ["auto"]:
         count = wk.cuda_device_count()
-        if count > 1:
-            return wk.ProcessExecutor([f"cuda:{i}" for i in range(count)], engine=engine)
+        devices = [f"cuda:{i}" for i in range(count)] if count else ["cpu"]
+    if workers:
+        return wk.ProcessExecutor([devices[i % len(devices)] for i in range(workers)], engine=engine)
+    if len(devices) > 1:
+        return wk.ProcessExecutor(devices, engine=engine)
     return LocalExecutor(engine)
 
 
