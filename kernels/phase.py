@@ -38,7 +38,7 @@ def begin_entry_kernel(entry: wp.array(dtype=wp.int32), length: wp.array(dtype=w
 @wp.kernel(enable_backward=False)
 def decide_kernel(active: wp.array(dtype=wp.int32), ess: wp.array(dtype=wp.float32),
                   spread: wp.array(dtype=wp.float32), particle_count: int, resample_ess_ratio: float,
-                  convergence_spread: float, n_active: wp.array(dtype=wp.int32),
+                  convergence_spread: float, convergence_left: int, n_active: wp.array(dtype=wp.int32),
                   reloc_left: wp.array(dtype=wp.int32), n_out: wp.array(dtype=wp.int32),
                   mapping: wp.array(dtype=wp.int32), resampling: wp.array(dtype=wp.int32),
                   relocalizing: wp.array(dtype=wp.int32)):
@@ -55,7 +55,7 @@ def decide_kernel(active: wp.array(dtype=wp.int32), ess: wp.array(dtype=wp.float
         relocalizing[run] = 1
         mapping[run] = 0
         left = left - 1
-        if convergence_spread > 0.0 and spread[run] < convergence_spread:
+        if convergence_spread > 0.0 and spread[run] < convergence_spread and left <= convergence_left:
             left = 0
         if left == 0:
             m = particle_count
@@ -101,17 +101,19 @@ def launch_begin_entry(entry, length, start, hijack, mode, active, reset, moving
 
 
 def launch_decide(active, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,
-                  particle_count: int, resample_ess_ratio: float, convergence_spread: float, device) -> None:
+                  particle_count: int, resample_ess_ratio: float, convergence_spread: float,
+                  convergence_left: int = 2**30, device) -> None:
     """After weighting: count down relocalisation, pick n_out, and decide mapping and resampling.
 
     A relocalising run does not map; on its last relocalisation entry (or when its spread falls
-    below ``convergence_spread`` [m], if > 0) it resamples down to ``particle_count``. A run
+    below ``convergence_spread`` [m], if > 0, once at most ``convergence_left`` entries are left)
+    it resamples down to ``particle_count``. A run
     resamples when its count changes, when ``resample_ess_ratio >= 1`` (every entry, the paper)
     or when ESS < ratio * n.
     """
     wp.launch(decide_kernel, dim=active.shape[0], device=device,
               inputs=[active, ess, spread, int(particle_count), float(resample_ess_ratio), float(convergence_spread),
-                      n_active, reloc_left, n_out, mapping, resampling, relocalizing])
+                      int(convergence_left), n_active, reloc_left, n_out, mapping, resampling, relocalizing])
 
 
 def launch_record(entry, active, estimate, ess, spread, relocalizing, trajectory, ess_log, spread_log, reloc_log, *,

@@ -27,7 +27,15 @@ class FilterConfig:
             robot to cross a few anomalies (they change by 20-30 % over 3 m) before it can tell
             the 5 m furniture period apart, and 40 entries (1 m) were not enough.
         reloc_convergence_spread: End relocalisation early once the weighted RMS spread falls
-            below this [m]; 0 disables the test (default 0, off).
+            below this [m] after at least ``reloc_min_iterations`` entries; 0 disables the test
+            (default 0.25). A cloud that has collapsed to one place (converged spreads are
+            0.02-0.05 m, multi-modal ones metres) has nothing left to choose between, so the
+            rest of K would only cost time (a 3000-particle entry costs ~9x a mapping one).
+        reloc_min_iterations: Entries before the convergence test may end relocalisation
+            (default 60). A cloud can collapse onto a look-alike place while a handful of
+            particles hold on at the true one and win it back over the next steps through the
+            magnetic term (seen up to iteration 42 on hallway-elevator); ending at the first
+            collapse lost 1 of 10 seeds there.
         reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 1.5),
             which keeps the large particle set diverse while the map is frozen.
         reloc_temperature_scale: Factor on the laser temperature while relocalising (default 4:
@@ -96,7 +104,8 @@ class FilterConfig:
     particle_count: int = 200
     hijack_particle_count: int = 3000
     reloc_iterations: int = 150
-    reloc_convergence_spread: float = 0.0
+    reloc_convergence_spread: float = 0.25
+    reloc_min_iterations: int = 60
     reloc_noise_scale: float = 1.5
     reloc_temperature_scale: float = 4.0
     reloc_laser_tolerance: float = 0.4
@@ -155,6 +164,8 @@ class FilterConfig:
         for name in ("particle_count", "hijack_particle_count", "beam_stride", "map_beam_stride", "grid_max_cells"):
             value = getattr(self, name)
             need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name, "must be an integer >= 1")
+        need(isinstance(self.reloc_min_iterations, int) and 0 <= self.reloc_min_iterations, "reloc_min_iterations",
+             "must be an integer >= 0")
         need(self.hijack_particle_count >= self.particle_count, "hijack_particle_count", "must be >= particle_count")
         need(self.hijack_particle_count <= 1_000_000, "hijack_particle_count", "must be <= 1,000,000")
         need(isinstance(self.reloc_iterations, int) and self.reloc_iterations >= 1, "reloc_iterations",

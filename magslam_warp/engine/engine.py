@@ -219,7 +219,8 @@ class Engine:
             launch_estimate(s.particles, s.w, s.n_active, s.active, s.estimate, s.spread, device=d)
             launch_decide(s.active, s.ess, s.spread, s.n_active, s.reloc_left, s.n_out, s.mapping, s.resampling,
                           s.relocalizing, particle_count=c.particle_count, resample_ess_ratio=c.resample_ess_ratio,
-                          convergence_spread=c.reloc_convergence_spread, device=d)
+                          convergence_spread=c.reloc_convergence_spread,
+                          convergence_left=c.reloc_iterations - c.reloc_min_iterations, device=d)
         with self._stage(timings, "resample"):
             launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
             launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,
