@@ -253,3 +253,28 @@ def test_missing_and_broken_recordings(tmp_path):
     res = runner.invoke(app, ["run", str(tmp_path / "bad.mcap"), "--device", "cpu", "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "bad.mcap" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert "Traceback" not in res.output
+
+
+def test_recording_without_poses_or_magnetometer(tmp_path):
+    """A bare laser log (like a CARMEN file without truth): laser mode works, the mag modes are refused."""
+    import dataclasses
+
+    from magslam_warp.io import save_recording
+
+    rec = hijacked_recording().slice(0, 60)
+    bare = dataclasses.replace(rec, pose=None, pose_kind=None, mag=np.full_like(rec.mag, np.nan),
+                               compass=np.full_like(rec.compass, np.nan))
+    save_recording(bare, tmp_path / "bare.txt")
+    runner = CliRunner()
+    res = runner.invoke(app, ["run", str(tmp_path / "bare.txt"), *FILTER, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "mode laser+mag needs magnetometer readings" in res.stderr
+    res = runner.invoke(app, ["run", str(tmp_path / "bare.txt"), *FILTER, "--mode", "laser", "--out", str(tmp_path / "o"),
+                              "--viz", str(tmp_path / "o" / "v.mcap")])
+    assert res.exit_code == 0, res.output
+    names = {p.name for p in (tmp_path / "o").iterdir()}
+    assert names == {"map_laser.pgm", "map_laser.yaml", "map_laser.png", "trajectory_laser.tum", "summary.json", "v.mcap"}
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["modes"][0]["ate_m"] is None and summary["modes"][0]["hijacks"] == [] and summary["segments"] == []
+    assert set(summary["viz"]["messages"]) == {"/tf", "/laser/map", "/laser/mag_map", "/laser/particles",
+                                               "/laser/path", "/laser/scan"}
+    assert set(summary["viz"]["messages"].values()) == {60}
