@@ -164,7 +164,8 @@ class FilterConfig:
         for name in ("particle_count", "hijack_particle_count", "beam_stride", "map_beam_stride", "grid_max_cells"):
             value = getattr(self, name)
             need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name, "must be an integer >= 1")
-        need(isinstance(self.reloc_min_iterations, int) and 0 <= self.reloc_min_iterations, "reloc_min_iterations",
+        need(isinstance(self.reloc_min_iterations, int) and not isinstance(self.reloc_min_iterations, bool)
+             and 0 <= self.reloc_min_iterations, "reloc_min_iterations",
              "must be an integer >= 0")
         need(self.hijack_particle_count >= self.particle_count, "hijack_particle_count", "must be >= particle_count")
         need(self.hijack_particle_count <= 1_000_000, "hijack_particle_count", "must be <= 1,000,000")
