@@ -359,3 +359,25 @@ def test_missing_magnetometer_and_truth_give_a_laser_odometry_recording(tmp_path
     assert np.any(rec.control[:, 1] != 0)
     with pytest.raises(MagslamError, match=r"bag\.mcap: no mag topic '/imu/mag' \(found: none\)"):
         read_mcap(tmp_path / "bag.mcap", mag_topic="/imu/mag")
+
+
+def test_sensor_channels_without_messages_count_as_absent(tmp_path):
+    from mcap.writer import Writer
+
+    from magslam_warp.io import cdr
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    with open(tmp_path / "silent.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        ids = {}
+        for name, topic in [("sensor_msgs/msg/LaserScan", "/scan"), ("sensor_msgs/msg/MagneticField", "/imu/mag"),
+                            ("geometry_msgs/msg/PoseStamped", "/ground_truth"), ("nav_msgs/msg/Odometry", "/odom")]:
+            sid = w.register_schema(name, "ros2msg", full_definition(name).encode())
+            ids[topic] = w.register_channel(topic, "cdr", sid)
+        for k in range(3):  # a magnetometer, a mocap and an odometry that never published
+            data = cdr.encode_laserscan(5 + k, 0, "laser", (-1, 1, 1, 0, 0.1, 0, 5), np.ones(3, np.float32))
+            w.add_message(ids["/scan"], (5 + k) * 10**9, data, (5 + k) * 10**9)
+        w.finish()
+    rec = read_mcap(tmp_path / "silent.mcap")
+    assert rec.step_count == 3 and not rec.has_mag and rec.pose is None and not np.any(rec.control[:, 1:])

@@ -108,7 +108,9 @@ def interpolate(t_src: np.ndarray, values: np.ndarray, t_query: np.ndarray, *,
         Interpolated values, shape (m, k), float64.
     """
     t_src = np.asarray(t_src, dtype=np.float64)
-    values = np.asarray(values, dtype=np.float64).reshape(t_src.size, -1)
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim != 2:
+        values = values.reshape(t_src.size, -1)
     t_query = np.asarray(t_query, dtype=np.float64)
     out = np.full((t_query.size, values.shape[1]), np.nan)
     if t_src.size == 0 or t_query.size == 0:

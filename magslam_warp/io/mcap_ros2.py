@@ -694,7 +694,7 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         table = _sorted(ingest.series[mag_cid].table())
         mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap) * 1e6).astype(np.float32)
     pose, pose_kind = None, None
-    if truth_cid is not None:
+    if truth_cid is not None and ingest.series[truth_cid].table().shape[0]:
         table = _sorted(ingest.series[truth_cid].table())
         yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
         pose = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time, angle_columns=(2,))
