@@ -39,7 +39,7 @@ class SweepRow:
     command: str
     seconds: float
     runs: int
-    exit_code: int
+    exit_code: int | str      # "timeout" when stopped at the time limit
     report: bool
     tail: str = ""
 
@@ -80,14 +80,19 @@ def run_sweep_bench(datasets: str | Path = DEFAULT_DATASETS, *, device: str = "a
         args = ["sweep", str(datasets), "--seeds", str(n), "--device", dev, "--out", str(out), *shlex.split(extra)]
         cmd = [sys.executable, "-m", "magslam_warp.cli.main", *args]
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+            code, output = proc.returncode, proc.stdout + proc.stderr
+        except subprocess.TimeoutExpired as exc:   # record how far it got
+            code = "timeout"
+            output = "".join(x.decode() if isinstance(x, bytes) else (x or "") for x in (exc.stdout, exc.stderr))
         seconds = time.perf_counter() - t0
         runs_file = out / "runs.jsonl"
         runs = sum(1 for line in runs_file.read_text().splitlines() if line.strip()) if runs_file.exists() else 0
         report = (out / "report").is_dir() and any((out / "report").iterdir())
-        tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-3:])
+        tail = "\n".join(output.strip().splitlines()[-3:])
         shown = " ".join(["magslam-warp", "sweep", str(datasets), "--seeds", str(n), "--device", dev, *shlex.split(extra)])
-        result.rows.append(SweepRow(job, shown, seconds, runs, proc.returncode, report, tail))
+        result.rows.append(SweepRow(job, shown, seconds, runs, code, report, tail))
     return result
 
 
@@ -100,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=100)
     p.add_argument("--extra", default="", help="more sweep arguments, e.g. '--executor local'")
     p.add_argument("--out-dir", default=None)
+    p.add_argument("--timeout", type=float, default=None, help="stop a job after this many seconds")
     p.add_argument("--append", default=None)
     return p
 
@@ -108,7 +114,8 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     try:
         res = run_sweep_bench(args.datasets, device=args.device, jobs=tuple(j for j in args.jobs.split(",") if j),
-                              main_seeds=args.main_seeds, seeds=args.seeds, extra=args.extra, out_dir=args.out_dir)
+                              main_seeds=args.main_seeds, seeds=args.seeds, extra=args.extra, out_dir=args.out_dir,
+                              timeout=args.timeout)
     except MagslamError as exc:
         print(f"bench_sweep: error: {exc}", file=sys.stderr)
         sys.exit(2)

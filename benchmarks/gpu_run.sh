@@ -31,12 +31,24 @@ for part in "$@"; do
       python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
       ;;
     sweep)
-      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --out-dir /tmp/bsweep --append $B \
+      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --out-dir /tmp/bsweep --timeout ${SWEEP_TIMEOUT:-240} --append $B \
         2>&1 | tee -a $OUT/sweep.log
       ;;
     local)
       python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --jobs sweep --extra "--executor local" \
-        --out-dir /tmp/blocal --append $B 2>&1 | tee -a $OUT/sweep.log
+        --out-dir /tmp/blocal --timeout ${SWEEP_TIMEOUT:-240} --append $B 2>&1 | tee -a $OUT/sweep.log
+      python3 - <<'PY' 2>&1 | tee -a $OUT/sweep.log
+import json
+def load(p):
+    out = {}
+    for line in open(p):
+        if line.strip():
+            r = json.loads(line); r.pop("elapsed_s", None); out[r["run_id"]] = r
+    return out
+a, b = load("/tmp/bsweep/sweep-100/runs.jsonl"), load("/tmp/blocal/sweep-100/runs.jsonl")
+same = sum(1 for k in a if k in b and a[k] == b[k])
+print(f"records: in-process {len(a)}, --executor local {len(b)}, identical but elapsed_s: {same}")
+PY
       ;;
     *) echo "unknown part $part" ;;
   esac
