@@ -381,3 +381,30 @@ def test_sensor_channels_without_messages_count_as_absent(tmp_path):
         w.finish()
     rec = read_mcap(tmp_path / "silent.mcap")
     assert rec.step_count == 3 and not rec.has_mag and rec.pose is None and not np.any(rec.control[:, 1:])
+
+
+def test_announced_message_counts_are_read_from_the_summary(tmp_path):
+    import os
+
+    from magslam_warp.io.mcap_ros2 import _announced_counts
+
+    write_ros2_bag(tmp_path / "bag.mcap", scans=17)
+    with open(tmp_path / "bag.mcap", "rb") as fh:
+        counts = _announced_counts(fh, os.path.getsize(tmp_path / "bag.mcap"))
+    assert sorted(counts.values())[-1] > 17 and 17 in counts.values()  # scans; odometry at 50 Hz is more
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((tmp_path / "bag.mcap").read_bytes()[:-10])
+    with open(cut, "rb") as fh:
+        assert _announced_counts(fh, os.path.getsize(cut)) == {}
+
+
+@pytest.mark.parametrize("announced", [0, 2, 20, 10**12])
+def test_wrong_announced_counts_only_change_the_preallocation(tmp_path, monkeypatch, announced):
+    from magslam_warp.io import mcap_ros2
+
+    write_ros2_bag(tmp_path / "bag.mcap")
+    want = read_mcap(tmp_path / "bag.mcap")
+    monkeypatch.setattr(mcap_ros2, "_announced_counts", lambda fh, size: {cid: announced for cid in range(20)})
+    monkeypatch.setattr(mcap_ros2, "BLOCK_ROWS", 8)  # several blocks when the announcement is too small
+    got = read_mcap(tmp_path / "bag.mcap")
+    assert got.equals(want), describe_difference(got, want)

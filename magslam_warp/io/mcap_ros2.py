@@ -161,17 +161,27 @@ class _Channel:
 
 @dataclass
 class _Scans:
-    """LaserScan rows kept in blocks of BLOCK_ROWS, plus per-scan stamps."""
+    """LaserScan rows kept in preallocated blocks, plus per-scan stamps.
+
+    The first block holds ``first_rows`` rows: the scan count that the file's Statistics record
+    announces (capped by the caller), so that a complete file fills exactly one block and
+    :meth:`ranges` returns it without a copy; otherwise blocks of BLOCK_ROWS are added.
+    """
     beams: int
     fields: tuple
+    first_rows: int = BLOCK_ROWS
     blocks: list = field(default_factory=list)
     fill: int = 0
     stamps: array = field(default_factory=lambda: array("d"))
 
-    def row(self) -> np.ndarray:
-        if not self.blocks or self.fill == BLOCK_ROWS:
-            self.blocks.append(np.empty((BLOCK_ROWS, self.beams), np.float32))
+    def _room(self) -> None:
+        if not self.blocks or self.fill == self.blocks[-1].shape[0]:
+            rows = self.first_rows if not self.blocks else BLOCK_ROWS
+            self.blocks.append(np.empty((max(rows, 1), self.beams), np.float32))
             self.fill = 0
+
+    def row(self) -> np.ndarray:
+        self._room()
         out = self.blocks[-1][self.fill]
         self.fill += 1
         return out
@@ -179,11 +189,10 @@ class _Scans:
     def extend(self, ranges: np.ndarray, stamps: np.ndarray) -> None:
         at = 0
         while at < ranges.shape[0]:
-            if not self.blocks or self.fill == BLOCK_ROWS:
-                self.blocks.append(np.empty((BLOCK_ROWS, self.beams), np.float32))
-                self.fill = 0
-            take = min(BLOCK_ROWS - self.fill, ranges.shape[0] - at)
-            self.blocks[-1][self.fill:self.fill + take] = ranges[at:at + take]
+            self._room()
+            block = self.blocks[-1]
+            take = min(block.shape[0] - self.fill, ranges.shape[0] - at)
+            block[self.fill:self.fill + take] = ranges[at:at + take]
             self.fill += take
             at += take
         self.stamps.frombytes(np.ascontiguousarray(stamps, dtype=np.float64).tobytes())
@@ -194,12 +203,13 @@ class _Scans:
     def ranges(self) -> np.ndarray:
         n = self.count()
         if len(self.blocks) == 1:
-            return self.blocks[0][:n]
+            block = self.blocks.pop()
+            return block if block.shape[0] == n else block[:n].copy()
         out = np.empty((n, self.beams), np.float32)
         at = 0
         while self.blocks:
             block = self.blocks.pop(0)
-            take = min(BLOCK_ROWS, n - at)
+            take = min(block.shape[0], n - at)
             out[at:at + take] = block[:take]
             at += take
         return out
@@ -220,6 +230,43 @@ class _Series:
 
     def table(self) -> np.ndarray:
         return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.width + 1)
+
+
+def _announced_counts(fh, size: int) -> dict[int, int]:
+    """Messages per channel id from the Statistics record of the summary section, or {}.
+
+    Only a hint for preallocation: any inconsistency gives {} and the reader grows blocks instead.
+    """
+    footer = 9 + 20 + len(MAGIC)
+    if size < 8 + footer:
+        return {}
+    fh.seek(size - footer)
+    tail = fh.read(footer)
+    if len(tail) != footer or tail[-8:] != MAGIC or tail[0] != _OP_FOOTER or _U64.unpack_from(tail, 1)[0] != 20:
+        return {}
+    start = _U64.unpack_from(tail, 9)[0]
+    if not 8 <= start < size - footer:
+        return {}
+    fh.seek(start)
+    data = fh.read(size - footer - start)
+    pos, counts = 0, {}
+    try:
+        while pos + 9 <= len(data):
+            opcode, length = _REC.unpack_from(data, pos)
+            body = data[pos + 9:pos + 9 + length]
+            if len(body) != length:
+                return {}
+            if opcode == 0x0B:
+                c = _Cursor(body, 8 + 2 + 4 * 4 + 8 + 8)
+                entries = _Cursor(c.take(c.u32()))
+                while entries.pos < entries.end:
+                    cid = entries.u16()
+                    counts[cid] = entries.u64()
+                return counts
+            pos += 9 + length
+    except _Corrupt:
+        return {}
+    return {}
 
 
 def _decoder_for(schema: str):
@@ -272,6 +319,7 @@ class _McapIngest:
         self.truncated_at: int | None = None
         self.generic = None
         self.batched: dict[int, object] = {}
+        self.message_counts: dict[int, int] = {}
 
     def fail(self, msg: str) -> MagslamError:
         place = where(self.path, record=self.record, offset=self.offset)
@@ -284,6 +332,8 @@ class _McapIngest:
         fh = self.fh
         if fh.read(8) != MAGIC:
             raise MagslamError(f"{os.fspath(self.path)}: not an MCAP file (bad magic at byte 0)")
+        self.message_counts = _announced_counts(fh, self.size)
+        fh.seek(8)
         pos = 8
         while True:
             head = fh.read(9)
@@ -487,6 +537,12 @@ class _McapIngest:
                 return True
             self.batched[cid] = series_batch
 
+    def _first_rows(self, cid: int, beams: int) -> int:
+        """Rows of the first block of a scan channel: the announced count, at most 4x the file size in bytes."""
+        announced = self.message_counts.get(cid, 0)
+        cap = max(BLOCK_ROWS, 4 * self.size // (4 * beams))
+        return announced if 0 < announced <= cap else BLOCK_ROWS
+
     def _scan_batch(self, cid: int):
         def handle(rows, log_times) -> bool:
             out = cdr.batch_laserscan(rows)
@@ -497,7 +553,8 @@ class _McapIngest:
             if scans is None:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
-                scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]))
+                scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
+                                                 self._first_rows(cid, ranges.shape[1]))
             elif ranges.shape[1] != scans.beams:
                 return False
             scans.extend(ranges, stamps)
@@ -511,7 +568,7 @@ class _McapIngest:
             if scans is None:
                 if ranges.size < 2:
                     raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
-                scans = self.scans[cid] = _Scans(ranges.size, fields)
+                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size))
             elif ranges.size != scans.beams:
                 raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
                                  f"{scans.beams} like the first scan")
