@@ -37,9 +37,11 @@ How a :class:`Recording` is built:
   not evenly spaced, ``pose_kind``, ``mag_unit`` and the recording's metadata (``meta.<key>``).
 
 The reader streams: it walks the records once, decodes LaserScan / Odometry / MagneticField /
-TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.io.cdr` (other
+TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.io.cdr` (a chunk's
+messages of one channel in NumPy batches when they share a layout, else one by one; other
 encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers in blocks of
-preallocated arrays. Every declared length is checked against the bytes that are really there
+preallocated arrays, the first sized from the summary's Statistics record (so the ranges of a
+complete file are never copied). Every declared length is checked against the bytes that are really there
 before anything is allocated. A file that ends early (no footer: the writer never finished) is
 read as far as its last complete record, with a warning naming the file; broken records raise
 :class:`MagslamError` naming the record number and byte offset.
