@@ -82,7 +82,7 @@ def test_pooled_rows_count_a_duplicated_recording_once(tmp_path):
     assert dedup.mode_row("all", "laser") is None and plain.mode_row("all", "laser").runs == 30
     assert not any(p.recording == "all" for p in dedup.paired)
     assert dedup.setup["same_data"] == {"hall-b": "hall-a"} and dedup.setup["pooled_recordings"] == ["hall-a"]
-    assert any("hall-b holds the same laser and magnetometer data as hall-a" in n for n in dedup.notes)
+    assert any("hall-b holds the same sensor data as hall-a" in n for n in dedup.notes)
     # unknown names are ignored
     assert summarize(store, same_as={"nope": "hall-a"}).mode_row("all", "laser").runs == 30
 
@@ -220,3 +220,36 @@ def test_cli_report_on_a_corrupt_store_exits_2_with_one_line(tmp_path, damage, m
     lines = [line for line in res.output.splitlines() if line.strip()]
     assert len(lines) == 1 and re.search(message, lines[0]) and "Traceback" not in res.output
     assert not (root / "report" / "summary.json").exists()
+
+
+# --- a store whose recordings are elsewhere ------------------------------------------------------
+def _write_profile(root, name: str, mag: np.ndarray, xy: np.ndarray) -> None:
+    from magslam_warp.report.passes import along_path
+
+    folder = root / "figdata" / "mag_profile"
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / f"{name}.npz", step=np.arange(len(xy)), s_m=along_path(xy), mag_planar=mag, xy=xy,
+             hijack=np.zeros(len(xy), bool))
+    index = root / "figdata" / "index.json"
+    data = json.loads(index.read_text()) if index.exists() else {}
+    data[f"mag_profile/{name}.npz"] = {"kind": "mag_profile", "mag_unit": "uT", "recording": name}
+    index.write_text(json.dumps(data))
+
+
+def test_report_uses_the_sweeps_profiles_when_recordings_are_missing(tmp_path):
+    root = write_fake_store(tmp_path, curves=False, figdata=False)
+    # out along y = 0 to x = 20, across, and back along y = 0.2: the place is passed twice
+    xy = np.concatenate([np.c_[np.linspace(0, 20, 201), np.zeros(201)],
+                         np.c_[np.full(5, 20.0), np.linspace(0.0, 0.2, 5)],
+                         np.c_[np.linspace(20, 0, 201), np.full(201, 0.2)]])
+    field = 20 + 3 * np.sin(xy[:, 0])
+    _write_profile(root, "hall-a", field, xy)
+    _write_profile(root, "hall-b", field.copy(), xy)          # the same data: one recording, two files
+    paths = write_report(root, formats="md,json")
+    names = {p.stem for p in paths.figures}
+    assert "mag_two_passes" in names
+    data = json.loads(paths.json.read_text())
+    assert data["setup"]["same_data"] == {"hall-b": "hall-a"}
+    assert data["setup"]["path_length_m"]["hall-a"] == pytest.approx(40.2, abs=1e-6)
+    md = paths.markdown.read_text()
+    assert "come from the sweep's figdata/mag_profile" in md and "datasets/hall-a.txt not found" not in md

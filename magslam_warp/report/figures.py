@@ -353,7 +353,10 @@ def path_lengths(recordings: dict) -> dict[str, float]:
     """Length of each recording's pose path [m] (hijacks add nothing); recordings without poses left out."""
     out = {}
     for name, rec in recordings.items():
-        if rec.pose is not None:
+        s_m = getattr(rec, "s_m", None)          # a sweep profile carries its path already
+        if s_m is not None and len(s_m) and np.isfinite(s_m[-1]):
+            out[name] = float(s_m[-1])
+        elif rec.pose is not None:
             s = along_path(rec.pose[:, :2], rec.hijack)
             if s.size and np.isfinite(s[-1]):
                 out[name] = float(s[-1])

@@ -300,21 +300,96 @@ def load_store_recordings(store: Store) -> tuple[dict, list[str]]:
     return out, notes
 
 
-def sensor_fingerprint(recording) -> str:
-    """SHA-256 of a recording's laser ranges and magnetometer readings (float32 bytes).
+@dataclass
+class Profile:
+    """The sweep's Fig. 2 data of one recording (``figdata/mag_profile/<name>.npz``).
 
-    Two files with the same fingerprint hold the same sensor data: the same recording written in
-    two formats (time stamps and odometry may differ in their last bits between formats).
+    Used in place of the recording when its file cannot be found (a store analysed on another
+    machine than the one that ran the sweep). It offers the few attributes of a Recording that
+    the report reads: ``pose``, ``hijack``, ``has_mag``, ``mag_planar``, ``metadata``, ``pose_kind``.
+
+    Attributes:
+        name: Recording name.
+        s_m: Distance along the reference path per step [m].
+        mag_planar: Planar magnetic magnitude per step, sensor units.
+        xy: Reference position per step [m] (NaN without poses).
+        hijack: Hijack flag per step.
+        metadata: ``{"mag_unit": ...}``.
+        pose_kind: The recording's pose kind from ``config.json`` (None when unknown or no poses).
+    """
+
+    name: str
+    s_m: np.ndarray
+    mag_planar: np.ndarray
+    xy: np.ndarray
+    hijack: np.ndarray
+    metadata: dict
+    pose_kind: str | None
+
+    @property
+    def pose(self) -> np.ndarray | None:
+        if not np.any(np.isfinite(self.xy)):
+            return None
+        return np.c_[self.xy, np.zeros(len(self.xy))]
+
+    @property
+    def has_mag(self) -> bool:
+        return bool(np.any(np.isfinite(self.mag_planar)))
+
+
+def load_profiles(store: Store) -> tuple[dict[str, Profile], list[str]]:
+    """Read ``figdata/mag_profile/*.npz`` (written by the sweep for every recording).
+
+    Returns:
+        (name -> profile, notes on files that could not be read).
+    """
+    folder = store.path / "figdata" / "mag_profile"
+    index_path = store.path / "figdata" / "index.json"
+    try:
+        index = json.loads(index_path.read_text(encoding="utf-8")) if index_path.is_file() else {}
+    except ValueError:
+        index = {}
+    entries = store.config.get("recordings") or []
+    pose_kinds = {e.get("name"): e.get("pose_kind") for e in entries if isinstance(e, dict)}
+    out, notes = {}, []
+    for path in sorted(folder.glob("*.npz")) if folder.is_dir() else []:
+        meta = index.get(f"mag_profile/{path.name}", {}) if isinstance(index, dict) else {}
+        name = str(meta.get("recording", path.stem)) if isinstance(meta, dict) else path.stem
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                out[name] = Profile(
+                    name=name, s_m=np.asarray(data["s_m"], np.float64), mag_planar=np.asarray(data["mag_planar"], np.float64),
+                    xy=np.asarray(data["xy"], np.float64).reshape(-1, 2), hijack=np.asarray(data["hijack"], bool),
+                    metadata={"mag_unit": str(meta.get("mag_unit", "") or "sensor units") if isinstance(meta, dict)
+                              else "sensor units"},
+                    pose_kind=pose_kinds.get(name))
+        except (OSError, KeyError, ValueError) as exc:
+            notes.append(f"{path}: unreadable magnetic profile ({exc})")
+    return out, notes
+
+
+def sensor_fingerprint(recording) -> str | None:
+    """SHA-256 of a recording's planar magnetic magnitudes (float64 bytes), for the duplicate check.
+
+    Two files with the same magnetometer stream hold the same recording (written in two formats;
+    time stamps and odometry may differ in their last bits between formats). Works on a
+    :class:`Recording` and on a :class:`Profile` alike. Without magnetometer data the laser ranges
+    are used; None when neither is available.
     """
     import hashlib
 
     h = hashlib.sha256()
-    ranges = np.ascontiguousarray(np.asarray(recording.ranges, dtype=np.float32))
-    h.update(str(ranges.shape).encode())
+    mag = np.asarray(recording.mag_planar, dtype=np.float64)
+    if np.any(np.isfinite(mag)):
+        h.update(b"mag" + str(mag.shape).encode())
+        h.update(np.ascontiguousarray(mag).tobytes())
+        return h.hexdigest()
+    ranges = getattr(recording, "ranges", None)
+    if ranges is None:
+        return None
+    ranges = np.ascontiguousarray(np.asarray(ranges, dtype=np.float32))
+    h.update(b"ranges" + str(ranges.shape).encode())
     h.update(ranges.tobytes())
-    mag = getattr(recording, "mag", None)
-    if mag is not None:
-        h.update(np.ascontiguousarray(np.asarray(mag, dtype=np.float32)).tobytes())
     return h.hexdigest()
 
 
@@ -328,6 +403,8 @@ def same_data(recordings: dict) -> dict[str, str]:
     out: dict[str, str] = {}
     for name in sorted(recordings):
         fp = sensor_fingerprint(recordings[name])
+        if fp is None:
+            continue
         if fp in first:
             out[name] = first[fp]
         else:

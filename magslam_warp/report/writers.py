@@ -23,8 +23,8 @@ from pathlib import Path
 from magslam_warp.atomic import atomic_write_text
 from magslam_warp.errors import MagslamError
 from magslam_warp.report import document as doc
-from magslam_warp.report.figures import FigureInfo, make_figures
-from magslam_warp.report.load import Store, load_store, load_store_recordings, same_data
+from magslam_warp.report.figures import FigureInfo, make_figures, path_lengths
+from magslam_warp.report.load import Store, load_profiles, load_store, load_store_recordings, same_data
 from magslam_warp.report.plots import mode_label
 from magslam_warp.report.tables import ALL, Summary, summarize
 
@@ -437,7 +437,18 @@ def write_report(store_dir, out_dir=None, formats=FORMATS, *, recordings: dict |
     rec_notes: list[str] = []
     if recordings is None:
         recordings, rec_notes = load_store_recordings(store)
+        profiles, profile_notes = load_profiles(store)
+        fallback = {n: p for n, p in profiles.items() if n not in recordings}
+        if fallback:
+            recordings = {**recordings, **fallback}
+            paths = [str(e.get("path")) for e in store.config.get("recordings") or []
+                     if isinstance(e, dict) and e.get("name") in fallback and e.get("path")]
+            rec_notes = [n for n in rec_notes if not any(p in n for p in paths)]
+            rec_notes.append(f"recording file(s) of {', '.join(sorted(fallback))} not found or not readable: "
+                             "path lengths and the magnetic profile come from the sweep's figdata/mag_profile")
+        rec_notes += profile_notes
     summary = summarize(store, same_as=same_data(recordings))
+    summary.setup["path_length_m"] = path_lengths(recordings)
     out = Path(out_dir) if out_dir is not None else store.path / "report"
     out.mkdir(parents=True, exist_ok=True)
     paths = ReportPaths(out_dir=out, summary=summary)
