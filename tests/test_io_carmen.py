@@ -57,6 +57,10 @@ def test_old_style_flaser_with_odom_velocities(tmp_path):
     assert rec.pose is None and not rec.has_mag and not rec.has_compass  # laser-only
     assert rec.metadata["carmen_skipped"] == "RLASER=1,SONAR=1"
     assert detect_format(write(tmp_path, lines, "noext")) == "carmen"
+    rear = read_carmen(tmp_path / "run.log", laser="rear")  # the RLASER line, with the front laser skipped
+    assert rear.step_count == 1 and rear.beam_count == 2 and rear.time.tolist() == [10.2]
+    assert rear.metadata["carmen_skipped"] == "FLASER=3,SONAR=1"
+    np.testing.assert_allclose(rear.control[0, 1:], [0.4 + 0.4 * 0.75, 0.1 + 0.2 * 0.75], rtol=1e-6)
 
 
 def test_laser_line_odometry_gives_the_motion_without_odom(tmp_path):
