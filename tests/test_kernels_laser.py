@@ -39,8 +39,10 @@ def world(seed=0):
 
 
 def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, tolerance=0.15, n_active=(64, 64),
-          scoring=(1, 1), relocalizing=(0, 0), reloc_temperature_scale=3.0, reloc_tolerance=None, device="cpu"):
+          scoring=(1, 1), relocalizing=(0, 0), reloc_temperature_scale=3.0, reloc_tolerance=None, origin=ORIGIN,
+          device="cpu"):
     runs, n = particles.shape[:2]
+    height, width = grids[0].shape
     logw = wp.zeros((runs, n), dtype=wp.float32, device=device)
 
     def i32(v):
@@ -51,8 +53,8 @@ def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, 
                        wp.array(np.stack([np.zeros(BEAMS), scan]).astype(np.float32), dtype=wp.float32, device=device),
                        wp.array(angles, dtype=wp.float32, device=device), i32(np.ones((runs, 1))), i32([0]),
                        i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale,
-                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=W, height=H, origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL,
-                       beam_stride=beam_stride, max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model],
+                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=width, height=height, origin_x=origin[0], origin_y=origin[1],
+                       cell_size=CELL, beam_stride=beam_stride, max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model],
                        tolerance=tolerance, temperature=temperature, device=device, **MIXTURE)
     return logw.numpy().astype(np.float64)
 
@@ -139,3 +141,33 @@ def test_inactive_slots_and_runs_not_scoring_get_zero():
     grids, angles, scan, particles = world(4)
     got = score(grids, angles, scan, particles, model="count", temperature=1.0, n_active=(10, 64), scoring=(1, 0))
     assert np.all(got[0, 10:] == 0) and np.all(got[1] == 0) and np.all(got[0, :10] > 0)
+
+
+def test_a_map_rotated_with_the_robot_gives_the_same_scores():
+    """A square 36 x 36 grid centred on the origin, rotated by 90 degrees together with every
+    particle ((x, y, yaw) -> (-y, x, yaw + pi/2)): the count scores agree for at least 97 % of the
+    particles and by one beam elsewhere (a beam within float32 rounding of the tolerance edge);
+    the beam-mixture scores agree to 1e-3 for at least 97 % (measured: all 128 counts equal, every
+    mixture score within 7e-4; without rotating the grid 5 % and 0 % agree)."""
+    n, origin = 36, (-1.8, -1.8)
+    rng = np.random.default_rng(9)
+    g = rng.random((n, n)) < 0.05
+    g[0, :] = g[-1, :] = g[:, 0] = g[:, -1] = True
+    grids = [g, np.rot90(g, -1)]
+    angles = np.linspace(-np.pi / 2, np.pi / 2, BEAMS).astype(np.float32)
+    truth = np.array([0.2, -0.3, 0.4])
+    _, expected = ref.laser_terms(g, origin, CELL, truth, np.full(BEAMS, 1.0), angles, beam_stride=1,
+                                  max_range=MAX_RANGE, range_max=RANGE_MAX + 1)
+    scan = expected + rng.normal(0, 0.05, BEAMS)
+    p = truth + np.concatenate([rng.normal(0, 0.2, (128, 2)), rng.normal(0, 0.1, (128, 1))], 1)
+    rotated = np.stack([-p[:, 1], p[:, 0], p[:, 2] + np.pi / 2], -1)
+    particles = np.stack([p, rotated]).astype(np.float32)
+    for model, temperature in (("count", 1.0), ("beam", 1.0)):
+        got = score(grids, angles, scan, particles, model=model, temperature=temperature, n_active=(128, 128),
+                    origin=origin)
+        d = np.abs(got[0] - got[1])
+        if model == "count":
+            assert np.mean(d == 0) >= 0.97 and d.max() <= 1
+        else:
+            assert np.mean(d < 1e-3) >= 0.97
+        assert np.ptp(got[0]) > 1
