@@ -280,11 +280,12 @@ def test_mag_two_passes_figure(tmp_path):
     assert info is None and "no recording" in note
 
 
-def test_make_figures_with_given_recordings(store_dir, tmp_path):
-    store = load_store(store_dir)
+def test_make_figures_with_given_recordings(tmp_path):
+    store = load_store(write_fake_store(tmp_path / "s", figdata=False))
     rec, _ = _revisiting_recording()
-    figs, notes = make_figures(store, summarize(store), tmp_path, recordings={"loop": rec})
-    assert "mag_two_passes" in [f.name for f in figs] and not notes
+    figs, notes = make_figures(store, summarize(store), tmp_path / "f", recordings={"loop": rec})
+    assert [f.name for f in figs] == ["success_by_hijack", "error_curves", "survival", "mag_two_passes"]
+    assert notes == ["particle and final-map figures skipped: no figure data (figdata/*.npz)"]
 
 
 def test_shared_plot_functions():
@@ -317,11 +318,11 @@ def test_cli_report(store_dir, tmp_path):
     from magslam_warp.cli.main import app
 
     runner = CliRunner()
-    res = runner.invoke(app, ["report", str(store_dir), "--formats", "json,md", "--out", str(tmp_path / "o")])
+    res = runner.invoke(app, ["report", str(store_dir), "--formats", "json,csv", "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
-    assert "McNemar p = 0.003418" in res.output
-    assert (tmp_path / "o" / "summary.json").is_file() and (tmp_path / "o" / "report.md").is_file()
-    assert not (tmp_path / "o" / "runs.csv").exists()
+    assert "McNemar p = 0.003418" in res.output and "log-rank p = " in res.output
+    assert (tmp_path / "o" / "summary.json").is_file() and (tmp_path / "o" / "runs.csv").is_file()
+    assert not (tmp_path / "o" / "report.md").exists() and not (tmp_path / "o" / "figures").exists()
     empty = tmp_path / "empty"
     empty.mkdir()
     res = runner.invoke(app, ["report", str(empty)])
