@@ -274,3 +274,22 @@ def test_unknown_config_fields_and_bad_runs_are_magslam_errors(plain):
     if not wp.is_cuda_available():
         with pytest.raises(MagslamError, match="CUDA device"):
             run_batch(plain, CONFIG, [RunSpec(seed=1, mode="laser")], device="cuda:0")
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+def test_on_cuda_with_graph_capture_runs_are_deterministic_independent_and_forks_replay(hijacked):
+    """The captured CUDA step keeps the CPU's properties: same seed -> identical, a run alone ==
+    the same run in a batch, a fork == a replay; and it tracks like the CPU run (within 0.3 m)."""
+    flags = hijacked.hijack.copy()
+    flags[20] = True
+    target = RunSpec(seed=3, mode="laser+mag")
+    specs = [RunSpec(seed=4, mode="mag"), target, RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=1, fork_at=20),
+             RunSpec(seed=3, mode="laser+mag", hijack=flags)]
+    a = run_batch(hijacked, CONFIG, specs, device="cuda:0", snapshot_iterations=SNAPS, keep_maps=True)
+    b = run_batch(hijacked, CONFIG, [target], device="cuda:0", snapshot_iterations=SNAPS, keep_maps=True)
+    c = run_batch(hijacked, CONFIG, [target], device="cuda:0", snapshot_iterations=SNAPS, keep_maps=True)
+    assert_same(b[0], c[0])
+    assert_same(a[1], b[0])
+    assert_same(a[2], a[3])
+    cpu, = run(hijacked, [target])
+    assert np.hypot(*(cpu.trajectory[:36, :2] - b[0].trajectory[:36, :2]).T).max() < 0.3
