@@ -408,3 +408,33 @@ def test_wrong_announced_counts_only_change_the_preallocation(tmp_path, monkeypa
     monkeypatch.setattr(mcap_ros2, "BLOCK_ROWS", 8)  # several blocks when the announcement is too small
     got = read_mcap(tmp_path / "bag.mcap")
     assert got.equals(want), describe_difference(got, want)
+
+
+def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
+    import struct
+
+    from mcap.writer import Writer
+
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    def be_scan(sec: int, values) -> bytes:
+        out = bytearray(b"\x00\x00\x00\x00")  # CDR_BE encapsulation
+        out += struct.pack(">iI", sec, 250_000_000) + struct.pack(">I", 6) + b"laser\x00"
+        out += b"\x00" * (-(len(out) - 4) % 4)
+        out += struct.pack(">7f", -1, 1, 1, 0, 0.1, 0, 5) + struct.pack(">I", len(values))
+        out += struct.pack(f">{len(values)}f", *values) + struct.pack(">I", 0)
+        return bytes(out)
+
+    with open(tmp_path / "be.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        cid = w.register_channel("/scan", "cdr", sid)
+        for k in range(3):
+            w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k, 2.5, 4.0]), (5 + k) * 10**9)
+        w.finish()
+    rec = read_mcap(tmp_path / "be.mcap")
+    np.testing.assert_array_equal(rec.time, [5.25, 6.25, 7.25])
+    np.testing.assert_array_equal(rec.ranges, [[0, 2.5, 4], [1, 2.5, 4], [2, 2.5, 4]])
+    np.testing.assert_array_equal(rec.beam_angles, [-1, 0, 1])
