@@ -16,7 +16,9 @@ While a run relocalises (``relocalizing`` > 0) the temperature is multiplied by
 a rugged function of the pose (a 1 deg yaw error moves an 8 m beam by 0.14 m, about the
 tolerance), so at the mapping temperature one scan would collapse the cloud onto whichever
 particle happened to fall closest to *some* place that looks alike, before the following scans
-and the magnetic term could tell the alike places apart.
+and the magnetic term could tell the alike places apart. For the same reason the count model
+matches within ``reloc_tolerance`` instead of ``tolerance`` while relocalising: the wider basin
+lets particles that are near, but not on, the true pose score well and be resampled into it.
 
 Dropouts (NaN) are skipped. Only every ``beam_stride``-th beam is scored. Expected ranges come
 from :func:`magslam_warp.kernels.raycast.cast_ray` (unknown cells are free).
@@ -108,9 +110,8 @@ def laser_score_kernel(
 
 
 def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, relocalizing,
-                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int, origin_x: float,
-                       origin_y: float, cell_size: float,
-                       beam_stride: int, max_range: float, range_max: float, model: int, tolerance: float,
+                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int,
+                       origin_x: float, origin_y: float, cell_size: float, beam_stride: int, max_range: float, range_max: float, model: int, tolerance: float,
                        temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
                        z_max: float, z_rand: float, device) -> None:
     """Score every active particle of every scoring run against the scan of the current entry.
@@ -124,7 +125,8 @@ def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, 
         beam_angles: Beam angles in the body frame [rad], shape (beams,).
         schedule: Recording step per (run, entry).
         entry: Current schedule entry, shape (1,), on the device.
-        relocalizing: > 0 where the run relocalises (temperature x ``reloc_temperature_scale``).
+        relocalizing: > 0 where the run relocalises: temperature x ``reloc_temperature_scale`` and
+            the count model's tolerance becomes ``reloc_tolerance`` [m].
         logw: Output laser log-weights, shape (runs, particles); 0 for inactive slots.
         max_range: Cast maximum range R [m]; range_max: the sensor's no-return threshold [m].
         model: A code of :data:`LASER_MODELS`.

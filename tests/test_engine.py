@@ -141,8 +141,9 @@ def test_relocalisation_uses_the_hijack_count_freezes_the_map_and_returns_to_the
     snaps = result.snapshots[36]
     assert sorted(snaps) == [0, 1, 2, 5]
     assert snaps[0].shape == (256, 3) and snaps[5].shape == (256, 3)
-    # the reset spreads over the mapped area: far wider than the tracked cloud before the hijack
-    assert np.ptp(snaps[0][:, 0]) > 3.0 and np.ptp(snaps[0][:, 2]) > 5.0
+    # the reset spreads over the mapped area: far wider than the tracked cloud before the hijack;
+    # yaw over the compass band (+-compass_error around atan2(By, Bx) of the magnetometer)
+    assert np.ptp(snaps[0][:, 0]) > 3.0 and np.ptp(snaps[0][:, 2]) > 1.6 * CONFIG.compass_error
     assert result.spread[36] > 5 * result.spread[30]
 
 

@@ -61,8 +61,9 @@ class FilterConfig:
         compass_error: Yaw is clamped to within this of the compass heading [rad] where a compass
             reading exists, and after a hijack the yaw is drawn within this of the compass
             instead of over [-pi, pi); 0 disables the compass (default 0.7, 40 deg). The compass
-            (a clockwise heading) is put into the SLAM frame by the heading at the run's first
-            schedule entry. The paper feeds the compass to the motion model in both modes; it
+            (a clockwise heading: the recording's, else atan2(By, Bx) of the magnetometer, see
+            ``engine.compass_headings``) is put into the SLAM frame by the heading at the run's
+            first schedule entry. The paper feeds the compass to the motion model in both modes; it
             is what rules out the 180-degree mirror of a corridor (which the laser cannot and
             the magnetic term can only slowly). The simulated compass is distorted by the
             anomalies: on hallway-elevator it deviates from the true relative heading by 8 deg

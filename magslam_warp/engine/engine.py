@@ -67,6 +67,19 @@ def snapshot_plan(run: ResolvedRun, iterations) -> list[tuple[int, int, int, int
     return plan
 
 
+def compass_headings(recording: Recording) -> np.ndarray:
+    """Compass heading [rad, clockwise] per step: the recording's, else atan2(By, Bx) of its magnetometer.
+
+    A 3-axis magnetometer is a compass: in the body frame (x forward, y left) the horizontal field
+    points at ``north azimuth - yaw``, so ``atan2(By, Bx)`` is the heading clockwise from magnetic
+    north, the convention of the paper's CTRMAG compass field. Formats without a compass field
+    (MCAP MagneticField, CARMEN) get it this way; NaN where neither exists.
+    """
+    compass = np.asarray(recording.compass, np.float64)
+    derived = np.arctan2(recording.mag[:, 1].astype(np.float64), recording.mag[:, 0].astype(np.float64))
+    return np.where(np.isfinite(compass), compass, derived).astype(np.float32)
+
+
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
                   snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
     """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
@@ -105,6 +118,7 @@ class Engine:
         self.laser_model = LASER_MODELS[config.laser_model]
         self.scheme = resampler_code(config.resampler)
         self.entry_index = 0
+        self.compass = compass_headings(recording)
         self._plan_host_work(snapshot_iterations)
         self.static = self._upload_runs()
         self.data = self._upload_recording()
@@ -140,7 +154,7 @@ class Engine:
         for i, run in enumerate(self.runs):
             schedule[i, :run.schedule.size] = run.schedule
             hijack[i, :run.hijack.size] = run.hijack
-            heading = -self.recording.compass[run.schedule[0]]
+            heading = -self.compass[run.schedule[0]]
             if self.config.compass_error > 0 and np.isfinite(heading):
                 offset[i] = heading
         d = self.device
@@ -161,8 +175,8 @@ class Engine:
             ranges=wp.array(rec.ranges, dtype=wp.float32, device=d),
             beam_angles=wp.array(rec.beam_angles, dtype=wp.float32, device=d),
             control=wp.array(rec.control, dtype=wp.float32, device=d),
-            # the recording's compass turns clockwise (a compass heading); yaw turns counter-clockwise
-            compass=wp.array(-rec.compass, dtype=wp.float32, device=d),
+            # a compass heading turns clockwise; yaw turns counter-clockwise
+            compass=wp.array(-self.compass, dtype=wp.float32, device=d),
             mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d))
 
     def _capture(self, body):
