@@ -139,7 +139,8 @@ def sweep(
     if viz_runs is not None:
         from magslam_warp.sweep.viz import write_sweep_viz
 
-        files = write_sweep_viz(result, config, viz_runs)
+        files = write_sweep_viz(result, config, viz_runs,
+                                progress=lambda d, t: typer.echo(f"viz: {d}/{t} files", err=True))
         typer.echo(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
     if no_report:
         return

@@ -71,7 +71,7 @@ def test_sweep_writes_viz_of_the_chosen_run(recording, tmp_path):
     res = runner.invoke(app, ["sweep", str(tmp_path / "short.txt"), *ARGS, "--out", str(out),
                               "--viz-runs", "short-txt:s0:h0:laser"])
     assert res.exit_code == 0, res.output
-    assert "viz: 1 Foxglove file(s)" in res.stdout
+    assert "viz: 1 Foxglove file(s)" in res.stdout and "viz: 1/1 files" in res.stderr
     assert sorted(p.name for p in (out / "viz").iterdir()) == ["short-txt_s0_h0_laser.mcap"]
     with open(out / "viz" / "short-txt_s0_h0_laser.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
