@@ -284,7 +284,8 @@ def test_on_cuda_with_graph_capture_runs_are_deterministic_independent_and_forks
     flags = hijacked.hijack.copy()
     flags[20] = True
     target = RunSpec(seed=3, mode="laser+mag")
-    specs = [RunSpec(seed=4, mode="mag"), target, RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=1, fork_at=20),
+    specs = [RunSpec(seed=4, mode="mag"), target,
+             RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=1, fork_at=20),
              RunSpec(seed=3, mode="laser+mag", hijack=flags)]
     a = run_batch(hijacked, CONFIG, specs, device="cuda:0", snapshot_iterations=SNAPS, keep_maps=True)
     b = run_batch(hijacked, CONFIG, [target], device="cuda:0", snapshot_iterations=SNAPS, keep_maps=True)
@@ -294,3 +295,14 @@ def test_on_cuda_with_graph_capture_runs_are_deterministic_independent_and_forks
     assert_same(a[2], a[3])
     cpu, = run(hijacked, [target])
     assert np.hypot(*(cpu.trajectory[:36, :2] - b[0].trajectory[:36, :2]).T).max() < 0.3
+
+
+def test_progress_counts_run_entries_up_to_the_total_across_chunks(hijacked):
+    specs = [RunSpec(seed=1, mode="laser"), RunSpec(seed=2, mode="mag", schedule=np.arange(0, 30)),
+             RunSpec(seed=3, mode="laser+mag")]
+    per_run = bytes_per_run(hijacked, CONFIG, snapshot_iterations=SNAPS)
+    seen = []
+    run(hijacked, specs, max_bytes=2 * per_run, progress=lambda done, total: seen.append((done, total)))
+    done = [d for d, _ in seen]
+    assert {t for _, t in seen} == {150}
+    assert done == sorted(done) and done[-1] == 150 and done[0] > 0

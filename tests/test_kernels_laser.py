@@ -48,14 +48,16 @@ def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, 
     def i32(v):
         return wp.array(np.asarray(v, np.int32), dtype=wp.int32, device=device)
 
+    grid = np.concatenate([g.ravel() for g in grids]).astype(np.uint8)
+    ranges = np.stack([np.zeros(BEAMS), scan]).astype(np.float32)
     launch_laser_score(wp.array(particles, dtype=wp.vec3, device=device), i32(n_active), i32(scoring),
-                       wp.array(np.concatenate([g.ravel() for g in grids]).astype(np.uint8), dtype=wp.uint8, device=device),
-                       wp.array(np.stack([np.zeros(BEAMS), scan]).astype(np.float32), dtype=wp.float32, device=device),
+                       wp.array(grid, dtype=wp.uint8, device=device), wp.array(ranges, dtype=wp.float32, device=device),
                        wp.array(angles, dtype=wp.float32, device=device), i32(np.ones((runs, 1))), i32([0]),
                        i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale,
-                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=width, height=height, origin_x=origin[0], origin_y=origin[1],
-                       cell_size=CELL, beam_stride=beam_stride, max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model],
-                       tolerance=tolerance, temperature=temperature, device=device, **MIXTURE)
+                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=width,
+                       height=height, origin_x=origin[0], origin_y=origin[1], cell_size=CELL, beam_stride=beam_stride,
+                       max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model], tolerance=tolerance,
+                       temperature=temperature, device=device, **MIXTURE)
     return logw.numpy().astype(np.float64)
 
 

@@ -40,7 +40,8 @@ def yaw_close(a, b, atol):
 
 def test_motion_matches_the_numpy_reference_for_the_same_uniforms(device):
     rng = np.random.default_rng(0)
-    poses = np.stack([rng.uniform(-5, 5, (2, 96)), rng.uniform(-5, 5, (2, 96)), rng.uniform(-np.pi, np.pi, (2, 96))], -1)
+    poses = np.stack([rng.uniform(-5, 5, (2, 96)), rng.uniform(-5, 5, (2, 96)),
+                      rng.uniform(-np.pi, np.pi, (2, 96))], -1)
     control = (0.2, 0.6, -0.4)
     got = move(poses, control, seeds=[3, 99], entry=7, device=device)
     for run, seed in enumerate((3, 99)):
