@@ -186,6 +186,14 @@ def _hijack_text(setup: dict) -> str:
     return "; ".join(parts) or "–"
 
 
+REFERENCE_TEXT = {
+    "ground_truth": "the recording's ground-truth poses",
+    "reference": "the recording's reference poses",
+    "parent_run": "the un-hijacked run of the same seed and mode (recordings without poses)",
+    "none": "none for marked hijacks in recordings without poses (those runs have no verdict)",
+}
+
+
 def _setup_items(setup: dict) -> list[str]:
     th = setup.get("thresholds") or {}
     recs = setup.get("recordings") or []
@@ -210,7 +218,8 @@ def _setup_items(setup: dict) -> list[str]:
         "censored there in the survival analysis.",
         f"Particles: {fmt_num(setup.get('particles'))} per run, {fmt_num(setup.get('hijack_particles'))} after a "
         "hijack (uniform reset over the map).",
-        f"Reference: {', '.join(setup.get('references', [])) or '–'}.",
+        f"Reference: {'; '.join(REFERENCE_TEXT.get(r, r) for r in setup.get('references', [])) or '–'}; the "
+        "estimate is compared in the frame of a rigid 2-D fit on the pre-hijack segment.",
         "Map consistency: fraction of the final map's occupied cells (log-odds > log(0.65/0.35)), moved into "
         "the reference frame by the pre-hijack alignment, that lie within 2 cells of a cell hit by a laser "
         "endpoint seen from the reference poses; a place mapped twice lowers it.",
