@@ -195,6 +195,11 @@ def test_summary_json_is_strict_json(report):
         raise AssertionError(f"non-standard JSON constant {name}")
 
     data = json.loads((report.out_dir / "summary.json").read_text(), parse_constant=refuse)
+    captions = {f["name"]: f["caption"] for f in data["figures"]}
+    # the fixture stores the map at the hijack: the particles are drawn over it, and the caption says so
+    assert "over the map built before the hijack (hall-a, seed 0, hijack 0" in captions["particles"]
+    # design: j = 0 is a laser-only success (30 + j iterations) and a laser+mag failure
+    assert "laser only: closed after 30 iterations; laser + magnetic: not closed" in captions["particles"]
     assert data["setup"]["device"] == {"requested": "cpu", "name": "cpu (CPU)"}
     assert data["setup"]["reloc_grace_steps"] == 50
 

@@ -270,10 +270,12 @@ def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
                       label="estimate")]
     fig.legend(handles=handles, loc="outside upper center", ncol=len(handles), frameon=False)
     rec, seed, hidx = key
+    at_hijack = all(fd.occupancy_at_hijack is not None for fd in with_snaps.values())
+    background = "map built before the hijack" if at_hijack else "run's final map (the store has no map at the hijack)"
     outcomes = "; ".join(f"{plots.mode_label(m)}: {o}" for m, fd in with_snaps.items() if (o := _outcome(store, fd)))
     counts = sorted({len(fd.snapshots[it]) for fd in with_snaps.values() for it in iters})
     return _save(fig, folder, "particles", "Particles after the hijack",
-                 f"Particles over the map built before the hijack ({rec}, seed {seed}, hijack {hidx}; "
+                 f"Particles over the {background} ({rec}, seed {seed}, hijack {hidx}; "
                  f"{' to '.join(map(str, counts))} particles, at most 5000 drawn), at several iterations after "
                  "the hijack (rows) for each mode (columns), as in the paper's Fig. 6. Star: ground-truth "
                  "pose (arrow: heading); circle: filter estimate; spread: RMS distance of the particles from "
