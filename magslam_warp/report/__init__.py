@@ -2,7 +2,9 @@
 
 ``write_report(store_dir)`` is the entry point; :mod:`stats` holds the pure statistics,
 :mod:`tables` the aggregation of a results store, :mod:`plots` the Axes-taking plot functions
-(also used by the ``run`` command) and :mod:`figures` the report's figures.
+(also used by the ``run`` command), :mod:`figures` the report's figures, drawn at paper column
+widths in the style of :mod:`style`, and :mod:`document` the one text rendered as Markdown, HTML
+and LaTeX.
 """
 
 from magslam_warp.report.load import Store, load_store
