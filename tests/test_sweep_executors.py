@@ -180,3 +180,22 @@ def test_resume_with_other_batches_and_workers(in_process, tmp_path):
                          resume=True, batch_runs=7)
     assert 0 < part == resumed.skipped_runs and resumed.new_runs == len(records(in_process)) - part
     assert_same_store(in_process, tmp_path)
+
+
+class _ClaimsCuda(LocalExecutor):
+    def describe(self, config):
+        return {**super().describe(config), "device_class": "cuda"}
+
+
+def test_resume_compares_the_device_class_not_the_device_string(tmp_path):
+    fake_sweep(tmp_path, LocalExecutor(FAKE_ENGINE), sources=SOURCES[:1], seeds=(0,), device="cpu")
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["device_class"] == "cpu" and config["executor"] == {"kind": "local", "workers": 0}
+    # another device string of the same class, other workers: fine (and nothing left to run)
+    again = fake_sweep(tmp_path, ProcessExecutor(["cpu"], engine=FAKE_ENGINE, inject=None), resume=True,
+                       sources=SOURCES[:1], seeds=(0,), device="auto")
+    assert again.new_runs == 0 and again.skipped_runs > 0
+    # CUDA rounds differently from the CPU: a store of CPU records is not continued on a GPU
+    with pytest.raises(MagslamError, match=r'device_class: "cpu" vs "cuda"'):
+        fake_sweep(tmp_path, _ClaimsCuda(FAKE_ENGINE), resume=True, sources=SOURCES[:1], seeds=(0,),
+                   device="cuda:0")

@@ -21,7 +21,7 @@ import numpy as np
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.executor import LocalExecutor, make_tasks, _reference_path
+from magslam_warp.sweep.executor import LocalExecutor, _reference_path, device_class, make_tasks
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
@@ -123,7 +123,8 @@ def device_name(requested: str) -> str:
 
 def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: dict[str, Recording],
                  executor: dict | None = None) -> dict:
-    """The config.json object of a sweep (``executor``: what the executor says of itself)."""
+    """The config.json object of a sweep (``executor``: what the executor says of itself, its
+    ``device_class`` moved to the top level, where ``--resume`` compares it)."""
     recs = []
     for plan in plans:
         rec = recordings[plan.source.name]
@@ -135,10 +136,12 @@ def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: di
     sweep = config.to_json()
     # top-level copies of the keys a reader wants first (the report reads these)
     mirrors = {k: sweep[k] for k in ("filter", "thresholds", "hijack_gap", "reloc_budget", "modes", "seeds")}
-    return {"format": STORE_FORMAT, "sweep": sweep, **mirrors, "recordings": recs,
+    executor = dict(executor or {"kind": "local", "workers": 0})
+    dev_class = executor.pop("device_class", None) or device_class(config.device)
+    return {"format": STORE_FORMAT, "sweep": sweep, **mirrors, "recordings": recs, "device_class": dev_class,
             "software": software_versions(),
             "device": {"requested": config.device, "name": device_name(config.device)},
-            "executor": executor or {"kind": "local", "workers": 0},
+            "executor": executor,
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
 
 
@@ -178,7 +181,7 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
             f"{p.source.path}: {p.note}" for p in plans if p.note) + ")")
     describe = getattr(executor, "describe", None)
     store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings,
-                                                           describe() if describe else None), resume=resume)
+                                                           describe(config) if describe else None), resume=resume)
     planned = {i for p in plans for i in p.run_ids}
     done = store.done & planned
     skipped = len(done)

@@ -99,9 +99,9 @@ class LocalExecutor:
     def __init__(self, engine: Any = None):
         self.engine = engine
 
-    def describe(self) -> dict:
-        """What config.json records about the executor."""
-        return {"kind": "local", "workers": 0}
+    def describe(self, config: SweepConfig) -> dict:
+        """What config.json records about the executor (``device_class``: see :func:`device_class`)."""
+        return {"kind": "local", "workers": 0, "device_class": device_class(config.device)}
 
     def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
         cached: tuple[str, Recording] | None = None
@@ -109,6 +109,21 @@ class LocalExecutor:
             if cached is None or cached[0] != task.source.path:
                 cached = (task.source.path, load(task.source))
             yield run_task(task, cached[1], engine=self.engine)
+
+
+def device_class(device: str) -> str:
+    """``"cuda"`` or ``"cpu"``: the kind of device that ``device`` runs the engine on here.
+
+    Records are equal on every device of one class (any GPU, any number of workers) but not across
+    classes (float rounding differs between the CPU and CUDA builds of the kernels), so the class
+    is what ``--resume`` compares.
+    """
+    from magslam_warp.sweep.workers import cuda_device_count, parse_devices
+
+    names = parse_devices(device)
+    if names == ["auto"]:
+        return "cuda" if cuda_device_count() else "cpu"
+    return "cuda" if names[0].startswith("cuda") else "cpu"
 
 
 def make_executor(kind: str = "local", *, device: str = "auto", workers: int | None = None,

@@ -97,12 +97,13 @@ class RayExecutor:
                                f"(resources: {self._resources}); use --device auto or cpu")
         return self.device != "cpu" and gpus >= 1
 
-    def describe(self) -> dict:
+    def describe(self, config=None) -> dict:
         """What config.json records about the executor (connects to the cluster)."""
         gpu = self.use_gpus
         res = self._resources or {}
         return {"kind": "ray", "address": self.address, "gpus": float(res.get("GPU", 0)),
-                "cpus": float(res.get("CPU", 0)), "task_resources": {"num_gpus": 1} if gpu else {"num_cpus": 1}}
+                "cpus": float(res.get("CPU", 0)), "task_resources": {"num_gpus": 1} if gpu else {"num_cpus": 1},
+                "device_class": "cuda" if gpu else "cpu"}
 
     def map(self, tasks: Iterable, load: Callable[[Any], Recording]) -> Iterator:
         ray = self.ray

@@ -30,10 +30,12 @@ from magslam_warp.errors import MagslamError, input_error
 
 STORE_FORMAT = "magslam-warp-sweep/1"
 # config.json sections that must match on --resume; the rest (software, device name, executor,
-# out_dir, recording paths) is informational.
-COMPARED_SECTIONS = ("format", "sweep", "recordings")
-# execution settings: they change how runs are packed into engine batches, never a record
-NOT_COMPARED_SWEEP_KEYS = ("out_dir", "batch_runs", "max_bytes")
+# out_dir, recording paths) is informational. device_class ("cpu" / "cuda"): records agree on
+# every device of a class but not across classes (float rounding of the two kernel builds).
+COMPARED_SECTIONS = ("format", "sweep", "recordings", "device_class")
+# execution settings: they change where runs go and how they are packed into engine batches,
+# never a record (the device string: any GPU, a GPU list, auto with GPUs are all class "cuda")
+NOT_COMPARED_SWEEP_KEYS = ("out_dir", "batch_runs", "max_bytes", "device")
 # sweep keys computed from other options (reloc_budget = filter.reloc_iterations + grace; the grace
 # defaults to hold_steps): a difference there is reported only when no option differs.
 DERIVED_KEYS = ("sweep.reloc_grace_steps", "sweep.reloc_budget")   # most direct first

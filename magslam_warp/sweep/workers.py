@@ -192,9 +192,10 @@ class ProcessExecutor:
         self.inject = injection_from_env() if inject == "env" else inject
         self.retries = 0                             # tasks re-run (for reports and tests)
 
-    def describe(self) -> dict:
+    def describe(self, config=None) -> dict:
         """What config.json records about the executor."""
-        return {"kind": "local-processes", "workers": len(self.devices), "devices": self.devices}
+        return {"kind": "local-processes", "workers": len(self.devices), "devices": self.devices,
+                "device_class": "cuda" if self.devices[0].startswith("cuda") else "cpu"}
 
     def _start(self, slot: _Slot) -> None:
         ctx = mp.get_context("spawn")
