@@ -115,14 +115,24 @@ class RayExecutor:
             num_gpus=1 if gpu else 0, num_cpus=1, max_retries=self.max_retries,
             retry_exceptions=list(RETRYABLE), name="magslam-sweep-task")
         device = "cuda:0" if gpu else "cpu"
+        # a bounded window of submitted tasks: a task carries its runs' schedules (megabytes for
+        # long recordings), so a sweep of thousands of tasks is not put into the object store at once
+        slots = float(self._resources.get("GPU" if gpu else "CPU", 1))
+        window = max(4, int(2 * slots))
         refs: dict[str, Any] = {}
         pending: dict[Any, int] = {}
-        try:
-            for i, task in enumerate(tasks):
-                key = task.source.path
+        todo = iter(range(len(tasks)))
+
+        def submit() -> None:
+            for i in todo:
+                key = tasks[i].source.path
                 if key not in refs:
-                    refs[key] = ray.put(load(task.source))
-                pending[remote.remote(task, refs[key], self.engine, device, self.inject)] = i
+                    refs[key] = ray.put(load(tasks[i].source))
+                pending[remote.remote(tasks[i], refs[key], self.engine, device, self.inject)] = i
+                if len(pending) >= window:
+                    return
+        try:
+            submit()
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
@@ -138,6 +148,7 @@ class RayExecutor:
                         raise RuntimeError(f"sweep task {task_label(tasks[i])} failed on the Ray cluster:\n{exc}") from None
                     except ray.exceptions.RayError as exc:            # worker or node lost, every retry
                         raise MagslamError(self._gave_up(tasks[i], type(exc).__name__)) from None
+                    submit()
                     yield out
         finally:
             for ref in pending:                                    # stop what is left (an error, Ctrl-C)
