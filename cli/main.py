@@ -41,7 +41,8 @@ def quiet_warp() -> None:
         return
     import warp as wp
 
-    wp.config.quiet = True
+    # Warp 1.19 dropped config.quiet; the banner and module-load lines are info-level logs.
+    wp.config.log_level = wp.LOG_WARNING
 
 
 def main(argv: list[str] | None = None) -> None:
