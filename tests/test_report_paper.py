@@ -82,7 +82,7 @@ def test_pooled_rows_count_a_duplicated_recording_once(tmp_path):
     assert dedup.mode_row("all", "laser") is None and plain.mode_row("all", "laser").runs == 30
     assert not any(p.recording == "all" for p in dedup.paired)
     assert dedup.setup["same_data"] == {"hall-b": "hall-a"} and dedup.setup["pooled_recordings"] == ["hall-a"]
-    assert any("hall-b holds the same sensor data as hall-a" in n for n in dedup.notes)
+    assert any("hall-b holds the same magnetometer stream as hall-a" in n for n in dedup.notes)
     # unknown names are ignored
     assert summarize(store, same_as={"nope": "hall-a"}).mode_row("all", "laser").runs == 30
 

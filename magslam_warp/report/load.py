@@ -372,7 +372,7 @@ def sensor_fingerprint(recording) -> str | None:
     """SHA-256 of a recording's planar magnetic magnitudes (float64 bytes), for the duplicate check.
 
     Two files with the same magnetometer stream hold the same recording (written in two formats;
-    time stamps and odometry may differ in their last bits between formats). Works on a
+    time stamps, odometry and compass may differ between formats). Works on a
     :class:`Recording` and on a :class:`Profile` alike. Without magnetometer data the laser ranges
     are used; None when neither is available.
     """

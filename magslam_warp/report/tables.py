@@ -328,7 +328,8 @@ def summarize(store: Store, *, baseline: str = BASELINE, same_as: dict[str, str]
     setup["same_data"] = dict(sorted(same_as.items()))
     setup["pooled_recordings"] = pooled
     for dup, kept in sorted(same_as.items()):
-        notes.append(f"{dup} holds the same sensor data as {kept} (another file format); "
+        notes.append(f"{dup} holds the same magnetometer stream as {kept} "
+                     "(the same recording in another format); "
                      "it is reported on its own but counted once in the pooled rows")
     modes = sorted({r["mode"] for r in recs}, key=_mode_key)
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)

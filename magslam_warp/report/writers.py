@@ -204,7 +204,7 @@ def _setup_items(setup: dict) -> list[str]:
     budget = setup.get("reloc_budget")
     same = setup.get("same_data") or {}
     same_text = ("" if not same else " " + "; ".join(
-        f"{d} holds the same sensor data as {k} (another format): it has its own rows but is counted once "
+        f"{d} holds the same magnetometer stream as {k} (the same recording in another format): it has its own rows but is counted once "
         "in the pooled rows" for d, k in same.items()) + ".")
     return [
         f"Recordings: {rec_text}.{same_text}",
