@@ -60,8 +60,9 @@ def raycast(
                                                      "(default 2^24 on CUDA, 2^18 on the CPU).")] = None,
     max_range: Annotated[float, typer.Option(help="Maximum range [cells].")] = 500.0,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda:N.")] = "auto",
-    methods: Annotated[str, typer.Option(help="Comma-separated: dda, march, march-exit, march-exit-tiled, two-level.")]
-    = "dda,march,march-exit,march-exit-tiled,two-level",
+    methods: Annotated[str, typer.Option(help="Comma-separated: dda, march, march-exit, march-exit-tiled, two-level, "
+                                          "persistent.")]
+    = "dda,march,march-exit,march-exit-tiled,two-level,persistent",
     repeats: Annotated[Optional[int], typer.Option(help="Timed launches per method (median).")] = None,
     sample: Annotated[int, typer.Option(help="Rays checked against the NumPy exact traversal.")] = 4096,
     seed: Annotated[int, typer.Option(help="Seed of the queries.")] = 0,

@@ -428,3 +428,144 @@ def launch_cast_rays_two_level(coarse, fine, queries, ranges, *, width: int, hei
     wp.launch(cast_rays_two_level_kernel, dim=queries.shape[0], device=device, block_dim=block_dim,
               inputs=[coarse, fine, int(width), int(height), int(coarse_width), float(origin_x), float(origin_y),
                       float(cell_size), queries, float(max_range), ranges])
+
+
+@wp.kernel(enable_backward=False)
+def cast_rays_persistent_kernel(field: wp.array(dtype=wp.uint8), width: int, height: int, origin_x: float,
+                                origin_y: float, cell_size: float, queries: wp.array(dtype=wp.vec3),
+                                max_range: float, stride: int, ranges: wp.array(dtype=wp.float32)):
+    # Each thread casts queries tid, tid + stride, ... in ONE flat loop of traversal steps: a thread
+    # whose ray ends starts its next ray in the same iteration, so the lanes of a warp do not idle
+    # until the warp's longest ray is done (as they do with one ray per thread), and there is no
+    # inner loop whose exit would make the finished lanes wait. Same arithmetic as
+    # cast_ray_marched with square = 1 (row-major field), so the same results bit for bit.
+    tid = wp.tid()
+    n = queries.shape[0]
+    inv = 1.0 / cell_size
+    max_cells = max_range * inv
+    fw = float(width)
+    fh = float(height)
+    i = tid - stride            # a finished dummy ray: the first iteration starts ray tid
+    gx = float(0.0)
+    gy = float(0.0)
+    dx = float(0.0)
+    dy = float(0.0)
+    inv_dx = float(1.0e30)
+    inv_dy = float(1.0e30)
+    ox = float(1.0)
+    oy = float(1.0)
+    sx = int(1)
+    sy = int(1)
+    t = float(1.0)
+    t_max = float(0.0)
+    ix = int(0)
+    iy = int(0)
+    while i < n:
+        finished = int(0)
+        result = max_cells
+        if t >= t_max:
+            finished = 1
+        else:
+            d = int(field[iy * width + ix])
+            if d == 0:
+                finished = 1
+                result = t
+            elif d >= 2:
+                fd = float(d)
+                t_x = (float(ix) + ox * fd + (1.0 - ox) * (1.0 - fd) - gx) * inv_dx
+                t_y = (float(iy) + oy * fd + (1.0 - oy) * (1.0 - fd) - gy) * inv_dy
+                if dx == 0.0:
+                    t_x = 1.0e30
+                if dy == 0.0:
+                    t_y = 1.0e30
+                t = wp.max(t, wp.min(t_x, t_y))
+                if t >= t_max:
+                    finished = 1
+                else:
+                    ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+                    iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+            else:
+                t_x = (float(ix) + ox - gx) * inv_dx
+                t_y = (float(iy) + oy - gy) * inv_dy
+                if dx == 0.0:
+                    t_x = 1.0e30
+                if dy == 0.0:
+                    t_y = 1.0e30
+                if t_x < t_y:
+                    t = wp.max(t, t_x)
+                    ix = ix + sx
+                    if ix < 0 or ix >= width:
+                        finished = 1
+                else:
+                    t = wp.max(t, t_y)
+                    iy = iy + sy
+                    if iy < 0 or iy >= height:
+                        finished = 1
+                if t >= t_max:
+                    finished = 1
+        if finished == 1:
+            if i >= 0:
+                ranges[i] = result * cell_size
+            i = i + stride
+            if i < n:
+                q = queries[i]
+                gx = (q[0] - origin_x) * inv
+                gy = (q[1] - origin_y) * inv
+                dx = wp.cos(q[2])
+                dy = wp.sin(q[2])
+                t = 0.0
+                t_max = max_cells
+                inv_dx = 1.0e30
+                inv_dy = 1.0e30
+                if dx != 0.0:
+                    inv_dx = 1.0 / dx
+                    t0 = (0.0 - gx) * inv_dx
+                    t1 = (fw - gx) * inv_dx
+                    t = wp.max(t, wp.min(t0, t1))
+                    t_max = wp.min(t_max, wp.max(t0, t1))
+                elif gx < 0.0 or gx >= fw:
+                    t_max = -1.0
+                if dy != 0.0:
+                    inv_dy = 1.0 / dy
+                    t0 = (0.0 - gy) * inv_dy
+                    t1 = (fh - gy) * inv_dy
+                    t = wp.max(t, wp.min(t0, t1))
+                    t_max = wp.min(t_max, wp.max(t0, t1))
+                elif gy < 0.0 or gy >= fh:
+                    t_max = -1.0
+                sx = 1
+                sy = 1
+                ox = 1.0
+                oy = 1.0
+                if dx < 0.0:
+                    sx = -1
+                    ox = 0.0
+                if dy < 0.0:
+                    sy = -1
+                    oy = 0.0
+                ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
+                iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+
+
+def launch_cast_rays_persistent(field, queries, ranges, *, width: int, height: int, origin_x: float,
+                                origin_y: float, cell_size: float, max_range: float, device,
+                                threads: int | None = None, block_dim: int = 128) -> None:
+    """Cast the queries through a row-major distance field, many rays per thread (see the kernel).
+
+    Args:
+        field: Chessboard distance field, 0 = occupied, shape (height * width,) row-major.
+        queries: Ray origins and directions (x [m], y [m], angle [rad]), shape (n,).
+        ranges: Output expected ranges [m], shape (n,).
+        max_range: Maximum range [m].
+        threads: Threads launched (each casts every ``threads``-th query); default: enough to
+            fill a CUDA device (2048 per multiprocessor), one per query on the CPU.
+        block_dim: Threads per block on CUDA.
+    """
+    d = wp.get_device(device)
+    n = int(queries.shape[0])
+    if threads is None:
+        threads = d.sm_count * 2048 if d.is_cuda else n
+    threads = max(1, min(int(threads), n))
+    wp.launch(cast_rays_persistent_kernel, dim=threads, device=device, block_dim=block_dim,
+              inputs=[field, int(width), int(height), float(origin_x), float(origin_y), float(cell_size), queries,
+                      float(max_range), int(threads), ranges])

@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
 from magslam_warp.errors import MagslamError
-from magslam_warp.kernels.raycast import launch_cast_rays, launch_cast_rays_marched, launch_cast_rays_two_level
+from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_marched, launch_cast_rays_persistent,
+                                          launch_cast_rays_two_level)
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -83,7 +84,7 @@ def test_reference_cast_hand_cases():
     assert short[0] == pytest.approx(3 * cell)
 
 
-@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled", "two-level"])
+@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent"])
 def test_kernels_agree_with_reference(device, method):
     rng = np.random.default_rng(7)
     occ = _random_map(rng)
@@ -106,6 +107,8 @@ def test_kernels_agree_with_reference(device, method):
     elif method == "two-level":
         coarse = wp.array(br.block_field(occ).ravel(), dtype=wp.uint8, device=device)
         launch_cast_rays_two_level(coarse, grid, qd, out, **common)
+    elif method == "persistent":
+        launch_cast_rays_persistent(grid, qd, out, threads=37, **common)   # ~81 rays per thread
     else:
         launch_cast_rays_marched(grid, qd, out, tiled=method.endswith("tiled"), square=method != "march", **common)
     got = out.numpy()
@@ -114,6 +117,23 @@ def test_kernels_agree_with_reference(device, method):
     assert err.max() <= 1.0                      # every ray within one cell of exact traversal
     assert np.mean(err <= br.EXACT_CELLS) >= 0.99
     assert (ref < max_cells * cell - 1e-6).mean() > 0.5   # the map is not all open space
+
+
+def test_persistent_threads_give_the_one_ray_per_thread_results_bit_for_bit(device):
+    rng = np.random.default_rng(11)
+    occ = _random_map(rng, 50, 70)
+    field = wp.array(br.chessboard_distance(occ).ravel(), dtype=wp.uint8, device=device)
+    q = br.random_free_queries(occ, 1000, 0.1, rng)
+    q[:5, :2] = [[-1.0, 2.0], [8.0, -3.0], [100.0, 2.0], [3.0, 60.0], [-0.5, -0.5]]   # origins off the grid
+    q[5:8, 2] = [0.0, np.pi / 2, np.float32(-np.pi)]                                 # axis-aligned rays
+    qd = wp.array(q, dtype=wp.vec3, device=device)
+    common = dict(width=70, height=50, origin_x=0.0, origin_y=0.0, cell_size=0.1, max_range=4.0, device=device)
+    one = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
+    launch_cast_rays_marched(field, qd, one, tiled=False, square=True, **common)
+    for threads in (1, 13, 1000, 5000):
+        many = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
+        launch_cast_rays_persistent(field, qd, many, threads=threads, **common)
+        np.testing.assert_array_equal(many.numpy(), one.numpy())
 
 
 def test_load_occupancy_image_png_and_pgm(tmp_path):
