@@ -258,3 +258,13 @@ def test_report_uses_the_sweeps_profiles_when_recordings_are_missing(tmp_path):
     assert data["setup"]["path_length_m"]["hall-a"] == pytest.approx(40.2, abs=1e-6)
     md = paths.markdown.read_text()
     assert "come from the sweep's figdata/mag_profile" in md and "datasets/hall-a.txt not found" not in md
+
+
+def test_trajectories_are_not_drawn_across_the_hijack():
+    from magslam_warp.report.figures import _break_at
+
+    poses = np.arange(12.0).reshape(4, 3)
+    broken = _break_at(poses, 2)
+    assert broken.shape == (5, 3) and np.all(np.isnan(broken[2]))
+    np.testing.assert_array_equal(broken[[0, 1, 3, 4]], poses)
+    assert _break_at(poses, None) is poses and _break_at(poses, 0) is poses and _break_at(None, 2) is None

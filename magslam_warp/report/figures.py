@@ -283,6 +283,13 @@ def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
                  + (f" Outcome: {outcomes}." if outcomes else ""))
 
 
+def _break_at(poses: np.ndarray | None, entry: int | None) -> np.ndarray | None:
+    """The poses with a NaN row before ``entry``: no line is drawn across the hijack's jump."""
+    if poses is None or entry is None or not 0 < entry < len(poses):
+        return poses
+    return np.insert(np.asarray(poses, dtype=np.float64), entry, np.nan, axis=0)
+
+
 def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
     """The paper's Fig. 7: final maps without and with magnetic data."""
     key, modes = pair
@@ -297,7 +304,8 @@ def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
     for i, (mode, fd) in enumerate(modes.items()):
         ax = axes[i]
         outcome = _outcome(store, fd)
-        plots.plot_occupancy(ax, fd.occupancy, fd.grid, trajectory=fd.trajectory, reference=fd.reference,
+        plots.plot_occupancy(ax, fd.occupancy, fd.grid, trajectory=_break_at(fd.trajectory, fd.hijack_entry),
+                             reference=_break_at(fd.reference, fd.hijack_entry),
                              title=f"{panel_letter(i)} {plots.mode_label(mode)}" + (f" ({outcome})" if outcome else ""),
                              legend=False)
         if fd.reference is not None and fd.hijack_entry is not None and 0 <= fd.hijack_entry < len(fd.reference):
@@ -315,8 +323,9 @@ def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
     rec, seed, hidx = key
     return _save(fig, folder, "final_maps", "Final maps",
                  f"Final occupancy maps ({rec}, seed {seed}, hijack {hidx}) without and with magnetic data, as in "
-                 "the paper's Fig. 7, with the estimated and reference trajectories in the map frame; a failed "
-                 "loop closure maps the same place twice.")
+                 "the paper's Fig. 7, with the estimated and reference trajectories in the map frame (broken at the "
+                 "hijack; the triangle is where the robot reappears); a failed loop closure maps the same place "
+                 "twice.")
 
 
 def fig_mag_passes(recordings: dict, folder: Path, skip: set[str] = frozenset()
