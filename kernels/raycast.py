@@ -15,7 +15,8 @@ cells to the nearest occupied cell, capped at 255, 0 on occupied cells. Where th
 d >= 2 every cell within d - 1 of the current one is free, so the ray jumps (d - 1) / max(|dx|, |dy|)
 cells along its direction at once without skipping an occupied cell; next to obstacles it takes
 exact cell-by-cell steps. The result is the exact traversal's up to float32 rounding of the jump
-points. ``tiled`` stores the field in 8 x 8 cell tiles (64 bytes, row-major inside a tile), so a
+points. Cell indices are ``clamp(int(x), 0, n - 1)``: truncation differs from floor only on
+(-1, 0), which the clamp sends to 0 either way, and it saves a floor per jump. ``tiled`` stores the field in 8 x 8 cell tiles (64 bytes, row-major inside a tile), so a
 ray that moves in y stays in the same cache lines for several steps.
 """
 
@@ -181,8 +182,8 @@ def cast_ray_marched(field: wp.array(dtype=wp.uint8), width: int, height: int, t
         sy = -1
         oy = 0.0
     t = t_min
-    ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-    iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+    ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+    iy = wp.clamp(int(gy + t * dy), 0, height - 1)
     while True:
         d = int(field[field_index(ix, iy, width, tiles_x, tiled)])
         if d == 0:
@@ -202,8 +203,8 @@ def cast_ray_marched(field: wp.array(dtype=wp.uint8), width: int, height: int, t
                 t = wp.max(t, wp.min(t_x, t_y))
             if t >= t_max:
                 return max_cells
-            ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-            iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+            ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+            iy = wp.clamp(int(gy + t * dy), 0, height - 1)
         else:
             # exact step to the next cell; crossing times measured from the origin (no drift)
             t_x = (float(ix) + ox - gx) * inv_dx
@@ -278,8 +279,8 @@ def cast_ray_two_level(coarse: wp.array(dtype=wp.uint8), fine: wp.array(dtype=wp
         oy = 0.0
     block = float(1 << BLOCK_SHIFT)
     t = t_min
-    ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-    iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+    ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+    iy = wp.clamp(int(gy + t * dy), 0, height - 1)
     while True:
         bx = ix >> BLOCK_SHIFT
         by = iy >> BLOCK_SHIFT
@@ -295,8 +296,8 @@ def cast_ray_two_level(coarse: wp.array(dtype=wp.uint8), fine: wp.array(dtype=wp
             t = wp.max(t, wp.min(t_x, t_y))
             if t >= t_max:
                 return max_cells
-            ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-            iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+            ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+            iy = wp.clamp(int(gy + t * dy), 0, height - 1)
             continue
         d = int(fine[iy * width + ix])
         if d == 0:
@@ -312,8 +313,8 @@ def cast_ray_two_level(coarse: wp.array(dtype=wp.uint8), fine: wp.array(dtype=wp
             t = wp.max(t, wp.min(t_x, t_y))
             if t >= t_max:
                 return max_cells
-            ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-            iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+            ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+            iy = wp.clamp(int(gy + t * dy), 0, height - 1)
         else:
             t_x = (float(ix) + ox - gx) * inv_dx
             t_y = (float(iy) + oy - gy) * inv_dy
@@ -482,8 +483,8 @@ def cast_rays_persistent_kernel(field: wp.array(dtype=wp.uint8), width: int, hei
                 if t >= t_max:
                     finished = 1
                 else:
-                    ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-                    iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+                    ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+                    iy = wp.clamp(int(gy + t * dy), 0, height - 1)
             else:
                 t_x = (float(ix) + ox - gx) * inv_dx
                 t_y = (float(iy) + oy - gy) * inv_dy
@@ -543,8 +544,8 @@ def cast_rays_persistent_kernel(field: wp.array(dtype=wp.uint8), width: int, hei
                 if dy < 0.0:
                     sy = -1
                     oy = 0.0
-                ix = wp.clamp(int(wp.floor(gx + t * dx)), 0, width - 1)
-                iy = wp.clamp(int(wp.floor(gy + t * dy)), 0, height - 1)
+                ix = wp.clamp(int(gx + t * dx), 0, width - 1)
+                iy = wp.clamp(int(gy + t * dy), 0, height - 1)
 
 
 def launch_cast_rays_persistent(field, queries, ranges, *, width: int, height: int, origin_x: float,
