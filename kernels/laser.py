@@ -79,8 +79,10 @@ def laser_score_kernel(
     base = run * width * height
     beams = beam_angles.shape[0]
     tol = tolerance
-    if relocalizing[run] != 0:
+    t = temperature
+    if relocalizing[run] > 0:
         tol = reloc_tolerance
+        t = temperature * reloc_temperature_scale
     score = float(0.0)
     norm = 1.0 / (sigma_hit * wp.sqrt(2.0 * wp.pi))
     for b in range(0, beams, beam_stride):
@@ -103,9 +105,6 @@ def laser_score_kernel(
             if z >= max_range:
                 prob = prob + z_max
             score = score + wp.log(prob)
-    t = temperature
-    if relocalizing[run] != 0:
-        t = temperature * reloc_temperature_scale
     logw[run, p] = score / t
 
 

@@ -9,8 +9,10 @@ the median position error of its last 30 entries (after the rigid alignment of s
 the ground truth, as the sweep does) is under 0.5 m and the final yaw error under 15 deg.
 
 Measured when written (default FilterConfig but hijack_particle_count=1000, reloc_iterations=80):
-laser+mag 7/8, laser 4/8; laser's failures sit 5 or 10 m off (the furniture period).
-Tolerance: one seed of slack on each count: laser+mag >= 6/8 and at least 2 seeds more than laser.
+laser+mag 7/8, laser 2/8; laser's failures sit 5 or 10 m off (the furniture period); with the magnetic
+term switched off (mag_sigma = 1000) both modes relocalise the same seed (1/8) and the test fails.
+Tolerance: laser+mag >= 6/8 (one seed of slack) and at least 2 seeds more than laser (the
+measured gap is 5).
 """
 
 from __future__ import annotations

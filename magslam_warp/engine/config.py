@@ -36,8 +36,15 @@ class FilterConfig:
             particles hold on at the true one and win it back over the next steps through the
             magnetic term (seen up to iteration 42 on hallway-elevator); ending at the first
             collapse lost 1 of 10 seeds there.
-        reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 1.5),
-            which keeps the large particle set diverse while the map is frozen.
+        reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 12:
+            +-0.7 m/s and +-0.6 rad/s at 0.3 m/s, i.e. +-6 cm and +-3 deg a step). This is the
+            roughening that lets a cluster of particles move: resampling at every entry squeezes
+            a cluster to a point within ~8 entries, and at the mapping noise (+-7 mm a step) a
+            cluster that settled 0.3-0.5 m off along the corridor (the laser pins the along-track
+            position poorly) can never reach the true pose, where the magnetic term would
+            reward it. Measured on hallway-elevator.mcap (10 independent seeds, laser+mag):
+            1.5 -> 5/10 closed, 4 -> 3/6, 8 -> 9/10, 12 -> 10/10, 16 -> 10/10; laser alone at
+            12: 4/10 (its failures 5 and 10 m off: the furniture period).
         reloc_temperature_scale: Factor on the laser temperature while relocalising (default 4:
             6 beams per nat for the count model). Right after a hijack the particles sit far
             apart and, at the mapping temperature (~30 nats between a good and a poor match of
@@ -107,7 +114,7 @@ class FilterConfig:
     reloc_iterations: int = 150
     reloc_convergence_spread: float = 0.25
     reloc_min_iterations: int = 60
-    reloc_noise_scale: float = 1.5
+    reloc_noise_scale: float = 12.0
     reloc_temperature_scale: float = 4.0
     reloc_laser_tolerance: float = 0.4
     hijack_free_threshold: float = -3.0
