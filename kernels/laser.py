@@ -110,8 +110,8 @@ def laser_score_kernel(
 
 def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, relocalizing,
                        logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int,
-                       origin_x: float, origin_y: float, cell_size: float, beam_stride: int, max_range: float, range_max: float, model: int, tolerance: float,
-                       temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
+                       origin_x: float, origin_y: float, cell_size: float, beam_stride: int, max_range: float,
+                       range_max: float, model: int, tolerance: float, temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
                        z_max: float, z_rand: float, device) -> None:
     """Score every active particle of every scoring run against the scan of the current entry.
 

@@ -70,9 +70,10 @@ class FilterConfig:
             instead of over [-pi, pi); 0 disables the compass (default 0.7, 40 deg). The compass
             (a clockwise heading: the recording's, else atan2(By, Bx) of the magnetometer, see
             ``engine.compass_headings``) is put into the SLAM frame by the heading at the run's
-            first schedule entry. The paper feeds the compass to the motion model in both modes; it
-            is what rules out the 180-degree mirror of a corridor (which the laser cannot and
-            the magnetic term can only slowly). The simulated compass is distorted by the
+            first schedule entry. The paper feeds the compass to the motion model in both modes;
+            it rules out the 180-degree mirror of a corridor, which the laser cannot and the
+            magnetic term could not in time (with the compass off every seed of hallway-elevator
+            relocalised into the mirror or a look-alike place). The simulated compass is distorted by the
             anomalies: on hallway-elevator it deviates from the true relative heading by 8 deg
             (median), 20 (p90), 32 (p99), 39 (max), so 40 deg rarely binds while mapping.
         laser_model: ``"count"`` (the paper's matching-beam count) or ``"beam"`` (Thrun's beam
@@ -98,7 +99,11 @@ class FilterConfig:
         free_clear_limit: A no-return reading clears cells up to this range [m] (default 4.0).
         map_beam_stride: Map every n-th beam (default 1).
         mag_cell_size: Magnetic map cell size [m] (default 0.2).
-        mag_sigma: Magnetic likelihood standard deviation [sensor units] (default 1.0).
+        mag_sigma: Magnetic likelihood standard deviation [sensor units] (default 1.0: the
+            readings of hallway-elevator's segment 1 differ from the map built from them by
+            0.75 uT RMS: 0.3 uT sensor noise plus the field's change over the map's 0.2 m cells
+            and the pose error). A map cell still unknown scores the reading's marginal
+            likelihood, not 0 (see :mod:`magslam_warp.kernels.magnetic`).
         mag_fill_radius: Unknown magnetic cells are filled from known cells within this [m]
             (default 0.6).
         resampler: ``"systematic"``, ``"stratified"`` or ``"multinomial"`` (default systematic).
@@ -183,7 +188,8 @@ class FilterConfig:
                      "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max"):
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, "must be >= 0")
-        for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "laser_tolerance", "laser_temperature", "beam_temperature", "beam_sigma",
+        for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "laser_tolerance",
+                     "laser_temperature", "beam_temperature", "beam_sigma",
                      "beam_lambda_short", "beam_z_hit", "beam_z_rand", "max_range", "cell_size", "log_odds_occupied",
                      "free_clear_limit", "mag_cell_size", "mag_sigma", "mag_fill_radius", "resample_ess_ratio"):
             value = getattr(self, name)

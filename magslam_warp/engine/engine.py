@@ -9,7 +9,8 @@ snapshots at the snapshot entries after each hijack. Results stay on the device 
 
 One entry, per run:
   1. begin: flags (active, hijack reset, scored terms); a hijack resets the particles
-     uniformly over the known cells (kernels.hijack) and starts K relocalisation entries;
+     uniformly over the observed-free cells, yaw within the compass band (kernels.hijack), and
+     starts K relocalisation entries (softer laser, rougher motion: see FilterConfig);
   2. motion (skipped on the reset entry); 3. laser score (ray cast fused with the beam score)
      and magnetic likelihood; 4. combine + normalise (ESS); 5. estimate (weighted mean, spread);
   6. decide (relocalisation countdown, n_out, mapping, resampling); 7. prefix sum, sample,
@@ -200,8 +201,8 @@ class Engine:
                                 st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left, width=g.width,
                                 height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
                                 free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
-                                yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
-                                reloc_iterations=c.reloc_iterations, device=d)
+                                yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
+                                particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
 
     def _main(self, timings) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
@@ -224,8 +225,8 @@ class Engine:
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, device=d)
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
-                                  s.mag_stats, s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
-                                  sigma=c.mag_sigma, device=d)
+                                  s.mag_stats, s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y,
+                                  cell_size=mg.cell_size, sigma=c.mag_sigma, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
