@@ -8,7 +8,7 @@ recordings, every engine batch, evaluation and the report. The jobs:
 * ``sweep``: ``sweep DATASETS --seeds SEEDS`` (100 by default: the issue's 60 s target on one GPU).
 
 ``--device`` and any ``--extra`` arguments (e.g. ``--executor local``) are passed to both. The
-runs per second count the records in the results store's ``runs.jsonl``.
+records (one per run and hijack point) are counted in the results store's ``runs.jsonl``.
 
 Run as ``python benchmarks/bench_sweep.py [DATASETS] [options]`` or ``magslam-warp bench sweep``.
 """
@@ -54,7 +54,7 @@ class SweepResult:
     rows: list[SweepRow] = field(default_factory=list)
 
     def table(self) -> str:
-        header = ["job", "command", "wall [s]", "runs", "runs/s", "report", "exit"]
+        header = ["job", "command", "wall [s]", "records", "records/s", "report", "exit"]
         rows = [[r.job, f"`{r.command}`", f"{r.seconds:.1f}", r.runs, f"{r.runs_per_s:.2f}",
                  "yes" if r.report else "no", r.exit_code] for r in self.rows]
         return format_table(header, rows)
