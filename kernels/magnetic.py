@@ -14,14 +14,15 @@ remaining weights renormalised; with no known corner the value is unknown. The l
 a reading b against map value m is ``-0.5 * ((b - m) / sigma)^2`` (the Gaussian up to its
 constant, so a perfect match scores 0). A missing reading contributes 0 to every particle.
 
-An unknown map value is *neutral* in the Bayesian sense: it scores the reading's marginal
-likelihood under what the run knows about the field, i.e. the Gaussian of the same form with the
-map value replaced by the mean ``mu`` and variance ``s^2`` of every sample the run has mapped
-(running sums in ``mag_stats``): ``-0.5 * log(1 + s^2 / sigma^2) - 0.5 * (b - mu)^2 / (sigma^2 + s^2)``.
-A score of 0 there would instead make unknown places (behind walls, the part of the corridor
-the robot never drove) *more* likely than any mapped place that matches within a sigma, which
-after a hijack pulls the particle cloud off the mapped path. With fewer than two samples the
-unknown value scores 0.
+An unknown map value (no known corner) scores ``unknown_score``: the mean score of a *correct*
+match under this model (E[-0.5 d^2] = -0.5 for d ~ N(0, 1)), so the magnetic term neither
+favours nor penalises a place the map has not seen against a mapped place that agrees with the
+reading. Measured alternatives: 0 (the best any mapped cell can get) favours the unmapped margins
+(hallway-elevator: 5/6 seeds closed vs 10/10 with -0.5); the reading's marginal likelihood under
+the mapped field's spread (about -1.5 a step, charged at every step as if the unknown field were
+new at each one) lets any look-alike mapped place beat the true one where the robot drives into
+unmapped ground (office-loop, injected hijacks 2 and 3: 0/10 and 0/10 closed vs 10/10 and 4/10
+for laser alone; -0.5: 2/4 and 4/4).
 """
 
 from __future__ import annotations
@@ -99,8 +100,7 @@ def mag_accumulate_kernel(estimate: wp.array(dtype=wp.vec3), mapping: wp.array(d
                           schedule: wp.array2d(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
                           mag_planar: wp.array(dtype=wp.float32), origin_x: float, origin_y: float,
                           cell_size: float, mag_sum: wp.array3d(dtype=wp.float32),
-                          mag_count: wp.array3d(dtype=wp.int32), mag_stats: wp.array2d(dtype=wp.float32),
-                          touched: wp.array(dtype=wp.int32)):
+                          mag_count: wp.array3d(dtype=wp.int32), touched: wp.array(dtype=wp.int32)):
     run = wp.tid()
     touched[run] = -1
     if mapping[run] == 0:
@@ -115,9 +115,6 @@ def mag_accumulate_kernel(estimate: wp.array(dtype=wp.vec3), mapping: wp.array(d
         return
     mag_sum[run, iy, ix] = mag_sum[run, iy, ix] + b
     mag_count[run, iy, ix] = mag_count[run, iy, ix] + 1
-    mag_stats[run, 0] = mag_stats[run, 0] + 1.0
-    mag_stats[run, 1] = mag_stats[run, 1] + b
-    mag_stats[run, 2] = mag_stats[run, 2] + b * b
     touched[run] = iy * mag_sum.shape[2] + ix
 
 
@@ -149,25 +146,12 @@ def mag_fill_kernel(mag_sum: wp.array3d(dtype=wp.float32), mag_count: wp.array3d
     mag_fill[run, iy, ix] = fill_value(mag_sum, mag_count, run, iy, ix, reach, radius_sq)
 
 
-@wp.func
-def unknown_loglik(mag_stats: wp.array2d(dtype=wp.float32), run: int, b: float, sigma: float) -> float:
-    """Marginal log-likelihood of reading b where the map is unknown (0 with < 2 mapped samples)."""
-    n = mag_stats[run, 0]
-    if n < 2.0:
-        return 0.0
-    mu = mag_stats[run, 1] / n
-    var = wp.max(mag_stats[run, 2] / n - mu * mu, 0.0)
-    s2 = sigma * sigma
-    d = b - mu
-    return -0.5 * wp.log(1.0 + var / s2) - 0.5 * d * d / (s2 + var)
-
-
 @wp.kernel(enable_backward=False)
 def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.array(dtype=wp.int32),
                           scoring: wp.array(dtype=wp.int32), schedule: wp.array2d(dtype=wp.int32),
                           entry: wp.array(dtype=wp.int32), mag_planar: wp.array(dtype=wp.float32),
-                          mag_fill: wp.array3d(dtype=wp.float32), mag_stats: wp.array2d(dtype=wp.float32),
-                          origin_x: float, origin_y: float, cell_size: float, sigma: float,
+                          mag_fill: wp.array3d(dtype=wp.float32), origin_x: float, origin_y: float,
+                          cell_size: float, sigma: float, unknown_score: float,
                           logw: wp.array2d(dtype=wp.float32)):
     run, p = wp.tid()
     logw[run, p] = 0.0
@@ -179,7 +163,7 @@ def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.arr
     pose = particles[run, p]
     m = lookup_bilinear(mag_fill, run, (pose[0] - origin_x) / cell_size, (pose[1] - origin_y) / cell_size)
     if m != m:
-        logw[run, p] = unknown_loglik(mag_stats, run, b, sigma)
+        logw[run, p] = unknown_score
         return
     d = (b - m) / sigma
     logw[run, p] = -0.5 * d * d
@@ -198,15 +182,12 @@ def fill_reach(fill_radius_cells: float) -> int:
     return int(fill_radius_cells)
 
 
-def launch_mag_accumulate(estimate, mapping, schedule, entry, mag_planar, mag_sum, mag_count, mag_stats, touched, *,
+def launch_mag_accumulate(estimate, mapping, schedule, entry, mag_planar, mag_sum, mag_count, touched, *,
                           origin_x: float, origin_y: float, cell_size: float, device) -> None:
-    """Add this entry's planar magnitude at each mapping run's estimated pose; ``touched`` gets the cell.
-
-    ``mag_stats`` (runs, 3) accumulates (count, sum, sum of squares) of the mapped samples.
-    """
+    """Add this entry's planar magnitude at each mapping run's estimated pose; ``touched`` gets the cell."""
     wp.launch(mag_accumulate_kernel, dim=estimate.shape[0], device=device,
               inputs=[estimate, mapping, schedule, entry, mag_planar, float(origin_x), float(origin_y),
-                      float(cell_size), mag_sum, mag_count, mag_stats, touched])
+                      float(cell_size), mag_sum, mag_count, touched])
 
 
 def launch_mag_fill_local(mag_sum, mag_count, touched, mag_fill, *, fill_radius_cells: float, device) -> None:
@@ -223,12 +204,14 @@ def launch_mag_fill(mag_sum, mag_count, mag_fill, *, fill_radius_cells: float, d
               inputs=[mag_sum, mag_count, fill_reach(fill_radius_cells), float(fill_radius_cells) ** 2, mag_fill])
 
 
-def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, mag_stats, logw, *,
-                          origin_x: float, origin_y: float, cell_size: float, sigma: float, device) -> None:
-    """Gaussian log-likelihood of the current reading at each particle; the marginal where unknown."""
+def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, logw, *,
+                          origin_x: float, origin_y: float, cell_size: float, sigma: float,
+                          unknown_score: float = -0.5, device) -> None:
+    """Gaussian log-likelihood of the current reading at each particle; ``unknown_score`` where the map
+    value is unknown; 0 without a reading and for slots that are not scored."""
     wp.launch(mag_likelihood_kernel, dim=particles.shape, device=device,
-              inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, mag_stats,
-                      float(origin_x), float(origin_y), float(cell_size), float(sigma), logw])
+              inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, float(origin_x),
+                      float(origin_y), float(cell_size), float(sigma), float(unknown_score), logw])
 
 
 def launch_mag_lookup(mag_fill, points, out, *, origin_x: float, origin_y: float, cell_size: float, device) -> None:

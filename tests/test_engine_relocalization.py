@@ -10,7 +10,8 @@ the ground truth, as the sweep does) is under 0.5 m and the final yaw error unde
 
 Measured when written (default FilterConfig but hijack_particle_count=1000, reloc_iterations=80):
 laser+mag 7/8, laser 2/8; laser's failures sit 5 or 10 m off (the furniture period); with the magnetic
-term switched off (mag_sigma = 1000) both modes relocalise the same seed (1/8) and the test fails.
+term switched off (mag_sigma = 1000, mag_unknown_score = 0) both modes relocalise the same seed
+(1/8) and the test fails.
 Tolerance: laser+mag >= 6/8 (one seed of slack) and at least 2 seeds more than laser (the
 measured gap is 5).
 """

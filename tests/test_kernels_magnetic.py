@@ -29,7 +29,6 @@ class MagMaps:
         self.device = device
         self.sum = wp.zeros((runs, HM, WM), dtype=wp.float32, device=device)
         self.count = wp.zeros((runs, HM, WM), dtype=wp.int32, device=device)
-        self.stats = wp.zeros((runs, 3), dtype=wp.float32, device=device)
         self.fill = wp.array(np.full((runs, HM, WM), np.nan, np.float32), device=device)
         self.touched = wp.zeros(runs, dtype=wp.int32, device=device)
 
@@ -37,7 +36,7 @@ class MagMaps:
         d = self.device
         launch_mag_accumulate(wp.array(np.asarray(estimate, np.float32), dtype=wp.vec3, device=d), i32(mapping, d),
                               i32(np.zeros((len(mapping), 1)), d), i32([0], d), f32([reading], d), self.sum,
-                              self.count, self.stats, self.touched, origin_x=ORIGIN[0], origin_y=ORIGIN[1],
+                              self.count, self.touched, origin_x=ORIGIN[0], origin_y=ORIGIN[1],
                               cell_size=CELL, device=d)
         if local:
             launch_mag_fill_local(self.sum, self.count, self.touched, self.fill, fill_radius_cells=radius_cells,
@@ -46,14 +45,13 @@ class MagMaps:
 
 def test_accumulation_mean_count_and_local_fill_follow_the_reference(device):
     """60 entries of two runs (one mapping only every other entry), poses partly off the grid and
-    some NaN readings: sums, counts, the touched cell and the run statistics match NumPy, and the
+    some NaN readings: sums, counts and the touched cell match NumPy, and the
     locally refreshed fill equals a full refill (and the NumPy fill) after every entry."""
     rng = np.random.default_rng(3)
     maps = MagMaps(2, device)
     radius = 2.5
     total = np.zeros((2, HM, WM))
     count = np.zeros((2, HM, WM), int)
-    samples = [[], []]
     for e in range(60):
         est = np.stack([rng.uniform(ORIGIN[0] - 0.3, ORIGIN[0] + WM * CELL + 0.3, 2),
                         rng.uniform(ORIGIN[1] - 0.3, ORIGIN[1] + HM * CELL + 0.3, 2), np.zeros(2)], -1)
@@ -68,7 +66,6 @@ def test_accumulation_mean_count_and_local_fill_follow_the_reference(device):
             if ok:
                 total[run, iy, ix] += np.float32(b)
                 count[run, iy, ix] += 1
-                samples[run].append(np.float32(b))
             assert touched[run] == (iy * WM + ix if ok else -1)
         np.testing.assert_array_equal(maps.count.numpy(), count)
         np.testing.assert_allclose(maps.sum.numpy(), total, rtol=1e-6)
@@ -77,8 +74,6 @@ def test_accumulation_mean_count_and_local_fill_follow_the_reference(device):
         np.testing.assert_array_equal(maps.fill.numpy(), full.numpy())
     for run in range(2):
         np.testing.assert_allclose(full.numpy()[run], ref.mag_fill(total[run], count[run], radius), rtol=1e-5)
-        s = np.array(samples[run], np.float64)
-        np.testing.assert_allclose(maps.stats.numpy()[run], [s.size, s.sum(), (s**2).sum()], rtol=1e-5)
     assert count[1].sum() < count[0].sum()
 
 
@@ -128,15 +123,15 @@ def test_bilinear_lookup_reproduces_a_linear_field_between_cell_centres():
     np.testing.assert_allclose(lookup(fill, pts)[0], 25.0 + 3.0 * pts[0, :, 0] - 2.0 * pts[0, :, 1], atol=2e-5)
 
 
-def likelihood(fill, stats, particles, reading, *, sigma=1.5, scoring=None, n_active=None, device="cpu"):
+def likelihood(fill, unknown_score, particles, reading, *, sigma=1.5, scoring=None, n_active=None, device="cpu"):
     runs, n = particles.shape[:2]
     logw = wp.zeros((runs, n), dtype=wp.float32, device=device)
     launch_mag_likelihood(wp.array(particles.astype(np.float32), dtype=wp.vec3, device=device),
                           i32(np.full(runs, n) if n_active is None else n_active, device),
                           i32(np.ones(runs) if scoring is None else scoring, device), i32(np.zeros((runs, 1)), device),
                           i32([0], device), f32([reading], device), wp.array(fill.astype(np.float32), device=device),
-                          wp.array(np.asarray(stats, np.float32), dtype=wp.float32, device=device), logw,
-                          origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, sigma=sigma, device=device)
+                          logw, origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, sigma=sigma,
+                          unknown_score=unknown_score, device=device)
     return logw.numpy().astype(np.float64)
 
 
@@ -144,16 +139,11 @@ def test_gaussian_likelihood_where_known_and_a_position_free_score_where_unknown
     rng = np.random.default_rng(8)
     fill = rng.uniform(25, 35, (2, HM, WM))
     fill[:, :, 7:] = np.nan                       # the east half is unknown
-    samples = rng.uniform(25, 35, 40)
-    stats = [[samples.size, samples.sum(), (samples**2).sum()], [1, 30.0, 900.0]]   # run 1: one sample only
     particles = np.stack([rng.uniform(ORIGIN[0], ORIGIN[0] + WM * CELL, (2, 200)),
                           rng.uniform(ORIGIN[1], ORIGIN[1] + HM * CELL, (2, 200)), np.zeros((2, 200))], -1)
     b, sigma = 31.0, 1.5
-    got = likelihood(fill, stats, particles, b, sigma=sigma, device=device)
-    # where unknown: the marginal likelihood under the mapped samples' mean and variance (run 0), 0
-    # with fewer than two mapped samples (run 1); either way the same for every unknown position
-    mu, var = samples.mean(), samples.var()
-    unknown_score = [-0.5 * np.log(1 + var / sigma**2) - 0.5 * (b - mu) ** 2 / (sigma**2 + var), 0.0]
+    # where unknown: the configured score, the same for every unknown position
+    got = likelihood(fill, -0.5, particles, b, sigma=sigma, device=device)
     p32 = particles.astype(np.float32).astype(np.float64)
     for run in range(2):
         m = np.array([ref.bilinear(fill[run], (x - ORIGIN[0]) / CELL, (y - ORIGIN[1]) / CELL) for x, y, _ in p32[run]])
@@ -161,7 +151,7 @@ def test_gaussian_likelihood_where_known_and_a_position_free_score_where_unknown
         assert 20 < known.sum() < 180
         np.testing.assert_allclose(got[run, known], -0.5 * ((b - m[known]) / sigma) ** 2, rtol=1e-4, atol=1e-5)
         assert np.ptp(got[run, ~known]) == 0
-        np.testing.assert_allclose(got[run, ~known], unknown_score[run], rtol=1e-4, atol=1e-7)
+        assert np.all(got[run, ~known] == np.float32(-0.5))
 
 
 def test_missing_reading_inactive_slots_and_non_scoring_runs_score_zero():
@@ -169,8 +159,7 @@ def test_missing_reading_inactive_slots_and_non_scoring_runs_score_zero():
     particles = np.zeros((2, 64, 3))
     particles[..., 0] = ORIGIN[0] + 1.0
     particles[..., 1] = ORIGIN[1] + 1.0
-    stats = np.zeros((2, 3))
-    assert np.all(likelihood(fill, stats, particles, np.nan) == 0)
-    got = likelihood(fill, stats, particles, 33.0, scoring=[1, 0], n_active=[10, 64])
+    assert np.all(likelihood(fill, -0.5, particles, np.nan) == 0)
+    got = likelihood(fill, -0.5, particles, 33.0, scoring=[1, 0], n_active=[10, 64])
     np.testing.assert_allclose(got[0, :10], -0.5 * (3.0 / 1.5) ** 2, rtol=1e-6)
     assert np.all(got[0, 10:] == 0) and np.all(got[1] == 0)

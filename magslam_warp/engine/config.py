@@ -102,8 +102,10 @@ class FilterConfig:
         mag_sigma: Magnetic likelihood standard deviation [sensor units] (default 1.0: the
             readings of hallway-elevator's segment 1 differ from the map built from them by
             0.75 uT RMS: 0.3 uT sensor noise plus the field's change over the map's 0.2 m cells
-            and the pose error). A map cell still unknown scores the reading's marginal
-            likelihood, not 0 (see :mod:`magslam_warp.kernels.magnetic`).
+            and the pose error).
+        mag_unknown_score: Magnetic log-weight where the map is unknown (default -0.5, the mean
+            score of a correct match, so unknown places are neither favoured nor penalised; see
+            :mod:`magslam_warp.kernels.magnetic` for what 0 and the marginal likelihood did).
         mag_fill_radius: Unknown magnetic cells are filled from known cells within this [m]
             (default 0.6).
         resampler: ``"systematic"``, ``"stratified"`` or ``"multinomial"`` (default systematic).
@@ -150,6 +152,7 @@ class FilterConfig:
     map_beam_stride: int = 1
     mag_cell_size: float = 0.2
     mag_sigma: float = 1.0
+    mag_unknown_score: float = -0.5
     mag_fill_radius: float = 0.6
     resampler: str = "systematic"
     resample_ess_ratio: float = 1.0
@@ -195,6 +198,8 @@ class FilterConfig:
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
+        need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)
+             and self.mag_unknown_score <= 0, "mag_unknown_score", "must be a finite number <= 0")
         need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",
              "must lie strictly between log_odds_min and log_odds_max")
         need(isinstance(self.hijack_free_threshold, (int, float)) and self.log_odds_min < self.hijack_free_threshold

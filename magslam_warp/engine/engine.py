@@ -225,8 +225,8 @@ class Engine:
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, device=d)
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
-                                  s.mag_stats, s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y,
-                                  cell_size=mg.cell_size, sigma=c.mag_sigma, device=d)
+                                  s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
+                                  sigma=c.mag_sigma, unknown_score=c.mag_unknown_score, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
@@ -252,7 +252,7 @@ class Engine:
                                log_odds_max=c.log_odds_max, threshold=c.occupied_threshold, device=d)
         with self._stage(timings, "mag_map"):
             launch_mag_accumulate(s.estimate, s.mapping, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
-                                  s.mag_stats, s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
+                                  s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
                                   cell_size=mg.cell_size, device=d)
             launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
                                   fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)

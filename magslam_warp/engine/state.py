@@ -17,7 +17,7 @@ from magslam_warp.engine.grid import GridSpec
 BYTES_PER_PARTICLE = 12 * 2 + 4 * 7   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf
 BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled
-BYTES_PER_RUN_FIXED = 256 + 12        # flags, counters, estimate, bbox, magnetic sample stats
+BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, bbox
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack
 
 
@@ -75,7 +75,6 @@ class FilterState:
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy), (R, 4) int32.
         occupancy, cast, mark: Log-odds, byte grid (1 = occupied), update marks, flat (R*H*W,).
         mag_sum, mag_count, mag_fill: Magnetic sums, counts and filled means (NaN unknown), (R, Hm, Wm).
-        mag_stats: Count, sum and sum of squares of the mapped magnetic samples, (R, 3) float32.
         mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
         trajectory, ess_log, spread_log, reloc_log: Per-entry records, (R, T).
         snapshots, snapshot_counts: Particle snapshots, (slots, P) vec3, and their counts (slots,).
@@ -114,7 +113,6 @@ class FilterState:
     mag_sum: wp.array
     mag_count: wp.array
     mag_fill: wp.array
-    mag_stats: wp.array
     mag_touched: wp.array
     trajectory: wp.array
     ess_log: wp.array
@@ -125,7 +123,7 @@ class FilterState:
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
-              "mag_sum", "mag_count", "mag_fill", "mag_stats", "trajectory", "ess_log", "spread_log", "reloc_log")
+              "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log")
 
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
@@ -152,7 +150,7 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(cells, wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
         mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device),
-        mag_stats=z((runs, 3), wp.float32), mag_touched=z(runs, wp.int32),
+        mag_touched=z(runs, wp.int32),
         trajectory=z((runs, entries), wp.vec3), ess_log=z((runs, entries), wp.float32),
         spread_log=z((runs, entries), wp.float32), reloc_log=z((runs, entries), wp.int32),
         snapshots=z((max(snapshot_slots, 1), slots), wp.vec3), snapshot_counts=z(max(snapshot_slots, 1), wp.int32),
