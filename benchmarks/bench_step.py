@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> None:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING   # Warp 1.19 dropped config.quiet
     args = build_parser().parse_args(argv)
     try:
         res = run_step(args.recording, device=args.device,

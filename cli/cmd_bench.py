@@ -48,7 +48,7 @@ def load_bench(name: str):
 def _quiet():
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING   # Warp 1.19 dropped config.quiet
 
 
 @bench_app.command("raycast")
