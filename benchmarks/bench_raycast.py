@@ -13,7 +13,8 @@ chessboard distance field, jumps of d - 1 cells), ``march-exit`` (jumps to the e
 square), ``march-exit-tiled`` (the same on the field in 8 x 8 tiles) and ``two-level``
 (free-square jumps on a 4 x 4 block field first, the cell field only next to obstacles) and
 ``persistent`` (``march-exit`` with many rays per thread in one flat loop, so a warp's lanes do
-not wait for its longest ray).
+not wait for its longest ray) and ``interleave4`` (``march-exit`` with four rays stepped in turn per
+thread, so a CPU core overlaps their dependent loads).
 
 Run as ``python benchmarks/bench_raycast.py [IMAGE] [options]`` or ``magslam-warp bench raycast``.
 """
@@ -36,7 +37,7 @@ from bench_common import append_markdown, format_table  # noqa: E402
 from magslam_warp.errors import MagslamError, input_error  # noqa: E402
 
 DEFAULT_MAP = Path(__file__).resolve().parent / "maps" / "floor-5cm.png"
-METHODS = ("dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent")
+METHODS = ("dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent", "interleave4")
 EXACT_CELLS = 1.0e-2
 """A result is counted exact when it is within this many cells of the float64 reference (the float32
 rounding of a 500-cell ray is about 1e-3 cell)."""
@@ -290,8 +291,9 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
     import warp as wp
 
     from magslam_warp.engine import resolve_device
-    from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_marched,
-                                              launch_cast_rays_persistent, launch_cast_rays_two_level)
+    from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_interleaved,
+                                              launch_cast_rays_marched, launch_cast_rays_persistent,
+                                              launch_cast_rays_two_level)
 
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
@@ -316,7 +318,8 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
     field_rows = chessboard_distance(occ)
     tiled = tile_field(field_rows)
     grids = {"dda": occ.astype(np.uint8).ravel(), "march": field_rows.ravel(), "march-exit": field_rows.ravel(),
-             "march-exit-tiled": tiled, "two-level": field_rows.ravel(), "persistent": field_rows.ravel()}
+             "march-exit-tiled": tiled, "two-level": field_rows.ravel(), "persistent": field_rows.ravel(),
+             "interleave4": field_rows.ravel()}
     coarse = wp.array(block_field(occ).ravel(), dtype=wp.uint8, device=dev)
 
     q_dev = wp.array(queries, dtype=wp.vec3, device=dev)
@@ -337,6 +340,9 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
         elif method == "persistent":
             def launch(g=grid, qd=q_dev, o=out, c=common):
                 launch_cast_rays_persistent(g, qd, o, **c)
+        elif method == "interleave4":
+            def launch(g=grid, qd=q_dev, o=out, c=common):
+                launch_cast_rays_interleaved(g, qd, o, **c)
         else:
             def launch(g=grid, qd=q_dev, o=out, c=common, tiled=method.endswith("-tiled"),
                        square=method.startswith("march-exit")):

@@ -570,3 +570,176 @@ def launch_cast_rays_persistent(field, queries, ranges, *, width: int, height: i
     wp.launch(cast_rays_persistent_kernel, dim=threads, device=device, block_dim=block_dim,
               inputs=[field, int(width), int(height), float(origin_x), float(origin_y), float(cell_size), queries,
                       float(max_range), int(threads), ranges])
+
+
+@wp.struct
+class Ray:
+    """State of one ray of :func:`ray_step` (grid coordinates [cells]; ``result`` once ``done``)."""
+
+    gx: float
+    gy: float
+    dx: float
+    dy: float
+    inv_dx: float
+    inv_dy: float
+    ox: float
+    oy: float
+    sx: int
+    sy: int
+    t: float
+    t_max: float
+    ix: int
+    iy: int
+    done: int
+    result: float
+
+@wp.func
+def ray_start(q: wp.vec3, origin_x: float, origin_y: float, inv: float, max_cells: float, width: int,
+              height: int) -> Ray:
+    """A ray from query (x [m], y [m], angle [rad]), clipped to the grid (see :func:`cast_ray_marched`)."""
+    r = Ray()
+    r.gx = (q[0] - origin_x) * inv
+    r.gy = (q[1] - origin_y) * inv
+    r.dx = wp.cos(q[2])
+    r.dy = wp.sin(q[2])
+    fw = float(width)
+    fh = float(height)
+    r.t = 0.0
+    r.t_max = max_cells
+    r.inv_dx = 1.0e30
+    r.inv_dy = 1.0e30
+    if r.dx != 0.0:
+        r.inv_dx = 1.0 / r.dx
+        t0 = (0.0 - r.gx) * r.inv_dx
+        t1 = (fw - r.gx) * r.inv_dx
+        r.t = wp.max(r.t, wp.min(t0, t1))
+        r.t_max = wp.min(r.t_max, wp.max(t0, t1))
+    elif r.gx < 0.0 or r.gx >= fw:
+        r.t_max = -1.0
+    if r.dy != 0.0:
+        r.inv_dy = 1.0 / r.dy
+        t0 = (0.0 - r.gy) * r.inv_dy
+        t1 = (fh - r.gy) * r.inv_dy
+        r.t = wp.max(r.t, wp.min(t0, t1))
+        r.t_max = wp.min(r.t_max, wp.max(t0, t1))
+    elif r.gy < 0.0 or r.gy >= fh:
+        r.t_max = -1.0
+    r.sx = 1
+    r.sy = 1
+    r.ox = 1.0
+    r.oy = 1.0
+    if r.dx < 0.0:
+        r.sx = -1
+        r.ox = 0.0
+    if r.dy < 0.0:
+        r.sy = -1
+        r.oy = 0.0
+    r.ix = wp.clamp(int(r.gx + r.t * r.dx), 0, width - 1)
+    r.iy = wp.clamp(int(r.gy + r.t * r.dy), 0, height - 1)
+    r.done = 0
+    r.result = max_cells
+    return r
+
+@wp.func
+def ray_step(r: Ray, field: wp.array(dtype=wp.uint8), width: int, height: int, max_cells: float) -> Ray:
+    """One iteration of the free-square march on a row-major field (the arithmetic of
+    :func:`cast_ray_marched` with square = 1, so the same results bit for bit)."""
+    if r.t >= r.t_max:
+        r.done = 1
+        r.result = max_cells
+        return r
+    d = int(field[r.iy * width + r.ix])
+    if d == 0:
+        r.done = 1
+        r.result = r.t
+    elif d >= 2:
+        fd = float(d)
+        t_x = (float(r.ix) + r.ox * fd + (1.0 - r.ox) * (1.0 - fd) - r.gx) * r.inv_dx
+        t_y = (float(r.iy) + r.oy * fd + (1.0 - r.oy) * (1.0 - fd) - r.gy) * r.inv_dy
+        if r.dx == 0.0:
+            t_x = 1.0e30
+        if r.dy == 0.0:
+            t_y = 1.0e30
+        r.t = wp.max(r.t, wp.min(t_x, t_y))
+        if r.t >= r.t_max:
+            r.done = 1
+            r.result = max_cells
+        else:
+            r.ix = wp.clamp(int(r.gx + r.t * r.dx), 0, width - 1)
+            r.iy = wp.clamp(int(r.gy + r.t * r.dy), 0, height - 1)
+    else:
+        t_x = (float(r.ix) + r.ox - r.gx) * r.inv_dx
+        t_y = (float(r.iy) + r.oy - r.gy) * r.inv_dy
+        if r.dx == 0.0:
+            t_x = 1.0e30
+        if r.dy == 0.0:
+            t_y = 1.0e30
+        if t_x < t_y:
+            r.t = wp.max(r.t, t_x)
+            r.ix = r.ix + r.sx
+            if r.ix < 0 or r.ix >= width:
+                r.done = 1
+                r.result = max_cells
+        else:
+            r.t = wp.max(r.t, t_y)
+            r.iy = r.iy + r.sy
+            if r.iy < 0 or r.iy >= height:
+                r.done = 1
+                r.result = max_cells
+        if r.done == 0 and r.t >= r.t_max:
+            r.done = 1
+            r.result = max_cells
+    return r
+
+
+@wp.kernel(enable_backward=False)
+def cast_rays_interleaved_kernel(field: wp.array(dtype=wp.uint8), width: int, height: int, origin_x: float,
+                                 origin_y: float, cell_size: float, queries: wp.array(dtype=wp.vec3),
+                                 max_range: float, ranges: wp.array(dtype=wp.float32)):
+    # four independent rays per thread, stepped in turn: their dependent load chains overlap in an
+    # out-of-order CPU core (one ray per thread leaves the core waiting on each jump's load)
+    i = wp.tid()
+    n = queries.shape[0]
+    inv = 1.0 / cell_size
+    mc = max_range * inv
+    a = 4 * i
+    r0 = ray_start(queries[wp.min(a, n - 1)], origin_x, origin_y, inv, mc, width, height)
+    r1 = ray_start(queries[wp.min(a + 1, n - 1)], origin_x, origin_y, inv, mc, width, height)
+    r2 = ray_start(queries[wp.min(a + 2, n - 1)], origin_x, origin_y, inv, mc, width, height)
+    r3 = ray_start(queries[wp.min(a + 3, n - 1)], origin_x, origin_y, inv, mc, width, height)
+    while r0.done == 0 or r1.done == 0 or r2.done == 0 or r3.done == 0:
+        if r0.done == 0:
+            r0 = ray_step(r0, field, width, height, mc)
+        if r1.done == 0:
+            r1 = ray_step(r1, field, width, height, mc)
+        if r2.done == 0:
+            r2 = ray_step(r2, field, width, height, mc)
+        if r3.done == 0:
+            r3 = ray_step(r3, field, width, height, mc)
+    ranges[a] = r0.result * cell_size
+    if a + 1 < n:
+        ranges[a + 1] = r1.result * cell_size
+    if a + 2 < n:
+        ranges[a + 2] = r2.result * cell_size
+    if a + 3 < n:
+        ranges[a + 3] = r3.result * cell_size
+
+
+def launch_cast_rays_interleaved(field, queries, ranges, *, width: int, height: int, origin_x: float,
+                                 origin_y: float, cell_size: float, max_range: float, device,
+                                 block_dim: int = 128) -> None:
+    """Cast the queries through a row-major distance field, four interleaved rays per thread.
+
+    Args:
+        field: Chessboard distance field, 0 = occupied, shape (height * width,) row-major.
+        queries: Ray origins and directions (x [m], y [m], angle [rad]), shape (n,).
+        ranges: Output expected ranges [m], shape (n,); the same values as ``march-exit``.
+        max_range: Maximum range [m].
+        block_dim: Threads per block on CUDA.
+    """
+    n = int(queries.shape[0])
+    if n == 0:
+        return
+    wp.launch(cast_rays_interleaved_kernel, dim=max(1, -(-n // 4)), device=device, block_dim=block_dim,
+              inputs=[field, int(width), int(height), float(origin_x), float(origin_y), float(cell_size), queries,
+                      float(max_range), ranges])

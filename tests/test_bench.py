@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
 from magslam_warp.errors import MagslamError
-from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_marched, launch_cast_rays_persistent,
-                                          launch_cast_rays_two_level)
+from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_interleaved, launch_cast_rays_marched,
+                                          launch_cast_rays_persistent, launch_cast_rays_two_level)
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -84,7 +84,8 @@ def test_reference_cast_hand_cases():
     assert short[0] == pytest.approx(3 * cell)
 
 
-@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent"])
+@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent",
+                                    "interleave4"])
 def test_kernels_agree_with_reference(device, method):
     rng = np.random.default_rng(7)
     occ = _random_map(rng)
@@ -109,6 +110,8 @@ def test_kernels_agree_with_reference(device, method):
         launch_cast_rays_two_level(coarse, grid, qd, out, **common)
     elif method == "persistent":
         launch_cast_rays_persistent(grid, qd, out, threads=37, **common)   # ~81 rays per thread
+    elif method == "interleave4":
+        launch_cast_rays_interleaved(grid, qd, out, **common)
     else:
         launch_cast_rays_marched(grid, qd, out, tiled=method.endswith("tiled"), square=method != "march", **common)
     got = out.numpy()
@@ -119,7 +122,7 @@ def test_kernels_agree_with_reference(device, method):
     assert (ref < max_cells * cell - 1e-6).mean() > 0.5   # the map is not all open space
 
 
-def test_persistent_threads_give_the_one_ray_per_thread_results_bit_for_bit(device):
+def test_persistent_and_interleaved_give_the_one_ray_per_thread_results_bit_for_bit(device):
     rng = np.random.default_rng(11)
     occ = _random_map(rng, 50, 70)
     field = wp.array(br.chessboard_distance(occ).ravel(), dtype=wp.uint8, device=device)
@@ -134,6 +137,10 @@ def test_persistent_threads_give_the_one_ray_per_thread_results_bit_for_bit(devi
         many = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
         launch_cast_rays_persistent(field, qd, many, threads=threads, **common)
         np.testing.assert_array_equal(many.numpy(), one.numpy())
+    for count in (len(q), len(q) - 1, len(q) - 3):          # a last thread with 4, 3 or 1 rays
+        four = wp.full(count, np.nan, dtype=wp.float32, device=device)
+        launch_cast_rays_interleaved(field, qd[:count], four, **common)
+        np.testing.assert_array_equal(four.numpy(), one.numpy()[:count])
 
 
 def test_load_occupancy_image_png_and_pgm(tmp_path):
