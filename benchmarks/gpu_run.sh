@@ -31,11 +31,11 @@ for part in "$@"; do
       ;;
     raycast2)
       for bd in 64 128 256; do
-        python3 $R/benchmarks/bench_raycast.py --device cuda:0 --methods march-exit,persistent --block-dim $bd \
+        python3 $R/benchmarks/bench_raycast.py --device cuda:0 --methods march-exit,persistent,interleave4 --block-dim $bd \
           --transfer-rays 0 --append $B 2>&1 | tee -a $OUT/raycast.log
       done
       python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 5 --transfer-rays 0 \
-        --methods dda,march,march-exit --append $B 2>&1 | tee -a $OUT/raycast.log
+        --methods dda,march,march-exit,interleave4 --append $B 2>&1 | tee -a $OUT/raycast.log
       ;;
     sweep100)
       # the command (--executor local is the default; on one GPU it runs in this process)
