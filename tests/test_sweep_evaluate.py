@@ -147,3 +147,114 @@ def test_evaluate_hijacks_several_hijacks_and_missing_reference():
     assert not b.metrics["loop_closed"] and b.metrics["final_yaw_error_deg"] == pytest.approx(30)
     align, evals, ate = ev.evaluate_hijacks(est, np.arange(T), [100], None, th)
     assert align is None and ate is None and evals[0].metrics["loop_closed"] is None
+
+
+# --- memoised reference maps -------------------------------------------------------------------
+def plain_reference_map(recording, steps, poses, cell_size, radius):
+    """The old executor computation, written out step by step and beam by beam (plain NumPy)."""
+    pts = []
+    for s, p in zip(steps, poses):
+        if not np.all(np.isfinite(p)):
+            continue
+        for b, a in zip(recording.ranges[s].astype(float), recording.beam_angles.astype(float)):
+            if np.isfinite(b) and recording.range_min <= b < recording.range_max:
+                pts.append((p[0] + b * np.cos(p[2] + a), p[1] + b * np.sin(p[2] + a)))
+    pts = np.array(pts)
+    lo = np.floor(pts.min(axis=0) / cell_size) - 4
+    hi = np.floor(pts.max(axis=0) / cell_size) + 5
+    grid = ev.Grid(float(lo[0] * cell_size), float(lo[1] * cell_size), cell_size,
+                   int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+    occ = np.zeros((grid.height, grid.width), bool)
+    for x, y in pts:
+        occ[int(np.floor((y - grid.origin_y) / cell_size)), int(np.floor((x - grid.origin_x) / cell_size))] = True
+    near = np.zeros_like(occ)
+    for r, c in zip(*np.nonzero(occ)):
+        for dr in range(-radius, radius + 1):
+            for dc in range(-radius, radius + 1):
+                if dr * dr + dc * dc <= radius * radius and 0 <= r + dr < occ.shape[0] and 0 <= c + dc < occ.shape[1]:
+                    near[r + dr, c + dc] = True
+    return occ, near, grid
+
+
+def scan_recording(steps=40, seed=3):
+    from test_sweep_fakes import hallway
+
+    rec = hallway(steps)
+    rng = np.random.default_rng(seed)
+    rec.ranges[:] = rng.uniform(0.0, 9.0, rec.ranges.shape).astype(np.float32)   # some < min, some >= max
+    rec.ranges[rng.random(rec.ranges.shape) < 0.05] = np.nan
+    return rec
+
+
+def test_reference_map_equals_the_plain_computation():
+    rec = scan_recording()
+    steps = np.concatenate([np.arange(0, 15), np.arange(25, 40)])
+    poses = rec.pose[steps].astype(float)
+    poses[3] = np.nan                                         # unknown reference pose: skipped
+    got = ev.reference_map(rec, steps, poses, 0.1)
+    occ, near, grid = plain_reference_map(rec, steps, poses, 0.1, ev.CONSISTENCY_RADIUS_CELLS)
+    assert got.grid == grid
+    np.testing.assert_array_equal(got.occupied, occ)
+    np.testing.assert_array_equal(got.near, near)
+    assert 300 < occ.sum() < near.sum()                      # the test map is not trivial
+    # the score from the memoised map equals map_consistency on the plain map
+    est = np.where(near, 3.0, 0.0) * (np.arange(grid.width)[None, :] % 3 > 0)
+    est[:5] = 3.0                                             # some cells off the reference walls
+    t = ev.Rigid2D(0.01, 0.02, -0.03)
+    want = ev.map_consistency(est, grid, t, occ, grid)
+    assert ev.consistency_with_near(est, grid, t, got.near, got.grid) == want
+    assert 0.3 < want < 1.0
+
+
+def test_reference_map_memo_is_keyed_by_content_and_recording(monkeypatch):
+    rec, other = scan_recording(), scan_recording(seed=4)
+    steps = np.arange(30)
+    poses = rec.pose[steps].astype(float)
+    before = ev.reference_map_stats()
+    a = ev.reference_map(rec, steps, poses, 0.1)
+    assert ev.reference_map(rec, steps.copy(), poses.copy(), 0.1) is a          # same bytes: a hit
+    moved = poses.copy()
+    moved[7, 0] += 1e-12                                                         # one pose, one ulp-ish
+    assert ev.reference_map(rec, steps, moved, 0.1) is not a
+    assert ev.reference_map(rec, steps, poses, 0.2).grid.cell_size == 0.2
+    assert ev.reference_map(rec, steps, poses, 0.1, radius_cells=1).radius_cells == 1
+    b = ev.reference_map(other, steps, poses, 0.1)                              # other recording
+    assert b is not a and not (b.occupied.shape == a.occupied.shape and np.array_equal(b.occupied, a.occupied))
+    after = ev.reference_map_stats()
+    assert (after["hits"] - before["hits"], after["misses"] - before["misses"]) == (1, 5)
+    with pytest.raises(ValueError):
+        a.near[0, 0] = True                                                      # shared: read-only
+    monkeypatch.setattr(ev, "REFERENCE_MAP_CACHE_ENTRIES", 2)
+    for k in range(4):
+        ev.reference_map(rec, steps[:10 + k], poses[:10 + k], 0.1)
+    assert len(ev._reference_maps[rec]) == 2
+
+
+def test_run_task_records_equal_the_unmemoised_computation(monkeypatch):
+    """Records with memoised reference maps equal those of the old per-run computation."""
+    from magslam_warp.sweep import executor as ex
+    from magslam_warp.sweep.plan import RecordingSource, SweepConfig, plan_recording
+    from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
+
+    def fresh(recording, steps, poses, cell_size, radius_cells=ev.CONSISTENCY_RADIUS_CELLS):
+        occ, grid = ev.endpoint_map(ev.laser_endpoints(recording, steps, poses), float(cell_size))
+        return ev.ReferenceMap(occ, ev.dilate(occ, radius_cells), grid, radius_cells)
+
+    cfg = SweepConfig(seeds=(0, 1), hijacks=2, hijack_gap=20, hold_steps=10, batch_runs=3, filter=FakeFilterConfig())
+    out = {}
+    for memo in (False, True):
+        with monkeypatch.context() as m:
+            if not memo:
+                m.setattr(ev, "reference_map", fresh)
+            recs = []
+            for name, rec in (("hall", hallway(150)), ("nopose", hallway(150, with_pose=False)),
+                              ("marked", hallway(150, hijack_at=(90,)))):
+                src = RecordingSource(name, f"{name}.txt", "text", "0" * 64)
+                plan = plan_recording(src, rec, cfg if name != "marked" else SweepConfig(**{**cfg.__dict__, "hijacks": "marked"}))
+                for task in ex.make_tasks(plan, cfg, set()):
+                    recs += [{k: v for k, v in r.items() if k != "elapsed_s"}
+                             for r in ex.run_task(task, rec, engine=FAKE_ENGINE).records]
+            out[memo] = recs
+    assert len(out[True]) == 2 * 2 * 2 * 2 + 2 * 2
+    assert all(r["map_consistency"] is not None for r in out[True] if r["reference"] != "none")
+    assert out[True] == out[False]

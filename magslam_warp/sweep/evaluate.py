@@ -36,6 +36,10 @@ reference has none and lowers the score; None when the estimated map has no occu
 
 from __future__ import annotations
 
+import hashlib
+import threading
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -226,15 +230,86 @@ def map_consistency(occupancy_logodds: np.ndarray, grid: Grid, to_reference: Rig
     Returns:
         The fraction in [0, 1], or None when the estimate has no occupied cell.
     """
+    return consistency_with_near(occupancy_logodds, grid, to_reference,
+                                 dilate(np.asarray(reference_occupied, bool), radius_cells), reference_grid)
+
+
+def consistency_with_near(occupancy_logodds: np.ndarray, grid: Grid, to_reference: Rigid2D,
+                          near: np.ndarray, reference_grid: Grid) -> float | None:
+    """:func:`map_consistency` with the reference map already dilated (``near``, bool)."""
     rows, cols = np.nonzero(np.asarray(occupancy_logodds) > OCCUPIED_LOGODDS)
     if rows.size == 0:
         return None
     pts = to_reference.apply_xy(grid.centers(rows, cols))
-    near = dilate(np.asarray(reference_occupied, bool), radius_cells)
     r, c, inside = reference_grid.cell_of(pts)
     hit = np.zeros(rows.size, bool)
     hit[inside] = near[r[inside], c[inside]]
     return float(hit.mean())
+
+
+@dataclass(frozen=True)
+class ReferenceMap:
+    """The reference map of a run: endpoint cells, the same dilated, and their grid."""
+
+    occupied: np.ndarray
+    near: np.ndarray
+    grid: Grid
+    radius_cells: int
+
+
+REFERENCE_MAP_CACHE_ENTRIES = 16       # per recording; a sweep needs 1 + (hijack points) of them
+_reference_maps: "weakref.WeakKeyDictionary[object, OrderedDict]" = weakref.WeakKeyDictionary()
+_reference_lock = threading.Lock()
+_reference_stats = {"hits": 0, "misses": 0}
+
+
+def _content_key(steps: np.ndarray, poses: np.ndarray, cell_size: float, radius_cells: int) -> tuple:
+    h = hashlib.blake2b(digest_size=20)
+    for a in (steps, poses):
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.digest(), float(cell_size), int(radius_cells)
+
+
+def reference_map(recording, steps: np.ndarray, poses: np.ndarray, cell_size: float,
+                  radius_cells: int = CONSISTENCY_RADIUS_CELLS) -> ReferenceMap:
+    """The reference map of :func:`laser_endpoints` + :func:`endpoint_map`, dilated, memoised.
+
+    Kept per recording object (weakly: it goes with the recording) for the last
+    :data:`REFERENCE_MAP_CACHE_ENTRIES` distinct (steps, poses, cell size, radius), keyed by the
+    exact bytes of ``steps`` and ``poses``: a hit is the map a fresh computation gives. The
+    recording's arrays must not be changed in place after the first call (no code does).
+    """
+    steps = np.asarray(steps, np.int64)
+    poses = np.asarray(poses, float)
+    key = _content_key(steps, poses, cell_size, radius_cells)
+    with _reference_lock:
+        try:
+            cache = _reference_maps[recording]
+        except KeyError:
+            cache = _reference_maps[recording] = OrderedDict()
+        found = cache.get(key)
+        if found is not None:
+            cache.move_to_end(key)
+            _reference_stats["hits"] += 1
+            return found
+    occupied, grid = endpoint_map(laser_endpoints(recording, steps, poses), float(cell_size))
+    occupied.setflags(write=False)
+    near = dilate(occupied, radius_cells)
+    near.setflags(write=False)
+    out = ReferenceMap(occupied, near, grid, int(radius_cells))
+    with _reference_lock:
+        cache[key] = out
+        _reference_stats["misses"] += 1
+        while len(cache) > REFERENCE_MAP_CACHE_ENTRIES:
+            cache.popitem(last=False)
+    return out
+
+
+def reference_map_stats() -> dict:
+    """Hits and misses of :func:`reference_map` in this process (for benchmarks and tests)."""
+    with _reference_lock:
+        return dict(_reference_stats)
 
 
 # --- paths ----------------------------------------------------------------------------------

@@ -274,9 +274,9 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
             align, evals, ate = ev.evaluate_hijacks(res.trajectory, steps, entries, ref, thresholds)
             consistency = None
             if align is not None and res.occupancy is not None:
-                endpoints = ev.laser_endpoints(recording, steps, ref)
-                ref_occ, ref_grid = ev.endpoint_map(endpoints, float(res.grid.cell_size))
-                consistency = ev.map_consistency(res.occupancy, ev.Grid.of(res.grid), align, ref_occ, ref_grid)
+                ref_map = ev.reference_map(recording, steps, ref, float(res.grid.cell_size))
+                consistency = ev.consistency_with_near(res.occupancy, ev.Grid.of(res.grid), align,
+                                                       ref_map.near, ref_map.grid)
             for point, rid, evaluation in zip(run.points, ids, evals):
                 if rid not in task.wanted:
                     continue
