@@ -218,16 +218,19 @@ def test_reference_map_memo_is_keyed_by_content_and_recording(monkeypatch):
     assert ev.reference_map(rec, steps, moved, 0.1) is not a
     assert ev.reference_map(rec, steps, poses, 0.2).grid.cell_size == 0.2
     assert ev.reference_map(rec, steps, poses, 0.1, radius_cells=1).radius_cells == 1
-    b = ev.reference_map(other, steps, poses, 0.1)                              # other recording
+    b = ev.reference_map(other, steps, poses, 0.1)                              # other scans
+    import copy
+    assert ev.reference_map(copy.deepcopy(rec), steps, poses, 0.1) is a        # same scans, reloaded
     assert b is not a and not (b.occupied.shape == a.occupied.shape and np.array_equal(b.occupied, a.occupied))
     after = ev.reference_map_stats()
-    assert (after["hits"] - before["hits"], after["misses"] - before["misses"]) == (1, 5)
+    assert (after["hits"] - before["hits"], after["misses"] - before["misses"]) == (2, 5)
     with pytest.raises(ValueError):
         a.near[0, 0] = True                                                      # shared: read-only
     monkeypatch.setattr(ev, "REFERENCE_MAP_CACHE_ENTRIES", 2)
     for k in range(4):
         ev.reference_map(rec, steps[:10 + k], poses[:10 + k], 0.1)
-    assert len(ev._reference_maps[rec]) == 2
+    assert len(ev._reference_maps) == 2
+    assert ev.reference_map(rec, steps[:13], poses[:13], 0.1) is ev.reference_map(rec, steps[:13], poses[:13], 0.1)
 
 
 def test_run_task_records_equal_the_unmemoised_computation(monkeypatch):

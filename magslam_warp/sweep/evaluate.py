@@ -257,40 +257,55 @@ class ReferenceMap:
     radius_cells: int
 
 
-REFERENCE_MAP_CACHE_ENTRIES = 16       # per recording; a sweep needs 1 + (hijack points) of them
-_reference_maps: "weakref.WeakKeyDictionary[object, OrderedDict]" = weakref.WeakKeyDictionary()
+REFERENCE_MAP_CACHE_ENTRIES = 64       # a sweep needs 1 + (hijack points) per recording
+_reference_maps: "OrderedDict[tuple, ReferenceMap]" = OrderedDict()
+_fingerprints: "weakref.WeakKeyDictionary[object, bytes]" = weakref.WeakKeyDictionary()
 _reference_lock = threading.Lock()
 _reference_stats = {"hits": 0, "misses": 0}
 
 
-def _content_key(steps: np.ndarray, poses: np.ndarray, cell_size: float, radius_cells: int) -> tuple:
+def _digest(*arrays: np.ndarray) -> bytes:
     h = hashlib.blake2b(digest_size=20)
-    for a in (steps, poses):
+    for a in arrays:
+        a = np.ascontiguousarray(a)
         h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.digest(), float(cell_size), int(radius_cells)
+        h.update(a.tobytes())
+    return h.digest()
+
+
+def _recording_fingerprint(recording) -> bytes:
+    """Digest of what :func:`laser_endpoints` reads of a recording (once per recording object)."""
+    try:
+        return _fingerprints[recording]
+    except (KeyError, TypeError):
+        pass
+    fp = _digest(np.asarray(recording.ranges), np.asarray(recording.beam_angles),
+                 np.array([recording.range_min, recording.range_max], float))
+    try:
+        _fingerprints[recording] = fp
+    except TypeError:                     # not weakly referenceable: digest it every time
+        pass
+    return fp
 
 
 def reference_map(recording, steps: np.ndarray, poses: np.ndarray, cell_size: float,
                   radius_cells: int = CONSISTENCY_RADIUS_CELLS) -> ReferenceMap:
     """The reference map of :func:`laser_endpoints` + :func:`endpoint_map`, dilated, memoised.
 
-    Kept per recording object (weakly: it goes with the recording) for the last
-    :data:`REFERENCE_MAP_CACHE_ENTRIES` distinct (steps, poses, cell size, radius), keyed by the
-    exact bytes of ``steps`` and ``poses``: a hit is the map a fresh computation gives. The
-    recording's arrays must not be changed in place after the first call (no code does).
+    Keeps the last :data:`REFERENCE_MAP_CACHE_ENTRIES` distinct maps of this process, keyed by
+    the exact bytes of what they are computed from: the recording's ranges, beam angles and range
+    limits (digested once per recording object, so a recording loaded again, e.g. in every Ray
+    task, still hits), ``steps``, ``poses``, the cell size and the radius. A hit is the map a
+    fresh computation gives. A recording's arrays must not be changed in place after the first
+    call (no code does). The maps are shared: read-only.
     """
     steps = np.asarray(steps, np.int64)
     poses = np.asarray(poses, float)
-    key = _content_key(steps, poses, cell_size, radius_cells)
+    key = (_recording_fingerprint(recording), _digest(steps, poses), float(cell_size), int(radius_cells))
     with _reference_lock:
-        try:
-            cache = _reference_maps[recording]
-        except KeyError:
-            cache = _reference_maps[recording] = OrderedDict()
-        found = cache.get(key)
+        found = _reference_maps.get(key)
         if found is not None:
-            cache.move_to_end(key)
+            _reference_maps.move_to_end(key)
             _reference_stats["hits"] += 1
             return found
     occupied, grid = endpoint_map(laser_endpoints(recording, steps, poses), float(cell_size))
@@ -299,10 +314,10 @@ def reference_map(recording, steps: np.ndarray, poses: np.ndarray, cell_size: fl
     near.setflags(write=False)
     out = ReferenceMap(occupied, near, grid, int(radius_cells))
     with _reference_lock:
-        cache[key] = out
+        _reference_maps[key] = out
         _reference_stats["misses"] += 1
-        while len(cache) > REFERENCE_MAP_CACHE_ENTRIES:
-            cache.popitem(last=False)
+        while len(_reference_maps) > REFERENCE_MAP_CACHE_ENTRIES:
+            _reference_maps.popitem(last=False)
     return out
 
 
