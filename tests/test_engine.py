@@ -245,8 +245,6 @@ def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message
         FilterConfig(**changes)
 
 
-@pytest.mark.xfail(strict=True, reason="bug in engine/config.py: reloc_iterations accepts a bool (True counts as 1) "
-                   "and graph accepts any value (a truthy string such as 'no' turns capture on)")
 @pytest.mark.parametrize("changes", [dict(reloc_iterations=True), dict(graph="no")])
 def test_non_integer_iterations_and_non_bool_graph_are_refused(changes):
     with pytest.raises(MagslamError, match="FilterConfig"):

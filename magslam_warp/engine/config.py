@@ -185,7 +185,8 @@ class FilterConfig:
              "must be an integer >= 0")
         need(self.hijack_particle_count >= self.particle_count, "hijack_particle_count", "must be >= particle_count")
         need(self.hijack_particle_count <= 1_000_000, "hijack_particle_count", "must be <= 1,000,000")
-        need(isinstance(self.reloc_iterations, int) and self.reloc_iterations >= 1, "reloc_iterations",
+        need(isinstance(self.reloc_iterations, int) and not isinstance(self.reloc_iterations, bool)
+             and self.reloc_iterations >= 1, "reloc_iterations",
              "must be an integer >= 1")
         for name in ("reloc_convergence_spread", "speed_error", "speed_error_ratio", "turn_rate_error",
                      "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max"):
@@ -198,6 +199,7 @@ class FilterConfig:
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
+        need(isinstance(self.graph, bool), "graph", "must be True or False")
         need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)
              and self.mag_unknown_score <= 0, "mag_unknown_score", "must be a finite number <= 0")
         need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",
