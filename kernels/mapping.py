@@ -2,12 +2,21 @@
 
 Each beam of the entry's scan is traversed from the estimated pose with the same exact grid
 traversal as the ray cast. For a return in [range_min, range_max) the cell that holds the end
-point is *occupied* and every cell before it *free*; a no-return reading only clears cells whose
-entry distance is below ``free_clear_limit``; dropouts (NaN) and readings under range_min are
-skipped, as is everything outside the grid. A cell is updated at most once per scan: the first
-pass marks cells (``atomic_max``, occupied beats free), the second pass claims each mark with
-``atomic_exch`` and applies ``clamp(l + l_occ or l_free, l_min, l_max)`` exactly once, so the
-result does not depend on thread order. The byte grid used by the ray cast is refreshed in the
+point is *occupied* and every cell before it *free* (the paper's update). A no-return reading
+(range >= range_max) only clears cells whose entry distance is below ``free_clear_limit``, and
+its clearing ray stops before the first cell that is currently occupied (log-odds above
+``threshold``, the ray cast's occupied threshold, as the map stood before this scan): a
+no-return says nothing was seen, not that a wall already mapped is gone. Without the stop the
+simulator's random no-return dropouts (0.5 % of the beams) cleared fans of cells up to 4 m
+straight through mapped walls, which then counted as known free space outside the corridors
+(white fans in the final maps, hijack particles drawn there). Dropouts (NaN) and readings
+under range_min are skipped, as is everything outside the grid. A cell is updated at most once
+per scan: the first pass marks cells (``atomic_max``, occupied beats free), the second pass
+claims each mark with ``atomic_exch`` and applies ``clamp(l + l_occ or l_free, l_min, l_max)``
+exactly once, so the result does not depend on thread order. The occupied-cell stop is applied
+in the first pass only, which reads the log-odds while nobody writes them; the second pass
+walks each beam's full length and claims whatever marks lie on it, a superset of the cells its
+first pass marked, so every mark is still claimed exactly once. The byte grid used by the ray cast is refreshed in the
 same pass (1 where the log-odds exceed ``threshold``), and the per-run bounding box of the known
 (ever updated) cells grows with ``atomic_min``/``atomic_max``.
 """
@@ -125,6 +134,8 @@ def scan_update_kernel(
             last = 1
         idx = base + iy * width + ix
         if phase == 0:
+            if hit == 0 and occupancy[idx] > threshold:
+                return
             wp.atomic_max(mark, idx, value)
         else:
             old = wp.atomic_exch(mark, idx, 0)
@@ -173,7 +184,9 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         cast: Byte grid for the ray cast, flat, refreshed where occupancy changes.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
         beam_stride: Map every ``beam_stride``-th beam.
-        free_clear_limit: Range [m] up to which a no-return reading clears cells.
+        free_clear_limit: Range [m] up to which a no-return reading clears cells; the clearing
+            stops before the first cell whose log-odds exceed ``threshold``.
+        threshold: Occupied threshold of the log-odds (ray-cast grid and no-return stop).
     """
     beams = -(-beam_angles.shape[0] // int(beam_stride))
     args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), int(width), int(height),

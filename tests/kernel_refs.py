@@ -250,13 +250,14 @@ def bilinear(values: np.ndarray, u: float, v: float) -> float:
 
 # --- occupancy map update (kernels/mapping.py) ----------------------------------------------
 def scan_marks(width, height, origin, cell, pose, ranges, angles, *, beam_stride, range_min, range_max,
-               free_clear_limit) -> np.ndarray:
+               free_clear_limit, log_odds, occupied_threshold) -> np.ndarray:
     """Marks (H, W) of one scan: 1 free, 2 occupied (occupied beats free), 0 untouched.
 
     A return in [range_min, range_max) frees the cells the beam enters before its end point and
     occupies the cell holding the end point (when that lies inside the grid); a no-return reading
-    frees the cells entered before ``free_clear_limit``; NaN and short readings are skipped.
-    Beam directions are formed in float32 as the kernel does.
+    frees the cells entered before ``free_clear_limit`` up to, not including, the first cell whose
+    log-odds in ``log_odds`` (H, W), the map before this scan, exceed ``occupied_threshold``; NaN
+    and short readings are skipped. Beam directions are formed in float32 as the kernel does.
     """
     marks = np.zeros((height, width), np.int8)
     gx, gy = (pose[0] - origin[0]) / cell, (pose[1] - origin[1]) / cell
@@ -271,6 +272,8 @@ def scan_marks(width, height, origin, cell, pose, ranges, angles, *, beam_stride
         ex, ey = gx + d_end * math.cos(a), gy + d_end * math.sin(a)
         end_inside = 0 <= ex < width and 0 <= ey < height
         for n, (ix, iy, _) in enumerate(cells):
+            if not hit and log_odds[iy, ix] > occupied_threshold:
+                break
             occupied = hit and end_inside and n == len(cells) - 1
             marks[iy, ix] = max(marks[iy, ix], 2 if occupied else 1)
     return marks

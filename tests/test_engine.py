@@ -165,7 +165,8 @@ def test_final_maps_equal_a_numpy_replay_of_every_scan_at_the_recorded_estimates
         marks = ref.scan_marks(g.width, g.height, (g.origin_x, g.origin_y), g.cell_size, pose,
                                hijacked.ranges[step].astype(np.float32), hijacked.beam_angles,
                                beam_stride=c.map_beam_stride, range_min=hijacked.range_min,
-                               range_max=hijacked.range_max, free_clear_limit=c.free_clear_limit)
+                               range_max=hijacked.range_max, free_clear_limit=c.free_clear_limit,
+                               log_odds=occ, occupied_threshold=c.occupied_threshold)
         occ = ref.apply_marks(occ, marks, occupied=c.log_odds_occupied, free=c.log_odds_free, lo=c.log_odds_min,
                               hi=c.log_odds_max)
         samples.setdefault(mg.cell_of(*pose[:2]), []).append(hijacked.mag_planar[step])

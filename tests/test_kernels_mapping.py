@@ -47,9 +47,12 @@ class Maps:
         return self.occupancy.numpy().reshape(self.runs, H, W).astype(np.float64)
 
 
-def marks_ref(pose, scan, angles, beam_stride=1):
+def marks_ref(pose, scan, angles, beam_stride=1, log_odds=None, threshold=0.0):
+    """Reference marks of one scan on the map ``log_odds`` (H, W) as it was before it (default empty)."""
     return ref.scan_marks(W, H, ORIGIN, CELL, np.asarray(pose, np.float32).astype(np.float64),
-                          np.asarray(scan, np.float32), angles, beam_stride=beam_stride, **SENSOR)
+                          np.asarray(scan, np.float32), angles, beam_stride=beam_stride,
+                          log_odds=np.zeros((H, W)) if log_odds is None else log_odds,
+                          occupied_threshold=threshold, **SENSOR)
 
 
 def clear_of_grid_lines(pose, angles, scan, margin=2e-3):
@@ -72,12 +75,15 @@ def clear_of_grid_lines(pose, angles, scan, margin=2e-3):
 def test_three_scans_of_two_runs_match_the_reference_cell_for_cell(device):
     """Random poses (one partly outside the grid) and scans mixing returns, no-returns, NaN and
     short readings; three scans so the clamps at -1 and 1.5 are reached. Log-odds, the cast grid
-    (log-odds > 0) and the known-cell box match NumPy exactly; the marks are cleared again."""
+    (log-odds > 0) and the known-cell box match NumPy exactly; the marks are cleared again. Some
+    no-return beams of the later scans run into cells mapped occupied by the earlier ones (the
+    reference marks differ from those on an empty map), so the stop is exercised too."""
     rng = np.random.default_rng(0)
     angles = np.linspace(-np.pi, np.pi, 73, endpoint=False).astype(np.float32)
     maps = Maps(2, device)
     want = np.zeros((2, H, W))
     touched = np.zeros((2, H, W), bool)
+    stopped = 0
     for scan_no in range(3):
         poses = np.array([[rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), rng.uniform(-np.pi, np.pi)],
                           [1.6, 1.2, rng.uniform(-np.pi, np.pi)]])
@@ -90,11 +96,12 @@ def test_three_scans_of_two_runs_match_the_reference_cell_for_cell(device):
             scans.append(clear_of_grid_lines(poses[r], angles, scan))
         maps.update(poses, np.stack(scans), angles)
         for r in range(2):
-            marks = marks_ref(poses[r], scans[r], angles)
+            marks = marks_ref(poses[r], scans[r], angles, log_odds=want[r])
+            stopped += np.count_nonzero(marks != marks_ref(poses[r], scans[r], angles))
             want[r] = ref.apply_marks(want[r], marks, occupied=0.85, free=-0.4, lo=-1.0, hi=1.5)
             touched[r] |= marks > 0
         np.testing.assert_allclose(maps.log_odds(), want, atol=1e-6, err_msg=f"scan {scan_no}")
-    assert np.any(want == 1.5) and np.any(want == -1.0)
+    assert np.any(want == 1.5) and np.any(want == -1.0) and stopped > 0
     np.testing.assert_array_equal(maps.cast.numpy().reshape(2, H, W), (want > 0).astype(np.uint8))
     assert np.all(maps.mark.numpy() == 0)
     for r in range(2):
@@ -124,6 +131,42 @@ def test_a_no_return_clears_only_up_to_the_limit():
     l = maps.log_odds()[0]
     np.testing.assert_allclose(l[10, 5:18], -0.4, rtol=1e-6)
     assert np.count_nonzero(l) == 13 and l.max() == 0
+
+
+def test_a_no_return_does_not_clear_behind_a_mapped_wall():
+    """A return at 0.73 m along +x from x = 5.5 cells maps cell 12 occupied (0.85 > 0). A no-return
+    along the same line then frees cells 5..11 again but stops at the wall: cell 12 keeps 0.85 and
+    cells 13..17, which the no-return would clear on an empty map, stay unknown."""
+    maps = Maps(1)
+    pose = (ORIGIN[0] + 5.5 * CELL, ORIGIN[1] + 10.5 * CELL, 0.0)
+    maps.update([pose], [0.73], [0.0])
+    maps.update([pose], [3.5], [0.0])
+    l = maps.log_odds()[0]
+    np.testing.assert_allclose(l[10, 5:12], -0.8, rtol=1e-6)
+    np.testing.assert_allclose(l[10, 12], 0.85, rtol=1e-6)
+    assert np.count_nonzero(l) == 8
+    assert maps.cast.numpy().reshape(H, W)[10, 12] == 1
+
+
+def test_only_cells_above_the_threshold_stop_a_no_return_and_returns_still_cross_walls():
+    """The same wall (cell 12 at 0.85). With threshold 1.0 it is not occupied, so a no-return
+    clears through it (0.45) and on to cell 17. A return at 1.03 m (cell 15) crosses the wall
+    cell with the paper's update whatever its log-odds: 12 is freed, 15 occupied."""
+    pose = (ORIGIN[0] + 5.5 * CELL, ORIGIN[1] + 10.5 * CELL, 0.0)
+    maps = Maps(1)
+    maps.update([pose], [0.73], [0.0], threshold=1.0)
+    maps.update([pose], [3.5], [0.0], threshold=1.0)
+    l = maps.log_odds()[0]
+    np.testing.assert_allclose(l[10, 12], 0.45, rtol=1e-6)
+    np.testing.assert_allclose(l[10, 13:18], -0.4, rtol=1e-6)
+    assert np.count_nonzero(l) == 13
+    maps = Maps(1)
+    maps.update([pose], [0.73], [0.0])
+    maps.update([pose], [1.03], [0.0])
+    l = maps.log_odds()[0]
+    np.testing.assert_allclose(l[10, 12], 0.45, rtol=1e-6)
+    np.testing.assert_allclose(l[10, 13:15], -0.4, rtol=1e-6)
+    np.testing.assert_allclose(l[10, 15], 0.85, rtol=1e-6)
 
 
 def test_each_cell_is_updated_once_per_scan_and_occupied_beats_free():
