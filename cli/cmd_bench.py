@@ -18,6 +18,7 @@ import typer
 
 from magslam_warp.cli.common import error_boundary
 from magslam_warp.errors import MagslamError
+from magslam_warp.warp_setup import quiet_warp
 
 bench_app = typer.Typer(help="Benchmarks: ray casting, the filter step, the sweep.", no_args_is_help=True)
 
@@ -44,11 +45,6 @@ def load_bench(name: str):
     spec.loader.exec_module(module)
     return module
 
-
-def _quiet():
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING   # Warp 1.19 dropped config.quiet
 
 
 @bench_app.command("raycast")
@@ -80,7 +76,7 @@ def raycast(
 @error_boundary
 def _raycast(image, resolution, rays, max_range, device, methods, repeats, sample, seed, block_dim, threshold,
              transfer_rays, append) -> None:
-    _quiet()
+    quiet_warp()
     mod = load_bench("bench_raycast")
     res = mod.run_raycast(image if image is not None else mod.DEFAULT_MAP, resolution=resolution, rays=rays,
                           max_range_cells=max_range, device=device, repeats=repeats, sample=sample, seed=seed,
@@ -117,7 +113,7 @@ def step(
 
 @error_boundary
 def _step(recording, device, sizes, entries, warmup, start, profile, graph_compare, append) -> None:
-    _quiet()
+    quiet_warp()
     mod = load_bench("bench_step")
     res = mod.run_step(recording if recording is not None else mod.DEFAULT_RECORDING, device=device,
                        sizes=mod.parse_sizes(sizes) if sizes else None, entries=entries, warmup=warmup, start=start,

@@ -11,6 +11,7 @@ import typer
 
 from magslam_warp.cli.common import error_boundary
 from magslam_warp.errors import MagslamError
+from magslam_warp.warp_setup import quiet_warp
 
 
 class PhaseProgress:
@@ -94,13 +95,11 @@ def run(
 ) -> None:
     """Run the SLAM filter on a recording and write maps (PNG, ROS PGM + YAML), trajectories (TUM),
     the paper's figures and, with --viz, a Foxglove MCAP; print the pose error after relocalization."""
-    import warp as wp
-
     from magslam_warp.engine import FilterConfig
     from magslam_warp.io import load_recording
     from magslam_warp.outputs.run import RunRequest, resolve_modes, run_recording
 
-    wp.config.log_level = wp.LOG_WARNING   # no "Warp initialized" / "Module ... load" lines
+    quiet_warp()   # no "Warp initialized" / "Module ... load" lines
 
     modes = resolve_modes(mode)
     if viz is not None and viz.suffix.lower() != ".mcap":

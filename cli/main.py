@@ -6,12 +6,12 @@ call the library and present the result, nothing more.
 
 from __future__ import annotations
 
-import os
 import sys
 
 import typer
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.warp_setup import quiet_warp
 
 app = typer.Typer(
     name="magslam-warp",
@@ -30,19 +30,6 @@ def _register_all() -> None:
 
 
 _register_all()
-
-
-def quiet_warp() -> None:
-    """Keep Warp's start-up banner and per-module load lines off the terminal.
-
-    MAGSLAM_WARP_VERBOSE=1 keeps them (useful when reporting a kernel-compilation problem).
-    """
-    if os.environ.get("MAGSLAM_WARP_VERBOSE"):
-        return
-    import warp as wp
-
-    # Warp 1.19 dropped config.quiet; the banner and module-load lines are info-level logs.
-    wp.config.log_level = wp.LOG_WARNING
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -12,7 +12,7 @@ import pytest
 def _devices() -> list[str]:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # Warp 1.19 dropped config.quiet
     wp.init()
     return ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 

@@ -33,6 +33,7 @@ from typing import Any, Callable, Iterable, Iterator
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
+from magslam_warp.warp_setup import quiet_warp  # noqa: F401  (re-exported for the Ray tasks)
 
 INJECT_ENV = "MAGSLAM_SWEEP_INJECT_FAILURE"
 # worker errors worth another try: CUDA/driver errors (Warp raises RuntimeError), I/O and memory
@@ -120,20 +121,6 @@ def cuda_device_count() -> int:
         return int(wp.get_cuda_device_count())
     except Exception:                                 # no warp / no driver: a CPU machine
         return 0
-
-
-def quiet_warp() -> None:
-    """Keep Warp's banner and module-load lines out of a worker's output (MAGSLAM_WARP_VERBOSE=1
-    keeps them). Warp 1.19 reads ``config.log_level``; older versions read ``config.quiet``."""
-    if os.environ.get("MAGSLAM_WARP_VERBOSE"):
-        return
-    try:
-        import warp as wp
-    except ImportError:
-        return
-    wp.config.quiet = True
-    if hasattr(wp.config, "log_level"):
-        wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
 
 
 # --- the worker process ----------------------------------------------------------------------
