@@ -185,9 +185,11 @@ def test_viz_mcap_channels_counts_and_samples(done, recording, reference_runs):
         tails = [np.frombuffer(data[-cells:], np.int8) for _, _, data in mcap.raw[f"/{ns}/map"]]
         np.testing.assert_array_equal(tails[-1], final)
         # the map grows (a cell whose evidence sums back to log-odds 0 shows unknown again, so the
-        # count need not rise every step) and stands still while the run relocalizes
+        # count need not rise every step) and stands still while the run relocalizes; since
+        # no-return beams stop at mapped walls it grows by ~1.3x from step 0 to the hijack here
+        # (1978 -> 2642 known cells measured), no longer by the 2x the fans through walls gave
         known = [int(np.sum(t >= 0)) for t in tails]
-        assert 0 < known[0] and 2 * known[0] < known[HIJACK - 1] < known[-1]
+        assert 0 < known[0] and 1.15 * known[0] < known[HIJACK - 1] < known[-1], known[::25]
         frozen = np.flatnonzero(run.relocalizing)
         assert frozen[0] == HIJACK and frozen.size == RELOC
         for e in frozen:

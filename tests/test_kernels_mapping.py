@@ -9,6 +9,8 @@ import warp as wp
 
 import kernel_refs as ref
 from magslam_warp.kernels.mapping import launch_scan_update
+from magslam_warp.outputs.replay import OccupancyReplay, ReplayConfig
+from magslam_warp.engine.grid import GridSpec
 
 ORIGIN = (-2.0, -1.5)
 CELL = 0.1
@@ -167,6 +169,28 @@ def test_only_cells_above_the_threshold_stop_a_no_return_and_returns_still_cross
     np.testing.assert_allclose(l[10, 12], 0.45, rtol=1e-6)
     np.testing.assert_allclose(l[10, 13:15], -0.4, rtol=1e-6)
     np.testing.assert_allclose(l[10, 15], 0.85, rtol=1e-6)
+
+
+def test_the_foxglove_replay_applies_the_same_no_return_stop_as_the_kernel():
+    """Beams along the four axes from a cell centre (no corner clipping, where the replay's
+    sampling may differ): a scan of returns maps walls, then scans mixing no-returns and returns
+    follow. The replay's log-odds equal the kernel's cell for cell, and cells behind the walls
+    that an empty map's no-returns would clear stay unknown in both."""
+    angles = np.array([0.0, np.pi / 2, np.pi, -np.pi / 2], np.float32)
+    pose = (ORIGIN[0] + 20.5 * CELL, ORIGIN[1] + 15.5 * CELL, 0.0)
+    scans = [[0.62, 0.47, 0.83, 0.36], [3.5, 3.5, 0.83, 3.5], [3.5, 0.47, 3.5, 3.5], [3.5, 3.5, 1.0, 0.36]]
+    maps = Maps(1)
+    config = ReplayConfig(logodds_occupied=0.85, logodds_free=-0.4, logodds_min=-1.0, logodds_max=1.5,
+                          free_clear_limit=SENSOR["free_clear_limit"], occupied_threshold=0.0)
+    replay = OccupancyReplay(GridSpec(ORIGIN[0], ORIGIN[1], CELL, W, H), angles, SENSOR["range_min"],
+                             SENSOR["range_max"], config)
+    for scan in scans:
+        maps.update([pose], scan, angles)
+        replay.insert(pose, np.array(scan))
+        np.testing.assert_allclose(replay.logodds, maps.log_odds()[0], atol=1e-6)
+    l = replay.logodds
+    assert l[15, 26] > 0 and np.all(l[15, 27:33] == 0)      # +x wall at 0.62 m: nothing cleared behind it
+    assert l[20, 20] > 0 and np.all(l[21:28, 20] == 0)      # +y wall at 0.47 m
 
 
 def test_each_cell_is_updated_once_per_scan_and_occupied_beats_free():

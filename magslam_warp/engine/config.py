@@ -96,7 +96,12 @@ class FilterConfig:
         log_odds_max: Upper clamp of the log-odds (default 4.0).
         occupied_threshold: A cell is occupied for the ray cast when its log-odds exceed this
             (default 0.0, i.e. p > 0.5); unknown cells (log-odds 0) count as free.
-        free_clear_limit: A no-return reading clears cells up to this range [m] (default 4.0).
+        free_clear_limit: A no-return reading clears cells up to this range [m] (default 4.0),
+            and its clearing stops before the first cell already mapped occupied (log-odds above
+            ``occupied_threshold``): a no-return means nothing was seen, not that a mapped wall
+            is gone. Without the stop, random no-return dropouts cleared fans of cells through
+            the walls, which the final maps showed and the hijack reset drew particles into.
+            Returns keep the paper's update (every crossed cell freed).
         map_beam_stride: Map every n-th beam (default 1).
         mag_cell_size: Magnetic map cell size [m] (default 0.2).
         mag_sigma: Magnetic likelihood standard deviation [sensor units] (default 1.0: the

@@ -9,7 +9,9 @@ is updated according to the mean location among the new distribution").
 Occupancy update (log-odds, clamped): every beam with a valid return ``range_min <= r <
 range_max`` lowers the cells it crosses before the hit by ``logodds_free`` and raises the cell of
 the hit by ``logodds_occupied``; a no-return beam (``r >= range_max``) only clears cells up to
-``free_clear_limit`` m; NaN beams (dropouts) change nothing. Each cell is updated at most once
+``free_clear_limit`` m and stops before the first cell already occupied (log-odds above
+``occupied_threshold`` before this scan), as the engine's kernel does, so a random no-return does
+not clear a mapped wall; NaN beams (dropouts) change nothing. Each cell is updated at most once
 per scan (a hit wins over a free crossing). The crossed cells are found by sampling each ray
 every ``cell_size / 3``, which visits the same cells as exact grid traversal except where a ray
 just clips a cell corner. This is a visualisation of the map, not the engine's own map: the
@@ -37,6 +39,8 @@ class ReplayConfig:
         logodds_min: Lower clamp (default -5).
         logodds_max: Upper clamp (default 5).
         free_clear_limit: No-return beams clear cells up to this distance [m] (default 4.0).
+        occupied_threshold: A no-return beam stops clearing before the first cell whose log-odds
+            exceed this (default 0.0).
         beam_stride: Insert every n-th beam (default 1).
     """
 
@@ -45,15 +49,17 @@ class ReplayConfig:
     logodds_min: float = -5.0
     logodds_max: float = 5.0
     free_clear_limit: float = 4.0
+    occupied_threshold: float = 0.0
     beam_stride: int = 1
 
     @classmethod
     def from_filter_config(cls, config) -> "ReplayConfig":
         """The map-update fields of the engine's FilterConfig (``log_odds_*``, ``free_clear_limit``,
-        ``map_beam_stride``), defaults for those it lacks."""
+        ``occupied_threshold``, ``map_beam_stride``), defaults for those it lacks."""
         names = {"logodds_occupied": ("log_odds_occupied",), "logodds_free": ("log_odds_free",),
                  "logodds_min": ("log_odds_min",), "logodds_max": ("log_odds_max",),
-                 "free_clear_limit": ("free_clear_limit",), "beam_stride": ("map_beam_stride",)}
+                 "free_clear_limit": ("free_clear_limit",), "occupied_threshold": ("occupied_threshold",),
+                 "beam_stride": ("map_beam_stride",)}
         values = {}
         for field, candidates in names.items():
             for name in candidates:
@@ -107,16 +113,22 @@ class OccupancyReplay:
         count = np.ceil(free_len / self._step).astype(np.int64)
         beam = np.repeat(np.arange(r.size), count)
         first = np.cumsum(count) - count
-        d = (np.arange(beam.size) - first[beam]) * self._step
-        free_cells = self._cells(x + d * c[beam], y + d * s[beam])
+        sample = np.arange(beam.size)
+        d = (sample - first[beam]) * self._step
+        cells, inside = self._index(x + d * c[beam], y + d * s[beam])
+        flat = self.logodds.reshape(-1)
+        cfg = self.config
+        # a no-return beam stops clearing at its first sample in a cell occupied before this scan
+        blocked = miss[beam] & inside & (flat[cells] > cfg.occupied_threshold)
+        stop = np.full(r.size, beam.size)
+        np.minimum.at(stop, beam[blocked], sample[blocked])
+        free_cells = cells[inside & (sample < stop[beam])]
         hit_cells = self._cells(x + r[hit] * c[hit], y + r[hit] * s[hit])
         # a hit wins over a free crossing; duplicates in a fancy assignment write one value,
         # so each cell changes at most once per scan
         self._mask[hit_cells] = True
         free_cells = free_cells[~self._mask[free_cells]]
         self._mask[hit_cells] = False
-        flat = self.logodds.reshape(-1)
-        cfg = self.config
         flat[free_cells] = np.clip(flat[free_cells] + cfg.logodds_free, cfg.logodds_min, cfg.logodds_max)
         flat[hit_cells] = np.clip(flat[hit_cells] + cfg.logodds_occupied, cfg.logodds_min, cfg.logodds_max)
         self._touched.append(free_cells)
@@ -137,10 +149,15 @@ class OccupancyReplay:
         return self._percent
 
     def _cells(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        cells, ok = self._index(px, py)
+        return cells[ok]
+
+    def _index(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat cell index of every point (0 outside the grid) and whether it lies inside."""
         col = np.floor((px - self.origin[0]) / self.cell_size).astype(np.int64)
         row = np.floor((py - self.origin[1]) / self.cell_size).astype(np.int64)
         ok = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
-        return row[ok] * self.width + col[ok]
+        return np.where(ok, row * self.width + col, 0), ok
 
 
 class MagneticReplay:
