@@ -16,9 +16,9 @@ claims each mark with ``atomic_exch`` and applies ``clamp(l + l_occ or l_free, l
 exactly once, so the result does not depend on thread order. The occupied-cell stop is applied
 in the first pass only, which reads the log-odds while nobody writes them; the second pass
 walks each beam's full length and claims whatever marks lie on it, a superset of the cells its
-first pass marked, so every mark is still claimed exactly once. The byte grid used by the ray cast is refreshed in the
-same pass (1 where the log-odds exceed ``threshold``), and the per-run bounding box of the known
-(ever updated) cells grows with ``atomic_min``/``atomic_max``.
+first pass marked, so every mark is still claimed exactly once. The byte grid used by the ray
+cast is refreshed in the same pass (1 where the log-odds exceed ``threshold``), and the per-run
+bounding box of the known (ever updated) cells grows with ``atomic_min``/``atomic_max``.
 """
 
 from __future__ import annotations
