@@ -7,8 +7,7 @@ MAGSLAM=${MAGSLAM:-magslam-warp}
 
 # The paper's Fig. 4 experiment: segment 1 left to right, HIJACK, segment 2 into the elevator lobby.
 $MAGSLAM simulate hallway-elevator.txt  --world hallway-elevator --seed 1 --format text
-$MAGSLAM simulate hallway-elevator.mcap --world hallway-elevator --seed 1 --format mcap
 # No marked hijack (a sweep injects hijacks into these).
 $MAGSLAM simulate hallway.mcap          --world hallway          --seed 2 --format mcap
 $MAGSLAM simulate office-loop.mcap      --world office-loop      --seed 3 --format mcap
-ls -l hallway-elevator.txt hallway-elevator.mcap hallway.mcap office-loop.mcap
+ls -l hallway-elevator.txt hallway.mcap office-loop.mcap
