@@ -209,6 +209,31 @@ def test_truncated_file_is_read_up_to_its_last_complete_chunk_with_a_warning(tmp
     np.testing.assert_array_equal(cut.time, full.time[:n])
 
 
+@pytest.mark.parametrize("cut", [1, 3, 8])
+def test_cut_closing_magic_is_a_truncated_tail_with_a_warning(tmp_path, cut):
+    full_path, cut_path = tmp_path / "full.mcap", tmp_path / "cut.mcap"
+    write_ros2_bag(full_path)
+    data = full_path.read_bytes()
+    cut_path.write_bytes(data[:-cut])
+    size = len(data) - cut
+    with pytest.warns(UserWarning, match=rf"^\S*cut\.mcap: MCAP ends at byte {size} inside its closing magic "
+                                         rf"\({8 - cut} of 8 bytes from byte {len(data) - 8}: the file was cut "
+                                         rf"after its footer\); read every record before it$"):
+        got = read_mcap(cut_path)
+    want = read_mcap(full_path)
+    assert got.equals(want), describe_difference(got, want)
+
+
+def test_wrong_closing_magic_is_an_error_at_its_byte(tmp_path):
+    path = tmp_path / "bad.mcap"
+    write_ros2_bag(path)
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(MagslamError, match=rf"bad\.mcap: record \d+ at byte {len(data) - 8}: bad closing magic"):
+        read_mcap(path)
+
+
 def test_truncated_before_any_scan_is_one_clear_error(tmp_path):
     full = tmp_path / "full.mcap"
     write_ros2_bag(full)

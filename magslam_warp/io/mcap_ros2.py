@@ -319,6 +319,7 @@ class _McapIngest:
         self.inner = None
         self.finished = False
         self.truncated_at: int | None = None
+        self.magic_cut_at: tuple[int, int] | None = None  # (byte, magic bytes present) when the file ends in it
         self.generic = None
         self.batched: dict[int, object] = {}
         self.message_counts: dict[int, int] = {}
@@ -356,6 +357,7 @@ class _McapIngest:
             try:
                 if opcode == _OP_FOOTER:
                     self.finished = True
+                    self._closing_magic(pos)
                     return
                 if opcode == _OP_CHUNK:
                     self._chunk(body)
@@ -373,6 +375,18 @@ class _McapIngest:
                 raise self.fail(str(exc)) from None
             except (ValueError, struct.error) as exc:
                 raise self.fail(f"undecodable message: {exc}") from None
+
+    def _closing_magic(self, pos: int) -> None:
+        """Check the 8 magic bytes after the footer; a cut-off magic is a truncated tail (``magic_cut_at``)."""
+        tail = self.fh.read(len(MAGIC))
+        if tail == MAGIC:
+            return
+        if MAGIC.startswith(tail):
+            self.magic_cut_at = (pos, len(tail))
+            return
+        self.record += 1
+        self.offset = pos
+        raise _Corrupt(f"bad closing magic {bytes(tail[:8])!r} after the footer (expected {MAGIC!r})")
 
     def _chunk(self, body: bytes) -> None:
         c = _Cursor(body)
@@ -657,6 +671,11 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
     if not ingest.finished:
         warnings.warn(f"{os.fspath(path)}: MCAP ends at byte {ingest.truncated_at} without a footer (the writer "
                       f"did not finish); read the {sum(s.count() for s in ingest.scans.values())} scans before it",
+                      stacklevel=2)
+    if ingest.magic_cut_at is not None:
+        at, have = ingest.magic_cut_at
+        warnings.warn(f"{os.fspath(path)}: MCAP ends at byte {size} inside its closing magic ({have} of 8 bytes "
+                      f"from byte {at}: the file was cut after its footer); read every record before it",
                       stacklevel=2)
     if not scans_of:
         found = sorted({c.topic for c in ingest.channels.values() if c.schema == LASERSCAN})
