@@ -270,7 +270,18 @@ def test_record_length_larger_than_the_file_is_not_allocated(tmp_path):
         read_mcap(path)
 
 
-def _raw_scans(path, counts, *, message_encoding="cdr"):
+def _still_odometry(w, secs):
+    """Register ``/odom`` on the raw mcap Writer ``w`` and publish a standing-still Odometry at each second."""
+    from magslam_warp.io import cdr
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    sid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
+    cid = w.register_channel("/odom", "cdr", sid)
+    for sec in secs:
+        w.add_message(cid, sec * 10**9, cdr.encode_odometry(sec, 0, "odom", "base_link", 0, 0, 0, 0, 0), sec * 10**9)
+
+
+def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None, chunked=True):
     """An MCAP written with the raw mcap Writer and this package's CDR encoder: one scan per count."""
     from mcap.writer import Writer
 
@@ -278,15 +289,19 @@ def _raw_scans(path, counts, *, message_encoding="cdr"):
     from magslam_warp.io.ros2_msgdefs import full_definition
 
     with open(path, "wb") as fh:
-        w = Writer(fh)
+        w = Writer(fh, use_chunking=chunked)
         w.start(profile="ros2", library="test")
         sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
                                 full_definition("sensor_msgs/msg/LaserScan").encode())
         cid = w.register_channel("/scan", message_encoding, sid)
         for k, n in enumerate(counts):
-            data = cdr.encode_laserscan(100 + k, 0, "laser", (-1, 1, 2 / (n - 1), 0, 0.1, 0, 5),
-                                        np.full(n, 1.5, np.float32))
+            ranges = np.full(n, 1.5, np.float32)
+            if poke is not None and poke[0] == k:  # (scan, beam, value)
+                ranges[poke[1]] = poke[2]
+            data = cdr.encode_laserscan(100 + k, 0, "laser", (-1, 1, 2 / (n - 1), 0, 0.1, 0, 5), ranges)
             w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
+        if odometry:
+            _still_odometry(w, [100, 100 + len(counts)])
         w.finish()
 
 
@@ -304,6 +319,37 @@ def test_laser_scan_with_a_different_beam_count_is_an_error(tmp_path):
                                            r"undecodable message on /scan: LaserScan on /scan has 4 ranges, "
                                            r"expected 5 like the first scan"):
         read_mcap(tmp_path / "w.mcap")
+
+
+@pytest.mark.parametrize("batched", [True, False])
+def test_negative_range_names_the_message_and_the_scan(tmp_path, monkeypatch, batched):
+    _raw_scans(tmp_path / "neg.mcap", [4, 4, 4, 4], poke=(2, 1, -0.5))
+    if not batched:
+        _one_by_one(monkeypatch)
+    # the chunk holds Schema, Channel, then the scans: scan 2 is chunk record 5
+    with pytest.raises(MagslamError, match=r"^\S*neg\.mcap: record \d+ at byte \d+ \(chunk record 5 at chunk byte "
+                                           r"\d+\): LaserScan on /scan \(scan 2 in file order, stamp "
+                                           r"102\.000000000 s\): range -0\.5 at beam 1 is negative \(1 such\); "
+                                           r"ranges must be >= 0 \(NaN is a dropout"):
+        read_mcap(tmp_path / "neg.mcap")
+
+
+def test_negative_range_outside_a_chunk_names_its_record(tmp_path):
+    _raw_scans(tmp_path / "neg.mcap", [4, 4, 4], poke=(0, 3, -2.0), chunked=False)
+    data = (tmp_path / "neg.mcap").read_bytes()
+    with pytest.raises(MagslamError, match=r"neg\.mcap: record (\d+) at byte (\d+): LaserScan on /scan \(scan 0 "
+                                           r"in file order, stamp 100\.000000000 s\): range -2\.0 at beam 3") as err:
+        read_mcap(tmp_path / "neg.mcap")
+    at = int(str(err.value).split(" at byte ")[1].split(":")[0])
+    assert data[at] == 0x05  # the Message record that holds the scan
+
+
+@pytest.mark.parametrize("value", [np.nan, -np.inf, np.inf, 0.0])
+def test_nan_and_infinite_ranges_are_not_negative(tmp_path, value):
+    _raw_scans(tmp_path / "ok.mcap", [4, 4, 4], poke=(1, 2, value))
+    rec = read_mcap(tmp_path / "ok.mcap")
+    expect = {0.0: 0.0, np.inf: 5.0}.get(value, np.nan)  # +Inf: no return (range_max); NaN, -Inf: dropout
+    np.testing.assert_array_equal(rec.ranges[1, 2], np.float32(expect))
 
 
 def test_laser_scan_declaring_more_ranges_than_it_holds(tmp_path):

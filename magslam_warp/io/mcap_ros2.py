@@ -271,6 +271,11 @@ def _announced_counts(fh, size: int) -> dict[int, int]:
     return {}
 
 
+def _negative(ranges: np.ndarray) -> np.ndarray:
+    """Finite negative readings (NaN and -Inf are dropouts under REP 117, not errors)."""
+    return (ranges < 0) & ~np.isneginf(ranges)
+
+
 def _decoder_for(schema: str):
     return {LASERSCAN: cdr.decode_laserscan, ODOMETRY: cdr.decode_odometry, MAGNETIC: cdr.decode_magnetic_field,
             TWIST: cdr.decode_twist_stamped, POSE: cdr.decode_pose_stamped, HEADER: cdr.decode_header}.get(schema)
@@ -471,6 +476,9 @@ class _McapIngest:
         """Decode one message of a chunk; errors name the chunk record."""
         try:
             self.handlers[channel_id](view[start:stop], log_time)
+        except _Corrupt:
+            self.inner = (k, pos)
+            raise
         except (ValueError, struct.error) as exc:
             self.inner = (k, pos)
             raise _Corrupt(f"undecodable message on {self.channels[channel_id].topic}: {exc}") from None
@@ -565,6 +573,8 @@ class _McapIngest:
             if out is None:
                 return False
             stamps, fields, ranges = out
+            if _negative(ranges).any():
+                return False  # the one-by-one handler names the message
             scans = self.scans.get(cid)
             if scans is None:
                 if ranges.shape[1] < 2:
@@ -588,6 +598,11 @@ class _McapIngest:
             elif ranges.size != scans.beams:
                 raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
                                  f"{scans.beams} like the first scan")
+            bad = np.flatnonzero(_negative(ranges))
+            if bad.size:
+                raise _Corrupt(f"LaserScan on {ch.topic} (scan {scans.count()} in file order, stamp {stamp:.9f} s): "
+                               f"range {float(ranges[bad[0]])!r} at beam {int(bad[0])} is negative ({bad.size} such); "
+                               f"ranges must be >= 0 (NaN is a dropout, +Inf no return, -Inf too close)")
             scans.row()[:] = ranges
             scans.stamps.append(stamp)
         return handle
