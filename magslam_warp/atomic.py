@@ -19,8 +19,12 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     if "r" in mode or "a" in mode:
         raise ValueError("atomic_write only writes new files")
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:
+        # Name the output the user asked for, not the temporary file or a parent that is a file.
+        raise OSError(exc.errno, exc.strerror, str(target)) from None
     try:
         # mkstemp makes the file 0600; outputs get the permissions an ordinary open() would give.
         os.chmod(fd, 0o666 & ~_umask())

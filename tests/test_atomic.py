@@ -42,3 +42,12 @@ def test_read_and_append_modes_are_refused(tmp_path):
         with pytest.raises(ValueError):
             with atomic_write(tmp_path / "x", mode):
                 pass
+
+
+def test_unwritable_target_is_named_not_the_temporary(tmp_path):
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    with pytest.raises(OSError) as err:
+        atomic_write_text(blocker / "out.mcap", "data")
+    assert err.value.filename == str(blocker / "out.mcap")
+    assert ".tmp" not in str(err.value)
