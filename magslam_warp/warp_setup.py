@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
 
 
 def quiet_warp() -> None:
@@ -20,3 +22,33 @@ def quiet_warp() -> None:
     wp.config.quiet = True
     if hasattr(wp.config, "log_level"):
         wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
+
+
+_NO_DRIVER = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
+
+
+def init_warp() -> None:
+    """``wp.init()``, without the native "could not load the CUDA driver" line on CPU-only machines.
+
+    Warp's native library prints that line straight to file descriptor 2 when the machine has no
+    NVIDIA driver, which is the normal case for a CPU run; every other line Warp prints while it
+    starts (errors included) is passed on to stderr unchanged.
+    """
+    import warp as wp
+
+    if getattr(wp._src.context, "runtime", None) is not None:     # already initialised: nothing printed
+        return
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as captured:
+        saved = os.dup(2)
+        os.dup2(captured.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        rest = [line for line in captured.read().splitlines(keepends=True) if not line.startswith(_NO_DRIVER)]
+    if rest:
+        sys.stderr.write(b"".join(rest).decode(errors="replace"))
+        sys.stderr.flush()

@@ -17,6 +17,7 @@ from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, byte
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
+from magslam_warp.warp_setup import init_warp
 
 CPU_BUDGET_BYTES = 2 * 1024**3
 """Memory budget of a chunk on the CPU [bytes]."""
@@ -27,7 +28,7 @@ CUDA_FREE_FRACTION = 0.6
 
 def resolve_device(name: str = "auto") -> str:
     """A Warp device name for ``"auto"`` (CUDA when present, else CPU), ``"cpu"`` or ``"cuda:N"``."""
-    wp.init()
+    init_warp()
     if name == "auto":
         return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
     if name == "cpu":

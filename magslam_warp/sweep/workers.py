@@ -33,7 +33,7 @@ from typing import Any, Callable, Iterable, Iterator
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
-from magslam_warp.warp_setup import quiet_warp  # noqa: F401  (re-exported for the Ray tasks)
+from magslam_warp.warp_setup import init_warp, quiet_warp  # quiet_warp is re-exported for the Ray tasks
 
 INJECT_ENV = "MAGSLAM_SWEEP_INJECT_FAILURE"
 # worker errors worth another try: CUDA/driver errors (Warp raises RuntimeError), I/O and memory
@@ -117,7 +117,7 @@ def cuda_device_count() -> int:
     try:
         import warp as wp
 
-        wp.init()
+        init_warp()
         return int(wp.get_cuda_device_count())
     except Exception:                                 # no warp / no driver: a CPU machine
         return 0
