@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import warnings
 from typing import Callable, TypeVar
 
 import typer
@@ -19,12 +20,19 @@ def fail(message: str) -> typer.Exit:
     return typer.Exit(code=2)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings (a padded scan, a truncated MCAP tail read up to its last whole message) as one line."""
+    typer.echo(f"magslam-warp: warning: {message}", err=True)
+
+
 def error_boundary(func: F) -> F:
     """Wrap a command so that a MagslamError prints one line on stderr and exits with code 2."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
-            return func(*args, **kwargs)
+            with warnings.catch_warnings():              # restores showwarning afterwards
+                warnings.showwarning = _show_warning
+                return func(*args, **kwargs)
         except MagslamError as exc:
             raise fail(str(exc)) from None
         except OSError as exc:

@@ -38,3 +38,19 @@ def test_os_error_names_the_file():
 def test_other_exceptions_are_not_hidden():
     result = runner.invoke(_app(ZeroDivisionError("bug")), [])
     assert result.exit_code == 1 and isinstance(result.exception, ZeroDivisionError)
+
+
+def test_warnings_are_one_line():
+    import warnings
+
+    app = typer.Typer()
+
+    @app.command()
+    @error_boundary
+    def warn() -> None:
+        warnings.warn("tail.mcap: truncated after byte 681033; read up to the last whole message")
+
+    result = runner.invoke(app, [])
+    assert result.exit_code == 0
+    assert result.stderr == ("magslam-warp: warning: tail.mcap: truncated after byte 681033; "
+                             "read up to the last whole message\n")
