@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Annotated, Optional
@@ -47,6 +48,17 @@ class PhaseProgress:
             self.stream.write(f"run: {text}\n")
         self.stream.flush()
         self.last = now
+
+
+def _check_writable(path: Path) -> None:
+    """Raise MagslamError unless a file can be created beside ``path`` (tried, not guessed)."""
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise MagslamError(f"{path}: cannot write the Foxglove file there ({exc.strerror or exc})") from None
 
 
 def _fmt(value, spec: str, unit: str = "") -> str:
@@ -96,6 +108,7 @@ def run(
     """Run the SLAM filter on a recording and write maps (PNG, ROS PGM + YAML), trajectories (TUM),
     the paper's figures and, with --viz, a Foxglove MCAP; print the pose error after relocalization."""
     from magslam_warp.engine import FilterConfig
+    from magslam_warp.engine.batch import resolve_device
     from magslam_warp.io import load_recording
     from magslam_warp.outputs.run import RunRequest, resolve_modes, run_recording
 
@@ -104,6 +117,9 @@ def run(
     modes = resolve_modes(mode)
     if viz is not None and viz.suffix.lower() != ".mcap":
         raise MagslamError(f"{viz}: the Foxglove file must end in .mcap")
+    if viz is not None:                    # fail before the filter runs, not after it
+        _check_writable(viz)
+    resolve_device(device)                 # a device this machine lacks fails before --out is made
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
     config = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})

@@ -133,6 +133,13 @@ def sweep(
 
         parse_selector(viz_runs)          # a typo fails now, not after the sweep
     runner = make_executor(executor, device=device, workers=workers, address=address)
+    if executor == "local":               # a device this machine lacks fails now, before the store is made
+        from magslam_warp.engine.batch import resolve_device
+        from magslam_warp.sweep.workers import parse_devices
+
+        for name in parse_devices(device):
+            if name != "auto":
+                resolve_device(name)
     result = run_sweep(config, paths, resume=resume, progress=ProgressBar(), executor=runner)
     typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
     typer.echo(summary_table(result))
