@@ -139,10 +139,19 @@ def test_motion_poses_option_on_an_odometry_with_twist(tmp_path):
     np.testing.assert_allclose(twist.control[:, 1:], np.column_stack(bag_twist(twist.time - T0)), rtol=2e-6)
 
 
-def test_no_odometry_means_zero_motion(tmp_path):
+def test_no_odometry_is_an_error_that_names_the_schemas_and_the_option(tmp_path):
+    # zero motion would silently run the filter blind to the robot's movement
     write_ros2_bag(tmp_path / "bag.mcap", motion=None)
-    rec = read_mcap(tmp_path / "bag.mcap")
-    assert not np.any(rec.control[:, 1:]) and np.all(rec.control[1:, 0] > 0)
+    with pytest.raises(MagslamError, match=r"^\S*bag\.mcap: no odometry topic \(looked for nav_msgs/msg/Odometry not "
+                                           r"named like ground truth, then geometry_msgs/msg/TwistStamped\); name "
+                                           r"the motion topic with odom_topic=$"):
+        read_mcap(tmp_path / "bag.mcap")
+    # a ground-truth Odometry is not taken as the motion sensor unless it is named
+    write_ros2_bag(tmp_path / "gt.mcap", motion=None, truth="odometry", truth_topic="/ground_truth")
+    with pytest.raises(MagslamError, match=r"gt\.mcap: no odometry topic"):
+        read_mcap(tmp_path / "gt.mcap")
+    rec = read_mcap(tmp_path / "gt.mcap", odom_topic="/ground_truth", motion="poses")
+    assert np.any(rec.control[1:, 1] != 0)
 
 
 def test_topics_are_found_by_schema_name_whatever_they_are_called(tmp_path):
@@ -416,6 +425,7 @@ def test_messages_of_varying_layout_in_one_chunk(tmp_path):
             data = cdr.encode_laserscan(10 + k, 5, "laser" + "_x" * (k % 3), (-1, 1, 1, 0, 0.1, 0, 5),
                                         np.full(3, k, np.float32))
             w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
+        _still_odometry(w, [10])
         w.finish()
     rec = read_mcap(tmp_path / "mixed.mcap")
     np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6))
@@ -449,9 +459,19 @@ def test_sensor_channels_without_messages_count_as_absent(tmp_path):
         for k in range(3):  # a magnetometer, a mocap and an odometry that never published
             data = cdr.encode_laserscan(5 + k, 0, "laser", (-1, 1, 1, 0, 0.1, 0, 5), np.ones(3, np.float32))
             w.add_message(ids["/scan"], (5 + k) * 10**9, data, (5 + k) * 10**9)
+        sid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
+        wheel = w.register_channel("/wheel_odom", "cdr", sid)  # the one that did publish
+        for k in range(3):
+            w.add_message(wheel, (5 + k) * 10**9, cdr.encode_odometry(5 + k, 0, "odom", "base_link", 0, 0, 0, 0.5, 0.1),
+                          (5 + k) * 10**9)
         w.finish()
-    rec = read_mcap(tmp_path / "silent.mcap")
-    assert rec.step_count == 3 and not rec.has_mag and rec.pose is None and not np.any(rec.control[:, 1:])
+    # the silent /odom is preferred by name and has nothing to give: an error, not zero motion
+    with pytest.raises(MagslamError, match=r"silent\.mcap: odometry topic /odom has no messages \(looked for "
+                                           r"nav_msgs/msg/Odometry .*; name the motion topic with odom_topic="):
+        read_mcap(tmp_path / "silent.mcap")
+    rec = read_mcap(tmp_path / "silent.mcap", odom_topic="/wheel_odom")
+    assert rec.step_count == 3 and not rec.has_mag and rec.pose is None
+    np.testing.assert_allclose(rec.control[:, 1:], [[0.5, 0.1]] * 3)
 
 
 def test_announced_message_counts_are_read_from_the_summary(tmp_path):
@@ -504,6 +524,7 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
         cid = w.register_channel("/scan", "cdr", sid)
         for k in range(3):
             w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k, 2.5, 4.0]), (5 + k) * 10**9)
+        _still_odometry(w, [5])
         w.finish()
     rec = read_mcap(tmp_path / "be.mcap")
     np.testing.assert_array_equal(rec.time, [5.25, 6.25, 7.25])

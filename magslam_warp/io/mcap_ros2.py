@@ -23,7 +23,8 @@ How a :class:`Recording` is built:
 * Motion: the odometry twist (linear.x, angular.z) linearly interpolated to the scan stamps
   (clamped at the ends). When every twist is zero (or with ``motion="poses"``) the odometry poses
   are interpolated to the scan stamps and differentiated between consecutive scans instead.
-  Without odometry the motion is zero.
+  A file without odometry (or whose odometry never published) is an error that asks for
+  ``odom_topic=``: zero motion would silently turn the filter into a laser-only localiser.
 * Magnetometer: ``magnetic_field`` [T] linearly interpolated to the scan stamps and stored in uT
   (``metadata["mag_unit"] = "uT"``); NaN outside the magnetometer's time span or where its two
   neighbouring samples are more than ``mag_max_gap`` (0.5 s) apart. Compass: not carried (NaN).
@@ -762,25 +763,26 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     if hijack_topic is not None or HIJACK_TOPIC in hijack_cands.values():
         hijack_cid = _choose(path, "hijack", hijack_cands, hijack_topic or HIJACK_TOPIC, ())
 
-    speed_turn = np.zeros((steps, 2))
-    if odom_cid is not None:
-        table = _sorted(ingest.series[odom_cid].table())
-        if table.shape[0]:
-            if schema_of[odom_cid] == ODOMETRY:
-                twist = table[:, [7, 8]]
-                use_poses = motion == "poses" or (motion == "auto" and not np.any(twist != 0))
-                if use_poses:
-                    yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
-                    poses = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time,
-                                        angle_columns=(2,), outside="clamp")
-                    speed_turn = motion_from_poses(time, poses)
-                else:
-                    speed_turn = interpolate(table[:, 0], twist, time, outside="clamp")
-            else:
-                if motion == "poses":
-                    raise MagslamError(f"{os.fspath(path)}: motion='poses' needs an Odometry topic, "
-                                       f"{topics[odom_cid]} is TwistStamped")
-                speed_turn = interpolate(table[:, 0], table[:, 1:3], time, outside="clamp")
+    if odom_cid is None or not ingest.series[odom_cid].table().shape[0]:
+        what = "no odometry topic" if odom_cid is None else f"odometry topic {topics[odom_cid]} has no messages"
+        raise MagslamError(f"{os.fspath(path)}: {what} (looked for {ODOMETRY} not named like ground truth, "
+                           f"then {TWIST}); name the motion topic with odom_topic=")
+    table = _sorted(ingest.series[odom_cid].table())
+    if schema_of[odom_cid] == ODOMETRY:
+        twist = table[:, [7, 8]]
+        use_poses = motion == "poses" or (motion == "auto" and not np.any(twist != 0))
+        if use_poses:
+            yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
+            poses = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time,
+                                angle_columns=(2,), outside="clamp")
+            speed_turn = motion_from_poses(time, poses)
+        else:
+            speed_turn = interpolate(table[:, 0], twist, time, outside="clamp")
+    else:
+        if motion == "poses":
+            raise MagslamError(f"{os.fspath(path)}: motion='poses' needs an Odometry topic, "
+                               f"{topics[odom_cid]} is TwistStamped")
+        speed_turn = interpolate(table[:, 0], table[:, 1:3], time, outside="clamp")
     mag = None
     mag_unit = meta.get("mag_unit", "uT")
     if mag_cid is not None:
