@@ -107,6 +107,47 @@ def test_convert_between_all_formats(tmp_path, chain):
     assert not last.has_mag  # CARMEN carries no magnetometer and every chain passes through it
 
 
+def _warnings(result) -> list[str]:
+    return [line for line in result.stderr.splitlines() if line.startswith("magslam-warp: warning: ")]
+
+
+def test_convert_warns_once_about_what_the_output_format_cannot_hold(tmp_path):
+    rec = make_recording(steps=8, beams=5)  # magnetometer, compass, dt[0] > 0
+    assert rec.has_mag and rec.has_compass and rec.control[0, 0] > 0
+    src = tmp_path / "a.txt"
+    save_recording(rec, src)
+    expected = {"b.mcap": "MCAP does not hold compass, dt[0]; dropped",
+                "b.log": "CARMEN does not hold magnetometer, compass, dt[0]; dropped"}
+    for name, message in expected.items():
+        dst = tmp_path / name
+        result = runner.invoke(app, ["convert", str(src), str(dst)])
+        assert result.exit_code == 0, result.output
+        assert _warnings(result) == [f"magslam-warp: warning: {dst}: {message}"], result.stderr
+    # what is really lost: read back, the compass is NaN and dt[0] is 0 (and CARMEN has no magnetometer)
+    back = load_recording(tmp_path / "b.mcap")
+    assert not back.has_compass and back.control[0, 0] == 0 and back.has_mag
+    assert not load_recording(tmp_path / "b.log").has_mag
+    # nothing is lost into the text log, or out of an MCAP into another MCAP: no warning
+    for src_name, dst_name in [("a.txt", "c.txt"), ("b.mcap", "c.mcap"), ("b.log", "c.clf")]:
+        result = runner.invoke(app, ["convert", str(tmp_path / src_name), str(tmp_path / dst_name)])
+        assert result.exit_code == 0, result.output
+        assert _warnings(result) == [], result.stderr
+    # the MCAP -> CARMEN step still loses the magnetometer, and says only that
+    result = runner.invoke(app, ["convert", str(tmp_path / "b.mcap"), str(tmp_path / "d.log")])
+    assert _warnings(result) == [f"magslam-warp: warning: {tmp_path / 'd.log'}: CARMEN does not hold "
+                                 f"magnetometer; dropped"], result.stderr
+
+
+def test_convert_file_warning_uses_the_named_format(tmp_path):
+    from magslam_warp.io import convert_file, dropped_fields
+
+    rec = make_recording(steps=6, beams=5, mag="", compass=True)
+    save_recording(rec, tmp_path / "a.txt")
+    with pytest.warns(UserWarning, match=r"out\.bin: CARMEN does not hold compass, dt\[0\]; dropped$"):
+        convert_file(tmp_path / "a.txt", tmp_path / "out.bin", format="carmen")
+    assert dropped_fields(rec, "text") == [] and dropped_fields(rec, "mcap") == ["compass", "dt[0]"]
+
+
 def test_convert_format_option_and_src_format(tmp_path, text_log):
     out = tmp_path / "out.bin"
     result = runner.invoke(app, ["convert", str(text_log), str(out), "--format", "mcap"])

@@ -17,6 +17,7 @@ from __future__ import annotations
 import inspect
 import os
 import re
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +29,7 @@ from magslam_warp.io.text import read_text, write_text
 from magslam_warp.recording import Recording
 
 FORMATS = ("text", "mcap", "carmen")
+_LABELS = {"text": "the text log", "mcap": "MCAP", "carmen": "CARMEN"}
 EXTENSIONS = {".txt": "text", ".mslog": "text", ".mcap": "mcap", ".log": "carmen", ".clf": "carmen"}
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen}
@@ -37,7 +39,7 @@ _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|R
 _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
-           "reader_options", "parse_reader_options",
+           "reader_options", "parse_reader_options", "dropped_fields",
            "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen"]
 
 
@@ -140,13 +142,39 @@ def save_recording(recording: Recording, path: str | os.PathLike, *, format: str
     _WRITERS[fmt](recording, path)
 
 
+def dropped_fields(recording: Recording, format: str) -> list[str]:
+    """What of ``recording`` a file in ``format`` cannot hold (empty when nothing is lost).
+
+    MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
+    read: the stamps hold only differences); CARMEN also has no magnetometer.
+    """
+    fmt = _check_format(format)
+    lost = []
+    if fmt == "carmen" and recording.has_mag:
+        lost.append("magnetometer")
+    if fmt in ("mcap", "carmen"):
+        if recording.has_compass:
+            lost.append("compass")
+        if recording.step_count and recording.control[0, 0] != 0:
+            lost.append("dt[0]")
+    return lost
+
+
 def convert_file(src: str | os.PathLike, dst: str | os.PathLike, *, format: str | None = None,
                  src_format: str | None = None, **options) -> Recording:
     """Read ``src`` and write it to ``dst``; returns the recording that was converted.
+
+    When the output format cannot hold some of the data (:func:`dropped_fields`), one
+    ``UserWarning`` ``<dst>: <format> does not hold <fields>; dropped`` says so after the file is
+    written (the CLI prints it as ``magslam-warp: warning: ...``).
 
     Other outputs (for example a raw-sensor Foxglove MCAP) can be written from the returned
     recording by the caller.
     """
     rec = load_recording(src, format=src_format, **options)
     save_recording(rec, dst, format=format)
+    fmt = format_from_extension(dst) if format is None else format
+    lost = dropped_fields(rec, fmt)
+    if lost:
+        warnings.warn(f"{os.fspath(dst)}: {_LABELS[fmt]} does not hold {', '.join(lost)}; dropped", stacklevel=2)
     return rec
