@@ -60,7 +60,10 @@ class FilterConfig:
             than occupied). The paper spreads them over "the entire map"; cells outside the
             corridor that a rare no-return reading cleared once (log-odds -0.4) would otherwise
             take 60 % of the particles (measured on hallway-elevator: 37 % landed in the
-            corridor with threshold 0, 82 % with -3, the rest in the lobby).
+            corridor with threshold 0, 82 % with -3, the rest in the lobby). Measured before
+            no-return beams stopped at mapped walls (kernels/mapping.py); since then 0 and -3 give
+            mixed results over 10 seeds (office-loop laser+mag 24/30 vs 23/30, hallway-elevator
+            8/10 vs 9/10), so -3 stays: it also keeps particles off cells seen free only once.
         speed_error: Half-width of the uniform speed noise [m/s] (default 0.03).
         speed_error_ratio: Extra half-width per unit |speed| [1] (default 0.1).
         turn_rate_error: Half-width of the uniform turn-rate noise [rad/s] (default 0.05).
