@@ -25,15 +25,18 @@ def device_name(device: str) -> str:
     d = wp.get_device(device)
     if d.is_cuda:
         return f"{d.name} ({device})"
-    model = platform.processor() or platform.machine()
+    return f"CPU {cpu_model()}, one Warp thread ({os.cpu_count()} cores)"
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo, else what ``platform`` knows."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return f"CPU {model}, one Warp thread ({os.cpu_count()} cores)"
+    return platform.processor() or platform.machine()
 
 
 def stamp(device: str) -> str:

@@ -30,6 +30,9 @@ import numpy as np
 from magslam_warp.io import load_recording, save_recording
 from magslam_warp.recording import Recording
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import cpu_model, format_table  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATASETS = ROOT / "datasets"
 EXTENSIONS = {"text": ".txt", "mcap": ".mcap", "carmen": ".clf"}
@@ -54,15 +57,6 @@ class Row:
     @property
     def scans_per_cpu_s(self) -> float:
         return self.scans / self.cpu_seconds
-
-
-def format_table(header: list[str], rows: list[list[str]]) -> str:
-    """A Markdown table."""
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
-    out = ["| " + " | ".join(h.ljust(w) for h, w in zip(header, widths)) + " |",
-           "| " + " | ".join("-" * w for w in widths) + " |"]
-    out += ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |" for r in rows]
-    return "\n".join(out)
 
 
 def arrays_bytes(rec: Recording) -> int:
@@ -159,15 +153,7 @@ def table(rows: list[Row]) -> str:
 
 
 def machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"CPU {model} ({os.cpu_count()} cores), Python {platform.python_version()}, one process"
+    return f"CPU {cpu_model()} ({os.cpu_count()} cores), Python {platform.python_version()}, one process"
 
 
 def main(argv: list[str] | None = None) -> None:
