@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import draw_bar, error_boundary
 from magslam_warp.errors import MagslamError
 from magslam_warp.warp_setup import quiet_warp
 
@@ -36,10 +36,7 @@ class PhaseProgress:
         if self.tty:
             if done < total and now - self.last < self.min_interval_s:
                 return
-            filled = int(self.width * done / total) if total else self.width
-            self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {text}\033[K")
-            if done >= total:
-                self.stream.write("\n")
+            draw_bar(self.stream, self.width, done, total, text)
         else:
             tenth = int(10 * done / total) if total else 10
             if tenth == self.last_tenth:

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import draw_bar, error_boundary
 from magslam_warp.errors import MagslamError
 
 
@@ -39,10 +39,7 @@ class ProgressBar:
         if self.tty:
             if done < total and now - self.last_draw < self.min_interval_s:
                 return
-            filled = int(self.width * done / total) if total else self.width
-            self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {text}\033[K")
-            if done >= total:
-                self.stream.write("\n")
+            draw_bar(self.stream, self.width, done, total, text)
         else:
             self.stream.write(f"sweep: {text}\n")
         self.stream.flush()

@@ -48,3 +48,11 @@ def error_boundary(func: F) -> F:
 
 def is_tty() -> bool:
     return sys.stderr.isatty()
+
+
+def draw_bar(stream, width: int, done: int, total: int, text: str) -> None:
+    """Redraw a tty progress bar ``[###...] text`` in place; end the line when done."""
+    filled = int(width * done / total) if total else width
+    stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {text}\033[K")
+    if done >= total:
+        stream.write("\n")
