@@ -24,19 +24,14 @@ def register(app: typer.Typer) -> None:
                                                "scan, odometry, magnetic field, ground truth and tf.")] = False,
     ) -> None:
         """Convert a recording between the text log, MCAP (ROS 2) and CARMEN formats (written atomically)."""
-        import warnings
-
         from magslam_warp.io import convert_file
 
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            if foxglove:
-                from magslam_warp.outputs.foxglove import convert_to_foxglove
+        # Warnings (dropped fields, a padded scan) print as they come, via error_boundary.
+        if foxglove:
+            from magslam_warp.outputs.foxglove import convert_to_foxglove
 
-                rec, written = convert_to_foxglove(src, dst, src_format=src_format, format=format)
-            else:
-                rec = convert_file(src, dst, format=format, src_format=src_format)
-        for w in caught:
-            typer.echo(f"magslam-warp: warning: {w.message}", err=True)
+            rec, written = convert_to_foxglove(src, dst, src_format=src_format, format=format)
+        else:
+            rec = convert_file(src, dst, format=format, src_format=src_format)
         typer.echo(f"{src} -> {dst}: {rec.step_count} steps, {rec.beam_count} beams"
                    + (f"; Foxglove topics {', '.join(written.messages)}" if foxglove else ""))

@@ -52,17 +52,11 @@ def register(app: typer.Typer) -> None:
                                    "(text); laser, motion (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
-        import warnings
-
         from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
         fmt = format or detect_format(file)
         options = parse_reader_options(fmt, option or [])
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            rec = load_recording(file, format=fmt, **options)
-        for w in caught:
-            typer.echo(f"magslam-warp: warning: {w.message}", err=True)
+        rec = load_recording(file, format=fmt, **options)     # warnings: one line each, via error_boundary
         summary = summarize(rec, format=fmt)
         if as_json:
             typer.echo(json.dumps({"file": str(file), **summary}, indent=2, sort_keys=True))

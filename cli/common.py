@@ -30,7 +30,8 @@ def error_boundary(func: F) -> F:
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
-            with warnings.catch_warnings():              # restores showwarning afterwards
+            with warnings.catch_warnings():              # restores the filters and showwarning afterwards
+                warnings.simplefilter("always")           # each warning names its own file and place
                 warnings.showwarning = _show_warning
                 return func(*args, **kwargs)
         except MagslamError as exc:
