@@ -19,6 +19,7 @@ import numpy as np
 
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.recording import Recording
 
 
@@ -43,6 +44,10 @@ class GridSpec:
     @property
     def cells(self) -> int:
         return self.width * self.height
+
+    def geometry(self):
+        """The grid as the kernels' :class:`magslam_warp.kernels.grid.GridGeometry` struct."""
+        return grid_geometry(self.width, self.height, self.origin_x, self.origin_y, self.cell_size)
 
     def cell_of(self, x: float, y: float) -> tuple[int, int]:
         """(ix, iy) of the cell holding point (x, y) [m]."""
