@@ -10,11 +10,20 @@ compared with the plain traversal kernel (``dda``) on the same queries.
 Methods: ``dda`` (:func:`~magslam_warp.kernels.raycast.cast_ray`, the engine's cast, on a byte
 grid), ``march`` (:func:`~magslam_warp.kernels.raycast.cast_ray_marched` on a row-major
 chessboard distance field, jumps of d - 1 cells), ``march-exit`` (jumps to the exit of the free
-square), ``march-exit-tiled`` (the same on the field in 8 x 8 tiles) and ``two-level``
-(free-square jumps on a 4 x 4 block field first, the cell field only next to obstacles) and
+square), ``march-exit-tiled`` (the same on the field in 8 x 8 tiles), ``two-level``
+(free-square jumps on a 4 x 4 block field first, the cell field only next to obstacles),
 ``persistent`` (``march-exit`` with many rays per thread in one flat loop, so a warp's lanes do
-not wait for its longest ray) and ``interleave4`` (``march-exit`` with four rays stepped in turn per
-thread, so a CPU core overlaps their dependent loads).
+not wait for its longest ray), ``interleave4`` (``march-exit`` with four rays stepped in turn per
+thread, so a CPU core overlaps their dependent loads), and ``march-quad`` / ``persistent-quad``
+(``march-exit`` / ``persistent`` on four direction-quadrant fields, :func:`quadrant_fields`: each
+ray reads the field of the quadrant it moves into, whose free squares are at least as large).
+The variants' kernels are in ``raycast_variants.py`` beside this file.
+
+Transfers (RangeLibc's measure): the fastest method is also timed with the queries coming from
+the host and the ranges going back, at each ``transfer_rays`` size, in three ways: ``pageable``
+(a new device array from a NumPy array, ``.numpy()`` of the result), ``pinned`` (page-locked host
+buffers allocated once, asynchronous copies and the launch on one stream, one synchronisation) and
+``pinned-graph`` (the same three operations captured once as a CUDA graph and replayed).
 
 Run as ``python benchmarks/bench_raycast.py [IMAGE] [options]`` or ``magslam-warp bench raycast``.
 """
@@ -37,7 +46,9 @@ from bench_common import append_markdown, format_table  # noqa: E402
 from magslam_warp.errors import MagslamError, input_error  # noqa: E402
 
 DEFAULT_MAP = Path(__file__).resolve().parent / "maps" / "floor-5cm.png"
-METHODS = ("dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent", "interleave4")
+METHODS = ("dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent", "interleave4", "march-quad",
+           "persistent-quad")
+TRANSFER_MODES = ("pageable", "pinned", "pinned-graph")
 EXACT_CELLS = 1.0e-2
 """A result is counted exact when it is within this many cells of the float64 reference (the float32
 rounding of a 500-cell ray is about 1e-3 cell)."""
@@ -128,6 +139,41 @@ def block_field(occ: np.ndarray, block: int = 4) -> np.ndarray:
     return chessboard_distance(padded.reshape(bh, block, bw, block).any(axis=(1, 3)))
 
 
+def quadrant_fields(occ: np.ndarray, cap: int = 255) -> np.ndarray:
+    """Chessboard distance to the nearest occupied cell within each quadrant of directions.
+
+    Layer q (0: +x +y, 1: -x +y, 2: +x -y, 3: -x -y, the order of
+    ``raycast_variants.quadrant_layer``) holds, per cell, the side k of the largest square of free
+    cells that has the cell at its corner and grows towards that quadrant (cells outside the grid
+    count as free): for layer 0, every cell of [ix, ix + k - 1] x [iy, iy + k - 1] is free. That is
+    the maximal-square recurrence s = 1 + min(s[ix + 1], s[iy + 1], s[ix + 1, iy + 1]), done row by
+    row with a reverse running minimum: s[j] = min over k >= j of (b[k] + k) - j, where b is 0 on
+    an occupied cell and 1 + min of the two cells above otherwise.
+
+    Returns:
+        uint8 (4, H, W), 0 on occupied cells, capped at ``cap`` (<= 255); never smaller than
+        :func:`chessboard_distance`.
+    """
+    h, w = occ.shape
+    out = np.empty((4, h, w), np.uint8)
+    xs = np.arange(w + 1)
+    for q in range(4):
+        o = occ[:, ::-1] if q & 1 else occ
+        o = o[::-1] if q & 2 else o
+        s = np.empty((h, w), np.int64)
+        above = np.full(w + 1, cap, np.int64)           # the row past the grid edge, then each row's
+        for y in range(h - 1, -1, -1):
+            b = np.empty(w + 1, np.int64)
+            b[:w] = np.where(o[y], 0, 1 + np.minimum(above[:w], above[1:]))
+            b[w] = cap                                  # the column past the grid edge
+            row = np.minimum.accumulate((b + xs)[::-1])[::-1] - xs
+            s[y] = np.minimum(row[:w], cap)
+            above[:w] = s[y]
+        s = s[:, ::-1] if q & 1 else s
+        out[q] = s[::-1] if q & 2 else s
+    return out
+
+
 def tile_field(values: np.ndarray, tile: int = 8) -> np.ndarray:
     """The (H, W) array in ``tile`` x ``tile`` tiles, tiles row-major, cells row-major inside (flat)."""
     h, w = values.shape
@@ -212,6 +258,14 @@ class RaycastRow:
 
 
 @dataclass
+class TransferRow:
+    method: str
+    rays: int
+    mode: str               # one of TRANSFER_MODES
+    rays_per_s: float
+
+
+@dataclass
 class RaycastResult:
     image: str
     width: int
@@ -222,7 +276,7 @@ class RaycastResult:
     sample: int
     mean_range_cells: float
     rows: list[RaycastRow] = field(default_factory=list)
-    transfer: tuple[str, int, float] | None = None   # (method, rays, rays/s with host transfers)
+    transfers: list[TransferRow] = field(default_factory=list)
 
     def table(self) -> str:
         header = ["method", "rays", "ms/launch", "rays/s", "exact", "<= 1 cell", "max err [cells]",
@@ -230,16 +284,22 @@ class RaycastResult:
         rows = [[r.method, f"{r.rays:,}", f"{1e3 * r.seconds_per_launch:.3f}", f"{r.rays_per_s:.3e}",
                  f"{100 * r.exact:.2f}%", f"{100 * r.within_one:.2f}%", f"{r.max_error_cells:.3g}",
                  "-" if r.vs_dda_within_one is None else f"{100 * r.vs_dda_within_one:.4f}%"] for r in self.rows]
-        return format_table(header, rows)
+        text = format_table(header, rows)
+        if self.transfers:
+            text += "\n\n" + format_table(
+                ["method", "rays", "transfers", "rays/s incl. transfers", "us per call"],
+                [[t.method, f"{t.rays:,}", t.mode, f"{t.rays_per_s:.3e}", f"{1e6 * t.rays / t.rays_per_s:.1f}"]
+                 for t in self.transfers])
+        return text
 
     def summary(self) -> str:
         text = (f"map {self.image}: {self.width} x {self.height} cells at {self.cell_size} m; max range "
                 f"{self.max_range_cells:g} cells; random free-space queries; mean exact range "
                 f"{self.mean_range_cells:.1f} cells; sample of {self.sample} rays checked against the float64 "
                 f"NumPy traversal (exact = within {EXACT_CELLS:g} cell)")
-        if self.transfer is not None:
-            m, n, rate = self.transfer
-            text += f"; with host transfers ({m}, {n:,} queries in, ranges out): {rate:.3e} rays/s"
+        if self.transfers:
+            text += ("; second table: the fastest method with host transfers (queries in, ranges out, "
+                     "synchronised; pinned: the queries start in the page-locked buffer)")
         return text
 
 
@@ -268,10 +328,59 @@ def _time_launches(launch, device, repeats: int) -> float:
     return statistics.median(times)
 
 
+def _time_transfers(mode: str, launch_fn, grid, common, host: np.ndarray, dev: str, repeats: int):
+    """Rays/s of a cast of ``host`` queries with the host transfers (see the module docstring),
+    median of ``repeats`` after one warm-up, and the ranges it returned."""
+    import warp as wp
+
+    n = len(host)
+    if mode == "pageable":
+        def once():
+            qd = wp.array(host, dtype=wp.vec3, device=dev)
+            o = wp.empty(n, dtype=wp.float32, device=dev)
+            launch_fn(grid, qd, o, common)
+            return o.numpy()
+    else:
+        # the interface's own buffers: the caller writes its queries into the pinned one
+        h_q = wp.empty(n, dtype=wp.vec3, device="cpu", pinned=True)
+        h_q.numpy()[:] = host
+        h_r = wp.empty(n, dtype=wp.float32, device="cpu", pinned=True)
+        d_q = wp.empty(n, dtype=wp.vec3, device=dev)
+        d_r = wp.empty(n, dtype=wp.float32, device=dev)
+
+        def body():
+            wp.copy(d_q, h_q)
+            launch_fn(grid, d_q, d_r, common)
+            wp.copy(h_r, d_r)
+
+        if mode == "pinned-graph":
+            with wp.ScopedCapture(device=dev) as capture:
+                body()
+            graph = capture.graph
+
+            def once():
+                wp.capture_launch(graph)
+                wp.synchronize_device(dev)
+                return h_r.numpy()
+        else:
+            def once():
+                body()
+                wp.synchronize_device(dev)
+                return h_r.numpy()
+    got = once().copy()
+    times = []
+    for _ in range(repeats):
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        once()
+        times.append(time.perf_counter() - t0)
+    return n / statistics.median(times), got
+
+
 def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, rays: int | None = None,
                 max_range_cells: float = 500.0, device: str = "auto", repeats: int | None = None,
                 sample: int = 4096, seed: int = 0, methods=METHODS, block_dim: int = 256,
-                threshold: float = 0.5, transfer_rays: int = 200_000) -> RaycastResult:
+                threshold: float = 0.5, transfer_rays=200_000) -> RaycastResult:
     """Time every method on the map and check a sample of its results (see the module docstring).
 
     Args:
@@ -286,14 +395,16 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
         methods: Subset of :data:`METHODS`.
         block_dim: CUDA threads per block.
         threshold: Pixels darker than this fraction of white are occupied.
-        transfer_rays: Queries of the extra timing that includes host-device transfers (0: skip).
+        transfer_rays: Queries of the extra timing that includes host-device transfers, one size or a
+            list of sizes (0 or empty: skip).
     """
     import warp as wp
 
+    from raycast_variants import (launch_cast_rays_interleaved, launch_cast_rays_marched,
+                                  launch_cast_rays_persistent, launch_cast_rays_two_level)
+
     from magslam_warp.engine import resolve_device
-    from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_interleaved,
-                                              launch_cast_rays_marched, launch_cast_rays_persistent,
-                                              launch_cast_rays_two_level)
+    from magslam_warp.kernels.raycast import launch_cast_rays
 
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
@@ -317,9 +428,10 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
     ref = reference_cast(occ, queries[pick], resolution, max_range) / resolution
     field_rows = chessboard_distance(occ)
     tiled = tile_field(field_rows)
+    quads = quadrant_fields(occ).ravel() if any(m.endswith("-quad") for m in methods) else None
     grids = {"dda": occ.astype(np.uint8).ravel(), "march": field_rows.ravel(), "march-exit": field_rows.ravel(),
              "march-exit-tiled": tiled, "two-level": field_rows.ravel(), "persistent": field_rows.ravel(),
-             "interleave4": field_rows.ravel()}
+             "interleave4": field_rows.ravel(), "march-quad": quads, "persistent-quad": quads}
     coarse = wp.array(block_field(occ).ravel(), dtype=wp.uint8, device=dev)
 
     q_dev = wp.array(queries, dtype=wp.vec3, device=dev)
@@ -337,16 +449,16 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
         elif method == "two-level":
             def launch(g=grid, qd=q_dev, o=out, c=common):
                 launch_cast_rays_two_level(coarse, g, qd, o, **c)
-        elif method == "persistent":
-            def launch(g=grid, qd=q_dev, o=out, c=common):
-                launch_cast_rays_persistent(g, qd, o, **c)
+        elif method in ("persistent", "persistent-quad"):
+            def launch(g=grid, qd=q_dev, o=out, c=common, quad=method.endswith("-quad")):
+                launch_cast_rays_persistent(g, qd, o, quadrants=quad, **c)
         elif method == "interleave4":
             def launch(g=grid, qd=q_dev, o=out, c=common):
                 launch_cast_rays_interleaved(g, qd, o, **c)
         else:
             def launch(g=grid, qd=q_dev, o=out, c=common, tiled=method.endswith("-tiled"),
-                       square=method.startswith("march-exit")):
-                launch_cast_rays_marched(g, qd, o, tiled=tiled, square=square, **c)
+                       square=method != "march", quad=method.endswith("-quad")):
+                launch_cast_rays_marched(g, qd, o, tiled=tiled, square=square, quadrants=quad, **c)
         launchers[method] = (launch, grid, common)
         out.fill_(float("nan"))
         seconds = _time_launches(launch, dev, repeats if method in methods else 1)
@@ -363,21 +475,20 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
         if method != "dda":
             row.vs_dda_within_one = float(np.mean(np.abs(got - dda_ranges) <= 1.0))
         result.rows.append(row)
-    if transfer_rays > 0:
+    sizes = [int(n) for n in ([transfer_rays] if isinstance(transfer_rays, int) else transfer_rays) if int(n) > 0]
+    if sizes:
         best = max(result.rows, key=lambda r: r.rays_per_s)
         launch_fn, grid, common = launchers[best.method]
-        host = queries[:min(transfer_rays, rays)]
-        times = []
-        for i in range(repeats + 1):
-            wp.synchronize_device(dev)
-            t0 = time.perf_counter()
-            qd = wp.array(host, dtype=wp.vec3, device=dev)
-            o = wp.empty(len(host), dtype=wp.float32, device=dev)
-            launch_fn(grid, qd, o, common)
-            o.numpy()
-            if i:
-                times.append(time.perf_counter() - t0)
-        result.transfer = (best.method, len(host), len(host) / statistics.median(times))
+        out.fill_(float("nan"))
+        launch_fn(grid, q_dev, out, common)
+        want = out.numpy()
+        for n in sizes:
+            host = queries[:min(n, rays)]
+            for mode in TRANSFER_MODES if cuda else TRANSFER_MODES[:1]:
+                rate, got = _time_transfers(mode, launch_fn, grid, common, host, dev, max(repeats, 20 if cuda else 3))
+                if not np.array_equal(got, want[:len(host)]):
+                    raise RuntimeError(f"{best.method} with {mode} transfers: ranges differ from the device-only launch")
+                result.transfers.append(TransferRow(best.method, len(host), mode, rate))
     return result
 
 
@@ -393,7 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--block-dim", type=int, default=256)
-    p.add_argument("--transfer-rays", type=int, default=200_000)
+    p.add_argument("--transfer-rays", default="200000", help="comma-separated sizes (0: skip)")
     p.add_argument("--append", default=None, help="append the table to this Markdown file")
     return p
 
@@ -407,7 +518,7 @@ def main(argv: list[str] | None = None) -> None:
         res = run_raycast(args.image, resolution=args.resolution, rays=args.rays, max_range_cells=args.max_range,
                           device=args.device, repeats=args.repeats, sample=args.sample, seed=args.seed,
                           methods=tuple(m for m in args.methods.split(",") if m), block_dim=args.block_dim,
-                          transfer_rays=args.transfer_rays)
+                          transfer_rays=[int(n) for n in args.transfer_rays.split(",") if n.strip()])
     except MagslamError as exc:
         print(f"bench_raycast: error: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -57,8 +57,8 @@ def raycast(
     max_range: Annotated[float, typer.Option(help="Maximum range [cells].")] = 500.0,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda:N.")] = "auto",
     methods: Annotated[str, typer.Option(help="Comma-separated: dda, march, march-exit, march-exit-tiled, two-level, "
-                                          "persistent, interleave4.")]
-    = "dda,march,march-exit,march-exit-tiled,two-level,persistent,interleave4",
+                                          "persistent, interleave4, march-quad, persistent-quad.")]
+    = "dda,march,march-exit,march-exit-tiled,two-level,persistent,interleave4,march-quad,persistent-quad",
     repeats: Annotated[Optional[int], typer.Option(help="Timed launches per method (median).")] = None,
     sample: Annotated[int, typer.Option(help="Rays checked against the NumPy exact traversal.")] = 4096,
     seed: Annotated[int, typer.Option(help="Seed of the queries.")] = 0,

@@ -155,6 +155,7 @@ def cast(occupied: np.ndarray, gx: float, gy: float, angle: float, max_cells: fl
     return float(max_cells)
 
 
+# --- distance fields of the benchmark ray casts (benchmarks/raycast_variants.py) ---------------
 def chessboard_field(occupied: np.ndarray, cap: int = 255) -> np.ndarray:
     """uint8 (H, W): L-infinity distance [cells] to the nearest occupied cell (0 on one), by brute force."""
     height, width = occupied.shape
@@ -164,6 +165,21 @@ def chessboard_field(occupied: np.ndarray, cap: int = 255) -> np.ndarray:
         return np.full((height, width), cap, np.uint8)
     d = np.max(np.abs(np.stack([ix[..., None] - ox, iy[..., None] - oy])), axis=0).min(axis=-1)
     return np.minimum(d, cap).astype(np.uint8)
+
+
+def quadrant_field(occupied: np.ndarray, sx: int, sy: int, cap: int = 255) -> np.ndarray:
+    """uint8 (H, W): L-infinity distance [cells] to the nearest occupied cell (ox, oy) with
+    (ox - ix) * sx >= 0 and (oy - iy) * sy >= 0 (the quadrant a ray moving by (sx, sy) can reach),
+    by brute force; ``cap`` where there is none."""
+    height, width = occupied.shape
+    oy, ox = np.nonzero(occupied)
+    out = np.full((height, width), cap, np.int64)
+    for y in range(height):
+        for x in range(width):
+            m = ((ox - x) * sx >= 0) & ((oy - y) * sy >= 0)
+            if m.any():
+                out[y, x] = np.maximum(np.abs(ox[m] - x), np.abs(oy[m] - y)).min()
+    return np.minimum(out, cap).astype(np.uint8)
 
 
 def tiled(values: np.ndarray, tile: int = 8) -> np.ndarray:

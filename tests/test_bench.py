@@ -1,5 +1,6 @@
 """The benchmark helpers and `magslam-warp bench`: the distance field, the NumPy reference, the
-marched kernels against it on every device, the map image reader and the raycast command."""
+engine's traversal against it on every device, the map image reader and the bench commands (the
+distance-field kernels are tested in test_raycast_variants.py)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,7 @@ from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
 from magslam_warp.errors import MagslamError
-from magslam_warp.kernels.raycast import (launch_cast_rays, launch_cast_rays_interleaved, launch_cast_rays_marched,
-                                          launch_cast_rays_persistent, launch_cast_rays_two_level)
+from magslam_warp.kernels.raycast import launch_cast_rays
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -84,63 +84,23 @@ def test_reference_cast_hand_cases():
     assert short[0] == pytest.approx(3 * cell)
 
 
-@pytest.mark.parametrize("method", ["dda", "march", "march-exit", "march-exit-tiled", "two-level", "persistent",
-                                    "interleave4"])
-def test_kernels_agree_with_reference(device, method):
+def test_engine_traversal_agrees_with_the_float64_reference(device):
+    """The engine's cast (``dda``, the benchmark's baseline) on a random map with a wall: every ray
+    within one cell of ``reference_cast`` and at least 99 % within its exactness tolerance."""
     rng = np.random.default_rng(7)
     occ = _random_map(rng)
     cell, max_cells = 0.05, 40.0
     q = br.random_free_queries(occ, 3000, cell, rng)
-    ref = br.reference_cast(occ, q, cell, max_cells * cell)
+    want = br.reference_cast(occ, q, cell, max_cells * cell)
     h, w = occ.shape
-    if method == "dda":
-        grid = wp.array(occ.astype(np.uint8).ravel(), dtype=wp.uint8, device=device)
-    else:
-        field = br.chessboard_distance(occ)
-        grid = wp.array(br.tile_field(field) if method.endswith("tiled") else field.ravel(), dtype=wp.uint8,
-                        device=device)
-    qd = wp.array(q, dtype=wp.vec3, device=device)
     out = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
-    common = dict(width=w, height=h, origin_x=0.0, origin_y=0.0, cell_size=cell, max_range=max_cells * cell,
-                  device=device)
-    if method == "dda":
-        launch_cast_rays(grid, qd, out, **common)
-    elif method == "two-level":
-        coarse = wp.array(br.block_field(occ).ravel(), dtype=wp.uint8, device=device)
-        launch_cast_rays_two_level(coarse, grid, qd, out, **common)
-    elif method == "persistent":
-        launch_cast_rays_persistent(grid, qd, out, threads=37, **common)   # ~81 rays per thread
-    elif method == "interleave4":
-        launch_cast_rays_interleaved(grid, qd, out, **common)
-    else:
-        launch_cast_rays_marched(grid, qd, out, tiled=method.endswith("tiled"), square=method != "march", **common)
-    got = out.numpy()
-    assert not np.isnan(got).any()
-    err = np.abs(got - ref) / cell
-    assert err.max() <= 1.0                      # every ray within one cell of exact traversal
+    launch_cast_rays(wp.array(occ.astype(np.uint8).ravel(), dtype=wp.uint8, device=device),
+                     wp.array(q, dtype=wp.vec3, device=device), out, width=w, height=h, origin_x=0.0, origin_y=0.0,
+                     cell_size=cell, max_range=max_cells * cell, device=device)
+    err = np.abs(out.numpy() - want) / cell
+    assert err.max() <= 1.0
     assert np.mean(err <= br.EXACT_CELLS) >= 0.99
-    assert (ref < max_cells * cell - 1e-6).mean() > 0.5   # the map is not all open space
-
-
-def test_persistent_and_interleaved_give_the_one_ray_per_thread_results_bit_for_bit(device):
-    rng = np.random.default_rng(11)
-    occ = _random_map(rng, 50, 70)
-    field = wp.array(br.chessboard_distance(occ).ravel(), dtype=wp.uint8, device=device)
-    q = br.random_free_queries(occ, 1000, 0.1, rng)
-    q[:5, :2] = [[-1.0, 2.0], [8.0, -3.0], [100.0, 2.0], [3.0, 60.0], [-0.5, -0.5]]   # origins off the grid
-    q[5:8, 2] = [0.0, np.pi / 2, np.float32(-np.pi)]                                 # axis-aligned rays
-    qd = wp.array(q, dtype=wp.vec3, device=device)
-    common = dict(width=70, height=50, origin_x=0.0, origin_y=0.0, cell_size=0.1, max_range=4.0, device=device)
-    one = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
-    launch_cast_rays_marched(field, qd, one, tiled=False, square=True, **common)
-    for threads in (1, 13, 1000, 5000):
-        many = wp.full(len(q), np.nan, dtype=wp.float32, device=device)
-        launch_cast_rays_persistent(field, qd, many, threads=threads, **common)
-        np.testing.assert_array_equal(many.numpy(), one.numpy())
-    for count in (len(q), len(q) - 1, len(q) - 3):          # a last thread with 4, 3 or 1 rays
-        four = wp.full(count, np.nan, dtype=wp.float32, device=device)
-        launch_cast_rays_interleaved(field, qd[:count], four, **common)
-        np.testing.assert_array_equal(four.numpy(), one.numpy()[:count])
+    assert (want < max_cells * cell - 1e-6).mean() > 0.5
 
 
 def test_load_occupancy_image_png_and_pgm(tmp_path):

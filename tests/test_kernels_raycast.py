@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 
 import kernel_refs as ref
-from magslam_warp.kernels.raycast import launch_cast_rays, launch_cast_rays_marched
+from magslam_warp.kernels.raycast import launch_cast_rays
 
 ORIGIN = (-1.3, 0.7)
 CELL = 0.1
@@ -98,31 +98,3 @@ def test_the_entry_distance_is_exact_along_diagonals():
     occupied[:, 8] = True
     q = [[ORIGIN[0] + 2.5 * CELL, ORIGIN[1] + 2.5 * CELL, np.pi / 4]]
     np.testing.assert_allclose(cast(occupied, q, 5.0), [5.5 * np.sqrt(2) * CELL], atol=1e-5)
-
-
-def cast_marched(occupied, queries, max_range, *, tiled, square, device="cpu") -> np.ndarray:
-    height, width = occupied.shape
-    field = ref.chessboard_field(occupied)
-    flat = ref.tiled(field) if tiled else field.ravel()
-    q = np.asarray(queries, np.float32).reshape(-1, 3)
-    out = wp.zeros(q.shape[0], dtype=wp.float32, device=device)
-    launch_cast_rays_marched(wp.array(flat, dtype=wp.uint8, device=device), wp.array(q, dtype=wp.vec3, device=device),
-                             out, width=width, height=height, tiled=tiled, origin_x=ORIGIN[0], origin_y=ORIGIN[1],
-                             cell_size=CELL, max_range=max_range, device=device, square=square)
-    return out.numpy().astype(np.float64)
-
-
-@pytest.mark.parametrize("tiled,square", [(False, True), (True, True), (False, False)])
-def test_distance_field_march_matches_the_reference(tiled, square, device):
-    """The marched cast on a brute-force chessboard field (row-major and 8 x 8 tiled, square or
-    d - 1 jumps) over a sparse 45 x 37 grid with long rays: every range within one cell of the
-    reference traversal and at least 99 % equal to 1e-4 m."""
-    rng = np.random.default_rng(11)
-    occupied = rng.random((37, 45)) < 0.02
-    occupied[0, :] = occupied[-1, :] = True
-    q = random_queries(rng, occupied, 800, outside=3.0)
-    got = cast_marched(occupied, q, 4.0, tiled=tiled, square=square, device=device)
-    d = np.abs(got - reference(occupied, q, 4.0))
-    assert d.max() <= CELL + 1e-5
-    assert np.mean(d < 1e-4) >= 0.99
-    np.testing.assert_allclose(got, cast(occupied, q, 4.0, device), atol=CELL + 1e-5)
