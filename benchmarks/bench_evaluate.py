@@ -75,7 +75,7 @@ def fresh_reference_map(recording, steps, poses, cell_size, radius_cells=ev.CONS
 
 def run(datasets: Path, seeds: int, fresh: bool) -> tuple[list[dict], float, int]:
     engine = StandIn()
-    config = SweepConfig(seeds=tuple(range(seeds)), device="cpu")
+    config = SweepConfig(seeds=tuple(range(seeds)), device="cpu", batch_runs=64)
     records, cpu = [], 0.0
     saved = ev.reference_map
     if fresh:

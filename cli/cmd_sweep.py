@@ -104,7 +104,8 @@ def sweep(
     workers: Annotated[Optional[int], typer.Option(help="Worker processes for --executor local: N single-threaded "
                                                         "CPU workers, or N spread over the GPUs (default: one per "
                                                         "GPU where there are several, else this process).")] = None,
-    batch_runs: Annotated[int, typer.Option(help="Most engine runs per batch.")] = 64,
+    batch_runs: Annotated[Optional[int], typer.Option(help="Most engine runs per batch (default: as many as the "
+                                                           "device and host memory hold).")] = None,
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("sweep-out"),
     resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out, skipping finished runs.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Do not write the report at the end.")] = False,

@@ -24,6 +24,7 @@ from magslam_warp.recording import Recording
 from magslam_warp.sweep.executor import LocalExecutor, _reference_path, device_class, make_tasks
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
+from magslam_warp.sweep.schedule import batch_size
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
 
 # progress(runs done, runs planned, tasks=(tasks done, tasks planned)); tasks count this call's batches
@@ -180,8 +181,8 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
         raise MagslamError("sweep: no runs planned (" + "; ".join(
             f"{p.source.path}: {p.note}" for p in plans if p.note) + ")")
     describe = getattr(executor, "describe", None)
-    store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings,
-                                                           describe(config) if describe else None), resume=resume)
+    described = describe(config) if describe else None
+    store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings, described), resume=resume)
     planned = {i for p in plans for i in p.run_ids}
     done = store.done & planned
     skipped = len(done)
@@ -190,7 +191,10 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
         if not (store.root / "figdata" / f"{name}.npz").exists():
             arrays, meta = magnetic_profile(recordings[plan.source.name])
             store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
-    tasks = [t for p in plans for t in make_tasks(p, config, done)]
+    described = described or {}
+    sizes = {p.source.name: batch_size(recordings[p.source.name], config, devices=described.get("devices"),
+                                       workers=described.get("workers") or 1) for p in plans if p.families}
+    tasks = [t for p in plans if p.families for t in make_tasks(p, config, done, sizes[p.source.name].runs)]
     if progress:
         progress(len(done), total, tasks=(0, len(tasks)))
     new = 0

@@ -74,6 +74,7 @@ class TaskOutput:
         curves: run_id -> curve arrays (``iteration``, ``step``, ``position_error_m``, ``yaw_error_deg``).
         figdata: name -> (arrays, meta) for ``figdata/``.
         elapsed_s: Wall time of the engine batch [s].
+        evaluate_s: Wall time of its evaluation [s].
     """
 
     task: SweepTask
@@ -81,6 +82,7 @@ class TaskOutput:
     curves: dict[str, dict[str, np.ndarray]]
     figdata: dict[str, tuple[dict[str, np.ndarray], dict]] = field(default_factory=dict)
     elapsed_s: float = 0.0
+    evaluate_s: float = 0.0
 
 
 class Executor(Protocol):
@@ -91,13 +93,20 @@ class Executor(Protocol):
 class LocalExecutor:
     """Runs tasks in this process, in order; caches the last recording loaded.
 
+    With ``overlap`` (the default) a batch's evaluation runs in a worker thread while the next
+    batch runs on the device: the engine spends that time waiting on the device with the GIL
+    released (launches and copies are calls into Warp's native library), so the host work of
+    one batch hides behind the device work of the next. Outputs come out in task order either way.
+
     Args:
         engine: Module-like object with ``RunSpec`` and ``run_batch`` (default
             :mod:`magslam_warp.engine`); tests pass a stand-in.
+        overlap: Evaluate each batch while the next one runs.
     """
 
-    def __init__(self, engine: Any = None):
+    def __init__(self, engine: Any = None, overlap: bool = True):
         self.engine = engine
+        self.overlap = overlap
 
     def describe(self, config: SweepConfig) -> dict:
         """What config.json records about the executor (``device_class``: see :func:`device_class`)."""
@@ -105,10 +114,25 @@ class LocalExecutor:
 
     def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
         cached: tuple[str, Recording] | None = None
-        for task in tasks:
-            if cached is None or cached[0] != task.source.path:
-                cached = (task.source.path, load(task.source))
-            yield run_task(task, cached[1], engine=self.engine)
+        if not self.overlap:
+            for task in tasks:
+                if cached is None or cached[0] != task.source.path:
+                    cached = (task.source.path, load(task.source))
+                yield run_task(task, cached[1], engine=self.engine)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="magslam-evaluate") as pool:
+            pending = None
+            for task in tasks:
+                if cached is None or cached[0] != task.source.path:
+                    cached = (task.source.path, load(task.source))
+                batch = run_engine(task, cached[1], engine=self.engine)
+                if pending is not None:
+                    yield pending.result()
+                pending = pool.submit(evaluate_task, task, cached[1], batch)
+            if pending is not None:
+                yield pending.result()
 
 
 def device_class(device: str) -> str:
@@ -166,14 +190,17 @@ def make_executor(kind: str = "local", *, device: str = "auto", workers: int | N
     return LocalExecutor(engine)
 
 
-def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list[SweepTask]:
+def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
+               batch_runs: int | None = None) -> list[SweepTask]:
     """Engine batches for the runs of ``plan`` that are not ``done``.
 
     Runs of one (recording, mode) are packed seed after seed into batches of at most
-    ``config.batch_runs`` engine runs; a family larger than that is split into pieces that each
-    repeat the parent. Forks whose records are all done are left out; a family with nothing
-    left is skipped whole. The figure task is the one holding the first seed.
+    ``batch_runs`` engine runs (default ``config.batch_runs``; the sweep sizes them with
+    :func:`magslam_warp.sweep.schedule.batch_size`); a family larger than that is split into
+    pieces that each repeat the parent. Forks whose records are all done are left out; a family
+    with nothing left is skipped whole. The figure task is the one holding the first seed.
     """
+    limit = int(batch_runs if batch_runs is not None else config.batch_runs)
     tasks: list[SweepTask] = []
     first_seed = config.seeds[0]
     for mode in config.modes:
@@ -185,12 +212,12 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list
             if not todo:
                 continue
             parent = [r for r in fam.runs if not r.points]
-            room = max(1, config.batch_runs - len(parent))
+            room = max(1, limit - len(parent))
             for i in range(0, len(todo), room):
                 pieces.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo[i:i + room])))
         batch: list[Family] = []
         for piece in pieces:
-            if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > config.batch_runs:
+            if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > limit:
                 tasks.append(_task(plan, config, mode, batch, done, first_seed))
                 batch = []
             batch.append(piece)
@@ -219,14 +246,37 @@ def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | Non
     return recording.pose[np.asarray(steps, np.int64)].astype(np.float64)
 
 
+@dataclass
+class EngineBatch:
+    """A task's engine batch, run and copied back, waiting for :func:`evaluate_task`.
+
+    Attributes:
+        results: One engine result per run, in the order of ``index``.
+        index: (id of the family, run key) -> position in ``results``.
+        elapsed_s: Wall time of the engine batch [s].
+    """
+
+    results: list
+    index: dict
+    elapsed_s: float
+
+
 def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> TaskOutput:
-    """Run one engine batch and evaluate it (writes nothing).
+    """Run one engine batch and evaluate it (writes nothing): :func:`evaluate_task` of
+    :func:`run_engine`.
 
     Records get ``elapsed_s`` = the batch's wall time divided evenly among the records it
     produced, and ``curve`` = the store path their curve goes to.
     """
-    from magslam_warp.sweep.store import safe_name
+    return evaluate_task(task, recording, run_engine(task, recording, engine=engine))
 
+
+def run_engine(task: SweepTask, recording: Recording, *, engine: Any = None) -> EngineBatch:
+    """Run the engine batch of a task (every run of its families, forks with their parents).
+
+    Raises:
+        MagslamError: The engine returned a result count other than the run count.
+    """
     engine = engine or _default_engine()
     cfg = task.config
     specs, index = [], {}
@@ -243,7 +293,16 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     elapsed = time.perf_counter() - t0
     if len(results) != len(specs):
         raise MagslamError(f"engine returned {len(results)} results for {len(specs)} runs")
+    return EngineBatch(results, index, elapsed)
 
+
+def evaluate_task(task: SweepTask, recording: Recording, batch: EngineBatch) -> TaskOutput:
+    """Records, curves and figure data of a task's finished engine batch (see :func:`run_task`)."""
+    from magslam_warp.sweep.store import safe_name
+
+    t0 = time.perf_counter()
+    cfg = task.config
+    results, index, elapsed = batch.results, batch.index, batch.elapsed_s
     thresholds = ev.Thresholds(cfg.position_threshold_m, cfg.yaw_threshold_deg, int(cfg.hold_steps),
                                cfg.reloc_budget)
     full_s, full_xy = _reference_path(recording)
@@ -305,6 +364,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     for rec in out.records:
         rec["elapsed_s"] = share
     out.elapsed_s = elapsed
+    out.evaluate_s = time.perf_counter() - t0
     return out
 
 

@@ -68,7 +68,8 @@ class SweepConfig:
             the hold; None means ``hold_steps``.
         device: Engine device (``"auto"``, ``"cpu"``, ``"cuda:0"``, ...).
         out_dir: Results store directory (not part of the configuration compared on resume).
-        batch_runs: Most engine runs in one batch (a parent and its forks stay together).
+        batch_runs: Most engine runs in one batch (a parent and its forks stay together); None:
+            as many as the device and host memory hold (:mod:`magslam_warp.sweep.schedule`).
         max_bytes: Device memory cap handed to the engine per batch [bytes]; None: engine default.
     """
 
@@ -83,7 +84,7 @@ class SweepConfig:
     reloc_grace_steps: int | None = None
     device: str = "auto"
     out_dir: Path = Path("sweep-out")
-    batch_runs: int = 64
+    batch_runs: int | None = None
     max_bytes: int | None = None
 
     def __post_init__(self) -> None:
@@ -110,7 +111,7 @@ class SweepConfig:
             raise MagslamError(f"sweep: hold steps must be >= 1, got {self.hold_steps}")
         if self.reloc_grace_steps is not None and int(self.reloc_grace_steps) < 0:
             raise MagslamError(f"sweep: relocalization grace must be >= 0, got {self.reloc_grace_steps}")
-        if int(self.batch_runs) < 1:
+        if self.batch_runs is not None and (isinstance(self.batch_runs, bool) or int(self.batch_runs) < 1):
             raise MagslamError(f"sweep: batch runs must be >= 1, got {self.batch_runs}")
 
     @property
@@ -136,7 +137,8 @@ class SweepConfig:
             "seeds": list(self.seeds), "hijacks": self.hijacks, "hijack_gap": int(self.hijack_gap),
             "modes": list(self.modes), "filter": _jsonable(flt_json),
             "thresholds": self.thresholds(), "reloc_grace_steps": self.grace_steps,
-            "reloc_budget": self.reloc_budget, "device": self.device, "batch_runs": int(self.batch_runs),
+            "reloc_budget": self.reloc_budget, "device": self.device,
+            "batch_runs": None if self.batch_runs is None else int(self.batch_runs),
             "max_bytes": self.max_bytes, "out_dir": str(self.out_dir),
         }
 

@@ -1,0 +1,127 @@
+"""How many engine runs go into one sweep batch: as many as the device and the host hold.
+
+A batch is one :func:`magslam_warp.engine.run_batch` call (one recording, one mode, many seeds).
+Bigger batches fill the GPU: a step of 64 runs x 200 particles is latency, not work (the filter
+step costs about the same from 1 to 100 runs, BENCHMARKS.md), so the sweep packs as many runs as
+memory allows instead of a fixed count. Two budgets bound a batch:
+
+* **device**: :func:`magslam_warp.engine.bytes_per_run` (the engine's own count of its arrays for
+  one run of this recording) against the fraction of the device's free memory that ``run_batch``
+  allows a chunk (``engine.batch.default_max_bytes``). On the CPU the engine's state is host
+  memory, chunked by ``run_batch`` itself, so only the host budget applies.
+* **host**: a finished batch's results are host arrays (the final occupancy and magnetic maps of
+  every run, its trajectory and particle snapshots; :func:`host_bytes_per_run`) until the batch
+  is evaluated, and with evaluation overlapped with the next batch two batches are alive at once
+  (:data:`LIVE_BATCHES`). They may take :data:`HOST_FRACTION` of the memory available now
+  (``MemAvailable``), shared among the worker processes of this machine.
+
+Whatever the batch size, a run's numbers are the same (the engine makes every run independent of
+its batch), so the size changes the speed and the memory, never a record.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from magslam_warp.recording import Recording
+
+HOST_FRACTION = 0.25
+"""Share of the host's available memory that the live batches' results may take."""
+
+LIVE_BATCHES = 2
+"""Batches whose results are on the host at once: one being evaluated, one just finished."""
+
+FALLBACK_HOST_BYTES = 8 * 1024**3
+"""Available host memory assumed where the system does not say [bytes]."""
+
+
+def available_host_memory() -> int:
+    """Host memory available to new allocations now [bytes]: ``MemAvailable`` of /proc/meminfo,
+    else free pages times the page size, else :data:`FALLBACK_HOST_BYTES`."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return FALLBACK_HOST_BYTES
+
+
+def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None) -> int:
+    """Host memory [bytes] one run's results take from the end of its batch to its evaluation.
+
+    Mirrors ``Engine.results`` with ``keep_maps``: the batch-wide copies it makes first (occupancy
+    float32, magnetic sums and counts, per-entry logs, snapshots), then the run's own occupancy and
+    magnetic map (float32), trajectory (float64 x 3), ESS and spread (float64) and relocalisation
+    flags, and its snapshots (float32 x 3 per particle slot).
+    """
+    from magslam_warp.engine import grids_for
+    from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS
+    from magslam_warp.kernels.tiles import padded
+
+    grid, mag_grid = grids_for(recording, flt)
+    iterations = DEFAULT_SNAPSHOT_ITERATIONS if snapshot_iterations is None else tuple(snapshot_iterations)
+    entries = int(recording.step_count)
+    hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
+    snapshot_bytes = hijacks * len(iterations) * padded(flt.hijack_particle_count) * 12
+    batch_copies = grid.cells * 4 + mag_grid.cells * 8 + entries * (12 + 4 + 4 + 4) + snapshot_bytes
+    own = grid.cells * 4 + mag_grid.cells * 4 + entries * (24 + 8 + 8 + 1) + snapshot_bytes
+    return int(batch_copies + own)
+
+
+@dataclass(frozen=True)
+class BatchSize:
+    """A batch size and where it came from.
+
+    Attributes:
+        runs: Engine runs per batch (>= 1).
+        device_bytes_per_run: The engine's device bytes per run (0 when not asked).
+        host_bytes_per_run: Host bytes per run (:func:`host_bytes_per_run`).
+        limit: ``"option"`` (``--batch-runs``), ``"device"`` or ``"host"``: what set ``runs``.
+    """
+
+    runs: int
+    device_bytes_per_run: int
+    host_bytes_per_run: int
+    limit: str
+
+
+def batch_size(recording: Recording, config, *, devices: list[str] | None = None, workers: int = 1,
+               host_bytes: int | None = None) -> BatchSize:
+    """The runs per batch for ``recording`` under ``config`` (see the module docstring).
+
+    Args:
+        recording: The recording of the batch.
+        config: The sweep configuration; an explicit ``config.batch_runs`` wins.
+        devices: Warp devices the batches run on (default: ``config.device`` resolved here); a
+            batch must fit the one with the least free memory.
+        workers: Worker processes on this machine that hold batches at the same time.
+        host_bytes: Available host memory [bytes] (default :func:`available_host_memory`).
+    """
+    if config.batch_runs is not None:
+        return BatchSize(int(config.batch_runs), 0, 0, "option")
+    from magslam_warp.engine import bytes_per_run
+    from magslam_warp.engine.batch import default_max_bytes, resolve_device
+
+    workers = max(1, int(workers))
+    per_host = host_bytes_per_run(recording, config.filter)
+    host = available_host_memory() if host_bytes is None else int(host_bytes)
+    runs_host = max(1, int(host * HOST_FRACTION) // (LIVE_BATCHES * workers * per_host))
+    names = devices if devices is not None else [resolve_device(config.device)]
+    cuda = [d for d in names if str(d).startswith("cuda")]
+    if not cuda:
+        return BatchSize(runs_host, 0, per_host, "host")
+    per_device = bytes_per_run(recording, config.filter)
+    sharing = max(1, -(-workers // len(set(cuda))))       # workers on the busiest GPU
+    budget = min(default_max_bytes(d) for d in set(cuda)) // sharing
+    runs_device = max(1, budget // per_device)
+    if runs_device <= runs_host:
+        return BatchSize(runs_device, per_device, per_host, "device")
+    return BatchSize(runs_host, per_device, per_host, "host")

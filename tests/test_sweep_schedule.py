@@ -1,0 +1,133 @@
+"""sweep/schedule.py and the overlapped LocalExecutor: batch sizes from measured bytes per run,
+and evaluation beside the next batch giving the same store as evaluation in turn."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from magslam_warp.engine import FilterConfig, RunSpec, bytes_per_run, run_batch
+from magslam_warp.sweep import SweepConfig, run_sources
+from magslam_warp.sweep import executor as ex
+from magslam_warp.sweep import schedule
+from magslam_warp.sweep.plan import RecordingSource, plan_recording
+from sweep_compare import assert_same_store
+from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
+
+SMALL = FilterConfig(particle_count=16, hijack_particle_count=64)
+
+
+def test_an_explicit_batch_size_wins_without_asking_the_engine():
+    size = schedule.batch_size(hallway(50), SweepConfig(batch_runs=7, filter=FakeFilterConfig()))
+    assert (size.runs, size.limit) == (7, "option")
+
+
+def test_host_budget_on_the_cpu_is_shared_by_live_batches_and_workers():
+    rec = hallway(200)
+    cfg = SweepConfig(device="cpu", filter=SMALL)
+    per = schedule.host_bytes_per_run(rec, SMALL)
+    host = 3 * 1024**3
+    one = schedule.batch_size(rec, cfg, devices=["cpu"], host_bytes=host)
+    assert one.limit == "host" and one.host_bytes_per_run == per
+    assert one.runs == int(host * schedule.HOST_FRACTION) // (schedule.LIVE_BATCHES * per)
+    three = schedule.batch_size(rec, cfg, devices=["cpu"] * 3, workers=3, host_bytes=host)
+    assert three.runs == int(host * schedule.HOST_FRACTION) // (schedule.LIVE_BATCHES * 3 * per)
+    assert schedule.batch_size(rec, cfg, devices=["cpu"], host_bytes=1).runs == 1     # never 0
+
+
+def test_device_budget_is_the_engine_bytes_per_run_against_the_free_memory(monkeypatch):
+    import magslam_warp.engine.batch as batch
+
+    rec = hallway(200)
+    cfg = SweepConfig(device="cuda:0", filter=SMALL)
+    per = bytes_per_run(rec, SMALL)
+    monkeypatch.setattr(batch, "default_max_bytes", lambda device: 10 * per + per // 2)
+    size = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=64 * 1024**3)
+    assert (size.runs, size.limit, size.device_bytes_per_run) == (10, "device", per)
+    # two workers on one GPU share it; two GPUs with one worker each do not
+    assert schedule.batch_size(rec, cfg, devices=["cuda:0", "cuda:0"], workers=2, host_bytes=64 * 1024**3).runs == 5
+    assert schedule.batch_size(rec, cfg, devices=["cuda:0", "cuda:1"], workers=2, host_bytes=64 * 1024**3).runs == 10
+    # a small host caps it
+    small = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=schedule.host_bytes_per_run(rec, SMALL) * 16)
+    assert (small.runs, small.limit) == (2, "host")
+
+
+def test_a_100_seed_sweep_fits_an_80_gb_card_and_a_24_gb_host(monkeypatch):
+    """The default filter on a 45 m hallway: the batch that the sizing picks, times the bytes per
+    run, stays inside the device share run_batch allows and inside the host share, for every
+    batch make_tasks builds."""
+    import magslam_warp.engine.batch as batch
+
+    rec = hallway(450)
+    cfg = SweepConfig(seeds=tuple(range(100)), hijacks=3, device="cuda:0")
+    free = 80 * 10**9
+    monkeypatch.setattr(batch, "default_max_bytes", lambda device: int(free * batch.CUDA_FREE_FRACTION))
+    for host in (24 * 1024**3, 128 * 1024**3):
+        size = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=host)
+        tasks = ex.make_tasks(plan_recording(RecordingSource("h", "h.txt", "text", "0" * 64), rec, cfg), cfg, set(),
+                              size.runs)
+        assert sum(len(t.wanted) for t in tasks) == 100 * 2 * 3
+        for t in tasks:
+            assert t.engine_runs <= size.runs
+            assert t.engine_runs * size.device_bytes_per_run <= free * batch.CUDA_FREE_FRACTION
+            assert schedule.LIVE_BATCHES * t.engine_runs * size.host_bytes_per_run <= host * schedule.HOST_FRACTION
+        assert len(tasks) == 2          # everything fits: one batch per mode, 400 runs each
+
+
+def test_host_bytes_per_run_covers_what_the_engine_returns():
+    """A real CPU batch with maps kept: the arrays of each result are within the estimate, and the
+    estimate is not more than twice them plus the batch-wide copies it counts."""
+    rec = hallway(120, hijack_at=(60,))
+    runs = [RunSpec(seed=s, mode="laser+mag") for s in range(2)]
+    results = run_batch(rec, SMALL, runs, device="cpu", keep_maps=True)
+    per = schedule.host_bytes_per_run(rec, SMALL)
+    for res in results:
+        held = (res.occupancy.nbytes + res.mag_map.nbytes + res.trajectory.nbytes + res.ess.nbytes + res.spread.nbytes
+                + res.relocalizing.nbytes + sum(a.nbytes for h in res.snapshots.values() for a in h.values()))
+        assert held <= per <= 2 * held + res.occupancy.nbytes + 2 * res.mag_map.nbytes + 4 * res.trajectory.nbytes
+
+
+def _sweep(out, executor, **kw):
+    recs = {"hall-txt": hallway(200), "marked-txt": hallway(200, hijack_at=(100, 160))}
+    sources = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(recs)]
+    cfg = SweepConfig(out_dir=out, seeds=(0, 1, 2), hijacks="auto", hijack_gap=20, hold_steps=10,
+                      filter=FakeFilterConfig(), **kw)
+    return run_sources(cfg, sources, executor=executor, load=lambda s: recs[s.name])
+
+
+def test_overlapped_evaluation_gives_the_store_of_evaluation_in_turn(tmp_path, monkeypatch):
+    threads = []
+    evaluate = ex.evaluate_task
+
+    def spy(*args, **kw):
+        threads.append(threading.current_thread().name)
+        return evaluate(*args, **kw)
+
+    monkeypatch.setattr(ex, "evaluate_task", spy)
+    serial = _sweep(tmp_path / "serial", ex.LocalExecutor(FAKE_ENGINE, overlap=False), batch_runs=3)
+    assert threads and all(t == threading.main_thread().name for t in threads)
+    threads.clear()
+    overlapped = _sweep(tmp_path / "overlap", ex.LocalExecutor(FAKE_ENGINE), batch_runs=3)
+    assert threads
+    assert all(t.startswith("magslam-evaluate") for t in threads)
+    assert [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]
+    assert_same_store(tmp_path / "serial", tmp_path / "overlap")
+
+
+def test_make_tasks_packs_families_up_to_the_given_size():
+    rec = hallway(300)
+    cfg = SweepConfig(seeds=tuple(range(5)), hijacks=3, hijack_gap=10, filter=FakeFilterConfig())
+    plan = plan_recording(RecordingSource("h", "h.txt", "text", "0" * 64), rec, cfg)
+    for limit, per_task in ((4, 1), (9, 2), (1000, 5)):
+        tasks = ex.make_tasks(plan, cfg, set(), limit)
+        assert all(t.engine_runs <= max(limit, 4) for t in tasks)
+        assert [len(t.families) for t in tasks][:1] == [per_task]
+        assert sorted(i for t in tasks for i in t.wanted) == sorted(plan.run_ids)
+
+
+def test_the_default_batch_size_is_sized_from_memory():
+    assert SweepConfig().batch_runs is None and SweepConfig().to_json()["batch_runs"] is None
+    assert SweepConfig(batch_runs=5).to_json()["batch_runs"] == 5
+    with pytest.raises(Exception, match="batch runs"):
+        SweepConfig(batch_runs=0)
