@@ -2,84 +2,120 @@
 # The GPU measurements behind BENCHMARKS.md, in one call of the device tool (see benchmarks/NOTES.md).
 # Run on the GPU machine after `source .dev-wheels/c/install.sh` (../shared/device/prepare-warp-wheels.sh),
 # from outside the repository root:   R=$PWD; cd /tmp && bash $R/benchmarks/gpu_run.sh $R PART...
-# PART: raycast (kernel variants, block sizes, RangeLibc-size with transfers, one CPU thread),
-#       step (full filter step, 1 x 100 up to thousands of runs), sweep (main job + 100 seeds),
-#       local (the 100-seed sweep with --executor local --device cuda:0), raycast2 (march-exit against
-#       persistent at three block sizes, one CPU thread), sweep100 (the 100-seed sweep with --batch-runs
-#       64, the default, and 512, and whether their records agree).
-# Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
+# PART (in the order given; each bounded by its own time limit):
+#   sweep     `bench sweep` of `sweep DATASETS --seeds 100` end to end (fresh process, report included) with the
+#             default batch size (sized from memory) and with --batch-runs 64 (the old fixed size), nvidia-smi
+#             sampled every 200 ms during each, and whether the two stores hold the same records field by field
+#   schedule  bench_schedule.py: the same sweep in process, engine time against evaluation time, overlap on/off
+#   hostsync  bench_hostsync.py: host enqueue time against device time of the step loop at sweep batch sizes
+#   raycast   every ray-casting variant (16.8 M queries), the fast ones at 64 and 128 threads a block, the fastest
+#             with host transfers (pageable, pinned, pinned + CUDA graph) at 1e4, 2e5 and 1e6 queries, one CPU thread
+#   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles)
+#   particle  the 100-seed sweep with FilterConfig(map_design="particle") when the installed engine has it
+# DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
 OUT=${OUT:-/tmp/out}
+DATASETS=${DATASETS:-$R/datasets}
 export PYTHONUNBUFFERED=1
 B=$OUT/BENCH.md
+mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm,clocks.max.sm --format=csv
-python3 -c "import warp as wp; wp.config.quiet = True; wp.init(); print('warp', wp.__version__, wp.get_device('cuda:0').name)"
-for part in "$@"; do
-  case $part in
-    raycast)
-      python3 $R/benchmarks/bench_raycast.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/raycast.log
-      for bd in 64 128 512; do
-        python3 $R/benchmarks/bench_raycast.py --device cuda:0 --methods march,march-exit,march-exit-tiled \
-          --block-dim $bd --transfer-rays 0 --sample 512 2>&1 | tee -a $OUT/raycast.log
-      done
-      python3 $R/benchmarks/bench_raycast.py --device cuda:0 --rays 67108864 --methods dda,march-exit --repeats 10 \
-        --transfer-rays 0 --append $B 2>&1 | tee -a $OUT/raycast.log
-      python3 $R/benchmarks/bench_raycast.py --device cuda:0 --rays 200000 --append $B 2>&1 | tee -a $OUT/raycast.log
-      python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 5 --transfer-rays 0 --append $B \
-        2>&1 | tee -a $OUT/raycast.log
-      ;;
-    raycast2)
-      for bd in 64 128 256; do
-        python3 $R/benchmarks/bench_raycast.py --device cuda:0 --methods march-exit,persistent,interleave4 --block-dim $bd \
-          --transfer-rays 0 --append $B 2>&1 | tee -a $OUT/raycast.log
-      done
-      python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 5 --transfer-rays 0 \
-        --methods dda,march,march-exit,interleave4 --append $B 2>&1 | tee -a $OUT/raycast.log
-      ;;
-    sweep100)
-      # the issue's command (--executor local is the default; on one GPU it runs in this process)
-      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --jobs sweep --extra "--executor local" \
-        --out-dir /tmp/b64 --timeout ${SWEEP_TIMEOUT:-150} --append $B 2>&1 | tee -a $OUT/sweep.log
-      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --jobs sweep \
-        --extra "--executor local --batch-runs 512" --out-dir /tmp/b512 --timeout ${SWEEP_TIMEOUT:-150} --append $B \
-        2>&1 | tee -a $OUT/sweep.log
-      python3 - <<'PY' 2>&1 | tee -a $OUT/sweep.log
-import json, os
+python3 -c "import warp as wp; wp.config.log_level = wp.LOG_WARNING; wp.init(); print('warp', wp.__version__, wp.get_device('cuda:0').name)"
+
+smi_start() {   # sample GPU utilisation into $OUT/smi-$1.csv until smi_stop
+  nvidia-smi --query-gpu=timestamp,utilization.gpu,utilization.memory,memory.used --format=csv,noheader,nounits \
+    -lms 200 > "$OUT/smi-$1.csv" 2>/dev/null &
+  SMI=$!
+}
+smi_stop() {
+  kill "$SMI" 2>/dev/null; wait "$SMI" 2>/dev/null
+  python3 - "$OUT/smi-$1.csv" "$1" <<'PY' 2>&1 | tee -a "$OUT/sweep.log"
+import sys
+rows = [line.split(",") for line in open(sys.argv[1]) if line.count(",") >= 3]
+util = [float(r[1]) for r in rows if r[1].strip().replace(".", "").isdigit()]
+mem = [float(r[3]) for r in rows if r[3].strip().replace(".", "").isdigit()]
+if util:
+    busy = [u for u in util if u > 0]
+    print(f"nvidia-smi {sys.argv[2]}: {len(util)} samples at 200 ms, GPU utilisation mean {sum(util) / len(util):.1f} %, "
+          f"mean over samples > 0 % {sum(busy) / max(1, len(busy)):.1f} %, samples >= 80 %: "
+          f"{100 * sum(u >= 80 for u in util) / len(util):.0f} %, peak memory used {max(mem):.0f} MiB")
+PY
+}
+compare() {     # records of two stores, field by field but elapsed_s
+  python3 - "$1" "$2" <<'PY' 2>&1 | tee -a "$OUT/sweep.log"
+import json, os, sys
 def load(p):
     out = {}
-    if os.path.exists(p):
-        for line in open(p):
+    f = os.path.join(p, "runs.jsonl")
+    if os.path.exists(f):
+        for line in open(f):
             if line.strip():
                 r = json.loads(line); r.pop("elapsed_s", None); out[r["run_id"]] = r
     return out
-a, b = load("/tmp/b64/sweep-100/runs.jsonl"), load("/tmp/b512/sweep-100/runs.jsonl")
+a, b = load(sys.argv[1]), load(sys.argv[2])
 same = sum(1 for k in a if k in b and a[k] == b[k])
-print(f"records: batch-runs 64: {len(a)}, batch-runs 512: {len(b)}, in both and identical but elapsed_s: {same}")
+diff = [k for k in a if k in b and a[k] != b[k]][:3]
+print(f"records: {sys.argv[1]} {len(a)}, {sys.argv[2]} {len(b)}, in both and identical but elapsed_s: {same}"
+      + (f"; first differing: {diff}" if diff else ""))
 PY
+}
+
+for part in "$@"; do
+  case $part in
+    sweep)
+      smi_start auto
+      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --out-dir /tmp/bauto \
+        --timeout ${SWEEP_TIMEOUT:-240} --append $B 2>&1 | tee -a $OUT/sweep.log
+      smi_stop auto
+      smi_start b64
+      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--batch-runs 64" \
+        --out-dir /tmp/b64 --timeout ${SWEEP64_TIMEOUT:-200} --append $B 2>&1 | tee -a $OUT/sweep.log
+      smi_stop b64
+      compare /tmp/bauto/sweep-100 /tmp/b64/sweep-100
+      ;;
+    schedule)
+      timeout 300 python3 $R/benchmarks/bench_schedule.py "$DATASETS" --seeds 100 --device cuda:0 --batch-runs auto \
+        --overlap on,off --out-dir /tmp/bsched --timeout 140 --append $B 2>&1 | tee -a $OUT/schedule.log
+      ;;
+    hostsync)
+      timeout 120 python3 $R/benchmarks/bench_hostsync.py "$DATASETS/hallway-elevator.txt" --device cuda:0 \
+        --runs 64,400,800 --append $B 2>&1 | tee -a $OUT/hostsync.log
+      ;;
+    raycast)
+      timeout 200 python3 $R/benchmarks/bench_raycast.py --device cuda:0 --transfer-rays 10000,200000,1000000 \
+        --append $B 2>&1 | tee -a $OUT/raycast.log
+      for bd in 64 128; do
+        timeout 100 python3 $R/benchmarks/bench_raycast.py --device cuda:0 --block-dim $bd --transfer-rays 0 \
+          --methods march-exit,persistent,march-quad,persistent-quad --append $B 2>&1 | tee -a $OUT/raycast.log
+      done
+      timeout 100 python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 3 --transfer-rays 0 \
+        --methods dda,march,march-exit,interleave4,march-quad --append $B 2>&1 | tee -a $OUT/raycast.log
       ;;
     step)
-      python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
+      timeout 300 python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
       ;;
-    sweep)
-      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --out-dir /tmp/bsweep --timeout ${SWEEP_TIMEOUT:-240} --append $B \
-        2>&1 | tee -a $OUT/sweep.log
-      ;;
-    local)
-      python3 $R/benchmarks/bench_sweep.py $R/datasets --device cuda:0 --jobs sweep --extra "--executor local" \
-        --out-dir /tmp/blocal --timeout ${SWEEP_TIMEOUT:-240} --append $B 2>&1 | tee -a $OUT/sweep.log
-      python3 - <<'PY' 2>&1 | tee -a $OUT/sweep.log
-import json
-def load(p):
-    out = {}
-    for line in open(p):
-        if line.strip():
-            r = json.loads(line); r.pop("elapsed_s", None); out[r["run_id"]] = r
-    return out
-a, b = load("/tmp/bsweep/sweep-100/runs.jsonl"), load("/tmp/blocal/sweep-100/runs.jsonl")
-same = sum(1 for k in a if k in b and a[k] == b[k])
-print(f"records: in-process {len(a)}, --executor local {len(b)}, identical but elapsed_s: {same}")
+    particle)
+      if python3 -c "import dataclasses, magslam_warp.engine as e; assert 'map_design' in {f.name for f in dataclasses.fields(e.FilterConfig)}"; then
+        smi_start particle
+        timeout 300 python3 - "$DATASETS" <<'PY' 2>&1 | tee -a $OUT/particle.log
+import sys, time
+from pathlib import Path
+from magslam_warp.engine import FilterConfig
+from magslam_warp.sweep import SweepConfig, run_sweep
+from magslam_warp.warp_setup import quiet_warp
+quiet_warp()
+t0 = time.perf_counter()
+cfg = SweepConfig(seeds=tuple(range(100)), device="cuda:0", out_dir=Path("/tmp/bparticle"),
+                  filter=FilterConfig(map_design="particle"))
+res = run_sweep(cfg, [sys.argv[1]])
+print(f"per-particle maps: sweep {sys.argv[1]} --seeds 100: {res.new_runs} records in {time.perf_counter() - t0:.1f} s "
+      "(in process, no report)")
 PY
+        smi_stop particle
+      else
+        echo "particle: this engine has no map_design option" | tee -a $OUT/particle.log
+      fi
       ;;
     *) echo "unknown part $part" ;;
   esac
