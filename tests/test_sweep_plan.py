@@ -120,7 +120,7 @@ def test_batches_keep_families_and_skip_done_runs():
     assert all(t.engine_runs <= 9 for t in tasks)
     assert sorted(i for t in tasks for i in t.wanted) == sorted(plan.run_ids)
     for t in tasks:
-        assert len({t.mode}) == 1
+        assert t.modes == tuple(dict.fromkeys(f.mode for f in t.families))
         for fam in t.families:
             assert fam.runs[0].points == () and all(r.parent == fam.runs[0].key for r in fam.runs[1:])
     assert sum(t.figures for t in tasks) == 2                      # first seed, both modes

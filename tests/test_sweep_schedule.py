@@ -48,6 +48,10 @@ def test_device_budget_is_the_engine_bytes_per_run_against_the_free_memory(monke
     # two workers on one GPU share it; two GPUs with one worker each do not
     assert schedule.batch_size(rec, cfg, devices=["cuda:0", "cuda:0"], workers=2, host_bytes=64 * 1024**3).runs == 5
     assert schedule.batch_size(rec, cfg, devices=["cuda:0", "cuda:1"], workers=2, host_bytes=64 * 1024**3).runs == 10
+    # four workers on four GPUs: each gets a batch of a 20-run recording
+    four = schedule.batch_size(rec, cfg, devices=[f"cuda:{i}" for i in range(4)], workers=4,
+                               host_bytes=64 * 1024**3, plan_runs=20)
+    assert (four.runs, four.limit) == (5, "workers")
     # a small host caps it
     small = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=schedule.host_bytes_per_run(rec, SMALL) * 16)
     assert (small.runs, small.limit) == (2, "host")
@@ -72,7 +76,7 @@ def test_a_100_seed_sweep_fits_an_80_gb_card_and_a_24_gb_host(monkeypatch):
             assert t.engine_runs <= size.runs
             assert t.engine_runs * size.device_bytes_per_run <= free * batch.CUDA_FREE_FRACTION
             assert schedule.LIVE_BATCHES * t.engine_runs * size.host_bytes_per_run <= host * schedule.HOST_FRACTION
-        assert len(tasks) == 2          # everything fits: one batch per mode, 400 runs each
+        assert size.runs >= 800 and len(tasks) == 1   # everything fits: both modes in one batch of 800 runs
 
 
 def test_host_bytes_per_run_covers_what_the_engine_returns():
@@ -119,7 +123,7 @@ def test_make_tasks_packs_families_up_to_the_given_size():
     rec = hallway(300)
     cfg = SweepConfig(seeds=tuple(range(5)), hijacks=3, hijack_gap=10, filter=FakeFilterConfig())
     plan = plan_recording(RecordingSource("h", "h.txt", "text", "0" * 64), rec, cfg)
-    for limit, per_task in ((4, 1), (9, 2), (1000, 5)):
+    for limit, per_task in ((4, 1), (9, 2), (1000, 10)):     # 5 seeds x 2 modes, families of 4 runs
         tasks = ex.make_tasks(plan, cfg, set(), limit)
         assert all(t.engine_runs <= max(limit, 4) for t in tasks)
         assert [len(t.families) for t in tasks][:1] == [per_task]

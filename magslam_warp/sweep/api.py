@@ -193,7 +193,8 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
             store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
     described = described or {}
     sizes = {p.source.name: batch_size(recordings[p.source.name], config, devices=described.get("devices"),
-                                       workers=described.get("workers") or 1) for p in plans if p.families}
+                                       workers=described.get("workers") or 1,
+                                       plan_runs=sum(len(f.runs) for f in p.families)) for p in plans if p.families}
     tasks = [t for p in plans if p.families for t in make_tasks(p, config, done, sizes[p.source.name].runs)]
     if progress:
         progress(len(done), total, tasks=(0, len(tasks)))

@@ -1,7 +1,7 @@
 """Sweep tasks and the executors that run them.
 
-A :class:`SweepTask` is one engine batch: one recording, one mode, a chunk of seeds (their run
-families: an injected-hijack parent with its forks, or one marked-hijack run). :func:`run_task`
+A :class:`SweepTask` is one engine batch: one recording, a chunk of its (mode, seed) run families
+(an injected-hijack parent with its forks, or one marked-hijack run), modes mixed where they fit. :func:`run_task`
 turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a pure function of
 the task and the recording: it writes nothing, so any executor can run it anywhere and hand the
 output back to the process that owns the results store.
@@ -39,7 +39,7 @@ class SweepTask:
     Attributes:
         source: The recording file.
         hijack_kind: ``"marked"`` or ``"injected"``.
-        mode: Filter mode of every run in the batch.
+        modes: Filter modes of the runs in the batch, in plan order (the engine runs each with its own).
         families: Run families to run (a family's parent is always included with its forks).
         wanted: Run ids to produce records for (others in the batch are already recorded).
         config: The sweep configuration.
@@ -48,7 +48,7 @@ class SweepTask:
 
     source: RecordingSource
     hijack_kind: str
-    mode: str
+    modes: tuple[str, ...]
     families: tuple[Family, ...]
     wanted: frozenset[str]
     config: SweepConfig
@@ -194,17 +194,19 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
                batch_runs: int | None = None) -> list[SweepTask]:
     """Engine batches for the runs of ``plan`` that are not ``done``.
 
-    Runs of one (recording, mode) are packed seed after seed into batches of at most
+    Runs of one recording are packed mode after mode, seed after seed, into batches of at most
     ``batch_runs`` engine runs (default ``config.batch_runs``; the sweep sizes them with
-    :func:`magslam_warp.sweep.schedule.batch_size`); a family larger than that is split into
+    :func:`magslam_warp.sweep.schedule.batch_size`): a batch holds several modes when they fit,
+    since the engine runs every run with its own mode. A family larger than a batch is split into
     pieces that each repeat the parent. Forks whose records are all done are left out; a family
-    with nothing left is skipped whole. The figure task is the one holding the first seed.
+    with nothing left is skipped whole. The figure tasks are those holding the first seed of a
+    figure mode.
     """
     limit = int(batch_runs if batch_runs is not None else config.batch_runs)
     tasks: list[SweepTask] = []
     first_seed = config.seeds[0]
+    pieces: list[Family] = []
     for mode in config.modes:
-        pieces: list[Family] = []
         for fam in plan.families:
             if fam.mode != mode:
                 continue
@@ -215,22 +217,23 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
             room = max(1, limit - len(parent))
             for i in range(0, len(todo), room):
                 pieces.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo[i:i + room])))
-        batch: list[Family] = []
-        for piece in pieces:
-            if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > limit:
-                tasks.append(_task(plan, config, mode, batch, done, first_seed))
-                batch = []
-            batch.append(piece)
-        if batch:
-            tasks.append(_task(plan, config, mode, batch, done, first_seed))
+    batch: list[Family] = []
+    for piece in pieces:
+        if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > limit:
+            tasks.append(_task(plan, config, batch, done, first_seed))
+            batch = []
+        batch.append(piece)
+    if batch:
+        tasks.append(_task(plan, config, batch, done, first_seed))
     return tasks
 
 
-def _task(plan, config, mode, families, done, first_seed) -> SweepTask:
+def _task(plan, config, families, done, first_seed) -> SweepTask:
     wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
-    figures = mode in FIGURE_MODES and any(
-        f.seed == first_seed and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
-    return SweepTask(plan.source, plan.hijack_kind, mode, tuple(families), wanted, config, figures)
+    figures = any(f.mode in FIGURE_MODES and f.seed == first_seed
+                  and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
+    modes = tuple(dict.fromkeys(f.mode for f in families))
+    return SweepTask(plan.source, plan.hijack_kind, modes, tuple(families), wanted, config, figures)
 
 
 def _default_engine():
@@ -358,7 +361,8 @@ def evaluate_task(task: SweepTask, recording: Recording, batch: EngineBatch) -> 
                 }
                 out.records.append(rec)
                 out.curves[rid] = evaluation.curve
-            if task.figures and fam.seed == task.config.seeds[0] and run.points[0].index == 0:
+            if (task.figures and fam.mode in FIGURE_MODES and fam.seed == task.config.seeds[0]
+                    and run.points[0].index == 0):
                 out.figdata.update(_figdata(task, fam.recording, run, res, align, ref, ids[0]))
     share = elapsed / max(1, len(out.records))
     for rec in out.records:

@@ -15,6 +15,10 @@ memory allows instead of a fixed count. Two budgets bound a batch:
   (:data:`LIVE_BATCHES`). They may take :data:`HOST_FRACTION` of the memory available now
   (``MemAvailable``), shared among the worker processes of this machine.
 
+With several workers, a recording's runs are also split into at least one batch per worker, so
+that every worker gets a share (on the CPU the batch size does not change the speed, but idle
+workers do).
+
 Whatever the batch size, a run's numbers are the same (the engine makes every run independent of
 its batch), so the size changes the speed and the memory, never a record.
 """
@@ -84,7 +88,8 @@ class BatchSize:
         runs: Engine runs per batch (>= 1).
         device_bytes_per_run: The engine's device bytes per run (0 when not asked).
         host_bytes_per_run: Host bytes per run (:func:`host_bytes_per_run`).
-        limit: ``"option"`` (``--batch-runs``), ``"device"`` or ``"host"``: what set ``runs``.
+        limit: ``"option"`` (``--batch-runs``), ``"device"``, ``"host"`` or ``"workers"``: what
+            set ``runs``.
     """
 
     runs: int
@@ -94,7 +99,7 @@ class BatchSize:
 
 
 def batch_size(recording: Recording, config, *, devices: list[str] | None = None, workers: int = 1,
-               host_bytes: int | None = None) -> BatchSize:
+               host_bytes: int | None = None, plan_runs: int | None = None) -> BatchSize:
     """The runs per batch for ``recording`` under ``config`` (see the module docstring).
 
     Args:
@@ -104,6 +109,8 @@ def batch_size(recording: Recording, config, *, devices: list[str] | None = None
             batch must fit the one with the least free memory.
         workers: Worker processes on this machine that hold batches at the same time.
         host_bytes: Available host memory [bytes] (default :func:`available_host_memory`).
+        plan_runs: Engine runs planned for the recording; with ``workers`` > 1 a batch holds at
+            most ``ceil(plan_runs / workers)`` of them.
     """
     if config.batch_runs is not None:
         return BatchSize(int(config.batch_runs), 0, 0, "option")
@@ -116,12 +123,14 @@ def batch_size(recording: Recording, config, *, devices: list[str] | None = None
     runs_host = max(1, int(host * HOST_FRACTION) // (LIVE_BATCHES * workers * per_host))
     names = devices if devices is not None else [resolve_device(config.device)]
     cuda = [d for d in names if str(d).startswith("cuda")]
-    if not cuda:
-        return BatchSize(runs_host, 0, per_host, "host")
-    per_device = bytes_per_run(recording, config.filter)
-    sharing = max(1, -(-workers // len(set(cuda))))       # workers on the busiest GPU
-    budget = min(default_max_bytes(d) for d in set(cuda)) // sharing
-    runs_device = max(1, budget // per_device)
-    if runs_device <= runs_host:
-        return BatchSize(runs_device, per_device, per_host, "device")
-    return BatchSize(runs_host, per_device, per_host, "host")
+    size = BatchSize(runs_host, 0, per_host, "host")
+    if cuda:
+        per_device = bytes_per_run(recording, config.filter)
+        sharing = max(1, -(-workers // len(set(cuda))))       # workers on the busiest GPU
+        budget = min(default_max_bytes(d) for d in set(cuda)) // sharing
+        runs_device = max(1, budget // per_device)
+        size = BatchSize(min(runs_device, runs_host), per_device, per_host,
+                         "device" if runs_device <= runs_host else "host")
+    if workers > 1 and plan_runs and -(-int(plan_runs) // workers) < size.runs:
+        size = BatchSize(max(1, -(-int(plan_runs) // workers)), size.device_bytes_per_run, per_host, "workers")
+    return size

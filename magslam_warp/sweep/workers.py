@@ -95,7 +95,7 @@ def task_label(task) -> str:
     """A short name of a task for messages: recording, mode and seeds."""
     seeds = task.seeds
     span = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
-    return f"{task.source.name} {task.mode} seeds {span}"
+    return f"{task.source.name} {'/'.join(task.modes)} seeds {span}"
 
 
 def parse_devices(text: str) -> list[str]:
