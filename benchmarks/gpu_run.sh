@@ -3,6 +3,7 @@
 # Run on the GPU machine after `source .dev-wheels/c/install.sh` (../shared/device/prepare-warp-wheels.sh),
 # from outside the repository root:   R=$PWD; cd /tmp && bash $R/benchmarks/gpu_run.sh $R PART...
 # PART (in the order given; each bounded by its own time limit):
+#   warm      a 1-seed sweep of one recording, so that kernel compilation stays out of the timed sweeps
 #   sweep     `bench sweep` of `sweep DATASETS --seeds 100` end to end (fresh process, report included) with the
 #             default batch size (sized from memory) and with --batch-runs 64 (the old fixed size), nvidia-smi
 #             sampled every 200 ms during each, and whether the two stores hold the same records field by field
@@ -63,6 +64,10 @@ PY
 
 for part in "$@"; do
   case $part in
+    warm)       # a fresh machine has an empty kernel cache: compile the engine's kernels outside the timings
+      timeout 200 python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
+        --no-report --out /tmp/warm 2>&1 | tail -3 | tee -a $OUT/warm.log
+      ;;
     sweep)
       smi_start auto
       timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --out-dir /tmp/bauto \

@@ -135,3 +135,17 @@ def test_the_default_batch_size_is_sized_from_memory():
     assert SweepConfig(batch_runs=5).to_json()["batch_runs"] == 5
     with pytest.raises(Exception, match="batch runs"):
         SweepConfig(batch_runs=0)
+
+
+def test_modes_mixed_in_one_engine_batch_give_the_records_of_one_mode_per_batch(tmp_path):
+    """The real engine on the CPU: both modes of a recording in one batch (the default packing)
+    against batches of one family each, which never mix modes; records equal field by field."""
+    rec = hallway(140)
+    sources = [RecordingSource("hall-txt", "hall.txt", "text", "0" * 64)]
+    base = dict(seeds=(3,), hijacks=1, hijack_gap=10, hold_steps=5, device="cpu", filter=SMALL)
+    mixed = run_sources(SweepConfig(out_dir=tmp_path / "mixed", **base), sources,
+                        executor=ex.LocalExecutor(), load=lambda s: rec)
+    single = run_sources(SweepConfig(out_dir=tmp_path / "single", batch_runs=2, **base), sources,
+                         executor=ex.LocalExecutor(), load=lambda s: rec)
+    assert len(mixed.records) == 2
+    assert_same_store(tmp_path / "mixed", tmp_path / "single")
