@@ -1,6 +1,6 @@
 """Host-side evaluation cost of the sweep per record, without the engine (CPU time).
 
-Runs :func:`magslam_warp.sweep.executor.run_task` on every task of ``sweep DATASETS --seeds N``
+Runs :func:`magslam_warp.sweep.tasks.run_task` on every task of ``sweep DATASETS --seeds N``
 with a stand-in engine (the ground truth in a SLAM frame plus seeded noise, a log-odds map of its
 laser endpoints on the engine's grid), and times the CPU time (``time.process_time``) that
 ``run_task`` spends outside the engine call, per record. ``--fresh`` recomputes every reference
@@ -20,9 +20,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from magslam_warp.sweep import evaluate as ev
-from magslam_warp.sweep import executor as ex
-from magslam_warp.sweep.api import default_loader
+from magslam_warp.evaluation import metrics as ev
+from magslam_warp.sweep import tasks as ex
+from magslam_warp.sweep.runner import default_loader
 from magslam_warp.sweep.plan import SweepConfig, discover_recordings, plan_recording
 
 DEFAULT_DATASETS = Path(__file__).resolve().parents[1] / "datasets"

@@ -61,7 +61,7 @@ def load_occupancy_image(path: str | Path, threshold: float = 0.5) -> np.ndarray
         raise input_error(path, "map image not found")
     suffix = path.suffix.lower()
     if suffix == ".pgm":
-        from magslam_warp.outputs.rosmap import read_pgm
+        from magslam_warp.writers.rosmap import read_pgm
 
         pixels, maxval = read_pgm(path)
         grey = pixels.astype(np.float64) / maxval

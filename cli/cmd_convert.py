@@ -8,6 +8,8 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import error_boundary
+from magslam_warp.io import convert_file
+from magslam_warp.writers.foxglove import convert_to_foxglove
 
 
 def register(app: typer.Typer) -> None:
@@ -24,12 +26,9 @@ def register(app: typer.Typer) -> None:
                                                "scan, odometry, magnetic field, ground truth and tf.")] = False,
     ) -> None:
         """Convert a recording between the text log, MCAP (ROS 2) and CARMEN formats (written atomically)."""
-        from magslam_warp.io import convert_file
 
         # Warnings (dropped fields, a padded scan) print as they come, via error_boundary.
         if foxglove:
-            from magslam_warp.outputs.foxglove import convert_to_foxglove
-
             rec, written = convert_to_foxglove(src, dst, src_format=src_format, format=format)
         else:
             rec = convert_file(src, dst, format=format, src_format=src_format)

@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import error_boundary
+from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
 
 def _text(summary: dict, path: str) -> str:
@@ -52,7 +53,6 @@ def register(app: typer.Typer) -> None:
                                    "(text); laser, motion (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
-        from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
         fmt = format or detect_format(file)
         options = parse_reader_options(fmt, option or [])

@@ -8,6 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import error_boundary
+from magslam_warp.report import write_report
 
 
 def report(
@@ -23,7 +24,6 @@ def report(
 
 @error_boundary
 def with_boundary(store: Path, formats: str, out: Optional[Path]) -> None:
-    from magslam_warp.report import write_report
 
     paths = write_report(store, out, formats)
     summary = paths.summary

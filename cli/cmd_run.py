@@ -11,7 +11,11 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import draw_bar, error_boundary
+from magslam_warp.devices import resolve_device
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import load_recording
+from magslam_warp.run.runner import RunRequest, resolve_modes, run_recording
 from magslam_warp.warp_setup import quiet_warp
 
 
@@ -104,10 +108,6 @@ def run(
 ) -> None:
     """Run the SLAM filter on a recording and write maps (PNG, ROS PGM + YAML), trajectories (TUM),
     the paper's figures and, with --viz, a Foxglove MCAP; print the pose error after relocalization."""
-    from magslam_warp.engine import FilterConfig
-    from magslam_warp.engine.batch import resolve_device
-    from magslam_warp.io import load_recording
-    from magslam_warp.outputs.run import RunRequest, resolve_modes, run_recording
 
     quiet_warp()   # no "Warp initialized" / "Module ... load" lines
 

@@ -9,6 +9,8 @@ import typer
 
 from magslam_warp.cli.common import error_boundary
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import save_recording
+from magslam_warp.sim import simulate as run_simulate
 
 
 def _parse_set(items: list[str]) -> dict:
@@ -46,13 +48,10 @@ def simulate(
                                                                     "(e.g. mag_noise=0.5, return_trip=false); repeatable.")] = None,
 ) -> None:
     """Simulate a robot run (laser, odometry, magnetometer, ground truth) and write it as a recording."""
-    from magslam_warp.sim import simulate as run
-
     options = _parse_set(set_ or [])
     named = {"speed": speed, "dt": dt, "length": length, "start_x": start_x, "max_range": max_range}
     options.update({k: v for k, v in named.items() if v is not None})
-    recording = run(world, seed, **options)
-    from magslam_warp.io import save_recording
+    recording = run_simulate(world, seed, **options)
     save_recording(recording, out, format=format)
     hijacks = recording.hijack_steps
     typer.echo(f"wrote {out}: {world} seed {seed}, {recording.step_count} steps, "

@@ -10,7 +10,13 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import draw_bar, error_boundary
+from magslam_warp.devices import parse_devices, resolve_device
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.report import write_report
+from magslam_warp.sweep import SweepConfig, run_sweep
+from magslam_warp.sweep.executors import make_executor
+from magslam_warp.sweep.viz import parse_selector, write_sweep_viz
 
 
 class ProgressBar:
@@ -112,10 +118,6 @@ def sweep(
                                                          "comma-separated run ids, glob patterns or first:N.")] = None,
 ) -> None:
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
-    from magslam_warp.engine import FilterConfig
-    from magslam_warp.sweep import SweepConfig, run_sweep
-    from magslam_warp.sweep.executor import make_executor
-
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
     flt = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
@@ -126,13 +128,9 @@ def sweep(
                          position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,
                          hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
     if viz_runs is not None:
-        from magslam_warp.sweep.viz import parse_selector
-
         parse_selector(viz_runs)          # a typo fails now, not after the sweep
     runner = make_executor(executor, device=device, workers=workers, address=address)
     if executor == "local":               # a device this machine lacks fails now, before the store is made
-        from magslam_warp.engine.batch import resolve_device
-        from magslam_warp.sweep.workers import parse_devices
 
         for name in parse_devices(device):
             if name != "auto":
@@ -141,17 +139,10 @@ def sweep(
     typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
     typer.echo(summary_table(result))
     if viz_runs is not None:
-        from magslam_warp.sweep.viz import write_sweep_viz
-
         files = write_sweep_viz(result, config, viz_runs,
                                 progress=lambda d, t: typer.echo(f"viz: {d}/{t} files", err=True))
         typer.echo(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
     if no_report:
-        return
-    try:
-        from magslam_warp.report import write_report
-    except ImportError:
-        typer.echo(f"report: run `magslam-warp report {result.out_dir}`")
         return
     written = write_report(result.out_dir)
     typer.echo(f"report: {getattr(written, 'out_dir', written)}")

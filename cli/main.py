@@ -10,6 +10,7 @@ import sys
 
 import typer
 
+from magslam_warp.cli import cmd_bench, cmd_convert, cmd_info, cmd_report, cmd_run, cmd_simulate, cmd_sweep
 from magslam_warp.errors import MagslamError
 from magslam_warp.warp_setup import quiet_warp
 
@@ -22,14 +23,8 @@ app = typer.Typer(
 )
 
 
-def _register_all() -> None:
-    from magslam_warp.cli import (cmd_bench, cmd_convert, cmd_info, cmd_report, cmd_run,
-                                  cmd_simulate, cmd_sweep)
-    for module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_report, cmd_bench):
-        module.register(app)
-
-
-_register_all()
+for _module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_report, cmd_bench):
+    _module.register(app)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -181,7 +181,7 @@ def write_ros2_bag(path, *, scans: int = 20, beams: int = 11, scan_topic: str | 
     """
     from mcap_ros2.writer import Writer
 
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2.msgdefs import full_definition
 
     rng = np.random.default_rng(seed)
     ranges = rng.uniform(0.1, 9.0, (scans, beams)).astype(np.float32)

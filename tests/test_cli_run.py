@@ -21,8 +21,8 @@ from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
 from magslam_warp.engine import FilterConfig, RunSpec, run_batch
-from magslam_warp.outputs.rosmap import logodds_to_trinary, read_ros_map
-from magslam_warp.outputs.tum import read_tum
+from magslam_warp.writers.rosmap import logodds_to_trinary, read_ros_map
+from magslam_warp.writers.tum import read_tum
 from run_fixtures import hijacked_recording
 
 PARTICLES, HIJACK_PARTICLES, RELOC = 20, 150, 10

@@ -281,8 +281,8 @@ def test_record_length_larger_than_the_file_is_not_allocated(tmp_path):
 
 def _still_odometry(w, secs):
     """Register ``/odom`` on the raw mcap Writer ``w`` and publish a standing-still Odometry at each second."""
-    from magslam_warp.io import cdr
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
 
     sid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
     cid = w.register_channel("/odom", "cdr", sid)
@@ -294,8 +294,8 @@ def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None
     """An MCAP written with the raw mcap Writer and this package's CDR encoder: one scan per count."""
     from mcap.writer import Writer
 
-    from magslam_warp.io import cdr
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
 
     with open(path, "wb") as fh:
         w = Writer(fh, use_chunking=chunked)
@@ -362,7 +362,7 @@ def test_nan_and_infinite_ranges_are_not_negative(tmp_path, value):
 
 
 def test_laser_scan_declaring_more_ranges_than_it_holds(tmp_path):
-    from magslam_warp.io import cdr
+    from magslam_warp.ros2 import cdr
 
     good = cdr.encode_laserscan(1, 0, "laser", (-1, 1, 0.5, 0, 0.1, 0, 5), np.ones(5, np.float32))
     # the range count sits after the header (4 + 8 + 4 + len("laser\0") = 22, aligned to 24) and 7 floats
@@ -412,8 +412,8 @@ def test_batch_decoding_equals_message_by_message(tmp_path, monkeypatch, bag):
 def test_messages_of_varying_layout_in_one_chunk(tmp_path):
     from mcap.writer import Writer
 
-    from magslam_warp.io import cdr
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
 
     with open(tmp_path / "mixed.mcap", "wb") as fh:
         w = Writer(fh)
@@ -445,8 +445,8 @@ def test_missing_magnetometer_and_truth_give_a_laser_odometry_recording(tmp_path
 def test_sensor_channels_without_messages_count_as_absent(tmp_path):
     from mcap.writer import Writer
 
-    from magslam_warp.io import cdr
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
 
     with open(tmp_path / "silent.mcap", "wb") as fh:
         w = Writer(fh)
@@ -506,7 +506,7 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
 
     from mcap.writer import Writer
 
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2.msgdefs import full_definition
 
     def be_scan(sec: int, values) -> bytes:
         out = bytearray(b"\x00\x00\x00\x00")  # CDR_BE encapsulation

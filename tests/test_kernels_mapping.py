@@ -9,7 +9,7 @@ import warp as wp
 
 import kernel_refs as ref
 from magslam_warp.kernels.mapping import launch_scan_update
-from magslam_warp.outputs.replay import OccupancyReplay, ReplayConfig
+from magslam_warp.writers.replay import OccupancyReplay, ReplayConfig
 from magslam_warp.engine.grid import GridSpec
 
 ORIGIN = (-2.0, -1.5)

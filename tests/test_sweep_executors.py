@@ -12,9 +12,12 @@ from typer.testing import CliRunner
 from magslam_warp.cli.main import app
 from magslam_warp.errors import MagslamError
 from magslam_warp.sweep import SweepConfig, run_sources
-from magslam_warp.sweep.executor import LocalExecutor, make_executor
+from magslam_warp.sweep import executors
+from magslam_warp.sweep.executors import LocalExecutor, make_executor
 from magslam_warp.sweep.plan import RecordingSource
-from magslam_warp.sweep.workers import INJECT_ENV, ProcessExecutor, injection_from_env, parse_devices
+from magslam_warp.devices import parse_devices
+from magslam_warp.sweep.process_executor import ProcessExecutor
+from magslam_warp.sweep.worker_task import INJECT_ENV, injection_from_env
 from sweep_compare import assert_same_store, records, report_of
 from test_sweep_fakes import BROKEN_ENGINE, FAKE_ENGINE, FakeFilterConfig, hallway
 
@@ -93,17 +96,15 @@ def test_make_executor_choices(monkeypatch):
     assert isinstance(two, ProcessExecutor) and two.devices == ["cpu", "cpu"]
     gpus = make_executor("local", device="cuda:0, cuda:1")
     assert isinstance(gpus, ProcessExecutor) and gpus.devices == ["cuda:0", "cuda:1"]
-    from magslam_warp.sweep import workers
-
-    monkeypatch.setattr(workers, "cuda_device_count", lambda: 3)
+    monkeypatch.setattr(executors, "cuda_device_count", lambda: 3)
     auto = make_executor("local", device="auto")
     assert isinstance(auto, ProcessExecutor) and auto.devices == ["cuda:0", "cuda:1", "cuda:2"]
     assert make_executor("local", device="auto", workers=4).devices == ["cuda:0", "cuda:1", "cuda:2", "cuda:0"]
     assert make_executor("local", device="cpu", workers=3).devices == ["cpu"] * 3
-    monkeypatch.setattr(workers, "cuda_device_count", lambda: 1)
+    monkeypatch.setattr(executors, "cuda_device_count", lambda: 1)
     assert isinstance(make_executor("local", device="auto"), LocalExecutor)
     assert make_executor("local", device="auto", workers=2).devices == ["cuda:0", "cuda:0"]
-    monkeypatch.setattr(workers, "cuda_device_count", lambda: 0)
+    monkeypatch.setattr(executors, "cuda_device_count", lambda: 0)
     assert make_executor("local", device="auto", workers=2).devices == ["cpu", "cpu"]
     for kwargs, message in [({"device": "cuda:0,cuda:0"}, "--device"), ({"device": "cpu,cuda:0"}, "CUDA devices only"),
                             ({"device": "cpu", "address": "auto"}, "--address is for --executor ray"),

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from magslam_warp.recording import Recording
-from magslam_warp.sweep import evaluate as ev
+from magslam_warp.evaluation import metrics as ev
 
 CONVERGE = 5
 WORLD = ev.Rigid2D(0.3, 2.0, -1.0)      # SLAM frame -> world frame of the synthetic hallway

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.sweep.executor import make_tasks
+from magslam_warp.sweep.tasks import make_tasks
 from magslam_warp.sweep.plan import (RecordingSource, SweepConfig, discover_recordings,
                                      injected_hijack_steps, plan_recording)
 from test_sweep_fakes import FakeFilterConfig, hallway

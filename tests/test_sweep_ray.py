@@ -13,9 +13,9 @@ ray = pytest.importorskip("ray")
 import test_sweep_fakes  # noqa: E402
 from magslam_warp.cli.main import app  # noqa: E402
 from magslam_warp.errors import MagslamError  # noqa: E402
-from magslam_warp.sweep.executor import LocalExecutor  # noqa: E402
+from magslam_warp.sweep.executors import LocalExecutor  # noqa: E402
 from magslam_warp.sweep.ray_executor import RayExecutor  # noqa: E402
-from magslam_warp.sweep.workers import INJECT_ENV  # noqa: E402
+from magslam_warp.sweep.worker_task import INJECT_ENV  # noqa: E402
 from sweep_compare import assert_same_store, records, report_of  # noqa: E402
 from test_sweep_executors import ARGS, fake_sweep  # noqa: E402
 from test_sweep_fakes import BROKEN_ENGINE, FAKE_ENGINE  # noqa: E402

@@ -9,7 +9,7 @@ import pytest
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.sweep import SweepConfig, load_store, run_sources
-from magslam_warp.sweep.executor import LocalExecutor
+from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep.plan import RecordingSource
 from test_sweep_fakes import CONVERGE, FAKE_ENGINE, FakeFilterConfig, hallway
 

@@ -12,6 +12,7 @@ from collections import defaultdict
 
 import warp as wp
 
+from magslam_warp.devices import resolve_device
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
@@ -24,23 +25,6 @@ CPU_BUDGET_BYTES = 2 * 1024**3
 
 CUDA_FREE_FRACTION = 0.6
 """Fraction of the free device memory a chunk may use on CUDA."""
-
-
-def resolve_device(name: str = "auto") -> str:
-    """A Warp device name for ``"auto"`` (CUDA when present, else CPU), ``"cpu"`` or ``"cuda:N"``."""
-    init_warp()
-    if name == "auto":
-        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
-    if name == "cpu":
-        return "cpu"
-    if name == "cuda":
-        name = "cuda:0"
-    if name.startswith("cuda:") and name[5:].isdigit():
-        count = wp.get_cuda_device_count()
-        if int(name[5:]) >= count:
-            raise MagslamError(f"device {name!r}: this machine has {count} CUDA device(s)")
-        return name
-    raise MagslamError(f"unknown device {name!r}; use auto, cpu or cuda:N")
 
 
 def default_max_bytes(device: str) -> int:

@@ -38,7 +38,7 @@ How a :class:`Recording` is built:
   not evenly spaced, ``pose_kind``, ``mag_unit`` and the recording's metadata (``meta.<key>``).
 
 The reader streams: it walks the records once, decodes LaserScan / Odometry / MagneticField /
-TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.io.cdr` (a chunk's
+TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.ros2.cdr` (a chunk's
 messages of one channel in NumPy batches when they share a layout, else one by one; other
 encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers in blocks of
 preallocated arrays, the first sized from the summary's Statistics record (so the ranges of a
@@ -72,10 +72,10 @@ import numpy as np
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
-from magslam_warp.io import cdr
+from magslam_warp.ros2 import cdr
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
                                      interpolate, make_recording, motion_from_poses, parse_float)
-from magslam_warp.io.ros2_msgdefs import full_definition
+from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.recording import Recording
 
 MAGIC = b"\x89MCAP0\r\n"

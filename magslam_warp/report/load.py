@@ -25,6 +25,7 @@ accepts these arrays (all optional except ``occupancy``):
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from magslam_warp.errors import MagslamError, input_error
+from magslam_warp.io import load_recording
 
 REQUIRED_KEYS = ("run_id", "recording", "seed", "mode", "hijack_index")
 
@@ -279,8 +281,6 @@ def load_store_recordings(store: Store) -> tuple[dict, list[str]]:
             if r.get("recording_path"):
                 seen.setdefault(r["recording"], {"name": r["recording"], "path": r["recording_path"]})
         entries = list(seen.values())
-    from magslam_warp.io import load_recording
-
     out, notes = {}, []
     for entry in entries:
         if not isinstance(entry, dict) or not entry.get("path"):
@@ -376,8 +376,6 @@ def sensor_fingerprint(recording) -> str | None:
     :class:`Recording` and on a :class:`Profile` alike. Without magnetometer data the laser ranges
     are used; None when neither is available.
     """
-    import hashlib
-
     h = hashlib.sha256()
     mag = np.asarray(recording.mag_planar, dtype=np.float64)
     if np.any(np.isfinite(mag)):

@@ -18,7 +18,7 @@ Hijack points come in two kinds:
   (seed, mode) one un-hijacked *parent* run consumes all ``S`` steps, and each hijack point is a
   *fork* of it at schedule entry ``h`` (``fork_of`` / ``fork_at`` of the engine's ``RunSpec``).
   The parent is not itself a record; it is the reference trajectory when the recording has no
-  poses (see :mod:`magslam_warp.sweep.evaluate`).
+  poses (see :mod:`magslam_warp.evaluation.metrics`).
 """
 
 from __future__ import annotations
@@ -33,18 +33,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import detect_format
 from magslam_warp.recording import Recording
 
 MODES = ("laser", "laser+mag", "mag")
 RECORDING_SUFFIXES = (".txt", ".mslog", ".mcap", ".log", ".clf")
 AUTO_INJECTED_POINTS = 3
-
-
-def _default_filter():
-    from magslam_warp.engine import FilterConfig
-
-    return FilterConfig()
 
 
 @dataclass(frozen=True)
@@ -76,7 +72,7 @@ class SweepConfig:
     hijacks: str | int = "auto"
     hijack_gap: int = 100
     modes: tuple[str, ...] = ("laser", "laser+mag")
-    filter: Any = field(default_factory=_default_filter)
+    filter: Any = field(default_factory=FilterConfig)
     position_threshold_m: float = 0.5
     yaw_threshold_deg: float = 15.0
     hold_steps: int = 50
@@ -199,14 +195,6 @@ def file_sha256(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def _detect(path: Path) -> str | None:
-    try:
-        from magslam_warp.io import detect_format
-    except ImportError:
-        return None
-    return detect_format(path)
-
-
 def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]+", "-", text).strip("-") or "recording"
 
@@ -243,7 +231,7 @@ def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSou
                            + ", ".join(str(p) for p in paths))
     unique.sort(key=lambda f: str(f))
     names = _unique_names(unique)
-    return [RecordingSource(name=n, path=str(f), format=_detect(f), sha256=file_sha256(f))
+    return [RecordingSource(name=n, path=str(f), format=detect_format(f), sha256=file_sha256(f))
             for n, f in zip(names, unique)]
 
 

@@ -12,10 +12,10 @@ Resources: where the cluster has GPUs (and ``--device`` is not ``cpu``) each tas
 each task asks for one CPU and runs on ``cpu``.
 
 Failures: a task whose worker dies or whose node is lost is retried by Ray (``max_retries``);
-so is one that raises a worker error (:data:`~magslam_warp.sweep.workers.RETRYABLE`, through
+so is one that raises a worker error (:data:`~magslam_warp.sweep.worker_task.RETRYABLE`, through
 ``retry_exceptions``). A :class:`MagslamError` is not retried: it is an error in the input, so
 the sweep cancels what is left and stops with that one line. Failure injection for tests:
-see :mod:`magslam_warp.sweep.workers`.
+see :mod:`magslam_warp.sweep.worker_task`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from typing import Any, Callable, Iterable, Iterator
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.workers import (DEFAULT_MAX_RETRIES, RETRYABLE, execute, injection_from_env, quiet_warp,
-                                        task_label)
+from magslam_warp.sweep.worker_task import DEFAULT_MAX_RETRIES, RETRYABLE, execute, injection_from_env, task_label
+from magslam_warp.warp_setup import quiet_warp
 
 INSTALL_HINT = "install it with: pip install 'magslam-warp[ray]'"
 

@@ -2,7 +2,7 @@
 
 A sweep stores records, not particles or maps over time. Because a run's random numbers depend
 only on its seed and schedule, a chosen run is simply run again, alone, with the sweep's filter
-configuration, and written with :func:`magslam_warp.outputs.foxglove.write_viz_mcap` (the same
+configuration, and written with :func:`magslam_warp.writers.foxglove.write_viz_mcap` (the same
 channels as ``run --viz``; topics under the run's mode: ``/laser_mag/map``, ...). An injected
 hijack run is replayed from step 0 on its own schedule rather than forked from its parent,
 which the engine guarantees gives the same run.
@@ -26,7 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from magslam_warp.engine import RunSpec
 from magslam_warp.errors import MagslamError
+from magslam_warp.run.particles import run_with_particles
+from magslam_warp.sweep.runner import default_loader
+from magslam_warp.writers.foxglove import write_viz_mcap
+from magslam_warp.writers.replay import ReplayConfig
 
 _FIRST = re.compile(r"^first:(\d+)$")
 
@@ -109,12 +114,6 @@ def write_sweep_viz(result, config, selector: str, *, load: Callable | None = No
     Returns:
         The files written, in plan order.
     """
-    from magslam_warp.engine import RunSpec
-    from magslam_warp.outputs.foxglove import write_viz_mcap
-    from magslam_warp.outputs.particles import run_with_particles
-    from magslam_warp.outputs.replay import ReplayConfig
-    from magslam_warp.sweep.api import default_loader
-
     chosen = select_runs(result.plans, selector)
     load = load or default_loader
     folder = Path(result.out_dir) / "viz"

@@ -2,22 +2,16 @@
 
 :class:`ProcessExecutor` starts one worker process per device (``"cuda:1"``, ``"cpu"``, ...) with
 the ``spawn`` start method, hands each idle worker the next task and yields every
-:class:`~magslam_warp.sweep.executor.TaskOutput` as it comes back, so the process that owns the
+:class:`~magslam_warp.sweep.tasks.TaskOutput` as it comes back, so the process that owns the
 results store writes it. A CUDA worker sees only its own GPU (``CUDA_VISIBLE_DEVICES``) and runs
 the engine on ``cuda:0`` there; every worker runs its maths on one CPU thread (Warp's CPU
 kernels are serial; the BLAS/OpenMP thread variables are set to 1), so ``N`` CPU workers use
 ``N`` cores. A recording is sent to a worker once, the first time one of its tasks goes there.
 
-Failures (shared with the Ray executor, see :func:`execute`): a :class:`MagslamError` in a task
-is a deterministic error of the input and stops the sweep at once with its own message; any
-other exception of a :data:`RETRYABLE` type, or a worker that dies, retries the task (up to
-``max_retries`` times, in a fresh process when it died).
-
-Testing the retries: with ``MAGSLAM_SWEEP_INJECT_FAILURE=raise:<file>`` (or ``exit:<file>``)
-in the environment of the sweep, the first task to start creates ``<file>`` and then raises a
-:class:`InjectedFailure` (or its process exits with status 3); later tasks see the file and run
-normally. The variable is read by the process that builds the executor and passed to the
-workers, so it works on a cluster too (the file must be on a shared path there).
+Failures (see :mod:`.worker_task`): a :class:`MagslamError` in a task is a deterministic error
+of the input and stops the sweep at once with its own message; any other exception of a
+:data:`~magslam_warp.sweep.worker_task.RETRYABLE` type, or a worker that dies, retries the task
+(up to ``max_retries`` times, in a fresh process when it died).
 """
 
 from __future__ import annotations
@@ -33,94 +27,11 @@ from typing import Any, Callable, Iterable, Iterator
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
-from magslam_warp.warp_setup import init_warp, quiet_warp  # quiet_warp is re-exported for the Ray tasks
+from magslam_warp.sweep.worker_task import (DEFAULT_MAX_RETRIES, RETRYABLE, execute, injection_from_env,
+                                            task_label)
+from magslam_warp.warp_setup import quiet_warp
 
-INJECT_ENV = "MAGSLAM_SWEEP_INJECT_FAILURE"
-# worker errors worth another try: CUDA/driver errors (Warp raises RuntimeError), I/O and memory
-RETRYABLE = (RuntimeError, OSError, MemoryError)
-DEFAULT_MAX_RETRIES = 3
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
-
-class InjectedFailure(RuntimeError):
-    """The failure that :data:`INJECT_ENV` asks for (a retryable worker error)."""
-
-
-def injection_from_env(environ: dict | None = None) -> tuple[str, str] | None:
-    """``(action, marker file)`` from :data:`INJECT_ENV`, or None when unset.
-
-    Raises:
-        MagslamError: the variable is set but is not ``raise:<file>`` or ``exit:<file>``.
-    """
-    text = (environ if environ is not None else os.environ).get(INJECT_ENV, "")
-    if not text:
-        return None
-    action, _, marker = text.partition(":")
-    if action not in ("raise", "exit") or not marker:
-        raise MagslamError(f"{INJECT_ENV}={text!r}: expected raise:<file> or exit:<file>")
-    return action, marker
-
-
-def _maybe_fail(inject: tuple[str, str] | None) -> None:
-    if inject is None:
-        return
-    action, marker = inject
-    try:
-        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-    except FileExistsError:
-        return                                        # already failed once
-    os.write(fd, f"{action} in pid {os.getpid()}\n".encode())
-    os.close(fd)
-    if action == "exit":
-        os._exit(3)
-    raise InjectedFailure(f"injected failure ({INJECT_ENV}, marker {marker})")
-
-
-def execute(task, recording: Recording, *, engine: Any = None, device: str | None = None,
-            inject: tuple[str, str] | None = None):
-    """Run one task where a worker runs it: :func:`run_task` on ``device`` (None: the task's own).
-
-    The device is an execution detail: it is swapped into the task's configuration here and
-    never reaches a record.
-    """
-    from magslam_warp.sweep.executor import run_task
-
-    _maybe_fail(inject)
-    if device is not None and device != task.config.device:
-        task = dataclasses.replace(task, config=dataclasses.replace(task.config, device=device))
-    return run_task(task, recording, engine=engine)
-
-
-def task_label(task) -> str:
-    """A short name of a task for messages: recording, mode and seeds."""
-    seeds = task.seeds
-    span = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
-    return f"{task.source.name} {task.mode} seeds {span}"
-
-
-def parse_devices(text: str) -> list[str]:
-    """``"cuda:0,cuda:1"`` -> ``["cuda:0", "cuda:1"]`` (a single name gives one entry).
-
-    Raises:
-        MagslamError: an empty entry, a repeated one, or a list that mixes ``auto``/``cpu`` with GPUs.
-    """
-    names = [n.strip() for n in str(text).split(",")]
-    if any(not n for n in names) or len(set(names)) != len(names):
-        raise MagslamError(f"--device {text!r}: expected auto, cpu, cuda:N or a list cuda:0,cuda:1")
-    if len(names) > 1 and not all(n.startswith("cuda:") and n[5:].isdigit() for n in names):
-        raise MagslamError(f"--device {text!r}: a device list names CUDA devices only (cuda:0,cuda:1)")
-    return names
-
-
-def cuda_device_count() -> int:
-    """CUDA devices Warp sees in this process (0 without Warp or CUDA)."""
-    try:
-        import warp as wp
-
-        init_warp()
-        return int(wp.get_cuda_device_count())
-    except Exception:                                 # no warp / no driver: a CPU machine
-        return 0
 
 
 # --- the worker process ----------------------------------------------------------------------

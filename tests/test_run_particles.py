@@ -5,7 +5,7 @@ import pytest
 
 from magslam_warp.engine import FilterConfig, RunSpec, run_batch
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs.particles import run_with_particles
+from magslam_warp.run.particles import run_with_particles
 from run_fixtures import hijacked_recording
 
 CONFIG = FilterConfig().replace(particle_count=20, hijack_particle_count=150, reloc_iterations=10)

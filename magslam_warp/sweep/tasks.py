@@ -1,4 +1,4 @@
-"""Sweep tasks and the executors that run them.
+"""Sweep tasks: one engine batch each, and the pure function that runs and evaluates one.
 
 A :class:`SweepTask` is one engine batch: one recording, one mode, a chunk of seeds (their run
 families: an injected-hijack parent with its forks, or one marked-hijack run). :func:`run_task`
@@ -6,28 +6,24 @@ turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a 
 the task and the recording: it writes nothing, so any executor can run it anywhere and hand the
 output back to the process that owns the results store.
 
-An executor has one method, ``map(tasks, load) -> iterator of TaskOutput`` (in any order, as they
-finish). :class:`LocalExecutor` runs tasks one after another in this process;
-:class:`~magslam_warp.sweep.workers.ProcessExecutor` runs them in one worker process per GPU (or
-per CPU worker) and :class:`~magslam_warp.sweep.ray_executor.RayExecutor` on a Ray cluster.
-:func:`make_executor` picks one from the CLI's ``--executor``, ``--device`` and ``--workers``.
-Because a run's numbers depend only on its seed and schedule (not on its batch or device
-placement), every executor fills the store with the same records (up to ``elapsed_s``).
+The executors that run tasks are in :mod:`.executors`.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Iterator, Protocol
+from typing import Any
 
 import numpy as np
 
+import magslam_warp.engine as default_engine
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation import metrics as ev
 from magslam_warp.recording import Recording
-from magslam_warp.sweep import evaluate as ev
 from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
-                                     filter_hijack_particles, filter_particles, run_id)
+                                     filter_hijack_particles, filter_particles)
+from magslam_warp.sweep.store import safe_name
 
 FIGURE_MODES = ("laser", "laser+mag")
 
@@ -83,89 +79,6 @@ class TaskOutput:
     elapsed_s: float = 0.0
 
 
-class Executor(Protocol):
-    def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
-        """Run tasks, yielding each output as it finishes."""
-
-
-class LocalExecutor:
-    """Runs tasks in this process, in order; caches the last recording loaded.
-
-    Args:
-        engine: Module-like object with ``RunSpec`` and ``run_batch`` (default
-            :mod:`magslam_warp.engine`); tests pass a stand-in.
-    """
-
-    def __init__(self, engine: Any = None):
-        self.engine = engine
-
-    def describe(self, config: SweepConfig) -> dict:
-        """What config.json records about the executor (``device_class``: see :func:`device_class`)."""
-        return {"kind": "local", "workers": 0, "device_class": device_class(config.device)}
-
-    def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
-        cached: tuple[str, Recording] | None = None
-        for task in tasks:
-            if cached is None or cached[0] != task.source.path:
-                cached = (task.source.path, load(task.source))
-            yield run_task(task, cached[1], engine=self.engine)
-
-
-def device_class(device: str) -> str:
-    """``"cuda"`` or ``"cpu"``: the kind of device that ``device`` runs the engine on here.
-
-    Records are equal on every device of one class (any GPU, any number of workers) but not across
-    classes (float rounding differs between the CPU and CUDA builds of the kernels), so the class
-    is what ``--resume`` compares.
-    """
-    from magslam_warp.sweep.workers import cuda_device_count, parse_devices
-
-    names = parse_devices(device)
-    if names == ["auto"]:
-        return "cuda" if cuda_device_count() else "cpu"
-    return "cuda" if names[0].startswith("cuda") else "cpu"
-
-
-def make_executor(kind: str = "local", *, device: str = "auto", workers: int | None = None,
-                  address: str | None = None, engine: Any = None):
-    """The executor for ``--executor kind`` with ``--device`` and ``--workers``.
-
-    ``local``: the GPUs are those of a device list (``cuda:0,cuda:1``), or every GPU for ``auto``.
-    With several GPUs, one worker process each; ``--workers N`` gives N worker processes instead,
-    spread over the GPUs in turn (several per GPU can keep a GPU busier when batches are small),
-    or N single-threaded CPU workers on a machine without GPUs or with ``--device cpu``. Without
-    ``--workers`` and with one device (one GPU, ``cuda:N``, ``cpu``), the tasks run in this
-    process. ``ray``: a :class:`~magslam_warp.sweep.ray_executor.RayExecutor`.
-
-    Raises:
-        MagslamError: an unknown kind, a bad device list, ``--workers`` with Ray, ``--address``
-            without it, or ``ray`` without Ray installed.
-    """
-    from magslam_warp.sweep import workers as wk
-
-    if kind not in ("local", "ray"):
-        raise MagslamError(f"sweep: --executor must be local or ray, got {kind!r}")
-    devices = wk.parse_devices(device)
-    if workers is not None and workers < 0:
-        raise MagslamError(f"sweep: --workers must be >= 0, got {workers}")
-    if kind == "ray":
-        if workers:
-            raise MagslamError("sweep: --workers is for --executor local; Ray places the tasks itself")
-        from magslam_warp.sweep.ray_executor import RayExecutor
-
-        return RayExecutor(address, device=device, engine=engine)
-    if address is not None:
-        raise MagslamError("sweep: --address is for --executor ray")
-    if devices == ["auto"]:
-        count = wk.cuda_device_count()
-        devices = [f"cuda:{i}" for i in range(count)] if count else ["cpu"]
-    if workers:
-        return wk.ProcessExecutor([devices[i % len(devices)] for i in range(workers)], engine=engine)
-    if len(devices) > 1:
-        return wk.ProcessExecutor(devices, engine=engine)
-    return LocalExecutor(engine)
-
-
 def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list[SweepTask]:
     """Engine batches for the runs of ``plan`` that are not ``done``.
 
@@ -206,12 +119,6 @@ def _task(plan, config, mode, families, done, first_seed) -> SweepTask:
     return SweepTask(plan.source, plan.hijack_kind, mode, tuple(families), wanted, config, figures)
 
 
-def _default_engine():
-    import magslam_warp.engine as engine
-
-    return engine
-
-
 def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | None:
     """Recording poses of ``steps`` as float64 (None when the recording has no poses)."""
     if recording.pose is None:
@@ -225,9 +132,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     Records get ``elapsed_s`` = the batch's wall time divided evenly among the records it
     produced, and ``curve`` = the store path their curve goes to.
     """
-    from magslam_warp.sweep.store import safe_name
-
-    engine = engine or _default_engine()
+    engine = engine or default_engine
     cfg = task.config
     specs, index = [], {}
     for fam in task.families:

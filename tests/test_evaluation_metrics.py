@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magslam_warp.sweep import evaluate as ev
+from magslam_warp.evaluation import metrics as ev
 
 
 def test_rigid_fit_recovers_a_known_transform():
@@ -235,7 +235,7 @@ def test_reference_map_memo_is_keyed_by_content_and_recording(monkeypatch):
 
 def test_run_task_records_equal_the_unmemoised_computation(monkeypatch):
     """Records with memoised reference maps equal those of the old per-run computation."""
-    from magslam_warp.sweep import executor as ex
+    from magslam_warp.sweep import tasks as ex
     from magslam_warp.sweep.plan import RecordingSource, SweepConfig, plan_recording
     from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
 

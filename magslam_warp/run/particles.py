@@ -17,6 +17,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from magslam_warp.engine import Engine, bytes_per_run, resolve_device
+from magslam_warp.engine.batch import default_max_bytes, plan_chunks
+from magslam_warp.engine.runs import resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
 
@@ -41,10 +44,6 @@ def run_with_particles(recording: Recording, config, specs: Sequence, *, device:
         the particles (x [m], y [m], yaw [rad]) of run ``i`` after schedule entry ``e``,
         float32 (n_e, 3).
     """
-    from magslam_warp.engine import Engine, bytes_per_run, resolve_device
-    from magslam_warp.engine.batch import default_max_bytes, plan_chunks
-    from magslam_warp.engine.runs import resolve_runs
-
     specs = list(specs)
     if not specs:
         return [], []

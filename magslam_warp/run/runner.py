@@ -22,7 +22,7 @@ It then writes into the output folder (all files atomically):
 ==============================  =============================================================
 
 ``<mode>`` is the mode with ``+`` written ``_`` (``laser_mag``). With poses in the recording,
-each run is evaluated as the sweep evaluates it (:func:`magslam_warp.sweep.evaluate.evaluate_hijacks`:
+each run is evaluated as the sweep evaluates it (:func:`magslam_warp.evaluation.metrics.evaluate_hijacks`:
 rigid 2-D fit on the pre-hijack segment, error curve after each hijack, loop closed when the
 error holds under 0.5 m and 15 deg for 50 steps within the relocalization budget).
 """
@@ -40,15 +40,19 @@ from typing import Callable
 import numpy as np
 
 from magslam_warp.atomic import atomic_savefig, atomic_write_text
+from magslam_warp.engine import RunSpec, run_batch
+from magslam_warp.engine.runs import resolve_runs
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
-from magslam_warp.outputs.figures import MapPanel, ParticlePanel, figure_maps, figure_particles
-from magslam_warp.outputs.foxglove import write_viz_mcap
-from magslam_warp.outputs.particles import run_with_particles
-from magslam_warp.outputs.replay import OccupancyReplay, ReplayConfig
-from magslam_warp.outputs.rosmap import write_ros_map
-from magslam_warp.outputs.tum import write_tum
+from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
+from magslam_warp.evaluation.metrics import Thresholds, evaluate_hijacks
 from magslam_warp.recording import Recording
+from magslam_warp.report.plots import mode_label
+from magslam_warp.run.figures import MapPanel, ParticlePanel, figure_maps, figure_particles
+from magslam_warp.run.particles import run_with_particles
+from magslam_warp.writers.foxglove import write_viz_mcap
+from magslam_warp.writers.replay import OccupancyReplay, ReplayConfig
+from magslam_warp.writers.rosmap import write_ros_map
+from magslam_warp.writers.tum import write_tum
 
 MODE_CHOICES = {"laser": ("laser",), "laser+mag": ("laser+mag",), "mag": ("mag",),
                 "both": ("laser", "laser+mag")}
@@ -146,8 +150,6 @@ def _evaluate(recording: Recording, result, reloc_iterations: int) -> tuple[list
     """Per-hijack metrics of a run against the recording's poses, and its ATE [m]."""
     if recording.pose is None:
         return [], None
-    from magslam_warp.sweep.evaluate import Thresholds, evaluate_hijacks
-
     steps = np.asarray(result.steps)
     entries = run_hijack_entries(recording, result)
     thresholds = Thresholds(POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG, HOLD_STEPS, reloc_iterations + HOLD_STEPS)
@@ -188,8 +190,6 @@ def _fig6(recording: Recording, reports: list[ModeReport], replay_config: Replay
     if len(iters) > FIG6_ITERATIONS:
         picks = np.unique(np.round(np.linspace(0, len(iters) - 1, FIG6_ITERATIONS)).astype(int))
         iters = [iters[i] for i in picks]
-    from magslam_warp.report.plots import mode_label
-
     for rep in reports:
         r = rep.result
         entry = run_hijack_entries(recording, r)[0]
@@ -222,8 +222,6 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
     Returns:
         The runs, their evaluation and the files written.
     """
-    from magslam_warp.engine import RunSpec
-
     if not request.modes:
         raise MagslamError("run: no mode given")
     for mode in request.modes:
@@ -275,9 +273,6 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
 def _run_filter(recording: Recording, config, specs: list, segment_specs: list, request: RunRequest,
                 progress: Progress | None) -> tuple[list, list, list | None]:
     """The mode runs (with every step's particles when a Foxglove file is wanted) and the segment runs."""
-    from magslam_warp.engine import run_batch
-    from magslam_warp.engine.runs import resolve_runs
-
     total = sum(r.schedule.size for r in resolve_runs(recording, specs + segment_specs))
 
     def reporter(base: int):
@@ -307,8 +302,6 @@ def _writing(path, write):
 
 def _write_figures(recording: Recording, out: Path, reports: list[ModeReport], segments: list,
                    replay_config: ReplayConfig) -> list[Path]:
-    from magslam_warp.report.plots import mode_label
-
     files = []
     panels = []
     for rep in reports:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs.tum import quaternion_to_yaw, read_tum, write_tum, yaw_to_quaternion
+from magslam_warp.writers.tum import quaternion_to_yaw, read_tum, write_tum, yaw_to_quaternion
 
 
 def test_quaternion_of_hand_made_yaws():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs.rosmap import (logodds_to_trinary, read_pgm, read_ros_map,
+from magslam_warp.writers.rosmap import (logodds_to_trinary, read_pgm, read_ros_map,
                                          write_ros_map)
 
 

@@ -1,7 +1,7 @@
 """MCAP files for Foxglove (and any ROS 2 tool): a run's SLAM over time, or a recording's raw sensors.
 
 Messages are ROS 2 types in CDR, each schema holding the full ``.msg`` definitions
-(:mod:`magslam_warp.outputs.rosmsg`), so Foxglove shows them without a ROS installation.
+(:mod:`magslam_warp.ros2.schemas`), so Foxglove shows them without a ROS installation.
 Time stamps are the recording's scan times (``Recording.time`` [s] as nanoseconds).
 
 **SLAM file** (:func:`write_viz_mcap`), one message per recording step per channel; each run
@@ -12,7 +12,7 @@ gets a namespace ``NS`` (its label, or its mode with ``+`` written ``_``: ``lase
 topic                  type                           content
 =====================  =============================  ==========================================
 ``/NS/map``            nav_msgs/msg/OccupancyGrid     occupancy map as it grows (replayed, see
-                                                      :mod:`~magslam_warp.outputs.replay`;
+                                                      :mod:`~magslam_warp.writers.replay`;
                                                       0 free ... 100 occupied, -1 unknown)
 ``/NS/mag_map``        nav_msgs/msg/OccupancyGrid     magnetic map: mean planar magnitude per
                                                       cell scaled linearly to 0-100 over
@@ -22,7 +22,7 @@ topic                  type                           content
                                                       resampling, every step, the uniform spread
                                                       after a hijack and its collapse included
                                                       (``clouds``, from
-                                                      :func:`~magslam_warp.outputs.particles.run_with_particles`);
+                                                      :func:`~magslam_warp.run.particles.run_with_particles`);
                                                       without ``clouds`` only where the engine
                                                       kept them (``RunResult.snapshots``: iteration
                                                       k >= 1 at the entry of the k-th resampling)
@@ -39,7 +39,7 @@ Frames: ``map`` is the SLAM frame (the robot starts at (0, 0, 0)); ``NS/odom`` i
 dead-reckoning frame (restarted at every hijack, as the odometry knows nothing of the move), so
 ``map -> NS/odom`` is the correction ``estimate * odometry^-1``. Reference poses are moved into
 the map frame by the rigid 2-D fit of the first run's estimate on its pre-hijack segment
-(:func:`magslam_warp.sweep.evaluate.rigid_fit`), the same alignment the evaluation uses.
+(:func:`magslam_warp.evaluation.metrics.rigid_fit`), the same alignment the evaluation uses.
 
 ``map_every`` > 1 writes the two map topics only every that many steps (and at the last step),
 which keeps files of long runs with large maps small; every other channel keeps one message per
@@ -68,11 +68,12 @@ from mcap.writer import CompressionType, Writer
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs import cdr
-from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
-from magslam_warp.outputs.replay import MagneticReplay, OccupancyReplay, ReplayConfig
-from magslam_warp.outputs.rosmsg import schema_text
-from magslam_warp.recording import Recording, wrap_angle
+from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
+from magslam_warp.io import load_recording
+from magslam_warp.recording import Recording, integrate_arc, wrap_angle
+from magslam_warp.ros2 import encode as cdr
+from magslam_warp.ros2.schemas import schema_text
+from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay, ReplayConfig
 
 _TYPES = {
     "grid": "nav_msgs/msg/OccupancyGrid",
@@ -168,8 +169,6 @@ def _mag_percent(mean: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 def _odometry(recording: Recording, steps: np.ndarray, hijack_entries: Sequence[int]) -> np.ndarray:
     """Dead-reckoned poses along a schedule, restarted at (0, 0, 0) after each hijack."""
-    from magslam_warp.recording import integrate_arc
-
     out = np.empty((len(steps), 3))
     x = y = th = 0.0
     restart = set(int(h) for h in hijack_entries)
@@ -398,8 +397,6 @@ def convert_to_foxglove(src: str | os.PathLike, dst: str | os.PathLike, *, src_f
     Returns:
         The recording and what was written.
     """
-    from magslam_warp.io import load_recording
-
     if format not in (None, "mcap"):
         raise MagslamError(f"convert --foxglove writes MCAP; --format {format} does not go with it")
     if not os.fspath(dst).lower().endswith(".mcap"):

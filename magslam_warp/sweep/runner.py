@@ -18,10 +18,15 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+import warp as wp
 
+import magslam_warp
+from magslam_warp.devices import device_class, device_name
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import load_recording
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.executor import LocalExecutor, _reference_path, device_class, make_tasks
+from magslam_warp.sweep.executors import LocalExecutor
+from magslam_warp.sweep.tasks import _reference_path, make_tasks
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
@@ -85,40 +90,14 @@ class SweepResult:
 
 def default_loader(source: RecordingSource) -> Recording:
     """Load a recording with :func:`magslam_warp.io.load_recording`."""
-    from magslam_warp.io import load_recording
-
     return load_recording(source.path, format=source.format)
 
 
 def software_versions() -> dict:
     """Versions of magslam-warp, warp, numpy and python, and the platform."""
-    import magslam_warp
-
-    try:
-        import warp
-
-        warp_version = getattr(warp.config, "version", None) or getattr(warp, "__version__", None)
-    except ImportError:
-        warp_version = None
+    warp_version = getattr(wp.config, "version", None) or getattr(wp, "__version__", None)
     return {"magslam_warp": magslam_warp.__version__, "warp": warp_version, "numpy": np.__version__,
             "python": sys.version.split()[0], "platform": platform.platform()}
-
-
-def device_name(requested: str) -> str:
-    """Name of the device the engine will use for ``requested`` (best effort)."""
-    try:
-        from magslam_warp.engine import resolve_device
-
-        dev = resolve_device(requested)
-    except Exception:                                 # engine absent or no such function yet
-        dev = requested
-    try:
-        import warp as wp
-
-        d = wp.get_device(None if str(dev) == "auto" else str(dev))
-        return f"{d.alias} ({d.name})"
-    except Exception:
-        return str(dev)
 
 
 def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: dict[str, Recording],

@@ -1,7 +1,7 @@
 """Reference poses in a run's SLAM frame, for drawing them over the run's map.
 
 The estimate lives in the SLAM frame (the robot starts at (0, 0, 0)); ground truth lives in the
-world frame. As in the evaluation (:mod:`magslam_warp.sweep.evaluate`), the two are related by
+world frame. As in the evaluation (:mod:`magslam_warp.evaluation.metrics`), the two are related by
 the rigid 2-D fit of the estimate onto the reference on the run's pre-hijack segment; here the
 inverse of that fit moves the reference into the SLAM frame.
 """
@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from magslam_warp.evaluation.metrics import rigid_fit
 from magslam_warp.recording import Recording, wrap_angle
 
 
@@ -30,8 +31,6 @@ def reference_in_slam_frame(recording: Recording, result) -> np.ndarray | None:
     """
     if recording.pose is None:
         return None
-    from magslam_warp.sweep.evaluate import rigid_fit
-
     ref = recording.pose.astype(np.float64)
     steps = np.asarray(result.steps)
     est = np.asarray(result.trajectory, dtype=np.float64)

@@ -10,10 +10,10 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs import cdr
-from magslam_warp.outputs.foxglove import write_raw_mcap, write_viz_mcap
-from magslam_warp.outputs.replay import MagneticReplay, OccupancyReplay
-from magslam_warp.outputs.rosmsg import schema_text
+from magslam_warp.ros2 import encode as cdr
+from magslam_warp.writers.foxglove import write_raw_mcap, write_viz_mcap
+from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay
+from magslam_warp.ros2.schemas import schema_text
 from magslam_warp.recording import Recording
 
 
