@@ -287,7 +287,7 @@ def _still_odometry(w, secs):
     sid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
     cid = w.register_channel("/odom", "cdr", sid)
     for sec in secs:
-        w.add_message(cid, sec * 10**9, cdr.encode_odometry(sec, 0, "odom", "base_link", 0, 0, 0, 0, 0), sec * 10**9)
+        w.add_message(cid, sec * 10**9, cdr.odometry(sec * 10**9, "odom", "base_link", (0, 0, 0), 0, 0), sec * 10**9)
 
 
 def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None, chunked=True):
@@ -307,7 +307,7 @@ def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None
             ranges = np.full(n, 1.5, np.float32)
             if poke is not None and poke[0] == k:  # (scan, beam, value)
                 ranges[poke[1]] = poke[2]
-            data = cdr.encode_laserscan(100 + k, 0, "laser", (-1, 1, 2 / (n - 1), 0, 0.1, 0, 5), ranges)
+            data = cdr.laser_scan((100 + k) * 10**9, "laser", -1, 1, 2 / (n - 1), 0.1, 0, 5, ranges)
             w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
         if odometry:
             _still_odometry(w, [100, 100 + len(counts)])
@@ -364,7 +364,7 @@ def test_nan_and_infinite_ranges_are_not_negative(tmp_path, value):
 def test_laser_scan_declaring_more_ranges_than_it_holds(tmp_path):
     from magslam_warp.ros2 import cdr
 
-    good = cdr.encode_laserscan(1, 0, "laser", (-1, 1, 0.5, 0, 0.1, 0, 5), np.ones(5, np.float32))
+    good = cdr.laser_scan(10**9, "laser", -1, 1, 0.5, 0.1, 0, 5, np.ones(5, np.float32))
     # the range count sits after the header (4 + 8 + 4 + len("laser\0") = 22, aligned to 24) and 7 floats
     bad = bytearray(good)
     bad[24 + 28:24 + 32] = (10**9).to_bytes(4, "little")
@@ -422,7 +422,7 @@ def test_messages_of_varying_layout_in_one_chunk(tmp_path):
                                 full_definition("sensor_msgs/msg/LaserScan").encode())
         cid = w.register_channel("/scan", "cdr", sid)
         for k in range(6):  # frame ids of different lengths: the batch is not uniform
-            data = cdr.encode_laserscan(10 + k, 5, "laser" + "_x" * (k % 3), (-1, 1, 1, 0, 0.1, 0, 5),
+            data = cdr.laser_scan((10 + k) * 10**9 + 5, "laser" + "_x" * (k % 3), -1, 1, 1, 0.1, 0, 5,
                                         np.full(3, k, np.float32))
             w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
         _still_odometry(w, [10])
@@ -457,12 +457,12 @@ def test_sensor_channels_without_messages_count_as_absent(tmp_path):
             sid = w.register_schema(name, "ros2msg", full_definition(name).encode())
             ids[topic] = w.register_channel(topic, "cdr", sid)
         for k in range(3):  # a magnetometer, a mocap and an odometry that never published
-            data = cdr.encode_laserscan(5 + k, 0, "laser", (-1, 1, 1, 0, 0.1, 0, 5), np.ones(3, np.float32))
+            data = cdr.laser_scan((5 + k) * 10**9, "laser", -1, 1, 1, 0.1, 0, 5, np.ones(3, np.float32))
             w.add_message(ids["/scan"], (5 + k) * 10**9, data, (5 + k) * 10**9)
         sid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
         wheel = w.register_channel("/wheel_odom", "cdr", sid)  # the one that did publish
         for k in range(3):
-            w.add_message(wheel, (5 + k) * 10**9, cdr.encode_odometry(5 + k, 0, "odom", "base_link", 0, 0, 0, 0.5, 0.1),
+            w.add_message(wheel, (5 + k) * 10**9, cdr.odometry((5 + k) * 10**9, "odom", "base_link", (0, 0, 0), 0.5, 0.1),
                           (5 + k) * 10**9)
         w.finish()
     # the silent /odom is preferred by name and has nothing to give: an error, not zero motion

@@ -10,10 +10,10 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.ros2 import encode as cdr
+from magslam_warp.ros2 import cdr
 from magslam_warp.writers.foxglove import write_raw_mcap, write_viz_mcap
 from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay
-from magslam_warp.ros2.schemas import schema_text
+from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.recording import Recording
 
 
@@ -194,7 +194,7 @@ def _pose(x, y, yaw):
 
 
 def _encode(name, msg):
-    return serialize_dynamic(name, schema_text(name))[name](msg)
+    return serialize_dynamic(name, full_definition(name))[name](msg)
 
 
 @pytest.mark.parametrize("frame", ["map", "ma", "long_frame_name"])
@@ -232,8 +232,8 @@ def test_cdr_matches_mcap_ros2_encoder(frame):
         "magnetic_field_covariance": [0.0] * 9})
 
 
-def test_schema_text_has_every_dependency():
-    text = schema_text("nav_msgs/msg/Odometry")
+def test_full_definition_has_every_dependency():
+    text = full_definition("nav_msgs/msg/Odometry")
     for dep in ("std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/PoseWithCovariance",
                 "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion",
                 "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist", "geometry_msgs/Vector3"):

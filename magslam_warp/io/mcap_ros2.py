@@ -72,9 +72,10 @@ import numpy as np
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
-from magslam_warp.ros2 import cdr
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
                                      interpolate, make_recording, motion_from_poses, parse_float)
+from magslam_warp.ros2 import cdr
+from magslam_warp.ros2.magnetic import tesla_per_unit, unit_per_tesla
 from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.recording import Recording
 
@@ -787,7 +788,8 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     mag_unit = meta.get("mag_unit", "uT")
     if mag_cid is not None:
         table = _sorted(ingest.series[mag_cid].table())
-        mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap) * 1e6).astype(np.float32)
+        mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap)
+               * unit_per_tesla(mag_unit)).astype(np.float32)
     pose, pose_kind = None, None
     if truth_cid is not None and ingest.series[truth_cid].table().shape[0]:
         table = _sorted(ingest.series[truth_cid].table())
@@ -869,8 +871,8 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
     for key, value in rec.metadata.items():
         if key not in ("source", "format", "scan_topic"):
             meta[f"meta.{key}"] = str(value)
-    fields = (float(angles[0]), float(angles[-1]), float(increment), 0.0,
-              float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0,
+    scan_time = float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0
+    fields = (float(angles[0]), float(angles[-1]), float(increment), scan_time,
               float(rec.range_min), float(rec.range_max))
     odom = rec.dead_reckoning(restart_at_hijack=False)
     ranges = rec.ranges
@@ -892,20 +894,17 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
         writer.add_metadata("magslam", meta)
         speed = rec.control[:, 1].astype(np.float64)
         turn = rec.control[:, 2].astype(np.float64)
-        mag = rec.mag.astype(np.float64) * 1e-6
+        mag = rec.mag.astype(np.float64) * tesla_per_unit(meta["mag_unit"])
         pose = None if rec.pose is None else rec.pose.astype(np.float64)
         for i, (sec, nsec) in enumerate(stamps):
-            ns = max(0, sec * 1_000_000_000 + nsec)
+            stamp = sec * 1_000_000_000 + nsec
+            ns = max(0, stamp)
             if hijack_ch is not None and rec.hijack[i]:
-                writer.add_message(hijack_ch, ns, cdr.encode_header(sec, nsec, "map"), ns, i)
-            writer.add_message(scan_ch, ns, cdr.encode_laserscan(sec, nsec, frame_id, fields, ranges[i]), ns, i)
-            x, y, yaw = odom[i]
-            writer.add_message(odom_ch, ns, cdr.encode_odometry(sec, nsec, "odom", "base_link", x, y, yaw,
-                                                                speed[i], turn[i]), ns, i)
+                writer.add_message(hijack_ch, ns, cdr.header(stamp, "map"), ns, i)
+            writer.add_message(scan_ch, ns, cdr.laser_scan(stamp, frame_id, *fields, ranges[i]), ns, i)
+            writer.add_message(odom_ch, ns, cdr.odometry(stamp, "odom", "base_link", odom[i], speed[i], turn[i]), ns, i)
             if mag_ch is not None:
-                writer.add_message(mag_ch, ns, cdr.encode_magnetic_field(sec, nsec, frame_id, *mag[i]), ns, i)
+                writer.add_message(mag_ch, ns, cdr.magnetic_field(stamp, frame_id, mag[i]), ns, i)
             if truth_ch is not None:
-                px, py, pyaw = pose[i]
-                writer.add_message(truth_ch, ns, cdr.encode_odometry(sec, nsec, "map", "base_link", px, py, pyaw,
-                                                                     0.0, 0.0), ns, i)
+                writer.add_message(truth_ch, ns, cdr.odometry(stamp, "map", "base_link", pose[i], 0.0, 0.0), ns, i)
         writer.finish()

@@ -1,15 +1,27 @@
-"""Fast little-endian CDR encoders and decoders for the few fixed-layout ROS 2 messages we ingest.
+"""Fast little-endian CDR decoders and encoders of the ROS 2 messages read and written here.
 
-The generic decoder of ``mcap_ros2`` builds a Python object per message, which is too slow for
-100,000-scan recordings. These functions read the fields we need straight out of the buffer
-with ``struct`` / ``numpy.frombuffer`` (CDR v1, ``CDR_LE`` encapsulation; alignment counted from
-after the 4-byte encapsulation header, as ``mcap_ros2`` does). Every decoder raises ValueError on
-a buffer that is too short for what it declares; other encapsulations return None so the caller
-can fall back to the generic decoder.
+**Decoders.** The generic decoder of ``mcap_ros2`` builds a Python object per message, which is
+too slow for 100,000-scan recordings. These functions read the fields we need straight out of
+the buffer with ``struct`` / ``numpy.frombuffer`` (CDR v1, ``CDR_LE`` encapsulation; alignment
+counted from after the 4-byte encapsulation header, as ``mcap_ros2`` does). Every decoder raises
+ValueError on a buffer that is too short for what it declares; other encapsulations return None
+so the caller can fall back to the generic decoder. The ``batch_*`` decoders read a uniform
+batch of messages at once.
+
+**Encoders.** ``mcap_ros2``'s generic encoder writes arrays one element at a time, which is far
+too slow for an occupancy grid or a particle cloud at every step; these encoders write arrays
+with NumPy. Their output is byte-identical to what ``mcap_ros2`` produces for the same message
+(tested), and follows the CDR rules: a 4-byte encapsulation header ``00 01 00 00``, every
+primitive aligned to its size relative to the end of that header, strings as uint32 length
+(with the NUL) + bytes + NUL, sequences as a uint32 count followed by the elements. Planar poses
+are (x [m], y [m], yaw [rad]); their quaternion is the rotation about z by yaw. Time stamps are
+integer nanoseconds. The recording writer (:mod:`magslam_warp.io.mcap_ros2`) and the Foxglove
+writer (:mod:`magslam_warp.writers.foxglove`) both use them.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 
 import numpy as np
@@ -123,51 +135,204 @@ def decode_header(data):
 
 
 # --- encoders --------------------------------------------------------------------------------
-def _encode_header(sec: int, nsec: int, frame_id: str) -> bytearray:
-    name = frame_id.encode() + b"\x00"
-    out = bytearray(CDR_LE)
-    out += _STAMP.pack(sec, nsec) + _U32.pack(len(name)) + name
+class CdrBuffer:
+    """A growing CDR byte buffer (alignment counted from the end of the encapsulation header)."""
+
+    def __init__(self, phase: int = 0) -> None:
+        self.data = bytearray(CDR_LE) + bytearray(phase)
+        self._base = 4 + phase  # bytes before the payload proper; used to strip a phase pad
+
+    def align(self, size: int) -> None:
+        pad = (-(len(self.data) - 4)) % size
+        if pad:
+            self.data += bytes(pad)
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.data += struct.pack("<I", value)
+
+    def i32(self, value: int) -> None:
+        self.align(4)
+        self.data += struct.pack("<i", value)
+
+    def f32(self, *values: float) -> None:
+        self.align(4)
+        self.data += struct.pack(f"<{len(values)}f", *values)
+
+    def f64(self, *values: float) -> None:
+        self.align(8)
+        self.data += struct.pack(f"<{len(values)}d", *values)
+
+    def string(self, text: str) -> None:
+        raw = text.encode("utf-8")
+        self.u32(len(raw) + 1)
+        self.data += raw + b"\x00"
+
+    def time(self, stamp_ns: int) -> None:
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        self.align(4)
+        self.data += struct.pack("<iI", sec, nsec)
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        self.time(stamp_ns)
+        self.string(frame_id)
+
+    def pose(self, x: float, y: float, yaw: float) -> None:
+        self.f64(x, y, 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+    def f64_array(self, values: np.ndarray) -> None:
+        """Elements of a fixed-size float64 array (no count)."""
+        self.align(8)
+        self.data += np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+    def f32_sequence(self, values: np.ndarray) -> None:
+        values = np.ascontiguousarray(values, dtype="<f4").ravel()
+        self.u32(values.size)
+        if values.size:
+            self.align(4)
+            self.data += values.tobytes()
+
+    def i8_sequence(self, values: np.ndarray) -> None:
+        values = np.ascontiguousarray(values, dtype=np.int8).ravel()
+        self.u32(values.size)
+        self.data += values.tobytes()
+
+    def payload(self) -> bytes:
+        """Bytes after the phase pad (for a fragment encoded at a given alignment phase)."""
+        return bytes(self.data[self._base:])
+
+    def bytes(self) -> bytes:
+        return bytes(self.data)
+
+
+def _poses_f64(poses: np.ndarray) -> np.ndarray:
+    """(n, 3) planar poses -> (n, 7) position + quaternion rows."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((poses.shape[0], 7))
+    out[:, 0], out[:, 1] = poses[:, 0], poses[:, 1]
+    out[:, 5], out[:, 6] = np.sin(0.5 * poses[:, 2]), np.cos(0.5 * poses[:, 2])
     return out
 
 
-def _pad(buf: bytearray, size: int) -> None:
-    rem = (len(buf) - 4) % size
-    if rem:
-        buf += b"\x00" * (size - rem)
+def occupancy_grid(stamp_ns: int, frame_id: str, resolution: float, width: int, height: int,
+                   origin_xy: tuple[float, float], data: np.ndarray) -> bytes:
+    """``nav_msgs/msg/OccupancyGrid``; ``data`` int8 (height, width), row 0 at ``origin_y``."""
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    buf.time(stamp_ns)
+    buf.f32(resolution)
+    buf.u32(width)
+    buf.u32(height)
+    buf.f64(origin_xy[0], origin_xy[1], 0.0, 0.0, 0.0, 0.0, 1.0)
+    buf.i8_sequence(data)
+    return buf.bytes()
 
 
-def encode_laserscan(sec: int, nsec: int, frame_id: str, fields: tuple, ranges: np.ndarray) -> bytes:
-    """LaserScan with the 7 float32 fields (see :func:`decode_laserscan`), ranges, no intensities."""
-    buf = _encode_header(sec, nsec, frame_id)
-    _pad(buf, 4)
-    buf += _F32X7.pack(*fields) + _U32.pack(ranges.size)
-    buf += np.ascontiguousarray(ranges, dtype="<f4").tobytes()
-    buf += _U32.pack(0)
-    return bytes(buf)
+def pose_array(stamp_ns: int, frame_id: str, poses: np.ndarray) -> bytes:
+    """``geometry_msgs/msg/PoseArray`` of planar poses (n, 3)."""
+    rows = _poses_f64(poses)
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    buf.u32(rows.shape[0])
+    if rows.shape[0]:
+        buf.f64_array(rows)
+    return buf.bytes()
 
 
-def encode_odometry(sec: int, nsec: int, frame_id: str, child_frame_id: str, x: float, y: float, yaw: float,
-                    vx: float, wz: float) -> bytes:
-    """Odometry with a planar pose (yaw about z), zero covariances and twist (vx, 0, 0; 0, 0, wz)."""
-    buf = _encode_header(sec, nsec, frame_id)
-    _pad(buf, 4)
-    child = child_frame_id.encode() + b"\x00"
-    buf += _U32.pack(len(child)) + child
-    _pad(buf, 8)
-    buf += _F64X7.pack(x, y, 0.0, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)) + bytes(36 * 8)
-    buf += _F64X6.pack(vx, 0.0, 0.0, 0.0, 0.0, wz) + bytes(36 * 8)
-    return bytes(buf)
+def pose_stamped(stamp_ns: int, frame_id: str, pose) -> bytes:
+    """``geometry_msgs/msg/PoseStamped`` of one planar pose."""
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    buf.pose(*(float(v) for v in pose))
+    return buf.bytes()
 
 
-def encode_magnetic_field(sec: int, nsec: int, frame_id: str, x: float, y: float, z: float) -> bytes:
-    buf = _encode_header(sec, nsec, frame_id)
-    _pad(buf, 8)
-    buf += _F64X3.pack(x, y, z) + bytes(9 * 8)
-    return bytes(buf)
+class PathEncoder:
+    """``nav_msgs/msg/Path`` messages that grow by one pose per step.
+
+    The header (fixed frame id, so fixed length) and the element count sit at the same offsets
+    in every message, so the encoded PoseStamped elements form the same byte sequence in each:
+    they are encoded once, appended to a growing body, and every message is header + count +
+    body. Writing the path at each of T steps costs O(T) encodings and O(T^2) byte copies.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self.frame_id = frame_id
+        head = CdrBuffer()
+        head.header(0, frame_id)
+        head.u32(0)
+        self._start = len(head.data) - 4   # payload offset of the first element
+        self._body = bytearray()
+        self._count = 0
+
+    def append(self, stamp_ns: int, pose) -> None:
+        frag = CdrBuffer(phase=(self._start + len(self._body)) % 8)
+        frag.header(int(stamp_ns), self.frame_id)
+        frag.pose(*(float(v) for v in pose))
+        self._body += frag.payload()
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def encode(self, stamp_ns: int) -> bytes:
+        """The path of every pose appended so far, stamped ``stamp_ns``."""
+        buf = CdrBuffer()
+        buf.header(stamp_ns, self.frame_id)
+        buf.u32(self._count)
+        return bytes(buf.data) + self._body
 
 
-def encode_header(sec: int, nsec: int, frame_id: str) -> bytes:
-    return bytes(_encode_header(sec, nsec, frame_id))
+def laser_scan(stamp_ns: int, frame_id: str, angle_min: float, angle_max: float,
+               angle_increment: float, scan_time: float, range_min: float, range_max: float,
+               ranges: np.ndarray) -> bytes:
+    """``sensor_msgs/msg/LaserScan`` without intensities (time_increment 0)."""
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    buf.f32(angle_min, angle_max, angle_increment, 0.0, scan_time, range_min, range_max)
+    buf.f32_sequence(ranges)
+    buf.f32_sequence(np.zeros(0, np.float32))
+    return buf.bytes()
+
+
+def tf_message(transforms: list[tuple[int, str, str, tuple[float, float, float]]]) -> bytes:
+    """``tf2_msgs/msg/TFMessage`` of planar transforms ``(stamp_ns, parent, child, (x, y, yaw))``."""
+    buf = CdrBuffer()
+    buf.u32(len(transforms))
+    for stamp_ns, parent, child, (x, y, yaw) in transforms:
+        buf.header(stamp_ns, parent)
+        buf.string(child)
+        buf.f64(float(x), float(y), 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+    return buf.bytes()
+
+
+def odometry(stamp_ns: int, frame_id: str, child_frame_id: str, pose, speed: float,
+             turn_rate: float) -> bytes:
+    """``nav_msgs/msg/Odometry``: planar pose in ``frame_id``, twist (speed, turn rate) in the body."""
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    buf.string(child_frame_id)
+    buf.pose(*(float(v) for v in pose))
+    buf.f64_array(np.zeros(36))
+    buf.f64(float(speed), 0.0, 0.0, 0.0, 0.0, float(turn_rate))
+    buf.f64_array(np.zeros(36))
+    return buf.bytes()
+
+
+def magnetic_field(stamp_ns: int, frame_id: str, field_tesla) -> bytes:
+    """``sensor_msgs/msg/MagneticField`` (x, y, z in tesla, NaN where not measured)."""
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    buf.f64(*(float(v) for v in field_tesla))
+    buf.f64_array(np.zeros(9))
+    return buf.bytes()
+
+
+def header(stamp_ns: int, frame_id: str) -> bytes:
+    """``std_msgs/msg/Header`` alone (the hijack marker topic)."""
+    buf = CdrBuffer()
+    buf.header(stamp_ns, frame_id)
+    return buf.bytes()
 
 
 def yaw_from_quaternion(qx, qy, qz, qw):

@@ -1,8 +1,11 @@
-"""ROS 2 message definitions (the ``.msg`` texts, comments included) for the MCAP writer.
+"""ROS 2 message definitions (the ``.msg`` texts of ROS 2, comments included) for every MCAP writer.
 
 A ROS 2 MCAP schema (encoding ``ros2msg``) holds the message's own ``.msg`` text followed by
 every type it depends on, each after a line of 80 ``=`` and a ``MSG: pkg/Type`` line, the way
-rosbag2 records them. :func:`full_definition` builds that text.
+rosbag2 records them; Foxglove and ``mcap_ros2`` decode messages from that text alone, so no ROS
+installation is needed to read the files written here. :func:`full_definition` builds that text;
+the recording writer (:mod:`magslam_warp.io.mcap_ros2`) and the Foxglove writer
+(:mod:`magslam_warp.writers.foxglove`) both use it.
 """
 
 from __future__ import annotations
@@ -209,6 +212,56 @@ geometry_msgs/PoseWithCovariance pose
 
 # Estimated linear and angular velocity relative to child_frame_id.
 geometry_msgs/TwistWithCovariance twist
+""",
+    "geometry_msgs/PoseArray": """\
+# An array of poses with a header for global reference.
+
+std_msgs/Header header
+
+Pose[] poses
+""",
+    "nav_msgs/MapMetaData": """\
+# This hold basic information about the characteristics of the OccupancyGrid
+
+# The time at which the map was loaded
+builtin_interfaces/Time map_load_time
+
+# The map resolution [m/cell]
+float32 resolution
+
+# Map width [cells]
+uint32 width
+
+# Map height [cells]
+uint32 height
+
+# The origin of the map [m, m, rad].  This is the real-world pose of the
+# bottom left corner of cell (0,0) in the map.
+geometry_msgs/Pose origin
+""",
+    "nav_msgs/OccupancyGrid": """\
+# This represents a 2-D grid map
+std_msgs/Header header
+
+# MetaData for the map
+MapMetaData info
+
+# The map data, in row-major order, starting with (0,0).
+# Cell (1, 0) will be listed second, representing the next cell in the x direction.
+# Cell (0, 1) will be at the index equal to info.width, followed by (1, 1).
+# The values inside are application dependent, but frequently,
+# 0 represents unoccupied, 1 represents definitely occupied, and
+# -1 represents unknown.
+int8[] data
+""",
+    "nav_msgs/Path": """\
+# An array of poses that represents a Path for a robot to follow.
+
+# Indicates the frame_id of the path.
+std_msgs/Header header
+
+# Array of poses to follow.
+geometry_msgs/PoseStamped[] poses
 """,
     "rcl_interfaces/Log": """\
 ##

@@ -50,8 +50,8 @@ which then cost almost nothing. Both modes of ``datasets/hallway-elevator.txt`` 
 
 **Raw file** (:func:`write_raw_mcap`, for ``convert --foxglove``): ``/scan`` (LaserScan),
 ``/odom`` (Odometry: dead-reckoned pose in ``odom``, twist = logged speed and turn rate),
-``/magnetic_field`` (MagneticField in tesla when ``metadata["mag_unit"]`` is ``uT``/``nT``/``T``,
-else the raw sensor values, which the metadata record says), ``/ground_truth/path`` (Path in
+``/magnetic_field`` (MagneticField in tesla, scaled by :mod:`magslam_warp.ros2.magnetic` as every
+writer scales it; an unknown unit as if microtesla, which the metadata record says), ``/ground_truth/path`` (Path in
 ``world``) and ``/tf`` (``odom -> base_link``; with poses also ``world -> ground_truth`` and
 ``world -> odom`` anchoring each segment's odometry at its first true pose).
 """
@@ -71,8 +71,9 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.io import load_recording
 from magslam_warp.recording import Recording, integrate_arc, wrap_angle
-from magslam_warp.ros2 import encode as cdr
-from magslam_warp.ros2.schemas import schema_text
+from magslam_warp.ros2 import cdr
+from magslam_warp.ros2.magnetic import is_tesla_unit, tesla_per_unit
+from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay, ReplayConfig
 
 _TYPES = {
@@ -86,7 +87,6 @@ _TYPES = {
 }
 CHUNK_BYTES = 32 * 1024 * 1024
 """MCAP chunk size [bytes] of the written files (see the module docstring)."""
-_TESLA_PER_UNIT = {"T": 1.0, "uT": 1e-6, "nT": 1e-9, "G": 1e-4, "mG": 1e-7}
 
 
 @dataclass
@@ -113,7 +113,7 @@ class _Out:
             name = _TYPES[kind]
             if name not in self._schemas:
                 self._schemas[name] = self.writer.register_schema(
-                    name=name, encoding="ros2msg", data=schema_text(name).encode())
+                    name=name, encoding="ros2msg", data=full_definition(name).encode())
             self._channels[topic] = self.writer.register_channel(
                 topic=topic, message_encoding="cdr", schema_id=self._schemas[name])
             self.counts[topic] = 0
@@ -343,9 +343,9 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
         The message count per topic and the metadata record.
     """
     unit = recording.metadata.get("mag_unit", "")
-    scale = _TESLA_PER_UNIT.get(unit)
+    scale = tesla_per_unit(unit)
     metadata = {"mag_unit_in": unit or "sensor units",
-                "magnetic_field": "tesla" if scale is not None else "raw sensor values (unit unknown)",
+                "magnetic_field": "tesla" if is_tesla_unit(unit) else "sensor units x 1e-6 (unit unknown, as if uT)",
                 "beams_uniform": str(_uniform_beams(recording)).lower(),
                 "hijack_steps": ",".join(str(int(s)) for s in recording.hijack_steps)}
     odom = _odometry(recording, np.arange(recording.step_count), list(recording.hijack_steps))
@@ -362,7 +362,7 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
                 stamp, "base_link", scan_lo, scan_hi, scan_inc, dt, recording.range_min,
                 recording.range_max, recording.ranges[step]))
             out.write("/odom", "odom", stamp, cdr.odometry(stamp, "odom", "base_link", odom[step], speed, turn))
-            b = recording.mag[step].astype(np.float64) * (scale if scale is not None else 1.0)
+            b = recording.mag[step].astype(np.float64) * scale
             out.write("/magnetic_field", "mag", stamp, cdr.magnetic_field(stamp, "base_link", b))
             transforms = [(stamp, "odom", "base_link", tuple(odom[step]))]
             if truth is not None:
