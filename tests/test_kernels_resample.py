@@ -1,4 +1,4 @@
-"""kernels/resample.py (and the resampling decision of kernels/phase.py) against NumPy."""
+"""kernels/resample.py (and the resampling decision of kernels/entry.py) against NumPy."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import warp as wp
 
 import kernel_refs as ref
 from magslam_warp.errors import MagslamError
-from magslam_warp.kernels.phase import launch_decide
+from magslam_warp.kernels.entry import launch_decide
 from magslam_warp.kernels.resample import (RESAMPLERS, launch_commit, launch_prefix_sum, launch_sample,
                                            resampler_code)
 from magslam_warp.kernels.tiles import padded

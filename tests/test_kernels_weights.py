@@ -1,11 +1,11 @@
-"""kernels/weights.py and the mode flags of kernels/phase.py: log-sum-exp normalisation, ESS, modes."""
+"""kernels/weights.py and the mode flags of kernels/entry.py: log-sum-exp normalisation, ESS, modes."""
 
 from __future__ import annotations
 
 import numpy as np
 import warp as wp
 
-from magslam_warp.kernels.phase import MODES, launch_begin_entry
+from magslam_warp.kernels.entry import MODES, launch_begin_entry
 from magslam_warp.kernels.weights import launch_combine, launch_normalize
 
 

@@ -38,7 +38,7 @@ from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import launch_motion
-from magslam_warp.kernels.phase import (MODES, launch_advance, launch_begin_entry, launch_decide,
+from magslam_warp.kernels.entry import (MODES, launch_advance, launch_begin_entry, launch_decide,
                                         launch_record)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded

@@ -28,46 +28,46 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magslam_warp.engine.config import FilterConfig
+
+
+_ENGINE = FilterConfig()
+
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """Parameters of the replayed map update.
+    """Parameters of the replayed map update: the engine's, with FilterConfig's defaults.
+
+    There is one map-update semantics: these are the map fields of
+    :class:`~magslam_warp.engine.config.FilterConfig` (see there for their meaning and units),
+    and :meth:`from_filter_config` copies them from the configuration a run used.
 
     Attributes:
-        logodds_occupied: Log-odds added at a beam's hit cell (default 0.85, p = 0.70).
-        logodds_free: Log-odds added to a cell a beam crosses (default -0.4, p = 0.40).
-        logodds_min: Lower clamp (default -5).
-        logodds_max: Upper clamp (default 5).
-        free_clear_limit: No-return beams clear cells up to this distance [m] (default 4.0).
-        occupied_threshold: A no-return beam stops clearing before the first cell whose log-odds
-            exceed this (default 0.0).
-        beam_stride: Insert every n-th beam (default 1).
+        logodds_occupied: ``FilterConfig.log_odds_occupied``: log-odds added at a beam's hit cell.
+        logodds_free: ``FilterConfig.log_odds_free``: log-odds added to a cell a beam crosses.
+        logodds_min: ``FilterConfig.log_odds_min``: lower clamp.
+        logodds_max: ``FilterConfig.log_odds_max``: upper clamp.
+        free_clear_limit: ``FilterConfig.free_clear_limit``: no-return beams clear cells up to
+            this distance [m].
+        occupied_threshold: ``FilterConfig.occupied_threshold``: a no-return beam stops clearing
+            before the first cell whose log-odds exceed this.
+        beam_stride: ``FilterConfig.map_beam_stride``: insert every n-th beam.
     """
 
-    logodds_occupied: float = 0.85
-    logodds_free: float = -0.4
-    logodds_min: float = -5.0
-    logodds_max: float = 5.0
-    free_clear_limit: float = 4.0
-    occupied_threshold: float = 0.0
-    beam_stride: int = 1
+    logodds_occupied: float = _ENGINE.log_odds_occupied
+    logodds_free: float = _ENGINE.log_odds_free
+    logodds_min: float = _ENGINE.log_odds_min
+    logodds_max: float = _ENGINE.log_odds_max
+    free_clear_limit: float = _ENGINE.free_clear_limit
+    occupied_threshold: float = _ENGINE.occupied_threshold
+    beam_stride: int = _ENGINE.map_beam_stride
 
     @classmethod
-    def from_filter_config(cls, config) -> "ReplayConfig":
-        """The map-update fields of the engine's FilterConfig (``log_odds_*``, ``free_clear_limit``,
-        ``occupied_threshold``, ``map_beam_stride``), defaults for those it lacks."""
-        names = {"logodds_occupied": ("log_odds_occupied",), "logodds_free": ("log_odds_free",),
-                 "logodds_min": ("log_odds_min",), "logodds_max": ("log_odds_max",),
-                 "free_clear_limit": ("free_clear_limit",), "occupied_threshold": ("occupied_threshold",),
-                 "beam_stride": ("map_beam_stride",)}
-        values = {}
-        for field, candidates in names.items():
-            for name in candidates:
-                if config is not None and hasattr(config, name):
-                    value = getattr(config, name)
-                    values[field] = int(value) if field == "beam_stride" else float(value)
-                    break
-        return cls(**values)
+    def from_filter_config(cls, config: FilterConfig) -> "ReplayConfig":
+        """The map-update fields of the engine's FilterConfig."""
+        return cls(float(config.log_odds_occupied), float(config.log_odds_free), float(config.log_odds_min),
+                   float(config.log_odds_max), float(config.free_clear_limit), float(config.occupied_threshold),
+                   int(config.map_beam_stride))
 
 
 class OccupancyReplay:
