@@ -13,6 +13,8 @@ from magslam_warp.cli.common import draw_bar, error_boundary
 from magslam_warp.devices import parse_devices, resolve_device
 from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
+from magslam_warp.modes import PAPER_MODES
 from magslam_warp.report import write_report
 from magslam_warp.sweep import SweepConfig, run_sweep
 from magslam_warp.sweep.executors import make_executor
@@ -91,15 +93,15 @@ def sweep(
                                               "spread along each recording) or 'auto' (marked where a "
                                               "recording has hijacks, else 3 injected).")] = "auto",
     hijack_gap: Annotated[int, typer.Option(help="Steps dropped after each injected hijack.")] = 100,
-    modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = "laser,laser+mag",
+    modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = ",".join(PAPER_MODES),
     particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "
                                                           "(default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
     reloc_iterations: Annotated[Optional[int], typer.Option(help="Iterations without map updates after a "
                                                                  "hijack (default: the engine's).")] = None,
-    position_threshold: Annotated[float, typer.Option(help="D: relocalized when the position error is <= D m ...")] = 0.5,
-    yaw_threshold: Annotated[float, typer.Option(help="A: ... and the yaw error <= A degrees ...")] = 15.0,
-    hold_steps: Annotated[int, typer.Option(help="H: ... for H consecutive steps.")] = 50,
+    position_threshold: Annotated[float, typer.Option(help="D: relocalized when the position error is <= D m ...")] = POSITION_THRESHOLD_M,
+    yaw_threshold: Annotated[float, typer.Option(help="A: ... and the yaw error <= A degrees ...")] = YAW_THRESHOLD_DEG,
+    hold_steps: Annotated[int, typer.Option(help="H: ... for H consecutive steps.")] = HOLD_STEPS,
     device: Annotated[str, typer.Option(help="Engine device: auto (every GPU, else the CPU), cpu, cuda:0, "
                                               "or a list cuda:0,cuda:1 (one worker process each).")] = "auto",
     executor: Annotated[str, typer.Option(help="Where the tasks run: local (this machine) or ray (a Ray "

@@ -3,15 +3,12 @@
 The current entry index lives in a one-element device array that :func:`launch_advance`
 increments at the end of every step, so a captured step can be replayed without host input.
 Mode codes: bit 1 = laser scored, bit 2 = magnetic field scored (``laser`` 1, ``mag`` 2,
-``laser+mag`` 3).
+``laser+mag`` 3; :data:`magslam_warp.modes.MODE_BITS`).
 """
 
 from __future__ import annotations
 
 import warp as wp
-
-MODES = {"laser": 1, "mag": 2, "laser+mag": 3}
-"""Weighting mode names and their bit codes."""
 
 
 @wp.kernel(enable_backward=False)

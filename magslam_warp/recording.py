@@ -174,14 +174,19 @@ class Recording:
             out[i] = (x, y, th)
         return out
 
-    def path_length(self) -> float:
-        """Distance travelled [m]: from the poses when present, else from the control."""
+    def distance_along(self) -> np.ndarray:
+        """Distance travelled up to each step [m], shape (steps,): along the poses when present
+        (hijack jumps not counted, :func:`path_distance`), else |speed| * dt summed from step 1."""
         if self.pose is not None:
-            p = self.pose[:, :2].astype(np.float64)
-            d = np.hypot(*np.diff(p, axis=0).T)
-            keep = np.isfinite(d) & ~self.hijack[1:]
-            return float(d[keep].sum())
-        return float(np.sum(np.abs(self.control[:, 0].astype(np.float64) * self.control[:, 1])))
+            return path_distance(self.pose[:, :2].astype(float), self.hijack)
+        moved = np.abs(self.control[:, 0].astype(float) * self.control[:, 1].astype(float))
+        moved[0] = 0.0
+        return np.cumsum(moved)
+
+    def path_length(self) -> float:
+        """Distance travelled [m]: the last entry of :meth:`distance_along` (0 without steps)."""
+        d = self.distance_along()
+        return float(d[-1]) if d.size else 0.0
 
     def slice(self, start: int, stop: int) -> "Recording":
         """Steps ``start:stop`` as a new recording (a hijack on the first step is kept)."""
@@ -228,3 +233,20 @@ def integrate_arc(x: float, y: float, yaw: float, speed: float, turn_rate: float
 def wrap_angle(a):
     """Wrap angles to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi if np.ndim(a) else (float(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def path_distance(xy: np.ndarray, jumps: np.ndarray | None = None) -> np.ndarray:
+    """Distance travelled along a path up to each point [m], shape (N,).
+
+    Args:
+        xy: Points (N, 2); NaN rows contribute nothing.
+        jumps: Bool (N,): the move into point i is a hijack (not travelled).
+    """
+    xy = np.asarray(xy, float)
+    if xy.shape[0] == 0:
+        return np.zeros(0)
+    d = np.hypot(*np.diff(xy, axis=0).T)
+    d = np.where(np.isfinite(d), d, 0.0)
+    if jumps is not None:
+        d = np.where(np.asarray(jumps, bool)[1:], 0.0, d)
+    return np.concatenate([[0.0], np.cumsum(d)])

@@ -6,6 +6,8 @@ import os
 import sys
 import tempfile
 
+import warp as wp
+
 
 def quiet_warp() -> None:
     """Keep Warp's banner and per-module load lines off the terminal.
@@ -14,10 +16,6 @@ def quiet_warp() -> None:
     1.19 reads ``config.log_level`` (it dropped ``config.quiet``, still set for older versions).
     """
     if os.environ.get("MAGSLAM_WARP_VERBOSE"):
-        return
-    try:
-        import warp as wp
-    except ImportError:
         return
     wp.config.quiet = True
     if hasattr(wp.config, "log_level"):
@@ -34,8 +32,6 @@ def init_warp() -> None:
     NVIDIA driver, which is the normal case for a CPU run; every other line Warp prints while it
     starts (errors included) is passed on to stderr unchanged.
     """
-    import warp as wp
-
     if getattr(wp._src.context, "runtime", None) is not None:     # already initialised: nothing printed
         return
     sys.stderr.flush()

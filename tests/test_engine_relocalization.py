@@ -25,7 +25,8 @@ import pytest
 
 from magslam_warp.engine import FilterConfig, RunSpec, run_batch
 from magslam_warp.io import load_recording
-from magslam_warp.evaluation.metrics import rigid_fit, wrap
+from magslam_warp.evaluation.metrics import rigid_fit
+from magslam_warp.recording import wrap_angle as wrap
 
 DATASET = Path(__file__).resolve().parents[1] / "datasets" / "hallway-elevator.txt"
 SEGMENT1_STEPS = 750

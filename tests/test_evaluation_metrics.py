@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from magslam_warp.evaluation import metrics as ev
+from magslam_warp.recording import path_distance
 
 
 def test_rigid_fit_recovers_a_known_transform():
@@ -108,7 +109,7 @@ def test_dilate_radius():
 def test_path_distance_skips_hijack_jumps_and_nans():
     xy = np.array([[0, 0], [3, 4], [3, 5], [100, 100], [100, 101], [np.nan, np.nan], [100, 103]], float)
     jumps = np.array([0, 0, 0, 1, 0, 0, 0], bool)
-    np.testing.assert_allclose(ev.path_distance(xy, jumps), [0, 5, 6, 6, 7, 7, 7])
+    np.testing.assert_allclose(path_distance(xy, jumps), [0, 5, 6, 6, 7, 7, 7])
 
 
 def test_evaluate_hijacks_perfect_and_displaced_runs():

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from magslam_warp.kernels.entry import MODES, launch_begin_entry
+from magslam_warp.kernels.entry import launch_begin_entry
+from magslam_warp.modes import MODE_BITS as MODES
 from magslam_warp.kernels.weights import launch_combine, launch_normalize
 
 

@@ -125,7 +125,9 @@ def test_path_length_from_poses_skips_hijack_jumps_and_nan():
     rec = Recording(**fields(steps=5, pose=pose, pose_kind="ground_truth", hijack=[0, 0, 1, 0, 0]))
     assert rec.path_length() == pytest.approx(5.0 + 1.0)
     no_pose = Recording(**fields(steps=5, control=np.tile([0.5, -0.4, 0.1], (5, 1))))
-    assert no_pose.path_length() == pytest.approx(5 * 0.5 * 0.4)
+    # control row i is the move into step i: the path from step 0 counts rows 1..4
+    assert no_pose.path_length() == pytest.approx(4 * 0.5 * 0.4)
+    np.testing.assert_allclose(no_pose.distance_along(), [0, 0.2, 0.4, 0.6, 0.8])
 
 
 def test_slice_select_and_equals():

@@ -20,7 +20,8 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
 from magslam_warp.report import load_store, summarize, write_report
 from magslam_warp.report.figures import fig_mag_passes, make_figures
-from magslam_warp.report.passes import along_path, find_repeat_passes
+from magslam_warp.recording import path_distance as along_path
+from magslam_warp.report.passes import find_repeat_passes
 from magslam_warp.report.plots import plot_occupancy, plot_particles, plot_mag_along_path
 from magslam_warp.report.stats import wilson_interval
 from report_fixtures import BUDGET, hallway_map, write_fake_store
@@ -58,7 +59,7 @@ def test_load_store_errors(tmp_path):
     good = json.dumps({"run_id": "r:s0:h0:laser", "recording": "r", "seed": 0, "mode": "laser",
                        "hijack_index": 0, "loop_closed": True})
     (tmp_path / "runs.jsonl").write_text(good + "\n{not json\n" + good + "\n")
-    with pytest.raises(MagslamError, match=r"runs.jsonl:2: malformed run record"):
+    with pytest.raises(MagslamError, match=r"runs.jsonl:2: not a JSON object"):
         load_store(tmp_path)
     (tmp_path / "runs.jsonl").write_text(good + "\n" + json.dumps({"run_id": "x"}) + "\n")
     with pytest.raises(MagslamError, match=r"runs.jsonl:2: run record lacks recording, seed, mode, hijack_index"):

@@ -229,7 +229,7 @@ def test_cli_report_on_a_corrupt_store_exits_2_with_one_line(tmp_path, damage, m
 
 # --- a store whose recordings are elsewhere ------------------------------------------------------
 def _write_profile(root, name: str, mag: np.ndarray, xy: np.ndarray) -> None:
-    from magslam_warp.report.passes import along_path
+    from magslam_warp.recording import path_distance as along_path
 
     folder = root / "figdata" / "mag_profile"
     folder.mkdir(parents=True, exist_ok=True)

@@ -26,6 +26,14 @@ class FakeFilterConfig:
     particle_count: int = 30
     hijack_particle_count: int = 200
     reloc_iterations: int = 20
+    # the map update that the figure data's replayed map (occupancy_at_hijack) uses
+    log_odds_occupied: float = 0.85
+    log_odds_free: float = -0.4
+    log_odds_min: float = -4.0
+    log_odds_max: float = 4.0
+    free_clear_limit: float = 4.0
+    occupied_threshold: float = 0.0
+    map_beam_stride: int = 1
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.engine import FilterConfig
 from magslam_warp.ros2 import cdr
 from magslam_warp.writers.foxglove import write_raw_mcap, write_viz_mcap
 from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay
@@ -253,7 +254,9 @@ def test_occupancy_replay_matches_hand_computed_cells():
     np.testing.assert_allclose(rep.logodds[1:, 0], -0.4)
     for _ in range(20):
         rep.insert((0.5, 0.5, 0.0), np.array([4.0, np.nan]))
-    assert rep.logodds[0, 4] == pytest.approx(5.0) and rep.logodds[0, 0] == pytest.approx(-5.0)
+    # clamped at the engine's limits (one map-update semantics: FilterConfig's)
+    cfg = FilterConfig()
+    assert rep.logodds[0, 4] == pytest.approx(cfg.log_odds_max) and rep.logodds[0, 0] == pytest.approx(cfg.log_odds_min)
 
 
 def test_magnetic_replay_mean():

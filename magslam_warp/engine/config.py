@@ -10,7 +10,6 @@ from magslam_warp.errors import MagslamError
 
 LASER_MODEL_NAMES = ("count", "beam")
 RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
-MODE_NAMES = ("laser", "laser+mag", "mag")
 
 
 @dataclass(frozen=True)
@@ -217,10 +216,3 @@ class FilterConfig:
         need(self.laser_model in LASER_MODEL_NAMES, "laser_model", f"choose one of {', '.join(LASER_MODEL_NAMES)}")
         need(self.resampler in RESAMPLER_NAMES, "resampler", f"choose one of {', '.join(RESAMPLER_NAMES)}")
         need(self.mag_cell_size >= self.cell_size, "mag_cell_size", "must be >= cell_size")
-
-
-def check_mode(mode: str) -> str:
-    """Return ``mode`` if it is a weighting mode name, else raise MagslamError."""
-    if mode not in MODE_NAMES:
-        raise MagslamError(f"unknown mode {mode!r}; choose one of {', '.join(MODE_NAMES)}")
-    return mode

@@ -38,11 +38,12 @@ from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import launch_motion
-from magslam_warp.kernels.entry import (MODES, launch_advance, launch_begin_entry, launch_decide,
+from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, launch_decide,
                                         launch_record)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize
+from magslam_warp.modes import MODE_BITS
 from magslam_warp.recording import Recording
 
 DEFAULT_SNAPSHOT_ITERATIONS = (0, 1, 2, 5, 10, 20, 40)
@@ -165,7 +166,7 @@ class Engine:
 
         return RunArrays(
             seeds=arr([int(run.spec.seed) for run in self.runs]),
-            mode=arr([MODES[run.spec.mode] for run in self.runs]),
+            mode=arr([MODE_BITS[run.spec.mode] for run in self.runs]),
             length=arr([run.schedule.size for run in self.runs]),
             start=arr([run.spec.fork_at if run.spec.fork_of is not None else 0 for run in self.runs]),
             schedule=arr(schedule), hijack=arr(hijack), compass_offset=arr(offset, wp.float32))

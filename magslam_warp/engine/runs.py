@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from magslam_warp.engine.config import check_mode
 from magslam_warp.engine.grid import GridSpec
 from magslam_warp.errors import MagslamError
+from magslam_warp.modes import check_mode
 from magslam_warp.recording import Recording
 
 
@@ -69,7 +69,6 @@ class RunResult:
     mag_map: np.ndarray | None
     grid: GridSpec
     mag_grid: GridSpec
-    extra: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ class RunArrays:
 
     Attributes:
         seeds: Run seeds, (R,) int32.
-        mode: Mode bit codes (see kernels.entry.MODES), (R,) int32.
+        mode: Mode bit codes (see magslam_warp.modes.MODE_BITS), (R,) int32.
         length: Schedule length per run, (R,) int32.
         start: First entry the run processes itself (fork_at for forks, else 0), (R,) int32.
         schedule: Recording step per entry, (R, T) int32 (padded with 0).

@@ -44,6 +44,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magslam_warp.recording import wrap_angle
+
+POSITION_THRESHOLD_M = 0.5
+"""D: a run is relocalized while its position error is <= D [m] (default of run and sweep)."""
+YAW_THRESHOLD_DEG = 15.0
+"""A: ... and its yaw error is <= A [deg]."""
+HOLD_STEPS = 50
+"""H: ... for H consecutive post-hijack iterations [steps]."""
 OCCUPIED_LOGODDS = float(np.log(0.65 / 0.35))
 CONSISTENCY_RADIUS_CELLS = 2
 
@@ -71,13 +79,8 @@ class Rigid2D:
         poses = np.asarray(poses, float)
         out = np.empty_like(poses)
         out[:, :2] = self.apply_xy(poses[:, :2])
-        out[:, 2] = wrap(poses[:, 2] + self.theta)
+        out[:, 2] = wrap_angle(poses[:, 2] + self.theta)
         return out
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
 
 
 def rigid_fit(src_xy: np.ndarray, dst_xy: np.ndarray, src_yaw: np.ndarray | None = None,
@@ -327,24 +330,6 @@ def reference_map_stats() -> dict:
         return dict(_reference_stats)
 
 
-# --- paths ----------------------------------------------------------------------------------
-def path_distance(xy: np.ndarray, jumps: np.ndarray | None = None) -> np.ndarray:
-    """Distance travelled along a path up to each point [m], shape (N,).
-
-    Args:
-        xy: Points (N, 2); NaN rows contribute nothing.
-        jumps: Bool (N,): the move into point i is a hijack (not travelled).
-    """
-    xy = np.asarray(xy, float)
-    if xy.shape[0] == 0:
-        return np.zeros(0)
-    d = np.hypot(*np.diff(xy, axis=0).T)
-    d = np.where(np.isfinite(d), d, 0.0)
-    if jumps is not None:
-        d = np.where(np.asarray(jumps, bool)[1:], 0.0, d)
-    return np.concatenate([[0.0], np.cumsum(d)])
-
-
 # --- one run ----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Thresholds:
@@ -398,7 +383,7 @@ def evaluate_hijacks(trajectory: np.ndarray, steps: np.ndarray, entries: list[in
     align = rigid_fit(traj[fit_rows, :2], ref[fit_rows, :2], traj[fit_rows, 2], ref[fit_rows, 2])
     est = align.apply_poses(traj)
     pos_err = np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
-    yaw_err = np.degrees(np.abs(wrap(est[:, 2] - ref[:, 2])))
+    yaw_err = np.degrees(np.abs(wrap_angle(est[:, 2] - ref[:, 2])))
     ate = float(np.sqrt(np.mean(pos_err[have] ** 2))) if have.any() else None
     out = []
     for k, entry in enumerate(entries):

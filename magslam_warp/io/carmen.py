@@ -58,7 +58,7 @@ from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, interpolate, linspace_angles, make_recording,
                                      motion_from_poses, parse_float)
-from magslam_warp.recording import Recording
+from magslam_warp.recording import Recording, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
@@ -312,7 +312,7 @@ class _CarmenParser:
             raw[:, 0] += offset * np.cos(odom_pose[:, 2])
             raw[:, 1] += offset * np.sin(odom_pose[:, 2])
             diff = np.abs(laser_pose - raw)
-            diff[:, 2] = np.abs((diff[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+            diff[:, 2] = np.abs(wrap_angle(diff[:, 2]))
             if np.any(~(diff <= 1e-4)):  # a NaN laser pose also differs
                 pose, pose_kind = laser_pose, "reference"
         angles, range_max = self._geometry()

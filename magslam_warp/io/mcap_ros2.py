@@ -77,7 +77,7 @@ from magslam_warp.io._common import (angles_are_linspace, checked, format_float3
 from magslam_warp.ros2 import cdr
 from magslam_warp.ros2.magnetic import tesla_per_unit, unit_per_tesla
 from magslam_warp.ros2.msgdefs import full_definition
-from magslam_warp.recording import Recording
+from magslam_warp.recording import Recording, wrap_angle
 
 MAGIC = b"\x89MCAP0\r\n"
 LASERSCAN = "sensor_msgs/msg/LaserScan"
@@ -795,7 +795,7 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         table = _sorted(ingest.series[truth_cid].table())
         yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
         pose = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time, angle_columns=(2,))
-        pose[:, 2] = np.where(np.isnan(pose[:, 2]), np.nan, (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        pose[:, 2] = wrap_angle(pose[:, 2])
         pose = pose.astype(np.float32)
         default_kind = "reference" if "reference" in topics[truth_cid].lower() else "ground_truth"
         pose_kind = meta.get("pose_kind", default_kind)

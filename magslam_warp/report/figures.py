@@ -21,13 +21,14 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from magslam_warp.atomic import atomic_savefig
+from magslam_warp.modes import PAPER_MODES
 from magslam_warp.report import plots, stats
 from magslam_warp.report.load import FigData, Store, load_curve, load_figdata, load_store_recordings
-from magslam_warp.report.passes import along_path, find_repeat_passes
+from magslam_warp.recording import path_distance
+from magslam_warp.report.passes import find_repeat_passes
 from magslam_warp.report.style import COLUMN_WIDTH_IN, PNG_DPI, TEXT_WIDTH_IN, paper_style
 from magslam_warp.report.tables import ALL, Summary, _mode_key
 
-PAPER_MODES = ("laser", "laser+mag")
 PARTICLE_PANELS = 4
 """Most snapshot iterations shown in the particle figure (Fig. 6)."""
 MIN_CURVE_FRACTION = 0.5
@@ -368,7 +369,7 @@ def path_lengths(recordings: dict) -> dict[str, float]:
         if s_m is not None and len(s_m) and np.isfinite(s_m[-1]):
             out[name] = float(s_m[-1])
         elif rec.pose is not None:
-            s = along_path(rec.pose[:, :2], rec.hijack)
+            s = path_distance(rec.pose[:, :2], rec.hijack)
             if s.size and np.isfinite(s[-1]):
                 out[name] = float(s[-1])
     return out

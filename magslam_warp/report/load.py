@@ -12,11 +12,11 @@ accepts these arrays (all optional except ``occupancy``):
 - ``run_id`` (0-d str) or ``mode``, ``recording``, ``seed``, ``hijack_index``: which run; without
   them the file name stem is taken as the run id (``:`` may be written as ``_``).
 - ``occupancy`` (H, W) final log-odds map; ``occupancy_at_hijack`` (H, W) the map when the hijack
-  happened (background of the particle panels; the final map is used when absent).
-- ``grid`` = (origin_x, origin_y, cell_size) [m], or the scalars ``origin_x``, ``origin_y``,
-  ``cell_size``.
-- ``snapshot_iterations`` (k,) with ``snapshots`` (k, n, 3), or one array ``snapshot_<it>``
-  (n, 3) per iteration: particle poses after the hijack, map frame.
+  happened (background of the particle panels; the sweep writes it, the final map is used when
+  an older store lacks it).
+- ``grid`` = (origin_x, origin_y, cell_size) [m] (required).
+- ``snapshot_iterations`` (k,) with ``snapshots`` (k, n, 3), or one array ``particles_<it>``
+  (n, 3) per iteration when the counts differ: particle poses after the hijack, map frame.
 - ``truth_poses`` (k, 3): ground-truth pose at each snapshot iteration, map frame;
   ``estimates`` (k, 3): the filter estimate then.
 - ``trajectory`` (T, 3) estimate and ``reference`` (T, 3) reference poses, map frame;
@@ -36,6 +36,7 @@ import numpy as np
 
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io import load_recording
+from magslam_warp.runs_file import read_runs_file
 
 REQUIRED_KEYS = ("run_id", "recording", "seed", "mode", "hijack_index")
 
@@ -58,23 +59,11 @@ class Store:
 
 
 def _parse_records(path: Path, notes: list[str]) -> list[dict]:
-    raw = path.read_bytes()
-    lines = raw.split(b"\n")
-    torn_tail = not raw.endswith(b"\n")
+    runs = read_runs_file(path)
+    if runs.torn_line is not None:
+        notes.append(f"{path}:{runs.torn_line}: torn last line ignored")
     by_id: dict[str, dict] = {}
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        last = number == len(lines)   # only meaningful when the file does not end in a newline
-        try:
-            record = json.loads(line.decode("utf-8"))
-            if not isinstance(record, dict):
-                raise ValueError("not a JSON object")
-        except (ValueError, UnicodeDecodeError) as exc:
-            if last and torn_tail:
-                notes.append(f"{path}:{number}: torn last line ignored")
-                continue
-            raise input_error(path, f"malformed run record ({exc})", line=number) from None
+    for number, record in zip(runs.lines, runs.records):
         missing = [k for k in REQUIRED_KEYS if k not in record]
         if missing:
             raise input_error(path, f"run record lacks {', '.join(missing)}", line=number)
@@ -205,19 +194,16 @@ def _read_figdata(path: Path) -> FigData:
         run_id = _scalar(data, "run_id", str, path.stem)
         parsed = _RUN_ID.match(run_id) or _RUN_ID.match(path.stem)
         guess = parsed.groupdict() if parsed else {}
-        if "grid" in data:
-            ox, oy, cs = (float(v) for v in np.asarray(data["grid"], dtype=np.float64).ravel()[:3])
-        elif all(k in data for k in ("origin_x", "origin_y", "cell_size")):
-            ox, oy, cs = (_scalar(data, k, float) for k in ("origin_x", "origin_y", "cell_size"))
-        else:
+        if "grid" not in data:
             raise input_error(path, "figure data lacks 'grid' (origin_x, origin_y, cell_size)")
+        ox, oy, cs = (float(v) for v in np.asarray(data["grid"], dtype=np.float64).ravel()[:3])
         snaps: dict[int, np.ndarray] = {}
         iters = np.asarray(data["snapshot_iterations"]).astype(int).ravel() if "snapshot_iterations" in data else None
         if iters is not None and "snapshots" in data:
             for i, arr in zip(iters, np.asarray(data["snapshots"])):
                 snaps[int(i)] = np.asarray(arr, dtype=np.float64)
         for key in data.files:
-            m = re.fullmatch(r"(?:snapshot|particles)_(\d+)", key)
+            m = re.fullmatch(r"particles_(\d+)", key)
             if m:
                 snaps[int(m.group(1))] = np.asarray(data[key], dtype=np.float64)
 

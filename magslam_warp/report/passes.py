@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magslam_warp.recording import path_distance
+
 
 @dataclass(frozen=True)
 class RepeatPasses:
@@ -35,15 +37,6 @@ class RepeatPasses:
     axis_direction: np.ndarray
     position_first: np.ndarray
     position_second: np.ndarray
-
-
-def along_path(xy: np.ndarray, hijack: np.ndarray | None = None) -> np.ndarray:
-    """Cumulative distance along the path [m]; a hijack adds no distance (the robot was carried)."""
-    step = np.hypot(*np.diff(np.asarray(xy, dtype=np.float64), axis=0).T)
-    step = np.where(np.isfinite(step), step, 0.0)
-    if hijack is not None:
-        step = np.where(np.asarray(hijack, dtype=bool)[1:], 0.0, step)
-    return np.concatenate([[0.0], np.cumsum(step)])
 
 
 def _longest_run(mask: np.ndarray) -> tuple[int, int] | None:
@@ -81,7 +74,7 @@ def find_repeat_passes(pose: np.ndarray, hijack: np.ndarray | None = None, *, ra
     if valid.size < 4:
         return None
     sample = valid[:: max(1, int(np.ceil(valid.size / max_points)))]
-    s_full = along_path(pose[:, :2], hij)
+    s_full = path_distance(pose[:, :2], hij)
     seg_full = np.cumsum(hij)
     xy, s, seg = pose[sample, :2], s_full[sample], seg_full[sample]
     match = np.full(sample.size, -1)

@@ -23,12 +23,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from magslam_warp.modes import MODES
 from magslam_warp.report import stats
 from magslam_warp.report.load import Store
 
 ALL = "all"
 BASELINE = "laser"
-MODE_ORDER = ("laser", "laser+mag", "mag")
+MODE_ORDER = MODES
 
 
 def _mode_key(mode: str) -> tuple[int, str]:
@@ -218,6 +219,14 @@ def censored_time(record: dict, default_budget: float | None) -> tuple[float, bo
     return None if budget is None else (float(budget), False)
 
 
+def relocalization_curve(records: list[dict], budget: float | None = None) -> stats.KaplanMeier:
+    """Kaplan-Meier curve of the iterations to relocalize, never-relocalized runs censored at
+    their ``reloc_budget`` (:func:`censored_time`). Its ``median`` is *the* median iterations to
+    relocalize of these runs, printed by ``sweep`` and by the report alike."""
+    tc = [t for t in (censored_time(r, budget) for r in records) if t is not None]
+    return stats.kaplan_meier([t for t, _ in tc], [e for _, e in tc])
+
+
 def _mode_row(recording: str, mode: str, recs: list[dict], budget: float | None) -> tuple[ModeRow, stats.KaplanMeier]:
     verdicts = [success_of(r) for r in recs]
     evaluated = [v for v in verdicts if v is not None]
@@ -225,8 +234,7 @@ def _mode_row(recording: str, mode: str, recs: list[dict], budget: float | None)
     low, high = stats.wilson_interval(k, n)
     reloc = [r.get("iterations_to_relocalize") for r in recs if r.get("iterations_to_relocalize") is not None]
     med, q25, q75 = stats.median_iqr(reloc)
-    tc = [t for t in (censored_time(r, budget) for r in recs) if t is not None]
-    km = stats.kaplan_meier([t for t, _ in tc], [e for _, e in tc])
+    km = relocalization_curve(recs, budget)
     row = ModeRow(
         recording=recording, mode=mode, runs=len(recs), evaluated=n, successes=int(k),
         success_rate=k / n if n else math.nan, ci_low=low if n else math.nan, ci_high=high if n else math.nan,

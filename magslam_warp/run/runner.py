@@ -24,7 +24,8 @@ It then writes into the output folder (all files atomically):
 ``<mode>`` is the mode with ``+`` written ``_`` (``laser_mag``). With poses in the recording,
 each run is evaluated as the sweep evaluates it (:func:`magslam_warp.evaluation.metrics.evaluate_hijacks`:
 rigid 2-D fit on the pre-hijack segment, error curve after each hijack, loop closed when the
-error holds under 0.5 m and 15 deg for 50 steps within the relocalization budget).
+error holds under D = 0.5 m and A = 15 deg for H = 50 steps within the relocalization budget: the
+defaults of :mod:`magslam_warp.evaluation.metrics`, which the sweep uses too).
 """
 
 from __future__ import annotations
@@ -44,36 +45,28 @@ from magslam_warp.engine import RunSpec, run_batch
 from magslam_warp.engine.runs import resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
-from magslam_warp.evaluation.metrics import Thresholds, evaluate_hijacks
+from magslam_warp.evaluation.metrics import (HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG, Thresholds,
+                                             evaluate_hijacks)
+from magslam_warp.modes import PAPER_MODES, RUN_CHOICES, mode_tag
 from magslam_warp.recording import Recording
 from magslam_warp.report.plots import mode_label
 from magslam_warp.run.figures import MapPanel, ParticlePanel, figure_maps, figure_particles
 from magslam_warp.run.particles import run_with_particles
 from magslam_warp.writers.foxglove import write_viz_mcap
-from magslam_warp.writers.replay import OccupancyReplay, ReplayConfig
+from magslam_warp.writers.replay import ReplayConfig, map_before
 from magslam_warp.writers.rosmap import write_ros_map
 from magslam_warp.writers.tum import write_tum
 
-MODE_CHOICES = {"laser": ("laser",), "laser+mag": ("laser+mag",), "mag": ("mag",),
-                "both": ("laser", "laser+mag")}
-POSITION_THRESHOLD_M = 0.5
-YAW_THRESHOLD_DEG = 15.0
-HOLD_STEPS = 50
 FIG6_ITERATIONS = 5
 
 Progress = Callable[[str, int, int], None]
 
 
-def mode_tag(mode: str) -> str:
-    """File-name form of a mode: ``laser+mag`` -> ``laser_mag``."""
-    return mode.replace("+", "_")
-
-
 def resolve_modes(choice: str) -> tuple[str, ...]:
     """The modes that a ``--mode`` value runs."""
-    if choice not in MODE_CHOICES:
-        raise MagslamError(f"unknown mode {choice!r}; expected one of {', '.join(MODE_CHOICES)}")
-    return MODE_CHOICES[choice]
+    if choice not in RUN_CHOICES:
+        raise MagslamError(f"unknown mode {choice!r}; expected one of {', '.join(RUN_CHOICES)}")
+    return RUN_CHOICES[choice]
 
 
 @dataclass(frozen=True)
@@ -90,7 +83,7 @@ class RunRequest:
         viz_map_every: Map topics of the MCAP every this many steps.
     """
 
-    modes: tuple[str, ...] = ("laser", "laser+mag")
+    modes: tuple[str, ...] = PAPER_MODES
     seed: int = 0
     device: str = "auto"
     segments: bool = True
@@ -165,16 +158,6 @@ def _evaluate(recording: Recording, result, reloc_iterations: int) -> tuple[list
     return out, ate
 
 
-def _map_before(recording: Recording, result, entry: int, config: ReplayConfig) -> np.ndarray:
-    """The run's occupancy map as it stood when schedule entry ``entry`` began (replayed)."""
-    replay = OccupancyReplay(result.grid, recording.beam_angles, recording.range_min, recording.range_max, config)
-    steps = np.asarray(result.steps)
-    for i in range(min(entry, len(steps))):
-        if not result.relocalizing[i]:
-            replay.insert(result.trajectory[i], recording.ranges[steps[i]])
-    return replay.logodds
-
-
 def _fig6(recording: Recording, reports: list[ModeReport], replay_config: ReplayConfig):
     """Particles after the first hijack, one column per mode, at iterations all modes kept."""
     columns, common = [], None
@@ -193,7 +176,7 @@ def _fig6(recording: Recording, reports: list[ModeReport], replay_config: Replay
     for rep in reports:
         r = rep.result
         entry = run_hijack_entries(recording, r)[0]
-        background = _map_before(recording, r, entry, replay_config)
+        background = map_before(recording, r, entry, replay_config)
         reference = reference_in_slam_frame(recording, r)
         column = []
         for it in iters:

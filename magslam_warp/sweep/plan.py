@@ -35,10 +35,11 @@ import numpy as np
 
 from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
 from magslam_warp.io import detect_format
+from magslam_warp.modes import MODES, PAPER_MODES
 from magslam_warp.recording import Recording
 
-MODES = ("laser", "laser+mag", "mag")
 RECORDING_SUFFIXES = (".txt", ".mslog", ".mcap", ".log", ".clf")
 AUTO_INJECTED_POINTS = 3
 
@@ -71,11 +72,11 @@ class SweepConfig:
     seeds: tuple[int, ...] = (0,)
     hijacks: str | int = "auto"
     hijack_gap: int = 100
-    modes: tuple[str, ...] = ("laser", "laser+mag")
+    modes: tuple[str, ...] = PAPER_MODES
     filter: Any = field(default_factory=FilterConfig)
-    position_threshold_m: float = 0.5
-    yaw_threshold_deg: float = 15.0
-    hold_steps: int = 50
+    position_threshold_m: float = POSITION_THRESHOLD_M
+    yaw_threshold_deg: float = YAW_THRESHOLD_DEG
+    hold_steps: int = HOLD_STEPS
     reloc_grace_steps: int | None = None
     device: str = "auto"
     out_dir: Path = Path("sweep-out")

@@ -25,6 +25,7 @@ from magslam_warp.devices import device_class, device_name
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import load_recording
 from magslam_warp.recording import Recording
+from magslam_warp.report.tables import relocalization_curve
 from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep.tasks import _reference_path, make_tasks
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
@@ -39,8 +40,9 @@ Progress = Callable[..., None]
 class SummaryRow:
     """Per recording and mode: runs, loop-closure rate, median iterations to relocalize.
 
-    ``median_iterations`` counts never-relocalized runs as infinitely late; it is None when
-    half or more of the runs never relocalized (or none had a reference).
+    ``median_iterations`` is the report's: the Kaplan-Meier median with never-relocalized runs
+    censored at their budget (:func:`magslam_warp.report.tables.relocalization_curve`); None when
+    fewer than half of the runs relocalized (or none had a reference).
     """
 
     recording: str
@@ -81,10 +83,9 @@ class SweepResult:
                 recs = [r for r in self.records if r["recording"] == plan.source.name and r["mode"] == mode]
                 evald = [r for r in recs if r.get("loop_closed") is not None]
                 closed = [r for r in evald if r["loop_closed"]]
-                its = sorted(float(r["iterations_to_relocalize"]) if r["loop_closed"] else np.inf for r in evald)
-                med = float(np.median(its)) if evald else None
+                med = relocalization_curve(evald).median
                 rows.append(SummaryRow(plan.source.name, mode, len(recs), len(evald), len(closed),
-                                       med if med is not None and np.isfinite(med) else None))
+                                       med if np.isfinite(med) else None))
         return rows
 
 

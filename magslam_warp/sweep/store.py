@@ -27,6 +27,7 @@ import numpy as np
 
 from magslam_warp.atomic import atomic_write, atomic_write_text
 from magslam_warp.errors import MagslamError, input_error
+from magslam_warp.runs_file import read_runs_file
 
 STORE_FORMAT = "magslam-warp-sweep/1"
 # config.json sections that must match on --resume; the rest (software, device name, executor,
@@ -47,39 +48,14 @@ def safe_name(run_id: str) -> str:
 
 
 def read_runs(path: str | os.PathLike) -> tuple[list[dict], int]:
-    """Records of a ``runs.jsonl`` and the byte length of its complete lines.
-
-    A last line without its newline (or that is not valid JSON) is a torn write and is ignored.
+    """Records of a ``runs.jsonl`` and the byte length of its complete lines (a torn last line
+    is ignored; see :mod:`magslam_warp.runs_file`).
 
     Raises:
         MagslamError: a complete line before the last one is not a JSON object.
     """
-    p = Path(path)
-    if not p.exists():
-        return [], 0
-    data = p.read_bytes()
-    records: list[dict] = []
-    good = 0
-    pos = 0
-    lineno = 0
-    while pos < len(data):
-        lineno += 1
-        nl = data.find(b"\n", pos)
-        if nl < 0:
-            break                                     # torn: no newline
-        line = data[pos:nl]
-        try:
-            rec = json.loads(line.decode("utf-8")) if line.strip() else None
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            rec = False
-        if rec is False or (rec is not None and not isinstance(rec, dict)):
-            if data.find(b"\n", nl + 1) < 0 and not data[nl + 1:].strip():
-                break                                 # a garbled last line: torn as well
-            raise input_error(p, "not a JSON object (the store is damaged)", line=lineno)
-        if rec is not None:
-            records.append(rec)
-        pos = good = nl + 1
-    return records, good
+    runs = read_runs_file(path)
+    return runs.records, runs.good_bytes
 
 
 def _diffs(a, b, where: str = ""):

@@ -20,13 +20,12 @@ import numpy as np
 import magslam_warp.engine as default_engine
 from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation import metrics as ev
-from magslam_warp.recording import Recording
+from magslam_warp.modes import PAPER_MODES
+from magslam_warp.recording import Recording, path_distance
 from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
                                      filter_hijack_particles, filter_particles)
 from magslam_warp.sweep.store import safe_name
-
-FIGURE_MODES = ("laser", "laser+mag")
-
+from magslam_warp.writers.replay import ReplayConfig, map_before
 
 @dataclass(frozen=True)
 class SweepTask:
@@ -114,7 +113,7 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list
 
 def _task(plan, config, mode, families, done, first_seed) -> SweepTask:
     wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
-    figures = mode in FIGURE_MODES and any(
+    figures = mode in PAPER_MODES and any(
         f.seed == first_seed and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
     return SweepTask(plan.source, plan.hijack_kind, mode, tuple(families), wanted, config, figures)
 
@@ -172,7 +171,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                 lookup[pstep] = ptraj
                 ref, ref_kind = lookup[steps], "parent_run"
                 path_xy = lookup[:, :2]
-                path_s = ev.path_distance(path_xy)
+                path_s = path_distance(path_xy)
             if ref is None:
                 ref_kind = "none"
             entries = [p.entry for p in run.points]
@@ -205,7 +204,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                 out.records.append(rec)
                 out.curves[rid] = evaluation.curve
             if task.figures and fam.seed == task.config.seeds[0] and run.points[0].index == 0:
-                out.figdata.update(_figdata(task, fam.recording, run, res, align, ref, ids[0]))
+                out.figdata.update(_figdata(task, recording, fam.recording, run, res, align, ref, ids[0]))
     share = elapsed / max(1, len(out.records))
     for rec in out.records:
         rec["elapsed_s"] = share
@@ -219,12 +218,8 @@ def _reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None
     With poses: along the poses, hijack jumps not counted. Without: |speed| * dt summed (no
     positions).
     """
-    if recording.pose is not None:
-        xy = recording.pose[:, :2].astype(float)
-        return ev.path_distance(xy, recording.hijack), xy
-    moved = np.abs(recording.control[:, 0].astype(float) * recording.control[:, 1].astype(float))
-    moved[0] = 0.0
-    return np.cumsum(moved), None
+    xy = recording.pose[:, :2].astype(float) if recording.pose is not None else None
+    return recording.distance_along(), xy
 
 
 def _grid_array(grid) -> np.ndarray:
@@ -232,11 +227,13 @@ def _grid_array(grid) -> np.ndarray:
     return np.array([g.origin_x, g.origin_y, g.cell_size, g.width, g.height], float)
 
 
-def _figdata(task: SweepTask, recording_name: str, run: PlannedRun, res, align, ref, rid: str) -> dict:
+def _figdata(task: SweepTask, recording: Recording, recording_name: str, run: PlannedRun, res, align, ref,
+             rid: str) -> dict:
     """Figure data of a first-seed, first-hijack run: Fig. 6 particle snapshots, Fig. 7 final map.
 
     One file per run, every pose in the run's map (SLAM) frame: ``occupancy`` (H, W) final
-    log-odds, ``grid`` (origin_x, origin_y, cell_size, width, height), ``snapshot_iterations``
+    log-odds, ``occupancy_at_hijack`` (H, W) the map when the hijack came (replayed with the
+    run's map update, :func:`magslam_warp.writers.replay.map_before`), ``grid`` (origin_x, origin_y, cell_size, width, height), ``snapshot_iterations``
     (k,) with ``snapshots`` (k, n, 3) (or ``particles_<it>`` (n, 3) each when the counts differ),
     ``truth_poses`` / ``estimates`` (k, 3) at those iterations, ``trajectory`` / ``reference``
     (T, 3), ``to_reference`` (theta, tx, ty) of the alignment, ``mag_map`` / ``mag_grid``, and
@@ -258,6 +255,8 @@ def _figdata(task: SweepTask, recording_name: str, run: PlannedRun, res, align, 
         "seed": np.array(run.seed), "hijack_index": np.array(run.points[0].index),
         "hijack_entry": np.array(entry),
         "occupancy": np.asarray(res.occupancy, float) if res.occupancy is not None else np.zeros((0, 0)),
+        "occupancy_at_hijack": np.asarray(map_before(recording, res, entry, ReplayConfig.from_filter_config(
+            task.config.filter)), float),
         "grid": _grid_array(res.grid), "trajectory": traj, "reference": ref_map,
         "steps": np.asarray(res.steps, np.int64),
         "to_reference": (np.array([align.theta, align.tx, align.ty]) if align is not None

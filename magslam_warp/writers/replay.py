@@ -160,6 +160,23 @@ class OccupancyReplay:
         return np.where(ok, row * self.width + col, 0), ok
 
 
+def map_before(recording, result, entry: int, config: ReplayConfig) -> np.ndarray:
+    """A run's occupancy map (log-odds) as it stood when schedule entry ``entry`` began (replayed).
+
+    Args:
+        recording: The recording the run consumed.
+        result: Its ``RunResult`` (``grid``, ``steps``, ``trajectory``, ``relocalizing``).
+        entry: Schedule entry (the first hijack's, for the paper's Fig. 6 background).
+        config: The map update (:meth:`ReplayConfig.from_filter_config` of the run's configuration).
+    """
+    replay = OccupancyReplay(result.grid, recording.beam_angles, recording.range_min, recording.range_max, config)
+    steps = np.asarray(result.steps)
+    for i in range(min(entry, len(steps))):
+        if not result.relocalizing[i]:
+            replay.insert(result.trajectory[i], recording.ranges[steps[i]])
+    return replay.logodds
+
+
 class MagneticReplay:
     """Mean planar magnetic magnitude per cell of the magnetic grid, growing sample by sample."""
 
