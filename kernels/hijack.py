@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.rng import PURPOSE_HIJACK, stream
 
@@ -28,16 +29,21 @@ from magslam_warp.kernels.rng import PURPOSE_HIJACK, stream
 @wp.kernel(enable_backward=False)
 def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=wp.int32),
                         seeds: wp.array(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
-                        occupancy: wp.array(dtype=wp.float32), width: int, height: int,
+                        occupancy: wp.array(dtype=wp.float32), geometry: GridGeometry,
                         schedule: wp.array2d(dtype=wp.int32), compass: wp.array(dtype=wp.float32),
                         compass_offset: wp.array(dtype=wp.float32), yaw_half_width: float,
-                        origin_x: float, origin_y: float, cell_size: float, free_threshold: float, tries: int,
+                        free_threshold: float, tries: int,
                         hijack_count: int, particle_count: int, reloc_iterations: int,
                         particles: wp.array2d(dtype=wp.vec3), carry: wp.array2d(dtype=wp.float32),
                         n_active: wp.array(dtype=wp.int32), reloc_left: wp.array(dtype=wp.int32)):
     run, p = wp.tid()
     if reset[run] == 0:
         return
+    width = geometry.width
+    height = geometry.height
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     carry[run, p] = 0.0
     known = bbox[run, 0] <= bbox[run, 2] and bbox[run, 1] <= bbox[run, 3]
     if not known:
@@ -76,14 +82,14 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=
 
 
 def launch_hijack_reset(reset, bbox, seeds, entry, occupancy, schedule, compass, compass_offset, particles, carry,
-                        n_active, reloc_left, *, width: int, height: int, origin_x: float, origin_y: float,
-                        cell_size: float, free_threshold: float, tries: int, yaw_half_width: float,
+                        n_active, reloc_left, *, geometry: GridGeometry, free_threshold: float, tries: int, yaw_half_width: float,
                         hijack_count: int, particle_count: int, reloc_iterations: int, device) -> None:
     """Reset the particles of every run flagged in ``reset`` (runs,) uniformly over its free known cells.
 
     Args:
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
         occupancy: Flat log-odds grids of all runs, shape (runs * height * width,).
+        geometry: Their grid (:class:`~magslam_warp.kernels.grid.GridGeometry`).
         schedule: Recording step per (run, entry); compass: compass yaw [rad] per step (NaN absent);
             compass_offset: compass yaw of the SLAM frame's yaw 0 per run (NaN: no compass).
         particles: Poses, shape (runs, particles), at least ``hijack_count`` wide.
@@ -94,7 +100,6 @@ def launch_hijack_reset(reset, bbox, seeds, entry, occupancy, schedule, compass,
         yaw_half_width: Yaw half-width around the compass [rad]; 0: yaw uniform in [-pi, pi).
     """
     wp.launch(hijack_reset_kernel, dim=particles.shape, device=device,
-              inputs=[reset, bbox, seeds, entry, occupancy, int(width), int(height), schedule, compass,
-                      compass_offset, float(yaw_half_width), float(origin_x), float(origin_y), float(cell_size),
-                      float(free_threshold), int(tries), int(hijack_count), int(particle_count),
+              inputs=[reset, bbox, seeds, entry, occupancy, geometry, schedule, compass,
+                      compass_offset, float(yaw_half_width), float(free_threshold), int(tries), int(hijack_count), int(particle_count),
                       int(reloc_iterations), particles, carry, n_active, reloc_left])

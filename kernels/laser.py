@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.raycast import cast_ray
 
 LASER_MODELS = {"count": 0, "beam": 1}
@@ -40,11 +41,7 @@ def laser_score_kernel(
     n_active: wp.array(dtype=wp.int32),
     scoring: wp.array(dtype=wp.int32),
     grid: wp.array(dtype=wp.uint8),
-    width: int,
-    height: int,
-    origin_x: float,
-    origin_y: float,
-    cell_size: float,
+    geometry: GridGeometry,
     ranges: wp.array2d(dtype=wp.float32),
     beam_angles: wp.array(dtype=wp.float32),
     schedule: wp.array2d(dtype=wp.int32),
@@ -67,6 +64,11 @@ def laser_score_kernel(
     logw: wp.array2d(dtype=wp.float32),
 ):
     run, p = wp.tid()
+    width = geometry.width
+    height = geometry.height
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     if scoring[run] == 0 or p >= n_active[run]:
         logw[run, p] = 0.0
         return
@@ -109,8 +111,8 @@ def laser_score_kernel(
 
 
 def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, relocalizing,
-                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int,
-                       origin_x: float, origin_y: float, cell_size: float, beam_stride: int, max_range: float,
+                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float,
+                       geometry: GridGeometry, beam_stride: int, max_range: float,
                        range_max: float, model: int, tolerance: float, temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
                        z_max: float, z_rand: float, device) -> None:
     """Score every active particle of every scoring run against the scan of the current entry.
@@ -120,6 +122,7 @@ def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, 
         n_active: Active particle count per run, shape (runs,).
         scoring: 1 where the run uses the laser at this entry, shape (runs,).
         grid: Flat byte occupancy grids of all runs (1 = occupied), shape (runs * height * width,).
+        geometry: Their grid (:class:`~magslam_warp.kernels.grid.GridGeometry`).
         ranges: Measured ranges [m], shape (steps, beams).
         beam_angles: Beam angles in the body frame [rad], shape (beams,).
         schedule: Recording step per (run, entry).
@@ -131,8 +134,7 @@ def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, 
         model: A code of :data:`LASER_MODELS`.
     """
     wp.launch(laser_score_kernel, dim=particles.shape, device=device,
-              inputs=[particles, n_active, scoring, grid, int(width), int(height), float(origin_x),
-                      float(origin_y), float(cell_size), ranges, beam_angles, schedule, entry, relocalizing,
+              inputs=[particles, n_active, scoring, grid, geometry, ranges, beam_angles, schedule, entry, relocalizing,
                       float(reloc_temperature_scale), float(reloc_tolerance), int(beam_stride),
                       float(max_range), float(range_max), int(model), float(tolerance), float(temperature),
                       float(sigma_hit), float(lambda_short), float(z_hit), float(z_short), float(z_max),

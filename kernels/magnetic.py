@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.grid import GridGeometry
+
 
 @wp.func
 def fill_value(mag_sum: wp.array3d(dtype=wp.float32), mag_count: wp.array3d(dtype=wp.int32),
@@ -98,11 +100,14 @@ def lookup_bilinear(mag_fill: wp.array3d(dtype=wp.float32), run: int, u: float, 
 @wp.kernel(enable_backward=False)
 def mag_accumulate_kernel(estimate: wp.array(dtype=wp.vec3), mapping: wp.array(dtype=wp.int32),
                           schedule: wp.array2d(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
-                          mag_planar: wp.array(dtype=wp.float32), origin_x: float, origin_y: float,
-                          cell_size: float, mag_sum: wp.array3d(dtype=wp.float32),
+                          mag_planar: wp.array(dtype=wp.float32), geometry: GridGeometry,
+                          mag_sum: wp.array3d(dtype=wp.float32),
                           mag_count: wp.array3d(dtype=wp.int32), touched: wp.array(dtype=wp.int32)):
     run = wp.tid()
     touched[run] = -1
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     if mapping[run] == 0:
         return
     b = mag_planar[schedule[run, entry[0]]]
@@ -150,11 +155,14 @@ def mag_fill_kernel(mag_sum: wp.array3d(dtype=wp.float32), mag_count: wp.array3d
 def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.array(dtype=wp.int32),
                           scoring: wp.array(dtype=wp.int32), schedule: wp.array2d(dtype=wp.int32),
                           entry: wp.array(dtype=wp.int32), mag_planar: wp.array(dtype=wp.float32),
-                          mag_fill: wp.array3d(dtype=wp.float32), origin_x: float, origin_y: float,
-                          cell_size: float, sigma: float, unknown_score: float,
+                          mag_fill: wp.array3d(dtype=wp.float32), geometry: GridGeometry,
+                          sigma: float, unknown_score: float,
                           logw: wp.array2d(dtype=wp.float32)):
     run, p = wp.tid()
     logw[run, p] = 0.0
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     if scoring[run] == 0 or p >= n_active[run]:
         return
     b = mag_planar[schedule[run, entry[0]]]
@@ -171,8 +179,11 @@ def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.arr
 
 @wp.kernel(enable_backward=False)
 def mag_lookup_kernel(mag_fill: wp.array3d(dtype=wp.float32), points: wp.array2d(dtype=wp.vec2),
-                      origin_x: float, origin_y: float, cell_size: float, out: wp.array2d(dtype=wp.float32)):
+                      geometry: GridGeometry, out: wp.array2d(dtype=wp.float32)):
     run, i = wp.tid()
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     q = points[run, i]
     out[run, i] = lookup_bilinear(mag_fill, run, (q[0] - origin_x) / cell_size, (q[1] - origin_y) / cell_size)
 
@@ -183,11 +194,10 @@ def fill_reach(fill_radius_cells: float) -> int:
 
 
 def launch_mag_accumulate(estimate, mapping, schedule, entry, mag_planar, mag_sum, mag_count, touched, *,
-                          origin_x: float, origin_y: float, cell_size: float, device) -> None:
+                          geometry: GridGeometry, device) -> None:
     """Add this entry's planar magnitude at each mapping run's estimated pose; ``touched`` gets the cell."""
     wp.launch(mag_accumulate_kernel, dim=estimate.shape[0], device=device,
-              inputs=[estimate, mapping, schedule, entry, mag_planar, float(origin_x), float(origin_y),
-                      float(cell_size), mag_sum, mag_count, touched])
+              inputs=[estimate, mapping, schedule, entry, mag_planar, geometry, mag_sum, mag_count, touched])
 
 
 def launch_mag_fill_local(mag_sum, mag_count, touched, mag_fill, *, fill_radius_cells: float, device) -> None:
@@ -205,16 +215,15 @@ def launch_mag_fill(mag_sum, mag_count, mag_fill, *, fill_radius_cells: float, d
 
 
 def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, logw, *,
-                          origin_x: float, origin_y: float, cell_size: float, sigma: float,
-                          unknown_score: float = -0.5, device) -> None:
+                          geometry: GridGeometry, sigma: float, unknown_score: float = -0.5, device) -> None:
     """Gaussian log-likelihood of the current reading at each particle; ``unknown_score`` where the map
     value is unknown; 0 without a reading and for slots that are not scored."""
     wp.launch(mag_likelihood_kernel, dim=particles.shape, device=device,
-              inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, float(origin_x),
-                      float(origin_y), float(cell_size), float(sigma), float(unknown_score), logw])
+              inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, geometry,
+                      float(sigma), float(unknown_score), logw])
 
 
-def launch_mag_lookup(mag_fill, points, out, *, origin_x: float, origin_y: float, cell_size: float, device) -> None:
+def launch_mag_lookup(mag_fill, points, out, *, geometry: GridGeometry, device) -> None:
     """Bilinear lookup of points (x [m], y [m]), shape (runs, n), into ``out`` (NaN unknown)."""
     wp.launch(mag_lookup_kernel, dim=points.shape, device=device,
-              inputs=[mag_fill, points, float(origin_x), float(origin_y), float(cell_size), out])
+              inputs=[mag_fill, points, geometry, out])

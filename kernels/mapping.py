@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.grid import GridGeometry
+
 MARK_FREE = wp.constant(1)
 MARK_OCCUPIED = wp.constant(2)
 
@@ -38,11 +40,7 @@ def scan_update_kernel(
     ranges: wp.array2d(dtype=wp.float32),
     beam_angles: wp.array(dtype=wp.float32),
     beam_stride: int,
-    width: int,
-    height: int,
-    origin_x: float,
-    origin_y: float,
-    cell_size: float,
+    geometry: GridGeometry,
     range_min: float,
     range_max: float,
     free_clear_limit: float,
@@ -58,6 +56,11 @@ def scan_update_kernel(
     bbox: wp.array2d(dtype=wp.int32),
 ):
     run, k = wp.tid()
+    width = geometry.width
+    height = geometry.height
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     if mapping[run] == 0:
         return
     b = k * beam_stride
@@ -170,8 +173,7 @@ def scan_update_kernel(
 
 
 def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, mark, occupancy, cast, bbox, *,
-                       beam_stride: int, width: int, height: int, origin_x: float, origin_y: float,
-                       cell_size: float, range_min: float, range_max: float, free_clear_limit: float,
+                       beam_stride: int, geometry: GridGeometry, range_min: float, range_max: float, free_clear_limit: float,
                        log_odds_occupied: float, log_odds_free: float, log_odds_min: float,
                        log_odds_max: float, threshold: float, device) -> None:
     """Update the occupancy of every mapping run with its entry's scan at its estimated pose.
@@ -184,13 +186,14 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         cast: Byte grid for the ray cast, flat, refreshed where occupancy changes.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
         beam_stride: Map every ``beam_stride``-th beam.
+        geometry: The occupancy grid (:class:`~magslam_warp.kernels.grid.GridGeometry`).
         free_clear_limit: Range [m] up to which a no-return reading clears cells; the clearing
             stops before the first cell whose log-odds exceed ``threshold``.
         threshold: Occupied threshold of the log-odds (ray-cast grid and no-return stop).
     """
     beams = -(-beam_angles.shape[0] // int(beam_stride))
-    args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), int(width), int(height),
-            float(origin_x), float(origin_y), float(cell_size), float(range_min), float(range_max),
+    args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), geometry,
+            float(range_min), float(range_max),
             float(free_clear_limit), float(log_odds_occupied), float(log_odds_free), float(log_odds_min),
             float(log_odds_max), float(threshold)]
     for phase in (0, 1):

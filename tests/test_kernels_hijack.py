@@ -8,6 +8,7 @@ import numpy as np
 import warp as wp
 
 import kernel_refs as ref
+from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.kernels.hijack import launch_hijack_reset
 
 ORIGIN = (-1.0, -2.0)
@@ -36,8 +37,8 @@ def reset(occupancy: np.ndarray, *, runs_reset=(1,), bbox=None, seeds=None, entr
                         i32(np.zeros((runs, entry + 1))), wp.array(np.array([compass], np.float32), device=device),
                         wp.array(np.full(runs, np.nan, np.float32) if compass_offset is None
                                  else np.asarray(compass_offset, np.float32), device=device),
-                        particles, carry, n_active, reloc_left, width=W, height=H, origin_x=ORIGIN[0],
-                        origin_y=ORIGIN[1], cell_size=CELL, free_threshold=free_threshold, tries=tries,
+                        particles, carry, n_active, reloc_left,
+                        geometry=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL), free_threshold=free_threshold, tries=tries,
                         yaw_half_width=yaw_half_width, hijack_count=hijack_count, particle_count=particle_count,
                         reloc_iterations=reloc_iterations, device=device)
     return particles.numpy().astype(np.float64), carry.numpy(), n_active.numpy(), reloc_left.numpy()

@@ -6,6 +6,7 @@ import numpy as np
 import warp as wp
 
 import kernel_refs as ref
+from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 
 ORIGIN = (-2.0, -1.5)
@@ -54,8 +55,8 @@ def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, 
                        wp.array(grid, dtype=wp.uint8, device=device), wp.array(ranges, dtype=wp.float32, device=device),
                        wp.array(angles, dtype=wp.float32, device=device), i32(np.ones((runs, 1))), i32([0]),
                        i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale,
-                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=width,
-                       height=height, origin_x=origin[0], origin_y=origin[1], cell_size=CELL, beam_stride=beam_stride,
+                       reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance,
+                       geometry=grid_geometry(width, height, origin[0], origin[1], CELL), beam_stride=beam_stride,
                        max_range=MAX_RANGE, range_max=RANGE_MAX, model=LASER_MODELS[model], tolerance=tolerance,
                        temperature=temperature, device=device, **MIXTURE)
     return logw.numpy().astype(np.float64)

@@ -6,12 +6,14 @@ import numpy as np
 import warp as wp
 
 import kernel_refs as ref
+from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.kernels.magnetic import (launch_mag_accumulate, launch_mag_fill, launch_mag_fill_local,
                                            launch_mag_likelihood, launch_mag_lookup)
 
 ORIGIN = (-1.0, -0.6)
 CELL = 0.2
 WM, HM = 14, 10
+MAG_GEOMETRY = grid_geometry(WM, HM, ORIGIN[0], ORIGIN[1], CELL)
 
 
 def i32(values, device="cpu"):
@@ -36,8 +38,7 @@ class MagMaps:
         d = self.device
         launch_mag_accumulate(wp.array(np.asarray(estimate, np.float32), dtype=wp.vec3, device=d), i32(mapping, d),
                               i32(np.zeros((len(mapping), 1)), d), i32([0], d), f32([reading], d), self.sum,
-                              self.count, self.touched, origin_x=ORIGIN[0], origin_y=ORIGIN[1],
-                              cell_size=CELL, device=d)
+                              self.count, self.touched, geometry=MAG_GEOMETRY, device=d)
         if local:
             launch_mag_fill_local(self.sum, self.count, self.touched, self.fill, fill_radius_cells=radius_cells,
                                   device=d)
@@ -94,7 +95,7 @@ def lookup(fill: np.ndarray, points: np.ndarray, device="cpu") -> np.ndarray:
     out = wp.zeros(points.shape[:2], dtype=wp.float32, device=device)
     launch_mag_lookup(wp.array(fill.astype(np.float32), device=device),
                       wp.array(points.astype(np.float32), dtype=wp.vec2, device=device), out,
-                      origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, device=device)
+                      geometry=MAG_GEOMETRY, device=device)
     return out.numpy().astype(np.float64)
 
 
@@ -130,7 +131,7 @@ def likelihood(fill, unknown_score, particles, reading, *, sigma=1.5, scoring=No
                           i32(np.full(runs, n) if n_active is None else n_active, device),
                           i32(np.ones(runs) if scoring is None else scoring, device), i32(np.zeros((runs, 1)), device),
                           i32([0], device), f32([reading], device), wp.array(fill.astype(np.float32), device=device),
-                          logw, origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, sigma=sigma,
+                          logw, geometry=MAG_GEOMETRY, sigma=sigma,
                           unknown_score=unknown_score, device=device)
     return logw.numpy().astype(np.float64)
 

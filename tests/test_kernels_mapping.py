@@ -8,6 +8,7 @@ import numpy as np
 import warp as wp
 
 import kernel_refs as ref
+from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.writers.replay import OccupancyReplay, ReplayConfig
 from magslam_warp.engine.grid import GridSpec
@@ -41,8 +42,8 @@ class Maps:
                            wp.array(schedule.astype(np.int32).reshape(-1, 1), dtype=wp.int32, device=d),
                            wp.zeros(1, dtype=wp.int32, device=d), wp.array(rows, dtype=wp.float32, device=d),
                            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=d), self.mark,
-                           self.occupancy, self.cast, self.bbox, beam_stride=beam_stride, width=W, height=H,
-                           origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, threshold=threshold, device=d,
+                           self.occupancy, self.cast, self.bbox, beam_stride=beam_stride,
+                           geometry=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL), threshold=threshold, device=d,
                            **SENSOR, **ODDS)
 
     def log_odds(self):

@@ -199,14 +199,14 @@ class Engine:
                                s.laser_on, s.mag_on, device=d)
         with self._stage(timings, "hijack"):
             launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
-                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left, width=g.width,
-                                height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
-                                free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
+                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left,
+                                geometry=g.geometry(), free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
                                 yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
                                 particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
 
     def _main(self, timings) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        geo, mag_geo = g.geometry(), mg.geometry()
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
                           rd.control, rd.compass, st.compass_offset, speed_error=c.speed_error,
@@ -216,9 +216,7 @@ class Engine:
         with self._stage(timings, "laser"):
             launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, rd.ranges, rd.beam_angles, st.schedule,
                                s.entry, s.reloc_left, s.logw_laser, reloc_temperature_scale=c.reloc_temperature_scale,
-                               reloc_tolerance=c.reloc_laser_tolerance,
-                               width=g.width, height=g.height, origin_x=g.origin_x,
-                               origin_y=g.origin_y, cell_size=g.cell_size, beam_stride=c.beam_stride,
+                               reloc_tolerance=c.reloc_laser_tolerance, geometry=geo, beam_stride=c.beam_stride,
                                max_range=self.max_range, range_max=self.recording.range_max, model=self.laser_model,
                                tolerance=c.laser_tolerance,
                                temperature=c.laser_temperature if self.laser_model == 0 else c.beam_temperature,
@@ -226,8 +224,7 @@ class Engine:
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, device=d)
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
-                                  s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
-                                  sigma=c.mag_sigma, unknown_score=c.mag_unknown_score, device=d)
+                                  s.logw_mag, geometry=mag_geo, sigma=c.mag_sigma, unknown_score=c.mag_unknown_score, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
@@ -245,16 +242,14 @@ class Engine:
                           s.carry, s.n_active, device=d)
         with self._stage(timings, "mapping"):
             launch_scan_update(s.estimate, s.mapping, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
-                               s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, width=g.width,
-                               height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
+                               s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, geometry=geo,
                                range_min=self.recording.range_min, range_max=self.recording.range_max,
                                free_clear_limit=c.free_clear_limit, log_odds_occupied=c.log_odds_occupied,
                                log_odds_free=c.log_odds_free, log_odds_min=c.log_odds_min,
                                log_odds_max=c.log_odds_max, threshold=c.occupied_threshold, device=d)
         with self._stage(timings, "mag_map"):
             launch_mag_accumulate(s.estimate, s.mapping, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
-                                  s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
-                                  cell_size=mg.cell_size, device=d)
+                                  s.mag_touched, geometry=mag_geo, device=d)
             launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
                                   fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)
         with self._stage(timings, "record"):
