@@ -8,6 +8,7 @@ chunk with their parents (the whole fork tree moves together).
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 
 import warp as wp
@@ -111,5 +112,4 @@ def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *
 
 
 def _with_parent(spec: RunSpec, parent: int) -> RunSpec:
-    from dataclasses import replace
-    return replace(spec, fork_of=parent)
+    return dataclasses.replace(spec, fork_of=parent)

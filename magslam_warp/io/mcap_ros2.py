@@ -69,6 +69,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mcap.records import Schema
+from mcap.writer import CompressionType, Writer
+from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
@@ -614,8 +617,6 @@ class _McapIngest:
             self.generic = {}
         dec = self.generic.get(cid)
         if dec is None:
-            from mcap_ros2.decoder import DecoderFactory
-            from mcap.records import Schema
             try:
                 dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema, encoding=ch.schema_encoding,
                                                                  data=ch.schema_data))
@@ -848,8 +849,6 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
         chunk_size: Target uncompressed chunk size [bytes].
         frame_id: Frame of the scans and the magnetometer.
     """
-    from mcap.writer import CompressionType, Writer
-
     rec = checked(recording, path)
     kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     if compression not in kinds:

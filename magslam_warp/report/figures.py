@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from magslam_warp.atomic import atomic_savefig
 from magslam_warp.modes import PAPER_MODES
@@ -262,8 +263,6 @@ def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
                 ax.set_xlabel("")
             if c:
                 ax.set_ylabel("")
-    from matplotlib.lines import Line2D
-
     handles = [Line2D([], [], ls="none", marker="o", ms=3, color=plots.PARTICLE_COLOR, mew=0, label="particles"),
                Line2D([], [], ls="none", marker="*", ms=8, color=plots.OKABE_ITO["yellow"], mec="black", mew=0.6,
                       label="ground truth"),

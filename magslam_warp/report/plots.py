@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 import numpy as np
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 # Okabe & Ito's colour-blind-safe palette (Okabe, Ito 2008; Wong, Nature Methods 8, 441, 2011).
 OKABE_ITO = {"black": "#000000", "orange": "#E69F00", "sky_blue": "#56B4E9", "green": "#009E73",
@@ -350,8 +351,6 @@ def plot_error_curves(ax, bands: Mapping[str, tuple], *, threshold_m: float | No
     if budget is not None:
         ax.axvline(budget, color="0.4", ls="-.", lw=0.8, label=f"budget = {budget:g}")
     if log_y:
-        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
-
         ax.set_yscale("log")
         ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))

@@ -20,6 +20,8 @@ import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import matplotlib
+
 from magslam_warp.atomic import atomic_write_text
 from magslam_warp.errors import MagslamError
 from magslam_warp.report import document as doc
@@ -151,8 +153,6 @@ def software_text(versions: dict) -> str:
             flat[str(k)] = str(v)
     platform_text = flat.pop("platform", None)
     if not any(k.lower() == "matplotlib" for k in flat):
-        import matplotlib
-
         flat["matplotlib"] = f"{matplotlib.__version__} (report)"
     order = ["magslam_warp", "magslam-warp", "warp", "warp-lang", "numpy", "python", "matplotlib"]
     keys = sorted(flat, key=lambda k: (order.index(k.lower()) if k.lower() in order else len(order), k))
