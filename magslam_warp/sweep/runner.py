@@ -27,7 +27,7 @@ from magslam_warp.io import load_recording
 from magslam_warp.recording import Recording
 from magslam_warp.report.tables import relocalization_curve
 from magslam_warp.sweep.executors import LocalExecutor
-from magslam_warp.sweep.tasks import _reference_path, make_tasks
+from magslam_warp.sweep.tasks import make_tasks, reference_path
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
@@ -198,7 +198,7 @@ def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]
     ``s_m`` is the distance along the poses (hijack jumps not counted), or |speed| * dt summed
     when the recording has no poses; ``xy`` holds the poses (NaN without).
     """
-    s, xy = _reference_path(recording)
+    s, xy = reference_path(recording)
     arrays = {"step": np.arange(recording.step_count, dtype=np.int64), "s_m": s,
               "mag_planar": recording.mag_planar.astype(float),
               "xy": xy if xy is not None else np.full((recording.step_count, 2), np.nan),

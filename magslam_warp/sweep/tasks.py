@@ -150,7 +150,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
 
     thresholds = ev.Thresholds(cfg.position_threshold_m, cfg.yaw_threshold_deg, int(cfg.hold_steps),
                                cfg.reloc_budget)
-    full_s, full_xy = _reference_path(recording)
+    full_s, full_xy = reference_path(recording)
     out = TaskOutput(task, [], {})
     for fam in task.families:
         parent_result = next((results[index[(id(fam), r.key)]] for r in fam.runs if not r.points), None)
@@ -212,7 +212,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     return out
 
 
-def _reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
+def reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
     """Distance along the recording's reference path per step [m], and its positions.
 
     With poses: along the poses, hijack jumps not counted. Without: |speed| * dt summed (no
