@@ -19,7 +19,6 @@ from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, byte
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
-from magslam_warp.warp_setup import init_warp
 
 CPU_BUDGET_BYTES = 2 * 1024**3
 """Memory budget of a chunk on the CPU [bytes]."""
