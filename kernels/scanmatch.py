@@ -1,0 +1,348 @@
+"""GMapping's scan matcher, batched: one thread per (run, particle), a map row per particle.
+
+The improved proposal of GMapping (Grisetti, Stachniss & Burgard 2007; openslam_gmapping
+``ScanMatcher::score``, ``likelihoodAndScore`` and ``optimize``), for many particles at once:
+
+* **Beam terms.** A beam of range z is used when ``range_min <= z < usable_range`` and
+  ``z < range_max`` (so a no-return reading is never scored as a hit; NaN dropouts fail every
+  comparison and are skipped), and only every ``(beam_skip + 1)``-th beam, starting at beam
+  ``beam_skip`` (GMapping's ``lskip`` counter). Its end point falls in a cell; in the
+  ``(2 k + 1)^2`` window around that cell (``k = kernel_size``) a cell *matches* when it is
+  occupied (log-odds above ``occupied_threshold``) and faces the sensor: of its two neighbours
+  back along the beam (one step against the beam's x direction, one against its y direction), at
+  least one is not occupied (GMapping's ``fullnessThreshold`` tests on ``cell`` and ``fcell``;
+  see below for why two neighbours). With d the
+  distance [m] from the end point to the nearest matching cell's centre, the beam adds
+  ``exp(-d^2 / score_sigma)`` to the score and ``-d^2 / likelihood_sigma`` to the log-likelihood,
+  or ``-0.5 / likelihood_sigma`` (GMapping's ``nullLikelihood / lsigma``) to the log-likelihood
+  when nothing in the window matches. As in GMapping the two "sigmas" divide d^2 directly, so
+  they are variances [m^2] in all but name (ROS defaults ``sigma`` 0.05, ``lsigma`` 0.075).
+* **Hill climbing** (``optimize``): from the particle's pose, try the six moves +x, -x, -y, +y
+  (world frame), +yaw, -yaw with the current steps and keep the best if it beats the current
+  score; when no move improves, halve both steps; stop when no move improves after
+  ``iterations`` halvings. The refined pose is kept when its score exceeds ``minimum_score``
+  (GMapping's ``minimumScore``), otherwise the particle keeps its pose; the outputs are the kept
+  pose, its score, its log-likelihood and its count of matched beams.
+
+Where this differs from GMapping, and why:
+
+* GMapping measures d to the mean of the hits recorded in a cell; the maps here store log-odds
+  only, so d is measured to the cell's centre.
+* GMapping's free-side cell is ``pr + world2map(pfree - phit)`` with ``pfree`` sqrt(2) cells
+  back along the beam: ``world2map`` of a difference vector adds the map's own offset, so in
+  practice the test reads a cell far away (usually unknown) and passes, and any occupied cell in
+  the window matches. The intended test, one cell back along the beam (the offset rounded), fails
+  on straight walls hit at grazing incidence, the common case in a corridor: a beam at 10 deg onto
+  a wall along x steps back to (-1, 0), which is the wall itself, so the wall never matches.
+  Here a window cell matches when either of its back neighbours along x and along y (against the
+  signs of the beam direction) is not occupied, i.e. the cell has a face the beam could have
+  entered through; a cell deep inside a thick wall, or seen from behind a thick wall, has none.
+  Unknown cells and cells outside the grid are "not occupied", as GMapping's unknown cell
+  (fullness -1) is.
+* GMapping scores a beam when ``z <= maxUrange`` (and ``score`` drops z == 0); here a beam at or
+  beyond ``usable_range`` is never scored, nor one under ``range_min``, nor a no-return.
+* GMapping's climb has no cap on the number of improving rounds; ``max_rounds`` bounds the
+  rounds (each six score evaluations) so one particle cannot stall a GPU warp.
+* The output yaw is wrapped to [-pi, pi).
+
+``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the
+likelihood-field ("nearest hit") laser model, also usable as the weight of the paper's filter.
+
+Maps are log-odds rows ``occupancy[map_index[run, p]]``: with per-particle maps the row of
+particle p of run r is ``r * particle_count + p``, with the paper's one map per run it is ``r``;
+the kernels do not care. Nothing is validated here: the engine checks its inputs once.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from magslam_warp.kernels.grid import GridGeometry
+from magslam_warp.kernels.motion import wrap_angle
+
+NO_MATCH = wp.constant(1.0e30)
+
+
+@wp.struct
+class ScanMatchParams:
+    """Parameters of the matcher (GMapping's names in brackets; ROS slam_gmapping defaults).
+
+    Attributes:
+        occupied_threshold: A cell is occupied when its log-odds exceed this.
+        kernel_size: Half-size k of the search window in cells [kernelSize, 1].
+        score_sigma: Score term exp(-d^2 / score_sigma) [m^2] [sigma, 0.05].
+        likelihood_sigma: Log-likelihood term -d^2 / likelihood_sigma [m^2] [lsigma, 0.075].
+        usable_range: Beams at or beyond this range [m] are not scored [maxUrange].
+        range_min: Beams under this range [m] are not scored.
+        range_max: The sensor's no-return threshold [m]: such readings are never scored.
+        beam_skip: Score every (beam_skip + 1)-th beam, from beam beam_skip [lskip, 0].
+        linear_step: Initial x and y step [m] [lstep, 0.05].
+        angular_step: Initial yaw step [rad] [astep, 0.05].
+        iterations: Step halvings before the climb stops [iterations, 5].
+        max_rounds: Most rounds of six moves (a guard GMapping lacks).
+        minimum_score: The refined pose is kept only when its score exceeds this [minimumScore, 0].
+    """
+
+    occupied_threshold: float
+    kernel_size: int
+    score_sigma: float
+    likelihood_sigma: float
+    usable_range: float
+    range_min: float
+    range_max: float
+    beam_skip: int
+    linear_step: float
+    angular_step: float
+    iterations: int
+    max_rounds: int
+    minimum_score: float
+
+
+def scan_match_params(*, occupied_threshold: float, usable_range: float, range_min: float, range_max: float,
+                      kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
+                      beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
+                      iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0) -> ScanMatchParams:
+    """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
+    p = ScanMatchParams()
+    p.occupied_threshold = float(occupied_threshold)
+    p.kernel_size = int(kernel_size)
+    p.score_sigma = float(score_sigma)
+    p.likelihood_sigma = float(likelihood_sigma)
+    p.usable_range = float(usable_range)
+    p.range_min = float(range_min)
+    p.range_max = float(range_max)
+    p.beam_skip = int(beam_skip)
+    p.linear_step = float(linear_step)
+    p.angular_step = float(angular_step)
+    p.iterations = int(iterations)
+    p.max_rounds = int(max_rounds)
+    p.minimum_score = float(minimum_score)
+    return p
+
+
+@wp.func
+def back_step(c: float) -> int:
+    """Cell step against a direction component c: -1 for c > 0, else +1."""
+    if c > 0.0:
+        return -1
+    return 1
+
+
+@wp.func
+def occupied_at(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, cx: int, cy: int,
+                threshold: float) -> bool:
+    """Whether cell (cx, cy) of map ``row`` is occupied; outside the grid it is not."""
+    if cx < 0 or cy < 0 or cx >= g.width or cy >= g.height:
+        return False
+    return occupancy[row, cy * g.width + cx] > threshold
+
+
+@wp.func
+def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                pose: wp.vec3) -> wp.vec3:
+    """(score, log-likelihood, matched beam count) of one scan at one pose against map ``row``."""
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    thr = prm.occupied_threshold
+    k = prm.kernel_size
+    w = g.width
+    h = g.height
+    no_hit = -0.5 / prm.likelihood_sigma
+    inv_score = 1.0 / prm.score_sigma
+    inv_like = 1.0 / prm.likelihood_sigma
+    score = float(0.0)
+    like = float(0.0)
+    count = float(0.0)
+    for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
+        z = ranges[step, b]
+        if z >= prm.range_min and z < prm.usable_range and z < prm.range_max:
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            u = gx + z * inv * ca
+            v = gy + z * inv * sa
+            ix = int(wp.floor(u))
+            iy = int(wp.floor(v))
+            fu = u - float(ix) - 0.5
+            fv = v - float(iy) - 0.5
+            sx = back_step(ca)
+            sy = back_step(sa)
+            best = float(NO_MATCH)
+            for dy in range(-k, k + 1):
+                cy = iy + dy
+                if cy >= 0 and cy < h:
+                    for dx in range(-k, k + 1):
+                        cx = ix + dx
+                        if cx >= 0 and cx < w:
+                            if occupancy[row, cy * w + cx] > thr:
+                                if not occupied_at(occupancy, row, g, cx + sx, cy, thr) or not occupied_at(
+                                        occupancy, row, g, cx, cy + sy, thr):
+                                    ex = fu - float(dx)
+                                    ey = fv - float(dy)
+                                    best = wp.min(best, ex * ex + ey * ey)
+            if best < NO_MATCH:
+                d2 = best * cell2
+                score = score + wp.exp(-d2 * inv_score)
+                like = like - d2 * inv_like
+                count = count + 1.0
+            else:
+                like = like + no_hit
+    return wp.vec3(score, like, count)
+
+
+@wp.func
+def moved(pose: wp.vec3, move: int, linear: float, angular: float) -> wp.vec3:
+    """GMapping's six moves in order: +x, -x, -y, +y (world frame), +yaw, -yaw."""
+    if move == 0:
+        return wp.vec3(pose[0] + linear, pose[1], pose[2])
+    if move == 1:
+        return wp.vec3(pose[0] - linear, pose[1], pose[2])
+    if move == 2:
+        return wp.vec3(pose[0], pose[1] - linear, pose[2])
+    if move == 3:
+        return wp.vec3(pose[0], pose[1] + linear, pose[2])
+    if move == 4:
+        return wp.vec3(pose[0], pose[1], pose[2] + angular)
+    return wp.vec3(pose[0], pose[1], pose[2] - angular)
+
+
+@wp.kernel(enable_backward=False)
+def scan_match_kernel(
+    poses: wp.array2d(dtype=wp.vec3),
+    n_active: wp.array(dtype=wp.int32),
+    matching: wp.array(dtype=wp.int32),
+    map_index: wp.array2d(dtype=wp.int32),
+    occupancy: wp.array2d(dtype=wp.float32),
+    grid: GridGeometry,
+    prm: ScanMatchParams,
+    ranges: wp.array2d(dtype=wp.float32),
+    beam_angles: wp.array(dtype=wp.float32),
+    schedule: wp.array2d(dtype=wp.int32),
+    entry: wp.array(dtype=wp.int32),
+    poses_out: wp.array2d(dtype=wp.vec3),
+    score: wp.array2d(dtype=wp.float32),
+    log_likelihood: wp.array2d(dtype=wp.float32),
+    matched: wp.array2d(dtype=wp.int32),
+):
+    run, p = wp.tid()
+    start = poses[run, p]
+    if matching[run] == 0 or p >= n_active[run]:
+        poses_out[run, p] = start
+        score[run, p] = 0.0
+        log_likelihood[run, p] = 0.0
+        matched[run, p] = 0
+        return
+    step = schedule[run, entry[0]]
+    row = map_index[run, p]
+    start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start)
+    current = start
+    current_terms = start_terms
+    best_score = float(-1.0)
+    linear = prm.linear_step
+    angular = prm.angular_step
+    refinement = int(0)
+    rounds = int(0)
+    climbing = int(1)
+    while climbing == 1:
+        if best_score >= current_terms[0]:
+            refinement = refinement + 1
+            linear = linear * 0.5
+            angular = angular * 0.5
+        best_score = current_terms[0]
+        best_pose = current
+        best_terms = current_terms
+        for move in range(6):
+            candidate = moved(current, move, linear, angular)
+            t = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, candidate)
+            if t[0] > best_terms[0]:
+                best_terms = t
+                best_pose = candidate
+        current = best_pose
+        current_terms = best_terms
+        rounds = rounds + 1
+        climbing = 0
+        if (current_terms[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds:
+            climbing = 1
+    if current_terms[0] > prm.minimum_score:
+        poses_out[run, p] = wp.vec3(current[0], current[1], wrap_angle(current[2]))
+        score[run, p] = current_terms[0]
+        log_likelihood[run, p] = current_terms[1]
+        matched[run, p] = int(current_terms[2])
+    else:
+        poses_out[run, p] = start
+        score[run, p] = start_terms[0]
+        log_likelihood[run, p] = start_terms[1]
+        matched[run, p] = int(start_terms[2])
+
+
+@wp.kernel(enable_backward=False)
+def scan_likelihood_kernel(
+    poses: wp.array2d(dtype=wp.vec3),
+    n_active: wp.array(dtype=wp.int32),
+    matching: wp.array(dtype=wp.int32),
+    map_index: wp.array2d(dtype=wp.int32),
+    occupancy: wp.array2d(dtype=wp.float32),
+    grid: GridGeometry,
+    prm: ScanMatchParams,
+    ranges: wp.array2d(dtype=wp.float32),
+    beam_angles: wp.array(dtype=wp.float32),
+    schedule: wp.array2d(dtype=wp.int32),
+    entry: wp.array(dtype=wp.int32),
+    score: wp.array2d(dtype=wp.float32),
+    log_likelihood: wp.array2d(dtype=wp.float32),
+    matched: wp.array2d(dtype=wp.int32),
+):
+    run, p = wp.tid()
+    if matching[run] == 0 or p >= n_active[run]:
+        score[run, p] = 0.0
+        log_likelihood[run, p] = 0.0
+        matched[run, p] = 0
+        return
+    t = match_terms(occupancy, map_index[run, p], grid, prm, ranges, schedule[run, entry[0]], beam_angles,
+                    poses[run, p])
+    score[run, p] = t[0]
+    log_likelihood[run, p] = t[1]
+    matched[run, p] = int(t[2])
+
+
+def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
+                      poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
+                      device) -> None:
+    """Refine every active particle of every matching run against its map by hill climbing.
+
+    Args:
+        poses: Particle poses (x [m], y [m], yaw [rad]), shape (run_count, particle_count).
+        n_active: Active particle count per run, shape (run_count,); slots beyond it are passed through.
+        matching: 1 where the run matches at this entry, shape (run_count,); other runs are passed through.
+        map_index: Row of ``occupancy`` each particle matches against, shape (run_count, particle_count).
+        occupancy: Log-odds maps, shape (map_count, height * width), row-major cells.
+        ranges: Measured ranges [m], shape (steps, beams).
+        beam_angles: Beam angles in the laser frame [rad], shape (beams,).
+        schedule: Recording step per (run, entry); the scan of run r is row ``schedule[r, entry[0]]``.
+        entry: Current schedule entry, shape (1,), on the device.
+        poses_out: Refined poses, shape (run_count, particle_count); may be ``poses`` itself.
+        score: GMapping score of the output pose, shape (run_count, particle_count); 0 where passed through.
+        log_likelihood: Log-likelihood of the output pose, same shape; 0 where passed through.
+        matched: Beams with a matching cell at the output pose, int32, same shape.
+        grid: The maps' geometry.
+        params: Matcher parameters (:func:`scan_match_params`).
+        device: Warp device.
+    """
+    wp.launch(scan_match_kernel, dim=poses.shape, device=device,
+              inputs=[poses, n_active, matching, map_index, occupancy, grid, params, ranges, beam_angles, schedule,
+                      entry, poses_out, score, log_likelihood, matched])
+
+
+def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
+                           score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
+                           device) -> None:
+    """Score, log-likelihood and matched-beam count of every active particle at its pose (no climbing).
+
+    The likelihood-field ("nearest hit") laser model. Arguments as :func:`launch_scan_match`.
+    """
+    wp.launch(scan_likelihood_kernel, dim=poses.shape, device=device,
+              inputs=[poses, n_active, matching, map_index, occupancy, grid, params, ranges, beam_angles, schedule,
+                      entry, score, log_likelihood, matched])

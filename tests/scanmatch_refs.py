@@ -1,0 +1,223 @@
+"""Plain NumPy reference of kernels/scanmatch.py: GMapping's beam terms and hill climb, in float64.
+
+Written from GMapping's ``ScanMatcher::likelihoodAndScore`` and ``optimize`` (openslam_gmapping),
+with the deviations the kernel module documents (cell centres, the two back neighbours,
+half-open usable range, a round cap). Vectorised over beams, looping over the window offsets;
+``fragile`` flags evaluations that float32 could decide differently (an end point within
+``EDGE`` cells of a cell edge, a direction component within ``EDGE`` of 0, where the back
+neighbour switches side).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+EDGE = 1e-4
+
+
+@dataclass
+class Params:
+    """The kernel's ScanMatchParams, with the same defaults as ``scan_match_params``."""
+
+    occupied_threshold: float
+    usable_range: float
+    range_min: float
+    range_max: float
+    kernel_size: int = 1
+    score_sigma: float = 0.05
+    likelihood_sigma: float = 0.075
+    beam_skip: int = 0
+    linear_step: float = 0.05
+    angular_step: float = 0.05
+    iterations: int = 5
+    max_rounds: int = 100
+    minimum_score: float = 0.0
+
+    def kwargs(self) -> dict:
+        return dict(self.__dict__)
+
+
+def wrap_angle(a):
+    return a - 2 * np.pi * np.floor((a + np.pi) / (2 * np.pi))
+
+
+def used_beams(ranges: np.ndarray, prm: Params) -> np.ndarray:
+    """Indices of the beams scored: every (skip + 1)-th from ``beam_skip``, inside the usable interval."""
+    idx = np.arange(prm.beam_skip, ranges.shape[0], prm.beam_skip + 1)
+    z = ranges[idx].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        ok = (z >= np.float32(prm.range_min)) & (z < np.float32(prm.usable_range)) & (z < np.float32(prm.range_max))
+    return idx[ok]
+
+
+def terms(log_odds: np.ndarray, origin, cell: float, prm: Params, ranges, angles, pose):
+    """(score, log-likelihood, matched count, fragile) of one scan at one pose.
+
+    Args:
+        log_odds: One map, shape (height, width).
+        origin: Corner (x, y) [m] of cell (0, 0).
+        cell: Cell edge [m].
+        ranges: One scan [m], shape (beams,).
+        angles: Beam angles [rad], shape (beams,).
+        pose: (x [m], y [m], yaw [rad]).
+    """
+    height, width = log_odds.shape
+    thr = np.float32(prm.occupied_threshold)
+    b = used_beams(np.asarray(ranges), prm)
+    if b.size == 0:
+        return 0.0, 0.0, 0, False
+    z = np.asarray(ranges, np.float64)[b]
+    a = float(pose[2]) + np.asarray(angles, np.float64)[b]
+    ca, sa = np.cos(a), np.sin(a)
+    u = (float(pose[0]) - origin[0]) / cell + z / cell * ca
+    v = (float(pose[1]) - origin[1]) / cell + z / cell * sa
+    k = prm.kernel_size
+
+    def occupied(cx, cy):
+        inside = (cx >= 0) & (cx < width) & (cy >= 0) & (cy < height)
+        out = np.zeros(cx.shape, bool)
+        out[inside] = log_odds[cy[inside], cx[inside]] > thr
+        return out
+
+    def nearest(ix, iy, sx, sy):
+        """Squared distance [cells^2] to the nearest matching cell of each window (inf: none)."""
+        fu, fv = u - ix - 0.5, v - iy - 0.5
+        best = np.full(b.size, np.inf)
+        for dy in range(-k, k + 1):
+            for dx in range(-k, k + 1):
+                cx, cy = ix + dx, iy + dy
+                match = occupied(cx, cy) & ~(occupied(cx + sx, cy) & occupied(cx, cy + sy))
+                best = np.where(match, np.minimum(best, (fu - dx) ** 2 + (fv - dy) ** 2), best)
+        return best
+
+    def side(c):
+        return np.where(c > 0, -1, 1)
+
+    ix, iy = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    best = nearest(ix, iy, side(ca), side(sa))
+    # float32 may put an end point near a cell edge in the next cell, or a direction near the
+    # free-side switch on its other side: fragile where any such alternative changes the result
+    fragile = False
+    near = (np.abs(u - np.round(u)) < EDGE) | (np.abs(v - np.round(v)) < EDGE) \
+        | (np.abs(ca) < EDGE) | (np.abs(sa) < EDGE)
+    if near.any():
+        for eu, ev, ec, es in np.ndindex(2, 2, 2, 2):
+            e = np.array([-EDGE, EDGE])
+            alt = nearest(np.floor(u + e[eu]).astype(np.int64), np.floor(v + e[ev]).astype(np.int64),
+                          side(ca + e[ec]), side(sa + e[es]))
+            with np.errstate(invalid="ignore"):
+                fragile |= not bool(np.all((alt == best) | (np.abs(alt - best) < 1e-9)))
+    found = np.isfinite(best)
+    d2 = best[found] * cell * cell
+    score = float(np.sum(np.exp(-d2 / prm.score_sigma)))
+    like = float(-np.sum(d2) / prm.likelihood_sigma + (b.size - found.sum()) * (-0.5 / prm.likelihood_sigma))
+    return score, like, int(found.sum()), fragile
+
+
+def moves(pose, linear, angular):
+    """GMapping's six moves in order: +x, -x, -y, +y, +yaw, -yaw."""
+    x, y, t = pose
+    return [np.array(p) for p in ((x + linear, y, t), (x - linear, y, t), (x, y - linear, t), (x, y + linear, t),
+                                  (x, y, t + angular), (x, y, t - angular))]
+
+
+def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float = 1e-6):
+    """GMapping's ``optimize`` from ``pose``: (pose, score, log-likelihood, matched, fragile).
+
+    ``fragile`` is also set when a comparison the climb made was closer than ``tie`` times the
+    score (float32 sums, good to about 3e-7 of the score, could order it the other way), unless
+    both sides were exactly 0 (no beam matched).
+    """
+    start = np.asarray(pose, np.float64)
+    start_t = terms(log_odds, origin, cell, prm, ranges, angles, start)
+    fragile = start_t[3]
+    current, current_t = start, start_t
+    best_score = -1.0
+    linear, angular = prm.linear_step, prm.angular_step
+    refinement = rounds = 0
+    while True:
+        if best_score >= current_t[0]:
+            refinement += 1
+            linear *= 0.5
+            angular *= 0.5
+        best_score = current_t[0]
+        best_pose, best_t = current, current_t
+        for cand in moves(current, linear, angular):
+            t = terms(log_odds, origin, cell, prm, ranges, angles, cand)
+            close = abs(t[0] - best_t[0]) <= tie * max(abs(best_t[0]), 1.0)
+            fragile |= t[3] or (close and not (t[0] == 0.0 and best_t[0] == 0.0))
+            if t[0] > best_t[0]:
+                best_pose, best_t = cand, t
+        current, current_t = best_pose, best_t
+        rounds += 1
+        if not ((current_t[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds):
+            break
+    if current_t[0] > prm.minimum_score:
+        out, out_t = np.array([current[0], current[1], wrap_angle(current[2])]), current_t
+    else:
+        out, out_t = start, start_t
+    fragile |= abs(current_t[0] - prm.minimum_score) <= tie * max(abs(current_t[0]), 1.0) and current_t[0] != 0.0
+    return out, out_t[0], out_t[1], out_t[2], bool(fragile)
+
+
+def room(width: int, height: int, boxes=()) -> np.ndarray:
+    """bool (height, width): a one-cell wall round the border plus filled boxes (ix0, iy0, ix1, iy1)."""
+    occ = np.zeros((height, width), bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    for x0, y0, x1, y1 in boxes:
+        occ[y0:y1, x0:x1] = True
+    return occ
+
+
+def log_odds_of(occupied: np.ndarray, hit: float = 2.0, free: float = -2.0) -> np.ndarray:
+    """float32 log-odds of a known map: ``hit`` on occupied cells, ``free`` elsewhere."""
+    return np.where(occupied, hit, free).astype(np.float32)
+
+
+def cast_scan(occupied: np.ndarray, origin, cell: float, pose, angles, max_range: float, cast) -> np.ndarray:
+    """float32 ranges [m] from ``pose`` with ``cast`` (kernel_refs.cast: distance in cells)."""
+    gx, gy = (pose[0] - origin[0]) / cell, (pose[1] - origin[1]) / cell
+    return np.array([cast(occupied, gx, gy, pose[2] + a, max_range / cell) * cell for a in angles], np.float32)
+
+
+def angle_diff(a, b):
+    return (np.asarray(a) - np.asarray(b) + math.pi) % (2 * math.pi) - math.pi
+
+
+# --- a continuous synthetic room: walls as segments, the scan cast analytically -----------------
+def box(x0, y0, x1, y1):
+    """The four segments ((xa, ya), (xb, yb)) of an axis-aligned box."""
+    return [((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))]
+
+
+def segment_scan(segments, pose, angles, max_range: float) -> np.ndarray:
+    """float32 ranges [m] from ``pose`` to the nearest segment along each beam (``max_range`` if none)."""
+    seg = np.asarray(segments, np.float64)                       # (S, 2, 2)
+    a = float(pose[2]) + np.asarray(angles, np.float64)
+    d = np.stack([np.cos(a), np.sin(a)], -1)[:, None, :]          # (B, 1, 2)
+    p0, e = seg[None, :, 0, :], (seg[:, 1, :] - seg[:, 0, :])[None]
+    w = p0 - np.asarray(pose[:2], np.float64)[None, None, :]
+    cross = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]  # noqa: E731
+    den = cross(d, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = cross(w, e) / den                                     # along the beam [m]
+        s = cross(w, d) / den                                     # along the segment [0, 1]
+    hit = (np.abs(den) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1)
+    t = np.where(hit, t, np.inf).min(axis=1)
+    return np.where(np.isfinite(t) & (t < max_range), t, max_range).astype(np.float32)
+
+
+def rasterize(segments, width: int, height: int, origin, cell: float) -> np.ndarray:
+    """bool (height, width): the cells a segment passes through (sampled every cell / 20), as a
+    map built from the scans' end points marks the cells that hold them."""
+    occ = np.zeros((height, width), bool)
+    for (xa, ya), (xb, yb) in segments:
+        n = int(np.ceil(np.hypot(xb - xa, yb - ya) / cell * 20)) + 1
+        x, y = np.linspace(xa, xb, n), np.linspace(ya, yb, n)
+        ix, iy = np.floor((x - origin[0]) / cell).astype(int), np.floor((y - origin[1]) / cell).astype(int)
+        ok = (ix >= 0) & (ix < width) & (iy >= 0) & (iy < height)
+        occ[iy[ok], ix[ok]] = True
+    return occ

@@ -1,0 +1,255 @@
+"""kernels/scanmatch.py: GMapping's beam terms and hill climb against the NumPy reference, on every device."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+import scanmatch_refs as ref
+from magslam_warp.kernels.grid import grid_geometry
+from magslam_warp.kernels.scanmatch import launch_scan_likelihood, launch_scan_match, scan_match_params
+
+ORIGIN = (-1.2, -0.8)
+CELL = 0.05
+W, H = 100, 70
+RANGE_MAX = 8.0
+
+
+# a 4.6 m x 3.1 m room with two pillars and an alcove wall (so no nearby pose looks alike), its
+# walls off the cell edges; the map marks the cells the walls pass through
+SEGMENTS = (ref.box(-1.0123, -0.6177, 3.6061, 2.4933) + ref.box(0.3021, 0.2044, 0.6113, 0.5079)
+            + ref.box(2.0037, 1.5121, 2.2188, 2.0167) + [((1.6042, -0.6177), (1.6042, 0.4031))])
+
+
+def room_map() -> np.ndarray:
+    return ref.rasterize(SEGMENTS, W, H, ORIGIN, CELL)
+
+
+def room_scan(pose, angles) -> np.ndarray:
+    return ref.segment_scan(SEGMENTS, pose, angles, RANGE_MAX)
+
+
+def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
+               n_active=None, matching=None, schedule=None):
+    """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W)."""
+    poses = np.asarray(poses, np.float32)
+    runs, particles = poses.shape[:2]
+    n_active = np.full(runs, particles) if n_active is None else n_active
+    matching = np.ones(runs) if matching is None else matching
+    schedule = np.zeros((runs, 1)) if schedule is None else schedule
+    i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)  # noqa: E731
+    occ = wp.array(np.asarray(log_odds_rows, np.float32).reshape(len(log_odds_rows), -1), dtype=wp.float32,
+                   device=device)
+    args = [wp.array(poses, dtype=wp.vec3, device=device), i32(n_active), i32(matching), i32(map_index), occ,
+            wp.array(np.asarray(scans, np.float32), dtype=wp.float32, device=device),
+            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device), i32(schedule), i32([0])]
+    out = wp.zeros((runs, particles), dtype=wp.vec3, device=device)
+    score = wp.zeros((runs, particles), dtype=wp.float32, device=device)
+    like = wp.zeros_like(score)
+    matched = wp.zeros((runs, particles), dtype=wp.int32, device=device)
+    grid = grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL)
+    params = scan_match_params(**prm.kwargs())
+    if kernel == "match":
+        launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device)
+    else:
+        launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device)
+    return out.numpy().astype(np.float64), score.numpy(), like.numpy(), matched.numpy()
+
+
+def random_log_odds(rng) -> np.ndarray:
+    """A room with clutter; log-odds random in sign and size, unknown (0) patches included."""
+    occ = room_map() | (rng.random((H, W)) < 0.05)
+    lo = np.where(occ, rng.uniform(0.2, 3.0, (H, W)), rng.uniform(-3.0, -0.1, (H, W)))
+    lo[rng.random((H, W)) < 0.1] = 0.0
+    return lo.astype(np.float32)
+
+
+def test_terms_equal_the_reference_on_random_poses(device):
+    """200 random poses over two random maps, a scan with dropouts, short, long and no-return readings,
+    window half-sizes 1 and 2, beam skip 0 and 2: score and log-likelihood within 1e-4 relative
+    (float32 sums of <= 90 terms), matched counts equal, on every pose whose end points are not
+    within 1e-4 cells of a cell edge (at least 95 % of them)."""
+    rng = np.random.default_rng(3)
+    maps = np.stack([random_log_odds(rng), random_log_odds(rng)])
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    scan = rng.uniform(0.05, 6.0, 90).astype(np.float32)
+    scan[[3, 40]] = np.nan
+    scan[[7, 8]] = RANGE_MAX          # no returns
+    scan[11] = 4.0                    # exactly the usable range: not scored
+    scan[12] = 0.02                   # under range_min
+    poses = np.stack([rng.uniform(ORIGIN[0], ORIGIN[0] + W * CELL, 200),
+                      rng.uniform(ORIGIN[1], ORIGIN[1] + H * CELL, 200),
+                      rng.uniform(-math.pi, math.pi, 200)], -1).reshape(2, 100, 3)
+    map_index = np.stack([np.zeros(100), np.arange(100) % 2])
+    for k, skip in ((1, 0), (2, 2)):
+        prm = ref.Params(occupied_threshold=0.0, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                         kernel_size=k, beam_skip=skip)
+        _, score, like, matched = run_kernel("likelihood", device, maps, poses, map_index, scan[None], angles, prm)
+        kept = 0
+        for r in range(2):
+            for p in range(100):
+                s, l, c, fragile = ref.terms(maps[int(map_index[r, p])], ORIGIN, CELL, prm, scan, angles, poses[r, p])
+                if fragile:
+                    continue
+                kept += 1
+                assert matched[r, p] == c
+                np.testing.assert_allclose(score[r, p], s, rtol=1e-4, atol=1e-4)
+                np.testing.assert_allclose(like[r, p], l, rtol=1e-4, atol=1e-3)
+        assert kept >= 190
+        assert matched.max() > 0
+
+
+def test_hill_climb_equals_the_reference(device):
+    """24 particles scattered 0.2 m / 6 deg around the pose a room scan was cast from: the kernel's
+    refined pose equals the reference climb's to 1e-4 m and 1e-4 rad (float32 poses), its score
+    and log-likelihood within 1e-5 relative (float32 sums of 61 terms), for every particle whose
+    climb made no comparison closer than 1e-6 of the score and put no end point within 1e-4 cells
+    of a cell edge (float32 could decide those the other way); at least 20 of the 24 agree."""
+    rng = np.random.default_rng(11)
+    occ = room_map()
+    lo = ref.log_odds_of(occ)
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    truth = np.array([1.1, 0.9, 0.4])
+    scan = room_scan(truth, angles)
+    start = truth + np.concatenate([rng.uniform(-0.2, 0.2, (24, 2)), rng.uniform(-0.1, 0.1, (24, 1))], 1)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    pose, score, like, matched = run_kernel("match", device, [lo], start.reshape(2, 12, 3),
+                                            np.zeros((2, 12)), scan[None], angles, prm)
+    pose, score, like, matched = pose.reshape(24, 3), score.ravel(), like.ravel(), matched.ravel()
+    start32 = start.astype(np.float32).astype(np.float64)
+    agree = 0
+    for i in range(24):
+        p, s, l, c, fragile = ref.climb(lo, ORIGIN, CELL, prm, scan, angles, start32[i])
+        same = (np.abs(pose[i, :2] - p[:2]).max() < 1e-4 and abs(ref.angle_diff(pose[i, 2], p[2])) < 1e-4
+                and abs(score[i] - s) <= 1e-5 * abs(s) and abs(like[i] - l) <= 1e-5 * abs(l) + 1e-4
+                and matched[i] == c)
+        assert same or fragile, (i, pose[i], p, score[i], s)
+        agree += same
+    assert agree >= 20
+
+
+@pytest.mark.parametrize("truth", [(1.3, 1.0, 0.3), (0.0, 1.5, -2.0)])
+@pytest.mark.parametrize("sign", [(1, 1, 1), (-1, 1, -1), (1, -1, -1), (-1, -1, 1)])
+def test_matcher_recovers_a_known_offset(device, truth, sign):
+    """A 181-beam scan cast from a known pose onto the room's walls; the particle starts 0.15 m,
+    0.10 m and 3 deg off it (four sign combinations): the climb returns within 0.03 m (0.6 cell)
+    and 0.5 deg of the truth (the map's cells limit it: all four starts end on the same pose),
+    with a higher score and log-likelihood than at the start. (A hill climb is local: from
+    (2.5, 0.5, 2.5) one of the four starts ends 0.13 m off, in another basin.)"""
+    lo = ref.log_odds_of(room_map())
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 181).astype(np.float32)
+    truth = np.array(truth)
+    scan = room_scan(truth, angles)
+    start = truth + np.array(sign) * np.array([0.15, 0.10, math.radians(3.0)])
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    pose, score, like, _ = run_kernel("match", device, [lo], start[None, None], [[0]], scan[None], angles, prm)
+    _, score0, like0, _ = run_kernel("likelihood", device, [lo], start[None, None], [[0]], scan[None], angles, prm)
+    assert np.hypot(*(pose[0, 0, :2] - truth[:2])) < 0.03
+    assert abs(ref.angle_diff(pose[0, 0, 2], truth[2])) < math.radians(0.5)
+    assert score[0, 0] > score0[0, 0] and like[0, 0] > like0[0, 0]
+
+
+def test_map_index_selects_each_particles_map(device):
+    """Per-particle maps: three particles at one pose, each naming a different row (the room, the
+    room shifted 0.25 m in x, an empty map); each result equals a launch with that map alone,
+    and the three differ (the empty map leaves the pose and scores nothing)."""
+    occ = room_map()
+    shifted = np.roll(occ, 5, axis=1)
+    maps = [ref.log_odds_of(occ), ref.log_odds_of(shifted), np.zeros((H, W), np.float32)]
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 91).astype(np.float32)
+    truth = np.array([1.3, 1.0, 0.3])
+    scan = room_scan(truth, angles)
+    start = truth + np.array([0.05, -0.05, 0.02])
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    poses = np.broadcast_to(start, (1, 3, 3))
+    # the maps stored in another order than the particles name them, so a row mix-up shows
+    rows = [maps[2], maps[0], maps[1]]
+    pose, score, like, matched = run_kernel("match", device, rows, poses, [[1, 2, 0]], scan[None], angles, prm)
+    for p, m in enumerate([0, 1, 2]):
+        alone = run_kernel("match", device, [maps[m]], start[None, None], [[0]], scan[None], angles, prm)
+        np.testing.assert_array_equal(pose[0, p], alone[0][0, 0])
+        assert score[0, p] == alone[1][0, 0] and like[0, p] == alone[2][0, 0] and matched[0, p] == alone[3][0, 0]
+    assert pose[0, 1, 0] - pose[0, 0, 0] > 0.15            # the shifted room pulls the pose along +x
+    np.testing.assert_allclose(pose[0, 2], start.astype(np.float32))
+    assert score[0, 2] == 0 and matched[0, 2] == 0 and score[0, 0] > 0 and score[0, 1] > 0
+
+
+def test_beams_at_or_beyond_the_usable_range_are_never_hits(device):
+    """A room where every beam ends on a wall: readings at the usable range, at the sensor's
+    no-return range, NaN or under range_min score nothing (count 0, score 0, log-likelihood 0:
+    they are not even no-match beams) and the pose is kept; the same readings just under the
+    usable range all match."""
+    occ = room_map()
+    lo = ref.log_odds_of(occ)
+    angles = np.linspace(-math.pi, math.pi, 72, endpoint=False).astype(np.float32)
+    truth = np.array([1.3, 1.0, 0.3])
+    walls = room_scan(truth, angles)
+    usable = float(walls.max()) + 0.01
+    bad = np.full(72, usable, np.float32)
+    bad[::4] = RANGE_MAX
+    bad[1::8] = np.nan
+    bad[3::8] = 0.01
+    prm = ref.Params(occupied_threshold=0.0, usable_range=usable, range_min=0.05, range_max=RANGE_MAX)
+    # walls everywhere on the map, so any scored beam would find a hit
+    solid = np.where(np.arange(W)[None, :] % 2 == 0, 2.0, -2.0).repeat(H, 0).astype(np.float32)
+    for kernel in ("match", "likelihood"):
+        pose, score, like, matched = run_kernel(kernel, device, [solid, lo], np.broadcast_to(truth, (1, 2, 3)),
+                                                [[0, 1]], bad[None], angles, prm)
+        assert np.all(matched == 0) and np.all(score == 0) and np.all(like == 0)
+        if kernel == "match":
+            np.testing.assert_allclose(pose[0], np.broadcast_to(truth.astype(np.float32), (2, 3)))
+    prm_far = ref.Params(occupied_threshold=0.0, usable_range=usable + 0.1, range_min=0.005, range_max=RANGE_MAX + 1)
+    _, _, _, matched = run_kernel("likelihood", device, [lo], truth[None, None], [[0]], walls[None], angles, prm_far)
+    assert matched[0, 0] == 72
+
+
+def test_only_cells_facing_the_beam_match(device):
+    """A beam ending deep inside a thick wall finds no match (every window cell's back neighbours
+    are occupied: GMapping's noHit -0.5 / lsigma); ending on the wall's face it matches, and so
+    does a beam hitting a straight wall at 10 deg grazing incidence (its back neighbour along x
+    is the wall itself, the one along y is free)."""
+    occ = np.zeros((H, W), bool)
+    occ[:, 40:60] = True              # a wall 1 m thick, facing -x
+    occ[60:, :] = True                # a wall along x at the top, facing -y
+    lo = ref.log_odds_of(occ)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    graze = math.radians(10.0)
+    # (pose [cells], beam angle, range [cells], matches)
+    cases = [((20.5, 35.5), 0.0, 50 - 20.5, 0), ((20.5, 35.5), 0.0, 40.2 - 20.5, 1),
+             ((5.5, 57.5), graze, (60.2 - 57.5) / math.sin(graze), 1)]
+    for (gx, gy), angle, z, want in cases:
+        pose = np.array([ORIGIN[0] + gx * CELL, ORIGIN[1] + gy * CELL, 0.0])
+        angles, scan = np.array([angle], np.float32), np.array([z * CELL], np.float32)
+        _, score, like, matched = run_kernel("likelihood", device, [lo], pose[None, None], [[0]], scan[None], angles,
+                                             prm)
+        s, l, c, _ = ref.terms(lo, ORIGIN, CELL, prm, scan, angles, pose)
+        assert matched[0, 0] == want and c == want
+        np.testing.assert_allclose([score[0, 0], like[0, 0]], [s, l], rtol=1e-5, atol=1e-6)
+        if want == 0:
+            np.testing.assert_allclose(like[0, 0], -0.5 / prm.likelihood_sigma, rtol=1e-6)
+
+
+def test_inactive_particles_and_runs_not_matching_pass_through(device):
+    """Slots beyond n_active and runs with matching 0 keep their pose and get zero outputs;
+    the active particles are refined exactly as in a launch without the others (batch independence)."""
+    occ = room_map()
+    lo = ref.log_odds_of(occ)
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    truth = np.array([1.3, 1.0, 0.3])
+    scan = room_scan(truth, angles)
+    rng = np.random.default_rng(5)
+    poses = truth + rng.normal(0, 0.05, (3, 4, 3))
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    pose, score, like, matched = run_kernel("match", device, [lo], poses, np.zeros((3, 4)), scan[None], angles, prm,
+                                            n_active=[4, 2, 4], matching=[1, 1, 0])
+    p32 = poses.astype(np.float32)
+    np.testing.assert_array_equal(pose[1, 2:], p32[1, 2:])
+    np.testing.assert_array_equal(pose[2], p32[2])
+    assert np.all(score[1, 2:] == 0) and np.all(score[2] == 0) and np.all(matched[2] == 0) and np.all(like[2] == 0)
+    alone = run_kernel("match", device, [lo], poses[1:2, :2], np.zeros((1, 2)), scan[None], angles, prm)
+    np.testing.assert_array_equal(pose[1, :2], alone[0][0])
+    np.testing.assert_array_equal(score[1, :2], alone[1][0])
+    assert np.all(score[0] > 0)
