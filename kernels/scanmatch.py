@@ -61,6 +61,7 @@ from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 
 NO_MATCH = wp.constant(1.0e30)
+"""Squared distance standing for "no matching cell in the window"."""
 
 
 @wp.struct
@@ -138,6 +139,68 @@ def occupied_at(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
 
 
 @wp.func
+def window_offset(j: int) -> int:
+    """The j-th window offset from the centre out: 0, -1, 1, -2, 2, ..."""
+    half = (j + 1) // 2
+    if j % 2 == 1:
+        return -half
+    return half
+
+
+@wp.func
+def nearest_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float, k: int,
+                  u: float, v: float, ca: float, sa: float) -> float:
+    """Squared distance [cells^2] from end point (u, v) [cells] to the nearest matching cell centre
+    of its window, or NO_MATCH; (ca, sa) is the beam direction.
+
+    The window is scanned from the centre out and a cell is read only when it could beat the best
+    distance so far, so the common case (a match in the end point's own cell) reads few cells;
+    the result is the plain minimum over the window.
+    """
+    ix = int(wp.floor(u))
+    iy = int(wp.floor(v))
+    fu = u - float(ix) - 0.5
+    fv = v - float(iy) - 0.5
+    sx = back_step(ca)
+    sy = back_step(sa)
+    best = float(NO_MATCH)
+    span = 2 * k + 1
+    for jy in range(span):
+        dy = window_offset(jy)
+        ey = fv - float(dy)
+        ey2 = ey * ey
+        cy = iy + dy
+        if ey2 < best and cy >= 0 and cy < g.height:
+            for jx in range(span):
+                dx = window_offset(jx)
+                ex = fu - float(dx)
+                d2 = ex * ex + ey2
+                cx = ix + dx
+                if d2 < best and cx >= 0 and cx < g.width:
+                    if occupancy[row, cy * g.width + cx] > threshold:
+                        if not occupied_at(occupancy, row, g, cx + sx, cy, threshold) or not occupied_at(
+                                occupancy, row, g, cx, cy + sy, threshold):
+                            best = d2
+    return best
+
+
+@wp.func
+def beam_used(z: float, prm: ScanMatchParams) -> bool:
+    """Whether a reading is scored: in [range_min, usable_range) and not a no-return (NaN: no)."""
+    return z >= prm.range_min and z < prm.usable_range and z < prm.range_max
+
+
+@wp.func
+def add_beam(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParams) -> wp.vec3:
+    """``terms`` (score, log-likelihood, count) plus one beam whose nearest match is ``best`` [cells^2]."""
+    if best < NO_MATCH:
+        d2 = best * cell2
+        return wp.vec3(terms[0] + wp.exp(-d2 / prm.score_sigma), terms[1] - d2 / prm.likelihood_sigma,
+                       terms[2] + 1.0)
+    return wp.vec3(terms[0], terms[1] - 0.5 / prm.likelihood_sigma, terms[2])
+
+
+@wp.func
 def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
                 ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
                 pose: wp.vec3) -> wp.vec3:
@@ -146,51 +209,18 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
     cell2 = g.cell_size * g.cell_size
     gx = (pose[0] - g.origin_x) * inv
     gy = (pose[1] - g.origin_y) * inv
-    thr = prm.occupied_threshold
-    k = prm.kernel_size
-    w = g.width
-    h = g.height
-    no_hit = -0.5 / prm.likelihood_sigma
-    inv_score = 1.0 / prm.score_sigma
-    inv_like = 1.0 / prm.likelihood_sigma
-    score = float(0.0)
-    like = float(0.0)
-    count = float(0.0)
+    terms = wp.vec3(0.0, 0.0, 0.0)
     for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
         z = ranges[step, b]
-        if z >= prm.range_min and z < prm.usable_range and z < prm.range_max:
+        if beam_used(z, prm):
             a = pose[2] + beam_angles[b]
             ca = wp.cos(a)
             sa = wp.sin(a)
-            u = gx + z * inv * ca
-            v = gy + z * inv * sa
-            ix = int(wp.floor(u))
-            iy = int(wp.floor(v))
-            fu = u - float(ix) - 0.5
-            fv = v - float(iy) - 0.5
-            sx = back_step(ca)
-            sy = back_step(sa)
-            best = float(NO_MATCH)
-            for dy in range(-k, k + 1):
-                cy = iy + dy
-                if cy >= 0 and cy < h:
-                    for dx in range(-k, k + 1):
-                        cx = ix + dx
-                        if cx >= 0 and cx < w:
-                            if occupancy[row, cy * w + cx] > thr:
-                                if not occupied_at(occupancy, row, g, cx + sx, cy, thr) or not occupied_at(
-                                        occupancy, row, g, cx, cy + sy, thr):
-                                    ex = fu - float(dx)
-                                    ey = fv - float(dy)
-                                    best = wp.min(best, ex * ex + ey * ey)
-            if best < NO_MATCH:
-                d2 = best * cell2
-                score = score + wp.exp(-d2 * inv_score)
-                like = like - d2 * inv_like
-                count = count + 1.0
-            else:
-                like = like + no_hit
-    return wp.vec3(score, like, count)
+            zc = z * inv
+            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, gx + zc * ca,
+                                 gy + zc * sa, ca, sa)
+            terms = add_beam(terms, best, cell2, prm)
+    return terms
 
 
 @wp.func
@@ -207,6 +237,67 @@ def moved(pose: wp.vec3, move: int, linear: float, angular: float) -> wp.vec3:
     if move == 4:
         return wp.vec3(pose[0], pose[1], pose[2] + angular)
     return wp.vec3(pose[0], pose[1], pose[2] - angular)
+
+
+MoveTerms = wp.types.matrix(shape=(6, 3), dtype=wp.float32)
+"""(score, log-likelihood, count) of each of the six moves of a round, one row per move."""
+
+
+@wp.func
+def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                pose: wp.vec3, linear: float, angular: float) -> MoveTerms:
+    """The terms of all six moves of :func:`moved` from ``pose``, in one pass over the beams.
+
+    The four translations share the beam direction of ``pose``; the two turns rotate it by
+    +-``angular``; so a beam costs one sine and cosine per round instead of six.
+    """
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    step_cells = linear * inv
+    ct = wp.cos(angular)
+    st = wp.sin(angular)
+    thr = prm.occupied_threshold
+    k = prm.kernel_size
+    out = MoveTerms()
+    for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
+        z = ranges[step, b]
+        if beam_used(z, prm):
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            zc = z * inv
+            u = gx + zc * ca
+            v = gy + zc * sa
+            for move in range(6):
+                mu = u
+                mv = v
+                mc = ca
+                ms = sa
+                if move == 0:
+                    mu = u + step_cells
+                elif move == 1:
+                    mu = u - step_cells
+                elif move == 2:
+                    mv = v - step_cells
+                elif move == 3:
+                    mv = v + step_cells
+                else:
+                    turn = st
+                    if move == 5:
+                        turn = -st
+                    mc = ca * ct - sa * turn
+                    ms = sa * ct + ca * turn
+                    mu = gx + zc * mc
+                    mv = gy + zc * ms
+                best = nearest_match(occupancy, row, g, thr, k, mu, mv, mc, ms)
+                t = add_beam(wp.vec3(out[move, 0], out[move, 1], out[move, 2]), best, cell2, prm)
+                out[move, 0] = t[0]
+                out[move, 1] = t[1]
+                out[move, 2] = t[2]
+    return out
 
 
 @wp.kernel(enable_backward=False)
@@ -254,12 +345,11 @@ def scan_match_kernel(
         best_score = current_terms[0]
         best_pose = current
         best_terms = current_terms
+        moves = round_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, linear, angular)
         for move in range(6):
-            candidate = moved(current, move, linear, angular)
-            t = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, candidate)
-            if t[0] > best_terms[0]:
-                best_terms = t
-                best_pose = candidate
+            if moves[move, 0] > best_terms[0]:
+                best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
+                best_pose = moved(current, move, linear, angular)
         current = best_pose
         current_terms = best_terms
         rounds = rounds + 1
