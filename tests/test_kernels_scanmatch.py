@@ -33,8 +33,9 @@ def room_scan(pose, angles) -> np.ndarray:
 
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
-               n_active=None, matching=None, schedule=None):
-    """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W)."""
+               n_active=None, matching=None, schedule=None, shape=(W, H), origin=ORIGIN):
+    """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
+    ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
     runs, particles = poses.shape[:2]
     n_active = np.full(runs, particles) if n_active is None else n_active
@@ -50,7 +51,7 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
     score = wp.zeros((runs, particles), dtype=wp.float32, device=device)
     like = wp.zeros_like(score)
     matched = wp.zeros((runs, particles), dtype=wp.int32, device=device)
-    grid = grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL)
+    grid = grid_geometry(shape[0], shape[1], origin[0], origin[1], CELL)
     params = scan_match_params(**prm.kwargs())
     if kernel == "match":
         launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device)
@@ -253,3 +254,33 @@ def test_inactive_particles_and_runs_not_matching_pass_through(device):
     np.testing.assert_array_equal(pose[1, :2], alone[0][0])
     np.testing.assert_array_equal(score[1, :2], alone[1][0])
     assert np.all(score[0] > 0)
+
+
+def test_a_map_turned_with_the_robot_gives_the_same_terms(device):
+    """Turning the world (map, robot) by 90 deg about the grid's corner: the grid becomes H x W with
+    cell (ix, iy) at (H - 1 - iy, ix), every pose turns with it, and the terms at 100 random poses
+    stay the same (score and log-likelihood within 1e-4 relative, counts equal) wherever float32
+    cannot tell the two apart (no end point within 1e-4 cells of a cell edge, at least 95 of them)."""
+    rng = np.random.default_rng(21)
+    lo = random_log_odds(rng)
+    turned = np.ascontiguousarray(lo.T[:, ::-1])          # (W, H): turned[ix, H - 1 - iy] = lo[iy, ix]
+    ox, oy = ORIGIN
+    turned_origin = (ox - H * CELL, oy)
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    scan = rng.uniform(0.1, 3.0, 90).astype(np.float32)
+    poses = np.stack([rng.uniform(ox, ox + W * CELL, 100), rng.uniform(oy, oy + H * CELL, 100),
+                      rng.uniform(-math.pi, math.pi, 100)], -1)
+    turned_poses = np.stack([ox - (poses[:, 1] - oy), oy + (poses[:, 0] - ox), poses[:, 2] + math.pi / 2], -1)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    _, score, like, matched = run_kernel("likelihood", device, [lo], poses[None], np.zeros((1, 100)), scan[None],
+                                         angles, prm)
+    _, score_t, like_t, matched_t = run_kernel("likelihood", device, [turned], turned_poses[None],
+                                               np.zeros((1, 100)), scan[None], angles, prm, shape=(H, W),
+                                               origin=turned_origin)
+    robust = [i for i in range(100) if not ref.terms(lo, ORIGIN, CELL, prm, scan, angles, poses[i])[3]
+              and not ref.terms(turned, turned_origin, CELL, prm, scan, angles, turned_poses[i])[3]]
+    assert len(robust) >= 95
+    np.testing.assert_array_equal(matched[0, robust], matched_t[0, robust])
+    np.testing.assert_allclose(score[0, robust], score_t[0, robust], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(like[0, robust], like_t[0, robust], rtol=1e-4, atol=1e-3)
+    assert matched.sum() > 100
