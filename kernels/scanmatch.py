@@ -11,8 +11,8 @@ The improved proposal of GMapping (Grisetti, Stachniss & Burgard 2007; openslam_
   occupied (log-odds above ``occupied_threshold``) and faces the sensor: of its two neighbours
   back along the beam (one step against the beam's x direction, one against its y direction), at
   least one is not occupied (GMapping's ``fullnessThreshold`` tests on ``cell`` and ``fcell``;
-  see below for why two neighbours). With d the
-  distance [m] from the end point to the nearest matching cell's centre, the beam adds
+  see below for why two neighbours). With d the distance [m] from the end point to the nearest
+  matching cell's centre, the beam adds
   ``exp(-d^2 / score_sigma)`` to the score and ``-d^2 / likelihood_sigma`` to the log-likelihood,
   or ``-0.5 / likelihood_sigma`` (GMapping's ``nullLikelihood / lsigma``) to the log-likelihood
   when nothing in the window matches. As in GMapping the two "sigmas" divide d^2 directly, so
@@ -29,9 +29,10 @@ Where this differs from GMapping, and why:
 * GMapping measures d to the mean of the hits recorded in a cell; the maps here store log-odds
   only, so d is measured to the cell's centre.
 * GMapping's free-side cell is ``pr + world2map(pfree - phit)`` with ``pfree`` sqrt(2) cells
-  back along the beam: ``world2map`` of a difference vector adds the map's own offset, so in
-  practice the test reads a cell far away (usually unknown) and passes, and any occupied cell in
-  the window matches. The intended test, one cell back along the beam (the offset rounded), fails
+  back along the beam (in ``score``, which the climb uses, only sqrt(2) * delta^2 back):
+  ``world2map`` of a difference vector adds the map's own offset (half the map's size in cells
+  for slam_gmapping's map centred on 0), so in practice the test reads a cell far away (usually
+  unallocated, hence unknown) and passes, and any occupied cell in the window matches. The intended test, one cell back along the beam (the offset rounded), fails
   on straight walls hit at grazing incidence, the common case in a corridor: a beam at 10 deg onto
   a wall along x steps back to (-1, 0), which is the wall itself, so the wall never matches.
   Here a window cell matches when either of its back neighbours along x and along y (against the
