@@ -32,9 +32,10 @@ Where this differs from GMapping, and why:
   back along the beam (in ``score``, which the climb uses, only sqrt(2) * delta^2 back):
   ``world2map`` of a difference vector adds the map's own offset (half the map's size in cells
   for slam_gmapping's map centred on 0), so in practice the test reads a cell far away (usually
-  unallocated, hence unknown) and passes, and any occupied cell in the window matches. The intended test, one cell back along the beam (the offset rounded), fails
-  on straight walls hit at grazing incidence, the common case in a corridor: a beam at 10 deg onto
-  a wall along x steps back to (-1, 0), which is the wall itself, so the wall never matches.
+  unallocated, hence unknown) and passes, and any occupied cell in the window matches. The
+  intended test, one cell back along the beam (the offset rounded), fails on straight walls hit
+  at grazing incidence, the common case in a corridor: a beam at 10 deg onto a wall along x
+  steps back to (-1, 0), which is the wall itself, so the wall never matches.
   Here a window cell matches when either of its back neighbours along x and along y (against the
   signs of the beam direction) is not occupied, i.e. the cell has a face the beam could have
   entered through; a cell deep inside a thick wall, or seen from behind a thick wall, has none.
@@ -49,9 +50,10 @@ Where this differs from GMapping, and why:
 ``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the
 likelihood-field ("nearest hit") laser model, also usable as the weight of the paper's filter.
 
-Maps are log-odds rows ``occupancy[map_index[run, p]]``: with per-particle maps the row of
-particle p of run r is ``r * particle_count + p``, with the paper's one map per run it is ``r``;
-the kernels do not care. Nothing is validated here: the engine checks its inputs once.
+Maps are log-odds rows ``occupancy[run * maps_per_run + map_index[run, p]]``: either global
+rows (``maps_per_run`` 0; per-particle maps ``r * particle_count + p``, the paper's one map per
+run ``r``) or slots within the run's ``maps_per_run`` maps (run-major storage); the kernels do
+not care which design it is. Nothing is validated here: the engine checks its inputs once.
 """
 
 from __future__ import annotations
@@ -307,6 +309,7 @@ def scan_match_kernel(
     n_active: wp.array(dtype=wp.int32),
     matching: wp.array(dtype=wp.int32),
     map_index: wp.array2d(dtype=wp.int32),
+    maps_per_run: int,
     occupancy: wp.array2d(dtype=wp.float32),
     grid: GridGeometry,
     prm: ScanMatchParams,
@@ -328,7 +331,7 @@ def scan_match_kernel(
         matched[run, p] = 0
         return
     step = schedule[run, entry[0]]
-    row = map_index[run, p]
+    row = run * maps_per_run + map_index[run, p]
     start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start)
     current = start
     current_terms = start_terms
@@ -375,6 +378,7 @@ def scan_likelihood_kernel(
     n_active: wp.array(dtype=wp.int32),
     matching: wp.array(dtype=wp.int32),
     map_index: wp.array2d(dtype=wp.int32),
+    maps_per_run: int,
     occupancy: wp.array2d(dtype=wp.float32),
     grid: GridGeometry,
     prm: ScanMatchParams,
@@ -392,8 +396,8 @@ def scan_likelihood_kernel(
         log_likelihood[run, p] = 0.0
         matched[run, p] = 0
         return
-    t = match_terms(occupancy, map_index[run, p], grid, prm, ranges, schedule[run, entry[0]], beam_angles,
-                    poses[run, p])
+    t = match_terms(occupancy, run * maps_per_run + map_index[run, p], grid, prm, ranges, schedule[run, entry[0]],
+                    beam_angles, poses[run, p])
     score[run, p] = t[0]
     log_likelihood[run, p] = t[1]
     matched[run, p] = int(t[2])
@@ -401,14 +405,15 @@ def scan_likelihood_kernel(
 
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
-                      device) -> None:
+                      device, maps_per_run: int = 0) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
 
     Args:
         poses: Particle poses (x [m], y [m], yaw [rad]), shape (run_count, particle_count).
         n_active: Active particle count per run, shape (run_count,); slots beyond it are passed through.
         matching: 1 where the run matches at this entry, shape (run_count,); other runs are passed through.
-        map_index: Row of ``occupancy`` each particle matches against, shape (run_count, particle_count).
+        map_index: Map of each particle, shape (run_count, particle_count): its row of ``occupancy``
+            is ``run * maps_per_run + map_index[run, p]``.
         occupancy: Log-odds maps, shape (map_count, height * width), row-major cells.
         ranges: Measured ranges [m], shape (steps, beams).
         beam_angles: Beam angles in the laser frame [rad], shape (beams,).
@@ -421,19 +426,21 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
         grid: The maps' geometry.
         params: Matcher parameters (:func:`scan_match_params`).
         device: Warp device.
+        maps_per_run: 0 when ``map_index`` holds global rows (``r * P + p`` per particle, ``r``
+            shared), else the maps each run owns, ``map_index`` then holding slots within the run.
     """
     wp.launch(scan_match_kernel, dim=poses.shape, device=device,
-              inputs=[poses, n_active, matching, map_index, occupancy, grid, params, ranges, beam_angles, schedule,
-                      entry, poses_out, score, log_likelihood, matched])
+              inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
+                      beam_angles, schedule, entry, poses_out, score, log_likelihood, matched])
 
 
 def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                            score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
-                           device) -> None:
+                           device, maps_per_run: int = 0) -> None:
     """Score, log-likelihood and matched-beam count of every active particle at its pose (no climbing).
 
     The likelihood-field ("nearest hit") laser model. Arguments as :func:`launch_scan_match`.
     """
     wp.launch(scan_likelihood_kernel, dim=poses.shape, device=device,
-              inputs=[poses, n_active, matching, map_index, occupancy, grid, params, ranges, beam_angles, schedule,
-                      entry, score, log_likelihood, matched])
+              inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
+                      beam_angles, schedule, entry, score, log_likelihood, matched])

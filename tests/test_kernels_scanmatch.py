@@ -33,7 +33,7 @@ def room_scan(pose, angles) -> np.ndarray:
 
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
-               n_active=None, matching=None, schedule=None, shape=(W, H), origin=ORIGIN):
+               n_active=None, matching=None, schedule=None, shape=(W, H), origin=ORIGIN, maps_per_run=0):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -54,9 +54,11 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
     grid = grid_geometry(shape[0], shape[1], origin[0], origin[1], CELL)
     params = scan_match_params(**prm.kwargs())
     if kernel == "match":
-        launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device)
+        launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device,
+                          maps_per_run=maps_per_run)
     else:
-        launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device)
+        launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device,
+                               maps_per_run=maps_per_run)
     return out.numpy().astype(np.float64), score.numpy(), like.numpy(), matched.numpy()
 
 
@@ -156,7 +158,8 @@ def test_matcher_recovers_a_known_offset(device, truth, sign):
 def test_map_index_selects_each_particles_map(device):
     """Per-particle maps: three particles at one pose, each naming a different row (the room, the
     room shifted 0.25 m in x, an empty map); each result equals a launch with that map alone,
-    and the three differ (the empty map leaves the pose and scores nothing)."""
+    and the three differ (the empty map leaves the pose and scores nothing). The same maps as
+    slots of run-major storage (two runs, ``maps_per_run`` 3) give the same results per run."""
     occ = room_map()
     shifted = np.roll(occ, 5, axis=1)
     maps = [ref.log_odds_of(occ), ref.log_odds_of(shifted), np.zeros((H, W), np.float32)]
@@ -176,6 +179,13 @@ def test_map_index_selects_each_particles_map(device):
     assert pose[0, 1, 0] - pose[0, 0, 0] > 0.15            # the shifted room pulls the pose along +x
     np.testing.assert_allclose(pose[0, 2], start.astype(np.float32))
     assert score[0, 2] == 0 and matched[0, 2] == 0 and score[0, 0] > 0 and score[0, 1] > 0
+    # run-major slots: run 0 owns rows 0-2 (empty, room, shifted), run 1 rows 3-5 (shifted, empty, room)
+    slots = [maps[2], maps[0], maps[1], maps[1], maps[2], maps[0]]
+    pose2, score2, _, _ = run_kernel("match", device, slots, np.broadcast_to(start, (2, 3, 3)),
+                                     [[1, 2, 0], [2, 0, 1]], scan[None], angles, prm, maps_per_run=3)
+    np.testing.assert_array_equal(pose2[0], pose[0])
+    np.testing.assert_array_equal(pose2[1], pose[0])
+    np.testing.assert_array_equal(score2[1], score[0])
 
 
 def test_beams_at_or_beyond_the_usable_range_are_never_hits(device):
