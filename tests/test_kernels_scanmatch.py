@@ -105,8 +105,10 @@ def test_terms_equal_the_reference_on_random_poses(device):
         assert matched.max() > 0
 
 
-def test_hill_climb_equals_the_reference(device):
-    """24 particles scattered 0.2 m / 6 deg around the pose a room scan was cast from: the kernel's
+@pytest.mark.parametrize("climb", [{}, {"iterations": 2, "max_rounds": 4, "linear_step": 0.1, "angular_step": 0.02}])
+def test_hill_climb_equals_the_reference(device, climb):
+    """With GMapping's steps and halvings, and with other ones and a round cap that binds: of 24
+    particles scattered 0.2 m / 6 deg around the pose a room scan was cast from, the kernel's
     refined pose equals the reference climb's to 1e-4 m and 1e-4 rad (float32 poses), its score
     and log-likelihood within 1e-5 relative (float32 sums of 61 terms), for every particle whose
     climb made no comparison closer than 1e-6 of the score and put no end point within 1e-4 cells
@@ -118,7 +120,7 @@ def test_hill_climb_equals_the_reference(device):
     truth = np.array([1.1, 0.9, 0.4])
     scan = room_scan(truth, angles)
     start = truth + np.concatenate([rng.uniform(-0.2, 0.2, (24, 2)), rng.uniform(-0.1, 0.1, (24, 1))], 1)
-    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, **climb)
     pose, score, like, matched = run_kernel("match", device, [lo], start.reshape(2, 12, 3),
                                             np.zeros((2, 12)), scan[None], angles, prm)
     pose, score, like, matched = pose.reshape(24, 3), score.ravel(), like.ravel(), matched.ravel()
@@ -153,6 +155,26 @@ def test_matcher_recovers_a_known_offset(device, truth, sign):
     assert np.hypot(*(pose[0, 0, :2] - truth[:2])) < 0.03
     assert abs(ref.angle_diff(pose[0, 0, 2], truth[2])) < math.radians(0.5)
     assert score[0, 0] > score0[0, 0] and like[0, 0] > like0[0, 0]
+
+
+def test_a_climb_scoring_no_more_than_minimum_score_keeps_the_start_pose(device):
+    """GMapping's minimumScore: a particle whose refined score is not above it keeps its pose, and
+    its outputs are the terms at that pose (what ``launch_scan_likelihood`` gives there)."""
+    lo = ref.log_odds_of(room_map())
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    truth = np.array([1.3, 1.0, 0.3])
+    scan = room_scan(truth, angles)
+    start = np.stack([truth + [0.1, -0.05, 0.03], truth + [-0.08, 0.06, -0.02]])[None]
+    free = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    refined, best, _, _ = run_kernel("match", device, [lo], start, [[0, 0]], scan[None], angles, free)
+    strict = ref.Params(**{**free.kwargs(), "minimum_score": float(best.max()) + 1.0})
+    pose, score, like, matched = run_kernel("match", device, [lo], start, [[0, 0]], scan[None], angles, strict)
+    _, score0, like0, matched0 = run_kernel("likelihood", device, [lo], start, [[0, 0]], scan[None], angles, strict)
+    np.testing.assert_array_equal(pose, start.astype(np.float32))
+    assert np.abs(refined - start).max() > 0.01            # without the threshold they would have moved
+    np.testing.assert_array_equal(score, score0)
+    np.testing.assert_array_equal(like, like0)
+    np.testing.assert_array_equal(matched, matched0)
 
 
 def test_map_index_selects_each_particles_map(device):
