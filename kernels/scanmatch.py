@@ -53,7 +53,12 @@ likelihood-field ("nearest hit") laser model, also usable as the weight of the p
 Maps are log-odds rows ``occupancy[run * maps_per_run + map_index[run, p]]``: either global
 rows (``maps_per_run`` 0; per-particle maps ``r * particle_count + p``, the paper's one map per
 run ``r``) or slots within the run's ``maps_per_run`` maps (run-major storage); the kernels do
-not care which design it is. Nothing is validated here: the engine checks its inputs once.
+not care which design it is.
+
+On a GPU each particle is a block of ``CUDA_LANES`` threads that share its beams (the sums are
+block reductions, so every lane takes the same climbing decisions); 3000 particles as 3000
+threads would leave an H100 nearly idle. On the CPU a block is one thread. Sums in a different
+order differ in the last bits, so a GPU and the CPU may settle near-ties differently. Nothing is validated here: the engine checks its inputs once.
 """
 
 from __future__ import annotations
@@ -62,6 +67,10 @@ import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
+
+CUDA_LANES = 32
+"""Threads per particle on a GPU (one warp): they share the beams and reduce the sums, so a batch
+of a few thousand particles still fills the card; on the CPU a particle is one thread."""
 
 NO_MATCH = wp.constant(1.0e30)
 """Squared distance standing for "no matching cell in the window"."""
@@ -206,14 +215,19 @@ def add_beam(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParams) ->
 @wp.func
 def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
                 ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
-                pose: wp.vec3) -> wp.vec3:
-    """(score, log-likelihood, matched beam count) of one scan at one pose against map ``row``."""
+                pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+    """(score, log-likelihood, matched beam count) of one scan at one pose against map ``row``.
+
+    The ``lanes`` threads of a block share the beams (lane l takes every ``lanes``-th scored beam
+    from the l-th) and every lane gets the block's total.
+    """
     inv = 1.0 / g.cell_size
     cell2 = g.cell_size * g.cell_size
     gx = (pose[0] - g.origin_x) * inv
     gy = (pose[1] - g.origin_y) * inv
     terms = wp.vec3(0.0, 0.0, 0.0)
-    for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
+    stride = prm.beam_skip + 1
+    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
         z = ranges[step, b]
         if beam_used(z, prm):
             a = pose[2] + beam_angles[b]
@@ -223,7 +237,7 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, gx + zc * ca,
                                  gy + zc * sa, ca, sa)
             terms = add_beam(terms, best, cell2, prm)
-    return terms
+    return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
 
 
 @wp.func
@@ -249,11 +263,12 @@ MoveTerms = wp.types.matrix(shape=(6, 3), dtype=wp.float32)
 @wp.func
 def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
                 ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
-                pose: wp.vec3, linear: float, angular: float) -> MoveTerms:
+                pose: wp.vec3, linear: float, angular: float, lane: int, lanes: int) -> MoveTerms:
     """The terms of all six moves of :func:`moved` from ``pose``, in one pass over the beams.
 
     The four translations share the beam direction of ``pose``; the two turns rotate it by
-    +-``angular``; so a beam costs one sine and cosine per round instead of six.
+    +-``angular``; so a beam costs one sine and cosine per round instead of six. Beams are shared
+    among the block's lanes as in :func:`match_terms`; every lane gets the block's totals.
     """
     inv = 1.0 / g.cell_size
     cell2 = g.cell_size * g.cell_size
@@ -265,7 +280,8 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
     thr = prm.occupied_threshold
     k = prm.kernel_size
     out = MoveTerms()
-    for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
+    stride = prm.beam_skip + 1
+    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
         z = ranges[step, b]
         if beam_used(z, prm):
             a = pose[2] + beam_angles[b]
@@ -300,7 +316,7 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
                 out[move, 0] = t[0]
                 out[move, 1] = t[1]
                 out[move, 2] = t[2]
-    return out
+    return wp.tile_sum(wp.tile(out, preserve_type=True))[0]
 
 
 @wp.kernel(enable_backward=False)
@@ -321,18 +337,20 @@ def scan_match_kernel(
     score: wp.array2d(dtype=wp.float32),
     log_likelihood: wp.array2d(dtype=wp.float32),
     matched: wp.array2d(dtype=wp.int32),
+    lanes: int,
 ):
-    run, p = wp.tid()
+    run, p, lane = wp.tid()
     start = poses[run, p]
     if matching[run] == 0 or p >= n_active[run]:
-        poses_out[run, p] = start
-        score[run, p] = 0.0
-        log_likelihood[run, p] = 0.0
-        matched[run, p] = 0
+        if lane == 0:
+            poses_out[run, p] = start
+            score[run, p] = 0.0
+            log_likelihood[run, p] = 0.0
+            matched[run, p] = 0
         return
     step = schedule[run, entry[0]]
     row = run * maps_per_run + map_index[run, p]
-    start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start)
+    start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
     current = start
     current_terms = start_terms
     best_score = float(-1.0)
@@ -349,7 +367,8 @@ def scan_match_kernel(
         best_score = current_terms[0]
         best_pose = current
         best_terms = current_terms
-        moves = round_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, linear, angular)
+        moves = round_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, linear, angular, lane,
+                            lanes)
         for move in range(6):
             if moves[move, 0] > best_terms[0]:
                 best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
@@ -360,6 +379,8 @@ def scan_match_kernel(
         climbing = 0
         if (current_terms[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds:
             climbing = 1
+    if lane != 0:
+        return
     if current_terms[0] > prm.minimum_score:
         poses_out[run, p] = wp.vec3(current[0], current[1], wrap_angle(current[2]))
         score[run, p] = current_terms[0]
@@ -389,18 +410,27 @@ def scan_likelihood_kernel(
     score: wp.array2d(dtype=wp.float32),
     log_likelihood: wp.array2d(dtype=wp.float32),
     matched: wp.array2d(dtype=wp.int32),
+    lanes: int,
 ):
-    run, p = wp.tid()
+    run, p, lane = wp.tid()
     if matching[run] == 0 or p >= n_active[run]:
-        score[run, p] = 0.0
-        log_likelihood[run, p] = 0.0
-        matched[run, p] = 0
+        if lane == 0:
+            score[run, p] = 0.0
+            log_likelihood[run, p] = 0.0
+            matched[run, p] = 0
         return
     t = match_terms(occupancy, run * maps_per_run + map_index[run, p], grid, prm, ranges, schedule[run, entry[0]],
-                    beam_angles, poses[run, p])
+                    beam_angles, poses[run, p], lane, lanes)
+    if lane != 0:
+        return
     score[run, p] = t[0]
     log_likelihood[run, p] = t[1]
     matched[run, p] = int(t[2])
+
+
+def lanes_for(device) -> int:
+    """Threads per particle: :data:`CUDA_LANES` on a GPU, 1 on the CPU (which runs a block as one thread)."""
+    return CUDA_LANES if wp.get_device(device).is_cuda else 1
 
 
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
@@ -429,9 +459,10 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
         maps_per_run: 0 when ``map_index`` holds global rows (``r * P + p`` per particle, ``r``
             shared), else the maps each run owns, ``map_index`` then holding slots within the run.
     """
-    wp.launch(scan_match_kernel, dim=poses.shape, device=device,
-              inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
-                      beam_angles, schedule, entry, poses_out, score, log_likelihood, matched])
+    lanes = lanes_for(device)
+    wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
+                    inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
+                            beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, lanes])
 
 
 def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
@@ -441,6 +472,7 @@ def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, rang
 
     The likelihood-field ("nearest hit") laser model. Arguments as :func:`launch_scan_match`.
     """
-    wp.launch(scan_likelihood_kernel, dim=poses.shape, device=device,
-              inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
-                      beam_angles, schedule, entry, score, log_likelihood, matched])
+    lanes = lanes_for(device)
+    wp.launch_tiled(scan_likelihood_kernel, dim=poses.shape, block_dim=lanes, device=device,
+                    inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
+                            beam_angles, schedule, entry, score, log_likelihood, matched, lanes])
