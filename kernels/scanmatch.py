@@ -58,7 +58,9 @@ not care which design it is.
 On a GPU each particle is a block of ``CUDA_LANES`` threads that share its beams (the sums are
 block reductions, so every lane takes the same climbing decisions); 3000 particles as 3000
 threads would leave an H100 nearly idle. On the CPU a block is one thread. Sums in a different
-order differ in the last bits, so a GPU and the CPU may settle near-ties differently. Nothing is validated here: the engine checks its inputs once.
+order differ in the last bits, so a GPU and the CPU may settle near-ties differently.
+
+Nothing is validated here: the engine checks its inputs once.
 """
 
 from __future__ import annotations
