@@ -33,7 +33,7 @@ def room_scan(pose, angles) -> np.ndarray:
 
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
-               n_active=None, matching=None, schedule=None, shape=(W, H), origin=ORIGIN, maps_per_run=0):
+               n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -46,7 +46,7 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
                    device=device)
     args = [wp.array(poses, dtype=wp.vec3, device=device), i32(n_active), i32(matching), i32(map_index), occ,
             wp.array(np.asarray(scans, np.float32), dtype=wp.float32, device=device),
-            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device), i32(schedule), i32([0])]
+            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device), i32(schedule), i32([entry])]
     out = wp.zeros((runs, particles), dtype=wp.vec3, device=device)
     score = wp.zeros((runs, particles), dtype=wp.float32, device=device)
     like = wp.zeros_like(score)
@@ -72,7 +72,8 @@ def random_log_odds(rng) -> np.ndarray:
 
 def test_terms_equal_the_reference_on_random_poses(device):
     """200 random poses over two random maps, a scan with dropouts, short, long and no-return readings,
-    window half-sizes 1 and 2, beam skip 0 and 2: score and log-likelihood within 1e-4 relative
+    window half-sizes 1 and 2, beam skip 0 and 2, occupied thresholds 0 and 0.7: score and
+    log-likelihood within 1e-4 relative
     (float32 sums of <= 90 terms), matched counts equal, on every pose whose end points are not
     within 1e-4 cells of a cell edge (at least 95 % of them)."""
     rng = np.random.default_rng(3)
@@ -87,8 +88,8 @@ def test_terms_equal_the_reference_on_random_poses(device):
                       rng.uniform(ORIGIN[1], ORIGIN[1] + H * CELL, 200),
                       rng.uniform(-math.pi, math.pi, 200)], -1).reshape(2, 100, 3)
     map_index = np.stack([np.zeros(100), np.arange(100) % 2])
-    for k, skip in ((1, 0), (2, 2)):
-        prm = ref.Params(occupied_threshold=0.0, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+    for k, skip, threshold in ((1, 0, 0.0), (2, 2, 0.7)):
+        prm = ref.Params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
                          kernel_size=k, beam_skip=skip)
         _, score, like, matched = run_kernel("likelihood", device, maps, poses, map_index, scan[None], angles, prm)
         kept = 0
@@ -316,3 +317,24 @@ def test_a_map_turned_with_the_robot_gives_the_same_terms(device):
     np.testing.assert_allclose(score[0, robust], score_t[0, robust], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(like[0, robust], like_t[0, robust], rtol=1e-4, atol=1e-3)
     assert matched.sum() > 100
+
+
+def test_each_run_scores_the_scan_its_schedule_names(device):
+    """Two runs at one entry (2) of their schedules, naming different recording steps: each run's
+    particles are scored on its own scan (equal to a launch with that scan alone)."""
+    lo = ref.log_odds_of(room_map())
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    here, there = np.array([1.3, 1.0, 0.3]), np.array([0.0, 1.5, -2.0])
+    scans = np.stack([room_scan(here, angles), room_scan(there, angles), np.full(61, np.nan, np.float32)])
+    poses = np.stack([np.broadcast_to(here, (2, 3)), np.broadcast_to(here, (2, 3))])
+    schedule = [[2, 2, 0, 2], [2, 2, 1, 2]]
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    _, score, like, matched = run_kernel("likelihood", device, [lo], poses, np.zeros((2, 2)), scans, angles, prm,
+                                         schedule=schedule, entry=2)
+    for run, step in ((0, 0), (1, 1)):
+        _, s1, l1, m1 = run_kernel("likelihood", device, [lo], poses[:1], np.zeros((1, 2)), scans[step:step + 1],
+                                   angles, prm)
+        np.testing.assert_array_equal(score[run], s1[0])
+        np.testing.assert_array_equal(like[run], l1[0])
+        np.testing.assert_array_equal(matched[run], m1[0])
+    assert matched[0, 0] > matched[1, 0]          # the scan cast from here fits here better
