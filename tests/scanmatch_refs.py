@@ -163,24 +163,9 @@ def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float 
     return out, out_t[0], out_t[1], out_t[2], bool(fragile)
 
 
-def room(width: int, height: int, boxes=()) -> np.ndarray:
-    """bool (height, width): a one-cell wall round the border plus filled boxes (ix0, iy0, ix1, iy1)."""
-    occ = np.zeros((height, width), bool)
-    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
-    for x0, y0, x1, y1 in boxes:
-        occ[y0:y1, x0:x1] = True
-    return occ
-
-
 def log_odds_of(occupied: np.ndarray, hit: float = 2.0, free: float = -2.0) -> np.ndarray:
     """float32 log-odds of a known map: ``hit`` on occupied cells, ``free`` elsewhere."""
     return np.where(occupied, hit, free).astype(np.float32)
-
-
-def cast_scan(occupied: np.ndarray, origin, cell: float, pose, angles, max_range: float, cast) -> np.ndarray:
-    """float32 ranges [m] from ``pose`` with ``cast`` (kernel_refs.cast: distance in cells)."""
-    gx, gy = (pose[0] - origin[0]) / cell, (pose[1] - origin[1]) / cell
-    return np.array([cast(occupied, gx, gy, pose[2] + a, max_range / cell) * cell for a in angles], np.float32)
 
 
 def angle_diff(a, b):
