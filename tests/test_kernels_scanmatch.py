@@ -157,6 +157,7 @@ def test_matcher_recovers_a_known_offset(device, truth, sign):
     assert np.hypot(*(pose[0, 0, :2] - truth[:2])) < 0.03
     assert abs(ref.angle_diff(pose[0, 0, 2], truth[2])) < math.radians(0.5)
     assert score[0, 0] > score0[0, 0] and like[0, 0] > like0[0, 0]
+    assert -math.pi <= pose[0, 0, 2] < math.pi
 
 
 def test_a_climb_scoring_no_more_than_minimum_score_keeps_the_start_pose(device):
