@@ -137,14 +137,14 @@ def test_hill_climb_equals_the_reference(device, climb):
     assert agree >= 20
 
 
-@pytest.mark.parametrize("truth", [(1.3, 1.0, 0.3), (0.0, 1.5, -2.0), (1.0, 1.2, 3.12)])
+@pytest.mark.parametrize("truth", [(1.3, 1.0, 0.3), (0.0, 1.5, -2.0), (1.0, 1.2, 3.14)])
 @pytest.mark.parametrize("sign", [(1, 1, 1), (-1, 1, -1), (1, -1, -1), (-1, -1, 1)])
 def test_matcher_recovers_a_known_offset(device, truth, sign):
     """A 181-beam scan cast from a known pose onto the room's walls; the particle starts 0.15 m,
     0.10 m and 3 deg off it (four sign combinations): the climb returns within 0.03 m (0.6 cell)
     and 0.5 deg of the truth (the map's cells limit it: all four starts end on the same pose),
     with a higher score and log-likelihood than at the start, its yaw wrapped to [-pi, pi) (the
-    third pose starts beyond pi). (A hill climb is local: from (2.5, 0.5, 2.5) one of the four
+    third pose converges just beyond pi). (A hill climb is local: from (2.5, 0.5, 2.5) one of the four
     starts ends 0.13 m off, in another basin.)"""
     lo = ref.log_odds_of(room_map())
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181).astype(np.float32)
