@@ -144,8 +144,8 @@ def test_matcher_recovers_a_known_offset(device, truth, sign):
     0.10 m and 3 deg off it (four sign combinations): the climb returns within 0.03 m (0.6 cell)
     and 0.5 deg of the truth (the map's cells limit it: all four starts end on the same pose),
     with a higher score and log-likelihood than at the start, its yaw wrapped to [-pi, pi) (the
-    third pose converges just beyond pi). (A hill climb is local: from (2.5, 0.5, 2.5) one of the four
-    starts ends 0.13 m off, in another basin.)"""
+    third pose converges just beyond pi). (A hill climb is local: from (2.5, 0.5, 2.5) one of
+    the four starts ends 0.13 m off, in another basin.)"""
     lo = ref.log_odds_of(room_map())
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181).astype(np.float32)
     truth = np.array(truth)
