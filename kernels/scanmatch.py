@@ -155,8 +155,8 @@ def occupied_at(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
 @wp.func
 def window_offset(j: int) -> int:
     """The j-th window offset from the centre out: 0, -1, 1, -2, 2, ..."""
-    half = (j + 1) // 2
-    if j % 2 == 1:
+    half = (j + 1) >> 1
+    if (j & 1) == 1:
         return -half
     return half
 
