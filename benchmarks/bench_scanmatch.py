@@ -9,8 +9,10 @@ which only makes more window cells cheap to reject). For ``--scans`` scans sprea
 ``--sigma-yaw`` [rad], seeded) in each of ``--runs`` runs, and one ``launch_scan_match`` (the hill
 climb of GMapping's optimize) and one ``launch_scan_likelihood`` (terms at the given poses) are
 timed per scan: the process's CPU time on the CPU (Warp runs CPU kernels on one thread), CUDA
-events on a GPU, after a warm-up launch that compiles the kernels. The table gives the median and
-the mean time per call, and, as a check that the climb does its job, the median distance of the
+events on a GPU, after a warm-up launch that compiles the kernels. ``--local N`` builds each timed scan's map from
+the 2N + 1 scans around it only (a long log's published poses do not all agree, so a map of the
+whole log has doubled walls in places; a filter's map is built from its own poses). The table
+gives the median and the mean time per call, and, as a check that the climb does its job, the median distance of the
 particles to the reference pose before and after the climb. ``--maps particle`` (the default)
 gives every particle its own copy of the map, as a Rao-Blackwellized filter has, so the
 particles' reads do not share a cache; ``--maps shared`` is the paper's one map per run.
@@ -89,6 +91,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--maps", choices=("shared", "particle"), default="particle",
                     help="one map per run, or a copy of it per particle (map_index r * P + p)")
+    ap.add_argument("--local", type=int, default=0,
+                    help="build each timed scan's map from the scans within this many of it (0: the whole log)")
     ap.add_argument("--append", type=Path, default=None)
     args = ap.parse_args(argv)
 
@@ -101,7 +105,6 @@ def main(argv=None) -> dict:
     angles = carmen_guess_angles(ranges.shape[1])
     center = poses[:, :2].mean(axis=0)
     occupancy, origin = endpoint_map(ranges, angles, poses, args.range_max, args.size, args.cell, center)
-    grid = grid_geometry(args.size, args.size, origin[0], origin[1], args.cell)
     params = scan_match_params(occupied_threshold=0.0, usable_range=args.range_max, range_min=0.0,
                                range_max=args.range_max)
     R, P = args.runs, args.particles
@@ -109,7 +112,18 @@ def main(argv=None) -> dict:
     steps = np.linspace(0, len(poses) - 1, args.scans).round().astype(int)
 
     map_count = R * P if args.maps == "particle" else R
-    occ = wp.array(np.broadcast_to(occupancy, (map_count, occupancy.size)), dtype=wp.float32, device=device)
+    cells = args.size * args.size
+    flat = wp.zeros(map_count * cells, dtype=wp.float32, device=device)
+    occ = flat.reshape((map_count, cells))
+
+    def upload(occupancy):
+        one = wp.array(occupancy, dtype=wp.float32, device=device)
+        for m in range(map_count):
+            wp.copy(flat, one, dest_offset=m * cells, count=cells)
+
+    if args.local <= 0:
+        upload(occupancy)
+        grid = grid_geometry(args.size, args.size, origin[0], origin[1], args.cell)
     map_rows = np.arange(R * P).reshape(R, P) if args.maps == "particle" else np.repeat(np.arange(R), P).reshape(R, P)
     d_ranges = wp.array(ranges, dtype=wp.float32, device=device)
     d_angles = wp.array(angles, dtype=wp.float32, device=device)
@@ -138,6 +152,12 @@ def main(argv=None) -> dict:
 
     t_match, t_like, before, after = [], [], [], []
     for i, k in enumerate([steps[0]] + list(steps)):
+        if args.local > 0:
+            near = slice(max(0, k - args.local), k + args.local + 1)
+            local, origin = endpoint_map(ranges[near], angles, poses[near], args.range_max, args.size, args.cell,
+                                         poses[k, :2])
+            upload(local)
+            grid = grid_geometry(args.size, args.size, origin[0], origin[1], args.cell)
         start = poses[k] + np.concatenate([rng.normal(0, args.sigma_xy, (R, P, 2)),
                                            rng.normal(0, args.sigma_yaw, (R, P, 1))], -1)
         d_poses = wp.array(start.astype(np.float32), dtype=wp.vec3, device=device)
@@ -159,12 +179,13 @@ def main(argv=None) -> dict:
             [f"scan_likelihood, {args.maps} maps", f"{R} x {P}", ranges.shape[1], *per_call(t_like, R * P)]]
     table = format_table(["kernel", "runs x particles", "beams", "median ms/call", "mean ms/call",
                           "ms per particle"], rows)
+    where = f"the {2 * args.local + 1} scans around each" if args.local > 0 else "all scans"
     notes = (f"`python benchmarks/bench_scanmatch.py {args.log.name} --device {device} --runs {R} "
-             f"--particles {P} --scans {args.scans} --size {args.size} --cell {args.cell} --maps {args.maps}`: "
-             f"{args.scans} scans of {args.log.name}, map {args.size} x {args.size} cells of {args.cell} m from "
-             f"the end points at the reference poses, particles N(0, {args.sigma_xy} m) / N(0, {args.sigma_yaw} rad) "
-             f"around the reference pose. Distance to the reference pose: median {np.median(b):.3f} m before the "
-             f"climb, {np.median(a):.3f} m after (90th percentile {np.percentile(b, 90):.3f} -> "
+             f"--particles {P} --scans {args.scans} --size {args.size} --cell {args.cell} --maps {args.maps} "
+             f"--local {args.local}`: {args.scans} scans of {args.log.name}, map {args.size} x {args.size} cells "
+             f"of {args.cell} m from the end points of {where} at the reference poses, particles "
+             f"N(0, {args.sigma_xy} m) / N(0, {args.sigma_yaw} rad) around the reference pose. Distance to the "
+             f"reference pose: median {np.median(b):.3f} m before the climb, {np.median(a):.3f} m after (90th percentile {np.percentile(b, 90):.3f} -> "
              f"{np.percentile(a, 90):.3f} m).")
     print(table)
     print(notes)

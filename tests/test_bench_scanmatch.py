@@ -24,6 +24,7 @@ def _load(name):
 
 
 def test_bench_scanmatch_runs_and_the_climb_helps(tmp_path):
+    """Whole-log map and per-scan local maps (``--local``): both kernels timed, the climb helps."""
     bench = _load("bench_scanmatch")
     segments = ref.box(-3.013, -2.017, 3.021, 2.033) + ref.box(-0.987, -0.511, -0.402, 0.213)
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
@@ -36,5 +37,8 @@ def test_bench_scanmatch_runs_and_the_climb_helps(tmp_path):
     log.write_text("\n".join(lines) + "\n")
     (tmp_path / "room_ref.txt").write_text("\n".join(refs) + "\n")
     out = bench.main([str(log), "--scans", "4", "--size", "160", "--particles", "6", "--sigma-xy", "0.08"])
+    local = bench.main([str(log), "--scans", "2", "--size", "160", "--particles", "6", "--local", "1",
+                        "--maps", "shared"])
+    assert np.median(local["after_m"]) < np.median(local["before_m"])
     assert len(out["match_s"]) == 4 and all(t > 0 for t in out["match_s"] + out["likelihood_s"])
     assert np.median(out["after_m"]) < 0.5 * np.median(out["before_m"])
