@@ -185,8 +185,8 @@ def main(argv=None) -> dict:
              f"--local {args.local}`: {args.scans} scans of {args.log.name}, map {args.size} x {args.size} cells "
              f"of {args.cell} m from the end points of {where} at the reference poses, particles "
              f"N(0, {args.sigma_xy} m) / N(0, {args.sigma_yaw} rad) around the reference pose. Distance to the "
-             f"reference pose: median {np.median(b):.3f} m before the climb, {np.median(a):.3f} m after (90th percentile {np.percentile(b, 90):.3f} -> "
-             f"{np.percentile(a, 90):.3f} m).")
+             f"reference pose: median {np.median(b):.3f} m before the climb, {np.median(a):.3f} m after "
+             f"(90th percentile {np.percentile(b, 90):.3f} -> {np.percentile(a, 90):.3f} m).")
     print(table)
     print(notes)
     if args.append:
