@@ -1,21 +1,23 @@
 """Scan-matcher benchmark: time per call of kernels/scanmatch.py on a real building's scans.
 
 The scans and the reference poses of a CARMEN log (default: the shared MIT CSAIL log, 361 beams)
-give a realistic map and realistic scans: the map is every scan's end points drawn at its
-reference pose into a ``--size`` x ``--size`` grid of ``--cell`` cells (log-odds +2 on a cell
-holding an end point, -2 elsewhere; the engine's maps also mark the free space along the beams,
-which only makes more window cells cheap to reject). For ``--scans`` scans spread over the log,
-``--particles`` particles are drawn around the scan's reference pose (``--sigma-xy`` [m],
-``--sigma-yaw`` [rad], seeded) in each of ``--runs`` runs, and one ``launch_scan_match`` (the hill
-climb of GMapping's optimize) and one ``launch_scan_likelihood`` (terms at the given poses) are
-timed per scan: the process's CPU time on the CPU (Warp runs CPU kernels on one thread), CUDA
-events on a GPU, after a warm-up launch that compiles the kernels. ``--local N`` builds each timed scan's map from
-the 2N + 1 scans around it only (a long log's published poses do not all agree, so a map of the
-whole log has doubled walls in places; a filter's map is built from its own poses). The table
-gives the median and the mean time per call, and, as a check that the climb does its job, the median distance of the
-particles to the reference pose before and after the climb. ``--maps particle`` (the default)
-gives every particle its own copy of the map, as a Rao-Blackwellized filter has, so the
-particles' reads do not share a cache; ``--maps shared`` is the paper's one map per run.
+give a realistic map and realistic scans. The map is drawn from the scans at their reference poses
+into a ``--size`` x ``--size`` grid of ``--cell`` cells as the engine's log-odds map is, in
+aggregate: +0.85 per scan that ends in a cell, -0.4 per scan that passes through it (up to
+``--free-range`` m), clamped to [-4, 4] at the end (the engine clamps after every scan, so its
+maps differ where a cell was both hit and passed often). ``--local N`` draws each timed scan's map
+from the 2N + 1 scans around it only (a long log's published poses do not all agree, so a map of
+the whole log has doubled walls in places; a filter's map is built from its own poses); 0 draws
+one map from the whole log. For ``--scans`` scans spread over the log, ``--particles`` particles
+are drawn around the scan's reference pose (``--sigma-xy`` [m], ``--sigma-yaw`` [rad], seeded) in
+each of ``--runs`` runs, and one ``launch_scan_match`` (the hill climb of GMapping's optimize) and
+one ``launch_scan_likelihood`` (terms at the given poses) are timed per scan: the process's CPU
+time on the CPU (Warp runs CPU kernels on one thread), CUDA events on a GPU, after a warm-up
+launch that compiles the kernels. The table gives the median and the mean time per call, and, as
+a check that the climb does its job, the median distance of the particles to the reference pose
+before and after the climb. ``--maps particle`` (the default) gives every particle its own copy
+of the map, as a Rao-Blackwellized filter has, so the particles' reads do not share a cache;
+``--maps shared`` is the paper's one map per run. ``--facing 0`` turns the facing test off.
 
 Run as ``python benchmarks/bench_scanmatch.py [LOG] [options]``; ``--append BENCHMARKS.md`` adds
 the table there.
@@ -61,18 +63,33 @@ def read_reference(path: Path) -> np.ndarray:
     return np.loadtxt(path, usecols=(2, 3, 4), ndmin=2)
 
 
-def endpoint_map(ranges, angles, poses, range_max, size: int, cell: float, center):
-    """Log-odds (size * size,) float32: +2 on cells holding an end point, -2 elsewhere; and the origin."""
+def carved_map(ranges, angles, poses, range_max, size: int, cell: float, center, free_range: float):
+    """Log-odds (size * size,) float32 of the scans at ``poses`` (see the module docstring); and the origin.
+
+    Each beam is sampled every half cell up to one cell short of its end (or ``free_range``);
+    a scan counts once per cell it passes and once per cell it ends in.
+    """
     origin = (center[0] - size * cell / 2, center[1] - size * cell / 2)
-    hit = np.zeros((size, size), bool)
-    for z, (x, y, t) in zip(ranges, poses):
-        ok = np.isfinite(z) & (z < range_max) & (z > 0)
-        a = t + angles[ok]
-        ix = np.floor((x + z[ok] * np.cos(a) - origin[0]) / cell).astype(int)
-        iy = np.floor((y + z[ok] * np.sin(a) - origin[1]) / cell).astype(int)
+    hits = np.zeros(size * size)
+    passes = np.zeros(size * size)
+    samples = (np.arange(int(np.ceil(free_range / (cell / 2)))) + 0.5) * (cell / 2)
+
+    def cells(x, y):
+        ix = np.floor((x - origin[0]) / cell).astype(np.int64)
+        iy = np.floor((y - origin[1]) / cell).astype(np.int64)
         inside = (ix >= 0) & (ix < size) & (iy >= 0) & (iy < size)
-        hit[iy[inside], ix[inside]] = True
-    return np.where(hit, 2.0, -2.0).astype(np.float32).ravel(), origin
+        return np.unique(iy[inside] * size + ix[inside])
+
+    for z, (x, y, t) in zip(ranges, poses):
+        seen = np.isfinite(z) & (z > 0)
+        ret = seen & (z < range_max)
+        a = t + angles
+        reach = np.minimum(np.where(ret, z - cell, free_range), free_range)
+        keep = seen[:, None] & (samples[None, :] < reach[:, None])
+        passes[cells((x + samples[None, :] * np.cos(a)[:, None])[keep],
+                     (y + samples[None, :] * np.sin(a)[:, None])[keep])] += 1
+        hits[cells(x + z[ret] * np.cos(a[ret]), y + z[ret] * np.sin(a[ret]))] += 1
+    return np.clip(0.85 * hits - 0.4 * passes, -4.0, 4.0).astype(np.float32), origin
 
 
 def main(argv=None) -> dict:
@@ -91,6 +108,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--maps", choices=("shared", "particle"), default="particle",
                     help="one map per run, or a copy of it per particle (map_index r * P + p)")
+    ap.add_argument("--free-range", type=float, default=15.0, help="free space marked along a beam up to [m]")
+    ap.add_argument("--facing", type=int, choices=(0, 1), default=1, help="the matcher's facing test")
     ap.add_argument("--local", type=int, default=0,
                     help="build each timed scan's map from the scans within this many of it (0: the whole log)")
     ap.add_argument("--append", type=Path, default=None)
@@ -103,10 +122,12 @@ def main(argv=None) -> dict:
     ranges = read_flaser(args.log)
     poses = read_reference(ref_path)
     angles = carmen_guess_angles(ranges.shape[1])
-    center = poses[:, :2].mean(axis=0)
-    occupancy, origin = endpoint_map(ranges, angles, poses, args.range_max, args.size, args.cell, center)
+
+    def draw(near, center):
+        return carved_map(ranges[near], angles.astype(np.float64), poses[near], args.range_max, args.size,
+                          args.cell, center, args.free_range)
     params = scan_match_params(occupied_threshold=0.0, usable_range=args.range_max, range_min=0.0,
-                               range_max=args.range_max)
+                               range_max=args.range_max, facing_test=bool(args.facing))
     R, P = args.runs, args.particles
     rng = np.random.default_rng(args.seed)
     steps = np.linspace(0, len(poses) - 1, args.scans).round().astype(int)
@@ -122,6 +143,7 @@ def main(argv=None) -> dict:
             wp.copy(flat, one, dest_offset=m * cells, count=cells)
 
     if args.local <= 0:
+        occupancy, origin = draw(slice(None), poses[:, :2].mean(axis=0))
         upload(occupancy)
         grid = grid_geometry(args.size, args.size, origin[0], origin[1], args.cell)
     map_rows = np.arange(R * P).reshape(R, P) if args.maps == "particle" else np.repeat(np.arange(R), P).reshape(R, P)
@@ -154,8 +176,7 @@ def main(argv=None) -> dict:
     for i, k in enumerate([steps[0]] + list(steps)):
         if args.local > 0:
             near = slice(max(0, k - args.local), k + args.local + 1)
-            local, origin = endpoint_map(ranges[near], angles, poses[near], args.range_max, args.size, args.cell,
-                                         poses[k, :2])
+            local, origin = draw(near, poses[k, :2])
             upload(local)
             grid = grid_geometry(args.size, args.size, origin[0], origin[1], args.cell)
         start = poses[k] + np.concatenate([rng.normal(0, args.sigma_xy, (R, P, 2)),
@@ -182,8 +203,8 @@ def main(argv=None) -> dict:
     where = f"the {2 * args.local + 1} scans around each" if args.local > 0 else "all scans"
     notes = (f"`python benchmarks/bench_scanmatch.py {args.log.name} --device {device} --runs {R} "
              f"--particles {P} --scans {args.scans} --size {args.size} --cell {args.cell} --maps {args.maps} "
-             f"--local {args.local}`: {args.scans} scans of {args.log.name}, map {args.size} x {args.size} cells "
-             f"of {args.cell} m from the end points of {where} at the reference poses, particles "
+             f"--local {args.local} --facing {args.facing}`: {args.scans} scans of {args.log.name}, log-odds map "
+             f"{args.size} x {args.size} cells of {args.cell} m from {where} at the reference poses, particles "
              f"N(0, {args.sigma_xy} m) / N(0, {args.sigma_yaw} rad) around the reference pose. Distance to the "
              f"reference pose: median {np.median(b):.3f} m before the climb, {np.median(a):.3f} m after "
              f"(90th percentile {np.percentile(b, 90):.3f} -> {np.percentile(a, 90):.3f} m).")

@@ -40,7 +40,13 @@ Where this differs from GMapping, and why:
   signs of the beam direction) is not occupied, i.e. the cell has a face the beam could have
   entered through; a cell deep inside a thick wall, or seen from behind a thick wall, has none.
   Unknown cells and cells outside the grid are "not occupied", as GMapping's unknown cell
-  (fullness -1) is.
+  (fullness -1) is. ``facing_test`` 0 drops the test (GMapping's code in effect). Measured on
+  the four shared CARMEN logs (benchmarks/bench_scanmatch.py, ``--local 50``, 12 scans x 30
+  particles each, log-odds maps drawn at the published poses): the climb's median distance to
+  the published pose is 0.017 / 0.029 / 0.027 / 0.018 m with the test and 0.019 / 0.021 / 0.027 /
+  0.021 m without (90th percentiles 0.049 / 0.084 / 0.054 / 0.038 against 0.073 / 0.103 / 0.046 /
+  0.035 m), for 25 % less time without: no clear winner on accuracy, so the default keeps
+  GMapping's stated intent.
 * GMapping scores a beam when ``z <= maxUrange`` (and ``score`` drops z == 0); here a beam at or
   beyond ``usable_range`` is never scored, nor one under ``range_min``, nor a no-return.
 * GMapping's climb has no cap on the number of improving rounds; ``max_rounds`` bounds the
@@ -96,6 +102,8 @@ class ScanMatchParams:
         iterations: Step halvings before the climb stops [iterations, 5].
         max_rounds: Most rounds of six moves (a guard GMapping lacks).
         minimum_score: The refined pose is kept only when its score exceeds this [minimumScore, 0].
+        facing_test: 1: a window cell matches only when it faces the beam (a back neighbour not
+            occupied); 0: any occupied cell matches (what GMapping's code does in effect).
     """
 
     occupied_threshold: float
@@ -111,12 +119,14 @@ class ScanMatchParams:
     iterations: int
     max_rounds: int
     minimum_score: float
+    facing_test: int
 
 
 def scan_match_params(*, occupied_threshold: float, usable_range: float, range_min: float, range_max: float,
                       kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
                       beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
-                      iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0) -> ScanMatchParams:
+                      iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
+                      facing_test: bool = True) -> ScanMatchParams:
     """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
     p = ScanMatchParams()
     p.occupied_threshold = float(occupied_threshold)
@@ -132,6 +142,7 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
     p.iterations = int(iterations)
     p.max_rounds = int(max_rounds)
     p.minimum_score = float(minimum_score)
+    p.facing_test = 1 if facing_test else 0
     return p
 
 
@@ -163,9 +174,9 @@ def window_offset(j: int) -> int:
 
 @wp.func
 def nearest_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float, k: int,
-                  u: float, v: float, ca: float, sa: float) -> float:
+                  facing: int, u: float, v: float, ca: float, sa: float) -> float:
     """Squared distance [cells^2] from end point (u, v) [cells] to the nearest matching cell centre
-    of its window, or NO_MATCH; (ca, sa) is the beam direction.
+    of its window, or NO_MATCH; (ca, sa) is the beam direction; ``facing`` 1 applies the facing test.
 
     The window is scanned from the centre out and a cell is read only when it could beat the best
     distance so far, so the common case (a match in the end point's own cell) reads few cells;
@@ -192,7 +203,7 @@ def nearest_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeom
                 cx = ix + dx
                 if d2 < best and cx >= 0 and cx < g.width:
                     if occupancy[row, cy * g.width + cx] > threshold:
-                        if not occupied_at(occupancy, row, g, cx + sx, cy, threshold) or not occupied_at(
+                        if facing == 0 or not occupied_at(occupancy, row, g, cx + sx, cy, threshold) or not occupied_at(
                                 occupancy, row, g, cx, cy + sy, threshold):
                             best = d2
     return best
@@ -236,8 +247,8 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             ca = wp.cos(a)
             sa = wp.sin(a)
             zc = z * inv
-            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, gx + zc * ca,
-                                 gy + zc * sa, ca, sa)
+            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
+                                 gx + zc * ca, gy + zc * sa, ca, sa)
             terms = add_beam(terms, best, cell2, prm)
     return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
 
@@ -313,7 +324,7 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
                     ms = sa * ct + ca * turn
                     mu = gx + zc * mc
                     mv = gy + zc * ms
-                best = nearest_match(occupancy, row, g, thr, k, mu, mv, mc, ms)
+                best = nearest_match(occupancy, row, g, thr, k, prm.facing_test, mu, mv, mc, ms)
                 t = add_beam(wp.vec3(out[move, 0], out[move, 1], out[move, 2]), best, cell2, prm)
                 out[move, 0] = t[0]
                 out[move, 1] = t[1]

@@ -35,6 +35,7 @@ class Params:
     iterations: int = 5
     max_rounds: int = 100
     minimum_score: float = 0.0
+    facing_test: bool = True
 
     def kwargs(self) -> dict:
         return dict(self.__dict__)
@@ -89,7 +90,9 @@ def terms(log_odds: np.ndarray, origin, cell: float, prm: Params, ranges, angles
         for dy in range(-k, k + 1):
             for dx in range(-k, k + 1):
                 cx, cy = ix + dx, iy + dy
-                match = occupied(cx, cy) & ~(occupied(cx + sx, cy) & occupied(cx, cy + sy))
+                match = occupied(cx, cy)
+                if prm.facing_test:
+                    match &= ~(occupied(cx + sx, cy) & occupied(cx, cy + sy))
                 best = np.where(match, np.minimum(best, (fu - dx) ** 2 + (fv - dy) ** 2), best)
         return best
 

@@ -72,8 +72,8 @@ def random_log_odds(rng) -> np.ndarray:
 
 def test_terms_equal_the_reference_on_random_poses(device):
     """200 random poses over two random maps, a scan with dropouts, short, long and no-return readings,
-    window half-sizes 1 and 2, beam skip 0 and 2, occupied thresholds 0 and 0.7: score and
-    log-likelihood within 1e-4 relative
+    window half-sizes 1 and 2, beam skip 0 and 2, occupied thresholds 0 and 0.7, with and without
+    the facing test: score and log-likelihood within 1e-4 relative
     (float32 sums of <= 90 terms), matched counts equal, on every pose whose end points are not
     within 1e-4 cells of a cell edge (at least 95 % of them)."""
     rng = np.random.default_rng(3)
@@ -88,9 +88,9 @@ def test_terms_equal_the_reference_on_random_poses(device):
                       rng.uniform(ORIGIN[1], ORIGIN[1] + H * CELL, 200),
                       rng.uniform(-math.pi, math.pi, 200)], -1).reshape(2, 100, 3)
     map_index = np.stack([np.zeros(100), np.arange(100) % 2])
-    for k, skip, threshold in ((1, 0, 0.0), (2, 2, 0.7)):
+    for k, skip, threshold, facing in ((1, 0, 0.0, True), (2, 2, 0.7, True), (1, 1, 0.0, False)):
         prm = ref.Params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
-                         kernel_size=k, beam_skip=skip)
+                         kernel_size=k, beam_skip=skip, facing_test=facing)
         _, score, like, matched = run_kernel("likelihood", device, maps, poses, map_index, scan[None], angles, prm)
         kept = 0
         for r in range(2):
@@ -246,7 +246,7 @@ def test_only_cells_facing_the_beam_match(device):
     """A beam ending deep inside a thick wall finds no match (every window cell's back neighbours
     are occupied: GMapping's noHit -0.5 / lsigma); ending on the wall's face it matches, and so
     does a beam hitting a straight wall at 10 deg grazing incidence (its back neighbour along x
-    is the wall itself, the one along y is free)."""
+    is the wall itself, the one along y is free). Without the facing test the inside matches too."""
     occ = np.zeros((H, W), bool)
     occ[:, 40:60] = True              # a wall 1 m thick, facing -x
     occ[60:, :] = True                # a wall along x at the top, facing -y
@@ -266,6 +266,11 @@ def test_only_cells_facing_the_beam_match(device):
         np.testing.assert_allclose([score[0, 0], like[0, 0]], [s, l], rtol=1e-5, atol=1e-6)
         if want == 0:
             np.testing.assert_allclose(like[0, 0], -0.5 / prm.likelihood_sigma, rtol=1e-6)
+            # without the facing test (GMapping's code in effect) the wall's inside matches
+            anyhit = ref.Params(**{**prm.kwargs(), "facing_test": False})
+            _, _, _, matched = run_kernel("likelihood", device, [lo], pose[None, None], [[0]], scan[None], angles,
+                                          anyhit)
+            assert matched[0, 0] == 1 and ref.terms(lo, ORIGIN, CELL, anyhit, scan, angles, pose)[2] == 1
 
 
 def test_inactive_particles_and_runs_not_matching_pass_through(device):
