@@ -31,7 +31,7 @@ DEFAULT_DATASETS = Path(__file__).resolve().parents[1] / "datasets"
 def profile_one(datasets: str, seeds: int, device: str, batch_runs: int | None, overlap: bool, out: str) -> dict:
     """Run the sweep in this process and return its timings (see the module docstring)."""
     from magslam_warp.sweep import SweepConfig, run_sweep
-    from magslam_warp.sweep.executor import LocalExecutor
+    from magslam_warp.sweep.executors import LocalExecutor
     from magslam_warp.warp_setup import quiet_warp
 
     quiet_warp()

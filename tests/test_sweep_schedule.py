@@ -9,7 +9,8 @@ import pytest
 
 from magslam_warp.engine import FilterConfig, RunSpec, bytes_per_run, run_batch
 from magslam_warp.sweep import SweepConfig, run_sources
-from magslam_warp.sweep import executor as ex
+from magslam_warp.sweep import tasks as ex
+from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep import schedule
 from magslam_warp.sweep.plan import RecordingSource, plan_recording
 from sweep_compare import assert_same_store
@@ -109,10 +110,10 @@ def test_overlapped_evaluation_gives_the_store_of_evaluation_in_turn(tmp_path, m
         return evaluate(*args, **kw)
 
     monkeypatch.setattr(ex, "evaluate_task", spy)
-    serial = _sweep(tmp_path / "serial", ex.LocalExecutor(FAKE_ENGINE, overlap=False), batch_runs=3)
+    serial = _sweep(tmp_path / "serial", LocalExecutor(FAKE_ENGINE, overlap=False), batch_runs=3)
     assert threads and all(t == threading.main_thread().name for t in threads)
     threads.clear()
-    overlapped = _sweep(tmp_path / "overlap", ex.LocalExecutor(FAKE_ENGINE), batch_runs=3)
+    overlapped = _sweep(tmp_path / "overlap", LocalExecutor(FAKE_ENGINE), batch_runs=3)
     assert threads
     assert all(t.startswith("magslam-evaluate") for t in threads)
     assert [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]
@@ -144,8 +145,8 @@ def test_modes_mixed_in_one_engine_batch_give_the_records_of_one_mode_per_batch(
     sources = [RecordingSource("hall-txt", "hall.txt", "text", "0" * 64)]
     base = dict(seeds=(3,), hijacks=1, hijack_gap=10, hold_steps=5, device="cpu", filter=SMALL)
     mixed = run_sources(SweepConfig(out_dir=tmp_path / "mixed", **base), sources,
-                        executor=ex.LocalExecutor(), load=lambda s: rec)
+                        executor=LocalExecutor(), load=lambda s: rec)
     single = run_sources(SweepConfig(out_dir=tmp_path / "single", batch_runs=2, **base), sources,
-                         executor=ex.LocalExecutor(), load=lambda s: rec)
+                         executor=LocalExecutor(), load=lambda s: rec)
     assert len(mixed.records) == 2
     assert_same_store(tmp_path / "mixed", tmp_path / "single")

@@ -115,7 +115,8 @@ def batch_size(recording: Recording, config, *, devices: list[str] | None = None
     if config.batch_runs is not None:
         return BatchSize(int(config.batch_runs), 0, 0, "option")
     from magslam_warp.engine import bytes_per_run
-    from magslam_warp.engine.batch import default_max_bytes, resolve_device
+    from magslam_warp.devices import resolve_device
+    from magslam_warp.engine.batch import default_max_bytes
 
     workers = max(1, int(workers))
     per_host = host_bytes_per_run(recording, config.filter)
