@@ -5,8 +5,9 @@
 # PART (in the order given; each bounded by its own time limit):
 #   warm      a 1-seed sweep of one recording, so that kernel compilation stays out of the timed sweeps
 #   sweep     `bench sweep` of `sweep DATASETS --seeds 100` end to end (fresh process, report included) with the
-#             default batch size (sized from memory) and with --batch-runs 64 (the old fixed size), nvidia-smi
-#             sampled every 200 ms during each, and whether the two stores hold the same records field by field
+#             default batch size (sized from memory), nvidia-smi sampled every 200 ms
+#   sweep64   the same with --batch-runs 64 (the old fixed size), and whether the two stores hold the same records
+#             field by field (run after sweep)
 #   schedule  bench_schedule.py: the same sweep in process, engine time against evaluation time, overlap on/off
 #   hostsync  bench_hostsync.py: host enqueue time against device time of the step loop at sweep batch sizes
 #   raycast   every ray-casting variant (16.8 M queries), the fast ones at 64 and 128 threads a block, the fastest
@@ -73,6 +74,8 @@ for part in "$@"; do
       timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --out-dir /tmp/bauto \
         --timeout ${SWEEP_TIMEOUT:-240} --append $B 2>&1 | tee -a $OUT/sweep.log
       smi_stop auto
+      ;;
+    sweep64)
       smi_start b64
       timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--batch-runs 64" \
         --out-dir /tmp/b64 --timeout ${SWEEP64_TIMEOUT:-200} --append $B 2>&1 | tee -a $OUT/sweep.log
