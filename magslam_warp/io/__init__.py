@@ -7,7 +7,8 @@ One module per format, each with ``read_<format>(path, **options) -> Recording``
     save_recording(rec, "run.txt")                     # atomic: temp file + rename
     convert_file("run.clf", "run.mcap")                # load + save, returns the Recording
 
-Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN. Anything
+Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN (also gzipped,
+``.log.gz``, as public logs are published). Anything
 else is sniffed: the MCAP magic bytes, then CARMEN message names (FLASER, ROBOTLASER1, ODOM,
 PARAM, ...), then the text log's ``Laser`` / ``CTRMAG`` keywords.
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Callable
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.io._common import GZIP_MAGIC, inner_suffix, is_gzip_name, read_input_bytes
 from magslam_warp.io.carmen import read_carmen, write_carmen
 from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
 from magslam_warp.io.summary import summarize
@@ -31,6 +33,8 @@ from magslam_warp.recording import Recording
 FORMATS = ("text", "mcap", "carmen")
 _LABELS = {"text": "the text log", "mcap": "MCAP", "carmen": "CARMEN"}
 EXTENSIONS = {".txt": "text", ".mslog": "text", ".mcap": "mcap", ".log": "carmen", ".clf": "carmen"}
+GZIP_FORMATS = ("carmen",)
+"""Formats read gzipped (``NAME.log.gz``, as the Radish logs are published)."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen}
 _WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
@@ -50,7 +54,10 @@ def _check_format(format: str) -> str:
 
 
 def format_from_extension(path: str | os.PathLike) -> str | None:
-    """The format that the file name's extension names, or None."""
+    """The format that the file name's extension names (``run.log.gz`` names CARMEN), or None."""
+    if is_gzip_name(path):
+        fmt = EXTENSIONS.get(inner_suffix(path))
+        return fmt if fmt in GZIP_FORMATS else None
     return EXTENSIONS.get(Path(path).suffix.lower())
 
 
@@ -68,6 +75,11 @@ def detect_format(path: str | os.PathLike) -> str:
             head = fh.read(65536)
     except OSError as exc:
         raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    if head.startswith(GZIP_MAGIC):
+        if _CARMEN_LINE.search(read_input_bytes(path)[:65536]):
+            return "carmen"
+        raise MagslamError(f"{os.fspath(path)}: a gzip file that holds no CARMEN log (only CARMEN logs "
+                           "are read gzipped)")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
     if _CARMEN_LINE.search(head):

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -174,6 +176,55 @@ def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
     out[1:, 0] = np.where(good, np.where(forward < 0, -dist, dist) / safe, 0.0)
     out[1:, 1] = np.where(good, dyaw / safe, 0.0)
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def is_gzip_name(path: str | os.PathLike) -> bool:
+    """True when the file name ends in ``.gz``."""
+    return Path(path).suffix.lower() == ".gz"
+
+
+def inner_suffix(path: str | os.PathLike) -> str:
+    """The extension that names the format: ``.log`` for ``run.log.gz``, else the last suffix."""
+    p = Path(path)
+    if p.suffix.lower() == ".gz":
+        p = Path(p.stem)
+    return p.suffix.lower()
+
+
+def read_input_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of an input file, gunzipped when it starts with the gzip magic.
+
+    Decompression is capped by what the file declares: the gzip trailer's ISIZE (the
+    uncompressed size modulo 2**32) of a single-member file. A stream that inflates past it
+    (a bomb, or a concatenation of members) is an error, never an unbounded allocation.
+
+    Raises:
+        MagslamError: ``<file>: cannot read: ...`` or ``<file>: gzip ...`` for a broken stream.
+    """
+    name = os.fspath(path)
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise MagslamError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    if not data.startswith(GZIP_MAGIC):
+        return data
+    if len(data) < 18:
+        raise MagslamError(f"{name}: gzip stream of {len(data)} bytes is truncated (expected at least 18)")
+    declared = int.from_bytes(data[-4:], "little")
+    inflater = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
+    try:
+        out = inflater.decompress(data, declared + 1)
+    except zlib.error as exc:
+        raise MagslamError(f"{name}: gzip stream is corrupt ({exc})") from None
+    if len(out) > declared or inflater.unconsumed_tail:
+        raise MagslamError(f"{name}: gzip stream inflates past the {declared} bytes its trailer declares "
+                           "(a multi-member or hostile file; gunzip it first)")
+    if not inflater.eof:
+        raise MagslamError(f"{name}: gzip stream is truncated after {len(out)} bytes")
+    return out
 
 
 def parse_float(token: str) -> float:

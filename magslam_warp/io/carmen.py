@@ -57,7 +57,7 @@ from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, interpolate, linspace_angles, make_recording,
-                                     motion_from_poses, parse_float)
+                                     motion_from_poses, parse_float, read_input_bytes)
 from magslam_warp.recording import Recording
 
 DEFAULT_RANGE_MAX = 80.0
@@ -91,10 +91,7 @@ def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = 
         raise MagslamError(f"{os.fspath(path)}: laser must be 'front' or 'rear', got {laser!r}")
     if motion not in ("auto", "odom", "poses"):
         raise MagslamError(f"{os.fspath(path)}: motion must be 'auto', 'odom' or 'poses', got {motion!r}")
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    data = read_input_bytes(path)          # gunzips ``.log.gz`` (capped by the declared size)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:

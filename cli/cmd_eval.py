@@ -1,0 +1,179 @@
+"""The `eval` command: the filter's absolute trajectory error on recordings with reference poses."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from magslam_warp.cli.common import error_boundary
+from magslam_warp.errors import MagslamError
+
+
+def parse_config_overrides(pairs: list[str]):
+    """``["particle_count=30", "laser_model=beam"]`` -> FilterConfig changes, typed like the defaults.
+
+    Raises:
+        MagslamError: A pair without ``=``, an unknown field or a value that is not of the field's type.
+    """
+    from magslam_warp.engine import FilterConfig
+
+    defaults = {f.name: f.default for f in dataclasses.fields(FilterConfig)}
+    changes: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key:
+            raise MagslamError(f"--set {pair!r}: expected FIELD=VALUE")
+        if key not in defaults:
+            raise MagslamError(f"--set {key}: not a FilterConfig field (see `magslam-warp eval --help`)")
+        kind = type(defaults[key])
+        value = value.strip()
+        try:
+            if kind is bool:
+                if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError
+                changes[key] = value.lower() in ("true", "1", "yes")
+            elif kind is int:
+                changes[key] = int(value.replace("_", ""))
+            elif kind is float:
+                changes[key] = float(value)
+            else:
+                changes[key] = value
+        except ValueError:
+            raise MagslamError(f"--set {key}={value!r}: expected a {kind.__name__}") from None
+    return FilterConfig().replace(**changes)
+
+
+def _seeds(text: str) -> list[int]:
+    """``"3"`` -> [0, 1, 2]; ``"0,4,7"`` -> [0, 4, 7]."""
+    try:
+        if "," in text:
+            seeds = [int(s) for s in text.split(",") if s.strip()]
+        else:
+            n = int(text)
+            if not 1 <= n <= 1000:
+                raise MagslamError(f"--seeds {n}: expected 1 .. 1000 seeds, or a comma-separated list")
+            seeds = list(range(n))
+    except ValueError:
+        raise MagslamError(f"--seeds {text!r}: expected a count or a comma-separated list of seeds") from None
+    if not seeds or len(set(seeds)) != len(seeds) or any(not 0 <= s < 2**31 for s in seeds):
+        raise MagslamError(f"--seeds {text!r}: seeds must be distinct integers in [0, 2**31)")
+    return seeds
+
+
+def _name(path: Path) -> str:
+    name = path.name
+    for tail in (".gz",):
+        if name.endswith(tail):
+            name = name[: -len(tail)]
+    name = name.rsplit(".", 1)[0]
+    return name[: -len("_raw")] if name.endswith("_raw") else name
+
+
+def _write_outputs(result, out: Path, table: str) -> list[Path]:
+    from magslam_warp.atomic import atomic_write_text
+    from magslam_warp.evaluation.accuracy import csv_rows, to_json
+    from magslam_warp.outputs.tum import write_tum
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "accuracy.md", table)
+    atomic_write_text(out / "accuracy.json", json.dumps(to_json(result), indent=2) + "\n")
+    rows = csv_rows(result)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "accuracy.csv", buf.getvalue())
+    files = [out / "accuracy.md", out / "accuracy.json", out / "accuracy.csv"]
+    for r in result.runs:
+        path = out / f"{r.name}_{r.mode.replace('+', '-')}_seed{r.seed}.tum"
+        write_tum(path, result.times[r.name], r.trajectory, comment=f"magslam-warp eval: {r.name} seed {r.seed} "
+                                                                    f"mode {r.mode} (SLAM frame, not aligned)")
+        files.append(path)
+    return files
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `eval` command to the app."""
+
+    @app.command("eval")
+    @error_boundary
+    def eval_(
+        logs: Annotated[list[Path], typer.Argument(help="Recordings (text, MCAP, CARMEN, .log.gz) with reference "
+                                                        "poses: their own, or NAME_ref.txt / NAME_ref.tum beside "
+                                                        "NAME_raw.log(.gz), or --reference.")],
+        reference: Annotated[Optional[list[Path]], typer.Option(
+            "--reference", help="Reference poses per recording, in the order of the recordings (repeatable): "
+                                "'index timestamp x y theta' lines (by scan index) or TUM (by time).")] = None,
+        seeds: Annotated[str, typer.Option(help="Seeds: a count N (0..N-1) or a comma-separated list.")] = "3",
+        mode: Annotated[str, typer.Option(help="Filter mode: laser, laser+mag or mag.")] = "laser",
+        particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
+        device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",
+        steps: Annotated[Optional[int], typer.Option(help="Use only the first N scans of each recording.")] = None,
+        out: Annotated[Path, typer.Option(help="Folder for accuracy.md, accuracy.json, accuracy.csv and the "
+                                               "estimated trajectories (TUM).")] = Path("eval-out"),
+        set_: Annotated[Optional[list[str]], typer.Option(
+            "--set", help="FilterConfig override FIELD=VALUE, repeatable (e.g. --set max_range=20 "
+                          "--set laser_model=beam); see FilterConfig for the fields.")] = None,
+        option: Annotated[Optional[list[str]], typer.Option(
+            "--option", "-o", help="Reader option KEY=VALUE, repeatable (as for `info`).")] = None,
+        isolate: Annotated[bool, typer.Option(help="Run each seed in a fresh process, so its peak memory is "
+                                                   "its own.")] = True,
+    ) -> None:
+        """Absolute trajectory error (SE(2)-aligned over the whole run: RMSE, median, max) of the filter
+        over N seeds on each recording, beside raw odometry's, with each run's wall time and peak memory;
+        prints a Markdown table and writes it (Markdown, JSON, CSV) to --out."""
+        from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy, markdown_table
+        from magslam_warp.io import detect_format, load_recording, parse_reader_options
+        from magslam_warp.io.reference import find_reference, read_reference
+        from magslam_warp.warp_setup import quiet_warp
+
+        quiet_warp()
+        config = parse_config_overrides(set_ or [])
+        if particles is not None:
+            config = config.replace(particle_count=particles,
+                                    hijack_particle_count=max(particles, config.hijack_particle_count))
+        seed_list = _seeds(seeds)
+        if reference and len(reference) != len(logs):
+            raise MagslamError(f"--reference given {len(reference)} times for {len(logs)} recordings; give one "
+                               "per recording, in order, or none")
+        if steps is not None and steps < 2:
+            raise MagslamError(f"--steps {steps}: expected at least 2")
+        cases, times = [], {}
+        for k, log in enumerate(logs):
+            fmt = detect_format(log)
+            rec = load_recording(log, format=fmt, **parse_reader_options(fmt, option or []))
+            ref_path = reference[k] if reference else find_reference(log)
+            name = _name(log)
+            if ref_path is not None:
+                ref = read_reference(ref_path, rec)
+                pose, assoc = ref.pose, f"{ref.association}: {Path(ref.source).name}"
+            elif rec.pose is not None:
+                pose, assoc = rec.pose.astype(float), f"the recording's {rec.pose_kind.replace('_', ' ')} poses"
+            else:
+                raise MagslamError(f"{log}: no reference poses (none in the file, no {name}_ref.txt or "
+                                   f"{name}_ref.tum beside it); give --reference FILE")
+            if steps is not None and steps < rec.step_count:
+                rec, pose = rec.slice(0, steps), pose[:steps]
+            if name in times:
+                name = f"{name}#{k}"
+            cases.append(AccuracyCase(name, rec, pose, assoc))
+            times[name] = rec.time
+
+        def progress(run):
+            typer.echo(f"eval: {run.name} seed {run.seed}: ATE {run.ate.rmse_m:.3f} m in {run.wall_s:.1f} s, "
+                       f"peak {run.peak_rss_mb:.0f} MB", err=True)
+
+        result = evaluate_accuracy(cases, config, seed_list, mode=mode, device=device, isolate=isolate,
+                                   progress=progress)
+        result.times = times
+        table = markdown_table(result)
+        files = _write_outputs(result, out, table)
+        typer.echo(table)
+        typer.echo(f"wrote {len(files)} files to {out}")

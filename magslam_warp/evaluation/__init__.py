@@ -1,0 +1,1 @@
+"""Evaluation: measures of a run against reference poses (alignment, trajectory error, ...)."""

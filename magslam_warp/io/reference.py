@@ -1,0 +1,151 @@
+"""Reference poses kept beside a recording: ``NAME_ref.txt`` (one per scan) or a TUM trajectory.
+
+Two layouts are read:
+
+* **Index**: ``index timestamp x y theta`` per line, ``index`` the 0-based scan number of the
+  recording (the layout of the Radish logs' ``NAME_ref.txt``: one line per ``FLASER``, in order).
+  Poses are associated by scan index, so the file stays usable where the log's time stamps are not.
+* **TUM**: ``timestamp tx ty tz qx qy qz qw`` per line (planar: the rotation is about z). Poses are
+  associated by time: a scan takes the reference pose interpolated at its stamp, when a reference
+  stamp lies within ``max_gap`` on each side. Where the recording's stamps had to be replaced
+  (``metadata["time_repair"]`` is ``clock``) and the file has one pose per scan, they are
+  associated by index instead, with a warning.
+
+Lines starting with ``#`` and blank lines are skipped. :func:`find_reference` picks
+``NAME_ref.txt`` / ``NAME_ref.tum`` beside ``NAME_raw.log(.gz)`` (or ``NAME.log``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError, input_error
+from magslam_warp.io._common import interpolate, parse_float, read_input_bytes
+from magslam_warp.recording import Recording
+
+REFERENCE_SUFFIXES = ("_ref.txt", "_ref.tum")
+DEFAULT_MAX_GAP_S = 1.0
+"""Largest gap [s] between reference stamps that a time association interpolates over."""
+
+
+@dataclass(frozen=True)
+class ReferencePoses:
+    """Reference poses associated with a recording's scans.
+
+    Attributes:
+        pose: (x [m], y [m], yaw [rad]) per recording step, shape (steps, 3), float64, NaN where
+            the reference has no pose for that scan.
+        association: ``"index"`` or ``"time"``: how rows were matched to scans.
+        source: The file the poses came from.
+    """
+
+    pose: np.ndarray
+    association: str
+    source: str
+
+    @property
+    def matched(self) -> int:
+        """Scans with a reference pose."""
+        return int(np.all(np.isfinite(self.pose), axis=1).sum())
+
+
+def find_reference(log: str | os.PathLike) -> Path | None:
+    """``NAME_ref.txt`` or ``NAME_ref.tum`` beside ``NAME_raw.log(.gz)`` / ``NAME.log``, or None."""
+    log = Path(log)
+    name = log.name
+    for ext in (".gz",):
+        if name.lower().endswith(ext):
+            name = name[: -len(ext)]
+    stem = name.rsplit(".", 1)[0] if "." in name else name
+    bases = [stem[: -len("_raw")]] if stem.endswith("_raw") else []
+    bases.append(stem)
+    for base in bases:
+        for suffix in REFERENCE_SUFFIXES:
+            candidate = log.with_name(base + suffix)
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def _rows(path: Path) -> list[tuple[int, list[float]]]:
+    data = read_input_bytes(path)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise input_error(path, "not UTF-8 text (expected reference poses)") from None
+    rows = []
+    width = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        tokens = line.split()
+        if not tokens or tokens[0].startswith("#"):
+            continue
+        if len(tokens) not in (5, 8):
+            raise input_error(path, f"expected 5 numbers (index timestamp x y theta) or 8 (TUM: timestamp tx ty "
+                                    f"tz qx qy qz qw), got {len(tokens)}", line=number)
+        if width is not None and len(tokens) != width:
+            raise input_error(path, f"{len(tokens)} numbers after lines of {width}", line=number)
+        width = len(tokens)
+        try:
+            values = [parse_float(t) for t in tokens]
+        except ValueError:
+            raise input_error(path, "expected numbers", line=number) from None
+        if not all(math.isfinite(v) for v in values):
+            raise input_error(path, "holds a non-finite value", line=number)
+        rows.append((number, values))
+    if not rows:
+        raise input_error(path, "no reference poses found")
+    return rows
+
+
+def read_reference(path: str | os.PathLike, recording: Recording, *,
+                   max_gap: float = DEFAULT_MAX_GAP_S) -> ReferencePoses:
+    """Reference poses of ``recording``'s scans from ``path`` (index or TUM layout, see the module).
+
+    Raises:
+        MagslamError: ``<file>:<line>: ...`` for a malformed line, an index outside the
+            recording or out of order, a non-planar quaternion, or no scan matched.
+    """
+    path = Path(path)
+    rows = _rows(path)
+    steps = recording.step_count
+    pose = np.full((steps, 3), np.nan)
+    if len(rows[0][1]) == 5:
+        last = -1
+        for number, (index, _t, x, y, th) in rows:
+            k = int(index)
+            if k != index or not last < k < steps:
+                raise input_error(path, f"scan index {index:g} must be an integer in ({last}, {steps}): increasing "
+                                        f"and below the recording's {steps} scans", line=number)
+            pose[k] = (x, y, th)
+            last = k
+        return ReferencePoses(pose, "index", os.fspath(path))
+    t = np.empty(len(rows))
+    ref = np.empty((len(rows), 3))
+    for i, (number, (stamp, x, y, z, qx, qy, qz, qw)) in enumerate(rows):
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if abs(norm - 1.0) > 1e-3 or math.hypot(qx, qy) > 1e-3:
+            raise input_error(path, "quaternion must be unit length and about z (planar poses expected)", line=number)
+        if i and stamp < t[i - 1]:
+            raise input_error(path, "time stamps go backwards", line=number)
+        t[i], ref[i] = stamp, (x, y, 2.0 * math.atan2(qz, qw))
+    if recording.metadata.get("time_repair") == "clock":
+        if len(rows) != steps:
+            raise MagslamError(f"{os.fspath(path)}: the recording's time stamps were replaced by a derived clock, "
+                               f"so poses are matched by scan index, but the file has {len(rows)} poses for "
+                               f"{steps} scans")
+        warnings.warn(f"{os.fspath(path)}: the recording's time stamps are unusable; TUM poses matched by scan "
+                      "index", stacklevel=2)
+        return ReferencePoses(ref, "index", os.fspath(path))
+    pose = interpolate(t, ref, recording.time, angle_columns=(2,), max_gap=max_gap)
+    out = ReferencePoses(pose, "time", os.fspath(path))
+    if out.matched == 0:
+        raise MagslamError(f"{os.fspath(path)}: no reference stamp within {max_gap:g} s of any scan "
+                           f"(reference {t[0]:.3f} .. {t[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
+                           f"{recording.time[-1]:.3f} s)")
+    return out
