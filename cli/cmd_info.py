@@ -32,6 +32,16 @@ def _text(summary: dict, path: str) -> str:
         ("extent", f"x {e['x_min']:.2f} .. {e['x_max']:.2f} m, y {e['y_min']:.2f} .. {e['y_max']:.2f} m "
                    f"({s['path_source']})"),
     ]
+    if s.get("time_source"):
+        rows.append(("time", s["time_source"]))
+    if s.get("no_return_source"):
+        rows.append(("no return from", s["no_return_source"]))
+    if s.get("pose_source"):
+        rows.append(("poses", s["pose_source"]))
+    if s.get("laser_offset_m"):
+        rows.append(("laser offset", f"{s['laser_offset_m']:g} m ahead of the robot centre"))
+    for k, line in enumerate(s.get("repairs") or []):
+        rows.append(("repaired" if k == 0 else "", line))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 

@@ -70,7 +70,8 @@ def test_laser_line_odometry_gives_the_motion_without_odom(tmp_path):
              flaser(2.0, r, (0.2, 0, 0.3), (0.2, 0, 0.3)),
              flaser(2.5, r, (0.1, 0, 0.3), (0.1, 0, 0.3))]  # moved backwards along -x while facing ~+x
     rec = read_carmen(write(tmp_path, lines))
-    np.testing.assert_allclose(rec.control[:, 1], [0, 0.4, 0, -0.2], atol=1e-6)
+    # the arc that turns by 0.1 rad and ends 0.2 m away is 0.2 * 0.05 / sin(0.05) long
+    np.testing.assert_allclose(rec.control[:, 1], [0, 0.4 * 0.05 / np.sin(0.05), 0, -0.2], atol=1e-6)
     np.testing.assert_allclose(rec.control[:, 2], [0, 0.2, 0.4, 0], atol=1e-6)
     assert rec.pose is None  # laser pose == odometry pose: not a corrected log
     # FLASER with 5 beams and no PARAMs: CARMEN's guess, 180 deg evenly from -90 deg
@@ -196,7 +197,6 @@ def test_180_deg_carmen_guess_matches_default_and_writer_adds_no_angle_params(tm
     ("flaser 3 1 2 3", r"run\.log:2: expected a CARMEN message name \(FLASER, ROBOTLASER1, ODOM, TRUEPOS, PARAM, "
                        r"\.\.\.\), got 'flaser'"),
     ("FLASER 1 5 0 0 0 0 0 0 2 h 2", r"run\.log:2: FLASER has 1 readings, expected at least 2"),
-    ("FLASER 3 1 2 3 0 0 0 0 0 0 0.5 h 1", r"run\.log:2: laser time stamp goes backwards \(0\.5 after 1\.0\)"),
     ("ROBOTLASER1 0 -1 2 1 0 0.01 0 3 1 2 3 0 0 0 0 0 0 0 0 0 0 0 0 2 h 2",
      r"run\.log:2: ROBOTLASER1 needs angular_res > 0 and max_range > 0"),
     ("ROBOTLASER1 0 -1 2 1 8 0.01 0 3 1 2 3 30 0 0 0 0 0 0 0 0 0 0 0 0 2 h 2",

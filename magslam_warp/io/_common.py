@@ -153,9 +153,14 @@ def interpolate(t_src: np.ndarray, values: np.ndarray, t_query: np.ndarray, *,
 def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """Forward speed [m/s] and turn rate [rad/s] per step from consecutive poses (x, y, yaw).
 
-    The speed is the travelled distance over dt, negative when the displacement points
-    backwards relative to the previous heading; the turn rate is the wrapped yaw change over dt.
-    Step 0 and steps with dt <= 0 get zero motion.
+    The inverse of the motion model's exact arc (:func:`magslam_warp.recording.integrate_arc`): a
+    constant-speed, constant-turn-rate arc that turns by the yaw change ``dyaw`` and ends at the
+    next position has the chord as its straight-line distance, so its length is
+    ``chord * (dyaw / 2) / sin(dyaw / 2)``; the speed is that length over dt, negative when the
+    chord points backwards relative to the arc's mid heading ``yaw + dyaw / 2``. Integrating the
+    result reproduces the poses wherever the displacement lies along that mid heading (a wheeled
+    robot's odometry); the plain chord over dt would fall short on every turning step. The turn
+    rate is the wrapped yaw change over dt. Step 0 and steps with dt <= 0 get zero motion.
 
     Returns:
         Array (steps, 2) float64: speed, turn rate.
@@ -167,13 +172,17 @@ def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
         return out
     dt = np.diff(time)
     d = np.diff(poses[:, :2], axis=0)
-    heading = poses[:-1, 2]
-    forward = d[:, 0] * np.cos(heading) + d[:, 1] * np.sin(heading)
-    dist = np.hypot(d[:, 0], d[:, 1])
     dyaw = wrap_angle(np.diff(poses[:, 2]))
+    half = 0.5 * dyaw
+    mid = poses[:-1, 2] + half
+    forward = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)
+    chord = np.hypot(d[:, 0], d[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        arc = np.where(np.abs(half) > 1e-9, half / np.sin(half), 1.0)
+    length = chord * arc
     good = dt > 0
     safe = np.where(good, dt, 1.0)
-    out[1:, 0] = np.where(good, np.where(forward < 0, -dist, dist) / safe, 0.0)
+    out[1:, 0] = np.where(good, np.where(forward < 0, -length, length) / safe, 0.0)
     out[1:, 1] = np.where(good, dyaw / safe, 0.0)
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
 

@@ -48,8 +48,9 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from collections import Counter
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,9 +59,22 @@ from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, interpolate, linspace_angles, make_recording,
                                      motion_from_poses, parse_float, read_input_bytes)
-from magslam_warp.recording import Recording
+from magslam_warp.recording import Recording, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
+"""No-return threshold [m] when neither a PARAM nor the data name one (CARMEN's SICK default)."""
+DEFAULT_MAX_T_VEL = 0.5
+"""Robot speed limit [m/s] for the derived clock without PARAM robot_max_t_vel (a B21 / Pioneer)."""
+DEFAULT_MAX_R_VEL = 0.8
+"""Robot turn-rate limit [rad/s] for the derived clock without PARAM robot_max_r_vel."""
+CLOCK_QUANTILE = 95.0
+"""The derived clock's period lets the robot reach its velocity limit in this percentile of its moves."""
+TIME_POLICIES = ("repair", "strict")
+READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs",
+                   "laser_offset_m")
+"""Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
+POSE_TOLERANCE_M = 1e-3
+"""Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
 
@@ -74,13 +88,21 @@ def carmen_guess_angles(count: int) -> np.ndarray:
     return (-np.pi / 2 + inc * np.arange(count)).astype(np.float32)
 
 
-def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = "auto", **options) -> Recording:
-    """Read a CARMEN log (see the module docstring for what becomes what).
+def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = "auto", time: str = "repair",
+                clock_period: float = 0.0, **options) -> Recording:
+    """Read a CARMEN log (see the module docstring for what becomes what and what is repaired).
+
+    Each repair is reported once, as a ``UserWarning`` that names the file, what was done and to
+    how many scans, and is listed in ``metadata["repairs"]`` (``info`` shows it).
 
     Args:
-        path: The ``.log`` / ``.clf`` file.
+        path: The ``.log`` / ``.clf`` file (or ``.log.gz``).
         laser: ``"front"`` (FLASER / ROBOTLASER1) or ``"rear"`` (RLASER / ROBOTLASER2).
         motion: ``"auto"``, ``"odom"`` (ODOM velocities) or ``"poses"`` (laser-line odometry).
+        time: ``"repair"`` (default: repair stamps that go backwards, repeat while the robot
+            moves, or have no usable resolution) or ``"strict"`` (refuse such a log).
+        clock_period: Seconds per ODOM message (per scan in a log without ODOM) of the clock that
+            replaces unusable stamps; 0 derives it from the robot's velocity limits.
 
     Raises:
         MagslamError: ``<file>:<line>: <what was expected>`` for a malformed known message.
@@ -91,17 +113,31 @@ def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = 
         raise MagslamError(f"{os.fspath(path)}: laser must be 'front' or 'rear', got {laser!r}")
     if motion not in ("auto", "odom", "poses"):
         raise MagslamError(f"{os.fspath(path)}: motion must be 'auto', 'odom' or 'poses', got {motion!r}")
+    if time not in TIME_POLICIES:
+        raise MagslamError(f"{os.fspath(path)}: time must be 'repair' or 'strict', got {time!r}")
+    if not (np.isfinite(clock_period) and clock_period >= 0):
+        raise MagslamError(f"{os.fspath(path)}: clock_period must be >= 0 s, got {clock_period!r}")
     data = read_input_bytes(path)          # gunzips ``.log.gz`` (capped by the declared size)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
         text = data.decode("latin-1")  # old logs carry odd host names; numbers are ASCII anyway
-    return _CarmenParser(path, laser, motion).parse(text)
+    parser = _CarmenParser(path, laser, motion, time, clock_period)
+    rec = parser.parse(text)
+    for line in parser.repairs:
+        warnings.warn(f"{os.fspath(path)}: {line}", stacklevel=2)
+    return rec
 
 
 class _CarmenParser:
-    def __init__(self, path, laser: str, motion: str):
+    def __init__(self, path, laser: str, motion: str, time_policy: str = "repair", clock_period: float = 0.0):
         self.path = path
+        self.time_policy = time_policy
+        self.clock_period = float(clock_period)
+        self.repairs: list[str] = []
+        self.scan_odom: list[int] = []  # ODOM messages read before each scan (file order)
+        self.hijack_lines: list[int] = []
+        self.doubled_hijacks = 0
         self.laser_names = LASER_TYPES[laser]
         self.laser = laser
         self.motion = motion
@@ -128,7 +164,7 @@ class _CarmenParser:
             kind = tokens[0]
             if kind.startswith("#"):
                 if " ".join(tokens).lstrip("#").strip().upper() == "HIJACK":
-                    self.hijack_next = True
+                    self._mark_hijack(number)
                 continue
             if kind in ("FLASER", "RLASER"):
                 if kind == self.laser_names[0]:
@@ -142,6 +178,7 @@ class _CarmenParser:
                     self.skipped[kind] += 1
             elif kind == "ODOM":
                 v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
+                self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
                 self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
             elif kind == "TRUEPOS":
                 v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
@@ -152,7 +189,7 @@ class _CarmenParser:
                     raise self.err(number, "PARAM needs a name and a value")
                 self.params[tokens[1]] = tokens[2]
             elif kind == "HIJACK":
-                self.hijack_next = True
+                self._mark_hijack(number)
             elif _MESSAGE_NAME.match(kind):
                 self.skipped[kind] += 1
             else:
@@ -161,7 +198,19 @@ class _CarmenParser:
         if not self.scans:
             names = " or ".join(self.laser_names)
             raise self.err(max(1, text.count("\n")), f"no {names} messages found (expected a CARMEN laser log)")
+        if self.hijack_next:
+            self.repairs.append(f"HIJACK at line {self.hijack_lines[-1]} follows the last laser scan: there is no "
+                                "scan for it to flag; ignored")
+        if self.doubled_hijacks:
+            self.repairs.append(f"{self.doubled_hijacks} HIJACK mark(s) repeat one before the same scan; a scan "
+                                "can follow one hijack only, so each run of marks counts once")
         return self._build()
+
+    def _mark_hijack(self, number: int) -> None:
+        if self.hijack_next:
+            self.doubled_hijacks += 1
+        self.hijack_next = True
+        self.hijack_lines.append(number)
 
     # --- messages --------------------------------------------------------------------------
     def _floats(self, number: int, tokens: list[str], start: int, count: int, what: str,
@@ -210,15 +259,28 @@ class _CarmenParser:
         self.scans.append(ranges)
         self.scan_rows.append((ts, *laser_pose, *odom_pose))
         self.scan_line.append(number)
+        self.scan_odom.append(len(self.odom))
         self.configs.append(config)
         self.hijack.append(self.hijack_next)
         self.hijack_next = False
+
+    def _check_tail(self, number: int, tokens: list[str], at: int, what: str) -> None:
+        """A message ends with ``ipc_timestamp ipc_hostname logger_timestamp`` after its fields at
+        ``[.., at)``: at most those three fields may follow (older logs drop the last two)."""
+        extra = len(tokens) - at
+        if extra > 3:
+            raise self.err(number, f"{tokens[0]} has {extra} fields after '{what}', expected 'ipc_timestamp "
+                                   f"ipc_hostname logger_timestamp' (3): a reading count that is too small?")
 
     def _flaser(self, number: int, tokens: list[str]) -> None:
         n = self._count(number, tokens, 1, "reading count")
         ranges = self._ranges(number, tokens, 2, n)
         v = self._floats(number, tokens, 2 + n, 7, f"{tokens[0]} n r1..rn x y theta odom_x odom_y odom_theta "
                                                    "timestamp", nan_ok=(0, 1, 2))
+        if len(tokens) - (2 + n + 6) > 3:
+            raise self.err(number, f"{tokens[0]} declares {n} readings but has {len(tokens) - 2 - n} fields after "
+                                   "them, expected 9 (x y theta odom_x odom_y odom_theta ipc_timestamp "
+                                   "ipc_hostname logger_timestamp)")
         self._add_scan(number, ranges, v[6], v[0:3], v[3:6], None)
 
     def _robotlaser(self, number: int, tokens: list[str]) -> None:
@@ -229,6 +291,7 @@ class _CarmenParser:
         at = 10 + n + m
         v = self._floats(number, tokens, at, 12, "... laser_x laser_y laser_theta robot_x robot_y robot_theta "
                                                  "tv rv forward_safety side_safety turn_axis timestamp")
+        self._check_tail(number, tokens, at + 11, f"{tokens[0]} ... turn_axis")
         start, res, max_range = head[1], head[3], head[4]
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
@@ -247,7 +310,14 @@ class _CarmenParser:
             raise MagslamError(f"{os.fspath(self.path)}: PARAM {name} must be finite")
         return value
 
-    def _geometry(self) -> tuple[np.ndarray, float]:
+    def _first_param(self, *names: str) -> tuple[str, float] | tuple[None, None]:
+        for name in names:
+            value = self._param_float(name)
+            if value is not None:
+                return name, value
+        return None, None
+
+    def _geometry(self) -> np.ndarray:
         n = self.beams
         side = self.laser
         config = self.configs[0]
@@ -260,73 +330,413 @@ class _CarmenParser:
             if angles.size != n:
                 raise MagslamError(f"{os.fspath(self.path)}: PARAM magslam_beam_angles lists {angles.size} "
                                    f"angles, the scans have {n} readings")
-        elif config is not None:
-            angles = (config[0] + config[1] * np.arange(n)).astype(np.float32)
-        elif self._param_float(f"laser_{side}_laser_fov") is not None:
-            fov = np.radians(self._param_float(f"laser_{side}_laser_fov"))
-            res = self._param_float(f"laser_{side}_laser_resolution")
-            if res is not None:
-                inc = np.radians(res)
-                angles = (-fov / 2 + inc * np.arange(n)).astype(np.float32)
-            else:
-                angles = linspace_angles(-fov / 2, fov / 2, n)
-        elif "magslam_angle_min" in self.params and "magslam_angle_max" in self.params:
-            angles = linspace_angles(self._param_float("magslam_angle_min"), self._param_float("magslam_angle_max"), n)
-        else:
-            angles = carmen_guess_angles(n)
-        range_max = self._param_float(f"robot_{side}_laser_max")
+            return angles
         if config is not None:
-            range_max = config[2]
-        return angles, DEFAULT_RANGE_MAX if range_max is None else range_max
+            return (config[0] + config[1] * np.arange(n)).astype(np.float32)
+        fov = self._first_param(f"laser_{side}_laser_fov", f"laser_{side}laser_fov")
+        res = self._first_param(f"laser_{side}_laser_resolution", f"laser_{side}laser_resolution")
+        if fov[0] is not None or res[0] is not None:
+            return self._param_angles(fov, res, n)
+        if "magslam_angle_min" in self.params and "magslam_angle_max" in self.params:
+            return linspace_angles(self._param_float("magslam_angle_min"), self._param_float("magslam_angle_max"), n)
+        return carmen_guess_angles(n)
+
+    def _param_angles(self, fov: tuple, res: tuple, n: int) -> np.ndarray:
+        """Beam angles from PARAM field of view and resolution, each in degrees (CARMEN's
+        ``carmen.ini`` convention) or radians (as some logs write the field of view), whichever
+        fits the beam count; see :func:`scan_geometry`."""
+        geometry = scan_geometry(n, fov[1], res[1])
+        for label, (name, value), unit in (("field of view", fov, geometry.fov_unit),
+                                           ("resolution", res, geometry.res_unit)):
+            if name is not None and unit == "rad":
+                self.repairs.append(f"PARAM {name} {value:g} read as radians ({np.degrees(value):.4g} deg): as "
+                                    f"degrees it would not fit {n} beams" + (f" at {res[1]:g} deg" if
+                                                                             label == "field of view" and
+                                                                             res[0] is not None else ""))
+        if geometry.mismatch:
+            self.repairs.append(f"PARAM {fov[0]} {fov[1]:g} and {res[0]} {res[1]:g} do not fit {n} beams "
+                                f"({n - 1} x {np.degrees(geometry.increment):.4g} deg = "
+                                f"{np.degrees((n - 1) * geometry.increment):.4g} deg against a field of view of "
+                                f"{np.degrees(geometry.fov):.4g} deg); using the resolution, centred on the "
+                                "forward axis")
+        return geometry.angles
+
+    def _ranges_limits(self, ranges: np.ndarray) -> tuple[float, float, str]:
+        """(range_max, no_return, where they came from) for the scans."""
+        side = self.laser
+        config = self.configs[0]
+        name = f"robot_{side}_laser_max"
+        range_max = self._param_float(name)
+        if config is not None:
+            range_max, source = config[2], f"{self.laser_names[1]} max_range"
+        elif range_max is not None:
+            source = f"PARAM {name}"
+        else:
+            spike = find_no_return(ranges)
+            if spike is not None:
+                range_max = spike.threshold
+                source = (f"data: {spike.count} readings ({100 * spike.fraction:.2f} %) at "
+                          f"{spike.low:g}..{spike.high:g} m and none in [{spike.gap_from:g}, {spike.low:g}) m")
+            else:
+                range_max, source = DEFAULT_RANGE_MAX, "default (no PARAM, no spike at a maximum in the data)"
+        no_return = self._param_float("magslam_no_return")
+        if no_return is None:
+            flat = ranges[np.isfinite(ranges)]
+            above = flat[flat >= np.float32(range_max)]
+            if above.size:
+                values, counts = np.unique(above, return_counts=True)
+                no_return = float(values[np.argmax(counts)])
+            else:
+                no_return = range_max
+        return float(range_max), float(max(no_return, range_max)), source
+
+    def _pose_frame(self, laser_pose: np.ndarray, odom_pose: np.ndarray) -> tuple[bool, float, str]:
+        """(corrected?, laser offset [m], why): whether the laser-line poses are a corrected solution.
+
+        A raw log's laser pose is its odometry pose shifted by the front-laser offset along the
+        heading. Poses that agree with that (to the printed precision) at every scan are raw; a
+        constant shift in the robot frame that no PARAM declares is taken as the offset.
+        """
+        name = f"robot_{self.laser}laser_offset"
+        offset = self._param_float(name) or 0.0
+        n = laser_pose.shape[0]
+        c, s = np.cos(odom_pose[:, 2]), np.sin(odom_pose[:, 2])
+        dx, dy = laser_pose[:, 0] - odom_pose[:, 0], laser_pose[:, 1] - odom_pose[:, 1]
+        body = np.column_stack([c * dx + s * dy, -s * dx + c * dy])
+        dyaw = np.abs(wrap_angle(laser_pose[:, 2] - odom_pose[:, 2]))
+        dev = np.hypot(body[:, 0] - offset, body[:, 1])
+        differ = ~((dev <= POSE_TOLERANCE_M) & (dyaw <= POSE_TOLERANCE_M))   # a NaN laser pose differs
+        said = f"the {offset:g} m laser offset of PARAM {name}" if name in self.params else "no laser offset"
+        if not differ.any():
+            return False, offset, (f"raw odometry: the laser-line poses equal the odometry shifted by {said} at all "
+                                   f"{n} scans")
+        finite = np.all(np.isfinite(laser_pose), axis=1)
+        if finite.all() and n >= 2:
+            med = np.median(body, axis=0)
+            spread = np.hypot(body[:, 0] - med[0], body[:, 1] - med[1])
+            if spread.max() <= POSE_TOLERANCE_M and dyaw.max() <= POSE_TOLERANCE_M and abs(med[1]) <= POSE_TOLERANCE_M:
+                if self.configs[0] is None:      # ROBOTLASER lines carry laser and robot pose: an offset is normal
+                    self.repairs.append(f"laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m along "
+                                        f"the heading at all {n} scans, where {said} is declared: read as raw "
+                                        f"odometry with a {med[0]:.3g} m laser offset")
+                return False, float(med[0]), (f"raw odometry: the laser-line poses equal the odometry shifted by a "
+                                              f"constant {med[0]:.3g} m along the heading at all {n} scans")
+        worst = float(np.nanmax(dev)) if np.isfinite(dev).any() else float("nan")
+        return True, offset, (f"corrected: the laser-line poses differ from the odometry (shifted by {said}) by up "
+                              f"to {worst:.3g} m / {np.degrees(np.nanmax(dyaw)) if np.isfinite(dyaw).any() else 0:.3g}"
+                              f" deg at {int(differ.sum())} of {n} scans; they are the reference poses")
+
+    def _clock(self, stamps: np.ndarray, moved: np.ndarray) -> tuple[np.ndarray, str]:
+        """Scan times after the time policy (see the module docstring), and what was done."""
+        n = stamps.size
+        distinct = np.unique(stamps).size
+        steps = np.diff(stamps)
+        if n >= 3 and distinct * 2 < n:
+            if self.time_policy == "strict":
+                raise MagslamError(f"{os.fspath(self.path)}: laser time stamps have no usable resolution ({distinct} "
+                                   f"distinct values for {n} scans); -o time=repair derives a clock from the odometry")
+            return self._derived_clock(stamps, distinct)
+        backwards = steps < 0
+        stalled = (steps == 0) & moved[1:]
+        bad = backwards | stalled
+        if not bad.any():
+            return stamps, "as logged"
+        first = int(np.flatnonzero(bad)[0]) + 1
+        if self.time_policy == "strict":
+            line = self.scan_line[first]
+            if backwards.any():
+                k = int(np.flatnonzero(backwards)[0]) + 1
+                raise self.err(self.scan_line[k], "laser time stamp goes backwards "
+                                                  f"({float(stamps[k])!r} after {float(stamps[k - 1])!r})")
+            raise self.err(line, f"laser time stamp repeats ({float(stamps[first])!r}) while the robot moves: "
+                                 "dt = 0 would drop the motion")
+        fixed = repair_stamps(stamps, bad)
+        what = []
+        if backwards.any():
+            what.append(f"go backwards at {int(backwards.sum())}")
+        if stalled.any():
+            what.append(f"repeat while the robot moves at {int(stalled.sum())}")
+        self.repairs.append(f"laser time stamps {' and '.join(what)} of {n} scans (first at line "
+                            f"{self.scan_line[first]}): each set just after its predecessor, evenly before the next "
+                            "good stamp (-o time=strict refuses such a log)")
+        return fixed, "stamps"
+
+    def _derived_clock(self, stamps: np.ndarray, distinct: int) -> tuple[np.ndarray, str]:
+        """A clock for stamps without resolution: the ODOM stream's own stamps where they are usable,
+        else the count of ODOM messages (of scans, without ODOM) times a period derived from the
+        robot's velocity limits (``clock_period`` overrides it)."""
+        n = stamps.size
+        odom_t = np.array([r[0] for r in self.odom])
+        counts = np.array(self.scan_odom)
+        head = f"laser time stamps have no usable resolution ({distinct} distinct values for {n} scans): "
+        if odom_t.size >= n and np.unique(odom_t).size * 2 >= odom_t.size and np.all(np.diff(odom_t) >= 0):
+            at = np.clip(counts - 1, 0, odom_t.size - 1)
+            times = odom_t[at]
+            bad = np.zeros(n - 1, bool)
+            bad[:] = np.diff(times) <= 0
+            times = repair_stamps(times, bad) if bad.any() else times
+            self.repairs.append(head + "each scan takes the stamp of the ODOM message before it")
+            return times, "clock"
+        if self.odom:
+            ticks = counts.astype(np.float64)
+            poses = np.array([r[1:4] for r in self.odom])
+            unit = "ODOM message"
+        else:
+            ticks = np.arange(n, dtype=np.float64)
+            poses = np.array([r[4:7] for r in self.scan_rows])
+            unit = "scan"
+        period, why = self.clock_period, "given by clock_period"
+        if period <= 0:
+            v_name, v_max = "PARAM robot_max_t_vel", self._param_float("robot_max_t_vel")
+            w_name, w_max = "PARAM robot_max_r_vel", self._param_float("robot_max_r_vel")
+            if not v_max or v_max <= 0:
+                v_name, v_max = "default", DEFAULT_MAX_T_VEL
+            if not w_max or w_max <= 0:
+                w_name, w_max = "default", DEFAULT_MAX_R_VEL
+            period = clock_period_from_motion(poses, v_max, w_max)
+            why = (f"the robot reaches its limits of {v_max:g} m/s ({v_name}) or {w_max:g} rad/s ({w_name}) in "
+                   f"the top {100 - CLOCK_QUANTILE:g} % of its moves")
+        rel = ticks - ticks[0]
+        for i in range(1, n):                    # two scans between the same ODOM messages: half a period
+            if rel[i] <= rel[i - 1]:
+                rel[i] = rel[i - 1] + 0.5
+        times = float(stamps[0]) + rel * period
+        self.repairs.append(head + f"replaced by a clock of {period:.3g} s per {unit} ({why}); "
+                                   "reference poses are matched by scan index")
+        return times, "clock"
 
     def _build(self) -> Recording:
         rows = np.array(self.scan_rows, dtype=np.float64)
-        time = rows[:, 0]
-        bad = np.flatnonzero(np.diff(time) < 0)
-        if bad.size:
-            raise self.err(self.scan_line[int(bad[0]) + 1], "laser time stamp goes backwards "
-                                                           f"({float(time[bad[0] + 1])!r} after {float(time[bad[0]])!r})")
         laser_pose, odom_pose = rows[:, 1:4], rows[:, 4:7]
+        step = np.zeros(rows.shape[0], bool)
+        step[1:] = np.any(np.diff(odom_pose, axis=0) != 0, axis=1)
+        time, time_repair = self._clock(rows[:, 0], step)
         dt = np.zeros(time.size, np.float32)
         dt[1:] = np.diff(time).astype(np.float32)
         speed_turn = None
         if self.motion in ("auto", "odom") and self.odom:
             odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
             if self.motion == "odom" or np.any(odom[:, 4:6] != 0):
+                if time_repair == "clock":
+                    raise MagslamError(f"{os.fspath(self.path)}: the ODOM velocities cannot be matched to the scans: "
+                                       "the time stamps are unusable (use -o motion=poses)")
                 speed_turn = interpolate(odom[:, 0], odom[:, 4:6], time, outside="clamp")
         if speed_turn is None:
             if self.motion == "odom":
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
         pose, pose_kind = None, None
+        offset = 0.0
         if self.truepos:
             tp = np.array(sorted(self.truepos, key=lambda r: r[0]), dtype=np.float64)
             pose = interpolate(tp[:, 0], tp[:, 1:4], time, angle_columns=(2,))
             pose_kind = "ground_truth"
+            pose_source = "TRUEPOS messages (ground truth)"
         else:
-            offset = self._param_float(f"robot_{self.laser}laser_offset") or 0.0
-            raw = odom_pose.copy()
-            raw[:, 0] += offset * np.cos(odom_pose[:, 2])
-            raw[:, 1] += offset * np.sin(odom_pose[:, 2])
-            diff = np.abs(laser_pose - raw)
-            diff[:, 2] = np.abs((diff[:, 2] + np.pi) % (2 * np.pi) - np.pi)
-            if np.any(~(diff <= 1e-4)):  # a NaN laser pose also differs
+            corrected, offset, pose_source = self._pose_frame(laser_pose, odom_pose)
+            if corrected:
                 pose, pose_kind = laser_pose, "reference"
-        angles, range_max = self._geometry()
+        ranges = np.stack(self.scans)
+        angles = self._geometry()
+        range_max, no_return, no_return_source = self._ranges_limits(ranges)
         range_min = self._param_float("magslam_range_min")
-        no_return = self._param_float("magslam_no_return")
-        metadata = {"source": "carmen"}
+        metadata = {"source": "carmen", "time_repair": time_repair, "no_return_source": no_return_source,
+                    "pose_source": pose_source}
+        if offset:
+            metadata["laser_offset_m"] = f"{offset:g}"
+        if self.repairs:
+            metadata["repairs"] = "\n".join(self.repairs)
         if self.skipped:
             metadata["carmen_skipped"] = ",".join(f"{k}={v}" for k, v in sorted(self.skipped.items()))
         for key, value in self.params.items():
             if key.startswith("magslam_meta_"):
                 metadata[key[len("magslam_meta_"):]] = value.replace("\\s", " ")
         return make_recording(
-            self.path, time=time, ranges=np.stack(self.scans), beam_angles=angles,
-            range_min=0.0 if range_min is None else range_min, range_max=range_max,
-            no_return=range_max if no_return is None else no_return,
+            self.path, time=time, ranges=ranges, beam_angles=angles,
+            range_min=0.0 if range_min is None else range_min, range_max=range_max, no_return=no_return,
             control=np.column_stack([dt, speed_turn.astype(np.float32)]),
             hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata)
+
+
+@dataclass(frozen=True)
+class ScanGeometry:
+    """Beam angles from a field of view and a resolution, and how their units were read.
+
+    Attributes:
+        angles: Beam angles [rad], float32.
+        fov: Field of view [rad] (NaN when not given).
+        increment: Angle between beams [rad].
+        fov_unit: ``"deg"``, ``"rad"`` or None (not given).
+        res_unit: Likewise for the resolution.
+        mismatch: True when both were given and (beams - 1) x resolution is not the field of
+            view within one beam.
+    """
+
+    angles: np.ndarray
+    fov: float
+    increment: float
+    fov_unit: str | None
+    res_unit: str | None
+    mismatch: bool
+
+
+def scan_geometry(beams: int, fov: float | None, resolution: float | None) -> ScanGeometry:
+    """Beam angles for ``beams`` readings from a field of view and/or resolution of unknown units.
+
+    CARMEN's ``carmen.ini`` gives both in degrees (``laser_front_laser_fov 180``,
+    ``laser_front_laser_resolution 0.5``), but logs also carry the field of view in radians
+    (``3.14159``). Each reading is tried in both units and the pair for which (beams - 1) x
+    resolution matches the field of view within one beam wins, degrees first. Alone, a field of
+    view up to 2 pi is radians (a scanner of a few degrees with hundreds of beams does not exist)
+    and a resolution is degrees unless that makes the scan narrower than 1 deg. The scan starts
+    at -fov / 2 (CARMEN's convention, so 180 beams at 1 deg span -90..89 deg); without a field of
+    view it follows CARMEN's guess for the beam count when that has the same resolution, else it
+    is centred on the forward axis; when the two disagree it is centred at the resolution.
+
+    Raises:
+        MagslamError: A value that is not positive, or a scan wider than 360 deg.
+    """
+    for label, value in (("field of view", fov), ("resolution", resolution)):
+        if value is not None and not value > 0:
+            raise MagslamError(f"the laser {label} must be > 0, got {value:g}")
+    span = beams - 1
+    fov_options = [] if fov is None else [("deg", np.radians(fov))] + ([("rad", fov)] if fov <= 2 * np.pi + 1e-3
+                                                                        else [])
+    res_options = [] if resolution is None else [("deg", np.radians(resolution))] + (
+        [("rad", resolution)] if resolution * span <= 2 * np.pi + 1e-3 else [])
+    if fov_options and res_options:
+        best = None
+        for fu, fv in fov_options:
+            for ru, rv in res_options:
+                miss = abs(span * rv - fv)
+                if best is None or miss < best[0] - 1e-12:
+                    best = (miss, fu, fv, ru, rv)
+        miss, fov_unit, f, res_unit, inc = best
+        mismatch = miss > inc * (1 + 1e-6) + 1e-9
+        if mismatch:
+            fov_unit, f, res_unit, inc = "deg", np.radians(fov), "deg", np.radians(resolution)
+            angles = (inc * (np.arange(beams) - span / 2)).astype(np.float32)
+        else:
+            angles = (-f / 2 + inc * np.arange(beams)).astype(np.float32)
+    elif fov_options:
+        fov_unit, f = fov_options[-1]
+        res_unit, inc, mismatch = None, f / span, False
+        angles = linspace_angles(-f / 2, f / 2, beams)
+    else:
+        res_unit, inc = res_options[0]
+        if np.degrees(inc) * span < 1.0 and len(res_options) > 1:
+            res_unit, inc = res_options[1]
+        fov_unit, f, mismatch = None, float("nan"), False
+        guess = carmen_guess_angles(beams)
+        if abs(float(guess[1]) - float(guess[0]) - inc) <= 1e-6:
+            angles = guess                       # CARMEN's own layout for this beam count (180 beams: -90..89 deg)
+        else:
+            angles = (inc * (np.arange(beams) - span / 2)).astype(np.float32)
+    if inc * span > 2 * np.pi + 1e-3:
+        raise MagslamError(f"{beams} beams at {np.degrees(inc):g} deg span {np.degrees(inc * span):.1f} deg, over 360")
+    return ScanGeometry(angles, float(f), float(inc), fov_unit, res_unit, bool(mismatch))
+
+
+@dataclass(frozen=True)
+class NoReturnSpike:
+    """A cluster of readings at the scans' maximum that marks the sensor's no-return value.
+
+    Attributes:
+        threshold: Smallest reading of the cluster [m]: readings at or above it are no-returns.
+        low: Same as ``threshold`` [m].
+        high: Largest reading [m].
+        count: Readings in the cluster.
+        fraction: ``count`` over all finite readings.
+        gap_from: Lower end of the empty band below the cluster [m].
+    """
+
+    threshold: float
+    low: float
+    high: float
+    count: int
+    fraction: float
+    gap_from: float
+
+
+SPIKE_WIDTH = 0.01
+"""A no-return cluster spans at most this fraction of its value (51.05-51.10 m; 81.87-81.91 m)."""
+SPIKE_GAP = 0.1
+"""... and no reading lies within this fraction below it (a sensor's far returns thin out gradually)."""
+SPIKE_MIN_COUNT = 10
+"""... and it holds at least this many readings (one far wall seen a few times is not a spike)."""
+
+
+def find_no_return(ranges: np.ndarray) -> NoReturnSpike | None:
+    """The no-return value of a laser from its readings alone, or None.
+
+    A scanner reports "nothing within reach" as one fixed maximum (SICK LMS: 81.91 m in cm mode;
+    others 50, 51.05, 81.87 ...). In the data that is a spike: many readings packed within
+    :data:`SPIKE_WIDTH` of the overall maximum, with an empty band of :data:`SPIKE_GAP` below it,
+    holding at least :data:`SPIKE_MIN_COUNT` readings but under half of all (a scan of one constant
+    range is not a no-return).
+    """
+    flat = np.asarray(ranges, dtype=np.float64).ravel()
+    flat = flat[np.isfinite(flat) & (flat > 0)]
+    if flat.size == 0:
+        return None
+    top = float(flat.max())
+    low_edge = top * (1 - SPIKE_WIDTH)
+    cluster = flat[flat >= low_edge]
+    below = flat[flat < low_edge]
+    low = float(cluster.min())
+    gap_from = low * (1 - SPIKE_GAP)
+    if cluster.size < SPIKE_MIN_COUNT or cluster.size * 2 >= flat.size or below.size == 0:
+        return None
+    if float(below.max()) >= gap_from:
+        return None
+    return NoReturnSpike(float(np.float32(low)), float(np.float32(low)), float(np.float32(top)), int(cluster.size),
+                         cluster.size / flat.size, round(gap_from, 3))
+
+
+def repair_stamps(stamps: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Stamps with each bad one (``bad[i - 1]`` flags ``stamps[i]``) set just after its predecessor.
+
+    A run of bad stamps is spread evenly between the last good stamp before it and the first
+    stamp after it that is later than that one; a run at the end continues at the median good
+    step. Good stamps are kept exactly.
+    """
+    t = np.asarray(stamps, dtype=np.float64).copy()
+    steps = np.diff(t)
+    good = steps[(steps > 0) & ~bad]
+    nominal = float(np.median(good)) if good.size else 1.0
+    n = t.size
+    i = 1
+    while i < n:
+        if not bad[i - 1]:
+            i += 1
+            continue
+        prev = t[i - 1]
+        j = i
+        while j < n and (bad[j - 1] or t[j] <= prev):
+            j += 1
+        count = j - i
+        step = (t[j] - prev) / (count + 1) if j < n else nominal
+        t[i:j] = prev + step * np.arange(1, count + 1)
+        i = j
+    return t
+
+
+def clock_period_from_motion(poses: np.ndarray, max_speed: float, max_turn_rate: float) -> float:
+    """Seconds per sample of a pose stream whose stamps are lost, from the robot's velocity limits.
+
+    Each move between consecutive samples needs at least ``distance / max_speed`` and
+    ``|yaw change| / max_turn_rate``; the period is the :data:`CLOCK_QUANTILE` percentile of that
+    over the moves (the robot drives at its limit in its fastest few percent of moves, and a
+    percentile rather than the maximum ignores a gap in the stream). 1 s when nothing moves.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    if p.shape[0] < 2:
+        return 1.0
+    dist = np.hypot(*np.diff(p[:, :2], axis=0).T)
+    turn = np.abs(wrap_angle(np.diff(p[:, 2])))
+    need = np.maximum(dist / max_speed, turn / max_turn_rate)
+    need = need[np.isfinite(need) & (need > 0)]
+    return float(np.percentile(need, CLOCK_QUANTILE)) if need.size else 1.0
 
 
 def _is_number(token: str) -> bool:
@@ -356,7 +766,7 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     lines.append(f"PARAM magslam_no_return {format_float64(rec.no_return)} {host} {t0}")
     for key, value in rec.metadata.items():
         key = "_".join(str(key).split())
-        if key and key not in ("source", "carmen_skipped"):
+        if key and key not in READER_FINDINGS:
             value = "\\s".join(str(value).split()) or "-"
             lines.append(f"PARAM magslam_meta_{key} {value} {host} {t0}")
     odom = rec.dead_reckoning(restart_at_hijack=False)

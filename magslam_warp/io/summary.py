@@ -14,7 +14,9 @@ def summarize(recording: Recording, *, format: str | None = None) -> dict:
     ``range_min_m``, ``range_max_m``, ``no_return_m``, ``no_return_fraction``, ``sensors`` (dict of
     bool: laser, odometry, magnetometer, compass, ground_truth, reference), ``mag_unit``,
     ``hijacks`` (count), ``hijack_steps`` (list), ``segments``, ``path_length_m``, ``path_source``
-    ("poses" or "dead reckoning"), ``extent_m`` ({x_min, x_max, y_min, y_max}) and ``metadata``.
+    ("poses" or "dead reckoning"), ``extent_m`` ({x_min, x_max, y_min, y_max}), ``metadata``, and
+    what the reader found or repaired: ``repairs`` (list of lines), ``time_source``,
+    ``no_return_source``, ``pose_source`` and ``laser_offset_m`` (None where the reader says nothing).
     """
     rec = recording
     if rec.pose is not None and np.any(np.isfinite(rec.pose[:, :2]).all(axis=1)):
@@ -53,4 +55,13 @@ def summarize(recording: Recording, *, format: str | None = None) -> dict:
         "extent_m": {"x_min": float(xy[:, 0].min()), "x_max": float(xy[:, 0].max()),
                      "y_min": float(xy[:, 1].min()), "y_max": float(xy[:, 1].max())},
         "metadata": dict(rec.metadata),
+        "repairs": [line for line in rec.metadata.get("repairs", "").split("\n") if line],
+        "time_source": _TIME_SOURCES.get(rec.metadata.get("time_repair", ""), None),
+        "no_return_source": rec.metadata.get("no_return_source"),
+        "pose_source": rec.metadata.get("pose_source"),
+        "laser_offset_m": float(rec.metadata["laser_offset_m"]) if "laser_offset_m" in rec.metadata else None,
     }
+
+
+_TIME_SOURCES = {"as logged": "the logged stamps", "stamps": "the logged stamps, repaired",
+                 "clock": "a derived clock (the logged stamps are unusable)"}
