@@ -119,7 +119,12 @@ class FilterConfig:
         resampler: ``"systematic"``, ``"stratified"`` or ``"multinomial"`` (default systematic).
         resample_ess_ratio: Resample when ESS < ratio * n; >= 1 resamples at every entry, as the
             paper does (default 1.0).
-        grid_margin: Drift margin added around the dead-reckoned path [m] (default 5.0).
+        grid_margin: Smallest margin for drift beyond odometry's farthest point from the start [m]
+            (default 5.0); see :mod:`magslam_warp.engine.grid`.
+        grid_drift_ratio: How much further from the start than odometry says the robot may be,
+            per metre travelled [1] (default 0.05; the CARMEN logs need at most 0.023). The grid is
+            a square around the start that reaches odometry's farthest point plus
+            max(grid_margin, ratio x distance travelled), plus the ray-cast range.
         grid_max_cells: Largest occupancy grid per run [cells] (default 16,000,000).
         graph: Capture the step as a CUDA graph on CUDA devices (default True; ignored on CPU).
     """
@@ -165,6 +170,7 @@ class FilterConfig:
     resampler: str = "systematic"
     resample_ess_ratio: float = 1.0
     grid_margin: float = 5.0
+    grid_drift_ratio: float = 0.05
     grid_max_cells: int = 16_000_000
     graph: bool = True
 
@@ -197,7 +203,8 @@ class FilterConfig:
              and self.reloc_iterations >= 1, "reloc_iterations",
              "must be an integer >= 1")
         for name in ("reloc_convergence_spread", "speed_error", "speed_error_ratio", "turn_rate_error",
-                     "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max"):
+                     "turn_rate_error_ratio", "compass_error", "grid_margin", "grid_drift_ratio", "beam_z_short",
+                     "beam_z_max"):
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, "must be >= 0")
         for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "laser_tolerance",

@@ -1,13 +1,29 @@
 """Grid geometry: GridSpec and the extent of the maps derived from a recording.
 
-The SLAM frame starts at the origin, and after a hijack the filter relocalises onto the map
-built so far, so every pose the filter can reach lies near the dead-reckoned path. The extent is
-the bounding box of the union of two dead-reckoned paths: with each segment restarted at the
-origin (what a segment mapped on its own looks like) and without restarts (the robot's true
-layout when relocalisation succeeds), expanded by the ray-cast maximum range (the map reaches
-that far around every pose) plus ``grid_margin`` for odometry drift. The grid depends only on the
-recording and the configuration, never on the runs of a batch. Anything outside it is ignored by
-the map update and is free space for the ray cast.
+The SLAM frame starts at the origin, and the grid must hold every pose the estimate can reach,
+or the filter loses its map (outside the grid nothing is mapped and nothing can be matched).
+Where the estimate goes is not where odometry goes: real odometry drifts in heading, which
+swings the rest of the path around (on the CARMEN logs of ``../shared/datasets/carmen`` the
+reference path leaves the dead-reckoned path's bounding box by up to 29 m, and lies up to 85 %
+of the distance travelled away from it). A drift in heading does not, however, move a pose much
+further from the start: a rotation about any earlier pose keeps the distances along the path.
+So the grid is a square centred on the start, of half-width
+
+    H = min(L * (1 + r), D + max(grid_margin, r * L)) + R
+
+with ``L`` the distance travelled (odometry), ``D`` the largest distance from the start of the
+dead-reckoned paths (each segment restarted at the origin, as a segment mapped on its own
+looks, and without restarts, the layout when relocalisation succeeds), ``r`` =
+``grid_drift_ratio`` (how much further from the start than odometry says, per metre driven,
+the robot may really be: odometry's scale error plus what a heading drift adds) and ``R`` the
+ray-cast range (the map reaches that far around every pose). ``L * (1 + r)`` is the hard bound:
+no pose lies further from the start than the path is long. On the four CARMEN logs the
+reference path's farthest point from the start exceeds odometry's by at most 2.3 % of the
+distance travelled (seattle; csail 0.7 %, fhw and freiburg-079 lie nearer than odometry), so the
+default r = 0.05 leaves a factor of two. The cost is memory: a square of side 2H instead of the
+odometry's bounding box (for the CARMEN logs 2-4x the cells of the old box; BENCHMARKS.md). The
+grid depends only on the recording and the configuration, never on the runs of a batch.
+Anything outside it is ignored by the map update and is free space for the ray cast.
 """
 
 from __future__ import annotations
@@ -60,27 +76,36 @@ def cast_range(recording: Recording, config: FilterConfig) -> float:
     return float(min(config.max_range, recording.range_max))
 
 
+def grid_half_width(recording: Recording, config: FilterConfig) -> float:
+    """H [m], the half-width of the square grid centred on the start (see the module docstring)."""
+    paths = np.concatenate([recording.dead_reckoning(restart_at_hijack=True),
+                            recording.dead_reckoning(restart_at_hijack=False), np.zeros((1, 3))])
+    farthest = float(np.hypot(paths[:, 0], paths[:, 1]).max())
+    travelled = float(np.sum(np.abs(recording.control[:, 0].astype(np.float64) * recording.control[:, 1])))
+    drift = config.grid_drift_ratio * travelled
+    reach = min(travelled * (1 + config.grid_drift_ratio), farthest + max(config.grid_margin, drift))
+    return reach + cast_range(recording, config)
+
+
 def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, GridSpec]:
     """Occupancy and magnetic grids for a recording (see the module docstring).
 
     Raises:
         MagslamError: When the occupancy grid would exceed ``config.grid_max_cells``.
     """
-    paths = np.concatenate([recording.dead_reckoning(restart_at_hijack=True),
-                            recording.dead_reckoning(restart_at_hijack=False), np.zeros((1, 3))])
-    reach = cast_range(recording, config) + config.grid_margin
-    lo = paths[:, :2].min(axis=0) - reach
-    hi = paths[:, :2].max(axis=0) + reach
+    half = grid_half_width(recording, config)
     mag_cell = config.mag_cell_size
     # snap the origin to the magnetic cell so both grids share corners
-    ox = math.floor(lo[0] / mag_cell) * mag_cell
-    oy = math.floor(lo[1] / mag_cell) * mag_cell
-    mag_w = int(math.ceil((hi[0] - ox) / mag_cell))
-    mag_h = int(math.ceil((hi[1] - oy) / mag_cell))
+    ox = math.floor(-half / mag_cell) * mag_cell
+    oy = ox
+    mag_w = int(math.ceil((half - ox) / mag_cell))
+    mag_h = mag_w
     width = int(math.ceil(mag_w * mag_cell / config.cell_size - 1e-9))
     height = int(math.ceil(mag_h * mag_cell / config.cell_size - 1e-9))
     if width * height > config.grid_max_cells:
         raise MagslamError(
             f"{recording.metadata.get('source', '<recording>')}: the map would need {width} x {height} cells at "
-            f"{config.cell_size} m, over grid_max_cells = {config.grid_max_cells}; raise cell_size or grid_max_cells")
+            f"{config.cell_size} m (a square of {2 * half:.0f} m around the start: odometry's reach plus "
+            f"grid_drift_ratio = {config.grid_drift_ratio:g} of the distance travelled), over grid_max_cells = "
+            f"{config.grid_max_cells}; raise cell_size or grid_max_cells, or lower grid_drift_ratio")
     return (GridSpec(ox, oy, config.cell_size, width, height), GridSpec(ox, oy, mag_cell, mag_w, mag_h))

@@ -89,6 +89,8 @@ class AccuracyRun:
         peak_rss_mb: Peak resident memory of the process that ran it [MB], interpreter included.
         device_peak_mb: Peak of Warp's CUDA memory pool [MB], None on the CPU.
         device: The Warp device.
+        outside_grid: Estimated poses that lie outside the run's occupancy grid (where nothing
+            is mapped and nothing can be matched); 0 when the grid held the whole run.
         trajectory: Estimated poses (x, y, yaw) per step in the SLAM frame, shape (steps, 3).
     """
 
@@ -101,6 +103,7 @@ class AccuracyRun:
     peak_rss_mb: float
     device_peak_mb: float | None
     device: str
+    outside_grid: int
     trajectory: np.ndarray = field(repr=False, compare=False)
 
     def to_json(self) -> dict:
@@ -152,7 +155,15 @@ def _one_run(recording: Recording, reference: np.ndarray, config: FilterConfig, 
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # Linux: kilobytes
     traj = np.full((recording.step_count, 3), np.nan)
     traj[np.asarray(result.steps)] = result.trajectory
-    return traj, wall, rss_mb, device_peak, dev
+    return traj, wall, rss_mb, device_peak, dev, poses_outside(result.trajectory, result.grid)
+
+
+def poses_outside(trajectory: np.ndarray, grid) -> int:
+    """Poses (x, y first) that lie outside ``grid`` (a GridSpec)."""
+    xy = np.asarray(trajectory, dtype=np.float64)[:, :2]
+    ix = np.floor((xy[:, 0] - grid.origin_x) / grid.cell_size)
+    iy = np.floor((xy[:, 1] - grid.origin_y) / grid.cell_size)
+    return int(np.sum(~((ix >= 0) & (ix < grid.width) & (iy >= 0) & (iy < grid.height))))
 
 
 def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: list[int], *, mode: str = "laser",
@@ -184,9 +195,10 @@ def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: li
                     out = pool.submit(_one_run, case.recording, case.reference, config, seed, mode, device).result()
             else:
                 out = _one_run(case.recording, case.reference, config, seed, mode, device)
-            traj, wall, rss, dev_peak, dev = out
+            traj, wall, rss, dev_peak, dev, outside = out
             run = AccuracyRun(case.name, seed, mode, case.recording.step_count,
-                              absolute_trajectory_error(traj, case.reference), wall, rss, dev_peak, dev, traj)
+                              absolute_trajectory_error(traj, case.reference), wall, rss, dev_peak, dev, outside,
+                              traj)
             runs.append(run)
             if progress is not None:
                 progress(run)
@@ -198,12 +210,12 @@ def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: li
 def markdown_table(result: AccuracyResult) -> str:
     """The per-run table and the per-recording summary (median over seeds), as Markdown."""
     lines = ["| recording | seed | mode | steps | ATE RMSE [m] | median [m] | max [m] | wall [s] | peak RSS [MB] "
-             "| device peak [MB] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| device peak [MB] | poses outside the grid |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in result.runs:
         dev = "n/a" if r.device_peak_mb is None else f"{r.device_peak_mb:.0f}"
         lines.append(f"| {r.name} | {r.seed} | {r.mode} | {r.steps} | {r.ate.rmse_m:.3f} | {r.ate.median_m:.3f} | "
-                     f"{r.ate.max_m:.3f} | {r.wall_s:.1f} | {r.peak_rss_mb:.0f} | {dev} |")
+                     f"{r.ate.max_m:.3f} | {r.wall_s:.1f} | {r.peak_rss_mb:.0f} | {dev} | {r.outside_grid} |")
     lines += ["", "| recording | steps | reference | odometry ATE RMSE [m] | filter ATE RMSE per seed [m] "
                   "| median over seeds [m] | wall per run [s] | device |",
               "| --- | --- | --- | --- | --- | --- | --- | --- |"]
