@@ -588,7 +588,7 @@ def scan_geometry(beams: int, fov: float | None, resolution: float | None) -> Sc
     (``3.14159``). Each reading is tried in both units and the pair for which (beams - 1) x
     resolution matches the field of view within one beam wins, degrees first. Alone, a field of
     view up to 2 pi is radians (a scanner of a few degrees with hundreds of beams does not exist)
-    and a resolution is degrees unless that makes the scan narrower than 1 deg. The scan starts
+    and a resolution is degrees unless that makes the scan narrower than 10 deg. The scan starts
     at -fov / 2 (CARMEN's convention, so 180 beams at 1 deg span -90..89 deg); without a field of
     view it follows CARMEN's guess for the beam count when that has the same resolution, else it
     is centred on the forward axis; when the two disagree it is centred at the resolution.
@@ -624,7 +624,7 @@ def scan_geometry(beams: int, fov: float | None, resolution: float | None) -> Sc
         angles = linspace_angles(-f / 2, f / 2, beams)
     else:
         res_unit, inc = res_options[0]
-        if np.degrees(inc) * span < 1.0 and len(res_options) > 1:
+        if np.degrees(inc) * span < 10.0 and len(res_options) > 1:   # no scanner of 100s of beams spans < 10 deg
             res_unit, inc = res_options[1]
         fov_unit, f, mismatch = None, float("nan"), False
         guess = carmen_guess_angles(beams)
