@@ -122,7 +122,7 @@ class FilterConfig:
         grid_margin: Smallest margin for drift beyond odometry's farthest point from the start [m]
             (default 5.0); see :mod:`magslam_warp.engine.grid`.
         grid_drift_ratio: How much further from the start than odometry says the robot may be,
-            per metre travelled [1] (default 0.05; the CARMEN logs need at most 0.023). The grid is
+            per metre travelled [1] (default 0.1: covers a 7 % odometry scale error, as freiburg-079 has, plus some heading drift). The grid is
             a square around the start that reaches odometry's farthest point plus
             max(grid_margin, ratio x distance travelled), plus the ray-cast range.
         grid_max_cells: Largest occupancy grid per run [cells] (default 16,000,000).
@@ -170,7 +170,7 @@ class FilterConfig:
     resampler: str = "systematic"
     resample_ess_ratio: float = 1.0
     grid_margin: float = 5.0
-    grid_drift_ratio: float = 0.05
+    grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
     graph: bool = True
 

@@ -19,11 +19,16 @@ the robot may really be: odometry's scale error plus what a heading drift adds) 
 ray-cast range (the map reaches that far around every pose). ``L * (1 + r)`` is the hard bound:
 no pose lies further from the start than the path is long. On the four CARMEN logs the
 reference path's farthest point from the start exceeds odometry's by at most 2.3 % of the
-distance travelled (seattle; csail 0.7 %, fhw and freiburg-079 lie nearer than odometry), so the
-default r = 0.05 leaves a factor of two. The cost is memory: a square of side 2H instead of the
-odometry's bounding box (for the CARMEN logs 2-4x the cells of the old box; BENCHMARKS.md). The
-grid depends only on the recording and the configuration, never on the runs of a batch.
-Anything outside it is ignored by the map update and is free space for the ray cast.
+distance travelled (seattle; csail 0.7 %, fhw and freiburg-079 lie nearer than odometry), but
+an odometry that under-reads distance (freiburg-079's is about 7 % short) or curls a straight
+corridor into an arc (a bias of k rad/m shortens the chord of a path of length L by about
+k^2 L^3 / 24) brings the far end nearer than it is, so the default r = 0.1 covers a 7 % scale
+error plus some curl. It is a bound for odometry that behaves like that, not a guarantee: a
+stronger curl over a long straight run exceeds it (the complete answer is a grid that grows
+when the estimate nears its edge, which the engine does not do yet). The cost is memory: a
+square of side 2H instead of odometry's bounding box plus a margin (for the CARMEN logs 4.6-7.6x
+the cells, 2.1-4.0 million at 0.1 m; BENCHMARKS.md). The grid depends only on the recording and
+the configuration, never on the runs of a batch. Anything outside it is ignored by the map update and is free space for the ray cast.
 """
 
 from __future__ import annotations
