@@ -15,7 +15,7 @@ from magslam_warp.cli.common import error_boundary
 from magslam_warp.errors import MagslamError
 
 
-def parse_config_overrides(pairs: list[str]):
+def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
     """``["particle_count=30", "laser_model=beam"]`` -> FilterConfig changes, typed like the defaults.
 
     Raises:
@@ -47,7 +47,7 @@ def parse_config_overrides(pairs: list[str]):
                 changes[key] = value
         except ValueError:
             raise MagslamError(f"--set {key}={value!r}: expected a {kind.__name__}") from None
-    return FilterConfig().replace(**changes)
+    return changes
 
 
 def _seeds(text: str) -> list[int]:
@@ -129,16 +129,18 @@ def register(app: typer.Typer) -> None:
         """Absolute trajectory error (SE(2)-aligned over the whole run: RMSE, median, max) of the filter
         over N seeds on each recording, beside raw odometry's, with each run's wall time and peak memory;
         prints a Markdown table and writes it (Markdown, JSON, CSV) to --out."""
+        from magslam_warp.engine import FilterConfig
         from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy, markdown_table
         from magslam_warp.io import detect_format, load_recording, parse_reader_options
         from magslam_warp.io.reference import find_reference, read_reference
         from magslam_warp.warp_setup import quiet_warp
 
         quiet_warp()
-        config = parse_config_overrides(set_ or [])
+        changes = parse_config_overrides(set_ or [])
         if particles is not None:
-            config = config.replace(particle_count=particles,
-                                    hijack_particle_count=max(particles, config.hijack_particle_count))
+            changes["particle_count"] = particles
+            changes.setdefault("hijack_particle_count", max(particles, FilterConfig.hijack_particle_count))
+        config = FilterConfig().replace(**changes)
         seed_list = _seeds(seeds)
         if reference and len(reference) != len(logs):
             raise MagslamError(f"--reference given {len(reference)} times for {len(logs)} recordings; give one "

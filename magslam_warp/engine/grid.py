@@ -28,7 +28,8 @@ stronger curl over a long straight run exceeds it (the complete answer is a grid
 when the estimate nears its edge, which the engine does not do yet). The cost is memory: a
 square of side 2H instead of odometry's bounding box plus a margin (for the CARMEN logs 4.6-7.6x
 the cells, 2.1-4.0 million at 0.1 m; BENCHMARKS.md). The grid depends only on the recording and
-the configuration, never on the runs of a batch. Anything outside it is ignored by the map update and is free space for the ray cast.
+the configuration, never on the runs of a batch. Anything outside it is ignored by the map
+update and is free space for the ray cast.
 """
 
 from __future__ import annotations
