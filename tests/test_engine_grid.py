@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magslam_warp.engine import FilterConfig, grids_for
-from magslam_warp.engine.grid import cast_range, grid_half_width
+from magslam_warp.engine.grid import cast_range, grid_bounds
 from magslam_warp.errors import MagslamError
 from magslam_warp.io._common import motion_from_poses
 from magslam_warp.recording import Recording
@@ -77,16 +77,20 @@ def test_true_path_stays_inside_the_grid_however_odometry_drifts(shape, drift_de
         assert outside_box.any()
 
 
-def test_half_width_is_capped_by_the_path_length():
+def test_bounds_are_capped_by_the_path_length_and_reach_odometry_plus_drift_otherwise():
     straight = np.column_stack([np.linspace(0, 10, 21), np.zeros(21), np.zeros(21)])
     rec = recording_from_odometry(straight)
     config = FilterConfig()
-    # 10 m driven: no pose can be more than 10 * (1 + ratio) m from the start
-    assert grid_half_width(rec, config) == pytest.approx(10 * (1 + config.grid_drift_ratio) + cast_range(rec, config))
-    long = recording_from_odometry(rectangle_loops(4))
-    travelled = 400.0
-    assert grid_half_width(long, config) == pytest.approx(
-        np.hypot(30, 20) + config.grid_drift_ratio * travelled + cast_range(long, config), rel=0.02)
+    reach = cast_range(rec, config)
+    lo, hi = grid_bounds(rec, config)
+    # 10 m driven: no pose can be more than 10 * (1 + ratio) m from the start, in any direction
+    half = 10 * (1 + config.grid_drift_ratio) + reach
+    np.testing.assert_allclose(lo, [-half, -half])
+    np.testing.assert_allclose(hi, [half, half])
+    long = recording_from_odometry(rectangle_loops(4))        # 400 m around a 30 x 20 m block
+    lo, hi = grid_bounds(long, config)
+    half = np.hypot(30, 20) + config.grid_drift_ratio * 400.0 + reach
+    np.testing.assert_allclose(hi, [half, half], rtol=0.02)
 
 
 def test_grid_over_the_cell_budget_is_an_error_naming_the_bound():

@@ -82,15 +82,22 @@ def cast_range(recording: Recording, config: FilterConfig) -> float:
     return float(min(config.max_range, recording.range_max))
 
 
-def grid_half_width(recording: Recording, config: FilterConfig) -> float:
-    """H [m], the half-width of the square grid centred on the start (see the module docstring)."""
+def grid_bounds(recording: Recording, config: FilterConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) corners [m] of the square the grid covers, centred on the start (see the module docstring).
+
+    A bounding box of odometry widened by the same drift would be smaller on a long thin
+    corridor, but it is no bound: odometry that curls a straight corridor into an arc leaves the
+    far end outside it (tests/test_engine_grid.py), while the distance from the start is what a
+    heading drift changes least.
+    """
     paths = np.concatenate([recording.dead_reckoning(restart_at_hijack=True),
-                            recording.dead_reckoning(restart_at_hijack=False), np.zeros((1, 3))])
+                            recording.dead_reckoning(restart_at_hijack=False), np.zeros((1, 3))])[:, :2]
     farthest = float(np.hypot(paths[:, 0], paths[:, 1]).max())
     travelled = float(np.sum(np.abs(recording.control[:, 0].astype(np.float64) * recording.control[:, 1])))
-    drift = config.grid_drift_ratio * travelled
-    reach = min(travelled * (1 + config.grid_drift_ratio), farthest + max(config.grid_margin, drift))
-    return reach + cast_range(recording, config)
+    drift = max(config.grid_margin, config.grid_drift_ratio * travelled)
+    reach = cast_range(recording, config)
+    half = min(travelled * (1 + config.grid_drift_ratio), farthest + drift) + reach
+    return np.array([-half, -half]), np.array([half, half])
 
 
 def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, GridSpec]:
@@ -99,19 +106,19 @@ def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, Gri
     Raises:
         MagslamError: When the occupancy grid would exceed ``config.grid_max_cells``.
     """
-    half = grid_half_width(recording, config)
+    lo, hi = grid_bounds(recording, config)
     mag_cell = config.mag_cell_size
     # snap the origin to the magnetic cell so both grids share corners
-    ox = math.floor(-half / mag_cell) * mag_cell
-    oy = ox
-    mag_w = int(math.ceil((half - ox) / mag_cell))
-    mag_h = mag_w
+    ox = math.floor(lo[0] / mag_cell) * mag_cell
+    oy = math.floor(lo[1] / mag_cell) * mag_cell
+    mag_w = int(math.ceil((hi[0] - ox) / mag_cell))
+    mag_h = int(math.ceil((hi[1] - oy) / mag_cell))
     width = int(math.ceil(mag_w * mag_cell / config.cell_size - 1e-9))
     height = int(math.ceil(mag_h * mag_cell / config.cell_size - 1e-9))
     if width * height > config.grid_max_cells:
         raise MagslamError(
             f"{recording.metadata.get('source', '<recording>')}: the map would need {width} x {height} cells at "
-            f"{config.cell_size} m (a square of {2 * half:.0f} m around the start: odometry's reach plus "
-            f"grid_drift_ratio = {config.grid_drift_ratio:g} of the distance travelled), over grid_max_cells = "
-            f"{config.grid_max_cells}; raise cell_size or grid_max_cells, or lower grid_drift_ratio")
+            f"{config.cell_size} m (odometry's reach plus grid_drift_ratio = {config.grid_drift_ratio:g} of the "
+            f"distance travelled), over grid_max_cells = {config.grid_max_cells}; raise cell_size or "
+            "grid_max_cells, or lower grid_drift_ratio")
     return (GridSpec(ox, oy, config.cell_size, width, height), GridSpec(ox, oy, mag_cell, mag_w, mag_h))
