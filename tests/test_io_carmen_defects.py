@@ -344,3 +344,19 @@ def test_gzipped_log_reads_and_a_lying_trailer_is_refused(tmp_path):
     (tmp_path / "cut.log.gz").write_bytes(gzip.compress(text.encode())[:-12])
     with pytest.raises(MagslamError, match=r"cut\.log\.gz: gzip stream"):
         load_recording(tmp_path / "cut.log.gz")
+
+
+def test_dt_zero_with_motion_is_a_warning_in_every_format(tmp_path):
+    # CARMEN: two scans on one stamp with the pose unchanged, but ODOM says the robot drives
+    lines = [f"ODOM 0 0 0 0.4 0.1 0 0.9 {HOST}", flaser(1.0, [2.0] * 5, (0, 0, 0)),
+             flaser(1.0, [2.0] * 5, (0, 0, 0)), f"ODOM 0 0 0 0.4 0.1 0 1.1 {HOST}", flaser(1.2, [2.0] * 5, (0, 0, 0))]
+    rec, caught = read(write(tmp_path, lines))
+    assert rec.control[1, 0] == 0 and rec.control[1, 1] != 0
+    assert caught == [f"{tmp_path / 'run.log'}: 1 step(s) have dt = 0 but a nonzero speed or turn rate (first at "
+                      "step 1): the motion model moves nothing over dt = 0, so their motion is lost"]
+    # the paper's text log: a CTRMAG line with dt 0 and a speed
+    text = tmp_path / "t.txt"
+    text.write_text("Laser 3 1 2 3\nCTRMAG 0.1 0.5 0 90 10 20\nLaser 3 1 2 3\nCTRMAG 0 0.5 0 90 10 20\n")
+    with pytest.warns(UserWarning, match=r"t\.txt: 1 step\(s\) have dt = 0 but a nonzero speed or turn rate "
+                                         r"\(first at step 1\)"):
+        load_recording(text)

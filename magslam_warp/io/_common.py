@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 import zlib
 from pathlib import Path
 
@@ -66,11 +67,23 @@ def angles_are_linspace(angles: np.ndarray) -> bool:
 
 
 def make_recording(path: str | os.PathLike, **fields) -> Recording:
-    """Build a :class:`Recording`, prefixing any validation error with the file name."""
+    """Build a :class:`Recording`, prefixing any validation error with the file name.
+
+    A step after the first with dt = 0 but a nonzero speed or turn rate moves nothing in the
+    motion model (displacement = speed x dt): its motion is lost. That is never silent: one
+    ``UserWarning`` names the file, how many steps and the first.
+    """
     try:
-        return Recording(**fields)
+        rec = Recording(**fields)
     except MagslamError as exc:
         raise MagslamError(f"{os.fspath(path)}: {exc}") from None
+    c = rec.control[1:]
+    lost = np.flatnonzero((c[:, 0] == 0) & ((c[:, 1] != 0) | (c[:, 2] != 0)))
+    if lost.size:
+        warnings.warn(f"{os.fspath(path)}: {lost.size} step(s) have dt = 0 but a nonzero speed or turn rate (first "
+                      f"at step {int(lost[0]) + 1}): the motion model moves nothing over dt = 0, so their motion is "
+                      "lost", stacklevel=3)
+    return rec
 
 
 def checked(recording: Recording, path: str | os.PathLike) -> Recording:
