@@ -51,6 +51,10 @@ class Recording:
         pose_kind: ``"ground_truth"`` (a simulator or motion capture) or ``"reference"``
             (for example a corrected CARMEN log), or None without poses.
         metadata: Free-form strings: ``source``, ``sensor``, ``mag_unit``, ``world``, ...
+        laser_offset: Position of the laser ahead of the robot's centre along its heading [m]
+            (CARMEN's ``robot_frontlaser_offset``; 0 when the scans are taken at the centre). Read
+            and written by the CARMEN format and reported by ``info``; the engine still casts rays
+            from the robot's centre, so an offset of ``o`` places the scans up to ``o`` off.
     """
 
     time: np.ndarray
@@ -66,6 +70,7 @@ class Recording:
     pose: np.ndarray | None = None
     pose_kind: str | None = None
     metadata: dict[str, str] = field(default_factory=dict)
+    laser_offset: float = 0.0
 
     def __post_init__(self) -> None:
         self.ranges = _as(self.ranges, np.float32, "ranges", (None, None))
@@ -93,6 +98,7 @@ class Recording:
         self.range_min = float(self.range_min)
         self.range_max = float(self.range_max)
         self.no_return = float(self.no_return)
+        self.laser_offset = float(self.laser_offset)
         self.metadata = {str(k): str(v) for k, v in dict(self.metadata).items()}
         self._validate()
 
@@ -112,6 +118,8 @@ class Recording:
             raise MagslamError("Recording: beam_angles must be finite and increasing")
         if not (np.isfinite(self.range_min) and np.isfinite(self.range_max) and 0 <= self.range_min < self.range_max):
             raise MagslamError(f"Recording: need 0 <= range_min < range_max, got {self.range_min}, {self.range_max}")
+        if not np.isfinite(self.laser_offset):
+            raise MagslamError(f"Recording: laser_offset must be finite, got {self.laser_offset}")
         if not (np.isfinite(self.no_return) and self.no_return >= self.range_max):
             raise MagslamError(f"Recording: no_return ({self.no_return}) must be >= range_max ({self.range_max})")
         if np.any(np.isinf(self.ranges)) or np.any(self.ranges < 0):  # NaN < 0 is False: no copy
@@ -212,8 +220,8 @@ class Recording:
                 and same(self.compass, other.compass) and same(self.mag, other.mag)
                 and same(self.hijack, other.hijack) and same(self.pose, other.pose)
                 and self.pose_kind == other.pose_kind
-                and (self.range_min, self.range_max, self.no_return)
-                == (other.range_min, other.range_max, other.no_return))
+                and (self.range_min, self.range_max, self.no_return, self.laser_offset)
+                == (other.range_min, other.range_max, other.no_return, other.laser_offset))
 
 
 def integrate_arc(x: float, y: float, yaw: float, speed: float, turn_rate: float, dt: float):

@@ -360,3 +360,20 @@ def test_dt_zero_with_motion_is_a_warning_in_every_format(tmp_path):
     with pytest.warns(UserWarning, match=r"t\.txt: 1 step\(s\) have dt = 0 but a nonzero speed or turn rate "
                                          r"\(first at step 1\)"):
         load_recording(text)
+
+
+def test_laser_offset_round_trips_through_carmen_and_is_named_where_dropped(tmp_path):
+    import dataclasses
+
+    from io_fixtures import describe_difference, make_recording
+    from magslam_warp.io import dropped_fields, save_recording
+
+    for kind in (None, "reference"):
+        rec = dataclasses.replace(make_recording(dt_from_time=True, pose_kind=kind, mag="", compass=False),
+                                  laser_offset=0.25)
+        save_recording(rec, tmp_path / "off.log")
+        back, caught = read(tmp_path / "off.log")
+        assert rec.equals(back), describe_difference(rec, back)
+        assert back.laser_offset == 0.25 and back.pose_kind == kind and caught == []
+    assert "laser offset" in dropped_fields(rec, "text") and "laser offset" in dropped_fields(rec, "mcap")
+    assert "laser offset" not in dropped_fields(rec, "carmen")

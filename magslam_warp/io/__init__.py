@@ -158,12 +158,15 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     """What of ``recording`` a file in ``format`` cannot hold (empty when nothing is lost).
 
     MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
-    read: the stamps hold only differences); CARMEN also has no magnetometer.
+    read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
+    carries a laser offset.
     """
     fmt = _check_format(format)
     lost = []
     if fmt == "carmen" and recording.has_mag:
         lost.append("magnetometer")
+    if fmt in ("text", "mcap") and recording.laser_offset:
+        lost.append("laser offset")
     if fmt in ("mcap", "carmen"):
         if recording.has_compass:
             lost.append("compass")

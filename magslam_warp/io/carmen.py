@@ -70,8 +70,7 @@ DEFAULT_MAX_R_VEL = 0.8
 CLOCK_QUANTILE = 95.0
 """The derived clock's period lets the robot reach its velocity limit in this percentile of its moves."""
 TIME_POLICIES = ("repair", "strict")
-READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs",
-                   "laser_offset_m")
+READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs")
 """Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
 POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
@@ -542,8 +541,6 @@ class _CarmenParser:
         range_min = self._param_float("magslam_range_min")
         metadata = {"source": "carmen", "time_repair": time_repair, "no_return_source": no_return_source,
                     "pose_source": pose_source}
-        if offset:
-            metadata["laser_offset_m"] = f"{offset:g}"
         if self.repairs:
             metadata["repairs"] = "\n".join(self.repairs)
         if self.skipped:
@@ -555,7 +552,7 @@ class _CarmenParser:
             self.path, time=time, ranges=ranges, beam_angles=angles,
             range_min=0.0 if range_min is None else range_min, range_max=range_max, no_return=no_return,
             control=np.column_stack([dt, speed_turn.astype(np.float32)]),
-            hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata)
+            hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata, laser_offset=offset)
 
 
 @dataclass(frozen=True)
@@ -756,6 +753,8 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     angles = rec.beam_angles
     t0 = format_float64(rec.time[0])
     lines.append(f"PARAM robot_front_laser_max {format_float64(rec.range_max)} {host} {t0}")
+    if rec.laser_offset:
+        lines.append(f"PARAM robot_frontlaser_offset {format_float64(rec.laser_offset)} {host} {t0}")
     if not np.array_equal(carmen_guess_angles(rec.beam_count), angles):
         if angles_are_linspace(angles):
             lines.append(f"PARAM magslam_angle_min {format_float64(angles[0])} {host} {t0}")
@@ -775,6 +774,12 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     speed = format_float32_array(rec.control[:, 1])
     turn = format_float32_array(rec.control[:, 2])
     odom_text = np.vectorize(format_float64, otypes=[object])(odom) if odom.size else odom
+    laser_text = None
+    if rec.laser_offset:       # a raw log's laser pose: odometry shifted by the offset along the heading
+        shifted = odom.copy()
+        shifted[:, 0] += rec.laser_offset * np.cos(odom[:, 2])
+        shifted[:, 1] += rec.laser_offset * np.sin(odom[:, 2])
+        laser_text = np.vectorize(format_float64, otypes=[object])(shifted)
     truth = reference = None
     if rec.pose is not None:
         text = format_float32_array(rec.pose)
@@ -793,5 +798,6 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
             fh.write(f"ODOM {ox} {oy} {oth} {speed[i]} {turn[i]} 0 {tail}\n")
             if truth is not None:
                 fh.write(f"TRUEPOS {' '.join(truth[i])} {ox} {oy} {oth} {tail}\n")
-            lx, ly, lth = (ox, oy, oth) if reference is None else reference[i]
+            lx, ly, lth = (laser_text[i] if laser_text is not None else (ox, oy, oth)) if reference is None \
+                else reference[i]
             fh.write(f"FLASER {rec.beam_count} {' '.join(range_text[i])} {lx} {ly} {lth} {ox} {oy} {oth} {tail}\n")
