@@ -39,7 +39,9 @@ def _text(summary: dict, path: str) -> str:
     if s.get("pose_source"):
         rows.append(("poses", s["pose_source"]))
     if s.get("laser_offset_m"):
-        rows.append(("laser offset", f"{s['laser_offset_m']:g} m ahead of the robot centre"))
+        side = "ahead of" if s["laser_offset_m"] > 0 else "behind"
+        rows.append(("laser offset", f"{abs(s['laser_offset_m']):g} m {side} the robot centre (rays are cast from "
+                                     "the centre)"))
     for k, line in enumerate(s.get("repairs") or []):
         rows.append(("repaired" if k == 0 else "", line))
     width = max(len(k) for k, _ in rows)

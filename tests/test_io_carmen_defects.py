@@ -377,3 +377,28 @@ def test_laser_offset_round_trips_through_carmen_and_is_named_where_dropped(tmp_
         assert back.laser_offset == 0.25 and back.pose_kind == kind and caught == []
     assert "laser offset" in dropped_fields(rec, "text") and "laser offset" in dropped_fields(rec, "mcap")
     assert "laser offset" not in dropped_fields(rec, "carmen")
+
+
+def test_info_reports_what_was_repaired(tmp_path):
+    from typer.testing import CliRunner
+
+    from magslam_warp.cli.main import app
+
+    lines = ["PARAM laser_front_laser_fov 3.14159 b21 0", "PARAM laser_front_laser_resolution 0.5 b21 0",
+             "PARAM robot_frontlaser_offset -0.04 b21 0"]
+    for line in csail_like():
+        if line.startswith("FLASER"):
+            x = float(line.split()[6])
+            line = flaser("1.13486e+09", [2.0] * 361, (round(x - 0.04, 6), 0, 0), (x, 0, 0))
+        lines.append(line)
+    path = write(tmp_path, lines)
+    result = CliRunner().invoke(app, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    rows = dict((line[:15].strip(), line[15:].strip()) for line in result.output.splitlines() if line[:1] != " "
+                and not line.startswith("magslam-warp"))
+    assert rows["beams"] == "361 over [-90.00, 90.00] deg"
+    assert rows["time"] == "a derived clock (the logged stamps are unusable)"
+    assert rows["poses"].startswith("raw odometry: the laser-line poses equal the odometry shifted by the -0.04 m")
+    assert rows["laser offset"].startswith("0.04 m behind the robot centre")
+    assert rows["repaired"].startswith("laser time stamps have no usable resolution (1 distinct values for 8 scans)")
+    assert "PARAM laser_front_laser_fov 3.14159 read as radians (180 deg)" in result.output
