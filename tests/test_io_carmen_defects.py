@@ -169,6 +169,13 @@ def test_field_of_view_that_does_not_fit_the_beams_is_a_warning_not_a_rotation(t
     assert "laser_front_laser_fov 180 and laser_front_laser_resolution 0.25 do not fit 361 beams" in caught[0]
 
 
+def test_impossible_field_of_view_names_the_file_and_param(tmp_path):
+    lines = ["PARAM laser_front_laser_fov 0 b21 0", flaser(1.0, [2.0] * 5, (0, 0, 0))]
+    with pytest.raises(MagslamError, match=r"run\.log: PARAM laser_front_laser_fov: the laser field of view must "
+                                           r"be > 0, got 0"):
+        read_carmen(write(tmp_path, lines))
+
+
 def test_scan_geometry_units():
     # field of view alone: up to 2 pi is radians
     g = scan_geometry(181, 3.14159, None)

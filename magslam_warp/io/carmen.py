@@ -344,7 +344,11 @@ class _CarmenParser:
         """Beam angles from PARAM field of view and resolution, each in degrees (CARMEN's
         ``carmen.ini`` convention) or radians (as some logs write the field of view), whichever
         fits the beam count; see :func:`scan_geometry`."""
-        geometry = scan_geometry(n, fov[1], res[1])
+        try:
+            geometry = scan_geometry(n, fov[1], res[1])
+        except MagslamError as exc:
+            names = " and ".join(name for name in (fov[0], res[0]) if name is not None)
+            raise MagslamError(f"{os.fspath(self.path)}: PARAM {names}: {exc}") from None
         for label, (name, value), unit in (("field of view", fov, geometry.fov_unit),
                                            ("resolution", res, geometry.res_unit)):
             if name is not None and unit == "rad":
