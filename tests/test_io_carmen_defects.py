@@ -169,6 +169,16 @@ def test_field_of_view_that_does_not_fit_the_beams_is_a_warning_not_a_rotation(t
     assert "laser_front_laser_fov 180 and laser_front_laser_resolution 0.25 do not fit 361 beams" in caught[0]
 
 
+def test_robotlaser_fov_that_does_not_fit_its_beams_is_reported(tmp_path):
+    line = ("ROBOTLASER1 0 -1.5 {fov} 0.75 8 0.01 0 5 1 2 3 4 5 0 0 0 0 0 0 0 0 0 0.5 0.3 1000 1.0 h 1.0")
+    rec, caught = read(write(tmp_path, [line.format(fov=3.0)]))
+    np.testing.assert_allclose(rec.beam_angles, [-1.5, -0.75, 0, 0.75, 1.5], atol=1e-7)
+    assert caught == []
+    rec, caught = read(write(tmp_path, [line.format(fov=6.0)], "bad.log"))
+    np.testing.assert_allclose(rec.beam_angles, [-1.5, -0.75, 0, 0.75, 1.5], atol=1e-7)
+    assert len(caught) == 1 and "ROBOTLASER1 at line 1: fov 6 rad does not fit 5 beams at angular_res 0.75" in caught[0]
+
+
 def test_impossible_field_of_view_names_the_file_and_param(tmp_path):
     lines = ["PARAM laser_front_laser_fov 0 b21 0", flaser(1.0, [2.0] * 5, (0, 0, 0))]
     with pytest.raises(MagslamError, match=r"run\.log: PARAM laser_front_laser_fov: the laser field of view must "

@@ -144,7 +144,7 @@ class _CarmenParser:
         self.scans: list[np.ndarray] = []
         self.scan_rows: list[tuple] = []  # ts, laser x y theta, odom x y theta
         self.scan_line: list[int] = []
-        self.configs: list[tuple | None] = []  # ROBOTLASER1 (start, res, max_range) or None
+        self.configs: list[tuple | None] = []  # ROBOTLASER1 (start, res, max_range, fov, line) or None
         self.odom: list[tuple] = []  # ts, x, y, theta, tv, rv
         self.truepos: list[tuple] = []  # ts, x, y, theta
         self.hijack_next = False
@@ -294,7 +294,7 @@ class _CarmenParser:
         start, res, max_range = head[1], head[3], head[4]
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
-        self._add_scan(number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range))
+        self._add_scan(number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number))
 
     # --- assembly --------------------------------------------------------------------------
     def _param_float(self, name: str) -> float | None:
@@ -331,7 +331,12 @@ class _CarmenParser:
                                    f"angles, the scans have {n} readings")
             return angles
         if config is not None:
-            return (config[0] + config[1] * np.arange(n)).astype(np.float32)
+            start, res, _, fov, line = config
+            if abs((n - 1) * res - fov) > res * (1 + 1e-6) + 1e-9:
+                self.repairs.append(f"{self.laser_names[1]} at line {line}: fov {fov:g} rad does not fit {n} beams at "
+                                    f"angular_res {res:g} rad ({n - 1} x {res:g} = {(n - 1) * res:.4g}); using "
+                                    "start_angle + k x angular_res")
+            return (start + res * np.arange(n)).astype(np.float32)
         fov = self._first_param(f"laser_{side}_laser_fov", f"laser_{side}laser_fov")
         res = self._first_param(f"laser_{side}_laser_resolution", f"laser_{side}laser_resolution")
         if fov[0] is not None or res[0] is not None:
