@@ -12,32 +12,43 @@ The reader understands::
     PARAM name value ...
     # comment
 
-How a :class:`Recording` is built:
+How a :class:`Recording` is built (docs/FORMATS.md gives the policies with the numbers of the
+public logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
 
-* Each front-laser message is a step (``laser="rear"`` picks RLASER / ROBOTLASER2). Time = its
-  ``ts``; ``dt[0] = 0``, ``dt[i] = ts[i] - ts[i-1]``.
+* Each front-laser message is a step (``laser="rear"`` picks RLASER / ROBOTLASER2). A message
+  with more fields than its counts declare is an error, never a shifted parse.
+* Time = the message's ``ts`` after the time policy (``time="repair"``, or ``"strict"`` to refuse):
+  stamps that go backwards, or repeat while the odometry pose changes, are set just after their
+  predecessor; stamps with no usable resolution (fewer distinct values than half the scans) are
+  replaced by a clock from the ODOM stream (its stamps, else its message count times a period
+  from the robot's velocity limits, :func:`clock_period_from_motion`). ``dt[0] = 0``,
+  ``dt[i] = time[i] - time[i-1]``.
 * Beam angles: ROBOTLASER1 gives ``start_angle + k * angular_res``; FLASER uses the PARAMs
-  ``laser_front_laser_fov`` / ``laser_front_laser_resolution`` [deg] (centred) when present,
-  else CARMEN's own guess from the beam count (``carmen_laser_guess_fov`` /
-  ``carmen_laser_guess_angle_increment``: start -90 deg, 1 deg for 180/181 beams, 0.5 deg for
-  360/361, 0.25 deg for 400/401). ``range_max``: ROBOTLASER1 max_range, else PARAM
-  ``robot_front_laser_max`` (``robot_rear_laser_max``), else 80 m (CARMEN's SICK default);
-  readings >= range_max are no-returns.
+  ``laser_front_laser_fov`` / ``laser_front_laser_resolution``, each read in degrees or radians,
+  whichever fits the beam count (:func:`scan_geometry`), when present, else CARMEN's own guess
+  from the beam count (``carmen_laser_guess_fov`` / ``carmen_laser_guess_angle_increment``: start
+  -90 deg, 1 deg for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401).
+* ``range_max`` (readings at or above it are no-returns): ROBOTLASER1 max_range, else PARAM
+  ``robot_front_laser_max`` (``robot_rear_laser_max``), else the spike of readings at the data's
+  maximum (:func:`find_no_return`), else 80 m (CARMEN's SICK default). ``no_return`` is the most
+  common reading at or above it.
 * Motion (``motion="auto"``): ODOM ``tv``/``rv`` linearly interpolated to each laser time
   (clamped at the ends) when the log has ODOM messages with non-zero velocities; otherwise
-  (``motion="poses"``) the differences of the laser line's odometry poses: speed = distance / dt,
-  negative when moving backwards, turn rate = wrapped yaw change / dt.
+  (``motion="poses"``) the differences of the laser line's odometry poses
+  (:func:`magslam_warp.io._common.motion_from_poses`, the inverse of the motion model's arc).
 * Poses: TRUEPOS, interpolated to the laser times, is ``pose_kind="ground_truth"``. Without it, a
-  laser pose (x y theta) that differs from the raw odometry pose (shifted by the PARAM
-  ``robot_frontlaser_offset``) on any step marks a corrected log: those laser poses become
-  ``pose_kind="reference"``.
-* A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step.
+  laser pose (x y theta) that differs from the raw odometry pose shifted by the front-laser
+  offset (PARAM ``robot_frontlaser_offset``, or a constant shift no PARAM declares) on any step
+  marks a corrected log: those laser poses become ``pose_kind="reference"``. The offset is kept
+  in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why.
+* A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
+  marks after the last scan, or repeated before one scan, are reported.
 * Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER*, ...) are
-  skipped and counted in ``metadata["carmen_skipped"]``.
+  skipped and counted in ``metadata["carmen_skipped"]``. A gzipped log is read as it is.
 
 The writer emits PARAM lines, then per step ODOM (the dead-reckoned pose, tv = speed,
 rv = turn rate), TRUEPOS (ground truth only) and FLASER (laser pose = the reference pose for a
-reference recording, else the odometry pose), all at the step's time stamp, so reading the
+reference recording, else the odometry pose shifted by the laser offset), all at the step's time stamp, so reading the
 file back is exact for what CARMEN can carry. Lost: magnetometer, compass, dt[0] (always 0) and
 any dt that is not the float32 difference of consecutive stamps. Beam angles that are not evenly
 spaced, ``range_min`` and ``no_return`` travel in this package's own PARAMs
