@@ -11,8 +11,16 @@ from typing import Annotated, Optional
 
 import typer
 
+from magslam_warp.atomic import atomic_write_text
 from magslam_warp.cli.common import error_boundary
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.accuracy import (AccuracyCase, csv_rows, evaluate_accuracy, markdown_table,
+                                              to_json)
+from magslam_warp.io import detect_format, load_recording, parse_reader_options
+from magslam_warp.io.reference import find_reference, read_reference
+from magslam_warp.outputs.tum import write_tum
+from magslam_warp.warp_setup import quiet_warp
 
 
 def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
@@ -21,8 +29,6 @@ def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
     Raises:
         MagslamError: A pair without ``=``, an unknown field or a value that is not of the field's type.
     """
-    from magslam_warp.engine import FilterConfig
-
     defaults = {f.name: f.default for f in dataclasses.fields(FilterConfig)}
     changes: dict[str, object] = {}
     for pair in pairs:
@@ -77,10 +83,6 @@ def _name(path: Path) -> str:
 
 
 def _write_outputs(result, out: Path, table: str) -> list[Path]:
-    from magslam_warp.atomic import atomic_write_text
-    from magslam_warp.evaluation.accuracy import csv_rows, to_json
-    from magslam_warp.outputs.tum import write_tum
-
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "accuracy.md", table)
     atomic_write_text(out / "accuracy.json", json.dumps(to_json(result), indent=2) + "\n")
@@ -129,12 +131,6 @@ def register(app: typer.Typer) -> None:
         """Absolute trajectory error (SE(2)-aligned over the whole run: RMSE, median, max) of the filter
         over N seeds on each recording, beside raw odometry's, with each run's wall time and peak memory;
         prints a Markdown table and writes it (Markdown, JSON, CSV) to --out."""
-        from magslam_warp.engine import FilterConfig
-        from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy, markdown_table
-        from magslam_warp.io import detect_format, load_recording, parse_reader_options
-        from magslam_warp.io.reference import find_reference, read_reference
-        from magslam_warp.warp_setup import quiet_warp
-
         quiet_warp()
         changes = parse_config_overrides(set_ or [])
         if particles is not None:
@@ -147,7 +143,7 @@ def register(app: typer.Typer) -> None:
                                "per recording, in order, or none")
         if steps is not None and steps < 2:
             raise MagslamError(f"--steps {steps}: expected at least 2")
-        cases, times = [], {}
+        cases = []
         for k, log in enumerate(logs):
             fmt = detect_format(log)
             rec = load_recording(log, format=fmt, **parse_reader_options(fmt, option or []))
@@ -163,10 +159,9 @@ def register(app: typer.Typer) -> None:
                                    f"{name}_ref.tum beside it); give --reference FILE")
             if steps is not None and steps < rec.step_count:
                 rec, pose = rec.slice(0, steps), pose[:steps]
-            if name in times:
-                name = f"{name}#{k}"
+            if any(c.name == name for c in cases):
+                name = f"{name}-{k}"
             cases.append(AccuracyCase(name, rec, pose, assoc))
-            times[name] = rec.time
 
         def progress(run):
             typer.echo(f"eval: {run.name} seed {run.seed}: ATE {run.ate.rmse_m:.3f} m in {run.wall_s:.1f} s, "
@@ -174,7 +169,6 @@ def register(app: typer.Typer) -> None:
 
         result = evaluate_accuracy(cases, config, seed_list, mode=mode, device=device, isolate=isolate,
                                    progress=progress)
-        result.times = times
         table = markdown_table(result)
         files = _write_outputs(result, out, table)
         typer.echo(table)

@@ -124,12 +124,21 @@ class AccuracyCase:
 
 @dataclass
 class AccuracyResult:
-    """Every run of :func:`evaluate_accuracy`, with the odometry baseline per recording."""
+    """Every run of :func:`evaluate_accuracy`, with the odometry baseline per recording.
+
+    Attributes:
+        runs: One entry per (recording, seed), in order.
+        odometry: ATE of each recording's dead-reckoned odometry.
+        cases: Per recording: steps, how references were associated, reference poses.
+        config: The FilterConfig as a dict.
+        times: Each recording's scan time stamps [s] (for writing the estimates as TUM).
+    """
 
     runs: list[AccuracyRun]
     odometry: dict[str, TrajectoryError]
     cases: dict[str, dict]
     config: dict
+    times: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def median_over_seeds(self, name: str, mode: str) -> float:
         """Median over seeds of the runs' ATE RMSE [m] for one recording and mode."""
@@ -204,7 +213,7 @@ def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: li
                 progress(run)
     cases_info = {c.name: {"steps": c.recording.step_count, "association": c.association,
                            "reference_poses": int(np.all(np.isfinite(c.reference), axis=1).sum())} for c in cases}
-    return AccuracyResult(runs, odometry, cases_info, asdict(config))
+    return AccuracyResult(runs, odometry, cases_info, asdict(config), {c.name: c.recording.time for c in cases})
 
 
 def markdown_table(result: AccuracyResult) -> str:
