@@ -19,8 +19,8 @@ from magslam_warp.evaluation.accuracy import (AccuracyCase, csv_rows, evaluate_a
                                               to_json)
 from magslam_warp.io import detect_format, load_recording, parse_reader_options
 from magslam_warp.io.reference import find_reference, read_reference
-from magslam_warp.outputs.tum import write_tum
 from magslam_warp.warp_setup import quiet_warp
+from magslam_warp.writers.tum import write_tum
 
 
 def parse_config_overrides(pairs: list[str]) -> dict[str, object]:

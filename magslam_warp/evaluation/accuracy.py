@@ -21,14 +21,16 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+import warp as wp
 
+from magslam_warp.devices import resolve_device
 from magslam_warp.engine import FilterConfig, run_batch
-from magslam_warp.engine.batch import resolve_device
-from magslam_warp.engine.config import check_mode
 from magslam_warp.engine.runs import RunSpec
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.metrics import rigid_fit
+from magslam_warp.modes import check_mode
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.evaluate import rigid_fit
+from magslam_warp.warp_setup import quiet_warp
 
 
 @dataclass(frozen=True)
@@ -149,9 +151,6 @@ class AccuracyResult:
 def _one_run(recording: Recording, reference: np.ndarray, config: FilterConfig, seed: int, mode: str,
              device: str) -> tuple:
     """Child-process body: one filter run; returns its trajectory, wall time and memory peaks."""
-    import warp as wp
-
-    from magslam_warp.warp_setup import quiet_warp
     quiet_warp()
     dev = resolve_device(device)
     t0 = time.perf_counter()

@@ -10,10 +10,11 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs import cdr
-from magslam_warp.outputs.foxglove import write_raw_mcap, write_viz_mcap
-from magslam_warp.outputs.replay import MagneticReplay, OccupancyReplay
-from magslam_warp.outputs.rosmsg import schema_text
+from magslam_warp.engine import FilterConfig
+from magslam_warp.ros2 import cdr
+from magslam_warp.writers.foxglove import write_raw_mcap, write_viz_mcap
+from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay
+from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.recording import Recording
 
 
@@ -194,7 +195,7 @@ def _pose(x, y, yaw):
 
 
 def _encode(name, msg):
-    return serialize_dynamic(name, schema_text(name))[name](msg)
+    return serialize_dynamic(name, full_definition(name))[name](msg)
 
 
 @pytest.mark.parametrize("frame", ["map", "ma", "long_frame_name"])
@@ -232,8 +233,8 @@ def test_cdr_matches_mcap_ros2_encoder(frame):
         "magnetic_field_covariance": [0.0] * 9})
 
 
-def test_schema_text_has_every_dependency():
-    text = schema_text("nav_msgs/msg/Odometry")
+def test_full_definition_has_every_dependency():
+    text = full_definition("nav_msgs/msg/Odometry")
     for dep in ("std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/PoseWithCovariance",
                 "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion",
                 "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist", "geometry_msgs/Vector3"):
@@ -253,7 +254,9 @@ def test_occupancy_replay_matches_hand_computed_cells():
     np.testing.assert_allclose(rep.logodds[1:, 0], -0.4)
     for _ in range(20):
         rep.insert((0.5, 0.5, 0.0), np.array([4.0, np.nan]))
-    assert rep.logodds[0, 4] == pytest.approx(5.0) and rep.logodds[0, 0] == pytest.approx(-5.0)
+    # clamped at the engine's limits (one map-update semantics: FilterConfig's)
+    cfg = FilterConfig()
+    assert rep.logodds[0, 4] == pytest.approx(cfg.log_odds_max) and rep.logodds[0, 0] == pytest.approx(cfg.log_odds_min)
 
 
 def test_magnetic_replay_mean():

@@ -1,0 +1,491 @@
+"""GMapping's scan matcher, batched: one thread per (run, particle), a map row per particle.
+
+The improved proposal of GMapping (Grisetti, Stachniss & Burgard 2007; openslam_gmapping
+``ScanMatcher::score``, ``likelihoodAndScore`` and ``optimize``), for many particles at once:
+
+* **Beam terms.** A beam of range z is used when ``range_min <= z < usable_range`` and
+  ``z < range_max`` (so a no-return reading is never scored as a hit; NaN dropouts fail every
+  comparison and are skipped), and only every ``(beam_skip + 1)``-th beam, starting at beam
+  ``beam_skip`` (GMapping's ``lskip`` counter). Its end point falls in a cell; in the
+  ``(2 k + 1)^2`` window around that cell (``k = kernel_size``) a cell *matches* when it is
+  occupied (log-odds above ``occupied_threshold``) and faces the sensor: of its two neighbours
+  back along the beam (one step against the beam's x direction, one against its y direction), at
+  least one is not occupied (GMapping's ``fullnessThreshold`` tests on ``cell`` and ``fcell``;
+  see below for why two neighbours). With d the distance [m] from the end point to the nearest
+  matching cell's centre, the beam adds
+  ``exp(-d^2 / score_sigma)`` to the score and ``-d^2 / likelihood_sigma`` to the log-likelihood,
+  or ``-0.5 / likelihood_sigma`` (GMapping's ``nullLikelihood / lsigma``) to the log-likelihood
+  when nothing in the window matches. As in GMapping the two "sigmas" divide d^2 directly, so
+  they are variances [m^2] in all but name (ROS defaults ``sigma`` 0.05, ``lsigma`` 0.075).
+* **Hill climbing** (``optimize``): from the particle's pose, try the six moves +x, -x, -y, +y
+  (world frame), +yaw, -yaw with the current steps and keep the best if it beats the current
+  score; when no move improves, halve both steps; stop when no move improves after
+  ``iterations`` halvings. The refined pose is kept when its score exceeds ``minimum_score``
+  (GMapping's ``minimumScore``), otherwise the particle keeps its pose; the outputs are the kept
+  pose, its score, its log-likelihood and its count of matched beams.
+
+Where this differs from GMapping, and why:
+
+* GMapping measures d to the mean of the hits recorded in a cell; the maps here store log-odds
+  only, so d is measured to the cell's centre.
+* GMapping's free-side cell is ``pr + world2map(pfree - phit)`` with ``pfree`` sqrt(2) cells
+  back along the beam (in ``score``, which the climb uses, only sqrt(2) * delta^2 back):
+  ``world2map`` of a difference vector adds the map's own offset (half the map's size in cells
+  for slam_gmapping's map centred on 0), so in practice the test reads a cell far away (usually
+  unallocated, hence unknown) and passes, and any occupied cell in the window matches. The
+  intended test, one cell back along the beam (the offset rounded), fails on straight walls hit
+  at grazing incidence, the common case in a corridor: a beam at 10 deg onto a wall along x
+  steps back to (-1, 0), which is the wall itself, so the wall never matches.
+  Here a window cell matches when either of its back neighbours along x and along y (against the
+  signs of the beam direction) is not occupied, i.e. the cell has a face the beam could have
+  entered through; a cell deep inside a thick wall, or seen from behind a thick wall, has none.
+  Unknown cells and cells outside the grid are "not occupied", as GMapping's unknown cell
+  (fullness -1) is. ``facing_test`` 0 drops the test (GMapping's code in effect). Measured on
+  the four shared CARMEN logs (benchmarks/bench_scanmatch.py, ``--local 50``, 12 scans x 30
+  particles each, log-odds maps drawn at the published poses): the climb's median distance to
+  the published pose is 0.017 / 0.029 / 0.027 / 0.018 m with the test and 0.019 / 0.021 / 0.027 /
+  0.021 m without (90th percentiles 0.049 / 0.084 / 0.054 / 0.038 against 0.073 / 0.103 / 0.046 /
+  0.035 m), for 25 % less time without: no clear winner on accuracy, so the default keeps
+  GMapping's stated intent.
+* GMapping scores a beam when ``z <= maxUrange`` (and ``score`` drops z == 0); here a beam at or
+  beyond ``usable_range`` is never scored, nor one under ``range_min``, nor a no-return.
+* GMapping's climb has no cap on the number of improving rounds; ``max_rounds`` bounds the
+  rounds (each six score evaluations) so one particle cannot stall a GPU warp.
+* The output yaw is wrapped to [-pi, pi).
+
+``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the
+likelihood-field ("nearest hit") laser model, also usable as the weight of the paper's filter.
+
+Maps are log-odds rows ``occupancy[run * maps_per_run + map_index[run, p]]``: either global
+rows (``maps_per_run`` 0; per-particle maps ``r * particle_count + p``, the paper's one map per
+run ``r``) or slots within the run's ``maps_per_run`` maps (run-major storage); the kernels do
+not care which design it is.
+
+On a GPU each particle is a block of ``CUDA_LANES`` threads that share its beams (the sums are
+block reductions, so every lane takes the same climbing decisions); 3000 particles as 3000
+threads would leave an H100 nearly idle. On the CPU a block is one thread. Sums in a different
+order differ in the last bits, so a GPU and the CPU may settle near-ties differently.
+
+Nothing is validated here: the engine checks its inputs once.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from magslam_warp.kernels.grid import GridGeometry
+from magslam_warp.kernels.motion import wrap_angle
+
+CUDA_LANES = 32
+"""Threads per particle on a GPU (one warp): they share the beams and reduce the sums, so a batch
+of a few thousand particles still fills the card; on the CPU a particle is one thread."""
+
+NO_MATCH = wp.constant(1.0e30)
+"""Squared distance standing for "no matching cell in the window"."""
+
+
+@wp.struct
+class ScanMatchParams:
+    """Parameters of the matcher (GMapping's names in brackets; ROS slam_gmapping defaults).
+
+    Attributes:
+        occupied_threshold: A cell is occupied when its log-odds exceed this.
+        kernel_size: Half-size k of the search window in cells [kernelSize, 1].
+        score_sigma: Score term exp(-d^2 / score_sigma) [m^2] [sigma, 0.05].
+        likelihood_sigma: Log-likelihood term -d^2 / likelihood_sigma [m^2] [lsigma, 0.075].
+        usable_range: Beams at or beyond this range [m] are not scored [maxUrange].
+        range_min: Beams under this range [m] are not scored.
+        range_max: The sensor's no-return threshold [m]: such readings are never scored.
+        beam_skip: Score every (beam_skip + 1)-th beam, from beam beam_skip [lskip, 0].
+        linear_step: Initial x and y step [m] [lstep, 0.05].
+        angular_step: Initial yaw step [rad] [astep, 0.05].
+        iterations: Step halvings before the climb stops [iterations, 5].
+        max_rounds: Most rounds of six moves (a guard GMapping lacks).
+        minimum_score: The refined pose is kept only when its score exceeds this [minimumScore, 0].
+        facing_test: 1: a window cell matches only when it faces the beam (a back neighbour not
+            occupied); 0: any occupied cell matches (what GMapping's code does in effect).
+    """
+
+    occupied_threshold: float
+    kernel_size: int
+    score_sigma: float
+    likelihood_sigma: float
+    usable_range: float
+    range_min: float
+    range_max: float
+    beam_skip: int
+    linear_step: float
+    angular_step: float
+    iterations: int
+    max_rounds: int
+    minimum_score: float
+    facing_test: int
+
+
+def scan_match_params(*, occupied_threshold: float, usable_range: float, range_min: float, range_max: float,
+                      kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
+                      beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
+                      iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
+                      facing_test: bool = True) -> ScanMatchParams:
+    """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
+    p = ScanMatchParams()
+    p.occupied_threshold = float(occupied_threshold)
+    p.kernel_size = int(kernel_size)
+    p.score_sigma = float(score_sigma)
+    p.likelihood_sigma = float(likelihood_sigma)
+    p.usable_range = float(usable_range)
+    p.range_min = float(range_min)
+    p.range_max = float(range_max)
+    p.beam_skip = int(beam_skip)
+    p.linear_step = float(linear_step)
+    p.angular_step = float(angular_step)
+    p.iterations = int(iterations)
+    p.max_rounds = int(max_rounds)
+    p.minimum_score = float(minimum_score)
+    p.facing_test = 1 if facing_test else 0
+    return p
+
+
+@wp.func
+def back_step(c: float) -> int:
+    """Cell step against a direction component c: -1 for c > 0, else +1."""
+    if c > 0.0:
+        return -1
+    return 1
+
+
+@wp.func
+def occupied_at(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, cx: int, cy: int,
+                threshold: float) -> bool:
+    """Whether cell (cx, cy) of map ``row`` is occupied; outside the grid it is not."""
+    if cx < 0 or cy < 0 or cx >= g.width or cy >= g.height:
+        return False
+    return occupancy[row, cy * g.width + cx] > threshold
+
+
+@wp.func
+def window_offset(j: int) -> int:
+    """The j-th window offset from the centre out: 0, -1, 1, -2, 2, ..."""
+    half = (j + 1) >> 1
+    if (j & 1) == 1:
+        return -half
+    return half
+
+
+@wp.func
+def nearest_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float, k: int,
+                  facing: int, u: float, v: float, ca: float, sa: float) -> float:
+    """Squared distance [cells^2] from end point (u, v) [cells] to the nearest matching cell centre
+    of its window, or NO_MATCH; (ca, sa) is the beam direction; ``facing`` 1 applies the facing test.
+
+    The window is scanned from the centre out and a cell is read only when it could beat the best
+    distance so far, so the common case (a match in the end point's own cell) reads few cells;
+    the result is the plain minimum over the window.
+    """
+    ix = int(wp.floor(u))
+    iy = int(wp.floor(v))
+    fu = u - float(ix) - 0.5
+    fv = v - float(iy) - 0.5
+    sx = back_step(ca)
+    sy = back_step(sa)
+    best = float(NO_MATCH)
+    span = 2 * k + 1
+    for jy in range(span):
+        dy = window_offset(jy)
+        ey = fv - float(dy)
+        ey2 = ey * ey
+        cy = iy + dy
+        if ey2 < best and cy >= 0 and cy < g.height:
+            for jx in range(span):
+                dx = window_offset(jx)
+                ex = fu - float(dx)
+                d2 = ex * ex + ey2
+                cx = ix + dx
+                if d2 < best and cx >= 0 and cx < g.width:
+                    if occupancy[row, cy * g.width + cx] > threshold:
+                        if facing == 0 or not occupied_at(occupancy, row, g, cx + sx, cy, threshold) or not occupied_at(
+                                occupancy, row, g, cx, cy + sy, threshold):
+                            best = d2
+    return best
+
+
+@wp.func
+def beam_used(z: float, prm: ScanMatchParams) -> bool:
+    """Whether a reading is scored: in [range_min, usable_range) and not a no-return (NaN: no)."""
+    return z >= prm.range_min and z < prm.usable_range and z < prm.range_max
+
+
+@wp.func
+def add_beam(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParams) -> wp.vec3:
+    """``terms`` (score, log-likelihood, count) plus one beam whose nearest match is ``best`` [cells^2]."""
+    if best < NO_MATCH:
+        d2 = best * cell2
+        return wp.vec3(terms[0] + wp.exp(-d2 / prm.score_sigma), terms[1] - d2 / prm.likelihood_sigma,
+                       terms[2] + 1.0)
+    return wp.vec3(terms[0], terms[1] - 0.5 / prm.likelihood_sigma, terms[2])
+
+
+@wp.func
+def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+    """(score, log-likelihood, matched beam count) of one scan at one pose against map ``row``.
+
+    The ``lanes`` threads of a block share the beams (lane l takes every ``lanes``-th scored beam
+    from the l-th) and every lane gets the block's total.
+    """
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    terms = wp.vec3(0.0, 0.0, 0.0)
+    stride = prm.beam_skip + 1
+    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
+        z = ranges[step, b]
+        if beam_used(z, prm):
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            zc = z * inv
+            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
+                                 gx + zc * ca, gy + zc * sa, ca, sa)
+            terms = add_beam(terms, best, cell2, prm)
+    return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
+
+
+@wp.func
+def moved(pose: wp.vec3, move: int, linear: float, angular: float) -> wp.vec3:
+    """GMapping's six moves in order: +x, -x, -y, +y (world frame), +yaw, -yaw."""
+    if move == 0:
+        return wp.vec3(pose[0] + linear, pose[1], pose[2])
+    if move == 1:
+        return wp.vec3(pose[0] - linear, pose[1], pose[2])
+    if move == 2:
+        return wp.vec3(pose[0], pose[1] - linear, pose[2])
+    if move == 3:
+        return wp.vec3(pose[0], pose[1] + linear, pose[2])
+    if move == 4:
+        return wp.vec3(pose[0], pose[1], pose[2] + angular)
+    return wp.vec3(pose[0], pose[1], pose[2] - angular)
+
+
+MoveTerms = wp.types.matrix(shape=(6, 3), dtype=wp.float32)
+"""(score, log-likelihood, count) of each of the six moves of a round, one row per move."""
+
+
+@wp.func
+def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                pose: wp.vec3, linear: float, angular: float, lane: int, lanes: int) -> MoveTerms:
+    """The terms of all six moves of :func:`moved` from ``pose``, in one pass over the beams.
+
+    The four translations share the beam direction of ``pose``; the two turns rotate it by
+    +-``angular``; so a beam costs one sine and cosine per round instead of six. Beams are shared
+    among the block's lanes as in :func:`match_terms`; every lane gets the block's totals.
+    """
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    step_cells = linear * inv
+    ct = wp.cos(angular)
+    st = wp.sin(angular)
+    thr = prm.occupied_threshold
+    k = prm.kernel_size
+    out = MoveTerms()
+    stride = prm.beam_skip + 1
+    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
+        z = ranges[step, b]
+        if beam_used(z, prm):
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            zc = z * inv
+            u = gx + zc * ca
+            v = gy + zc * sa
+            for move in range(6):
+                mu = u
+                mv = v
+                mc = ca
+                ms = sa
+                if move == 0:
+                    mu = u + step_cells
+                elif move == 1:
+                    mu = u - step_cells
+                elif move == 2:
+                    mv = v - step_cells
+                elif move == 3:
+                    mv = v + step_cells
+                else:
+                    turn = st
+                    if move == 5:
+                        turn = -st
+                    mc = ca * ct - sa * turn
+                    ms = sa * ct + ca * turn
+                    mu = gx + zc * mc
+                    mv = gy + zc * ms
+                best = nearest_match(occupancy, row, g, thr, k, prm.facing_test, mu, mv, mc, ms)
+                t = add_beam(wp.vec3(out[move, 0], out[move, 1], out[move, 2]), best, cell2, prm)
+                out[move, 0] = t[0]
+                out[move, 1] = t[1]
+                out[move, 2] = t[2]
+    return wp.tile_sum(wp.tile(out, preserve_type=True))[0]
+
+
+@wp.kernel(enable_backward=False)
+def scan_match_kernel(
+    poses: wp.array2d(dtype=wp.vec3),
+    n_active: wp.array(dtype=wp.int32),
+    matching: wp.array(dtype=wp.int32),
+    map_index: wp.array2d(dtype=wp.int32),
+    maps_per_run: int,
+    occupancy: wp.array2d(dtype=wp.float32),
+    grid: GridGeometry,
+    prm: ScanMatchParams,
+    ranges: wp.array2d(dtype=wp.float32),
+    beam_angles: wp.array(dtype=wp.float32),
+    schedule: wp.array2d(dtype=wp.int32),
+    entry: wp.array(dtype=wp.int32),
+    poses_out: wp.array2d(dtype=wp.vec3),
+    score: wp.array2d(dtype=wp.float32),
+    log_likelihood: wp.array2d(dtype=wp.float32),
+    matched: wp.array2d(dtype=wp.int32),
+    lanes: int,
+):
+    run, p, lane = wp.tid()
+    start = poses[run, p]
+    if matching[run] == 0 or p >= n_active[run]:
+        if lane == 0:
+            poses_out[run, p] = start
+            score[run, p] = 0.0
+            log_likelihood[run, p] = 0.0
+            matched[run, p] = 0
+        return
+    step = schedule[run, entry[0]]
+    row = run * maps_per_run + map_index[run, p]
+    start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
+    current = start
+    current_terms = start_terms
+    best_score = float(-1.0)
+    linear = prm.linear_step
+    angular = prm.angular_step
+    refinement = int(0)
+    rounds = int(0)
+    climbing = int(1)
+    while climbing == 1:
+        if best_score >= current_terms[0]:
+            refinement = refinement + 1
+            linear = linear * 0.5
+            angular = angular * 0.5
+        best_score = current_terms[0]
+        best_pose = current
+        best_terms = current_terms
+        moves = round_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, linear, angular, lane,
+                            lanes)
+        for move in range(6):
+            if moves[move, 0] > best_terms[0]:
+                best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
+                best_pose = moved(current, move, linear, angular)
+        current = best_pose
+        current_terms = best_terms
+        rounds = rounds + 1
+        climbing = 0
+        if (current_terms[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds:
+            climbing = 1
+    if lane != 0:
+        return
+    if current_terms[0] > prm.minimum_score:
+        poses_out[run, p] = wp.vec3(current[0], current[1], wrap_angle(current[2]))
+        score[run, p] = current_terms[0]
+        log_likelihood[run, p] = current_terms[1]
+        matched[run, p] = int(current_terms[2])
+    else:
+        poses_out[run, p] = start
+        score[run, p] = start_terms[0]
+        log_likelihood[run, p] = start_terms[1]
+        matched[run, p] = int(start_terms[2])
+
+
+@wp.kernel(enable_backward=False)
+def scan_likelihood_kernel(
+    poses: wp.array2d(dtype=wp.vec3),
+    n_active: wp.array(dtype=wp.int32),
+    matching: wp.array(dtype=wp.int32),
+    map_index: wp.array2d(dtype=wp.int32),
+    maps_per_run: int,
+    occupancy: wp.array2d(dtype=wp.float32),
+    grid: GridGeometry,
+    prm: ScanMatchParams,
+    ranges: wp.array2d(dtype=wp.float32),
+    beam_angles: wp.array(dtype=wp.float32),
+    schedule: wp.array2d(dtype=wp.int32),
+    entry: wp.array(dtype=wp.int32),
+    score: wp.array2d(dtype=wp.float32),
+    log_likelihood: wp.array2d(dtype=wp.float32),
+    matched: wp.array2d(dtype=wp.int32),
+    lanes: int,
+):
+    run, p, lane = wp.tid()
+    if matching[run] == 0 or p >= n_active[run]:
+        if lane == 0:
+            score[run, p] = 0.0
+            log_likelihood[run, p] = 0.0
+            matched[run, p] = 0
+        return
+    t = match_terms(occupancy, run * maps_per_run + map_index[run, p], grid, prm, ranges, schedule[run, entry[0]],
+                    beam_angles, poses[run, p], lane, lanes)
+    if lane != 0:
+        return
+    score[run, p] = t[0]
+    log_likelihood[run, p] = t[1]
+    matched[run, p] = int(t[2])
+
+
+def lanes_for(device) -> int:
+    """Threads per particle: :data:`CUDA_LANES` on a GPU, 1 on the CPU (which runs a block as one thread)."""
+    return CUDA_LANES if wp.get_device(device).is_cuda else 1
+
+
+def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
+                      poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
+                      device, maps_per_run: int = 0) -> None:
+    """Refine every active particle of every matching run against its map by hill climbing.
+
+    Args:
+        poses: Particle poses (x [m], y [m], yaw [rad]), shape (run_count, particle_count).
+        n_active: Active particle count per run, shape (run_count,); slots beyond it are passed through.
+        matching: 1 where the run matches at this entry, shape (run_count,); other runs are passed through.
+        map_index: Map of each particle, shape (run_count, particle_count): its row of ``occupancy``
+            is ``run * maps_per_run + map_index[run, p]``.
+        occupancy: Log-odds maps, shape (map_count, height * width), row-major cells.
+        ranges: Measured ranges [m], shape (steps, beams).
+        beam_angles: Beam angles in the laser frame [rad], shape (beams,).
+        schedule: Recording step per (run, entry); the scan of run r is row ``schedule[r, entry[0]]``.
+        entry: Current schedule entry, shape (1,), on the device.
+        poses_out: Refined poses, shape (run_count, particle_count); may be ``poses`` itself.
+        score: GMapping score of the output pose, shape (run_count, particle_count); 0 where passed through.
+        log_likelihood: Log-likelihood of the output pose, same shape; 0 where passed through.
+        matched: Beams with a matching cell at the output pose, int32, same shape.
+        grid: The maps' geometry.
+        params: Matcher parameters (:func:`scan_match_params`).
+        device: Warp device.
+        maps_per_run: 0 when ``map_index`` holds global rows (``r * P + p`` per particle, ``r``
+            shared), else the maps each run owns, ``map_index`` then holding slots within the run.
+    """
+    lanes = lanes_for(device)
+    wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
+                    inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
+                            beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, lanes])
+
+
+def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
+                           score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
+                           device, maps_per_run: int = 0) -> None:
+    """Score, log-likelihood and matched-beam count of every active particle at its pose (no climbing).
+
+    The likelihood-field ("nearest hit") laser model. Arguments as :func:`launch_scan_match`.
+    """
+    lanes = lanes_for(device)
+    wp.launch_tiled(scan_likelihood_kernel, dim=poses.shape, block_dim=lanes, device=device,
+                    inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
+                            beam_angles, schedule, entry, score, log_likelihood, matched, lanes])
