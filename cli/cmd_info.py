@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
         option: Annotated[Optional[list[str]], typer.Option(
             "--option", "-o", help="Reader option KEY=VALUE, repeatable: scan_topic, odom_topic, mag_topic, "
                                    "truth_topic, hijack_topic, motion, mag_max_gap (MCAP); short_scans=pad "
-                                   "(text); laser, motion (CARMEN).")] = None,
+                                   "(text); laser, motion, time=repair|strict, clock_period (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
 
