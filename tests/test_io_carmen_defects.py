@@ -248,6 +248,15 @@ def test_param_max_range_wins_and_the_no_return_value_is_the_spike_above_it(tmp_
     assert summarize(rec)["no_return_source"] == "PARAM robot_front_laser_max"
 
 
+def test_a_spike_below_the_param_maximum_is_the_no_return(tmp_path):
+    rng = np.random.default_rng(6)
+    r = spiky_scans(rng, no_return=51.05)
+    lines = ["PARAM robot_front_laser_max 80 b21 0"] + [flaser(1.0 + k, list(row), (0, 0, 0)) for k, row in enumerate(r)]
+    rec, caught = read(write(tmp_path, lines))
+    assert rec.range_max == pytest.approx(51.05, abs=1e-5) and rec.no_return_mask().sum() == 40
+    assert len(caught) == 1 and "PARAM robot_front_laser_max 80 m, but 40 readings pile up at 51.05..51.05 m" in caught[0]
+
+
 def test_no_return_beams_only_clear_free_space(tmp_path):
     """A no-return found in the data must never become a wall: the engine maps it as free space only."""
     from magslam_warp.engine import FilterConfig, RunSpec, run_batch

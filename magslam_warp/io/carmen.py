@@ -390,6 +390,13 @@ class _CarmenParser:
             range_max, source = config[2], f"{self.laser_names[1]} max_range"
         elif range_max is not None:
             source = f"PARAM {name}"
+            spike = find_no_return(ranges)
+            if spike is not None and spike.high < range_max:
+                self.repairs.append(f"PARAM {name} {range_max:g} m, but {spike.count} readings pile up at "
+                                    f"{spike.low:g}..{spike.high:g} m below it: those are the sensor's no-returns "
+                                    f"(readings >= {spike.threshold:g} m), not walls")
+                range_max = spike.threshold
+                source = (f"data: {spike.count} readings at {spike.low:g}..{spike.high:g} m, below PARAM {name}")
         else:
             spike = find_no_return(ranges)
             if spike is not None:
