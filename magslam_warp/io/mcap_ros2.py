@@ -41,9 +41,13 @@ The reader streams: it walks the records once, decodes LaserScan / Odometry / Ma
 TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.io.cdr` (a chunk's
 messages of one channel in NumPy batches when they share a layout, else one by one; other
 encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers in blocks of
-preallocated arrays, the first sized from the summary's Statistics record (so the ranges of a
-complete file are never copied). Every declared length is checked against the bytes that are really there
-before anything is allocated. A file that ends early (no footer: the writer never finished) is
+preallocated arrays, the first sized from the summary's Statistics record when that count fits in
+4x the file size (so the ranges of a complete file are never copied), else growing geometrically
+with the scans really read. Every declared length is checked against the bytes that are really
+there before anything is allocated. A chunk is decompressed in pieces and never past the
+``uncompressed_size`` its record declares (the codec's own frame header is never trusted for an
+allocation); one that decompresses to more or less is an error, as is a chunk holding a record
+other than Schema, Channel or Message. A file that ends early (no footer: the writer never finished) is
 read as far as its last complete record, with a warning naming the file; broken records raise
 :class:`MagslamError` naming the record number and byte offset.
 
@@ -88,8 +92,12 @@ HEADER = "std_msgs/msg/Header"
 EMPTY = "std_msgs/msg/Empty"
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
-BATCH_MESSAGES = 512  # per NumPy gather: its index array is 8 bytes per message byte
+BATCH_MESSAGES = 512  # most messages per NumPy batch decode ...
+BATCH_BYTES = 1 << 22  # ... and most message bytes per batch (its copy of the messages)
+BLOCK_BYTES = 1 << 24  # most bytes of one block of scan rows that is not announced by the file
 MAX_CHUNK_BYTES = 1 << 31
+DECOMPRESS_PIECE = 1 << 20  # chunks are decompressed in pieces of this many bytes
+ZSTD_MAX_WINDOW = 1 << 27  # zstd's own default limit; a smaller chunk gets a smaller window
 _TRUTH_NAME = re.compile(r"truth|(^|[/_])gt($|[/_])|mocap|vicon|reference", re.I)
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _OP_METADATA = 0x0C
@@ -166,21 +174,30 @@ class _Channel:
 class _Scans:
     """LaserScan rows kept in preallocated blocks, plus per-scan stamps.
 
-    The first block holds ``first_rows`` rows: the scan count that the file's Statistics record
-    announces (capped by the caller), so that a complete file fills exactly one block and
-    :meth:`ranges` returns it without a copy; otherwise blocks of BLOCK_ROWS are added.
+    The first block holds ``first_rows`` rows when the file's Statistics record announces that
+    many scans (the caller accepts an announcement only within a fixed factor of the file size),
+    so that a complete file fills exactly one block and :meth:`ranges` returns it without a copy.
+    Otherwise blocks grow geometrically with the rows really read, each at most BLOCK_ROWS rows and
+    BLOCK_BYTES bytes: what is allocated stays within twice the rows decoded plus one block.
     """
     beams: int
     fields: tuple
-    first_rows: int = BLOCK_ROWS
+    first_rows: int = 0
+    place: tuple = ()  # (record, byte offset, chunk record, chunk byte) of the first scan
     blocks: list = field(default_factory=list)
     fill: int = 0
+    allocated: int = 0
     stamps: array = field(default_factory=lambda: array("d"))
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
-            rows = self.first_rows if not self.blocks else BLOCK_ROWS
-            self.blocks.append(np.empty((max(rows, 1), self.beams), np.float32))
+            if not self.blocks and self.first_rows > 0:
+                rows = self.first_rows
+            else:
+                cap = max(1, min(BLOCK_ROWS, BLOCK_BYTES // (4 * self.beams)))
+                rows = max(1, min(cap, self.allocated))
+            self.blocks.append(np.empty((rows, self.beams), np.float32))
+            self.allocated += rows
             self.fill = 0
 
     def row(self) -> np.ndarray:
@@ -306,6 +323,57 @@ def _generic_fields(schema: str, msg) -> tuple:
     raise KeyError(schema)
 
 
+def _decompress(compression: str, records, size: int):
+    """The records of a chunk, decompressed to at most the ``size`` bytes the chunk record declares.
+
+    The codecs' own frame headers (content size, zstd window) are never trusted for an allocation:
+    output is produced in pieces of DECOMPRESS_PIECE bytes and stops one byte past ``size``, so a
+    chunk costs at most what its record declares (itself capped at MAX_CHUNK_BYTES), and a chunk
+    that decompresses to more or less than declared is an error.
+    """
+    if compression == "":
+        data = records
+    elif compression == "zstd":
+        import zstandard
+        # a window larger than the chunk is never needed; 8 MiB covers writers that stream-compress
+        window = min(ZSTD_MAX_WINDOW, max(1 << 23, 1 << max(size - 1, 1).bit_length()))
+        try:
+            dctx = zstandard.ZstdDecompressor(max_window_size=window)
+            data = _read_bounded(dctx.stream_reader(bytes(records), read_across_frames=True).read, size)
+        except zstandard.ZstdError as exc:
+            raise _Corrupt(f"zstd chunk does not decompress: {exc}") from None
+    elif compression == "lz4":
+        import lz4.frame
+        dec = lz4.frame.LZ4FrameDecompressor()
+        source = [bytes(records)]
+
+        def read(n: int) -> bytes:
+            if dec.eof:
+                return b""
+            return dec.decompress(source.pop() if source else b"", max_length=n)
+        try:
+            data = _read_bounded(read, size)
+        except RuntimeError as exc:
+            raise _Corrupt(f"lz4 chunk does not decompress: {exc}") from None
+    else:
+        raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
+    if len(data) != size:
+        more = "more than" if len(data) > size else f"{len(data)} bytes, not"
+        raise _Corrupt(f"chunk decompresses to {more} the {size} bytes its record declares")
+    return data
+
+
+def _read_bounded(read, size: int) -> bytearray:
+    """Call ``read(n)`` for pieces until it gives b"" or ``size + 1`` bytes have come."""
+    out = bytearray()
+    while len(out) <= size:
+        piece = read(min(DECOMPRESS_PIECE, size + 1 - len(out)))
+        if not piece:
+            break
+        out += piece
+    return out
+
+
 class _McapIngest:
     """One streaming pass over an MCAP file."""
 
@@ -403,24 +471,7 @@ class _McapIngest:
         records = c.take(c.u64())
         if size > MAX_CHUNK_BYTES:
             raise _Corrupt(f"chunk declares {size} uncompressed bytes (limit {MAX_CHUNK_BYTES})")
-        if compression == "":
-            data = records
-        elif compression == "zstd":
-            import zstandard
-            try:
-                data = zstandard.ZstdDecompressor().decompress(bytes(records), max_output_size=max(size, 1))
-            except zstandard.ZstdError as exc:
-                raise _Corrupt(f"zstd chunk does not decompress: {exc}") from None
-        elif compression == "lz4":
-            import lz4.frame
-            try:
-                data = lz4.frame.decompress(bytes(records))
-            except RuntimeError as exc:
-                raise _Corrupt(f"lz4 chunk does not decompress: {exc}") from None
-        else:
-            raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
-        if len(data) != size:
-            raise _Corrupt(f"chunk holds {len(data)} bytes, its header declares {size}")
+        data = _decompress(compression, records, size)
         if crc and zlib.crc32(data) != crc:
             raise _Corrupt("chunk CRC mismatch (corrupt data)")
         view = memoryview(data)
@@ -462,12 +513,16 @@ class _McapIngest:
                 except _Corrupt:
                     self.inner = (k, pos)
                     raise
+            elif opcode < 0x80:  # a chunk holds only Schema, Channel and Message records (0x80+: private)
+                self.inner = (k, pos)
+                raise _Corrupt(f"record opcode 0x{opcode:02x} inside a chunk (expected Schema, Channel or Message)")
             pos = stop
         if pending:
             raw = np.frombuffer(data, dtype=np.uint8)
             for channel_id, (starts, stops, log_times, places) in pending.items():
-                for at in range(0, len(starts), BATCH_MESSAGES):
-                    part = slice(at, at + BATCH_MESSAGES)
+                per_batch = max(1, min(BATCH_MESSAGES, BATCH_BYTES // max(1, stops[0] - starts[0])))
+                for at in range(0, len(starts), per_batch):
+                    part = slice(at, at + per_batch)
                     if not self._batch(channel_id, raw, starts[part], stops[part], log_times[part]):
                         for a, b, t, (kk, pp) in zip(starts[part], stops[part], log_times[part], places[part]):
                             self._one(channel_id, view, a, b, t, kk, pp)
@@ -487,10 +542,11 @@ class _McapIngest:
     def _batch(self, channel_id: int, raw: np.ndarray, starts: list, stops: list, log_times: list) -> bool:
         """Decode messages of one channel with one NumPy view per field; False: not uniform, do one by one."""
         length = stops[0] - starts[0]
-        starts_a = np.array(starts, dtype=np.int64)
-        if np.any(np.array(stops, dtype=np.int64) - starts_a != length):
+        if any(b - a != length for a, b in zip(starts, stops)):
             return False
-        rows = raw[starts_a[:, None] + np.arange(length)]
+        rows = np.empty((len(starts), length), np.uint8)  # one copy of the messages, no index array
+        for i, a in enumerate(starts):
+            rows[i] = raw[a:a + length]
         return self.batched[channel_id](rows, log_times)
 
     def _record(self, opcode: int, buf, start: int, stop: int) -> None:
@@ -563,10 +619,10 @@ class _McapIngest:
             self.batched[cid] = series_batch
 
     def _first_rows(self, cid: int, beams: int) -> int:
-        """Rows of the first block of a scan channel: the announced count, at most 4x the file size in bytes."""
+        """Rows of the first block of a scan channel: the announced count when its rows fit in 4x the
+        file size (or in BLOCK_BYTES), else 0 (blocks grow with the scans read)."""
         announced = self.message_counts.get(cid, 0)
-        cap = max(BLOCK_ROWS, 4 * self.size // (4 * beams))
-        return announced if 0 < announced <= cap else BLOCK_ROWS
+        return announced if 0 < announced * 4 * beams <= max(4 * self.size, BLOCK_BYTES) else 0
 
     def _scan_batch(self, cid: int):
         def handle(rows, log_times) -> bool:

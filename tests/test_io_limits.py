@@ -1,0 +1,213 @@
+"""Hostile files: what a reader allocates is bounded by what the file really holds, decompression by
+what the chunk record declares, and every refusal is one MagslamError line naming the file and place.
+
+Memory is checked with tracemalloc (NumPy and Python allocations are both traced), never by timing.
+"""
+
+from __future__ import annotations
+
+import struct
+import tracemalloc
+import zlib
+
+import numpy as np
+import pytest
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.io.mcap_ros2 import read_mcap
+
+MAGIC = b"\x89MCAP0\r\n"
+MIB = 1 << 20
+
+
+def _peak(func, *args, **kwargs):
+    """(result or exception, peak traced bytes) of one call."""
+    tracemalloc.start()
+    try:
+        try:
+            out = func(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - the caller asserts on it
+            out = exc
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+# --- hand-built MCAP records --------------------------------------------------------------------
+def _record(opcode: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", opcode, len(body)) + body
+
+
+def _string(text: str) -> bytes:
+    raw = text.encode()
+    return struct.pack("<I", len(raw)) + raw
+
+
+def _chunk(records: bytes, *, compression: str, uncompressed_size: int, crc: int = 0) -> bytes:
+    body = struct.pack("<QQQI", 0, 0, uncompressed_size, crc) + _string(compression)
+    return _record(0x06, body + struct.pack("<Q", len(records)) + records)
+
+
+def _mcap(*records: bytes) -> bytes:
+    header = _record(0x01, _string("ros2") + _string("test"))
+    footer = _record(0x02, struct.pack("<QQI", 0, 0, 0))
+    return MAGIC + header + b"".join(records) + footer + MAGIC
+
+
+def _xxh32(data: bytes, seed: int = 0) -> int:
+    """XXH32 (the lz4 frame header checksum), for inputs under 16 bytes."""
+    p2, p3, p4, p5 = 2246822519, 3266489917, 668265263, 374761393
+    mask = 0xFFFFFFFF
+    assert len(data) < 16
+    h = (seed + p5 + len(data)) & mask
+    i = 0
+    while i + 4 <= len(data):
+        h = (h + struct.unpack_from("<I", data, i)[0] * p3) & mask
+        h = (((h << 17) | (h >> 15)) & mask) * p4 & mask
+        i += 4
+    for b in data[i:]:
+        h = (h + b * p5) & mask
+        h = (((h << 11) | (h >> 21)) & mask) * 2654435761 & mask
+    h ^= h >> 15
+    h = h * p2 & mask
+    h ^= h >> 13
+    h = h * p3 & mask
+    return h ^ (h >> 16)
+
+
+def _lz4_frame(payload: bytes, content_size: int) -> bytes:
+    """An lz4 frame whose header declares ``content_size`` and that holds ``payload`` (one raw block)."""
+    descriptor = bytes([0b01101000, 0b01110000]) + struct.pack("<Q", content_size)  # v1, indep., size; 4 MB
+    header = struct.pack("<I", 0x184D2204) + descriptor + bytes([(_xxh32(descriptor) >> 8) & 0xFF])
+    return header + struct.pack("<I", 0x80000000 | len(payload)) + payload + b"\0\0\0\0"
+
+
+def _zstd_frame(payload: bytes, content_size: int) -> bytes:
+    """A zstd frame whose header declares ``content_size`` and that holds ``payload`` (one raw block)."""
+    header = struct.pack("<I", 0xFD2FB528) + bytes([0b11000000, 7 << 3]) + struct.pack("<Q", content_size)
+    block = (len(payload) << 3) | 1  # last block, raw
+    return header + block.to_bytes(3, "little") + payload
+
+
+def _message_records(n: int = 1) -> bytes:
+    """``n`` Message records on channel 1 (no Channel record: reading them is an error at their place)."""
+    return b"".join(_record(0x05, struct.pack("<HIQQ", 1, k, k, k) + b"abcd") for k in range(n))
+
+
+@pytest.mark.parametrize("codec", ["zstd", "lz4"])
+def test_a_frame_header_declaring_a_terabyte_costs_only_what_the_chunk_record_declares(tmp_path, codec):
+    inner = _message_records(3)
+    frame = (_zstd_frame if codec == "zstd" else _lz4_frame)(inner + bytes(4096), 1 << 40)
+    path = tmp_path / f"{codec}.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression=codec, uncompressed_size=len(inner))))
+    err, peak = _peak(read_mcap, path)
+    assert isinstance(err, MagslamError), repr(err)
+    assert str(err).startswith(f"{path}: record 2 at byte 33: ") and "\n" not in str(err)
+    assert "does not decompress" in str(err) or f"more than the {len(inner)} bytes" in str(err)
+    assert peak < 4 * MIB
+
+
+@pytest.mark.parametrize("codec", ["zstd", "lz4"])
+def test_a_chunk_that_decompresses_to_more_than_declared_stops_one_byte_past_it(tmp_path, codec):
+    inner = _message_records(3)
+    payload = inner + bytes(100_000)
+    frame = (_zstd_frame if codec == "zstd" else _lz4_frame)(payload, len(payload))
+    path = tmp_path / f"{codec}.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression=codec, uncompressed_size=len(inner))))
+    with pytest.raises(MagslamError, match=rf"{codec}\.mcap: record 2 at byte 33: chunk decompresses to more than "
+                                           rf"the {len(inner)} bytes its record declares"):
+        read_mcap(path)
+
+
+@pytest.mark.parametrize("codec", ["zstd", "lz4"])
+def test_a_chunk_that_decompresses_to_less_than_declared_names_both_sizes(tmp_path, codec):
+    inner = _message_records(2)
+    frame = (_zstd_frame if codec == "zstd" else _lz4_frame)(inner, len(inner))
+    path = tmp_path / "short.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression=codec, uncompressed_size=len(inner) + 1000)))
+    with pytest.raises(MagslamError, match=rf"short\.mcap: record 2 at byte 33: chunk decompresses to "
+                                           rf"{len(inner)} bytes, not the {len(inner) + 1000} bytes"):
+        read_mcap(path)
+
+
+def test_a_chunk_of_zeros_fails_at_its_first_record_without_scanning_it(tmp_path):
+    import zstandard
+
+    zeros = bytes(8 * MIB)
+    frame = zstandard.ZstdCompressor().compress(zeros)
+    path = tmp_path / "zeros.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression="zstd", uncompressed_size=len(zeros))))
+    with pytest.raises(MagslamError, match=r"zeros\.mcap: record 2 at byte 33 \(chunk record 1 at chunk byte 0\): "
+                                           r"record opcode 0x00 inside a chunk"):
+        read_mcap(path)
+
+
+# --- declared counts ---------------------------------------------------------------------------
+def _scan_file(path, scans: int, beams: int, *, statistics: bool) -> None:
+    """A zstd-chunked MCAP of ``scans`` LaserScans of ``beams`` equal ranges, plus still odometry."""
+    from mcap.writer import Writer
+
+    from magslam_warp.io import cdr
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=8 * MIB, use_statistics=statistics, use_summary_offsets=statistics)
+        w.start(profile="ros2", library="test")
+
+        def channel(topic, schema):
+            sid = w.register_schema(schema, "ros2msg", full_definition(schema).encode())
+            return w.register_channel(topic, "cdr", sid)
+        scan, odom = channel("/scan", "sensor_msgs/msg/LaserScan"), channel("/odom", "nav_msgs/msg/Odometry")
+        ranges = np.full(beams, 2.5, np.float32)
+        for k in range(scans):
+            data = cdr.encode_laserscan(100 + k, 0, "laser", (-1, 1, 2 / (beams - 1), 0, 0.1, 0, 5), ranges)
+            w.add_message(scan, (100 + k) * 10**9, data, (100 + k) * 10**9)
+            w.add_message(odom, (100 + k) * 10**9, cdr.encode_odometry(100 + k, 0, "odom", "base_link",
+                                                                       0, 0, 0, 0, 0), (100 + k) * 10**9)
+        w.finish()
+
+
+def test_a_huge_scan_without_statistics_allocates_about_its_own_size(tmp_path):
+    beams = 1_000_000
+    path = tmp_path / "wide.mcap"
+    _scan_file(path, 1, beams, statistics=False)
+    assert path.stat().st_size < 64 * 1024  # the ranges compress: the file is far smaller than the scan
+    rec, peak = _peak(read_mcap, path)
+    assert not isinstance(rec, Exception), repr(rec)
+    assert rec.ranges.shape == (1, beams)
+    decoded = rec.ranges.nbytes
+    assert peak < 6 * decoded  # chunk + its message + the row block + the final array, not 8192 rows
+
+
+def test_many_wide_scans_peak_at_a_few_times_the_decoded_arrays(tmp_path):
+    scans, beams = 48, 50_000
+    path = tmp_path / "wide.mcap"
+    _scan_file(path, scans, beams, statistics=True)
+    rec, peak = _peak(read_mcap, path)
+    assert not isinstance(rec, Exception), repr(rec)
+    np.testing.assert_array_equal(rec.ranges, np.full((scans, beams), 2.5, np.float32))
+    assert peak < 3.5 * rec.ranges.nbytes  # no 8-bytes-per-message-byte index array for the batch decode
+
+
+def test_an_unannounced_scan_count_grows_blocks_geometrically(tmp_path):
+    from magslam_warp.io.mcap_ros2 import BLOCK_BYTES, _Scans
+
+    scans = _Scans(beams=1000, fields=(), first_rows=0)
+    for _ in range(100):
+        scans.row()[:] = 1.0
+        scans.stamps.append(0.0)
+    sizes = [b.shape[0] for b in scans.blocks]
+    assert sizes[0] == 1 and all(b <= a for a, b in zip(np.cumsum(sizes), sizes[1:]))
+    assert sum(sizes) <= 2 * 100
+    assert max(sizes) * 4 * 1000 <= BLOCK_BYTES
+    assert scans.ranges().shape == (100, 1000)
+
+
+def test_crc_is_checked_on_the_bounded_output(tmp_path):
+    inner = _message_records(2)
+    frame = _zstd_frame(inner, len(inner))
+    path = tmp_path / "crc.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression="zstd", uncompressed_size=len(inner),
+                                  crc=zlib.crc32(inner) ^ 1)))
+    with pytest.raises(MagslamError, match=r"crc\.mcap: record 2 at byte 33: chunk CRC mismatch"):
+        read_mcap(path)
