@@ -211,3 +211,30 @@ def test_crc_is_checked_on_the_bounded_output(tmp_path):
                                   crc=zlib.crc32(inner) ^ 1)))
     with pytest.raises(MagslamError, match=r"crc\.mcap: record 2 at byte 33: chunk CRC mismatch"):
         read_mcap(path)
+
+
+# --- the text log -----------------------------------------------------------------------------
+def test_a_text_log_with_one_huge_scan_never_keeps_readings_as_strings(tmp_path):
+    from magslam_warp.io.text import read_text
+
+    beams = 1_000_000
+    path = tmp_path / "wide.txt"
+    path.write_text(f"Laser {beams} " + "1 " * (beams - 1) + "2\nCTRMAG 0.1 0 0 0 0 0\n")
+    size = path.stat().st_size
+    rec, peak = _peak(read_text, path)
+    assert not isinstance(rec, Exception), repr(rec)
+    assert rec.ranges.shape == (1, beams) and rec.ranges[0, -1] == 2 and rec.ranges[0, 0] == 1
+    # the line (read, decoded), the float32 pieces and the arrays of the Recording (ranges and the
+    # beam angles, built through float64): under 3x the output; with every reading a Python string
+    # it was over 5x
+    assert peak < 3 * (rec.ranges.nbytes + rec.beam_angles.nbytes), (peak, size)
+
+
+def test_a_declared_count_larger_than_the_readings_costs_nothing(tmp_path):
+    from magslam_warp.io.text import read_text
+
+    path = tmp_path / "liar.txt"
+    path.write_text("Laser 999999999999 1 2\n" + "3 " * 10_000 + "\nCTRMAG 0.1 0 0 0 0 0\n")
+    err, peak = _peak(read_text, path, short_scans="pad")
+    assert isinstance(err, MagslamError) and "declares 999999999999 readings but only 10002 came" in str(err)
+    assert peak < 2 * MIB

@@ -202,6 +202,19 @@ GOOD = "Laser 3 1 2 3\nCTRMAG 0.1 0.2 0.3 10 1 2\n"
     (GOOD + "HIJACK now\n" + GOOD, r"log\.txt:3: HIJACK takes no fields"),
     ("Laser 3 1 2 3\nHIJACK\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:2: HIJACK between a Laser \(line 1\) and its CTRMAG"),
     (GOOD + "HIJACK\n", r"log\.txt:3: HIJACK must be followed by a step \(Laser \+ CTRMAG\)"),
+    (GOOD + "HIJACK\n\nHIJACK\n" + GOOD, r"log\.txt:5: second HIJACK in a row \(the first at line 3\); a step "
+                                        r"follows at most one hijack"),
+    ("Laser 3 1 1e39 3\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:1: Laser reading 2 '1e39' does not fit float32"),
+    ("Laser 3 1 2\n 3e38 4e38\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:2: Laser at line 1 declares 3 readings but more"),
+    ("Laser 4 1 2\n 3e38 4e38\nCTRMAG 0.1 0 0 0 0 0\n", r"log\.txt:2: Laser reading 4 '4e38' does not fit float32"),
+    ("Laser 3 1 2 3\nCTRMAG 1e39 0 0 0 0 0\n", r"log\.txt:2: CTRMAG dt '1e39' does not fit float32"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 1e39 0 0\n", r"log\.txt:2: CTRMAG compass_deg '1e39' does not fit float32"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 -1e39 0\n", r"log\.txt:2: CTRMAG Bx '-1e39' does not fit float32"),
+    ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0 1 2\n", r"log\.txt:2: CTRMAG needs 6 fields .* got more than 7"),
+    (GOOD + "GTPOSE 1 1e39 3\n", r"log\.txt:3: GTPOSE fields must fit float32"),
+    ("Laser 3 1 " + "7" * 100_000 + "x 3\n", r"log\.txt:1: Laser reading '7{40}'\.\.\. \(100001 characters\) "
+                                          r"is not a number$"),
+    ("L" * 100_000 + " 1\n", r"log\.txt:1: unknown keyword 'L{40}'\.\.\. \(100000 characters\); expected"),
     ("GTPOSE 1 2 3\n" + GOOD, r"log\.txt:1: GTPOSE must follow the CTRMAG line of a step"),
     (GOOD + "GTPOSE 1 2 3\nGTPOSE 1 2 3\n", r"log\.txt:4: second GTPOSE for step 0"),
     (GOOD + "GTPOSE 1 2\n", r"log\.txt:3: GTPOSE needs 3 fields \(x y yaw\), got 2"),
@@ -220,8 +233,11 @@ GOOD = "Laser 3 1 2 3\nCTRMAG 0.1 0.2 0.3 10 1 2\n"
     ("# angle_min: 0\n" + GOOD, r"log\.txt:1: header needs both angle_min and angle_max \[rad\]"),
     ("# pose_kind: mocap\n" + GOOD + "GTPOSE 0 0 0\n", r"log\.txt:1: header pose_kind must be ground_truth or "
                                                         r"reference, got 'mocap'"),
-    ("# range_max: 90\n# no_return: 81.87\n" + GOOD, r"log\.txt: Recording: no_return \(81.87\) must be >= "
-                                                     r"range_max \(90.0\)"),
+    ("# range_max: 90\n# no_return: 81.87\n" + GOOD, r"log\.txt:2: header no_return \(81.87\) must be >= "
+                                                     r"range_max \(90\)"),
+    ("# range_min: 5\n# range_max: 4\n" + GOOD, r"log\.txt:1: header range_min / range_max: need 0 <= "
+                                                r"range_min < range_max \[m\], got 5, 4"),
+    ("# range_max: 0\n" + GOOD, r"log\.txt:1: header range_min / range_max: need 0 <= range_min < range_max"),
     ("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0\nLaser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0\n# time0: x\n", None),
 ])
 def test_malformed_text_names_file_line_and_expectation(tmp_path, text, message):

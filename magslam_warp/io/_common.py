@@ -10,11 +10,41 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import stat
 
 import numpy as np
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording, wrap_angle
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+SHOWN_CHARS = 40  # the most characters of a file's token that an error message repeats
+
+
+def shown(token: str) -> str:
+    """``repr`` of a token from a file for an error message, cut to SHOWN_CHARS characters."""
+    return repr(token) if len(token) <= SHOWN_CHARS else repr(token[:SHOWN_CHARS]) + f"... ({len(token)} characters)"
+
+
+def open_input(path: str | os.PathLike):
+    """Open an input file for binary reading; it must be a regular file.
+
+    A FIFO, a device or a folder is refused before it is opened (opening a FIFO blocks until
+    something writes to it).
+
+    Raises:
+        MagslamError: ``<file>: cannot read: ...`` or ``<file>: not a regular file (...)``.
+    """
+    try:
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode):
+            kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket or special file")
+            raise MagslamError(f"{os.fspath(path)}: not a regular file ({kind}); recordings are read from files")
+        return open(path, "rb", buffering=1 << 20)
+    except OSError as exc:
+        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
 
 
 def format_float32(value) -> str:

@@ -17,7 +17,9 @@ Fields and units:
   ``mag_unit`` ("sensor units" unless a header names the unit). The optional 7th field Bz is
   this package's extension; without it Bz is NaN. ``nan`` marks a missing compass or
   magnetometer value.
-* ``HIJACK``: the next step follows a hijack (``Recording.hijack``).
+* ``HIJACK``: the next step follows a hijack (``Recording.hijack``). Two ``HIJACK`` lines with no
+  step between them are an error: a step follows at most one hijack (the robot moved twice
+  without data is one move), and silently merging them would hide a broken log.
 * ``GTPOSE x y yaw`` (extension): ground-truth or reference pose [m, m, rad] of the step whose
   ``CTRMAG`` it follows; ``nan nan nan`` where a step has none.
 
@@ -35,6 +37,11 @@ comments):
   ``time[0] = time0``, ``time[i] = time[i-1] + dt[i]`` (float64).
 * Any other key goes to ``Recording.metadata``.
 
+Every number must fit float32 (the Recording's type): a reading, dt or Bx of ``1e39`` is an
+error at its line, never an infinity. The reader streams the file a line at a time and parses a
+scan's readings in pieces straight into float32, so its memory is a few times the longest line
+plus the ranges, whatever the declared counts say.
+
 What the format cannot carry: NaN ranges (dropouts are written as the no-return value), and
 time stamps that are not the running sum of the float32 dt (the stamps are rebuilt from dt).
 """
@@ -42,21 +49,25 @@ time stamps that are not the running sum of the float32 dt (the stamps are rebui
 from __future__ import annotations
 
 import os
+import re
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
-                                     format_float64, linspace_angles, make_recording, parse_float)
+from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32,
+                                     format_float32_array, format_float64, linspace_angles, make_recording,
+                                     open_input, parse_float, shown)
 from magslam_warp.recording import Recording
 
 DEFAULT_RANGE_MAX = 81.83
 DEFAULT_NO_RETURN = 81.87
 DEFAULT_FOV_DEG = 180.0
 KEYWORDS = ("Laser", "CTRMAG", "GTPOSE", "HIJACK")
+READING_PIECE = 1 << 16  # readings are parsed in pieces of about this many characters
+_SPACE = re.compile(r"\s")
+_TOKEN = re.compile(r"\S+")
 _RESERVED = ("format", "beams", "angle_min", "angle_max", "beam_angles", "range_min",
              "range_max", "no_return", "pose_kind", "time0")
 
@@ -79,24 +90,17 @@ def read_text(path: str | os.PathLike, *, short_scans: str = "error", **options)
         raise MagslamError(f"{os.fspath(path)}: unknown text reader options {sorted(options)}")
     if short_scans not in ("error", "pad"):
         raise MagslamError(f"{os.fspath(path)}: short_scans must be 'error' or 'pad', got {short_scans!r}")
-    data = _read_bytes(path)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data[:exc.start].count(b"\n") + 1
-        raise input_error(path, "not UTF-8 text (expected a Laser/CTRMAG log)", line=line) from None
-    return _Parser(path, short_scans == "pad").parse(text)
-
-
-def _read_bytes(path) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    with open_input(path) as fh:
+        return _Parser(path, short_scans == "pad").parse(fh)
 
 
 class _Parser:
-    """Line-by-line state machine; keeps only the parsed numbers, never the declared counts."""
+    """Line-by-line state machine; keeps only the parsed numbers, never the declared counts.
+
+    The file is read one line at a time, and a scan's readings are parsed in pieces of about
+    READING_PIECE characters straight into float32 arrays, so no reading is ever kept as a Python
+    string: memory stays within a few times the longest line plus the float32 ranges.
+    """
 
     def __init__(self, path, pad_short: bool = False):
         self.path = path
@@ -106,11 +110,12 @@ class _Parser:
         self.beams: int | None = None
         self.ranges: list[np.ndarray] = []
         self.ctrmag: list[tuple] = []
+        self.ctrmag_lines: list[int] = []
         self.poses: dict[int, tuple] = {}
         self.hijack: list[bool] = []
         self.pending_hijack = False
         self.hijack_line = 0
-        self.laser: tuple[int, int, list[str]] | None = None  # (line, N, tokens so far)
+        self.laser: tuple[int, int, list[np.ndarray], int] | None = None  # (line, N, float32 pieces, count)
         self.awaiting_ctrmag: int | None = None  # line of the complete Laser waiting for CTRMAG
         self.last_ctrmag_line: int | None = None
         self.seen_data = False
@@ -118,34 +123,26 @@ class _Parser:
     def err(self, line: int, msg: str) -> MagslamError:
         return input_error(self.path, msg, line=line)
 
-    def parse(self, text: str) -> Recording:
-        for number, raw in enumerate(text.splitlines(), start=1):
-            line = raw.strip()
-            if not line:
-                continue
-            if line.startswith("#"):
-                if not self.seen_data:
-                    self._header(number, line[1:])
-                continue
-            tokens = line.split()
-            if self.laser is not None:
-                if _is_keyword(tokens[0]):
-                    lno, n, got = self.laser
-                    if not self._can_pad():
-                        raise self.err(number, f"Laser at line {lno} declares {n} readings but only "
-                                               f"{len(got)} came before {tokens[0]!r}{self._pad_hint()}")
-                    self._pad_scan()
-                    self._keyword(number, tokens)
-                    continue
-                self._more_readings(number, tokens)
-                continue
-            self._keyword(number, tokens)
-        end = text.count("\n") + 1
+    def parse(self, fh) -> Recording:
+        number, ended = 0, True
+        for number, raw in enumerate(fh, start=1):
+            ended = raw.endswith(b"\n")
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raise self.err(number, "not UTF-8 text (expected a Laser/CTRMAG log)") from None
+            raw = None  # one copy of a long line at a time
+            if "\r" in text.rstrip("\r\n"):  # old Mac line ends: the line holds several lines
+                for part in text.splitlines():
+                    self._line(number, part)
+            else:
+                self._line(number, text)
+        end = number + 1 if ended else number
         if self.laser is not None and self._can_pad():
             self._pad_scan()
         if self.laser is not None:
-            lno, n, got = self.laser
-            raise self.err(end, f"end of file: Laser at line {lno} declares {n} readings, found {len(got)}"
+            lno, n, _, got = self.laser
+            raise self.err(end, f"end of file: Laser at line {lno} declares {n} readings, found {got}"
                                 f"{self._pad_hint()}")
         if self.awaiting_ctrmag is not None:
             raise self.err(end, f"end of file: expected CTRMAG after the Laser at line {self.awaiting_ctrmag}")
@@ -159,20 +156,41 @@ class _Parser:
                           f"padded with NaN dropouts ({len(self.padded)} scan(s) padded)", stacklevel=3)
         return self._build()
 
+    def _line(self, number: int, line: str) -> None:
+        first = _TOKEN.search(line)  # offsets into the line instead of copies of it
+        if first is None:
+            return
+        kw = first.group()
+        if kw.startswith("#"):
+            if not self.seen_data:
+                self._header(number, line.strip()[1:])
+            return
+        if self.laser is not None:
+            if _is_keyword(kw):
+                lno, n, _, got = self.laser
+                if not self._can_pad():
+                    raise self.err(number, f"Laser at line {lno} declares {n} readings but only "
+                                           f"{got} came before {kw[:40]!r}{self._pad_hint()}")
+                self._pad_scan()
+            else:
+                self._more_readings(number, line, first.start())
+                return
+        self._keyword(number, kw, line, first.end())
+
     def _can_pad(self) -> bool:
         # Padding fills at most half a scan, so a crafted count (Laser 999999999999 1 2) can never
         # make the reader allocate more than twice the readings that are really in the file.
-        _lno, n, got = self.laser
-        return self.pad_short and len(got) >= 2 and 2 * len(got) >= n
+        _lno, n, _pieces, got = self.laser
+        return self.pad_short and got >= 2 and 2 * got >= n
 
     def _pad_hint(self) -> str:
         return " (too few to pad: short_scans='pad' fills at most half a scan)" if self.pad_short else ""
 
     def _pad_scan(self) -> None:
-        lno, n, got = self.laser
-        self.padded.append((lno, n, len(got)))
+        lno, n, pieces, got = self.laser
+        self.padded.append((lno, n, got))
         self.laser = None
-        self._finish_scan(lno, got, pad_to=n)
+        self._finish_scan(lno, pieces, pad_to=n)
 
     # --- lines -----------------------------------------------------------------------------
     def _header(self, number: int, body: str) -> None:
@@ -182,121 +200,158 @@ class _Parser:
             return  # a plain comment
         self.header[key] = (value.strip(), number)
 
-    def _keyword(self, number: int, tokens: list[str]) -> None:
-        kw = tokens[0]
+    def _keyword(self, number: int, kw: str, line: str, at: int) -> None:
+        """The keyword line ``line`` whose fields start at offset ``at``."""
         upper = kw.upper()
         if upper == "LASER":
             self.seen_data = True
-            self._laser(number, tokens)
+            self._laser(number, line, at)
         elif upper == "CTRMAG":
-            self._ctrmag(number, tokens)
+            self._ctrmag(number, line[at:])
         elif upper == "GTPOSE":
-            self._gtpose(number, tokens)
+            self._gtpose(number, line[at:])
         elif upper == "HIJACK":
-            if len(tokens) != 1:
+            if _TOKEN.search(line, at):
                 raise self.err(number, "HIJACK takes no fields")
             if self.awaiting_ctrmag is not None:
                 raise self.err(number, f"HIJACK between a Laser (line {self.awaiting_ctrmag}) and its CTRMAG")
+            if self.pending_hijack:
+                raise self.err(number, f"second HIJACK in a row (the first at line {self.hijack_line}); a step "
+                                       f"follows at most one hijack")
             self.pending_hijack = True
             self.hijack_line = number
         else:
             if _is_number(kw):
                 raise self.err(number, "numbers outside a Laser scan; expected a keyword "
                                        "(Laser, CTRMAG, GTPOSE, HIJACK)")
-            raise self.err(number, f"unknown keyword {kw[:40]!r}; expected Laser, CTRMAG, GTPOSE or HIJACK")
+            raise self.err(number, f"unknown keyword {shown(kw)}; expected Laser, CTRMAG, GTPOSE or HIJACK")
 
-    def _laser(self, number: int, tokens: list[str]) -> None:
+    def _laser(self, number: int, line: str, at: int) -> None:
         if self.awaiting_ctrmag is not None:
             raise self.err(number, f"expected CTRMAG after the Laser at line {self.awaiting_ctrmag}, got another Laser")
-        if len(tokens) < 2:
+        found = _TOKEN.search(line, at)
+        if found is None:
             raise self.err(number, "Laser needs a reading count N (expected 'Laser N r1 ... rN')")
+        count = found.group()
         try:
-            n = int(tokens[1])
+            n = int(count)
         except ValueError:
-            raise self.err(number, f"Laser reading count must be an integer, got {tokens[1][:40]!r}") from None
+            raise self.err(number, f"Laser reading count must be an integer, got {shown(count)}") from None
         if n < 2:
             raise self.err(number, f"Laser reading count must be >= 2, got {n}")
         if self.beams is not None and n != self.beams:
             raise self.err(number, f"Laser has {n} readings, expected {self.beams} like the first scan")
-        self.laser = (number, n, [])
-        self._more_readings(number, tokens[2:])
+        self.laser = (number, n, [], 0)
+        self._more_readings(number, line, found.end())
 
-    def _more_readings(self, number: int, tokens: list[str]) -> None:
-        lno, n, got = self.laser
-        if len(got) + len(tokens) > n:
-            raise self.err(number, f"Laser at line {lno} declares {n} readings but more follow")
-        got.extend(tokens)
-        if len(got) == n:
-            self.laser = None
-            self._finish_scan(lno, got)
+    def _more_readings(self, number: int, text: str, at: int = 0) -> None:
+        """Parse the readings in ``text[at:]`` (of line ``number``) in pieces, checking each."""
+        size = len(text)
+        while at < size and self.laser is not None:
+            stop = min(size, at + READING_PIECE)
+            if stop < size:  # cut at a space, never inside a token
+                space = _SPACE.search(text, stop)
+                stop = size if space is None else space.start()
+            tokens = text[at:stop].split()
+            at = stop
+            if not tokens:
+                continue
+            lno, n, pieces, got = self.laser
+            if got + len(tokens) > n:
+                raise self.err(number, f"Laser at line {lno} declares {n} readings but more follow")
+            pieces.append(self._readings(number, tokens, got))
+            got += len(tokens)
+            del tokens
+            self.laser = (lno, n, pieces, got)
+            if got == n:
+                self.laser = None
+                self._finish_scan(lno, pieces)
 
-    def _finish_scan(self, lno: int, tokens: list[str], pad_to: int | None = None) -> None:
+    def _readings(self, number: int, tokens: list[str], before: int) -> np.ndarray:
+        """Readings ``before + 1 ...`` of the current scan as float32, or an error at ``number``."""
         try:
             values = np.array(tokens, dtype=np.float64)
             if any("_" in t for t in tokens):
                 raise ValueError
         except ValueError:
             bad = next(t for t in tokens if not _is_number(t))
-            raise self.err(lno, f"Laser reading {bad[:40]!r} is not a number") from None
-        if not np.all(np.isfinite(values)):
-            k = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise self.err(lno, f"Laser reading {k + 1} is {tokens[k]!r}; expected a finite range [m]")
-        if np.any(values < 0):
-            k = int(np.flatnonzero(values < 0)[0])
-            raise self.err(lno, f"Laser reading {k + 1} is negative ({tokens[k]}); expected a range >= 0 [m]")
+            raise self.err(number, f"Laser reading {shown(bad)} is not a number") from None
+        bad = np.flatnonzero(~np.isfinite(values) | (values < 0) | (values > FLOAT32_MAX))
+        if bad.size:
+            k = int(bad[0])
+            v, tok = values[k], tokens[k]
+            if not np.isfinite(v):
+                what = f"is {shown(tok)}; expected a finite range [m]"
+            elif v < 0:
+                what = f"is negative ({tok[:40]}); expected a range >= 0 [m]"
+            else:
+                what = f"{shown(tok)} does not fit float32 (largest {FLOAT32_MAX:.7g})"
+            raise self.err(number, f"Laser reading {before + k + 1} {what}")
+        return values.astype(np.float32)
+
+    def _finish_scan(self, lno: int, pieces: list[np.ndarray], pad_to: int | None = None) -> None:
+        values = pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+        pieces.clear()
         if pad_to is not None:
-            values = np.concatenate([values, np.full(pad_to - values.size, np.nan)])
+            values = np.concatenate([values, np.full(pad_to - values.size, np.nan, np.float32)])
         if self.beams is None:
             self.beams = values.size
-        self.ranges.append(values.astype(np.float32))
+        self.ranges.append(values)
         self.hijack.append(self.pending_hijack)
         self.pending_hijack = False
         self.awaiting_ctrmag = lno
 
-    def _ctrmag(self, number: int, tokens: list[str]) -> None:
+    def _ctrmag(self, number: int, rest: str) -> None:
         if self.awaiting_ctrmag is None:
             if not self.ranges:
                 raise self.err(number, "CTRMAG before any Laser scan (expected 'Laser N ...' first)")
             raise self.err(number, f"CTRMAG without a Laser before it (the previous scan already "
                                    f"has its CTRMAG at line {self.last_ctrmag_line})")
-        fields = tokens[1:]
+        fields = rest.split(None, 7)
         if len(fields) not in (6, 7):
+            got = "more than 7" if len(fields) > 7 else len(fields)
             raise self.err(number, f"CTRMAG needs 6 fields (dt speed turn_rate compass_deg Bx By) "
-                                   f"or 7 (+ Bz), got {len(fields)}")
+                                   f"or 7 (+ Bz), got {got}")
         names = ("dt", "speed", "turn_rate", "compass_deg", "Bx", "By", "Bz")
         values = []
         for name, tok in zip(names, fields):
             try:
                 v = parse_float(tok)
             except ValueError:
-                raise self.err(number, f"CTRMAG {name} {tok[:40]!r} is not a number") from None
+                raise self.err(number, f"CTRMAG {name} {shown(tok)} is not a number") from None
             if name in ("dt", "speed", "turn_rate") and not np.isfinite(v):
-                raise self.err(number, f"CTRMAG {name} must be finite, got {tok}")
+                raise self.err(number, f"CTRMAG {name} must be finite, got {tok[:40]}")
             if np.isinf(v):
-                raise self.err(number, f"CTRMAG {name} must be finite or nan, got {tok}")
+                raise self.err(number, f"CTRMAG {name} must be finite or nan, got {tok[:40]}")
+            if abs(v) > FLOAT32_MAX:
+                raise self.err(number, f"CTRMAG {name} {shown(tok)} does not fit float32 (largest {FLOAT32_MAX:.7g})")
             values.append(v)
         if values[0] < 0:
-            raise self.err(number, f"CTRMAG dt must be >= 0 [s], got {fields[0]}")
+            raise self.err(number, f"CTRMAG dt must be >= 0 [s], got {fields[0][:40]}")
         if len(values) == 6:
             values.append(float("nan"))
         self.ctrmag.append(tuple(values))
+        self.ctrmag_lines.append(number)
         self.awaiting_ctrmag = None
         self.last_ctrmag_line = number
 
-    def _gtpose(self, number: int, tokens: list[str]) -> None:
+    def _gtpose(self, number: int, rest: str) -> None:
         step = len(self.ctrmag) - 1
         if self.awaiting_ctrmag is not None or step < 0 or self.last_ctrmag_line is None:
             raise self.err(number, "GTPOSE must follow the CTRMAG line of a step")
         if step in self.poses:
             raise self.err(number, f"second GTPOSE for step {step}")
-        if len(tokens) != 4:
-            raise self.err(number, f"GTPOSE needs 3 fields (x y yaw), got {len(tokens) - 1}")
+        fields = rest.split(None, 3)
+        if len(fields) != 3:
+            raise self.err(number, f"GTPOSE needs 3 fields (x y yaw), got {'more' if len(fields) > 3 else len(fields)}")
         try:
-            values = tuple(parse_float(t) for t in tokens[1:])
+            values = tuple(parse_float(t) for t in fields)
         except ValueError:
             raise self.err(number, "GTPOSE fields must be numbers (x [m] y [m] yaw [rad])") from None
         if any(np.isinf(v) for v in values):
             raise self.err(number, "GTPOSE fields must be finite or nan")
+        if any(abs(v) > FLOAT32_MAX for v in values):
+            raise self.err(number, f"GTPOSE fields must fit float32 (largest {FLOAT32_MAX:.7g})")
         self.poses[step] = values
 
     # --- assembly --------------------------------------------------------------------------
@@ -369,11 +424,25 @@ class _Parser:
         metadata = {k: v for k, (v, _) in self.header.items() if k not in _RESERVED}
         metadata.setdefault("mag_unit", "sensor units")
         metadata.setdefault("source", "text")
+        range_min = self._float_header("range_min", 0.0)
         range_max = self._float_header("range_max", DEFAULT_RANGE_MAX)
         no_return = self._float_header("no_return", max(DEFAULT_NO_RETURN, range_max))
+        line_of = {k: self.header[k][1] for k in ("range_min", "range_max", "no_return") if k in self.header}
+        if not 0 <= range_min < range_max:
+            line = line_of.get("range_min", line_of.get("range_max", 1))
+            raise self.err(line, f"header range_min / range_max: need 0 <= range_min < range_max [m], got "
+                                 f"{range_min:g}, {range_max:g}")
+        if not no_return >= range_max:
+            line = line_of.get("no_return", line_of.get("range_max", 1))
+            raise self.err(line, f"header no_return ({no_return:g}) must be >= range_max ({range_max:g})")
+        if not np.isfinite(time[-1]):
+            raise self.err(self.header.get("time0", ("", 1))[1], "the step times (time0 + running sum of dt) "
+                                                                  "overflow float64")
+        ranges = np.stack(self.ranges)
+        self.ranges.clear()
         return make_recording(
-            self.path, time=time, ranges=np.stack(self.ranges), beam_angles=self._beam_angles(n),
-            range_min=self._float_header("range_min", 0.0), range_max=range_max, no_return=no_return,
+            self.path, time=time, ranges=ranges, beam_angles=self._beam_angles(n),
+            range_min=range_min, range_max=range_max, no_return=no_return,
             control=np.stack([dt, ctr[:, 1].astype(np.float32), ctr[:, 2].astype(np.float32)], axis=1),
             compass=np.radians(ctr[:, 3]).astype(np.float32), mag=ctr[:, 4:7].astype(np.float32),
             hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata)
