@@ -24,8 +24,9 @@ def register(app: typer.Typer) -> None:
                                                "scan, odometry, magnetic field, ground truth and tf.")] = False,
     ) -> None:
         """Convert a recording between the text log, MCAP (ROS 2) and CARMEN formats (written atomically)."""
-        from magslam_warp.io import convert_file
+        from magslam_warp.io import convert_file, refuse_same_file
 
+        refuse_same_file(src, dst)  # before anything is read or written (both branches)
         # Warnings (dropped fields, a padded scan) print as they come, via error_boundary.
         if foxglove:
             from magslam_warp.outputs.foxglove import convert_to_foxglove

@@ -187,7 +187,7 @@ def test_failed_convert_keeps_an_existing_output(tmp_path):
 
 @pytest.mark.parametrize("make, args, message", [
     (None, ["info", "{d}/missing.txt"], "missing.txt: no such file"),
-    (None, ["info", "{d}/missing.bin"], "missing.bin: cannot read"),
+    (None, ["info", "{d}/missing.bin"], "missing.bin: no such file"),
     ("unknown", ["info", "{d}/x.bin"], "x.bin: unknown format (expected MCAP magic, CARMEN messages or "
                                        "Laser/CTRMAG lines)"),
     ("text", ["info", "{d}/run.txt", "--format", "rosbag"], "unknown format 'rosbag'; expected one of text, mcap, "

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.io._common import open_input
 from magslam_warp.io.carmen import read_carmen, write_carmen
 from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
 from magslam_warp.io.summary import summarize
@@ -39,7 +40,7 @@ _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|R
 _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
-           "reader_options", "parse_reader_options", "dropped_fields",
+           "reader_options", "parse_reader_options", "dropped_fields", "refuse_same_file",
            "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen"]
 
 
@@ -60,14 +61,14 @@ def detect_format(path: str | os.PathLike) -> str:
     Raises:
         MagslamError: The file cannot be read or looks like none of the formats.
     """
-    by_ext = format_from_extension(path)
-    if by_ext is not None:
-        return by_ext
-    try:
-        with open(path, "rb") as fh:
+    with open_input(path) as fh:  # a FIFO or a folder is refused before it is opened
+        by_ext = format_from_extension(path)
+        if by_ext is not None:
+            return by_ext
+        try:
             head = fh.read(65536)
-    except OSError as exc:
-        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+        except OSError as exc:
+            raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
     if head.startswith(MCAP_MAGIC):
         return "mcap"
     if _CARMEN_LINE.search(head):
@@ -89,8 +90,9 @@ def load_recording(path: str | os.PathLike, *, format: str | None = None, **opti
     Raises:
         MagslamError: ``<file>:<place>: <what was expected>`` for malformed input.
     """
-    if not Path(path).is_file():
+    if not os.path.lexists(path):
         raise MagslamError(f"{os.fspath(path)}: no such file")
+    open_input(path).close()  # a regular file, readable (a FIFO would block the reader)
     fmt = detect_format(path) if format is None else _check_format(format)
     known = reader_options(fmt)
     unknown = sorted(set(options) - set(known))
@@ -160,6 +162,20 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     return lost
 
 
+def refuse_same_file(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Refuse an output that is the input itself (the same path, a symbolic or a hard link to it).
+
+    Raises:
+        MagslamError: ``<dst>: is the input <src>; write the output to another file``.
+    """
+    try:
+        same = os.path.exists(dst) and os.path.samefile(src, dst)
+    except OSError:
+        same = False
+    if same or (not os.path.exists(dst) and os.path.abspath(src) == os.path.abspath(dst)):
+        raise MagslamError(f"{os.fspath(dst)}: is the input {os.fspath(src)}; write the output to another file")
+
+
 def convert_file(src: str | os.PathLike, dst: str | os.PathLike, *, format: str | None = None,
                  src_format: str | None = None, **options) -> Recording:
     """Read ``src`` and write it to ``dst``; returns the recording that was converted.
@@ -171,6 +187,7 @@ def convert_file(src: str | os.PathLike, dst: str | os.PathLike, *, format: str 
     Other outputs (for example a raw-sensor Foxglove MCAP) can be written from the returned
     recording by the caller.
     """
+    refuse_same_file(src, dst)
     rec = load_recording(src, format=src_format, **options)
     save_recording(rec, dst, format=format)
     fmt = format_from_extension(dst) if format is None else format

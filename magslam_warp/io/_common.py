@@ -43,6 +43,8 @@ def open_input(path: str | os.PathLike):
                     else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket or special file")
             raise MagslamError(f"{os.fspath(path)}: not a regular file ({kind}); recordings are read from files")
         return open(path, "rb", buffering=1 << 20)
+    except FileNotFoundError:
+        raise MagslamError(f"{os.fspath(path)}: no such file") from None
     except OSError as exc:
         raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
 

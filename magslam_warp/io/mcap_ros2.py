@@ -70,7 +70,6 @@ import warnings
 import zlib
 from array import array
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -78,7 +77,7 @@ from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
 from magslam_warp.io import cdr
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
-                                     interpolate, make_recording, motion_from_poses, parse_float)
+                                     interpolate, make_recording, motion_from_poses, open_input, parse_float)
 from magslam_warp.io.ros2_msgdefs import full_definition
 from magslam_warp.recording import Recording
 
@@ -728,12 +727,9 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
     """
     if motion not in ("auto", "twist", "poses"):
         raise MagslamError(f"{os.fspath(path)}: motion must be 'auto', 'twist' or 'poses', got {motion!r}")
-    try:
-        size = Path(path).stat().st_size
-        fh = open(path, "rb", buffering=1 << 20)
-    except OSError as exc:
-        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    fh = open_input(path)
     with fh:
+        size = os.fstat(fh.fileno()).st_size
         ingest = _McapIngest(path, fh, size, scan_topic)
         ingest.run()
     scans_of = {cid: ingest.channels[cid].topic for cid in ingest.scans}
