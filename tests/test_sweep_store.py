@@ -51,7 +51,8 @@ def test_torn_last_line_is_ignored_and_truncated_on_resume(tmp_path):
         fh.write(b'{"run_id": "r3", "lo')               # a write cut short
     recs, length = read_runs(runs)
     assert [r["run_id"] for r in recs] == ["r1", "r2"] and length == good
-    store = ResultsStore.open(tmp_path, config(), resume=True)
+    store.close()
+    store = ResultsStore.open(tmp_path, config(), resume=True, record_fields={"run_id": str})
     assert runs.stat().st_size == good and store.done == {"r1", "r2"}
     store.append({"run_id": "r3"})
     assert [r["run_id"] for r in read_runs(runs)[0]] == ["r1", "r2", "r3"]
@@ -87,7 +88,7 @@ def test_resume_with_a_different_config_is_refused(tmp_path, field, value, where
 def test_resume_ignores_informational_fields(tmp_path):
     ResultsStore.open(tmp_path, config(), resume=False).append({"run_id": "r1"})
     other = config(**{"sweep.out_dir": "elsewhere", "software.numpy": "2", "recordings.0.path": "../a.txt"})
-    assert ResultsStore.open(tmp_path, other, resume=True).done == {"r1"}
+    assert ResultsStore.open(tmp_path, other, resume=True, record_fields={"run_id": str}).done == {"r1"}
 
 
 def test_safe_name():

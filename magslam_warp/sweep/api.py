@@ -182,34 +182,40 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
     describe = getattr(executor, "describe", None)
     store = ResultsStore.open(config.out_dir, store_config(config, plans, recordings,
                                                            describe(config) if describe else None), resume=resume)
-    planned = {i for p in plans for i in p.run_ids}
-    done = store.done & planned
-    skipped = len(done)
-    for plan in plans:
-        name = f"mag_profile/{plan.source.name}"
-        if not (store.root / "figdata" / f"{name}.npz").exists():
-            arrays, meta = magnetic_profile(recordings[plan.source.name])
-            store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
-    tasks = [t for p in plans for t in make_tasks(p, config, done)]
-    if progress:
-        progress(len(done), total, tasks=(0, len(tasks)))
-    new = 0
-    finished = 0
-    by_path = {s.path: recordings[s.name] for s in sources}
-    for output in executor.map(tasks, lambda s: by_path[s.path]):
-        for name, (arrays, meta) in output.figdata.items():
-            store.write_figdata(name, arrays, meta)
-        for rec in output.records:
-            if rec["run_id"] in store.done:
-                continue
-            store.write_curve(rec["run_id"], output.curves[rec["run_id"]])
-            store.append(rec)
-            done.add(rec["run_id"])
-            new += 1
-        finished += 1
+    try:
+        planned = {i for p in plans for i in p.run_ids}
+        done = store.done & planned
+        skipped = len(done)
+        for plan in plans:
+            name = f"mag_profile/{plan.source.name}"
+            if not (store.root / "figdata" / f"{name}.npz").exists():
+                arrays, meta = magnetic_profile(recordings[plan.source.name])
+                store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
+        tasks = [t for p in plans for t in make_tasks(p, config, done)]
         if progress:
-            progress(len(done), total, tasks=(finished, len(tasks)))
-    return SweepResult(store.root, store.records, new, skipped, plans)
+            progress(len(done), total, tasks=(0, len(tasks)))
+        new = 0
+        finished = 0
+        by_path = {s.path: recordings[s.name] for s in sources}
+        for output in executor.map(tasks, lambda s: by_path[s.path]):
+            for name, (arrays, meta) in output.figdata.items():
+                store.write_figdata(name, arrays, meta)
+            for rec in output.records:
+                if rec["run_id"] in store.done:
+                    continue
+                store.write_curve(rec["run_id"], output.curves[rec["run_id"]])
+                store.append(rec)
+                done.add(rec["run_id"])
+                new += 1
+            finished += 1
+            if progress:
+                progress(len(done), total, tasks=(finished, len(tasks)))
+        return SweepResult(store.root, store.records, new, skipped, plans)
+    except BaseException:
+        store.discard()     # a store this call made that got no record is removed again
+        raise
+    finally:
+        store.close()
 
 
 def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]:

@@ -3,6 +3,7 @@
 Layout (see docs/CONTRACTS.md, "Sweep results store")::
 
     DIR/config.json          sweep configuration, recordings (sha256), software versions, device
+    DIR/sweep.lock           held (flock) by the one sweep writing the store: pid, host, start time
     DIR/runs.jsonl           one JSON record per finished run, appended as one write + fsync
     DIR/curves/<id>.npz      post-hijack error curve of a run (written before its record line)
     DIR/figdata/*.npz        particle snapshots, final maps, magnetic profiles (+ index.json)
@@ -13,14 +14,27 @@ Layout (see docs/CONTRACTS.md, "Sweep results store")::
 A record line is written only after its curve file exists, so every record's curve is there.
 A crash can leave at most a torn last line in ``runs.jsonl``: loading ignores it and
 :meth:`ResultsStore.open` with ``resume=True`` truncates it away before appending.
+
+One sweep at a time writes a store: :meth:`ResultsStore.open` takes an exclusive ``flock`` on
+``sweep.lock`` (released when the store is closed or its process ends, however it ends), and a
+second sweep on the same folder fails at once naming the holder. Everything a resume relies on
+(config.json is a sweep configuration, every record carries the fields the sweep reads, no run is
+recorded twice) is checked before anything in the folder is rewritten. A store that this call
+created and that got no record (the sweep failed or was interrupted before its first batch
+finished) is removed again by :meth:`ResultsStore.discard`.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
+import errno
+import fcntl
 import io
 import json
 import os
 import re
+import shutil
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +53,9 @@ NOT_COMPARED_SWEEP_KEYS = ("out_dir", "batch_runs", "max_bytes", "device")
 # sweep keys computed from other options (reloc_budget = filter.reloc_iterations + grace; the grace
 # defaults to hold_steps): a difference there is reported only when no option differs.
 DERIVED_KEYS = ("sweep.reloc_grace_steps", "sweep.reloc_budget")   # most direct first
+LOCK_NAME = "sweep.lock"
+# what every record of a sweep carries and --resume / the summary read (name: JSON type)
+RECORD_FIELDS = {"run_id": str, "recording": str, "mode": str, "seed": int, "hijack_index": int}
 
 
 def safe_name(run_id: str) -> str:
@@ -54,11 +71,17 @@ def read_runs(path: str | os.PathLike) -> tuple[list[dict], int]:
     Raises:
         MagslamError: a complete line before the last one is not a JSON object.
     """
-    p = Path(path)
+    records, good, _ = _read_runs(Path(path))
+    return records, good
+
+
+def _read_runs(p: Path) -> tuple[list[dict], int, list[int]]:
+    """:func:`read_runs` plus the line number of each record."""
     if not p.exists():
-        return [], 0
+        return [], 0, []
     data = p.read_bytes()
     records: list[dict] = []
+    lines: list[int] = []
     good = 0
     pos = 0
     lineno = 0
@@ -70,7 +93,7 @@ def read_runs(path: str | os.PathLike) -> tuple[list[dict], int]:
         line = data[pos:nl]
         try:
             rec = json.loads(line.decode("utf-8")) if line.strip() else None
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
             rec = False
         if rec is False or (rec is not None and not isinstance(rec, dict)):
             if data.find(b"\n", nl + 1) < 0 and not data[nl + 1:].strip():
@@ -78,8 +101,79 @@ def read_runs(path: str | os.PathLike) -> tuple[list[dict], int]:
             raise input_error(p, "not a JSON object (the store is damaged)", line=lineno)
         if rec is not None:
             records.append(rec)
+            lines.append(lineno)
         pos = good = nl + 1
-    return records, good
+    return records, good, lines
+
+
+def check_records(path: Path, records: list[dict], lines: list[int],
+                  fields: dict[str, type] = RECORD_FIELDS) -> None:
+    """Every record carries ``fields`` with their JSON types, and no run id comes twice.
+
+    Raises:
+        MagslamError: ``<runs.jsonl>:<line>: ...`` for the first record that does not.
+    """
+    seen: dict[str, int] = {}
+    for rec, line in zip(records, lines):
+        for name, kind in fields.items():
+            value = rec.get(name)
+            if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+                got = "missing" if name not in rec else f"{type(value).__name__} {json.dumps(value)[:40]}"
+                raise input_error(path, f"record has no {kind.__name__} {name!r} ({got}); the store is damaged "
+                                        f"or not written by a sweep", line=line)
+        rid = rec["run_id"]
+        if rid in seen:
+            raise input_error(path, f"run {rid[:80]!r} is recorded twice (first at line {seen[rid]}); the store "
+                                    f"is damaged", line=line)
+        seen[rid] = line
+
+
+def _read_config(config_path: Path) -> dict:
+    """config.json of a store: a JSON object of this store format.
+
+    Raises:
+        MagslamError: not JSON, not an object, or another format (naming the file and line).
+    """
+    try:
+        stored = json.loads(config_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        line = getattr(exc, "lineno", None)
+        raise input_error(config_path, f"not valid JSON ({getattr(exc, 'msg', exc)})", line=line) from None
+    except RecursionError:
+        raise input_error(config_path, "not valid JSON (nested too deeply)") from None
+    if not isinstance(stored, dict) or stored.get("format") != STORE_FORMAT:
+        got = (f"format {json.dumps(stored.get('format'))[:40]}" if isinstance(stored, dict)
+               else f"a JSON {type(stored).__name__}")
+        raise input_error(config_path, f"not a sweep configuration (expected a JSON object with format "
+                                       f"{STORE_FORMAT!r}, got {got})")
+    return stored
+
+
+def _lock(root: Path) -> int:
+    """Take the store's exclusive lock; returns its file descriptor.
+
+    Raises:
+        MagslamError: another process holds it (the message names its pid, host and start).
+    """
+    path = root / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise MagslamError(f"{path}: cannot create the store lock: {exc.strerror or exc}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        holder = os.pread(fd, 256, 0).decode("utf-8", "replace").strip() if exc.errno in (
+            errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES) else ""
+        os.close(fd)
+        if not holder and exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise MagslamError(f"{path}: cannot lock the store: {exc.strerror or exc}") from None
+        raise MagslamError(f"{root}: in use by another sweep ({holder or 'holder unknown'}); wait for it to "
+                           f"finish or choose another --out folder") from None
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {started}\n".encode(), 0)
+    return fd
 
 
 def _diffs(a, b, where: str = ""):
@@ -121,57 +215,116 @@ def _compared(config: dict) -> dict:
 
 
 class ResultsStore:
-    """Append-only access to one results folder (use :meth:`open`)."""
+    """Append-only access to one results folder (use :meth:`open`; close it, or use it as a context
+    manager, to release its lock)."""
 
-    def __init__(self, root: Path, config: dict, records: list[dict]):
+    def __init__(self, root: Path, config: dict, records: list[dict], *, lock_fd: int | None = None,
+                 created: tuple[Path, ...] = (), config_created: bool = False, lock_created: bool = False):
         self.root = root
         self.config = config
         self._records = records
         self._done = {r.get("run_id") for r in records}
+        self._lock_fd = lock_fd
+        self._created = created            # folders this store made (outermost first)
+        self._config_created = config_created
+        self._lock_created = lock_created
 
     @classmethod
-    def open(cls, root: str | os.PathLike, config: dict, *, resume: bool) -> "ResultsStore":
-        """Create or reopen a store for ``config`` (the full config.json object).
+    def open(cls, root: str | os.PathLike, config: dict, *, resume: bool,
+             record_fields: dict[str, type] | None = None) -> "ResultsStore":
+        """Create or reopen a store for ``config`` (the full config.json object), taking its lock.
 
         Args:
             root: The folder (created when missing).
             config: The configuration to store; sections :data:`COMPARED_SECTIONS` must equal the
                 stored ones on resume.
             resume: Continue a store that has runs; without it such a store is refused.
+            record_fields: On resume, the fields (name: JSON type) every stored record must carry
+                (default :data:`RECORD_FIELDS` of a sweep record).
 
         Raises:
-            MagslamError: the folder has runs and ``resume`` is false; or ``resume`` is true and
-                the stored configuration differs (the message names the first differing field).
+            MagslamError: another sweep holds the store; the folder has runs and ``resume`` is
+                false; or ``resume`` is true and the stored configuration differs (the message
+                names the first differing field), or config.json / a record is damaged. Nothing
+                in the folder is changed when it raises.
         """
         root = Path(root)
         if root.exists() and not root.is_dir():
             raise MagslamError(f"{root}: exists and is not a folder")
-        runs_path = root / "runs.jsonl"
-        records, good = read_runs(runs_path)
-        config_path = root / "config.json"
-        if not resume:
-            if records or (runs_path.exists() and runs_path.stat().st_size > 0):
-                raise MagslamError(f"{root}: already holds {len(records)} finished runs; pass --resume to "
-                                   "continue that sweep or choose a new --out folder")
-        elif config_path.exists():
-            try:
-                stored = json.loads(config_path.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise input_error(config_path, f"not valid JSON ({exc.msg})", line=getattr(exc, "lineno", None)) from None
-            diff = _diff(_compared(stored), _compared(json.loads(json.dumps(config))))
-            if diff:
-                raise MagslamError(f"{config_path}: cannot resume, the configuration differs at {diff} "
-                                   "(stored vs requested); use the same options or a new --out folder")
-        elif records:
-            raise MagslamError(f"{config_path}: missing, cannot check that the runs in {runs_path} "
-                               "belong to this sweep; use a new --out folder")
-        root.mkdir(parents=True, exist_ok=True)
-        (root / "curves").mkdir(exist_ok=True)
-        (root / "figdata").mkdir(exist_ok=True)
-        if runs_path.exists() and runs_path.stat().st_size != good:
-            os.truncate(runs_path, good)              # drop a torn last line before appending
-        atomic_write_text(config_path, json.dumps(config, indent=2, sort_keys=True) + "\n")
-        return cls(root, config, records)
+        created = _make_dirs(root)
+        lock_created = not (root / LOCK_NAME).exists()
+        try:
+            lock_fd = _lock(root)
+        except BaseException:
+            _remove_dirs(created)
+            raise
+        try:
+            runs_path = root / "runs.jsonl"
+            records, good, lines = _read_runs(runs_path)
+            config_path = root / "config.json"
+            config_created = not config_path.exists()
+            if not resume:
+                if records or (runs_path.exists() and runs_path.stat().st_size > 0):
+                    raise MagslamError(f"{root}: already holds {len(records)} finished runs; pass --resume to "
+                                       "continue that sweep or choose a new --out folder")
+            elif config_path.exists():
+                stored = _read_config(config_path)
+                diff = _diff(_compared(stored), _compared(json.loads(json.dumps(config))))
+                if diff:
+                    raise MagslamError(f"{config_path}: cannot resume, the configuration differs at {diff} "
+                                       "(stored vs requested); use the same options or a new --out folder")
+                check_records(runs_path, records, lines, RECORD_FIELDS if record_fields is None else record_fields)
+            elif records:
+                raise MagslamError(f"{config_path}: missing, cannot check that the runs in {runs_path} "
+                                   "belong to this sweep; use a new --out folder")
+            created += tuple(d for d in (root / "curves", root / "figdata") if not d.exists())
+            for d in (root / "curves", root / "figdata"):
+                d.mkdir(exist_ok=True)
+            if runs_path.exists() and runs_path.stat().st_size != good:
+                os.truncate(runs_path, good)              # drop a torn last line before appending
+            atomic_write_text(config_path, json.dumps(config, indent=2, sort_keys=True) + "\n")
+        except BaseException:
+            if lock_created:
+                (root / LOCK_NAME).unlink(missing_ok=True)   # a refused store is left as it was found
+            os.close(lock_fd)
+            _remove_dirs(created)
+            raise
+        return cls(root, config, records, lock_fd=lock_fd, created=created,
+                   config_created=config_created, lock_created=lock_created)
+
+    def close(self) -> None:
+        """Release the lock (the store stays as it is)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def discard(self) -> None:
+        """Remove what this store created when it holds no record (a sweep that failed before its
+        first record leaves no folder or lone config.json behind), then release the lock."""
+        if self._records or self._lock_fd is None:
+            self.close()
+            return
+        runs = self.root / "runs.jsonl"
+        if runs.exists() and runs.stat().st_size == 0:
+            runs.unlink()
+        if self._config_created:
+            (self.root / "config.json").unlink(missing_ok=True)
+        for d in reversed(self._created):
+            if d.name in ("curves", "figdata") and d.parent == self.root:
+                shutil.rmtree(d, ignore_errors=True)
+        if self._lock_created:
+            (self.root / LOCK_NAME).unlink(missing_ok=True)
+        self.close()
+        _remove_dirs(tuple(d for d in self._created if d.name not in ("curves", "figdata") or d.parent != self.root))
+
+    def __enter__(self) -> "ResultsStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
 
     # --- reading ---
     @property
@@ -215,16 +368,45 @@ class ResultsStore:
         if rid in self._done:
             raise MagslamError(f"{self.root / 'runs.jsonl'}: run {rid} already recorded")
         line = (json.dumps(record, sort_keys=False, allow_nan=False) + "\n").encode("utf-8")
-        fd = os.open(self.root / "runs.jsonl", os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        path = self.root / "runs.jsonl"
         try:
-            written = os.write(fd, line)
-            if written != len(line):                  # practically never for regular files
-                os.write(fd, line[written:])
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+            fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                written = os.write(fd, line)
+                if written != len(line):                  # practically never for regular files
+                    os.write(fd, line[written:])
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         self._records.append(record)
         self._done.add(rid)
+
+
+def _make_dirs(root: Path) -> tuple[Path, ...]:
+    """Create ``root`` and its missing parents; the folders made, outermost first."""
+    missing = []
+    p = root
+    while not p.exists():
+        missing.append(p)
+        if p.parent == p:
+            break
+        p = p.parent
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(root)) from None
+    return tuple(reversed(missing))
+
+
+def _remove_dirs(dirs: tuple[Path, ...]) -> None:
+    """Remove folders that :func:`_make_dirs` made, innermost first, where they are empty."""
+    for d in reversed(dirs):
+        try:
+            d.rmdir()
+        except OSError:
+            return
 
 
 def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -244,6 +426,6 @@ def load_store(root: str | os.PathLike) -> tuple[dict, list[dict]]:
     config_path = root / "config.json"
     if not config_path.exists():
         raise MagslamError(f"{root}: not a sweep results folder (no config.json)")
-    config = json.loads(config_path.read_text(encoding="utf-8"))
+    config = _read_config(config_path)
     records, _ = read_runs(root / "runs.jsonl")
     return config, records
