@@ -119,8 +119,10 @@ def sweep(
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
     flt = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
-    if seeds < 1:
-        raise MagslamError(f"sweep: --seeds must be >= 1, got {seeds}")
+    from magslam_warp.sweep.plan import MAX_SEEDS
+
+    if not 1 <= seeds <= MAX_SEEDS:           # before range(seeds) is materialised
+        raise MagslamError(f"sweep: --seeds must be between 1 and {MAX_SEEDS}, got {seeds}")
     config = SweepConfig(seeds=tuple(range(seeds)), hijacks=_hijacks(hijacks), hijack_gap=hijack_gap,
                          modes=tuple(m.strip() for m in modes.split(",") if m.strip()), filter=flt,
                          position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,

@@ -82,3 +82,71 @@ def test_convert_refuses_to_write_over_its_input(tmp_path, link, extra):
     one_error_line(runner.invoke(app, ["convert", str(src), str(dst), *extra]),
                    f"{dst}: is the input {src}; write the output to another file")
     assert src.read_bytes() == before
+
+
+# --- options that would materialise without bound ----------------------------------------------
+@pytest.mark.parametrize("args, message", [
+    (["--length", "1e9"], "simulate: option length must be <= 2000 m, got 1000000000.0"),
+    (["--dt", "1e-9"], "simulate: option dt must be >= 0.001 s, got 1e-09"),
+    (["--speed", "1e-7"], "76 m of route at 1e-07 m/s every 0.08 s is about 9.55e+09 scans, over the limit of 1000000"),
+])
+def test_simulate_refuses_options_that_would_need_unbounded_memory(tmp_path, args, message):
+    import tracemalloc
+
+    out = tmp_path / "sim.txt"
+    tracemalloc.start()
+    try:
+        result = runner.invoke(app, ["simulate", str(out), "--world", "hallway", *args])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    one_error_line(result, message)
+    assert peak < 64 << 20 and not out.exists()
+
+
+def test_the_step_limit_is_checked_before_driving(monkeypatch):
+    from magslam_warp.errors import MagslamError
+    from magslam_warp.sim import simulator
+
+    monkeypatch.setattr(simulator, "MAX_STEPS", 100)
+    monkeypatch.setattr(simulator, "drive", lambda *a, **k: pytest.fail("drove past the limit"))
+    with pytest.raises(MagslamError, match=r"simulate hallway: \d+ m of route .* over the limit of 100"):
+        simulator.run_simulation("hallway", 0)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", "1000000000"], "sweep: --seeds must be between 1 and 10000, got 1000000000"),
+    (["--seeds", "0"], "sweep: --seeds must be between 1 and 10000, got 0"),
+    (["--hijacks", "1000000000"], "1000000000 hijacks with a gap of 100 steps do not fit in 30 steps"),
+])
+def test_sweep_refuses_counts_before_making_them(tmp_path, args, message):
+    import tracemalloc
+
+    save_recording(make_recording(steps=30, hijack_at=()), tmp_path / "r.txt")
+    tracemalloc.start()
+    try:
+        result = runner.invoke(app, ["sweep", str(tmp_path / "r.txt"), "--out", str(tmp_path / "o"),
+                                     "--device", "cpu", *args])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    one_error_line(result, message)
+    assert peak < 64 << 20 and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_documented_shortest_hallway_elevator_works_for_every_seed(seed):
+    from magslam_warp.sim.simulator import make_world
+
+    world = make_world("hallway-elevator", seed, length=30.0)
+    start_x = float(world.routes[1].waypoints[0][0])
+    assert 1.0 <= start_x <= 7.5
+    default = make_world("hallway-elevator", seed)  # the default corridor keeps its seeded [8, 14] m draw
+    assert 8.0 <= float(default.routes[1].waypoints[0][0]) <= 14.0
+
+
+def test_simulate_the_shortest_hallway_elevator_through_the_cli(tmp_path):
+    out = tmp_path / "he.txt"
+    result = runner.invoke(app, ["simulate", str(out), "--world", "hallway-elevator", "--length", "30", "--seed", "0"])
+    assert result.exit_code == 0, result.output
+    assert "1 hijack(s)" in result.stdout and out.exists()

@@ -23,6 +23,14 @@ from magslam_warp.sim.trajectory import drive
 from magslam_warp.sim.worlds import World, build_world
 
 
+MIN_DT = 1e-3
+"""Shortest nominal time between scans [s] (1 kHz, beyond any laser scanner)."""
+MAX_LENGTH = 2000.0
+"""Longest corridor [m]."""
+MAX_STEPS = 1_000_000
+"""Most scans of one simulated recording (its ranges alone are 724 MB at 181 beams)."""
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Options of :func:`simulate` (all keyword options; None means the world's default).
@@ -77,6 +85,10 @@ class SimConfig:
                 raise MagslamError(f"simulate: option {f.name} must be a number >= 0, got {value!r}")
         if self.dt_jitter >= 1 or self.dropout_rate > 1:
             raise MagslamError("simulate: dt_jitter must be < 1 and dropout_rate <= 1")
+        if self.dt < MIN_DT:
+            raise MagslamError(f"simulate: option dt must be >= {MIN_DT:g} s, got {self.dt!r}")
+        if self.length is not None and self.length > MAX_LENGTH:
+            raise MagslamError(f"simulate: option length must be <= {MAX_LENGTH:g} m, got {self.length!r}")
         if self.max_range >= sensors.NO_RETURN:
             raise MagslamError(f"simulate: max_range must be < {sensors.NO_RETURN} m (the no-return value)")
 
@@ -135,6 +147,11 @@ def run_simulation(world: str, seed: int, **options) -> Simulation:
         plan = build_world(world, world_rng, **config.world_options())
     except TypeError as exc:
         raise MagslamError(f"simulate {world}: {exc}") from None
+    route_m = sum(float(np.hypot(*np.diff(np.asarray(r.waypoints, float), axis=0).T).sum()) for r in plan.routes)
+    expected = route_m / (config.speed * config.dt)
+    if expected > MAX_STEPS:
+        raise MagslamError(f"simulate {world}: {route_m:.0f} m of route at {config.speed:g} m/s every {config.dt:g} s "
+                           f"is about {expected:.3g} scans, over the limit of {MAX_STEPS}; raise speed or dt")
     field = building_field(plan, field_rng)
 
     starts, controls, poses, hijack = [], [], [], []

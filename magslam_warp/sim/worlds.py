@@ -176,7 +176,8 @@ def hallway_elevator(rng: np.random.Generator, *, length: float | None = None,
     """Fig. 4 of the paper: segment 1 drives the hallway left to right; after a hijack segment 2
     starts at an unknown place of the mapped hallway and drives into the elevator lobby.
 
-    ``start_x`` (default: drawn from the seed in [8, 14] m) is where segment 2 starts.
+    ``start_x`` (default: drawn from the seed in [8, 14] m, that range cut to the allowed
+    [1, turn - 10] m and moved down into it for short corridors) is where segment 2 starts.
     """
     length = 45.0 if length is None else float(length)
     if length < 30.0:
@@ -185,7 +186,11 @@ def hallway_elevator(rng: np.random.Generator, *, length: float | None = None,
     plan = _hallway_plan(length, opening)
     turn_x = 0.5 * (opening[0] + opening[1])
     if start_x is None:
-        start_x = float(rng.uniform(8.0, 14.0))
+        # the default range, moved into the allowed one when the corridor is too short for it
+        # (length 30 m allows only [1, 7.5] m): 6 m wide, ending at the last allowed start
+        high = min(14.0, turn_x - 10.0)
+        low = max(1.0, min(8.0, high - 6.0))
+        start_x = float(rng.uniform(low, high))
     if not 1.0 <= start_x <= turn_x - 10.0:
         raise MagslamError(f"simulate hallway-elevator: start_x must be in [1, {turn_x - 10.0:g}] m, got {start_x}")
     h = HALLWAY_HALF_WIDTH

@@ -39,6 +39,8 @@ from magslam_warp.recording import Recording
 MODES = ("laser", "laser+mag", "mag")
 RECORDING_SUFFIXES = (".txt", ".mslog", ".mcap", ".log", ".clf")
 AUTO_INJECTED_POINTS = 3
+MAX_SEEDS = 10_000
+"""Most seeds of one sweep (checked before the seed list is made)."""
 
 
 def _default_filter():
@@ -92,6 +94,8 @@ class SweepConfig:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
         if not self.seeds:
             raise MagslamError("sweep: need at least one seed")
+        if len(self.seeds) > MAX_SEEDS:
+            raise MagslamError(f"sweep: at most {MAX_SEEDS} seeds, got {len(self.seeds)}")
         if len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
             raise MagslamError(f"sweep: seeds must be distinct and >= 0, got {self.seeds}")
         if isinstance(self.hijacks, bool) or not (
@@ -369,8 +373,10 @@ def injected_hijack_steps(step_count: int, count: int, gap: int) -> list[int]:
         MagslamError: the piece is too short to hold that many distinct hijacks and the gap.
     """
     usable = step_count - gap
+    if count < 1 or usable < count + 1:       # before the list is made: count comes from the user
+        raise MagslamError(f"{count} hijacks with a gap of {gap} steps do not fit in {step_count} steps")
     steps = [int(round((k + 1) * usable / (count + 1))) for k in range(count)]
-    if usable < count + 1 or len(set(steps)) != count or steps[0] < 1 or steps[-1] + gap >= step_count:
+    if len(set(steps)) != count or steps[0] < 1 or steps[-1] + gap >= step_count:
         raise MagslamError(f"{count} hijacks with a gap of {gap} steps do not fit in {step_count} steps")
     return steps
 
@@ -404,16 +410,21 @@ def plan_recording(source: RecordingSource, recording: Recording, config: SweepC
         raise MagslamError(f"{source.path}: {exc}") from None
     points = tuple(HijackPoint(k, "injected", h + gap, h, gap) for k, h in enumerate(hs))
     full = np.arange(piece, dtype=np.int64)
+    no_flags = np.zeros(piece, bool)
+    forks = []  # (schedule, flags) per point, shared by every seed and mode: plan memory is O(points x steps)
+    for p in points:
+        schedule = np.concatenate([full[:p.entry], full[p.entry + gap:]])
+        flags = np.zeros(schedule.size, bool)
+        flags[p.entry] = True
+        forks.append((schedule, flags))
+    for shared in (full, no_flags, *(a for f in forks for a in f)):
+        shared.flags.writeable = False
     for seed in config.seeds:
         for mode in config.modes:
             parent_key = f"{source.name}:s{seed}:parent:{mode}"
-            runs = [PlannedRun(parent_key, seed, mode, full, np.zeros(piece, bool), None, 0, ())]
-            for p in points:
-                h = p.entry
-                schedule = np.concatenate([full[:h], full[h + gap:]])
-                flags = np.zeros(schedule.size, bool)
-                flags[h] = True
+            runs = [PlannedRun(parent_key, seed, mode, full, no_flags, None, 0, ())]
+            for p, (schedule, flags) in zip(points, forks):
                 runs.append(PlannedRun(f"{source.name}:s{seed}:h{p.index}:{mode}", seed, mode,
-                                       schedule, flags, parent_key, h, (p,)))
+                                       schedule, flags, parent_key, p.entry, (p,)))
             families.append(Family(source.name, seed, mode, tuple(runs)))
     return RecordingPlan(source, "injected", points, tuple(families))
