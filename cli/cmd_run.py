@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import tempfile
 import time
@@ -50,12 +51,17 @@ class PhaseProgress:
 def _check_writable(path: Path) -> None:
     """Raise MagslamError unless a file can be created beside ``path`` (tried, not guessed)."""
     folder = path.parent
+    made = [p for p in (folder, *folder.parents) if not p.exists()]
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as exc:
         raise MagslamError(f"{path}: cannot write the Foxglove file there ({exc.strerror or exc})") from None
+    finally:
+        for p in made:                 # the file's writer makes them when it writes: none left if the run fails
+            with contextlib.suppress(OSError):
+                p.rmdir()
 
 
 def _fmt(value, spec: str, unit: str = "") -> str:

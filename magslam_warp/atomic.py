@@ -1,13 +1,19 @@
 """Atomic file output: write to a temporary file beside the target, fsync, then rename.
 
 A failure (bad input discovered half-way, a crash, Ctrl-C) therefore never leaves a half-written
-output behind: the target is either the old file, or absent, or complete.
+output behind: the target is either the old file, or absent, or complete; folders that were made
+for it are removed again. The temporary file is named ``.<name>.<host>.<pid>.<random>.tmp``, so
+one left by a process that was killed outright (SIGKILL, a power cut) is recognised and removed
+by the next write of the same target on that host. An I/O error while writing (a full disk)
+names the target.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import socket
 import tempfile
 from pathlib import Path
 from typing import IO, Iterator
@@ -19,10 +25,18 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     if "r" in mode or "a" in mode:
         raise ValueError("atomic_write only writes new files")
     target = Path(path)
+    made = []
     try:
+        parent = target.parent
+        while not parent.exists():
+            made.append(parent)
+            parent = parent.parent
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        _remove_stale_temporaries(target)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{_host()}.{os.getpid()}.", suffix=".tmp",
+                                   dir=target.parent)
     except OSError as exc:
+        _remove_empty(made)
         # Name the output the user asked for, not the temporary file or a parent that is a file.
         raise OSError(exc.errno, exc.strerror, str(target)) from None
     try:
@@ -33,10 +47,53 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        _remove_empty(made)
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror, str(target)) from None  # "out.mcap: No space left ..."
         raise
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
+
+
+def _remove_stale_temporaries(target: Path) -> None:
+    """Remove this target's temporaries left on this host by processes that no longer exist."""
+    pattern = re.compile(rf"^\.{re.escape(target.name)}\.{re.escape(_host())}\.(\d+)\.[^.]+\.tmp$")
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return
+    for name in names:
+        m = pattern.match(name)
+        if m is None or _alive(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(target.parent / name)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # exists, owned by someone else
+    return True
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove folders made for an output that failed, innermost first, where they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
 
 
 def _umask() -> int:

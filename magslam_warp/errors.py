@@ -32,3 +32,10 @@ def where(path: str | os.PathLike | None, *, line: int | None = None, record: in
 def input_error(path: str | os.PathLike | None, message: str, **place: int | None) -> MagslamError:
     """Build a :class:`MagslamError` whose message is ``<file>:<place>: <message>``."""
     return MagslamError(f"{where(path, **place)}: {message}")
+
+
+def in_file(path: str | os.PathLike, exc: MagslamError) -> MagslamError:
+    """``exc`` with its message prefixed by ``<file>: `` unless it already names that file."""
+    name = os.fspath(path)
+    text = str(exc)
+    return exc if text.startswith(name) else MagslamError(f"{name}: {text}")

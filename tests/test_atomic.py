@@ -25,7 +25,56 @@ def test_failure_on_a_new_file_leaves_nothing(tmp_path):
         with atomic_write(tmp_path / "sub" / "new.bin") as fh:
             fh.write(b"x")
             raise KeyboardInterrupt
-    assert list((tmp_path / "sub").iterdir()) == []
+    assert list(tmp_path.iterdir()) == []  # the folder made for it is removed too
+
+
+def test_folders_made_for_a_failed_output_are_removed_but_not_older_ones(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "keep.txt").write_text("x")
+    with pytest.raises(RuntimeError):
+        with atomic_write(tmp_path / "a" / "b" / "c" / "new.bin") as fh:
+            fh.write(b"x")
+            raise RuntimeError("bad input")
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["keep.txt"]
+
+
+def test_a_temporary_left_by_a_killed_writer_is_removed_by_the_next_write(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import textwrap
+
+    target = tmp_path / "out.mcap"
+    code = textwrap.dedent(f"""
+        import sys, time
+        from magslam_warp.atomic import atomic_write
+        with atomic_write({str(target)!r}) as fh:
+            fh.write(b"half")
+            fh.flush()
+            print("writing", flush=True)
+            time.sleep(60)
+        """)
+    writer = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert writer.stdout.readline().strip() == "writing"
+    os.kill(writer.pid, signal.SIGKILL)
+    writer.wait()
+    leftovers = [p.name for p in tmp_path.iterdir()]
+    assert len(leftovers) == 1 and leftovers[0].startswith(".out.mcap.") and leftovers[0].endswith(".tmp")
+    other = tmp_path / ".other.mcap.x.1.y.tmp"          # another target's: not touched
+    other.write_text("x")
+    atomic_write_text(target, "done")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.mcap.x.1.y.tmp", "out.mcap"]
+
+
+def test_a_full_disk_names_the_output(tmp_path):
+    import errno
+
+    with pytest.raises(OSError) as err:
+        with atomic_write(tmp_path / "out.mcap") as fh:
+            fh.write(b"x")
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert err.value.filename == str(tmp_path / "out.mcap") and err.value.errno == errno.ENOSPC
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_permissions_follow_the_umask(tmp_path):

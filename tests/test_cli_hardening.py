@@ -150,3 +150,18 @@ def test_simulate_the_shortest_hallway_elevator_through_the_cli(tmp_path):
     result = runner.invoke(app, ["simulate", str(out), "--world", "hallway-elevator", "--length", "30", "--seed", "0"])
     assert result.exit_code == 0, result.output
     assert "1 hijack(s)" in result.stdout and out.exists()
+
+
+# --- places in messages, and nothing left behind -------------------------------------------------
+def test_a_map_too_large_names_the_file_and_leaves_no_output_folder(tmp_path):
+    import dataclasses
+
+    rec = make_recording(steps=12, hijack_at=())
+    control = rec.control.copy()
+    control[:, 1] = 1e4                            # 10 km/s: a map of billions of cells
+    save_recording(dataclasses.replace(rec, control=control), tmp_path / "fast.txt")
+    out = tmp_path / "deep" / "o"
+    result = runner.invoke(app, ["run", str(tmp_path / "fast.txt"), "--device", "cpu", "--mode", "laser",
+                                 "--out", str(out), "--viz", str(tmp_path / "v" / "viz.mcap")])
+    one_error_line(result, f"{tmp_path / 'fast.txt'}: the map would need ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fast.txt"]

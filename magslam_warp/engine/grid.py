@@ -81,6 +81,6 @@ def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, Gri
     height = int(math.ceil(mag_h * mag_cell / config.cell_size - 1e-9))
     if width * height > config.grid_max_cells:
         raise MagslamError(
-            f"{recording.metadata.get('source', '<recording>')}: the map would need {width} x {height} cells at "
+            f"the map would need {width} x {height} cells at "
             f"{config.cell_size} m, over grid_max_cells = {config.grid_max_cells}; raise cell_size or grid_max_cells")
     return (GridSpec(ox, oy, config.cell_size, width, height), GridSpec(ox, oy, mag_cell, mag_w, mag_h))

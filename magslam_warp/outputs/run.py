@@ -29,6 +29,7 @@ error holds under 0.5 m and 15 deg for 50 steps within the relocalization budget
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -40,7 +41,7 @@ from typing import Callable
 import numpy as np
 
 from magslam_warp.atomic import atomic_savefig, atomic_write_text
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, in_file
 from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.outputs.figures import MapPanel, ParticlePanel, figure_maps, figure_particles
 from magslam_warp.outputs.foxglove import write_viz_mcap
@@ -234,11 +235,21 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
     if request.viz_map_every < 1:
         raise MagslamError(f"run: the map interval of the Foxglove file must be >= 1 step, got {request.viz_map_every}")
     out = Path(out_dir)
-    _writing(out, lambda: out.mkdir(parents=True, exist_ok=True))
-    specs, segment_specs = _specs(recording, request, RunSpec)
-    t0 = time.perf_counter()
-    mode_results, segment_results, clouds = _run_filter(recording, config, specs, segment_specs, request, progress)
-    filter_s = time.perf_counter() - t0
+    made = [p for p in (out, *out.parents) if not p.exists()]   # innermost first
+    _writing(out, lambda: out.mkdir(parents=True, exist_ok=True))   # fail before the filter runs
+    try:
+        specs, segment_specs = _specs(recording, request, RunSpec)
+        t0 = time.perf_counter()
+        mode_results, segment_results, clouds = _run_filter(recording, config, specs, segment_specs, request,
+                                                            progress)
+        filter_s = time.perf_counter() - t0
+    except BaseException as exc:
+        for folder in made:            # a failed run leaves no empty output folder behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        if isinstance(exc, MagslamError):
+            raise in_file(source, exc) from None   # "run.txt: the map would need ..."
+        raise
     reloc_iterations = int(getattr(config, "reloc_iterations", 0))
     replay_config = ReplayConfig.from_filter_config(config)
     files: list[Path] = []

@@ -23,7 +23,7 @@ from typing import Any, Callable, Iterable, Iterator, Protocol
 
 import numpy as np
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, in_file
 from magslam_warp.recording import Recording
 from magslam_warp.sweep import evaluate as ev
 from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
@@ -238,8 +238,11 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                                         hijack=run.hijack, fork_of=fork_of, fork_at=run.fork_at,
                                         label=run.key))
     t0 = time.perf_counter()
-    results = engine.run_batch(recording, cfg.filter, specs, device=cfg.device, max_bytes=cfg.max_bytes,
-                               keep_maps=True)
+    try:
+        results = engine.run_batch(recording, cfg.filter, specs, device=cfg.device, max_bytes=cfg.max_bytes,
+                                   keep_maps=True)
+    except MagslamError as exc:
+        raise in_file(task.source.path, exc) from None   # "run.txt: the map would need ..."
     elapsed = time.perf_counter() - t0
     if len(results) != len(specs):
         raise MagslamError(f"engine returned {len(results)} results for {len(specs)} runs")
