@@ -238,3 +238,69 @@ def test_a_declared_count_larger_than_the_readings_costs_nothing(tmp_path):
     err, peak = _peak(read_text, path, short_scans="pad")
     assert isinstance(err, MagslamError) and "declares 999999999999 readings but only 10002 came" in str(err)
     assert peak < 2 * MIB
+
+
+# --- every refusal names the place -------------------------------------------------------------
+def _bag(path, *, fields=(-1, 1, 0.5, 0, 0.1, 0, 5), twist=(0.2, 0.0), mag=None, scans=3):
+    """An MCAP of ``scans`` 5-beam LaserScans with ``fields`` (angle_min, angle_max, angle_increment,
+    time_increment, scan_time, range_min, range_max), Odometry with ``twist`` and optional MagneticField."""
+    from mcap.writer import Writer
+
+    from magslam_warp.io import cdr
+    from magslam_warp.io.ros2_msgdefs import full_definition
+
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+
+        def channel(topic, schema):
+            return w.register_channel(topic, "cdr", w.register_schema(schema, "ros2msg", full_definition(schema).encode()))
+        scan, odom = channel("/scan", "sensor_msgs/msg/LaserScan"), channel("/odom", "nav_msgs/msg/Odometry")
+        magc = channel("/imu/mag", "sensor_msgs/msg/MagneticField") if mag is not None else None
+        for k in range(scans):
+            t = (100 + k) * 10**9
+            w.add_message(scan, t, cdr.encode_laserscan(100 + k, 0, "laser", fields, np.full(5, 1.5, np.float32)), t)
+            w.add_message(odom, t, cdr.encode_odometry(100 + k, 0, "odom", "base_link", 0, 0, 0,
+                                                       twist[0] if k == 1 else 0.1, twist[1]), t)
+            if magc is not None:
+                w.add_message(magc, t, cdr.encode_magnetic_field(100 + k, 0, "laser", *(mag if k == 2 else (0, 0, 0))), t)
+        w.finish()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"fields": (-1, 1, 0.0, 0, 0.1, 0, 5)}, r"record \d+ at byte \d+: LaserScan on /scan \(its first scan\): "
+                                              r"angle_min -1\.0 \+ k \* angle_increment 0\.0 must give finite, "
+                                              r"increasing beam angles"),
+    ({"fields": (-1, 1, float("nan"), 0, 0.1, 0, 5)}, r"LaserScan on /scan \(its first scan\): angle_min -1\.0 "
+                                                       r"\+ k \* angle_increment nan"),
+    ({"fields": (-1, 1, 0.5, 0, 0.1, 5, 5)}, r"record \d+ at byte \d+: LaserScan on /scan \(its first scan\): need "
+                                              r"0 <= range_min < range_max \[m\], got 5\.0, 5\.0"),
+    ({"twist": (float("nan"), 0)}, r"bag\.mcap: message 1 on /odom \(stamp 101\.000000000 s, in stamp order\): "
+                                   r"twist linear\.x nan is not finite"),
+    ({"twist": (0.1, 1e39)}, r"message 0 on /odom .*: twist angular\.z 1e\+39 does not fit float32"),
+    ({"mag": (1e33, 0, 0)}, r"message 2 on /imu/mag .*: magnetic_field\.x 1e\+33 does not fit float32 \[uT\]"),
+])
+def test_bad_values_in_messages_are_errors_at_their_message(tmp_path, kwargs, message):
+    path = tmp_path / "bag.mcap"
+    _bag(path, **kwargs)
+    with pytest.raises(MagslamError, match=message) as info:
+        read_mcap(path)
+    assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def test_a_broken_schema_prints_nothing_of_its_own(tmp_path, capfd):
+    from mcap.writer import Writer
+
+    with open(tmp_path / "be.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg", b"std_msgs/Header header\nfloat32[] ranges\n"
+                                                                         b"bad-type!! field\n")
+        cid = w.register_channel("/scan", "cdr", sid)
+        w.add_message(cid, 1, b"\x00\x00\x00\x00" + bytes(40), 1)  # big-endian CDR: the generic decoder
+        w.finish()
+    with pytest.raises(MagslamError, match=r"be\.mcap: record \d+ at byte \d+.*cannot parse the "
+                                           r"sensor_msgs/msg/LaserScan schema"):
+        read_mcap(tmp_path / "be.mcap")
+    captured = capfd.readouterr()
+    assert captured.err == "" and captured.out == ""

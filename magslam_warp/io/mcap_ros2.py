@@ -61,6 +61,7 @@ the compass, dt[0] (always 0), dt values that are not the float32 stamp differen
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import os
@@ -76,7 +77,7 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
 from magslam_warp.io import cdr
-from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
+from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float64,
                                      interpolate, make_recording, motion_from_poses, open_input, parse_float)
 from magslam_warp.io.ros2_msgdefs import full_definition
 from magslam_warp.recording import Recording
@@ -182,7 +183,7 @@ class _Scans:
     beams: int
     fields: tuple
     first_rows: int = 0
-    place: tuple = ()  # (record, byte offset, chunk record, chunk byte) of the first scan
+    place: str = ""  # where the first scan is: "run.mcap: record 7 at byte 1024"
     blocks: list = field(default_factory=list)
     fill: int = 0
     allocated: int = 0
@@ -396,6 +397,9 @@ class _McapIngest:
         self.generic = None
         self.batched: dict[int, object] = {}
         self.message_counts: dict[int, int] = {}
+
+    def _place(self) -> str:
+        return where(self.path, record=self.record, offset=self.offset)
 
     def fail(self, msg: str) -> MagslamError:
         place = where(self.path, record=self.record, offset=self.offset)
@@ -636,7 +640,7 @@ class _McapIngest:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
                 scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
-                                                 self._first_rows(cid, ranges.shape[1]))
+                                                 self._first_rows(cid, ranges.shape[1]), self._place())
             elif ranges.shape[1] != scans.beams:
                 return False
             scans.extend(ranges, stamps)
@@ -650,7 +654,7 @@ class _McapIngest:
             if scans is None:
                 if ranges.size < 2:
                     raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
-                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size))
+                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place())
             elif ranges.size != scans.beams:
                 raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
                                  f"{scans.beams} like the first scan")
@@ -671,8 +675,10 @@ class _McapIngest:
             from mcap_ros2.decoder import DecoderFactory
             from mcap.records import Schema
             try:
-                dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema, encoding=ch.schema_encoding,
-                                                                 data=ch.schema_data))
+                # the vendored rosidl parser prints its own "Error processing ..." line: ours names the place
+                with contextlib.redirect_stderr(io.StringIO()):
+                    dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema,
+                                                                     encoding=ch.schema_encoding, data=ch.schema_data))
             except Exception as exc:  # the vendored IDL parser raises many types
                 raise ValueError(f"cannot parse the {ch.schema} schema: {exc}") from None
             if dec is None:
@@ -775,9 +781,16 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
             raise MagslamError(f"{os.fspath(path)}: metadata record magslam: {key} must be a number, "
                                f"got {meta[key][:40]!r}") from None
 
+    first = f"{scans.place}: LaserScan on {ingest.channels[scan_cid].topic} (its first scan)"
     range_min = meta_float("range_min", range_min)
     range_max = meta_float("range_max", range_max)
     no_return = meta_float("no_return", range_max)
+    by = ("metadata record magslam" if "range_min" in meta or "range_max" in meta else first)
+    if not (math.isfinite(range_min) and math.isfinite(range_max) and 0 <= range_min < range_max):
+        raise MagslamError(f"{by}: need 0 <= range_min < range_max [m], got {range_min!r}, {range_max!r}")
+    if not (math.isfinite(no_return) and no_return >= range_max):
+        raise MagslamError(f"{os.fspath(path)}: metadata record magslam: no_return ({no_return!r}) must be >= "
+                           f"range_max ({range_max!r})")
     ranges[np.isposinf(ranges)] = np.float32(no_return)  # REP 117: +Inf = no return
     ranges[np.isneginf(ranges)] = np.nan  # -Inf = too close: treated as a dropout
     if "beam_angles" in meta:
@@ -788,8 +801,14 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         if angles.size != ranges.shape[1]:
             raise MagslamError(f"{os.fspath(path)}: metadata record magslam: {angles.size} beam angles for "
                                f"{ranges.shape[1]} ranges")
+        if not np.all(np.isfinite(angles)) or np.any(np.diff(angles) <= 0):
+            raise MagslamError(f"{os.fspath(path)}: metadata record magslam: beam_angles must be finite and increasing")
     else:
         angles = (angle_min + increment * np.arange(ranges.shape[1], dtype=np.float64)).astype(np.float32)
+        if not (math.isfinite(angle_min) and math.isfinite(increment) and increment > 0
+                and np.all(np.isfinite(angles)) and np.all(np.diff(angles) > 0)):
+            raise MagslamError(f"{first}: angle_min {angle_min!r} + k * angle_increment {increment!r} must give "
+                               f"finite, increasing beam angles (angle_increment > 0)")
     steps = time.size
     dt = np.zeros(steps, np.float32)
     dt[1:] = np.diff(time).astype(np.float32)
@@ -820,10 +839,16 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         raise MagslamError(f"{os.fspath(path)}: {what} (looked for {ODOMETRY} not named like ground truth, "
                            f"then {TWIST}); name the motion topic with odom_topic=")
     table = _sorted(ingest.series[odom_cid].table())
+    twist_cols = {"twist linear.x": 7, "twist angular.z": 8} if schema_of[odom_cid] == ODOMETRY else \
+        {"twist linear.x": 1, "twist angular.z": 2}
+    _check_values(path, topics[odom_cid], table, twist_cols, nan=False)
     if schema_of[odom_cid] == ODOMETRY:
         twist = table[:, [7, 8]]
         use_poses = motion == "poses" or (motion == "auto" and not np.any(twist != 0))
         if use_poses:
+            _check_values(path, topics[odom_cid], table, {"position.x": 1, "position.y": 2, "orientation.x": 3,
+                                                          "orientation.y": 4, "orientation.z": 5, "orientation.w": 6},
+                          nan=False)
             yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
             poses = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time,
                                 angle_columns=(2,), outside="clamp")
@@ -839,10 +864,13 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     mag_unit = meta.get("mag_unit", "uT")
     if mag_cid is not None:
         table = _sorted(ingest.series[mag_cid].table())
+        _check_values(path, topics[mag_cid], table, {"magnetic_field.x": 1, "magnetic_field.y": 2,
+                                                     "magnetic_field.z": 3}, nan=True, scale=1e6, unit=" [uT]")
         mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap) * 1e6).astype(np.float32)
     pose, pose_kind = None, None
     if truth_cid is not None and ingest.series[truth_cid].table().shape[0]:
         table = _sorted(ingest.series[truth_cid].table())
+        _check_values(path, topics[truth_cid], table, {"position.x": 1, "position.y": 2}, nan=True)
         yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
         pose = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time, angle_columns=(2,))
         pose[:, 2] = np.where(np.isnan(pose[:, 2]), np.nan, (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi)
@@ -866,6 +894,26 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
                           range_max=range_max, no_return=no_return,
                           control=np.column_stack([dt, speed_turn.astype(np.float32)]), mag=mag,
                           hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata)
+
+
+def _check_values(path, topic: str, table: np.ndarray, columns: dict[str, int], *, nan: bool,
+                  scale: float = 1.0, unit: str = "") -> None:
+    """Columns of a message table must be finite (or NaN, with ``nan``) and fit float32 after ``scale``.
+
+    Raises:
+        MagslamError: ``<file>: message k on <topic> (stamp t s): <field> <value> ...`` for the first.
+    """
+    for name, col in columns.items():
+        values = table[:, col]
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = np.isinf(values) | (np.abs(values * scale) > FLOAT32_MAX)
+            if not nan:
+                bad |= np.isnan(values)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            what = "is not finite" if not np.isfinite(values[k]) else f"does not fit float32{unit}"
+            raise MagslamError(f"{os.fspath(path)}: message {k} on {topic} (stamp {table[k, 0]:.9f} s, in stamp "
+                               f"order): {name} {float(values[k])!r} {what}")
 
 
 def _sorted(table: np.ndarray) -> np.ndarray:
