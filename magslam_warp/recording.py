@@ -118,6 +118,11 @@ class Recording:
             raise MagslamError("Recording: ranges must be >= 0 (NaN marks a dropout, inf is not allowed)")
         if self.pose is not None and np.any(np.isinf(self.pose)):
             raise MagslamError("Recording: pose holds infinite values")
+        for name in ("mag", "compass"):   # NaN marks a missing value; inf is no reading a format can hold
+            bad = np.isinf(getattr(self, name))
+            if bad.any():
+                step = int(np.flatnonzero(bad.reshape(self.step_count, -1).any(axis=1))[0])
+                raise MagslamError(f"Recording: {name} holds an infinite value at step {step} (NaN marks a missing one)")
 
     # --- derived views -------------------------------------------------------------------
     @property

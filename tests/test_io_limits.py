@@ -304,3 +304,22 @@ def test_a_broken_schema_prints_nothing_of_its_own(tmp_path, capfd):
         read_mcap(tmp_path / "be.mcap")
     captured = capfd.readouterr()
     assert captured.err == "" and captured.out == ""
+
+
+@pytest.mark.parametrize("field", ["mag", "compass"])
+def test_an_infinite_magnetometer_or_compass_is_never_written(tmp_path, field):
+    import dataclasses
+
+    from io_fixtures import make_recording
+    from magslam_warp.io import save_recording
+
+    rec = make_recording(steps=6, hijack_at=())
+    values = getattr(rec, field).copy()
+    values[3] = np.inf
+    object.__setattr__(rec, field, values)  # replaced after validation, as a library user could
+    with pytest.raises(MagslamError, match=rf"out\.txt: cannot write: Recording: {field} holds an infinite value "
+                                           rf"at step 3"):
+        save_recording(rec, tmp_path / "out.txt")
+    assert not (tmp_path / "out.txt").exists()
+    with pytest.raises(MagslamError, match=f"{field} holds an infinite value at step 3"):
+        dataclasses.replace(rec)
