@@ -121,13 +121,50 @@ def test_a_chunk_that_decompresses_to_more_than_declared_stops_one_byte_past_it(
 
 @pytest.mark.parametrize("codec", ["zstd", "lz4"])
 def test_a_chunk_that_decompresses_to_less_than_declared_names_both_sizes(tmp_path, codec):
-    inner = _message_records(2)
+    inner = _record(0x80, b"private") * 5  # records a reader skips: the sizes are the only fault
     frame = (_zstd_frame if codec == "zstd" else _lz4_frame)(inner, len(inner))
     path = tmp_path / "short.mcap"
     path.write_bytes(_mcap(_chunk(frame, compression=codec, uncompressed_size=len(inner) + 1000)))
     with pytest.raises(MagslamError, match=rf"short\.mcap: record 2 at byte 33: chunk decompresses to "
                                            rf"{len(inner)} bytes, not the {len(inner) + 1000} bytes"):
         read_mcap(path)
+
+
+def _zstd_zeros(total: int) -> bytes:
+    """A zstd frame of ``total`` zero bytes as RLE blocks of 128 KiB: 4 bytes per block."""
+    block = 1 << 17
+    assert total % block == 0
+    header = struct.pack("<I", 0xFD2FB528) + bytes([0b11000000, 7 << 3]) + struct.pack("<Q", total)
+    count = total // block
+    rle = lambda last: ((block << 3) | (1 << 1) | last).to_bytes(3, "little") + b"\0"  # noqa: E731
+    return header + rle(0) * (count - 1) + rle(1)
+
+
+def test_a_64_kb_chunk_of_2_gib_of_zeros_fails_at_its_first_record_within_a_piece(tmp_path):
+    from magslam_warp.io.mcap_ros2 import MAX_CHUNK_BYTES
+
+    frame = _zstd_zeros(MAX_CHUNK_BYTES)
+    assert len(frame) < 70_000
+    path = tmp_path / "bomb.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression="zstd", uncompressed_size=MAX_CHUNK_BYTES)))
+    err, peak = _peak(read_mcap, path)
+    assert isinstance(err, MagslamError), repr(err)
+    assert "(chunk record 1 at chunk byte 0): record opcode 0x00 inside a chunk" in str(err)
+    assert peak < 8 * MIB  # one decompressed piece, not the 2 GiB the chunk declares
+
+
+def test_a_valid_record_then_zeros_fails_at_the_second_record_within_a_piece(tmp_path):
+    first = _record(0x80, b"private")
+    zeros = _zstd_zeros(1 << 27)
+    import zstandard
+
+    frame = zstandard.ZstdCompressor().compress(first) + zeros  # two frames: read across them
+    path = tmp_path / "bomb2.mcap"
+    path.write_bytes(_mcap(_chunk(frame, compression="zstd", uncompressed_size=len(first) + (1 << 27))))
+    err, peak = _peak(read_mcap, path)
+    assert isinstance(err, MagslamError), repr(err)
+    assert f"(chunk record 2 at chunk byte {len(first)}): record opcode 0x00" in str(err)
+    assert peak < 8 * MIB
 
 
 def test_a_chunk_of_zeros_fails_at_its_first_record_without_scanning_it(tmp_path):

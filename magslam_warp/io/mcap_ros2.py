@@ -44,10 +44,11 @@ encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers
 preallocated arrays, the first sized from the summary's Statistics record when that count fits in
 4x the file size (so the ranges of a complete file are never copied), else growing geometrically
 with the scans really read. Every declared length is checked against the bytes that are really
-there before anything is allocated. A chunk is decompressed in pieces and never past the
+there before anything is allocated. A chunk is decompressed in pieces of 1 MiB, never past the
 ``uncompressed_size`` its record declares (the codec's own frame header is never trusted for an
-allocation); one that decompresses to more or less is an error, as is a chunk holding a record
-other than Schema, Channel or Message. A file that ends early (no footer: the writer never finished) is
+allocation), and its records are parsed as each piece completes them, so a chunk costs one piece
+plus its largest record; one that decompresses to more or less than declared is an error, as is a
+chunk holding a record other than Schema, Channel or Message. A file that ends early (no footer: the writer never finished) is
 read as far as its last complete record, with a warning naming the file; broken records raise
 :class:`MagslamError` naming the record number and byte offset.
 
@@ -323,55 +324,51 @@ def _generic_fields(schema: str, msg) -> tuple:
     raise KeyError(schema)
 
 
-def _decompress(compression: str, records, size: int):
-    """The records of a chunk, decompressed to at most the ``size`` bytes the chunk record declares.
+def _pieces(compression: str, records, size: int):
+    """The records of a chunk, decompressed in pieces of at most DECOMPRESS_PIECE bytes.
 
     The codecs' own frame headers (content size, zstd window) are never trusted for an allocation:
-    output is produced in pieces of DECOMPRESS_PIECE bytes and stops one byte past ``size``, so a
-    chunk costs at most what its record declares (itself capped at MAX_CHUNK_BYTES), and a chunk
-    that decompresses to more or less than declared is an error.
+    output stops one byte past the ``size`` the chunk record declares (itself capped at
+    MAX_CHUNK_BYTES), so the caller sees that a chunk decompresses to more than declared without
+    ever holding more than one piece of it.
     """
     if compression == "":
-        data = records
-    elif compression == "zstd":
+        yield records
+        return
+    if compression == "zstd":
         import zstandard
         # a window larger than the chunk is never needed; 8 MiB covers writers that stream-compress
         window = min(ZSTD_MAX_WINDOW, max(1 << 23, 1 << max(size - 1, 1).bit_length()))
         try:
-            dctx = zstandard.ZstdDecompressor(max_window_size=window)
-            data = _read_bounded(dctx.stream_reader(bytes(records), read_across_frames=True).read, size)
+            reader = zstandard.ZstdDecompressor(max_window_size=window).stream_reader(
+                bytes(records), read_across_frames=True)
+            read = reader.read
+            total = 0
+            while total <= size:
+                piece = read(min(DECOMPRESS_PIECE, size + 1 - total))
+                if not piece:
+                    return
+                total += len(piece)
+                yield piece
         except zstandard.ZstdError as exc:
             raise _Corrupt(f"zstd chunk does not decompress: {exc}") from None
-    elif compression == "lz4":
+        return
+    if compression == "lz4":
         import lz4.frame
         dec = lz4.frame.LZ4FrameDecompressor()
-        source = [bytes(records)]
-
-        def read(n: int) -> bytes:
-            if dec.eof:
-                return b""
-            return dec.decompress(source.pop() if source else b"", max_length=n)
+        data, total = bytes(records), 0
         try:
-            data = _read_bounded(read, size)
+            while total <= size and not dec.eof:
+                piece = dec.decompress(data, max_length=min(DECOMPRESS_PIECE, size + 1 - total))
+                data = b""  # unconsumed input stays inside the decompressor
+                if not piece:
+                    return
+                total += len(piece)
+                yield piece
         except RuntimeError as exc:
             raise _Corrupt(f"lz4 chunk does not decompress: {exc}") from None
-    else:
-        raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
-    if len(data) != size:
-        more = "more than" if len(data) > size else f"{len(data)} bytes, not"
-        raise _Corrupt(f"chunk decompresses to {more} the {size} bytes its record declares")
-    return data
-
-
-def _read_bounded(read, size: int) -> bytearray:
-    """Call ``read(n)`` for pieces until it gives b"" or ``size + 1`` bytes have come."""
-    out = bytearray()
-    while len(out) <= size:
-        piece = read(min(DECOMPRESS_PIECE, size + 1 - len(out)))
-        if not piece:
-            break
-        out += piece
-    return out
+        return
+    raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
 
 
 class _McapIngest:
@@ -466,6 +463,12 @@ class _McapIngest:
         raise _Corrupt(f"bad closing magic {bytes(tail[:8])!r} after the footer (expected {MAGIC!r})")
 
     def _chunk(self, body: bytes) -> None:
+        """Decompress a chunk piece by piece and parse its records as they complete.
+
+        Memory is one piece plus the record being completed, never the whole chunk: a chunk of
+        zeros fails at its first record header, whatever size it declares. When the chunk has a CRC
+        and its records do not parse, the CRC is checked over the rest first: a mismatch is the cause.
+        """
         c = _Cursor(body)
         c.u64(), c.u64()  # message start / end time
         size = c.u64()
@@ -474,27 +477,81 @@ class _McapIngest:
         records = c.take(c.u64())
         if size > MAX_CHUNK_BYTES:
             raise _Corrupt(f"chunk declares {size} uncompressed bytes (limit {MAX_CHUNK_BYTES})")
-        data = _decompress(compression, records, size)
-        if crc and zlib.crc32(data) != crc:
+        pieces = _pieces(compression, records, size)
+        state = {"total": 0, "crc": 0}
+
+        def take():
+            for piece in pieces:
+                state["total"] += len(piece)
+                if state["total"] > size:
+                    raise _Corrupt(f"chunk decompresses to more than the {size} bytes its record declares")
+                if crc:
+                    state["crc"] = zlib.crc32(piece, state["crc"])
+                yield piece
+        parts, have, need, base, k = [], 0, 9, 0, 0
+        try:
+            for piece in take():
+                parts.append(piece)
+                have += len(piece)
+                if have < need and state["total"] < size:
+                    continue
+                buf = parts[0] if len(parts) == 1 else b"".join(parts)
+                used, need, k = self._chunk_records(buf, base, size - base, k, final=state["total"] == size)
+                base += used
+                rest = bytes(memoryview(buf)[used:]) if used < len(buf) else b""
+                del buf
+                parts, have = ([rest], len(rest)) if rest else ([], 0)
+            if state["total"] != size:
+                raise _Corrupt(f"chunk decompresses to {state['total']} bytes, not the {size} bytes its record "
+                               f"declares")
+        except _Corrupt:
+            if crc and state["total"] <= size:
+                inner = self.inner
+                try:
+                    for _ in take():
+                        pass
+                except _Corrupt:
+                    pass
+                if state["total"] == size and state["crc"] != crc:
+                    self.inner = None
+                    raise _Corrupt("chunk CRC mismatch (corrupt data)") from None
+                self.inner = inner
+            raise
+        if crc and state["crc"] != crc:
             raise _Corrupt("chunk CRC mismatch (corrupt data)")
-        view = memoryview(data)
-        pos, end, k = 0, len(data), 0
+        self.inner = None
+
+    def _chunk_records(self, buf, base: int, limit: int, k: int, *, final: bool) -> tuple[int, int, int]:
+        """Parse the complete records at the start of ``buf`` (chunk byte ``base`` on; ``limit`` bytes
+        of the chunk are left from there). Returns (bytes used, bytes the next record needs, records seen)."""
+        view = memoryview(buf)
+        pos, end = 0, len(buf)
         unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
         handlers, batched = self.handlers, self.batched
         pending: dict[int, tuple[list, list, list, list]] = {}  # channel -> starts, stops, log times, (k, pos)
+        need = 9
         while pos < end:
-            k += 1
             if pos + 9 > end:
-                self.inner = (k, pos)
-                raise _Corrupt("chunk ends inside a record header")
+                if final:
+                    self.inner = (k + 1, base + pos)
+                    raise _Corrupt("chunk ends inside a record header")
+                break
             opcode, length = unpack_rec(view, pos)
+            if opcode not in (_OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL) and opcode < 0x80:
+                # a chunk holds only Schema, Channel and Message records (0x80 and up: private)
+                self.inner = (k + 1, base + pos)
+                raise _Corrupt(f"record opcode 0x{opcode:02x} inside a chunk (expected Schema, Channel or Message)")
+            if pos + 9 + length > limit:
+                self.inner = (k + 1, base + pos)
+                raise _Corrupt(f"record of {length} bytes runs past the end of its chunk")
             start, stop = pos + 9, pos + 9 + length
             if stop > end:
-                self.inner = (k, pos)
-                raise _Corrupt(f"record of {length} bytes runs past the end of its chunk")
+                need = 9 + length
+                break
+            k += 1
             if opcode == _OP_MESSAGE:
                 if length < 22:
-                    self.inner = (k, pos)
+                    self.inner = (k, base + pos)
                     raise _Corrupt("message record shorter than its fixed fields")
                 channel_id, _seq, log_time, _pub = unpack_msg(view, start)
                 if channel_id in batched:
@@ -504,24 +561,21 @@ class _McapIngest:
                     lists[0].append(start + 22)
                     lists[1].append(stop)
                     lists[2].append(log_time)
-                    lists[3].append((k, pos))
+                    lists[3].append((k, base + pos))
                 elif channel_id in handlers:
-                    self._one(channel_id, view, start + 22, stop, log_time, k, pos)
+                    self._one(channel_id, view, start + 22, stop, log_time, k, base + pos)
                 elif channel_id not in self.channels:
-                    self.inner = (k, pos)
+                    self.inner = (k, base + pos)
                     raise _Corrupt(f"message on channel {channel_id}, which no Channel record defines")
             elif opcode in (_OP_SCHEMA, _OP_CHANNEL):
                 try:
                     self._record(opcode, view, start, stop)
                 except _Corrupt:
-                    self.inner = (k, pos)
+                    self.inner = (k, base + pos)
                     raise
-            elif opcode < 0x80:  # a chunk holds only Schema, Channel and Message records (0x80+: private)
-                self.inner = (k, pos)
-                raise _Corrupt(f"record opcode 0x{opcode:02x} inside a chunk (expected Schema, Channel or Message)")
-            pos = stop
+            pos = stop  # private records (0x80 and up) are skipped
         if pending:
-            raw = np.frombuffer(data, dtype=np.uint8)
+            raw = np.frombuffer(buf, dtype=np.uint8)
             for channel_id, (starts, stops, log_times, places) in pending.items():
                 per_batch = max(1, min(BATCH_MESSAGES, BATCH_BYTES // max(1, stops[0] - starts[0])))
                 for at in range(0, len(starts), per_batch):
@@ -529,7 +583,7 @@ class _McapIngest:
                     if not self._batch(channel_id, raw, starts[part], stops[part], log_times[part]):
                         for a, b, t, (kk, pp) in zip(starts[part], stops[part], log_times[part], places[part]):
                             self._one(channel_id, view, a, b, t, kk, pp)
-        self.inner = None
+        return pos, need, k
 
     def _one(self, channel_id: int, view, start: int, stop: int, log_time: int, k: int, pos: int) -> None:
         """Decode one message of a chunk; errors name the chunk record."""
