@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import json
 import os
 import threading
 
@@ -165,3 +166,43 @@ def test_a_map_too_large_names_the_file_and_leaves_no_output_folder(tmp_path):
                                  "--out", str(out), "--viz", str(tmp_path / "v" / "viz.mcap")])
     one_error_line(result, f"{tmp_path / 'fast.txt'}: the map would need ")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fast.txt"]
+
+
+# --- the results store through the CLI -----------------------------------------------------------
+def _sweep_args(tmp_path, *extra):
+    save_recording(make_recording(steps=30, hijack_at=()), tmp_path / "r.txt")
+    return ["sweep", str(tmp_path / "r.txt"), "--out", str(tmp_path / "o"), "--device", "cpu", "--seeds", "1",
+            "--hijacks", "1", "--hijack-gap", "2", "--no-report", *extra]
+
+
+def test_a_second_sweep_on_the_same_out_is_one_line_naming_the_holder(tmp_path):
+    from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
+
+    args = _sweep_args(tmp_path)
+    held = ResultsStore.open(tmp_path / "o", {"format": STORE_FORMAT}, resume=False)
+    try:
+        line = one_error_line(runner.invoke(app, args), f"{tmp_path / 'o'}: in use by another sweep (pid {os.getpid()} on ")
+    finally:
+        held.close()
+    assert "wait for it to finish or choose another --out folder" in line
+
+
+@pytest.mark.parametrize("config, runs, message", [
+    ("[]", "", "config.json: not a sweep configuration"),
+    (None, '{"x": 1}\n', "runs.jsonl:1: record has no str 'run_id'"),
+])
+def test_resume_on_a_damaged_store_is_one_line_and_rewrites_nothing(tmp_path, config, runs, message):
+    args = _sweep_args(tmp_path, "--resume", "--particles", "10", "--hijack-particles", "20",
+                       "--reloc-iterations", "2", "--hold-steps", "2", "--modes", "laser")
+    out = tmp_path / "o"
+    if config is None:   # a real store of this very sweep, so only the record is wrong
+        first = runner.invoke(app, [a for a in args if a != "--resume"])
+        assert first.exit_code == 0, first.output
+    else:
+        out.mkdir()
+        (out / "config.json").write_text(config)
+    (out / "runs.jsonl").write_text(runs)
+    files = lambda: {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != "sweep.lock"}  # noqa: E731
+    before = files()
+    line = one_error_line(runner.invoke(app, args), message)
+    assert files() == before, line
