@@ -139,3 +139,14 @@ def test_a_failed_resume_keeps_the_store_it_found(tmp_path):
     with pytest.raises(MagslamError):
         run_sources(same, SOURCES, resume=True, executor=_Failing(FAKE_ENGINE), load=lambda s: RECS[s.name])
     assert set(_snapshot(out)) == set(before)  # records were there: the store is kept
+
+
+def test_a_damaged_figure_index_is_refused_on_resume_before_anything_is_rewritten(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps(CONFIG))
+    (tmp_path / "runs.jsonl").write_text(json.dumps(RECORD) + "\n")
+    (tmp_path / "figdata").mkdir()
+    (tmp_path / "figdata" / "index.json").write_text("[1, 2]")
+    before = _snapshot(tmp_path)
+    with pytest.raises(MagslamError, match=r"figdata/index\.json: not a figure index \(expected a JSON object"):
+        ResultsStore.open(tmp_path, CONFIG, resume=True)
+    assert _snapshot(tmp_path) == before

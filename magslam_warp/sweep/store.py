@@ -149,6 +149,23 @@ def _read_config(config_path: Path) -> dict:
     return stored
 
 
+def _read_index(path: Path) -> dict:
+    """figdata/index.json as a dict ({} when missing).
+
+    Raises:
+        MagslamError: it is not a JSON object (naming the file).
+    """
+    if not path.exists():
+        return {}
+    try:
+        index = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise input_error(path, f"not valid JSON ({getattr(exc, 'msg', exc)})", line=getattr(exc, "lineno", None)) from None
+    if not isinstance(index, dict):
+        raise input_error(path, f"not a figure index (expected a JSON object, got a JSON {type(index).__name__})")
+    return index
+
+
 def _lock(root: Path) -> int:
     """Take the store's exclusive lock; returns its file descriptor.
 
@@ -274,6 +291,7 @@ class ResultsStore:
                     raise MagslamError(f"{config_path}: cannot resume, the configuration differs at {diff} "
                                        "(stored vs requested); use the same options or a new --out folder")
                 check_records(runs_path, records, lines, RECORD_FIELDS if record_fields is None else record_fields)
+                _read_index(root / "figdata" / "index.json")
             elif records:
                 raise MagslamError(f"{config_path}: missing, cannot check that the runs in {runs_path} "
                                    "belong to this sweep; use a new --out folder")
@@ -353,7 +371,7 @@ class ResultsStore:
         rel = f"figdata/{inner}"
         _write_npz(self.root / rel, arrays)
         index_path = self.root / "figdata" / "index.json"
-        index = json.loads(index_path.read_text(encoding="utf-8")) if index_path.exists() else {}
+        index = _read_index(index_path)
         index[inner] = meta
         atomic_write_text(index_path, json.dumps(index, indent=2, sort_keys=True) + "\n")
         return rel
