@@ -121,6 +121,9 @@ def run(
     if viz is not None and viz.suffix.lower() != ".mcap":
         raise MagslamError(f"{viz}: the Foxglove file must end in .mcap")
     if viz is not None:                    # fail before the filter runs, not after it
+        from magslam_warp.io import refuse_same_file
+
+        refuse_same_file(log, viz)         # the Foxglove file must not replace the recording it shows
         _check_writable(viz)
     resolve_device(device)                 # a device this machine lacks fails before --out is made
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,

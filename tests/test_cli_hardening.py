@@ -206,3 +206,14 @@ def test_resume_on_a_damaged_store_is_one_line_and_rewrites_nothing(tmp_path, co
     before = files()
     line = one_error_line(runner.invoke(app, args), message)
     assert files() == before, line
+
+
+def test_run_refuses_a_foxglove_file_that_is_its_input(tmp_path):
+    from magslam_warp.io.mcap_ros2 import write_mcap
+
+    src = tmp_path / "in.mcap"
+    write_mcap(make_recording(ns_time=True, dt_from_time=True), src)
+    before = src.read_bytes()
+    one_error_line(runner.invoke(app, ["run", str(src), "--device", "cpu", "--viz", str(src), "--out",
+                                       str(tmp_path / "o")]), f"{src}: is the input {src}")
+    assert src.read_bytes() == before and not (tmp_path / "o").exists()
