@@ -360,3 +360,41 @@ def test_an_infinite_magnetometer_or_compass_is_never_written(tmp_path, field):
     assert not (tmp_path / "out.txt").exists()
     with pytest.raises(MagslamError, match=f"{field} holds an infinite value at step 3"):
         dataclasses.replace(rec)
+
+
+# --- random damage: a Recording or one MagslamError line, never anything else ----------------------
+def _mutated_reads(tmp_path, compression: str):
+    import warnings
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from io_fixtures import make_recording
+    from magslam_warp.io.mcap_ros2 import write_mcap
+
+    clean = tmp_path / f"clean-{compression}.mcap"
+    write_mcap(make_recording(steps=20, beams=7, ns_time=True, dt_from_time=True), clean,
+               compression=compression, chunk_size=600)
+    data = clean.read_bytes()
+    path = tmp_path / f"m-{compression}.mcap"
+
+    @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(st.tuples(st.integers(0, len(data) - 1), st.integers(0, 255)), min_size=1, max_size=6),
+           st.integers(len(data) // 2, len(data)))
+    def check(flips, cut):
+        raw = bytearray(data)
+        for at, value in flips:
+            raw[at] = value
+        path.write_bytes(bytes(raw[:cut]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                read_mcap(path)
+            except MagslamError as exc:
+                assert "\n" not in str(exc) and str(exc).startswith(str(path)), str(exc)
+    check()
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_randomly_damaged_mcap_files_end_in_a_recording_or_one_error_line(tmp_path, compression):
+    _mutated_reads(tmp_path, compression)
