@@ -217,3 +217,11 @@ def test_run_refuses_a_foxglove_file_that_is_its_input(tmp_path):
     one_error_line(runner.invoke(app, ["run", str(src), "--device", "cpu", "--viz", str(src), "--out",
                                        str(tmp_path / "o")]), f"{src}: is the input {src}")
     assert src.read_bytes() == before and not (tmp_path / "o").exists()
+
+
+def test_sweep_names_a_fifo_as_one(tmp_path):
+    fifo = tmp_path / "r.txt"
+    os.mkfifo(fifo)
+    with _Unblocker(fifo):
+        result = runner.invoke(app, ["sweep", str(fifo), "--out", str(tmp_path / "o"), "--device", "cpu"])
+    one_error_line(result, f"{fifo}: not a regular file or folder")

@@ -233,6 +233,8 @@ def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSou
                                 and not f.name.startswith(".")))
         elif p.is_file():
             files.append(p)
+        elif p.exists():
+            raise MagslamError(f"{p}: not a regular file or folder (a FIFO or device would block the reader)")
         else:
             raise MagslamError(f"{p}: no such file or folder")
     seen: set[Path] = set()
