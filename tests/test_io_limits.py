@@ -184,8 +184,8 @@ def _scan_file(path, scans: int, beams: int, *, statistics: bool) -> None:
     """A zstd-chunked MCAP of ``scans`` LaserScans of ``beams`` equal ranges, plus still odometry."""
     from mcap.writer import Writer
 
-    from magslam_warp.io import cdr
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
 
     with open(path, "wb") as fh:
         w = Writer(fh, chunk_size=8 * MIB, use_statistics=statistics, use_summary_offsets=statistics)
@@ -197,10 +197,9 @@ def _scan_file(path, scans: int, beams: int, *, statistics: bool) -> None:
         scan, odom = channel("/scan", "sensor_msgs/msg/LaserScan"), channel("/odom", "nav_msgs/msg/Odometry")
         ranges = np.full(beams, 2.5, np.float32)
         for k in range(scans):
-            data = cdr.encode_laserscan(100 + k, 0, "laser", (-1, 1, 2 / (beams - 1), 0, 0.1, 0, 5), ranges)
-            w.add_message(scan, (100 + k) * 10**9, data, (100 + k) * 10**9)
-            w.add_message(odom, (100 + k) * 10**9, cdr.encode_odometry(100 + k, 0, "odom", "base_link",
-                                                                       0, 0, 0, 0, 0), (100 + k) * 10**9)
+            t = (100 + k) * 10**9
+            w.add_message(scan, t, cdr.laser_scan(t, "laser", -1, 1, 2 / (beams - 1), 0.1, 0, 5, ranges), t)
+            w.add_message(odom, t, cdr.odometry(t, "odom", "base_link", (0, 0, 0), 0, 0), t)
         w.finish()
 
 
@@ -283,8 +282,8 @@ def _bag(path, *, fields=(-1, 1, 0.5, 0, 0.1, 0, 5), twist=(0.2, 0.0), mag=None,
     time_increment, scan_time, range_min, range_max), Odometry with ``twist`` and optional MagneticField."""
     from mcap.writer import Writer
 
-    from magslam_warp.io import cdr
-    from magslam_warp.io.ros2_msgdefs import full_definition
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
 
     with open(path, "wb") as fh:
         w = Writer(fh)
@@ -294,13 +293,15 @@ def _bag(path, *, fields=(-1, 1, 0.5, 0, 0.1, 0, 5), twist=(0.2, 0.0), mag=None,
             return w.register_channel(topic, "cdr", w.register_schema(schema, "ros2msg", full_definition(schema).encode()))
         scan, odom = channel("/scan", "sensor_msgs/msg/LaserScan"), channel("/odom", "nav_msgs/msg/Odometry")
         magc = channel("/imu/mag", "sensor_msgs/msg/MagneticField") if mag is not None else None
+        a_min, a_max, inc, _ti, scan_time, r_min, r_max = fields
         for k in range(scans):
             t = (100 + k) * 10**9
-            w.add_message(scan, t, cdr.encode_laserscan(100 + k, 0, "laser", fields, np.full(5, 1.5, np.float32)), t)
-            w.add_message(odom, t, cdr.encode_odometry(100 + k, 0, "odom", "base_link", 0, 0, 0,
-                                                       twist[0] if k == 1 else 0.1, twist[1]), t)
+            w.add_message(scan, t, cdr.laser_scan(t, "laser", a_min, a_max, inc, scan_time, r_min, r_max,
+                                                  np.full(5, 1.5, np.float32)), t)
+            w.add_message(odom, t, cdr.odometry(t, "odom", "base_link", (0, 0, 0),
+                                                twist[0] if k == 1 else 0.1, twist[1]), t)
             if magc is not None:
-                w.add_message(magc, t, cdr.encode_magnetic_field(100 + k, 0, "laser", *(mag if k == 2 else (0, 0, 0))), t)
+                w.add_message(magc, t, cdr.magnetic_field(t, "laser", mag if k == 2 else (0, 0, 0)), t)
         w.finish()
 
 

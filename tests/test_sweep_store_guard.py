@@ -15,7 +15,7 @@ import pytest
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.sweep import SweepConfig, run_sources
-from magslam_warp.sweep.executor import LocalExecutor
+from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep.plan import RecordingSource
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
 from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
