@@ -20,8 +20,13 @@ from typing import IO, Iterator
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
-    """Open a temporary file for writing; on success it replaces ``path`` atomically."""
+def atomic_write(path: str | os.PathLike, mode: str = "wb", *, clean: bool = True) -> Iterator[IO]:
+    """Open a temporary file for writing; on success it replaces ``path`` atomically.
+
+    ``clean`` removes this target's temporaries left by dead processes first (it lists the folder:
+    a writer of many files into one folder passes False and calls :func:`remove_stale_temporaries`
+    once for the folder instead).
+    """
     if "r" in mode or "a" in mode:
         raise ValueError("atomic_write only writes new files")
     target = Path(path)
@@ -32,7 +37,8 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
             made.append(parent)
             parent = parent.parent
         target.parent.mkdir(parents=True, exist_ok=True)
-        _remove_stale_temporaries(target)
+        if clean:
+            remove_stale_temporaries(target.parent, target.name)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{_host()}.{os.getpid()}.", suffix=".tmp",
                                    dir=target.parent)
     except OSError as exc:
@@ -60,19 +66,21 @@ def _host() -> str:
     return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
 
 
-def _remove_stale_temporaries(target: Path) -> None:
-    """Remove this target's temporaries left on this host by processes that no longer exist."""
-    pattern = re.compile(rf"^\.{re.escape(target.name)}\.{re.escape(_host())}\.(\d+)\.[^.]+\.tmp$")
+def remove_stale_temporaries(folder: str | os.PathLike, name: str | None = None) -> None:
+    """Remove the temporaries in ``folder`` (of target ``name``, or of any target) that processes
+    on this host left behind and that no longer exist."""
+    target = re.escape(name) if name is not None else ".+"
+    pattern = re.compile(rf"^\.{target}\.{re.escape(_host())}\.(\d+)\.[^.]+\.tmp$")
     try:
-        names = os.listdir(target.parent)
+        names = os.listdir(folder)
     except OSError:
         return
-    for name in names:
-        m = pattern.match(name)
+    for entry in names:
+        m = pattern.match(entry)
         if m is None or _alive(int(m.group(1))):
             continue
         with contextlib.suppress(OSError):
-            os.unlink(target.parent / name)
+            os.unlink(Path(folder) / entry)
 
 
 def _alive(pid: int) -> bool:

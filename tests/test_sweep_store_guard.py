@@ -150,3 +150,20 @@ def test_a_damaged_figure_index_is_refused_on_resume_before_anything_is_rewritte
     with pytest.raises(MagslamError, match=r"figdata/index\.json: not a figure index \(expected a JSON object"):
         ResultsStore.open(tmp_path, CONFIG, resume=True)
     assert _snapshot(tmp_path) == before
+
+
+def test_temporaries_of_a_killed_sweep_are_removed_when_the_store_is_opened_again(tmp_path):
+    from magslam_warp.atomic import _host
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    ResultsStore.open(tmp_path, CONFIG, resume=False).close()
+    (tmp_path / "figdata" / "mag_profile").mkdir()
+    stale = [tmp_path / "curves" / f".a_s0_h0_laser.npz.{_host()}.{dead.pid}.x1.tmp",
+             tmp_path / "figdata" / "mag_profile" / f".hall-txt.npz.{_host()}.{dead.pid}.x2.tmp"]
+    alive = tmp_path / "curves" / f".b.npz.{_host()}.{os.getpid()}.x3.tmp"
+    foreign = tmp_path / "curves" / f".c.npz.otherhost.{dead.pid}.x4.tmp"
+    for p in (*stale, alive, foreign):
+        p.write_bytes(b"half")
+    ResultsStore.open(tmp_path, CONFIG, resume=True).close()
+    assert not any(p.exists() for p in stale) and alive.exists() and foreign.exists()

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from magslam_warp.atomic import atomic_write, atomic_write_text
+from magslam_warp.atomic import atomic_write, atomic_write_text, remove_stale_temporaries
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.runs_file import read_runs_file
 
@@ -273,6 +273,8 @@ class ResultsStore:
             created += tuple(d for d in (root / "curves", root / "figdata") if not d.exists())
             for d in (root / "curves", root / "figdata"):
                 d.mkdir(exist_ok=True)
+                for folder in (d, *(sub for sub in d.iterdir() if sub.is_dir())):
+                    remove_stale_temporaries(folder)    # left by a sweep that was killed mid-write
             if runs_path.exists() and runs_path.stat().st_size != good:
                 os.truncate(runs_path, good)              # drop a torn last line before appending
             atomic_write_text(config_path, json.dumps(config, indent=2, sort_keys=True) + "\n")
@@ -405,7 +407,7 @@ def _remove_dirs(dirs: tuple[Path, ...]) -> None:
 def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    with atomic_write(path, "wb") as fh:
+    with atomic_write(path, "wb", clean=False) as fh:   # the store cleans its folders once, at open
         fh.write(buf.getvalue())
 
 
