@@ -98,7 +98,9 @@ def run(
     device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",
     out: Annotated[Optional[Path], typer.Option(help="Output folder (default: run-<LOG name>).")] = None,
     viz: Annotated[Optional[Path], typer.Option(help="Also write a Foxglove MCAP of the runs over time.")] = None,
-    viz_map_every: Annotated[int, typer.Option(help="Maps in the Foxglove file every N steps.")] = 1,
+    viz_map_every: Annotated[Optional[int], typer.Option(
+        help="Maps and paths in the Foxglove file every N steps (default: about one per second of the "
+             "recording, the period at which Cartographer publishes its map).")] = None,
     segments: Annotated[bool, typer.Option(help="Also map each segment between hijacks on its own (Fig. 5).")] = True,
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
 ) -> None:

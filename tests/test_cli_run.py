@@ -56,7 +56,8 @@ def done(folder):
     out = folder / "out"
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.run([sys.executable, "-m", "magslam_warp.cli.main", "run", str(folder / "short.txt"),
-                           *FILTER, "--out", str(out), "--viz", str(out / "viz.mcap")],
+                           *FILTER, "--out", str(out), "--viz", str(out / "viz.mcap"),
+                           "--viz-map-every", "1"],
                           capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     return folder, out, proc
@@ -81,7 +82,7 @@ def test_files_summary_and_console(done):
             assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["files"]) == expect - {"summary.json"}
-    assert summary["viz"]["messages"]["/laser/particles"] == STEPS and len(summary["viz"]["messages"]) == 12
+    assert summary["viz"]["messages"]["/laser/particles"] == STEPS and len(summary["viz"]["messages"]) == 22
     assert [m["mode"] for m in summary["modes"]] == ["laser", "laser+mag"]
     for m in summary["modes"]:
         assert m["steps"] == STEPS and 0 <= m["ate_m"] < 50
@@ -154,18 +155,24 @@ def test_viz_mcap_channels_counts_and_samples(done, recording, reference_runs):
     _, out, _ = done
     mcap = _Mcap(out / "viz.mcap")
     summary = mcap.summary
-    want = {"/tf": "tf2_msgs/msg/TFMessage", "/reference/path": "nav_msgs/msg/Path"}
+    want = {"/tf": "tf2_msgs/msg/TFMessage", "/reference/pose": "geometry_msgs/msg/PoseStamped"}
+    for ns in ("/laser", "/laser_mag", "/reference"):
+        want |= {f"{ns}/path/segment_{k}": "nav_msgs/msg/Path" for k in (1, 2)}
     for ns in ("laser", "laser_mag"):
         want |= {f"/{ns}/map": "nav_msgs/msg/OccupancyGrid", f"/{ns}/mag_map": "nav_msgs/msg/OccupancyGrid",
-                 f"/{ns}/particles": "geometry_msgs/msg/PoseArray", f"/{ns}/path": "nav_msgs/msg/Path",
+                 f"/{ns}/mag_grid": "foxglove_msgs/msg/Grid", f"/{ns}/particles": "geometry_msgs/msg/PoseArray",
+                 f"/{ns}/pose": "geometry_msgs/msg/PoseStamped", f"/{ns}/odometry": "nav_msgs/msg/Odometry",
                  f"/{ns}/scan": "sensor_msgs/msg/LaserScan"}
     assert {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()} == want
-    assert {t: len(m) for t, m in mcap.raw.items()} == {t: STEPS for t in want}     # one message per step
+    # one message per step (--viz-map-every 1); each path segment over the steps on its side of the hijack
+    segments = {"segment_1": range(HIJACK), "segment_2": range(HIJACK, STEPS)}
+    steps_of = {t: segments[t.rsplit("/", 1)[1]] if "/segment_" in t else range(STEPS) for t in want}
+    assert {t: len(m) for t, m in mcap.raw.items()} == {t: len(r) for t, r in steps_of.items()}
     assert all(sc.encoding == "ros2msg" for sc in summary.schemas.values())
     assert all(ch.message_encoding == "cdr" for ch in summary.channels.values())
     stamps = [int(round(float(t) * 1e9)) for t in recording.time]
     for topic, messages in mcap.raw.items():
-        assert [t for _, t, _ in messages] == stamps, topic
+        assert [t for _, t, _ in messages] == [stamps[i] for i in steps_of[topic]], topic
     for ns, run in zip(("laser", "laser_mag"), reference_runs):
         clouds = [len(mcap.decoded(f"/{ns}/particles", i).poses) for i in range(STEPS)]
         assert clouds[:HIJACK] == [PARTICLES] * HIJACK
@@ -199,16 +206,23 @@ def test_viz_mcap_channels_counts_and_samples(done, recording, reference_runs):
         engine_occ = run.occupancy.ravel() > 0.5
         replay_occ = final > 65
         assert np.sum(engine_occ & replay_occ) > 0.8 * min(engine_occ.sum(), replay_occ.sum())
-        path = mcap.decoded(f"/{ns}/path", STEPS - 1)
-        assert len(path.poses) == STEPS and path.header.frame_id == "map"
-        np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y] for p in path.poses],
+        paths = [mcap.decoded(f"/{ns}/path/segment_1", HIJACK - 1), mcap.decoded(f"/{ns}/path/segment_2", STEPS - HIJACK - 1)]
+        assert [len(p.poses) for p in paths] == [HIJACK, STEPS - HIJACK] and paths[1].header.frame_id == "map"
+        np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y] for path in paths for p in path.poses],
                                    run.trajectory[:, :2], atol=1e-9)
+        # the estimate as evo reads it: a PoseStamped and an Odometry per step
+        for topic, pose_of in ((f"/{ns}/pose", lambda m: m.pose), (f"/{ns}/odometry", lambda m: m.pose.pose)):
+            for i in (0, HIJACK, STEPS - 1):
+                p = pose_of(mcap.decoded(topic, i))
+                np.testing.assert_allclose([p.position.x, p.position.y, 2 * math.atan2(p.orientation.z, p.orientation.w)],
+                                           run.trajectory[i], atol=1e-6)
         scan = mcap.decoded(f"/{ns}/scan", 7)
         assert scan.header.frame_id == f"{ns}/base_link" and len(scan.ranges) == recording.beam_count
         np.testing.assert_array_equal(np.float32(scan.ranges), recording.ranges[7])
         mag = np.array(mcap.decoded(f"/{ns}/mag_map", STEPS - 1).data)
         assert set(np.unique(mag)) <= set(range(-1, 101)) and np.sum(mag >= 0) > 10
-    assert len(mcap.decoded("/reference/path", STEPS - 1).poses) == STEPS
+    assert len(mcap.decoded("/reference/path/segment_1", HIJACK - 1).poses) == HIJACK
+    assert len(mcap.decoded("/reference/path/segment_2", STEPS - HIJACK - 1).poses) == STEPS - HIJACK
     tf = mcap.decoded("/tf", HIJACK + 20)
     pairs = [(t.header.frame_id, t.child_frame_id) for t in tf.transforms]
     assert pairs == [("map", "laser/odom"), ("laser/odom", "laser/base_link"), ("map", "laser_mag/odom"),
@@ -277,6 +291,14 @@ def test_recording_without_poses_or_magnetometer(tmp_path):
     assert names == {"map_laser.pgm", "map_laser.yaml", "map_laser.png", "trajectory_laser.tum", "summary.json", "v.mcap"}
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["modes"][0]["ate_m"] is None and summary["modes"][0]["hijacks"] == [] and summary["segments"] == []
-    assert set(summary["viz"]["messages"]) == {"/tf", "/laser/map", "/laser/mag_map", "/laser/particles",
-                                               "/laser/path", "/laser/scan"}
-    assert set(summary["viz"]["messages"].values()) == {60}
+    from magslam_warp.io import load_recording
+    from magslam_warp.outputs.foxglove import default_map_every
+
+    messages = summary["viz"]["messages"]
+    assert set(messages) == {"/tf", "/laser/map", "/laser/mag_map", "/laser/mag_grid", "/laser/particles",
+                             "/laser/pose", "/laser/odometry", "/laser/path/segment_1", "/laser/scan"}
+    every = default_map_every(load_recording(tmp_path / "bare.txt"))    # about one map per second
+    assert 1 < every < 60
+    maps = len(range(0, 60, every)) + (59 % every != 0)
+    assert {t: n for t, n in messages.items() if n != 60} == {
+        "/laser/map": maps, "/laser/mag_map": maps, "/laser/mag_grid": maps, "/laser/path/segment_1": maps}

@@ -94,23 +94,28 @@ def test_viz_channels_counts_and_samples(tmp_path):
     rec = make_recording()
     runs = [make_result(rec, "laser"), make_result(rec, "laser+mag")]
     seen = []
-    out = write_viz_mcap(tmp_path / "v.mcap", rec, runs, progress=lambda d, t: seen.append((d, t)))
+    out = write_viz_mcap(tmp_path / "v.mcap", rec, runs, map_every=1, progress=lambda d, t: seen.append((d, t)))
     assert seen[-1] == (12, 12)
     summary, msgs, meta = read_all(tmp_path / "v.mcap")
     types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
-    want = {"/tf": "tf2_msgs/msg/TFMessage", "/reference/path": "nav_msgs/msg/Path"}
+    want = {"/tf": "tf2_msgs/msg/TFMessage", "/reference/pose": "geometry_msgs/msg/PoseStamped",
+            "/reference/path/segment_1": "nav_msgs/msg/Path", "/reference/path/segment_2": "nav_msgs/msg/Path"}
     for ns in ("laser", "laser_mag"):
         want |= {f"/{ns}/map": "nav_msgs/msg/OccupancyGrid", f"/{ns}/mag_map": "nav_msgs/msg/OccupancyGrid",
-                 f"/{ns}/particles": "geometry_msgs/msg/PoseArray", f"/{ns}/path": "nav_msgs/msg/Path",
-                 f"/{ns}/scan": "sensor_msgs/msg/LaserScan"}
+                 f"/{ns}/mag_grid": "foxglove_msgs/msg/Grid",
+                 f"/{ns}/particles": "geometry_msgs/msg/PoseArray", f"/{ns}/pose": "geometry_msgs/msg/PoseStamped",
+                 f"/{ns}/odometry": "nav_msgs/msg/Odometry", f"/{ns}/path/segment_1": "nav_msgs/msg/Path",
+                 f"/{ns}/path/segment_2": "nav_msgs/msg/Path", f"/{ns}/scan": "sensor_msgs/msg/LaserScan"}
     assert types == want
     counts = {t: 0 for t in want}
     for topic, *_ in msgs:
         counts[topic] += 1
-    assert counts == {t: 12 for t in want}          # one message per step per channel
+    # one message per step per channel; each path segment (hijack at step 6) only over its steps
+    assert counts == {t: 6 if "/segment_" in t else 12 for t in want}
     assert out.messages == counts
     for sc in summary.schemas.values():
-        assert sc.encoding == "ros2msg" and b"MSG: std_msgs/Header" in sc.data
+        assert sc.encoding == "ros2msg"
+        assert b"MSG: std_msgs/Header" in sc.data or b"MSG: builtin_interfaces/Time" in sc.data
     by_topic = {}
     for topic, _, t, dec in msgs:
         by_topic.setdefault(topic, []).append((t, dec))
@@ -125,8 +130,9 @@ def test_viz_channels_counts_and_samples(tmp_path):
     assert sizes == [1] * 6 + [49, 1, 25] + [1] * 3
     p = by_topic["/laser/particles"][0][1].poses[0]
     assert (p.position.x, p.orientation.w) == (pytest.approx(0.1), pytest.approx(1.0))
-    # the path grows one pose per step
-    assert [len(d.poses) for _, d in by_topic["/laser/path"]] == list(range(1, 13))
+    # each path segment grows one pose per step and restarts after the hijack
+    assert [len(d.poses) for _, d in by_topic["/laser/path/segment_1"]] == list(range(1, 7))
+    assert [len(d.poses) for _, d in by_topic["/laser/path/segment_2"]] == list(range(1, 7))
     # maps: same grid as the run, growing knowledge, frozen while relocalizing
     grids = [d for _, d in by_topic["/laser/map"]]
     g = grids[-1]
@@ -154,9 +160,11 @@ def test_viz_channels_counts_and_samples(tmp_path):
 def test_map_every_and_single_result(tmp_path):
     rec = make_recording(poses=False)
     out = write_viz_mcap(tmp_path / "v.mcap", rec, make_result(rec), map_every=5)
-    assert out.messages["/laser/map"] == 4     # entries 0, 5, 10 and the last (11)
-    assert out.messages["/laser/scan"] == 12
-    assert "/reference/path" not in out.messages
+    assert out.messages["/laser/map"] == out.messages["/laser/mag_grid"] == 4   # entries 0, 5, 10, the last (11)
+    assert out.messages["/laser/scan"] == out.messages["/laser/pose"] == 12
+    # paths: at entries 0, 5 (also the end of segment 1) and 10, 11 (the end of segment 2)
+    assert out.messages["/laser/path/segment_1"] == 2 and out.messages["/laser/path/segment_2"] == 2
+    assert not any(t.startswith("/reference/") for t in out.messages)
     with pytest.raises(MagslamError, match="map_every"):
         write_viz_mcap(tmp_path / "w.mcap", rec, make_result(rec), map_every=0)
     assert not (tmp_path / "w.mcap").exists()
@@ -227,6 +235,16 @@ def test_cdr_matches_mcap_ros2_encoder(frame):
         "pose": {"pose": _pose(1, 2, 0.3), "covariance": [0.0] * 36},
         "twist": {"twist": {"linear": {"x": 0.5, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.1}},
                   "covariance": [0.0] * 36}})
+    cells = np.zeros((2, 3), [("m", "<f4"), ("a", "u1")])
+    cells["m"], cells["a"] = [[1.5, np.nan, -2.0], [0.0, 4.0, 8.0]], [[255, 0, 1], [2, 3, 4]]
+    fields = [("m", 0, cdr.NUMERIC_FLOAT32), ("a", 4, cdr.NUMERIC_UINT8)]
+    assert cdr.foxglove_grid(ns, frame, (1.0, -2.0), 0.25, cells, fields) == _encode("foxglove_msgs/msg/Grid", {
+        "timestamp": _hdr(ns, "")["stamp"], "frame_id": frame, "pose": _pose(1.0, -2.0, 0.0), "column_count": 3,
+        "cell_size": {"x": 0.25, "y": 0.25}, "row_stride": 15, "cell_stride": 5,
+        "fields": [{"name": "m", "offset": 0, "type": 7}, {"name": "a", "offset": 4, "type": 1}],
+        "data": cells.tobytes()})
+    assert cdr.pose_stamped(ns, frame, (1, 2, 0.3)) == _encode("geometry_msgs/msg/PoseStamped", {
+        "header": _hdr(ns, frame), "pose": _pose(1, 2, 0.3)})
     assert cdr.magnetic_field(ns, frame, (1e-5, 2e-5, 0.0)) == _encode("sensor_msgs/msg/MagneticField", {
         "header": _hdr(ns, frame), "magnetic_field": {"x": 1e-5, "y": 2e-5, "z": 0.0},
         "magnetic_field_covariance": [0.0] * 9})
@@ -296,3 +314,106 @@ def test_particle_clouds_every_step(tmp_path):
     with pytest.raises(MagslamError, match="2 particle tracks for 1 runs"):
         write_viz_mcap(tmp_path / "w.mcap", rec, [run], clouds=[clouds, clouds])
     assert not (tmp_path / "w.mcap").exists()
+
+
+def _yaw(q):
+    return 2 * math.atan2(q.z, q.w)
+
+
+def test_estimate_as_pose_and_odometry_topics_for_evo(tmp_path):
+    """evo and PlotJuggler read PoseStamped / Odometry topics: every step's estimate, and the reference."""
+    rec = make_recording()
+    run = make_result(rec, "laser+mag")
+    run.trajectory[:, 2] = np.linspace(-3.0, 3.0, rec.step_count)
+    write_viz_mcap(tmp_path / "v.mcap", rec, run)
+    _, msgs, _ = read_all(tmp_path / "v.mcap")
+    poses = [(t, d) for topic, _, t, d in msgs if topic == "/laser_mag/pose"]
+    odoms = [d for topic, _, _, d in msgs if topic == "/laser_mag/odometry"]
+    assert [t for t, _ in poses] == [int(round(s * 1e9)) for s in rec.time]
+    got = np.array([[d.pose.position.x, d.pose.position.y, _yaw(d.pose.orientation)] for _, d in poses])
+    np.testing.assert_allclose(got, run.trajectory, atol=1e-9)
+    assert {d.header.frame_id for _, d in poses} == {"map"}
+    got = np.array([[d.pose.pose.position.x, d.pose.pose.position.y, _yaw(d.pose.pose.orientation)] for d in odoms])
+    np.testing.assert_allclose(got, run.trajectory, atol=1e-9)
+    assert {(d.header.frame_id, d.child_frame_id) for d in odoms} == {("map", "laser_mag/base_link")}
+    np.testing.assert_allclose([d.twist.twist.linear.x for d in odoms], rec.control[:, 1])
+    # the reference, in the map frame (aligned as the evaluation aligns it): x = 0.1 i + 0.1 before the hijack
+    ref = [d for topic, _, _, d in msgs if topic == "/reference/pose"]
+    assert len(ref) == rec.step_count
+    np.testing.assert_allclose([d.pose.position.x for d in ref[:6]], 0.1 * np.arange(6) + 0.1, atol=1e-5)
+
+
+def test_paths_break_at_the_hijack(tmp_path):
+    """The robot is carried 30 m at the hijack: no path message may hold that jump."""
+    rec = make_recording()
+    rec.pose[6:, 0] += 30.0
+    run = make_result(rec)
+    run.trajectory[6:, 0] += 30.0
+    write_viz_mcap(tmp_path / "v.mcap", rec, run, map_every=4)
+    _, msgs, _ = read_all(tmp_path / "v.mcap")
+    for prefix in ("/laser/path/segment_", "/reference/path/segment_"):
+        paths = {t: d for t, _, _, d in msgs if t.startswith(prefix)}     # the last message of each segment
+        assert sorted(paths) == [prefix + "1", prefix + "2"]
+        xy = [np.array([[p.pose.position.x, p.pose.position.y] for p in paths[prefix + str(k)].poses]) for k in (1, 2)]
+        assert [len(a) for a in xy] == [6, 6]
+        for a in xy:
+            assert np.max(np.hypot(*np.diff(a, axis=0).T)) < 0.2        # steps of 0.1 m, never the 30 m jump
+        if prefix.startswith("/laser"):
+            np.testing.assert_allclose(np.vstack(xy), run.trajectory[:, :2], atol=1e-9)
+
+
+def _grid_cells(grid):
+    """A decoded foxglove_msgs/Grid as a dict of field name -> (rows, columns) array."""
+    kinds = {cdr.NUMERIC_FLOAT32: "<f4", cdr.NUMERIC_UINT8: "u1"}
+    dtype = np.dtype({"names": [f.name for f in grid.fields], "formats": [kinds[f.type] for f in grid.fields],
+                      "offsets": [f.offset for f in grid.fields], "itemsize": grid.cell_stride})
+    assert grid.row_stride == grid.column_count * grid.cell_stride
+    cells = np.frombuffer(bytes(grid.data), dtype).reshape(-1, grid.column_count)
+    return {name: cells[name] for name in dtype.names}
+
+
+def test_magnetic_map_as_foxglove_grid_of_float_values(tmp_path):
+    from matplotlib import colormaps
+
+    rec = make_recording()
+    run = make_result(rec, "laser+mag")
+    write_viz_mcap(tmp_path / "v.mcap", rec, run, map_every=1)
+    _, msgs, meta = read_all(tmp_path / "v.mcap")
+    grids = [d for t, _, _, d in msgs if t == "/laser_mag/mag_grid"]
+    assert len(grids) == rec.step_count
+    # the replayed mean after the last step, cropped to its known cells
+    rep = MagneticReplay(run.mag_grid)
+    for i in range(rec.step_count):
+        if not run.relocalizing[i]:
+            rep.insert(run.trajectory[i], float(rec.mag_planar[i]))
+    mean = rep.mean
+    rows, cols = np.flatnonzero(np.isfinite(mean).any(axis=1)), np.flatnonzero(np.isfinite(mean).any(axis=0))
+    want = mean[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    g = grids[-1]
+    cells = _grid_cells(g)
+    np.testing.assert_allclose(cells["magnitude"], want.astype(np.float32), equal_nan=True)
+    assert g.frame_id == "map" and g.cell_size.x == g.cell_size.y == 0.5
+    assert g.pose.position.x == pytest.approx(-4.0 + 0.5 * cols[0]) and g.pose.position.y == pytest.approx(-4.0 + 0.5 * rows[0])
+    assert np.array_equal(cells["alpha"], np.where(np.isfinite(want), 255, 0))
+    lo, hi = float(meta["magslam"]["laser_mag.mag_map_lo"]), float(meta["magslam"]["laser_mag.mag_map_hi"])
+    known = np.isfinite(want)
+    rgba = colormaps["viridis"](np.clip((want[known] - lo) / (hi - lo), 0, 1), bytes=True)
+    assert np.array_equal(np.column_stack([cells[c][known] for c in ("red", "green", "blue")]), rgba[:, :3])
+    assert np.ptp(cells["red"][known].astype(int)) + np.ptp(cells["blue"][known].astype(int)) > 0   # a real colour map
+
+
+@pytest.mark.parametrize("dt, every", [(0.1, 10), (0.026, 38), (2.0, 1)])
+def test_default_map_interval_is_about_a_second(tmp_path, dt, every):
+    from magslam_warp.outputs.foxglove import default_map_every
+
+    rec = make_recording(steps=40)
+    times = 100.0 + dt * np.arange(40)
+    times[20:] += 50.0                                    # a long gap does not move the median
+    rec = Recording(time=times, ranges=rec.ranges, beam_angles=rec.beam_angles, range_min=rec.range_min,
+                    range_max=rec.range_max, no_return=rec.no_return, control=rec.control, mag=rec.mag,
+                    hijack=np.zeros(40, bool), metadata=rec.metadata)
+    assert default_map_every(rec) == every
+    out = write_viz_mcap(tmp_path / "v.mcap", rec, make_result(rec, hijack_at=0))
+    assert out.metadata["map_every"] == str(every)
+    assert out.messages["/laser/map"] == len(range(0, 40, every)) + (39 % every != 0)
+    assert out.messages["/laser/pose"] == 40

@@ -78,20 +78,23 @@ def test_sweep_writes_viz_of_the_chosen_run(recording, tmp_path):
         meta = {r.name: r.metadata for r in reader.iter_metadata()}
         msgs: dict[str, list] = {}
         for _, channel, _, decoded in reader.iter_decoded_messages(
-                topics=["/laser/particles", "/laser/path", "/tf", "/reference/path"]):
+                topics=["/laser/particles", "/laser/path/segment_1", "/laser/path/segment_2", "/tf"]):
             msgs.setdefault(channel.topic, []).append(decoded)
         counts = reader.get_summary().statistics.channel_message_counts
-        topics = {ch.topic for ch in reader.get_summary().channels.values()}
+        by_topic = {ch.topic: counts[ch.id] for ch in reader.get_summary().channels.values()}
+        topics = set(by_topic)
     schedule = 150 - 20                                   # the gap of the injected hijack is skipped
-    assert topics == {"/laser/map", "/laser/mag_map", "/laser/particles", "/laser/path", "/laser/scan",
-                      "/reference/path", "/tf"}
-    assert set(counts.values()) == {schedule}
+    per_step = {"/laser/particles", "/laser/pose", "/laser/odometry", "/laser/scan", "/reference/pose", "/tf"}
+    paths = {f"{ns}/path/segment_{k}" for ns in ("/laser", "/reference") for k in (1, 2)}
+    assert topics == per_step | paths | {"/laser/map", "/laser/mag_map", "/laser/mag_grid"}
+    assert {by_topic[t] for t in per_step} == {schedule}
+    assert 1 < by_topic["/laser/map"] < schedule           # the maps about once per second
     assert meta["magslam"]["run_ids"] == "short-txt:s0:h0:laser" and meta["magslam"]["seed"] == "0"
     # the hijack point splits the 130 usable steps in two: entry 65
     sizes = [len(m.poses) for m in msgs["/laser/particles"]]
     assert sizes[:65] == [20] * 65 and sizes[65] == 150 and sizes[-1] == 20
     # the replayed run is the sweep's (forked) run: same trajectory as the figdata it stored
     fig = np.load(out / "figdata" / "short-txt_s0_h0_laser.npz")
-    path = msgs["/laser/path"][-1].poses
+    path = msgs["/laser/path/segment_1"][-1].poses + msgs["/laser/path/segment_2"][-1].poses
     np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y] for p in path], fig["trajectory"][:, :2],
                                atol=1e-9)

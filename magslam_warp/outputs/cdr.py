@@ -33,6 +33,9 @@ class CdrBuffer:
         if pad:
             self.data += bytes(pad)
 
+    def u8(self, value: int) -> None:
+        self.data += struct.pack("<B", value)
+
     def u32(self, value: int) -> None:
         self.align(4)
         self.data += struct.pack("<I", value)
@@ -83,6 +86,10 @@ class CdrBuffer:
         self.u32(values.size)
         self.data += values.tobytes()
 
+    def u8_sequence(self, raw: bytes) -> None:
+        self.u32(len(raw))
+        self.data += raw
+
     def payload(self) -> bytes:
         """Bytes after the phase pad (for a fragment encoded at a given alignment phase)."""
         return bytes(self.data[self._base:])
@@ -111,6 +118,42 @@ def occupancy_grid(stamp_ns: int, frame_id: str, resolution: float, width: int, 
     buf.u32(height)
     buf.f64(origin_xy[0], origin_xy[1], 0.0, 0.0, 0.0, 0.0, 1.0)
     buf.i8_sequence(data)
+    return buf.bytes()
+
+
+#: ``foxglove_msgs/PackedElementField`` numeric types (Foxglove's NumericType enum).
+NUMERIC_UINT8, NUMERIC_FLOAT32 = 1, 7
+
+
+def foxglove_grid(stamp_ns: int, frame_id: str, origin_xy: tuple[float, float], cell_size: float,
+                  cells: np.ndarray, fields: list[tuple[str, int, int]]) -> bytes:
+    """``foxglove_msgs/msg/Grid`` of packed cells; row 0 at ``origin_y``, as in an OccupancyGrid.
+
+    Args:
+        stamp_ns: Time stamp [ns].
+        frame_id: Frame of the grid.
+        origin_xy: Corner of cell (0, 0) in ``frame_id`` [m].
+        cell_size: Cell edge [m] (square cells).
+        cells: Structured or byte array of shape (rows, columns[, bytes]): each cell's packed bytes.
+        fields: ``(name, byte offset, numeric type)`` of each field inside a cell.
+    """
+    raw = np.ascontiguousarray(cells)
+    columns = raw.shape[1]
+    cell_stride = raw.itemsize * (int(np.prod(raw.shape[2:])) if raw.ndim > 2 else 1)
+    buf = CdrBuffer()
+    buf.time(stamp_ns)
+    buf.string(frame_id)
+    buf.f64(float(origin_xy[0]), float(origin_xy[1]), 0.0, 0.0, 0.0, 0.0, 1.0)
+    buf.u32(columns)
+    buf.f64(float(cell_size), float(cell_size))
+    buf.u32(columns * cell_stride)
+    buf.u32(cell_stride)
+    buf.u32(len(fields))
+    for name, offset, numeric_type in fields:
+        buf.string(name)
+        buf.u32(offset)
+        buf.u8(numeric_type)
+    buf.u8_sequence(raw.tobytes())
     return buf.bytes()
 
 

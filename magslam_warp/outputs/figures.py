@@ -67,11 +67,21 @@ def _crop(ax, bounds) -> None:
         ax.set_ylim(bounds[2], bounds[3])
 
 
+# Room [in] around a map panel's axes for its title above and the x tick labels and label below
+# (height), and for the y tick labels and label on the left (width), at matplotlib's default
+# font sizes; and for a figure's suptitle. A figure sized without them clips its x-axis labels.
+_PANEL_DECOR_H_IN = 1.0
+_PANEL_DECOR_W_IN = 0.9
+_SUPTITLE_H_IN = 0.45
+
+
 def _panel_size(bounds, width: float = 6.0) -> tuple[float, float]:
+    """(width, height) [in] of one map panel: equal-aspect axes of the bounds plus its decorations."""
     if bounds is None:
         return width, width * 0.6
     aspect = (bounds[3] - bounds[2]) / max(bounds[1] - bounds[0], 1e-9)
-    return width, float(np.clip(width * aspect, 1.6, 2.0 * width)) + 0.6
+    axes_w = width - _PANEL_DECOR_W_IN
+    return width, float(np.clip(axes_w * aspect, 1.0, 2.0 * width)) + _PANEL_DECOR_H_IN
 
 
 def _union(bounds: list) -> tuple | None:
@@ -93,7 +103,7 @@ def figure_maps(panels: Sequence[MapPanel], *, title: str | None = None, columns
     bounds = _union([known_bounds(p.logodds, p.grid, points=[x for x in (p.trajectory, p.reference)
                                                               if x is not None]) for p in panels])
     w, h = _panel_size(bounds)
-    fig = Figure(figsize=(w * columns, h * rows), layout="constrained")
+    fig = Figure(figsize=(w * columns, h * rows + (_SUPTITLE_H_IN if title else 0.0)), layout="constrained")
     axes = fig.subplots(rows, columns, squeeze=False)
     for ax, panel in zip(axes.ravel(), panels):
         plots.plot_occupancy(ax, panel.logodds, panel.grid, trajectory=panel.trajectory,

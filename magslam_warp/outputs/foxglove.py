@@ -4,36 +4,61 @@ Messages are ROS 2 types in CDR, each schema holding the full ``.msg`` definitio
 (:mod:`magslam_warp.outputs.rosmsg`), so Foxglove shows them without a ROS installation.
 Time stamps are the recording's scan times (``Recording.time`` [s] as nanoseconds).
 
-**SLAM file** (:func:`write_viz_mcap`), one message per recording step per channel; each run
-gets a namespace ``NS`` (its label, or its mode with ``+`` written ``_``: ``laser``,
-``laser_mag``):
+**SLAM file** (:func:`write_viz_mcap`); each run gets a namespace ``NS`` (its label, or its mode
+with ``+`` written ``_``: ``laser``, ``laser_mag``):
 
-=====================  =============================  ==========================================
-topic                  type                           content
-=====================  =============================  ==========================================
-``/NS/map``            nav_msgs/msg/OccupancyGrid     occupancy map as it grows (replayed, see
-                                                      :mod:`~magslam_warp.outputs.replay`;
-                                                      0 free ... 100 occupied, -1 unknown)
-``/NS/mag_map``        nav_msgs/msg/OccupancyGrid     magnetic map: mean planar magnitude per
-                                                      cell scaled linearly to 0-100 over
-                                                      [lo, hi] of the final map (the metadata
-                                                      record ``magslam`` gives lo, hi, unit)
-``/NS/particles``      geometry_msgs/msg/PoseArray    the particle cloud after the step's
-                                                      resampling, every step, the uniform spread
-                                                      after a hijack and its collapse included
-                                                      (``clouds``, from
-                                                      :func:`~magslam_warp.outputs.particles.run_with_particles`);
-                                                      without ``clouds`` only where the engine
-                                                      kept them (``RunResult.snapshots``: iteration
-                                                      k >= 1 at the entry of the k-th resampling)
-                                                      and the one estimated pose elsewhere
-``/NS/path``           nav_msgs/msg/Path              estimated trajectory up to the step
-``/NS/scan``           sensor_msgs/msg/LaserScan      the step's scan in ``NS/base_link``
-``/reference/path``    nav_msgs/msg/Path              ground truth / reference poses in the map
-                                                      frame (when the recording has poses)
-``/tf``                tf2_msgs/msg/TFMessage         ``map -> NS/odom -> NS/base_link`` for
-                                                      every run, ``map -> ground_truth``
-=====================  =============================  ==========================================
+==================================  =============================  =====================================
+topic                               type                           content
+==================================  =============================  =====================================
+``/NS/pose``                        geometry_msgs/msg/PoseStamped  the estimate in ``map``, every step
+                                                                   (what ``evo_traj bag2`` and
+                                                                   PlotJuggler read)
+``/NS/odometry``                    nav_msgs/msg/Odometry          the same estimate, child frame
+                                                                   ``NS/base_link``, twist = logged
+                                                                   speed and turn rate
+``/NS/path/segment_K``              nav_msgs/msg/Path              estimated trajectory of segment K
+                                                                   (K = 1, 2, ...: a new path after
+                                                                   every hijack, so no line joins the
+                                                                   place the robot was carried from
+                                                                   to where it was put down)
+``/NS/map``                         nav_msgs/msg/OccupancyGrid     occupancy map as it grows (replayed,
+                                                                   see :mod:`~magslam_warp.outputs.replay`;
+                                                                   0 free ... 100 occupied, -1 unknown)
+``/NS/mag_map``                     nav_msgs/msg/OccupancyGrid     magnetic map for ROS tools: mean
+                                                                   planar magnitude per cell scaled
+                                                                   linearly to 0-100 over [lo, hi] of
+                                                                   the final map (the metadata record
+                                                                   ``magslam`` gives lo, hi, unit)
+``/NS/mag_grid``                    foxglove_msgs/msg/Grid         the same magnetic map as float values
+                                                                   (field ``magnitude``, sensor units,
+                                                                   NaN unknown) with a viridis colour
+                                                                   over [lo, hi] (fields ``red``,
+                                                                   ``green``, ``blue``, ``alpha``; 0
+                                                                   where unknown), cropped to the known
+                                                                   cells
+``/NS/particles``                   geometry_msgs/msg/PoseArray    the particle cloud after the step's
+                                                                   resampling, every step, the uniform
+                                                                   spread after a hijack and its
+                                                                   collapse included (``clouds``, from
+                                                                   :func:`~magslam_warp.outputs.particles.run_with_particles`);
+                                                                   without ``clouds`` only where the
+                                                                   engine kept them
+                                                                   (``RunResult.snapshots``: iteration
+                                                                   k >= 1 at the entry of the k-th
+                                                                   resampling) and the one estimated
+                                                                   pose elsewhere
+``/NS/scan``                        sensor_msgs/msg/LaserScan      the step's scan in ``NS/base_link``
+``/reference/pose``                 geometry_msgs/msg/PoseStamped  ground truth / reference pose in the
+                                                                   map frame (when the recording has
+                                                                   poses), every step it has one
+``/reference/path/segment_K``       nav_msgs/msg/Path              the reference poses of segment K
+``/tf``                             tf2_msgs/msg/TFMessage         ``map -> NS/odom -> NS/base_link``
+                                                                   for every run, ``map -> ground_truth``
+==================================  =============================  =====================================
+
+``evo_traj bag2 FILE.mcap --all_topics`` reads every ``pose``/``odometry`` topic, and
+``evo_ape bag2 FILE.mcap /reference/pose /laser_mag/pose`` compares a run with the reference
+(the stamps are the same scan times; both already share the map frame).
 
 Frames: ``map`` is the SLAM frame (the robot starts at (0, 0, 0)); ``NS/odom`` is the
 dead-reckoning frame (restarted at every hijack, as the odometry knows nothing of the move), so
@@ -41,12 +66,18 @@ dead-reckoning frame (restarted at every hijack, as the odometry knows nothing o
 the map frame by the rigid 2-D fit of the first run's estimate on its pre-hijack segment
 (:func:`magslam_warp.sweep.evaluate.rigid_fit`), the same alignment the evaluation uses.
 
-``map_every`` > 1 writes the two map topics only every that many steps (and at the last step),
-which keeps files of long runs with large maps small; every other channel keeps one message per
-step. Chunks are large (:data:`CHUNK_BYTES`) so that zstd sees consecutive messages of a topic
-together: a growing path or a slowly changing map repeats most of the previous message's bytes,
-which then cost almost nothing. Both modes of ``datasets/hallway-elevator.txt`` with a map per step
-(3.2 GB of messages): 331 MB with 1 MiB chunks, 79 MB with 8 MiB, 46 MB with 32 MiB.
+The maps and paths are the large messages (a path grows by a pose per step, so writing it at
+every step costs bytes quadratic in the steps; the occupancy map of a building is some 10^5
+cells). They are written every ``map_every`` steps, by default about once per second of
+recording time (:data:`MAP_PERIOD_S`, the period at which Cartographer publishes its map), and
+at the end of every path segment; every other channel keeps one message per step. Chunks are
+large (:data:`CHUNK_BYTES`) so that zstd sees consecutive messages of a topic together: a growing
+path or a slowly changing map repeats most of the previous message's bytes, which then cost
+almost nothing. ``magslam-warp run datasets/hallway-elevator.txt --viz v.mcap`` (both modes,
+2835 steps, default particles): 349 MB of messages in a 36.6 MB file with the default (a map
+and a path every 12 steps), against 3350 MB of messages (52.7 MB file) with both at every step
+(``--viz-map-every 1``, the earlier default); the particle clouds (96 MB) and the maps (200 MB)
+are then most of it.
 
 **Raw file** (:func:`write_raw_mcap`, for ``convert --foxglove``): ``/scan`` (LaserScan),
 ``/odom`` (Odometry: dead-reckoned pose in ``odom``, twist = logged speed and turn rate),
@@ -64,6 +95,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
+from matplotlib import colormaps
 from mcap.writer import CompressionType, Writer
 
 from magslam_warp.atomic import atomic_write
@@ -82,10 +114,19 @@ _TYPES = {
     "tf": "tf2_msgs/msg/TFMessage",
     "odom": "nav_msgs/msg/Odometry",
     "mag": "sensor_msgs/msg/MagneticField",
+    "pose": "geometry_msgs/msg/PoseStamped",
+    "fgrid": "foxglove_msgs/msg/Grid",
 }
 CHUNK_BYTES = 32 * 1024 * 1024
 """MCAP chunk size [bytes] of the written files (see the module docstring)."""
 _TESLA_PER_UNIT = {"T": 1.0, "uT": 1e-6, "nT": 1e-9, "G": 1e-4, "mG": 1e-7}
+MAP_PERIOD_S = 1.0
+"""Default interval [s] of recording time between map (and path) messages: Cartographer's
+``occupancy_grid_publish_period_sec`` (GMapping's ``map_update_interval`` is 5 s)."""
+_MAG_CELL = np.dtype([("magnitude", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("alpha", "u1")])
+_MAG_FIELDS = [(name, _MAG_CELL.fields[name][1], cdr.NUMERIC_FLOAT32 if name == "magnitude" else cdr.NUMERIC_UINT8)
+               for name in _MAG_CELL.names]
+_MAG_COLORMAP = colormaps["viridis"]
 
 
 @dataclass
@@ -166,6 +207,42 @@ def _mag_percent(mean: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.where(np.isfinite(mean), scaled, -1).astype(np.int8)
 
 
+def default_map_every(recording: Recording, period_s: float = MAP_PERIOD_S) -> int:
+    """Steps between map messages giving about one map per ``period_s`` of recording time.
+
+    Uses the median time between steps, so a recording's gaps and bursts do not move it.
+    """
+    dt = np.diff(np.asarray(recording.time, dtype=np.float64))
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    if dt.size == 0:
+        return 1
+    return max(1, int(round(period_s / float(np.median(dt)))))
+
+
+def _mag_grid_cells(mean: np.ndarray, lo: float, hi: float) -> tuple[int, int, np.ndarray]:
+    """The known part of a magnetic map as ``foxglove_msgs/Grid`` cells: float magnitude + RGBA.
+
+    Returns ``(row0, col0, cells)``: the bounding box of the known cells (one unknown cell when
+    none is known) starting at grid cell (row0, col0); unknown cells hold NaN and alpha 0, known
+    ones the viridis colour of the magnitude over [lo, hi].
+    """
+    known = np.isfinite(mean)
+    if not known.any():
+        cells = np.zeros((1, 1), _MAG_CELL)
+        cells["magnitude"] = np.nan
+        return 0, 0, cells
+    rows, cols = np.flatnonzero(known.any(axis=1)), np.flatnonzero(known.any(axis=0))
+    box = mean[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    span = hi - lo if hi > lo else 1.0
+    rgba = _MAG_COLORMAP(np.clip((np.nan_to_num(box, nan=lo) - lo) / span, 0.0, 1.0), bytes=True)
+    cells = np.zeros(box.shape, _MAG_CELL)
+    cells["magnitude"] = box
+    for k, name in enumerate(("red", "green", "blue")):
+        cells[name] = rgba[..., k]
+    cells["alpha"] = np.where(np.isfinite(box), 255, 0)
+    return int(rows[0]), int(cols[0]), cells
+
+
 def _odometry(recording: Recording, steps: np.ndarray, hijack_entries: Sequence[int]) -> np.ndarray:
     """Dead-reckoned poses along a schedule, restarted at (0, 0, 0) after each hijack."""
     from magslam_warp.recording import integrate_arc
@@ -197,6 +274,8 @@ class _RunStream:
         self.relocalizing = np.asarray(getattr(result, "relocalizing", np.zeros(len(self.steps), bool)), bool)
         hijacks = run_hijack_entries(recording, result)
         self.odom = _odometry(recording, self.steps, hijacks)
+        self.breaks = {h for h in hijacks if h > 0}   # entries that open a new path segment
+        self.segment = 1
         self.particles: dict[int, np.ndarray] = {}
         if clouds is not None:
             if len(clouds) != len(self.steps):
@@ -216,6 +295,15 @@ class _RunStream:
         self.magnetic = MagneticReplay(mag_grid) if mag_grid is not None else None
         self.path = cdr.PathEncoder("map")
 
+    def path_entry(self, out: "_Out", entry: int, stamp: int, pose, due: bool) -> None:
+        """Append the pose to the path of its segment; write that path when ``due`` or at its end."""
+        if entry in self.breaks and len(self.path):
+            self.segment += 1
+            self.path = cdr.PathEncoder("map")
+        self.path.append(stamp, pose)
+        if due or entry + 1 in self.breaks or entry == len(self.steps) - 1:
+            out.write(f"/{self.ns}/path/segment_{self.segment}", "path", stamp, self.path.encode(stamp))
+
     def mag_range(self, recording: Recording) -> tuple[float, float]:
         """Scale [lo, hi] of the magnetic map: the final map's range (engine map when kept)."""
         final = getattr(self.result, "mag_map", None)
@@ -228,8 +316,8 @@ class _RunStream:
         return float(values.min()), float(values.max())
 
 
-def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, clouds=None, map_every: int = 1,
-                   replay_config: ReplayConfig | None = None,
+def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, clouds=None,
+                   map_every: int | None = None, replay_config: ReplayConfig | None = None,
                    progress: Callable[[int, int], None] | None = None,
                    chunk_size: int = CHUNK_BYTES, metadata_extra: dict[str, str] | None = None) -> McapSummary:
     """Write a Foxglove MCAP showing one or more runs of the filter over time.
@@ -240,7 +328,8 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
         results: One ``RunResult`` or a sequence of them (``steps``, ``trajectory``,
             ``relocalizing``, ``snapshots``, ``grid``, ``mag_grid``, ``mag_map``, ``spec``).
         clouds: Per run, the particles (n, 3) after each schedule entry (None: the snapshots).
-        map_every: Write the map topics every this many steps (and at the last step).
+        map_every: Write the map and path topics every this many steps (and at the end of each
+            path segment); None: :func:`default_map_every` (about one per second).
         replay_config: Parameters of the replayed map update (default: :class:`ReplayConfig`).
         progress: Called with (steps written, total steps).
         chunk_size: MCAP chunk size [bytes].
@@ -257,6 +346,8 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
         raise MagslamError(f"write_viz_mcap: {len(clouds)} particle tracks for {len(results)} runs")
     if not results:
         raise MagslamError("write_viz_mcap: no runs given")
+    if map_every is None:
+        map_every = default_map_every(recording)
     if map_every < 1:
         raise MagslamError(f"write_viz_mcap: map_every must be >= 1, got {map_every}")
     config = replay_config or ReplayConfig()
@@ -268,6 +359,11 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
     steps = np.unique(np.concatenate([s.steps for s in streams]))
     reference = reference_in_slam_frame(recording, results[0])
     ref_path = cdr.PathEncoder("map")
+    # the reference jumps where the robot was carried: a new path segment after every hijack
+    ref_breaks = {int(v) for v in recording.hijack_steps if v > 0}
+    for s in streams:
+        ref_breaks |= {int(s.steps[e]) for e in s.breaks}
+    ref_segment = 1
     lo_hi = {s.ns: s.mag_range(recording) for s in streams}
     scan_lo, scan_hi, scan_inc = _scan_geometry(recording)
     planar = recording.mag_planar
@@ -278,12 +374,14 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
     for s in streams:
         metadata[f"{s.ns}.mag_map_lo"], metadata[f"{s.ns}.mag_map_hi"] = (repr(v) for v in lo_hi[s.ns])
         metadata[f"{s.ns}.mode"] = str(getattr(getattr(s.result, "spec", None), "mode", ""))
+        metadata[f"{s.ns}.path_segments"] = str(len(s.breaks) + 1)
     metadata.update({str(k): str(v) for k, v in (metadata_extra or {}).items()})
     with atomic_write(path, "wb") as fh:
         out = _Out(fh, chunk_size)
         for k, step in enumerate(steps):
             step = int(step)
             stamp = _stamp(recording.time[step])
+            dt, speed, turn = (float(v) for v in recording.control[step])
             transforms = []
             for s in streams:
                 entry = s.entry_of.get(step)
@@ -294,35 +392,47 @@ def write_viz_mcap(path: str | os.PathLike, recording: Recording, results, *, cl
                     s.occupancy.insert(pose, recording.ranges[step])
                     if s.magnetic is not None:
                         s.magnetic.insert(pose, float(planar[step]))
-                last = entry == len(s.steps) - 1
-                if entry % map_every == 0 or last:
+                due = entry % map_every == 0
+                if due or entry == len(s.steps) - 1:
                     g = s.occupancy.grid
                     out.write(f"/{s.ns}/map", "grid", stamp, cdr.occupancy_grid(
                         stamp, "map", float(g.cell_size), int(g.width), int(g.height),
                         (float(g.origin_x), float(g.origin_y)), s.occupancy.percent()))
                     if s.magnetic is not None:
-                        mg = s.magnetic.grid
+                        mg, mean = s.magnetic.grid, s.magnetic.mean
                         out.write(f"/{s.ns}/mag_map", "grid", stamp, cdr.occupancy_grid(
                             stamp, "map", float(mg.cell_size), int(mg.width), int(mg.height),
-                            (float(mg.origin_x), float(mg.origin_y)), _mag_percent(s.magnetic.mean, *lo_hi[s.ns])))
+                            (float(mg.origin_x), float(mg.origin_y)), _mag_percent(mean, *lo_hi[s.ns])))
+                        row0, col0, cells = _mag_grid_cells(mean, *lo_hi[s.ns])
+                        corner = (float(mg.origin_x) + col0 * float(mg.cell_size),
+                                  float(mg.origin_y) + row0 * float(mg.cell_size))
+                        out.write(f"/{s.ns}/mag_grid", "fgrid", stamp, cdr.foxglove_grid(
+                            stamp, "map", corner, float(mg.cell_size), cells, _MAG_FIELDS))
                 cloud = s.particles.get(entry)
                 out.write(f"/{s.ns}/particles", "poses", stamp,
                           cdr.pose_array(stamp, "map", cloud if cloud is not None else np.array([pose])))
-                s.path.append(stamp, pose)
-                out.write(f"/{s.ns}/path", "path", stamp, s.path.encode(stamp))
+                out.write(f"/{s.ns}/pose", "pose", stamp, cdr.pose_stamped(stamp, "map", pose))
+                out.write(f"/{s.ns}/odometry", "odom", stamp,
+                          cdr.odometry(stamp, "map", f"{s.ns}/base_link", pose, speed, turn))
+                s.path_entry(out, entry, stamp, pose, due)
                 out.write(f"/{s.ns}/scan", "scan", stamp, cdr.laser_scan(
                     stamp, f"{s.ns}/base_link", scan_lo, scan_hi, scan_inc,
-                    float(recording.control[step, 0]), recording.range_min, recording.range_max,
-                    recording.ranges[step]))
+                    dt, recording.range_min, recording.range_max, recording.ranges[step]))
                 odom = tuple(s.odom[entry])
                 transforms.append((stamp, "map", f"{s.ns}/odom", _compose(pose, _inverse(odom))))
                 transforms.append((stamp, f"{s.ns}/odom", f"{s.ns}/base_link", odom))
-            if reference is not None and np.all(np.isfinite(reference[step])):
-                truth = tuple(float(v) for v in reference[step])
-                transforms.append((stamp, "map", "ground_truth", truth))
-                ref_path.append(stamp, truth)
             if reference is not None:
-                out.write("/reference/path", "path", stamp, ref_path.encode(stamp))
+                if step in ref_breaks and len(ref_path):
+                    ref_segment += 1
+                    ref_path = cdr.PathEncoder("map")
+                if np.all(np.isfinite(reference[step])):
+                    truth = tuple(float(v) for v in reference[step])
+                    transforms.append((stamp, "map", "ground_truth", truth))
+                    out.write("/reference/pose", "pose", stamp, cdr.pose_stamped(stamp, "map", truth))
+                    ref_path.append(stamp, truth)
+                ends = k == len(steps) - 1 or int(steps[k + 1]) in ref_breaks
+                if len(ref_path) and (k % map_every == 0 or ends):
+                    out.write(f"/reference/path/segment_{ref_segment}", "path", stamp, ref_path.encode(stamp))
             out.write("/tf", "tf", stamp, cdr.tf_message(transforms))
             if progress is not None:
                 progress(k + 1, len(steps))

@@ -1,4 +1,5 @@
-"""ROS 2 message definitions (the ``.msg`` texts of ROS 2 Humble) and their MCAP schema texts.
+"""ROS 2 message definitions (the ``.msg`` texts of ROS 2 Humble, and Foxglove's ``foxglove_msgs``) and
+their MCAP schema texts.
 
 An MCAP schema with encoding ``ros2msg`` holds the message's own definition followed by every
 type it depends on, each after a line of 80 ``=`` and a ``MSG: pkg/Type`` line, exactly as
@@ -214,6 +215,67 @@ geometry_msgs/Vector3 magnetic_field # x, y, and z components of the
 
 float64[9] magnetic_field_covariance # Row major about x, y, z axes
                                      # 0 is interpreted as variance unknown
+""",
+    "foxglove_msgs/Vector2": """\
+# A vector in 2D space that represents a direction only (foxglove_msgs/msg/Vector2)
+
+# x coordinate length
+float64 x
+
+# y coordinate length
+float64 y
+""",
+    "foxglove_msgs/PackedElementField": """\
+# A field present within each element in a byte array of packed elements.
+
+# Name of the field
+string name
+
+# Byte offset from start of data buffer
+uint32 offset
+
+uint8 UNKNOWN=0
+uint8 UINT8=1
+uint8 INT8=2
+uint8 UINT16=3
+uint8 INT16=4
+uint8 UINT32=5
+uint8 INT32=6
+uint8 FLOAT32=7
+uint8 FLOAT64=8
+
+# Type of data in the field. Integers are stored using little-endian byte order.
+uint8 type
+""",
+    "foxglove_msgs/Grid": """\
+# A 2D grid of data (foxglove_msgs/msg/Grid, Foxglove's published schema)
+
+# Timestamp of grid
+builtin_interfaces/Time timestamp
+
+# Frame of reference
+string frame_id
+
+# Origin of grid's corner relative to frame of reference; grid is positioned in the x-y plane relative to this origin
+geometry_msgs/Pose pose
+
+# Number of grid columns
+uint32 column_count
+
+# Size of single grid cell along x and y axes, relative to `pose`
+foxglove_msgs/Vector2 cell_size
+
+# Number of bytes between rows in `data`
+uint32 row_stride
+
+# Number of bytes between cells within a row in `data`
+uint32 cell_stride
+
+# Fields in `data`
+foxglove_msgs/PackedElementField[] fields
+
+# Grid cell data, interpreted using `fields`, in row-major (y-major) order
+uint8[] data
 """,
 }
 

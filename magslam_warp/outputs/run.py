@@ -83,7 +83,8 @@ class RunRequest:
         segments: Also map each segment between marked hijacks on its own (Fig. 5).
         figures: Write the PNG figures.
         viz: Foxglove MCAP to write (None: none).
-        viz_map_every: Map topics of the MCAP every this many steps.
+        viz_map_every: Map and path topics of the MCAP every this many steps (None: about one
+            per second of recording time, :func:`~magslam_warp.outputs.foxglove.default_map_every`).
     """
 
     modes: tuple[str, ...] = ("laser", "laser+mag")
@@ -92,7 +93,7 @@ class RunRequest:
     segments: bool = True
     figures: bool = True
     viz: Path | None = None
-    viz_map_every: int = 1
+    viz_map_every: int | None = None
 
 
 @dataclass
@@ -231,7 +232,7 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
             raise MagslamError(f"{source}: mode {mode} needs magnetometer readings (Bx, By); the recording has none")
     if request.viz is not None and Path(request.viz).suffix.lower() != ".mcap":
         raise MagslamError(f"{request.viz}: the Foxglove file must end in .mcap")
-    if request.viz_map_every < 1:
+    if request.viz_map_every is not None and request.viz_map_every < 1:
         raise MagslamError(f"run: the map interval of the Foxglove file must be >= 1 step, got {request.viz_map_every}")
     out = Path(out_dir)
     _writing(out, lambda: out.mkdir(parents=True, exist_ok=True))
