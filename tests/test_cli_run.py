@@ -302,3 +302,22 @@ def test_recording_without_poses_or_magnetometer(tmp_path):
     maps = len(range(0, 60, every)) + (59 % every != 0)
     assert {t: n for t, n in messages.items() if n != 60} == {
         "/laser/map": maps, "/laser/mag_map": maps, "/laser/mag_grid": maps, "/laser/path/segment_1": maps}
+
+
+def test_summary_lists_a_viz_file_outside_the_run_folder_where_it_is(tmp_path, monkeypatch):
+    """`--viz v.mcap` is relative to the working directory, not to --out: summary.json must not list
+    it as a file of the run folder."""
+    from magslam_warp.io import save_recording
+
+    save_recording(hijacked_recording().slice(0, 40), tmp_path / "short.txt")
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    res = CliRunner().invoke(app, ["run", str(tmp_path / "short.txt"), *FILTER, "--mode", "laser", "--no-figures",
+                                   "--out", str(tmp_path / "o"), "--viz", "v.mcap"])
+    assert res.exit_code == 0, res.output
+    assert (work / "v.mcap").is_file() and not (tmp_path / "o" / "v.mcap").exists()
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert str(work / "v.mcap") in summary["files"] and "v.mcap" not in summary["files"]
+    assert summary["viz"]["path"] == str(work / "v.mcap") and summary["viz"]["map_every"] >= 1
+    assert "trajectory_laser.tum" in summary["files"]       # the run folder's own files by name

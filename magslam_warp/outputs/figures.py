@@ -1,6 +1,11 @@
 """Figures of one `run`, like the paper's: maps per segment (Fig. 5), particles after the hijack
 (Fig. 6) and the final maps side by side (Fig. 7).
 
+Each figure has one legend, below its panels, so that no legend hides part of a map, and is sized
+from its maps' extent plus the room the titles and axis labels take, so that none is clipped.
+Trajectories are drawn broken at each hijack (``MapPanel.breaks``): the robot was carried, and a
+line from where it was taken to where it was put down would cross the map.
+
 Each function returns a matplotlib ``Figure`` (no pyplot, no window); the caller saves it with
 :func:`magslam_warp.atomic.atomic_savefig`. Panels are drawn with :mod:`magslam_warp.report.plots`
 and cropped to the mapped part of the grid (the engine's grid carries a margin of a max range
@@ -13,6 +18,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
 
 from magslam_warp.report import plots
@@ -27,6 +33,8 @@ class MapPanel:
     grid: object
     trajectory: np.ndarray | None = None
     reference: np.ndarray | None = None
+    breaks: tuple[int, ...] = ()
+    """Indices into the trajectories where a new piece starts (the entries after a hijack)."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,33 @@ def _crop(ax, bounds) -> None:
 _PANEL_DECOR_H_IN = 1.0
 _PANEL_DECOR_W_IN = 0.9
 _SUPTITLE_H_IN = 0.45
+_LEGEND_H_IN = 0.4
+
+
+def _broken(points: np.ndarray | None, breaks: Sequence[int]) -> np.ndarray | None:
+    """Poses with a NaN row before each break, so that a line plot leaves a gap there."""
+    if points is None or not len(breaks):
+        return points
+    points = np.asarray(points, dtype=np.float64)
+    cuts = sorted(int(b) for b in breaks if 0 < int(b) < len(points))
+    return np.insert(points, cuts, np.nan, axis=0) if cuts else points
+
+
+def _figure_legend(fig: Figure, axes) -> None:
+    """One legend of every labelled artist of the axes, below the panels (outside every map)."""
+    by_label, labels = {}, {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            key = label.split(" (")[0]         # "particles (3000)": one entry, with the count if all agree
+            by_label.setdefault(key, handle)
+            labels.setdefault(key, set()).add(label)
+    names = [next(iter(labels[k])) if len(labels[k]) == 1 else k for k in by_label]
+    if by_label:
+        legend = fig.legend(list(by_label.values()), names, loc="outside lower center",
+                            ncols=len(by_label), fontsize="small", frameon=False)
+        for handle in legend.legend_handles:
+            if isinstance(handle, PathCollection):       # a particle dot of 2 pt^2 is invisible there
+                handle.set_sizes([16.0])
 
 
 def _panel_size(bounds, width: float = 6.0) -> tuple[float, float]:
@@ -103,16 +138,18 @@ def figure_maps(panels: Sequence[MapPanel], *, title: str | None = None, columns
     bounds = _union([known_bounds(p.logodds, p.grid, points=[x for x in (p.trajectory, p.reference)
                                                               if x is not None]) for p in panels])
     w, h = _panel_size(bounds)
-    fig = Figure(figsize=(w * columns, h * rows + (_SUPTITLE_H_IN if title else 0.0)), layout="constrained")
+    fig = Figure(figsize=(w * columns, h * rows + _LEGEND_H_IN + (_SUPTITLE_H_IN if title else 0.0)),
+                 layout="constrained")
     axes = fig.subplots(rows, columns, squeeze=False)
     for ax, panel in zip(axes.ravel(), panels):
-        plots.plot_occupancy(ax, panel.logodds, panel.grid, trajectory=panel.trajectory,
-                             reference=panel.reference, title=panel.title)
+        plots.plot_occupancy(ax, panel.logodds, panel.grid, trajectory=_broken(panel.trajectory, panel.breaks),
+                             reference=_broken(panel.reference, panel.breaks), title=panel.title, legend=False)
         _crop(ax, bounds)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
     for ax in axes.ravel()[len(panels):]:
         ax.set_axis_off()
+    _figure_legend(fig, axes.ravel()[:len(panels)])
     if title:
         fig.suptitle(title)
     return fig
@@ -129,7 +166,8 @@ def figure_particles(columns: Sequence[Sequence[ParticlePanel]], *, title: str |
     nrow = max(len(c) for c in columns)
     bounds = _union([known_bounds(p.logodds, p.grid, margin_m=0.5) for c in columns for p in c])
     w, h = _panel_size(bounds, width=5.5)
-    fig = Figure(figsize=(w * ncol, h * nrow), layout="constrained")
+    fig = Figure(figsize=(w * ncol, h * nrow + _LEGEND_H_IN + (_SUPTITLE_H_IN if title else 0.0)),
+                 layout="constrained")
     axes = fig.subplots(nrow, ncol, squeeze=False)
     for c, column in enumerate(columns):
         for r in range(nrow):
@@ -139,8 +177,9 @@ def figure_particles(columns: Sequence[Sequence[ParticlePanel]], *, title: str |
                 continue
             p = column[r]
             plots.plot_particles(ax, p.logodds, p.grid, p.particles, truth_pose=p.truth,
-                                 estimate=p.estimate, title=p.title)
+                                 estimate=p.estimate, title=p.title, legend=False)
             _crop(ax, bounds)
+    _figure_legend(fig, [ax for ax in axes.ravel() if ax.axison])
     if title:
         fig.suptitle(title)
     return fig

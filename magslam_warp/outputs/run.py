@@ -18,7 +18,8 @@ It then writes into the output folder (all files atomically):
 ``fig6_particles.png``          particles over the map at several iterations after the first
                                 hijack, one column per mode (snapshots kept by the engine)
 ``fig7_final_maps.png``         the final maps of the modes side by side (two or more modes)
-``summary.json``                per mode: pose errors after the hijacks, ATE, files written
+``summary.json``                per mode: pose errors after the hijacks, ATE, files written (by
+                                name in this folder, else by absolute path: a ``--viz`` file)
 ==============================  =============================================================
 
 ``<mode>`` is the mode with ``+`` written ``_`` (``laser_mag``). With poses in the recording,
@@ -126,9 +127,18 @@ class RunReport:
                        "steps": int(len(m.result.steps))} for m in self.modes],
             "segments": [{"label": s.spec.label, "steps": [int(s.steps[0]), int(s.steps[-1]) + 1]}
                          for s in self.segments],
-            "files": [p.name if p.parent == self.out_dir else str(p) for p in self.files],
-            **({"viz": {"messages": self.viz.messages}} if self.viz is not None else {}),
+            "files": [_listed(p, self.out_dir) for p in self.files],
+            **({"viz": {"path": str(Path(self.viz.path).resolve()), "messages": self.viz.messages,
+                        "map_every": int(self.viz.metadata.get("map_every", 0))}}
+               if self.viz is not None else {}),
         }
+
+
+def _listed(path: Path, out_dir: Path) -> str:
+    """How summary.json lists a file: its name inside the run folder, else its absolute path (a
+    path relative to the working directory would read as one inside the run folder)."""
+    path = Path(path).resolve()
+    return path.name if path.parent == Path(out_dir).resolve() else str(path)
 
 
 def _specs(recording: Recording, request: RunRequest, RunSpec) -> tuple[list, list]:
@@ -316,7 +326,8 @@ def _write_figures(recording: Recording, out: Path, reports: list[ModeReport], s
         r = rep.result
         reference = reference_in_slam_frame(recording, r)
         panel = MapPanel(f"{mode_label(rep.mode)}: final map", r.occupancy, r.grid, trajectory=r.trajectory,
-                         reference=None if reference is None else reference[np.asarray(r.steps)])
+                         reference=None if reference is None else reference[np.asarray(r.steps)],
+                         breaks=tuple(run_hijack_entries(recording, r)))
         panels.append(panel)
         path = out / f"map_{mode_tag(rep.mode)}.png"
         _save(figure_maps([panel]), path)
