@@ -59,29 +59,11 @@ def load_occupancy_image(path: str | Path, threshold: float = 0.5) -> np.ndarray
         raise MagslamError(f"{path}: threshold {threshold} must lie strictly between 0 and 1")
     if not path.is_file():
         raise input_error(path, "map image not found")
-    suffix = path.suffix.lower()
-    if suffix == ".pgm":
-        from magslam_warp.outputs.rosmap import read_pgm
+    if path.suffix.lower() not in (".png", ".pgm"):
+        raise input_error(path, f"unsupported map image type {path.suffix or '(none)'}; use .png or .pgm")
+    from magslam_warp.outputs.rosmap import read_map_image
 
-        pixels, maxval = read_pgm(path)
-        grey = pixels.astype(np.float64) / maxval
-    elif suffix == ".png":
-        from PIL import Image, UnidentifiedImageError
-
-        try:
-            with Image.open(path) as img:
-                img.load()
-                if img.format != "PNG":
-                    raise input_error(path, f"expected a PNG image, found {img.format}")
-                if img.mode in ("I;16", "I;16B", "I"):
-                    arr = np.asarray(img, dtype=np.float64)
-                    grey = arr / (65535.0 if arr.max() > 255 else 255.0)
-                else:
-                    grey = np.asarray(img.convert("L"), dtype=np.float64) / 255.0
-        except (UnidentifiedImageError, OSError) as exc:
-            raise input_error(path, f"not a readable PNG image ({exc})") from None
-    else:
-        raise input_error(path, f"unsupported map image type {suffix or '(none)'}; use .png or .pgm")
+    grey, _ = read_map_image(path)
     occ = grey < threshold
     if occ.all():
         raise input_error(path, f"no free cell (every pixel is darker than {threshold} of white)")

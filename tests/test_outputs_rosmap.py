@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.outputs.rosmap import (logodds_to_trinary, read_pgm, read_ros_map,
+from magslam_warp.outputs.rosmap import (logodds_to_trinary, read_map_image, read_ros_map,
                                          write_ros_map)
 
 
@@ -75,11 +75,14 @@ def test_reads_p2_negate_and_scale(tmp_path):
 
 
 @pytest.mark.parametrize("pgm, needle", [
-    (b"P6\n1 1\n255\n\x00", "not a PGM image"),
-    (b"P5\n2 2\n255\n\x00\x00", "truncated"),
-    (b"P5\n2 x\n255\n\x00\x00\x00\x00", "not a positive integer"),
-    (b"P5\n2", "header ends early"),
-    (b"P5\n0 2\n255\n", "width 0"),
+    (b"P6\n1 1\n255\n\x00", "broken image"),                 # a colour PPM, cut after one of 3 bytes
+    (b"P5\n2 2\n255\n\x00\x00", "broken image"),
+    (b"P5\n2 x\n255\n\x00\x00\x00\x00", "broken image"),
+    (b"P5\n2", "broken image|not an image"),
+    (b"P5\n0 2\n255\n", "not an image"),
+    (b"P5\n40000 40000\n255\n\x00\x00", "declares more pixels than its 21 bytes can hold"),
+    (b"GIF87a junk", "broken image|not an image"),
+    (b"plain text", "not an image that map_server reads"),
 ])
 def test_bad_pgm(tmp_path, pgm, needle):
     (tmp_path / "m.pgm").write_bytes(pgm)
@@ -114,5 +117,54 @@ def test_missing_image(tmp_path):
 
 def test_read_pgm_16bit(tmp_path):
     (tmp_path / "w.pgm").write_bytes(b"P5\n2 1\n1000\n" + np.array([3, 1000], ">u2").tobytes())
-    pixels, maxval = read_pgm(tmp_path / "w.pgm")
-    assert maxval == 1000 and pixels.tolist() == [[3, 1000]]
+    grey, alpha = read_map_image(tmp_path / "w.pgm")
+    np.testing.assert_allclose(grey, [[3 / 1000, 1.0]], atol=1 / 65535) and alpha is None
+
+
+def _png(path, array, mode):
+    from PIL import Image
+
+    Image.fromarray(np.asarray(array, np.uint8), mode=mode).save(path, format="PNG")
+
+
+def test_png_maps_read_as_map_server_reads_them(tmp_path):
+    """map_server takes PNG too: the written PGM's pixels as a PNG give the same map; colour is averaged."""
+    l = _logodds(5, (9, 14))
+    pgm, yaml = write_ros_map(tmp_path / "m", l, Grid(1.0, 2.0, 0.05, 14, 9))
+    grey, _ = read_map_image(pgm)
+    _png(tmp_path / "m.png", np.rint(grey * 255), "L")
+    (tmp_path / "p.yaml").write_text(yaml.read_text().replace("image: m.pgm", "image: m.png"))
+    occ, res, origin = read_ros_map(tmp_path / "p.yaml")
+    np.testing.assert_array_equal(occ, logodds_to_trinary(l))
+    assert res == 0.05 and origin == (1.0, 2.0, 0.0)
+    # RGB: the mean of the channels (0, 0, 255) -> 85 is dark (p = 0.67, occupied); alpha in scale mode
+    rgba = np.array([[[0, 0, 255, 255], [254, 254, 254, 255], [160, 160, 160, 255], [160, 160, 160, 100]]])
+    _png(tmp_path / "c.png", rgba, "RGBA")
+    (tmp_path / "c.yaml").write_text("image: c.png\nresolution: 1\norigin: [0, 0, 0]\nmode: scale\n")
+    occ, _, _ = read_ros_map(tmp_path / "c.yaml")
+    p = 1 - 160 / 255
+    assert occ.tolist() == [[100, 0, round(99 * (p - 0.196) / (0.65 - 0.196)), -1]]   # transparent: unknown
+    grey, alpha = read_map_image(tmp_path / "c.png")
+    np.testing.assert_allclose(grey[0, :2], [85 / 255, 254 / 255]) and np.testing.assert_allclose(alpha[0, 3], 100 / 255)
+
+
+def test_a_png_that_declares_a_huge_image_is_refused_without_allocating_it(tmp_path):
+    """A few hundred bytes that declare 12000 x 12000 pixels: refused from the header, nothing decoded."""
+    import struct
+    import tracemalloc
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 12000, 12000, 8, 0, 0, 0, 0))
+           + chunk(b"IDAT", zlib.compress(b"\x00" * 1000)) + chunk(b"IEND", b""))
+    (tmp_path / "big.png").write_bytes(png)
+    tracemalloc.start()
+    try:
+        with pytest.raises(MagslamError, match=r"big.png: PNG image declares 12000x12000 pixels, more than"):
+            read_map_image(tmp_path / "big.png")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 5_000_000          # the 144 MB raster was never allocated

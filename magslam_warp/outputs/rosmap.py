@@ -1,5 +1,8 @@
 """Occupancy maps in the ROS ``map_server`` convention: an 8-bit PGM image plus a YAML file.
 
+Maps are written as PGM and read back from any image map_server takes (PGM, PNG, ...) with
+Pillow, as map_server reads them with its image library.
+
 The writer follows what ``map_saver`` produces in trinary mode: a cell whose occupancy
 probability ``p = 1 - 1 / (1 + exp(logodds))`` exceeds ``occupied_thresh`` (0.65) is black (0),
 one below ``free_thresh`` (0.196) is white (254), anything else, unknown cells (log-odds 0,
@@ -18,9 +21,11 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
@@ -93,13 +98,18 @@ def write_ros_map(path_stem: str | os.PathLike, logodds: np.ndarray, grid) -> tu
 
 
 def read_ros_map(yaml_path: str | os.PathLike) -> tuple[np.ndarray, float, tuple[float, float, float]]:
-    """Read a map_server map (YAML + the image it names; PGM P5 or P2).
+    """Read a map_server map: the YAML and the image it names (PGM, PNG, or any image Pillow reads).
+
+    Pixels are read as map_server reads them: a colour image is the mean of its colour channels;
+    ``p = (255 - v) / 255`` is the occupancy probability of grey value ``v`` (``negate: 1``:
+    ``p = v / 255``); ``p > occupied_thresh`` is occupied (100), ``p < free_thresh`` free (0),
+    anything between unknown (-1, ``mode: trinary``) or scaled to 0-99 (``mode: scale``, where a
+    transparent pixel stays unknown); ``mode: raw`` gives the grey values themselves.
 
     Returns:
         ``(occupancy, resolution, origin)``: occupancy int8 (height, width) with -1 unknown,
-        0 free, 100 occupied (``mode: scale`` gives 0-100 between the thresholds, ``raw`` the
-        pixel values), row 0 at the bottom (the PGM's last row); resolution [m/cell]; origin
-        ``(x [m], y [m], yaw [rad])`` of the lower-left corner.
+        0 free, 100 occupied, row 0 at the bottom (the image's last row); resolution [m/cell];
+        origin ``(x [m], y [m], yaw [rad])`` of the lower-left corner.
     """
     yaml_path = Path(yaml_path)
     meta = _parse_yaml(yaml_path)
@@ -122,72 +132,82 @@ def read_ros_map(yaml_path: str | os.PathLike) -> tuple[np.ndarray, float, tuple
     if mode not in ("trinary", "scale", "raw"):
         raise input_error(yaml_path, f"mode must be trinary, scale or raw, got {mode!r}")
     image_path = Path(image) if os.path.isabs(image) else yaml_path.parent / image
-    pixels, maxval = read_pgm(image_path)
+    grey, alpha = read_map_image(image_path)
     if mode == "raw":
-        occupancy = pixels.astype(np.int16)
-        occupancy = np.clip(occupancy, -1, 127).astype(np.int8)
+        occupancy = np.clip(np.rint(255.0 * grey), -1, 127).astype(np.int8)
     else:
-        value = pixels.astype(np.float64) / maxval
-        p = value if negate else 1.0 - value
-        occupancy = np.full(pixels.shape, -1, np.int8)
+        p = grey if negate else 1.0 - grey
+        occupancy = np.full(grey.shape, -1, np.int8)
         occupancy[p > occupied] = 100
         occupancy[p < free] = 0
         if mode == "scale":
-            mid = (p >= free) & (p <= occupied)
+            mid = (p >= free) & (p <= occupied) & (alpha >= 1.0 if alpha is not None else True)
             occupancy[mid] = np.rint(99.0 * (p[mid] - free) / (occupied - free)).astype(np.int8)
     return np.ascontiguousarray(occupancy[::-1]), resolution, (origin[0], origin[1], origin[2])
 
 
-def read_pgm(path: str | os.PathLike) -> tuple[np.ndarray, int]:
-    """Read a binary (P5) or ASCII (P2) PGM: ``(pixels (height, width) as in the file, maxval)``."""
+# Pixels an image may declare per byte of its file: a raw raster (PGM, PPM, BMP) holds at least a
+# byte per pixel; deflate (PNG) packs at most 1032 bytes into one, so no real image declares more.
+_PIXELS_PER_BYTE = {"PPM": 1.0}
+_PIXELS_PER_BYTE_COMPRESSED = 1032.0
+
+
+def read_map_image(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
+    """Read a map image (PGM, PNG, ... through Pillow) as map_server sees its pixels.
+
+    Returns:
+        ``(grey, alpha)``: grey value in [0, 1] (float64, (height, width), the file's top row
+        first; a colour image's channels averaged), and alpha in [0, 1] (None without an alpha
+        channel). Values are scaled by the image's maximum (a PGM's maxval, 255, 65535).
+
+    Raises:
+        MagslamError: The file cannot be read, is no image, is truncated, or declares more pixels
+            than its bytes can hold.
+    """
     path = Path(path)
     try:
-        data = path.read_bytes()
+        size = path.stat().st_size
+        with warnings.catch_warnings():
+            # Pillow warns from 89 M pixels on; the cap below, from the file's size, is tighter
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img = Image.open(path)
+        with img:
+            width, height = img.size
+            cap = size * _PIXELS_PER_BYTE.get(img.format, _PIXELS_PER_BYTE_COMPRESSED)
+            if width * height > cap:
+                raise input_error(path, f"{img.format} image declares {width}x{height} pixels, more than "
+                                        f"its {size} bytes can hold")
+            if width == 0 or height == 0:
+                raise input_error(path, f"image has width {width}, height {height}")
+            img.load()
+            grey, alpha = _image_values(img)
+    except Image.DecompressionBombError:
+        raise input_error(path, f"image declares more pixels than its {size} bytes can hold") from None
+    except UnidentifiedImageError:
+        raise input_error(path, "not an image that map_server reads (PGM, PNG, ...)") from None
     except OSError as exc:
-        raise input_error(path, f"cannot read the map image ({exc.strerror})") from None
-    magic = data[:2]
-    if magic not in (b"P5", b"P2"):
-        raise input_error(path, "not a PGM image (expected magic P5 or P2)", offset=0)
-    fields, pos = [], 2
-    while len(fields) < 3:
-        while pos < len(data) and (data[pos:pos + 1].isspace() or data[pos:pos + 1] == b"#"):
-            if data[pos:pos + 1] == b"#":
-                end = data.find(b"\n", pos)
-                pos = len(data) if end < 0 else end + 1
-            else:
-                pos += 1
-        start = pos
-        while pos < len(data) and not data[pos:pos + 1].isspace() and data[pos:pos + 1] != b"#":
-            pos += 1
-        token = data[start:pos]
-        if not token:
-            raise input_error(path, "PGM header ends early (expected width, height, maxval)", offset=start)
-        if not token.isdigit():
-            raise input_error(path, f"PGM header field {token[:20]!r} is not a positive integer", offset=start)
-        fields.append(int(token))
-    width, height, maxval = fields
-    if width <= 0 or height <= 0 or not 0 < maxval < 65536:
-        raise input_error(path, f"PGM header has width {width}, height {height}, maxval {maxval}", offset=0)
-    if magic == b"P2":
-        try:
-            values = np.array(data[pos:].split(), dtype=np.int64)
-        except ValueError:
-            raise input_error(path, "P2 pixel data holds a non-integer token") from None
-        if values.size != width * height:
-            raise input_error(path, f"P2 image has {values.size} pixels, header says {width}x{height}")
-        pixels = values.reshape(height, width)
-    else:
-        pos += 1  # exactly one whitespace byte separates the header from the raster
-        depth = 1 if maxval < 256 else 2
-        need = width * height * depth
-        if len(data) - pos < need:
-            raise input_error(path, f"P5 image is truncated: {len(data) - pos} of {need} raster bytes",
-                              offset=pos)
-        pixels = np.frombuffer(data, dtype=np.uint8 if depth == 1 else ">u2", count=width * height,
-                               offset=pos).reshape(height, width).astype(np.int64)
-    if np.any(pixels > maxval):
-        raise input_error(path, f"pixel value above maxval {maxval}")
-    return pixels, maxval
+        if isinstance(exc, FileNotFoundError) or exc.errno is not None:
+            raise input_error(path, f"cannot read the map image ({exc.strerror or exc})") from None
+        raise input_error(path, f"broken image ({exc})") from None
+    except (ValueError, SyntaxError) as exc:
+        raise input_error(path, f"broken image ({exc})") from None
+    return grey, alpha
+
+
+def _image_values(img: "Image.Image") -> tuple[np.ndarray, np.ndarray | None]:
+    """Grey (mean of the colour channels) and alpha of a loaded image, both scaled to [0, 1]."""
+    if img.mode in ("I", "I;16", "I;16B", "I;16L"):
+        return np.asarray(img, dtype=np.float64) / 65535.0, None
+    if img.mode == "F":
+        raise ValueError("floating-point images are not map images")
+    if img.mode not in ("1", "L", "LA", "RGB", "RGBA"):
+        img = img.convert("RGBA" if "A" in img.getbands() or "transparency" in img.info else "RGB")
+    values = np.asarray(img.convert("L") if img.mode == "1" else img, dtype=np.float64) / 255.0
+    if values.ndim == 2:
+        return values, None
+    has_alpha = img.mode in ("LA", "RGBA")
+    colour = values[..., :-1] if has_alpha else values
+    return colour.mean(axis=2), (values[..., -1] if has_alpha else None)
 
 
 def _num(value: float) -> str:
