@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import draw_bar, error_boundary
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.warp_setup import quiet_warp
 
 
@@ -55,7 +55,7 @@ def _check_writable(path: Path) -> None:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as exc:
-        raise MagslamError(f"{path}: cannot write the Foxglove file there ({exc.strerror or exc})") from None
+        raise os_failure(path, exc, "cannot write the Foxglove file there") from None
 
 
 def _fmt(value, spec: str, unit: str = "") -> str:

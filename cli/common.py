@@ -1,4 +1,9 @@
-"""Shared pieces of the commands: the error boundary and small presentation helpers."""
+"""Shared pieces of the commands: the error boundary and small presentation helpers.
+
+Exit codes, as click and evo use them: 0 success; 1 a runtime failure (good input, but the work
+failed where it ran: a worker died, a full disk, no memory); 2 bad input or usage (a malformed
+file, a missing file, a bad option); 130 interrupted.
+"""
 
 from __future__ import annotations
 
@@ -9,15 +14,19 @@ from typing import Callable, TypeVar
 
 import typer
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import RUNTIME_ERRNOS, MagslamError
 
 F = TypeVar("F", bound=Callable)
 
 
-def fail(message: str) -> typer.Exit:
-    """Print one error line on stderr and return the exit (code 2) to raise."""
+EXIT_RUNTIME = 1
+EXIT_INPUT = 2
+
+
+def fail(message: str, code: int = EXIT_INPUT) -> typer.Exit:
+    """Print one error line on stderr and return the exit (code 2: bad input; 1: runtime) to raise."""
     typer.echo(f"magslam-warp: error: {message}", err=True)
-    return typer.Exit(code=2)
+    return typer.Exit(code=code)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
@@ -26,7 +35,8 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 def error_boundary(func: F) -> F:
-    """Wrap a command so that a MagslamError prints one line on stderr and exits with code 2."""
+    """Wrap a command so that a MagslamError prints one line on stderr and exits with its code
+    (2 bad input, 1 a runtime failure), as do OS errors and running out of memory."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
@@ -35,12 +45,15 @@ def error_boundary(func: F) -> F:
                 warnings.showwarning = _show_warning
                 return func(*args, **kwargs)
         except MagslamError as exc:
-            raise fail(str(exc)) from None
+            raise fail(str(exc), exc.exit_code) from None
         except OSError as exc:
             # A file that cannot be read or written (missing, permissions, disk full) is the
             # user's to fix: one line naming it, not a traceback.
             where = exc.filename if exc.filename is not None else "I/O"
-            raise fail(f"{where}: {exc.strerror or exc}") from None
+            code = EXIT_RUNTIME if exc.errno in RUNTIME_ERRNOS else EXIT_INPUT
+            raise fail(f"{where}: {exc.strerror or exc}", code) from None
+        except MemoryError:
+            raise fail("out of memory", EXIT_RUNTIME) from None
         except KeyboardInterrupt:
             typer.echo("magslam-warp: interrupted", err=True)
             raise typer.Exit(code=130) from None

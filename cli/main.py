@@ -7,19 +7,34 @@ call the library and present the result, nothing more.
 from __future__ import annotations
 
 import sys
+from typing import Annotated
 
 import typer
 
+from magslam_warp import __version__
 from magslam_warp.errors import MagslamError
 from magslam_warp.warp_setup import quiet_warp
 
 app = typer.Typer(
     name="magslam-warp",
-    help="Batched magnetic-anomaly-assisted particle-filter SLAM on NVIDIA Warp.",
+    help="Batched magnetic-anomaly-assisted particle-filter SLAM on NVIDIA Warp. Exit codes: 0 done; "
+         "1 a runtime failure (a worker died, a full disk); 2 bad input or usage.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(f"magslam-warp {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option("--version", callback=_show_version, is_eager=True,
+                                                help="Print the version and exit.")] = False) -> None:
+    """The options before the command (``--version``)."""
 
 
 def _register_all() -> None:
@@ -39,7 +54,7 @@ def main(argv: list[str] | None = None) -> None:
         app(args=argv)
     except MagslamError as exc:
         print(f"magslam-warp: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        sys.exit(exc.exit_code)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.sweep import SweepConfig, run_sources
 from magslam_warp.sweep.executor import LocalExecutor, make_executor
 from magslam_warp.sweep.plan import RecordingSource
@@ -75,8 +75,8 @@ def test_a_task_that_fails_once_is_retried(in_process, tmp_path, action):
 
 def test_retries_run_out(tmp_path, monkeypatch):
     ex = ProcessExecutor(["cpu"], engine=FAKE_ENGINE, inject=("raise", str(tmp_path / "m")), max_retries=0)
-    with pytest.raises(MagslamError, match=r"failed 1 times \(InjectedFailure: injected failure.*--resume"):
-        fake_sweep(tmp_path / "out", ex)
+    with pytest.raises(MagslamRuntimeError, match=r"failed 1 times \(InjectedFailure: injected failure.*--resume"):
+        fake_sweep(tmp_path / "out", ex)       # a runtime failure (exit code 1), not bad input (2)
 
 
 def test_input_error_in_a_task_fails_fast_without_retry(tmp_path):

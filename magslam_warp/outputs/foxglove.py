@@ -99,7 +99,7 @@ from matplotlib import colormaps
 from mcap.writer import CompressionType, Writer
 
 from magslam_warp.atomic import atomic_write
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.outputs import cdr
 from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.outputs.replay import MagneticReplay, OccupancyReplay, ReplayConfig
@@ -518,4 +518,4 @@ def convert_to_foxglove(src: str | os.PathLike, dst: str | os.PathLike, *, src_f
     try:
         return recording, write_raw_mcap(dst, recording)
     except OSError as exc:
-        raise MagslamError(f"{dst}: cannot write ({exc.strerror or exc})") from None
+        raise os_failure(dst, exc) from None

@@ -41,7 +41,7 @@ from typing import Callable
 import numpy as np
 
 from magslam_warp.atomic import atomic_savefig, atomic_write_text
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.outputs.figures import MapPanel, ParticlePanel, figure_maps, figure_particles
 from magslam_warp.outputs.foxglove import write_viz_mcap
@@ -309,11 +309,12 @@ def _run_filter(recording: Recording, config, specs: list, segment_specs: list, 
 
 
 def _writing(path, write):
-    """Call ``write()``; an OS error (no such folder, no permission, disk full) -> one-line MagslamError."""
+    """Call ``write()``; an OS error -> one line naming the file (no such folder, no permission: bad
+    input; disk full: a runtime failure)."""
     try:
         return write()
     except OSError as exc:
-        raise MagslamError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        raise os_failure(path, exc) from None
 
 
 def _write_figures(recording: Recording, out: Path, reports: list[ModeReport], segments: list,

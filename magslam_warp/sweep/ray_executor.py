@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Iterator
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.workers import (DEFAULT_MAX_RETRIES, RETRYABLE, execute, injection_from_env, quiet_warp,
                                         task_label)
@@ -83,7 +83,8 @@ class RayExecutor:
             try:
                 ray.init(address=self.address, logging_level="warning", log_to_driver=True)
             except ConnectionError as exc:
-                raise MagslamError(f"sweep: cannot reach the Ray cluster at {self.address or 'auto'} ({exc})") from None
+                raise MagslamRuntimeError(f"sweep: cannot reach the Ray cluster at {self.address or 'auto'} "
+                                          f"({exc})") from None
             self._owns = True
         self._resources = dict(ray.cluster_resources())
 
@@ -142,12 +143,12 @@ class RayExecutor:
                     except ray.exceptions.RayTaskError as exc:
                         cause = getattr(exc, "cause", None)
                         if isinstance(cause, MagslamError):
-                            raise MagslamError(str(cause)) from None
+                            raise type(cause)(str(cause)) from None
                         if isinstance(cause, RETRYABLE):
-                            raise MagslamError(self._gave_up(tasks[i], f"{type(cause).__name__}: {cause}")) from None
+                            raise MagslamRuntimeError(self._gave_up(tasks[i], f"{type(cause).__name__}: {cause}")) from None
                         raise RuntimeError(f"sweep task {task_label(tasks[i])} failed on the Ray cluster:\n{exc}") from None
                     except ray.exceptions.RayError as exc:            # worker or node lost, every retry
-                        raise MagslamError(self._gave_up(tasks[i], type(exc).__name__)) from None
+                        raise MagslamRuntimeError(self._gave_up(tasks[i], type(exc).__name__)) from None
                     submit()
                     yield out
         finally:

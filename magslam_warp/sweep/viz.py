@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, os_failure
 
 _FIRST = re.compile(r"^first:(\d+)$")
 
@@ -135,7 +135,7 @@ def write_sweep_viz(result, config, selector: str, *, load: Callable | None = No
                     "sweep": str(result.out_dir), "recording": v.plan.source.path, "run_ids": ",".join(v.run_ids),
                     "seed": str(v.run.seed)})
             except OSError as exc:
-                raise MagslamError(f"{path}: cannot write ({exc.strerror or exc})") from None
+                raise os_failure(path, exc) from None
             written.append(path)
             if progress is not None:
                 progress(len(written), len(chosen))

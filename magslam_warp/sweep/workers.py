@@ -31,7 +31,7 @@ import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Iterator
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.recording import Recording
 from magslam_warp.warp_setup import init_warp, quiet_warp  # quiet_warp is re-exported for the Ray tasks
 
@@ -144,6 +144,7 @@ def _worker_main(conn, device: str, engine: Any) -> None:
         except BaseException as exc:                 # sent back whole: the driver decides
             conn.send(("error", {"type": type(exc).__name__, "message": str(exc),
                                  "input_error": isinstance(exc, MagslamError),
+                                 "exit_code": getattr(exc, "exit_code", None),
                                  "retryable": isinstance(exc, RETRYABLE),
                                  "traceback": traceback.format_exc()}))
 
@@ -247,7 +248,7 @@ class ProcessExecutor:
         def retry(i: int, why: str) -> None:
             tries[i] += 1
             if tries[i] > self.max_retries:
-                raise MagslamError(f"sweep: task {task_label(tasks[i])} failed {tries[i]} times ({why}); "
+                raise MagslamRuntimeError(f"sweep: task {task_label(tasks[i])} failed {tries[i]} times ({why}); "
                                    "finished runs are in the store, continue with --resume")
             self.retries += 1
             queue.appendleft(i)
@@ -279,7 +280,8 @@ class ProcessExecutor:
                     if status == "ok":
                         yield payload
                     elif payload["input_error"]:
-                        raise MagslamError(payload["message"])
+                        kind = MagslamRuntimeError if payload.get("exit_code") == 1 else MagslamError
+                        raise kind(payload["message"])
                     elif payload["retryable"]:
                         retry(i, f"{payload['type']}: {payload['message']}")
                     else:
