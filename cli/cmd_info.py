@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import error_boundary, input_path, shown_name
 
 
 def _text(summary: dict, path: str) -> str:
@@ -42,7 +42,8 @@ def register(app: typer.Typer) -> None:
     @app.command("info")
     @error_boundary
     def info(
-        file: Annotated[Path, typer.Argument(help="Recording: .txt/.mslog text log, .mcap, .log/.clf CARMEN.")],
+        file: Annotated[Path, typer.Argument(help="Recording: .txt/.mslog text log, .mcap, .log/.clf CARMEN; "
+                                                  "- reads standard input (format from --format or the bytes).")],
         format: Annotated[Optional[str], typer.Option("--format", help="Input format (text, mcap, carmen); "
                                                       "default: from the extension or the content.")] = None,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
@@ -54,11 +55,12 @@ def register(app: typer.Typer) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
         from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
-        fmt = format or detect_format(file)
-        options = parse_reader_options(fmt, option or [])
-        rec = load_recording(file, format=fmt, **options)     # warnings: one line each, via error_boundary
+        with input_path(file) as path:
+            fmt = format or detect_format(path)
+            options = parse_reader_options(fmt, option or [])
+            rec = load_recording(path, format=fmt, **options)     # warnings: one line each, via error_boundary
         summary = summarize(rec, format=fmt)
         if as_json:
-            typer.echo(json.dumps({"file": str(file), **summary}, indent=2, sort_keys=True))
+            typer.echo(json.dumps({"file": shown_name(file), **summary}, indent=2, sort_keys=True))
         else:
-            typer.echo(_text(summary, str(file)))
+            typer.echo(_text(summary, shown_name(file)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 import tempfile
 import time
@@ -10,41 +11,57 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import draw_bar, error_boundary
+from magslam_warp.cli.common import error_boundary, input_path, is_stdio, progress_bar, shown_name
 from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.warp_setup import quiet_warp
 
 
 class PhaseProgress:
-    """Steps done of total per phase on stderr: a redrawn bar on a tty, a few plain lines otherwise."""
+    """Steps done of total per phase on stderr: a rich progress bar per phase on a terminal, a few
+    plain lines otherwise (a log file gets one line per tenth)."""
 
     LABELS = {"filter": "filter steps", "viz": "foxglove steps"}
 
-    def __init__(self, stream=None, width: int = 30, min_interval_s: float = 0.2) -> None:
+    def __init__(self, stream=None, min_interval_s: float = 0.2) -> None:
         self.stream = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.width, self.min_interval_s = width, min_interval_s
+        self.min_interval_s = min_interval_s
         self.phase, self.t0, self.last, self.last_tenth = None, 0.0, 0.0, -1
+        self._bar, self._task = None, None
 
     def __call__(self, phase: str, done: int, total: int) -> None:
         now = time.monotonic()
         if phase != self.phase:
+            self.close()
             self.phase, self.t0, self.last, self.last_tenth = phase, now, 0.0, -1
         label = self.LABELS.get(phase, phase)
+        if self.tty:
+            if self._bar is None:
+                self._bar = progress_bar(self.stream, "steps")
+                self._bar.start()
+                self._task = self._bar.add_task(label, total=total)
+            self._bar.update(self._task, completed=done, total=total)
+            if done >= total:
+                self.close()
+            elif now - self.last >= self.min_interval_s:
+                self._bar.refresh()
+                self.last = now
+            return
         rate = done / (now - self.t0) if now > self.t0 and done else 0.0
         text = f"{label} {done}/{total}" + (f"  {rate:.0f}/s" if rate else "")
-        if self.tty:
-            if done < total and now - self.last < self.min_interval_s:
-                return
-            draw_bar(self.stream, self.width, done, total, text)
-        else:
-            tenth = int(10 * done / total) if total else 10
-            if tenth == self.last_tenth:
-                return
-            self.last_tenth = tenth
-            self.stream.write(f"run: {text}\n")
+        tenth = int(10 * done / total) if total else 10
+        if tenth == self.last_tenth:
+            return
+        self.last_tenth = tenth
+        self.stream.write(f"run: {text}\n")
         self.stream.flush()
-        self.last = now
+
+    def close(self) -> None:
+        """End the bar of the current phase (its last state stays on the terminal)."""
+        if self._bar is not None:
+            self._bar.refresh()
+            self._bar.stop()
+            self._bar = None
 
 
 def _check_writable(path: Path) -> None:
@@ -88,7 +105,7 @@ def present(report) -> str:
 
 @error_boundary
 def run(
-    log: Annotated[Path, typer.Argument(help="Recording (text log, MCAP or CARMEN).")],
+    log: Annotated[Path, typer.Argument(help="Recording (text log, MCAP or CARMEN); - reads standard input.")],
     mode: Annotated[str, typer.Option(help="laser, laser+mag, mag, or both (laser and laser+mag).")] = "both",
     particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
@@ -103,6 +120,8 @@ def run(
              "recording, the period at which Cartographer publishes its map).")] = None,
     segments: Annotated[bool, typer.Option(help="Also map each segment between hijacks on its own (Fig. 5).")] = True,
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary (summary.json) as JSON on stdout "
+                                                         "instead of the text report.")] = False,
 ) -> None:
     """Run the SLAM filter on a recording and write maps (PNG, ROS PGM + YAML), trajectories (TUM),
     the paper's figures and, with --viz, a Foxglove MCAP; print the pose error after relocalization."""
@@ -122,12 +141,17 @@ def run(
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
     config = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
-    recording = load_recording(log)
+    with input_path(log) as path:
+        recording = load_recording(path)
     request = RunRequest(modes=modes, seed=seed, device=device, segments=segments, figures=figures,
                          viz=viz, viz_map_every=viz_map_every)
-    report = run_recording(recording, config, out or Path(f"run-{log.stem}"), request, source=str(log),
-                           progress=PhaseProgress())
-    typer.echo(present(report))
+    progress = PhaseProgress()
+    try:
+        report = run_recording(recording, config, out or Path(f"run-{'stdin' if is_stdio(log) else log.stem}"),
+                               request, source=shown_name(log), progress=progress)
+    finally:
+        progress.close()
+    typer.echo(json.dumps(report.summary(), indent=2) if as_json else present(report))
 
 
 def register(app: typer.Typer) -> None:

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import error_boundary, is_stdio, output_path
 from magslam_warp.errors import MagslamError
 
 
@@ -32,7 +32,7 @@ def _parse_set(items: list[str]) -> dict:
 @error_boundary
 def simulate(
     out: Annotated[Path, typer.Argument(help="Output recording; the format follows the suffix (.txt, .mcap, .log) "
-                                             "unless --format is given.")],
+                                             "unless --format is given; - writes standard output (needs --format).")],
     world: Annotated[str, typer.Option(help="World: hallway, hallway-elevator or office-loop.")] = "hallway-elevator",
     seed: Annotated[int, typer.Option(help="Random seed (>= 0); the same seed gives the same recording.")] = 0,
     format: Annotated[Optional[str], typer.Option(help="Output format: text, mcap or carmen.")] = None,
@@ -53,12 +53,14 @@ def simulate(
     options.update({k: v for k, v in named.items() if v is not None})
     recording = run(world, seed, **options)
     from magslam_warp.io import save_recording
-    save_recording(recording, out, format=format)
+    with output_path(out, format) as path:
+        save_recording(recording, path, format=format)
     hijacks = recording.hijack_steps
-    typer.echo(f"wrote {out}: {world} seed {seed}, {recording.step_count} steps, "
+    typer.echo(f"wrote {'<stdout>' if is_stdio(out) else out}: {world} seed {seed}, {recording.step_count} steps, "
                f"{recording.time[-1] - recording.time[0] + recording.control[0, 0]:.1f} s, "
                f"{recording.path_length():.1f} m driven, "
-               f"{len(hijacks)} hijack(s){' at step ' + ', '.join(map(str, hijacks)) if len(hijacks) else ''}")
+               f"{len(hijacks)} hijack(s){' at step ' + ', '.join(map(str, hijacks)) if len(hijacks) else ''}",
+               err=is_stdio(out))
 
 
 def register(app: typer.Typer) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -9,24 +11,37 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import draw_bar, error_boundary
+from magslam_warp.cli.common import error_boundary, progress_bar
 from magslam_warp.errors import MagslamError
 
 
 class ProgressBar:
-    """Runs done of total, tasks (engine batches) done of total, rate and ETA on stderr: one
-    redrawn line on a tty, plain lines otherwise."""
+    """Runs done of total, tasks (engine batches) done of total, rate and ETA on stderr: a rich
+    progress bar on a terminal, plain lines otherwise."""
 
-    def __init__(self, stream=None, width: int = 30, min_interval_s: float = 0.2):
+    def __init__(self, stream=None, min_interval_s: float = 0.2):
         self.stream = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.width = width
         self.min_interval_s = min_interval_s
         self.start: tuple[float, int] | None = None
         self.last_draw = 0.0
+        self._bar, self._task = None, None
 
     def __call__(self, done: int, total: int, tasks: tuple[int, int] | None = None) -> None:
         now = time.monotonic()
+        if self.tty:
+            fields = {"tasks": f"{tasks[0]}/{tasks[1]} tasks" if tasks else ""}
+            if self._bar is None:
+                self._bar = progress_bar(self.stream, "runs", "{task.fields[tasks]}")
+                self._bar.start()
+                self._task = self._bar.add_task("sweep", total=total, **fields)
+            self._bar.update(self._task, completed=done, total=total, **fields)
+            if done >= total:
+                self.close()
+            elif now - self.last_draw >= self.min_interval_s:
+                self._bar.refresh()
+                self.last_draw = now
+            return
         if self.start is None:
             self.start = (now, done)
         t0, d0 = self.start
@@ -36,14 +51,16 @@ class ProgressBar:
                 + (f"  {tasks[0]}/{tasks[1]} tasks" if tasks else "")
                 + (f"  {rate:.2f} runs/s" if rate else "")
                 + (f"  ETA {_duration(eta)}" if eta is not None and done < total else ""))
-        if self.tty:
-            if done < total and now - self.last_draw < self.min_interval_s:
-                return
-            draw_bar(self.stream, self.width, done, total, text)
-        else:
-            self.stream.write(f"sweep: {text}\n")
+        self.stream.write(f"sweep: {text}\n")
         self.stream.flush()
         self.last_draw = now
+
+    def close(self) -> None:
+        """End the bar (its last state stays on the terminal)."""
+        if self._bar is not None:
+            self._bar.refresh()
+            self._bar.stop()
+            self._bar = None
 
 
 def _duration(seconds: float) -> str:
@@ -110,6 +127,8 @@ def sweep(
     no_report: Annotated[bool, typer.Option("--no-report", help="Do not write the report at the end.")] = False,
     viz_runs: Annotated[Optional[str], typer.Option(help="Also write a Foxglove MCAP (OUT/viz/) of these runs: "
                                                          "comma-separated run ids, glob patterns or first:N.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as one JSON object on stdout instead "
+                                                         "of the table (progress stays on stderr).")] = False,
 ) -> None:
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
     from magslam_warp.engine import FilterConfig
@@ -137,24 +156,42 @@ def sweep(
         for name in parse_devices(device):
             if name != "auto":
                 resolve_device(name)
-    result = run_sweep(config, paths, resume=resume, progress=ProgressBar(), executor=runner)
-    typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
-    typer.echo(summary_table(result))
+    bar = ProgressBar()
+    try:
+        result = run_sweep(config, paths, resume=resume, progress=bar, executor=runner)
+    finally:
+        bar.close()
+    say = (lambda text: None) if as_json else typer.echo
+    say(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
+    say(summary_table(result))
+    files = []
     if viz_runs is not None:
         from magslam_warp.sweep.viz import write_sweep_viz
 
         files = write_sweep_viz(result, config, viz_runs,
                                 progress=lambda d, t: typer.echo(f"viz: {d}/{t} files", err=True))
-        typer.echo(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
-    if no_report:
-        return
-    try:
-        from magslam_warp.report import write_report
-    except ImportError:
-        typer.echo(f"report: run `magslam-warp report {result.out_dir}`")
-        return
-    written = write_report(result.out_dir)
-    typer.echo(f"report: {getattr(written, 'out_dir', written)}")
+        say(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
+    report = None
+    if not no_report:
+        try:
+            from magslam_warp.report import write_report
+        except ImportError:
+            say(f"report: run `magslam-warp report {result.out_dir}`")
+        else:
+            written = write_report(result.out_dir)
+            report = getattr(written, "out_dir", written)
+            say(f"report: {report}")
+    if as_json:
+        typer.echo(json.dumps(summary_json(result, files, report), indent=2))
+
+
+def summary_json(result, viz_files, report) -> dict:
+    """The sweep's outcome as JSON: the store, run counts, the table's rows, files written."""
+    rows = [{**dataclasses.asdict(row), "closure_rate": row.closure_rate} for row in result.summary()]
+    return {"out_dir": str(Path(result.out_dir).resolve()), "new_runs": result.new_runs,
+            "skipped_runs": result.skipped_runs, "summary": rows,
+            "viz": [str(Path(p).resolve()) for p in viz_files],
+            "report": None if report is None else str(Path(report).resolve())}
 
 
 def register(app: typer.Typer) -> None:

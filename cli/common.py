@@ -7,12 +7,20 @@ file, a missing file, a bad option); 130 interrupted.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import shutil
 import sys
+import tempfile
 import warnings
-from typing import Callable, TypeVar
+from pathlib import Path
+from typing import Callable, Iterator, TypeVar
 
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
+from rich.text import Text
 
 from magslam_warp.errors import RUNTIME_ERRNOS, MagslamError
 
@@ -60,13 +68,105 @@ def error_boundary(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+STDIO = "-"
+"""A file argument that means standard input (read) or standard output (write)."""
+STDIN_NAME = "<stdin>"
+_SUFFIX = {"text": ".txt", "mcap": ".mcap", "carmen": ".log"}
+
+
+def is_stdio(path) -> bool:
+    """Whether a file argument is ``-``."""
+    return str(path) == STDIO
+
+
+@contextlib.contextmanager
+def _named(tmp: Path, name: str) -> Iterator[None]:
+    """Errors and warnings that name the temporary file ``tmp`` name ``name`` instead."""
+    shown = warnings.showwarning
+
+    def rename(message, category, filename, lineno, file=None, line=None):
+        shown(str(message).replace(str(tmp), name), category, filename, lineno, file, line)
+
+    warnings.showwarning = rename
+    try:
+        yield
+    except MagslamError as exc:
+        raise type(exc)(str(exc).replace(str(tmp), name)) from None
+    finally:
+        warnings.showwarning = shown
+
+
+@contextlib.contextmanager
+def input_path(path: Path) -> Iterator[Path]:
+    """The file to read: ``path``, or for ``-`` standard input spooled to a temporary file (the
+    readers seek and sniff the format from the bytes; messages name it ``<stdin>``)."""
+    if not is_stdio(path):
+        yield path
+        return
+    stream = sys.stdin.buffer
+    if stream.isatty():
+        raise MagslamError("-: standard input is a terminal; pipe a recording into it or name a file")
+    with tempfile.TemporaryDirectory(prefix="magslam-warp-") as folder:
+        tmp = Path(folder) / "stdin"
+        with open(tmp, "wb") as fh:
+            shutil.copyfileobj(stream, fh, 1 << 20)
+        with _named(tmp, STDIN_NAME):
+            yield tmp
+
+
+@contextlib.contextmanager
+def output_path(path: Path, format: str | None) -> Iterator[Path]:
+    """The file to write: ``path``, or for ``-`` a temporary file copied to standard output once
+    it is complete (``format`` must be given: there is no extension to take it from)."""
+    if not is_stdio(path):
+        yield path
+        return
+    if format is None:
+        raise MagslamError("-: writing to standard output needs --format (text, mcap or carmen)")
+    with tempfile.TemporaryDirectory(prefix="magslam-warp-") as folder:
+        tmp = Path(folder) / f"stdout{_SUFFIX.get(format, '')}"
+        with _named(tmp, "<stdout>"):
+            yield tmp
+        with open(tmp, "rb") as fh:
+            out = sys.stdout.buffer
+            try:
+                shutil.copyfileobj(fh, out, 1 << 20)
+                out.flush()
+            except BrokenPipeError:
+                # the reader stopped early (`| head`): not a failure; keep Python's exit flush quiet
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def shown_name(path) -> str:
+    """How messages name a file argument (``<stdin>`` for ``-``)."""
+    return STDIN_NAME if is_stdio(path) else str(path)
+
+
 def is_tty() -> bool:
     return sys.stderr.isatty()
 
 
-def draw_bar(stream, width: int, done: int, total: int, text: str) -> None:
-    """Redraw a tty progress bar ``[###...] text`` in place; end the line when done."""
-    filled = int(width * done / total) if total else width
-    stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {text}\033[K")
-    if done >= total:
-        stream.write("\n")
+class _Rate(ProgressColumn):
+    """Items per second (blank until rich has timed a few updates)."""
+
+    def __init__(self, unit: str) -> None:
+        super().__init__()
+        self.unit = unit
+
+    def render(self, task) -> Text:
+        speed = task.speed
+        return Text(f"{speed:.3g} {self.unit}/s" if speed else "", style="progress.data.speed")
+
+
+def progress_bar(stream, unit: str, extra: str | None = None) -> Progress:
+    """A rich progress bar for a terminal ``stream``: label, bar, done/total, rate, [extra,] time left.
+
+    It redraws only when the caller calls ``refresh()`` (``auto_refresh`` off: no thread to
+    outlive the command); ``stop()`` ends its line. ``extra`` is a column template reading the
+    task's fields (``"{task.fields[tasks]}"``).
+    """
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), _Rate(unit)]
+    if extra:
+        columns.append(TextColumn(extra))
+    columns.append(TimeRemainingColumn())
+    return Progress(*columns, console=Console(file=stream, force_terminal=True), auto_refresh=False)

@@ -81,7 +81,7 @@ def test_files_summary_and_console(done):
         if name.endswith(".png"):
             assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["files"]) == expect - {"summary.json"}
+    assert set(summary["files"]) == expect
     assert summary["viz"]["messages"]["/laser/particles"] == STEPS and len(summary["viz"]["messages"]) == 22
     assert [m["mode"] for m in summary["modes"]] == ["laser", "laser+mag"]
     for m in summary["modes"]:
@@ -314,10 +314,40 @@ def test_summary_lists_a_viz_file_outside_the_run_folder_where_it_is(tmp_path, m
     work.mkdir()
     monkeypatch.chdir(work)
     res = CliRunner().invoke(app, ["run", str(tmp_path / "short.txt"), *FILTER, "--mode", "laser", "--no-figures",
-                                   "--out", str(tmp_path / "o"), "--viz", "v.mcap"])
+                                   "--out", str(tmp_path / "o"), "--viz", "v.mcap", "--json"])
     assert res.exit_code == 0, res.output
     assert (work / "v.mcap").is_file() and not (tmp_path / "o" / "v.mcap").exists()
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert json.loads(res.stdout) == summary                # --json: the summary on stdout, nothing else
+    assert summary["out_dir"] == str(tmp_path / "o")
     assert str(work / "v.mcap") in summary["files"] and "v.mcap" not in summary["files"]
     assert summary["viz"]["path"] == str(work / "v.mcap") and summary["viz"]["map_every"] >= 1
     assert "trajectory_laser.tum" in summary["files"]       # the run folder's own files by name
+
+
+def test_progress_is_a_rich_bar_on_a_terminal_and_plain_lines_in_a_log():
+    import io
+
+    from magslam_warp.cli.cmd_run import PhaseProgress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    bar = PhaseProgress(tty, min_interval_s=0.0)
+    for done in (0, 50, 100):
+        bar("filter", done, 100)
+    bar("viz", 3, 10)
+    bar.close()
+    drawn = tty.getvalue()
+    assert "filter steps" in drawn and "100/100" in drawn and "foxglove steps" in drawn and "3/10" in drawn
+    assert "\u2501" in drawn and "[#" not in drawn              # rich's bar, not a hand-drawn one
+    assert drawn.endswith("\x1b[?25h")                          # closed: the cursor is shown again
+    plain = io.StringIO()
+    bar = PhaseProgress(plain)
+    for done in range(0, 101, 5):
+        bar("filter", done, 100)
+    lines = plain.getvalue().splitlines()
+    assert lines[0] == "run: filter steps 0/100" and lines[-1].startswith("run: filter steps 100/100")
+    assert len(lines) == 11 and "\x1b" not in plain.getvalue()     # a line per tenth, no escape codes

@@ -262,3 +262,27 @@ def test_load_recording_refuses_unknown_options_for_every_format(tmp_path, text_
         load_recording(tmp_path / "bag.mcap", laser="rear")
     with pytest.raises(MagslamError, match=r"run\.txt: unknown text reader option\(s\) motion; expected short_scans"):
         load_recording(text_log, motion="poses")
+
+
+def test_dash_reads_stdin_and_writes_stdout(tmp_path, text_log):
+    """`-` for the one file a command reads or writes: the format is sniffed from the bytes on input
+    and must be named on output; messages name <stdin>."""
+    mcap = runner.invoke(app, ["convert", str(text_log), "-", "--format", "mcap"])
+    assert mcap.exit_code == 0, mcap.output
+    assert mcap.stdout_bytes.startswith(b"\x89MCAP0\r\n") and "<stdout>" in mcap.stderr
+    info = runner.invoke(app, ["info", "-", "--json"], input=mcap.stdout_bytes)
+    assert info.exit_code == 0, info.output
+    got = json.loads(info.stdout)
+    assert got["file"] == "<stdin>" and got["format"] == "mcap" and got["steps"] == 12
+    back = runner.invoke(app, ["convert", "-", str(tmp_path / "back.txt")], input=mcap.stdout_bytes)
+    assert back.exit_code == 0, back.output
+    assert back.stdout.startswith("<stdin> -> ")
+    np.testing.assert_array_equal(load_recording(tmp_path / "back.txt").ranges, load_recording(text_log).ranges)
+    text = runner.invoke(app, ["convert", "-", "-", "--format", "text"], input=text_log.read_bytes())
+    assert text.exit_code == 0 and text.stdout_bytes.splitlines()[0] == text_log.read_bytes().splitlines()[0]
+    one_error_line(runner.invoke(app, ["convert", str(text_log), "-"]), "writing to standard output needs --format")
+    one_error_line(runner.invoke(app, ["info", "-"], input=b"Laser 3 1 2\nnot a log\n"), "<stdin>:")
+    one_error_line(runner.invoke(app, ["info", "-"], input=b"\x00\x01 nothing known"), "<stdin>: unknown format")
+    sim = runner.invoke(app, ["simulate", "-", "--format", "carmen", "--world", "hallway", "--length", "12",
+                              "--set", "return_trip=false"])
+    assert sim.exit_code == 0 and b"FLASER" in sim.stdout_bytes and sim.stderr.startswith("wrote <stdout>")

@@ -82,8 +82,27 @@ def test_progress_bar_plain_lines_and_tty():
         def isatty(self):
             return True
     tty = Tty()
-    bar = ProgressBar(tty, width=10)
-    bar(0, 4)
-    bar(4, 4)
-    assert "\r[..........] 0/4 runs" in tty.getvalue() and "[##########] 4/4 runs" in tty.getvalue()
-    assert tty.getvalue().endswith("\n")
+    bar = ProgressBar(tty, min_interval_s=0.0)
+    bar(0, 4, (0, 2))
+    bar(2, 4, (1, 2))
+    drawn = tty.getvalue()
+    assert "sweep" in drawn and "2/4" in drawn and "1/2 tasks" in drawn and "\u2501" in drawn   # rich's bar
+    bar(4, 4, (2, 2))
+    assert "4/4" in tty.getvalue() and "2/2 tasks" in tty.getvalue()
+    assert tty.getvalue().endswith("\n\x1b[?25h")    # the line ended and the cursor shown again
+    assert bar._bar is None                  # stopped at the end: no live display left behind
+
+
+def test_sweep_json_summary_on_stdout(recording_dir, tmp_path):
+    out = tmp_path / "out"
+    args = [a if a != "2" else "1" for a in ARGS]            # one seed: two runs
+    res = CliRunner().invoke(app, ["sweep", str(recording_dir), *args, "--out", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)                        # nothing but the JSON object on stdout
+    assert summary["out_dir"] == str(out.resolve()) and summary["new_runs"] == 2 and summary["skipped_runs"] == 0
+    assert [(r["recording"], r["mode"], r["runs"]) for r in summary["summary"]] == [
+        ("short-txt", "laser", 1), ("short-txt", "laser+mag", 1)]
+    for row in summary["summary"]:
+        assert row["evaluated"] == 1 and row["closed"] in (0, 1) and row["closure_rate"] == row["closed"]
+    assert summary["viz"] == [] and summary["report"] is None
+    assert "2/2 runs" in res.stderr                         # progress stays on stderr

@@ -119,8 +119,13 @@ class RunReport:
     device: str = ""
     viz: object = None          # McapSummary of the Foxglove file, when written
 
+    def summary(self) -> dict:
+        """What summary.json holds (JSON-safe: NaN/inf as null)."""
+        return _clean(self.to_json())
+
     def to_json(self) -> dict:
         return {
+            "out_dir": str(Path(self.out_dir).resolve()),
             "device": self.device,
             "filter_s": round(self.filter_s, 3),
             "modes": [{"mode": m.mode, "ate_m": m.ate_m, "hijacks": m.hijacks,
@@ -278,8 +283,8 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
         files.append(Path(request.viz))
     report = RunReport(out, reports, segment_results, files, filter_s, device=str(request.device),
                        viz=viz)
-    atomic_write_text(out / "summary.json", json.dumps(_clean(report.to_json()), indent=2) + "\n")
-    report.files.append(out / "summary.json")
+    report.files.append(out / "summary.json")          # listed in itself, so that it is what --json prints
+    atomic_write_text(out / "summary.json", json.dumps(report.summary(), indent=2) + "\n")
     return report
 
 
