@@ -38,9 +38,11 @@ def test_convert_foxglove(log, tmp_path):
             msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
     types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
     assert types == {"/scan": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
-                     "/magnetic_field": "sensor_msgs/msg/MagneticField", "/ground_truth/path": "nav_msgs/msg/Path",
-                     "/tf": "tf2_msgs/msg/TFMessage"}
-    assert {t: len(m) for t, m in msgs.items()} == {t: rec.step_count for t in types}
+                     "/magnetic_field": "sensor_msgs/msg/MagneticField", "/ground_truth/pose": "geometry_msgs/msg/PoseStamped",
+                     "/ground_truth/path/segment_1": "nav_msgs/msg/Path",
+                     "/ground_truth/path/segment_2": "nav_msgs/msg/Path", "/tf": "tf2_msgs/msg/TFMessage"}
+    per_step = {t for t in types if "/segment_" not in t}
+    assert {t: len(m) for t, m in msgs.items() if t in per_step} == {t: rec.step_count for t in per_step}
     stamps = [int(round(float(t) * 1e9)) for t in rec.time]
     assert [t for t, _ in msgs["/scan"]] == stamps
     for i in (0, 99, 150, 199):
@@ -51,8 +53,10 @@ def test_convert_foxglove(log, tmp_path):
     # odometry restarts at the hijack; ground truth is anchored there again
     assert msgs["/odom"][150][1].pose.pose.position.x == pytest.approx(
         float(rec.control[150, 0] * rec.control[150, 1]), rel=1e-3)
-    truth = msgs["/ground_truth/path"][-1][1].poses
+    # the truth path: one per segment (the hijack at step 150 carries the robot away), together every pose
+    truth = msgs["/ground_truth/path/segment_1"][-1][1].poses + msgs["/ground_truth/path/segment_2"][-1][1].poses
     np.testing.assert_allclose([[p.pose.position.x, p.pose.position.y] for p in truth], rec.pose[:, :2], atol=1e-5)
+    assert len(msgs["/ground_truth/path/segment_1"][-1][1].poses) == 150
     tf = msgs["/tf"][160][1].transforms
     assert [(t.header.frame_id, t.child_frame_id) for t in tf] == [("odom", "base_link"), ("world", "odom"),
                                                                   ("world", "ground_truth")]

@@ -177,7 +177,15 @@ def test_raw_mcap(tmp_path):
     counts = {}
     for topic, *_ in msgs:
         counts[topic] = counts.get(topic, 0) + 1
-    assert counts == {"/scan": 12, "/odom": 12, "/magnetic_field": 12, "/ground_truth/path": 12, "/tf": 12}
+    # the truth path restarts at the hijack (step 6) and is written at steps 0 and 10 (about 1 s) and at
+    # the end of each segment (5, 11)
+    assert counts == {"/scan": 12, "/odom": 12, "/magnetic_field": 12, "/ground_truth/pose": 12, "/tf": 12,
+                      "/ground_truth/path/segment_1": 2, "/ground_truth/path/segment_2": 2}
+    truth = [d for t, _, _, d in msgs if t.startswith("/ground_truth/path/")]
+    assert [len(d.poses) for d in truth] == [1, 6, 5, 6]
+    assert truth[3].poses[0].pose.position.x == pytest.approx(5.6, abs=1e-5)    # segment 2 starts at step 6
+    pose = [d for t, _, _, d in msgs if t == "/ground_truth/pose"][3]
+    assert (pose.header.frame_id, pose.pose.position.x) == ("world", pytest.approx(5.3, abs=1e-5))
     assert out.messages == counts
     mag = [d for t, _, _, d in msgs if t == "/magnetic_field"][2]
     assert mag.magnetic_field.x == pytest.approx(float(rec.mag[2, 0]) * 1e-6)   # uT -> tesla

@@ -82,8 +82,9 @@ are then most of it.
 **Raw file** (:func:`write_raw_mcap`, for ``convert --foxglove``): ``/scan`` (LaserScan),
 ``/odom`` (Odometry: dead-reckoned pose in ``odom``, twist = logged speed and turn rate),
 ``/magnetic_field`` (MagneticField in tesla when ``metadata["mag_unit"]`` is ``uT``/``nT``/``T``,
-else the raw sensor values, which the metadata record says), ``/ground_truth/path`` (Path in
-``world``) and ``/tf`` (``odom -> base_link``; with poses also ``world -> ground_truth`` and
+else the raw sensor values, which the metadata record says), ``/ground_truth/pose`` (PoseStamped
+in ``world``, every step with a pose), ``/ground_truth/path/segment_K`` (Path in ``world``, a new
+one after each hijack, at the map interval of :func:`default_map_every`) and ``/tf`` (``odom -> base_link``; with poses also ``world -> ground_truth`` and
 ``world -> odom`` anchoring each segment's odometry at its first true pose).
 """
 
@@ -463,6 +464,8 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
     truth = recording.pose.astype(np.float64) if recording.pose is not None else None
     scan_lo, scan_hi, scan_inc = _scan_geometry(recording)
     truth_path = cdr.PathEncoder("world")
+    path_every = default_map_every(recording)
+    segment = 1
     anchor = None
     with atomic_write(path, "wb") as fh:
         out = _Out(fh)
@@ -483,10 +486,16 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
                     anchor = _compose(tuple(truth[step]), _inverse(tuple(odom[step])))
                 if anchor is not None:
                     transforms.append((stamp, "world", "odom", anchor))
+                if recording.hijack[step] and step > 0 and len(truth_path):
+                    segment += 1                                # the robot was carried: a new path
+                    truth_path = cdr.PathEncoder("world")
                 if have:
                     transforms.append((stamp, "world", "ground_truth", tuple(truth[step])))
+                    out.write("/ground_truth/pose", "pose", stamp, cdr.pose_stamped(stamp, "world", truth[step]))
                     truth_path.append(stamp, truth[step])
-                out.write("/ground_truth/path", "path", stamp, truth_path.encode(stamp))
+                ends = step == recording.step_count - 1 or bool(recording.hijack[step + 1])
+                if len(truth_path) and (step % path_every == 0 or ends):
+                    out.write(f"/ground_truth/path/segment_{segment}", "path", stamp, truth_path.encode(stamp))
             out.write("/tf", "tf", stamp, cdr.tf_message(transforms))
             if progress is not None:
                 progress(step + 1, recording.step_count)
