@@ -71,7 +71,6 @@ def error_boundary(func: F) -> F:
 STDIO = "-"
 """A file argument that means standard input (read) or standard output (write)."""
 STDIN_NAME = "<stdin>"
-_SUFFIX = {"text": ".txt", "mcap": ".mcap", "carmen": ".log"}
 
 
 def is_stdio(path) -> bool:
@@ -92,6 +91,10 @@ def _named(tmp: Path, name: str) -> Iterator[None]:
         yield
     except MagslamError as exc:
         raise type(exc)(str(exc).replace(str(tmp), name)) from None
+    except OSError as exc:
+        if exc.filename is not None and os.fspath(exc.filename) == str(tmp):
+            exc.filename = name
+        raise
     finally:
         warnings.showwarning = shown
 
@@ -123,8 +126,11 @@ def output_path(path: Path, format: str | None) -> Iterator[Path]:
         return
     if format is None:
         raise MagslamError("-: writing to standard output needs --format (text, mcap or carmen)")
+    from magslam_warp.io import EXTENSIONS
+
+    suffix = next((ext for ext, name in EXTENSIONS.items() if name == format), "")
     with tempfile.TemporaryDirectory(prefix="magslam-warp-") as folder:
-        tmp = Path(folder) / f"stdout{_SUFFIX.get(format, '')}"
+        tmp = Path(folder) / f"stdout{suffix}"
         with _named(tmp, "<stdout>"):
             yield tmp
         with open(tmp, "rb") as fh:
