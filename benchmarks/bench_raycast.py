@@ -61,7 +61,7 @@ def load_occupancy_image(path: str | Path, threshold: float = 0.5) -> np.ndarray
         raise input_error(path, "map image not found")
     if path.suffix.lower() not in (".png", ".pgm"):
         raise input_error(path, f"unsupported map image type {path.suffix or '(none)'}; use .png or .pgm")
-    from magslam_warp.outputs.rosmap import read_map_image
+    from magslam_warp.writers.rosmap import read_map_image
 
     grey, _ = read_map_image(path)
     occ = grey < threshold

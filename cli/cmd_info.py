@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import error_boundary, input_path, shown_name
+from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
 
 def _text(summary: dict, path: str) -> str:
@@ -53,7 +54,6 @@ def register(app: typer.Typer) -> None:
                                    "(text); laser, motion (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
-        from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
         with input_path(file) as path:
             fmt = format or detect_format(path)

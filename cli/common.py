@@ -23,6 +23,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColum
 from rich.text import Text
 
 from magslam_warp.errors import RUNTIME_ERRNOS, MagslamError
+from magslam_warp.io import EXTENSIONS
 
 F = TypeVar("F", bound=Callable)
 
@@ -126,8 +127,6 @@ def output_path(path: Path, format: str | None) -> Iterator[Path]:
         return
     if format is None:
         raise MagslamError("-: writing to standard output needs --format (text, mcap or carmen)")
-    from magslam_warp.io import EXTENSIONS
-
     suffix = next((ext for ext, name in EXTENSIONS.items() if name == format), "")
     with tempfile.TemporaryDirectory(prefix="magslam-warp-") as folder:
         tmp = Path(folder) / f"stdout{suffix}"

@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 
 from magslam_warp import __version__
+from magslam_warp.cli import cmd_bench, cmd_convert, cmd_info, cmd_report, cmd_run, cmd_simulate, cmd_sweep
 from magslam_warp.errors import MagslamError
 from magslam_warp.warp_setup import quiet_warp
 
@@ -37,14 +38,8 @@ def _root(version: Annotated[bool, typer.Option("--version", callback=_show_vers
     """The options before the command (``--version``)."""
 
 
-def _register_all() -> None:
-    from magslam_warp.cli import (cmd_bench, cmd_convert, cmd_info, cmd_report, cmd_run,
-                                  cmd_simulate, cmd_sweep)
-    for module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_report, cmd_bench):
-        module.register(app)
-
-
-_register_all()
+for _module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_report, cmd_bench):
+    _module.register(app)
 
 
 def main(argv: list[str] | None = None) -> None:

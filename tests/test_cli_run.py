@@ -21,8 +21,8 @@ from typer.testing import CliRunner
 
 from magslam_warp.cli.main import app
 from magslam_warp.engine import FilterConfig, RunSpec, run_batch
-from magslam_warp.outputs.rosmap import logodds_to_trinary, read_ros_map
-from magslam_warp.outputs.tum import read_tum
+from magslam_warp.writers.rosmap import logodds_to_trinary, read_ros_map
+from magslam_warp.writers.tum import read_tum
 from run_fixtures import hijacked_recording
 
 PARTICLES, HIJACK_PARTICLES, RELOC = 20, 150, 10
@@ -292,7 +292,7 @@ def test_recording_without_poses_or_magnetometer(tmp_path):
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["modes"][0]["ate_m"] is None and summary["modes"][0]["hijacks"] == [] and summary["segments"] == []
     from magslam_warp.io import load_recording
-    from magslam_warp.outputs.foxglove import default_map_every
+    from magslam_warp.writers.foxglove import default_map_every
 
     messages = summary["viz"]["messages"]
     assert set(messages) == {"/tf", "/laser/map", "/laser/mag_map", "/laser/mag_grid", "/laser/particles",

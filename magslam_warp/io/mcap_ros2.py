@@ -38,7 +38,7 @@ How a :class:`Recording` is built:
   not evenly spaced, ``pose_kind``, ``mag_unit`` and the recording's metadata (``meta.<key>``).
 
 The reader streams: it walks the records once, decodes LaserScan / Odometry / MagneticField /
-TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.io.cdr` (a chunk's
+TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.ros2.cdr` (a chunk's
 messages of one channel in NumPy batches when they share a layout, else one by one; other
 encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers in blocks of
 preallocated arrays, the first sized from the summary's Statistics record (so the ranges of a
@@ -69,14 +69,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mcap.records import Schema
+from mcap.writer import CompressionType, Writer
+from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
-from magslam_warp.io import cdr
 from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
                                      interpolate, make_recording, motion_from_poses, parse_float)
-from magslam_warp.io.ros2_msgdefs import full_definition
-from magslam_warp.recording import Recording
+from magslam_warp.ros2 import cdr
+from magslam_warp.ros2.magnetic import tesla_per_unit, unit_per_tesla
+from magslam_warp.ros2.msgdefs import full_definition
+from magslam_warp.recording import Recording, wrap_angle
 
 MAGIC = b"\x89MCAP0\r\n"
 LASERSCAN = "sensor_msgs/msg/LaserScan"
@@ -613,8 +617,6 @@ class _McapIngest:
             self.generic = {}
         dec = self.generic.get(cid)
         if dec is None:
-            from mcap_ros2.decoder import DecoderFactory
-            from mcap.records import Schema
             try:
                 dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema, encoding=ch.schema_encoding,
                                                                  data=ch.schema_data))
@@ -787,13 +789,14 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     mag_unit = meta.get("mag_unit", "uT")
     if mag_cid is not None:
         table = _sorted(ingest.series[mag_cid].table())
-        mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap) * 1e6).astype(np.float32)
+        mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap)
+               * unit_per_tesla(mag_unit)).astype(np.float32)
     pose, pose_kind = None, None
     if truth_cid is not None and ingest.series[truth_cid].table().shape[0]:
         table = _sorted(ingest.series[truth_cid].table())
         yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
         pose = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time, angle_columns=(2,))
-        pose[:, 2] = np.where(np.isnan(pose[:, 2]), np.nan, (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        pose[:, 2] = wrap_angle(pose[:, 2])
         pose = pose.astype(np.float32)
         default_kind = "reference" if "reference" in topics[truth_cid].lower() else "ground_truth"
         pose_kind = meta.get("pose_kind", default_kind)
@@ -846,8 +849,6 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
         chunk_size: Target uncompressed chunk size [bytes].
         frame_id: Frame of the scans and the magnetometer.
     """
-    from mcap.writer import CompressionType, Writer
-
     rec = checked(recording, path)
     kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     if compression not in kinds:
@@ -869,8 +870,8 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
     for key, value in rec.metadata.items():
         if key not in ("source", "format", "scan_topic"):
             meta[f"meta.{key}"] = str(value)
-    fields = (float(angles[0]), float(angles[-1]), float(increment), 0.0,
-              float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0,
+    scan_time = float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0
+    fields = (float(angles[0]), float(angles[-1]), float(increment), scan_time,
               float(rec.range_min), float(rec.range_max))
     odom = rec.dead_reckoning(restart_at_hijack=False)
     ranges = rec.ranges
@@ -892,20 +893,17 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
         writer.add_metadata("magslam", meta)
         speed = rec.control[:, 1].astype(np.float64)
         turn = rec.control[:, 2].astype(np.float64)
-        mag = rec.mag.astype(np.float64) * 1e-6
+        mag = rec.mag.astype(np.float64) * tesla_per_unit(meta["mag_unit"])
         pose = None if rec.pose is None else rec.pose.astype(np.float64)
         for i, (sec, nsec) in enumerate(stamps):
-            ns = max(0, sec * 1_000_000_000 + nsec)
+            stamp = sec * 1_000_000_000 + nsec
+            ns = max(0, stamp)
             if hijack_ch is not None and rec.hijack[i]:
-                writer.add_message(hijack_ch, ns, cdr.encode_header(sec, nsec, "map"), ns, i)
-            writer.add_message(scan_ch, ns, cdr.encode_laserscan(sec, nsec, frame_id, fields, ranges[i]), ns, i)
-            x, y, yaw = odom[i]
-            writer.add_message(odom_ch, ns, cdr.encode_odometry(sec, nsec, "odom", "base_link", x, y, yaw,
-                                                                speed[i], turn[i]), ns, i)
+                writer.add_message(hijack_ch, ns, cdr.header(stamp, "map"), ns, i)
+            writer.add_message(scan_ch, ns, cdr.laser_scan(stamp, frame_id, *fields, ranges[i]), ns, i)
+            writer.add_message(odom_ch, ns, cdr.odometry(stamp, "odom", "base_link", odom[i], speed[i], turn[i]), ns, i)
             if mag_ch is not None:
-                writer.add_message(mag_ch, ns, cdr.encode_magnetic_field(sec, nsec, frame_id, *mag[i]), ns, i)
+                writer.add_message(mag_ch, ns, cdr.magnetic_field(stamp, frame_id, mag[i]), ns, i)
             if truth_ch is not None:
-                px, py, pyaw = pose[i]
-                writer.add_message(truth_ch, ns, cdr.encode_odometry(sec, nsec, "map", "base_link", px, py, pyaw,
-                                                                     0.0, 0.0), ns, i)
+                writer.add_message(truth_ch, ns, cdr.odometry(stamp, "map", "base_link", pose[i], 0.0, 0.0), ns, i)
         writer.finish()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-from magslam_warp.outputs.figures import MapPanel, ParticlePanel, _broken, figure_maps, figure_particles
+from magslam_warp.run.figures import MapPanel, ParticlePanel, _broken, figure_maps, figure_particles
 
 DPI = 120          # what outputs.run saves the figures at
 

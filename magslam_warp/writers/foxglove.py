@@ -1,7 +1,7 @@
 """MCAP files for Foxglove (and any ROS 2 tool): a run's SLAM over time, or a recording's raw sensors.
 
 Messages are ROS 2 types in CDR, each schema holding the full ``.msg`` definitions
-(:mod:`magslam_warp.outputs.rosmsg`), so Foxglove shows them without a ROS installation.
+(:mod:`magslam_warp.ros2.schemas`), so Foxglove shows them without a ROS installation.
 Time stamps are the recording's scan times (``Recording.time`` [s] as nanoseconds).
 
 **SLAM file** (:func:`write_viz_mcap`); each run gets a namespace ``NS`` (its label, or its mode
@@ -22,7 +22,7 @@ topic                               type                           content
                                                                    place the robot was carried from
                                                                    to where it was put down)
 ``/NS/map``                         nav_msgs/msg/OccupancyGrid     occupancy map as it grows (replayed,
-                                                                   see :mod:`~magslam_warp.outputs.replay`;
+                                                                   see :mod:`~magslam_warp.writers.replay`;
                                                                    0 free ... 100 occupied, -1 unknown)
 ``/NS/mag_map``                     nav_msgs/msg/OccupancyGrid     magnetic map for ROS tools: mean
                                                                    planar magnitude per cell scaled
@@ -40,7 +40,7 @@ topic                               type                           content
                                                                    resampling, every step, the uniform
                                                                    spread after a hijack and its
                                                                    collapse included (``clouds``, from
-                                                                   :func:`~magslam_warp.outputs.particles.run_with_particles`);
+                                                                   :func:`~magslam_warp.run.particles.run_with_particles`);
                                                                    without ``clouds`` only where the
                                                                    engine kept them
                                                                    (``RunResult.snapshots``: iteration
@@ -64,7 +64,7 @@ Frames: ``map`` is the SLAM frame (the robot starts at (0, 0, 0)); ``NS/odom`` i
 dead-reckoning frame (restarted at every hijack, as the odometry knows nothing of the move), so
 ``map -> NS/odom`` is the correction ``estimate * odometry^-1``. Reference poses are moved into
 the map frame by the rigid 2-D fit of the first run's estimate on its pre-hijack segment
-(:func:`magslam_warp.sweep.evaluate.rigid_fit`), the same alignment the evaluation uses.
+(:func:`magslam_warp.evaluation.metrics.rigid_fit`), the same alignment the evaluation uses.
 
 The maps and paths are the large messages (a path grows by a pose per step, so writing it at
 every step costs bytes quadratic in the steps; the occupancy map of a building is some 10^5
@@ -81,10 +81,10 @@ are then most of it.
 
 **Raw file** (:func:`write_raw_mcap`, for ``convert --foxglove``): ``/scan`` (LaserScan),
 ``/odom`` (Odometry: dead-reckoned pose in ``odom``, twist = logged speed and turn rate),
-``/magnetic_field`` (MagneticField in tesla when ``metadata["mag_unit"]`` is ``uT``/``nT``/``T``,
-else the raw sensor values, which the metadata record says), ``/ground_truth/pose`` (PoseStamped
-in ``world``, every step with a pose), ``/ground_truth/path/segment_K`` (Path in ``world``, a new
-one after each hijack, at the map interval of :func:`default_map_every`) and ``/tf`` (``odom -> base_link``; with poses also ``world -> ground_truth`` and
+``/magnetic_field`` (MagneticField in tesla, scaled by :mod:`magslam_warp.ros2.magnetic` as every
+writer scales it; an unknown unit as if microtesla, which the metadata record says), ``/ground_truth/pose`` (PoseStamped in
+``world``, every step with a pose), ``/ground_truth/path/segment_K`` (Path in ``world``, a new one after each
+hijack, at the interval of :func:`default_map_every`) and ``/tf`` (``odom -> base_link``; with poses also ``world -> ground_truth`` and
 ``world -> odom`` anchoring each segment's odometry at its first true pose).
 """
 
@@ -101,11 +101,13 @@ from mcap.writer import CompressionType, Writer
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, os_failure
-from magslam_warp.outputs import cdr
-from magslam_warp.outputs.align import reference_in_slam_frame, run_hijack_entries
-from magslam_warp.outputs.replay import MagneticReplay, OccupancyReplay, ReplayConfig
-from magslam_warp.outputs.rosmsg import schema_text
-from magslam_warp.recording import Recording, wrap_angle
+from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
+from magslam_warp.io import load_recording
+from magslam_warp.recording import Recording, integrate_arc, wrap_angle
+from magslam_warp.ros2 import cdr
+from magslam_warp.ros2.magnetic import is_tesla_unit, tesla_per_unit
+from magslam_warp.ros2.msgdefs import full_definition
+from magslam_warp.writers.replay import MagneticReplay, OccupancyReplay, ReplayConfig
 
 _TYPES = {
     "grid": "nav_msgs/msg/OccupancyGrid",
@@ -120,7 +122,6 @@ _TYPES = {
 }
 CHUNK_BYTES = 32 * 1024 * 1024
 """MCAP chunk size [bytes] of the written files (see the module docstring)."""
-_TESLA_PER_UNIT = {"T": 1.0, "uT": 1e-6, "nT": 1e-9, "G": 1e-4, "mG": 1e-7}
 MAP_PERIOD_S = 1.0
 """Default interval [s] of recording time between map (and path) messages: Cartographer's
 ``occupancy_grid_publish_period_sec`` (GMapping's ``map_update_interval`` is 5 s)."""
@@ -154,7 +155,7 @@ class _Out:
             name = _TYPES[kind]
             if name not in self._schemas:
                 self._schemas[name] = self.writer.register_schema(
-                    name=name, encoding="ros2msg", data=schema_text(name).encode())
+                    name=name, encoding="ros2msg", data=full_definition(name).encode())
             self._channels[topic] = self.writer.register_channel(
                 topic=topic, message_encoding="cdr", schema_id=self._schemas[name])
             self.counts[topic] = 0
@@ -246,8 +247,6 @@ def _mag_grid_cells(mean: np.ndarray, lo: float, hi: float) -> tuple[int, int, n
 
 def _odometry(recording: Recording, steps: np.ndarray, hijack_entries: Sequence[int]) -> np.ndarray:
     """Dead-reckoned poses along a schedule, restarted at (0, 0, 0) after each hijack."""
-    from magslam_warp.recording import integrate_arc
-
     out = np.empty((len(steps), 3))
     x = y = th = 0.0
     restart = set(int(h) for h in hijack_entries)
@@ -455,9 +454,9 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
         The message count per topic and the metadata record.
     """
     unit = recording.metadata.get("mag_unit", "")
-    scale = _TESLA_PER_UNIT.get(unit)
+    scale = tesla_per_unit(unit)
     metadata = {"mag_unit_in": unit or "sensor units",
-                "magnetic_field": "tesla" if scale is not None else "raw sensor values (unit unknown)",
+                "magnetic_field": "tesla" if is_tesla_unit(unit) else "sensor units x 1e-6 (unit unknown, as if uT)",
                 "beams_uniform": str(_uniform_beams(recording)).lower(),
                 "hijack_steps": ",".join(str(int(s)) for s in recording.hijack_steps)}
     odom = _odometry(recording, np.arange(recording.step_count), list(recording.hijack_steps))
@@ -476,7 +475,7 @@ def write_raw_mcap(path: str | os.PathLike, recording: Recording,
                 stamp, "base_link", scan_lo, scan_hi, scan_inc, dt, recording.range_min,
                 recording.range_max, recording.ranges[step]))
             out.write("/odom", "odom", stamp, cdr.odometry(stamp, "odom", "base_link", odom[step], speed, turn))
-            b = recording.mag[step].astype(np.float64) * (scale if scale is not None else 1.0)
+            b = recording.mag[step].astype(np.float64) * scale
             out.write("/magnetic_field", "mag", stamp, cdr.magnetic_field(stamp, "base_link", b))
             transforms = [(stamp, "odom", "base_link", tuple(odom[step]))]
             if truth is not None:
@@ -517,8 +516,6 @@ def convert_to_foxglove(src: str | os.PathLike, dst: str | os.PathLike, *, src_f
     Returns:
         The recording and what was written.
     """
-    from magslam_warp.io import load_recording
-
     if format not in (None, "mcap"):
         raise MagslamError(f"convert --foxglove writes MCAP; --format {format} does not go with it")
     if not os.fspath(dst).lower().endswith(".mcap"):
