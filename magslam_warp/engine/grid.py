@@ -117,8 +117,7 @@ def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, Gri
     height = int(math.ceil(mag_h * mag_cell / config.cell_size - 1e-9))
     if width * height > config.grid_max_cells:
         raise MagslamError(
-            f"{recording.metadata.get('source', '<recording>')}: the map would need {width} x {height} cells at "
-            f"{config.cell_size} m (odometry's reach plus grid_drift_ratio = {config.grid_drift_ratio:g} of the "
-            f"distance travelled), over grid_max_cells = {config.grid_max_cells}; raise cell_size or "
-            "grid_max_cells, or lower grid_drift_ratio")
+            f"the map would need {width} x {height} cells at {config.cell_size} m (odometry's reach plus "
+            f"grid_drift_ratio = {config.grid_drift_ratio:g} of the distance travelled), over grid_max_cells = "
+            f"{config.grid_max_cells}; raise cell_size or grid_max_cells, or lower grid_drift_ratio")
     return (GridSpec(ox, oy, config.cell_size, width, height), GridSpec(ox, oy, mag_cell, mag_w, mag_h))

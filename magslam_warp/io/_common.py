@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import stat
 import warnings
 import zlib
 from pathlib import Path
@@ -18,6 +19,37 @@ import numpy as np
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording, wrap_angle
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+SHOWN_CHARS = 40  # the most characters of a file's token that an error message repeats
+
+
+def shown(token: str) -> str:
+    """``repr`` of a token from a file for an error message, cut to SHOWN_CHARS characters."""
+    return repr(token) if len(token) <= SHOWN_CHARS else repr(token[:SHOWN_CHARS]) + f"... ({len(token)} characters)"
+
+
+def open_input(path: str | os.PathLike):
+    """Open an input file for binary reading; it must be a regular file.
+
+    A FIFO, a device or a folder is refused before it is opened (opening a FIFO blocks until
+    something writes to it).
+
+    Raises:
+        MagslamError: ``<file>: cannot read: ...`` or ``<file>: not a regular file (...)``.
+    """
+    try:
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode):
+            kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket or special file")
+            raise MagslamError(f"{os.fspath(path)}: not a regular file ({kind}); recordings are read from files")
+        return open(path, "rb", buffering=1 << 20)
+    except FileNotFoundError:
+        raise MagslamError(f"{os.fspath(path)}: no such file") from None
+    except OSError as exc:
+        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
 
 
 def format_float32(value) -> str:
@@ -216,6 +248,14 @@ def inner_suffix(path: str | os.PathLike) -> str:
     return p.suffix.lower()
 
 
+def gunzip_head(data: bytes, size: int) -> bytes:
+    """Up to ``size`` bytes inflated from the start of a gzip stream (b"" where it is corrupt)."""
+    try:
+        return zlib.decompressobj(wbits=16 + zlib.MAX_WBITS).decompress(data, size)
+    except zlib.error:
+        return b""
+
+
 def read_input_bytes(path: str | os.PathLike) -> bytes:
     """The bytes of an input file, gunzipped when it starts with the gzip magic.
 
@@ -227,10 +267,11 @@ def read_input_bytes(path: str | os.PathLike) -> bytes:
         MagslamError: ``<file>: cannot read: ...`` or ``<file>: gzip ...`` for a broken stream.
     """
     name = os.fspath(path)
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise MagslamError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    with open_input(path) as fh:          # a FIFO or a folder is refused before it is opened
+        try:
+            data = fh.read()
+        except OSError as exc:
+            raise MagslamError(f"{name}: cannot read: {exc.strerror or exc}") from None
     if not data.startswith(GZIP_MAGIC):
         return data
     if len(data) < 18:

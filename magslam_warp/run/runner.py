@@ -18,7 +18,8 @@ It then writes into the output folder (all files atomically):
 ``fig6_particles.png``          particles over the map at several iterations after the first
                                 hijack, one column per mode (snapshots kept by the engine)
 ``fig7_final_maps.png``         the final maps of the modes side by side (two or more modes)
-``summary.json``                per mode: pose errors after the hijacks, ATE, files written
+``summary.json``                per mode: pose errors after the hijacks, ATE, files written (by
+                                name in this folder, else by absolute path: a ``--viz`` file)
 ==============================  =============================================================
 
 ``<mode>`` is the mode with ``+`` written ``_`` (``laser_mag``). With poses in the recording,
@@ -30,6 +31,7 @@ defaults of :mod:`magslam_warp.evaluation.metrics`, which the sweep uses too).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -43,7 +45,7 @@ import numpy as np
 from magslam_warp.atomic import atomic_savefig, atomic_write_text
 from magslam_warp.engine import RunSpec, run_batch
 from magslam_warp.engine.runs import resolve_runs
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, in_file, os_failure
 from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.evaluation.metrics import (HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG, Thresholds,
                                              evaluate_hijacks)
@@ -80,7 +82,8 @@ class RunRequest:
         segments: Also map each segment between marked hijacks on its own (Fig. 5).
         figures: Write the PNG figures.
         viz: Foxglove MCAP to write (None: none).
-        viz_map_every: Map topics of the MCAP every this many steps.
+        viz_map_every: Map and path topics of the MCAP every this many steps (None: about one
+            per second of recording time, :func:`~magslam_warp.writers.foxglove.default_map_every`).
     """
 
     modes: tuple[str, ...] = PAPER_MODES
@@ -89,7 +92,7 @@ class RunRequest:
     segments: bool = True
     figures: bool = True
     viz: Path | None = None
-    viz_map_every: int = 1
+    viz_map_every: int | None = None
 
 
 @dataclass
@@ -114,17 +117,31 @@ class RunReport:
     device: str = ""
     viz: object = None          # McapSummary of the Foxglove file, when written
 
+    def summary(self) -> dict:
+        """What summary.json holds (JSON-safe: NaN/inf as null)."""
+        return _clean(self.to_json())
+
     def to_json(self) -> dict:
         return {
+            "out_dir": str(Path(self.out_dir).resolve()),
             "device": self.device,
             "filter_s": round(self.filter_s, 3),
             "modes": [{"mode": m.mode, "ate_m": m.ate_m, "hijacks": m.hijacks,
                        "steps": int(len(m.result.steps))} for m in self.modes],
             "segments": [{"label": s.spec.label, "steps": [int(s.steps[0]), int(s.steps[-1]) + 1]}
                          for s in self.segments],
-            "files": [p.name if p.parent == self.out_dir else str(p) for p in self.files],
-            **({"viz": {"messages": self.viz.messages}} if self.viz is not None else {}),
+            "files": [_listed(p, self.out_dir) for p in self.files],
+            **({"viz": {"path": str(Path(self.viz.path).resolve()), "messages": self.viz.messages,
+                        "map_every": int(self.viz.metadata.get("map_every", 0))}}
+               if self.viz is not None else {}),
         }
+
+
+def _listed(path: Path, out_dir: Path) -> str:
+    """How summary.json lists a file: its name inside the run folder, else its absolute path (a
+    path relative to the working directory would read as one inside the run folder)."""
+    path = Path(path).resolve()
+    return path.name if path.parent == Path(out_dir).resolve() else str(path)
 
 
 def _specs(recording: Recording, request: RunRequest, RunSpec) -> tuple[list, list]:
@@ -212,14 +229,24 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
             raise MagslamError(f"{source}: mode {mode} needs magnetometer readings (Bx, By); the recording has none")
     if request.viz is not None and Path(request.viz).suffix.lower() != ".mcap":
         raise MagslamError(f"{request.viz}: the Foxglove file must end in .mcap")
-    if request.viz_map_every < 1:
+    if request.viz_map_every is not None and request.viz_map_every < 1:
         raise MagslamError(f"run: the map interval of the Foxglove file must be >= 1 step, got {request.viz_map_every}")
     out = Path(out_dir)
-    _writing(out, lambda: out.mkdir(parents=True, exist_ok=True))
-    specs, segment_specs = _specs(recording, request, RunSpec)
-    t0 = time.perf_counter()
-    mode_results, segment_results, clouds = _run_filter(recording, config, specs, segment_specs, request, progress)
-    filter_s = time.perf_counter() - t0
+    made = [p for p in (out, *out.parents) if not p.exists()]   # innermost first
+    _writing(out, lambda: out.mkdir(parents=True, exist_ok=True))   # fail before the filter runs
+    try:
+        specs, segment_specs = _specs(recording, request, RunSpec)
+        t0 = time.perf_counter()
+        mode_results, segment_results, clouds = _run_filter(recording, config, specs, segment_specs, request,
+                                                            progress)
+        filter_s = time.perf_counter() - t0
+    except BaseException as exc:
+        for folder in made:            # a failed run leaves no empty output folder behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        if isinstance(exc, MagslamError):
+            raise in_file(source, exc) from None   # "run.txt: the map would need ..."
+        raise
     reloc_iterations = int(getattr(config, "reloc_iterations", 0))
     replay_config = ReplayConfig.from_filter_config(config)
     files: list[Path] = []
@@ -248,8 +275,8 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
         files.append(Path(request.viz))
     report = RunReport(out, reports, segment_results, files, filter_s, device=str(request.device),
                        viz=viz)
-    atomic_write_text(out / "summary.json", json.dumps(_clean(report.to_json()), indent=2) + "\n")
-    report.files.append(out / "summary.json")
+    report.files.append(out / "summary.json")          # listed in itself, so that it is what --json prints
+    atomic_write_text(out / "summary.json", json.dumps(report.summary(), indent=2) + "\n")
     return report
 
 
@@ -276,11 +303,12 @@ def _run_filter(recording: Recording, config, specs: list, segment_specs: list, 
 
 
 def _writing(path, write):
-    """Call ``write()``; an OS error (no such folder, no permission, disk full) -> one-line MagslamError."""
+    """Call ``write()``; an OS error -> one line naming the file (no such folder, no permission: bad
+    input; disk full: a runtime failure)."""
     try:
         return write()
     except OSError as exc:
-        raise MagslamError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        raise os_failure(path, exc) from None
 
 
 def _write_figures(recording: Recording, out: Path, reports: list[ModeReport], segments: list,
@@ -291,7 +319,8 @@ def _write_figures(recording: Recording, out: Path, reports: list[ModeReport], s
         r = rep.result
         reference = reference_in_slam_frame(recording, r)
         panel = MapPanel(f"{mode_label(rep.mode)}: final map", r.occupancy, r.grid, trajectory=r.trajectory,
-                         reference=None if reference is None else reference[np.asarray(r.steps)])
+                         reference=None if reference is None else reference[np.asarray(r.steps)],
+                         breaks=tuple(run_hijack_entries(recording, r)))
         panels.append(panel)
         path = out / f"map_{mode_tag(rep.mode)}.png"
         _save(figure_maps([panel]), path)

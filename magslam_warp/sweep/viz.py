@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Callable
 
 from magslam_warp.engine import RunSpec
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.run.particles import run_with_particles
 from magslam_warp.sweep.runner import default_loader
 from magslam_warp.writers.foxglove import write_viz_mcap
@@ -134,7 +134,7 @@ def write_sweep_viz(result, config, selector: str, *, load: Callable | None = No
                     "sweep": str(result.out_dir), "recording": v.plan.source.path, "run_ids": ",".join(v.run_ids),
                     "seed": str(v.run.seed)})
             except OSError as exc:
-                raise MagslamError(f"{path}: cannot write ({exc.strerror or exc})") from None
+                raise os_failure(path, exc) from None
             written.append(path)
             if progress is not None:
                 progress(len(written), len(chosen))
