@@ -161,7 +161,7 @@ def register(app: typer.Typer) -> None:
                 rec, pose = rec.slice(0, steps), pose[:steps]
             if any(c.name == name for c in cases):
                 name = f"{name}-{k}"
-            cases.append(AccuracyCase(name, rec, pose, assoc))
+            cases.append(AccuracyCase(name, rec, pose, assoc, source=str(log)))
 
         def progress(run):
             typer.echo(f"eval: {run.name} seed {run.seed}: ATE {run.ate.rmse_m:.3f} m in {run.wall_s:.1f} s, "

@@ -151,6 +151,14 @@ def test_eval_bad_options_are_one_line(small_log, extra, message):
                                                   .split(message, 1)[1]]
 
 
+def test_eval_failure_inside_a_run_names_the_file(small_log):
+    result = runner.invoke(app, ["eval", str(small_log), "--seeds", "1", "--device", "cpu", "--set",
+                                 "grid_max_cells=100"])
+    assert result.exit_code == 2
+    assert result.output.strip().startswith(f"magslam-warp: error: {small_log}: the map would need ")
+    assert len(result.output.strip().splitlines()) == 1
+
+
 def test_eval_without_reference_names_what_it_looked_for(tmp_path):
     log = tmp_path / "lone.log"
     log.write_text(flaser(1.0, 0, 0, 0) + "\n" + flaser(2.0, 0.1, 0, 0) + "\n")

@@ -116,12 +116,21 @@ class AccuracyRun:
 
 @dataclass(frozen=True)
 class AccuracyCase:
-    """A recording to measure, with its reference poses (one row per step, NaN where none)."""
+    """A recording to measure, with its reference poses (one row per step, NaN where none).
+
+    Attributes:
+        name: Short name for the tables (``csail`` for ``csail_raw.log.gz``).
+        recording: The recording.
+        reference: Reference poses (x, y, yaw) per step, shape (steps, 3), NaN where none.
+        association: How the references were matched to the scans (shown in the table).
+        source: The recording's file, named in errors.
+    """
 
     name: str
     recording: Recording
     reference: np.ndarray
     association: str = "index"
+    source: str = ""
 
 
 @dataclass
@@ -198,11 +207,15 @@ def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: li
     context = multiprocessing.get_context("spawn")
     for case in cases:
         for seed in seeds:
-            if isolate:
-                with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
-                    out = pool.submit(_one_run, case.recording, case.reference, config, seed, mode, device).result()
-            else:
-                out = _one_run(case.recording, case.reference, config, seed, mode, device)
+            try:
+                if isolate:
+                    with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+                        out = pool.submit(_one_run, case.recording, case.reference, config, seed, mode,
+                                          device).result()
+                else:
+                    out = _one_run(case.recording, case.reference, config, seed, mode, device)
+            except MagslamError as exc:
+                raise MagslamError(f"{case.source or case.name}: {exc}") from None
             traj, wall, rss, dev_peak, dev, outside = out
             run = AccuracyRun(case.name, seed, mode, case.recording.step_count,
                               absolute_trajectory_error(traj, case.reference), wall, rss, dev_peak, dev, outside,
