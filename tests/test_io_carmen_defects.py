@@ -15,8 +15,8 @@ import pytest
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import detect_format, load_recording, summarize
-from magslam_warp.io.carmen import (clock_period_from_motion, find_no_return, read_carmen, repair_stamps,
-                                    scan_geometry)
+from magslam_warp.io.carmen import read_carmen
+from magslam_warp.io.carmen_repairs import clock_period_from_motion, find_no_return, repair_stamps, scan_geometry
 
 HOST = "nohost 0.0"
 

@@ -1,0 +1,212 @@
+"""Policies for the defects of real CARMEN logs: pure functions, one per decision.
+
+:func:`scan_geometry` reads a field of view and a resolution of unknown units against the beam
+count; :func:`find_no_return` finds a sensor's no-return value as a spike at the readings'
+maximum; :func:`repair_stamps` moves stamps that go backwards or stall; and
+:func:`clock_period_from_motion` derives a clock's period from the robot's velocity limits
+where the stamps have no resolution. :mod:`magslam_warp.io.carmen` applies them and reports each
+repair; docs/FORMATS.md gives the policies with the numbers of the public logs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.io._common import linspace_angles
+from magslam_warp.recording import wrap_angle
+
+CLOCK_QUANTILE = 95.0
+"""The derived clock's period lets the robot reach its velocity limit in this percentile of its moves."""
+
+
+def carmen_guess_angles(count: int) -> np.ndarray:
+    """CARMEN's beam angles [rad] for an old-style FLASER with ``count`` readings."""
+    fov = {181: np.pi, 180: np.pi / 180 * 179, 361: np.pi, 360: np.pi / 180 * 179.5,
+           401: np.pi / 180 * 100, 400: np.pi / 100 * 99.75}.get(count, np.pi)
+    inc = {181: np.pi / 180, 180: np.pi / 180, 361: np.pi / 360, 360: np.pi / 360,
+           401: np.pi / 720, 400: np.pi / 720}.get(count, fov / (count - 1))
+    return (-np.pi / 2 + inc * np.arange(count)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class ScanGeometry:
+    """Beam angles from a field of view and a resolution, and how their units were read.
+
+    Attributes:
+        angles: Beam angles [rad], float32.
+        fov: Field of view [rad] (NaN when not given).
+        increment: Angle between beams [rad].
+        fov_unit: ``"deg"``, ``"rad"`` or None (not given).
+        res_unit: Likewise for the resolution.
+        mismatch: True when both were given and (beams - 1) x resolution is not the field of
+            view within one beam.
+    """
+
+    angles: np.ndarray
+    fov: float
+    increment: float
+    fov_unit: str | None
+    res_unit: str | None
+    mismatch: bool
+
+
+def scan_geometry(beams: int, fov: float | None, resolution: float | None) -> ScanGeometry:
+    """Beam angles for ``beams`` readings from a field of view and/or resolution of unknown units.
+
+    CARMEN's ``carmen.ini`` gives both in degrees (``laser_front_laser_fov 180``,
+    ``laser_front_laser_resolution 0.5``), but logs also carry the field of view in radians
+    (``3.14159``). Each reading is tried in both units and the pair for which (beams - 1) x
+    resolution matches the field of view within one beam wins, degrees first. Alone, a field of
+    view up to 2 pi is radians (a scanner of a few degrees with hundreds of beams does not exist)
+    and a resolution is degrees unless that makes the scan narrower than 10 deg. The scan starts
+    at -fov / 2 (CARMEN's convention, so 180 beams at 1 deg span -90..89 deg); without a field of
+    view it follows CARMEN's guess for the beam count when that has the same resolution, else it
+    is centred on the forward axis; when the two disagree it is centred at the resolution.
+
+    Raises:
+        MagslamError: A value that is not positive, or a scan wider than 360 deg.
+    """
+    for label, value in (("field of view", fov), ("resolution", resolution)):
+        if value is not None and not value > 0:
+            raise MagslamError(f"the laser {label} must be > 0, got {value:g}")
+    span = beams - 1
+    fov_options = [] if fov is None else [("deg", np.radians(fov))] + ([("rad", fov)] if fov <= 2 * np.pi + 1e-3
+                                                                        else [])
+    res_options = [] if resolution is None else [("deg", np.radians(resolution))] + (
+        [("rad", resolution)] if resolution * span <= 2 * np.pi + 1e-3 else [])
+    if fov_options and res_options:
+        best = None
+        for fu, fv in fov_options:
+            for ru, rv in res_options:
+                miss = abs(span * rv - fv)
+                if best is None or miss < best[0] - 1e-12:
+                    best = (miss, fu, fv, ru, rv)
+        miss, fov_unit, f, res_unit, inc = best
+        mismatch = miss > inc * (1 + 1e-6) + 1e-9
+        if mismatch:
+            fov_unit, f, res_unit, inc = "deg", np.radians(fov), "deg", np.radians(resolution)
+            angles = (inc * (np.arange(beams) - span / 2)).astype(np.float32)
+        else:
+            angles = (-f / 2 + inc * np.arange(beams)).astype(np.float32)
+    elif fov_options:
+        fov_unit, f = fov_options[-1]
+        res_unit, inc, mismatch = None, f / span, False
+        angles = linspace_angles(-f / 2, f / 2, beams)
+    else:
+        res_unit, inc = res_options[0]
+        if np.degrees(inc) * span < 10.0 and len(res_options) > 1:   # no scanner of 100s of beams spans < 10 deg
+            res_unit, inc = res_options[1]
+        fov_unit, f, mismatch = None, float("nan"), False
+        guess = carmen_guess_angles(beams)
+        if abs(float(guess[1]) - float(guess[0]) - inc) <= 1e-6:
+            angles = guess                       # CARMEN's own layout for this beam count (180 beams: -90..89 deg)
+        else:
+            angles = (inc * (np.arange(beams) - span / 2)).astype(np.float32)
+    if inc * span > 2 * np.pi + 1e-3:
+        raise MagslamError(f"{beams} beams at {np.degrees(inc):g} deg span {np.degrees(inc * span):.1f} deg, over 360")
+    return ScanGeometry(angles, float(f), float(inc), fov_unit, res_unit, bool(mismatch))
+
+
+@dataclass(frozen=True)
+class NoReturnSpike:
+    """A cluster of readings at the scans' maximum that marks the sensor's no-return value.
+
+    Attributes:
+        threshold: Smallest reading of the cluster [m]: readings at or above it are no-returns.
+        low: Same as ``threshold`` [m].
+        high: Largest reading [m].
+        count: Readings in the cluster.
+        fraction: ``count`` over all finite readings.
+        gap_from: Lower end of the empty band below the cluster [m].
+    """
+
+    threshold: float
+    low: float
+    high: float
+    count: int
+    fraction: float
+    gap_from: float
+
+
+SPIKE_WIDTH = 0.01
+"""A no-return cluster spans at most this fraction of its value (51.05-51.10 m; 81.87-81.91 m)."""
+SPIKE_GAP = 0.1
+"""... and no reading lies within this fraction below it (a sensor's far returns thin out gradually)."""
+SPIKE_MIN_COUNT = 10
+"""... and it holds at least this many readings (one far wall seen a few times is not a spike)."""
+
+
+def find_no_return(ranges: np.ndarray) -> NoReturnSpike | None:
+    """The no-return value of a laser from its readings alone, or None.
+
+    A scanner reports "nothing within reach" as one fixed maximum (SICK LMS: 81.91 m in cm mode;
+    others 50, 51.05, 81.87 ...). In the data that is a spike: many readings packed within
+    :data:`SPIKE_WIDTH` of the overall maximum, with an empty band of :data:`SPIKE_GAP` below it,
+    holding at least :data:`SPIKE_MIN_COUNT` readings but under half of all (a scan of one constant
+    range is not a no-return).
+    """
+    flat = np.asarray(ranges, dtype=np.float64).ravel()
+    flat = flat[np.isfinite(flat) & (flat > 0)]
+    if flat.size == 0:
+        return None
+    top = float(flat.max())
+    low_edge = top * (1 - SPIKE_WIDTH)
+    cluster = flat[flat >= low_edge]
+    below = flat[flat < low_edge]
+    low = float(cluster.min())
+    gap_from = low * (1 - SPIKE_GAP)
+    if cluster.size < SPIKE_MIN_COUNT or cluster.size * 2 >= flat.size or below.size == 0:
+        return None
+    if float(below.max()) >= gap_from:
+        return None
+    return NoReturnSpike(float(np.float32(low)), float(np.float32(low)), float(np.float32(top)), int(cluster.size),
+                         cluster.size / flat.size, round(gap_from, 3))
+
+
+def repair_stamps(stamps: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Stamps with each bad one (``bad[i - 1]`` flags ``stamps[i]``) set just after its predecessor.
+
+    A run of bad stamps is spread evenly between the last good stamp before it and the first
+    stamp after it that is later than that one; a run at the end continues at the median good
+    step. Good stamps are kept exactly.
+    """
+    t = np.asarray(stamps, dtype=np.float64).copy()
+    steps = np.diff(t)
+    good = steps[(steps > 0) & ~bad]
+    nominal = float(np.median(good)) if good.size else 1.0
+    n = t.size
+    i = 1
+    while i < n:
+        if not bad[i - 1]:
+            i += 1
+            continue
+        prev = t[i - 1]
+        j = i
+        while j < n and (bad[j - 1] or t[j] <= prev):
+            j += 1
+        count = j - i
+        step = (t[j] - prev) / (count + 1) if j < n else nominal
+        t[i:j] = prev + step * np.arange(1, count + 1)
+        i = j
+    return t
+
+
+def clock_period_from_motion(poses: np.ndarray, max_speed: float, max_turn_rate: float) -> float:
+    """Seconds per sample of a pose stream whose stamps are lost, from the robot's velocity limits.
+
+    Each move between consecutive samples needs at least ``distance / max_speed`` and
+    ``|yaw change| / max_turn_rate``; the period is the :data:`CLOCK_QUANTILE` percentile of that
+    over the moves (the robot drives at its limit in its fastest few percent of moves, and a
+    percentile rather than the maximum ignores a gap in the stream). 1 s when nothing moves.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    if p.shape[0] < 2:
+        return 1.0
+    dist = np.hypot(*np.diff(p[:, :2], axis=0).T)
+    turn = np.abs(wrap_angle(np.diff(p[:, 2])))
+    need = np.maximum(dist / max_speed, turn / max_turn_rate)
+    need = need[np.isfinite(need) & (need > 0)]
+    return float(np.percentile(need, CLOCK_QUANTILE)) if need.size else 1.0
