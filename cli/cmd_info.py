@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import error_boundary, input_path, shown_name
 from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
 
@@ -33,6 +33,18 @@ def _text(summary: dict, path: str) -> str:
         ("extent", f"x {e['x_min']:.2f} .. {e['x_max']:.2f} m, y {e['y_min']:.2f} .. {e['y_max']:.2f} m "
                    f"({s['path_source']})"),
     ]
+    if s.get("time_source"):
+        rows.append(("time", s["time_source"]))
+    if s.get("no_return_source"):
+        rows.append(("no return from", s["no_return_source"]))
+    if s.get("pose_source"):
+        rows.append(("poses", s["pose_source"]))
+    if s.get("laser_offset_m"):
+        side = "ahead of" if s["laser_offset_m"] > 0 else "behind"
+        rows.append(("laser offset", f"{abs(s['laser_offset_m']):g} m {side} the robot centre (rays are cast from "
+                                     "the centre)"))
+    for k, line in enumerate(s.get("repairs") or []):
+        rows.append(("repaired" if k == 0 else "", line))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -43,22 +55,24 @@ def register(app: typer.Typer) -> None:
     @app.command("info")
     @error_boundary
     def info(
-        file: Annotated[Path, typer.Argument(help="Recording: .txt/.mslog text log, .mcap, .log/.clf CARMEN.")],
+        file: Annotated[Path, typer.Argument(help="Recording: .txt/.mslog text log, .mcap, .log/.clf CARMEN; "
+                                                  "- reads standard input (format from --format or the bytes).")],
         format: Annotated[Optional[str], typer.Option("--format", help="Input format (text, mcap, carmen); "
                                                       "default: from the extension or the content.")] = None,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
         option: Annotated[Optional[list[str]], typer.Option(
             "--option", "-o", help="Reader option KEY=VALUE, repeatable: scan_topic, odom_topic, mag_topic, "
                                    "truth_topic, hijack_topic, motion, mag_max_gap (MCAP); short_scans=pad "
-                                   "(text); laser, motion (CARMEN).")] = None,
+                                   "(text); laser, motion, time=repair|strict, clock_period (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
 
-        fmt = format or detect_format(file)
-        options = parse_reader_options(fmt, option or [])
-        rec = load_recording(file, format=fmt, **options)     # warnings: one line each, via error_boundary
+        with input_path(file) as path:
+            fmt = format or detect_format(path)
+            options = parse_reader_options(fmt, option or [])
+            rec = load_recording(path, format=fmt, **options)     # warnings: one line each, via error_boundary
         summary = summarize(rec, format=fmt)
         if as_json:
-            typer.echo(json.dumps({"file": str(file), **summary}, indent=2, sort_keys=True))
+            typer.echo(json.dumps({"file": shown_name(file), **summary}, indent=2, sort_keys=True))
         else:
-            typer.echo(_text(summary, str(file)))
+            typer.echo(_text(summary, shown_name(file)))

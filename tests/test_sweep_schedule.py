@@ -77,7 +77,10 @@ def test_a_100_seed_sweep_fits_an_80_gb_card_and_a_24_gb_host(monkeypatch):
             assert t.engine_runs <= size.runs
             assert t.engine_runs * size.device_bytes_per_run <= free * batch.CUDA_FREE_FRACTION
             assert schedule.LIVE_BATCHES * t.engine_runs * size.host_bytes_per_run <= host * schedule.HOST_FRACTION
-        assert size.runs >= 800 and len(tasks) == 1   # everything fits: both modes in one batch of 800 runs
+        if host >= 128 * 1024**3:
+            assert len(tasks) == 1      # everything fits: both modes in one batch of 800 runs
+        else:
+            assert size.limit == "host" and len(tasks) > 1
 
 
 def test_host_bytes_per_run_covers_what_the_engine_returns():

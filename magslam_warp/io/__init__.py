@@ -7,7 +7,8 @@ One module per format, each with ``read_<format>(path, **options) -> Recording``
     save_recording(rec, "run.txt")                     # atomic: temp file + rename
     convert_file("run.clf", "run.mcap")                # load + save, returns the Recording
 
-Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN. Anything
+Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN (also gzipped,
+``.log.gz``, as public logs are published). Anything
 else is sniffed: the MCAP magic bytes, then CARMEN message names (FLASER, ROBOTLASER1, ODOM,
 PARAM, ...), then the text log's ``Laser`` / ``CTRMAG`` keywords.
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Callable
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.io._common import GZIP_MAGIC, gunzip_head, inner_suffix, is_gzip_name, open_input
 from magslam_warp.io.carmen import read_carmen, write_carmen
 from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
 from magslam_warp.io.summary import summarize
@@ -31,6 +33,8 @@ from magslam_warp.recording import Recording
 FORMATS = ("text", "mcap", "carmen")
 _LABELS = {"text": "the text log", "mcap": "MCAP", "carmen": "CARMEN"}
 EXTENSIONS = {".txt": "text", ".mslog": "text", ".mcap": "mcap", ".log": "carmen", ".clf": "carmen"}
+GZIP_FORMATS = ("carmen",)
+"""Formats read gzipped (``NAME.log.gz``, as the Radish logs are published)."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen}
 _WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
@@ -39,7 +43,7 @@ _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|R
 _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
-           "reader_options", "parse_reader_options", "dropped_fields",
+           "reader_options", "parse_reader_options", "dropped_fields", "refuse_same_file",
            "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen"]
 
 
@@ -50,7 +54,10 @@ def _check_format(format: str) -> str:
 
 
 def format_from_extension(path: str | os.PathLike) -> str | None:
-    """The format that the file name's extension names, or None."""
+    """The format that the file name's extension names (``run.log.gz`` names CARMEN), or None."""
+    if is_gzip_name(path):
+        fmt = EXTENSIONS.get(inner_suffix(path))
+        return fmt if fmt in GZIP_FORMATS else None
     return EXTENSIONS.get(Path(path).suffix.lower())
 
 
@@ -60,14 +67,19 @@ def detect_format(path: str | os.PathLike) -> str:
     Raises:
         MagslamError: The file cannot be read or looks like none of the formats.
     """
-    by_ext = format_from_extension(path)
-    if by_ext is not None:
-        return by_ext
-    try:
-        with open(path, "rb") as fh:
+    with open_input(path) as fh:  # a FIFO or a folder is refused before it is opened
+        by_ext = format_from_extension(path)
+        if by_ext is not None:
+            return by_ext
+        try:
             head = fh.read(65536)
-    except OSError as exc:
-        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+        except OSError as exc:
+            raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    if head.startswith(GZIP_MAGIC):
+        if _CARMEN_LINE.search(gunzip_head(head, 65536)):
+            return "carmen"
+        raise MagslamError(f"{os.fspath(path)}: a gzip file that holds no CARMEN log (only CARMEN logs "
+                           "are read gzipped)")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
     if _CARMEN_LINE.search(head):
@@ -89,8 +101,9 @@ def load_recording(path: str | os.PathLike, *, format: str | None = None, **opti
     Raises:
         MagslamError: ``<file>:<place>: <what was expected>`` for malformed input.
     """
-    if not Path(path).is_file():
+    if not os.path.lexists(path):
         raise MagslamError(f"{os.fspath(path)}: no such file")
+    open_input(path).close()  # a regular file, readable (a FIFO would block the reader)
     fmt = detect_format(path) if format is None else _check_format(format)
     known = reader_options(fmt)
     unknown = sorted(set(options) - set(known))
@@ -146,18 +159,35 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     """What of ``recording`` a file in ``format`` cannot hold (empty when nothing is lost).
 
     MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
-    read: the stamps hold only differences); CARMEN also has no magnetometer.
+    read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
+    carries a laser offset.
     """
     fmt = _check_format(format)
     lost = []
     if fmt == "carmen" and recording.has_mag:
         lost.append("magnetometer")
+    if fmt in ("text", "mcap") and recording.laser_offset:
+        lost.append("laser offset")
     if fmt in ("mcap", "carmen"):
         if recording.has_compass:
             lost.append("compass")
         if recording.step_count and recording.control[0, 0] != 0:
             lost.append("dt[0]")
     return lost
+
+
+def refuse_same_file(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Refuse an output that is the input itself (the same path, a symbolic or a hard link to it).
+
+    Raises:
+        MagslamError: ``<dst>: is the input <src>; write the output to another file``.
+    """
+    try:
+        same = os.path.exists(dst) and os.path.samefile(src, dst)
+    except OSError:
+        same = False
+    if same or (not os.path.exists(dst) and os.path.abspath(src) == os.path.abspath(dst)):
+        raise MagslamError(f"{os.fspath(dst)}: is the input {os.fspath(src)}; write the output to another file")
 
 
 def convert_file(src: str | os.PathLike, dst: str | os.PathLike, *, format: str | None = None,
@@ -171,6 +201,7 @@ def convert_file(src: str | os.PathLike, dst: str | os.PathLike, *, format: str 
     Other outputs (for example a raw-sensor Foxglove MCAP) can be written from the returned
     recording by the caller.
     """
+    refuse_same_file(src, dst)
     rec = load_recording(src, format=src_format, **options)
     save_recording(rec, dst, format=format)
     fmt = format_from_extension(dst) if format is None else format
