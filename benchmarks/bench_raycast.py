@@ -469,7 +469,8 @@ def run_raycast(image: str | Path = DEFAULT_MAP, *, resolution: float = 0.05, ra
             for mode in TRANSFER_MODES if cuda else TRANSFER_MODES[:1]:
                 rate, got = _time_transfers(mode, launch_fn, grid, common, host, dev, max(repeats, 20 if cuda else 3))
                 if not np.array_equal(got, want[:len(host)]):
-                    raise RuntimeError(f"{best.method} with {mode} transfers: ranges differ from the device-only launch")
+                    raise RuntimeError(f"{best.method} with {mode} transfers: ranges differ from the device-only "
+                                       "launch")
                 result.transfers.append(TransferRow(best.method, len(host), mode, rate))
     return result
 

@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> None:
             stores.append(out)
             same = "-" if len(stores) == 1 else "{} of {}".format(*same_records(stores[0], out))
             rows.append([batch, overlap, f"{res['wall_s']:.1f}", f"{res['engine_s']:.1f}", f"{res['evaluate_s']:.1f}",
-                         f"{res['wall_s'] - res['engine_s']:.1f}", f"{res['tasks']} ({res['runs_min']}-{res['runs_max']} runs)",
+                         f"{res['wall_s'] - res['engine_s']:.1f}",
+                         f"{res['tasks']} ({res['runs_min']}-{res['runs_max']} runs)",
                          f"{res['records'] / res['wall_s']:.1f}", same])
     table = format_table(["batch runs", "overlap", "wall [s]", "engine [s]", "evaluation [s]", "wall - engine [s]",
                           "batches (runs each)", "records/s", "records identical to the first"], rows)

@@ -287,7 +287,8 @@ def cast_rays_marched_kernel(field: wp.array(dtype=wp.uint8), width: int, height
     i = wp.tid()
     q = queries[i]
     inv = 1.0 / cell_size
-    t = cast_ray_marched(field, width, height, tiles_x, tiled, square, layer_cells, (q[0] - origin_x) * inv, (q[1] - origin_y) * inv,
+    t = cast_ray_marched(field, width, height, tiles_x, tiled, square, layer_cells, (q[0] - origin_x) * inv,
+                         (q[1] - origin_y) * inv,
                          wp.cos(q[2]), wp.sin(q[2]), max_range * inv)
     ranges[i] = t * cell_size
 
@@ -489,7 +490,8 @@ def launch_cast_rays_persistent(field, queries, ranges, *, width: int, height: i
     threads = max(1, min(int(threads), n))
     layer_cells = int(field.shape[0]) // 4 if quadrants else 0
     wp.launch(cast_rays_persistent_kernel, dim=threads, device=device, block_dim=block_dim,
-              inputs=[field, int(width), int(height), layer_cells, float(origin_x), float(origin_y), float(cell_size), queries,
+              inputs=[field, int(width), int(height), layer_cells, float(origin_x), float(origin_y), float(cell_size),
+                      queries,
                       float(max_range), int(threads), ranges])
 
 

@@ -83,8 +83,8 @@ def test_march_matches_the_crossing_sort_reference_from_inside_and_outside_the_g
     y = ORIGIN[1] + rng.uniform(-3.0, h + 3.0, 800) * CELL
     q = np.stack([x, y, rng.uniform(-np.pi, np.pi, 800)], -1).astype(np.float32)
     out = wp.zeros(len(q), dtype=wp.float32, device=device)
-    rv.launch_cast_rays_marched(wp.array(flat, dtype=wp.uint8, device=device), wp.array(q, dtype=wp.vec3, device=device),
-                                out, width=w, height=h, tiled=tiled, origin_x=ORIGIN[0], origin_y=ORIGIN[1],
+    rv.launch_cast_rays_marched(wp.array(flat, dtype=wp.uint8, device=device),
+                                wp.array(q, dtype=wp.vec3, device=device), out, width=w, height=h, tiled=tiled, origin_x=ORIGIN[0], origin_y=ORIGIN[1],
                                 cell_size=CELL, max_range=4.0, device=device, square=square, quadrants=quadrants)
     got = out.numpy().astype(np.float64)
     max_cells = float(np.float32(4.0) / np.float32(CELL))

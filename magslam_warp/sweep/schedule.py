@@ -1,6 +1,6 @@
 """How many engine runs go into one sweep batch: as many as the device and the host hold.
 
-A batch is one :func:`magslam_warp.engine.run_batch` call (one recording, one mode, many seeds).
+A batch is one :func:`magslam_warp.engine.run_batch` call (one recording; its modes and seeds).
 Bigger batches fill the GPU: a step of 64 runs x 200 particles is latency, not work (the filter
 step costs about the same from 1 to 100 runs, BENCHMARKS.md), so the sweep packs as many runs as
 memory allows instead of a fixed count. Two budgets bound a batch:

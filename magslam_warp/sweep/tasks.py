@@ -1,10 +1,12 @@
 """Sweep tasks: one engine batch each, and the pure function that runs and evaluates one.
 
 A :class:`SweepTask` is one engine batch: one recording, a chunk of its (mode, seed) run families
-(an injected-hijack parent with its forks, or one marked-hijack run), modes mixed where they fit. :func:`run_task`
-turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a pure function of
-the task and the recording: it writes nothing, so any executor can run it anywhere and hand the
-output back to the process that owns the results store.
+(an injected-hijack parent with its forks, or one marked-hijack run), modes mixed where they fit.
+:func:`run_task` turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a pure
+function of the task and the recording: it writes nothing, so any executor can run it anywhere and
+hand the output back to the process that owns the results store. It is :func:`run_engine` (the
+batch on the device) followed by :func:`evaluate_task` (the host), which the local executor runs
+apart so that a batch's evaluation overlaps the next batch.
 
 The executors that run tasks are in :mod:`.executors`.
 """
