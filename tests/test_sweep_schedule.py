@@ -24,6 +24,11 @@ def test_an_explicit_batch_size_wins_without_asking_the_engine():
     assert (size.runs, size.limit) == (7, "option")
 
 
+def test_a_stand_in_filter_configuration_gets_the_fixed_size():
+    size = schedule.batch_size(hallway(50), SweepConfig(filter=FakeFilterConfig()), devices=["cpu"])
+    assert (size.runs, size.limit) == (schedule.STAND_IN_BATCH_RUNS, "stand-in")
+
+
 def test_host_budget_on_the_cpu_is_shared_by_live_batches_and_workers():
     rec = hallway(200)
     cfg = SweepConfig(device="cpu", filter=SMALL)

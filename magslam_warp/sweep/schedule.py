@@ -41,6 +41,10 @@ LIVE_BATCHES = 2
 FALLBACK_HOST_BYTES = 8 * 1024**3
 """Available host memory assumed where the system does not say [bytes]."""
 
+STAND_IN_BATCH_RUNS = 64
+"""Runs per batch when the filter configuration is not the engine's ``FilterConfig`` (a stand-in
+engine's, in tests): there is no memory model to size from."""
+
 
 def available_host_memory() -> int:
     """Host memory available to new allocations now [bytes]: ``MemAvailable`` of /proc/meminfo,
@@ -89,7 +93,7 @@ class BatchSize:
         device_bytes_per_run: The engine's device bytes per run (0 when not asked).
         host_bytes_per_run: Host bytes per run (:func:`host_bytes_per_run`).
         limit: ``"option"`` (``--batch-runs``), ``"device"``, ``"host"`` or ``"workers"``: what
-            set ``runs``.
+            set ``runs`` (``"stand-in"``: :data:`STAND_IN_BATCH_RUNS`, no memory model to size from).
     """
 
     runs: int
@@ -114,9 +118,12 @@ def batch_size(recording: Recording, config, *, devices: list[str] | None = None
     """
     if config.batch_runs is not None:
         return BatchSize(int(config.batch_runs), 0, 0, "option")
-    from magslam_warp.engine import bytes_per_run
     from magslam_warp.devices import resolve_device
+    from magslam_warp.engine import FilterConfig, bytes_per_run
     from magslam_warp.engine.batch import default_max_bytes
+
+    if not isinstance(config.filter, FilterConfig):
+        return BatchSize(STAND_IN_BATCH_RUNS, 0, 0, "stand-in")
 
     workers = max(1, int(workers))
     per_host = host_bytes_per_run(recording, config.filter)
