@@ -2,6 +2,9 @@
 # The GPU measurements behind BENCHMARKS.md, in one call of the device tool (see benchmarks/NOTES.md).
 # Run on the GPU machine after `source .dev-wheels/c/install.sh` (../shared/device/prepare-warp-wheels.sh),
 # from outside the repository root:   R=$PWD; cd /tmp && bash $R/benchmarks/gpu_run.sh $R PART...
+# The device tool sends the session's own checkout; to measure another branch, carry its tree as an ignored
+# folder (as on 2026-12-15: `git archive HEAD -- . ':!datasets' ':!tests' ':!docs'` into .dev-wheels/tree,
+# installed by `cd .dev-wheels/tree && source ../c/install.sh`, with DATASETS=<checkout>/datasets).
 # PART (in the order given; each bounded by its own time limit):
 #   warm      a 1-seed sweep of one recording, so that kernel compilation stays out of the timed sweeps
 #   sweep     `bench sweep` of `sweep DATASETS --seeds 100` end to end (fresh process, report included) with the
