@@ -61,6 +61,15 @@ def _hijacks(text: str) -> str | int:
         raise MagslamError(f"sweep: --hijacks must be auto, marked or a number, got {text!r}") from None
 
 
+def _steps(text: str | None) -> tuple[int, ...] | None:
+    if text is None:
+        return None
+    try:
+        return tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise MagslamError(f"sweep: --hijack-at must be comma-separated step numbers, got {text!r}") from None
+
+
 def summary_table(result) -> str:
     """Per recording and mode: runs, loop-closure rate, median iterations to relocalize."""
     rows = [("recording", "mode", "runs", "loop closed", "median iters")]
@@ -85,6 +94,20 @@ def sweep(
                                               "spread along each recording) or 'auto' (marked where a "
                                               "recording has hijacks, else 3 injected).")] = "auto",
     hijack_gap: Annotated[int, typer.Option(help="Steps dropped after each injected hijack.")] = 100,
+    hijack_at: Annotated[Optional[str], typer.Option(help="Inject hijacks where the robot reappears at these "
+                                                          "steps (comma-separated), instead of choosing them.")] = None,
+    hijack_rule: Annotated[str, typer.Option(help="How injected points are chosen: solvable (the robot reappears "
+                                                  "on ground mapped before the hijack) or even (evenly spaced).")]
+    = "solvable",
+    hijack_min_mapped: Annotated[float, typer.Option(help="Solvable rule: least fraction of the reappearance "
+                                                          "scan's end points (and the window's) on cells mapped "
+                                                          "before the hijack.")] = 0.8,
+    hijack_window: Annotated[Optional[int], typer.Option(help="Solvable rule: scans after the reappearance that "
+                                                              "must be mapped too (default: the filter's "
+                                                              "reloc_min_iterations).")] = None,
+    hijack_min_mag_coverage: Annotated[float, typer.Option(help="Solvable rule: least fraction of the window's "
+                                                                "positions with a magnetic map value (0: not "
+                                                                "required).")] = 0.0,
     modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = "laser,laser+mag",
     particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "
                                                           "(default: the engine's).")] = None,
@@ -115,13 +138,17 @@ def sweep(
     from magslam_warp.engine import FilterConfig
     from magslam_warp.sweep import SweepConfig, run_sweep
     from magslam_warp.sweep.executor import make_executor
+    from magslam_warp.sweep.solvable import SolvableRule
 
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
     flt = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
     if seeds < 1:
         raise MagslamError(f"sweep: --seeds must be >= 1, got {seeds}")
+    rule = SolvableRule(min_mapped_fraction=hijack_min_mapped, window=hijack_window,
+                        min_mag_coverage=hijack_min_mag_coverage)
     config = SweepConfig(seeds=tuple(range(seeds)), hijacks=_hijacks(hijacks), hijack_gap=hijack_gap,
+                         hijack_rule=hijack_rule, hijack_at=_steps(hijack_at), solvable=rule,
                          modes=tuple(m.strip() for m in modes.split(",") if m.strip()), filter=flt,
                          position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,
                          hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
@@ -138,6 +165,9 @@ def sweep(
             if name != "auto":
                 resolve_device(name)
     result = run_sweep(config, paths, resume=resume, progress=ProgressBar(), executor=runner)
+    for plan in result.plans:
+        if plan.note:
+            typer.echo(f"sweep: {plan.source.path}: {plan.note}", err=True)
     typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
     typer.echo(summary_table(result))
     if viz_runs is not None:

@@ -21,7 +21,7 @@ def recording():
 
 
 def _plans(recording, hijacks):
-    config = SweepConfig(seeds=(0, 1), hijacks=hijacks, hijack_gap=10, modes=("laser", "laser+mag"))
+    config = SweepConfig(seeds=(0, 1), hijacks=hijacks, hijack_gap=10, hijack_rule="even", modes=("laser", "laser+mag"))
     return [plan_recording(RecordingSource("short-txt", "short.txt", "text", "0" * 64), recording, config)]
 
 
@@ -55,7 +55,7 @@ def test_selector_syntax(text, needle):
         parse_selector(text)
 
 
-ARGS = ["--seeds", "1", "--hijacks", "1", "--hijack-gap", "20", "--particles", "20", "--hijack-particles", "150",
+ARGS = ["--seeds", "1", "--hijacks", "1", "--hijack-gap", "20", "--hijack-rule", "even", "--particles", "20", "--hijack-particles", "150",
         "--reloc-iterations", "10", "--hold-steps", "10", "--modes", "laser", "--device", "cpu", "--no-report"]
 
 

@@ -24,7 +24,7 @@ SOURCES = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enume
 
 
 def fake_sweep(out, executor, *, resume=False, progress=None, sources=SOURCES, **kw):
-    kw = {"seeds": (0, 1, 2), "hijacks": "auto", "hijack_gap": 20, "hold_steps": 10, "batch_runs": 4,
+    kw = {"seeds": (0, 1, 2), "hijacks": "auto", "hijack_rule": "even", "hijack_gap": 20, "hold_steps": 10, "batch_runs": 4,
           "filter": FakeFilterConfig(), **kw}
     return run_sources(SweepConfig(out_dir=out, **kw), sources, resume=resume, progress=progress,
                        executor=executor, load=lambda s: RECS[s.name])

@@ -26,6 +26,11 @@ class FakeFilterConfig:
     particle_count: int = 30
     hijack_particle_count: int = 200
     reloc_iterations: int = 20
+    reloc_min_iterations: int = 10
+    cell_size: float = 0.1
+    max_range: float = 8.0
+    mag_cell_size: float = 0.2
+    mag_fill_radius: float = 0.6
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from test_sweep_fakes import FakeFilterConfig, hallway
 
 def cfg(**kw) -> SweepConfig:
     kw.setdefault("filter", FakeFilterConfig())
+    kw.setdefault("hijack_rule", "even")
     return SweepConfig(**kw)
 
 

@@ -19,7 +19,7 @@ SOURCES = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enume
 
 
 def sweep(out, *, resume=False, progress=None, **kw):
-    kw = {"seeds": (0, 1, 2), "hijacks": "auto", "hijack_gap": 20, "hold_steps": 10, "batch_runs": 4,
+    kw = {"seeds": (0, 1, 2), "hijacks": "auto", "hijack_rule": "even", "hijack_gap": 20, "hold_steps": 10, "batch_runs": 4,
           "filter": FakeFilterConfig(), **kw}
     return run_sources(SweepConfig(out_dir=out, **kw), SOURCES, resume=resume, progress=progress,
                        executor=LocalExecutor(FAKE_ENGINE), load=lambda s: RECS[s.name])

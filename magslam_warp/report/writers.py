@@ -289,18 +289,45 @@ def paired_table(summary: Summary) -> doc.Table:
                "budget.",))
 
 
+def _point_scores(summary: Summary) -> dict:
+    """(recording, hijack index) -> the plan's solvability score of the point (config.json)."""
+    out = {}
+    for rec in summary.setup.get("recordings") or []:
+        if isinstance(rec, dict):
+            for p in rec.get("hijack_points") or []:
+                if isinstance(p, dict) and isinstance(p.get("score"), dict):
+                    out[(rec.get("name"), p.get("index"))] = p["score"]
+    return out
+
+
+def _score_cells(score: dict | None) -> tuple[str, str, str]:
+    if not score:
+        return "–", "–", "–"
+    amb = score.get("ambiguous")
+    period = score.get("period_m")
+    amb_text = "–" if amb is None else ("yes" if amb else "no") + (f" ({fmt_fixed(period, 1)} m)" if period is not None else "")
+    return fmt_pct(score.get("mapped_fraction")), fmt_pct(score.get("mag_coverage")), amb_text
+
+
 def hijack_table(summary: Summary) -> doc.Table:
-    """Success per hijack point and mode."""
+    """Success per hijack point and mode, with how solvable the point is."""
+    scores = _point_scores(summary)
     rows = tuple(
-        (h.recording, str(h.hijack_index), fmt_fixed(h.hijack_s_m, 1), mode_label(h.mode), f"{h.successes}/{h.evaluated}",
-         fmt_pct(h.success_rate), fmt_ci(h.ci_low, h.ci_high), fmt_num(h.reloc_median))
+        (h.recording, str(h.hijack_index), fmt_fixed(h.hijack_s_m, 1),
+         *_score_cells(scores.get((h.recording, h.hijack_index))), mode_label(h.mode),
+         f"{h.successes}/{h.evaluated}", fmt_pct(h.success_rate), fmt_ci(h.ci_low, h.ci_high), fmt_num(h.reloc_median))
         for h in summary.hijacks)
     return doc.Table(caption="Success by hijack point",
-                     header=("Recording", "Hijack", "Along path [m]", "Mode", "Closed", "Success",
-                             "95% CI", "Iter. median"),
-                     rows=rows, align="lrrlrrrr", label="tab:magslam-hijacks", group_first=True,
+                     header=("Recording", "Hijack", "Along path [m]", "Scan mapped", "Mag. coverage",
+                             "Ambiguous (period)", "Mode", "Closed", "Success", "95% CI", "Iter. median"),
+                     rows=rows, align="lrrrrllrrrr", label="tab:magslam-hijacks", group_first=True,
                      notes=("Along path: distance along the reference path of the place where the robot "
-                            "reappears. 95% CI: Wilson score interval. Iter. median: iterations to relocalize, "
+                            "reappears. Scan mapped: fraction of the reappearance scan's end points on cells "
+                            "mapped (from the reference poses) before the hijack. Mag. coverage: fraction of "
+                            "the relocalization window's positions within the magnetic fill radius of a place "
+                            "driven before the hijack. Ambiguous: the scan shifted along the heading matches "
+                            "the map almost as well (>= the rule's ratio) at the given distance (the repeating "
+                            "period). 95% CI: Wilson score interval. Iter. median: iterations to relocalize, "
                             "median over the relocalized runs.",))
 
 

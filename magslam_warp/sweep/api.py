@@ -132,7 +132,8 @@ def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: di
                      "sha256": plan.source.sha256, "steps": rec.step_count, "pose_kind": rec.pose_kind,
                      "hijack_kind": plan.hijack_kind, "note": plan.note,
                      "hijack_points": [{"index": p.index, "kind": p.kind, "step": p.step, "entry": p.entry,
-                                        "gap": p.gap} for p in plan.points]})
+                                        "gap": p.gap, **({"score": p.score} if p.score else {})}
+                                       for p in plan.points]})
     sweep = config.to_json()
     # top-level copies of the keys a reader wants first (the report reads these)
     mirrors = {k: sweep[k] for k in ("filter", "thresholds", "hijack_gap", "reloc_budget", "modes", "seeds")}

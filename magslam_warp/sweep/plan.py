@@ -10,7 +10,12 @@ Hijack points come in two kinds:
   engine run per (seed, mode) consumes the whole recording with all its hijacks; it is evaluated
   once per hijack, so it yields one record per hijack (``hijack_index`` = order in the recording).
 * **injected**: ``K`` hijacks cut into a continuous piece of recording (the whole recording, or its
-  first segment when it has marked hijacks). With ``S`` steps in the piece and a gap of ``G`` steps,
+  first segment when it has marked hijacks). With the ``solvable`` rule (the default) the points
+  are chosen among those where the robot reappears on ground mapped before the hijack
+  (:mod:`magslam_warp.sweep.solvable`: its true pose in mapped free space, most of its scans' end
+  points on cells mapped before), ``K`` of them taken evenly by rank; a recording with none gets
+  no runs and a one-line note. ``hijack_at`` names the points instead (reappearance steps). With
+  the ``even`` rule, for ``S`` steps in the piece and a gap of ``G`` steps,
   hijack ``k`` (0-based) is at step ``h_k = round((k + 1) * (S - G) / (K + 1))``: the points split
   the ``S - G`` steps that can precede a gap evenly. The run consumes steps ``[0, h)`` and
   ``[h + G, S)``: the ``G`` steps after ``h`` are dropped and the robot reappears at step
@@ -35,7 +40,9 @@ import numpy as np
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
+from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
 
+HIJACK_RULES = ("solvable", "even")
 MODES = ("laser", "laser+mag", "mag")
 RECORDING_SUFFIXES = (".txt", ".mslog", ".mcap", ".log", ".clf")
 AUTO_INJECTED_POINTS = 3
@@ -58,6 +65,12 @@ class SweepConfig:
             :data:`AUTO_INJECTED_POINTS` injected.
         hijack_gap: Steps dropped after each injected hijack (the robot reappears that many
             steps later) [steps]. Marked hijacks have gap 0.
+        hijack_rule: How injected points are chosen: ``"solvable"`` (where the robot reappears on
+            ground mapped before the hijack, see :mod:`magslam_warp.sweep.solvable`) or
+            ``"even"`` (evenly spaced, whatever the ground).
+        hijack_at: Reappearance steps of the injected hijacks, named (overrides the count and
+            the rule's choice; every named point is still scored); None: chosen by the rule.
+        solvable: The thresholds of the solvable rule.
         modes: Filter modes, each run once per (recording, seed, hijack point).
         filter: The engine's ``FilterConfig`` (particles, hijack particles, relocalization
             iterations, noise, map parameters).
@@ -75,6 +88,9 @@ class SweepConfig:
     seeds: tuple[int, ...] = (0,)
     hijacks: str | int = "auto"
     hijack_gap: int = 100
+    hijack_rule: str = "solvable"
+    hijack_at: tuple[int, ...] | None = None
+    solvable: SolvableRule = field(default_factory=SolvableRule)
     modes: tuple[str, ...] = ("laser", "laser+mag")
     filter: Any = field(default_factory=_default_filter)
     position_threshold_m: float = 0.5
@@ -97,6 +113,13 @@ class SweepConfig:
         if isinstance(self.hijacks, bool) or not (
                 self.hijacks in ("auto", "marked") or (isinstance(self.hijacks, int) and self.hijacks >= 1)):
             raise MagslamError(f"sweep: hijacks must be 'auto', 'marked' or an int >= 1, got {self.hijacks!r}")
+        if self.hijack_rule not in HIJACK_RULES:
+            raise MagslamError(f"sweep: unknown hijack rule {self.hijack_rule!r} (known: {', '.join(HIJACK_RULES)})")
+        if self.hijack_at is not None:
+            at = tuple(sorted(int(s) for s in self.hijack_at))
+            if not at or len(set(at)) != len(at) or at[0] < 1:
+                raise MagslamError(f"sweep: --hijack-at needs distinct steps >= 1, got {self.hijack_at}")
+            object.__setattr__(self, "hijack_at", at)
         if int(self.hijack_gap) < 0:
             raise MagslamError(f"sweep: hijack gap must be >= 0 steps, got {self.hijack_gap}")
         if not self.modes or len(set(self.modes)) != len(self.modes):
@@ -134,6 +157,8 @@ class SweepConfig:
         flt_json = dataclasses.asdict(flt) if dataclasses.is_dataclass(flt) else dict(vars(flt))
         return {
             "seeds": list(self.seeds), "hijacks": self.hijacks, "hijack_gap": int(self.hijack_gap),
+            "hijack_rule": self.hijack_rule, "hijack_at": None if self.hijack_at is None else list(self.hijack_at),
+            "solvable": self.solvable.to_json(),
             "modes": list(self.modes), "filter": _jsonable(flt_json),
             "thresholds": self.thresholds(), "reloc_grace_steps": self.grace_steps,
             "reloc_budget": self.reloc_budget, "device": self.device, "batch_runs": int(self.batch_runs),
@@ -169,6 +194,11 @@ def filter_hijack_particles(flt) -> int:
 def filter_reloc_iterations(flt) -> int:
     """Iterations after a hijack that run without map updates."""
     return int(flt.reloc_iterations)
+
+
+def filter_reloc_min_iterations(flt) -> int:
+    """The fewest entries a relocalization runs without map updates."""
+    return int(flt.reloc_min_iterations)
 
 
 # --- recordings ---------------------------------------------------------------------------
@@ -275,6 +305,7 @@ class HijackPoint:
         step: Recording step where the robot reappears (the first step after the hijack).
         entry: Schedule entry of that step in the evaluated run.
         gap: Steps dropped before ``step`` (0 for marked hijacks).
+        score: How solvable the point is (:meth:`PointScore.to_json`), {} when not scored.
     """
 
     index: int
@@ -282,6 +313,7 @@ class HijackPoint:
     step: int
     entry: int
     gap: int
+    score: dict = field(default_factory=dict, compare=False)
 
 
 @dataclass(frozen=True)
@@ -378,7 +410,7 @@ def injected_hijack_steps(step_count: int, count: int, gap: int) -> list[int]:
 def plan_recording(source: RecordingSource, recording: Recording, config: SweepConfig) -> RecordingPlan:
     """The runs of one recording (see the module doc for marked and injected hijacks)."""
     marked = [int(s) for s in recording.hijack_steps if s > 0]
-    kind = config.hijacks
+    kind = config.hijacks if config.hijack_at is None else len(config.hijack_at)
     if kind == "auto":
         kind = "marked" if marked else AUTO_INJECTED_POINTS
     families: list[Family] = []
@@ -399,10 +431,13 @@ def plan_recording(source: RecordingSource, recording: Recording, config: SweepC
     piece = marked[0] if marked else recording.step_count     # a continuous piece: [0, piece)
     gap = int(config.hijack_gap)
     try:
-        hs = injected_hijack_steps(piece, int(kind), gap)
+        hs, scorer, note = _injected_entries(recording, piece, int(kind), gap, config)
     except MagslamError as exc:
         raise MagslamError(f"{source.path}: {exc}") from None
-    points = tuple(HijackPoint(k, "injected", h + gap, h, gap) for k, h in enumerate(hs))
+    if not hs:
+        return RecordingPlan(source, "injected", (), (), note=note)
+    points = tuple(HijackPoint(k, "injected", h + gap, h, gap, {} if scorer is None else scorer.score(h).to_json())
+                   for k, h in enumerate(hs))
     full = np.arange(piece, dtype=np.int64)
     for seed in config.seeds:
         for mode in config.modes:
@@ -416,4 +451,43 @@ def plan_recording(source: RecordingSource, recording: Recording, config: SweepC
                 runs.append(PlannedRun(f"{source.name}:s{seed}:h{p.index}:{mode}", seed, mode,
                                        schedule, flags, parent_key, h, (p,)))
             families.append(Family(source.name, seed, mode, tuple(runs)))
-    return RecordingPlan(source, "injected", points, tuple(families))
+    return RecordingPlan(source, "injected", points, tuple(families), note=note)
+
+
+def hijack_scorer(recording: Recording, piece: int, gap: int, config: SweepConfig) -> PointScorer:
+    """The solvable-point scorer of a piece, with the filter's geometry (cell sizes, cast range)."""
+    flt = config.filter
+    window = config.solvable.window if config.solvable.window is not None else filter_reloc_min_iterations(flt)
+    return PointScorer(recording, piece, gap, config.solvable, window, cell_size=float(flt.cell_size),
+                       cast_range=min(float(flt.max_range), recording.range_max),
+                       mag_cell_size=float(flt.mag_cell_size), mag_fill_radius=float(flt.mag_fill_radius))
+
+
+def _injected_entries(recording: Recording, piece: int, count: int, gap: int,
+                      config: SweepConfig) -> tuple[list[int], PointScorer | None, str]:
+    """Hijack entries h of the piece [0, piece), the scorer (None without poses) and a note."""
+    if config.hijack_at is not None:
+        hs = [s - gap for s in config.hijack_at]
+        if hs[0] < 1 or config.hijack_at[-1] >= piece:
+            raise MagslamError(f"--hijack-at steps must lie in {gap + 1}..{piece - 1} (gap {gap}, "
+                               f"{piece} steps in the piece), got {list(config.hijack_at)}")
+        scorer = hijack_scorer(recording, piece, gap, config) if recording.pose is not None else None
+        return hs, scorer, ""
+    if config.hijack_rule == "even":
+        hs = injected_hijack_steps(piece, count, gap)
+        scorer = hijack_scorer(recording, piece, gap, config) if recording.pose is not None else None
+        return hs, scorer, ""
+    if recording.pose is None:
+        return [], None, ("no reference poses, so no solvable hijack point can be chosen "
+                          "(name points with --hijack-at or use --hijack-rule even)")
+    if piece - gap < 2:
+        raise MagslamError(f"a gap of {gap} steps does not fit in {piece} steps")
+    scorer = hijack_scorer(recording, piece, gap, config)
+    eligible = scorer.eligible()
+    rule = config.solvable
+    if eligible.size == 0:
+        return [], scorer, (f"no solvable hijack point (pose in mapped free space and >= "
+                            f"{rule.min_mapped_fraction:g} of the scan end points on cells mapped before it)")
+    hs = spread_points(eligible, count)
+    note = "" if len(hs) == count else f"only {len(hs)} solvable hijack point(s) of {count} asked"
+    return hs, scorer, note
