@@ -31,6 +31,9 @@ def _as(array, dtype, name: str, shape: tuple) -> np.ndarray:
 class Recording:
     """A laser + odometry + magnetometer log, one entry per laser scan.
 
+    A recording without laser (a magnetometer with odometry or reference positions, such as
+    :mod:`magslam_warp.io.magcsv`) has zero beams: one entry per magnetometer sample.
+
     Attributes:
         time: Scan time stamps [s], shape (steps,), float64, non-decreasing.
         ranges: Measured ranges [m], shape (steps, beams), float32. Readings at or above
@@ -72,8 +75,8 @@ class Recording:
         steps, beams = self.ranges.shape
         if steps == 0:
             raise MagslamError("Recording: no laser scans")
-        if beams < 2:
-            raise MagslamError(f"Recording: a scan needs at least 2 beams, got {beams}")
+        if beams == 1:
+            raise MagslamError("Recording: a scan needs at least 2 beams (or none: a recording without laser)")
         self.time = _as(self.time, np.float64, "time", (steps,))
         self.beam_angles = _as(self.beam_angles, np.float32, "beam_angles", (beams,))
         self.control = _as(self.control, np.float32, "control", (steps, 3))
@@ -129,6 +132,11 @@ class Recording:
     def beam_count(self) -> int:
         """Beams per scan."""
         return int(self.ranges.shape[1])
+
+    @property
+    def has_laser(self) -> bool:
+        """True when the scans have beams (False for a magnetometer-only recording)."""
+        return self.beam_count > 0
 
     @property
     def has_mag(self) -> bool:

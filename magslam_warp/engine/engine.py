@@ -28,6 +28,7 @@ import numpy as np
 import warp as wp
 
 from magslam_warp.engine.config import FilterConfig
+from magslam_warp.engine.fixed_map import FixedMaps, load_into_state
 from magslam_warp.engine.grid import cast_range, grids_for
 from magslam_warp.engine.runs import ResolvedRun, RunResult, fork_depth, resolve_runs
 from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
@@ -74,9 +75,13 @@ def compass_headings(recording: Recording) -> np.ndarray:
     A 3-axis magnetometer is a compass: in the body frame (x forward, y left) the horizontal field
     points at ``north azimuth - yaw``, so ``atan2(By, Bx)`` is the heading clockwise from magnetic
     north, the convention of the paper's CTRMAG compass field. Formats without a compass field
-    (MCAP MagneticField, CARMEN) get it this way; NaN where neither exists.
+    (MCAP MagneticField, CARMEN) get it this way; NaN where neither exists. A magnetometer already
+    rotated into the world frame (``metadata["mag_frame"] == "world"``, e.g. magnetic CSV) is no
+    compass: NaN unless the recording has its own compass.
     """
     compass = np.asarray(recording.compass, np.float64)
+    if recording.metadata.get("mag_frame") == "world":
+        return compass.astype(np.float32)
     derived = np.arctan2(recording.mag[:, 1].astype(np.float64), recording.mag[:, 0].astype(np.float64))
     return np.where(np.isfinite(compass), compass, derived).astype(np.float32)
 
@@ -101,17 +106,23 @@ class Engine:
         device: A Warp device name (``"cpu"``, ``"cuda:0"``).
         snapshot_iterations: Iterations after each hijack at which particles are kept.
         keep_maps: Copy the final maps into the results.
+        fixed_maps: Localize on these maps instead of mapping (:mod:`magslam_warp.engine.fixed_map`):
+            their grids replace the recording's, the map update never runs, the compass is not
+            used (its offset to the map frame is unknown) and every run starts at the maps'
+            start pose or with the uniform hijack reset over the mapped free cells.
     """
 
     def __init__(self, recording: Recording, config: FilterConfig, runs, *, device: str = "cpu",
                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, keep_maps: bool = False,
-                 resolved: list[ResolvedRun] | None = None):
+                 resolved: list[ResolvedRun] | None = None, fixed_maps: FixedMaps | None = None):
         self.recording = recording
         self.config = config
         self.device = wp.get_device(device)
         self.keep_maps = keep_maps
         self.runs = resolved if resolved is not None else resolve_runs(recording, list(runs))
-        self.grid, self.mag_grid = grids_for(recording, config)
+        self.fixed_maps = fixed_maps
+        self.grid, self.mag_grid = (grids_for(recording, config) if fixed_maps is None
+                                    else (fixed_maps.grid, fixed_maps.mag_grid))
         self.max_range = cast_range(recording, config)
         self.run_count = len(self.runs)
         self.entries = max(r.schedule.size for r in self.runs)
@@ -126,6 +137,8 @@ class Engine:
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
                                                  self.device)
+        if fixed_maps is not None:
+            self._start_on_fixed_maps()
         self._graphs = None
         if self.device.is_cuda and config.graph:
             self._graphs = (self._capture(self._prologue), self._capture(self._main))
@@ -156,7 +169,7 @@ class Engine:
             schedule[i, :run.schedule.size] = run.schedule
             hijack[i, :run.hijack.size] = run.hijack
             heading = -self.compass[run.schedule[0]]
-            if self.config.compass_error > 0 and np.isfinite(heading):
+            if self.config.compass_error > 0 and np.isfinite(heading) and self.fixed_maps is None:
                 offset[i] = heading
         d = self.device
 
@@ -179,6 +192,21 @@ class Engine:
             # a compass heading turns clockwise; yaw turns counter-clockwise
             compass=wp.array(-self.compass, dtype=wp.float32, device=d),
             mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d))
+
+    def _start_on_fixed_maps(self) -> None:
+        """Load the fixed maps into every run; without a start pose, reset every run uniformly."""
+        s, st, c, g, d = self.state, self.static, self.config, self.grid, self.device
+        load_into_state(s, self.fixed_maps, self.run_count, c, d)
+        if self.fixed_maps.start is not None:
+            return
+        s.reset.fill_(1)
+        launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
+                            st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left, width=g.width,
+                            height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
+                            free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
+                            yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
+                            particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
+        s.reset.zero_()
 
     def _capture(self, body):
         with wp.ScopedCapture(device=self.device) as capture:
@@ -242,6 +270,9 @@ class Engine:
                           s.resampled, scheme=self.scheme, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
                           s.carry, s.n_active, device=d)
+        if self.fixed_maps is not None:          # localization: the maps stay as loaded
+            self._record(timings)
+            return
         with self._stage(timings, "mapping"):
             launch_scan_update(s.estimate, s.mapping, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
                                s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, width=g.width,
@@ -256,6 +287,10 @@ class Engine:
                                   cell_size=mg.cell_size, device=d)
             launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
                                   fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)
+        self._record(timings)
+
+    def _record(self, timings) -> None:
+        s, d = self.state, self.device
         with self._stage(timings, "record"):
             launch_record(s.entry, s.active, s.estimate, s.ess, s.spread, s.relocalizing, s.trajectory, s.ess_log,
                           s.spread_log, s.reloc_log, device=d)

@@ -23,6 +23,7 @@ from typing import Callable
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.io.carmen import read_carmen, write_carmen
+from magslam_warp.io.magcsv import read_magnetic_csv
 from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
 from magslam_warp.io.summary import summarize
 from magslam_warp.io.text import read_text, write_text
@@ -32,7 +33,10 @@ FORMATS = ("text", "mcap", "carmen")
 _LABELS = {"text": "the text log", "mcap": "MCAP", "carmen": "CARMEN"}
 EXTENSIONS = {".txt": "text", ".mslog": "text", ".mcap": "mcap", ".log": "carmen", ".clf": "carmen"}
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen}
+_READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen,
+                                                 "magcsv": read_magnetic_csv}
+READ_ONLY_FORMATS = ("magcsv",)
+"""Formats that are read but not written (a magnetic CSV sequence: ``S-mag.csv`` + ``S-loc.csv`` + ``S-time.csv``)."""
 _WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
     "text": write_text, "mcap": write_mcap, "carmen": write_carmen}
 _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|RAWLASER[1-4])\s", re.M)
@@ -40,12 +44,13 @@ _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
            "reader_options", "parse_reader_options", "dropped_fields",
-           "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen"]
+           "read_text", "write_text", "read_mcap", "write_mcap", "read_carmen", "write_carmen", "read_magnetic_csv"]
 
 
-def _check_format(format: str) -> str:
-    if format not in FORMATS:
-        raise MagslamError(f"unknown format {format!r}; expected one of {', '.join(FORMATS)}")
+def _check_format(format: str, *, reading: bool = False) -> str:
+    known = FORMATS + (READ_ONLY_FORMATS if reading else ())
+    if format not in known:
+        raise MagslamError(f"unknown format {format!r}; expected one of {', '.join(known)}")
     return format
 
 
@@ -63,6 +68,8 @@ def detect_format(path: str | os.PathLike) -> str:
     by_ext = format_from_extension(path)
     if by_ext is not None:
         return by_ext
+    if Path(path).name.lower().endswith("-mag.csv"):
+        return "magcsv"
     try:
         with open(path, "rb") as fh:
             head = fh.read(65536)
@@ -91,7 +98,7 @@ def load_recording(path: str | os.PathLike, *, format: str | None = None, **opti
     """
     if not Path(path).is_file():
         raise MagslamError(f"{os.fspath(path)}: no such file")
-    fmt = detect_format(path) if format is None else _check_format(format)
+    fmt = detect_format(path) if format is None else _check_format(format, reading=True)
     known = reader_options(fmt)
     unknown = sorted(set(options) - set(known))
     if unknown:
@@ -104,7 +111,7 @@ def load_recording(path: str | os.PathLike, *, format: str | None = None, **opti
 
 def reader_options(format: str) -> dict[str, object]:
     """The options a format's reader takes, with their defaults."""
-    params = inspect.signature(_READERS[_check_format(format)]).parameters.values()
+    params = inspect.signature(_READERS[_check_format(format, reading=True)]).parameters.values()
     return {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
 
 

@@ -34,6 +34,7 @@ class SimConfig:
         length: Corridor length [m] of ``hallway`` (default 40) / ``hallway-elevator`` (45).
         return_trip: ``hallway``: drive back along the other side (default True).
         start_x: ``hallway-elevator``: x [m] where segment 2 starts (default: from the seed, 8-14).
+        laps: ``office-loop``: times the loop is driven (default 1).
         max_range: Practical laser range [m]; farther returns read no-return (default 20).
         range_noise: Laser noise standard deviation [m] (default 0.01).
         dropout_rate: Probability per beam of a spurious no-return (default 0.005).
@@ -52,6 +53,7 @@ class SimConfig:
     length: float | None = None
     return_trip: bool | None = None
     start_x: float | None = None
+    laps: float | None = None
     max_range: float = 20.0
     range_noise: float = 0.01
     dropout_rate: float = 0.005
@@ -90,7 +92,7 @@ class SimConfig:
         return cls(**options)
 
     def world_options(self) -> dict:
-        return {"length": self.length, "return_trip": self.return_trip, "start_x": self.start_x}
+        return {"length": self.length, "return_trip": self.return_trip, "start_x": self.start_x, "laps": self.laps}
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,7 @@ def _streams(seed: int) -> list[np.random.Generator]:
 
 
 def make_world(world: str, seed: int, **world_options) -> World:
-    """The floor plan and routes of ``world`` for ``seed`` (world options: length, return_trip, start_x)."""
+    """The floor plan and routes of ``world`` for ``seed`` (world options: length, return_trip, start_x, laps)."""
     rng = _streams(seed)[0]
     try:
         return build_world(world, rng, **world_options)

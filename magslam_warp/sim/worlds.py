@@ -198,13 +198,17 @@ def hallway_elevator(rng: np.random.Generator, *, length: float | None = None,
                                   f"segment 2 from x={start_x:.2f} m into the lobby")
 
 
-def office_loop(rng: np.random.Generator, *, length: float | None = None) -> World:
-    """A rectangular 20 m x 12 m loop of 2 m corridors around a block of six rooms, driven once.
+def office_loop(rng: np.random.Generator, *, length: float | None = None, laps: float = 1) -> World:
+    """A rectangular 20 m x 12 m loop of 2 m corridors around a block of six rooms, driven ``laps``
+    times (default once; ``--set laps=2`` drives the same lane again, so a hijack in the second lap
+    drops the robot where both its occupancy and its magnetic map have data).
 
     ``length`` is not used (the loop has a fixed size); it is accepted for a uniform signature.
     """
     if length is not None:
         raise MagslamError("simulate office-loop: the loop has a fixed size, length is not an option")
+    if not (float(laps).is_integer() and 1 <= laps <= 10):
+        raise MagslamError(f"simulate office-loop: laps must be a whole number in 1..10, got {laps}")
     W, H, c = 20.0, 12.0, 2.0
     plan = _Plan()
     # Outer wall with door recesses (offices on the far side).
@@ -229,9 +233,10 @@ def office_loop(rng: np.random.Generator, *, length: float | None = None) -> Wor
     plan.box(3.0, 3.0, 4.0, 4.5)             # desk in a room
     plan.box(15.0, 7.0, 16.5, 8.0)           # desk in a room
     m = 1.0
-    route = Route(np.array([(4.0, m), (W - m, m), (W - m, H - m), (m, H - m), (m, m), (5.0, m)]),
-                  corner_radius=0.7)
-    return plan.world("office-loop", [route], description="20 m x 12 m loop of 2 m corridors around six rooms")
+    lap = [(W - m, m), (W - m, H - m), (m, H - m), (m, m)]
+    route = Route(np.array([(4.0, m)] + lap * int(laps) + [(5.0, m)]), corner_radius=0.7)
+    return plan.world("office-loop", [route], description="20 m x 12 m loop of 2 m corridors around six rooms"
+                      + (f", driven {int(laps)} times" if laps > 1 else ""))
 
 
 BUILDERS = {

@@ -486,8 +486,9 @@ def _injected_entries(recording: Recording, piece: int, count: int, gap: int,
     eligible = scorer.eligible()
     rule = config.solvable
     if eligible.size == 0:
+        need = f", magnetic coverage >= {rule.min_mag_coverage:g}" if rule.min_mag_coverage > 0 else ""
         return [], scorer, (f"no solvable hijack point (pose in mapped free space and >= "
-                            f"{rule.min_mapped_fraction:g} of the scan end points on cells mapped before it)")
+                            f"{rule.min_mapped_fraction:g} of the scan end points on cells mapped before it{need})")
     hs = spread_points(eligible, count)
     note = "" if len(hs) == count else f"only {len(hs)} solvable hijack point(s) of {count} asked"
     return hs, scorer, note
