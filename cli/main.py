@@ -23,9 +23,9 @@ app = typer.Typer(
 
 
 def _register_all() -> None:
-    from magslam_warp.cli import (cmd_bench, cmd_convert, cmd_info, cmd_report, cmd_run,
+    from magslam_warp.cli import (cmd_bench, cmd_convert, cmd_info, cmd_localize, cmd_report, cmd_run,
                                   cmd_simulate, cmd_sweep)
-    for module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_report, cmd_bench):
+    for module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_localize, cmd_report, cmd_bench):
         module.register(app)
 
 

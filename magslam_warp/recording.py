@@ -76,7 +76,7 @@ class Recording:
         if steps == 0:
             raise MagslamError("Recording: no laser scans")
         if beams == 1:
-            raise MagslamError("Recording: a scan needs at least 2 beams (or none: a recording without laser)")
+            raise MagslamError(f"Recording: a scan needs at least 2 beams, got {beams} (or none: a recording without laser)")
         self.time = _as(self.time, np.float64, "time", (steps,))
         self.beam_angles = _as(self.beam_angles, np.float32, "beam_angles", (beams,))
         self.control = _as(self.control, np.float32, "control", (steps, 3))

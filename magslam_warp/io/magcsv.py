@@ -17,7 +17,7 @@ in the floor frame, so its planar magnitude is the paper's rotation-invariant va
 heading taken from the path tangent, and ``control`` the speed and turn rate of those poses
 (exact, noise-free odometry; add noise for a fair test). The heading of sample ``i`` is the
 direction of the displacement from sample ``i - k`` to ``i + k`` (``k = heading_window``,
-clamped at the ends), held where the robot moves less than ``HEADING_MIN_STEP_M`` over that
+shrunk near the ends so the window stays centred), held where the robot moves less than ``HEADING_MIN_STEP_M`` over that
 span, so the motion-capture jitter of a standing robot does not spin it.
 """
 
@@ -90,9 +90,13 @@ def read_rows(path: str | os.PathLike, columns: int) -> np.ndarray:
 def tangent_heading(xy: np.ndarray, window: int) -> np.ndarray:
     """Heading [rad] of the path at each sample (see the module doc)."""
     n = xy.shape[0]
-    k = max(1, int(window))
     i = np.arange(n)
-    d = xy[np.minimum(i + k, n - 1)] - xy[np.maximum(i - k, 0)]
+    # a symmetric window, shrunk near the ends (a chord centred on the sample is its tangent);
+    # the first and last samples take the one-step difference
+    k = np.minimum(max(1, int(window)), np.minimum(i, n - 1 - i))
+    lo = np.where(k > 0, i - k, np.maximum(i - 1, 0))
+    hi = np.where(k > 0, i + k, np.minimum(i + 1, n - 1))
+    d = xy[hi] - xy[lo]
     moving = np.hypot(d[:, 0], d[:, 1]) >= HEADING_MIN_STEP_M
     yaw = np.arctan2(d[:, 1], d[:, 0])
     if not moving.any():
