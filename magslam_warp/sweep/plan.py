@@ -420,7 +420,9 @@ def plan_recording(source: RecordingSource, recording: Recording, config: SweepC
         steps = np.arange(recording.step_count, dtype=np.int64)
         flags = recording.hijack.copy()
         flags[0] = False
-        points = tuple(HijackPoint(k, "marked", s, s, 0) for k, s in enumerate(marked))
+        scorer = hijack_scorer(recording, recording.step_count, 0, config) if recording.pose is not None else None
+        points = tuple(HijackPoint(k, "marked", s, s, 0, {} if scorer is None else scorer.score(s).to_json())
+                       for k, s in enumerate(marked))
         for seed in config.seeds:
             for mode in config.modes:
                 run = PlannedRun(f"{source.name}:s{seed}:marked:{mode}", seed, mode, steps, flags,
