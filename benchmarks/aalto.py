@@ -117,7 +117,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("folder", type=Path)
     ap.add_argument("--seeds", type=int, default=100)
-    ap.add_argument("--every", type=int, default=5, help="keep every n-th sample (50 Hz -> 10 Hz)")
+    ap.add_argument("--every", type=int, default=7,
+                    help="keep every n-th sample: 7 (50 Hz -> 7.1 Hz, ~2.4 cm a step at the robot's 0.17 m/s, the "
+                         "spacing of the simulated recordings, 0.3 m/s x 0.08 s, at which the filter defaults were set)")
     ap.add_argument("--particles", type=int, default=300)
     ap.add_argument("--hijack-particles", type=int, default=2000)
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
@@ -136,7 +138,22 @@ def main() -> None:
     if not args.skip_localization:
         result["localization"] = localization(seqs, base_cfg, args, result["map_quality"])
         make_localization_figure(result["localization"], args.out)
-    args.json.write_text(json.dumps(result, indent=1) + "\n")
+    args.json.write_text(json.dumps(_summary_only(result), indent=1) + "\n")
+
+
+def _summary_only(result: dict) -> dict:
+    """The result without the per-entry curves (they are in the figure)."""
+    def strip(v):
+        if isinstance(v, dict):
+            return {k: strip(x) for k, x in v.items()
+                    if k not in ("median_error_m", "p90_error_m", "time_s", "relocalize_iterations")}
+        return v
+    out = strip(result)
+    for name, e in result.get("localization", {}).get("sequences", {}).items():
+        its = e.get("global", {}).get("relocalize_iterations")
+        if its:
+            out["localization"]["sequences"][name]["global"]["relocalize_iterations_median"] = float(np.median(its))
+    return out
 
 
 def localization(seqs, base_cfg: FilterConfig, args, quality: dict) -> dict:

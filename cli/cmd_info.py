@@ -22,9 +22,10 @@ def _text(summary: dict, path: str) -> str:
         ("format", s["format"]),
         ("steps", f"{s['steps']}"),
         ("duration", f"{s['duration_s']:.3f} s"),
-        ("beams", f"{s['beams']} over [{s['angle_min_deg']:.2f}, {s['angle_max_deg']:.2f}] deg"),
+        ("beams", f"{s['beams']} over [{s['angle_min_deg']:.2f}, {s['angle_max_deg']:.2f}] deg"
+                  if s["beams"] else "0 (no laser)"),
         ("range", f"{s['range_min_m']:g} .. {s['range_max_m']:g} m (no return {s['no_return_m']:g} m, "
-                  f"{100 * s['no_return_fraction']:.1f}% of readings)"),
+                  f"{100 * s['no_return_fraction']:.1f}% of readings)" if s["beams"] else "-"),
         ("sensors", sensors + (f" (magnetometer in {s['mag_unit']})" if s["mag_unit"] else "")),
         ("hijacks", hijacks),
         ("segments", f"{s['segments']}"),

@@ -108,3 +108,11 @@ def test_magnetic_map_means_round_trip_and_errors(tmp_path):
     np.savez(tmp_path / "other.npz", mean=np.zeros((2, 2), np.float32))
     with pytest.raises(MagslamError, match="missing"):
         read_magnetic_map(tmp_path / "other.npz")
+
+
+def test_summary_of_a_recording_without_laser(tmp_path):
+    from magslam_warp.io import summarize
+
+    s = summarize(load_recording(write_sequence(tmp_path)[0]))
+    assert s["beams"] == 0 and s["angle_min_deg"] is None and not s["sensors"]["laser"]
+    assert s["sensors"]["magnetometer"] and s["format"] == "magcsv"
