@@ -332,3 +332,21 @@ def test_cli_report(store_dir, tmp_path):
     assert res.exit_code == 2 and "no such results store" in res.output
     res = runner.invoke(app, ["report", str(store_dir), "--formats", "docx"])
     assert res.exit_code == 2 and "unknown format" in res.output
+
+
+def test_hijack_table_shows_how_solvable_each_point_is(tmp_path):
+    from magslam_warp.report.writers import hijack_table
+
+    root = write_fake_store(tmp_path / "s")
+    cfg = json.loads((root / "config.json").read_text())
+    first = cfg["recordings"][0]
+    first["hijack_points"] = [{"index": 0, "kind": "injected", "step": 300, "entry": 200, "gap": 100,
+                               "score": {"mapped_fraction": 0.97, "mag_coverage": 0.0, "ambiguous": True,
+                                         "period_m": 4.9}}]
+    (root / "config.json").write_text(json.dumps(cfg))
+    table = hijack_table(summarize(load_store(root)))
+    assert "Scan mapped" in table.header and "Ambiguous (period)" in table.header
+    rows = [r for r in table.rows if r[0] == first["name"] and r[1] == "0"]
+    assert rows and all(r[3:6] == ("97.0%", "0.0%", "yes (4.9 m)") for r in rows)
+    others = [r for r in table.rows if r[0] != first["name"]]
+    assert others and all(r[3:6] == ("–", "–", "–") for r in others)
