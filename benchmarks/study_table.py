@@ -6,7 +6,10 @@ the study names its files ``<kind>-s<seed>.mcap``; shipped files keep their name
 runs with a verdict, successes per mode with the Wilson 95 % interval, and the exact McNemar test
 on the (recording, seed, hijack point) pairs. Points are also split by their magnetic coverage
 (from the plan's score in config.json): ``covered`` (>= 0.8 of the relocalization window within
-the magnetic fill radius of a place driven before the hijack) and ``uncovered``.
+the magnetic fill radius of a place driven before the hijack) and ``uncovered``. Two verdicts:
+``loop_closed`` (against the reference poses, after the pre-hijack alignment) and, where the
+store has it, ``loop_closed_on_map`` (against the un-hijacked parent run of the same seed and
+mode: did the fork rejoin its own map; marked hijacks have no parent and keep the first verdict).
 
 Usage::
 
@@ -63,6 +66,9 @@ def main(stores: list[str]) -> None:
                 continue
             key = (label, r["recording"], r["seed"], r["hijack_index"])
             pairs[key][r["mode"]] = bool(r["loop_closed"])
+            on_map = r.get("loop_closed_on_map")
+            if on_map is not None or r.get("hijack_kind") == "marked":
+                pairs[key][r["mode"] + "@map"] = bool(r["loop_closed"] if on_map is None else on_map)
             marked = r.get("hijack_kind") == "marked"
             pairs[key]["_cover"] = True if marked else cover.get((r["recording"], r["hijack_index"]))
             pairs[key]["_kind"] = kind_of(r["recording"])
@@ -71,16 +77,19 @@ def main(stores: list[str]) -> None:
     for key, v in pairs.items():
         if "laser" in v and "laser+mag" in v:
             cov = {True: "covered", False: "uncovered", None: "?"}[v["_cover"]]
-            groups[(v["_set"], v["_kind"], cov)].append((v["laser"], v["laser+mag"]))
-    print("| set | world kind | magnetic coverage | pairs | laser | laser + mag | b | c | McNemar p |")
-    print("| --- | --- | --- | ---: | --- | --- | ---: | ---: | ---: |")
-    for (label, kind, cov), items in sorted(groups.items()):
+            groups[(v["_set"], v["_kind"], cov, "reference")].append((v["laser"], v["laser+mag"]))
+            if "laser@map" in v and "laser+mag@map" in v:
+                groups[(v["_set"], v["_kind"], cov, "own map")].append((v["laser@map"], v["laser+mag@map"]))
+    print("| set | world kind | magnetic coverage | verdict against | pairs | laser | laser + mag | b | c | McNemar p |")
+    print("| --- | --- | --- | --- | ---: | --- | --- | ---: | ---: | ---: |")
+    for (label, kind, cov, against), items in sorted(groups.items()):
         n = len(items)
         a = sum(x for x, _ in items)
         m = sum(y for _, y in items)
         b = sum(x and not y for x, y in items)
         c = sum(y and not x for x, y in items)
-        print(f"| {label} | {kind} | {cov} | {n} | {pct(a, n)} | {pct(m, n)} | {b} | {c} | {mcnemar_exact(b, c):.2g} |")
+        print(f"| {label} | {kind} | {cov} | {against} | {n} | {pct(a, n)} | {pct(m, n)} | {b} | {c} | "
+              f"{mcnemar_exact(b, c):.2g} |")
 
 
 if __name__ == "__main__":

@@ -261,3 +261,17 @@ def test_run_task_records_equal_the_unmemoised_computation(monkeypatch):
     assert len(out[True]) == 2 * 2 * 2 * 2 + 2 * 2
     assert all(r["map_consistency"] is not None for r in out[True] if r["reference"] != "none")
     assert out[True] == out[False]
+
+
+def test_relocalized_on_map_compares_with_the_parent_run_not_the_reference():
+    from magslam_warp.sweep.evaluate import Thresholds, relocalized_on_map
+
+    steps = np.arange(100)
+    parent = np.column_stack([np.arange(100) * 0.1, np.zeros(100), np.zeros(100)])
+    fork_steps = np.concatenate([steps[:40], steps[60:]])             # gap of 20 steps after entry 40
+    fork = parent[fork_steps].copy()
+    fork[40:45, 0] += 3.0                                              # off for 5 iterations, then on the parent
+    th = Thresholds(position_m=0.5, yaw_deg=15.0, hold_steps=10, budget=20)
+    assert relocalized_on_map(fork, fork_steps, 40, fork_steps.size, parent, steps, th) == (True, 5)
+    fork[40:, 1] += 0.8                                                # 0.8 m beside the parent's estimate
+    assert relocalized_on_map(fork, fork_steps, 40, fork_steps.size, parent, steps, th) == (False, None)

@@ -140,6 +140,34 @@ def relocalization_iteration(iteration: np.ndarray, position_error_m: np.ndarray
     return None
 
 
+def relocalized_on_map(trajectory: np.ndarray, steps: np.ndarray, entry: int, end: int,
+                       parent_trajectory: np.ndarray, parent_steps: np.ndarray,
+                       thresholds: "Thresholds") -> tuple[bool, int | None]:
+    """Did a fork rejoin its own map: the verdict against the un-hijacked parent run.
+
+    A fork shares the parent's SLAM frame and map up to the hijack, so the parent's estimate at the
+    same recording step is where the map places the robot; comparing with it directly (no
+    alignment) separates relocalization from mapping error (the parent itself may be metres from
+    the reference after a long drive). Samples are the fork's entries ``[entry, end)``; the same
+    D, A, H and budget as :func:`relocalization_iteration`.
+
+    Returns:
+        (closed, iteration or None).
+    """
+    lookup = {int(s): i for i, s in enumerate(np.asarray(parent_steps, np.int64))}
+    rows = [e for e in range(int(entry), int(end)) if int(steps[e]) in lookup]
+    if not rows:
+        return False, None
+    fork = np.asarray(trajectory, float)[rows]
+    par = np.asarray(parent_trajectory, float)[[lookup[int(steps[e])] for e in rows]]
+    pos = np.hypot(fork[:, 0] - par[:, 0], fork[:, 1] - par[:, 1])
+    yaw = np.degrees(np.abs(wrap(fork[:, 2] - par[:, 2])))
+    it = relocalization_iteration(np.asarray(rows) - int(entry), pos, yaw, position_threshold_m=thresholds.position_m,
+                                  yaw_threshold_deg=thresholds.yaw_deg, hold_steps=thresholds.hold_steps,
+                                  budget=thresholds.budget)
+    return it is not None, it
+
+
 # --- maps -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Grid:

@@ -277,10 +277,20 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                 ref_map = ev.reference_map(recording, steps, ref, float(res.grid.cell_size))
                 consistency = ev.consistency_with_near(res.occupancy, ev.Grid.of(res.grid), align,
                                                        ref_map.near, ref_map.grid)
-            for point, rid, evaluation in zip(run.points, ids, evals):
+            bounds = [*entries, len(steps)]
+            for k, (point, rid, evaluation) in enumerate(zip(run.points, ids, evals)):
                 if rid not in task.wanted:
                     continue
                 xy = path_xy[point.step] if path_xy is not None else None
+                on_map, on_map_it, parent_err = None, None, None
+                if parent_result is not None and ref_kind in ("ground_truth", "reference"):
+                    on_map, on_map_it = ev.relocalized_on_map(res.trajectory, steps, point.entry, bounds[k + 1],
+                                                              parent_result.trajectory, parent_result.steps,
+                                                              thresholds)
+                    prow = np.flatnonzero(np.asarray(parent_result.steps) == point.step)
+                    if align is not None and prow.size and np.all(np.isfinite(recording.pose[point.step, :2])):
+                        pxy = align.apply_xy(np.asarray(parent_result.trajectory, float)[prow[:1], :2])[0]
+                        parent_err = float(np.hypot(*(pxy - recording.pose[point.step, :2].astype(float))))
                 rec = {
                     "run_id": rid, "recording": fam.recording, "recording_path": task.source.path,
                     "seed": run.seed, "mode": run.mode, "hijack_index": point.index,
@@ -296,6 +306,8 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                     "particles": filter_particles(cfg.filter), "hijack_particles": filter_hijack_particles(cfg.filter),
                     "elapsed_s": 0.0,
                     "hijack_entry": point.entry, "post_hijack_iterations": evaluation.metrics["post_hijack_iterations"],
+                    "loop_closed_on_map": on_map, "iterations_to_relocalize_on_map": on_map_it,
+                    "parent_error_at_hijack_m": parent_err,
                 }
                 out.records.append(rec)
                 out.curves[rid] = evaluation.curve
