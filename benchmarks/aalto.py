@@ -38,11 +38,11 @@ from magslam_warp.engine.fixed_map import fixed_maps
 from magslam_warp.io import load_recording
 from magslam_warp.io.magmap import magnetic_map_from_samples
 from magslam_warp.kernels.magnetic import launch_mag_fill, launch_mag_lookup
-from magslam_warp.localization import localize, maps_config
+from magslam_warp.run.localization import localize, maps_config
 from magslam_warp.recording import Recording
 from magslam_warp.sim.sensors import odometry
 from magslam_warp.sim.simulator import SimConfig
-from magslam_warp.sweep.evaluate import relocalization_iteration
+from magslam_warp.evaluation.metrics import relocalization_iteration
 from magslam_warp.warp_setup import init_warp
 
 CELL_SIZES = (0.05, 0.1, 0.2, 0.3, 0.5)

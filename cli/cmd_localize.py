@@ -9,8 +9,15 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from magslam_warp.atomic import atomic_write_text
 from magslam_warp.cli.common import error_boundary
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import load_recording
+from magslam_warp.io.magmap import magnetic_map_from_samples, write_magnetic_map
+from magslam_warp.modes import check_mode
+from magslam_warp.run.localization import load_maps, localize as run_localization
+from magslam_warp.writers.tum import write_tum
 
 
 def _start(text: str | None):
@@ -46,12 +53,6 @@ def localize(
     out: Annotated[Path, typer.Option(help="Output folder: trajectories (TUM) and summary.json.")] = Path("localize-out"),
 ) -> None:
     """Localize on a saved map (map fixed, no mapping), with the magnetic and/or the laser term."""
-    from magslam_warp.engine import FilterConfig
-    from magslam_warp.engine.config import check_mode
-    from magslam_warp.io import load_recording
-    from magslam_warp.localization import load_maps, localize as run
-    from magslam_warp.outputs.tum import write_tum
-    from magslam_warp.atomic import atomic_write_text
 
     check_mode(mode)
     if seeds < 1:
@@ -64,7 +65,7 @@ def localize(
     config = base.replace(**changes)
     rec = load_recording(recording)
     maps, config = load_maps(config, occupancy_yaml=map_yaml, mag_map=mag_map, start=_start(start))
-    result = run(rec, maps, config, seeds=range(seeds), mode=mode, device=device)
+    result = run_localization(rec, maps, config, seeds=range(seeds), mode=mode, device=device)
     out.mkdir(parents=True, exist_ok=True)
     summary = {"recording": str(recording), "mode": mode, "map": None if map_yaml is None else str(map_yaml),
                "mag_map": None if mag_map is None else str(mag_map), "start": start, "runs": []}
@@ -88,8 +89,6 @@ def magmap(
     cell_size: Annotated[float, typer.Option(help="Cell size [m].")] = 0.2,
 ) -> None:
     """Build a magnetic map (mean planar magnitude per cell) from a recording's reference poses."""
-    from magslam_warp.io import load_recording
-    from magslam_warp.io.magmap import magnetic_map_from_samples, write_magnetic_map
 
     rec = load_recording(recording)
     if rec.pose is None:

@@ -1,23 +1,41 @@
-"""Shared pieces of the commands: the error boundary and small presentation helpers."""
+"""Shared pieces of the commands: the error boundary and small presentation helpers.
+
+Exit codes, as click and evo use them: 0 success; 1 a runtime failure (good input, but the work
+failed where it ran: a worker died, a full disk, no memory); 2 bad input or usage (a malformed
+file, a missing file, a bad option); 130 interrupted.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import shutil
 import sys
+import tempfile
 import warnings
-from typing import Callable, TypeVar
+from pathlib import Path
+from typing import Callable, Iterator, TypeVar
 
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
+from rich.text import Text
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import RUNTIME_ERRNOS, MagslamError
+from magslam_warp.io import EXTENSIONS
 
 F = TypeVar("F", bound=Callable)
 
 
-def fail(message: str) -> typer.Exit:
-    """Print one error line on stderr and return the exit (code 2) to raise."""
+EXIT_RUNTIME = 1
+EXIT_INPUT = 2
+
+
+def fail(message: str, code: int = EXIT_INPUT) -> typer.Exit:
+    """Print one error line on stderr and return the exit (code 2: bad input; 1: runtime) to raise."""
     typer.echo(f"magslam-warp: error: {message}", err=True)
-    return typer.Exit(code=2)
+    return typer.Exit(code=code)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
@@ -26,7 +44,8 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 def error_boundary(func: F) -> F:
-    """Wrap a command so that a MagslamError prints one line on stderr and exits with code 2."""
+    """Wrap a command so that a MagslamError prints one line on stderr and exits with its code
+    (2 bad input, 1 a runtime failure), as do OS errors and running out of memory."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
@@ -35,25 +54,124 @@ def error_boundary(func: F) -> F:
                 warnings.showwarning = _show_warning
                 return func(*args, **kwargs)
         except MagslamError as exc:
-            raise fail(str(exc)) from None
+            raise fail(str(exc), exc.exit_code) from None
         except OSError as exc:
             # A file that cannot be read or written (missing, permissions, disk full) is the
             # user's to fix: one line naming it, not a traceback.
             where = exc.filename if exc.filename is not None else "I/O"
-            raise fail(f"{where}: {exc.strerror or exc}") from None
+            code = EXIT_RUNTIME if exc.errno in RUNTIME_ERRNOS else EXIT_INPUT
+            raise fail(f"{where}: {exc.strerror or exc}", code) from None
+        except MemoryError:
+            raise fail("out of memory", EXIT_RUNTIME) from None
         except KeyboardInterrupt:
             typer.echo("magslam-warp: interrupted", err=True)
             raise typer.Exit(code=130) from None
     return wrapper  # type: ignore[return-value]
 
 
+STDIO = "-"
+"""A file argument that means standard input (read) or standard output (write)."""
+STDIN_NAME = "<stdin>"
+
+
+def is_stdio(path) -> bool:
+    """Whether a file argument is ``-``."""
+    return str(path) == STDIO
+
+
+@contextlib.contextmanager
+def _named(tmp: Path, name: str) -> Iterator[None]:
+    """Errors and warnings that name the temporary file ``tmp`` name ``name`` instead."""
+    shown = warnings.showwarning
+
+    def rename(message, category, filename, lineno, file=None, line=None):
+        shown(str(message).replace(str(tmp), name), category, filename, lineno, file, line)
+
+    warnings.showwarning = rename
+    try:
+        yield
+    except MagslamError as exc:
+        raise type(exc)(str(exc).replace(str(tmp), name)) from None
+    except OSError as exc:
+        if exc.filename is not None and os.fspath(exc.filename) == str(tmp):
+            exc.filename = name
+        raise
+    finally:
+        warnings.showwarning = shown
+
+
+@contextlib.contextmanager
+def input_path(path: Path) -> Iterator[Path]:
+    """The file to read: ``path``, or for ``-`` standard input spooled to a temporary file (the
+    readers seek and sniff the format from the bytes; messages name it ``<stdin>``)."""
+    if not is_stdio(path):
+        yield path
+        return
+    stream = sys.stdin.buffer
+    if stream.isatty():
+        raise MagslamError("-: standard input is a terminal; pipe a recording into it or name a file")
+    with tempfile.TemporaryDirectory(prefix="magslam-warp-") as folder:
+        tmp = Path(folder) / "stdin"
+        with open(tmp, "wb") as fh:
+            shutil.copyfileobj(stream, fh, 1 << 20)
+        with _named(tmp, STDIN_NAME):
+            yield tmp
+
+
+@contextlib.contextmanager
+def output_path(path: Path, format: str | None) -> Iterator[Path]:
+    """The file to write: ``path``, or for ``-`` a temporary file copied to standard output once
+    it is complete (``format`` must be given: there is no extension to take it from)."""
+    if not is_stdio(path):
+        yield path
+        return
+    if format is None:
+        raise MagslamError("-: writing to standard output needs --format (text, mcap or carmen)")
+    suffix = next((ext for ext, name in EXTENSIONS.items() if name == format), "")
+    with tempfile.TemporaryDirectory(prefix="magslam-warp-") as folder:
+        tmp = Path(folder) / f"stdout{suffix}"
+        with _named(tmp, "<stdout>"):
+            yield tmp
+        with open(tmp, "rb") as fh:
+            out = sys.stdout.buffer
+            try:
+                shutil.copyfileobj(fh, out, 1 << 20)
+                out.flush()
+            except BrokenPipeError:
+                # the reader stopped early (`| head`): not a failure; keep Python's exit flush quiet
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def shown_name(path) -> str:
+    """How messages name a file argument (``<stdin>`` for ``-``)."""
+    return STDIN_NAME if is_stdio(path) else str(path)
+
+
 def is_tty() -> bool:
     return sys.stderr.isatty()
 
 
-def draw_bar(stream, width: int, done: int, total: int, text: str) -> None:
-    """Redraw a tty progress bar ``[###...] text`` in place; end the line when done."""
-    filled = int(width * done / total) if total else width
-    stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {text}\033[K")
-    if done >= total:
-        stream.write("\n")
+class _Rate(ProgressColumn):
+    """Items per second (blank until rich has timed a few updates)."""
+
+    def __init__(self, unit: str) -> None:
+        super().__init__()
+        self.unit = unit
+
+    def render(self, task) -> Text:
+        speed = task.speed
+        return Text(f"{speed:.3g} {self.unit}/s" if speed else "", style="progress.data.speed")
+
+
+def progress_bar(stream, unit: str, extra: str | None = None) -> Progress:
+    """A rich progress bar for a terminal ``stream``: label, bar, done/total, rate, [extra,] time left.
+
+    It redraws only when the caller calls ``refresh()`` (``auto_refresh`` off: no thread to
+    outlive the command); ``stop()`` ends its line. ``extra`` is a column template reading the
+    task's fields (``"{task.fields[tasks]}"``).
+    """
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), _Rate(unit)]
+    if extra:
+        columns.append(TextColumn(extra))
+    columns.append(TimeRemainingColumn())
+    return Progress(*columns, console=Console(file=stream, force_terminal=True), auto_refresh=False)

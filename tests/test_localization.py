@@ -9,8 +9,8 @@ from magslam_warp.engine import FilterConfig
 from magslam_warp.engine.fixed_map import fixed_maps, occupancy_logodds
 from magslam_warp.errors import MagslamError
 from magslam_warp.io.magmap import magnetic_map_from_samples, write_magnetic_map
-from magslam_warp.localization import load_maps, localize, maps_config
-from magslam_warp.outputs.rosmap import write_ros_map
+from magslam_warp.run.localization import load_maps, localize, maps_config
+from magslam_warp.writers.rosmap import write_ros_map
 from magslam_warp.recording import Recording
 
 

@@ -16,7 +16,7 @@ key                shape, dtype  meaning
 =================  ============  ==============================================================
 
 Row 0 is at ``y = origin[1]`` (the ROS ``OccupancyGrid`` convention, as the occupancy maps of
-:mod:`magslam_warp.outputs.rosmap`). The map holds the samples only; unknown cells are filled
+:mod:`magslam_warp.writers.rosmap`). The map holds the samples only; unknown cells are filled
 when the map is loaded into the filter (``mag_fill_radius``), as while mapping.
 """
 

@@ -23,7 +23,7 @@ Hijack points come in two kinds:
   (seed, mode) one un-hijacked *parent* run consumes all ``S`` steps, and each hijack point is a
   *fork* of it at schedule entry ``h`` (``fork_of`` / ``fork_at`` of the engine's ``RunSpec``).
   The parent is not itself a record; it is the reference trajectory when the recording has no
-  poses (see :mod:`magslam_warp.sweep.evaluate`).
+  poses (see :mod:`magslam_warp.evaluation.metrics`).
 """
 
 from __future__ import annotations
@@ -38,20 +38,19 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
+from magslam_warp.io import detect_format
+from magslam_warp.modes import MODES, PAPER_MODES
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
 
 HIJACK_RULES = ("solvable", "even")
-MODES = ("laser", "laser+mag", "mag")
 RECORDING_SUFFIXES = (".txt", ".mslog", ".mcap", ".log", ".clf")
 AUTO_INJECTED_POINTS = 3
-
-
-def _default_filter():
-    from magslam_warp.engine import FilterConfig
-
-    return FilterConfig()
+MAX_SEEDS = 10_000
+"""Most seeds of one sweep (checked before the seed list is made)."""
 
 
 @dataclass(frozen=True)
@@ -91,11 +90,11 @@ class SweepConfig:
     hijack_rule: str = "solvable"
     hijack_at: tuple[int, ...] | None = None
     solvable: SolvableRule = field(default_factory=SolvableRule)
-    modes: tuple[str, ...] = ("laser", "laser+mag")
-    filter: Any = field(default_factory=_default_filter)
-    position_threshold_m: float = 0.5
-    yaw_threshold_deg: float = 15.0
-    hold_steps: int = 50
+    modes: tuple[str, ...] = PAPER_MODES
+    filter: Any = field(default_factory=FilterConfig)
+    position_threshold_m: float = POSITION_THRESHOLD_M
+    yaw_threshold_deg: float = YAW_THRESHOLD_DEG
+    hold_steps: int = HOLD_STEPS
     reloc_grace_steps: int | None = None
     device: str = "auto"
     out_dir: Path = Path("sweep-out")
@@ -108,6 +107,8 @@ class SweepConfig:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
         if not self.seeds:
             raise MagslamError("sweep: need at least one seed")
+        if len(self.seeds) > MAX_SEEDS:
+            raise MagslamError(f"sweep: at most {MAX_SEEDS} seeds, got {len(self.seeds)}")
         if len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
             raise MagslamError(f"sweep: seeds must be distinct and >= 0, got {self.seeds}")
         if isinstance(self.hijacks, bool) or not (
@@ -229,14 +230,6 @@ def file_sha256(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def _detect(path: Path) -> str | None:
-    try:
-        from magslam_warp.io import detect_format
-    except ImportError:
-        return None
-    return detect_format(path)
-
-
 def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]+", "-", text).strip("-") or "recording"
 
@@ -259,6 +252,8 @@ def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSou
                                 and not f.name.startswith(".")))
         elif p.is_file():
             files.append(p)
+        elif p.exists():
+            raise MagslamError(f"{p}: not a regular file or folder (a FIFO or device would block the reader)")
         else:
             raise MagslamError(f"{p}: no such file or folder")
     seen: set[Path] = set()
@@ -273,7 +268,7 @@ def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSou
                            + ", ".join(str(p) for p in paths))
     unique.sort(key=lambda f: str(f))
     names = _unique_names(unique)
-    return [RecordingSource(name=n, path=str(f), format=_detect(f), sha256=file_sha256(f))
+    return [RecordingSource(name=n, path=str(f), format=detect_format(f), sha256=file_sha256(f))
             for n, f in zip(names, unique)]
 
 
@@ -401,8 +396,10 @@ def injected_hijack_steps(step_count: int, count: int, gap: int) -> list[int]:
         MagslamError: the piece is too short to hold that many distinct hijacks and the gap.
     """
     usable = step_count - gap
+    if count < 1 or usable < count + 1:       # before the list is made: count comes from the user
+        raise MagslamError(f"{count} hijacks with a gap of {gap} steps do not fit in {step_count} steps")
     steps = [int(round((k + 1) * usable / (count + 1))) for k in range(count)]
-    if usable < count + 1 or len(set(steps)) != count or steps[0] < 1 or steps[-1] + gap >= step_count:
+    if len(set(steps)) != count or steps[0] < 1 or steps[-1] + gap >= step_count:
         raise MagslamError(f"{count} hijacks with a gap of {gap} steps do not fit in {step_count} steps")
     return steps
 
@@ -441,17 +438,22 @@ def plan_recording(source: RecordingSource, recording: Recording, config: SweepC
     points = tuple(HijackPoint(k, "injected", h + gap, h, gap, {} if scorer is None else scorer.score(h).to_json())
                    for k, h in enumerate(hs))
     full = np.arange(piece, dtype=np.int64)
+    no_flags = np.zeros(piece, bool)
+    forks = []  # (schedule, flags) per point, shared by every seed and mode: plan memory is O(points x steps)
+    for p in points:
+        schedule = np.concatenate([full[:p.entry], full[p.entry + gap:]])
+        flags = np.zeros(schedule.size, bool)
+        flags[p.entry] = True
+        forks.append((schedule, flags))
+    for shared in (full, no_flags, *(a for f in forks for a in f)):
+        shared.flags.writeable = False
     for seed in config.seeds:
         for mode in config.modes:
             parent_key = f"{source.name}:s{seed}:parent:{mode}"
-            runs = [PlannedRun(parent_key, seed, mode, full, np.zeros(piece, bool), None, 0, ())]
-            for p in points:
-                h = p.entry
-                schedule = np.concatenate([full[:h], full[h + gap:]])
-                flags = np.zeros(schedule.size, bool)
-                flags[h] = True
+            runs = [PlannedRun(parent_key, seed, mode, full, no_flags, None, 0, ())]
+            for p, (schedule, flags) in zip(points, forks):
                 runs.append(PlannedRun(f"{source.name}:s{seed}:h{p.index}:{mode}", seed, mode,
-                                       schedule, flags, parent_key, h, (p,)))
+                                       schedule, flags, parent_key, p.entry, (p,)))
             families.append(Family(source.name, seed, mode, tuple(runs)))
     return RecordingPlan(source, "injected", points, tuple(families), note=note)
 
@@ -479,11 +481,11 @@ def _injected_entries(recording: Recording, piece: int, count: int, gap: int,
         hs = injected_hijack_steps(piece, count, gap)
         scorer = hijack_scorer(recording, piece, gap, config) if recording.pose is not None else None
         return hs, scorer, ""
+    if count < 1 or piece - gap < count + 1:   # the same refusal as the even rule, before any list is made
+        raise MagslamError(f"{count} hijacks with a gap of {gap} steps do not fit in {piece} steps")
     if recording.pose is None:
         return [], None, ("no reference poses, so no solvable hijack point can be chosen "
                           "(name points with --hijack-at or use --hijack-rule even)")
-    if piece - gap < 2:
-        raise MagslamError(f"a gap of {gap} steps does not fit in {piece} steps")
     scorer = hijack_scorer(recording, piece, gap, config)
     eligible = scorer.eligible()
     rule = config.solvable

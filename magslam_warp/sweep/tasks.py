@@ -1,0 +1,292 @@
+"""Sweep tasks: one engine batch each, and the pure function that runs and evaluates one.
+
+A :class:`SweepTask` is one engine batch: one recording, one mode, a chunk of seeds (their run
+families: an injected-hijack parent with its forks, or one marked-hijack run). :func:`run_task`
+turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a pure function of
+the task and the recording: it writes nothing, so any executor can run it anywhere and hand the
+output back to the process that owns the results store.
+
+The executors that run tasks are in :mod:`.executors`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import magslam_warp.engine as default_engine
+from magslam_warp.errors import MagslamError, in_file
+from magslam_warp.evaluation import metrics as ev
+from magslam_warp.modes import PAPER_MODES
+from magslam_warp.recording import Recording, path_distance
+from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
+                                     filter_hijack_particles, filter_particles)
+from magslam_warp.sweep.store import safe_name
+from magslam_warp.writers.replay import ReplayConfig, map_before
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One engine batch.
+
+    Attributes:
+        source: The recording file.
+        hijack_kind: ``"marked"`` or ``"injected"``.
+        mode: Filter mode of every run in the batch.
+        families: Run families to run (a family's parent is always included with its forks).
+        wanted: Run ids to produce records for (others in the batch are already recorded).
+        config: The sweep configuration.
+        figures: Produce figure data (first seed, first hijack) in this task.
+    """
+
+    source: RecordingSource
+    hijack_kind: str
+    mode: str
+    families: tuple[Family, ...]
+    wanted: frozenset[str]
+    config: SweepConfig
+    figures: bool = False
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(sorted({f.seed for f in self.families}))
+
+    @property
+    def engine_runs(self) -> int:
+        return sum(len(f.runs) for f in self.families)
+
+
+@dataclass
+class TaskOutput:
+    """What a task produced.
+
+    Attributes:
+        task: The task.
+        records: Run records (CONTRACTS.md), without ``curve`` and ``elapsed_s`` filled in... see
+            :func:`run_task`: both are filled; ``curve`` is the store-relative path to write.
+        curves: run_id -> curve arrays (``iteration``, ``step``, ``position_error_m``, ``yaw_error_deg``).
+        figdata: name -> (arrays, meta) for ``figdata/``.
+        elapsed_s: Wall time of the engine batch [s].
+    """
+
+    task: SweepTask
+    records: list[dict]
+    curves: dict[str, dict[str, np.ndarray]]
+    figdata: dict[str, tuple[dict[str, np.ndarray], dict]] = field(default_factory=dict)
+    elapsed_s: float = 0.0
+
+
+def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list[SweepTask]:
+    """Engine batches for the runs of ``plan`` that are not ``done``.
+
+    Runs of one (recording, mode) are packed seed after seed into batches of at most
+    ``config.batch_runs`` engine runs; a family larger than that is split into pieces that each
+    repeat the parent. Forks whose records are all done are left out; a family with nothing
+    left is skipped whole. The figure task is the one holding the first seed.
+    """
+    tasks: list[SweepTask] = []
+    first_seed = config.seeds[0]
+    for mode in config.modes:
+        pieces: list[Family] = []
+        for fam in plan.families:
+            if fam.mode != mode:
+                continue
+            todo = [r for r in fam.runs if r.points and any(i not in done for i in r.run_ids(fam.recording))]
+            if not todo:
+                continue
+            parent = [r for r in fam.runs if not r.points]
+            room = max(1, config.batch_runs - len(parent))
+            for i in range(0, len(todo), room):
+                pieces.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo[i:i + room])))
+        batch: list[Family] = []
+        for piece in pieces:
+            if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > config.batch_runs:
+                tasks.append(_task(plan, config, mode, batch, done, first_seed))
+                batch = []
+            batch.append(piece)
+        if batch:
+            tasks.append(_task(plan, config, mode, batch, done, first_seed))
+    return tasks
+
+
+def _task(plan, config, mode, families, done, first_seed) -> SweepTask:
+    wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
+    figures = mode in PAPER_MODES and any(
+        f.seed == first_seed and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
+    return SweepTask(plan.source, plan.hijack_kind, mode, tuple(families), wanted, config, figures)
+
+
+def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | None:
+    """Recording poses of ``steps`` as float64 (None when the recording has no poses)."""
+    if recording.pose is None:
+        return None
+    return recording.pose[np.asarray(steps, np.int64)].astype(np.float64)
+
+
+def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> TaskOutput:
+    """Run one engine batch and evaluate it (writes nothing).
+
+    Records get ``elapsed_s`` = the batch's wall time divided evenly among the records it
+    produced, and ``curve`` = the store path their curve goes to.
+    """
+    engine = engine or default_engine
+    cfg = task.config
+    specs, index = [], {}
+    for fam in task.families:
+        for run in fam.runs:
+            index[(id(fam), run.key)] = len(specs)
+            fork_of = index[(id(fam), run.parent)] if run.parent else None
+            specs.append(engine.RunSpec(seed=run.seed, mode=run.mode, schedule=run.schedule,
+                                        hijack=run.hijack, fork_of=fork_of, fork_at=run.fork_at,
+                                        label=run.key))
+    t0 = time.perf_counter()
+    try:
+        results = engine.run_batch(recording, cfg.filter, specs, device=cfg.device, max_bytes=cfg.max_bytes,
+                                   keep_maps=True)
+    except MagslamError as exc:
+        raise in_file(task.source.path, exc) from None   # "run.txt: the map would need ..."
+    elapsed = time.perf_counter() - t0
+    if len(results) != len(specs):
+        raise MagslamError(f"engine returned {len(results)} results for {len(specs)} runs")
+
+    thresholds = ev.Thresholds(cfg.position_threshold_m, cfg.yaw_threshold_deg, int(cfg.hold_steps),
+                               cfg.reloc_budget)
+    full_s, full_xy = reference_path(recording)
+    out = TaskOutput(task, [], {})
+    for fam in task.families:
+        parent_result = next((results[index[(id(fam), r.key)]] for r in fam.runs if not r.points), None)
+        for run in fam.runs:
+            if not run.points:
+                continue
+            ids = run.run_ids(fam.recording)
+            if not any(i in task.wanted for i in ids):
+                continue
+            res = results[index[(id(fam), run.key)]]
+            steps = np.asarray(res.steps, np.int64)
+            ref, ref_kind = reference_poses(recording, steps), recording.pose_kind
+            path_s, path_xy = full_s, full_xy
+            if ref is None and parent_result is not None:
+                ptraj = np.asarray(parent_result.trajectory, float)
+                pstep = np.asarray(parent_result.steps, np.int64)
+                lookup = np.full((recording.step_count, 3), np.nan)
+                lookup[pstep] = ptraj
+                ref, ref_kind = lookup[steps], "parent_run"
+                path_xy = lookup[:, :2]
+                path_s = path_distance(path_xy)
+            if ref is None:
+                ref_kind = "none"
+            entries = [p.entry for p in run.points]
+            align, evals, ate = ev.evaluate_hijacks(res.trajectory, steps, entries, ref, thresholds)
+            consistency = None
+            if align is not None and res.occupancy is not None:
+                ref_map = ev.reference_map(recording, steps, ref, float(res.grid.cell_size))
+                consistency = ev.consistency_with_near(res.occupancy, ev.Grid.of(res.grid), align,
+                                                       ref_map.near, ref_map.grid)
+            bounds = [*entries, len(steps)]
+            for k, (point, rid, evaluation) in enumerate(zip(run.points, ids, evals)):
+                if rid not in task.wanted:
+                    continue
+                xy = path_xy[point.step] if path_xy is not None else None
+                on_map, on_map_it, parent_err = None, None, None
+                if parent_result is not None and ref_kind in ("ground_truth", "reference"):
+                    on_map, on_map_it = ev.relocalized_on_map(res.trajectory, steps, point.entry, bounds[k + 1],
+                                                              parent_result.trajectory, parent_result.steps,
+                                                              thresholds)
+                    prow = np.flatnonzero(np.asarray(parent_result.steps) == point.step)
+                    if align is not None and prow.size and np.all(np.isfinite(recording.pose[point.step, :2])):
+                        pxy = align.apply_xy(np.asarray(parent_result.trajectory, float)[prow[:1], :2])[0]
+                        parent_err = float(np.hypot(*(pxy - recording.pose[point.step, :2].astype(float))))
+                rec = {
+                    "run_id": rid, "recording": fam.recording, "recording_path": task.source.path,
+                    "seed": run.seed, "mode": run.mode, "hijack_index": point.index,
+                    "hijack_kind": point.kind, "hijack_step": point.step, "hijack_gap": point.gap,
+                    "hijack_s_m": float(path_s[point.step]),
+                    "hijack_xy": None if xy is None or not np.all(np.isfinite(xy)) else [float(xy[0]), float(xy[1])],
+                    **{k: evaluation.metrics[k] for k in ("loop_closed", "iterations_to_relocalize")},
+                    "reloc_budget": thresholds.budget,
+                    **{k: evaluation.metrics[k] for k in ("post_hijack_median_error_m", "final_position_error_m",
+                                                          "final_yaw_error_deg")},
+                    "ate_m": ate, "map_consistency": consistency, "reference": ref_kind,
+                    "curve": f"curves/{safe_name(rid)}.npz", "thresholds": cfg.thresholds(),
+                    "particles": filter_particles(cfg.filter), "hijack_particles": filter_hijack_particles(cfg.filter),
+                    "elapsed_s": 0.0,
+                    "hijack_entry": point.entry, "post_hijack_iterations": evaluation.metrics["post_hijack_iterations"],
+                    "loop_closed_on_map": on_map, "iterations_to_relocalize_on_map": on_map_it,
+                    "parent_error_at_hijack_m": parent_err,
+                }
+                out.records.append(rec)
+                out.curves[rid] = evaluation.curve
+            if task.figures and fam.seed == task.config.seeds[0] and run.points[0].index == 0:
+                out.figdata.update(_figdata(task, recording, fam.recording, run, res, align, ref, ids[0]))
+    share = elapsed / max(1, len(out.records))
+    for rec in out.records:
+        rec["elapsed_s"] = share
+    out.elapsed_s = elapsed
+    return out
+
+
+def reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
+    """Distance along the recording's reference path per step [m], and its positions.
+
+    With poses: along the poses, hijack jumps not counted. Without: |speed| * dt summed (no
+    positions).
+    """
+    xy = recording.pose[:, :2].astype(float) if recording.pose is not None else None
+    return recording.distance_along(), xy
+
+
+def _grid_array(grid) -> np.ndarray:
+    g = ev.Grid.of(grid)
+    return np.array([g.origin_x, g.origin_y, g.cell_size, g.width, g.height], float)
+
+
+def _figdata(task: SweepTask, recording: Recording, recording_name: str, run: PlannedRun, res, align, ref,
+             rid: str) -> dict:
+    """Figure data of a first-seed, first-hijack run: Fig. 6 particle snapshots, Fig. 7 final map.
+
+    One file per run, every pose in the run's map (SLAM) frame: ``occupancy`` (H, W) final
+    log-odds, ``occupancy_at_hijack`` (H, W) the map when the hijack came (replayed with the
+    run's map update, :func:`magslam_warp.writers.replay.map_before`), ``grid`` (origin_x, origin_y, cell_size, width, height), ``snapshot_iterations``
+    (k,) with ``snapshots`` (k, n, 3) (or ``particles_<it>`` (n, 3) each when the counts differ),
+    ``truth_poses`` / ``estimates`` (k, 3) at those iterations, ``trajectory`` / ``reference``
+    (T, 3), ``to_reference`` (theta, tx, ty) of the alignment, ``mag_map`` / ``mag_grid``, and
+    the 0-d ``run_id``, ``recording``, ``mode``, ``seed``, ``hijack_index``, ``hijack_entry``.
+    """
+    entry = run.points[0].entry
+    traj = np.asarray(res.trajectory, float)
+    if align is not None and ref is not None:
+        inv = ev.Rigid2D(-align.theta, 0.0, 0.0)
+        shifted = np.asarray(ref, float) - np.array([align.tx, align.ty, align.theta])
+        ref_map = inv.apply_poses(np.column_stack([shifted[:, :2], np.asarray(ref, float)[:, 2]]))
+    else:
+        ref_map = np.full_like(traj, np.nan)
+    snaps = (res.snapshots or {}).get(entry, {})
+    iters = sorted(int(i) for i in snaps)
+    rows = [min(entry + i, traj.shape[0] - 1) for i in iters]
+    arrays = {
+        "run_id": np.array(rid), "recording": np.array(recording_name), "mode": np.array(run.mode),
+        "seed": np.array(run.seed), "hijack_index": np.array(run.points[0].index),
+        "hijack_entry": np.array(entry),
+        "occupancy": np.asarray(res.occupancy, float) if res.occupancy is not None else np.zeros((0, 0)),
+        "occupancy_at_hijack": np.asarray(map_before(recording, res, entry, ReplayConfig.from_filter_config(
+            task.config.filter)), float),
+        "grid": _grid_array(res.grid), "trajectory": traj, "reference": ref_map,
+        "steps": np.asarray(res.steps, np.int64),
+        "to_reference": (np.array([align.theta, align.tx, align.ty]) if align is not None
+                         else np.full(3, np.nan)),
+        "snapshot_iterations": np.array(iters, np.int64),
+        "truth_poses": ref_map[rows].reshape(-1, 3), "estimates": traj[rows].reshape(-1, 3),
+    }
+    parts = [np.asarray(snaps[i], float) for i in iters]
+    if parts and len({p.shape for p in parts}) == 1:
+        arrays["snapshots"] = np.stack(parts)
+    else:
+        arrays.update({f"particles_{i}": p for i, p in zip(iters, parts)})
+    if res.mag_map is not None:
+        arrays["mag_map"] = np.asarray(res.mag_map, float)
+        arrays["mag_grid"] = _grid_array(res.mag_grid)
+    meta = {"run_id": rid, "recording": recording_name, "mode": run.mode, "seed": run.seed,
+            "hijack_index": run.points[0].index, "kind": "run", "frame": "map"}
+    return {rid: (arrays, meta)}
