@@ -36,7 +36,9 @@ import warp as wp
 from magslam_warp.engine import FilterConfig
 from magslam_warp.engine.fixed_map import fixed_maps
 from magslam_warp.io import load_recording
+from magslam_warp.io._common import motion_from_poses
 from magslam_warp.io.magmap import magnetic_map_from_samples
+from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.kernels.magnetic import launch_mag_fill, launch_mag_lookup
 from magslam_warp.run.localization import localize, maps_config
 from magslam_warp.recording import Recording
@@ -58,8 +60,8 @@ def predict(mag_map, fill_radius: float, xy: np.ndarray) -> np.ndarray:
     launch_mag_fill(s, c, f, fill_radius_cells=fill_radius / mag_map.cell_size, device="cpu")
     pts = wp.array(np.asarray(xy, np.float32)[None], dtype=wp.vec2, device="cpu")
     out = wp.zeros((1, len(xy)), dtype=wp.float32, device="cpu")
-    launch_mag_lookup(f, pts, out, origin_x=mag_map.origin_x, origin_y=mag_map.origin_y,
-                      cell_size=mag_map.cell_size, device="cpu")
+    launch_mag_lookup(f, pts, out, geometry=grid_geometry(w, h, mag_map.origin_x, mag_map.origin_y, mag_map.cell_size),
+                      device="cpu")
     return out.numpy()[0].astype(np.float64)
 
 
@@ -86,8 +88,6 @@ def noisy_copies(rec: Recording, seeds, every: int) -> tuple[Recording, list[np.
     sub = rec.select(idx)
     true_pose = sub.pose.astype(np.float64)
     dt = np.concatenate([[0.0], np.diff(sub.time)])
-    from magslam_warp.io._common import motion_from_poses
-
     true = np.column_stack([dt, motion_from_poses(sub.time, true_pose)])
     cfg = SimConfig()
     blocks, schedules = [], []
