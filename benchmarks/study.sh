@@ -21,13 +21,15 @@
 # Cost (estimate, not measured): ~7 runs/s on one H100 (README: 320 runs in 43 s); the held-out
 # set is 20 recordings x (3 points x SEEDS x 2 modes + parents) ~ 14,000 runs at SEEDS=100, about
 # 35 min on one GPU, so run it on several (--device auto takes every GPU of the machine) or lower
-# SEEDS / SETS: SEEDS=100 SETS="shipped heldout" DEVICE=auto benchmarks/study.sh
+# SEEDS / SETS / KINDS: SEEDS=100 SETS="shipped heldout" DEVICE=auto benchmarks/study.sh; the two kinds
+# where the magnetic map covers the reappearance: KINDS="hallway-elevator office-loop-2laps"
 set -euo pipefail
 OUT=${1:-study-out}
 SEEDS=${SEEDS:-100}
 POINTS=${POINTS:-3}
 DEVICE=${DEVICE:-auto}
 SETS=${SETS:-"shipped dev heldout"}
+KINDS=${KINDS:-"hallway-elevator hallway office-loop office-loop-2laps"}   # world kinds of dev / heldout
 MAGSLAM=${MAGSLAM:-magslam-warp}
 PYTHON=${PYTHON:-python}
 WORKERS=${WORKERS:-}
@@ -66,7 +68,7 @@ for set in $SETS; do
       sweep "$OUT/shipped-injected" "$POINTS" "$HERE/datasets/hallway.mcap" "$HERE/datasets/office-loop.mcap";;
     dev|heldout)
       if [ "$set" = dev ]; then simulate_set dev 11 12 13 14 15; else simulate_set heldout 1001 1002 1003 1004 1005; fi
-      for kind in hallway-elevator hallway office-loop office-loop-2laps; do
+      for kind in $KINDS; do
         if [ "$kind" = hallway-elevator ]; then h=auto; else h=$POINTS; fi
         sweep "$OUT/$set-$kind" "$h" "$OUT/recordings/$set/$kind"
       done;;
