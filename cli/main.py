@@ -12,8 +12,8 @@ from typing import Annotated
 import typer
 
 from magslam_warp import __version__
-from magslam_warp.cli import (cmd_bench, cmd_convert, cmd_info, cmd_localize, cmd_report, cmd_run, cmd_simulate,
-                              cmd_sweep)
+from magslam_warp.cli import (cmd_bench, cmd_convert, cmd_eval, cmd_info, cmd_localize, cmd_report, cmd_run,
+                              cmd_simulate, cmd_sweep)
 from magslam_warp.errors import MagslamError
 from magslam_warp.warp_setup import quiet_warp
 
@@ -39,7 +39,8 @@ def _root(version: Annotated[bool, typer.Option("--version", callback=_show_vers
     """The options before the command (``--version``)."""
 
 
-for _module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_localize, cmd_report, cmd_bench):
+for _module in (cmd_info, cmd_convert, cmd_simulate, cmd_run, cmd_sweep, cmd_localize, cmd_eval, cmd_report,
+                cmd_bench):
     _module.register(app)
 
 
