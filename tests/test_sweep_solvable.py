@@ -125,11 +125,16 @@ def test_no_solvable_point_says_so_and_named_points_are_scored():
 
 
 def test_plain_corridor_walls_are_ambiguous_along_the_corridor():
-    # featureless walls: the scan shifted along the corridor matches the map almost as well
+    # on the way back at x = 7.1 m, the end wall at x = 0 is beyond the 6 m range: the scan sees two
+    # featureless walls, so the same scan 1 m (the nearest free cell past the 1 m exclusion) along
+    # the corridor matches the map exactly as well; nearer the end wall it no longer does
     rec = out_and_back()
     scorer = hijack_scorer(rec, rec.step_count, 20, cfg(hijack_gap=20, solvable=SolvableRule(window=10)))
-    ratio, period = scorer.ambiguity(120)
-    assert ratio >= 0.9 and period >= 1.0                # plain walls: every shift matches (ambiguous)
+    ratio, period = scorer.ambiguity(80)
+    assert ratio == pytest.approx(1.0) and 1.0 <= period < 1.5
+    assert scorer.score(80).ambiguous
+    ratio_near_end, _ = scorer.ambiguity(120)                 # x = 3.1 m: the end wall is in view
+    assert ratio_near_end < ratio
 
 
 @pytest.mark.parametrize("bad", [{"min_mapped_fraction": 0}, {"window": 0}, {"ambiguous_ratio": 1.5},

@@ -24,12 +24,14 @@ For each point the module also reports what decides whether the laser alone can 
 * ``mag_coverage``: the fraction of the window's reference positions that lie within the
   magnetic map's fill radius of a position visited before ``h`` (where the magnetic term has a
   value to compare with; elsewhere it scores ``mag_unknown_score``);
-* ``ambiguity``: the scan-to-map match of the reappearance scan, shifted along the robot's
-  heading by ``-AMBIGUITY_REACH_M .. +AMBIGUITY_REACH_M`` (the match's autocorrelation along the
-  corridor); ``period_m`` is the shift of the best match at least ``AMBIGUITY_MIN_SHIFT_M`` away
-  from the true place and ``ambiguity_ratio`` its score over the score at the true place. A ratio
-  at or above ``ambiguous_ratio`` (default 0.9) marks the place *ambiguous for the laser*: a
-  look-alike place one furniture period away matches almost as well.
+* ``ambiguity``: the scan-to-map match of the reappearance scan placed at every cell observed free
+  before ``h`` (every other cell) with the true heading +- ``AMBIGUITY_YAW_DEG`` (the yaws the
+  compass band lets the reset draw, in steps of ``AMBIGUITY_YAW_STEP_DEG``): ``ambiguity_ratio`` is
+  the best match at least ``AMBIGUITY_MIN_SHIFT_M`` from the true place over the match at the true
+  place, ``period_m`` the distance of that look-alike place (the nearest among equal matches: in a
+  corridor, the furniture period). A ratio at or above ``ambiguous_ratio`` (default 0.9) marks the
+  place *ambiguous for the laser*. :meth:`PointScorer.match_profile` gives the same match along the
+  heading only (the autocorrelation along the corridor).
 
 Everything here is pure NumPy on the recording's reference poses: a recording without poses has
 no solvable points (the plan says so in one line).
@@ -49,7 +51,13 @@ HIT_TOLERANCE_CELLS = 1
 FREE_REACH_M = 4.0
 """The replay clears cells along a return up to this far behind its end point [m]."""
 AMBIGUITY_REACH_M = 10.0
-"""Shifts along the heading tried by the ambiguity scan [m], each way."""
+"""Shifts along the heading tried by :meth:`PointScorer.match_profile` [m], each way."""
+AMBIGUITY_YAW_DEG = 20.0
+"""Yaws tried around the true heading by the ambiguity search [deg], each way."""
+AMBIGUITY_YAW_STEP_DEG = 5.0
+"""Yaw step of the ambiguity search [deg]."""
+AMBIGUITY_CELL_STRIDE = 2
+"""The ambiguity search places the scan at every n-th free cell along x and y."""
 AMBIGUITY_MIN_SHIFT_M = 1.0
 """A look-alike place must lie at least this far from the true one [m]."""
 NEVER = np.iinfo(np.int64).max
@@ -387,20 +395,43 @@ class PointScorer:
         return shifts, self.map.hit_before(pts, int(h)).mean(axis=1)
 
     def ambiguity(self, h: int) -> tuple[float, float]:
-        """(ambiguity ratio, period [m]) of the hijack at entry h (see the module doc)."""
-        shifts, match = self.match_profile(h)
-        if not np.all(np.isfinite(match)):
+        """(ambiguity ratio, distance of the best look-alike place [m]) of the hijack at entry h."""
+        h = int(h)
+        r = h + self.gap
+        p = self.pose[r]
+        sc = self.map.scored[r]
+        if not sc.any() or not np.all(np.isfinite(p)):
             return float("nan"), float("nan")
-        centre = match[np.argmin(np.abs(shifts))]
-        far = np.abs(shifts) >= AMBIGUITY_MIN_SHIFT_M
-        if centre <= 0 or not far.any():
+        rng = self.recording.ranges[r].astype(np.float64)[sc]
+        ang = self.recording.beam_angles.astype(np.float64)[sc]
+        rows, cols = np.nonzero(self.map.first_free[::AMBIGUITY_CELL_STRIDE, ::AMBIGUITY_CELL_STRIDE] < h)
+        cs = self.map.cell_size
+        cx = self.map.origin[0] + (cols * AMBIGUITY_CELL_STRIDE + 0.5) * cs
+        cy = self.map.origin[1] + (rows * AMBIGUITY_CELL_STRIDE + 0.5) * cs
+        far = np.hypot(cx - p[0], cy - p[1]) >= AMBIGUITY_MIN_SHIFT_M
+        cx, cy = cx[far], cy[far]
+        centre = float(self.map.hit_before(np.stack([p[0] + rng * np.cos(p[2] + ang),
+                                                     p[1] + rng * np.sin(p[2] + ang)], axis=-1), h).mean())
+        if centre <= 0 or cx.size == 0:
             return float("nan"), float("nan")
-        off = np.where(far, match, -1.0)
-        best = float(off.max())
-        # the nearest shift that matches as well as the best (ties: a corridor's walls match at
-        # every shift, only the furniture tells; the nearest look-alike is the period)
-        k = int(np.flatnonzero(off >= best - 1e-9)[np.argmin(np.abs(shifts[off >= best - 1e-9]))])
-        return float(best / centre), float(abs(shifts[k]))
+        best = -1.0
+        best_d = float("nan")
+        yaws = p[2] + np.radians(np.arange(-AMBIGUITY_YAW_DEG, AMBIGUITY_YAW_DEG + 1e-9, AMBIGUITY_YAW_STEP_DEG))
+        chunk = max(1, 200_000 // max(1, rng.size))
+        for yaw in yaws:
+            dx, dy = rng * np.cos(yaw + ang), rng * np.sin(yaw + ang)
+            for a in range(0, cx.size, chunk):
+                px, py = cx[a:a + chunk], cy[a:a + chunk]
+                pts = np.stack([px[:, None] + dx[None, :], py[:, None] + dy[None, :]], axis=-1)
+                match = self.map.hit_before(pts, h).mean(axis=1)
+                k = int(np.argmax(match))
+                d = np.hypot(px - p[0], py - p[1])
+                tie = match >= match[k] - 1e-9
+                if match[k] > best + 1e-9:
+                    best, best_d = float(match[k]), float(d[tie].min())
+                elif match[k] >= best - 1e-9:
+                    best_d = min(best_d, float(d[tie].min()))
+        return float(best / centre), best_d
 
 
 def spread_points(eligible: np.ndarray, count: int) -> list[int]:
