@@ -70,7 +70,7 @@ def test_a_100_seed_sweep_fits_an_80_gb_card_and_a_24_gb_host(monkeypatch):
     import magslam_warp.engine.batch as batch
 
     rec = hallway(450)
-    cfg = SweepConfig(seeds=tuple(range(100)), hijacks=3, device="cuda:0")
+    cfg = SweepConfig(seeds=tuple(range(100)), hijacks=3, hijack_rule="even", device="cuda:0")
     free = 80 * 10**9
     monkeypatch.setattr(batch, "default_max_bytes", lambda device: int(free * batch.CUDA_FREE_FRACTION))
     for host in (24 * 1024**3, 128 * 1024**3):
@@ -104,7 +104,7 @@ def test_host_bytes_per_run_covers_what_the_engine_returns():
 def _sweep(out, executor, **kw):
     recs = {"hall-txt": hallway(200), "marked-txt": hallway(200, hijack_at=(100, 160))}
     sources = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(recs)]
-    cfg = SweepConfig(out_dir=out, seeds=(0, 1, 2), hijacks="auto", hijack_gap=20, hold_steps=10,
+    cfg = SweepConfig(out_dir=out, seeds=(0, 1, 2), hijacks="auto", hijack_rule="even", hijack_gap=20, hold_steps=10,
                       filter=FakeFilterConfig(), **kw)
     return run_sources(cfg, sources, executor=executor, load=lambda s: recs[s.name])
 
@@ -130,7 +130,7 @@ def test_overlapped_evaluation_gives_the_store_of_evaluation_in_turn(tmp_path, m
 
 def test_make_tasks_packs_families_up_to_the_given_size():
     rec = hallway(300)
-    cfg = SweepConfig(seeds=tuple(range(5)), hijacks=3, hijack_gap=10, filter=FakeFilterConfig())
+    cfg = SweepConfig(seeds=tuple(range(5)), hijacks=3, hijack_rule="even", hijack_gap=10, filter=FakeFilterConfig())
     plan = plan_recording(RecordingSource("h", "h.txt", "text", "0" * 64), rec, cfg)
     for limit, per_task in ((4, 1), (9, 2), (1000, 10)):     # 5 seeds x 2 modes, families of 4 runs
         tasks = ex.make_tasks(plan, cfg, set(), limit)
@@ -151,7 +151,7 @@ def test_modes_mixed_in_one_engine_batch_give_the_records_of_one_mode_per_batch(
     against batches of one family each, which never mix modes; records equal field by field."""
     rec = hallway(140)
     sources = [RecordingSource("hall-txt", "hall.txt", "text", "0" * 64)]
-    base = dict(seeds=(3,), hijacks=1, hijack_gap=10, hold_steps=5, device="cpu", filter=SMALL)
+    base = dict(seeds=(3,), hijacks=1, hijack_rule="even", hijack_gap=10, hold_steps=5, device="cpu", filter=SMALL)
     mixed = run_sources(SweepConfig(out_dir=tmp_path / "mixed", **base), sources,
                         executor=LocalExecutor(), load=lambda s: rec)
     single = run_sources(SweepConfig(out_dir=tmp_path / "single", batch_runs=2, **base), sources,
