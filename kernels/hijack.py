@@ -26,7 +26,8 @@ from magslam_warp.kernels.rng import PURPOSE_HIJACK, stream
 
 
 @wp.kernel(enable_backward=False)
-def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=wp.int32),
+def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), map_slot: wp.array(dtype=wp.int32), maps_per_run: int,
+                        bbox: wp.array2d(dtype=wp.int32),
                         seeds: wp.array(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
                         occupancy: wp.array(dtype=wp.float32), width: int, height: int,
                         schedule: wp.array2d(dtype=wp.int32), compass: wp.array(dtype=wp.float32),
@@ -34,12 +35,16 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=
                         origin_x: float, origin_y: float, cell_size: float, free_threshold: float, tries: int,
                         hijack_count: int, particle_count: int, reloc_iterations: int,
                         particles: wp.array2d(dtype=wp.vec3), carry: wp.array2d(dtype=wp.float32),
-                        n_active: wp.array(dtype=wp.int32), reloc_left: wp.array(dtype=wp.int32)):
+                        n_active: wp.array(dtype=wp.int32), reloc_left: wp.array(dtype=wp.int32),
+                        map_index: wp.array2d(dtype=wp.int32)):
     run, p = wp.tid()
     if reset[run] == 0:
         return
     carry[run, p] = 0.0
-    known = bbox[run, 0] <= bbox[run, 2] and bbox[run, 1] <= bbox[run, 3]
+    slot = map_slot[run]
+    row = run * maps_per_run + slot
+    map_index[run, p] = slot
+    known = bbox[row, 0] <= bbox[row, 2] and bbox[row, 1] <= bbox[row, 3]
     if not known:
         if p < particle_count:
             particles[run, p] = wp.vec3(0.0, 0.0, 0.0)
@@ -48,12 +53,12 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=
             reloc_left[run] = 0
         return
     if p < hijack_count:
-        x0 = origin_x + float(bbox[run, 0]) * cell_size
-        y0 = origin_y + float(bbox[run, 1]) * cell_size
-        x1 = origin_x + float(bbox[run, 2] + 1) * cell_size
-        y1 = origin_y + float(bbox[run, 3] + 1) * cell_size
+        x0 = origin_x + float(bbox[row, 0]) * cell_size
+        y0 = origin_y + float(bbox[row, 1]) * cell_size
+        x1 = origin_x + float(bbox[row, 2] + 1) * cell_size
+        y1 = origin_y + float(bbox[row, 3] + 1) * cell_size
         state = stream(seeds[run], entry[0], PURPOSE_HIJACK, p)
-        base = run * width * height
+        base = row * width * height
         x = float(0.0)
         y = float(0.0)
         for t in range(tries):
@@ -78,12 +83,19 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), bbox: wp.array2d(dtype=
 def launch_hijack_reset(reset, bbox, seeds, entry, occupancy, schedule, compass, compass_offset, particles, carry,
                         n_active, reloc_left, *, width: int, height: int, origin_x: float, origin_y: float,
                         cell_size: float, free_threshold: float, tries: int, yaw_half_width: float,
-                        hijack_count: int, particle_count: int, reloc_iterations: int, device) -> None:
+                        hijack_count: int, particle_count: int, reloc_iterations: int, map_slot=None,
+                        map_index=None, maps_per_run: int = 1, device) -> None:
     """Reset the particles of every run flagged in ``reset`` (runs,) uniformly over its free known cells.
 
+    With several maps per run (one per particle), the reset draws over map ``map_slot[run]`` (the
+    best particle's) and every particle of the run takes that map (``map_index`` set to it): the
+    relocalising particles all match against the one map the run trusts most.
+
     Args:
-        bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
-        occupancy: Flat log-odds grids of all runs, shape (runs * height * width,).
+        bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per map, shape (runs * maps_per_run, 4).
+        occupancy: Flat log-odds grids of all maps, shape (runs * maps_per_run * height * width,).
+        map_slot: Map of each run to reset over, shape (runs,) int32 (None: map 0).
+        map_index: Map of each particle, shape (runs, particles), set for reset runs (None: scratch).
         schedule: Recording step per (run, entry); compass: compass yaw [rad] per step (NaN absent);
             compass_offset: compass yaw of the SLAM frame's yaw 0 per run (NaN: no compass).
         particles: Poses, shape (runs, particles), at least ``hijack_count`` wide.
@@ -93,8 +105,12 @@ def launch_hijack_reset(reset, bbox, seeds, entry, occupancy, schedule, compass,
         free_threshold: A cell is free when its log-odds are below this; tries: rejection draws.
         yaw_half_width: Yaw half-width around the compass [rad]; 0: yaw uniform in [-pi, pi).
     """
+    if map_slot is None:
+        map_slot = wp.zeros(particles.shape[0], dtype=wp.int32, device=device)
+    if map_index is None:
+        map_index = wp.zeros(particles.shape, dtype=wp.int32, device=device)
     wp.launch(hijack_reset_kernel, dim=particles.shape, device=device,
-              inputs=[reset, bbox, seeds, entry, occupancy, int(width), int(height), schedule, compass,
+              inputs=[reset, map_slot, int(maps_per_run), bbox, seeds, entry, occupancy, int(width), int(height), schedule, compass,
                       compass_offset, float(yaw_half_width), float(origin_x), float(origin_y), float(cell_size),
                       float(free_threshold), int(tries), int(hijack_count), int(particle_count),
-                      int(reloc_iterations), particles, carry, n_active, reloc_left])
+                      int(reloc_iterations), particles, carry, n_active, reloc_left, map_index])

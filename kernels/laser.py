@@ -40,6 +40,8 @@ def laser_score_kernel(
     n_active: wp.array(dtype=wp.int32),
     scoring: wp.array(dtype=wp.int32),
     grid: wp.array(dtype=wp.uint8),
+    map_index: wp.array2d(dtype=wp.int32),
+    maps_per_run: int,
     width: int,
     height: int,
     origin_x: float,
@@ -76,7 +78,7 @@ def laser_score_kernel(
     gx = (pose[0] - origin_x) * inv
     gy = (pose[1] - origin_y) * inv
     max_cells = max_range * inv
-    base = run * width * height
+    base = (run * maps_per_run + map_index[run, p]) * width * height
     beams = beam_angles.shape[0]
     tol = tolerance
     t = temperature
@@ -108,18 +110,21 @@ def laser_score_kernel(
     logw[run, p] = score / t
 
 
-def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, schedule, entry, relocalizing,
+def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, beam_angles, schedule, entry, relocalizing,
                        logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int,
                        origin_x: float, origin_y: float, cell_size: float, beam_stride: int, max_range: float,
                        range_max: float, model: int, tolerance: float, temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
-                       z_max: float, z_rand: float, device) -> None:
+                       z_max: float, z_rand: float, maps_per_run: int = 1, device) -> None:
     """Score every active particle of every scoring run against the scan of the current entry.
 
     Args:
         particles: Poses (x [m], y [m], yaw [rad]), shape (runs, particles).
         n_active: Active particle count per run, shape (runs,).
         scoring: 1 where the run uses the laser at this entry, shape (runs,).
-        grid: Flat byte occupancy grids of all runs (1 = occupied), shape (runs * height * width,).
+        grid: Flat byte occupancy grids of all maps (1 = occupied), shape
+            (runs * maps_per_run * height * width,): map ``m`` of run ``r`` is block ``r * maps_per_run + m``.
+        map_index: The map each particle is scored against, shape (runs, particles) (all 0 with one
+            map per run).
         ranges: Measured ranges [m], shape (steps, beams).
         beam_angles: Beam angles in the body frame [rad], shape (beams,).
         schedule: Recording step per (run, entry).
@@ -129,9 +134,10 @@ def launch_laser_score(particles, n_active, scoring, grid, ranges, beam_angles, 
         logw: Output laser log-weights, shape (runs, particles); 0 for inactive slots.
         max_range: Cast maximum range R [m]; range_max: the sensor's no-return threshold [m].
         model: A code of :data:`LASER_MODELS`.
+        maps_per_run: Maps per run (1: the paper's shared map; the particle count: one per particle).
     """
     wp.launch(laser_score_kernel, dim=particles.shape, device=device,
-              inputs=[particles, n_active, scoring, grid, int(width), int(height), float(origin_x),
+              inputs=[particles, n_active, scoring, grid, map_index, int(maps_per_run), int(width), int(height), float(origin_x),
                       float(origin_y), float(cell_size), ranges, beam_angles, schedule, entry, relocalizing,
                       float(reloc_temperature_scale), float(reloc_tolerance), int(beam_stride),
                       float(max_range), float(range_max), int(model), float(tolerance), float(temperature),

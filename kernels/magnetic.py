@@ -99,13 +99,13 @@ def lookup_bilinear(mag_fill: wp.array3d(dtype=wp.float32), run: int, u: float, 
 def mag_accumulate_kernel(estimate: wp.array(dtype=wp.vec3), mapping: wp.array(dtype=wp.int32),
                           schedule: wp.array2d(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
                           mag_planar: wp.array(dtype=wp.float32), origin_x: float, origin_y: float,
-                          cell_size: float, mag_sum: wp.array3d(dtype=wp.float32),
+                          cell_size: float, maps_per_run: int, mag_sum: wp.array3d(dtype=wp.float32),
                           mag_count: wp.array3d(dtype=wp.int32), touched: wp.array(dtype=wp.int32)):
     run = wp.tid()
     touched[run] = -1
     if mapping[run] == 0:
         return
-    b = mag_planar[schedule[run, entry[0]]]
+    b = mag_planar[schedule[run // maps_per_run, entry[0]]]
     if b != b:
         return
     pose = estimate[run]
@@ -150,7 +150,8 @@ def mag_fill_kernel(mag_sum: wp.array3d(dtype=wp.float32), mag_count: wp.array3d
 def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.array(dtype=wp.int32),
                           scoring: wp.array(dtype=wp.int32), schedule: wp.array2d(dtype=wp.int32),
                           entry: wp.array(dtype=wp.int32), mag_planar: wp.array(dtype=wp.float32),
-                          mag_fill: wp.array3d(dtype=wp.float32), origin_x: float, origin_y: float,
+                          mag_fill: wp.array3d(dtype=wp.float32), map_index: wp.array2d(dtype=wp.int32),
+                          maps_per_run: int, origin_x: float, origin_y: float,
                           cell_size: float, sigma: float, unknown_score: float,
                           logw: wp.array2d(dtype=wp.float32)):
     run, p = wp.tid()
@@ -161,7 +162,8 @@ def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.arr
     if b != b:
         return
     pose = particles[run, p]
-    m = lookup_bilinear(mag_fill, run, (pose[0] - origin_x) / cell_size, (pose[1] - origin_y) / cell_size)
+    row = run * maps_per_run + map_index[run, p]
+    m = lookup_bilinear(mag_fill, row, (pose[0] - origin_x) / cell_size, (pose[1] - origin_y) / cell_size)
     if m != m:
         logw[run, p] = unknown_score
         return
@@ -183,11 +185,16 @@ def fill_reach(fill_radius_cells: float) -> int:
 
 
 def launch_mag_accumulate(estimate, mapping, schedule, entry, mag_planar, mag_sum, mag_count, touched, *,
-                          origin_x: float, origin_y: float, cell_size: float, device) -> None:
-    """Add this entry's planar magnitude at each mapping run's estimated pose; ``touched`` gets the cell."""
+                          origin_x: float, origin_y: float, cell_size: float, maps_per_run: int = 1,
+                          device) -> None:
+    """Add this entry's planar magnitude to each mapping map at its pose; ``touched`` gets the cell.
+
+    Maps are rows of ``mag_sum`` (maps, Hm, Wm), ``maps_per_run`` per run; ``estimate`` and
+    ``mapping`` (maps,) give each map's pose and whether it is updated.
+    """
     wp.launch(mag_accumulate_kernel, dim=estimate.shape[0], device=device,
               inputs=[estimate, mapping, schedule, entry, mag_planar, float(origin_x), float(origin_y),
-                      float(cell_size), mag_sum, mag_count, touched])
+                      float(cell_size), int(maps_per_run), mag_sum, mag_count, touched])
 
 
 def launch_mag_fill_local(mag_sum, mag_count, touched, mag_fill, *, fill_radius_cells: float, device) -> None:
@@ -206,11 +213,18 @@ def launch_mag_fill(mag_sum, mag_count, mag_fill, *, fill_radius_cells: float, d
 
 def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, logw, *,
                           origin_x: float, origin_y: float, cell_size: float, sigma: float,
-                          unknown_score: float = -0.5, device) -> None:
+                          unknown_score: float = -0.5, map_index=None, maps_per_run: int = 1, device) -> None:
     """Gaussian log-likelihood of the current reading at each particle; ``unknown_score`` where the map
-    value is unknown; 0 without a reading and for slots that are not scored."""
+    value is unknown; 0 without a reading and for slots that are not scored.
+
+    Particle ``p`` of run ``r`` is looked up in map row ``r * maps_per_run + map_index[r, p]`` of
+    ``mag_fill``; ``map_index`` None: every particle uses its run's only map.
+    """
+    if map_index is None:
+        map_index = wp.zeros(particles.shape, dtype=wp.int32, device=device)
     wp.launch(mag_likelihood_kernel, dim=particles.shape, device=device,
-              inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, float(origin_x),
+              inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, map_index,
+                      int(maps_per_run), float(origin_x),
                       float(origin_y), float(cell_size), float(sigma), float(unknown_score), logw])
 
 

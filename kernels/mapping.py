@@ -46,6 +46,8 @@ def scan_update_kernel(
     range_min: float,
     range_max: float,
     free_clear_limit: float,
+    usable_range: float,
+    maps_per_run: int,
     log_odds_occupied: float,
     log_odds_free: float,
     log_odds_min: float,
@@ -57,23 +59,28 @@ def scan_update_kernel(
     cast: wp.array(dtype=wp.uint8),
     bbox: wp.array2d(dtype=wp.int32),
 ):
-    run, k = wp.tid()
-    if mapping[run] == 0:
+    row, k = wp.tid()
+    if mapping[row] == 0:
         return
     b = k * beam_stride
     if b >= beam_angles.shape[0]:
         return
-    z = ranges[schedule[run, entry[0]], b]
+    z = ranges[schedule[row // maps_per_run, entry[0]], b]
     if z != z or z < range_min:
         return
     hit = int(1)
+    no_return = int(0)
     d_end = z
     if z >= range_max:
         hit = 0
+        no_return = 1
         d_end = free_clear_limit
+    elif usable_range > 0.0 and z >= usable_range:
+        hit = 0
+        d_end = usable_range
     inv = 1.0 / cell_size
     d_end = d_end * inv
-    pose = estimate[run]
+    pose = estimate[row]
     gx = (pose[0] - origin_x) * inv
     gy = (pose[1] - origin_y) * inv
     a = pose[2] + beam_angles[b]
@@ -123,7 +130,7 @@ def scan_update_kernel(
         sy = -1
     delta_x = wp.abs(inv_dx)
     delta_y = wp.abs(inv_dy)
-    base = run * width * height
+    base = row * width * height
     t = t_min
     while t < t_max and t < d_end:
         t_next = wp.min(t_next_x, t_next_y)
@@ -134,7 +141,7 @@ def scan_update_kernel(
             last = 1
         idx = base + iy * width + ix
         if phase == 0:
-            if hit == 0 and occupancy[idx] > threshold:
+            if no_return == 1 and occupancy[idx] > threshold:
                 return
             wp.atomic_max(mark, idx, value)
         else:
@@ -149,10 +156,10 @@ def scan_update_kernel(
                     cast[idx] = wp.uint8(1)
                 else:
                     cast[idx] = wp.uint8(0)
-                wp.atomic_min(bbox, run, 0, ix)
-                wp.atomic_min(bbox, run, 1, iy)
-                wp.atomic_max(bbox, run, 2, ix)
-                wp.atomic_max(bbox, run, 3, iy)
+                wp.atomic_min(bbox, row, 0, ix)
+                wp.atomic_min(bbox, row, 1, iy)
+                wp.atomic_max(bbox, row, 2, ix)
+                wp.atomic_max(bbox, row, 3, iy)
         if last == 1:
             return
         if t_next_x < t_next_y:
@@ -173,16 +180,25 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
                        beam_stride: int, width: int, height: int, origin_x: float, origin_y: float,
                        cell_size: float, range_min: float, range_max: float, free_clear_limit: float,
                        log_odds_occupied: float, log_odds_free: float, log_odds_min: float,
-                       log_odds_max: float, threshold: float, device) -> None:
-    """Update the occupancy of every mapping run with its entry's scan at its estimated pose.
+                       log_odds_max: float, threshold: float, usable_range: float = 0.0, maps_per_run: int = 1,
+                       device) -> None:
+    """Update every mapping map with its run's scan of the current entry, seen from the map's pose.
+
+    A map is one row of ``maps_per_run`` per run (1: the paper's map per run, written from the
+    estimate; the particle count: one map per particle, written from that particle's pose).
 
     Args:
-        estimate: Estimated pose per run (x [m], y [m], yaw [rad]), shape (runs,).
-        mapping: 1 where the run updates its map at this entry, shape (runs,).
-        mark: Scratch marks, flat (runs * height * width,), all 0 between calls.
-        occupancy: Log-odds, flat (runs * height * width,), updated in place.
+        estimate: Pose each map is written from (x [m], y [m], yaw [rad]), shape (maps,), maps =
+            runs * maps_per_run.
+        mapping: 1 where the map is updated at this entry, shape (maps,).
+        mark: Scratch marks, flat (maps * height * width,), all 0 between calls.
+        occupancy: Log-odds, flat (maps * height * width,), updated in place.
         cast: Byte grid for the ray cast, flat, refreshed where occupancy changes.
-        bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per run, shape (runs, 4).
+        bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per map, shape (maps, 4).
+        usable_range: Returns at or beyond this [m] clear cells up to it and mark no wall
+            (GMapping's ``maxUrange``); 0: no limit. Unlike a no-return, such a beam was
+            reflected further on, so its clearing does not stop at mapped walls.
+        maps_per_run: Maps per run (the run of map row ``i`` is ``i // maps_per_run``).
         beam_stride: Map every ``beam_stride``-th beam.
         free_clear_limit: Range [m] up to which a no-return reading clears cells; the clearing
             stops before the first cell whose log-odds exceed ``threshold``.
@@ -191,7 +207,7 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
     beams = -(-beam_angles.shape[0] // int(beam_stride))
     args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), int(width), int(height),
             float(origin_x), float(origin_y), float(cell_size), float(range_min), float(range_max),
-            float(free_clear_limit), float(log_odds_occupied), float(log_odds_free), float(log_odds_min),
+            float(free_clear_limit), float(usable_range), int(maps_per_run), float(log_odds_occupied), float(log_odds_free), float(log_odds_min),
             float(log_odds_max), float(threshold)]
     for phase in (0, 1):
         wp.launch(scan_update_kernel, dim=(estimate.shape[0], beams), device=device,

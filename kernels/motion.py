@@ -6,6 +6,13 @@ Each particle draws ``speed + U(-e_v, e_v)`` and ``turn_rate + U(-e_w, e_w)`` wi
 exact constant-speed, constant-turn-rate arc over ``dt`` (a straight line when the turn rate is
 below 1e-6 rad/s). An optional compass constraint clamps the yaw to within ``compass_error``
 [rad] of the compass heading (moved into the SLAM frame by a per-run offset).
+
+The odometry model (``model`` 1, GMapping's ``MotionModel::drawFromMotion``) takes the same
+control as the odometry increment it stands for: the arc over ``dt`` from the origin gives
+(dx, dy, dyaw) in the robot frame; each particle adds Gaussian noise of standard deviations
+``srr |dx| + str |dyaw| + 0.3 srr |dy|`` to dx, ``srr |dy| + str |dyaw| + 0.3 srr |dx|`` to dy and
+``stt |dyaw| + srt sqrt(dx^2 + dy^2)`` to dyaw, and composes the noisy increment onto its pose.
+While relocalising both models scale their noise by ``reloc_noise_scale``.
 """
 
 from __future__ import annotations
@@ -13,6 +20,9 @@ from __future__ import annotations
 import warp as wp
 
 from magslam_warp.kernels.rng import PURPOSE_MOTION, stream
+
+MOTION_MODELS = {"velocity": 0, "odometry": 1}
+"""Motion model names and their kernel codes."""
 
 
 @wp.func
@@ -34,6 +44,22 @@ def integrate_arc(pose: wp.vec3, speed: float, turn_rate: float, dt: float) -> w
                    wrap_angle(yaw2))
 
 
+@wp.func
+def draw_from_odometry(pose: wp.vec3, delta: wp.vec3, srr: float, srt: float, str_: float, stt: float,
+                       state: wp.uint32) -> wp.vec3:
+    """``pose`` composed with the robot-frame increment ``delta`` perturbed by GMapping's Gaussians."""
+    dx = delta[0]
+    dy = delta[1]
+    dth = wrap_angle(delta[2])
+    sxy = 0.3 * srr
+    nx = dx + wp.randn(state) * (srr * wp.abs(dx) + str_ * wp.abs(dth) + sxy * wp.abs(dy))
+    ny = dy + wp.randn(state) * (srr * wp.abs(dy) + str_ * wp.abs(dth) + sxy * wp.abs(dx))
+    nth = dth + wp.randn(state) * (stt * wp.abs(dth) + srt * wp.sqrt(dx * dx + dy * dy))
+    c = wp.cos(pose[2])
+    s = wp.sin(pose[2])
+    return wp.vec3(pose[0] + c * nx - s * ny, pose[1] + s * nx + c * ny, wrap_angle(pose[2] + nth))
+
+
 @wp.kernel(enable_backward=False)
 def motion_kernel(
     particles: wp.array2d(dtype=wp.vec3),
@@ -52,6 +78,11 @@ def motion_kernel(
     turn_rate_error_ratio: float,
     reloc_noise_scale: float,
     compass_error: float,
+    model: int,
+    srr: float,
+    srt: float,
+    str_: float,
+    stt: float,
 ):
     run, p = wp.tid()
     if moving[run] == 0 or p >= n_active[run]:
@@ -64,12 +95,17 @@ def motion_kernel(
     scale = float(1.0)
     if relocalizing[run] != 0:
         scale = reloc_noise_scale
-    ev = scale * (speed_error + speed_error_ratio * wp.abs(v))
-    ew = scale * (turn_rate_error + turn_rate_error_ratio * wp.abs(w))
     state = stream(seeds[run], e, PURPOSE_MOTION, p)
-    v_s = v + ev * (2.0 * wp.randf(state) - 1.0)
-    w_s = w + ew * (2.0 * wp.randf(state) - 1.0)
-    pose = integrate_arc(particles[run, p], v_s, w_s, dt)
+    pose = particles[run, p]
+    if model == 0:
+        ev = scale * (speed_error + speed_error_ratio * wp.abs(v))
+        ew = scale * (turn_rate_error + turn_rate_error_ratio * wp.abs(w))
+        v_s = v + ev * (2.0 * wp.randf(state) - 1.0)
+        w_s = w + ew * (2.0 * wp.randf(state) - 1.0)
+        pose = integrate_arc(pose, v_s, w_s, dt)
+    else:
+        pose = draw_from_odometry(pose, integrate_arc(wp.vec3(0.0, 0.0, 0.0), v, w, dt), scale * srr,
+                                  scale * srt, scale * str_, scale * stt, state)
     heading = compass[step]
     offset = compass_offset[run]
     if compass_error > 0.0 and heading == heading and offset == offset:
@@ -84,7 +120,8 @@ def motion_kernel(
 
 def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, entry, control, compass,
                   compass_offset, *, speed_error: float, speed_error_ratio: float, turn_rate_error: float,
-                  turn_rate_error_ratio: float, reloc_noise_scale: float, compass_error: float, device) -> None:
+                  turn_rate_error_ratio: float, reloc_noise_scale: float, compass_error: float, model: int = 0,
+                  srr: float = 0.1, srt: float = 0.2, str_: float = 0.1, stt: float = 0.2, device) -> None:
     """Move every active particle of every moving run by the control of the current entry.
 
     Args:
@@ -99,8 +136,11 @@ def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, en
         compass: Compass heading [rad] per recording step, NaN where absent.
         compass_offset: Compass heading of the SLAM frame's yaw 0 per run [rad], NaN: no compass.
         compass_error: Allowed yaw deviation from the compass [rad]; 0 disables the constraint.
+        model: A code of :data:`MOTION_MODELS` (0 velocity, 1 odometry).
+        srr, srt, str_, stt: Odometry model error coefficients (GMapping's srr, srt, str, stt).
     """
     wp.launch(motion_kernel, dim=particles.shape, device=device,
               inputs=[particles, n_active, moving, relocalizing, seeds, schedule, entry, control, compass,
                       compass_offset, float(speed_error), float(speed_error_ratio), float(turn_rate_error),
-                      float(turn_rate_error_ratio), float(reloc_noise_scale), float(compass_error)])
+                      float(turn_rate_error_ratio), float(reloc_noise_scale), float(compass_error), int(model),
+                      float(srr), float(srt), float(str_), float(stt)])

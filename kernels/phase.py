@@ -36,17 +36,56 @@ def begin_entry_kernel(entry: wp.array(dtype=wp.int32), length: wp.array(dtype=w
 
 
 @wp.kernel(enable_backward=False)
-def decide_kernel(active: wp.array(dtype=wp.int32), ess: wp.array(dtype=wp.float32),
+def process_gate_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=wp.int32),
+                        reset: wp.array(dtype=wp.int32), reloc_left: wp.array(dtype=wp.int32),
+                        schedule: wp.array2d(dtype=wp.int32), control: wp.array2d(dtype=wp.float32),
+                        linear_update: float, angular_update: float, travel: wp.array(dtype=wp.vec2),
+                        laser_on: wp.array(dtype=wp.int32), mag_on: wp.array(dtype=wp.int32),
+                        process: wp.array(dtype=wp.int32)):
+    run = wp.tid()
+    if active[run] == 0:
+        process[run] = 0
+        return
+    e = entry[0]
+    step = schedule[run, e]
+    dt = control[step, 0]
+    lin = travel[run][0]
+    ang = travel[run][1]
+    if reset[run] == 0:
+        lin = lin + wp.abs(control[step, 1] * dt)
+        ang = ang + wp.abs(control[step, 2] * dt)
+    go = int(0)
+    if e == 0 or reset[run] != 0 or reloc_left[run] > 0:
+        go = 1
+    if linear_update <= 0.0 and angular_update <= 0.0:
+        go = 1
+    if linear_update > 0.0 and lin >= linear_update:
+        go = 1
+    if angular_update > 0.0 and ang >= angular_update:
+        go = 1
+    if go == 1:
+        travel[run] = wp.vec2(0.0, 0.0)
+    else:
+        travel[run] = wp.vec2(lin, ang)
+        laser_on[run] = 0
+        mag_on[run] = 0
+    process[run] = go
+
+
+@wp.kernel(enable_backward=False)
+def decide_kernel(active: wp.array(dtype=wp.int32), process: wp.array(dtype=wp.int32),
+                  ess: wp.array(dtype=wp.float32),
                   spread: wp.array(dtype=wp.float32), particle_count: int, resample_ess_ratio: float,
                   convergence_spread: float, convergence_left: int, n_active: wp.array(dtype=wp.int32),
                   reloc_left: wp.array(dtype=wp.int32), n_out: wp.array(dtype=wp.int32),
                   mapping: wp.array(dtype=wp.int32), resampling: wp.array(dtype=wp.int32),
                   relocalizing: wp.array(dtype=wp.int32)):
     run = wp.tid()
-    if active[run] == 0:
+    if active[run] == 0 or process[run] == 0:
         mapping[run] = 0
         resampling[run] = 0
         relocalizing[run] = 0
+        n_out[run] = n_active[run]
         return
     n = n_active[run]
     m = n
@@ -100,19 +139,36 @@ def launch_begin_entry(entry, length, start, hijack, mode, active, reset, moving
               inputs=[entry, length, start, hijack, mode, active, reset, moving, laser_on, mag_on])
 
 
-def launch_decide(active, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,
+def launch_process_gate(entry, active, reset, reloc_left, schedule, control, travel, laser_on, mag_on, process, *,
+                        linear_update: float, angular_update: float, device) -> None:
+    """Which active runs process (weight, resample, map) the current entry's scan.
+
+    The odometry travel since the last processed scan (``travel``: distance [m], |turn| [rad],
+    (runs,) vec2, from ``|speed| dt`` and ``|turn rate| dt`` of each entry's control) is
+    accumulated; a run processes its scan at entry 0, at a hijack, while relocalising, and once
+    the travel reaches ``linear_update`` [m] or ``angular_update`` [rad] (GMapping's
+    ``linearUpdate`` / ``angularUpdate``; both 0: every scan), which restarts the travel. A run
+    that does not process has its ``laser_on`` and ``mag_on`` cleared: its particles only move.
+    """
+    wp.launch(process_gate_kernel, dim=active.shape[0], device=device,
+              inputs=[entry, active, reset, reloc_left, schedule, control, float(linear_update),
+                      float(angular_update), travel, laser_on, mag_on, process])
+
+
+def launch_decide(active, process, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,
                   particle_count: int, resample_ess_ratio: float, convergence_spread: float,
                   convergence_left: int = 2**30, device) -> None:
     """After weighting: count down relocalisation, pick n_out, and decide mapping and resampling.
 
-    A relocalising run does not map; on its last relocalisation entry (or when its spread falls
+    A run that does not process this entry (``process`` 0, see :func:`launch_process_gate`)
+    neither maps nor resamples, and keeps its particle count. A relocalising run does not map; on its last relocalisation entry (or when its spread falls
     below ``convergence_spread`` [m], if > 0, once at most ``convergence_left`` entries are left)
     it resamples down to ``particle_count``. A run
     resamples when its count changes, when ``resample_ess_ratio >= 1`` (every entry, the paper)
     or when ESS < ratio * n.
     """
     wp.launch(decide_kernel, dim=active.shape[0], device=device,
-              inputs=[active, ess, spread, int(particle_count), float(resample_ess_ratio), float(convergence_spread),
+              inputs=[active, process, ess, spread, int(particle_count), float(resample_ess_ratio), float(convergence_spread),
                       int(convergence_left), n_active, reloc_left, n_out, mapping, resampling, relocalizing])
 
 

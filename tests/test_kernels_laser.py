@@ -51,7 +51,8 @@ def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, 
     grid = np.concatenate([g.ravel() for g in grids]).astype(np.uint8)
     ranges = np.stack([np.zeros(BEAMS), scan]).astype(np.float32)
     launch_laser_score(wp.array(particles, dtype=wp.vec3, device=device), i32(n_active), i32(scoring),
-                       wp.array(grid, dtype=wp.uint8, device=device), wp.array(ranges, dtype=wp.float32, device=device),
+                       wp.array(grid, dtype=wp.uint8, device=device), wp.zeros((runs, n), dtype=wp.int32, device=device),
+                       wp.array(ranges, dtype=wp.float32, device=device),
                        wp.array(angles, dtype=wp.float32, device=device), i32(np.ones((runs, 1))), i32([0]),
                        i32(relocalizing), logw, reloc_temperature_scale=reloc_temperature_scale,
                        reloc_tolerance=tolerance if reloc_tolerance is None else reloc_tolerance, width=width,

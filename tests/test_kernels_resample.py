@@ -201,7 +201,8 @@ def decide(ess, n_active, reloc_left, spread=None, ratio=0.5, convergence=0.0, p
     runs = len(ess)
     outs = [wp.zeros(runs, dtype=wp.int32) for _ in range(4)]   # n_out, mapping, resampling, relocalizing
     left = i32(reloc_left)
-    launch_decide(i32(np.ones(runs) if active is None else active), f32(ess),
+    flags = i32(np.ones(runs) if active is None else active)
+    launch_decide(flags, flags, f32(ess),
                   f32(np.ones(runs) if spread is None else spread), i32(n_active), left, *outs,
                   particle_count=particle_count, resample_ess_ratio=ratio, convergence_spread=convergence,
                   device="cpu")

@@ -11,6 +11,9 @@ from magslam_warp.errors import MagslamError
 LASER_MODEL_NAMES = ("count", "beam")
 RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
 MODE_NAMES = ("laser", "laser+mag", "mag")
+MAP_DESIGN_NAMES = ("shared", "particle")
+PROPOSAL_NAMES = ("none", "scanmatch")
+MOTION_MODEL_NAMES = ("velocity", "odometry")
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,60 @@ class FilterConfig:
             (default 0.6).
         resampler: ``"systematic"``, ``"stratified"`` or ``"multinomial"`` (default systematic).
         resample_ess_ratio: Resample when ESS < ratio * n; >= 1 resamples at every entry, as the
-            paper does (default 1.0).
+            paper does (default 1.0). Selective resampling (GMapping's ``resampleThreshold``
+            0.5, :data:`GMAPPING`) keeps the particles and accumulates their log-weights while
+            the weights are still even: every resampling throws hypotheses (and, with
+            per-particle maps, their maps) away, so resampling only when ESS has collapsed keeps
+            the diversity a loop closure needs (Grisetti et al. 2007, III-B).
+        map_design: ``"shared"``: one occupancy and one magnetic map per run, written from the
+            weighted mean pose (the paper); ``"particle"``: a Rao-Blackwellized filter, every
+            particle carries its own occupancy and magnetic map, written from its own pose, and
+            resampling copies a map only where it duplicates a particle (an unselected
+            particle's map is overwritten). A map built from the mean of a cloud that has not
+            converged gets doubled walls that every later match is made against; a particle's
+            own map is consistent with its own trajectory, so a loop is closed (or not) by
+            whole hypotheses. Maps per run: 1 or ``particle_count``; while relocalising after a
+            hijack every particle uses the map of the best particle at the hijack (default
+            ``"shared"``).
+        proposal: ``"none"``: particles are drawn from the motion model and weighted by the
+            laser model; ``"scanmatch"``: GMapping's improved proposal, each particle's
+            motion-model pose is refined against its own map by the hill-climbing scan
+            matcher (:mod:`magslam_warp.kernels.scanmatch`) and weighted by the matched
+            likelihood, which concentrates the particles where the scan fits instead of
+            spending them on poses the laser rules out (Grisetti et al. 2007, III-A). It
+            applies where the laser is scored (``laser``, ``laser+mag``); in ``mag`` mode the
+            proposal is the motion model (default ``"none"``).
+        motion_model: ``"velocity"``: the paper's uniform speed and turn-rate errors
+            (``speed_error`` ...); ``"odometry"``: GMapping's odometry model, the logged
+            odometry increment (dx, dy, dyaw) in the robot frame perturbed by Gaussians with
+            standard deviations ``srr |dx| + str |dyaw| + 0.3 srr |dy|`` (x),
+            ``srr |dy| + str |dyaw| + 0.3 srr |dx|`` (y) and ``stt |dyaw| + srt |d|`` (yaw),
+            drawn at every scan as GMapping's ``drawFromMotion`` does, so the noise grows with
+            the distance driven and not with the number of scans a log happens to hold
+            (default ``"velocity"``).
+        odom_srr: Odometry model: translation error per metre of translation [m/m] (default 0.1,
+            GMapping's ``srr``).
+        odom_srt: Odometry model: rotation error per metre of translation [rad/m] (default 0.2,
+            ``srt``).
+        odom_str: Odometry model: translation error per radian of rotation [m/rad] (default 0.1,
+            ``str``).
+        odom_stt: Odometry model: rotation error per radian of rotation [rad/rad] (default 0.2,
+            ``stt``).
+        linear_update: Process a scan (weight, resample, map) only once the odometry has moved
+            this far [m] since the last processed scan; 0 processes every scan (default 0, the
+            paper). GMapping's ``linearUpdate`` (ROS default 1.0 m, library default 0.5 m):
+            consecutive scans of a slow robot see the same thing, so weighting each of them
+            multiplies one observation's likelihood many times (over-confident weights that
+            collapse the cloud) and spends time for nothing; between processed scans the
+            particles follow the motion model. A run that relocalises after a hijack processes
+            every scan (the paper's recipe counts iterations in scans).
+        angular_update: ... or once it has turned this far [rad] (default 0: every scan;
+            GMapping's ``angularUpdate`` 0.5 rad).
+        usable_range: Beams longer than this [m] only clear free space up to it and never mark
+            a wall (GMapping's ``maxUrange``), and the scan matcher ignores them; 0: no limit
+            beyond the sensor's ``range_max`` (default 0). Far returns hit walls at grazing
+            angles and move by metres with a degree of heading error, so a map written from them
+            is smeared; near ones carry the geometry.
         grid_margin: Drift margin added around the dead-reckoned path [m] (default 5.0).
         grid_max_cells: Largest occupancy grid per run [cells] (default 16,000,000).
         graph: Capture the step as a CUDA graph on CUDA devices (default True; ignored on CPU).
@@ -164,6 +220,16 @@ class FilterConfig:
     mag_fill_radius: float = 0.6
     resampler: str = "systematic"
     resample_ess_ratio: float = 1.0
+    map_design: str = "shared"
+    proposal: str = "none"
+    motion_model: str = "velocity"
+    odom_srr: float = 0.1
+    odom_srt: float = 0.2
+    odom_str: float = 0.1
+    odom_stt: float = 0.2
+    linear_update: float = 0.0
+    angular_update: float = 0.0
+    usable_range: float = 0.0
     grid_margin: float = 5.0
     grid_max_cells: int = 16_000_000
     graph: bool = True
@@ -197,7 +263,9 @@ class FilterConfig:
              and self.reloc_iterations >= 1, "reloc_iterations",
              "must be an integer >= 1")
         for name in ("reloc_convergence_spread", "speed_error", "speed_error_ratio", "turn_rate_error",
-                     "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max"):
+                     "turn_rate_error_ratio", "compass_error", "grid_margin", "beam_z_short", "beam_z_max",
+                     "odom_srr", "odom_srt", "odom_str", "odom_stt", "linear_update", "angular_update",
+                     "usable_range"):
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, "must be >= 0")
         for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "laser_tolerance",
@@ -217,6 +285,17 @@ class FilterConfig:
         need(self.laser_model in LASER_MODEL_NAMES, "laser_model", f"choose one of {', '.join(LASER_MODEL_NAMES)}")
         need(self.resampler in RESAMPLER_NAMES, "resampler", f"choose one of {', '.join(RESAMPLER_NAMES)}")
         need(self.mag_cell_size >= self.cell_size, "mag_cell_size", "must be >= cell_size")
+        need(self.map_design in MAP_DESIGN_NAMES, "map_design", f"choose one of {', '.join(MAP_DESIGN_NAMES)}")
+        need(self.proposal in PROPOSAL_NAMES, "proposal", f"choose one of {', '.join(PROPOSAL_NAMES)}")
+        need(self.motion_model in MOTION_MODEL_NAMES, "motion_model",
+             f"choose one of {', '.join(MOTION_MODEL_NAMES)}")
+        need(self.map_design == "shared" or self.particle_count <= 4096, "particle_count",
+             "must be <= 4096 with map_design 'particle' (one map per particle)")
+
+    @property
+    def maps_per_run(self) -> int:
+        """Occupancy and magnetic maps per run: 1 (shared) or ``particle_count`` (particle)."""
+        return 1 if self.map_design == "shared" else self.particle_count
 
 
 def check_mode(mode: str) -> str:

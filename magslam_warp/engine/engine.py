@@ -37,9 +37,12 @@ from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
-from magslam_warp.kernels.motion import launch_motion
+from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion
+from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
+                                                launch_map_poses, launch_record_parents, launch_record_poses,
+                                                launch_select_best, launch_track_best)
 from magslam_warp.kernels.phase import (MODES, launch_advance, launch_begin_entry, launch_decide,
-                                        launch_record)
+                                        launch_process_gate, launch_record)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize
@@ -88,7 +91,8 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
-                             hijacks * len(tuple(snapshot_iterations)))
+                             hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
+                             config.map_design == "particle")
 
 
 class Engine:
@@ -123,9 +127,13 @@ class Engine:
         self._plan_host_work(snapshot_iterations)
         self.static = self._upload_runs()
         self.data = self._upload_recording()
+        self.per_particle = config.map_design == "particle"
+        self.maps_per_run = config.maps_per_run
+        self.motion_model = MOTION_MODELS[config.motion_model]
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
-                                                 self.device)
+                                                 self.device, maps_per_run=self.maps_per_run,
+                                                 history=self.per_particle)
         self._graphs = None
         if self.device.is_cuda and config.graph:
             self._graphs = (self._capture(self._prologue), self._capture(self._main))
@@ -197,12 +205,18 @@ class Engine:
             launch_begin_entry(s.entry, st.length, st.start, st.hijack, st.mode, s.active, s.reset, s.moving,
                                s.laser_on, s.mag_on, device=d)
         with self._stage(timings, "hijack"):
+            if self.per_particle:
+                launch_best_map(s.best, s.map_index, s.map_slot, device=d)
             launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
                                 st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left, width=g.width,
                                 height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
                                 free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
                                 yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
-                                particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
+                                particle_count=c.particle_count, reloc_iterations=c.reloc_iterations,
+                                map_slot=s.map_slot, map_index=s.map_index, maps_per_run=self.maps_per_run, device=d)
+            launch_process_gate(s.entry, s.active, s.reset, s.reloc_left, st.schedule, self.data.control, s.travel,
+                                s.laser_on, s.mag_on, s.process, linear_update=c.linear_update,
+                                angular_update=c.angular_update, device=d)
 
     def _main(self, timings) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
@@ -211,9 +225,11 @@ class Engine:
                           rd.control, rd.compass, st.compass_offset, speed_error=c.speed_error,
                           speed_error_ratio=c.speed_error_ratio, turn_rate_error=c.turn_rate_error,
                           turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
-                          compass_error=c.compass_error, device=d)
+                          compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
+                          str_=c.odom_str, stt=c.odom_stt, device=d)
+        m = self.maps_per_run
         with self._stage(timings, "laser"):
-            launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, rd.ranges, rd.beam_angles, st.schedule,
+            launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, s.map_index, rd.ranges, rd.beam_angles, st.schedule,
                                s.entry, s.reloc_left, s.logw_laser, reloc_temperature_scale=c.reloc_temperature_scale,
                                reloc_tolerance=c.reloc_laser_tolerance,
                                width=g.width, height=g.height, origin_x=g.origin_x,
@@ -222,17 +238,24 @@ class Engine:
                                tolerance=c.laser_tolerance,
                                temperature=c.laser_temperature if self.laser_model == 0 else c.beam_temperature,
                                sigma_hit=c.beam_sigma, lambda_short=c.beam_lambda_short, z_hit=c.beam_z_hit,
-                               z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, device=d)
+                               z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, maps_per_run=m,
+                               device=d)
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
                                   s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
-                                  sigma=c.mag_sigma, unknown_score=c.mag_unknown_score, device=d)
+                                  sigma=c.mag_sigma, unknown_score=c.mag_unknown_score, map_index=s.map_index,
+                                  maps_per_run=m, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
+            if self.per_particle:
+                launch_select_best(s.logw, s.n_active, s.active, s.best, device=d)
         with self._stage(timings, "estimate"):
             launch_estimate(s.particles, s.w, s.n_active, s.active, s.estimate, s.spread, device=d)
-            launch_decide(s.active, s.ess, s.spread, s.n_active, s.reloc_left, s.n_out, s.mapping, s.resampling,
+            if self.per_particle:
+                launch_record_poses(s.entry, s.active, s.particles, s.n_active, s.estimate, s.best, s.hist_pose,
+                                    s.best_log, maps_per_run=m, device=d)
+            launch_decide(s.active, s.process, s.ess, s.spread, s.n_active, s.reloc_left, s.n_out, s.mapping, s.resampling,
                           s.relocalizing, particle_count=c.particle_count, resample_ess_ratio=c.resample_ess_ratio,
                           convergence_spread=c.reloc_convergence_spread,
                           convergence_left=c.reloc_iterations - c.reloc_min_iterations, device=d)
@@ -240,20 +263,34 @@ class Engine:
             launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
             launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,
                           s.resampled, scheme=self.scheme, device=d)
+            if self.per_particle:
+                launch_record_parents(s.entry, s.active, s.resampling, s.n_active, s.n_out, s.parents, s.hist_parent,
+                                      maps_per_run=m, device=d)
+                launch_track_best(s.resampling, s.parents, s.n_out, s.best, device=d)
+                launch_assign_maps(s.resampling, s.parents, s.n_out, s.map_index, s.next_index, s.slot_used,
+                                   s.copy_src, maps_per_run=m, device=d)
+                launch_copy_maps(s.copy_src, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
+                                 maps_per_run=m, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
                           s.carry, s.n_active, device=d)
+        map_pose, map_on = s.estimate, s.mapping
+        if self.per_particle:
+            launch_map_poses(s.particles, s.n_active, s.map_index, s.mapping, s.map_pose, s.row_mapping,
+                             maps_per_run=m, device=d)
+            map_pose, map_on = s.map_pose, s.row_mapping
         with self._stage(timings, "mapping"):
-            launch_scan_update(s.estimate, s.mapping, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
+            launch_scan_update(map_pose, map_on, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
                                s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, width=g.width,
                                height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
                                range_min=self.recording.range_min, range_max=self.recording.range_max,
                                free_clear_limit=c.free_clear_limit, log_odds_occupied=c.log_odds_occupied,
                                log_odds_free=c.log_odds_free, log_odds_min=c.log_odds_min,
-                               log_odds_max=c.log_odds_max, threshold=c.occupied_threshold, device=d)
+                               log_odds_max=c.log_odds_max, threshold=c.occupied_threshold,
+                               usable_range=c.usable_range, maps_per_run=m, device=d)
         with self._stage(timings, "mag_map"):
-            launch_mag_accumulate(s.estimate, s.mapping, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
+            launch_mag_accumulate(map_pose, map_on, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
                                   s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
-                                  cell_size=mg.cell_size, device=d)
+                                  cell_size=mg.cell_size, maps_per_run=m, device=d)
             launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
                                   fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)
         with self._stage(timings, "record"):
@@ -321,9 +358,20 @@ class Engine:
         traj = s.trajectory.numpy().astype(np.float64)
         ess, spread, reloc = s.ess_log.numpy(), s.spread_log.numpy(), s.reloc_log.numpy()
         snaps, counts = s.snapshots.numpy(), s.snapshot_counts.numpy()
-        occ = s.occupancy.numpy().reshape(self.run_count, self.grid.height, self.grid.width) if self.keep_maps else None
+        m = self.maps_per_run
+        final_slot = np.zeros(self.run_count, np.int64)
+        online = None
+        if self.per_particle:
+            online = traj
+            best = s.best.numpy()
+            final_slot = s.map_index.numpy()[np.arange(self.run_count), best].astype(np.int64)
+            traj = best_ancestry(traj, s.hist_pose.numpy(), s.hist_parent.numpy(), s.best_log.numpy(),
+                                 np.array([r.schedule.size for r in self.runs]))
+        rows = np.arange(self.run_count) * m + final_slot
+        occ = None
         if self.keep_maps:
-            total, n = s.mag_sum.numpy(), s.mag_count.numpy()
+            occ = s.occupancy.numpy().reshape(self.run_count * m, self.grid.height, self.grid.width)[rows]
+            total, n = s.mag_sum.numpy()[rows], s.mag_count.numpy()[rows]
             with np.errstate(invalid="ignore", divide="ignore"):
                 mag = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
         own: list[dict] = [defaultdict(dict) for _ in self.runs]
@@ -347,11 +395,49 @@ class Engine:
                 snapshots={h: dict(sorted(v.items())) for h, v in sorted(snapshots.items())},
                 occupancy=None if occ is None else occ[i].copy(), mag_map=None if occ is None else mag[i].copy(),
                 grid=self.grid, mag_grid=self.mag_grid)
+            if online is not None:
+                results[i].extra["online_trajectory"] = online[i, :t].copy()
         return results  # type: ignore[return-value]
 
     def bytes_per_run(self) -> int:
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
-                                 len(self.snapshot_slots) // max(1, self.run_count))
+                                 len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
+                                 self.per_particle)
+
+
+def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,
+                  lengths: np.ndarray) -> np.ndarray:
+    """The trajectory of each run's final best particle, back through its ancestors (particle design).
+
+    Args:
+        estimates: Per-entry estimate (weighted mean), (R, T, 3): used where a run held more
+            particles than maps (relocalising), where ``best_log`` is -1.
+        hist_pose: First M particles' poses per entry before resampling, (R, T, M, 3).
+        hist_parent: Their parents in the entry's resampling (themselves when none), (R, T, M).
+        best_log: Best particle per entry, -1 while relocalising, (R, T).
+        lengths: Schedule length per run, (R,).
+
+    Returns:
+        (R, T, 3) float64: entry ``e`` of run ``r`` is the pose at ``e`` of the ancestor of the
+        particle that is best at the run's last entry; where the ancestry passes through a
+        relocalisation the estimate stands in, and before it the ancestry restarts from the best
+        particle of the last entry before the relocalisation.
+    """
+    out = estimates.astype(np.float64).copy()
+    runs = estimates.shape[0]
+    for r in range(runs):
+        j = -1
+        for e in range(int(lengths[r]) - 1, -1, -1):
+            b = int(best_log[r, e])
+            if b < 0:
+                j = -1
+                continue
+            if j < 0:
+                j = b
+            out[r, e] = hist_pose[r, e, j]
+            if e > 0:
+                j = int(hist_parent[r, e - 1, j]) if best_log[r, e - 1] >= 0 else -1
+    return out
 
 
 class _Timed:

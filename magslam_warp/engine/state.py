@@ -14,11 +14,14 @@ import warp as wp
 
 from magslam_warp.engine.grid import GridSpec
 
-BYTES_PER_PARTICLE = 12 * 2 + 4 * 7   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf
-BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark
-BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled
-BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, bbox
-BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack
+BYTES_PER_PARTICLE = 12 * 2 + 4 * 9   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
+                                      # map index + its scratch
+BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark (per map)
+BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
+BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
+BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
+BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
+BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 
 
 @dataclass
@@ -78,6 +81,17 @@ class FilterState:
         mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
         trajectory, ess_log, spread_log, reloc_log: Per-entry records, (R, T).
         snapshots, snapshot_counts: Particle snapshots, (slots, P) vec3, and their counts (slots,).
+        process: 1 where the run processes (weights, resamples, maps) this entry's scan, (R,).
+        travel: Odometry distance [m] and turn [rad] since the last processed scan, (R,) vec2.
+        map_index: Map slot of each particle, (R, P) int32 (M = maps per run: 1 or particle_count);
+            next_index its resampling scratch; slot_used (R, M) scratch; copy_src (R, M) pending
+            copies (-1 none); map_slot (R,) the best particle's slot at a hijack.
+        best: Index of the best (largest-weight) particle, followed through resampling, (R,).
+        map_pose, row_mapping: Pose each map is written from and whether it is, (R*M,).
+        hist_pose, hist_parent: Per entry the first M particles' poses before resampling and
+            their parents in the resampling, (R, T, M) (particle design; (R, 1, 1) otherwise).
+        best_log: Best particle per entry (-1 while relocalising with more particles than maps), (R, T).
+        Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
     entry: wp.array
@@ -120,21 +134,43 @@ class FilterState:
     reloc_log: wp.array
     snapshots: wp.array
     snapshot_counts: wp.array
+    process: wp.array
+    travel: wp.array
+    map_index: wp.array
+    next_index: wp.array
+    slot_used: wp.array
+    copy_src: wp.array
+    map_slot: wp.array
+    best: wp.array
+    map_pose: wp.array
+    row_mapping: wp.array
+    hist_pose: wp.array
+    hist_parent: wp.array
+    best_log: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
-              "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log")
+              "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
+              "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log")
 
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
-                   snapshot_slots: int, particle_count: int, device) -> FilterState:
-    """Allocate and initialise the state: every run at the origin with ``particle_count`` particles."""
+                   snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
+                   history: bool = False) -> FilterState:
+    """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
+
+    ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
+    allocates the per-entry particle history the particle design rebuilds its trajectory from.
+    """
     def z(shape, dtype):
         return wp.zeros(shape, dtype=dtype, device=device)
 
-    cells = runs * grid.cells
-    mag_shape = (runs, mag_grid.height, mag_grid.width)
-    bbox = np.tile(np.array([[2**30, 2**30, -1, -1]], np.int32), (runs, 1))
+    maps = runs * maps_per_run
+    cells = maps * grid.cells
+    mag_shape = (maps, mag_grid.height, mag_grid.width)
+    bbox = np.tile(np.array([[2**30, 2**30, -1, -1]], np.int32), (maps, 1))
+    index = np.tile(np.minimum(np.arange(slots), maps_per_run - 1).astype(np.int32), (runs, 1))
+    hist = (runs, entries, maps_per_run) if history else (runs, 1, 1)
     return FilterState(
         entry=z(1, wp.int32),
         particles=z((runs, slots), wp.vec3), resampled=z((runs, slots), wp.vec3), parents=z((runs, slots), wp.int32),
@@ -150,14 +186,24 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(cells, wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
         mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device),
-        mag_touched=z(runs, wp.int32),
+        mag_touched=z(maps, wp.int32),
         trajectory=z((runs, entries), wp.vec3), ess_log=z((runs, entries), wp.float32),
         spread_log=z((runs, entries), wp.float32), reloc_log=z((runs, entries), wp.int32),
         snapshots=z((max(snapshot_slots, 1), slots), wp.vec3), snapshot_counts=z(max(snapshot_slots, 1), wp.int32),
+        process=z(runs, wp.int32), travel=z(runs, wp.vec2),
+        map_index=wp.array(index, dtype=wp.int32, device=device), next_index=z((runs, slots), wp.int32),
+        slot_used=z((runs, maps_per_run), wp.int32),
+        copy_src=wp.array(np.full((runs, maps_per_run), -1, np.int32), dtype=wp.int32, device=device),
+        map_slot=z(runs, wp.int32), best=z(runs, wp.int32), map_pose=z(maps, wp.vec3), row_mapping=z(maps, wp.int32),
+        hist_pose=z(hist, wp.vec3), hist_parent=z(hist, wp.int32), best_log=z((runs, entries), wp.int32),
     )
 
 
-def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int) -> int:
-    """Device bytes one run needs (state, maps, records and its snapshot buffers)."""
-    return (slots * BYTES_PER_PARTICLE + grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL
-            + entries * BYTES_PER_ENTRY + snapshot_slots * slots * 12 + BYTES_PER_RUN_FIXED)
+def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
+                      maps_per_run: int = 1, history: bool = False) -> int:
+    """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, and
+    the per-entry particle history of the particle design)."""
+    maps = maps_per_run * (grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
+    hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
+    return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
+            + BYTES_PER_RUN_FIXED)

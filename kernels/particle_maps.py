@@ -1,0 +1,258 @@
+"""Per-particle maps (a Rao-Blackwellized filter): which map each particle owns, and map copies.
+
+With ``maps_per_run`` = M maps per run, particle ``p`` of run ``r`` uses map row
+``r * M + map_index[r, p]`` of every map array (occupancy, ray-cast bytes, marks, magnetic sums,
+counts and fill, known-cell box). While a run maps, its M particles own one map each. After a
+resampling, particle ``j`` descends from old particle ``parents[j]`` and must carry that
+ancestor's map. :func:`launch_assign_maps` gives each ancestor's map to the *first* of its
+descendants in place (no copy), and every further descendant a free slot (the map of an
+ancestor nobody selected, which is thereby gone) into which :func:`launch_copy_maps` copies the
+ancestor's map: a map is copied only where resampling duplicates a particle, and no second
+buffer is needed, because copy sources (selected maps) and destinations (unselected ones) are
+disjoint. A run with more particles than maps (relocalising after a hijack, where every
+particle shares the best particle's map and no map is written) only passes the shared index on;
+when it shrinks back to M particles the assignment above gives each its own copy.
+
+The best particle (largest weight, :func:`launch_select_best`) is followed through resampling
+(:func:`launch_track_best`): the hijack reset spreads its particles over that particle's map.
+The history kernels keep, per entry, the first M particles' poses and their parents, from which
+the host rebuilds the best particle's whole trajectory (its ancestry), the trajectory its map
+was built along.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+COPY_LANES = 256
+"""Threads per map copy; each copies every COPY_LANES-th cell (coalesced on a GPU, few on a CPU)."""
+
+
+@wp.kernel(enable_backward=False)
+def select_best_kernel(logw: wp.array2d(dtype=wp.float32), n_active: wp.array(dtype=wp.int32),
+                       active: wp.array(dtype=wp.int32), best: wp.array(dtype=wp.int32)):
+    run = wp.tid()
+    if active[run] == 0:
+        return
+    b = int(0)
+    m = float(-wp.inf)
+    for p in range(n_active[run]):
+        v = logw[run, p]
+        if v > m:
+            m = v
+            b = p
+    best[run] = b
+
+
+@wp.kernel(enable_backward=False)
+def track_best_kernel(resampling: wp.array(dtype=wp.int32), parents: wp.array2d(dtype=wp.int32),
+                      n_out: wp.array(dtype=wp.int32), best: wp.array(dtype=wp.int32)):
+    run = wp.tid()
+    if resampling[run] == 0:
+        return
+    b = best[run]
+    found = int(-1)
+    for j in range(n_out[run]):
+        if found < 0 and parents[run, j] == b:
+            found = j
+    if found < 0:
+        found = 0
+    best[run] = found
+
+
+@wp.kernel(enable_backward=False)
+def assign_maps_kernel(resampling: wp.array(dtype=wp.int32), parents: wp.array2d(dtype=wp.int32),
+                       n_out: wp.array(dtype=wp.int32), maps_per_run: int,
+                       map_index: wp.array2d(dtype=wp.int32), next_index: wp.array2d(dtype=wp.int32),
+                       slot_used: wp.array2d(dtype=wp.int32), copy_src: wp.array2d(dtype=wp.int32)):
+    run = wp.tid()
+    if resampling[run] == 0:
+        return
+    n = n_out[run]
+    for j in range(n):
+        next_index[run, j] = map_index[run, parents[run, j]]
+    if n <= maps_per_run:
+        for s in range(maps_per_run):
+            slot_used[run, s] = 0
+        for j in range(n):
+            s = next_index[run, j]
+            if slot_used[run, s] == 0:
+                slot_used[run, s] = 1
+            else:
+                next_index[run, j] = -1 - s
+        free = int(0)
+        for j in range(n):
+            v = next_index[run, j]
+            if v < 0:
+                while slot_used[run, free] != 0:
+                    free = free + 1
+                slot_used[run, free] = 1
+                copy_src[run, free] = -1 - v
+                next_index[run, j] = free
+    for j in range(n):
+        map_index[run, j] = next_index[run, j]
+
+
+@wp.kernel(enable_backward=False)
+def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, cells: int, mag_cells: int,
+                     occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
+                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
+                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
+    run, dst, lane = wp.tid()
+    src = copy_src[run, dst]
+    if src < 0:
+        return
+    to = run * maps_per_run + dst
+    fr = run * maps_per_run + src
+    for c in range(lane, cells, COPY_LANES):
+        occupancy[to * cells + c] = occupancy[fr * cells + c]
+        cast[to * cells + c] = cast[fr * cells + c]
+    for c in range(lane, mag_cells, COPY_LANES):
+        mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
+        mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
+        mag_fill[to * mag_cells + c] = mag_fill[fr * mag_cells + c]
+    if lane < 4:
+        bbox[to, lane] = bbox[fr, lane]
+
+
+@wp.kernel(enable_backward=False)
+def clear_copies_kernel(copy_src: wp.array2d(dtype=wp.int32)):
+    run, m = wp.tid()
+    copy_src[run, m] = -1
+
+
+@wp.kernel(enable_backward=False)
+def clear_map_poses_kernel(row_mapping: wp.array(dtype=wp.int32)):
+    row = wp.tid()
+    row_mapping[row] = 0
+
+
+@wp.kernel(enable_backward=False)
+def scatter_map_poses_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.array(dtype=wp.int32),
+                             map_index: wp.array2d(dtype=wp.int32), mapping: wp.array(dtype=wp.int32),
+                             maps_per_run: int, map_pose: wp.array(dtype=wp.vec3),
+                             row_mapping: wp.array(dtype=wp.int32)):
+    run, p = wp.tid()
+    if mapping[run] == 0 or p >= n_active[run] or n_active[run] > maps_per_run:
+        return
+    row = run * maps_per_run + map_index[run, p]
+    map_pose[row] = particles[run, p]
+    row_mapping[row] = 1
+
+
+@wp.kernel(enable_backward=False)
+def record_poses_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=wp.int32),
+                        particles: wp.array2d(dtype=wp.vec3), n_active: wp.array(dtype=wp.int32),
+                        estimate: wp.array(dtype=wp.vec3), best: wp.array(dtype=wp.int32), maps_per_run: int,
+                        hist_pose: wp.array3d(dtype=wp.vec3), best_log: wp.array2d(dtype=wp.int32)):
+    run, j = wp.tid()
+    if active[run] == 0:
+        return
+    e = entry[0]
+    wide = n_active[run] > maps_per_run
+    if wide or j >= n_active[run]:
+        hist_pose[run, e, j] = estimate[run]
+    else:
+        hist_pose[run, e, j] = particles[run, j]
+    if j == 0:
+        if wide:
+            best_log[run, e] = -1
+        else:
+            best_log[run, e] = best[run]
+
+
+@wp.kernel(enable_backward=False)
+def record_parents_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=wp.int32),
+                          resampling: wp.array(dtype=wp.int32), n_active: wp.array(dtype=wp.int32),
+                          n_out: wp.array(dtype=wp.int32), parents: wp.array2d(dtype=wp.int32), maps_per_run: int,
+                          hist_parent: wp.array3d(dtype=wp.int32)):
+    run, j = wp.tid()
+    if active[run] == 0:
+        return
+    e = entry[0]
+    a = j
+    if resampling[run] != 0 and n_active[run] <= maps_per_run and j < n_out[run]:
+        a = parents[run, j]
+    hist_parent[run, e, j] = a
+
+
+def launch_select_best(logw, n_active, active, best, *, device) -> None:
+    """Index of the largest log-weight among each active run's particles into ``best`` (runs,)."""
+    wp.launch(select_best_kernel, dim=logw.shape[0], device=device, inputs=[logw, n_active, active, best])
+
+
+def launch_track_best(resampling, parents, n_out, best, *, device) -> None:
+    """After a resampling, ``best`` becomes the first new particle descending from the old best."""
+    wp.launch(track_best_kernel, dim=best.shape[0], device=device, inputs=[resampling, parents, n_out, best])
+
+
+def launch_assign_maps(resampling, parents, n_out, map_index, next_index, slot_used, copy_src, *, maps_per_run: int,
+                       device) -> None:
+    """New map index of every resampled particle, and the copies that duplicated particles need.
+
+    Args:
+        resampling: 1 where the run resampled at this entry, shape (runs,).
+        parents: Old particle index of each new particle, shape (runs, particles).
+        n_out: New particle count per run, shape (runs,).
+        map_index: Map slot per particle, shape (runs, particles), rewritten for resampling runs.
+        next_index: Scratch, shape (runs, particles).
+        slot_used: Scratch, shape (runs, maps_per_run).
+        copy_src: Per destination slot the slot to copy from, -1 none, shape (runs, maps_per_run);
+            all -1 on entry (see :func:`launch_copy_maps`).
+    """
+    wp.launch(assign_maps_kernel, dim=map_index.shape[0], device=device,
+              inputs=[resampling, parents, n_out, int(maps_per_run), map_index, next_index, slot_used, copy_src])
+
+
+def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *, maps_per_run: int,
+                     device) -> None:
+    """Copy every map named in ``copy_src`` (runs, maps_per_run) into its slot, then clear ``copy_src``.
+
+    Copies the occupancy log-odds and ray-cast bytes (flat, maps * cells), the known-cell box
+    (maps, 4) and the magnetic sums, counts and fill (maps, Hm, Wm) of each copied map.
+    """
+    runs = copy_src.shape[0]
+    cells = occupancy.shape[0] // (runs * maps_per_run)
+    mag_cells = mag_sum.shape[1] * mag_sum.shape[2]
+    wp.launch(copy_maps_kernel, dim=(runs, maps_per_run, COPY_LANES), device=device,
+              inputs=[copy_src, int(maps_per_run), int(cells), int(mag_cells), occupancy, cast, bbox,
+                      mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
+    wp.launch(clear_copies_kernel, dim=copy_src.shape, device=device, inputs=[copy_src])
+
+
+def launch_map_poses(particles, n_active, map_index, mapping, map_pose, row_mapping, *, maps_per_run: int,
+                     device) -> None:
+    """Pose and mapping flag of every map row: each mapping particle's pose goes to the map it owns."""
+    wp.launch(clear_map_poses_kernel, dim=row_mapping.shape[0], device=device, inputs=[row_mapping])
+    wp.launch(scatter_map_poses_kernel, dim=particles.shape, device=device,
+              inputs=[particles, n_active, map_index, mapping, int(maps_per_run), map_pose, row_mapping])
+
+
+def launch_record_poses(entry, active, particles, n_active, estimate, best, hist_pose, best_log, *,
+                        maps_per_run: int, device) -> None:
+    """Keep the first ``maps_per_run`` particle poses (before resampling) and the best index of the entry.
+
+    While a run holds more particles than maps (relocalising) it keeps the estimate for every
+    slot and best -1: its trajectory there is the estimate.
+    """
+    wp.launch(record_poses_kernel, dim=(particles.shape[0], maps_per_run), device=device,
+              inputs=[entry, active, particles, n_active, estimate, best, int(maps_per_run), hist_pose, best_log])
+
+
+def launch_record_parents(entry, active, resampling, n_active, n_out, parents, hist_parent, *, maps_per_run: int,
+                          device) -> None:
+    """Keep each slot's parent of the entry's resampling (itself when not resampled or relocalising)."""
+    wp.launch(record_parents_kernel, dim=(parents.shape[0], maps_per_run), device=device,
+              inputs=[entry, active, resampling, n_active, n_out, parents, int(maps_per_run), hist_parent])
+
+
+@wp.kernel(enable_backward=False)
+def best_map_kernel(best: wp.array(dtype=wp.int32), map_index: wp.array2d(dtype=wp.int32),
+                    map_slot: wp.array(dtype=wp.int32)):
+    run = wp.tid()
+    map_slot[run] = map_index[run, best[run]]
+
+
+def launch_best_map(best, map_index, map_slot, *, device) -> None:
+    """The map slot of each run's best particle into ``map_slot`` (runs,)."""
+    wp.launch(best_map_kernel, dim=best.shape[0], device=device, inputs=[best, map_index, map_slot])
