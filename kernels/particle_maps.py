@@ -93,8 +93,20 @@ def assign_maps_kernel(resampling: wp.array(dtype=wp.int32), parents: wp.array2d
         map_index[run, j] = next_index[run, j]
 
 
+@wp.func
+def lane_range(lane: int, count: int, contiguous: int) -> wp.vec3i:
+    """(start, stop, step) of the items a copy lane handles: a contiguous chunk (CPU: one thread
+    walks memory in order) or every COPY_LANES-th item (GPU: neighbouring threads, neighbouring
+    addresses)."""
+    if contiguous != 0:
+        chunk = (count + COPY_LANES - 1) // COPY_LANES
+        return wp.vec3i(lane * chunk, wp.min(count, (lane + 1) * chunk), 1)
+    return wp.vec3i(lane, count, COPY_LANES)
+
+
 @wp.kernel(enable_backward=False)
-def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, cells: int, mag_cells: int,
+def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, width: int, height: int,
+                     mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, contiguous: int,
                      occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
                      bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
                      mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
@@ -104,15 +116,45 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, ce
         return
     to = run * maps_per_run + dst
     fr = run * maps_per_run + src
-    for c in range(lane, cells, COPY_LANES):
+    # only the union of both maps' known boxes differs from the blank map: copy that rectangle
+    x0 = wp.min(bbox[fr, 0], bbox[to, 0])
+    y0 = wp.min(bbox[fr, 1], bbox[to, 1])
+    x1 = wp.max(bbox[fr, 2], bbox[to, 2])
+    y1 = wp.max(bbox[fr, 3], bbox[to, 3])
+    if x0 > x1 or y0 > y1:
+        return
+    bw = x1 - x0 + 1
+    cells = width * height
+    r = lane_range(lane, bw * (y1 - y0 + 1), contiguous)
+    for i in range(r[0], r[1], r[2]):
+        c = (y0 + i // bw) * width + x0 + i % bw
         occupancy[to * cells + c] = occupancy[fr * cells + c]
         cast[to * cells + c] = cast[fr * cells + c]
-    for c in range(lane, mag_cells, COPY_LANES):
+    # the magnetic map lies inside the same box (its samples are taken at poses inside the
+    # scanned area), widened by the fill radius
+    mx0 = wp.max(0, int(float(x0) * mag_ratio) - mag_reach)
+    my0 = wp.max(0, int(float(y0) * mag_ratio) - mag_reach)
+    mx1 = wp.min(mag_width - 1, int(float(x1 + 1) * mag_ratio) + mag_reach)
+    my1 = wp.min(mag_height - 1, int(float(y1 + 1) * mag_ratio) + mag_reach)
+    mw = mx1 - mx0 + 1
+    mag_cells = mag_width * mag_height
+    r = lane_range(lane, mw * (my1 - my0 + 1), contiguous)
+    for i in range(r[0], r[1], r[2]):
+        c = (my0 + i // mw) * mag_width + mx0 + i % mw
         mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
         mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
         mag_fill[to * mag_cells + c] = mag_fill[fr * mag_cells + c]
-    if lane < 4:
-        bbox[to, lane] = bbox[fr, lane]
+
+
+@wp.kernel(enable_backward=False)
+def copy_boxes_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, bbox: wp.array2d(dtype=wp.int32)):
+    run, dst = wp.tid()
+    src = copy_src[run, dst]
+    if src < 0:
+        return
+    for k in range(4):
+        bbox[run * maps_per_run + dst, k] = bbox[run * maps_per_run + src, k]
+    copy_src[run, dst] = -1
 
 
 @wp.kernel(enable_backward=False)
@@ -205,19 +247,21 @@ def launch_assign_maps(resampling, parents, n_out, map_index, next_index, slot_u
 
 
 def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *, maps_per_run: int,
-                     device) -> None:
+                     width: int, height: int, mag_ratio: float, mag_reach: int, device) -> None:
     """Copy every map named in ``copy_src`` (runs, maps_per_run) into its slot, then clear ``copy_src``.
 
-    Copies the occupancy log-odds and ray-cast bytes (flat, maps * cells), the known-cell box
-    (maps, 4) and the magnetic sums, counts and fill (maps, Hm, Wm) of each copied map.
+    Copies, inside the union of the source's and the destination's known-cell boxes (outside
+    it both maps are blank), the occupancy log-odds and ray-cast bytes (flat, maps * cells), the
+    magnetic sums, counts and fill (maps, Hm, Wm) within the box widened by ``mag_reach``
+    magnetic cells (``mag_ratio`` = occupancy cell size / magnetic cell size), then the box itself.
     """
     runs = copy_src.shape[0]
-    cells = occupancy.shape[0] // (runs * maps_per_run)
-    mag_cells = mag_sum.shape[1] * mag_sum.shape[2]
+    d = wp.get_device(device)
     wp.launch(copy_maps_kernel, dim=(runs, maps_per_run, COPY_LANES), device=device,
-              inputs=[copy_src, int(maps_per_run), int(cells), int(mag_cells), occupancy, cast, bbox,
-                      mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
-    wp.launch(clear_copies_kernel, dim=copy_src.shape, device=device, inputs=[copy_src])
+              inputs=[copy_src, int(maps_per_run), int(width), int(height), int(mag_sum.shape[2]),
+                      int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), 0 if d.is_cuda else 1, occupancy, cast,
+                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
+    wp.launch(copy_boxes_kernel, dim=copy_src.shape, device=device, inputs=[copy_src, int(maps_per_run), bbox])
 
 
 def launch_map_poses(particles, n_active, map_index, mapping, map_pose, row_mapping, *, maps_per_run: int,

@@ -61,6 +61,29 @@ def normalize_kernel(logw: wp.array2d(dtype=wp.float32), n_active: wp.array(dtyp
     ess[run] = s * s / s2
 
 
+@wp.kernel(enable_backward=False)
+def tempered_kernel(loglik: wp.array2d(dtype=wp.float32), scoring: wp.array(dtype=wp.int32),
+                    n_active: wp.array(dtype=wp.int32), relocalizing: wp.array(dtype=wp.int32),
+                    temperature: float, reloc_temperature_scale: float, logw: wp.array2d(dtype=wp.float32)):
+    run, p = wp.tid()
+    if scoring[run] == 0 or p >= n_active[run]:
+        logw[run, p] = 0.0
+        return
+    t = temperature
+    if relocalizing[run] > 0:
+        t = temperature * reloc_temperature_scale
+    logw[run, p] = loglik[run, p] / t
+
+
+def launch_tempered(loglik, scoring, n_active, relocalizing, logw, *, temperature: float,
+                    reloc_temperature_scale: float, device) -> None:
+    """``logw = loglik / temperature`` (x ``reloc_temperature_scale`` while relocalising) for scored
+    slots, 0 elsewhere; shapes (runs, particles)."""
+    wp.launch(tempered_kernel, dim=logw.shape, device=device,
+              inputs=[loglik, scoring, n_active, relocalizing, float(temperature), float(reloc_temperature_scale),
+                      logw])
+
+
 def launch_combine(logw_laser, logw_mag, carry, n_active, active, logw, *, device) -> None:
     """``logw = laser + mag + carry`` for active slots, ``-inf`` elsewhere; shapes (runs, particles)."""
     wp.launch(combine_kernel, dim=logw.shape, device=device,

@@ -175,6 +175,22 @@ class FilterConfig:
             beyond the sensor's ``range_max`` (default 0). Far returns hit walls at grazing
             angles and move by metres with a degree of heading error, so a map written from them
             is smeared; near ones carry the geometry.
+        match_kernel_size: Scan matcher search window half-size [cells] (default 1, GMapping's
+            ``kernelSize``); the matcher's parameters are GMapping's ROS defaults, see
+            :mod:`magslam_warp.kernels.scanmatch`.
+        match_score_sigma: Matcher score term exp(-d^2 / this) [m^2] (default 0.05, ``sigma``).
+        match_likelihood_sigma: Matched log-likelihood -d^2 / this per beam [m^2] (default 0.075,
+            ``lsigma``).
+        match_beam_skip: Matcher uses every (n + 1)-th beam (default 0, ``lskip``).
+        match_linear_step: Hill-climbing initial x, y step [m] (default 0.05, ``lstep``).
+        match_angular_step: Hill-climbing initial yaw step [rad] (default 0.05, ``astep``).
+        match_iterations: Step halvings before the climb stops (default 5, ``iterations``).
+        match_minimum_score: A refined pose is kept only when its score exceeds this (default 0,
+            ``minimumScore``); otherwise the particle keeps its motion-model pose.
+        match_gain: The matched log-likelihood enters the log-weight divided by
+            ``match_gain * particle_count`` (default 3, GMapping's ``obsSigmaGain``, which
+            ``normalize`` divides by the particle count too): the raw likelihood of hundreds of
+            beams (-d^2 / 0.075 each) would collapse any cloud onto one particle at every scan.
         grid_margin: Smallest margin for drift beyond odometry's farthest point from the start [m]
             (default 5.0); see :mod:`magslam_warp.engine.grid`.
         grid_drift_ratio: How much further from the start than odometry says the robot may be,
@@ -235,6 +251,15 @@ class FilterConfig:
     linear_update: float = 0.0
     angular_update: float = 0.0
     usable_range: float = 0.0
+    match_kernel_size: int = 1
+    match_score_sigma: float = 0.05
+    match_likelihood_sigma: float = 0.075
+    match_beam_skip: int = 0
+    match_linear_step: float = 0.05
+    match_angular_step: float = 0.05
+    match_iterations: int = 5
+    match_minimum_score: float = 0.0
+    match_gain: float = 3.0
     grid_margin: float = 5.0
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
@@ -291,6 +316,18 @@ class FilterConfig:
         need(self.laser_model in LASER_MODEL_NAMES, "laser_model", f"choose one of {', '.join(LASER_MODEL_NAMES)}")
         need(self.resampler in RESAMPLER_NAMES, "resampler", f"choose one of {', '.join(RESAMPLER_NAMES)}")
         need(self.mag_cell_size >= self.cell_size, "mag_cell_size", "must be >= cell_size")
+        for name in ("match_kernel_size", "match_iterations"):
+            value = getattr(self, name)
+            need(isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= 8, name,
+                 "must be an integer in 1..8")
+        need(isinstance(self.match_beam_skip, int) and not isinstance(self.match_beam_skip, bool)
+             and self.match_beam_skip >= 0, "match_beam_skip", "must be an integer >= 0")
+        for name in ("match_score_sigma", "match_likelihood_sigma", "match_linear_step", "match_angular_step",
+                     "match_gain"):
+            value = getattr(self, name)
+            need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
+        need(isinstance(self.match_minimum_score, (int, float)) and math.isfinite(self.match_minimum_score)
+             and self.match_minimum_score >= 0, "match_minimum_score", "must be >= 0")
         need(self.map_design in MAP_DESIGN_NAMES, "map_design", f"choose one of {', '.join(MAP_DESIGN_NAMES)}")
         need(self.proposal in PROPOSAL_NAMES, "proposal", f"choose one of {', '.join(PROPOSAL_NAMES)}")
         need(self.motion_model in MOTION_MODEL_NAMES, "motion_model",

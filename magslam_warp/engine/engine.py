@@ -43,9 +43,10 @@ from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_
                                                 launch_select_best, launch_track_best)
 from magslam_warp.kernels.phase import (MODES, launch_advance, launch_begin_entry, launch_decide,
                                         launch_process_gate, launch_record)
+from magslam_warp.kernels.scanmatch import launch_scan_match, scan_match_params
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded
-from magslam_warp.kernels.weights import launch_combine, launch_normalize
+from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
 from magslam_warp.recording import Recording
 
 DEFAULT_SNAPSHOT_ITERATIONS = (0, 1, 2, 5, 10, 20, 40)
@@ -130,6 +131,17 @@ class Engine:
         self.per_particle = config.map_design == "particle"
         self.maps_per_run = config.maps_per_run
         self.motion_model = MOTION_MODELS[config.motion_model]
+        self.scan_match = config.proposal == "scanmatch"
+        usable = recording.range_max if config.usable_range <= 0 else min(config.usable_range, recording.range_max)
+        self.match_params = scan_match_params(
+            occupied_threshold=config.occupied_threshold, usable_range=usable, range_min=recording.range_min,
+            range_max=recording.range_max, kernel_size=config.match_kernel_size,
+            score_sigma=config.match_score_sigma, likelihood_sigma=config.match_likelihood_sigma,
+            beam_skip=config.match_beam_skip, linear_step=config.match_linear_step,
+            angular_step=config.match_angular_step, iterations=config.match_iterations,
+            minimum_score=config.match_minimum_score)
+        self.geometry = self.grid.geometry()
+        self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
                                                  self.device, maps_per_run=self.maps_per_run,
@@ -228,6 +240,22 @@ class Engine:
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
                           str_=c.odom_str, stt=c.odom_stt, device=d)
         m = self.maps_per_run
+        if self.scan_match:
+            with self._stage(timings, "scanmatch"):
+                launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
+                                  s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
+                                  st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
+                                  grid=self.geometry, params=self.match_params, maps_per_run=m, device=d)
+                launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
+                                temperature=c.match_gain * c.particle_count,
+                                reloc_temperature_scale=c.reloc_temperature_scale, device=d)
+        else:
+            self._laser_score(timings)
+        self._main_rest(timings)
+
+    def _laser_score(self, timings) -> None:
+        s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        m = self.maps_per_run
         with self._stage(timings, "laser"):
             launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, s.map_index, rd.ranges, rd.beam_angles, st.schedule,
                                s.entry, s.reloc_left, s.logw_laser, reloc_temperature_scale=c.reloc_temperature_scale,
@@ -240,6 +268,10 @@ class Engine:
                                sigma_hit=c.beam_sigma, lambda_short=c.beam_lambda_short, z_hit=c.beam_z_hit,
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, maps_per_run=m,
                                device=d)
+
+    def _main_rest(self, timings) -> None:
+        s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        m = self.maps_per_run
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
                                   s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
@@ -270,7 +302,8 @@ class Engine:
                 launch_assign_maps(s.resampling, s.parents, s.n_out, s.map_index, s.next_index, s.slot_used,
                                    s.copy_src, maps_per_run=m, device=d)
                 launch_copy_maps(s.copy_src, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
-                                 maps_per_run=m, device=d)
+                                 maps_per_run=m, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
+                                 mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
                           s.carry, s.n_active, device=d)
         map_pose, map_on = s.estimate, s.mapping

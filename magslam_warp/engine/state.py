@@ -14,8 +14,8 @@ import warp as wp
 
 from magslam_warp.engine.grid import GridSpec
 
-BYTES_PER_PARTICLE = 12 * 2 + 4 * 9   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
-                                      # map index + its scratch
+BYTES_PER_PARTICLE = 12 * 2 + 4 * 12   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
+                                      # map index + its scratch, 3 scan-match outputs
 BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark (per map)
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
@@ -91,6 +91,8 @@ class FilterState:
         hist_pose, hist_parent: Per entry the first M particles' poses before resampling and
             their parents in the resampling, (R, T, M) (particle design; (R, 1, 1) otherwise).
         best_log: Best particle per entry (-1 while relocalising with more particles than maps), (R, T).
+        match_score, match_loglik, match_beams: Scan matcher outputs per particle (score, matched
+            log-likelihood, matched beams), (R, P).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -147,6 +149,9 @@ class FilterState:
     hist_pose: wp.array
     hist_parent: wp.array
     best_log: wp.array
+    match_score: wp.array
+    match_loglik: wp.array
+    match_beams: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
@@ -196,6 +201,8 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         copy_src=wp.array(np.full((runs, maps_per_run), -1, np.int32), dtype=wp.int32, device=device),
         map_slot=z(runs, wp.int32), best=z(runs, wp.int32), map_pose=z(maps, wp.vec3), row_mapping=z(maps, wp.int32),
         hist_pose=z(hist, wp.vec3), hist_parent=z(hist, wp.int32), best_log=z((runs, entries), wp.int32),
+        match_score=z((runs, slots), wp.float32), match_loglik=z((runs, slots), wp.float32),
+        match_beams=z((runs, slots), wp.int32),
     )
 
 

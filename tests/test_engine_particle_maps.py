@@ -1,0 +1,156 @@
+"""The per-particle map design (a Rao-Blackwellized filter) and the scan-matched proposal in the
+engine: selective resampling, maps that follow their particles, determinism, batch independence,
+forks == replays, and every design x proposal x mode running (tiny recordings, CPU)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from magslam_warp.engine import Engine, FilterConfig, RunSpec, run_batch
+from magslam_warp.engine.state import FilterState
+from test_engine import assert_same
+from test_engine_support import make_recording
+
+PARTICLE = FilterConfig(particle_count=8, hijack_particle_count=64, reloc_iterations=6, map_design="particle",
+                        motion_model="odometry", resample_ess_ratio=0.5)
+SNAPS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def plain():
+    return make_recording(60, seed=0)
+
+
+@pytest.fixture(scope="module")
+def hijacked():
+    return make_recording(60, seed=1, hijack_at=36)
+
+
+def run(recording, specs, config=PARTICLE, **kw):
+    return run_batch(recording, config, specs, device="cpu", snapshot_iterations=SNAPS, **kw)
+
+
+def stepped(recording, config, spec, entries):
+    engine = Engine(recording, config, [spec], device="cpu", snapshot_iterations=SNAPS)
+    for _ in range(entries):
+        engine.step()
+    return engine
+
+
+@pytest.mark.parametrize("proposal", ["none", "scanmatch"])
+def test_same_seed_same_result_alone_or_in_a_batch(hijacked, proposal):
+    config = PARTICLE.replace(proposal=proposal)
+    target = RunSpec(seed=3, mode="laser+mag")
+    a, = run(hijacked, [target], config, keep_maps=True)
+    b, = run(hijacked, [target], config, keep_maps=True)
+    assert_same(a, b)
+    np.testing.assert_array_equal(a.extra["online_trajectory"], b.extra["online_trajectory"])
+    flags = np.zeros(60, bool)
+    flags[20] = True
+    batch = run(hijacked, [RunSpec(seed=4, mode="mag"), target, RunSpec(seed=3, mode="laser", hijack=flags)],
+                config, keep_maps=True)
+    assert_same(a, batch[1])
+    c, = run(hijacked, [RunSpec(seed=8, mode="laser+mag")], config)
+    assert not np.array_equal(a.trajectory, c.trajectory)
+
+
+@pytest.mark.parametrize("proposal", ["none", "scanmatch"])
+def test_a_fork_at_a_hijack_equals_a_replay_from_the_start(plain, proposal):
+    config = PARTICLE.replace(proposal=proposal)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    got = run(plain, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+                      RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    assert_same(got[1], got[2])
+    # the fork's online estimate is its parent's up to the fork (the smoothed trajectory is not:
+    # before a hijack it follows the best particle at the hijack, not the one at the end)
+    np.testing.assert_array_equal(got[1].extra["online_trajectory"][:30], got[0].extra["online_trajectory"][:30])
+
+
+def test_above_the_ess_threshold_particles_are_never_resampled(plain):
+    """With a threshold no ESS falls under, no entry resamples: every slot's parent is itself, every
+    particle keeps the map it started with, and the weights accumulate instead (ESS below n)."""
+    engine = stepped(plain, PARTICLE.replace(resample_ess_ratio=1e-6), RunSpec(seed=2, mode="laser"), 60)
+    s = engine.state
+    np.testing.assert_array_equal(s.hist_parent.numpy()[0], np.tile(np.arange(8), (60, 1)))
+    np.testing.assert_array_equal(s.map_index.numpy()[0, :8], np.arange(8))
+    assert s.ess.numpy()[0] < 7.9
+    always = stepped(plain, PARTICLE.replace(resample_ess_ratio=1.0), RunSpec(seed=2, mode="laser"), 60)
+    assert (always.state.hist_parent.numpy()[0] != np.arange(8)).any()
+
+
+def test_each_map_is_written_from_its_own_particles_path(plain):
+    """Without resampling, map m is built along particle m's own poses: the maps differ from each
+    other, the final map is the best particle's, and the reported trajectory is that particle's path."""
+    config = PARTICLE.replace(resample_ess_ratio=1e-6)
+    engine = stepped(plain, config, RunSpec(seed=2, mode="laser"), 60)
+    s = engine.state
+    occ = s.occupancy.numpy().reshape(8, -1)
+    assert not np.array_equal(occ[0], occ[1])
+    result, = engine.results()
+    best = int(s.best.numpy()[0])
+    np.testing.assert_array_equal(result.trajectory, s.hist_pose.numpy()[0, :, best].astype(np.float64))
+    assert not np.array_equal(result.trajectory, result.extra["online_trajectory"])
+
+
+def test_after_a_hijack_every_particle_uses_the_best_map_then_each_gets_its_own_copy(hijacked):
+    """Hijack at entry 36, K = 6: while relocalising all particles index one map; when the count
+    drops back every particle owns a distinct map, all identical copies of that one at first."""
+    config = PARTICLE.replace(reloc_convergence_spread=0.0)
+    engine = stepped(hijacked, config, RunSpec(seed=1, mode="laser"), 37)
+    s = engine.state
+    assert s.n_active.numpy()[0] == 64
+    assert len(set(s.map_index.numpy()[0, :64])) == 1
+    frozen = s.occupancy.numpy().copy()
+    for _ in range(4):
+        engine.step()
+    np.testing.assert_array_equal(s.occupancy.numpy(), frozen)   # no map updates while relocalising
+    engine.step()                                                 # the last of K: back to 8 particles
+    assert s.n_active.numpy()[0] == 8
+    index = s.map_index.numpy()[0, :8]
+    assert sorted(index) == list(range(8))
+    occ = s.occupancy.numpy().reshape(8, -1)
+    for m in range(8):
+        np.testing.assert_array_equal(occ[m], occ[index[0]])
+
+
+@pytest.mark.parametrize("map_design", ["shared", "particle"])
+@pytest.mark.parametrize("proposal", ["none", "scanmatch"])
+def test_every_design_proposal_and_mode_tracks_the_loop(map_design, proposal):
+    recording = make_recording(50, seed=0)
+    config = PARTICLE.replace(map_design=map_design, proposal=proposal, hijack_particle_count=8)
+    truth = recording.pose - np.array([0.0, -1.0, 0.0])
+    for result in run(recording, [RunSpec(seed=0, mode=m) for m in ("laser", "laser+mag", "mag")], config,
+                      keep_maps=True):
+        err = np.hypot(*(result.trajectory[:, :2] - truth[:, :2]).T)
+        assert np.isfinite(result.trajectory).all() and err.max() < 0.6, (map_design, proposal, result.spec.mode,
+                                                                          err.max())
+        assert result.occupancy is not None and (result.occupancy > 0).any()
+
+
+def test_linear_and_angular_update_gate_which_scans_are_processed(plain):
+    """Scans are processed once odometry has moved linear_update (or turned angular_update): fewer
+    entries resample or map than with every scan, and the first entry always maps."""
+    every = stepped(plain, PARTICLE.replace(resample_ess_ratio=1.0), RunSpec(seed=2, mode="laser"), 60)
+    gated = stepped(plain, PARTICLE.replace(resample_ess_ratio=1.0, linear_update=0.2, angular_update=0.5),
+                    RunSpec(seed=2, mode="laser"), 60)
+    moved = lambda e: (e.state.hist_parent.numpy()[0] != np.arange(8)).any(axis=1).sum()
+    speed = np.abs(plain.control[:, 1] * plain.control[:, 0]).sum()
+    assert moved(gated) < moved(every)
+    assert moved(gated) <= speed / 0.2 + 2
+
+
+def test_bytes_per_run_covers_the_per_particle_maps(hijacked):
+    specs = [RunSpec(seed=s, mode="laser+mag") for s in range(2)]
+    engine = Engine(hijacked, PARTICLE, specs, device="cpu", snapshot_iterations=SNAPS)
+    allocated = sum(getattr(engine.state, f.name).capacity for f in dataclasses.fields(FilterState)
+                    if f.name != "entry")
+    allocated += sum(getattr(engine.static, f.name).capacity for f in dataclasses.fields(engine.static))
+    per_run = engine.bytes_per_run()
+    assert allocated / 2 <= per_run <= 1.1 * allocated / 2
+    shared = Engine(hijacked, PARTICLE.replace(map_design="shared"), specs, device="cpu",
+                    snapshot_iterations=SNAPS).bytes_per_run()
+    assert per_run > 6 * shared

@@ -1,0 +1,146 @@
+"""kernels/particle_maps.py: map assignment and copies after resampling, best-particle tracking,
+map poses and history, against plain NumPy references (CPU, and CUDA when present)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_copy_maps, launch_map_poses,
+                                                launch_select_best, launch_track_best)
+
+W, H = 9, 7          # occupancy grid
+MW, MH = 5, 4        # magnetic grid (cell ratio 0.5, reach 1 covers it)
+
+
+def i32(a, device):
+    return wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)
+
+
+def f32(a, device):
+    return wp.array(np.asarray(a, np.float32), dtype=wp.float32, device=device)
+
+
+def reference_assignment(parents, old_index, maps):
+    """Ancestor's map to its first descendant in place, further descendants to the unselected slots."""
+    nxt = [old_index[p] for p in parents]
+    used = np.zeros(maps, bool)
+    dup = []
+    for j, s in enumerate(nxt):
+        if used[s]:
+            dup.append(j)
+        else:
+            used[s] = True
+    copies = {}
+    free = iter([s for s in range(maps) if not used[s]])
+    for j in dup:
+        f = next(free)
+        copies[f] = nxt[j]
+        nxt[j] = f
+    return np.array(nxt), copies
+
+
+def resample_maps(device, parents, old_index, maps, runs=2, resampling=None):
+    rng = np.random.default_rng(3)
+    occ = rng.normal(size=(runs * maps, H * W)).astype(np.float32)
+    cast = (occ > 0).astype(np.uint8)
+    msum = rng.normal(size=(runs * maps, MH, MW)).astype(np.float32)
+    mcount = rng.integers(0, 5, size=(runs * maps, MH, MW)).astype(np.int32)
+    mfill = rng.normal(size=(runs * maps, MH, MW)).astype(np.float32)
+    # every map has seen the whole grid except map 1 of each run, which has seen a corner
+    bbox = np.tile(np.array([[0, 0, W - 1, H - 1]], np.int32), (runs * maps, 1))
+    for r in range(runs):
+        bbox[r * maps + 1] = [1, 1, 3, 2]
+    n = len(parents)
+    slots = max(n, maps)
+    par = np.zeros((runs, slots), np.int32)
+    par[:, :n] = parents
+    idx = np.zeros((runs, slots), np.int32)
+    idx[:, :len(old_index)] = old_index
+    arrays = dict(occ=wp.array(occ.ravel(), dtype=wp.float32, device=device),
+                  cast=wp.array(cast.ravel(), dtype=wp.uint8, device=device),
+                  bbox=wp.array(bbox, dtype=wp.int32, device=device),
+                  msum=wp.array(msum, dtype=wp.float32, device=device),
+                  mcount=wp.array(mcount, dtype=wp.int32, device=device),
+                  mfill=wp.array(mfill, dtype=wp.float32, device=device))
+    index = i32(idx, device)
+    copy_src = i32(np.full((runs, maps), -1), device)
+    flags = np.ones(runs, np.int32) if resampling is None else np.asarray(resampling, np.int32)
+    launch_assign_maps(i32(flags, device), i32(par, device), i32(np.full(runs, n), device), index,
+                       wp.zeros((runs, slots), dtype=wp.int32, device=device),
+                       wp.zeros((runs, maps), dtype=wp.int32, device=device), copy_src, maps_per_run=maps,
+                       device=device)
+    launch_copy_maps(copy_src, arrays["occ"], arrays["cast"], arrays["bbox"], arrays["msum"], arrays["mcount"],
+                     arrays["mfill"], maps_per_run=maps, width=W, height=H, mag_ratio=0.5, mag_reach=1,
+                     device=device)
+    before = dict(occ=occ.reshape(runs, maps, -1), cast=cast.reshape(runs, maps, -1), bbox=bbox.reshape(runs, maps, 4),
+                  msum=msum.reshape(runs, maps, -1), mcount=mcount.reshape(runs, maps, -1),
+                  mfill=mfill.reshape(runs, maps, -1))
+    after = {k: a.numpy().reshape(runs, maps, -1) for k, a in arrays.items()}
+    return index.numpy(), copy_src.numpy(), before, after
+
+
+@pytest.mark.parametrize("parents, old_index", [
+    ([0, 0, 2, 3], [0, 1, 2, 3]),        # particle 1 unselected, 0 duplicated
+    ([3, 3, 3, 3], [0, 1, 2, 3]),        # one survivor
+    ([1, 2, 2, 0], [2, 0, 3, 1]),        # particles do not sit on their own slot
+    ([0, 1, 2, 3], [0, 1, 2, 3]),        # identity: nothing moves
+])
+def test_a_copied_particle_carries_an_identical_map_and_an_unselected_ones_map_is_gone(device, parents, old_index):
+    maps = 4
+    index, copy_src, before, after = resample_maps(device, parents, old_index, maps)
+    want, copies = reference_assignment(parents, old_index, maps)
+    for r in range(2):
+        np.testing.assert_array_equal(index[r, :4], want)
+        assert sorted(index[r, :4]) == list(range(maps))   # every particle owns a map of its own
+        for j, p in enumerate(parents):
+            src = old_index[p]
+            for k in before:
+                np.testing.assert_array_equal(after[k][r, index[r, j]], before[k][r, src], err_msg=f"{k} particle {j}")
+        # maps of ancestors nobody selected exist nowhere any more (their slots were overwritten)
+        gone = set(range(maps)) - {old_index[p] for p in parents}
+        for g in gone:
+            for m in range(maps):
+                assert not np.array_equal(after["occ"][r, m], before["occ"][r, g])
+        # a map is copied only where resampling duplicated a particle
+        assert int((copy_src[r] >= 0).sum()) == 0   # cleared after the copies
+        assert len(copies) == len(parents) - len({old_index[p] for p in parents})
+
+
+def test_a_run_that_does_not_resample_keeps_its_maps_and_indices(device):
+    index, _, before, after = resample_maps(device, [3, 3, 3, 3], [0, 1, 2, 3], 4, resampling=[0, 1])
+    np.testing.assert_array_equal(index[0, :4], [0, 1, 2, 3])
+    for k in before:
+        np.testing.assert_array_equal(after[k][0], before[k][0])
+    np.testing.assert_array_equal(index[1, :4], [3, 0, 1, 2])
+
+
+def test_more_particles_than_maps_share_the_ancestors_map_without_copies(device):
+    """Relocalising: 6 particles, 2 maps; every particle points at its ancestor's map."""
+    parents = [0, 0, 1, 1, 1, 0]
+    index, _, before, after = resample_maps(device, parents, [1, 1, 1, 1, 1, 1], 2)
+    np.testing.assert_array_equal(index[:, :6], 1)
+    for k in before:
+        np.testing.assert_array_equal(after[k], before[k])
+
+
+def test_the_best_particle_is_followed_through_resampling_and_maps_get_their_particles_poses(device):
+    logw = np.array([[-3.0, -1.0, -2.0, -9.0], [-1.0, -1.0, 0.0, -np.inf]], np.float32)
+    best = wp.zeros(2, dtype=wp.int32, device=device)
+    launch_select_best(f32(logw, device), i32([4, 3], device), i32([1, 1], device), best, device=device)
+    np.testing.assert_array_equal(best.numpy(), [1, 2])
+    parents = np.array([[0, 0, 1, 1], [2, 2, 2, 0]], np.int32)
+    launch_track_best(i32([1, 0], device), i32(parents, device), i32([4, 4], device), best, device=device)
+    np.testing.assert_array_equal(best.numpy(), [2, 2])   # run 0: first child of old particle 1
+
+    poses = np.arange(24, dtype=np.float32).reshape(2, 4, 3)
+    index = np.array([[2, 0, 3, 1], [0, 1, 2, 3]], np.int32)
+    map_pose = wp.zeros(8, dtype=wp.vec3, device=device)
+    row_on = i32(np.ones(8), device)
+    launch_map_poses(wp.array(poses, dtype=wp.vec3, device=device), i32([4, 4], device), i32(index, device),
+                     i32([1, 0], device), map_pose, row_on, maps_per_run=4, device=device)
+    got = map_pose.numpy()
+    for j in range(4):
+        np.testing.assert_array_equal(got[index[0, j]], poses[0, j])
+    np.testing.assert_array_equal(row_on.numpy(), [1, 1, 1, 1, 0, 0, 0, 0])
