@@ -11,11 +11,11 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, error_boundary
 from magslam_warp.errors import MagslamError
 
 
-def parse_config_overrides(pairs: list[str]):
+def parse_config_overrides(pairs: list[str], base=None):
     """``["particle_count=30", "laser_model=beam"]`` -> FilterConfig changes, typed like the defaults.
 
     Raises:
@@ -47,7 +47,7 @@ def parse_config_overrides(pairs: list[str]):
                 changes[key] = value
         except ValueError:
             raise MagslamError(f"--set {key}={value!r}: expected a {kind.__name__}") from None
-    return FilterConfig().replace(**changes)
+    return (FilterConfig() if base is None else base).replace(**changes)
 
 
 def _seeds(text: str) -> list[int]:
@@ -113,6 +113,8 @@ def register(app: typer.Typer) -> None:
                                 "'index timestamp x y theta' lines (by scan index) or TUM (by time).")] = None,
         seeds: Annotated[str, typer.Option(help="Seeds: a count N (0..N-1) or a comma-separated list.")] = "3",
         mode: Annotated[str, typer.Option(help="Filter mode: laser, laser+mag or mag.")] = "laser",
+        map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+        proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
         particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
         device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",
         steps: Annotated[Optional[int], typer.Option(help="Use only the first N scans of each recording.")] = None,
@@ -129,13 +131,14 @@ def register(app: typer.Typer) -> None:
         """Absolute trajectory error (SE(2)-aligned over the whole run: RMSE, median, max) of the filter
         over N seeds on each recording, beside raw odometry's, with each run's wall time and peak memory;
         prints a Markdown table and writes it (Markdown, JSON, CSV) to --out."""
+        from magslam_warp.engine.config import design_config
         from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy, markdown_table
         from magslam_warp.io import detect_format, load_recording, parse_reader_options
         from magslam_warp.io.reference import find_reference, read_reference
         from magslam_warp.warp_setup import quiet_warp
 
         quiet_warp()
-        config = parse_config_overrides(set_ or [])
+        config = parse_config_overrides(set_ or [], base=design_config(map_design, proposal))
         if particles is not None:
             config = config.replace(particle_count=particles,
                                     hijack_particle_count=max(particles, config.hijack_particle_count))

@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import draw_bar, error_boundary
+from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, draw_bar, error_boundary
 from magslam_warp.errors import MagslamError
 from magslam_warp.warp_setup import quiet_warp
 
@@ -90,6 +90,8 @@ def present(report) -> str:
 def run(
     log: Annotated[Path, typer.Argument(help="Recording (text log, MCAP or CARMEN).")],
     mode: Annotated[str, typer.Option(help="laser, laser+mag, mag, or both (laser and laser+mag).")] = "both",
+    map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+    proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
     reloc_iterations: Annotated[Optional[int], typer.Option(help="Iterations without map updates after a "
@@ -104,7 +106,7 @@ def run(
 ) -> None:
     """Run the SLAM filter on a recording and write maps (PNG, ROS PGM + YAML), trajectories (TUM),
     the paper's figures and, with --viz, a Foxglove MCAP; print the pose error after relocalization."""
-    from magslam_warp.engine import FilterConfig
+    from magslam_warp.engine.config import design_config
     from magslam_warp.engine.batch import resolve_device
     from magslam_warp.io import load_recording
     from magslam_warp.outputs.run import RunRequest, resolve_modes, run_recording
@@ -119,7 +121,7 @@ def run(
     resolve_device(device)                 # a device this machine lacks fails before --out is made
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
-    config = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
+    config = design_config(map_design, proposal).replace(**{k: v for k, v in changes.items() if v is not None})
     recording = load_recording(log)
     request = RunRequest(modes=modes, seed=seed, device=device, segments=segments, figures=figures,
                          viz=viz, viz_map_every=viz_map_every)

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import draw_bar, error_boundary
+from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, draw_bar, error_boundary
 from magslam_warp.errors import MagslamError
 
 
@@ -86,6 +86,8 @@ def sweep(
                                               "recording has hijacks, else 3 injected).")] = "auto",
     hijack_gap: Annotated[int, typer.Option(help="Steps dropped after each injected hijack.")] = 100,
     modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = "laser,laser+mag",
+    map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+    proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "
                                                           "(default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
@@ -112,13 +114,13 @@ def sweep(
                                                          "comma-separated run ids, glob patterns or first:N.")] = None,
 ) -> None:
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
-    from magslam_warp.engine import FilterConfig
+    from magslam_warp.engine.config import design_config
     from magslam_warp.sweep import SweepConfig, run_sweep
     from magslam_warp.sweep.executor import make_executor
 
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
-    flt = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
+    flt = design_config(map_design, proposal).replace(**{k: v for k, v in changes.items() if v is not None})
     if seeds < 1:
         raise MagslamError(f"sweep: --seeds must be >= 1, got {seeds}")
     config = SweepConfig(seeds=tuple(range(seeds)), hijacks=_hijacks(hijacks), hijack_gap=hijack_gap,

@@ -57,3 +57,10 @@ def draw_bar(stream, width: int, done: int, total: int, text: str) -> None:
     stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {text}\033[K")
     if done >= total:
         stream.write("\n")
+
+
+MAP_HELP = ("Map design: 'shared' (the paper: one map per run, from the mean pose) or 'particle' (GMapping's "
+            "Rao-Blackwellized filter: a map per particle, scan-matched proposal, 30 particles, odometry motion "
+            "model, selective resampling, a scan every 0.5 m or 0.5 rad); default: the engine's.")
+PROPOSAL_HELP = ("Proposal: 'none' (motion model, weighted by the laser model) or 'scanmatch' (each particle "
+                 "hill-climbed against its map, weighted by the matched likelihood); default: the design's.")

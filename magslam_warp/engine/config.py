@@ -341,6 +341,52 @@ class FilterConfig:
         return 1 if self.map_design == "shared" else self.particle_count
 
 
+PARTICLE_DESIGN = {
+    "map_design": "particle",
+    "proposal": "scanmatch",
+    "particle_count": 30,
+    "motion_model": "odometry",
+    "resample_ess_ratio": 0.5,
+    "linear_update": 0.5,
+    "angular_update": 0.5,
+}
+"""What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
+openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
+30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2), selective
+resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
+linearUpdate, angularUpdate); see the FilterConfig fields for why each matters on real logs."""
+
+SHARED_DESIGN = {f.name: f.default for f in dataclasses.fields(FilterConfig)
+                 if f.name in PARTICLE_DESIGN}
+"""What ``--map shared`` selects: the paper's filter, the FilterConfig defaults."""
+
+
+def design_config(map_design: str | None = None, proposal: str | None = None,
+                  base: "FilterConfig | None" = None) -> FilterConfig:
+    """``base`` (default: FilterConfig()) with a design's settings, then a proposal, applied.
+
+    Args:
+        map_design: ``"shared"`` (:data:`SHARED_DESIGN`), ``"particle"`` (:data:`PARTICLE_DESIGN`)
+            or None (keep ``base``'s).
+        proposal: ``"none"``, ``"scanmatch"`` or None (the design's).
+
+    Raises:
+        MagslamError: For an unknown design or proposal.
+    """
+    config = FilterConfig() if base is None else base
+    if map_design is not None:
+        if map_design not in MAP_DESIGN_NAMES:
+            raise MagslamError(f"unknown map design {map_design!r}; choose one of {', '.join(MAP_DESIGN_NAMES)}")
+        preset = PARTICLE_DESIGN if map_design == "particle" else SHARED_DESIGN
+        config = config.replace(**preset, hijack_particle_count=max(config.hijack_particle_count,
+                                                                    preset["particle_count"]))
+    if proposal is not None:
+        if proposal not in PROPOSAL_NAMES:
+            raise MagslamError(f"unknown proposal {proposal!r}; choose one of {', '.join(PROPOSAL_NAMES)}")
+        config = config.replace(proposal=proposal)
+    return config
+
+
 def check_mode(mode: str) -> str:
     """Return ``mode`` if it is a weighting mode name, else raise MagslamError."""
     if mode not in MODE_NAMES:
