@@ -28,7 +28,7 @@ import numpy as np
 import warp as wp
 
 from magslam_warp.engine.config import FilterConfig
-from magslam_warp.engine.grid import cast_range, grids_for
+from magslam_warp.engine.grid import GridSpec, cast_range, grids_for
 from magslam_warp.engine.runs import ResolvedRun, RunResult, fork_depth, resolve_runs
 from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
                                        bytes_per_run_for)
@@ -85,10 +85,23 @@ def compass_headings(recording: Recording) -> np.ndarray:
     return np.where(np.isfinite(compass), compass, derived).astype(np.float32)
 
 
+def storage_grids(recording: Recording, config: FilterConfig) -> tuple[GridSpec, GridSpec]:
+    """The occupancy and magnetic grids the engine allocates for ``recording``.
+
+    A recording without a single magnetometer sample (CARMEN logs, laser-only data) can never
+    write or read a magnetic map, so its magnetic grid is one cell at the grid origin: with a map
+    per particle the full-size magnetic maps would cost a third of the run's memory for nothing.
+    """
+    grid, mag_grid = grids_for(recording, config)
+    if not np.isfinite(recording.mag_planar).any():
+        mag_grid = GridSpec(mag_grid.origin_x, mag_grid.origin_y, mag_grid.cell_size, 1, 1)
+    return grid, mag_grid
+
+
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
                   snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
     """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
-    grid, mag_grid = grids_for(recording, config)
+    grid, mag_grid = storage_grids(recording, config)
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
@@ -116,7 +129,7 @@ class Engine:
         self.device = wp.get_device(device)
         self.keep_maps = keep_maps
         self.runs = resolved if resolved is not None else resolve_runs(recording, list(runs))
-        self.grid, self.mag_grid = grids_for(recording, config)
+        self.grid, self.mag_grid = storage_grids(recording, config)
         self.max_range = cast_range(recording, config)
         self.run_count = len(self.runs)
         self.entries = max(r.schedule.size for r in self.runs)
