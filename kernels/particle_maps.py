@@ -136,6 +136,8 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, wi
     my0 = wp.max(0, int(float(y0) * mag_ratio) - mag_reach)
     mx1 = wp.min(mag_width - 1, int(float(x1 + 1) * mag_ratio) + mag_reach)
     my1 = wp.min(mag_height - 1, int(float(y1 + 1) * mag_ratio) + mag_reach)
+    if mx0 > mx1 or my0 > my1:
+        return
     mw = mx1 - mx0 + 1
     mag_cells = mag_width * mag_height
     r = lane_range(lane, mw * (my1 - my0 + 1), contiguous)

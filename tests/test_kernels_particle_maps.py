@@ -144,3 +144,23 @@ def test_the_best_particle_is_followed_through_resampling_and_maps_get_their_par
     for j in range(4):
         np.testing.assert_array_equal(got[index[0, j]], poses[0, j])
     np.testing.assert_array_equal(row_on.numpy(), [1, 1, 1, 1, 0, 0, 0, 0])
+
+
+def test_a_copy_with_a_one_cell_magnetic_grid_stays_inside_it(device):
+    """Recordings without a magnetometer get a 1 x 1 magnetic grid; a known box far from its one
+    cell copies the occupancy and touches no magnetic cell but that one."""
+    maps = 2
+    occ = wp.array(np.r_[np.ones(H * W), np.zeros(H * W)].astype(np.float32), dtype=wp.float32, device=device)
+    cast = wp.zeros(2 * H * W, dtype=wp.uint8, device=device)
+    bbox = wp.array(np.array([[5, 4, 8, 6], [2**30, 2**30, -1, -1]], np.int32), dtype=wp.int32, device=device)
+    msum = wp.array(np.array([7.0, 3.0], np.float32).reshape(2, 1, 1), dtype=wp.float32, device=device)
+    mcount = wp.zeros((2, 1, 1), dtype=wp.int32, device=device)
+    mfill = wp.zeros((2, 1, 1), dtype=wp.float32, device=device)
+    copy_src = i32([[-1, 0]], device)
+    launch_copy_maps(copy_src, occ, cast, bbox, msum, mcount, mfill, maps_per_run=maps, width=W, height=H,
+                     mag_ratio=0.5, mag_reach=1, device=device)
+    got = occ.numpy().reshape(2, H, W)
+    np.testing.assert_array_equal(got[1, 4:7, 5:9], 1.0)
+    assert got[1].sum() == 12.0
+    np.testing.assert_array_equal(bbox.numpy()[1], [5, 4, 8, 6])
+    np.testing.assert_array_equal(msum.numpy().ravel(), [7.0, 3.0])   # the one cell lies outside the box
