@@ -169,6 +169,23 @@ def test_field_of_view_that_does_not_fit_the_beams_is_a_warning_not_a_rotation(t
     assert "laser_front_laser_fov 180 and laser_front_laser_resolution 0.25 do not fit 361 beams" in caught[0]
 
 
+def test_robotlaser_fov_that_does_not_fit_its_beams_is_reported(tmp_path):
+    line = ("ROBOTLASER1 0 -1.5 {fov} 0.75 8 0.01 0 5 1 2 3 4 5 0 0 0 0 0 0 0 0 0 0.5 0.3 1000 1.0 h 1.0")
+    rec, caught = read(write(tmp_path, [line.format(fov=3.0)]))
+    np.testing.assert_allclose(rec.beam_angles, [-1.5, -0.75, 0, 0.75, 1.5], atol=1e-7)
+    assert caught == []
+    rec, caught = read(write(tmp_path, [line.format(fov=6.0)], "bad.log"))
+    np.testing.assert_allclose(rec.beam_angles, [-1.5, -0.75, 0, 0.75, 1.5], atol=1e-7)
+    assert len(caught) == 1 and "ROBOTLASER1 at line 1: fov 6 rad does not fit 5 beams at angular_res 0.75" in caught[0]
+
+
+def test_impossible_field_of_view_names_the_file_and_param(tmp_path):
+    lines = ["PARAM laser_front_laser_fov 0 b21 0", flaser(1.0, [2.0] * 5, (0, 0, 0))]
+    with pytest.raises(MagslamError, match=r"run\.log: PARAM laser_front_laser_fov: the laser field of view must "
+                                           r"be > 0, got 0"):
+        read_carmen(write(tmp_path, lines))
+
+
 def test_scan_geometry_units():
     # field of view alone: up to 2 pi is radians
     g = scan_geometry(181, 3.14159, None)
@@ -344,3 +361,61 @@ def test_gzipped_log_reads_and_a_lying_trailer_is_refused(tmp_path):
     (tmp_path / "cut.log.gz").write_bytes(gzip.compress(text.encode())[:-12])
     with pytest.raises(MagslamError, match=r"cut\.log\.gz: gzip stream"):
         load_recording(tmp_path / "cut.log.gz")
+
+
+def test_dt_zero_with_motion_is_a_warning_in_every_format(tmp_path):
+    # CARMEN: two scans on one stamp with the pose unchanged, but ODOM says the robot drives
+    lines = [f"ODOM 0 0 0 0.4 0.1 0 0.9 {HOST}", flaser(1.0, [2.0] * 5, (0, 0, 0)),
+             flaser(1.0, [2.0] * 5, (0, 0, 0)), f"ODOM 0 0 0 0.4 0.1 0 1.1 {HOST}", flaser(1.2, [2.0] * 5, (0, 0, 0))]
+    rec, caught = read(write(tmp_path, lines))
+    assert rec.control[1, 0] == 0 and rec.control[1, 1] != 0
+    assert caught == [f"{tmp_path / 'run.log'}: 1 step(s) have dt = 0 but a nonzero speed or turn rate (first at "
+                      "step 1): the motion model moves nothing over dt = 0, so their motion is lost"]
+    # the paper's text log: a CTRMAG line with dt 0 and a speed
+    text = tmp_path / "t.txt"
+    text.write_text("Laser 3 1 2 3\nCTRMAG 0.1 0.5 0 90 10 20\nLaser 3 1 2 3\nCTRMAG 0 0.5 0 90 10 20\n")
+    with pytest.warns(UserWarning, match=r"t\.txt: 1 step\(s\) have dt = 0 but a nonzero speed or turn rate "
+                                         r"\(first at step 1\)"):
+        load_recording(text)
+
+
+def test_laser_offset_round_trips_through_carmen_and_is_named_where_dropped(tmp_path):
+    import dataclasses
+
+    from io_fixtures import describe_difference, make_recording
+    from magslam_warp.io import dropped_fields, save_recording
+
+    for kind in (None, "reference"):
+        rec = dataclasses.replace(make_recording(dt_from_time=True, pose_kind=kind, mag="", compass=False),
+                                  laser_offset=0.25)
+        save_recording(rec, tmp_path / "off.log")
+        back, caught = read(tmp_path / "off.log")
+        assert rec.equals(back), describe_difference(rec, back)
+        assert back.laser_offset == 0.25 and back.pose_kind == kind and caught == []
+    assert "laser offset" in dropped_fields(rec, "text") and "laser offset" in dropped_fields(rec, "mcap")
+    assert "laser offset" not in dropped_fields(rec, "carmen")
+
+
+def test_info_reports_what_was_repaired(tmp_path):
+    from typer.testing import CliRunner
+
+    from magslam_warp.cli.main import app
+
+    lines = ["PARAM laser_front_laser_fov 3.14159 b21 0", "PARAM laser_front_laser_resolution 0.5 b21 0",
+             "PARAM robot_frontlaser_offset -0.04 b21 0"]
+    for line in csail_like():
+        if line.startswith("FLASER"):
+            x = float(line.split()[6])
+            line = flaser("1.13486e+09", [2.0] * 361, (round(x - 0.04, 6), 0, 0), (x, 0, 0))
+        lines.append(line)
+    path = write(tmp_path, lines)
+    result = CliRunner().invoke(app, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    rows = dict((line[:15].strip(), line[15:].strip()) for line in result.output.splitlines() if line[:1] != " "
+                and not line.startswith("magslam-warp"))
+    assert rows["beams"] == "361 over [-90.00, 90.00] deg"
+    assert rows["time"] == "a derived clock (the logged stamps are unusable)"
+    assert rows["poses"].startswith("raw odometry: the laser-line poses equal the odometry shifted by the -0.04 m")
+    assert rows["laser offset"].startswith("0.04 m behind the robot centre")
+    assert rows["repaired"].startswith("laser time stamps have no usable resolution (1 distinct values for 8 scans)")
+    assert "PARAM laser_front_laser_fov 3.14159 read as radians (180 deg)" in result.output

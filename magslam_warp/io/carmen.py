@@ -12,32 +12,43 @@ The reader understands::
     PARAM name value ...
     # comment
 
-How a :class:`Recording` is built:
+How a :class:`Recording` is built (docs/FORMATS.md gives the policies with the numbers of the
+public logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
 
-* Each front-laser message is a step (``laser="rear"`` picks RLASER / ROBOTLASER2). Time = its
-  ``ts``; ``dt[0] = 0``, ``dt[i] = ts[i] - ts[i-1]``.
+* Each front-laser message is a step (``laser="rear"`` picks RLASER / ROBOTLASER2). A message
+  with more fields than its counts declare is an error, never a shifted parse.
+* Time = the message's ``ts`` after the time policy (``time="repair"``, or ``"strict"`` to refuse):
+  stamps that go backwards, or repeat while the odometry pose changes, are set just after their
+  predecessor; stamps with no usable resolution (fewer distinct values than half the scans) are
+  replaced by a clock from the ODOM stream (its stamps, else its message count times a period
+  from the robot's velocity limits, :func:`clock_period_from_motion`). ``dt[0] = 0``,
+  ``dt[i] = time[i] - time[i-1]``.
 * Beam angles: ROBOTLASER1 gives ``start_angle + k * angular_res``; FLASER uses the PARAMs
-  ``laser_front_laser_fov`` / ``laser_front_laser_resolution`` [deg] (centred) when present,
-  else CARMEN's own guess from the beam count (``carmen_laser_guess_fov`` /
-  ``carmen_laser_guess_angle_increment``: start -90 deg, 1 deg for 180/181 beams, 0.5 deg for
-  360/361, 0.25 deg for 400/401). ``range_max``: ROBOTLASER1 max_range, else PARAM
-  ``robot_front_laser_max`` (``robot_rear_laser_max``), else 80 m (CARMEN's SICK default);
-  readings >= range_max are no-returns.
+  ``laser_front_laser_fov`` / ``laser_front_laser_resolution``, each read in degrees or radians,
+  whichever fits the beam count (:func:`scan_geometry`), when present, else CARMEN's own guess
+  from the beam count (``carmen_laser_guess_fov`` / ``carmen_laser_guess_angle_increment``: start
+  -90 deg, 1 deg for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401).
+* ``range_max`` (readings at or above it are no-returns): ROBOTLASER1 max_range, else PARAM
+  ``robot_front_laser_max`` (``robot_rear_laser_max``), else the spike of readings at the data's
+  maximum (:func:`find_no_return`), else 80 m (CARMEN's SICK default). ``no_return`` is the most
+  common reading at or above it.
 * Motion (``motion="auto"``): ODOM ``tv``/``rv`` linearly interpolated to each laser time
   (clamped at the ends) when the log has ODOM messages with non-zero velocities; otherwise
-  (``motion="poses"``) the differences of the laser line's odometry poses: speed = distance / dt,
-  negative when moving backwards, turn rate = wrapped yaw change / dt.
+  (``motion="poses"``) the differences of the laser line's odometry poses
+  (:func:`magslam_warp.io._common.motion_from_poses`, the inverse of the motion model's arc).
 * Poses: TRUEPOS, interpolated to the laser times, is ``pose_kind="ground_truth"``. Without it, a
-  laser pose (x y theta) that differs from the raw odometry pose (shifted by the PARAM
-  ``robot_frontlaser_offset``) on any step marks a corrected log: those laser poses become
-  ``pose_kind="reference"``.
-* A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step.
+  laser pose (x y theta) that differs from the raw odometry pose shifted by the front-laser
+  offset (PARAM ``robot_frontlaser_offset``, or a constant shift no PARAM declares) on any step
+  marks a corrected log: those laser poses become ``pose_kind="reference"``. The offset is kept
+  in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why.
+* A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
+  marks after the last scan, or repeated before one scan, are reported.
 * Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER*, ...) are
-  skipped and counted in ``metadata["carmen_skipped"]``.
+  skipped and counted in ``metadata["carmen_skipped"]``. A gzipped log is read as it is.
 
 The writer emits PARAM lines, then per step ODOM (the dead-reckoned pose, tv = speed,
 rv = turn rate), TRUEPOS (ground truth only) and FLASER (laser pose = the reference pose for a
-reference recording, else the odometry pose), all at the step's time stamp, so reading the
+reference recording, else the odometry pose shifted by the laser offset), all at the step's time stamp, so reading the
 file back is exact for what CARMEN can carry. Lost: magnetometer, compass, dt[0] (always 0) and
 any dt that is not the float32 difference of consecutive stamps. Beam angles that are not evenly
 spaced, ``range_min`` and ``no_return`` travel in this package's own PARAMs
@@ -70,8 +81,7 @@ DEFAULT_MAX_R_VEL = 0.8
 CLOCK_QUANTILE = 95.0
 """The derived clock's period lets the robot reach its velocity limit in this percentile of its moves."""
 TIME_POLICIES = ("repair", "strict")
-READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs",
-                   "laser_offset_m")
+READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs")
 """Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
 POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
@@ -145,7 +155,7 @@ class _CarmenParser:
         self.scans: list[np.ndarray] = []
         self.scan_rows: list[tuple] = []  # ts, laser x y theta, odom x y theta
         self.scan_line: list[int] = []
-        self.configs: list[tuple | None] = []  # ROBOTLASER1 (start, res, max_range) or None
+        self.configs: list[tuple | None] = []  # ROBOTLASER1 (start, res, max_range, fov, line) or None
         self.odom: list[tuple] = []  # ts, x, y, theta, tv, rv
         self.truepos: list[tuple] = []  # ts, x, y, theta
         self.hijack_next = False
@@ -295,7 +305,7 @@ class _CarmenParser:
         start, res, max_range = head[1], head[3], head[4]
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
-        self._add_scan(number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range))
+        self._add_scan(number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number))
 
     # --- assembly --------------------------------------------------------------------------
     def _param_float(self, name: str) -> float | None:
@@ -332,7 +342,12 @@ class _CarmenParser:
                                    f"angles, the scans have {n} readings")
             return angles
         if config is not None:
-            return (config[0] + config[1] * np.arange(n)).astype(np.float32)
+            start, res, _, fov, line = config
+            if abs((n - 1) * res - fov) > res * (1 + 1e-6) + 1e-9:
+                self.repairs.append(f"{self.laser_names[1]} at line {line}: fov {fov:g} rad does not fit {n} beams at "
+                                    f"angular_res {res:g} rad ({n - 1} x {res:g} = {(n - 1) * res:.4g}); using "
+                                    "start_angle + k x angular_res")
+            return (start + res * np.arange(n)).astype(np.float32)
         fov = self._first_param(f"laser_{side}_laser_fov", f"laser_{side}laser_fov")
         res = self._first_param(f"laser_{side}_laser_resolution", f"laser_{side}laser_resolution")
         if fov[0] is not None or res[0] is not None:
@@ -345,7 +360,11 @@ class _CarmenParser:
         """Beam angles from PARAM field of view and resolution, each in degrees (CARMEN's
         ``carmen.ini`` convention) or radians (as some logs write the field of view), whichever
         fits the beam count; see :func:`scan_geometry`."""
-        geometry = scan_geometry(n, fov[1], res[1])
+        try:
+            geometry = scan_geometry(n, fov[1], res[1])
+        except MagslamError as exc:
+            names = " and ".join(name for name in (fov[0], res[0]) if name is not None)
+            raise MagslamError(f"{os.fspath(self.path)}: PARAM {names}: {exc}") from None
         for label, (name, value), unit in (("field of view", fov, geometry.fov_unit),
                                            ("resolution", res, geometry.res_unit)):
             if name is not None and unit == "rad":
@@ -542,8 +561,6 @@ class _CarmenParser:
         range_min = self._param_float("magslam_range_min")
         metadata = {"source": "carmen", "time_repair": time_repair, "no_return_source": no_return_source,
                     "pose_source": pose_source}
-        if offset:
-            metadata["laser_offset_m"] = f"{offset:g}"
         if self.repairs:
             metadata["repairs"] = "\n".join(self.repairs)
         if self.skipped:
@@ -555,7 +572,7 @@ class _CarmenParser:
             self.path, time=time, ranges=ranges, beam_angles=angles,
             range_min=0.0 if range_min is None else range_min, range_max=range_max, no_return=no_return,
             control=np.column_stack([dt, speed_turn.astype(np.float32)]),
-            hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata)
+            hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata, laser_offset=offset)
 
 
 @dataclass(frozen=True)
@@ -756,6 +773,8 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     angles = rec.beam_angles
     t0 = format_float64(rec.time[0])
     lines.append(f"PARAM robot_front_laser_max {format_float64(rec.range_max)} {host} {t0}")
+    if rec.laser_offset:
+        lines.append(f"PARAM robot_frontlaser_offset {format_float64(rec.laser_offset)} {host} {t0}")
     if not np.array_equal(carmen_guess_angles(rec.beam_count), angles):
         if angles_are_linspace(angles):
             lines.append(f"PARAM magslam_angle_min {format_float64(angles[0])} {host} {t0}")
@@ -775,6 +794,12 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     speed = format_float32_array(rec.control[:, 1])
     turn = format_float32_array(rec.control[:, 2])
     odom_text = np.vectorize(format_float64, otypes=[object])(odom) if odom.size else odom
+    laser_text = None
+    if rec.laser_offset:       # a raw log's laser pose: odometry shifted by the offset along the heading
+        shifted = odom.copy()
+        shifted[:, 0] += rec.laser_offset * np.cos(odom[:, 2])
+        shifted[:, 1] += rec.laser_offset * np.sin(odom[:, 2])
+        laser_text = np.vectorize(format_float64, otypes=[object])(shifted)
     truth = reference = None
     if rec.pose is not None:
         text = format_float32_array(rec.pose)
@@ -793,5 +818,6 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
             fh.write(f"ODOM {ox} {oy} {oth} {speed[i]} {turn[i]} 0 {tail}\n")
             if truth is not None:
                 fh.write(f"TRUEPOS {' '.join(truth[i])} {ox} {oy} {oth} {tail}\n")
-            lx, ly, lth = (ox, oy, oth) if reference is None else reference[i]
+            lx, ly, lth = (laser_text[i] if laser_text is not None else (ox, oy, oth)) if reference is None \
+                else reference[i]
             fh.write(f"FLASER {rec.beam_count} {' '.join(range_text[i])} {lx} {ly} {lth} {ox} {oy} {oth} {tail}\n")
