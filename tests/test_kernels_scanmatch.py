@@ -33,7 +33,7 @@ def room_scan(pose, angles) -> np.ndarray:
 
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
-               n_active=None, matching=None, schedule=None, shape=(W, H), origin=ORIGIN, maps_per_run=0):
+               n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -46,7 +46,7 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
                    device=device)
     args = [wp.array(poses, dtype=wp.vec3, device=device), i32(n_active), i32(matching), i32(map_index), occ,
             wp.array(np.asarray(scans, np.float32), dtype=wp.float32, device=device),
-            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device), i32(schedule), i32([0])]
+            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device), i32(schedule), i32([entry])]
     out = wp.zeros((runs, particles), dtype=wp.vec3, device=device)
     score = wp.zeros((runs, particles), dtype=wp.float32, device=device)
     like = wp.zeros_like(score)
@@ -72,7 +72,8 @@ def random_log_odds(rng) -> np.ndarray:
 
 def test_terms_equal_the_reference_on_random_poses(device):
     """200 random poses over two random maps, a scan with dropouts, short, long and no-return readings,
-    window half-sizes 1 and 2, beam skip 0 and 2: score and log-likelihood within 1e-4 relative
+    window half-sizes 1 and 2, beam skip 0 and 2, occupied thresholds 0 and 0.7, with and without
+    the facing test: score and log-likelihood within 1e-4 relative
     (float32 sums of <= 90 terms), matched counts equal, on every pose whose end points are not
     within 1e-4 cells of a cell edge (at least 95 % of them)."""
     rng = np.random.default_rng(3)
@@ -87,9 +88,9 @@ def test_terms_equal_the_reference_on_random_poses(device):
                       rng.uniform(ORIGIN[1], ORIGIN[1] + H * CELL, 200),
                       rng.uniform(-math.pi, math.pi, 200)], -1).reshape(2, 100, 3)
     map_index = np.stack([np.zeros(100), np.arange(100) % 2])
-    for k, skip in ((1, 0), (2, 2)):
-        prm = ref.Params(occupied_threshold=0.0, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
-                         kernel_size=k, beam_skip=skip)
+    for k, skip, threshold, facing in ((1, 0, 0.0, True), (2, 2, 0.7, True), (1, 1, 0.0, False)):
+        prm = ref.Params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                         kernel_size=k, beam_skip=skip, facing_test=facing)
         _, score, like, matched = run_kernel("likelihood", device, maps, poses, map_index, scan[None], angles, prm)
         kept = 0
         for r in range(2):
@@ -136,14 +137,15 @@ def test_hill_climb_equals_the_reference(device, climb):
     assert agree >= 20
 
 
-@pytest.mark.parametrize("truth", [(1.3, 1.0, 0.3), (0.0, 1.5, -2.0)])
+@pytest.mark.parametrize("truth", [(1.3, 1.0, 0.3), (0.0, 1.5, -2.0), (1.0, 1.2, 3.14)])
 @pytest.mark.parametrize("sign", [(1, 1, 1), (-1, 1, -1), (1, -1, -1), (-1, -1, 1)])
 def test_matcher_recovers_a_known_offset(device, truth, sign):
     """A 181-beam scan cast from a known pose onto the room's walls; the particle starts 0.15 m,
     0.10 m and 3 deg off it (four sign combinations): the climb returns within 0.03 m (0.6 cell)
     and 0.5 deg of the truth (the map's cells limit it: all four starts end on the same pose),
-    with a higher score and log-likelihood than at the start. (A hill climb is local: from
-    (2.5, 0.5, 2.5) one of the four starts ends 0.13 m off, in another basin.)"""
+    with a higher score and log-likelihood than at the start, its yaw wrapped to [-pi, pi) (the
+    third pose converges just beyond pi). (A hill climb is local: from (2.5, 0.5, 2.5) one of
+    the four starts ends 0.13 m off, in another basin.)"""
     lo = ref.log_odds_of(room_map())
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181).astype(np.float32)
     truth = np.array(truth)
@@ -155,6 +157,7 @@ def test_matcher_recovers_a_known_offset(device, truth, sign):
     assert np.hypot(*(pose[0, 0, :2] - truth[:2])) < 0.03
     assert abs(ref.angle_diff(pose[0, 0, 2], truth[2])) < math.radians(0.5)
     assert score[0, 0] > score0[0, 0] and like[0, 0] > like0[0, 0]
+    assert -math.pi <= pose[0, 0, 2] < math.pi
 
 
 def test_a_climb_scoring_no_more_than_minimum_score_keeps_the_start_pose(device):
@@ -243,7 +246,7 @@ def test_only_cells_facing_the_beam_match(device):
     """A beam ending deep inside a thick wall finds no match (every window cell's back neighbours
     are occupied: GMapping's noHit -0.5 / lsigma); ending on the wall's face it matches, and so
     does a beam hitting a straight wall at 10 deg grazing incidence (its back neighbour along x
-    is the wall itself, the one along y is free)."""
+    is the wall itself, the one along y is free). Without the facing test the inside matches too."""
     occ = np.zeros((H, W), bool)
     occ[:, 40:60] = True              # a wall 1 m thick, facing -x
     occ[60:, :] = True                # a wall along x at the top, facing -y
@@ -263,6 +266,11 @@ def test_only_cells_facing_the_beam_match(device):
         np.testing.assert_allclose([score[0, 0], like[0, 0]], [s, l], rtol=1e-5, atol=1e-6)
         if want == 0:
             np.testing.assert_allclose(like[0, 0], -0.5 / prm.likelihood_sigma, rtol=1e-6)
+            # without the facing test (GMapping's code in effect) the wall's inside matches
+            anyhit = ref.Params(**{**prm.kwargs(), "facing_test": False})
+            _, _, _, matched = run_kernel("likelihood", device, [lo], pose[None, None], [[0]], scan[None], angles,
+                                          anyhit)
+            assert matched[0, 0] == 1 and ref.terms(lo, ORIGIN, CELL, anyhit, scan, angles, pose)[2] == 1
 
 
 def test_inactive_particles_and_runs_not_matching_pass_through(device):
@@ -316,3 +324,24 @@ def test_a_map_turned_with_the_robot_gives_the_same_terms(device):
     np.testing.assert_allclose(score[0, robust], score_t[0, robust], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(like[0, robust], like_t[0, robust], rtol=1e-4, atol=1e-3)
     assert matched.sum() > 100
+
+
+def test_each_run_scores_the_scan_its_schedule_names(device):
+    """Two runs at one entry (2) of their schedules, naming different recording steps: each run's
+    particles are scored on its own scan (equal to a launch with that scan alone)."""
+    lo = ref.log_odds_of(room_map())
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    here, there = np.array([1.3, 1.0, 0.3]), np.array([0.0, 1.5, -2.0])
+    scans = np.stack([room_scan(here, angles), room_scan(there, angles), np.full(61, np.nan, np.float32)])
+    poses = np.stack([np.broadcast_to(here, (2, 3)), np.broadcast_to(here, (2, 3))])
+    schedule = [[2, 2, 0, 2], [2, 2, 1, 2]]
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX)
+    _, score, like, matched = run_kernel("likelihood", device, [lo], poses, np.zeros((2, 2)), scans, angles, prm,
+                                         schedule=schedule, entry=2)
+    for run, step in ((0, 0), (1, 1)):
+        _, s1, l1, m1 = run_kernel("likelihood", device, [lo], poses[:1], np.zeros((1, 2)), scans[step:step + 1],
+                                   angles, prm)
+        np.testing.assert_array_equal(score[run], s1[0])
+        np.testing.assert_array_equal(like[run], l1[0])
+        np.testing.assert_array_equal(matched[run], m1[0])
+    assert matched[0, 0] > matched[1, 0]          # the scan cast from here fits here better
