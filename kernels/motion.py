@@ -144,3 +144,25 @@ def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, en
                       compass_offset, float(speed_error), float(speed_error_ratio), float(turn_rate_error),
                       float(turn_rate_error_ratio), float(reloc_noise_scale), float(compass_error), int(model),
                       float(srr), float(srt), float(str_), float(stt)])
+
+
+@wp.kernel(enable_backward=False)
+def shift_along_heading_kernel(poses: wp.array(dtype=wp.vec3), distance: float, out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    p = poses[i]
+    out[i] = wp.vec3(p[0] + distance * wp.cos(p[2]), p[1] + distance * wp.sin(p[2]), p[2])
+
+
+def launch_shift_along_heading(poses, out, *, distance: float, device) -> None:
+    """``out = poses`` moved ``distance`` [m] along their own heading (robot centre <-> laser).
+
+    Args:
+        poses: Poses (x [m], y [m], yaw [rad]), any shape (flattened); ``out`` the same shape, may
+            be ``poses`` itself.
+        distance: How far ahead [m] (the laser offset to go from the robot to the laser; its
+            negative to come back).
+    """
+    flat_in = poses.flatten() if poses.ndim > 1 else poses
+    flat_out = out.flatten() if out.ndim > 1 else out
+    wp.launch(shift_along_heading_kernel, dim=flat_in.shape[0], device=device,
+              inputs=[flat_in, float(distance), flat_out])

@@ -130,3 +130,17 @@ def test_only_active_particles_of_moving_runs_move():
     # a run's draws depend on its own seed only, not on its position in the batch
     alone = move(poses[1:2], (0.2, 1.0, 0.0), seeds=[2], n_active=[10])
     assert np.array_equal(alone[0], got[1])
+
+
+def test_shift_along_heading_moves_poses_to_the_laser_and_back(device):
+    from magslam_warp.kernels.motion import launch_shift_along_heading
+    poses = np.array([[1.0, 2.0, 0.0], [0.0, 0.0, np.pi / 2], [-1.0, 3.0, -2.5]], np.float32)
+    arr = wp.array(poses, dtype=wp.vec3, device=device)
+    out = wp.zeros(3, dtype=wp.vec3, device=device)
+    launch_shift_along_heading(arr, out, distance=0.25, device=device)
+    want = poses.copy()
+    want[:, 0] += 0.25 * np.cos(poses[:, 2])
+    want[:, 1] += 0.25 * np.sin(poses[:, 2])
+    np.testing.assert_allclose(out.numpy(), want, atol=1e-6)
+    launch_shift_along_heading(out, out, distance=-0.25, device=device)
+    np.testing.assert_allclose(out.numpy(), poses, atol=1e-6)

@@ -37,7 +37,7 @@ from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
-from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion
+from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
@@ -253,6 +253,9 @@ class Engine:
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
                           str_=c.odom_str, stt=c.odom_stt, device=d)
         m = self.maps_per_run
+        offset = self.recording.laser_offset
+        if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
+            launch_shift_along_heading(s.particles, s.particles, distance=offset, device=d)
         if self.scan_match:
             with self._stage(timings, "scanmatch"):
                 launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
@@ -264,6 +267,8 @@ class Engine:
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
         else:
             self._laser_score(timings)
+        if offset != 0.0:
+            launch_shift_along_heading(s.particles, s.particles, distance=-offset, device=d)
         self._main_rest(timings)
 
     def _laser_score(self, timings) -> None:
@@ -324,6 +329,10 @@ class Engine:
             launch_map_poses(s.particles, s.n_active, s.map_index, s.mapping, s.map_pose, s.row_mapping,
                              maps_per_run=m, device=d)
             map_pose, map_on = s.map_pose, s.row_mapping
+        offset = self.recording.laser_offset
+        if offset != 0.0:   # scans are written from the laser's position
+            launch_shift_along_heading(map_pose, s.map_pose, distance=offset, device=d)
+            map_pose = s.map_pose
         with self._stage(timings, "mapping"):
             launch_scan_update(map_pose, map_on, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
                                s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, width=g.width,
