@@ -11,8 +11,16 @@ from typing import Annotated, Optional
 
 import typer
 
+from magslam_warp.atomic import atomic_write_text
 from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, error_boundary
+from magslam_warp.engine import FilterConfig
+from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.accuracy import AccuracyCase, csv_rows, evaluate_accuracy, markdown_table, to_json
+from magslam_warp.io import detect_format, load_recording, parse_reader_options
+from magslam_warp.io.reference import find_reference, read_reference
+from magslam_warp.warp_setup import quiet_warp
+from magslam_warp.writers.tum import write_tum
 
 
 def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
@@ -21,7 +29,6 @@ def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
     Raises:
         MagslamError: A pair without ``=``, an unknown field or a value that is not of the field's type.
     """
-    from magslam_warp.engine import FilterConfig
 
     defaults = {f.name: f.default for f in dataclasses.fields(FilterConfig)}
     changes: dict[str, object] = {}
@@ -77,9 +84,6 @@ def _name(path: Path) -> str:
 
 
 def _write_outputs(result, out: Path, table: str) -> list[Path]:
-    from magslam_warp.atomic import atomic_write_text
-    from magslam_warp.evaluation.accuracy import csv_rows, to_json
-    from magslam_warp.outputs.tum import write_tum
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "accuracy.md", table)
@@ -131,12 +135,6 @@ def register(app: typer.Typer) -> None:
         """Absolute trajectory error (SE(2)-aligned over the whole run: RMSE, median, max) of the filter
         over N seeds on each recording, beside raw odometry's, with each run's wall time and peak memory;
         prints a Markdown table and writes it (Markdown, JSON, CSV) to --out."""
-        from magslam_warp.engine import FilterConfig
-        from magslam_warp.engine.config import design_config
-        from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy, markdown_table
-        from magslam_warp.io import detect_format, load_recording, parse_reader_options
-        from magslam_warp.io.reference import find_reference, read_reference
-        from magslam_warp.warp_setup import quiet_warp
 
         quiet_warp()
         changes = parse_config_overrides(set_ or [])

@@ -10,7 +10,15 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, draw_bar, error_boundary
+from magslam_warp.devices import parse_devices, resolve_device
+from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
+from magslam_warp.modes import PAPER_MODES
+from magslam_warp.report import write_report
+from magslam_warp.sweep import SweepConfig, run_sweep
+from magslam_warp.sweep.executors import make_executor
+from magslam_warp.sweep.viz import parse_selector, write_sweep_viz
 
 
 class ProgressBar:
@@ -85,7 +93,7 @@ def sweep(
                                               "spread along each recording) or 'auto' (marked where a "
                                               "recording has hijacks, else 3 injected).")] = "auto",
     hijack_gap: Annotated[int, typer.Option(help="Steps dropped after each injected hijack.")] = 100,
-    modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = "laser,laser+mag",
+    modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = ",".join(PAPER_MODES),
     map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
     proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "
@@ -93,9 +101,9 @@ def sweep(
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
     reloc_iterations: Annotated[Optional[int], typer.Option(help="Iterations without map updates after a "
                                                                  "hijack (default: the engine's).")] = None,
-    position_threshold: Annotated[float, typer.Option(help="D: relocalized when the position error is <= D m ...")] = 0.5,
-    yaw_threshold: Annotated[float, typer.Option(help="A: ... and the yaw error <= A degrees ...")] = 15.0,
-    hold_steps: Annotated[int, typer.Option(help="H: ... for H consecutive steps.")] = 50,
+    position_threshold: Annotated[float, typer.Option(help="D: relocalized when the position error is <= D m ...")] = POSITION_THRESHOLD_M,
+    yaw_threshold: Annotated[float, typer.Option(help="A: ... and the yaw error <= A degrees ...")] = YAW_THRESHOLD_DEG,
+    hold_steps: Annotated[int, typer.Option(help="H: ... for H consecutive steps.")] = HOLD_STEPS,
     device: Annotated[str, typer.Option(help="Engine device: auto (every GPU, else the CPU), cpu, cuda:0, "
                                               "or a list cuda:0,cuda:1 (one worker process each).")] = "auto",
     executor: Annotated[str, typer.Option(help="Where the tasks run: local (this machine) or ray (a Ray "
@@ -114,10 +122,6 @@ def sweep(
                                                          "comma-separated run ids, glob patterns or first:N.")] = None,
 ) -> None:
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
-    from magslam_warp.engine.config import design_config
-    from magslam_warp.sweep import SweepConfig, run_sweep
-    from magslam_warp.sweep.executor import make_executor
-
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
     flt = design_config(map_design, proposal).replace(**{k: v for k, v in changes.items() if v is not None})
@@ -128,13 +132,9 @@ def sweep(
                          position_threshold_m=position_threshold, yaw_threshold_deg=yaw_threshold,
                          hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
     if viz_runs is not None:
-        from magslam_warp.sweep.viz import parse_selector
-
         parse_selector(viz_runs)          # a typo fails now, not after the sweep
     runner = make_executor(executor, device=device, workers=workers, address=address)
     if executor == "local":               # a device this machine lacks fails now, before the store is made
-        from magslam_warp.engine.batch import resolve_device
-        from magslam_warp.sweep.workers import parse_devices
 
         for name in parse_devices(device):
             if name != "auto":
@@ -143,17 +143,10 @@ def sweep(
     typer.echo(f"{result.new_runs} runs done, {result.skipped_runs} already in {result.out_dir}")
     typer.echo(summary_table(result))
     if viz_runs is not None:
-        from magslam_warp.sweep.viz import write_sweep_viz
-
         files = write_sweep_viz(result, config, viz_runs,
                                 progress=lambda d, t: typer.echo(f"viz: {d}/{t} files", err=True))
         typer.echo(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
     if no_report:
-        return
-    try:
-        from magslam_warp.report import write_report
-    except ImportError:
-        typer.echo(f"report: run `magslam-warp report {result.out_dir}`")
         return
     written = write_report(result.out_dir)
     typer.echo(f"report: {getattr(written, 'out_dir', written)}")

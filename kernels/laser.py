@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.raycast import cast_ray
 
 LASER_MODELS = {"count": 0, "beam": 1}
@@ -42,11 +43,7 @@ def laser_score_kernel(
     grid: wp.array(dtype=wp.uint8),
     map_index: wp.array2d(dtype=wp.int32),
     maps_per_run: int,
-    width: int,
-    height: int,
-    origin_x: float,
-    origin_y: float,
-    cell_size: float,
+    geometry: GridGeometry,
     ranges: wp.array2d(dtype=wp.float32),
     beam_angles: wp.array(dtype=wp.float32),
     schedule: wp.array2d(dtype=wp.int32),
@@ -69,6 +66,11 @@ def laser_score_kernel(
     logw: wp.array2d(dtype=wp.float32),
 ):
     run, p = wp.tid()
+    width = geometry.width
+    height = geometry.height
+    origin_x = geometry.origin_x
+    origin_y = geometry.origin_y
+    cell_size = geometry.cell_size
     if scoring[run] == 0 or p >= n_active[run]:
         logw[run, p] = 0.0
         return
@@ -111,8 +113,8 @@ def laser_score_kernel(
 
 
 def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, beam_angles, schedule, entry, relocalizing,
-                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float, width: int, height: int,
-                       origin_x: float, origin_y: float, cell_size: float, beam_stride: int, max_range: float,
+                       logw, *, reloc_temperature_scale: float, reloc_tolerance: float,
+                       geometry: GridGeometry, beam_stride: int, max_range: float,
                        range_max: float, model: int, tolerance: float, temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
                        z_max: float, z_rand: float, maps_per_run: int = 1, device) -> None:
     """Score every active particle of every scoring run against the scan of the current entry.
@@ -125,6 +127,7 @@ def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, be
             (runs * maps_per_run * height * width,): map ``m`` of run ``r`` is block ``r * maps_per_run + m``.
         map_index: The map each particle is scored against, shape (runs, particles) (all 0 with one
             map per run).
+        geometry: Their grid (:class:`~magslam_warp.kernels.grid.GridGeometry`).
         ranges: Measured ranges [m], shape (steps, beams).
         beam_angles: Beam angles in the body frame [rad], shape (beams,).
         schedule: Recording step per (run, entry).
@@ -137,8 +140,7 @@ def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, be
         maps_per_run: Maps per run (1: the paper's shared map; the particle count: one per particle).
     """
     wp.launch(laser_score_kernel, dim=particles.shape, device=device,
-              inputs=[particles, n_active, scoring, grid, map_index, int(maps_per_run), int(width), int(height), float(origin_x),
-                      float(origin_y), float(cell_size), ranges, beam_angles, schedule, entry, relocalizing,
+              inputs=[particles, n_active, scoring, grid, map_index, int(maps_per_run), geometry, ranges, beam_angles, schedule, entry, relocalizing,
                       float(reloc_temperature_scale), float(reloc_tolerance), int(beam_stride),
                       float(max_range), float(range_max), int(model), float(tolerance), float(temperature),
                       float(sigma_hit), float(lambda_short), float(z_hit), float(z_short), float(z_max),

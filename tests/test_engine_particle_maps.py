@@ -47,7 +47,7 @@ def test_same_seed_same_result_alone_or_in_a_batch(hijacked, proposal):
     a, = run(hijacked, [target], config, keep_maps=True)
     b, = run(hijacked, [target], config, keep_maps=True)
     assert_same(a, b)
-    np.testing.assert_array_equal(a.extra["online_trajectory"], b.extra["online_trajectory"])
+    np.testing.assert_array_equal(a.online_trajectory, b.online_trajectory)
     flags = np.zeros(60, bool)
     flags[20] = True
     batch = run(hijacked, [RunSpec(seed=4, mode="mag"), target, RunSpec(seed=3, mode="laser", hijack=flags)],
@@ -67,7 +67,7 @@ def test_a_fork_at_a_hijack_equals_a_replay_from_the_start(plain, proposal):
     assert_same(got[1], got[2])
     # the fork's online estimate is its parent's up to the fork (the smoothed trajectory is not:
     # before a hijack it follows the best particle at the hijack, not the one at the end)
-    np.testing.assert_array_equal(got[1].extra["online_trajectory"][:30], got[0].extra["online_trajectory"][:30])
+    np.testing.assert_array_equal(got[1].online_trajectory[:30], got[0].online_trajectory[:30])
 
 
 def test_above_the_ess_threshold_particles_are_never_resampled(plain):
@@ -93,7 +93,7 @@ def test_each_map_is_written_from_its_own_particles_path(plain):
     result, = engine.results()
     best = int(s.best.numpy()[0])
     np.testing.assert_array_equal(result.trajectory, s.hist_pose.numpy()[0, :, best].astype(np.float64))
-    assert not np.array_equal(result.trajectory, result.extra["online_trajectory"])
+    assert not np.array_equal(result.trajectory, result.online_trajectory)
 
 
 def test_after_a_hijack_every_particle_uses_the_best_map_then_each_gets_its_own_copy(hijacked):

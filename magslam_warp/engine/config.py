@@ -10,7 +10,6 @@ from magslam_warp.errors import MagslamError
 
 LASER_MODEL_NAMES = ("count", "beam")
 RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
-MODE_NAMES = ("laser", "laser+mag", "mag")
 MAP_DESIGN_NAMES = ("shared", "particle")
 PROPOSAL_NAMES = ("none", "scanmatch")
 MOTION_MODEL_NAMES = ("velocity", "odometry")
@@ -385,10 +384,3 @@ def design_config(map_design: str | None = None, proposal: str | None = None,
             raise MagslamError(f"unknown proposal {proposal!r}; choose one of {', '.join(PROPOSAL_NAMES)}")
         config = config.replace(proposal=proposal)
     return config
-
-
-def check_mode(mode: str) -> str:
-    """Return ``mode`` if it is a weighting mode name, else raise MagslamError."""
-    if mode not in MODE_NAMES:
-        raise MagslamError(f"unknown mode {mode!r}; choose one of {', '.join(MODE_NAMES)}")
-    return mode

@@ -41,12 +41,13 @@ from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shi
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
-from magslam_warp.kernels.phase import (MODES, launch_advance, launch_begin_entry, launch_decide,
-                                        launch_process_gate, launch_record)
+from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, launch_decide, launch_process_gate,
+                                        launch_record)
 from magslam_warp.kernels.scanmatch import launch_scan_match, scan_match_params
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
+from magslam_warp.modes import MODE_BITS
 from magslam_warp.recording import Recording
 
 DEFAULT_SNAPSHOT_ITERATIONS = (0, 1, 2, 5, 10, 20, 40)
@@ -154,6 +155,7 @@ class Engine:
             angular_step=config.match_angular_step, iterations=config.match_iterations,
             minimum_score=config.match_minimum_score)
         self.geometry = self.grid.geometry()
+        self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
@@ -198,7 +200,7 @@ class Engine:
 
         return RunArrays(
             seeds=arr([int(run.spec.seed) for run in self.runs]),
-            mode=arr([MODES[run.spec.mode] for run in self.runs]),
+            mode=arr([MODE_BITS[run.spec.mode] for run in self.runs]),
             length=arr([run.schedule.size for run in self.runs]),
             start=arr([run.spec.fork_at if run.spec.fork_of is not None else 0 for run in self.runs]),
             schedule=arr(schedule), hijack=arr(hijack), compass_offset=arr(offset, wp.float32))
@@ -233,9 +235,8 @@ class Engine:
             if self.per_particle:
                 launch_best_map(s.best, s.map_index, s.map_slot, device=d)
             launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
-                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left, width=g.width,
-                                height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
-                                free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
+                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left,
+                                geometry=g.geometry(), free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
                                 yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
                                 particle_count=c.particle_count, reloc_iterations=c.reloc_iterations,
                                 map_slot=s.map_slot, map_index=s.map_index, maps_per_run=self.maps_per_run, device=d)
@@ -273,13 +274,12 @@ class Engine:
 
     def _laser_score(self, timings) -> None:
         s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        geo = self.geometry
         m = self.maps_per_run
         with self._stage(timings, "laser"):
             launch_laser_score(s.particles, s.n_active, s.laser_on, s.cast, s.map_index, rd.ranges, rd.beam_angles, st.schedule,
                                s.entry, s.reloc_left, s.logw_laser, reloc_temperature_scale=c.reloc_temperature_scale,
-                               reloc_tolerance=c.reloc_laser_tolerance,
-                               width=g.width, height=g.height, origin_x=g.origin_x,
-                               origin_y=g.origin_y, cell_size=g.cell_size, beam_stride=c.beam_stride,
+                               reloc_tolerance=c.reloc_laser_tolerance, geometry=geo, beam_stride=c.beam_stride,
                                max_range=self.max_range, range_max=self.recording.range_max, model=self.laser_model,
                                tolerance=c.laser_tolerance,
                                temperature=c.laser_temperature if self.laser_model == 0 else c.beam_temperature,
@@ -289,12 +289,12 @@ class Engine:
 
     def _main_rest(self, timings) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        geo, mag_geo = self.geometry, self.mag_geometry
         m = self.maps_per_run
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
-                                  s.logw_mag, origin_x=mg.origin_x, origin_y=mg.origin_y, cell_size=mg.cell_size,
-                                  sigma=c.mag_sigma, unknown_score=c.mag_unknown_score, map_index=s.map_index,
-                                  maps_per_run=m, device=d)
+                                  s.logw_mag, geometry=mag_geo, sigma=c.mag_sigma, unknown_score=c.mag_unknown_score,
+                                  map_index=s.map_index, maps_per_run=m, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
@@ -335,8 +335,7 @@ class Engine:
             map_pose = s.map_pose
         with self._stage(timings, "mapping"):
             launch_scan_update(map_pose, map_on, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.mark,
-                               s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, width=g.width,
-                               height=g.height, origin_x=g.origin_x, origin_y=g.origin_y, cell_size=g.cell_size,
+                               s.occupancy, s.cast, s.bbox, beam_stride=c.map_beam_stride, geometry=geo,
                                range_min=self.recording.range_min, range_max=self.recording.range_max,
                                free_clear_limit=c.free_clear_limit, log_odds_occupied=c.log_odds_occupied,
                                log_odds_free=c.log_odds_free, log_odds_min=c.log_odds_min,
@@ -344,8 +343,7 @@ class Engine:
                                usable_range=c.usable_range, maps_per_run=m, device=d)
         with self._stage(timings, "mag_map"):
             launch_mag_accumulate(map_pose, map_on, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
-                                  s.mag_touched, origin_x=mg.origin_x, origin_y=mg.origin_y,
-                                  cell_size=mg.cell_size, maps_per_run=m, device=d)
+                                  s.mag_touched, geometry=mag_geo, maps_per_run=m, device=d)
             launch_mag_fill_local(s.mag_sum, s.mag_count, s.mag_touched, s.mag_fill,
                                   fill_radius_cells=c.mag_fill_radius / mg.cell_size, device=d)
         with self._stage(timings, "record"):
@@ -451,7 +449,7 @@ class Engine:
                 occupancy=None if occ is None else occ[i].copy(), mag_map=None if occ is None else mag[i].copy(),
                 grid=self.grid, mag_grid=self.mag_grid)
             if online is not None:
-                results[i].extra["online_trajectory"] = online[i, :t].copy()
+                results[i].online_trajectory = online[i, :t].copy()
         return results  # type: ignore[return-value]
 
     def bytes_per_run(self) -> int:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from magslam_warp.engine.config import check_mode
 from magslam_warp.engine.grid import GridSpec
 from magslam_warp.errors import MagslamError
+from magslam_warp.modes import check_mode
 from magslam_warp.recording import Recording
 
 
@@ -46,7 +46,10 @@ class RunResult:
     Attributes:
         spec: The run's RunSpec.
         steps: Recording step index per schedule entry, shape (T,).
-        trajectory: Estimated (x [m], y [m], yaw [rad]) in the SLAM frame, shape (T, 3), float64.
+        trajectory: Estimated (x [m], y [m], yaw [rad]) in the SLAM frame, shape (T, 3), float64:
+            the weighted mean pose at each entry (map design ``shared``), or the path of the
+            particle that is best at the end, through its ancestors (``particle``: the trajectory
+            its map was built along; see :func:`magslam_warp.engine.engine.best_ancestry`).
         ess: Effective sample size after weighting, shape (T,).
         spread: Weighted RMS particle distance from the estimate [m], shape (T,).
         relocalizing: True where the entry was processed without map updates, shape (T,).
@@ -56,6 +59,8 @@ class RunResult:
         mag_map: Final mean planar magnitude per magnetic cell, NaN unknown, or None.
         grid: Occupancy grid geometry.
         mag_grid: Magnetic grid geometry.
+        online_trajectory: Map design ``particle`` only: the weighted mean pose at each entry
+            (what the filter knew at that time), shape (T, 3); None for ``shared``.
     """
 
     spec: RunSpec
@@ -69,7 +74,7 @@ class RunResult:
     mag_map: np.ndarray | None
     grid: GridSpec
     mag_grid: GridSpec
-    extra: dict = field(default_factory=dict)
+    online_trajectory: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

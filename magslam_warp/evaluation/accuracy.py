@@ -22,13 +22,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from magslam_warp.devices import resolve_device
 from magslam_warp.engine import FilterConfig, run_batch
-from magslam_warp.engine.batch import resolve_device
-from magslam_warp.engine.config import check_mode
 from magslam_warp.engine.runs import RunSpec
 from magslam_warp.errors import MagslamError
+from magslam_warp.evaluation.metrics import rigid_fit
+from magslam_warp.modes import check_mode
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.evaluate import rigid_fit
 
 
 @dataclass(frozen=True)

@@ -18,10 +18,16 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+import warp as wp
 
+import magslam_warp
+from magslam_warp.devices import device_class, device_name
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import load_recording
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.executor import LocalExecutor, _reference_path, device_class, make_tasks
+from magslam_warp.report.tables import relocalization_curve
+from magslam_warp.sweep.executors import LocalExecutor
+from magslam_warp.sweep.tasks import make_tasks, reference_path
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
@@ -34,8 +40,9 @@ Progress = Callable[..., None]
 class SummaryRow:
     """Per recording and mode: runs, loop-closure rate, median iterations to relocalize.
 
-    ``median_iterations`` counts never-relocalized runs as infinitely late; it is None when
-    half or more of the runs never relocalized (or none had a reference).
+    ``median_iterations`` is the report's: the Kaplan-Meier median with never-relocalized runs
+    censored at their budget (:func:`magslam_warp.report.tables.relocalization_curve`); None when
+    fewer than half of the runs relocalized (or none had a reference).
     """
 
     recording: str
@@ -76,49 +83,22 @@ class SweepResult:
                 recs = [r for r in self.records if r["recording"] == plan.source.name and r["mode"] == mode]
                 evald = [r for r in recs if r.get("loop_closed") is not None]
                 closed = [r for r in evald if r["loop_closed"]]
-                its = sorted(float(r["iterations_to_relocalize"]) if r["loop_closed"] else np.inf for r in evald)
-                med = float(np.median(its)) if evald else None
+                med = relocalization_curve(evald).median
                 rows.append(SummaryRow(plan.source.name, mode, len(recs), len(evald), len(closed),
-                                       med if med is not None and np.isfinite(med) else None))
+                                       med if np.isfinite(med) else None))
         return rows
 
 
 def default_loader(source: RecordingSource) -> Recording:
     """Load a recording with :func:`magslam_warp.io.load_recording`."""
-    from magslam_warp.io import load_recording
-
     return load_recording(source.path, format=source.format)
 
 
 def software_versions() -> dict:
     """Versions of magslam-warp, warp, numpy and python, and the platform."""
-    import magslam_warp
-
-    try:
-        import warp
-
-        warp_version = getattr(warp.config, "version", None) or getattr(warp, "__version__", None)
-    except ImportError:
-        warp_version = None
+    warp_version = getattr(wp.config, "version", None) or getattr(wp, "__version__", None)
     return {"magslam_warp": magslam_warp.__version__, "warp": warp_version, "numpy": np.__version__,
             "python": sys.version.split()[0], "platform": platform.platform()}
-
-
-def device_name(requested: str) -> str:
-    """Name of the device the engine will use for ``requested`` (best effort)."""
-    try:
-        from magslam_warp.engine import resolve_device
-
-        dev = resolve_device(requested)
-    except Exception:                                 # engine absent or no such function yet
-        dev = requested
-    try:
-        import warp as wp
-
-        d = wp.get_device(None if str(dev) == "auto" else str(dev))
-        return f"{d.alias} ({d.name})"
-    except Exception:
-        return str(dev)
 
 
 def store_config(config: SweepConfig, plans: list[RecordingPlan], recordings: dict[str, Recording],
@@ -218,7 +198,7 @@ def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]
     ``s_m`` is the distance along the poses (hijack jumps not counted), or |speed| * dt summed
     when the recording has no poses; ``xy`` holds the poses (NaN without).
     """
-    s, xy = _reference_path(recording)
+    s, xy = reference_path(recording)
     arrays = {"step": np.arange(recording.step_count, dtype=np.int64), "s_m": s,
               "mag_planar": recording.mag_planar.astype(float),
               "xy": xy if xy is not None else np.full((recording.step_count, 2), np.nan),

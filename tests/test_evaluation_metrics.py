@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magslam_warp.sweep import evaluate as ev
+from magslam_warp.evaluation import metrics as ev
+from magslam_warp.recording import path_distance
 
 
 def test_rigid_fit_recovers_a_known_transform():
@@ -108,7 +109,7 @@ def test_dilate_radius():
 def test_path_distance_skips_hijack_jumps_and_nans():
     xy = np.array([[0, 0], [3, 4], [3, 5], [100, 100], [100, 101], [np.nan, np.nan], [100, 103]], float)
     jumps = np.array([0, 0, 0, 1, 0, 0, 0], bool)
-    np.testing.assert_allclose(ev.path_distance(xy, jumps), [0, 5, 6, 6, 7, 7, 7])
+    np.testing.assert_allclose(path_distance(xy, jumps), [0, 5, 6, 6, 7, 7, 7])
 
 
 def test_evaluate_hijacks_perfect_and_displaced_runs():
@@ -235,7 +236,7 @@ def test_reference_map_memo_is_keyed_by_content_and_recording(monkeypatch):
 
 def test_run_task_records_equal_the_unmemoised_computation(monkeypatch):
     """Records with memoised reference maps equal those of the old per-run computation."""
-    from magslam_warp.sweep import executor as ex
+    from magslam_warp.sweep import tasks as ex
     from magslam_warp.sweep.plan import RecordingSource, SweepConfig, plan_recording
     from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
 

@@ -1,4 +1,4 @@
-"""Sweep tasks and the executors that run them.
+"""Sweep tasks: one engine batch each, and the pure function that runs and evaluates one.
 
 A :class:`SweepTask` is one engine batch: one recording, one mode, a chunk of seeds (their run
 families: an injected-hijack parent with its forks, or one marked-hijack run). :func:`run_task`
@@ -6,31 +6,26 @@ turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a 
 the task and the recording: it writes nothing, so any executor can run it anywhere and hand the
 output back to the process that owns the results store.
 
-An executor has one method, ``map(tasks, load) -> iterator of TaskOutput`` (in any order, as they
-finish). :class:`LocalExecutor` runs tasks one after another in this process;
-:class:`~magslam_warp.sweep.workers.ProcessExecutor` runs them in one worker process per GPU (or
-per CPU worker) and :class:`~magslam_warp.sweep.ray_executor.RayExecutor` on a Ray cluster.
-:func:`make_executor` picks one from the CLI's ``--executor``, ``--device`` and ``--workers``.
-Because a run's numbers depend only on its seed and schedule (not on its batch or device
-placement), every executor fills the store with the same records (up to ``elapsed_s``).
+The executors that run tasks are in :mod:`.executors`.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Iterator, Protocol
+from typing import Any
 
 import numpy as np
 
+import magslam_warp.engine as default_engine
 from magslam_warp.errors import MagslamError
-from magslam_warp.recording import Recording
-from magslam_warp.sweep import evaluate as ev
+from magslam_warp.evaluation import metrics as ev
+from magslam_warp.modes import PAPER_MODES
+from magslam_warp.recording import Recording, path_distance
 from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
-                                     filter_hijack_particles, filter_particles, run_id)
-
-FIGURE_MODES = ("laser", "laser+mag")
-
+                                     filter_hijack_particles, filter_particles)
+from magslam_warp.sweep.store import safe_name
+from magslam_warp.writers.replay import ReplayConfig, map_before
 
 @dataclass(frozen=True)
 class SweepTask:
@@ -83,89 +78,6 @@ class TaskOutput:
     elapsed_s: float = 0.0
 
 
-class Executor(Protocol):
-    def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
-        """Run tasks, yielding each output as it finishes."""
-
-
-class LocalExecutor:
-    """Runs tasks in this process, in order; caches the last recording loaded.
-
-    Args:
-        engine: Module-like object with ``RunSpec`` and ``run_batch`` (default
-            :mod:`magslam_warp.engine`); tests pass a stand-in.
-    """
-
-    def __init__(self, engine: Any = None):
-        self.engine = engine
-
-    def describe(self, config: SweepConfig) -> dict:
-        """What config.json records about the executor (``device_class``: see :func:`device_class`)."""
-        return {"kind": "local", "workers": 0, "device_class": device_class(config.device)}
-
-    def map(self, tasks: Iterable[SweepTask], load: Callable[[RecordingSource], Recording]) -> Iterator[TaskOutput]:
-        cached: tuple[str, Recording] | None = None
-        for task in tasks:
-            if cached is None or cached[0] != task.source.path:
-                cached = (task.source.path, load(task.source))
-            yield run_task(task, cached[1], engine=self.engine)
-
-
-def device_class(device: str) -> str:
-    """``"cuda"`` or ``"cpu"``: the kind of device that ``device`` runs the engine on here.
-
-    Records are equal on every device of one class (any GPU, any number of workers) but not across
-    classes (float rounding differs between the CPU and CUDA builds of the kernels), so the class
-    is what ``--resume`` compares.
-    """
-    from magslam_warp.sweep.workers import cuda_device_count, parse_devices
-
-    names = parse_devices(device)
-    if names == ["auto"]:
-        return "cuda" if cuda_device_count() else "cpu"
-    return "cuda" if names[0].startswith("cuda") else "cpu"
-
-
-def make_executor(kind: str = "local", *, device: str = "auto", workers: int | None = None,
-                  address: str | None = None, engine: Any = None):
-    """The executor for ``--executor kind`` with ``--device`` and ``--workers``.
-
-    ``local``: the GPUs are those of a device list (``cuda:0,cuda:1``), or every GPU for ``auto``.
-    With several GPUs, one worker process each; ``--workers N`` gives N worker processes instead,
-    spread over the GPUs in turn (several per GPU can keep a GPU busier when batches are small),
-    or N single-threaded CPU workers on a machine without GPUs or with ``--device cpu``. Without
-    ``--workers`` and with one device (one GPU, ``cuda:N``, ``cpu``), the tasks run in this
-    process. ``ray``: a :class:`~magslam_warp.sweep.ray_executor.RayExecutor`.
-
-    Raises:
-        MagslamError: an unknown kind, a bad device list, ``--workers`` with Ray, ``--address``
-            without it, or ``ray`` without Ray installed.
-    """
-    from magslam_warp.sweep import workers as wk
-
-    if kind not in ("local", "ray"):
-        raise MagslamError(f"sweep: --executor must be local or ray, got {kind!r}")
-    devices = wk.parse_devices(device)
-    if workers is not None and workers < 0:
-        raise MagslamError(f"sweep: --workers must be >= 0, got {workers}")
-    if kind == "ray":
-        if workers:
-            raise MagslamError("sweep: --workers is for --executor local; Ray places the tasks itself")
-        from magslam_warp.sweep.ray_executor import RayExecutor
-
-        return RayExecutor(address, device=device, engine=engine)
-    if address is not None:
-        raise MagslamError("sweep: --address is for --executor ray")
-    if devices == ["auto"]:
-        count = wk.cuda_device_count()
-        devices = [f"cuda:{i}" for i in range(count)] if count else ["cpu"]
-    if workers:
-        return wk.ProcessExecutor([devices[i % len(devices)] for i in range(workers)], engine=engine)
-    if len(devices) > 1:
-        return wk.ProcessExecutor(devices, engine=engine)
-    return LocalExecutor(engine)
-
-
 def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list[SweepTask]:
     """Engine batches for the runs of ``plan`` that are not ``done``.
 
@@ -201,15 +113,9 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str]) -> list
 
 def _task(plan, config, mode, families, done, first_seed) -> SweepTask:
     wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
-    figures = mode in FIGURE_MODES and any(
+    figures = mode in PAPER_MODES and any(
         f.seed == first_seed and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
     return SweepTask(plan.source, plan.hijack_kind, mode, tuple(families), wanted, config, figures)
-
-
-def _default_engine():
-    import magslam_warp.engine as engine
-
-    return engine
 
 
 def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | None:
@@ -225,9 +131,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     Records get ``elapsed_s`` = the batch's wall time divided evenly among the records it
     produced, and ``curve`` = the store path their curve goes to.
     """
-    from magslam_warp.sweep.store import safe_name
-
-    engine = engine or _default_engine()
+    engine = engine or default_engine
     cfg = task.config
     specs, index = [], {}
     for fam in task.families:
@@ -246,7 +150,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
 
     thresholds = ev.Thresholds(cfg.position_threshold_m, cfg.yaw_threshold_deg, int(cfg.hold_steps),
                                cfg.reloc_budget)
-    full_s, full_xy = _reference_path(recording)
+    full_s, full_xy = reference_path(recording)
     out = TaskOutput(task, [], {})
     for fam in task.families:
         parent_result = next((results[index[(id(fam), r.key)]] for r in fam.runs if not r.points), None)
@@ -267,7 +171,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                 lookup[pstep] = ptraj
                 ref, ref_kind = lookup[steps], "parent_run"
                 path_xy = lookup[:, :2]
-                path_s = ev.path_distance(path_xy)
+                path_s = path_distance(path_xy)
             if ref is None:
                 ref_kind = "none"
             entries = [p.entry for p in run.points]
@@ -300,7 +204,7 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
                 out.records.append(rec)
                 out.curves[rid] = evaluation.curve
             if task.figures and fam.seed == task.config.seeds[0] and run.points[0].index == 0:
-                out.figdata.update(_figdata(task, fam.recording, run, res, align, ref, ids[0]))
+                out.figdata.update(_figdata(task, recording, fam.recording, run, res, align, ref, ids[0]))
     share = elapsed / max(1, len(out.records))
     for rec in out.records:
         rec["elapsed_s"] = share
@@ -308,18 +212,14 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     return out
 
 
-def _reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
+def reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
     """Distance along the recording's reference path per step [m], and its positions.
 
     With poses: along the poses, hijack jumps not counted. Without: |speed| * dt summed (no
     positions).
     """
-    if recording.pose is not None:
-        xy = recording.pose[:, :2].astype(float)
-        return ev.path_distance(xy, recording.hijack), xy
-    moved = np.abs(recording.control[:, 0].astype(float) * recording.control[:, 1].astype(float))
-    moved[0] = 0.0
-    return np.cumsum(moved), None
+    xy = recording.pose[:, :2].astype(float) if recording.pose is not None else None
+    return recording.distance_along(), xy
 
 
 def _grid_array(grid) -> np.ndarray:
@@ -327,11 +227,13 @@ def _grid_array(grid) -> np.ndarray:
     return np.array([g.origin_x, g.origin_y, g.cell_size, g.width, g.height], float)
 
 
-def _figdata(task: SweepTask, recording_name: str, run: PlannedRun, res, align, ref, rid: str) -> dict:
+def _figdata(task: SweepTask, recording: Recording, recording_name: str, run: PlannedRun, res, align, ref,
+             rid: str) -> dict:
     """Figure data of a first-seed, first-hijack run: Fig. 6 particle snapshots, Fig. 7 final map.
 
     One file per run, every pose in the run's map (SLAM) frame: ``occupancy`` (H, W) final
-    log-odds, ``grid`` (origin_x, origin_y, cell_size, width, height), ``snapshot_iterations``
+    log-odds, ``occupancy_at_hijack`` (H, W) the map when the hijack came (replayed with the
+    run's map update, :func:`magslam_warp.writers.replay.map_before`), ``grid`` (origin_x, origin_y, cell_size, width, height), ``snapshot_iterations``
     (k,) with ``snapshots`` (k, n, 3) (or ``particles_<it>`` (n, 3) each when the counts differ),
     ``truth_poses`` / ``estimates`` (k, 3) at those iterations, ``trajectory`` / ``reference``
     (T, 3), ``to_reference`` (theta, tx, ty) of the alignment, ``mag_map`` / ``mag_grid``, and
@@ -353,6 +255,8 @@ def _figdata(task: SweepTask, recording_name: str, run: PlannedRun, res, align, 
         "seed": np.array(run.seed), "hijack_index": np.array(run.points[0].index),
         "hijack_entry": np.array(entry),
         "occupancy": np.asarray(res.occupancy, float) if res.occupancy is not None else np.zeros((0, 0)),
+        "occupancy_at_hijack": np.asarray(map_before(recording, res, entry, ReplayConfig.from_filter_config(
+            task.config.filter)), float),
         "grid": _grid_array(res.grid), "trajectory": traj, "reference": ref_map,
         "steps": np.asarray(res.steps, np.int64),
         "to_reference": (np.array([align.theta, align.tx, align.ty]) if align is not None
