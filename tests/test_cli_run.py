@@ -233,6 +233,24 @@ def test_same_seed_same_files_without_viz(done, tmp_path):
     assert not (tmp_path / "fig5_segments.png").exists()
 
 
+def test_map_particle_runs_gmappings_filter_with_the_other_options_on_top(folder, recording, tmp_path):
+    """--map particle --proposal none: the trajectory written is the engine's for design_config's
+    particle design with the command's particle counts; an unknown design is a one-line error."""
+    from magslam_warp.engine.config import design_config
+
+    res = CliRunner().invoke(app, ["run", str(folder / "short.txt"), *FILTER, "--out", str(tmp_path), "--map",
+                                   "particle", "--proposal", "none", "--no-figures", "--no-segments",
+                                   "--mode", "laser"])
+    assert res.exit_code == 0, res.output
+    config = design_config("particle", "none").replace(particle_count=PARTICLES,
+                                                       hijack_particle_count=HIJACK_PARTICLES, reloc_iterations=RELOC)
+    want, = run_batch(recording, config, [RunSpec(seed=5, mode="laser")], device="cpu")
+    _, poses = read_tum(tmp_path / "trajectory_laser.tum")
+    np.testing.assert_allclose(poses[:, :2], want.trajectory[:, :2], atol=1e-5)
+    bad = CliRunner().invoke(app, ["run", str(folder / "short.txt"), "--map", "tree", "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "unknown map design 'tree'" in bad.output
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--viz", "OUT/viz.txt"], "viz.txt: the Foxglove file must end in .mcap"),
     (["--mode", "sonar"], "unknown mode 'sonar'"),

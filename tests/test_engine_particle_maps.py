@@ -154,3 +154,27 @@ def test_bytes_per_run_covers_the_per_particle_maps(hijacked):
     shared = Engine(hijacked, PARTICLE.replace(map_design="shared"), specs, device="cpu",
                     snapshot_iterations=SNAPS).bytes_per_run()
     assert per_run > 6 * shared
+
+
+def test_design_config_selects_gmappings_filter_or_the_papers_and_refuses_unknown_names():
+    from magslam_warp.engine.config import PARTICLE_DESIGN, design_config
+    from magslam_warp.errors import MagslamError
+
+    particle = design_config("particle")
+    assert {k: getattr(particle, k) for k in PARTICLE_DESIGN} == PARTICLE_DESIGN
+    assert particle.maps_per_run == 30 and particle.hijack_particle_count >= 30
+    back = design_config("shared", base=particle)
+    assert back.map_design == "shared" and back.particle_count == FilterConfig().particle_count
+    assert back.maps_per_run == 1 and back.linear_update == 0.0 and back.resample_ess_ratio == 1.0
+    assert design_config("particle", "none").proposal == "none"
+    assert design_config(None, "scanmatch").map_design == "shared"
+    with pytest.raises(MagslamError, match="unknown map design 'tree'"):
+        design_config("tree")
+    with pytest.raises(MagslamError, match="unknown proposal"):
+        design_config("shared", "icp")
+    with pytest.raises(MagslamError, match="map_design"):
+        FilterConfig(map_design="tree")
+    with pytest.raises(MagslamError, match="motion_model"):
+        FilterConfig(motion_model="ackermann")
+    with pytest.raises(MagslamError, match="match_gain"):
+        FilterConfig(match_gain=0.0)
