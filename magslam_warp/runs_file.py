@@ -55,7 +55,7 @@ def read_runs_file(path: str | os.PathLike) -> RunsFile:
         line = data[pos:nl]
         try:
             rec = json.loads(line.decode("utf-8")) if line.strip() else None
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):  # RecursionError: nested too deep
             rec = False
         if rec is False or (rec is not None and not isinstance(rec, dict)):
             if data.find(b"\n", nl + 1) < 0 and not data[nl + 1:].strip():

@@ -117,7 +117,7 @@ def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, Gri
     height = int(math.ceil(mag_h * mag_cell / config.cell_size - 1e-9))
     if width * height > config.grid_max_cells:
         raise MagslamError(
-            f"{recording.metadata.get('source', '<recording>')}: the map would need {width} x {height} cells at "
+            f"the map would need {width} x {height} cells at "
             f"{config.cell_size} m (odometry's reach plus grid_drift_ratio = {config.grid_drift_ratio:g} of the "
             f"distance travelled), over grid_max_cells = {config.grid_max_cells}; raise cell_size or "
             "grid_max_cells, or lower grid_drift_ratio")

@@ -41,9 +41,14 @@ The reader streams: it walks the records once, decodes LaserScan / Odometry / Ma
 TwistStamped / PoseStamped with the fixed-layout decoders of :mod:`magslam_warp.ros2.cdr` (a chunk's
 messages of one channel in NumPy batches when they share a layout, else one by one; other
 encodings fall back to the generic ``mcap_ros2`` decoder) and keeps only numbers in blocks of
-preallocated arrays, the first sized from the summary's Statistics record (so the ranges of a
-complete file are never copied). Every declared length is checked against the bytes that are really there
-before anything is allocated. A file that ends early (no footer: the writer never finished) is
+preallocated arrays, the first sized from the summary's Statistics record when that count fits in
+4x the file size (so the ranges of a complete file are never copied), else growing geometrically
+with the scans really read. Every declared length is checked against the bytes that are really
+there before anything is allocated. A chunk is decompressed in pieces of 1 MiB, never past the
+``uncompressed_size`` its record declares (the codec's own frame header is never trusted for an
+allocation), and its records are parsed as each piece completes them, so a chunk costs one piece
+plus its largest record; one that decompresses to more or less than declared is an error, as is a
+chunk holding a record other than Schema, Channel or Message. A file that ends early (no footer: the writer never finished) is
 read as far as its last complete record, with a warning naming the file; broken records raise
 :class:`MagslamError` naming the record number and byte offset.
 
@@ -57,6 +62,7 @@ the compass, dt[0] (always 0), dt values that are not the float32 stamp differen
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import os
@@ -66,7 +72,6 @@ import warnings
 import zlib
 from array import array
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from mcap.records import Schema
@@ -75,8 +80,8 @@ from mcap_ros2.decoder import DecoderFactory
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, where
-from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float64,
-                                     interpolate, make_recording, motion_from_poses, parse_float)
+from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float64,
+                                     interpolate, make_recording, motion_from_poses, open_input, parse_float)
 from magslam_warp.ros2 import cdr
 from magslam_warp.ros2.magnetic import tesla_per_unit, unit_per_tesla
 from magslam_warp.ros2.msgdefs import full_definition
@@ -92,8 +97,12 @@ HEADER = "std_msgs/msg/Header"
 EMPTY = "std_msgs/msg/Empty"
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
-BATCH_MESSAGES = 512  # per NumPy gather: its index array is 8 bytes per message byte
+BATCH_MESSAGES = 512  # most messages per NumPy batch decode ...
+BATCH_BYTES = 1 << 22  # ... and most message bytes per batch (its copy of the messages)
+BLOCK_BYTES = 1 << 24  # most bytes of one block of scan rows that is not announced by the file
 MAX_CHUNK_BYTES = 1 << 31
+DECOMPRESS_PIECE = 1 << 20  # chunks are decompressed in pieces of this many bytes
+ZSTD_MAX_WINDOW = 1 << 27  # zstd's own default limit; a smaller chunk gets a smaller window
 _TRUTH_NAME = re.compile(r"truth|(^|[/_])gt($|[/_])|mocap|vicon|reference", re.I)
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _OP_METADATA = 0x0C
@@ -170,21 +179,30 @@ class _Channel:
 class _Scans:
     """LaserScan rows kept in preallocated blocks, plus per-scan stamps.
 
-    The first block holds ``first_rows`` rows: the scan count that the file's Statistics record
-    announces (capped by the caller), so that a complete file fills exactly one block and
-    :meth:`ranges` returns it without a copy; otherwise blocks of BLOCK_ROWS are added.
+    The first block holds ``first_rows`` rows when the file's Statistics record announces that
+    many scans (the caller accepts an announcement only within a fixed factor of the file size),
+    so that a complete file fills exactly one block and :meth:`ranges` returns it without a copy.
+    Otherwise blocks grow geometrically with the rows really read, each at most BLOCK_ROWS rows and
+    BLOCK_BYTES bytes: what is allocated stays within twice the rows decoded plus one block.
     """
     beams: int
     fields: tuple
-    first_rows: int = BLOCK_ROWS
+    first_rows: int = 0
+    place: str = ""  # where the first scan is: "run.mcap: record 7 at byte 1024"
     blocks: list = field(default_factory=list)
     fill: int = 0
+    allocated: int = 0
     stamps: array = field(default_factory=lambda: array("d"))
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
-            rows = self.first_rows if not self.blocks else BLOCK_ROWS
-            self.blocks.append(np.empty((max(rows, 1), self.beams), np.float32))
+            if not self.blocks and self.first_rows > 0:
+                rows = self.first_rows
+            else:
+                cap = max(1, min(BLOCK_ROWS, BLOCK_BYTES // (4 * self.beams)))
+                rows = max(1, min(cap, self.allocated))
+            self.blocks.append(np.empty((rows, self.beams), np.float32))
+            self.allocated += rows
             self.fill = 0
 
     def row(self) -> np.ndarray:
@@ -310,6 +328,53 @@ def _generic_fields(schema: str, msg) -> tuple:
     raise KeyError(schema)
 
 
+def _pieces(compression: str, records, size: int):
+    """The records of a chunk, decompressed in pieces of at most DECOMPRESS_PIECE bytes.
+
+    The codecs' own frame headers (content size, zstd window) are never trusted for an allocation:
+    output stops one byte past the ``size`` the chunk record declares (itself capped at
+    MAX_CHUNK_BYTES), so the caller sees that a chunk decompresses to more than declared without
+    ever holding more than one piece of it.
+    """
+    if compression == "":
+        yield records
+        return
+    if compression == "zstd":
+        import zstandard
+        # a window larger than the chunk is never needed; 8 MiB covers writers that stream-compress
+        window = min(ZSTD_MAX_WINDOW, max(1 << 23, 1 << max(size - 1, 1).bit_length()))
+        try:
+            reader = zstandard.ZstdDecompressor(max_window_size=window).stream_reader(
+                bytes(records), read_across_frames=True)
+            read = reader.read
+            total = 0
+            while total <= size:
+                piece = read(min(DECOMPRESS_PIECE, size + 1 - total))
+                if not piece:
+                    return
+                total += len(piece)
+                yield piece
+        except zstandard.ZstdError as exc:
+            raise _Corrupt(f"zstd chunk does not decompress: {exc}") from None
+        return
+    if compression == "lz4":
+        import lz4.frame
+        dec = lz4.frame.LZ4FrameDecompressor()
+        data, total = bytes(records), 0
+        try:
+            while total <= size and not dec.eof:
+                piece = dec.decompress(data, max_length=min(DECOMPRESS_PIECE, size + 1 - total))
+                data = b""  # unconsumed input stays inside the decompressor
+                if not piece:
+                    return
+                total += len(piece)
+                yield piece
+        except RuntimeError as exc:
+            raise _Corrupt(f"lz4 chunk does not decompress: {exc}") from None
+        return
+    raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
+
+
 class _McapIngest:
     """One streaming pass over an MCAP file."""
 
@@ -333,6 +398,9 @@ class _McapIngest:
         self.generic = None
         self.batched: dict[int, object] = {}
         self.message_counts: dict[int, int] = {}
+
+    def _place(self) -> str:
+        return where(self.path, record=self.record, offset=self.offset)
 
     def fail(self, msg: str) -> MagslamError:
         place = where(self.path, record=self.record, offset=self.offset)
@@ -399,6 +467,12 @@ class _McapIngest:
         raise _Corrupt(f"bad closing magic {bytes(tail[:8])!r} after the footer (expected {MAGIC!r})")
 
     def _chunk(self, body: bytes) -> None:
+        """Decompress a chunk piece by piece and parse its records as they complete.
+
+        Memory is one piece plus the record being completed, never the whole chunk: a chunk of
+        zeros fails at its first record header, whatever size it declares. When the chunk has a CRC
+        and its records do not parse, the CRC is checked over the rest first: a mismatch is the cause.
+        """
         c = _Cursor(body)
         c.u64(), c.u64()  # message start / end time
         size = c.u64()
@@ -407,44 +481,81 @@ class _McapIngest:
         records = c.take(c.u64())
         if size > MAX_CHUNK_BYTES:
             raise _Corrupt(f"chunk declares {size} uncompressed bytes (limit {MAX_CHUNK_BYTES})")
-        if compression == "":
-            data = records
-        elif compression == "zstd":
-            import zstandard
-            try:
-                data = zstandard.ZstdDecompressor().decompress(bytes(records), max_output_size=max(size, 1))
-            except zstandard.ZstdError as exc:
-                raise _Corrupt(f"zstd chunk does not decompress: {exc}") from None
-        elif compression == "lz4":
-            import lz4.frame
-            try:
-                data = lz4.frame.decompress(bytes(records))
-            except RuntimeError as exc:
-                raise _Corrupt(f"lz4 chunk does not decompress: {exc}") from None
-        else:
-            raise _Corrupt(f"unsupported chunk compression {compression!r} (expected zstd, lz4 or none)")
-        if len(data) != size:
-            raise _Corrupt(f"chunk holds {len(data)} bytes, its header declares {size}")
-        if crc and zlib.crc32(data) != crc:
+        pieces = _pieces(compression, records, size)
+        state = {"total": 0, "crc": 0}
+
+        def take():
+            for piece in pieces:
+                state["total"] += len(piece)
+                if state["total"] > size:
+                    raise _Corrupt(f"chunk decompresses to more than the {size} bytes its record declares")
+                if crc:
+                    state["crc"] = zlib.crc32(piece, state["crc"])
+                yield piece
+        parts, have, need, base, k = [], 0, 9, 0, 0
+        try:
+            for piece in take():
+                parts.append(piece)
+                have += len(piece)
+                if have < need and state["total"] < size:
+                    continue
+                buf = parts[0] if len(parts) == 1 else b"".join(parts)
+                used, need, k = self._chunk_records(buf, base, size - base, k, final=state["total"] == size)
+                base += used
+                rest = bytes(memoryview(buf)[used:]) if used < len(buf) else b""
+                del buf
+                parts, have = ([rest], len(rest)) if rest else ([], 0)
+            if state["total"] != size:
+                raise _Corrupt(f"chunk decompresses to {state['total']} bytes, not the {size} bytes its record "
+                               f"declares")
+        except _Corrupt:
+            if crc and state["total"] <= size:
+                inner = self.inner
+                try:
+                    for _ in take():
+                        pass
+                except _Corrupt:
+                    pass
+                if state["total"] == size and state["crc"] != crc:
+                    self.inner = None
+                    raise _Corrupt("chunk CRC mismatch (corrupt data)") from None
+                self.inner = inner
+            raise
+        if crc and state["crc"] != crc:
             raise _Corrupt("chunk CRC mismatch (corrupt data)")
-        view = memoryview(data)
-        pos, end, k = 0, len(data), 0
+        self.inner = None
+
+    def _chunk_records(self, buf, base: int, limit: int, k: int, *, final: bool) -> tuple[int, int, int]:
+        """Parse the complete records at the start of ``buf`` (chunk byte ``base`` on; ``limit`` bytes
+        of the chunk are left from there). Returns (bytes used, bytes the next record needs, records seen)."""
+        view = memoryview(buf)
+        pos, end = 0, len(buf)
         unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
         handlers, batched = self.handlers, self.batched
         pending: dict[int, tuple[list, list, list, list]] = {}  # channel -> starts, stops, log times, (k, pos)
+        need = 9
         while pos < end:
-            k += 1
             if pos + 9 > end:
-                self.inner = (k, pos)
-                raise _Corrupt("chunk ends inside a record header")
+                if final:
+                    self.inner = (k + 1, base + pos)
+                    raise _Corrupt("chunk ends inside a record header")
+                break
             opcode, length = unpack_rec(view, pos)
+            if opcode not in (_OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL) and opcode < 0x80:
+                # a chunk holds only Schema, Channel and Message records (0x80 and up: private)
+                self.inner = (k + 1, base + pos)
+                raise _Corrupt(f"record opcode 0x{opcode:02x} inside a chunk (expected Schema, Channel or Message)")
+            if pos + 9 + length > limit:
+                self.inner = (k + 1, base + pos)
+                raise _Corrupt(f"record of {length} bytes runs past the end of its chunk")
             start, stop = pos + 9, pos + 9 + length
             if stop > end:
-                self.inner = (k, pos)
-                raise _Corrupt(f"record of {length} bytes runs past the end of its chunk")
+                need = 9 + length
+                break
+            k += 1
             if opcode == _OP_MESSAGE:
                 if length < 22:
-                    self.inner = (k, pos)
+                    self.inner = (k, base + pos)
                     raise _Corrupt("message record shorter than its fixed fields")
                 channel_id, _seq, log_time, _pub = unpack_msg(view, start)
                 if channel_id in batched:
@@ -454,28 +565,29 @@ class _McapIngest:
                     lists[0].append(start + 22)
                     lists[1].append(stop)
                     lists[2].append(log_time)
-                    lists[3].append((k, pos))
+                    lists[3].append((k, base + pos))
                 elif channel_id in handlers:
-                    self._one(channel_id, view, start + 22, stop, log_time, k, pos)
+                    self._one(channel_id, view, start + 22, stop, log_time, k, base + pos)
                 elif channel_id not in self.channels:
-                    self.inner = (k, pos)
+                    self.inner = (k, base + pos)
                     raise _Corrupt(f"message on channel {channel_id}, which no Channel record defines")
             elif opcode in (_OP_SCHEMA, _OP_CHANNEL):
                 try:
                     self._record(opcode, view, start, stop)
                 except _Corrupt:
-                    self.inner = (k, pos)
+                    self.inner = (k, base + pos)
                     raise
-            pos = stop
+            pos = stop  # private records (0x80 and up) are skipped
         if pending:
-            raw = np.frombuffer(data, dtype=np.uint8)
+            raw = np.frombuffer(buf, dtype=np.uint8)
             for channel_id, (starts, stops, log_times, places) in pending.items():
-                for at in range(0, len(starts), BATCH_MESSAGES):
-                    part = slice(at, at + BATCH_MESSAGES)
+                per_batch = max(1, min(BATCH_MESSAGES, BATCH_BYTES // max(1, stops[0] - starts[0])))
+                for at in range(0, len(starts), per_batch):
+                    part = slice(at, at + per_batch)
                     if not self._batch(channel_id, raw, starts[part], stops[part], log_times[part]):
                         for a, b, t, (kk, pp) in zip(starts[part], stops[part], log_times[part], places[part]):
                             self._one(channel_id, view, a, b, t, kk, pp)
-        self.inner = None
+        return pos, need, k
 
     def _one(self, channel_id: int, view, start: int, stop: int, log_time: int, k: int, pos: int) -> None:
         """Decode one message of a chunk; errors name the chunk record."""
@@ -491,10 +603,11 @@ class _McapIngest:
     def _batch(self, channel_id: int, raw: np.ndarray, starts: list, stops: list, log_times: list) -> bool:
         """Decode messages of one channel with one NumPy view per field; False: not uniform, do one by one."""
         length = stops[0] - starts[0]
-        starts_a = np.array(starts, dtype=np.int64)
-        if np.any(np.array(stops, dtype=np.int64) - starts_a != length):
+        if any(b - a != length for a, b in zip(starts, stops)):
             return False
-        rows = raw[starts_a[:, None] + np.arange(length)]
+        rows = np.empty((len(starts), length), np.uint8)  # one copy of the messages, no index array
+        for i, a in enumerate(starts):
+            rows[i] = raw[a:a + length]
         return self.batched[channel_id](rows, log_times)
 
     def _record(self, opcode: int, buf, start: int, stop: int) -> None:
@@ -567,10 +680,10 @@ class _McapIngest:
             self.batched[cid] = series_batch
 
     def _first_rows(self, cid: int, beams: int) -> int:
-        """Rows of the first block of a scan channel: the announced count, at most 4x the file size in bytes."""
+        """Rows of the first block of a scan channel: the announced count when its rows fit in 4x the
+        file size (or in BLOCK_BYTES), else 0 (blocks grow with the scans read)."""
         announced = self.message_counts.get(cid, 0)
-        cap = max(BLOCK_ROWS, 4 * self.size // (4 * beams))
-        return announced if 0 < announced <= cap else BLOCK_ROWS
+        return announced if 0 < announced * 4 * beams <= max(4 * self.size, BLOCK_BYTES) else 0
 
     def _scan_batch(self, cid: int):
         def handle(rows, log_times) -> bool:
@@ -585,7 +698,7 @@ class _McapIngest:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
                 scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
-                                                 self._first_rows(cid, ranges.shape[1]))
+                                                 self._first_rows(cid, ranges.shape[1]), self._place())
             elif ranges.shape[1] != scans.beams:
                 return False
             scans.extend(ranges, stamps)
@@ -599,7 +712,7 @@ class _McapIngest:
             if scans is None:
                 if ranges.size < 2:
                     raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
-                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size))
+                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place())
             elif ranges.size != scans.beams:
                 raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
                                  f"{scans.beams} like the first scan")
@@ -618,8 +731,10 @@ class _McapIngest:
         dec = self.generic.get(cid)
         if dec is None:
             try:
-                dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema, encoding=ch.schema_encoding,
-                                                                 data=ch.schema_data))
+                # the vendored rosidl parser prints its own "Error processing ..." line: ours names the place
+                with contextlib.redirect_stderr(io.StringIO()):
+                    dec = DecoderFactory().decoder_for("cdr", Schema(id=cid, name=ch.schema,
+                                                                     encoding=ch.schema_encoding, data=ch.schema_data))
             except Exception as exc:  # the vendored IDL parser raises many types
                 raise ValueError(f"cannot parse the {ch.schema} schema: {exc}") from None
             if dec is None:
@@ -674,12 +789,9 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
     """
     if motion not in ("auto", "twist", "poses"):
         raise MagslamError(f"{os.fspath(path)}: motion must be 'auto', 'twist' or 'poses', got {motion!r}")
-    try:
-        size = Path(path).stat().st_size
-        fh = open(path, "rb", buffering=1 << 20)
-    except OSError as exc:
-        raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    fh = open_input(path)
     with fh:
+        size = os.fstat(fh.fileno()).st_size
         ingest = _McapIngest(path, fh, size, scan_topic)
         ingest.run()
     scans_of = {cid: ingest.channels[cid].topic for cid in ingest.scans}
@@ -725,9 +837,16 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
             raise MagslamError(f"{os.fspath(path)}: metadata record magslam: {key} must be a number, "
                                f"got {meta[key][:40]!r}") from None
 
+    first = f"{scans.place}: LaserScan on {ingest.channels[scan_cid].topic} (its first scan)"
     range_min = meta_float("range_min", range_min)
     range_max = meta_float("range_max", range_max)
     no_return = meta_float("no_return", range_max)
+    by = ("metadata record magslam" if "range_min" in meta or "range_max" in meta else first)
+    if not (math.isfinite(range_min) and math.isfinite(range_max) and 0 <= range_min < range_max):
+        raise MagslamError(f"{by}: need 0 <= range_min < range_max [m], got {range_min!r}, {range_max!r}")
+    if not (math.isfinite(no_return) and no_return >= range_max):
+        raise MagslamError(f"{os.fspath(path)}: metadata record magslam: no_return ({no_return!r}) must be >= "
+                           f"range_max ({range_max!r})")
     ranges[np.isposinf(ranges)] = np.float32(no_return)  # REP 117: +Inf = no return
     ranges[np.isneginf(ranges)] = np.nan  # -Inf = too close: treated as a dropout
     if "beam_angles" in meta:
@@ -738,8 +857,14 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         if angles.size != ranges.shape[1]:
             raise MagslamError(f"{os.fspath(path)}: metadata record magslam: {angles.size} beam angles for "
                                f"{ranges.shape[1]} ranges")
+        if not np.all(np.isfinite(angles)) or np.any(np.diff(angles) <= 0):
+            raise MagslamError(f"{os.fspath(path)}: metadata record magslam: beam_angles must be finite and increasing")
     else:
         angles = (angle_min + increment * np.arange(ranges.shape[1], dtype=np.float64)).astype(np.float32)
+        if not (math.isfinite(angle_min) and math.isfinite(increment) and increment > 0
+                and np.all(np.isfinite(angles)) and np.all(np.diff(angles) > 0)):
+            raise MagslamError(f"{first}: angle_min {angle_min!r} + k * angle_increment {increment!r} must give "
+                               f"finite, increasing beam angles (angle_increment > 0)")
     steps = time.size
     dt = np.zeros(steps, np.float32)
     dt[1:] = np.diff(time).astype(np.float32)
@@ -770,10 +895,16 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         raise MagslamError(f"{os.fspath(path)}: {what} (looked for {ODOMETRY} not named like ground truth, "
                            f"then {TWIST}); name the motion topic with odom_topic=")
     table = _sorted(ingest.series[odom_cid].table())
+    twist_cols = {"twist linear.x": 7, "twist angular.z": 8} if schema_of[odom_cid] == ODOMETRY else \
+        {"twist linear.x": 1, "twist angular.z": 2}
+    _check_values(path, topics[odom_cid], table, twist_cols, nan=False)
     if schema_of[odom_cid] == ODOMETRY:
         twist = table[:, [7, 8]]
         use_poses = motion == "poses" or (motion == "auto" and not np.any(twist != 0))
         if use_poses:
+            _check_values(path, topics[odom_cid], table, {"position.x": 1, "position.y": 2, "orientation.x": 3,
+                                                          "orientation.y": 4, "orientation.z": 5, "orientation.w": 6},
+                          nan=False)
             yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
             poses = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time,
                                 angle_columns=(2,), outside="clamp")
@@ -789,11 +920,15 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     mag_unit = meta.get("mag_unit", "uT")
     if mag_cid is not None:
         table = _sorted(ingest.series[mag_cid].table())
+        _check_values(path, topics[mag_cid], table, {"magnetic_field.x": 1, "magnetic_field.y": 2,
+                                                     "magnetic_field.z": 3}, nan=True, scale=unit_per_tesla(mag_unit),
+                      unit=f" [{mag_unit}]")
         mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap)
                * unit_per_tesla(mag_unit)).astype(np.float32)
     pose, pose_kind = None, None
     if truth_cid is not None and ingest.series[truth_cid].table().shape[0]:
         table = _sorted(ingest.series[truth_cid].table())
+        _check_values(path, topics[truth_cid], table, {"position.x": 1, "position.y": 2}, nan=True)
         yaw = cdr.yaw_from_quaternion(table[:, 3], table[:, 4], table[:, 5], table[:, 6])
         pose = interpolate(table[:, 0], np.column_stack([table[:, 1:3], yaw]), time, angle_columns=(2,))
         pose[:, 2] = wrap_angle(pose[:, 2])
@@ -817,6 +952,26 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
                           range_max=range_max, no_return=no_return,
                           control=np.column_stack([dt, speed_turn.astype(np.float32)]), mag=mag,
                           hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata)
+
+
+def _check_values(path, topic: str, table: np.ndarray, columns: dict[str, int], *, nan: bool,
+                  scale: float = 1.0, unit: str = "") -> None:
+    """Columns of a message table must be finite (or NaN, with ``nan``) and fit float32 after ``scale``.
+
+    Raises:
+        MagslamError: ``<file>: message k on <topic> (stamp t s): <field> <value> ...`` for the first.
+    """
+    for name, col in columns.items():
+        values = table[:, col]
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = np.isinf(values) | (np.abs(values * scale) > FLOAT32_MAX)
+            if not nan:
+                bad |= np.isnan(values)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            what = "is not finite" if not np.isfinite(values[k]) else f"does not fit float32{unit}"
+            raise MagslamError(f"{os.fspath(path)}: message {k} on {topic} (stamp {table[k, 0]:.9f} s, in stamp "
+                               f"order): {name} {float(values[k])!r} {what}")
 
 
 def _sorted(table: np.ndarray) -> np.ndarray:
