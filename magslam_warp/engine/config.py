@@ -161,7 +161,10 @@ class FilterConfig:
             ``stt``).
         linear_update: Process a scan (weight, resample, map) only once the odometry has moved
             this far [m] since the last processed scan; 0 processes every scan (default 0, the
-            paper). GMapping's ``linearUpdate`` (ROS default 1.0 m, library default 0.5 m):
+            paper). GMapping's ``linearUpdate`` (ROS slam_gmapping's default 1.0 m;
+            :data:`PARTICLE_DESIGN` processes a scan every 0.5 m, twice as often, at twice the
+            matching cost, so that a long corridor, which pins the along-track position poorly,
+            is matched more often; 1.0 m was not measured):
             consecutive scans of a slow robot see the same thing, so weighting each of them
             multiplies one observation's likelihood many times (over-confident weights that
             collapse the cloud) and spends time for nothing; between processed scans the
@@ -353,7 +356,8 @@ PARTICLE_DESIGN = {
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
 30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2), selective
 resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
-linearUpdate, angularUpdate); see the FilterConfig fields for why each matters on real logs."""
+linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad); see the FilterConfig fields for
+why each matters on real logs."""
 
 SHARED_DESIGN = {f.name: f.default for f in dataclasses.fields(FilterConfig)
                  if f.name in PARTICLE_DESIGN}
