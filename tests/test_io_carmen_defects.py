@@ -15,8 +15,8 @@ import pytest
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import detect_format, load_recording, summarize
-from magslam_warp.io.carmen import (clock_period_from_motion, find_no_return, read_carmen, repair_stamps,
-                                    scan_geometry)
+from magslam_warp.io.carmen import read_carmen
+from magslam_warp.io.carmen_repairs import clock_period_from_motion, find_no_return, repair_stamps, scan_geometry
 
 HOST = "nohost 0.0"
 
@@ -246,6 +246,15 @@ def test_param_max_range_wins_and_the_no_return_value_is_the_spike_above_it(tmp_
     rec, _ = read(write(tmp_path, lines))
     assert rec.range_max == 50.0 and rec.no_return == pytest.approx(81.91, abs=1e-5)
     assert summarize(rec)["no_return_source"] == "PARAM robot_front_laser_max"
+
+
+def test_a_spike_below_the_param_maximum_is_the_no_return(tmp_path):
+    rng = np.random.default_rng(6)
+    r = spiky_scans(rng, no_return=51.05)
+    lines = ["PARAM robot_front_laser_max 80 b21 0"] + [flaser(1.0 + k, list(row), (0, 0, 0)) for k, row in enumerate(r)]
+    rec, caught = read(write(tmp_path, lines))
+    assert rec.range_max == pytest.approx(51.05, abs=1e-5) and rec.no_return_mask().sum() == 40
+    assert len(caught) == 1 and "PARAM robot_front_laser_max 80 m, but 40 readings pile up at 51.05..51.05 m" in caught[0]
 
 
 def test_no_return_beams_only_clear_free_space(tmp_path):

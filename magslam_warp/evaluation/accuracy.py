@@ -21,6 +21,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+import warp as wp
 
 from magslam_warp.devices import resolve_device
 from magslam_warp.engine import FilterConfig, run_batch
@@ -29,6 +30,7 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.metrics import rigid_fit
 from magslam_warp.modes import check_mode
 from magslam_warp.recording import Recording
+from magslam_warp.warp_setup import quiet_warp
 
 
 @dataclass(frozen=True)
@@ -114,22 +116,40 @@ class AccuracyRun:
 
 @dataclass(frozen=True)
 class AccuracyCase:
-    """A recording to measure, with its reference poses (one row per step, NaN where none)."""
+    """A recording to measure, with its reference poses (one row per step, NaN where none).
+
+    Attributes:
+        name: Short name for the tables (``csail`` for ``csail_raw.log.gz``).
+        recording: The recording.
+        reference: Reference poses (x, y, yaw) per step, shape (steps, 3), NaN where none.
+        association: How the references were matched to the scans (shown in the table).
+        source: The recording's file, named in errors.
+    """
 
     name: str
     recording: Recording
     reference: np.ndarray
     association: str = "index"
+    source: str = ""
 
 
 @dataclass
 class AccuracyResult:
-    """Every run of :func:`evaluate_accuracy`, with the odometry baseline per recording."""
+    """Every run of :func:`evaluate_accuracy`, with the odometry baseline per recording.
+
+    Attributes:
+        runs: One entry per (recording, seed), in order.
+        odometry: ATE of each recording's dead-reckoned odometry.
+        cases: Per recording: steps, how references were associated, reference poses.
+        config: The FilterConfig as a dict.
+        times: Each recording's scan time stamps [s] (for writing the estimates as TUM).
+    """
 
     runs: list[AccuracyRun]
     odometry: dict[str, TrajectoryError]
     cases: dict[str, dict]
     config: dict
+    times: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def median_over_seeds(self, name: str, mode: str) -> float:
         """Median over seeds of the runs' ATE RMSE [m] for one recording and mode."""
@@ -140,9 +160,6 @@ class AccuracyResult:
 def _one_run(recording: Recording, reference: np.ndarray, config: FilterConfig, seed: int, mode: str,
              device: str) -> tuple:
     """Child-process body: one filter run; returns its trajectory, wall time and memory peaks."""
-    import warp as wp
-
-    from magslam_warp.warp_setup import quiet_warp
     quiet_warp()
     dev = resolve_device(device)
     t0 = time.perf_counter()
@@ -190,11 +207,15 @@ def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: li
     context = multiprocessing.get_context("spawn")
     for case in cases:
         for seed in seeds:
-            if isolate:
-                with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
-                    out = pool.submit(_one_run, case.recording, case.reference, config, seed, mode, device).result()
-            else:
-                out = _one_run(case.recording, case.reference, config, seed, mode, device)
+            try:
+                if isolate:
+                    with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+                        out = pool.submit(_one_run, case.recording, case.reference, config, seed, mode,
+                                          device).result()
+                else:
+                    out = _one_run(case.recording, case.reference, config, seed, mode, device)
+            except MagslamError as exc:
+                raise MagslamError(f"{case.source or case.name}: {exc}") from None
             traj, wall, rss, dev_peak, dev, outside = out
             run = AccuracyRun(case.name, seed, mode, case.recording.step_count,
                               absolute_trajectory_error(traj, case.reference), wall, rss, dev_peak, dev, outside,
@@ -204,7 +225,7 @@ def evaluate_accuracy(cases: list[AccuracyCase], config: FilterConfig, seeds: li
                 progress(run)
     cases_info = {c.name: {"steps": c.recording.step_count, "association": c.association,
                            "reference_poses": int(np.all(np.isfinite(c.reference), axis=1).sum())} for c in cases}
-    return AccuracyResult(runs, odometry, cases_info, asdict(config))
+    return AccuracyResult(runs, odometry, cases_info, asdict(config), {c.name: c.recording.time for c in cases})
 
 
 def markdown_table(result: AccuracyResult) -> str:

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Callable
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.io._common import GZIP_MAGIC, inner_suffix, is_gzip_name, open_input, read_input_bytes
+from magslam_warp.io._common import GZIP_MAGIC, gunzip_head, inner_suffix, is_gzip_name, open_input
 from magslam_warp.io.carmen import read_carmen, write_carmen
 from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
 from magslam_warp.io.summary import summarize
@@ -76,7 +76,7 @@ def detect_format(path: str | os.PathLike) -> str:
         except OSError as exc:
             raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
     if head.startswith(GZIP_MAGIC):
-        if _CARMEN_LINE.search(read_input_bytes(path)[:65536]):
+        if _CARMEN_LINE.search(gunzip_head(head, 65536)):
             return "carmen"
         raise MagslamError(f"{os.fspath(path)}: a gzip file that holds no CARMEN log (only CARMEN logs "
                            "are read gzipped)")

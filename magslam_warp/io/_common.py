@@ -248,6 +248,14 @@ def inner_suffix(path: str | os.PathLike) -> str:
     return p.suffix.lower()
 
 
+def gunzip_head(data: bytes, size: int) -> bytes:
+    """Up to ``size`` bytes inflated from the start of a gzip stream (b"" where it is corrupt)."""
+    try:
+        return zlib.decompressobj(wbits=16 + zlib.MAX_WBITS).decompress(data, size)
+    except zlib.error:
+        return b""
+
+
 def read_input_bytes(path: str | os.PathLike) -> bytes:
     """The bytes of an input file, gunzipped when it starts with the gzip magic.
 
@@ -259,10 +267,11 @@ def read_input_bytes(path: str | os.PathLike) -> bytes:
         MagslamError: ``<file>: cannot read: ...`` or ``<file>: gzip ...`` for a broken stream.
     """
     name = os.fspath(path)
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise MagslamError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    with open_input(path) as fh:          # a FIFO or a folder is refused before it is opened
+        try:
+            data = fh.read()
+        except OSError as exc:
+            raise MagslamError(f"{name}: cannot read: {exc.strerror or exc}") from None
     if not data.startswith(GZIP_MAGIC):
         return data
     if len(data) < 18:
