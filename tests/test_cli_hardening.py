@@ -172,7 +172,7 @@ def test_a_map_too_large_names_the_file_and_leaves_no_output_folder(tmp_path):
 def _sweep_args(tmp_path, *extra):
     save_recording(make_recording(steps=30, hijack_at=()), tmp_path / "r.txt")
     return ["sweep", str(tmp_path / "r.txt"), "--out", str(tmp_path / "o"), "--device", "cpu", "--seeds", "1",
-            "--hijacks", "1", "--hijack-gap", "2", "--no-report", *extra]
+            "--hijacks", "1", "--hijack-gap", "2", "--hijack-rule", "even", "--no-report", *extra]
 
 
 def test_a_second_sweep_on_the_same_out_is_one_line_naming_the_holder(tmp_path):

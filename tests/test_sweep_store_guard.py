@@ -62,7 +62,7 @@ def test_the_lock_holds_against_another_process_and_dies_with_it(tmp_path):
 
 def test_a_second_sweep_on_a_held_out_writes_nothing(tmp_path):
     out = tmp_path / "out"
-    config = SweepConfig(out_dir=out, seeds=(0,), hijacks=1, hijack_gap=10, hold_steps=5, modes=("laser",),
+    config = SweepConfig(out_dir=out, seeds=(0,), hijacks=1, hijack_gap=10, hijack_rule="even", hold_steps=5, modes=("laser",),
                          filter=FakeFilterConfig())
     held = ResultsStore.open(out, CONFIG, resume=False)
     before = _snapshot(out)
@@ -115,7 +115,7 @@ def test_a_sweep_that_fails_before_its_first_record_leaves_nothing(tmp_path, exi
     out = tmp_path / "a" / "b" / "out"
     if existing:
         out.mkdir(parents=True)
-    config = SweepConfig(out_dir=out, seeds=(0,), hijacks=1, hijack_gap=10, hold_steps=5, modes=("laser",),
+    config = SweepConfig(out_dir=out, seeds=(0,), hijacks=1, hijack_gap=10, hijack_rule="even", hold_steps=5, modes=("laser",),
                          filter=FakeFilterConfig())
     with pytest.raises(MagslamError, match="device lost"):
         run_sources(config, SOURCES, executor=_Failing(FAKE_ENGINE), load=lambda s: RECS[s.name])
@@ -127,7 +127,7 @@ def test_a_sweep_that_fails_before_its_first_record_leaves_nothing(tmp_path, exi
 
 def test_a_failed_resume_keeps_the_store_it_found(tmp_path):
     out = tmp_path / "out"
-    config = SweepConfig(out_dir=out, seeds=(0,), hijacks=1, hijack_gap=10, hold_steps=5, modes=("laser",),
+    config = SweepConfig(out_dir=out, seeds=(0,), hijacks=1, hijack_gap=10, hijack_rule="even", hold_steps=5, modes=("laser",),
                          filter=FakeFilterConfig())
     run_sources(config, SOURCES, executor=LocalExecutor(FAKE_ENGINE), load=lambda s: RECS[s.name])
     before = _snapshot(out, lock=False)
