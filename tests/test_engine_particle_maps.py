@@ -178,3 +178,13 @@ def test_design_config_selects_gmappings_filter_or_the_papers_and_refuses_unknow
         FilterConfig(motion_model="ackermann")
     with pytest.raises(MagslamError, match="match_gain"):
         FilterConfig(match_gain=0.0)
+
+
+def test_localization_on_a_saved_map_refuses_the_particle_design(plain):
+    from magslam_warp.engine.fixed_map import fixed_maps
+    from magslam_warp.errors import MagslamError
+
+    maps = fixed_maps(PARTICLE, occupancy=np.zeros((20, 20), np.int8), resolution=PARTICLE.cell_size,
+                      origin=(-1.0, -1.0))
+    with pytest.raises(MagslamError, match="map_design 'shared'"):
+        Engine(plain, PARTICLE, [RunSpec(seed=0, mode="laser")], device="cpu", fixed_maps=maps)
