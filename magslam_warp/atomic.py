@@ -11,9 +11,11 @@ names the target.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import socket
+import stat
 import tempfile
 from pathlib import Path
 from typing import IO, Iterator
@@ -30,6 +32,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", *, clean: bool = Tru
     if "r" in mode or "a" in mode:
         raise ValueError("atomic_write only writes new files")
     target = Path(path)
+    _refuse_non_regular(target)
     made = []
     try:
         parent = target.parent
@@ -60,6 +63,21 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", *, clean: bool = Tru
         if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
             raise OSError(exc.errno, exc.strerror, str(target)) from None  # "out.mcap: No space left ..."
         raise
+
+
+def _refuse_non_regular(target: Path) -> None:
+    """An existing target (or what its link points to) must be a regular file: renaming over a FIFO
+    or a device node would replace it (as root: /dev/null, /dev/full), over a folder it fails."""
+    try:
+        mode = os.stat(target).st_mode
+    except OSError:
+        return                                        # absent (or unreachable: the write says why)
+    if stat.S_ISREG(mode):
+        return
+    kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket")
+    code = errno.EISDIR if stat.S_ISDIR(mode) else errno.EINVAL
+    raise OSError(code, f"not a regular file ({kind}); outputs are written to regular files", str(target))
 
 
 def _host() -> str:

@@ -100,3 +100,24 @@ def test_unwritable_target_is_named_not_the_temporary(tmp_path):
         atomic_write_text(blocker / "out.mcap", "data")
     assert err.value.filename == str(blocker / "out.mcap")
     assert ".tmp" not in str(err.value)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "link to a fifo"])
+def test_a_target_that_is_not_a_regular_file_is_refused_and_left_as_it_is(tmp_path, kind):
+    # os.replace would put a regular file where a FIFO or a device node stood (as root, over
+    # /dev/null or /dev/full), or fail naming the temporary file where a folder stands.
+    target = tmp_path / "out"
+    if kind == "folder":
+        target.mkdir()
+    else:
+        os.mkfifo(tmp_path / "fifo" if kind == "link to a fifo" else target)
+        if kind == "link to a fifo":
+            target.symlink_to(tmp_path / "fifo")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(OSError) as caught:
+        with atomic_write(target, "w") as fh:
+            fh.write("data")
+    assert caught.value.filename == str(target)
+    assert "not a regular file" in caught.value.strerror
+    assert sorted(p.name for p in tmp_path.iterdir()) == before          # no temporary left
+    assert target.is_dir() if kind == "folder" else target.is_fifo()
