@@ -76,6 +76,26 @@ def test_duplicate_run_id_keeps_the_later_record(tmp_path):
     assert any("config.json: missing" in n for n in store.notes)
 
 
+
+@pytest.mark.parametrize("key, value, message", [
+    ("loop_closed", "x", r"loop_closed must be true, false or null, got 'x'"),
+    ("loop_closed", 1, r"loop_closed must be true, false or null, got 1"),
+    ("iterations_to_relocalize", {"w": 1}, r"iterations_to_relocalize must be an integer >= 0 or null"),
+    ("iterations_to_relocalize", "x", r"iterations_to_relocalize must be an integer >= 0 or null"),
+    ("iterations_to_relocalize", -3, r"iterations_to_relocalize must be an integer >= 0 or null"),
+    ("reloc_budget", "x", r"reloc_budget must be a number or null"),
+    ("ate_m", [1], r"ate_m must be a number or null"),
+    ("hijack_s_m", True, r"hijack_s_m must be a number or null"),
+])
+def test_a_record_value_of_the_wrong_type_is_an_error_at_its_line(tmp_path, key, value, message):
+    # A string verdict was counted as a success (bool('x')), a dict iteration count a traceback.
+    rec = {"run_id": "r:s0:h0:laser", "recording": "r", "seed": 0, "mode": "laser", "hijack_index": 0,
+           "loop_closed": True, "iterations_to_relocalize": 3, "reloc_budget": 10, "ate_m": 0.1}
+    (tmp_path / "runs.jsonl").write_text(json.dumps(dict(rec, run_id="r:s1:h0:laser", seed=1)) + "\n"
+                                         + json.dumps(dict(rec, **{key: value})) + "\n")
+    with pytest.raises(MagslamError, match="runs.jsonl:2: run record " + message):
+        load_store(tmp_path)
+
 # --- tables ------------------------------------------------------------------------------------
 def test_mode_rows_match_the_design(store_dir):
     s = summarize(load_store(store_dir))
@@ -333,3 +353,11 @@ def test_cli_report(store_dir, tmp_path):
     assert res.exit_code == 2 and "no such results store" in res.output
     res = runner.invoke(app, ["report", str(store_dir), "--formats", "docx"])
     assert res.exit_code == 2 and "unknown format" in res.output
+
+
+def test_a_huge_record_value_is_cut_short_in_the_message(tmp_path):
+    rec = {"run_id": "r:s0:h0:laser", "recording": "r", "seed": "9" * 100_000, "mode": "laser", "hijack_index": 0}
+    (tmp_path / "runs.jsonl").write_text(json.dumps(rec) + "\n")
+    with pytest.raises(MagslamError, match=r"runs.jsonl:1: run record seed must be an integer") as caught:
+        load_store(tmp_path)
+    assert len(str(caught.value)) < 200

@@ -39,6 +39,28 @@ from magslam_warp.io import load_recording
 from magslam_warp.runs_file import read_runs_file
 
 REQUIRED_KEYS = ("run_id", "recording", "seed", "mode", "hijack_index")
+NUMBER_KEYS = ("reloc_budget", "hijack_s_m", "post_hijack_median_error_m", "final_position_error_m",
+               "final_yaw_error_deg", "ate_m", "map_consistency")
+"""Optional record values the report computes with: a number or null."""
+
+
+def _shown(value) -> str:
+    """A record value for a message, cut short (a damaged store may hold megabytes in one value)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _value_problem(key: str, value) -> str | None:
+    """What is wrong with an optional record value the report reads, or None."""
+    if value is None:
+        return None
+    if key == "loop_closed" and not isinstance(value, bool):
+        return "true, false or null"
+    if key == "iterations_to_relocalize" and (isinstance(value, bool) or not isinstance(value, int) or value < 0):
+        return "an integer >= 0 or null"
+    if key in NUMBER_KEYS and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        return "a number or null"
+    return None
 
 
 @dataclass
@@ -69,11 +91,15 @@ def _parse_records(path: Path, notes: list[str]) -> list[dict]:
             raise input_error(path, f"run record lacks {', '.join(missing)}", line=number)
         for key in ("seed", "hijack_index"):
             if isinstance(record[key], bool) or not isinstance(record[key], int):
-                raise input_error(path, f"run record {key} must be an integer, got {record[key]!r}", line=number)
+                raise input_error(path, f"run record {key} must be an integer, got {_shown(record[key])}", line=number)
         for key in ("run_id", "recording", "mode"):
             if not isinstance(record[key], str) or not record[key]:
-                raise input_error(path, f"run record {key} must be a non-empty string, got {record[key]!r}",
+                raise input_error(path, f"run record {key} must be a non-empty string, got {_shown(record[key])}",
                                   line=number)
+        for key in ("loop_closed", "iterations_to_relocalize", *NUMBER_KEYS):
+            problem = _value_problem(key, record.get(key))
+            if problem:
+                raise input_error(path, f"run record {key} must be {problem}, got {_shown(record[key])}", line=number)
         if record["run_id"] in by_id:
             notes.append(f"{path}:{number}: run {record['run_id']} recorded again; the later record is used")
             del by_id[record["run_id"]]
