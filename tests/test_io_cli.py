@@ -286,3 +286,11 @@ def test_dash_reads_stdin_and_writes_stdout(tmp_path, text_log):
     sim = runner.invoke(app, ["simulate", "-", "--format", "carmen", "--world", "hallway", "--length", "12",
                               "--set", "return_trip=false"])
     assert sim.exit_code == 0 and b"FLASER" in sim.stdout_bytes and sim.stderr.startswith("wrote <stdout>")
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "inf", "1e400"])
+def test_info_refuses_a_mag_max_gap_that_is_not_a_finite_number_ge_0(tmp_path, value):
+    # nan or -1 silently dropped every magnetometer reading (no gap compares <= them).
+    write_ros2_bag(tmp_path / "bag.mcap")
+    one_error_line(runner.invoke(app, ["info", str(tmp_path / "bag.mcap"), "-o", f"mag_max_gap={value}"]),
+                   "bag.mcap: mag_max_gap must be a finite number >= 0 [s], got")

@@ -789,6 +789,8 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
     """
     if motion not in ("auto", "twist", "poses"):
         raise MagslamError(f"{os.fspath(path)}: motion must be 'auto', 'twist' or 'poses', got {motion!r}")
+    if isinstance(mag_max_gap, bool) or not isinstance(mag_max_gap, (int, float)) or not 0 <= mag_max_gap < math.inf:
+        raise MagslamError(f"{os.fspath(path)}: mag_max_gap must be a finite number >= 0 [s], got {mag_max_gap!r}")
     fh = open_input(path)
     with fh:
         size = os.fstat(fh.fileno()).st_size
