@@ -200,3 +200,11 @@ def test_resume_compares_the_device_class_not_the_device_string(tmp_path):
     with pytest.raises(MagslamError, match=r'device_class: "cpu" vs "cuda"'):
         fake_sweep(tmp_path, _ClaimsCuda(FAKE_ENGINE), resume=True, sources=SOURCES[:1], seeds=(0,),
                    device="cuda:0")
+
+
+def test_make_executor_refuses_more_workers_than_the_host_could_hold():
+    # --workers 10**20 built a list of 10**20 device names: "out of memory", exit 1.
+    from magslam_warp.sweep.executors import max_workers
+    with pytest.raises(MagslamError, match=rf"--workers must be at most {max_workers()} .*got {10**20}"):
+        make_executor("local", device="cpu", workers=10**20)
+    assert make_executor("local", device="cpu", workers=max_workers()).describe()["workers"] == max_workers()

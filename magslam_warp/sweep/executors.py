@@ -11,6 +11,7 @@ device placement), every executor fills the store with the same records (up to `
 
 from __future__ import annotations
 
+import os
 from typing import Any, Callable, Iterable, Iterator, Protocol
 
 from magslam_warp.devices import cuda_device_count, device_class, parse_devices
@@ -50,6 +51,16 @@ class LocalExecutor:
             yield run_task(task, cached[1], engine=self.engine)
 
 
+WORKERS_PER_CORE = 4
+"""Most worker processes per CPU core: each holds its own Warp runtime and recording copy, so more
+only adds memory (a huge --workers was an out-of-memory failure while the device list was built)."""
+
+
+def max_workers() -> int:
+    """The largest ``--workers`` this host takes."""
+    return WORKERS_PER_CORE * (os.cpu_count() or 1)
+
+
 def make_executor(kind: str = "local", *, device: str = "auto", workers: int | None = None,
                   address: str | None = None, engine: Any = None):
     """The executor for ``--executor kind`` with ``--device`` and ``--workers``.
@@ -70,6 +81,9 @@ def make_executor(kind: str = "local", *, device: str = "auto", workers: int | N
     devices = parse_devices(device)
     if workers is not None and workers < 0:
         raise MagslamError(f"sweep: --workers must be >= 0, got {workers}")
+    if workers is not None and workers > max_workers():
+        raise MagslamError(f"sweep: --workers must be at most {max_workers()} ({WORKERS_PER_CORE} per CPU core of this "
+                           f"host), got {workers}")
     if kind == "ray":
         if workers:
             raise MagslamError("sweep: --workers is for --executor local; Ray places the tasks itself")
