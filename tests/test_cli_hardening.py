@@ -105,6 +105,16 @@ def test_simulate_refuses_options_that_would_need_unbounded_memory(tmp_path, arg
     assert peak < 64 << 20 and not out.exists()
 
 
+@pytest.mark.parametrize("args", [["--speed", "1e20"], ["--speed", "1e300"], ["--dt", "1e300"], ["--speed", "8", "--dt", "0.08"]])
+def test_simulate_refuses_steps_longer_than_the_robot_steers_ahead(tmp_path, args):
+    # --speed 1e20 wrote a hallway recording "7.9e20 m driven"; 1e300 printed overflow warnings and a
+    # placeless "Recording: control ... not finite at step 0".
+    out = tmp_path / "sim.txt"
+    result = runner.invoke(app, ["simulate", str(out), "--world", "hallway", "--length", "12", *args])
+    one_error_line(result, "simulate: speed x dt must keep a step within the 0.6 m the robot steers ahead")
+    assert "warning" not in result.stderr and not out.exists()
+
+
 def test_the_step_limit_is_checked_before_driving(monkeypatch):
     from magslam_warp.errors import MagslamError
     from magslam_warp.sim import simulator

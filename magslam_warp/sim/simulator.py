@@ -19,7 +19,7 @@ from magslam_warp.recording import Recording
 from magslam_warp.sim import sensors
 from magslam_warp.sim.magnetic import (DECLINATION_DEG, EARTH_HORIZONTAL_UT, EARTH_VERTICAL_UT,
                                        MagneticField, building_field)
-from magslam_warp.sim.trajectory import drive
+from magslam_warp.sim.trajectory import LOOKAHEAD, drive
 from magslam_warp.sim.worlds import World, build_world
 
 
@@ -87,6 +87,11 @@ class SimConfig:
             raise MagslamError("simulate: dt_jitter must be < 1 and dropout_rate <= 1")
         if self.dt < MIN_DT:
             raise MagslamError(f"simulate: option dt must be >= {MIN_DT:g} s, got {self.dt!r}")
+        step = self.speed * self.dt * (1 + self.dt_jitter)
+        if not step <= LOOKAHEAD:
+            raise MagslamError(f"simulate: speed x dt must keep a step within the {LOOKAHEAD:g} m the robot steers "
+                               f"ahead, got {self.speed:g} m/s x {self.dt:g} s (x {1 + self.dt_jitter:g} jitter) "
+                               f"= {step:.3g} m")
         if self.length is not None and self.length > MAX_LENGTH:
             raise MagslamError(f"simulate: option length must be <= {MAX_LENGTH:g} m, got {self.length!r}")
         if self.max_range >= sensors.NO_RETURN:

@@ -13,6 +13,9 @@ from magslam_warp.recording import integrate_arc, wrap_angle
 from magslam_warp.sim.worlds import Route
 
 _SAMPLE = 0.02  # [m] spacing of the densified reference path
+LOOKAHEAD = 0.6
+"""Pure-pursuit lookahead distance [m]. A step longer than it jumps past the point being steered
+for, so the robot leaves the route (and the corridor) instead of following it."""
 DT_QUANTUM = 2.0 ** -20
 """Step durations are whole multiples of this [s] (~0.95 us): float32 holds them exactly, their
 float64 running sums are exact, and integer-nanosecond stamps (MCAP) round back to the same
@@ -54,7 +57,7 @@ def _line(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def drive(route: Route, rng: np.random.Generator, *, speed: float, dt: float, dt_jitter: float,
-          lookahead: float = 0.6, max_turn_rate: float = 0.8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+          lookahead: float = LOOKAHEAD, max_turn_rate: float = 0.8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Follow ``route`` with pure pursuit and return the true motion.
 
     Args:
