@@ -33,6 +33,18 @@ def _text(summary: dict, path: str) -> str:
         ("extent", f"x {e['x_min']:.2f} .. {e['x_max']:.2f} m, y {e['y_min']:.2f} .. {e['y_max']:.2f} m "
                    f"({s['path_source']})"),
     ]
+    if s.get("time_source"):
+        rows.append(("time", s["time_source"]))
+    if s.get("no_return_source"):
+        rows.append(("no return from", s["no_return_source"]))
+    if s.get("pose_source"):
+        rows.append(("poses", s["pose_source"]))
+    if s.get("laser_offset_m"):
+        side = "ahead of" if s["laser_offset_m"] > 0 else "behind"
+        rows.append(("laser offset", f"{abs(s['laser_offset_m']):g} m {side} the robot centre (rays are cast from "
+                                     "the centre)"))
+    for k, line in enumerate(s.get("repairs") or []):
+        rows.append(("repaired" if k == 0 else "", line))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -51,7 +63,7 @@ def register(app: typer.Typer) -> None:
         option: Annotated[Optional[list[str]], typer.Option(
             "--option", "-o", help="Reader option KEY=VALUE, repeatable: scan_topic, odom_topic, mag_topic, "
                                    "truth_topic, hijack_topic, motion, mag_max_gap (MCAP); short_scans=pad "
-                                   "(text); laser, motion (CARMEN).")] = None,
+                                   "(text); laser, motion, time=repair|strict, clock_period (CARMEN).")] = None,
     ) -> None:
         """Show what a recording holds: steps, duration, beams, sensors, hijacks, path length, extent."""
 

@@ -7,7 +7,8 @@ One module per format, each with ``read_<format>(path, **options) -> Recording``
     save_recording(rec, "run.txt")                     # atomic: temp file + rename
     convert_file("run.clf", "run.mcap")                # load + save, returns the Recording
 
-Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN. Anything
+Extensions: ``.txt`` / ``.mslog`` text, ``.mcap`` MCAP, ``.log`` / ``.clf`` CARMEN (also gzipped,
+``.log.gz``, as public logs are published). Anything
 else is sniffed: the MCAP magic bytes, then CARMEN message names (FLASER, ROBOTLASER1, ODOM,
 PARAM, ...), then the text log's ``Laser`` / ``CTRMAG`` keywords.
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 from typing import Callable
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.io._common import open_input
+from magslam_warp.io._common import GZIP_MAGIC, gunzip_head, inner_suffix, is_gzip_name, open_input
 from magslam_warp.io.carmen import read_carmen, write_carmen
 from magslam_warp.io.mcap_ros2 import read_mcap, write_mcap
 from magslam_warp.io.summary import summarize
@@ -32,6 +33,8 @@ from magslam_warp.recording import Recording
 FORMATS = ("text", "mcap", "carmen")
 _LABELS = {"text": "the text log", "mcap": "MCAP", "carmen": "CARMEN"}
 EXTENSIONS = {".txt": "text", ".mslog": "text", ".mcap": "mcap", ".log": "carmen", ".clf": "carmen"}
+GZIP_FORMATS = ("carmen",)
+"""Formats read gzipped (``NAME.log.gz``, as the Radish logs are published)."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _READERS: dict[str, Callable[..., Recording]] = {"text": read_text, "mcap": read_mcap, "carmen": read_carmen}
 _WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
@@ -51,7 +54,10 @@ def _check_format(format: str) -> str:
 
 
 def format_from_extension(path: str | os.PathLike) -> str | None:
-    """The format that the file name's extension names, or None."""
+    """The format that the file name's extension names (``run.log.gz`` names CARMEN), or None."""
+    if is_gzip_name(path):
+        fmt = EXTENSIONS.get(inner_suffix(path))
+        return fmt if fmt in GZIP_FORMATS else None
     return EXTENSIONS.get(Path(path).suffix.lower())
 
 
@@ -69,6 +75,11 @@ def detect_format(path: str | os.PathLike) -> str:
             head = fh.read(65536)
         except OSError as exc:
             raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    if head.startswith(GZIP_MAGIC):
+        if _CARMEN_LINE.search(gunzip_head(head, 65536)):
+            return "carmen"
+        raise MagslamError(f"{os.fspath(path)}: a gzip file that holds no CARMEN log (only CARMEN logs "
+                           "are read gzipped)")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
     if _CARMEN_LINE.search(head):
@@ -148,12 +159,15 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     """What of ``recording`` a file in ``format`` cannot hold (empty when nothing is lost).
 
     MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
-    read: the stamps hold only differences); CARMEN also has no magnetometer.
+    read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
+    carries a laser offset.
     """
     fmt = _check_format(format)
     lost = []
     if fmt == "carmen" and recording.has_mag:
         lost.append("magnetometer")
+    if fmt in ("text", "mcap") and recording.laser_offset:
+        lost.append("laser offset")
     if fmt in ("mcap", "carmen"):
         if recording.has_compass:
             lost.append("compass")

@@ -11,6 +11,9 @@ from __future__ import annotations
 import dataclasses
 import os
 import stat
+import warnings
+import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -96,11 +99,23 @@ def angles_are_linspace(angles: np.ndarray) -> bool:
 
 
 def make_recording(path: str | os.PathLike, **fields) -> Recording:
-    """Build a :class:`Recording`, prefixing any validation error with the file name."""
+    """Build a :class:`Recording`, prefixing any validation error with the file name.
+
+    A step after the first with dt = 0 but a nonzero speed or turn rate moves nothing in the
+    motion model (displacement = speed x dt): its motion is lost. That is never silent: one
+    ``UserWarning`` names the file, how many steps and the first.
+    """
     try:
-        return Recording(**fields)
+        rec = Recording(**fields)
     except MagslamError as exc:
         raise MagslamError(f"{os.fspath(path)}: {exc}") from None
+    c = rec.control[1:]
+    lost = np.flatnonzero((c[:, 0] == 0) & ((c[:, 1] != 0) | (c[:, 2] != 0)))
+    if lost.size:
+        warnings.warn(f"{os.fspath(path)}: {lost.size} step(s) have dt = 0 but a nonzero speed or turn rate (first "
+                      f"at step {int(lost[0]) + 1}): the motion model moves nothing over dt = 0, so their motion is "
+                      "lost", stacklevel=3)
+    return rec
 
 
 def checked(recording: Recording, path: str | os.PathLike) -> Recording:
@@ -183,9 +198,14 @@ def interpolate(t_src: np.ndarray, values: np.ndarray, t_query: np.ndarray, *,
 def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """Forward speed [m/s] and turn rate [rad/s] per step from consecutive poses (x, y, yaw).
 
-    The speed is the travelled distance over dt, negative when the displacement points
-    backwards relative to the previous heading; the turn rate is the wrapped yaw change over dt.
-    Step 0 and steps with dt <= 0 get zero motion.
+    The inverse of the motion model's exact arc (:func:`magslam_warp.recording.integrate_arc`): a
+    constant-speed, constant-turn-rate arc that turns by the yaw change ``dyaw`` and ends at the
+    next position has the chord as its straight-line distance, so its length is
+    ``chord * (dyaw / 2) / sin(dyaw / 2)``; the speed is that length over dt, negative when the
+    chord points backwards relative to the arc's mid heading ``yaw + dyaw / 2``. Integrating the
+    result reproduces the poses wherever the displacement lies along that mid heading (a wheeled
+    robot's odometry); the plain chord over dt would fall short on every turning step. The turn
+    rate is the wrapped yaw change over dt. Step 0 and steps with dt <= 0 get zero motion.
 
     Returns:
         Array (steps, 2) float64: speed, turn rate.
@@ -197,15 +217,77 @@ def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
         return out
     dt = np.diff(time)
     d = np.diff(poses[:, :2], axis=0)
-    heading = poses[:-1, 2]
-    forward = d[:, 0] * np.cos(heading) + d[:, 1] * np.sin(heading)
-    dist = np.hypot(d[:, 0], d[:, 1])
     dyaw = wrap_angle(np.diff(poses[:, 2]))
+    half = 0.5 * dyaw
+    mid = poses[:-1, 2] + half
+    forward = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)
+    chord = np.hypot(d[:, 0], d[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        arc = np.where(np.abs(half) > 1e-9, half / np.sin(half), 1.0)
+    length = chord * arc
     good = dt > 0
     safe = np.where(good, dt, 1.0)
-    out[1:, 0] = np.where(good, np.where(forward < 0, -dist, dist) / safe, 0.0)
+    out[1:, 0] = np.where(good, np.where(forward < 0, -length, length) / safe, 0.0)
     out[1:, 1] = np.where(good, dyaw / safe, 0.0)
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def is_gzip_name(path: str | os.PathLike) -> bool:
+    """True when the file name ends in ``.gz``."""
+    return Path(path).suffix.lower() == ".gz"
+
+
+def inner_suffix(path: str | os.PathLike) -> str:
+    """The extension that names the format: ``.log`` for ``run.log.gz``, else the last suffix."""
+    p = Path(path)
+    if p.suffix.lower() == ".gz":
+        p = Path(p.stem)
+    return p.suffix.lower()
+
+
+def gunzip_head(data: bytes, size: int) -> bytes:
+    """Up to ``size`` bytes inflated from the start of a gzip stream (b"" where it is corrupt)."""
+    try:
+        return zlib.decompressobj(wbits=16 + zlib.MAX_WBITS).decompress(data, size)
+    except zlib.error:
+        return b""
+
+
+def read_input_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of an input file, gunzipped when it starts with the gzip magic.
+
+    Decompression is capped by what the file declares: the gzip trailer's ISIZE (the
+    uncompressed size modulo 2**32) of a single-member file. A stream that inflates past it
+    (a bomb, or a concatenation of members) is an error, never an unbounded allocation.
+
+    Raises:
+        MagslamError: ``<file>: cannot read: ...`` or ``<file>: gzip ...`` for a broken stream.
+    """
+    name = os.fspath(path)
+    with open_input(path) as fh:          # a FIFO or a folder is refused before it is opened
+        try:
+            data = fh.read()
+        except OSError as exc:
+            raise MagslamError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    if not data.startswith(GZIP_MAGIC):
+        return data
+    if len(data) < 18:
+        raise MagslamError(f"{name}: gzip stream of {len(data)} bytes is truncated (expected at least 18)")
+    declared = int.from_bytes(data[-4:], "little")
+    inflater = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
+    try:
+        out = inflater.decompress(data, declared + 1)
+    except zlib.error as exc:
+        raise MagslamError(f"{name}: gzip stream is corrupt ({exc})") from None
+    if len(out) > declared or inflater.unconsumed_tail:
+        raise MagslamError(f"{name}: gzip stream inflates past the {declared} bytes its trailer declares "
+                           "(a multi-member or hostile file; gunzip it first)")
+    if not inflater.eof:
+        raise MagslamError(f"{name}: gzip stream is truncated after {len(out)} bytes")
+    return out
 
 
 def parse_float(token: str) -> float:
