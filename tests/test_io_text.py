@@ -291,3 +291,20 @@ def test_keywords_are_case_insensitive_but_unknown_ones_name_the_line(tmp_path):
     assert rec.hijack.tolist() == [False, True]
     with pytest.raises(MagslamError, match=r"log\.txt:4: unknown keyword 'ODOM'"):
         read_text(write(tmp_path, "# header: 1\n" + GOOD + "ODOM 1 2 3\n"))
+
+
+@pytest.mark.parametrize("header", ["magslam-text 2", "magslam-text", "magslam-text 1 extra"])
+def test_a_format_version_this_reader_does_not_know_is_an_error_at_its_line(tmp_path, header):
+    # "# format: magslam-text 99" was read as version 1 without a word.
+    path = tmp_path / "log.txt"
+    path.write_text(f"# note: x\n# format: {header}\nLaser 3 1 1 1\nCTRMAG 0.1 0 0 0 1 2\n")
+    with pytest.raises(MagslamError, match=r"log\.txt:2: header format 'magslam-text.*this reader reads magslam-text 1"):
+        read_text(path)
+
+
+def test_the_format_header_of_this_version_and_other_format_comments_read(tmp_path):
+    path = tmp_path / "log.txt"
+    path.write_text("# format: magslam-text 1\nLaser 3 1 1 1\nCTRMAG 0.1 0 0 0 1 2\n")
+    assert read_text(path).ranges.shape == (1, 3)
+    path.write_text("# format: paper Fig. 3\nLaser 3 1 1 1\nCTRMAG 0.1 0 0 0 1 2\n")
+    assert read_text(path).ranges.shape == (1, 3)

@@ -198,6 +198,8 @@ class _Parser:
         key = key.strip()
         if not sep or not key or " " in key:
             return  # a plain comment
+        if key == "format" and value.split()[:1] == ["magslam-text"] and value.split()[1:] != ["1"]:
+            raise self.err(number, f"header format {value.strip()[:40]!r}: this reader reads magslam-text 1")
         self.header[key] = (value.strip(), number)
 
     def _keyword(self, number: int, kw: str, line: str, at: int) -> None:
