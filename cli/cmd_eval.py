@@ -12,8 +12,9 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.atomic import atomic_write_text
-from magslam_warp.cli.common import error_boundary
+from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, error_boundary
 from magslam_warp.engine import FilterConfig
+from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.accuracy import (AccuracyCase, csv_rows, evaluate_accuracy, markdown_table,
                                               to_json)
@@ -115,6 +116,8 @@ def register(app: typer.Typer) -> None:
                                 "'index timestamp x y theta' lines (by scan index) or TUM (by time).")] = None,
         seeds: Annotated[str, typer.Option(help="Seeds: a count N (0..N-1) or a comma-separated list.")] = "3",
         mode: Annotated[str, typer.Option(help="Filter mode: laser, laser+mag or mag.")] = "laser",
+        map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+        proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
         particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
         device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",
         steps: Annotated[Optional[int], typer.Option(help="Use only the first N scans of each recording.")] = None,
@@ -136,7 +139,7 @@ def register(app: typer.Typer) -> None:
         if particles is not None:
             changes["particle_count"] = particles
             changes.setdefault("hijack_particle_count", max(particles, FilterConfig.hijack_particle_count))
-        config = FilterConfig().replace(**changes)
+        config = design_config(map_design, proposal).replace(**changes)
         seed_list = _seeds(seeds)
         if reference and len(reference) != len(logs):
             raise MagslamError(f"--reference given {len(reference)} times for {len(logs)} recordings; give one "

@@ -12,9 +12,10 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import error_boundary, input_path, is_stdio, progress_bar, shown_name
+from magslam_warp.cli.common import (MAP_HELP, PROPOSAL_HELP, error_boundary, input_path, is_stdio, progress_bar,
+                                     shown_name)
 from magslam_warp.devices import resolve_device
-from magslam_warp.engine import FilterConfig
+from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.io import load_recording
 from magslam_warp.run.runner import RunRequest, resolve_modes, run_recording
@@ -117,6 +118,8 @@ def present(report) -> str:
 def run(
     log: Annotated[Path, typer.Argument(help="Recording (text log, MCAP or CARMEN); - reads standard input.")],
     mode: Annotated[str, typer.Option(help="laser, laser+mag, mag, or both (laser and laser+mag).")] = "both",
+    map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+    proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
     reloc_iterations: Annotated[Optional[int], typer.Option(help="Iterations without map updates after a "
@@ -149,7 +152,7 @@ def run(
     resolve_device(device)                 # a device this machine lacks fails before --out is made
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
-    config = FilterConfig().replace(**{k: v for k, v in changes.items() if v is not None})
+    config = design_config(map_design, proposal).replace(**{k: v for k, v in changes.items() if v is not None})
     with input_path(log) as path:
         recording = load_recording(path)
     request = RunRequest(modes=modes, seed=seed, device=device, segments=segments, figures=figures,
