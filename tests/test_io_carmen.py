@@ -219,7 +219,7 @@ def test_no_laser_messages(tmp_path):
 
 def test_bad_params_and_options(tmp_path):
     lines = ["PARAM robot_front_laser_max far h 0", flaser(1.0, [1, 2], (0, 0, 0), (0, 0, 0))]
-    with pytest.raises(MagslamError, match=r"run\.log: PARAM robot_front_laser_max must be a number, got 'far'"):
+    with pytest.raises(MagslamError, match=r"run\.log:1: PARAM robot_front_laser_max must be a number, got 'far'"):
         read_carmen(write(tmp_path, lines))
     path = write(tmp_path, [flaser(1.0, [1, 2], (0, 0, 0), (0, 0, 0))])
     with pytest.raises(MagslamError, match=r"run\.log: laser must be 'front' or 'rear', got 'top'"):

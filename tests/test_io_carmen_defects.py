@@ -181,8 +181,17 @@ def test_robotlaser_fov_that_does_not_fit_its_beams_is_reported(tmp_path):
 
 def test_impossible_field_of_view_names_the_file_and_param(tmp_path):
     lines = ["PARAM laser_front_laser_fov 0 b21 0", flaser(1.0, [2.0] * 5, (0, 0, 0))]
-    with pytest.raises(MagslamError, match=r"run\.log: PARAM laser_front_laser_fov: the laser field of view must "
+    with pytest.raises(MagslamError, match=r"run\.log:1: PARAM laser_front_laser_fov: the laser field of view must "
                                            r"be > 0, got 0"):
+        read_carmen(write(tmp_path, lines))
+
+
+@pytest.mark.parametrize("field", [4, 9])   # a laser-pose x, a reading
+def test_a_value_beyond_float32_is_an_error_at_its_line(tmp_path, field):
+    bad = flaser(2.0, [2.0] * 5, (0.1, 0, 0)).split()
+    bad[field] = "1e39"
+    lines = [flaser(1.0, [2.0] * 5, (0, 0, 0)), " ".join(bad), flaser(3.0, [2.0] * 5, (0.2, 0, 0))]
+    with pytest.raises(MagslamError, match=r"run\.log:2: FLASER .*(beyond float32|fit float32)"):
         read_carmen(write(tmp_path, lines))
 
 

@@ -89,6 +89,8 @@ _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = "auto", time: str = "repair",
                 clock_period: float = 0.0, **options) -> Recording:
     """Read a CARMEN log (see the module docstring for what becomes what and what is repaired).
@@ -143,6 +145,7 @@ class _CarmenParser:
         self.laser = laser
         self.motion = motion
         self.params: dict[str, str] = {}
+        self.param_lines: dict[str, int] = {}  # line of each PARAM's (last) definition, for its errors
         self.scans: list[np.ndarray] = []
         self.scan_rows: list[tuple] = []  # ts, laser x y theta, odom x y theta
         self.scan_line: list[int] = []
@@ -156,6 +159,10 @@ class _CarmenParser:
 
     def err(self, line: int, msg: str) -> MagslamError:
         return input_error(self.path, msg, line=line)
+
+    def param_err(self, name: str, msg: str) -> MagslamError:
+        """An error about PARAM ``name``, at the line that defined it."""
+        return input_error(self.path, f"PARAM {name}{msg}", line=self.param_lines.get(name))
 
     def parse(self, text: str) -> Recording:
         for number, raw in enumerate(text.splitlines(), start=1):
@@ -189,6 +196,7 @@ class _CarmenParser:
                 if len(tokens) < 3:
                     raise self.err(number, "PARAM needs a name and a value")
                 self.params[tokens[1]] = tokens[2]
+                self.param_lines[tokens[1]] = number
             elif kind == "HIJACK":
                 self._mark_hijack(number)
             elif _MESSAGE_NAME.match(kind):
@@ -225,6 +233,8 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} field {bad[:40]!r} is not a number (expected '{what}')") from None
         if not all(np.isfinite(v) or (k in nan_ok and v != v) for k, v in enumerate(out)):
             raise self.err(number, f"{tokens[0]} holds a non-finite value (expected '{what}')")
+        if any(abs(v) > _FLOAT32_MAX for v in out):
+            raise self.err(number, f"{tokens[0]} holds a value beyond float32 (expected '{what}')")
         return out
 
     def _count(self, number: int, tokens: list[str], at: int, what: str) -> int:
@@ -253,6 +263,8 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} ranges must be numbers [m]") from None
         if not np.all(np.isfinite(values)) or np.any(values < 0):
             raise self.err(number, f"{tokens[0]} ranges must be finite and >= 0 [m]")
+        if np.any(values > _FLOAT32_MAX):
+            raise self.err(number, f"{tokens[0]} ranges must fit float32 (a reading beyond 3.4e38 m)")
         self.beams = n
         return values.astype(np.float32)
 
@@ -305,10 +317,9 @@ class _CarmenParser:
         try:
             value = parse_float(self.params[name])
         except ValueError:
-            raise MagslamError(f"{os.fspath(self.path)}: PARAM {name} must be a number, "
-                               f"got {self.params[name][:40]!r}") from None
+            raise self.param_err(name, f" must be a number, got {self.params[name][:40]!r}") from None
         if not np.isfinite(value):
-            raise MagslamError(f"{os.fspath(self.path)}: PARAM {name} must be finite")
+            raise self.param_err(name, " must be finite")
         return value
 
     def _first_param(self, *names: str) -> tuple[str, float] | tuple[None, None]:
@@ -354,8 +365,8 @@ class _CarmenParser:
         try:
             geometry = scan_geometry(n, fov[1], res[1])
         except MagslamError as exc:
-            names = " and ".join(name for name in (fov[0], res[0]) if name is not None)
-            raise MagslamError(f"{os.fspath(self.path)}: PARAM {names}: {exc}") from None
+            names = [name for name in (fov[0], res[0]) if name is not None]
+            raise self.param_err(names[0], "".join(f" and {n}" for n in names[1:]) + f": {exc}") from None
         for label, (name, value), unit in (("field of view", fov, geometry.fov_unit),
                                            ("resolution", res, geometry.res_unit)):
             if name is not None and unit == "rad":
