@@ -295,3 +295,12 @@ def parse_float(token: str) -> float:
     if "_" in token:
         raise ValueError(token)
     return float(token)
+
+
+def is_number(token: str) -> bool:
+    """Whether :func:`parse_float` reads ``token``."""
+    try:
+        parse_float(token)
+    except ValueError:
+        return False
+    return True

@@ -67,8 +67,8 @@ import numpy as np
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import (angles_are_linspace, checked, format_float32, format_float32_array,
-                                     format_float64, interpolate, linspace_angles, make_recording,
+from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
+                                     format_float64, interpolate, is_number, linspace_angles, make_recording,
                                      motion_from_poses, parse_float, read_input_bytes)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, carmen_guess_angles, clock_period_from_motion,
                                             find_no_return, repair_stamps, scan_geometry)
@@ -88,8 +88,6 @@ POSE_TOLERANCE_M = 1e-3
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
 
-
-_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = "auto", time: str = "repair",
                 clock_period: float = 0.0, **options) -> Recording:
@@ -229,11 +227,11 @@ class _CarmenParser:
         try:
             out = [parse_float(t) for t in tokens[start:start + count]]
         except ValueError:
-            bad = next(t for t in tokens[start:start + count] if not _is_number(t))
+            bad = next(t for t in tokens[start:start + count] if not is_number(t))
             raise self.err(number, f"{tokens[0]} field {bad[:40]!r} is not a number (expected '{what}')") from None
         if not all(np.isfinite(v) or (k in nan_ok and v != v) for k, v in enumerate(out)):
             raise self.err(number, f"{tokens[0]} holds a non-finite value (expected '{what}')")
-        if any(abs(v) > _FLOAT32_MAX for v in out):
+        if any(abs(v) > FLOAT32_MAX for v in out):
             raise self.err(number, f"{tokens[0]} holds a value beyond float32 (expected '{what}')")
         return out
 
@@ -263,7 +261,7 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} ranges must be numbers [m]") from None
         if not np.all(np.isfinite(values)) or np.any(values < 0):
             raise self.err(number, f"{tokens[0]} ranges must be finite and >= 0 [m]")
-        if np.any(values > _FLOAT32_MAX):
+        if np.any(values > FLOAT32_MAX):
             raise self.err(number, f"{tokens[0]} ranges must fit float32 (a reading beyond 3.4e38 m)")
         self.beams = n
         return values.astype(np.float32)
@@ -582,14 +580,6 @@ class _CarmenParser:
             range_min=0.0 if range_min is None else range_min, range_max=range_max, no_return=no_return,
             control=np.column_stack([dt, speed_turn.astype(np.float32)]),
             hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata, laser_offset=offset)
-
-
-def _is_number(token: str) -> bool:
-    try:
-        parse_float(token)
-    except ValueError:
-        return False
-    return True
 
 
 def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "magslam") -> None:

@@ -57,7 +57,7 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32,
-                                     format_float32_array, format_float64, linspace_angles, make_recording,
+                                     format_float32_array, format_float64, is_number, linspace_angles, make_recording,
                                      open_input, parse_float, shown)
 from magslam_warp.recording import Recording
 
@@ -223,7 +223,7 @@ class _Parser:
             self.pending_hijack = True
             self.hijack_line = number
         else:
-            if _is_number(kw):
+            if is_number(kw):
                 raise self.err(number, "numbers outside a Laser scan; expected a keyword "
                                        "(Laser, CTRMAG, GTPOSE, HIJACK)")
             raise self.err(number, f"unknown keyword {shown(kw)}; expected Laser, CTRMAG, GTPOSE or HIJACK")
@@ -276,7 +276,7 @@ class _Parser:
             if any("_" in t for t in tokens):
                 raise ValueError
         except ValueError:
-            bad = next(t for t in tokens if not _is_number(t))
+            bad = next(t for t in tokens if not is_number(t))
             raise self.err(number, f"Laser reading {shown(bad)} is not a number") from None
         bad = np.flatnonzero(~np.isfinite(values) | (values < 0) | (values > FLOAT32_MAX))
         if bad.size:
@@ -452,14 +452,6 @@ class _Parser:
 
 def _is_keyword(token: str) -> bool:
     return token.upper() in ("LASER", "CTRMAG", "GTPOSE", "HIJACK")
-
-
-def _is_number(token: str) -> bool:
-    try:
-        parse_float(token)
-    except ValueError:
-        return False
-    return True
 
 
 def write_text(recording: Recording, path: str | os.PathLike) -> None:
