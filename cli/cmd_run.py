@@ -18,6 +18,7 @@ from magslam_warp.devices import resolve_device
 from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.io import load_recording
+from magslam_warp.io.reference import with_reference
 from magslam_warp.run.runner import RunRequest, resolve_modes, run_recording
 from magslam_warp.warp_setup import quiet_warp
 
@@ -155,6 +156,8 @@ def run(
     config = design_config(map_design, proposal).replace(**{k: v for k, v in changes.items() if v is not None})
     with input_path(log) as path:
         recording = load_recording(path)
+    if not is_stdio(log):
+        recording = with_reference(recording, log)   # a real log's published poses, for its error figures
     request = RunRequest(modes=modes, seed=seed, device=device, segments=segments, figures=figures,
                          viz=viz, viz_map_every=viz_map_every)
     progress = PhaseProgress()

@@ -9,6 +9,8 @@ kernels), so it is what a resumed sweep compares.
 
 from __future__ import annotations
 
+import os
+
 import warp as wp
 
 from magslam_warp.errors import MagslamError
@@ -79,3 +81,23 @@ def device_name(requested: str) -> str:
         return f"{d.alias} ({d.name})"
     except Exception:
         return str(dev)
+
+
+FALLBACK_HOST_BYTES = 8 * 1024**3
+"""Available host memory assumed where the system does not say [bytes]."""
+
+
+def available_host_memory() -> int:
+    """Host memory available to new allocations now [bytes]: ``MemAvailable`` of /proc/meminfo,
+    else free pages times the page size, else :data:`FALLBACK_HOST_BYTES`."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return FALLBACK_HOST_BYTES

@@ -94,6 +94,40 @@ def test_reference_files_by_index_and_by_time(small_log, tmp_path):
         read_reference(tmp_path / "late.txt", rec)
 
 
+def test_a_log_takes_the_reference_beside_it_and_a_folder_sweep_skips_the_reference(small_log, tmp_path):
+    import gzip
+
+    from magslam_warp.io.reference import is_reference_file, with_reference
+    from magslam_warp.sweep.plan import discover_recordings
+
+    rec = load_recording(small_log)
+    assert rec.pose is None
+    got = with_reference(rec, small_log)
+    assert got.pose_kind == "reference" and got.pose.shape == (12, 3)
+    np.testing.assert_allclose(got.pose[3], [0.15 * 3 + 0.06, 0.09, 0.15], rtol=1e-6)
+    assert got.metadata["reference"] == "room_ref.txt (index, 12 of 12 scans)" and "reference" not in rec.metadata
+    assert with_reference(got, small_log) is got                      # poses of its own are kept
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    (lone / "x.log").write_bytes(small_log.read_bytes())
+    assert with_reference(load_recording(lone / "x.log"), lone / "x.log").pose is None
+    # a folder of real logs: gzipped CARMEN logs are found, their reference files are not recordings,
+    # a *_ref.txt without a log beside it is still a recording
+    site = tmp_path / "site"
+    site.mkdir()
+    with gzip.open(site / "hall_raw.log.gz", "wb") as fh:
+        fh.write(small_log.read_bytes())
+    (site / "hall_ref.txt").write_bytes((tmp_path / "room_ref.txt").read_bytes())
+    (site / "solo_ref.txt").write_text("Laser 0 0 1 1 1\n")
+    (site / "notes.gz").write_bytes(b"")
+    assert is_reference_file(site / "hall_ref.txt") and not is_reference_file(site / "solo_ref.txt")
+    found = discover_recordings([site])
+    assert [(s.name, s.format) for s in found] == [("hall_raw-log", "carmen"), ("solo_ref-txt", "text")]
+    from magslam_warp.sweep.runner import default_loader
+
+    assert default_loader(found[0]).pose_kind == "reference"          # the sweep evaluates against it
+
+
 def test_tum_reference_is_matched_by_index_where_the_clock_was_derived(tmp_path):
     lines = [f"ODOM {0.1 * k} 0 0 0 0 0 1.13486e+09 nohost 1.13486e+09\n" + flaser("1.13486e+09", 0.1 * k, 0, 0)
              for k in range(6)]

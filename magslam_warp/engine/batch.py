@@ -13,26 +13,27 @@ from collections import defaultdict
 
 import warp as wp
 
-from magslam_warp.devices import resolve_device
+from magslam_warp.devices import available_host_memory, resolve_device
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
 
-CPU_BUDGET_BYTES = 2 * 1024**3
-"""Memory budget of a chunk on the CPU [bytes]."""
+CPU_MEMORY_FRACTION = 0.25
+"""Fraction of the host memory available now (``MemAvailable``) a chunk may use on the CPU, where the
+engine's arrays are host memory (a fork tree of a real log with per-particle maps takes several GB)."""
 
 CUDA_FREE_FRACTION = 0.6
 """Fraction of the free device memory a chunk may use on CUDA."""
 
 
 def default_max_bytes(device: str) -> int:
-    """Chunk budget: a fraction of the free memory on CUDA, a fixed budget on the CPU."""
+    """Chunk budget: a fraction of the free memory of the device (on the CPU: of the host's available memory)."""
     d = wp.get_device(device)
     if d.is_cuda:
         return int(d.free_memory * CUDA_FREE_FRACTION)
-    return CPU_BUDGET_BYTES
+    return int(available_host_memory() * CPU_MEMORY_FRACTION)
 
 
 def plan_chunks(groups: list[list[int]], per_run: int, max_bytes: int) -> list[list[int]]:

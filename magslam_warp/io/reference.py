@@ -17,6 +17,8 @@ Lines starting with ``#`` and blank lines are skipped. :func:`find_reference` pi
 
 from __future__ import annotations
 
+import dataclasses
+import glob
 import math
 import os
 import warnings
@@ -149,3 +151,44 @@ def read_reference(path: str | os.PathLike, recording: Recording, *,
                            f"(reference {t[0]:.3f} .. {t[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
                            f"{recording.time[-1]:.3f} s)")
     return out
+
+
+def with_reference(recording: Recording, log: str | os.PathLike) -> Recording:
+    """``recording`` with the reference poses found beside ``log`` (:func:`find_reference`) as its poses.
+
+    A recording that has poses of its own (a simulator's ground truth, GTPOSE lines, a pose topic)
+    keeps them; one without poses and without a reference file beside it is returned as it is.
+    The poses get ``pose_kind="reference"`` and ``metadata["reference"]`` names the file and how its
+    rows were matched, so that a sweep over a folder of real logs evaluates (and places its solvable
+    hijack points) against the published poses, as ``eval`` does.
+
+    Raises:
+        MagslamError: The reference file beside ``log`` is malformed (see :func:`read_reference`).
+    """
+    if recording.pose is not None:
+        return recording
+    path = find_reference(log)
+    if path is None:
+        return recording
+    ref = read_reference(path, recording)
+    out = dataclasses.replace(recording, pose=ref.pose.astype(np.float32), pose_kind="reference",
+                              metadata=dict(recording.metadata))
+    out.metadata["reference"] = f"{path.name} ({ref.association}, {ref.matched} of {recording.step_count} scans)"
+    return out
+
+
+def is_reference_file(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is the reference file of a log beside it (``NAME_ref.txt`` next to ``NAME_raw.log``)."""
+    path = Path(path)
+    lower = path.name.lower()
+    suffix = next((s for s in REFERENCE_SUFFIXES if lower.endswith(s)), None)
+    if suffix is None:
+        return False
+    base = path.name[: -len(suffix)]
+    for stem in (base + "_raw", base):
+        for candidate in path.parent.glob(glob.escape(stem) + ".*"):
+            found = find_reference(candidate) if candidate.is_file() and candidate != path else None
+            if found is not None and found.resolve() == path.resolve():
+                return True
+    return False
+

@@ -41,7 +41,9 @@ import numpy as np
 from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
-from magslam_warp.io import detect_format
+from magslam_warp.io import detect_format, format_from_extension
+from magslam_warp.io._common import is_gzip_name
+from magslam_warp.io.reference import is_reference_file
 from magslam_warp.modes import MODES, PAPER_MODES
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
@@ -236,11 +238,22 @@ def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]+", "-", text).strip("-") or "recording"
 
 
+def is_recording_name(path: Path) -> bool:
+    """Whether a file found in a folder is taken as a recording by its name (see :func:`discover_recordings`)."""
+    if path.name.startswith("."):
+        return False
+    if is_gzip_name(path):
+        return format_from_extension(path) is not None
+    return path.suffix.lower() in RECORDING_SUFFIXES
+
+
 def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSource]:
     """Every recording file in ``paths`` (files, or folders searched recursively), sorted by path.
 
-    Files in folders are picked by suffix (:data:`RECORDING_SUFFIXES`); a file named directly is
-    always taken. Duplicates (the same file reached twice) are kept once.
+    Files in folders are picked by suffix (:data:`RECORDING_SUFFIXES`, and CARMEN logs gzipped:
+    ``.log.gz``, ``.clf.gz``), hidden files and the reference poses kept beside a log
+    (``NAME_ref.txt`` next to ``NAME_raw.log.gz``) left out; a file named directly is always taken.
+    Duplicates (the same file reached twice) are kept once.
 
     Raises:
         MagslamError: a path does not exist, or no recording was found.
@@ -249,9 +262,8 @@ def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSou
     for raw in paths:
         p = Path(raw)
         if p.is_dir():
-            files.extend(sorted(f for f in p.rglob("*")
-                                if f.is_file() and f.suffix.lower() in RECORDING_SUFFIXES
-                                and not f.name.startswith(".")))
+            files.extend(sorted(f for f in p.rglob("*") if is_recording_name(f) and f.is_file()
+                                and not is_reference_file(f)))
         elif p.is_file():
             files.append(p)
         elif p.exists():
@@ -275,9 +287,11 @@ def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSou
 
 
 def _unique_names(files: list[Path]) -> list[str]:
-    """``<stem>-<suffix>``, prefixed with as many parent folders as it takes to be unique."""
+    """``<stem>-<suffix>`` (``csail_raw-log`` for ``csail_raw.log.gz``), prefixed with as many parent
+    folders as it takes to be unique."""
     def name(f: Path, depth: int) -> str:
-        base = f.stem + ("-" + f.suffix.lstrip(".").lower() if f.suffix else "")
+        inner = Path(f.stem) if is_gzip_name(f) else f
+        base = inner.stem + ("-" + inner.suffix.lstrip(".").lower() if inner.suffix else "")
         parents = [p.name for p in f.resolve().parents][:depth][::-1]
         return _safe("-".join([*parents, base]))
 

@@ -24,6 +24,7 @@ import magslam_warp
 from magslam_warp.devices import device_class, device_name
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import load_recording
+from magslam_warp.io.reference import with_reference
 from magslam_warp.recording import Recording
 from magslam_warp.report.tables import relocalization_curve
 from magslam_warp.sweep.executors import LocalExecutor
@@ -91,8 +92,9 @@ class SweepResult:
 
 
 def default_loader(source: RecordingSource) -> Recording:
-    """Load a recording with :func:`magslam_warp.io.load_recording`."""
-    return load_recording(source.path, format=source.format)
+    """Load a recording with :func:`magslam_warp.io.load_recording`; a log without poses of its own
+    takes the reference poses kept beside it (:func:`magslam_warp.io.reference.with_reference`)."""
+    return with_reference(load_recording(source.path, format=source.format), source.path)
 
 
 def software_versions() -> dict:

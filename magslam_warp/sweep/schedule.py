@@ -25,11 +25,11 @@ its batch), so the size changes the speed and the memory, never a record.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from magslam_warp.devices import available_host_memory
 from magslam_warp.recording import Recording
 
 HOST_FRACTION = 0.25
@@ -38,28 +38,9 @@ HOST_FRACTION = 0.25
 LIVE_BATCHES = 2
 """Batches whose results are on the host at once: one being evaluated, one just finished."""
 
-FALLBACK_HOST_BYTES = 8 * 1024**3
-"""Available host memory assumed where the system does not say [bytes]."""
-
 STAND_IN_BATCH_RUNS = 64
 """Runs per batch when the filter configuration is not the engine's ``FilterConfig`` (a stand-in
 engine's, in tests): there is no memory model to size from."""
-
-
-def available_host_memory() -> int:
-    """Host memory available to new allocations now [bytes]: ``MemAvailable`` of /proc/meminfo,
-    else free pages times the page size, else :data:`FALLBACK_HOST_BYTES`."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return FALLBACK_HOST_BYTES
 
 
 def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None) -> int:
