@@ -16,12 +16,18 @@
 #   raycast   every ray-casting variant (16.8 M queries), the fast ones at 64 and 128 threads a block, the fastest
 #             with host transfers (pageable, pinned, pinned + CUDA graph) at 1e4, 2e5 and 1e6 queries, one CPU thread
 #   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles)
-#   particle  the 100-seed sweep with FilterConfig(map_design="particle") when the installed engine has it
+#   particle  the same 100-seed sweep with the per-particle-map design (`--map particle`), end to end
+#   reallog   `sweep LOG --seeds 100 --hijacks 3 --map particle` of real CARMEN logs (REALLOGS, default csail fhw)
+#   hijackp   the marked hijack of hallway-elevator, 10 seeds, `--map particle` (issue 11 item 6)
+#   evalgpu   `eval` of every CARMEN log, 10 seeds, `--map particle` (issue 11's accuracy table on the GPU)
+#   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
+#             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
 OUT=${OUT:-/tmp/out}
 DATASETS=${DATASETS:-$R/datasets}
+CARMEN=${CARMEN:-$R/.dev-wheels/carmen}   # the real logs (../shared does not travel: copy them into a carried folder)
 export PYTHONUNBUFFERED=1
 B=$OUT/BENCH.md
 mkdir -p "$OUT"
@@ -45,6 +51,14 @@ if util:
     print(f"nvidia-smi {sys.argv[2]}: {len(util)} samples at 200 ms, GPU utilisation mean {sum(util) / len(util):.1f} %, "
           f"mean over samples > 0 % {sum(busy) / max(1, len(busy)):.1f} %, samples >= 80 %: "
           f"{100 * sum(u >= 80 for u in util) / len(util):.0f} %, peak memory used {max(mem):.0f} MiB")
+PY
+}
+records_rate() { # records in a store and the span of their write times (a sweep stopped at its limit still counts)
+  python3 - "$1" <<'PY'
+import json, os, sys
+f = os.path.join(sys.argv[1], "runs.jsonl")
+recs = [json.loads(l) for l in open(f) if l.strip()] if os.path.exists(f) else []
+print(f"{sys.argv[1]}: {len(recs)} records" + (f", loop closed {sum(bool(r.get('loop_closed')) for r in recs)}" if recs else ""))
 PY
 }
 compare() {     # records of two stores, field by field but elapsed_s
@@ -106,27 +120,38 @@ for part in "$@"; do
     step)
       timeout 300 python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
       ;;
-    particle)
-      if python3 -c "import dataclasses, magslam_warp.engine as e; assert 'map_design' in {f.name for f in dataclasses.fields(e.FilterConfig)}"; then
-        smi_start particle
-        timeout 300 python3 - "$DATASETS" <<'PY' 2>&1 | tee -a $OUT/particle.log
-import sys, time
-from pathlib import Path
-from magslam_warp.engine import FilterConfig
-from magslam_warp.sweep import SweepConfig, run_sweep
-from magslam_warp.warp_setup import quiet_warp
-quiet_warp()
-t0 = time.perf_counter()
-cfg = SweepConfig(seeds=tuple(range(100)), device="cuda:0", out_dir=Path("/tmp/bparticle"),
-                  filter=FilterConfig(map_design="particle"))
-res = run_sweep(cfg, [sys.argv[1]])
-print(f"per-particle maps: sweep {sys.argv[1]} --seeds 100: {res.new_runs} records in {time.perf_counter() - t0:.1f} s "
-      "(in process, no report)")
-PY
-        smi_stop particle
-      else
-        echo "particle: this engine has no map_design option" | tee -a $OUT/particle.log
-      fi
+    particle)   # the per-particle-map design (GMapping's filter, `--map particle`) on the same 100-seed sweep
+      smi_start particle
+      timeout ${PARTICLE_TIMEOUT:-300} python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep \
+        --extra "--map particle" --out-dir /tmp/bparticle --timeout ${PARTICLE_TIMEOUT:-300} --append $B 2>&1 | tee -a $OUT/particle.log
+      smi_stop particle
+      records_rate /tmp/bparticle/sweep-100 | tee -a $OUT/particle.log
+      ;;
+    reallog)    # 100 seeds of real CARMEN logs, 3 injected solvable hijacks each, per-particle maps (CARMEN=folder)
+      for log in ${REALLOGS:-csail fhw}; do
+        smi_start "real-$log"
+        timeout ${REALLOG_TIMEOUT:-200} python3 $R/benchmarks/bench_sweep.py "$CARMEN/${log}_raw.log.gz" --device cuda:0 \
+          --jobs sweep --extra "--map particle --hijacks 3" --out-dir /tmp/breal-$log --timeout ${REALLOG_TIMEOUT:-200} \
+          --append $B 2>&1 | tee -a $OUT/reallog.log
+        smi_stop "real-$log"
+        records_rate /tmp/breal-$log/sweep-100 | tee -a $OUT/reallog.log
+        cp /tmp/breal-$log/sweep-100/report/report.md $OUT/reallog-$log-report.md 2>/dev/null
+      done
+      ;;
+    hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, 10 seeds, the full particle design
+      timeout 300 python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds 10 --hijacks marked \
+        --map particle --device cuda:0 --out /tmp/bhijackp 2>&1 | tail -12 | tee -a $OUT/hijackp.log
+      ;;
+    evalgpu)    # issue 11's accuracy table on the GPU: 10 seeds of every CARMEN log, per-particle maps
+      timeout ${EVAL_TIMEOUT:-400} python3 -m magslam_warp.cli.main eval $CARMEN/*_raw.log.gz --seeds 10 --mode laser \
+        --map particle --device cuda:0 --no-isolate --out /tmp/bevalgpu 2>&1 | tail -30 | tee -a $OUT/evalgpu.log
+      cp /tmp/bevalgpu/*.md $OUT/ 2>/dev/null
+      ;;
+    study)      # issue 14's study (benchmarks/study.sh): SEEDS, SETS, KINDS as in its header
+      mkdir -p /tmp/study; [ -d "$R/.dev-wheels/study/recordings" ] && cp -r "$R/.dev-wheels/study/recordings" /tmp/study/
+      SEEDS=${STUDY_SEEDS:-100} SETS=${STUDY_SETS:-"shipped heldout"} DEVICE=cuda:0 MAGSLAM="python3 -m magslam_warp.cli.main" \
+        timeout ${STUDY_TIMEOUT:-500} bash $R/benchmarks/study.sh /tmp/study 2>&1 | tail -40 | tee -a $OUT/study.log
+      cp /tmp/study/table.md $OUT/study-table.md 2>/dev/null
       ;;
     *) echo "unknown part $part" ;;
   esac

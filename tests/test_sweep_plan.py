@@ -96,6 +96,22 @@ def test_reloc_budget_is_iterations_plus_grace():
     assert cfg(hold_steps=50, reloc_grace_steps=5).reloc_budget == 25
 
 
+def test_a_recording_without_magnetometer_plans_only_the_laser_modes():
+    import dataclasses
+
+    rec = hallway(300)
+    nomag = dataclasses.replace(rec, mag=np.full_like(rec.mag, np.nan))
+    assert rec.has_mag and not nomag.has_mag
+    config = cfg(seeds=(0, 1), hijacks=2, hijack_gap=20, modes=("laser", "laser+mag"))
+    full, laser = plan_recording(src(), rec, config), plan_recording(src(), nomag, config)
+    assert {f.mode for f in full.families} == {"laser", "laser+mag"} and not full.note
+    assert {f.mode for f in laser.families} == {"laser"} and len(laser.families) == len(full.families) // 2
+    assert laser.note == "no magnetometer readings: mode(s) laser+mag left out"
+    assert [r.run_ids for r in laser.families] == [r.run_ids for r in full.families if r.mode == "laser"]
+    none = plan_recording(src(), nomag, cfg(seeds=(0,), hijacks=2, hijack_gap=20, modes=("mag",)))
+    assert not none.families and "mode(s) mag left out" in none.note
+
+
 def test_discovery_by_suffix_unique_names_and_errors(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()

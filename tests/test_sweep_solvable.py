@@ -106,7 +106,18 @@ def test_the_return_pass_has_magnetic_coverage_and_the_rule_can_require_it():
     strict = cfg(hijacks=2, hijack_gap=20, solvable=SolvableRule(window=10, min_mag_coverage=0.8))
     plan = plan_recording(src(), rec, strict)
     assert plan.points and all(p.score["mag_coverage"] >= 0.8 for p in plan.points)
-    assert all(p.entry > 80 for p in plan.points)        # only the way back revisits driven ground
+    assert all(p.step > 81 for p in plan.points)         # only the way back revisits driven ground
+
+
+def test_a_point_too_near_the_end_to_be_judged_is_never_chosen():
+    rec = out_and_back()                                  # 162 steps
+    for hold in (10, 50, 70):
+        config = cfg(hijacks=3, hijack_gap=20, hold_steps=hold, solvable=SolvableRule(window=10))
+        scorer = hijack_scorer(rec, rec.step_count, 20, config)
+        eligible = scorer.eligible()
+        assert eligible.size and eligible.max() + 20 + hold <= rec.step_count
+        assert not scorer.score(rec.step_count - 20 - hold + 1).solvable
+        assert all(p.step + hold <= rec.step_count for p in plan_recording(src(), rec, config).points)
 
 
 def test_no_solvable_point_says_so_and_named_points_are_scored():

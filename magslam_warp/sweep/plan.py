@@ -44,7 +44,7 @@ from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YA
 from magslam_warp.io import detect_format, format_from_extension
 from magslam_warp.io._common import is_gzip_name
 from magslam_warp.io.reference import is_reference_file
-from magslam_warp.modes import MODES, PAPER_MODES
+from magslam_warp.modes import MAG, MODES, PAPER_MODES
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
 
@@ -420,8 +420,31 @@ def injected_hijack_steps(step_count: int, count: int, gap: int) -> list[int]:
     return steps
 
 
+def usable_modes(recording: Recording, modes: Sequence[str]) -> tuple[str, ...]:
+    """The ``modes`` the recording has the sensors for: a magnetic mode needs magnetometer readings,
+    a laser mode needs scans."""
+    return tuple(m for m in modes if ("mag" not in m or recording.has_mag) and (m == MAG or recording.has_laser))
+
+
 def plan_recording(source: RecordingSource, recording: Recording, config: SweepConfig) -> RecordingPlan:
-    """The runs of one recording (see the module doc for marked and injected hijacks)."""
+    """The runs of one recording (see the module doc for marked and injected hijacks).
+
+    Modes the recording has no sensor for (``laser+mag`` on a log without a magnetometer) are left
+    out with a note: they would repeat the laser runs.
+    """
+    modes = usable_modes(recording, config.modes)
+    skipped = [m for m in config.modes if m not in modes]
+    if not skipped:
+        return _plan_recording(source, recording, config)
+    sensors = "no magnetometer readings" if not recording.has_mag else "no laser scans"
+    note = f"{sensors}: mode(s) {', '.join(skipped)} left out"
+    if not modes:
+        return RecordingPlan(source, "marked" if config.hijacks == "marked" else "injected", (), (), note=note)
+    plan = _plan_recording(source, recording, dataclasses.replace(config, modes=modes))
+    return dataclasses.replace(plan, note="; ".join(n for n in (note, plan.note) if n))
+
+
+def _plan_recording(source: RecordingSource, recording: Recording, config: SweepConfig) -> RecordingPlan:
     marked = [int(s) for s in recording.hijack_steps if s > 0]
     kind = config.hijacks if config.hijack_at is None else len(config.hijack_at)
     if kind == "auto":
@@ -480,7 +503,8 @@ def hijack_scorer(recording: Recording, piece: int, gap: int, config: SweepConfi
     window = config.solvable.window if config.solvable.window is not None else filter_reloc_min_iterations(flt)
     return PointScorer(recording, piece, gap, config.solvable, window, cell_size=float(flt.cell_size),
                        cast_range=min(float(flt.max_range), recording.range_max),
-                       mag_cell_size=float(flt.mag_cell_size), mag_fill_radius=float(flt.mag_fill_radius))
+                       mag_cell_size=float(flt.mag_cell_size), mag_fill_radius=float(flt.mag_fill_radius),
+                       min_tail=max(int(window), int(config.hold_steps)))
 
 
 def _injected_entries(recording: Recording, piece: int, count: int, gap: int,

@@ -280,12 +280,16 @@ class PointScorer:
         cell_size: Occupancy cell size of the replay [m].
         cast_range: The filter's ray-cast range [m].
         mag_cell_size: Magnetic cell size [m]; mag_fill_radius: its fill radius [m].
+        min_tail: Steps the piece must still hold from the reappearance on (the sweep's hold test,
+            or the window if longer): a point too near the end can never be judged closed.
     """
 
     def __init__(self, recording: Recording, piece: int, gap: int, rule: SolvableRule, window: int,
-                 cell_size: float, cast_range: float, mag_cell_size: float, mag_fill_radius: float):
+                 cell_size: float, cast_range: float, mag_cell_size: float, mag_fill_radius: float,
+                 min_tail: int = 0):
         self.recording = recording
         self.piece, self.gap, self.rule, self.window = int(piece), int(gap), rule, int(window)
+        self.min_tail = int(min_tail)
         self.map = replay_map(recording.slice(0, self.piece) if self.piece < recording.step_count else recording,
                               cell_size, cast_range)
         pose = recording.pose[:self.piece].astype(np.float64)
@@ -359,8 +363,10 @@ class PointScorer:
         """Entries h that pass the rule, increasing."""
         first, window, free, cover = self.fractions()
         f = float(self.rule.min_mapped_fraction)
-        ok = free & (first >= f) & (window >= f) & (cover >= float(self.rule.min_mag_coverage))
-        return np.arange(1, self.piece - self.gap)[ok]
+        hs = np.arange(1, self.piece - self.gap)
+        ok = (free & (first >= f) & (window >= f) & (cover >= float(self.rule.min_mag_coverage))
+              & (hs + self.gap + self.min_tail <= self.piece))
+        return hs[ok]
 
     def score(self, h: int) -> PointScore:
         """The full score of the hijack at entry ``h``."""
@@ -375,7 +381,8 @@ class PointScorer:
         cov = self._coverage(self._visit_first(), r, h)
         ratio, period = self.ambiguity(h)
         return PointScore(h, r, free, first, window, cov, ratio, period,
-                          bool(free and first >= f and window >= f and cov >= float(self.rule.min_mag_coverage)),
+                          bool(free and first >= f and window >= f and cov >= float(self.rule.min_mag_coverage)
+                               and r + self.min_tail <= self.piece),
                           bool(np.isfinite(ratio) and ratio >= float(self.rule.ambiguous_ratio)))
 
     def match_profile(self, h: int) -> tuple[np.ndarray, np.ndarray]:
