@@ -6,7 +6,7 @@
 # folder (as on 2026-12-15: `git archive HEAD -- . ':!datasets' ':!tests' ':!docs'` into .dev-wheels/tree,
 # installed by `cd .dev-wheels/tree && source ../c/install.sh`, with DATASETS=<checkout>/datasets).
 # PART (in the order given; each bounded by its own time limit):
-#   warm      a 1-seed sweep of one recording, so that kernel compilation stays out of the timed sweeps
+#   warm      1-seed sweeps of one recording (both map designs), so that kernel compilation stays out of the timed sweeps
 #   sweep     `bench sweep` of `sweep DATASETS --seeds 100` end to end (fresh process, report included) with the
 #             default batch size (sized from memory), nvidia-smi sampled every 200 ms
 #   sweep64   the same with --batch-runs 64 (the old fixed size), and whether the two stores hold the same records
@@ -85,6 +85,8 @@ for part in "$@"; do
     warm)       # a fresh machine has an empty kernel cache: compile the engine's kernels outside the timings
       timeout 200 python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
         --no-report --out /tmp/warm 2>&1 | tail -3 | tee -a $OUT/warm.log
+      timeout 200 python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
+        --map particle --hijacks 1 --no-report --out /tmp/warm-particle 2>&1 | tail -3 | tee -a $OUT/warm.log
       ;;
     sweep)
       smi_start auto
@@ -139,8 +141,8 @@ for part in "$@"; do
       done
       ;;
     hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, 10 seeds, the full particle design
-      timeout 300 python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds 10 --hijacks marked \
-        --map particle --device cuda:0 --out /tmp/bhijackp 2>&1 | tail -12 | tee -a $OUT/hijackp.log
+      timeout ${HIJACKP_TIMEOUT:-300} python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds 10 --hijacks marked \
+        --map particle --device cuda:0 --out /tmp/bhijackp 2>&1 | tail -12 | tee -a $OUT/hijackp.log; records_rate /tmp/bhijackp | tee -a $OUT/hijackp.log; cp /tmp/bhijackp/report/report.md $OUT/hijackp-report.md 2>/dev/null
       ;;
     evalgpu)    # issue 11's accuracy table on the GPU: 10 seeds of every CARMEN log, per-particle maps
       timeout ${EVAL_TIMEOUT:-400} python3 -m magslam_warp.cli.main eval $CARMEN/*_raw.log.gz --seeds 10 --mode laser \
@@ -149,7 +151,7 @@ for part in "$@"; do
       ;;
     study)      # issue 14's study (benchmarks/study.sh): SEEDS, SETS, KINDS as in its header
       mkdir -p /tmp/study; [ -d "$R/.dev-wheels/study/recordings" ] && cp -r "$R/.dev-wheels/study/recordings" /tmp/study/
-      SEEDS=${STUDY_SEEDS:-100} SETS=${STUDY_SETS:-"shipped heldout"} DEVICE=cuda:0 MAGSLAM="python3 -m magslam_warp.cli.main" \
+      SEEDS=${STUDY_SEEDS:-100} SETS=${STUDY_SETS:-"shipped heldout"} DEVICE=cuda:0 MAGSLAM="python3 -m magslam_warp.cli.main" PYTHON=python3 \
         timeout ${STUDY_TIMEOUT:-500} bash $R/benchmarks/study.sh /tmp/study 2>&1 | tail -40 | tee -a $OUT/study.log
       cp /tmp/study/table.md $OUT/study-table.md 2>/dev/null
       ;;
