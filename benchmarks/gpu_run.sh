@@ -124,7 +124,7 @@ for part in "$@"; do
       ;;
     particle)   # the per-particle-map design (GMapping's filter, `--map particle`) on the same 100-seed sweep
       smi_start particle
-      timeout ${PARTICLE_TIMEOUT:-300} python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep \
+      timeout $(( ${PARTICLE_TIMEOUT:-300} + 30 )) python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep \
         --extra "--map particle" --out-dir /tmp/bparticle --timeout ${PARTICLE_TIMEOUT:-300} --append $B 2>&1 | tee -a $OUT/particle.log
       smi_stop particle
       records_rate /tmp/bparticle/sweep-100 | tee -a $OUT/particle.log
@@ -132,7 +132,7 @@ for part in "$@"; do
     reallog)    # 100 seeds of real CARMEN logs, 3 injected solvable hijacks each, per-particle maps (CARMEN=folder)
       for log in ${REALLOGS:-csail fhw}; do
         smi_start "real-$log"
-        timeout ${REALLOG_TIMEOUT:-200} python3 $R/benchmarks/bench_sweep.py "$CARMEN/${log}_raw.log.gz" --device cuda:0 \
+        timeout $(( ${REALLOG_TIMEOUT:-200} + 30 )) python3 $R/benchmarks/bench_sweep.py "$CARMEN/${log}_raw.log.gz" --device cuda:0 \
           --jobs sweep --extra "--map particle --hijacks 3" --out-dir /tmp/breal-$log --timeout ${REALLOG_TIMEOUT:-200} \
           --append $B 2>&1 | tee -a $OUT/reallog.log
         smi_stop "real-$log"
