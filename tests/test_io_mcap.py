@@ -371,6 +371,12 @@ def test_laser_scan_declaring_more_ranges_than_it_holds(tmp_path):
     with pytest.raises(ValueError, match=r"CDR LaserScan ranges needs \d+ bytes, the message has \d+"):
         cdr.decode_laserscan(bytes(bad))
     assert cdr.decode_laserscan(good)[2].size == 5
+    for cut in (1, 3, 4):                                   # cut inside the intensities' length field
+        with pytest.raises(ValueError, match=r"CDR LaserScan intensities length needs \d+ bytes"):
+            cdr.decode_laserscan(good[:-cut])
+    rows = np.frombuffer(good * 3, np.uint8).reshape(3, -1)
+    assert cdr.batch_laserscan(rows)[2].shape == (3, 5)
+    assert cdr.batch_laserscan(np.ascontiguousarray(rows[:, :-3])) is None   # short: decoded one by one, which says where
 
 
 def test_mcap_yaw_survives_to_float32_precision(tmp_path):

@@ -79,7 +79,11 @@ def decode_laserscan(data):
     _need(data, pos + 32, "LaserScan fields")
     fields = _F32X7.unpack_from(data, pos)
     (count,) = _U32.unpack_from(data, pos + 28)
-    _need(data, pos + 32 + 4 * count, "LaserScan ranges")
+    end = pos + 32 + 4 * count
+    _need(data, end, "LaserScan ranges")
+    _need(data, end + 4, "LaserScan intensities length")       # a cut message ends short of its last field
+    (intensities,) = _U32.unpack_from(data, end)
+    _need(data, end + 4 + 4 * intensities, "LaserScan intensities")
     return stamp, fields, np.frombuffer(data, dtype="<f4", count=count, offset=pos + 32)
 
 
@@ -417,7 +421,11 @@ def batch_laserscan(rows: np.ndarray):
     if pos + 32 > rows.shape[1]:
         return None
     count = _columns(rows, pos + 28, 1, "<u4")[:, 0]
-    if np.any(count != count[0]) or pos + 32 + 4 * int(count[0]) > rows.shape[1]:
+    end = pos + 32 + 4 * int(count[0]) if np.all(count == count[0]) else rows.shape[1] + 1
+    if end + 4 > rows.shape[1]:
+        return None
+    intensities = _columns(rows, end, 1, "<u4")[:, 0]
+    if np.any(intensities != intensities[0]) or end + 4 + 4 * int(intensities[0]) > rows.shape[1]:
         return None
     fields = _columns(rows, pos, 7, "<f4")
     return stamps, fields, _columns(rows, pos + 32, int(count[0]), "<f4")
