@@ -105,3 +105,15 @@ def test_resume_refusal_names_the_option_not_the_value_derived_from_it(tmp_path)
     grace = {"sweep": {"reloc_budget": 25, "reloc_grace_steps": 15, "thresholds": {"hold_steps": 10}}}
     assert _diff(stored, grace) == "sweep.reloc_grace_steps: 10 vs 15"
     assert _diff(stored, stored) is None
+
+
+def test_resume_keeps_the_store_creation_time_and_adds_the_resume_time(tmp_path):
+    first = ResultsStore.open(tmp_path, {**config(), "created_utc": "2026-12-01T10:00:00+00:00"}, resume=False)
+    first.append({"run_id": "r1"})
+    first.close()
+    again = ResultsStore.open(tmp_path, {**config(), "created_utc": "2026-12-02T11:00:00+00:00"}, resume=True,
+                              record_fields={"run_id": str})
+    again.close()
+    stored, _ = load_store(tmp_path)
+    assert stored["created_utc"] == "2026-12-01T10:00:00+00:00"
+    assert stored["resumed_utc"] == "2026-12-02T11:00:00+00:00"

@@ -267,6 +267,8 @@ class ResultsStore:
                                        "(stored vs requested); use the same options or a new --out folder")
                 check_records(runs_path, records, lines, RECORD_FIELDS if record_fields is None else record_fields)
                 _read_index(root / "figdata" / "index.json")
+                if "created_utc" in stored and "created_utc" in config:    # the store's birth, not this call's
+                    config = {**config, "created_utc": stored["created_utc"], "resumed_utc": config["created_utc"]}
             elif records:
                 raise MagslamError(f"{config_path}: missing, cannot check that the runs in {runs_path} "
                                    "belong to this sweep; use a new --out folder")
