@@ -379,3 +379,21 @@ def test_hijack_table_shows_how_solvable_each_point_is(tmp_path):
     assert rows and all(r[3:6] == ("97.0%", "0.0%", "yes (4.9 m)") for r in rows)
     others = [r for r in table.rows if r[0] != first["name"]]
     assert others and all(r[3:6] == ("–", "–", "–") for r in others)
+
+
+def test_a_curve_path_outside_the_store_is_never_read(tmp_path):
+    import os
+
+    from magslam_warp.report.load import Store, load_curve
+
+    root = tmp_path / "store"
+    (root / "curves").mkdir(parents=True)
+    arrays = {"iteration": np.arange(3), "position_error_m": np.ones(3)}
+    np.savez(root / "curves" / "a.npz", **arrays)
+    np.savez(tmp_path / "outside.npz", **arrays)
+    os.mkfifo(root / "curves" / "fifo.npz")
+    store = Store(path=root, config={}, records=[], notes=[])
+    assert load_curve(store, {"curve": "curves/a.npz"})["position_error_m"].tolist() == [1.0, 1.0, 1.0]
+    for bad in ("../outside.npz", str(tmp_path / "outside.npz"), "curves/../../outside.npz", "curves/fifo.npz",
+                "curves", 7, ["curves/a.npz"]):
+        assert load_curve(store, {"curve": bad}) is None

@@ -148,12 +148,17 @@ def load_curve(store: Store, record: dict) -> dict[str, np.ndarray] | None:
     """The post-hijack error curve of a run (``iteration``, ``position_error_m``, ``yaw_error_deg``).
 
     Returns:
-        The arrays, or None when the record names no curve or its file is missing or unreadable.
+        The arrays, or None when the record names no curve, names a path outside the store's
+        ``curves/`` folder (records are untrusted: a path there could name a FIFO or any file), or
+        its file is missing, not a regular file or unreadable.
     """
     rel = record.get("curve")
-    if not rel:
+    if not rel or not isinstance(rel, str):
         return None
-    path = store.path / rel
+    folder = (store.path / "curves").resolve()
+    path = (store.path / rel).resolve()
+    if path.parent != folder or not path.is_file():
+        return None
     try:
         with np.load(path) as data:
             out = {k: np.asarray(data[k], dtype=np.float64) for k in ("iteration", "position_error_m")}
