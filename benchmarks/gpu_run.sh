@@ -149,11 +149,16 @@ for part in "$@"; do
         --map particle --device cuda:0 --no-isolate --out /tmp/bevalgpu 2>&1 | tail -30 | tee -a $OUT/evalgpu.log
       cp /tmp/bevalgpu/*.md $OUT/ 2>/dev/null
       ;;
-    study)      # issue 14's study (benchmarks/study.sh): SEEDS, SETS, KINDS as in its header
+    study)      # issue 14's study (benchmarks/study.sh): STUDY_SEEDS (100), STUDY_SETS, STUDY_KINDS; held-out first
       mkdir -p /tmp/study; [ -d "$R/.dev-wheels/study/recordings" ] && cp -r "$R/.dev-wheels/study/recordings" /tmp/study/
-      SEEDS=${STUDY_SEEDS:-100} SETS=${STUDY_SETS:-"shipped heldout"} DEVICE=cuda:0 MAGSLAM="python3 -m magslam_warp.cli.main" PYTHON=python3 \
-        timeout ${STUDY_TIMEOUT:-500} bash $R/benchmarks/study.sh /tmp/study 2>&1 | tail -40 | tee -a $OUT/study.log
-      cp /tmp/study/table.md $OUT/study-table.md 2>/dev/null
+      SEEDS=${STUDY_SEEDS:-100} SETS=${STUDY_SETS:-"heldout shipped"} DEVICE=cuda:0 \
+        KINDS=${STUDY_KINDS:-"hallway-elevator office-loop-2laps hallway office-loop"} \
+        MAGSLAM="python3 -m magslam_warp.cli.main" PYTHON=python3 \
+        timeout ${STUDY_TIMEOUT:-500} bash $R/benchmarks/study.sh /tmp/study > $OUT/study.log 2>&1
+      echo "study.sh exit $?" >> $OUT/study.log
+      # the pooled table of every store, also of a study stopped at its limit (a store's finished runs count)
+      python3 $R/benchmarks/study_table.py $(ls -d /tmp/study/*/ | grep -v recordings) > $OUT/study-table.md 2>> $OUT/study.log
+      tail -40 $OUT/study-table.md
       ;;
     *) echo "unknown part $part" ;;
   esac
