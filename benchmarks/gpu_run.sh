@@ -83,9 +83,9 @@ PY
 for part in "$@"; do
   case $part in
     warm)       # a fresh machine has an empty kernel cache: compile the engine's kernels outside the timings
-      timeout 200 python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
+      timeout ${WARM_TIMEOUT:-200} python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
         --no-report --out /tmp/warm 2>&1 | tail -3 | tee -a $OUT/warm.log
-      timeout 200 python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
+      timeout ${WARM_TIMEOUT:-200} python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
         --map particle --hijacks 1 --no-report --out /tmp/warm-particle 2>&1 | tail -3 | tee -a $OUT/warm.log
       ;;
     sweep)
