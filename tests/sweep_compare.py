@@ -48,6 +48,7 @@ def assert_same_store(a: Path, b: Path) -> None:
     for c in (ca, cb):
         for key in ("created_utc", "executor", "device"):
             c.pop(key)
+        c.pop("resumed_utc", None)                 # written by a resume only
         for key in ("out_dir", "batch_runs", "max_bytes"):
             c["sweep"].pop(key)
         c.pop("software")
