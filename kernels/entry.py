@@ -38,8 +38,10 @@ def process_gate_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=
                         schedule: wp.array2d(dtype=wp.int32), control: wp.array2d(dtype=wp.float32),
                         linear_update: float, angular_update: float, travel: wp.array(dtype=wp.vec2),
                         laser_on: wp.array(dtype=wp.int32), mag_on: wp.array(dtype=wp.int32),
-                        process: wp.array(dtype=wp.int32)):
+                        process: wp.array(dtype=wp.int32), unobserved: wp.array(dtype=wp.vec2),
+                        gap_linear: float, gap_angular: float, search: wp.array(dtype=wp.int32)):
     run = wp.tid()
+    search[run] = 0
     if active[run] == 0:
         process[run] = 0
         return
@@ -60,6 +62,11 @@ def process_gate_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=
         go = 1
     if angular_update > 0.0 and ang >= angular_update:
         go = 1
+    gap = unobserved[step]
+    if (gap_linear > 0.0 and gap[0] > gap_linear) or (gap_angular > 0.0 and gap[1] > gap_angular):
+        if e > 0 and reset[run] == 0 and reloc_left[run] == 0 and laser_on[run] != 0:
+            search[run] = 1
+            go = 1
     if go == 1:
         travel[run] = wp.vec2(0.0, 0.0)
     else:
@@ -136,8 +143,9 @@ def launch_begin_entry(entry, length, start, hijack, mode, active, reset, moving
               inputs=[entry, length, start, hijack, mode, active, reset, moving, laser_on, mag_on])
 
 
-def launch_process_gate(entry, active, reset, reloc_left, schedule, control, travel, laser_on, mag_on, process, *,
-                        linear_update: float, angular_update: float, device) -> None:
+def launch_process_gate(entry, active, reset, reloc_left, schedule, control, travel, laser_on, mag_on, process,
+                        unobserved, search, *, linear_update: float, angular_update: float, gap_linear: float = 0.0,
+                        gap_angular: float = 0.0, device) -> None:
     """Which active runs process (weight, resample, map) the current entry's scan.
 
     The odometry travel since the last processed scan (``travel``: distance [m], |turn| [rad],
@@ -146,10 +154,17 @@ def launch_process_gate(entry, active, reset, reloc_left, schedule, control, tra
     the travel reaches ``linear_update`` [m] or ``angular_update`` [rad] (GMapping's
     ``linearUpdate`` / ``angularUpdate``; both 0: every scan), which restarts the travel. A run
     that does not process has its ``laser_on`` and ``mag_on`` cleared: its particles only move.
+
+    A step whose unobserved motion (``unobserved[step]``: distance [m], turn [rad], (steps,) vec2)
+    exceeds ``gap_linear`` or ``gap_angular`` (0: never) sets ``search`` (runs,) and is processed,
+    whatever the travel, when the run scores the laser, is past entry 0 and is not relocalising:
+    its motion may be that far off, so the odometry gap search (:mod:`magslam_warp.kernels.gapsearch`)
+    must look before the map is written again.
     """
     wp.launch(process_gate_kernel, dim=active.shape[0], device=device,
               inputs=[entry, active, reset, reloc_left, schedule, control, float(linear_update),
-                      float(angular_update), travel, laser_on, mag_on, process])
+                      float(angular_update), travel, laser_on, mag_on, process, unobserved, float(gap_linear),
+                      float(gap_angular), search])
 
 
 def launch_decide(active, process, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,

@@ -58,6 +58,13 @@ class Recording:
             (CARMEN's ``robot_frontlaser_offset``; 0 when the scans are taken at the centre). Read
             and written by the CARMEN format and reported by ``info``; the engine still casts rays
             from the robot's centre, so an offset of ``o`` places the scans up to ``o`` off.
+        unobserved_motion: How far the robot may have moved [m] and turned [rad] during each
+            step without its odometry seeing it, shape (steps, 2), float32, >= 0: a reader that
+            sees the odometry fall silent for longer than its usual period puts the silence times
+            the robot's velocity limits here (:mod:`magslam_warp.io.carmen`); 0 where the
+            odometry covers the step (the default). The control of such a step may be wrong by up
+            to this much; the scan-matched proposal searches that window
+            (:mod:`magslam_warp.kernels.gapsearch`).
     """
 
     time: np.ndarray
@@ -74,6 +81,7 @@ class Recording:
     pose_kind: str | None = None
     metadata: dict[str, str] = field(default_factory=dict)
     laser_offset: float = 0.0
+    unobserved_motion: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.ranges = _as(self.ranges, np.float32, "ranges", (None, None))
@@ -92,6 +100,8 @@ class Recording:
                     else _as(self.mag, np.float32, "mag", (steps, 3)))
         self.hijack = (np.zeros(steps, bool) if self.hijack is None
                        else _as(self.hijack, bool, "hijack", (steps,)))
+        self.unobserved_motion = (np.zeros((steps, 2), np.float32) if self.unobserved_motion is None
+                                  else _as(self.unobserved_motion, np.float32, "unobserved_motion", (steps, 2)))
         if self.pose is not None:
             self.pose = _as(self.pose, np.float32, "pose", (steps, 3))
             if self.pose_kind not in POSE_KINDS:
@@ -121,6 +131,11 @@ class Recording:
             raise MagslamError("Recording: beam_angles must be finite and increasing")
         if not (np.isfinite(self.range_min) and np.isfinite(self.range_max) and 0 <= self.range_min < self.range_max):
             raise MagslamError(f"Recording: need 0 <= range_min < range_max, got {self.range_min}, {self.range_max}")
+        bad = ~(np.isfinite(self.unobserved_motion) & (self.unobserved_motion >= 0))
+        if bad.any():
+            step = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise MagslamError(f"Recording: unobserved_motion must be finite and >= 0, got "
+                               f"{self.unobserved_motion[step].tolist()} at step {step}")
         if not np.isfinite(self.laser_offset):
             raise MagslamError(f"Recording: laser_offset must be finite, got {self.laser_offset}")
         if not (np.isfinite(self.no_return) and self.no_return >= self.range_max):
@@ -224,7 +239,7 @@ class Recording:
             compass=self.compass[steps], mag=self.mag[steps],
             hijack=self.hijack[steps] if hijack_at is None else hijack_at,
             pose=None if self.pose is None else self.pose[steps],
-            metadata=dict(self.metadata),
+            unobserved_motion=self.unobserved_motion[steps], metadata=dict(self.metadata),
         )
 
     def equals(self, other: "Recording") -> bool:
@@ -237,6 +252,7 @@ class Recording:
                 and same(self.beam_angles, other.beam_angles) and same(self.control, other.control)
                 and same(self.compass, other.compass) and same(self.mag, other.mag)
                 and same(self.hijack, other.hijack) and same(self.pose, other.pose)
+                and same(self.unobserved_motion, other.unobserved_motion)
                 and self.pose_kind == other.pose_kind
                 and (self.range_min, self.range_max, self.no_return, self.laser_offset)
                 == (other.range_min, other.range_max, other.no_return, other.laser_offset))

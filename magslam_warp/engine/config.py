@@ -193,6 +193,16 @@ class FilterConfig:
             ``match_gain * particle_count`` (default 3, GMapping's ``obsSigmaGain``, which
             ``normalize`` divides by the particle count too): the raw likelihood of hundreds of
             beams (-d^2 / 0.075 each) would collapse any cloud onto one particle at every scan.
+        gap_search: Where the recording says the odometry fell silent for a step
+            (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
+            ``match_angular_step``), search the whole window the robot's velocity limits leave open
+            (a correlative search, :mod:`magslam_warp.kernels.gapsearch`) before the climb, and
+            process that scan whatever the travel; the scan-matched proposal only (default True).
+            The hill climb is local: a log whose odometry missed an 81-degree turn (seattle, scans
+            26-27) starts the climb in a wrong basin, and every later map is built on it.
+        gap_max_shift: Largest x, y half-width of that search [m] (default 2.0: 4 s of silence at
+            0.5 m/s). A bound on its work, which grows with the window's area: a longer silence is
+            a kidnapping, for the hijack recipe.
         grid_margin: Smallest margin for drift beyond odometry's farthest point from the start [m]
             (default 5.0); see :mod:`magslam_warp.engine.grid`.
         grid_drift_ratio: How much further from the start than odometry says the robot may be,
@@ -262,6 +272,8 @@ class FilterConfig:
     match_iterations: int = 5
     match_minimum_score: float = 0.0
     match_gain: float = 3.0
+    gap_search: bool = True
+    gap_max_shift: float = 2.0
     grid_margin: float = 5.0
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
@@ -309,6 +321,9 @@ class FilterConfig:
             need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(isinstance(self.graph, bool), "graph", "must be True or False")
+        need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
+        need(isinstance(self.gap_max_shift, (int, float)) and math.isfinite(self.gap_max_shift)
+             and self.gap_max_shift > 0, "gap_max_shift", "must be > 0")
         need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)
              and self.mag_unknown_score <= 0, "mag_unknown_score", "must be a finite number <= 0")
         need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",

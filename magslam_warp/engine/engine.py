@@ -35,6 +35,7 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
                                        bytes_per_run_for)
 from magslam_warp.kernels.estimate import launch_estimate
+from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_params, launch_gap_search
 from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
@@ -105,15 +106,35 @@ def storage_grids(recording: Recording, config: FilterConfig) -> tuple[GridSpec,
     return grid, mag_grid
 
 
+def gap_search_for(recording: Recording, config: FilterConfig) -> GapSearchParams | None:
+    """The odometry gap search's grid for ``recording``, or None where no step searches.
+
+    A step searches where its unobserved motion exceeds one first climb step (``match_linear_step``
+    in distance or ``match_angular_step`` in turn), with the scan-matched proposal, ``gap_search``
+    on and a laser. The grid: x and y every two first climb steps, yaw every first climb step (see
+    :mod:`magslam_warp.kernels.gapsearch`), sized for the recording's largest window.
+    """
+    if not (config.gap_search and config.proposal == "scanmatch" and recording.has_laser):
+        return None
+    u = recording.unobserved_motion
+    searched = (u[:, 0] > config.match_linear_step) | (u[:, 1] > config.match_angular_step)
+    if not searched.any():
+        return None
+    return gap_search_params(linear_step=2 * config.match_linear_step, angular_step=config.match_angular_step,
+                             max_shift=config.gap_max_shift, max_distance=float(u[searched, 0].max()),
+                             max_turn=float(u[searched, 1].max()))
+
+
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
                   snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
     """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
     grid, mag_grid = storage_grids(recording, config)
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
+    gap = gap_search_for(recording, config)
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
-                             config.map_design == "particle")
+                             config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots)
 
 
 class Engine:
@@ -169,13 +190,15 @@ class Engine:
             beam_skip=config.match_beam_skip, linear_step=config.match_linear_step,
             angular_step=config.match_angular_step, iterations=config.match_iterations,
             minimum_score=config.match_minimum_score)
+        self.gap_params = gap_search_for(recording, config)
+        gap_slots = (1, 1) if self.gap_params is None else (self.gap_params.yaw_slots, self.gap_params.row_slots)
         self.geometry = self.grid.geometry()
         self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
                                                  self.device, maps_per_run=self.maps_per_run,
-                                                 history=self.per_particle)
+                                                 history=self.per_particle, gap_slots=gap_slots)
         if fixed_maps is not None:
             self._start_on_fixed_maps()
         self._graphs = None
@@ -230,7 +253,8 @@ class Engine:
             control=wp.array(rec.control, dtype=wp.float32, device=d),
             # a compass heading turns clockwise; yaw turns counter-clockwise
             compass=wp.array(-self.compass, dtype=wp.float32, device=d),
-            mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d))
+            mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d),
+            unobserved=wp.array(rec.unobserved_motion, dtype=wp.vec2, device=d))
 
     def _start_on_fixed_maps(self) -> None:
         """Load the fixed maps into every run; without a start pose, reset every run uniformly."""
@@ -272,8 +296,10 @@ class Engine:
                                 particle_count=c.particle_count, reloc_iterations=c.reloc_iterations,
                                 map_slot=s.map_slot, map_index=s.map_index, maps_per_run=self.maps_per_run, device=d)
             launch_process_gate(s.entry, s.active, s.reset, s.reloc_left, st.schedule, self.data.control, s.travel,
-                                s.laser_on, s.mag_on, s.process, linear_update=c.linear_update,
-                                angular_update=c.angular_update, device=d)
+                                s.laser_on, s.mag_on, s.process, self.data.unobserved, s.search,
+                                linear_update=c.linear_update, angular_update=c.angular_update,
+                                gap_linear=c.match_linear_step if self.gap_params is not None else 0.0,
+                                gap_angular=c.match_angular_step if self.gap_params is not None else 0.0, device=d)
 
     def _main(self, timings) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
@@ -288,6 +314,13 @@ class Engine:
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
             launch_shift_along_heading(s.particles, s.particles, distance=offset, device=d)
+        if self.gap_params is not None:
+            with self._stage(timings, "gapsearch"):
+                launch_gap_search(s.search, s.n_active, s.carry, s.particles, s.map_index,
+                                  s.occupancy.reshape((self.run_count * m, g.cells)), rd.unobserved, st.schedule,
+                                  s.entry, rd.ranges, rd.beam_angles, s.gap_center, s.gap_row, s.gap_score,
+                                  s.gap_pose, s.gap_found, grid=self.geometry, params=self.match_params,
+                                  search_params=self.gap_params, maps_per_run=m, device=d)
         if self.scan_match:
             with self._stage(timings, "scanmatch"):
                 launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
@@ -491,9 +524,10 @@ class Engine:
         return results  # type: ignore[return-value]
 
     def bytes_per_run(self) -> int:
+        gap = self.gap_params
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
-                                 self.per_particle)
+                                 self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots)
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,

@@ -22,6 +22,7 @@ BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, 
 BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
+BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
 
 
 @dataclass
@@ -51,13 +52,14 @@ class RunArrays:
 class RecordingArrays:
     """The recording on the device: ranges [m] (S, B), beam angles [rad] (B,), control
     (dt [s], speed [m/s], turn rate [rad/s]) (S, 3), compass [rad] (S,), planar magnitude
-    [sensor units] (S,), NaN where absent."""
+    [sensor units] (S,), NaN where absent, unobserved motion (distance [m], turn [rad]) (S,) vec2."""
 
     ranges: wp.array
     beam_angles: wp.array
     control: wp.array
     compass: wp.array
     mag_planar: wp.array
+    unobserved: wp.array
 
 
 @dataclass
@@ -93,6 +95,10 @@ class FilterState:
         best_log: Best particle per entry (-1 while relocalising with more particles than maps), (R, T).
         match_score, match_loglik, match_beams: Scan matcher outputs per particle (score, matched
             log-likelihood, matched beams), (R, P).
+        search: 1 where the run searches an odometry gap's window at this entry, (R,) int32.
+        gap_center, gap_row, gap_found: The search's centre pose, its map row and the best pose, (R,).
+        gap_score, gap_pose: The search's best candidate per (yaw, y row), (R, A, J) (A, J: the
+            search's slots; 1 x 1 where no step of the recording searches).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -152,6 +158,12 @@ class FilterState:
     match_score: wp.array
     match_loglik: wp.array
     match_beams: wp.array
+    search: wp.array
+    gap_center: wp.array
+    gap_row: wp.array
+    gap_found: wp.array
+    gap_score: wp.array
+    gap_pose: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
@@ -161,7 +173,7 @@ class FilterState:
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
                    snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
-                   history: bool = False) -> FilterState:
+                   history: bool = False, gap_slots: tuple[int, int] = (1, 1)) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
@@ -203,14 +215,16 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         hist_pose=z(hist, wp.vec3), hist_parent=z(hist, wp.int32), best_log=z((runs, entries), wp.int32),
         match_score=z((runs, slots), wp.float32), match_loglik=z((runs, slots), wp.float32),
         match_beams=z((runs, slots), wp.int32),
+        search=z(runs, wp.int32), gap_center=z(runs, wp.vec3), gap_row=z(runs, wp.int32), gap_found=z(runs, wp.vec3),
+        gap_score=z((runs, *gap_slots), wp.float32), gap_pose=z((runs, *gap_slots), wp.vec3),
     )
 
 
 def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
-                      maps_per_run: int = 1, history: bool = False) -> int:
-    """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, and
-    the per-entry particle history of the particle design)."""
+                      maps_per_run: int = 1, history: bool = False, gap_slots: int = 1) -> int:
+    """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, the
+    per-entry particle history of the particle design, and ``gap_slots`` slots of the gap search)."""
     maps = maps_per_run * (grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
-            + BYTES_PER_RUN_FIXED)
+            + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED)

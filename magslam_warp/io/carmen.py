@@ -70,8 +70,9 @@ from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, interpolate, is_number, linspace_angles, make_recording,
                                      motion_from_poses, parse_float, read_input_bytes)
-from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, carmen_guess_angles, clock_period_from_motion,
-                                            find_no_return, repair_stamps, scan_geometry)
+from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, SILENCE_FACTOR, carmen_guess_angles,
+                                            clock_period_from_motion, find_no_return, odometry_silences,
+                                            repair_stamps, scan_geometry, unobserved_motion)
 from magslam_warp.recording import Recording, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
@@ -81,7 +82,8 @@ DEFAULT_MAX_T_VEL = 0.5
 DEFAULT_MAX_R_VEL = 0.8
 """Robot turn-rate limit [rad/s] for the derived clock without PARAM robot_max_r_vel."""
 TIME_POLICIES = ("repair", "strict")
-READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs")
+READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs",
+                   "odometry_gaps")
 """Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
 POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
@@ -513,12 +515,7 @@ class _CarmenParser:
             unit = "scan"
         period, why = self.clock_period, "given by clock_period"
         if period <= 0:
-            v_name, v_max = "PARAM robot_max_t_vel", self._param_float("robot_max_t_vel")
-            w_name, w_max = "PARAM robot_max_r_vel", self._param_float("robot_max_r_vel")
-            if not v_max or v_max <= 0:
-                v_name, v_max = "default", DEFAULT_MAX_T_VEL
-            if not w_max or w_max <= 0:
-                w_name, w_max = "default", DEFAULT_MAX_R_VEL
+            (v_name, v_max), (w_name, w_max) = self._velocity_limits()
             period = clock_period_from_motion(poses, v_max, w_max)
             why = (f"the robot reaches its limits of {v_max:g} m/s ({v_name}) or {w_max:g} rad/s ({w_name}) in "
                    f"the top {100 - CLOCK_QUANTILE:g} % of its moves")
@@ -530,6 +527,35 @@ class _CarmenParser:
         self.repairs.append(head + f"replaced by a clock of {period:.3g} s per {unit} ({why}); "
                                    "reference poses are matched by scan index")
         return times, "clock"
+
+    def _velocity_limits(self) -> tuple[tuple[str, float], tuple[str, float]]:
+        """((source, speed limit [m/s]), (source, turn-rate limit [rad/s])): the PARAMs, else defaults."""
+        v_name, v_max = "PARAM robot_max_t_vel", self._param_float("robot_max_t_vel")
+        w_name, w_max = "PARAM robot_max_r_vel", self._param_float("robot_max_r_vel")
+        if not v_max or v_max <= 0:
+            v_name, v_max = "default", DEFAULT_MAX_T_VEL
+        if not w_max or w_max <= 0:
+            w_name, w_max = "default", DEFAULT_MAX_R_VEL
+        return (v_name, float(v_max)), (w_name, float(w_max))
+
+    def _odometry_gaps(self, time: np.ndarray, time_repair: str) -> tuple[np.ndarray | None, str | None]:
+        """The steps' unobserved motion (None: no ODOM stream with usable stamps) and a line for ``info``."""
+        if not self.odom or time_repair == "clock":
+            return None, None
+        odom_t = np.array([r[0] for r in self.odom])
+        if np.unique(odom_t).size * 2 < odom_t.size:
+            return None, None
+        silences = odometry_silences(time, odom_t)
+        (v_name, v_max), (w_name, w_max) = self._velocity_limits()
+        bound = unobserved_motion(silences, v_max, w_max)
+        gaps = np.flatnonzero(bound[:, 1] > 0)
+        if not gaps.size:
+            return bound, None
+        worst = int(gaps[np.argmax(silences[gaps])])
+        return bound, (f"{gaps.size} step(s) (first {int(gaps[0])}) without odometry for more than {SILENCE_FACTOR:g} "
+                       f"times the usual {np.median(silences[1:]):.3g} s, up to {silences[worst]:.3g} s at step "
+                       f"{worst}: the robot may have moved up to {bound[worst, 0]:.3g} m and turned "
+                       f"{bound[worst, 1]:.3g} rad unseen (limits {v_max:g} m/s, {v_name}; {w_max:g} rad/s, {w_name})")
 
     def _build(self) -> Recording:
         rows = np.array(self.scan_rows, dtype=np.float64)
@@ -562,6 +588,7 @@ class _CarmenParser:
             corrected, offset, pose_source = self._pose_frame(laser_pose, odom_pose)
             if corrected:
                 pose, pose_kind = laser_pose, "reference"
+        unobserved, gap_note = self._odometry_gaps(time, time_repair)
         ranges = np.stack(self.scans)
         angles = self._geometry()
         range_max, no_return, no_return_source = self._ranges_limits(ranges)
@@ -570,6 +597,8 @@ class _CarmenParser:
                     "pose_source": pose_source}
         if self.repairs:
             metadata["repairs"] = "\n".join(self.repairs)
+        if gap_note:
+            metadata["odometry_gaps"] = gap_note
         if self.skipped:
             metadata["carmen_skipped"] = ",".join(f"{k}={v}" for k, v in sorted(self.skipped.items()))
         for key, value in self.params.items():
@@ -579,7 +608,8 @@ class _CarmenParser:
             self.path, time=time, ranges=ranges, beam_angles=angles,
             range_min=0.0 if range_min is None else range_min, range_max=range_max, no_return=no_return,
             control=np.column_stack([dt, speed_turn.astype(np.float32)]),
-            hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata, laser_offset=offset)
+            hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata, laser_offset=offset,
+            unobserved_motion=unobserved)
 
 
 def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "magslam") -> None:
