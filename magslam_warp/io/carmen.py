@@ -70,9 +70,9 @@ from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
                                      format_float64, interpolate, is_number, linspace_angles, make_recording,
                                      motion_from_poses, parse_float, read_input_bytes)
-from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, SILENCE_FACTOR, carmen_guess_angles,
-                                            clock_period_from_motion, find_no_return, odometry_silences,
-                                            repair_stamps, scan_geometry, unobserved_motion)
+from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
+                                            clock_period_from_motion, find_no_return, odometry_staleness,
+                                            repair_stamps, scan_geometry, unobserved_motion, usual_period)
 from magslam_warp.recording import Recording, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
@@ -545,17 +545,18 @@ class _CarmenParser:
         odom_t = np.array([r[0] for r in self.odom])
         if np.unique(odom_t).size * 2 < odom_t.size:
             return None, None
-        silences = odometry_silences(time, odom_t)
+        staleness = odometry_staleness(time, odom_t)
+        period = usual_period(odom_t)
         (v_name, v_max), (w_name, w_max) = self._velocity_limits()
-        bound = unobserved_motion(silences, v_max, w_max)
-        gaps = np.flatnonzero(bound[:, 1] > 0)
-        if not gaps.size:
+        bound = unobserved_motion(staleness, period, v_max, w_max)
+        stale = np.flatnonzero(staleness > STALE_FACTOR * period) if period > 0 else np.zeros(0, int)
+        if not stale.size:
             return bound, None
-        worst = int(gaps[np.argmax(silences[gaps])])
-        return bound, (f"{gaps.size} step(s) (first {int(gaps[0])}) without odometry for more than {SILENCE_FACTOR:g} "
-                       f"times the usual {np.median(silences[1:]):.3g} s, up to {silences[worst]:.3g} s at step "
-                       f"{worst}: the robot may have moved up to {bound[worst, 0]:.3g} m and turned "
-                       f"{bound[worst, 1]:.3g} rad unseen (limits {v_max:g} m/s, {v_name}; {w_max:g} rad/s, {w_name})")
+        worst = int(stale[np.argmax(staleness[stale])])
+        return bound, (f"{stale.size} scan(s) (first {int(stale[0])}) with odometry older than {STALE_FACTOR:g} "
+                       f"periods of the ODOM stream ({period:.3g} s), up to {staleness[worst]:.3g} s at scan {worst}: "
+                       f"the moves into it and the next may be off by up to {bound[worst, 0]:.3g} m and "
+                       f"{bound[worst, 1]:.3g} rad (limits {v_max:g} m/s, {v_name}; {w_max:g} rad/s, {w_name})")
 
     def _build(self) -> Recording:
         rows = np.array(self.scan_rows, dtype=np.float64)

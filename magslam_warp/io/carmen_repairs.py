@@ -212,54 +212,51 @@ def clock_period_from_motion(poses: np.ndarray, max_speed: float, max_turn_rate:
     return float(np.percentile(need, CLOCK_QUANTILE)) if need.size else 1.0
 
 
-SILENCE_FACTOR = 2.0
-"""A step's odometry silence counts as a gap when it is more than this many times the log's usual
-one (the median over its steps): an odometry stream that misses one message in a step stays below."""
+
+STALE_FACTOR = 2.0
+"""A scan's odometry is stale when its last ODOM message is older than this many of the stream's
+usual periods (its median interval): a stream that drops one message stays below."""
 
 
-def odometry_silences(scan_times: np.ndarray, odom_times: np.ndarray) -> np.ndarray:
-    """Per step, the longest time [s] the odometry said nothing about the move into it.
-
-    The move into step ``i`` is the odometry between scans ``i - 1`` and ``i``: it starts at the
-    last ODOM message at or before scan ``i - 1`` (where the odometry was last seen) and ends at
-    scan ``i``; the silence is the longest interval of that span with no ODOM message in it.
-    Step 0 (no move) and a log without ODOM messages give 0.
+def odometry_staleness(scan_times: np.ndarray, odom_times: np.ndarray) -> np.ndarray:
+    """Per scan, how old [s] the newest ODOM message at or before it is (0 with none before it).
 
     Args:
-        scan_times: Scan times [s], non-decreasing, shape (steps,).
+        scan_times: Scan times [s], shape (steps,).
         odom_times: ODOM message times [s], any order.
     """
     scan_times = np.asarray(scan_times, np.float64)
-    out = np.zeros(scan_times.size)
     odom = np.sort(np.asarray(odom_times, np.float64))
     if odom.size == 0:
-        return out
-    for i in range(1, scan_times.size):
-        a, b = scan_times[i - 1], scan_times[i]
-        k = int(np.searchsorted(odom, a, side="right"))      # odom[:k] <= a
-        start = odom[k - 1] if k > 0 else a
-        inside = odom[k:int(np.searchsorted(odom, b, side="right"))]
-        points = np.concatenate([[start], inside, [b]])
-        out[i] = float(np.max(np.diff(points)))
-    return out
+        return np.zeros(scan_times.size)
+    k = np.searchsorted(odom, scan_times, side="right")      # odom[:k] <= the scan's time
+    return np.where(k > 0, scan_times - odom[np.maximum(k - 1, 0)], 0.0)
 
 
-def unobserved_motion(silences: np.ndarray, max_speed: float, max_turn_rate: float) -> np.ndarray:
+def usual_period(odom_times: np.ndarray) -> float:
+    """The ODOM stream's usual period [s]: the median of its positive intervals (0 with none)."""
+    steps = np.diff(np.sort(np.asarray(odom_times, np.float64)))
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if steps.size else 0.0
+
+
+def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, max_turn_rate: float) -> np.ndarray:
     """How far [m] and how much [rad] the robot may have moved unseen in each step, (steps, 2) float32.
 
-    A silence longer than :data:`SILENCE_FACTOR` times the log's usual one (the median over steps
-    after the first) is a gap in the odometry: beyond the usual silence the robot may have moved at
-    up to its velocity limits without the odometry seeing it (a stream that stops while the laser
-    goes on, or a counter that lost a turn, look the same). Elsewhere 0.
+    A scan whose odometry is older than :data:`STALE_FACTOR` usual periods (the stream stopped
+    while the laser went on) carries the robot's odometry pose of that older time: the move into
+    its step misses whatever the robot did since, and the move into the next step may bring it in
+    late (a cumulative counter that resumes) or never (one that lost it; both look the same). So
+    step ``i`` may be off by what the robot can do, at its velocity limits, in the stale time of
+    scan ``i`` plus that of scan ``i - 1``. Elsewhere 0: ordinary latency, within a period or two,
+    is the motion model's to cover.
     """
-    silences = np.asarray(silences, np.float64)
-    out = np.zeros((silences.size, 2), np.float32)
-    if silences.size < 3:
-        return out
-    usual = float(np.median(silences[1:]))
-    gap = silences > SILENCE_FACTOR * usual
-    gap[0] = False
-    extra = np.where(gap, silences - usual, 0.0)
-    out[:, 0] = extra * max_speed
-    out[:, 1] = extra * max_turn_rate
+    staleness = np.asarray(staleness, np.float64)
+    stale = np.where((period > 0) & (staleness > STALE_FACTOR * period), staleness, 0.0)
+    unseen = stale.copy()
+    unseen[1:] += stale[:-1]
+    unseen[0] = 0.0
+    out = np.zeros((staleness.size, 2), np.float32)
+    out[:, 0] = unseen * max_speed
+    out[:, 1] = unseen * max_turn_rate
     return out
