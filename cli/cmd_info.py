@@ -44,6 +44,8 @@ def _text(summary: dict, path: str) -> str:
         side = "ahead of" if s["laser_offset_m"] > 0 else "behind"
         rows.append(("laser offset", f"{abs(s['laser_offset_m']):g} m {side} the robot centre (rays are cast from "
                                      "the centre)"))
+    if s.get("odometry_gaps"):
+        rows.append(("odometry gaps", s["odometry_gaps"]))
     for k, line in enumerate(s.get("repairs") or []):
         rows.append(("repaired" if k == 0 else "", line))
     width = max(len(k) for k, _ in rows)

@@ -7,6 +7,7 @@ import pytest
 
 from io_fixtures import make_recording
 from magslam_warp.errors import MagslamError
+from magslam_warp.io import dropped_fields, summarize
 from magslam_warp.io.carmen import read_carmen, write_carmen
 from magslam_warp.io.carmen_repairs import STALE_FACTOR, odometry_staleness, unobserved_motion, usual_period
 from magslam_warp.recording import Recording
@@ -91,3 +92,12 @@ def test_recording_keeps_unobserved_motion_through_select_and_refuses_bad_values
         worse[2, 1] = bad
         with pytest.raises(MagslamError, match="unobserved_motion .* at step 2"):
             Recording(**{**rec.__dict__, "unobserved_motion": worse})
+
+
+def test_info_reports_the_gaps_and_no_writer_claims_to_keep_them(tmp_path):
+    rec = read_carmen(stalled_log(tmp_path))
+    assert summarize(rec, format="carmen")["odometry_gaps"] == rec.metadata["odometry_gaps"]
+    for fmt in ("text", "mcap", "carmen"):
+        assert "odometry gaps" in dropped_fields(rec, fmt)
+    plain = Recording(**{**rec.__dict__, "unobserved_motion": None})
+    assert "odometry gaps" not in dropped_fields(plain, "carmen")

@@ -167,7 +167,9 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
 
     MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
     read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
-    carries a laser offset.
+    carries a laser offset. No writer carries odometry gaps (``Recording.unobserved_motion``, what
+    the CARMEN reader infers from a stream of ODOM messages that stops): the CARMEN writer puts one
+    ODOM at each scan, which reads back as odometry without gaps.
     """
     fmt = _check_format(format)
     lost = []
@@ -180,6 +182,8 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
             lost.append("compass")
         if recording.step_count and recording.control[0, 0] != 0:
             lost.append("dt[0]")
+    if recording.unobserved_motion.any():
+        lost.append("odometry gaps")
     return lost
 
 

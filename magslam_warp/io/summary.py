@@ -16,7 +16,8 @@ def summarize(recording: Recording, *, format: str | None = None) -> dict:
     ``hijacks`` (count), ``hijack_steps`` (list), ``segments``, ``path_length_m``, ``path_source``
     ("poses" or "dead reckoning"), ``extent_m`` ({x_min, x_max, y_min, y_max}), ``metadata``, and
     what the reader found or repaired: ``repairs`` (list of lines), ``time_source``,
-    ``no_return_source``, ``pose_source`` (None where the reader says nothing) and ``laser_offset_m``.
+    ``no_return_source``, ``pose_source``, ``odometry_gaps`` (None where the reader says nothing)
+    and ``laser_offset_m``.
     """
     rec = recording
     if rec.pose is not None and np.any(np.isfinite(rec.pose[:, :2]).all(axis=1)):
@@ -59,6 +60,7 @@ def summarize(recording: Recording, *, format: str | None = None) -> dict:
         "time_source": _TIME_SOURCES.get(rec.metadata.get("time_repair", ""), None),
         "no_return_source": rec.metadata.get("no_return_source"),
         "pose_source": rec.metadata.get("pose_source"),
+        "odometry_gaps": rec.metadata.get("odometry_gaps"),
         "laser_offset_m": rec.laser_offset,
     }
 
