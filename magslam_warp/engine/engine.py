@@ -11,8 +11,11 @@ One entry, per run:
   1. begin: flags (active, hijack reset, scored terms); a hijack resets the particles
      uniformly over the observed-free cells, yaw within the compass band (kernels.hijack), and
      starts K relocalisation entries (softer laser, rougher motion: see FilterConfig);
-  2. motion (skipped on the reset entry); 3. laser score (ray cast fused with the beam score)
-     and magnetic likelihood; 4. combine + normalise (ESS); 5. estimate (weighted mean, spread);
+  2. motion (skipped on the reset entry); with the scan-matched proposal, where the recording's
+     odometry fell silent (``Recording.unobserved_motion``), a correlative search over the window
+     it leaves open moves the cloud (kernels.gapsearch), then each particle's hill climb
+     (kernels.scanmatch); 3. laser score (ray cast fused with the beam score, or the matched
+     likelihood) and magnetic likelihood; 4. combine + normalise (ESS); 5. estimate (weighted mean, spread);
   6. decide (relocalisation countdown, n_out, mapping, resampling); 7. prefix sum, sample,
      commit; 8. map update from the estimate (occupancy, then magnetic accumulate + local
      fill) unless relocalising; 9. record; 10. advance the entry counter.
