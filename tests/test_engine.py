@@ -305,3 +305,24 @@ def test_progress_counts_run_entries_up_to_the_total_across_chunks(hijacked):
     done = [d for d, _ in seen]
     assert {t for _, t in seen} == {150}
     assert done == sorted(done) and done[-1] == 150 and done[0] > 0
+
+
+@pytest.mark.parametrize("design", [dict(), dict(map_design="particle", motion_model="odometry", particle_count=8,
+                                                  hijack_particle_count=64, resample_ess_ratio=0.5),
+                                    dict(map_design="particle", proposal="scanmatch", motion_model="odometry",
+                                         particle_count=8, hijack_particle_count=64)])
+def test_the_cpu_graph_replays_the_uncaptured_step_bit_for_bit(hijacked, design):
+    """On the CPU the step is captured too (Warp's recorded launches): with forks, snapshots, a
+    hijack and both map designs, every result equals the uncaptured step's."""
+    config = CONFIG.replace(**design)
+    flags = hijacked.hijack.copy()
+    flags[20] = True
+    specs = [RunSpec(seed=4, mode="mag"), RunSpec(seed=3, mode="laser+mag"),
+             RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=1, fork_at=20),
+             RunSpec(seed=5, mode="laser")]
+    engine = Engine(hijacked, config, specs, device="cpu", snapshot_iterations=SNAPS, keep_maps=True)
+    assert engine._graphs is not None            # the captured path is the one under test
+    captured = engine.run()
+    plain_step = run(hijacked, specs, config.replace(graph=False), keep_maps=True)
+    for a, b in zip(captured, plain_step):
+        assert_same(a, b)

@@ -200,7 +200,9 @@ class FilterConfig:
             a square around the start that reaches odometry's farthest point plus
             max(grid_margin, ratio x distance travelled), plus the ray-cast range.
         grid_max_cells: Largest occupancy grid per run [cells] (default 16,000,000).
-        graph: Capture the step as a CUDA graph on CUDA devices (default True; ignored on CPU).
+        graph: Capture the step once and replay it (default True): a CUDA graph on CUDA devices,
+            Warp's CPU graph (recorded launches replayed in C++) on the CPU; the results are the
+            same either way, only the launch overhead differs.
     """
 
     particle_count: int = 200

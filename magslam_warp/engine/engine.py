@@ -1,8 +1,9 @@
 """Engine: one batch of filter runs on one device, advanced one schedule entry per step.
 
 ``Engine.__init__`` allocates every array; ``Engine.step`` is a fixed sequence of named launch
-wrappers that read the entry index from a device counter, so on CUDA the sequence is captured
-once as two CUDA graphs (the hijack prologue and the main step) and replayed. The host only
+wrappers that read the entry index from a device counter, so the sequence is captured once as
+two graphs (the hijack prologue and the main step: CUDA graphs on the GPU, Warp's recorded
+launches on the CPU) and replayed. The host only
 adds work it knows statically from the specs: fork copies at a fork's entry and particle
 snapshots at the snapshot entries after each hijack. Results stay on the device until
 :meth:`Engine.results` copies them back once.
@@ -178,8 +179,12 @@ class Engine:
                                                  history=self.per_particle)
         if fixed_maps is not None:
             self._start_on_fixed_maps()
+        # The step is captured on both devices: a CUDA graph on the GPU, and on the CPU Warp's
+        # recorded launch list (Warp >= 1.13), replayed in C++ without packing every launch's
+        # arguments in Python again (an eighth of a CPU sweep's time). Same kernels in the same
+        # order on the same arrays: the results are bit-identical to the uncaptured step.
         self._graphs = None
-        if self.device.is_cuda and config.graph:
+        if config.graph:
             self._graphs = (self._capture(self._prologue), self._capture(self._main))
 
     # --- set-up --------------------------------------------------------------------------
