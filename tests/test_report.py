@@ -332,6 +332,37 @@ def test_shared_plot_functions():
         plot_mag_along_path(ax3, np.arange(3), np.arange(4), "bad")
 
 
+def _rendered(logodds, grid, view, *, cut: bool) -> np.ndarray:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(3.0, 2.0), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    plot_occupancy(ax, logodds, grid, view=view if cut else None)
+    ax.set_xlim(view[0], view[1])
+    ax.set_ylim(view[2], view[3])
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba()).copy()
+
+
+@pytest.mark.parametrize("view", [(2.05, 9.3, -1.4, 1.55), (-3.0, 25.0, -5.0, 5.0), (0.0, 0.35, -0.2, 0.1)])
+def test_a_map_drawn_for_a_view_shows_the_same_pixels_from_the_cells_in_view(view):
+    """plot_occupancy(view=...) cuts the image to the cells the view shows (plus one on every
+    side): the picture inside Axes limited to that view is the same, pixel for pixel."""
+    from magslam_warp.report.plots import crop_to_view
+
+    grid = SimpleNamespace(origin_x=-1.0, origin_y=-2.0, cell_size=0.1)
+    lo = hallway_map() + np.random.default_rng(1).normal(0.0, 2.0, hallway_map().shape)
+    np.testing.assert_array_equal(_rendered(lo, grid, view, cut=True), _rendered(lo, grid, view, cut=False))
+    rows, cols, extent = crop_to_view(lo.shape, grid, view)
+    assert extent[0] <= view[0] or cols.start == 0
+    assert extent[1] >= view[1] or cols.stop == lo.shape[1]
+    assert extent[2] <= view[2] or rows.start == 0
+    assert extent[3] >= view[3] or rows.stop == lo.shape[0]
+    assert (rows.stop - rows.start) * 0.1 <= view[3] - view[2] + 0.4 + 1e-9
+    assert crop_to_view(lo.shape, grid, None)[:2] == (slice(0, lo.shape[0]), slice(0, lo.shape[1]))
+
+
 # --- CLI ---------------------------------------------------------------------------------------
 def test_cli_report(store_dir, tmp_path):
     from typer.testing import CliRunner

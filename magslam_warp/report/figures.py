@@ -254,7 +254,7 @@ def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
             ax = axes[r, c]
             bg = fd.occupancy_at_hijack if fd.occupancy_at_hijack is not None else fd.occupancy
             plots.plot_particles(ax, bg, fd.grid, fd.snapshots[it], truth_pose=fd.truth_poses.get(it),
-                                 estimate=fd.estimates.get(it), seed=r, legend=False, show_spread=True,
+                                 estimate=fd.estimates.get(it), seed=r, legend=False, show_spread=True, view=view,
                                  title=f"{panel_letter(r * ncol + c)} {plots.mode_label(mode)}, iteration {it}")
             if view:
                 ax.set_xlim(view[0], view[1])
@@ -307,7 +307,7 @@ def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
         plots.plot_occupancy(ax, fd.occupancy, fd.grid, trajectory=_break_at(fd.trajectory, fd.hijack_entry),
                              reference=_break_at(fd.reference, fd.hijack_entry),
                              title=f"{panel_letter(i)} {plots.mode_label(mode)}" + (f" ({outcome})" if outcome else ""),
-                             legend=False)
+                             legend=False, view=view)
         if fd.reference is not None and fd.hijack_entry is not None and 0 <= fd.hijack_entry < len(fd.reference):
             p = fd.reference[fd.hijack_entry]
             ax.plot(p[0], p[1], marker="v", ms=6, color=plots.OKABE_ITO["orange"], mec="black", mew=0.6,

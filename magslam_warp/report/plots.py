@@ -78,6 +78,36 @@ def occupancy_image(logodds: np.ndarray) -> np.ndarray:
     return img
 
 
+def crop_to_view(shape: tuple[int, int], grid, view) -> tuple[slice, slice, tuple[float, float, float, float]]:
+    """The rows and columns of an (H, W) grid that a view (xmin, xmax, ymin, ymax) [m] shows, and
+    their ``imshow`` extent.
+
+    One more cell is kept on every side, so the cut image covers the view as the whole one does;
+    an Axes limited to the view draws the same picture from far fewer cells (a 1568 x 1568 grid
+    of which a hallway shows 2 %).
+
+    Args:
+        shape: (H, W) of the grid.
+        grid: Object with ``origin_x``, ``origin_y``, ``cell_size`` [m].
+        view: (xmin, xmax, ymin, ymax) [m], or None for the whole grid.
+
+    Returns:
+        (row slice, column slice, extent of those cells).
+    """
+    h, w = int(shape[0]), int(shape[1])
+    ox, oy, cs = float(grid.origin_x), float(grid.origin_y), float(grid.cell_size)
+    rows, cols = slice(0, h), slice(0, w)
+    if view is not None and all(np.isfinite(v) for v in view):
+        c0 = min(w, max(0, int(np.floor((view[0] - ox) / cs)) - 1))
+        c1 = max(c0, min(w, int(np.ceil((view[1] - ox) / cs)) + 1))
+        r0 = min(h, max(0, int(np.floor((view[2] - oy) / cs)) - 1))
+        r1 = max(r0, min(h, int(np.ceil((view[3] - oy) / cs)) + 1))
+        if c1 > c0 and r1 > r0:
+            rows, cols = slice(r0, r1), slice(c0, c1)
+    extent = (ox + cols.start * cs, ox + cols.stop * cs, oy + rows.start * cs, oy + rows.stop * cs)
+    return rows, cols, extent
+
+
 def _xy(points) -> np.ndarray:
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] < 2:
@@ -119,7 +149,8 @@ def known_extent(logodds: np.ndarray, grid, *, margin_m: float = 1.0, points: Se
 
 
 def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | None = None,
-                   reference: np.ndarray | None = None, title: str | None = None, legend: bool = True):
+                   reference: np.ndarray | None = None, title: str | None = None, legend: bool = True,
+                   view: tuple[float, float, float, float] | None = None):
     """Draw a log-odds occupancy map with optional estimated and reference trajectories.
 
     Args:
@@ -131,6 +162,8 @@ def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | No
         reference: Reference / ground-truth poses in the same frame, shape (n, 2|3).
         title: Axes title.
         legend: Draw a legend of the trajectories.
+        view: (xmin, xmax, ymin, ymax) [m] the caller limits the Axes to: only the cells it
+            shows are drawn (:func:`crop_to_view`); None draws the whole grid.
 
     Returns:
         The Axes.
@@ -138,8 +171,9 @@ def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | No
     lo = np.asarray(logodds)
     if lo.ndim != 2:
         raise ValueError(f"logodds must be (H, W), got shape {lo.shape}")
-    ax.imshow(occupancy_image(lo), cmap="gray", vmin=0.0, vmax=1.0, origin="lower",
-              extent=grid_extent(lo.shape, grid), interpolation="nearest")
+    rows, cols, extent = crop_to_view(lo.shape, grid, view)
+    ax.imshow(occupancy_image(lo[rows, cols]), cmap="gray", vmin=0.0, vmax=1.0, origin="lower",
+              extent=extent, interpolation="nearest")
     handles = False
     if reference is not None and len(reference):
         ref = _xy(reference)
@@ -162,7 +196,8 @@ def plot_occupancy(ax, logodds: np.ndarray, grid, *, trajectory: np.ndarray | No
 def plot_particles(ax, logodds: np.ndarray, grid, particles: np.ndarray, *,
                    truth_pose: np.ndarray | None = None, estimate: np.ndarray | None = None,
                    title: str | None = None, color: str = PARTICLE_COLOR, max_points: int = 5000,
-                   seed: int = 0, legend: bool = True, marker_size: float = 2.0, show_spread: bool = False):
+                   seed: int = 0, legend: bool = True, marker_size: float = 2.0, show_spread: bool = False,
+                   view: tuple[float, float, float, float] | None = None):
     """Draw particles over the occupancy map (the paper's Fig. 6 panel).
 
     Args:
@@ -181,11 +216,12 @@ def plot_particles(ax, logodds: np.ndarray, grid, particles: np.ndarray, *,
         marker_size: Particle marker area [pt^2].
         show_spread: Write the RMS distance of the drawn particles from their mean [m] in a corner
             (a cloud collapsed to one spot is otherwise a single dot).
+        view: The part of the map the caller will show (see :func:`plot_occupancy`).
 
     Returns:
         The Axes.
     """
-    plot_occupancy(ax, logodds, grid, title=title, legend=False)
+    plot_occupancy(ax, logodds, grid, title=title, legend=False, view=view)
     pts = _xy(particles) if len(particles) else np.zeros((0, 2))
     if len(pts) > max_points:
         pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
