@@ -309,6 +309,30 @@ def test_make_figures_with_given_recordings(tmp_path):
     assert notes == ["particle and final-map figures skipped: no figure data (figdata/*.npz)"]
 
 
+def test_figures_drawn_in_parallel_processes_are_the_files_drawn_in_turn(tmp_path, monkeypatch):
+    """make_figures forks one process per figure job: the same figures, notes and PNG bytes as in
+    this process; a bad MAGSLAM_REPORT_WORKERS is a clear error."""
+    from magslam_warp.report.figures import FIGURE_WORKERS_ENV, figure_workers
+
+    store = load_store(write_fake_store(tmp_path / "s"))
+    rec, _ = _revisiting_recording()
+    out = {}
+    for workers in (1, 3):
+        out[workers] = make_figures(store, summarize(store), tmp_path / f"f{workers}", recordings={"loop": rec},
+                                    workers=workers)
+    (figs1, notes1), (figs3, notes3) = out[1], out[3]
+    assert [f.name for f in figs1] == [f.name for f in figs3] and notes1 == notes3
+    assert len(figs1) == 6
+    for a, b in zip(figs1, figs3):
+        assert a.png.read_bytes() == b.png.read_bytes()
+        assert a.png.parent == tmp_path / "f1" and b.png.parent == tmp_path / "f3"
+    monkeypatch.setenv(FIGURE_WORKERS_ENV, "2")
+    assert figure_workers(6) == 2 and figure_workers(1) == 1
+    monkeypatch.setenv(FIGURE_WORKERS_ENV, "two")
+    with pytest.raises(MagslamError, match=FIGURE_WORKERS_ENV):
+        figure_workers(6)
+
+
 def test_shared_plot_functions():
     grid = SimpleNamespace(origin_x=-1.0, origin_y=-2.0, cell_size=0.1)
     lo = hallway_map()

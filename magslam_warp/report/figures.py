@@ -12,6 +12,8 @@ note saying why, never drawn empty.
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
 import string
 from collections import defaultdict
 from dataclasses import dataclass
@@ -22,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from magslam_warp.atomic import atomic_savefig
+from magslam_warp.errors import MagslamError
 from magslam_warp.modes import PAPER_MODES
 from magslam_warp.report import plots, stats
 from magslam_warp.report.load import FigData, Store, load_curve, load_figdata, load_store_recordings
@@ -374,9 +377,60 @@ def path_lengths(recordings: dict) -> dict[str, float]:
     return out
 
 
-def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | None = None
-                 ) -> tuple[list[FigureInfo], list[str]]:
+FIGURE_WORKERS_ENV = "MAGSLAM_REPORT_WORKERS"
+"""Environment variable: most processes that draw the report's figures (default: one per CPU core
+this process may use, at most one per figure; 1 draws them in this process)."""
+
+_JOBS: list = []
+"""The figure jobs of the :func:`make_figures` call in progress (read by forked workers)."""
+
+
+def _run_job(i: int):
+    return _JOBS[i]()
+
+
+def figure_workers(jobs: int) -> int:
+    """Processes for ``jobs`` figure jobs: :data:`FIGURE_WORKERS_ENV`, else the usable CPU cores,
+    at most ``jobs``; 1 where processes cannot be forked (the figures are then drawn in turn)."""
+    if "fork" not in mp.get_all_start_methods():
+        return 1
+    text = os.environ.get(FIGURE_WORKERS_ENV, "").strip()
+    if text:
+        try:
+            wanted = int(text)
+        except ValueError:
+            raise MagslamError(f"{FIGURE_WORKERS_ENV}={text!r}: expected a whole number of processes") from None
+    else:
+        try:
+            wanted = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            wanted = os.cpu_count() or 1
+    return max(1, min(int(wanted), jobs))
+
+
+def _run_jobs(jobs: list, workers: int, order: list[int]) -> list:
+    """Results of ``jobs`` (callables), in job order; with ``workers`` > 1 in forked processes,
+    started in ``order`` (the dearest first, so that no process is left with two big ones)."""
+    global _JOBS
+    if workers <= 1 or len(jobs) <= 1:
+        return [job() for job in jobs]
+    _JOBS = jobs
+    try:
+        # fork: a worker inherits the loaded store, the figure data and the rc settings, and
+        # never imports, pickles or touches a device; it only draws and writes its files.
+        with mp.get_context("fork").Pool(workers) as pool:
+            pending = {i: pool.apply_async(_run_job, (i,)) for i in order}
+            return [pending[i].get() for i in range(len(jobs))]
+    finally:
+        _JOBS = []
+
+
+def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | None = None,
+                 workers: int | None = None) -> tuple[list[FigureInfo], list[str]]:
     """Draw and write every figure the store has data for.
+
+    The figures are independent, so they are drawn in parallel processes (forked, one per core
+    by default, :func:`figure_workers`); each is the same file however it was drawn.
 
     Args:
         store: The loaded store.
@@ -384,39 +438,52 @@ def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | N
         folder: Output folder for ``<name>.png`` / ``<name>.pdf``.
         recordings: name -> Recording for the path lengths and the magnetic-profile figure; None
             loads the store's recordings (:func:`magslam_warp.report.load.load_store_recordings`).
+        workers: Processes drawing the figures (default :func:`figure_workers`; 1: this process).
 
     Returns:
         (written figures in report order, notes on skipped figures).
     """
     folder = Path(folder)
-    figs: list[FigureInfo] = []
     notes: list[str] = []
     rec_notes: list[str] = []
     if recordings is None:
         recordings, rec_notes = load_store_recordings(store)
         notes += rec_notes
     dup = set(summary.setup.get("same_data") or {})
-    with paper_style():
-        if (f := fig_success_by_hijack(summary, folder, path_lengths(recordings))) is not None:
-            figs.append(f)
+    items, fd_notes = load_figdata(store)
+    pair = _figdata_pair(items, dup)
+
+    # each job returns (figures, notes); figures and notes keep the order of the jobs
+    def success():
+        f = fig_success_by_hijack(summary, folder, path_lengths(recordings))
+        return [f] if f else [], []
+
+    def errors():
         f, note = fig_error_curves(store, summary, folder)
-        figs += [f] if f else []
-        notes += [note] if note else []
-        if (f := fig_survival(summary, folder)) is not None:
-            figs.append(f)
-        items, fd_notes = load_figdata(store)
-        notes += fd_notes
-        pair = _figdata_pair(items, dup)
+        return [f] if f else [], [note] if note else []
+
+    def survival():
+        f = fig_survival(summary, folder)
+        return [f] if f else [], []
+
+    def particles():
         if pair is None:
-            notes.append("particle and final-map figures skipped: no figure data (figdata/*.npz)")
-        else:
-            if (f := fig_particles(store, pair, folder)) is not None:
-                figs.append(f)
-            else:
-                notes.append("particle figure skipped: the figure data holds no particle snapshots")
-            figs.append(fig_final_maps(store, pair, folder))
+            return [], fd_notes + ["particle and final-map figures skipped: no figure data (figdata/*.npz)"]
+        f = fig_particles(store, pair, folder)
+        return ([f], fd_notes) if f else ([], fd_notes + ["particle figure skipped: the figure data holds no "
+                                                          "particle snapshots"])
+
+    def final_maps():
+        return ([fig_final_maps(store, pair, folder)] if pair is not None else []), []
+
+    def mag_passes():
         f, note = fig_mag_passes(recordings, folder, dup)
-        figs += [f] if f else []
-        if note and not rec_notes:
-            notes.append(note)
+        return [f] if f else [], [note] if note and not rec_notes else []
+
+    jobs = [success, errors, survival, particles, final_maps, mag_passes]
+    dearest_first = [3, 1, 4, 0, 5, 2]
+    with paper_style():
+        results = _run_jobs(jobs, figure_workers(len(jobs)) if workers is None else int(workers), dearest_first)
+    figs = [f for fs, _ in results for f in fs]
+    notes += [n for _, ns in results for n in ns]
     return figs, notes
