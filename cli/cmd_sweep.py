@@ -205,7 +205,7 @@ def sweep(
         say(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
     report = None
     if not no_report:
-        written = write_report(result.out_dir)
+        written = write_report(result.out_dir, recordings=result.recordings or None)
         report = getattr(written, "out_dir", written)
         say(f"report: {report}")
     if as_json:

@@ -106,3 +106,20 @@ def test_sweep_json_summary_on_stdout(recording_dir, tmp_path):
         assert row["evaluated"] == 1 and row["closed"] in (0, 1) and row["closure_rate"] == row["closed"]
     assert summary["viz"] == [] and summary["report"] is None
     assert "2/2 runs" in res.stderr                         # progress stays on stderr
+
+
+def test_the_sweeps_report_from_its_recordings_in_memory_is_the_report_command_s(recording_dir, tmp_path):
+    """The sweep hands the recordings it read to the report (no second read): the report it
+    writes is the one `magslam-warp report` writes from the files."""
+    out = tmp_path / "out"
+    args = [a if a != "2" else "1" for a in ARGS if a != "--no-report"]
+    res = CliRunner().invoke(app, ["sweep", str(recording_dir), *args, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    again = CliRunner().invoke(app, ["report", str(out), "--out", str(tmp_path / "again")])
+    assert again.exit_code == 0, again.output
+    files = sorted(p.relative_to(out / "report") for p in (out / "report").rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "again") for p in (tmp_path / "again").rglob("*") if p.is_file())
+    assert {"summary.json", "report.md", "runs.csv"} <= {str(f) for f in files}
+    for name in files:
+        if name.suffix != ".pdf":                           # a PDF carries its creation time
+            assert (out / "report" / name).read_bytes() == (tmp_path / "again" / name).read_bytes(), name

@@ -13,7 +13,7 @@ import datetime as _dt
 import os
 import platform
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -68,6 +68,8 @@ class SweepResult:
         new_runs: Records written by this call.
         skipped_runs: Planned runs that already had a record (resume).
         plans: The plan per recording.
+        recordings: name -> the recording as the sweep read it (the report takes them from
+            here instead of reading every file again).
     """
 
     out_dir: Path
@@ -75,6 +77,7 @@ class SweepResult:
     new_runs: int
     skipped_runs: int
     plans: list[RecordingPlan]
+    recordings: dict[str, Recording] = field(default_factory=dict)
 
     def summary(self) -> list[SummaryRow]:
         """One row per (recording, mode), in plan order."""
@@ -197,7 +200,7 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
             finished += 1
             if progress:
                 progress(len(done), total, tasks=(finished, len(tasks)))
-        return SweepResult(store.root, store.records, new, skipped, plans)
+        return SweepResult(store.root, store.records, new, skipped, plans, recordings)
     except BaseException:
         store.discard()     # a store this call made that got no record is removed again
         raise
