@@ -77,6 +77,22 @@ def test_replay_marks_first_hits_and_free_cells():
     assert rmap.endpoint_first_hit[rmap.scored].max() < NEVER
 
 
+def test_first_at_keeps_the_earliest_step_of_each_cell_against_a_loop():
+    from magslam_warp.sweep.solvable import _first_at
+
+    rng = np.random.default_rng(5)
+    out = np.full((7, 9), NEVER, np.int64)
+    out[3, 4] = 2                                         # an earlier chunk's step stays
+    idx = rng.integers(0, 63, 400)
+    steps = rng.integers(0, 50, 400)
+    expected = out.copy().reshape(-1)
+    for i, st in zip(idx, steps):
+        expected[i] = min(expected[i], st)
+    _first_at(out.shape, idx, steps, out)
+    np.testing.assert_array_equal(out.reshape(-1), expected)
+    assert out[3, 4] == 2
+
+
 def test_a_point_on_unmapped_ground_is_never_chosen():
     rec = out_and_back()
     gap = 20
