@@ -53,6 +53,29 @@ def test_two_cpu_workers_fill_the_store_of_an_in_process_sweep(in_process, tmp_p
     assert config["executor"] == {"kind": "local-processes", "workers": 2, "devices": ["cpu", "cpu"]}
 
 
+def _sweep_workers() -> list:
+    import multiprocessing as mp
+
+    return [p for p in mp.active_children() if p.name.startswith("magslam-sweep")]
+
+
+def test_workers_started_before_the_planning_are_used_then_stopped_or_stopped_on_an_error(tmp_path):
+    """run_sources starts the worker processes before it reads and plans (their start-up overlaps
+    it): the store is the in-process one, workers beyond the task count and all workers of a
+    sweep that fails before its first task are stopped; none is left."""
+    ex = ProcessExecutor(["cpu"] * 3, engine=FAKE_ENGINE, inject=None)
+    ex.start()
+    assert len(_sweep_workers()) == 3
+    one_task = dict(sources=SOURCES[:1], seeds=(0,), hijacks=1, batch_runs=100)
+    fake_sweep(tmp_path / "local", LocalExecutor(FAKE_ENGINE), **one_task)
+    fake_sweep(tmp_path / "workers", ex, **one_task)
+    assert_same_store(tmp_path / "local", tmp_path / "workers")
+    assert _sweep_workers() == []
+    with pytest.raises(MagslamError, match="no runs planned"):
+        fake_sweep(tmp_path / "none", ProcessExecutor(["cpu", "cpu"], engine=FAKE_ENGINE, inject=None), sources=[])
+    assert _sweep_workers() == []
+
+
 def test_report_does_not_depend_on_the_order_of_the_records(tmp_path):
     import shutil
 

@@ -29,7 +29,7 @@ from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.worker_task import (DEFAULT_MAX_RETRIES, RETRYABLE, execute, injection_from_env,
                                             task_label)
-from magslam_warp.warp_setup import quiet_warp
+from magslam_warp.warp_setup import init_warp, quiet_warp
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -38,6 +38,7 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NU
 def _worker_main(conn, device: str, engine: Any) -> None:
     """Serve tasks from ``conn`` until it sends None: ``(key, recording | None, task, inject)``."""
     quiet_warp()
+    init_warp()                                      # while the driver still plans (ProcessExecutor.start)
     cache: dict[str, Recording] = {}
     while True:
         try:
@@ -90,6 +91,30 @@ class ProcessExecutor:
         self.max_retries = int(max_retries)
         self.inject = injection_from_env() if inject == "env" else inject
         self.retries = 0                             # tasks re-run (for reports and tests)
+        self._early: list[_Slot] = []                # workers started by start(), not yet mapped
+
+    def start(self) -> None:
+        """Start every worker process now, before the tasks are known: a worker's start-up
+        (interpreter, imports, Warp) then overlaps the driver's reading and planning instead of
+        following it. :meth:`map` uses them (stopping any beyond its task count);
+        :meth:`close` stops those never used."""
+        if self._early:
+            return
+        slots = [_Slot(d) for d in self.devices]
+        try:
+            for slot in slots:
+                self._start(slot)
+        except BaseException:
+            for slot in slots:
+                self._stop(slot, kill=True)
+            raise
+        self._early = slots
+
+    def close(self) -> None:
+        """Stop the workers that :meth:`start` started and no :meth:`map` took."""
+        slots, self._early = self._early, []
+        for slot in slots:
+            self._stop(slot)
 
     def describe(self, config=None) -> dict:
         """What config.json records about the executor."""
@@ -143,7 +168,11 @@ class ProcessExecutor:
             return
         queue = collections.deque(range(len(tasks)))
         tries = [0] * len(tasks)
-        slots = [_Slot(d) for d in self.devices[:max(1, len(tasks))]]
+        early, self._early = self._early, []
+        keep = max(1, len(tasks))
+        for slot in early[keep:]:                    # more workers started than there are tasks
+            self._stop(slot)
+        slots = early[:keep] or [_Slot(d) for d in self.devices[:keep]]
         recordings: dict[str, Recording] = {}
 
         def send(slot: _Slot, i: int) -> None:
@@ -166,7 +195,8 @@ class ProcessExecutor:
 
         try:
             for slot in slots:
-                self._start(slot)
+                if slot.process is None:
+                    self._start(slot)
             while queue or any(s.busy is not None for s in slots):
                 for slot in slots:
                     if slot.busy is None and queue:

@@ -158,6 +158,18 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
     """:func:`run_sweep` for already discovered recordings."""
     load = load or default_loader
     executor = executor or LocalExecutor()
+    start = getattr(executor, "start", None)
+    if start is not None:                # worker processes start up while the recordings are read and planned
+        start()
+    try:
+        return _run_started(config, sources, resume, progress, executor, load)
+    finally:
+        close = getattr(executor, "close", None)
+        if close is not None:
+            close()
+
+
+def _run_started(config, sources, resume, progress, executor, load) -> SweepResult:
     recordings = {s.name: load(s) for s in sources}
     plans = [plan_recording(s, recordings[s.name], config) for s in sources]
     total = sum(len(p.run_ids) for p in plans)
