@@ -17,6 +17,7 @@
 #             with host transfers (pageable, pinned, pinned + CUDA graph) at 1e4, 2e5 and 1e6 queries, one CPU thread
 #   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles)
 #   particle  the 100-seed sweep with FilterConfig(map_design="particle") when the installed engine has it
+#   report    bench_report.py: `magslam-warp report` of the sweep part's store in a fresh process, 3 times (after sweep)
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -102,6 +103,10 @@ for part in "$@"; do
       done
       timeout 100 python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 3 --transfer-rays 0 \
         --methods dda,march,march-exit,interleave4,march-quad --append $B 2>&1 | tee -a $OUT/raycast.log
+      ;;
+    report)     # the report alone on the sweep part's 1400-record store, fresh processes (run after sweep)
+      timeout 200 python3 $R/benchmarks/bench_report.py /tmp/bauto/sweep-100 --seeds 100 --store /tmp/brep \
+        --repeat 3 --append $B 2>&1 | tee -a $OUT/report.log
       ;;
     step)
       timeout 300 python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
