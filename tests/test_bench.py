@@ -170,3 +170,24 @@ def test_bench_step_and_sweep_refuse_bad_arguments(tmp_path):
     assert result.exit_code == 2 and "missing" in result.output
     result = CliRunner().invoke(app, ["bench", "sweep", "--device", "cpu", "--jobs", "lunch"])
     assert result.exit_code == 2 and "lunch" in result.output
+
+
+def test_bench_report_replicates_a_store_to_more_seeds_with_the_reports_inputs(tmp_path):
+    """bench_report.replicate_store: every record copied to each new seed with its own run id and
+    curve file, the seeds in config.json widened; the result is a store the report reads."""
+    from magslam_warp.report import load_store, summarize
+    from report_fixtures import write_fake_store
+
+    rb = _load("bench_report")
+    source = write_fake_store(tmp_path / "src")
+    src = load_store(source)
+    n = rb.replicate_store(source, tmp_path / "big", seeds=7)
+    big = load_store(tmp_path / "big")
+    have = sorted({r["seed"] for r in src.records})
+    per_seed = {s: [r for r in src.records if r["seed"] == s] for s in have}
+    assert n == len(big.records) == sum(len(per_seed[have[s % len(have)]]) for s in range(7))
+    assert len({r["run_id"] for r in big.records}) == n and sorted({r["seed"] for r in big.records}) == list(range(7))
+    for r in big.records:
+        assert f":s{r['seed']}:" in r["run_id"] and (tmp_path / "big" / r["curve"]).is_file()
+    assert big.config["seeds"] == list(range(7))
+    assert summarize(big).setup["runs"] == n
