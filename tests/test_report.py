@@ -326,6 +326,15 @@ def test_figures_drawn_in_parallel_processes_are_the_files_drawn_in_turn(tmp_pat
     for a, b in zip(figs1, figs3):
         assert a.png.read_bytes() == b.png.read_bytes()
         assert a.png.parent == tmp_path / "f1" and b.png.parent == tmp_path / "f3"
+    from magslam_warp.report.figures import _run_jobs
+
+    assert _run_jobs([lambda k=k: k * k for k in range(5)], 2, [4, 3, 2, 1, 0]) == [0, 1, 4, 9, 16]
+
+    def broken():
+        raise MagslamError("figure data: bad")
+
+    with pytest.raises(MagslamError, match="figure data: bad"):
+        _run_jobs([lambda: 1, broken, lambda: 3], 2, [0, 1, 2])
     monkeypatch.setenv(FIGURE_WORKERS_ENV, "2")
     assert figure_workers(6) == 2 and figure_workers(1) == 1
     monkeypatch.setenv(FIGURE_WORKERS_ENV, "two")

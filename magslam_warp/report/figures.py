@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import multiprocessing.connection
 import os
 import string
 from collections import defaultdict
@@ -381,12 +382,14 @@ FIGURE_WORKERS_ENV = "MAGSLAM_REPORT_WORKERS"
 """Environment variable: most processes that draw the report's figures (default: one per CPU core
 this process may use, at most one per figure; 1 draws them in this process)."""
 
-_JOBS: list = []
-"""The figure jobs of the :func:`make_figures` call in progress (read by forked workers)."""
-
-
-def _run_job(i: int):
-    return _JOBS[i]()
+def _forked_job(job, conn) -> None:
+    """Run one figure job in a forked child and send ``("ok", result)`` or ``("error", exception)``."""
+    try:
+        conn.send(("ok", job()))
+    except BaseException as exc:                     # sent back whole: the parent raises it
+        conn.send(("error", exc))
+    finally:
+        conn.close()
 
 
 def figure_workers(jobs: int) -> int:
@@ -409,20 +412,49 @@ def figure_workers(jobs: int) -> int:
 
 
 def _run_jobs(jobs: list, workers: int, order: list[int]) -> list:
-    """Results of ``jobs`` (callables), in job order; with ``workers`` > 1 in forked processes,
-    started in ``order`` (the dearest first, so that no process is left with two big ones)."""
-    global _JOBS
+    """Results of ``jobs`` (callables), in job order; with ``workers`` > 1 each in a forked child
+    process, at most ``workers`` at a time, started in ``order`` (the dearest first, so that no
+    process is left with two big ones at the end).
+
+    A forked child inherits the loaded store, the figure data and the rc settings (nothing is
+    imported again or pickled on the way in) and never touches a device: it only draws and writes
+    its files, and sends back the small result. A job's exception is raised here.
+    """
     if workers <= 1 or len(jobs) <= 1:
         return [job() for job in jobs]
-    _JOBS = jobs
+    ctx = mp.get_context("fork")
+    results: dict[int, tuple] = {}
+    running: dict = {}                               # receiving end -> (job index, process)
+    waiting = list(order)
     try:
-        # fork: a worker inherits the loaded store, the figure data and the rc settings, and
-        # never imports, pickles or touches a device; it only draws and writes its files.
-        with mp.get_context("fork").Pool(workers) as pool:
-            pending = {i: pool.apply_async(_run_job, (i,)) for i in order}
-            return [pending[i].get() for i in range(len(jobs))]
+        while waiting or running:
+            while waiting and len(running) < workers:
+                i = waiting.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_forked_job, args=(jobs[i], send), daemon=True)
+                proc.start()
+                send.close()
+                running[recv] = (i, proc)
+            for recv in mp.connection.wait(list(running)):
+                i, proc = running.pop(recv)
+                try:
+                    results[i] = recv.recv()
+                except EOFError:                     # the child died before it could answer
+                    results[i] = ("error", RuntimeError(f"figure process {i} exited with code {proc.exitcode}"))
+                recv.close()
+                proc.join()
     finally:
-        _JOBS = []
+        for recv, (_, proc) in running.items():
+            proc.terminate()
+            proc.join()
+            recv.close()
+    out = []
+    for i in range(len(jobs)):
+        status, value = results[i]
+        if status == "error":
+            raise value
+        out.append(value)
+    return out
 
 
 def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | None = None,

@@ -170,6 +170,7 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
 
 
 def _run_started(config, sources, resume, progress, executor, load) -> SweepResult:
+    """:func:`run_sources` once the executor has started (its arguments, in order)."""
     recordings = {s.name: load(s) for s in sources}
     plans = [plan_recording(s, recordings[s.name], config) for s in sources]
     total = sum(len(p.run_ids) for p in plans)
