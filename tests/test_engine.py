@@ -326,3 +326,23 @@ def test_the_cpu_graph_replays_the_uncaptured_step_bit_for_bit(hijacked, design)
     plain_step = run(hijacked, specs, config.replace(graph=False), keep_maps=True)
     for a, b in zip(captured, plain_step):
         assert_same(a, b)
+
+
+def test_result_maps_are_the_runs_own_never_the_engines_memory(hijacked):
+    """Engine.results hands each run a view of one host copy of the batch's maps: it does not
+    share memory with the engine's state (on the CPU its arrays are host memory too), so an engine
+    that keeps going leaves earlier results as they were."""
+    specs = [RunSpec(seed=1, mode="laser+mag"), RunSpec(seed=2, mode="laser")]
+    engine = Engine(hijacked, CONFIG, specs, device="cpu", snapshot_iterations=SNAPS, keep_maps=True)
+    results = engine.run()
+    kept = [(r.occupancy.copy(), r.mag_map.copy()) for r in results]
+    state = engine.state.occupancy.numpy()
+    for r in results:
+        assert not np.shares_memory(r.occupancy, state)
+        assert not np.shares_memory(r.mag_map, engine.state.mag_sum.numpy())
+    engine.state.occupancy.fill_(7.0)
+    engine.state.mag_sum.fill_(7.0)
+    for r, (occ, mag) in zip(results, kept):
+        np.testing.assert_array_equal(r.occupancy, occ)
+        np.testing.assert_array_equal(r.mag_map, mag)
+    np.testing.assert_array_equal(results[0].occupancy, run(hijacked, specs[:1], keep_maps=True)[0].occupancy)

@@ -489,7 +489,9 @@ class Engine:
                 ess=ess[i, :t].astype(np.float64), spread=spread[i, :t].astype(np.float64),
                 relocalizing=reloc[i, :t].astype(bool),
                 snapshots={h: dict(sorted(v.items())) for h, v in sorted(snapshots.items())},
-                occupancy=None if occ is None else occ[i].copy(), mag_map=None if occ is None else mag[i].copy(),
+                # occ and mag are this call's own arrays (fancy-indexed and computed above), never the
+                # engine's memory: a run's map is a view of them, not a second host copy of every map
+                occupancy=None if occ is None else occ[i], mag_map=None if occ is None else mag[i],
                 grid=self.grid, mag_grid=self.mag_grid)
             if online is not None:
                 results[i].online_trajectory = online[i, :t].copy()

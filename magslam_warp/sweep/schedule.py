@@ -68,7 +68,9 @@ def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None) -> i
     Mirrors ``Engine.results`` with ``keep_maps``: the batch-wide copies it makes first (occupancy
     float32, magnetic sums and counts, per-entry logs, snapshots), then the run's own occupancy and
     magnetic map (float32), trajectory (float64 x 3), ESS and spread (float64) and relocalisation
-    flags, and its snapshots (float32 x 3 per particle slot).
+    flags, and its snapshots (float32 x 3 per particle slot). The run's maps are views of the
+    batch-wide copies since 2026-12-15; they are still counted, so the estimate is an upper bound
+    and the batch sizes (and with them the schedule) stay as they were.
     """
     from magslam_warp.engine import grids_for
     from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS
