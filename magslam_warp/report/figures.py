@@ -382,6 +382,7 @@ FIGURE_WORKERS_ENV = "MAGSLAM_REPORT_WORKERS"
 """Environment variable: most processes that draw the report's figures (default: one per CPU core
 this process may use, at most one per figure; 1 draws them in this process)."""
 
+
 def _forked_job(job, conn) -> None:
     """Run one figure job in a forked child and send ``("ok", result)`` or ``("error", exception)``."""
     try:
