@@ -191,3 +191,23 @@ def test_bench_report_replicates_a_store_to_more_seeds_with_the_reports_inputs(t
         assert f":s{r['seed']}:" in r["run_id"] and (tmp_path / "big" / r["curve"]).is_file()
     assert big.config["seeds"] == list(range(7))
     assert summarize(big).setup["runs"] == n
+
+
+def test_compare_stores_ignores_elapsed_s_only(tmp_path, capsys):
+    import json
+    import shutil
+
+    from report_fixtures import write_fake_store
+
+    cs = _load("compare_stores")
+    a = write_fake_store(tmp_path / "a")
+    shutil.copytree(a, tmp_path / "b")
+    runs = tmp_path / "b" / "runs.jsonl"
+    recs = [json.loads(line) for line in runs.read_text().splitlines()]
+    runs.write_text("".join(json.dumps(dict(r, elapsed_s=99.0)) + "\n" for r in reversed(recs)))
+    assert cs.main([str(a), str(tmp_path / "b")]) == 0
+    assert f"identical but elapsed_s: {len(recs)}" in capsys.readouterr().out
+    recs[0]["ate_m"] = 123.0
+    runs.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    assert cs.main([str(a), str(tmp_path / "b")]) == 1
+    assert recs[0]["run_id"] in capsys.readouterr().out
