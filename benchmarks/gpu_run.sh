@@ -22,6 +22,7 @@
 #   evalgpu   `eval` of every CARMEN log, 10 seeds, `--map particle` (issue 11's accuracy table on the GPU)
 #   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
 #             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
+#   report    bench_report.py: `magslam-warp report` of the sweep part's store in a fresh process, 3 times (after sweep)
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -118,6 +119,10 @@ for part in "$@"; do
       done
       timeout 100 python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 3 --transfer-rays 0 \
         --methods dda,march,march-exit,interleave4,march-quad --append $B 2>&1 | tee -a $OUT/raycast.log
+      ;;
+    report)     # the report alone on the sweep part's 1400-record store, fresh processes (run after sweep)
+      timeout 200 python3 $R/benchmarks/bench_report.py /tmp/bauto/sweep-100 --seeds 100 --store /tmp/brep \
+        --repeat 3 --append $B 2>&1 | tee -a $OUT/report.log
       ;;
     step)
       timeout 300 python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log

@@ -305,3 +305,44 @@ def test_progress_counts_run_entries_up_to_the_total_across_chunks(hijacked):
     done = [d for d, _ in seen]
     assert {t for _, t in seen} == {150}
     assert done == sorted(done) and done[-1] == 150 and done[0] > 0
+
+
+@pytest.mark.parametrize("design", [dict(), dict(map_design="particle", motion_model="odometry", particle_count=8,
+                                                  hijack_particle_count=64, resample_ess_ratio=0.5),
+                                    dict(map_design="particle", proposal="scanmatch", motion_model="odometry",
+                                         particle_count=8, hijack_particle_count=64)])
+def test_the_cpu_graph_replays_the_uncaptured_step_bit_for_bit(hijacked, design):
+    """On the CPU the step is captured too (Warp's recorded launches): with forks, snapshots, a
+    hijack and both map designs, every result equals the uncaptured step's."""
+    config = CONFIG.replace(**design)
+    flags = hijacked.hijack.copy()
+    flags[20] = True
+    specs = [RunSpec(seed=4, mode="mag"), RunSpec(seed=3, mode="laser+mag"),
+             RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=1, fork_at=20),
+             RunSpec(seed=5, mode="laser")]
+    engine = Engine(hijacked, config, specs, device="cpu", snapshot_iterations=SNAPS, keep_maps=True)
+    assert engine._graphs is not None            # the captured path is the one under test
+    captured = engine.run()
+    plain_step = run(hijacked, specs, config.replace(graph=False), keep_maps=True)
+    for a, b in zip(captured, plain_step):
+        assert_same(a, b)
+
+
+def test_result_maps_are_the_runs_own_never_the_engines_memory(hijacked):
+    """Engine.results hands each run a view of one host copy of the batch's maps: it does not
+    share memory with the engine's state (on the CPU its arrays are host memory too), so an engine
+    that keeps going leaves earlier results as they were."""
+    specs = [RunSpec(seed=1, mode="laser+mag"), RunSpec(seed=2, mode="laser")]
+    engine = Engine(hijacked, CONFIG, specs, device="cpu", snapshot_iterations=SNAPS, keep_maps=True)
+    results = engine.run()
+    kept = [(r.occupancy.copy(), r.mag_map.copy()) for r in results]
+    state = engine.state.occupancy.numpy()
+    for r in results:
+        assert not np.shares_memory(r.occupancy, state)
+        assert not np.shares_memory(r.mag_map, engine.state.mag_sum.numpy())
+    engine.state.occupancy.fill_(7.0)
+    engine.state.mag_sum.fill_(7.0)
+    for r, (occ, mag) in zip(results, kept):
+        np.testing.assert_array_equal(r.occupancy, occ)
+        np.testing.assert_array_equal(r.mag_map, mag)
+    np.testing.assert_array_equal(results[0].occupancy, run(hijacked, specs[:1], keep_maps=True)[0].occupancy)

@@ -309,6 +309,39 @@ def test_make_figures_with_given_recordings(tmp_path):
     assert notes == ["particle and final-map figures skipped: no figure data (figdata/*.npz)"]
 
 
+def test_figures_drawn_in_parallel_processes_are_the_files_drawn_in_turn(tmp_path, monkeypatch):
+    """make_figures forks one process per figure job: the same figures, notes and PNG bytes as in
+    this process; a bad MAGSLAM_REPORT_WORKERS is a clear error."""
+    from magslam_warp.report.figures import FIGURE_WORKERS_ENV, figure_workers
+
+    store = load_store(write_fake_store(tmp_path / "s"))
+    rec, _ = _revisiting_recording()
+    out = {}
+    for workers in (1, 3):
+        out[workers] = make_figures(store, summarize(store), tmp_path / f"f{workers}", recordings={"loop": rec},
+                                    workers=workers)
+    (figs1, notes1), (figs3, notes3) = out[1], out[3]
+    assert [f.name for f in figs1] == [f.name for f in figs3] and notes1 == notes3
+    assert len(figs1) == 6
+    for a, b in zip(figs1, figs3):
+        assert a.png.read_bytes() == b.png.read_bytes()
+        assert a.png.parent == tmp_path / "f1" and b.png.parent == tmp_path / "f3"
+    from magslam_warp.report.figures import _run_jobs
+
+    assert _run_jobs([lambda k=k: k * k for k in range(5)], 2, [4, 3, 2, 1, 0]) == [0, 1, 4, 9, 16]
+
+    def broken():
+        raise MagslamError("figure data: bad")
+
+    with pytest.raises(MagslamError, match="figure data: bad"):
+        _run_jobs([lambda: 1, broken, lambda: 3], 2, [0, 1, 2])
+    monkeypatch.setenv(FIGURE_WORKERS_ENV, "2")
+    assert figure_workers(6) == 2 and figure_workers(1) == 1
+    monkeypatch.setenv(FIGURE_WORKERS_ENV, "two")
+    with pytest.raises(MagslamError, match=FIGURE_WORKERS_ENV):
+        figure_workers(6)
+
+
 def test_shared_plot_functions():
     grid = SimpleNamespace(origin_x=-1.0, origin_y=-2.0, cell_size=0.1)
     lo = hallway_map()
@@ -330,6 +363,37 @@ def test_shared_plot_functions():
     assert "µT" in ax3.get_ylabel()
     with pytest.raises(ValueError):
         plot_mag_along_path(ax3, np.arange(3), np.arange(4), "bad")
+
+
+def _rendered(logodds, grid, view, *, cut: bool) -> np.ndarray:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(3.0, 2.0), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    plot_occupancy(ax, logodds, grid, view=view if cut else None)
+    ax.set_xlim(view[0], view[1])
+    ax.set_ylim(view[2], view[3])
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba()).copy()
+
+
+@pytest.mark.parametrize("view", [(2.05, 9.3, -1.4, 1.55), (-3.0, 25.0, -5.0, 5.0), (0.0, 0.35, -0.2, 0.1)])
+def test_a_map_drawn_for_a_view_shows_the_same_pixels_from_the_cells_in_view(view):
+    """plot_occupancy(view=...) cuts the image to the cells the view shows (plus one on every
+    side): the picture inside Axes limited to that view is the same, pixel for pixel."""
+    from magslam_warp.report.plots import crop_to_view
+
+    grid = SimpleNamespace(origin_x=-1.0, origin_y=-2.0, cell_size=0.1)
+    lo = hallway_map() + np.random.default_rng(1).normal(0.0, 2.0, hallway_map().shape)
+    np.testing.assert_array_equal(_rendered(lo, grid, view, cut=True), _rendered(lo, grid, view, cut=False))
+    rows, cols, extent = crop_to_view(lo.shape, grid, view)
+    assert extent[0] <= view[0] or cols.start == 0
+    assert extent[1] >= view[1] or cols.stop == lo.shape[1]
+    assert extent[2] <= view[2] or rows.start == 0
+    assert extent[3] >= view[3] or rows.stop == lo.shape[0]
+    assert (rows.stop - rows.start) * 0.1 <= view[3] - view[2] + 0.4 + 1e-9
+    assert crop_to_view(lo.shape, grid, None)[:2] == (slice(0, lo.shape[0]), slice(0, lo.shape[1]))
 
 
 # --- CLI ---------------------------------------------------------------------------------------

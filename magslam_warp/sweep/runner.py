@@ -13,7 +13,7 @@ import datetime as _dt
 import os
 import platform
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -69,6 +69,8 @@ class SweepResult:
         new_runs: Records written by this call.
         skipped_runs: Planned runs that already had a record (resume).
         plans: The plan per recording.
+        recordings: name -> the recording as the sweep read it (the report takes them from
+            here instead of reading every file again).
     """
 
     out_dir: Path
@@ -76,6 +78,7 @@ class SweepResult:
     new_runs: int
     skipped_runs: int
     plans: list[RecordingPlan]
+    recordings: dict[str, Recording] = field(default_factory=dict)
 
     def summary(self) -> list[SummaryRow]:
         """One row per (recording, mode), in plan order."""
@@ -157,6 +160,19 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
     """:func:`run_sweep` for already discovered recordings."""
     load = load or default_loader
     executor = executor or LocalExecutor()
+    start = getattr(executor, "start", None)
+    if start is not None:                # worker processes start up while the recordings are read and planned
+        start()
+    try:
+        return _run_started(config, sources, resume, progress, executor, load)
+    finally:
+        close = getattr(executor, "close", None)
+        if close is not None:
+            close()
+
+
+def _run_started(config, sources, resume, progress, executor, load) -> SweepResult:
+    """:func:`run_sources` once the executor has started (its arguments, in order)."""
     recordings = {s.name: load(s) for s in sources}
     plans = [plan_recording(s, recordings[s.name], config) for s in sources]
     total = sum(len(p.run_ids) for p in plans)
@@ -199,7 +215,7 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
             finished += 1
             if progress:
                 progress(len(done), total, tasks=(finished, len(tasks)))
-        return SweepResult(store.root, store.records, new, skipped, plans)
+        return SweepResult(store.root, store.records, new, skipped, plans, recordings)
     except BaseException:
         store.discard()     # a store this call made that got no record is removed again
         raise
