@@ -73,6 +73,7 @@ def process_gate_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=
 def decide_kernel(active: wp.array(dtype=wp.int32), process: wp.array(dtype=wp.int32),
                   ess: wp.array(dtype=wp.float32),
                   spread: wp.array(dtype=wp.float32), particle_count: int, resample_ess_ratio: float,
+                  reloc_resample_ess_ratio: float,
                   convergence_spread: float, convergence_left: int, n_active: wp.array(dtype=wp.int32),
                   reloc_left: wp.array(dtype=wp.int32), n_out: wp.array(dtype=wp.int32),
                   mapping: wp.array(dtype=wp.int32), resampling: wp.array(dtype=wp.int32),
@@ -87,7 +88,9 @@ def decide_kernel(active: wp.array(dtype=wp.int32), process: wp.array(dtype=wp.i
     n = n_active[run]
     m = n
     left = reloc_left[run]
+    ratio = resample_ess_ratio
     if left > 0:
+        ratio = reloc_resample_ess_ratio
         relocalizing[run] = 1
         mapping[run] = 0
         left = left - 1
@@ -101,7 +104,7 @@ def decide_kernel(active: wp.array(dtype=wp.int32), process: wp.array(dtype=wp.i
         mapping[run] = 1
     n_out[run] = m
     r = int(0)
-    if m != n or resample_ess_ratio >= 1.0 or ess[run] < resample_ess_ratio * float(n):
+    if m != n or ratio >= 1.0 or ess[run] < ratio * float(n):
         r = 1
     resampling[run] = r
 
@@ -154,18 +157,21 @@ def launch_process_gate(entry, active, reset, reloc_left, schedule, control, tra
 
 def launch_decide(active, process, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,
                   particle_count: int, resample_ess_ratio: float, convergence_spread: float,
-                  convergence_left: int = 2**30, device) -> None:
+                  convergence_left: int = 2**30, reloc_resample_ess_ratio: float | None = None, device) -> None:
     """After weighting: count down relocalisation, pick n_out, and decide mapping and resampling.
 
     A run that does not process this entry (``process`` 0, see :func:`launch_process_gate`)
     neither maps nor resamples, and keeps its particle count. A relocalising run does not map; on its last relocalisation entry (or when its spread falls
     below ``convergence_spread`` [m], if > 0, once at most ``convergence_left`` entries are left)
     it resamples down to ``particle_count``. A run
-    resamples when its count changes, when ``resample_ess_ratio >= 1`` (every entry, the paper)
-    or when ESS < ratio * n.
+    resamples when its count changes, when the ratio is >= 1 (every entry, the paper) or when
+    ESS < ratio * n; the ratio is ``reloc_resample_ess_ratio`` on relocalisation entries (None: the
+    same ``resample_ess_ratio``).
     """
+    reloc_ratio = resample_ess_ratio if reloc_resample_ess_ratio is None else reloc_resample_ess_ratio
     wp.launch(decide_kernel, dim=active.shape[0], device=device,
-              inputs=[active, process, ess, spread, int(particle_count), float(resample_ess_ratio), float(convergence_spread),
+              inputs=[active, process, ess, spread, int(particle_count), float(resample_ess_ratio),
+                      float(reloc_ratio), float(convergence_spread),
                       int(convergence_left), n_active, reloc_left, n_out, mapping, resampling, relocalizing])
 
 

@@ -157,8 +157,8 @@ def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.arr
                           entry: wp.array(dtype=wp.int32), mag_planar: wp.array(dtype=wp.float32),
                           mag_fill: wp.array3d(dtype=wp.float32), map_index: wp.array2d(dtype=wp.int32),
                           maps_per_run: int, geometry: GridGeometry,
-                          sigma: float, unknown_score: float,
-                          logw: wp.array2d(dtype=wp.float32)):
+                          sigma: float, unknown_score: float, relocalizing: wp.array(dtype=wp.int32),
+                          reloc_temperature_scale: float, logw: wp.array2d(dtype=wp.float32)):
     run, p = wp.tid()
     logw[run, p] = 0.0
     origin_x = geometry.origin_x
@@ -169,14 +169,17 @@ def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.arr
     b = mag_planar[schedule[run, entry[0]]]
     if b != b:
         return
+    t = float(1.0)
+    if relocalizing[run] > 0:
+        t = reloc_temperature_scale
     pose = particles[run, p]
     row = run * maps_per_run + map_index[run, p]
     m = lookup_bilinear(mag_fill, row, (pose[0] - origin_x) / cell_size, (pose[1] - origin_y) / cell_size)
     if m != m:
-        logw[run, p] = unknown_score
+        logw[run, p] = unknown_score / t
         return
     d = (b - m) / sigma
-    logw[run, p] = -0.5 * d * d
+    logw[run, p] = -0.5 * d * d / t
 
 
 @wp.kernel(enable_backward=False)
@@ -223,19 +226,24 @@ def launch_mag_fill(mag_sum, mag_count, mag_fill, *, fill_radius_cells: float, d
 
 def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, logw, *,
                           geometry: GridGeometry, sigma: float, unknown_score: float = -0.5, map_index=None,
-                          maps_per_run: int = 1, device) -> None:
+                          maps_per_run: int = 1, relocalizing=None, reloc_temperature_scale: float = 1.0,
+                          device) -> None:
     """Gaussian log-likelihood of the current reading at each particle; ``unknown_score`` where the map
     value is unknown; 0 without a reading and for slots that are not scored.
 
     Particle ``p`` of run ``r`` is looked up in map row ``r * maps_per_run + map_index[r, p]`` of
-    ``mag_fill``; ``map_index`` None: every particle uses its run's only map.
+    ``mag_fill``; ``map_index`` None: every particle uses its run's only map. Where
+    ``relocalizing[r]`` > 0 (runs,), both scores are divided by ``reloc_temperature_scale``, as the
+    laser's are while relocalising (:mod:`magslam_warp.kernels.laser`); ``relocalizing`` None: no run.
     """
     if map_index is None:
         map_index = wp.zeros(particles.shape, dtype=wp.int32, device=device)
+    if relocalizing is None:
+        relocalizing = wp.zeros(particles.shape[0], dtype=wp.int32, device=device)
     wp.launch(mag_likelihood_kernel, dim=particles.shape, device=device,
               inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, map_index,
-                      int(maps_per_run), geometry,
-                      float(sigma), float(unknown_score), logw])
+                      int(maps_per_run), geometry, float(sigma), float(unknown_score), relocalizing,
+                      float(reloc_temperature_scale), logw])
 
 
 def launch_mag_lookup(mag_fill, points, out, *, geometry: GridGeometry, device) -> None:

@@ -240,6 +240,8 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(laser_model="lidar"), "laser_model"),
     (dict(resampler="residual"), "resampler"),
     (dict(mag_cell_size=0.05), "mag_cell_size"),
+    (dict(reloc_mag_temperature_scale=0.0), "reloc_mag_temperature_scale"),
+    (dict(reloc_resample_ess_ratio=-1.0), "reloc_resample_ess_ratio"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):

@@ -124,15 +124,18 @@ def test_bilinear_lookup_reproduces_a_linear_field_between_cell_centres():
     np.testing.assert_allclose(lookup(fill, pts)[0], 25.0 + 3.0 * pts[0, :, 0] - 2.0 * pts[0, :, 1], atol=2e-5)
 
 
-def likelihood(fill, unknown_score, particles, reading, *, sigma=1.5, scoring=None, n_active=None, device="cpu"):
+def likelihood(fill, unknown_score, particles, reading, *, sigma=1.5, scoring=None, n_active=None, device="cpu",
+               relocalizing=None, reloc_temperature_scale=1.0):
     runs, n = particles.shape[:2]
     logw = wp.zeros((runs, n), dtype=wp.float32, device=device)
+    extra = {} if relocalizing is None else {"relocalizing": i32(relocalizing, device),
+                                             "reloc_temperature_scale": reloc_temperature_scale}
     launch_mag_likelihood(wp.array(particles.astype(np.float32), dtype=wp.vec3, device=device),
                           i32(np.full(runs, n) if n_active is None else n_active, device),
                           i32(np.ones(runs) if scoring is None else scoring, device), i32(np.zeros((runs, 1)), device),
                           i32([0], device), f32([reading], device), wp.array(fill.astype(np.float32), device=device),
                           logw, geometry=MAG_GEOMETRY, sigma=sigma,
-                          unknown_score=unknown_score, device=device)
+                          unknown_score=unknown_score, device=device, **extra)
     return logw.numpy().astype(np.float64)
 
 
@@ -164,3 +167,19 @@ def test_missing_reading_inactive_slots_and_non_scoring_runs_score_zero():
     got = likelihood(fill, -0.5, particles, 33.0, scoring=[1, 0], n_active=[10, 64])
     np.testing.assert_allclose(got[0, :10], -0.5 * (3.0 / 1.5) ** 2, rtol=1e-6)
     assert np.all(got[0, 10:] == 0) and np.all(got[1] == 0)
+
+
+def test_relocalising_runs_divide_both_scores_by_the_temperature_scale(device):
+    rng = np.random.default_rng(9)
+    fill = rng.uniform(25, 35, (3, HM, WM))
+    fill[:, :, 9:] = np.nan
+    particles = np.stack([rng.uniform(ORIGIN[0], ORIGIN[0] + WM * CELL, (3, 150)),
+                          rng.uniform(ORIGIN[1], ORIGIN[1] + HM * CELL, (3, 150)), np.zeros((3, 150))], -1)
+    plain = likelihood(fill, -0.5, particles, 30.0, device=device)
+    got = likelihood(fill, -0.5, particles, 30.0, device=device, relocalizing=[0, 7, 1], reloc_temperature_scale=4.0)
+    assert np.any(plain[1] == np.float32(-0.5)) and np.any(plain[1] < -1.0)   # both kinds of score occur
+    np.testing.assert_array_equal(got[0], plain[0])              # a run that tracks is untempered
+    np.testing.assert_allclose(got[1:], plain[1:] / 4.0, rtol=1e-6)
+    # scale 1 leaves relocalising runs as they were
+    same = likelihood(fill, -0.5, particles, 30.0, device=device, relocalizing=[1, 1, 1], reloc_temperature_scale=1.0)
+    np.testing.assert_array_equal(same, plain)

@@ -197,7 +197,8 @@ def test_commit_adopts_the_resampled_set_or_keeps_the_normalised_log_weights():
     np.testing.assert_array_equal(n_active.numpy(), [40, 64, 64])
 
 
-def decide(ess, n_active, reloc_left, spread=None, ratio=0.5, convergence=0.0, particle_count=32, active=None):
+def decide(ess, n_active, reloc_left, spread=None, ratio=0.5, convergence=0.0, particle_count=32, active=None,
+           reloc_ratio=None):
     runs = len(ess)
     outs = [wp.zeros(runs, dtype=wp.int32) for _ in range(4)]   # n_out, mapping, resampling, relocalizing
     left = i32(reloc_left)
@@ -205,7 +206,7 @@ def decide(ess, n_active, reloc_left, spread=None, ratio=0.5, convergence=0.0, p
     launch_decide(flags, flags, f32(ess),
                   f32(np.ones(runs) if spread is None else spread), i32(n_active), left, *outs,
                   particle_count=particle_count, resample_ess_ratio=ratio, convergence_spread=convergence,
-                  device="cpu")
+                  reloc_resample_ess_ratio=reloc_ratio, device="cpu")
     return [o.numpy() for o in outs] + [left.numpy()]
 
 
@@ -230,6 +231,19 @@ def test_relocalisation_countdown_then_back_to_the_normal_count():
     np.testing.assert_array_equal(left, [2, 0, 0])
     np.testing.assert_array_equal(n_out, [1000, 32, 32])
     np.testing.assert_array_equal(resampling, [0, 1, 1])
+
+
+def test_relocalisation_entries_use_their_own_ess_threshold():
+    """Tracking runs (reloc_left 0) follow resample_ess_ratio, relocalising ones the reloc ratio; the
+    last relocalisation entry resamples down to particle_count whatever the ESS."""
+    ess = [100.0, 700.0, 100.0, 700.0, 999.0]
+    n_out, mapping, resampling, reloc, left = decide(ess, [1000] * 5, [0, 0, 9, 9, 1], ratio=1.0, reloc_ratio=0.5)
+    np.testing.assert_array_equal(reloc, [0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(resampling, [1, 1, 1, 0, 1])
+    np.testing.assert_array_equal(n_out, [1000, 1000, 1000, 1000, 32])
+    # the other way round: selective resampling while tracking, every relocalisation entry resampled
+    _, _, resampling, _, _ = decide(ess, [1000] * 5, [0, 0, 9, 9, 1], ratio=0.5, reloc_ratio=1.0)
+    np.testing.assert_array_equal(resampling, [1, 0, 1, 1, 1])
 
 
 def test_particle_arrays_are_padded_to_whole_tiles():

@@ -57,6 +57,16 @@ class FilterConfig:
             mapping tolerance (and 1 deg of yaw moves an 8 m beam by 0.14 m), so the count is
             a needle field; the wider tolerance gives the true place a basin the resampling and
             motion noise can climb into. Mapping (tracking) keeps ``laser_tolerance``.
+        reloc_mag_temperature_scale: Divisor of the magnetic log-likelihood (and of
+            ``mag_unknown_score``) while relocalising (default 1.0: untempered). The paper's weight
+            is the product p(L | x) p(B | x); with the laser tempered by ``reloc_temperature_scale``
+            and the magnetic term not, the product is taken at two temperatures. See
+            benchmarks/NOTES.md (look-alike places) for what tempering both alike does.
+        reloc_resample_ess_ratio: ``resample_ess_ratio`` on relocalisation entries (default 1.0:
+            every entry, the paper). Below 1 the weights of the entries between resamplings add up
+            (the carry), so evidence that separates two places only over several scans is weighed
+            before a resampling can drop either place. The last relocalisation entry always
+            resamples (to ``particle_count``).
         hijack_free_threshold: At a hijack, particles are drawn uniformly over the known cells
             whose log-odds are below this (default -3.0: observed free at least ~8 times more
             than occupied). The paper spreads them over "the entire map"; cells outside the
@@ -211,6 +221,8 @@ class FilterConfig:
     reloc_noise_scale: float = 12.0
     reloc_temperature_scale: float = 4.0
     reloc_laser_tolerance: float = 0.4
+    reloc_mag_temperature_scale: float = 1.0
+    reloc_resample_ess_ratio: float = 1.0
     hijack_free_threshold: float = -3.0
     speed_error: float = 0.03
     speed_error_ratio: float = 0.1
@@ -301,7 +313,7 @@ class FilterConfig:
                      "angular_update", "usable_range"):
             value = getattr(self, name)
             need(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, "must be >= 0")
-        for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "laser_tolerance",
+        for name in ("reloc_noise_scale", "reloc_temperature_scale", "reloc_laser_tolerance", "reloc_mag_temperature_scale", "reloc_resample_ess_ratio", "laser_tolerance",
                      "laser_temperature", "beam_temperature", "beam_sigma",
                      "beam_lambda_short", "beam_z_hit", "beam_z_rand", "max_range", "cell_size", "log_odds_occupied",
                      "free_clear_limit", "mag_cell_size", "mag_sigma", "mag_fill_radius", "resample_ess_ratio"):

@@ -325,7 +325,8 @@ class Engine:
         with self._stage(timings, "mag"):
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
                                   s.logw_mag, geometry=mag_geo, sigma=c.mag_sigma, unknown_score=c.mag_unknown_score,
-                                  map_index=s.map_index, maps_per_run=m, device=d)
+                                  map_index=s.map_index, maps_per_run=m, relocalizing=s.reloc_left,
+                                  reloc_temperature_scale=c.reloc_mag_temperature_scale, device=d)
         with self._stage(timings, "weights"):
             launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
@@ -339,7 +340,8 @@ class Engine:
             launch_decide(s.active, s.process, s.ess, s.spread, s.n_active, s.reloc_left, s.n_out, s.mapping, s.resampling,
                           s.relocalizing, particle_count=c.particle_count, resample_ess_ratio=c.resample_ess_ratio,
                           convergence_spread=c.reloc_convergence_spread,
-                          convergence_left=c.reloc_iterations - c.reloc_min_iterations, device=d)
+                          convergence_left=c.reloc_iterations - c.reloc_min_iterations,
+                          reloc_resample_ess_ratio=c.reloc_resample_ess_ratio, device=d)
         with self._stage(timings, "resample"):
             launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
             launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,
