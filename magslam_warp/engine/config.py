@@ -60,13 +60,16 @@ class FilterConfig:
         reloc_mag_temperature_scale: Divisor of the magnetic log-likelihood (and of
             ``mag_unknown_score``) while relocalising (default 1.0: untempered). The paper's weight
             is the product p(L | x) p(B | x); with the laser tempered by ``reloc_temperature_scale``
-            and the magnetic term not, the product is taken at two temperatures. See
-            benchmarks/NOTES.md (look-alike places) for what tempering both alike does.
+            and the magnetic term not, the product is taken at two temperatures. Tempering both
+            alike (4) changed nothing on the two-lap loop's look-alike places: 9/21 relocalized
+            forks before and after (benchmarks/NOTES.md, look-alike places); not measured on
+            hallway-elevator, so the default stays.
         reloc_resample_ess_ratio: ``resample_ess_ratio`` on relocalisation entries (default 1.0:
             every entry, the paper). Below 1 the weights of the entries between resamplings add up
             (the carry), so evidence that separates two places only over several scans is weighed
             before a resampling can drop either place. The last relocalisation entry always
-            resamples (to ``particle_count``).
+            resamples (to ``particle_count``). 0.5 changed nothing on the two-lap loop (world seed
+            11: 5/9 forks relocalized before and after, the same ones; benchmarks/NOTES.md).
         hijack_free_threshold: At a hijack, particles are drawn uniformly over the known cells
             whose log-odds are below this (default -3.0: observed free at least ~8 times more
             than occupied). The paper spreads them over "the entire map"; cells outside the
