@@ -62,14 +62,15 @@ class FilterConfig:
             is the product p(L | x) p(B | x); with the laser tempered by ``reloc_temperature_scale``
             and the magnetic term not, the product is taken at two temperatures. Tempering both
             alike (4) changed nothing on the two-lap loop's look-alike places: 9/21 relocalized
-            forks before and after (benchmarks/NOTES.md, look-alike places); not measured on
-            hallway-elevator, so the default stays.
+            forks before and after (benchmarks/NOTES.md, look-alike places), and it costs the
+            paper's case: hallway-elevator's marked hijack, 10 seeds, laser+mag 9/10 -> 7/10.
         reloc_resample_ess_ratio: ``resample_ess_ratio`` on relocalisation entries (default 1.0:
             every entry, the paper). Below 1 the weights of the entries between resamplings add up
             (the carry), so evidence that separates two places only over several scans is weighed
             before a resampling can drop either place. The last relocalisation entry always
             resamples (to ``particle_count``). 0.5 changed nothing on the two-lap loop (world seed
-            11: 5/9 forks relocalized before and after, the same ones; benchmarks/NOTES.md).
+            11: 5/9 forks relocalized before and after, the same ones; benchmarks/NOTES.md), nor
+            on hallway-elevator's marked hijack (laser+mag 9/10, laser 2/10 -> 1/10).
         hijack_free_threshold: At a hijack, particles are drawn uniformly over the known cells
             whose log-odds are below this (default -3.0: observed free at least ~8 times more
             than occupied). The paper spreads them over "the entire map"; cells outside the
