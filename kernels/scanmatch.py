@@ -350,6 +350,8 @@ def scan_match_kernel(
     score: wp.array2d(dtype=wp.float32),
     log_likelihood: wp.array2d(dtype=wp.float32),
     matched: wp.array2d(dtype=wp.int32),
+    reloc_left: wp.array(dtype=wp.int32),
+    climb_relocalizing: int,
     lanes: int,
 ):
     run, p, lane = wp.tid()
@@ -372,6 +374,8 @@ def scan_match_kernel(
     refinement = int(0)
     rounds = int(0)
     climbing = int(1)
+    if reloc_left[run] > 0 and climb_relocalizing == 0:
+        climbing = 0               # a relocalising run is scored at its sampled poses
     while climbing == 1:
         if best_score >= current_terms[0]:
             refinement = refinement + 1
@@ -448,7 +452,7 @@ def lanes_for(device) -> int:
 
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
-                      device, maps_per_run: int = 0) -> None:
+                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
 
     Args:
@@ -471,11 +475,18 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
         device: Warp device.
         maps_per_run: 0 when ``map_index`` holds global rows (``r * P + p`` per particle, ``r``
             shared), else the maps each run owns, ``map_index`` then holding slots within the run.
+        reloc_left: Relocalisation entries left per run, int32 (run_count,), or None (no run
+            relocalises).
+        climb_relocalizing: False: a run with ``reloc_left > 0`` is not climbed; its particles
+            keep their poses and get the terms at them (as :func:`launch_scan_likelihood`).
     """
     lanes = lanes_for(device)
+    if reloc_left is None:
+        reloc_left = wp.zeros(poses.shape[0], dtype=wp.int32, device=device)
     wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
                     inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
-                            beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, lanes])
+                            beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, reloc_left,
+                            int(bool(climb_relocalizing)), lanes])
 
 
 def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,

@@ -242,6 +242,7 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(mag_cell_size=0.05), "mag_cell_size"),
     (dict(reloc_mag_temperature_scale=0.0), "reloc_mag_temperature_scale"),
     (dict(reloc_resample_ess_ratio=-1.0), "reloc_resample_ess_ratio"),
+    (dict(reloc_scan_match=1), "reloc_scan_match"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):

@@ -33,7 +33,8 @@ def room_scan(pose, angles) -> np.ndarray:
 
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
-               n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0):
+               n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0,
+               reloc_left=None, climb_relocalizing=True):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -55,7 +56,8 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
     params = scan_match_params(**prm.kwargs())
     if kernel == "match":
         launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device,
-                          maps_per_run=maps_per_run)
+                          maps_per_run=maps_per_run, climb_relocalizing=climb_relocalizing,
+                          reloc_left=None if reloc_left is None else i32(reloc_left))
     else:
         launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device,
                                maps_per_run=maps_per_run)
@@ -345,3 +347,29 @@ def test_each_run_scores_the_scan_its_schedule_names(device):
         np.testing.assert_array_equal(like[run], l1[0])
         np.testing.assert_array_equal(matched[run], m1[0])
     assert matched[0, 0] > matched[1, 0]          # the scan cast from here fits here better
+
+
+def test_a_relocalising_run_is_scored_at_its_poses_without_climbing(device):
+    """reloc_scan_match=False: run 0 relocalises (reloc_left > 0) and keeps its poses with the terms
+    at them, exactly the likelihood kernel's; run 1 does not and climbs as with the flag on."""
+    rng = np.random.default_rng(5)
+    maps = room_map()[None].astype(np.float32) * 2.0 - 1.0
+    angles = np.linspace(-math.pi, math.pi, 60, endpoint=False).astype(np.float32)
+    truth = np.array([1.3, 1.1, 0.3])
+    scan = room_scan(truth, angles)[None]
+    poses = np.tile(truth + [0.08, -0.06, 0.05], (2, 8, 1)) + rng.normal(0, 0.02, (2, 8, 3))
+    map_index = np.zeros((2, 8))
+    prm = ref.Params(occupied_threshold=0.0, usable_range=6.0, range_min=0.1, range_max=RANGE_MAX)
+    climbed = run_kernel("match", device, maps, poses, map_index, scan, angles, prm)
+    mixed = run_kernel("match", device, maps, poses, map_index, scan, angles, prm, reloc_left=[5, 0],
+                       climb_relocalizing=False)
+    at_pose = run_kernel("likelihood", device, maps, poses, map_index, scan, angles, prm)
+    np.testing.assert_allclose(mixed[0][0], poses[0].astype(np.float32), atol=1e-6)   # not moved
+    for k in (1, 2, 3):
+        np.testing.assert_array_equal(mixed[k][0], at_pose[k][0])
+        np.testing.assert_array_equal(mixed[k][1], climbed[k][1])
+    np.testing.assert_array_equal(mixed[0][1], climbed[0][1])
+    assert np.all(np.linalg.norm(climbed[0][0, :, :2] - truth[:2], axis=1)
+                  < np.linalg.norm(poses[0, :, :2] - truth[:2], axis=1))          # the climb would have moved it
+    same = run_kernel("match", device, maps, poses, map_index, scan, angles, prm, reloc_left=[5, 0])
+    np.testing.assert_array_equal(same[0], climbed[0])                              # the flag on: both climb

@@ -64,6 +64,12 @@ class FilterConfig:
             alike (4) changed nothing on the two-lap loop's look-alike places: 9/21 relocalized
             forks before and after (benchmarks/NOTES.md, look-alike places), and it costs the
             paper's case: hallway-elevator's marked hijack, 10 seeds, laser+mag 9/10 -> 7/10.
+        reloc_scan_match: With the scan-matched proposal, hill-climb the relocalising cloud too
+            (default True: every particle of the uniform reset, 3000, climbs at every scan). False
+            weights it by the matched likelihood at its sampled pose without climbing (the
+            likelihood field, as AMCL's global localisation does) until the relocalisation ends
+            and the cloud is back to ``particle_count``, which then climbs as before: each
+            relocalising scan costs one evaluation per particle instead of a climb of tens of them.
         reloc_resample_ess_ratio: ``resample_ess_ratio`` on relocalisation entries (default 1.0:
             every entry, the paper). Below 1 the weights of the entries between resamplings add up
             (the carry), so evidence that separates two places only over several scans is weighed
@@ -239,6 +245,7 @@ class FilterConfig:
     reloc_laser_tolerance: float = 0.4
     reloc_mag_temperature_scale: float = 1.0
     reloc_resample_ess_ratio: float = 1.0
+    reloc_scan_match: bool = True
     hijack_free_threshold: float = -3.0
     speed_error: float = 0.03
     speed_error_ratio: float = 0.1
@@ -339,6 +346,7 @@ class FilterConfig:
             need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(isinstance(self.graph, bool), "graph", "must be True or False")
+        need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
         need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
         need(isinstance(self.gap_max_shift, (int, float)) and math.isfinite(self.gap_max_shift)
              and self.gap_max_shift > 0, "gap_max_shift", "must be > 0")

@@ -334,7 +334,8 @@ class Engine:
                 launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
                                   s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
-                                  grid=self.geometry, params=self.match_params, maps_per_run=m, device=d)
+                                  grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
+                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
