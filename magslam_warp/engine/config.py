@@ -392,13 +392,18 @@ PARTICLE_DESIGN = {
     "resample_ess_ratio": 0.5,
     "linear_update": 0.5,
     "angular_update": 0.5,
+    "reloc_scan_match": False,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
 30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2), selective
 resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
 linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad); see the FilterConfig fields for
-why each matters on real logs."""
+why each matters on real logs. After a hijack (which GMapping does not handle) the relocalising cloud
+is scored by the likelihood field at its sampled poses without climbing (``reloc_scan_match``
+False, as AMCL's global localisation): on hallway-elevator's marked hijack, 10 seeds, laser + magnetic
+closed 10/10 (median 13 iterations) against laser alone's 7/10, at a tenth of the climbing version's
+CPU time (BENCHMARKS.md, issue 11 item 6)."""
 
 SHARED_DESIGN = {f.name: f.default for f in dataclasses.fields(FilterConfig)
                  if f.name in PARTICLE_DESIGN}
