@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import json
 from pathlib import Path
@@ -12,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.atomic import atomic_write_text
-from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, error_boundary
+from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, SET_HELP, error_boundary, parse_config_overrides
 from magslam_warp.engine import FilterConfig
 from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
@@ -22,39 +21,6 @@ from magslam_warp.io import detect_format, load_recording, parse_reader_options
 from magslam_warp.io.reference import find_reference, read_reference
 from magslam_warp.warp_setup import quiet_warp
 from magslam_warp.writers.tum import write_tum
-
-
-def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
-    """``["particle_count=30", "laser_model=beam"]`` -> FilterConfig changes, typed like the defaults.
-
-    Raises:
-        MagslamError: A pair without ``=``, an unknown field or a value that is not of the field's type.
-    """
-    defaults = {f.name: f.default for f in dataclasses.fields(FilterConfig)}
-    changes: dict[str, object] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or not key:
-            raise MagslamError(f"--set {pair!r}: expected FIELD=VALUE")
-        if key not in defaults:
-            raise MagslamError(f"--set {key}: not a FilterConfig field (see `magslam-warp eval --help`)")
-        kind = type(defaults[key])
-        value = value.strip()
-        try:
-            if kind is bool:
-                if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
-                    raise ValueError
-                changes[key] = value.lower() in ("true", "1", "yes")
-            elif kind is int:
-                changes[key] = int(value.replace("_", ""))
-            elif kind is float:
-                changes[key] = float(value)
-            else:
-                changes[key] = value
-        except ValueError:
-            raise MagslamError(f"--set {key}={value!r}: expected a {kind.__name__}") from None
-    return changes
 
 
 def _seeds(text: str) -> list[int]:
@@ -124,8 +90,7 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option(help="Folder for accuracy.md, accuracy.json, accuracy.csv and the "
                                                "estimated trajectories (TUM).")] = Path("eval-out"),
         set_: Annotated[Optional[list[str]], typer.Option(
-            "--set", help="FilterConfig override FIELD=VALUE, repeatable (e.g. --set max_range=20 "
-                          "--set laser_model=beam); see FilterConfig for the fields.")] = None,
+            "--set", help=SET_HELP)] = None,
         option: Annotated[Optional[list[str]], typer.Option(
             "--option", "-o", help="Reader option KEY=VALUE, repeatable (as for `info`).")] = None,
         isolate: Annotated[bool, typer.Option(help="Run each seed in a fresh process, so its peak memory is "

@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, error_boundary, progress_bar
+from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, SET_HELP, error_boundary, parse_config_overrides, progress_bar
 from magslam_warp.devices import parse_devices, resolve_device
 from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
@@ -137,6 +137,7 @@ def sweep(
     modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = ",".join(PAPER_MODES),
     map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
     proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help=SET_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "
                                                           "(default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,
@@ -168,7 +169,8 @@ def sweep(
     """Run every recording x seed x hijack point x mode, evaluate each run and store the results."""
     changes = {"particle_count": particles, "hijack_particle_count": hijack_particles,
                "reloc_iterations": reloc_iterations}
-    flt = design_config(map_design, proposal).replace(**{k: v for k, v in changes.items() if v is not None})
+    changes = {**parse_config_overrides(set_ or []), **{k: v for k, v in changes.items() if v is not None}}
+    flt = design_config(map_design, proposal).replace(**changes)
     from magslam_warp.sweep.plan import MAX_SEEDS
 
     if not 1 <= seeds <= MAX_SEEDS:           # before range(seeds) is materialised

@@ -8,6 +8,7 @@ file, a missing file, a bad option); 130 interrupted.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import os
 import shutil
@@ -22,6 +23,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
+from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import RUNTIME_ERRNOS, MagslamError
 from magslam_warp.io import EXTENSIONS
 
@@ -182,3 +184,39 @@ MAP_HELP = ("Map design: 'shared' (the paper: one map per run, from the mean pos
             "model, selective resampling, a scan every 0.5 m or 0.5 rad); default: the engine's.")
 PROPOSAL_HELP = ("Proposal: 'none' (motion model, weighted by the laser model) or 'scanmatch' (each particle "
                  "hill-climbed against its map, weighted by the matched likelihood); default: the design's.")
+
+SET_HELP = ("FilterConfig override FIELD=VALUE, repeatable (e.g. --set max_range=20 --set laser_model=beam), applied "
+            "after --map and --proposal; see FilterConfig for the fields.")
+
+
+def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
+    """``["particle_count=30", "laser_model=beam"]`` -> FilterConfig changes, typed like the defaults.
+
+    Raises:
+        MagslamError: A pair without ``=``, an unknown field or a value that is not of the field's type.
+    """
+    defaults = {f.name: f.default for f in dataclasses.fields(FilterConfig)}
+    changes: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key:
+            raise MagslamError(f"--set {pair!r}: expected FIELD=VALUE")
+        if key not in defaults:
+            raise MagslamError(f"--set {key}: not a FilterConfig field (see FilterConfig in magslam_warp/engine/config.py)")
+        kind = type(defaults[key])
+        value = value.strip()
+        try:
+            if kind is bool:
+                if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError
+                changes[key] = value.lower() in ("true", "1", "yes")
+            elif kind is int:
+                changes[key] = int(value.replace("_", ""))
+            elif kind is float:
+                changes[key] = float(value)
+            else:
+                changes[key] = value
+        except ValueError:
+            raise MagslamError(f"--set {key}={value!r}: expected a {kind.__name__}") from None
+    return changes

@@ -129,6 +129,9 @@ def test_the_step_limit_is_checked_before_driving(monkeypatch):
     (["--seeds", "1000000000"], "sweep: --seeds must be between 1 and 10000, got 1000000000"),
     (["--seeds", "0"], "sweep: --seeds must be between 1 and 10000, got 0"),
     (["--hijacks", "1000000000"], "1000000000 hijacks with a gap of 100 steps do not fit in 30 steps"),
+    (["--set", "no_such_field=1"], "--set no_such_field: not a FilterConfig field"),
+    (["--set", "reloc_scan_match=maybe"], "--set reloc_scan_match='maybe': expected a bool"),
+    (["--set", "particle_count=0"], "FilterConfig: particle_count"),
 ])
 def test_sweep_refuses_counts_before_making_them(tmp_path, args, message):
     import tracemalloc

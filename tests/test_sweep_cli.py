@@ -29,7 +29,7 @@ ARGS = ["--seeds", "2", "--hijacks", "1", "--hijack-gap", "30", "--particles", "
 def test_sweep_resume_and_refusals(recording_dir, tmp_path):
     out = tmp_path / "out"
     runner = CliRunner()
-    res = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--out", str(out)])
+    res = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--set", "max_range=7.5", "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert "4/4 runs" in res.stderr
     assert "recording" in res.stdout and "short-txt" in res.stdout and "laser+mag" in res.stdout
@@ -44,14 +44,15 @@ def test_sweep_resume_and_refusals(recording_dir, tmp_path):
         assert (out / r["curve"]).exists()
     config = json.loads((out / "config.json").read_text())
     assert config["sweep"]["filter"]["hijack_particle_count"] == 150
+    assert config["sweep"]["filter"]["max_range"] == 7.5                       # --set reaches the filter
     assert (out / "figdata" / "short-txt_s0_h0_laser+mag.npz").exists()
 
-    again = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--out", str(out)])
+    again = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--set", "max_range=7.5", "--out", str(out)])
     assert again.exit_code == 2 and "--resume" in again.stderr and "Traceback" not in again.output
-    resumed = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--out", str(out), "--resume"])
+    resumed = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--set", "max_range=7.5", "--out", str(out), "--resume"])
     assert resumed.exit_code == 0 and "0 runs done, 4 already" in resumed.stdout
     assert (out / "runs.jsonl").read_text().splitlines() == lines
-    other = runner.invoke(app, ["sweep", str(recording_dir), *ARGS[:-1], "--hold-steps", "11", "--no-report",
+    other = runner.invoke(app, ["sweep", str(recording_dir), *ARGS[:-1], "--hold-steps", "11", "--no-report", "--set", "max_range=7.5",
                                 "--out", str(out), "--resume"])
     assert other.exit_code == 2 and "hold_steps" in other.stderr
 
