@@ -1,4 +1,5 @@
-"""A sweep with FilterConfig fields that the sweep CLI has no flag for (e.g. the relocalization options).
+"""A sweep with FilterConfig fields set (``magslam-warp sweep --set FIELD=VALUE`` does the same; kept because
+BENCHMARKS.md and NOTES.md name it for the relocalisation numbers measured before the flag existed).
 
 Usage::
 
@@ -12,24 +13,19 @@ normal sweep store (``magslam-warp report`` reads it).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
+from magslam_warp.cli.common import parse_config_overrides
 from magslam_warp.engine import FilterConfig
+from magslam_warp.errors import MagslamError
 from magslam_warp.sweep import SweepConfig, run_sweep
 from magslam_warp.warp_setup import init_warp
 
 
-def parse_set(items: list[str]) -> dict:
-    """FIELD=VALUE pairs, each value converted to the type of the field's default."""
-    fields = {f.name: f for f in dataclasses.fields(FilterConfig)}
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        if key not in fields:
-            raise SystemExit(f"--set {item}: FilterConfig has no field {key!r}")
-        kind = type(fields[key].default)
-        out[key] = value.lower() in ("1", "true") if kind is bool else kind(value)
-    return out
+def _overrides(pairs: list[str]) -> dict:
+    try:
+        return parse_config_overrides(pairs)
+    except MagslamError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def main() -> None:
@@ -44,7 +40,7 @@ def main() -> None:
     init_warp()
     hijacks = int(args.hijacks) if args.hijacks.isdigit() else args.hijacks
     config = SweepConfig(seeds=tuple(range(args.seeds)), hijacks=hijacks, device=args.device, out_dir=args.out,
-                         filter=FilterConfig().replace(**parse_set(args.set)))
+                         filter=FilterConfig().replace(**_overrides(args.set)))
     for row in run_sweep(config, args.paths).summary():
         print(f"{row.recording} {row.mode}: {row.closed}/{row.evaluated} loop closed")
 
