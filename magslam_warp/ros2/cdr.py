@@ -421,7 +421,9 @@ def batch_laserscan(rows: np.ndarray):
     if pos + 32 > rows.shape[1]:
         return None
     count = _columns(rows, pos + 28, 1, "<u4")[:, 0]
-    end = pos + 32 + 4 * int(count[0]) if np.all(count == count[0]) else rows.shape[1] + 1
+    if np.any(count != count[0]):
+        return None
+    end = pos + 32 + 4 * int(count[0])
     if end + 4 > rows.shape[1]:
         return None
     intensities = _columns(rows, end, 1, "<u4")[:, 0]
