@@ -41,15 +41,14 @@ import numpy as np
 from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
-from magslam_warp.io import detect_format, format_from_extension
-from magslam_warp.io._common import is_gzip_name
+from magslam_warp.io import EXTENSIONS, detect_format, format_from_extension, is_gzip_name
 from magslam_warp.io.reference import is_reference_file
 from magslam_warp.modes import MAG, MODES, PAPER_MODES
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
 
 HIJACK_RULES = ("solvable", "even")
-RECORDING_SUFFIXES = (".txt", ".mslog", ".mcap", ".log", ".clf")
+RECORDING_SUFFIXES = tuple(EXTENSIONS)
 AUTO_INJECTED_POINTS = 3
 MAX_SEEDS = 10_000
 """Most seeds of one sweep (checked before the seed list is made)."""
@@ -240,11 +239,7 @@ def _safe(text: str) -> str:
 
 def is_recording_name(path: Path) -> bool:
     """Whether a file found in a folder is taken as a recording by its name (see :func:`discover_recordings`)."""
-    if path.name.startswith("."):
-        return False
-    if is_gzip_name(path):
-        return format_from_extension(path) is not None
-    return path.suffix.lower() in RECORDING_SUFFIXES
+    return not path.name.startswith(".") and format_from_extension(path) is not None
 
 
 def discover_recordings(paths: Sequence[str | os.PathLike]) -> list[RecordingSource]:
