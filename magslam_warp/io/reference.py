@@ -171,10 +171,9 @@ def with_reference(recording: Recording, log: str | os.PathLike) -> Recording:
     if path is None:
         return recording
     ref = read_reference(path, recording)
-    out = dataclasses.replace(recording, pose=ref.pose.astype(np.float32), pose_kind="reference",
-                              metadata=dict(recording.metadata))
-    out.metadata["reference"] = f"{path.name} ({ref.association}, {ref.matched} of {recording.step_count} scans)"
-    return out
+    shown = f"{path.name} ({ref.association}, {ref.matched} of {recording.step_count} scans)"
+    return dataclasses.replace(recording, pose=ref.pose.astype(np.float32), pose_kind="reference",
+                               metadata={**recording.metadata, "reference": shown})
 
 
 def is_reference_file(path: str | os.PathLike) -> bool:
