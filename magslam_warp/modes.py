@@ -36,3 +36,14 @@ def check_mode(mode: str) -> str:
 def mode_tag(mode: str) -> str:
     """File-name and topic form of a mode: ``laser+mag`` -> ``laser_mag``."""
     return mode.replace("+", "_")
+
+
+def missing_sensor(mode: str, *, has_laser: bool, has_mag: bool) -> str | None:
+    """What a recording lacks to be weighted in ``mode``: ``"laser scans"``, ``"magnetometer readings"``
+    or None when it has both sensors the mode scores (bit 1 of its code: laser, bit 2: magnetic)."""
+    bits = MODE_BITS[check_mode(mode)]
+    if bits & 1 and not has_laser:
+        return "laser scans"
+    if bits & 2 and not has_mag:
+        return "magnetometer readings"
+    return None

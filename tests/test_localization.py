@@ -139,7 +139,7 @@ def test_magmap_and_localize_commands(tmp_path):
     assert len([ln for ln in lines if not ln.startswith("#")]) == 200 and lines[1].startswith("0.0 2.0 3.5 ")
     bad = runner.invoke(app, ["localize", str(tmp_path / "2-mag.csv"), "--mag-map", str(tmp_path / "m.npz"),
                               "--mode", "laser", "--device", "cpu", "--out", str(tmp_path / "o2")])
-    assert bad.exit_code == 2 and "needs a laser" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert bad.exit_code == 2 and "needs laser scans; this recording has none (use --mode mag)" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     bad = runner.invoke(app, ["localize", str(tmp_path / "2-mag.csv"), "--mode", "mag", "--start", "1,2",
                               "--mag-map", str(tmp_path / "m.npz"), "--device", "cpu", "--out", str(tmp_path / "o3")])
     assert bad.exit_code == 2 and "x,y,yaw" in bad.stderr

@@ -28,6 +28,7 @@ from magslam_warp.devices import resolve_device
 from magslam_warp.engine.engine import Engine
 from magslam_warp.engine.fixed_map import FixedMaps, fixed_maps
 from magslam_warp.errors import MagslamError
+from magslam_warp.modes import missing_sensor
 from magslam_warp.io.magmap import MagneticMap, read_magnetic_map
 from magslam_warp.writers.rosmap import read_ros_map
 from magslam_warp.recording import Recording
@@ -107,10 +108,10 @@ def localize(recording: Recording, maps: FixedMaps, config: FilterConfig, *, see
     Raises:
         MagslamError: a laser mode on a recording without laser, or bad runs.
     """
-    if mode != "mag" and not recording.has_laser:
-        raise MagslamError(f"localize: mode {mode!r} needs a laser; this recording has none (use --mode mag)")
-    if "mag" in mode and not recording.has_mag:
-        raise MagslamError(f"localize: mode {mode!r} needs a magnetometer; this recording has none")
+    missing = missing_sensor(mode, has_laser=recording.has_laser, has_mag=recording.has_mag)
+    if missing is not None:
+        hint = " (use --mode mag)" if missing == "laser scans" and recording.has_mag else ""
+        raise MagslamError(f"localize: mode {mode!r} needs {missing}; this recording has none{hint}")
     seeds = [int(s) for s in seeds]
     if schedules is None:
         schedules = [None] * len(seeds)

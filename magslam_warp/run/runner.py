@@ -49,7 +49,7 @@ from magslam_warp.errors import MagslamError, in_file, os_failure
 from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.evaluation.metrics import (HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG, Thresholds,
                                              evaluate_hijacks)
-from magslam_warp.modes import PAPER_MODES, RUN_CHOICES, mode_tag
+from magslam_warp.modes import PAPER_MODES, RUN_CHOICES, missing_sensor, mode_tag
 from magslam_warp.recording import Recording
 from magslam_warp.report.plots import mode_label
 from magslam_warp.run.figures import MapPanel, ParticlePanel, figure_maps, figure_particles
@@ -225,8 +225,9 @@ def run_recording(recording: Recording, config, out_dir: str | os.PathLike, requ
     if not request.modes:
         raise MagslamError("run: no mode given")
     for mode in request.modes:
-        if "mag" in mode and not recording.has_mag:
-            raise MagslamError(f"{source}: mode {mode} needs magnetometer readings (Bx, By); the recording has none")
+        missing = missing_sensor(mode, has_laser=recording.has_laser, has_mag=recording.has_mag)
+        if missing is not None:
+            raise MagslamError(f"{source}: mode {mode} needs {missing}; the recording has none")
     if request.viz is not None and Path(request.viz).suffix.lower() != ".mcap":
         raise MagslamError(f"{request.viz}: the Foxglove file must end in .mcap")
     if request.viz_map_every is not None and request.viz_map_every < 1:

@@ -43,7 +43,7 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
 from magslam_warp.io import EXTENSIONS, detect_format, format_from_extension, is_gzip_name
 from magslam_warp.io.reference import is_reference_file
-from magslam_warp.modes import MAG, MODES, PAPER_MODES
+from magslam_warp.modes import MAG, MODES, PAPER_MODES, missing_sensor
 from magslam_warp.recording import Recording
 from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
 
@@ -418,7 +418,8 @@ def injected_hijack_steps(step_count: int, count: int, gap: int) -> list[int]:
 def usable_modes(recording: Recording, modes: Sequence[str]) -> tuple[str, ...]:
     """The ``modes`` the recording has the sensors for: a magnetic mode needs magnetometer readings,
     a laser mode needs scans."""
-    return tuple(m for m in modes if ("mag" not in m or recording.has_mag) and (m == MAG or recording.has_laser))
+    return tuple(m for m in modes
+                 if missing_sensor(m, has_laser=recording.has_laser, has_mag=recording.has_mag) is None)
 
 
 def plan_recording(source: RecordingSource, recording: Recording, config: SweepConfig) -> RecordingPlan:
