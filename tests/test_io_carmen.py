@@ -185,8 +185,8 @@ def test_180_deg_carmen_guess_matches_default_and_writer_adds_no_angle_params(tm
     ("FLASER 3 1 2", r"run\.log:2: FLASER declares 3 readings but the line has only 2 more fields"),
     ("FLASER x 1 2", r"run\.log:2: FLASER reading count must be an integer, got 'x'"),
     ("FLASER 3 1 2 abc 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be numbers \[m\]"),
-    ("FLASER 3 1 2 -3 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be finite and >= 0 \[m\]"),
-    ("FLASER 3 1 2 nan 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be finite and >= 0 \[m\]"),
+    ("FLASER 3 1 2 -3 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be >= 0 \[m\] \(a negative finite reading\)"),
+    ("FLASER 3 1 2 1e400 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must fit float32 \(reading 3 '1e400'\)"),
     ("FLASER 4 1 2 3 4 0 0 0 0 0 0 2 h 2", r"run\.log:2: FLASER has 4 readings, expected 3 like the first scan"),
     ("FLASER 3 1 2 3 0 0 0 0 0", r"run\.log:2: FLASER has 9 fields, expected 'FLASER n r1\.\.rn x y theta"),
     ("FLASER 3 1 2 3 0 0 0 0 0 0 zz h 1", r"run\.log:2: FLASER field 'zz' is not a number"),
@@ -211,9 +211,12 @@ def test_malformed_lines_name_file_line_and_expectation(tmp_path, line, message)
 
 
 def test_no_laser_messages(tmp_path):
-    with pytest.raises(MagslamError, match=r"run\.log:2: no FLASER or ROBOTLASER1 messages found"):
+    with pytest.raises(MagslamError, match=r"run\.log:2: no FLASER, ROBOTLASER1 or RAWLASER1 messages found "
+                                           r"\(expected a CARMEN laser log\)$"):
         read_carmen(write(tmp_path, ["PARAM a 1 h 0", odom(1, 0, 0, 0, 0, 0)]))
-    with pytest.raises(MagslamError, match=r"run\.log:1: no RLASER or ROBOTLASER2 messages found"):
+    with pytest.raises(MagslamError, match=r"run\.log:1: no RLASER, ROBOTLASER2 or RAWLASER2 messages found "
+                                           r"\(expected a CARMEN laser log\); it has FLASER lines: laser=front reads "
+                                           r"them$"):
         read_carmen(write(tmp_path, [flaser(1.0, [1, 2], (0, 0, 0), (0, 0, 0))]), laser="rear")
 
 

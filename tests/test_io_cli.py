@@ -198,7 +198,7 @@ def test_failed_convert_keeps_an_existing_output(tmp_path):
                                        "before 'CTRMAG'"),
     ("nolaser", ["info", "{d}/nolaser.mcap"], "nolaser.mcap: no LaserScan messages"),
     ("truncated", ["info", "{d}/cut.mcap"], "cut.mcap: MCAP ends at byte"),
-    ("nanrange", ["convert", "{d}/nan.log", "{d}/nan.mcap"], "nan.log:1: FLASER ranges must be finite and >= 0 [m]"),
+    ("negrange", ["convert", "{d}/neg.log", "{d}/neg.mcap"], "neg.log:1: FLASER ranges must be >= 0 [m]"),
     ("beams", ["info", "{d}/beams.txt"], "beams.txt:3: Laser has 4 readings, expected 3 like the first scan"),
 ])
 def test_cli_bad_input_table(tmp_path, make, args, message):
@@ -214,8 +214,8 @@ def test_cli_bad_input_table(tmp_path, make, args, message):
     elif make == "truncated":
         write_ros2_bag(d / "full.mcap")
         (d / "cut.mcap").write_bytes((d / "full.mcap").read_bytes()[:200])
-    elif make == "nanrange":
-        (d / "nan.log").write_text("FLASER 3 1 nan 3 0 0 0 0 0 0 1.0 h 1.0\n")
+    elif make == "negrange":
+        (d / "neg.log").write_text("FLASER 3 1 -2 3 0 0 0 0 0 0 1.0 h 1.0\n")
     elif make == "beams":
         (d / "beams.txt").write_text("Laser 3 1 2 3\nCTRMAG 0.1 0 0 0 0 0\nLaser 4 1 2 3 4\nCTRMAG 0.1 0 0 0 0 0\n")
     before = sorted(p.name for p in d.iterdir())

@@ -7,6 +7,8 @@ The reader understands::
     ROBOTLASER1 laser_type start_angle fov angular_res max_range accuracy remission_mode
                 n r1..rn m e1..em laser_x laser_y laser_theta robot_x robot_y robot_theta
                 tv rv forward_safety side_safety turn_axis ts host logger_ts   (ROBOTLASER2: rear)
+    RAWLASER1 laser_type start_angle fov angular_res max_range accuracy remission_mode
+              n r1..rn m e1..em ts host logger_ts                            (RAWLASER2: rear)
     ODOM x y theta tv rv accel ts host logger_ts
     TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta ts host logger_ts
     PARAM name value ...
@@ -17,7 +19,14 @@ How a :class:`Recording` is built (the policies are pure functions in
 logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
 
 * Each front-laser message is a step (``laser="rear"`` picks RLASER / ROBOTLASER2). A message
-  with more fields than its counts declare is an error, never a shifted parse.
+  with more fields than its counts declare is an error, never a shifted parse. One laser's scans
+  come from one message type: ROBOTLASER1, else FLASER, else RAWLASER1 (the laser-new module's
+  scan without a pose: it takes the ODOM pose interpolated to its stamp, as CARMEN's robot module
+  does). RAWLASER1 beside ROBOTLASER1 is CARMEN's own layout and skipped silently; FLASER beside
+  ROBOTLASER1 (the same scans twice) is skipped and reported.
+* Readings that measure nothing: ``inf`` (a ROS LaserScan's no-return, REP 117) becomes a
+  no-return at ``no_return``; ``nan``, ``-inf`` and exactly 0 (no echo: GMapping skips a reading of
+  0) become NaN dropouts; a negative finite reading is an error. Reported once with the counts.
 * Time = the message's ``ts`` after the time policy (``time="repair"``, or ``"strict"`` to refuse):
   stamps that go backwards, or repeat while the odometry pose changes, are set just after their
   predecessor; stamps with no usable resolution (fewer distinct values than half the scans) are
@@ -28,7 +37,8 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   ``laser_front_laser_fov`` / ``laser_front_laser_resolution``, each read in degrees or radians,
   whichever fits the beam count (:func:`scan_geometry`), when present, else CARMEN's own guess
   from the beam count (``carmen_laser_guess_fov`` / ``carmen_laser_guess_angle_increment``: start
-  -90 deg, 1 deg for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401).
+  -90 deg, 1 deg for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401; 180 deg for any
+  other count, reported for counts above 401, whose lasers usually cover 240-270 deg).
 * ``range_max`` (readings at or above it are no-returns): ROBOTLASER1 max_range, else PARAM
   ``robot_front_laser_max`` (``robot_rear_laser_max``), else the spike of readings at the data's
   maximum (:func:`find_no_return`), else 80 m (CARMEN's SICK default). ``no_return`` is the most
@@ -44,8 +54,9 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why.
 * A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
   marks after the last scan, or repeated before one scan, are reported.
-* Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER*, ...) are
-  skipped and counted in ``metadata["carmen_skipped"]``. A gzipped log is read as it is.
+* Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER3/4, LASER3,
+  ...) are skipped and counted in ``metadata["carmen_skipped"]``. A gzipped log is read as it is;
+  CRLF line ends, tabs, a byte-order mark, Latin-1 host names and scientific notation are read.
 
 The writer emits PARAM lines, then per step ODOM (the dead-reckoned pose, tv = speed,
 rv = turn rate), TRUEPOS (ground truth only) and FLASER (laser pose = the reference pose for a
@@ -89,6 +100,25 @@ POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
+CARMEN_KNOWN_BEAMS = (180, 181, 360, 361, 400, 401)
+"""Beam counts for which CARMEN's ``carmen_laser_guess_fov`` knows the SICK / PLS field of view."""
+RAW_LASER_TYPES = {"front": "RAWLASER1", "rear": "RAWLASER2"}
+"""The laser-new module's message of each laser (no pose: the robot module's ROBOTLASER adds it)."""
+
+
+class _Stream:
+    """The scans of one laser message type (FLASER, ROBOTLASER1 or RAWLASER1 for the front laser)."""
+
+    def __init__(self) -> None:
+        self.scans: list[np.ndarray] = []
+        self.rows: list[tuple] = []       # ts, laser x y theta, odom x y theta (NaN for RAWLASER)
+        self.lines: list[int] = []
+        self.odom_counts: list[int] = []  # ODOM messages read before each scan (file order)
+        self.configs: list[tuple | None] = []  # ROBOTLASER / RAWLASER (start, res, max_range, fov, line) or None
+        self.hijack: list[bool] = []
+        self.pending = False              # a HIJACK mark waits for this stream's next scan
+        self.beams: int | None = None
+        self.invalid: Counter = Counter()  # readings that measure nothing, by kind (see _count_invalid)
 
 
 def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = "auto", time: str = "repair",
@@ -126,7 +156,7 @@ def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = 
     except UnicodeDecodeError:
         text = data.decode("latin-1")  # old logs carry odd host names; numbers are ASCII anyway
     parser = _CarmenParser(path, laser, motion, time, clock_period)
-    rec = parser.parse(text)
+    rec = parser.parse(text.removeprefix("\ufeff"))   # a byte-order mark from a Windows editor
     for line in parser.repairs:
         warnings.warn(f"{os.fspath(path)}: {line}", stacklevel=2)
     return rec
@@ -138,24 +168,19 @@ class _CarmenParser:
         self.time_policy = time_policy
         self.clock_period = float(clock_period)
         self.repairs: list[str] = []
-        self.scan_odom: list[int] = []  # ODOM messages read before each scan (file order)
         self.hijack_lines: list[int] = []
         self.doubled_hijacks = 0
         self.laser_names = LASER_TYPES[laser]
+        self.raw_name = RAW_LASER_TYPES[laser]
+        self.streams = {name: _Stream() for name in (*self.laser_names, self.raw_name)}
         self.laser = laser
         self.motion = motion
         self.params: dict[str, str] = {}
         self.param_lines: dict[str, int] = {}  # line of each PARAM's (last) definition, for its errors
-        self.scans: list[np.ndarray] = []
-        self.scan_rows: list[tuple] = []  # ts, laser x y theta, odom x y theta
-        self.scan_line: list[int] = []
-        self.configs: list[tuple | None] = []  # ROBOTLASER1 (start, res, max_range, fov, line) or None
         self.odom: list[tuple] = []  # ts, x, y, theta, tv, rv
         self.truepos: list[tuple] = []  # ts, x, y, theta
         self.hijack_next = False
-        self.hijack: list[bool] = []
         self.skipped: Counter = Counter()
-        self.beams: int | None = None
 
     def err(self, line: int, msg: str) -> MagslamError:
         return input_error(self.path, msg, line=line)
@@ -184,6 +209,8 @@ class _CarmenParser:
                     self._robotlaser(number, tokens)
                 else:
                     self.skipped[kind] += 1
+            elif kind == self.raw_name:
+                self._rawlaser(number, tokens)
             elif kind == "ODOM":
                 v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
                 self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
@@ -204,10 +231,8 @@ class _CarmenParser:
             else:
                 raise self.err(number, f"expected a CARMEN message name (FLASER, ROBOTLASER1, ODOM, "
                                        f"TRUEPOS, PARAM, ...), got {kind[:40]!r}")
-        if not self.scans:
-            names = " or ".join(self.laser_names)
-            raise self.err(max(1, text.count("\n")), f"no {names} messages found (expected a CARMEN laser log)")
-        if self.hijack_next:
+        self._select_stream(max(1, text.count("\n")))
+        if self.stream.pending:
             self.repairs.append(f"HIJACK at line {self.hijack_lines[-1]} follows the last laser scan: there is no "
                                 "scan for it to flag; ignored")
         if self.doubled_hijacks:
@@ -219,7 +244,41 @@ class _CarmenParser:
         if self.hijack_next:
             self.doubled_hijacks += 1
         self.hijack_next = True
+        for stream in self.streams.values():
+            stream.pending = True
         self.hijack_lines.append(number)
+
+    def _select_stream(self, last_line: int) -> None:
+        """Pick the laser messages that make the steps: ROBOTLASER (it carries its geometry and
+        max range), else FLASER, else RAWLASER with poses from the ODOM stream. A log that holds
+        two of them for one laser holds each scan twice: the others are skipped and reported."""
+        flaser, robotlaser = self.laser_names
+        order = (robotlaser, flaser, self.raw_name)
+        chosen = next((name for name in order if self.streams[name].scans), None)
+        if chosen is None:
+            other_side = [name for name in (*LASER_TYPES["rear" if self.laser == "front" else "front"],
+                                            RAW_LASER_TYPES["rear" if self.laser == "front" else "front"])
+                          if self.skipped[name]]
+            hint = (f"; it has {', '.join(other_side)} lines: laser={'rear' if self.laser == 'front' else 'front'} "
+                    "reads them") if other_side else ""
+            raise self.err(last_line, f"no {flaser}, {robotlaser} or {self.raw_name} messages found (expected a "
+                                      f"CARMEN laser log){hint}")
+        others = [name for name in order if name != chosen and self.streams[name].scans]
+        for name in others:
+            self.skipped[name] += len(self.streams[name].scans)
+        twice = [name for name in others if name != self.raw_name]   # RAWLASER beside ROBOTLASER is CARMEN's norm
+        if twice:
+            self.repairs.append(f"the log holds {chosen} ({len(self.streams[chosen].scans)}) and "
+                                + " and ".join(f"{name} ({len(self.streams[name].scans)})" for name in twice)
+                                + f" lines for the {self.laser} laser: read {chosen}, the others are skipped "
+                                  "(the same scans written twice)")
+        self.stream = stream = self.streams[chosen]
+        if chosen == self.raw_name:
+            self._rawlaser_poses(stream)
+        self.scans, self.scan_rows, self.scan_line = stream.scans, stream.rows, stream.lines
+        self.scan_odom, self.configs, self.hijack, self.beams = stream.odom_counts, stream.configs, stream.hijack, \
+            stream.beams
+        self.invalid = stream.invalid
 
     # --- messages --------------------------------------------------------------------------
     def _floats(self, number: int, tokens: list[str], start: int, count: int, what: str,
@@ -251,30 +310,70 @@ class _CarmenParser:
         return n
 
     def _ranges(self, number: int, tokens: list[str], start: int, n: int) -> np.ndarray:
+        stream = self.streams[tokens[0]]
         if n < 2:
             raise self.err(number, f"{tokens[0]} has {n} readings, expected at least 2")
-        if self.beams is not None and n != self.beams:
-            raise self.err(number, f"{tokens[0]} has {n} readings, expected {self.beams} like the first scan")
+        if stream.beams is not None and n != stream.beams:
+            raise self.err(number, f"{tokens[0]} has {n} readings, expected {stream.beams} like the first scan")
         try:
             if any("_" in t for t in tokens[start:start + n]):
                 raise ValueError
             values = np.array(tokens[start:start + n], dtype=np.float64)
         except ValueError:
             raise self.err(number, f"{tokens[0]} ranges must be numbers [m]") from None
-        if not np.all(np.isfinite(values)) or np.any(values < 0):
-            raise self.err(number, f"{tokens[0]} ranges must be finite and >= 0 [m]")
-        if np.any(values > FLOAT32_MAX):
+        finite = np.isfinite(values)
+        if not finite.all():
+            for k in np.flatnonzero(np.isinf(values)):      # 1e400 overflows to inf: not a no-return
+                if tokens[start + k].lstrip("+-").lower() not in ("inf", "infinity"):
+                    raise self.err(number, f"{tokens[0]} ranges must fit float32 (reading {k + 1} "
+                                           f"{tokens[start + k][:40]!r})")
+        if np.any(values[finite] < 0):
+            raise self.err(number, f"{tokens[0]} ranges must be >= 0 [m] (a negative finite reading)")
+        if np.any(values[finite] > FLOAT32_MAX):
             raise self.err(number, f"{tokens[0]} ranges must fit float32 (a reading beyond 3.4e38 m)")
-        self.beams = n
+        if not finite.all() or not values.all():
+            self._count_invalid(values, stream.invalid)
+        stream.beams = n
         return values.astype(np.float32)
 
-    def _add_scan(self, number: int, ranges, ts, laser_pose, odom_pose, config) -> None:
-        self.scans.append(ranges)
-        self.scan_rows.append((ts, *laser_pose, *odom_pose))
-        self.scan_line.append(number)
-        self.scan_odom.append(len(self.odom))
-        self.configs.append(config)
-        self.hijack.append(self.hijack_next)
+    @staticmethod
+    def _count_invalid(values: np.ndarray, invalid: Counter) -> None:
+        """Turn the readings that measure nothing into the Recording's marks, counting each kind.
+
+        ``+inf`` (a ROS-converted no-return, REP 117) stays ``inf`` until the no-return value is
+        known (:meth:`_build`); ``-inf`` (too close), ``nan`` (an error) and exactly 0 (no echo:
+        GMapping skips a reading of 0, Hokuyo and converted logs write it for "nothing") become NaN
+        dropouts, which neither mark nor clear a cell.
+        """
+        invalid["+inf"] += int(np.count_nonzero(np.isposinf(values)))
+        invalid["-inf"] += int(np.count_nonzero(np.isneginf(values)))
+        invalid["nan"] += int(np.count_nonzero(np.isnan(values)))
+        invalid["0"] += int(np.count_nonzero(values == 0))
+        values[np.isneginf(values) | (values == 0)] = np.nan
+
+    def _report_invalid(self, no_return: float) -> None:
+        """One line for the readings that measured nothing (:meth:`_count_invalid`)."""
+        done = []
+        if self.invalid["+inf"]:
+            done.append(f"{self.invalid['+inf']} 'inf' became no-returns ({no_return:g} m)")
+        drop = [f"{self.invalid[k]} '{k}'" for k in ("nan", "-inf") if self.invalid[k]]
+        if self.invalid["0"]:
+            drop.append(f"{self.invalid['0']} of 0 m (no echo: GMapping skips a reading of 0)")
+        if drop:
+            done.append(", ".join(drop) + " became dropouts")
+        total = sum(self.invalid.values())
+        if total:
+            self.repairs.append(f"{total} laser readings measured nothing: " + "; ".join(done))
+
+    def _add_scan(self, kind: str, number: int, ranges, ts, laser_pose, odom_pose, config) -> None:
+        stream = self.streams[kind]
+        stream.scans.append(ranges)
+        stream.rows.append((ts, *laser_pose, *odom_pose))
+        stream.lines.append(number)
+        stream.odom_counts.append(len(self.odom))
+        stream.configs.append(config)
+        stream.hijack.append(stream.pending)
+        stream.pending = False
         self.hijack_next = False
 
     def _check_tail(self, number: int, tokens: list[str], at: int, what: str) -> None:
@@ -294,7 +393,7 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} declares {n} readings but has {len(tokens) - 2 - n} fields after "
                                    "them, expected 9 (x y theta odom_x odom_y odom_theta ipc_timestamp "
                                    "ipc_hostname logger_timestamp)")
-        self._add_scan(number, ranges, v[6], v[0:3], v[3:6], None)
+        self._add_scan(tokens[0], number, ranges, v[6], v[0:3], v[3:6], None)
 
     def _robotlaser(self, number: int, tokens: list[str]) -> None:
         head = self._floats(number, tokens, 1, 7, "laser_type start_angle fov angular_res max_range accuracy remission_mode")
@@ -308,7 +407,44 @@ class _CarmenParser:
         start, res, max_range = head[1], head[3], head[4]
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
-        self._add_scan(number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number))
+        self._add_scan(tokens[0], number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number))
+
+    def _rawlaser(self, number: int, tokens: list[str]) -> None:
+        """``RAWLASERk laser_type start_angle fov angular_res max_range accuracy remission_mode n
+        r1..rn m e1..em ts host logger_ts``: the laser-new module's scan, without a pose."""
+        head = self._floats(number, tokens, 1, 7, "laser_type start_angle fov angular_res max_range accuracy remission_mode")
+        n = self._count(number, tokens, 8, "reading count")
+        ranges = self._ranges(number, tokens, 9, n)
+        m = self._count(number, tokens, 9 + n, "remission count")
+        at = 10 + n + m
+        v = self._floats(number, tokens, at, 1, "... timestamp")
+        self._check_tail(number, tokens, at, f"{tokens[0]} ... remissions")
+        start, res, max_range = head[1], head[3], head[4]
+        if not (res > 0 and max_range > 0):
+            raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
+        unknown = (float("nan"),) * 3
+        self._add_scan(tokens[0], number, ranges, v[0], unknown, unknown, (start, res, max_range, head[2], number))
+
+    def _rawlaser_poses(self, stream: _Stream) -> None:
+        """The poses of RAWLASER scans: the ODOM pose interpolated to each scan's stamp, as CARMEN's
+        robot module builds a ROBOTLASER from the two; the laser pose is that pose shifted by the
+        laser offset (PARAM ``robot_frontlaser_offset``) along the heading."""
+        if not self.odom:
+            raise self.err(stream.lines[0], f"{self.raw_name} carries no pose and the log has no ODOM messages to "
+                                            "give one (expected FLASER / ROBOTLASER lines, or ODOM beside RAWLASER)")
+        odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
+        stamps = np.array([row[0] for row in stream.rows])
+        pose = interpolate(odom[:, 0], odom[:, 1:4], stamps, angle_columns=(2,), outside="clamp")
+        pose[:, 2] = wrap_angle(pose[:, 2])
+        offset = self._param_float(f"robot_{self.laser}laser_offset") or 0.0
+        laser = pose.copy()
+        laser[:, 0] += offset * np.cos(pose[:, 2])
+        laser[:, 1] += offset * np.sin(pose[:, 2])
+        stream.rows = [(t, *lp, *op) for t, lp, op in zip(stamps, laser, pose)]
+        outside = int(np.count_nonzero((stamps < odom[0, 0]) | (stamps > odom[-1, 0])))
+        self.repairs.append(f"{self.raw_name} scans carry no pose: each takes the ODOM pose interpolated to its stamp"
+                            + (f" ({outside} outside the ODOM stream's time span hold its nearest pose)"
+                               if outside else ""))
 
     # --- assembly --------------------------------------------------------------------------
     def _param_float(self, name: str) -> float | None:
@@ -356,6 +492,13 @@ class _CarmenParser:
             return self._param_angles(fov, res, n)
         if "magslam_angle_min" in self.params and "magslam_angle_max" in self.params:
             return linspace_angles(self._param_float("magslam_angle_min"), self._param_float("magslam_angle_max"), n)
+        if n > max(CARMEN_KNOWN_BEAMS):
+            # CARMEN's guess is 180 deg; lasers of more beams (Hokuyo URG 683, UTM 1081; SICK LMS1xx 541,
+            # TiM 811) cover 240-270 deg, so the guess is most likely wrong: say so
+            self.repairs.append(f"{n} beams and no PARAM laser_{side}_laser_fov / laser_{side}_laser_resolution: "
+                                "spread over 180 deg from -90 deg, as CARMEN guesses for a beam count it does not "
+                                f"know; lasers of more than {max(CARMEN_KNOWN_BEAMS)} beams usually cover 240-270 "
+                                "deg: give those PARAMs (degrees) if this one does")
         return carmen_guess_angles(n)
 
     def _param_angles(self, fov: tuple, res: tuple, n: int) -> np.ndarray:
@@ -593,6 +736,9 @@ class _CarmenParser:
         ranges = np.stack(self.scans)
         angles = self._geometry()
         range_max, no_return, no_return_source = self._ranges_limits(ranges)
+        if self.invalid:
+            ranges[np.isposinf(ranges)] = np.float32(no_return)
+            self._report_invalid(no_return)
         range_min = self._param_float("magslam_range_min")
         metadata = {"source": "carmen", "time_repair": time_repair, "no_return_source": no_return_source,
                     "pose_source": pose_source}
@@ -624,7 +770,7 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     lines.append(f"PARAM robot_front_laser_max {format_float64(rec.range_max)} {host} {t0}")
     if rec.laser_offset:
         lines.append(f"PARAM robot_frontlaser_offset {format_float64(rec.laser_offset)} {host} {t0}")
-    if not np.array_equal(carmen_guess_angles(rec.beam_count), angles):
+    if rec.beam_count > max(CARMEN_KNOWN_BEAMS) or not np.array_equal(carmen_guess_angles(rec.beam_count), angles):
         if angles_are_linspace(angles):
             lines.append(f"PARAM magslam_angle_min {format_float64(angles[0])} {host} {t0}")
             lines.append(f"PARAM magslam_angle_max {format_float64(angles[-1])} {host} {t0}")

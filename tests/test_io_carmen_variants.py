@@ -1,0 +1,206 @@
+"""CARMEN layouts that public logs use beyond the four in shared/datasets (docs/FORMATS.md "CARMEN").
+
+Each fixture is a few lines in the layout CARMEN's own logger (``carmen_logwrite_*``), Dirk
+Haehnel's logtools converter or a ROS-to-CARMEN script writes; the assertions are what the
+reader must make of it.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.io import load_recording
+from magslam_warp.io.carmen import read_carmen, write_carmen
+
+TAIL = "nohost {ts}"
+
+
+def flaser(ts, ranges, pose=(0.0, 0.0, 0.0), odom=None, kind="FLASER"):
+    odom = pose if odom is None else odom
+    return (f"{kind} {len(ranges)} {' '.join(map(str, ranges))} {' '.join(map(str, pose))} "
+            f"{' '.join(map(str, odom))} {ts} nohost {ts}")
+
+
+def config(n, start=-1.570796, fov=3.141593, max_range=8.0):
+    return f"0 {start} {fov} {fov / (n - 1)} {max_range} 0.01 0"
+
+
+def robotlaser(ts, ranges, pose=(0.0, 0.0, 0.0), kind="ROBOTLASER1", remissions=(), **geometry):
+    p = " ".join(map(str, pose))
+    return (f"{kind} {config(len(ranges), **geometry)} {len(ranges)} {' '.join(map(str, ranges))} "
+            f"{len(remissions)} {' '.join(map(str, remissions))} {p} {p} 0.0 0.0 0.55 0.375 1000000 {ts} nohost {ts}")
+
+
+def rawlaser(ts, ranges, kind="RAWLASER1", remissions=(), **geometry):
+    return (f"{kind} {config(len(ranges), **geometry)} {len(ranges)} {' '.join(map(str, ranges))} "
+            f"{len(remissions)} {' '.join(map(str, remissions))} {ts} nohost {ts}")
+
+
+def odom(ts, x, y=0.0, th=0.0, tv=0.0, rv=0.0):
+    return f"ODOM {x} {y} {th} {tv} {rv} 0.000000 {ts} nohost {ts}"
+
+
+def write(tmp_path, lines, name="run.log", newline="\n", encoding="utf-8"):
+    path = tmp_path / name
+    path.write_bytes((newline.join(lines) + newline).encode(encoding))
+    return path
+
+
+def read(path, **options):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = read_carmen(path, **options)
+    return rec, [str(w.message) for w in caught]
+
+
+def test_inf_nan_and_zero_readings_are_no_returns_and_dropouts(tmp_path):
+    # ROS-to-CARMEN scripts print a LaserScan's +inf (no return, REP 117), -inf (too close) and nan;
+    # Hokuyo and converted logs write 0 for "no echo", which GMapping skips (r == 0.0 is no reading)
+    lines = ["PARAM robot_front_laser_max 30.0 nohost 0",
+             flaser(1.0, [1.5, "inf", "nan", "-inf", 0.0, 2.0]),
+             flaser(2.0, [1.5, "Infinity", 0, 2.5, 3.0, "+inf"], (0.1, 0.0, 0.0))]
+    rec, said = read(write(tmp_path, lines))
+    nan = np.nan
+    np.testing.assert_array_equal(rec.ranges, np.array([[1.5, 30.0, nan, nan, nan, 2.0],
+                                                        [1.5, 30.0, nan, 2.5, 3.0, 30.0]], np.float32))
+    assert rec.range_max == 30.0 and rec.no_return == 30.0
+    assert said == [f"{tmp_path / 'run.log'}: 7 laser readings measured nothing: 3 'inf' became no-returns (30 m); "
+                    "1 'nan', 1 '-inf', 2 of 0 m (no echo: GMapping skips a reading of 0) became dropouts"]
+    # a no-return clears free space, a dropout neither marks nor clears a cell: both are "not a hit"
+    assert rec.no_return_mask()[0].tolist() == [False, True, True, True, True, False]
+
+
+def test_a_log_without_such_readings_reports_nothing(tmp_path):
+    rec, said = read(write(tmp_path, [flaser(1.0, [1.0, 2.0, 3.0]), flaser(2.0, [1.0, 2.0, 3.0], (0.1, 0, 0))]))
+    assert said == [] and np.isfinite(rec.ranges).all()
+
+
+def test_rawlaser_with_odom_takes_the_odometry_pose_at_its_stamp(tmp_path):
+    # CARMEN's laser-new module logs RAWLASER1 (no pose); without the robot module running there is
+    # no ROBOTLASER1, only ODOM beside it. The robot module would interpolate odometry to the scan.
+    lines = ["PARAM robot_frontlaser_offset 0.2 nohost 0",
+             odom(0.5, 0.0), rawlaser(1.0, [1.0, 2.0, 3.0], max_range=5.6, start=-2.094395, fov=4.18879),
+             odom(1.5, 1.0, 0.0, 0.2), rawlaser(2.0, [1.0, 2.5, 3.0], max_range=5.6, start=-2.094395, fov=4.18879),
+             odom(2.5, 2.0, 0.0, 0.4), rawlaser(3.0, [1.0, 2.0, 3.5], max_range=5.6, start=-2.094395, fov=4.18879)]
+    rec, said = read(write(tmp_path, lines))
+    assert rec.step_count == 3 and rec.pose is None          # raw odometry, not a reference
+    assert rec.range_max == pytest.approx(5.6) and rec.laser_offset == pytest.approx(0.2)
+    np.testing.assert_allclose(rec.beam_angles, [-2.094395, 0.0, 2.094395], atol=1e-6)
+    # the odometry at the scans: (0.5, 0, 0.1), (1.5, 0, 0.3) interpolated, (2, 0, 0.4) held at the end;
+    # the motion between them keeps each chord and heading change exactly
+    dr = rec.dead_reckoning(start=(0.5, 0.0, 0.1), restart_at_hijack=False)
+    np.testing.assert_allclose(dr[:, 2], [0.1, 0.3, 0.4], atol=1e-6)
+    np.testing.assert_allclose(np.hypot(*np.diff(dr[:, :2], axis=0).T), [1.0, 0.5], atol=1e-5)
+    assert said == [f"{tmp_path / 'run.log'}: RAWLASER1 scans carry no pose: each takes the ODOM pose interpolated "
+                    "to its stamp (1 outside the ODOM stream's time span hold its nearest pose)"]
+
+
+def test_rawlaser_without_odom_is_refused_at_its_first_line(tmp_path):
+    path = write(tmp_path, ["PARAM a 1 nohost 0", rawlaser(1.0, [1.0, 2.0, 3.0]), rawlaser(2.0, [1.0, 2.0, 3.0])])
+    with pytest.raises(MagslamError, match=r"run\.log:2: RAWLASER1 carries no pose and the log has no ODOM messages "
+                                           r"to give one"):
+        read_carmen(path)
+
+
+def test_rawlaser_beside_robotlaser_is_carmens_normal_layout(tmp_path):
+    # CARMEN >= 0.6 logs each scan twice: RAWLASER1 from the laser, ROBOTLASER1 from the robot module
+    lines = [rawlaser(1.0, [1, 2, 3]), robotlaser(1.0, [1, 2, 3]), odom(1.0, 0.0),
+             rawlaser(2.0, [1, 2, 4]), robotlaser(2.0, [1, 2, 4], (0.1, 0, 0)), odom(2.0, 0.1)]
+    rec, said = read(write(tmp_path, lines))
+    assert rec.step_count == 2 and said == []
+    assert rec.metadata["carmen_skipped"] == "RAWLASER1=2"
+
+
+def test_flaser_and_robotlaser_of_one_laser_are_not_read_twice(tmp_path):
+    # a converted log holding both spellings of every scan gave twice the steps, every other one dt = 0
+    lines = ["# HIJACK", robotlaser(1.0, [1, 2, 3]), flaser(1.0, [1, 2, 3]),
+             robotlaser(2.0, [1, 2, 4], (0.1, 0, 0)), "# HIJACK", flaser(2.0, [1, 2, 4], (0.1, 0, 0)),
+             robotlaser(3.0, [1, 2, 5], (0.2, 0, 0)), flaser(3.0, [1, 2, 5], (0.2, 0, 0))]
+    rec, said = read(write(tmp_path, lines))
+    assert rec.step_count == 3 and rec.range_max == 8.0
+    assert rec.hijack.tolist() == [True, False, True]        # the mark after ROBOTLASER1 of t=2 flags t=3
+    assert rec.metadata["carmen_skipped"] == "FLASER=3"
+    assert said == [f"{tmp_path / 'run.log'}: the log holds ROBOTLASER1 (3) and FLASER (3) lines for the front laser: "
+                    "read ROBOTLASER1, the others are skipped (the same scans written twice)"]
+
+
+def test_a_rear_laser_log_read_for_the_front_names_the_option(tmp_path):
+    path = write(tmp_path, [robotlaser(1.0, [1, 2, 3], kind="ROBOTLASER2"), robotlaser(2.0, [1, 2, 3], kind="ROBOTLASER2")])
+    with pytest.raises(MagslamError, match=r"run\.log:2: no FLASER, ROBOTLASER1 or RAWLASER1 messages found \(expected "
+                                           r"a CARMEN laser log\); it has ROBOTLASER2 lines: laser=rear reads them"):
+        read_carmen(path)
+    assert read(path, laser="rear")[0].step_count == 2
+
+
+def test_robotlaser_remissions_and_a_wide_hokuyo_scan(tmp_path):
+    # a UTM-30LX: 1081 beams over 270 deg, remission_mode 1 with one remission per beam
+    n = 1081
+    ranges = [round(2.0 + 0.001 * k, 3) for k in range(n)]
+    rem = [float(k % 7) for k in range(n)]
+    lines = [robotlaser(1.0, ranges, remissions=rem, start=-2.356194, fov=4.712389, max_range=30.0),
+             robotlaser(2.0, ranges, (0.1, 0, 0), remissions=rem, start=-2.356194, fov=4.712389, max_range=30.0)]
+    rec, said = read(write(tmp_path, lines))
+    assert rec.beam_count == n and said == []
+    np.testing.assert_allclose(rec.beam_angles[[0, 540, -1]], [-2.356194, 0.0, 2.356194], atol=1e-5)
+    np.testing.assert_array_equal(rec.ranges[0], np.array(ranges, np.float32))
+
+
+def test_a_wide_flaser_without_params_is_guessed_as_carmen_does_and_said(tmp_path):
+    n = 683                                                   # a Hokuyo URG-04LX: 240 deg
+    lines = [flaser(1.0, [2.0] * n), flaser(2.0, [2.0] * n, (0.1, 0, 0))]
+    rec, said = read(write(tmp_path, lines))
+    np.testing.assert_allclose(rec.beam_angles[[0, -1]], [-np.pi / 2, np.pi / 2], atol=1e-6)
+    assert len(said) == 1 and "683 beams and no PARAM laser_front_laser_fov / laser_front_laser_resolution: spread " \
+                              "over 180 deg from -90 deg" in said[0]
+    with_params = ["PARAM laser_front_laser_fov 240 nohost 0", "PARAM laser_front_laser_resolution 0.3515625 nohost 0",
+                   *lines]
+    rec, said = read(write(tmp_path, with_params, "p.log"))
+    assert said == [] and rec.beam_angles[0] == pytest.approx(np.radians(-120), abs=1e-5)
+    np.testing.assert_allclose(np.diff(rec.beam_angles), np.radians(0.3515625), atol=1e-6)
+    # what the writer writes for such a scan reads back without the guess, exactly
+    write_carmen(rec, tmp_path / "back.log")
+    back, said = read(tmp_path / "back.log")
+    assert said == [] and back.equals(rec)
+
+
+@pytest.mark.parametrize("variant", ["crlf", "tabs", "scientific", "bom", "latin1-host", "no-logger-fields"])
+def test_the_same_log_in_other_spellings_reads_the_same(tmp_path, variant):
+    plain = ["# CARMEN Logfile", "PARAM robot_front_laser_max 20.0 b21 1134863807.658743",
+             odom(10.0, 0.0, 0.0, 0.0, 0.1, 0.0), flaser(10.0, [1.25, 2.5, 3.0]),
+             odom(11.0, 0.1, 0.0, 0.0, 0.1, 0.0), flaser(11.0, [1.25, 2.5, 3.5], (0.1, 0.0, 0.0))]
+    want, _ = read(write(tmp_path, plain, "plain.log"))
+    lines, newline, encoding = list(plain), "\n", "utf-8"
+    if variant == "crlf":
+        newline = "\r\n"
+    elif variant == "tabs":
+        lines = [line.replace(" ", "\t") if not line.startswith("#") else line for line in lines]
+    elif variant == "scientific":
+        lines[3] = lines[3].replace("1.25 2.5 3.0", "1.25e+00 2.5E0 3e0").replace(" 10.0 ", " 1.0e+01 ")
+    elif variant == "bom":
+        lines[0] = "\ufeff" + lines[0]
+    elif variant == "latin1-host":
+        lines = [line.replace("nohost", "r\u00f6bot") for line in lines]
+        encoding = "latin-1"
+    elif variant == "no-logger-fields":
+        lines = [line.rsplit(" ", 2)[0] if line.startswith(("ODOM", "FLASER")) else line for line in lines]
+    rec, said = read(write(tmp_path, lines, newline=newline, encoding=encoding))
+    assert said == []
+    for name in ("time", "ranges", "beam_angles", "control", "hijack"):
+        np.testing.assert_array_equal(getattr(rec, name), getattr(want, name), err_msg=name)
+    assert (rec.range_max, rec.no_return) == (want.range_max, want.no_return)
+
+
+def test_a_gzipped_clf_with_rawlaser_reads_through_load_recording(tmp_path):
+    import gzip
+
+    lines = [odom(0.0, 0.0), rawlaser(0.5, [1, 2, 3]), odom(1.0, 1.0), rawlaser(1.0, [1, 2, 3]), odom(1.5, 1.5)]
+    path = tmp_path / "aces.clf.gz"
+    path.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = load_recording(path)
+    assert rec.step_count == 2 and rec.control[1, 1] == pytest.approx(1.0)   # 0.5 m in 0.5 s
