@@ -11,8 +11,18 @@ Two layouts are read:
   (``metadata["time_repair"]`` is ``clock``) and the file has one pose per scan, they are
   associated by index instead, with a warning.
 
+* **Corrected CARMEN log** (the published ``NAME.gfs.log`` / ``NAME-corrected.log`` beside a raw
+  ``NAME.log``): its laser-line poses (or TRUEPOS), read by :func:`read_carmen`. With as many
+  scans as the recording they are matched by index (their stamps must then agree within
+  ``max_gap`` where both are usable); otherwise by time, as a TUM file.
+
 Lines starting with ``#`` and blank lines are skipped. :func:`find_reference` picks
 ``NAME_ref.txt`` / ``NAME_ref.tum`` beside ``NAME_raw.log(.gz)`` (or ``NAME.log``).
+
+Refused with a line naming the file: a SLAM-benchmark relations file (``*.relations``, Kuemmerle
+et al. 2009: ``timestamp1 timestamp2 x y z roll pitch yaw``), which holds displacements between
+pairs of scans, not poses (a line of one in a file of another name fails the quaternion check and
+says what it looks like); a CARMEN log of raw odometry; comma-separated or other layouts.
 """
 
 from __future__ import annotations
@@ -28,10 +38,14 @@ from pathlib import Path
 import numpy as np
 
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import interpolate, parse_float, read_input_bytes
+from magslam_warp.io._common import interpolate, is_number, parse_float, read_input_bytes
+from magslam_warp.io.carmen import read_carmen
 from magslam_warp.recording import Recording
 
 REFERENCE_SUFFIXES = ("_ref.txt", "_ref.tum")
+RELATIONS_SUFFIX = ".relations"
+_CARMEN_MESSAGES = ("PARAM", "FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2", "ODOM",
+                    "TRUEPOS", "SYNC")
 DEFAULT_MAX_GAP_S = 1.0
 """Largest gap [s] between reference stamps that a time association interpolates over."""
 
@@ -88,15 +102,18 @@ def _rows(path: Path) -> list[tuple[int, list[float]]]:
         if not tokens or tokens[0].startswith("#"):
             continue
         if len(tokens) not in (5, 8):
+            commas = " (fields separated by commas: a reference file separates them by spaces)" \
+                if len(tokens) < 5 and "," in line else ""
             raise input_error(path, f"expected 5 numbers (index timestamp x y theta) or 8 (TUM: timestamp tx ty "
-                                    f"tz qx qy qz qw), got {len(tokens)}", line=number)
+                                    f"tz qx qy qz qw), got {len(tokens)}{commas}", line=number)
         if width is not None and len(tokens) != width:
             raise input_error(path, f"{len(tokens)} numbers after lines of {width}", line=number)
         width = len(tokens)
         try:
             values = [parse_float(t) for t in tokens]
         except ValueError:
-            raise input_error(path, "expected numbers", line=number) from None
+            bad = next(t for t in tokens if not is_number(t))
+            raise input_error(path, f"expected numbers, got {bad[:40]!r}", line=number) from None
         if not all(math.isfinite(v) for v in values):
             raise input_error(path, "holds a non-finite value", line=number)
         rows.append((number, values))
@@ -114,6 +131,13 @@ def read_reference(path: str | os.PathLike, recording: Recording, *,
             recording or out of order, a non-planar quaternion, or no scan matched.
     """
     path = Path(path)
+    if path.name.lower().endswith(RELATIONS_SUFFIX):
+        raise MagslamError(f"{os.fspath(path)}: a SLAM-benchmark relations file (Kuemmerle et al. 2009: 'timestamp1 "
+                           "timestamp2 x y z roll pitch yaw' per line) holds displacements between pairs of scans, "
+                           "not poses; a reference needs poses ('index timestamp x y theta', TUM, or a corrected "
+                           "CARMEN log)")
+    if _is_carmen_log(path):
+        return _carmen_reference(path, recording, max_gap)
     rows = _rows(path)
     steps = recording.step_count
     pose = np.full((steps, 3), np.nan)
@@ -132,7 +156,12 @@ def read_reference(path: str | os.PathLike, recording: Recording, *,
     for i, (number, (stamp, x, y, z, qx, qy, qz, qw)) in enumerate(rows):
         norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         if abs(norm - 1.0) > 1e-3 or math.hypot(qx, qy) > 1e-3:
-            raise input_error(path, "quaternion must be unit length and about z (planar poses expected)", line=number)
+            # a relations line (t1 t2 x y z roll pitch yaw) of a planar run reads as qx = z = 0,
+            # qy = roll = 0, qz = pitch = 0, qw = yaw, and tx = t2 >= t1
+            looks = " (it looks like a SLAM-benchmark relations line 'timestamp1 timestamp2 x y z roll pitch yaw': " \
+                    "displacements between scans, not poses)" if qx == qy == qz == 0 and x >= stamp else ""
+            raise input_error(path, f"quaternion must be unit length and about z (planar poses expected){looks}",
+                              line=number)
         if i and stamp < t[i - 1]:
             raise input_error(path, "time stamps go backwards", line=number)
         t[i], ref[i] = stamp, (x, y, 2.0 * math.atan2(qz, qw))
@@ -149,6 +178,46 @@ def read_reference(path: str | os.PathLike, recording: Recording, *,
     if out.matched == 0:
         raise MagslamError(f"{os.fspath(path)}: no reference stamp within {max_gap:g} s of any scan "
                            f"(reference {t[0]:.3f} .. {t[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
+                           f"{recording.time[-1]:.3f} s)")
+    return out
+
+
+def _is_carmen_log(path: Path) -> bool:
+    """Whether the first line that is not blank or a comment starts with a CARMEN message name."""
+    head = read_input_bytes(path)[:65536]
+    for line in head.splitlines():
+        tokens = line.split()
+        if tokens and not tokens[0].startswith(b"#"):
+            return tokens[0].decode("latin-1") in _CARMEN_MESSAGES
+    return False
+
+
+def _carmen_reference(path: Path, recording: Recording, max_gap: float) -> ReferencePoses:
+    """The poses of a corrected CARMEN log, matched to ``recording``'s scans (see the module)."""
+    corrected = read_carmen(path)
+    if corrected.pose is None:
+        raise MagslamError(f"{os.fspath(path)}: a CARMEN log of raw odometry ({corrected.metadata['pose_source']}); "
+                           "a reference needs a corrected log, whose laser-line poses are a SLAM solution")
+    pose = corrected.pose.astype(np.float64)
+    usable = "clock" not in (corrected.metadata.get("time_repair"), recording.metadata.get("time_repair"))
+    if corrected.step_count == recording.step_count:
+        if usable and recording.metadata.get("source") == "carmen":
+            off = np.abs(corrected.time - recording.time)
+            if float(off.max()) > max_gap:
+                k = int(np.argmax(off))
+                raise MagslamError(f"{os.fspath(path)}: {corrected.step_count} scans like the recording, but scan {k} "
+                                   f"is at {corrected.time[k]:.3f} s against the recording's {recording.time[k]:.3f} s: "
+                                   "not the same scans")
+        return ReferencePoses(pose, "index", os.fspath(path))
+    if not usable:
+        raise MagslamError(f"{os.fspath(path)}: {corrected.step_count} scans against the recording's "
+                           f"{recording.step_count} and time stamps replaced by a derived clock: the poses cannot be "
+                           "matched by index or by time")
+    matched = interpolate(corrected.time, pose, recording.time, angle_columns=(2,), max_gap=max_gap)
+    out = ReferencePoses(matched, "time", os.fspath(path))
+    if out.matched == 0:
+        raise MagslamError(f"{os.fspath(path)}: no corrected pose within {max_gap:g} s of any scan (reference "
+                           f"{corrected.time[0]:.3f} .. {corrected.time[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
                            f"{recording.time[-1]:.3f} s)")
     return out
 
