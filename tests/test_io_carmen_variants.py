@@ -89,6 +89,7 @@ def test_rawlaser_with_odom_takes_the_odometry_pose_at_its_stamp(tmp_path):
     rec, said = read(write(tmp_path, lines))
     assert rec.step_count == 3 and rec.pose is None          # raw odometry, not a reference
     assert rec.range_max == pytest.approx(5.6) and rec.laser_offset == pytest.approx(0.2)
+    assert rec.metadata["no_return_source"] == "RAWLASER1 max_range"
     np.testing.assert_allclose(rec.beam_angles, [-2.094395, 0.0, 2.094395], atol=1e-6)
     # the odometry at the scans: (0.5, 0, 0.1), (1.5, 0, 0.3) interpolated, (2, 0, 0.4) held at the end;
     # the motion between them keeps each chord and heading change exactly

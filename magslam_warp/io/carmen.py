@@ -273,6 +273,7 @@ class _CarmenParser:
                                 + f" lines for the {self.laser} laser: read {chosen}, the others are skipped "
                                   "(the same scans written twice)")
         self.stream = stream = self.streams[chosen]
+        self.stream_name = chosen
         if chosen == self.raw_name:
             self._rawlaser_poses(stream)
         self.scans, self.scan_rows, self.scan_line = stream.scans, stream.rows, stream.lines
@@ -482,7 +483,7 @@ class _CarmenParser:
         if config is not None:
             start, res, _, fov, line = config
             if abs((n - 1) * res - fov) > res * (1 + 1e-6) + 1e-9:
-                self.repairs.append(f"{self.laser_names[1]} at line {line}: fov {fov:g} rad does not fit {n} beams at "
+                self.repairs.append(f"{self.stream_name} at line {line}: fov {fov:g} rad does not fit {n} beams at "
                                     f"angular_res {res:g} rad ({n - 1} x {res:g} = {(n - 1) * res:.4g}); using "
                                     "start_angle + k x angular_res")
             return (start + res * np.arange(n)).astype(np.float32)
@@ -532,7 +533,7 @@ class _CarmenParser:
         name = f"robot_{side}_laser_max"
         range_max = self._param_float(name)
         if config is not None:
-            range_max, source = config[2], f"{self.laser_names[1]} max_range"
+            range_max, source = config[2], f"{self.stream_name} max_range"
         elif range_max is not None:
             source = f"PARAM {name}"
             spike = find_no_return(ranges)
