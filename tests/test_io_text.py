@@ -308,3 +308,12 @@ def test_the_format_header_of_this_version_and_other_format_comments_read(tmp_pa
     assert read_text(path).ranges.shape == (1, 3)
     path.write_text("# format: paper Fig. 3\nLaser 3 1 1 1\nCTRMAG 0.1 0 0 0 1 2\n")
     assert read_text(path).ranges.shape == (1, 3)
+
+
+def test_a_byte_order_mark_and_crlf_line_ends_read_like_the_plain_log(tmp_path):
+    # Windows editors save UTF-8 with a byte-order mark (Notepad did by default) and CRLF line ends
+    plain = "Laser 3 1.0 2.0 3.0\nCTRMAG 0.1 0.2 0 255.3 -0.3 -1.2\nLaser 3 1.5 2.0 3.0\nCTRMAG 0.1 0.2 0 255 -0.3 -1\n"
+    want = read_text(write(tmp_path, plain))
+    path = tmp_path / "bom.txt"
+    path.write_bytes(b"\xef\xbb\xbf" + plain.replace("\n", "\r\n").encode())
+    assert read_text(path).equals(want)

@@ -132,6 +132,8 @@ class _Parser:
             except UnicodeDecodeError:
                 raise self.err(number, "not UTF-8 text (expected a Laser/CTRMAG log)") from None
             raw = None  # one copy of a long line at a time
+            if number == 1:
+                text = text.removeprefix("\ufeff")   # a byte-order mark from a Windows editor
             if "\r" in text.rstrip("\r\n"):  # old Mac line ends: the line holds several lines
                 for part in text.splitlines():
                     self._line(number, part)
