@@ -205,3 +205,41 @@ def test_a_gzipped_clf_with_rawlaser_reads_through_load_recording(tmp_path):
         warnings.simplefilter("ignore")
         rec = load_recording(path)
     assert rec.step_count == 2 and rec.control[1, 1] == pytest.approx(1.0)   # 0.5 m in 0.5 s
+
+
+def rear_pose(odom, offset):
+    """CARMEN's robot module: a rear laser's pose is the odometry turned by pi, shifted along that heading."""
+    x, y, th = odom
+    lth = float(np.arctan2(np.sin(th + np.pi), np.cos(th + np.pi)))
+    return (round(x + offset * np.cos(lth), 6), round(y + offset * np.sin(lth), 6), round(lth, 6))
+
+
+def test_a_rear_laser_looks_backwards_as_carmen_logs_it(tmp_path):
+    # before: the laser-line heading (odometry + pi) made every raw rear log "corrected", its laser poses
+    # the reference, and the scan was mapped ahead of the robot although the laser looked behind it
+    odoms = [(0.0, 0.0, 0.0), (0.5, 0.1, 0.3), (1.0, 0.3, 0.6)]
+    lines = ["PARAM robot_rearlaser_offset 0.3 nohost 0"]
+    for k, o in enumerate(odoms):
+        lines += [odom(float(k), *o), flaser(float(k), [1.0, 2.0, 3.0], rear_pose(o, 0.3), o, kind="RLASER")]
+    rec, said = read(write(tmp_path, lines), laser="rear")
+    assert said == [] and rec.pose is None and rec.laser_offset == pytest.approx(-0.3)
+    np.testing.assert_allclose(rec.beam_angles, [np.pi / 2, np.pi, 3 * np.pi / 2], atol=1e-6)
+    assert "turned by 180 deg (a rear laser looks backwards)" in rec.metadata["pose_source"]
+
+
+def test_a_corrected_rear_log_gives_poses_headed_like_the_robot(tmp_path):
+    odoms = [(0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (1.0, 0.0, 0.0)]
+    corrected = [(0.0, 0.0, 0.0), (0.48, 0.05, 0.1), (0.95, 0.12, 0.2)]
+    lines = [flaser(float(k), [1.0, 2.0, 3.0], rear_pose(c, 0.0), o, kind="RLASER")
+             for k, (o, c) in enumerate(zip(odoms, corrected))]
+    rec, _ = read(write(tmp_path, lines), laser="rear")
+    assert rec.pose_kind == "reference"
+    np.testing.assert_allclose(rec.pose, corrected, atol=1e-5)
+
+
+def test_rawlaser2_takes_the_odometry_pose_turned_backwards(tmp_path):
+    lines = ["PARAM robot_rearlaser_offset 0.2 nohost 0", odom(0.0, 0.0), rawlaser(0.5, [1, 2, 3], kind="RAWLASER2"),
+             odom(1.0, 1.0), rawlaser(1.0, [1, 2, 3], kind="RAWLASER2")]
+    rec, _ = read(write(tmp_path, lines), laser="rear")
+    assert rec.pose is None and rec.laser_offset == pytest.approx(-0.2)
+    np.testing.assert_allclose(rec.beam_angles[[0, -1]], [np.pi / 2, 3 * np.pi / 2], atol=1e-5)

@@ -51,7 +51,9 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   laser pose (x y theta) that differs from the raw odometry pose shifted by the front-laser
   offset (PARAM ``robot_frontlaser_offset``, or a constant shift no PARAM declares) on any step
   marks a corrected log: those laser poses become ``pose_kind="reference"``. The offset is kept
-  in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why.
+  in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why. A rear laser
+  looks backwards (CARMEN writes its pose as the odometry turned by pi, shifted along that
+  heading): its beam angles are turned by pi and its offset is negative along the robot's heading.
 * A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
   marks after the last scan, or repeated before one scan, are reported.
 * Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER3/4, LASER3,
@@ -439,8 +441,9 @@ class _CarmenParser:
         pose[:, 2] = wrap_angle(pose[:, 2])
         offset = self._param_float(f"robot_{self.laser}laser_offset") or 0.0
         laser = pose.copy()
-        laser[:, 0] += offset * np.cos(pose[:, 2])
-        laser[:, 1] += offset * np.sin(pose[:, 2])
+        laser[:, 2] = wrap_angle(pose[:, 2] + self._nominal_mount())
+        laser[:, 0] += offset * np.cos(laser[:, 2])
+        laser[:, 1] += offset * np.sin(laser[:, 2])
         stream.rows = [(t, *lp, *op) for t, lp, op in zip(stamps, laser, pose)]
         outside = int(np.count_nonzero((stamps < odom[0, 0]) | (stamps > odom[-1, 0])))
         self.repairs.append(f"{self.raw_name} scans carry no pose: each takes the ODOM pose interpolated to its stamp"
@@ -562,41 +565,65 @@ class _CarmenParser:
                 no_return = range_max
         return float(range_max), float(max(no_return, range_max)), source
 
-    def _pose_frame(self, laser_pose: np.ndarray, odom_pose: np.ndarray) -> tuple[bool, float, str]:
-        """(corrected?, laser offset [m], why): whether the laser-line poses are a corrected solution.
+    def _pose_frame(self, laser_pose: np.ndarray, odom_pose: np.ndarray) -> tuple[bool, float, float, str]:
+        """(corrected?, laser offset [m], laser mounting yaw [rad], why): whether the laser-line
+        poses are a corrected solution, and where the laser sits on a raw log's robot.
 
-        A raw log's laser pose is its odometry pose shifted by the front-laser offset along the
-        heading. Poses that agree with that (to the printed precision) at every scan are raw; a
-        constant shift in the robot frame that no PARAM declares is taken as the offset.
+        CARMEN's robot module writes a raw log's laser pose as the odometry pose turned by the
+        laser's mounting yaw (0 for the front laser, pi for the rear one, which looks backwards)
+        and shifted by its offset (PARAM ``robot_frontlaser_offset`` / ``robot_rearlaser_offset``)
+        along the laser's heading. Poses that agree with that (to the printed precision) at every
+        scan are raw; a constant yaw and shift along the robot's axis that no PARAM declares are
+        taken as the mounting. The offset returned is along the robot's heading (negative for a
+        rear laser behind the centre).
         """
         name = f"robot_{self.laser}laser_offset"
         offset = self._param_float(name) or 0.0
+        mount = self._nominal_mount()
         n = laser_pose.shape[0]
         c, s = np.cos(odom_pose[:, 2]), np.sin(odom_pose[:, 2])
         dx, dy = laser_pose[:, 0] - odom_pose[:, 0], laser_pose[:, 1] - odom_pose[:, 1]
         body = np.column_stack([c * dx + s * dy, -s * dx + c * dy])
-        dyaw = np.abs(wrap_angle(laser_pose[:, 2] - odom_pose[:, 2]))
-        dev = np.hypot(body[:, 0] - offset, body[:, 1])
+        turn = wrap_angle(laser_pose[:, 2] - odom_pose[:, 2])
+        dyaw = np.abs(wrap_angle(turn - mount))
+        along = offset * np.cos(mount)                    # CARMEN shifts along the laser's heading
+        dev = np.hypot(body[:, 0] - along, body[:, 1])
         differ = ~((dev <= POSE_TOLERANCE_M) & (dyaw <= POSE_TOLERANCE_M))   # a NaN laser pose differs
         said = f"the {offset:g} m laser offset of PARAM {name}" if name in self.params else "no laser offset"
+        looks = f" and turned by {np.degrees(mount):g} deg (a rear laser looks backwards)" if mount else ""
         if not differ.any():
-            return False, offset, (f"raw odometry: the laser-line poses equal the odometry shifted by {said} at all "
-                                   f"{n} scans")
+            return False, along, mount, (f"raw odometry: the laser-line poses equal the odometry shifted by {said}"
+                                         f"{looks} at all {n} scans")
         finite = np.all(np.isfinite(laser_pose), axis=1)
         if finite.all() and n >= 2:
             med = np.median(body, axis=0)
+            yaw = float(np.arctan2(np.median(np.sin(turn)), np.median(np.cos(turn))))
             spread = np.hypot(body[:, 0] - med[0], body[:, 1] - med[1])
-            if spread.max() <= POSE_TOLERANCE_M and dyaw.max() <= POSE_TOLERANCE_M and abs(med[1]) <= POSE_TOLERANCE_M:
-                if self.configs[0] is None:      # ROBOTLASER lines carry laser and robot pose: an offset is normal
+            yaw_spread = float(np.max(np.abs(wrap_angle(turn - yaw))))
+            if spread.max() <= POSE_TOLERANCE_M and yaw_spread <= POSE_TOLERANCE_M and abs(med[1]) <= POSE_TOLERANCE_M:
+                yaw = 0.0 if abs(yaw) <= POSE_TOLERANCE_M else yaw
+                other_yaw = abs(wrap_angle(yaw - mount)) > POSE_TOLERANCE_M
+                turned = f" and turned by a constant {np.degrees(yaw):.4g} deg" if yaw else \
+                    " and not turned" if other_yaw else ""
+                if self.configs[0] is None or other_yaw:
+                    # ROBOTLASER lines carry laser and robot pose: an offset alone is normal there
                     self.repairs.append(f"laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m along "
-                                        f"the heading at all {n} scans, where {said} is declared: read as raw "
-                                        f"odometry with a {med[0]:.3g} m laser offset")
-                return False, float(med[0]), (f"raw odometry: the laser-line poses equal the odometry shifted by a "
-                                              f"constant {med[0]:.3g} m along the heading at all {n} scans")
+                                        f"the heading{turned} at all {n} scans, where {said} is declared"
+                                        + (f" and CARMEN turns a {self.laser} laser by {np.degrees(mount):g} deg"
+                                           if other_yaw else "")
+                                        + f": read as raw odometry with a {med[0]:.3g} m laser offset"
+                                        + (f", beams turned by {np.degrees(yaw):.4g} deg" if yaw else ""))
+                return False, float(med[0]), yaw, (f"raw odometry: the laser-line poses equal the odometry shifted by a "
+                                                   f"constant {med[0]:.3g} m along the heading{turned} at all {n} scans")
         worst = float(np.nanmax(dev)) if np.isfinite(dev).any() else float("nan")
-        return True, offset, (f"corrected: the laser-line poses differ from the odometry (shifted by {said}) by up "
-                              f"to {worst:.3g} m / {np.degrees(np.nanmax(dyaw)) if np.isfinite(dyaw).any() else 0:.3g}"
-                              f" deg at {int(differ.sum())} of {n} scans; they are the reference poses")
+        return True, along, mount, (f"corrected: the laser-line poses differ from the odometry (shifted by {said}"
+                                    f"{looks}) by up to {worst:.3g} m / "
+                                    f"{np.degrees(np.nanmax(dyaw)) if np.isfinite(dyaw).any() else 0:.3g} deg at "
+                                    f"{int(differ.sum())} of {n} scans; they are the reference poses")
+
+    def _nominal_mount(self) -> float:
+        """The laser's mounting yaw [rad] in CARMEN's robot module: 0 front, pi rear."""
+        return float(np.pi) if self.laser == "rear" else 0.0
 
     def _clock(self, stamps: np.ndarray, moved: np.ndarray) -> tuple[np.ndarray, str]:
         """Scan times after the time policy (see the module docstring), and what was done."""
@@ -723,19 +750,22 @@ class _CarmenParser:
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
         pose, pose_kind = None, None
-        offset = 0.0
+        offset, mount = 0.0, self._nominal_mount()
         if self.truepos:
             tp = np.array(sorted(self.truepos, key=lambda r: r[0]), dtype=np.float64)
             pose = interpolate(tp[:, 0], tp[:, 1:4], time, angle_columns=(2,))
             pose_kind = "ground_truth"
             pose_source = "TRUEPOS messages (ground truth)"
         else:
-            corrected, offset, pose_source = self._pose_frame(laser_pose, odom_pose)
-            if corrected:
-                pose, pose_kind = laser_pose, "reference"
+            corrected, offset, mount, pose_source = self._pose_frame(laser_pose, odom_pose)
+            if corrected:       # the laser's poses, headed like the robot
+                pose, pose_kind = laser_pose.copy(), "reference"
+                pose[:, 2] = wrap_angle(pose[:, 2] - mount)
         unobserved, gap_note = self._odometry_gaps(time, time_repair)
         ranges = np.stack(self.scans)
         angles = self._geometry()
+        if mount:           # beam angles are in the robot's frame: a laser turned by `mount` looks that way
+            angles = (angles.astype(np.float64) + mount).astype(np.float32)
         range_max, no_return, no_return_source = self._ranges_limits(ranges)
         if self.invalid:
             ranges[np.isposinf(ranges)] = np.float32(no_return)
