@@ -243,3 +243,18 @@ def test_rawlaser2_takes_the_odometry_pose_turned_backwards(tmp_path):
     rec, _ = read(write(tmp_path, lines), laser="rear")
     assert rec.pose is None and rec.laser_offset == pytest.approx(-0.2)
     np.testing.assert_allclose(rec.beam_angles[[0, -1]], [np.pi / 2, 3 * np.pi / 2], atol=1e-5)
+
+
+@pytest.mark.parametrize("line, message", [
+    # an ODOM without its accel field: the stamp lands in accel and the host in the stamp
+    ("ODOM 0.1 0 0 0.2 0 2.0 nohost 2.0", r"run\.log:2: ODOM field 'nohost' is not a number \(expected 'ODOM x y "
+                                          r"theta tv rv accel timestamp'\)"),
+    ("RAWLASER1 0 -1.5 3.0 1.5 8 0.01 0 3 1 2 3 6 1 2 2.0 nohost 2.0",
+     r"run\.log:2: RAWLASER1 declares 6 remissions but the line has only 5 more fields"),
+    ("RAWLASER1 0 -1.5 3.0 1.5 8 0.01 0 3 1 2 3 0 2.0 nohost 2.0 extra", r"run\.log:2: RAWLASER1 has 4 fields after "
+                                                                        r"'RAWLASER1 \.\.\. remissions'"),
+    ("RAWLASER1 0 -1.5 3.0 0 8 0.01 0 3 1 2 3 0 2.0 nohost 2.0", r"run\.log:2: RAWLASER1 needs angular_res > 0"),
+])
+def test_malformed_variant_lines_name_the_line(tmp_path, line, message):
+    with pytest.raises(MagslamError, match=message):
+        read_carmen(write(tmp_path, [odom(1.0, 0.0), line, rawlaser(3.0, [1, 2, 3])]))
