@@ -68,8 +68,10 @@ def test_inf_nan_and_zero_readings_are_no_returns_and_dropouts(tmp_path):
     np.testing.assert_array_equal(rec.ranges, np.array([[1.5, 30.0, nan, nan, nan, 2.0],
                                                         [1.5, 30.0, nan, 2.5, 3.0, 30.0]], np.float32))
     assert rec.range_max == 30.0 and rec.no_return == 30.0
-    assert said == [f"{tmp_path / 'run.log'}: 7 laser readings measured nothing: 3 'inf' became no-returns (30 m); "
-                    "1 'nan', 1 '-inf', 2 of 0 m (no echo: GMapping skips a reading of 0) became dropouts"]
+    assert said == [f"{tmp_path / 'run.log'}: 2 laser readings of 0 m became dropouts (no echo: a laser measures no "
+                    "distance of 0, and GMapping skips r == 0)",
+                    f"{tmp_path / 'run.log'}: 5 laser readings measured nothing: 3 'inf' became no-returns (30 m); "
+                    "1 'nan', 1 '-inf' became dropouts"]
     # a no-return clears free space, a dropout neither marks nor clears a cell: both are "not a hit"
     assert rec.no_return_mask()[0].tolist() == [False, True, True, True, True, False]
 

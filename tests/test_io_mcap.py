@@ -357,7 +357,8 @@ def test_negative_range_outside_a_chunk_names_its_record(tmp_path):
 def test_nan_and_infinite_ranges_are_not_negative(tmp_path, value):
     _raw_scans(tmp_path / "ok.mcap", [4, 4, 4], poke=(1, 2, value))
     rec = read_mcap(tmp_path / "ok.mcap")
-    expect = {0.0: 0.0, np.inf: 5.0}.get(value, np.nan)  # +Inf: no return (range_max); NaN, -Inf: dropout
+    # +Inf: no return (range_max); NaN, -Inf: dropout; 0 with range_min 0: dropout (no echo), never a hit at 0 m
+    expect = {np.inf: 5.0}.get(value, np.nan)
     np.testing.assert_array_equal(rec.ranges[1, 2], np.float32(expect))
 
 
@@ -429,12 +430,12 @@ def test_messages_of_varying_layout_in_one_chunk(tmp_path):
         cid = w.register_channel("/scan", "cdr", sid)
         for k in range(6):  # frame ids of different lengths: the batch is not uniform
             data = cdr.laser_scan((10 + k) * 10**9 + 5, "laser" + "_x" * (k % 3), -1, 1, 1, 0.1, 0, 5,
-                                        np.full(3, k, np.float32))
+                                        np.full(3, k + 1, np.float32))
             w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
         _still_odometry(w, [10])
         w.finish()
     rec = read_mcap(tmp_path / "mixed.mcap")
-    np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6))
+    np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6) + 1)
     np.testing.assert_array_equal(rec.time, 10 + np.arange(6) + 5e-9)
 
 
@@ -529,10 +530,10 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
                                 full_definition("sensor_msgs/msg/LaserScan").encode())
         cid = w.register_channel("/scan", "cdr", sid)
         for k in range(3):
-            w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k, 2.5, 4.0]), (5 + k) * 10**9)
+            w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k + 1, 2.5, 4.0]), (5 + k) * 10**9)
         _still_odometry(w, [5])
         w.finish()
     rec = read_mcap(tmp_path / "be.mcap")
     np.testing.assert_array_equal(rec.time, [5.25, 6.25, 7.25])
-    np.testing.assert_array_equal(rec.ranges, [[0, 2.5, 4], [1, 2.5, 4], [2, 2.5, 4]])
+    np.testing.assert_array_equal(rec.ranges, [[1, 2.5, 4], [2, 2.5, 4], [3, 2.5, 4]])
     np.testing.assert_array_equal(rec.beam_angles, [-1, 0, 1])

@@ -317,3 +317,13 @@ def test_a_byte_order_mark_and_crlf_line_ends_read_like_the_plain_log(tmp_path):
     path = tmp_path / "bom.txt"
     path.write_bytes(b"\xef\xbb\xbf" + plain.replace("\n", "\r\n").encode())
     assert read_text(path).equals(want)
+
+
+def test_a_reading_of_zero_is_a_dropout_not_a_hit_at_the_laser(tmp_path):
+    # with range_min 0 a 0 m reading was kept: the mapping kernel marked the laser's own cell occupied
+    path = write(tmp_path, "Laser 3 1.0 0 3.0\nCTRMAG 0.1 0.2 0 255.3 -0.3 -1.2\nLaser 3 1.5 2.0 0.0\nCTRMAG 0.1 0 0 0 0 0\n")
+    with pytest.warns(UserWarning, match=r"log\.txt: 2 laser readings of 0 m became dropouts \(no echo"):
+        rec = read_text(path)
+    np.testing.assert_array_equal(np.isnan(rec.ranges), [[False, True, False], [False, False, True]])
+    kept = write(tmp_path, "# range_min: 0.05\nLaser 3 1.0 0 3.0\nCTRMAG 0.1 0.2 0 255.3 -0.3 -1.2\n", "min.txt")
+    assert read_text(kept).ranges[0, 1] == 0.0     # below range_min: skipped by the engine as it is

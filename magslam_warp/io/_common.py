@@ -104,7 +104,23 @@ def make_recording(path: str | os.PathLike, **fields) -> Recording:
     A step after the first with dt = 0 but a nonzero speed or turn rate moves nothing in the
     motion model (displacement = speed x dt): its motion is lost. That is never silent: one
     ``UserWarning`` names the file, how many steps and the first.
+
+    With ``range_min`` 0, a reading of exactly 0 m becomes a NaN dropout (one ``UserWarning``
+    with the count): no laser measures a distance of 0; drivers and converters write 0 for "no
+    echo" (Hokuyo, LDS, ROS-to-CARMEN scripts) and GMapping skips ``r == 0``. Kept as a reading, it
+    would mark the laser's own cell occupied. With ``range_min`` above 0 it is skipped anyway.
     """
+    ranges = fields.get("ranges")
+    if ranges is not None and fields.get("range_min") == 0:
+        ranges = np.asarray(ranges)
+        zeros = ranges == 0
+        if zeros.any():
+            if not (ranges.flags.writeable and ranges.dtype == np.float32):
+                ranges = ranges.astype(np.float32)        # a reader's own array is changed in place
+            ranges[zeros] = np.nan
+            fields["ranges"] = ranges
+            warnings.warn(f"{os.fspath(path)}: {int(zeros.sum())} laser readings of 0 m became dropouts (no echo: a "
+                          "laser measures no distance of 0, and GMapping skips r == 0)", stacklevel=3)
     try:
         rec = Recording(**fields)
     except MagslamError as exc:

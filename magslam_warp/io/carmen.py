@@ -25,8 +25,9 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   does). RAWLASER1 beside ROBOTLASER1 is CARMEN's own layout and skipped silently; FLASER beside
   ROBOTLASER1 (the same scans twice) is skipped and reported.
 * Readings that measure nothing: ``inf`` (a ROS LaserScan's no-return, REP 117) becomes a
-  no-return at ``no_return``; ``nan``, ``-inf`` and exactly 0 (no echo: GMapping skips a reading of
-  0) become NaN dropouts; a negative finite reading is an error. Reported once with the counts.
+  no-return at ``no_return``; ``nan`` and ``-inf`` become NaN dropouts, and so does exactly 0 (no
+  echo: GMapping skips a reading of 0; see :func:`make_recording`); a negative finite reading is
+  an error. Reported once with the counts.
 * Time = the message's ``ts`` after the time policy (``time="repair"``, or ``"strict"`` to refuse):
   stamps that go backwards, or repeat while the odometry pose changes, are set just after their
   predecessor; stamps with no usable resolution (fewer distinct values than half the scans) are
@@ -334,7 +335,7 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} ranges must be >= 0 [m] (a negative finite reading)")
         if np.any(values[finite] > FLOAT32_MAX):
             raise self.err(number, f"{tokens[0]} ranges must fit float32 (a reading beyond 3.4e38 m)")
-        if not finite.all() or not values.all():
+        if not finite.all():
             self._count_invalid(values, stream.invalid)
         stream.beams = n
         return values.astype(np.float32)
@@ -344,15 +345,14 @@ class _CarmenParser:
         """Turn the readings that measure nothing into the Recording's marks, counting each kind.
 
         ``+inf`` (a ROS-converted no-return, REP 117) stays ``inf`` until the no-return value is
-        known (:meth:`_build`); ``-inf`` (too close), ``nan`` (an error) and exactly 0 (no echo:
-        GMapping skips a reading of 0, Hokuyo and converted logs write it for "nothing") become NaN
-        dropouts, which neither mark nor clear a cell.
+        known (:meth:`_build`); ``-inf`` (too close) and ``nan`` (an error) become NaN dropouts,
+        which neither mark nor clear a cell. (A reading of 0 m is made a dropout for every format
+        by :func:`~magslam_warp.io._common.make_recording`.)
         """
         invalid["+inf"] += int(np.count_nonzero(np.isposinf(values)))
         invalid["-inf"] += int(np.count_nonzero(np.isneginf(values)))
         invalid["nan"] += int(np.count_nonzero(np.isnan(values)))
-        invalid["0"] += int(np.count_nonzero(values == 0))
-        values[np.isneginf(values) | (values == 0)] = np.nan
+        values[np.isneginf(values)] = np.nan
 
     def _report_invalid(self, no_return: float) -> None:
         """One line for the readings that measured nothing (:meth:`_count_invalid`)."""
@@ -360,8 +360,6 @@ class _CarmenParser:
         if self.invalid["+inf"]:
             done.append(f"{self.invalid['+inf']} 'inf' became no-returns ({no_return:g} m)")
         drop = [f"{self.invalid[k]} '{k}'" for k in ("nan", "-inf") if self.invalid[k]]
-        if self.invalid["0"]:
-            drop.append(f"{self.invalid['0']} of 0 m (no echo: GMapping skips a reading of 0)")
         if drop:
             done.append(", ".join(drop) + " became dropouts")
         total = sum(self.invalid.values())
