@@ -117,6 +117,11 @@ def test_values_without_a_unit_that_cannot_be_si_are_refused(tmp_path, scale, fi
     ("mag", '"Time (s)","Magnetic field x (\u00b5T)","Magnetic field y (\u00b5T)","Magnetic field z (\u00b5T)",'
             '"Absolute field (\u00b5T)"', r"1-mag\.csv:1: a header of 5 column\(s\) \('Time \(s\)', 'Magnetic field x "),
     ("time", "t (h)", r"1-time\.csv:1: unknown time unit 'h' in the header"),
+    # `rostopic echo -p /imu/mag > S-mag.csv`: stamps, frame and covariance beside the field (in tesla)
+    ("mag", "%time,field.header.seq,field.header.stamp,field.header.frame_id,field.magnetic_field.x,"
+            "field.magnetic_field.y,field.magnetic_field.z," + ",".join(f"field.magnetic_field_covariance{k}"
+                                                                      for k in range(9)),
+     r"1-mag\.csv:1: a header of 16 column\(s\) \('%time', 'field\.header\.seq', .*\); this file holds 3"),
 ])
 def test_bad_headers_name_the_file_and_line(tmp_path, which, header, message):
     t, xy, b = sequence()
