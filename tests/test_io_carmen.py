@@ -126,7 +126,10 @@ def test_robotlaser1_geometry_remissions_and_rear_laser(tmp_path):
     np.testing.assert_allclose(rec.beam_angles, [-1.5, -0.75, 0, 0.75, 1.5], atol=1e-7)
     assert rec.range_max == 8.0
     assert rec.no_return_mask()[0].tolist() == [False, False, True, False, False]
-    rear = read_carmen(path, laser="rear")
+    # these ROBOTLASER2 poses are not turned by pi as CARMEN's robot module writes a rear laser: the data win
+    with pytest.warns(UserWarning, match=r"not turned at all 2 scans, where no laser offset is declared and CARMEN "
+                                         r"turns a rear laser by 180 deg"):
+        rear = read_carmen(path, laser="rear")
     assert rear.beam_count == 2 and rear.range_max == 4.0
     np.testing.assert_allclose(rear.beam_angles, [-0.5, 0.5])
     np.testing.assert_array_equal(rear.time, [5.1, 5.3])

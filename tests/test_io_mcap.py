@@ -356,7 +356,12 @@ def test_negative_range_outside_a_chunk_names_its_record(tmp_path):
 @pytest.mark.parametrize("value", [np.nan, -np.inf, np.inf, 0.0])
 def test_nan_and_infinite_ranges_are_not_negative(tmp_path, value):
     _raw_scans(tmp_path / "ok.mcap", [4, 4, 4], poke=(1, 2, value))
-    rec = read_mcap(tmp_path / "ok.mcap")
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        rec = read_mcap(tmp_path / "ok.mcap")
+    assert [str(w.message).split(": ", 1)[1] for w in said] == (
+        ["1 laser readings of 0 m became dropouts (no echo: a laser measures no distance of 0, and GMapping skips "
+         "r == 0)"] if value == 0 else [])
     # +Inf: no return (range_max); NaN, -Inf: dropout; 0 with range_min 0: dropout (no echo), never a hit at 0 m
     expect = {np.inf: 5.0}.get(value, np.nan)
     np.testing.assert_array_equal(rec.ranges[1, 2], np.float32(expect))

@@ -605,14 +605,15 @@ class _CarmenParser:
                     " and not turned" if other_yaw else ""
                 if self.configs[0] is None or other_yaw:
                     # ROBOTLASER lines carry laser and robot pose: an offset alone is normal there
-                    self.repairs.append(f"laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m along "
-                                        f"the heading{turned} at all {n} scans, where {said} is declared"
+                    self.repairs.append(f"laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m "
+                                        f"along the heading{turned} at all {n} scans, where {said} is declared"
                                         + (f" and CARMEN turns a {self.laser} laser by {np.degrees(mount):g} deg"
                                            if other_yaw else "")
                                         + f": read as raw odometry with a {med[0]:.3g} m laser offset"
                                         + (f", beams turned by {np.degrees(yaw):.4g} deg" if yaw else ""))
-                return False, float(med[0]), yaw, (f"raw odometry: the laser-line poses equal the odometry shifted by a "
-                                                   f"constant {med[0]:.3g} m along the heading{turned} at all {n} scans")
+                why = (f"raw odometry: the laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m "
+                       f"along the heading{turned} at all {n} scans")
+                return False, float(med[0]), yaw, why
         worst = float(np.nanmax(dev)) if np.isfinite(dev).any() else float("nan")
         return True, along, mount, (f"corrected: the laser-line poses differ from the odometry (shifted by {said}"
                                     f"{looks}) by up to {worst:.3g} m / "

@@ -164,8 +164,9 @@ def _header(path: Path, number: int, text: str, separator: str, columns: int, ki
         return 1.0
     known = UNITS.get(kind, {})
     if len(units) > 1 or not all(found):
-        raise input_error(path, f"the header states {'mixed units' if len(units) > 1 else 'a unit for some columns only'}"
-                                f" ({', '.join(repr(n[:24]) for n in names)}); give one unit for all", line=number)
+        which = "mixed units" if len(units) > 1 else "a unit for some columns only"
+        raise input_error(path, f"the header states {which} ({', '.join(repr(n[:24]) for n in names)}); give one "
+                                "unit for all", line=number)
     unit = units.pop()
     if unit not in known:
         raise input_error(path, f"unknown {kind or 'column'} unit {unit[:20]!r} in the header (known: "

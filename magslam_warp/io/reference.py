@@ -205,9 +205,9 @@ def _carmen_reference(path: Path, recording: Recording, max_gap: float) -> Refer
             off = np.abs(corrected.time - recording.time)
             if float(off.max()) > max_gap:
                 k = int(np.argmax(off))
-                raise MagslamError(f"{os.fspath(path)}: {corrected.step_count} scans like the recording, but scan {k} "
-                                   f"is at {corrected.time[k]:.3f} s against the recording's {recording.time[k]:.3f} s: "
-                                   "not the same scans")
+                raise MagslamError(f"{os.fspath(path)}: {corrected.step_count} scans like the recording, but scan "
+                                   f"{k} is at {corrected.time[k]:.3f} s against the recording's "
+                                   f"{recording.time[k]:.3f} s: not the same scans")
         return ReferencePoses(pose, "index", os.fspath(path))
     if not usable:
         raise MagslamError(f"{os.fspath(path)}: {corrected.step_count} scans against the recording's "
@@ -217,8 +217,8 @@ def _carmen_reference(path: Path, recording: Recording, max_gap: float) -> Refer
     out = ReferencePoses(matched, "time", os.fspath(path))
     if out.matched == 0:
         raise MagslamError(f"{os.fspath(path)}: no corrected pose within {max_gap:g} s of any scan (reference "
-                           f"{corrected.time[0]:.3f} .. {corrected.time[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
-                           f"{recording.time[-1]:.3f} s)")
+                           f"{corrected.time[0]:.3f} .. {corrected.time[-1]:.3f} s, recording "
+                           f"{recording.time[0]:.3f} .. {recording.time[-1]:.3f} s)")
     return out
 
 
