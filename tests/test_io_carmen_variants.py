@@ -260,3 +260,30 @@ def test_rawlaser2_takes_the_odometry_pose_turned_backwards(tmp_path):
 def test_malformed_variant_lines_name_the_line(tmp_path, line, message):
     with pytest.raises(MagslamError, match=message):
         read_carmen(write(tmp_path, [odom(1.0, 0.0), line, rawlaser(3.0, [1, 2, 3])]))
+
+
+def test_unusable_ipc_stamps_give_way_to_usable_logger_stamps(tmp_path):
+    # ipc_timestamp 0 on every line (a converter that had none), the logger's clock in the last field
+    lines = []
+    for k in range(6):
+        t = 100.0 + 0.25 * k
+        lines.append(f"ODOM {0.1 * k} 0 0 0.4 0 0 0.0 nohost {t - 0.01}")
+        lines.append(f"FLASER 3 1 2 3 {0.1 * k} 0 0 {0.1 * k} 0 0 0.0 nohost {t}")
+    rec, said = read(write(tmp_path, lines))
+    np.testing.assert_allclose(rec.time, 100.0 + 0.25 * np.arange(6))
+    np.testing.assert_allclose(rec.control[1:, 1], 0.4)           # ODOM tv, matched on the same clock
+    assert rec.metadata["time_repair"] == "logger"
+    assert said == [f"{tmp_path / 'run.log'}: laser ipc_timestamps have no usable resolution (1 distinct values for 6 "
+                    "scans): every message takes its logger_timestamp instead (the logger's clock, which CARMEN's "
+                    "playback and GMapping read)"]
+    # without logger stamps on the ODOM lines the streams cannot share a clock: the derived clock as before
+    no_odom_logger = [line.rsplit(" ", 2)[0] if line.startswith("ODOM") else line for line in lines]
+    rec, _ = read(write(tmp_path, no_odom_logger, "b.log"), motion="poses")
+    assert rec.metadata["time_repair"] == "clock"
+
+
+def test_usable_ipc_stamps_are_kept_whatever_the_logger_says(tmp_path):
+    lines = [f"FLASER 3 1 2 3 {0.1 * k} 0 0 {0.1 * k} 0 0 {10.0 + k} nohost {0.5 * k}" for k in range(4)]
+    rec, said = read(write(tmp_path, lines))
+    np.testing.assert_allclose(rec.time, 10.0 + np.arange(4))
+    assert rec.metadata["time_repair"] == "as logged" and said == []

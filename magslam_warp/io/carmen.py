@@ -30,8 +30,9 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   an error. Reported once with the counts.
 * Time = the message's ``ts`` after the time policy (``time="repair"``, or ``"strict"`` to refuse):
   stamps that go backwards, or repeat while the odometry pose changes, are set just after their
-  predecessor; stamps with no usable resolution (fewer distinct values than half the scans) are
-  replaced by a clock from the ODOM stream (its stamps, else its message count times a period
+  predecessor; stamps with no usable resolution (fewer distinct values than half the scans) give
+  way to the lines' logger_timestamps where those are usable on every laser, ODOM and TRUEPOS line,
+  else they are replaced by a clock from the ODOM stream (its stamps, else its message count times a period
   from the robot's velocity limits, :func:`clock_period_from_motion`). ``dt[0] = 0``,
   ``dt[i] = time[i] - time[i-1]``.
 * Beam angles: ROBOTLASER1 gives ``start_angle + k * angular_res``; FLASER uses the PARAMs
@@ -109,12 +110,24 @@ RAW_LASER_TYPES = {"front": "RAWLASER1", "rear": "RAWLASER2"}
 """The laser-new module's message of each laser (no pose: the robot module's ROBOTLASER adds it)."""
 
 
+def _logger_stamp(tokens: list[str], ts_index: int) -> float:
+    """The logger_timestamp of a line whose ipc_timestamp is at ``ts_index`` (NaN where it has none)."""
+    if len(tokens) != ts_index + 3:
+        return float("nan")
+    try:
+        value = parse_float(tokens[ts_index + 2])
+    except ValueError:
+        return float("nan")
+    return value if np.isfinite(value) else float("nan")
+
+
 class _Stream:
     """The scans of one laser message type (FLASER, ROBOTLASER1 or RAWLASER1 for the front laser)."""
 
     def __init__(self) -> None:
         self.scans: list[np.ndarray] = []
         self.rows: list[tuple] = []       # ts, laser x y theta, odom x y theta (NaN for RAWLASER)
+        self.logger: list[float] = []     # each scan's logger_timestamp (NaN where the line has none)
         self.lines: list[int] = []
         self.odom_counts: list[int] = []  # ODOM messages read before each scan (file order)
         self.configs: list[tuple | None] = []  # ROBOTLASER / RAWLASER (start, res, max_range, fov, line) or None
@@ -182,6 +195,8 @@ class _CarmenParser:
         self.param_lines: dict[str, int] = {}  # line of each PARAM's (last) definition, for its errors
         self.odom: list[tuple] = []  # ts, x, y, theta, tv, rv
         self.truepos: list[tuple] = []  # ts, x, y, theta
+        self.odom_logger: list[float] = []     # their logger_timestamps (NaN where a line has none)
+        self.truepos_logger: list[float] = []
         self.hijack_next = False
         self.skipped: Counter = Counter()
 
@@ -218,10 +233,12 @@ class _CarmenParser:
                 v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
                 self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
                 self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
+                self.odom_logger.append(_logger_stamp(tokens, 7))
             elif kind == "TRUEPOS":
                 v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
                                                         "timestamp", nan_ok=(0, 1, 2))
                 self.truepos.append((v[6], v[0], v[1], v[2]))
+                self.truepos_logger.append(_logger_stamp(tokens, 7))
             elif kind == "PARAM":
                 if len(tokens) < 3:
                     raise self.err(number, "PARAM needs a name and a value")
@@ -277,6 +294,11 @@ class _CarmenParser:
                                   "(the same scans written twice)")
         self.stream = stream = self.streams[chosen]
         self.stream_name = chosen
+        self.scan_logger = stream.logger
+        logger = self._logger_clock(np.array([row[0] for row in stream.rows]))
+        self.on_logger_clock = logger is not None
+        if logger is not None:
+            stream.rows = [(t, *row[1:]) for t, row in zip(logger, stream.rows)]
         if chosen == self.raw_name:
             self._rawlaser_poses(stream)
         self.scans, self.scan_rows, self.scan_line = stream.scans, stream.rows, stream.lines
@@ -366,10 +388,11 @@ class _CarmenParser:
         if total:
             self.repairs.append(f"{total} laser readings measured nothing: " + "; ".join(done))
 
-    def _add_scan(self, kind: str, number: int, ranges, ts, laser_pose, odom_pose, config) -> None:
+    def _add_scan(self, kind: str, number: int, ranges, ts, laser_pose, odom_pose, config, logger) -> None:
         stream = self.streams[kind]
         stream.scans.append(ranges)
         stream.rows.append((ts, *laser_pose, *odom_pose))
+        stream.logger.append(logger)
         stream.lines.append(number)
         stream.odom_counts.append(len(self.odom))
         stream.configs.append(config)
@@ -394,7 +417,7 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} declares {n} readings but has {len(tokens) - 2 - n} fields after "
                                    "them, expected 9 (x y theta odom_x odom_y odom_theta ipc_timestamp "
                                    "ipc_hostname logger_timestamp)")
-        self._add_scan(tokens[0], number, ranges, v[6], v[0:3], v[3:6], None)
+        self._add_scan(tokens[0], number, ranges, v[6], v[0:3], v[3:6], None, _logger_stamp(tokens, 2 + n + 6))
 
     def _robotlaser(self, number: int, tokens: list[str]) -> None:
         head = self._floats(number, tokens, 1, 7, "laser_type start_angle fov angular_res max_range accuracy remission_mode")
@@ -408,7 +431,8 @@ class _CarmenParser:
         start, res, max_range = head[1], head[3], head[4]
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
-        self._add_scan(tokens[0], number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number))
+        self._add_scan(tokens[0], number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number),
+                       _logger_stamp(tokens, at + 11))
 
     def _rawlaser(self, number: int, tokens: list[str]) -> None:
         """``RAWLASERk laser_type start_angle fov angular_res max_range accuracy remission_mode n
@@ -424,7 +448,8 @@ class _CarmenParser:
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
         unknown = (float("nan"),) * 3
-        self._add_scan(tokens[0], number, ranges, v[0], unknown, unknown, (start, res, max_range, head[2], number))
+        self._add_scan(tokens[0], number, ranges, v[0], unknown, unknown, (start, res, max_range, head[2], number),
+                       _logger_stamp(tokens, at))
 
     def _rawlaser_poses(self, stream: _Stream) -> None:
         """The poses of RAWLASER scans: the ODOM pose interpolated to each scan's stamp, as CARMEN's
@@ -659,6 +684,26 @@ class _CarmenParser:
                             "good stamp (-o time=strict refuses such a log)")
         return fixed, "stamps"
 
+    def _logger_clock(self, stamps: np.ndarray) -> np.ndarray | None:
+        """The scans' logger_timestamps where the ipc_timestamps have no usable resolution and these
+        do (they are the logger's one clock, which CARMEN's playback and GMapping read); the ODOM
+        and TRUEPOS stamps move to the logger's clock with them. None where that does not hold (all
+        three streams need their logger stamps)."""
+        n = stamps.size
+        if n < 3 or np.unique(stamps).size * 2 >= n:
+            return None
+        logger = np.array(self.scan_logger, dtype=np.float64)
+        others = (np.array(self.odom_logger, dtype=np.float64), np.array(self.truepos_logger, dtype=np.float64))
+        if not (np.isfinite(logger).all() and np.unique(logger).size * 2 >= n
+                and all(np.isfinite(o).all() for o in others)):
+            return None
+        self.odom = [(t, *r[1:]) for t, r in zip(others[0], self.odom)]
+        self.truepos = [(t, *r[1:]) for t, r in zip(others[1], self.truepos)]
+        self.repairs.append(f"laser ipc_timestamps have no usable resolution ({np.unique(stamps).size} distinct values for "
+                            f"{n} scans): every message takes its logger_timestamp instead (the logger's clock, which "
+                            "CARMEN's playback and GMapping read)")
+        return logger
+
     def _derived_clock(self, stamps: np.ndarray, distinct: int) -> tuple[np.ndarray, str]:
         """A clock for stamps without resolution: the ODOM stream's own stamps where they are usable,
         else the count of ODOM messages (of scans, without ODOM) times a period derived from the
@@ -734,6 +779,8 @@ class _CarmenParser:
         step = np.zeros(rows.shape[0], bool)
         step[1:] = np.any(np.diff(odom_pose, axis=0) != 0, axis=1)
         time, time_repair = self._clock(rows[:, 0], step)
+        if self.on_logger_clock and time_repair == "as logged":
+            time_repair = "logger"
         dt = np.zeros(time.size, np.float32)
         dt[1:] = np.diff(time).astype(np.float32)
         speed_turn = None

@@ -66,4 +66,5 @@ def summarize(recording: Recording, *, format: str | None = None) -> dict:
 
 
 _TIME_SOURCES = {"as logged": "the logged stamps", "stamps": "the logged stamps, repaired",
-                 "clock": "a derived clock (the logged stamps are unusable)"}
+                 "clock": "a derived clock (the logged stamps are unusable)",
+                 "logger": "the logger_timestamps (the ipc_timestamps are unusable)"}
