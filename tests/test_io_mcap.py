@@ -542,3 +542,27 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
     np.testing.assert_array_equal(rec.time, [5.25, 6.25, 7.25])
     np.testing.assert_array_equal(rec.ranges, [[1, 2.5, 4], [2, 2.5, 4], [3, 2.5, 4]])
     np.testing.assert_array_equal(rec.beam_angles, [-1, 0, 1])
+
+
+def test_a_scan_that_sweeps_clockwise_is_read_in_increasing_angle_order(tmp_path):
+    # Webots' lidar bridge, upside-down lasers and flipping nodes publish angle_increment < 0; it was refused
+    from mcap.writer import Writer
+
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
+
+    with open(tmp_path / "cw.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        cid = w.register_channel("/scan", "cdr", sid)
+        for k in range(3):
+            data = cdr.laser_scan((100 + k) * 10**9, "laser", 1.0, -1.0, -0.5, 0.1, 0, 5,
+                                  np.array([1, 2, 3, 4, k + 1], np.float32))
+            w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
+        _still_odometry(w, [100, 103])
+        w.finish()
+    rec = read_mcap(tmp_path / "cw.mcap")
+    np.testing.assert_array_equal(rec.beam_angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(rec.ranges, [[1, 4, 3, 2, 1], [2, 4, 3, 2, 1], [3, 4, 3, 2, 1]])

@@ -18,7 +18,8 @@ How a :class:`Recording` is built:
 
 * Each LaserScan is a step, at its header stamp (``sec + nanosec * 1e-9`` [s]). Steps are in stamp
   order. ``dt[0] = 0``, ``dt[i] = stamp[i] - stamp[i-1]``. Beam angles ``angle_min + k *
-  angle_increment``; ``range_min`` / ``range_max`` from the first scan; ``no_return = range_max``.
+  angle_increment`` (a negative increment, a scan that sweeps clockwise, is read in reverse so the
+  angles increase, each reading with its own angle); ``range_min`` / ``range_max`` from the first scan; ``no_return = range_max``.
   +Inf readings (REP 117 "no return") become ``no_return``, -Inf ("too close") and NaN become NaN.
 * Motion: the odometry twist (linear.x, angular.z) linearly interpolated to the scan stamps
   (clamped at the ends). When every twist is zero (or with ``motion="poses"``) the odometry poses
@@ -863,10 +864,17 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
             raise MagslamError(f"{os.fspath(path)}: metadata record magslam: beam_angles must be finite and increasing")
     else:
         angles = (angle_min + increment * np.arange(ranges.shape[1], dtype=np.float64)).astype(np.float32)
-        if not (math.isfinite(angle_min) and math.isfinite(increment) and increment > 0
+        if math.isfinite(increment) and increment < 0:
+            # a scan that sweeps clockwise (a laser mounted upside down, Webots' lidar, flipping nodes):
+            # the same beams in increasing order, each reading kept with its own angle
+            angles = angles[::-1].copy()
+            for lo in range(0, ranges.shape[0], 4096):          # in place, a block of rows at a time
+                ranges[lo:lo + 4096] = ranges[lo:lo + 4096, ::-1]
+        if not (math.isfinite(angle_min) and math.isfinite(increment) and increment != 0
                 and np.all(np.isfinite(angles)) and np.all(np.diff(angles) > 0)):
             raise MagslamError(f"{first}: angle_min {angle_min!r} + k * angle_increment {increment!r} must give "
-                               f"finite, increasing beam angles (angle_increment > 0)")
+                               f"finite, increasing beam angles (angle_increment != 0; a negative one is read in "
+                               f"reverse)")
     steps = time.size
     dt = np.zeros(steps, np.float32)
     dt[1:] = np.diff(time).astype(np.float32)
