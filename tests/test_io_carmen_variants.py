@@ -227,6 +227,9 @@ def test_a_rear_laser_looks_backwards_as_carmen_logs_it(tmp_path):
     assert said == [] and rec.pose is None and rec.laser_offset == pytest.approx(-0.3)
     np.testing.assert_allclose(rec.beam_angles, [np.pi / 2, np.pi, 3 * np.pi / 2], atol=1e-6)
     assert "turned by 180 deg (a rear laser looks backwards)" in rec.metadata["pose_source"]
+    write_carmen(rec, tmp_path / "back.log")                 # written as a front laser facing 90..270 deg
+    back, said = read(tmp_path / "back.log")
+    assert said == [] and back.equals(rec)
 
 
 def test_a_corrected_rear_log_gives_poses_headed_like_the_robot(tmp_path):
