@@ -95,6 +95,9 @@ def test_a_relations_line_in_a_file_of_another_name_says_what_it_looks_like(tmp_
                                r"ty tz qx qy qz qw\), got 1 \(fields separated by commas"),
     ("VERTEX_SE2 0 0 0 0\n", r"ref\.txt:1: expected numbers, got 'VERTEX_SE2'"),
     (" ".join(["1"] * 12) + "\n", r"ref\.txt:1: expected 5 numbers .* got 12$"),
+    ("1000.0 0.1 0.2 0.3\n", r"ref\.txt:1: expected 5 numbers .* got 4 \('timestamp x y theta'\? give the scan "
+                              r"index first, or write it as TUM\)"),
+    ("0.1 0.2 0.3\n", r"ref\.txt:1: expected 5 numbers .* got 3 \(x y theta without a stamp or scan index"),
 ])
 def test_other_layouts_are_refused_at_their_line(tmp_path, raw, text, message):
     path = tmp_path / "ref.txt"

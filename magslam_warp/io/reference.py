@@ -102,10 +102,12 @@ def _rows(path: Path) -> list[tuple[int, list[float]]]:
         if not tokens or tokens[0].startswith("#"):
             continue
         if len(tokens) not in (5, 8):
-            commas = " (fields separated by commas: a reference file separates them by spaces)" \
-                if len(tokens) < 5 and "," in line else ""
+            hint = {3: " (x y theta without a stamp or scan index cannot be matched to the scans)",
+                    4: " ('timestamp x y theta'? give the scan index first, or write it as TUM)"}.get(len(tokens), "")
+            if len(tokens) < 5 and "," in line:
+                hint = " (fields separated by commas: a reference file separates them by spaces)"
             raise input_error(path, f"expected 5 numbers (index timestamp x y theta) or 8 (TUM: timestamp tx ty "
-                                    f"tz qx qy qz qw), got {len(tokens)}{commas}", line=number)
+                                    f"tz qx qy qz qw), got {len(tokens)}{hint}", line=number)
         if width is not None and len(tokens) != width:
             raise input_error(path, f"{len(tokens)} numbers after lines of {width}", line=number)
         width = len(tokens)
