@@ -27,8 +27,9 @@ TEXT_TOKENS = st.one_of(NUMBERS, NUMBERS, NUMBERS, st.sampled_from(
      "# angle_min:", "# angle_max:", "# no_return:", "# pose_kind:", "reference", "# time0:", "\n", "\n", "\t"]),
     JUNK)
 CARMEN_TOKENS = st.one_of(NUMBERS, NUMBERS, NUMBERS, st.sampled_from(
-    ["FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2", "ODOM", "TRUEPOS", "PARAM", "robot_front_laser_max",
-     "laser_front_laser_fov", "magslam_beam_angles", "magslam_no_return", "robot_frontlaser_offset",
+    ["FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2", "ODOM", "TRUEPOS", "PARAM",
+     "robot_front_laser_max", "laser_front_laser_fov", "magslam_beam_angles", "magslam_no_return",
+     "robot_frontlaser_offset", "robot_rearlaser_offset", "inf", "-inf", "nan", "0", "\ufeff",
      "# HIJACK", "HIJACK", "SONAR", "host", "\n", "\n", "#"]), JUNK)
 
 FUZZ = settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -86,7 +87,8 @@ def test_carmen_parser_near_valid_logs(noise, at):
     lines = ["PARAM robot_front_laser_max 20 host 0", "ODOM 0 0 0 0.2 0 0 1.0 host 1.0",
              "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 host 1.0", "TRUEPOS 0 0 0 0 0 0 1.0 host 1.0",
              "FLASER 3 1 2 3 0.1 0 0 0.1 0 0 1.1 host 1.1",
-             "ROBOTLASER1 0 -1 2 1 8 0.01 0 3 1 2 3 0 0 0 0 0 0 0 0 0 0.5 0.3 1e6 1.2 host 1.2"]
+             "ROBOTLASER1 0 -1 2 1 8 0.01 0 3 1 2 3 0 0 0 0 0 0 0 0 0 0.5 0.3 1e6 1.2 host 1.2",
+             "RAWLASER1 0 -1 2 1 8 0.01 0 3 1 inf 3 0 1.3 host 1.3", "RLASER 3 1 nan 0 0 0 3.14 0 0 0 1.4 host 1.4"]
     text = "\n".join(lines)
     cut = min(at * 9, len(text))
     _check(read_carmen, (text[:cut] + " ".join(noise) + text[cut:]).encode())
