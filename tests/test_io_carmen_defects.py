@@ -423,7 +423,7 @@ def test_info_reports_what_was_repaired(tmp_path):
              "PARAM robot_frontlaser_offset -0.04 b21 0"]
     for line in csail_like():
         if line.startswith("FLASER"):
-            x = float(line.split()[6])
+            x = float(line.split()[7])      # the laser-line pose's x (after 'FLASER 5' and 5 readings)
             line = flaser("1.13486e+09", [2.0] * 361, (round(x - 0.04, 6), 0, 0), (x, 0, 0))
         lines.append(line)
     path = write(tmp_path, lines)

@@ -290,3 +290,34 @@ def test_usable_ipc_stamps_are_kept_whatever_the_logger_says(tmp_path):
     rec, said = read(write(tmp_path, lines))
     np.testing.assert_allclose(rec.time, 10.0 + np.arange(4))
     assert rec.metadata["time_repair"] == "as logged" and said == []
+
+
+def test_laser_lines_with_zero_odometry_take_it_from_the_odom_stream(tmp_path):
+    # a converter that wrote 0 0 0 0 0 0 for the FLASER poses and the odometry on ODOM lines (tv = rv = 0):
+    # the motion came from the constant laser-line poses, so the robot never moved
+    lines = []
+    for k in range(4):
+        lines += [odom(1.0 * k, 0.5 * k, 0.0, 0.1 * k), flaser(1.0 * k, [1.0, 2.0, 3.0])]
+    rec, said = read(write(tmp_path, lines))
+    dr = rec.dead_reckoning(start=(0.0, 0.0, 0.0), restart_at_hijack=False)
+    np.testing.assert_allclose(dr[:, 2], 0.1 * np.arange(4), atol=1e-6)
+    np.testing.assert_allclose(np.hypot(*np.diff(dr[:, :2], axis=0).T), 0.5, atol=1e-6)
+    assert rec.pose is None
+    assert said == [f"{tmp_path / 'run.log'}: FLASER lines hold one odometry pose throughout while the ODOM stream "
+                    "moves: they carry no odometry: each takes the ODOM pose interpolated to its stamp"]
+    # a robot that stands still throughout is not that
+    still = [line for k in range(3) for line in (odom(1.0 * k, 0.0), flaser(1.0 * k, [1.0, 2.0, 3.0]))]
+    rec, said = read(write(tmp_path, still, "still.log"))
+    assert said == [] and np.all(rec.control[:, 1:] == 0)
+
+
+def test_rawlaser_with_stamps_without_resolution_takes_the_odom_message_before_it(tmp_path):
+    # every stamp printed as 1.13486e+09 (csail's six significant digits): time cannot place the scans
+    lines = []
+    for k in range(4):
+        lines += [odom(1.13486e9, 0.5 * k, 0.0, 0.0), rawlaser(1.13486e9, [1, 2, 3])]
+    rec, said = read(write(tmp_path, lines), motion="poses")
+    dr = rec.dead_reckoning(start=(0.0, 0.0, 0.0), restart_at_hijack=False)
+    np.testing.assert_allclose(dr[:, 0], 0.5 * np.arange(4), atol=1e-6)
+    assert f"{tmp_path / 'run.log'}: RAWLASER1 scans carry no pose: each takes the ODOM pose of the ODOM message " \
+           "before it in the file (the stamps have no usable resolution)" in said

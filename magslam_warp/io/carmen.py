@@ -22,8 +22,10 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   with more fields than its counts declare is an error, never a shifted parse. One laser's scans
   come from one message type: ROBOTLASER1, else FLASER, else RAWLASER1 (the laser-new module's
   scan without a pose: it takes the ODOM pose interpolated to its stamp, as CARMEN's robot module
-  does). RAWLASER1 beside ROBOTLASER1 is CARMEN's own layout and skipped silently; FLASER beside
-  ROBOTLASER1 (the same scans twice) is skipped and reported.
+  does; the ODOM message before it in the file where the stamps have no resolution). Laser lines
+  whose odometry fields never change while ODOM moves are posed the same way. RAWLASER1 beside
+  ROBOTLASER1 is CARMEN's own layout and skipped silently; FLASER beside ROBOTLASER1 (the same
+  scans twice) is skipped and reported.
 * Readings that measure nothing: ``inf`` (a ROS LaserScan's no-return, REP 117) becomes a
   no-return at ``no_return``; ``nan`` and ``-inf`` become NaN dropouts, and so does exactly 0 (no
   echo: GMapping skips a reading of 0; see :func:`make_recording`); a negative finite reading is
@@ -301,6 +303,8 @@ class _CarmenParser:
             stream.rows = [(t, *row[1:]) for t, row in zip(logger, stream.rows)]
         if chosen == self.raw_name:
             self._rawlaser_poses(stream)
+        else:
+            self._constant_line_odometry(stream)
         self.scans, self.scan_rows, self.scan_line = stream.scans, stream.rows, stream.lines
         self.scan_odom, self.configs, self.hijack, self.beams = stream.odom_counts, stream.configs, stream.hijack, \
             stream.beams
@@ -451,16 +455,42 @@ class _CarmenParser:
         self._add_scan(tokens[0], number, ranges, v[0], unknown, unknown, (start, res, max_range, head[2], number),
                        _logger_stamp(tokens, at))
 
-    def _rawlaser_poses(self, stream: _Stream) -> None:
+    def _constant_line_odometry(self, stream: _Stream) -> None:
+        """Laser lines whose odometry fields never change while the ODOM stream moves carry no
+        odometry (a converter wrote zeros): their poses come from the ODOM stream, as for RAWLASER
+        (the laser-line pose too where it is as constant)."""
+        if len(stream.rows) < 2 or len(self.odom) < 2:
+            return
+        rows = np.array(stream.rows, dtype=np.float64)
+        odom_moves = np.array([r[1:4] for r in self.odom])
+        if not (np.all(rows[:, 4:7] == rows[0, 4:7])
+                and np.max(np.abs(odom_moves - odom_moves[0])) > POSE_TOLERANCE_M):
+            return
+        laser_fixed = bool(np.all(rows[:, 1:4] == rows[0, 1:4]))
+        kept = None if laser_fixed else rows[:, 1:4]
+        self._rawlaser_poses(stream, what=f"{self.stream_name} lines hold one odometry pose throughout while the "
+                                          "ODOM stream moves: they carry no odometry")
+        if kept is not None:          # corrected laser poses stay: only the odometry comes from ODOM
+            stream.rows = [(row[0], *lp, *row[4:7]) for row, lp in zip(stream.rows, kept)]
+
+    def _rawlaser_poses(self, stream: _Stream, what: str | None = None) -> None:
         """The poses of RAWLASER scans: the ODOM pose interpolated to each scan's stamp, as CARMEN's
         robot module builds a ROBOTLASER from the two; the laser pose is that pose shifted by the
         laser offset (PARAM ``robot_frontlaser_offset``) along the heading."""
         if not self.odom:
             raise self.err(stream.lines[0], f"{self.raw_name} carries no pose and the log has no ODOM messages to "
                                             "give one (expected FLASER / ROBOTLASER lines, or ODOM beside RAWLASER)")
-        odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
         stamps = np.array([row[0] for row in stream.rows])
-        pose = interpolate(odom[:, 0], odom[:, 1:4], stamps, angle_columns=(2,), outside="clamp")
+        if np.unique(stamps).size * 2 >= stamps.size:
+            odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
+            pose = interpolate(odom[:, 0], odom[:, 1:4], stamps, angle_columns=(2,), outside="clamp")
+            outside = int(np.count_nonzero((stamps < odom[0, 0]) | (stamps > odom[-1, 0])))
+            how = "interpolated to its stamp" + (f" ({outside} outside the ODOM stream's time span hold its "
+                                                 "nearest pose)" if outside else "")
+        else:    # stamps without resolution (see _clock): the ODOM message before the scan in the file
+            odom = np.array([r[1:4] for r in self.odom], dtype=np.float64)
+            pose = odom[np.clip(np.array(stream.odom_counts) - 1, 0, len(self.odom) - 1)]
+            how = "of the ODOM message before it in the file (the stamps have no usable resolution)"
         pose[:, 2] = wrap_angle(pose[:, 2])
         offset = self._param_float(f"robot_{self.laser}laser_offset") or 0.0
         laser = pose.copy()
@@ -468,10 +498,7 @@ class _CarmenParser:
         laser[:, 0] += offset * np.cos(laser[:, 2])
         laser[:, 1] += offset * np.sin(laser[:, 2])
         stream.rows = [(t, *lp, *op) for t, lp, op in zip(stamps, laser, pose)]
-        outside = int(np.count_nonzero((stamps < odom[0, 0]) | (stamps > odom[-1, 0])))
-        self.repairs.append(f"{self.raw_name} scans carry no pose: each takes the ODOM pose interpolated to its stamp"
-                            + (f" ({outside} outside the ODOM stream's time span hold its nearest pose)"
-                               if outside else ""))
+        self.repairs.append((what or f"{self.raw_name} scans carry no pose") + f": each takes the ODOM pose {how}")
 
     # --- assembly --------------------------------------------------------------------------
     def _param_float(self, name: str) -> float | None:
