@@ -1,8 +1,8 @@
 """Sweep schedule profile: where a sweep's wall time goes, per batch size and evaluation overlap.
 
-Each configuration runs ``sweep DATASETS --seeds N`` (the CLI's defaults) in a fresh Python
-process, in that process (``LocalExecutor``), and sums what every batch reports: the engine
-batch's wall time (``TaskOutput.elapsed_s``: set-up, every step, the copy back) and its
+Each configuration runs ``sweep DATASETS --seeds N`` (SweepConfig's ``FilterConfig()``: the paper's
+design, ``--map shared``) in a fresh Python process, in that process (``LocalExecutor``), and sums
+what every batch reports: the engine batch's wall time (``TaskOutput.elapsed_s``: set-up, every step, the copy back) and its
 evaluation's (``TaskOutput.evaluate_s``). With ``--overlap`` the evaluation runs in a thread
 while the next batch runs, so ``wall - engine`` is what the host adds on the critical path
 (start-up, recordings, planning, the store, and any evaluation not hidden). No report is written

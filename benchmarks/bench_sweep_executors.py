@@ -34,7 +34,7 @@ def records(out: Path) -> list[dict]:
 def sweep(paths: list[str], out: Path, config: str, args: list[str], timeout: float) -> tuple[float, int, str]:
     device, _, workers = config.partition("@")
     cmd = [sys.executable, "-m", "magslam_warp.cli.main", "sweep", *paths, "--device", device, "--out", str(out),
-           "--no-report", *args] + (["--workers", workers] if workers else [])
+           "--no-report", "--map", "shared", *args] + (["--workers", workers] if workers else [])
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     wall = time.perf_counter() - t0

@@ -7,7 +7,7 @@
 # installed by `cd .dev-wheels/tree && source ../c/install.sh`, with DATASETS=<checkout>/datasets).
 # PART (in the order given; each bounded by its own time limit):
 #   warm      1-seed sweeps of one recording (both map designs), so that kernel compilation stays out of the timed sweeps
-#   sweep     `bench sweep` of `sweep DATASETS --seeds 100` end to end (fresh process, report included) with the
+#   sweep     `bench sweep` of `sweep DATASETS --seeds 100 --map shared` (the paper's design) end to end (fresh process, report included) with the
 #             default batch size (sized from memory), nvidia-smi sampled every 200 ms
 #   sweep64   the same with --batch-runs 64 (the old fixed size), and whether the two stores hold the same records
 #             field by field (run after sweep)
@@ -85,19 +85,19 @@ for part in "$@"; do
   case $part in
     warm)       # a fresh machine has an empty kernel cache: compile the engine's kernels outside the timings
       timeout ${WARM_TIMEOUT:-200} python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
-        --no-report --out /tmp/warm 2>&1 | tail -3 | tee -a $OUT/warm.log
+        --map shared --no-report --out /tmp/warm 2>&1 | tail -3 | tee -a $OUT/warm.log
       timeout ${WARM_TIMEOUT:-200} python3 -m magslam_warp.cli.main sweep "$DATASETS/office-loop.mcap" --seeds 1 --device cuda:0 \
         --map particle --hijacks 1 --no-report --out /tmp/warm-particle 2>&1 | tail -3 | tee -a $OUT/warm.log
       ;;
     sweep)
       smi_start auto
-      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --out-dir /tmp/bauto \
+      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--map shared" --out-dir /tmp/bauto \
         --timeout ${SWEEP_TIMEOUT:-240} --append $B 2>&1 | tee -a $OUT/sweep.log
       smi_stop auto
       ;;
     sweep64)
       smi_start b64
-      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--batch-runs 64" \
+      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--map shared --batch-runs 64" \
         --out-dir /tmp/b64 --timeout ${SWEEP64_TIMEOUT:-200} --append $B 2>&1 | tee -a $OUT/sweep.log
       smi_stop b64
       compare /tmp/bauto/sweep-100 /tmp/b64/sweep-100

@@ -17,6 +17,8 @@
 # hijack), gap 100 steps. Reports land in OUT/<set>/report/ (report.md, summary.json, paired.csv,
 # hijacks.csv: per point the mapped fraction, magnetic coverage and laser ambiguity), and the
 # pooled table per world kind and magnetic coverage in OUT/table.md.
+# MAP (default shared) is the map design: the paper's filter, whose claim the study tests (the
+# commands' own default is --map particle, GMapping's filter, the best measured on real logs).
 #
 # Cost (estimate, not measured): ~7 runs/s on one H100 (README: 320 runs in 43 s); the held-out
 # set is 20 recordings x (3 points x SEEDS x 2 modes + parents) ~ 14,000 runs at SEEDS=100, about
@@ -28,6 +30,7 @@ OUT=${1:-study-out}
 SEEDS=${SEEDS:-100}
 POINTS=${POINTS:-3}
 DEVICE=${DEVICE:-auto}
+MAP=${MAP:-shared}
 SETS=${SETS:-"shipped dev heldout"}
 KINDS=${KINDS:-"hallway-elevator hallway office-loop office-loop-2laps"}   # world kinds of dev / heldout
 MAGSLAM=${MAGSLAM:-magslam-warp}
@@ -55,7 +58,7 @@ sweep() {   # sweep STORE HIJACKS PATH...: one results store, resumed when it ex
   local store=$1 hijacks=$2; shift 2
   local resume=()
   [ -f "$store/config.json" ] && resume=(--resume)
-  $MAGSLAM sweep "$@" --seeds "$SEEDS" --hijacks "$hijacks" --device "$DEVICE" ${WORKERS:+--workers "$WORKERS"} \
+  $MAGSLAM sweep "$@" --seeds "$SEEDS" --hijacks "$hijacks" --map "$MAP" --device "$DEVICE" ${WORKERS:+--workers "$WORKERS"} \
     --out "$store" "${resume[@]}"
   stores+=("$store")
 }

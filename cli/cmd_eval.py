@@ -11,7 +11,8 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.atomic import atomic_write_text
-from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, SET_HELP, error_boundary, parse_config_overrides
+from magslam_warp.cli.common import (DEFAULT_MAP_DESIGN, MAP_HELP, PROPOSAL_HELP, SET_HELP, error_boundary,
+                                     parse_config_overrides)
 from magslam_warp.engine import FilterConfig
 from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
@@ -82,7 +83,7 @@ def register(app: typer.Typer) -> None:
                                 "'index timestamp x y theta' lines (by scan index) or TUM (by time).")] = None,
         seeds: Annotated[str, typer.Option(help="Seeds: a count N (0..N-1) or a comma-separated list.")] = "3",
         mode: Annotated[str, typer.Option(help="Filter mode: laser, laser+mag or mag.")] = "laser",
-        map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+        map_design: Annotated[str, typer.Option("--map", help=MAP_HELP)] = DEFAULT_MAP_DESIGN,
         proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
         particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
         device: Annotated[str, typer.Option(help="Engine device: auto, cpu, cuda:0, ...")] = "auto",

@@ -12,8 +12,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import (MAP_HELP, PROPOSAL_HELP, error_boundary, input_path, is_stdio, progress_bar,
-                                     shown_name)
+from magslam_warp.cli.common import (DEFAULT_MAP_DESIGN, MAP_HELP, PROPOSAL_HELP, error_boundary, input_path, is_stdio,
+                                     progress_bar, shown_name)
 from magslam_warp.devices import resolve_device
 from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError, os_failure
@@ -119,7 +119,7 @@ def present(report) -> str:
 def run(
     log: Annotated[Path, typer.Argument(help="Recording (text log, MCAP or CARMEN); - reads standard input.")],
     mode: Annotated[str, typer.Option(help="laser, laser+mag, mag, or both (laser and laser+mag).")] = "both",
-    map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+    map_design: Annotated[str, typer.Option("--map", help=MAP_HELP)] = DEFAULT_MAP_DESIGN,
     proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles while mapping (default: the engine's).")] = None,
     hijack_particles: Annotated[Optional[int], typer.Option(help="Particles after a hijack (default: the engine's).")] = None,

@@ -11,7 +11,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from magslam_warp.cli.common import MAP_HELP, PROPOSAL_HELP, SET_HELP, error_boundary, parse_config_overrides, progress_bar
+from magslam_warp.cli.common import (DEFAULT_MAP_DESIGN, MAP_HELP, PROPOSAL_HELP, SET_HELP, error_boundary,
+                                     parse_config_overrides, progress_bar)
 from magslam_warp.devices import parse_devices, resolve_device
 from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
@@ -135,7 +136,7 @@ def sweep(
                                                                 "positions with a magnetic map value (0: not "
                                                                 "required).")] = 0.0,
     modes: Annotated[str, typer.Option(help="Comma-separated filter modes: laser, laser+mag, mag.")] = ",".join(PAPER_MODES),
-    map_design: Annotated[Optional[str], typer.Option("--map", help=MAP_HELP)] = None,
+    map_design: Annotated[str, typer.Option("--map", help=MAP_HELP)] = DEFAULT_MAP_DESIGN,
     proposal: Annotated[Optional[str], typer.Option(help=PROPOSAL_HELP)] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help=SET_HELP)] = None,
     particles: Annotated[Optional[int], typer.Option(help="Particles per run while mapping "

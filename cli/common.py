@@ -179,9 +179,16 @@ def progress_bar(stream, unit: str, extra: str | None = None) -> Progress:
     return Progress(*columns, console=Console(file=stream, force_terminal=True), auto_refresh=False)
 
 
-MAP_HELP = ("Map design: 'shared' (the paper: one map per run, from the mean pose) or 'particle' (GMapping's "
-            "Rao-Blackwellized filter: a map per particle, scan-matched proposal, 30 particles, odometry motion "
-            "model, selective resampling, a scan every 0.5 m or 0.5 rad); default: the engine's.")
+DEFAULT_MAP_DESIGN = "particle"
+"""The commands' map design when --map is not given: the one that measures best on real logs
+(BENCHMARKS.md, issue 11: its median ATE beats GMapping's on all four CARMEN logs, the paper's
+design is metres off on three). ``FilterConfig()`` itself stays the paper's filter; ``--map shared``
+selects it."""
+
+MAP_HELP = ("Map design: 'particle' (the default: GMapping's Rao-Blackwellized filter, a map per particle, "
+            "scan-matched proposal, 30 particles, odometry motion model, selective resampling, a scan every "
+            "0.5 m or 0.5 rad; the best measured on real logs) or 'shared' (the paper's filter: one map per run, "
+            "written from the mean pose; what reproduces the paper).")
 PROPOSAL_HELP = ("Proposal: 'none' (motion model, weighted by the laser model) or 'scanmatch' (each particle "
                  "hill-climbed against its map, weighted by the matched likelihood); default: the design's.")
 

@@ -26,7 +26,7 @@ from magslam_warp.writers.tum import read_tum
 from run_fixtures import hijacked_recording
 
 PARTICLES, HIJACK_PARTICLES, RELOC = 20, 150, 10
-FILTER = ["--particles", str(PARTICLES), "--hijack-particles", str(HIJACK_PARTICLES),
+FILTER = ["--map", "shared", "--particles", str(PARTICLES), "--hijack-particles", str(HIJACK_PARTICLES),
           "--reloc-iterations", str(RELOC), "--device", "cpu", "--seed", "5"]
 CONFIG = FilterConfig().replace(particle_count=PARTICLES, hijack_particle_count=HIJACK_PARTICLES,
                                 reloc_iterations=RELOC)
@@ -369,3 +369,23 @@ def test_progress_is_a_rich_bar_on_a_terminal_and_plain_lines_in_a_log():
     lines = plain.getvalue().splitlines()
     assert lines[0] == "run: filter steps 0/100" and lines[-1].startswith("run: filter steps 100/100")
     assert len(lines) == 11 and "\x1b" not in plain.getvalue()     # a line per tenth, no escape codes
+
+
+def test_the_default_design_is_the_particle_design(folder, recording, tmp_path):
+    """Without --map the command runs cli.common.DEFAULT_MAP_DESIGN, GMapping's filter (the design that
+    measures best on real logs), not FilterConfig()'s paper filter: the trajectory is the engine's for
+    design_config('particle') with the command's other options on top."""
+    from magslam_warp.cli.common import DEFAULT_MAP_DESIGN
+    from magslam_warp.engine.config import design_config
+
+    assert DEFAULT_MAP_DESIGN == "particle"
+    args = [a for a in FILTER if a not in ("--map", "shared")]
+    res = CliRunner().invoke(app, ["run", str(folder / "short.txt"), *args, "--out", str(tmp_path), "--no-figures",
+                                   "--no-segments", "--mode", "laser"])
+    assert res.exit_code == 0, res.output
+    config = design_config("particle").replace(particle_count=PARTICLES, hijack_particle_count=HIJACK_PARTICLES,
+                                               reloc_iterations=RELOC)
+    assert config.map_design == "particle" and config.proposal == "scanmatch"
+    want, = run_batch(recording, config, [RunSpec(seed=5, mode="laser")], device="cpu")
+    _, poses = read_tum(tmp_path / "trajectory_laser.tum")
+    np.testing.assert_allclose(poses, want.trajectory, atol=1e-4)
