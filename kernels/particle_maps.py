@@ -104,19 +104,14 @@ def lane_range(lane: int, count: int, contiguous: int) -> wp.vec3i:
     return wp.vec3i(lane, count, COPY_LANES)
 
 
-@wp.kernel(enable_backward=False)
-def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, width: int, height: int,
-                     mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, contiguous: int,
-                     occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
-                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
-                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
-    run, dst, lane = wp.tid()
-    src = copy_src[run, dst]
-    if src < 0:
-        return
-    to = run * maps_per_run + dst
-    fr = run * maps_per_run + src
-    # only the union of both maps' known boxes differs from the blank map: copy that rectangle
+@wp.func
+def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width: int, mag_height: int,
+                 mag_ratio: float, mag_reach: int, contiguous: int, occupancy: wp.array(dtype=wp.float32),
+                 cast: wp.array(dtype=wp.uint8), bbox: wp.array2d(dtype=wp.int32),
+                 mag_sum: wp.array(dtype=wp.float32), mag_count: wp.array(dtype=wp.int32),
+                 mag_fill: wp.array(dtype=wp.float32)):
+    """Copy lane ``lane``'s share of map row ``fr`` into row ``to``, inside the union of both rows'
+    known boxes (outside it both maps are blank); the boxes themselves are not copied."""
     x0 = wp.min(bbox[fr, 0], bbox[to, 0])
     y0 = wp.min(bbox[fr, 1], bbox[to, 1])
     x1 = wp.max(bbox[fr, 2], bbox[to, 2])
@@ -146,6 +141,38 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, wi
         mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
         mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
         mag_fill[to * mag_cells + c] = mag_fill[fr * mag_cells + c]
+
+
+@wp.kernel(enable_backward=False)
+def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, width: int, height: int,
+                     mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, contiguous: int,
+                     occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
+                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
+                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
+    run, dst, lane = wp.tid()
+    src = copy_src[run, dst]
+    if src < 0:
+        return
+    copy_map_row(run * maps_per_run + src, run * maps_per_run + dst, lane, width, height, mag_width, mag_height,
+                 mag_ratio, mag_reach, contiguous, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
+
+
+@wp.kernel(enable_backward=False)
+def fork_maps_kernel(parent: int, child: int, maps_per_run: int, width: int, height: int, mag_width: int,
+                     mag_height: int, mag_ratio: float, mag_reach: int, contiguous: int,
+                     occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
+                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
+                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
+    m, lane = wp.tid()
+    copy_map_row(parent * maps_per_run + m, child * maps_per_run + m, lane, width, height, mag_width, mag_height,
+                 mag_ratio, mag_reach, contiguous, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
+
+
+@wp.kernel(enable_backward=False)
+def fork_boxes_kernel(parent: int, child: int, maps_per_run: int, bbox: wp.array2d(dtype=wp.int32)):
+    m = wp.tid()
+    for k in range(4):
+        bbox[child * maps_per_run + m, k] = bbox[parent * maps_per_run + m, k]
 
 
 @wp.kernel(enable_backward=False)
@@ -264,6 +291,24 @@ def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fi
                       int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), 0 if d.is_cuda else 1, occupancy, cast,
                       bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
     wp.launch(copy_boxes_kernel, dim=copy_src.shape, device=device, inputs=[copy_src, int(maps_per_run), bbox])
+
+
+def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *,
+                     maps_per_run: int, width: int, height: int, mag_ratio: float, mag_reach: int, device) -> None:
+    """Copy every map of run ``parent`` over the same map of run ``child`` (a fork), then the boxes.
+
+    The same copy as :func:`launch_copy_maps`, between runs: map ``m`` of the parent goes to map
+    ``m`` of the child inside the union of their known boxes (a fork's maps are blank before its
+    fork entry, so that is the parent's box), instead of a copy of every cell of all of them.
+    Arrays as in :func:`launch_copy_maps`.
+    """
+    d = wp.get_device(device)
+    m = int(maps_per_run)
+    wp.launch(fork_maps_kernel, dim=(m, COPY_LANES), device=device,
+              inputs=[int(parent), int(child), m, int(width), int(height), int(mag_sum.shape[2]),
+                      int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), 0 if d.is_cuda else 1, occupancy, cast,
+                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
+    wp.launch(fork_boxes_kernel, dim=m, device=device, inputs=[int(parent), int(child), m, bbox])
 
 
 def launch_map_poses(particles, n_active, map_index, mapping, map_pose, row_mapping, *, maps_per_run: int,

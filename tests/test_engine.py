@@ -349,3 +349,25 @@ def test_result_maps_are_the_runs_own_never_the_engines_memory(hijacked):
         np.testing.assert_array_equal(r.occupancy, occ)
         np.testing.assert_array_equal(r.mag_map, mag)
     np.testing.assert_array_equal(results[0].occupancy, run(hijacked, specs[:1], keep_maps=True)[0].occupancy)
+
+
+def test_host_zeros_are_zero_warp_arrays_over_numpy_memory_that_kernels_write_and_that_stay_alive():
+    """The engine's CPU state is allocated as NumPy zeros under Warp arrays (pages zero-filled on
+    first touch instead of a memset of every map): zeros of the asked shape and type, written by
+    kernels, and alive after the NumPy name is gone."""
+    import gc
+
+    from magslam_warp.engine.state import host_zeros
+
+    for shape, dtype, want in ((7, wp.float32, (7,)), ((3, 4), wp.int32, (3, 4)), ((2, 5), wp.vec3, (2, 5)),
+                               (11, wp.uint8, (11,))):
+        a = host_zeros(shape, dtype)
+        assert a.shape == want and a.dtype == dtype and a.device.is_cpu
+        assert not a.numpy().any()
+    a = host_zeros((2, 5), wp.vec3)
+    gc.collect()
+    a.fill_(wp.vec3(1.0, 2.0, 3.0))
+    np.testing.assert_array_equal(a.numpy(), np.tile(np.float32([1, 2, 3]), (2, 5, 1)))
+    b = host_zeros(1000, wp.float32)
+    wp.copy(b, wp.array(np.arange(1000, dtype=np.float32), device="cpu"))
+    np.testing.assert_array_equal(b.numpy(), np.arange(1000))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_copy_maps, launch_map_poses,
+from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_copy_maps, launch_fork_maps, launch_map_poses,
                                                 launch_select_best, launch_track_best)
 
 W, H = 9, 7          # occupancy grid
@@ -164,3 +164,63 @@ def test_a_copy_with_a_one_cell_magnetic_grid_stays_inside_it(device):
     assert got[1].sum() == 12.0
     np.testing.assert_array_equal(bbox.numpy()[1], [5, 4, 8, 6])
     np.testing.assert_array_equal(msum.numpy().ravel(), [7.0, 3.0])   # the one cell lies outside the box
+
+
+def reference_row_copy(arrays, fr, to, mag_ratio, mag_reach):
+    """NumPy reference of one map-row copy: inside the union of both known boxes (magnetic maps:
+    the union widened by ``mag_reach`` magnetic cells), then the box."""
+    bbox = arrays["bbox"]
+    x0, y0 = min(bbox[fr, 0], bbox[to, 0]), min(bbox[fr, 1], bbox[to, 1])
+    x1, y1 = max(bbox[fr, 2], bbox[to, 2]), max(bbox[fr, 3], bbox[to, 3])
+    if x0 <= x1 and y0 <= y1:
+        for k in ("occ", "cast"):
+            arrays[k][to, y0:y1 + 1, x0:x1 + 1] = arrays[k][fr, y0:y1 + 1, x0:x1 + 1]
+        mh, mw = arrays["msum"].shape[1:]
+        mx0, my0 = max(0, int(x0 * mag_ratio) - mag_reach), max(0, int(y0 * mag_ratio) - mag_reach)
+        mx1, my1 = min(mw - 1, int((x1 + 1) * mag_ratio) + mag_reach), min(mh - 1, int((y1 + 1) * mag_ratio) + mag_reach)
+        for k in ("msum", "mcount", "mfill"):
+            arrays[k][to, my0:my1 + 1, mx0:mx1 + 1] = arrays[k][fr, my0:my1 + 1, mx0:mx1 + 1]
+    arrays["bbox"][to] = bbox[fr]
+
+
+@pytest.mark.parametrize("child_blank", [True, False])
+def test_a_fork_copies_every_map_of_its_parent_inside_the_known_boxes(device, child_blank):
+    """launch_fork_maps(parent 0, child 2) against the NumPy reference; run 1 is untouched; a blank
+    child (a fork before its fork entry, the engine's case) ends equal to its parent everywhere."""
+    runs, maps, wide = 3, 3, 23                     # a wider grid: the boxes leave most of it blank
+    rng = np.random.default_rng(5)
+    boxes = np.array([[2, 1, 6, 4], [10, 0, 22, 6], [0, 0, -1, -1]], np.int32)   # one map knows nothing
+    host = dict(occ=np.zeros((runs * maps, H, wide), np.float32), cast=np.zeros((runs * maps, H, wide), np.uint8),
+                msum=np.zeros((runs * maps, MH, 12), np.float32), mcount=np.zeros((runs * maps, MH, 12), np.int32),
+                mfill=np.full((runs * maps, MH, 12), np.nan, np.float32),
+                bbox=np.tile(np.array([[2**30, 2**30, -1, -1]], np.int32), (runs * maps, 1)))
+    for row in range(runs * maps):
+        if row // maps == 2 and child_blank:
+            continue
+        b = boxes[(row + (row // maps == 2)) % maps]
+        host["bbox"][row] = b if b[0] <= b[2] else [2**30, 2**30, -1, -1]
+        if b[0] > b[2]:
+            continue
+        host["occ"][row, b[1]:b[3] + 1, b[0]:b[2] + 1] = rng.normal(size=(b[3] - b[1] + 1, b[2] - b[0] + 1))
+        host["cast"][row] = host["occ"][row] > 0
+        mx0, my0, mx1, my1 = max(0, b[0] // 2 - 1), max(0, b[1] // 2 - 1), min(11, (b[2] + 1) // 2 + 1), min(MH - 1, (b[3] + 1) // 2 + 1)
+        host["msum"][row, my0:my1 + 1, mx0:mx1 + 1] = rng.normal(size=(my1 - my0 + 1, mx1 - mx0 + 1))
+        host["mcount"][row, my0:my1 + 1, mx0:mx1 + 1] = rng.integers(1, 5, size=(my1 - my0 + 1, mx1 - mx0 + 1))
+        host["mfill"][row, my0:my1 + 1, mx0:mx1 + 1] = rng.normal(size=(my1 - my0 + 1, mx1 - mx0 + 1))
+    want = {k: v.copy() for k, v in host.items()}
+    for m in range(maps):
+        reference_row_copy(want, m, 2 * maps + m, 0.5, 1)
+    dev = dict(occ=wp.array(host["occ"].ravel(), dtype=wp.float32, device=device),
+               cast=wp.array(host["cast"].ravel(), dtype=wp.uint8, device=device),
+               bbox=wp.array(host["bbox"], dtype=wp.int32, device=device),
+               msum=wp.array(host["msum"], dtype=wp.float32, device=device),
+               mcount=wp.array(host["mcount"], dtype=wp.int32, device=device),
+               mfill=wp.array(host["mfill"], dtype=wp.float32, device=device))
+    launch_fork_maps(0, 2, dev["occ"], dev["cast"], dev["bbox"], dev["msum"], dev["mcount"], dev["mfill"],
+                     maps_per_run=maps, width=wide, height=H, mag_ratio=0.5, mag_reach=1, device=device)
+    for k, a in dev.items():
+        got = a.numpy().reshape(want[k].shape)
+        np.testing.assert_array_equal(got, want[k], err_msg=k)
+        np.testing.assert_array_equal(got[:2 * maps], host[k][:2 * maps], err_msg=f"{k}: parent or bystander changed")
+        if child_blank:
+            np.testing.assert_array_equal(got[2 * maps:], host[k][:maps], err_msg=f"{k}: child differs from parent")

@@ -46,6 +46,7 @@ from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
+                                                launch_fork_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
 from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, launch_decide, launch_process_gate,
@@ -469,7 +470,19 @@ class Engine:
 
     # --- host-scheduled copies ---------------------------------------------------------
     def _copy_slot(self, parent: int, child: int) -> None:
+        skip = ()
+        if self.per_particle:
+            # a fork's maps are blank until its fork entry: its parent's maps are copied inside
+            # their known boxes (kernels.particle_maps), not cell by cell over the whole grid
+            # (30 maps a run; 0.4 GB a fork on hallway.mcap)
+            s, g, mg, c = self.state, self.grid, self.mag_grid, self.config
+            launch_fork_maps(parent, child, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
+                             maps_per_run=self.maps_per_run, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
+                             mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=self.device)
+            skip = FilterState.MAPS
         for name in FilterState.FORKED:
+            if name in skip:
+                continue
             a = getattr(self.state, name)
             flat = a.flatten() if a.ndim > 1 else a
             n = flat.shape[0] // self.run_count

@@ -169,6 +169,26 @@ class FilterState:
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
               "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log")
+    # the forked map arrays (copied inside the known boxes with a map per particle)
+    MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill")
+
+
+def host_zeros(shape, dtype) -> wp.array:
+    """A zero-filled CPU Warp array over NumPy memory that the OS zero-fills page by page on first touch.
+
+    ``wp.zeros`` on the CPU allocates and then memsets every byte, so every page of every map
+    is faulted in and written at once: with a map per particle that is 0.1-0.9 GB per run of
+    which the scans touch a few percent (the known area of each map; outside it a map stays
+    blank). ``np.zeros`` asks the allocator for zeroed memory (``calloc``: fresh pages of a large
+    block are the kernel's zero pages until written), so only the pages a kernel writes ever take
+    memory and time. The values are the same zeros: results are unchanged. The Warp array keeps
+    the NumPy array alive (``copy=False`` aliases it on the CPU).
+    """
+    shape = (int(shape),) if np.isscalar(shape) else tuple(int(n) for n in shape)
+    scalar = getattr(dtype, "_wp_scalar_type_", dtype)
+    inner = tuple(getattr(dtype, "_shape_", ()))
+    data = np.zeros(shape + inner, dtype=wp.dtype_to_numpy(scalar))
+    return wp.array(data, dtype=dtype, device="cpu", copy=False)
 
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
@@ -179,8 +199,10 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
     allocates the per-entry particle history the particle design rebuilds its trajectory from.
     """
+    cpu = wp.get_device(device).is_cpu
+
     def z(shape, dtype):
-        return wp.zeros(shape, dtype=dtype, device=device)
+        return host_zeros(shape, dtype) if cpu else wp.zeros(shape, dtype=dtype, device=device)
 
     maps = runs * maps_per_run
     cells = maps * grid.cells
@@ -202,7 +224,7 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         estimate=z(runs, wp.vec3), bbox=wp.array(bbox, dtype=wp.int32, device=device),
         occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(cells, wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
-        mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device),
+        mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device, copy=not cpu),
         mag_touched=z(maps, wp.int32),
         trajectory=z((runs, entries), wp.vec3), ess_log=z((runs, entries), wp.float32),
         spread_log=z((runs, entries), wp.float32), reloc_log=z((runs, entries), wp.int32),
