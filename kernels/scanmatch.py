@@ -209,6 +209,85 @@ def nearest_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeom
     return best
 
 
+TABLE_KERNEL_SIZE = 1
+"""The window half-size the match table serves: 3 x 3 offsets, 9 bits of a uint16 per quadrant."""
+
+
+@wp.func
+def matches_facing(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float,
+                   facing: int, cx: int, cy: int, sx: int, sy: int) -> bool:
+    """Whether in-grid cell (cx, cy) matches a beam whose back steps are (sx, sy): occupied and,
+    with ``facing``, a back neighbour along x or along y not occupied (see :func:`nearest_match`)."""
+    if occupancy[row, cy * g.width + cx] > threshold:
+        if facing == 0 or not occupied_at(occupancy, row, g, cx + sx, cy, threshold) or not occupied_at(
+                occupancy, row, g, cx, cy + sy, threshold):
+            return True
+    return False
+
+
+@wp.kernel(enable_backward=False)
+def match_table_kernel(build: wp.array(dtype=wp.int32), map_index: wp.array2d(dtype=wp.int32), maps_per_run: int,
+                       occupancy: wp.array2d(dtype=wp.float32), bbox: wp.array2d(dtype=wp.int32), grid: GridGeometry,
+                       threshold: float, facing: int, table: wp.array3d(dtype=wp.uint16)):
+    run, c = wp.tid()
+    if build[run] == 0:
+        return
+    row = run * maps_per_run + map_index[run, 0]
+    cx = c % grid.width
+    cy = c // grid.width
+    # a window reaches one cell past the known box; outside that every mask is 0
+    inside = cx >= bbox[row, 0] - 1 and cx <= bbox[row, 2] + 1 and cy >= bbox[row, 1] - 1 and cy <= bbox[row, 3] + 1
+    for q in range(4):
+        sx = 1 - 2 * (q & 1)            # quadrant q: back step -1 along x for q & 1, along y for q & 2
+        sy = 1 - (q & 2)
+        mask = int(0)
+        if inside:
+            for jy in range(3):
+                y = cy + jy - 1
+                if y >= 0 and y < grid.height:
+                    for jx in range(3):
+                        x = cx + jx - 1
+                        if x >= 0 and x < grid.width:
+                            if matches_facing(occupancy, row, grid, threshold, facing, x, y, sx, sy):
+                                mask = mask | (1 << (jy * 3 + jx))
+        if inside or table[run, c, q] != wp.uint16(0):
+            table[run, c, q] = wp.uint16(mask)
+
+
+@wp.func
+def table_nearest(table: wp.array3d(dtype=wp.uint16), run: int, g: GridGeometry, u: float, v: float, ca: float,
+                  sa: float) -> float:
+    """:func:`nearest_match` (window half-size 1) from run ``run``'s match table: the same minimum
+    of the same squared distances over the matching cells of the end point's window, or NO_MATCH.
+    An end point outside the grid returns -1 (the caller then searches the map itself)."""
+    ix = int(wp.floor(u))
+    iy = int(wp.floor(v))
+    if ix < 0 or iy < 0 or ix >= g.width or iy >= g.height:
+        return -1.0
+    q = int(0)
+    if ca > 0.0:
+        q = q | 1
+    if sa > 0.0:
+        q = q | 2
+    mask = int(table[run, iy * g.width + ix, q])
+    best = float(NO_MATCH)
+    if mask == 0:
+        return best
+    fu = u - float(ix) - 0.5
+    fv = v - float(iy) - 0.5
+    for jy in range(3):
+        if (mask >> (jy * 3)) & 7 != 0:
+            ey = fv - float(jy - 1)
+            ey2 = ey * ey
+            for jx in range(3):
+                if (mask >> (jy * 3 + jx)) & 1 != 0:
+                    ex = fu - float(jx - 1)
+                    d2 = ex * ex + ey2
+                    if d2 < best:
+                        best = d2
+    return best
+
+
 @wp.func
 def beam_used(z: float, prm: ScanMatchParams) -> bool:
     """Whether a reading is scored: in [range_min, usable_range) and not a no-return (NaN: no)."""
@@ -249,6 +328,35 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             zc = z * inv
             best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
                                  gx + zc * ca, gy + zc * sa, ca, sa)
+            terms = add_beam(terms, best, cell2, prm)
+    return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
+
+
+@wp.func
+def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.array2d(dtype=wp.float32), row: int,
+                g: GridGeometry, prm: ScanMatchParams, ranges: wp.array2d(dtype=wp.float32), step: int,
+                beam_angles: wp.array(dtype=wp.float32), pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+    """:func:`match_terms` with each beam's nearest match read from the run's match table (map
+    ``row`` is the one the table was built from); bit for bit the same terms."""
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    terms = wp.vec3(0.0, 0.0, 0.0)
+    stride = prm.beam_skip + 1
+    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
+        z = ranges[step, b]
+        if beam_used(z, prm):
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            zc = z * inv
+            u = gx + zc * ca
+            v = gy + zc * sa
+            best = table_nearest(table, run, g, u, v, ca, sa)
+            if best < 0.0:
+                best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
+                                     u, v, ca, sa)
             terms = add_beam(terms, best, cell2, prm)
     return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
 
@@ -352,6 +460,8 @@ def scan_match_kernel(
     matched: wp.array2d(dtype=wp.int32),
     reloc_left: wp.array(dtype=wp.int32),
     climb_relocalizing: int,
+    table: wp.array3d(dtype=wp.uint16),
+    use_table: int,
     lanes: int,
 ):
     run, p, lane = wp.tid()
@@ -365,7 +475,13 @@ def scan_match_kernel(
         return
     step = schedule[run, entry[0]]
     row = run * maps_per_run + map_index[run, p]
-    start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
+    scored_only = reloc_left[run] > 0 and climb_relocalizing == 0
+    start_terms = wp.vec3(0.0, 0.0, 0.0)
+    if scored_only and use_table != 0:
+        start_terms = table_terms(table, run, occupancy, row, grid, prm, ranges, step, beam_angles, start, lane,
+                                  lanes)
+    else:
+        start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
     current = start
     current_terms = start_terms
     best_score = float(-1.0)
@@ -374,7 +490,7 @@ def scan_match_kernel(
     refinement = int(0)
     rounds = int(0)
     climbing = int(1)
-    if reloc_left[run] > 0 and climb_relocalizing == 0:
+    if scored_only:
         climbing = 0               # a relocalising run is scored at its sampled poses
     while climbing == 1:
         if best_score >= current_terms[0]:
@@ -452,7 +568,8 @@ def lanes_for(device) -> int:
 
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
-                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True) -> None:
+                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True,
+                      table=None) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
 
     Args:
@@ -483,10 +600,39 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
     lanes = lanes_for(device)
     if reloc_left is None:
         reloc_left = wp.zeros(poses.shape[0], dtype=wp.int32, device=device)
+    use_table = table is not None
+    if table is None:
+        table = wp.zeros((1, 1, 4), dtype=wp.uint16, device=device)
     wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
                     inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
                             beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, reloc_left,
-                            int(bool(climb_relocalizing)), lanes])
+                            int(bool(climb_relocalizing)), table, int(use_table), lanes])
+
+
+def launch_match_table(build, map_index, occupancy, bbox, table, *, grid: GridGeometry, params: ScanMatchParams,
+                       maps_per_run: int, device) -> None:
+    """Build the match table of every run flagged in ``build`` from the map its particle 0 uses.
+
+    The table holds, per cell of the grid and per beam quadrant (the signs of the beam's x and y
+    direction, which fix the facing test's back neighbours), the 9-bit mask of the cells of the
+    3 x 3 window around it that match (:func:`nearest_match` with window half-size 1): the
+    window search of a beam ending in that cell becomes one read and the distances to the set
+    bits, with the same minimum. It is valid while the map does not change: a relocalising run
+    (every particle on one map that nobody writes) scored at its sampled poses. Cells farther
+    than one cell from the map's known box get 0 (they were 0 or are cleared).
+
+    Args:
+        build: 1 where the run's table is (re)built, (runs,) int32.
+        map_index: Map slot per particle, (runs, particles); the table is of slot ``map_index[run, 0]``.
+        occupancy: Log-odds maps, (maps, cells); bbox: their known boxes, (maps, 4).
+        table: (runs, cells, 4) uint16, rewritten for the flagged runs.
+        params: The matcher's parameters (threshold, facing test; kernel_size must be 1).
+    """
+    if int(params.kernel_size) != TABLE_KERNEL_SIZE:
+        raise ValueError(f"a match table serves window half-size {TABLE_KERNEL_SIZE}, not {params.kernel_size}")
+    wp.launch(match_table_kernel, dim=(table.shape[0], table.shape[1]), device=device,
+              inputs=[build, map_index, int(maps_per_run), occupancy, bbox, grid, float(params.occupied_threshold),
+                      int(params.facing_test), table])
 
 
 def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,

@@ -188,3 +188,34 @@ def test_localization_on_a_saved_map_refuses_the_particle_design(plain):
                       origin=(-1.0, -1.0))
     with pytest.raises(MagslamError, match="map_design 'shared'"):
         Engine(plain, PARTICLE, [RunSpec(seed=0, mode="laser")], device="cpu", fixed_maps=maps)
+
+
+@pytest.mark.parametrize("map_design", ["particle", "shared"])
+def test_the_match_table_changes_no_result_of_a_relocalising_cloud_scored_at_its_poses(plain, hijacked, monkeypatch,
+                                                                                       map_design):
+    """The scan-matched proposal with reloc_scan_match False scores relocalising clouds from the
+    per-run match table: with a hijack, a fork at a hijack and a fork in the middle of a
+    relocalisation (the fork builds its own table), every result equals the engine's without the
+    table (the window search at every beam), bit for bit; the table is built and used."""
+    import magslam_warp.engine.engine as engine_mod
+
+    config = PARTICLE.replace(map_design=map_design, proposal="scanmatch", reloc_scan_match=False,
+                              reloc_convergence_spread=0.0)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    specs = [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+             RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+             RunSpec(seed=6, mode="laser+mag", hijack=flags)]
+    specs[2] = RunSpec(seed=5, mode="laser", hijack=flags, fork_of=1, fork_at=33)     # mid-relocalisation
+    engine = Engine(plain, config, specs, device="cpu", snapshot_iterations=SNAPS, keep_maps=True)
+    assert engine.match_table and sorted(engine.tables_at) == [30, 33]
+    with_table = engine.run()
+    assert engine.state.match_table.numpy().any()
+    monkeypatch.setattr(engine_mod, "uses_match_table", lambda *a, **k: False)
+    without = run(plain, specs, config, keep_maps=True)
+    for a, b in zip(with_table, without):
+        assert_same(a, b)
+    relocalised, = run(hijacked, [RunSpec(seed=2, mode="laser")], config, keep_maps=True)
+    monkeypatch.undo()
+    assert_same(relocalised, run(hijacked, [RunSpec(seed=2, mode="laser")], config, keep_maps=True)[0])
+    assert relocalised.relocalizing.any()

@@ -10,7 +10,8 @@ import warp as wp
 
 import scanmatch_refs as ref
 from magslam_warp.kernels.grid import grid_geometry
-from magslam_warp.kernels.scanmatch import launch_scan_likelihood, launch_scan_match, scan_match_params
+from magslam_warp.kernels.scanmatch import (launch_match_table, launch_scan_likelihood, launch_scan_match,
+                                            scan_match_params)
 
 ORIGIN = (-1.2, -0.8)
 CELL = 0.05
@@ -34,7 +35,7 @@ def room_scan(pose, angles) -> np.ndarray:
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
                n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0,
-               reloc_left=None, climb_relocalizing=True):
+               reloc_left=None, climb_relocalizing=True, table=False):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -55,9 +56,15 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
     grid = grid_geometry(shape[0], shape[1], origin[0], origin[1], CELL)
     params = scan_match_params(**prm.kwargs())
     if kernel == "match":
+        tab = None
+        if table:   # every run's table of the map its particle 0 uses (maps_per_run 0: global rows)
+            tab = wp.zeros((runs, shape[0] * shape[1], 4), dtype=wp.uint16, device=device)
+            launch_match_table(i32(np.ones(runs)), i32(map_index), occ, wp.array(
+                np.tile(np.int32([[0, 0, shape[0] - 1, shape[1] - 1]]), (len(log_odds_rows), 1)), dtype=wp.int32,
+                device=device), tab, grid=grid, params=params, maps_per_run=maps_per_run, device=device)
         launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device,
                           maps_per_run=maps_per_run, climb_relocalizing=climb_relocalizing,
-                          reloc_left=None if reloc_left is None else i32(reloc_left))
+                          reloc_left=None if reloc_left is None else i32(reloc_left), table=tab)
     else:
         launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device,
                                maps_per_run=maps_per_run)
@@ -373,3 +380,77 @@ def test_a_relocalising_run_is_scored_at_its_poses_without_climbing(device):
                   < np.linalg.norm(poses[0, :, :2] - truth[:2], axis=1))          # the climb would have moved it
     same = run_kernel("match", device, maps, poses, map_index, scan, angles, prm, reloc_left=[5, 0])
     np.testing.assert_array_equal(same[0], climbed[0])                              # the flag on: both climb
+
+
+def reference_table(log_odds, threshold, facing, box):
+    """NumPy reference of the match table of one map: per cell and beam quadrant q (bit 0: the beam
+    points to +x, bit 1: to +y) the 9-bit mask of the matching cells of its 3 x 3 window (bit
+    3 (dy + 1) + dx + 1), cells farther than one cell from ``box`` (x0, y0, x1, y1) 0."""
+    h, w = log_odds.shape
+    occ = np.zeros((h + 4, w + 4), bool)
+    occ[2:-2, 2:-2] = log_odds > threshold
+    out = np.zeros((h, w, 4), np.uint16)
+    ys, xs = np.mgrid[0:h, 0:w]
+    near = (xs >= box[0] - 1) & (xs <= box[2] + 1) & (ys >= box[1] - 1) & (ys <= box[3] + 1)
+    for q in range(4):
+        sx, sy = (-1 if q & 1 else 1), (-1 if q & 2 else 1)
+        match = occ.copy()
+        if facing:
+            match &= ~np.roll(occ, -sx, axis=1) | ~np.roll(occ, -sy, axis=0)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                bit = match[2 + dy:2 + dy + h, 2 + dx:2 + dx + w]
+                out[..., q] |= (bit.astype(np.uint16) << (3 * (dy + 1) + dx + 1))
+        out[..., q] &= near.astype(np.uint16) * 0x1FF
+    return out
+
+
+@pytest.mark.parametrize("threshold, facing", [(0.0, True), (0.7, True), (0.0, False)])
+def test_the_match_table_equals_the_numpy_reference_and_rebuilds_only_flagged_runs(device, threshold, facing):
+    """Two runs with two maps each: run 0 rebuilds from its map 1 with a small known box (the stale
+    entries of a larger box are cleared), run 1 is not flagged and keeps its table untouched."""
+    rng = np.random.default_rng(11)
+    maps = np.stack([random_log_odds(rng) for _ in range(4)])
+    box = np.array([[0, 0, W - 1, H - 1], [20, 10, 60, 40], [0, 0, W - 1, H - 1], [0, 0, W - 1, H - 1]], np.int32)
+    prm = scan_match_params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                            facing_test=facing)
+    grid = grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL)
+    occ = wp.array(maps.reshape(4, -1), dtype=wp.float32, device=device)
+    stale = np.full((2, W * H, 4), 0x1FF, np.uint16)
+    table = wp.array(stale, dtype=wp.uint16, device=device)
+    index = wp.array(np.array([[1, 1, 1], [0, 0, 0]], np.int32), dtype=wp.int32, device=device)
+    launch_match_table(wp.array(np.int32([1, 0]), dtype=wp.int32, device=device), index, occ,
+                       wp.array(box, dtype=wp.int32, device=device), table, grid=grid, params=prm, maps_per_run=2,
+                       device=device)
+    got = table.numpy()
+    want = reference_table(maps[1], threshold, facing, box[1]).reshape(W * H, 4)
+    np.testing.assert_array_equal(got[0], want)
+    np.testing.assert_array_equal(got[1], stale[1])
+    assert want.any() and not want.reshape(H, W, 4)[:8].any()      # something matches; far from the box nothing
+
+
+@pytest.mark.parametrize("threshold, facing, skip", [(0.0, True, 0), (0.7, True, 1), (0.0, False, 0)])
+def test_a_relocalising_run_scored_from_the_match_table_gets_the_same_terms_bit_for_bit(device, threshold, facing,
+                                                                                       skip):
+    """300 poses over random maps, some near or past the grid's edge (end points outside the grid fall
+    back to the window search): poses, scores, log-likelihoods and matched counts equal those of
+    the window search to the bit, for the relocalising run; the other run climbs as without a table."""
+    rng = np.random.default_rng(4)
+    maps = np.stack([random_log_odds(rng), random_log_odds(rng)])
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    scan = rng.uniform(0.05, 6.0, 90).astype(np.float32)
+    scan[[3, 40]] = np.nan
+    scan[[7, 8]] = RANGE_MAX
+    poses = np.stack([rng.uniform(ORIGIN[0] - 0.5, ORIGIN[0] + W * CELL + 0.5, 300),
+                      rng.uniform(ORIGIN[1] - 0.5, ORIGIN[1] + H * CELL + 0.5, 300),
+                      rng.uniform(-math.pi, math.pi, 300)], -1).reshape(2, 150, 3)
+    map_index = np.stack([np.ones(150), np.arange(150) % 2])
+    prm = ref.Params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                     beam_skip=skip, facing_test=facing)
+    plain = run_kernel("match", device, maps, poses, map_index, scan[None], angles, prm, reloc_left=[5, 0],
+                       climb_relocalizing=False)
+    tabled = run_kernel("match", device, maps, poses, map_index, scan[None], angles, prm, reloc_left=[5, 0],
+                        climb_relocalizing=False, table=True)
+    for a, b in zip(plain, tabled):
+        np.testing.assert_array_equal(a, b)
+    assert plain[3][0].max() > 0

@@ -51,7 +51,8 @@ from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_
                                                 launch_select_best, launch_track_best)
 from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, launch_decide, launch_process_gate,
                                         launch_record)
-from magslam_warp.kernels.scanmatch import launch_scan_match, scan_match_params
+from magslam_warp.kernels.scanmatch import (TABLE_KERNEL_SIZE, launch_match_table, launch_scan_match,
+                                            scan_match_params)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
@@ -130,6 +131,19 @@ def gap_search_for(recording: Recording, config: FilterConfig) -> GapSearchParam
                              max_turn=float(u[searched, 1].max()))
 
 
+def uses_match_table(config: FilterConfig, fixed_maps: FixedMaps | None = None) -> bool:
+    """Whether the engine keeps the scan matcher's match table per run (kernels.scanmatch).
+
+    With the scan-matched proposal and ``reloc_scan_match`` False a relocalising run scores its
+    whole cloud (3000 particles) at every scan against the one map they share, which nobody writes
+    until the relocalisation ends: the table, built once at the hijack, answers each beam's window
+    search with one read instead of up to 27 (4.4x less time a particle on hallway-elevator, bit
+    for bit the same terms). GMapping's window (``match_kernel_size`` 1) only; not on saved maps.
+    """
+    return (config.proposal == "scanmatch" and not config.reloc_scan_match and fixed_maps is None
+            and config.match_kernel_size == TABLE_KERNEL_SIZE)
+
+
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
                   snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
     """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
@@ -139,7 +153,8 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     gap = gap_search_for(recording, config)
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
-                             config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots)
+                             config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots,
+                             uses_match_table(config))
 
 
 class Engine:
@@ -200,10 +215,13 @@ class Engine:
         self.geometry = self.grid.geometry()
         self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
+        self.match_table = self.scan_match and uses_match_table(config, fixed_maps)
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
                                                  self.device, maps_per_run=self.maps_per_run,
-                                                 history=self.per_particle, gap_slots=gap_slots)
+                                                 history=self.per_particle, gap_slots=gap_slots,
+                                                 match_table=self.match_table)
+        self._plan_tables()
         if fixed_maps is not None:
             self._start_on_fixed_maps()
         # The step is captured on both devices: a CUDA graph on the GPU, and on the CPU Warp's
@@ -230,6 +248,34 @@ class Engine:
                 if taken >= start:
                     self.snapshots_at[(taken, phase)].append((i, len(self.snapshot_slots)))
                     self.snapshot_slots.append((i, h, k))
+
+    def _plan_tables(self) -> None:
+        """The entries at which runs (re)build their match table, with a device flag array each:
+        a hijack reset's entry (its cloud relocalises on the best map), and a fork's entry (the
+        fork may inherit a relocalisation; its parent's table is not copied)."""
+        self.tables_at: dict[int, wp.array] = {}
+        if not self.match_table:
+            return
+        flags: dict[int, np.ndarray] = {}
+        for i, run in enumerate(self.runs):
+            start = run.spec.fork_at if run.spec.fork_of is not None else 0
+            entries = [int(e) for e in np.flatnonzero(run.hijack) if start <= e < run.schedule.size and e > 0]
+            if run.spec.fork_of is not None:
+                entries.append(int(start))
+            for e in entries:
+                flags.setdefault(e, np.zeros(self.run_count, np.int32))[i] = 1
+        self.tables_at = {e: wp.array(f, dtype=wp.int32, device=self.device) for e, f in flags.items()}
+
+    def _build_tables(self, e: int, timings) -> None:
+        build = self.tables_at.get(e)
+        if build is None:
+            return
+        s = self.state
+        with self._stage(timings, "match_table"):
+            launch_match_table(build, s.map_index, s.occupancy.reshape((self.run_count * self.maps_per_run,
+                                                                        self.grid.cells)),
+                               s.bbox, s.match_table, grid=self.geometry, params=self.match_params,
+                               maps_per_run=self.maps_per_run, device=self.device)
 
     def _upload_runs(self) -> RunArrays:
         r, t = self.run_count, self.entries
@@ -336,7 +382,8 @@ class Engine:
                                   s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
-                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match)
+                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
+                                  table=s.match_table if self.match_table else None)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
@@ -452,6 +499,7 @@ class Engine:
         else:
             self._prologue(timings)
         self._take_snapshots(e, 0, timings)
+        self._build_tables(e, timings)
         if self._graphs is not None and timings is None:
             wp.capture_launch(self._graphs[1])
         else:
@@ -553,7 +601,8 @@ class Engine:
         gap = self.gap_params
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
-                                 self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots)
+                                 self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
+                                 self.match_table)
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,

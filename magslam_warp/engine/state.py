@@ -23,6 +23,7 @@ BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
+BYTES_PER_TABLE_CELL = 4 * 2          # match table per cell of a run (4 beam quadrants x uint16)
 
 
 @dataclass
@@ -99,6 +100,9 @@ class FilterState:
         gap_center, gap_row, gap_found: The search's centre pose, its map row and the best pose, (R,).
         gap_score, gap_pose: The search's best candidate per (yaw, y row), (R, A, J) (A, J: the
             search's slots; 1 x 1 where no step of the recording searches).
+        match_table: Per run the scan matcher's table of the map its relocalising particles share
+            (:func:`magslam_warp.kernels.scanmatch.launch_match_table`), (R, H*W, 4) uint16;
+            (R, 1, 4) where it is not used.
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -164,6 +168,7 @@ class FilterState:
     gap_found: wp.array
     gap_score: wp.array
     gap_pose: wp.array
+    match_table: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
@@ -193,11 +198,13 @@ def host_zeros(shape, dtype) -> wp.array:
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
                    snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
-                   history: bool = False, gap_slots: tuple[int, int] = (1, 1)) -> FilterState:
+                   history: bool = False, gap_slots: tuple[int, int] = (1, 1),
+                   match_table: bool = False) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
-    allocates the per-entry particle history the particle design rebuilds its trajectory from.
+    allocates the per-entry particle history the particle design rebuilds its trajectory from;
+    ``match_table`` the scan matcher's table per run (a grid's cells each).
     """
     cpu = wp.get_device(device).is_cpu
 
@@ -239,14 +246,18 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         match_beams=z((runs, slots), wp.int32),
         search=z(runs, wp.int32), gap_center=z(runs, wp.vec3), gap_row=z(runs, wp.int32), gap_found=z(runs, wp.vec3),
         gap_score=z((runs, *gap_slots), wp.float32), gap_pose=z((runs, *gap_slots), wp.vec3),
+        match_table=z((runs, grid.cells if match_table else 1, 4), wp.uint16),
     )
 
 
 def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
-                      maps_per_run: int = 1, history: bool = False, gap_slots: int = 1) -> int:
+                      maps_per_run: int = 1, history: bool = False, gap_slots: int = 1,
+                      match_table: bool = False) -> int:
     """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, the
-    per-entry particle history of the particle design, and ``gap_slots`` slots of the gap search)."""
+    per-entry particle history of the particle design, ``gap_slots`` slots of the gap search, and
+    the scan matcher's table with ``match_table``)."""
     maps = maps_per_run * (grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
-            + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED)
+            + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED
+            + (grid.cells * BYTES_PER_TABLE_CELL if match_table else 0))
