@@ -11,9 +11,12 @@ simulator's random no-return dropouts (0.5 % of the beams) cleared fans of cells
 straight through mapped walls, which then counted as known free space outside the corridors
 (white fans in the final maps, hijack particles drawn there). Dropouts (NaN) and readings
 under range_min are skipped, as is everything outside the grid. A cell is updated at most once
-per scan: the first pass marks cells (``atomic_max``, occupied beats free), the second pass
-claims each mark with ``atomic_exch`` and applies ``clamp(l + l_occ or l_free, l_min, l_max)``
-exactly once, so the result does not depend on thread order. The occupied-cell stop is applied
+per scan: the first pass marks cells (``atomic_or`` of a free and an occupied bit; occupied beats
+free), the second pass claims each mark (``atomic_and`` clears the cell's bits and returns what
+they were: one thread sees them set) and applies ``clamp(l + l_occ or l_free, l_min, l_max)``
+exactly once, so the result does not depend on thread order. The marks are 2 bits a cell, 16
+cells to an int32 word (:data:`MARK_CELLS_PER_WORD`, :func:`mark_words`): a scratch array that
+is all 0 between scans, 0.25 bytes a cell instead of the 4 of an int32 a cell. The occupied-cell stop is applied
 in the first pass only, which reads the log-odds while nobody writes them; the second pass
 walks each beam's full length and claims whatever marks lie on it, a superset of the cells its
 first pass marked, so every mark is still claimed exactly once. The byte grid used by the ray
@@ -29,6 +32,14 @@ from magslam_warp.kernels.grid import GridGeometry
 
 MARK_FREE = wp.constant(1)
 MARK_OCCUPIED = wp.constant(2)
+MARK_CELLS_PER_WORD = 16
+"""Cells whose 2-bit marks share one int32 word of the mark array."""
+
+
+def mark_words(cells: int) -> int:
+    """Length of the int32 mark array for ``cells`` cells (all maps together)."""
+    return -(-int(cells) // MARK_CELLS_PER_WORD)
+
 
 
 @wp.kernel(enable_backward=False)
@@ -143,15 +154,17 @@ def scan_update_kernel(
             value = MARK_OCCUPIED
             last = 1
         idx = base + iy * width + ix
+        word = idx >> 4
+        shift = (idx & 15) * 2
         if phase == 0:
             if no_return == 1 and occupancy[idx] > threshold:
                 return
-            wp.atomic_max(mark, idx, value)
+            wp.atomic_or(mark, word, value << shift)
         else:
-            old = wp.atomic_exch(mark, idx, 0)
+            old = (wp.atomic_and(mark, word, ~(3 << shift)) >> shift) & 3
             if old != 0:
                 delta = log_odds_free
-                if old == MARK_OCCUPIED:
+                if (old & MARK_OCCUPIED) != 0:
                     delta = log_odds_occupied
                 l = wp.clamp(occupancy[idx] + delta, log_odds_min, log_odds_max)
                 occupancy[idx] = l
@@ -193,7 +206,7 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         estimate: Pose each map is written from (x [m], y [m], yaw [rad]), shape (maps,), maps =
             runs * maps_per_run.
         mapping: 1 where the map is updated at this entry, shape (maps,).
-        mark: Scratch marks, flat (maps * height * width,), all 0 between calls.
+        mark: Scratch marks, int32 (:func:`mark_words` of maps * height * width,), all 0 between calls.
         occupancy: Log-odds, flat (maps * height * width,), updated in place.
         cast: Byte grid for the ray cast, flat, refreshed where occupancy changes.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per map, shape (maps, 4).

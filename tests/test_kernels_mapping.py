@@ -9,7 +9,7 @@ import warp as wp
 
 import kernel_refs as ref
 from magslam_warp.kernels.grid import grid_geometry
-from magslam_warp.kernels.mapping import launch_scan_update
+from magslam_warp.kernels.mapping import launch_scan_update, mark_words
 from magslam_warp.writers.replay import OccupancyReplay, ReplayConfig
 from magslam_warp.engine.grid import GridSpec
 
@@ -27,7 +27,7 @@ class Maps:
         self.runs, self.device = runs, device
         self.occupancy = wp.zeros(runs * H * W, dtype=wp.float32, device=device)
         self.cast = wp.zeros(runs * H * W, dtype=wp.uint8, device=device)
-        self.mark = wp.zeros(runs * H * W, dtype=wp.int32, device=device)
+        self.mark = wp.zeros(mark_words(runs * H * W), dtype=wp.int32, device=device)
         self.bbox = wp.array(np.tile([[2**30, 2**30, -1, -1]], (runs, 1)).astype(np.int32), dtype=wp.int32,
                              device=device)
 

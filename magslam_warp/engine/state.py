@@ -13,10 +13,11 @@ import numpy as np
 import warp as wp
 
 from magslam_warp.engine.grid import GridSpec
+from magslam_warp.kernels.mapping import mark_words
 
 BYTES_PER_PARTICLE = 12 * 2 + 4 * 12   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
                                       # map index + its scratch, 3 scan-match outputs
-BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark (per map)
+BYTES_PER_CELL = 4 + 1                # log-odds, cast byte (per map); the 2-bit marks: kernels.mapping.mark_words
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
 BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
@@ -79,7 +80,8 @@ class FilterState:
         log_max, w_sum, ess, spread: Weight max, weight sum, ESS and spread [m], (R,) float32.
         estimate: Weighted mean pose, (R,) vec3.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy), (R, 4) int32.
-        occupancy, cast, mark: Log-odds, byte grid (1 = occupied), update marks, flat (R*H*W,).
+        occupancy, cast: Log-odds and byte grid (1 = occupied), flat (R*H*W,); mark: the map
+            update's 2-bit marks, 16 cells a word (kernels.mapping.mark_words(R*H*W),) int32.
         mag_sum, mag_count, mag_fill: Magnetic sums, counts and filled means (NaN unknown), (R, Hm, Wm).
         mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
         trajectory, ess_log, spread_log, reloc_log: Per-entry records, (R, T).
@@ -229,7 +231,7 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         resampling=z(runs, wp.int32), relocalizing=z(runs, wp.int32),
         log_max=z(runs, wp.float32), w_sum=z(runs, wp.float32), ess=z(runs, wp.float32), spread=z(runs, wp.float32),
         estimate=z(runs, wp.vec3), bbox=wp.array(bbox, dtype=wp.int32, device=device),
-        occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(cells, wp.int32),
+        occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(mark_words(cells), wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
         mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device, copy=not cpu),
         mag_touched=z(maps, wp.int32),
@@ -257,6 +259,7 @@ def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: i
     per-entry particle history of the particle design, ``gap_slots`` slots of the gap search, and
     the scan matcher's table with ``match_table``)."""
     maps = maps_per_run * (grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
+    maps += 4 * mark_words(maps_per_run * grid.cells) + 4   # the run's marks (+ a word its neighbour may share)
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
             + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED
