@@ -168,10 +168,11 @@ def scan_update_kernel(
                     delta = log_odds_occupied
                 l = wp.clamp(occupancy[idx] + delta, log_odds_min, log_odds_max)
                 occupancy[idx] = l
-                if l > threshold:
-                    cast[idx] = wp.uint8(1)
-                else:
-                    cast[idx] = wp.uint8(0)
+                if cast.shape[0] == occupancy.shape[0]:
+                    if l > threshold:
+                        cast[idx] = wp.uint8(1)
+                    else:
+                        cast[idx] = wp.uint8(0)
                 wp.atomic_min(bbox, row, 0, ix)
                 wp.atomic_min(bbox, row, 1, iy)
                 wp.atomic_max(bbox, row, 2, ix)
@@ -208,7 +209,8 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         mapping: 1 where the map is updated at this entry, shape (maps,).
         mark: Scratch marks, int32 (:func:`mark_words` of maps * height * width,), all 0 between calls.
         occupancy: Log-odds, flat (maps * height * width,), updated in place.
-        cast: Byte grid for the ray cast, flat, refreshed where occupancy changes.
+        cast: Byte grid for the ray cast, flat, refreshed where occupancy changes; a shorter
+            array (one element: nothing ray-casts, e.g. with the scan-matched proposal) is not written.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per map, shape (maps, 4).
         usable_range: Returns at or beyond this [m] clear cells up to it and mark no wall
             (GMapping's ``maxUrange``); 0: no limit. Unlike a no-return, such a beam was

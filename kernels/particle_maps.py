@@ -111,7 +111,8 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
                  mag_sum: wp.array(dtype=wp.float32), mag_count: wp.array(dtype=wp.int32),
                  mag_fill: wp.array(dtype=wp.float32)):
     """Copy lane ``lane``'s share of map row ``fr`` into row ``to``, inside the union of both rows'
-    known boxes (outside it both maps are blank); the boxes themselves are not copied."""
+    known boxes (outside it both maps are blank); the boxes themselves are not copied. A ``cast``
+    shorter than ``occupancy`` (a placeholder: nothing ray-casts) is left alone."""
     x0 = wp.min(bbox[fr, 0], bbox[to, 0])
     y0 = wp.min(bbox[fr, 1], bbox[to, 1])
     x1 = wp.max(bbox[fr, 2], bbox[to, 2])
@@ -121,10 +122,12 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     bw = x1 - x0 + 1
     cells = width * height
     r = lane_range(lane, bw * (y1 - y0 + 1), contiguous)
+    with_cast = cast.shape[0] == occupancy.shape[0]
     for i in range(r[0], r[1], r[2]):
         c = (y0 + i // bw) * width + x0 + i % bw
         occupancy[to * cells + c] = occupancy[fr * cells + c]
-        cast[to * cells + c] = cast[fr * cells + c]
+        if with_cast:
+            cast[to * cells + c] = cast[fr * cells + c]
     # the magnetic map lies inside the same box (its samples are taken at poses inside the
     # scanned area), widened by the fill radius
     mx0 = wp.max(0, int(float(x0) * mag_ratio) - mag_reach)

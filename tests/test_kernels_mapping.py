@@ -23,10 +23,10 @@ SENSOR = dict(range_min=0.05, range_max=3.0, free_clear_limit=1.2)
 class Maps:
     """Occupancy state of a few runs, flat as the engine holds it."""
 
-    def __init__(self, runs, device="cpu"):
+    def __init__(self, runs, device="cpu", cast=True):
         self.runs, self.device = runs, device
         self.occupancy = wp.zeros(runs * H * W, dtype=wp.float32, device=device)
-        self.cast = wp.zeros(runs * H * W, dtype=wp.uint8, device=device)
+        self.cast = wp.zeros(runs * H * W if cast else 1, dtype=wp.uint8, device=device)
         self.mark = wp.zeros(mark_words(runs * H * W), dtype=wp.int32, device=device)
         self.bbox = wp.array(np.tile([[2**30, 2**30, -1, -1]], (runs, 1)).astype(np.int32), dtype=wp.int32,
                              device=device)
@@ -226,3 +226,19 @@ def test_beam_stride_and_non_mapping_runs():
     assert np.count_nonzero(want) < np.count_nonzero(full)
     assert np.all(maps.log_odds()[1] == 0)
     np.testing.assert_array_equal(maps.bbox.numpy()[1], [2**30, 2**30, -1, -1])
+
+
+def test_without_cast_bytes_the_update_is_the_same_and_the_placeholder_is_not_written(device):
+    """Where nothing ray-casts (the scan-matched proposal) the engine passes a one-element cast
+    array: log-odds, marks and known boxes equal those of an update with the byte grid."""
+    rng = np.random.default_rng(7)
+    angles = np.linspace(-np.pi, np.pi, 91, endpoint=False).astype(np.float32)
+    full, bare = Maps(3, device), Maps(3, device, cast=False)
+    for _ in range(4):
+        poses = np.stack([rng.uniform(-1.5, 1.5, 3), rng.uniform(-1, 1, 3), rng.uniform(-np.pi, np.pi, 3)], -1)
+        scans = rng.uniform(0.2, 3.5, (3, angles.size))
+        full.update(poses, scans, angles)
+        bare.update(poses, scans, angles)
+    np.testing.assert_array_equal(bare.occupancy.numpy(), full.occupancy.numpy())
+    np.testing.assert_array_equal(bare.bbox.numpy(), full.bbox.numpy())
+    assert full.cast.numpy().any() and not bare.cast.numpy().any() and not bare.mark.numpy().any()

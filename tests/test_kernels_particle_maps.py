@@ -224,3 +224,22 @@ def test_a_fork_copies_every_map_of_its_parent_inside_the_known_boxes(device, ch
         np.testing.assert_array_equal(got[:2 * maps], host[k][:2 * maps], err_msg=f"{k}: parent or bystander changed")
         if child_blank:
             np.testing.assert_array_equal(got[2 * maps:], host[k][:maps], err_msg=f"{k}: child differs from parent")
+
+
+def test_copies_leave_a_placeholder_cast_array_alone(device):
+    """Where nothing ray-casts the cast bytes are one element: a resampling copy and a fork copy
+    move the log-odds and magnetic maps as with the byte grid and never write the placeholder."""
+    occ = wp.array(np.r_[np.arange(H * W), np.zeros(3 * H * W)].astype(np.float32), dtype=wp.float32, device=device)
+    cast = wp.zeros(1, dtype=wp.uint8, device=device)
+    bbox = wp.array(np.array([[0, 0, W - 1, H - 1]] + [[2**30, 2**30, -1, -1]] * 3, np.int32), dtype=wp.int32,
+                    device=device)
+    mag = [wp.array(np.full((4, MH, MW), v, np.float32), dtype=wp.float32, device=device) for v in (2.0, np.nan)]
+    count = wp.array(np.ones((4, MH, MW), np.int32), dtype=wp.int32, device=device)
+    launch_copy_maps(i32([[-1, 0], [-1, -1]], device), occ, cast, bbox, mag[0], count, mag[1], maps_per_run=2,
+                     width=W, height=H, mag_ratio=0.5, mag_reach=1, device=device)
+    launch_fork_maps(0, 1, occ, cast, bbox, mag[0], count, mag[1], maps_per_run=2, width=W, height=H,
+                     mag_ratio=0.5, mag_reach=1, device=device)
+    got = occ.numpy().reshape(4, -1)
+    for m in range(4):
+        np.testing.assert_array_equal(got[m], np.arange(H * W))
+    assert cast.numpy()[0] == 0

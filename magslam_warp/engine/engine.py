@@ -131,6 +131,13 @@ def gap_search_for(recording: Recording, config: FilterConfig) -> GapSearchParam
                              max_turn=float(u[searched, 1].max()))
 
 
+def ray_casts(config: FilterConfig, fixed_maps: FixedMaps | None = None) -> bool:
+    """Whether the engine keeps the ray cast's byte grids: the laser score casts rays on them
+    (proposal ``"none"``); the scan-matched proposal reads the log-odds instead, so they would be
+    written and copied and never read (a fifth of a map's bytes). Saved maps load them anyway."""
+    return config.proposal != "scanmatch" or fixed_maps is not None
+
+
 def uses_match_table(config: FilterConfig, fixed_maps: FixedMaps | None = None) -> bool:
     """Whether the engine keeps the scan matcher's match table per run (kernels.scanmatch).
 
@@ -154,7 +161,7 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
                              config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots,
-                             uses_match_table(config))
+                             uses_match_table(config), ray_casts(config))
 
 
 class Engine:
@@ -216,11 +223,13 @@ class Engine:
         self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
         self.match_table = self.scan_match and uses_match_table(config, fixed_maps)
+        self.ray_cast = ray_casts(config, fixed_maps)
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
                                                  self.device, maps_per_run=self.maps_per_run,
                                                  history=self.per_particle, gap_slots=gap_slots,
-                                                 match_table=self.match_table)
+                                                 match_table=self.match_table,
+                                                 ray_cast=self.ray_cast)
         self._plan_tables()
         if fixed_maps is not None:
             self._start_on_fixed_maps()
@@ -534,6 +543,8 @@ class Engine:
             a = getattr(self.state, name)
             flat = a.flatten() if a.ndim > 1 else a
             n = flat.shape[0] // self.run_count
+            if n == 0:          # a placeholder (the cast bytes where nothing ray-casts)
+                continue
             wp.copy(flat, flat, dest_offset=child * n, src_offset=parent * n, count=n)
 
     def _take_snapshots(self, e: int, phase: int, timings) -> None:
@@ -602,7 +613,7 @@ class Engine:
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
                                  self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
-                                 self.match_table)
+                                 self.match_table, self.ray_cast)
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,

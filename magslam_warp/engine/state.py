@@ -17,7 +17,8 @@ from magslam_warp.kernels.mapping import mark_words
 
 BYTES_PER_PARTICLE = 12 * 2 + 4 * 12   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
                                       # map index + its scratch, 3 scan-match outputs
-BYTES_PER_CELL = 4 + 1                # log-odds, cast byte (per map); the 2-bit marks: kernels.mapping.mark_words
+BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: kernels.mapping.mark_words
+BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
 BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
@@ -80,7 +81,8 @@ class FilterState:
         log_max, w_sum, ess, spread: Weight max, weight sum, ESS and spread [m], (R,) float32.
         estimate: Weighted mean pose, (R,) vec3.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy), (R, 4) int32.
-        occupancy, cast: Log-odds and byte grid (1 = occupied), flat (R*H*W,); mark: the map
+        occupancy, cast: Log-odds and byte grid (1 = occupied), flat (R*H*W,) (cast: (1,) where
+            nothing ray-casts, the scan-matched proposal); mark: the map
             update's 2-bit marks, 16 cells a word (kernels.mapping.mark_words(R*H*W),) int32.
         mag_sum, mag_count, mag_fill: Magnetic sums, counts and filled means (NaN unknown), (R, Hm, Wm).
         mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
@@ -201,12 +203,13 @@ def host_zeros(shape, dtype) -> wp.array:
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
                    snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
                    history: bool = False, gap_slots: tuple[int, int] = (1, 1),
-                   match_table: bool = False) -> FilterState:
+                   match_table: bool = False, ray_cast: bool = True) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
     allocates the per-entry particle history the particle design rebuilds its trajectory from;
-    ``match_table`` the scan matcher's table per run (a grid's cells each).
+    ``match_table`` the scan matcher's table per run (a grid's cells each); without ``ray_cast``
+    (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder.
     """
     cpu = wp.get_device(device).is_cpu
 
@@ -231,7 +234,8 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         resampling=z(runs, wp.int32), relocalizing=z(runs, wp.int32),
         log_max=z(runs, wp.float32), w_sum=z(runs, wp.float32), ess=z(runs, wp.float32), spread=z(runs, wp.float32),
         estimate=z(runs, wp.vec3), bbox=wp.array(bbox, dtype=wp.int32, device=device),
-        occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(mark_words(cells), wp.int32),
+        occupancy=z(cells, wp.float32), cast=z(cells if ray_cast else 1, wp.uint8),
+        mark=z(mark_words(cells), wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
         mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device, copy=not cpu),
         mag_touched=z(maps, wp.int32),
@@ -254,11 +258,12 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
 
 def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
                       maps_per_run: int = 1, history: bool = False, gap_slots: int = 1,
-                      match_table: bool = False) -> int:
+                      match_table: bool = False, ray_cast: bool = True) -> int:
     """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, the
     per-entry particle history of the particle design, ``gap_slots`` slots of the gap search, and
-    the scan matcher's table with ``match_table``)."""
-    maps = maps_per_run * (grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
+    the scan matcher's table with ``match_table``; the cast bytes with ``ray_cast``)."""
+    cell = BYTES_PER_CELL + (BYTES_PER_CAST_CELL if ray_cast else 0)
+    maps = maps_per_run * (grid.cells * cell + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
     maps += 4 * mark_words(maps_per_run * grid.cells) + 4   # the run's marks (+ a word its neighbour may share)
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
