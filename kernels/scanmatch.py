@@ -104,6 +104,10 @@ class ScanMatchParams:
         minimum_score: The refined pose is kept only when its score exceeds this [minimumScore, 0].
         facing_test: 1: a window cell matches only when it faces the beam (a back neighbour not
             occupied); 0: any occupied cell matches (what GMapping's code does in effect).
+        window_reuse: 1: in a round of the climb, moves whose end point stays in the unmoved end
+            point's cell (most of them once the steps are halved) take their nearest match from
+            that cell's window mask, read once (:func:`window_mask`), instead of searching the
+            window again: the same minimum; 0: every move searches (tests compare the two).
     """
 
     occupied_threshold: float
@@ -120,13 +124,14 @@ class ScanMatchParams:
     max_rounds: int
     minimum_score: float
     facing_test: int
+    window_reuse: int
 
 
 def scan_match_params(*, occupied_threshold: float, usable_range: float, range_min: float, range_max: float,
                       kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
                       beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
                       iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
-                      facing_test: bool = True) -> ScanMatchParams:
+                      facing_test: bool = True, window_reuse: bool = True) -> ScanMatchParams:
     """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
     p = ScanMatchParams()
     p.occupied_threshold = float(occupied_threshold)
@@ -143,6 +148,7 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
     p.max_rounds = int(max_rounds)
     p.minimum_score = float(minimum_score)
     p.facing_test = 1 if facing_test else 0
+    p.window_reuse = 1 if window_reuse else 0
     return p
 
 
@@ -225,6 +231,58 @@ def matches_facing(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeo
     return False
 
 
+@wp.func
+def quadrant(ca: float, sa: float) -> int:
+    """Beam quadrant: bit 0 set when the beam points to +x, bit 1 when to +y (the facing test's
+    back steps are -1 along those axes)."""
+    q = int(0)
+    if ca > 0.0:
+        q = q | 1
+    if sa > 0.0:
+        q = q | 2
+    return q
+
+
+@wp.func
+def window_mask(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float, facing: int,
+                ix: int, iy: int, q: int) -> int:
+    """9-bit mask (bit 3 (dy + 1) + dx + 1) of the in-grid cells of the 3 x 3 window around cell
+    (ix, iy) that match a beam of quadrant ``q`` (:func:`quadrant`)."""
+    sx = 1 - 2 * (q & 1)
+    sy = 1 - (q & 2)
+    mask = int(0)
+    for jy in range(3):
+        y = iy + jy - 1
+        if y >= 0 and y < g.height:
+            for jx in range(3):
+                x = ix + jx - 1
+                if x >= 0 and x < g.width:
+                    if matches_facing(occupancy, row, g, threshold, facing, x, y, sx, sy):
+                        mask = mask | (1 << (jy * 3 + jx))
+    return mask
+
+
+@wp.func
+def mask_nearest(mask: int, fu: float, fv: float) -> float:
+    """Squared distance [cells^2] from an end point at (fu, fv) from its cell's centre to the nearest
+    cell set in its window's ``mask``, or NO_MATCH: the minimum :func:`nearest_match` finds, from
+    the same expression per cell."""
+    best = float(NO_MATCH)
+    if mask == 0:
+        return best
+    for jy in range(3):
+        if (mask >> (jy * 3)) & 7 != 0:
+            ey = fv - float(jy - 1)
+            ey2 = ey * ey
+            for jx in range(3):
+                if (mask >> (jy * 3 + jx)) & 1 != 0:
+                    ex = fu - float(jx - 1)
+                    d2 = ex * ex + ey2
+                    if d2 < best:
+                        best = d2
+    return best
+
+
 @wp.kernel(enable_backward=False)
 def match_table_kernel(build: wp.array(dtype=wp.int32), map_index: wp.array2d(dtype=wp.int32), maps_per_run: int,
                        occupancy: wp.array2d(dtype=wp.float32), bbox: wp.array2d(dtype=wp.int32), grid: GridGeometry,
@@ -238,18 +296,9 @@ def match_table_kernel(build: wp.array(dtype=wp.int32), map_index: wp.array2d(dt
     # a window reaches one cell past the known box; outside that every mask is 0
     inside = cx >= bbox[row, 0] - 1 and cx <= bbox[row, 2] + 1 and cy >= bbox[row, 1] - 1 and cy <= bbox[row, 3] + 1
     for q in range(4):
-        sx = 1 - 2 * (q & 1)            # quadrant q: back step -1 along x for q & 1, along y for q & 2
-        sy = 1 - (q & 2)
         mask = int(0)
         if inside:
-            for jy in range(3):
-                y = cy + jy - 1
-                if y >= 0 and y < grid.height:
-                    for jx in range(3):
-                        x = cx + jx - 1
-                        if x >= 0 and x < grid.width:
-                            if matches_facing(occupancy, row, grid, threshold, facing, x, y, sx, sy):
-                                mask = mask | (1 << (jy * 3 + jx))
+            mask = window_mask(occupancy, row, grid, threshold, facing, cx, cy, q)
         if inside or table[run, c, q] != wp.uint16(0):
             table[run, c, q] = wp.uint16(mask)
 
@@ -264,28 +313,8 @@ def table_nearest(table: wp.array3d(dtype=wp.uint16), run: int, g: GridGeometry,
     iy = int(wp.floor(v))
     if ix < 0 or iy < 0 or ix >= g.width or iy >= g.height:
         return -1.0
-    q = int(0)
-    if ca > 0.0:
-        q = q | 1
-    if sa > 0.0:
-        q = q | 2
-    mask = int(table[run, iy * g.width + ix, q])
-    best = float(NO_MATCH)
-    if mask == 0:
-        return best
-    fu = u - float(ix) - 0.5
-    fv = v - float(iy) - 0.5
-    for jy in range(3):
-        if (mask >> (jy * 3)) & 7 != 0:
-            ey = fv - float(jy - 1)
-            ey2 = ey * ey
-            for jx in range(3):
-                if (mask >> (jy * 3 + jx)) & 1 != 0:
-                    ex = fu - float(jx - 1)
-                    d2 = ex * ex + ey2
-                    if d2 < best:
-                        best = d2
-    return best
+    mask = int(table[run, iy * g.width + ix, quadrant(ca, sa)])
+    return mask_nearest(mask, u - float(ix) - 0.5, v - float(iy) - 0.5)
 
 
 @wp.func
@@ -411,6 +440,10 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             zc = z * inv
             u = gx + zc * ca
             v = gy + zc * sa
+            cx = int(wp.floor(u))
+            cy = int(wp.floor(v))
+            cq = quadrant(ca, sa)
+            mask = int(-1)             # the centre cell's window, read once for the moves that end in it
             for move in range(6):
                 mu = u
                 mv = v
@@ -432,7 +465,16 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
                     ms = sa * ct + ca * turn
                     mu = gx + zc * mc
                     mv = gy + zc * ms
-                best = nearest_match(occupancy, row, g, thr, k, prm.facing_test, mu, mv, mc, ms)
+                mx = int(wp.floor(mu))
+                my = int(wp.floor(mv))
+                best = float(0.0)
+                if prm.window_reuse != 0 and k == TABLE_KERNEL_SIZE and mx == cx and my == cy and quadrant(
+                        mc, ms) == cq:
+                    if mask < 0:
+                        mask = window_mask(occupancy, row, g, thr, prm.facing_test, cx, cy, cq)
+                    best = mask_nearest(mask, mu - float(mx) - 0.5, mv - float(my) - 0.5)
+                else:
+                    best = nearest_match(occupancy, row, g, thr, k, prm.facing_test, mu, mv, mc, ms)
                 t = add_beam(wp.vec3(out[move, 0], out[move, 1], out[move, 2]), best, cell2, prm)
                 out[move, 0] = t[0]
                 out[move, 1] = t[1]

@@ -36,6 +36,7 @@ class Params:
     max_rounds: int = 100
     minimum_score: float = 0.0
     facing_test: bool = True
+    window_reuse: bool = True          # kernel only (the same result either way)
 
     def kwargs(self) -> dict:
         return dict(self.__dict__)

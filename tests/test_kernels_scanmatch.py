@@ -454,3 +454,27 @@ def test_a_relocalising_run_scored_from_the_match_table_gets_the_same_terms_bit_
     for a, b in zip(plain, tabled):
         np.testing.assert_array_equal(a, b)
     assert plain[3][0].max() > 0
+
+
+@pytest.mark.parametrize("threshold, facing, climb", [(0.0, True, {}), (0.7, False, {}),
+                                                     (0.0, True, {"linear_step": 0.1, "angular_step": 0.02})])
+def test_the_climb_reusing_the_centre_window_equals_the_climb_searching_every_move_bit_for_bit(device, threshold,
+                                                                                              facing, climb):
+    """window_reuse (moves ending in the unmoved end point's cell read its window mask once) gives
+    the same refined poses, scores, log-likelihoods and counts as searching the window for every
+    move, on 200 particles near the truth over random clutter and a clean room."""
+    rng = np.random.default_rng(9)
+    maps = np.stack([random_log_odds(rng), room_map().astype(np.float32) * 2.0 - 1.0])
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    truth = np.array([1.3, 1.1, 0.3])
+    scan = room_scan(truth, angles)[None]
+    poses = np.tile(truth, (2, 100, 1)) + rng.normal(0, [0.06, 0.06, 0.04], (2, 100, 3))
+    map_index = np.stack([np.zeros(100), np.ones(100)])
+    base = dict(occupied_threshold=threshold, usable_range=6.0, range_min=0.1, range_max=RANGE_MAX,
+                facing_test=facing, **climb)
+    searched = run_kernel("match", device, maps, poses, map_index, scan, angles,
+                          ref.Params(**base, window_reuse=False))
+    reused = run_kernel("match", device, maps, poses, map_index, scan, angles, ref.Params(**base))
+    for a, b in zip(searched, reused):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(reused[0] - poses).max() > 0.01          # the particles did climb
