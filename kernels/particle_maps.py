@@ -25,7 +25,8 @@ from __future__ import annotations
 import warp as wp
 
 COPY_LANES = 256
-"""Threads per map copy; each copies every COPY_LANES-th cell (coalesced on a GPU, few on a CPU)."""
+"""Threads per map copy: on a GPU each copies every COPY_LANES-th cell (coalesced), on the CPU a
+chunk of the box's rows (runs of neighbouring cells, no index division per cell)."""
 
 
 @wp.kernel(enable_backward=False)
@@ -121,13 +122,25 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
         return
     bw = x1 - x0 + 1
     cells = width * height
-    r = lane_range(lane, bw * (y1 - y0 + 1), contiguous)
     with_cast = cast.shape[0] == occupancy.shape[0]
-    for i in range(r[0], r[1], r[2]):
-        c = (y0 + i // bw) * width + x0 + i % bw
-        occupancy[to * cells + c] = occupancy[fr * cells + c]
-        if with_cast:
-            cast[to * cells + c] = cast[fr * cells + c]
+    if contiguous != 0:
+        # CPU: a lane copies whole rows of the box, each a run of neighbouring cells
+        rows = lane_range(lane, y1 - y0 + 1, contiguous)
+        for y in range(y0 + rows[0], y0 + rows[1]):
+            a = to * cells + y * width + x0
+            b = fr * cells + y * width + x0
+            for x in range(bw):
+                occupancy[a + x] = occupancy[b + x]
+            if with_cast:
+                for x in range(bw):
+                    cast[a + x] = cast[b + x]
+    else:
+        r = lane_range(lane, bw * (y1 - y0 + 1), contiguous)
+        for i in range(r[0], r[1], r[2]):
+            c = (y0 + i // bw) * width + x0 + i % bw
+            occupancy[to * cells + c] = occupancy[fr * cells + c]
+            if with_cast:
+                cast[to * cells + c] = cast[fr * cells + c]
     # the magnetic map lies inside the same box (its samples are taken at poses inside the
     # scanned area), widened by the fill radius
     mx0 = wp.max(0, int(float(x0) * mag_ratio) - mag_reach)
@@ -138,12 +151,22 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
         return
     mw = mx1 - mx0 + 1
     mag_cells = mag_width * mag_height
-    r = lane_range(lane, mw * (my1 - my0 + 1), contiguous)
-    for i in range(r[0], r[1], r[2]):
-        c = (my0 + i // mw) * mag_width + mx0 + i % mw
-        mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
-        mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
-        mag_fill[to * mag_cells + c] = mag_fill[fr * mag_cells + c]
+    if contiguous != 0:
+        rows = lane_range(lane, my1 - my0 + 1, contiguous)
+        for y in range(my0 + rows[0], my0 + rows[1]):
+            a = to * mag_cells + y * mag_width + mx0
+            b = fr * mag_cells + y * mag_width + mx0
+            for x in range(mw):
+                mag_sum[a + x] = mag_sum[b + x]
+                mag_count[a + x] = mag_count[b + x]
+                mag_fill[a + x] = mag_fill[b + x]
+    else:
+        r = lane_range(lane, mw * (my1 - my0 + 1), contiguous)
+        for i in range(r[0], r[1], r[2]):
+            c = (my0 + i // mw) * mag_width + mx0 + i % mw
+            mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
+            mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
+            mag_fill[to * mag_cells + c] = mag_fill[fr * mag_cells + c]
 
 
 @wp.kernel(enable_backward=False)
