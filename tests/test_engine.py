@@ -371,3 +371,30 @@ def test_host_zeros_are_zero_warp_arrays_over_numpy_memory_that_kernels_write_an
     b = host_zeros(1000, wp.float32)
     wp.copy(b, wp.array(np.arange(1000, dtype=np.float32), device="cpu"))
     np.testing.assert_array_equal(b.numpy(), np.arange(1000))
+
+
+def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatch):
+    """A chunk never holds more map cells than an int32 index reaches (Warp's shapes and the
+    kernels' flat cell indices): with the cap lowered to 2.5 runs' maps, 5 runs go in chunks of 2
+    and give the results of one chunk of 5; a fork tree over the cap is refused."""
+    import magslam_warp.engine.batch as batch
+    from magslam_warp.engine.engine import storage_grids
+
+    assert batch.max_runs_per_chunk(plain, CONFIG) == (2**31 - 1) // storage_grids(plain, CONFIG)[0].cells
+    specs = [RunSpec(seed=s, mode="laser") for s in range(5)]
+    whole = run(plain, specs)
+    grid, _ = storage_grids(plain, CONFIG)
+    monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * grid.cells))
+    assert batch.max_runs_per_chunk(plain, CONFIG) == 2
+    sizes = []
+    real_engine = batch.Engine
+    monkeypatch.setattr(batch, "Engine", lambda rec, cfg, chunk, **kw: sizes.append(len(chunk)) or real_engine(
+        rec, cfg, chunk, **kw))
+    for a, b in zip(run(plain, specs), whole):
+        assert_same(a, b)
+    assert sizes == [2, 2, 1]
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    tree = [RunSpec(seed=1, mode="laser")] + [RunSpec(seed=1, mode="laser", hijack=flags, fork_of=0, fork_at=30)] * 2
+    with pytest.raises(MagslamError, match="more maps than one engine can index"):
+        run(plain, tree)

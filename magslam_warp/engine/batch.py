@@ -15,7 +15,7 @@ import warp as wp
 
 from magslam_warp.devices import available_host_memory, resolve_device
 from magslam_warp.engine.config import FilterConfig
-from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run
+from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run, storage_grids
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
@@ -36,15 +36,34 @@ def default_max_bytes(device: str) -> int:
     return int(available_host_memory() * CPU_MEMORY_FRACTION)
 
 
-def plan_chunks(groups: list[list[int]], per_run: int, max_bytes: int) -> list[list[int]]:
-    """Pack fork trees (lists of run indices) into chunks of at most ``max_bytes``, in order."""
+MAX_ELEMENTS = 2**31 - 1
+"""Most elements of one Warp array (its shape and the kernels' flat cell indices are int32)."""
+
+
+def max_runs_per_chunk(recording: Recording, config: FilterConfig) -> int:
+    """Most runs one engine may hold: the flat map arrays (every map's cells, all runs together) must
+    stay within :data:`MAX_ELEMENTS`, or their int32 indices would wrap (a GPU's memory budget
+    alone allows more: 1500 runs of a 1568 x 1568 grid with the paper's design, 90 with a map per
+    particle)."""
+    grid, _ = storage_grids(recording, config)
+    return max(1, MAX_ELEMENTS // (config.maps_per_run * grid.cells))
+
+
+def plan_chunks(groups: list[list[int]], per_run: int, max_bytes: int,
+                max_runs: int | None = None) -> list[list[int]]:
+    """Pack fork trees (lists of run indices) into chunks of at most ``max_bytes`` (and
+    ``max_runs`` runs), in order."""
     chunks: list[list[int]] = []
     current: list[int] = []
+    limit = len(sum(groups, [])) if max_runs is None else int(max_runs)
     for group in groups:
         if len(group) * per_run > max_bytes:
             raise MagslamError(f"a fork tree of {len(group)} run(s) needs {len(group) * per_run} bytes, "
                                f"over the chunk budget of {max_bytes} bytes")
-        if current and (len(current) + len(group)) * per_run > max_bytes:
+        if len(group) > limit:
+            raise MagslamError(f"a fork tree of {len(group)} run(s) holds more maps than one engine can index "
+                               f"(at most {limit} runs of this grid)")
+        if current and ((len(current) + len(group)) * per_run > max_bytes or len(current) + len(group) > limit):
             chunks.append(current)
             current = []
         current = current + group
@@ -87,7 +106,7 @@ def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *
     total = sum(r.schedule.size for r in resolved)
     done = 0
     results: list[RunResult | None] = [None] * len(runs)
-    for chunk in plan_chunks(groups, per_run, budget):
+    for chunk in plan_chunks(groups, per_run, budget, max_runs_per_chunk(recording, config)):
         local = {g: n for n, g in enumerate(chunk)}
         specs = []
         for g in chunk:

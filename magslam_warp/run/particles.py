@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from magslam_warp.engine import Engine, bytes_per_run, resolve_device
-from magslam_warp.engine.batch import default_max_bytes, plan_chunks
+from magslam_warp.engine.batch import default_max_bytes, max_runs_per_chunk, plan_chunks
 from magslam_warp.engine.runs import resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
@@ -59,7 +59,8 @@ def run_with_particles(recording: Recording, config, specs: Sequence, *, device:
     results: list = [None] * len(specs)
     clouds: list[list[np.ndarray]] = [[] for _ in specs]
     done = 0
-    for chunk in plan_chunks([[i] for i in range(len(specs))], per_run, budget):
+    cap = max_runs_per_chunk(recording, config)
+    for chunk in plan_chunks([[i] for i in range(len(specs))], per_run, budget, cap):
         engine = Engine(recording, config, [specs[i] for i in chunk], device=dev, keep_maps=keep_maps,
                         resolved=[resolved[i] for i in chunk])
         lengths = [resolved[i].schedule.size for i in chunk]
