@@ -126,7 +126,10 @@ def test_robotlaser1_geometry_remissions_and_rear_laser(tmp_path):
     np.testing.assert_allclose(rec.beam_angles, [-1.5, -0.75, 0, 0.75, 1.5], atol=1e-7)
     assert rec.range_max == 8.0
     assert rec.no_return_mask()[0].tolist() == [False, False, True, False, False]
-    rear = read_carmen(path, laser="rear")
+    # these ROBOTLASER2 poses are not turned by pi as CARMEN's robot module writes a rear laser: the data win
+    with pytest.warns(UserWarning, match=r"not turned at all 2 scans, where no laser offset is declared and CARMEN "
+                                         r"turns a rear laser by 180 deg"):
+        rear = read_carmen(path, laser="rear")
     assert rear.beam_count == 2 and rear.range_max == 4.0
     np.testing.assert_allclose(rear.beam_angles, [-0.5, 0.5])
     np.testing.assert_array_equal(rear.time, [5.1, 5.3])
@@ -185,8 +188,8 @@ def test_180_deg_carmen_guess_matches_default_and_writer_adds_no_angle_params(tm
     ("FLASER 3 1 2", r"run\.log:2: FLASER declares 3 readings but the line has only 2 more fields"),
     ("FLASER x 1 2", r"run\.log:2: FLASER reading count must be an integer, got 'x'"),
     ("FLASER 3 1 2 abc 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be numbers \[m\]"),
-    ("FLASER 3 1 2 -3 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be finite and >= 0 \[m\]"),
-    ("FLASER 3 1 2 nan 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be finite and >= 0 \[m\]"),
+    ("FLASER 3 1 2 -3 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must be >= 0 \[m\] \(a negative finite reading\)"),
+    ("FLASER 3 1 2 1e400 0 0 0 0 0 0 1 h 1", r"run\.log:2: FLASER ranges must fit float32 \(reading 3 '1e400'\)"),
     ("FLASER 4 1 2 3 4 0 0 0 0 0 0 2 h 2", r"run\.log:2: FLASER has 4 readings, expected 3 like the first scan"),
     ("FLASER 3 1 2 3 0 0 0 0 0", r"run\.log:2: FLASER has 9 fields, expected 'FLASER n r1\.\.rn x y theta"),
     ("FLASER 3 1 2 3 0 0 0 0 0 0 zz h 1", r"run\.log:2: FLASER field 'zz' is not a number"),
@@ -211,9 +214,12 @@ def test_malformed_lines_name_file_line_and_expectation(tmp_path, line, message)
 
 
 def test_no_laser_messages(tmp_path):
-    with pytest.raises(MagslamError, match=r"run\.log:2: no FLASER or ROBOTLASER1 messages found"):
+    with pytest.raises(MagslamError, match=r"run\.log:2: no FLASER, ROBOTLASER1 or RAWLASER1 messages found "
+                                           r"\(expected a CARMEN laser log\)$"):
         read_carmen(write(tmp_path, ["PARAM a 1 h 0", odom(1, 0, 0, 0, 0, 0)]))
-    with pytest.raises(MagslamError, match=r"run\.log:1: no RLASER or ROBOTLASER2 messages found"):
+    with pytest.raises(MagslamError, match=r"run\.log:1: no RLASER, ROBOTLASER2 or RAWLASER2 messages found "
+                                           r"\(expected a CARMEN laser log\); it has FLASER lines: laser=front reads "
+                                           r"them$"):
         read_carmen(write(tmp_path, [flaser(1.0, [1, 2], (0, 0, 0), (0, 0, 0))]), laser="rear")
 
 

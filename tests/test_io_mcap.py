@@ -356,8 +356,14 @@ def test_negative_range_outside_a_chunk_names_its_record(tmp_path):
 @pytest.mark.parametrize("value", [np.nan, -np.inf, np.inf, 0.0])
 def test_nan_and_infinite_ranges_are_not_negative(tmp_path, value):
     _raw_scans(tmp_path / "ok.mcap", [4, 4, 4], poke=(1, 2, value))
-    rec = read_mcap(tmp_path / "ok.mcap")
-    expect = {0.0: 0.0, np.inf: 5.0}.get(value, np.nan)  # +Inf: no return (range_max); NaN, -Inf: dropout
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        rec = read_mcap(tmp_path / "ok.mcap")
+    assert [str(w.message).split(": ", 1)[1] for w in said] == (
+        ["1 laser readings of 0 m became dropouts (no echo: a laser measures no distance of 0, and GMapping skips "
+         "r == 0)"] if value == 0 else [])
+    # +Inf: no return (range_max); NaN, -Inf: dropout; 0 with range_min 0: dropout (no echo), never a hit at 0 m
+    expect = {np.inf: 5.0}.get(value, np.nan)
     np.testing.assert_array_equal(rec.ranges[1, 2], np.float32(expect))
 
 
@@ -429,12 +435,12 @@ def test_messages_of_varying_layout_in_one_chunk(tmp_path):
         cid = w.register_channel("/scan", "cdr", sid)
         for k in range(6):  # frame ids of different lengths: the batch is not uniform
             data = cdr.laser_scan((10 + k) * 10**9 + 5, "laser" + "_x" * (k % 3), -1, 1, 1, 0.1, 0, 5,
-                                        np.full(3, k, np.float32))
+                                        np.full(3, k + 1, np.float32))
             w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
         _still_odometry(w, [10])
         w.finish()
     rec = read_mcap(tmp_path / "mixed.mcap")
-    np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6))
+    np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6) + 1)
     np.testing.assert_array_equal(rec.time, 10 + np.arange(6) + 5e-9)
 
 
@@ -529,10 +535,34 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
                                 full_definition("sensor_msgs/msg/LaserScan").encode())
         cid = w.register_channel("/scan", "cdr", sid)
         for k in range(3):
-            w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k, 2.5, 4.0]), (5 + k) * 10**9)
+            w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k + 1, 2.5, 4.0]), (5 + k) * 10**9)
         _still_odometry(w, [5])
         w.finish()
     rec = read_mcap(tmp_path / "be.mcap")
     np.testing.assert_array_equal(rec.time, [5.25, 6.25, 7.25])
-    np.testing.assert_array_equal(rec.ranges, [[0, 2.5, 4], [1, 2.5, 4], [2, 2.5, 4]])
+    np.testing.assert_array_equal(rec.ranges, [[1, 2.5, 4], [2, 2.5, 4], [3, 2.5, 4]])
     np.testing.assert_array_equal(rec.beam_angles, [-1, 0, 1])
+
+
+def test_a_scan_that_sweeps_clockwise_is_read_in_increasing_angle_order(tmp_path):
+    # Webots' lidar bridge, upside-down lasers and flipping nodes publish angle_increment < 0; it was refused
+    from mcap.writer import Writer
+
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
+
+    with open(tmp_path / "cw.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        cid = w.register_channel("/scan", "cdr", sid)
+        for k in range(3):
+            data = cdr.laser_scan((100 + k) * 10**9, "laser", 1.0, -1.0, -0.5, 0.1, 0, 5,
+                                  np.array([1, 2, 3, 4, k + 1], np.float32))
+            w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
+        _still_odometry(w, [100, 103])
+        w.finish()
+    rec = read_mcap(tmp_path / "cw.mcap")
+    np.testing.assert_array_equal(rec.beam_angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(rec.ranges, [[1, 4, 3, 2, 1], [2, 4, 3, 2, 1], [3, 4, 3, 2, 1]])
