@@ -25,8 +25,14 @@ from __future__ import annotations
 import warp as wp
 
 COPY_LANES = 256
-"""Threads per map copy: on a GPU each copies every COPY_LANES-th cell (coalesced), on the CPU a
-chunk of the box's rows (runs of neighbouring cells, no index division per cell)."""
+"""Threads per map copy on a GPU, each copying every COPY_LANES-th cell (coalesced); on the CPU one
+thread copies a map, row after row of the box (no index division per cell, and no idle threads:
+the copy kernels are launched at every entry, mostly with nothing to copy)."""
+
+
+def copy_lanes(device) -> int:
+    """Threads per map copy on ``device`` (:data:`COPY_LANES` on a GPU, 1 on the CPU)."""
+    return COPY_LANES if wp.get_device(device).is_cuda else 1
 
 
 @wp.kernel(enable_backward=False)
@@ -95,19 +101,18 @@ def assign_maps_kernel(resampling: wp.array(dtype=wp.int32), parents: wp.array2d
 
 
 @wp.func
-def lane_range(lane: int, count: int, contiguous: int) -> wp.vec3i:
-    """(start, stop, step) of the items a copy lane handles: a contiguous chunk (CPU: one thread
-    walks memory in order) or every COPY_LANES-th item (GPU: neighbouring threads, neighbouring
-    addresses)."""
-    if contiguous != 0:
-        chunk = (count + COPY_LANES - 1) // COPY_LANES
-        return wp.vec3i(lane * chunk, wp.min(count, (lane + 1) * chunk), 1)
-    return wp.vec3i(lane, count, COPY_LANES)
+def lane_range(lane: int, count: int, lanes: int) -> wp.vec3i:
+    """(start, stop, step) of the items a copy lane handles: every ``lanes``-th item (GPU:
+    neighbouring threads, neighbouring addresses), or all of them in order when one lane copies
+    (CPU: one thread walks memory in order)."""
+    if lanes == 1:
+        return wp.vec3i(0, count, 1)
+    return wp.vec3i(lane, count, lanes)
 
 
 @wp.func
 def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width: int, mag_height: int,
-                 mag_ratio: float, mag_reach: int, contiguous: int, occupancy: wp.array(dtype=wp.float32),
+                 mag_ratio: float, mag_reach: int, lanes: int, occupancy: wp.array(dtype=wp.float32),
                  cast: wp.array(dtype=wp.uint8), bbox: wp.array2d(dtype=wp.int32),
                  mag_sum: wp.array(dtype=wp.float32), mag_count: wp.array(dtype=wp.int32),
                  mag_fill: wp.array(dtype=wp.float32)):
@@ -123,9 +128,9 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     bw = x1 - x0 + 1
     cells = width * height
     with_cast = cast.shape[0] == occupancy.shape[0]
-    if contiguous != 0:
-        # CPU: a lane copies whole rows of the box, each a run of neighbouring cells
-        rows = lane_range(lane, y1 - y0 + 1, contiguous)
+    if lanes == 1:
+        # CPU: one lane copies the box row after row, each a run of neighbouring cells
+        rows = lane_range(lane, y1 - y0 + 1, lanes)
         for y in range(y0 + rows[0], y0 + rows[1]):
             a = to * cells + y * width + x0
             b = fr * cells + y * width + x0
@@ -135,7 +140,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
                 for x in range(bw):
                     cast[a + x] = cast[b + x]
     else:
-        r = lane_range(lane, bw * (y1 - y0 + 1), contiguous)
+        r = lane_range(lane, bw * (y1 - y0 + 1), lanes)
         for i in range(r[0], r[1], r[2]):
             c = (y0 + i // bw) * width + x0 + i % bw
             occupancy[to * cells + c] = occupancy[fr * cells + c]
@@ -151,8 +156,8 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
         return
     mw = mx1 - mx0 + 1
     mag_cells = mag_width * mag_height
-    if contiguous != 0:
-        rows = lane_range(lane, my1 - my0 + 1, contiguous)
+    if lanes == 1:
+        rows = lane_range(lane, my1 - my0 + 1, lanes)
         for y in range(my0 + rows[0], my0 + rows[1]):
             a = to * mag_cells + y * mag_width + mx0
             b = fr * mag_cells + y * mag_width + mx0
@@ -161,7 +166,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
                 mag_count[a + x] = mag_count[b + x]
                 mag_fill[a + x] = mag_fill[b + x]
     else:
-        r = lane_range(lane, mw * (my1 - my0 + 1), contiguous)
+        r = lane_range(lane, mw * (my1 - my0 + 1), lanes)
         for i in range(r[0], r[1], r[2]):
             c = (my0 + i // mw) * mag_width + mx0 + i % mw
             mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
@@ -171,7 +176,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
 
 @wp.kernel(enable_backward=False)
 def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, width: int, height: int,
-                     mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, contiguous: int,
+                     mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
                      occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
                      bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
                      mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
@@ -180,18 +185,18 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, wi
     if src < 0:
         return
     copy_map_row(run * maps_per_run + src, run * maps_per_run + dst, lane, width, height, mag_width, mag_height,
-                 mag_ratio, mag_reach, contiguous, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
+                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
 
 
 @wp.kernel(enable_backward=False)
 def fork_maps_kernel(parent: int, child: int, maps_per_run: int, width: int, height: int, mag_width: int,
-                     mag_height: int, mag_ratio: float, mag_reach: int, contiguous: int,
+                     mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
                      occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
                      bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
                      mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
     m, lane = wp.tid()
     copy_map_row(parent * maps_per_run + m, child * maps_per_run + m, lane, width, height, mag_width, mag_height,
-                 mag_ratio, mag_reach, contiguous, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
+                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
 
 
 @wp.kernel(enable_backward=False)
@@ -311,10 +316,10 @@ def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fi
     magnetic cells (``mag_ratio`` = occupancy cell size / magnetic cell size), then the box itself.
     """
     runs = copy_src.shape[0]
-    d = wp.get_device(device)
-    wp.launch(copy_maps_kernel, dim=(runs, maps_per_run, COPY_LANES), device=device,
+    lanes = copy_lanes(device)
+    wp.launch(copy_maps_kernel, dim=(runs, maps_per_run, lanes), device=device,
               inputs=[copy_src, int(maps_per_run), int(width), int(height), int(mag_sum.shape[2]),
-                      int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), 0 if d.is_cuda else 1, occupancy, cast,
+                      int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
                       bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
     wp.launch(copy_boxes_kernel, dim=copy_src.shape, device=device, inputs=[copy_src, int(maps_per_run), bbox])
 
@@ -328,11 +333,11 @@ def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, ma
     fork entry, so that is the parent's box), instead of a copy of every cell of all of them.
     Arrays as in :func:`launch_copy_maps`.
     """
-    d = wp.get_device(device)
     m = int(maps_per_run)
-    wp.launch(fork_maps_kernel, dim=(m, COPY_LANES), device=device,
+    lanes = copy_lanes(device)
+    wp.launch(fork_maps_kernel, dim=(m, lanes), device=device,
               inputs=[int(parent), int(child), m, int(width), int(height), int(mag_sum.shape[2]),
-                      int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), 0 if d.is_cuda else 1, occupancy, cast,
+                      int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
                       bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
     wp.launch(fork_boxes_kernel, dim=m, device=device, inputs=[int(parent), int(child), m, bbox])
 

@@ -243,3 +243,30 @@ def test_copies_leave_a_placeholder_cast_array_alone(device):
     for m in range(4):
         np.testing.assert_array_equal(got[m], np.arange(H * W))
     assert cast.numpy()[0] == 0
+
+
+def test_the_gpus_interleaved_copy_lanes_copy_what_the_cpus_single_lane_copies():
+    """On a GPU a map copy is spread over COPY_LANES threads, every lane taking every lanes-th cell;
+    on the CPU one thread copies the box row by row. Both orders, run here on the CPU (5 lanes
+    against 1), leave the same maps."""
+    from magslam_warp.kernels.particle_maps import fork_maps_kernel
+
+    rng = np.random.default_rng(2)
+    maps, wide = 2, 13
+    out = []
+    for lanes in (1, 5):
+        occ = wp.array(np.r_[rng.normal(size=maps * H * wide), np.zeros(maps * H * wide)].astype(np.float32),
+                       dtype=wp.float32, device="cpu")
+        cast = wp.array((occ.numpy() > 0).astype(np.uint8), dtype=wp.uint8, device="cpu")
+        bbox = wp.array(np.array([[1, 2, 11, 5], [0, 0, 12, 6], [2**30, 2**30, -1, -1], [3, 3, 4, 4]], np.int32),
+                        dtype=wp.int32, device="cpu")
+        mag = [wp.array(rng.normal(size=(2 * maps, MH, 7)).astype(np.float32), dtype=wp.float32, device="cpu")
+               for _ in range(2)]
+        count = wp.array(rng.integers(0, 9, size=(2 * maps, MH, 7)).astype(np.int32), dtype=wp.int32, device="cpu")
+        rng = np.random.default_rng(2)           # the same inputs for both lane counts
+        wp.launch(fork_maps_kernel, dim=(maps, lanes), device="cpu",
+                  inputs=[0, 1, maps, wide, H, 7, MH, 0.5, 1, lanes, occ, cast, bbox, mag[0].flatten(),
+                          count.flatten(), mag[1].flatten()])
+        out.append([a.numpy() for a in (occ, cast, mag[0], count, mag[1])])
+    for a, b in zip(*out):
+        np.testing.assert_array_equal(a, b)
