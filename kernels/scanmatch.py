@@ -611,7 +611,7 @@ def lanes_for(device) -> int:
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
                       device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True,
-                      table=None) -> None:
+                      table=None, slots: int | None = None) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
 
     Args:
@@ -638,6 +638,9 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
             relocalises).
         climb_relocalizing: False: a run with ``reloc_left > 0`` is not climbed; its particles
             keep their poses and get the terms at them (as :func:`launch_scan_likelihood`).
+        table: The runs' match tables (:func:`launch_match_table`) for those relocalising runs, or None.
+        slots: Launch over the first ``slots`` particle slots only (the caller knows no run holds
+            more active particles); the outputs of the slots past them are left as they were.
     """
     lanes = lanes_for(device)
     if reloc_left is None:
@@ -645,7 +648,8 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
     use_table = table is not None
     if table is None:
         table = wp.zeros((1, 1, 4), dtype=wp.uint16, device=device)
-    wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
+    dim = poses.shape if slots is None else (poses.shape[0], min(int(slots), poses.shape[1]))
+    wp.launch_tiled(scan_match_kernel, dim=dim, block_dim=lanes, device=device,
                     inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
                             beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, reloc_left,
                             int(bool(climb_relocalizing)), table, int(use_table), lanes])

@@ -231,6 +231,7 @@ class Engine:
                                                  match_table=self.match_table,
                                                  ray_cast=self.ray_cast)
         self._plan_tables()
+        self._plan_match_width()
         if fixed_maps is not None:
             self._start_on_fixed_maps()
         # The step is captured on both devices: a CUDA graph on the GPU, and on the CPU Warp's
@@ -239,7 +240,8 @@ class Engine:
         # order on the same arrays: the results are bit-identical to the uncaptured step.
         self._graphs = None
         if config.graph:
-            self._graphs = (self._capture(self._prologue), self._capture(self._main))
+            self._graphs = (self._capture(self._prologue), self._capture(lambda t: self._main(t, True)),
+                            self._capture(lambda t: self._main(t, False)))
 
     # --- set-up --------------------------------------------------------------------------
     def _plan_host_work(self, snapshot_iterations) -> None:
@@ -365,7 +367,26 @@ class Engine:
                                 gap_linear=c.match_linear_step if self.gap_params is not None else 0.0,
                                 gap_angular=c.match_angular_step if self.gap_params is not None else 0.0, device=d)
 
-    def _main(self, timings) -> None:
+    def _plan_match_width(self) -> None:
+        """The entries at which some run may hold more than ``particle_count`` particles.
+
+        A run holds the hijack count from its reset until its relocalisation ends, at most
+        ``reloc_iterations`` processed entries later (every relocalising entry is processed); a fork
+        inherits its parent's (and its parent's window covers it), a start on saved maps relocalises
+        from entry 0. Elsewhere every run holds at most ``particle_count`` particles, and the scan
+        matcher is launched over those slots only (on the CPU its ~3000 idle slots a run cost as
+        much as a climb every few entries); both launches do the same for every active particle.
+        """
+        self.match_slots = min(self.slots, padded(self.config.particle_count))
+        wide: set[int] = set()
+        k = int(self.config.reloc_iterations)
+        starts = [0] if self.fixed_maps is not None else []
+        for run in self.runs:
+            for h in [int(e) for e in np.flatnonzero(run.hijack) if e > 0] + starts:
+                wide.update(range(h, h + k + 1))
+        self.wide_entries = frozenset(wide)
+
+    def _main(self, timings, wide: bool = True) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
@@ -392,7 +413,8 @@ class Engine:
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
                                   reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
-                                  table=s.match_table if self.match_table else None)
+                                  table=s.match_table if self.match_table else None,
+                                  slots=None if wide else self.match_slots)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
@@ -509,10 +531,11 @@ class Engine:
             self._prologue(timings)
         self._take_snapshots(e, 0, timings)
         self._build_tables(e, timings)
+        wide = e in self.wide_entries
         if self._graphs is not None and timings is None:
-            wp.capture_launch(self._graphs[1])
+            wp.capture_launch(self._graphs[1 if wide else 2])
         else:
-            self._main(timings)
+            self._main(timings, wide)
         self._take_snapshots(e, 1, timings)
         self.entry_index = e + 1
 
