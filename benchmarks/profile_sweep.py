@@ -1,0 +1,181 @@
+"""Where a CPU sweep's time goes: engine stages, engine set-up and copy-back, evaluation, report.
+
+Runs ``sweep DATASETS --seeds N [--map DESIGN]`` in this process (``LocalExecutor`` without the
+evaluation thread), with the batches the CLI's ``--workers W`` would make (the same tasks, run
+one after the other), and reports per part the wall time of this single-threaded process, which
+on an otherwise idle core is its CPU time:
+
+* ``engine:<stage>``: every engine step runs uncaptured with the engine's own stage timer
+  (``Engine.step(timings)``: a device synchronisation around each named stage; on the CPU a
+  stage's time is its kernels' plus the Python launch overhead, which the captured step of a
+  real sweep does not pay: ``--captured`` runs the captured step instead and reports the steps
+  as one part);
+* ``engine:setup`` (``Engine.__init__``: allocation, upload, capture), ``engine:results``
+  (``Engine.results``: copy-back, the per-particle ancestry);
+* ``evaluate`` (``tasks.evaluate_task``), ``report`` (the report of the store, figures drawn in
+  turn), ``other`` (reading, planning, the store; the rest of the wall time).
+
+With ``--split`` the scan matcher's seconds are split by a least-squares fit over the steps
+(reading the engine's flags after every step) into relocalising particles scored, mapping particles
+climbed and runs stepped (the idle slots). With ``--cprofile FILE`` the whole sweep also runs under
+cProfile (its overhead inflates the Python-heavy parts) and the top functions by cumulative time are
+printed.
+
+Run as ``python benchmarks/profile_sweep.py datasets --seeds 4 --map particle --workers 2 --split``
+(BENCHMARKS.md, *The per-particle-map design on the CPU*).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import resource
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_DATASETS = Path(__file__).resolve().parents[1] / "datasets"
+
+
+def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out: str, captured: bool,
+            report: bool, split: bool = False) -> dict:
+    """Run the sweep in this process and return the seconds per part (see the module docstring)."""
+    from magslam_warp.engine import engine as engine_mod
+    from magslam_warp.engine.config import design_config
+    from magslam_warp.sweep import SweepConfig, run_sweep
+    from magslam_warp.sweep import tasks as tasks_mod
+    from magslam_warp.sweep.executors import LocalExecutor
+    from magslam_warp.warp_setup import quiet_warp
+
+    quiet_warp()
+    parts: dict[str, float] = defaultdict(float)
+    samples: list[tuple[float, float, float, float]] = []
+    counts: dict[str, int] = defaultdict(int)
+    Engine = engine_mod.Engine
+    original = {"init": Engine.__init__, "run": Engine.run, "results": Engine.results,
+                "evaluate": tasks_mod.evaluate_task}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                parts[name] += time.perf_counter() - t0
+                counts[name] += 1
+        return wrapper
+
+    def run(self, progress=None):
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        while self.entry_index < self.entries:
+            before = timings.get("scanmatch", 0.0)
+            n_before = self.state.n_active.numpy().copy() if split else None
+            self.step(None if captured else timings)
+            if split:
+                s = self.state
+                on = s.laser_on.numpy() != 0
+                reloc = s.relocalizing.numpy() != 0
+                n = np.maximum(n_before, s.n_active.numpy())
+                samples.append((timings.get("scanmatch", 0.0) - before, float(n[on & reloc].sum()),
+                                float(n_before[on & ~reloc].sum()), float(self.run_count)))
+        parts["engine:steps"] += time.perf_counter() - t0
+        counts["engine:steps"] += self.entries
+        for k, v in timings.items():
+            parts["engine:" + k] += v
+        return self.results()
+
+    class Sized(LocalExecutor):
+        def describe(self, config):
+            return {**super().describe(config), "workers": workers}
+
+    Engine.__init__ = timed("engine:setup", original["init"])
+    Engine.run = run
+    Engine.results = timed("engine:results", original["results"])
+    tasks_mod.evaluate_task = timed("evaluate", original["evaluate"])
+    try:
+        flt = design_config(map_design, None)
+        config = SweepConfig(seeds=tuple(range(seeds)), device="cpu", out_dir=Path(out), filter=flt)
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        result = run_sweep(config, [datasets], executor=Sized(overlap=False))
+        t_sweep = time.perf_counter() - t0
+        if report:
+            from magslam_warp.report import write_report
+            os.environ["MAGSLAM_REPORT_WORKERS"] = "1"
+            t1 = time.perf_counter()
+            write_report(Path(out), recordings=result.recordings)
+            parts["report"] = time.perf_counter() - t1
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
+    finally:
+        Engine.__init__, Engine.run, Engine.results = original["init"], original["run"], original["results"]
+        tasks_mod.evaluate_task = original["evaluate"]
+    steps = parts["engine:steps"]
+    named = steps + sum(parts[k] for k in ("engine:setup", "engine:results", "evaluate", "report"))
+    stage_sum = sum(v for k, v in parts.items() if k.startswith("engine:") and k not in
+                    ("engine:steps", "engine:setup", "engine:results"))
+    parts["engine:unstaged"] = max(0.0, steps - stage_sum) if not captured else 0.0
+    parts["other"] = max(0.0, wall - named)
+    fit = None
+    if split and samples:
+        # scanmatch seconds per step ~ a * relocalising particles scored + b * mapping particles
+        # climbed + c * runs in the batch (the passes over idle slots)
+        a = np.array(samples, np.float64)
+        coef = np.linalg.lstsq(a[:, 1:], a[:, 0], rcond=None)[0]
+        fit = {"s_per_reloc_particle": coef[0], "s_per_climbing_particle": coef[1], "s_per_run_step": coef[2],
+               "reloc_particles": a[:, 1].sum(), "climbing_particles": a[:, 2].sum(), "run_steps": a[:, 3].sum(),
+               "reloc_s": coef[0] * a[:, 1].sum(), "climb_s": coef[1] * a[:, 2].sum(),
+               "idle_s": coef[2] * a[:, 3].sum(), "scanmatch_s": a[:, 0].sum()}
+    return {"wall_s": wall, "scanmatch_split": fit, "process_cpu_s": cpu, "sweep_s": t_sweep, "records": result.new_runs,
+            "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+            "parts": dict(parts), "counts": dict(counts)}
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description="Where a CPU sweep's time goes (see the module docstring).")
+    p.add_argument("datasets", nargs="?", default=str(DEFAULT_DATASETS))
+    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--map", dest="map_design", default=None)
+    p.add_argument("--workers", type=int, default=2, help="size the batches as the CLI's --workers would")
+    p.add_argument("--out", default="/tmp/profile-sweep")
+    p.add_argument("--captured", action="store_true", help="captured steps (no per-stage split)")
+    p.add_argument("--no-report", action="store_true")
+    p.add_argument("--split", action="store_true",
+                   help="split the scan matcher's time between relocalising and mapping particles (a fit over steps)")
+    p.add_argument("--cprofile", default=None, help="write cProfile stats here and print the top functions")
+    p.add_argument("--json", default=None, help="write the result here")
+    a = p.parse_args(argv)
+    prof = cProfile.Profile() if a.cprofile else None
+    if prof:
+        prof.enable()
+    res = profile(a.datasets, a.seeds, a.map_design, a.workers, a.out, a.captured, not a.no_report, a.split)
+    if prof:
+        prof.disable()
+        prof.dump_stats(a.cprofile)
+        pstats.Stats(a.cprofile).sort_stats("cumulative").print_stats(40)
+    total = res["wall_s"]
+    print(f"wall {total:.1f} s, process CPU {res['process_cpu_s']:.1f} s, {res['records']} records, "
+          f"peak RSS {res['peak_rss_gb']:.2f} GB")
+    for k, v in sorted(res["parts"].items(), key=lambda kv: -kv[1]):
+        if k != "engine:steps":
+            print(f"  {k:24s} {v:8.2f} s  {100 * v / total:5.1f} %  ({res['counts'].get(k, '')})")
+    print(f"  {'(engine:steps total)':24s} {res['parts'].get('engine:steps', 0.0):8.2f} s")
+    if res["scanmatch_split"]:
+        f = res["scanmatch_split"]
+        print(f"  scanmatch split (fit): relocalising {f['reloc_s']:.1f} s ({f['reloc_particles']:.3g} particle-scans, "
+              f"{1e6 * f['s_per_reloc_particle']:.2f} us each), mapping {f['climb_s']:.1f} s "
+              f"({f['climbing_particles']:.3g} climbs, {1e6 * f['s_per_climbing_particle']:.1f} us each), "
+              f"idle slots {f['idle_s']:.1f} s; measured {f['scanmatch_s']:.1f} s")
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
