@@ -43,7 +43,7 @@ MAX_ELEMENTS = 2**31 - 1
 def max_runs_per_chunk(recording: Recording, config: FilterConfig) -> int:
     """Most runs one engine may hold: the flat map arrays (every map's cells, all runs together) must
     stay within :data:`MAX_ELEMENTS`, or their int32 indices would wrap (a GPU's memory budget
-    alone allows more: 1500 runs of a 1568 x 1568 grid with the paper's design, 90 with a map per
+    alone allows more: ~1580 runs of a 1568 x 1568 grid with the paper's design, 90 with a map per
     particle)."""
     grid, _ = storage_grids(recording, config)
     return max(1, MAX_ELEMENTS // (config.maps_per_run * grid.cells))
