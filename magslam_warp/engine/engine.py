@@ -144,8 +144,9 @@ def uses_match_table(config: FilterConfig, fixed_maps: FixedMaps | None = None) 
     With the scan-matched proposal and ``reloc_scan_match`` False a relocalising run scores its
     whole cloud (3000 particles) at every scan against the one map they share, which nobody writes
     until the relocalisation ends: the table, built once at the hijack, answers each beam's window
-    search with one read instead of up to 27 (4.4x less time a particle on hallway-elevator, bit
-    for bit the same terms). GMapping's window (``match_kernel_size`` 1) only; not on saved maps.
+    search with one read instead of up to 27, bit for bit the same terms (14.5 -> 3.3 us a particle
+    on a mid-run state of hallway-elevator, CPU). GMapping's window (``match_kernel_size`` 1) only;
+    not on saved maps.
     """
     return (config.proposal == "scanmatch" and not config.reloc_scan_match and fixed_maps is None
             and config.match_kernel_size == TABLE_KERNEL_SIZE)
