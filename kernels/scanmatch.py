@@ -51,6 +51,17 @@ Where this differs from GMapping, and why:
   beyond ``usable_range`` is never scored, nor one under ``range_min``, nor a no-return.
 * GMapping's climb has no cap on the number of improving rounds; ``max_rounds`` bounds the
   rounds (each six score evaluations) so one particle cannot stall a GPU warp.
+* GMapping's climb is not bounded by the motion model: it walks as long as the score grows, and on
+  a corridor that looks alike along its axis (or a room that looks alike turned) it leaves the
+  motion model's support (single-step heading jumps of 16-27 deg where the odometry turned
+  < 1.5 deg, measured on freiburg-079 and fhw). With ``motion_bound`` k > 0 a move is taken only
+  when the robot pose under it stays within Mahalanobis distance k of the particle's motion
+  prediction (:mod:`magslam_warp.kernels.motion_prior`; a particle drawn beyond it may only move
+  inwards): the mode of Grisetti et al.'s improved proposal ``p(z | m, x) p(x | x', u)`` with
+  the motion model taken as flat over its k-sigma support, as their paper does around the
+  likelihood's peak, and the window Cartographer's real-time correlative matcher searches. The
+  output ``prior_distance`` (the output pose's squared distance) lets the weight take the motion
+  density at the matched pose (``launch_tempered``). k = 0 is GMapping's climb bit for bit.
 * The output yaw is wrapped to [-pi, pi).
 
 ``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the
@@ -75,6 +86,7 @@ import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
+from magslam_warp.kernels.motion_prior import prior_distance2, prior_information, prior_mean
 
 CUDA_LANES = 32
 """Threads per particle on a GPU (one warp): they share the beams and reduce the sums, so a batch
@@ -104,6 +116,10 @@ class ScanMatchParams:
         minimum_score: The refined pose is kept only when its score exceeds this [minimumScore, 0].
         facing_test: 1: a window cell matches only when it faces the beam (a back neighbour not
             occupied); 0: any occupied cell matches (what GMapping's code does in effect).
+        motion_bound: The climb stays within this many standard deviations (Mahalanobis distance)
+            of the motion model's prediction where the run's prior is on; 0: unbounded (GMapping).
+        laser_offset: The laser's distance ahead of the robot centre [m] (poses climbed are the
+            laser's; the prior is the robot's).
     """
 
     occupied_threshold: float
@@ -120,13 +136,16 @@ class ScanMatchParams:
     max_rounds: int
     minimum_score: float
     facing_test: int
+    motion_bound: float
+    laser_offset: float
 
 
 def scan_match_params(*, occupied_threshold: float, usable_range: float, range_min: float, range_max: float,
                       kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
                       beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
                       iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
-                      facing_test: bool = True) -> ScanMatchParams:
+                      facing_test: bool = True, motion_bound: float = 0.0,
+                      laser_offset: float = 0.0) -> ScanMatchParams:
     """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
     p = ScanMatchParams()
     p.occupied_threshold = float(occupied_threshold)
@@ -143,6 +162,8 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
     p.max_rounds = int(max_rounds)
     p.minimum_score = float(minimum_score)
     p.facing_test = 1 if facing_test else 0
+    p.motion_bound = float(motion_bound)
+    p.laser_offset = float(laser_offset)
     return p
 
 
@@ -352,6 +373,11 @@ def scan_match_kernel(
     matched: wp.array2d(dtype=wp.int32),
     reloc_left: wp.array(dtype=wp.int32),
     climb_relocalizing: int,
+    prior_on: wp.array(dtype=wp.int32),
+    prior_anchor: wp.array2d(dtype=wp.vec3),
+    prior_delta: wp.array(dtype=wp.vec3),
+    prior_cov: wp.array(dtype=wp.mat33),
+    prior_distance: wp.array2d(dtype=wp.float32),
     lanes: int,
 ):
     run, p, lane = wp.tid()
@@ -362,6 +388,7 @@ def scan_match_kernel(
             score[run, p] = 0.0
             log_likelihood[run, p] = 0.0
             matched[run, p] = 0
+            prior_distance[run, p] = 0.0
         return
     step = schedule[run, entry[0]]
     row = run * maps_per_run + map_index[run, p]
@@ -376,6 +403,19 @@ def scan_match_kernel(
     climbing = int(1)
     if reloc_left[run] > 0 and climb_relocalizing == 0:
         climbing = 0               # a relocalising run is scored at its sampled poses
+    bounded = int(0)
+    mean = wp.vec3(0.0, 0.0, 0.0)
+    information = wp.mat33()
+    limit2 = prm.motion_bound * prm.motion_bound
+    current_d2 = float(0.0)
+    if prm.motion_bound > 0.0 and prior_on[run] != 0:
+        bounded = 1
+        anchor = prior_anchor[run, p]
+        mean = prior_mean(anchor, prior_delta[run])
+        finest = wp.pow(0.5, float(prm.iterations))
+        information = prior_information(anchor, prior_cov[run], prm.linear_step * finest,
+                                        prm.angular_step * finest)
+        current_d2 = prior_distance2(start, prm.laser_offset, mean, information)
     while climbing == 1:
         if best_score >= current_terms[0]:
             refinement = refinement + 1
@@ -384,14 +424,27 @@ def scan_match_kernel(
         best_score = current_terms[0]
         best_pose = current
         best_terms = current_terms
+        best_d2 = current_d2
         moves = round_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, linear, angular, lane,
                             lanes)
         for move in range(6):
             if moves[move, 0] > best_terms[0]:
-                best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
-                best_pose = moved(current, move, linear, angular)
+                candidate = moved(current, move, linear, angular)
+                inside = int(1)
+                d2 = float(0.0)
+                if bounded == 1:
+                    # the motion model's support: within the bound, or (from a draw beyond it)
+                    # no farther out than the current pose
+                    d2 = prior_distance2(candidate, prm.laser_offset, mean, information)
+                    if d2 > limit2 and d2 > current_d2:
+                        inside = 0
+                if inside == 1:
+                    best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
+                    best_pose = candidate
+                    best_d2 = d2
         current = best_pose
         current_terms = best_terms
+        current_d2 = best_d2
         rounds = rounds + 1
         climbing = 0
         if (current_terms[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds:
@@ -403,11 +456,16 @@ def scan_match_kernel(
         score[run, p] = current_terms[0]
         log_likelihood[run, p] = current_terms[1]
         matched[run, p] = int(current_terms[2])
+        prior_distance[run, p] = current_d2
     else:
         poses_out[run, p] = start
         score[run, p] = start_terms[0]
         log_likelihood[run, p] = start_terms[1]
         matched[run, p] = int(start_terms[2])
+        if bounded == 1:
+            prior_distance[run, p] = prior_distance2(start, prm.laser_offset, mean, information)
+        else:
+            prior_distance[run, p] = 0.0
 
 
 @wp.kernel(enable_backward=False)
@@ -452,8 +510,15 @@ def lanes_for(device) -> int:
 
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
-                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True) -> None:
+                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True,
+                      prior=None, prior_distance=None) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
+
+    With ``params.motion_bound`` k > 0 and ``prior`` given, a run whose ``prior_on`` is 1 climbs
+    only through poses within Mahalanobis distance k of its particle's motion prediction
+    (:mod:`magslam_warp.kernels.motion_prior`): a move that would leave that support is not taken
+    (a particle drawn beyond it may only move inwards); the rest of the climb, the minimum-score
+    fallback and the outputs are GMapping's.
 
     Args:
         poses: Particle poses (x [m], y [m], yaw [rad]), shape (run_count, particle_count).
@@ -479,14 +544,26 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
             relocalises).
         climb_relocalizing: False: a run with ``reloc_left > 0`` is not climbed; its particles
             keep their poses and get the terms at them (as :func:`launch_scan_likelihood`).
+        prior: None (no bound), or ``(on, anchor, delta, cov)``: 1 where the run's bound applies
+            (runs,) int32; each particle's pose at its last processed scan (runs, particles) vec3
+            (robot centre); the odometry since in the anchor's frame (runs,) vec3 and its
+            covariance (runs,) mat33 (:func:`magslam_warp.kernels.motion_prior.launch_prior_accumulate`).
+        prior_distance: None, or (runs, particles) float32: the output pose's squared Mahalanobis
+            distance to its motion prediction (0 where the bound does not apply), for the weight.
     """
     lanes = lanes_for(device)
+    runs = poses.shape[0]
     if reloc_left is None:
-        reloc_left = wp.zeros(poses.shape[0], dtype=wp.int32, device=device)
+        reloc_left = wp.zeros(runs, dtype=wp.int32, device=device)
+    if prior is None:
+        prior = (wp.zeros(runs, dtype=wp.int32, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device),
+                 wp.zeros(1, dtype=wp.vec3, device=device), wp.zeros(1, dtype=wp.mat33, device=device))
+    if prior_distance is None:
+        prior_distance = wp.zeros(poses.shape, dtype=wp.float32, device=device)
     wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
                     inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
                             beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, reloc_left,
-                            int(bool(climb_relocalizing)), lanes])
+                            int(bool(climb_relocalizing)), *prior, prior_distance, lanes])
 
 
 def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,

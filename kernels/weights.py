@@ -64,7 +64,8 @@ def normalize_kernel(logw: wp.array2d(dtype=wp.float32), n_active: wp.array(dtyp
 @wp.kernel(enable_backward=False)
 def tempered_kernel(loglik: wp.array2d(dtype=wp.float32), scoring: wp.array(dtype=wp.int32),
                     n_active: wp.array(dtype=wp.int32), relocalizing: wp.array(dtype=wp.int32),
-                    temperature: float, reloc_temperature_scale: float, logw: wp.array2d(dtype=wp.float32)):
+                    temperature: float, reloc_temperature_scale: float, prior_distance: wp.array2d(dtype=wp.float32),
+                    prior_weight: float, logw: wp.array2d(dtype=wp.float32)):
     run, p = wp.tid()
     if scoring[run] == 0 or p >= n_active[run]:
         logw[run, p] = 0.0
@@ -72,16 +73,29 @@ def tempered_kernel(loglik: wp.array2d(dtype=wp.float32), scoring: wp.array(dtyp
     t = temperature
     if relocalizing[run] > 0:
         t = temperature * reloc_temperature_scale
-    logw[run, p] = loglik[run, p] / t
+    w = loglik[run, p] / t
+    if prior_weight != 0.0:
+        w = w - prior_weight * prior_distance[run, p]
+    logw[run, p] = w
 
 
 def launch_tempered(loglik, scoring, n_active, relocalizing, logw, *, temperature: float,
-                    reloc_temperature_scale: float, device) -> None:
+                    reloc_temperature_scale: float, prior_distance=None, device) -> None:
     """``logw = loglik / temperature`` (x ``reloc_temperature_scale`` while relocalising) for scored
-    slots, 0 elsewhere; shapes (runs, particles)."""
+    slots, 0 elsewhere; shapes (runs, particles).
+
+    With ``prior_distance`` (squared Mahalanobis distances of the matched poses to their motion
+    predictions, (runs, particles)), minus half of it: the motion model's log-density at the
+    matched pose, the factor ``p(x* | x', u)`` of the improved proposal's weight
+    ``eta ~ p(z | m, x*) p(x* | x', u)`` (Grisetti et al. 2007; its normaliser is the same for
+    every particle of a run and cancels).
+    """
+    weight = 0.0 if prior_distance is None else 0.5
+    if prior_distance is None:
+        prior_distance = loglik
     wp.launch(tempered_kernel, dim=logw.shape, device=device,
               inputs=[loglik, scoring, n_active, relocalizing, float(temperature), float(reloc_temperature_scale),
-                      logw])
+                      prior_distance, float(weight), logw])
 
 
 def launch_combine(logw_laser, logw_mag, carry, n_active, active, logw, *, device) -> None:

@@ -36,6 +36,8 @@ class Params:
     max_rounds: int = 100
     minimum_score: float = 0.0
     facing_test: bool = True
+    motion_bound: float = 0.0
+    laser_offset: float = 0.0
 
     def kwargs(self) -> dict:
         return dict(self.__dict__)
@@ -127,16 +129,91 @@ def moves(pose, linear, angular):
                                   (x, y, t + angular), (x, y, t - angular))]
 
 
-def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float = 1e-6):
+# --- the motion prior (kernels/motion_prior.py) ------------------------------------------------
+def compose(a, b):
+    """``a ⊕ b``: pose ``b`` given in the frame of ``a``."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap_angle(a[2] + b[2]))])
+
+
+def arc(speed, turn_rate, dt):
+    """The exact constant-speed, constant-turn arc from the origin (motion.integrate_arc)."""
+    if abs(turn_rate) < 1e-6:
+        return np.array([speed * dt, 0.0, 0.0])
+    r = speed / turn_rate
+    t = turn_rate * dt
+    return np.array([r * math.sin(t), -r * (math.cos(t) - 1.0), float(wrap_angle(t))])
+
+
+def odometry_noise(inc, srr, srt, str_, stt):
+    """GMapping's drawFromMotion standard deviations, as a diagonal covariance."""
+    dx, dy, dth = abs(inc[0]), abs(inc[1]), abs(float(wrap_angle(inc[2])))
+    sx = srr * dx + str_ * dth + 0.3 * srr * dy
+    sy = srr * dy + str_ * dth + 0.3 * srr * dx
+    st = stt * dth + srt * math.hypot(inc[0], inc[1])
+    return np.diag([sx * sx, sy * sy, st * st])
+
+
+def velocity_noise(speed, turn_rate, dt, ev, ew):
+    """Uniform speed / turn-rate errors through the arc's first-order Jacobian at the midpoint heading."""
+    h = 0.5 * turn_rate * dt
+    jv = np.array([dt * math.cos(h), dt * math.sin(h), 0.0])
+    lever = 0.5 * speed * dt * dt
+    jw = np.array([-math.sin(h) * lever, math.cos(h) * lever, dt])
+    return np.outer(jv, jv) * ev * ev / 3.0 + np.outer(jw, jw) * ew * ew / 3.0
+
+
+def propagate(delta, cov, inc, noise):
+    """First-order covariance of ``delta ⊕ inc``."""
+    c, s = math.cos(delta[2]), math.sin(delta[2])
+    j1 = np.array([[1.0, 0.0, -s * inc[0] - c * inc[1]], [0.0, 1.0, c * inc[0] - s * inc[1]], [0.0, 0.0, 1.0]])
+    j2 = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return j1 @ cov @ j1.T + j2 @ noise @ j2.T
+
+
+def prior_information(anchor, cov, floor_linear, floor_angular):
+    """Inverse of the world-frame covariance (turned by the anchor's yaw, plus the floor)."""
+    c, s = math.cos(anchor[2]), math.sin(anchor[2])
+    r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.linalg.inv(r @ cov @ r.T + np.diag([floor_linear ** 2, floor_linear ** 2, floor_angular ** 2]))
+
+
+def prior_distance2(pose, offset, mean, information):
+    """Squared Mahalanobis distance of the robot pose under laser pose ``pose`` to the prior mean."""
+    e = np.array([pose[0] - offset * math.cos(pose[2]) - mean[0], pose[1] - offset * math.sin(pose[2]) - mean[1],
+                  float(wrap_angle(pose[2] - mean[2]))])
+    return float(e @ information @ e)
+
+
+def motion_prior(prm: Params, anchor, delta, cov):
+    """(mean, information) of the prior the kernel climbs within, for ``climb(prior=...)``."""
+    finest = 0.5 ** prm.iterations
+    anchor = np.asarray(anchor, np.float64)
+    return compose(anchor, delta), prior_information(anchor, np.asarray(cov, np.float64), prm.linear_step * finest,
+                                                     prm.angular_step * finest)
+
+
+def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float = 1e-6, prior=None,
+          bound_tie: float = 1e-3):
     """GMapping's ``optimize`` from ``pose``: (pose, score, log-likelihood, matched, fragile).
 
     ``fragile`` is also set when a comparison the climb made was closer than ``tie`` times the
     score (float32 sums, good to about 3e-7 of the score, could order it the other way), unless
-    both sides were exactly 0 (no beam matched).
+    both sides were exactly 0 (no beam matched). With ``prior`` (mean, information) from
+    :func:`motion_prior` and ``prm.motion_bound`` k > 0, a move is taken only when its squared
+    Mahalanobis distance is within k^2 or within the current pose's; a bound test closer than
+    ``bound_tie`` relative (float32 inverse and sums) is fragile too.
     """
     start = np.asarray(pose, np.float64)
     start_t = terms(log_odds, origin, cell, prm, ranges, angles, start)
     fragile = start_t[3]
+    bounded = prior is not None and prm.motion_bound > 0
+    limit2 = prm.motion_bound ** 2
+
+    def distance2(p):
+        return prior_distance2(p, prm.laser_offset, prior[0], prior[1]) if bounded else 0.0
+
+    current_d2 = distance2(start)
     current, current_t = start, start_t
     best_score = -1.0
     linear, angular = prm.linear_step, prm.angular_step
@@ -147,14 +224,19 @@ def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float 
             linear *= 0.5
             angular *= 0.5
         best_score = current_t[0]
-        best_pose, best_t = current, current_t
+        best_pose, best_t, best_d2 = current, current_t, current_d2
         for cand in moves(current, linear, angular):
             t = terms(log_odds, origin, cell, prm, ranges, angles, cand)
             close = abs(t[0] - best_t[0]) <= tie * max(abs(best_t[0]), 1.0)
             fragile |= t[3] or (close and not (t[0] == 0.0 and best_t[0] == 0.0))
             if t[0] > best_t[0]:
-                best_pose, best_t = cand, t
-        current, current_t = best_pose, best_t
+                d2 = distance2(cand)
+                if bounded:
+                    fragile |= abs(d2 - limit2) <= bound_tie * limit2 or abs(d2 - current_d2) <= bound_tie * max(
+                        current_d2, 1e-6)
+                if not bounded or d2 <= limit2 or d2 <= current_d2:
+                    best_pose, best_t, best_d2 = cand, t, d2
+        current, current_t, current_d2 = best_pose, best_t, best_d2
         rounds += 1
         if not ((current_t[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds):
             break

@@ -188,3 +188,48 @@ def test_localization_on_a_saved_map_refuses_the_particle_design(plain):
                       origin=(-1.0, -1.0))
     with pytest.raises(MagslamError, match="map_design 'shared'"):
         Engine(plain, PARTICLE, [RunSpec(seed=0, mode="laser")], device="cpu", fixed_maps=maps)
+
+
+def test_the_motion_bound_leaves_the_papers_design_untouched(plain):
+    """The bound belongs to the scan-matched proposal: with proposal 'none' any bound and weight
+    setting gives the same result bit for bit (nothing is launched for it)."""
+    config = PARTICLE.replace(proposal="none", map_design="shared")
+    a, = run(plain, [RunSpec(seed=2, mode="laser+mag")], config.replace(match_motion_bound=0.0), keep_maps=True)
+    b, = run(plain, [RunSpec(seed=2, mode="laser+mag")], config.replace(match_motion_bound=2.0,
+                                                                        match_motion_weight=False), keep_maps=True)
+    assert_same(a, b)
+
+
+@pytest.mark.parametrize("map_design", ["shared", "particle"])
+def test_the_motion_prior_is_anchored_at_each_processed_scan(plain, map_design):
+    """With the scan-matched proposal, after a processed entry each particle's anchor is its pose
+    (after resampling) and the odometry since restarts at 0; after an entry that only moves, the
+    odometry since is the composition of the entries' arcs since then (to 1e-4 m, 1e-5 rad), and its
+    covariance grows; the bound is off at entry 0 only (no relocalisation or gap here)."""
+    import scanmatch_refs as ref
+
+    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design, linear_update=0.2, angular_update=0.5)
+    engine = Engine(plain, config, [RunSpec(seed=2, mode="laser")], device="cpu", snapshot_iterations=SNAPS)
+    delta, processed, moved_only = np.zeros(3), 0, 0
+    previous = 0.0
+    for e in range(30):
+        engine.step()
+        s = engine.state
+        n = int(s.n_active.numpy()[0])
+        assert s.prior_on.numpy()[0] == (0 if e == 0 else 1)
+        if s.process.numpy()[0]:
+            np.testing.assert_array_equal(s.prior_anchor.numpy()[0, :n], s.particles.numpy()[0, :n])
+            assert np.all(s.prior_delta.numpy()[0] == 0) and np.all(s.prior_cov.numpy()[0] == 0)
+            delta, previous = np.zeros(3), 0.0
+            processed += 1
+        else:
+            dt, v, w = (float(x) for x in plain.control[e])
+            delta = ref.compose(delta, ref.arc(v, w, dt))
+            got = s.prior_delta.numpy()[0].astype(np.float64)
+            np.testing.assert_allclose(got[:2], delta[:2], atol=1e-4)   # float32 arcs
+            assert abs(ref.angle_diff(got[2], delta[2])) < 1e-5
+            trace = float(np.trace(s.prior_cov.numpy()[0]))
+            assert trace > previous
+            previous = trace
+            moved_only += 1
+    assert processed >= 3 and moved_only >= 3

@@ -373,3 +373,116 @@ def test_a_relocalising_run_is_scored_at_its_poses_without_climbing(device):
                   < np.linalg.norm(poses[0, :, :2] - truth[:2], axis=1))          # the climb would have moved it
     same = run_kernel("match", device, maps, poses, map_index, scan, angles, prm, reloc_left=[5, 0])
     np.testing.assert_array_equal(same[0], climbed[0])                              # the flag on: both climb
+
+
+def prior_arrays(device, runs, particles, anchor, delta, cov, on=1):
+    """The kernel's ``prior`` tuple: every particle anchored at ``anchor`` with one delta and covariance."""
+    return (wp.array(np.full(runs, on, np.int32), dtype=wp.int32, device=device),
+            wp.array(np.broadcast_to(np.asarray(anchor, np.float32), (runs, particles, 3)).copy(), dtype=wp.vec3,
+                     device=device),
+            wp.array(np.broadcast_to(np.asarray(delta, np.float32), (runs, 3)).copy(), dtype=wp.vec3, device=device),
+            wp.array(np.broadcast_to(np.asarray(cov, np.float32), (runs, 3, 3)).copy(), dtype=wp.mat33,
+                     device=device))
+
+
+def run_bounded(device, log_odds, poses, scan, angles, prm, prior):
+    """launch_scan_match on one map with a prior; returns (poses, score, log-likelihood, prior distance)."""
+    poses = np.asarray(poses, np.float32)
+    runs, particles = poses.shape[:2]
+    i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)  # noqa: E731
+    out = wp.zeros((runs, particles), dtype=wp.vec3, device=device)
+    score = wp.zeros((runs, particles), dtype=wp.float32, device=device)
+    like = wp.zeros_like(score)
+    d2 = wp.zeros_like(score)
+    launch_scan_match(wp.array(poses, dtype=wp.vec3, device=device), i32(np.full(runs, particles)), i32(np.ones(runs)),
+                      i32(np.zeros((runs, particles))),
+                      wp.array(np.asarray(log_odds, np.float32).reshape(1, -1), dtype=wp.float32, device=device),
+                      wp.array(np.asarray(scan, np.float32)[None], dtype=wp.float32, device=device),
+                      wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device),
+                      i32(np.zeros((runs, 1))), i32([0]), out, score, like,
+                      wp.zeros((runs, particles), dtype=wp.int32, device=device),
+                      grid=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL), params=scan_match_params(**prm.kwargs()),
+                      device=device, prior=prior, prior_distance=d2)
+    return out.numpy().astype(np.float64), score.numpy(), like.numpy(), d2.numpy()
+
+
+def test_bounded_climb_equals_the_reference(device):
+    """The motion bound at k = 2 with a laser 0.2 m ahead of the robot centre: 24 particles scattered
+    0.2 m / 6 deg around the scan's pose, their motion prediction 0.1 m and 3 deg off it with a
+    covariance of about 3 cm and 2 deg: the kernel's pose equals the bounded reference
+    climb's (1e-4 m, 1e-4 rad), its score within 1e-5 relative and its reported squared distance
+    within 1e-3 relative, for every particle whose climb made no comparison float32 could decide
+    the other way; at least 20 agree, and the bound changed the result of at least 5 (so it binds)."""
+    rng = np.random.default_rng(11)
+    lo = ref.log_odds_of(room_map())
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    truth = np.array([1.1, 0.9, 0.4])
+    scan = room_scan(truth, angles)
+    start = truth + np.concatenate([rng.uniform(-0.2, 0.2, (24, 2)), rng.uniform(-0.1, 0.1, (24, 1))], 1)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=2.0,
+                     laser_offset=0.2)
+    anchor = np.array([0.6, 0.7, 0.3], np.float32).astype(np.float64)
+    delta = np.array([0.25, 0.05, 0.15], np.float32).astype(np.float64)
+    cov = np.array([[0.0012, 0.0003, 0.0], [0.0003, 0.001, 0.0002], [0.0, 0.0002, 0.0012]], np.float32).astype(np.float64)
+    pose, score, _, d2 = run_bounded(device, lo, start.reshape(2, 12, 3), scan, angles, prm,
+                                     prior_arrays(device, 2, 12, anchor, delta, cov))
+    pose, score, d2 = pose.reshape(24, 3), score.ravel(), d2.ravel()
+    start32 = start.astype(np.float32).astype(np.float64)
+    mean, info = ref.motion_prior(prm, anchor, delta, cov)
+    free = ref.Params(**{**prm.kwargs(), "motion_bound": 0.0})
+    agree = changed = 0
+    for i in range(24):
+        p, s, _, _, fragile = ref.climb(lo, ORIGIN, CELL, prm, scan, angles, start32[i], prior=(mean, info))
+        unbounded = ref.climb(lo, ORIGIN, CELL, free, scan, angles, start32[i])[0]
+        same = (np.abs(pose[i, :2] - p[:2]).max() < 1e-4 and abs(ref.angle_diff(pose[i, 2], p[2])) < 1e-4
+                and abs(score[i] - s) <= 1e-5 * abs(s))
+        assert same or fragile, (i, pose[i], p, score[i], s)
+        if same:
+            want = ref.prior_distance2(p, prm.laser_offset, mean, info)
+            assert abs(d2[i] - want) <= 1e-3 * want + 1e-4
+            assert want <= max(prm.motion_bound ** 2, ref.prior_distance2(start32[i], prm.laser_offset, mean, info)) \
+                * (1 + 1e-3)
+        agree += same
+        changed += np.abs(unbounded - p).max() > 1e-3
+    assert agree >= 20
+    assert changed >= 5
+
+
+# a corridor along x with a door frame every 0.8 m on both walls: it looks alike along its axis
+CORRIDOR = ([((-1.1, 0.2), (3.7, 0.2)), ((-1.1, 1.6), (3.7, 1.6))]
+            + [((x, 0.2), (x, 0.45)) for x in np.arange(-0.9, 3.6, 0.8)]
+            + [((x + 0.4, 1.6), (x + 0.4, 1.35)) for x in np.arange(-0.9, 3.6, 0.8)])
+
+
+SHIFT = 0.3
+
+
+def test_the_bound_keeps_a_climb_in_an_aliased_corridor_within_the_motion_support(device):
+    """The map holds the corridor 0.3 m further along its axis than the scan saw it (a look-alike: an
+    earlier copy of it, as freiburg-079's doubled corridor): from the motion model's prediction,
+    the unbounded climb walks along the axis onto the copy (more than 0.25 m), while the climb
+    bounded at 3 sigma (sigma 5 cm, 1 deg) ends within the support, Mahalanobis distance <= 3,
+    still scoring at least its start (it climbs where allowed). Bound 0, or the prior off for the
+    run, gives the unbounded result bit for bit."""
+    shifted = [((a[0] + SHIFT, a[1]), (b[0] + SHIFT, b[1])) for a, b in CORRIDOR]
+    lo = ref.log_odds_of(ref.rasterize(shifted, W, H, ORIGIN, CELL))
+    angles = np.linspace(-math.pi, math.pi, 180, endpoint=False).astype(np.float32)
+    truth = np.array([1.0, 0.9, 0.05])
+    scan = ref.segment_scan(CORRIDOR, truth, angles, RANGE_MAX)
+    cov = np.diag([0.05 ** 2, 0.05 ** 2, math.radians(1.0) ** 2])
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=3.0)
+    start = truth[None, None]
+    on = prior_arrays(device, 1, 1, truth, np.zeros(3), cov)
+    off = prior_arrays(device, 1, 1, truth, np.zeros(3), cov, on=0)
+    free = ref.Params(**{**prm.kwargs(), "motion_bound": 0.0})
+    walked, _, _, _ = run_bounded(device, lo, start, scan, angles, free, on)
+    kept, score, _, d2 = run_bounded(device, lo, start, scan, angles, prm, on)
+    unflagged = run_bounded(device, lo, start, scan, angles, prm, off)
+    _, score0, _, _ = run_kernel("likelihood", device, [lo], start, [[0]], scan[None], angles, prm)
+    assert walked[0, 0, 0] - truth[0] > 0.25
+    mean, info = ref.motion_prior(prm, truth, np.zeros(3), cov)
+    assert ref.prior_distance2(kept[0, 0], 0.0, mean, info) <= 9.0 * (1 + 1e-4)
+    assert abs(d2[0, 0] - ref.prior_distance2(kept[0, 0], 0.0, mean, info)) < 1e-2
+    assert score[0, 0] >= score0[0, 0]
+    np.testing.assert_array_equal(unflagged[0], walked)
+    np.testing.assert_array_equal(unflagged[3], 0.0)

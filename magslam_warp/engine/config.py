@@ -213,6 +213,23 @@ class FilterConfig:
             ``match_gain * particle_count`` (default 3, GMapping's ``obsSigmaGain``, which
             ``normalize`` divides by the particle count too): the raw likelihood of hundreds of
             beams (-d^2 / 0.075 each) would collapse any cloud onto one particle at every scan.
+        match_motion_bound: The hill climb stays within this Mahalanobis distance of each
+            particle's motion-model prediction (its pose at its last processed scan composed with
+            the odometry since; the covariance is the motion model's own noise, ``odom_*`` or the
+            velocity errors, propagated over every entry since), default 3 (three standard
+            deviations); 0: unbounded, as GMapping's ``optimize``. Grisetti et al. (2007) sample
+            the improved proposal ``p(z | m, x) p(x | x', u)`` by matching inside the motion
+            model's meaningful area, taking the motion model as flat there; GMapping's code climbs
+            the scan score alone and on a corridor that looks alike along its axis walks out of
+            that area (single-step heading jumps of 16-27 deg where the odometry turned < 1.5 deg
+            on freiburg-079 and fhw). Not applied at entry 0, while relocalising, or at an odometry
+            gap search (:mod:`magslam_warp.kernels.motion_prior`).
+        match_motion_weight: With the bound, the log-weight also takes the motion model's
+            log-density at the matched pose, minus half its squared Mahalanobis distance (default
+            True): the improved proposal's weight ``eta = integral p(z | m, x) p(x | x', u) dx``
+            ~ ``p(z | m, x*) p(x* | x', u)`` (Grisetti et al. 2007), of which GMapping keeps only
+            the first factor. A particle whose scan only fits far from where its odometry put it
+            loses weight against one that fits near it.
         gap_search: Where the recording says the odometry fell silent for a step
             (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
             ``match_angular_step``), search the whole window the robot's velocity limits leave open
@@ -297,6 +314,8 @@ class FilterConfig:
     match_iterations: int = 5
     match_minimum_score: float = 0.0
     match_gain: float = 3.0
+    match_motion_bound: float = 3.0
+    match_motion_weight: bool = True
     gap_search: bool = True
     gap_max_shift: float = 2.0
     grid_margin: float = 5.0
@@ -348,6 +367,7 @@ class FilterConfig:
         need(isinstance(self.graph, bool), "graph", "must be True or False")
         need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
         need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
+        need(isinstance(self.match_motion_weight, bool), "match_motion_weight", "must be True or False")
         need(isinstance(self.gap_max_shift, (int, float)) and math.isfinite(self.gap_max_shift)
              and self.gap_max_shift > 0, "gap_max_shift", "must be > 0")
         need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)
@@ -371,6 +391,9 @@ class FilterConfig:
             need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
         need(isinstance(self.match_minimum_score, (int, float)) and math.isfinite(self.match_minimum_score)
              and self.match_minimum_score >= 0, "match_minimum_score", "must be >= 0")
+        need(isinstance(self.match_motion_bound, (int, float)) and not isinstance(self.match_motion_bound, bool)
+             and math.isfinite(self.match_motion_bound) and self.match_motion_bound >= 0, "match_motion_bound",
+             "must be >= 0 (0: unbounded)")
         need(self.map_design in MAP_DESIGN_NAMES, "map_design", f"choose one of {', '.join(MAP_DESIGN_NAMES)}")
         need(self.proposal in PROPOSAL_NAMES, "proposal", f"choose one of {', '.join(PROPOSAL_NAMES)}")
         need(self.motion_model in MOTION_MODEL_NAMES, "motion_model",

@@ -45,6 +45,7 @@ from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
+from magslam_warp.kernels.motion_prior import launch_prior_accumulate, launch_prior_anchor
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
@@ -193,7 +194,10 @@ class Engine:
             score_sigma=config.match_score_sigma, likelihood_sigma=config.match_likelihood_sigma,
             beam_skip=config.match_beam_skip, linear_step=config.match_linear_step,
             angular_step=config.match_angular_step, iterations=config.match_iterations,
-            minimum_score=config.match_minimum_score)
+            minimum_score=config.match_minimum_score, motion_bound=config.match_motion_bound,
+            laser_offset=recording.laser_offset)
+        self.motion_bound = self.scan_match and config.match_motion_bound > 0
+        self.motion_weight = self.motion_bound and config.match_motion_weight
         self.gap_params = gap_search_for(recording, config)
         gap_slots = (1, 1) if self.gap_params is None else (self.gap_params.yaw_slots, self.gap_params.row_slots)
         self.geometry = self.grid.geometry()
@@ -318,6 +322,15 @@ class Engine:
                           turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
                           str_=c.odom_str, stt=c.odom_stt, device=d)
+        if self.motion_bound:
+            with self._stage(timings, "motion_prior"):
+                launch_prior_accumulate(s.entry, s.moving, s.reloc_left, s.search, st.schedule, rd.control,
+                                        s.prior_delta, s.prior_cov, s.prior_on, model=self.motion_model,
+                                        speed_error=c.speed_error, speed_error_ratio=c.speed_error_ratio,
+                                        turn_rate_error=c.turn_rate_error,
+                                        turn_rate_error_ratio=c.turn_rate_error_ratio,
+                                        reloc_noise_scale=c.reloc_noise_scale, srr=c.odom_srr, srt=c.odom_srt,
+                                        str_=c.odom_str, stt=c.odom_stt, device=d)
         m = self.maps_per_run
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
@@ -335,9 +348,12 @@ class Engine:
                                   s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
-                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match)
+                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
+                                  prior=(s.prior_on, s.prior_anchor, s.prior_delta, s.prior_cov),
+                                  prior_distance=s.prior_distance)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
+                                prior_distance=s.prior_distance if self.motion_weight else None,
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
         else:
             self._laser_score(timings)
@@ -399,6 +415,9 @@ class Engine:
                                  mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
                           s.carry, s.n_active, device=d)
+            if self.motion_bound:
+                launch_prior_anchor(s.process, s.particles, s.n_active, s.prior_anchor, s.prior_delta, s.prior_cov,
+                                    device=d)
         if self.fixed_maps is not None:          # localization: the maps stay as loaded
             self._record(timings)
             return

@@ -14,12 +14,12 @@ import warp as wp
 
 from magslam_warp.engine.grid import GridSpec
 
-BYTES_PER_PARTICLE = 12 * 2 + 4 * 12   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
-                                      # map index + its scratch, 3 scan-match outputs
+BYTES_PER_PARTICLE = 12 * 3 + 4 * 13   # particles + resampled + motion-prior anchor (vec3), parents, carry,
+                                      # 2 scores, logw, w, cdf, map index + its scratch, 4 scan-match outputs
 BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark (per map)
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4  # flags, counters, estimate, best; motion-prior delta, cov, flag
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
@@ -99,6 +99,11 @@ class FilterState:
         gap_center, gap_row, gap_found: The search's centre pose, its map row and the best pose, (R,).
         gap_score, gap_pose: The search's best candidate per (yaw, y row), (R, A, J) (A, J: the
             search's slots; 1 x 1 where no step of the recording searches).
+        prior_anchor: Each particle's pose after its last processed scan, (R, P) vec3;
+            prior_delta, prior_cov: the odometry since, in the anchor's frame, and its motion-model
+            covariance, (R,) vec3 and mat33; prior_on: 1 where the scan matcher's motion bound
+            applies at this entry, (R,) int32 (:mod:`magslam_warp.kernels.motion_prior`);
+            prior_distance: each matched pose's squared Mahalanobis distance to it, (R, P).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -164,11 +169,17 @@ class FilterState:
     gap_found: wp.array
     gap_score: wp.array
     gap_pose: wp.array
+    prior_anchor: wp.array
+    prior_delta: wp.array
+    prior_cov: wp.array
+    prior_on: wp.array
+    prior_distance: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
-              "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log")
+              "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
+              "prior_cov")
 
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
@@ -217,6 +228,8 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         match_beams=z((runs, slots), wp.int32),
         search=z(runs, wp.int32), gap_center=z(runs, wp.vec3), gap_row=z(runs, wp.int32), gap_found=z(runs, wp.vec3),
         gap_score=z((runs, *gap_slots), wp.float32), gap_pose=z((runs, *gap_slots), wp.vec3),
+        prior_anchor=z((runs, slots), wp.vec3), prior_delta=z(runs, wp.vec3), prior_cov=z(runs, wp.mat33),
+        prior_on=z(runs, wp.int32), prior_distance=z((runs, slots), wp.float32),
     )
 
 
