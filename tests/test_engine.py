@@ -243,6 +243,10 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(reloc_mag_temperature_scale=0.0), "reloc_mag_temperature_scale"),
     (dict(reloc_resample_ess_ratio=-1.0), "reloc_resample_ess_ratio"),
     (dict(reloc_scan_match=1), "reloc_scan_match"),
+    (dict(match_motion_bound=-1.0), "match_motion_bound"),
+    (dict(match_motion_bound=float("inf")), "match_motion_bound"),
+    (dict(match_motion_bound=True), "match_motion_bound"),
+    (dict(match_motion_weight="yes"), "match_motion_weight"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):

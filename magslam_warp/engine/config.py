@@ -226,10 +226,14 @@ class FilterConfig:
             gap search (:mod:`magslam_warp.kernels.motion_prior`).
         match_motion_weight: With the bound, the log-weight also takes the motion model's
             log-density at the matched pose, minus half its squared Mahalanobis distance (default
-            True): the improved proposal's weight ``eta = integral p(z | m, x) p(x | x', u) dx``
+            False): the improved proposal's weight ``eta = integral p(z | m, x) p(x | x', u) dx``
             ~ ``p(z | m, x*) p(x* | x', u)`` (Grisetti et al. 2007), of which GMapping keeps only
-            the first factor. A particle whose scan only fits far from where its odometry put it
-            loses weight against one that fits near it.
+            the first factor. Off by default because it measured worse: the matched
+            log-likelihood enters tempered (``match_gain * particle_count``) and the motion term
+            does not, so the term (a few nats between particles, mostly from where each particle's
+            own draw landed) outweighs the scan and selects particles for being near their
+            odometry; fhw, particle design, seeds 0-4: 0.181 0.309 8.214 4.915 0.152 m against
+            0.170 0.229 0.169 0.158 0.249 m with the bound alone.
         gap_search: Where the recording says the odometry fell silent for a step
             (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
             ``match_angular_step``), search the whole window the robot's velocity limits leave open
@@ -315,7 +319,7 @@ class FilterConfig:
     match_minimum_score: float = 0.0
     match_gain: float = 3.0
     match_motion_bound: float = 3.0
-    match_motion_weight: bool = True
+    match_motion_weight: bool = False
     gap_search: bool = True
     gap_max_shift: float = 2.0
     grid_margin: float = 5.0
