@@ -7,7 +7,7 @@ import warp as wp
 
 from magslam_warp.kernels.entry import launch_begin_entry
 from magslam_warp.modes import MODE_BITS as MODES
-from magslam_warp.kernels.weights import launch_combine, launch_normalize
+from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
 
 
 def f32(values, device="cpu"):
@@ -118,3 +118,21 @@ def test_begin_entry_flags_for_schedules_forks_and_hijacks():
     np.testing.assert_array_equal(active, [[1, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1], [0, 1, 1]])
     np.testing.assert_array_equal(reset[:, 2], [0, 0, 1, 0, 0])
     np.testing.assert_array_equal(moving, active * (1 - reset))
+
+
+def test_tempered_weight_with_and_without_the_motion_density(device):
+    """``loglik / temperature`` (x the relocalising scale where relocalising) on scored active slots,
+    0 elsewhere; with ``prior_distance`` minus half of it (the motion model's log-density at the
+    matched pose), against NumPy in float32."""
+    rng = np.random.default_rng(4)
+    loglik = rng.uniform(-500, 0, (3, 5)).astype(np.float32)
+    d2 = rng.uniform(0, 9, (3, 5)).astype(np.float32)
+    scoring, n_active, reloc = [1, 1, 0], [5, 3, 5], [0, 2, 0]
+    t = np.array([90.0, 90.0 * 4.0, 90.0], np.float32)[:, None]
+    on = (np.array(scoring)[:, None] == 1) & (np.arange(5)[None, :] < np.array(n_active)[:, None])
+    for prior, want in ((None, loglik / t), (d2, loglik / t - np.float32(0.5) * d2)):
+        logw = wp.zeros((3, 5), dtype=wp.float32, device=device)
+        launch_tempered(f32(loglik, device), i32(scoring, device), i32(n_active, device), i32(reloc, device), logw,
+                        temperature=90.0, reloc_temperature_scale=4.0,
+                        prior_distance=None if prior is None else f32(prior, device), device=device)
+        np.testing.assert_allclose(logw.numpy(), np.where(on, want, 0.0), rtol=1e-6, atol=1e-6)
