@@ -42,6 +42,9 @@ import warp as wp
 
 from magslam_warp.kernels.motion import integrate_arc, wrap_angle
 
+MOTION_BOUND_AXES = {"pose": 0, "heading": 1}
+"""What the bound constrains (``FilterConfig.match_motion_bound_axes``) and the kernel codes."""
+
 
 @wp.func
 def compose(a: wp.vec3, b: wp.vec3) -> wp.vec3:
@@ -168,14 +171,18 @@ def prior_mean(anchor: wp.vec3, delta: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def prior_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float, floor_angular: float) -> wp.mat33:
-    """Inverse of the world-frame covariance (``cov`` turned by the anchor's yaw, plus the floor)."""
+def prior_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float, floor_angular: float,
+                      axes: int) -> wp.mat33:
+    """Inverse of the world-frame covariance (``cov`` turned by the anchor's yaw, plus the floor);
+    ``axes`` 1: of the heading's marginal only (x and y rows and columns 0)."""
     c = wp.cos(anchor[2])
     s = wp.sin(anchor[2])
     r = wp.mat33(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
     lin = floor_linear * floor_linear
     ang = floor_angular * floor_angular
     world = r * cov * wp.transpose(r) + wp.mat33(lin, 0.0, 0.0, 0.0, lin, 0.0, 0.0, 0.0, ang)
+    if axes == 1:
+        return wp.mat33(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0 / world[2, 2])
     return wp.inverse(world)
 
 

@@ -118,6 +118,7 @@ class ScanMatchParams:
             occupied); 0: any occupied cell matches (what GMapping's code does in effect).
         motion_bound: The climb stays within this many standard deviations (Mahalanobis distance)
             of the motion model's prediction where the run's prior is on; 0: unbounded (GMapping).
+        bound_axes: 0: the bound is on the whole pose (x, y, yaw); 1: on the heading alone.
         laser_offset: The laser's distance ahead of the robot centre [m] (poses climbed are the
             laser's; the prior is the robot's).
     """
@@ -137,6 +138,7 @@ class ScanMatchParams:
     minimum_score: float
     facing_test: int
     motion_bound: float
+    bound_axes: int
     laser_offset: float
 
 
@@ -144,7 +146,7 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
                       kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
                       beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
                       iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
-                      facing_test: bool = True, motion_bound: float = 0.0,
+                      facing_test: bool = True, motion_bound: float = 0.0, bound_axes: int = 0,
                       laser_offset: float = 0.0) -> ScanMatchParams:
     """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
     p = ScanMatchParams()
@@ -163,6 +165,7 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
     p.minimum_score = float(minimum_score)
     p.facing_test = 1 if facing_test else 0
     p.motion_bound = float(motion_bound)
+    p.bound_axes = int(bound_axes)
     p.laser_offset = float(laser_offset)
     return p
 
@@ -414,7 +417,7 @@ def scan_match_kernel(
         mean = prior_mean(anchor, prior_delta[run])
         finest = wp.pow(0.5, float(prm.iterations))
         information = prior_information(anchor, prior_cov[run], prm.linear_step * finest,
-                                        prm.angular_step * finest)
+                                        prm.angular_step * finest, prm.bound_axes)
         current_d2 = prior_distance2(start, prm.laser_offset, mean, information)
     while climbing == 1:
         if best_score >= current_terms[0]:

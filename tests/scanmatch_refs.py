@@ -37,6 +37,7 @@ class Params:
     minimum_score: float = 0.0
     facing_test: bool = True
     motion_bound: float = 0.0
+    bound_axes: int = 0
     laser_offset: float = 0.0
 
     def kwargs(self) -> dict:
@@ -171,11 +172,15 @@ def propagate(delta, cov, inc, noise):
     return j1 @ cov @ j1.T + j2 @ noise @ j2.T
 
 
-def prior_information(anchor, cov, floor_linear, floor_angular):
-    """Inverse of the world-frame covariance (turned by the anchor's yaw, plus the floor)."""
+def prior_information(anchor, cov, floor_linear, floor_angular, axes: int = 0):
+    """Inverse of the world-frame covariance (turned by the anchor's yaw, plus the floor); ``axes``
+    1: of the heading's marginal alone."""
     c, s = math.cos(anchor[2]), math.sin(anchor[2])
     r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return np.linalg.inv(r @ cov @ r.T + np.diag([floor_linear ** 2, floor_linear ** 2, floor_angular ** 2]))
+    world = r @ cov @ r.T + np.diag([floor_linear ** 2, floor_linear ** 2, floor_angular ** 2])
+    if axes == 1:
+        return np.diag([0.0, 0.0, 1.0 / world[2, 2]])
+    return np.linalg.inv(world)
 
 
 def prior_distance2(pose, offset, mean, information):
@@ -190,7 +195,7 @@ def motion_prior(prm: Params, anchor, delta, cov):
     finest = 0.5 ** prm.iterations
     anchor = np.asarray(anchor, np.float64)
     return compose(anchor, delta), prior_information(anchor, np.asarray(cov, np.float64), prm.linear_step * finest,
-                                                     prm.angular_step * finest)
+                                                     prm.angular_step * finest, prm.bound_axes)
 
 
 def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float = 1e-6, prior=None,

@@ -406,8 +406,10 @@ def run_bounded(device, log_odds, poses, scan, angles, prm, prior):
     return out.numpy().astype(np.float64), score.numpy(), like.numpy(), d2.numpy()
 
 
-def test_bounded_climb_equals_the_reference(device):
-    """The motion bound at k = 2 with a laser 0.2 m ahead of the robot centre: 24 particles scattered
+@pytest.mark.parametrize("axes", [0, 1])
+def test_bounded_climb_equals_the_reference(device, axes):
+    """The motion bound at k = 2 (on the whole pose, and on the heading alone) with a laser 0.2 m
+    ahead of the robot centre: 24 particles scattered
     0.2 m / 6 deg around the scan's pose, their motion prediction 0.1 m and 3 deg off it with a
     covariance of about 3 cm and 2 deg: the kernel's pose equals the bounded reference
     climb's (1e-4 m, 1e-4 rad), its score within 1e-5 relative and its reported squared distance
@@ -420,10 +422,12 @@ def test_bounded_climb_equals_the_reference(device):
     scan = room_scan(truth, angles)
     start = truth + np.concatenate([rng.uniform(-0.2, 0.2, (24, 2)), rng.uniform(-0.1, 0.1, (24, 1))], 1)
     prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=2.0,
-                     laser_offset=0.2)
+                     bound_axes=axes, laser_offset=0.2)
     anchor = np.array([0.6, 0.7, 0.3], np.float32).astype(np.float64)
     delta = np.array([0.25, 0.05, 0.15], np.float32).astype(np.float64)
     cov = np.array([[0.0012, 0.0003, 0.0], [0.0003, 0.001, 0.0002], [0.0, 0.0002, 0.0012]], np.float32).astype(np.float64)
+    if axes == 1:     # a heading sigma of 1 deg, so that the heading bound binds as often
+        cov = (cov * 0.25).astype(np.float32).astype(np.float64)
     pose, score, _, d2 = run_bounded(device, lo, start.reshape(2, 12, 3), scan, angles, prm,
                                      prior_arrays(device, 2, 12, anchor, delta, cov))
     pose, score, d2 = pose.reshape(24, 3), score.ravel(), d2.ravel()

@@ -320,6 +320,7 @@ class FilterConfig:
     match_gain: float = 3.0
     match_motion_bound: float = 3.0
     match_motion_weight: bool = False
+    match_motion_bound_axes: str = "pose"
     gap_search: bool = True
     gap_max_shift: float = 2.0
     grid_margin: float = 5.0
@@ -372,6 +373,8 @@ class FilterConfig:
         need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
         need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
         need(isinstance(self.match_motion_weight, bool), "match_motion_weight", "must be True or False")
+        need(self.match_motion_bound_axes in ("pose", "heading"), "match_motion_bound_axes",
+             "choose one of pose, heading")
         need(isinstance(self.gap_max_shift, (int, float)) and math.isfinite(self.gap_max_shift)
              and self.gap_max_shift > 0, "gap_max_shift", "must be > 0")
         need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)

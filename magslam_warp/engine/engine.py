@@ -45,7 +45,7 @@ from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
-from magslam_warp.kernels.motion_prior import launch_prior_accumulate, launch_prior_anchor
+from magslam_warp.kernels.motion_prior import MOTION_BOUND_AXES, launch_prior_accumulate, launch_prior_anchor
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
@@ -195,6 +195,7 @@ class Engine:
             beam_skip=config.match_beam_skip, linear_step=config.match_linear_step,
             angular_step=config.match_angular_step, iterations=config.match_iterations,
             minimum_score=config.match_minimum_score, motion_bound=config.match_motion_bound,
+            bound_axes=MOTION_BOUND_AXES[config.match_motion_bound_axes],
             laser_offset=recording.laser_offset)
         self.motion_bound = self.scan_match and config.match_motion_bound > 0
         self.motion_weight = self.motion_bound and config.match_motion_weight
