@@ -213,9 +213,10 @@ class FilterConfig:
             ``match_gain * particle_count`` (default 3, GMapping's ``obsSigmaGain``, which
             ``normalize`` divides by the particle count too): the raw likelihood of hundreds of
             beams (-d^2 / 0.075 each) would collapse any cloud onto one particle at every scan.
-        match_motion_bound: The hill climb stays within this Mahalanobis distance of each
-            particle's motion-model prediction (its pose at its last processed scan composed with
-            the odometry since; the covariance is the motion model's own noise, ``odom_*`` or the
+        match_motion_bound: The hill climb stays within this Mahalanobis distance (on the axes
+            ``match_motion_bound_axes`` names) of each particle's motion-model prediction (its pose
+            at its last processed scan composed with the odometry since; the covariance is the
+            motion model's own noise, ``odom_*`` or the
             velocity errors, propagated over every entry since), default 3 (three standard
             deviations); 0: unbounded, as GMapping's ``optimize``. Grisetti et al. (2007) sample
             the improved proposal ``p(z | m, x) p(x | x', u)`` by matching inside the motion
@@ -224,6 +225,17 @@ class FilterConfig:
             that area (single-step heading jumps of 16-27 deg where the odometry turned < 1.5 deg
             on freiburg-079 and fhw). Not applied at entry 0, while relocalising, or at an odometry
             gap search (:mod:`magslam_warp.kernels.motion_prior`).
+        match_motion_bound_axes: What the bound constrains: ``"heading"`` (default), the yaw
+            alone against its own standard deviation, or ``"pose"``, x, y and yaw together. A
+            bound is right only where the motion model's support holds the true motion: measured on
+            the four shared CARMEN logs (``benchmarks/motion_support.py``, the reference's motion
+            between processed scans against GMapping's odometry model), the heading falls beyond 3
+            sigma on 0 / 0 / 1.0 / 0 % of the steps (csail / fhw / freiburg-079 / seattle), the
+            pose on 8.1 / 2.4 / 13.9 / 0.4 % (the lateral term, ``0.3 srr`` per metre, is too tight
+            for real odometry and freiburg-079's is 7 % short), so the pose bound cuts the climb's
+            legitimate corrections (freiburg-079, particle design, 8 seeds: median 7.9 m against
+            4.93 m unbounded), while the failure it is for, single-step heading jumps onto a
+            look-alike, is a rotation.
         match_motion_weight: With the bound, the log-weight also takes the motion model's
             log-density at the matched pose, minus half its squared Mahalanobis distance (default
             False): the improved proposal's weight ``eta = integral p(z | m, x) p(x | x', u) dx``
@@ -233,7 +245,7 @@ class FilterConfig:
             does not, so the term (a few nats between particles, mostly from where each particle's
             own draw landed) outweighs the scan and selects particles for being near their
             odometry; fhw, particle design, seeds 0-4: 0.181 0.309 8.214 4.915 0.152 m against
-            0.170 0.229 0.169 0.158 0.249 m with the bound alone.
+            0.170 0.229 0.169 0.158 0.249 m with the (pose) bound alone.
         gap_search: Where the recording says the odometry fell silent for a step
             (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
             ``match_angular_step``), search the whole window the robot's velocity limits leave open
@@ -320,7 +332,7 @@ class FilterConfig:
     match_gain: float = 3.0
     match_motion_bound: float = 3.0
     match_motion_weight: bool = False
-    match_motion_bound_axes: str = "pose"
+    match_motion_bound_axes: str = "heading"
     gap_search: bool = True
     gap_max_shift: float = 2.0
     grid_margin: float = 5.0
