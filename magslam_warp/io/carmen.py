@@ -7,6 +7,8 @@ The reader understands::
     ROBOTLASER1 laser_type start_angle fov angular_res max_range accuracy remission_mode
                 n r1..rn m e1..em laser_x laser_y laser_theta robot_x robot_y robot_theta
                 tv rv forward_safety side_safety turn_axis ts host logger_ts   (ROBOTLASER2: rear)
+    RAWLASER1 laser_type start_angle fov angular_res max_range accuracy remission_mode
+              n r1..rn m e1..em ts host logger_ts                            (RAWLASER2: rear)
     ODOM x y theta tv rv accel ts host logger_ts
     TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta ts host logger_ts
     PARAM name value ...
@@ -17,18 +19,30 @@ How a :class:`Recording` is built (the policies are pure functions in
 logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
 
 * Each front-laser message is a step (``laser="rear"`` picks RLASER / ROBOTLASER2). A message
-  with more fields than its counts declare is an error, never a shifted parse.
+  with more fields than its counts declare is an error, never a shifted parse. One laser's scans
+  come from one message type: ROBOTLASER1, else FLASER, else RAWLASER1 (the laser-new module's
+  scan without a pose: it takes the ODOM pose interpolated to its stamp, as CARMEN's robot module
+  does; the ODOM message before it in the file where the stamps have no resolution). Laser lines
+  whose odometry fields never change while ODOM moves are posed the same way. RAWLASER1 beside
+  ROBOTLASER1 is CARMEN's own layout and skipped silently; FLASER beside ROBOTLASER1 (the same
+  scans twice) is skipped and reported.
+* Readings that measure nothing: ``inf`` (a ROS LaserScan's no-return, REP 117) becomes a
+  no-return at ``no_return``; ``nan`` and ``-inf`` become NaN dropouts, and so does exactly 0 (no
+  echo: GMapping skips a reading of 0; see :func:`make_recording`); a negative finite reading is
+  an error. Reported once with the counts.
 * Time = the message's ``ts`` after the time policy (``time="repair"``, or ``"strict"`` to refuse):
   stamps that go backwards, or repeat while the odometry pose changes, are set just after their
-  predecessor; stamps with no usable resolution (fewer distinct values than half the scans) are
-  replaced by a clock from the ODOM stream (its stamps, else its message count times a period
+  predecessor; stamps with no usable resolution (fewer distinct values than half the scans) give
+  way to the lines' logger_timestamps where those are usable on every laser, ODOM and TRUEPOS line,
+  else they are replaced by a clock from the ODOM stream (its stamps, else its message count times a period
   from the robot's velocity limits, :func:`clock_period_from_motion`). ``dt[0] = 0``,
   ``dt[i] = time[i] - time[i-1]``.
 * Beam angles: ROBOTLASER1 gives ``start_angle + k * angular_res``; FLASER uses the PARAMs
   ``laser_front_laser_fov`` / ``laser_front_laser_resolution``, each read in degrees or radians,
   whichever fits the beam count (:func:`scan_geometry`), when present, else CARMEN's own guess
   from the beam count (``carmen_laser_guess_fov`` / ``carmen_laser_guess_angle_increment``: start
-  -90 deg, 1 deg for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401).
+  -90 deg, 1 deg for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401; 180 deg for any
+  other count, reported for counts above 401, whose lasers usually cover 240-270 deg).
 * ``range_max`` (readings at or above it are no-returns): ROBOTLASER1 max_range, else PARAM
   ``robot_front_laser_max`` (``robot_rear_laser_max``), else the spike of readings at the data's
   maximum (:func:`find_no_return`), else 80 m (CARMEN's SICK default). ``no_return`` is the most
@@ -41,11 +55,14 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   laser pose (x y theta) that differs from the raw odometry pose shifted by the front-laser
   offset (PARAM ``robot_frontlaser_offset``, or a constant shift no PARAM declares) on any step
   marks a corrected log: those laser poses become ``pose_kind="reference"``. The offset is kept
-  in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why.
+  in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why. A rear laser
+  looks backwards (CARMEN writes its pose as the odometry turned by pi, shifted along that
+  heading): its beam angles are turned by pi and its offset is negative along the robot's heading.
 * A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
   marks after the last scan, or repeated before one scan, are reported.
-* Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER*, ...) are
-  skipped and counted in ``metadata["carmen_skipped"]``. A gzipped log is read as it is.
+* Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER3/4, LASER3,
+  ...) are skipped and counted in ``metadata["carmen_skipped"]``. A gzipped log is read as it is;
+  CRLF line ends, tabs, a byte-order mark, Latin-1 host names and scientific notation are read.
 
 The writer emits PARAM lines, then per step ODOM (the dead-reckoned pose, tv = speed,
 rv = turn rate), TRUEPOS (ground truth only) and FLASER (laser pose = the reference pose for a
@@ -89,6 +106,37 @@ POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
+CARMEN_KNOWN_BEAMS = (180, 181, 360, 361, 400, 401)
+"""Beam counts for which CARMEN's ``carmen_laser_guess_fov`` knows the SICK / PLS field of view."""
+RAW_LASER_TYPES = {"front": "RAWLASER1", "rear": "RAWLASER2"}
+"""The laser-new module's message of each laser (no pose: the robot module's ROBOTLASER adds it)."""
+
+
+def _logger_stamp(tokens: list[str], ts_index: int) -> float:
+    """The logger_timestamp of a line whose ipc_timestamp is at ``ts_index`` (NaN where it has none)."""
+    if len(tokens) != ts_index + 3:
+        return float("nan")
+    try:
+        value = parse_float(tokens[ts_index + 2])
+    except ValueError:
+        return float("nan")
+    return value if np.isfinite(value) else float("nan")
+
+
+class _Stream:
+    """The scans of one laser message type (FLASER, ROBOTLASER1 or RAWLASER1 for the front laser)."""
+
+    def __init__(self) -> None:
+        self.scans: list[np.ndarray] = []
+        self.rows: list[tuple] = []       # ts, laser x y theta, odom x y theta (NaN for RAWLASER)
+        self.logger: list[float] = []     # each scan's logger_timestamp (NaN where the line has none)
+        self.lines: list[int] = []
+        self.odom_counts: list[int] = []  # ODOM messages read before each scan (file order)
+        self.configs: list[tuple | None] = []  # ROBOTLASER / RAWLASER (start, res, max_range, fov, line) or None
+        self.hijack: list[bool] = []
+        self.pending = False              # a HIJACK mark waits for this stream's next scan
+        self.beams: int | None = None
+        self.invalid: Counter = Counter()  # readings that measure nothing, by kind (see _count_invalid)
 
 
 def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = "auto", time: str = "repair",
@@ -126,7 +174,7 @@ def read_carmen(path: str | os.PathLike, *, laser: str = "front", motion: str = 
     except UnicodeDecodeError:
         text = data.decode("latin-1")  # old logs carry odd host names; numbers are ASCII anyway
     parser = _CarmenParser(path, laser, motion, time, clock_period)
-    rec = parser.parse(text)
+    rec = parser.parse(text.removeprefix("\ufeff"))   # a byte-order mark from a Windows editor
     for line in parser.repairs:
         warnings.warn(f"{os.fspath(path)}: {line}", stacklevel=2)
     return rec
@@ -138,24 +186,21 @@ class _CarmenParser:
         self.time_policy = time_policy
         self.clock_period = float(clock_period)
         self.repairs: list[str] = []
-        self.scan_odom: list[int] = []  # ODOM messages read before each scan (file order)
         self.hijack_lines: list[int] = []
         self.doubled_hijacks = 0
         self.laser_names = LASER_TYPES[laser]
+        self.raw_name = RAW_LASER_TYPES[laser]
+        self.streams = {name: _Stream() for name in (*self.laser_names, self.raw_name)}
         self.laser = laser
         self.motion = motion
         self.params: dict[str, str] = {}
         self.param_lines: dict[str, int] = {}  # line of each PARAM's (last) definition, for its errors
-        self.scans: list[np.ndarray] = []
-        self.scan_rows: list[tuple] = []  # ts, laser x y theta, odom x y theta
-        self.scan_line: list[int] = []
-        self.configs: list[tuple | None] = []  # ROBOTLASER1 (start, res, max_range, fov, line) or None
         self.odom: list[tuple] = []  # ts, x, y, theta, tv, rv
         self.truepos: list[tuple] = []  # ts, x, y, theta
+        self.odom_logger: list[float] = []     # their logger_timestamps (NaN where a line has none)
+        self.truepos_logger: list[float] = []
         self.hijack_next = False
-        self.hijack: list[bool] = []
         self.skipped: Counter = Counter()
-        self.beams: int | None = None
 
     def err(self, line: int, msg: str) -> MagslamError:
         return input_error(self.path, msg, line=line)
@@ -184,14 +229,18 @@ class _CarmenParser:
                     self._robotlaser(number, tokens)
                 else:
                     self.skipped[kind] += 1
+            elif kind == self.raw_name:
+                self._rawlaser(number, tokens)
             elif kind == "ODOM":
                 v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
                 self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
                 self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
+                self.odom_logger.append(_logger_stamp(tokens, 7))
             elif kind == "TRUEPOS":
                 v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
                                                         "timestamp", nan_ok=(0, 1, 2))
                 self.truepos.append((v[6], v[0], v[1], v[2]))
+                self.truepos_logger.append(_logger_stamp(tokens, 7))
             elif kind == "PARAM":
                 if len(tokens) < 3:
                     raise self.err(number, "PARAM needs a name and a value")
@@ -204,10 +253,8 @@ class _CarmenParser:
             else:
                 raise self.err(number, f"expected a CARMEN message name (FLASER, ROBOTLASER1, ODOM, "
                                        f"TRUEPOS, PARAM, ...), got {kind[:40]!r}")
-        if not self.scans:
-            names = " or ".join(self.laser_names)
-            raise self.err(max(1, text.count("\n")), f"no {names} messages found (expected a CARMEN laser log)")
-        if self.hijack_next:
+        self._select_stream(max(1, text.count("\n")))
+        if self.stream.pending:
             self.repairs.append(f"HIJACK at line {self.hijack_lines[-1]} follows the last laser scan: there is no "
                                 "scan for it to flag; ignored")
         if self.doubled_hijacks:
@@ -219,7 +266,49 @@ class _CarmenParser:
         if self.hijack_next:
             self.doubled_hijacks += 1
         self.hijack_next = True
+        for stream in self.streams.values():
+            stream.pending = True
         self.hijack_lines.append(number)
+
+    def _select_stream(self, last_line: int) -> None:
+        """Pick the laser messages that make the steps: ROBOTLASER (it carries its geometry and
+        max range), else FLASER, else RAWLASER with poses from the ODOM stream. A log that holds
+        two of them for one laser holds each scan twice: the others are skipped and reported."""
+        flaser, robotlaser = self.laser_names
+        order = (robotlaser, flaser, self.raw_name)
+        chosen = next((name for name in order if self.streams[name].scans), None)
+        if chosen is None:
+            other_side = [name for name in (*LASER_TYPES["rear" if self.laser == "front" else "front"],
+                                            RAW_LASER_TYPES["rear" if self.laser == "front" else "front"])
+                          if self.skipped[name]]
+            hint = (f"; it has {', '.join(other_side)} lines: laser={'rear' if self.laser == 'front' else 'front'} "
+                    "reads them") if other_side else ""
+            raise self.err(last_line, f"no {flaser}, {robotlaser} or {self.raw_name} messages found (expected a "
+                                      f"CARMEN laser log){hint}")
+        others = [name for name in order if name != chosen and self.streams[name].scans]
+        for name in others:
+            self.skipped[name] += len(self.streams[name].scans)
+        twice = [name for name in others if name != self.raw_name]   # RAWLASER beside ROBOTLASER is CARMEN's norm
+        if twice:
+            self.repairs.append(f"the log holds {chosen} ({len(self.streams[chosen].scans)}) and "
+                                + " and ".join(f"{name} ({len(self.streams[name].scans)})" for name in twice)
+                                + f" lines for the {self.laser} laser: read {chosen}, the others are skipped "
+                                  "(the same scans written twice)")
+        self.stream = stream = self.streams[chosen]
+        self.stream_name = chosen
+        self.scan_logger = stream.logger
+        logger = self._logger_clock(np.array([row[0] for row in stream.rows]))
+        self.on_logger_clock = logger is not None
+        if logger is not None:
+            stream.rows = [(t, *row[1:]) for t, row in zip(logger, stream.rows)]
+        if chosen == self.raw_name:
+            self._rawlaser_poses(stream)
+        else:
+            self._constant_line_odometry(stream)
+        self.scans, self.scan_rows, self.scan_line = stream.scans, stream.rows, stream.lines
+        self.scan_odom, self.configs, self.hijack, self.beams = stream.odom_counts, stream.configs, stream.hijack, \
+            stream.beams
+        self.invalid = stream.invalid
 
     # --- messages --------------------------------------------------------------------------
     def _floats(self, number: int, tokens: list[str], start: int, count: int, what: str,
@@ -251,30 +340,68 @@ class _CarmenParser:
         return n
 
     def _ranges(self, number: int, tokens: list[str], start: int, n: int) -> np.ndarray:
+        stream = self.streams[tokens[0]]
         if n < 2:
             raise self.err(number, f"{tokens[0]} has {n} readings, expected at least 2")
-        if self.beams is not None and n != self.beams:
-            raise self.err(number, f"{tokens[0]} has {n} readings, expected {self.beams} like the first scan")
+        if stream.beams is not None and n != stream.beams:
+            raise self.err(number, f"{tokens[0]} has {n} readings, expected {stream.beams} like the first scan")
         try:
             if any("_" in t for t in tokens[start:start + n]):
                 raise ValueError
             values = np.array(tokens[start:start + n], dtype=np.float64)
         except ValueError:
             raise self.err(number, f"{tokens[0]} ranges must be numbers [m]") from None
-        if not np.all(np.isfinite(values)) or np.any(values < 0):
-            raise self.err(number, f"{tokens[0]} ranges must be finite and >= 0 [m]")
-        if np.any(values > FLOAT32_MAX):
+        finite = np.isfinite(values)
+        if not finite.all():
+            for k in np.flatnonzero(np.isinf(values)):      # 1e400 overflows to inf: not a no-return
+                if tokens[start + k].lstrip("+-").lower() not in ("inf", "infinity"):
+                    raise self.err(number, f"{tokens[0]} ranges must fit float32 (reading {k + 1} "
+                                           f"{tokens[start + k][:40]!r})")
+        if np.any(values[finite] < 0):
+            raise self.err(number, f"{tokens[0]} ranges must be >= 0 [m] (a negative finite reading)")
+        if np.any(values[finite] > FLOAT32_MAX):
             raise self.err(number, f"{tokens[0]} ranges must fit float32 (a reading beyond 3.4e38 m)")
-        self.beams = n
+        if not finite.all():
+            self._count_invalid(values, stream.invalid)
+        stream.beams = n
         return values.astype(np.float32)
 
-    def _add_scan(self, number: int, ranges, ts, laser_pose, odom_pose, config) -> None:
-        self.scans.append(ranges)
-        self.scan_rows.append((ts, *laser_pose, *odom_pose))
-        self.scan_line.append(number)
-        self.scan_odom.append(len(self.odom))
-        self.configs.append(config)
-        self.hijack.append(self.hijack_next)
+    @staticmethod
+    def _count_invalid(values: np.ndarray, invalid: Counter) -> None:
+        """Turn the readings that measure nothing into the Recording's marks, counting each kind.
+
+        ``+inf`` (a ROS-converted no-return, REP 117) stays ``inf`` until the no-return value is
+        known (:meth:`_build`); ``-inf`` (too close) and ``nan`` (an error) become NaN dropouts,
+        which neither mark nor clear a cell. (A reading of 0 m is made a dropout for every format
+        by :func:`~magslam_warp.io._common.make_recording`.)
+        """
+        invalid["+inf"] += int(np.count_nonzero(np.isposinf(values)))
+        invalid["-inf"] += int(np.count_nonzero(np.isneginf(values)))
+        invalid["nan"] += int(np.count_nonzero(np.isnan(values)))
+        values[np.isneginf(values)] = np.nan
+
+    def _report_invalid(self, no_return: float) -> None:
+        """One line for the readings that measured nothing (:meth:`_count_invalid`)."""
+        done = []
+        if self.invalid["+inf"]:
+            done.append(f"{self.invalid['+inf']} 'inf' became no-returns ({no_return:g} m)")
+        drop = [f"{self.invalid[k]} '{k}'" for k in ("nan", "-inf") if self.invalid[k]]
+        if drop:
+            done.append(", ".join(drop) + " became dropouts")
+        total = sum(self.invalid.values())
+        if total:
+            self.repairs.append(f"{total} laser readings measured nothing: " + "; ".join(done))
+
+    def _add_scan(self, kind: str, number: int, ranges, ts, laser_pose, odom_pose, config, logger) -> None:
+        stream = self.streams[kind]
+        stream.scans.append(ranges)
+        stream.rows.append((ts, *laser_pose, *odom_pose))
+        stream.logger.append(logger)
+        stream.lines.append(number)
+        stream.odom_counts.append(len(self.odom))
+        stream.configs.append(config)
+        stream.hijack.append(stream.pending)
+        stream.pending = False
         self.hijack_next = False
 
     def _check_tail(self, number: int, tokens: list[str], at: int, what: str) -> None:
@@ -294,7 +421,7 @@ class _CarmenParser:
             raise self.err(number, f"{tokens[0]} declares {n} readings but has {len(tokens) - 2 - n} fields after "
                                    "them, expected 9 (x y theta odom_x odom_y odom_theta ipc_timestamp "
                                    "ipc_hostname logger_timestamp)")
-        self._add_scan(number, ranges, v[6], v[0:3], v[3:6], None)
+        self._add_scan(tokens[0], number, ranges, v[6], v[0:3], v[3:6], None, _logger_stamp(tokens, 2 + n + 6))
 
     def _robotlaser(self, number: int, tokens: list[str]) -> None:
         head = self._floats(number, tokens, 1, 7, "laser_type start_angle fov angular_res max_range accuracy remission_mode")
@@ -308,7 +435,70 @@ class _CarmenParser:
         start, res, max_range = head[1], head[3], head[4]
         if not (res > 0 and max_range > 0):
             raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
-        self._add_scan(number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number))
+        self._add_scan(tokens[0], number, ranges, v[11], v[0:3], v[3:6], (start, res, max_range, head[2], number),
+                       _logger_stamp(tokens, at + 11))
+
+    def _rawlaser(self, number: int, tokens: list[str]) -> None:
+        """``RAWLASERk laser_type start_angle fov angular_res max_range accuracy remission_mode n
+        r1..rn m e1..em ts host logger_ts``: the laser-new module's scan, without a pose."""
+        head = self._floats(number, tokens, 1, 7, "laser_type start_angle fov angular_res max_range accuracy remission_mode")
+        n = self._count(number, tokens, 8, "reading count")
+        ranges = self._ranges(number, tokens, 9, n)
+        m = self._count(number, tokens, 9 + n, "remission count")
+        at = 10 + n + m
+        v = self._floats(number, tokens, at, 1, "... timestamp")
+        self._check_tail(number, tokens, at, f"{tokens[0]} ... remissions")
+        start, res, max_range = head[1], head[3], head[4]
+        if not (res > 0 and max_range > 0):
+            raise self.err(number, f"{tokens[0]} needs angular_res > 0 and max_range > 0, got {res}, {max_range}")
+        unknown = (float("nan"),) * 3
+        self._add_scan(tokens[0], number, ranges, v[0], unknown, unknown, (start, res, max_range, head[2], number),
+                       _logger_stamp(tokens, at))
+
+    def _constant_line_odometry(self, stream: _Stream) -> None:
+        """Laser lines whose odometry fields never change while the ODOM stream moves carry no
+        odometry (a converter wrote zeros): their poses come from the ODOM stream, as for RAWLASER
+        (the laser-line pose too where it is as constant)."""
+        if len(stream.rows) < 2 or len(self.odom) < 2:
+            return
+        rows = np.array(stream.rows, dtype=np.float64)
+        odom_moves = np.array([r[1:4] for r in self.odom])
+        if not (np.all(rows[:, 4:7] == rows[0, 4:7])
+                and np.max(np.abs(odom_moves - odom_moves[0])) > POSE_TOLERANCE_M):
+            return
+        laser_fixed = bool(np.all(rows[:, 1:4] == rows[0, 1:4]))
+        kept = None if laser_fixed else rows[:, 1:4]
+        self._rawlaser_poses(stream, what=f"{self.stream_name} lines hold one odometry pose throughout while the "
+                                          "ODOM stream moves: they carry no odometry")
+        if kept is not None:          # corrected laser poses stay: only the odometry comes from ODOM
+            stream.rows = [(row[0], *lp, *row[4:7]) for row, lp in zip(stream.rows, kept)]
+
+    def _rawlaser_poses(self, stream: _Stream, what: str | None = None) -> None:
+        """The poses of RAWLASER scans: the ODOM pose interpolated to each scan's stamp, as CARMEN's
+        robot module builds a ROBOTLASER from the two; the laser pose is that pose shifted by the
+        laser offset (PARAM ``robot_frontlaser_offset``) along the heading."""
+        if not self.odom:
+            raise self.err(stream.lines[0], f"{self.raw_name} carries no pose and the log has no ODOM messages to "
+                                            "give one (expected FLASER / ROBOTLASER lines, or ODOM beside RAWLASER)")
+        stamps = np.array([row[0] for row in stream.rows])
+        if np.unique(stamps).size * 2 >= stamps.size:
+            odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
+            pose = interpolate(odom[:, 0], odom[:, 1:4], stamps, angle_columns=(2,), outside="clamp")
+            outside = int(np.count_nonzero((stamps < odom[0, 0]) | (stamps > odom[-1, 0])))
+            how = "interpolated to its stamp" + (f" ({outside} outside the ODOM stream's time span hold its "
+                                                 "nearest pose)" if outside else "")
+        else:    # stamps without resolution (see _clock): the ODOM message before the scan in the file
+            odom = np.array([r[1:4] for r in self.odom], dtype=np.float64)
+            pose = odom[np.clip(np.array(stream.odom_counts) - 1, 0, len(self.odom) - 1)]
+            how = "of the ODOM message before it in the file (the stamps have no usable resolution)"
+        pose[:, 2] = wrap_angle(pose[:, 2])
+        offset = self._param_float(f"robot_{self.laser}laser_offset") or 0.0
+        laser = pose.copy()
+        laser[:, 2] = wrap_angle(pose[:, 2] + self._nominal_mount())
+        laser[:, 0] += offset * np.cos(laser[:, 2])
+        laser[:, 1] += offset * np.sin(laser[:, 2])
+        stream.rows = [(t, *lp, *op) for t, lp, op in zip(stamps, laser, pose)]
+        self.repairs.append((what or f"{self.raw_name} scans carry no pose") + f": each takes the ODOM pose {how}")
 
     # --- assembly --------------------------------------------------------------------------
     def _param_float(self, name: str) -> float | None:
@@ -346,7 +536,7 @@ class _CarmenParser:
         if config is not None:
             start, res, _, fov, line = config
             if abs((n - 1) * res - fov) > res * (1 + 1e-6) + 1e-9:
-                self.repairs.append(f"{self.laser_names[1]} at line {line}: fov {fov:g} rad does not fit {n} beams at "
+                self.repairs.append(f"{self.stream_name} at line {line}: fov {fov:g} rad does not fit {n} beams at "
                                     f"angular_res {res:g} rad ({n - 1} x {res:g} = {(n - 1) * res:.4g}); using "
                                     "start_angle + k x angular_res")
             return (start + res * np.arange(n)).astype(np.float32)
@@ -356,6 +546,13 @@ class _CarmenParser:
             return self._param_angles(fov, res, n)
         if "magslam_angle_min" in self.params and "magslam_angle_max" in self.params:
             return linspace_angles(self._param_float("magslam_angle_min"), self._param_float("magslam_angle_max"), n)
+        if n > max(CARMEN_KNOWN_BEAMS):
+            # CARMEN's guess is 180 deg; lasers of more beams (Hokuyo URG 683, UTM 1081; SICK LMS1xx 541,
+            # TiM 811) cover 240-270 deg, so the guess is most likely wrong: say so
+            self.repairs.append(f"{n} beams and no PARAM laser_{side}_laser_fov / laser_{side}_laser_resolution: "
+                                "spread over 180 deg from -90 deg, as CARMEN guesses for a beam count it does not "
+                                f"know; lasers of more than {max(CARMEN_KNOWN_BEAMS)} beams usually cover 240-270 "
+                                "deg: give those PARAMs (degrees) if this one does")
         return carmen_guess_angles(n)
 
     def _param_angles(self, fov: tuple, res: tuple, n: int) -> np.ndarray:
@@ -389,7 +586,7 @@ class _CarmenParser:
         name = f"robot_{side}_laser_max"
         range_max = self._param_float(name)
         if config is not None:
-            range_max, source = config[2], f"{self.laser_names[1]} max_range"
+            range_max, source = config[2], f"{self.stream_name} max_range"
         elif range_max is not None:
             source = f"PARAM {name}"
             spike = find_no_return(ranges)
@@ -418,41 +615,66 @@ class _CarmenParser:
                 no_return = range_max
         return float(range_max), float(max(no_return, range_max)), source
 
-    def _pose_frame(self, laser_pose: np.ndarray, odom_pose: np.ndarray) -> tuple[bool, float, str]:
-        """(corrected?, laser offset [m], why): whether the laser-line poses are a corrected solution.
+    def _pose_frame(self, laser_pose: np.ndarray, odom_pose: np.ndarray) -> tuple[bool, float, float, str]:
+        """(corrected?, laser offset [m], laser mounting yaw [rad], why): whether the laser-line
+        poses are a corrected solution, and where the laser sits on a raw log's robot.
 
-        A raw log's laser pose is its odometry pose shifted by the front-laser offset along the
-        heading. Poses that agree with that (to the printed precision) at every scan are raw; a
-        constant shift in the robot frame that no PARAM declares is taken as the offset.
+        CARMEN's robot module writes a raw log's laser pose as the odometry pose turned by the
+        laser's mounting yaw (0 for the front laser, pi for the rear one, which looks backwards)
+        and shifted by its offset (PARAM ``robot_frontlaser_offset`` / ``robot_rearlaser_offset``)
+        along the laser's heading. Poses that agree with that (to the printed precision) at every
+        scan are raw; a constant yaw and shift along the robot's axis that no PARAM declares are
+        taken as the mounting. The offset returned is along the robot's heading (negative for a
+        rear laser behind the centre).
         """
         name = f"robot_{self.laser}laser_offset"
         offset = self._param_float(name) or 0.0
+        mount = self._nominal_mount()
         n = laser_pose.shape[0]
         c, s = np.cos(odom_pose[:, 2]), np.sin(odom_pose[:, 2])
         dx, dy = laser_pose[:, 0] - odom_pose[:, 0], laser_pose[:, 1] - odom_pose[:, 1]
         body = np.column_stack([c * dx + s * dy, -s * dx + c * dy])
-        dyaw = np.abs(wrap_angle(laser_pose[:, 2] - odom_pose[:, 2]))
-        dev = np.hypot(body[:, 0] - offset, body[:, 1])
+        turn = wrap_angle(laser_pose[:, 2] - odom_pose[:, 2])
+        dyaw = np.abs(wrap_angle(turn - mount))
+        along = offset * np.cos(mount)                    # CARMEN shifts along the laser's heading
+        dev = np.hypot(body[:, 0] - along, body[:, 1])
         differ = ~((dev <= POSE_TOLERANCE_M) & (dyaw <= POSE_TOLERANCE_M))   # a NaN laser pose differs
         said = f"the {offset:g} m laser offset of PARAM {name}" if name in self.params else "no laser offset"
+        looks = f" and turned by {np.degrees(mount):g} deg (a rear laser looks backwards)" if mount else ""
         if not differ.any():
-            return False, offset, (f"raw odometry: the laser-line poses equal the odometry shifted by {said} at all "
-                                   f"{n} scans")
+            return False, along, mount, (f"raw odometry: the laser-line poses equal the odometry shifted by {said}"
+                                         f"{looks} at all {n} scans")
         finite = np.all(np.isfinite(laser_pose), axis=1)
         if finite.all() and n >= 2:
             med = np.median(body, axis=0)
+            yaw = float(np.arctan2(np.median(np.sin(turn)), np.median(np.cos(turn))))
             spread = np.hypot(body[:, 0] - med[0], body[:, 1] - med[1])
-            if spread.max() <= POSE_TOLERANCE_M and dyaw.max() <= POSE_TOLERANCE_M and abs(med[1]) <= POSE_TOLERANCE_M:
-                if self.configs[0] is None:      # ROBOTLASER lines carry laser and robot pose: an offset is normal
-                    self.repairs.append(f"laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m along "
-                                        f"the heading at all {n} scans, where {said} is declared: read as raw "
-                                        f"odometry with a {med[0]:.3g} m laser offset")
-                return False, float(med[0]), (f"raw odometry: the laser-line poses equal the odometry shifted by a "
-                                              f"constant {med[0]:.3g} m along the heading at all {n} scans")
+            yaw_spread = float(np.max(np.abs(wrap_angle(turn - yaw))))
+            if spread.max() <= POSE_TOLERANCE_M and yaw_spread <= POSE_TOLERANCE_M and abs(med[1]) <= POSE_TOLERANCE_M:
+                yaw = 0.0 if abs(yaw) <= POSE_TOLERANCE_M else yaw
+                other_yaw = abs(wrap_angle(yaw - mount)) > POSE_TOLERANCE_M
+                turned = f" and turned by a constant {np.degrees(yaw):.4g} deg" if yaw else \
+                    " and not turned" if other_yaw else ""
+                if self.configs[0] is None or other_yaw:
+                    # ROBOTLASER lines carry laser and robot pose: an offset alone is normal there
+                    self.repairs.append(f"laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m "
+                                        f"along the heading{turned} at all {n} scans, where {said} is declared"
+                                        + (f" and CARMEN turns a {self.laser} laser by {np.degrees(mount):g} deg"
+                                           if other_yaw else "")
+                                        + f": read as raw odometry with a {med[0]:.3g} m laser offset"
+                                        + (f", beams turned by {np.degrees(yaw):.4g} deg" if yaw else ""))
+                why = (f"raw odometry: the laser-line poses equal the odometry shifted by a constant {med[0]:.3g} m "
+                       f"along the heading{turned} at all {n} scans")
+                return False, float(med[0]), yaw, why
         worst = float(np.nanmax(dev)) if np.isfinite(dev).any() else float("nan")
-        return True, offset, (f"corrected: the laser-line poses differ from the odometry (shifted by {said}) by up "
-                              f"to {worst:.3g} m / {np.degrees(np.nanmax(dyaw)) if np.isfinite(dyaw).any() else 0:.3g}"
-                              f" deg at {int(differ.sum())} of {n} scans; they are the reference poses")
+        return True, along, mount, (f"corrected: the laser-line poses differ from the odometry (shifted by {said}"
+                                    f"{looks}) by up to {worst:.3g} m / "
+                                    f"{np.degrees(np.nanmax(dyaw)) if np.isfinite(dyaw).any() else 0:.3g} deg at "
+                                    f"{int(differ.sum())} of {n} scans; they are the reference poses")
+
+    def _nominal_mount(self) -> float:
+        """The laser's mounting yaw [rad] in CARMEN's robot module: 0 front, pi rear."""
+        return float(np.pi) if self.laser == "rear" else 0.0
 
     def _clock(self, stamps: np.ndarray, moved: np.ndarray) -> tuple[np.ndarray, str]:
         """Scan times after the time policy (see the module docstring), and what was done."""
@@ -488,6 +710,26 @@ class _CarmenParser:
                             f"{self.scan_line[first]}): each set just after its predecessor, evenly before the next "
                             "good stamp (-o time=strict refuses such a log)")
         return fixed, "stamps"
+
+    def _logger_clock(self, stamps: np.ndarray) -> np.ndarray | None:
+        """The scans' logger_timestamps where the ipc_timestamps have no usable resolution and these
+        do (they are the logger's one clock, which CARMEN's playback and GMapping read); the ODOM
+        and TRUEPOS stamps move to the logger's clock with them. None where that does not hold (all
+        three streams need their logger stamps)."""
+        n = stamps.size
+        if n < 3 or np.unique(stamps).size * 2 >= n:
+            return None
+        logger = np.array(self.scan_logger, dtype=np.float64)
+        others = (np.array(self.odom_logger, dtype=np.float64), np.array(self.truepos_logger, dtype=np.float64))
+        if not (np.isfinite(logger).all() and np.unique(logger).size * 2 >= n
+                and all(np.isfinite(o).all() for o in others)):
+            return None
+        self.odom = [(t, *r[1:]) for t, r in zip(others[0], self.odom)]
+        self.truepos = [(t, *r[1:]) for t, r in zip(others[1], self.truepos)]
+        self.repairs.append(f"laser ipc_timestamps have no usable resolution ({np.unique(stamps).size} distinct values for "
+                            f"{n} scans): every message takes its logger_timestamp instead (the logger's clock, which "
+                            "CARMEN's playback and GMapping read)")
+        return logger
 
     def _derived_clock(self, stamps: np.ndarray, distinct: int) -> tuple[np.ndarray, str]:
         """A clock for stamps without resolution: the ODOM stream's own stamps where they are usable,
@@ -564,6 +806,8 @@ class _CarmenParser:
         step = np.zeros(rows.shape[0], bool)
         step[1:] = np.any(np.diff(odom_pose, axis=0) != 0, axis=1)
         time, time_repair = self._clock(rows[:, 0], step)
+        if self.on_logger_clock and time_repair == "as logged":
+            time_repair = "logger"
         dt = np.zeros(time.size, np.float32)
         dt[1:] = np.diff(time).astype(np.float32)
         speed_turn = None
@@ -579,20 +823,26 @@ class _CarmenParser:
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
         pose, pose_kind = None, None
-        offset = 0.0
+        offset, mount = 0.0, self._nominal_mount()
         if self.truepos:
             tp = np.array(sorted(self.truepos, key=lambda r: r[0]), dtype=np.float64)
             pose = interpolate(tp[:, 0], tp[:, 1:4], time, angle_columns=(2,))
             pose_kind = "ground_truth"
             pose_source = "TRUEPOS messages (ground truth)"
         else:
-            corrected, offset, pose_source = self._pose_frame(laser_pose, odom_pose)
-            if corrected:
-                pose, pose_kind = laser_pose, "reference"
+            corrected, offset, mount, pose_source = self._pose_frame(laser_pose, odom_pose)
+            if corrected:       # the laser's poses, headed like the robot
+                pose, pose_kind = laser_pose.copy(), "reference"
+                pose[:, 2] = wrap_angle(pose[:, 2] - mount)
         unobserved, gap_note = self._odometry_gaps(time, time_repair)
         ranges = np.stack(self.scans)
         angles = self._geometry()
+        if mount:           # beam angles are in the robot's frame: a laser turned by `mount` looks that way
+            angles = (angles.astype(np.float64) + mount).astype(np.float32)
         range_max, no_return, no_return_source = self._ranges_limits(ranges)
+        if self.invalid:
+            ranges[np.isposinf(ranges)] = np.float32(no_return)
+            self._report_invalid(no_return)
         range_min = self._param_float("magslam_range_min")
         metadata = {"source": "carmen", "time_repair": time_repair, "no_return_source": no_return_source,
                     "pose_source": pose_source}
@@ -624,7 +874,7 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
     lines.append(f"PARAM robot_front_laser_max {format_float64(rec.range_max)} {host} {t0}")
     if rec.laser_offset:
         lines.append(f"PARAM robot_frontlaser_offset {format_float64(rec.laser_offset)} {host} {t0}")
-    if not np.array_equal(carmen_guess_angles(rec.beam_count), angles):
+    if rec.beam_count > max(CARMEN_KNOWN_BEAMS) or not np.array_equal(carmen_guess_angles(rec.beam_count), angles):
         if angles_are_linspace(angles):
             lines.append(f"PARAM magslam_angle_min {format_float64(angles[0])} {host} {t0}")
             lines.append(f"PARAM magslam_angle_max {format_float64(angles[-1])} {host} {t0}")
