@@ -30,7 +30,8 @@ This module keeps what the bound needs, per run and per particle:
 
 The prior mean of a particle is ``anchor ⊕ delta``, its covariance ``cov`` turned into the world
 frame by the anchor's yaw. :func:`prior_distance2` is the squared Mahalanobis distance of a
-candidate pose to it, with the covariance floored by one finest climb step per axis (the matcher
+candidate pose to it (of the whole pose, or of the heading alone against its marginal variance,
+:data:`MOTION_BOUND_AXES`), with the covariance floored by one finest climb step per axis (the matcher
 cannot resolve less; it also keeps a robot that stood still invertible). ``on[run]`` says whether
 the bound applies this entry: not at entry 0 and not while relocalising (the poses are not drawn
 from the odometry then), and not at an odometry-gap search step (its window is the support there).

@@ -57,7 +57,8 @@ Where this differs from GMapping, and why:
   < 1.5 deg, measured on freiburg-079 and fhw). With ``motion_bound`` k > 0 a move is taken only
   when the robot pose under it stays within Mahalanobis distance k of the particle's motion
   prediction (:mod:`magslam_warp.kernels.motion_prior`; a particle drawn beyond it may only move
-  inwards): the mode of Grisetti et al.'s improved proposal ``p(z | m, x) p(x | x', u)`` with
+  inwards), on the whole pose or, ``bound_axes`` 1, on the heading alone (the engine's default:
+  the axis on which GMapping's odometry model holds the true motion, ``FilterConfig``): the mode of Grisetti et al.'s improved proposal ``p(z | m, x) p(x | x', u)`` with
   the motion model taken as flat over its k-sigma support, as their paper does around the
   likelihood's peak, and the window Cartographer's real-time correlative matcher searches. The
   output ``prior_distance`` (the output pose's squared distance) lets the weight take the motion
