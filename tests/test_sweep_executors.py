@@ -231,15 +231,3 @@ def test_make_executor_refuses_more_workers_than_the_host_could_hold():
     with pytest.raises(MagslamError, match=rf"--workers must be at most {max_workers()} .*got {10**20}"):
         make_executor("local", device="cpu", workers=10**20)
     assert make_executor("local", device="cpu", workers=max_workers()).describe()["workers"] == max_workers()
-
-
-def test_worker_processes_take_the_largest_tasks_first():
-    """ProcessExecutor's queue: largest ``run_entries`` (a task's schedule entries) first, ties in plan
-    order."""
-    from types import SimpleNamespace
-
-    from magslam_warp.sweep.process_executor import longest_first
-
-    tasks = [SimpleNamespace(run_entries=n) for n in (11, 51, 38, 51, 11, 38)]
-    assert longest_first(tasks) == [1, 3, 2, 5, 0, 4]
-    assert longest_first([]) == []

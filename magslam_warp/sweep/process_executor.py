@@ -61,19 +61,6 @@ def _worker_main(conn, device: str, engine: Any) -> None:
                                  "traceback": traceback.format_exc()}))
 
 
-def longest_first(tasks: list) -> list[int]:
-    """Task indices, the largest first (``run_entries``; ties keep their order).
-
-    Workers take the next task when they finish one, so the order only changes when each task
-    starts, not what it computes (a run's records do not depend on its batch or on what ran before;
-    records reach the store in completion order anyway). Largest first (LPT) keeps one worker from
-    starting a large task while the others run out of work: on the README job's six tasks with a map
-    per particle (task times measured under load: 67, 84, 171, 210, 128, 158 s in plan order), two
-    workers in plan order end at 366 and 452 s, largest first at 405 and 413 s.
-    """
-    return sorted(range(len(tasks)), key=lambda i: -int(getattr(tasks[i], "run_entries", 0)))
-
-
 @dataclass
 class _Slot:
     """One worker process and what the driver knows about it."""
@@ -179,7 +166,7 @@ class ProcessExecutor:
         tasks = list(tasks)
         if not tasks:
             return
-        queue = collections.deque(longest_first(tasks))
+        queue = collections.deque(range(len(tasks)))
         tries = [0] * len(tasks)
         early, self._early = self._early, []
         keep = max(1, len(tasks))

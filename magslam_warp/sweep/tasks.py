@@ -59,11 +59,6 @@ class SweepTask:
     def engine_runs(self) -> int:
         return sum(len(f.runs) for f in self.families)
 
-    @property
-    def run_entries(self) -> int:
-        """Schedule entries of all its engine runs: the task's size, for ordering tasks by cost."""
-        return sum(int(np.asarray(r.schedule).size) for f in self.families for r in f.runs)
-
 
 @dataclass
 class TaskOutput:
