@@ -51,6 +51,18 @@ Where this differs from GMapping, and why:
   beyond ``usable_range`` is never scored, nor one under ``range_min``, nor a no-return.
 * GMapping's climb has no cap on the number of improving rounds; ``max_rounds`` bounds the
   rounds (each six score evaluations) so one particle cannot stall a GPU warp.
+* GMapping's climb is not bounded by the motion model: it walks as long as the score grows, and on
+  a corridor that looks alike along its axis (or a room that looks alike turned) it leaves the
+  motion model's support (single-step heading jumps of 16-27 deg where the odometry turned
+  < 1.5 deg, measured on freiburg-079 and fhw). With ``motion_bound`` k > 0 a move is taken only
+  when the robot pose under it stays within Mahalanobis distance k of the particle's motion
+  prediction (:mod:`magslam_warp.kernels.motion_prior`; a particle drawn beyond it may only move
+  inwards), on the whole pose or, ``bound_axes`` 1, on the heading alone (the engine's default:
+  the axis on which GMapping's odometry model holds the true motion, ``FilterConfig``): the mode of Grisetti et al.'s improved proposal ``p(z | m, x) p(x | x', u)`` with
+  the motion model taken as flat over its k-sigma support, as their paper does around the
+  likelihood's peak, and the window Cartographer's real-time correlative matcher searches. The
+  output ``prior_distance`` (the output pose's squared distance) lets the weight take the motion
+  density at the matched pose (``launch_tempered``). k = 0 is GMapping's climb bit for bit.
 * The output yaw is wrapped to [-pi, pi).
 
 ``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the
@@ -75,6 +87,7 @@ import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
+from magslam_warp.kernels.motion_prior import prior_distance2, prior_information, prior_mean
 
 CUDA_LANES = 32
 """Threads per particle on a GPU (one warp): they share the beams and reduce the sums, so a batch
@@ -104,6 +117,15 @@ class ScanMatchParams:
         minimum_score: The refined pose is kept only when its score exceeds this [minimumScore, 0].
         facing_test: 1: a window cell matches only when it faces the beam (a back neighbour not
             occupied); 0: any occupied cell matches (what GMapping's code does in effect).
+        window_reuse: 1: in a round of the climb, moves whose end point stays in the unmoved end
+            point's cell (most of them once the steps are halved) take their nearest match from
+            that cell's window mask, read once (:func:`window_mask`), instead of searching the
+            window again: the same minimum; 0: every move searches (tests compare the two).
+        motion_bound: The climb stays within this many standard deviations (Mahalanobis distance)
+            of the motion model's prediction where the run's prior is on; 0: unbounded (GMapping).
+        bound_axes: 0: the bound is on the whole pose (x, y, yaw); 1: on the heading alone.
+        laser_offset: The laser's distance ahead of the robot centre [m] (poses climbed are the
+            laser's; the prior is the robot's).
     """
 
     occupied_threshold: float
@@ -120,13 +142,18 @@ class ScanMatchParams:
     max_rounds: int
     minimum_score: float
     facing_test: int
+    window_reuse: int
+    motion_bound: float
+    bound_axes: int
+    laser_offset: float
 
 
 def scan_match_params(*, occupied_threshold: float, usable_range: float, range_min: float, range_max: float,
                       kernel_size: int = 1, score_sigma: float = 0.05, likelihood_sigma: float = 0.075,
                       beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
                       iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
-                      facing_test: bool = True) -> ScanMatchParams:
+                      facing_test: bool = True, window_reuse: bool = True, motion_bound: float = 0.0,
+                      bound_axes: int = 0, laser_offset: float = 0.0) -> ScanMatchParams:
     """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
     p = ScanMatchParams()
     p.occupied_threshold = float(occupied_threshold)
@@ -143,6 +170,10 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
     p.max_rounds = int(max_rounds)
     p.minimum_score = float(minimum_score)
     p.facing_test = 1 if facing_test else 0
+    p.window_reuse = 1 if window_reuse else 0
+    p.motion_bound = float(motion_bound)
+    p.bound_axes = int(bound_axes)
+    p.laser_offset = float(laser_offset)
     return p
 
 
@@ -209,6 +240,108 @@ def nearest_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeom
     return best
 
 
+TABLE_KERNEL_SIZE = 1
+"""The window half-size the match table serves: 3 x 3 offsets, 9 bits of a uint16 per quadrant."""
+
+
+@wp.func
+def matches_facing(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float,
+                   facing: int, cx: int, cy: int, sx: int, sy: int) -> bool:
+    """Whether in-grid cell (cx, cy) matches a beam whose back steps are (sx, sy): occupied and,
+    with ``facing``, a back neighbour along x or along y not occupied (see :func:`nearest_match`)."""
+    if occupancy[row, cy * g.width + cx] > threshold:
+        if facing == 0 or not occupied_at(occupancy, row, g, cx + sx, cy, threshold) or not occupied_at(
+                occupancy, row, g, cx, cy + sy, threshold):
+            return True
+    return False
+
+
+@wp.func
+def quadrant(ca: float, sa: float) -> int:
+    """Beam quadrant: bit 0 set when the beam points to +x, bit 1 when to +y (the facing test's
+    back steps are -1 along those axes)."""
+    q = int(0)
+    if ca > 0.0:
+        q = q | 1
+    if sa > 0.0:
+        q = q | 2
+    return q
+
+
+@wp.func
+def window_mask(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, threshold: float, facing: int,
+                ix: int, iy: int, q: int) -> int:
+    """9-bit mask (bit 3 (dy + 1) + dx + 1) of the in-grid cells of the 3 x 3 window around cell
+    (ix, iy) that match a beam of quadrant ``q`` (:func:`quadrant`)."""
+    sx = 1 - 2 * (q & 1)
+    sy = 1 - (q & 2)
+    mask = int(0)
+    for jy in range(3):
+        y = iy + jy - 1
+        if y >= 0 and y < g.height:
+            for jx in range(3):
+                x = ix + jx - 1
+                if x >= 0 and x < g.width:
+                    if matches_facing(occupancy, row, g, threshold, facing, x, y, sx, sy):
+                        mask = mask | (1 << (jy * 3 + jx))
+    return mask
+
+
+@wp.func
+def mask_nearest(mask: int, fu: float, fv: float) -> float:
+    """Squared distance [cells^2] from an end point at (fu, fv) from its cell's centre to the nearest
+    cell set in its window's ``mask``, or NO_MATCH: the minimum :func:`nearest_match` finds, from
+    the same expression per cell."""
+    best = float(NO_MATCH)
+    if mask == 0:
+        return best
+    for jy in range(3):
+        if (mask >> (jy * 3)) & 7 != 0:
+            ey = fv - float(jy - 1)
+            ey2 = ey * ey
+            for jx in range(3):
+                if (mask >> (jy * 3 + jx)) & 1 != 0:
+                    ex = fu - float(jx - 1)
+                    d2 = ex * ex + ey2
+                    if d2 < best:
+                        best = d2
+    return best
+
+
+@wp.kernel(enable_backward=False)
+def match_table_kernel(build: wp.array(dtype=wp.int32), map_index: wp.array2d(dtype=wp.int32), maps_per_run: int,
+                       occupancy: wp.array2d(dtype=wp.float32), bbox: wp.array2d(dtype=wp.int32), grid: GridGeometry,
+                       threshold: float, facing: int, table: wp.array3d(dtype=wp.uint16)):
+    run, c = wp.tid()
+    if build[run] == 0:
+        return
+    row = run * maps_per_run + map_index[run, 0]
+    cx = c % grid.width
+    cy = c // grid.width
+    # a window reaches one cell past the known box; outside that every mask is 0
+    inside = cx >= bbox[row, 0] - 1 and cx <= bbox[row, 2] + 1 and cy >= bbox[row, 1] - 1 and cy <= bbox[row, 3] + 1
+    for q in range(4):
+        mask = int(0)
+        if inside:
+            mask = window_mask(occupancy, row, grid, threshold, facing, cx, cy, q)
+        if inside or table[run, c, q] != wp.uint16(0):
+            table[run, c, q] = wp.uint16(mask)
+
+
+@wp.func
+def table_nearest(table: wp.array3d(dtype=wp.uint16), run: int, g: GridGeometry, u: float, v: float, ca: float,
+                  sa: float) -> float:
+    """:func:`nearest_match` (window half-size 1) from run ``run``'s match table: the same minimum
+    of the same squared distances over the matching cells of the end point's window, or NO_MATCH.
+    An end point outside the grid returns -1 (the caller then searches the map itself)."""
+    ix = int(wp.floor(u))
+    iy = int(wp.floor(v))
+    if ix < 0 or iy < 0 or ix >= g.width or iy >= g.height:
+        return -1.0
+    mask = int(table[run, iy * g.width + ix, quadrant(ca, sa)])
+    return mask_nearest(mask, u - float(ix) - 0.5, v - float(iy) - 0.5)
+
+
 @wp.func
 def beam_used(z: float, prm: ScanMatchParams) -> bool:
     """Whether a reading is scored: in [range_min, usable_range) and not a no-return (NaN: no)."""
@@ -249,6 +382,35 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             zc = z * inv
             best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
                                  gx + zc * ca, gy + zc * sa, ca, sa)
+            terms = add_beam(terms, best, cell2, prm)
+    return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
+
+
+@wp.func
+def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.array2d(dtype=wp.float32), row: int,
+                g: GridGeometry, prm: ScanMatchParams, ranges: wp.array2d(dtype=wp.float32), step: int,
+                beam_angles: wp.array(dtype=wp.float32), pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+    """:func:`match_terms` with each beam's nearest match read from the run's match table (map
+    ``row`` is the one the table was built from); bit for bit the same terms."""
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    terms = wp.vec3(0.0, 0.0, 0.0)
+    stride = prm.beam_skip + 1
+    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
+        z = ranges[step, b]
+        if beam_used(z, prm):
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            zc = z * inv
+            u = gx + zc * ca
+            v = gy + zc * sa
+            best = table_nearest(table, run, g, u, v, ca, sa)
+            if best < 0.0:
+                best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
+                                     u, v, ca, sa)
             terms = add_beam(terms, best, cell2, prm)
     return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
 
@@ -303,6 +465,10 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             zc = z * inv
             u = gx + zc * ca
             v = gy + zc * sa
+            cx = int(wp.floor(u))
+            cy = int(wp.floor(v))
+            cq = quadrant(ca, sa)
+            mask = int(-1)             # the centre cell's window, read once for the moves that end in it
             for move in range(6):
                 mu = u
                 mv = v
@@ -324,7 +490,16 @@ def round_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
                     ms = sa * ct + ca * turn
                     mu = gx + zc * mc
                     mv = gy + zc * ms
-                best = nearest_match(occupancy, row, g, thr, k, prm.facing_test, mu, mv, mc, ms)
+                mx = int(wp.floor(mu))
+                my = int(wp.floor(mv))
+                best = float(0.0)
+                if prm.window_reuse != 0 and k == TABLE_KERNEL_SIZE and mx == cx and my == cy and quadrant(
+                        mc, ms) == cq:
+                    if mask < 0:
+                        mask = window_mask(occupancy, row, g, thr, prm.facing_test, cx, cy, cq)
+                    best = mask_nearest(mask, mu - float(mx) - 0.5, mv - float(my) - 0.5)
+                else:
+                    best = nearest_match(occupancy, row, g, thr, k, prm.facing_test, mu, mv, mc, ms)
                 t = add_beam(wp.vec3(out[move, 0], out[move, 1], out[move, 2]), best, cell2, prm)
                 out[move, 0] = t[0]
                 out[move, 1] = t[1]
@@ -352,6 +527,13 @@ def scan_match_kernel(
     matched: wp.array2d(dtype=wp.int32),
     reloc_left: wp.array(dtype=wp.int32),
     climb_relocalizing: int,
+    table: wp.array3d(dtype=wp.uint16),
+    use_table: int,
+    prior_on: wp.array(dtype=wp.int32),
+    prior_anchor: wp.array2d(dtype=wp.vec3),
+    prior_delta: wp.array(dtype=wp.vec3),
+    prior_cov: wp.array(dtype=wp.mat33),
+    prior_distance: wp.array2d(dtype=wp.float32),
     lanes: int,
 ):
     run, p, lane = wp.tid()
@@ -362,10 +544,17 @@ def scan_match_kernel(
             score[run, p] = 0.0
             log_likelihood[run, p] = 0.0
             matched[run, p] = 0
+            prior_distance[run, p] = 0.0
         return
     step = schedule[run, entry[0]]
     row = run * maps_per_run + map_index[run, p]
-    start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
+    scored_only = reloc_left[run] > 0 and climb_relocalizing == 0
+    start_terms = wp.vec3(0.0, 0.0, 0.0)
+    if scored_only and use_table != 0:
+        start_terms = table_terms(table, run, occupancy, row, grid, prm, ranges, step, beam_angles, start, lane,
+                                  lanes)
+    else:
+        start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
     current = start
     current_terms = start_terms
     best_score = float(-1.0)
@@ -374,8 +563,21 @@ def scan_match_kernel(
     refinement = int(0)
     rounds = int(0)
     climbing = int(1)
-    if reloc_left[run] > 0 and climb_relocalizing == 0:
+    if scored_only:
         climbing = 0               # a relocalising run is scored at its sampled poses
+    bounded = int(0)
+    mean = wp.vec3(0.0, 0.0, 0.0)
+    information = wp.mat33()
+    limit2 = prm.motion_bound * prm.motion_bound
+    current_d2 = float(0.0)
+    if prm.motion_bound > 0.0 and prior_on[run] != 0:
+        bounded = 1
+        anchor = prior_anchor[run, p]
+        mean = prior_mean(anchor, prior_delta[run])
+        finest = wp.pow(0.5, float(prm.iterations))
+        information = prior_information(anchor, prior_cov[run], prm.linear_step * finest,
+                                        prm.angular_step * finest, prm.bound_axes)
+        current_d2 = prior_distance2(start, prm.laser_offset, mean, information)
     while climbing == 1:
         if best_score >= current_terms[0]:
             refinement = refinement + 1
@@ -384,14 +586,27 @@ def scan_match_kernel(
         best_score = current_terms[0]
         best_pose = current
         best_terms = current_terms
+        best_d2 = current_d2
         moves = round_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, linear, angular, lane,
                             lanes)
         for move in range(6):
             if moves[move, 0] > best_terms[0]:
-                best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
-                best_pose = moved(current, move, linear, angular)
+                candidate = moved(current, move, linear, angular)
+                inside = int(1)
+                d2 = float(0.0)
+                if bounded == 1:
+                    # the motion model's support: within the bound, or (from a draw beyond it)
+                    # no farther out than the current pose
+                    d2 = prior_distance2(candidate, prm.laser_offset, mean, information)
+                    if d2 > limit2 and d2 > current_d2:
+                        inside = 0
+                if inside == 1:
+                    best_terms = wp.vec3(moves[move, 0], moves[move, 1], moves[move, 2])
+                    best_pose = candidate
+                    best_d2 = d2
         current = best_pose
         current_terms = best_terms
+        current_d2 = best_d2
         rounds = rounds + 1
         climbing = 0
         if (current_terms[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds:
@@ -403,11 +618,16 @@ def scan_match_kernel(
         score[run, p] = current_terms[0]
         log_likelihood[run, p] = current_terms[1]
         matched[run, p] = int(current_terms[2])
+        prior_distance[run, p] = current_d2
     else:
         poses_out[run, p] = start
         score[run, p] = start_terms[0]
         log_likelihood[run, p] = start_terms[1]
         matched[run, p] = int(start_terms[2])
+        if bounded == 1:
+            prior_distance[run, p] = prior_distance2(start, prm.laser_offset, mean, information)
+        else:
+            prior_distance[run, p] = 0.0
 
 
 @wp.kernel(enable_backward=False)
@@ -452,8 +672,15 @@ def lanes_for(device) -> int:
 
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
-                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True) -> None:
+                      device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True,
+                      table=None, slots: int | None = None, prior=None, prior_distance=None) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
+
+    With ``params.motion_bound`` k > 0 and ``prior`` given, a run whose ``prior_on`` is 1 climbs
+    only through poses within Mahalanobis distance k of its particle's motion prediction
+    (:mod:`magslam_warp.kernels.motion_prior`): a move that would leave that support is not taken
+    (a particle drawn beyond it may only move inwards); the rest of the climb, the minimum-score
+    fallback and the outputs are GMapping's.
 
     Args:
         poses: Particle poses (x [m], y [m], yaw [rad]), shape (run_count, particle_count).
@@ -479,14 +706,59 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
             relocalises).
         climb_relocalizing: False: a run with ``reloc_left > 0`` is not climbed; its particles
             keep their poses and get the terms at them (as :func:`launch_scan_likelihood`).
+        table: The runs' match tables (:func:`launch_match_table`) for those relocalising runs, or None.
+        slots: Launch over the first ``slots`` particle slots only (the caller knows no run holds
+            more active particles); the outputs of the slots past them are left as they were.
+        prior: None (no bound), or ``(on, anchor, delta, cov)``: 1 where the run's bound applies
+            (runs,) int32; each particle's pose at its last processed scan (runs, particles) vec3
+            (robot centre); the odometry since in the anchor's frame (runs,) vec3 and its
+            covariance (runs,) mat33 (:func:`magslam_warp.kernels.motion_prior.launch_prior_accumulate`).
+        prior_distance: None, or (runs, particles) float32: the output pose's squared Mahalanobis
+            distance to its motion prediction (0 where the bound does not apply), for the weight.
     """
     lanes = lanes_for(device)
+    runs = poses.shape[0]
     if reloc_left is None:
-        reloc_left = wp.zeros(poses.shape[0], dtype=wp.int32, device=device)
-    wp.launch_tiled(scan_match_kernel, dim=poses.shape, block_dim=lanes, device=device,
+        reloc_left = wp.zeros(runs, dtype=wp.int32, device=device)
+    if prior is None:
+        prior = (wp.zeros(runs, dtype=wp.int32, device=device), wp.zeros((1, 1), dtype=wp.vec3, device=device),
+                 wp.zeros(1, dtype=wp.vec3, device=device), wp.zeros(1, dtype=wp.mat33, device=device))
+    if prior_distance is None:
+        prior_distance = wp.zeros(poses.shape, dtype=wp.float32, device=device)
+    use_table = table is not None
+    if table is None:
+        table = wp.zeros((1, 1, 4), dtype=wp.uint16, device=device)
+    dim = poses.shape if slots is None else (runs, min(int(slots), poses.shape[1]))
+    wp.launch_tiled(scan_match_kernel, dim=dim, block_dim=lanes, device=device,
                     inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
                             beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, reloc_left,
-                            int(bool(climb_relocalizing)), lanes])
+                            int(bool(climb_relocalizing)), table, int(use_table), *prior, prior_distance, lanes])
+
+
+def launch_match_table(build, map_index, occupancy, bbox, table, *, grid: GridGeometry, params: ScanMatchParams,
+                       maps_per_run: int, device) -> None:
+    """Build the match table of every run flagged in ``build`` from the map its particle 0 uses.
+
+    The table holds, per cell of the grid and per beam quadrant (the signs of the beam's x and y
+    direction, which fix the facing test's back neighbours), the 9-bit mask of the cells of the
+    3 x 3 window around it that match (:func:`nearest_match` with window half-size 1): the
+    window search of a beam ending in that cell becomes one read and the distances to the set
+    bits, with the same minimum. It is valid while the map does not change: a relocalising run
+    (every particle on one map that nobody writes) scored at its sampled poses. Cells farther
+    than one cell from the map's known box get 0 (they were 0 or are cleared).
+
+    Args:
+        build: 1 where the run's table is (re)built, (runs,) int32.
+        map_index: Map slot per particle, (runs, particles); the table is of slot ``map_index[run, 0]``.
+        occupancy: Log-odds maps, (maps, cells); bbox: their known boxes, (maps, 4).
+        table: (runs, cells, 4) uint16, rewritten for the flagged runs.
+        params: The matcher's parameters (threshold, facing test; kernel_size must be 1).
+    """
+    if int(params.kernel_size) != TABLE_KERNEL_SIZE:
+        raise ValueError(f"a match table serves window half-size {TABLE_KERNEL_SIZE}, not {params.kernel_size}")
+    wp.launch(match_table_kernel, dim=(table.shape[0], table.shape[1]), device=device,
+              inputs=[build, map_index, int(maps_per_run), occupancy, bbox, grid, float(params.occupied_threshold),
+                      int(params.facing_test), table])
 
 
 def launch_scan_likelihood(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,

@@ -243,6 +243,10 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(reloc_mag_temperature_scale=0.0), "reloc_mag_temperature_scale"),
     (dict(reloc_resample_ess_ratio=-1.0), "reloc_resample_ess_ratio"),
     (dict(reloc_scan_match=1), "reloc_scan_match"),
+    (dict(match_motion_bound=-1.0), "match_motion_bound"),
+    (dict(match_motion_bound=float("inf")), "match_motion_bound"),
+    (dict(match_motion_bound=True), "match_motion_bound"),
+    (dict(match_motion_weight="yes"), "match_motion_weight"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):
@@ -349,3 +353,52 @@ def test_result_maps_are_the_runs_own_never_the_engines_memory(hijacked):
         np.testing.assert_array_equal(r.occupancy, occ)
         np.testing.assert_array_equal(r.mag_map, mag)
     np.testing.assert_array_equal(results[0].occupancy, run(hijacked, specs[:1], keep_maps=True)[0].occupancy)
+
+
+def test_host_zeros_are_zero_warp_arrays_over_numpy_memory_that_kernels_write_and_that_stay_alive():
+    """The engine's CPU state is allocated as NumPy zeros under Warp arrays (pages zero-filled on
+    first touch instead of a memset of every map): zeros of the asked shape and type, written by
+    kernels, and alive after the NumPy name is gone."""
+    import gc
+
+    from magslam_warp.engine.state import host_zeros
+
+    for shape, dtype, want in ((7, wp.float32, (7,)), ((3, 4), wp.int32, (3, 4)), ((2, 5), wp.vec3, (2, 5)),
+                               (11, wp.uint8, (11,))):
+        a = host_zeros(shape, dtype)
+        assert a.shape == want and a.dtype == dtype and a.device.is_cpu
+        assert not a.numpy().any()
+    a = host_zeros((2, 5), wp.vec3)
+    gc.collect()
+    a.fill_(wp.vec3(1.0, 2.0, 3.0))
+    np.testing.assert_array_equal(a.numpy(), np.tile(np.float32([1, 2, 3]), (2, 5, 1)))
+    b = host_zeros(1000, wp.float32)
+    wp.copy(b, wp.array(np.arange(1000, dtype=np.float32), device="cpu"))
+    np.testing.assert_array_equal(b.numpy(), np.arange(1000))
+
+
+def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatch):
+    """A chunk never holds more map cells than an int32 index reaches (Warp's shapes and the
+    kernels' flat cell indices): with the cap lowered to 2.5 runs' maps, 5 runs go in chunks of 2
+    and give the results of one chunk of 5; a fork tree over the cap is refused."""
+    import magslam_warp.engine.batch as batch
+    from magslam_warp.engine.engine import storage_grids
+
+    assert batch.max_runs_per_chunk(plain, CONFIG) == (2**31 - 1) // storage_grids(plain, CONFIG)[0].cells
+    specs = [RunSpec(seed=s, mode="laser") for s in range(5)]
+    whole = run(plain, specs)
+    grid, _ = storage_grids(plain, CONFIG)
+    monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * grid.cells))
+    assert batch.max_runs_per_chunk(plain, CONFIG) == 2
+    sizes = []
+    real_engine = batch.Engine
+    monkeypatch.setattr(batch, "Engine", lambda rec, cfg, chunk, **kw: sizes.append(len(chunk)) or real_engine(
+        rec, cfg, chunk, **kw))
+    for a, b in zip(run(plain, specs), whole):
+        assert_same(a, b)
+    assert sizes == [2, 2, 1]
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    tree = [RunSpec(seed=1, mode="laser")] + [RunSpec(seed=1, mode="laser", hijack=flags, fork_of=0, fork_at=30)] * 2
+    with pytest.raises(MagslamError, match="more maps than one engine can index"):
+        run(plain, tree)

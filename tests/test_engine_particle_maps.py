@@ -188,3 +188,79 @@ def test_localization_on_a_saved_map_refuses_the_particle_design(plain):
                       origin=(-1.0, -1.0))
     with pytest.raises(MagslamError, match="map_design 'shared'"):
         Engine(plain, PARTICLE, [RunSpec(seed=0, mode="laser")], device="cpu", fixed_maps=maps)
+
+
+@pytest.mark.parametrize("map_design", ["particle", "shared"])
+def test_the_match_table_changes_no_result_of_a_relocalising_cloud_scored_at_its_poses(plain, hijacked, monkeypatch,
+                                                                                       map_design):
+    """The scan-matched proposal with reloc_scan_match False scores relocalising clouds from the
+    per-run match table: with a hijack, a fork at a hijack and a fork in the middle of a
+    relocalisation (the fork builds its own table), every result equals the engine's without the
+    table (the window search at every beam), bit for bit; the table is built and used."""
+    import magslam_warp.engine.engine as engine_mod
+
+    config = PARTICLE.replace(map_design=map_design, proposal="scanmatch", reloc_scan_match=False,
+                              reloc_convergence_spread=0.0)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    specs = [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+             RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+             RunSpec(seed=6, mode="laser+mag", hijack=flags)]
+    specs[2] = RunSpec(seed=5, mode="laser", hijack=flags, fork_of=1, fork_at=33)     # mid-relocalisation
+    engine = Engine(plain, config, specs, device="cpu", snapshot_iterations=SNAPS, keep_maps=True)
+    assert engine.match_table and sorted(engine.tables_at) == [30, 33]
+    with_table = engine.run()
+    assert engine.state.match_table.numpy().any()
+    monkeypatch.setattr(engine_mod, "uses_match_table", lambda *a, **k: False)
+    without = run(plain, specs, config, keep_maps=True)
+    for a, b in zip(with_table, without):
+        assert_same(a, b)
+    relocalised, = run(hijacked, [RunSpec(seed=2, mode="laser")], config, keep_maps=True)
+    monkeypatch.undo()
+    assert_same(relocalised, run(hijacked, [RunSpec(seed=2, mode="laser")], config, keep_maps=True)[0])
+    assert relocalised.relocalizing.any()
+
+
+def test_the_motion_bound_leaves_the_papers_design_untouched(plain):
+    """The bound belongs to the scan-matched proposal: with proposal 'none' any bound and weight
+    setting gives the same result bit for bit (nothing is launched for it)."""
+    config = PARTICLE.replace(proposal="none", map_design="shared")
+    a, = run(plain, [RunSpec(seed=2, mode="laser+mag")], config.replace(match_motion_bound=0.0), keep_maps=True)
+    b, = run(plain, [RunSpec(seed=2, mode="laser+mag")], config.replace(match_motion_bound=2.0,
+                                                                        match_motion_weight=False), keep_maps=True)
+    assert_same(a, b)
+
+
+@pytest.mark.parametrize("map_design", ["shared", "particle"])
+def test_the_motion_prior_is_anchored_at_each_processed_scan(plain, map_design):
+    """With the scan-matched proposal, after a processed entry each particle's anchor is its pose
+    (after resampling) and the odometry since restarts at 0; after an entry that only moves, the
+    odometry since is the composition of the entries' arcs since then (to 1e-4 m, 1e-5 rad), and its
+    covariance grows; the bound is off at entry 0 only (no relocalisation or gap here)."""
+    import scanmatch_refs as ref
+
+    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design, linear_update=0.2, angular_update=0.5)
+    engine = Engine(plain, config, [RunSpec(seed=2, mode="laser")], device="cpu", snapshot_iterations=SNAPS)
+    delta, processed, moved_only = np.zeros(3), 0, 0
+    previous = 0.0
+    for e in range(30):
+        engine.step()
+        s = engine.state
+        n = int(s.n_active.numpy()[0])
+        assert s.prior_on.numpy()[0] == (0 if e == 0 else 1)
+        if s.process.numpy()[0]:
+            np.testing.assert_array_equal(s.prior_anchor.numpy()[0, :n], s.particles.numpy()[0, :n])
+            assert np.all(s.prior_delta.numpy()[0] == 0) and np.all(s.prior_cov.numpy()[0] == 0)
+            delta, previous = np.zeros(3), 0.0
+            processed += 1
+        else:
+            dt, v, w = (float(x) for x in plain.control[e])
+            delta = ref.compose(delta, ref.arc(v, w, dt))
+            got = s.prior_delta.numpy()[0].astype(np.float64)
+            np.testing.assert_allclose(got[:2], delta[:2], atol=1e-4)   # float32 arcs
+            assert abs(ref.angle_diff(got[2], delta[2])) < 1e-5
+            trace = float(np.trace(s.prior_cov.numpy()[0]))
+            assert trace > previous
+            previous = trace
+            moved_only += 1
+    assert processed >= 3 and moved_only >= 3

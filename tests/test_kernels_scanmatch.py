@@ -10,7 +10,8 @@ import warp as wp
 
 import scanmatch_refs as ref
 from magslam_warp.kernels.grid import grid_geometry
-from magslam_warp.kernels.scanmatch import launch_scan_likelihood, launch_scan_match, scan_match_params
+from magslam_warp.kernels.scanmatch import (launch_match_table, launch_scan_likelihood, launch_scan_match,
+                                            scan_match_params)
 
 ORIGIN = (-1.2, -0.8)
 CELL = 0.05
@@ -34,7 +35,7 @@ def room_scan(pose, angles) -> np.ndarray:
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
                n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0,
-               reloc_left=None, climb_relocalizing=True):
+               reloc_left=None, climb_relocalizing=True, table=False):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -55,9 +56,15 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
     grid = grid_geometry(shape[0], shape[1], origin[0], origin[1], CELL)
     params = scan_match_params(**prm.kwargs())
     if kernel == "match":
+        tab = None
+        if table:   # every run's table of the map its particle 0 uses (maps_per_run 0: global rows)
+            tab = wp.zeros((runs, shape[0] * shape[1], 4), dtype=wp.uint16, device=device)
+            launch_match_table(i32(np.ones(runs)), i32(map_index), occ, wp.array(
+                np.tile(np.int32([[0, 0, shape[0] - 1, shape[1] - 1]]), (len(log_odds_rows), 1)), dtype=wp.int32,
+                device=device), tab, grid=grid, params=params, maps_per_run=maps_per_run, device=device)
         launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device,
                           maps_per_run=maps_per_run, climb_relocalizing=climb_relocalizing,
-                          reloc_left=None if reloc_left is None else i32(reloc_left))
+                          reloc_left=None if reloc_left is None else i32(reloc_left), table=tab)
     else:
         launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device,
                                maps_per_run=maps_per_run)
@@ -373,3 +380,218 @@ def test_a_relocalising_run_is_scored_at_its_poses_without_climbing(device):
                   < np.linalg.norm(poses[0, :, :2] - truth[:2], axis=1))          # the climb would have moved it
     same = run_kernel("match", device, maps, poses, map_index, scan, angles, prm, reloc_left=[5, 0])
     np.testing.assert_array_equal(same[0], climbed[0])                              # the flag on: both climb
+
+
+def reference_table(log_odds, threshold, facing, box):
+    """NumPy reference of the match table of one map: per cell and beam quadrant q (bit 0: the beam
+    points to +x, bit 1: to +y) the 9-bit mask of the matching cells of its 3 x 3 window (bit
+    3 (dy + 1) + dx + 1), cells farther than one cell from ``box`` (x0, y0, x1, y1) 0."""
+    h, w = log_odds.shape
+    occ = np.zeros((h + 4, w + 4), bool)
+    occ[2:-2, 2:-2] = log_odds > threshold
+    out = np.zeros((h, w, 4), np.uint16)
+    ys, xs = np.mgrid[0:h, 0:w]
+    near = (xs >= box[0] - 1) & (xs <= box[2] + 1) & (ys >= box[1] - 1) & (ys <= box[3] + 1)
+    for q in range(4):
+        sx, sy = (-1 if q & 1 else 1), (-1 if q & 2 else 1)
+        match = occ.copy()
+        if facing:
+            match &= ~np.roll(occ, -sx, axis=1) | ~np.roll(occ, -sy, axis=0)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                bit = match[2 + dy:2 + dy + h, 2 + dx:2 + dx + w]
+                out[..., q] |= (bit.astype(np.uint16) << (3 * (dy + 1) + dx + 1))
+        out[..., q] &= near.astype(np.uint16) * 0x1FF
+    return out
+
+
+@pytest.mark.parametrize("threshold, facing", [(0.0, True), (0.7, True), (0.0, False)])
+def test_the_match_table_equals_the_numpy_reference_and_rebuilds_only_flagged_runs(device, threshold, facing):
+    """Two runs with two maps each: run 0 rebuilds from its map 1 with a small known box (the stale
+    entries of a larger box are cleared), run 1 is not flagged and keeps its table untouched."""
+    rng = np.random.default_rng(11)
+    maps = np.stack([random_log_odds(rng) for _ in range(4)])
+    box = np.array([[0, 0, W - 1, H - 1], [20, 10, 60, 40], [0, 0, W - 1, H - 1], [0, 0, W - 1, H - 1]], np.int32)
+    prm = scan_match_params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                            facing_test=facing)
+    grid = grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL)
+    occ = wp.array(maps.reshape(4, -1), dtype=wp.float32, device=device)
+    stale = np.full((2, W * H, 4), 0x1FF, np.uint16)
+    table = wp.array(stale, dtype=wp.uint16, device=device)
+    index = wp.array(np.array([[1, 1, 1], [0, 0, 0]], np.int32), dtype=wp.int32, device=device)
+    launch_match_table(wp.array(np.int32([1, 0]), dtype=wp.int32, device=device), index, occ,
+                       wp.array(box, dtype=wp.int32, device=device), table, grid=grid, params=prm, maps_per_run=2,
+                       device=device)
+    got = table.numpy()
+    want = reference_table(maps[1], threshold, facing, box[1]).reshape(W * H, 4)
+    np.testing.assert_array_equal(got[0], want)
+    np.testing.assert_array_equal(got[1], stale[1])
+    assert want.any() and not want.reshape(H, W, 4)[:8].any()      # something matches; far from the box nothing
+
+
+@pytest.mark.parametrize("threshold, facing, skip", [(0.0, True, 0), (0.7, True, 1), (0.0, False, 0)])
+def test_a_relocalising_run_scored_from_the_match_table_gets_the_same_terms_bit_for_bit(device, threshold, facing,
+                                                                                       skip):
+    """300 poses over random maps, some near or past the grid's edge (end points outside the grid fall
+    back to the window search): poses, scores, log-likelihoods and matched counts equal those of
+    the window search to the bit, for the relocalising run; the other run climbs as without a table."""
+    rng = np.random.default_rng(4)
+    maps = np.stack([random_log_odds(rng), random_log_odds(rng)])
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    scan = rng.uniform(0.05, 6.0, 90).astype(np.float32)
+    scan[[3, 40]] = np.nan
+    scan[[7, 8]] = RANGE_MAX
+    poses = np.stack([rng.uniform(ORIGIN[0] - 0.5, ORIGIN[0] + W * CELL + 0.5, 300),
+                      rng.uniform(ORIGIN[1] - 0.5, ORIGIN[1] + H * CELL + 0.5, 300),
+                      rng.uniform(-math.pi, math.pi, 300)], -1).reshape(2, 150, 3)
+    map_index = np.stack([np.ones(150), np.arange(150) % 2])
+    prm = ref.Params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                     beam_skip=skip, facing_test=facing)
+    plain = run_kernel("match", device, maps, poses, map_index, scan[None], angles, prm, reloc_left=[5, 0],
+                       climb_relocalizing=False)
+    tabled = run_kernel("match", device, maps, poses, map_index, scan[None], angles, prm, reloc_left=[5, 0],
+                        climb_relocalizing=False, table=True)
+    for a, b in zip(plain, tabled):
+        np.testing.assert_array_equal(a, b)
+    assert plain[3][0].max() > 0
+
+
+@pytest.mark.parametrize("threshold, facing, climb", [(0.0, True, {}), (0.7, False, {}),
+                                                     (0.0, True, {"linear_step": 0.1, "angular_step": 0.02})])
+def test_the_climb_reusing_the_centre_window_equals_the_climb_searching_every_move_bit_for_bit(device, threshold,
+                                                                                              facing, climb):
+    """window_reuse (moves ending in the unmoved end point's cell read its window mask once) gives
+    the same refined poses, scores, log-likelihoods and counts as searching the window for every
+    move, on 200 particles near the truth over random clutter and a clean room."""
+    rng = np.random.default_rng(9)
+    maps = np.stack([random_log_odds(rng), room_map().astype(np.float32) * 2.0 - 1.0])
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    truth = np.array([1.3, 1.1, 0.3])
+    scan = room_scan(truth, angles)[None]
+    poses = np.tile(truth, (2, 100, 1)) + rng.normal(0, [0.06, 0.06, 0.04], (2, 100, 3))
+    map_index = np.stack([np.zeros(100), np.ones(100)])
+    base = dict(occupied_threshold=threshold, usable_range=6.0, range_min=0.1, range_max=RANGE_MAX,
+                facing_test=facing, **climb)
+    searched = run_kernel("match", device, maps, poses, map_index, scan, angles,
+                          ref.Params(**base, window_reuse=False))
+    reused = run_kernel("match", device, maps, poses, map_index, scan, angles, ref.Params(**base))
+    for a, b in zip(searched, reused):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(reused[0] - poses).max() > 0.01          # the particles did climb
+
+
+def prior_arrays(device, runs, particles, anchor, delta, cov, on=1):
+    """The kernel's ``prior`` tuple: every particle anchored at ``anchor`` with one delta and covariance."""
+    return (wp.array(np.full(runs, on, np.int32), dtype=wp.int32, device=device),
+            wp.array(np.broadcast_to(np.asarray(anchor, np.float32), (runs, particles, 3)).copy(), dtype=wp.vec3,
+                     device=device),
+            wp.array(np.broadcast_to(np.asarray(delta, np.float32), (runs, 3)).copy(), dtype=wp.vec3, device=device),
+            wp.array(np.broadcast_to(np.asarray(cov, np.float32), (runs, 3, 3)).copy(), dtype=wp.mat33,
+                     device=device))
+
+
+def run_bounded(device, log_odds, poses, scan, angles, prm, prior):
+    """launch_scan_match on one map with a prior; returns (poses, score, log-likelihood, prior distance)."""
+    poses = np.asarray(poses, np.float32)
+    runs, particles = poses.shape[:2]
+    i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)  # noqa: E731
+    out = wp.zeros((runs, particles), dtype=wp.vec3, device=device)
+    score = wp.zeros((runs, particles), dtype=wp.float32, device=device)
+    like = wp.zeros_like(score)
+    d2 = wp.zeros_like(score)
+    launch_scan_match(wp.array(poses, dtype=wp.vec3, device=device), i32(np.full(runs, particles)), i32(np.ones(runs)),
+                      i32(np.zeros((runs, particles))),
+                      wp.array(np.asarray(log_odds, np.float32).reshape(1, -1), dtype=wp.float32, device=device),
+                      wp.array(np.asarray(scan, np.float32)[None], dtype=wp.float32, device=device),
+                      wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=device),
+                      i32(np.zeros((runs, 1))), i32([0]), out, score, like,
+                      wp.zeros((runs, particles), dtype=wp.int32, device=device),
+                      grid=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL), params=scan_match_params(**prm.kwargs()),
+                      device=device, prior=prior, prior_distance=d2)
+    return out.numpy().astype(np.float64), score.numpy(), like.numpy(), d2.numpy()
+
+
+@pytest.mark.parametrize("axes", [0, 1])
+def test_bounded_climb_equals_the_reference(device, axes):
+    """The motion bound at k = 2 (on the whole pose, and on the heading alone) with a laser 0.2 m
+    ahead of the robot centre: 24 particles scattered
+    0.2 m / 6 deg around the scan's pose, their motion prediction 0.1 m and 3 deg off it with a
+    covariance of about 3 cm and 2 deg: the kernel's pose equals the bounded reference
+    climb's (1e-4 m, 1e-4 rad), its score within 1e-5 relative and its reported squared distance
+    within 1e-3 relative, for every particle whose climb made no comparison float32 could decide
+    the other way; at least 20 agree, and the bound changed the result of at least 5 (so it binds)."""
+    rng = np.random.default_rng(11)
+    lo = ref.log_odds_of(room_map())
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    truth = np.array([1.1, 0.9, 0.4])
+    scan = room_scan(truth, angles)
+    start = truth + np.concatenate([rng.uniform(-0.2, 0.2, (24, 2)), rng.uniform(-0.1, 0.1, (24, 1))], 1)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=2.0,
+                     bound_axes=axes, laser_offset=0.2)
+    anchor = np.array([0.6, 0.7, 0.3], np.float32).astype(np.float64)
+    delta = np.array([0.25, 0.05, 0.15], np.float32).astype(np.float64)
+    cov = np.array([[0.0012, 0.0003, 0.0], [0.0003, 0.001, 0.0002], [0.0, 0.0002, 0.0012]], np.float32).astype(np.float64)
+    if axes == 1:     # a heading sigma of 1 deg, so that the heading bound binds as often
+        cov = (cov * 0.25).astype(np.float32).astype(np.float64)
+    pose, score, _, d2 = run_bounded(device, lo, start.reshape(2, 12, 3), scan, angles, prm,
+                                     prior_arrays(device, 2, 12, anchor, delta, cov))
+    pose, score, d2 = pose.reshape(24, 3), score.ravel(), d2.ravel()
+    start32 = start.astype(np.float32).astype(np.float64)
+    mean, info = ref.motion_prior(prm, anchor, delta, cov)
+    free = ref.Params(**{**prm.kwargs(), "motion_bound": 0.0})
+    agree = changed = 0
+    for i in range(24):
+        p, s, _, _, fragile = ref.climb(lo, ORIGIN, CELL, prm, scan, angles, start32[i], prior=(mean, info))
+        unbounded = ref.climb(lo, ORIGIN, CELL, free, scan, angles, start32[i])[0]
+        same = (np.abs(pose[i, :2] - p[:2]).max() < 1e-4 and abs(ref.angle_diff(pose[i, 2], p[2])) < 1e-4
+                and abs(score[i] - s) <= 1e-5 * abs(s))
+        assert same or fragile, (i, pose[i], p, score[i], s)
+        if same:
+            want = ref.prior_distance2(p, prm.laser_offset, mean, info)
+            assert abs(d2[i] - want) <= 1e-3 * want + 1e-4
+            assert want <= max(prm.motion_bound ** 2, ref.prior_distance2(start32[i], prm.laser_offset, mean, info)) \
+                * (1 + 1e-3)
+        agree += same
+        changed += np.abs(unbounded - p).max() > 1e-3
+    assert agree >= 20
+    assert changed >= 5
+
+
+# a corridor along x with a door frame every 0.8 m on both walls: it looks alike along its axis
+CORRIDOR = ([((-1.1, 0.2), (3.7, 0.2)), ((-1.1, 1.6), (3.7, 1.6))]
+            + [((x, 0.2), (x, 0.45)) for x in np.arange(-0.9, 3.6, 0.8)]
+            + [((x + 0.4, 1.6), (x + 0.4, 1.35)) for x in np.arange(-0.9, 3.6, 0.8)])
+
+
+SHIFT = 0.3
+
+
+def test_the_bound_keeps_a_climb_in_an_aliased_corridor_within_the_motion_support(device):
+    """The map holds the corridor 0.3 m further along its axis than the scan saw it (a look-alike: an
+    earlier copy of it, as freiburg-079's doubled corridor): from the motion model's prediction,
+    the unbounded climb walks along the axis onto the copy (more than 0.25 m), while the climb
+    bounded at 3 sigma (sigma 5 cm, 1 deg) ends within the support, Mahalanobis distance <= 3,
+    still scoring at least its start (it climbs where allowed). Bound 0, or the prior off for the
+    run, gives the unbounded result bit for bit."""
+    shifted = [((a[0] + SHIFT, a[1]), (b[0] + SHIFT, b[1])) for a, b in CORRIDOR]
+    lo = ref.log_odds_of(ref.rasterize(shifted, W, H, ORIGIN, CELL))
+    angles = np.linspace(-math.pi, math.pi, 180, endpoint=False).astype(np.float32)
+    truth = np.array([1.0, 0.9, 0.05])
+    scan = ref.segment_scan(CORRIDOR, truth, angles, RANGE_MAX)
+    cov = np.diag([0.05 ** 2, 0.05 ** 2, math.radians(1.0) ** 2])
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=3.0)
+    start = truth[None, None]
+    on = prior_arrays(device, 1, 1, truth, np.zeros(3), cov)
+    off = prior_arrays(device, 1, 1, truth, np.zeros(3), cov, on=0)
+    free = ref.Params(**{**prm.kwargs(), "motion_bound": 0.0})
+    walked, _, _, _ = run_bounded(device, lo, start, scan, angles, free, on)
+    kept, score, _, d2 = run_bounded(device, lo, start, scan, angles, prm, on)
+    unflagged = run_bounded(device, lo, start, scan, angles, prm, off)
+    _, score0, _, _ = run_kernel("likelihood", device, [lo], start, [[0]], scan[None], angles, prm)
+    assert walked[0, 0, 0] - truth[0] > 0.25
+    mean, info = ref.motion_prior(prm, truth, np.zeros(3), cov)
+    assert ref.prior_distance2(kept[0, 0], 0.0, mean, info) <= 9.0 * (1 + 1e-4)
+    assert abs(d2[0, 0] - ref.prior_distance2(kept[0, 0], 0.0, mean, info)) < 1e-2
+    assert score[0, 0] >= score0[0, 0]
+    np.testing.assert_array_equal(unflagged[0], walked)
+    np.testing.assert_array_equal(unflagged[3], 0.0)

@@ -45,12 +45,15 @@ from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
+from magslam_warp.kernels.motion_prior import MOTION_BOUND_AXES, launch_prior_accumulate, launch_prior_anchor
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
+                                                launch_fork_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
 from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, launch_decide, launch_process_gate,
                                         launch_record)
-from magslam_warp.kernels.scanmatch import launch_scan_match, scan_match_params
+from magslam_warp.kernels.scanmatch import (TABLE_KERNEL_SIZE, launch_match_table, launch_scan_match,
+                                            scan_match_params)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
@@ -129,6 +132,27 @@ def gap_search_for(recording: Recording, config: FilterConfig) -> GapSearchParam
                              max_turn=float(u[searched, 1].max()))
 
 
+def ray_casts(config: FilterConfig, fixed_maps: FixedMaps | None = None) -> bool:
+    """Whether the engine keeps the ray cast's byte grids: the laser score casts rays on them
+    (proposal ``"none"``); the scan-matched proposal reads the log-odds instead, so they would be
+    written and copied and never read (a fifth of a map's bytes). Saved maps load them anyway."""
+    return config.proposal != "scanmatch" or fixed_maps is not None
+
+
+def uses_match_table(config: FilterConfig, fixed_maps: FixedMaps | None = None) -> bool:
+    """Whether the engine keeps the scan matcher's match table per run (kernels.scanmatch).
+
+    With the scan-matched proposal and ``reloc_scan_match`` False a relocalising run scores its
+    whole cloud (3000 particles) at every scan against the one map they share, which nobody writes
+    until the relocalisation ends: the table, built once at the hijack, answers each beam's window
+    search with one read instead of up to 27, bit for bit the same terms (14.5 -> 3.3 us a particle
+    on a mid-run state of hallway-elevator, CPU). GMapping's window (``match_kernel_size`` 1) only;
+    not on saved maps.
+    """
+    return (config.proposal == "scanmatch" and not config.reloc_scan_match and fixed_maps is None
+            and config.match_kernel_size == TABLE_KERNEL_SIZE)
+
+
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
                   snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
     """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
@@ -138,7 +162,8 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     gap = gap_search_for(recording, config)
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
-                             config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots)
+                             config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots,
+                             uses_match_table(config), ray_casts(config))
 
 
 class Engine:
@@ -193,16 +218,26 @@ class Engine:
             score_sigma=config.match_score_sigma, likelihood_sigma=config.match_likelihood_sigma,
             beam_skip=config.match_beam_skip, linear_step=config.match_linear_step,
             angular_step=config.match_angular_step, iterations=config.match_iterations,
-            minimum_score=config.match_minimum_score)
+            minimum_score=config.match_minimum_score, motion_bound=config.match_motion_bound,
+            bound_axes=MOTION_BOUND_AXES[config.match_motion_bound_axes],
+            laser_offset=recording.laser_offset)
+        self.motion_bound = self.scan_match and config.match_motion_bound > 0
+        self.motion_weight = self.motion_bound and config.match_motion_weight
         self.gap_params = gap_search_for(recording, config)
         gap_slots = (1, 1) if self.gap_params is None else (self.gap_params.yaw_slots, self.gap_params.row_slots)
         self.geometry = self.grid.geometry()
         self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
+        self.match_table = self.scan_match and uses_match_table(config, fixed_maps)
+        self.ray_cast = ray_casts(config, fixed_maps)
         self.state: FilterState = allocate_state(self.run_count, self.slots, self.entries, self.grid,
                                                  self.mag_grid, len(self.snapshot_slots), config.particle_count,
                                                  self.device, maps_per_run=self.maps_per_run,
-                                                 history=self.per_particle, gap_slots=gap_slots)
+                                                 history=self.per_particle, gap_slots=gap_slots,
+                                                 match_table=self.match_table,
+                                                 ray_cast=self.ray_cast)
+        self._plan_tables()
+        self._plan_match_width()
         if fixed_maps is not None:
             self._start_on_fixed_maps()
         # The step is captured on both devices: a CUDA graph on the GPU, and on the CPU Warp's
@@ -211,7 +246,8 @@ class Engine:
         # order on the same arrays: the results are bit-identical to the uncaptured step.
         self._graphs = None
         if config.graph:
-            self._graphs = (self._capture(self._prologue), self._capture(self._main))
+            self._graphs = (self._capture(self._prologue), self._capture(lambda t: self._main(t, True)),
+                            self._capture(lambda t: self._main(t, False)))
 
     # --- set-up --------------------------------------------------------------------------
     def _plan_host_work(self, snapshot_iterations) -> None:
@@ -229,6 +265,34 @@ class Engine:
                 if taken >= start:
                     self.snapshots_at[(taken, phase)].append((i, len(self.snapshot_slots)))
                     self.snapshot_slots.append((i, h, k))
+
+    def _plan_tables(self) -> None:
+        """The entries at which runs (re)build their match table, with a device flag array each:
+        a hijack reset's entry (its cloud relocalises on the best map), and a fork's entry (the
+        fork may inherit a relocalisation; its parent's table is not copied)."""
+        self.tables_at: dict[int, wp.array] = {}
+        if not self.match_table:
+            return
+        flags: dict[int, np.ndarray] = {}
+        for i, run in enumerate(self.runs):
+            start = run.spec.fork_at if run.spec.fork_of is not None else 0
+            entries = [int(e) for e in np.flatnonzero(run.hijack) if start <= e < run.schedule.size and e > 0]
+            if run.spec.fork_of is not None:
+                entries.append(int(start))
+            for e in entries:
+                flags.setdefault(e, np.zeros(self.run_count, np.int32))[i] = 1
+        self.tables_at = {e: wp.array(f, dtype=wp.int32, device=self.device) for e, f in flags.items()}
+
+    def _build_tables(self, e: int, timings) -> None:
+        build = self.tables_at.get(e)
+        if build is None:
+            return
+        s = self.state
+        with self._stage(timings, "match_table"):
+            launch_match_table(build, s.map_index, s.occupancy.reshape((self.run_count * self.maps_per_run,
+                                                                        self.grid.cells)),
+                               s.bbox, s.match_table, grid=self.geometry, params=self.match_params,
+                               maps_per_run=self.maps_per_run, device=self.device)
 
     def _upload_runs(self) -> RunArrays:
         r, t = self.run_count, self.entries
@@ -309,7 +373,26 @@ class Engine:
                                 gap_linear=c.match_linear_step if self.gap_params is not None else 0.0,
                                 gap_angular=c.match_angular_step if self.gap_params is not None else 0.0, device=d)
 
-    def _main(self, timings) -> None:
+    def _plan_match_width(self) -> None:
+        """The entries at which some run may hold more than ``particle_count`` particles.
+
+        A run holds the hijack count from its reset until its relocalisation ends, at most
+        ``reloc_iterations`` processed entries later (every relocalising entry is processed); a fork
+        inherits its parent's (and its parent's window covers it), a start on saved maps relocalises
+        from entry 0. Elsewhere every run holds at most ``particle_count`` particles, and the scan
+        matcher is launched over those slots only (on the CPU its ~3000 idle slots a run cost as
+        much as a climb every few entries); both launches do the same for every active particle.
+        """
+        self.match_slots = min(self.slots, padded(self.config.particle_count))
+        wide: set[int] = set()
+        k = int(self.config.reloc_iterations)
+        starts = [0] if self.fixed_maps is not None else []
+        for run in self.runs:
+            for h in [int(e) for e in np.flatnonzero(run.hijack) if e > 0] + starts:
+                wide.update(range(h, h + k + 1))
+        self.wide_entries = frozenset(wide)
+
+    def _main(self, timings, wide: bool = True) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
@@ -318,6 +401,15 @@ class Engine:
                           turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
                           str_=c.odom_str, stt=c.odom_stt, device=d)
+        if self.motion_bound:
+            with self._stage(timings, "motion_prior"):
+                launch_prior_accumulate(s.entry, s.moving, s.reloc_left, s.search, st.schedule, rd.control,
+                                        s.prior_delta, s.prior_cov, s.prior_on, model=self.motion_model,
+                                        speed_error=c.speed_error, speed_error_ratio=c.speed_error_ratio,
+                                        turn_rate_error=c.turn_rate_error,
+                                        turn_rate_error_ratio=c.turn_rate_error_ratio,
+                                        reloc_noise_scale=c.reloc_noise_scale, srr=c.odom_srr, srt=c.odom_srt,
+                                        str_=c.odom_str, stt=c.odom_stt, device=d)
         m = self.maps_per_run
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
@@ -335,9 +427,14 @@ class Engine:
                                   s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
-                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match)
+                                  reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
+                                  table=s.match_table if self.match_table else None,
+                                  slots=None if wide else self.match_slots,
+                                  prior=(s.prior_on, s.prior_anchor, s.prior_delta, s.prior_cov),
+                                  prior_distance=s.prior_distance)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
+                                prior_distance=s.prior_distance if self.motion_weight else None,
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
         else:
             self._laser_score(timings)
@@ -399,6 +496,9 @@ class Engine:
                                  mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
                           s.carry, s.n_active, device=d)
+            if self.motion_bound:
+                launch_prior_anchor(s.process, s.particles, s.n_active, s.prior_anchor, s.prior_delta, s.prior_cov,
+                                    device=d)
         if self.fixed_maps is not None:          # localization: the maps stay as loaded
             self._record(timings)
             return
@@ -451,10 +551,12 @@ class Engine:
         else:
             self._prologue(timings)
         self._take_snapshots(e, 0, timings)
+        self._build_tables(e, timings)
+        wide = e in self.wide_entries
         if self._graphs is not None and timings is None:
-            wp.capture_launch(self._graphs[1])
+            wp.capture_launch(self._graphs[1 if wide else 2])
         else:
-            self._main(timings)
+            self._main(timings, wide)
         self._take_snapshots(e, 1, timings)
         self.entry_index = e + 1
 
@@ -469,10 +571,24 @@ class Engine:
 
     # --- host-scheduled copies ---------------------------------------------------------
     def _copy_slot(self, parent: int, child: int) -> None:
+        skip = ()
+        if self.per_particle:
+            # a fork's maps are blank until its fork entry: its parent's maps are copied inside
+            # their known boxes (kernels.particle_maps), not cell by cell over the whole grid
+            # (30 maps a run; 0.4 GB a fork on hallway.mcap)
+            s, g, mg, c = self.state, self.grid, self.mag_grid, self.config
+            launch_fork_maps(parent, child, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
+                             maps_per_run=self.maps_per_run, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
+                             mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=self.device)
+            skip = FilterState.MAPS
         for name in FilterState.FORKED:
+            if name in skip:
+                continue
             a = getattr(self.state, name)
             flat = a.flatten() if a.ndim > 1 else a
             n = flat.shape[0] // self.run_count
+            if n == 0:          # a placeholder (the cast bytes where nothing ray-casts)
+                continue
             wp.copy(flat, flat, dest_offset=child * n, src_offset=parent * n, count=n)
 
     def _take_snapshots(self, e: int, phase: int, timings) -> None:
@@ -540,7 +656,8 @@ class Engine:
         gap = self.gap_params
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
-                                 self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots)
+                                 self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
+                                 self.match_table, self.ray_cast)
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,

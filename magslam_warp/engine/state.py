@@ -13,16 +13,19 @@ import numpy as np
 import warp as wp
 
 from magslam_warp.engine.grid import GridSpec
+from magslam_warp.kernels.mapping import mark_words
 
-BYTES_PER_PARTICLE = 12 * 2 + 4 * 12   # particles + resampled (vec3), parents, carry, 2 scores, logw, w, cdf,
-                                      # map index + its scratch, 3 scan-match outputs
-BYTES_PER_CELL = 4 + 1 + 4            # log-odds, cast byte, mark (per map)
+BYTES_PER_PARTICLE = 12 * 3 + 4 * 13   # particles + resampled + motion-prior anchor (vec3), parents, carry,
+                                      # 2 scores, logw, w, cdf, map index + its scratch, 4 scan-match outputs
+BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: kernels.mapping.mark_words
+BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256             # flags, counters, estimate, best
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4  # flags, counters, estimate, best; motion-prior delta, cov, flag
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
+BYTES_PER_TABLE_CELL = 4 * 2          # match table per cell of a run (4 beam quadrants x uint16)
 
 
 @dataclass
@@ -78,7 +81,9 @@ class FilterState:
         log_max, w_sum, ess, spread: Weight max, weight sum, ESS and spread [m], (R,) float32.
         estimate: Weighted mean pose, (R,) vec3.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy), (R, 4) int32.
-        occupancy, cast, mark: Log-odds, byte grid (1 = occupied), update marks, flat (R*H*W,).
+        occupancy, cast: Log-odds and byte grid (1 = occupied), flat (R*H*W,) (cast: (1,) where
+            nothing ray-casts, the scan-matched proposal); mark: the map
+            update's 2-bit marks, 16 cells a word (kernels.mapping.mark_words(R*H*W),) int32.
         mag_sum, mag_count, mag_fill: Magnetic sums, counts and filled means (NaN unknown), (R, Hm, Wm).
         mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
         trajectory, ess_log, spread_log, reloc_log: Per-entry records, (R, T).
@@ -99,6 +104,14 @@ class FilterState:
         gap_center, gap_row, gap_found: The search's centre pose, its map row and the best pose, (R,).
         gap_score, gap_pose: The search's best candidate per (yaw, y row), (R, A, J) (A, J: the
             search's slots; 1 x 1 where no step of the recording searches).
+        match_table: Per run the scan matcher's table of the map its relocalising particles share
+            (:func:`magslam_warp.kernels.scanmatch.launch_match_table`), (R, H*W, 4) uint16;
+            (R, 1, 4) where it is not used.
+        prior_anchor: Each particle's pose after its last processed scan, (R, P) vec3;
+            prior_delta, prior_cov: the odometry since, in the anchor's frame, and its motion-model
+            covariance, (R,) vec3 and mat33; prior_on: 1 where the scan matcher's motion bound
+            applies at this entry, (R,) int32 (:mod:`magslam_warp.kernels.motion_prior`);
+            prior_distance: each matched pose's squared Mahalanobis distance to it, (R, P).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -164,23 +177,55 @@ class FilterState:
     gap_found: wp.array
     gap_score: wp.array
     gap_pose: wp.array
+    match_table: wp.array
+    prior_anchor: wp.array
+    prior_delta: wp.array
+    prior_cov: wp.array
+    prior_on: wp.array
+    prior_distance: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
-              "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log")
+              "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
+              "prior_cov")
+    # the forked map arrays (copied inside the known boxes with a map per particle)
+    MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill")
+
+
+def host_zeros(shape, dtype) -> wp.array:
+    """A zero-filled CPU Warp array over NumPy memory that the OS zero-fills page by page on first touch.
+
+    ``wp.zeros`` on the CPU allocates and then memsets every byte, so every page of every map
+    is faulted in and written at once: with a map per particle that is 0.1-0.9 GB per run of
+    which the scans touch a few percent (the known area of each map; outside it a map stays
+    blank). ``np.zeros`` asks the allocator for zeroed memory (``calloc``: fresh pages of a large
+    block are the kernel's zero pages until written), so only the pages a kernel writes ever take
+    memory and time. The values are the same zeros: results are unchanged. The Warp array keeps
+    the NumPy array alive (``copy=False`` aliases it on the CPU).
+    """
+    shape = (int(shape),) if np.isscalar(shape) else tuple(int(n) for n in shape)
+    scalar = getattr(dtype, "_wp_scalar_type_", dtype)
+    inner = tuple(getattr(dtype, "_shape_", ()))
+    data = np.zeros(shape + inner, dtype=wp.dtype_to_numpy(scalar))
+    return wp.array(data, dtype=dtype, device="cpu", copy=False)
 
 
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
                    snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
-                   history: bool = False, gap_slots: tuple[int, int] = (1, 1)) -> FilterState:
+                   history: bool = False, gap_slots: tuple[int, int] = (1, 1),
+                   match_table: bool = False, ray_cast: bool = True) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
-    allocates the per-entry particle history the particle design rebuilds its trajectory from.
+    allocates the per-entry particle history the particle design rebuilds its trajectory from;
+    ``match_table`` the scan matcher's table per run (a grid's cells each); without ``ray_cast``
+    (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder.
     """
+    cpu = wp.get_device(device).is_cpu
+
     def z(shape, dtype):
-        return wp.zeros(shape, dtype=dtype, device=device)
+        return host_zeros(shape, dtype) if cpu else wp.zeros(shape, dtype=dtype, device=device)
 
     maps = runs * maps_per_run
     cells = maps * grid.cells
@@ -200,9 +245,10 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         resampling=z(runs, wp.int32), relocalizing=z(runs, wp.int32),
         log_max=z(runs, wp.float32), w_sum=z(runs, wp.float32), ess=z(runs, wp.float32), spread=z(runs, wp.float32),
         estimate=z(runs, wp.vec3), bbox=wp.array(bbox, dtype=wp.int32, device=device),
-        occupancy=z(cells, wp.float32), cast=z(cells, wp.uint8), mark=z(cells, wp.int32),
+        occupancy=z(cells, wp.float32), cast=z(cells if ray_cast else 1, wp.uint8),
+        mark=z(mark_words(cells), wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
-        mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device),
+        mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device, copy=not cpu),
         mag_touched=z(maps, wp.int32),
         trajectory=z((runs, entries), wp.vec3), ess_log=z((runs, entries), wp.float32),
         spread_log=z((runs, entries), wp.float32), reloc_log=z((runs, entries), wp.int32),
@@ -217,14 +263,22 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         match_beams=z((runs, slots), wp.int32),
         search=z(runs, wp.int32), gap_center=z(runs, wp.vec3), gap_row=z(runs, wp.int32), gap_found=z(runs, wp.vec3),
         gap_score=z((runs, *gap_slots), wp.float32), gap_pose=z((runs, *gap_slots), wp.vec3),
+        match_table=z((runs, grid.cells if match_table else 1, 4), wp.uint16),
+        prior_anchor=z((runs, slots), wp.vec3), prior_delta=z(runs, wp.vec3), prior_cov=z(runs, wp.mat33),
+        prior_on=z(runs, wp.int32), prior_distance=z((runs, slots), wp.float32),
     )
 
 
 def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
-                      maps_per_run: int = 1, history: bool = False, gap_slots: int = 1) -> int:
+                      maps_per_run: int = 1, history: bool = False, gap_slots: int = 1,
+                      match_table: bool = False, ray_cast: bool = True) -> int:
     """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, the
-    per-entry particle history of the particle design, and ``gap_slots`` slots of the gap search)."""
-    maps = maps_per_run * (grid.cells * BYTES_PER_CELL + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
+    per-entry particle history of the particle design, ``gap_slots`` slots of the gap search, and
+    the scan matcher's table with ``match_table``; the cast bytes with ``ray_cast``)."""
+    cell = BYTES_PER_CELL + (BYTES_PER_CAST_CELL if ray_cast else 0)
+    maps = maps_per_run * (grid.cells * cell + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
+    maps += 4 * mark_words(maps_per_run * grid.cells) + 4   # the run's marks (+ a word its neighbour may share)
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
-            + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED)
+            + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED
+            + (grid.cells * BYTES_PER_TABLE_CELL if match_table else 0))
