@@ -36,7 +36,7 @@ import warp as wp
 
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.grid import GridGeometry
-from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_used, nearest_match, window_offset
+from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_terms, window_offset
 
 NO_SCORE = wp.constant(-1.0)
 """Score of a grid slot outside this entry's window (a real score is >= 0)."""
@@ -91,23 +91,7 @@ def scan_score(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometr
                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
                pose: wp.vec3) -> float:
     """GMapping's score of one scan at one pose against map ``row`` (the climb's beam terms, one thread)."""
-    inv = 1.0 / g.cell_size
-    cell2 = g.cell_size * g.cell_size
-    gx = (pose[0] - g.origin_x) * inv
-    gy = (pose[1] - g.origin_y) * inv
-    total = float(0.0)
-    for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
-        z = ranges[step, b]
-        if beam_used(z, prm):
-            a = pose[2] + beam_angles[b]
-            ca = wp.cos(a)
-            sa = wp.sin(a)
-            zc = z * inv
-            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
-                                 gx + zc * ca, gy + zc * sa, ca, sa)
-            if best < 1.0e29:
-                total = total + wp.exp(-best * cell2 / prm.score_sigma)
-    return total
+    return beam_terms(occupancy, row, g, prm, ranges, step, beam_angles, pose, prm.beam_skip, prm.beam_skip + 1)[0]
 
 
 @wp.kernel(enable_backward=False)

@@ -359,21 +359,17 @@ def add_beam(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParams) ->
 
 
 @wp.func
-def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
-                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
-                pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
-    """(score, log-likelihood, matched beam count) of one scan at one pose against map ``row``.
-
-    The ``lanes`` threads of a block share the beams (lane l takes every ``lanes``-th scored beam
-    from the l-th) and every lane gets the block's total.
-    """
+def beam_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+               ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+               pose: wp.vec3, first: int, stride: int) -> wp.vec3:
+    """(score, log-likelihood, matched beam count) of the scored beams ``first``, ``first + stride``, ...
+    of one scan at one pose against map ``row``, summed by one thread."""
     inv = 1.0 / g.cell_size
     cell2 = g.cell_size * g.cell_size
     gx = (pose[0] - g.origin_x) * inv
     gy = (pose[1] - g.origin_y) * inv
     terms = wp.vec3(0.0, 0.0, 0.0)
-    stride = prm.beam_skip + 1
-    for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
+    for b in range(first, beam_angles.shape[0], stride):
         z = ranges[step, b]
         if beam_used(z, prm):
             a = pose[2] + beam_angles[b]
@@ -383,6 +379,21 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
             best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
                                  gx + zc * ca, gy + zc * sa, ca, sa)
             terms = add_beam(terms, best, cell2, prm)
+    return terms
+
+
+@wp.func
+def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+    """(score, log-likelihood, matched beam count) of one scan at one pose against map ``row``.
+
+    The ``lanes`` threads of a block share the beams (lane l takes every ``lanes``-th scored beam
+    from the l-th) and every lane gets the block's total.
+    """
+    stride = prm.beam_skip + 1
+    terms = beam_terms(occupancy, row, g, prm, ranges, step, beam_angles, pose, prm.beam_skip + lane * stride,
+                       stride * lanes)
     return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
 
 
