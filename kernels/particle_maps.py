@@ -101,16 +101,6 @@ def assign_maps_kernel(resampling: wp.array(dtype=wp.int32), parents: wp.array2d
 
 
 @wp.func
-def lane_range(lane: int, count: int, lanes: int) -> wp.vec3i:
-    """(start, stop, step) of the items a copy lane handles: every ``lanes``-th item (GPU:
-    neighbouring threads, neighbouring addresses), or all of them in order when one lane copies
-    (CPU: one thread walks memory in order)."""
-    if lanes == 1:
-        return wp.vec3i(0, count, 1)
-    return wp.vec3i(lane, count, lanes)
-
-
-@wp.func
 def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width: int, mag_height: int,
                  mag_ratio: float, mag_reach: int, lanes: int, occupancy: wp.array(dtype=wp.float32),
                  cast: wp.array(dtype=wp.uint8), bbox: wp.array2d(dtype=wp.int32),
@@ -130,8 +120,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     with_cast = cast.shape[0] == occupancy.shape[0]
     if lanes == 1:
         # CPU: one lane copies the box row after row, each a run of neighbouring cells
-        rows = lane_range(lane, y1 - y0 + 1, lanes)
-        for y in range(y0 + rows[0], y0 + rows[1]):
+        for y in range(y0, y1 + 1):
             a = to * cells + y * width + x0
             b = fr * cells + y * width + x0
             for x in range(bw):
@@ -140,8 +129,8 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
                 for x in range(bw):
                     cast[a + x] = cast[b + x]
     else:
-        r = lane_range(lane, bw * (y1 - y0 + 1), lanes)
-        for i in range(r[0], r[1], r[2]):
+        # GPU: lane l takes every lanes-th cell of the box (neighbouring threads, neighbouring addresses)
+        for i in range(lane, bw * (y1 - y0 + 1), lanes):
             c = (y0 + i // bw) * width + x0 + i % bw
             occupancy[to * cells + c] = occupancy[fr * cells + c]
             if with_cast:
@@ -157,8 +146,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     mw = mx1 - mx0 + 1
     mag_cells = mag_width * mag_height
     if lanes == 1:
-        rows = lane_range(lane, my1 - my0 + 1, lanes)
-        for y in range(my0 + rows[0], my0 + rows[1]):
+        for y in range(my0, my1 + 1):
             a = to * mag_cells + y * mag_width + mx0
             b = fr * mag_cells + y * mag_width + mx0
             for x in range(mw):
@@ -166,8 +154,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
                 mag_count[a + x] = mag_count[b + x]
                 mag_fill[a + x] = mag_fill[b + x]
     else:
-        r = lane_range(lane, mw * (my1 - my0 + 1), lanes)
-        for i in range(r[0], r[1], r[2]):
+        for i in range(lane, mw * (my1 - my0 + 1), lanes):
             c = (my0 + i // mw) * mag_width + mx0 + i % mw
             mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
             mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
