@@ -175,11 +175,18 @@ def read_reference(path: str | os.PathLike, recording: Recording, *,
         warnings.warn(f"{os.fspath(path)}: the recording's time stamps are unusable; TUM poses matched by scan "
                       "index", stacklevel=2)
         return ReferencePoses(ref, "index", os.fspath(path))
-    pose = interpolate(t, ref, recording.time, angle_columns=(2,), max_gap=max_gap)
-    out = ReferencePoses(pose, "time", os.fspath(path))
+    return _by_time(path, t, ref, recording, max_gap, "reference stamp")
+
+
+def _by_time(path: Path, t: np.ndarray, poses: np.ndarray, recording: Recording, max_gap: float,
+             what: str) -> ReferencePoses:
+    """``poses`` stamped ``t``, interpolated to ``recording``'s scans (none farther than ``max_gap`` [s]
+    from a stamp); an error naming ``what`` when no scan matches."""
+    out = ReferencePoses(interpolate(t, poses, recording.time, angle_columns=(2,), max_gap=max_gap), "time",
+                         os.fspath(path))
     if out.matched == 0:
-        raise MagslamError(f"{os.fspath(path)}: no reference stamp within {max_gap:g} s of any scan "
-                           f"(reference {t[0]:.3f} .. {t[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
+        raise MagslamError(f"{os.fspath(path)}: no {what} within {max_gap:g} s of any scan (reference "
+                           f"{t[0]:.3f} .. {t[-1]:.3f} s, recording {recording.time[0]:.3f} .. "
                            f"{recording.time[-1]:.3f} s)")
     return out
 
@@ -215,13 +222,7 @@ def _carmen_reference(path: Path, recording: Recording, max_gap: float) -> Refer
         raise MagslamError(f"{os.fspath(path)}: {corrected.step_count} scans against the recording's "
                            f"{recording.step_count} and time stamps replaced by a derived clock: the poses cannot be "
                            "matched by index or by time")
-    matched = interpolate(corrected.time, pose, recording.time, angle_columns=(2,), max_gap=max_gap)
-    out = ReferencePoses(matched, "time", os.fspath(path))
-    if out.matched == 0:
-        raise MagslamError(f"{os.fspath(path)}: no corrected pose within {max_gap:g} s of any scan (reference "
-                           f"{corrected.time[0]:.3f} .. {corrected.time[-1]:.3f} s, recording "
-                           f"{recording.time[0]:.3f} .. {recording.time[-1]:.3f} s)")
-    return out
+    return _by_time(path, corrected.time, pose, recording, max_gap, "corrected pose")
 
 
 def with_reference(recording: Recording, log: str | os.PathLike) -> Recording:
