@@ -20,10 +20,9 @@
 # MAP (default shared) is the map design: the paper's filter, whose claim the study tests (the
 # commands' own default is --map particle, GMapping's filter, the best measured on real logs).
 #
-# Cost (estimate, not measured): ~7 runs/s on one H100 (README: 320 runs in 43 s); the held-out
-# set is 20 recordings x (3 points x SEEDS x 2 modes + parents) ~ 14,000 runs at SEEDS=100, about
-# 35 min on one GPU, so run it on several (--device auto takes every GPU of the machine) or lower
-# SEEDS / SETS / KINDS: SEEDS=100 SETS="shipped heldout" DEVICE=auto benchmarks/study.sh; the two kinds
+# Cost (measured 2026-12-15 on one NVIDIA H100, Warp 1.20.1, MAP=shared): SETS=heldout at SEEDS=100,
+# 20 recordings, 10,000 records with reports, 291 s (34 records/s); the shipped set is the 100-seed
+# sweep of datasets/ (1400 records, 42.7 s). --device auto takes every GPU of the machine. The two kinds
 # where the magnetic map covers the reappearance: KINDS="hallway-elevator office-loop-2laps"
 set -euo pipefail
 OUT=${1:-study-out}
