@@ -247,6 +247,13 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(match_motion_bound=float("inf")), "match_motion_bound"),
     (dict(match_motion_bound=True), "match_motion_bound"),
     (dict(match_motion_weight="yes"), "match_motion_weight"),
+    (dict(loop_search=1), "loop_search"),
+    (dict(loop_trigger=1.0), "loop_trigger"),
+    (dict(loop_trigger=True), "loop_trigger"),
+    (dict(loop_margin=0.9), "loop_margin"),
+    (dict(loop_margin=float("nan")), "loop_margin"),
+    (dict(loop_shift=0.0), "loop_shift"),
+    (dict(loop_turn=4.0), "loop_turn"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):

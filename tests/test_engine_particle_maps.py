@@ -264,3 +264,63 @@ def test_the_motion_prior_is_anchored_at_each_processed_scan(plain, map_design):
             previous = trace
             moved_only += 1
     assert processed >= 3 and moved_only >= 3
+
+
+def kicked(recording):
+    """``recording`` with its odometry turning 0.4 rad too far at entries 12, 24 and 45: three scans
+    whose motion-model draw (and so the climb) starts far off, which the loop search corrects."""
+    control = recording.control.copy()
+    control[[12, 24, 45], 2] += 2.0
+    return dataclasses.replace(recording, control=control)
+
+
+def test_the_loop_search_leaves_the_papers_design_untouched(plain):
+    """The loop search belongs to the scan-matched proposal: with proposal 'none' it launches
+    nothing, bit for bit the same result whatever its settings."""
+    config = PARTICLE.replace(proposal="none", map_design="shared")
+    rec = kicked(plain)
+    a, = run(rec, [RunSpec(seed=2, mode="laser+mag")], config.replace(loop_search=False), keep_maps=True)
+    b, = run(rec, [RunSpec(seed=2, mode="laser+mag")], config.replace(loop_search=True, loop_trigger=0.0,
+                                                                      loop_margin=1.0), keep_maps=True)
+    assert_same(a, b)
+
+
+@pytest.mark.parametrize("map_design", ["shared", "particle"])
+def test_the_loop_search_is_deterministic_batch_independent_and_forks_equal_replays(plain, hijacked, map_design):
+    """On recordings whose odometry is kicked 0.4 rad at three scans the loop search (its default
+    settings) moves the cloud (else this test would test nothing), and a run gives the same result
+    alone, again, or in a batch beside others, and a fork at a hijack (after two moves, before the
+    third) equals the replay from the start; without the search the result differs."""
+    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design, loop_search=True)
+    plain, hijacked = kicked(plain), kicked(hijacked)
+    for recording in (plain, hijacked):
+        engine = stepped(recording, config, RunSpec(seed=3, mode="laser"), 60)
+        assert engine.state.loop_closures.numpy()[0] >= 2
+    target = RunSpec(seed=3, mode="laser")
+    a, = run(hijacked, [target], config, keep_maps=True)
+    b, = run(hijacked, [target], config, keep_maps=True)
+    assert_same(a, b)
+    batch = run(hijacked, [RunSpec(seed=4, mode="laser+mag"), target], config, keep_maps=True)
+    assert_same(a, batch[1])
+    off, = run(hijacked, [target], config.replace(loop_search=False), keep_maps=True)
+    assert not np.array_equal(a.trajectory, off.trajectory)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    got = run(plain, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+                      RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    assert_same(got[1], got[2])
+
+
+def test_the_loop_search_grid_and_its_bytes(plain):
+    """The loop search's grid covers loop_shift and loop_turn at the gap search's steps (two first
+    climb steps in x, y, one in yaw); it is allocated only with the scan-matched proposal and
+    loop_search on, and bytes_per_run counts its scratch (score + pose per slot; one slot when off)."""
+    from magslam_warp.engine.engine import bytes_per_run, loop_search_for
+    config = PARTICLE.replace(proposal="scanmatch", loop_shift=0.7, loop_turn=0.32)
+    grid = loop_search_for(plain, config)
+    assert grid.row_slots == 2 * 7 + 1 and grid.yaw_slots == 2 * 7 + 1
+    assert grid.linear_step == pytest.approx(2 * config.match_linear_step)
+    assert loop_search_for(plain, config.replace(proposal="none")) is None
+    assert loop_search_for(plain, config.replace(loop_search=False)) is None
+    assert bytes_per_run(plain, config) - bytes_per_run(plain, config.replace(loop_search=False)) \
+        == 16 * (grid.yaw_slots * grid.row_slots - 1)

@@ -256,6 +256,26 @@ class FilterConfig:
         gap_max_shift: Largest x, y half-width of that search [m] (default 2.0: 4 s of silence at
             0.5 m/s). A bound on its work, which grows with the window's area: a longer silence is
             a kidnapping, for the hijack recipe.
+        loop_search: Close loops on return (:mod:`magslam_warp.kernels.loopsearch`; the
+            scan-matched proposal only, both map designs): after the climb, a run whose scan fits
+            its best particle's map poorly (misfit over ``loop_trigger``) searches a correlative
+            window (``loop_shift``, ``loop_turn``) around that particle against its map and moves
+            its whole cloud by the rigid correction to the window's best pose when that pose is
+            clearly better (``loop_margin`` times the climbed score) and fits (misfit no more than
+            ``loop_trigger``). The climb is local: on freiburg-079 the robot comes back along a
+            corridor it mapped 800 scans before with its pose 0.5-1 m and a few degrees off the old
+            walls, the climb fits the scan to the walls it has just written instead, and the
+            corridor is mapped twice.
+        loop_trigger: Misfit above which a run searches, ``1 - score / scored beams`` of its
+            best-scoring particle (default 0.3: less than 70 % of the scan's beams' worth on walls;
+            the median scan of the four CARMEN logs fits 0.91-0.95, its 5th percentile 0.54-0.77).
+            The same bound is the acceptance's: a snap must make the scan fit.
+        loop_margin: The window's best pose must score this many times the climbed pose
+            (default 1.25): between look-alikes (a corridor, twin rooms) the two score alike and
+            nothing moves; the coarse grid (0.1 m, 0.05 rad) scores below the peak it lies next
+            to, so a grid pose that beats the climbed peak by a quarter lies in a better basin.
+        loop_shift: The window's x, y half-width [m] (default 1.5).
+        loop_turn: The window's yaw half-width [rad] (default 0.5, about 29 deg).
         grid_margin: Smallest margin for drift beyond odometry's farthest point from the start [m]
             (default 5.0); see :mod:`magslam_warp.engine.grid`.
         grid_drift_ratio: How much further from the start than odometry says the robot may be,
@@ -335,6 +355,11 @@ class FilterConfig:
     match_motion_bound_axes: str = "heading"
     gap_search: bool = True
     gap_max_shift: float = 2.0
+    loop_search: bool = True
+    loop_trigger: float = 0.3
+    loop_margin: float = 1.25
+    loop_shift: float = 1.5
+    loop_turn: float = 0.5
     grid_margin: float = 5.0
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
@@ -389,6 +414,13 @@ class FilterConfig:
              "choose one of pose, heading")
         need(isinstance(self.gap_max_shift, (int, float)) and math.isfinite(self.gap_max_shift)
              and self.gap_max_shift > 0, "gap_max_shift", "must be > 0")
+        need(isinstance(self.loop_search, bool), "loop_search", "must be True or False")
+        number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)  # noqa: E731
+        need(number(self.loop_trigger) and 0 <= self.loop_trigger < 1, "loop_trigger", "must be in [0, 1)")
+        need(number(self.loop_margin) and self.loop_margin >= 1, "loop_margin", "must be a finite number >= 1")
+        for name in ("loop_shift", "loop_turn"):
+            need(number(getattr(self, name)) and getattr(self, name) > 0, name, "must be a finite number > 0")
+        need(self.loop_turn <= math.pi, "loop_turn", "must be <= pi")
         need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)
              and self.mag_unknown_score <= 0, "mag_unknown_score", "must be a finite number <= 0")
         need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",

@@ -15,7 +15,8 @@ One entry, per run:
   2. motion (skipped on the reset entry); with the scan-matched proposal, where the recording's
      odometry fell silent (``Recording.unobserved_motion``), a correlative search over the window
      it leaves open moves the cloud (kernels.gapsearch), then each particle's hill climb
-     (kernels.scanmatch); 3. laser score (ray cast fused with the beam score, or the matched
+     (kernels.scanmatch), and where a run's scan then fits its map poorly, the loop-closure
+     search (kernels.loopsearch); 3. laser score (ray cast fused with the beam score, or the matched
      likelihood) and magnetic likelihood; 4. combine + normalise (ESS); 5. estimate (weighted mean, spread);
   6. decide (relocalisation countdown, n_out, mapping, resampling); 7. prefix sum, sample,
      commit; 8. map update from the estimate (occupancy, then magnetic accumulate + local
@@ -42,6 +43,7 @@ from magslam_warp.kernels.estimate import launch_estimate
 from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_params, launch_gap_search
 from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
+from magslam_warp.kernels.loopsearch import launch_loop_search
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
@@ -132,6 +134,25 @@ def gap_search_for(recording: Recording, config: FilterConfig) -> GapSearchParam
                              max_turn=float(u[searched, 1].max()))
 
 
+def loop_search_for(recording: Recording, config: FilterConfig) -> GapSearchParams | None:
+    """The loop-closure search's grid for ``recording`` (kernels.loopsearch), or None where it is off.
+
+    With the scan-matched proposal, ``loop_search`` on and a laser: the odometry gap search's grid
+    (x, y every two first climb steps, yaw every first climb step) over ``loop_shift`` [m] and
+    ``loop_turn`` [rad].
+    """
+    if not (config.loop_search and config.proposal == "scanmatch" and recording.has_laser):
+        return None
+    return gap_search_params(linear_step=2 * config.match_linear_step, angular_step=config.match_angular_step,
+                             max_shift=config.loop_shift, max_distance=config.loop_shift,
+                             max_turn=config.loop_turn)
+
+
+def search_slots(params: GapSearchParams | None) -> int:
+    """Scratch slots (yaw x y rows) of a correlative search's grid; 1 where it is off."""
+    return 1 if params is None else params.yaw_slots * params.row_slots
+
+
 def ray_casts(config: FilterConfig, fixed_maps: FixedMaps | None = None) -> bool:
     """Whether the engine keeps the ray cast's byte grids: the laser score casts rays on them
     (proposal ``"none"``); the scan-matched proposal reads the log-odds instead, so they would be
@@ -159,10 +180,10 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     grid, mag_grid = storage_grids(recording, config)
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
-    gap = gap_search_for(recording, config)
+    slots = search_slots(gap_search_for(recording, config)) + search_slots(loop_search_for(recording, config))
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
-                             config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots,
+                             config.map_design == "particle", slots,
                              uses_match_table(config), ray_casts(config))
 
 
@@ -225,6 +246,8 @@ class Engine:
         self.motion_weight = self.motion_bound and config.match_motion_weight
         self.gap_params = gap_search_for(recording, config)
         gap_slots = (1, 1) if self.gap_params is None else (self.gap_params.yaw_slots, self.gap_params.row_slots)
+        self.loop_params = loop_search_for(recording, config)
+        loop_slots = (1, 1) if self.loop_params is None else (self.loop_params.yaw_slots, self.loop_params.row_slots)
         self.geometry = self.grid.geometry()
         self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
@@ -235,7 +258,7 @@ class Engine:
                                                  self.device, maps_per_run=self.maps_per_run,
                                                  history=self.per_particle, gap_slots=gap_slots,
                                                  match_table=self.match_table,
-                                                 ray_cast=self.ray_cast)
+                                                 ray_cast=self.ray_cast, loop_slots=loop_slots)
         self._plan_tables()
         self._plan_match_width()
         if fixed_maps is not None:
@@ -326,7 +349,10 @@ class Engine:
             # a compass heading turns clockwise; yaw turns counter-clockwise
             compass=wp.array(-self.compass, dtype=wp.float32, device=d),
             mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d),
-            unobserved=wp.array(rec.unobserved_motion, dtype=wp.vec2, device=d))
+            unobserved=wp.array(rec.unobserved_motion, dtype=wp.vec2, device=d),
+            loop_window=wp.array(np.tile(np.array([[self.config.loop_shift, self.config.loop_turn]], np.float32),
+                                         (rec.step_count, 1)) if self.config.loop_search
+                                 else np.zeros((1, 2), np.float32), dtype=wp.vec2, device=d))
 
     def _start_on_fixed_maps(self) -> None:
         """Load the fixed maps into every run; without a start pose, reset every run uniformly."""
@@ -436,6 +462,14 @@ class Engine:
                                 temperature=c.match_gain * c.particle_count,
                                 prior_distance=s.prior_distance if self.motion_weight else None,
                                 reloc_temperature_scale=c.reloc_temperature_scale, device=d)
+            if self.loop_params is not None:
+                launch_loop_search(s.laser_on, s.reloc_left, s.search, s.n_active, s.match_score, s.particles,
+                                   s.map_index, s.occupancy.reshape((self.run_count * m, g.cells)), rd.loop_window,
+                                   st.schedule, s.entry, rd.ranges, rd.beam_angles, s.loop_search, s.gap_center,
+                                   s.gap_row, s.loop_near, s.loop_misfit, s.loop_score, s.loop_pose, s.loop_found,
+                                   s.loop_closures, grid=self.geometry, params=self.match_params,
+                                   search_params=self.loop_params, trigger=c.loop_trigger, margin=c.loop_margin,
+                                   maps_per_run=m, device=d)
         else:
             self._laser_score(timings)
         if offset != 0.0:
@@ -653,10 +687,9 @@ class Engine:
         return results  # type: ignore[return-value]
 
     def bytes_per_run(self) -> int:
-        gap = self.gap_params
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
-                                 self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
+                                 self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params),
                                  self.match_table, self.ray_cast)
 
 

@@ -21,7 +21,7 @@ BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: ker
 BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4  # flags, counters, estimate, best; motion-prior delta, cov, flag
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24  # flags, counters, estimate, best; motion-prior delta, cov, flag; loop search
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
@@ -55,7 +55,8 @@ class RunArrays:
 class RecordingArrays:
     """The recording on the device: ranges [m] (S, B), beam angles [rad] (B,), control
     (dt [s], speed [m/s], turn rate [rad/s]) (S, 3), compass [rad] (S,), planar magnitude
-    [sensor units] (S,), NaN where absent, unobserved motion (distance [m], turn [rad]) (S,) vec2."""
+    [sensor units] (S,), NaN where absent, unobserved motion (distance [m], turn [rad]) (S,) vec2,
+    the loop search's window (shift [m], turn [rad]) per step (S,) vec2 ((1,) where it is off)."""
 
     ranges: wp.array
     beam_angles: wp.array
@@ -63,6 +64,7 @@ class RecordingArrays:
     compass: wp.array
     mag_planar: wp.array
     unobserved: wp.array
+    loop_window: wp.array
 
 
 @dataclass
@@ -112,6 +114,10 @@ class FilterState:
             covariance, (R,) vec3 and mat33; prior_on: 1 where the scan matcher's motion bound
             applies at this entry, (R,) int32 (:mod:`magslam_warp.kernels.motion_prior`);
             prior_distance: each matched pose's squared Mahalanobis distance to it, (R, P).
+        loop_misfit: Per run the last processed scan's misfit, 1 - best score / scored beams (R,)
+            (:mod:`magslam_warp.kernels.loopsearch`); loop_search: 1 where the run searches for a
+            loop at this entry; loop_found: the search's best pose; loop_closures: the moves taken
+            so far, (R,) int32; loop_score, loop_pose: the search's scratch, (R, A, J) (1 x 1 off).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -183,12 +189,19 @@ class FilterState:
     prior_cov: wp.array
     prior_on: wp.array
     prior_distance: wp.array
+    loop_misfit: wp.array
+    loop_near: wp.array
+    loop_search: wp.array
+    loop_found: wp.array
+    loop_closures: wp.array
+    loop_score: wp.array
+    loop_pose: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
               "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
-              "prior_cov")
+              "prior_cov", "loop_closures")
     # the forked map arrays (copied inside the known boxes with a map per particle)
     MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill")
 
@@ -214,7 +227,8 @@ def host_zeros(shape, dtype) -> wp.array:
 def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid: GridSpec,
                    snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
                    history: bool = False, gap_slots: tuple[int, int] = (1, 1),
-                   match_table: bool = False, ray_cast: bool = True) -> FilterState:
+                   match_table: bool = False, ray_cast: bool = True,
+                   loop_slots: tuple[int, int] = (1, 1)) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
@@ -266,6 +280,9 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         match_table=z((runs, grid.cells if match_table else 1, 4), wp.uint16),
         prior_anchor=z((runs, slots), wp.vec3), prior_delta=z(runs, wp.vec3), prior_cov=z(runs, wp.mat33),
         prior_on=z(runs, wp.int32), prior_distance=z((runs, slots), wp.float32),
+        loop_misfit=z(runs, wp.float32), loop_near=z(runs, wp.vec2), loop_search=z(runs, wp.int32), loop_found=z(runs, wp.vec3),
+        loop_closures=z(runs, wp.int32), loop_score=z((runs, *loop_slots), wp.float32),
+        loop_pose=z((runs, *loop_slots), wp.vec3),
     )
 
 

@@ -1,0 +1,196 @@
+"""kernels/loopsearch.py: the loop-closure search's trigger, window and acceptance test against NumPy, on every device."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+import scanmatch_refs as ref
+from magslam_warp.kernels.gapsearch import gap_search_params, half_steps
+from magslam_warp.kernels.grid import grid_geometry
+from magslam_warp.kernels.loopsearch import launch_loop_search
+from magslam_warp.kernels.scanmatch import scan_match_params
+from test_kernels_gapsearch import ANGULAR, LINEAR, PRM, offsets
+from test_kernels_scanmatch import CELL, SEGMENTS
+
+ANGLES = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+
+
+def transformed(segments, pose, turn, shift):
+    """``segments`` rotated by ``turn`` about ``pose``'s position, then shifted by ``shift``."""
+    c, s = math.cos(turn), math.sin(turn)
+    out = []
+    for seg in segments:
+        pts = []
+        for x, y in seg:
+            dx, dy = x - pose[0], y - pose[1]
+            pts.append((pose[0] + c * dx - s * dy + shift[0], pose[1] + s * dx + c * dy + shift[1]))
+        out.append(tuple(pts))
+    return out
+
+
+def reference_search(log_odds, origin, scan, center, window):
+    """The window's best candidate in the kernel's order (yaw, then y, then x, each centre out; the
+    first on a tie): (pose, score)."""
+    nx, na = half_steps(window[0], LINEAR, window[0]), half_steps(window[1], ANGULAR, math.pi)
+    best, best_pose = -1.0, None
+    for a in offsets(na):
+        for j in offsets(nx):
+            for i in offsets(nx):
+                cand = np.array([center[0] + i * LINEAR, center[1] + j * LINEAR, center[2] + a * ANGULAR])
+                s = ref.terms(log_odds, origin, CELL, PRM, scan, ANGLES, cand)[0]
+                if s > best:
+                    best, best_pose = s, cand
+    return best_pose, best
+
+
+def reference_loop(log_odds, origin, scan, particles, scores, trigger, margin, window):
+    """The module's rule in float64: (searches, misfit, moved, best pose) for one run, its maps one."""
+    used = ref.used_beams(scan, PRM).size
+    best = int(np.argmax(scores))            # the first on a tie, as the kernel's strict >
+    misfit = max(0.0, 1.0 - scores[best] / used)
+    if misfit <= trigger:
+        return False, misfit, False, None
+    center = np.asarray(particles[best], np.float32).astype(np.float64)
+    pose, score = reference_search(log_odds, origin, scan, center, window)
+    far = (np.abs(pose[:2] - center[:2]).max() > 1.5 * LINEAR) or abs(pose[2] - center[2]) > 1.5 * ANGULAR
+    return True, misfit, bool(far and score >= margin * scores[best] and score >= (1 - trigger) * used), pose
+
+
+def run_loop(device, log_odds, origin, scan, particles, scores, *, trigger, margin, window, matching=1, reloc=0,
+             gap=0):
+    """One run (plus a second, not matching, as a witness) through launch_loop_search."""
+    height, width = log_odds.shape
+    parts = np.stack([particles, particles]).astype(np.float32)
+    runs, count = parts.shape[:2]
+    i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)  # noqa: E731
+    f32 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.float32, device=device)  # noqa: E731
+    z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=device)  # noqa: E731
+    gp = gap_search_params(linear_step=LINEAR, angular_step=ANGULAR, max_shift=window[0], max_distance=window[0],
+                           max_turn=window[1])
+    poses = wp.array(parts, dtype=wp.vec3, device=device)
+    search, misfit, found, closures = z(runs, wp.int32), f32(np.full(runs, -1.0)), z(runs, wp.vec3), z(runs, wp.int32)
+    launch_loop_search(i32([matching, 0]), i32([reloc, 0]), i32([gap, 0]), i32([count, count]),
+                       f32(np.stack([scores, scores])), poses, i32(np.zeros((runs, count))),
+                       f32(np.stack([log_odds, log_odds]).reshape(runs, -1)),
+                       wp.array(np.array([window], np.float32), dtype=wp.vec2, device=device), i32(np.zeros((runs, 1))),
+                       i32([0]), f32(scan[None]), f32(ANGLES), search, z(runs, wp.vec3), z(runs, wp.int32),
+                       z(runs, wp.vec2), misfit, z((runs, gp.yaw_slots, gp.row_slots), wp.float32),
+                       z((runs, gp.yaw_slots, gp.row_slots), wp.vec3), found, closures,
+                       grid=grid_geometry(width, height, origin[0], origin[1], CELL),
+                       params=scan_match_params(**PRM.kwargs()), search_params=gp, trigger=trigger, margin=margin,
+                       maps_per_run=1, device=device)
+    return (search.numpy(), misfit.numpy().astype(np.float64), closures.numpy(), found.numpy().astype(np.float64),
+            poses.numpy().astype(np.float64), parts.astype(np.float64))
+
+
+def drifted_room():
+    """The room mapped long ago (its walls) plus its pillars written again from a drifted pose:
+    (log-odds, origin, truth, drifted pose, scan from the truth)."""
+    width, height, origin = 120, 90, (-1.7, -1.3)
+    truth = np.array([1.3, 1.0, 0.3])
+    drift_turn, drift_shift = 0.12, (0.32, -0.23)
+    recent = transformed(SEGMENTS[4:], truth, drift_turn, drift_shift)   # the pillars and alcove, drifted
+    occupied = ref.rasterize(SEGMENTS + recent, width, height, origin, CELL)
+    drifted = np.array([truth[0] + drift_shift[0], truth[1] + drift_shift[1], truth[2] + drift_turn])
+    return ref.log_odds_of(occupied), origin, truth, drifted, ref.segment_scan(SEGMENTS, truth, ANGLES, 8.0)
+
+
+def cloud_at(center, rng, n=5, best=2):
+    cloud = center + np.concatenate([rng.normal(0, 0.03, (n, 2)), rng.normal(0, 0.02, (n, 1))], 1)
+    cloud[best] = center
+    return cloud
+
+
+def scores_at(log_odds, origin, scan, cloud):
+    return np.array([ref.terms(log_odds, origin, CELL, PRM, scan, ANGLES, q)[0] for q in cloud])
+
+
+def test_a_scan_that_fits_poorly_finds_the_old_map_and_the_cloud_moves_there(device):
+    """The robot is back in a room it mapped long ago, but its pose has drifted
+    (beyond the climb: 0.39 m, 6.9 deg); at its climbed pose the scan fits only the pillars it wrote again from the
+    drifted poses (misfit > 0.3). The window's best pose is the reference's argmax (to float32),
+    within a grid step of the truth; it scores clearly more than the climbed pose, so every
+    particle of the run moves by the rigid correction (distances to the centre and yaw offsets kept);
+    the witness run (not matching) is untouched and its misfit not written."""
+    lo, origin, truth, drifted, scan = drifted_room()
+    rng = np.random.default_rng(3)
+    cloud = cloud_at(drifted, rng)
+    scores = scores_at(lo, origin, scan, cloud)
+    window = (0.6, 0.2)
+    want = reference_loop(lo, origin, scan, cloud, scores, 0.3, 1.25, window)
+    assert want[0] and want[2], "the scenario must search and move"
+    search, misfit, closures, found, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3,
+                                                              margin=1.25, window=window)
+    np.testing.assert_array_equal(search, [1, 0])
+    np.testing.assert_array_equal(closures, [1, 0])
+    assert misfit[0] == pytest.approx(want[1], abs=1e-5) and misfit[1] == -1.0
+    np.testing.assert_allclose(found[0, :2], want[3][:2], atol=1e-4)
+    assert abs(ref.angle_diff(found[0, 2], want[3][2])) < 1e-4
+    assert np.abs(found[0, :2] - truth[:2]).max() <= LINEAR + 1e-6
+    assert abs(ref.angle_diff(found[0, 2], truth[2])) <= ANGULAR + 1e-6
+    b = int(np.argmax(scores))
+    turn = found[0, 2] - before[0, b, 2]
+    rot = np.array([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
+    np.testing.assert_allclose(parts[0, b], found[0], atol=1e-5)
+    np.testing.assert_allclose(parts[0, :, :2] - parts[0, b, :2], (before[0, :, :2] - before[0, b, :2]) @ rot.T,
+                               atol=1e-5)
+    np.testing.assert_allclose(ref.angle_diff(parts[0, :, 2] - before[0, :, 2], turn), 0.0, atol=1e-5)
+    np.testing.assert_array_equal(parts[1], before[1])
+
+
+def test_the_margin_decides_and_the_trigger_gates(device):
+    """Just above the reference's score ratio (window best / climbed best) the same scene is refused
+    (searched, nothing moves), just below it is taken; a scan that fits (misfit under the trigger),
+    a relocalising run and a run at an odometry gap's own search do not search at all."""
+    lo, origin, truth, drifted, scan = drifted_room()
+    cloud = cloud_at(drifted, np.random.default_rng(4))
+    scores = scores_at(lo, origin, scan, cloud)
+    window = (0.6, 0.2)
+    _, _, _, pose = reference_loop(lo, origin, scan, cloud, scores, 0.3, 1.0, window)
+    best = ref.terms(lo, origin, CELL, PRM, scan, ANGLES, pose)[0]
+    ratio = best / scores.max()
+    assert ratio > 1.3
+    for margin, moves in ((ratio * 1.02, False), (ratio * 0.98, True)):
+        search, _, closures, _, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3,
+                                                         margin=margin, window=window)
+        assert search[0] == 1 and closures[0] == int(moves)
+        assert np.array_equal(parts[0], before[0]) != moves
+    misfit = 1.0 - scores.max() / ref.used_beams(scan, PRM).size
+    for kw in (dict(trigger=misfit + 0.01), dict(trigger=0.3, reloc=3), dict(trigger=0.3, gap=1),
+               dict(trigger=0.3, matching=0)):
+        search, _, closures, _, parts, before = run_loop(device, lo, origin, scan, cloud, scores, margin=1.0,
+                                                         window=window, **kw)
+        assert search[0] == 0 and closures[0] == 0
+        np.testing.assert_array_equal(parts, before)
+
+
+def test_a_look_alike_without_a_clear_margin_is_refused(device):
+    """Two copies of the room 7.1 m apart (a whole number of grid steps); the run stands in copy A,
+    whose map lacks one pillar (not mapped yet), so its scan fits A poorly (misfit 0.16, over the
+    trigger 0.15); copy B, complete and inside the window, explains the scan better (fit 0.99, over
+    the acceptance bound) but by less than a quarter (ratio 1.17): with margin 1.25 nothing moves,
+    while with margin 1.1 the cloud would jump 7.1 m onto the look-alike (what the margin is for)."""
+    width, height, origin = 250, 80, (-1.2, -0.8)
+    copy_b = transformed(SEGMENTS, (0.0, 0.0), 0.0, (7.1, 0.0))
+    copy_a = SEGMENTS[:8] + SEGMENTS[12:]                  # the second pillar not mapped
+    lo = ref.log_odds_of(ref.rasterize(copy_a + copy_b, width, height, origin, CELL))
+    truth = np.array([1.3, 1.0, 0.3])
+    scan = ref.segment_scan(SEGMENTS, truth, ANGLES, 8.0)
+    cloud = cloud_at(truth, np.random.default_rng(5))
+    scores = scores_at(lo, origin, scan, cloud)
+    used = ref.used_beams(scan, PRM).size
+    twin = ref.terms(lo, origin, CELL, PRM, scan, ANGLES, cloud[np.argmax(scores)] + [7.1, 0.0, 0.0])[0]
+    assert 1 - scores.max() / used > 0.15 and twin / used > 0.85 and 1.1 < twin / scores.max() < 1.25
+    window = (7.2, 0.05)
+    for margin, moves in ((1.25, False), (1.1, True)):
+        search, _, closures, found, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.15,
+                                                             margin=margin, window=window)
+        assert search[0] == 1 and closures[0] == int(moves)
+        if moves:
+            assert np.abs(found[0, :2] - truth[:2] - [7.1, 0.0]).max() <= LINEAR + 1e-6
+        else:
+            np.testing.assert_array_equal(parts, before)
