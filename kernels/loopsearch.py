@@ -13,29 +13,27 @@ nearby old scans, Cartographer's branch-and-bound scan-to-submap match accepted 
 ``min_score``. This module does the grid filter's equivalent, with the odometry gap search's
 window (:mod:`magslam_warp.kernels.gapsearch`, reused: centre, grid, scores):
 
-* **When** (the trigger): the run's previous processed scan fitted its map poorly: after every
-  climb, :func:`launch_loop_fit` keeps the run's *misfit*, ``1 - max_p score_p / n``, with
-  ``score_p`` particle p's GMapping score at its matched pose (a sum over the ``n`` scored beams
-  of ``exp(-d^2 / score_sigma)``: 1 for an end point on a wall cell, 0 far from any) and ``n`` the
-  scored beams of the scan. A scan whose end points mostly fall on walls of the map fits; one that
-  sees walls the map holds somewhere else (or new ground) does not. The next processed scan of a
-  run whose misfit exceeds ``trigger`` searches (not while relocalising, not at an odometry gap's
-  own search, not at the run's first scan).
+* **When** (the trigger): right after the climb, where the run's scan fits its map poorly: its
+  *misfit*, ``1 - max_p score_p / n``, with ``score_p`` particle p's GMapping score at its climbed
+  pose (a sum over the ``n`` scored beams of ``exp(-d^2 / score_sigma)``: 1 for an end point on a
+  wall cell, 0 far from any), exceeds ``trigger``. A scan whose end points mostly fall on walls of
+  the map fits; one that sees walls the map holds somewhere else (or new ground) does not. Not while
+  relocalising, not at an odometry gap's own search.
 * **Where**: every pose of the grid ``x, y in [-shift, shift]``, ``yaw in [-turn, turn]`` around
-  the run's particle with the largest accumulated log-weight, against that particle's map, scored
-  with the climb's score (the gap search's kernels, with a constant window).
-* **Whether** (the acceptance test): the best pose of the window is taken only when its score is
-  at least ``margin`` times the best score among the 27 grid poses next to the centre (within one
-  grid step in x, y and yaw: what the climb itself starts from), and lies outside them. In a
-  corridor (the scan fits equally well anywhere along it) or between two look-alike rooms the two
-  are nearly equal and nothing moves: a snap is taken only where the window holds a pose at which
-  clearly more of the scan lies on walls, i.e. where the old map explains the scan and the current
-  pose does not. It is Cartographer's ``min_score`` in relative form: the absolute score of a scan
-  depends on how much of it sees walls at all, the ratio does not.
+  the run's best-scoring particle, against that particle's map, scored with the climb's score (the
+  gap search's kernel, with a constant window).
+* **Whether** (the acceptance test): the window's best pose is taken only when it lies outside the
+  centre's grid neighbours (one step in x, y or yaw), its score is at least ``margin`` times the
+  climbed score, and the scan fits there (misfit at most ``trigger``). The climbed pose is a local
+  optimum and a grid pose scores below the peak it lies next to, so a grid pose that beats the
+  climbed peak clearly lies in a better basin; in a corridor (the scan fits equally well anywhere
+  along it) or between two look-alike rooms the two score alike and nothing moves. It is
+  Cartographer's ``min_score`` in relative form: the absolute score of a scan depends on how much of
+  it sees walls at all, the ratio does not.
 * **What**: every particle of the run moves by the rigid correction (centre -> best pose), as at an
-  odometry gap, and the run's motion bound is off for this scan (``prior_on`` = 0: the correction
-  lies outside the odometry's support by construction); each particle's climb then refines it on its
-  own map as always.
+  odometry gap. Its weight at this scan is the climb's (the move is rigid, the same for every
+  particle of the run); the map is written from the moved poses, and the next scan's climb refines
+  each particle on its own map as always.
 
 Nothing is validated here: the engine checks its inputs once.
 """
