@@ -14,6 +14,7 @@ import warp as wp
 PURPOSE_MOTION = wp.constant(1)
 PURPOSE_HIJACK = wp.constant(2)
 PURPOSE_RESAMPLE = wp.constant(3)
+PURPOSE_GLOBAL_SEED = wp.constant(4)   # the global search's seeding jitter (kernels.globalsearch)
 
 # PCG multiplier and increment as typed uint32 constants: a bare literal above 2**31 - 1 would be
 # emitted as a wp::int32 constant (and draw a clang -Wconstant-conversion warning)

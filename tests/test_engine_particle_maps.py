@@ -264,3 +264,24 @@ def test_the_motion_prior_is_anchored_at_each_processed_scan(plain, map_design):
             previous = trace
             moved_only += 1
     assert processed >= 3 and moved_only >= 3
+
+
+@pytest.mark.parametrize("proposal", ["none", "scanmatch"])
+def test_the_global_search_keeps_forks_equal_to_replays_and_runs_independent_of_the_batch(plain, proposal):
+    config = PARTICLE.replace(proposal=proposal, reloc_global_search=True, reloc_search_candidates=8)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    target = RunSpec(seed=5, mode="laser+mag", hijack=flags)
+    got = run(plain, [RunSpec(seed=5, mode="laser+mag"), RunSpec(seed=5, mode="laser+mag", hijack=flags, fork_of=0,
+                                                                  fork_at=30),
+                      target, RunSpec(seed=6, mode="laser", hijack=flags)], config, keep_maps=True)
+    assert_same(got[1], got[2])
+    alone, = run(plain, [target], config, keep_maps=True)
+    assert_same(alone, got[2])
+    # the search moved the seeded part of the reset cloud; the uniform tenth is the reset's own draws
+    uniform, = run(plain, [target], config.replace(reloc_global_search=False))
+    seeded = 64 - int(np.floor(config.reloc_search_uniform * 64))
+    a, b = alone.snapshots[30][0], uniform.snapshots[30][0]
+    assert a.shape == b.shape == (64, 3)
+    np.testing.assert_array_equal(a[seeded:], b[seeded:])
+    assert not np.array_equal(a[:seeded], b[:seeded])

@@ -70,6 +70,31 @@ class FilterConfig:
             likelihood field, as AMCL's global localisation does) until the relocalisation ends
             and the cloud is back to ``particle_count``, which then climbs as before: each
             relocalising scan costs one evaluation per particle instead of a climb of tens of them.
+        reloc_global_search: At a hijack's reappearance, search the relocalisation map globally
+            for the first scan and seed the relocalising cloud from the best candidates
+            (:mod:`magslam_warp.kernels.globalsearch`: Mixture MCL's draw from the sensor model,
+            with Cartographer's bound over candidate boxes) instead of leaving all
+            ``hijack_particle_count`` particles uniform (default False: the paper's reset). The
+            candidates are scored with the filter's own relocalising weight (the likelihood field
+            with the scan-matched proposal, else the count model; plus the magnetic term in
+            ``laser+mag`` mode), climbed by the scan matcher where the proposal is on, and
+            ``reloc_search_uniform`` of the cloud stays uniform. Not on saved maps, nor in ``mag``
+            mode (one scalar reading does not rank a building).
+        reloc_search_step: Position spacing of the search and edge of its boxes [m] (default 0.3;
+            rounded to whole cells). Positions are the box centres whose cell is free by
+            ``hijack_free_threshold``; a box bounds every pose within it.
+        reloc_search_yaw_step: Yaw box width [rad] (default 0.05, 2.9 deg: an 8 m beam's end point
+            moves at most 0.2 m within a box); yaws over the full circle, or over the compass band
+            (``compass_error``) where the uniform reset draws within it.
+        reloc_search_candidates: K, the most candidates seeded (default 128): distinct poses (no two
+            within one box of each other), best first by exact score, from a frontier of 4 K boxes
+            of largest bound. Each gets ``(1 - reloc_search_uniform) hijack_particle_count / K``
+            particles (21 at the defaults), uniform within a sixth of a box around it: the
+            frontier's sub-box spacing, so one of them lies near the climb's basin.
+        reloc_search_uniform: Fraction of the relocalising cloud left uniform over the free cells
+            (default 0.1), so a scan that ranks the true place outside the K candidates (a map
+            that changed, a scan seeing mostly unmapped space) can still be recovered from, as
+            AMCL's random injection does.
         reloc_resample_ess_ratio: ``resample_ess_ratio`` on relocalisation entries (default 1.0:
             every entry, the paper). Below 1 the weights of the entries between resamplings add up
             (the carry), so evidence that separates two places only over several scans is weighed
@@ -279,6 +304,11 @@ class FilterConfig:
     reloc_mag_temperature_scale: float = 1.0
     reloc_resample_ess_ratio: float = 1.0
     reloc_scan_match: bool = True
+    reloc_global_search: bool = False
+    reloc_search_step: float = 0.3
+    reloc_search_yaw_step: float = 0.05
+    reloc_search_candidates: int = 128
+    reloc_search_uniform: float = 0.1
     hijack_free_threshold: float = -3.0
     speed_error: float = 0.03
     speed_error_ratio: float = 0.1
@@ -383,6 +413,17 @@ class FilterConfig:
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(isinstance(self.graph, bool), "graph", "must be True or False")
         need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
+        need(isinstance(self.reloc_global_search, bool), "reloc_global_search", "must be True or False")
+        for name in ("reloc_search_step", "reloc_search_yaw_step"):
+            value = getattr(self, name)
+            need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
+        need(self.reloc_search_yaw_step <= 0.5, "reloc_search_yaw_step", "must be <= 0.5 rad")
+        need(isinstance(self.reloc_search_candidates, int) and not isinstance(self.reloc_search_candidates, bool)
+             and 1 <= self.reloc_search_candidates <= 4096, "reloc_search_candidates", "must be an integer in 1..4096")
+        need(isinstance(self.reloc_search_uniform, (int, float)) and math.isfinite(self.reloc_search_uniform)
+             and 0 <= self.reloc_search_uniform <= 1, "reloc_search_uniform", "must lie in [0, 1]")
+        need(not self.reloc_global_search or self.proposal == "scanmatch" or self.laser_model == "count",
+             "reloc_global_search", "needs the scan-matched proposal or the count laser model")
         need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
         need(isinstance(self.match_motion_weight, bool), "match_motion_weight", "must be True or False")
         need(self.match_motion_bound_axes in ("pose", "heading"), "match_motion_bound_axes",

@@ -34,6 +34,7 @@ import warp as wp
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.engine.fixed_map import FixedMaps, load_into_state
 from magslam_warp.engine.grid import GridSpec, cast_range, grids_for
+from magslam_warp.engine.reloc_search import GlobalSearch, search_bytes_per_run
 from magslam_warp.engine.runs import ResolvedRun, RunResult, fork_depth, resolve_runs
 from magslam_warp.errors import MagslamError
 from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
@@ -163,7 +164,7 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
                              config.map_design == "particle", 1 if gap is None else gap.yaw_slots * gap.row_slots,
-                             uses_match_table(config), ray_casts(config))
+                             uses_match_table(config), ray_casts(config)) + search_bytes_per_run(grid, config)
 
 
 class Engine:
@@ -238,6 +239,7 @@ class Engine:
                                                  ray_cast=self.ray_cast)
         self._plan_tables()
         self._plan_match_width()
+        self._plan_global_search()
         if fixed_maps is not None:
             self._start_on_fixed_maps()
         # The step is captured on both devices: a CUDA graph on the GPU, and on the CPU Warp's
@@ -282,6 +284,36 @@ class Engine:
             for e in entries:
                 flags.setdefault(e, np.zeros(self.run_count, np.int32))[i] = 1
         self.tables_at = {e: wp.array(f, dtype=wp.int32, device=self.device) for e, f in flags.items()}
+
+    def _plan_global_search(self) -> None:
+        """The entries at which runs reset after a hijack, with a device flag array each, and the
+        global search's arrays (``FilterConfig.reloc_global_search``; never on saved maps)."""
+        self.global_search: GlobalSearch | None = None
+        self.search_at: dict[int, wp.array] = {}
+        c, rec = self.config, self.recording
+        if not c.reloc_global_search or self.fixed_maps is not None or not rec.has_laser:
+            return
+        flags: dict[int, np.ndarray] = {}
+        for i, run in enumerate(self.runs):
+            start = run.spec.fork_at if run.spec.fork_of is not None else 0
+            for e in np.flatnonzero(run.hijack):
+                if 0 < e < run.schedule.size and e >= start:
+                    flags.setdefault(int(e), np.zeros(self.run_count, np.int32))[i] = 1
+        if not flags:
+            return
+        self.search_at = {e: wp.array(f, dtype=wp.int32, device=self.device) for e, f in flags.items()}
+        self.global_search = GlobalSearch(c, self.grid, self.mag_grid, self.run_count, scan_match=self.scan_match,
+                                          match_params=self.match_params, cast_range=self.max_range,
+                                          beams=rec.ranges.shape[1], range_min=rec.range_min,
+                                          range_max=rec.range_max, laser_offset=rec.laser_offset,
+                                          device=self.device)
+
+    def _search(self, e: int, timings) -> None:
+        search = self.search_at.get(e)
+        if search is None:
+            return
+        with self._stage(timings, "global_search"):
+            self.global_search.run(search, self.state, self.static, self.data, maps_per_run=self.maps_per_run)
 
     def _build_tables(self, e: int, timings) -> None:
         build = self.tables_at.get(e)
@@ -550,6 +582,7 @@ class Engine:
             wp.capture_launch(self._graphs[0])
         else:
             self._prologue(timings)
+        self._search(e, timings)
         self._take_snapshots(e, 0, timings)
         self._build_tables(e, timings)
         wide = e in self.wide_entries
@@ -654,7 +687,7 @@ class Engine:
 
     def bytes_per_run(self) -> int:
         gap = self.gap_params
-        return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
+        return search_bytes_per_run(self.grid, self.config) + bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
                                  self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
                                  self.match_table, self.ray_cast)
