@@ -38,6 +38,7 @@ def main() -> None:
     ap.add_argument("--mode", default="laser")
     ap.add_argument("--set", action="append", default=[], help="FIELD=VALUE (numbers, true/false)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--timings", action="store_true", help="step uncaptured and print the search's seconds")
     args = ap.parse_args()
     init_warp()
     rec = load_recording(args.recording)
@@ -62,7 +63,16 @@ def main() -> None:
             forks.append((len(specs), parent, h, step))
             specs.append(RunSpec(seed=seed, mode=args.mode, schedule=schedule, hijack=flags, fork_of=parent, fork_at=h))
     engine = Engine(rec, config, specs, device=args.device)
-    res = engine.run()
+    if args.timings:
+        timings: dict = {}
+        while engine.entry_index < engine.entries:
+            engine.step(timings)
+        res = engine.results()
+        print(f"global search: {timings.get('global_search', 0.0):.2f} s for {len(forks)} hijacks "
+              f"({timings.get('global_search', 0.0) / max(1, len(forks)):.2f} s each); stages: "
+              + ", ".join(f"{k} {v:.1f}" for k, v in sorted(timings.items(), key=lambda kv: -kv[1])[:8]))
+    else:
+        res = engine.run()
     cands = engine.global_search.candidates()
     scores = engine.global_search.candidate_scores()
     for i, parent, h, step in forks:

@@ -46,7 +46,13 @@ class FilterConfig:
             position poorly) can never reach the true pose, where the magnetic term would
             reward it. Measured on hallway-elevator.mcap (10 independent seeds, laser+mag):
             1.5 -> 5/10 closed, 4 -> 3/6, 8 -> 9/10, 12 -> 10/10, 16 -> 10/10; laser alone at
-            12: 4/10 (its failures 5 and 10 m off: the furniture period).
+            12: 4/10 (its failures 5 and 10 m off: the furniture period). This is a factor on the
+            paper's per-step velocity noise; GMapping's odometry model (``motion_model``
+            ``"odometry"``) already grows with the distance driven, and on real logs that process a
+            scan every ~1 m (CARMEN's) 12 times it is 1.2 m and 2.4 rad (137 deg) of noise a scan, which
+            scatters any cloud: :data:`PARTICLE_DESIGN` takes 1 (BENCHMARKS.md, *Injected hijacks
+            on real logs*: 0/18 -> 13/18 relocalised with the uniform reset, 14/18 with the
+            global search).
         reloc_temperature_scale: Factor on the laser temperature while relocalising (default 4:
             6 beams per nat for the count model). Right after a hijack the particles sit far
             apart and, at the mapping temperature (~30 nats between a good and a poor match of
@@ -476,6 +482,8 @@ PARTICLE_DESIGN = {
     "linear_update": 0.5,
     "angular_update": 0.5,
     "reloc_scan_match": False,
+    "reloc_noise_scale": 1.0,
+    "reloc_global_search": True,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
@@ -484,9 +492,13 @@ resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odomet
 linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad); see the FilterConfig fields for
 why each matters on real logs. After a hijack (which GMapping does not handle) the relocalising cloud
 is scored by the likelihood field at its sampled poses without climbing (``reloc_scan_match``
-False, as AMCL's global localisation): on hallway-elevator's marked hijack, 10 seeds, laser + magnetic
-closed 10/10 (median 13 iterations) against laser alone's 7/10, at a tenth of the climbing version's
-CPU time (BENCHMARKS.md, issue 11 item 6)."""
+False, as AMCL's global localisation), at a tenth of the climbing version's CPU time; it is seeded by
+the global search at the reappearance (``reloc_global_search``) and moved by the odometry model's own
+noise (``reloc_noise_scale`` 1: 12 times GMapping's per-metre noise scattered every cloud on logs that
+scan every metre). Injected hijacks on three CARMEN logs, 2 seeds: 14/18 relocalised (0/18 before);
+hallway-elevator's marked hijack, 10 seeds: laser + magnetic 10/10 (median 9 iterations), laser alone
+10/10, every one only when the 150-iteration window ends (BENCHMARKS.md, issue 11 item 6 and
+*Injected hijacks on real logs*)."""
 
 SHARED_DESIGN = {f.name: f.default for f in dataclasses.fields(FilterConfig)
                  if f.name in PARTICLE_DESIGN}

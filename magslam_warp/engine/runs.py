@@ -54,7 +54,8 @@ class RunResult:
         spread: Weighted RMS particle distance from the estimate [m], shape (T,).
         relocalizing: True where the entry was processed without map updates, shape (T,).
         snapshots: Schedule entry of the hijack -> iteration -> particles (n, 3); iteration 0 is
-            the uniform reset, iteration k >= 1 the set after the k-th resampling.
+            the reset (uniform, or seeded by the global search: ``FilterConfig.reloc_global_search``), iteration
+            k >= 1 the set after the k-th resampling.
         occupancy: Final log-odds, shape (H, W), row = y index, or None without keep_maps.
         mag_map: Final mean planar magnitude per magnetic cell, NaN unknown, or None.
         grid: Occupancy grid geometry.
