@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import warp as wp
 
 from magslam_warp.engine import Engine, FilterConfig, RunSpec, run_batch
 from magslam_warp.engine.state import FilterState
@@ -285,3 +286,14 @@ def test_the_global_search_keeps_forks_equal_to_replays_and_runs_independent_of_
     assert a.shape == b.shape == (64, 3)
     np.testing.assert_array_equal(a[seeded:], b[seeded:])
     assert not np.array_equal(a[:seeded], b[:seeded])
+
+
+def test_bytes_per_run_covers_the_global_search(hijacked):
+    config = PARTICLE.replace(reloc_global_search=True, reloc_search_candidates=8)
+    specs = [RunSpec(seed=s, mode="laser+mag") for s in range(2)]
+    engine = Engine(hijacked, config, specs, device="cpu", snapshot_iterations=SNAPS)
+    assert engine.global_search is not None
+    searched = sum(a.capacity for a in vars(engine.global_search).values() if isinstance(a, wp.array)) / 2
+    extra = engine.bytes_per_run() - Engine(hijacked, PARTICLE, specs, device="cpu",
+                                            snapshot_iterations=SNAPS).bytes_per_run()
+    assert searched <= extra <= searched + 16

@@ -687,10 +687,11 @@ class Engine:
 
     def bytes_per_run(self) -> int:
         gap = self.gap_params
-        return search_bytes_per_run(self.grid, self.config) + bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
+        search = 0 if self.global_search is None else search_bytes_per_run(self.grid, self.config)
+        return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
                                  self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
-                                 self.match_table, self.ray_cast)
+                                 self.match_table, self.ray_cast) + search
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,
