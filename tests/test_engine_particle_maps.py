@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import warp as wp
 
 from magslam_warp.engine import Engine, FilterConfig, RunSpec, run_batch
 from magslam_warp.engine.state import FilterState
@@ -324,3 +325,35 @@ def test_the_loop_search_grid_and_its_bytes(plain):
     assert loop_search_for(plain, config.replace(loop_search=False)) is None
     assert bytes_per_run(plain, config) - bytes_per_run(plain, config.replace(loop_search=False)) \
         == 16 * (grid.yaw_slots * grid.row_slots - 1)
+
+
+@pytest.mark.parametrize("proposal", ["none", "scanmatch"])
+def test_the_global_search_keeps_forks_equal_to_replays_and_runs_independent_of_the_batch(plain, proposal):
+    config = PARTICLE.replace(proposal=proposal, reloc_global_search=True, reloc_search_candidates=8)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    target = RunSpec(seed=5, mode="laser+mag", hijack=flags)
+    got = run(plain, [RunSpec(seed=5, mode="laser+mag"), RunSpec(seed=5, mode="laser+mag", hijack=flags, fork_of=0,
+                                                                  fork_at=30),
+                      target, RunSpec(seed=6, mode="laser", hijack=flags)], config, keep_maps=True)
+    assert_same(got[1], got[2])
+    alone, = run(plain, [target], config, keep_maps=True)
+    assert_same(alone, got[2])
+    # the search moved the seeded part of the reset cloud; the uniform tenth is the reset's own draws
+    uniform, = run(plain, [target], config.replace(reloc_global_search=False))
+    seeded = 64 - int(np.floor(config.reloc_search_uniform * 64))
+    a, b = alone.snapshots[30][0], uniform.snapshots[30][0]
+    assert a.shape == b.shape == (64, 3)
+    np.testing.assert_array_equal(a[seeded:], b[seeded:])
+    assert not np.array_equal(a[:seeded], b[:seeded])
+
+
+def test_bytes_per_run_covers_the_global_search(hijacked):
+    config = PARTICLE.replace(reloc_global_search=True, reloc_search_candidates=8)
+    specs = [RunSpec(seed=s, mode="laser+mag") for s in range(2)]
+    engine = Engine(hijacked, config, specs, device="cpu", snapshot_iterations=SNAPS)
+    assert engine.global_search is not None
+    searched = sum(a.capacity for a in vars(engine.global_search).values() if isinstance(a, wp.array)) / 2
+    extra = engine.bytes_per_run() - Engine(hijacked, PARTICLE, specs, device="cpu",
+                                            snapshot_iterations=SNAPS).bytes_per_run()
+    assert searched <= extra <= searched + 16
