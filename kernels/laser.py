@@ -21,7 +21,11 @@ matches within ``reloc_tolerance`` instead of ``tolerance`` while relocalising: 
 lets particles that are near, but not on, the true pose score well and be resampled into it.
 
 Dropouts (NaN) are skipped. Only every ``beam_stride``-th beam is scored. Expected ranges come
-from :func:`magslam_warp.kernels.raycast.cast_ray` (unknown cells are free).
+from :func:`magslam_warp.kernels.raycast.cast_ray` (unknown cells are free). With the count model a
+cast stops one cell past ``measured + tolerance``: whatever it would hit further on is no match
+either (the expected range only grows along the ray), so the count is the full cast's, bit for
+bit, and the rays of particles that see through where the scan saw a wall (most of a relocalising
+cloud) are not walked to the end of the range.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.raycast import cast_ray
+from magslam_warp.kernels.tiles import slot_dim
 
 LASER_MODELS = {"count": 0, "beam": 1}
 """Laser model names and their kernel codes."""
@@ -96,7 +101,15 @@ def laser_score_kernel(
         if z >= range_max or z > max_range:
             z = max_range
         a = pose[2] + beam_angles[b]
-        expected = cast_ray(grid, base, width, height, gx, gy, wp.cos(a), wp.sin(a), max_cells) * cell_size
+        reach = max_cells
+        if model == 0:
+            # the count asks only whether the cast lands within tol of z: a cast that passes
+            # z + tol (one cell of margin) without a hit cannot match, and casting on to the
+            # wall only makes it longer (the expected range grows with it), so the cast stops there
+            stop = (z + tol) * inv + 1.0
+            if stop < max_cells and wp.min(stop * cell_size, max_range) - z >= tol:
+                reach = stop
+        expected = cast_ray(grid, base, width, height, gx, gy, wp.cos(a), wp.sin(a), reach) * cell_size
         expected = wp.min(expected, max_range)
         if model == 0:
             if wp.abs(expected - z) < tol:
@@ -116,7 +129,8 @@ def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, be
                        logw, *, reloc_temperature_scale: float, reloc_tolerance: float,
                        geometry: GridGeometry, beam_stride: int, max_range: float,
                        range_max: float, model: int, tolerance: float, temperature: float, sigma_hit: float, lambda_short: float, z_hit: float, z_short: float,
-                       z_max: float, z_rand: float, maps_per_run: int = 1, device) -> None:
+                       z_max: float, z_rand: float, maps_per_run: int = 1, slots: int | None = None,
+                       device) -> None:
     """Score every active particle of every scoring run against the scan of the current entry.
 
     Args:
@@ -138,8 +152,9 @@ def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, be
         max_range: Cast maximum range R [m]; range_max: the sensor's no-return threshold [m].
         model: A code of :data:`LASER_MODELS`.
         maps_per_run: Maps per run (1: the paper's shared map; the particle count: one per particle).
+        slots: Launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`).
     """
-    wp.launch(laser_score_kernel, dim=particles.shape, device=device,
+    wp.launch(laser_score_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[particles, n_active, scoring, grid, map_index, int(maps_per_run), geometry, ranges, beam_angles, schedule, entry, relocalizing,
                       float(reloc_temperature_scale), float(reloc_tolerance), int(beam_stride),
                       float(max_range), float(range_max), int(model), float(tolerance), float(temperature),

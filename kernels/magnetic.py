@@ -30,6 +30,7 @@ from __future__ import annotations
 import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
+from magslam_warp.kernels.tiles import slot_dim
 
 
 @wp.func
@@ -227,7 +228,7 @@ def launch_mag_fill(mag_sum, mag_count, mag_fill, *, fill_radius_cells: float, d
 def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, logw, *,
                           geometry: GridGeometry, sigma: float, unknown_score: float = -0.5, map_index=None,
                           maps_per_run: int = 1, relocalizing=None, reloc_temperature_scale: float = 1.0,
-                          device) -> None:
+                          slots: int | None = None, device) -> None:
     """Gaussian log-likelihood of the current reading at each particle; ``unknown_score`` where the map
     value is unknown; 0 without a reading and for slots that are not scored.
 
@@ -235,12 +236,13 @@ def launch_mag_likelihood(particles, n_active, scoring, schedule, entry, mag_pla
     ``mag_fill``; ``map_index`` None: every particle uses its run's only map. Where
     ``relocalizing[r]`` > 0 (runs,), both scores are divided by ``reloc_temperature_scale``, as the
     laser's are while relocalising (:mod:`magslam_warp.kernels.laser`); ``relocalizing`` None: no run.
+    ``slots``: launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`).
     """
     if map_index is None:
         map_index = wp.zeros(particles.shape, dtype=wp.int32, device=device)
     if relocalizing is None:
         relocalizing = wp.zeros(particles.shape[0], dtype=wp.int32, device=device)
-    wp.launch(mag_likelihood_kernel, dim=particles.shape, device=device,
+    wp.launch(mag_likelihood_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[particles, n_active, scoring, schedule, entry, mag_planar, mag_fill, map_index,
                       int(maps_per_run), geometry, float(sigma), float(unknown_score), relocalizing,
                       float(reloc_temperature_scale), logw])

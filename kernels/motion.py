@@ -20,6 +20,7 @@ from __future__ import annotations
 import warp as wp
 
 from magslam_warp.kernels.rng import PURPOSE_MOTION, stream
+from magslam_warp.kernels.tiles import slot_dim
 
 MOTION_MODELS = {"velocity": 0, "odometry": 1}
 """Motion model names and their kernel codes."""
@@ -121,7 +122,8 @@ def motion_kernel(
 def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, entry, control, compass,
                   compass_offset, *, speed_error: float, speed_error_ratio: float, turn_rate_error: float,
                   turn_rate_error_ratio: float, reloc_noise_scale: float, compass_error: float, model: int = 0,
-                  srr: float = 0.1, srt: float = 0.2, str_: float = 0.1, stt: float = 0.2, device) -> None:
+                  srr: float = 0.1, srt: float = 0.2, str_: float = 0.1, stt: float = 0.2, slots: int | None = None,
+                  device) -> None:
     """Move every active particle of every moving run by the control of the current entry.
 
     Args:
@@ -138,8 +140,9 @@ def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, en
         compass_error: Allowed yaw deviation from the compass [rad]; 0 disables the constraint.
         model: A code of :data:`MOTION_MODELS` (0 velocity, 1 odometry).
         srr, srt, str_, stt: Odometry model error coefficients (GMapping's srr, srt, str, stt).
+        slots: Launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`).
     """
-    wp.launch(motion_kernel, dim=particles.shape, device=device,
+    wp.launch(motion_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[particles, n_active, moving, relocalizing, seeds, schedule, entry, control, compass,
                       compass_offset, float(speed_error), float(speed_error_ratio), float(turn_rate_error),
                       float(turn_rate_error_ratio), float(reloc_noise_scale), float(compass_error), int(model),
@@ -153,7 +156,15 @@ def shift_along_heading_kernel(poses: wp.array(dtype=wp.vec3), distance: float, 
     out[i] = wp.vec3(p[0] + distance * wp.cos(p[2]), p[1] + distance * wp.sin(p[2]), p[2])
 
 
-def launch_shift_along_heading(poses, out, *, distance: float, device) -> None:
+@wp.kernel(enable_backward=False)
+def shift_rows_along_heading_kernel(poses: wp.array2d(dtype=wp.vec3), distance: float,
+                                    out: wp.array2d(dtype=wp.vec3)):
+    run, p = wp.tid()
+    q = poses[run, p]
+    out[run, p] = wp.vec3(q[0] + distance * wp.cos(q[2]), q[1] + distance * wp.sin(q[2]), q[2])
+
+
+def launch_shift_along_heading(poses, out, *, distance: float, slots: int | None = None, device) -> None:
     """``out = poses`` moved ``distance`` [m] along their own heading (robot centre <-> laser).
 
     Args:
@@ -161,7 +172,13 @@ def launch_shift_along_heading(poses, out, *, distance: float, device) -> None:
             be ``poses`` itself.
         distance: How far ahead [m] (the laser offset to go from the robot to the laser; its
             negative to come back).
+        slots: With (runs, particles) poses, move the first ``slots`` of each run only
+            (:func:`~magslam_warp.kernels.tiles.slot_dim`); the same arithmetic.
     """
+    if slots is not None and poses.ndim == 2:
+        wp.launch(shift_rows_along_heading_kernel, dim=slot_dim(poses.shape, slots), device=device,
+                  inputs=[poses, float(distance), out])
+        return
     flat_in = poses.flatten() if poses.ndim > 1 else poses
     flat_out = out.flatten() if out.ndim > 1 else out
     wp.launch(shift_along_heading_kernel, dim=flat_in.shape[0], device=device,

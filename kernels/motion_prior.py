@@ -42,6 +42,7 @@ from __future__ import annotations
 import warp as wp
 
 from magslam_warp.kernels.motion import integrate_arc, wrap_angle
+from magslam_warp.kernels.tiles import slot_dim
 
 MOTION_BOUND_AXES = {"pose": 0, "heading": 1}
 """What the bound constrains (``FilterConfig.match_motion_bound_axes``) and the kernel codes."""
@@ -224,7 +225,9 @@ def launch_prior_accumulate(entry, moving, reloc_left, search, schedule, control
                       float(reloc_noise_scale), float(srr), float(srt), float(str_), float(stt), delta, cov, on])
 
 
-def launch_prior_anchor(process, particles, n_active, anchor, delta, cov, *, device) -> None:
-    """After a processed scan (resampled): each particle's pose becomes its anchor; delta and cov restart."""
-    wp.launch(prior_anchor_kernel, dim=particles.shape, device=device,
+def launch_prior_anchor(process, particles, n_active, anchor, delta, cov, *, slots: int | None = None,
+                        device) -> None:
+    """After a processed scan (resampled): each particle's pose becomes its anchor; delta and cov restart.
+    ``slots``: launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`)."""
+    wp.launch(prior_anchor_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[process, particles, n_active, anchor, delta, cov])

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from magslam_warp.kernels.tiles import slot_dim
+
 COPY_LANES = 256
 """Threads per map copy on a GPU, each copying every COPY_LANES-th cell (coalesced); on the CPU one
 thread copies a map, row after row of the box (no index division per cell, and no idle threads:
@@ -330,10 +332,11 @@ def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, ma
 
 
 def launch_map_poses(particles, n_active, map_index, mapping, map_pose, row_mapping, *, maps_per_run: int,
-                     device) -> None:
-    """Pose and mapping flag of every map row: each mapping particle's pose goes to the map it owns."""
+                     slots: int | None = None, device) -> None:
+    """Pose and mapping flag of every map row: each mapping particle's pose goes to the map it owns.
+    ``slots``: launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`)."""
     wp.launch(clear_map_poses_kernel, dim=row_mapping.shape[0], device=device, inputs=[row_mapping])
-    wp.launch(scatter_map_poses_kernel, dim=particles.shape, device=device,
+    wp.launch(scatter_map_poses_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[particles, n_active, map_index, mapping, int(maps_per_run), map_pose, row_mapping])
 
 

@@ -25,7 +25,7 @@ import warp as wp
 
 from magslam_warp.errors import MagslamError
 from magslam_warp.kernels.rng import PURPOSE_RESAMPLE, stream
-from magslam_warp.kernels.tiles import TILE, TILE_BLOCK
+from magslam_warp.kernels.tiles import TILE, TILE_BLOCK, slot_dim
 
 RESAMPLERS = {"systematic": 0, "stratified": 1, "multinomial": 2}
 """Resampling scheme names and their kernel codes."""
@@ -125,19 +125,24 @@ def launch_prefix_sum(w, n_active, resampling, cdf, *, device) -> None:
 
 
 def launch_sample(particles, cdf, n_active, n_out, resampling, seeds, entry, parents, out, *, scheme: int,
-                  device) -> None:
+                  slots: int | None = None, device) -> None:
     """Draw ``n_out`` particles from the ``n_active`` ones of each resampling run into ``out``.
 
     Args:
         scheme: A code of :data:`RESAMPLERS` (see :func:`resampler_code`).
         parents: Output parent index per slot, shape (runs, particles).
+        slots: Launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`).
     """
-    wp.launch(sample_kernel, dim=particles.shape, device=device,
+    wp.launch(sample_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[particles, cdf, n_active, n_out, resampling, seeds, entry, int(scheme), parents, out])
 
 
 def launch_commit(resampled, logw, log_max, w_sum, n_out, active, resampling, particles, carry, n_active, *,
-                  device) -> None:
-    """Adopt the resampled set (carry 0) or keep the normalised log-weights as carry; set n_active."""
-    wp.launch(commit_kernel, dim=particles.shape, device=device,
+                  slots: int | None = None, device) -> None:
+    """Adopt the resampled set (carry 0) or keep the normalised log-weights as carry; set n_active.
+
+    ``slots``: launch over the first ``slots`` particle slots only
+    (:func:`~magslam_warp.kernels.tiles.slot_dim`): the carry past them keeps its 0.
+    """
+    wp.launch(commit_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[resampled, logw, log_max, w_sum, n_out, active, resampling, particles, carry, n_active])

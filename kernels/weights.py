@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from magslam_warp.kernels.tiles import TILE, TILE_BLOCK
+from magslam_warp.kernels.tiles import TILE, TILE_BLOCK, slot_dim
 
 
 @wp.kernel(enable_backward=False)
@@ -80,7 +80,8 @@ def tempered_kernel(loglik: wp.array2d(dtype=wp.float32), scoring: wp.array(dtyp
 
 
 def launch_tempered(loglik, scoring, n_active, relocalizing, logw, *, temperature: float,
-                    reloc_temperature_scale: float, prior_distance=None, device) -> None:
+                    reloc_temperature_scale: float, prior_distance=None, slots: int | None = None,
+                    device) -> None:
     """``logw = loglik / temperature`` (x ``reloc_temperature_scale`` while relocalising) for scored
     slots, 0 elsewhere; shapes (runs, particles).
 
@@ -88,19 +89,22 @@ def launch_tempered(loglik, scoring, n_active, relocalizing, logw, *, temperatur
     predictions, (runs, particles)), minus half of it: the motion model's log-density at the
     matched pose, the factor ``p(x* | x', u)`` of the improved proposal's weight
     ``eta ~ p(z | m, x*) p(x* | x', u)`` (Grisetti et al. 2007; its normaliser is the same for
-    every particle of a run and cancels).
+    every particle of a run and cancels). ``slots``: launch over the first ``slots`` particle
+    slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`).
     """
     weight = 0.0 if prior_distance is None else 0.5
     if prior_distance is None:
         prior_distance = loglik
-    wp.launch(tempered_kernel, dim=logw.shape, device=device,
+    wp.launch(tempered_kernel, dim=slot_dim(logw.shape, slots), device=device,
               inputs=[loglik, scoring, n_active, relocalizing, float(temperature), float(reloc_temperature_scale),
                       prior_distance, float(weight), logw])
 
 
-def launch_combine(logw_laser, logw_mag, carry, n_active, active, logw, *, device) -> None:
-    """``logw = laser + mag + carry`` for active slots, ``-inf`` elsewhere; shapes (runs, particles)."""
-    wp.launch(combine_kernel, dim=logw.shape, device=device,
+def launch_combine(logw_laser, logw_mag, carry, n_active, active, logw, *, slots: int | None = None,
+                   device) -> None:
+    """``logw = laser + mag + carry`` for active slots, ``-inf`` elsewhere; shapes (runs, particles);
+    ``slots``: launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`)."""
+    wp.launch(combine_kernel, dim=slot_dim(logw.shape, slots), device=device,
               inputs=[logw_laser, logw_mag, carry, n_active, active, logw])
 
 

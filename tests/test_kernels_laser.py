@@ -175,3 +175,37 @@ def test_a_map_rotated_with_the_robot_gives_the_same_scores():
         else:
             assert np.mean(d < 1e-3) >= 0.97
         assert np.ptp(got[0]) > 1
+
+
+def test_count_with_the_cast_stopped_past_the_reading_equals_the_full_cast_bit_for_bit():
+    """The count model stops each cast one cell past ``measured + tolerance``: on a cloud spread over
+    the whole grid (a relocalising cloud, whose rays mostly pass where the scan saw a wall) the
+    counts equal those of full casts to the maximum range (``launch_cast_rays``, the same
+    :func:`cast_ray`), with the kernel's float32 decision ``|min(cast, R) - z| < tolerance``
+    redone in NumPy; for scans of the whole range of readings, no-returns included."""
+    from magslam_warp.kernels.raycast import launch_cast_rays
+    grids, angles, _, _ = world(6)
+    rng = np.random.default_rng(6)
+    n = 64
+    particles = np.stack([np.column_stack([rng.uniform(ORIGIN[0], ORIGIN[0] + W * CELL, n),
+                                           rng.uniform(ORIGIN[1], ORIGIN[1] + H * CELL, n),
+                                           rng.uniform(-np.pi, np.pi, n)]) for _ in range(2)]).astype(np.float32)
+    scan = rng.uniform(0.05, MAX_RANGE + 0.3, BEAMS).astype(np.float32)
+    scan[[2, 9]] = RANGE_MAX + 0.5         # no returns: counted as R, never stopped early
+    tol = np.float32(0.15)
+    got = score(grids, angles, scan, particles, model="count", temperature=1.0, tolerance=float(tol))
+    z = np.where(scan >= RANGE_MAX, np.float32(MAX_RANGE), np.minimum(scan, np.float32(MAX_RANGE)))
+    stopped = 0
+    for run in range(2):
+        yaw = particles[run, :, 2:3] + angles[None, :]                     # float32, as the kernel adds them
+        queries = np.stack([np.repeat(particles[run, :, 0], BEAMS), np.repeat(particles[run, :, 1], BEAMS),
+                            yaw.ravel()], 1).astype(np.float32)
+        out = wp.zeros(len(queries), dtype=wp.float32, device="cpu")
+        launch_cast_rays(wp.array(grids[run].ravel().astype(np.uint8), dtype=wp.uint8, device="cpu"),
+                         wp.array(queries, dtype=wp.vec3, device="cpu"), out, width=W, height=H,
+                         origin_x=ORIGIN[0], origin_y=ORIGIN[1], cell_size=CELL, max_range=MAX_RANGE, device="cpu")
+        expected = np.minimum(out.numpy().reshape(n, BEAMS), np.float32(MAX_RANGE))
+        want = (np.abs(expected - z[None, :]) < tol).sum(axis=1)
+        np.testing.assert_array_equal(got[run], want)
+        stopped += int(np.sum(expected > z[None, :] + tol + np.float32(CELL)))
+    assert stopped > 0.1 * 2 * n * BEAMS            # casts that end early: the case under test

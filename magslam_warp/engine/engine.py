@@ -246,7 +246,9 @@ class Engine:
         # order on the same arrays: the results are bit-identical to the uncaptured step.
         self._graphs = None
         if config.graph:
-            self._graphs = (self._capture(self._prologue), self._capture(lambda t: self._main(t, True)),
+            self._graphs = (self._capture(lambda t: self._prologue(t, True)),
+                            self._capture(lambda t: self._prologue(t, False)),
+                            self._capture(lambda t: self._main(t, True)),
                             self._capture(lambda t: self._main(t, False)))
 
     # --- set-up --------------------------------------------------------------------------
@@ -353,20 +355,25 @@ class Engine:
             return contextlib.nullcontext()
         return _Timed(timings, name, self.device)
 
-    def _prologue(self, timings) -> None:
+    def _prologue(self, timings, reset: bool = True) -> None:
+        """Flags, hijack resets and the process gate of the entry; without ``reset`` (an entry at
+        which no run is reset, :meth:`_plan_match_width`) the reset, which would do nothing, is
+        not launched."""
         s, st, c, g, d = self.state, self.static, self.config, self.grid, self.device
         with self._stage(timings, "begin"):
             launch_begin_entry(s.entry, st.length, st.start, st.hijack, st.mode, s.active, s.reset, s.moving,
                                s.laser_on, s.mag_on, device=d)
         with self._stage(timings, "hijack"):
-            if self.per_particle:
+            if self.per_particle and reset:
                 launch_best_map(s.best, s.map_index, s.map_slot, device=d)
-            launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
-                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left,
-                                geometry=g.geometry(), free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
-                                yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
-                                particle_count=c.particle_count, reloc_iterations=c.reloc_iterations,
-                                map_slot=s.map_slot, map_index=s.map_index, maps_per_run=self.maps_per_run, device=d)
+            if reset:
+                launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
+                                    st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left,
+                                    geometry=g.geometry(), free_threshold=c.hijack_free_threshold,
+                                    tries=HIJACK_FREE_TRIES, yaw_half_width=c.compass_error,
+                                    hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
+                                    reloc_iterations=c.reloc_iterations, map_slot=s.map_slot, map_index=s.map_index,
+                                    maps_per_run=self.maps_per_run, device=d)
             launch_process_gate(s.entry, s.active, s.reset, s.reloc_left, st.schedule, self.data.control, s.travel,
                                 s.laser_on, s.mag_on, s.process, self.data.unobserved, s.search,
                                 linear_update=c.linear_update, angular_update=c.angular_update,
@@ -374,33 +381,46 @@ class Engine:
                                 gap_angular=c.match_angular_step if self.gap_params is not None else 0.0, device=d)
 
     def _plan_match_width(self) -> None:
-        """The entries at which some run may hold more than ``particle_count`` particles.
+        """The entries at which some run may hold more than ``particle_count`` particles, and those
+        at which some run is reset.
 
         A run holds the hijack count from its reset until its relocalisation ends, at most
         ``reloc_iterations`` processed entries later (every relocalising entry is processed); a fork
         inherits its parent's (and its parent's window covers it), a start on saved maps relocalises
-        from entry 0. Elsewhere every run holds at most ``particle_count`` particles, and the scan
-        matcher is launched over those slots only (on the CPU its ~3000 idle slots a run cost as
-        much as a climb every few entries); both launches do the same for every active particle.
+        from entry 0. Elsewhere every run holds at most ``particle_count`` particles, and every
+        per-particle launch of the main step (motion, scan matcher, laser and magnetic scores,
+        weights, resampling, map poses) runs over those slots only (``match_slots``, padded to the
+        tile: the tiled reductions read up to it): on the CPU the ~3000 idle slots a run cost as
+        much as the work, on a GPU they are 12x the threads. Every such kernel does nothing past a
+        run's active count or writes a constant that no launch reads before a wide entry writes it
+        again, so both launches give the same results. A reset happens where a run's hijack flag is
+        set inside its schedule (``begin_entry``); at every other entry the reset kernel, which
+        would do nothing, is left out of the step.
         """
         self.match_slots = min(self.slots, padded(self.config.particle_count))
         wide: set[int] = set()
+        resets: set[int] = set()
         k = int(self.config.reloc_iterations)
         starts = [0] if self.fixed_maps is not None else []
         for run in self.runs:
-            for h in [int(e) for e in np.flatnonzero(run.hijack) if e > 0] + starts:
+            hijacks = [int(e) for e in np.flatnonzero(run.hijack) if e > 0]
+            for h in hijacks + starts:
                 wide.update(range(h, h + k + 1))
+            start = run.spec.fork_at if run.spec.fork_of is not None else 0
+            resets.update(h for h in hijacks if start <= h < run.schedule.size)
         self.wide_entries = frozenset(wide)
+        self.reset_entries = frozenset(resets)
 
     def _main(self, timings, wide: bool = True) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        slots = None if wide else self.match_slots
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
                           rd.control, rd.compass, st.compass_offset, speed_error=c.speed_error,
                           speed_error_ratio=c.speed_error_ratio, turn_rate_error=c.turn_rate_error,
                           turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
-                          str_=c.odom_str, stt=c.odom_stt, device=d)
+                          str_=c.odom_str, stt=c.odom_stt, slots=slots, device=d)
         if self.motion_bound:
             with self._stage(timings, "motion_prior"):
                 launch_prior_accumulate(s.entry, s.moving, s.reloc_left, s.search, st.schedule, rd.control,
@@ -413,7 +433,7 @@ class Engine:
         m = self.maps_per_run
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
-            launch_shift_along_heading(s.particles, s.particles, distance=offset, device=d)
+            launch_shift_along_heading(s.particles, s.particles, distance=offset, slots=slots, device=d)
         if self.gap_params is not None:
             with self._stage(timings, "gapsearch"):
                 launch_gap_search(s.search, s.n_active, s.carry, s.particles, s.map_index,
@@ -429,20 +449,20 @@ class Engine:
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
                                   reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
                                   table=s.match_table if self.match_table else None,
-                                  slots=None if wide else self.match_slots,
+                                  slots=slots,
                                   prior=(s.prior_on, s.prior_anchor, s.prior_delta, s.prior_cov),
                                   prior_distance=s.prior_distance)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
                                 prior_distance=s.prior_distance if self.motion_weight else None,
-                                reloc_temperature_scale=c.reloc_temperature_scale, device=d)
+                                reloc_temperature_scale=c.reloc_temperature_scale, slots=slots, device=d)
         else:
-            self._laser_score(timings)
+            self._laser_score(timings, slots)
         if offset != 0.0:
-            launch_shift_along_heading(s.particles, s.particles, distance=-offset, device=d)
-        self._main_rest(timings)
+            launch_shift_along_heading(s.particles, s.particles, distance=-offset, slots=slots, device=d)
+        self._main_rest(timings, slots)
 
-    def _laser_score(self, timings) -> None:
+    def _laser_score(self, timings, slots: int | None = None) -> None:
         s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
         geo = self.geometry
         m = self.maps_per_run
@@ -455,9 +475,9 @@ class Engine:
                                temperature=c.laser_temperature if self.laser_model == 0 else c.beam_temperature,
                                sigma_hit=c.beam_sigma, lambda_short=c.beam_lambda_short, z_hit=c.beam_z_hit,
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, maps_per_run=m,
-                               device=d)
+                               slots=slots, device=d)
 
-    def _main_rest(self, timings) -> None:
+    def _main_rest(self, timings, slots: int | None = None) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
         geo, mag_geo = self.geometry, self.mag_geometry
         m = self.maps_per_run
@@ -465,9 +485,9 @@ class Engine:
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
                                   s.logw_mag, geometry=mag_geo, sigma=c.mag_sigma, unknown_score=c.mag_unknown_score,
                                   map_index=s.map_index, maps_per_run=m, relocalizing=s.reloc_left,
-                                  reloc_temperature_scale=c.reloc_mag_temperature_scale, device=d)
+                                  reloc_temperature_scale=c.reloc_mag_temperature_scale, slots=slots, device=d)
         with self._stage(timings, "weights"):
-            launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
+            launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, slots=slots, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
             if self.per_particle:
                 launch_select_best(s.logw, s.n_active, s.active, s.best, device=d)
@@ -484,7 +504,7 @@ class Engine:
         with self._stage(timings, "resample"):
             launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
             launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,
-                          s.resampled, scheme=self.scheme, device=d)
+                          s.resampled, scheme=self.scheme, slots=slots, device=d)
             if self.per_particle:
                 launch_record_parents(s.entry, s.active, s.resampling, s.n_active, s.n_out, s.parents, s.hist_parent,
                                       maps_per_run=m, device=d)
@@ -495,17 +515,17 @@ class Engine:
                                  maps_per_run=m, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
                                  mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
-                          s.carry, s.n_active, device=d)
+                          s.carry, s.n_active, slots=slots, device=d)
             if self.motion_bound:
                 launch_prior_anchor(s.process, s.particles, s.n_active, s.prior_anchor, s.prior_delta, s.prior_cov,
-                                    device=d)
+                                    slots=slots, device=d)
         if self.fixed_maps is not None:          # localization: the maps stay as loaded
             self._record(timings)
             return
         map_pose, map_on = s.estimate, s.mapping
         if self.per_particle:
             launch_map_poses(s.particles, s.n_active, s.map_index, s.mapping, s.map_pose, s.row_mapping,
-                             maps_per_run=m, device=d)
+                             maps_per_run=m, slots=slots, device=d)
             map_pose, map_on = s.map_pose, s.row_mapping
         offset = self.recording.laser_offset
         if offset != 0.0:   # scans are written from the laser's position
@@ -546,15 +566,16 @@ class Engine:
         for parent, child in self.forks_at.get(e, ()):
             with self._stage(timings, "fork"):
                 self._copy_slot(parent, child)
+        reset = e in self.reset_entries
         if self._graphs is not None and timings is None:
-            wp.capture_launch(self._graphs[0])
+            wp.capture_launch(self._graphs[0 if reset else 1])
         else:
-            self._prologue(timings)
+            self._prologue(timings, reset)
         self._take_snapshots(e, 0, timings)
         self._build_tables(e, timings)
         wide = e in self.wide_entries
         if self._graphs is not None and timings is None:
-            wp.capture_launch(self._graphs[1 if wide else 2])
+            wp.capture_launch(self._graphs[2 if wide else 3])
         else:
             self._main(timings, wide)
         self._take_snapshots(e, 1, timings)
