@@ -44,7 +44,7 @@ DEFAULT_DATASETS = Path(__file__).resolve().parents[1] / "datasets"
 
 
 def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out: str, captured: bool,
-            report: bool, split: bool = False) -> dict:
+            report: bool, split: bool = False, device: str = "cpu") -> dict:
     """Run the sweep in this process and return the seconds per part (see the module docstring)."""
     from magslam_warp.engine import engine as engine_mod
     from magslam_warp.engine.config import design_config
@@ -101,7 +101,7 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     tasks_mod.evaluate_task = timed("evaluate", original["evaluate"])
     try:
         flt = design_config(map_design, None)
-        config = SweepConfig(seeds=tuple(range(seeds)), device="cpu", out_dir=Path(out), filter=flt)
+        config = SweepConfig(seeds=tuple(range(seeds)), device=device, out_dir=Path(out), filter=flt)
         t0 = time.perf_counter()
         c0 = time.process_time()
         result = run_sweep(config, [datasets], executor=Sized(overlap=False))
@@ -144,6 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, default=4)
     p.add_argument("--map", dest="map_design", default=None)
     p.add_argument("--workers", type=int, default=2, help="size the batches as the CLI's --workers would")
+    p.add_argument("--device", default="cpu", help="Warp device of the engine (cuda:0: every stage synchronised)")
     p.add_argument("--out", default="/tmp/profile-sweep")
     p.add_argument("--captured", action="store_true", help="captured steps (no per-stage split)")
     p.add_argument("--no-report", action="store_true")
@@ -155,7 +156,8 @@ def main(argv: list[str] | None = None) -> None:
     prof = cProfile.Profile() if a.cprofile else None
     if prof:
         prof.enable()
-    res = profile(a.datasets, a.seeds, a.map_design, a.workers, a.out, a.captured, not a.no_report, a.split)
+    res = profile(a.datasets, a.seeds, a.map_design, a.workers, a.out, a.captured, not a.no_report, a.split,
+                  a.device)
     if prof:
         prof.disable()
         prof.dump_stats(a.cprofile)

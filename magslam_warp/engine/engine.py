@@ -700,19 +700,20 @@ def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.
         particle of the last entry before the relocalisation.
     """
     out = estimates.astype(np.float64).copy()
-    runs = estimates.shape[0]
-    for r in range(runs):
-        j = -1
-        for e in range(int(lengths[r]) - 1, -1, -1):
-            b = int(best_log[r, e])
-            if b < 0:
-                j = -1
-                continue
-            if j < 0:
-                j = b
-            out[r, e] = hist_pose[r, e, j]
-            if e > 0:
-                j = int(hist_parent[r, e - 1, j]) if best_log[r, e - 1] >= 0 else -1
+    lengths = np.asarray(lengths, np.int64)
+    runs = np.arange(estimates.shape[0])
+    j = np.full(runs.size, -1, np.int64)        # the followed particle per run (-1: none)
+    # one pass over the entries, every run at once (each run's chase is sequential in e)
+    for e in range(int(lengths.max(initial=0)) - 1, -1, -1):
+        b = best_log[:, e].astype(np.int64)
+        live = e < lengths
+        j[live & (b < 0)] = -1
+        on = live & (b >= 0)
+        j = np.where(on & (j < 0), b, j)
+        r = runs[on]
+        out[r, e] = hist_pose[r, e, j[r]]
+        if e > 0:
+            j[r] = np.where(best_log[r, e - 1] >= 0, hist_parent[r, e - 1, j[r]], -1)
     return out
 
 
