@@ -23,6 +23,9 @@
 #   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
 #             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
 #   report    bench_report.py: `magslam-warp report` of the sweep part's store in a fresh process, 3 times (after sweep)
+#   gprofile  profile_sweep.py on cuda:0: where the time of a sweep goes, per engine stage (every stage synchronised,
+#             steps uncaptured), engine set-up, copy-back, evaluation and the rest; the paper design at GPROFILE_SEEDS
+#             (100) seeds and the particle design at GPROFILE_PSEEDS (10), one process each, no report; JSON in $OUT
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -164,6 +167,14 @@ for part in "$@"; do
       # the pooled table of every store, also of a study stopped at its limit (a store's finished runs count)
       python3 $R/benchmarks/study_table.py $(ls -d /tmp/study/*/ | grep -v recordings) > $OUT/study-table.md 2>> $OUT/study.log
       tail -40 $OUT/study-table.md
+      ;;
+    gprofile)   # where a GPU sweep's time goes (issue 15): stages, set-up, copy-back, evaluation, host rest
+      timeout ${GPROFILE_TIMEOUT:-240} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds ${GPROFILE_SEEDS:-100} \
+        --map shared --workers 1 --device cuda:0 --no-report --out /tmp/gprof-shared --json $OUT/gprofile-shared.json \
+        2>&1 | tail -30 | tee -a $OUT/gprofile.log
+      timeout ${GPROFILE_PTIMEOUT:-300} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds ${GPROFILE_PSEEDS:-10} \
+        --map particle --workers 1 --device cuda:0 --no-report --out /tmp/gprof-particle \
+        --json $OUT/gprofile-particle.json 2>&1 | tail -30 | tee -a $OUT/gprofile.log
       ;;
     *) echo "unknown part $part" ;;
   esac

@@ -21,6 +21,12 @@ climbed and runs stepped (the idle slots). With ``--cprofile FILE`` the whole sw
 cProfile (its overhead inflates the Python-heavy parts) and the top functions by cumulative time are
 printed.
 
+With ``--device cuda:0`` the same on a GPU (``benchmarks/gpu_run.sh gprofile``): each stage's time is
+then its kernels' device time plus the launch latency of an uncaptured step (the captured sweep pays
+neither the syncs nor the launches), and chunks run one at a time (no waves). Every engine chunk is
+listed with its runs, entries, relocalisation-wide entries and milliseconds a step. A SIGTERM (the
+``timeout`` of gpu_run.sh) ends the sweep and prints the parts measured so far.
+
 Run as ``python benchmarks/profile_sweep.py datasets --seeds 4 --map particle --workers 2 --split``
 (BENCHMARKS.md, *The per-particle-map design on the CPU*).
 """
@@ -33,6 +39,7 @@ import json
 import os
 import pstats
 import resource
+import signal
 import sys
 import time
 from collections import defaultdict
@@ -43,9 +50,18 @@ import numpy as np
 DEFAULT_DATASETS = Path(__file__).resolve().parents[1] / "datasets"
 
 
+class Stopped(Exception):
+    """Raised by SIGTERM (``timeout``): the profile reports the parts measured until then."""
+
+
+def _stop(signum, frame):
+    raise Stopped()
+
+
 def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out: str, captured: bool,
             report: bool, split: bool = False, device: str = "cpu") -> dict:
     """Run the sweep in this process and return the seconds per part (see the module docstring)."""
+    from magslam_warp.engine import batch as batch_mod
     from magslam_warp.engine import engine as engine_mod
     from magslam_warp.engine.config import design_config
     from magslam_warp.sweep import SweepConfig, run_sweep
@@ -54,12 +70,17 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     from magslam_warp.warp_setup import quiet_warp
 
     quiet_warp()
+    from warp import synchronize_device as wp_sync
+
     parts: dict[str, float] = defaultdict(float)
+    stages: dict[str, float] = {}
+    chunks: list[dict] = []
     samples: list[tuple[float, float, float, float]] = []
     counts: dict[str, int] = defaultdict(int)
+    stopped = False
     Engine = engine_mod.Engine
     original = {"init": Engine.__init__, "run": Engine.run, "results": Engine.results,
-                "evaluate": tasks_mod.evaluate_task}
+                "evaluate": tasks_mod.evaluate_task, "waves": batch_mod.plan_waves}
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
@@ -72,12 +93,22 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
         return wrapper
 
     def run(self, progress=None):
-        timings: dict[str, float] = {}
+        timings = stages        # every engine's stages add up here as they run (a stopped profile keeps them)
         t0 = time.perf_counter()
+        chunk = {"recording": f"{self.recording.step_count} steps, grid {self.grid.width}x{self.grid.height}",
+                 "runs": self.run_count,
+                 "entries": self.entries, "wide_entries": len(getattr(self, "wide_entries", ())), "done": 0, "steps_s": 0.0}
+        chunks.append(chunk)
         while self.entry_index < self.entries:
             before = timings.get("scanmatch", 0.0)
             n_before = self.state.n_active.numpy().copy() if split else None
+            t1 = time.perf_counter()
             self.step(None if captured else timings)
+            dt = time.perf_counter() - t1
+            parts["engine:steps"] += dt
+            chunk["steps_s"] += dt
+            chunk["done"] += 1
+            counts["engine:steps"] += 1
             if split:
                 s = self.state
                 on = s.laser_on.numpy() != 0
@@ -85,10 +116,10 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
                 n = np.maximum(n_before, s.n_active.numpy())
                 samples.append((timings.get("scanmatch", 0.0) - before, float(n[on & reloc].sum()),
                                 float(n_before[on & ~reloc].sum()), float(self.run_count)))
-        parts["engine:steps"] += time.perf_counter() - t0
-        counts["engine:steps"] += self.entries
-        for k, v in timings.items():
-            parts["engine:" + k] += v
+        if captured:
+            wp_sync(self.device)
+            parts["engine:steps"] += time.perf_counter() - t0 - chunk["steps_s"]
+            chunk["steps_s"] = time.perf_counter() - t0
         return self.results()
 
     class Sized(LocalExecutor):
@@ -96,6 +127,9 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
             return {**super().describe(config), "workers": workers}
 
     Engine.__init__ = timed("engine:setup", original["init"])
+    # one chunk at a time (the stage timer synchronises the device around every stage anyway)
+    batch_mod.plan_waves = lambda chunks, per_run, max_bytes, concurrent: original["waves"](chunks, per_run,
+                                                                                         max_bytes, False)
     Engine.run = run
     Engine.results = timed("engine:results", original["results"])
     tasks_mod.evaluate_task = timed("evaluate", original["evaluate"])
@@ -104,9 +138,13 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
         config = SweepConfig(seeds=tuple(range(seeds)), device=device, out_dir=Path(out), filter=flt)
         t0 = time.perf_counter()
         c0 = time.process_time()
-        result = run_sweep(config, [datasets], executor=Sized(overlap=False))
+        result = None
+        try:
+            result = run_sweep(config, [datasets], executor=Sized(overlap=False))
+        except Stopped:                  # the time limit's SIGTERM: report what ran so far
+            stopped = True
         t_sweep = time.perf_counter() - t0
-        if report:
+        if report and result is not None:
             from magslam_warp.report import write_report
             os.environ["MAGSLAM_REPORT_WORKERS"] = "1"
             t1 = time.perf_counter()
@@ -117,6 +155,9 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     finally:
         Engine.__init__, Engine.run, Engine.results = original["init"], original["run"], original["results"]
         tasks_mod.evaluate_task = original["evaluate"]
+        batch_mod.plan_waves = original["waves"]
+    for k, v in stages.items():
+        parts["engine:" + k] += v
     steps = parts["engine:steps"]
     named = steps + sum(parts[k] for k in ("engine:setup", "engine:results", "evaluate", "report"))
     stage_sum = sum(v for k, v in parts.items() if k.startswith("engine:") and k not in
@@ -133,7 +174,9 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
                "reloc_particles": a[:, 1].sum(), "climbing_particles": a[:, 2].sum(), "run_steps": a[:, 3].sum(),
                "reloc_s": coef[0] * a[:, 1].sum(), "climb_s": coef[1] * a[:, 2].sum(),
                "idle_s": coef[2] * a[:, 3].sum(), "scanmatch_s": a[:, 0].sum()}
-    return {"wall_s": wall, "scanmatch_split": fit, "process_cpu_s": cpu, "sweep_s": t_sweep, "records": result.new_runs,
+    return {"wall_s": wall, "scanmatch_split": fit, "process_cpu_s": cpu, "sweep_s": t_sweep,
+            "records": None if result is None else result.new_runs, "stopped": stopped, "device": device,
+            "chunks": chunks,
             "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
             "parts": dict(parts), "counts": dict(counts)}
 
@@ -153,6 +196,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--cprofile", default=None, help="write cProfile stats here and print the top functions")
     p.add_argument("--json", default=None, help="write the result here")
     a = p.parse_args(argv)
+    signal.signal(signal.SIGTERM, _stop)
     prof = cProfile.Profile() if a.cprofile else None
     if prof:
         prof.enable()
@@ -163,8 +207,14 @@ def main(argv: list[str] | None = None) -> None:
         prof.dump_stats(a.cprofile)
         pstats.Stats(a.cprofile).sort_stats("cumulative").print_stats(40)
     total = res["wall_s"]
-    print(f"wall {total:.1f} s, process CPU {res['process_cpu_s']:.1f} s, {res['records']} records, "
+    print(f"{res['device']}: wall {total:.1f} s, process CPU {res['process_cpu_s']:.1f} s, {res['records']} records"
+          f"{' (STOPPED at the time limit: the parts so far)' if res['stopped'] else ''}, "
           f"peak RSS {res['peak_rss_gb']:.2f} GB")
+    for c in res["chunks"]:
+        steps = max(1, c["done"])
+        print(f"  chunk {c['recording']}: {c['runs']} runs x {c['entries']} entries ({c['wide_entries']} wide, "
+              f"{c['done']} stepped), "
+              f"steps {c['steps_s']:.2f} s = {1e3 * c['steps_s'] / steps:.3f} ms a step")
     for k, v in sorted(res["parts"].items(), key=lambda kv: -kv[1]):
         if k != "engine:steps":
             print(f"  {k:24s} {v:8.2f} s  {100 * v / total:5.1f} %  ({res['counts'].get(k, '')})")

@@ -4,10 +4,19 @@ Every run's state is independent of the others (its own slot of every array, ran
 from its own seed), the grid depends only on the recording and the configuration, and kernels
 never mix runs, so a run gives bit-identical results alone or inside any batch. Forks share a
 chunk with their parents (the whole fork tree moves together).
+
+Chunks that together fit the memory budget run at the same time (a *wave*): on a GPU each
+chunk's engine has its own CUDA stream and the engines are stepped in turn, entry by entry, so
+the device overlaps their graphs. This matters where a chunk is capped by its int32 indices
+rather than by memory (the per-particle-map design: 17-33 runs of a real log a chunk, a few
+percent of an H100's threads), not for the paper's design, whose chunks fill the budget alone.
+On the CPU a wave is one chunk (one thread runs every kernel; more engines alive would only
+take memory).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from collections import defaultdict
 
@@ -72,9 +81,22 @@ def plan_chunks(groups: list[list[int]], per_run: int, max_bytes: int,
     return chunks
 
 
+def plan_waves(chunks: list[list[int]], per_run: int, max_bytes: int, concurrent: bool) -> list[list[list[int]]]:
+    """Group consecutive chunks into waves whose runs together take at most ``max_bytes``
+    (``concurrent`` False: one chunk a wave)."""
+    waves: list[list[list[int]]] = []
+    for chunk in chunks:
+        if (concurrent and waves
+                and (sum(len(c) for c in waves[-1]) + len(chunk)) * per_run <= max_bytes):
+            waves[-1].append(chunk)
+        else:
+            waves.append([chunk])
+    return waves
+
+
 def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *, device: str = "auto",
               max_bytes: int | None = None, progress=None, keep_maps: bool = False,
-              snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> list[RunResult]:
+              snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, concurrent: bool | None = None) -> list[RunResult]:
     """Run every RunSpec on ``recording`` and return one RunResult per run, in order.
 
     Args:
@@ -87,6 +109,8 @@ def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *
             times runs) as chunks advance; never reads device values.
         keep_maps: Return the final occupancy and magnetic maps.
         snapshot_iterations: Iterations after each hijack whose particles are returned.
+        concurrent: Run chunks that fit the budget together at the same time (see the module
+            docstring); default: on CUDA devices. The results are the same either way.
 
     Raises:
         MagslamError: For a bad run, device or configuration, or a fork tree over the budget.
@@ -106,28 +130,57 @@ def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *
     total = sum(r.schedule.size for r in resolved)
     done = 0
     results: list[RunResult | None] = [None] * len(runs)
-    for chunk in plan_chunks(groups, per_run, budget, max_runs_per_chunk(recording, config)):
-        local = {g: n for n, g in enumerate(chunk)}
-        specs = []
-        for g in chunk:
-            spec = resolved[g].spec
-            if spec.fork_of is not None:
-                spec = _with_parent(spec, local[spec.fork_of])
-            specs.append(spec)
-        engine = Engine(recording, config, specs, device=dev, snapshot_iterations=snapshot_iterations,
-                        keep_maps=keep_maps)
-        chunk_entries = sum(resolved[g].schedule.size for g in chunk)
+    chunks = plan_chunks(groups, per_run, budget, max_runs_per_chunk(recording, config))
+    cuda = wp.get_device(dev).is_cuda
+    for wave in plan_waves(chunks, per_run, budget, cuda if concurrent is None else bool(concurrent)):
+        # one stream per engine where several run at once on a GPU (none needed alone or on the CPU)
+        streams = [wp.Stream(dev) if cuda and len(wave) > 1 else None for _ in wave]
+        engines = []
+        for chunk, stream in zip(wave, streams):
+            local = {g: n for n, g in enumerate(chunk)}
+            specs = []
+            for g in chunk:
+                spec = resolved[g].spec
+                if spec.fork_of is not None:
+                    spec = _with_parent(spec, local[spec.fork_of])
+                specs.append(spec)
+            with _on(stream):
+                engines.append(Engine(recording, config, specs, device=dev, snapshot_iterations=snapshot_iterations,
+                                      keep_maps=keep_maps))
+        wave_entries = sum(resolved[g].schedule.size for chunk in wave for g in chunk)
 
-        def report(step, steps, base=done, n=chunk_entries):
+        def report(step, steps, base=done, n=wave_entries):
             if progress is not None:
                 progress(base + int(round(n * step / steps)), total)
 
-        for g, result in zip(chunk, engine.run(report)):
-            result.spec = runs[g]
-            results[g] = result
-        done += chunk_entries
-        del engine
+        if len(engines) == 1:
+            outputs = [engines[0].run(report)]
+        else:
+            steps = max(e.entries for e in engines)
+            every = max(1, steps // 100)
+            for step in range(steps):          # entry by entry, every engine in turn
+                for engine, stream in zip(engines, streams):
+                    if engine.entry_index < engine.entries:
+                        with _on(stream):
+                            engine.step()
+                if (step + 1) % every == 0 or step + 1 == steps:
+                    report(step + 1, steps)
+            outputs = []
+            for engine, stream in zip(engines, streams):
+                with _on(stream):
+                    outputs.append(engine.results())
+        for chunk, out in zip(wave, outputs):
+            for g, result in zip(chunk, out):
+                result.spec = runs[g]
+                results[g] = result
+        done += wave_entries
+        del engines
     return results  # type: ignore[return-value]
+
+
+def _on(stream):
+    """The stream's scope (None: the device's current stream)."""
+    return contextlib.nullcontext() if stream is None else wp.ScopedStream(stream)
 
 
 def _with_parent(spec: RunSpec, parent: int) -> RunSpec:
