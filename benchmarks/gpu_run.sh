@@ -26,6 +26,10 @@
 #   gprofile  profile_sweep.py on cuda:0: where the time of a sweep goes, per engine stage (every stage synchronised,
 #             steps uncaptured), engine set-up, copy-back, evaluation and the rest; the paper design at GPROFILE_SEEDS
 #             (100) seeds and the particle design at GPROFILE_PSEEDS (10), one process each, no report; JSON in $OUT
+#   waves     the particle design's chunks run together (run_batch's waves, one CUDA stream an engine) against one
+#             after the other: `sweep hallway-elevator.txt --seeds WAVES_SEEDS (30) --map particle` with the default
+#             tasks (60 runs: int32-capped chunks of 29, 29 and 2 in one wave) and with --batch-runs 29 (a chunk a
+#             task), both timed end to end (no report), and their records compared field by field
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -175,6 +179,19 @@ for part in "$@"; do
       timeout ${GPROFILE_PTIMEOUT:-300} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds ${GPROFILE_PSEEDS:-10} \
         --map particle --workers 1 --device cuda:0 --no-report --out /tmp/gprof-particle \
         --json $OUT/gprofile-particle.json 2>&1 | tail -30 | tee -a $OUT/gprofile.log
+      ;;
+    waves)      # chunks of the particle design together on streams vs one after the other (same records)
+      for mode in waves single; do
+        extra=""; [ $mode = single ] && extra="--batch-runs 29"
+        t0=$(date +%s.%N)
+        timeout ${WAVES_TIMEOUT:-200} python3 -m magslam_warp.cli.main sweep \
+          "$DATASETS/hallway-elevator.txt" --seeds ${WAVES_SEEDS:-30} --map particle --device cuda:0 --no-report $extra \
+          --out /tmp/bwaves-$mode 2>&1 | tail -2 | tee -a $OUT/waves.log
+        echo "waves $mode: $(python3 -c "print(round($(date +%s.%N) - $t0, 1))") s wall (fresh process, no report)" \
+          | tee -a $OUT/waves.log
+        records_rate /tmp/bwaves-$mode | tee -a $OUT/waves.log
+      done
+      compare /tmp/bwaves-waves /tmp/bwaves-single | tee -a $OUT/waves.log
       ;;
     *) echo "unknown part $part" ;;
   esac
