@@ -641,8 +641,15 @@ class Engine:
                                  np.array([r.schedule.size for r in self.runs]))
         rows = np.arange(self.run_count) * m + final_slot
         occ = None
+        boxes: list = [None] * self.run_count
         if self.keep_maps:
-            occ = s.occupancy.numpy().reshape(self.run_count * m, self.grid.height, self.grid.width)[rows]
+            occ = s.occupancy.numpy().reshape(self.run_count * m, self.grid.height, self.grid.width)
+            if not (self.device.is_cuda and m == 1):
+                # on the CPU numpy() is the engine's own memory, and with a map per particle only
+                # the final maps are wanted; a GPU's one map a run is already a fresh host copy
+                occ = occ[rows]
+            boxes = [(int(b[0]), int(b[1]), int(b[2]), int(b[3])) if b[0] <= b[2] and b[1] <= b[3] else None
+                     for b in s.bbox.numpy()[rows]]
             total, n = s.mag_sum.numpy()[rows], s.mag_count.numpy()[rows]
             with np.errstate(invalid="ignore", divide="ignore"):
                 mag = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
@@ -668,7 +675,7 @@ class Engine:
                 # occ and mag are this call's own arrays (fancy-indexed and computed above), never the
                 # engine's memory: a run's map is a view of them, not a second host copy of every map
                 occupancy=None if occ is None else occ[i], mag_map=None if occ is None else mag[i],
-                grid=self.grid, mag_grid=self.mag_grid)
+                grid=self.grid, mag_grid=self.mag_grid, occupancy_box=boxes[i])
             if online is not None:
                 results[i].online_trajectory = online[i, :t].copy()
         return results  # type: ignore[return-value]

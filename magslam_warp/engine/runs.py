@@ -61,6 +61,9 @@ class RunResult:
         mag_grid: Magnetic grid geometry.
         online_trajectory: Map design ``particle`` only: the weighted mean pose at each entry
             (what the filter knew at that time), shape (T, 3); None for ``shared``.
+        occupancy_box: With ``occupancy``: (min_ix, min_iy, max_ix, max_iy) of the cells its map
+            ever updated (the engine's known-cell box): every cell outside it is 0 (unknown);
+            None where not known (or nothing was mapped).
     """
 
     spec: RunSpec
@@ -75,6 +78,7 @@ class RunResult:
     grid: GridSpec
     mag_grid: GridSpec
     online_trajectory: np.ndarray | None = None
+    occupancy_box: tuple[int, int, int, int] | None = None
 
 
 @dataclass(frozen=True)

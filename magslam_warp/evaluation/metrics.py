@@ -266,9 +266,21 @@ def map_consistency(occupancy_logodds: np.ndarray, grid: Grid, to_reference: Rig
 
 
 def consistency_with_near(occupancy_logodds: np.ndarray, grid: Grid, to_reference: Rigid2D,
-                          near: np.ndarray, reference_grid: Grid) -> float | None:
-    """:func:`map_consistency` with the reference map already dilated (``near``, bool)."""
-    rows, cols = np.nonzero(np.asarray(occupancy_logodds) > OCCUPIED_LOGODDS)
+                          near: np.ndarray, reference_grid: Grid,
+                          box: tuple[int, int, int, int] | None = None) -> float | None:
+    """:func:`map_consistency` with the reference map already dilated (``near``, bool).
+
+    ``box`` (min_ix, min_iy, max_ix, max_iy): the estimate's cells outside it are known to be
+    unoccupied (the engine's known-cell box, ``RunResult.occupancy_box``), so only the box is
+    searched; the occupied cells, their order and the result are the same.
+    """
+    occupancy_logodds = np.asarray(occupancy_logodds)
+    if box is None:
+        rows, cols = np.nonzero(occupancy_logodds > OCCUPIED_LOGODDS)
+    else:
+        x0, y0, x1, y1 = (max(0, int(box[0])), max(0, int(box[1])), int(box[2]), int(box[3]))
+        rows, cols = np.nonzero(occupancy_logodds[y0:y1 + 1, x0:x1 + 1] > OCCUPIED_LOGODDS)
+        rows, cols = rows + y0, cols + x0
     if rows.size == 0:
         return None
     pts = to_reference.apply_xy(grid.centers(rows, cols))

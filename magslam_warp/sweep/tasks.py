@@ -225,7 +225,8 @@ def evaluate_task(task: SweepTask, recording: Recording, batch: EngineBatch) -> 
             if align is not None and res.occupancy is not None:
                 ref_map = ev.reference_map(recording, steps, ref, float(res.grid.cell_size))
                 consistency = ev.consistency_with_near(res.occupancy, ev.Grid.of(res.grid), align,
-                                                       ref_map.near, ref_map.grid)
+                                                       ref_map.near, ref_map.grid,
+                                                       getattr(res, "occupancy_box", None))
             bounds = [*entries, len(steps)]
             for k, (point, rid, evaluation) in enumerate(zip(run.points, ids, evals)):
                 if rid not in task.wanted:
