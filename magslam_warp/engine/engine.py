@@ -643,14 +643,13 @@ class Engine:
         occ = None
         boxes: list = [None] * self.run_count
         if self.keep_maps:
-            occ = s.occupancy.numpy().reshape(self.run_count * m, self.grid.height, self.grid.width)
-            if not (self.device.is_cuda and m == 1):
-                # on the CPU numpy() is the engine's own memory, and with a map per particle only
-                # the final maps are wanted; a GPU's one map a run is already a fresh host copy
-                occ = occ[rows]
+            # only each run's final map comes back (with a map per particle 1 of its maps_per_run;
+            # reading all of them back was most of a GPU sweep's copy-back), one copy a map
+            occ = host_rows(s.occupancy, rows, (self.grid.height, self.grid.width))
             boxes = [(int(b[0]), int(b[1]), int(b[2]), int(b[3])) if b[0] <= b[2] and b[1] <= b[3] else None
                      for b in s.bbox.numpy()[rows]]
-            total, n = s.mag_sum.numpy()[rows], s.mag_count.numpy()[rows]
+            mag_shape = (self.mag_grid.height, self.mag_grid.width)
+            total, n = host_rows(s.mag_sum, rows, mag_shape), host_rows(s.mag_count, rows, mag_shape)
             with np.errstate(invalid="ignore", divide="ignore"):
                 mag = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
         own: list[dict] = [defaultdict(dict) for _ in self.runs]
@@ -686,6 +685,24 @@ class Engine:
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
                                  self.per_particle, 1 if gap is None else gap.yaw_slots * gap.row_slots,
                                  self.match_table, self.ray_cast)
+
+
+def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...]) -> np.ndarray:
+    """Rows ``rows`` of a device array whose first axis (or flat layout) holds rows of
+    ``prod(row_shape)`` elements, as a new host array (len(rows), *row_shape).
+
+    One copy a row straight into host memory (device to host on a GPU), instead of reading back
+    every row and picking some: with a map per particle the final map of a run is one of its 30.
+    The result never aliases the engine's memory (on the CPU too).
+    """
+    size = int(np.prod(row_shape))
+    flat = array.flatten() if array.ndim > 1 else array
+    out = wp.empty(len(rows) * size, dtype=array.dtype, device="cpu")
+    for k, r in enumerate(rows):
+        wp.copy(out, flat, dest_offset=k * size, src_offset=int(r) * size, count=size)
+    if flat.device.is_cuda:
+        wp.synchronize_device(flat.device)
+    return out.numpy().reshape(len(rows), *row_shape)
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,
