@@ -645,9 +645,11 @@ class Engine:
         if self.keep_maps:
             # only each run's final map comes back (with a map per particle 1 of its maps_per_run;
             # reading all of them back was most of a GPU sweep's copy-back), one copy a map
-            occ = host_rows(s.occupancy, rows, (self.grid.height, self.grid.width))
             boxes = [(int(b[0]), int(b[1]), int(b[2]), int(b[3])) if b[0] <= b[2] and b[1] <= b[3] else None
                      for b in s.bbox.numpy()[rows]]
+            # outside its known box a map is 0: only the box's rows come back
+            occ = host_rows(s.occupancy, rows, (self.grid.height, self.grid.width),
+                            bands=[None if b is None else (b[1], b[3]) for b in boxes])
             mag_shape = (self.mag_grid.height, self.mag_grid.width)
             total, n = host_rows(s.mag_sum, rows, mag_shape), host_rows(s.mag_count, rows, mag_shape)
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -687,22 +689,32 @@ class Engine:
                                  self.match_table, self.ray_cast)
 
 
-def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...]) -> np.ndarray:
+def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], bands=None) -> np.ndarray:
     """Rows ``rows`` of a device array whose first axis (or flat layout) holds rows of
     ``prod(row_shape)`` elements, as a new host array (len(rows), *row_shape).
 
     One copy a row straight into host memory (device to host on a GPU), instead of reading back
     every row and picking some: with a map per particle the final map of a run is one of its 30.
-    The result never aliases the engine's memory (on the CPU too).
+    With ``bands`` (per row (first, last) index along ``row_shape[0]``, or None), only that band
+    is copied and the rest of the row is 0: for a map, the rows of its known-cell box (every cell
+    outside it is 0), None for a map that was never written. The result never aliases the
+    engine's memory (on the CPU too).
     """
     size = int(np.prod(row_shape))
+    line = size // max(1, int(row_shape[0]))
     flat = array.flatten() if array.ndim > 1 else array
-    out = wp.empty(len(rows) * size, dtype=array.dtype, device="cpu")
+    host = (np.zeros if bands is not None else np.empty)((len(rows), *row_shape), dtype=wp.dtype_to_numpy(array.dtype))
+    out = wp.array(host.reshape(-1), dtype=array.dtype, device="cpu", copy=False)
     for k, r in enumerate(rows):
-        wp.copy(out, flat, dest_offset=k * size, src_offset=int(r) * size, count=size)
+        first, count = 0, size
+        if bands is not None:
+            if bands[k] is None:
+                continue
+            first, count = int(bands[k][0]) * line, (int(bands[k][1]) - int(bands[k][0]) + 1) * line
+        wp.copy(out, flat, dest_offset=k * size + first, src_offset=int(r) * size + first, count=count)
     if flat.device.is_cuda:
         wp.synchronize_device(flat.device)
-    return out.numpy().reshape(len(rows), *row_shape)
+    return host
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,
