@@ -12,8 +12,10 @@ on an otherwise idle core is its CPU time:
   as one part);
 * ``engine:setup`` (``Engine.__init__``: allocation, upload, capture), ``engine:results``
   (``Engine.results``: copy-back, the per-particle ancestry);
-* ``evaluate`` (``tasks.evaluate_task``), ``report`` (the report of the store, figures drawn in
-  turn), ``other`` (reading, planning, the store; the rest of the wall time).
+* ``evaluate`` (``tasks.evaluate_task``), ``store:<write>`` (the results store's curve, record and figure-data
+  writes, fsync included), ``report`` (the report of the store, figures drawn in
+  turn), ``read`` and ``plan`` (the recordings read, their hijack points planned), ``other`` (the rest of
+  the wall time: imports are before it; magnetic profiles, batch sizing, progress).
 
 With ``--split`` the scan matcher's seconds are split by a least-squares fit over the steps
 (reading the engine's flags after every step) into relocalising particles scored, mapping particles
@@ -66,6 +68,8 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     from magslam_warp.engine.config import design_config
     from magslam_warp.sweep import SweepConfig, run_sweep
     from magslam_warp.sweep import tasks as tasks_mod
+    from magslam_warp.sweep import runner as runner_mod
+    from magslam_warp.sweep.store import ResultsStore
     from magslam_warp.sweep.executors import LocalExecutor
     from magslam_warp.warp_setup import quiet_warp
 
@@ -80,7 +84,9 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     stopped = False
     Engine = engine_mod.Engine
     original = {"init": Engine.__init__, "run": Engine.run, "results": Engine.results,
-                "evaluate": tasks_mod.evaluate_task, "waves": batch_mod.plan_waves}
+                "evaluate": tasks_mod.evaluate_task, "waves": batch_mod.plan_waves,
+                "store": {k: getattr(ResultsStore, k) for k in ("write_curve", "append", "write_figdata")},
+                "plan": runner_mod.plan_recording, "read": runner_mod.default_loader}
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
@@ -133,6 +139,10 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     Engine.run = run
     Engine.results = timed("engine:results", original["results"])
     tasks_mod.evaluate_task = timed("evaluate", original["evaluate"])
+    for k, fn in original["store"].items():          # the store's writes (files, fsync) between batches
+        setattr(ResultsStore, k, timed("store:" + k, fn))
+    runner_mod.plan_recording = timed("plan", original["plan"])
+    runner_mod.default_loader = timed("read", original["read"])
     try:
         flt = design_config(map_design, None)
         config = SweepConfig(seeds=tuple(range(seeds)), device=device, out_dir=Path(out), filter=flt)
@@ -156,10 +166,14 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
         Engine.__init__, Engine.run, Engine.results = original["init"], original["run"], original["results"]
         tasks_mod.evaluate_task = original["evaluate"]
         batch_mod.plan_waves = original["waves"]
+        for k, fn in original["store"].items():
+            setattr(ResultsStore, k, fn)
+        runner_mod.plan_recording, runner_mod.default_loader = original["plan"], original["read"]
     for k, v in stages.items():
         parts["engine:" + k] += v
     steps = parts["engine:steps"]
-    named = steps + sum(parts[k] for k in ("engine:setup", "engine:results", "evaluate", "report"))
+    named = steps + sum(parts[k] for k in ("engine:setup", "engine:results", "evaluate", "report")) + sum(
+        v for k, v in parts.items() if k.startswith("store:") or k in ("plan", "read"))
     stage_sum = sum(v for k, v in parts.items() if k.startswith("engine:") and k not in
                     ("engine:steps", "engine:setup", "engine:results"))
     parts["engine:unstaged"] = max(0.0, steps - stage_sum) if not captured else 0.0
