@@ -173,14 +173,16 @@ for part in "$@"; do
       tail -40 $OUT/study-table.md
       ;;
     gprofile)   # where a GPU sweep's time goes (issue 15): stages, set-up, copy-back, evaluation, host rest
+      rm -rf /tmp/gprof-shared /tmp/gprof-particle
       timeout ${GPROFILE_TIMEOUT:-240} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds ${GPROFILE_SEEDS:-100} \
         --map shared --workers 1 --device cuda:0 --no-report --out /tmp/gprof-shared --json $OUT/gprofile-shared.json \
-        2>&1 | tail -30 | tee -a $OUT/gprofile.log
+        2>&1 | tail -45 | tee -a $OUT/gprofile.log
       timeout ${GPROFILE_PTIMEOUT:-300} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds ${GPROFILE_PSEEDS:-10} \
         --map particle --workers 1 --device cuda:0 --no-report --out /tmp/gprof-particle \
-        --json $OUT/gprofile-particle.json 2>&1 | tail -30 | tee -a $OUT/gprofile.log
+        --json $OUT/gprofile-particle.json 2>&1 | tail -45 | tee -a $OUT/gprofile.log
       ;;
     waves)      # chunks of the particle design together on streams vs one after the other (same records)
+      rm -rf /tmp/bwaves-waves /tmp/bwaves-single
       for mode in waves single; do
         extra=""; [ $mode = single ] && extra="--batch-runs 29"
         t0=$(date +%s.%N)
