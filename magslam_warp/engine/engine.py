@@ -2,8 +2,9 @@
 
 ``Engine.__init__`` allocates every array; ``Engine.step`` is a fixed sequence of named launch
 wrappers that read the entry index from a device counter, so the sequence is captured once as
-two graphs (the hijack prologue and the main step: CUDA graphs on the GPU, Warp's recorded
-launches on the CPU) and replayed. The host only
+four graphs (the prologue with and without the hijack reset, and the main step over every
+particle slot or, outside every relocalisation window, over ``particle_count``'s: CUDA graphs on
+the GPU, Warp's recorded launches on the CPU) and replayed. The host only
 adds work it knows statically from the specs: fork copies at a fork's entry and particle
 snapshots at the snapshot entries after each hijack. Results stay on the device until
 :meth:`Engine.results` copies them back once.
