@@ -1,6 +1,7 @@
 """run_sweep: plan a sweep, run its batches, evaluate them and fill the results store.
 
-Records are written as each batch finishes (curve file first, then the record line), so a sweep
+Records are written as each batch finishes (its curve files first, then its record lines in one
+write and one fsync), so a sweep
 that stops part-way (a crash, Ctrl-C, a killed job) loses at most the batch in flight;
 ``resume=True`` skips every run that has a record and runs only the others. The engine makes a
 run's random numbers depend only on its seed (not on its batch), so a resumed sweep gives the
@@ -205,13 +206,12 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         for output in executor.map(tasks, lambda s: by_path[s.path]):
             for name, (arrays, meta) in output.figdata.items():
                 store.write_figdata(name, arrays, meta)
-            for rec in output.records:
-                if rec["run_id"] in store.done:
-                    continue
+            fresh = [rec for rec in output.records if rec["run_id"] not in store.done]
+            for rec in fresh:                # every curve file first, then the batch's lines in one write
                 store.write_curve(rec["run_id"], output.curves[rec["run_id"]])
-                store.append(rec)
-                done.add(rec["run_id"])
-                new += 1
+            store.append_many(fresh)
+            done.update(rec["run_id"] for rec in fresh)
+            new += len(fresh)
             finished += 1
             if progress:
                 progress(len(done), total, tasks=(finished, len(tasks)))

@@ -4,7 +4,7 @@ Layout (see docs/CONTRACTS.md, "Sweep results store")::
 
     DIR/config.json          sweep configuration, recordings (sha256), software versions, device
     DIR/sweep.lock           held (flock) by the one sweep writing the store: pid, host, start time
-    DIR/runs.jsonl           one JSON record per finished run, appended as one write + fsync
+    DIR/runs.jsonl           one JSON record per finished run; a batch's lines appended as one write + fsync
     DIR/curves/<id>.npz      post-hijack error curve of a run (written before its record line)
     DIR/figdata/*.npz        particle snapshots, final maps, magnetic profiles (+ index.json)
 
@@ -356,29 +356,45 @@ class ResultsStore:
         return rel
 
     def append(self, record: dict) -> None:
-        """Append one record as a single write of a full line, then fsync.
+        """Append one record as a single write of a full line, then fsync (:meth:`append_many`).
 
         Raises:
             MagslamError: the run id already has a record.
         """
-        rid = record.get("run_id")
-        if rid in self._done:
-            raise MagslamError(f"{self.root / 'runs.jsonl'}: run {rid} already recorded")
-        line = (json.dumps(record, sort_keys=False, allow_nan=False) + "\n").encode("utf-8")
+        self.append_many([record])
+
+    def append_many(self, records: list[dict]) -> None:
+        """Append records (a finished batch's) as one write of their full lines, then one fsync.
+
+        Every line is encoded and every run id checked before anything is written: a record that
+        cannot be written (a duplicate id, a value JSON cannot hold) leaves the file as it was. A
+        sweep writes a batch's records together once their curve files are written, one fsync a
+        batch instead of one a record (a 100-seed sweep has 1400 records and three batches).
+
+        Raises:
+            MagslamError: a run id already has a record (or appears twice in ``records``).
+        """
+        if not records:
+            return
+        ids = [r.get("run_id") for r in records]
+        for rid in ids:
+            if rid in self._done or ids.count(rid) > 1:
+                raise MagslamError(f"{self.root / 'runs.jsonl'}: run {rid} already recorded")
+        data = b"".join((json.dumps(r, sort_keys=False, allow_nan=False) + "\n").encode("utf-8") for r in records)
         path = self.root / "runs.jsonl"
         try:
             fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
             try:
-                written = os.write(fd, line)
-                if written != len(line):                  # practically never for regular files
-                    os.write(fd, line[written:])
+                view = memoryview(data)
+                while view:                              # one write for a regular file, practically always
+                    view = view[os.write(fd, view):]
                 os.fsync(fd)
             finally:
                 os.close(fd)
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(path)) from None
-        self._records.append(record)
-        self._done.add(rid)
+        self._records.extend(records)
+        self._done.update(ids)
 
 
 def _make_dirs(root: Path) -> tuple[Path, ...]:
