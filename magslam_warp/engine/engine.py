@@ -2,8 +2,9 @@
 
 ``Engine.__init__`` allocates every array; ``Engine.step`` is a fixed sequence of named launch
 wrappers that read the entry index from a device counter, so the sequence is captured once as
-two graphs (the hijack prologue and the main step: CUDA graphs on the GPU, Warp's recorded
-launches on the CPU) and replayed. The host only
+four graphs (the prologue with and without the hijack reset, and the main step over every
+particle slot or, outside every relocalisation window, over ``particle_count``'s: CUDA graphs on
+the GPU, Warp's recorded launches on the CPU) and replayed. The host only
 adds work it knows statically from the specs: fork copies at a fork's entry and particle
 snapshots at the snapshot entries after each hijack. Results stay on the device until
 :meth:`Engine.results` copies them back once.
@@ -271,7 +272,9 @@ class Engine:
         # order on the same arrays: the results are bit-identical to the uncaptured step.
         self._graphs = None
         if config.graph:
-            self._graphs = (self._capture(self._prologue), self._capture(lambda t: self._main(t, True)),
+            self._graphs = (self._capture(lambda t: self._prologue(t, True)),
+                            self._capture(lambda t: self._prologue(t, False)),
+                            self._capture(lambda t: self._main(t, True)),
                             self._capture(lambda t: self._main(t, False)))
 
     # --- set-up --------------------------------------------------------------------------
@@ -411,20 +414,25 @@ class Engine:
             return contextlib.nullcontext()
         return _Timed(timings, name, self.device)
 
-    def _prologue(self, timings) -> None:
+    def _prologue(self, timings, reset: bool = True) -> None:
+        """Flags, hijack resets and the process gate of the entry; without ``reset`` (an entry at
+        which no run is reset, :meth:`_plan_match_width`) the reset, which would do nothing, is
+        not launched."""
         s, st, c, g, d = self.state, self.static, self.config, self.grid, self.device
         with self._stage(timings, "begin"):
             launch_begin_entry(s.entry, st.length, st.start, st.hijack, st.mode, s.active, s.reset, s.moving,
                                s.laser_on, s.mag_on, device=d)
         with self._stage(timings, "hijack"):
-            if self.per_particle:
+            if self.per_particle and reset:
                 launch_best_map(s.best, s.map_index, s.map_slot, device=d)
-            launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
-                                st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left,
-                                geometry=g.geometry(), free_threshold=c.hijack_free_threshold, tries=HIJACK_FREE_TRIES,
-                                yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
-                                particle_count=c.particle_count, reloc_iterations=c.reloc_iterations,
-                                map_slot=s.map_slot, map_index=s.map_index, maps_per_run=self.maps_per_run, device=d)
+            if reset:
+                launch_hijack_reset(s.reset, s.bbox, st.seeds, s.entry, s.occupancy, st.schedule, self.data.compass,
+                                    st.compass_offset, s.particles, s.carry, s.n_active, s.reloc_left,
+                                    geometry=g.geometry(), free_threshold=c.hijack_free_threshold,
+                                    tries=HIJACK_FREE_TRIES, yaw_half_width=c.compass_error,
+                                    hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
+                                    reloc_iterations=c.reloc_iterations, map_slot=s.map_slot, map_index=s.map_index,
+                                    maps_per_run=self.maps_per_run, device=d)
             launch_process_gate(s.entry, s.active, s.reset, s.reloc_left, st.schedule, self.data.control, s.travel,
                                 s.laser_on, s.mag_on, s.process, self.data.unobserved, s.search,
                                 linear_update=c.linear_update, angular_update=c.angular_update,
@@ -432,33 +440,46 @@ class Engine:
                                 gap_angular=c.match_angular_step if self.gap_params is not None else 0.0, device=d)
 
     def _plan_match_width(self) -> None:
-        """The entries at which some run may hold more than ``particle_count`` particles.
+        """The entries at which some run may hold more than ``particle_count`` particles, and those
+        at which some run is reset.
 
         A run holds the hijack count from its reset until its relocalisation ends, at most
         ``reloc_iterations`` processed entries later (every relocalising entry is processed); a fork
         inherits its parent's (and its parent's window covers it), a start on saved maps relocalises
-        from entry 0. Elsewhere every run holds at most ``particle_count`` particles, and the scan
-        matcher is launched over those slots only (on the CPU its ~3000 idle slots a run cost as
-        much as a climb every few entries); both launches do the same for every active particle.
+        from entry 0. Elsewhere every run holds at most ``particle_count`` particles, and every
+        per-particle launch of the main step (motion, scan matcher, laser and magnetic scores,
+        weights, resampling, map poses) runs over those slots only (``match_slots``, padded to the
+        tile: the tiled reductions read up to it): on the CPU the ~3000 idle slots a run cost as
+        much as the work, on a GPU they are 12x the threads. Every such kernel does nothing past a
+        run's active count or writes a constant that no launch reads before a wide entry writes it
+        again, so both launches give the same results. A reset happens where a run's hijack flag is
+        set inside its schedule (``begin_entry``); at every other entry the reset kernel, which
+        would do nothing, is left out of the step.
         """
         self.match_slots = min(self.slots, padded(self.config.particle_count))
         wide: set[int] = set()
+        resets: set[int] = set()
         k = int(self.config.reloc_iterations)
         starts = [0] if self.fixed_maps is not None else []
         for run in self.runs:
-            for h in [int(e) for e in np.flatnonzero(run.hijack) if e > 0] + starts:
+            hijacks = [int(e) for e in np.flatnonzero(run.hijack) if e > 0]
+            for h in hijacks + starts:
                 wide.update(range(h, h + k + 1))
+            start = run.spec.fork_at if run.spec.fork_of is not None else 0
+            resets.update(h for h in hijacks if start <= h < run.schedule.size)
         self.wide_entries = frozenset(wide)
+        self.reset_entries = frozenset(resets)
 
     def _main(self, timings, wide: bool = True) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        slots = None if wide else self.match_slots
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
                           rd.control, rd.compass, st.compass_offset, speed_error=c.speed_error,
                           speed_error_ratio=c.speed_error_ratio, turn_rate_error=c.turn_rate_error,
                           turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
-                          str_=c.odom_str, stt=c.odom_stt, device=d)
+                          str_=c.odom_str, stt=c.odom_stt, slots=slots, device=d)
         if self.motion_bound:
             with self._stage(timings, "motion_prior"):
                 launch_prior_accumulate(s.entry, s.moving, s.reloc_left, s.search, st.schedule, rd.control,
@@ -471,7 +492,7 @@ class Engine:
         m = self.maps_per_run
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
-            launch_shift_along_heading(s.particles, s.particles, distance=offset, device=d)
+            launch_shift_along_heading(s.particles, s.particles, distance=offset, slots=slots, device=d)
         if self.gap_params is not None:
             with self._stage(timings, "gapsearch"):
                 launch_gap_search(s.search, s.n_active, s.carry, s.particles, s.map_index,
@@ -487,13 +508,13 @@ class Engine:
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
                                   reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
                                   table=s.match_table if self.match_table else None,
-                                  slots=None if wide else self.match_slots,
+                                  slots=slots,
                                   prior=(s.prior_on, s.prior_anchor, s.prior_delta, s.prior_cov),
                                   prior_distance=s.prior_distance)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
                                 prior_distance=s.prior_distance if self.motion_weight else None,
-                                reloc_temperature_scale=c.reloc_temperature_scale, device=d)
+                                reloc_temperature_scale=c.reloc_temperature_scale, slots=slots, device=d)
             if self.loop_params is not None:
                 launch_loop_search(s.laser_on, s.reloc_left, s.search, s.n_active, s.match_score, s.particles,
                                    s.map_index, s.occupancy.reshape((self.run_count * m, g.cells)), rd.loop_window,
@@ -503,12 +524,12 @@ class Engine:
                                    search_params=self.loop_params, trigger=c.loop_trigger, margin=c.loop_margin,
                                    maps_per_run=m, device=d)
         else:
-            self._laser_score(timings)
+            self._laser_score(timings, slots)
         if offset != 0.0:
-            launch_shift_along_heading(s.particles, s.particles, distance=-offset, device=d)
-        self._main_rest(timings)
+            launch_shift_along_heading(s.particles, s.particles, distance=-offset, slots=slots, device=d)
+        self._main_rest(timings, slots)
 
-    def _laser_score(self, timings) -> None:
+    def _laser_score(self, timings, slots: int | None = None) -> None:
         s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
         geo = self.geometry
         m = self.maps_per_run
@@ -521,9 +542,9 @@ class Engine:
                                temperature=c.laser_temperature if self.laser_model == 0 else c.beam_temperature,
                                sigma_hit=c.beam_sigma, lambda_short=c.beam_lambda_short, z_hit=c.beam_z_hit,
                                z_short=c.beam_z_short, z_max=c.beam_z_max, z_rand=c.beam_z_rand, maps_per_run=m,
-                               device=d)
+                               slots=slots, device=d)
 
-    def _main_rest(self, timings) -> None:
+    def _main_rest(self, timings, slots: int | None = None) -> None:
         s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
         geo, mag_geo = self.geometry, self.mag_geometry
         m = self.maps_per_run
@@ -531,9 +552,9 @@ class Engine:
             launch_mag_likelihood(s.particles, s.n_active, s.mag_on, st.schedule, s.entry, rd.mag_planar, s.mag_fill,
                                   s.logw_mag, geometry=mag_geo, sigma=c.mag_sigma, unknown_score=c.mag_unknown_score,
                                   map_index=s.map_index, maps_per_run=m, relocalizing=s.reloc_left,
-                                  reloc_temperature_scale=c.reloc_mag_temperature_scale, device=d)
+                                  reloc_temperature_scale=c.reloc_mag_temperature_scale, slots=slots, device=d)
         with self._stage(timings, "weights"):
-            launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, device=d)
+            launch_combine(s.logw_laser, s.logw_mag, s.carry, s.n_active, s.active, s.logw, slots=slots, device=d)
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
             if self.per_particle:
                 launch_select_best(s.logw, s.n_active, s.active, s.best, device=d)
@@ -550,7 +571,7 @@ class Engine:
         with self._stage(timings, "resample"):
             launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
             launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,
-                          s.resampled, scheme=self.scheme, device=d)
+                          s.resampled, scheme=self.scheme, slots=slots, device=d)
             if self.per_particle:
                 launch_record_parents(s.entry, s.active, s.resampling, s.n_active, s.n_out, s.parents, s.hist_parent,
                                       maps_per_run=m, device=d)
@@ -561,17 +582,17 @@ class Engine:
                                  maps_per_run=m, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
                                  mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
-                          s.carry, s.n_active, device=d)
+                          s.carry, s.n_active, slots=slots, device=d)
             if self.motion_bound:
                 launch_prior_anchor(s.process, s.particles, s.n_active, s.prior_anchor, s.prior_delta, s.prior_cov,
-                                    device=d)
+                                    slots=slots, device=d)
         if self.fixed_maps is not None:          # localization: the maps stay as loaded
             self._record(timings)
             return
         map_pose, map_on = s.estimate, s.mapping
         if self.per_particle:
             launch_map_poses(s.particles, s.n_active, s.map_index, s.mapping, s.map_pose, s.row_mapping,
-                             maps_per_run=m, device=d)
+                             maps_per_run=m, slots=slots, device=d)
             map_pose, map_on = s.map_pose, s.row_mapping
         offset = self.recording.laser_offset
         if offset != 0.0:   # scans are written from the laser's position
@@ -612,16 +633,17 @@ class Engine:
         for parent, child in self.forks_at.get(e, ()):
             with self._stage(timings, "fork"):
                 self._copy_slot(parent, child)
+        reset = e in self.reset_entries
         if self._graphs is not None and timings is None:
-            wp.capture_launch(self._graphs[0])
+            wp.capture_launch(self._graphs[0 if reset else 1])
         else:
-            self._prologue(timings)
+            self._prologue(timings, reset)
         self._search(e, timings)
         self._take_snapshots(e, 0, timings)
         self._build_tables(e, timings)
         wide = e in self.wide_entries
         if self._graphs is not None and timings is None:
-            wp.capture_launch(self._graphs[1 if wide else 2])
+            wp.capture_launch(self._graphs[2 if wide else 3])
         else:
             self._main(timings, wide)
         self._take_snapshots(e, 1, timings)
@@ -687,9 +709,17 @@ class Engine:
                                  np.array([r.schedule.size for r in self.runs]))
         rows = np.arange(self.run_count) * m + final_slot
         occ = None
+        boxes: list = [None] * self.run_count
         if self.keep_maps:
-            occ = s.occupancy.numpy().reshape(self.run_count * m, self.grid.height, self.grid.width)[rows]
-            total, n = s.mag_sum.numpy()[rows], s.mag_count.numpy()[rows]
+            # only each run's final map comes back (with a map per particle 1 of its maps_per_run;
+            # reading all of them back was most of a GPU sweep's copy-back), one copy a map
+            boxes = [(int(b[0]), int(b[1]), int(b[2]), int(b[3])) if b[0] <= b[2] and b[1] <= b[3] else None
+                     for b in s.bbox.numpy()[rows]]
+            # outside its known box a map is 0: only the box's rows come back
+            occ = host_rows(s.occupancy, rows, (self.grid.height, self.grid.width),
+                            bands=[None if b is None else (b[1], b[3]) for b in boxes])
+            mag_shape = (self.mag_grid.height, self.mag_grid.width)
+            total, n = host_rows(s.mag_sum, rows, mag_shape), host_rows(s.mag_count, rows, mag_shape)
             with np.errstate(invalid="ignore", divide="ignore"):
                 mag = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
         own: list[dict] = [defaultdict(dict) for _ in self.runs]
@@ -714,7 +744,7 @@ class Engine:
                 # occ and mag are this call's own arrays (fancy-indexed and computed above), never the
                 # engine's memory: a run's map is a view of them, not a second host copy of every map
                 occupancy=None if occ is None else occ[i], mag_map=None if occ is None else mag[i],
-                grid=self.grid, mag_grid=self.mag_grid)
+                grid=self.grid, mag_grid=self.mag_grid, occupancy_box=boxes[i])
             if online is not None:
                 results[i].online_trajectory = online[i, :t].copy()
         return results  # type: ignore[return-value]
@@ -725,6 +755,34 @@ class Engine:
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
                                  self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params),
                                  self.match_table, self.ray_cast) + search
+
+
+def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], bands=None) -> np.ndarray:
+    """Rows ``rows`` of a device array whose first axis (or flat layout) holds rows of
+    ``prod(row_shape)`` elements, as a new host array (len(rows), *row_shape).
+
+    One copy a row straight into host memory (device to host on a GPU), instead of reading back
+    every row and picking some: with a map per particle the final map of a run is one of its 30.
+    With ``bands`` (per row (first, last) index along ``row_shape[0]``, or None), only that band
+    is copied and the rest of the row is 0: for a map, the rows of its known-cell box (every cell
+    outside it is 0), None for a map that was never written. The result never aliases the
+    engine's memory (on the CPU too).
+    """
+    size = int(np.prod(row_shape))
+    line = size // max(1, int(row_shape[0]))
+    flat = array.flatten() if array.ndim > 1 else array
+    host = (np.zeros if bands is not None else np.empty)((len(rows), *row_shape), dtype=wp.dtype_to_numpy(array.dtype))
+    out = wp.array(host.reshape(-1), dtype=array.dtype, device="cpu", copy=False)
+    for k, r in enumerate(rows):
+        first, count = 0, size
+        if bands is not None:
+            if bands[k] is None:
+                continue
+            first, count = int(bands[k][0]) * line, (int(bands[k][1]) - int(bands[k][0]) + 1) * line
+        wp.copy(out, flat, dest_offset=k * size + first, src_offset=int(r) * size + first, count=count)
+    if flat.device.is_cuda:
+        wp.synchronize_device(flat.device)
+    return host
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,
@@ -746,19 +804,20 @@ def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.
         particle of the last entry before the relocalisation.
     """
     out = estimates.astype(np.float64).copy()
-    runs = estimates.shape[0]
-    for r in range(runs):
-        j = -1
-        for e in range(int(lengths[r]) - 1, -1, -1):
-            b = int(best_log[r, e])
-            if b < 0:
-                j = -1
-                continue
-            if j < 0:
-                j = b
-            out[r, e] = hist_pose[r, e, j]
-            if e > 0:
-                j = int(hist_parent[r, e - 1, j]) if best_log[r, e - 1] >= 0 else -1
+    lengths = np.asarray(lengths, np.int64)
+    runs = np.arange(estimates.shape[0])
+    j = np.full(runs.size, -1, np.int64)        # the followed particle per run (-1: none)
+    # one pass over the entries, every run at once (each run's chase is sequential in e)
+    for e in range(int(lengths.max(initial=0)) - 1, -1, -1):
+        b = best_log[:, e].astype(np.int64)
+        live = e < lengths
+        j[live & (b < 0)] = -1
+        on = live & (b >= 0)
+        j = np.where(on & (j < 0), b, j)
+        r = runs[on]
+        out[r, e] = hist_pose[r, e, j[r]]
+        if e > 0:
+            j[r] = np.where(best_log[r, e - 1] >= 0, hist_parent[r, e - 1, j[r]], -1)
     return out
 
 
