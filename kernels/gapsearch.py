@@ -144,6 +144,36 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
     pose[run, a, j] = best_pose
 
 
+@wp.func
+def window_best(score: wp.array3d(dtype=wp.float32), pose: wp.array3d(dtype=wp.vec3), run: int,
+                center: wp.vec3) -> wp.vec4:
+    """The best cell of run ``run``'s searched window: (x, y, yaw, score); ``center`` with NO_SCORE
+    where no cell scored."""
+    best = float(NO_SCORE)
+    target = center
+    for a in range(score.shape[1]):
+        for j in range(score.shape[2]):
+            if score[run, a, j] > best:
+                best = score[run, a, j]
+                target = pose[run, a, j]
+    return wp.vec4(target[0], target[1], target[2], best)
+
+
+@wp.func
+def move_cloud(particles: wp.array2d(dtype=wp.vec3), run: int, count: int, center: wp.vec3, target: wp.vec3):
+    """Move the first ``count`` particles of run ``run`` rigidly by the correction that takes
+    ``center`` to ``target`` (distances to the centre and yaw offsets kept)."""
+    turn = target[2] - center[2]
+    ct = wp.cos(turn)
+    st = wp.sin(turn)
+    for p in range(count):
+        q = particles[run, p]
+        dx = q[0] - center[0]
+        dy = q[1] - center[1]
+        particles[run, p] = wp.vec3(target[0] + ct * dx - st * dy, target[1] + st * dx + ct * dy,
+                                    wrap_angle(q[2] + turn))
+
+
 @wp.kernel(enable_backward=False)
 def gap_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype=wp.int32),
                      center: wp.array(dtype=wp.vec3), score: wp.array3d(dtype=wp.float32),
@@ -152,24 +182,11 @@ def gap_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype=
     run = wp.tid()
     if search[run] == 0:
         return
-    best = float(NO_SCORE)
     c = center[run]
-    target = c
-    for a in range(score.shape[1]):
-        for j in range(score.shape[2]):
-            if score[run, a, j] > best:
-                best = score[run, a, j]
-                target = pose[run, a, j]
+    best = window_best(score, pose, run, c)
+    target = wp.vec3(best[0], best[1], best[2])
     found[run] = wp.vec3(target[0], target[1], wrap_angle(target[2]))
-    turn = target[2] - c[2]
-    ct = wp.cos(turn)
-    st = wp.sin(turn)
-    for p in range(n_active[run]):
-        q = particles[run, p]
-        dx = q[0] - c[0]
-        dy = q[1] - c[1]
-        particles[run, p] = wp.vec3(target[0] + ct * dx - st * dy, target[1] + st * dx + ct * dy,
-                                    wrap_angle(q[2] + turn))
+    move_cloud(particles, run, n_active[run], c, target)
 
 
 def launch_gap_search(search, n_active, carry, particles, map_index, occupancy, unobserved, schedule, entry, ranges,

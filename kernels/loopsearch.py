@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from magslam_warp.kernels.gapsearch import NO_SCORE, GapSearchParams, gap_search_kernel
+from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_kernel, move_cloud, window_best
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_used
@@ -93,13 +93,9 @@ def loop_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype
     if search[run] == 0:
         return
     c = center[run]
-    best = float(NO_SCORE)
-    target = c
-    for a in range(score.shape[1]):
-        for j in range(score.shape[2]):
-            if score[run, a, j] > best:
-                best = score[run, a, j]
-                target = pose[run, a, j]
+    window = window_best(score, pose, run, c)
+    target = wp.vec3(window[0], window[1], window[2])
+    best = window[3]
     found[run] = wp.vec3(target[0], target[1], wrap_angle(target[2]))
     far = (wp.abs(target[0] - c[0]) > 1.5 * gprm.linear_step or wp.abs(target[1] - c[1]) > 1.5 * gprm.linear_step
            or wp.abs(target[2] - c[2]) > 1.5 * gprm.angular_step)
@@ -107,15 +103,7 @@ def loop_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype
     if not (far and best >= margin * climbed[0] and best >= (1.0 - trigger) * climbed[1]):
         return
     closures[run] = closures[run] + 1
-    turn = target[2] - c[2]
-    ct = wp.cos(turn)
-    st = wp.sin(turn)
-    for p in range(n_active[run]):
-        q = particles[run, p]
-        dx = q[0] - c[0]
-        dy = q[1] - c[1]
-        particles[run, p] = wp.vec3(target[0] + ct * dx - st * dy, target[1] + st * dx + ct * dy,
-                                    wrap_angle(q[2] + turn))
+    move_cloud(particles, run, n_active[run], c, target)
 
 
 def launch_loop_search(matching, reloc_left, gap, n_active, score, particles, map_index, occupancy, window,
