@@ -67,7 +67,7 @@ import math
 import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
-from magslam_warp.kernels.magnetic import lookup_bilinear
+from magslam_warp.kernels.magnetic import lookup_bilinear, mag_log_weight
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.raycast import cast_ray
 from magslam_warp.kernels.rng import PURPOSE_GLOBAL_SEED, stream
@@ -226,10 +226,7 @@ def mag_term(mag_on: int, b: float, mag_fill: wp.array3d(dtype=wp.float32), row:
     if mag_on == 0 or b != b:
         return 0.0
     m = lookup_bilinear(mag_fill, row, (x - mg.origin_x) / mg.cell_size, (y - mg.origin_y) / mg.cell_size)
-    if m != m:
-        return prm.mag_unknown_score / prm.mag_temperature
-    d = (b - m) / prm.mag_sigma
-    return -0.5 * d * d / prm.mag_temperature
+    return mag_log_weight(b, m, prm.mag_sigma, prm.mag_unknown_score, prm.mag_temperature)
 
 
 @wp.kernel(enable_backward=False)

@@ -152,6 +152,16 @@ def mag_fill_kernel(mag_sum: wp.array3d(dtype=wp.float32), mag_count: wp.array3d
     mag_fill[run, iy, ix] = fill_value(mag_sum, mag_count, run, iy, ix, reach, radius_sq)
 
 
+@wp.func
+def mag_log_weight(b: float, m: float, sigma: float, unknown_score: float, temperature: float) -> float:
+    """The magnetic log-weight of reading ``b`` against map value ``m`` (NaN: unknown, scored
+    ``unknown_score``), Gaussian with ``sigma``, divided by ``temperature``."""
+    if m != m:
+        return unknown_score / temperature
+    d = (b - m) / sigma
+    return -0.5 * d * d / temperature
+
+
 @wp.kernel(enable_backward=False)
 def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.array(dtype=wp.int32),
                           scoring: wp.array(dtype=wp.int32), schedule: wp.array2d(dtype=wp.int32),
@@ -176,11 +186,7 @@ def mag_likelihood_kernel(particles: wp.array2d(dtype=wp.vec3), n_active: wp.arr
     pose = particles[run, p]
     row = run * maps_per_run + map_index[run, p]
     m = lookup_bilinear(mag_fill, row, (pose[0] - origin_x) / cell_size, (pose[1] - origin_y) / cell_size)
-    if m != m:
-        logw[run, p] = unknown_score / t
-        return
-    d = (b - m) / sigma
-    logw[run, p] = -0.5 * d * d / t
+    logw[run, p] = mag_log_weight(b, m, sigma, unknown_score, t)
 
 
 @wp.kernel(enable_backward=False)
