@@ -3,6 +3,7 @@ to scan stamps, the hijack marker, ground truth, and broken files."""
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import numpy as np
@@ -290,11 +291,11 @@ def _still_odometry(w, secs):
         w.add_message(cid, sec * 10**9, cdr.odometry(sec * 10**9, "odom", "base_link", (0, 0, 0), 0, 0), sec * 10**9)
 
 
-def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None, chunked=True):
-    """An MCAP written with the raw mcap Writer and this package's CDR encoder: one scan per count."""
+@contextlib.contextmanager
+def _scan_writer(path, *, message_encoding="cdr", chunked=True):
+    """A raw mcap Writer on ``path`` with a ``/scan`` LaserScan channel: yields ``(writer, channel id)``."""
     from mcap.writer import Writer
 
-    from magslam_warp.ros2 import cdr
     from magslam_warp.ros2.msgdefs import full_definition
 
     with open(path, "wb") as fh:
@@ -302,7 +303,15 @@ def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None
         w.start(profile="ros2", library="test")
         sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
                                 full_definition("sensor_msgs/msg/LaserScan").encode())
-        cid = w.register_channel("/scan", message_encoding, sid)
+        yield w, w.register_channel("/scan", message_encoding, sid)
+        w.finish()
+
+
+def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None, chunked=True):
+    """An MCAP written with the raw mcap Writer and this package's CDR encoder: one scan per count."""
+    from magslam_warp.ros2 import cdr
+
+    with _scan_writer(path, message_encoding=message_encoding, chunked=chunked) as (w, cid):
         for k, n in enumerate(counts):
             ranges = np.full(n, 1.5, np.float32)
             if poke is not None and poke[0] == k:  # (scan, beam, value)
@@ -311,7 +320,6 @@ def _raw_scans(path, counts, *, message_encoding="cdr", odometry=True, poke=None
             w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
         if odometry:
             _still_odometry(w, [100, 100 + len(counts)])
-        w.finish()
 
 
 def test_raw_cdr_scans_read(tmp_path):
@@ -422,23 +430,14 @@ def test_batch_decoding_equals_message_by_message(tmp_path, monkeypatch, bag):
 
 
 def test_messages_of_varying_layout_in_one_chunk(tmp_path):
-    from mcap.writer import Writer
-
     from magslam_warp.ros2 import cdr
-    from magslam_warp.ros2.msgdefs import full_definition
 
-    with open(tmp_path / "mixed.mcap", "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="test")
-        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
-                                full_definition("sensor_msgs/msg/LaserScan").encode())
-        cid = w.register_channel("/scan", "cdr", sid)
+    with _scan_writer(tmp_path / "mixed.mcap") as (w, cid):
         for k in range(6):  # frame ids of different lengths: the batch is not uniform
             data = cdr.laser_scan((10 + k) * 10**9 + 5, "laser" + "_x" * (k % 3), -1, 1, 1, 0.1, 0, 5,
-                                        np.full(3, k + 1, np.float32))
+                                  np.full(3, k + 1, np.float32))
             w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
         _still_odometry(w, [10])
-        w.finish()
     rec = read_mcap(tmp_path / "mixed.mcap")
     np.testing.assert_array_equal(rec.ranges[:, 0], np.arange(6) + 1)
     np.testing.assert_array_equal(rec.time, 10 + np.arange(6) + 5e-9)
@@ -516,10 +515,6 @@ def test_wrong_announced_counts_only_change_the_preallocation(tmp_path, monkeypa
 def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
     import struct
 
-    from mcap.writer import Writer
-
-    from magslam_warp.ros2.msgdefs import full_definition
-
     def be_scan(sec: int, values) -> bytes:
         out = bytearray(b"\x00\x00\x00\x00")  # CDR_BE encapsulation
         out += struct.pack(">iI", sec, 250_000_000) + struct.pack(">I", 6) + b"laser\x00"
@@ -528,16 +523,10 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
         out += struct.pack(f">{len(values)}f", *values) + struct.pack(">I", 0)
         return bytes(out)
 
-    with open(tmp_path / "be.mcap", "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="test")
-        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
-                                full_definition("sensor_msgs/msg/LaserScan").encode())
-        cid = w.register_channel("/scan", "cdr", sid)
+    with _scan_writer(tmp_path / "be.mcap") as (w, cid):
         for k in range(3):
             w.add_message(cid, (5 + k) * 10**9, be_scan(5 + k, [k + 1, 2.5, 4.0]), (5 + k) * 10**9)
         _still_odometry(w, [5])
-        w.finish()
     rec = read_mcap(tmp_path / "be.mcap")
     np.testing.assert_array_equal(rec.time, [5.25, 6.25, 7.25])
     np.testing.assert_array_equal(rec.ranges, [[1, 2.5, 4], [2, 2.5, 4], [3, 2.5, 4]])
@@ -546,23 +535,14 @@ def test_big_endian_cdr_goes_through_the_generic_decoder(tmp_path):
 
 def test_a_scan_that_sweeps_clockwise_is_read_in_increasing_angle_order(tmp_path):
     # Webots' lidar bridge, upside-down lasers and flipping nodes publish angle_increment < 0; it was refused
-    from mcap.writer import Writer
-
     from magslam_warp.ros2 import cdr
-    from magslam_warp.ros2.msgdefs import full_definition
 
-    with open(tmp_path / "cw.mcap", "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="test")
-        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
-                                full_definition("sensor_msgs/msg/LaserScan").encode())
-        cid = w.register_channel("/scan", "cdr", sid)
+    with _scan_writer(tmp_path / "cw.mcap") as (w, cid):
         for k in range(3):
             data = cdr.laser_scan((100 + k) * 10**9, "laser", 1.0, -1.0, -0.5, 0.1, 0, 5,
                                   np.array([1, 2, 3, 4, k + 1], np.float32))
             w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
         _still_odometry(w, [100, 103])
-        w.finish()
     rec = read_mcap(tmp_path / "cw.mcap")
     np.testing.assert_array_equal(rec.beam_angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
     np.testing.assert_array_equal(rec.ranges, [[1, 4, 3, 2, 1], [2, 4, 3, 2, 1], [3, 4, 3, 2, 1]])
