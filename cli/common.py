@@ -25,7 +25,7 @@ from rich.text import Text
 
 from magslam_warp.engine import FilterConfig
 from magslam_warp.errors import RUNTIME_ERRNOS, MagslamError
-from magslam_warp.io import EXTENSIONS
+from magslam_warp.io import EXTENSIONS, split_option
 
 F = TypeVar("F", bound=Callable)
 
@@ -205,14 +205,12 @@ def parse_config_overrides(pairs: list[str]) -> dict[str, object]:
     defaults = {f.name: f.default for f in dataclasses.fields(FilterConfig)}
     changes: dict[str, object] = {}
     for pair in pairs:
-        key, sep, value = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or not key:
+        key, value = split_option(pair) or ("", "")
+        if not key:
             raise MagslamError(f"--set {pair!r}: expected FIELD=VALUE")
         if key not in defaults:
             raise MagslamError(f"--set {key}: not a FilterConfig field (see FilterConfig in magslam_warp/engine/config.py)")
         kind = type(defaults[key])
-        value = value.strip()
         try:
             if kind is bool:
                 if value.lower() not in ("true", "false", "1", "0", "yes", "no"):

@@ -128,6 +128,17 @@ def reader_options(format: str) -> dict[str, object]:
     return {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY}
 
 
+def split_option(pair: str) -> tuple[str, str] | None:
+    """``" scan-topic = /front/scan"`` -> ``("scan_topic", "/front/scan")``; None without ``=`` or a key.
+
+    One rule for every KEY=VALUE option of the command line (reader options, ``--set``): the key
+    stripped, dashes read as underscores, the value stripped.
+    """
+    key, sep, value = pair.partition("=")
+    key = key.strip().replace("-", "_")
+    return (key, value.strip()) if sep and key else None
+
+
 def parse_reader_options(format: str, pairs: list[str]) -> dict[str, object]:
     """``["scan_topic=/front/scan", "mag_max_gap=1"]`` -> reader options, typed like their defaults.
 
@@ -137,9 +148,8 @@ def parse_reader_options(format: str, pairs: list[str]) -> dict[str, object]:
     known = reader_options(format)
     out: dict[str, object] = {}
     for pair in pairs:
-        key, sep, value = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or not key:
+        key, value = split_option(pair) or ("", "")
+        if not key:
             raise MagslamError(f"reader option {pair!r}: expected KEY=VALUE")
         if key not in known:
             raise MagslamError(f"unknown {format} reader option {key!r}; expected {', '.join(known) or 'none'}")
@@ -149,7 +159,7 @@ def parse_reader_options(format: str, pairs: list[str]) -> dict[str, object]:
             except ValueError:
                 raise MagslamError(f"reader option {key}: {value!r} is not a number") from None
         else:
-            out[key] = value.strip()
+            out[key] = value
     return out
 
 
