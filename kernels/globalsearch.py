@@ -67,6 +67,7 @@ import math
 import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
+from magslam_warp.kernels.hijack import compass_heading
 from magslam_warp.kernels.magnetic import lookup_bilinear, mag_log_weight
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.raycast import cast_ray
@@ -211,12 +212,9 @@ def yaw_box_count(banded: int, prm: GlobalSearchParams) -> int:
 def compass_band(compass: wp.array(dtype=wp.float32), compass_offset: wp.array(dtype=wp.float32),
                  schedule: wp.array2d(dtype=wp.int32), entry: int, run: int, prm: GlobalSearchParams) -> wp.vec2:
     """(1, compass yaw) where the run has a compass reading and a band, else (0, 0): the uniform
-    reset's rule (:mod:`magslam_warp.kernels.hijack`)."""
-    heading = compass[schedule[run, entry]]
-    offset = compass_offset[run]
-    if prm.yaw_half_width > 0.0 and heading == heading and offset == offset:
-        return wp.vec2(1.0, wrap_angle(heading - offset))
-    return wp.vec2(0.0, 0.0)
+    reset's rule (:func:`magslam_warp.kernels.hijack.compass_heading`), the yaw wrapped."""
+    band = compass_heading(compass, compass_offset, schedule, entry, run, prm.yaw_half_width)
+    return wp.vec2(band[0], wrap_angle(band[1]))
 
 
 @wp.func

@@ -26,6 +26,19 @@ from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.rng import PURPOSE_HIJACK, stream
 
 
+@wp.func
+def compass_heading(compass: wp.array(dtype=wp.float32), compass_offset: wp.array(dtype=wp.float32),
+                    schedule: wp.array2d(dtype=wp.int32), entry: int, run: int, yaw_half_width: float) -> wp.vec2:
+    """(1, compass yaw ``compass - compass_offset``, not wrapped) where the run has a compass reading,
+    an offset and a band (``yaw_half_width`` > 0) at ``entry``, else (0, 0): the rule by which a
+    relocalising draw (this reset, the global search's yaw boxes) keeps to the compass band."""
+    heading = compass[schedule[run, entry]]
+    offset = compass_offset[run]
+    if yaw_half_width > 0.0 and heading == heading and offset == offset:
+        return wp.vec2(1.0, heading - offset)
+    return wp.vec2(0.0, 0.0)
+
+
 @wp.kernel(enable_backward=False)
 def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), map_slot: wp.array(dtype=wp.int32), maps_per_run: int,
                         bbox: wp.array2d(dtype=wp.int32),
@@ -76,10 +89,9 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), map_slot: wp.array(dtyp
                 break
         u = wp.randf(state)
         yaw = -wp.pi + 2.0 * wp.pi * u
-        heading = compass[schedule[run, entry[0]]]
-        offset = compass_offset[run]
-        if yaw_half_width > 0.0 and heading == heading and offset == offset:
-            yaw = wrap_angle(heading - offset + yaw_half_width * (2.0 * u - 1.0))
+        band = compass_heading(compass, compass_offset, schedule, entry[0], run, yaw_half_width)
+        if band[0] > 0.0:
+            yaw = wrap_angle(band[1] + yaw_half_width * (2.0 * u - 1.0))
         particles[run, p] = wp.vec3(x, y, wp.min(yaw, wp.pi - 1.0e-6))
     if p == 0:
         n_active[run] = hijack_count
