@@ -18,7 +18,7 @@
 #   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles)
 #   particle  the same 100-seed sweep with the per-particle-map design (`--map particle`), end to end
 #   reallog   `sweep LOG --seeds 100 --hijacks 3 --map particle` of real CARMEN logs (REALLOGS, default csail fhw)
-#   hijackp   the marked hijack of hallway-elevator, 10 seeds, `--map particle` (issue 11 item 6)
+#   hijackp   the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, `--map particle` (issue 11 item 6)
 #   evalgpu   `eval` of every CARMEN log, 10 seeds, `--map particle` (issue 11's accuracy table on the GPU)
 #   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
 #             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
@@ -152,8 +152,8 @@ for part in "$@"; do
         cp /tmp/breal-$log/sweep-100/report/report.md $OUT/reallog-$log-report.md 2>/dev/null
       done
       ;;
-    hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, 10 seeds, the full particle design
-      timeout ${HIJACKP_TIMEOUT:-300} python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds 10 --hijacks marked \
+    hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, the full particle design
+      timeout ${HIJACKP_TIMEOUT:-300} python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds ${HIJACKP_SEEDS:-10} --hijacks marked \
         --map particle --device cuda:0 --out /tmp/bhijackp 2>&1 | tail -12 | tee -a $OUT/hijackp.log; records_rate /tmp/bhijackp | tee -a $OUT/hijackp.log; cp /tmp/bhijackp/report/report.md $OUT/hijackp-report.md 2>/dev/null
       ;;
     evalgpu)    # issue 11's accuracy table on the GPU: 10 seeds of every CARMEN log, per-particle maps
