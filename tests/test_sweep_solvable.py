@@ -77,6 +77,66 @@ def test_replay_marks_first_hits_and_free_cells():
     assert rmap.endpoint_first_hit[rmap.scored].max() < NEVER
 
 
+def _replay_reference(rec: Recording, cell: float, cast_range: float):
+    """(first_hit before the 3 x 3 spread, first_free, scored) of a replay, one step at a time."""
+    from magslam_warp.sweep.solvable import FREE_REACH_M
+
+    pose = rec.pose.astype(np.float64)
+    have = np.all(np.isfinite(pose), axis=1)
+    reach = min(cast_range, rec.range_max) + 2 * cell
+    lo, hi = pose[have, :2].min(axis=0) - reach, pose[have, :2].max(axis=0) + reach
+    origin = np.floor(lo / cell) * cell
+    w = int(np.ceil((hi[0] - origin[0]) / cell)) + 1
+    h = int(np.ceil((hi[1] - origin[1]) / cell)) + 1
+    hit = np.full((h, w), NEVER, np.int64)
+    free = np.full((h, w), NEVER, np.int64)
+    scored = np.zeros(rec.ranges.shape, bool)
+    ds = np.arange(cell, FREE_REACH_M + 1e-9, cell)
+
+    def mark(grid, x, y, step):
+        col, row = np.floor((x - origin[0]) / cell).astype(np.int64), np.floor((y - origin[1]) / cell).astype(np.int64)
+        for r_, c_ in zip(row, col):
+            if 0 <= r_ < h and 0 <= c_ < w:
+                grid[r_, c_] = min(grid[r_, c_], step)
+
+    for t in range(rec.step_count):
+        for k, angle in enumerate(rec.beam_angles.astype(np.float64)):
+            r = float(rec.ranges[t, k])
+            if not (have[t] and np.isfinite(r) and rec.range_min <= r < rec.range_max):
+                continue
+            scored[t, k] = r < cast_range
+            c, s = np.cos(pose[t, 2] + angle), np.sin(pose[t, 2] + angle)
+            mark(hit, np.array([pose[t, 0] + r * c]), np.array([pose[t, 1] + r * s]), t)
+            back = r - ds
+            back = back[(back > 0) & (back >= r - FREE_REACH_M)]
+            mark(free, pose[t, 0] + back * c, pose[t, 1] + back * s, t)
+    return hit, free, scored
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 16, 256])
+def test_replay_equals_a_step_by_step_replay_for_any_chunk(chunk):
+    """The chunked replay (valid beams only, cells crossed by an earlier chunk dropped) gives the
+    maps of one step at a time, on a recording with missing poses and invalid returns."""
+    from magslam_warp.sweep.solvable import _min_filter
+
+    rec = out_and_back(step_m=0.25)
+    ranges = rec.ranges.copy()
+    ranges[3, ::4] = np.nan                               # invalid returns
+    ranges[5, ::3] = 0.01                                 # below range_min
+    ranges[9, 1::2] = 7.0                                 # at or over range_max: no return
+    pose = rec.pose.copy()
+    pose[11] = np.nan                                     # a step without its pose
+    rec = Recording(time=rec.time, ranges=ranges, beam_angles=rec.beam_angles, range_min=rec.range_min,
+                    range_max=rec.range_max, no_return=rec.no_return, control=rec.control, mag=rec.mag,
+                    pose=pose, pose_kind="ground_truth")
+    hit, free, scored = _replay_reference(rec, 0.1, 4.5)
+    rmap = replay_map(rec, 0.1, 4.5, chunk=chunk)
+    np.testing.assert_array_equal(rmap.first_free, free)
+    np.testing.assert_array_equal(rmap.first_hit, _min_filter(hit, 1))
+    np.testing.assert_array_equal(rmap.scored, scored)
+    assert (free < NEVER).sum() > 500 and np.unique(free[free < NEVER]).size > 20   # many cells, many steps
+
+
 def test_first_at_keeps_the_earliest_step_of_each_cell_against_a_loop():
     from magslam_warp.sweep.solvable import _first_at
 

@@ -153,14 +153,22 @@ def _first_at(shape, flat_idx: np.ndarray, steps: np.ndarray, out: np.ndarray) -
     np.minimum.at(out.reshape(-1), flat_idx, steps)
 
 
-def replay_map(recording: Recording, cell_size: float, cast_range: float, chunk: int = 256) -> ReplayMap:
+def replay_map(recording: Recording, cell_size: float, cast_range: float, chunk: int = 16) -> ReplayMap:
     """Replay the occupancy of the reference poses: first hit and first free step per cell.
 
     Args:
         recording: A recording with poses.
         cell_size: Cell edge [m] (the filter's ``cell_size``).
         cast_range: Returns at or beyond this [m] are not scored (the filter's ray-cast range).
-        chunk: Steps processed at once (memory only).
+        chunk: Steps processed at once (memory and speed only: 16 steps of 181 beams keep the
+            free-space samples, ~2 MB an array, in the CPU's cache; 256 took 1.7x the time).
+
+    The free-space samples (every cell size along the last :data:`FREE_REACH_M` of each valid
+    return, ~80 a beam at 5 cm) are made for the valid returns only, and a sample whose cell an
+    earlier chunk already crossed is dropped before the per-cell minimum (its step is later than
+    that chunk's); every coordinate is the same float64 expression as in a sample-by-sample
+    replay, so the maps are identical to it (``tests/test_sweep_solvable.py`` checks them against
+    a plain reference).
 
     Raises:
         MagslamError: the recording has no poses.
@@ -178,6 +186,7 @@ def replay_map(recording: Recording, cell_size: float, cast_range: float, chunk:
     h = int(np.ceil((hi[1] - origin[1]) / cell_size)) + 1
     first_hit = np.full((h, w), NEVER, np.int64)
     first_free = np.full((h, w), NEVER, np.int64)
+    free_flat = first_free.reshape(-1)
     angles = recording.beam_angles.astype(np.float64)
     steps_n, beams = recording.ranges.shape
     r_all = recording.ranges
@@ -187,9 +196,8 @@ def replay_map(recording: Recording, cell_size: float, cast_range: float, chunk:
     for a in range(0, steps_n, chunk):
         b = min(steps_n, a + chunk)
         idx = np.arange(a, b)
-        ok_pose = have[a:b]
         r = r_all[a:b].astype(np.float64)
-        valid = (np.isfinite(r) & (r >= recording.range_min) & (r < recording.range_max) & ok_pose[:, None])
+        valid = (np.isfinite(r) & (r >= recording.range_min) & (r < recording.range_max) & have[a:b, None])
         th = pose[a:b, 2:3] + angles[None, :]
         c, s = np.cos(th), np.sin(th)
         ex = pose[a:b, 0:1] + r * c
@@ -205,16 +213,21 @@ def replay_map(recording: Recording, cell_size: float, cast_range: float, chunk:
         row = np.floor((hy - origin[1]) / cell_size).astype(np.int64)
         ins = (row >= 0) & (row < h) & (col >= 0) & (col < w)
         _first_at((h, w), row[ins] * w + col[ins], hs[ins], first_hit)
-        # free: samples along each return, up to FREE_REACH_M behind its end point
-        back = r[..., None] - ds[None, None, :]                      # distance from the robot
-        keep = valid[..., None] & (back > 0) & (back >= r[..., None] - FREE_REACH_M)
-        fx = pose[a:b, 0:1, None] + back * c[..., None]
-        fy = pose[a:b, 1:2, None] + back * s[..., None]
-        fs = np.broadcast_to(idx[:, None, None], keep.shape)[keep]
+        # free: samples along each valid return, up to FREE_REACH_M behind its end point
+        rv, cv, sv = r[valid], c[valid], s[valid]
+        px = np.broadcast_to(pose[a:b, 0:1], valid.shape)[valid]
+        py = np.broadcast_to(pose[a:b, 1:2], valid.shape)[valid]
+        back = rv[:, None] - ds[None, :]                             # distance from the robot
+        keep = (back > 0) & (back >= rv[:, None] - FREE_REACH_M)
+        fx = px[:, None] + back * cv[:, None]
+        fy = py[:, None] + back * sv[:, None]
+        fs = np.broadcast_to(hs[:, None], keep.shape)[keep]
         col = np.floor((fx[keep] - origin[0]) / cell_size).astype(np.int64)
         row = np.floor((fy[keep] - origin[1]) / cell_size).astype(np.int64)
         ins = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-        _first_at((h, w), row[ins] * w + col[ins], fs[ins], first_free)
+        flat, fs = row[ins] * w + col[ins], fs[ins]
+        new = free_flat[flat] == NEVER          # a cell an earlier chunk crossed keeps its earlier step
+        _first_at((h, w), flat[new], fs[new], first_free)
     first_hit = _min_filter(first_hit, HIT_TOLERANCE_CELLS)
     col = np.floor((ends[..., 0] - origin[0]) / cell_size)
     row = np.floor((ends[..., 1] - origin[1]) / cell_size)
