@@ -159,6 +159,8 @@ def sweep(
                                                         "GPU where there are several, else this process).")] = None,
     batch_runs: Annotated[Optional[int], typer.Option(help="Most engine runs per batch (default: as many as the "
                                                            "device and host memory hold).")] = None,
+    overlap: Annotated[str, typer.Option(help="In-process sweeps: evaluate and write each batch while the next one "
+                                               "runs: auto (on a GPU), on, off. The records are the same.")] = "auto",
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("sweep-out"),
     resume: Annotated[bool, typer.Option("--resume", help="Continue the sweep in --out, skipping finished runs.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Do not write the report at the end.")] = False,
@@ -185,7 +187,7 @@ def sweep(
                          hold_steps=hold_steps, device=device, out_dir=out, batch_runs=batch_runs)
     if viz_runs is not None:
         parse_selector(viz_runs)          # a typo fails now, not after the sweep
-    runner = make_executor(executor, device=device, workers=workers, address=address)
+    runner = make_executor(executor, device=device, workers=workers, address=address, overlap=overlap)
     if executor == "local":               # a device this machine lacks fails now, before the store is made
         for name in parse_devices(device):
             if name != "auto":

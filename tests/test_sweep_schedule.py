@@ -121,7 +121,7 @@ def test_overlapped_evaluation_gives_the_store_of_evaluation_in_turn(tmp_path, m
     serial = _sweep(tmp_path / "serial", LocalExecutor(FAKE_ENGINE, overlap=False), batch_runs=3)
     assert threads and all(t == threading.main_thread().name for t in threads)
     threads.clear()
-    overlapped = _sweep(tmp_path / "overlap", LocalExecutor(FAKE_ENGINE), batch_runs=3)
+    overlapped = _sweep(tmp_path / "overlap", LocalExecutor(FAKE_ENGINE, overlap=True), batch_runs=3)
     assert threads
     assert all(t.startswith("magslam-evaluate") for t in threads)
     assert [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]

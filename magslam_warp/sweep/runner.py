@@ -6,12 +6,20 @@ that stops part-way (a crash, Ctrl-C, a killed job) loses at most the batch in f
 ``resume=True`` skips every run that has a record and runs only the others. The engine makes a
 run's random numbers depend only on its seed (not on its batch), so a resumed sweep gives the
 same records as an uninterrupted one (up to ``elapsed_s``).
+
+With an executor that overlaps (:meth:`LocalExecutor.overlaps`: on a CUDA device by default,
+``--overlap``), batch k's evaluation and writes run in one background thread
+(:class:`BatchWriter`) while batch k + 1 runs on the device; the store gets the same files and
+lines in the same order as in turn, and a failure of that thread ends the sweep with its own
+exception, in the calling thread, before another batch starts.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import os
+import threading
+from concurrent.futures import Future
 import platform
 import sys
 from dataclasses import dataclass, field
@@ -28,8 +36,9 @@ from magslam_warp.io import load_recording
 from magslam_warp.io.reference import with_reference
 from magslam_warp.recording import Recording
 from magslam_warp.report.tables import relocalization_curve
+from magslam_warp.sweep import tasks as tasks_mod
 from magslam_warp.sweep.executors import LocalExecutor
-from magslam_warp.sweep.tasks import make_tasks, reference_path
+from magslam_warp.sweep.tasks import TaskOutput, make_tasks, reference_path
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
 from magslam_warp.sweep.schedule import batch_size
@@ -95,6 +104,74 @@ class SweepResult:
         return rows
 
 
+class BatchWriter:
+    """Turns each finished batch into records and writes them, batch after batch, in order.
+
+    A job is a callable that returns a batch's :class:`TaskOutput` (its evaluation, or an output
+    a worker process already evaluated); ``write`` puts one output into the store. Inline
+    (``background=False``) :meth:`put` runs both at once. In the background one thread runs them
+    while the caller goes on to the next batch: :meth:`put` first waits for the previous job, so
+    at most one batch is being evaluated and written while the next one runs (with the batch just
+    finished, two batches' results are on the host at once:
+    :data:`magslam_warp.sweep.schedule.LIVE_BATCHES` sizes the batches for that), and the store
+    gets the same writes in the same order as inline. An exception of a job is raised again, the
+    same object, by the next :meth:`put` (once the batch that ran meanwhile is back: no other
+    batch starts) or by :meth:`close`; a job that is running when the caller fails (an engine
+    error, Ctrl-C) is let finish first, so a batch is never half-written when the store is closed.
+
+    Args:
+        write: Puts one output into the store.
+        background: Run the jobs in a background thread.
+    """
+
+    def __init__(self, write: Callable[[TaskOutput], None], background: bool):
+        self._write = write
+        self._background = background
+        self._pending: Future | None = None
+        self._thread: threading.Thread | None = None
+
+    def _run(self, job: Callable[[], TaskOutput], future: Future) -> None:
+        try:
+            self._write(job())
+        except BaseException as exc:           # handed to the caller's thread
+            future.set_exception(exc)
+        else:
+            future.set_result(None)
+
+    def _wait(self) -> None:
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()                    # the job's own exception, re-raised here
+
+    def put(self, job: Callable[[], TaskOutput]) -> None:
+        """Evaluate and write one batch (in the background: once the previous one is written)."""
+        if not self._background:
+            self._write(job())
+            return
+        self._wait()
+        self._pending = Future()
+        self._thread = threading.Thread(target=self._run, args=(job, self._pending),
+                                        name="magslam-evaluate", daemon=True)
+        self._thread.start()
+
+    def close(self, raise_errors: bool = True) -> None:
+        """Wait for the last job; raise its exception when ``raise_errors``."""
+        try:
+            self._wait()
+        except BaseException:
+            if raise_errors:
+                raise
+
+    def __enter__(self) -> "BatchWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(raise_errors=exc_type is None)   # an exception already on its way wins
+
+
 def default_loader(source: RecordingSource) -> Recording:
     """Load a recording with :func:`magslam_warp.io.load_recording`; a log without poses of its own
     takes the reference poses kept beside it (:func:`magslam_warp.io.reference.with_reference`)."""
@@ -143,7 +220,8 @@ def run_sweep(config: SweepConfig, paths: Sequence[str | os.PathLike], *, resume
         paths: Recording files or folders (see :func:`discover_recordings`).
         resume: Continue the sweep already in ``out_dir`` (its config must match).
         progress: Called with (records done, records planned, tasks=(batches done, batches to run))
-            at the start and after each batch.
+            at the start and after each batch is written (from the background thread of
+            :class:`BatchWriter` when the executor overlaps batches).
         executor: Runs the tasks (default :class:`LocalExecutor`; see :func:`make_executor`).
         load: Reads a recording (default :func:`default_loader`).
 
@@ -200,21 +278,36 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         tasks = [t for p in plans if p.families for t in make_tasks(p, config, done, sizes[p.source.name].runs)]
         if progress:
             progress(len(done), total, tasks=(0, len(tasks)))
-        new = 0
-        finished = 0
-        by_path = {s.path: recordings[s.name] for s in sources}
-        for output in executor.map(tasks, lambda s: by_path[s.path]):
+        counts = {"new": 0, "finished": 0}
+
+        def write(output: TaskOutput) -> None:
+            """A finished batch into the store: figure data, every curve file, then its record
+            lines in one write (:meth:`ResultsStore.append_many`); progress after it."""
             for name, (arrays, meta) in output.figdata.items():
                 store.write_figdata(name, arrays, meta)
-            fresh = [rec for rec in output.records if rec["run_id"] not in store.done]
-            for rec in fresh:                # every curve file first, then the batch's lines in one write
+            known = store.done
+            fresh = [rec for rec in output.records if rec["run_id"] not in known]
+            for rec in fresh:
                 store.write_curve(rec["run_id"], output.curves[rec["run_id"]])
             store.append_many(fresh)
             done.update(rec["run_id"] for rec in fresh)
-            new += len(fresh)
-            finished += 1
+            counts["new"] += len(fresh)
+            counts["finished"] += 1
             if progress:
-                progress(len(done), total, tasks=(finished, len(tasks)))
+                progress(len(done), total, tasks=(counts["finished"], len(tasks)))
+
+        by_path = {s.path: recordings[s.name] for s in sources}
+        overlaps = getattr(executor, "overlaps", None)
+        background = bool(overlaps is not None and overlaps(config))
+        if background:      # engine batches here, each one's evaluation and writes beside the next
+            jobs = ((lambda t=t, r=r, b=b: tasks_mod.evaluate_task(t, r, b))
+                    for t, r, b in executor.batches(tasks, lambda s: by_path[s.path]))
+        else:               # evaluated outputs (in this process or in the executor's workers)
+            jobs = ((lambda o=o: o) for o in executor.map(tasks, lambda s: by_path[s.path]))
+        with BatchWriter(write, background=background) as writer:
+            for job in jobs:        # each next job runs the next engine batch
+                writer.put(job)
+        new = counts["new"]
         return SweepResult(store.root, store.records, new, skipped, plans, recordings)
     except BaseException:
         store.discard()     # a store this call made that got no record is removed again

@@ -1,0 +1,239 @@
+"""The sweep's overlap (runner.BatchWriter): batch k evaluated and written in a background thread
+while batch k + 1 runs gives the store of everything in turn; at most one batch waits; a failure
+of the background thread ends the sweep with its own error and leaves a store that reads and
+resumes."""
+
+from __future__ import annotations
+
+import errno
+import json
+import threading
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from magslam_warp.cli.main import app
+from magslam_warp.errors import MagslamError
+from magslam_warp.sweep import SweepConfig, run_sources
+from magslam_warp.sweep import tasks as tasks_mod
+from magslam_warp.sweep.executors import LocalExecutor, make_executor, overlap_flag
+from magslam_warp.sweep.plan import RecordingSource
+from magslam_warp.sweep.runner import BatchWriter
+from magslam_warp.sweep.store import ResultsStore, load_store
+from sweep_compare import assert_same_store, records
+from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, fake_run_batch, hallway
+
+RECS = {"hall-txt": hallway(200), "marked-txt": hallway(200, hijack_at=(100, 160))}
+SOURCES = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(RECS)]
+
+
+def _config(out, **kw):
+    return SweepConfig(out_dir=out, seeds=(0, 1, 2), hijacks="auto", hijack_rule="even", hijack_gap=20,
+                       hold_steps=10, filter=FakeFilterConfig(), batch_runs=3, **kw)
+
+
+def _sweep(out, executor, resume=False, progress=None):
+    return run_sources(_config(out), SOURCES, executor=executor, load=lambda s: RECS[s.name], resume=resume,
+                       progress=progress)
+
+
+def _no_temporaries(root):
+    return [p for p in root.rglob("*") if p.is_file() and (".tmp" in p.name or p.name.startswith("."))
+            and p.name != ".lock"]
+
+
+def test_auto_overlaps_on_cuda_only_and_the_option_is_checked():
+    auto = LocalExecutor(FAKE_ENGINE)
+    assert auto.overlaps(SweepConfig(device="cuda:0")) and not auto.overlaps(SweepConfig(device="cpu"))
+    assert LocalExecutor(FAKE_ENGINE, overlap=True).overlaps(SweepConfig(device="cpu"))
+    assert not LocalExecutor(FAKE_ENGINE, overlap=False).overlaps(SweepConfig(device="cuda:0"))
+    assert [overlap_flag(v) for v in ("auto", "on", "off")] == [None, True, False]
+    assert make_executor(device="cpu", overlap="on").overlap is True
+    with pytest.raises(MagslamError, match="--overlap must be one of auto, on, off"):
+        make_executor(device="cpu", overlap="sometimes")
+
+
+def test_overlap_writes_the_store_of_in_turn_and_runs_the_next_batch_meanwhile(tmp_path, monkeypatch):
+    """Same records (order included), curves, figure data; the evaluation and the writes run in
+    the background thread, the next engine batch starts before the previous one is written, and
+    no engine batch starts while two are unwritten."""
+    events = []                                   # (what, batch number), in time order
+    lock = threading.Lock()
+
+    def log(what, n):
+        with lock:
+            events.append((what, n))
+
+    engine_calls = []
+
+    def run_batch(*args, **kw):
+        n = len(engine_calls)
+        engine_calls.append(n)
+        log("engine", n)
+        return fake_run_batch(*args, **kw)
+
+    evaluate = tasks_mod.evaluate_task
+    order = {}
+
+    def slow_evaluate(task, recording, batch):
+        n = order.setdefault(id(batch), len(order))
+        log("evaluate", n)
+        time.sleep(0.05)                          # the next batch gets time to start
+        return evaluate(task, recording, batch)
+
+    writers = []
+    append_many = ResultsStore.append_many
+
+    def spy_append(self, recs):
+        writers.append(threading.current_thread().name)
+        log("written", len([e for e in events if e[0] == "written"]))
+        return append_many(self, recs)
+
+    serial = _sweep(tmp_path / "serial", LocalExecutor(FAKE_ENGINE, overlap=False))
+    engine = type(FAKE_ENGINE)(**{**vars(FAKE_ENGINE), "run_batch": run_batch})
+    monkeypatch.setattr(tasks_mod, "evaluate_task", slow_evaluate)
+    monkeypatch.setattr(ResultsStore, "append_many", spy_append)
+    progress = []
+    overlapped = _sweep(tmp_path / "overlap", LocalExecutor(engine, overlap=True),
+                        progress=lambda d, t, tasks: progress.append((d, tasks, threading.current_thread().name)))
+    assert [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]
+    assert_same_store(tmp_path / "serial", tmp_path / "overlap")
+    batches = len(engine_calls)
+    assert batches >= 4
+    assert set(writers) == {"magslam-evaluate"}
+    assert [p[0] for p in progress] == sorted(p[0] for p in progress) and progress[-1][0] == len(serial.records)
+    at = {e: i for i, e in enumerate(events)}
+    for k in range(batches - 1):
+        assert at[("engine", k + 1)] < at[("written", k)]      # batch k + 1 ran while k was being written
+    for k in range(batches - 2):
+        assert at[("written", k)] < at[("engine", k + 2)]      # at most one batch waits to be written
+
+
+def test_a_failure_in_the_background_ends_the_sweep_before_another_batch(tmp_path, monkeypatch):
+    """The evaluation of the second batch raises: the same exception reaches the caller once the
+    third batch (which ran meanwhile) is back, no fourth batch starts, the first batch's records are whole lines, and a resume completes the
+    store of an uninterrupted sweep."""
+    evaluate = tasks_mod.evaluate_task
+    calls = []
+
+    def failing(task, recording, batch):
+        calls.append(1)
+        if len(calls) == 2:
+            raise MagslamError("hall-txt.txt: evaluation failed on purpose")
+        return evaluate(task, recording, batch)
+
+    before = len(fake_run_batch.calls)
+    monkeypatch.setattr(tasks_mod, "evaluate_task", failing)
+    with pytest.raises(MagslamError, match="evaluation failed on purpose"):
+        _sweep(tmp_path / "o", LocalExecutor(FAKE_ENGINE, overlap=True))
+    assert len(fake_run_batch.calls) - before == 3 and len(calls) == 2
+    lines = (tmp_path / "o" / "runs.jsonl").read_text().splitlines()
+    assert lines and all(json.loads(line)["run_id"] for line in lines)     # whole lines only
+    _, stored = load_store(tmp_path / "o")
+    assert len(stored) == len(lines)
+    assert not _no_temporaries(tmp_path / "o")
+    monkeypatch.setattr(tasks_mod, "evaluate_task", evaluate)
+    resumed = _sweep(tmp_path / "o", LocalExecutor(FAKE_ENGINE, overlap=True), resume=True)
+    assert resumed.skipped_runs == len(lines) and resumed.new_runs > 0
+    before = len(fake_run_batch.calls)
+    full = _sweep(tmp_path / "full", LocalExecutor(FAKE_ENGINE, overlap=False))
+    assert len(fake_run_batch.calls) - before >= 4                         # a fourth batch was left out
+    assert sorted(r["run_id"] for r in records(tmp_path / "o")) == sorted(r["run_id"] for r in full.records)
+    a = {r["run_id"]: r for r in records(tmp_path / "o")}
+    b = {r["run_id"]: r for r in records(tmp_path / "full")}
+    assert a == b
+
+
+def test_an_engine_failure_lets_the_batch_being_written_finish(tmp_path, monkeypatch):
+    """The third engine batch raises while the second is being written: the error is the
+    engine's, and the second batch is in the store whole (curves and lines)."""
+    calls = []
+
+    def run_batch(*args, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("CUDA error: an illegal memory access (on purpose)")
+        return fake_run_batch(*args, **kw)
+
+    evaluate = tasks_mod.evaluate_task
+
+    def slow(task, recording, batch):
+        time.sleep(0.1)
+        return evaluate(task, recording, batch)
+
+    monkeypatch.setattr(tasks_mod, "evaluate_task", slow)
+    engine = type(FAKE_ENGINE)(**{**vars(FAKE_ENGINE), "run_batch": run_batch})
+    with pytest.raises(RuntimeError, match="illegal memory access"):
+        _sweep(tmp_path / "o", LocalExecutor(engine, overlap=True))
+    monkeypatch.setattr(tasks_mod, "evaluate_task", evaluate)
+    full = _sweep(tmp_path / "full", LocalExecutor(FAKE_ENGINE, overlap=False))
+    stored = [json.loads(line) for line in (tmp_path / "o" / "runs.jsonl").read_text().splitlines()]
+    assert [r["run_id"] for r in stored] == [r["run_id"] for r in full.records][:len(stored)]   # write order
+    assert len(stored) >= 2 and all((tmp_path / "o" / r["curve"]).is_file() for r in stored)
+    assert not _no_temporaries(tmp_path / "o")
+
+
+def test_the_writer_inline_and_in_the_background_raises_the_jobs_own_error():
+    for background in (False, True):
+        written = []
+        with pytest.raises(OSError) as info:
+            with BatchWriter(written.append, background=background) as writer:
+                for job in [lambda: 1, lambda: (_ for _ in ()).throw(OSError(errno.ENOSPC, "full", "x")),
+                            lambda: 3]:
+                    writer.put(job)
+        assert info.value.errno == errno.ENOSPC and info.value.filename == "x"
+        assert written == [1]
+
+
+# --- the CLI, real engine on the CPU -------------------------------------------------------------
+ARGS = ["--seeds", "2", "--hijacks", "1", "--hijack-gap", "30", "--particles", "20", "--hijack-particles", "150",
+        "--reloc-iterations", "10", "--hold-steps", "10", "--device", "cpu", "--no-report", "--batch-runs", "2"]
+
+
+@pytest.fixture(scope="module")
+def recording_dir(tmp_path_factory):
+    from magslam_warp.io import save_recording
+    from magslam_warp.sim import simulate
+
+    folder = tmp_path_factory.mktemp("recs")
+    save_recording(simulate("hallway", 0, length=12.0, return_trip=False), folder / "short.txt")
+    return folder
+
+
+@pytest.mark.slow
+def test_cli_overlap_on_and_off_give_the_same_store_and_a_disk_error_is_one_line(recording_dir, tmp_path,
+                                                                                 monkeypatch):
+    """The real engine on the CPU, 4 batches: --overlap on and off write the same store; a full
+    disk while the background thread writes the second batch's curves is one error line with
+    the runtime exit code, the store keeps the first batch's whole records, and --resume
+    completes it to the same store."""
+    runner = CliRunner()
+    off = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--overlap", "off", "--out", str(tmp_path / "off")])
+    assert off.exit_code == 0, off.output
+    on = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--overlap", "on", "--out", str(tmp_path / "on")])
+    assert on.exit_code == 0, on.output
+    assert len(records(tmp_path / "off")) == 4
+    assert_same_store(tmp_path / "off", tmp_path / "on")
+
+    write_curve = ResultsStore.write_curve
+    seen = []
+
+    def full_disk(self, run_id, arrays):
+        seen.append(threading.current_thread().name)
+        if len(seen) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device", str(self.root / "curves" / "x.npz"))
+        return write_curve(self, run_id, arrays)
+
+    monkeypatch.setattr(ResultsStore, "write_curve", full_disk)
+    out = tmp_path / "broken"
+    res = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--overlap", "on", "--out", str(out)])
+    assert res.exit_code == 1 and seen == ["magslam-evaluate"] * 2
+    lines = [line for line in res.stderr.strip().splitlines() if not line.startswith("sweep: ")]   # progress
+    assert lines == [f"magslam-warp: error: {out / 'curves' / 'x.npz'}: No space left on device"]
+    assert len(records(out)) == 1 and not _no_temporaries(out)
+    monkeypatch.setattr(ResultsStore, "write_curve", write_curve)
+    again = runner.invoke(app, ["sweep", str(recording_dir), *ARGS, "--overlap", "on", "--out", str(out), "--resume"])
+    assert again.exit_code == 0, again.output
+    stored = {r["run_id"]: r for r in records(out)}
+    assert stored == {r["run_id"]: r for r in records(tmp_path / "off")}
