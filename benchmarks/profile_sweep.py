@@ -23,6 +23,12 @@ climbed and runs stepped (the idle slots). With ``--cprofile FILE`` the whole sw
 cProfile (its overhead inflates the Python-heavy parts) and the top functions by cumulative time are
 printed.
 
+The host between batches (where the device idles): from one engine batch's end to the next one's
+start, before the first batch (start-up, reading, planning) and after the last (its evaluation and
+writes). With ``--overlap`` the sweep evaluates and writes each batch in the background while the
+next one runs (``sweep --overlap on``); without it, in turn (the CPU default). ``--batch-runs``
+sets the batch size (several batches of a small sweep).
+
 With ``--device cuda:0`` the same on a GPU (``benchmarks/gpu_run.sh gprofile``): each stage's time is
 then its kernels' device time plus the launch latency of an uncaptured step (the captured sweep pays
 neither the syncs nor the launches), and chunks run one at a time (no waves). Every engine chunk is
@@ -61,7 +67,8 @@ def _stop(signum, frame):
 
 
 def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out: str, captured: bool,
-            report: bool, split: bool = False, device: str = "cpu") -> dict:
+            report: bool, split: bool = False, device: str = "cpu", overlap: bool = False,
+            batch_runs: int | None = None) -> dict:
     """Run the sweep in this process and return the seconds per part (see the module docstring)."""
     from magslam_warp.engine import batch as batch_mod
     from magslam_warp.engine import engine as engine_mod
@@ -85,8 +92,10 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     Engine = engine_mod.Engine
     original = {"init": Engine.__init__, "run": Engine.run, "results": Engine.results,
                 "evaluate": tasks_mod.evaluate_task, "waves": batch_mod.plan_waves,
-                "store": {k: getattr(ResultsStore, k) for k in ("write_curve", "append", "write_figdata")},
-                "plan": runner_mod.plan_recording, "read": runner_mod.default_loader}
+                "store": {k: getattr(ResultsStore, k) for k in ("write_curve", "append", "append_many", "write_figdata")},
+                "plan": runner_mod.plan_recordings, "read": runner_mod.default_loader,
+                "run_engine": tasks_mod.run_engine}
+    spans: list[tuple[float, float]] = []      # (start, end) of every engine batch, main thread
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
@@ -132,7 +141,15 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
         def describe(self, config):
             return {**super().describe(config), "workers": workers}
 
+    def run_engine(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original["run_engine"](*args, **kwargs)
+        finally:
+            spans.append((t0, time.perf_counter()))
+
     Engine.__init__ = timed("engine:setup", original["init"])
+    tasks_mod.run_engine = run_engine
     # one chunk at a time (the stage timer synchronises the device around every stage anyway)
     batch_mod.plan_waves = lambda chunks, per_run, max_bytes, concurrent: original["waves"](chunks, per_run,
                                                                                          max_bytes, False)
@@ -141,16 +158,17 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
     tasks_mod.evaluate_task = timed("evaluate", original["evaluate"])
     for k, fn in original["store"].items():          # the store's writes (files, fsync) between batches
         setattr(ResultsStore, k, timed("store:" + k, fn))
-    runner_mod.plan_recording = timed("plan", original["plan"])
+    runner_mod.plan_recordings = timed("plan", original["plan"])
     runner_mod.default_loader = timed("read", original["read"])
     try:
         flt = design_config(map_design, None)
-        config = SweepConfig(seeds=tuple(range(seeds)), device=device, out_dir=Path(out), filter=flt)
+        config = SweepConfig(seeds=tuple(range(seeds)), device=device, out_dir=Path(out), filter=flt,
+                             batch_runs=batch_runs)
         t0 = time.perf_counter()
         c0 = time.process_time()
         result = None
         try:
-            result = run_sweep(config, [datasets], executor=Sized(overlap=False))
+            result = run_sweep(config, [datasets], executor=Sized(overlap=overlap))
         except Stopped:                  # the time limit's SIGTERM: report what ran so far
             stopped = True
         t_sweep = time.perf_counter() - t0
@@ -168,7 +186,8 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
         batch_mod.plan_waves = original["waves"]
         for k, fn in original["store"].items():
             setattr(ResultsStore, k, fn)
-        runner_mod.plan_recording, runner_mod.default_loader = original["plan"], original["read"]
+        runner_mod.plan_recordings, runner_mod.default_loader = original["plan"], original["read"]
+        tasks_mod.run_engine = original["run_engine"]
     for k, v in stages.items():
         parts["engine:" + k] += v
     steps = parts["engine:steps"]
@@ -188,7 +207,13 @@ def profile(datasets: str, seeds: int, map_design: str | None, workers: int, out
                "reloc_particles": a[:, 1].sum(), "climbing_particles": a[:, 2].sum(), "run_steps": a[:, 3].sum(),
                "reloc_s": coef[0] * a[:, 1].sum(), "climb_s": coef[1] * a[:, 2].sum(),
                "idle_s": coef[2] * a[:, 3].sum(), "scanmatch_s": a[:, 0].sum()}
-    return {"wall_s": wall, "scanmatch_split": fit, "process_cpu_s": cpu, "sweep_s": t_sweep,
+    # the host between batches: from one engine batch's end to the next one's start (the device idles
+    # there), before the first (start-up, reading, planning, store) and after the last (its evaluation)
+    between = [b[0] - a[1] for a, b in zip(spans, spans[1:])]
+    host = {"batches": len(spans), "between_s": between,
+            "before_first_s": spans[0][0] - t0 if spans else None,
+            "after_last_s": t0 + t_sweep - spans[-1][1] if spans else None}
+    return {"wall_s": wall, "scanmatch_split": fit, "host": host, "overlap": overlap, "process_cpu_s": cpu, "sweep_s": t_sweep,
             "records": None if result is None else result.new_runs, "stopped": stopped, "device": device,
             "chunks": chunks,
             "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
@@ -202,6 +227,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--map", dest="map_design", default=None)
     p.add_argument("--workers", type=int, default=2, help="size the batches as the CLI's --workers would")
     p.add_argument("--device", default="cpu", help="Warp device of the engine (cuda:0: every stage synchronised)")
+    p.add_argument("--overlap", action="store_true",
+                   help="evaluate and write each batch in the background while the next one runs (the sweep's "
+                        "--overlap on; default off: everything in turn)")
+    p.add_argument("--batch-runs", type=int, default=None, help="most engine runs a batch (default: sized as the CLI)")
     p.add_argument("--out", default="/tmp/profile-sweep")
     p.add_argument("--captured", action="store_true", help="captured steps (no per-stage split)")
     p.add_argument("--no-report", action="store_true")
@@ -215,7 +244,7 @@ def main(argv: list[str] | None = None) -> None:
     if prof:
         prof.enable()
     res = profile(a.datasets, a.seeds, a.map_design, a.workers, a.out, a.captured, not a.no_report, a.split,
-                  a.device)
+                  a.device, a.overlap, a.batch_runs)
     if prof:
         prof.disable()
         prof.dump_stats(a.cprofile)
@@ -224,6 +253,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{res['device']}: wall {total:.1f} s, process CPU {res['process_cpu_s']:.1f} s, {res['records']} records"
           f"{' (STOPPED at the time limit: the parts so far)' if res['stopped'] else ''}, "
           f"peak RSS {res['peak_rss_gb']:.2f} GB")
+    h = res["host"]
+    if h["batches"]:
+        gaps = h["between_s"]
+        print(f"  host between batches ({'overlapped' if res['overlap'] else 'in turn'}): {h['batches']} batches, "
+              f"before the first {h['before_first_s']:.2f} s, between them {sum(gaps):.2f} s "
+              f"({', '.join(f'{g:.2f}' for g in gaps)}), after the last {h['after_last_s']:.2f} s")
     for c in res["chunks"]:
         steps = max(1, c["done"])
         print(f"  chunk {c['recording']}: {c['runs']} runs x {c['entries']} entries ({c['wide_entries']} wide, "

@@ -5,8 +5,10 @@ resumes."""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
+import os
 import threading
 import time
 
@@ -19,6 +21,7 @@ from magslam_warp.sweep import SweepConfig, run_sources
 from magslam_warp.sweep import tasks as tasks_mod
 from magslam_warp.sweep.executors import LocalExecutor, make_executor, overlap_flag
 from magslam_warp.sweep.plan import RecordingSource
+from magslam_warp.sweep.solvable import SolvableRule
 from magslam_warp.sweep.runner import BatchWriter
 from magslam_warp.sweep.store import ResultsStore, load_store
 from sweep_compare import assert_same_store, records
@@ -237,3 +240,50 @@ def test_cli_overlap_on_and_off_give_the_same_store_and_a_disk_error_is_one_line
     assert again.exit_code == 0, again.output
     stored = {r["run_id"]: r for r in records(out)}
     assert stored == {r["run_id"]: r for r in records(tmp_path / "off")}
+
+
+# --- planning several recordings at once ----------------------------------------------------------
+def _plans_as_data(plans, recordings, config):
+    from magslam_warp.sweep.runner import store_config
+
+    runs = [[(r.key, r.seed, r.mode, r.parent, r.fork_at, r.schedule.tolist(), r.hijack.tolist(),
+              r.schedule.flags.writeable, r.hijack.flags.writeable, [pt.entry for pt in r.points])
+             for f in p.families for r in f.runs] for p in plans]
+    return json.dumps(store_config(config, plans, recordings)["recordings"], sort_keys=True), runs, [p.note for p in plans]
+
+
+def _planning_case():
+    from test_sweep_solvable import out_and_back
+
+    recs = {"loop-txt": out_and_back(), "marked-txt": hallway(200, hijack_at=(100, 160)), "back-txt": out_and_back(0.2)}
+    sources = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(recs)]
+    cfg = SweepConfig(seeds=(0, 1), hijacks="auto", hijack_gap=20, hold_steps=10, filter=FakeFilterConfig(),
+                      solvable=SolvableRule(window=10))
+    return recs, sources, cfg
+
+
+def test_recordings_planned_in_forked_processes_get_the_plans_made_in_turn(monkeypatch):
+    from magslam_warp.sweep import runner
+
+    recs, sources, cfg = _planning_case()
+    in_turn = runner.plan_recordings(sources, recs, cfg, workers=1)
+    forked = runner.plan_recordings(sources, recs, cfg, workers=3)
+    assert _plans_as_data(in_turn, recs, cfg) == _plans_as_data(forked, recs, cfg)
+    assert [len(p.points) for p in forked] == [3, 2, 3] and forked[0].hijack_kind == "injected"
+    plan = runner.plan_recording
+    monkeypatch.setattr(runner, "plan_recording", lambda *a: dataclasses.replace(plan(*a), note=str(os.getpid())))
+    pids = {int(p.note) for p in runner.plan_recordings(sources, recs, cfg, workers=3)}
+    assert os.getpid() not in pids and len(pids) >= 2             # made in other processes
+    assert {int(p.note) for p in runner.plan_recordings(sources, recs, cfg, workers=1)} == {os.getpid()}
+
+
+def test_a_forked_planning_error_is_the_first_in_source_order():
+    from magslam_warp.sweep import runner
+
+    recs, sources, cfg = _planning_case()
+    bad = dataclasses.replace(cfg, hijack_at=(5000,), hijacks=1)
+    with pytest.raises(MagslamError) as in_turn:
+        runner.plan_recordings(sources, recs, bad, workers=1)
+    with pytest.raises(MagslamError) as forked:
+        runner.plan_recordings(sources, recs, bad, workers=3)
+    assert str(forked.value) == str(in_turn.value) and str(in_turn.value).startswith("loop-txt.txt: --hijack-at")

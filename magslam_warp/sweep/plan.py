@@ -452,6 +452,7 @@ def _plan_recording(source: RecordingSource, recording: Recording, config: Sweep
         steps = np.arange(recording.step_count, dtype=np.int64)
         flags = recording.hijack.copy()
         flags[0] = False
+        steps.flags.writeable = flags.flags.writeable = False    # shared by every seed and mode
         scorer = hijack_scorer(recording, recording.step_count, 0, config) if recording.pose is not None else None
         points = tuple(HijackPoint(k, "marked", s, s, 0, {} if scorer is None else scorer.score(s).to_json())
                        for k, s in enumerate(marked))

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
-import threading
-from concurrent.futures import Future
 import platform
 import sys
+import threading
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -253,7 +253,7 @@ def run_sources(config: SweepConfig, sources: Sequence[RecordingSource], *, resu
 def _run_started(config, sources, resume, progress, executor, load) -> SweepResult:
     """:func:`run_sources` once the executor has started (its arguments, in order)."""
     recordings = {s.name: load(s) for s in sources}
-    plans = [plan_recording(s, recordings[s.name], config) for s in sources]
+    plans = plan_recordings(sources, recordings, config)
     total = sum(len(p.run_ids) for p in plans)
     if total == 0:
         raise MagslamError("sweep: no runs planned (" + "; ".join(
@@ -314,6 +314,65 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         raise
     finally:
         store.close()
+
+
+_FORKED: tuple | None = None        # (sources, recordings, config) that forked planners read
+
+
+def _plan_forked(i: int):
+    sources, recordings, config = _FORKED
+    try:
+        return True, plan_recording(sources[i], recordings[sources[i].name], config)
+    except Exception as exc:              # handed back: the parent raises the first in source order
+        return False, exc
+
+
+def _read_only(plan: RecordingPlan) -> RecordingPlan:
+    """The plan's shared schedules and flags read-only again, as :func:`plan_recording` leaves
+    them (an unpickled array is writeable)."""
+    for fam in plan.families:
+        for run in fam.runs:
+            for a in (run.schedule, run.hijack):
+                if isinstance(a, np.ndarray):
+                    a.flags.writeable = False
+    return plan
+
+
+def plan_recordings(sources: Sequence[RecordingSource], recordings: dict[str, Recording],
+                    config: SweepConfig, workers: int | None = None) -> list[RecordingPlan]:
+    """:func:`plan_recording` of every source, in order; several at once in forked processes.
+
+    The solvable rule's replay and scoring (about a second of NumPy a recording) is the host's
+    work before the first batch can start; with more than one recording the recordings are
+    planned in up to ``workers`` processes forked from this one (they read the recordings from its
+    memory; nothing is sent but the plans back, ~0.2 MB a recording at 100 seeds, and a pool
+    starts in ~50 ms). Default: the CPU cores for a sweep on a CUDA device, whose cores are
+    otherwise idle then; in turn on the CPU device, whose cores are the engine's (and its worker
+    processes start up meanwhile).
+    A plan is a pure function of the recording and the configuration, so the plans are the same
+    either way (``tests/test_sweep_overlap.py``). In turn instead where fork is not available or
+    another thread of this process is running (a fork copies only the calling thread, and with it
+    any lock another thread holds). An error of a plan is raised as in turn: the first in source
+    order.
+    """
+    global _FORKED
+    import multiprocessing as mp
+
+    if workers is None:
+        workers = (os.cpu_count() or 1) if device_class(config.device) == "cuda" else 1
+    workers = min(len(sources), int(workers))
+    if workers < 2 or "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
+        return [plan_recording(s, recordings[s.name], config) for s in sources]
+    _FORKED = (list(sources), recordings, config)
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            outcomes = pool.map(_plan_forked, range(len(sources)), chunksize=1)
+    finally:
+        _FORKED = None
+    for ok, value in outcomes:
+        if not ok:
+            raise value
+    return [_read_only(plan) for _, plan in outcomes]
 
 
 def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]:
