@@ -3,8 +3,9 @@
 Each configuration runs ``sweep DATASETS --seeds N`` (SweepConfig's ``FilterConfig()``: the paper's
 design, ``--map shared``) in a fresh Python process, in that process (``LocalExecutor``), and sums
 what every batch reports: the engine batch's wall time (``TaskOutput.elapsed_s``: set-up, every step, the copy back) and its
-evaluation's (``TaskOutput.evaluate_s``). With ``--overlap`` the evaluation runs in a thread
-while the next batch runs, so ``wall - engine`` is what the host adds on the critical path
+evaluation's (``TaskOutput.evaluate_s``). With ``--overlap on`` the evaluation and the store
+writes run in the sweep's background thread (``runner.BatchWriter``) while the next batch runs,
+so ``wall - engine`` is what the host adds on the critical path
 (start-up, recordings, planning, the store, and any evaluation not hidden). No report is written
 (``bench sweep`` times the whole command). Records are compared field by field (all but
 ``elapsed_s``) between the configurations.
@@ -37,19 +38,39 @@ def profile_one(datasets: str, seeds: int, device: str, batch_runs: int | None, 
     quiet_warp()
     stats = []
 
+    from magslam_warp.sweep import tasks as tasks_mod
+
+    evaluate = tasks_mod.evaluate_task
+    batches = []                # (engine s, engine runs) a batch, in the order they ran
+    evaluations = []            # (evaluation s, records) a batch, from the thread that evaluated it
+
+    def timed_evaluate(task, recording, batch):
+        out = evaluate(task, recording, batch)
+        evaluations.append((out.evaluate_s, len(out.records)))
+        return out
+
     class Timed(LocalExecutor):
-        def map(self, tasks, load):
+        def batches(self, tasks, load):             # overlap on: engine batches, evaluated by the runner
+            for task, recording, batch in super().batches(tasks, load):
+                batches.append((batch.elapsed_s, task.engine_runs))
+                yield task, recording, batch
+
+        def map(self, tasks, load):                 # overlap off: each task whole
             for output in super().map(tasks, load):
-                stats.append((output.elapsed_s, output.evaluate_s, len(output.records), output.task.engine_runs))
+                batches.append((output.elapsed_s, output.task.engine_runs))
                 yield output
 
+    tasks_mod.evaluate_task = timed_evaluate
     t0 = time.perf_counter()
     config = SweepConfig(seeds=tuple(range(seeds)), device=device, out_dir=Path(out), batch_runs=batch_runs)
-    result = run_sweep(config, [datasets], executor=Timed(overlap=overlap))
+    try:
+        result = run_sweep(config, [datasets], executor=Timed(overlap=overlap))
+    finally:
+        tasks_mod.evaluate_task = evaluate
     wall = time.perf_counter() - t0
-    runs = [s[3] for s in stats]
-    return {"wall_s": wall, "engine_s": sum(s[0] for s in stats), "evaluate_s": sum(s[1] for s in stats),
-            "records": result.new_runs, "tasks": len(stats), "runs_min": min(runs, default=0),
+    runs = [b[1] for b in batches]
+    return {"wall_s": wall, "engine_s": sum(b[0] for b in batches), "evaluate_s": sum(e[0] for e in evaluations),
+            "records": result.new_runs, "tasks": len(batches), "runs_min": min(runs, default=0),
             "runs_max": max(runs, default=0)}
 
 

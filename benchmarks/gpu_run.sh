@@ -30,6 +30,10 @@
 #             after the other: `sweep hallway-elevator.txt --seeds WAVES_SEEDS (30) --map particle` with the default
 #             tasks (60 runs: int32-capped chunks of 29, 29 and 2 in one wave) and with --batch-runs 29 (a chunk a
 #             task), both timed end to end (no report), and their records compared field by field
+#   overlap   issue 15 items 1-2 (session 6): `bench sweep` of the paper design's 100-seed sweep with --overlap on (each
+#             batch's evaluation and store writes in a background thread while the next batch runs; forked planning)
+#             and --overlap off (in turn), nvidia-smi sampled, records compared field by field; then profile_sweep.py
+#             with and without --overlap (captured steps): the host between batches, before the first and after the last
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -194,6 +198,23 @@ for part in "$@"; do
         records_rate /tmp/bwaves-$mode | tee -a $OUT/waves.log
       done
       compare /tmp/bwaves-waves /tmp/bwaves-single | tee -a $OUT/waves.log
+      ;;
+    overlap)    # the host's work beside the device (issue 15 items 1-2): overlapped vs in turn, same records
+      rm -rf /tmp/boverlap-on /tmp/boverlap-off /tmp/gprof-ov-on /tmp/gprof-ov-off
+      for ov in on off; do
+        smi_start overlap-$ov
+        timeout $(( ${OVERLAP_TIMEOUT:-200} + 30 )) python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep \
+          --extra "--map shared --overlap $ov" --out-dir /tmp/boverlap-$ov --timeout ${OVERLAP_TIMEOUT:-200} --append $B \
+          2>&1 | tee -a $OUT/overlap.log
+        smi_stop overlap-$ov
+      done
+      compare /tmp/boverlap-on/sweep-100 /tmp/boverlap-off/sweep-100 | tee -a $OUT/overlap.log
+      for ov in on off; do
+        flag=""; [ $ov = on ] && flag="--overlap"
+        timeout ${OVERLAP_PTIMEOUT:-150} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds 100 --map shared \
+          --workers 1 --device cuda:0 --captured --no-report $flag --out /tmp/gprof-ov-$ov \
+          --json $OUT/gprofile-overlap-$ov.json 2>&1 | tail -20 | tee -a $OUT/overlap.log
+      done
       ;;
     *) echo "unknown part $part" ;;
   esac
