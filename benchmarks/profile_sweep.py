@@ -1,9 +1,10 @@
 """Where a CPU sweep's time goes: engine stages, engine set-up and copy-back, evaluation, report.
 
-Runs ``sweep DATASETS --seeds N [--map DESIGN]`` in this process (``LocalExecutor`` without the
-evaluation thread), with the batches the CLI's ``--workers W`` would make (the same tasks, run
+Runs ``sweep DATASETS --seeds N [--map DESIGN]`` in this process (``LocalExecutor``, everything in
+turn unless ``--overlap``), with the batches the CLI's ``--workers W`` would make (the same tasks, run
 one after the other), and reports per part the wall time of this single-threaded process, which
-on an otherwise idle core is its CPU time:
+on an otherwise idle core is its CPU time (with ``--overlap`` the evaluation and store parts are
+those of the background thread, beside the steps):
 
 * ``engine:<stage>``: every engine step runs uncaptured with the engine's own stage timer
   (``Engine.step(timings)``: a device synchronisation around each named stage; on the CPU a

@@ -11,7 +11,8 @@ With an executor that overlaps (:meth:`LocalExecutor.overlaps`: on a CUDA device
 ``--overlap``), batch k's evaluation and writes run in one background thread
 (:class:`BatchWriter`) while batch k + 1 runs on the device; the store gets the same files and
 lines in the same order as in turn, and a failure of that thread ends the sweep with its own
-exception, in the calling thread, before another batch starts.
+exception, in the calling thread, once the batch that ran meanwhile is back (no further batch
+starts). The recordings are planned in forked processes on a CUDA device (:func:`plan_recordings`).
 """
 
 from __future__ import annotations
