@@ -69,11 +69,16 @@ def test_overlap_writes_the_store_of_in_turn_and_runs_the_next_batch_meanwhile(t
             events.append((what, n))
 
     engine_calls = []
+    before = len(fake_run_batch.calls)
+    serial = _sweep(tmp_path / "serial", LocalExecutor(FAKE_ENGINE, overlap=False))
+    expected = len(fake_run_batch.calls) - before
+    started = [threading.Event() for _ in range(expected + 1)]
 
     def run_batch(*args, **kw):
         n = len(engine_calls)
         engine_calls.append(n)
         log("engine", n)
+        started[n].set()
         return fake_run_batch(*args, **kw)
 
     evaluate = tasks_mod.evaluate_task
@@ -82,7 +87,8 @@ def test_overlap_writes_the_store_of_in_turn_and_runs_the_next_batch_meanwhile(t
     def slow_evaluate(task, recording, batch):
         n = order.setdefault(id(batch), len(order))
         log("evaluate", n)
-        time.sleep(0.05)                          # the next batch gets time to start
+        if n + 1 < expected:                      # in turn, the next batch would never start: time out
+            started[n + 1].wait(timeout=5.0)
         return evaluate(task, recording, batch)
 
     writers = []
@@ -93,7 +99,6 @@ def test_overlap_writes_the_store_of_in_turn_and_runs_the_next_batch_meanwhile(t
         log("written", len([e for e in events if e[0] == "written"]))
         return append_many(self, recs)
 
-    serial = _sweep(tmp_path / "serial", LocalExecutor(FAKE_ENGINE, overlap=False))
     engine = type(FAKE_ENGINE)(**{**vars(FAKE_ENGINE), "run_batch": run_batch})
     monkeypatch.setattr(tasks_mod, "evaluate_task", slow_evaluate)
     monkeypatch.setattr(ResultsStore, "append_many", spy_append)
@@ -103,7 +108,7 @@ def test_overlap_writes_the_store_of_in_turn_and_runs_the_next_batch_meanwhile(t
     assert [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]
     assert_same_store(tmp_path / "serial", tmp_path / "overlap")
     batches = len(engine_calls)
-    assert batches >= 4
+    assert batches == expected >= 4
     assert set(writers) == {"magslam-evaluate"}
     assert [p[0] for p in progress] == sorted(p[0] for p in progress) and progress[-1][0] == len(serial.records)
     at = {e: i for i, e in enumerate(events)}
