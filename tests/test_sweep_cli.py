@@ -59,6 +59,7 @@ def test_sweep_resume_and_refusals(recording_dir, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--hijacks", "many"], "--hijacks"), (["--modes", "sonar"], "unknown mode"), (["--seeds", "0"], "--seeds"),
+    (["--overlap", "maybe"], "--overlap must be one of auto, on, off"),
 ])
 def test_bad_options_are_one_line_errors(recording_dir, tmp_path, args, message):
     res = CliRunner().invoke(app, ["sweep", str(recording_dir), "--out", str(tmp_path / "o"), *args])
