@@ -10,6 +10,12 @@ recordings stay the same. The report then reads as many records and curve files 
 Each repetition writes the report in a fresh Python process (imports included, as in
 ``magslam-warp report``); ``--profile FILE`` writes a cProfile of one more run.
 
+``--figure-parts W`` also times the figure processes one at a time: ``make_figures`` as with
+``W`` workers (``W`` > 6 splits the dearest figures into a PNG and a PDF process), each process
+forked and waited for alone, its CPU seconds reported. On a host with at least as many free
+cores as processes, the figures take about the dearest process's time (the critical path); a
+2-core machine cannot show that wall time itself.
+
 Run as ``python benchmarks/bench_report.py SOURCE --seeds 100 --store /tmp/report-100 --repeat 3``.
 """
 
@@ -76,6 +82,46 @@ def time_report(store: Path, cwd: Path) -> dict:
     return {"wall_s": wall, "user_s": after.ru_utime - before.ru_utime, "sys_s": after.ru_stime - before.ru_stime}
 
 
+def time_figure_parts(store_dir: Path, workers: int) -> list[tuple[str, float, float]]:
+    """(job and formats, CPU seconds, wall seconds) of each figure process, forked one at a time."""
+    import functools
+    import os
+
+    from magslam_warp.report import figures
+    from magslam_warp.report.load import load_store, load_store_recordings, same_data
+    from magslam_warp.report.tables import summarize
+
+    store = load_store(store_dir)
+    recordings, _ = load_store_recordings(store)
+    summary = summarize(store, same_as=same_data(recordings))
+    rows = []
+
+    def one_at_a_time(jobs, _workers, order):
+        out = [None] * len(jobs)
+        for i in order:
+            job = jobs[i]
+            name = f"{job.func.__name__} {'+'.join(job.args[0])}" if isinstance(job, functools.partial) else str(i)
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            pid = os.fork()
+            if pid == 0:
+                try:
+                    job()
+                finally:
+                    os._exit(0)
+            os.waitpid(pid, 0)
+            wall = time.perf_counter() - t0
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            rows.append((name, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime, wall))
+            out[i] = ([], [])
+        return out
+
+    figures._run_jobs = one_at_a_time
+    figures.make_figures(store, summary, store_dir / "report-parts" / "figures", recordings=recordings,
+                         workers=workers)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("source", type=Path, help="a finished sweep's results store")
@@ -84,6 +130,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--profile", type=Path, help="also write a cProfile of one report to this file")
     ap.add_argument("--append", type=Path, help="append the table to this Markdown file")
+    ap.add_argument("--figure-parts", type=int, metavar="W",
+                    help="also time each figure process alone, as make_figures with W workers makes them")
     args = ap.parse_args(argv)
     # the recordings' paths in config.json are relative to where the sweep ran: run from there
     cwd = Path.cwd()
@@ -99,6 +147,11 @@ def main(argv=None) -> int:
                         "report", str(args.store)], check=True, cwd=cwd, stdout=subprocess.DEVNULL)
     table = format_table(["run", "records", "wall [s]", "user [s]", "sys [s]"], rows)
     print(table)
+    if args.figure_parts:
+        parts = time_figure_parts(args.store, args.figure_parts)
+        print(format_table(["figure process", "CPU [s]", "wall [s]"],
+                           [[n, f"{c:.2f}", f"{w:.2f}"] for n, c, w in parts]))
+        print(f"dearest process: {max(c for _, c, _ in parts):.2f} s CPU; all: {sum(c for _, c, _ in parts):.2f} s")
     if args.append:
         append_markdown(args.append, f"bench_report.py {args.source} --seeds {args.seeds}", "cpu", table)
     return 0

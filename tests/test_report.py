@@ -342,6 +342,56 @@ def test_figures_drawn_in_parallel_processes_are_the_files_drawn_in_turn(tmp_pat
         figure_workers(6)
 
 
+def _pdf_without_date(path) -> bytes:
+    import re
+
+    return re.sub(rb"/CreationDate \(D:[^)]*\)", b"", path.read_bytes())
+
+
+def test_figures_split_into_png_and_pdf_processes_are_the_files_drawn_in_turn(tmp_path):
+    """With more workers than figures, the dearest figures' PNG and PDF are written by two forked
+    processes: every PNG byte for byte and every PDF but its creation date equal to the files one
+    process writes (the PDF's layout is first put where the PNG's draw leaves it)."""
+    from magslam_warp.report.figures import SPLIT_BY_FORMAT, split_jobs
+
+    assert split_jobs(2, 6, [3, 4, 0]) == set() and split_jobs(6, 6, [3, 4, 0]) == set()
+    assert split_jobs(8, 6, [3, 4, 0]) == {3, 4} and split_jobs(16, 6, [3, 4, 0]) == {3, 4, 0}
+    store = load_store(write_fake_store(tmp_path / "s"))
+    rec, _ = _revisiting_recording()
+    out = {w: make_figures(store, summarize(store), tmp_path / f"f{w}", recordings={"loop": rec}, workers=w)
+           for w in (1, 6 + len(SPLIT_BY_FORMAT))}
+    (figs1, notes1), (figs_n, notes_n) = out.values()
+    assert [f.name for f in figs1] == [f.name for f in figs_n] and notes1 == notes_n and len(figs1) == 6
+    for a, b in zip(figs1, figs_n):
+        assert (a.title, a.caption, a.wide) == (b.title, b.caption, b.wide)
+        assert a.png.read_bytes() == b.png.read_bytes(), a.name
+        assert _pdf_without_date(a.pdf) == _pdf_without_date(b.pdf), a.name
+        assert b.pdf.parent == tmp_path / f"f{6 + len(SPLIT_BY_FORMAT)}"
+
+
+def test_a_pdf_written_alone_needs_the_png_layout_first(tmp_path):
+    """The reason for the layout pass: without it, a PDF written first is not the PDF written after
+    the PNG (constrained layout starts from the last draw's positions); with it, it is."""
+    from magslam_warp.report import figures as F
+    from magslam_warp.report.style import paper_style
+
+    store = load_store(write_fake_store(tmp_path / "s"))
+    items, _ = F.load_figdata(store)
+    pair = F._figdata_pair(items)
+    with paper_style():
+        both = F.fig_particles(store, pair, tmp_path / "both")
+        alone = F.fig_particles(store, pair, tmp_path / "alone", formats=("pdf",))
+        assert not alone.png.exists()
+        assert _pdf_without_date(both.pdf) == _pdf_without_date(alone.pdf)
+        original = F._layout_as_after_png
+        try:
+            F._layout_as_after_png = lambda fig: None
+            bare = F.fig_particles(store, pair, tmp_path / "bare", formats=("pdf",))
+        finally:
+            F._layout_as_after_png = original
+    assert _pdf_without_date(bare.pdf) != _pdf_without_date(both.pdf)
+
+
 def test_shared_plot_functions():
     grid = SimpleNamespace(origin_x=-1.0, origin_y=-2.0, cell_size=0.1)
     lo = hallway_map()

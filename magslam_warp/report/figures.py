@@ -18,6 +18,7 @@ import os
 import string
 from collections import defaultdict
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -61,11 +62,45 @@ class FigureInfo:
     wide: bool = False
 
 
-def _save(fig: Figure, folder: Path, name: str, title: str, caption: str) -> FigureInfo:
+SAVE_FORMATS = ("png", "pdf")
+"""The files written of every figure, in this order."""
+
+
+def _layout_as_after_png(fig: Figure) -> None:
+    """Lay ``fig`` out as the PNG's draw leaves it, without drawing it.
+
+    Constrained layout starts from the positions of the figure's previous draw, so a PDF written
+    right after the PNG differs (by fractions of a point) from one written first. One layout pass
+    on an Agg canvas at the PNG's resolution puts the figure in the state the PNG's draw leaves,
+    and the PDF written then is the same file (but its creation date) as the one written after
+    the PNG: tested against it for every figure.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg   # deferred: matplotlib is heavy
+
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    canvas, dpi = fig.canvas, fig.dpi
+    try:
+        FigureCanvasAgg(fig)                         # sets fig.canvas
+        fig.dpi = PNG_DPI
+        engine.execute(fig)
+    finally:
+        fig.dpi = dpi
+        fig.set_canvas(canvas)
+
+
+def _save(fig: Figure, folder: Path, formats: tuple[str, ...], name: str, title: str, caption: str) -> FigureInfo:
+    """Write ``fig`` as ``<name>.png`` and ``<name>.pdf`` (only those of ``formats``: two
+    processes may write one each; the files are the same as when one process writes both)."""
     png, pdf = folder / f"{name}.png", folder / f"{name}.pdf"
     # No bbox_inches="tight": the figure keeps the exact width it was drawn for.
-    atomic_savefig(fig, png, dpi=PNG_DPI)
-    atomic_savefig(fig, pdf)
+    if "png" in formats:
+        atomic_savefig(fig, png, dpi=PNG_DPI)
+    if "pdf" in formats:
+        if "png" not in formats:
+            _layout_as_after_png(fig)
+        atomic_savefig(fig, pdf)
     wide = float(fig.get_figwidth()) > COLUMN_WIDTH_IN + 0.01
     return FigureInfo(name=name, title=title, caption=caption, png=png, pdf=pdf, wide=wide)
 
@@ -89,8 +124,8 @@ def _figure_legend(fig: Figure, axes, ncol: int | None = None) -> None:
         fig.legend(handles, labels, loc="outside upper center", ncol=ncol or len(handles), frameon=False)
 
 
-def fig_success_by_hijack(summary: Summary, folder: Path, path_lengths: dict[str, float] | None = None
-                          ) -> FigureInfo | None:
+def fig_success_by_hijack(summary: Summary, folder: Path, path_lengths: dict[str, float] | None = None,
+                          formats: tuple[str, ...] = SAVE_FORMATS) -> FigureInfo | None:
     """Success rate per hijack point along the path, one panel per recording."""
     dup = summary.setup.get("same_data") or {}
     recs = [r for r in sorted({h.recording for h in summary.hijacks}) if r not in dup]
@@ -113,13 +148,14 @@ def fig_success_by_hijack(summary: Summary, folder: Path, path_lengths: dict[str
     _figure_legend(fig, axes)
     counts = [h.evaluated for h in summary.hijacks if h.recording in recs]
     skipped = f" {', '.join(sorted(dup))} (same data as {', '.join(sorted(set(dup.values())))}) not shown." if dup else ""
-    return _save(fig, folder, "success_by_hijack", "Success by hijack location",
+    return _save(fig, folder, formats, "success_by_hijack", "Success by hijack location",
                  "Loop-closure success rate at each hijack point, placed at the distance along the reference "
                  "path where the robot reappears (the x axis spans the whole path), per mode: markers are the "
                  f"observed rates, bars 95% Wilson intervals ({_n_text(counts)} per point and mode)." + skipped)
 
 
-def fig_error_curves(store: Store, summary: Summary, folder: Path) -> tuple[FigureInfo | None, str | None]:
+def fig_error_curves(store: Store, summary: Summary, folder: Path, formats: tuple[str, ...] = SAVE_FORMATS
+                     ) -> tuple[FigureInfo | None, str | None]:
     """Median and IQR of the position error against iterations after the hijack, per mode."""
     dup = summary.setup.get("same_data") or {}
     by_mode: dict[str, list] = defaultdict(list)
@@ -161,7 +197,7 @@ def fig_error_curves(store: Store, summary: Summary, folder: Path) -> tuple[Figu
                f"(line) and interquartile range (band) per mode ({', '.join(f'{plots.mode_label(m)}: {c} runs' for m, c in n.items())}), "
                f"drawn{window} where at least {MIN_CURVE_FRACTION:.0%} of a mode's runs have a sample. "
                f"Dashed: threshold D; dotted: map updates resume (K); dash-dot: relocalization budget.")
-    return _save(fig, folder, "error_curves", "Error after the hijack", caption), note
+    return _save(fig, folder, formats, "error_curves", "Error after the hijack", caption), note
 
 
 def _pooled_scope(summary: Summary) -> str | None:
@@ -170,7 +206,7 @@ def _pooled_scope(summary: Summary) -> str | None:
     return summary.modes[0].recording if summary.modes else None
 
 
-def fig_survival(summary: Summary, folder: Path) -> FigureInfo | None:
+def fig_survival(summary: Summary, folder: Path, formats: tuple[str, ...] = SAVE_FORMATS) -> FigureInfo | None:
     """Kaplan-Meier curves of iterations to relocalize, pooled over recordings."""
     scope = _pooled_scope(summary)
     curves = {m: km for (rec, m), km in summary.survival.items() if rec == scope and km.n > 0}
@@ -189,7 +225,7 @@ def fig_survival(summary: Summary, folder: Path) -> FigureInfo | None:
             f"{pair.logrank_chi2:.3g}, p = {pair.logrank_p:.4g}."
             if pair is not None and math.isfinite(pair.logrank_p) else "")
     where = "all recordings" if scope == ALL else scope
-    return _save(fig, folder, "survival", "Time to relocalization",
+    return _save(fig, folder, formats, "survival", "Time to relocalization",
                  f"Kaplan-Meier estimate of the fraction of runs not yet relocalized against iterations after the "
                  f"hijack ({where}), per mode, with pointwise 95% Greenwood (log-log) bands; runs that never "
                  "relocalized are censored at the relocalization budget (tick marks), not dropped." + test)
@@ -236,7 +272,7 @@ def _outcome(store: Store, fd: FigData) -> str:
     return "not closed"
 
 
-def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
+def fig_particles(store: Store, pair, folder: Path, formats: tuple[str, ...] = SAVE_FORMATS) -> FigureInfo | None:
     """The paper's Fig. 6: particles after the hijack, rows iterations, columns modes."""
     key, modes = pair
     with_snaps = {m: fd for m, fd in modes.items() if fd.snapshots}
@@ -278,7 +314,7 @@ def fig_particles(store: Store, pair, folder: Path) -> FigureInfo | None:
     background = "map built before the hijack" if at_hijack else "run's final map (the store has no map at the hijack)"
     outcomes = "; ".join(f"{plots.mode_label(m)}: {o}" for m, fd in with_snaps.items() if (o := _outcome(store, fd)))
     counts = sorted({len(fd.snapshots[it]) for fd in with_snaps.values() for it in iters})
-    return _save(fig, folder, "particles", "Particles after the hijack",
+    return _save(fig, folder, formats, "particles", "Particles after the hijack",
                  f"Particles over the {background} ({rec}, seed {seed}, hijack {hidx}; "
                  f"{' to '.join(map(str, counts))} particles, at most 5000 drawn), at several iterations after "
                  "the hijack (rows) for each mode (columns), as in the paper's Fig. 6. Star: ground-truth "
@@ -294,7 +330,7 @@ def _break_at(poses: np.ndarray | None, entry: int | None) -> np.ndarray | None:
     return np.insert(np.asarray(poses, dtype=np.float64), entry, np.nan, axis=0)
 
 
-def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
+def fig_final_maps(store: Store, pair, folder: Path, formats: tuple[str, ...] = SAVE_FORMATS) -> FigureInfo:
     """The paper's Fig. 7: final maps without and with magnetic data."""
     key, modes = pair
     view = _map_view(modes.values())
@@ -325,15 +361,15 @@ def fig_final_maps(store: Store, pair, folder: Path) -> FigureInfo:
             ax.set_ylabel("")
     _figure_legend(fig, axes)
     rec, seed, hidx = key
-    return _save(fig, folder, "final_maps", "Final maps",
+    return _save(fig, folder, formats, "final_maps", "Final maps",
                  f"Final occupancy maps ({rec}, seed {seed}, hijack {hidx}) without and with magnetic data, as in "
                  "the paper's Fig. 7, with the estimated and reference trajectories in the map frame (broken at the "
                  "hijack; the triangle is where the robot reappears); a failed loop closure maps the same place "
                  "twice.")
 
 
-def fig_mag_passes(recordings: dict, folder: Path, skip: set[str] = frozenset()
-                   ) -> tuple[FigureInfo | None, str | None]:
+def fig_mag_passes(recordings: dict, folder: Path, skip: set[str] = frozenset(),
+                   formats: tuple[str, ...] = SAVE_FORMATS) -> tuple[FigureInfo | None, str | None]:
     """The paper's Fig. 2: planar magnitude along the hallway for two passes through one place."""
     for name, rec in sorted(recordings.items()):
         if name in skip or rec.pose is None or not rec.has_mag:
@@ -356,7 +392,7 @@ def fig_mag_passes(recordings: dict, folder: Path, skip: set[str] = frozenset()
                 ax.get_legend().remove()
         fig.supylabel(plots.mag_axis_label(unit), fontsize=8)
         kind = "ground-truth" if rec.pose_kind == "ground_truth" else str(rec.pose_kind)
-        info = _save(fig, folder, "mag_two_passes", "Magnetic profile of two passes",
+        info = _save(fig, folder, formats, "mag_two_passes", "Magnetic profile of two passes",
                      f"Planar magnetic magnitude sqrt(Bx^2 + By^2) against position along the hallway axis for two "
                      f"traversals of the same place in {name} ({kind} poses; as in the paper's Fig. 2): the anomaly "
                      "pattern repeats between passes.")
@@ -458,12 +494,41 @@ def _run_jobs(jobs: list, workers: int, order: list[int]) -> list:
     return out
 
 
+SPLIT_BY_FORMAT = ("particles", "final_maps", "success", "mag_passes", "survival")
+"""Figure jobs that may be split into a PNG and a PDF process when there are cores to spare, the
+dearest first (the error curves are not: each part would read every curve file again)."""
+
+
+def split_jobs(workers: int, jobs: int, candidates: list[int]) -> set[int]:
+    """Which of ``jobs`` figure jobs to split into a PNG and a PDF process: the first of
+    ``candidates`` (job indices, dearest first), one for each worker beyond ``jobs``; none when
+    there are no more workers than jobs (the split draws the figure twice: more CPU time)."""
+    return set(candidates[:max(0, workers - jobs)])
+
+
+def warm_up_savers() -> None:
+    """Write a small figure to PNG and PDF in memory once, before the figure processes are forked:
+    the writers' modules, the font and the font-subsetting tables they load on first use are then
+    inherited, where each process would otherwise load them again. Changes no output (the figures
+    are the same files, tested)."""
+    import io
+
+    fig = Figure(figsize=(1.0, 1.0), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1], label="a")
+    ax.set_title("(a) 0.5 m")
+    for fmt in SAVE_FORMATS:
+        fig.savefig(io.BytesIO(), format=fmt, dpi=PNG_DPI)
+
+
 def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | None = None,
                  workers: int | None = None) -> tuple[list[FigureInfo], list[str]]:
     """Draw and write every figure the store has data for.
 
     The figures are independent, so they are drawn in parallel processes (forked, one per core
-    by default, :func:`figure_workers`); each is the same file however it was drawn.
+    by default, :func:`figure_workers`); each is the same file however it was drawn. With more
+    workers than figures, the dearest figures' PNG and PDF are written by two processes
+    (:func:`split_jobs`), and the writers are imported before the fork (:func:`warm_up_savers`).
 
     Args:
         store: The loaded store.
@@ -487,36 +552,45 @@ def make_figures(store: Store, summary: Summary, folder, *, recordings: dict | N
     pair = _figdata_pair(items, dup)
 
     # each job returns (figures, notes); figures and notes keep the order of the jobs
-    def success():
-        f = fig_success_by_hijack(summary, folder, path_lengths(recordings))
+    def success(formats=SAVE_FORMATS):
+        f = fig_success_by_hijack(summary, folder, path_lengths(recordings), formats=formats)
         return [f] if f else [], []
 
-    def errors():
-        f, note = fig_error_curves(store, summary, folder)
+    def errors(formats=SAVE_FORMATS):
+        f, note = fig_error_curves(store, summary, folder, formats=formats)
         return [f] if f else [], [note] if note else []
 
-    def survival():
-        f = fig_survival(summary, folder)
+    def survival(formats=SAVE_FORMATS):
+        f = fig_survival(summary, folder, formats=formats)
         return [f] if f else [], []
 
-    def particles():
+    def particles(formats=SAVE_FORMATS):
         if pair is None:
             return [], fd_notes + ["particle and final-map figures skipped: no figure data (figdata/*.npz)"]
-        f = fig_particles(store, pair, folder)
+        f = fig_particles(store, pair, folder, formats=formats)
         return ([f], fd_notes) if f else ([], fd_notes + ["particle figure skipped: the figure data holds no "
                                                           "particle snapshots"])
 
-    def final_maps():
-        return ([fig_final_maps(store, pair, folder)] if pair is not None else []), []
+    def final_maps(formats=SAVE_FORMATS):
+        return ([fig_final_maps(store, pair, folder, formats=formats)] if pair is not None else []), []
 
-    def mag_passes():
-        f, note = fig_mag_passes(recordings, folder, dup)
+    def mag_passes(formats=SAVE_FORMATS):
+        f, note = fig_mag_passes(recordings, folder, dup, formats=formats)
         return [f] if f else [], [note] if note and not rec_notes else []
 
     jobs = [success, errors, survival, particles, final_maps, mag_passes]
     dearest_first = [3, 1, 4, 0, 5, 2]
+    workers = figure_workers(len(jobs) + len(SPLIT_BY_FORMAT)) if workers is None else int(workers)
+    split = split_jobs(workers, len(jobs), [i for i in dearest_first if jobs[i].__name__ in SPLIT_BY_FORMAT])
+    parts = [(i, fmts) for i in range(len(jobs)) for fmts in
+             ([(f,) for f in SAVE_FORMATS] if i in split else [SAVE_FORMATS])]
+    order = [k for i in dearest_first for k, (j, _) in enumerate(parts) if j == i]
     with paper_style():
-        results = _run_jobs(jobs, figure_workers(len(jobs)) if workers is None else int(workers), dearest_first)
+        if workers > 1:
+            warm_up_savers()
+        done = _run_jobs([partial(jobs[i], fmts) for i, fmts in parts], workers, order)
+    # the parts of a split job return the same figure and notes: keep the first
+    results = [r for k, r in enumerate(done) if k == 0 or parts[k - 1][0] != parts[k][0]]
     figs = [f for fs, _ in results for f in fs]
     notes += [n for _, ns in results for n in ns]
     return figs, notes
