@@ -8,7 +8,6 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import error_boundary
-from magslam_warp.report import write_report
 
 
 def report(
@@ -24,6 +23,8 @@ def report(
 
 @error_boundary
 def with_boundary(store: Path, formats: str, out: Optional[Path]) -> None:
+
+    from magslam_warp.report import write_report   # deferred: Matplotlib is heavy (start-up)
 
     paths = write_report(store, out, formats)
     summary = paths.summary

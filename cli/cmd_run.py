@@ -19,7 +19,6 @@ from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.io import load_recording
 from magslam_warp.io.reference import with_reference
-from magslam_warp.run.runner import RunRequest, resolve_modes, run_recording
 from magslam_warp.warp_setup import quiet_warp
 
 
@@ -141,6 +140,9 @@ def run(
     the paper's figures and, with --viz, a Foxglove MCAP; print the pose error after relocalization."""
 
     quiet_warp()   # no "Warp initialized" / "Module ... load" lines
+    # deferred: the run's figures import Matplotlib, which no other command needs at start-up
+    from magslam_warp.run.runner import RunRequest, resolve_modes, run_recording
+
 
     modes = resolve_modes(mode)
     if viz is not None and viz.suffix.lower() != ".mcap":

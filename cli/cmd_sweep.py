@@ -18,7 +18,6 @@ from magslam_warp.engine.config import design_config
 from magslam_warp.errors import MagslamError
 from magslam_warp.evaluation.metrics import HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG
 from magslam_warp.modes import PAPER_MODES
-from magslam_warp.report import write_report
 from magslam_warp.sweep import SweepConfig, run_sweep
 from magslam_warp.sweep.executors import make_executor
 from magslam_warp.sweep.solvable import SolvableRule
@@ -210,6 +209,8 @@ def sweep(
         say(f"viz: {len(files)} Foxglove file(s) in {result.out_dir / 'viz'}")
     report = None
     if not no_report:
+        from magslam_warp.report import write_report   # deferred: Matplotlib only once the sweep is done
+
         written = write_report(result.out_dir, recordings=result.recordings or None)
         report = getattr(written, "out_dir", written)
         say(f"report: {report}")

@@ -96,7 +96,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
-from matplotlib import colormaps
 from mcap.writer import CompressionType, Writer
 
 from magslam_warp.atomic import atomic_write
@@ -128,7 +127,14 @@ MAP_PERIOD_S = 1.0
 _MAG_CELL = np.dtype([("magnitude", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("alpha", "u1")])
 _MAG_FIELDS = [(name, _MAG_CELL.fields[name][1], cdr.NUMERIC_FLOAT32 if name == "magnitude" else cdr.NUMERIC_UINT8)
                for name in _MAG_CELL.names]
-_MAG_COLORMAP = colormaps["viridis"]
+
+
+def _mag_colormap():
+    """Viridis, the magnetic layer's colours (Matplotlib is imported on first use: a command that
+    writes no magnetic layer, or none at all, never pays its ~0.3 s import)."""
+    from matplotlib import colormaps              # deferred: heavy, see the docstring
+
+    return colormaps["viridis"]
 
 
 @dataclass
@@ -236,7 +242,7 @@ def _mag_grid_cells(mean: np.ndarray, lo: float, hi: float) -> tuple[int, int, n
     rows, cols = np.flatnonzero(known.any(axis=1)), np.flatnonzero(known.any(axis=0))
     box = mean[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
     span = hi - lo if hi > lo else 1.0
-    rgba = _MAG_COLORMAP(np.clip((np.nan_to_num(box, nan=lo) - lo) / span, 0.0, 1.0), bytes=True)
+    rgba = _mag_colormap()(np.clip((np.nan_to_num(box, nan=lo) - lo) / span, 0.0, 1.0), bytes=True)
     cells = np.zeros(box.shape, _MAG_CELL)
     cells["magnitude"] = box
     for k, name in enumerate(("red", "green", "blue")):
