@@ -22,7 +22,10 @@
 #   evalgpu   `eval` of every CARMEN log, 10 seeds, `--map particle` (issue 11's accuracy table on the GPU)
 #   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
 #             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
-#   report    bench_report.py: `magslam-warp report` of the sweep part's store in a fresh process, 3 times (after sweep)
+#   report    bench_report.py: `magslam-warp report` of the sweep part's store in a fresh process, 3 times (after sweep),
+#             then each figure process alone as 16 workers make them (--figure-parts 16: the dearest one is the
+#             figures' critical path on a host with the cores)
+#   startup   bench_startup.py --device cuda:0: the CLI's imports, wp.init (CUDA), the kernels' load (after warm)
 #   gprofile  profile_sweep.py on cuda:0: where the time of a sweep goes, per engine stage (every stage synchronised,
 #             steps uncaptured), engine set-up, copy-back, evaluation and the rest; the paper design at GPROFILE_SEEDS
 #             (100) seeds and the particle design at GPROFILE_PSEEDS (10), one process each, no report; JSON in $OUT
@@ -133,7 +136,10 @@ for part in "$@"; do
       ;;
     report)     # the report alone on the sweep part's 1400-record store, fresh processes (run after sweep)
       timeout 200 python3 $R/benchmarks/bench_report.py /tmp/bauto/sweep-100 --seeds 100 --store /tmp/brep \
-        --repeat 3 --append $B 2>&1 | tee -a $OUT/report.log
+        --repeat 3 --figure-parts 16 --append $B 2>&1 | tee -a $OUT/report.log
+      ;;
+    startup)    # issue 15 item 3 (session 6): start-up before the first batch, fresh processes
+      timeout 120 python3 $R/benchmarks/bench_startup.py --device cuda:0 --repeat 3 --append $B 2>&1 | tee -a $OUT/startup.log
       ;;
     step)
       timeout 300 python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
