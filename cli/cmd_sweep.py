@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Annotated, Optional
@@ -70,6 +72,44 @@ class ProgressBar:
             self._bar.refresh()
             self._bar.stop()
             self._bar = None
+
+
+REPORT_MODULES = ("magslam_warp.report.writers", "matplotlib.backends.backend_agg", "matplotlib.backends.backend_pdf")
+"""What the report imports before it draws (Matplotlib and its PNG and PDF writers: ~0.5 s of CPU)."""
+
+
+class ReportPrefetch:
+    """Imports :data:`REPORT_MODULES` in a thread once the first batch is written, so that a sweep
+    whose batches run on a device (the host mostly waits for it then) does not import them after
+    the last batch, on its critical path. Called like the progress callback; a no-op unless
+    ``enabled``. Started only after a batch, never during planning: the planner forks processes
+    only while no other thread runs. Imports change nothing the sweep or the report writes.
+
+    Args:
+        enabled: Prefetch at all (a report will be written and batches overlap with the host).
+    """
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.thread: threading.Thread | None = None
+
+    def __call__(self, done: int, total: int, tasks: tuple[int, int] | None = None) -> None:
+        if self.enabled and self.thread is None and tasks is not None and tasks[0] >= 1:
+            self.thread = threading.Thread(target=self._imports, name="magslam-report-imports", daemon=True)
+            self.thread.start()
+
+    @staticmethod
+    def _imports() -> None:
+        for name in REPORT_MODULES:
+            try:
+                importlib.import_module(name)
+            except Exception:            # the report imports it again, and raises there
+                return
+
+    def join(self) -> None:
+        """Wait for the imports (before the report, or before the process forks)."""
+        if self.thread is not None:
+            self.thread.join()
 
 
 def _duration(seconds: float) -> str:
@@ -192,10 +232,18 @@ def sweep(
             if name != "auto":
                 resolve_device(name)
     bar = ProgressBar()
+    overlaps = getattr(runner, "overlaps", None)
+    prefetch = ReportPrefetch(not no_report and overlaps is not None and overlaps(config))
+
+    def progress(done: int, total: int, tasks: tuple[int, int] | None = None) -> None:
+        bar(done, total, tasks=tasks)
+        prefetch(done, total, tasks=tasks)
+
     try:
-        result = run_sweep(config, paths, resume=resume, progress=bar, executor=runner)
+        result = run_sweep(config, paths, resume=resume, progress=progress, executor=runner)
     finally:
         bar.close()
+        prefetch.join()
     say = (lambda text: None) if as_json else typer.echo
     for plan in result.plans:
         if plan.note:

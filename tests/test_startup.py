@@ -38,3 +38,40 @@ def test_report_names_resolve_on_first_use():
     assert report.summarize is report.tables.summarize
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         report.nope                                          # noqa: B018
+
+
+def test_the_sweep_prefetches_the_report_modules_after_the_first_batch_only(monkeypatch):
+    """ReportPrefetch (the sweep's progress callback): nothing before a batch is written (the
+    planner may still fork), then the report's modules once, in another thread; never when disabled;
+    an import error is left for the report to raise."""
+    import threading
+
+    from magslam_warp.cli import cmd_sweep
+
+    calls = []
+    monkeypatch.setattr(cmd_sweep.importlib, "import_module",
+                        lambda name: calls.append((name, threading.current_thread().name)))
+    off = cmd_sweep.ReportPrefetch(False)
+    off(5, 10, tasks=(2, 3))
+    off.join()
+    assert off.thread is None and calls == []
+    on = cmd_sweep.ReportPrefetch(True)
+    on(0, 10, tasks=(0, 3))
+    on(0, 10)
+    assert on.thread is None
+    on(4, 10, tasks=(1, 3))
+    on(8, 10, tasks=(2, 3))
+    on.join()
+    assert [c[0] for c in calls] == list(cmd_sweep.REPORT_MODULES)
+    assert {c[1] for c in calls} == {"magslam-report-imports"}
+
+    def broken(name):
+        calls.append(name)
+        raise ImportError(name)
+
+    calls.clear()
+    monkeypatch.setattr(cmd_sweep.importlib, "import_module", broken)
+    bad = cmd_sweep.ReportPrefetch(True)
+    bad(1, 2, tasks=(1, 2))
+    bad.join()
+    assert calls == [cmd_sweep.REPORT_MODULES[0]]
