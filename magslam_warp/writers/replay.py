@@ -114,15 +114,20 @@ class OccupancyReplay:
         beam = np.repeat(np.arange(r.size), count)
         first = np.cumsum(count) - count
         sample = np.arange(beam.size)
-        d = (sample - first[beam]) * self._step
-        cells, inside = self._index(x + d * c[beam], y + d * s[beam])
+        # np.repeat(v, count) is v[beam], gathered faster
+        d = (sample - np.repeat(first, count)) * self._step
+        cells, inside = self._index(x + d * np.repeat(c, count), y + d * np.repeat(s, count))
         flat = self.logodds.reshape(-1)
         cfg = self.config
         # a no-return beam stops clearing at its first sample in a cell occupied before this scan
-        blocked = miss[beam] & inside & (flat[cells] > cfg.occupied_threshold)
-        stop = np.full(r.size, beam.size)
-        np.minimum.at(stop, beam[blocked], sample[blocked])
-        free_cells = cells[inside & (sample < stop[beam])]
+        candidate = np.flatnonzero(np.repeat(miss, count) & inside)
+        blocked = candidate[flat[cells[candidate]] > cfg.occupied_threshold]
+        if blocked.size:
+            stop = np.full(r.size, beam.size)
+            np.minimum.at(stop, beam[blocked], blocked)
+            free_cells = cells[inside & (sample < np.repeat(stop, count))]
+        else:                              # no beam stops: every inside sample clears
+            free_cells = cells[inside]
         hit_cells = self._cells(x + r[hit] * c[hit], y + r[hit] * s[hit])
         # a hit wins over a free crossing; duplicates in a fancy assignment write one value,
         # so each cell changes at most once per scan
@@ -157,7 +162,10 @@ class OccupancyReplay:
         col = np.floor((px - self.origin[0]) / self.cell_size).astype(np.int64)
         row = np.floor((py - self.origin[1]) / self.cell_size).astype(np.int64)
         ok = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
-        return np.where(ok, row * self.width + col, 0), ok
+        row *= self.width
+        row += col
+        row[~ok] = 0
+        return row, ok
 
 
 def map_before(recording, result, entry: int, config: ReplayConfig) -> np.ndarray:
