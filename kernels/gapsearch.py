@@ -24,6 +24,15 @@ and GMapping's score (:mod:`magslam_warp.kernels.scanmatch`).
   (centre out), then y, then x, i.e. to a pose nearer the odometry's.
 * The search is work proportional to the window: ``(2 na + 1) (2 nx + 1)^2`` scans for ``na``
   yaw and ``nx`` linear half-steps; one thread per (run, yaw, y row), each looping over x.
+* Work that cannot change the best pose is skipped (``GapSearchParams.bounded``; the window's
+  best pose and score, hence every move, are bit for bit those of the full search, which tests
+  compare): a beam adds a term in [0, 1], so a candidate whose score so far plus its beams still
+  to score falls clearly (:data:`BOUND_SLACK`) below a score the window is known to reach (the
+  centre's, which every thread scores first, or the thread's best so far) cannot be the best and
+  is dropped mid-scan (branch and bound as in Cartographer's correlative matcher, on the beams
+  instead of a map pyramid); and against a map with an empty known box (nothing ever written:
+  a run's first scan) every candidate scores 0, so none is scanned. Only the scratch of the
+  threads that do not hold the best differs from the full search's.
 
 Nothing is validated here: the engine checks its inputs once.
 """
@@ -36,10 +45,16 @@ import warp as wp
 
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.grid import GridGeometry
-from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_terms, window_offset
+from magslam_warp.kernels.scanmatch import (ScanMatchParams, add_beam, beam_terms, beam_used, nearest_match,
+                                            window_offset)
 
 NO_SCORE = wp.constant(-1.0)
 """Score of a grid slot outside this entry's window (a real score is >= 0)."""
+
+BOUND_SLACK = wp.constant(0.5)
+"""How far [beam terms] below the known score a candidate's bound must fall before it is dropped:
+the float32 sums of a few thousand terms in [0, 1] round by far less, so a dropped candidate's
+full score is certainly below the known one."""
 
 
 @wp.struct
@@ -52,6 +67,8 @@ class GapSearchParams:
         max_shift: Largest x, y half-width searched [m] (a compute bound).
         yaw_slots: Yaw slots of the launch (2 na + 1 for the largest na of the recording).
         row_slots: y rows of the launch (2 nx + 1 for the largest nx).
+        bounded: 1: skip the candidates that cannot be the best (module docstring; the same best
+            pose and score); 0: score every candidate in full (tests compare the two).
     """
 
     linear_step: float
@@ -59,6 +76,7 @@ class GapSearchParams:
     max_shift: float
     yaw_slots: int
     row_slots: int
+    bounded: int
 
 
 def half_steps(bound: float, step: float, cap: float) -> int:
@@ -67,9 +85,10 @@ def half_steps(bound: float, step: float, cap: float) -> int:
 
 
 def gap_search_params(*, linear_step: float, angular_step: float, max_shift: float, max_distance: float,
-                      max_turn: float) -> GapSearchParams:
+                      max_turn: float, bounded: bool = True) -> GapSearchParams:
     """A :class:`GapSearchParams` whose launch covers windows up to ``max_distance`` [m], ``max_turn`` [rad]."""
     p = GapSearchParams()
+    p.bounded = 1 if bounded else 0
     p.linear_step = float(linear_step)
     p.angular_step = float(angular_step)
     p.max_shift = float(max_shift)
@@ -94,6 +113,49 @@ def scan_score(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometr
     return beam_terms(occupancy, row, g, prm, ranges, step, beam_angles, pose, prm.beam_skip, prm.beam_skip + 1)[0]
 
 
+@wp.func
+def scored_beam_count(ranges: wp.array2d(dtype=wp.float32), step: int, prm: ScanMatchParams) -> int:
+    """How many beams of scan ``step`` :func:`scan_score` scores (every ``beam_skip + 1``-th, used)."""
+    used = int(0)
+    for b in range(prm.beam_skip, ranges.shape[1], prm.beam_skip + 1):
+        if beam_used(ranges[step, b], prm):
+            used += 1
+    return used
+
+
+@wp.func
+def bounded_scan_score(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                       ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                       pose: wp.vec3, used: int, known: float) -> float:
+    """:func:`scan_score` bit for bit, or NO_SCORE as soon as the score cannot reach ``known``.
+
+    ``used`` is :func:`scored_beam_count` of the scan; every beam's term is in [0, 1], so after
+    ``k`` scored beams the final score is at most the sum so far plus ``used - k``; once that
+    falls :data:`BOUND_SLACK` below ``known`` the candidate is dropped. The sums are those of
+    :func:`beam_terms` (the same terms added in the same order)."""
+    inv = 1.0 / g.cell_size
+    cell2 = g.cell_size * g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    terms = wp.vec3(0.0, 0.0, 0.0)
+    left = used
+    floor = known - BOUND_SLACK
+    for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
+        z = ranges[step, b]
+        if beam_used(z, prm):
+            a = pose[2] + beam_angles[b]
+            ca = wp.cos(a)
+            sa = wp.sin(a)
+            zc = z * inv
+            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
+                                 gx + zc * ca, gy + zc * sa, ca, sa)
+            terms = add_beam(terms, best, cell2, prm)
+            left -= 1
+            if terms[0] + float(left) < floor:
+                return NO_SCORE
+    return terms[0]
+
+
 @wp.kernel(enable_backward=False)
 def gap_center_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype=wp.int32),
                       carry: wp.array2d(dtype=wp.float32), particles: wp.array2d(dtype=wp.vec3),
@@ -116,8 +178,8 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
                       schedule: wp.array2d(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
                       occupancy: wp.array2d(dtype=wp.float32), grid: GridGeometry, prm: ScanMatchParams,
                       gprm: GapSearchParams, ranges: wp.array2d(dtype=wp.float32),
-                      beam_angles: wp.array(dtype=wp.float32), score: wp.array3d(dtype=wp.float32),
-                      pose: wp.array3d(dtype=wp.vec3)):
+                      beam_angles: wp.array(dtype=wp.float32), known_box: wp.array2d(dtype=wp.int32), use_box: int,
+                      score: wp.array3d(dtype=wp.float32), pose: wp.array3d(dtype=wp.vec3)):
     run, a, j = wp.tid()
     score[run, a, j] = NO_SCORE
     if search[run] == 0:
@@ -132,11 +194,28 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
     yaw = c[2] + float(window_offset(a)) * gprm.angular_step
     y = c[1] + float(window_offset(j)) * gprm.linear_step
     row = center_row[run]
+    if (gprm.bounded != 0 and use_box != 0 and prm.occupied_threshold >= 0.0
+            and known_box[row, 2] < known_box[row, 0]):
+        # nothing ever written in the map (log-odds 0, not occupied): every beam misses, every
+        # candidate scores 0 and the thread's first one is its best
+        score[run, a, j] = 0.0
+        pose[run, a, j] = wp.vec3(c[0] + float(window_offset(0)) * gprm.linear_step, y, yaw)
+        return
     best = float(NO_SCORE)
     best_pose = c
+    used = int(0)
+    known = float(NO_SCORE)
+    if gprm.bounded != 0:
+        used = scored_beam_count(ranges, step, prm)
+        known = scan_score(occupancy, row, grid, prm, ranges, step, beam_angles, c)   # a candidate of every window
     for i in range(2 * nx + 1):
         cand = wp.vec3(c[0] + float(window_offset(i)) * gprm.linear_step, y, yaw)
-        s = scan_score(occupancy, row, grid, prm, ranges, step, beam_angles, cand)
+        s = float(0.0)
+        if gprm.bounded != 0:
+            s = bounded_scan_score(occupancy, row, grid, prm, ranges, step, beam_angles, cand, used,
+                                   wp.max(known, best))
+        else:
+            s = scan_score(occupancy, row, grid, prm, ranges, step, beam_angles, cand)
         if s > best:
             best = s
             best_pose = cand
@@ -191,7 +270,8 @@ def gap_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype=
 
 def launch_gap_search(search, n_active, carry, particles, map_index, occupancy, unobserved, schedule, entry, ranges,
                       beam_angles, center, center_row, score, pose, found, *, grid: GridGeometry,
-                      params: ScanMatchParams, search_params: GapSearchParams, maps_per_run: int, device) -> None:
+                      params: ScanMatchParams, search_params: GapSearchParams, maps_per_run: int, device,
+                      known_box=None) -> None:
     """Search each flagged run's odometry-gap window and move its particles by the best correction.
 
     Args:
@@ -211,12 +291,42 @@ def launch_gap_search(search, n_active, carry, particles, map_index, occupancy, 
         search_params: The grid (:func:`gap_search_params`).
         maps_per_run: Maps each run owns.
         device: Warp device.
+        known_box: The maps' known-cell boxes (min_ix, min_iy, max_ix, max_iy), (maps, 4) int32, or
+            None: with them a map never written is not scanned (:func:`launch_window_search`).
     """
     runs = search.shape[0]
     wp.launch(gap_center_kernel, dim=runs, device=device,
               inputs=[search, n_active, carry, particles, map_index, int(maps_per_run), center, center_row])
-    wp.launch(gap_search_kernel, dim=(runs, search_params.yaw_slots, search_params.row_slots), device=device,
-              inputs=[search, center, center_row, unobserved, schedule, entry, occupancy, grid, params,
-                      search_params, ranges, beam_angles, score, pose])
+    launch_window_search(search, center, center_row, unobserved, schedule, entry, occupancy, ranges, beam_angles,
+                         score, pose, grid=grid, params=params, search_params=search_params, known_box=known_box,
+                         device=device)
     wp.launch(gap_apply_kernel, dim=runs, device=device,
               inputs=[search, n_active, center, score, pose, particles, found])
+
+
+def launch_window_search(search, center, center_row, window, schedule, entry, occupancy, ranges, beam_angles, score,
+                         pose, *, grid: GridGeometry, params: ScanMatchParams, search_params: GapSearchParams,
+                         known_box=None, device) -> None:
+    """Score the window around each searching run's centre: each (yaw, y row) thread's best candidate.
+
+    The gap search's and the loop search's grid (:func:`gap_search_kernel`). With
+    ``search_params.bounded`` the candidates that cannot be the window's best are dropped mid-scan,
+    and with ``known_box`` a map whose box is empty (never written) is not scanned (every candidate
+    scores 0); the window's best pose and score are then those of the full search bit for bit.
+
+    Args:
+        search: 1 where the run searches, (run_count,) int32; other runs get NO_SCORE everywhere.
+        center, center_row: The centre pose and its map row per run, (run_count,).
+        window: (shift [m], turn [rad]) per recording step, (steps,) vec2.
+        schedule, entry, occupancy, ranges, beam_angles: As :func:`launch_gap_search`.
+        score, pose: (run_count, yaw_slots, row_slots), written: each thread's best candidate.
+        grid, params, search_params: The maps' geometry, the matcher's parameters, the grid.
+        known_box: The maps' known-cell boxes, (maps, 4) int32, or None.
+        device: Warp device.
+    """
+    use_box = known_box is not None
+    if known_box is None:
+        known_box = wp.zeros((1, 4), dtype=wp.int32, device=device)
+    wp.launch(gap_search_kernel, dim=(search.shape[0], search_params.yaw_slots, search_params.row_slots),
+              device=device, inputs=[search, center, center_row, window, schedule, entry, occupancy, grid, params,
+                                     search_params, ranges, beam_angles, known_box, int(use_box), score, pose])

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_kernel, move_cloud, window_best
+from magslam_warp.kernels.gapsearch import GapSearchParams, launch_window_search, move_cloud, window_best
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_used
@@ -110,7 +110,7 @@ def launch_loop_search(matching, reloc_left, gap, n_active, score, particles, ma
                        schedule, entry, ranges, beam_angles, search, center, center_row, near, misfit, grid_score,
                        grid_pose, found, closures, *, grid: GridGeometry, params: ScanMatchParams,
                        search_params: GapSearchParams, trigger: float, margin: float, maps_per_run: int,
-                       device) -> None:
+                       device, known_box=None) -> None:
     """After the climb: search the window of each run whose scan fits poorly; move its cloud where the test passes.
 
     Args:
@@ -138,14 +138,17 @@ def launch_loop_search(matching, reloc_left, gap, n_active, score, particles, ma
         margin: The window's best pose must score ``margin`` times the climb's best.
         maps_per_run: Maps each run owns.
         device: Warp device.
+        known_box: The maps' known-cell boxes, (maps, 4) int32, or None: with them a map never
+            written (a run's first scan) is not scanned
+            (:func:`magslam_warp.kernels.gapsearch.launch_window_search`).
     """
     runs = matching.shape[0]
     wp.launch(loop_center_kernel, dim=runs, device=device,
               inputs=[matching, reloc_left, gap, n_active, score, particles, map_index, int(maps_per_run), schedule,
                       entry, ranges, params, float(trigger), search, center, center_row, near, misfit])
-    wp.launch(gap_search_kernel, dim=(runs, search_params.yaw_slots, search_params.row_slots), device=device,
-              inputs=[search, center, center_row, window, schedule, entry, occupancy, grid, params,
-                      search_params, ranges, beam_angles, grid_score, grid_pose])
+    launch_window_search(search, center, center_row, window, schedule, entry, occupancy, ranges, beam_angles,
+                         grid_score, grid_pose, grid=grid, params=params, search_params=search_params,
+                         known_box=known_box, device=device)
     wp.launch(loop_apply_kernel, dim=runs, device=device,
               inputs=[search, n_active, center, near, grid_score, grid_pose, search_params, float(trigger),
                       float(margin), particles,

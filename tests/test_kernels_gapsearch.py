@@ -42,15 +42,19 @@ def reference_search(log_odds, scan, angles, center, bound):
     return best_pose, best, max(far)
 
 
-def run_search(device, maps, particles, carry, map_index, search, scan, angles, bound, maps_per_run=1):
+def run_search(device, maps, particles, carry, map_index, search, scan, angles, bound, maps_per_run=1,
+               bounded=True, known_box=None, scratch=None):
+    """One launch_gap_search; ``scratch`` (a dict) receives the grid's per-thread scores and poses."""
     particles = np.asarray(particles, np.float32)
     runs, count = particles.shape[:2]
     i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)  # noqa: E731
     gp = gap_search_params(linear_step=LINEAR, angular_step=ANGULAR, max_shift=2.0, max_distance=bound[0],
-                           max_turn=bound[1])
+                           max_turn=bound[1], bounded=bounded)
     z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=device)  # noqa: E731
     parts = wp.array(particles, dtype=wp.vec3, device=device)
     found = z(runs, wp.vec3)
+    grid_score, grid_pose = z((runs, gp.yaw_slots, gp.row_slots), wp.float32), z((runs, gp.yaw_slots, gp.row_slots),
+                                                                                 wp.vec3)
     launch_gap_search(i32(search), i32(np.full(runs, count)), wp.array(np.asarray(carry, np.float32), device=device),
                       parts, i32(map_index),
                       wp.array(np.asarray(maps, np.float32).reshape(len(maps), -1), dtype=wp.float32, device=device),
@@ -58,10 +62,11 @@ def run_search(device, maps, particles, carry, map_index, search, scan, angles, 
                       i32(np.ones((runs, 1))), i32([0]),
                       wp.array(np.stack([scan, scan]), dtype=wp.float32, device=device),
                       wp.array(angles, dtype=wp.float32, device=device), z(runs, wp.vec3), z(runs, wp.int32),
-                      z((runs, gp.yaw_slots, gp.row_slots), wp.float32), z((runs, gp.yaw_slots, gp.row_slots), wp.vec3),
-                      found, grid=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL),
+                      grid_score, grid_pose, found, grid=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL),
                       params=scan_match_params(**PRM.kwargs()), search_params=gp, maps_per_run=maps_per_run,
-                      device=device)
+                      device=device, known_box=None if known_box is None else i32(known_box))
+    if scratch is not None:
+        scratch.update(score=grid_score.numpy(), pose=grid_pose.numpy())
     return parts.numpy().astype(np.float64), found.numpy().astype(np.float64)
 
 
@@ -121,3 +126,69 @@ def test_the_window_follows_the_bound_and_the_centres_map(device):
                               scan, angles, (0.5, 0.5), maps_per_run=2)
     np.testing.assert_allclose(found[0], start.astype(np.float32), atol=1e-6)
     np.testing.assert_allclose(parts[0], np.broadcast_to(start.astype(np.float32), (2, 3)), atol=1e-6)
+
+
+def known_box_of(log_odds: np.ndarray) -> list[int]:
+    """The known-cell box of a map (min_ix, min_iy, max_ix, max_iy): its non-zero cells; empty: (2^30, 2^30, -1, -1)."""
+    iy, ix = np.nonzero(log_odds)
+    if ix.size == 0:
+        return [2**30, 2**30, -1, -1]
+    return [int(ix.min()), int(iy.min()), int(ix.max()), int(iy.max())]
+
+
+def test_the_bounded_search_moves_every_cloud_as_the_full_search_does_bit_for_bit(device):
+    """Dropping the candidates that cannot be the best (their score so far plus their beams still to
+    score below the centre's or the thread's best) and not scanning a map never written give the
+    full search's window best: on 12 seeded scenes (room scans from random poses, centres 0.1-0.4 m
+    and up to 0.5 rad off, the centre's map written or empty, two runs of different maps) the found
+    poses and the moved clouds are bit for bit the same, and so are each run's best grid score and
+    the thread holding it. The bound does drop work: some threads of the bounded search hold NO_SCORE
+    where the full search holds a score (otherwise this test would not exercise it)."""
+    lo = ref.log_odds_of(room_map())
+    empty = np.zeros((H, W), np.float32)
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    rng = np.random.default_rng(11)
+    dropped = 0
+    for scene in range(12):
+        truth = np.array([rng.uniform(0.3, 2.5), rng.uniform(0.0, 1.7), rng.uniform(-math.pi, math.pi)])
+        scan = room_scan(truth, angles)
+        off = np.concatenate([rng.uniform(-0.4, 0.4, 2), rng.uniform(-0.5, 0.5, 1)])
+        cloud = truth + off + np.concatenate([rng.normal(0, 0.03, (4, 2)), rng.normal(0, 0.02, (4, 1))], 1)
+        maps = [lo, empty] if scene % 4 == 3 else [lo, lo * 0.5]
+        bound = (float(rng.uniform(0.1, 0.4)), float(rng.uniform(0.0, 0.5)))
+        carry = rng.normal(0, 1, (2, 4))
+        args = (device, maps, np.stack([cloud, cloud[::-1]]), carry, [[0, 0, 1, 1], [1, 1, 0, 0]], [1, 1], scan, angles,
+                bound)
+        boxes = [known_box_of(m) for m in maps]
+        full, bounded = {}, {}
+        want = run_search(*args, maps_per_run=0, bounded=False, scratch=full)
+        got = run_search(*args, maps_per_run=0, bounded=True, known_box=boxes, scratch=bounded)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        for r in range(2):
+            best = np.unravel_index(np.argmax(full["score"][r]), full["score"][r].shape)
+            assert np.argmax(bounded["score"][r]) == np.argmax(full["score"][r])
+            assert bounded["score"][r][best] == full["score"][r][best]
+            np.testing.assert_array_equal(bounded["pose"][r][best], full["pose"][r][best])
+        dropped += int(((bounded["score"] == -1.0) & (full["score"] >= 0.0)).sum())
+    assert dropped > 0
+
+
+def test_a_map_never_written_scores_zero_everywhere_without_a_scan(device):
+    """A centre whose map has an empty known box: the bounded search writes score 0 and each thread's
+    first candidate for every slot of the window (what the full search finds, every beam missing)
+    and NO_SCORE outside it; the found pose is the centre."""
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
+    truth = np.array([1.3, 1.0, 0.3])
+    scan = room_scan(truth, angles)
+    empty = np.zeros((H, W), np.float32)
+    start = truth + np.array([0.3, -0.2, -1.0])
+    full, bounded = {}, {}
+    args = (device, [empty], np.broadcast_to(start, (1, 1, 3)), [[0.0]], [[0]], [1], scan, angles, (0.3, 0.2))
+    want = run_search(*args, bounded=False, scratch=full)
+    got = run_search(*args, bounded=True, known_box=[known_box_of(empty)], scratch=bounded)
+    np.testing.assert_array_equal(got[1], want[1])
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(bounded["score"], full["score"])
+    np.testing.assert_array_equal(bounded["pose"], full["pose"])
+    assert set(np.unique(full["score"])) <= {0.0, -1.0} and (full["score"] == 0.0).any()

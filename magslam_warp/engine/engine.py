@@ -499,7 +499,7 @@ class Engine:
                                   s.occupancy.reshape((self.run_count * m, g.cells)), rd.unobserved, st.schedule,
                                   s.entry, rd.ranges, rd.beam_angles, s.gap_center, s.gap_row, s.gap_score,
                                   s.gap_pose, s.gap_found, grid=self.geometry, params=self.match_params,
-                                  search_params=self.gap_params, maps_per_run=m, device=d)
+                                  search_params=self.gap_params, maps_per_run=m, device=d, known_box=s.bbox)
         if self.scan_match:
             with self._stage(timings, "scanmatch"):
                 launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
@@ -522,7 +522,7 @@ class Engine:
                                    s.gap_row, s.loop_near, s.loop_misfit, s.loop_score, s.loop_pose, s.loop_found,
                                    s.loop_closures, grid=self.geometry, params=self.match_params,
                                    search_params=self.loop_params, trigger=c.loop_trigger, margin=c.loop_margin,
-                                   maps_per_run=m, device=d)
+                                   maps_per_run=m, device=d, known_box=s.bbox)
         else:
             self._laser_score(timings, slots)
         if offset != 0.0:
