@@ -359,6 +359,21 @@ def add_beam(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParams) ->
 
 
 @wp.func
+def add_beam_sign(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParams) -> wp.vec3:
+    """:func:`add_beam` with the score replaced by its sign: 1 once a beam's term is positive, else 0
+    (the log-likelihood and the count are :func:`add_beam`'s, the same operations in the same order;
+    only the first positive term's exponential is evaluated)."""
+    if best < NO_MATCH:
+        d2 = best * cell2
+        sign = terms[0]
+        if sign == 0.0:
+            if wp.exp(-d2 / prm.score_sigma) > 0.0:
+                sign = 1.0
+        return wp.vec3(sign, terms[1] - d2 / prm.likelihood_sigma, terms[2] + 1.0)
+    return wp.vec3(terms[0], terms[1] - 0.5 / prm.likelihood_sigma, terms[2])
+
+
+@wp.func
 def beam_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
                pose: wp.vec3, first: int, stride: int) -> wp.vec3:
@@ -400,9 +415,12 @@ def match_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeomet
 @wp.func
 def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.array2d(dtype=wp.float32), row: int,
                 g: GridGeometry, prm: ScanMatchParams, ranges: wp.array2d(dtype=wp.float32), step: int,
-                beam_angles: wp.array(dtype=wp.float32), pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+                beam_angles: wp.array(dtype=wp.float32), pose: wp.vec3, lane: int, lanes: int,
+                score_sign: int) -> wp.vec3:
     """:func:`match_terms` with each beam's nearest match read from the run's match table (map
-    ``row`` is the one the table was built from); bit for bit the same terms."""
+    ``row`` is the one the table was built from); bit for bit the same terms, or with ``score_sign``
+    1 the same log-likelihood and count with the score's sign in place of the score
+    (:func:`add_beam_sign`: per lane 1 where a term is positive, summed over the lanes)."""
     inv = 1.0 / g.cell_size
     cell2 = g.cell_size * g.cell_size
     gx = (pose[0] - g.origin_x) * inv
@@ -422,7 +440,10 @@ def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.arra
             if best < 0.0:
                 best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
                                      u, v, ca, sa)
-            terms = add_beam(terms, best, cell2, prm)
+            if score_sign != 0:
+                terms = add_beam_sign(terms, best, cell2, prm)
+            else:
+                terms = add_beam(terms, best, cell2, prm)
     return wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
 
 
@@ -545,6 +566,7 @@ def scan_match_kernel(
     prior_delta: wp.array(dtype=wp.vec3),
     prior_cov: wp.array(dtype=wp.mat33),
     prior_distance: wp.array2d(dtype=wp.float32),
+    score_sign: int,
     lanes: int,
 ):
     run, p, lane = wp.tid()
@@ -563,7 +585,7 @@ def scan_match_kernel(
     start_terms = wp.vec3(0.0, 0.0, 0.0)
     if scored_only and use_table != 0:
         start_terms = table_terms(table, run, occupancy, row, grid, prm, ranges, step, beam_angles, start, lane,
-                                  lanes)
+                                  lanes, score_sign)
     else:
         start_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, start, lane, lanes)
     current = start
@@ -684,7 +706,8 @@ def lanes_for(device) -> int:
 def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, beam_angles, schedule, entry,
                       poses_out, score, log_likelihood, matched, *, grid: GridGeometry, params: ScanMatchParams,
                       device, maps_per_run: int = 0, reloc_left=None, climb_relocalizing: bool = True,
-                      table=None, slots: int | None = None, prior=None, prior_distance=None) -> None:
+                      table=None, slots: int | None = None, prior=None, prior_distance=None,
+                      relocalizing_scores: bool = True) -> None:
     """Refine every active particle of every matching run against its map by hill climbing.
 
     With ``params.motion_bound`` k > 0 and ``prior`` given, a run whose ``prior_on`` is 1 climbs
@@ -726,6 +749,13 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
             covariance (runs,) mat33 (:func:`magslam_warp.kernels.motion_prior.launch_prior_accumulate`).
         prior_distance: None, or (runs, particles) float32: the output pose's squared Mahalanobis
             distance to its motion prediction (0 where the bound does not apply), for the weight.
+        relocalizing_scores: False: where a relocalising run is scored from ``table`` and
+            ``params.minimum_score`` is 0, its ``score`` output is only positive (where the GMapping
+            score is) or 0, and one exponential a particle is evaluated instead of one a beam; the
+            log-likelihood, the count and the output pose (which the minimum-score test picks from
+            the score's sign) are bit for bit those of the full score. For a caller that reads no
+            relocalising run's score (the engine: only the loop search reads scores, and it skips
+            relocalising runs).
     """
     lanes = lanes_for(device)
     runs = poses.shape[0]
@@ -737,13 +767,16 @@ def launch_scan_match(poses, n_active, matching, map_index, occupancy, ranges, b
     if prior_distance is None:
         prior_distance = wp.zeros(poses.shape, dtype=wp.float32, device=device)
     use_table = table is not None
+    # the score's sign decides the minimum-score test exactly only where that minimum is 0
+    sign_only = use_table and not relocalizing_scores and float(params.minimum_score) == 0.0
     if table is None:
         table = wp.zeros((1, 1, 4), dtype=wp.uint16, device=device)
     dim = poses.shape if slots is None else (runs, min(int(slots), poses.shape[1]))
     wp.launch_tiled(scan_match_kernel, dim=dim, block_dim=lanes, device=device,
                     inputs=[poses, n_active, matching, map_index, int(maps_per_run), occupancy, grid, params, ranges,
                             beam_angles, schedule, entry, poses_out, score, log_likelihood, matched, reloc_left,
-                            int(bool(climb_relocalizing)), table, int(use_table), *prior, prior_distance, lanes])
+                            int(bool(climb_relocalizing)), table, int(use_table), *prior, prior_distance,
+                            int(sign_only), lanes])
 
 
 def launch_match_table(build, map_index, occupancy, bbox, table, *, grid: GridGeometry, params: ScanMatchParams,

@@ -35,7 +35,7 @@ def room_scan(pose, angles) -> np.ndarray:
 
 def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angles, prm: ref.Params, *,
                n_active=None, matching=None, schedule=None, entry=0, shape=(W, H), origin=ORIGIN, maps_per_run=0,
-               reloc_left=None, climb_relocalizing=True, table=False):
+               reloc_left=None, climb_relocalizing=True, table=False, relocalizing_scores=True):
     """Launch one kernel; poses (R, P, 3), map_index (R, P), scans (steps, beams), log-odds (M, H, W);
     ``shape`` (width, height) and ``origin`` of the grid."""
     poses = np.asarray(poses, np.float32)
@@ -64,7 +64,8 @@ def run_kernel(kernel: str, device, log_odds_rows, poses, map_index, scans, angl
                 device=device), tab, grid=grid, params=params, maps_per_run=maps_per_run, device=device)
         launch_scan_match(*args, out, score, like, matched, grid=grid, params=params, device=device,
                           maps_per_run=maps_per_run, climb_relocalizing=climb_relocalizing,
-                          reloc_left=None if reloc_left is None else i32(reloc_left), table=tab)
+                          reloc_left=None if reloc_left is None else i32(reloc_left), table=tab,
+                          relocalizing_scores=relocalizing_scores)
     else:
         launch_scan_likelihood(*args, score, like, matched, grid=grid, params=params, device=device,
                                maps_per_run=maps_per_run)
@@ -454,6 +455,46 @@ def test_a_relocalising_run_scored_from_the_match_table_gets_the_same_terms_bit_
     for a, b in zip(plain, tabled):
         np.testing.assert_array_equal(a, b)
     assert plain[3][0].max() > 0
+
+
+@pytest.mark.parametrize("threshold, facing, skip", [(0.0, True, 0), (0.7, True, 1), (0.0, False, 0)])
+def test_a_relocalising_run_scored_for_its_likelihood_only_keeps_every_output_but_the_score(device, threshold, facing,
+                                                                                          skip):
+    """``relocalizing_scores=False`` (the engine's: no launch reads a relocalising run's score): 300
+    poses over random maps, a third of them far outside the grid (no beam matches: score 0) and
+    headings in [-2 pi, 2 pi) (the minimum-score test, which the score's sign decides, picks the
+    wrapped or the given heading): the output poses, log-likelihoods and matched counts of the
+    relocalising run equal the full score's bit for bit, its score is positive exactly where the
+    full score is, and the climbing run is untouched. With a minimum score above 0 the sign cannot
+    decide the test, and the full scores are kept."""
+    rng = np.random.default_rng(6)
+    maps = np.stack([random_log_odds(rng), random_log_odds(rng)])
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False).astype(np.float32)
+    scan = rng.uniform(0.05, 6.0, 90).astype(np.float32)
+    scan[[3, 40]] = np.nan
+    scan[[7, 8]] = RANGE_MAX
+    far = rng.random(300) < 1 / 3
+    poses = np.stack([np.where(far, ORIGIN[0] - 20.0, rng.uniform(ORIGIN[0] - 0.5, ORIGIN[0] + W * CELL + 0.5, 300)),
+                      rng.uniform(ORIGIN[1] - 0.5, ORIGIN[1] + H * CELL + 0.5, 300),
+                      rng.uniform(-2 * math.pi, 2 * math.pi, 300)], -1).reshape(2, 150, 3)
+    map_index = np.stack([np.ones(150), np.arange(150) % 2])
+    for minimum in (0.0, 0.5):
+        prm = ref.Params(occupied_threshold=threshold, usable_range=4.0, range_min=0.1, range_max=RANGE_MAX,
+                         beam_skip=skip, facing_test=facing, minimum_score=minimum)
+        kw = dict(reloc_left=[5, 0], climb_relocalizing=False, table=True)
+        full = run_kernel("match", device, maps, poses, map_index, scan[None], angles, prm, **kw)
+        sign = run_kernel("match", device, maps, poses, map_index, scan[None], angles, prm, relocalizing_scores=False,
+                          **kw)
+        for i in (0, 2, 3):
+            np.testing.assert_array_equal(sign[i], full[i])
+        np.testing.assert_array_equal(sign[1][1], full[1][1])
+        if minimum == 0.0:
+            np.testing.assert_array_equal(sign[1][0] > 0, full[1][0] > 0)
+            assert (full[1][0] == 0).any() and (full[1][0] > 1).any()
+            wrapped = np.abs(full[0][0, :, 2] - poses[0, :, 2].astype(np.float32)) > 1.0
+            assert wrapped.any() and (~wrapped & (np.abs(poses[0, :, 2]) > math.pi)).any()
+        else:
+            np.testing.assert_array_equal(sign[1], full[1])
 
 
 @pytest.mark.parametrize("threshold, facing, climb", [(0.0, True, {}), (0.7, False, {}),

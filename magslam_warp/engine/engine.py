@@ -508,7 +508,7 @@ class Engine:
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
                                   reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
                                   table=s.match_table if self.match_table else None,
-                                  slots=slots,
+                                  relocalizing_scores=False, slots=slots,
                                   prior=(s.prior_on, s.prior_anchor, s.prior_delta, s.prior_cov),
                                   prior_distance=s.prior_distance)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
