@@ -382,6 +382,14 @@ def test_host_zeros_are_zero_warp_arrays_over_numpy_memory_that_kernels_write_an
     b = host_zeros(1000, wp.float32)
     wp.copy(b, wp.array(np.arange(1000, dtype=np.float32), device="cpu"))
     np.testing.assert_array_equal(b.numpy(), np.arange(1000))
+    assert host_zeros((0, 3), wp.float32).shape == (0, 3)
+    # a large map's pages come one by one: an array of 64 MB, written in one band, holds zeros
+    # around the band and the band's values (the memory is private, in base pages)
+    big = host_zeros((4096, 4096), wp.float32)
+    band = wp.array(np.full((16, 4096), 2.5, np.float32), device="cpu")
+    wp.copy(big, band, dest_offset=2000 * 4096, count=16 * 4096)
+    got = big.numpy()
+    assert (got[2000:2016] == 2.5).all() and not got[:2000].any() and not got[2016:].any()
 
 
 def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatch):

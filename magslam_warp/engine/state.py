@@ -7,6 +7,7 @@ recording, B = beams.
 
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass
 
 import numpy as np
@@ -207,20 +208,32 @@ class FilterState:
 
 
 def host_zeros(shape, dtype) -> wp.array:
-    """A zero-filled CPU Warp array over NumPy memory that the OS zero-fills page by page on first touch.
+    """A zero-filled CPU Warp array over memory that the OS zero-fills page by page on first touch.
 
     ``wp.zeros`` on the CPU allocates and then memsets every byte, so every page of every map
     is faulted in and written at once: with a map per particle that is 0.1-0.9 GB per run of
     which the scans touch a few percent (the known area of each map; outside it a map stays
-    blank). ``np.zeros`` asks the allocator for zeroed memory (``calloc``: fresh pages of a large
-    block are the kernel's zero pages until written), so only the pages a kernel writes ever take
-    memory and time. The values are the same zeros: results are unchanged. The Warp array keeps
-    the NumPy array alive (``copy=False`` aliases it on the CPU).
+    blank). An anonymous memory map is the kernel's zero pages until written, so only the pages
+    a kernel writes ever take memory and time. It is mapped in base pages
+    (``MADV_NOHUGEPAGE``): NumPy asks for transparent huge pages on every large array, and a map
+    is written in a band of rows (its known box), so each first write into a 2 MB huge page
+    zeroes all of it, most of it never read (hallway-elevator's 8-run particle-design task:
+    6.9 -> 1.7 s of kernel time, BENCHMARKS.md). The values are the same zeros: results are
+    unchanged. The Warp array keeps the NumPy array, and through it the map, alive (``copy=False``
+    aliases it on the CPU).
     """
     shape = (int(shape),) if np.isscalar(shape) else tuple(int(n) for n in shape)
     scalar = getattr(dtype, "_wp_scalar_type_", dtype)
     inner = tuple(getattr(dtype, "_shape_", ()))
-    data = np.zeros(shape + inner, dtype=wp.dtype_to_numpy(scalar))
+    np_dtype = np.dtype(wp.dtype_to_numpy(scalar))
+    count = int(np.prod(shape + inner, dtype=np.int64))
+    if count == 0:
+        return wp.array(np.zeros(shape + inner, dtype=np_dtype), dtype=dtype, device="cpu", copy=False)
+    private = {"flags": mmap.MAP_PRIVATE} if hasattr(mmap, "MAP_PRIVATE") else {}   # not shared with a fork
+    memory = mmap.mmap(-1, count * np_dtype.itemsize, **private)
+    if hasattr(mmap, "MADV_NOHUGEPAGE"):
+        memory.madvise(mmap.MADV_NOHUGEPAGE)
+    data = np.frombuffer(memory, dtype=np_dtype, count=count).reshape(shape + inner)
     return wp.array(data, dtype=dtype, device="cpu", copy=False)
 
 
