@@ -217,8 +217,8 @@ def host_zeros(shape, dtype) -> wp.array:
     a kernel writes ever take memory and time. It is mapped in base pages
     (``MADV_NOHUGEPAGE``): NumPy asks for transparent huge pages on every large array, and a map
     is written in a band of rows (its known box), so each first write into a 2 MB huge page
-    zeroes all of it, most of it never read (hallway-elevator's 8-run particle-design task:
-    6.9 -> 1.7 s of kernel time, BENCHMARKS.md). The values are the same zeros: results are
+    zeroes all of it, most of it never read (hallway-elevator's 8-run particle-design task with
+    NumPy's huge pages turned off: 6.9 -> 1.7 s of kernel time, BENCHMARKS.md). The values are the same zeros: results are
     unchanged. The Warp array keeps the NumPy array, and through it the map, alive (``copy=False``
     aliases it on the CPU).
     """
