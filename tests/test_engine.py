@@ -392,6 +392,20 @@ def test_host_zeros_are_zero_warp_arrays_over_numpy_memory_that_kernels_write_an
     assert (got[2000:2016] == 2.5).all() and not got[:2000].any() and not got[2016:].any()
 
 
+def test_host_zeros_reports_memory_the_os_refuses_as_a_memory_error(monkeypatch):
+    """An anonymous mapping the OS refuses (ENOMEM) is a MemoryError naming the size, as np.zeros's."""
+    import errno
+
+    from magslam_warp.engine import state
+
+    def refuse(*args, **kwargs):
+        raise OSError(errno.ENOMEM, "Cannot allocate memory")
+
+    monkeypatch.setattr(state.mmap, "mmap", refuse)
+    with pytest.raises(MemoryError, match="4000 bytes"):
+        state.host_zeros(1000, wp.float32)
+
+
 def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatch):
     """A chunk never holds more map cells than an int32 index reaches (Warp's shapes and the
     kernels' flat cell indices): with the cap lowered to 2.5 runs' maps, 5 runs go in chunks of 2

@@ -218,9 +218,9 @@ def host_zeros(shape, dtype) -> wp.array:
     (``MADV_NOHUGEPAGE``): NumPy asks for transparent huge pages on every large array, and a map
     is written in a band of rows (its known box), so each first write into a 2 MB huge page
     zeroes all of it, most of it never read (hallway-elevator's 8-run particle-design task with
-    NumPy's huge pages turned off: 6.9 -> 1.7 s of kernel time, BENCHMARKS.md). The values are the same zeros: results are
-    unchanged. The Warp array keeps the NumPy array, and through it the map, alive (``copy=False``
-    aliases it on the CPU).
+    NumPy's huge pages turned off: 6.9 -> 1.7 s of kernel time, BENCHMARKS.md). The values are
+    the same zeros: results are unchanged. The Warp array keeps the NumPy array, and through it
+    the mapping, alive (``copy=False`` aliases it on the CPU).
     """
     shape = (int(shape),) if np.isscalar(shape) else tuple(int(n) for n in shape)
     scalar = getattr(dtype, "_wp_scalar_type_", dtype)
@@ -230,7 +230,10 @@ def host_zeros(shape, dtype) -> wp.array:
     if count == 0:
         return wp.array(np.zeros(shape + inner, dtype=np_dtype), dtype=dtype, device="cpu", copy=False)
     private = {"flags": mmap.MAP_PRIVATE} if hasattr(mmap, "MAP_PRIVATE") else {}   # not shared with a fork
-    memory = mmap.mmap(-1, count * np_dtype.itemsize, **private)
+    try:
+        memory = mmap.mmap(-1, count * np_dtype.itemsize, **private)
+    except OSError as exc:       # as np.zeros would report it
+        raise MemoryError(f"cannot allocate {count * np_dtype.itemsize} bytes of engine state: {exc}") from None
     if hasattr(mmap, "MADV_NOHUGEPAGE"):
         memory.madvise(mmap.MADV_NOHUGEPAGE)
     data = np.frombuffer(memory, dtype=np_dtype, count=count).reshape(shape + inner)
