@@ -370,26 +370,29 @@ def test_host_zeros_are_zero_warp_arrays_over_numpy_memory_that_kernels_write_an
 
     from magslam_warp.engine.state import host_zeros
 
-    for shape, dtype, want in ((7, wp.float32, (7,)), ((3, 4), wp.int32, (3, 4)), ((2, 5), wp.vec3, (2, 5)),
-                               (11, wp.uint8, (11,))):
-        a = host_zeros(shape, dtype)
-        assert a.shape == want and a.dtype == dtype and a.device.is_cpu
-        assert not a.numpy().any()
-    a = host_zeros((2, 5), wp.vec3)
-    gc.collect()
-    a.fill_(wp.vec3(1.0, 2.0, 3.0))
-    np.testing.assert_array_equal(a.numpy(), np.tile(np.float32([1, 2, 3]), (2, 5, 1)))
-    b = host_zeros(1000, wp.float32)
-    wp.copy(b, wp.array(np.arange(1000, dtype=np.float32), device="cpu"))
-    np.testing.assert_array_equal(b.numpy(), np.arange(1000))
-    assert host_zeros((0, 3), wp.float32).shape == (0, 3)
-    # a large map's pages come one by one: an array of 64 MB, written in one band, holds zeros
-    # around the band and the band's values (the memory is private, in base pages)
-    big = host_zeros((4096, 4096), wp.float32)
-    band = wp.array(np.full((16, 4096), 2.5, np.float32), device="cpu")
-    wp.copy(big, band, dest_offset=2000 * 4096, count=16 * 4096)
-    got = big.numpy()
-    assert (got[2000:2016] == 2.5).all() and not got[:2000].any() and not got[2016:].any()
+    for base_pages in (False, True):
+        for shape, dtype, want in ((7, wp.float32, (7,)), ((3, 4), wp.int32, (3, 4)), ((2, 5), wp.vec3, (2, 5)),
+                                   (11, wp.uint8, (11,))):
+            a = host_zeros(shape, dtype, base_pages=base_pages)
+            assert a.shape == want and a.dtype == dtype and a.device.is_cpu
+            assert not a.numpy().any()
+        a = host_zeros((2, 5), wp.vec3, base_pages=base_pages)
+        gc.collect()
+        a.fill_(wp.vec3(1.0, 2.0, 3.0))
+        np.testing.assert_array_equal(a.numpy(), np.tile(np.float32([1, 2, 3]), (2, 5, 1)))
+        b = host_zeros(1000, wp.float32, base_pages=base_pages)
+        wp.copy(b, wp.array(np.arange(1000, dtype=np.float32), device="cpu"))
+        np.testing.assert_array_equal(b.numpy(), np.arange(1000))
+        assert host_zeros((0, 3), wp.float32, base_pages=base_pages).shape == (0, 3)
+        # a large map's pages come one by one: an array of 64 MB, written in one band, holds
+        # zeros around the band and the band's values
+        big = host_zeros((4096, 4096), wp.float32, base_pages=base_pages)
+        del a, b
+        gc.collect()
+        band = wp.array(np.full((16, 4096), 2.5, np.float32), device="cpu")
+        wp.copy(big, band, dest_offset=2000 * 4096, count=16 * 4096)
+        got = big.numpy()
+        assert (got[2000:2016] == 2.5).all() and not got[:2000].any() and not got[2016:].any()
 
 
 def test_host_zeros_reports_memory_the_os_refuses_as_a_memory_error(monkeypatch):
@@ -403,7 +406,7 @@ def test_host_zeros_reports_memory_the_os_refuses_as_a_memory_error(monkeypatch)
 
     monkeypatch.setattr(state.mmap, "mmap", refuse)
     with pytest.raises(MemoryError, match="4000 bytes"):
-        state.host_zeros(1000, wp.float32)
+        state.host_zeros(1000, wp.float32, base_pages=True)
 
 
 def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatch):

@@ -207,27 +207,31 @@ class FilterState:
     MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill")
 
 
-def host_zeros(shape, dtype) -> wp.array:
+def host_zeros(shape, dtype, *, base_pages: bool = False) -> wp.array:
     """A zero-filled CPU Warp array over memory that the OS zero-fills page by page on first touch.
 
     ``wp.zeros`` on the CPU allocates and then memsets every byte, so every page of every map
     is faulted in and written at once: with a map per particle that is 0.1-0.9 GB per run of
     which the scans touch a few percent (the known area of each map; outside it a map stays
-    blank). An anonymous memory map is the kernel's zero pages until written, so only the pages
-    a kernel writes ever take memory and time. It is mapped in base pages
-    (``MADV_NOHUGEPAGE``): NumPy asks for transparent huge pages on every large array, and a map
-    is written in a band of rows (its known box), so each first write into a 2 MB huge page
-    zeroes all of it, most of it never read (hallway-elevator's 8-run particle-design task with
-    NumPy's huge pages turned off: 6.9 -> 1.7 s of kernel time, BENCHMARKS.md). The values are
-    the same zeros: results are unchanged. The Warp array keeps the NumPy array, and through it
-    the mapping, alive (``copy=False`` aliases it on the CPU).
+    blank). ``np.zeros`` asks the allocator for zeroed memory (``calloc``: fresh pages of a large
+    block are the kernel's zero pages until written), so only the pages a kernel writes ever take
+    memory and time; NumPy also asks for transparent huge pages on every large array. With
+    ``base_pages`` the array is instead a private anonymous memory map in base pages
+    (``MADV_NOHUGEPAGE``): with a map per particle the 30 maps of a run are each written in a
+    band of rows (the known box), and each first write into a 2 MB huge page zeroed all of it,
+    most of it never read (hallway-elevator's 8-run particle-design task with NumPy's huge pages
+    turned off: 6.9 -> 1.7 s of kernel time; the README job's 26.0 -> 9.5 s, BENCHMARKS.md). The
+    paper design's one map a run is read by ray casts all over it and measured 0.4-0.7 % slower in
+    base pages, so it keeps NumPy's. The values are the same zeros either way: results are
+    unchanged. The Warp array keeps the NumPy array, and through it the memory, alive
+    (``copy=False`` aliases it on the CPU).
     """
     shape = (int(shape),) if np.isscalar(shape) else tuple(int(n) for n in shape)
     scalar = getattr(dtype, "_wp_scalar_type_", dtype)
     inner = tuple(getattr(dtype, "_shape_", ()))
     np_dtype = np.dtype(wp.dtype_to_numpy(scalar))
     count = int(np.prod(shape + inner, dtype=np.int64))
-    if count == 0:
+    if count == 0 or not base_pages:
         return wp.array(np.zeros(shape + inner, dtype=np_dtype), dtype=dtype, device="cpu", copy=False)
     private = {"flags": mmap.MAP_PRIVATE} if hasattr(mmap, "MAP_PRIVATE") else {}   # not shared with a fork
     try:
@@ -253,9 +257,10 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
     (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder.
     """
     cpu = wp.get_device(device).is_cpu
+    base_pages = maps_per_run > 1       # maps written in bands, 30 a run (host_zeros)
 
     def z(shape, dtype):
-        return host_zeros(shape, dtype) if cpu else wp.zeros(shape, dtype=dtype, device=device)
+        return host_zeros(shape, dtype, base_pages=base_pages) if cpu else wp.zeros(shape, dtype=dtype, device=device)
 
     maps = runs * maps_per_run
     cells = maps * grid.cells
