@@ -20,20 +20,41 @@ window (:mod:`magslam_warp.kernels.gapsearch`, reused: centre, grid, scores):
   the map fits; one that sees walls the map holds somewhere else (or new ground) does not. Not while
   relocalising, not at an odometry gap's own search.
 * **Where**: every pose of the grid ``x, y in [-shift, shift]``, ``yaw in [-turn, turn]`` around
-  the run's best-scoring particle, against that particle's map, scored with the climb's score (the
-  gap search's kernel, with a constant window).
+  the run's best-scoring particle, against that particle's map *as it stood before the last scans*:
+  the walls that became walls within the last ``settle`` processed scans of the run are taken out
+  (:func:`settled_value`, into a scratch map per run), and the rest is scored with the climb's
+  score (the gap search's kernel, with a constant window). After a right closure the map still
+  holds the copy of the walls written from the drifted poses before it, beside the old walls; a
+  pose turned off the true one can fit both (freiburg-079 seed 1, scan 1391: 26 deg, 1.29x the
+  climbed score). Loop closers match against the old part of the map only for this reason: Karto
+  (``FindPossibleLoopClosure``) leaves out the scans linked to the current one through the recent
+  chain and matches the chain of old scans, Cartographer matches a node against finished submaps
+  only, never the active ones. Each map cell keeps the run's scan clock (modulo 2^16) at which its
+  log-odds last crossed the occupied threshold upwards (:mod:`magslam_warp.kernels.mapping`): an old
+  wall seen again keeps its age, a wall written into free or unknown space is young.
 * **Whether** (the acceptance test): the window's best pose is taken only when it lies outside the
-  centre's grid neighbours (one step in x, y or yaw), its score is at least ``margin`` times the
-  climbed score, and the scan fits there (misfit at most ``trigger``). The climbed pose is a local
+  centre's grid neighbours (one step in x, y or yaw), and both the old part of the map and the whole
+  map prefer it clearly: its score against the old walls is at least ``margin`` times the centre's
+  score against them, its score against the whole map at least ``margin`` times the climbed score,
+  and the scan fits there (whole-map misfit at most ``trigger``). The climbed pose is a local
   optimum and a grid pose scores below the peak it lies next to, so a grid pose that beats the
   climbed peak clearly lies in a better basin; in a corridor (the scan fits equally well anywhere
   along it) or between two look-alike rooms the two score alike and nothing moves. It is
   Cartographer's ``min_score`` in relative form: the absolute score of a scan depends on how much of
-  it sees walls at all, the ratio does not.
+  it sees walls at all, the ratio does not. With ``settle`` 0 (no ages kept) both maps are the same
+  and the test is the one score ratio.
 * **What**: every particle of the run moves by the rigid correction (centre -> best pose), as at an
   odometry gap. Its weight at this scan is the climb's (the move is rigid, the same for every
   particle of the run); the map is written from the moved poses, and the next scan's climb refines
-  each particle on its own map as always.
+  each particle on its own map as always. With ``forget`` the young walls (those the search left
+  out) are taken out of every map of the run (:func:`loop_forget_kernel`): they were written from
+  the poses the closure corrects, and left in, the next scans' climb fits them again and drags the
+  pose back (freiburg-079 seed 1: 1.5 m off one scan after a right closure). A pose graph moves the
+  recent scans with the correction; a grid map cannot tell how much of it each young wall carries
+  (moving them all by the whole correction turned 20 m of walls by a heading error a few scans old,
+  BENCHMARKS.md), so they are dropped and mapped again from the corrected poses.
+* **The clock**: each run counts its processed laser scans (``clock``, advanced here before the
+  search, so the walls of the scan before carry age 1).
 
 Nothing is validated here: the engine checks its inputs once.
 """
@@ -42,7 +63,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_kernel, move_cloud, window_best
+from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_kernel, move_cloud, scan_score, window_best
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_used
@@ -57,10 +78,13 @@ def loop_center_kernel(matching: wp.array(dtype=wp.int32), reloc_left: wp.array(
                        ranges: wp.array2d(dtype=wp.float32), prm: ScanMatchParams, trigger: float,
                        search: wp.array(dtype=wp.int32), center: wp.array(dtype=wp.vec3),
                        center_row: wp.array(dtype=wp.int32), near: wp.array(dtype=wp.vec2),
-                       misfit: wp.array(dtype=wp.float32)):
+                       misfit: wp.array(dtype=wp.float32), clock: wp.array(dtype=wp.int32)):
     run = wp.tid()
     search[run] = 0
-    if matching[run] == 0 or reloc_left[run] > 0 or n_active[run] == 0:
+    if matching[run] == 0:
+        return
+    clock[run] = clock[run] + 1
+    if reloc_left[run] > 0 or n_active[run] == 0:
         return
     step = schedule[run, entry[0]]
     used = int(0)
@@ -83,10 +107,42 @@ def loop_center_kernel(matching: wp.array(dtype=wp.int32), reloc_left: wp.array(
     near[run] = wp.vec2(score[run, best], float(used))
 
 
+@wp.func
+def settled_value(occupancy: wp.array2d(dtype=wp.float32), since: wp.array2d(dtype=wp.uint16), row: int, c: int,
+                  now: int, settle: int, threshold: float) -> float:
+    """Cell ``c`` of map ``row`` as the age test sees it: a wall (log-odds above ``threshold``) that
+    became one within the last ``settle`` scans of clock ``now`` reads as ``threshold`` (not a wall);
+    anything else as it is. A ``since`` narrower than ``occupancy`` keeps no ages: every cell as it is."""
+    v = occupancy[row, c]
+    if v > threshold and since.shape[1] == occupancy.shape[1]:
+        if ((now - int(since[row, c])) & 65535) <= settle:
+            return threshold
+    return v
+
+
+@wp.kernel(enable_backward=False)
+def loop_settle_kernel(search: wp.array(dtype=wp.int32), center_row: wp.array(dtype=wp.int32),
+                       occupancy: wp.array2d(dtype=wp.float32), since: wp.array2d(dtype=wp.uint16),
+                       clock: wp.array(dtype=wp.int32), settle: int, threshold: float, width: int,
+                       settled: wp.array2d(dtype=wp.float32)):
+    run, y = wp.tid()
+    if search[run] == 0:
+        return
+    row = center_row[run]
+    now = clock[run]
+    for x in range(width):
+        c = y * width + x
+        settled[run, c] = settled_value(occupancy, since, row, c, now, settle, threshold)
+
+
 @wp.kernel(enable_backward=False)
 def loop_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype=wp.int32),
-                      center: wp.array(dtype=wp.vec3), near: wp.array(dtype=wp.vec2),
-                      score: wp.array3d(dtype=wp.float32), pose: wp.array3d(dtype=wp.vec3),
+                      center: wp.array(dtype=wp.vec3), center_row: wp.array(dtype=wp.int32),
+                      near: wp.array(dtype=wp.vec2), score: wp.array3d(dtype=wp.float32),
+                      pose: wp.array3d(dtype=wp.vec3), occupancy: wp.array2d(dtype=wp.float32),
+                      settled: wp.array2d(dtype=wp.float32), schedule: wp.array2d(dtype=wp.int32),
+                      entry: wp.array(dtype=wp.int32), ranges: wp.array2d(dtype=wp.float32),
+                      beam_angles: wp.array(dtype=wp.float32), grid: GridGeometry, prm: ScanMatchParams,
                       gprm: GapSearchParams, trigger: float, margin: float, particles: wp.array2d(dtype=wp.vec3),
                       found: wp.array(dtype=wp.vec3), closures: wp.array(dtype=wp.int32)):
     run = wp.tid()
@@ -95,22 +151,50 @@ def loop_apply_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype
     c = center[run]
     window = window_best(score, pose, run, c)
     target = wp.vec3(window[0], window[1], window[2])
-    best = window[3]
+    best_old = window[3]
     found[run] = wp.vec3(target[0], target[1], wrap_angle(target[2]))
     far = (wp.abs(target[0] - c[0]) > 1.5 * gprm.linear_step or wp.abs(target[1] - c[1]) > 1.5 * gprm.linear_step
            or wp.abs(target[2] - c[2]) > 1.5 * gprm.angular_step)
+    if not far:
+        return
     climbed = near[run]
-    if not (far and best >= margin * climbed[0] and best >= (1.0 - trigger) * climbed[1]):
+    step = schedule[run, entry[0]]
+    old_here = scan_score(settled, run, grid, prm, ranges, step, beam_angles, c)
+    best_all = scan_score(occupancy, center_row[run], grid, prm, ranges, step, beam_angles, target)
+    if not (best_old > 0.0 and best_old >= margin * old_here and best_all >= margin * climbed[0]
+            and best_all >= (1.0 - trigger) * climbed[1]):
         return
     closures[run] = closures[run] + 1
+    search[run] = 2
     move_cloud(particles, run, n_active[run], c, target)
+
+
+@wp.kernel(enable_backward=False)
+def loop_forget_kernel(search: wp.array(dtype=wp.int32), maps_per_run: int, occupancy: wp.array2d(dtype=wp.float32),
+                       since: wp.array2d(dtype=wp.uint16), cast: wp.array2d(dtype=wp.uint8),
+                       bbox: wp.array2d(dtype=wp.int32), clock: wp.array(dtype=wp.int32), settle: int,
+                       threshold: float, width: int):
+    run, m = wp.tid()
+    if search[run] != 2 or since.shape[1] != occupancy.shape[1]:
+        return
+    row = run * maps_per_run + m
+    now = clock[run]
+    blank = wp.min(0.0, threshold)
+    with_cast = cast.shape[1] == occupancy.shape[1]
+    for y in range(bbox[row, 1], bbox[row, 3] + 1):
+        for x in range(bbox[row, 0], bbox[row, 2] + 1):
+            i = y * width + x
+            if occupancy[row, i] > threshold and ((now - int(since[row, i])) & 65535) <= settle:
+                occupancy[row, i] = blank
+                if with_cast:
+                    cast[row, i] = wp.uint8(0)
 
 
 def launch_loop_search(matching, reloc_left, gap, n_active, score, particles, map_index, occupancy, window,
                        schedule, entry, ranges, beam_angles, search, center, center_row, near, misfit, grid_score,
-                       grid_pose, found, closures, *, grid: GridGeometry, params: ScanMatchParams,
-                       search_params: GapSearchParams, trigger: float, margin: float, maps_per_run: int,
-                       device) -> None:
+                       grid_pose, found, closures, clock, since, settled, settled_rows, cast, bbox, *,
+                       grid: GridGeometry, params: ScanMatchParams, search_params: GapSearchParams, trigger: float,
+                       margin: float, settle: int, forget: bool, maps_per_run: int, device) -> None:
     """After the climb: search the window of each run whose scan fits poorly; move its cloud where the test passes.
 
     Args:
@@ -132,21 +216,41 @@ def launch_loop_search(matching, reloc_left, gap, n_active, score, particles, ma
         grid_score, grid_pose: Scratch, (run_count, yaw_slots, row_slots): each thread's best candidate.
         found: The window's best pose per searching run, (run_count,) vec3 (taken or not).
         closures: Per run, the count of moves taken so far, (run_count,) int32.
+        clock: Per run, its processed laser scans so far, (run_count,) int32, advanced here (the
+            map update stamps new walls with it, :func:`magslam_warp.kernels.mapping.launch_scan_update`).
+        since: Per map cell the clock (modulo 2^16) at which it last became a wall, (maps, cells)
+            uint16; (1, 1): no ages kept (every wall counts).
+        settled: Scratch, (run_count, cells) float32: the centre's map with its walls younger than
+            ``settle`` scans taken out, which the window is scored against.
+        settled_rows: ``arange(run_count)`` int32 (run r's row of ``settled``).
+        cast, bbox: The maps' ray-cast bytes ((maps, cells), or (1, 1) where nothing ray-casts) and
+            known boxes (maps, 4).
         grid, params: The maps' geometry and the matcher's parameters.
         search_params: The grid (:func:`magslam_warp.kernels.gapsearch.gap_search_params`).
         trigger: Misfit above which a run searches.
         margin: The window's best pose must score ``margin`` times the climb's best.
+        settle: A wall counts in the window's score only once it is older than this many of the
+            run's processed scans (0: every wall).
+        forget: Where a run's cloud moves, take the walls younger than ``settle`` scans out of each
+            of its maps (log-odds to min(0, threshold): unknown, not a wall).
         maps_per_run: Maps each run owns.
         device: Warp device.
     """
     runs = matching.shape[0]
     wp.launch(loop_center_kernel, dim=runs, device=device,
               inputs=[matching, reloc_left, gap, n_active, score, particles, map_index, int(maps_per_run), schedule,
-                      entry, ranges, params, float(trigger), search, center, center_row, near, misfit])
+                      entry, ranges, params, float(trigger), search, center, center_row, near, misfit, clock])
+    wp.launch(loop_settle_kernel, dim=(runs, grid.height), device=device,
+              inputs=[search, center_row, occupancy, since, clock, int(settle), float(params.occupied_threshold),
+                      int(grid.width), settled])
     wp.launch(gap_search_kernel, dim=(runs, search_params.yaw_slots, search_params.row_slots), device=device,
-              inputs=[search, center, center_row, window, schedule, entry, occupancy, grid, params,
+              inputs=[search, center, settled_rows, window, schedule, entry, settled, grid, params,
                       search_params, ranges, beam_angles, grid_score, grid_pose])
     wp.launch(loop_apply_kernel, dim=runs, device=device,
-              inputs=[search, n_active, center, near, grid_score, grid_pose, search_params, float(trigger),
-                      float(margin), particles,
-                      found, closures])
+              inputs=[search, n_active, center, center_row, near, grid_score, grid_pose, occupancy, settled,
+                      schedule, entry, ranges, beam_angles, grid, params, search_params, float(trigger),
+                      float(margin), particles, found, closures])
+    if forget:
+        wp.launch(loop_forget_kernel, dim=(runs, int(maps_per_run)), device=device,
+                  inputs=[search, int(maps_per_run), occupancy, since, cast, bbox, clock, int(settle),
+                          float(params.occupied_threshold), int(grid.width)])

@@ -22,6 +22,10 @@ walks each beam's full length and claims whatever marks lie on it, a superset of
 first pass marked, so every mark is still claimed exactly once. The byte grid used by the ray
 cast is refreshed in the same pass (1 where the log-odds exceed ``threshold``), and the per-run
 bounding box of the known (ever updated) cells grows with ``atomic_min``/``atomic_max``.
+Where the loop search keeps wall ages, a cell whose log-odds cross the occupied threshold upwards
+in the second pass takes its run's scan clock (``since``, uint16 modulo 2^16;
+:mod:`magslam_warp.kernels.loopsearch`): the scan at which it became a wall. A wall hit again keeps
+its stamp; one freed below the threshold and hit again is young again.
 """
 
 from __future__ import annotations
@@ -67,6 +71,8 @@ def scan_update_kernel(
     occupancy: wp.array(dtype=wp.float32),
     cast: wp.array(dtype=wp.uint8),
     bbox: wp.array2d(dtype=wp.int32),
+    since: wp.array(dtype=wp.uint16),
+    clock: wp.array(dtype=wp.int32),
 ):
     row, k = wp.tid()
     width = geometry.width
@@ -166,8 +172,11 @@ def scan_update_kernel(
                 delta = log_odds_free
                 if (old & MARK_OCCUPIED) != 0:
                     delta = log_odds_occupied
-                l = wp.clamp(occupancy[idx] + delta, log_odds_min, log_odds_max)
+                before = occupancy[idx]
+                l = wp.clamp(before + delta, log_odds_min, log_odds_max)
                 occupancy[idx] = l
+                if since.shape[0] == occupancy.shape[0] and l > threshold and before <= threshold:
+                    since[idx] = wp.uint16(clock[row // maps_per_run] & 65535)
                 if cast.shape[0] == occupancy.shape[0]:
                     if l > threshold:
                         cast[idx] = wp.uint8(1)
@@ -197,7 +206,7 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
                        beam_stride: int, geometry: GridGeometry, range_min: float, range_max: float, free_clear_limit: float,
                        log_odds_occupied: float, log_odds_free: float, log_odds_min: float,
                        log_odds_max: float, threshold: float, usable_range: float = 0.0, maps_per_run: int = 1,
-                       device) -> None:
+                       since=None, clock=None, device) -> None:
     """Update every mapping map with its run's scan of the current entry, seen from the map's pose.
 
     A map is one row of ``maps_per_run`` per run (1: the paper's map per run, written from the
@@ -221,7 +230,14 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         free_clear_limit: Range [m] up to which a no-return reading clears cells; the clearing
             stops before the first cell whose log-odds exceed ``threshold``.
         threshold: Occupied threshold of the log-odds (ray-cast grid and no-return stop).
+        since, clock: Where given (``since`` as long as ``occupancy``, uint16; ``clock`` (runs,)
+            int32): a cell whose log-odds cross ``threshold`` upwards takes its run's clock (modulo
+            2^16), the scan count at which it became a wall (the loop search's age test,
+            :mod:`magslam_warp.kernels.loopsearch`); None (or a one-element ``since``): not kept.
     """
+    if since is None or clock is None:
+        since = wp.zeros(1, dtype=wp.uint16, device=device)
+        clock = wp.zeros(1, dtype=wp.int32, device=device)
     beams = -(-beam_angles.shape[0] // int(beam_stride))
     args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), geometry,
             float(range_min), float(range_max),
@@ -229,4 +245,4 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
             float(log_odds_max), float(threshold)]
     for phase in (0, 1):
         wp.launch(scan_update_kernel, dim=(estimate.shape[0], beams), device=device,
-                  inputs=args + [phase, mark, occupancy, cast, bbox])
+                  inputs=args + [phase, mark, occupancy, cast, bbox, since, clock])

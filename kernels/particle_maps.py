@@ -32,6 +32,11 @@ thread copies a map, row after row of the box (no index division per cell, and n
 the copy kernels are launched at every entry, mostly with nothing to copy)."""
 
 
+def no_since(device) -> wp.array:
+    """A one-element wall-age placeholder: the copies leave ages alone (no loop search keeps them)."""
+    return wp.zeros(1, dtype=wp.uint16, device=device)
+
+
 def copy_lanes(device) -> int:
     """Threads per map copy on ``device`` (:data:`COPY_LANES` on a GPU, 1 on the CPU)."""
     return COPY_LANES if wp.get_device(device).is_cuda else 1
@@ -107,10 +112,11 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
                  mag_ratio: float, mag_reach: int, lanes: int, occupancy: wp.array(dtype=wp.float32),
                  cast: wp.array(dtype=wp.uint8), bbox: wp.array2d(dtype=wp.int32),
                  mag_sum: wp.array(dtype=wp.float32), mag_count: wp.array(dtype=wp.int32),
-                 mag_fill: wp.array(dtype=wp.float32)):
+                 mag_fill: wp.array(dtype=wp.float32), since: wp.array(dtype=wp.uint16)):
     """Copy lane ``lane``'s share of map row ``fr`` into row ``to``, inside the union of both rows'
     known boxes (outside it both maps are blank); the boxes themselves are not copied. A ``cast``
-    shorter than ``occupancy`` (a placeholder: nothing ray-casts) is left alone."""
+    shorter than ``occupancy`` (a placeholder: nothing ray-casts) is left alone, and so is a
+    ``since`` shorter than it (the loop search keeps no wall ages)."""
     x0 = wp.min(bbox[fr, 0], bbox[to, 0])
     y0 = wp.min(bbox[fr, 1], bbox[to, 1])
     x1 = wp.max(bbox[fr, 2], bbox[to, 2])
@@ -120,6 +126,7 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     bw = x1 - x0 + 1
     cells = width * height
     with_cast = cast.shape[0] == occupancy.shape[0]
+    with_since = since.shape[0] == occupancy.shape[0]
     if lanes == 1:
         # CPU: one lane copies the box row after row, each a run of neighbouring cells
         for y in range(y0, y1 + 1):
@@ -130,6 +137,9 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
             if with_cast:
                 for x in range(bw):
                     cast[a + x] = cast[b + x]
+            if with_since:
+                for x in range(bw):
+                    since[a + x] = since[b + x]
     else:
         # GPU: lane l takes every lanes-th cell of the box (neighbouring threads, neighbouring addresses)
         for i in range(lane, bw * (y1 - y0 + 1), lanes):
@@ -137,6 +147,8 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
             occupancy[to * cells + c] = occupancy[fr * cells + c]
             if with_cast:
                 cast[to * cells + c] = cast[fr * cells + c]
+            if with_since:
+                since[to * cells + c] = since[fr * cells + c]
     # the magnetic map lies inside the same box (its samples are taken at poses inside the
     # scanned area), widened by the fill radius
     mx0 = wp.max(0, int(float(x0) * mag_ratio) - mag_reach)
@@ -168,13 +180,14 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, wi
                      mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
                      occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
                      bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
-                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
+                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32),
+                     since: wp.array(dtype=wp.uint16)):
     run, dst, lane = wp.tid()
     src = copy_src[run, dst]
     if src < 0:
         return
     copy_map_row(run * maps_per_run + src, run * maps_per_run + dst, lane, width, height, mag_width, mag_height,
-                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
+                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, since)
 
 
 @wp.kernel(enable_backward=False)
@@ -182,10 +195,11 @@ def fork_maps_kernel(parent: int, child: int, maps_per_run: int, width: int, hei
                      mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
                      occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
                      bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
-                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32)):
+                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32),
+                     since: wp.array(dtype=wp.uint16)):
     m, lane = wp.tid()
     copy_map_row(parent * maps_per_run + m, child * maps_per_run + m, lane, width, height, mag_width, mag_height,
-                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill)
+                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, since)
 
 
 @wp.kernel(enable_backward=False)
@@ -296,25 +310,28 @@ def launch_assign_maps(resampling, parents, n_out, map_index, next_index, slot_u
 
 
 def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *, maps_per_run: int,
-                     width: int, height: int, mag_ratio: float, mag_reach: int, device) -> None:
+                     width: int, height: int, mag_ratio: float, mag_reach: int, since=None, device) -> None:
     """Copy every map named in ``copy_src`` (runs, maps_per_run) into its slot, then clear ``copy_src``.
 
     Copies, inside the union of the source's and the destination's known-cell boxes (outside
     it both maps are blank), the occupancy log-odds and ray-cast bytes (flat, maps * cells), the
     magnetic sums, counts and fill (maps, Hm, Wm) within the box widened by ``mag_reach``
-    magnetic cells (``mag_ratio`` = occupancy cell size / magnetic cell size), then the box itself.
+    magnetic cells (``mag_ratio`` = occupancy cell size / magnetic cell size), then the box itself;
+    with ``since`` (uint16, as long as ``occupancy``) the cells' wall ages too (kernels.mapping).
     """
+    since = no_since(device) if since is None else since
     runs = copy_src.shape[0]
     lanes = copy_lanes(device)
     wp.launch(copy_maps_kernel, dim=(runs, maps_per_run, lanes), device=device,
               inputs=[copy_src, int(maps_per_run), int(width), int(height), int(mag_sum.shape[2]),
                       int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
-                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
+                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten(), since])
     wp.launch(copy_boxes_kernel, dim=copy_src.shape, device=device, inputs=[copy_src, int(maps_per_run), bbox])
 
 
 def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *,
-                     maps_per_run: int, width: int, height: int, mag_ratio: float, mag_reach: int, device) -> None:
+                     maps_per_run: int, width: int, height: int, mag_ratio: float, mag_reach: int, since=None,
+                     device) -> None:
     """Copy every map of run ``parent`` over the same map of run ``child`` (a fork), then the boxes.
 
     The same copy as :func:`launch_copy_maps`, between runs: map ``m`` of the parent goes to map
@@ -322,12 +339,13 @@ def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, ma
     fork entry, so that is the parent's box), instead of a copy of every cell of all of them.
     Arrays as in :func:`launch_copy_maps`.
     """
+    since = no_since(device) if since is None else since
     m = int(maps_per_run)
     lanes = copy_lanes(device)
     wp.launch(fork_maps_kernel, dim=(m, lanes), device=device,
               inputs=[int(parent), int(child), m, int(width), int(height), int(mag_sum.shape[2]),
                       int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
-                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten()])
+                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten(), since])
     wp.launch(fork_boxes_kernel, dim=m, device=device, inputs=[int(parent), int(child), m, bbox])
 
 

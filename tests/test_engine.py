@@ -254,6 +254,11 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(loop_margin=float("nan")), "loop_margin"),
     (dict(loop_shift=0.0), "loop_shift"),
     (dict(loop_turn=4.0), "loop_turn"),
+    (dict(loop_settle=-1), "loop_settle"),
+    (dict(loop_settle=2.5), "loop_settle"),
+    (dict(loop_settle=True), "loop_settle"),
+    (dict(loop_settle=40000), "loop_settle"),
+    (dict(loop_forget=1), "loop_forget"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):

@@ -288,11 +288,12 @@ def test_the_loop_search_leaves_the_papers_design_untouched(plain):
 
 @pytest.mark.parametrize("map_design", ["shared", "particle"])
 def test_the_loop_search_is_deterministic_batch_independent_and_forks_equal_replays(plain, hijacked, map_design):
-    """On recordings whose odometry is kicked 0.4 rad at three scans the loop search (its default
-    settings) moves the cloud (else this test would test nothing), and a run gives the same result
-    alone, again, or in a batch beside others, and a fork at a hijack (after two moves, before the
-    third) equals the replay from the start; without the search the result differs."""
-    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design, loop_search=True)
+    """On recordings whose odometry is kicked 0.4 rad at three scans the loop search moves the cloud
+    (else this test would test nothing; walls count once older than 3 scans, not the default 40: the
+    recordings are 60 scans long, and the closures then move young walls too), and a run gives the
+    same result alone, again, or in a batch beside others, and a fork at a hijack (after two moves,
+    before the third) equals the replay from the start; without the search the result differs."""
+    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design, loop_search=True, loop_settle=3)
     plain, hijacked = kicked(plain), kicked(hijacked)
     for recording in (plain, hijacked):
         engine = stepped(recording, config, RunSpec(seed=3, mode="laser"), 60)
@@ -315,16 +316,22 @@ def test_the_loop_search_is_deterministic_batch_independent_and_forks_equal_repl
 def test_the_loop_search_grid_and_its_bytes(plain):
     """The loop search's grid covers loop_shift and loop_turn at the gap search's steps (two first
     climb steps in x, y, one in yaw); it is allocated only with the scan-matched proposal and
-    loop_search on, and bytes_per_run counts its scratch (score + pose per slot; one slot when off)."""
-    from magslam_warp.engine.engine import bytes_per_run, loop_search_for
+    loop_search on, and bytes_per_run counts its scratch (score + pose per slot; one slot when off),
+    its settled map and the maps' wall ages."""
+    from magslam_warp.engine.engine import bytes_per_run, loop_search_for, storage_grids
     config = PARTICLE.replace(proposal="scanmatch", loop_shift=0.7, loop_turn=0.32)
     grid = loop_search_for(plain, config)
     assert grid.row_slots == 2 * 7 + 1 and grid.yaw_slots == 2 * 7 + 1
     assert grid.linear_step == pytest.approx(2 * config.match_linear_step)
     assert loop_search_for(plain, config.replace(proposal="none")) is None
     assert loop_search_for(plain, config.replace(loop_search=False)) is None
+    cells = storage_grids(plain, config)[0].cells
+    # scratch (score + pose per slot), the settled map (4 bytes a cell of one map), clock and row
+    # index (the fixed bytes), and the wall ages (2 bytes a cell of every map) where loop_settle > 0
     assert bytes_per_run(plain, config) - bytes_per_run(plain, config.replace(loop_search=False)) \
-        == 16 * (grid.yaw_slots * grid.row_slots - 1)
+        == 16 * (grid.yaw_slots * grid.row_slots - 1) + 4 * cells + 2 * cells * config.maps_per_run
+    assert bytes_per_run(plain, config) - bytes_per_run(plain, config.replace(loop_settle=0)) \
+        == 2 * cells * config.maps_per_run
 
 
 @pytest.mark.parametrize("proposal", ["none", "scanmatch"])

@@ -32,6 +32,16 @@ def transformed(segments, pose, turn, shift):
     return out
 
 
+THRESHOLD = PRM.kwargs()["occupied_threshold"]
+
+
+def settled_map(log_odds, ages, settle):
+    """The map the window is scored against: walls of age <= ``settle`` scans read as the threshold."""
+    if ages is None or settle == 0:
+        return log_odds
+    return np.where((log_odds > THRESHOLD) & (ages <= settle), THRESHOLD, log_odds)
+
+
 def reference_search(log_odds, origin, scan, center, window):
     """The window's best candidate in the kernel's order (yaw, then y, then x, each centre out; the
     first on a tie): (pose, score)."""
@@ -47,22 +57,35 @@ def reference_search(log_odds, origin, scan, center, window):
     return best_pose, best
 
 
-def reference_loop(log_odds, origin, scan, particles, scores, trigger, margin, window):
-    """The module's rule in float64: (searches, misfit, moved, best pose) for one run, its maps one."""
+def reference_loop(log_odds, origin, scan, particles, scores, trigger, margin, window, ages=None, settle=0):
+    """The module's rule in float64: (searches, misfit, moved, best pose) for one run, its maps one;
+    ``ages`` (H, W): each wall's age in scans at the search (None: every wall old)."""
     used = ref.used_beams(scan, PRM).size
     best = int(np.argmax(scores))            # the first on a tie, as the kernel's strict >
     misfit = max(0.0, 1.0 - scores[best] / used)
     if misfit <= trigger:
         return False, misfit, False, None
     center = np.asarray(particles[best], np.float32).astype(np.float64)
-    pose, score = reference_search(log_odds, origin, scan, center, window)
+    old = settled_map(log_odds, ages, settle)
+    pose, best_old = reference_search(old, origin, scan, center, window)
     far = (np.abs(pose[:2] - center[:2]).max() > 1.5 * LINEAR) or abs(pose[2] - center[2]) > 1.5 * ANGULAR
-    return True, misfit, bool(far and score >= margin * scores[best] and score >= (1 - trigger) * used), pose
+    old_here = ref.terms(old, origin, CELL, PRM, scan, ANGLES, center)[0]
+    best_all = ref.terms(log_odds, origin, CELL, PRM, scan, ANGLES, pose)[0]
+    moves = (far and best_old > 0 and best_old >= margin * old_here and best_all >= margin * scores[best]
+             and best_all >= (1 - trigger) * used)
+    return True, misfit, bool(moves), pose
+
+
+NOW = 1000
+"""The runs' scan clock in the kernel tests (the loop search advances it by one before it searches)."""
+LAST = {}
+"""The last run_loop's map arrays (occupancy, since), to read after the call."""
 
 
 def run_loop(device, log_odds, origin, scan, particles, scores, *, trigger, margin, window, matching=1, reloc=0,
-             gap=0):
-    """One run (plus a second, not matching, as a witness) through launch_loop_search."""
+             gap=0, ages=None, settle=0, forget=False):
+    """One run (plus a second, not matching, as a witness) through launch_loop_search; ``ages``
+    (H, W) in scans at the search, or None: no ages kept."""
     height, width = log_odds.shape
     parts = np.stack([particles, particles]).astype(np.float32)
     runs, count = parts.shape[:2]
@@ -73,16 +96,26 @@ def run_loop(device, log_odds, origin, scan, particles, scores, *, trigger, marg
                            max_turn=window[1])
     poses = wp.array(parts, dtype=wp.vec3, device=device)
     search, misfit, found, closures = z(runs, wp.int32), f32(np.full(runs, -1.0)), z(runs, wp.vec3), z(runs, wp.int32)
+    clock = i32([NOW - 1, 7])
+    if ages is None:
+        since = z((1, 1), wp.uint16)
+    else:
+        stamp = ((NOW - np.asarray(ages, np.int64)) % 65536).astype(np.uint16).reshape(1, -1)
+        since = wp.array(np.concatenate([stamp, stamp]), dtype=wp.uint16, device=device)
+    occupancy = f32(np.stack([log_odds, log_odds]).reshape(runs, -1))
+    LAST.update(occupancy=occupancy, since=since)
     launch_loop_search(i32([matching, 0]), i32([reloc, 0]), i32([gap, 0]), i32([count, count]),
-                       f32(np.stack([scores, scores])), poses, i32(np.zeros((runs, count))),
-                       f32(np.stack([log_odds, log_odds]).reshape(runs, -1)),
+                       f32(np.stack([scores, scores])), poses, i32(np.zeros((runs, count))), occupancy,
                        wp.array(np.array([window], np.float32), dtype=wp.vec2, device=device), i32(np.zeros((runs, 1))),
                        i32([0]), f32(scan[None]), f32(ANGLES), search, z(runs, wp.vec3), z(runs, wp.int32),
                        z(runs, wp.vec2), misfit, z((runs, gp.yaw_slots, gp.row_slots), wp.float32),
-                       z((runs, gp.yaw_slots, gp.row_slots), wp.vec3), found, closures,
+                       z((runs, gp.yaw_slots, gp.row_slots), wp.vec3), found, closures, clock, since,
+                       z((runs, height * width), wp.float32), i32(np.arange(runs)), z((1, 1), wp.uint8),
+                       i32(np.tile([[0, 0, width - 1, height - 1]], (runs, 1))),
                        grid=grid_geometry(width, height, origin[0], origin[1], CELL),
                        params=scan_match_params(**PRM.kwargs()), search_params=gp, trigger=trigger, margin=margin,
-                       maps_per_run=1, device=device)
+                       settle=settle, forget=forget, maps_per_run=1, device=device)
+    assert clock.numpy().tolist() == [NOW if matching else NOW - 1, 7]
     return (search.numpy(), misfit.numpy().astype(np.float64), closures.numpy(), found.numpy().astype(np.float64),
             poses.numpy().astype(np.float64), parts.astype(np.float64))
 
@@ -125,7 +158,7 @@ def test_a_scan_that_fits_poorly_finds_the_old_map_and_the_cloud_moves_there(dev
     assert want[0] and want[2], "the scenario must search and move"
     search, misfit, closures, found, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3,
                                                               margin=1.25, window=window)
-    np.testing.assert_array_equal(search, [1, 0])
+    np.testing.assert_array_equal(search, [2, 0])
     np.testing.assert_array_equal(closures, [1, 0])
     assert misfit[0] == pytest.approx(want[1], abs=1e-5) and misfit[1] == -1.0
     np.testing.assert_allclose(found[0, :2], want[3][:2], atol=1e-4)
@@ -157,7 +190,7 @@ def test_the_margin_decides_and_the_trigger_gates(device):
     for margin, moves in ((ratio * 1.02, False), (ratio * 0.98, True)):
         search, _, closures, _, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3,
                                                          margin=margin, window=window)
-        assert search[0] == 1 and closures[0] == int(moves)
+        assert search[0] == 1 + int(moves) and closures[0] == int(moves)
         assert np.array_equal(parts[0], before[0]) != moves
     misfit = 1.0 - scores.max() / ref.used_beams(scan, PRM).size
     for kw in (dict(trigger=misfit + 0.01), dict(trigger=0.3, reloc=3), dict(trigger=0.3, gap=1),
@@ -189,8 +222,125 @@ def test_a_look_alike_without_a_clear_margin_is_refused(device):
     for margin, moves in ((1.25, False), (1.1, True)):
         search, _, closures, found, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.15,
                                                              margin=margin, window=window)
-        assert search[0] == 1 and closures[0] == int(moves)
+        assert search[0] == 1 + int(moves) and closures[0] == int(moves)
         if moves:
             assert np.abs(found[0, :2] - truth[:2] - [7.1, 0.0]).max() <= LINEAR + 1e-6
         else:
             np.testing.assert_array_equal(parts, before)
+
+
+def ages_of(young_segments, old_segments, width, height, origin, young=3, old=500):
+    """Wall ages (H, W) in scans: cells only ``young_segments`` cover are ``young``, the rest ``old``
+    (a wall written long ago keeps its age when the last scans hit it again)."""
+    recent = ref.rasterize(young_segments, width, height, origin, CELL) > 0
+    settled = ref.rasterize(old_segments, width, height, origin, CELL) > 0
+    return np.where(recent & ~settled, young, old)
+
+
+def test_a_true_closure_is_still_taken_when_the_drifted_pillars_are_young(device):
+    """The drifted room, with the pillars written again from the drifted poses 3 scans old and the
+    room's walls 500: the window, scored against the walls older than 40 scans (the room as it was
+    mapped), finds the true pose as the reference does, and the cloud moves there."""
+    lo, origin, truth, drifted, scan = drifted_room()
+    recent = transformed(SEGMENTS[4:], truth, 0.12, (0.32, -0.23))
+    ages = ages_of(recent, SEGMENTS, lo.shape[1], lo.shape[0], origin)
+    cloud = cloud_at(drifted, np.random.default_rng(3))
+    scores = scores_at(lo, origin, scan, cloud)
+    window = (0.6, 0.2)
+    want = reference_loop(lo, origin, scan, cloud, scores, 0.3, 1.25, window, ages=ages, settle=40)
+    assert want[0] and want[2], "the scenario must search and move"
+    search, _, closures, found, _, _ = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3, margin=1.25,
+                                                window=window, ages=ages, settle=40)
+    assert search[0] == 2 and closures.tolist() == [1, 0]
+    np.testing.assert_allclose(found[0, :2], want[3][:2], atol=1e-4)
+    assert np.abs(found[0, :2] - truth[:2]).max() <= LINEAR + 1e-6
+    assert abs(ref.angle_diff(found[0, 2], truth[2])) <= ANGULAR + 1e-6
+
+
+COPY_TURN, COPY_SHIFT = 0.15, (0.2, 0.1)
+
+
+def turned_copy_scene():
+    """Right after a right closure: the robot stands at the true pose; the map holds two of the
+    room's walls, mapped long ago (the scan sees more: it fits poorly), and a copy of the whole room
+    turned by 0.15 rad about the robot and shifted by (0.2, 0.1) m, written by the last scans from
+    drifted poses. At the pose moved by that much the scan fits the copy: (log-odds, origin, truth,
+    scan, ages)."""
+    width, height, origin = 120, 90, (-1.7, -1.3)
+    truth = np.array([1.3, 1.0, 0.3])
+    old = SEGMENTS[:2]
+    copy = transformed(SEGMENTS, truth, COPY_TURN, COPY_SHIFT)
+    lo = ref.log_odds_of(ref.rasterize(old + copy, width, height, origin, CELL))
+    return lo, origin, truth, ref.segment_scan(SEGMENTS, truth, ANGLES, 8.0), ages_of(copy, old, width, height, origin)
+
+
+@pytest.mark.parametrize("settle, moves", [(0, True), (2, True), (3, False), (40, False)])
+def test_a_turned_copy_written_by_the_last_scans_is_refused(device, settle, moves):
+    """The turned copy (3 scans old) explains the scan far better than the true pose's old walls
+    (ratio > 1.25): scored against every wall (``settle`` 0, or walls of age 3 counted as settled
+    with ``settle`` 2) the cloud moves onto the copy, as the reference says; with
+    the copy's walls left out (``settle`` >= 3) the old walls alone prefer the true pose, the
+    window's best is the centre's neighbour and nothing moves."""
+    lo, origin, truth, scan, ages = turned_copy_scene()
+    cloud = cloud_at(truth, np.random.default_rng(6))
+    scores = scores_at(lo, origin, scan, cloud)
+    used = ref.used_beams(scan, PRM).size
+    assert 1 - scores.max() / used > 0.3
+    window = (0.3, 0.2)
+    want = reference_loop(lo, origin, scan, cloud, scores, 0.3, 1.25, window, ages=ages, settle=settle)
+    assert want[0] and want[2] == moves
+    search, _, closures, found, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3,
+                                                         margin=1.25, window=window, ages=ages, settle=settle)
+    assert search[0] == 1 + int(moves) and closures[0] == int(moves)
+    np.testing.assert_allclose(found[0, :2], want[3][:2], atol=1e-4)
+    assert abs(ref.angle_diff(found[0, 2], want[3][2])) < 1e-4
+    if moves:
+        assert np.abs(found[0, :2] - truth[:2] - COPY_SHIFT).max() <= LINEAR + 1e-6
+        assert abs(ref.angle_diff(found[0, 2], truth[2] + COPY_TURN)) <= ANGULAR + 1e-6
+    else:
+        np.testing.assert_array_equal(parts, before)
+
+
+def test_ages_wrap_modulo_the_uint16_clock(device):
+    """The clock past 2^16 (65540): the copy's walls, written 3 scans before, carry the stamp 1; their
+    age is the clock minus the stamp modulo 2^16 (3: young, the copy refused with ``settle`` 40 and
+    taken with ``settle`` 2), not the raw difference (65539: old)."""
+    global NOW
+    lo, origin, truth, scan, ages = turned_copy_scene()
+    cloud = cloud_at(truth, np.random.default_rng(6))
+    scores = scores_at(lo, origin, scan, cloud)
+    saved = NOW
+    try:
+        NOW = 65536 + 4
+        for settle, taken in ((40, 0), (2, 1)):
+            _, _, closures, _, _, _ = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3, margin=1.25,
+                                               window=(0.3, 0.2), ages=ages, settle=settle)
+            assert closures[0] == taken
+    finally:
+        NOW = saved
+
+
+def test_a_closure_takes_the_young_walls_out_of_the_runs_maps(device):
+    """The true closure of the drifted room with ``forget``: the drifted pillars (3 scans old) are
+    taken out of the run's map (log-odds to the threshold's min with 0, as the reference says) and
+    the room's walls (500 scans old) stay; the witness run's map is untouched; without ``forget``
+    the map is left as it was. A search that moves nothing forgets nothing."""
+    lo, origin, truth, drifted, scan = drifted_room()
+    recent = transformed(SEGMENTS[4:], truth, 0.12, (0.32, -0.23))
+    ages = ages_of(recent, SEGMENTS, lo.shape[1], lo.shape[0], origin)
+    cloud = cloud_at(drifted, np.random.default_rng(3))
+    scores = scores_at(lo, origin, scan, cloud)
+    young = (lo > THRESHOLD) & (ages <= 40)
+    assert young.sum() > 30
+    want = np.where(young, min(0.0, THRESHOLD), lo).astype(np.float32)
+    for forget in (False, True):
+        _, _, closures, _, _, _ = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3, margin=1.25,
+                                           window=(0.6, 0.2), ages=ages, settle=40, forget=forget)
+        assert closures[0] == 1
+        occ = LAST["occupancy"].numpy().reshape(2, *lo.shape)
+        np.testing.assert_array_equal(occ[1], lo.astype(np.float32))
+        np.testing.assert_array_equal(occ[0], want if forget else lo.astype(np.float32))
+    _, _, closures, _, _, _ = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3, margin=10.0,
+                                       window=(0.6, 0.2), ages=ages, settle=40, forget=True)
+    assert closures[0] == 0
+    np.testing.assert_array_equal(LAST["occupancy"].numpy().reshape(2, *lo.shape)[0], lo.astype(np.float32))

@@ -31,9 +31,12 @@ class Maps:
         self.bbox = wp.array(np.tile([[2**30, 2**30, -1, -1]], (runs, 1)).astype(np.int32), dtype=wp.int32,
                              device=device)
 
-    def update(self, poses, scan, angles, mapping=None, beam_stride=1, threshold=0.0):
-        """Map one scan per run: ``scan`` is one row for every run, or one row per run (runs, beams)."""
+    def update(self, poses, scan, angles, mapping=None, beam_stride=1, threshold=0.0, since=None, clock=None):
+        """Map one scan per run: ``scan`` is one row for every run, or one row per run (runs, beams);
+        with ``since`` (flat uint16) and ``clock`` (per run) the walls' ages are stamped."""
         d = self.device
+        ages = {} if since is None else dict(since=since, clock=wp.array(np.asarray(clock, np.int32), dtype=wp.int32,
+                                                                           device=d))
         rows = np.atleast_2d(np.asarray(scan, np.float32))
         schedule = np.arange(self.runs) if rows.shape[0] == self.runs else np.zeros(self.runs)
         launch_scan_update(wp.array(np.asarray(poses, np.float32), dtype=wp.vec3, device=d),
@@ -44,7 +47,7 @@ class Maps:
                            wp.array(np.asarray(angles, np.float32), dtype=wp.float32, device=d), self.mark,
                            self.occupancy, self.cast, self.bbox, beam_stride=beam_stride,
                            geometry=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL), threshold=threshold, device=d,
-                           **SENSOR, **ODDS)
+                           **SENSOR, **ODDS, **ages)
 
     def log_odds(self):
         return self.occupancy.numpy().reshape(self.runs, H, W).astype(np.float64)
@@ -242,3 +245,38 @@ def test_without_cast_bytes_the_update_is_the_same_and_the_placeholder_is_not_wr
     np.testing.assert_array_equal(bare.occupancy.numpy(), full.occupancy.numpy())
     np.testing.assert_array_equal(bare.bbox.numpy(), full.bbox.numpy())
     assert full.cast.numpy().any() and not bare.cast.numpy().any() and not bare.mark.numpy().any()
+
+
+def test_a_wall_is_stamped_with_its_runs_clock_when_it_becomes_one_and_keeps_it(device):
+    """Two runs, clocks 5 and 70000: the first scan's hit cells become walls and take their run's
+    clock (modulo 2^16: 70000 -> 4464); the same scan again at clocks 9 and 70003 leaves the stamps
+    (the walls were walls); every other cell, free or unknown, keeps 0. A wall freed below the
+    threshold by returns through it and hit again takes the clock of that scan (12). The stamps
+    are where the reference's log-odds cross 0 upwards."""
+    angles = np.linspace(-np.pi, np.pi, 61, endpoint=False).astype(np.float32)
+    maps = Maps(2, device)
+    since = wp.zeros(2 * H * W, dtype=wp.uint16, device=device)
+    poses = [(0.1, 0.2, 0.3), (-0.4, 0.1, -0.2)]
+    scan = clear_of_grid_lines(np.asarray(poses[0]), angles, np.full(angles.size, 1.05, np.float32))
+    maps.update(poses, scan, angles, since=since, clock=[5, 70000])
+    first = maps.log_odds() > 0
+    stamps = since.numpy().reshape(2, H, W)
+    assert first[0].sum() > 20 and first[1].sum() > 20
+    np.testing.assert_array_equal(stamps[0], np.where(first[0], 5, 0))
+    np.testing.assert_array_equal(stamps[1], np.where(first[1], 70000 % 65536, 0))
+    maps.update(poses, scan, angles, since=since, clock=[9, 70003])
+    np.testing.assert_array_equal(since.numpy().reshape(2, H, W), stamps)
+    # a beam straight through one wall cell of run 0, ending 0.5 m beyond it, frees it (4 scans from
+    # the clamp at 1.5 to -0.1); then one return ending in it makes it a wall again (0.75)
+    wall = np.argwhere(first[0])[0]
+    cx, cy = ORIGIN[0] + (wall[1] + 0.5) * CELL, ORIGIN[1] + (wall[0] + 0.5) * CELL
+    px, py = poses[0][0], poses[0][1]
+    a = math.atan2(cy - py, cx - px)
+    through = math.hypot(cx - px, cy - py)
+    for clock in (10, 11, 12, 13):
+        maps.update([(px, py, a), poses[1]], [[through + 0.5], [0.1]], [0.0], since=since, clock=[clock, 70010])
+    assert maps.log_odds()[0, wall[0], wall[1]] <= 0
+    assert int(since.numpy().reshape(2, H, W)[0, wall[0], wall[1]]) == 5
+    maps.update([(px, py, a), poses[1]], [[through], [0.1]], [0.0], since=since, clock=[20, 70010])
+    assert maps.log_odds()[0, wall[0], wall[1]] > 0
+    assert int(since.numpy().reshape(2, H, W)[0, wall[0], wall[1]]) == 20

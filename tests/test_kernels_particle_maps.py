@@ -248,7 +248,7 @@ def test_copies_leave_a_placeholder_cast_array_alone(device):
 def test_the_gpus_interleaved_copy_lanes_copy_what_the_cpus_single_lane_copies():
     """On a GPU a map copy is spread over COPY_LANES threads, every lane taking every lanes-th cell;
     on the CPU one thread copies the box row by row. Both orders, run here on the CPU (5 lanes
-    against 1), leave the same maps."""
+    against 1), leave the same maps, wall ages included (the child's box holds the parent's)."""
     from magslam_warp.kernels.particle_maps import fork_maps_kernel
 
     rng = np.random.default_rng(2)
@@ -263,10 +263,16 @@ def test_the_gpus_interleaved_copy_lanes_copy_what_the_cpus_single_lane_copies()
         mag = [wp.array(rng.normal(size=(2 * maps, MH, 7)).astype(np.float32), dtype=wp.float32, device="cpu")
                for _ in range(2)]
         count = wp.array(rng.integers(0, 9, size=(2 * maps, MH, 7)).astype(np.int32), dtype=wp.int32, device="cpu")
+        ages = rng.integers(0, 65536, size=2 * maps * H * wide).astype(np.uint16)
+        ages[maps * H * wide:] = 0
+        since = wp.array(ages, dtype=wp.uint16, device="cpu")
         rng = np.random.default_rng(2)           # the same inputs for both lane counts
         wp.launch(fork_maps_kernel, dim=(maps, lanes), device="cpu",
                   inputs=[0, 1, maps, wide, H, 7, MH, 0.5, 1, lanes, occ, cast, bbox, mag[0].flatten(),
-                          count.flatten(), mag[1].flatten()])
-        out.append([a.numpy() for a in (occ, cast, mag[0], count, mag[1])])
+                          count.flatten(), mag[1].flatten(), since])
+        out.append([a.numpy() for a in (occ, cast, mag[0], count, mag[1], since)])
+    child = out[0][5].reshape(2 * maps, H, wide)[maps]
+    np.testing.assert_array_equal(child[2:6, 1:12], out[0][5].reshape(2 * maps, H, wide)[0, 2:6, 1:12])
+    assert child[0].sum() == 0 and child[6:].sum() == 0
     for a, b in zip(*out):
         np.testing.assert_array_equal(a, b)

@@ -305,6 +305,27 @@ class FilterConfig:
             (default 1.25): between look-alikes (a corridor, twin rooms) the two score alike and
             nothing moves; the coarse grid (0.1 m, 0.05 rad) scores below the peak it lies next
             to, so a grid pose that beats the climbed peak by a quarter lies in a better basin.
+        loop_settle: The window is scored only against walls older than this many of the run's
+            processed scans (default 40; 0: against every wall). After a right closure the map
+            still holds the copy of the walls written from the drifted poses of the scans before
+            it, beside the old walls; a pose turned off the true one can fit both and beat the
+            climbed pose by the margin (freiburg-079 seed 1, scan 1391: 26 deg, 1.29x). Loop
+            closers match only against the old part of the map for this reason: Karto against
+            the scan chains not linked to the recent scans, Cartographer against finished
+            submaps, never the active ones (``num_range_data`` 90 scans after its motion filter's
+            0.2 m, about 18-36 m of travel); 40 scans at ``linear_update`` 0.5 m is 20 m.
+            A wall's age is the scans since its log-odds last crossed ``occupied_threshold``
+            upwards (old walls seen again keep theirs). Costs 2 bytes per cell of every map and
+            one map per run (BENCHMARKS.md).
+        loop_forget: Where a closure moves a run's cloud, take the walls younger than
+            ``loop_settle`` scans out of its maps (default True). They were written from the drifted
+            poses the closure corrects; left in, the next scans' climb fits them again and drags the
+            pose back (freiburg-079 seed 1: 1.5 m off one scan after a right closure, 4 m ten scans
+            later). A pose graph (Karto, Cartographer) moves the recent scans with the loop's
+            correction; a grid map cannot tell how much of the correction each young wall carries
+            (moving them all by the whole correction turned 20 m of walls by a 29 deg heading error
+            that was a few scans old: freiburg-079 seed 8, 2.76 -> 7.11 m), so they are dropped and
+            the next scans map what they see again from the corrected poses.
         loop_shift: The window's x, y half-width [m] (default 1.5).
         loop_turn: The window's yaw half-width [rad] (default 0.5, about 29 deg).
         grid_margin: Smallest margin for drift beyond odometry's farthest point from the start [m]
@@ -394,6 +415,8 @@ class FilterConfig:
     loop_search: bool = True
     loop_trigger: float = 0.3
     loop_margin: float = 1.25
+    loop_settle: int = 40
+    loop_forget: bool = True
     loop_shift: float = 1.5
     loop_turn: float = 0.5
     grid_margin: float = 5.0
@@ -465,6 +488,9 @@ class FilterConfig:
         number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)  # noqa: E731
         need(number(self.loop_trigger) and 0 <= self.loop_trigger < 1, "loop_trigger", "must be in [0, 1)")
         need(number(self.loop_margin) and self.loop_margin >= 1, "loop_margin", "must be a finite number >= 1")
+        need(isinstance(self.loop_forget, bool), "loop_forget", "must be True or False")
+        need(isinstance(self.loop_settle, int) and not isinstance(self.loop_settle, bool)
+             and 0 <= self.loop_settle <= 30000, "loop_settle", "must be an integer in 0..30000")
         for name in ("loop_shift", "loop_turn"):
             need(number(getattr(self, name)) and getattr(self, name) > 0, name, "must be a finite number > 0")
         need(self.loop_turn <= math.pi, "loop_turn", "must be <= pi")

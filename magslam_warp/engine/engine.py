@@ -150,6 +150,12 @@ def loop_search_for(recording: Recording, config: FilterConfig) -> GapSearchPara
                              max_turn=config.loop_turn)
 
 
+def keeps_wall_ages(recording: Recording, config: FilterConfig) -> bool:
+    """Whether the maps keep each wall's age (kernels.mapping): the loop search scores only walls
+    older than ``loop_settle`` scans."""
+    return loop_search_for(recording, config) is not None and config.loop_settle > 0
+
+
 def search_slots(params: GapSearchParams | None) -> int:
     """Scratch slots (yaw x y rows) of a correlative search's grid; 1 where it is off."""
     return 1 if params is None else params.yaw_slots * params.row_slots
@@ -186,7 +192,9 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
                              config.map_design == "particle", slots,
-                             uses_match_table(config), ray_casts(config)) + search_bytes_per_run(grid, config)
+                             uses_match_table(config), ray_casts(config),
+                             loop_map=loop_search_for(recording, config) is not None,
+                             loop_ages=keeps_wall_ages(recording, config)) + search_bytes_per_run(grid, config)
 
 
 class Engine:
@@ -260,7 +268,9 @@ class Engine:
                                                  self.device, maps_per_run=self.maps_per_run,
                                                  history=self.per_particle, gap_slots=gap_slots,
                                                  match_table=self.match_table,
-                                                 ray_cast=self.ray_cast, loop_slots=loop_slots)
+                                                 ray_cast=self.ray_cast, loop_slots=loop_slots,
+                                                 loop_map=self.loop_params is not None,
+                                                 loop_ages=keeps_wall_ages(recording, config))
         self._plan_tables()
         self._plan_match_width()
         self._plan_global_search()
@@ -403,6 +413,13 @@ class Engine:
                             particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
         s.reset.zero_()
 
+    def _map_rows(self, cells: wp.array) -> wp.array:
+        """A flat per-cell map array (wall ages, cast bytes) as (maps, cells); a one-element
+        placeholder as (1, 1)."""
+        if cells.shape[0] == 1:
+            return cells.reshape((1, 1))
+        return cells.reshape((self.run_count * self.maps_per_run, self.grid.cells))
+
     def _capture(self, body):
         with wp.ScopedCapture(device=self.device) as capture:
             body(None)
@@ -520,8 +537,10 @@ class Engine:
                                    s.map_index, s.occupancy.reshape((self.run_count * m, g.cells)), rd.loop_window,
                                    st.schedule, s.entry, rd.ranges, rd.beam_angles, s.loop_search, s.gap_center,
                                    s.gap_row, s.loop_near, s.loop_misfit, s.loop_score, s.loop_pose, s.loop_found,
-                                   s.loop_closures, grid=self.geometry, params=self.match_params,
-                                   search_params=self.loop_params, trigger=c.loop_trigger, margin=c.loop_margin,
+                                   s.loop_closures, s.loop_clock, self._map_rows(s.loop_since), s.loop_map,
+                                   s.loop_rows, self._map_rows(s.cast), s.bbox, grid=self.geometry,
+                                   params=self.match_params, search_params=self.loop_params, trigger=c.loop_trigger,
+                                   margin=c.loop_margin, settle=c.loop_settle, forget=c.loop_forget,
                                    maps_per_run=m, device=d)
         else:
             self._laser_score(timings, slots)
@@ -580,7 +599,7 @@ class Engine:
                                    s.copy_src, maps_per_run=m, device=d)
                 launch_copy_maps(s.copy_src, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
                                  maps_per_run=m, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
-                                 mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=d)
+                                 mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, since=s.loop_since, device=d)
             launch_commit(s.resampled, s.logw, s.log_max, s.w_sum, s.n_out, s.active, s.resampling, s.particles,
                           s.carry, s.n_active, slots=slots, device=d)
             if self.motion_bound:
@@ -605,7 +624,8 @@ class Engine:
                                free_clear_limit=c.free_clear_limit, log_odds_occupied=c.log_odds_occupied,
                                log_odds_free=c.log_odds_free, log_odds_min=c.log_odds_min,
                                log_odds_max=c.log_odds_max, threshold=c.occupied_threshold,
-                               usable_range=c.usable_range, maps_per_run=m, device=d)
+                               usable_range=c.usable_range, maps_per_run=m, since=s.loop_since,
+                               clock=s.loop_clock, device=d)
         with self._stage(timings, "mag_map"):
             launch_mag_accumulate(map_pose, map_on, st.schedule, s.entry, rd.mag_planar, s.mag_sum, s.mag_count,
                                   s.mag_touched, geometry=mag_geo, maps_per_run=m, device=d)
@@ -668,7 +688,8 @@ class Engine:
             s, g, mg, c = self.state, self.grid, self.mag_grid, self.config
             launch_fork_maps(parent, child, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
                              maps_per_run=self.maps_per_run, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
-                             mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, device=self.device)
+                             mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, since=s.loop_since,
+                             device=self.device)
             skip = FilterState.MAPS
         for name in FilterState.FORKED:
             if name in skip:
@@ -754,7 +775,8 @@ class Engine:
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
                                  self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params),
-                                 self.match_table, self.ray_cast) + search
+                                 self.match_table, self.ray_cast, loop_map=self.loop_params is not None,
+                                 loop_ages=self.state.loop_since.shape[0] > 1) + search
 
 
 def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], bands=None) -> np.ndarray:

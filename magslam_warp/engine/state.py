@@ -21,11 +21,14 @@ BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: ker
 BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24  # flags, counters, estimate, best; motion-prior delta, cov, flag; loop search
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8  # flags, counters, estimate, best; motion-prior delta, cov, flag;
+                                                # loop search (+ its clock and settled-map row)
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
 BYTES_PER_TABLE_CELL = 4 * 2          # match table per cell of a run (4 beam quadrants x uint16)
+BYTES_PER_AGE_CELL = 2                # the loop search's wall age (uint16) per cell of every map
+BYTES_PER_SETTLED_CELL = 4            # the loop search's settled map, per cell of a run (one map)
 
 
 @dataclass
@@ -118,6 +121,10 @@ class FilterState:
             (:mod:`magslam_warp.kernels.loopsearch`); loop_search: 1 where the run searches for a
             loop at this entry; loop_found: the search's best pose; loop_closures: the moves taken
             so far, (R,) int32; loop_score, loop_pose: the search's scratch, (R, A, J) (1 x 1 off).
+            loop_clock: per run its processed laser scans, (R,) int32; loop_since: per map cell the
+            clock (modulo 2^16) at which it last became a wall, flat uint16 like occupancy ((1,)
+            where no ages are kept); loop_map: per run the searched map with its young walls taken
+            out, (R, H*W) float32 ((1, 1) without the search); loop_rows: arange(R) int32.
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -196,14 +203,18 @@ class FilterState:
     loop_closures: wp.array
     loop_score: wp.array
     loop_pose: wp.array
+    loop_clock: wp.array
+    loop_since: wp.array
+    loop_map: wp.array
+    loop_rows: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
               "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
-              "prior_cov", "loop_closures")
+              "prior_cov", "loop_closures", "loop_clock", "loop_since")
     # the forked map arrays (copied inside the known boxes with a map per particle)
-    MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill")
+    MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill", "loop_since")
 
 
 def host_zeros(shape, dtype) -> wp.array:
@@ -228,13 +239,15 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
                    snapshot_slots: int, particle_count: int, device, maps_per_run: int = 1,
                    history: bool = False, gap_slots: tuple[int, int] = (1, 1),
                    match_table: bool = False, ray_cast: bool = True,
-                   loop_slots: tuple[int, int] = (1, 1)) -> FilterState:
+                   loop_slots: tuple[int, int] = (1, 1), loop_map: bool = False,
+                   loop_ages: bool = False) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
     allocates the per-entry particle history the particle design rebuilds its trajectory from;
     ``match_table`` the scan matcher's table per run (a grid's cells each); without ``ray_cast``
-    (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder.
+    (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder;
+    ``loop_map`` the loop search's settled map per run, ``loop_ages`` its wall age per map cell.
     """
     cpu = wp.get_device(device).is_cpu
 
@@ -282,20 +295,26 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         prior_on=z(runs, wp.int32), prior_distance=z((runs, slots), wp.float32),
         loop_misfit=z(runs, wp.float32), loop_near=z(runs, wp.vec2), loop_search=z(runs, wp.int32), loop_found=z(runs, wp.vec3),
         loop_closures=z(runs, wp.int32), loop_score=z((runs, *loop_slots), wp.float32),
-        loop_pose=z((runs, *loop_slots), wp.vec3),
+        loop_pose=z((runs, *loop_slots), wp.vec3), loop_clock=z(runs, wp.int32),
+        loop_since=z(cells if loop_ages else 1, wp.uint16),
+        loop_map=z((runs, grid.cells) if loop_map else (1, 1), wp.float32),
+        loop_rows=wp.array(np.arange(runs, dtype=np.int32), dtype=wp.int32, device=device),
     )
 
 
 def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
                       maps_per_run: int = 1, history: bool = False, gap_slots: int = 1,
-                      match_table: bool = False, ray_cast: bool = True) -> int:
+                      match_table: bool = False, ray_cast: bool = True, loop_map: bool = False,
+                      loop_ages: bool = False) -> int:
     """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, the
     per-entry particle history of the particle design, ``gap_slots`` slots of the gap search, and
-    the scan matcher's table with ``match_table``; the cast bytes with ``ray_cast``)."""
-    cell = BYTES_PER_CELL + (BYTES_PER_CAST_CELL if ray_cast else 0)
+    the scan matcher's table with ``match_table``; the cast bytes with ``ray_cast``; the loop
+    search's settled map with ``loop_map`` and its wall ages with ``loop_ages``)."""
+    cell = BYTES_PER_CELL + (BYTES_PER_CAST_CELL if ray_cast else 0) + (BYTES_PER_AGE_CELL if loop_ages else 0)
     maps = maps_per_run * (grid.cells * cell + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
     maps += 4 * mark_words(maps_per_run * grid.cells) + 4   # the run's marks (+ a word its neighbour may share)
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
             + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED
-            + (grid.cells * BYTES_PER_TABLE_CELL if match_table else 0))
+            + (grid.cells * BYTES_PER_TABLE_CELL if match_table else 0)
+            + (grid.cells * BYTES_PER_SETTLED_CELL if loop_map else 0))
