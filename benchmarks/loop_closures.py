@@ -10,7 +10,10 @@ estimate's pose of k relative to j (the online estimate at j; the centre before,
 pose after the move) with the reference's: "better" where the move cuts the relative position error
 and does not add more than about 1 deg of heading error. ``--probe`` searches at every processed
 scan and takes nothing (``loop_trigger`` 0, ``loop_margin`` 1e6): it prints each scan's fit
-(1 - misfit) at the climbed pose and at the window's best, and where that best lies.
+(1 - misfit) at the climbed pose and at the window's best, and where that best lies. The window's
+best is scored against the walls older than ``loop_settle`` scans (the search's own map; "fit a ->
+b" prints the climbed pose's fit against the whole map, then the best pose's against those walls);
+``--set loop_settle=0`` scores against every wall.
 ``--set FIELD=VALUE`` changes the configuration as `eval --set` does.
 """
 
