@@ -316,7 +316,10 @@ class FilterConfig:
             0.2 m, about 18-36 m of travel); 40 scans at ``linear_update`` 0.5 m is 20 m.
             A wall's age is the scans since its log-odds last crossed ``occupied_threshold``
             upwards (old walls seen again keep theirs). Costs 2 bytes per cell of every map and
-            one map per run (BENCHMARKS.md).
+            one map per run (BENCHMARKS.md). With a map per particle only (``map_design``
+            'particle'): on the scan-matched shared map (one map written from the cloud's mean pose)
+            it lost freiburg-079's return closures (seeds 1, 2: 0.138, 0.137 -> 5.36, 4.42 m), so
+            there the window is scored against every wall, as before (BENCHMARKS.md).
         loop_forget: Where a closure moves a run's cloud, take the walls younger than
             ``loop_settle`` scans out of its maps (default True). They were written from the drifted
             poses the closure corrects; left in, the next scans' climb fits them again and drags the

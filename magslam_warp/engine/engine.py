@@ -152,8 +152,9 @@ def loop_search_for(recording: Recording, config: FilterConfig) -> GapSearchPara
 
 def keeps_wall_ages(recording: Recording, config: FilterConfig) -> bool:
     """Whether the maps keep each wall's age (kernels.mapping): the loop search scores only walls
-    older than ``loop_settle`` scans."""
-    return loop_search_for(recording, config) is not None and config.loop_settle > 0
+    older than ``loop_settle`` scans, with a map per particle (``FilterConfig.loop_settle``)."""
+    return (loop_search_for(recording, config) is not None and config.loop_settle > 0
+            and config.map_design == "particle")
 
 
 def search_slots(params: GapSearchParams | None) -> int:
