@@ -18,7 +18,7 @@
 #   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles)
 #   particle  the same 100-seed sweep with the per-particle-map design (`--map particle`), end to end
 #   reallog   `sweep LOG --seeds 100 --hijacks 3 --map particle` of real CARMEN logs (REALLOGS, default csail fhw)
-#   hijackp   the marked hijack of hallway-elevator, 10 seeds, `--map particle` (issue 11 item 6)
+#   hijackp   the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, `--map particle` (issue 11 item 6)
 #   evalgpu   `eval` of every CARMEN log, 10 seeds, `--map particle` (issue 11's accuracy table on the GPU)
 #   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
 #             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
@@ -30,6 +30,10 @@
 #             after the other: `sweep hallway-elevator.txt --seeds WAVES_SEEDS (30) --map particle` with the default
 #             tasks (60 runs: int32-capped chunks of 29, 29 and 2 in one wave) and with --batch-runs 29 (a chunk a
 #             task), both timed end to end (no report), and their records compared field by field
+#   overlap   issue 15 items 1-2 (session 6): `bench sweep` of the paper design's 100-seed sweep with --overlap on (each
+#             batch's evaluation and store writes in a background thread while the next batch runs; forked planning)
+#             and --overlap off (in turn), nvidia-smi sampled, records compared field by field; then profile_sweep.py
+#             with and without --overlap (captured steps): the host between batches, before the first and after the last
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -152,8 +156,8 @@ for part in "$@"; do
         cp /tmp/breal-$log/sweep-100/report/report.md $OUT/reallog-$log-report.md 2>/dev/null
       done
       ;;
-    hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, 10 seeds, the full particle design
-      timeout ${HIJACKP_TIMEOUT:-300} python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds 10 --hijacks marked \
+    hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, the full particle design
+      timeout ${HIJACKP_TIMEOUT:-300} python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds ${HIJACKP_SEEDS:-10} --hijacks marked \
         --map particle --device cuda:0 --out /tmp/bhijackp 2>&1 | tail -12 | tee -a $OUT/hijackp.log; records_rate /tmp/bhijackp | tee -a $OUT/hijackp.log; cp /tmp/bhijackp/report/report.md $OUT/hijackp-report.md 2>/dev/null
       ;;
     evalgpu)    # issue 11's accuracy table on the GPU: 10 seeds of every CARMEN log, per-particle maps
@@ -194,6 +198,23 @@ for part in "$@"; do
         records_rate /tmp/bwaves-$mode | tee -a $OUT/waves.log
       done
       compare /tmp/bwaves-waves /tmp/bwaves-single | tee -a $OUT/waves.log
+      ;;
+    overlap)    # the host's work beside the device (issue 15 items 1-2): overlapped vs in turn, same records
+      rm -rf /tmp/boverlap-on /tmp/boverlap-off /tmp/gprof-ov-on /tmp/gprof-ov-off
+      for ov in on off; do
+        smi_start overlap-$ov
+        timeout $(( ${OVERLAP_TIMEOUT:-200} + 30 )) python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep \
+          --extra "--map shared --overlap $ov" --out-dir /tmp/boverlap-$ov --timeout ${OVERLAP_TIMEOUT:-200} --append $B \
+          2>&1 | tee -a $OUT/overlap.log
+        smi_stop overlap-$ov
+      done
+      compare /tmp/boverlap-on/sweep-100 /tmp/boverlap-off/sweep-100 | tee -a $OUT/overlap.log
+      for ov in on off; do
+        flag=""; [ $ov = on ] && flag="--overlap"
+        timeout ${OVERLAP_PTIMEOUT:-150} python3 $R/benchmarks/profile_sweep.py "$DATASETS" --seeds 100 --map shared \
+          --workers 1 --device cuda:0 --captured --no-report $flag --out /tmp/gprof-ov-$ov \
+          --json $OUT/gprofile-overlap-$ov.json 2>&1 | tail -20 | tee -a $OUT/overlap.log
+      done
       ;;
     *) echo "unknown part $part" ;;
   esac
