@@ -344,3 +344,35 @@ def test_a_closure_takes_the_young_walls_out_of_the_runs_maps(device):
                                        window=(0.6, 0.2), ages=ages, settle=40, forget=True)
     assert closures[0] == 0
     np.testing.assert_array_equal(LAST["occupancy"].numpy().reshape(2, *lo.shape)[0], lo.astype(np.float32))
+
+
+def test_the_old_walls_must_prefer_the_pose_too(device):
+    """The room mapped exactly, two of its walls 500 scans old and the rest (pillars, alcove, the other
+    walls) written 3 scans before; the run stands 0.3 m off along y. The window's best against the old
+    walls is the true pose, which the whole map prefers 2.1 times and the old walls only 1.4 times:
+    with a margin between the two ratios the move is refused (the old walls do not prefer it clearly
+    enough; a test on the whole map alone would take it), with a margin under both it is taken."""
+    width, height, origin = 120, 90, (-1.7, -1.3)
+    truth = np.array([1.3, 1.0, 0.3])
+    lo = ref.log_odds_of(ref.rasterize(SEGMENTS, width, height, origin, CELL))
+    scan = ref.segment_scan(SEGMENTS, truth, ANGLES, 8.0)
+    ages = ages_of(SEGMENTS[2:], SEGMENTS[:2], width, height, origin)
+    cloud = cloud_at(truth + [0.0, 0.3, 0.0], np.random.default_rng(7))
+    scores = scores_at(lo, origin, scan, cloud)
+    window = (0.4, 0.1)
+    center = cloud[int(np.argmax(scores))].astype(np.float32).astype(np.float64)
+    old = settled_map(lo, ages, 40)
+    pose, best_old = reference_search(old, origin, scan, center, window)
+    r_old = best_old / ref.terms(old, origin, CELL, PRM, scan, ANGLES, center)[0]
+    r_all = ref.terms(lo, origin, CELL, PRM, scan, ANGLES, pose)[0] / scores.max()
+    assert 1.2 < r_old < r_all / 1.2
+    for margin, moves in ((math.sqrt(r_old * r_all), False), (r_old / 1.1, True)):
+        want = reference_loop(lo, origin, scan, cloud, scores, 0.3, margin, window, ages=ages, settle=40)
+        assert want[0] and want[2] == moves
+        search, _, closures, found, parts, before = run_loop(device, lo, origin, scan, cloud, scores, trigger=0.3,
+                                                             margin=margin, window=window, ages=ages, settle=40)
+        assert search[0] == 1 + int(moves) and closures[0] == int(moves)
+        if moves:
+            assert np.abs(found[0, :2] - truth[:2]).max() <= LINEAR + 1e-6
+        else:
+            np.testing.assert_array_equal(parts, before)
