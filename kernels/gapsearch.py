@@ -178,7 +178,8 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
                       schedule: wp.array2d(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
                       occupancy: wp.array2d(dtype=wp.float32), grid: GridGeometry, prm: ScanMatchParams,
                       gprm: GapSearchParams, ranges: wp.array2d(dtype=wp.float32),
-                      beam_angles: wp.array(dtype=wp.float32), known_box: wp.array2d(dtype=wp.int32), use_box: int,
+                      beam_angles: wp.array(dtype=wp.float32), known_box: wp.array2d(dtype=wp.int32),
+                      box_row: wp.array(dtype=wp.int32), use_box: int,
                       score: wp.array3d(dtype=wp.float32), pose: wp.array3d(dtype=wp.vec3)):
     run, a, j = wp.tid()
     score[run, a, j] = NO_SCORE
@@ -195,7 +196,7 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
     y = c[1] + float(window_offset(j)) * gprm.linear_step
     row = center_row[run]
     if (gprm.bounded != 0 and use_box != 0 and prm.occupied_threshold >= 0.0
-            and known_box[row, 2] < known_box[row, 0]):
+            and known_box[box_row[run], 2] < known_box[box_row[run], 0]):
         # nothing ever written in the map (log-odds 0, not occupied): every beam misses, every
         # candidate scores 0 and the thread's first one is its best
         score[run, a, j] = 0.0
@@ -306,7 +307,7 @@ def launch_gap_search(search, n_active, carry, particles, map_index, occupancy, 
 
 def launch_window_search(search, center, center_row, window, schedule, entry, occupancy, ranges, beam_angles, score,
                          pose, *, grid: GridGeometry, params: ScanMatchParams, search_params: GapSearchParams,
-                         known_box=None, device) -> None:
+                         known_box=None, box_row=None, device) -> None:
     """Score the window around each searching run's centre: each (yaw, y row) thread's best candidate.
 
     The gap search's and the loop search's grid (:func:`gap_search_kernel`). With
@@ -322,6 +323,8 @@ def launch_window_search(search, center, center_row, window, schedule, entry, oc
         score, pose: (run_count, yaw_slots, row_slots), written: each thread's best candidate.
         grid, params, search_params: The maps' geometry, the matcher's parameters, the grid.
         known_box: The maps' known-cell boxes, (maps, 4) int32, or None.
+        box_row: Each run's row of ``known_box``, (run_count,) int32; None: ``center_row`` (the
+            loop search scores a scratch copy of the centre's map, whose box is the centre map's).
         device: Warp device.
     """
     use_box = known_box is not None
@@ -329,4 +332,5 @@ def launch_window_search(search, center, center_row, window, schedule, entry, oc
         known_box = wp.zeros((1, 4), dtype=wp.int32, device=device)
     wp.launch(gap_search_kernel, dim=(search.shape[0], search_params.yaw_slots, search_params.row_slots),
               device=device, inputs=[search, center, center_row, window, schedule, entry, occupancy, grid, params,
-                                     search_params, ranges, beam_angles, known_box, int(use_box), score, pose])
+                                     search_params, ranges, beam_angles, known_box,
+                                     center_row if box_row is None else box_row, int(use_box), score, pose])
