@@ -45,7 +45,7 @@ import warp as wp
 
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.grid import GridGeometry
-from magslam_warp.kernels.scanmatch import (ScanMatchParams, add_beam, beam_terms, beam_used, nearest_match,
+from magslam_warp.kernels.scanmatch import (ScanMatchParams, add_beam, beam_match, beam_terms, beam_used,
                                             window_offset)
 
 NO_SCORE = wp.constant(-1.0)
@@ -143,12 +143,7 @@ def bounded_scan_score(occupancy: wp.array2d(dtype=wp.float32), row: int, g: Gri
     for b in range(prm.beam_skip, beam_angles.shape[0], prm.beam_skip + 1):
         z = ranges[step, b]
         if beam_used(z, prm):
-            a = pose[2] + beam_angles[b]
-            ca = wp.cos(a)
-            sa = wp.sin(a)
-            zc = z * inv
-            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
-                                 gx + zc * ca, gy + zc * sa, ca, sa)
+            best = beam_match(occupancy, row, g, prm, gx, gy, inv, pose[2], z, beam_angles[b])
             terms = add_beam(terms, best, cell2, prm)
             left -= 1
             if terms[0] + float(left) < floor:

@@ -109,16 +109,24 @@ def loop_center_kernel(matching: wp.array(dtype=wp.int32), reloc_left: wp.array(
 
 
 @wp.func
+def young_wall(occupancy: wp.array2d(dtype=wp.float32), since: wp.array2d(dtype=wp.uint16), row: int, c: int,
+               now: int, settle: int, threshold: float) -> bool:
+    """Whether cell ``c`` of map ``row`` is a wall (log-odds above ``threshold``) that became one within
+    the last ``settle`` scans of clock ``now``. A ``since`` narrower than ``occupancy`` keeps no ages:
+    no wall is young."""
+    if occupancy[row, c] > threshold and since.shape[1] == occupancy.shape[1]:
+        return ((now - int(since[row, c])) & 65535) <= settle
+    return False
+
+
+@wp.func
 def settled_value(occupancy: wp.array2d(dtype=wp.float32), since: wp.array2d(dtype=wp.uint16), row: int, c: int,
                   now: int, settle: int, threshold: float) -> float:
-    """Cell ``c`` of map ``row`` as the age test sees it: a wall (log-odds above ``threshold``) that
-    became one within the last ``settle`` scans of clock ``now`` reads as ``threshold`` (not a wall);
-    anything else as it is. A ``since`` narrower than ``occupancy`` keeps no ages: every cell as it is."""
-    v = occupancy[row, c]
-    if v > threshold and since.shape[1] == occupancy.shape[1]:
-        if ((now - int(since[row, c])) & 65535) <= settle:
-            return threshold
-    return v
+    """Cell ``c`` of map ``row`` as the age test sees it: a :func:`young_wall` reads as ``threshold``
+    (not a wall); anything else as it is."""
+    if young_wall(occupancy, since, row, c, now, settle, threshold):
+        return threshold
+    return occupancy[row, c]
 
 
 @wp.kernel(enable_backward=False)
@@ -185,7 +193,7 @@ def loop_forget_kernel(search: wp.array(dtype=wp.int32), maps_per_run: int, occu
     for y in range(bbox[row, 1], bbox[row, 3] + 1):
         for x in range(bbox[row, 0], bbox[row, 2] + 1):
             i = y * width + x
-            if occupancy[row, i] > threshold and ((now - int(since[row, i])) & 65535) <= settle:
+            if young_wall(occupancy, since, row, i, now, settle, threshold):
                 occupancy[row, i] = blank
                 if with_cast:
                     cast[row, i] = wp.uint8(0)

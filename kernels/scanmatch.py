@@ -374,6 +374,19 @@ def add_beam_sign(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParam
 
 
 @wp.func
+def beam_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+               gx: float, gy: float, inv: float, yaw: float, z: float, angle: float) -> float:
+    """:func:`nearest_match` of one beam (range ``z`` [m] at ``angle`` [rad]) from a pose at grid
+    coordinates (``gx``, ``gy``) [cells] with heading ``yaw``; ``inv`` is 1 / cell size."""
+    a = yaw + angle
+    ca = wp.cos(a)
+    sa = wp.sin(a)
+    zc = z * inv
+    return nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
+                         gx + zc * ca, gy + zc * sa, ca, sa)
+
+
+@wp.func
 def beam_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
                ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
                pose: wp.vec3, first: int, stride: int) -> wp.vec3:
@@ -387,12 +400,7 @@ def beam_terms(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometr
     for b in range(first, beam_angles.shape[0], stride):
         z = ranges[step, b]
         if beam_used(z, prm):
-            a = pose[2] + beam_angles[b]
-            ca = wp.cos(a)
-            sa = wp.sin(a)
-            zc = z * inv
-            best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
-                                 gx + zc * ca, gy + zc * sa, ca, sa)
+            best = beam_match(occupancy, row, g, prm, gx, gy, inv, pose[2], z, beam_angles[b])
             terms = add_beam(terms, best, cell2, prm)
     return terms
 
