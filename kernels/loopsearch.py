@@ -264,3 +264,49 @@ def launch_loop_search(matching, reloc_left, gap, n_active, score, particles, ma
         wp.launch(loop_forget_kernel, dim=(runs, int(maps_per_run)), device=device,
                   inputs=[search, int(maps_per_run), occupancy, since, cast, bbox, clock, int(settle),
                           float(params.occupied_threshold), int(grid.width)])
+
+
+AGE_REFRESH_SCANS = 16384
+"""Entries between two :func:`launch_age_refresh` passes. A stamp holds the clock modulo 2^16, so
+a wall older than 65536 scans would read as young again (for ``settle`` + 1 scans every 65536,
+and a closure then would forget it); each pass sets every old wall's stamp to ``settle`` + 1
+scans ago, so the age read stays the true age up to ``settle`` + 1 + this many scans, under
+2^16 for every allowed ``loop_settle`` (at most 30000). A run's clock advances at most once an
+entry."""
+
+
+@wp.kernel(enable_backward=False)
+def age_refresh_kernel(occupancy: wp.array2d(dtype=wp.float32), since: wp.array2d(dtype=wp.uint16),
+                       bbox: wp.array2d(dtype=wp.int32), clock: wp.array(dtype=wp.int32), maps_per_run: int,
+                       settle: int, threshold: float, width: int):
+    row, y = wp.tid()
+    if y < bbox[row, 1] or y > bbox[row, 3]:
+        return
+    now = clock[row // maps_per_run]
+    aged = wp.uint16((now - settle - 1) & 65535)
+    for x in range(bbox[row, 0], bbox[row, 2] + 1):
+        c = y * width + x
+        if occupancy[row, c] > threshold and not young_wall(occupancy, since, row, c, now, settle, threshold):
+            since[row, c] = aged
+
+
+def launch_age_refresh(occupancy, since, bbox, clock, *, settle: int, threshold: float, maps_per_run: int,
+                       width: int, height: int, device) -> None:
+    """Keep the wall ages exact past 2^16 scans: every wall older than ``settle`` scans of its run's
+    clock takes the stamp of one ``settle`` + 1 scans old (still old; :func:`young_wall` judges
+    every cell as before). Called at least every :data:`AGE_REFRESH_SCANS` entries.
+
+    Args:
+        occupancy: Log-odds maps, (maps, cells).
+        since: Wall stamps, (maps, cells) uint16, updated in place; (1, 1): no ages kept (nothing done).
+        bbox: Known-cell boxes (maps, 4): every wall lies inside its map's box.
+        clock: Per run its processed laser scans, (runs,) int32.
+        settle, threshold: The age test's (``FilterConfig.loop_settle``, the occupied threshold).
+        maps_per_run: Maps each run owns (map row ``i`` is run ``i // maps_per_run``'s).
+        width, height: The grid's size in cells.
+        device: Warp device.
+    """
+    if since.shape[1] != occupancy.shape[1]:
+        return
+    wp.launch(age_refresh_kernel, dim=(occupancy.shape[0], int(height)), device=device,
+              inputs=[occupancy, since, bbox, clock, int(maps_per_run), int(settle), float(threshold), int(width)])

@@ -11,7 +11,7 @@ import warp as wp
 import scanmatch_refs as ref
 from magslam_warp.kernels.gapsearch import gap_search_params, half_steps
 from magslam_warp.kernels.grid import grid_geometry
-from magslam_warp.kernels.loopsearch import launch_loop_search
+from magslam_warp.kernels.loopsearch import AGE_REFRESH_SCANS, launch_age_refresh, launch_loop_search, loop_settle_kernel
 from magslam_warp.kernels.scanmatch import scan_match_params
 from test_kernels_gapsearch import ANGULAR, LINEAR, PRM, offsets
 from test_kernels_scanmatch import CELL, SEGMENTS
@@ -376,3 +376,95 @@ def test_the_old_walls_must_prefer_the_pose_too(device):
             assert np.abs(found[0, :2] - truth[:2]).max() <= LINEAR + 1e-6
         else:
             np.testing.assert_array_equal(parts, before)
+
+
+def refresh(device, occupancy, since, bbox, clock, settle, maps_per_run=2):
+    """launch_age_refresh on NumPy arrays: the stamps after it."""
+    maps = occupancy.shape[0]
+    out = wp.array(since, dtype=wp.uint16, device=device)
+    launch_age_refresh(wp.array(occupancy, dtype=wp.float32, device=device), out,
+                       wp.array(bbox, dtype=wp.int32, device=device), wp.array(clock, dtype=wp.int32, device=device),
+                       settle=settle, threshold=THRESHOLD, maps_per_run=maps_per_run, width=occupancy.shape[1] // 4,
+                       height=4, device=device)
+    assert maps == out.shape[0]
+    return out.numpy()
+
+
+def test_the_age_refresh_restamps_only_old_walls_inside_the_box(device):
+    """Against NumPy: a wall (log-odds above the threshold) inside its map's box whose age (clock -
+    stamp modulo 2^16) exceeds ``settle`` takes the stamp ``clock - settle - 1`` (modulo 2^16: old,
+    by one scan); young walls, free or unknown cells and cells outside the box keep theirs. Each
+    map reads its own run's clock (two runs of two maps)."""
+    rng = np.random.default_rng(4)
+    width, settle = 7, 10
+    occupancy = np.where(rng.random((4, 4 * width)) < 0.5, 2.0, rng.choice([-1.0, 0.0], (4, 4 * width)))
+    occupancy = occupancy.astype(np.float32)
+    since = rng.integers(0, 65536, (4, 4 * width)).astype(np.uint16)
+    clock = np.array([5, 70000], np.int32)                   # run 0: early (nothing can be old by much)
+    since[2:, :6] = (clock[1] - np.arange(6)) % 65536            # run 1: six young walls ...
+    occupancy[2:, :6] = 2.0
+    since[2:, 6] = (clock[1] - settle - 1) % 65536               # ... and one just old
+    bbox = np.array([[0, 0, 6, 3], [1, 1, 5, 2], [0, 0, 6, 3], [2, 0, 6, 2]], np.int32)
+    got = refresh(device, occupancy, since, bbox, clock, settle)
+    want = since.copy()
+    for row in range(4):
+        now = int(clock[row // 2])
+        for c in range(4 * width):
+            x, y = c % width, c // width
+            inside = bbox[row, 0] <= x <= bbox[row, 2] and bbox[row, 1] <= y <= bbox[row, 3]
+            age = (now - int(since[row, c])) % 65536
+            if inside and occupancy[row, c] > THRESHOLD and age > settle:
+                want[row, c] = (now - settle - 1) % 65536
+    assert (want != since).sum() > 10                            # the test restamps something
+    np.testing.assert_array_equal(got, want)
+    placeholder = wp.zeros((1, 1), dtype=wp.uint16, device=device)
+    launch_age_refresh(wp.array(occupancy, dtype=wp.float32, device=device), placeholder,
+                       wp.array(bbox, dtype=wp.int32, device=device), wp.array(clock, dtype=wp.int32, device=device),
+                       settle=settle, threshold=THRESHOLD, maps_per_run=2, width=width, height=4, device=device)
+    assert placeholder.numpy().tolist() == [[0]]                 # no ages kept: nothing written
+
+
+def judged_young(device, occupancy, since, clock, settle):
+    """Cells loop_settle_kernel takes out of the map (young walls) of run 0's map row 0."""
+    settled = wp.zeros((1, occupancy.shape[1]), dtype=wp.float32, device=device)
+    wp.launch(loop_settle_kernel, dim=(1, 4), device=device,
+              inputs=[wp.array([1], dtype=wp.int32, device=device), wp.array([0], dtype=wp.int32, device=device),
+                      wp.array(occupancy, dtype=wp.float32, device=device),
+                      wp.array(since, dtype=wp.uint16, device=device),
+                      wp.array([clock], dtype=wp.int32, device=device), settle, THRESHOLD, occupancy.shape[1] // 4,
+                      settled])
+    return settled.numpy()[0] != occupancy[0]
+
+
+@pytest.mark.parametrize("settle", [40, 30000])
+def test_walls_older_than_the_uint16_clock_stay_old(device, settle):
+    """A log longer than 2^16 scans: walls become walls at known scans of the clock (stamped as the
+    map update stamps them, modulo 2^16), the clock advances one scan an entry (its fastest) with
+    the engine's refresh every AGE_REFRESH_SCANS entries; at the end the age test must call young
+    exactly the walls at most ``settle`` scans old. Among them a wall 65536 + 5 scans old, which
+    the bare modulo reads as 5 scans old: without the refresh (asserted) it is taken for young."""
+    width = 8
+    end = 3 * 65536 + 1000
+    born = [3, 200, end - 65536 - 5, end - 65536 + settle + 1, 65536 + 17, end - 2 * AGE_REFRESH_SCANS,
+            end - settle - 1, end - settle, end - 3, end]
+    occupancy = np.zeros((1, 4 * width), np.float32)
+    for refreshed in (True, False):
+        since = np.zeros((1, 4 * width), np.uint16)
+        occ = occupancy.copy()
+        bbox = np.array([[0, 0, width - 1, 3]], np.int32)
+        todo = sorted(enumerate(born), key=lambda item: item[1])
+        marks = list(range(AGE_REFRESH_SCANS, end + 1, AGE_REFRESH_SCANS)) + [end]
+        for t in marks:
+            while todo and todo[0][1] <= t:                      # walls born by scan t, stamped then
+                cell, b = todo.pop(0)
+                occ[0, cell] = 2.0
+                since[0, cell] = b % 65536
+            if refreshed and t % AGE_REFRESH_SCANS == 0:
+                since = refresh(device, occ, since, bbox, np.array([t], np.int32), settle, maps_per_run=1)
+        young = judged_young(device, occ, since, end, settle)
+        truth = np.zeros(4 * width, bool)
+        truth[:len(born)] = [end - b <= settle for b in born]
+        if refreshed:
+            np.testing.assert_array_equal(young, truth)
+        else:
+            assert young[2] and not truth[2]                     # 65541 scans old, read as 5

@@ -45,7 +45,7 @@ from magslam_warp.kernels.estimate import launch_estimate
 from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_params, launch_gap_search
 from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
-from magslam_warp.kernels.loopsearch import launch_loop_search
+from magslam_warp.kernels.loopsearch import AGE_REFRESH_SCANS, launch_age_refresh, launch_loop_search
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
@@ -272,6 +272,7 @@ class Engine:
                                                  ray_cast=self.ray_cast, loop_slots=loop_slots,
                                                  loop_map=self.loop_params is not None,
                                                  loop_ages=keeps_wall_ages(recording, config))
+        self.age_refresh_entries = AGE_REFRESH_SCANS
         self._plan_tables()
         self._plan_match_width()
         self._plan_global_search()
@@ -654,6 +655,7 @@ class Engine:
         for parent, child in self.forks_at.get(e, ()):
             with self._stage(timings, "fork"):
                 self._copy_slot(parent, child)
+        self._refresh_ages(e, timings)
         reset = e in self.reset_entries
         if self._graphs is not None and timings is None:
             wp.capture_launch(self._graphs[0 if reset else 1])
@@ -701,6 +703,19 @@ class Engine:
             if n == 0:          # a placeholder (the cast bytes where nothing ray-casts)
                 continue
             wp.copy(flat, flat, dest_offset=child * n, src_offset=parent * n, count=n)
+
+    def _refresh_ages(self, e: int, timings) -> None:
+        """Every ``age_refresh_entries`` entries, the wall ages' stamps brought forward
+        (:func:`~magslam_warp.kernels.loopsearch.launch_age_refresh`: old walls stay old past 2^16
+        scans; nothing any kernel decides changes, so the results are those without it)."""
+        if e == 0 or e % self.age_refresh_entries != 0 or self.state.loop_since.shape[0] == 1:
+            return
+        s, g = self.state, self.grid
+        with self._stage(timings, "ages"):
+            launch_age_refresh(s.occupancy.reshape((self.run_count * self.maps_per_run, g.cells)),
+                               self._map_rows(s.loop_since), s.bbox, s.loop_clock, settle=self.config.loop_settle,
+                               threshold=self.config.occupied_threshold, maps_per_run=self.maps_per_run,
+                               width=g.width, height=g.height, device=self.device)
 
     def _take_snapshots(self, e: int, phase: int, timings) -> None:
         todo = self.snapshots_at.get((e, phase))
