@@ -9,6 +9,7 @@ import dataclasses
 import errno
 import json
 import os
+import signal
 import threading
 import time
 
@@ -292,3 +293,33 @@ def test_a_forked_planning_error_is_the_first_in_source_order():
     with pytest.raises(MagslamError) as forked:
         runner.plan_recordings(sources, recs, bad, workers=3)
     assert str(forked.value) == str(in_turn.value) and str(in_turn.value).startswith("loop-txt.txt: --hijack-at")
+
+
+def _timed_out(signum, frame):
+    raise TimeoutError("plan_recordings did not return")
+
+
+def test_a_forked_planner_that_dies_is_planned_again_in_turn(monkeypatch):
+    """A planning process killed mid-plan (here it exits at once; the OOM killer, a crash in a native
+    library) must not hang the sweep: the plans it owed are made in turn, the same plans."""
+    from magslam_warp.sweep import runner
+
+    recs, sources, cfg = _planning_case()
+    in_turn = runner.plan_recordings(sources, recs, cfg, workers=1)
+    parent, plan = os.getpid(), runner.plan_recording
+
+    def dies_in_a_child(source, recording, config):
+        if os.getpid() != parent and source.name == "marked-txt":
+            os._exit(9)
+        return plan(source, recording, config)
+
+    monkeypatch.setattr(runner, "plan_recording", dies_in_a_child)
+    saved = signal.signal(signal.SIGALRM, _timed_out)
+    signal.alarm(30)
+    try:
+        forked = runner.plan_recordings(sources, recs, cfg, workers=3)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, saved)
+    assert _plans_as_data(forked, recs, cfg) == _plans_as_data(in_turn, recs, cfg)
+    assert threading.active_count() == 1                          # nothing of the pool left running

@@ -22,7 +22,8 @@ import os
 import platform
 import sys
 import threading
-from concurrent.futures import Future
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -353,8 +354,8 @@ def plan_recordings(sources: Sequence[RecordingSource], recordings: dict[str, Re
     A plan is a pure function of the recording and the configuration, so the plans are the same
     either way (``tests/test_sweep_overlap.py``). In turn instead where fork is not available or
     another thread of this process is running (a fork copies only the calling thread, and with it
-    any lock another thread holds). An error of a plan is raised as in turn: the first in source
-    order.
+    any lock another thread holds), and again in turn where a planning process died (killed for
+    memory, a crash). An error of a plan is raised as in turn: the first in source order.
     """
     global _FORKED
     import multiprocessing as mp
@@ -362,14 +363,23 @@ def plan_recordings(sources: Sequence[RecordingSource], recordings: dict[str, Re
     if workers is None:
         workers = (os.cpu_count() or 1) if device_class(config.device) == "cuda" else 1
     workers = min(len(sources), int(workers))
+    in_turn = lambda: [plan_recording(s, recordings[s.name], config) for s in sources]  # noqa: E731
     if workers < 2 or "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
-        return [plan_recording(s, recordings[s.name], config) for s in sources]
+        return in_turn()
     _FORKED = (list(sources), recordings, config)
+    # a pool that notices a dead worker: multiprocessing.Pool replaces it and waits forever for
+    # the task it held (a planner killed for memory hung the sweep); the fork context starts
+    # every worker before the pool's manager thread, so no fork happens beside a thread
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
     try:
-        with mp.get_context("fork").Pool(workers) as pool:
-            outcomes = pool.map(_plan_forked, range(len(sources)), chunksize=1)
+        outcomes = list(pool.map(_plan_forked, range(len(sources))))
+    except BrokenProcessPool:           # a planner died: plan in turn here (the same plans)
+        outcomes = None
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         _FORKED = None
+    if outcomes is None:
+        return in_turn()
     for ok, value in outcomes:
         if not ok:
             raise value
