@@ -195,6 +195,38 @@ def test_the_writer_inline_and_in_the_background_raises_the_jobs_own_error():
         assert written == [1]
 
 
+
+def test_ctrl_c_before_the_next_writer_thread_starts_does_not_hang(monkeypatch):
+    """Ctrl-C (a KeyboardInterrupt) arriving in put after the previous batch is written but before
+    the next batch's thread has started: the sweep ends with it at once (the batch written stays
+    written) instead of waiting for a thread that never ran."""
+    real = threading.Thread
+    made = []
+
+    class InterruptedSecond(real):
+        def __init__(self, *args, **kwargs):
+            made.append(1)
+            if len(made) == 2:
+                raise KeyboardInterrupt
+            super().__init__(*args, **kwargs)
+
+    written = []
+    TIMED_OUT.clear()
+    saved = signal.signal(signal.SIGALRM, _timed_out)
+    signal.alarm(20)
+    try:
+        with monkeypatch.context() as m:
+            m.setattr(threading, "Thread", InterruptedSecond)
+            with pytest.raises(KeyboardInterrupt):
+                with BatchWriter(written.append, background=True) as writer:
+                    for job in [lambda: 1, lambda: 2, lambda: 3]:
+                        writer.put(job)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, saved)
+    assert not TIMED_OUT and written == [1]
+
+
 # --- the CLI, real engine on the CPU -------------------------------------------------------------
 ARGS = ["--seeds", "2", "--hijacks", "1", "--hijack-gap", "30", "--particles", "20", "--hijack-particles", "150",
         "--reloc-iterations", "10", "--hold-steps", "10", "--device", "cpu", "--no-report", "--batch-runs", "2"]
@@ -295,8 +327,13 @@ def test_a_forked_planning_error_is_the_first_in_source_order():
     assert str(forked.value) == str(in_turn.value) and str(in_turn.value).startswith("loop-txt.txt: --hijack-at")
 
 
+TIMED_OUT = []
+"""Alarms that went off (a hang: the call waited for something that could never come)."""
+
+
 def _timed_out(signum, frame):
-    raise TimeoutError("plan_recordings did not return")
+    TIMED_OUT.append(signum)
+    raise TimeoutError("the call did not return")
 
 
 def test_a_forked_planner_that_dies_is_planned_again_in_turn(monkeypatch):

@@ -148,16 +148,25 @@ class BatchWriter:
         if pending is not None:
             pending.result()                    # the job's own exception, re-raised here
 
+    def _start(self, job: Callable[[], TaskOutput]) -> None:
+        """Run ``job`` in a new thread, tracked only once it runs: an interrupt before that (Ctrl-C
+        in this call) leaves nothing to wait for, where a future with no thread would be waited
+        for for ever."""
+        future = Future()
+        thread = threading.Thread(target=self._run, args=(job, future), name="magslam-evaluate", daemon=True)
+        try:
+            thread.start()
+        finally:
+            if thread.ident is not None:        # started (even if interrupted right after)
+                self._pending, self._thread = future, thread
+
     def put(self, job: Callable[[], TaskOutput]) -> None:
         """Evaluate and write one batch (in the background: once the previous one is written)."""
         if not self._background:
             self._write(job())
             return
         self._wait()
-        self._pending = Future()
-        self._thread = threading.Thread(target=self._run, args=(job, self._pending),
-                                        name="magslam-evaluate", daemon=True)
-        self._thread.start()
+        self._start(job)
 
     def close(self, raise_errors: bool = True) -> None:
         """Wait for the last job; raise its exception when ``raise_errors``."""
