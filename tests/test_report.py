@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import threading
 from fractions import Fraction
 from types import SimpleNamespace
 
@@ -337,6 +338,15 @@ def test_figures_drawn_in_parallel_processes_are_the_files_drawn_in_turn(tmp_pat
         _run_jobs([lambda: 1, broken, lambda: 3], 2, [0, 1, 2])
     monkeypatch.setenv(FIGURE_WORKERS_ENV, "2")
     assert figure_workers(6) == 2 and figure_workers(1) == 1
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)          # e.g. a cluster client's thread
+    other.start()
+    try:
+        assert figure_workers(6) == 1                   # no fork beside another thread
+    finally:
+        stop.set()
+        other.join()
+    assert figure_workers(6) == 2
     monkeypatch.setenv(FIGURE_WORKERS_ENV, "two")
     with pytest.raises(MagslamError, match=FIGURE_WORKERS_ENV):
         figure_workers(6)

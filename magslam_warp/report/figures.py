@@ -16,6 +16,7 @@ import multiprocessing as mp
 import multiprocessing.connection
 import os
 import string
+import threading
 from collections import defaultdict
 from dataclasses import dataclass
 from functools import partial
@@ -431,8 +432,10 @@ def _forked_job(job, conn) -> None:
 
 def figure_workers(jobs: int) -> int:
     """Processes for ``jobs`` figure jobs: :data:`FIGURE_WORKERS_ENV`, else the usable CPU cores,
-    at most ``jobs``; 1 where processes cannot be forked (the figures are then drawn in turn)."""
-    if "fork" not in mp.get_all_start_methods():
+    at most ``jobs``; 1 where processes cannot be forked or another thread of this process runs
+    (a fork copies only this thread, and with it any lock another one holds: a child could wait
+    on it for ever, and this process on the child); the figures are then drawn in turn."""
+    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
         return 1
     text = os.environ.get(FIGURE_WORKERS_ENV, "").strip()
     if text:
