@@ -374,16 +374,26 @@ def add_beam_sign(terms: wp.vec3, best: float, cell2: float, prm: ScanMatchParam
 
 
 @wp.func
-def beam_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
-               gx: float, gy: float, inv: float, yaw: float, z: float, angle: float) -> float:
-    """:func:`nearest_match` of one beam (range ``z`` [m] at ``angle`` [rad]) from a pose at grid
-    coordinates (``gx``, ``gy``) [cells] with heading ``yaw``; ``inv`` is 1 / cell size."""
+def beam_end(gx: float, gy: float, inv: float, yaw: float, z: float, angle: float) -> wp.vec4:
+    """End point (u, v) [cells] and direction (cos, sin) of one beam (range ``z`` [m] at ``angle``
+    [rad]) from a pose at grid coordinates (``gx``, ``gy``) [cells] with heading ``yaw``; ``inv``
+    is 1 / cell size. The one place the end point is computed, so that the match table's lookup
+    and the map's window search (:func:`beam_match`) read the same point."""
     a = yaw + angle
     ca = wp.cos(a)
     sa = wp.sin(a)
     zc = z * inv
+    return wp.vec4(gx + zc * ca, gy + zc * sa, ca, sa)
+
+
+@wp.func
+def beam_match(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+               gx: float, gy: float, inv: float, yaw: float, z: float, angle: float) -> float:
+    """:func:`nearest_match` of one beam (range ``z`` [m] at ``angle`` [rad]) from a pose at grid
+    coordinates (``gx``, ``gy``) [cells] with heading ``yaw``; ``inv`` is 1 / cell size."""
+    e = beam_end(gx, gy, inv, yaw, z, angle)
     return nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
-                         gx + zc * ca, gy + zc * sa, ca, sa)
+                         e[0], e[1], e[2], e[3])
 
 
 @wp.func
@@ -438,16 +448,11 @@ def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.arra
     for b in range(prm.beam_skip + lane * stride, beam_angles.shape[0], stride * lanes):
         z = ranges[step, b]
         if beam_used(z, prm):
-            a = pose[2] + beam_angles[b]
-            ca = wp.cos(a)
-            sa = wp.sin(a)
-            zc = z * inv
-            u = gx + zc * ca
-            v = gy + zc * sa
-            best = table_nearest(table, run, g, u, v, ca, sa)
+            e = beam_end(gx, gy, inv, pose[2], z, beam_angles[b])
+            best = table_nearest(table, run, g, e[0], e[1], e[2], e[3])
             if best < 0.0:
                 best = nearest_match(occupancy, row, g, prm.occupied_threshold, prm.kernel_size, prm.facing_test,
-                                     u, v, ca, sa)
+                                     e[0], e[1], e[2], e[3])
             if score_sign != 0:
                 terms = add_beam_sign(terms, best, cell2, prm)
             else:
