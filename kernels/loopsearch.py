@@ -64,10 +64,10 @@ from __future__ import annotations
 import warp as wp
 
 from magslam_warp.kernels.gapsearch import (GapSearchParams, launch_window_search, move_cloud, scan_score,
-                                            window_best)
+                                            scored_beam_count, window_best)
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
-from magslam_warp.kernels.scanmatch import ScanMatchParams, beam_used
+from magslam_warp.kernels.scanmatch import ScanMatchParams
 
 
 @wp.kernel(enable_backward=False)
@@ -88,10 +88,7 @@ def loop_center_kernel(matching: wp.array(dtype=wp.int32), reloc_left: wp.array(
     if reloc_left[run] > 0 or n_active[run] == 0:
         return
     step = schedule[run, entry[0]]
-    used = int(0)
-    for b in range(prm.beam_skip, ranges.shape[1], prm.beam_skip + 1):
-        if beam_used(ranges[step, b], prm):
-            used += 1
+    used = scored_beam_count(ranges, step, prm)
     best = int(0)
     for p in range(1, n_active[run]):
         if score[run, p] > score[run, best]:
