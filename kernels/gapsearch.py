@@ -52,9 +52,11 @@ NO_SCORE = wp.constant(-1.0)
 """Score of a grid slot outside this entry's window (a real score is >= 0)."""
 
 BOUND_SLACK = wp.constant(0.5)
-"""How far [beam terms] below the known score a candidate's bound must fall before it is dropped:
-the float32 sums of a few thousand terms in [0, 1] round by far less, so a dropped candidate's
-full score is certainly below the known one."""
+"""How far [beam terms] below the known score a candidate's bound must fall before it is dropped.
+Rounding is monotone, so a float32 addition of a term t <= 1 gives at most what adding 1 would:
+the final float score is at most the partial sum with each beam left added as 1, which is the
+bound's own sum but for the rounding where a power of two is crossed (at most 2^-6 for sums below
+2^17, far under the slack). A dropped candidate's full score is therefore certainly below the known one."""
 
 
 @wp.struct
