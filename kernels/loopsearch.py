@@ -54,7 +54,9 @@ window (:mod:`magslam_warp.kernels.gapsearch`, reused: centre, grid, scores):
   (moving them all by the whole correction turned 20 m of walls by a heading error a few scans old,
   BENCHMARKS.md), so they are dropped and mapped again from the corrected poses.
 * **The clock**: each run counts its processed laser scans (``clock``, advanced here before the
-  search, so the walls of the scan before carry age 1).
+  search, so the walls of the scan before carry age 1). Every :data:`AGE_REFRESH_SCANS` entries
+  the engine brings the old walls' stamps forward (:func:`launch_age_refresh`), so that a wall
+  older than 2^16 scans is not read as young again.
 
 Nothing is validated here: the engine checks its inputs once.
 """
