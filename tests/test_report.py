@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import threading
 from fractions import Fraction
 from types import SimpleNamespace
@@ -17,7 +18,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.recording import Recording
 from magslam_warp.report import load_store, summarize, write_report
 from magslam_warp.report.figures import fig_mag_passes, make_figures
@@ -336,6 +337,12 @@ def test_figures_drawn_in_parallel_processes_are_the_files_drawn_in_turn(tmp_pat
 
     with pytest.raises(MagslamError, match="figure data: bad"):
         _run_jobs([lambda: 1, broken, lambda: 3], 2, [0, 1, 2])
+
+    def killed():
+        os._exit(9)                                   # as the OOM killer leaves a figure process
+
+    with pytest.raises(MagslamRuntimeError, match=r"figure 'killed' died \(exit code 9\)"):
+        _run_jobs([lambda: 1, killed, lambda: 3], 2, [0, 1, 2])
     monkeypatch.setenv(FIGURE_WORKERS_ENV, "2")
     assert figure_workers(6) == 2 and figure_workers(1) == 1
     stop = threading.Event()

@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from magslam_warp.atomic import atomic_savefig
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.modes import PAPER_MODES
 from magslam_warp.report import plots, stats
 from magslam_warp.report.load import FigData, Store, load_curve, load_figdata, load_store_recordings
@@ -480,7 +480,13 @@ def _run_jobs(jobs: list, workers: int, order: list[int]) -> list:
                 try:
                     results[i] = recv.recv()
                 except EOFError:                     # the child died before it could answer
-                    results[i] = ("error", RuntimeError(f"figure process {i} exited with code {proc.exitcode}"))
+                    recv.close()
+                    proc.join()                      # its exit code (a kill for memory: -9)
+                    name = getattr(getattr(jobs[i], "func", jobs[i]), "__name__", str(i))   # partial(figure, ...)
+                    results[i] = ("error", MagslamRuntimeError(
+                        f"report: the process drawing figure {name!r} died (exit code {proc.exitcode}); run "
+                        f"`magslam-warp report` again, with {FIGURE_WORKERS_ENV}=1 to draw in this process"))
+                    continue
                 recv.close()
                 proc.join()
     finally:
