@@ -16,6 +16,7 @@ import multiprocessing as mp
 import multiprocessing.connection
 import os
 import string
+import threading
 from collections import defaultdict
 from dataclasses import dataclass
 from functools import partial
@@ -26,7 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from magslam_warp.atomic import atomic_savefig
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, MagslamRuntimeError
 from magslam_warp.modes import PAPER_MODES
 from magslam_warp.report import plots, stats
 from magslam_warp.report.load import FigData, Store, load_curve, load_figdata, load_store_recordings
@@ -431,8 +432,10 @@ def _forked_job(job, conn) -> None:
 
 def figure_workers(jobs: int) -> int:
     """Processes for ``jobs`` figure jobs: :data:`FIGURE_WORKERS_ENV`, else the usable CPU cores,
-    at most ``jobs``; 1 where processes cannot be forked (the figures are then drawn in turn)."""
-    if "fork" not in mp.get_all_start_methods():
+    at most ``jobs``; 1 where processes cannot be forked or another thread of this process runs
+    (a fork copies only this thread, and with it any lock another one holds: a child could wait
+    on it for ever, and this process on the child); the figures are then drawn in turn."""
+    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
         return 1
     text = os.environ.get(FIGURE_WORKERS_ENV, "").strip()
     if text:
@@ -477,7 +480,13 @@ def _run_jobs(jobs: list, workers: int, order: list[int]) -> list:
                 try:
                     results[i] = recv.recv()
                 except EOFError:                     # the child died before it could answer
-                    results[i] = ("error", RuntimeError(f"figure process {i} exited with code {proc.exitcode}"))
+                    recv.close()
+                    proc.join()                      # its exit code (a kill for memory: -9)
+                    name = getattr(getattr(jobs[i], "func", jobs[i]), "__name__", str(i))   # partial(figure, ...)
+                    results[i] = ("error", MagslamRuntimeError(
+                        f"report: the process drawing figure {name!r} died (exit code {proc.exitcode}); run "
+                        f"`magslam-warp report` again, with {FIGURE_WORKERS_ENV}=1 to draw in this process"))
+                    continue
                 recv.close()
                 proc.join()
     finally:
