@@ -7,9 +7,10 @@ exact constant-speed, constant-turn-rate arc over ``dt`` (a straight line when t
 below 1e-6 rad/s). An optional compass constraint clamps the yaw to within ``compass_error``
 [rad] of the compass heading (moved into the SLAM frame by a per-run offset).
 
-The odometry model (``model`` 1, GMapping's ``MotionModel::drawFromMotion``) takes the same
-control as the odometry increment it stands for: the arc over ``dt`` from the origin gives
-(dx, dy, dyaw) in the robot frame; each particle adds Gaussian noise of standard deviations
+The odometry model (``model`` 1, GMapping's ``MotionModel::drawFromMotion``) takes the odometry
+increment (dx, dy, dyaw) in the robot frame: columns 3-5 of ``control`` where the engine uploads the
+recording's exact increments (``Recording.odometry_increments``), else the control's arc over ``dt``
+from the origin (:func:`odometry_increment`); each particle adds Gaussian noise of standard deviations
 ``srr |dx| + str |dyaw| + 0.3 srr |dy|`` to dx, ``srr |dy| + str |dyaw| + 0.3 srr |dx|`` to dy and
 ``stt |dyaw| + srt sqrt(dx^2 + dy^2)`` to dyaw, and composes the noisy increment onto its pose.
 While relocalising both models scale their noise by ``reloc_noise_scale``.
@@ -43,6 +44,15 @@ def integrate_arc(pose: wp.vec3, speed: float, turn_rate: float, dt: float) -> w
     yaw2 = yaw + turn_rate * dt
     return wp.vec3(pose[0] + r * (wp.sin(yaw2) - wp.sin(yaw)), pose[1] - r * (wp.cos(yaw2) - wp.cos(yaw)),
                    wrap_angle(yaw2))
+
+
+@wp.func
+def odometry_increment(control: wp.array2d(dtype=wp.float32), step: int) -> wp.vec3:
+    """The odometry increment (dx, dy, dyaw) of ``step`` in the robot frame: ``control`` columns 3-5
+    where it has them (the recording's own increments), else the arc of its (dt, speed, turn rate)."""
+    if control.shape[1] >= 6:
+        return wp.vec3(control[step, 3], control[step, 4], control[step, 5])
+    return integrate_arc(wp.vec3(0.0, 0.0, 0.0), control[step, 1], control[step, 2], control[step, 0])
 
 
 @wp.func
@@ -105,7 +115,7 @@ def motion_kernel(
         w_s = w + ew * (2.0 * wp.randf(state) - 1.0)
         pose = integrate_arc(pose, v_s, w_s, dt)
     else:
-        pose = draw_from_odometry(pose, integrate_arc(wp.vec3(0.0, 0.0, 0.0), v, w, dt), scale * srr,
+        pose = draw_from_odometry(pose, odometry_increment(control, step), scale * srr,
                                   scale * srt, scale * str_, scale * stt, state)
     heading = compass[step]
     offset = compass_offset[run]
@@ -134,7 +144,8 @@ def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, en
         seeds: Run seeds, shape (runs,).
         schedule: Recording step per (run, entry), shape (runs, entries).
         entry: Current schedule entry, shape (1,), on the device.
-        control: (dt [s], speed [m/s], turn rate [rad/s]) per recording step.
+        control: (dt [s], speed [m/s], turn rate [rad/s]) per recording step, optionally followed by
+            the odometry increment (dx [m], dy [m], dyaw [rad]) the odometry model takes.
         compass: Compass heading [rad] per recording step, NaN where absent.
         compass_offset: Compass heading of the SLAM frame's yaw 0 per run [rad], NaN: no compass.
         compass_error: Allowed yaw deviation from the compass [rad]; 0 disables the constraint.

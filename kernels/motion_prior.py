@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from magslam_warp.kernels.motion import integrate_arc, wrap_angle
+from magslam_warp.kernels.motion import integrate_arc, odometry_increment, wrap_angle
 from magslam_warp.kernels.tiles import slot_dim
 
 MOTION_BOUND_AXES = {"pose": 0, "heading": 1}
@@ -132,6 +132,8 @@ def prior_accumulate_kernel(
         if reloc_left[run] != 0:
             scale = reloc_noise_scale
         inc = integrate_arc(wp.vec3(0.0, 0.0, 0.0), v, w, dt)
+        if model != 0:
+            inc = odometry_increment(control, step)
         noise = wp.mat33()
         if model == 0:
             ev = scale * (speed_error + speed_error_ratio * wp.abs(v))
@@ -212,7 +214,8 @@ def launch_prior_accumulate(entry, moving, reloc_left, search, schedule, control
         reloc_left: Relocalisation entries left per run (non-zero: noise scaled, bound off).
         search: 1 where the odometry gap search runs this entry (bound off).
         schedule: Recording step per (run, entry).
-        control: (dt [s], speed [m/s], turn rate [rad/s]) per recording step.
+        control: (dt [s], speed [m/s], turn rate [rad/s]) per recording step, optionally followed by
+            the odometry increment (dx [m], dy [m], dyaw [rad]) the odometry model takes.
         delta: Odometry since the anchor, (runs,) vec3, updated.
         cov: Its covariance, (runs,) mat33, updated.
         on: 1 where the bound applies at this entry, (runs,) int32, written.

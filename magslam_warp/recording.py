@@ -10,6 +10,7 @@ data point. A hijack flag on step ``i`` means the robot was moved, with no data,
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,6 +66,15 @@ class Recording:
             odometry covers the step (the default). The control of such a step may be wrong by up
             to this much; the scan-matched proposal searches that window
             (:mod:`magslam_warp.kernels.gapsearch`).
+        odometry: The odometry's own increment into each step, shape (steps, 3), float32: forward and
+            leftward [m] in the frame of the previous step's odometry pose, and the turn [rad]
+            (row 0: zero); None (the default) where a reader has only velocities, and then
+            :meth:`odometry_increments` takes the control's arc. The arc has two degrees of freedom
+            (length, turn) for the three of a planar move: a robot that drives and turns between two
+            scans ends off the arc's chord, by 0.19 m (95th percentile) a step on csail at its ~1 m a
+            scan, 0.62 m when every 2nd scan is dropped (BENCHMARKS.md, *Other sensors and scan
+            rates*), so a reader that has the odometry poses (CARMEN) keeps their exact increments
+            here; GMapping's motion model takes that increment.
     """
 
     time: np.ndarray
@@ -82,6 +92,7 @@ class Recording:
     metadata: dict[str, str] = field(default_factory=dict)
     laser_offset: float = 0.0
     unobserved_motion: np.ndarray | None = None
+    odometry: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.ranges = _as(self.ranges, np.float32, "ranges", (None, None))
@@ -102,6 +113,8 @@ class Recording:
                        else _as(self.hijack, bool, "hijack", (steps,)))
         self.unobserved_motion = (np.zeros((steps, 2), np.float32) if self.unobserved_motion is None
                                   else _as(self.unobserved_motion, np.float32, "unobserved_motion", (steps, 2)))
+        if self.odometry is not None:
+            self.odometry = _as(self.odometry, np.float32, "odometry", (steps, 3))
         if self.pose is not None:
             self.pose = _as(self.pose, np.float32, "pose", (steps, 3))
             if self.pose_kind not in POSE_KINDS:
@@ -136,6 +149,9 @@ class Recording:
             step = int(np.flatnonzero(bad.any(axis=1))[0])
             raise MagslamError(f"Recording: unobserved_motion must be finite and >= 0, got "
                                f"{self.unobserved_motion[step].tolist()} at step {step}")
+        if self.odometry is not None and not np.all(np.isfinite(self.odometry)):
+            step = int(np.flatnonzero(~np.all(np.isfinite(self.odometry), axis=1))[0])
+            raise MagslamError(f"Recording: odometry (dx, dy, dyaw) is not finite at step {step}")
         if not np.isfinite(self.laser_offset):
             raise MagslamError(f"Recording: laser_offset must be finite, got {self.laser_offset}")
         if not (np.isfinite(self.no_return) and self.no_return >= self.range_max):
@@ -195,18 +211,33 @@ class Recording:
         r = self.ranges
         return ~np.isfinite(r) | (r >= np.float32(self.range_max))
 
-    def dead_reckoning(self, start=(0.0, 0.0, 0.0), restart_at_hijack: bool = True) -> np.ndarray:
-        """Integrate the control into poses (x, y, yaw), shape (steps, 3), float64.
+    def odometry_increments(self) -> np.ndarray:
+        """Per step, the odometry increment (dx, dy [m] in the previous pose's frame, dyaw [rad]),
+        shape (steps, 3), float32: :attr:`odometry` where the reader kept it, else each step's
+        control arc from the origin (what the odometry motion model composes)."""
+        if self.odometry is not None:
+            return self.odometry
+        return arc_increments(self.control).astype(np.float32)
 
-        Uses the same exact arc model as the motion kernel with no noise. At a hijack the
+    def dead_reckoning(self, start=(0.0, 0.0, 0.0), restart_at_hijack: bool = True) -> np.ndarray:
+        """Integrate the odometry into poses (x, y, yaw), shape (steps, 3), float64.
+
+        Composes :attr:`odometry`'s increments where the recording has them, else integrates the
+        control by the same exact arc model as the motion kernel, with no noise. At a hijack the
         integration restarts from ``start`` when ``restart_at_hijack`` is true.
         """
         out = np.empty((self.step_count, 3))
         x, y, th = (float(v) for v in start)
+        inc = None if self.odometry is None else self.odometry.astype(np.float64)
         for i, (dt, v, w) in enumerate(self.control.astype(np.float64)):
             if restart_at_hijack and self.hijack[i]:
                 x, y, th = (float(v) for v in start)
-            x, y, th = integrate_arc(x, y, th, v, w, dt)
+            if inc is None:
+                x, y, th = integrate_arc(x, y, th, v, w, dt)
+            else:
+                dx, dy, dth = inc[i]
+                c, s = math.cos(th), math.sin(th)
+                x, y, th = x + c * dx - s * dy, y + s * dx + c * dy, float(wrap_angle(th + dth))
             out[i] = (x, y, th)
         return out
 
@@ -240,6 +271,7 @@ class Recording:
             hijack=self.hijack[steps] if hijack_at is None else hijack_at,
             pose=None if self.pose is None else self.pose[steps],
             unobserved_motion=self.unobserved_motion[steps], metadata=dict(self.metadata),
+            odometry=None if self.odometry is None else self.odometry[steps],
         )
 
     def equals(self, other: "Recording") -> bool:
@@ -253,6 +285,7 @@ class Recording:
                 and same(self.compass, other.compass) and same(self.mag, other.mag)
                 and same(self.hijack, other.hijack) and same(self.pose, other.pose)
                 and same(self.unobserved_motion, other.unobserved_motion)
+                and same(self.odometry, other.odometry)
                 and self.pose_kind == other.pose_kind
                 and (self.range_min, self.range_max, self.no_return, self.laser_offset)
                 == (other.range_min, other.range_max, other.no_return, other.laser_offset))
@@ -265,6 +298,30 @@ def integrate_arc(x: float, y: float, yaw: float, speed: float, turn_rate: float
     r = speed / turn_rate
     yaw2 = yaw + turn_rate * dt
     return (x + r * (np.sin(yaw2) - np.sin(yaw)), y - r * (np.cos(yaw2) - np.cos(yaw)), wrap_angle(yaw2))
+
+
+def arc_increments(control: np.ndarray) -> np.ndarray:
+    """Per step, the increment (dx, dy, dyaw) of the control's (dt, speed, turn rate) arc from the
+    origin, shape (steps, 3), float64."""
+    control = np.asarray(control, dtype=np.float64)
+    out = np.zeros((control.shape[0], 3))
+    for i, (dt, v, w) in enumerate(control):
+        out[i] = integrate_arc(0.0, 0.0, 0.0, v, w, dt)
+    return out
+
+
+def pose_increments(poses: np.ndarray) -> np.ndarray:
+    """Per step, the move from the previous pose (x, y, yaw) in that pose's frame: (dx, dy, dyaw),
+    shape (steps, 3), float64, row 0 zero; the inverse of :meth:`Recording.dead_reckoning`'s composition."""
+    poses = np.asarray(poses, dtype=np.float64)
+    out = np.zeros((poses.shape[0], 3))
+    if poses.shape[0] > 1:
+        d = np.diff(poses[:, :2], axis=0)
+        c, s = np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])
+        out[1:, 0] = c * d[:, 0] + s * d[:, 1]
+        out[1:, 1] = -s * d[:, 0] + c * d[:, 1]
+        out[1:, 2] = wrap_angle(np.diff(poses[:, 2]))
+    return out
 
 
 def wrap_angle(a):

@@ -392,7 +392,10 @@ class Engine:
         return RecordingArrays(
             ranges=wp.array(rec.ranges, dtype=wp.float32, device=d),
             beam_angles=wp.array(rec.beam_angles, dtype=wp.float32, device=d),
-            control=wp.array(rec.control, dtype=wp.float32, device=d),
+            # (dt, speed, turn rate), and the odometry's exact increment (dx, dy, dyaw) where the reader
+            # kept it; without one the kernels take the arc (kernels/motion.py odometry_increment)
+            control=wp.array(rec.control if rec.odometry is None else np.column_stack([rec.control, rec.odometry]),
+                             dtype=wp.float32, device=d),
             # a compass heading turns clockwise; yaw turns counter-clockwise
             compass=wp.array(-self.compass, dtype=wp.float32, device=d),
             mag_planar=wp.array(rec.mag_planar, dtype=wp.float32, device=d),

@@ -179,7 +179,9 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
     carries a laser offset. No writer carries odometry gaps (``Recording.unobserved_motion``, what
     the CARMEN reader infers from a stream of ODOM messages that stops): the CARMEN writer puts one
-    ODOM at each scan, which reads back as odometry without gaps.
+    ODOM at each scan, which reads back as odometry without gaps. Only CARMEN carries the
+    odometry's exact increments (``Recording.odometry``: its laser lines' odometry poses); the text
+    and MCAP formats hold the control's arcs.
     """
     fmt = _check_format(format)
     lost = []
@@ -194,6 +196,8 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
             lost.append("dt[0]")
     if recording.unobserved_motion.any():
         lost.append("odometry gaps")
+    if fmt in ("text", "mcap") and recording.odometry is not None:
+        lost.append("odometry increments")
     return lost
 
 

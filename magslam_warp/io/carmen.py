@@ -90,7 +90,7 @@ from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, 
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, odometry_staleness,
                                             repair_stamps, scan_geometry, unobserved_motion, usual_period)
-from magslam_warp.recording import Recording, wrap_angle
+from magslam_warp.recording import Recording, arc_increments, pose_increments, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
 """No-return threshold [m] when neither a PARAM nor the data name one (CARMEN's SICK default)."""
@@ -800,6 +800,18 @@ class _CarmenParser:
                        f"the moves into it and the next may be off by up to {bound[worst, 0]:.3g} m and "
                        f"{bound[worst, 1]:.3g} rad (limits {v_max:g} m/s, {v_name}; {w_max:g} rad/s, {w_name})")
 
+    @staticmethod
+    def _odometry_increments(odom_pose: np.ndarray, control: np.ndarray) -> np.ndarray | None:
+        """The laser lines' odometry increments (``Recording.odometry``: what GMapping's motion model
+        takes), or None where the control's arcs already give them (to POSE_TOLERANCE_M, m and rad):
+        an arc holds two of a planar move's three degrees of freedom, so a robot that drives and
+        turns between two scans ends off it."""
+        exact = pose_increments(odom_pose)
+        arcs = arc_increments(control)
+        miss = np.abs(exact - arcs)
+        miss[:, 2] = np.abs(wrap_angle(exact[:, 2] - arcs[:, 2]))
+        return exact if miss.size and float(miss.max()) > POSE_TOLERANCE_M else None
+
     def _build(self) -> Recording:
         rows = np.array(self.scan_rows, dtype=np.float64)
         laser_pose, odom_pose = rows[:, 1:4], rows[:, 4:7]
@@ -810,7 +822,7 @@ class _CarmenParser:
             time_repair = "logger"
         dt = np.zeros(time.size, np.float32)
         dt[1:] = np.diff(time).astype(np.float32)
-        speed_turn = None
+        speed_turn = increments = None
         if self.motion in ("auto", "odom") and self.odom:
             odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
             if self.motion == "odom" or np.any(odom[:, 4:6] != 0):
@@ -822,6 +834,8 @@ class _CarmenParser:
             if self.motion == "odom":
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
+        if self.motion != "odom":
+            increments = self._odometry_increments(odom_pose, np.column_stack([dt, speed_turn]))
         pose, pose_kind = None, None
         offset, mount = 0.0, self._nominal_mount()
         if self.truepos:
@@ -860,7 +874,7 @@ class _CarmenParser:
             range_min=0.0 if range_min is None else range_min, range_max=range_max, no_return=no_return,
             control=np.column_stack([dt, speed_turn.astype(np.float32)]),
             hijack=np.array(self.hijack), pose=pose, pose_kind=pose_kind, metadata=metadata, laser_offset=offset,
-            unobserved_motion=unobserved)
+            unobserved_motion=unobserved, odometry=increments)
 
 
 def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "magslam") -> None:

@@ -1,0 +1,115 @@
+"""Recording.odometry: the odometry's exact increments where a control arc cannot hold them.
+
+A (dt, speed, turn rate) arc has two degrees of freedom for the three of a planar move; a robot
+that drives and then turns between two scans (a log that scans every metre, or at half the rate)
+ends off the arc. The CARMEN reader keeps the laser lines' odometry increments, the odometry
+motion model and its prior compose them, and logs whose moves are arcs read as before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+import pytest
+import warp as wp
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.io.carmen import read_carmen, write_carmen
+from magslam_warp.kernels.motion import launch_motion
+from magslam_warp.kernels.motion_prior import launch_prior_accumulate
+from magslam_warp.recording import Recording, arc_increments, integrate_arc, pose_increments
+
+ZERO = dict(speed_error=0.0, speed_error_ratio=0.0, turn_rate_error=0.0, turn_rate_error_ratio=0.0,
+            srr=0.0, srt=0.0, str_=0.0, stt=0.0)
+
+
+def _log(tmp_path, poses, name="run.log"):
+    lines = [f"FLASER 4 2.0 2.0 2.0 2.0 {x} {y} {th} {x} {y} {th} {k + 1.0} nohost {k + 1.0}"
+             for k, (x, y, th) in enumerate(poses)]
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return read_carmen(path)
+
+
+def test_drive_then_turn_keeps_the_exact_increment_that_the_arc_loses(tmp_path):
+    # 1 m straight ahead, then a quarter turn in place, between two scans
+    rec = _log(tmp_path, [(0.0, 0.0, 0.0), (1.0, 0.0, math.pi / 2), (1.0, 1.0, math.pi / 2)])
+    assert rec.odometry is not None
+    np.testing.assert_allclose(rec.odometry, [[0, 0, 0], [1.0, 0.0, math.pi / 2], [1.0, 0.0, 0.0]], atol=1e-6)
+    # the arc keeps the turn and the chord (1 m) but points it along the mid heading, 45 deg
+    arc = arc_increments(rec.control)[1]
+    np.testing.assert_allclose(arc[:2], [math.sqrt(0.5), math.sqrt(0.5)], atol=1e-5)
+    np.testing.assert_allclose(rec.dead_reckoning(), [[0, 0, 0], [1, 0, math.pi / 2], [1, 1, math.pi / 2]],
+                               atol=1e-6)
+
+
+def test_arc_moves_read_as_before_without_increments(tmp_path):
+    # poses on one arc of the control (and straight lines) are what the control already says
+    poses = [(0.0, 0.0, 0.0)]
+    for _ in range(4):
+        poses.append(integrate_arc(*poses[-1], 0.5, 0.3, 1.0))
+    rec = _log(tmp_path, [tuple(round(float(v), 6) for v in p) for p in poses])
+    assert rec.odometry is None
+    np.testing.assert_allclose(rec.odometry_increments(), arc_increments(rec.control), atol=1e-6)
+
+
+def test_pose_increments_invert_dead_reckoning():
+    rng = np.random.default_rng(4)
+    inc = np.column_stack([rng.uniform(-1, 1, 30), rng.uniform(-0.5, 0.5, 30), rng.uniform(-3, 3, 30)])
+    inc[0] = 0
+    rec = Recording(time=np.arange(30.0), ranges=np.ones((30, 2)), beam_angles=[-0.1, 0.1], range_min=0.0,
+                    range_max=5.0, no_return=5.0, control=np.column_stack([np.ones(30), np.zeros((30, 2))]),
+                    odometry=inc)
+    np.testing.assert_allclose(pose_increments(rec.dead_reckoning()), rec.odometry, atol=1e-5)
+    assert rec.select(np.arange(3, 9)).odometry.shape == (6, 3)
+    assert rec.equals(dataclasses.replace(rec)) and not rec.equals(dataclasses.replace(rec, odometry=None))
+
+
+def test_non_finite_increments_are_refused_at_their_step():
+    with pytest.raises(MagslamError, match="odometry .* not finite at step 1"):
+        Recording(time=[0.0, 1.0], ranges=np.ones((2, 2)), beam_angles=[-0.1, 0.1], range_min=0.0, range_max=5.0,
+                  no_return=5.0, control=np.zeros((2, 3)), odometry=[[0, 0, 0], [np.nan, 0, 0]])
+
+
+def test_the_carmen_writer_carries_the_increments(tmp_path):
+    rec = _log(tmp_path, [(0.0, 0.0, 0.0), (1.0, 0.0, math.pi / 2), (1.5, 1.0, 2.0)])
+    write_carmen(rec, tmp_path / "back.log")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        back = read_carmen(tmp_path / "back.log")
+    np.testing.assert_allclose(back.odometry, rec.odometry, atol=1e-6)
+    np.testing.assert_array_equal(back.control, rec.control)
+
+
+def _i32(values):
+    return wp.array(np.asarray(values, np.int32), dtype=wp.int32, device="cpu")
+
+
+@pytest.mark.parametrize("columns", [3, 6])
+def test_the_odometry_model_composes_the_increment_columns_else_the_arc(columns):
+    control = np.array([[1.0, 1.0, math.pi / 2, 1.0, 0.0, math.pi / 2]], np.float32)[:, :columns]
+    poses = np.array([[[0.0, 0.0, 0.0], [2.0, -1.0, math.pi / 2]]], np.float32)
+    particles = wp.array(poses, dtype=wp.vec3, device="cpu")
+    launch_motion(particles, _i32([2]), _i32([1]), _i32([0]), _i32([5]), _i32([[0]]), _i32([0]),
+                  wp.array(control, dtype=wp.float32, device="cpu"), wp.array([np.nan], dtype=wp.float32),
+                  wp.array([np.nan], dtype=wp.float32), reloc_noise_scale=1.0, compass_error=0.0, model=1,
+                  device="cpu", **ZERO)
+    got = particles.numpy()[0]
+    inc = (1.0, 0.0, math.pi / 2) if columns == 6 else arc_increments(control[:, :3])[0]
+    for start, end in zip(poses[0], got):
+        c, s = math.cos(start[2]), math.sin(start[2])
+        want = (start[0] + c * inc[0] - s * inc[1], start[1] + s * inc[0] + c * inc[1])
+        np.testing.assert_allclose(end[:2], want, atol=1e-5)
+    # the motion prior's mean is the same increment, composed over entries
+    delta = wp.zeros(1, dtype=wp.vec3, device="cpu")
+    cov = wp.zeros(1, dtype=wp.mat33, device="cpu")
+    on = wp.zeros(1, dtype=wp.int32, device="cpu")
+    launch_prior_accumulate(_i32([1]), _i32([1]), _i32([0]), _i32([0]), _i32([[0, 0]]),
+                            wp.array(control, dtype=wp.float32, device="cpu"), delta, cov, on, model=1,
+                            reloc_noise_scale=1.0, device="cpu", **ZERO)
+    np.testing.assert_allclose(delta.numpy()[0], inc, atol=1e-5)
