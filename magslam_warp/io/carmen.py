@@ -51,6 +51,8 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   (clamped at the ends) when the log has ODOM messages with non-zero velocities; otherwise
   (``motion="poses"``) the differences of the laser line's odometry poses
   (:func:`magslam_warp.io._common.motion_from_poses`, the inverse of the motion model's arc).
+  Unless ``motion="odom"``, the laser lines' exact odometry increments are kept too
+  (``Recording.odometry``) where the control's arcs miss them (a drive-then-turn between scans).
 * Poses: TRUEPOS, interpolated to the laser times, is ``pose_kind="ground_truth"``. Without it, a
   laser pose (x y theta) that differs from the raw odometry pose shifted by the front-laser
   offset (PARAM ``robot_frontlaser_offset``, or a constant shift no PARAM declares) on any step
