@@ -110,7 +110,8 @@ def test_overlap_writes_the_store_of_in_turn_and_runs_the_next_batch_meanwhile(t
     assert_same_store(tmp_path / "serial", tmp_path / "overlap")
     batches = len(engine_calls)
     assert batches == expected >= 4
-    assert set(writers) == {"magslam-evaluate"}
+    assert set(writers[:-1]) == {"magslam-evaluate"}            # the last batch: in the caller's thread,
+    assert writers[-1] == threading.main_thread().name            # which no later batch keeps busy
     assert [p[0] for p in progress] == sorted(p[0] for p in progress) and progress[-1][0] == len(serial.records)
     at = {e: i for i, e in enumerate(events)}
     for k in range(batches - 1):
@@ -360,3 +361,98 @@ def test_a_forked_planner_that_dies_is_planned_again_in_turn(monkeypatch):
         signal.signal(signal.SIGALRM, saved)
     assert _plans_as_data(forked, recs, cfg) == _plans_as_data(in_turn, recs, cfg)
     assert threading.active_count() == 1                          # nothing of the pool left running
+
+
+def _last_batch(seeds=(0, 1, 2, 3)):
+    """A task of the fake sweep with several families, its recording and its finished engine batch."""
+    from magslam_warp.sweep import runner
+    from magslam_warp.sweep.tasks import make_tasks
+
+    cfg = dataclasses.replace(_config("unused"), seeds=seeds, batch_runs=100)
+    plan = runner.plan_recordings(SOURCES[:1], RECS, cfg, workers=1)[0]
+    task = make_tasks(plan, cfg, set(), 100)[0]
+    recording = RECS[SOURCES[0].name]
+    return task, recording, tasks_mod.run_engine(task, recording, engine=FAKE_ENGINE)
+
+
+def _as_data(output):
+    return ([json.dumps(r, sort_keys=True) for r in output.records],
+            {k: {a: v.tobytes() for a, v in c.items()} for k, c in output.curves.items()},
+            sorted(output.figdata), output.elapsed_s)
+
+
+def test_the_last_batch_evaluated_in_forked_processes_is_the_one_in_turn(monkeypatch):
+    """Record for record (order, curves, figure data, elapsed shares) the output in turn, made in
+    other processes; and the family split covers every family once, in order."""
+    from magslam_warp.sweep import runner
+
+    task, recording, batch = _last_batch()
+    assert len(task.families) >= 4
+    monkeypatch.setattr(runner, "FORK_MIN_RECORDS", 0)
+    in_turn = tasks_mod.evaluate_task(task, recording, batch)
+    forked = runner.evaluate_forked(task, recording, batch, workers=3)
+    assert _as_data(forked) == _as_data(in_turn) and len(in_turn.records) >= 4
+    for parts in (1, 2, 3, 7, 100):
+        split = runner.family_parts(task, parts)
+        assert [i for r in split for i in r] == list(range(len(task.families)))
+        assert len(split) == min(parts, len(task.families)) and all(len(r) for r in split)
+    evaluate = tasks_mod.evaluate_families
+    pids = set()
+
+    def tagged(*a):
+        out = evaluate(*a)
+        return dataclasses.replace(out, records=[{**r, "pid": os.getpid()} for r in out.records])
+
+    monkeypatch.setattr(tasks_mod, "evaluate_families", tagged)
+    pids = {r["pid"] for r in runner.evaluate_forked(task, recording, batch, workers=3).records}
+    assert os.getpid() not in pids and len(pids) >= 2
+    monkeypatch.setattr(runner, "FORK_MIN_RECORDS", len(batch.results) + 1)     # a small batch: in turn
+    assert {r["pid"] for r in runner.evaluate_forked(task, recording, batch, workers=3).records} == {os.getpid()}
+
+
+def test_a_forked_evaluation_error_is_the_first_in_family_order_and_a_dead_one_is_redone(monkeypatch):
+    from magslam_warp.sweep import runner
+
+    task, recording, batch = _last_batch()
+    monkeypatch.setattr(runner, "FORK_MIN_RECORDS", 0)
+    in_turn = tasks_mod.evaluate_task(task, recording, batch)
+    parent, evaluate = os.getpid(), tasks_mod.evaluate_families
+
+    def failing(task_, recording_, batch_, which):
+        if which[0] > 0:
+            raise MagslamError(f"family {which[0]} failed")
+        return evaluate(task_, recording_, batch_, which)
+
+    monkeypatch.setattr(tasks_mod, "evaluate_families", failing)
+    first = runner.family_parts(task, 3)[1][0]
+    with pytest.raises(MagslamError, match=f"^family {first} failed$"):
+        runner.evaluate_forked(task, recording, batch, workers=3)
+
+    def dies_in_a_child(task_, recording_, batch_, which):
+        if os.getpid() != parent and which[0] > 0:
+            os._exit(9)
+        return evaluate(task_, recording_, batch_, which)
+
+    monkeypatch.setattr(tasks_mod, "evaluate_families", dies_in_a_child)
+    saved = signal.signal(signal.SIGALRM, _timed_out)
+    signal.alarm(30)
+    try:
+        redone = runner.evaluate_forked(task, recording, batch, workers=3)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, saved)
+    assert _as_data(redone) == _as_data(in_turn)
+    assert threading.active_count() == 1                          # nothing of the pool left running
+
+
+def test_an_overlapped_sweep_whose_last_batch_is_forked_writes_the_store_in_turn(tmp_path, monkeypatch):
+    from magslam_warp.sweep import runner
+
+    serial = _sweep(tmp_path / "serial", LocalExecutor(FAKE_ENGINE, overlap=False))
+    monkeypatch.setattr(runner, "FORK_MIN_RECORDS", 0)
+    forked = []
+    evaluate_forked = runner.evaluate_forked
+    monkeypatch.setattr(runner, "evaluate_forked", lambda *a: forked.append(1) or evaluate_forked(*a, workers=2))
+    overlapped = _sweep(tmp_path / "overlap", LocalExecutor(FAKE_ENGINE, overlap=True))
+    assert forked == [1] and [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]
+    assert_same_store(tmp_path / "serial", tmp_path / "overlap")

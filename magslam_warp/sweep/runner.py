@@ -12,7 +12,9 @@ With an executor that overlaps (:meth:`LocalExecutor.overlaps`: on a CUDA device
 (:class:`BatchWriter`) while batch k + 1 runs on the device; the store gets the same files and
 lines in the same order as in turn, and a failure of that thread ends the sweep with its own
 exception, in the calling thread, once the batch that ran meanwhile is back (no further batch
-starts). The recordings are planned in forked processes on a CUDA device (:func:`plan_recordings`).
+starts). The last batch, which no batch hides, is evaluated over the idle cores in forked processes
+(:func:`evaluate_forked`), and the recordings are planned in forked processes on a CUDA device
+(:func:`plan_recordings`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import os
 import platform
 import sys
 import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -40,7 +43,7 @@ from magslam_warp.recording import Recording
 from magslam_warp.report.tables import relocalization_curve
 from magslam_warp.sweep import tasks as tasks_mod
 from magslam_warp.sweep.executors import LocalExecutor
-from magslam_warp.sweep.tasks import TaskOutput, make_tasks, reference_path
+from magslam_warp.sweep.tasks import SweepTask, TaskOutput, make_tasks, reference_path
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
 from magslam_warp.sweep.schedule import batch_size
@@ -167,6 +170,13 @@ class BatchWriter:
             return
         self._wait()
         self._start(job)
+
+    def put_last(self, job: Callable[[], TaskOutput]) -> None:
+        """Evaluate and write the last batch in the caller's thread, once the previous one is
+        written: no batch runs beside it to hide it behind, and the caller's thread, alone then,
+        may fork (:func:`evaluate_forked`)."""
+        self._wait()
+        self._write(job())
 
     def close(self, raise_errors: bool = True) -> None:
         """Wait for the last job; raise its exception when ``raise_errors``."""
@@ -310,14 +320,17 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         by_path = {s.path: recordings[s.name] for s in sources}
         overlaps = getattr(executor, "overlaps", None)
         background = bool(overlaps is not None and overlaps(config))
-        if background:      # engine batches here, each one's evaluation and writes beside the next
-            jobs = ((lambda t=t, r=r, b=b: tasks_mod.evaluate_task(t, r, b))
-                    for t, r, b in executor.batches(tasks, lambda s: by_path[s.path]))
-        else:               # evaluated outputs (in this process or in the executor's workers)
-            jobs = ((lambda o=o: o) for o in executor.map(tasks, lambda s: by_path[s.path]))
         with BatchWriter(write, background=background) as writer:
-            for job in jobs:        # each next job runs the next engine batch
-                writer.put(job)
+            if background:      # engine batches here, each one's evaluation and writes beside the next
+                batches = executor.batches(tasks, lambda s: by_path[s.path])
+                for k, (t, r, b) in enumerate(batches):      # each next item runs the next engine batch
+                    if k < len(tasks) - 1:
+                        writer.put(lambda t=t, r=r, b=b: tasks_mod.evaluate_task(t, r, b))
+                    else:       # the last: nothing left to hide it behind, so over the idle cores
+                        writer.put_last(lambda t=t, r=r, b=b: evaluate_forked(t, r, b))
+            else:               # evaluated outputs (in this process or in the executor's workers)
+                for output in executor.map(tasks, lambda s: by_path[s.path]):
+                    writer.put(lambda o=output: o)
         new = counts["new"]
         return SweepResult(store.root, store.records, new, skipped, plans, recordings)
     except BaseException:
@@ -393,6 +406,73 @@ def plan_recordings(sources: Sequence[RecordingSource], recordings: dict[str, Re
         if not ok:
             raise value
     return [_read_only(plan) for _, plan in outcomes]
+
+
+_FORKED_BATCH: tuple | None = None  # (task, recording, batch) that forked evaluators read
+
+FORK_MIN_RECORDS = 64
+"""Fewest records of a batch worth evaluating in forked processes: a pool starts in ~50 ms, about
+what 15 records take to evaluate in turn (3.9 ms a record, BENCHMARKS.md)."""
+
+
+def _evaluate_forked(which: Sequence[int]):
+    task, recording, batch = _FORKED_BATCH
+    try:
+        return True, tasks_mod.evaluate_families(task, recording, batch, which)
+    except Exception as exc:              # handed back: the parent raises the first in family order
+        return False, exc
+
+
+def family_parts(task: SweepTask, parts: int) -> list[range]:
+    """``task.families`` cut into at most ``parts`` consecutive ranges of about equal run counts
+    (a family's evaluation costs about its run count), none empty."""
+    weights = np.array([max(1, len(f.runs)) for f in task.families], float)
+    parts = max(1, min(int(parts), len(weights)))
+    if parts == 1:
+        return [range(len(weights))]
+    cuts = np.searchsorted(np.cumsum(weights), weights.sum() * np.arange(1, parts) / parts, side="left") + 1
+    edges = np.unique(np.clip(np.concatenate(([0], cuts, [len(weights)])), 0, len(weights)))
+    return [range(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def evaluate_forked(task: SweepTask, recording: Recording, batch: tasks_mod.EngineBatch,
+                    workers: int | None = None) -> TaskOutput:
+    """:func:`tasks.evaluate_task` of one batch, its families split over ``workers`` processes
+    forked from this one (default: the CPU cores).
+
+    For the sweep's last batch, which no later batch hides (BENCHMARKS.md: ~2 s of an H100
+    sweep's critical path in turn, 3.9 ms a record): the forked processes read the batch's results
+    from this process's memory (nothing is sent but the records, curves and figure data back), and
+    each family's records depend only on its own runs, so the output is the one in turn, record
+    for record (``tests/test_sweep_overlap.py``). In turn where fork is not available, another
+    thread of this process runs (a fork copies only the calling thread, and with it any lock another
+    thread holds), the batch has fewer than :data:`FORK_MIN_RECORDS` runs, or an evaluating process
+    died (killed for memory, a crash). An error is raised as in turn: the first in family order.
+    """
+    global _FORKED_BATCH
+    import multiprocessing as mp
+
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    parts = family_parts(task, workers)
+    if (len(parts) < 2 or len(batch.results) < FORK_MIN_RECORDS or "fork" not in mp.get_all_start_methods()
+            or threading.active_count() > 1):
+        return tasks_mod.evaluate_task(task, recording, batch)
+    t0 = time.perf_counter()
+    _FORKED_BATCH = (task, recording, batch)
+    pool = ProcessPoolExecutor(len(parts), mp_context=mp.get_context("fork"))   # workers before any thread
+    try:
+        outcomes = list(pool.map(_evaluate_forked, parts))
+    except BrokenProcessPool:           # an evaluator died: evaluate in turn here (the same output)
+        outcomes = None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _FORKED_BATCH = None
+    if outcomes is None:
+        return tasks_mod.evaluate_task(task, recording, batch)
+    for ok, value in outcomes:
+        if not ok:
+            raise value
+    return tasks_mod.join_outputs(task, [part for _, part in outcomes], batch, time.perf_counter() - t0)
 
 
 def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -191,13 +191,23 @@ def run_engine(task: SweepTask, recording: Recording, *, engine: Any = None) -> 
 def evaluate_task(task: SweepTask, recording: Recording, batch: EngineBatch) -> TaskOutput:
     """Records, curves and figure data of a task's finished engine batch (see :func:`run_task`)."""
     t0 = time.perf_counter()
+    part = evaluate_families(task, recording, batch, range(len(task.families)))
+    return join_outputs(task, [part], batch, time.perf_counter() - t0)
+
+
+def evaluate_families(task: SweepTask, recording: Recording, batch: EngineBatch,
+                      which: Sequence[int]) -> TaskOutput:
+    """The part of :func:`evaluate_task` that comes from the families ``which`` (indices into
+    ``task.families``, in order), with ``elapsed_s`` left 0: each family's records depend only on
+    the family's own runs, so the parts of any split, joined in family order
+    (:func:`join_outputs`), are the whole task's output."""
     cfg = task.config
-    results, index, elapsed = batch.results, batch.index, batch.elapsed_s
+    results, index = batch.results, batch.index
     thresholds = ev.Thresholds(cfg.position_threshold_m, cfg.yaw_threshold_deg, int(cfg.hold_steps),
                                cfg.reloc_budget)
     full_s, full_xy = reference_path(recording)
     out = TaskOutput(task, [], {})
-    for fam in task.families:
+    for fam in (task.families[i] for i in which):
         parent_result = next((results[index[(id(fam), r.key)]] for r in fam.runs if not r.points), None)
         for run in fam.runs:
             if not run.points:
@@ -264,11 +274,24 @@ def evaluate_task(task: SweepTask, recording: Recording, batch: EngineBatch) -> 
             if (task.figures and fam.mode in PAPER_MODES and fam.seed == task.config.seeds[0]
                     and run.points[0].index == 0):
                 out.figdata.update(_figdata(task, recording, fam.recording, run, res, align, ref, ids[0]))
-    share = elapsed / max(1, len(out.records))
+    return out
+
+
+def join_outputs(task: SweepTask, parts: Sequence[TaskOutput], batch: EngineBatch,
+                 evaluate_s: float) -> TaskOutput:
+    """One output of the parts of a task's evaluation (:func:`evaluate_families` of consecutive
+    family ranges, in order): records and figure data in the parts' order, and every record's
+    ``elapsed_s`` the batch's wall time divided evenly among all of them."""
+    out = TaskOutput(task, [], {})
+    for part in parts:
+        out.records.extend(part.records)
+        out.curves.update(part.curves)
+        out.figdata.update(part.figdata)
+    share = batch.elapsed_s / max(1, len(out.records))
     for rec in out.records:
         rec["elapsed_s"] = share
-    out.elapsed_s = elapsed
-    out.evaluate_s = time.perf_counter() - t0
+    out.elapsed_s = batch.elapsed_s
+    out.evaluate_s = evaluate_s
     return out
 
 
