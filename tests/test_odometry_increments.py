@@ -113,3 +113,43 @@ def test_the_odometry_model_composes_the_increment_columns_else_the_arc(columns)
                             wp.array(control, dtype=wp.float32, device="cpu"), delta, cov, on, model=1,
                             reloc_noise_scale=1.0, device="cpu", **ZERO)
     np.testing.assert_allclose(delta.numpy()[0], inc, atol=1e-5)
+
+
+def _drive_then_turn(steps: int = 12, beams: int = 31) -> Recording:
+    """0.5 m straight ahead then 0.5 rad in place between consecutive scans, in a room: the arc of each
+    step (length, turn) ends 0.12 m off the odometry's own move."""
+    from magslam_warp.io._common import motion_from_poses
+    from test_engine_support import laser, room_world
+    angles = np.linspace(-np.pi / 2, np.pi / 2, beams)
+    poses = [np.array([-1.0, -1.0, 0.0])]
+    for _ in range(steps - 1):
+        x, y, th = poses[-1]
+        poses.append(np.array([x + 0.5 * math.cos(th), y + 0.5 * math.sin(th), th + 0.5]))
+    poses = np.array(poses)
+    time = np.arange(steps, dtype=float)
+    speed_turn = motion_from_poses(time, poses)
+    ranges = [laser(room_world(), p, angles, 8.0) for p in poses]
+    return Recording(time=time, ranges=np.array(ranges), beam_angles=angles, range_min=0.05, range_max=8.0,
+                     no_return=9.0, control=np.column_stack([np.r_[0.0, np.ones(steps - 1)], speed_turn]),
+                     odometry=pose_increments(poses), pose=poses, pose_kind="ground_truth")
+
+
+def test_the_engine_composes_the_exact_increments_only_when_asked():
+    from magslam_warp.engine import FilterConfig, RunSpec, run_batch
+    rec = _drive_then_turn()
+    cfg = FilterConfig(particle_count=4, hijack_particle_count=4, motion_model="odometry", odom_srr=0.0,
+                       odom_srt=0.0, odom_str=0.0, odom_stt=0.0, compass_error=0.0)
+
+    def path(config, recording=rec):
+        result, = run_batch(recording, config, [RunSpec(seed=3, mode="laser")], device="cpu")
+        return result.trajectory.astype(np.float64)
+
+    arcs = dataclasses.replace(rec, odometry=None)
+    # the default is the control's arc, bit for bit as a recording without increments
+    np.testing.assert_array_equal(path(cfg), path(cfg, arcs))
+    exact = path(cfg.replace(exact_odometry=True))
+    np.testing.assert_array_equal(exact, path(cfg.replace(exact_odometry=True)))        # same seed, same result
+    # without noise every particle follows the odometry: exactly, or along the arcs
+    np.testing.assert_allclose(exact[:, :2], rec.dead_reckoning(start=exact[0])[:, :2], atol=1e-4)
+    np.testing.assert_allclose(path(cfg)[:, :2], arcs.dead_reckoning(start=exact[0])[:, :2], atol=1e-4)
+    assert np.abs(path(cfg)[:, :2] - exact[:, :2]).max() > 0.1

@@ -338,6 +338,18 @@ class FilterConfig:
             a square around the start that reaches odometry's farthest point plus
             max(grid_margin, ratio x distance travelled), plus the ray-cast range.
         grid_max_cells: Largest occupancy grid per run [cells] (default 16,000,000).
+        exact_odometry: The odometry motion model (and its prior, and the grid's extent) composes the
+            recording's exact odometry increments (``Recording.odometry``, which the CARMEN reader keeps
+            from its laser lines' odometry poses where the control's arcs miss them) instead of each
+            step's (dt, speed, turn rate) arc (default False). An arc keeps a move's turn and chord but
+            points the chord along the mid heading, so a robot that drives and turns between two scans
+            ends off it: on csail (~1 m a scan) by 0.19 m at the 95th percentile, 0.62 m with every 2nd
+            scan dropped, against the model's 0.03 m/m lateral sigma. GMapping's motion model takes the
+            odometry pose difference itself. Measured (BENCHMARKS.md, *Other sensors and scan rates*, 3
+            seeds): half the scan rate, csail median 14.5 -> 0.86 m, fhw 0.58 -> 0.31 m; the unmodified
+            csail, fhw and seattle within their seed spread; but freiburg-079, whose arcs already match
+            its odometry (0.012 m p95), lost the return on 4 of 6 seeds (seeds 0-5: 0.14-0.20 m ->
+            4.101 3.399 0.145 0.137 1.457 3.086 m; not understood), so it is off.
         graph: Capture the step once and replay it (default True): a CUDA graph on CUDA devices,
             Warp's CPU graph (recorded launches replayed in C++) on the CPU; the results are the
             same either way, only the launch overhead differs.
@@ -425,6 +437,7 @@ class FilterConfig:
     grid_margin: float = 5.0
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
+    exact_odometry: bool = False
     graph: bool = True
 
     def __post_init__(self) -> None:
@@ -469,6 +482,7 @@ class FilterConfig:
             need(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, "must be > 0")
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(isinstance(self.graph, bool), "graph", "must be True or False")
+        need(isinstance(self.exact_odometry, bool), "exact_odometry", "must be True or False")
         need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
         need(isinstance(self.reloc_global_search, bool), "reloc_global_search", "must be True or False")
         for name in ("reloc_search_step", "reloc_search_yaw_step"):

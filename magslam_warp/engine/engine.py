@@ -393,8 +393,10 @@ class Engine:
             ranges=wp.array(rec.ranges, dtype=wp.float32, device=d),
             beam_angles=wp.array(rec.beam_angles, dtype=wp.float32, device=d),
             # (dt, speed, turn rate), and the odometry's exact increment (dx, dy, dyaw) where the reader
-            # kept it; without one the kernels take the arc (kernels/motion.py odometry_increment)
-            control=wp.array(rec.control if rec.odometry is None else np.column_stack([rec.control, rec.odometry]),
+            # kept it and exact_odometry asks for it; else the kernels take the arc
+            # (kernels/motion.py odometry_increment)
+            control=wp.array(np.column_stack([rec.control, rec.odometry])
+                             if rec.odometry is not None and self.config.exact_odometry else rec.control,
                              dtype=wp.float32, device=d),
             # a compass heading turns clockwise; yaw turns counter-clockwise
             compass=wp.array(-self.compass, dtype=wp.float32, device=d),

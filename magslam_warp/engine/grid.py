@@ -34,6 +34,7 @@ update and is free space for the ray cast.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -90,8 +91,10 @@ def grid_bounds(recording: Recording, config: FilterConfig) -> tuple[np.ndarray,
     far end outside it (tests/test_engine_grid.py), while the distance from the start is what a
     heading drift changes least.
     """
-    paths = np.concatenate([recording.dead_reckoning(restart_at_hijack=True),
-                            recording.dead_reckoning(restart_at_hijack=False), np.zeros((1, 3))])[:, :2]
+    odometry = recording if config.exact_odometry or recording.odometry is None else \
+        dataclasses.replace(recording, odometry=None)      # the odometry the motion model composes
+    paths = np.concatenate([odometry.dead_reckoning(restart_at_hijack=True),
+                            odometry.dead_reckoning(restart_at_hijack=False), np.zeros((1, 3))])[:, :2]
     farthest = float(np.hypot(paths[:, 0], paths[:, 1]).max())
     travelled = float(np.sum(np.abs(recording.control[:, 0].astype(np.float64) * recording.control[:, 1])))
     drift = max(config.grid_margin, config.grid_drift_ratio * travelled)
