@@ -27,7 +27,7 @@ reader's odometry-gap detection stay as they are; ``odom2x`` is applied to the r
 Usage::
 
     python benchmarks/sensor_variants.py ../shared/datasets/carmen --seeds 3 --out /tmp/sv \
-        [--variants range5.6,rate/2] [--logs csail,fhw] [--steps freiburg-079=1500] [--set FIELD=VALUE]
+        [--variants range5.6,rate/2] [--logs csail,fhw] [--steps freiburg-079=1500] [--set exact_odometry=true]
 
 Writes ``OUT/variants.md`` and ``OUT/variants.json`` (per variant and log: every seed's ATE RMSE,
 the median and the largest, the odometry ATE, the scans) and keeps the variant logs under
@@ -197,7 +197,9 @@ def make_case(log: Path, variant: str, out: Path, steps: int | None) -> Accuracy
 
 
 def _value(text: str):
-    """A --set value: a Python literal (number, True/False) or else the string."""
+    """A --set value: true / false, a Python literal (a number), or else the string."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
