@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import gzip
 import json
 import math
@@ -161,9 +162,8 @@ def noisy_odometry(recording: Recording, reference: np.ndarray, factor: float = 
     dr = rng.normal(0.0, 1.0, dt.size) * extra * (b * turn + c * dist)
     ctrl[moved, 1] += dd[moved] / dt[moved]
     ctrl[moved, 2] += dr[moved] / dt[moved]
-    out = recording.select(np.arange(recording.step_count))
-    out.control = ctrl.astype(np.float32)
-    return out
+    # the noise is on the control's arcs: the exact increments (Recording.odometry) no longer hold
+    return dataclasses.replace(recording, control=ctrl.astype(np.float32), odometry=None)
 
 
 def make_case(log: Path, variant: str, out: Path, steps: int | None) -> AccuracyCase:
