@@ -123,7 +123,8 @@ def test_overlapped_evaluation_gives_the_store_of_evaluation_in_turn(tmp_path, m
     threads.clear()
     overlapped = _sweep(tmp_path / "overlap", LocalExecutor(FAKE_ENGINE, overlap=True), batch_runs=3)
     assert threads
-    assert all(t.startswith("magslam-evaluate") for t in threads)
+    assert len(threads) >= 2 and all(t.startswith("magslam-evaluate") for t in threads[:-1])
+    assert threads[-1] == threading.main_thread().name       # the last batch: nothing left to overlap
     assert [r["run_id"] for r in serial.records] == [r["run_id"] for r in overlapped.records]
     assert_same_store(tmp_path / "serial", tmp_path / "overlap")
 
