@@ -124,6 +124,9 @@ class ScanMatchParams:
         motion_bound: The climb stays within this many standard deviations (Mahalanobis distance)
             of the motion model's prediction where the run's prior is on; 0: unbounded (GMapping).
         bound_axes: 0: the bound is on the whole pose (x, y, yaw); 1: on the heading alone.
+        degeneracy: 1: after the climb, along the direction the scan constrains least the
+            translation is the information-weighted mean of the climbed pose's and the particle's
+            motion-model draw (:func:`degeneracy_remap`), where the run's prior is on; 0: off.
         laser_offset: The laser's distance ahead of the robot centre [m] (poses climbed are the
             laser's; the prior is the robot's).
     """
@@ -145,6 +148,7 @@ class ScanMatchParams:
     window_reuse: int
     motion_bound: float
     bound_axes: int
+    degeneracy: int
     laser_offset: float
 
 
@@ -153,7 +157,7 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
                       beam_skip: int = 0, linear_step: float = 0.05, angular_step: float = 0.05,
                       iterations: int = 5, max_rounds: int = 100, minimum_score: float = 0.0,
                       facing_test: bool = True, window_reuse: bool = True, motion_bound: float = 0.0,
-                      bound_axes: int = 0, laser_offset: float = 0.0) -> ScanMatchParams:
+                      bound_axes: int = 0, degeneracy: bool = False, laser_offset: float = 0.0) -> ScanMatchParams:
     """A :class:`ScanMatchParams` (host side); the defaults are ROS slam_gmapping's."""
     p = ScanMatchParams()
     p.occupied_threshold = float(occupied_threshold)
@@ -173,6 +177,7 @@ def scan_match_params(*, occupied_threshold: float, usable_range: float, range_m
     p.window_reuse = 1 if window_reuse else 0
     p.motion_bound = float(motion_bound)
     p.bound_axes = int(bound_axes)
+    p.degeneracy = 1 if degeneracy else 0
     p.laser_offset = float(laser_offset)
     return p
 
@@ -456,6 +461,104 @@ def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.arra
 
 
 @wp.func
+def beam_end(ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32), b: int) -> wp.vec2:
+    """End point [m] of beam ``b`` in the laser frame."""
+    z = ranges[step, b]
+    a = beam_angles[b]
+    return wp.vec2(z * wp.cos(a), z * wp.sin(a))
+
+
+@wp.func
+def scan_information(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometry, prm: ScanMatchParams,
+                     ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                     pose: wp.vec3, lane: int, lanes: int) -> wp.vec3:
+    """(xx, xy, yy) of ``sum n n^T`` [1] over the scored beams that match map ``row`` at ``pose`` and
+    whose two neighbouring beams are scored too, ``n`` the world-frame unit normal of the surface
+    the beam hit (perpendicular to the chord between its neighbours' end points): the Gauss-Newton
+    information of the point-to-line fit per unit of per-beam information (Censi 2007; Zhang, Kaess
+    & Singh 2016 take its eigenvalues as the degeneracy measure). Along a bare corridor every normal
+    is across it, so the along-axis entry is 0. Shared among lanes as :func:`match_terms`."""
+    inv = 1.0 / g.cell_size
+    gx = (pose[0] - g.origin_x) * inv
+    gy = (pose[1] - g.origin_y) * inv
+    c = wp.cos(pose[2])
+    s = wp.sin(pose[2])
+    total = wp.vec3(0.0, 0.0, 0.0)
+    stride = prm.beam_skip + 1
+    n_beams = beam_angles.shape[0]
+    for b in range(prm.beam_skip + lane * stride, n_beams, stride * lanes):
+        z = ranges[step, b]
+        if b > 0 and b + 1 < n_beams and beam_used(z, prm):
+            if beam_used(ranges[step, b - 1], prm) and beam_used(ranges[step, b + 1], prm):
+                if beam_match(occupancy, row, g, prm, gx, gy, inv, pose[2], z, beam_angles[b]) < NO_MATCH:
+                    chord = beam_end(ranges, step, beam_angles, b + 1) - beam_end(ranges, step, beam_angles, b - 1)
+                    length = wp.length(chord)
+                    if length > 0.0:
+                        tx = (c * chord[0] - s * chord[1]) / length
+                        ty = (s * chord[0] + c * chord[1]) / length
+                        # the normal (-ty, tx): n n^T = (ty^2, -tx ty, tx^2)
+                        total = total + wp.vec3(ty * ty, -tx * ty, tx * tx)
+    return wp.tile_sum(wp.tile(total, preserve_type=True))[0]
+
+
+@wp.func
+def degeneracy_remap(climbed: wp.vec3, start: wp.vec3, info: wp.vec3, beam_information: float,
+                     prior_xy: wp.vec3) -> wp.vec3:
+    """The climbed pose with its translation along the scan's least-constrained direction moved
+    toward the motion model's draw ``start`` by the information-weighted mean (heading kept).
+
+    ``info`` (xx, xy, yy): :func:`scan_information`, times ``beam_information`` [1/m^2] (the matched
+    log-likelihood's curvature per beam along its normal, 2 / likelihood_sigma). ``prior_xy``
+    (xx, xy, yy) [1/m^2]: the motion model's information on the translation (its marginal). With
+    ``v`` the eigenvector of the smaller eigenvalue ``l`` of the scan's 2 x 2 information and ``p``
+    the prior's along ``v``, the output is ``climbed - v (v . (climbed - start)) p / (l + p)``: the
+    one-dimensional product of the two Gaussians along ``v`` (Grisetti et al. 2007's proposal, scan
+    likelihood times motion model), so along a flat direction (``l`` 0) the draw is kept, as Zhang
+    et al.'s solution remapping keeps the prediction there; along a well-seen one the climb wins.
+    """
+    a = info[0] * beam_information
+    b = info[1] * beam_information
+    d = info[2] * beam_information
+    half = 0.5 * (a - d)
+    low = 0.5 * (a + d) - wp.sqrt(half * half + b * b)
+    # eigenvector of the smaller eigenvalue: the longer of the two null-space candidates
+    v1 = wp.vec2(b, low - a)
+    v2 = wp.vec2(low - d, b)
+    v = v1
+    if wp.length_sq(v2) > wp.length_sq(v1):
+        v = v2
+    if wp.length_sq(v) <= 0.0:
+        v = wp.vec2(1.0, 0.0)      # isotropic (or no information at all): any direction is the weakest
+        if a > d:
+            v = wp.vec2(0.0, 1.0)
+    v = wp.normalize(v)
+    p = v[0] * v[0] * prior_xy[0] + 2.0 * v[0] * v[1] * prior_xy[1] + v[1] * v[1] * prior_xy[2]
+    if low < 0.0:
+        low = 0.0
+    if p <= 0.0:
+        return climbed
+    shift = (v[0] * (climbed[0] - start[0]) + v[1] * (climbed[1] - start[1])) * p / (low + p)
+    return wp.vec3(climbed[0] - v[0] * shift, climbed[1] - v[1] * shift, climbed[2])
+
+
+@wp.func
+def translation_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float) -> wp.vec3:
+    """(xx, xy, yy) [1/m^2]: the inverse of the world-frame translation block of ``cov`` (turned by
+    the anchor's yaw, plus ``floor_linear^2``), the motion model's information on x, y with the
+    heading marginalised out."""
+    c = wp.cos(anchor[2])
+    s = wp.sin(anchor[2])
+    r = wp.mat33(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+    world = r * cov * wp.transpose(r)
+    lin = floor_linear * floor_linear
+    xx = world[0, 0] + lin
+    xy = world[0, 1]
+    yy = world[1, 1] + lin
+    det = xx * yy - xy * xy
+    return wp.vec3(yy / det, -xy / det, xx / det)
+
+
+@wp.func
 def moved(pose: wp.vec3, move: int, linear: float, angular: float) -> wp.vec3:
     """GMapping's six moves in order: +x, -x, -y, +y (world frame), +yaw, -yaw."""
     if move == 0:
@@ -652,6 +755,16 @@ def scan_match_kernel(
         climbing = 0
         if (current_terms[0] > best_score or refinement < prm.iterations) and rounds < prm.max_rounds:
             climbing = 1
+    if prm.degeneracy != 0 and prior_on[run] != 0 and not scored_only and current_terms[0] > prm.minimum_score:
+        anchor = prior_anchor[run, p]
+        prior_xy = translation_information(anchor, prior_cov[run], prm.linear_step * wp.pow(0.5, float(prm.iterations)))
+        info = scan_information(occupancy, row, grid, prm, ranges, step, beam_angles, current, lane, lanes)
+        remapped = degeneracy_remap(current, start, info, 2.0 / prm.likelihood_sigma, prior_xy)
+        if remapped[0] != current[0] or remapped[1] != current[1]:
+            current = remapped
+            current_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, lane, lanes)
+            if bounded == 1:
+                current_d2 = prior_distance2(current, prm.laser_offset, mean, information)
     if lane != 0:
         return
     if current_terms[0] > prm.minimum_score:

@@ -39,6 +39,7 @@ class Params:
     window_reuse: bool = True          # kernel only (the same result either way)
     motion_bound: float = 0.0
     bound_axes: int = 0
+    degeneracy: bool = False
     laser_offset: float = 0.0
 
     def kwargs(self) -> dict:
@@ -252,6 +253,73 @@ def climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, tie: float 
         out, out_t = start, start_t
     fragile |= abs(current_t[0] - prm.minimum_score) <= tie * max(abs(current_t[0]), 1.0) and current_t[0] != 0.0
     return out, out_t[0], out_t[1], out_t[2], bool(fragile)
+
+
+def matched_beams(log_odds, origin, cell, prm: Params, ranges, angles, pose) -> np.ndarray:
+    """Indices of the scored beams with a matching cell in their window at ``pose``."""
+    out = []
+    for b in used_beams(np.asarray(ranges), prm):
+        one = np.full_like(np.asarray(ranges, np.float32), np.float32(prm.range_max))
+        one[b] = ranges[b]
+        if terms(log_odds, origin, cell, prm, one, angles, pose)[2] == 1:
+            out.append(int(b))
+    return np.array(out, np.int64)
+
+
+def scan_information(log_odds, origin, cell, prm: Params, ranges, angles, pose) -> np.ndarray:
+    """2 x 2 ``sum n n^T`` over the matched scored beams whose neighbours are scored, ``n`` the world
+    normal of the chord between the neighbours' laser-frame end points (kernel ``scan_information``)."""
+    ranges = np.asarray(ranges, np.float32)
+    used = set(used_beams(ranges, prm).tolist())
+    # a neighbour counts when it is in the usable interval, whether or not the skip scores it
+    every = Params(**{**prm.kwargs(), "beam_skip": 0})
+    inside = set(used_beams(ranges, every).tolist())
+    total = np.zeros((2, 2))
+    z = ranges.astype(np.float64)
+    a = np.asarray(angles, np.float64)
+    for b in matched_beams(log_odds, origin, cell, prm, ranges, angles, pose):
+        if b == 0 or b + 1 >= len(z) or b not in used or b - 1 not in inside or b + 1 not in inside:
+            continue
+        chord = z[b + 1] * np.array([math.cos(a[b + 1]), math.sin(a[b + 1])]) \
+            - z[b - 1] * np.array([math.cos(a[b - 1]), math.sin(a[b - 1])])
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        t = np.array([c * chord[0] - s * chord[1], s * chord[0] + c * chord[1]]) / np.linalg.norm(chord)
+        n = np.array([-t[1], t[0]])
+        total += np.outer(n, n)
+    return total
+
+
+def translation_information(anchor, cov, floor_linear) -> np.ndarray:
+    """Inverse of the world-frame x, y block of ``cov`` plus the floor (kernel ``translation_information``)."""
+    c, s = math.cos(anchor[2]), math.sin(anchor[2])
+    r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    world = (r @ np.asarray(cov, np.float64) @ r.T)[:2, :2] + np.eye(2) * floor_linear ** 2
+    return np.linalg.inv(world)
+
+
+def degeneracy_remap(climbed, start, information: np.ndarray, beam_information: float, prior_xy: np.ndarray):
+    """The kernel's ``degeneracy_remap``: the Gaussian product along the scan's weakest direction."""
+    values, vectors = np.linalg.eigh(information * beam_information)
+    low, v = max(values[0], 0.0), vectors[:, 0]
+    p = float(v @ prior_xy @ v)
+    shift = float(v @ (np.asarray(climbed[:2]) - np.asarray(start[:2]))) * p / (low + p)
+    return np.array([climbed[0] - v[0] * shift, climbed[1] - v[1] * shift, climbed[2]])
+
+
+def remapped_climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, anchor, cov, prior=None):
+    """:func:`climb`, then (``prm.degeneracy``) the remap with the terms at the remapped pose:
+    (pose, score, log-likelihood, matched, fragile)."""
+    out, score, like, matched, fragile = climb(log_odds, origin, cell, prm, ranges, angles, pose, prior=prior)
+    if not prm.degeneracy or score <= prm.minimum_score:
+        return out, score, like, matched, fragile
+    start = np.asarray(pose, np.float64)
+    info = scan_information(log_odds, origin, cell, prm, ranges, angles, out)
+    prior_xy = translation_information(anchor, cov, prm.linear_step * 0.5 ** prm.iterations)
+    moved = degeneracy_remap(out, start, info, 2.0 / prm.likelihood_sigma, prior_xy)
+    t = terms(log_odds, origin, cell, prm, ranges, angles, moved)
+    if t[0] <= prm.minimum_score:
+        return start, *terms(log_odds, origin, cell, prm, ranges, angles, start)[:3], fragile or t[3]
+    return moved, t[0], t[1], t[2], fragile or t[3]
 
 
 def log_odds_of(occupied: np.ndarray, hit: float = 2.0, free: float = -2.0) -> np.ndarray:

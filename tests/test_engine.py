@@ -247,6 +247,7 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(match_motion_bound=float("inf")), "match_motion_bound"),
     (dict(match_motion_bound=True), "match_motion_bound"),
     (dict(match_motion_weight="yes"), "match_motion_weight"),
+    (dict(match_degeneracy=1), "match_degeneracy"),
     (dict(loop_search=1), "loop_search"),
     (dict(loop_trigger=1.0), "loop_trigger"),
     (dict(loop_trigger=True), "loop_trigger"),

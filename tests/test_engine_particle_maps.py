@@ -41,9 +41,9 @@ def stepped(recording, config, spec, entries):
     return engine
 
 
-@pytest.mark.parametrize("proposal", ["none", "scanmatch"])
+@pytest.mark.parametrize("proposal", ["none", "scanmatch", "scanmatch+degeneracy"])
 def test_same_seed_same_result_alone_or_in_a_batch(hijacked, proposal):
-    config = PARTICLE.replace(proposal=proposal)
+    config = PARTICLE.replace(proposal=proposal.split("+")[0], match_degeneracy=proposal.endswith("degeneracy"))
     target = RunSpec(seed=3, mode="laser+mag")
     a, = run(hijacked, [target], config, keep_maps=True)
     b, = run(hijacked, [target], config, keep_maps=True)
@@ -223,12 +223,13 @@ def test_the_match_table_changes_no_result_of_a_relocalising_cloud_scored_at_its
 
 
 def test_the_motion_bound_leaves_the_papers_design_untouched(plain):
-    """The bound belongs to the scan-matched proposal: with proposal 'none' any bound and weight
-    setting gives the same result bit for bit (nothing is launched for it)."""
+    """The bound belongs to the scan-matched proposal: with proposal 'none' any bound, weight and
+    degeneracy setting gives the same result bit for bit (nothing is launched for it)."""
     config = PARTICLE.replace(proposal="none", map_design="shared")
     a, = run(plain, [RunSpec(seed=2, mode="laser+mag")], config.replace(match_motion_bound=0.0), keep_maps=True)
     b, = run(plain, [RunSpec(seed=2, mode="laser+mag")], config.replace(match_motion_bound=2.0,
-                                                                        match_motion_weight=False), keep_maps=True)
+                                                                        match_motion_weight=False,
+                                                                        match_degeneracy=True), keep_maps=True)
     assert_same(a, b)
 
 

@@ -636,3 +636,91 @@ def test_the_bound_keeps_a_climb_in_an_aliased_corridor_within_the_motion_suppor
     assert score[0, 0] >= score0[0, 0]
     np.testing.assert_array_equal(unflagged[0], walked)
     np.testing.assert_array_equal(unflagged[3], 0.0)
+
+
+def remap_case(device, lo, start, scan, angles, prm, anchor, cov):
+    """The kernel's climb with the remap, beside the NumPy reference's, per particle of ``start`` (N, 3)."""
+    n = len(start)
+    pose, score, like, _ = run_bounded(device, lo, start.reshape(1, n, 3), scan, angles, prm,
+                                       prior_arrays(device, 1, n, anchor, np.zeros(3), cov))
+    start32 = start.astype(np.float32).astype(np.float64)
+    return pose.reshape(n, 3), score.ravel(), like.ravel(), [
+        ref.remapped_climb(lo, ORIGIN, CELL, prm, scan, angles, start32[i], anchor, cov) for i in range(n)]
+
+
+@pytest.mark.parametrize("world", ["room", "corridor"])
+def test_the_degeneracy_remap_equals_the_reference(device, world):
+    """With ``degeneracy`` on, 16 particles scattered 0.15 m / 3 deg around the scan's pose (in the
+    room of the other tests, where every direction is seen, and in a corridor whose walls are
+    mapped only behind the robot): the kernel's pose equals the reference's climb followed by the
+    Gaussian product along the scan's weakest direction (1e-4 m, 1e-4 rad), its score and
+    log-likelihood those at the remapped pose (1e-5 relative), for every particle whose climb made
+    no comparison float32 could decide the other way; at least 12 agree, and in the corridor the
+    remap moved at least 8 of them by more than a centimetre (so it acts)."""
+    rng = np.random.default_rng(5)
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 91).astype(np.float32)
+    if world == "room":
+        lo = ref.log_odds_of(room_map())
+        truth = np.array([1.1, 0.9, 0.4])
+        scan = room_scan(truth, angles)
+    else:
+        lo = ref.log_odds_of(ref.rasterize(BARE_BEHIND, W, H, ORIGIN, CELL))
+        truth = np.array([0.6, 0.9, 0.0])
+        scan = ref.segment_scan(BARE, truth, angles, RANGE_MAX)
+    start = truth + np.concatenate([rng.uniform(-0.15, 0.15, (16, 2)), rng.uniform(-0.05, 0.05, (16, 1))], 1)
+    prm = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=3.0,
+                     bound_axes=1, degeneracy=True)
+    anchor = np.array([0.3, 0.8, 0.2], np.float32).astype(np.float64)
+    cov = np.diag([0.05 ** 2, 0.02 ** 2, math.radians(5.0) ** 2]).astype(np.float32).astype(np.float64)
+    pose, score, like, want = remap_case(device, lo, start, scan, angles, prm, anchor, cov)
+    plain = ref.Params(**{**prm.kwargs(), "degeneracy": False})
+    agree = moved = 0
+    for i, (p, s, lk, _, fragile) in enumerate(want):
+        same = (np.abs(pose[i, :2] - p[:2]).max() < 1e-4 and abs(ref.angle_diff(pose[i, 2], p[2])) < 1e-4
+                and abs(score[i] - s) <= 1e-5 * max(abs(s), 1.0) and abs(like[i] - lk) <= 1e-5 * max(abs(lk), 1.0))
+        assert same or fragile, (i, pose[i], p, score[i], s)
+        agree += same
+        climbed = ref.climb(lo, ORIGIN, CELL, plain, scan, angles, start[i].astype(np.float32).astype(np.float64),
+                            prior=ref.motion_prior(plain, anchor, np.zeros(3), cov))[0]
+        moved += np.abs(climbed[:2] - p[:2]).max() > 0.01
+    assert agree >= 12
+    if world == "corridor":
+        assert moved >= 8
+
+
+# a bare corridor along x (walls at y = 0.2 and 1.6 from x = -1.1 to 3.7), and the map of it a robot
+# driving +x has built: the walls behind it and only a few sparse cells of them ahead, as grazing
+# beams mark a far wall
+BARE = [((-1.1, 0.2), (3.7, 0.2)), ((-1.1, 1.6), (3.7, 1.6)), ((-1.1, 0.2), (-1.1, 1.6))]
+BARE_BEHIND = ([((-1.1, 0.2), (1.0, 0.2)), ((-1.1, 1.6), (1.0, 1.6)), ((-1.1, 0.2), (-1.1, 1.6))]
+               + [((x, 0.2), (x + 0.05, 0.2)) for x in (1.5, 2.3, 3.2)]
+               + [((x, 1.6), (x + 0.05, 1.6)) for x in (1.7, 2.6)])
+
+
+def test_in_a_bare_corridor_the_remap_keeps_the_draw_along_the_axis(device):
+    """The degenerate case: in a bare corridor whose map is dense behind the robot and sparse ahead,
+    GMapping's climb (bounded on the heading, as the engine runs it) walks the draw back along the
+    axis, toward where more beams find a wall (more than 5 cm for most draws); with the remap the
+    along-axis position stays the draw's (the scan has no information along x: within 1 mm), while
+    across the corridor the climb still pulls every draw onto the walls (draws spread over 8 cm
+    in y end within 1 cm of each other, where the map's cell centres put the walls)."""
+    rng = np.random.default_rng(8)
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 181).astype(np.float32)
+    lo = ref.log_odds_of(ref.rasterize(BARE_BEHIND, W, H, ORIGIN, CELL))
+    truth = np.array([0.6, 0.9, 0.0])
+    scan = ref.segment_scan(BARE, truth, angles, RANGE_MAX)
+    start = truth + np.concatenate([rng.uniform(-0.1, 0.1, (8, 1)), rng.uniform(-0.06, 0.06, (8, 1)),
+                                    rng.uniform(-0.02, 0.02, (8, 1))], 1)
+    cov = np.diag([0.05 ** 2, 0.015 ** 2, math.radians(5.0) ** 2])
+    on = ref.Params(occupied_threshold=0.0, usable_range=7.0, range_min=0.05, range_max=RANGE_MAX, motion_bound=3.0,
+                    bound_axes=1, degeneracy=True)
+    off = ref.Params(**{**on.kwargs(), "degeneracy": False})
+    n = len(start)
+    prior = prior_arrays(device, 1, n, truth, np.zeros(3), cov)
+    plain = run_bounded(device, lo, start.reshape(1, n, 3), scan, angles, off, prior)[0].reshape(n, 3)
+    kept = run_bounded(device, lo, start.reshape(1, n, 3), scan, angles, on, prior)[0].reshape(n, 3)
+    start32 = start.astype(np.float32).astype(np.float64)
+    assert np.sum(start32[:, 0] - plain[:, 0] > 0.05) >= n // 2
+    np.testing.assert_allclose(kept[:, 0], start32[:, 0], atol=1e-3)
+    assert np.ptp(start32[:, 1]) > 0.08
+    assert np.ptp(kept[:, 1]) < 0.01

@@ -277,6 +277,20 @@ class FilterConfig:
             own draw landed) outweighs the scan and selects particles for being near their
             odometry; fhw, particle design, seeds 0-4: 0.181 0.309 8.214 4.915 0.152 m against
             0.170 0.229 0.169 0.158 0.249 m with the (pose) bound alone.
+        match_degeneracy: After the climb, along the direction the scan constrains least, take the
+            information-weighted mean of the climbed translation and the particle's motion-model draw
+            (default False; the scan-matched proposal, where the run's motion prior is on, see
+            ``match_motion_bound``): along a corridor the walls fit anywhere along its axis, but
+            the map behind the robot is denser than ahead of it, so GMapping's climb, which takes
+            any gain, drifts back along the axis. Per (kernels/scanmatch.py ``degeneracy_remap``)
+            the scan's information is the point-to-line fit's, ``sum n n^T`` over the matched
+            beams (``n`` the hit surface's normal) times the matched log-likelihood's curvature per
+            beam, 2 / ``match_likelihood_sigma``; the motion model's is its propagated covariance's
+            translation block (the ``odom_*`` noise). Zhang, Kaess & Singh (2016) keep the
+            prediction along degenerate directions; Grisetti et al. (2007) sample the product of
+            the scan likelihood and the motion model: this is that product along the weakest
+            direction only (along the others the climb's mode stands, as in GMapping, because the
+            odometry model's lateral term is tighter than real odometry: ``match_motion_bound_axes``).
         gap_search: Where the recording says the odometry fell silent for a step
             (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
             ``match_angular_step``), search the whole window the robot's velocity limits leave open
@@ -413,6 +427,7 @@ class FilterConfig:
     match_motion_bound: float = 3.0
     match_motion_weight: bool = False
     match_motion_bound_axes: str = "heading"
+    match_degeneracy: bool = False
     gap_search: bool = True
     gap_max_shift: float = 2.0
     loop_search: bool = True
@@ -483,6 +498,7 @@ class FilterConfig:
              "reloc_global_search", "needs the scan-matched proposal or the count laser model")
         need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
         need(isinstance(self.match_motion_weight, bool), "match_motion_weight", "must be True or False")
+        need(isinstance(self.match_degeneracy, bool), "match_degeneracy", "must be True or False")
         need(self.match_motion_bound_axes in ("pose", "heading"), "match_motion_bound_axes",
              "choose one of pose, heading")
         need(isinstance(self.gap_max_shift, (int, float)) and math.isfinite(self.gap_max_shift)

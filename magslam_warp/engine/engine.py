@@ -252,7 +252,7 @@ class Engine:
             angular_step=config.match_angular_step, iterations=config.match_iterations,
             minimum_score=config.match_minimum_score, motion_bound=config.match_motion_bound,
             bound_axes=MOTION_BOUND_AXES[config.match_motion_bound_axes],
-            laser_offset=recording.laser_offset)
+            degeneracy=config.match_degeneracy, laser_offset=recording.laser_offset)
         self.motion_bound = self.scan_match and config.match_motion_bound > 0
         self.motion_weight = self.motion_bound and config.match_motion_weight
         self.gap_params = gap_search_for(recording, config)

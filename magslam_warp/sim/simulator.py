@@ -41,6 +41,7 @@ class SimConfig:
         dt_jitter: Relative uniform jitter of dt (default 0.05).
         length: Corridor length [m] of ``hallway`` (default 40) / ``hallway-elevator`` (45).
         return_trip: ``hallway``: drive back along the other side (default True).
+        furniture: ``hallway``: doors and furniture every 5 m (default True); False: bare walls.
         start_x: ``hallway-elevator``: x [m] where segment 2 starts (default: from the seed, 8-14).
         laps: ``office-loop``: times the loop is driven (default 1).
         max_range: Practical laser range [m]; farther returns read no-return (default 20).
@@ -60,6 +61,7 @@ class SimConfig:
     dt_jitter: float = 0.05
     length: float | None = None
     return_trip: bool | None = None
+    furniture: bool | None = None
     start_x: float | None = None
     laps: float | None = None
     max_range: float = 20.0
@@ -109,7 +111,8 @@ class SimConfig:
         return cls(**options)
 
     def world_options(self) -> dict:
-        return {"length": self.length, "return_trip": self.return_trip, "start_x": self.start_x, "laps": self.laps}
+        return {"length": self.length, "return_trip": self.return_trip, "furniture": self.furniture,
+                "start_x": self.start_x, "laps": self.laps}
 
 
 @dataclass(frozen=True)
@@ -138,7 +141,8 @@ def _streams(seed: int) -> list[np.random.Generator]:
 
 
 def make_world(world: str, seed: int, **world_options) -> World:
-    """The floor plan and routes of ``world`` for ``seed`` (world options: length, return_trip, start_x, laps)."""
+    """The floor plan and routes of ``world`` for ``seed`` (world options: length, return_trip, furniture,
+    start_x, laps)."""
     rng = _streams(seed)[0]
     try:
         return build_world(world, rng, **world_options)

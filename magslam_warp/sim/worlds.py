@@ -118,12 +118,13 @@ class _Plan:
         return World(name=name, segments=seg, boxes=boxes, bounds=bounds, routes=tuple(routes), **extra)
 
 
-def _hallway_plan(length: float, lobby: tuple[float, float] | None) -> _Plan:
+def _hallway_plan(length: float, lobby: tuple[float, float] | None, furniture: bool = True) -> _Plan:
     """A closed corridor along x in [0, length], y in [-h, h], furniture repeating every period.
 
     Per period (offset ``base``): a door recess in each wall, a trash can and a cabinet against
     the left (y > 0) wall, a bench against the right wall. ``lobby`` = (opening_x0, opening_x1)
-    replaces the left wall there by the opening into a 5 m x 5 m elevator lobby.
+    replaces the left wall there by the opening into a 5 m x 5 m elevator lobby. ``furniture``
+    False leaves two bare parallel walls and the end walls (no recess, no box).
     """
     h, period = HALLWAY_HALF_WIDTH, HALLWAY_PERIOD
     plan = _Plan()
@@ -133,7 +134,7 @@ def _hallway_plan(length: float, lobby: tuple[float, float] | None) -> _Plan:
         a, b = lobby
         top.append((a, b, None))
         lobby_room = (a - 1.0, h, b + 1.0, h + 5.0)
-    for k in range(int(np.floor((length - 0.5) / period))):
+    for k in range(int(np.floor((length - 0.5) / period)) if furniture else 0):
         base = k * period
         clear = lobby_room is None or base + period < lobby_room[0] - 0.2 or base > lobby_room[2] + 0.2
         if clear:
@@ -156,19 +157,26 @@ def _hallway_plan(length: float, lobby: tuple[float, float] | None) -> _Plan:
     return plan
 
 
-def hallway(rng: np.random.Generator, *, length: float | None = None, return_trip: bool = True) -> World:
-    """The repetitive corridor driven end to end (and back on the other side when ``return_trip``)."""
+def hallway(rng: np.random.Generator, *, length: float | None = None, return_trip: bool = True,
+            furniture: bool = True) -> World:
+    """The repetitive corridor driven end to end (and back on the other side when ``return_trip``).
+
+    ``furniture`` False: two bare walls and the end walls, nothing else, so that away from the
+    ends (beyond the laser's range) a scan pins the position across the corridor and the heading
+    but says nothing along it: only the odometry does (the scan matcher's degenerate case).
+    """
     length = 40.0 if length is None else float(length)
     if length < 12.0:
         raise MagslamError(f"simulate hallway: length must be >= 12 m, got {length}")
-    plan = _hallway_plan(length, None)
+    plan = _hallway_plan(length, None, furniture)
     lane = 0.5 if return_trip else 0.0
     points = [(1.0, -lane), (length - 1.5, -lane)]
     if return_trip:
         points += [(length - 1.0, 0.0), (length - 1.5, lane), (1.0, lane)]
     route = Route(np.asarray(points, dtype=np.float64), corner_radius=0.5)
-    return plan.world("hallway", [route], period=HALLWAY_PERIOD, corridor=(0.0, length, 0.0),
-                      description=f"straight {length:g} m x 2.5 m corridor, furniture every {HALLWAY_PERIOD:g} m")
+    described = f"furniture every {HALLWAY_PERIOD:g} m" if furniture else "bare walls"
+    return plan.world("hallway", [route], period=HALLWAY_PERIOD if furniture else None, corridor=(0.0, length, 0.0),
+                      description=f"straight {length:g} m x 2.5 m corridor, {described}")
 
 
 def hallway_elevator(rng: np.random.Generator, *, length: float | None = None,
