@@ -295,6 +295,26 @@ def test_hallway_drives_there_and_back(hallway):
     assert np.ptp(one_way.pose[:, 0]) == pytest.approx(17.5, abs=0.1) and one_way.step_count < rec.step_count / 3
 
 
+def test_a_bare_hallway_has_only_its_four_walls_and_side_beams_read_the_width():
+    """``furniture=False``: two walls along x and the two end walls, nothing else; the same path as
+    with furniture, and every side beam (+-90 deg) reads the distance to its wall."""
+    sim = run_simulation("hallway", 2, return_trip=False, length=30, furniture=False)
+    seg = sim.world.segments
+    assert len(seg) == 4 and sim.world.boxes.size == 0 and sim.world.period is None
+    assert np.all((seg[:, 0] == seg[:, 2]) | (seg[:, 1] == seg[:, 3]))
+    furnished = run_simulation("hallway", 2, return_trip=False, length=30).recording
+    np.testing.assert_array_equal(sim.recording.pose, furnished.pose)
+    rec = sim.recording
+    left, right = rec.ranges[:, -1].astype(float), rec.ranges[:, 0].astype(float)
+    y = rec.pose[:, 1]
+    ok = np.isfinite(left) & np.isfinite(right) & (left < 3) & (right < 3)
+    assert ok.mean() > 0.95
+    assert np.median(np.abs(left[ok] - (HALLWAY_HALF_WIDTH - y[ok]))) < 0.05
+    assert np.median(np.abs(right[ok] - (HALLWAY_HALF_WIDTH + y[ok]))) < 0.05
+    with pytest.raises(MagslamError, match="furniture"):
+        simulate("office-loop", 0, furniture=False)
+
+
 def test_world_map_marks_walls_and_furniture():
     occ, (ox, oy) = world_map("hallway", 0, 0.05)
     world = run_simulation("hallway", 0, return_trip=False, length=40).world
