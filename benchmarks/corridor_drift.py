@@ -7,7 +7,8 @@ filter's estimate strays along the direction of travel, against the truth and be
 The measure is frame-free: for consecutive windows of the reference path of at least ``--window``
 metres, the forward component of the relative motion over the window (``inv(pose_i) ⊕ pose_j``,
 its x) of the estimate, of the odometry and of the reference; the along-track error of a window is
-the estimate's (or odometry's) forward motion minus the reference's. Reported per run: the ATE
+the estimate's (or odometry's) forward motion minus the reference's, over the windows where the
+reference turns 10 deg at most (straight driving: the corridors). Reported per run: the ATE
 (:mod:`magslam_warp.evaluation.accuracy`, SE(2)-aligned), the RMS and the mean (a bias: a negative
 mean shortens the corridor) of the along-track window errors, and the share of windows whose error
 exceeds odometry's by more than 5 cm.
@@ -69,10 +70,16 @@ def lateral_turn(poses: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
     return wrap_angle(poses[j, 2] - poses[i, 2])
 
 
+STRAIGHT = np.radians(10.0)
+"""Windows where the reference turns more than this are left out: along-track is the driving
+direction only where the robot drives straight (a corridor), not across a turn."""
+
+
 def drift_row(estimate: np.ndarray, odometry: np.ndarray, reference: np.ndarray, length: float,
               scans: tuple[int, int] | None = None) -> dict:
     """The along-track statistics of one estimate (see the module docstring)."""
     pairs = windows(reference, length)
+    pairs = [w for w, turn in zip(pairs, lateral_turn(reference, pairs)) if abs(turn) <= STRAIGHT]
     if scans is not None:
         pairs = [(a, b) for a, b in pairs if a >= scans[0] and b <= scans[1]]
     pairs = [(a, b) for a, b in pairs if np.all(np.isfinite(estimate[[a, b]]))]
