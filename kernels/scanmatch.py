@@ -63,6 +63,14 @@ Where this differs from GMapping, and why:
   likelihood's peak, and the window Cartographer's real-time correlative matcher searches. The
   output ``prior_distance`` (the output pose's squared distance) lets the weight take the motion
   density at the matched pose (``launch_tempered``). k = 0 is GMapping's climb bit for bit.
+* Along a corridor the climb's objective is flat along the axis but for one bias: the map behind
+  the robot is denser than ahead (grazing beams mark a far wall sparsely), so moving back along the
+  axis matches more beams and GMapping's climb, which takes any gain, drives short. With
+  ``degeneracy`` 1 (off by default, measured in ``FilterConfig.match_degeneracy``), after the climb
+  the translation along the scan's weakest direction is the Gaussian product of the climbed pose
+  and the particle's motion draw (:func:`degeneracy_remap`: Grisetti et al.'s proposal, scan
+  likelihood times motion model, along that direction; Zhang, Kaess & Singh 2016's remapping keeps
+  the prediction where the scan is degenerate), the terms then taken at the remapped pose.
 * The output yaw is wrapped to [-pi, pi).
 
 ``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the

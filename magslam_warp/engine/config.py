@@ -280,17 +280,34 @@ class FilterConfig:
         match_degeneracy: After the climb, along the direction the scan constrains least, take the
             information-weighted mean of the climbed translation and the particle's motion-model draw
             (default False; the scan-matched proposal, where the run's motion prior is on, see
-            ``match_motion_bound``): along a corridor the walls fit anywhere along its axis, but
-            the map behind the robot is denser than ahead of it, so GMapping's climb, which takes
-            any gain, drifts back along the axis. Per (kernels/scanmatch.py ``degeneracy_remap``)
-            the scan's information is the point-to-line fit's, ``sum n n^T`` over the matched
-            beams (``n`` the hit surface's normal) times the matched log-likelihood's curvature per
-            beam, 2 / ``match_likelihood_sigma``; the motion model's is its propagated covariance's
-            translation block (the ``odom_*`` noise). Zhang, Kaess & Singh (2016) keep the
+            ``match_motion_bound``). Along a corridor the walls fit anywhere along its axis, but
+            the map behind the robot is denser than ahead of it (grazing beams mark a far wall only
+            every metre or two), so GMapping's climb, which takes any gain, walks back along the axis:
+            on a bare simulated 80 m corridor (``benchmarks/corridor_drift.py sim``) the estimate
+            drives 8 % short (12 m over 157 m; odometry 1.5 m). Per particle
+            (kernels/scanmatch.py ``degeneracy_remap``) the scan's information is the point-to-line
+            fit's, ``sum n n^T`` over the matched beams (``n`` the hit surface's normal, from the
+            beam's neighbours) times the matched log-likelihood's curvature per beam,
+            2 / ``match_likelihood_sigma`` (the likelihood the weight uses); the motion model's is
+            its propagated covariance's translation block (the ``odom_*`` noise); along the weakest
+            direction the output is their Gaussian product. Zhang, Kaess & Singh (2016) keep the
             prediction along degenerate directions; Grisetti et al. (2007) sample the product of
             the scan likelihood and the motion model: this is that product along the weakest
             direction only (along the others the climb's mode stands, as in GMapping, because the
             odometry model's lateral term is tighter than real odometry: ``match_motion_bound_axes``).
+            Measured (10 seeds each, the particle design; BENCHMARKS.md, *Along the corridor*):
+            the bare corridor's shortfall falls from 9-12 m to 1-6 m over 157 m (3 seeds), every
+            shared log's median improves (csail 0.157 -> 0.141, fhw 0.194 -> 0.174, freiburg-079
+            0.161 -> 0.150, seattle 0.102 -> 0.083 m) and fhw seed 6 is fixed (5.35 -> 0.23 m), but
+            freiburg-079 loses its return in 3 seeds of 10 instead of 1 (2.35-5.29 m, against 4.57
+            m), and fhw in one still (3.65 m): off by default until the scan-matched shared map
+            (the same preset) and the README's jobs are re-measured with it. Why freiburg-079's
+            seeds fail is not established: the failing seed 8 is not short along its corridors
+            (+1.25 m over its straight windows; odometry +2.73) but 8-10 deg off in heading over
+            segments, the wrong-closure mode of the loop search. Weighting a beam by the map's
+            quantisation instead (12 / cell_size^2, 45 times more) kept the bare corridor's drift
+            (the laser noise in the normals of near beams is information enough at that weight) and
+            lost freiburg-079 seed 4 too.
         gap_search: Where the recording says the odometry fell silent for a step
             (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
             ``match_angular_step``), search the whole window the robot's velocity limits leave open
