@@ -474,7 +474,8 @@ def table_terms(table: wp.array3d(dtype=wp.uint16), run: int, occupancy: wp.arra
 
 
 @wp.func
-def beam_end(ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32), b: int) -> wp.vec2:
+def laser_end_point(ranges: wp.array2d(dtype=wp.float32), step: int, beam_angles: wp.array(dtype=wp.float32),
+                    b: int) -> wp.vec2:
     """End point [m] of beam ``b`` in the laser frame."""
     z = ranges[step, b]
     a = beam_angles[b]
@@ -504,7 +505,8 @@ def scan_information(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridG
         if b > 0 and b + 1 < n_beams and beam_used(z, prm):
             if beam_used(ranges[step, b - 1], prm) and beam_used(ranges[step, b + 1], prm):
                 if beam_match(occupancy, row, g, prm, gx, gy, inv, pose[2], z, beam_angles[b]) < NO_MATCH:
-                    chord = beam_end(ranges, step, beam_angles, b + 1) - beam_end(ranges, step, beam_angles, b - 1)
+                    chord = laser_end_point(ranges, step, beam_angles, b + 1) - laser_end_point(
+                        ranges, step, beam_angles, b - 1)
                     length = wp.length(chord)
                     if length > 0.0:
                         tx = (c * chord[0] - s * chord[1]) / length
