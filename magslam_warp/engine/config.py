@@ -303,8 +303,10 @@ class FilterConfig:
             m), and fhw in one still (3.65 m): off by default until the scan-matched shared map
             (the same preset) and the README's jobs are re-measured with it. Why freiburg-079's
             seeds fail is not established: the failing seed 8 is not short along its corridors
-            (+1.25 m over its straight windows; odometry +2.73) but 8-10 deg off in heading over
-            segments, the wrong-closure mode of the loop search. Weighting a beam by the map's
+            (+1.25 m over its straight windows; odometry +2.73); one climb walks 1.7 m along a
+            corridor onto a look-alike at scans 908-916 (where main's seed 8 walks 1.2 m and a loop
+            closure takes it back), which the remap cannot undo, and the loop search, triggered 2.5
+            times as often, does not take back. Weighting a beam by the map's
             quantisation instead (12 / cell_size^2, 45 times more) kept the bare corridor's drift
             (the laser noise in the normals of near beams is information enough at that weight) and
             lost freiburg-079 seed 4 too.
