@@ -300,7 +300,8 @@ class FilterConfig:
             shared log's median improves (csail 0.157 -> 0.141, fhw 0.194 -> 0.174, freiburg-079
             0.161 -> 0.150, seattle 0.102 -> 0.083 m) and fhw seed 6 is fixed (5.35 -> 0.23 m), but
             freiburg-079 loses its return in 3 seeds of 10 instead of 1 (2.35-5.29 m, against 4.57
-            m), and fhw in one still (3.65 m): off by default until the scan-matched shared map
+            m; over 20 seeds 7 against 4, Fisher p 0.48, the medians 0.152 m both), and fhw in one
+            still (3.65 m): off by default until the scan-matched shared map
             (the same preset) and the README's jobs are re-measured with it. Why freiburg-079's
             seeds fail is not established: the failing seed 8 is not short along its corridors
             (+1.25 m over its straight windows; odometry +2.73); one climb walks 1.7 m along a
