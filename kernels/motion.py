@@ -11,8 +11,10 @@ The odometry model (``model`` 1, GMapping's ``MotionModel::drawFromMotion``) tak
 control as the odometry increment it stands for: the arc over ``dt`` from the origin gives
 (dx, dy, dyaw) in the robot frame; each particle adds Gaussian noise of standard deviations
 ``srr |dx| + str |dyaw| + 0.3 srr |dy|`` to dx, ``srr |dy| + str |dyaw| + 0.3 srr |dx|`` to dy and
-``stt |dyaw| + srt sqrt(dx^2 + dy^2)`` to dyaw, and composes the noisy increment onto its pose.
-While relocalising both models scale their noise by ``reloc_noise_scale``.
+``stt |dyaw| + srt sqrt(dx^2 + dy^2)`` to dyaw, and composes the noisy increment onto its pose;
+``srt`` and ``stt`` times a per-run heading scale (learned from the run's scan matches,
+:mod:`magslam_warp.kernels.odometry_noise`; 1 where none is). While relocalising both models
+scale their noise by ``reloc_noise_scale`` instead.
 """
 
 from __future__ import annotations
@@ -84,6 +86,7 @@ def motion_kernel(
     srt: float,
     str_: float,
     stt: float,
+    heading_scale: wp.array(dtype=wp.float32),
 ):
     run, p = wp.tid()
     if moving[run] == 0 or p >= n_active[run]:
@@ -94,8 +97,11 @@ def motion_kernel(
     v = control[step, 1]
     w = control[step, 2]
     scale = float(1.0)
+    heading = float(1.0)
     if relocalizing[run] != 0:
         scale = reloc_noise_scale
+    elif heading_scale.shape[0] == moving.shape[0]:
+        heading = heading_scale[run]
     state = stream(seeds[run], e, PURPOSE_MOTION, p)
     pose = particles[run, p]
     if model == 0:
@@ -106,11 +112,11 @@ def motion_kernel(
         pose = integrate_arc(pose, v_s, w_s, dt)
     else:
         pose = draw_from_odometry(pose, integrate_arc(wp.vec3(0.0, 0.0, 0.0), v, w, dt), scale * srr,
-                                  scale * srt, scale * str_, scale * stt, state)
-    heading = compass[step]
+                                  scale * heading * srt, scale * str_, scale * heading * stt, state)
+    bearing = compass[step]
     offset = compass_offset[run]
-    if compass_error > 0.0 and heading == heading and offset == offset:
-        target = wrap_angle(heading - offset)
+    if compass_error > 0.0 and bearing == bearing and offset == offset:
+        target = wrap_angle(bearing - offset)
         d = wrap_angle(pose[2] - target)
         if d > compass_error:
             pose = wp.vec3(pose[0], pose[1], wrap_angle(target + compass_error))
@@ -123,7 +129,7 @@ def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, en
                   compass_offset, *, speed_error: float, speed_error_ratio: float, turn_rate_error: float,
                   turn_rate_error_ratio: float, reloc_noise_scale: float, compass_error: float, model: int = 0,
                   srr: float = 0.1, srt: float = 0.2, str_: float = 0.1, stt: float = 0.2, slots: int | None = None,
-                  device) -> None:
+                  heading_scale=None, device) -> None:
     """Move every active particle of every moving run by the control of the current entry.
 
     Args:
@@ -141,12 +147,17 @@ def launch_motion(particles, n_active, moving, relocalizing, seeds, schedule, en
         model: A code of :data:`MOTION_MODELS` (0 velocity, 1 odometry).
         srr, srt, str_, stt: Odometry model error coefficients (GMapping's srr, srt, str, stt).
         slots: Launch over the first ``slots`` particle slots only (:func:`~magslam_warp.kernels.tiles.slot_dim`).
+        heading_scale: Per run, the factor on ``srt`` and ``stt`` (the odometry model's heading noise,
+            learned by :mod:`magslam_warp.kernels.odometry_noise`), (runs,) float32; not applied
+            while a run relocalises; None: 1.
     """
+    if heading_scale is None:
+        heading_scale = wp.ones(1, dtype=wp.float32, device=device)
     wp.launch(motion_kernel, dim=slot_dim(particles.shape, slots), device=device,
               inputs=[particles, n_active, moving, relocalizing, seeds, schedule, entry, control, compass,
                       compass_offset, float(speed_error), float(speed_error_ratio), float(turn_rate_error),
                       float(turn_rate_error_ratio), float(reloc_noise_scale), float(compass_error), int(model),
-                      float(srr), float(srt), float(str_), float(stt)])
+                      float(srr), float(srt), float(str_), float(stt), heading_scale])
 
 
 @wp.kernel(enable_backward=False)

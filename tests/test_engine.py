@@ -259,6 +259,9 @@ def test_a_fork_tree_over_the_chunk_budget_is_refused(plain):
     (dict(loop_settle=True), "loop_settle"),
     (dict(loop_settle=40000), "loop_settle"),
     (dict(loop_forget=1), "loop_forget"),
+    (dict(odom_noise_prior=-1.0), "odom_noise_prior"),
+    (dict(odom_noise_prior=float("nan")), "odom_noise_prior"),
+    (dict(odom_noise_prior=True), "odom_noise_prior"),
 ])
 def test_bad_filter_configs_are_magslam_errors_naming_the_field(changes, message):
     with pytest.raises(MagslamError, match=f"FilterConfig: {message}"):

@@ -364,3 +364,29 @@ def test_bytes_per_run_covers_the_global_search(hijacked):
     extra = engine.bytes_per_run() - Engine(hijacked, PARTICLE, specs, device="cpu",
                                             snapshot_iterations=SNAPS).bytes_per_run()
     assert searched <= extra <= searched + 16
+
+
+@pytest.mark.parametrize("map_design", ["shared", "particle"])
+def test_the_learned_heading_noise_forks_with_its_run_and_leaves_others_alone(plain, map_design):
+    """With the scan-matched proposal each run learns its heading noise factor from its matches: by
+    entry 30 it has left 1 (the recording's odometry is not GMapping's robot's), a fork at 30 (which
+    must take the parent's factor, sum and count) equals a replay from the start, a run gives the
+    same result alone or beside another, and with ``odom_noise_prior`` 0 the factor stays exactly 1
+    and the result differs; the paper's design (proposal 'none') never learns."""
+    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design)
+    engine = stepped(plain, config, RunSpec(seed=5, mode="laser"), 30)
+    learned = float(engine.state.odom_scale.numpy()[0])
+    assert engine.state.odom_count.numpy()[0] >= 5 and abs(learned - 1.0) > 0.05
+    fixed = stepped(plain, config.replace(odom_noise_prior=0.0), RunSpec(seed=5, mode="laser"), 30)
+    assert fixed.state.odom_scale.numpy()[0] == 1.0 and fixed.state.odom_count.numpy()[0] == 0
+    none = stepped(plain, config.replace(proposal="none"), RunSpec(seed=5, mode="laser"), 30)
+    assert none.state.odom_scale.numpy()[0] == 1.0 and none.state.odom_count.numpy()[0] == 0
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    got = run(plain, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+                      RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    assert_same(got[1], got[2])
+    alone, = run(plain, [RunSpec(seed=5, mode="laser")], config, keep_maps=True)
+    assert_same(alone, got[0])
+    off, = run(plain, [RunSpec(seed=5, mode="laser")], config.replace(odom_noise_prior=0.0), keep_maps=True)
+    assert not np.array_equal(alone.trajectory, off.trajectory)

@@ -210,6 +210,18 @@ class FilterConfig:
             ``str``).
         odom_stt: Odometry model: rotation error per radian of rotation [rad/rad] (default 0.2,
             ``stt``).
+        odom_noise_prior: With the odometry model, the scan-matched proposal and its motion bound:
+            each run learns a factor on ``odom_srt`` and ``odom_stt`` (the heading noise the
+            particles are drawn with and the bound propagates) from its own matches, the mean of
+            the squared heading errors of its highest-weight particle against the odometry's
+            prediction in units of the model's sigma, with this many pseudo-observations of
+            factor 1 (GMapping's coefficients) as the prior (default 10: ten processed scans'
+            worth, five metres; 0: GMapping's fixed model). Eliazar & Parr (2004) learn a motion
+            model from the filter's corrections the same way. GMapping's 0.2 rad/m is one robot's:
+            the reference's true heading errors are 0.03-0.99 of it (rms) on the four CARMEN logs,
+            and where it is five times too wide a scan that barely overlaps the map can climb onto
+            a look-alike turned 25 deg inside the bound (fhw seed 6: 5.35 m; BENCHMARKS.md,
+            *The odometry's heading noise, learned per run*). Relocalising runs keep the fixed model.
         linear_update: Process a scan (weight, resample, map) only once the odometry has moved
             this far [m] since the last processed scan; 0 processes every scan (default 0, the
             paper). GMapping's ``linearUpdate`` (ROS slam_gmapping's default 1.0 m;
@@ -398,6 +410,7 @@ class FilterConfig:
     odom_srt: float = 0.2
     odom_str: float = 0.1
     odom_stt: float = 0.2
+    odom_noise_prior: float = 10.0
     linear_update: float = 0.0
     angular_update: float = 0.0
     usable_range: float = 0.0
@@ -497,6 +510,8 @@ class FilterConfig:
         for name in ("loop_shift", "loop_turn"):
             need(number(getattr(self, name)) and getattr(self, name) > 0, name, "must be a finite number > 0")
         need(self.loop_turn <= math.pi, "loop_turn", "must be <= pi")
+        need(number(self.odom_noise_prior) and self.odom_noise_prior >= 0, "odom_noise_prior",
+             "must be a finite number >= 0 (0: GMapping's fixed model)")
         need(isinstance(self.mag_unknown_score, (int, float)) and math.isfinite(self.mag_unknown_score)
              and self.mag_unknown_score <= 0, "mag_unknown_score", "must be a finite number <= 0")
         need(self.log_odds_min < self.occupied_threshold < self.log_odds_max, "occupied_threshold",

@@ -50,6 +50,7 @@ from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
 from magslam_warp.kernels.motion_prior import MOTION_BOUND_AXES, launch_prior_accumulate, launch_prior_anchor
+from magslam_warp.kernels.odometry_noise import launch_odometry_noise_update
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
                                                 launch_fork_maps,
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
@@ -255,6 +256,8 @@ class Engine:
             laser_offset=recording.laser_offset)
         self.motion_bound = self.scan_match and config.match_motion_bound > 0
         self.motion_weight = self.motion_bound and config.match_motion_weight
+        self.learn_noise = (self.motion_bound and config.motion_model == "odometry"
+                            and config.odom_noise_prior > 0)
         self.gap_params = gap_search_for(recording, config)
         gap_slots = (1, 1) if self.gap_params is None else (self.gap_params.yaw_slots, self.gap_params.row_slots)
         self.loop_params = loop_search_for(recording, config)
@@ -497,7 +500,7 @@ class Engine:
                           speed_error_ratio=c.speed_error_ratio, turn_rate_error=c.turn_rate_error,
                           turn_rate_error_ratio=c.turn_rate_error_ratio, reloc_noise_scale=c.reloc_noise_scale,
                           compass_error=c.compass_error, model=self.motion_model, srr=c.odom_srr, srt=c.odom_srt,
-                          str_=c.odom_str, stt=c.odom_stt, slots=slots, device=d)
+                          str_=c.odom_str, stt=c.odom_stt, slots=slots, heading_scale=s.odom_scale, device=d)
         if self.motion_bound:
             with self._stage(timings, "motion_prior"):
                 launch_prior_accumulate(s.entry, s.moving, s.reloc_left, s.search, st.schedule, rd.control,
@@ -506,7 +509,7 @@ class Engine:
                                         turn_rate_error=c.turn_rate_error,
                                         turn_rate_error_ratio=c.turn_rate_error_ratio,
                                         reloc_noise_scale=c.reloc_noise_scale, srr=c.odom_srr, srt=c.odom_srt,
-                                        str_=c.odom_str, stt=c.odom_stt, device=d)
+                                        str_=c.odom_str, stt=c.odom_stt, heading_scale=s.odom_scale, device=d)
         m = self.maps_per_run
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
@@ -578,6 +581,11 @@ class Engine:
             launch_normalize(s.logw, s.n_active, s.active, s.w, s.log_max, s.w_sum, s.ess, device=d)
             if self.per_particle:
                 launch_select_best(s.logw, s.n_active, s.active, s.best, device=d)
+            if self.learn_noise:
+                launch_odometry_noise_update(s.process, s.laser_on, s.prior_on, s.search, s.loop_search, s.reloc_left, s.n_active,
+                                             s.logw, s.particles, s.prior_anchor, s.prior_delta, s.prior_cov,
+                                             s.odom_scale, s.odom_error, s.odom_count,
+                                             prior_count=c.odom_noise_prior, device=d)
         with self._stage(timings, "estimate"):
             launch_estimate(s.particles, s.w, s.n_active, s.active, s.estimate, s.spread, device=d)
             if self.per_particle:

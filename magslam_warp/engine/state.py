@@ -22,8 +22,9 @@ BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: ker
 BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8  # flags, counters, estimate, best; motion-prior delta, cov, flag;
-                                                # loop search (+ its clock and settled-map row)
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8 + 12  # flags, counters, estimate, best; motion-prior delta, cov,
+                                                     # flag; loop search (+ its clock and settled-map row);
+                                                     # the learned heading noise (scale, error sum, count)
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
@@ -118,6 +119,9 @@ class FilterState:
             covariance, (R,) vec3 and mat33; prior_on: 1 where the scan matcher's motion bound
             applies at this entry, (R,) int32 (:mod:`magslam_warp.kernels.motion_prior`);
             prior_distance: each matched pose's squared Mahalanobis distance to it, (R, P).
+        odom_scale, odom_error, odom_count: The odometry model's learned heading noise factor
+            (starts at 1), the sum of the squared normalised heading errors it is learned from and
+            their count, (R,) (:mod:`magslam_warp.kernels.odometry_noise`).
         loop_misfit: Per run the last processed scan's misfit, 1 - best score / scored beams (R,)
             (:mod:`magslam_warp.kernels.loopsearch`); loop_search: 1 where the run searches for a
             loop at this entry; loop_found: the search's best pose; loop_closures: the moves taken
@@ -197,6 +201,9 @@ class FilterState:
     prior_cov: wp.array
     prior_on: wp.array
     prior_distance: wp.array
+    odom_scale: wp.array
+    odom_error: wp.array
+    odom_count: wp.array
     loop_misfit: wp.array
     loop_near: wp.array
     loop_search: wp.array
@@ -213,7 +220,7 @@ class FilterState:
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
               "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
-              "prior_cov", "loop_closures", "loop_clock", "loop_since")
+              "prior_cov", "odom_scale", "odom_error", "odom_count", "loop_closures", "loop_clock", "loop_since")
     # the forked map arrays (copied inside the known boxes with a map per particle)
     MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill", "loop_since")
 
@@ -314,6 +321,8 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         match_table=z((runs, grid.cells if match_table else 1, 4), wp.uint16),
         prior_anchor=z((runs, slots), wp.vec3), prior_delta=z(runs, wp.vec3), prior_cov=z(runs, wp.mat33),
         prior_on=z(runs, wp.int32), prior_distance=z((runs, slots), wp.float32),
+        odom_scale=wp.array(np.ones(runs, np.float32), dtype=wp.float32, device=device),
+        odom_error=z(runs, wp.float32), odom_count=z(runs, wp.int32),
         loop_misfit=z(runs, wp.float32), loop_near=z(runs, wp.vec2), loop_search=z(runs, wp.int32), loop_found=z(runs, wp.vec3),
         loop_closures=z(runs, wp.int32), loop_score=z((runs, *loop_slots), wp.float32),
         loop_pose=z((runs, *loop_slots), wp.vec3), loop_clock=z(runs, wp.int32),
