@@ -23,8 +23,7 @@ This module keeps what the bound needs, per run and per particle:
   ``delta ⊕ increment`` with respect to ``delta`` and to the increment, and ``N`` the noise the
   motion kernel (:mod:`magslam_warp.kernels.motion`) draws for that increment: GMapping's odometry
   model's standard deviations (``srr |dx| + str |dyaw| + 0.3 srr |dy|`` and so on, independent per
-  axis; ``srt`` and ``stt`` times the run's learned heading scale,
-  :mod:`magslam_warp.kernels.odometry_noise`), or the velocity model's uniform speed and turn-rate errors (variance ``e^2 / 3``) through the
+  axis), or the velocity model's uniform speed and turn-rate errors (variance ``e^2 / 3``) through the
   arc's Jacobian at the arc's midpoint heading (first order in ``turn_rate * dt``). Both scale by
   ``reloc_noise_scale`` while relocalising, as the draw does. Noise added at every entry adds up as
   variances (the sum of independent draws), not as standard deviations.
@@ -118,7 +117,6 @@ def prior_accumulate_kernel(
     srt: float,
     str_: float,
     stt: float,
-    heading_scale: wp.array(dtype=wp.float32),
     delta: wp.array(dtype=wp.vec3),
     cov: wp.array(dtype=wp.mat33),
     on: wp.array(dtype=wp.int32),
@@ -131,11 +129,8 @@ def prior_accumulate_kernel(
         v = control[step, 1]
         w = control[step, 2]
         scale = float(1.0)
-        heading = float(1.0)
         if reloc_left[run] != 0:
             scale = reloc_noise_scale
-        elif heading_scale.shape[0] == moving.shape[0]:
-            heading = heading_scale[run]
         inc = integrate_arc(wp.vec3(0.0, 0.0, 0.0), v, w, dt)
         noise = wp.mat33()
         if model == 0:
@@ -143,7 +138,7 @@ def prior_accumulate_kernel(
             ew = scale * (turn_rate_error + turn_rate_error_ratio * wp.abs(w))
             noise = velocity_noise(v, w, dt, ev, ew)
         else:
-            noise = odometry_noise(inc, scale * srr, scale * heading * srt, scale * str_, scale * heading * stt)
+            noise = odometry_noise(inc, scale * srr, scale * srt, scale * str_, scale * stt)
         d = delta[run]
         cov[run] = propagate(d, cov[run], inc, noise)
         delta[run] = compose(d, inc)
@@ -208,7 +203,7 @@ def prior_distance2(pose: wp.vec3, offset: float, mean: wp.vec3, information: wp
 def launch_prior_accumulate(entry, moving, reloc_left, search, schedule, control, delta, cov, on, *, model: int,
                             speed_error: float, speed_error_ratio: float, turn_rate_error: float,
                             turn_rate_error_ratio: float, reloc_noise_scale: float, srr: float, srt: float,
-                            str_: float, stt: float, heading_scale=None, device) -> None:
+                            str_: float, stt: float, device) -> None:
     """Compose this entry's odometry increment into ``delta`` and its noise into ``cov``; set ``on``.
 
     Args:
@@ -222,16 +217,12 @@ def launch_prior_accumulate(entry, moving, reloc_left, search, schedule, control
         cov: Its covariance, (runs,) mat33, updated.
         on: 1 where the bound applies at this entry, (runs,) int32, written.
         model: A code of :data:`magslam_warp.kernels.motion.MOTION_MODELS`; the other arguments are
-            the motion kernel's noise parameters (``heading_scale`` as
-            :func:`magslam_warp.kernels.motion.launch_motion` takes it).
+            the motion kernel's noise parameters.
     """
-    if heading_scale is None:
-        heading_scale = wp.ones(1, dtype=wp.float32, device=device)
     wp.launch(prior_accumulate_kernel, dim=moving.shape[0], device=device,
               inputs=[entry, moving, reloc_left, search, schedule, control, int(model), float(speed_error),
                       float(speed_error_ratio), float(turn_rate_error), float(turn_rate_error_ratio),
-                      float(reloc_noise_scale), float(srr), float(srt), float(str_), float(stt), heading_scale,
-                      delta, cov, on])
+                      float(reloc_noise_scale), float(srr), float(srt), float(str_), float(stt), delta, cov, on])
 
 
 def launch_prior_anchor(process, particles, n_active, anchor, delta, cov, *, slots: int | None = None,

@@ -16,20 +16,23 @@ model's noise from the SLAM filter's own corrections: the scan-matched pose is t
 where the robot went, its difference from the odometry's prediction the odometry's error. This
 module does that online, per run, for the heading: at every processed scan where the bound applied
 (not at the first, an odometry gap, a loop closure's move or while relocalising) it takes the
-highest-weight particle's matched heading ``h``, its prediction ``anchor ⊕ delta`` and the model's
-variance ``v`` of that prediction at GMapping's coefficients (``cov[2, 2] / scale^2``: the
-covariance was propagated at the current scale), and keeps
+highest-weight particle's matched heading ``h``, its prediction ``anchor ⊕ delta`` and the variance
+``v`` the motion prior propagated for it at GMapping's coefficients (``cov[2, 2]``), and keeps
 
     scale^2 = (prior_count + sum (h - mean)^2 / v) / (prior_count + n)
 
 the mean of the squared normalised errors with ``prior_count`` pseudo-observations of GMapping's
 own coefficients (scale 1): the posterior mean of a variance under a conjugate prior worth that
-many scans. The motion kernel then draws the heading noise with ``scale * srt`` and
-``scale * stt`` and the prior propagates the same (:func:`launch_odometry_noise_update`); the
-translation terms keep GMapping's (their bound is off, the laser pins translation). While a run
-relocalises both keep GMapping's coefficients times ``reloc_noise_scale``: that noise spreads a
-search, it is not a model of the odometry's error. The squared error is the mean, not a robust
-statistic: a wrong turn the filter took (a large error) widens the model, the safe direction.
+many scans. The motion kernel then draws each particle's heading noise with ``scale * srt`` and
+``scale * stt`` (:mod:`magslam_warp.kernels.motion`): the proposal's spread follows the robot's
+odometry. The motion bound keeps GMapping's coefficients: a bound is a support, it must hold the
+tails of the true error, and those are heavy (the largest normalised error is 4.5-9 times the rms on
+csail and freiburg-079); bounding at the learned rms cut true corrections (measured: csail's median
+0.157 -> 0.178 m, four of freiburg-079's first seven seeds lost; BENCHMARKS.md). The translation
+terms keep GMapping's too (the laser pins translation). While a run relocalises the draw keeps
+GMapping's coefficients times ``reloc_noise_scale``: that noise spreads a search, it is not a model
+of the odometry's error. The squared error is the mean, not a robust statistic: a wrong turn the
+filter took (a large error) widens the model, the safe direction.
 """
 
 from __future__ import annotations
@@ -70,8 +73,7 @@ def odometry_noise_update_kernel(
         if logw[run, p] > top:
             top = logw[run, p]
             best = p
-    s = scale[run]
-    variance = cov[run][2, 2] / (s * s)
+    variance = cov[run][2, 2]
     if not (variance > 0.0):
         return
     mean = prior_mean(anchor[run, best], delta[run])

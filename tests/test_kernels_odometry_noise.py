@@ -1,5 +1,5 @@
 """kernels/odometry_noise.py: the heading noise learned from the matches, against NumPy; and the
-learned scale as the motion kernel and the motion prior apply it."""
+learned scale as the motion kernel draws it."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import warp as wp
 
 import scanmatch_refs as ref
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion
-from magslam_warp.kernels.motion_prior import launch_prior_accumulate
 from magslam_warp.kernels.odometry_noise import launch_odometry_noise_update
 
 NOISE = dict(speed_error=0.05, speed_error_ratio=0.1, turn_rate_error=0.02, turn_rate_error_ratio=0.2,
@@ -29,7 +28,7 @@ def vec3(a, device):
 
 def reference_update(flags, n_active, logw, particles, anchor, delta, cov, scale, error, count, prior_count):
     """The update in NumPy (float64): per run, where every flag allows, the highest-weight particle's
-    heading error against anchor ⊕ delta over the model's variance at scale 1."""
+    heading error against anchor ⊕ delta over the prior's variance (GMapping's coefficients)."""
     scale, error, count = scale.astype(np.float64), error.astype(np.float64), count.copy()
     process, laser_on, prior_on, search, loop, reloc_left = flags
     for r in range(len(scale)):
@@ -38,7 +37,7 @@ def reference_update(flags, n_active, logw, particles, anchor, delta, cov, scale
                 and n > 0):
             continue
         b = int(np.argmax(logw[r, :n]))
-        variance = cov[r, 2, 2] / scale[r] ** 2
+        variance = cov[r, 2, 2]
         if not variance > 0:
             continue
         mean = ref.compose(anchor[r, b].astype(np.float64), delta[r].astype(np.float64))
@@ -76,7 +75,7 @@ def test_update_equals_the_reference(device):
         delta = np.column_stack([rng.uniform(0.3, 1.0, runs), rng.normal(0, 0.05, runs),
                                  rng.normal(0, 0.3, runs)]).astype(np.float32)
         cov = np.zeros((runs, 3, 3), np.float32)
-        cov[:, 2, 2] = rng.uniform(0.002, 0.05, runs) * scale ** 2
+        cov[:, 2, 2] = rng.uniform(0.002, 0.05, runs)
         cov[:, 0, 0] = cov[:, 1, 1] = 0.01
         cov[8, 2, 2] = 0.0                                 # a robot that did not turn or move
         mean = np.stack([ref.compose(anchor[r, p].astype(np.float64), delta[r].astype(np.float64))
@@ -119,12 +118,11 @@ def test_scale_converges_to_the_true_noise():
         anchor = vec3(np.zeros((1, 1, 3)), device)
         delta = vec3([[0.5, 0.0, 0.0]], device)
         base = 0.2 * 0.5                          # srt * |d|: the model's heading sigma at scale 1
+        cov = wp.array(np.diag([1e-4, 1e-4, base ** 2]).astype(np.float32)[None], dtype=wp.mat33, device=device)
         for _ in range(3000):
-            s = float(scale.numpy()[0])
-            cov = np.diag([1e-4, 1e-4, (s * base) ** 2]).astype(np.float32)[None]
             pose = vec3([[[0.5, 0.0, rng.normal(0.0, truth * base)]]], device)
-            launch_odometry_noise_update(one, one, one, zero, zero, zero, one, logw, pose, anchor, delta,
-                                         wp.array(cov, dtype=wp.mat33, device=device), scale, error, count,
+            launch_odometry_noise_update(one, one, one, zero, zero, zero, one, logw, pose, anchor, delta, cov,
+                                         scale, error, count,
                                          prior_count=10.0, device=device)
         expected = np.sqrt((10.0 + 3000 * truth ** 2) / 3010.0)
         assert abs(float(scale.numpy()[0]) / expected - 1.0) < 0.04
@@ -145,28 +143,14 @@ def draw(device, heading_scale, reloc, n=6000):
     return particles.numpy()[..., 2].astype(np.float64).std(1)
 
 
-def test_motion_and_prior_apply_the_scale(device):
+def test_the_motion_kernel_applies_the_scale(device):
     """The motion kernel draws the heading with ``scale * (stt |dyaw| + srt |d|)``: with scales 1,
     0.25 and 0 the headings' spread is 1, 0.25 and 0 times the model's (within 5 %; each run draws
     the same numbers), the same x spread; a relocalising run ignores its scale (GMapping's noise
-    times ``reloc_noise_scale``). The prior's propagated heading variance scales by the square and
-    its x variance not at all."""
+    times ``reloc_noise_scale``)."""
     inc = ref.arc(1.0, 2.0, 0.1)
     sigma = NOISE["stt"] * abs(inc[2]) + NOISE["srt"] * np.hypot(inc[0], inc[1])
     spread = draw(device, [1.0, 0.25, 0.0, 0.25], [0, 0, 0, 1])
     np.testing.assert_allclose(spread[:2], [sigma, 0.25 * sigma], rtol=0.05)
     assert spread[2] < 1e-6
     np.testing.assert_allclose(spread[3], 2.0 * sigma, rtol=0.05)
-    runs = 3
-    control = wp.array(np.array([[0.1, 1.0, 2.0]], np.float32), dtype=wp.float32, device=device)
-    delta = wp.zeros(runs, dtype=wp.vec3, device=device)
-    cov = wp.zeros(runs, dtype=wp.mat33, device=device)
-    on = wp.zeros(runs, dtype=wp.int32, device=device)
-    launch_prior_accumulate(i32([0], device), i32([1] * runs, device), i32([0, 0, 1], device), i32([0] * runs, device),
-                            i32(np.zeros((runs, 1)), device), control, delta, cov, on,
-                            model=MOTION_MODELS["odometry"], reloc_noise_scale=2.0,
-                            heading_scale=f32([1.0, 0.5, 0.5], device), device=device, **NOISE)
-    c = cov.numpy().astype(np.float64)
-    np.testing.assert_allclose(c[1, 2, 2], 0.25 * c[0, 2, 2], rtol=1e-5)
-    np.testing.assert_allclose(c[1, 0, 0], c[0, 0, 0], rtol=1e-6)
-    np.testing.assert_allclose(c[2, 2, 2], 4.0 * c[0, 2, 2], rtol=1e-5)   # relocalising: 2 x, scale ignored

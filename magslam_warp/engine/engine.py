@@ -509,7 +509,7 @@ class Engine:
                                         turn_rate_error=c.turn_rate_error,
                                         turn_rate_error_ratio=c.turn_rate_error_ratio,
                                         reloc_noise_scale=c.reloc_noise_scale, srr=c.odom_srr, srt=c.odom_srt,
-                                        str_=c.odom_str, stt=c.odom_stt, heading_scale=s.odom_scale, device=d)
+                                        str_=c.odom_str, stt=c.odom_stt, device=d)
         m = self.maps_per_run
         offset = self.recording.laser_offset
         if offset != 0.0:   # the laser sees from ahead of (or behind) the robot centre
