@@ -368,12 +368,13 @@ def test_bytes_per_run_covers_the_global_search(hijacked):
 
 @pytest.mark.parametrize("map_design", ["shared", "particle"])
 def test_the_learned_heading_noise_forks_with_its_run_and_leaves_others_alone(plain, map_design):
-    """With the scan-matched proposal each run learns its heading noise factor from its matches: by
-    entry 30 it has left 1 (the recording's odometry is not GMapping's robot's), a fork at 30 (which
-    must take the parent's factor, sum and count) equals a replay from the start, a run gives the
-    same result alone or beside another, and with ``odom_noise_prior`` 0 the factor stays exactly 1
-    and the result differs; the paper's design (proposal 'none') never learns."""
-    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design)
+    """With the scan-matched proposal and ``odom_noise_prior`` 10 each run learns its heading noise
+    factor from its matches: by entry 30 it has left 1 (the recording's odometry is not GMapping's
+    robot's), a fork at 30 (which must take the parent's factor, sum and count) equals a replay from
+    the start, a run gives the same result alone or beside another, and with ``odom_noise_prior`` 0
+    (the default) the factor stays exactly 1 and the result differs; the paper's design (proposal
+    'none') never learns."""
+    config = PARTICLE.replace(proposal="scanmatch", map_design=map_design, odom_noise_prior=10.0)
     engine = stepped(plain, config, RunSpec(seed=5, mode="laser"), 30)
     learned = float(engine.state.odom_scale.numpy()[0])
     assert engine.state.odom_count.numpy()[0] >= 5 and abs(learned - 1.0) > 0.05

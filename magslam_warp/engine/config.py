@@ -210,18 +210,24 @@ class FilterConfig:
             ``str``).
         odom_stt: Odometry model: rotation error per radian of rotation [rad/rad] (default 0.2,
             ``stt``).
-        odom_noise_prior: With the odometry model, the scan-matched proposal and its motion bound:
-            each run learns a factor on ``odom_srt`` and ``odom_stt`` (the heading noise the
-            particles are drawn with and the bound propagates) from its own matches, the mean of
-            the squared heading errors of its highest-weight particle against the odometry's
-            prediction in units of the model's sigma, with this many pseudo-observations of
-            factor 1 (GMapping's coefficients) as the prior (default 10: ten processed scans'
-            worth, five metres; 0: GMapping's fixed model). Eliazar & Parr (2004) learn a motion
-            model from the filter's corrections the same way. GMapping's 0.2 rad/m is one robot's:
-            the reference's true heading errors are 0.03-0.99 of it (rms) on the four CARMEN logs,
-            and where it is five times too wide a scan that barely overlaps the map can climb onto
-            a look-alike turned 25 deg inside the bound (fhw seed 6: 5.35 m; BENCHMARKS.md,
-            *The odometry's heading noise, learned per run*). Relocalising runs keep the fixed model.
+        odom_noise_prior: With the odometry model, the scan-matched proposal and its motion bound,
+            and > 0: each run learns a factor on ``odom_srt`` and ``odom_stt`` for the heading
+            noise its particles are drawn with, from its own matches: the mean of the squared
+            heading errors of its highest-weight particle against the odometry's prediction, in
+            units of the model's sigma, with this many pseudo-observations of factor 1 (GMapping's
+            coefficients) as the prior (10: ten processed scans' worth, five metres). Eliazar & Parr
+            (2004) learn a motion model from the filter's corrections the same way. Default 0:
+            GMapping's fixed model. GMapping's 0.2 rad/m is one robot's: the reference's true
+            heading errors are 0.03-0.99 of it (rms) on the four CARMEN logs, and where it is five
+            times too wide the cloud spreads over +-30 deg between scans and the climb of a scan
+            that barely overlaps the map can settle on a look-alike turned 25 deg (fhw seed 6:
+            5.35 m; learned, 0.136 m, fhw's largest of 10 seeds 5.35 -> 0.23 m). It is off because
+            freiburg-079 lost its return loop in 3 of 10 seeds instead of 1 (seeds 0, 4, 5; its
+            learned factor is 0.86, the return closure at scans 1380-1401 is what fails, as for
+            seed 8; BENCHMARKS.md, *The odometry's heading noise, learned per run*). The motion
+            bound keeps GMapping's coefficients either way (its support must hold the errors'
+            heavy tails: bounded at the learned factor, csail's median went 0.157 -> 0.178 m).
+            Relocalising runs draw with the fixed model.
         linear_update: Process a scan (weight, resample, map) only once the odometry has moved
             this far [m] since the last processed scan; 0 processes every scan (default 0, the
             paper). GMapping's ``linearUpdate`` (ROS slam_gmapping's default 1.0 m;
@@ -410,7 +416,7 @@ class FilterConfig:
     odom_srt: float = 0.2
     odom_str: float = 0.1
     odom_stt: float = 0.2
-    odom_noise_prior: float = 10.0
+    odom_noise_prior: float = 0.0
     linear_update: float = 0.0
     angular_update: float = 0.0
     usable_range: float = 0.0
