@@ -33,6 +33,10 @@ terms keep GMapping's too (the laser pins translation). While a run relocalises 
 GMapping's coefficients times ``reloc_noise_scale``: that noise spreads a search, it is not a model
 of the odometry's error. The squared error is the mean, not a robust statistic: a wrong turn the
 filter took (a large error) widens the model, the safe direction.
+
+The engine launches it only with ``FilterConfig.odom_noise_prior`` > 0 (default 0): learned, fhw seed
+6 holds (0.136 m), but freiburg-079 lost its return loop in 5 of 10 seeds instead of 1, a loss that
+its odometry's lost reversing decides, not the heading noise (BENCHMARKS.md).
 """
 
 from __future__ import annotations

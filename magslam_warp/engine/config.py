@@ -221,10 +221,10 @@ class FilterConfig:
             heading errors are 0.03-0.99 of it (rms) on the four CARMEN logs, and where it is five
             times too wide the cloud spreads over +-30 deg between scans and the climb of a scan
             that barely overlaps the map can settle on a look-alike turned 25 deg (fhw seed 6:
-            5.35 m; learned, 0.136 m, fhw's largest of 10 seeds 5.35 -> 0.23 m). It is off because
-            freiburg-079 lost its return loop in 3 of 10 seeds instead of 1 (seeds 0, 4, 5; its
-            learned factor is 0.86, the return closure at scans 1380-1401 is what fails, as for
-            seed 8; BENCHMARKS.md, *The odometry's heading noise, learned per run*). The motion
+            5.35 m; learned, 0.136 m). It is off because freiburg-079 then lost its return loop in
+            5 of 10 seeds instead of 1 (seeds 0, 4, 5, 8, 9; its learned factor is 0.86: what
+            decides those seeds is its odometry's lost reversing, not the heading noise;
+            BENCHMARKS.md, *The odometry's heading noise, learned per run*). The motion
             bound keeps GMapping's coefficients either way (its support must hold the errors'
             heavy tails: bounded at the learned factor, csail's median went 0.157 -> 0.178 m).
             Relocalising runs draw with the fixed model.
