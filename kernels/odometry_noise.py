@@ -111,5 +111,5 @@ def launch_odometry_noise_update(process, laser_on, prior_on, search, loop, relo
         prior_count: Pseudo-observations of scale 1 (GMapping's coefficients), > 0.
     """
     wp.launch(odometry_noise_update_kernel, dim=process.shape[0], device=device,
-              inputs=[process, laser_on, prior_on, search, loop, reloc_left, n_active, logw, particles, anchor, delta, cov,
-                      float(prior_count), scale, error_sum, count])
+              inputs=[process, laser_on, prior_on, search, loop, reloc_left, n_active, logw, particles, anchor,
+                      delta, cov, float(prior_count), scale, error_sum, count])

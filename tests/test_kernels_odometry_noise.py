@@ -83,9 +83,9 @@ def test_update_equals_the_reference(device):
         particles = (mean + rng.normal(0, 0.05, size=(runs, slots, 3))).astype(np.float32)
         particles[..., 2] = ref.angle_diff(particles[..., 2], 0.0)
         launch_odometry_noise_update(i32(process, device), i32(laser_on, device), i32(prior_on, device),
-                                     i32(search, device), i32(loop, device), i32(reloc_left, device), i32(n_active, device),
-                                     wp.array(logw, dtype=wp.float32, device=device), vec3(particles, device),
-                                     vec3(anchor, device), vec3(delta, device),
+                                     i32(search, device), i32(loop, device), i32(reloc_left, device),
+                                     i32(n_active, device), wp.array(logw, dtype=wp.float32, device=device),
+                                     vec3(particles, device), vec3(anchor, device), vec3(delta, device),
                                      wp.array(cov, dtype=wp.mat33, device=device), s_w, e_w, c_w,
                                      prior_count=prior_count, device=device)
         scale, error, count = reference_update(flags, n_active, logw, particles, anchor, delta, cov, scale, error,

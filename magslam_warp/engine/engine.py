@@ -583,9 +583,9 @@ class Engine:
             if self.per_particle:
                 launch_select_best(s.logw, s.n_active, s.active, s.best, device=d)
             if self.learn_noise:
-                launch_odometry_noise_update(s.process, s.laser_on, s.prior_on, s.search, s.loop_search, s.reloc_left, s.n_active,
-                                             s.logw, s.particles, s.prior_anchor, s.prior_delta, s.prior_cov,
-                                             s.odom_scale, s.odom_error, s.odom_count,
+                launch_odometry_noise_update(s.process, s.laser_on, s.prior_on, s.search, s.loop_search,
+                                             s.reloc_left, s.n_active, s.logw, s.particles, s.prior_anchor,
+                                             s.prior_delta, s.prior_cov, s.odom_scale, s.odom_error, s.odom_count,
                                              prior_count=c.odom_noise_prior, device=d)
         with self._stage(timings, "estimate"):
             launch_estimate(s.particles, s.w, s.n_active, s.active, s.estimate, s.spread, device=d)
