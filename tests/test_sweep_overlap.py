@@ -5,6 +5,7 @@ resumes."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import json
@@ -213,18 +214,12 @@ def test_ctrl_c_before_the_next_writer_thread_starts_does_not_hang(monkeypatch):
 
     written = []
     TIMED_OUT.clear()
-    saved = signal.signal(signal.SIGALRM, _timed_out)
-    signal.alarm(20)
-    try:
-        with monkeypatch.context() as m:
-            m.setattr(threading, "Thread", InterruptedSecond)
-            with pytest.raises(KeyboardInterrupt):
-                with BatchWriter(written.append, background=True) as writer:
-                    for job in [lambda: 1, lambda: 2, lambda: 3]:
-                        writer.put(job)
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, saved)
+    with _hang_alarm(20), monkeypatch.context() as m:
+        m.setattr(threading, "Thread", InterruptedSecond)
+        with pytest.raises(KeyboardInterrupt):
+            with BatchWriter(written.append, background=True) as writer:
+                for job in [lambda: 1, lambda: 2, lambda: 3]:
+                    writer.put(job)
     assert not TIMED_OUT and written == [1]
 
 
@@ -337,6 +332,18 @@ def _timed_out(signum, frame):
     raise TimeoutError("the call did not return")
 
 
+@contextlib.contextmanager
+def _hang_alarm(seconds):
+    """Raise TimeoutError in the block after ``seconds`` (a hang fails the test instead of the run)."""
+    saved = signal.signal(signal.SIGALRM, _timed_out)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, saved)
+
+
 def test_a_forked_planner_that_dies_is_planned_again_in_turn(monkeypatch):
     """A planning process killed mid-plan (here it exits at once; the OOM killer, a crash in a native
     library) must not hang the sweep: the plans it owed are made in turn, the same plans."""
@@ -352,13 +359,8 @@ def test_a_forked_planner_that_dies_is_planned_again_in_turn(monkeypatch):
         return plan(source, recording, config)
 
     monkeypatch.setattr(runner, "plan_recording", dies_in_a_child)
-    saved = signal.signal(signal.SIGALRM, _timed_out)
-    signal.alarm(30)
-    try:
+    with _hang_alarm(30):
         forked = runner.plan_recordings(sources, recs, cfg, workers=3)
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, saved)
     assert _plans_as_data(forked, recs, cfg) == _plans_as_data(in_turn, recs, cfg)
     assert threading.active_count() == 1                          # nothing of the pool left running
 
@@ -434,13 +436,8 @@ def test_a_forked_evaluation_error_is_the_first_in_family_order_and_a_dead_one_i
         return evaluate(task_, recording_, batch_, which)
 
     monkeypatch.setattr(tasks_mod, "evaluate_families", dies_in_a_child)
-    saved = signal.signal(signal.SIGALRM, _timed_out)
-    signal.alarm(30)
-    try:
+    with _hang_alarm(30):
         redone = runner.evaluate_forked(task, recording, batch, workers=3)
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, saved)
     assert _as_data(redone) == _as_data(in_turn)
     assert threading.active_count() == 1                          # nothing of the pool left running
 

@@ -340,15 +340,50 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         store.close()
 
 
-_FORKED: tuple | None = None        # (sources, recordings, config) that forked planners read
+_FORKED: tuple | None = None        # (function, shared) that the processes of forked_map read
 
 
-def _plan_forked(i: int):
-    sources, recordings, config = _FORKED
+def _forked_call(item):
+    fn, shared = _FORKED
     try:
-        return True, plan_recording(sources[i], recordings[sources[i].name], config)
-    except Exception as exc:              # handed back: the parent raises the first in source order
+        return True, fn(shared, item)
+    except Exception as exc:              # handed back: the parent raises the first in item order
         return False, exc
+
+
+def forked_map(fn: Callable[[Any, Any], Any], shared: Any, items: Sequence, workers: int) -> list | None:
+    """``[fn(shared, item) for item in items]`` in up to ``workers`` processes forked from this one,
+    or None where the caller must work in turn instead.
+
+    The processes read ``fn`` and ``shared`` from this process's memory (only the items go out and
+    the values come back). None where fewer than two processes would run, fork is not available,
+    another thread of this process is running (a fork copies only the calling thread, and with it
+    any lock another thread holds), or a process died (killed for memory, a crash): the pool used
+    notices a dead worker, where ``multiprocessing.Pool`` replaces it and waits for ever for the
+    task it held, and with the fork context it starts every worker before its manager thread, so
+    no fork happens beside a thread. An error of ``fn`` is raised as in turn: the first in item order.
+    """
+    global _FORKED
+    import multiprocessing as mp
+
+    workers = min(len(items), int(workers))
+    if workers < 2 or "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
+        return None
+    _FORKED = (fn, shared)
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
+    try:
+        outcomes = list(pool.map(_forked_call, items))
+    except BrokenProcessPool:
+        outcomes = None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _FORKED = None
+    if outcomes is None:
+        return None
+    for ok, value in outcomes:
+        if not ok:
+            raise value
+    return [value for _, value in outcomes]
 
 
 def _read_only(plan: RecordingPlan) -> RecordingPlan:
@@ -374,53 +409,21 @@ def plan_recordings(sources: Sequence[RecordingSource], recordings: dict[str, Re
     otherwise idle then; in turn on the CPU device, whose cores are the engine's (and its worker
     processes start up meanwhile).
     A plan is a pure function of the recording and the configuration, so the plans are the same
-    either way (``tests/test_sweep_overlap.py``). In turn instead where fork is not available or
-    another thread of this process is running (a fork copies only the calling thread, and with it
-    any lock another thread holds), and again in turn where a planning process died (killed for
-    memory, a crash). An error of a plan is raised as in turn: the first in source order.
+    either way (``tests/test_sweep_overlap.py``). In turn where :func:`forked_map` cannot fork or a
+    planning process died. An error of a plan is raised as in turn: the first in source order.
     """
-    global _FORKED
-    import multiprocessing as mp
-
     if workers is None:
         workers = (os.cpu_count() or 1) if device_class(config.device) == "cuda" else 1
-    workers = min(len(sources), int(workers))
-    in_turn = lambda: [plan_recording(s, recordings[s.name], config) for s in sources]  # noqa: E731
-    if workers < 2 or "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
-        return in_turn()
-    _FORKED = (list(sources), recordings, config)
-    # a pool that notices a dead worker: multiprocessing.Pool replaces it and waits forever for
-    # the task it held (a planner killed for memory hung the sweep); the fork context starts
-    # every worker before the pool's manager thread, so no fork happens beside a thread
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
-    try:
-        outcomes = list(pool.map(_plan_forked, range(len(sources))))
-    except BrokenProcessPool:           # a planner died: plan in turn here (the same plans)
-        outcomes = None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        _FORKED = None
-    if outcomes is None:
-        return in_turn()
-    for ok, value in outcomes:
-        if not ok:
-            raise value
-    return [_read_only(plan) for _, plan in outcomes]
+    plans = forked_map(lambda config_, s: plan_recording(s, recordings[s.name], config_), config,
+                       list(sources), workers)
+    if plans is None:
+        return [plan_recording(s, recordings[s.name], config) for s in sources]
+    return [_read_only(plan) for plan in plans]
 
-
-_FORKED_BATCH: tuple | None = None  # (task, recording, batch) that forked evaluators read
 
 FORK_MIN_RECORDS = 64
 """Fewest records of a batch worth evaluating in forked processes: a pool starts in ~50 ms, about
 what 15 records take to evaluate in turn (3.9 ms a record, BENCHMARKS.md)."""
-
-
-def _evaluate_forked(which: Sequence[int]):
-    task, recording, batch = _FORKED_BATCH
-    try:
-        return True, tasks_mod.evaluate_families(task, recording, batch, which)
-    except Exception as exc:              # handed back: the parent raises the first in family order
-        return False, exc
 
 
 def family_parts(task: SweepTask, parts: int) -> list[range]:
@@ -444,35 +447,20 @@ def evaluate_forked(task: SweepTask, recording: Recording, batch: tasks_mod.Engi
     sweep's critical path in turn, 3.9 ms a record): the forked processes read the batch's results
     from this process's memory (nothing is sent but the records, curves and figure data back), and
     each family's records depend only on its own runs, so the output is the one in turn, record
-    for record (``tests/test_sweep_overlap.py``). In turn where fork is not available, another
-    thread of this process runs (a fork copies only the calling thread, and with it any lock another
-    thread holds), the batch has fewer than :data:`FORK_MIN_RECORDS` runs, or an evaluating process
-    died (killed for memory, a crash). An error is raised as in turn: the first in family order.
+    for record (``tests/test_sweep_overlap.py``). In turn where the batch has fewer than
+    :data:`FORK_MIN_RECORDS` runs, :func:`forked_map` cannot fork, or an evaluating process died.
+    An error is raised as in turn: the first in family order.
     """
-    global _FORKED_BATCH
-    import multiprocessing as mp
-
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     parts = family_parts(task, workers)
-    if (len(parts) < 2 or len(batch.results) < FORK_MIN_RECORDS or "fork" not in mp.get_all_start_methods()
-            or threading.active_count() > 1):
-        return tasks_mod.evaluate_task(task, recording, batch)
     t0 = time.perf_counter()
-    _FORKED_BATCH = (task, recording, batch)
-    pool = ProcessPoolExecutor(len(parts), mp_context=mp.get_context("fork"))   # workers before any thread
-    try:
-        outcomes = list(pool.map(_evaluate_forked, parts))
-    except BrokenProcessPool:           # an evaluator died: evaluate in turn here (the same output)
-        outcomes = None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        _FORKED_BATCH = None
-    if outcomes is None:
+    outputs = None
+    if len(batch.results) >= FORK_MIN_RECORDS:
+        outputs = forked_map(lambda shared, which: tasks_mod.evaluate_families(*shared, which),
+                             (task, recording, batch), parts, len(parts))
+    if outputs is None:
         return tasks_mod.evaluate_task(task, recording, batch)
-    for ok, value in outcomes:
-        if not ok:
-            raise value
-    return tasks_mod.join_outputs(task, [part for _, part in outcomes], batch, time.perf_counter() - t0)
+    return tasks_mod.join_outputs(task, outputs, batch, time.perf_counter() - t0)
 
 
 def magnetic_profile(recording: Recording) -> tuple[dict[str, np.ndarray], dict]:
