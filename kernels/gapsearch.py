@@ -176,7 +176,7 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
                       occupancy: wp.array2d(dtype=wp.float32), grid: GridGeometry, prm: ScanMatchParams,
                       gprm: GapSearchParams, ranges: wp.array2d(dtype=wp.float32),
                       beam_angles: wp.array(dtype=wp.float32), known_box: wp.array2d(dtype=wp.int32),
-                      box_row: wp.array(dtype=wp.int32), use_box: int,
+                      box_row: wp.array(dtype=wp.int32), use_box: int, per_run: int,
                       score: wp.array3d(dtype=wp.float32), pose: wp.array3d(dtype=wp.vec3)):
     run, a, j = wp.tid()
     score[run, a, j] = NO_SCORE
@@ -184,6 +184,8 @@ def gap_search_kernel(search: wp.array(dtype=wp.int32), center: wp.array(dtype=w
         return
     step = schedule[run, entry[0]]
     bound = unobserved[step]
+    if per_run != 0:
+        bound = unobserved[run]
     na = window_half_steps(bound[1], gprm.angular_step, wp.pi)
     nx = window_half_steps(bound[0], gprm.linear_step, gprm.max_shift)
     if a > 2 * na or j > 2 * nx:
@@ -304,10 +306,10 @@ def launch_gap_search(search, n_active, carry, particles, map_index, occupancy, 
 
 def launch_window_search(search, center, center_row, window, schedule, entry, occupancy, ranges, beam_angles, score,
                          pose, *, grid: GridGeometry, params: ScanMatchParams, search_params: GapSearchParams,
-                         known_box=None, box_row=None, device) -> None:
+                         known_box=None, box_row=None, per_run: bool = False, device) -> None:
     """Score the window around each searching run's centre: each (yaw, y row) thread's best candidate.
 
-    The gap search's and the loop search's grid (:func:`gap_search_kernel`). With
+    The gap search's, the loop search's and the motion search's grid (:func:`gap_search_kernel`). With
     ``search_params.bounded`` the candidates that cannot be the window's best are dropped mid-scan,
     and with ``known_box`` a map whose box is empty (never written) is not scanned (every candidate
     scores 0); the window's best pose and score are then those of the full search bit for bit.
@@ -315,7 +317,8 @@ def launch_window_search(search, center, center_row, window, schedule, entry, oc
     Args:
         search: 1 where the run searches, (run_count,) int32; other runs get NO_SCORE everywhere.
         center, center_row: The centre pose and its map row per run, (run_count,).
-        window: (shift [m], turn [rad]) per recording step, (steps,) vec2.
+        window: (shift [m], turn [rad]) per recording step, (steps,) vec2; with ``per_run`` per run,
+            (run_count,) vec2 (:mod:`magslam_warp.kernels.motionsearch`).
         schedule, entry, occupancy, ranges, beam_angles: As :func:`launch_gap_search`.
         score, pose: (run_count, yaw_slots, row_slots), written: each thread's best candidate.
         grid, params, search_params: The maps' geometry, the matcher's parameters, the grid.
@@ -330,4 +333,5 @@ def launch_window_search(search, center, center_row, window, schedule, entry, oc
     wp.launch(gap_search_kernel, dim=(search.shape[0], search_params.yaw_slots, search_params.row_slots),
               device=device, inputs=[search, center, center_row, window, schedule, entry, occupancy, grid, params,
                                      search_params, ranges, beam_angles, known_box,
-                                     center_row if box_row is None else box_row, int(use_box), score, pose])
+                                     center_row if box_row is None else box_row, int(use_box), int(bool(per_run)),
+                                     score, pose])

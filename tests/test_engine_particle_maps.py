@@ -392,3 +392,37 @@ def test_the_learned_heading_noise_forks_with_its_run_and_leaves_others_alone(pl
     assert_same(alone, got[0])
     off, = run(plain, [RunSpec(seed=5, mode="laser")], config.replace(odom_noise_prior=0.0), keep_maps=True)
     assert not np.array_equal(alone.trajectory, off.trajectory)
+
+
+
+def noisier(recording):
+    """``recording`` with odometry far noisier than GMapping's model (1 m/s and 1 rad/s a step, about
+    4 times the model at 0.3 m between processed scans)."""
+    rng = np.random.default_rng(7)
+    control = recording.control.astype(np.float64).copy()
+    control[:, 1:3] += rng.normal(0.0, 1.0, (len(control), 2))
+    return dataclasses.replace(recording, control=control.astype(np.float32), odometry=None)
+
+
+def test_the_motion_search_learns_moves_forks_and_leaves_others_alone(plain):
+    """With ``motion_search`` on odometry noisier than the model, a run learns variance coefficients
+    above GMapping's from its matches and moves its cloud where a climbed scan misfits (at least
+    once); a fork at 30 (which must take the parent's model and moves) equals a replay from the start,
+    a run gives the same result alone or beside another; off (the default), nothing is learned,
+    nothing moves, and the result differs."""
+    rec = noisier(plain)
+    config = PARTICLE.replace(proposal="scanmatch", motion_search=True, linear_update=0.3, angular_update=0.3)
+    engine = stepped(rec, config, RunSpec(seed=5, mode="laser"), 60)
+    gmapping = config.odom_str ** 2 + config.odom_srr ** 2 + config.odom_stt ** 2 + config.odom_srt ** 2
+    assert engine.state.motion_moves.numpy()[0] >= 1 and engine.state.motion_noise.numpy()[0].sum() > 2 * gmapping
+    off = stepped(rec, config.replace(motion_search=False), RunSpec(seed=5, mode="laser"), 60)
+    assert off.state.motion_moves.numpy()[0] == 0 and off.state.motion_count.numpy()[0] == 0
+    searched, = run(rec, [RunSpec(seed=5, mode="laser")], config, keep_maps=True)
+    without, = run(rec, [RunSpec(seed=5, mode="laser")], config.replace(motion_search=False), keep_maps=True)
+    assert not np.array_equal(searched.trajectory, without.trajectory)
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    got = run(rec, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
+                    RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    assert_same(got[1], got[2])
+    assert_same(searched, got[0])

@@ -339,6 +339,22 @@ class FilterConfig:
         gap_max_shift: Largest x, y half-width of that search [m] (default 2.0: 4 s of silence at
             0.5 m/s). A bound on its work, which grows with the window's area: a longer silence is
             a kidnapping, for the hijack recipe.
+        motion_search: Where a climbed scan fits its map poorly (the best particle's misfit over
+            ``loop_trigger``), search a correlative window around the best particle's motion
+            prediction against its whole map, ``match_motion_bound`` standard deviations of the
+            motion prior's covariance wide (times a per-run factor learned from the run's own
+            matches, never below GMapping's coefficients; capped at ``gap_max_shift`` and a quarter
+            turn), and where its best pose beats the climbed one by ``loop_margin``, move the run's
+            cloud rigidly onto it and climb again (:mod:`magslam_warp.kernels.motionsearch`;
+            Cartographer's real-time correlative matcher before the local refinement, Eliazar & Parr's
+            learned motion noise). The scan-matched proposal with its motion bound only (default
+            False). The climb's basin is about 0.15 m wide and the particles are drawn from GMapping's
+            fixed odometry model: on odometry twice as noisy as csail's own no particle lands in the
+            basin and every climb settles in a wrong one (BENCHMARKS.md, *Odometry worse than the
+            model*).
+        motion_search_prior: Pseudo-observations of factor 1 (GMapping's coefficients) in the motion
+            search's learned window factor (default 10: ten processed scans' worth, as
+            ``odom_noise_prior``'s only measured value).
         loop_search: Close loops on return (:mod:`magslam_warp.kernels.loopsearch`; the
             scan-matched proposal only, both map designs): after the climb, a run whose scan fits
             its best particle's map poorly (misfit over ``loop_trigger``) searches a correlative
@@ -481,6 +497,8 @@ class FilterConfig:
     match_degeneracy: bool = False
     gap_search: bool = True
     gap_max_shift: float = 2.0
+    motion_search: bool = False
+    motion_search_prior: float = 10.0
     loop_search: bool = True
     loop_trigger: float = 0.3
     loop_margin: float = 1.25
@@ -507,6 +525,8 @@ class FilterConfig:
 
     def validate(self) -> None:
         """Raise MagslamError naming the first bad field."""
+        def number_ok(v) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
         def need(ok: bool, name: str, what: str) -> None:
             if not ok:
                 raise MagslamError(f"FilterConfig: {name} = {getattr(self, name)!r}: {what}")
@@ -550,6 +570,9 @@ class FilterConfig:
         need(not self.reloc_global_search or self.proposal == "scanmatch" or self.laser_model == "count",
              "reloc_global_search", "needs the scan-matched proposal or the count laser model")
         need(isinstance(self.gap_search, bool), "gap_search", "must be True or False")
+        need(isinstance(self.motion_search, bool), "motion_search", "must be True or False")
+        need(number_ok(self.motion_search_prior) and self.motion_search_prior > 0, "motion_search_prior",
+             "must be a finite number > 0")
         need(isinstance(self.match_motion_weight, bool), "match_motion_weight", "must be True or False")
         need(isinstance(self.match_degeneracy, bool), "match_degeneracy", "must be True or False")
         need(self.match_motion_bound_axes in ("pose", "heading"), "match_motion_bound_axes",

@@ -50,6 +50,7 @@ from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
 from magslam_warp.kernels.motion_prior import MOTION_BOUND_AXES, launch_prior_accumulate, launch_prior_anchor
+from magslam_warp.kernels.motionsearch import MAX_TURN, launch_motion_merge, launch_motion_noise, launch_motion_search
 from magslam_warp.kernels.odometry_noise import launch_odometry_noise_update
 from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_map, launch_copy_maps,
                                                 launch_fork_maps,
@@ -151,6 +152,20 @@ def loop_search_for(recording: Recording, config: FilterConfig) -> GapSearchPara
                              max_turn=config.loop_turn)
 
 
+def motion_search_for(recording: Recording, config: FilterConfig) -> GapSearchParams | None:
+    """The motion search's grid (kernels.motionsearch), or None where it is off.
+
+    With the scan-matched proposal, its motion bound, ``motion_search`` on and a laser: the odometry
+    gap search's grid (x, y every two first climb steps, yaw every first climb step) over at most
+    ``gap_max_shift`` [m] and a quarter turn.
+    """
+    if not (config.motion_search and config.proposal == "scanmatch" and config.match_motion_bound > 0
+            and recording.has_laser):
+        return None
+    return gap_search_params(linear_step=2 * config.match_linear_step, angular_step=config.match_angular_step,
+                             max_shift=config.gap_max_shift, max_distance=config.gap_max_shift, max_turn=MAX_TURN)
+
+
 def keeps_wall_ages(recording: Recording, config: FilterConfig) -> bool:
     """Whether the maps keep each wall's age (kernels.mapping): the loop search scores only walls
     older than ``loop_settle`` scans, with a map per particle (``FilterConfig.loop_settle``)."""
@@ -190,13 +205,16 @@ def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | Non
     grid, mag_grid = storage_grids(recording, config)
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
-    slots = search_slots(gap_search_for(recording, config)) + search_slots(loop_search_for(recording, config))
+    motion = motion_search_for(recording, config)
+    slots = (search_slots(gap_search_for(recording, config)) + search_slots(loop_search_for(recording, config))
+             + search_slots(motion))
     return bytes_per_run_for(padded(config.hijack_particle_count), grid, mag_grid, entries,
                              hijacks * len(tuple(snapshot_iterations)), config.maps_per_run,
                              config.map_design == "particle", slots,
                              uses_match_table(config), ray_casts(config),
                              loop_map=loop_search_for(recording, config) is not None,
-                             loop_ages=keeps_wall_ages(recording, config)) + search_bytes_per_run(grid, config)
+                             loop_ages=keeps_wall_ages(recording, config),
+                             motion_search=motion is not None) + search_bytes_per_run(grid, config)
 
 
 class Engine:
@@ -262,6 +280,9 @@ class Engine:
         gap_slots = (1, 1) if self.gap_params is None else (self.gap_params.yaw_slots, self.gap_params.row_slots)
         self.loop_params = loop_search_for(recording, config)
         loop_slots = (1, 1) if self.loop_params is None else (self.loop_params.yaw_slots, self.loop_params.row_slots)
+        self.motion_params = motion_search_for(recording, config) if self.scan_match else None
+        motion_slots = (None if self.motion_params is None
+                        else (self.motion_params.yaw_slots, self.motion_params.row_slots))
         self.geometry = self.grid.geometry()
         self.mag_geometry = self.mag_grid.geometry()
         self.mag_ratio = self.grid.cell_size / self.mag_grid.cell_size
@@ -274,7 +295,8 @@ class Engine:
                                                  match_table=self.match_table,
                                                  ray_cast=self.ray_cast, loop_slots=loop_slots,
                                                  loop_map=self.loop_params is not None,
-                                                 loop_ages=keeps_wall_ages(recording, config))
+                                                 loop_ages=keeps_wall_ages(recording, config),
+                                                 motion_slots=motion_slots)
         self.age_refresh_entries = AGE_REFRESH_SCANS
         self._plan_tables()
         self._plan_match_width()
@@ -538,6 +560,8 @@ class Engine:
                                   relocalizing_scores=False, slots=slots,
                                   prior=(s.prior_on, s.prior_anchor, s.prior_delta, s.prior_cov),
                                   prior_distance=s.prior_distance)
+                if self.motion_params is not None:
+                    self._motion_search(slots)
                 launch_tempered(s.match_loglik, s.laser_on, s.n_active, s.reloc_left, s.logw_laser,
                                 temperature=c.match_gain * c.particle_count,
                                 prior_distance=s.prior_distance if self.motion_weight else None,
@@ -557,6 +581,34 @@ class Engine:
         if offset != 0.0:
             launch_shift_along_heading(s.particles, s.particles, distance=-offset, slots=slots, device=d)
         self._main_rest(timings, slots)
+
+    def _motion_search(self, slots: int | None) -> None:
+        """Where a run's climbed scan fits poorly: the motion search (kernels.motionsearch), the moved
+        runs' second climb (unbounded: the window was the support) and the learned window factors."""
+        s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        m = self.maps_per_run
+        occupancy = s.occupancy.reshape((self.run_count * m, g.cells))
+        launch_motion_search(s.laser_on, s.prior_on, s.reloc_left, s.n_active, s.match_score, s.particles,
+                             s.map_index, occupancy, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.prior_anchor,
+                             s.prior_delta, s.prior_cov, s.motion_noise, s.motion_search, s.motion_center,
+                             s.motion_climbed, s.motion_row, s.motion_near, s.motion_window, s.motion_score,
+                             s.motion_pose, s.motion_found, s.motion_moved, s.motion_moves, s.bbox,
+                             grid=self.geometry, params=self.match_params, search_params=self.motion_params,
+                             k=c.match_motion_bound, trigger=c.loop_trigger, margin=c.loop_margin,
+                             max_shift=c.gap_max_shift, maps_per_run=m, device=d)
+        launch_scan_match(s.particles, s.n_active, s.motion_moved, s.map_index, occupancy, rd.ranges, rd.beam_angles,
+                          st.schedule, s.entry, s.particles, s.motion_climb_score, s.motion_climb_loglik,
+                          s.motion_climb_beams, grid=self.geometry, params=self.match_params, maps_per_run=m,
+                          device=d, reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
+                          table=s.match_table if self.match_table else None, relocalizing_scores=False,
+                          slots=slots, prior_distance=s.motion_climb_distance)
+        launch_motion_merge(s.motion_moved, s.n_active, s.motion_climb_score, s.motion_climb_loglik,
+                            s.motion_climb_beams, s.match_score, s.match_loglik, s.match_beams, s.prior_distance,
+                            device=d)
+        launch_motion_noise(s.laser_on, s.prior_on, s.reloc_left, s.n_active, s.match_score, s.particles,
+                            s.prior_anchor, s.prior_delta, s.motion_error, s.motion_noise, s.motion_count,
+                            params=self.match_params, prior_count=c.motion_search_prior, srr=c.odom_srr,
+                            srt=c.odom_srt, str_=c.odom_str, stt=c.odom_stt, device=d)
 
     def _laser_score(self, timings, slots: int | None = None) -> None:
         s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
@@ -803,9 +855,11 @@ class Engine:
         search = 0 if self.global_search is None else search_bytes_per_run(self.grid, self.config)
         return bytes_per_run_for(self.slots, self.grid, self.mag_grid, self.entries,
                                  len(self.snapshot_slots) // max(1, self.run_count), self.maps_per_run,
-                                 self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params),
+                                 self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params)
+                                 + search_slots(self.motion_params),
                                  self.match_table, self.ray_cast, loop_map=self.loop_params is not None,
-                                 loop_ages=self.state.loop_since.shape[0] > 1) + search
+                                 loop_ages=self.state.loop_since.shape[0] > 1,
+                                 motion_search=self.motion_params is not None) + search
 
 
 def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], bands=None) -> np.ndarray:

@@ -22,9 +22,11 @@ BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: ker
 BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8 + 12  # flags, counters, estimate, best; motion-prior delta, cov,
-                                                     # flag; loop search (+ its clock and settled-map row);
-                                                     # the learned heading noise (scale, error sum, count)
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8 + 12 + 128  # flags, counters, estimate, best; motion-prior delta,
+                                                     # cov, flag; loop search (+ its clock and settled-map row);
+                                                     # the learned heading noise (scale, error sum, count); the
+                                                     # motion search (flags, centre, window, learned factors)
+BYTES_PER_MOTION_PARTICLE = 16          # the motion search's second climb per particle: score, loglik, beams, d2
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
 BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y row): score, pose
@@ -130,6 +132,13 @@ class FilterState:
             clock (modulo 2^16) at which it last became a wall, flat uint16 like occupancy ((1,)
             where no ages are kept); loop_map: per run the searched map with its young walls taken
             out, (R, H*W) float32 ((1, 1) without the search); loop_rows: arange(R) int32.
+        motion_search, motion_center, motion_climbed, motion_row, motion_near, motion_window,
+            motion_found, motion_moved: the motion search's per-run flags (1 searched, 2 moved) and
+            scratch (:mod:`magslam_warp.kernels.motionsearch`), (R,); motion_moves: its moves so far;
+            motion_noise, motion_error, motion_count: the learned variance factors (translation,
+            heading; start at 1), their sums of squared normalised errors and their count, (R,);
+            motion_score, motion_pose: the window's scratch, (R, A, J); motion_climb_*: the second
+            climb's score, log-likelihood, beams and prior distance, (R, P) ((1, 1) where it is off).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
     """
 
@@ -215,12 +224,31 @@ class FilterState:
     loop_since: wp.array
     loop_map: wp.array
     loop_rows: wp.array
+    motion_search: wp.array
+    motion_center: wp.array
+    motion_climbed: wp.array
+    motion_row: wp.array
+    motion_near: wp.array
+    motion_window: wp.array
+    motion_found: wp.array
+    motion_moved: wp.array
+    motion_moves: wp.array
+    motion_noise: wp.array
+    motion_error: wp.array
+    motion_count: wp.array
+    motion_score: wp.array
+    motion_pose: wp.array
+    motion_climb_score: wp.array
+    motion_climb_loglik: wp.array
+    motion_climb_beams: wp.array
+    motion_climb_distance: wp.array
 
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
               "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
-              "prior_cov", "odom_scale", "odom_error", "odom_count", "loop_closures", "loop_clock", "loop_since")
+              "prior_cov", "odom_scale", "odom_error", "odom_count", "loop_closures", "loop_clock", "loop_since",
+              "motion_moves", "motion_noise", "motion_error", "motion_count")
     # the forked map arrays (copied inside the known boxes with a map per particle)
     MAPS = ("bbox", "occupancy", "cast", "mag_sum", "mag_count", "mag_fill", "loop_since")
 
@@ -267,14 +295,15 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
                    history: bool = False, gap_slots: tuple[int, int] = (1, 1),
                    match_table: bool = False, ray_cast: bool = True,
                    loop_slots: tuple[int, int] = (1, 1), loop_map: bool = False,
-                   loop_ages: bool = False) -> FilterState:
+                   loop_ages: bool = False, motion_slots: tuple[int, int] | None = None) -> FilterState:
     """Allocate and initialise the state: every run at the origin with ``particle_count`` particles.
 
     ``maps_per_run`` maps per run (particle ``p < maps_per_run`` starts on map ``p``); ``history``
     allocates the per-entry particle history the particle design rebuilds its trajectory from;
     ``match_table`` the scan matcher's table per run (a grid's cells each); without ``ray_cast``
     (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder;
-    ``loop_map`` the loop search's settled map per run, ``loop_ages`` its wall age per map cell.
+    ``loop_map`` the loop search's settled map per run, ``loop_ages`` its wall age per map cell,
+    ``motion_slots`` the motion search's grid (None: off, one-element placeholders).
     """
     cpu = wp.get_device(device).is_cpu
     base_pages = maps_per_run > 1       # maps written in bands, 30 a run (host_zeros)
@@ -329,17 +358,28 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         loop_since=z(cells if loop_ages else 1, wp.uint16),
         loop_map=z((runs, grid.cells) if loop_map else (1, 1), wp.float32),
         loop_rows=wp.array(np.arange(runs, dtype=np.int32), dtype=wp.int32, device=device),
+        motion_search=z(runs, wp.int32), motion_center=z(runs, wp.vec3), motion_climbed=z(runs, wp.vec3),
+        motion_row=z(runs, wp.int32), motion_near=z(runs, wp.vec3), motion_window=z(runs, wp.vec2),
+        motion_found=z(runs, wp.vec3), motion_moved=z(runs, wp.int32), motion_moves=z(runs, wp.int32),
+        motion_noise=z(runs, wp.vec4), motion_error=z((runs, 7), wp.float32), motion_count=z(runs, wp.int32),
+        motion_score=z((runs, *(motion_slots or (1, 1))), wp.float32),
+        motion_pose=z((runs, *(motion_slots or (1, 1))), wp.vec3),
+        motion_climb_score=z((runs, slots) if motion_slots else (1, 1), wp.float32),
+        motion_climb_loglik=z((runs, slots) if motion_slots else (1, 1), wp.float32),
+        motion_climb_beams=z((runs, slots) if motion_slots else (1, 1), wp.int32),
+        motion_climb_distance=z((runs, slots) if motion_slots else (1, 1), wp.float32),
     )
 
 
 def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: int, snapshot_slots: int,
                       maps_per_run: int = 1, history: bool = False, gap_slots: int = 1,
                       match_table: bool = False, ray_cast: bool = True, loop_map: bool = False,
-                      loop_ages: bool = False) -> int:
+                      loop_ages: bool = False, motion_search: bool = False) -> int:
     """Device bytes one run needs (state, its ``maps_per_run`` maps, records, snapshot buffers, the
     per-entry particle history of the particle design, ``gap_slots`` slots of the gap search, and
     the scan matcher's table with ``match_table``; the cast bytes with ``ray_cast``; the loop
-    search's settled map with ``loop_map`` and its wall ages with ``loop_ages``)."""
+    search's settled map with ``loop_map`` and its wall ages with ``loop_ages``; the motion search's
+    second climb with ``motion_search``, whose grid ``gap_slots`` counts)."""
     cell = BYTES_PER_CELL + (BYTES_PER_CAST_CELL if ray_cast else 0) + (BYTES_PER_AGE_CELL if loop_ages else 0)
     maps = maps_per_run * (grid.cells * cell + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
     maps += 4 * mark_words(maps_per_run * grid.cells) + 4   # the run's marks (+ a word its neighbour may share)
@@ -347,4 +387,5 @@ def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: i
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
             + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED
             + (grid.cells * BYTES_PER_TABLE_CELL if match_table else 0)
-            + (grid.cells * BYTES_PER_SETTLED_CELL if loop_map else 0))
+            + (grid.cells * BYTES_PER_SETTLED_CELL if loop_map else 0)
+            + (slots * BYTES_PER_MOTION_PARTICLE if motion_search else 0))
