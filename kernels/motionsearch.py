@@ -23,11 +23,11 @@ scale learned per run:
   relocalising).
 * **Where**: around that particle's motion prediction (``anchor ⊕ delta``, moved to the laser),
   x and y within ``k`` standard deviations of the prediction's translation (the square around the
-  covariance's largest axis, ``k`` the motion bound's), yaw within ``k`` of its heading's, each
-  covariance block times the run's learned factor (below; never less than 1: GMapping's model is the
-  floor) and floored by one first climb step, capped at ``max_shift`` [m] and :data:`MAX_TURN`;
-  scored against that particle's whole map with the climb's score on the gap search's grid
-  (:func:`magslam_warp.kernels.gapsearch.launch_window_search`).
+  covariance's largest axis, ``k`` the motion bound's), yaw within ``k`` of its heading's: the larger
+  of the motion prior's propagated covariance (GMapping's coefficients) and the run's learned model
+  (below) for the move since the anchor, floored by one first climb step and capped at
+  ``max_shift`` [m] and :data:`MAX_TURN`; scored against that particle's whole map with the climb's
+  score on the gap search's grid (:func:`magslam_warp.kernels.gapsearch.launch_window_search`).
 * **Whether**: the window's best pose is taken where it lies more than one grid step from the climbed
   pose and scores at least ``margin`` (the loop search's) times the climbed score: the climbed pose is
   a local optimum and a grid pose scores below the peak it lies next to, so a grid pose that beats
@@ -35,14 +35,19 @@ scale learned per run:
 * **What**: every particle of the run moves by the rigid correction (climbed best -> window best)
   and climbs again, unbounded (the window was the support), on its own map; those runs' score,
   log-likelihood and matched beams are the second climb's.
-* **The learned factor** (Eliazar & Parr 2004 learn the motion model from the filter's corrections,
-  as :mod:`magslam_warp.kernels.odometry_noise` does for the draw's heading noise): at every scan
-  where the prior applies, the best-scoring particle's final pose against its prediction, in units of
-  the prediction's covariance (translation: half the squared Mahalanobis distance of x, y, one per
-  axis; heading: its own), each floored by one first climb step (the matcher resolves no less);
-  the factor is the mean of those squared normalised errors with ``prior_count`` pseudo-observations
-  of 1 (GMapping's coefficients): the posterior mean of a variance under a conjugate prior. It sizes
-  the window only; the draw and the climb's bound keep GMapping's coefficients.
+* **The learned model** (Eliazar & Parr 2004 learn the motion model's variances as functions of the
+  move from the filter's own corrections; :mod:`magslam_warp.kernels.odometry_noise` learns one
+  factor on the draw's heading noise): GMapping's structure, a translation variance
+  ``str^2 r^2 + srr^2 d^2`` (x and y pooled) and a heading variance ``stt^2 r^2 + srt^2 d^2`` (``d``,
+  ``r`` the move's translation and rotation since the anchor; in quadrature rather than GMapping's
+  sum of sigmas, so that it is linear in the coefficients), fitted at every scan where the prior
+  applies by least squares of the best-scoring particle's squared errors against its prediction (as
+  ``benchmarks/sensor_variants.py`` fits a log's own odometry error against the reference), with
+  ``prior_count`` observations at the run's own moves of GMapping's variances (so the fit shrinks
+  towards GMapping's coefficients by ``prior_count`` against the scans seen) and the coefficients
+  kept >= 0. One factor cannot learn it: doubled, csail's heading error grows with the turn twice as
+  fast as GMapping's ``stt`` and with the distance a little slower than ``srt``. It sizes the window
+  only; the draw and the climb's bound keep GMapping's coefficients.
 
 Nothing is validated here: the engine checks its inputs once.
 """

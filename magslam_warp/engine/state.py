@@ -135,8 +135,8 @@ class FilterState:
         motion_search, motion_center, motion_climbed, motion_row, motion_near, motion_window,
             motion_found, motion_moved: the motion search's per-run flags (1 searched, 2 moved) and
             scratch (:mod:`magslam_warp.kernels.motionsearch`), (R,); motion_moves: its moves so far;
-            motion_noise, motion_error, motion_count: the learned variance factors (translation,
-            heading; start at 1), their sums of squared normalised errors and their count, (R,);
+            motion_noise, motion_error, motion_count: the learned variance coefficients (str^2,
+            srr^2, stt^2, srt^2; 0 before any scan), the least squares' moments and their count, (R,);
             motion_score, motion_pose: the window's scratch, (R, A, J); motion_climb_*: the second
             climb's score, log-likelihood, beams and prior distance, (R, P) ((1, 1) where it is off).
         Map arrays (occupancy, cast, mark, bbox, mag_*) hold R*M maps, run-major.
