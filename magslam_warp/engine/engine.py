@@ -584,7 +584,7 @@ class Engine:
 
     def _motion_search(self, slots: int | None) -> None:
         """Where a run's climbed scan fits poorly: the motion search (kernels.motionsearch), the moved
-        runs' second climb (unbounded: the window was the support) and the learned window factors."""
+        runs' second climb (unbounded: the window was the support) and the learned variance model."""
         s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
         m = self.maps_per_run
         occupancy = s.occupancy.reshape((self.run_count * m, g.cells))
