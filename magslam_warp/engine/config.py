@@ -351,7 +351,9 @@ class FilterConfig:
             False). The climb's basin is about 0.15 m wide and the particles are drawn from GMapping's
             fixed odometry model: on odometry twice as noisy as csail's own no particle lands in the
             basin and every climb settles in a wrong one (BENCHMARKS.md, *Odometry worse than the
-            model*).
+            model*). Off because it does not fix that: csail with doubled odometry noise, seeds 0-2,
+            9.4 10.4 10.1 -> 23.4 9.6 3.9 m; it helps where the window holds the truth (fhw at 45 beams:
+            5.2 1.9 24.2 -> 5.2 1.9 1.6 m) and moves nothing on the shared logs' seeds measured.
         motion_search_prior: Pseudo-observations of factor 1 (GMapping's coefficients) in the motion
             search's learned window factor (default 10: ten processed scans' worth, as
             ``odom_noise_prior``'s only measured value).
