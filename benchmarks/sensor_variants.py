@@ -29,9 +29,9 @@ Usage::
     python benchmarks/sensor_variants.py ../shared/datasets/carmen --seeds 3 --out /tmp/sv \
         [--variants range5.6,rate/2] [--logs csail,fhw] [--steps freiburg-079=1500] [--set exact_odometry=true]
 
-Writes ``OUT/variants.md`` and ``OUT/variants.json`` (per variant and log: every seed's ATE RMSE,
-the median and the largest, the odometry ATE, the scans) and keeps the variant logs under
-``OUT/logs`` (``magslam-warp eval OUT/logs/NAME_VARIANT.log --reference OUT/logs/NAME_VARIANT_ref.txt``
+``--seeds`` takes a count N (seeds 0..N-1) or a list (``3,4,5``). Writes ``OUT/variants.md`` and
+``OUT/variants.json`` (per variant and log: every seed's ATE RMSE, the median and the largest, the
+odometry ATE, the scans) and keeps the variant logs under ``OUT/logs`` (``magslam-warp eval OUT/logs/NAME_VARIANT.log --reference OUT/logs/NAME_VARIANT_ref.txt``
 reproduces a cell, except ``odom2x``, which lives in memory).
 """
 
@@ -209,7 +209,7 @@ def _value(text: str):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("datasets", type=Path, help="Folder with NAME_raw.log.gz and NAME_ref.txt")
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", default="3", help="N (seeds 0..N-1) or a list A,B,C")
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--logs", default="csail,fhw,seattle,freiburg-079")
     parser.add_argument("--steps", action="append", default=[], help="NAME=N: only the first N scans of NAME")
@@ -224,10 +224,11 @@ def main() -> None:
     for variant in args.variants.split(","):
         for name in args.logs.split(","):
             case = make_case(args.datasets / f"{name}_raw.log.gz", variant, args.out / "logs", steps.get(name))
-            res = evaluate_accuracy([case], config, list(range(args.seeds)), device="cpu", isolate=False)
+            seeds = [int(v) for v in args.seeds.split(",")] if "," in args.seeds else list(range(int(args.seeds)))
+            res = evaluate_accuracy([case], config, seeds, device="cpu", isolate=False)
             ates = [r.ate.rmse_m for r in res.runs]
             odo = odometry_error(case.recording, case.reference).rmse_m
-            results[f"{variant} {name}"] = {"variant": variant, "log": name, "ate": ates,
+            results[f"{variant} {name}"] = {"variant": variant, "log": name, "seeds": seeds, "ate": ates,
                                             "median": float(np.median(ates)), "largest": float(max(ates)),
                                             "odometry": odo, "scans": case.recording.step_count,
                                             "beams": case.recording.beam_count,
