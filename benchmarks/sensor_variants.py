@@ -32,7 +32,8 @@ Usage::
 ``--seeds`` takes a count N (seeds 0..N-1) or a list (``3,4,5``). Writes ``OUT/variants.md`` and
 ``OUT/variants.json`` (per variant and log: every seed's ATE RMSE, the median and the largest, the
 odometry ATE, the scans) and keeps the variant logs under ``OUT/logs``
-(``magslam-warp eval OUT/logs/NAME_VARIANT.log --reference OUT/logs/NAME_VARIANT_ref.txt`` reproduces a cell, except ``odom2x``, which lives in memory).
+(``magslam-warp eval OUT/logs/NAME_VARIANT.log --reference OUT/logs/NAME_VARIANT_ref.txt`` reproduces a cell,
+except ``odom2x``, which lives in memory).
 """
 
 from __future__ import annotations
