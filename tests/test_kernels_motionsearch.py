@@ -59,7 +59,8 @@ def run_motion_search(device, lo, particles, anchor, delta, cov, noise, prior_on
                          wp.array(np.asarray(cov, np.float32), dtype=wp.mat33, device=device),
                          wp.array(np.asarray(noise, np.float32), dtype=wp.vec4, device=device),
                          out["search"], out["center"], out["climbed"], out["row"], out["near"], out["window"],
-                         z((runs, gp.yaw_slots, gp.row_slots), wp.float32), z((runs, gp.yaw_slots, gp.row_slots), wp.vec3),
+                         z((runs, gp.yaw_slots, gp.row_slots), wp.float32),
+                         z((runs, gp.yaw_slots, gp.row_slots), wp.vec3),
                          out["found"], out["moved"], out["moves"],
                          i32(np.tile([[0, 0, W - 1, H - 1]], (runs, 1)), device),
                          grid=grid_geometry(W, H, ORIGIN[0], ORIGIN[1], CELL), params=scan_match_params(**PRM.kwargs()),
@@ -73,8 +74,8 @@ def test_a_misfit_scan_moves_the_cloud_onto_the_truth_inside_the_learned_window(
     off it (beyond any climb's basin: the scan misfits), its prediction (anchor ⊕ delta) 0.3 m off.
     Run 0: the covariance (0.1 m, 0.08 rad) and a learned model wider than it (translation 0.3 m/m,
     heading 0.25 rad/rad): the window is the reference's k sigma of the wider, centred on the prediction, its best pose
-    within half a grid step of the truth, and every particle moves by the rigid correction that takes the best-scoring particle
-    there (flag 2, one move). Run 1: the same with the prior off (entry 0, a gap, relocalising):
+    within half a grid step of the truth, and every particle moves by the rigid correction that takes
+    the best-scoring particle there (flag 2, one move). Run 1: the same with the prior off (entry 0, a gap, relocalising):
     nothing searched, nothing moved. Run 2: the particles sit on the truth (the scan fits): no
     search. Run 3: a third of those sigmas at factor 1 stops short of the truth: whatever it finds lies
     inside the window."""
