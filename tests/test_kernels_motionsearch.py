@@ -73,12 +73,13 @@ def test_a_misfit_scan_moves_the_cloud_onto_the_truth_inside_the_learned_window(
     """A room scan from a known pose; every particle of each run climbed to a pose 0.45 m and 12 deg
     off it (beyond any climb's basin: the scan misfits), its prediction (anchor ⊕ delta) 0.3 m off.
     Run 0: the covariance (0.1 m, 0.08 rad) and a learned model wider than it (translation 0.3 m/m,
-    heading 0.25 rad/rad): the window is the reference's k sigma of the wider, centred on the prediction, its best pose
-    within half a grid step of the truth, and every particle moves by the rigid correction that takes
-    the best-scoring particle there (flag 2, one move). Run 1: the same with the prior off (entry 0, a gap, relocalising):
-    nothing searched, nothing moved. Run 2: the particles sit on the truth (the scan fits): no
-    search. Run 3: a third of those sigmas at factor 1 stops short of the truth: whatever it finds lies
-    inside the window."""
+    heading 0.25 rad/rad): the window is the reference's k sigma of the wider, centred on the
+    prediction, its best pose within half a grid step of the truth, and every particle moves by the
+    rigid correction that takes the best-scoring particle there (flag 2, one move). Run 1: the same
+    with the prior off (entry 0, a gap, relocalising): nothing searched, nothing moved. Run 2: the
+    particles sit on the truth (the scan fits): no search. Run 3: a third of those sigmas with a
+    learned model narrower than them stops short of the truth: whatever it finds lies inside the
+    window."""
     lo = ref.log_odds_of(room_map())
     angles = np.linspace(-math.pi / 2, math.pi / 2, 61).astype(np.float32)
     truth = np.array([1.3, 1.0, 0.3])
