@@ -399,3 +399,33 @@ def _mutated_reads(tmp_path, compression: str):
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 def test_randomly_damaged_mcap_files_end_in_a_recording_or_one_error_line(tmp_path, compression):
     _mutated_reads(tmp_path, compression)
+
+
+@pytest.mark.parametrize("name, definition, payload", [
+    # a LaserScan definition without the fields a LaserScan has (parsed and decoded without error)
+    ("sensor_msgs/msg/LaserScan", b"int32 x\n", struct.pack(">i", 5)),
+    ("sensor_msgs/msg/LaserScan", b"string s\n", struct.pack(">I", 2) + b"a\x00"),
+    # an Odometry definition whose header has no stamp
+    ("nav_msgs/msg/Odometry", b"pkg/Head header\n================\nMSG: pkg/Head\nint32 seq\n", struct.pack(">i", 1)),
+    # a hijack Header whose stamp is text
+    ("std_msgs/msg/Header", b"string stamp\n", struct.pack(">I", 2) + b"a\x00"),
+])
+def test_a_schema_without_the_fields_of_its_name_is_an_error_at_its_message(tmp_path, name, definition, payload):
+    """Big-endian CDR goes through the generic decoder, which builds whatever the file's schema
+    declares: a definition under a known name that lacks that message's fields (or holds text
+    where numbers belong) is one MagslamError at the message, never an AttributeError or TypeError
+    traceback."""
+    from mcap.writer import Writer
+
+    topic = {"nav_msgs/msg/Odometry": "/odom", "std_msgs/msg/Header": "/magslam/hijack"}.get(name, "/scan")
+    with open(tmp_path / "bogus.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema(name, "ros2msg", definition)
+        cid = w.register_channel(topic, "cdr", sid)
+        for k in range(3):
+            w.add_message(cid, k + 1, b"\x00\x00\x00\x00" + payload, k + 1)      # CDR_BE encapsulation
+        w.finish()
+    with pytest.raises(MagslamError, match=rf"bogus\.mcap: record \d+ at byte \d+.*undecodable message on "
+                                           rf"{topic}: the {name} schema"):
+        read_mcap(tmp_path / "bogus.mcap")

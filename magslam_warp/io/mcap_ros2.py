@@ -306,24 +306,42 @@ def _decoder_for(schema: str):
 
 
 def _generic_fields(schema: str, msg) -> tuple:
-    """The same tuple as the fast decoders, from an ``mcap_ros2`` decoded object."""
+    """The same tuple as the fast decoders, from an ``mcap_ros2`` decoded object.
+
+    The object has whatever fields the file's own schema declares under that name: one without
+    the message's fields, or with text or messages where numbers belong, is a ValueError naming
+    the schema (never an AttributeError or TypeError out of the reader).
+    """
+    try:
+        return _fields_of(schema, msg)
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ValueError(f"the {schema} schema of this file does not give that message's fields as "
+                         f"numbers ({exc})") from None
+
+
+def _fields_of(schema: str, msg) -> tuple:
     def stamp(h):
-        return h.stamp.sec + h.stamp.nanosec * 1e-9
+        return float(h.stamp.sec) + float(h.stamp.nanosec) * 1e-9
+
+    def numbers(*values):
+        return tuple(float(v) for v in values)
     if schema == LASERSCAN:
-        return (stamp(msg.header), (msg.angle_min, msg.angle_max, msg.angle_increment, msg.time_increment,
-                                    msg.scan_time, msg.range_min, msg.range_max),
-                np.asarray(msg.ranges, dtype=np.float32))
+        ranges = np.asarray(msg.ranges, dtype=np.float32)
+        if ranges.ndim != 1:
+            raise ValueError(f"ranges of shape {ranges.shape}")
+        return (stamp(msg.header), numbers(msg.angle_min, msg.angle_max, msg.angle_increment, msg.time_increment,
+                                           msg.scan_time, msg.range_min, msg.range_max), ranges)
     if schema == ODOMETRY:
         p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-        return stamp(msg.header), p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z
+        return (stamp(msg.header), *numbers(p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z))
     if schema == MAGNETIC:
         m = msg.magnetic_field
-        return stamp(msg.header), m.x, m.y, m.z
+        return (stamp(msg.header), *numbers(m.x, m.y, m.z))
     if schema == TWIST:
-        return stamp(msg.header), msg.twist.linear.x, msg.twist.angular.z
+        return (stamp(msg.header), *numbers(msg.twist.linear.x, msg.twist.angular.z))
     if schema == POSE:
         p, q = msg.pose.position, msg.pose.orientation
-        return stamp(msg.header), p.x, p.y, q.x, q.y, q.z, q.w
+        return (stamp(msg.header), *numbers(p.x, p.y, q.x, q.y, q.z, q.w))
     if schema == HEADER:
         return (stamp(msg),)
     raise KeyError(schema)
