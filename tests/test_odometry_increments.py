@@ -153,3 +153,26 @@ def test_the_engine_composes_the_exact_increments_only_when_asked():
     np.testing.assert_allclose(exact[:, :2], rec.dead_reckoning(start=exact[0])[:, :2], atol=1e-4)
     np.testing.assert_allclose(path(cfg)[:, :2], arcs.dead_reckoning(start=exact[0])[:, :2], atol=1e-4)
     assert np.abs(path(cfg)[:, :2] - exact[:, :2]).max() > 0.1
+
+
+@pytest.mark.parametrize("poses, stamps, line, what", [
+    # each number fits float32, the odometry's move between two scans does not (the increment)
+    ([(0.0, 0.0, 0.0), (3e38, 0.0, 0.0), (-3e38, 0.0, 1.0)], [0.0, 1e9, 2e9], 3, "odometry increment"),
+    # ... nor its speed over the time between them (the control)
+    ([(0.0, 0.0, 0.0), (3e38, 0.0, 0.0), (-3e38, 0.0, 0.0)], [0.0, 1.0, 2.0], 3, "speed"),
+    # ... nor the time between two stamps (dt)
+    ([(0.0, 0.0, 0.0)] * 3, [-3e38, 3e38, 3.1e38], 2, "time from the previous scan"),
+])
+def test_moves_and_times_beyond_float32_are_refused_at_their_line(tmp_path, poses, stamps, line, what):
+    """The reader refuses a value of the file beyond float32 at its line; a difference of two such
+    values (a step's dt, speed or odometry increment) can be beyond it too, and is refused the same
+    way: one error naming the file and the scan's line, no NumPy overflow warning and no
+    'not finite at step' of the cast value."""
+    text = "\n".join(f"FLASER 4 2.0 2.0 2.0 2.0 {x} {y} {th} {x} {y} {th} {t} nohost {t}"
+                     for (x, y, th), t in zip(poses, stamps))
+    path = tmp_path / "run.log"
+    path.write_text(text + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(MagslamError, match=rf"run\.log:{line}: .*{what}.* beyond float32"):
+            read_carmen(path)

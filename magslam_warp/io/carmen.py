@@ -814,6 +814,17 @@ class _CarmenParser:
         miss[:, 2] = np.abs(wrap_angle(exact[:, 2] - arcs[:, 2]))
         return exact if miss.size and float(miss.max()) > POSE_TOLERANCE_M else None
 
+    def _float32_per_scan(self, values: np.ndarray, what: str, first: int = 0) -> np.ndarray:
+        """``values`` (one row per scan from scan ``first``) as float32, or an error at the line of the
+        first scan whose row float32 cannot hold: every number read fits float32, but a difference
+        of two of them (a stamp after -3e38, a pose 3e38 m from the last) need not."""
+        big = np.flatnonzero(np.any(~(np.abs(values) <= FLOAT32_MAX), axis=1))
+        if big.size:
+            k = int(big[0])
+            raise self.err(self.scan_line[k + first], f"the scan's {what} {values[k].tolist()} from the log's "
+                                                       "stamps and odometry poses is beyond float32")
+        return values.astype(np.float32)
+
     def _build(self) -> Recording:
         rows = np.array(self.scan_rows, dtype=np.float64)
         laser_pose, odom_pose = rows[:, 1:4], rows[:, 4:7]
@@ -823,7 +834,7 @@ class _CarmenParser:
         if self.on_logger_clock and time_repair == "as logged":
             time_repair = "logger"
         dt = np.zeros(time.size, np.float32)
-        dt[1:] = np.diff(time).astype(np.float32)
+        dt[1:] = self._float32_per_scan(np.diff(time)[:, None], "time from the previous scan [s]", first=1)[:, 0]
         speed_turn = increments = None
         if self.motion in ("auto", "odom") and self.odom:
             odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
@@ -836,8 +847,11 @@ class _CarmenParser:
             if self.motion == "odom":
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
+        self._float32_per_scan(speed_turn, "speed [m/s] or turn rate [rad/s]")
         if self.motion != "odom":
             increments = self._odometry_increments(odom_pose, np.column_stack([dt, speed_turn]))
+            if increments is not None:
+                increments = self._float32_per_scan(increments, "odometry increment (dx, dy [m], dyaw [rad])")
         pose, pose_kind = None, None
         offset, mount = 0.0, self._nominal_mount()
         if self.truepos:
