@@ -31,6 +31,7 @@ import argparse
 
 import numpy as np
 
+from magslam_warp.cli.common import parse_config_overrides
 from magslam_warp.engine.config import design_config
 from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy
 from magslam_warp.recording import wrap_angle
@@ -100,27 +101,9 @@ def show(name: str, row: dict, ate: float | None = None, odo_ate: float | None =
           f"{100 * row['worse']:.0f} %")
 
 
-def parse_set(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        low = value.lower()
-        if low in ("true", "false"):
-            out[key] = low == "true"
-            continue
-        try:
-            out[key] = int(value)
-        except ValueError:
-            try:
-                out[key] = float(value)
-            except ValueError:
-                out[key] = value
-    return out
-
-
 def run_sim(args) -> None:
     options = dict(CORRIDOR, length=args.length)
-    config = design_config("particle").replace(**parse_set(args.set or []))
+    config = design_config("particle").replace(**parse_config_overrides(args.set or []))
     seeds = [int(s) for s in args.seeds.split(",")]
     rows = []
     for seed in seeds:

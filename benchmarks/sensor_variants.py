@@ -38,7 +38,6 @@ reproduces a cell, except ``odom2x``, which lives in memory).
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import gzip
 import json
@@ -48,11 +47,12 @@ from pathlib import Path
 
 import numpy as np
 
+from magslam_warp.cli.common import parse_config_overrides
 from magslam_warp.engine.config import design_config
 from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy, odometry_error
 from magslam_warp.io import load_recording
 from magslam_warp.io.reference import read_reference
-from magslam_warp.recording import Recording, wrap_angle
+from magslam_warp.recording import Recording, pose_increments, wrap_angle
 
 VARIANTS = ("none", "range5.6", "range10", "beams/2", "beams/4", "fov120", "rate/2", "dropout5", "odom2x", "urg")
 GEOMETRY_PARAMS = ("laser_front_laser_fov", "laser_front_laser_resolution", "robot_front_laser_max",
@@ -118,14 +118,6 @@ def transform_log(text: str, variant: str, angles: np.ndarray, seed: int = 0) ->
     return "\n".join(params + out) + "\n", np.asarray(kept)
 
 
-def _increments(poses: np.ndarray) -> np.ndarray:
-    """Per step (from step i-1 to i): forward, lateral [m] in the frame of pose i-1, and dyaw [rad]."""
-    d = np.diff(poses[:, :2], axis=0)
-    c, s = np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])
-    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
-                            wrap_angle(np.diff(poses[:, 2]))])
-
-
 def own_odometry_error(recording: Recording, reference: np.ndarray) -> tuple[float, float, float]:
     """The log's own odometry error per unit of motion: (a [m/m], b [rad/rad], c [rad/m]).
 
@@ -134,8 +126,8 @@ def own_odometry_error(recording: Recording, reference: np.ndarray) -> tuple[flo
     heading error to ``b |dyaw| + c |d|`` by least squares on the squared errors (GMapping's
     srr / stt / srt structure).
     """
-    odo = _increments(recording.dead_reckoning(restart_at_hijack=False))
-    ref = _increments(np.asarray(reference, float))
+    odo = pose_increments(recording.dead_reckoning(restart_at_hijack=False))[1:]
+    ref = pose_increments(np.asarray(reference, float))[1:]
     # steps whose odometry fell silent (the reader's odometry gaps) are not the odometry's error
     good = np.all(np.isfinite(ref), axis=1) & np.all(recording.unobserved_motion[1:] == 0, axis=1)
     odo, ref = odo[good], ref[good]
@@ -196,16 +188,6 @@ def make_case(log: Path, variant: str, out: Path, steps: int | None) -> Accuracy
     return AccuracyCase(name, rec, pose, "index", str(path))
 
 
-def _value(text: str):
-    """A --set value: true / false, a Python literal (a number), or else the string."""
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("datasets", type=Path, help="Folder with NAME_raw.log.gz and NAME_ref.txt")
@@ -216,7 +198,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], dest="sets", help="FilterConfig FIELD=VALUE")
     parser.add_argument("--out", type=Path, default=Path("sensor-variants"))
     args = parser.parse_args()
-    config = design_config("particle").replace(**{k: _value(v) for k, v in (s.split("=", 1) for s in args.sets)})
+    config = design_config("particle").replace(**parse_config_overrides(args.sets))
     steps = {k: int(v) for k, v in (s.split("=") for s in args.steps)}
     (args.out / "logs").mkdir(parents=True, exist_ok=True)
     results_path = args.out / "variants.json"
