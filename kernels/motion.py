@@ -9,13 +9,13 @@ below 1e-6 rad/s). An optional compass constraint clamps the yaw to within ``com
 
 The odometry model (``model`` 1, GMapping's ``MotionModel::drawFromMotion``) takes the odometry
 increment (dx, dy, dyaw) in the robot frame: columns 3-5 of ``control`` where the engine uploads the
-recording's exact increments (``Recording.odometry_increments``), else the control's arc over ``dt``
-from the origin (:func:`odometry_increment`); each particle adds Gaussian noise of standard deviations
-``srr |dx| + str |dyaw| + 0.3 srr |dy|`` to dx, ``srr |dy| + str |dyaw| + 0.3 srr |dx|`` to dy and
-``stt |dyaw| + srt sqrt(dx^2 + dy^2)`` to dyaw, and composes the noisy increment onto its pose;
-``srt`` and ``stt`` times a per-run heading scale (learned from the run's scan matches,
-:mod:`magslam_warp.kernels.odometry_noise`; 1 where none is). While relocalising both models
-scale their noise by ``reloc_noise_scale`` instead.
+recording's exact increments (``Recording.odometry``, with ``FilterConfig.exact_odometry``), else the
+control's arc over ``dt`` from the origin (:func:`odometry_increment`); each particle adds Gaussian
+noise of standard deviations ``srr |dx| + str |dyaw| + 0.3 srr |dy|`` to dx,
+``srr |dy| + str |dyaw| + 0.3 srr |dx|`` to dy and ``stt |dyaw| + srt sqrt(dx^2 + dy^2)`` to dyaw,
+and composes the noisy increment onto its pose; ``srt`` and ``stt`` times a per-run heading scale
+(learned from the run's scan matches, :mod:`magslam_warp.kernels.odometry_noise`; 1 where none
+is). While relocalising both models scale their noise by ``reloc_noise_scale`` instead.
 """
 
 from __future__ import annotations

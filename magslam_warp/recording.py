@@ -69,7 +69,7 @@ class Recording:
         odometry: The odometry's own increment into each step, shape (steps, 3), float32: forward and
             leftward [m] in the frame of the previous step's odometry pose, and the turn [rad]
             (row 0: zero); None (the default) where a reader has only velocities, and then
-            :meth:`odometry_increments` takes the control's arc. The arc has two degrees of freedom
+            the control's arc stands for it (:func:`arc_increments`). The arc has two degrees of freedom
             (length, turn) for the three of a planar move: a robot that drives and turns between two
             scans ends off the arc's chord, by 0.19 m (95th percentile) a step on csail at its ~1 m a
             scan, 0.62 m when every 2nd scan is dropped (BENCHMARKS.md, *Other sensors and scan
@@ -210,14 +210,6 @@ class Recording:
         """True where a reading is a no-return (>= range_max) or a dropout (NaN)."""
         r = self.ranges
         return ~np.isfinite(r) | (r >= np.float32(self.range_max))
-
-    def odometry_increments(self) -> np.ndarray:
-        """Per step, the odometry increment (dx, dy [m] in the previous pose's frame, dyaw [rad]),
-        shape (steps, 3), float32: :attr:`odometry` where the reader kept it, else each step's
-        control arc from the origin (what the odometry motion model composes)."""
-        if self.odometry is not None:
-            return self.odometry
-        return arc_increments(self.control).astype(np.float32)
 
     def dead_reckoning(self, start=(0.0, 0.0, 0.0), restart_at_hijack: bool = True) -> np.ndarray:
         """Integrate the odometry into poses (x, y, yaw), shape (steps, 3), float64.

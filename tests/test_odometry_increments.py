@@ -53,9 +53,11 @@ def test_arc_moves_read_as_before_without_increments(tmp_path):
     poses = [(0.0, 0.0, 0.0)]
     for _ in range(4):
         poses.append(integrate_arc(*poses[-1], 0.5, 0.3, 1.0))
-    rec = _log(tmp_path, [tuple(round(float(v), 6) for v in p) for p in poses])
+    rounded = [tuple(round(float(v), 6) for v in p) for p in poses]
+    rec = _log(tmp_path, rounded)
     assert rec.odometry is None
-    np.testing.assert_allclose(rec.odometry_increments(), arc_increments(rec.control), atol=1e-6)
+    # the arcs alone hold the odometry: dead reckoning them gives the logged poses back
+    np.testing.assert_allclose(rec.dead_reckoning(), rounded, atol=1e-5)
 
 
 def test_pose_increments_invert_dead_reckoning():
