@@ -175,16 +175,36 @@ def prior_mean(anchor: wp.vec3, delta: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def prior_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float, floor_angular: float,
-                      axes: int) -> wp.mat33:
-    """Inverse of the world-frame covariance (``cov`` turned by the anchor's yaw, plus the floor);
-    ``axes`` 1: of the heading's marginal only (x and y rows and columns 0)."""
+def prior_world_covariance(anchor: wp.vec3, cov: wp.mat33, floor_linear: float, floor_angular: float) -> wp.mat33:
+    """``cov`` (in the anchor's frame) turned by the anchor's yaw into the world frame, plus the floor
+    (``floor_linear^2`` on x and y, ``floor_angular^2`` on the yaw)."""
     c = wp.cos(anchor[2])
     s = wp.sin(anchor[2])
     r = wp.mat33(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
     lin = floor_linear * floor_linear
     ang = floor_angular * floor_angular
-    world = r * cov * wp.transpose(r) + wp.mat33(lin, 0.0, 0.0, 0.0, lin, 0.0, 0.0, 0.0, ang)
+    return r * cov * wp.transpose(r) + wp.mat33(lin, 0.0, 0.0, 0.0, lin, 0.0, 0.0, 0.0, ang)
+
+
+@wp.func
+def prior_translation_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float) -> wp.vec3:
+    """(xx, xy, yy) [1/m^2]: the inverse of the world-frame translation block of ``cov``
+    (:func:`prior_world_covariance`), the motion model's information on x, y with the heading
+    marginalised out."""
+    world = prior_world_covariance(anchor, cov, floor_linear, 0.0)
+    xx = world[0, 0]
+    xy = world[0, 1]
+    yy = world[1, 1]
+    det = xx * yy - xy * xy
+    return wp.vec3(yy / det, -xy / det, xx / det)
+
+
+@wp.func
+def prior_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float, floor_angular: float,
+                      axes: int) -> wp.mat33:
+    """Inverse of the world-frame covariance (:func:`prior_world_covariance`); ``axes`` 1: of the
+    heading's marginal only (x and y rows and columns 0)."""
+    world = prior_world_covariance(anchor, cov, floor_linear, floor_angular)
     if axes == 1:
         return wp.mat33(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0 / world[2, 2])
     return wp.inverse(world)

@@ -95,7 +95,8 @@ import warp as wp
 
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
-from magslam_warp.kernels.motion_prior import prior_distance2, prior_information, prior_mean
+from magslam_warp.kernels.motion_prior import (prior_distance2, prior_information, prior_mean,
+                                               prior_translation_information)
 
 CUDA_LANES = 32
 """Threads per particle on a GPU (one warp): they share the beams and reduce the sums, so a batch
@@ -557,23 +558,6 @@ def degeneracy_remap(climbed: wp.vec3, start: wp.vec3, info: wp.vec3, beam_infor
 
 
 @wp.func
-def translation_information(anchor: wp.vec3, cov: wp.mat33, floor_linear: float) -> wp.vec3:
-    """(xx, xy, yy) [1/m^2]: the inverse of the world-frame translation block of ``cov`` (turned by
-    the anchor's yaw, plus ``floor_linear^2``), the motion model's information on x, y with the
-    heading marginalised out."""
-    c = wp.cos(anchor[2])
-    s = wp.sin(anchor[2])
-    r = wp.mat33(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
-    world = r * cov * wp.transpose(r)
-    lin = floor_linear * floor_linear
-    xx = world[0, 0] + lin
-    xy = world[0, 1]
-    yy = world[1, 1] + lin
-    det = xx * yy - xy * xy
-    return wp.vec3(yy / det, -xy / det, xx / det)
-
-
-@wp.func
 def moved(pose: wp.vec3, move: int, linear: float, angular: float) -> wp.vec3:
     """GMapping's six moves in order: +x, -x, -y, +y (world frame), +yaw, -yaw."""
     if move == 0:
@@ -772,7 +756,8 @@ def scan_match_kernel(
             climbing = 1
     if prm.degeneracy != 0 and prior_on[run] != 0 and not scored_only and current_terms[0] > prm.minimum_score:
         anchor = prior_anchor[run, p]
-        prior_xy = translation_information(anchor, prior_cov[run], prm.linear_step * wp.pow(0.5, float(prm.iterations)))
+        prior_xy = prior_translation_information(anchor, prior_cov[run],
+                                                 prm.linear_step * wp.pow(0.5, float(prm.iterations)))
         info = scan_information(occupancy, row, grid, prm, ranges, step, beam_angles, current, lane, lanes)
         remapped = degeneracy_remap(current, start, info, 2.0 / prm.likelihood_sigma, prior_xy)
         if remapped[0] != current[0] or remapped[1] != current[1]:

@@ -290,7 +290,7 @@ def scan_information(log_odds, origin, cell, prm: Params, ranges, angles, pose) 
 
 
 def translation_information(anchor, cov, floor_linear) -> np.ndarray:
-    """Inverse of the world-frame x, y block of ``cov`` plus the floor (kernel ``translation_information``)."""
+    """Inverse of the world-frame x, y block of ``cov`` plus the floor (kernel ``prior_translation_information``)."""
     c, s = math.cos(anchor[2]), math.sin(anchor[2])
     r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     world = (r @ np.asarray(cov, np.float64) @ r.T)[:2, :2] + np.eye(2) * floor_linear ** 2
