@@ -18,6 +18,8 @@ import numpy as np
 from magslam_warp.errors import MagslamError
 
 POSE_KINDS = ("ground_truth", "reference")
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+"""The largest float32 [1]: the recording's arrays and the kernels' numbers are float32."""
 
 
 def _as(array, dtype, name: str, shape: tuple) -> np.ndarray:

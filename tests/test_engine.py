@@ -443,3 +443,16 @@ def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatc
     tree = [RunSpec(seed=1, mode="laser")] + [RunSpec(seed=1, mode="laser", hijack=flags, fork_of=0, fork_at=30)] * 2
     with pytest.raises(MagslamError, match="more maps than one engine can index"):
         run(plain, tree)
+
+
+def test_every_real_valued_field_must_fit_the_kernels_float32():
+    """The kernels take float32: a finite value beyond it (1e39) became inf there and NaN poses
+    (odom_noise_prior=1e39 or odom_srr=1e39: every trajectory NaN, records from them corrupted);
+    now every field whose default is a real number refuses it, naming the field."""
+    real = [f.name for f in dataclasses.fields(FilterConfig) if type(f.default) is float]
+    assert {"odom_noise_prior", "odom_srr", "match_motion_bound", "log_odds_min"} <= set(real)
+    for name in real:
+        for value in (1e39, -1e39):
+            with pytest.raises(MagslamError, match=f"FilterConfig: {name} = .*"):
+                FilterConfig(**{name: value})
+    FilterConfig(odom_noise_prior=1e38, match_minimum_score=3e38)       # large but float32: accepted

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.recording import FLOAT32_MAX
 
 LASER_MODEL_NAMES = ("count", "beam")
 RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
@@ -511,6 +512,11 @@ class FilterConfig:
             if not ok:
                 raise MagslamError(f"FilterConfig: {name} = {getattr(self, name)!r}: {what}")
 
+        for f in dataclasses.fields(self):      # the kernels take float32: a finite value beyond it is inf there
+            value = getattr(self, f.name)
+            if type(f.default) is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+                need(not (math.isfinite(value) and abs(value) > FLOAT32_MAX), f.name,
+                     f"must fit float32 (at most {FLOAT32_MAX:.7g} in size)")
         for name in ("particle_count", "hijack_particle_count", "beam_stride", "map_beam_stride", "grid_max_cells"):
             value = getattr(self, name)
             need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name, "must be an integer >= 1")

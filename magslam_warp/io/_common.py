@@ -18,10 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.recording import Recording, wrap_angle
+from magslam_warp.recording import FLOAT32_MAX, Recording, wrap_angle
 
-
-FLOAT32_MAX = float(np.finfo(np.float32).max)
 SHOWN_CHARS = 40  # the most characters of a file's token that an error message repeats
 
 
