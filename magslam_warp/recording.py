@@ -217,23 +217,12 @@ class Recording:
         """Integrate the odometry into poses (x, y, yaw), shape (steps, 3), float64.
 
         Composes :attr:`odometry`'s increments where the recording has them, else integrates the
-        control by the same exact arc model as the motion kernel, with no noise. At a hijack the
-        integration restarts from ``start`` when ``restart_at_hijack`` is true.
+        control by the same exact arc model as the motion kernel, with no noise
+        (:func:`dead_reckon`). At a hijack the integration restarts from ``start`` when
+        ``restart_at_hijack`` is true.
         """
-        out = np.empty((self.step_count, 3))
-        x, y, th = (float(v) for v in start)
-        inc = None if self.odometry is None else self.odometry.astype(np.float64)
-        for i, (dt, v, w) in enumerate(self.control.astype(np.float64)):
-            if restart_at_hijack and self.hijack[i]:
-                x, y, th = (float(v) for v in start)
-            if inc is None:
-                x, y, th = integrate_arc(x, y, th, v, w, dt)
-            else:
-                dx, dy, dth = inc[i]
-                c, s = math.cos(th), math.sin(th)
-                x, y, th = x + c * dx - s * dy, y + s * dx + c * dy, float(wrap_angle(th + dth))
-            out[i] = (x, y, th)
-        return out
+        restart = self.hijack if restart_at_hijack else np.zeros(self.step_count, bool)
+        return dead_reckon(self.control, self.odometry, restart, start)
 
     def distance_along(self) -> np.ndarray:
         """Distance travelled up to each step [m], shape (steps,): along the poses when present
@@ -283,6 +272,28 @@ class Recording:
                 and self.pose_kind == other.pose_kind
                 and (self.range_min, self.range_max, self.no_return, self.laser_offset)
                 == (other.range_min, other.range_max, other.no_return, other.laser_offset))
+
+
+def dead_reckon(control: np.ndarray, odometry: np.ndarray | None, restart: np.ndarray,
+                start=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Poses (x, y, yaw), shape (steps, 3), float64, composed step by step from ``start``: each
+    step's odometry increment (``odometry`` rows, :attr:`Recording.odometry`), or where ``odometry``
+    is None its ``control`` row's exact arc (:func:`integrate_arc`); from ``start`` again at every
+    step where ``restart`` is true (before that step's move)."""
+    out = np.empty((len(control), 3))
+    x, y, th = (float(v) for v in start)
+    inc = None if odometry is None else np.asarray(odometry).astype(np.float64)
+    for i, (dt, v, w) in enumerate(np.asarray(control).astype(np.float64)):
+        if restart[i]:
+            x, y, th = (float(v) for v in start)
+        if inc is None:
+            x, y, th = integrate_arc(x, y, th, v, w, dt)
+        else:
+            dx, dy, dth = inc[i]
+            c, s = math.cos(th), math.sin(th)
+            x, y, th = x + c * dx - s * dy, y + s * dx + c * dy, float(wrap_angle(th + dth))
+        out[i] = (x, y, th)
+    return out
 
 
 def integrate_arc(x: float, y: float, yaw: float, speed: float, turn_rate: float, dt: float):

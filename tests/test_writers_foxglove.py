@@ -428,3 +428,28 @@ def test_default_map_interval_is_about_a_second(tmp_path, dt, every):
     assert out.metadata["map_every"] == str(every)
     assert out.messages["/laser/map"] == len(range(0, 40, every)) + (39 % every != 0)
     assert out.messages["/laser/pose"] == 40
+
+
+def test_the_odometry_written_is_the_recordings_own_dead_reckoning(tmp_path):
+    """A recording with exact odometry increments (a CARMEN log's, ``Recording.odometry``: here a
+    drive then a quarter turn each step, which the control's arcs miss by 0.15 m a step): the raw
+    file's /odom and each run's odom frame are its :meth:`Recording.dead_reckoning` (restarting at
+    the hijack), as ``info``, eval's odometry baseline and the writers of the other formats give it,
+    not a second integration of the arcs."""
+    import dataclasses
+
+    rec = make_recording()
+    inc = np.tile([0.1, 0.0, math.pi / 2], (rec.step_count, 1))
+    inc[0] = 0.0
+    rec = dataclasses.replace(rec, odometry=inc)
+    want = rec.dead_reckoning()
+    assert np.abs(want - dataclasses.replace(rec, odometry=None).dead_reckoning())[:, :2].max() > 0.1
+    write_raw_mcap(tmp_path / "r.mcap", rec)
+    _, msgs, _ = read_all(tmp_path / "r.mcap")
+    odom = [d.pose.pose.position for t, _, _, d in msgs if t == "/odom"]
+    np.testing.assert_allclose([(p.x, p.y) for p in odom], want[:, :2], atol=1e-9)
+    write_viz_mcap(tmp_path / "v.mcap", rec, make_result(rec), map_every=5)
+    _, msgs, _ = read_all(tmp_path / "v.mcap")
+    base = [tr.transform.translation for t, _, _, d in msgs if t == "/tf" for tr in d.transforms
+            if tr.child_frame_id == "laser/base_link"]
+    np.testing.assert_allclose([(p.x, p.y) for p in base], want[:, :2], atol=1e-9)

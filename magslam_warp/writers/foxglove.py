@@ -102,7 +102,7 @@ from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, os_failure
 from magslam_warp.evaluation.frames import reference_in_slam_frame, run_hijack_entries
 from magslam_warp.io import load_recording
-from magslam_warp.recording import Recording, integrate_arc, wrap_angle
+from magslam_warp.recording import Recording, dead_reckon, wrap_angle
 from magslam_warp.ros2 import cdr
 from magslam_warp.ros2.magnetic import is_tesla_unit, tesla_per_unit
 from magslam_warp.ros2.msgdefs import full_definition
@@ -252,17 +252,12 @@ def _mag_grid_cells(mean: np.ndarray, lo: float, hi: float) -> tuple[int, int, n
 
 
 def _odometry(recording: Recording, steps: np.ndarray, hijack_entries: Sequence[int]) -> np.ndarray:
-    """Dead-reckoned poses along a schedule, restarted at (0, 0, 0) after each hijack."""
-    out = np.empty((len(steps), 3))
-    x = y = th = 0.0
-    restart = set(int(h) for h in hijack_entries)
-    for i, step in enumerate(steps):
-        if i in restart:
-            x = y = th = 0.0
-        dt, v, w = (float(c) for c in recording.control[step])
-        x, y, th = integrate_arc(x, y, th, v, w, dt)
-        out[i] = (x, y, th)
-    return out
+    """Dead-reckoned poses along a schedule (the recording's odometry, as
+    :meth:`Recording.dead_reckoning` composes it), restarted at (0, 0, 0) after each hijack."""
+    restart = np.zeros(len(steps), bool)
+    restart[[int(h) for h in hijack_entries if 0 <= int(h) < len(steps)]] = True
+    return dead_reckon(recording.control[steps], None if recording.odometry is None else recording.odometry[steps],
+                       restart)
 
 
 class _RunStream:
