@@ -45,6 +45,7 @@ import warp as wp
 
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.motion_prior import prior_mean
+from magslam_warp.kernels.weights import best_weight
 
 
 @wp.kernel(enable_backward=False)
@@ -71,12 +72,7 @@ def odometry_noise_update_kernel(
     if (process[run] == 0 or laser_on[run] == 0 or prior_on[run] == 0 or search[run] != 0
             or loop[run] == 2 or reloc_left[run] != 0 or n <= 0):
         return
-    best = int(0)
-    top = logw[run, 0]
-    for p in range(1, n):
-        if logw[run, p] > top:
-            top = logw[run, p]
-            best = p
+    best = best_weight(logw, run, n)
     variance = cov[run][2, 2]
     if not (variance > 0.0):
         return

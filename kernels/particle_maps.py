@@ -25,6 +25,7 @@ from __future__ import annotations
 import warp as wp
 
 from magslam_warp.kernels.tiles import slot_dim
+from magslam_warp.kernels.weights import best_weight
 
 COPY_LANES = 256
 """Threads per map copy on a GPU, each copying every COPY_LANES-th cell (coalesced); on the CPU one
@@ -48,14 +49,7 @@ def select_best_kernel(logw: wp.array2d(dtype=wp.float32), n_active: wp.array(dt
     run = wp.tid()
     if active[run] == 0:
         return
-    b = int(0)
-    m = float(-wp.inf)
-    for p in range(n_active[run]):
-        v = logw[run, p]
-        if v > m:
-            m = v
-            b = p
-    best[run] = b
+    best[run] = best_weight(logw, run, n_active[run])
 
 
 @wp.kernel(enable_backward=False)

@@ -15,6 +15,20 @@ import warp as wp
 from magslam_warp.kernels.tiles import TILE, TILE_BLOCK, slot_dim
 
 
+@wp.func
+def best_weight(logw: wp.array2d(dtype=wp.float32), run: int, n: int) -> int:
+    """Index of the largest of run ``run``'s first ``n`` log-weights: the first of equal ones, 0
+    where none exceeds -inf (NaN is never the largest)."""
+    b = int(0)
+    m = float(-wp.inf)
+    for p in range(n):
+        v = logw[run, p]
+        if v > m:
+            m = v
+            b = p
+    return b
+
+
 @wp.kernel(enable_backward=False)
 def combine_kernel(logw_laser: wp.array2d(dtype=wp.float32), logw_mag: wp.array2d(dtype=wp.float32),
                    carry: wp.array2d(dtype=wp.float32), n_active: wp.array(dtype=wp.int32),
