@@ -9,6 +9,7 @@ from io_fixtures import describe_difference, make_recording
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import detect_format, load_recording, save_recording
 from magslam_warp.io.carmen import carmen_guess_angles, read_carmen, write_carmen
+from magslam_warp.recording import Recording
 
 HOST = "pioneer 0.0"
 
@@ -234,3 +235,22 @@ def test_bad_params_and_options(tmp_path):
         read_carmen(path, motion="odom")
     with pytest.raises(MagslamError, match=r"run\.log: unknown CARMEN reader options \['scan_topic'\]"):
         read_carmen(path, scan_topic="/scan")
+
+
+@pytest.mark.parametrize("field", ["time", "control"])
+def test_the_writer_refuses_what_the_reader_would_refuse_and_writes_nothing(tmp_path, field):
+    """Every number of a CARMEN line must fit float32 for the reader (and CARMEN's own readers); a
+    recording with stamps beyond it (a text log's time0 of 1e39) or a dead-reckoned path beyond it
+    (a speed of 3e38 m/s for 2 s) was written as a log that then read as an error at its ODOM line.
+    The writer refuses such a recording with one error and leaves no file."""
+    steps = 3
+    time = np.arange(steps) * 1.0 + (1e39 if field == "time" else 0.0)
+    control = np.column_stack([np.r_[0.0, np.ones(steps - 1)], np.zeros((steps, 2))])
+    if field == "control":
+        control[1:, 1] = 3e38
+    rec = Recording(time=time, ranges=np.ones((steps, 4)), beam_angles=np.linspace(-1, 1, 4), range_min=0.0,
+                    range_max=5.0, no_return=5.0, control=control)
+    path = tmp_path / "out.log"
+    with pytest.raises(MagslamError, match=r"out\.log: cannot write: .*float32"):
+        write_carmen(rec, path)
+    assert not path.exists() and list(tmp_path.iterdir()) == []

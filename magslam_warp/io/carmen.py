@@ -929,6 +929,13 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
         shifted[:, 0] += rec.laser_offset * np.cos(odom[:, 2])
         shifted[:, 1] += rec.laser_offset * np.sin(odom[:, 2])
         laser_text = np.vectorize(format_float64, otypes=[object])(shifted)
+    for what, values in (("time stamp", rec.time[:, None]), ("dead-reckoned odometry pose", odom),
+                         ("laser pose", odom if laser_text is None else shifted)):
+        bad = np.flatnonzero(~np.all(np.abs(values) <= FLOAT32_MAX, axis=1))
+        if bad.size:          # the reader (and CARMEN's) takes every number of a line as float32
+            k = int(bad[0])
+            raise MagslamError(f"{os.fspath(path)}: cannot write: the {what} of step {k} {values[k].tolist()} "
+                               "does not fit float32, which a CARMEN reader requires of every number")
     truth = reference = None
     if rec.pose is not None:
         text = format_float32_array(rec.pose)
