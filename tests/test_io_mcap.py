@@ -4,6 +4,7 @@ to scan stamps, the hijack marker, ground truth, and broken files."""
 from __future__ import annotations
 
 import contextlib
+import re
 import warnings
 
 import numpy as np
@@ -546,3 +547,23 @@ def test_a_scan_that_sweeps_clockwise_is_read_in_increasing_angle_order(tmp_path
     rec = read_mcap(tmp_path / "cw.mcap")
     np.testing.assert_array_equal(rec.beam_angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
     np.testing.assert_array_equal(rec.ranges, [[1, 4, 3, 2, 1], [2, 4, 3, 2, 1], [3, 4, 3, 2, 1]])
+
+
+@pytest.mark.parametrize("meta, message", [
+    ({"range_min": "105", "range_max": "30"}, r"need 0 <= range_min < range_max \[m\], got 105.0, 30.0"),
+    ({"range_max": "nan"}, r"need 0 <= range_min < range_max"),
+])
+def test_a_bad_range_in_the_metadata_record_names_the_file(tmp_path, meta, message):
+    """The magslam metadata record's range_min / range_max (written by write_mcap) that cannot be a
+    range: the error named the record but not the file (found by the damaged-file fuzz test)."""
+    from magslam_warp.ros2 import cdr
+
+    path = tmp_path / "meta.mcap"
+    with _scan_writer(path) as (w, cid):
+        for k in range(3):
+            data = cdr.laser_scan((100 + k) * 10**9, "laser", -1, 1, 1.0, 0.1, 0, 5, np.full(3, 1.5, np.float32))
+            w.add_message(cid, (100 + k) * 10**9, data, (100 + k) * 10**9)
+        _still_odometry(w, [100, 103])
+        w.add_metadata("magslam", meta)
+    with pytest.raises(MagslamError, match=rf"^{re.escape(str(path))}: metadata record magslam: {message}"):
+        read_mcap(path)

@@ -862,7 +862,7 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     range_min = meta_float("range_min", range_min)
     range_max = meta_float("range_max", range_max)
     no_return = meta_float("no_return", range_max)
-    by = ("metadata record magslam" if "range_min" in meta or "range_max" in meta else first)
+    by = (f"{os.fspath(path)}: metadata record magslam" if "range_min" in meta or "range_max" in meta else first)
     if not (math.isfinite(range_min) and math.isfinite(range_max) and 0 <= range_min < range_max):
         raise MagslamError(f"{by}: need 0 <= range_min < range_max [m], got {range_min!r}, {range_max!r}")
     if not (math.isfinite(no_return) and no_return >= range_max):
