@@ -116,3 +116,19 @@ def test_summary_of_a_recording_without_laser(tmp_path):
     s = summarize(load_recording(write_sequence(tmp_path)[0]))
     assert s["beams"] == 0 and s["angle_min_deg"] is None and not s["sensors"]["laser"]
     assert s["sensors"]["magnetometer"] and s["format"] == "magcsv"
+
+
+def test_a_move_beyond_float32_is_one_error_at_its_step(tmp_path):
+    """Each position fits float32, the move between two of them does not (3e38 m then -3e38 m): the
+    speed overflowed the float32 cast with NumPy's warning, then 'not finite at step 25'; now one
+    error naming the file, the step and the value, and no warning."""
+    import warnings
+
+    loc = np.column_stack([np.linspace(0.0, 1.0, 50), np.zeros(50)])
+    loc[25], loc[26] = (3e38, 0.0), (-3e38, 0.0)
+    write_sequence(tmp_path, loc=loc)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(MagslamError, match=r"1-mag\.csv: control \(dt, speed, turn rate\) of step 25 \[.*\] is "
+                                               r"beyond float32$"):
+            read_magnetic_csv(tmp_path / "1-mag.csv")

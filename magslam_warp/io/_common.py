@@ -17,9 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from magslam_warp.errors import MagslamError
+from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.recording import FLOAT32_MAX, Recording, wrap_angle
 
+FLOAT32_STEP_FIELDS = (("control", "control (dt, speed, turn rate)"),
+                       ("odometry", "odometry increment (dx, dy, dyaw)"), ("pose", "pose (x, y, yaw)"),
+                       ("mag", "magnetometer"), ("unobserved_motion", "unobserved motion"))
+"""Per-step Recording fields a reader may derive in float64 (differences, interpolations) before
+the Recording holds them as float32: :func:`make_recording` refuses a row beyond float32 by step."""
 SHOWN_CHARS = 40  # the most characters of a file's token that an error message repeats
 
 
@@ -119,6 +124,9 @@ def make_recording(path: str | os.PathLike, **fields) -> Recording:
             fields["ranges"] = ranges
             warnings.warn(f"{os.fspath(path)}: {int(zeros.sum())} laser readings of 0 m became dropouts (no echo: a "
                           "laser measures no distance of 0, and GMapping skips r == 0)", stacklevel=3)
+    for name, what in FLOAT32_STEP_FIELDS:
+        if fields.get(name) is not None:
+            float32_rows(path, what, fields[name])
     try:
         rec = Recording(**fields)
     except MagslamError as exc:
@@ -130,6 +138,29 @@ def make_recording(path: str | os.PathLike, **fields) -> Recording:
                       f"at step {int(lost[0]) + 1}): the motion model moves nothing over dt = 0, so their motion is "
                       "lost", stacklevel=3)
     return rec
+
+
+def float32_rows(path: str | os.PathLike, what: str, values, lines=None) -> None:
+    """Refuse the first step (row) of ``values`` that holds a finite value beyond float32.
+
+    A reader checks each number of a file against float32 where it reads it, but what it derives in
+    float64 (a difference of two stamps, a speed, an odometry increment, an interpolation) can be
+    beyond it though every number read fits; cast to the Recording's float32 it would be inf, with
+    NumPy's overflow warning and no place named.
+
+    Raises:
+        MagslamError: ``<file>[:<line>]: <what> of step <k> [...] is beyond float32`` (the line where
+            ``lines`` gives one per step).
+    """
+    values = np.asarray(values)
+    if values.dtype.kind != "f" or values.dtype.itemsize <= 4 or values.size == 0:
+        return
+    rows = values.reshape(len(values), -1)
+    big = np.flatnonzero(np.any(np.isfinite(rows) & (np.abs(rows) > FLOAT32_MAX), axis=1))
+    if big.size:
+        k = int(big[0])
+        raise input_error(path, f"{what} of step {k} {rows[k].tolist()} is beyond float32",
+                          line=None if lines is None else int(lines[k]))
 
 
 def checked(recording: Recording, path: str | os.PathLike) -> Recording:

@@ -87,8 +87,8 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
-                                     format_float64, interpolate, is_number, linspace_angles, make_recording,
-                                     motion_from_poses, parse_float, read_input_bytes)
+                                     float32_rows, format_float64, interpolate, is_number, linspace_angles,
+                                     make_recording, motion_from_poses, parse_float, read_input_bytes)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, odometry_staleness,
                                             repair_stamps, scan_geometry, unobserved_motion, usual_period)
@@ -814,17 +814,6 @@ class _CarmenParser:
         miss[:, 2] = np.abs(wrap_angle(exact[:, 2] - arcs[:, 2]))
         return exact if miss.size and float(miss.max()) > POSE_TOLERANCE_M else None
 
-    def _float32_per_scan(self, values: np.ndarray, what: str, first: int = 0) -> np.ndarray:
-        """``values`` (one row per scan from scan ``first``) as float32, or an error at the line of the
-        first scan whose row float32 cannot hold: every number read fits float32, but a difference
-        of two of them (a stamp after -3e38, a pose 3e38 m from the last) need not."""
-        big = np.flatnonzero(np.any(~(np.abs(values) <= FLOAT32_MAX), axis=1))
-        if big.size:
-            k = int(big[0])
-            raise self.err(self.scan_line[k + first], f"the scan's {what} {values[k].tolist()} from the log's "
-                                                       "stamps and odometry poses is beyond float32")
-        return values.astype(np.float32)
-
     def _build(self) -> Recording:
         rows = np.array(self.scan_rows, dtype=np.float64)
         laser_pose, odom_pose = rows[:, 1:4], rows[:, 4:7]
@@ -833,8 +822,10 @@ class _CarmenParser:
         time, time_repair = self._clock(rows[:, 0], step)
         if self.on_logger_clock and time_repair == "as logged":
             time_repair = "logger"
-        dt = np.zeros(time.size, np.float32)
-        dt[1:] = self._float32_per_scan(np.diff(time)[:, None], "time from the previous scan [s]", first=1)[:, 0]
+        steps = np.zeros(time.size)
+        steps[1:] = np.diff(time)
+        float32_rows(self.path, "time from the previous scan [s]", steps, self.scan_line)
+        dt = steps.astype(np.float32)
         speed_turn = increments = None
         if self.motion in ("auto", "odom") and self.odom:
             odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
@@ -847,11 +838,11 @@ class _CarmenParser:
             if self.motion == "odom":
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
-        self._float32_per_scan(speed_turn, "speed [m/s] or turn rate [rad/s]")
+        float32_rows(self.path, "speed [m/s] and turn rate [rad/s]", speed_turn, self.scan_line)
         if self.motion != "odom":
             increments = self._odometry_increments(odom_pose, np.column_stack([dt, speed_turn]))
             if increments is not None:
-                increments = self._float32_per_scan(increments, "odometry increment (dx, dy [m], dyaw [rad])")
+                float32_rows(self.path, "odometry increment (dx, dy [m], dyaw [rad])", increments, self.scan_line)
         pose, pose_kind = None, None
         offset, mount = 0.0, self._nominal_mount()
         if self.truepos:
