@@ -50,6 +50,7 @@ class FakeRunSpec:
     fork_of: int | None = None
     fork_at: int = 0
     label: str = ""
+    occupied_above: float | None = None   # the fake returns the whole map either way
 
 
 @dataclass

@@ -47,6 +47,7 @@ from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
 from magslam_warp.kernels.loopsearch import AGE_REFRESH_SCANS, launch_age_refresh, launch_loop_search
 from magslam_warp.kernels.magnetic import launch_mag_accumulate, launch_mag_fill_local, launch_mag_likelihood
+from magslam_warp.kernels.map_readback import bit_words, launch_occupied_bits
 from magslam_warp.kernels.mapping import launch_scan_update
 from magslam_warp.kernels.motion import MOTION_MODELS, launch_motion, launch_shift_along_heading
 from magslam_warp.kernels.motion_prior import MOTION_BOUND_AXES, launch_prior_accumulate, launch_prior_anchor
@@ -758,20 +759,34 @@ class Engine:
             traj = best_ancestry(traj, s.hist_pose.numpy(), s.hist_parent.numpy(), s.best_log.numpy(),
                                  np.array([r.schedule.size for r in self.runs]))
         rows = np.arange(self.run_count) * m + final_slot
-        occ = None
+        occ, mag = {}, {}
+        occupied: dict[int, np.ndarray] = {}
         boxes: list = [None] * self.run_count
         if self.keep_maps:
             # only each run's final map comes back (with a map per particle 1 of its maps_per_run;
             # reading all of them back was most of a GPU sweep's copy-back), one copy a map
             boxes = [(int(b[0]), int(b[1]), int(b[2]), int(b[3])) if b[0] <= b[2] and b[1] <= b[3] else None
                      for b in s.bbox.numpy()[rows]]
-            # outside its known box a map is 0: only the box's rows come back
-            occ = host_rows(s.occupancy, rows, (self.grid.height, self.grid.width),
-                            bands=[None if b is None else (b[1], b[3]) for b in boxes])
-            mag_shape = (self.mag_grid.height, self.mag_grid.width)
-            total, n = host_rows(s.mag_sum, rows, mag_shape), host_rows(s.mag_count, rows, mag_shape)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                mag = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
+            light = [i for i, r in enumerate(self.runs) if r.spec.occupied_above is not None]
+            full = [i for i, r in enumerate(self.runs) if r.spec.occupied_above is None]
+            if full:
+                # outside its known box a map is 0: only the box's rows come back
+                maps = host_rows(s.occupancy, rows[full], (self.grid.height, self.grid.width),
+                                 bands=[None if boxes[i] is None else (boxes[i][1], boxes[i][3]) for i in full])
+                mag_shape = (self.mag_grid.height, self.mag_grid.width)
+                total, n = host_rows(s.mag_sum, rows[full], mag_shape), host_rows(s.mag_count, rows[full], mag_shape)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    means = np.where(n > 0, total / np.maximum(n, 1), np.nan).astype(np.float32)
+                occ, mag = dict(zip(full, maps)), dict(zip(full, means))
+            if light:
+                thresholds = np.array([self.runs[i].spec.occupied_above for i in light], np.float32)
+                bits = launch_occupied_bits(
+                    s.occupancy.flatten() if s.occupancy.ndim > 1 else s.occupancy,
+                    wp.array(rows[light].astype(np.int32), dtype=wp.int32, device=self.device),
+                    wp.array(thresholds, dtype=wp.float32, device=self.device),
+                    width=self.grid.width, height=self.grid.height, device=self.device)
+                packed = bits.numpy().reshape(len(light), self.grid.height, bit_words(self.grid.width))
+                occupied = dict(zip(light, packed))
         own: list[dict] = [defaultdict(dict) for _ in self.runs]
         for slot, (run, h, k) in enumerate(self.snapshot_slots):
             own[run][h][k] = snaps[slot, :counts[slot]].copy()
@@ -793,8 +808,8 @@ class Engine:
                 snapshots={h: dict(sorted(v.items())) for h, v in sorted(snapshots.items())},
                 # occ and mag are this call's own arrays (fancy-indexed and computed above), never the
                 # engine's memory: a run's map is a view of them, not a second host copy of every map
-                occupancy=None if occ is None else occ[i], mag_map=None if occ is None else mag[i],
-                grid=self.grid, mag_grid=self.mag_grid, occupancy_box=boxes[i])
+                occupancy=occ.get(i), mag_map=mag.get(i), grid=self.grid, mag_grid=self.mag_grid,
+                occupancy_box=boxes[i], occupied=occupied.get(i))
             if online is not None:
                 results[i].online_trajectory = online[i, :t].copy()
         return results  # type: ignore[return-value]

@@ -8,6 +8,7 @@ import numpy as np
 
 from magslam_warp.engine.grid import GridSpec
 from magslam_warp.errors import MagslamError
+from magslam_warp.kernels.map_readback import unpack_occupied
 from magslam_warp.modes import check_mode
 from magslam_warp.recording import Recording
 
@@ -28,6 +29,10 @@ class RunSpec:
             mode, a fork gives exactly what a replay from entry 0 gives.
         fork_at: See ``fork_of``.
         label: Free text carried into the result.
+        occupied_above: With the engine's ``keep_maps``: the run's final map comes back as its
+            occupied cells only, those whose log-odds exceed this (``RunResult.occupied``, one bit a
+            cell, packed on the device), without the log-odds and the magnetic map (what a sweep's
+            records need of a map: 1/32 of its bytes to copy back); None: the whole maps.
     """
 
     seed: int
@@ -37,6 +42,7 @@ class RunSpec:
     fork_of: int | None = None
     fork_at: int = 0
     label: str = ""
+    occupied_above: float | None = None
 
 
 @dataclass
@@ -65,6 +71,10 @@ class RunResult:
         occupancy_box: With ``occupancy``: (min_ix, min_iy, max_ix, max_iy) of the cells its map
             ever updated (the engine's known-cell box): every cell outside it is 0 (unknown);
             None where not known (or nothing was mapped).
+        occupied: With ``keep_maps`` and ``spec.occupied_above`` (then ``occupancy`` and ``mag_map``
+            are None): the final map's cells whose log-odds exceed it, packed 32 a uint32 word,
+            shape (H, ceil(W / 32)) (:mod:`magslam_warp.kernels.map_readback`;
+            :meth:`occupied_mask` unpacks it).
     """
 
     spec: RunSpec
@@ -80,6 +90,11 @@ class RunResult:
     mag_grid: GridSpec
     online_trajectory: np.ndarray | None = None
     occupancy_box: tuple[int, int, int, int] | None = None
+    occupied: np.ndarray | None = None
+
+    def occupied_mask(self) -> np.ndarray | None:
+        """Bool (H, W): the cells of ``occupied`` (None without it)."""
+        return None if self.occupied is None else unpack_occupied(self.occupied, self.grid.width)
 
 
 @dataclass(frozen=True)
@@ -104,6 +119,10 @@ def resolve_runs(recording: Recording, runs: list[RunSpec]) -> list[ResolvedRun]
             raise MagslamError(f"{where}: {exc}") from None
         if not (isinstance(spec.seed, (int, np.integer)) and 0 <= int(spec.seed) < 2**31):
             raise MagslamError(f"{where}: seed must be an integer in [0, 2**31), got {spec.seed!r}")
+        if spec.occupied_above is not None and not (isinstance(spec.occupied_above, (int, float, np.number))
+                                                    and np.isfinite(spec.occupied_above)):
+            raise MagslamError(f"{where}: occupied_above must be a finite number or None, "
+                               f"got {spec.occupied_above!r}")
         schedule = (np.arange(recording.step_count) if spec.schedule is None
                     else np.asarray(spec.schedule))
         if schedule.ndim != 1 or schedule.size == 0 or schedule.dtype.kind not in "iu":

@@ -268,19 +268,33 @@ def map_consistency(occupancy_logodds: np.ndarray, grid: Grid, to_reference: Rig
 def consistency_with_near(occupancy_logodds: np.ndarray, grid: Grid, to_reference: Rigid2D,
                           near: np.ndarray, reference_grid: Grid,
                           box: tuple[int, int, int, int] | None = None) -> float | None:
-    """:func:`map_consistency` with the reference map already dilated (``near``, bool).
+    """:func:`map_consistency` with the reference map already dilated (``near``, bool): the
+    :func:`consistency_of_cells` of the map's :func:`occupied_cells`."""
+    return consistency_of_cells(occupied_cells(occupancy_logodds, box), grid, to_reference, near, reference_grid)
 
-    ``box`` (min_ix, min_iy, max_ix, max_iy): the estimate's cells outside it are known to be
-    unoccupied (the engine's known-cell box, ``RunResult.occupancy_box``), so only the box is
-    searched; the occupied cells, their order and the result are the same.
+
+def occupied_cells(occupancy_logodds: np.ndarray,
+                   box: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the cells whose log-odds exceed :data:`OCCUPIED_LOGODDS`, in row-major order.
+
+    ``box`` (min_ix, min_iy, max_ix, max_iy): the cells outside it are known to be unoccupied (the
+    engine's known-cell box, ``RunResult.occupancy_box``), so only the box is searched; the cells
+    and their order are the same.
     """
     occupancy_logodds = np.asarray(occupancy_logodds)
     if box is None:
-        rows, cols = np.nonzero(occupancy_logodds > OCCUPIED_LOGODDS)
-    else:
-        x0, y0, x1, y1 = (max(0, int(box[0])), max(0, int(box[1])), int(box[2]), int(box[3]))
-        rows, cols = np.nonzero(occupancy_logodds[y0:y1 + 1, x0:x1 + 1] > OCCUPIED_LOGODDS)
-        rows, cols = rows + y0, cols + x0
+        return np.nonzero(occupancy_logodds > OCCUPIED_LOGODDS)
+    x0, y0, x1, y1 = (max(0, int(box[0])), max(0, int(box[1])), int(box[2]), int(box[3]))
+    rows, cols = np.nonzero(occupancy_logodds[y0:y1 + 1, x0:x1 + 1] > OCCUPIED_LOGODDS)
+    return rows + y0, cols + x0
+
+
+def consistency_of_cells(cells: tuple[np.ndarray, np.ndarray], grid: Grid, to_reference: Rigid2D,
+                         near: np.ndarray, reference_grid: Grid) -> float | None:
+    """Share of the occupied ``cells`` ((rows, cols) of ``grid``) that fall near a reference wall
+    once moved into the reference frame (``near``: the dilated reference map on
+    ``reference_grid``); None without occupied cells."""
+    rows, cols = cells
     if rows.size == 0:
         return None
     pts = to_reference.apply_xy(grid.centers(rows, cols))

@@ -50,8 +50,9 @@ def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None) -> i
     float32, magnetic sums and counts, per-entry logs, snapshots), then the run's own occupancy and
     magnetic map (float32), trajectory (float64 x 3), ESS and spread (float64) and relocalisation
     flags, and its snapshots (float32 x 3 per particle slot). The run's maps are views of the
-    batch-wide copies since 2026-12-15; they are still counted, so the estimate is an upper bound
-    and the batch sizes (and with them the schedule) stay as they were.
+    batch-wide copies since 2026-12-15, and a sweep's non-figure runs get back only their maps'
+    occupied cells (1 bit a cell: ``RunSpec.occupied_above``); both are still counted, so the
+    estimate is an upper bound and the batch sizes (and with them the schedule) stay as they were.
     """
     from magslam_warp.engine import grids_for
     from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS

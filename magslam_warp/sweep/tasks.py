@@ -175,7 +175,7 @@ def run_engine(task: SweepTask, recording: Recording, *, engine: Any = None) -> 
             fork_of = index[(id(fam), run.parent)] if run.parent else None
             specs.append(engine.RunSpec(seed=run.seed, mode=run.mode, schedule=run.schedule,
                                         hijack=run.hijack, fork_of=fork_of, fork_at=run.fork_at,
-                                        label=run.key))
+                                        label=run.key, occupied_above=_occupied_above(task, fam, run)))
     t0 = time.perf_counter()
     try:
         results = engine.run_batch(recording, cfg.filter, specs, device=cfg.device, max_bytes=cfg.max_bytes,
@@ -232,11 +232,10 @@ def evaluate_families(task: SweepTask, recording: Recording, batch: EngineBatch,
             entries = [p.entry for p in run.points]
             align, evals, ate = ev.evaluate_hijacks(res.trajectory, steps, entries, ref, thresholds)
             consistency = None
-            if align is not None and res.occupancy is not None:
+            cells = occupied_cells(res)
+            if align is not None and cells is not None:
                 ref_map = ev.reference_map(recording, steps, ref, float(res.grid.cell_size))
-                consistency = ev.consistency_with_near(res.occupancy, ev.Grid.of(res.grid), align,
-                                                       ref_map.near, ref_map.grid,
-                                                       getattr(res, "occupancy_box", None))
+                consistency = ev.consistency_of_cells(cells, ev.Grid.of(res.grid), align, ref_map.near, ref_map.grid)
             bounds = [*entries, len(steps)]
             for k, (point, rid, evaluation) in enumerate(zip(run.points, ids, evals)):
                 if rid not in task.wanted:
@@ -271,8 +270,7 @@ def evaluate_families(task: SweepTask, recording: Recording, batch: EngineBatch,
                 }
                 out.records.append(rec)
                 out.curves[rid] = evaluation.curve
-            if (task.figures and fam.mode in PAPER_MODES and fam.seed == task.config.seeds[0]
-                    and run.points[0].index == 0):
+            if _figure_run(task, fam, run):
                 out.figdata.update(_figdata(task, recording, fam.recording, run, res, align, ref, ids[0]))
     return out
 
@@ -293,6 +291,29 @@ def join_outputs(task: SweepTask, parts: Sequence[TaskOutput], batch: EngineBatc
     out.elapsed_s = batch.elapsed_s
     out.evaluate_s = evaluate_s
     return out
+
+
+def _figure_run(task: SweepTask, fam, run: PlannedRun) -> bool:
+    """Whether a run's result makes figure data: a figure task's first seed of a paper mode, at its
+    first hijack point."""
+    return bool(task.figures and fam.mode in PAPER_MODES and fam.seed == task.config.seeds[0]
+                and run.points and run.points[0].index == 0)
+
+
+def _occupied_above(task: SweepTask, fam, run: PlannedRun) -> float | None:
+    """What of a run's final map the engine sends back (``RunSpec.occupied_above``): a record needs
+    only the occupied cells (the map consistency), so only those; a figure run the whole maps."""
+    return None if _figure_run(task, fam, run) else ev.OCCUPIED_LOGODDS
+
+
+def occupied_cells(res) -> tuple[np.ndarray, np.ndarray] | None:
+    """(rows, cols) of a result's occupied final-map cells, row-major: from the engine's packed
+    cells (``RunResult.occupied``) or from the log-odds; None without a map."""
+    if getattr(res, "occupied", None) is not None:
+        return np.nonzero(res.occupied_mask())
+    if res.occupancy is not None:
+        return ev.occupied_cells(res.occupancy, getattr(res, "occupancy_box", None))
+    return None
 
 
 def reference_path(recording: Recording) -> tuple[np.ndarray, np.ndarray | None]:
