@@ -22,7 +22,7 @@ from test_sweep_schedule import SMALL
 
 
 @pytest.mark.parametrize("width", [1, 31, 32, 45, 64, 70])
-def test_packed_cells_are_numpys_comparison_of_each_chosen_map(width):
+def test_packed_cells_are_numpys_comparison_of_each_chosen_map(width, device):
     rng = np.random.default_rng(width)
     maps, height = 5, 7
     occ = rng.normal(0.5, 1.0, (maps, height, width)).astype(np.float32)
@@ -34,10 +34,10 @@ def test_packed_cells_are_numpys_comparison_of_each_chosen_map(width):
     assert float(edge) != t                            # the float32 comparison is what is tested
     rows = np.array([3, 0, 3, 4], np.int32)
     limits = [t, t, -0.25, 1.5]
-    bits = launch_occupied_bits(wp.array(occ.ravel(), dtype=wp.float32, device="cpu"),
-                                wp.array(rows, dtype=wp.int32, device="cpu"),
+    bits = launch_occupied_bits(wp.array(occ.ravel(), dtype=wp.float32, device=device),
+                                wp.array(rows, dtype=wp.int32, device=device),
                                 wp.array(np.array(limits, np.float32), dtype=wp.float32,
-                                         device="cpu"), width=width, height=height, device="cpu")
+                                         device=device), width=width, height=height, device=device)
     packed = bits.numpy().reshape(rows.size, height, bit_words(width))
     for k, (row, limit) in enumerate(zip(rows, limits)):
         np.testing.assert_array_equal(unpack_occupied(packed[k], width), occ[row] > limit)
@@ -46,7 +46,7 @@ def test_packed_cells_are_numpys_comparison_of_each_chosen_map(width):
             assert not np.any(packed[k][:, -1] >> np.uint32(32 - spare))
 
 
-def test_an_occupied_only_run_gets_the_cells_of_the_whole_map_and_nothing_else():
+def test_an_occupied_only_run_gets_the_cells_of_the_whole_map_and_nothing_else(device):
     """Both map designs: a run asking for its occupied cells gets those of its twin's whole map
     (same seed and mode, in the same batch), no log-odds, no magnetic map, the same trajectory."""
     rec = hallway(120, hijack_at=(60,))
@@ -54,14 +54,14 @@ def test_an_occupied_only_run_gets_the_cells_of_the_whole_map_and_nothing_else()
         cfg = SMALL.replace(**design)
         runs = [RunSpec(seed=2, mode="laser+mag"), RunSpec(seed=2, mode="laser+mag", occupied_above=ev.OCCUPIED_LOGODDS),
                 RunSpec(seed=5, mode="laser", occupied_above=-0.5)]
-        whole, light, other = run_batch(rec, cfg, runs, device="cpu", keep_maps=True)
+        whole, light, other = run_batch(rec, cfg, runs, device=device, keep_maps=True)
         assert light.occupancy is None and light.mag_map is None and whole.occupied is None
         np.testing.assert_array_equal(light.trajectory, whole.trajectory)
         assert light.occupancy_box == whole.occupancy_box
         cells = light.occupied_mask()
         assert cells.shape == whole.occupancy.shape and 20 < cells.sum() < cells.size // 2
         np.testing.assert_array_equal(cells, whole.occupancy > ev.OCCUPIED_LOGODDS)
-        alone = run_batch(rec, cfg, [RunSpec(seed=5, mode="laser")], device="cpu", keep_maps=True)[0]
+        alone = run_batch(rec, cfg, [RunSpec(seed=5, mode="laser")], device=device, keep_maps=True)[0]
         np.testing.assert_array_equal(other.occupied_mask(), alone.occupancy > -0.5)   # free cells too
 
 
