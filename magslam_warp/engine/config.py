@@ -13,6 +13,7 @@ RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
 MAP_DESIGN_NAMES = ("shared", "particle")
 PROPOSAL_NAMES = ("none", "scanmatch")
 MOTION_MODEL_NAMES = ("velocity", "odometry")
+ODOMETRY_SIGN_NAMES = ("logged", "auto")
 
 
 @dataclass(frozen=True)
@@ -402,6 +403,14 @@ class FilterConfig:
             csail, fhw and seattle within their seed spread; but freiburg-079, whose arcs already match
             its odometry (0.012 m p95), lost the return on 4 of 6 seeds (seeds 0-5: 0.14-0.20 m ->
             4.101 3.399 0.145 0.137 1.457 3.086 m; not understood), so it is off.
+        odometry_sign: ``"logged"`` (default): the odometry's translations are composed with the sign
+            they were logged with. ``"auto"``: where the recording's odometry never moves backwards
+            (a driver that reports the speed's magnitude, as freiburg-079's), each step's sign is
+            decided by its scans: a step is reversed where its scan pair fits the reversed move
+            clearly better than the logged one (:mod:`magslam_warp.engine.odometry_sign`); odometry
+            that moves backwards anywhere has a sign and is used as logged.
+        odometry_sign_margin: With ``odometry_sign`` ``"auto"``, the reversed move must explain
+            this fraction of the scan pair's valid readings more than the logged one (default 0.1).
         graph: Capture the step once and replay it (default True): a CUDA graph on CUDA devices,
             Warp's CPU graph (recorded launches replayed in C++) on the CPU; the results are the
             same either way, only the launch overhead differs.
@@ -492,6 +501,8 @@ class FilterConfig:
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
     exact_odometry: bool = False
+    odometry_sign: str = "logged"
+    odometry_sign_margin: float = 0.1
     graph: bool = True
 
     def __post_init__(self) -> None:
@@ -537,6 +548,11 @@ class FilterConfig:
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(isinstance(self.graph, bool), "graph", "must be True or False")
         need(isinstance(self.exact_odometry, bool), "exact_odometry", "must be True or False")
+        need(self.odometry_sign in ODOMETRY_SIGN_NAMES, "odometry_sign",
+             f"choose one of {', '.join(ODOMETRY_SIGN_NAMES)}")
+        need(isinstance(self.odometry_sign_margin, (int, float)) and not isinstance(self.odometry_sign_margin, bool)
+             and math.isfinite(self.odometry_sign_margin) and 0 <= self.odometry_sign_margin < 1,
+             "odometry_sign_margin", "must be in [0, 1)")
         need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
         need(isinstance(self.reloc_global_search, bool), "reloc_global_search", "must be True or False")
         for name in ("reloc_search_step", "reloc_search_yaw_step"):

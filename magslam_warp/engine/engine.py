@@ -36,6 +36,7 @@ import warp as wp
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.engine.fixed_map import FixedMaps, load_into_state
 from magslam_warp.engine.grid import GridSpec, cast_range, grids_for
+from magslam_warp.engine.odometry_sign import motion_recording
 from magslam_warp.engine.reloc_search import GlobalSearch, search_bytes_per_run
 from magslam_warp.engine.runs import ResolvedRun, RunResult, fork_depth, resolve_runs
 from magslam_warp.errors import MagslamError
@@ -218,6 +219,8 @@ class Engine:
     def __init__(self, recording: Recording, config: FilterConfig, runs, *, device: str = "cpu",
                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, keep_maps: bool = False,
                  resolved: list[ResolvedRun] | None = None, fixed_maps: FixedMaps | None = None):
+        # the odometry the filter composes: the scans' signs where it has none (odometry_sign "auto")
+        recording = motion_recording(recording, config)
         self.recording = recording
         self.config = config
         self.device = wp.get_device(device)

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magslam_warp.engine.config import FilterConfig
+from magslam_warp.engine.odometry_sign import motion_recording
 from magslam_warp.errors import MagslamError
 from magslam_warp.kernels.grid import grid_geometry
 from magslam_warp.recording import Recording
@@ -89,8 +90,10 @@ def grid_bounds(recording: Recording, config: FilterConfig) -> tuple[np.ndarray,
     A bounding box of odometry widened by the same drift would be smaller on a long thin
     corridor, but it is no bound: odometry that curls a straight corridor into an arc leaves the
     far end outside it (tests/test_engine_grid.py), while the distance from the start is what a
-    heading drift changes least.
+    heading drift changes least. The odometry is the one the filter composes
+    (:func:`~magslam_warp.engine.odometry_sign.motion_recording`).
     """
+    recording = motion_recording(recording, config)
     odometry = recording if config.exact_odometry or recording.odometry is None else \
         dataclasses.replace(recording, odometry=None)      # the odometry the motion model composes
     paths = np.concatenate([odometry.dead_reckoning(restart_at_hijack=True),

@@ -1,0 +1,192 @@
+"""Odometry without a sign: each step's direction of travel decided by its scans.
+
+A wheel-speed driver that reports the speed's magnitude (gazebo's diff-drive plugin computes
+``v = sqrt(dx^2 + dy^2) / dt``; a CAN bus without the gear), or a log rebuilt from such speeds,
+drives forward when the robot reverses. freiburg-079 is such a log: its odometry never moves
+backwards (0 of 4791 steps), while its reference and its laser reverse in 168 steps (the range
+straight ahead grows from 1.70 m to 3.10 m over scans 1384-1402 while the odometry drives 1.8 m
+forward); with the sign of those steps taken from the reference, every seed of the particle design
+ends at 0.10-0.12 m instead of 0.14-4.6 m (BENCHMARKS.md, *Odometry without a sign*).
+
+Odometry that moves backwards anywhere (by more than :data:`BACKWARD_TOLERANCE`, the rounding of
+logged poses) has a sign, and it is used as logged: nothing here runs, the recording is returned
+as it is. Odometry that never does carries the magnitude of each translation and its turn, not its
+direction, and the laser decides: every step's scan pair is scored under the logged increment and
+under the same increment reversed (``(-dx, -dy, dyaw)``: the robot backed along the same arc),
+each at the best of a small window of headings (the odometry's own heading error;
+:mod:`magslam_warp.kernels.odometry_sign`), and a step is reversed where the reversed move explains
+more of the pair's readings than the logged one by ``FilterConfig.odometry_sign_margin`` of them
+(a clear margin: a step too short to tell the two apart scores both alike and keeps its sign).
+Driving forward is the prior: a robot that never reverses loses nothing but the scoring's time.
+Hijacked steps (their control carries nothing) and steps whose odometry fell silent
+(``Recording.unobserved_motion``, which the gap search covers) keep theirs.
+
+The decision is a property of the recording, computed once per recording object and on the CPU
+whatever device the filter runs on (the same decision on every device, and every run of a batch
+gets the same odometry). ``FilterConfig.odometry_sign`` ``"logged"`` turns it off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from magslam_warp.engine.config import FilterConfig
+from magslam_warp.kernels.odometry_sign import launch_sign_scores
+from magslam_warp.recording import Recording
+
+BACKWARD_TOLERANCE = 1.0e-3
+"""A step moves backwards when its forward increment is below minus this [m]: logged poses are
+rounded (freiburg-079's never-reversing odometry has steps of -5e-5 m), a reversing robot moves
+centimetres a step."""
+
+RANGE_SIGMA = 0.03
+"""Range noise [m] of the scan-to-scan agreement: a Hokuyo URG-04LX's stated accuracy (a SICK
+LMS200's is better)."""
+
+TURN_WINDOW = 0.02
+"""Half-width [rad] of the headings each hypothesis is scored over (every :data:`TURN_STEP`): the
+odometry's heading error over one step (GMapping's model allows 0.2 rad/m plus 0.2 rad/rad; a
+step of a log scanned every 0.1 m turns its heading by less than this)."""
+
+TURN_STEP = 0.005
+"""Spacing [rad] of the heading window: 0.05 m at 10 m range."""
+
+
+@dataclass(frozen=True)
+class SignDecision:
+    """The scans' verdict on the sign of a recording's odometry.
+
+    Attributes:
+        signed: True where the odometry moves backwards somewhere: it has a sign, nothing is scored.
+        reversed: Steps whose translation the scans reverse, (steps,) bool.
+        margin: Per step, (reversed score - logged score) / the pair's valid readings, (steps,)
+            float64; 0 where not scored.
+    """
+
+    signed: bool
+    reversed: np.ndarray
+    margin: np.ndarray
+
+    def summary(self) -> str:
+        """One line for a report."""
+        if self.signed:
+            return "the odometry moves backwards: its sign is used as logged"
+        steps = np.flatnonzero(self.reversed)
+        first = f" (first {int(steps[0])})" if steps.size else ""
+        return (f"the odometry never moves backwards: {steps.size} step(s){first} reversed where the scans "
+                "fit the reversed move clearly better")
+
+
+_SCORES: "weakref.WeakKeyDictionary[Recording, tuple]" = weakref.WeakKeyDictionary()
+
+
+def moves_backwards(recording: Recording) -> bool:
+    """Whether the recording's odometry moves backwards (by more than :data:`BACKWARD_TOLERANCE`) in
+    any step that is not a hijack's."""
+    dx = recording.odometry_increments()[:, 0].astype(np.float64)
+    keep = ~recording.hijack
+    keep[0] = False
+    return bool(np.any(dx[keep] < -BACKWARD_TOLERANCE))
+
+
+def even_beams(recording: Recording) -> tuple[float, float] | None:
+    """(angle of beam 0, spacing) [rad] where the beams are evenly spaced (to a thousandth of the
+    spacing), else None."""
+    a = recording.beam_angles.astype(np.float64)
+    if a.size < 2:
+        return None
+    step = (a[-1] - a[0]) / (a.size - 1)
+    if not step > 0 or np.max(np.abs(np.diff(a) - step)) > 1e-3 * step + 1e-6:
+        return None
+    return float(a[0]), float(step)
+
+
+def sign_scores(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """Per step, the best window score of the logged and the reversed move, (steps, 2) float64, and
+    the pair's valid readings, (steps,) float64 (step 0: 0). Computed once per recording object, on
+    the CPU (:mod:`magslam_warp.kernels.odometry_sign`)."""
+    cached = _SCORES.get(recording)
+    if cached is not None:
+        return cached
+    beams = even_beams(recording)
+    n = recording.step_count
+    r = recording.ranges
+    valid = (np.isfinite(r) & (r > np.float32(recording.range_min)) & (r < np.float32(recording.range_max))).sum(1)
+    pairs = np.zeros(n, np.float64)
+    pairs[1:] = valid[1:] + valid[:-1]
+    best = np.zeros((n, 2), np.float64)
+    if beams is not None and n > 1:
+        turns = np.arange(-TURN_WINDOW, TURN_WINDOW + TURN_STEP / 2, TURN_STEP, dtype=np.float32)
+        device = wp.get_device("cpu")
+        scores = wp.zeros((n, 2, turns.size), dtype=wp.float32, device=device)
+        launch_sign_scores(wp.array(r, dtype=wp.float32, device=device),
+                           wp.array(recording.odometry_increments(), dtype=wp.float32, device=device),
+                           wp.array(turns, dtype=wp.float32, device=device),
+                           wp.zeros(1, dtype=wp.float32, device=device), scores, angle_min=beams[0],
+                           angle_step=beams[1], range_min=recording.range_min, range_max=recording.range_max,
+                           laser_offset=recording.laser_offset, sigma=RANGE_SIGMA, device=device)
+        best = scores.numpy().max(axis=2).astype(np.float64)
+    best.flags.writeable = False
+    pairs.flags.writeable = False
+    _SCORES[recording] = (best, pairs)
+    return _SCORES[recording]
+
+
+def decide_signs(recording: Recording, margin: float) -> SignDecision:
+    """The sign of each step's translation, as the scans see it (see the module docstring).
+
+    Args:
+        recording: The recording.
+        margin: The reversed move must explain this fraction of the scan pair's valid readings
+            more than the logged one (``FilterConfig.odometry_sign_margin``).
+    """
+    n = recording.step_count
+    none = np.zeros(n, bool)
+    if moves_backwards(recording) or not recording.has_laser:
+        return SignDecision(True, none, np.zeros(n))
+    best, pairs = sign_scores(recording)
+    fraction = np.where(pairs > 0, (best[:, 1] - best[:, 0]) / np.maximum(pairs, 1.0), 0.0)
+    scored = ~recording.hijack & np.all(recording.unobserved_motion == 0, axis=1)
+    scored[0] = False
+    fraction[~scored] = 0.0
+    return SignDecision(False, scored & (fraction > margin), fraction)
+
+
+def with_signs(recording: Recording, reverse: np.ndarray) -> Recording:
+    """``recording`` with the translation of the ``reverse`` steps driven backwards: the speed
+    negated (the arc of (dt, -v, w) is the arc of (dt, v, w) with its translation negated) and, where
+    it keeps them, the exact increments' (dx, dy) negated. Without a reversed step: ``recording``
+    itself."""
+    reverse = np.asarray(reverse, bool)
+    if not reverse.any():
+        return recording
+    control = recording.control.copy()
+    control[reverse, 1] = -control[reverse, 1]
+    odometry = None
+    if recording.odometry is not None:
+        odometry = recording.odometry.copy()
+        odometry[reverse, :2] = -odometry[reverse, :2]
+    return dataclasses.replace(recording, control=control, odometry=odometry)
+
+
+_SIGNED: "weakref.WeakKeyDictionary[Recording, dict]" = weakref.WeakKeyDictionary()
+
+
+def motion_recording(recording: Recording, config: FilterConfig) -> Recording:
+    """The recording whose odometry the filter composes: ``recording`` with the scans' signs where
+    its odometry has none and ``config.odometry_sign`` is ``"auto"``, else ``recording`` itself.
+    The same object for the same recording and margin (the engine and the memory planner size the
+    same grid)."""
+    if config.odometry_sign != "auto":
+        return recording
+    done = _SIGNED.setdefault(recording, {})
+    key = float(config.odometry_sign_margin)
+    if key not in done:
+        signed = with_signs(recording, decide_signs(recording, key).reversed)
+        done[key] = None if signed is recording else signed     # never a strong reference to the key
+    return recording if done[key] is None else done[key]
