@@ -17,7 +17,7 @@ import pytest
 import warp as wp
 
 from magslam_warp.engine import FilterConfig, RunSpec, run_batch
-from magslam_warp.engine.odometry_sign import (BACKWARD_TOLERANCE, decide_signs, even_beams, motion_recording,
+from magslam_warp.engine.odometry_sign import (BACKWARD_TOLERANCE, TYPICAL_FIT, decide_signs, even_beams, motion_recording,
                                                moves_backwards, sign_scores, with_signs)
 from magslam_warp.errors import MagslamError
 from magslam_warp.io._common import motion_from_poses
@@ -202,6 +202,19 @@ def test_hijacked_and_silent_steps_keep_their_sign_and_a_scan_too_short_to_tell_
     uneven = dataclasses.replace(rec, beam_angles=angles)
     assert even_beams(uneven) is None
     assert not decide_signs(uneven, 0.1).reversed.any()
+
+
+def test_scans_that_do_not_fit_at_the_odometry_decide_nothing():
+    # odometry whose heading is 0.1 rad off every step: consecutive scans no longer fit at its
+    # pose within the window, the two hypotheses both fit poorly and their difference is noise
+    rec, _ = reversing_log()
+    inc = rec.odometry.copy()
+    inc[1:, 2] += np.where(np.arange(1, rec.step_count) % 2 == 0, 0.1, -0.1)
+    rough = dataclasses.replace(rec, odometry=inc)
+    decision = decide_signs(rough, 0.1)
+    assert decision.typical_fit < TYPICAL_FIT <= decide_signs(rec, 0.1).typical_fit
+    assert not decision.reversed.any() and not decision.signed
+    assert "cannot tell" in decision.summary()
 
 
 def test_the_scores_are_computed_once_per_recording():

@@ -17,6 +17,9 @@ each at the best of a small window of headings (the odometry's own heading error
 :mod:`magslam_warp.kernels.odometry_sign`), and a step is reversed where the reversed move explains
 more of the pair's readings than the logged one by ``FilterConfig.odometry_sign_margin`` of them
 (a clear margin: a step too short to tell the two apart scores both alike and keeps its sign).
+The test has power only where consecutive scans fit each other at the odometry's pose: where the
+median scan pair agrees on less than half its readings at its logged move (:data:`TYPICAL_FIT`: a
+log that scans every metre with odometry worse than the window) nothing is reversed.
 Driving forward is the prior: a robot that never reverses loses nothing but the scoring's time.
 Hijacked steps (their control carries nothing) and steps whose odometry fell silent
 (``Recording.unobserved_motion``, which the gap search covers) keep theirs.
@@ -56,6 +59,13 @@ step of a log scanned every 0.1 m turns its heading by less than this)."""
 TURN_STEP = 0.005
 """Spacing [rad] of the heading window: 0.05 m at 10 m range."""
 
+TYPICAL_FIT = 0.5
+"""The scans decide only where the median scan pair, at its logged move, agrees on at least this
+fraction of its readings: where consecutive scans do not fit at the odometry's own pose within the
+window (its error over a step exceeds it: csail scans every metre and fits 0.11 of its readings at
+the median step, fhw 0.44, seattle 0.65, freiburg-079 0.76, the simulated logs 0.93), the two
+hypotheses both fit poorly and their difference is noise."""
+
 
 @dataclass(frozen=True)
 class SignDecision:
@@ -66,16 +76,22 @@ class SignDecision:
         reversed: Steps whose translation the scans reverse, (steps,) bool.
         margin: Per step, (reversed score - logged score) / the pair's valid readings, (steps,)
             float64; 0 where not scored.
+        typical_fit: The median scored step's logged-move score / its valid readings (NaN where
+            nothing was scored); below :data:`TYPICAL_FIT` nothing is reversed.
     """
 
     signed: bool
     reversed: np.ndarray
     margin: np.ndarray
+    typical_fit: float = float("nan")
 
     def summary(self) -> str:
         """One line for a report."""
         if self.signed:
             return "the odometry moves backwards: its sign is used as logged"
+        if not self.typical_fit >= TYPICAL_FIT:
+            return (f"the odometry never moves backwards, but its scans cannot tell (the median scan pair fits "
+                    f"its logged move on {self.typical_fit:.2f} of its readings): its sign is used as logged")
         steps = np.flatnonzero(self.reversed)
         first = f" (first {int(steps[0])})" if steps.size else ""
         return (f"the odometry never moves backwards: {steps.size} step(s){first} reversed where the scans "
@@ -154,7 +170,10 @@ def decide_signs(recording: Recording, margin: float) -> SignDecision:
     scored = ~recording.hijack & np.all(recording.unobserved_motion == 0, axis=1)
     scored[0] = False
     fraction[~scored] = 0.0
-    return SignDecision(False, scored & (fraction > margin), fraction)
+    typical = float(np.median(best[scored, 0] / np.maximum(pairs[scored], 1.0))) if scored.any() else float("nan")
+    if not typical >= TYPICAL_FIT:
+        return SignDecision(False, none, fraction, typical)
+    return SignDecision(False, scored & (fraction > margin), fraction, typical)
 
 
 def with_signs(recording: Recording, reverse: np.ndarray) -> Recording:
