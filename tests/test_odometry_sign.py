@@ -3,8 +3,8 @@
 The kernel's scan-to-scan scores against a plain NumPy reference, the decision on a synthetic log
 whose odometry drives forward where the robot backed up (recovered step for step, nothing reversed
 where the odometry has a sign, hijacked and silent steps left alone), and the engine: with
-``odometry_sign`` ``"auto"`` it follows the reversing robot, the default composes the odometry as
-logged, same seed same result, a run alone as in a batch.
+``odometry_sign`` ``"auto"`` (the default) it follows the reversing robot, with ``"logged"`` the odometry
+as logged, same seed same result, a run alone as in a batch.
 """
 
 from __future__ import annotations
@@ -230,12 +230,12 @@ def _path(rec, config, seeds=(3,)):
     return [r.trajectory.astype(np.float64) for r in results]
 
 
-def test_the_engine_follows_the_reversing_robot_only_with_auto():
+def test_the_engine_follows_the_reversing_robot_by_default_and_the_log_when_asked():
     rec, poses = reversing_log(beams=31)
-    cfg = FilterConfig(particle_count=4, hijack_particle_count=4, motion_model="odometry", odom_srr=0.0,
-                       odom_srt=0.0, odom_str=0.0, odom_stt=0.0, compass_error=0.0)
-    logged, = _path(rec, cfg)
-    auto = cfg.replace(odometry_sign="auto")
+    auto = FilterConfig(particle_count=4, hijack_particle_count=4, motion_model="odometry", odom_srr=0.0,
+                        odom_srt=0.0, odom_str=0.0, odom_stt=0.0, compass_error=0.0)
+    assert auto.odometry_sign == "auto"
+    logged, = _path(rec, auto.replace(odometry_sign="logged"))
     signed, = _path(rec, auto)
     start = signed[0]
     # without noise each particle composes the odometry: the scans' signs, or the log's

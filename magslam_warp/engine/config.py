@@ -403,14 +403,21 @@ class FilterConfig:
             csail, fhw and seattle within their seed spread; but freiburg-079, whose arcs already match
             its odometry (0.012 m p95), lost the return on 4 of 6 seeds (seeds 0-5: 0.14-0.20 m ->
             4.101 3.399 0.145 0.137 1.457 3.086 m; not understood), so it is off.
-        odometry_sign: ``"logged"`` (default): the odometry's translations are composed with the sign
-            they were logged with. ``"auto"``: where the recording's odometry never moves backwards
-            (a driver that reports the speed's magnitude, as freiburg-079's), each step's sign is
-            decided by its scans: a step is reversed where its scan pair fits the reversed move
-            clearly better than the logged one (:mod:`magslam_warp.engine.odometry_sign`); odometry
-            that moves backwards anywhere has a sign and is used as logged.
+        odometry_sign: ``"auto"`` (default): where the recording's odometry never moves backwards (a
+            driver that reports the speed's magnitude; freiburg-079's, which drives forward where its
+            robot backs up in 168 steps), each step's sign is decided by its scans: a step is reversed
+            where its scan pair fits the reversed move clearly better than the logged one
+            (:mod:`magslam_warp.engine.odometry_sign`). Odometry that moves backwards anywhere has a sign
+            and is composed as logged, as is every log whose scans cannot tell (the median scan pair
+            fits its logged move on less than half its readings). ``"logged"``: always as logged.
+            Measured (BENCHMARKS.md, *Odometry without a sign*): freiburg-079, particle design, 10
+            seeds: median 0.161 -> 0.107 m, largest 4.567 -> 0.116 m (an oracle with the reference's
+            signs: 0.109 / 0.116); csail and fhw (their odometry moves backwards) and seattle and the
+            simulated logs (nothing reversed) are bit-identical.
         odometry_sign_margin: With ``odometry_sign`` ``"auto"``, the reversed move must explain
-            this fraction of the scan pair's valid readings more than the logged one (default 0.1).
+            this fraction of the scan pair's valid readings more than the logged one (default 0.1;
+            freiburg-079's return, scans 1372-1402, scores 0.13-0.80 better reversed; 2 of its 3690
+            steps that the reference has clearly forward score above 0.1).
         graph: Capture the step once and replay it (default True): a CUDA graph on CUDA devices,
             Warp's CPU graph (recorded launches replayed in C++) on the CPU; the results are the
             same either way, only the launch overhead differs.
@@ -501,7 +508,7 @@ class FilterConfig:
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
     exact_odometry: bool = False
-    odometry_sign: str = "logged"
+    odometry_sign: str = "auto"
     odometry_sign_margin: float = 0.1
     graph: bool = True
 
