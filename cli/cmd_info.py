@@ -9,6 +9,8 @@ from typing import Annotated, Optional
 import typer
 
 from magslam_warp.cli.common import error_boundary, input_path, shown_name
+from magslam_warp.engine.config import FilterConfig
+from magslam_warp.engine.odometry_sign import decide_signs
 from magslam_warp.io import detect_format, load_recording, parse_reader_options, summarize
 
 
@@ -46,6 +48,8 @@ def _text(summary: dict, path: str) -> str:
                                      "the centre)"))
     if s.get("odometry_gaps"):
         rows.append(("odometry gaps", s["odometry_gaps"]))
+    if s.get("odometry_sign"):
+        rows.append(("odometry sign", s["odometry_sign"]))
     for k, line in enumerate(s.get("repairs") or []):
         rows.append(("repaired" if k == 0 else "", line))
     width = max(len(k) for k, _ in rows)
@@ -75,6 +79,8 @@ def register(app: typer.Typer) -> None:
             options = parse_reader_options(fmt, option or [])
             rec = load_recording(path, format=fmt, **options)     # warnings: one line each, via error_boundary
         summary = summarize(rec, format=fmt)
+        if rec.has_laser:      # what the filter does with the odometry's sign (FilterConfig.odometry_sign "auto")
+            summary["odometry_sign"] = decide_signs(rec, FilterConfig().odometry_sign_margin).summary()
         if as_json:
             typer.echo(json.dumps({"file": shown_name(file), **summary}, indent=2, sort_keys=True))
         else:

@@ -52,6 +52,8 @@ def test_info_json_is_the_library_summary(text_log):
     got = json.loads(result.stdout)
     want = json.loads(json.dumps(summarize(load_recording(text_log), format="text")))
     assert got.pop("file") == str(text_log)
+    # the filter's verdict on the odometry's sign (engine.odometry_sign), beside the reader's summary
+    assert got.pop("odometry_sign").startswith("the odometry ")
     assert got == want
     assert got["steps"] == 12 and got["hijack_steps"] == [5] and got["sensors"]["magnetometer"] is True
 
