@@ -181,6 +181,20 @@ def test_odometry_that_moves_backwards_has_a_sign_and_is_used_as_logged():
     assert moves_backwards(dataclasses.replace(unsigned, odometry=inc))
 
 
+def test_speeds_without_the_sign_their_poses_have_take_it_from_the_poses():
+    # poses integrated with the sign, speeds reported as |v| (gazebo's diff-drive plugin)
+    rec, poses = reversing_log(signed=True)
+    control = rec.control.copy()
+    control[:, 1] = np.abs(control[:, 1])
+    unsigned = dataclasses.replace(rec, control=control)
+    fixed = motion_recording(unsigned, FilterConfig(odometry_sign="auto"))
+    np.testing.assert_array_equal(fixed.control, rec.control)
+    assert fixed.odometry is unsigned.odometry                    # the increments already had it
+    assert motion_recording(unsigned, FilterConfig(odometry_sign="logged")) is unsigned
+    # speeds that go negative somewhere have a sign: as logged
+    assert motion_recording(rec, FilterConfig(odometry_sign="auto")) is rec
+
+
 def test_hijacked_and_silent_steps_keep_their_sign_and_a_scan_too_short_to_tell_keeps_it_too():
     rec, _ = reversing_log()
     hijack = np.zeros(rec.step_count, bool)

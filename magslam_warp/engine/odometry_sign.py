@@ -22,7 +22,9 @@ median scan pair agrees on less than half its readings at its logged move (:data
 log that scans every metre with odometry worse than the window) nothing is reversed.
 Driving forward is the prior: a robot that never reverses loses nothing but the scoring's time.
 Hijacked steps (their control carries nothing) and steps whose odometry fell silent
-(``Recording.unobserved_motion``, which the gap search covers) keep theirs.
+(``Recording.unobserved_motion``, which the gap search covers) keep theirs. Where only the speeds
+lack the sign (a driver that integrates its poses with the sign but reports |v|: the exact
+increments move backwards, the speed never does) the increments give it, and nothing is scored.
 
 The decision is a property of the recording, computed once per recording object and on the CPU
 whatever device the filter runs on (the same decision on every device, and every run of a batch
@@ -176,18 +178,37 @@ def decide_signs(recording: Recording, margin: float) -> SignDecision:
     return SignDecision(False, scored & (fraction > margin), fraction, typical)
 
 
-def with_signs(recording: Recording, reverse: np.ndarray) -> Recording:
+def unsigned_speeds(recording: Recording) -> np.ndarray | None:
+    """The steps whose speed lacks the sign the odometry's own poses have, or None.
+
+    A driver may integrate its poses with the sign and report the speed's magnitude (gazebo's
+    diff-drive plugin): the recording's exact increments (``Recording.odometry``) then move
+    backwards where its control's speed never does. Only then: the steps whose increment moves
+    backwards (by more than :data:`BACKWARD_TOLERANCE`) while their speed is positive.
+    """
+    if recording.odometry is None:
+        return None
+    keep = ~recording.hijack
+    keep[0] = False
+    speed = recording.control[:, 1]
+    if np.any(speed[keep] < 0):
+        return None
+    back = keep & (recording.odometry[:, 0] < -BACKWARD_TOLERANCE) & (speed > 0)
+    return back if back.any() else None
+
+
+def with_signs(recording: Recording, reverse: np.ndarray, increments: bool = True) -> Recording:
     """``recording`` with the translation of the ``reverse`` steps driven backwards: the speed
     negated (the arc of (dt, -v, w) is the arc of (dt, v, w) with its translation negated) and, where
-    it keeps them, the exact increments' (dx, dy) negated. Without a reversed step: ``recording``
-    itself."""
+    it keeps them and ``increments``, the exact increments' (dx, dy) negated. Without a reversed step:
+    ``recording`` itself."""
     reverse = np.asarray(reverse, bool)
     if not reverse.any():
         return recording
     control = recording.control.copy()
     control[reverse, 1] = -control[reverse, 1]
-    odometry = None
-    if recording.odometry is not None:
+    odometry = recording.odometry
+    if recording.odometry is not None and increments:
         odometry = recording.odometry.copy()
         odometry[reverse, :2] = -odometry[reverse, :2]
     return dataclasses.replace(recording, control=control, odometry=odometry)
@@ -197,8 +218,10 @@ _SIGNED: "weakref.WeakKeyDictionary[Recording, dict]" = weakref.WeakKeyDictionar
 
 
 def motion_recording(recording: Recording, config: FilterConfig) -> Recording:
-    """The recording whose odometry the filter composes: ``recording`` with the scans' signs where
-    its odometry has none and ``config.odometry_sign`` is ``"auto"``, else ``recording`` itself.
+    """The recording whose odometry the filter composes, with ``config.odometry_sign`` ``"auto"``:
+    ``recording`` with its speeds signed by its own increments where only the speeds lack the sign
+    (:func:`unsigned_speeds`), else with the scans' signs where its odometry has none
+    (:func:`decide_signs`), else ``recording`` itself; with ``"logged"``, ``recording`` itself.
     The same object for the same recording and margin (the engine and the memory planner size the
     same grid)."""
     if config.odometry_sign != "auto":
@@ -206,6 +229,8 @@ def motion_recording(recording: Recording, config: FilterConfig) -> Recording:
     done = _SIGNED.setdefault(recording, {})
     key = float(config.odometry_sign_margin)
     if key not in done:
-        signed = with_signs(recording, decide_signs(recording, key).reversed)
+        speeds = unsigned_speeds(recording)
+        signed = (with_signs(recording, speeds, increments=False) if speeds is not None
+                  else with_signs(recording, decide_signs(recording, key).reversed))
         done[key] = None if signed is recording else signed     # never a strong reference to the key
     return recording if done[key] is None else done[key]
