@@ -210,6 +210,9 @@ def test_hijacked_and_silent_steps_keep_their_sign_and_a_scan_too_short_to_tell_
     inc = rec.odometry.copy()
     inc[18, :2] *= 0.01
     assert not decide_signs(dataclasses.replace(rec, odometry=inc), 0.1).reversed[18]
+    # a recording without laser, or of one scan: nothing to tell by
+    single = rec.slice(0, 1)
+    assert not decide_signs(single, 0.1).reversed.any() and "no scan pair" in decide_signs(single, 0.1).summary()
     # unevenly spaced beams: no scoring, the odometry as logged
     angles = rec.beam_angles.copy()
     angles[10] += 0.3 * (angles[1] - angles[0])

@@ -91,6 +91,8 @@ class SignDecision:
         """One line for a report."""
         if self.signed:
             return "the odometry moves backwards: its sign is used as logged"
+        if np.isnan(self.typical_fit):
+            return "the odometry never moves backwards, and no scan pair can tell: its sign is used as logged"
         if not self.typical_fit >= TYPICAL_FIT:
             return (f"the odometry never moves backwards, but its scans cannot tell (the median scan pair fits "
                     f"its logged move on {self.typical_fit:.2f} of its readings): its sign is used as logged")
@@ -142,8 +144,10 @@ def sign_scores(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
         turns = np.arange(-TURN_WINDOW, TURN_WINDOW + TURN_STEP / 2, TURN_STEP, dtype=np.float32)
         device = wp.get_device("cpu")
         scores = wp.zeros((n, 2, turns.size), dtype=wp.float32, device=device)
-        launch_sign_scores(wp.array(r, dtype=wp.float32, device=device),
-                           wp.array(recording.odometry_increments(), dtype=wp.float32, device=device),
+        # views of the recording's own arrays (float32, C-contiguous), not copies
+        launch_sign_scores(wp.array(r, dtype=wp.float32, device=device, copy=False),
+                           wp.array(np.ascontiguousarray(recording.odometry_increments(), np.float32),
+                                    dtype=wp.float32, device=device, copy=False),
                            wp.array(turns, dtype=wp.float32, device=device),
                            wp.zeros(1, dtype=wp.float32, device=device), scores, angle_min=beams[0],
                            angle_step=beams[1], range_min=recording.range_min, range_max=recording.range_max,
@@ -165,8 +169,10 @@ def decide_signs(recording: Recording, margin: float) -> SignDecision:
     """
     n = recording.step_count
     none = np.zeros(n, bool)
-    if moves_backwards(recording) or not recording.has_laser:
+    if moves_backwards(recording):
         return SignDecision(True, none, np.zeros(n))
+    if not recording.has_laser:
+        return SignDecision(False, none, np.zeros(n))
     best, pairs = sign_scores(recording)
     fraction = np.where(pairs > 0, (best[:, 1] - best[:, 0]) / np.maximum(pairs, 1.0), 0.0)
     scored = ~recording.hijack & np.all(recording.unobserved_motion == 0, axis=1)
