@@ -17,8 +17,8 @@ import pytest
 import warp as wp
 
 from magslam_warp.engine import FilterConfig, RunSpec, run_batch
-from magslam_warp.engine.odometry_sign import (BACKWARD_TOLERANCE, TYPICAL_FIT, decide_signs, even_beams, motion_recording,
-                                               moves_backwards, sign_scores, with_signs)
+from magslam_warp.engine.odometry_sign import (BACKWARD_TOLERANCE, TYPICAL_FIT, decide_signs, even_beams,
+                                               motion_recording, moves_backwards, sign_scores, with_signs)
 from magslam_warp.errors import MagslamError
 from magslam_warp.io._common import motion_from_poses
 from magslam_warp.kernels.odometry_sign import launch_sign_scores
@@ -258,8 +258,8 @@ def test_the_engine_follows_the_reversing_robot_by_default_and_the_log_when_aske
     # without noise each particle composes the odometry: the scans' signs, or the log's
     truth = dataclasses.replace(rec, control=with_signs(rec, true_back()).control, odometry=None)
     np.testing.assert_allclose(signed[:, :2], truth.dead_reckoning(start=start)[:, :2], atol=1e-3)
-    np.testing.assert_allclose(logged[:, :2], dataclasses.replace(rec, odometry=None).dead_reckoning(start=start)[:, :2],
-                               atol=1e-3)
+    as_logged = dataclasses.replace(rec, odometry=None).dead_reckoning(start=start)
+    np.testing.assert_allclose(logged[:, :2], as_logged[:, :2], atol=1e-3)
     assert np.abs(logged[:, :2] - signed[:, :2]).max() > 1.5
     # same seed, same result; a run alone as in a batch
     np.testing.assert_array_equal(signed, _path(rec, auto)[0])
