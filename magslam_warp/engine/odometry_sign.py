@@ -6,7 +6,8 @@ drives forward when the robot reverses. freiburg-079 is such a log: its odometry
 backwards (0 of 4791 steps), while its reference and its laser reverse in 168 steps (the range
 straight ahead grows from 1.70 m to 3.10 m over scans 1384-1402 while the odometry drives 1.8 m
 forward); with the sign of those steps taken from the reference, every seed of the particle design
-ends at 0.10-0.12 m instead of 0.14-4.6 m (BENCHMARKS.md, *Odometry without a sign*).
+ends at 0.10-0.12 m instead of 0.14-4.6 m, and with the signs this module takes from the scans at
+0.102-0.116 m (10 seeds; BENCHMARKS.md, *Odometry without a sign*).
 
 Odometry that moves backwards anywhere (by more than :data:`BACKWARD_TOLERANCE`, the rounding of
 logged poses) has a sign, and it is used as logged: nothing here runs, the recording is returned
