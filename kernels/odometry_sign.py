@@ -15,7 +15,7 @@ frame by the hypothesis' pose, and its range ``rho`` is compared with the other 
 that bearing: the two beams either side of it, and the range interpolated between them (where both
 are valid: a surface between two beams); the term is ``exp(-e^2 / (2 sigma^2))`` for the smallest
 difference ``e``. Both directions are summed (the previous scan into this one and this one into the
-previous), so what one scan sees and the other does not counts once each way. Each hypothesis is
+previous), so the score is symmetric in the two scans. Each hypothesis is
 scored over a small window of poses (the odometry's own error: a few hundredths of a radian in
 heading, optionally a few centimetres along the move), one thread per (step, hypothesis, window
 pose), every beam of both scans in a loop: O(beams) a pose, no nearest-neighbour search. The host
