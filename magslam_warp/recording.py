@@ -18,6 +18,8 @@ import numpy as np
 from magslam_warp.errors import MagslamError
 
 POSE_KINDS = ("ground_truth", "reference")
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+"""The largest float32 [1]: the recording's arrays and the kernels' numbers are float32."""
 
 
 def _as(array, dtype, name: str, shape: tuple) -> np.ndarray:
@@ -69,7 +71,7 @@ class Recording:
         odometry: The odometry's own increment into each step, shape (steps, 3), float32: forward and
             leftward [m] in the frame of the previous step's odometry pose, and the turn [rad]
             (row 0: zero); None (the default) where a reader has only velocities, and then
-            :meth:`odometry_increments` takes the control's arc. The arc has two degrees of freedom
+            the control's arc stands for it (:func:`arc_increments`). The arc has two degrees of freedom
             (length, turn) for the three of a planar move: a robot that drives and turns between two
             scans ends off the arc's chord, by 0.19 m (95th percentile) a step on csail at its ~1 m a
             scan, 0.62 m when every 2nd scan is dropped (BENCHMARKS.md, *Other sensors and scan
@@ -211,35 +213,16 @@ class Recording:
         r = self.ranges
         return ~np.isfinite(r) | (r >= np.float32(self.range_max))
 
-    def odometry_increments(self) -> np.ndarray:
-        """Per step, the odometry increment (dx, dy [m] in the previous pose's frame, dyaw [rad]),
-        shape (steps, 3), float32: :attr:`odometry` where the reader kept it, else each step's
-        control arc from the origin (what the odometry motion model composes)."""
-        if self.odometry is not None:
-            return self.odometry
-        return arc_increments(self.control).astype(np.float32)
-
     def dead_reckoning(self, start=(0.0, 0.0, 0.0), restart_at_hijack: bool = True) -> np.ndarray:
         """Integrate the odometry into poses (x, y, yaw), shape (steps, 3), float64.
 
         Composes :attr:`odometry`'s increments where the recording has them, else integrates the
-        control by the same exact arc model as the motion kernel, with no noise. At a hijack the
-        integration restarts from ``start`` when ``restart_at_hijack`` is true.
+        control by the same exact arc model as the motion kernel, with no noise
+        (:func:`dead_reckon`). At a hijack the integration restarts from ``start`` when
+        ``restart_at_hijack`` is true.
         """
-        out = np.empty((self.step_count, 3))
-        x, y, th = (float(v) for v in start)
-        inc = None if self.odometry is None else self.odometry.astype(np.float64)
-        for i, (dt, v, w) in enumerate(self.control.astype(np.float64)):
-            if restart_at_hijack and self.hijack[i]:
-                x, y, th = (float(v) for v in start)
-            if inc is None:
-                x, y, th = integrate_arc(x, y, th, v, w, dt)
-            else:
-                dx, dy, dth = inc[i]
-                c, s = math.cos(th), math.sin(th)
-                x, y, th = x + c * dx - s * dy, y + s * dx + c * dy, float(wrap_angle(th + dth))
-            out[i] = (x, y, th)
-        return out
+        restart = self.hijack if restart_at_hijack else np.zeros(self.step_count, bool)
+        return dead_reckon(self.control, self.odometry, restart, start)
 
     def distance_along(self) -> np.ndarray:
         """Distance travelled up to each step [m], shape (steps,): along the poses when present
@@ -289,6 +272,28 @@ class Recording:
                 and self.pose_kind == other.pose_kind
                 and (self.range_min, self.range_max, self.no_return, self.laser_offset)
                 == (other.range_min, other.range_max, other.no_return, other.laser_offset))
+
+
+def dead_reckon(control: np.ndarray, odometry: np.ndarray | None, restart: np.ndarray,
+                start=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Poses (x, y, yaw), shape (steps, 3), float64, composed step by step from ``start``: each
+    step's odometry increment (``odometry`` rows, :attr:`Recording.odometry`), or where ``odometry``
+    is None its ``control`` row's exact arc (:func:`integrate_arc`); from ``start`` again at every
+    step where ``restart`` is true (before that step's move)."""
+    out = np.empty((len(control), 3))
+    x, y, th = (float(v) for v in start)
+    inc = None if odometry is None else np.asarray(odometry).astype(np.float64)
+    for i, (dt, v, w) in enumerate(np.asarray(control).astype(np.float64)):
+        if restart[i]:
+            x, y, th = (float(v) for v in start)
+        if inc is None:
+            x, y, th = integrate_arc(x, y, th, v, w, dt)
+        else:
+            dx, dy, dth = inc[i]
+            c, s = math.cos(th), math.sin(th)
+            x, y, th = x + c * dx - s * dy, y + s * dx + c * dy, float(wrap_angle(th + dth))
+        out[i] = (x, y, th)
+    return out
 
 
 def integrate_arc(x: float, y: float, yaw: float, speed: float, turn_rate: float, dt: float):

@@ -7,12 +7,14 @@ import math
 from dataclasses import dataclass
 
 from magslam_warp.errors import MagslamError
+from magslam_warp.recording import FLOAT32_MAX
 
 LASER_MODEL_NAMES = ("count", "beam")
 RESAMPLER_NAMES = ("systematic", "stratified", "multinomial")
 MAP_DESIGN_NAMES = ("shared", "particle")
 PROPOSAL_NAMES = ("none", "scanmatch")
 MOTION_MODEL_NAMES = ("velocity", "odometry")
+ODOMETRY_SIGN_NAMES = ("logged", "auto")
 
 
 @dataclass(frozen=True)
@@ -420,6 +422,21 @@ class FilterConfig:
             csail, fhw and seattle within their seed spread; but freiburg-079, whose arcs already match
             its odometry (0.012 m p95), lost the return on 4 of 6 seeds (seeds 0-5: 0.14-0.20 m ->
             4.101 3.399 0.145 0.137 1.457 3.086 m; not understood), so it is off.
+        odometry_sign: ``"auto"`` (default): where the recording's odometry never moves backwards (a
+            driver that reports the speed's magnitude; freiburg-079's, which drives forward where its
+            robot backs up in 168 steps), each step's sign is decided by its scans: a step is reversed
+            where its scan pair fits the reversed move clearly better than the logged one
+            (:mod:`magslam_warp.engine.odometry_sign`). Odometry that moves backwards anywhere has a sign
+            and is composed as logged, as is every log whose scans cannot tell (the median scan pair
+            fits its logged move on less than half its readings). ``"logged"``: always as logged.
+            Measured (BENCHMARKS.md, *Odometry without a sign*): freiburg-079, particle design, 10
+            seeds: median 0.161 -> 0.107 m, largest 4.567 -> 0.116 m (an oracle with the reference's
+            signs: 0.109 / 0.116); csail and fhw (their odometry moves backwards) and seattle and the
+            simulated logs (nothing reversed) are bit-identical.
+        odometry_sign_margin: With ``odometry_sign`` ``"auto"``, the reversed move must explain
+            this fraction of the scan pair's valid readings more than the logged one (default 0.1;
+            freiburg-079's return, scans 1372-1402, scores 0.13-0.80 better reversed; 2 of its 3690
+            steps that the reference has clearly forward score above 0.1).
         graph: Capture the step once and replay it (default True): a CUDA graph on CUDA devices,
             Warp's CPU graph (recorded launches replayed in C++) on the CPU; the results are the
             same either way, only the launch overhead differs.
@@ -512,6 +529,8 @@ class FilterConfig:
     grid_drift_ratio: float = 0.1
     grid_max_cells: int = 16_000_000
     exact_odometry: bool = False
+    odometry_sign: str = "auto"
+    odometry_sign_margin: float = 0.1
     graph: bool = True
 
     def __post_init__(self) -> None:
@@ -533,6 +552,11 @@ class FilterConfig:
             if not ok:
                 raise MagslamError(f"FilterConfig: {name} = {getattr(self, name)!r}: {what}")
 
+        for f in dataclasses.fields(self):      # the kernels take float32: a finite value beyond it is inf there
+            value = getattr(self, f.name)
+            if type(f.default) is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+                need(not (math.isfinite(value) and abs(value) > FLOAT32_MAX), f.name,
+                     f"must fit float32 (at most {FLOAT32_MAX:.7g} in size)")
         for name in ("particle_count", "hijack_particle_count", "beam_stride", "map_beam_stride", "grid_max_cells"):
             value = getattr(self, name)
             need(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name, "must be an integer >= 1")
@@ -559,6 +583,11 @@ class FilterConfig:
         need(self.log_odds_free < 0, "log_odds_free", "must be < 0")
         need(isinstance(self.graph, bool), "graph", "must be True or False")
         need(isinstance(self.exact_odometry, bool), "exact_odometry", "must be True or False")
+        need(self.odometry_sign in ODOMETRY_SIGN_NAMES, "odometry_sign",
+             f"choose one of {', '.join(ODOMETRY_SIGN_NAMES)}")
+        need(isinstance(self.odometry_sign_margin, (int, float)) and not isinstance(self.odometry_sign_margin, bool)
+             and math.isfinite(self.odometry_sign_margin) and 0 <= self.odometry_sign_margin < 1,
+             "odometry_sign_margin", "must be in [0, 1)")
         need(isinstance(self.reloc_scan_match, bool), "reloc_scan_match", "must be True or False")
         need(isinstance(self.reloc_global_search, bool), "reloc_global_search", "must be True or False")
         for name in ("reloc_search_step", "reloc_search_yaw_step"):

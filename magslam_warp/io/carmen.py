@@ -87,8 +87,8 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
-                                     format_float64, interpolate, is_number, linspace_angles, make_recording,
-                                     motion_from_poses, parse_float, read_input_bytes)
+                                     float32_rows, format_float64, interpolate, is_number, linspace_angles,
+                                     make_recording, motion_from_poses, parse_float, read_input_bytes)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, odometry_staleness,
                                             repair_stamps, scan_geometry, unobserved_motion, usual_period)
@@ -822,8 +822,10 @@ class _CarmenParser:
         time, time_repair = self._clock(rows[:, 0], step)
         if self.on_logger_clock and time_repair == "as logged":
             time_repair = "logger"
-        dt = np.zeros(time.size, np.float32)
-        dt[1:] = np.diff(time).astype(np.float32)
+        steps = np.zeros(time.size)
+        steps[1:] = np.diff(time)
+        float32_rows(self.path, "time from the previous scan [s]", steps, self.scan_line)
+        dt = steps.astype(np.float32)
         speed_turn = increments = None
         if self.motion in ("auto", "odom") and self.odom:
             odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
@@ -836,8 +838,11 @@ class _CarmenParser:
             if self.motion == "odom":
                 raise MagslamError(f"{os.fspath(self.path)}: motion='odom' but the log has no ODOM messages")
             speed_turn = motion_from_poses(time, odom_pose)
+        float32_rows(self.path, "speed [m/s] and turn rate [rad/s]", speed_turn, self.scan_line)
         if self.motion != "odom":
             increments = self._odometry_increments(odom_pose, np.column_stack([dt, speed_turn]))
+            if increments is not None:
+                float32_rows(self.path, "odometry increment (dx, dy [m], dyaw [rad])", increments, self.scan_line)
         pose, pose_kind = None, None
         offset, mount = 0.0, self._nominal_mount()
         if self.truepos:
@@ -915,6 +920,13 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
         shifted[:, 0] += rec.laser_offset * np.cos(odom[:, 2])
         shifted[:, 1] += rec.laser_offset * np.sin(odom[:, 2])
         laser_text = np.vectorize(format_float64, otypes=[object])(shifted)
+    for what, values in (("time stamp", rec.time[:, None]), ("dead-reckoned odometry pose", odom),
+                         ("laser pose", odom if laser_text is None else shifted)):
+        bad = np.flatnonzero(~np.all(np.abs(values) <= FLOAT32_MAX, axis=1))
+        if bad.size:          # the reader (and CARMEN's) takes every number of a line as float32
+            k = int(bad[0])
+            raise MagslamError(f"{os.fspath(path)}: cannot write: the {what} of step {k} {values[k].tolist()} "
+                               "does not fit float32, which a CARMEN reader requires of every number")
     truth = reference = None
     if rec.pose is not None:
         text = format_float32_array(rec.pose)
