@@ -213,6 +213,16 @@ class Recording:
         r = self.ranges
         return ~np.isfinite(r) | (r >= np.float32(self.range_max))
 
+    def odometry_increments(self) -> np.ndarray:
+        """Per step, the odometry's increment (dx, dy [m] in the previous pose's frame, dyaw [rad]),
+        shape (steps, 3), float32: :attr:`odometry` where the reader kept it, else each step's
+        control arc from the origin (:func:`arc_increments`). What the odometry says the robot did,
+        as the sign test of :mod:`magslam_warp.engine.odometry_sign` reads it; the motion model
+        composes :attr:`odometry` only with ``exact_odometry``."""
+        if self.odometry is not None:
+            return self.odometry
+        return arc_increments(self.control).astype(np.float32)
+
     def dead_reckoning(self, start=(0.0, 0.0, 0.0), restart_at_hijack: bool = True) -> np.ndarray:
         """Integrate the odometry into poses (x, y, yaw), shape (steps, 3), float64.
 
