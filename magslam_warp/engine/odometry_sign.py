@@ -43,7 +43,7 @@ import warp as wp
 
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.kernels.odometry_sign import launch_sign_scores
-from magslam_warp.recording import Recording, arc_increments
+from magslam_warp.recording import Recording
 
 BACKWARD_TOLERANCE = 1.0e-3
 """A step moves backwards when its forward increment is below minus this [m]: logged poses are
@@ -106,18 +106,10 @@ class SignDecision:
 _SCORES: "weakref.WeakKeyDictionary[Recording, tuple]" = weakref.WeakKeyDictionary()
 
 
-def logged_increments(recording: Recording) -> np.ndarray:
-    """Per step the odometry's increment (dx, dy [m], dyaw [rad]), (steps, 3) float32: the reader's exact
-    increments where it kept them, else each step's control arc (:func:`magslam_warp.recording.arc_increments`)."""
-    if recording.odometry is not None:
-        return recording.odometry
-    return arc_increments(recording.control).astype(np.float32)
-
-
 def moves_backwards(recording: Recording) -> bool:
     """Whether the recording's odometry moves backwards (by more than :data:`BACKWARD_TOLERANCE`) in
     any step that is not a hijack's."""
-    dx = logged_increments(recording)[:, 0].astype(np.float64)
+    dx = recording.odometry_increments()[:, 0].astype(np.float64)
     keep = ~recording.hijack
     keep[0] = False
     return bool(np.any(dx[keep] < -BACKWARD_TOLERANCE))
@@ -155,7 +147,7 @@ def sign_scores(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
         scores = wp.zeros((n, 2, turns.size), dtype=wp.float32, device=device)
         # views of the recording's own arrays (float32, C-contiguous), not copies
         launch_sign_scores(wp.array(r, dtype=wp.float32, device=device, copy=False),
-                           wp.array(np.ascontiguousarray(logged_increments(recording), np.float32),
+                           wp.array(np.ascontiguousarray(recording.odometry_increments(), np.float32),
                                     dtype=wp.float32, device=device, copy=False),
                            wp.array(turns, dtype=wp.float32, device=device),
                            wp.zeros(1, dtype=wp.float32, device=device), scores, angle_min=beams[0],
