@@ -219,14 +219,18 @@ class FilterConfig:
             units of the model's sigma, with this many pseudo-observations of factor 1 (GMapping's
             coefficients) as the prior (10: ten processed scans' worth, five metres). Eliazar & Parr
             (2004) learn a motion model from the filter's corrections the same way. Default 0:
-            GMapping's fixed model. GMapping's 0.2 rad/m is one robot's: the reference's true
+            GMapping's fixed model; the particle design (:data:`PARTICLE_DESIGN`) sets 10.
+            GMapping's 0.2 rad/m is one robot's: the reference's true
             heading errors are 0.03-0.99 of it (rms) on the four CARMEN logs, and where it is five
             times too wide the cloud spreads over +-30 deg between scans and the climb of a scan
             that barely overlaps the map can settle on a look-alike turned 25 deg (fhw seed 6:
-            5.35 m; learned, 0.136 m). It is off because freiburg-079 then lost its return loop in
-            5 of 10 seeds instead of 1 (seeds 0, 4, 5, 8, 9; its learned factor is 0.86: what
-            decides those seeds is its odometry's lost reversing, not the heading noise;
-            BENCHMARKS.md, *The odometry's heading noise, learned per run*). The motion
+            5.35 m; learned, 0.136 m). In session 7 freiburg-079 then lost its return loop in
+            5 of 10 seeds instead of 1: that was its odometry's lost reversing, not the heading
+            noise (``odometry_sign``); with the signs from the scans, ten seeds of each CARMEN
+            log give medians 0.148 / 0.164 / 0.102 / 0.105 m (csail / fhw / seattle /
+            freiburg-079) and largest 0.181 / 0.232 / 0.119 / 0.113 m, against 0.157 / 0.194 /
+            0.102 / 0.107 and 0.225 / 5.352 / 0.116 / 0.116 with the fixed model (BENCHMARKS.md,
+            *The learned heading noise with the scans' signs*). The motion
             bound keeps GMapping's coefficients either way (its support must hold the errors'
             heavy tails: bounded at the learned factor, csail's median went 0.157 -> 0.178 m).
             Relocalising runs draw with the fixed model.
@@ -670,13 +674,15 @@ PARTICLE_DESIGN = {
     "reloc_scan_match": False,
     "reloc_noise_scale": 1.0,
     "reloc_global_search": True,
+    "odom_noise_prior": 10.0,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
 30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2), selective
 resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
-linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad); see the FilterConfig fields for
-why each matters on real logs. After a hijack (which GMapping does not handle) the relocalising cloud
+linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad), with the heading noise of the
+draw learned per run from its own matches (``odom_noise_prior`` 10, Eliazar & Parr 2004; GMapping's
+coefficients are its prior); see the FilterConfig fields for why each matters on real logs. After a hijack (which GMapping does not handle) the relocalising cloud
 is scored by the likelihood field at its sampled poses without climbing (``reloc_scan_match``
 False, as AMCL's global localisation), at a tenth of the climbing version's CPU time; it is seeded by
 the global search at the reappearance (``reloc_global_search``) and moved by the odometry model's own
