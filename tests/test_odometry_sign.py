@@ -271,3 +271,21 @@ def test_the_engine_follows_the_reversing_robot_by_default_and_the_log_when_aske
 def test_bad_odometry_sign_settings_are_refused(changes):
     with pytest.raises(MagslamError, match=next(iter(changes))):
         FilterConfig(**changes)
+
+
+def test_scans_that_cannot_be_scored_are_reported_as_such_not_as_a_poor_fit():
+    """Unevenly spaced beams (the kernel takes them as evenly spaced, so nothing is scored) and
+    scans without one valid reading (every range at the maximum) have no scan pair to tell: the
+    report said the median pair 'fits its logged move on 0.00 of its readings' (a fit measured on
+    nothing), as ``magslam-warp info`` printed it. Nothing is reversed either way."""
+    rec, _ = reversing_log()
+    angles = rec.beam_angles.astype(np.float64)
+    uneven = dataclasses.replace(rec, beam_angles=np.r_[angles[:30], angles[30:] ** 3 / angles[-1] ** 2])
+    assert even_beams(uneven) is None
+    empty = dataclasses.replace(rec, ranges=np.full_like(rec.ranges, rec.range_max))
+    for case in (uneven, empty):
+        decision = decide_signs(case, 0.1)
+        assert not decision.reversed.any() and not decision.signed
+        assert math.isnan(decision.typical_fit)
+        assert "no scan pair can tell" in decision.summary()
+    assert "not evenly spaced" in decide_signs(uneven, 0.1).summary()

@@ -80,20 +80,25 @@ class SignDecision:
         margin: Per step, (reversed score - logged score) / the pair's valid readings, (steps,)
             float64; 0 where not scored.
         typical_fit: The median scored step's logged-move score / its valid readings (NaN where
-            nothing was scored); below :data:`TYPICAL_FIT` nothing is reversed.
+            nothing was scored: no scan pair, none with a valid reading, or beams not evenly spaced);
+            below :data:`TYPICAL_FIT` nothing is reversed.
+        uneven_beams: True where nothing was scored because the beams are not evenly spaced
+            (:func:`even_beams`; the kernel takes them as evenly spaced).
     """
 
     signed: bool
     reversed: np.ndarray
     margin: np.ndarray
     typical_fit: float = float("nan")
+    uneven_beams: bool = False
 
     def summary(self) -> str:
         """One line for a report."""
         if self.signed:
             return "the odometry moves backwards: its sign is used as logged"
         if np.isnan(self.typical_fit):
-            return "the odometry never moves backwards, and no scan pair can tell: its sign is used as logged"
+            why = " (its beams are not evenly spaced)" if self.uneven_beams else ""
+            return f"the odometry never moves backwards, and no scan pair can tell{why}: its sign is used as logged"
         if not self.typical_fit >= TYPICAL_FIT:
             return (f"the odometry never moves backwards, but its scans cannot tell (the median scan pair fits "
                     f"its logged move on {self.typical_fit:.2f} of its readings): its sign is used as logged")
@@ -174,12 +179,16 @@ def decide_signs(recording: Recording, margin: float) -> SignDecision:
         return SignDecision(True, none, np.zeros(n))
     if not recording.has_laser:
         return SignDecision(False, none, np.zeros(n))
+    if even_beams(recording) is None:       # nothing is scored: a fit of 0 would be measured on nothing
+        return SignDecision(False, none, np.zeros(n), uneven_beams=True)
     best, pairs = sign_scores(recording)
     fraction = np.where(pairs > 0, (best[:, 1] - best[:, 0]) / np.maximum(pairs, 1.0), 0.0)
     scored = ~recording.hijack & np.all(recording.unobserved_motion == 0, axis=1)
     scored[0] = False
     fraction[~scored] = 0.0
-    typical = float(np.median(best[scored, 0] / np.maximum(pairs[scored], 1.0))) if scored.any() else float("nan")
+    # without one valid reading in any scored pair there is no fit to measure (not a fit of 0)
+    typical = (float(np.median(best[scored, 0] / np.maximum(pairs[scored], 1.0))) if np.any(pairs[scored] > 0)
+               else float("nan"))
     if not typical >= TYPICAL_FIT:
         return SignDecision(False, none, fraction, typical)
     return SignDecision(False, scored & (fraction > margin), fraction, typical)
