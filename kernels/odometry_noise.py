@@ -34,9 +34,13 @@ GMapping's coefficients times ``reloc_noise_scale``: that noise spreads a search
 of the odometry's error. The squared error is the mean, not a robust statistic: a wrong turn the
 filter took (a large error) widens the model, the safe direction.
 
-The engine launches it only with ``FilterConfig.odom_noise_prior`` > 0 (default 0): learned, fhw seed
-6 holds (0.136 m), but freiburg-079 lost its return loop in 5 of 10 seeds instead of 1, a loss that
-its odometry's lost reversing decides, not the heading noise (BENCHMARKS.md).
+The engine launches it only with ``FilterConfig.odom_noise_prior`` > 0: the particle design sets 10
+(``PARTICLE_DESIGN``, since session 8), the paper's shared-map filter keeps the FilterConfig default 0
+(GMapping's fixed model). Learned, fhw seed 6 holds (0.136 m instead of 5.35 m); session 7 kept it
+off because freiburg-079 then lost its return loop in 5 of 10 seeds, which its odometry's lost
+reversing decided, not the heading noise: with the scans' signs (``odometry_sign``) every seed of
+the four CARMEN logs ends below 0.25 m (BENCHMARKS.md, *The learned heading noise with the scans'
+signs*).
 """
 
 from __future__ import annotations
