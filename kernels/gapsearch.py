@@ -116,6 +116,18 @@ def scan_score(occupancy: wp.array2d(dtype=wp.float32), row: int, g: GridGeometr
 
 
 @wp.func
+def largest_index(values: wp.array2d(dtype=wp.float32), run: int, n: int) -> int:
+    """Index of the largest of run ``run``'s first ``n`` values (scores or log-weights): the first of
+    equal ones, compared with particle 0's as the start (0 where ``n`` <= 1, or where particle 0's is
+    NaN; :func:`magslam_warp.kernels.weights.best_weight` starts from -inf instead)."""
+    best = int(0)
+    for p in range(1, n):
+        if values[run, p] > values[run, best]:
+            best = p
+    return best
+
+
+@wp.func
 def scored_beam_count(ranges: wp.array2d(dtype=wp.float32), step: int, prm: ScanMatchParams) -> int:
     """How many beams of scan ``step`` :func:`scan_score` scores (every ``beam_skip + 1``-th, used)."""
     used = int(0)
@@ -161,10 +173,7 @@ def gap_center_kernel(search: wp.array(dtype=wp.int32), n_active: wp.array(dtype
     run = wp.tid()
     if search[run] == 0:
         return
-    best = int(0)
-    for p in range(1, n_active[run]):
-        if carry[run, p] > carry[run, best]:
-            best = p
+    best = largest_index(carry, run, n_active[run])
     center[run] = particles[run, best]
     center_row[run] = run * maps_per_run + map_index[run, best]
 

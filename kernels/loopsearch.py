@@ -65,8 +65,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from magslam_warp.kernels.gapsearch import (GapSearchParams, launch_window_search, move_cloud, scan_score,
-                                            scored_beam_count, window_best)
+from magslam_warp.kernels.gapsearch import (GapSearchParams, largest_index, launch_window_search, move_cloud,
+                                            scan_score, scored_beam_count, window_best)
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.scanmatch import ScanMatchParams
@@ -91,10 +91,7 @@ def loop_center_kernel(matching: wp.array(dtype=wp.int32), reloc_left: wp.array(
         return
     step = schedule[run, entry[0]]
     used = scored_beam_count(ranges, step, prm)
-    best = int(0)
-    for p in range(1, n_active[run]):
-        if score[run, p] > score[run, best]:
-            best = p
+    best = largest_index(score, run, n_active[run])
     m = float(0.0)
     if used > 0:
         m = wp.max(0.0, 1.0 - score[run, best] / float(used))

@@ -58,8 +58,8 @@ import math
 
 import warp as wp
 
-from magslam_warp.kernels.gapsearch import (GapSearchParams, launch_window_search, move_cloud, scored_beam_count,
-                                            window_best)
+from magslam_warp.kernels.gapsearch import (GapSearchParams, largest_index, launch_window_search, move_cloud,
+                                            scored_beam_count, window_best)
 from magslam_warp.kernels.grid import GridGeometry
 from magslam_warp.kernels.motion import wrap_angle
 from magslam_warp.kernels.motion_prior import prior_mean
@@ -117,10 +117,7 @@ def motion_center_kernel(matching: wp.array(dtype=wp.int32), prior_on: wp.array(
     used = scored_beam_count(ranges, step, prm)
     if used == 0:
         return
-    best = int(0)
-    for p in range(1, n):
-        if score[run, p] > score[run, best]:
-            best = p
+    best = largest_index(score, run, n)
     if 1.0 - score[run, best] / float(used) <= trigger:
         return
     c = cov[run]
@@ -212,10 +209,7 @@ def motion_noise_kernel(matching: wp.array(dtype=wp.int32), prior_on: wp.array(d
     n = n_active[run]
     if matching[run] == 0 or prior_on[run] == 0 or reloc_left[run] > 0 or n == 0:
         return
-    best = int(0)
-    for p in range(1, n):
-        if score[run, p] > score[run, best]:
-            best = p
+    best = largest_index(score, run, n)
     a = anchor[run, best]
     dl = delta[run]
     mean = laser_prediction(a, dl, prm.laser_offset)
