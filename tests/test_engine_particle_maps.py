@@ -34,6 +34,16 @@ def run(recording, specs, config=PARTICLE, **kw):
     return run_batch(recording, config, specs, device="cpu", snapshot_iterations=SNAPS, **kw)
 
 
+def fork_and_replay(recording, config):
+    """Seed 5, laser: a run, its fork with a hijack at entry 30, and the replay of that hijacked
+    schedule from the start (a fork must equal its replay), with maps."""
+    flags = np.zeros(60, bool)
+    flags[30] = True
+    return run(recording, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0,
+                                                                 fork_at=30),
+                           RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+
+
 def stepped(recording, config, spec, entries):
     engine = Engine(recording, config, [spec], device="cpu", snapshot_iterations=SNAPS)
     for _ in range(entries):
@@ -61,10 +71,7 @@ def test_same_seed_same_result_alone_or_in_a_batch(hijacked, proposal):
 @pytest.mark.parametrize("proposal", ["none", "scanmatch"])
 def test_a_fork_at_a_hijack_equals_a_replay_from_the_start(plain, proposal):
     config = PARTICLE.replace(proposal=proposal)
-    flags = np.zeros(60, bool)
-    flags[30] = True
-    got = run(plain, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
-                      RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    got = fork_and_replay(plain, config)
     assert_same(got[1], got[2])
     # the fork's online estimate is its parent's up to the fork (the smoothed trajectory is not:
     # before a hijack it follows the best particle at the hijack, not the one at the end)
@@ -307,10 +314,7 @@ def test_the_loop_search_is_deterministic_batch_independent_and_forks_equal_repl
     assert_same(a, batch[1])
     off, = run(hijacked, [target], config.replace(loop_search=False), keep_maps=True)
     assert not np.array_equal(a.trajectory, off.trajectory)
-    flags = np.zeros(60, bool)
-    flags[30] = True
-    got = run(plain, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
-                      RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    got = fork_and_replay(plain, config)
     assert_same(got[1], got[2])
 
 
@@ -383,10 +387,7 @@ def test_the_learned_heading_noise_forks_with_its_run_and_leaves_others_alone(pl
     assert fixed.state.odom_scale.numpy()[0] == 1.0 and fixed.state.odom_count.numpy()[0] == 0
     none = stepped(plain, config.replace(proposal="none"), RunSpec(seed=5, mode="laser"), 30)
     assert none.state.odom_scale.numpy()[0] == 1.0 and none.state.odom_count.numpy()[0] == 0
-    flags = np.zeros(60, bool)
-    flags[30] = True
-    got = run(plain, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
-                      RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    got = fork_and_replay(plain, config)
     assert_same(got[1], got[2])
     alone, = run(plain, [RunSpec(seed=5, mode="laser")], config, keep_maps=True)
     assert_same(alone, got[0])
@@ -420,9 +421,6 @@ def test_the_motion_search_learns_moves_forks_and_leaves_others_alone(plain):
     searched, = run(rec, [RunSpec(seed=5, mode="laser")], config, keep_maps=True)
     without, = run(rec, [RunSpec(seed=5, mode="laser")], config.replace(motion_search=False), keep_maps=True)
     assert not np.array_equal(searched.trajectory, without.trajectory)
-    flags = np.zeros(60, bool)
-    flags[30] = True
-    got = run(rec, [RunSpec(seed=5, mode="laser"), RunSpec(seed=5, mode="laser", hijack=flags, fork_of=0, fork_at=30),
-                    RunSpec(seed=5, mode="laser", hijack=flags)], config, keep_maps=True)
+    got = fork_and_replay(rec, config)
     assert_same(got[1], got[2])
     assert_same(searched, got[0])
