@@ -21,7 +21,8 @@ reader's odometry-gap detection stay as they are; ``odom2x`` is applied to the r
 * ``odom2x``: the odometry's per-step error doubled: each step's increment gets Gaussian noise of
   sqrt(3) times the log's own per-step odometry error against the reference (so the total per-step
   error has twice the standard deviation), scaled with the step's translation and rotation
-  (``own_odometry_error``).
+  (``own_odometry_error``); the same errors on the control's arcs and on the exact increments
+  (``Recording.odometry``, which ``exact_odometry`` composes).
 * ``urg``: range5.6 and beams/2 and fov120 together (a short, coarse, narrow laser).
 
 Usage::
@@ -155,8 +156,16 @@ def noisy_odometry(recording: Recording, reference: np.ndarray, factor: float = 
     dr = rng.normal(0.0, 1.0, dt.size) * extra * (b * turn + c * dist)
     ctrl[moved, 1] += dd[moved] / dt[moved]
     ctrl[moved, 2] += dr[moved] / dt[moved]
-    # the noise is on the control's arcs: the exact increments (Recording.odometry) no longer hold
-    return dataclasses.replace(recording, control=ctrl.astype(np.float32), odometry=None)
+    odometry = None
+    if recording.odometry is not None:
+        # the same errors on the exact increments (which the particle design composes): the translation
+        # stretched by the arc's error along its own direction, the turn's added
+        odometry = recording.odometry.astype(np.float64).copy()
+        stretch = np.where(moved & (dist > 0), 1.0 + dd / np.where(dist > 0, dist, 1.0), 1.0)
+        odometry[:, :2] *= stretch[:, None]
+        odometry[moved, 2] += dr[moved]
+        odometry = odometry.astype(np.float32)
+    return dataclasses.replace(recording, control=ctrl.astype(np.float32), odometry=odometry)
 
 
 def make_case(log: Path, variant: str, out: Path, steps: int | None) -> AccuracyCase:
