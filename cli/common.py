@@ -186,7 +186,7 @@ design is metres off on three). ``FilterConfig()`` itself stays the paper's filt
 selects it."""
 
 MAP_HELP = ("Map design: 'particle' (the default: GMapping's Rao-Blackwellized filter, a map per particle, "
-            "scan-matched proposal, 30 particles, odometry motion model with its heading noise learned per run, "
+            "scan-matched proposal, 30 particles, odometry motion model (the odometry's own pose differences) with its heading noise learned per run, "
             "selective resampling, a scan every 0.5 m or 0.5 rad; the best measured on real logs) or 'shared' (the paper's filter: one map per run, "
             "written from the mean pose; what reproduces the paper).")
 PROPOSAL_HELP = ("Proposal: 'none' (motion model, weighted by the laser model) or 'scanmatch' (each particle "

@@ -157,6 +157,27 @@ def test_the_engine_composes_the_exact_increments_only_when_asked():
     assert np.abs(path(cfg)[:, :2] - exact[:, :2]).max() > 0.1
 
 
+def test_the_particle_design_composes_the_exact_increments():
+    """``--map particle`` is GMapping's filter, whose motion model takes the odometry's pose difference
+    (``drawFromMotion(p, pnew, pold)``): without noise its path is the exact odometry's, where the
+    FilterConfig default (the paper's filter's) still composes the arcs."""
+    from magslam_warp.engine import RunSpec, run_batch
+    from magslam_warp.engine.config import FilterConfig, design_config
+    rec = _drive_then_turn()
+    quiet = dict(particle_count=4, hijack_particle_count=4, odom_srr=0.0, odom_srt=0.0, odom_str=0.0,
+                 odom_stt=0.0, odom_noise_prior=0.0, compass_error=0.0)
+
+    def path(config):
+        result, = run_batch(rec, config, [RunSpec(seed=1, mode="laser")], device="cpu")
+        return result.trajectory.astype(np.float64)
+
+    particle = path(design_config("particle", proposal="none").replace(**quiet))
+    np.testing.assert_allclose(particle[:, :2], rec.dead_reckoning(start=particle[0])[:, :2], atol=1e-4)
+    arcs = path(FilterConfig(motion_model="odometry", **quiet))
+    np.testing.assert_allclose(arcs[:, :2], dataclasses.replace(rec, odometry=None)
+                               .dead_reckoning(start=arcs[0])[:, :2], atol=1e-4)
+
+
 @pytest.mark.parametrize("poses, stamps, line, what", [
     # each number fits float32, the odometry's move between two scans does not (the increment)
     ([(0.0, 0.0, 0.0), (3e38, 0.0, 0.0), (-3e38, 0.0, 1.0)], [0.0, 1e9, 2e9], 3, "odometry increment"),

@@ -425,7 +425,14 @@ class FilterConfig:
             seeds): half the scan rate, csail median 14.5 -> 0.86 m, fhw 0.58 -> 0.31 m; the unmodified
             csail, fhw and seattle within their seed spread; but freiburg-079, whose arcs already match
             its odometry (0.012 m p95), lost the return on 4 of 6 seeds (seeds 0-5: 0.14-0.20 m ->
-            4.101 3.399 0.145 0.137 1.457 3.086 m; not understood), so it is off.
+            4.101 3.399 0.145 0.137 1.457 3.086 m), which was its odometry's lost reversing
+            (``odometry_sign``), not the increments. The particle design (:data:`PARTICLE_DESIGN`)
+            sets it since session 9: on top of the scans' signs and the learned heading noise, ten
+            seeds of each CARMEN log are as before (freiburg-079 median 0.105 / largest 0.110 m
+            against 0.105 / 0.113) and half the scan rate no longer fails (csail, seeds 0-2: median
+            11.146 -> 0.595 m, fhw 2.873 -> 0.538 m; BENCHMARKS.md, *Half the scan rate on the
+            current default*). The FilterConfig default stays False: the paper's filter uses the
+            velocity model, which composes the arcs either way.
         odometry_sign: ``"auto"`` (default): where the recording's odometry never moves backwards (a
             driver that reports the speed's magnitude; freiburg-079's, which drives forward where its
             robot backs up in 168 steps), each step's sign is decided by its scans: a step is reversed
@@ -675,10 +682,14 @@ PARTICLE_DESIGN = {
     "reloc_noise_scale": 1.0,
     "reloc_global_search": True,
     "odom_noise_prior": 10.0,
+    "exact_odometry": True,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
-30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2), selective
+30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2) composing the
+odometry's own pose differences between scans where the recording keeps them (``exact_odometry``,
+GMapping's ``drawFromMotion(p, pnew, pold)``: a (speed, turn rate) arc misses a move that drives and
+turns between two scans, by metres at half csail's scan rate), selective
 resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
 linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad), with the heading noise of the
 draw learned per run from its own matches (``odom_noise_prior`` 10, Eliazar & Parr 2004; GMapping's
