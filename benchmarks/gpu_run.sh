@@ -37,6 +37,9 @@
 #             batch's evaluation and store writes in a background thread while the next batch runs; forked planning)
 #             and --overlap off (in turn), nvidia-smi sampled, records compared field by field; then profile_sweep.py
 #             with and without --overlap (captured steps): the host between batches, before the first and after the last
+#   signs     issue 15 (session 9): the odometry sign test's scoring (odometry_sign=auto) of every shipped recording and
+#             CARMEN log on the CPU and on cuda:0 (bench_odometry_sign.py), whether both decide alike, and a synthetic
+#             3-hour 40 Hz 1081-beam log on cuda:0 (timing only)
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -221,6 +224,10 @@ for part in "$@"; do
           --workers 1 --device cuda:0 --captured --no-report $flag --out /tmp/gprof-ov-$ov \
           --json $OUT/gprofile-overlap-$ov.json 2>&1 | tail -20 | tee -a $OUT/overlap.log
       done
+      ;;
+    signs)      # the odometry sign test's scoring per device, decisions compared (issue 15, session 9)
+      timeout ${SIGNS_TIMEOUT:-300} python3 $R/benchmarks/bench_odometry_sign.py "$DATASETS"/*.txt "$DATASETS"/*.mcap \
+        $CARMEN/*_raw.log.gz --devices cpu,cuda:0 --long 432000,1081 --append $B 2>&1 | tee -a $OUT/signs.log
       ;;
     *) echo "unknown part $part" ;;
   esac

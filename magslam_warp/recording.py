@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +21,8 @@ from magslam_warp.errors import MagslamError
 POSE_KINDS = ("ground_truth", "reference")
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 """The largest float32 [1]: the recording's arrays and the kernels' numbers are float32."""
+
+_DERIVED: "weakref.WeakKeyDictionary[Recording, dict]" = weakref.WeakKeyDictionary()
 
 
 def _as(array, dtype, name: str, shape: tuple) -> np.ndarray:
@@ -168,6 +171,18 @@ class Recording:
                 step = int(np.flatnonzero(bad.reshape(self.step_count, -1).any(axis=1))[0])
                 raise MagslamError(f"Recording: {name} holds an infinite value at step {step} (NaN marks a missing one)")
 
+    def __getstate__(self):
+        """The fields, and :func:`derived_values` where there are any: a recording pickled to a
+        worker process or a Ray task takes what was derived from it along."""
+        memo = _DERIVED.get(self)
+        return (self.__dict__, dict(memo)) if memo else self.__dict__
+
+    def __setstate__(self, state) -> None:
+        if isinstance(state, tuple):
+            state, memo = state
+            _DERIVED[self] = dict(memo)
+        self.__dict__.update(state)
+
     # --- derived views -------------------------------------------------------------------
     @property
     def step_count(self) -> int:
@@ -282,6 +297,20 @@ class Recording:
                 and self.pose_kind == other.pose_kind
                 and (self.range_min, self.range_max, self.no_return, self.laser_offset)
                 == (other.range_min, other.range_max, other.no_return, other.laser_offset))
+
+
+def derived_values(recording: Recording) -> dict:
+    """The memo of values that pure functions derive from ``recording``'s arrays and that cost
+    enough to compute once (the engine's odometry sign scores, :mod:`magslam_warp.engine.odometry_sign`):
+    each function keeps its values under its own keys. One memo per recording object, never
+    shared with a new recording (``dataclasses.replace``, :meth:`Recording.select`), and carried
+    with the recording when it is pickled (a sweep's worker processes and Ray tasks get the
+    sweep's values instead of computing them again). A recording's arrays are not changed in
+    place once it is made (what changes one makes a new recording), so its values stay true."""
+    memo = _DERIVED.get(recording)
+    if memo is None:
+        memo = _DERIVED[recording] = {}
+    return memo
 
 
 def dead_reckon(control: np.ndarray, odometry: np.ndarray | None, restart: np.ndarray,

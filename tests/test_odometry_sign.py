@@ -11,19 +11,26 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pickle
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import warp as wp
 
-from magslam_warp.engine import FilterConfig, RunSpec, run_batch
+from magslam_warp.engine import FilterConfig, RunSpec, odometry_sign, run_batch
 from magslam_warp.engine.odometry_sign import (BACKWARD_TOLERANCE, TYPICAL_FIT, decide_signs, even_beams,
                                                motion_recording, moves_backwards, sign_scores, with_signs)
 from magslam_warp.errors import MagslamError
 from magslam_warp.io._common import motion_from_poses
 from magslam_warp.kernels.odometry_sign import launch_sign_scores
-from magslam_warp.recording import Recording, pose_increments
+from magslam_warp.recording import Recording, derived_values, pose_increments
+from magslam_warp.sweep import SweepConfig, run_sources
+from magslam_warp.sweep.executors import LocalExecutor
+from magslam_warp.sweep.plan import RecordingSource
+from magslam_warp.sweep.process_executor import ProcessExecutor
 from test_engine_support import laser, room_world
+from test_sweep_fakes import FAKE_ENGINE, fake_run_batch, hallway
 
 
 def reference_agreement(ranges, src, dst, pose, angle_min, angle_step, range_min, range_max, offset, sigma):
@@ -289,3 +296,127 @@ def test_scans_that_cannot_be_scored_are_reported_as_such_not_as_a_poor_fit():
         assert math.isnan(decision.typical_fit)
         assert "no scan pair can tell" in decision.summary()
     assert "not evenly spaced" in decide_signs(uneven, 0.1).summary()
+
+
+def one_launch_scores(rec):
+    """The scores as sign_scores computed them before they were scored in pieces: one launch over
+    every step of the recording on the CPU, the best of each window."""
+    beams = even_beams(rec)
+    turns = np.arange(-odometry_sign.TURN_WINDOW, odometry_sign.TURN_WINDOW + odometry_sign.TURN_STEP / 2,
+                      odometry_sign.TURN_STEP, dtype=np.float32)
+    device = wp.get_device("cpu")
+    scores = wp.zeros((rec.step_count, 2, turns.size), dtype=wp.float32, device=device)
+    launch_sign_scores(wp.array(rec.ranges, dtype=wp.float32, device=device),
+                       wp.array(np.ascontiguousarray(rec.odometry_increments(), np.float32), dtype=wp.float32,
+                                device=device),
+                       wp.array(turns, dtype=wp.float32, device=device), wp.zeros(1, dtype=wp.float32, device=device),
+                       scores, angle_min=beams[0], angle_step=beams[1], range_min=rec.range_min,
+                       range_max=rec.range_max, laser_offset=rec.laser_offset, sigma=odometry_sign.RANGE_SIGMA,
+                       device=device)
+    return scores.numpy().max(axis=2).astype(np.float64)
+
+
+def test_scores_in_pieces_equal_one_launch_over_the_whole_log():
+    rec, _ = reversing_log()
+    want = one_launch_scores(rec)
+    assert want[1:].min() > 10
+    row = rec.beam_count * 4
+    for steps in (1, 2, 7, rec.step_count - 2, rec.step_count - 1, rec.step_count + 5):
+        got = odometry_sign._best_scores(rec, even_beams(rec), wp.get_device("cpu"), chunk_bytes=(steps + 1) * row)
+        np.testing.assert_array_equal(got, want, err_msg=f"{steps} steps a launch")
+    best, _ = sign_scores(dataclasses.replace(rec))
+    np.testing.assert_array_equal(best, want)
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
+def test_on_a_gpu_the_scans_are_scored_there_and_decide_as_on_the_cpu():
+    rec, _ = reversing_log()
+    cpu = sign_scores(rec)
+    cuda = sign_scores(rec, "cuda:0")
+    assert cuda is not cpu and sign_scores(rec, "cuda:0") is cuda
+    np.testing.assert_allclose(cuda[0], cpu[0], rtol=1e-4, atol=2e-3)
+    np.testing.assert_array_equal(cuda[1], cpu[1])
+    np.testing.assert_array_equal(decide_signs(rec, 0.1, "cuda:0").reversed, decide_signs(rec, 0.1).reversed)
+    np.testing.assert_array_equal(decide_signs(rec, 0.1, "cuda:0").reversed, true_back())
+
+
+def _no_scoring(*args, **kwargs):
+    raise AssertionError("the scans were scored again")
+
+
+def test_a_pickled_recording_takes_its_scores_along(monkeypatch):
+    """A sweep's worker processes and Ray tasks get the recording pickled: its scores come with it,
+    of the device class they were computed for, and a new recording made from it has none."""
+    rec, _ = reversing_log()
+    best, pairs = sign_scores(rec)
+    copy = pickle.loads(pickle.dumps(rec))
+    assert copy.equals(rec) and copy is not rec
+    monkeypatch.setattr(odometry_sign, "launch_sign_scores", _no_scoring)
+    got = sign_scores(copy)
+    np.testing.assert_array_equal(got[0], best)
+    np.testing.assert_array_equal(got[1], pairs)
+    np.testing.assert_array_equal(decide_signs(copy, 0.1).reversed, true_back())
+    assert set(derived_values(copy)) == {("odometry_sign.scores", "cpu")}
+    with pytest.raises(AssertionError, match="scored again"):
+        sign_scores(dataclasses.replace(rec))
+    with pytest.raises(AssertionError, match="scored again"):
+        sign_scores(pickle.loads(pickle.dumps(reversing_log()[0])))       # nothing derived: nothing carried
+
+
+def test_the_signed_recording_is_its_own_motion_recording(monkeypatch):
+    rec, _ = reversing_log()
+    config = FilterConfig(odometry_sign="auto")
+    signed = motion_recording(rec, config)
+    assert signed is not rec
+    monkeypatch.setattr(odometry_sign, "launch_sign_scores", _no_scoring)
+    assert motion_recording(signed, config) is signed
+    assert motion_recording(rec, config) is signed
+
+
+def scored_run_batch(recording, config, runs, **kw):
+    """The stand-in engine, after checking that the recording it got came with the sweep's scores."""
+    if ("odometry_sign.scores", "cpu") not in derived_values(recording):
+        raise MagslamError("the recording came without its odometry sign scores")
+    return fake_run_batch(recording, config, runs, **kw)
+
+
+SCORED_ENGINE = SimpleNamespace(RunSpec=FAKE_ENGINE.RunSpec, run_batch=scored_run_batch,
+                                FilterConfig=FAKE_ENGINE.FilterConfig)
+
+
+def _count_scoring(monkeypatch) -> list:
+    launches = []
+    launch = odometry_sign.launch_sign_scores
+
+    def counted(*args, **kwargs):
+        launches.append(args[0].shape)
+        return launch(*args, **kwargs)
+
+    monkeypatch.setattr(odometry_sign, "launch_sign_scores", counted)
+    return launches
+
+
+def test_a_sweep_scores_each_recording_once_before_its_first_batch(tmp_path, monkeypatch):
+    """The real engine on the CPU, one run a batch: the sweep scores the recording, every engine
+    uses its scores."""
+    launches = _count_scoring(monkeypatch)
+    rec = hallway(60, hijack_at=(30,))
+    small = FilterConfig(particle_count=4, hijack_particle_count=8)
+    run_sources(SweepConfig(out_dir=tmp_path / "s", seeds=(0, 1), hijacks="marked", modes=("laser",), device="cpu",
+                            batch_runs=1, filter=small),
+                [RecordingSource("hall", "hall.txt", "text", "0" * 64)], executor=LocalExecutor(), load=lambda s: rec)
+    assert launches == [(60, 19)]
+
+
+def test_worker_processes_get_the_sweeps_scores_with_the_recording(tmp_path, monkeypatch):
+    """Two CPU worker processes (spawned: nothing inherited): each batch's stand-in engine checks that
+    its recording came with the scores; the sweep scored once, in this process."""
+    launches = _count_scoring(monkeypatch)
+    recs = {"a": hallway(60, hijack_at=(30,)), "b": hallway(70, hijack_at=(40,))}
+    sources = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(recs)]
+    executor = ProcessExecutor(["cpu", "cpu"], engine=SCORED_ENGINE, inject=None)
+    result = run_sources(SweepConfig(out_dir=tmp_path / "w", seeds=(0, 1, 2), hijacks="marked", modes=("laser",),
+                                     device="cpu", batch_runs=1, filter=FilterConfig()),
+                         sources, executor=executor, load=lambda s: recs[s.name])
+    assert result.new_runs == 6 and executor.retries == 0
+    assert sorted(launches) == [(60, 19), (70, 19)]

@@ -17,6 +17,8 @@ from sweep_compare import assert_same_store
 from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
 
 SMALL = FilterConfig(particle_count=16, hijack_particle_count=64)
+# the sizing on a GPU this machine may lack: the odometry sign test would score the scans on it
+SMALL_GPU = SMALL.replace(odometry_sign="logged")
 
 
 def test_an_explicit_batch_size_wins_without_asking_the_engine():
@@ -46,8 +48,8 @@ def test_device_budget_is_the_engine_bytes_per_run_against_the_free_memory(monke
     import magslam_warp.engine.batch as batch
 
     rec = hallway(200)
-    cfg = SweepConfig(device="cuda:0", filter=SMALL)
-    per = bytes_per_run(rec, SMALL)
+    cfg = SweepConfig(device="cuda:0", filter=SMALL_GPU)
+    per = bytes_per_run(rec, SMALL_GPU)
     monkeypatch.setattr(batch, "default_max_bytes", lambda device: 10 * per + per // 2)
     size = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=64 * 1024**3)
     assert (size.runs, size.limit, size.device_bytes_per_run) == (10, "device", per)
@@ -59,7 +61,7 @@ def test_device_budget_is_the_engine_bytes_per_run_against_the_free_memory(monke
                                host_bytes=64 * 1024**3, plan_runs=20)
     assert (four.runs, four.limit) == (5, "workers")
     # a small host caps it
-    small = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=schedule.host_bytes_per_run(rec, SMALL) * 16)
+    small = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=schedule.host_bytes_per_run(rec, SMALL_GPU) * 16)
     assert (small.runs, small.limit) == (2, "host")
 
 
@@ -70,7 +72,8 @@ def test_a_100_seed_sweep_fits_an_80_gb_card_and_a_24_gb_host(monkeypatch):
     import magslam_warp.engine.batch as batch
 
     rec = hallway(450)
-    cfg = SweepConfig(seeds=tuple(range(100)), hijacks=3, hijack_rule="even", device="cuda:0")
+    cfg = SweepConfig(seeds=tuple(range(100)), hijacks=3, hijack_rule="even", device="cuda:0",
+                      filter=FilterConfig(odometry_sign="logged"))
     free = 80 * 10**9
     monkeypatch.setattr(batch, "default_max_bytes", lambda device: int(free * batch.CUDA_FREE_FRACTION))
     for host in (24 * 1024**3, 128 * 1024**3):

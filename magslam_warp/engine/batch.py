@@ -49,12 +49,12 @@ MAX_ELEMENTS = 2**31 - 1
 """Most elements of one Warp array (its shape and the kernels' flat cell indices are int32)."""
 
 
-def max_runs_per_chunk(recording: Recording, config: FilterConfig) -> int:
+def max_runs_per_chunk(recording: Recording, config: FilterConfig, device=None) -> int:
     """Most runs one engine may hold: the flat map arrays (every map's cells, all runs together) must
     stay within :data:`MAX_ELEMENTS`, or their int32 indices would wrap (a GPU's memory budget
     alone allows more: ~1580 runs of a 1568 x 1568 grid with the paper's design, 90 with a map per
     particle)."""
-    grid, _ = storage_grids(recording, config)
+    grid, _ = storage_grids(recording, config, device)
     return max(1, MAX_ELEMENTS // (config.maps_per_run * grid.cells))
 
 
@@ -122,7 +122,7 @@ def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *
     dev = resolve_device(device)
     budget = default_max_bytes(dev) if max_bytes is None else int(max_bytes)
     entries = max(r.schedule.size for r in resolved)
-    per_run = bytes_per_run(recording, config, entries, snapshot_iterations)
+    per_run = bytes_per_run(recording, config, entries, snapshot_iterations, device=dev)
     trees: dict[int, list[int]] = defaultdict(list)
     for i in range(len(resolved)):
         trees[fork_root(resolved, i)].append(i)
@@ -130,7 +130,7 @@ def run_batch(recording: Recording, config: FilterConfig, runs: list[RunSpec], *
     total = sum(r.schedule.size for r in resolved)
     done = 0
     results: list[RunResult | None] = [None] * len(runs)
-    chunks = plan_chunks(groups, per_run, budget, max_runs_per_chunk(recording, config))
+    chunks = plan_chunks(groups, per_run, budget, max_runs_per_chunk(recording, config, dev))
     cuda = wp.get_device(dev).is_cuda
     for wave in plan_waves(chunks, per_run, budget, cuda if concurrent is None else bool(concurrent)):
         # one stream per engine where several run at once on a GPU (none needed alone or on the CPU)

@@ -108,14 +108,15 @@ def compass_headings(recording: Recording) -> np.ndarray:
     return np.where(np.isfinite(compass), compass, derived).astype(np.float32)
 
 
-def storage_grids(recording: Recording, config: FilterConfig) -> tuple[GridSpec, GridSpec]:
-    """The occupancy and magnetic grids the engine allocates for ``recording``.
+def storage_grids(recording: Recording, config: FilterConfig, device=None) -> tuple[GridSpec, GridSpec]:
+    """The occupancy and magnetic grids the engine allocates for ``recording`` on ``device`` (None:
+    the CPU; the odometry's signs are the device class's, :func:`~magslam_warp.engine.grid.grid_bounds`).
 
     A recording without a single magnetometer sample (CARMEN logs, laser-only data) can never
     write or read a magnetic map, so its magnetic grid is one cell at the grid origin: with a map
     per particle the full-size magnetic maps would cost a third of the run's memory for nothing.
     """
-    grid, mag_grid = grids_for(recording, config)
+    grid, mag_grid = grids_for(recording, config, device)
     if not np.isfinite(recording.mag_planar).any():
         mag_grid = GridSpec(mag_grid.origin_x, mag_grid.origin_y, mag_grid.cell_size, 1, 1)
     return grid, mag_grid
@@ -202,9 +203,10 @@ def uses_match_table(config: FilterConfig, fixed_maps: FixedMaps | None = None) 
 
 
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
-                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
-    """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
-    grid, mag_grid = storage_grids(recording, config)
+                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, device=None) -> int:
+    """Device memory [bytes] one run of ``recording`` on ``device`` needs (``entries`` defaults to
+    its step count; ``device`` None: the CPU's grid, :func:`storage_grids`)."""
+    grid, mag_grid = storage_grids(recording, config, device)
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
     motion = motion_search_for(recording, config)
@@ -238,18 +240,19 @@ class Engine:
     def __init__(self, recording: Recording, config: FilterConfig, runs, *, device: str = "cpu",
                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, keep_maps: bool = False,
                  resolved: list[ResolvedRun] | None = None, fixed_maps: FixedMaps | None = None):
-        # the odometry the filter composes: the scans' signs where it has none (odometry_sign "auto")
-        recording = motion_recording(recording, config)
+        self.device = wp.get_device(device)
+        # the odometry the filter composes: the scans' signs where it has none (odometry_sign "auto"),
+        # scored on this device the first time a recording comes
+        recording = motion_recording(recording, config, self.device)
         self.recording = recording
         self.config = config
-        self.device = wp.get_device(device)
         self.keep_maps = keep_maps
         self.runs = resolved if resolved is not None else resolve_runs(recording, list(runs))
         self.fixed_maps = fixed_maps
         if fixed_maps is not None and config.map_design == "particle":
             raise MagslamError("localize: a saved map is shared by every particle and never written; "
                                "use map_design 'shared'")
-        self.grid, self.mag_grid = (storage_grids(recording, config) if fixed_maps is None
+        self.grid, self.mag_grid = (storage_grids(recording, config, self.device) if fixed_maps is None
                                     else (fixed_maps.grid, fixed_maps.mag_grid))
         self.max_range = cast_range(recording, config)
         self.run_count = len(self.runs)

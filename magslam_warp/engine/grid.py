@@ -84,16 +84,17 @@ def cast_range(recording: Recording, config: FilterConfig) -> float:
     return float(min(config.max_range, recording.range_max))
 
 
-def grid_bounds(recording: Recording, config: FilterConfig) -> tuple[np.ndarray, np.ndarray]:
+def grid_bounds(recording: Recording, config: FilterConfig, device=None) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) corners [m] of the square the grid covers, centred on the start (see the module docstring).
 
     A bounding box of odometry widened by the same drift would be smaller on a long thin
     corridor, but it is no bound: odometry that curls a straight corridor into an arc leaves the
     far end outside it (tests/test_engine_grid.py), while the distance from the start is what a
     heading drift changes least. The odometry is the one the filter composes
-    (:func:`~magslam_warp.engine.odometry_sign.motion_recording`).
+    (:func:`~magslam_warp.engine.odometry_sign.motion_recording`; its signs as the filter on
+    ``device`` decides them, None: the CPU).
     """
-    recording = motion_recording(recording, config)
+    recording = motion_recording(recording, config, device)
     odometry = recording if config.exact_odometry or recording.odometry is None else \
         dataclasses.replace(recording, odometry=None)      # the odometry the motion model composes
     paths = np.concatenate([odometry.dead_reckoning(restart_at_hijack=True),
@@ -106,13 +107,14 @@ def grid_bounds(recording: Recording, config: FilterConfig) -> tuple[np.ndarray,
     return np.array([-half, -half]), np.array([half, half])
 
 
-def grids_for(recording: Recording, config: FilterConfig) -> tuple[GridSpec, GridSpec]:
-    """Occupancy and magnetic grids for a recording (see the module docstring).
+def grids_for(recording: Recording, config: FilterConfig, device=None) -> tuple[GridSpec, GridSpec]:
+    """Occupancy and magnetic grids for a recording (see the module docstring) and a filter on
+    ``device`` (None: the CPU; :func:`grid_bounds`).
 
     Raises:
         MagslamError: When the occupancy grid would exceed ``config.grid_max_cells``.
     """
-    lo, hi = grid_bounds(recording, config)
+    lo, hi = grid_bounds(recording, config, device)
     mag_cell = config.mag_cell_size
     # snap the origin to the magnetic cell so both grids share corners
     ox = math.floor(lo[0] / mag_cell) * mag_cell

@@ -27,9 +27,18 @@ Hijacked steps (their control carries nothing) and steps whose odometry fell sil
 lack the sign (a driver that integrates its poses with the sign but reports |v|: the exact
 increments move backwards, the speed never does) the increments give it, and nothing is scored.
 
-The decision is a property of the recording, computed once per recording object and on the CPU
-whatever device the filter runs on (the same decision on every device, and every run of a batch
-gets the same odometry). ``FilterConfig.odometry_sign`` ``"logged"`` turns it off.
+The decision is a property of the recording, computed once per recording object and device class
+(:func:`~magslam_warp.devices.device_class`), on the device the filter runs on: the scoring is one
+thread per (step, hypothesis, window pose) over every beam of the pair, which on one CPU thread
+takes 2.8 s for freiburg-079 (4791 scans of 361 beams) and grows with scans x beams (about 12
+minutes for a 3-hour log at 40 Hz with 1081 beams), and on a GPU a fraction of a second. Every run
+of a batch, and every batch of the recording in a process, gets the same odometry. The scores are
+kept in the recording's :func:`~magslam_warp.recording.derived_values`, which travel with it to a
+sweep's worker processes and Ray tasks, so a sweep scores a recording once (in the sweep's own
+process, before its first batch), not once per worker. The CPU and CUDA builds of the kernel round
+differently (its exponentials and arc tangents), so the decision is the device class's, as every
+record is; a decision of one class is never used for the other. ``FilterConfig.odometry_sign``
+``"logged"`` turns it off.
 """
 
 from __future__ import annotations
@@ -43,7 +52,7 @@ import warp as wp
 
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.kernels.odometry_sign import launch_sign_scores
-from magslam_warp.recording import Recording
+from magslam_warp.recording import Recording, derived_values
 
 BACKWARD_TOLERANCE = 1.0e-3
 """A step moves backwards when its forward increment is below minus this [m]: logged poses are
@@ -61,6 +70,11 @@ step of a log scanned every 0.1 m turns its heading by less than this)."""
 
 TURN_STEP = 0.005
 """Spacing [rad] of the heading window: 0.05 m at 10 m range."""
+
+CHUNK_BYTES = 1 << 28
+"""Most bytes of ranges one launch of the scoring reads (256 MB: 62,000 scans of 1081 beams, 1.1
+million threads, more than a GPU holds at once): a long log is scored in pieces of consecutive
+scans, so the device holds a piece, not the whole log, beside the engine."""
 
 TYPICAL_FIT = 0.5
 """The scans decide only where the median scan pair, at its logged move, agrees on at least this
@@ -108,9 +122,6 @@ class SignDecision:
                 "fit the reversed move clearly better")
 
 
-_SCORES: "weakref.WeakKeyDictionary[Recording, tuple]" = weakref.WeakKeyDictionary()
-
-
 def moves_backwards(recording: Recording) -> bool:
     """Whether the recording's odometry moves backwards (by more than :data:`BACKWARD_TOLERANCE`) in
     any step that is not a hijack's."""
@@ -132,11 +143,23 @@ def even_beams(recording: Recording) -> tuple[float, float] | None:
     return float(a[0]), float(step)
 
 
-def sign_scores(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
+def score_class(device=None) -> str:
+    """``"cuda"`` or ``"cpu"``: the device class whose decision a filter on ``device`` uses (None: the CPU)."""
+    return "cuda" if device is not None and wp.get_device(device).is_cuda else "cpu"
+
+
+def sign_scores(recording: Recording, device=None) -> tuple[np.ndarray, np.ndarray]:
     """Per step, the best window score of the logged and the reversed move, (steps, 2) float64, and
-    the pair's valid readings, (steps,) float64 (step 0: 0). Computed once per recording object, on
-    the CPU (:mod:`magslam_warp.kernels.odometry_sign`)."""
-    cached = _SCORES.get(recording)
+    the pair's valid readings, (steps,) float64 (step 0: 0).
+
+    Computed once per recording object and device class on ``device`` (None: the CPU), kept in
+    :func:`~magslam_warp.recording.derived_values` (:mod:`magslam_warp.kernels.odometry_sign`);
+    scans of more than :data:`CHUNK_BYTES` of ranges are scored in pieces, each thread's arithmetic
+    the same.
+    """
+    memo = derived_values(recording)
+    key = ("odometry_sign.scores", score_class(device))
+    cached = memo.get(key)
     if cached is not None:
         return cached
     beams = even_beams(recording)
@@ -147,31 +170,46 @@ def sign_scores(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
     pairs[1:] = valid[1:] + valid[:-1]
     best = np.zeros((n, 2), np.float64)
     if beams is not None and n > 1:
-        turns = np.arange(-TURN_WINDOW, TURN_WINDOW + TURN_STEP / 2, TURN_STEP, dtype=np.float32)
-        device = wp.get_device("cpu")
-        scores = wp.zeros((n, 2, turns.size), dtype=wp.float32, device=device)
-        # views of the recording's own arrays (float32, C-contiguous), not copies
-        launch_sign_scores(wp.array(r, dtype=wp.float32, device=device, copy=False),
-                           wp.array(np.ascontiguousarray(recording.odometry_increments(), np.float32),
-                                    dtype=wp.float32, device=device, copy=False),
-                           wp.array(turns, dtype=wp.float32, device=device),
-                           wp.zeros(1, dtype=wp.float32, device=device), scores, angle_min=beams[0],
-                           angle_step=beams[1], range_min=recording.range_min, range_max=recording.range_max,
-                           laser_offset=recording.laser_offset, sigma=RANGE_SIGMA, device=device)
-        best = scores.numpy().max(axis=2).astype(np.float64)
+        best = _best_scores(recording, beams, wp.get_device("cpu" if device is None else device))
     best.flags.writeable = False
     pairs.flags.writeable = False
-    _SCORES[recording] = (best, pairs)
-    return _SCORES[recording]
+    memo[key] = (best, pairs)
+    return memo[key]
 
 
-def decide_signs(recording: Recording, margin: float) -> SignDecision:
+def _best_scores(recording: Recording, beams: tuple[float, float], device, chunk_bytes: int = CHUNK_BYTES) -> np.ndarray:
+    """The kernel's scores of every step, the best of each hypothesis' window, (steps, 2) float64:
+    steps ``a..b-1`` from scans ``a-1..b-1`` a launch (``chunk_bytes`` of ranges at most)."""
+    n = recording.step_count
+    turns = np.arange(-TURN_WINDOW, TURN_WINDOW + TURN_STEP / 2, TURN_STEP, dtype=np.float32)
+    r = recording.ranges
+    increments = np.ascontiguousarray(recording.odometry_increments(), np.float32)
+    chunk = max(1, int(chunk_bytes) // max(1, r.shape[1] * r.itemsize) - 1)      # steps a launch
+    turn_array = wp.array(turns, dtype=wp.float32, device=device)
+    shifts = wp.zeros(1, dtype=wp.float32, device=device)
+    best = np.zeros((n, 2), np.float64)
+    for a in range(1, n, chunk):
+        b = min(n, a + chunk)
+        scores = wp.zeros((b - a + 1, 2, turns.size), dtype=wp.float32, device=device)
+        # on the CPU views of the recording's own arrays (float32, C-contiguous), not copies
+        launch_sign_scores(wp.array(r[a - 1:b], dtype=wp.float32, device=device, copy=not device.is_cpu),
+                           wp.array(increments[a - 1:b], dtype=wp.float32, device=device, copy=not device.is_cpu),
+                           turn_array, shifts, scores, angle_min=beams[0], angle_step=beams[1],
+                           range_min=recording.range_min, range_max=recording.range_max,
+                           laser_offset=recording.laser_offset, sigma=RANGE_SIGMA, device=device)
+        best[a:b] = scores.numpy()[1:].max(axis=2)
+    return best
+
+
+def decide_signs(recording: Recording, margin: float, device=None) -> SignDecision:
     """The sign of each step's translation, as the scans see it (see the module docstring).
 
     Args:
         recording: The recording.
         margin: The reversed move must explain this fraction of the scan pair's valid readings
             more than the logged one (``FilterConfig.odometry_sign_margin``).
+        device: The Warp device the scans are scored on (None: the CPU); the decision is its
+            device class's (:func:`sign_scores`).
     """
     n = recording.step_count
     none = np.zeros(n, bool)
@@ -181,7 +219,7 @@ def decide_signs(recording: Recording, margin: float) -> SignDecision:
         return SignDecision(False, none, np.zeros(n))
     if even_beams(recording) is None:       # nothing is scored: a fit of 0 would be measured on nothing
         return SignDecision(False, none, np.zeros(n), uneven_beams=True)
-    best, pairs = sign_scores(recording)
+    best, pairs = sign_scores(recording, device)
     fraction = np.where(pairs > 0, (best[:, 1] - best[:, 0]) / np.maximum(pairs, 1.0), 0.0)
     scored = ~recording.hijack & np.all(recording.unobserved_motion == 0, axis=1)
     scored[0] = False
@@ -233,20 +271,24 @@ def with_signs(recording: Recording, reverse: np.ndarray, increments: bool = Tru
 _SIGNED: "weakref.WeakKeyDictionary[Recording, dict]" = weakref.WeakKeyDictionary()
 
 
-def motion_recording(recording: Recording, config: FilterConfig) -> Recording:
+def motion_recording(recording: Recording, config: FilterConfig, device=None) -> Recording:
     """The recording whose odometry the filter composes, with ``config.odometry_sign`` ``"auto"``:
     ``recording`` with its speeds signed by its own increments where only the speeds lack the sign
     (:func:`unsigned_speeds`), else with the scans' signs where its odometry has none
-    (:func:`decide_signs`), else ``recording`` itself; with ``"logged"``, ``recording`` itself.
-    The same object for the same recording and margin (the engine and the memory planner size the
-    same grid)."""
+    (:func:`decide_signs`, scored on ``device``; None: the CPU), else ``recording`` itself; with
+    ``"logged"``, ``recording`` itself. The same object for the same recording, margin and device
+    class (the engine and the memory planner size the same grid), and the signed recording is its
+    own motion recording (its odometry has a sign now: nothing is scored again).
+    """
     if config.odometry_sign != "auto":
         return recording
     done = _SIGNED.setdefault(recording, {})
-    key = float(config.odometry_sign_margin)
+    key = (float(config.odometry_sign_margin), score_class(device))
     if key not in done:
         speeds = unsigned_speeds(recording)
         signed = (with_signs(recording, speeds, increments=False) if speeds is not None
-                  else with_signs(recording, decide_signs(recording, key).reversed))
+                  else with_signs(recording, decide_signs(recording, key[0], device).reversed))
         done[key] = None if signed is recording else signed     # never a strong reference to the key
+        if signed is not recording:
+            _SIGNED.setdefault(signed, {})[key] = None
     return recording if done[key] is None else done[key]

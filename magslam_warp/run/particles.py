@@ -54,12 +54,12 @@ def run_with_particles(recording: Recording, config, specs: Sequence, *, device:
     dev = resolve_device(device)
     budget = default_max_bytes(dev) if max_bytes is None else int(max_bytes)
     entries = max(r.schedule.size for r in resolved)
-    per_run = bytes_per_run(recording, config, entries)
+    per_run = bytes_per_run(recording, config, entries, device=dev)
     total = sum(r.schedule.size for r in resolved)
     results: list = [None] * len(specs)
     clouds: list[list[np.ndarray]] = [[] for _ in specs]
     done = 0
-    cap = max_runs_per_chunk(recording, config)
+    cap = max_runs_per_chunk(recording, config, dev)
     for chunk in plan_chunks([[i] for i in range(len(specs))], per_run, budget, cap):
         engine = Engine(recording, config, [specs[i] for i in chunk], device=dev, keep_maps=keep_maps,
                         resolved=[resolved[i] for i in chunk])

@@ -35,7 +35,9 @@ import numpy as np
 import warp as wp
 
 import magslam_warp
-from magslam_warp.devices import device_class, device_name
+from magslam_warp.devices import cuda_device_count, device_class, device_name, resolve_device
+from magslam_warp.engine import FilterConfig
+from magslam_warp.engine.odometry_sign import motion_recording
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import load_recording
 from magslam_warp.io.reference import with_reference
@@ -292,6 +294,11 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
                 arrays, meta = magnetic_profile(recordings[plan.source.name])
                 store.write_figdata(name, arrays, {**meta, "recording": plan.source.name})
         described = described or {}
+        scorer = signs_device(config, described)
+        if scorer is not None and isinstance(config.filter, FilterConfig):
+            for plan in plans:          # once here, not in every worker: the scores travel with the recording
+                if plan.families:
+                    motion_recording(recordings[plan.source.name], config.filter, scorer)
         sizes = {p.source.name: batch_size(recordings[p.source.name], config, devices=described.get("devices"),
                                            workers=described.get("workers") or 1,
                                            plan_runs=sum(len(f.runs) for f in p.families))
@@ -338,6 +345,25 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         raise
     finally:
         store.close()
+
+
+def signs_device(config: SweepConfig, described: dict) -> str | None:
+    """The device on which the sweep scores its recordings' odometry signs before the first batch
+    (:mod:`magslam_warp.engine.odometry_sign`), or None where this process has no device of the
+    class its batches run on (a Ray driver without a GPU; each GPU task then scores on its own).
+
+    The scores are kept with each recording and travel with it to the worker processes and Ray
+    tasks, so a CPU sweep of many workers scores a recording once instead of once per worker, and a
+    GPU sweep scores on the GPU.
+    """
+    if (described.get("device_class") or device_class(config.device)) == "cpu":
+        return "cpu"
+    devices = described.get("devices") or [config.device]
+    try:
+        device = resolve_device(str(devices[0]))
+    except MagslamError:
+        return None
+    return device if device.startswith("cuda") and cuda_device_count() else None
 
 
 _FORKED: tuple | None = None        # (function, shared) that the processes of forked_map read

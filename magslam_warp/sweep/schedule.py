@@ -43,7 +43,7 @@ STAND_IN_BATCH_RUNS = 64
 engine's, in tests): there is no memory model to size from."""
 
 
-def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None) -> int:
+def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None, device=None) -> int:
     """Host memory [bytes] one run's results take from the end of its batch to its evaluation.
 
     Mirrors ``Engine.results`` with ``keep_maps``: the batch-wide copies it makes first (occupancy
@@ -53,12 +53,13 @@ def host_bytes_per_run(recording: Recording, flt, snapshot_iterations=None) -> i
     batch-wide copies since 2026-12-15, and a sweep's non-figure runs get back only their maps'
     occupied cells (1 bit a cell: ``RunSpec.occupied_above``); both are still counted, so the
     estimate is an upper bound and the batch sizes (and with them the schedule) stay as they were.
+    ``device``: the engine's (its grid; None: the CPU's).
     """
     from magslam_warp.engine import grids_for
     from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS
     from magslam_warp.kernels.tiles import padded
 
-    grid, mag_grid = grids_for(recording, flt)
+    grid, mag_grid = grids_for(recording, flt, device)
     iterations = DEFAULT_SNAPSHOT_ITERATIONS if snapshot_iterations is None else tuple(snapshot_iterations)
     entries = int(recording.step_count)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
@@ -110,14 +111,14 @@ def batch_size(recording: Recording, config, *, devices: list[str] | None = None
         return BatchSize(STAND_IN_BATCH_RUNS, 0, 0, "stand-in")
 
     workers = max(1, int(workers))
-    per_host = host_bytes_per_run(recording, config.filter)
+    names = devices if devices is not None else [resolve_device(config.device)]
+    per_host = host_bytes_per_run(recording, config.filter, device=names[0])
     host = available_host_memory() if host_bytes is None else int(host_bytes)
     runs_host = max(1, int(host * HOST_FRACTION) // (LIVE_BATCHES * workers * per_host))
-    names = devices if devices is not None else [resolve_device(config.device)]
     cuda = [d for d in names if str(d).startswith("cuda")]
     size = BatchSize(runs_host, 0, per_host, "host")
     if cuda:
-        per_device = bytes_per_run(recording, config.filter)
+        per_device = bytes_per_run(recording, config.filter, device=cuda[0])
         sharing = max(1, -(-workers // len(set(cuda))))       # workers on the busiest GPU
         budget = min(default_max_bytes(d) for d in set(cuda)) // sharing
         runs_device = max(1, budget // per_device)
