@@ -366,7 +366,7 @@ def select_frontier_kernel(search: wp.array(dtype=wp.int32), bound: wp.array2d(d
 
 
 @wp.func
-def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.array(dtype=wp.uint8),
+def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.array2d(dtype=wp.uint8),
                 g: GridGeometry, mprm: ScanMatchParams, prm: GlobalSearchParams, ranges: wp.array2d(dtype=wp.float32),
                 step: int, beam_angles: wp.array(dtype=wp.float32), laser: wp.vec3) -> float:
     """The filter's relocalising laser log-weight of the laser pose ``laser``."""
@@ -376,7 +376,7 @@ def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.arra
     inv = 1.0 / g.cell_size
     gx = (laser[0] - g.origin_x) * inv
     gy = (laser[1] - g.origin_y) * inv
-    base = row * g.width * g.height
+    cells = cast[row]           # the map's ray-cast bytes (the count model keeps them)
     count = float(0.0)
     for b in range(0, beam_angles.shape[0], prm.beam_stride):
         z = ranges[step, b]
@@ -385,7 +385,7 @@ def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.arra
         if z >= prm.range_max or z > prm.cast_range:
             z = prm.cast_range
         a = laser[2] + beam_angles[b]
-        expected = wp.min(cast_ray(cast, base, g.width, g.height, gx, gy, wp.cos(a), wp.sin(a), prm.cast_range * inv)
+        expected = wp.min(cast_ray(cells, 0, g.width, g.height, gx, gy, wp.cos(a), wp.sin(a), prm.cast_range * inv)
                           * g.cell_size, prm.cast_range)
         if wp.abs(expected - z) < prm.match_radius:
             count = count + 1.0
@@ -395,7 +395,7 @@ def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.arra
 @wp.kernel(enable_backward=False)
 def refine_frontier_kernel(search: wp.array(dtype=wp.int32), mag_on: wp.array(dtype=wp.int32),
                            map_slot: wp.array(dtype=wp.int32), maps_per_run: int,
-                           occupancy: wp.array2d(dtype=wp.float32), cast: wp.array(dtype=wp.uint8), grid: GridGeometry,
+                           occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8), grid: GridGeometry,
                            mag_fill: wp.array3d(dtype=wp.float32), mag_grid: GridGeometry, prm: GlobalSearchParams,
                            mprm: ScanMatchParams, ranges: wp.array2d(dtype=wp.float32),
                            beam_angles: wp.array(dtype=wp.float32), schedule: wp.array2d(dtype=wp.int32),
@@ -552,7 +552,7 @@ def launch_refine_frontier(search, mag_on, map_slot, occupancy, cast, mag_fill, 
                            match_params: ScanMatchParams, columns: int, maps_per_run: int, device) -> None:
     """Level 2: each frontier box's best sub-pose and its exact relocalising log-weight.
 
-    ``cast`` is the ray cast's byte grids (the count model; any (1,) array for the likelihood field).
+    ``cast`` is the ray cast's byte grids, a map a row (the count model; any (1, 1) array for the likelihood field).
     """
     wp.launch(refine_frontier_kernel, dim=frontier_index.shape, device=device,
               inputs=[search, mag_on, map_slot, int(maps_per_run), occupancy, cast, grid, mag_fill, mag_grid, params,

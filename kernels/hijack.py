@@ -43,7 +43,7 @@ def compass_heading(compass: wp.array(dtype=wp.float32), compass_offset: wp.arra
 def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), map_slot: wp.array(dtype=wp.int32), maps_per_run: int,
                         bbox: wp.array2d(dtype=wp.int32),
                         seeds: wp.array(dtype=wp.int32), entry: wp.array(dtype=wp.int32),
-                        occupancy: wp.array(dtype=wp.float32), geometry: GridGeometry,
+                        occupancy: wp.array2d(dtype=wp.float32), geometry: GridGeometry,
                         schedule: wp.array2d(dtype=wp.int32), compass: wp.array(dtype=wp.float32),
                         compass_offset: wp.array(dtype=wp.float32), yaw_half_width: float,
                         free_threshold: float, tries: int,
@@ -77,7 +77,6 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), map_slot: wp.array(dtyp
         x1 = origin_x + float(bbox[row, 2] + 1) * cell_size
         y1 = origin_y + float(bbox[row, 3] + 1) * cell_size
         state = stream(seeds[run], entry[0], PURPOSE_HIJACK, p)
-        base = row * width * height
         x = float(0.0)
         y = float(0.0)
         for t in range(tries):
@@ -85,7 +84,7 @@ def hijack_reset_kernel(reset: wp.array(dtype=wp.int32), map_slot: wp.array(dtyp
             y = y0 + (y1 - y0) * wp.randf(state)
             ix = wp.clamp(int(wp.floor((x - origin_x) / cell_size)), 0, width - 1)
             iy = wp.clamp(int(wp.floor((y - origin_y) / cell_size)), 0, height - 1)
-            if occupancy[base + iy * width + ix] < free_threshold:
+            if occupancy[row, iy * width + ix] < free_threshold:
                 break
         u = wp.randf(state)
         yaw = -wp.pi + 2.0 * wp.pi * u
@@ -110,7 +109,7 @@ def launch_hijack_reset(reset, bbox, seeds, entry, occupancy, schedule, compass,
 
     Args:
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per map, shape (runs * maps_per_run, 4).
-        occupancy: Flat log-odds grids of all maps, shape (runs * maps_per_run * height * width,).
+        occupancy: Log-odds grids of all maps, a map a row, shape (runs * maps_per_run, height * width).
         map_slot: Map of each run to reset over, shape (runs,) int32 (None: map 0).
         map_index: Map of each particle, shape (runs, particles), set for reset runs (None: scratch).
         geometry: Their grid (:class:`~magslam_warp.kernels.grid.GridGeometry`).

@@ -45,7 +45,7 @@ def laser_score_kernel(
     particles: wp.array2d(dtype=wp.vec3),
     n_active: wp.array(dtype=wp.int32),
     scoring: wp.array(dtype=wp.int32),
-    grid: wp.array(dtype=wp.uint8),
+    grid: wp.array2d(dtype=wp.uint8),
     map_index: wp.array2d(dtype=wp.int32),
     maps_per_run: int,
     geometry: GridGeometry,
@@ -85,7 +85,7 @@ def laser_score_kernel(
     gx = (pose[0] - origin_x) * inv
     gy = (pose[1] - origin_y) * inv
     max_cells = max_range * inv
-    base = (run * maps_per_run + map_index[run, p]) * width * height
+    cells = grid[run * maps_per_run + map_index[run, p]]      # the particle's map: a row of the map array
     beams = beam_angles.shape[0]
     tol = tolerance
     t = temperature
@@ -109,7 +109,7 @@ def laser_score_kernel(
             stop = (z + tol) * inv + 1.0
             if stop < max_cells and wp.min(stop * cell_size, max_range) - z >= tol:
                 reach = stop
-        expected = cast_ray(grid, base, width, height, gx, gy, wp.cos(a), wp.sin(a), reach) * cell_size
+        expected = cast_ray(cells, 0, width, height, gx, gy, wp.cos(a), wp.sin(a), reach) * cell_size
         expected = wp.min(expected, max_range)
         if model == 0:
             if wp.abs(expected - z) < tol:
@@ -137,8 +137,8 @@ def launch_laser_score(particles, n_active, scoring, grid, map_index, ranges, be
         particles: Poses (x [m], y [m], yaw [rad]), shape (runs, particles).
         n_active: Active particle count per run, shape (runs,).
         scoring: 1 where the run uses the laser at this entry, shape (runs,).
-        grid: Flat byte occupancy grids of all maps (1 = occupied), shape
-            (runs * maps_per_run * height * width,): map ``m`` of run ``r`` is block ``r * maps_per_run + m``.
+        grid: Byte occupancy grids of all maps (1 = occupied), shape
+            (runs * maps_per_run, height * width): map ``m`` of run ``r`` is row ``r * maps_per_run + m``.
         map_index: The map each particle is scored against, shape (runs, particles) (all 0 with one
             map per run).
         geometry: Their grid (:class:`~magslam_warp.kernels.grid.GridGeometry`).

@@ -24,33 +24,34 @@ def bit_words(width: int) -> int:
 
 @wp.kernel(enable_backward=False)
 def occupied_bits_kernel(
-    occupancy: wp.array(dtype=wp.float32),
+    occupancy: wp.array2d(dtype=wp.float32),
     rows: wp.array(dtype=wp.int32),
     threshold: wp.array(dtype=wp.float32),
     width: int,
     height: int,
     words: int,
-    bits: wp.array(dtype=wp.uint32),
+    bits: wp.array2d(dtype=wp.uint32),
 ):
     """One word: 32 cells of line ``y`` of map row ``rows[k]``, bit b set where the log-odds exceed
-    ``threshold[k]``. The flat index stays within int32: the engine keeps maps x cells below 2^31."""
+    ``threshold[k]``."""
     k, y, w = wp.tid()
-    base = rows[k] * width * height + y * width
+    row = rows[k]
+    base = y * width
     x0 = w * BITS_PER_WORD
     n = wp.min(BITS_PER_WORD, width - x0)
     limit = threshold[k]
     word = wp.uint32(0)
     for b in range(n):
-        if occupancy[base + x0 + b] > limit:
+        if occupancy[row, base + x0 + b] > limit:
             word = word | (wp.uint32(1) << wp.uint32(b))
-    bits[(k * height + y) * words + w] = word
+    bits[k, y * words + w] = word
 
 
 def launch_occupied_bits(occupancy, rows, threshold, *, width: int, height: int, device) -> wp.array:
     """The packed occupied cells of map rows ``rows`` (see the module docstring).
 
     Args:
-        occupancy: Log-odds of every map, flat (maps * height * width,), float32.
+        occupancy: Log-odds of every map, a map a row (maps, height * width), float32.
         rows: Map row of each wanted map, int32 (k,).
         threshold: Occupied threshold of each wanted map's log-odds, float32 (k,): a cell is
             occupied where its log-odds exceed it, compared in float32 (as NumPy compares a
@@ -59,10 +60,10 @@ def launch_occupied_bits(occupancy, rows, threshold, *, width: int, height: int,
         device: Warp device of ``occupancy``.
 
     Returns:
-        uint32 array (k * height * bit_words(width),) on ``device``.
+        uint32 array (k, height * bit_words(width)) on ``device``: a wanted map a row.
     """
     words = bit_words(width)
-    bits = wp.empty(rows.shape[0] * height * words, dtype=wp.uint32, device=device)
+    bits = wp.empty((rows.shape[0], height * words), dtype=wp.uint32, device=device)
     if rows.shape[0]:
         wp.launch(occupied_bits_kernel, dim=(rows.shape[0], height, words), device=device,
                   inputs=[occupancy, rows, threshold, int(width), int(height), words, bits])

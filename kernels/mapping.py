@@ -15,7 +15,7 @@ per scan: the first pass marks cells (``atomic_or`` of a free and an occupied bi
 free), the second pass claims each mark (``atomic_and`` clears the cell's bits and returns what
 they were: one thread sees them set) and applies ``clamp(l + l_occ or l_free, l_min, l_max)``
 exactly once, so the result does not depend on thread order. The marks are 2 bits a cell, 16
-cells to an int32 word (:data:`MARK_CELLS_PER_WORD`, :func:`mark_words`): a scratch array that
+cells to an int32 word (:data:`MARK_CELLS_PER_WORD`, :func:`mark_words` a map): a scratch array that
 is all 0 between scans, 0.25 bytes a cell instead of the 4 of an int32 a cell. The occupied-cell stop is applied
 in the first pass only, which reads the log-odds while nobody writes them; the second pass
 walks each beam's full length and claims whatever marks lie on it, a superset of the cells its
@@ -41,7 +41,7 @@ MARK_CELLS_PER_WORD = 16
 
 
 def mark_words(cells: int) -> int:
-    """Length of the int32 mark array for ``cells`` cells (all maps together)."""
+    """Int32 words of the marks of ``cells`` cells (one map: a row of the mark array)."""
     return -(-int(cells) // MARK_CELLS_PER_WORD)
 
 
@@ -67,11 +67,11 @@ def scan_update_kernel(
     log_odds_max: float,
     threshold: float,
     phase: int,
-    mark: wp.array(dtype=wp.int32),
-    occupancy: wp.array(dtype=wp.float32),
-    cast: wp.array(dtype=wp.uint8),
+    mark: wp.array2d(dtype=wp.int32),
+    occupancy: wp.array2d(dtype=wp.float32),
+    cast: wp.array2d(dtype=wp.uint8),
     bbox: wp.array2d(dtype=wp.int32),
-    since: wp.array(dtype=wp.uint16),
+    since: wp.array2d(dtype=wp.uint16),
     clock: wp.array(dtype=wp.int32),
 ):
     row, k = wp.tid()
@@ -150,7 +150,8 @@ def scan_update_kernel(
         sy = -1
     delta_x = wp.abs(inv_dx)
     delta_y = wp.abs(inv_dy)
-    base = row * width * height
+    ages = since.shape[0] == occupancy.shape[0] and since.shape[1] == occupancy.shape[1]
+    casts = cast.shape[0] == occupancy.shape[0] and cast.shape[1] == occupancy.shape[1]
     t = t_min
     while t < t_max and t < d_end:
         t_next = wp.min(t_next_x, t_next_y)
@@ -159,29 +160,29 @@ def scan_update_kernel(
         if hit == 1 and t_next >= d_end:
             value = MARK_OCCUPIED
             last = 1
-        idx = base + iy * width + ix
+        idx = iy * width + ix
         word = idx >> 4
         shift = (idx & 15) * 2
         if phase == 0:
-            if no_return == 1 and occupancy[idx] > threshold:
+            if no_return == 1 and occupancy[row, idx] > threshold:
                 return
-            wp.atomic_or(mark, word, value << shift)
+            wp.atomic_or(mark, row, word, value << shift)
         else:
-            old = (wp.atomic_and(mark, word, ~(3 << shift)) >> shift) & 3
+            old = (wp.atomic_and(mark, row, word, ~(3 << shift)) >> shift) & 3
             if old != 0:
                 delta = log_odds_free
                 if (old & MARK_OCCUPIED) != 0:
                     delta = log_odds_occupied
-                before = occupancy[idx]
+                before = occupancy[row, idx]
                 l = wp.clamp(before + delta, log_odds_min, log_odds_max)
-                occupancy[idx] = l
-                if since.shape[0] == occupancy.shape[0] and l > threshold and before <= threshold:
-                    since[idx] = wp.uint16(clock[row // maps_per_run] & 65535)
-                if cast.shape[0] == occupancy.shape[0]:
+                occupancy[row, idx] = l
+                if ages and l > threshold and before <= threshold:
+                    since[row, idx] = wp.uint16(clock[row // maps_per_run] & 65535)
+                if casts:
                     if l > threshold:
-                        cast[idx] = wp.uint8(1)
+                        cast[row, idx] = wp.uint8(1)
                     else:
-                        cast[idx] = wp.uint8(0)
+                        cast[row, idx] = wp.uint8(0)
                 wp.atomic_min(bbox, row, 0, ix)
                 wp.atomic_min(bbox, row, 1, iy)
                 wp.atomic_max(bbox, row, 2, ix)
@@ -216,10 +217,11 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         estimate: Pose each map is written from (x [m], y [m], yaw [rad]), shape (maps,), maps =
             runs * maps_per_run.
         mapping: 1 where the map is updated at this entry, shape (maps,).
-        mark: Scratch marks, int32 (:func:`mark_words` of maps * height * width,), all 0 between calls.
-        occupancy: Log-odds, flat (maps * height * width,), updated in place.
-        cast: Byte grid for the ray cast, flat, refreshed where occupancy changes; a shorter
-            array (one element: nothing ray-casts, e.g. with the scan-matched proposal) is not written.
+        mark: Scratch marks, int32 (maps, :func:`mark_words` of height * width), all 0 between calls.
+        occupancy: Log-odds, (maps, height * width) (a map a row: no index over all maps
+            together, so a batch may hold more than 2^31 cells), updated in place.
+        cast: Byte grid for the ray cast, (maps, height * width), refreshed where occupancy changes;
+            one of another shape ((1, 1): nothing ray-casts, e.g. with the scan-matched proposal) is not written.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy) per map, shape (maps, 4).
         usable_range: Returns at or beyond this [m] clear cells up to it and mark no wall
             (GMapping's ``maxUrange``); 0: no limit. Unlike a no-return, such a beam was
@@ -230,13 +232,13 @@ def launch_scan_update(estimate, mapping, schedule, entry, ranges, beam_angles, 
         free_clear_limit: Range [m] up to which a no-return reading clears cells; the clearing
             stops before the first cell whose log-odds exceed ``threshold``.
         threshold: Occupied threshold of the log-odds (ray-cast grid and no-return stop).
-        since, clock: Where given (``since`` as long as ``occupancy``, uint16; ``clock`` (runs,)
+        since, clock: Where given (``since`` of ``occupancy``'s shape, uint16; ``clock`` (runs,)
             int32): a cell whose log-odds cross ``threshold`` upwards takes its run's clock (modulo
             2^16), the scan count at which it became a wall (the loop search's age test,
-            :mod:`magslam_warp.kernels.loopsearch`); None (or a one-element ``since``): not kept.
+            :mod:`magslam_warp.kernels.loopsearch`); None (or a (1, 1) ``since``): not kept.
     """
     if since is None or clock is None:
-        since = wp.zeros(1, dtype=wp.uint16, device=device)
+        since = wp.zeros((1, 1), dtype=wp.uint16, device=device)
         clock = wp.zeros(1, dtype=wp.int32, device=device)
     beams = -(-beam_angles.shape[0] // int(beam_stride))
     args = [estimate, mapping, schedule, entry, ranges, beam_angles, int(beam_stride), geometry,

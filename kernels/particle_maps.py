@@ -34,8 +34,13 @@ the copy kernels are launched at every entry, mostly with nothing to copy)."""
 
 
 def no_since(device) -> wp.array:
-    """A one-element wall-age placeholder: the copies leave ages alone (no loop search keeps them)."""
-    return wp.zeros(1, dtype=wp.uint16, device=device)
+    """A (1, 1) wall-age placeholder: the copies leave ages alone (no loop search keeps them)."""
+    return wp.zeros((1, 1), dtype=wp.uint16, device=device)
+
+
+def map_rows(maps: wp.array) -> wp.array:
+    """A (maps, Hm, Wm) array as its (maps, Hm * Wm) view: a map a row."""
+    return maps.reshape((maps.shape[0], maps.shape[1] * maps.shape[2]))
 
 
 def copy_lanes(device) -> int:
@@ -103,14 +108,14 @@ def assign_maps_kernel(resampling: wp.array(dtype=wp.int32), parents: wp.array2d
 
 @wp.func
 def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width: int, mag_height: int,
-                 mag_ratio: float, mag_reach: int, lanes: int, occupancy: wp.array(dtype=wp.float32),
-                 cast: wp.array(dtype=wp.uint8), bbox: wp.array2d(dtype=wp.int32),
-                 mag_sum: wp.array(dtype=wp.float32), mag_count: wp.array(dtype=wp.int32),
-                 mag_fill: wp.array(dtype=wp.float32), since: wp.array(dtype=wp.uint16)):
-    """Copy lane ``lane``'s share of map row ``fr`` into row ``to``, inside the union of both rows'
-    known boxes (outside it both maps are blank); the boxes themselves are not copied. A ``cast``
-    shorter than ``occupancy`` (a placeholder: nothing ray-casts) is left alone, and so is a
-    ``since`` shorter than it (the loop search keeps no wall ages)."""
+                 mag_ratio: float, mag_reach: int, lanes: int, occupancy: wp.array2d(dtype=wp.float32),
+                 cast: wp.array2d(dtype=wp.uint8), bbox: wp.array2d(dtype=wp.int32),
+                 mag_sum: wp.array2d(dtype=wp.float32), mag_count: wp.array2d(dtype=wp.int32),
+                 mag_fill: wp.array2d(dtype=wp.float32), since: wp.array2d(dtype=wp.uint16)):
+    """Copy lane ``lane``'s share of map row ``fr`` into row ``to`` (every array a map a row),
+    inside the union of both rows' known boxes (outside it both maps are blank); the boxes
+    themselves are not copied. A ``cast`` of another shape than ``occupancy`` (a placeholder:
+    nothing ray-casts) is left alone, and so is such a ``since`` (the loop search keeps no wall ages)."""
     x0 = wp.min(bbox[fr, 0], bbox[to, 0])
     y0 = wp.min(bbox[fr, 1], bbox[to, 1])
     x1 = wp.max(bbox[fr, 2], bbox[to, 2])
@@ -118,31 +123,29 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     if x0 > x1 or y0 > y1:
         return
     bw = x1 - x0 + 1
-    cells = width * height
-    with_cast = cast.shape[0] == occupancy.shape[0]
-    with_since = since.shape[0] == occupancy.shape[0]
+    with_cast = cast.shape[0] == occupancy.shape[0] and cast.shape[1] == occupancy.shape[1]
+    with_since = since.shape[0] == occupancy.shape[0] and since.shape[1] == occupancy.shape[1]
     if lanes == 1:
         # CPU: one lane copies the box row after row, each a run of neighbouring cells
         for y in range(y0, y1 + 1):
-            a = to * cells + y * width + x0
-            b = fr * cells + y * width + x0
+            a = y * width + x0
             for x in range(bw):
-                occupancy[a + x] = occupancy[b + x]
+                occupancy[to, a + x] = occupancy[fr, a + x]
             if with_cast:
                 for x in range(bw):
-                    cast[a + x] = cast[b + x]
+                    cast[to, a + x] = cast[fr, a + x]
             if with_since:
                 for x in range(bw):
-                    since[a + x] = since[b + x]
+                    since[to, a + x] = since[fr, a + x]
     else:
         # GPU: lane l takes every lanes-th cell of the box (neighbouring threads, neighbouring addresses)
         for i in range(lane, bw * (y1 - y0 + 1), lanes):
             c = (y0 + i // bw) * width + x0 + i % bw
-            occupancy[to * cells + c] = occupancy[fr * cells + c]
+            occupancy[to, c] = occupancy[fr, c]
             if with_cast:
-                cast[to * cells + c] = cast[fr * cells + c]
+                cast[to, c] = cast[fr, c]
             if with_since:
-                since[to * cells + c] = since[fr * cells + c]
+                since[to, c] = since[fr, c]
     # the magnetic map lies inside the same box (its samples are taken at poses inside the
     # scanned area), widened by the fill radius
     mx0 = wp.max(0, int(float(x0) * mag_ratio) - mag_reach)
@@ -152,30 +155,28 @@ def copy_map_row(fr: int, to: int, lane: int, width: int, height: int, mag_width
     if mx0 > mx1 or my0 > my1:
         return
     mw = mx1 - mx0 + 1
-    mag_cells = mag_width * mag_height
     if lanes == 1:
         for y in range(my0, my1 + 1):
-            a = to * mag_cells + y * mag_width + mx0
-            b = fr * mag_cells + y * mag_width + mx0
+            a = y * mag_width + mx0
             for x in range(mw):
-                mag_sum[a + x] = mag_sum[b + x]
-                mag_count[a + x] = mag_count[b + x]
-                mag_fill[a + x] = mag_fill[b + x]
+                mag_sum[to, a + x] = mag_sum[fr, a + x]
+                mag_count[to, a + x] = mag_count[fr, a + x]
+                mag_fill[to, a + x] = mag_fill[fr, a + x]
     else:
         for i in range(lane, mw * (my1 - my0 + 1), lanes):
             c = (my0 + i // mw) * mag_width + mx0 + i % mw
-            mag_sum[to * mag_cells + c] = mag_sum[fr * mag_cells + c]
-            mag_count[to * mag_cells + c] = mag_count[fr * mag_cells + c]
-            mag_fill[to * mag_cells + c] = mag_fill[fr * mag_cells + c]
+            mag_sum[to, c] = mag_sum[fr, c]
+            mag_count[to, c] = mag_count[fr, c]
+            mag_fill[to, c] = mag_fill[fr, c]
 
 
 @wp.kernel(enable_backward=False)
 def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, width: int, height: int,
                      mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
-                     occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
-                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
-                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32),
-                     since: wp.array(dtype=wp.uint16)):
+                     occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8),
+                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array2d(dtype=wp.float32),
+                     mag_count: wp.array2d(dtype=wp.int32), mag_fill: wp.array2d(dtype=wp.float32),
+                     since: wp.array2d(dtype=wp.uint16)):
     run, dst, lane = wp.tid()
     src = copy_src[run, dst]
     if src < 0:
@@ -187,10 +188,10 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, wi
 @wp.kernel(enable_backward=False)
 def fork_maps_kernel(parent: int, child: int, maps_per_run: int, width: int, height: int, mag_width: int,
                      mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
-                     occupancy: wp.array(dtype=wp.float32), cast: wp.array(dtype=wp.uint8),
-                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array(dtype=wp.float32),
-                     mag_count: wp.array(dtype=wp.int32), mag_fill: wp.array(dtype=wp.float32),
-                     since: wp.array(dtype=wp.uint16)):
+                     occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8),
+                     bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array2d(dtype=wp.float32),
+                     mag_count: wp.array2d(dtype=wp.int32), mag_fill: wp.array2d(dtype=wp.float32),
+                     since: wp.array2d(dtype=wp.uint16)):
     m, lane = wp.tid()
     copy_map_row(parent * maps_per_run + m, child * maps_per_run + m, lane, width, height, mag_width, mag_height,
                  mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, since)
@@ -308,10 +309,11 @@ def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fi
     """Copy every map named in ``copy_src`` (runs, maps_per_run) into its slot, then clear ``copy_src``.
 
     Copies, inside the union of the source's and the destination's known-cell boxes (outside
-    it both maps are blank), the occupancy log-odds and ray-cast bytes (flat, maps * cells), the
+    it both maps are blank), the occupancy log-odds and ray-cast bytes (maps, cells), the
     magnetic sums, counts and fill (maps, Hm, Wm) within the box widened by ``mag_reach``
     magnetic cells (``mag_ratio`` = occupancy cell size / magnetic cell size), then the box itself;
-    with ``since`` (uint16, as long as ``occupancy``) the cells' wall ages too (kernels.mapping).
+    with ``since`` (uint16, of ``occupancy``'s shape) the cells' wall ages too (kernels.mapping).
+    Every array is indexed a map a row (no index over all maps together).
     """
     since = no_since(device) if since is None else since
     runs = copy_src.shape[0]
@@ -319,7 +321,7 @@ def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fi
     wp.launch(copy_maps_kernel, dim=(runs, maps_per_run, lanes), device=device,
               inputs=[copy_src, int(maps_per_run), int(width), int(height), int(mag_sum.shape[2]),
                       int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
-                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten(), since])
+                      bbox, map_rows(mag_sum), map_rows(mag_count), map_rows(mag_fill), since])
     wp.launch(copy_boxes_kernel, dim=copy_src.shape, device=device, inputs=[copy_src, int(maps_per_run), bbox])
 
 
@@ -339,7 +341,7 @@ def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, ma
     wp.launch(fork_maps_kernel, dim=(m, lanes), device=device,
               inputs=[int(parent), int(child), m, int(width), int(height), int(mag_sum.shape[2]),
                       int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
-                      bbox, mag_sum.flatten(), mag_count.flatten(), mag_fill.flatten(), since])
+                      bbox, map_rows(mag_sum), map_rows(mag_count), map_rows(mag_fill), since])
     wp.launch(fork_boxes_kernel, dim=m, device=device, inputs=[int(parent), int(child), m, bbox])
 
 

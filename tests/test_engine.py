@@ -11,6 +11,7 @@ import warp as wp
 
 import kernel_refs as ref
 from magslam_warp.engine import Engine, FilterConfig, RunSpec, bytes_per_run, run_batch
+from magslam_warp.engine.config import design_config
 from magslam_warp.engine.state import FilterState
 from magslam_warp.errors import MagslamError
 from test_engine_support import make_recording
@@ -418,18 +419,25 @@ def test_host_zeros_reports_memory_the_os_refuses_as_a_memory_error(monkeypatch)
         state.host_zeros(1000, wp.float32, base_pages=True)
 
 
-def test_chunks_keep_every_flat_map_array_within_int32_indices(plain, monkeypatch):
-    """A chunk never holds more map cells than an int32 index reaches (Warp's shapes and the
-    kernels' flat cell indices): with the cap lowered to 2.5 runs' maps, 5 runs go in chunks of 2
-    and give the results of one chunk of 5; a fork tree over the cap is refused."""
+def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
+    """A chunk holds its maps a map a row, so only the rows are capped by an int32 index, not the
+    cells of all maps together: the cap is 2^31 - 1 maps; with it lowered to 2.5 runs' maps, 5
+    runs go in chunks of 2 and give the results of one chunk of 5; a fork tree over the cap is
+    refused; a grid whose one row would be over an int32 stride is refused."""
     import magslam_warp.engine.batch as batch
     from magslam_warp.engine.engine import storage_grids
 
-    assert batch.max_runs_per_chunk(plain, CONFIG) == (2**31 - 1) // storage_grids(plain, CONFIG)[0].cells
+    assert batch.max_runs_per_chunk(plain, CONFIG) == (2**31 - 1) // CONFIG.maps_per_run
+    particle = design_config("particle")
+    assert batch.max_runs_per_chunk(plain, particle) == (2**31 - 1) // particle.particle_count
     specs = [RunSpec(seed=s, mode="laser") for s in range(5)]
     whole = run(plain, specs)
     grid, _ = storage_grids(plain, CONFIG)
-    monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * grid.cells))
+    monkeypatch.setattr(batch, "MAX_STRIDE_BYTES", grid.cells * batch.ROW_BYTES_PER_CELL - 1)
+    with pytest.raises(MagslamError, match=f"a map of {grid.width} x {grid.height} cells is over"):
+        batch.max_runs_per_chunk(plain, CONFIG)
+    monkeypatch.setattr(batch, "MAX_STRIDE_BYTES", 2**31 - 1)
+    monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * CONFIG.maps_per_run))
     assert batch.max_runs_per_chunk(plain, CONFIG) == 2
     sizes = []
     real_engine = batch.Engine

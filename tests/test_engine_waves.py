@@ -32,7 +32,7 @@ def test_chunks_run_together_give_the_results_of_chunks_run_in_turn(monkeypatch)
              RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=1, fork_at=20),
              RunSpec(seed=5, mode="laser"), RunSpec(seed=6, mode="laser")]
     grid, _ = storage_grids(recording, CONFIG)
-    monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * grid.cells))
+    monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * CONFIG.maps_per_run))
     events = []
     real_engine = batch.Engine
 

@@ -79,11 +79,11 @@ def search(occ: np.ndarray, ranges: np.ndarray, *, scan_match: bool, runs: int =
 
     seeds = np.arange(runs) + 7 if seeds is None else np.asarray(seeds)
     state = SimpleNamespace(
-        occupancy=arr(np.tile(occ.ravel(), runs), wp.float32), bbox=arr(np.tile(box, (runs, 1)), wp.int32),
+        occupancy=arr(np.tile(occ.reshape(1, -1), (runs, 1)), wp.float32), bbox=arr(np.tile(box, (runs, 1)), wp.int32),
         map_slot=arr(np.zeros(runs, np.int32), wp.int32), laser_on=arr(np.ones(runs, np.int32), wp.int32),
         mag_on=arr(np.full(runs, mag_on, np.int32), wp.int32),
         mag_fill=arr(np.tile(mag[None], (runs, 1, 1)), wp.float32),
-        cast=arr(np.tile((occ > 0).astype(np.uint8).ravel(), runs), wp.uint8),
+        cast=arr(np.tile((occ > 0).astype(np.uint8).reshape(1, -1), (runs, 1)), wp.uint8),
         n_active=arr(np.full(runs, HIJACK, np.int32), wp.int32),
         particles=arr(np.full((runs, HIJACK, 3), 99.0, np.float32), wp.vec3), entry=arr([0], wp.int32))
     static = SimpleNamespace(schedule=arr(np.zeros((runs, 1), np.int32), wp.int32),

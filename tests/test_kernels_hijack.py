@@ -33,7 +33,7 @@ def reset(occupancy: np.ndarray, *, runs_reset=(1,), bbox=None, seeds=None, entr
         return wp.array(np.asarray(v, np.int32), dtype=wp.int32, device=device)
 
     launch_hijack_reset(i32(runs_reset), i32(bbox), i32(np.arange(runs) + 40 if seeds is None else seeds), i32([entry]),
-                        wp.array(np.tile(occupancy.astype(np.float32).ravel(), runs), device=device),
+                        wp.array(np.tile(occupancy.astype(np.float32).reshape(1, -1), (runs, 1)), device=device),
                         i32(np.zeros((runs, entry + 1))), wp.array(np.array([compass], np.float32), device=device),
                         wp.array(np.full(runs, np.nan, np.float32) if compass_offset is None
                                  else np.asarray(compass_offset, np.float32), device=device),

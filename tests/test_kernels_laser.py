@@ -49,7 +49,7 @@ def score(grids, angles, scan, particles, *, model, temperature, beam_stride=1, 
     def i32(v):
         return wp.array(np.asarray(v, np.int32), dtype=wp.int32, device=device)
 
-    grid = np.concatenate([g.ravel() for g in grids]).astype(np.uint8)
+    grid = np.stack([g.ravel() for g in grids]).astype(np.uint8)          # a map a row
     ranges = np.stack([np.zeros(BEAMS), scan]).astype(np.float32)
     launch_laser_score(wp.array(particles, dtype=wp.vec3, device=device), i32(n_active), i32(scoring),
                        wp.array(grid, dtype=wp.uint8, device=device), wp.zeros((runs, n), dtype=wp.int32, device=device),

@@ -34,7 +34,7 @@ def test_packed_cells_are_numpys_comparison_of_each_chosen_map(width, device):
     assert float(edge) != t                            # the float32 comparison is what is tested
     rows = np.array([3, 0, 3, 4], np.int32)
     limits = [t, t, -0.25, 1.5]
-    bits = launch_occupied_bits(wp.array(occ.ravel(), dtype=wp.float32, device=device),
+    bits = launch_occupied_bits(wp.array(occ.reshape(len(occ), -1), dtype=wp.float32, device=device),
                                 wp.array(rows, dtype=wp.int32, device=device),
                                 wp.array(np.array(limits, np.float32), dtype=wp.float32,
                                          device=device), width=width, height=height, device=device)

@@ -25,9 +25,9 @@ class Maps:
 
     def __init__(self, runs, device="cpu", cast=True):
         self.runs, self.device = runs, device
-        self.occupancy = wp.zeros(runs * H * W, dtype=wp.float32, device=device)
-        self.cast = wp.zeros(runs * H * W if cast else 1, dtype=wp.uint8, device=device)
-        self.mark = wp.zeros(mark_words(runs * H * W), dtype=wp.int32, device=device)
+        self.occupancy = wp.zeros((runs, H * W), dtype=wp.float32, device=device)
+        self.cast = wp.zeros((runs, H * W) if cast else (1, 1), dtype=wp.uint8, device=device)
+        self.mark = wp.zeros((runs, mark_words(H * W)), dtype=wp.int32, device=device)
         self.bbox = wp.array(np.tile([[2**30, 2**30, -1, -1]], (runs, 1)).astype(np.int32), dtype=wp.int32,
                              device=device)
 
@@ -255,7 +255,7 @@ def test_a_wall_is_stamped_with_its_runs_clock_when_it_becomes_one_and_keeps_it(
     are where the reference's log-odds cross 0 upwards."""
     angles = np.linspace(-np.pi, np.pi, 61, endpoint=False).astype(np.float32)
     maps = Maps(2, device)
-    since = wp.zeros(2 * H * W, dtype=wp.uint16, device=device)
+    since = wp.zeros((2, H * W), dtype=wp.uint16, device=device)
     poses = [(0.1, 0.2, 0.3), (-0.4, 0.1, -0.2)]
     scan = clear_of_grid_lines(np.asarray(poses[0]), angles, np.full(angles.size, 1.05, np.float32))
     maps.update(poses, scan, angles, since=since, clock=[5, 70000])

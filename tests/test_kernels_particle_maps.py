@@ -58,8 +58,8 @@ def resample_maps(device, parents, old_index, maps, runs=2, resampling=None):
     par[:, :n] = parents
     idx = np.zeros((runs, slots), np.int32)
     idx[:, :len(old_index)] = old_index
-    arrays = dict(occ=wp.array(occ.ravel(), dtype=wp.float32, device=device),
-                  cast=wp.array(cast.ravel(), dtype=wp.uint8, device=device),
+    arrays = dict(occ=wp.array(occ, dtype=wp.float32, device=device),
+                  cast=wp.array(cast, dtype=wp.uint8, device=device),
                   bbox=wp.array(bbox, dtype=wp.int32, device=device),
                   msum=wp.array(msum, dtype=wp.float32, device=device),
                   mcount=wp.array(mcount, dtype=wp.int32, device=device),
@@ -150,8 +150,9 @@ def test_a_copy_with_a_one_cell_magnetic_grid_stays_inside_it(device):
     """Recordings without a magnetometer get a 1 x 1 magnetic grid; a known box far from its one
     cell copies the occupancy and touches no magnetic cell but that one."""
     maps = 2
-    occ = wp.array(np.r_[np.ones(H * W), np.zeros(H * W)].astype(np.float32), dtype=wp.float32, device=device)
-    cast = wp.zeros(2 * H * W, dtype=wp.uint8, device=device)
+    occ = wp.array(np.r_[np.ones(H * W), np.zeros(H * W)].astype(np.float32).reshape(2, -1), dtype=wp.float32,
+                   device=device)
+    cast = wp.zeros((2, H * W), dtype=wp.uint8, device=device)
     bbox = wp.array(np.array([[5, 4, 8, 6], [2**30, 2**30, -1, -1]], np.int32), dtype=wp.int32, device=device)
     msum = wp.array(np.array([7.0, 3.0], np.float32).reshape(2, 1, 1), dtype=wp.float32, device=device)
     mcount = wp.zeros((2, 1, 1), dtype=wp.int32, device=device)
@@ -210,8 +211,8 @@ def test_a_fork_copies_every_map_of_its_parent_inside_the_known_boxes(device, ch
     want = {k: v.copy() for k, v in host.items()}
     for m in range(maps):
         reference_row_copy(want, m, 2 * maps + m, 0.5, 1)
-    dev = dict(occ=wp.array(host["occ"].ravel(), dtype=wp.float32, device=device),
-               cast=wp.array(host["cast"].ravel(), dtype=wp.uint8, device=device),
+    dev = dict(occ=wp.array(host["occ"].reshape(len(host["occ"]), -1), dtype=wp.float32, device=device),
+               cast=wp.array(host["cast"].reshape(len(host["cast"]), -1), dtype=wp.uint8, device=device),
                bbox=wp.array(host["bbox"], dtype=wp.int32, device=device),
                msum=wp.array(host["msum"], dtype=wp.float32, device=device),
                mcount=wp.array(host["mcount"], dtype=wp.int32, device=device),
@@ -227,10 +228,11 @@ def test_a_fork_copies_every_map_of_its_parent_inside_the_known_boxes(device, ch
 
 
 def test_copies_leave_a_placeholder_cast_array_alone(device):
-    """Where nothing ray-casts the cast bytes are one element: a resampling copy and a fork copy
-    move the log-odds and magnetic maps as with the byte grid and never write the placeholder."""
-    occ = wp.array(np.r_[np.arange(H * W), np.zeros(3 * H * W)].astype(np.float32), dtype=wp.float32, device=device)
-    cast = wp.zeros(1, dtype=wp.uint8, device=device)
+    """Where nothing ray-casts the cast bytes are a (1, 1) placeholder: a resampling copy and a fork
+    copy move the log-odds and magnetic maps as with the byte grid and never write the placeholder."""
+    occ = wp.array(np.r_[np.arange(H * W), np.zeros(3 * H * W)].astype(np.float32).reshape(4, -1), dtype=wp.float32,
+                   device=device)
+    cast = wp.zeros((1, 1), dtype=wp.uint8, device=device)
     bbox = wp.array(np.array([[0, 0, W - 1, H - 1]] + [[2**30, 2**30, -1, -1]] * 3, np.int32), dtype=wp.int32,
                     device=device)
     mag = [wp.array(np.full((4, MH, MW), v, np.float32), dtype=wp.float32, device=device) for v in (2.0, np.nan)]
@@ -242,21 +244,21 @@ def test_copies_leave_a_placeholder_cast_array_alone(device):
     got = occ.numpy().reshape(4, -1)
     for m in range(4):
         np.testing.assert_array_equal(got[m], np.arange(H * W))
-    assert cast.numpy()[0] == 0
+    assert cast.numpy()[0, 0] == 0
 
 
 def test_the_gpus_interleaved_copy_lanes_copy_what_the_cpus_single_lane_copies():
     """On a GPU a map copy is spread over COPY_LANES threads, every lane taking every lanes-th cell;
     on the CPU one thread copies the box row by row. Both orders, run here on the CPU (5 lanes
     against 1), leave the same maps, wall ages included (the child's box holds the parent's)."""
-    from magslam_warp.kernels.particle_maps import fork_maps_kernel
+    from magslam_warp.kernels.particle_maps import fork_maps_kernel, map_rows
 
     rng = np.random.default_rng(2)
     maps, wide = 2, 13
     out = []
     for lanes in (1, 5):
-        occ = wp.array(np.r_[rng.normal(size=maps * H * wide), np.zeros(maps * H * wide)].astype(np.float32),
-                       dtype=wp.float32, device="cpu")
+        occ = wp.array(np.r_[rng.normal(size=maps * H * wide), np.zeros(maps * H * wide)].astype(np.float32)
+                       .reshape(2 * maps, -1), dtype=wp.float32, device="cpu")
         cast = wp.array((occ.numpy() > 0).astype(np.uint8), dtype=wp.uint8, device="cpu")
         bbox = wp.array(np.array([[1, 2, 11, 5], [0, 0, 12, 6], [2**30, 2**30, -1, -1], [3, 3, 4, 4]], np.int32),
                         dtype=wp.int32, device="cpu")
@@ -265,11 +267,11 @@ def test_the_gpus_interleaved_copy_lanes_copy_what_the_cpus_single_lane_copies()
         count = wp.array(rng.integers(0, 9, size=(2 * maps, MH, 7)).astype(np.int32), dtype=wp.int32, device="cpu")
         ages = rng.integers(0, 65536, size=2 * maps * H * wide).astype(np.uint16)
         ages[maps * H * wide:] = 0
-        since = wp.array(ages, dtype=wp.uint16, device="cpu")
+        since = wp.array(ages.reshape(2 * maps, -1), dtype=wp.uint16, device="cpu")
         rng = np.random.default_rng(2)           # the same inputs for both lane counts
         wp.launch(fork_maps_kernel, dim=(maps, lanes), device="cpu",
-                  inputs=[0, 1, maps, wide, H, 7, MH, 0.5, 1, lanes, occ, cast, bbox, mag[0].flatten(),
-                          count.flatten(), mag[1].flatten(), since])
+                  inputs=[0, 1, maps, wide, H, 7, MH, 0.5, 1, lanes, occ, cast, bbox, map_rows(mag[0]),
+                          map_rows(count), map_rows(mag[1]), since])
         out.append([a.numpy() for a in (occ, cast, mag[0], count, mag[1], since)])
     child = out[0][5].reshape(2 * maps, H, wide)[maps]
     np.testing.assert_array_equal(child[2:6, 1:12], out[0][5].reshape(2 * maps, H, wide)[0, 2:6, 1:12])

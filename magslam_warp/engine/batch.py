@@ -7,9 +7,11 @@ chunk with their parents (the whole fork tree moves together).
 
 Chunks that together fit the memory budget run at the same time (a *wave*): on a GPU each
 chunk's engine has its own CUDA stream and the engines are stepped in turn, entry by entry, so
-the device overlaps their graphs. This matters where a chunk is capped by its int32 indices
-rather than by memory (the per-particle-map design: 17-33 runs of a real log a chunk, a few
-percent of an H100's threads), not for the paper's design, whose chunks fill the budget alone.
+the device overlaps their graphs. This mattered where a chunk was capped by int32 indices over
+all its maps' cells rather than by memory (the per-particle-map design: 17-33 runs of a real log a
+chunk, a few percent of an H100's threads); every map array now holds a map a row
+(:func:`max_runs_per_chunk`), so a chunk is as large as the memory budget allows in both designs
+and waves form only where a fork tree or the runs' count splits the budget.
 On the CPU a wave is one chunk (one thread runs every kernel; more engines alive would only
 take memory).
 """
@@ -26,6 +28,7 @@ from magslam_warp.devices import available_host_memory, resolve_device
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run, storage_grids
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
+from magslam_warp.engine.state import BYTES_PER_TABLE_CELL
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
 
@@ -46,16 +49,36 @@ def default_max_bytes(device: str) -> int:
 
 
 MAX_ELEMENTS = 2**31 - 1
-"""Most elements of one Warp array (its shape and the kernels' flat cell indices are int32)."""
+"""Most elements along one axis of a Warp array (Warp's shapes and kernel indices are int32; the
+byte offset of an element is 64-bit): here, most map rows of one engine."""
+
+MAX_STRIDE_BYTES = 2**31 - 1
+"""Most bytes of one stride of a Warp array (int32): the bytes of one map or run row."""
+
+ROW_BYTES_PER_CELL = BYTES_PER_TABLE_CELL
+"""Bytes a cell of the widest per-map or per-run row (the scan matcher's table, 8 bytes a cell;
+the log-odds 4): a row's stride must stay within :data:`MAX_STRIDE_BYTES`."""
 
 
 def max_runs_per_chunk(recording: Recording, config: FilterConfig, device=None) -> int:
-    """Most runs one engine may hold: the flat map arrays (every map's cells, all runs together) must
-    stay within :data:`MAX_ELEMENTS`, or their int32 indices would wrap (a GPU's memory budget
-    alone allows more: ~1580 runs of a 1568 x 1568 grid with the paper's design, 90 with a map per
-    particle)."""
+    """Most runs one engine may hold.
+
+    Every map array holds a map a row ((runs x maps per run, cells); the magnetic maps (maps, Hm,
+    Wm)), and every kernel indexes a row and a cell within it, never one index over all maps (which
+    wrapped at 2^31 cells: 17-33 real-log runs a chunk with a map per particle, 873 of
+    hallway-elevator in the paper's design, before 2026-12-15's session 9). What stays int32 is the
+    number of rows, so a chunk holds up to :data:`MAX_ELEMENTS` maps: the memory budget binds
+    first on any device.
+
+    Raises:
+        MagslamError: Where one map row of the grid is over what an int32 stride reaches.
+    """
     grid, _ = storage_grids(recording, config, device)
-    return max(1, MAX_ELEMENTS // (config.maps_per_run * grid.cells))
+    if grid.cells * ROW_BYTES_PER_CELL > MAX_STRIDE_BYTES:
+        raise MagslamError(f"a map of {grid.width} x {grid.height} cells is over what one engine array row "
+                           f"indexes ({MAX_STRIDE_BYTES // ROW_BYTES_PER_CELL} cells); lower grid_max_cells "
+                           "or raise cell_size")
+    return max(1, MAX_ELEMENTS // config.maps_per_run)
 
 
 def plan_chunks(groups: list[list[int]], per_run: int, max_bytes: int,

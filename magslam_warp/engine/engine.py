@@ -391,9 +391,7 @@ class Engine:
             return
         s = self.state
         with self._stage(timings, "match_table"):
-            launch_match_table(build, s.map_index, s.occupancy.reshape((self.run_count * self.maps_per_run,
-                                                                        self.grid.cells)),
-                               s.bbox, s.match_table, grid=self.geometry, params=self.match_params,
+            launch_match_table(build, s.map_index, s.occupancy, s.bbox, s.match_table, grid=self.geometry, params=self.match_params,
                                maps_per_run=self.maps_per_run, device=self.device)
 
     def _upload_runs(self) -> RunArrays:
@@ -451,13 +449,6 @@ class Engine:
                             yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
                             particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
         s.reset.zero_()
-
-    def _map_rows(self, cells: wp.array) -> wp.array:
-        """A flat per-cell map array (wall ages, cast bytes) as (maps, cells); a one-element
-        placeholder as (1, 1)."""
-        if cells.shape[0] == 1:
-            return cells.reshape((1, 1))
-        return cells.reshape((self.run_count * self.maps_per_run, self.grid.cells))
 
     def _capture(self, body):
         with wp.ScopedCapture(device=self.device) as capture:
@@ -552,14 +543,14 @@ class Engine:
         if self.gap_params is not None:
             with self._stage(timings, "gapsearch"):
                 launch_gap_search(s.search, s.n_active, s.carry, s.particles, s.map_index,
-                                  s.occupancy.reshape((self.run_count * m, g.cells)), rd.unobserved, st.schedule,
+                                  s.occupancy, rd.unobserved, st.schedule,
                                   s.entry, rd.ranges, rd.beam_angles, s.gap_center, s.gap_row, s.gap_score,
                                   s.gap_pose, s.gap_found, grid=self.geometry, params=self.match_params,
                                   search_params=self.gap_params, maps_per_run=m, device=d, known_box=s.bbox)
         if self.scan_match:
             with self._stage(timings, "scanmatch"):
                 launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
-                                  s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
+                                  s.occupancy, rd.ranges, rd.beam_angles,
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
                                   reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
@@ -575,11 +566,11 @@ class Engine:
                                 reloc_temperature_scale=c.reloc_temperature_scale, slots=slots, device=d)
             if self.loop_params is not None:
                 launch_loop_search(s.laser_on, s.reloc_left, s.search, s.n_active, s.match_score, s.particles,
-                                   s.map_index, s.occupancy.reshape((self.run_count * m, g.cells)), rd.loop_window,
+                                   s.map_index, s.occupancy, rd.loop_window,
                                    st.schedule, s.entry, rd.ranges, rd.beam_angles, s.loop_search, s.gap_center,
                                    s.gap_row, s.loop_near, s.loop_misfit, s.loop_score, s.loop_pose, s.loop_found,
-                                   s.loop_closures, s.loop_clock, self._map_rows(s.loop_since), s.loop_map,
-                                   s.loop_rows, self._map_rows(s.cast), s.bbox, grid=self.geometry,
+                                   s.loop_closures, s.loop_clock, s.loop_since, s.loop_map,
+                                   s.loop_rows, s.cast, s.bbox, grid=self.geometry,
                                    params=self.match_params, search_params=self.loop_params, trigger=c.loop_trigger,
                                    margin=c.loop_margin, settle=c.loop_settle, forget=c.loop_forget,
                                    maps_per_run=m, device=d)
@@ -594,7 +585,7 @@ class Engine:
         runs' second climb (unbounded: the window was the support) and the learned variance model."""
         s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
         m = self.maps_per_run
-        occupancy = s.occupancy.reshape((self.run_count * m, g.cells))
+        occupancy = s.occupancy
         launch_motion_search(s.laser_on, s.prior_on, s.reloc_left, s.n_active, s.match_score, s.particles,
                              s.map_index, occupancy, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.prior_anchor,
                              s.prior_delta, s.prior_cov, s.motion_noise, s.motion_search, s.motion_center,
@@ -770,22 +761,22 @@ class Engine:
             if name in skip:
                 continue
             a = getattr(self.state, name)
-            flat = a.flatten() if a.ndim > 1 else a
-            n = flat.shape[0] // self.run_count
-            if n == 0:          # a placeholder (the cast bytes where nothing ray-casts)
+            rows = a.shape[0] // self.run_count      # a run's rows: 1, or its maps (a map a row)
+            if rows == 0:       # a placeholder (the cast bytes where nothing ray-casts)
                 continue
-            wp.copy(flat, flat, dest_offset=child * n, src_offset=parent * n, count=n)
+            # the runs' rows as views, not one flat index over the whole array (over 2^31 cells with many maps)
+            wp.copy(a[child * rows:(child + 1) * rows], a[parent * rows:(parent + 1) * rows])
 
     def _refresh_ages(self, e: int, timings) -> None:
         """Every ``age_refresh_entries`` entries, the wall ages' stamps brought forward
         (:func:`~magslam_warp.kernels.loopsearch.launch_age_refresh`: old walls stay old past 2^16
         scans; nothing any kernel decides changes, so the results are those without it)."""
-        if e == 0 or e % self.age_refresh_entries != 0 or self.state.loop_since.shape[0] == 1:
+        if e == 0 or e % self.age_refresh_entries != 0 or self.state.loop_since.shape[1] == 1:
             return
         s, g = self.state, self.grid
         with self._stage(timings, "ages"):
-            launch_age_refresh(s.occupancy.reshape((self.run_count * self.maps_per_run, g.cells)),
-                               self._map_rows(s.loop_since), s.bbox, s.loop_clock, settle=self.config.loop_settle,
+            launch_age_refresh(s.occupancy,
+                               s.loop_since, s.bbox, s.loop_clock, settle=self.config.loop_settle,
                                threshold=self.config.occupied_threshold, maps_per_run=self.maps_per_run,
                                width=g.width, height=g.height, device=self.device)
 
@@ -839,7 +830,7 @@ class Engine:
             if light:
                 thresholds = np.array([self.runs[i].spec.occupied_above for i in light], np.float32)
                 bits = launch_occupied_bits(
-                    s.occupancy.flatten() if s.occupancy.ndim > 1 else s.occupancy,
+                    s.occupancy,
                     wp.array(rows[light].astype(np.int32), dtype=wp.int32, device=self.device),
                     wp.array(thresholds, dtype=wp.float32, device=self.device),
                     width=self.grid.width, height=self.grid.height, device=self.device)
@@ -879,7 +870,7 @@ class Engine:
                                  self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params)
                                  + search_slots(self.motion_params),
                                  self.match_table, self.ray_cast, loop_map=self.loop_params is not None,
-                                 loop_ages=self.state.loop_since.shape[0] > 1,
+                                 loop_ages=self.state.loop_since.shape[1] > 1,
                                  motion_search=self.motion_params is not None) + search
 
 
@@ -896,7 +887,6 @@ def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], ban
     """
     size = int(np.prod(row_shape))
     line = size // max(1, int(row_shape[0]))
-    flat = array.flatten() if array.ndim > 1 else array
     host = (np.zeros if bands is not None else np.empty)((len(rows), *row_shape), dtype=wp.dtype_to_numpy(array.dtype))
     out = wp.array(host.reshape(-1), dtype=array.dtype, device="cpu", copy=False)
     for k, r in enumerate(rows):
@@ -905,10 +895,20 @@ def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], ban
             if bands[k] is None:
                 continue
             first, count = int(bands[k][0]) * line, (int(bands[k][1]) - int(bands[k][0]) + 1) * line
-        wp.copy(out, flat, dest_offset=k * size + first, src_offset=int(r) * size + first, count=count)
-    if flat.device.is_cuda:
-        wp.synchronize_device(flat.device)
+        row = _row(array, int(r), size)
+        wp.copy(out, row, dest_offset=k * size + first, src_offset=first, count=count)
+    if array.device.is_cuda:
+        wp.synchronize_device(array.device)
     return host
+
+
+def _row(array: wp.array, r: int, size: int) -> wp.array:
+    """Row ``r`` (``size`` elements) of an array whose first axis, or flat layout, holds the rows,
+    as a 1-D view: a map is copied by its own offsets, never by one over all maps together."""
+    if array.ndim == 1:
+        return array[r * size:(r + 1) * size]
+    row = array[r]
+    return row if row.ndim == 1 else row.flatten()
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,

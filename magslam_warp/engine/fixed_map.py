@@ -134,7 +134,7 @@ def load_into_state(state, maps: FixedMaps, run_count: int, config: FilterConfig
     """Write the maps into every run's slot of ``state`` (occupancy, cast bytes, known box, magnetic
     sums, counts and the filled map) and the start pose, if any, into the particles."""
     occ = np.ascontiguousarray(maps.occupancy, np.float32)
-    tiled = np.tile(occ.reshape(-1), run_count)
+    tiled = np.tile(occ.reshape(1, -1), (run_count, 1))       # a map a row
     state.occupancy.assign(wp.array(tiled, dtype=wp.float32, device=device))
     cast = (tiled > config.occupied_threshold).astype(np.uint8)
     state.cast.assign(wp.array(cast, dtype=wp.uint8, device=device))

@@ -126,7 +126,7 @@ class GlobalSearch:
         """
         s, st, rd, c, d, prm, g = state, static, data, self.config, self.device, self.params, self.geometry
         m = int(maps_per_run)
-        occupancy = s.occupancy.reshape((s.bbox.shape[0], g.width * g.height))
+        occupancy = s.occupancy
         launch_distance_field(search, s.map_slot, occupancy, s.bbox, self.field, grid=g,
                               threshold=c.occupied_threshold, radius=prm.field_radius, maps_per_run=m, device=d)
         launch_box_bounds(search, s.laser_on, s.mag_on, s.map_slot, occupancy, s.bbox, self.field, s.mag_fill,

@@ -90,9 +90,10 @@ class FilterState:
         log_max, w_sum, ess, spread: Weight max, weight sum, ESS and spread [m], (R,) float32.
         estimate: Weighted mean pose, (R,) vec3.
         bbox: Known-cell box (min_ix, min_iy, max_ix, max_iy), (R, 4) int32.
-        occupancy, cast: Log-odds and byte grid (1 = occupied), flat (R*H*W,) (cast: (1,) where
-            nothing ray-casts, the scan-matched proposal); mark: the map
-            update's 2-bit marks, 16 cells a word (kernels.mapping.mark_words(R*H*W),) int32.
+        occupancy, cast: Log-odds and byte grid (1 = occupied), a map a row (R*M, H*W) (cast: (1, 1)
+            where nothing ray-casts, the scan-matched proposal); mark: the map update's 2-bit marks,
+            16 cells a word, (R*M, kernels.mapping.mark_words(H*W)) int32. No kernel indexes these
+            over all maps together (a Warp index is int32): a batch may hold more than 2^31 cells.
         mag_sum, mag_count, mag_fill: Magnetic sums, counts and filled means (NaN unknown), (R, Hm, Wm).
         mag_touched: Magnetic cell updated at this entry or -1, (R,) int32.
         trajectory, ess_log, spread_log, reloc_log: Per-entry records, (R, T).
@@ -129,7 +130,7 @@ class FilterState:
             loop at this entry; loop_found: the search's best pose; loop_closures: the moves taken
             so far, (R,) int32; loop_score, loop_pose: the search's scratch, (R, A, J) (1 x 1 off).
             loop_clock: per run its processed laser scans, (R,) int32; loop_since: per map cell the
-            clock (modulo 2^16) at which it last became a wall, flat uint16 like occupancy ((1,)
+            clock (modulo 2^16) at which it last became a wall, uint16 like occupancy ((1, 1)
             where no ages are kept); loop_map: per run the searched map with its young walls taken
             out, (R, H*W) float32 ((1, 1) without the search); loop_rows: arange(R) int32.
         motion_search, motion_center, motion_climbed, motion_row, motion_near, motion_window,
@@ -312,7 +313,7 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         return host_zeros(shape, dtype, base_pages=base_pages) if cpu else wp.zeros(shape, dtype=dtype, device=device)
 
     maps = runs * maps_per_run
-    cells = maps * grid.cells
+    cells = (maps, grid.cells)          # a map a row
     mag_shape = (maps, mag_grid.height, mag_grid.width)
     bbox = np.tile(np.array([[2**30, 2**30, -1, -1]], np.int32), (maps, 1))
     index = np.tile(np.minimum(np.arange(slots), maps_per_run - 1).astype(np.int32), (runs, 1))
@@ -329,8 +330,8 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         resampling=z(runs, wp.int32), relocalizing=z(runs, wp.int32),
         log_max=z(runs, wp.float32), w_sum=z(runs, wp.float32), ess=z(runs, wp.float32), spread=z(runs, wp.float32),
         estimate=z(runs, wp.vec3), bbox=wp.array(bbox, dtype=wp.int32, device=device),
-        occupancy=z(cells, wp.float32), cast=z(cells if ray_cast else 1, wp.uint8),
-        mark=z(mark_words(cells), wp.int32),
+        occupancy=z(cells, wp.float32), cast=z(cells if ray_cast else (1, 1), wp.uint8),
+        mark=z((maps, mark_words(grid.cells)), wp.int32),
         mag_sum=z(mag_shape, wp.float32), mag_count=z(mag_shape, wp.int32),
         mag_fill=wp.array(np.full(mag_shape, np.nan, np.float32), device=device, copy=not cpu),
         mag_touched=z(maps, wp.int32),
@@ -355,7 +356,7 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         loop_misfit=z(runs, wp.float32), loop_near=z(runs, wp.vec2), loop_search=z(runs, wp.int32), loop_found=z(runs, wp.vec3),
         loop_closures=z(runs, wp.int32), loop_score=z((runs, *loop_slots), wp.float32),
         loop_pose=z((runs, *loop_slots), wp.vec3), loop_clock=z(runs, wp.int32),
-        loop_since=z(cells if loop_ages else 1, wp.uint16),
+        loop_since=z(cells if loop_ages else (1, 1), wp.uint16),
         loop_map=z((runs, grid.cells) if loop_map else (1, 1), wp.float32),
         loop_rows=wp.array(np.arange(runs, dtype=np.int32), dtype=wp.int32, device=device),
         motion_search=z(runs, wp.int32), motion_center=z(runs, wp.vec3), motion_climbed=z(runs, wp.vec3),
@@ -382,7 +383,7 @@ def bytes_per_run_for(slots: int, grid: GridSpec, mag_grid: GridSpec, entries: i
     second climb with ``motion_search``, whose grid ``gap_slots`` counts)."""
     cell = BYTES_PER_CELL + (BYTES_PER_CAST_CELL if ray_cast else 0) + (BYTES_PER_AGE_CELL if loop_ages else 0)
     maps = maps_per_run * (grid.cells * cell + mag_grid.cells * BYTES_PER_MAG_CELL + BYTES_PER_MAP_FIXED)
-    maps += 4 * mark_words(maps_per_run * grid.cells) + 4   # the run's marks (+ a word its neighbour may share)
+    maps += maps_per_run * 4 * mark_words(grid.cells)      # the marks, a row of words a map
     hist = entries * maps_per_run * BYTES_PER_HISTORY if history else 0
     return (slots * BYTES_PER_PARTICLE + maps + entries * BYTES_PER_ENTRY + hist + snapshot_slots * slots * 12
             + gap_slots * BYTES_PER_GAP_SLOT + BYTES_PER_RUN_FIXED
