@@ -44,6 +44,24 @@ def test_packed_cells_are_numpys_comparison_of_each_chosen_map(width, device):
         spare = bit_words(width) * 32 - width     # the bits past the width are 0
         if spare:
             assert not np.any(packed[k][:, -1] >> np.uint32(32 - spare))
+    # with the known boxes' lines: the lines outside are 0 in the map (the engine's maps are) and
+    # not read (NaN there would read as not occupied, 0 reads as 0 > limit: occupied for -0.25)
+    bands = np.array([[2, 4], [0, height - 1], [2, 4], [3, 2]], np.int32)      # row 3 twice: one box
+    zeroed = occ.copy()
+    marked = occ.copy()
+    for row, (first, last) in zip(rows, bands):
+        outside = np.ones(height, bool)
+        outside[first:last + 1] = False
+        zeroed[row, outside] = 0.0
+        marked[row, outside] = np.nan
+    banded = launch_occupied_bits(wp.array(marked.reshape(maps, -1), dtype=wp.float32, device=device),
+                                  wp.array(rows, dtype=wp.int32, device=device),
+                                  wp.array(np.array(limits, np.float32), dtype=wp.float32, device=device),
+                                  width=width, height=height, bands=wp.array(bands, dtype=wp.int32, device=device),
+                                  device=device).numpy().reshape(rows.size, height, bit_words(width))
+    for k, (row, limit) in enumerate(zip(rows, limits)):
+        np.testing.assert_array_equal(unpack_occupied(banded[k], width), zeroed[row] > limit)
+    assert unpack_occupied(banded[2], width)[0].all() and not unpack_occupied(banded[0], width)[0].any()
 
 
 def test_an_occupied_only_run_gets_the_cells_of_the_whole_map_and_nothing_else(device):

@@ -829,11 +829,14 @@ class Engine:
                 occ, mag = dict(zip(full, maps)), dict(zip(full, means))
             if light:
                 thresholds = np.array([self.runs[i].spec.occupied_above for i in light], np.float32)
+                # outside its known box's rows a map is 0: those rows are not read
+                bands = np.array([(1, 0) if boxes[i] is None else (boxes[i][1], boxes[i][3]) for i in light], np.int32)
                 bits = launch_occupied_bits(
                     s.occupancy,
                     wp.array(rows[light].astype(np.int32), dtype=wp.int32, device=self.device),
                     wp.array(thresholds, dtype=wp.float32, device=self.device),
-                    width=self.grid.width, height=self.grid.height, device=self.device)
+                    width=self.grid.width, height=self.grid.height,
+                    bands=wp.array(bands, dtype=wp.int32, device=self.device), device=self.device)
                 packed = bits.numpy().reshape(len(light), self.grid.height, bit_words(self.grid.width))
                 occupied = dict(zip(light, packed))
         own: list[dict] = [defaultdict(dict) for _ in self.runs]
