@@ -31,8 +31,9 @@
 #             (100) seeds and the particle design at GPROFILE_PSEEDS (10), one process each, no report; JSON in $OUT
 #   waves     the particle design's chunks run together (run_batch's waves, one CUDA stream an engine) against one
 #             after the other: `sweep hallway-elevator.txt --seeds WAVES_SEEDS (30) --map particle` with the default
-#             tasks (60 runs: int32-capped chunks of 29, 29 and 2 in one wave) and with --batch-runs 29 (a chunk a
-#             task), both timed end to end (no report), and their records compared field by field
+#             tasks (60 runs: until session 9 int32-capped chunks of 29, 29 and 2 in one wave; since the map arrays
+#             hold a map a row, one chunk of 60, the memory's 66) and with --batch-runs 29 (a chunk a task), both
+#             timed end to end (no report), and their records compared field by field
 #   overlap   issue 15 items 1-2 (session 6): `bench sweep` of the paper design's 100-seed sweep with --overlap on (each
 #             batch's evaluation and store writes in a background thread while the next batch runs; forked planning)
 #             and --overlap off (in turn), nvidia-smi sampled, records compared field by field; then profile_sweep.py
