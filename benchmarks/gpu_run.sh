@@ -41,6 +41,8 @@
 #   signs     issue 15 (session 9): the odometry sign test's scoring (odometry_sign=auto) of every shipped recording and
 #             CARMEN log on the CPU and on cuda:0 (bench_odometry_sign.py), whether both decide alike, and a synthetic
 #             3-hour 40 Hz 1081-beam log on cuda:0 (timing only)
+#   cudatests issue 15 (session 9): the kernel tests of the map-a-row layout and the sign test on cuda:0 (each
+#             kernel against its NumPy reference, both devices; the six 23170^2 maps past cell 2^31 on the GPU, 17 GB)
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -229,6 +231,13 @@ for part in "$@"; do
     signs)      # the odometry sign test's scoring per device, decisions compared (issue 15, session 9)
       timeout ${SIGNS_TIMEOUT:-300} python3 $R/benchmarks/bench_odometry_sign.py "$DATASETS"/*.txt "$DATASETS"/*.mcap \
         $CARMEN/*_raw.log.gz --devices cpu,cuda:0 --long 432000,1081 --append $B 2>&1 | tee -a $OUT/signs.log
+      ;;
+    cudatests)  # the kernels that index maps, and the sign test, on the GPU (issue 15, session 9)
+      (cd $R && timeout ${CUDATESTS_TIMEOUT:-400} python3 -m pytest -q -p no:cacheprovider tests/test_kernels_big_maps.py \
+        tests/test_odometry_sign.py tests/test_kernels_mapping.py tests/test_kernels_particle_maps.py \
+        tests/test_kernels_laser.py tests/test_kernels_hijack.py tests/test_kernels_map_readback.py \
+        tests/test_kernels_globalsearch.py tests/test_kernels_loopsearch.py tests/test_engine.py 2>&1 | tail -15) \
+        | tee -a $OUT/cudatests.log
       ;;
     *) echo "unknown part $part" ;;
   esac
