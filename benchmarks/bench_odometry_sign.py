@@ -8,7 +8,9 @@ device's: the steps reversed, the typical fit, and the largest score difference.
 STEPS,BEAMS`` adds a synthetic log of that size for timing only (the first recording's scans
 resampled to BEAMS beams and repeated to STEPS steps; its decision means nothing): 432000,1081 is
 a 3-hour log of a 40 Hz, 1081-beam laser, whose CPU scoring takes minutes (skipped on the CPU
-unless ``--long-cpu``).
+unless ``--long-cpu``). ``--forked N`` also times what a CPU sweep does before its first batch:
+every recording scored in pieces over N forked processes (``sweep.runner.score_signs_forked``)
+against the same in one process, and checks that the scores are the same.
 
 Run as ``python benchmarks/bench_odometry_sign.py LOG... --devices cpu,cuda:0 [--long 432000,1081]``.
 """
@@ -52,12 +54,38 @@ def time_scores(recording, device: str):
     return seconds, best, decide_signs(fresh, 0.1, device)
 
 
+def forked_row(recordings, workers: int) -> list:
+    """Every recording scored on the CPU in one process, then (those that need it) in pieces over
+    ``workers`` forked processes (fresh copies each time); the scores must be equal."""
+    from magslam_warp.engine import FilterConfig
+    from magslam_warp.engine.odometry_sign import sign_scores
+    from magslam_warp.recording import derived_values
+    from magslam_warp.sweep.runner import score_signs_forked
+
+    turn = [dataclasses.replace(r) for r in recordings]
+    t0 = time.perf_counter()
+    for r in turn:
+        sign_scores(r)
+    one = time.perf_counter() - t0
+    forked = [dataclasses.replace(r) for r in recordings]
+    t0 = time.perf_counter()
+    done = score_signs_forked(forked, FilterConfig(), workers)
+    many = time.perf_counter() - t0
+    key = ("odometry_sign.scores", "cpu")
+    # a recording whose odometry has a sign is not scored by the sweep (it needs no scores)
+    same = all(np.array_equal(derived_values(a)[key][0], derived_values(b)[key][0])
+               for a, b in zip(turn, forked) if key in derived_values(b))
+    return [f"all {len(recordings)} above, in one process / over {workers} forked", "", "", "cpu",
+            f"{one:.3f} / {many:.3f}", "", "", "yes" if same and done else f"NO (forked: {done})", ""]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("recordings", nargs="+")
     ap.add_argument("--devices", default="cpu")
     ap.add_argument("--long", default="", help="STEPS,BEAMS of a synthetic log for timing")
     ap.add_argument("--long-cpu", action="store_true", help="also score the synthetic log on the CPU")
+    ap.add_argument("--forked", type=int, default=0, help="also time the CPU scoring over this many forked processes")
     ap.add_argument("--append", type=Path, help="append the table to this Markdown file")
     args = ap.parse_args(argv)
     from magslam_warp.io import load_recording
@@ -90,6 +118,9 @@ def main(argv=None) -> int:
             rows.append([name, rec.step_count, rec.beam_count, device, f"{seconds:.3f}",
                          int(decision.reversed.sum()), f"{decision.typical_fit:.4f}", same, diff])
             print(rows[-1], flush=True)
+    if args.forked:
+        rows.append(forked_row([rec for name, rec in logs if not name.startswith("synthetic")], args.forked))
+        print(rows[-1], flush=True)
     table = format_table(["recording", "scans", "beams", "device", "scoring s (wall)", "reversed", "typical fit",
                           "same decision as the first device", "max score difference"], rows)
     print(table)

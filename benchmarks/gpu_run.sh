@@ -40,7 +40,8 @@
 #             with and without --overlap (captured steps): the host between batches, before the first and after the last
 #   signs     issue 15 (session 9): the odometry sign test's scoring (odometry_sign=auto) of every shipped recording and
 #             CARMEN log on the CPU and on cuda:0 (bench_odometry_sign.py), whether both decide alike, and a synthetic
-#             3-hour 40 Hz 1081-beam log on cuda:0 (timing only)
+#             3-hour 40 Hz 1081-beam log on cuda:0 (timing only); then a CPU sweep's scoring before its first batch, in
+#             one process against 16 forked ones
 #   cudatests issue 15 (session 9): the kernel tests of the map-a-row layout and the sign test on cuda:0 (each
 #             kernel against its NumPy reference, both devices; the six 23170^2 maps past cell 2^31 on the GPU, 17 GB)
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
@@ -230,7 +231,7 @@ for part in "$@"; do
       ;;
     signs)      # the odometry sign test's scoring per device, decisions compared (issue 15, session 9)
       timeout ${SIGNS_TIMEOUT:-300} python3 $R/benchmarks/bench_odometry_sign.py "$DATASETS"/*.txt "$DATASETS"/*.mcap \
-        $CARMEN/*_raw.log.gz --devices cpu,cuda:0 --long 432000,1081 --append $B 2>&1 | tee -a $OUT/signs.log
+        $CARMEN/*_raw.log.gz --devices cpu,cuda:0 --long 432000,1081 --forked 16 --append $B 2>&1 | tee -a $OUT/signs.log
       ;;
     cudatests)  # the kernels that index maps, and the sign test, on the GPU (issue 15, session 9)
       (cd $R && timeout ${CUDATESTS_TIMEOUT:-400} python3 -m pytest -q -p no:cacheprovider tests/test_kernels_big_maps.py \

@@ -26,6 +26,7 @@ from magslam_warp.io._common import motion_from_poses
 from magslam_warp.kernels.odometry_sign import launch_sign_scores
 from magslam_warp.recording import Recording, derived_values, pose_increments
 from magslam_warp.sweep import SweepConfig, run_sources
+from magslam_warp.sweep import runner
 from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep.plan import RecordingSource
 from magslam_warp.sweep.process_executor import ProcessExecutor
@@ -321,9 +322,16 @@ def test_scores_in_pieces_equal_one_launch_over_the_whole_log():
     want = one_launch_scores(rec)
     assert want[1:].min() > 10
     row = rec.beam_count * 4
-    for steps in (1, 2, 7, rec.step_count - 2, rec.step_count - 1, rec.step_count + 5):
-        got = odometry_sign._best_scores(rec, even_beams(rec), wp.get_device("cpu"), chunk_bytes=(steps + 1) * row)
-        np.testing.assert_array_equal(got, want, err_msg=f"{steps} steps a launch")
+    n = rec.step_count
+    for steps in (1, 2, 7, n - 2, n - 1, n + 5):
+        for parts in (1, 3, n):
+            pieces = odometry_sign.step_pieces(rec, parts, chunk_bytes=(steps + 1) * row)
+            assert pieces[0][0] == 1 and pieces[-1][1] == n and all(p[1] == q[0] for p, q in zip(pieces, pieces[1:]))
+            assert max(b - a for a, b in pieces) <= steps and len(pieces) >= min(parts, n - 1)
+            got = np.zeros((n, 2))
+            for a, b in pieces:
+                got[a:b] = odometry_sign.piece_scores(rec, a, b)
+            np.testing.assert_array_equal(got, want, err_msg=f"{steps} steps a launch, {parts} parts")
     best, _ = sign_scores(dataclasses.replace(rec))
     np.testing.assert_array_equal(best, want)
 
@@ -384,34 +392,64 @@ SCORED_ENGINE = SimpleNamespace(RunSpec=FAKE_ENGINE.RunSpec, run_batch=scored_ru
                                 FilterConfig=FAKE_ENGINE.FilterConfig)
 
 
-def _count_scoring(monkeypatch) -> list:
-    launches = []
-    launch = odometry_sign.launch_sign_scores
+def _events(monkeypatch) -> list:
+    """Where this process launches the scoring ("score", with the piece's scans) and builds an engine."""
+    import magslam_warp.engine.batch as batch
+
+    events = []
+    launch, engine = odometry_sign.launch_sign_scores, batch.Engine
 
     def counted(*args, **kwargs):
-        launches.append(args[0].shape)
+        events.append(("score", args[0].shape[0]))
         return launch(*args, **kwargs)
 
+    def built(*args, **kwargs):
+        events.append(("engine", 0))
+        return engine(*args, **kwargs)
+
     monkeypatch.setattr(odometry_sign, "launch_sign_scores", counted)
-    return launches
+    monkeypatch.setattr(batch, "Engine", built)
+    return events
 
 
-def test_a_sweep_scores_each_recording_once_before_its_first_batch(tmp_path, monkeypatch):
-    """The real engine on the CPU, one run a batch: the sweep scores the recording, every engine
-    uses its scores."""
-    launches = _count_scoring(monkeypatch)
+def _same_scores(rec):
+    """The recording's kept CPU scores equal the scores of a fresh copy scored in one process."""
+    kept = derived_values(rec)[("odometry_sign.scores", "cpu")]
+    fresh = sign_scores(dataclasses.replace(rec))
+    np.testing.assert_array_equal(kept[0], fresh[0])
+    np.testing.assert_array_equal(kept[1], fresh[1])
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_a_sweep_scores_each_recording_once_before_its_first_batch(tmp_path, monkeypatch, cores):
+    """The real engine on the CPU, one run a batch: the sweep scores the recording before the first
+    engine (in turn on one core; on two, in pieces in forked processes), and no engine scores again."""
+    monkeypatch.setattr(runner.os, "cpu_count", lambda: cores)
+    events = _events(monkeypatch)
     rec = hallway(60, hijack_at=(30,))
     small = FilterConfig(particle_count=4, hijack_particle_count=8)
     run_sources(SweepConfig(out_dir=tmp_path / "s", seeds=(0, 1), hijacks="marked", modes=("laser",), device="cpu",
                             batch_runs=1, filter=small),
                 [RecordingSource("hall", "hall.txt", "text", "0" * 64)], executor=LocalExecutor(), load=lambda s: rec)
-    assert launches == [(60, 19)]
+    first = events.index(("engine", 0))
+    assert events.count(("engine", 0)) == 2 and all(kind == "engine" for kind, _ in events[first:])
+    # in turn one launch over the log; forked only the one-step launch that loads the kernel here
+    assert events[:first] == ([("score", 60)] if cores == 1 else [("score", 2)])
+    _same_scores(rec)
 
 
-def test_worker_processes_get_the_sweeps_scores_with_the_recording(tmp_path, monkeypatch):
+def test_pieces_scored_in_forked_processes_are_the_scores_of_one_process():
+    recs = [hallway(60, hijack_at=(30,)), reversing_log()[0], reversing_log(signed=True)[0]]
+    assert runner.score_signs_forked(recs, FilterConfig(), 3)
+    for rec in recs[:2]:
+        _same_scores(rec)
+    assert ("odometry_sign.scores", "cpu") not in derived_values(recs[2])     # it has a sign: nothing scored
+    assert not runner.score_signs_forked(recs, FilterConfig(), 3)              # nothing left to score
+
+
+def test_worker_processes_get_the_sweeps_scores_with_the_recording(tmp_path):
     """Two CPU worker processes (spawned: nothing inherited): each batch's stand-in engine checks that
-    its recording came with the scores; the sweep scored once, in this process."""
-    launches = _count_scoring(monkeypatch)
+    its recording came with the scores the sweep computed before it started."""
     recs = {"a": hallway(60, hijack_at=(30,)), "b": hallway(70, hijack_at=(40,))}
     sources = [RecordingSource(n, f"{n}.txt", "text", f"{i:064d}") for i, n in enumerate(recs)]
     executor = ProcessExecutor(["cpu", "cpu"], engine=SCORED_ENGINE, inject=None)
@@ -419,4 +457,5 @@ def test_worker_processes_get_the_sweeps_scores_with_the_recording(tmp_path, mon
                                      device="cpu", batch_runs=1, filter=FilterConfig()),
                          sources, executor=executor, load=lambda s: recs[s.name])
     assert result.new_runs == 6 and executor.retries == 0
-    assert sorted(launches) == [(60, 19), (70, 19)]
+    for rec in recs.values():
+        _same_scores(rec)

@@ -154,51 +154,75 @@ def sign_scores(recording: Recording, device=None) -> tuple[np.ndarray, np.ndarr
 
     Computed once per recording object and device class on ``device`` (None: the CPU), kept in
     :func:`~magslam_warp.recording.derived_values` (:mod:`magslam_warp.kernels.odometry_sign`);
-    scans of more than :data:`CHUNK_BYTES` of ranges are scored in pieces, each thread's arithmetic
-    the same.
+    scans of more than :data:`CHUNK_BYTES` of ranges are scored in pieces (:func:`step_pieces`),
+    each thread's arithmetic the same.
     """
-    memo = derived_values(recording)
-    key = ("odometry_sign.scores", score_class(device))
-    cached = memo.get(key)
+    cached = derived_values(recording).get(_memo_key(device))
     if cached is not None:
         return cached
-    beams = even_beams(recording)
+    best = np.zeros((recording.step_count, 2), np.float64)
+    if even_beams(recording) is not None:
+        increments = np.ascontiguousarray(recording.odometry_increments(), np.float32)
+        for a, b in step_pieces(recording):
+            best[a:b] = piece_scores(recording, a, b, device, increments)
+    return keep_scores(recording, best, device)
+
+
+def _memo_key(device) -> tuple[str, str]:
+    return ("odometry_sign.scores", score_class(device))
+
+
+def needs_scores(recording: Recording, config: FilterConfig, device=None) -> bool:
+    """Whether :func:`motion_recording` would score ``recording``'s scans on ``device``'s class and
+    they are not kept yet (a sweep may score the pieces of many recordings at once)."""
+    return (config.odometry_sign == "auto" and _memo_key(device) not in derived_values(recording)
+            and recording.has_laser and recording.step_count > 1 and even_beams(recording) is not None
+            and unsigned_speeds(recording) is None and not moves_backwards(recording))
+
+
+def step_pieces(recording: Recording, parts: int = 1, chunk_bytes: int = CHUNK_BYTES) -> list[tuple[int, int]]:
+    """Steps ``a..b-1`` the scoring takes a launch (scans ``a-1..b-1``), at most ``chunk_bytes`` of
+    ranges each and at least ``parts`` of them where there are as many steps; nothing for one scan."""
     n = recording.step_count
+    rows = max(1, int(chunk_bytes) // max(1, recording.beam_count * recording.ranges.itemsize) - 1)
+    size = max(1, min(rows, -(-(n - 1) // max(1, int(parts)))))
+    return [(a, min(n, a + size)) for a in range(1, n, size)]
+
+
+def piece_scores(recording: Recording, a: int, b: int, device=None, increments: np.ndarray | None = None) -> np.ndarray:
+    """The kernel's scores of steps ``a..b-1`` (1 <= a < b), the best of each hypothesis' window,
+    (b - a, 2) float64, from scans ``a-1..b-1`` on ``device`` (None: the CPU); ``increments`` the
+    recording's ``odometry_increments()`` as float32 where the caller has them."""
+    device = wp.get_device("cpu" if device is None else device)
+    beams = even_beams(recording)
+    if increments is None:
+        increments = np.ascontiguousarray(recording.odometry_increments(), np.float32)
+    turns = np.arange(-TURN_WINDOW, TURN_WINDOW + TURN_STEP / 2, TURN_STEP, dtype=np.float32)
+    scores = wp.zeros((b - a + 1, 2, turns.size), dtype=wp.float32, device=device)
+    # on the CPU views of the recording's own arrays (float32, C-contiguous), not copies
+    launch_sign_scores(wp.array(recording.ranges[a - 1:b], dtype=wp.float32, device=device, copy=not device.is_cpu),
+                       wp.array(increments[a - 1:b], dtype=wp.float32, device=device, copy=not device.is_cpu),
+                       wp.array(turns, dtype=wp.float32, device=device), wp.zeros(1, dtype=wp.float32, device=device),
+                       scores, angle_min=beams[0], angle_step=beams[1], range_min=recording.range_min,
+                       range_max=recording.range_max, laser_offset=recording.laser_offset, sigma=RANGE_SIGMA,
+                       device=device)
+    return scores.numpy()[1:].max(axis=2).astype(np.float64)
+
+
+def keep_scores(recording: Recording, best: np.ndarray, device=None) -> tuple[np.ndarray, np.ndarray]:
+    """Keep ``best`` ((steps, 2) float64, :func:`piece_scores` of every piece; row 0 zero) as the
+    recording's scores of ``device``'s class, with the pairs' valid readings; returns what
+    :func:`sign_scores` returns."""
     r = recording.ranges
     valid = (np.isfinite(r) & (r > np.float32(recording.range_min)) & (r < np.float32(recording.range_max))).sum(1)
-    pairs = np.zeros(n, np.float64)
+    pairs = np.zeros(recording.step_count, np.float64)
     pairs[1:] = valid[1:] + valid[:-1]
-    best = np.zeros((n, 2), np.float64)
-    if beams is not None and n > 1:
-        best = _best_scores(recording, beams, wp.get_device("cpu" if device is None else device))
+    best = np.array(best, np.float64)
     best.flags.writeable = False
     pairs.flags.writeable = False
-    memo[key] = (best, pairs)
-    return memo[key]
-
-
-def _best_scores(recording: Recording, beams: tuple[float, float], device, chunk_bytes: int = CHUNK_BYTES) -> np.ndarray:
-    """The kernel's scores of every step, the best of each hypothesis' window, (steps, 2) float64:
-    steps ``a..b-1`` from scans ``a-1..b-1`` a launch (``chunk_bytes`` of ranges at most)."""
-    n = recording.step_count
-    turns = np.arange(-TURN_WINDOW, TURN_WINDOW + TURN_STEP / 2, TURN_STEP, dtype=np.float32)
-    r = recording.ranges
-    increments = np.ascontiguousarray(recording.odometry_increments(), np.float32)
-    chunk = max(1, int(chunk_bytes) // max(1, r.shape[1] * r.itemsize) - 1)      # steps a launch
-    turn_array = wp.array(turns, dtype=wp.float32, device=device)
-    shifts = wp.zeros(1, dtype=wp.float32, device=device)
-    best = np.zeros((n, 2), np.float64)
-    for a in range(1, n, chunk):
-        b = min(n, a + chunk)
-        scores = wp.zeros((b - a + 1, 2, turns.size), dtype=wp.float32, device=device)
-        # on the CPU views of the recording's own arrays (float32, C-contiguous), not copies
-        launch_sign_scores(wp.array(r[a - 1:b], dtype=wp.float32, device=device, copy=not device.is_cpu),
-                           wp.array(increments[a - 1:b], dtype=wp.float32, device=device, copy=not device.is_cpu),
-                           turn_array, shifts, scores, angle_min=beams[0], angle_step=beams[1],
-                           range_min=recording.range_min, range_max=recording.range_max,
-                           laser_offset=recording.laser_offset, sigma=RANGE_SIGMA, device=device)
-        best[a:b] = scores.numpy()[1:].max(axis=2)
-    return best
+    memo = derived_values(recording)
+    memo[_memo_key(device)] = (best, pairs)
+    return memo[_memo_key(device)]
 
 
 def decide_signs(recording: Recording, margin: float, device=None) -> SignDecision:

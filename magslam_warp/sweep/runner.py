@@ -37,6 +37,7 @@ import warp as wp
 import magslam_warp
 from magslam_warp.devices import cuda_device_count, device_class, device_name, resolve_device
 from magslam_warp.engine import FilterConfig
+from magslam_warp.engine import odometry_sign
 from magslam_warp.engine.odometry_sign import motion_recording
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import load_recording
@@ -296,9 +297,11 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
         described = described or {}
         scorer = signs_device(config, described)
         if scorer is not None and isinstance(config.filter, FilterConfig):
-            for plan in plans:          # once here, not in every worker: the scores travel with the recording
-                if plan.families:
-                    motion_recording(recordings[plan.source.name], config.filter, scorer)
+            wanted = [recordings[p.source.name] for p in plans if p.families]
+            if scorer == "cpu":         # the cores are idle until the first batch: score in pieces on all of them
+                score_signs_forked(wanted, config.filter, os.cpu_count() or 1)
+            for recording in wanted:    # once here, not in every worker: the scores travel with the recording
+                motion_recording(recording, config.filter, scorer)
         sizes = {p.source.name: batch_size(recordings[p.source.name], config, devices=described.get("devices"),
                                            workers=described.get("workers") or 1,
                                            plan_runs=sum(len(f.runs) for f in p.families))
@@ -364,6 +367,33 @@ def signs_device(config: SweepConfig, described: dict) -> str | None:
     except MagslamError:
         return None
     return device if device.startswith("cuda") and cuda_device_count() else None
+
+
+def score_signs_forked(recordings: Sequence[Recording], flt: FilterConfig, workers: int) -> bool:
+    """Score the odometry signs of every recording that needs it (:func:`odometry_sign.needs_scores`)
+    on the CPU, its steps in pieces spread over up to ``workers`` processes forked from this one
+    (:func:`forked_map`), and keep the scores with each recording: the same scores as one process
+    computes (each piece's threads do the same arithmetic), in a 1/``workers`` of its time (2.8 s
+    of one core for freiburg-079; minutes for a long 40 Hz log). Returns False where nothing was
+    forked (nothing to score, one core, or :func:`forked_map` cannot fork): the caller's
+    :func:`motion_recording` then scores in turn."""
+    todo = [r for r in recordings if odometry_sign.needs_scores(r, flt)]
+    if not todo or workers < 2:
+        return False
+    increments = [np.ascontiguousarray(r.odometry_increments(), np.float32) for r in todo]
+    items = [(k, a, b) for k, r in enumerate(todo) for a, b in odometry_sign.step_pieces(r, workers)]
+    odometry_sign.piece_scores(todo[0], 1, 2, "cpu", increments[0])      # the kernel loaded before the fork
+    pieces = forked_map(lambda shared, item: odometry_sign.piece_scores(shared[0][item[0]], item[1], item[2], "cpu",
+                                                                        shared[1][item[0]]),
+                        (todo, increments), items, workers)
+    if pieces is None:
+        return False
+    best = [np.zeros((r.step_count, 2), np.float64) for r in todo]
+    for (k, a, b), piece in zip(items, pieces):
+        best[k][a:b] = piece
+    for r, scores in zip(todo, best):
+        odometry_sign.keep_scores(r, scores, "cpu")
+    return True
 
 
 _FORKED: tuple | None = None        # (function, shared) that the processes of forked_map read
