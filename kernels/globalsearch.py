@@ -395,7 +395,8 @@ def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.arra
 @wp.kernel(enable_backward=False)
 def refine_frontier_kernel(search: wp.array(dtype=wp.int32), mag_on: wp.array(dtype=wp.int32),
                            map_slot: wp.array(dtype=wp.int32), maps_per_run: int,
-                           occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8), grid: GridGeometry,
+                           occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8),
+                           grid: GridGeometry,
                            mag_fill: wp.array3d(dtype=wp.float32), mag_grid: GridGeometry, prm: GlobalSearchParams,
                            mprm: ScanMatchParams, ranges: wp.array2d(dtype=wp.float32),
                            beam_angles: wp.array(dtype=wp.float32), schedule: wp.array2d(dtype=wp.int32),

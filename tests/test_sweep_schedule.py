@@ -61,7 +61,8 @@ def test_device_budget_is_the_engine_bytes_per_run_against_the_free_memory(monke
                                host_bytes=64 * 1024**3, plan_runs=20)
     assert (four.runs, four.limit) == (5, "workers")
     # a small host caps it
-    small = schedule.batch_size(rec, cfg, devices=["cuda:0"], host_bytes=schedule.host_bytes_per_run(rec, SMALL_GPU) * 16)
+    small = schedule.batch_size(rec, cfg, devices=["cuda:0"],
+                                host_bytes=schedule.host_bytes_per_run(rec, SMALL_GPU) * 16)
     assert (small.runs, small.limit) == (2, "host")
 
 

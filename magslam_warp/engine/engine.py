@@ -391,8 +391,8 @@ class Engine:
             return
         s = self.state
         with self._stage(timings, "match_table"):
-            launch_match_table(build, s.map_index, s.occupancy, s.bbox, s.match_table, grid=self.geometry, params=self.match_params,
-                               maps_per_run=self.maps_per_run, device=self.device)
+            launch_match_table(build, s.map_index, s.occupancy, s.bbox, s.match_table, grid=self.geometry,
+                               params=self.match_params, maps_per_run=self.maps_per_run, device=self.device)
 
     def _upload_runs(self) -> RunArrays:
         r, t = self.run_count, self.entries
@@ -518,7 +518,7 @@ class Engine:
         self.reset_entries = frozenset(resets)
 
     def _main(self, timings, wide: bool = True) -> None:
-        s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        s, st, rd, c, mg, d = self.state, self.static, self.data, self.config, self.mag_grid, self.device
         slots = None if wide else self.match_slots
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
@@ -583,7 +583,7 @@ class Engine:
     def _motion_search(self, slots: int | None) -> None:
         """Where a run's climbed scan fits poorly: the motion search (kernels.motionsearch), the moved
         runs' second climb (unbounded: the window was the support) and the learned variance model."""
-        s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        s, st, rd, c, d = self.state, self.static, self.data, self.config, self.device
         m = self.maps_per_run
         occupancy = s.occupancy
         launch_motion_search(s.laser_on, s.prior_on, s.reloc_left, s.n_active, s.match_score, s.particles,
@@ -609,7 +609,7 @@ class Engine:
                             srt=c.odom_srt, str_=c.odom_str, stt=c.odom_stt, device=d)
 
     def _laser_score(self, timings, slots: int | None = None) -> None:
-        s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        s, st, rd, c, d = self.state, self.static, self.data, self.config, self.device
         geo = self.geometry
         m = self.maps_per_run
         with self._stage(timings, "laser"):
