@@ -108,14 +108,15 @@ def compass_headings(recording: Recording) -> np.ndarray:
     return np.where(np.isfinite(compass), compass, derived).astype(np.float32)
 
 
-def storage_grids(recording: Recording, config: FilterConfig) -> tuple[GridSpec, GridSpec]:
-    """The occupancy and magnetic grids the engine allocates for ``recording``.
+def storage_grids(recording: Recording, config: FilterConfig, device=None) -> tuple[GridSpec, GridSpec]:
+    """The occupancy and magnetic grids the engine allocates for ``recording`` on ``device`` (None:
+    the CPU; the odometry's signs are the device class's, :func:`~magslam_warp.engine.grid.grid_bounds`).
 
     A recording without a single magnetometer sample (CARMEN logs, laser-only data) can never
     write or read a magnetic map, so its magnetic grid is one cell at the grid origin: with a map
     per particle the full-size magnetic maps would cost a third of the run's memory for nothing.
     """
-    grid, mag_grid = grids_for(recording, config)
+    grid, mag_grid = grids_for(recording, config, device)
     if not np.isfinite(recording.mag_planar).any():
         mag_grid = GridSpec(mag_grid.origin_x, mag_grid.origin_y, mag_grid.cell_size, 1, 1)
     return grid, mag_grid
@@ -202,9 +203,10 @@ def uses_match_table(config: FilterConfig, fixed_maps: FixedMaps | None = None) 
 
 
 def bytes_per_run(recording: Recording, config: FilterConfig, entries: int | None = None,
-                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS) -> int:
-    """Device memory [bytes] one run of ``recording`` needs (``entries`` defaults to its step count)."""
-    grid, mag_grid = storage_grids(recording, config)
+                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, device=None) -> int:
+    """Device memory [bytes] one run of ``recording`` on ``device`` needs (``entries`` defaults to
+    its step count; ``device`` None: the CPU's grid, :func:`storage_grids`)."""
+    grid, mag_grid = storage_grids(recording, config, device)
     entries = recording.step_count if entries is None else int(entries)
     hijacks = int(np.count_nonzero(recording.hijack[1:])) + 1
     motion = motion_search_for(recording, config)
@@ -238,18 +240,19 @@ class Engine:
     def __init__(self, recording: Recording, config: FilterConfig, runs, *, device: str = "cpu",
                  snapshot_iterations=DEFAULT_SNAPSHOT_ITERATIONS, keep_maps: bool = False,
                  resolved: list[ResolvedRun] | None = None, fixed_maps: FixedMaps | None = None):
-        # the odometry the filter composes: the scans' signs where it has none (odometry_sign "auto")
-        recording = motion_recording(recording, config)
+        self.device = wp.get_device(device)
+        # the odometry the filter composes: the scans' signs where it has none (odometry_sign "auto"),
+        # scored on this device the first time a recording comes
+        recording = motion_recording(recording, config, self.device)
         self.recording = recording
         self.config = config
-        self.device = wp.get_device(device)
         self.keep_maps = keep_maps
         self.runs = resolved if resolved is not None else resolve_runs(recording, list(runs))
         self.fixed_maps = fixed_maps
         if fixed_maps is not None and config.map_design == "particle":
             raise MagslamError("localize: a saved map is shared by every particle and never written; "
                                "use map_design 'shared'")
-        self.grid, self.mag_grid = (storage_grids(recording, config) if fixed_maps is None
+        self.grid, self.mag_grid = (storage_grids(recording, config, self.device) if fixed_maps is None
                                     else (fixed_maps.grid, fixed_maps.mag_grid))
         self.max_range = cast_range(recording, config)
         self.run_count = len(self.runs)
@@ -388,10 +391,8 @@ class Engine:
             return
         s = self.state
         with self._stage(timings, "match_table"):
-            launch_match_table(build, s.map_index, s.occupancy.reshape((self.run_count * self.maps_per_run,
-                                                                        self.grid.cells)),
-                               s.bbox, s.match_table, grid=self.geometry, params=self.match_params,
-                               maps_per_run=self.maps_per_run, device=self.device)
+            launch_match_table(build, s.map_index, s.occupancy, s.bbox, s.match_table, grid=self.geometry,
+                               params=self.match_params, maps_per_run=self.maps_per_run, device=self.device)
 
     def _upload_runs(self) -> RunArrays:
         r, t = self.run_count, self.entries
@@ -448,13 +449,6 @@ class Engine:
                             yaw_half_width=c.compass_error, hijack_count=c.hijack_particle_count,
                             particle_count=c.particle_count, reloc_iterations=c.reloc_iterations, device=d)
         s.reset.zero_()
-
-    def _map_rows(self, cells: wp.array) -> wp.array:
-        """A flat per-cell map array (wall ages, cast bytes) as (maps, cells); a one-element
-        placeholder as (1, 1)."""
-        if cells.shape[0] == 1:
-            return cells.reshape((1, 1))
-        return cells.reshape((self.run_count * self.maps_per_run, self.grid.cells))
 
     def _capture(self, body):
         with wp.ScopedCapture(device=self.device) as capture:
@@ -524,7 +518,7 @@ class Engine:
         self.reset_entries = frozenset(resets)
 
     def _main(self, timings, wide: bool = True) -> None:
-        s, st, rd, c, g, mg, d = self.state, self.static, self.data, self.config, self.grid, self.mag_grid, self.device
+        s, st, rd, c, mg, d = self.state, self.static, self.data, self.config, self.mag_grid, self.device
         slots = None if wide else self.match_slots
         with self._stage(timings, "motion"):
             launch_motion(s.particles, s.n_active, s.moving, s.reloc_left, st.seeds, st.schedule, s.entry,
@@ -549,14 +543,14 @@ class Engine:
         if self.gap_params is not None:
             with self._stage(timings, "gapsearch"):
                 launch_gap_search(s.search, s.n_active, s.carry, s.particles, s.map_index,
-                                  s.occupancy.reshape((self.run_count * m, g.cells)), rd.unobserved, st.schedule,
+                                  s.occupancy, rd.unobserved, st.schedule,
                                   s.entry, rd.ranges, rd.beam_angles, s.gap_center, s.gap_row, s.gap_score,
                                   s.gap_pose, s.gap_found, grid=self.geometry, params=self.match_params,
                                   search_params=self.gap_params, maps_per_run=m, device=d, known_box=s.bbox)
         if self.scan_match:
             with self._stage(timings, "scanmatch"):
                 launch_scan_match(s.particles, s.n_active, s.laser_on, s.map_index,
-                                  s.occupancy.reshape((self.run_count * m, g.cells)), rd.ranges, rd.beam_angles,
+                                  s.occupancy, rd.ranges, rd.beam_angles,
                                   st.schedule, s.entry, s.particles, s.match_score, s.match_loglik, s.match_beams,
                                   grid=self.geometry, params=self.match_params, maps_per_run=m, device=d,
                                   reloc_left=s.reloc_left, climb_relocalizing=c.reloc_scan_match,
@@ -572,11 +566,11 @@ class Engine:
                                 reloc_temperature_scale=c.reloc_temperature_scale, slots=slots, device=d)
             if self.loop_params is not None:
                 launch_loop_search(s.laser_on, s.reloc_left, s.search, s.n_active, s.match_score, s.particles,
-                                   s.map_index, s.occupancy.reshape((self.run_count * m, g.cells)), rd.loop_window,
+                                   s.map_index, s.occupancy, rd.loop_window,
                                    st.schedule, s.entry, rd.ranges, rd.beam_angles, s.loop_search, s.gap_center,
                                    s.gap_row, s.loop_near, s.loop_misfit, s.loop_score, s.loop_pose, s.loop_found,
-                                   s.loop_closures, s.loop_clock, self._map_rows(s.loop_since), s.loop_map,
-                                   s.loop_rows, self._map_rows(s.cast), s.bbox, grid=self.geometry,
+                                   s.loop_closures, s.loop_clock, s.loop_since, s.loop_map,
+                                   s.loop_rows, s.cast, s.bbox, grid=self.geometry,
                                    params=self.match_params, search_params=self.loop_params, trigger=c.loop_trigger,
                                    margin=c.loop_margin, settle=c.loop_settle, forget=c.loop_forget,
                                    maps_per_run=m, device=d)
@@ -589,9 +583,9 @@ class Engine:
     def _motion_search(self, slots: int | None) -> None:
         """Where a run's climbed scan fits poorly: the motion search (kernels.motionsearch), the moved
         runs' second climb (unbounded: the window was the support) and the learned variance model."""
-        s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        s, st, rd, c, d = self.state, self.static, self.data, self.config, self.device
         m = self.maps_per_run
-        occupancy = s.occupancy.reshape((self.run_count * m, g.cells))
+        occupancy = s.occupancy
         launch_motion_search(s.laser_on, s.prior_on, s.reloc_left, s.n_active, s.match_score, s.particles,
                              s.map_index, occupancy, st.schedule, s.entry, rd.ranges, rd.beam_angles, s.prior_anchor,
                              s.prior_delta, s.prior_cov, s.motion_noise, s.motion_search, s.motion_center,
@@ -615,7 +609,7 @@ class Engine:
                             srt=c.odom_srt, str_=c.odom_str, stt=c.odom_stt, device=d)
 
     def _laser_score(self, timings, slots: int | None = None) -> None:
-        s, st, rd, c, g, d = self.state, self.static, self.data, self.config, self.grid, self.device
+        s, st, rd, c, d = self.state, self.static, self.data, self.config, self.device
         geo = self.geometry
         m = self.maps_per_run
         with self._stage(timings, "laser"):
@@ -767,22 +761,22 @@ class Engine:
             if name in skip:
                 continue
             a = getattr(self.state, name)
-            flat = a.flatten() if a.ndim > 1 else a
-            n = flat.shape[0] // self.run_count
-            if n == 0:          # a placeholder (the cast bytes where nothing ray-casts)
+            rows = a.shape[0] // self.run_count      # a run's rows: 1, or its maps (a map a row)
+            if rows == 0:       # a placeholder (the cast bytes where nothing ray-casts)
                 continue
-            wp.copy(flat, flat, dest_offset=child * n, src_offset=parent * n, count=n)
+            # the runs' rows as views, not one flat index over the whole array (over 2^31 cells with many maps)
+            wp.copy(a[child * rows:(child + 1) * rows], a[parent * rows:(parent + 1) * rows])
 
     def _refresh_ages(self, e: int, timings) -> None:
         """Every ``age_refresh_entries`` entries, the wall ages' stamps brought forward
         (:func:`~magslam_warp.kernels.loopsearch.launch_age_refresh`: old walls stay old past 2^16
         scans; nothing any kernel decides changes, so the results are those without it)."""
-        if e == 0 or e % self.age_refresh_entries != 0 or self.state.loop_since.shape[0] == 1:
+        if e == 0 or e % self.age_refresh_entries != 0 or self.state.loop_since.shape[1] == 1:
             return
         s, g = self.state, self.grid
         with self._stage(timings, "ages"):
-            launch_age_refresh(s.occupancy.reshape((self.run_count * self.maps_per_run, g.cells)),
-                               self._map_rows(s.loop_since), s.bbox, s.loop_clock, settle=self.config.loop_settle,
+            launch_age_refresh(s.occupancy,
+                               s.loop_since, s.bbox, s.loop_clock, settle=self.config.loop_settle,
                                threshold=self.config.occupied_threshold, maps_per_run=self.maps_per_run,
                                width=g.width, height=g.height, device=self.device)
 
@@ -835,11 +829,14 @@ class Engine:
                 occ, mag = dict(zip(full, maps)), dict(zip(full, means))
             if light:
                 thresholds = np.array([self.runs[i].spec.occupied_above for i in light], np.float32)
+                # outside its known box's rows a map is 0: those rows are not read
+                bands = np.array([(1, 0) if boxes[i] is None else (boxes[i][1], boxes[i][3]) for i in light], np.int32)
                 bits = launch_occupied_bits(
-                    s.occupancy.flatten() if s.occupancy.ndim > 1 else s.occupancy,
+                    s.occupancy,
                     wp.array(rows[light].astype(np.int32), dtype=wp.int32, device=self.device),
                     wp.array(thresholds, dtype=wp.float32, device=self.device),
-                    width=self.grid.width, height=self.grid.height, device=self.device)
+                    width=self.grid.width, height=self.grid.height,
+                    bands=wp.array(bands, dtype=wp.int32, device=self.device), device=self.device)
                 packed = bits.numpy().reshape(len(light), self.grid.height, bit_words(self.grid.width))
                 occupied = dict(zip(light, packed))
         own: list[dict] = [defaultdict(dict) for _ in self.runs]
@@ -876,7 +873,7 @@ class Engine:
                                  self.per_particle, search_slots(self.gap_params) + search_slots(self.loop_params)
                                  + search_slots(self.motion_params),
                                  self.match_table, self.ray_cast, loop_map=self.loop_params is not None,
-                                 loop_ages=self.state.loop_since.shape[0] > 1,
+                                 loop_ages=self.state.loop_since.shape[1] > 1,
                                  motion_search=self.motion_params is not None) + search
 
 
@@ -893,7 +890,6 @@ def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], ban
     """
     size = int(np.prod(row_shape))
     line = size // max(1, int(row_shape[0]))
-    flat = array.flatten() if array.ndim > 1 else array
     host = (np.zeros if bands is not None else np.empty)((len(rows), *row_shape), dtype=wp.dtype_to_numpy(array.dtype))
     out = wp.array(host.reshape(-1), dtype=array.dtype, device="cpu", copy=False)
     for k, r in enumerate(rows):
@@ -902,10 +898,20 @@ def host_rows(array: wp.array, rows: np.ndarray, row_shape: tuple[int, ...], ban
             if bands[k] is None:
                 continue
             first, count = int(bands[k][0]) * line, (int(bands[k][1]) - int(bands[k][0]) + 1) * line
-        wp.copy(out, flat, dest_offset=k * size + first, src_offset=int(r) * size + first, count=count)
-    if flat.device.is_cuda:
-        wp.synchronize_device(flat.device)
+        row = _row(array, int(r), size)
+        wp.copy(out, row, dest_offset=k * size + first, src_offset=first, count=count)
+    if array.device.is_cuda:
+        wp.synchronize_device(array.device)
     return host
+
+
+def _row(array: wp.array, r: int, size: int) -> wp.array:
+    """Row ``r`` (``size`` elements) of an array whose first axis, or flat layout, holds the rows,
+    as a 1-D view: a map is copied by its own offsets, never by one over all maps together."""
+    if array.ndim == 1:
+        return array[r * size:(r + 1) * size]
+    row = array[r]
+    return row if row.ndim == 1 else row.flatten()
 
 
 def best_ancestry(estimates: np.ndarray, hist_pose: np.ndarray, hist_parent: np.ndarray, best_log: np.ndarray,
