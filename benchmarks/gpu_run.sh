@@ -31,12 +31,19 @@
 #             (100) seeds and the particle design at GPROFILE_PSEEDS (10), one process each, no report; JSON in $OUT
 #   waves     the particle design's chunks run together (run_batch's waves, one CUDA stream an engine) against one
 #             after the other: `sweep hallway-elevator.txt --seeds WAVES_SEEDS (30) --map particle` with the default
-#             tasks (60 runs: int32-capped chunks of 29, 29 and 2 in one wave) and with --batch-runs 29 (a chunk a
-#             task), both timed end to end (no report), and their records compared field by field
+#             tasks (60 runs: until session 9 int32-capped chunks of 29, 29 and 2 in one wave; since the map arrays
+#             hold a map a row, one chunk of 60, the memory's 66) and with --batch-runs 29 (a chunk a task), both
+#             timed end to end (no report), and their records compared field by field
 #   overlap   issue 15 items 1-2 (session 6): `bench sweep` of the paper design's 100-seed sweep with --overlap on (each
 #             batch's evaluation and store writes in a background thread while the next batch runs; forked planning)
 #             and --overlap off (in turn), nvidia-smi sampled, records compared field by field; then profile_sweep.py
 #             with and without --overlap (captured steps): the host between batches, before the first and after the last
+#   signs     issue 15 (session 9): the odometry sign test's scoring (odometry_sign=auto) of every shipped recording and
+#             CARMEN log on the CPU and on cuda:0 (bench_odometry_sign.py), whether both decide alike, and a synthetic
+#             3-hour 40 Hz 1081-beam log on cuda:0 (timing only); then a CPU sweep's scoring before its first batch, in
+#             one process against 16 forked ones
+#   cudatests issue 15 (session 9): the kernel tests of the map-a-row layout and the sign test on cuda:0 (each
+#             kernel against its NumPy reference, both devices; the six 23170^2 maps past cell 2^31 on the GPU, 17 GB)
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -221,6 +228,17 @@ for part in "$@"; do
           --workers 1 --device cuda:0 --captured --no-report $flag --out /tmp/gprof-ov-$ov \
           --json $OUT/gprofile-overlap-$ov.json 2>&1 | tail -20 | tee -a $OUT/overlap.log
       done
+      ;;
+    signs)      # the odometry sign test's scoring per device, decisions compared (issue 15, session 9)
+      timeout ${SIGNS_TIMEOUT:-300} python3 $R/benchmarks/bench_odometry_sign.py "$DATASETS"/*.txt "$DATASETS"/*.mcap \
+        $CARMEN/*_raw.log.gz --devices cpu,cuda:0 --long 432000,1081 --forked 16 --append $B 2>&1 | tee -a $OUT/signs.log
+      ;;
+    cudatests)  # the kernels that index maps, and the sign test, on the GPU (issue 15, session 9)
+      (cd $R && timeout ${CUDATESTS_TIMEOUT:-400} python3 -m pytest -q -p no:cacheprovider tests/test_kernels_big_maps.py \
+        tests/test_odometry_sign.py tests/test_kernels_mapping.py tests/test_kernels_particle_maps.py \
+        tests/test_kernels_laser.py tests/test_kernels_hijack.py tests/test_kernels_map_readback.py \
+        tests/test_kernels_globalsearch.py tests/test_kernels_loopsearch.py tests/test_engine.py 2>&1 | tail -15) \
+        | tee -a $OUT/cudatests.log
       ;;
     *) echo "unknown part $part" ;;
   esac
