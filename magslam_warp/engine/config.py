@@ -428,10 +428,12 @@ class FilterConfig:
             4.101 3.399 0.145 0.137 1.457 3.086 m), which was its odometry's lost reversing
             (``odometry_sign``), not the increments. The particle design (:data:`PARTICLE_DESIGN`)
             sets it since session 9: on top of the scans' signs and the learned heading noise, ten
-            seeds of each CARMEN log are as before (freiburg-079 median 0.105 / largest 0.110 m
-            against 0.105 / 0.113) and half the scan rate no longer fails (csail, seeds 0-2: median
-            11.146 -> 0.595 m, fhw 2.873 -> 0.538 m; BENCHMARKS.md, *Half the scan rate on the
-            current default*). The FilterConfig default stays False: the paper's filter uses the
+            seeds of each CARMEN log are not told apart from the arcs' (median / largest csail 0.167 /
+            0.252 against 0.148 / 0.181 m, over 30 seeds 0.155 against 0.149 m, Mann-Whitney p ~ 0.6;
+            fhw 0.164 / 0.262 against 0.164 / 0.232; seattle 0.102 / 0.138 against 0.102 / 0.119;
+            freiburg-079 0.106 / 0.110 against 0.105 / 0.113) and half the scan rate no longer fails
+            (seeds 0-2: csail median 11.146 -> 0.595 m, fhw 2.873 -> 0.538 m; BENCHMARKS.md, *Half the
+            scan rate on the current default*). The FilterConfig default stays False: the paper's filter uses the
             velocity model, which composes the arcs either way.
         odometry_sign: ``"auto"`` (default): where the recording's odometry never moves backwards (a
             driver that reports the speed's magnitude; freiburg-079's, which drives forward where its
