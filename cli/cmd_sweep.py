@@ -170,7 +170,8 @@ def sweep(
                                                           "before the hijack.")] = 0.8,
     hijack_window: Annotated[Optional[int], typer.Option(help="Solvable rule: scans after the reappearance that "
                                                               "must be mapped too (default: the filter's "
-                                                              "reloc_min_iterations).")] = None,
+                                                              "reloc_min_iterations, or 60 where that is "
+                                                              "0).")] = None,
     hijack_min_mag_coverage: Annotated[float, typer.Option(help="Solvable rule: least fraction of the window's "
                                                                 "positions with a magnetic map value (0: not "
                                                                 "required).")] = 0.0,

@@ -77,11 +77,32 @@ def process_gate_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=
 
 
 @wp.kernel(enable_backward=False)
+def reloc_travel_kernel(entry: wp.array(dtype=wp.int32), active: wp.array(dtype=wp.int32),
+                        reset: wp.array(dtype=wp.int32), reloc_left: wp.array(dtype=wp.int32),
+                        schedule: wp.array2d(dtype=wp.int32), control: wp.array2d(dtype=wp.float32),
+                        reloc_travel: wp.array(dtype=wp.vec2)):
+    run = wp.tid()
+    if active[run] == 0:
+        return
+    if reset[run] != 0:
+        # the reappearance step's own control is the dropped gap's motion: the cloud does not move by it
+        reloc_travel[run] = wp.vec2(0.0, 0.0)
+        return
+    if reloc_left[run] <= 0:
+        return
+    step = schedule[run, entry[0]]
+    dt = control[step, 0]
+    moved = reloc_travel[run]
+    reloc_travel[run] = wp.vec2(moved[0] + wp.abs(control[step, 1] * dt), moved[1] + wp.abs(control[step, 2] * dt))
+
+
+@wp.kernel(enable_backward=False)
 def decide_kernel(active: wp.array(dtype=wp.int32), process: wp.array(dtype=wp.int32),
                   ess: wp.array(dtype=wp.float32),
                   spread: wp.array(dtype=wp.float32), particle_count: int, resample_ess_ratio: float,
                   reloc_resample_ess_ratio: float,
-                  convergence_spread: float, convergence_left: int, n_active: wp.array(dtype=wp.int32),
+                  convergence_spread: float, convergence_left: int, min_travel: float, min_turn: float,
+                  reloc_travel: wp.array(dtype=wp.vec2), n_active: wp.array(dtype=wp.int32),
                   reloc_left: wp.array(dtype=wp.int32), n_out: wp.array(dtype=wp.int32),
                   mapping: wp.array(dtype=wp.int32), resampling: wp.array(dtype=wp.int32),
                   relocalizing: wp.array(dtype=wp.int32)):
@@ -102,7 +123,16 @@ def decide_kernel(active: wp.array(dtype=wp.int32), process: wp.array(dtype=wp.i
         mapping[run] = 0
         left = left - 1
         if convergence_spread > 0.0 and spread[run] < convergence_spread and left <= convergence_left:
-            left = 0
+            far = int(1)
+            if min_travel > 0.0 or min_turn > 0.0:
+                moved = reloc_travel[run]
+                far = 0
+                if min_travel > 0.0 and moved[0] >= min_travel:
+                    far = 1
+                if min_turn > 0.0 and moved[1] >= min_turn:
+                    far = 1
+            if far == 1:
+                left = 0
         if left == 0:
             m = particle_count
         reloc_left[run] = left
@@ -170,24 +200,50 @@ def launch_process_gate(entry, active, reset, reloc_left, schedule, control, tra
                       float(gap_angular), search])
 
 
+def launch_reloc_travel(entry, active, reset, reloc_left, schedule, control, reloc_travel, *, device) -> None:
+    """The odometry each run has driven [m] and turned [rad] since its hijack's reappearance.
+
+    ``reloc_travel`` (runs,) vec2 is zeroed where a run is reset this entry (the reappearance's
+    own control is the dropped gap's motion, which the reset cloud does not take) and grows by
+    ``|speed| dt`` and ``|turn rate| dt`` of the entry's control at every later entry the run is
+    relocalising (``reloc_left`` > 0, counted before this entry's decision); elsewhere it is left
+    as it is. Launch after the hijack reset (which sets ``reloc_left``) and before
+    :func:`launch_decide`, which reads it.
+    """
+    wp.launch(reloc_travel_kernel, dim=active.shape[0], device=device,
+              inputs=[entry, active, reset, reloc_left, schedule, control, reloc_travel])
+
+
 def launch_decide(active, process, ess, spread, n_active, reloc_left, n_out, mapping, resampling, relocalizing, *,
                   particle_count: int, resample_ess_ratio: float, convergence_spread: float,
-                  convergence_left: int = 2**30, reloc_resample_ess_ratio: float | None = None, device) -> None:
+                  convergence_left: int = 2**30, reloc_resample_ess_ratio: float | None = None,
+                  reloc_travel=None, min_travel: float = 0.0, min_turn: float = 0.0, device) -> None:
     """After weighting: count down relocalisation, pick n_out, and decide mapping and resampling.
 
     A run that does not process this entry (``process`` 0, see :func:`launch_process_gate`)
-    neither maps nor resamples, and keeps its particle count. A relocalising run does not map; on its last relocalisation entry (or when its spread falls
-    below ``convergence_spread`` [m], if > 0, once at most ``convergence_left`` entries are left)
-    it resamples down to ``particle_count``. A run
+    neither maps nor resamples, and keeps its particle count. A relocalising run does not map; on
+    its last relocalisation entry, or when its spread falls below ``convergence_spread`` [m] (if
+    > 0) once at most ``convergence_left`` entries are left and, where ``min_travel`` [m] or
+    ``min_turn`` [rad] is > 0, it has driven at least ``min_travel`` or turned at least
+    ``min_turn`` since the reappearance (``reloc_travel``, :func:`launch_reloc_travel`), it
+    resamples down to ``particle_count``. A run
     resamples when its count changes, when the ratio is >= 1 (every entry, the paper) or when
     ESS < ratio * n; the ratio is ``reloc_resample_ess_ratio`` on relocalisation entries (None: the
     same ``resample_ess_ratio``).
+
+    Raises:
+        ValueError: ``min_travel`` or ``min_turn`` > 0 without ``reloc_travel``.
     """
     reloc_ratio = resample_ess_ratio if reloc_resample_ess_ratio is None else reloc_resample_ess_ratio
+    if reloc_travel is None:
+        if min_travel > 0 or min_turn > 0:
+            raise ValueError("launch_decide: a travel minimum needs reloc_travel")
+        reloc_travel = wp.zeros(1, dtype=wp.vec2, device=device)
     wp.launch(decide_kernel, dim=active.shape[0], device=device,
               inputs=[active, process, ess, spread, int(particle_count), float(resample_ess_ratio),
                       float(reloc_ratio), float(convergence_spread),
-                      int(convergence_left), n_active, reloc_left, n_out, mapping, resampling, relocalizing])
+                      int(convergence_left), float(min_travel), float(min_turn), reloc_travel, n_active, reloc_left,
+                      n_out, mapping, resampling, relocalizing])
 
 
 def launch_record(entry, active, estimate, ess, spread, relocalizing, trajectory, ess_log, spread_log, reloc_log, *,

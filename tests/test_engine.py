@@ -116,6 +116,26 @@ def test_a_fork_in_the_middle_of_a_relocalisation_equals_a_replay(plain):
     np.testing.assert_array_equal(np.flatnonzero(got[1].relocalizing), np.r_[20:26, 45:51])
 
 
+def test_a_converged_relocalisation_ends_once_the_robot_has_driven_the_minimum(hijacked):
+    """With every cloud counted as converged (a spread limit of 1 km), no entry minimum and
+    ``reloc_min_travel`` D, the relocalisation that starts at the hijack (entry 36) ends at the first
+    entry whose odometry since the reappearance (NumPy: |v| dt of entries 37..e) reaches D; with D = 0
+    at the reset entry itself. A fork taken inside it equals a replay (the travel is forked state)."""
+    flags = np.zeros(60, bool)
+    flags[36] = True
+    control = hijacked.control.astype(np.float64)
+    driven = np.concatenate([[0.0], np.cumsum(np.abs(control[37:, 0] * control[37:, 1]))])
+    for d in (0.0, 0.3, 0.8):
+        c = CONFIG.replace(reloc_iterations=20, reloc_convergence_spread=1000.0, reloc_min_iterations=0,
+                           reloc_min_travel=d)
+        end = 36 + int(np.flatnonzero(np.float32(driven) >= np.float32(d))[0])
+        got = run(hijacked, [RunSpec(seed=3, mode="laser", hijack=flags),
+                             RunSpec(seed=3, mode="laser", hijack=flags, fork_of=0, fork_at=38)], config=c)
+        np.testing.assert_array_equal(np.flatnonzero(got[0].relocalizing), np.arange(36, end + 1))
+        assert_same(got[0], got[1])
+    assert end > 38                             # the last minimum spans the fork point
+
+
 def test_relocalisation_uses_the_hijack_count_freezes_the_map_and_returns_to_the_normal_count(hijacked):
     """At the hijack (entry 36) the particles are reset over the mapped area with the larger
     count; for K = 6 entries nothing is mapped; then the run is back to 32 particles and maps."""

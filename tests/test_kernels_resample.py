@@ -8,7 +8,7 @@ import warp as wp
 
 import kernel_refs as ref
 from magslam_warp.errors import MagslamError
-from magslam_warp.kernels.entry import launch_decide
+from magslam_warp.kernels.entry import launch_decide, launch_reloc_travel
 from magslam_warp.kernels.resample import (RESAMPLERS, launch_commit, launch_prefix_sum, launch_sample,
                                            resampler_code)
 from magslam_warp.kernels.tiles import padded
@@ -198,7 +198,7 @@ def test_commit_adopts_the_resampled_set_or_keeps_the_normalised_log_weights():
 
 
 def decide(ess, n_active, reloc_left, spread=None, ratio=0.5, convergence=0.0, particle_count=32, active=None,
-           reloc_ratio=None):
+           reloc_ratio=None, convergence_left=2**30, travel=None, min_travel=0.0, min_turn=0.0):
     runs = len(ess)
     outs = [wp.zeros(runs, dtype=wp.int32) for _ in range(4)]   # n_out, mapping, resampling, relocalizing
     left = i32(reloc_left)
@@ -206,7 +206,9 @@ def decide(ess, n_active, reloc_left, spread=None, ratio=0.5, convergence=0.0, p
     launch_decide(flags, flags, f32(ess),
                   f32(np.ones(runs) if spread is None else spread), i32(n_active), left, *outs,
                   particle_count=particle_count, resample_ess_ratio=ratio, convergence_spread=convergence,
-                  reloc_resample_ess_ratio=reloc_ratio, device="cpu")
+                  convergence_left=convergence_left, reloc_resample_ess_ratio=reloc_ratio,
+                  reloc_travel=None if travel is None else wp.array(np.asarray(travel, np.float32), dtype=wp.vec2),
+                  min_travel=min_travel, min_turn=min_turn, device="cpu")
     return [o.numpy() for o in outs] + [left.numpy()]
 
 
@@ -231,6 +233,68 @@ def test_relocalisation_countdown_then_back_to_the_normal_count():
     np.testing.assert_array_equal(left, [2, 0, 0])
     np.testing.assert_array_equal(n_out, [1000, 32, 32])
     np.testing.assert_array_equal(resampling, [0, 1, 1])
+
+
+def test_convergence_ends_relocalisation_only_after_the_travel_minimum():
+    """A converged cloud (spread under the threshold) ends its relocalisation once the run has driven
+    min_travel [m] or turned min_turn [rad] since the reappearance, whichever comes first (both
+    inclusive), and not before; an unconverged one never ends early; the entry minimum still applies."""
+    travel = [(1.99, 0.0), (2.0, 0.0), (5.0, 0.0), (0.0, 0.99), (0.0, 1.0), (9.0, 9.0)]
+    spread = [0.1, 0.1, 0.5, 0.1, 0.1, 0.1]
+    n_out, mapping, resampling, reloc, left = decide([1000.0] * 6, [1000] * 6, [50] * 6, spread=spread,
+                                                     convergence=0.25, particle_count=32, travel=travel,
+                                                     min_travel=2.0, min_turn=1.0)
+    np.testing.assert_array_equal(left, [49, 0, 49, 49, 0, 0])
+    np.testing.assert_array_equal(n_out, [1000, 32, 1000, 1000, 32, 32])
+    np.testing.assert_array_equal(reloc, [1] * 6)
+    np.testing.assert_array_equal(mapping, [0] * 6)
+    # the turn alone counts only where it has a minimum of its own
+    _, _, _, _, left = decide([1000.0] * 2, [1000] * 2, [50] * 2, spread=[0.1, 0.1], convergence=0.25,
+                              travel=[(0.0, 7.0), (2.0, 0.0)], min_travel=2.0)
+    np.testing.assert_array_equal(left, [49, 0])
+    # the entry minimum: 50 left of 150 with at most 140 allowed passes, with at most 40 it waits
+    _, _, _, _, left = decide([1000.0], [1000], [50], spread=[0.1], convergence=0.25, travel=[(9.0, 0.0)],
+                              min_travel=2.0, convergence_left=40)
+    np.testing.assert_array_equal(left, [49])
+    # a travel minimum without the travel is refused rather than read out of bounds
+    with pytest.raises(ValueError, match="reloc_travel"):
+        decide([1000.0], [1000], [50], spread=[0.1], convergence=0.25, min_travel=2.0)
+
+
+def test_reloc_travel_adds_up_the_odometry_since_the_reappearance():
+    """Against NumPy: zero at the reset entry (the gap's motion is not the cloud's), then |v| dt and
+    |w| dt of every later entry while the run relocalises; untouched while tracking or inactive."""
+    rng = np.random.default_rng(3)
+    steps, runs = 12, 3
+    control = np.column_stack([rng.uniform(0.05, 0.2, steps), rng.normal(0, 1, steps),
+                               rng.normal(0, 1, steps)]).astype(np.float32)
+    schedule = np.array([np.arange(steps), np.arange(steps)[::-1], np.arange(steps)], np.int32)
+    reset_at = [2, 4, 99]                       # run 2 is never reset: its travel keeps its start value
+    left_after = {0: 5, 1: 100}                 # run 0 relocalises for 5 entries, run 1 throughout
+    travel = wp.array(np.full((runs, 2), 7.0, np.float32), dtype=wp.vec2)
+    want = np.full((runs, 2), 7.0)
+    left = np.zeros(runs, np.int32)
+    entry = i32([0])
+    for e in range(steps):
+        reset = np.array([int(e == h) for h in reset_at], np.int32)
+        for r in range(runs):
+            if reset[r]:
+                left[r] = left_after[r]
+        active = np.array([1, 1, int(e != 6)], np.int32)
+        entry.assign(np.array([e], np.int32))
+        launch_reloc_travel(entry, i32(active), i32(reset), i32(left), i32(schedule), wp.array(control),
+                            travel, device="cpu")
+        for r in range(runs):
+            step = schedule[r, e]
+            if not active[r]:
+                continue
+            if reset[r]:
+                want[r] = 0.0
+            elif left[r] > 0:
+                want[r] += np.abs(control[step, 1:] * control[step, 0])
+        left = np.maximum(left - 1, 0)          # the decision counts down after the travel is read
+        np.testing.assert_allclose(travel.numpy(), want, rtol=1e-6, atol=1e-6)
+    assert want[0, 0] > 0 and want[1, 0] > want[0, 0] and np.all(want[2] == 7.0)
 
 
 def test_relocalisation_entries_use_their_own_ess_threshold():

@@ -31,7 +31,8 @@ class FilterConfig:
             robot to cross a few anomalies (they change by 20-30 % over 3 m) before it can tell
             the 5 m furniture period apart, and 40 entries (1 m) were not enough.
         reloc_convergence_spread: End relocalisation early once the weighted RMS spread falls
-            below this [m] after at least ``reloc_min_iterations`` entries; 0 disables the test
+            below this [m] after at least ``reloc_min_iterations`` entries and
+            ``reloc_min_travel`` metres (or ``reloc_min_turn`` radians); 0 disables the test
             (default 0.25). A cloud that has collapsed to one place (converged spreads are
             0.02-0.05 m, multi-modal ones metres) has nothing left to choose between, so the
             rest of K would only cost time (a 3000-particle entry costs ~9x a mapping one).
@@ -39,7 +40,24 @@ class FilterConfig:
             (default 60). A cloud can collapse onto a look-alike place while a handful of
             particles hold on at the true one and win it back over the next steps through the
             magnetic term (seen up to iteration 42 on hallway-elevator); ending at the first
-            collapse lost 1 of 10 seeds there.
+            collapse lost 1 of 10 seeds there. A count of scans stands for a distance only at one
+            scan rate: 60 entries are 1.4 m of the simulated corridor (0.024 m a step) but about
+            60 m of a CARMEN log (a scan every ~1 m), where the frozen map is left behind and
+            the relocalising cloud, scored without climbing, loses a pose it held
+            (``reloc_min_travel``). :data:`PARTICLE_DESIGN` sets 0 and the minimum in metres.
+        reloc_min_travel: Odometry distance [m] driven since the reappearance before the
+            convergence test may end relocalisation (default 0: no minimum but the entries').
+            Evidence that tells look-alike places apart comes from moving past what differs
+            between them, not from scoring the same view again: the simulated corridor's
+            magnetic look-alikes were won back within 1.0 m (iteration 42 at 0.024 m a step),
+            and the 60-entry minimum that settled them is 1.44 m there. :data:`PARTICLE_DESIGN`
+            takes that distance, 1.5 m, in place of the entries (BENCHMARKS.md, *A minimum in
+            metres*): on csail's injected hijacks the clouds are on the true pose within
+            5-23 m and lose it again after 47-52 relocalising scans (the robot turns 35-56
+            degrees a scan at steps 357-364, which the unclimbed cloud does not follow), so
+            ending at 60 scans ended too late.
+        reloc_min_turn: Or the odometry turn [rad] since the reappearance, for a robot that turns
+            in place (default 0: turning does not count). Either minimum lets the test end it.
         reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 12:
             +-0.7 m/s and +-0.6 rad/s at 0.3 m/s, i.e. +-6 cm and +-3 deg a step). This is the
             roughening that lets a cluster of particles move: resampling at every entry squeezes
@@ -451,6 +469,8 @@ class FilterConfig:
     reloc_iterations: int = 150
     reloc_convergence_spread: float = 0.25
     reloc_min_iterations: int = 60
+    reloc_min_travel: float = 0.0
+    reloc_min_turn: float = 0.0
     reloc_noise_scale: float = 12.0
     reloc_temperature_scale: float = 4.0
     reloc_laser_tolerance: float = 0.4
@@ -567,6 +587,10 @@ class FilterConfig:
         need(isinstance(self.reloc_min_iterations, int) and not isinstance(self.reloc_min_iterations, bool)
              and 0 <= self.reloc_min_iterations, "reloc_min_iterations",
              "must be an integer >= 0")
+        for name in ("reloc_min_travel", "reloc_min_turn"):
+            value = getattr(self, name)
+            need(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                 and value >= 0, name, "must be >= 0 (0: no minimum)")
         need(self.hijack_particle_count >= self.particle_count, "hijack_particle_count", "must be >= particle_count")
         need(self.hijack_particle_count <= 1_000_000, "hijack_particle_count", "must be <= 1,000,000")
         need(isinstance(self.reloc_iterations, int) and not isinstance(self.reloc_iterations, bool)
@@ -674,6 +698,8 @@ PARTICLE_DESIGN = {
     "reloc_scan_match": False,
     "reloc_noise_scale": 1.0,
     "reloc_global_search": True,
+    "reloc_min_iterations": 0,
+    "reloc_min_travel": 1.5,
     "odom_noise_prior": 10.0,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as

@@ -59,7 +59,7 @@ from magslam_warp.kernels.particle_maps import (launch_assign_maps, launch_best_
                                                 launch_map_poses, launch_record_parents, launch_record_poses,
                                                 launch_select_best, launch_track_best)
 from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, launch_decide, launch_process_gate,
-                                        launch_record)
+                                        launch_record, launch_reloc_travel)
 from magslam_warp.kernels.scanmatch import (TABLE_KERNEL_SIZE, launch_match_table, launch_scan_match,
                                             scan_match_params)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
@@ -486,6 +486,8 @@ class Engine:
                                     hijack_count=c.hijack_particle_count, particle_count=c.particle_count,
                                     reloc_iterations=c.reloc_iterations, map_slot=s.map_slot, map_index=s.map_index,
                                     maps_per_run=self.maps_per_run, device=d)
+            launch_reloc_travel(s.entry, s.active, s.reset, s.reloc_left, st.schedule, self.data.control,
+                                s.reloc_travel, device=d)
             launch_process_gate(s.entry, s.active, s.reset, s.reloc_left, st.schedule, self.data.control, s.travel,
                                 s.laser_on, s.mag_on, s.process, self.data.unobserved, s.search,
                                 linear_update=c.linear_update, angular_update=c.angular_update,
@@ -657,7 +659,8 @@ class Engine:
                           s.relocalizing, particle_count=c.particle_count, resample_ess_ratio=c.resample_ess_ratio,
                           convergence_spread=c.reloc_convergence_spread,
                           convergence_left=c.reloc_iterations - c.reloc_min_iterations,
-                          reloc_resample_ess_ratio=c.reloc_resample_ess_ratio, device=d)
+                          reloc_resample_ess_ratio=c.reloc_resample_ess_ratio, reloc_travel=s.reloc_travel,
+                          min_travel=c.reloc_min_travel, min_turn=c.reloc_min_turn, device=d)
         with self._stage(timings, "resample"):
             launch_prefix_sum(s.w, s.n_active, s.resampling, s.cdf, device=d)
             launch_sample(s.particles, s.cdf, s.n_active, s.n_out, s.resampling, st.seeds, s.entry, s.parents,

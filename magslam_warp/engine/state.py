@@ -99,6 +99,8 @@ class FilterState:
         snapshots, snapshot_counts: Particle snapshots, (slots, P) vec3, and their counts (slots,).
         process: 1 where the run processes (weights, resamples, maps) this entry's scan, (R,).
         travel: Odometry distance [m] and turn [rad] since the last processed scan, (R,) vec2.
+        reloc_travel: Odometry distance [m] and turn [rad] since the last hijack's reappearance,
+            counted while relocalising (kernels.entry.launch_reloc_travel), (R,) vec2.
         map_index: Map slot of each particle, (R, P) int32 (M = maps per run: 1 or particle_count);
             next_index its resampling scratch; slot_used (R, M) scratch; copy_src (R, M) pending
             copies (-1 none); map_slot (R,) the best particle's slot at a hijack.
@@ -184,6 +186,7 @@ class FilterState:
     snapshot_counts: wp.array
     process: wp.array
     travel: wp.array
+    reloc_travel: wp.array
     map_index: wp.array
     next_index: wp.array
     slot_used: wp.array
@@ -246,7 +249,7 @@ class FilterState:
     # arrays whose slot a fork copies from its parent
     FORKED = ("particles", "carry", "n_active", "reloc_left", "estimate", "bbox", "occupancy", "cast",
               "mag_sum", "mag_count", "mag_fill", "trajectory", "ess_log", "spread_log", "reloc_log",
-              "travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
+              "travel", "reloc_travel", "map_index", "best", "hist_pose", "hist_parent", "best_log", "prior_anchor", "prior_delta",
               "prior_cov", "odom_scale", "odom_error", "odom_count", "loop_closures", "loop_clock", "loop_since",
               "motion_moves", "motion_noise", "motion_error", "motion_count")
     # the forked map arrays (copied inside the known boxes with a map per particle)
@@ -337,7 +340,7 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
         trajectory=z((runs, entries), wp.vec3), ess_log=z((runs, entries), wp.float32),
         spread_log=z((runs, entries), wp.float32), reloc_log=z((runs, entries), wp.int32),
         snapshots=z((max(snapshot_slots, 1), slots), wp.vec3), snapshot_counts=z(max(snapshot_slots, 1), wp.int32),
-        process=z(runs, wp.int32), travel=z(runs, wp.vec2),
+        process=z(runs, wp.int32), travel=z(runs, wp.vec2), reloc_travel=z(runs, wp.vec2),
         map_index=wp.array(index, dtype=wp.int32, device=device), next_index=z((runs, slots), wp.int32),
         slot_used=z((runs, maps_per_run), wp.int32),
         copy_src=wp.array(np.full((runs, maps_per_run), -1, np.int32), dtype=wp.int32, device=device),

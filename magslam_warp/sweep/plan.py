@@ -45,7 +45,7 @@ from magslam_warp.io import EXTENSIONS, detect_format, format_from_extension, is
 from magslam_warp.io.reference import is_reference_file
 from magslam_warp.modes import MAG, MODES, PAPER_MODES, missing_sensor
 from magslam_warp.recording import Recording
-from magslam_warp.sweep.solvable import PointScorer, SolvableRule, spread_points
+from magslam_warp.sweep.solvable import DEFAULT_WINDOW, PointScorer, SolvableRule, spread_points
 
 HIJACK_RULES = ("solvable", "even")
 RECORDING_SUFFIXES = tuple(EXTENSIONS)
@@ -200,9 +200,14 @@ def filter_reloc_iterations(flt) -> int:
     return int(flt.reloc_iterations)
 
 
-def filter_reloc_min_iterations(flt) -> int:
-    """The fewest entries a relocalization runs without map updates."""
-    return int(flt.reloc_min_iterations)
+def filter_solvable_window(flt) -> int:
+    """The solvable rule's default window [scans]: the filter's ``reloc_min_iterations`` (the fewest
+    entries it relocalizes without map updates), or :data:`~magslam_warp.sweep.solvable.DEFAULT_WINDOW`
+    where that is 0 (the particle design's minimum is in metres, ``reloc_min_travel``: how many scans
+    it then runs frozen depends on when its cloud converges, and 60 scans keeps the points the
+    entry minimum chose)."""
+    n = int(flt.reloc_min_iterations)
+    return n if n > 0 else DEFAULT_WINDOW
 
 
 # --- recordings ---------------------------------------------------------------------------
@@ -497,7 +502,7 @@ def _plan_recording(source: RecordingSource, recording: Recording, config: Sweep
 def hijack_scorer(recording: Recording, piece: int, gap: int, config: SweepConfig) -> PointScorer:
     """The solvable-point scorer of a piece, with the filter's geometry (cell sizes, cast range)."""
     flt = config.filter
-    window = config.solvable.window if config.solvable.window is not None else filter_reloc_min_iterations(flt)
+    window = config.solvable.window if config.solvable.window is not None else filter_solvable_window(flt)
     return PointScorer(recording, piece, gap, config.solvable, window, cell_size=float(flt.cell_size),
                        cast_range=min(float(flt.max_range), recording.range_max),
                        mag_cell_size=float(flt.mag_cell_size), mag_fill_radius=float(flt.mag_fill_radius),

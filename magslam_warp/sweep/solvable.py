@@ -15,7 +15,8 @@ reference) with NumPy and scores every candidate ``h``:
   (:data:`HIT_TOLERANCE_CELLS`) of a cell hit by an end point before ``h`` is at least
   ``min_mapped_fraction`` (default 0.8).
 * **window**: the same fraction, pooled over the scans ``[r, r + window)`` (default: the
-  filter's ``reloc_min_iterations``, the fewest entries it relocalizes without mapping), is also
+  filter's ``reloc_min_iterations``, the fewest entries it relocalizes without mapping, or
+  :data:`DEFAULT_WINDOW` where the filter's minimum is in metres), is also
   at least ``min_mapped_fraction``: a robot that reappears at the frontier and drives on into new
   ground while the map is frozen has nothing to match.
 
@@ -61,6 +62,9 @@ AMBIGUITY_CELL_STRIDE = 2
 AMBIGUITY_MIN_SHIFT_M = 1.0
 """A look-alike place must lie at least this far from the true one [m]."""
 NEVER = np.iinfo(np.int64).max
+DEFAULT_WINDOW = 60
+"""The window [scans] where the filter's minimum is not a count of entries (``reloc_min_iterations``
+0: the particle design's is in metres): the paper's filter's 60."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +75,7 @@ class SolvableRule:
         min_mapped_fraction: Least fraction of scored returns whose end points were mapped
             before the hijack, for the first scan and for the window [1].
         window: Scans after the reappearance pooled for the window test [steps]; None: the
-            filter's ``reloc_min_iterations``.
+            filter's ``reloc_min_iterations``, or :data:`DEFAULT_WINDOW` where that is 0.
         ambiguous_ratio: A place is ambiguous for the laser when a shifted match scores at least
             this fraction of the true one [1].
         min_mag_coverage: Least magnetic coverage of the window [1] (default 0: not required;
