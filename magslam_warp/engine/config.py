@@ -52,10 +52,13 @@ class FilterConfig:
             magnetic look-alikes were won back within 1.0 m (iteration 42 at 0.024 m a step),
             and the 60-entry minimum that settled them is 1.44 m there. :data:`PARTICLE_DESIGN`
             takes that distance, 1.5 m, in place of the entries (BENCHMARKS.md, *A minimum in
-            metres*): on csail's injected hijacks the clouds are on the true pose within
-            5-23 m and lose it again after 47-52 relocalising scans (the robot turns 35-56
-            degrees a scan at steps 357-364, which the unclimbed cloud does not follow), so
-            ending at 60 scans ended too late.
+            metres*): csail's injected hijacks had their clouds on the true pose from 3-20 scans
+            in and lost it after 50-55 (the robot turns 35-56 degrees a scan at steps 357-362,
+            which the unclimbed, tempered relocalising cloud does not follow), before 60 scans
+            let the test end it; with 1.5 m the three CARMEN logs relocalise 16/18 against 12/18
+            (csail 6/6 against 2/6) on the same points, and the simulated hijacks keep their
+            verdicts. Every minimum from 1.5 to 30 m ends those logs' clouds on the same poses:
+            the value rests on the simulated corridor, where it was measured.
         reloc_min_turn: Or the odometry turn [rad] since the reappearance, for a robot that turns
             in place (default 0: turning does not count). Either minimum lets the test end it.
         reloc_noise_scale: Factor on the motion-noise ranges while relocalising (default 12:
@@ -713,7 +716,9 @@ is scored by the likelihood field at its sampled poses without climbing (``reloc
 False, as AMCL's global localisation), at a tenth of the climbing version's CPU time; it is seeded by
 the global search at the reappearance (``reloc_global_search``) and moved by the odometry model's own
 noise (``reloc_noise_scale`` 1: 12 times GMapping's per-metre noise scattered every cloud on logs that
-scan every metre). Injected hijacks on three CARMEN logs, 2 seeds: 14/18 relocalised (0/18 before);
+scan every metre); a converged cloud ends its relocalisation once the robot has driven 1.5 m
+(``reloc_min_travel``; 60 scans were 1.4 m of the simulated corridor but 50-60 m of a CARMEN log).
+Injected hijacks on three CARMEN logs, 2 seeds: 16/18 relocalised (12/18 with the 60-scan minimum);
 hallway-elevator's marked hijack, 10 seeds: laser + magnetic 10/10 (median 9 iterations), laser alone
 10/10, every one only when the 150-iteration window ends (BENCHMARKS.md, issue 11 item 6 and
 *Injected hijacks on real logs*)."""
