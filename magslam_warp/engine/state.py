@@ -22,10 +22,11 @@ BYTES_PER_CELL = 4                    # log-odds (per map); the 2-bit marks: ker
 BYTES_PER_CAST_CELL = 1               # the ray cast's byte grid (per map), where the laser score ray-casts
 BYTES_PER_MAG_CELL = 4 + 4 + 4        # sum, count, filled (per map)
 BYTES_PER_MAP_FIXED = 16 + 12 + 4 * 4  # bbox, map pose, mapping flag, touched, slot scratch, copy source
-BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8 + 12 + 144  # flags, counters, estimate, best; motion-prior delta,
-                                                     # cov, flag; loop search (+ its clock and settled-map row);
-                                                     # the learned heading noise (scale, error sum, count); the
-                                                     # motion search (flags, centre, window, learned factors)
+BYTES_PER_RUN_FIXED = 256 + 12 + 36 + 4 + 24 + 8 + 12 + 144 + 8  # flags, counters, estimate, best; motion-prior
+                                                     # delta, cov, flag; loop search (+ its clock and settled-map
+                                                     # row); the learned heading noise (scale, error sum, count); the
+                                                     # motion search (flags, centre, window, learned factors); the
+                                                     # odometry since a hijack's reappearance
 BYTES_PER_MOTION_PARTICLE = 16          # the motion search's second climb per particle: score, loglik, beams, d2
 BYTES_PER_ENTRY = 12 + 4 + 4 + 4 + 4 + 4 + 4   # trajectory, ess, spread, reloc log, schedule, hijack, best
 BYTES_PER_HISTORY = 12 + 4            # per entry and map slot (particle design): pose, parent
