@@ -181,8 +181,8 @@ def progress_bar(stream, unit: str, extra: str | None = None) -> Progress:
 
 DEFAULT_MAP_DESIGN = "particle"
 """The commands' map design when --map is not given: the one that measures best on real logs
-(BENCHMARKS.md, issue 11: its median ATE beats GMapping's on all four CARMEN logs, the paper's
-design is metres off on three). ``FilterConfig()`` itself stays the paper's filter; ``--map shared``
+(BENCHMARKS.md, issue 11: its median ATE beats GMapping's on three of the four CARMEN logs and is
+within 4 mm of it on csail, the paper's design is metres off on three). ``FilterConfig()`` itself stays the paper's filter; ``--map shared``
 selects it."""
 
 MAP_HELP = ("Map design: 'particle' (the default: GMapping's Rao-Blackwellized filter, a map per particle, "
