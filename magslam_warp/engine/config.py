@@ -446,7 +446,16 @@ class FilterConfig:
             seeds): half the scan rate, csail median 14.5 -> 0.86 m, fhw 0.58 -> 0.31 m; the unmodified
             csail, fhw and seattle within their seed spread; but freiburg-079, whose arcs already match
             its odometry (0.012 m p95), lost the return on 4 of 6 seeds (seeds 0-5: 0.14-0.20 m ->
-            4.101 3.399 0.145 0.137 1.457 3.086 m; not understood), so it is off.
+            4.101 3.399 0.145 0.137 1.457 3.086 m), which was its odometry's lost reversing
+            (``odometry_sign``), not the increments. The particle design (:data:`PARTICLE_DESIGN`)
+            sets it since session 9: on top of the scans' signs and the learned heading noise, ten
+            seeds of each CARMEN log are not told apart from the arcs' (median / largest csail 0.167 /
+            0.252 against 0.148 / 0.181 m, over 30 seeds 0.155 against 0.149 m, Mann-Whitney p ~ 0.6;
+            fhw 0.164 / 0.262 against 0.164 / 0.232; seattle 0.102 / 0.138 against 0.102 / 0.119;
+            freiburg-079 0.106 / 0.110 against 0.105 / 0.113) and half the scan rate no longer fails
+            (seeds 0-2: csail median 11.146 -> 0.595 m, fhw 2.873 -> 0.538 m; BENCHMARKS.md, *Half the
+            scan rate on the current default*). The FilterConfig default stays False: the paper's filter uses the
+            velocity model, which composes the arcs either way.
         odometry_sign: ``"auto"`` (default): where the recording's odometry never moves backwards (a
             driver that reports the speed's magnitude; freiburg-079's, which drives forward where its
             robot backs up in 168 steps), each step's sign is decided by its scans: a step is reversed
@@ -704,10 +713,14 @@ PARTICLE_DESIGN = {
     "reloc_min_iterations": 0,
     "reloc_min_travel": 1.5,
     "odom_noise_prior": 10.0,
+    "exact_odometry": True,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
-30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2), selective
+30 particles, the odometry motion model (srr, srt, str, stt = 0.1, 0.2, 0.1, 0.2) composing the
+odometry's own pose differences between scans where the recording keeps them (``exact_odometry``,
+GMapping's ``drawFromMotion(p, pnew, pold)``: a (speed, turn rate) arc misses a move that drives and
+turns between two scans, by metres at half csail's scan rate), selective
 resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
 linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad), with the heading noise of the
 draw learned per run from its own matches (``odom_noise_prior`` 10, Eliazar & Parr 2004; GMapping's
