@@ -67,19 +67,20 @@ class ProbeEngine(Engine):
         watch: run index -> (first entry, stop entry) to record.
     """
 
-    def __init__(self, *args, watch: dict[int, tuple[int, int]], **kwargs):
-        super().__init__(*args, **kwargs)
+    def __init__(self, recording, config: FilterConfig, runs, *, watch: dict[int, tuple[int, int]], **kwargs):
+        # no captured step: _main_rest must run at every entry to see the weights
+        super().__init__(recording, config.replace(graph=False), runs, **kwargs)
         self.watch = watch
         self.records: dict[int, list[dict]] = {r: [] for r in watch}
         self.maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
-    def _main_rest(self, timings) -> None:
+    def _main_rest(self, timings, slots: int | None = None) -> None:
         e = self.entry_index
         s = self.state
         live = [r for r, (a, b) in self.watch.items() if a <= e < b]
         pre = s.particles.numpy() if live else None
         n = s.n_active.numpy() if live else None
-        super()._main_rest(timings)
+        super()._main_rest(timings, slots)
         if not live:
             return
         laser, mag = s.logw_laser.numpy(), s.logw_mag.numpy()
