@@ -85,10 +85,11 @@ class ProbeEngine(Engine):
             return
         laser, mag = s.logw_laser.numpy(), s.logw_mag.numpy()
         reloc, ess = s.relocalizing.numpy(), s.ess.numpy()
-        cells = self.grid.cells
         for r in live:
             if r not in self.maps:   # maps are frozen while relocalizing: the parent's at the hijack
-                self.maps[r] = (s.cast.numpy()[r * cells:(r + 1) * cells].copy(), s.mag_fill.numpy()[r].copy())
+                # the run's map row (the map arrays hold a map a row); the shared design's one map a run
+                row = r * self.maps_per_run
+                self.maps[r] = (s.cast.numpy()[row].copy(), s.mag_fill.numpy()[row].copy())
             k = int(n[r])
             self.records[r].append({"entry": e, "poses": pre[r, :k].astype(np.float64), "laser": laser[r, :k].copy(),
                                     "mag": mag[r, :k].copy(), "reloc": bool(reloc[r]), "ess": float(ess[r])})
@@ -112,7 +113,7 @@ def score_poses(engine: Engine, maps: tuple[np.ndarray, np.ndarray], steps: np.n
     schedule = wp.array(np.asarray(steps, np.int32).reshape(w, 1), device=d)
     entry = wp.zeros(1, dtype=wp.int32, device=d)
     index = wp.zeros((w, p), dtype=wp.int32, device=d)
-    grid = wp.array(cast, dtype=wp.uint8, device=d)
+    grid = wp.array(cast[None], dtype=wp.uint8, device=d)      # one map row: map_index 0, maps_per_run 0
     mag_fill = wp.array(fill[None], dtype=wp.float32, device=d)
     out = {}
     for key, reloc in (("laser", ones), ("laser_map", zeros)):
