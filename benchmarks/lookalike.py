@@ -78,8 +78,9 @@ class ProbeEngine(Engine):
         e = self.entry_index
         s = self.state
         live = [r for r, (a, b) in self.watch.items() if a <= e < b]
-        pre = s.particles.numpy() if live else None
-        n = s.n_active.numpy() if live else None
+        # copies: on the CPU numpy() is a view, and _main_rest resamples the particles in place
+        pre = s.particles.numpy().copy() if live else None
+        n = s.n_active.numpy().copy() if live else None
         super()._main_rest(timings, slots)
         if not live:
             return

@@ -25,7 +25,8 @@ def _load(name):
 
 def test_a_watched_forks_offline_scores_are_its_own_laser_weights():
     """Run 1 of three (a fork, as lookalike's run_point makes them): its kept map scores the
-    particles it weighed while relocalizing as the engine did (the map is frozen then)."""
+    particles it weighed while relocalizing as the engine did (the map is frozen then), paired with
+    the poses as they were scored, not as resampled after."""
     la = _load("lookalike")
     rec = make_recording(36, seed=1)
     config = FilterConfig(particle_count=8, hijack_particle_count=16, reloc_iterations=3)
