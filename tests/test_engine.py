@@ -425,6 +425,7 @@ def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
     runs go in chunks of 2 and give the results of one chunk of 5; a fork tree over the cap is
     refused; a grid whose one row would be over an int32 stride is refused."""
     import magslam_warp.engine.batch as batch
+    import magslam_warp.engine.state as state_mod
     from magslam_warp.engine.engine import storage_grids
 
     assert batch.max_runs_per_chunk(plain, CONFIG) == (2**31 - 1) // CONFIG.maps_per_run
@@ -433,10 +434,10 @@ def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
     specs = [RunSpec(seed=s, mode="laser") for s in range(5)]
     whole = run(plain, specs)
     grid, _ = storage_grids(plain, CONFIG)
-    monkeypatch.setattr(batch, "MAX_STRIDE_BYTES", grid.cells * batch.ROW_BYTES_PER_CELL - 1)
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", grid.cells * state_mod.ROW_BYTES_PER_CELL - 1)
     with pytest.raises(MagslamError, match=f"a map of {grid.width} x {grid.height} cells is over"):
         batch.max_runs_per_chunk(plain, CONFIG)
-    monkeypatch.setattr(batch, "MAX_STRIDE_BYTES", 2**31 - 1)
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", 2**31 - 1)
     monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * CONFIG.maps_per_run))
     assert batch.max_runs_per_chunk(plain, CONFIG) == 2
     sizes = []

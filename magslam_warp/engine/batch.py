@@ -28,7 +28,7 @@ from magslam_warp.devices import available_host_memory, resolve_device
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.engine.engine import DEFAULT_SNAPSHOT_ITERATIONS, Engine, bytes_per_run, storage_grids
 from magslam_warp.engine.runs import RunResult, RunSpec, fork_root, resolve_runs
-from magslam_warp.engine.state import BYTES_PER_TABLE_CELL
+from magslam_warp.engine.state import check_row_bytes
 from magslam_warp.errors import MagslamError
 from magslam_warp.recording import Recording
 
@@ -52,13 +52,6 @@ MAX_ELEMENTS = 2**31 - 1
 """Most elements along one axis of a Warp array (Warp's shapes and kernel indices are int32; the
 byte offset of an element is 64-bit): here, most map rows of one engine."""
 
-MAX_STRIDE_BYTES = 2**31 - 1
-"""Most bytes of one stride of a Warp array (int32): the bytes of one map or run row."""
-
-ROW_BYTES_PER_CELL = BYTES_PER_TABLE_CELL
-"""Bytes a cell of the widest per-map or per-run row (the scan matcher's table, 8 bytes a cell;
-the log-odds 4): a row's stride must stay within :data:`MAX_STRIDE_BYTES`."""
-
 
 def max_runs_per_chunk(recording: Recording, config: FilterConfig, device=None) -> int:
     """Most runs one engine may hold.
@@ -71,13 +64,11 @@ def max_runs_per_chunk(recording: Recording, config: FilterConfig, device=None) 
     first on any device.
 
     Raises:
-        MagslamError: Where one map row of the grid is over what an int32 stride reaches.
+        MagslamError: Where one map row of the grid is over what an int32 stride reaches
+            (:func:`~magslam_warp.engine.state.check_row_bytes`).
     """
     grid, _ = storage_grids(recording, config, device)
-    if grid.cells * ROW_BYTES_PER_CELL > MAX_STRIDE_BYTES:
-        raise MagslamError(f"a map of {grid.width} x {grid.height} cells is over what one engine array row "
-                           f"indexes ({MAX_STRIDE_BYTES // ROW_BYTES_PER_CELL} cells); lower grid_max_cells "
-                           "or raise cell_size")
+    check_row_bytes(grid)
     return max(1, MAX_ELEMENTS // config.maps_per_run)
 
 

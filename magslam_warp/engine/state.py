@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from magslam_warp.engine.grid import GridSpec
+from magslam_warp.errors import MagslamError
 from magslam_warp.kernels.mapping import mark_words
 
 BYTES_PER_PARTICLE = 12 * 3 + 4 * 13   # particles + resampled + motion-prior anchor (vec3), parents, carry,
@@ -33,6 +34,26 @@ BYTES_PER_GAP_SLOT = 4 + 12           # odometry gap search scratch per (yaw, y 
 BYTES_PER_TABLE_CELL = 4 * 2          # match table per cell of a run (4 beam quadrants x uint16)
 BYTES_PER_AGE_CELL = 2                # the loop search's wall age (uint16) per cell of every map
 BYTES_PER_SETTLED_CELL = 4            # the loop search's settled map, per cell of a run (one map)
+
+MAX_STRIDE_BYTES = 2**31 - 1
+"""Most bytes of one stride of a Warp array (int32): the bytes of one map or run row. Warp keeps
+strides in int32 and does not check them: a longer row wraps its stride and aliases rows."""
+
+ROW_BYTES_PER_CELL = BYTES_PER_TABLE_CELL
+"""Bytes a cell of the widest per-map or per-run row (the scan matcher's table, 8 bytes a cell;
+the log-odds 4): a row's stride must stay within :data:`MAX_STRIDE_BYTES`."""
+
+
+def check_row_bytes(grid: GridSpec) -> None:
+    """Refuse a grid whose one row of the engine's arrays would be over :data:`MAX_STRIDE_BYTES`.
+
+    Raises:
+        MagslamError: Naming the grid and the most cells a row may hold.
+    """
+    if grid.cells * ROW_BYTES_PER_CELL > MAX_STRIDE_BYTES:
+        raise MagslamError(f"a map of {grid.width} x {grid.height} cells is over what one engine array row "
+                           f"indexes ({MAX_STRIDE_BYTES // ROW_BYTES_PER_CELL} cells); lower grid_max_cells "
+                           "or raise cell_size")
 
 
 @dataclass
