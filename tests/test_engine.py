@@ -454,6 +454,21 @@ def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
         run(plain, tree)
 
 
+def test_an_engine_made_directly_refuses_a_row_over_an_int32_stride(plain, monkeypatch):
+    """Not only run_batch's planner: an Engine made by hand (as localize makes one) refuses a grid
+    whose one row would be over an int32 stride, before it allocates (Warp would wrap the stride
+    and alias the rows of its runs' maps without a word)."""
+    import magslam_warp.engine.state as state_mod
+    from magslam_warp.engine.engine import storage_grids
+
+    grid, _ = storage_grids(plain, CONFIG)
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", grid.cells * state_mod.ROW_BYTES_PER_CELL - 1)
+    with pytest.raises(MagslamError, match=f"a map of {grid.width} x {grid.height} cells is over"):
+        Engine(plain, CONFIG, [RunSpec(seed=0, mode="laser"), RunSpec(seed=1, mode="laser")], device="cpu")
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", grid.cells * state_mod.ROW_BYTES_PER_CELL)
+    Engine(plain, CONFIG, [RunSpec(seed=0, mode="laser")], device="cpu")       # a row just within: made
+
+
 def test_every_real_valued_field_must_fit_the_kernels_float32():
     """The kernels take float32: a finite value beyond it (1e39) became inf there and NaN poses
     (odom_noise_prior=1e39 or odom_srr=1e39: every trajectory NaN, records from them corrupted);
