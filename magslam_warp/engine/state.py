@@ -326,7 +326,11 @@ def allocate_state(runs: int, slots: int, entries: int, grid: GridSpec, mag_grid
     (nothing casts rays: the scan-matched proposal) the cast bytes are a one-element placeholder;
     ``loop_map`` the loop search's settled map per run, ``loop_ages`` its wall age per map cell,
     ``motion_slots`` the motion search's grid (None: off, one-element placeholders).
+
+    Raises:
+        MagslamError: Where a row of ``grid`` is over an int32 stride (:func:`check_row_bytes`).
     """
+    check_row_bytes(grid)       # every allocation, not only the batch planner's: Warp would alias the rows
     cpu = wp.get_device(device).is_cpu
     base_pages = maps_per_run > 1       # maps written in bands, 30 a run (host_zeros)
 
