@@ -385,7 +385,7 @@ def exact_laser(occupancy: wp.array2d(dtype=wp.float32), row: int, cast: wp.arra
         if z >= prm.range_max or z > prm.cast_range:
             z = prm.cast_range
         a = laser[2] + beam_angles[b]
-        expected = wp.min(cast_ray(cells, 0, g.width, g.height, gx, gy, wp.cos(a), wp.sin(a), prm.cast_range * inv)
+        expected = wp.min(cast_ray(cells, g.width, g.height, gx, gy, wp.cos(a), wp.sin(a), prm.cast_range * inv)
                           * g.cell_size, prm.cast_range)
         if wp.abs(expected - z) < prm.match_radius:
             count = count + 1.0

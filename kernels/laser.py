@@ -109,7 +109,7 @@ def laser_score_kernel(
             stop = (z + tol) * inv + 1.0
             if stop < max_cells and wp.min(stop * cell_size, max_range) - z >= tol:
                 reach = stop
-        expected = cast_ray(cells, 0, width, height, gx, gy, wp.cos(a), wp.sin(a), reach) * cell_size
+        expected = cast_ray(cells, width, height, gx, gy, wp.cos(a), wp.sin(a), reach) * cell_size
         expected = wp.min(expected, max_range)
         if model == 0:
             if wp.abs(expected - z) < tol:

@@ -20,13 +20,13 @@ import warp as wp
 
 
 @wp.func
-def cast_ray(grid: wp.array(dtype=wp.uint8), base: int, width: int, height: int,
+def cast_ray(grid: wp.array(dtype=wp.uint8), width: int, height: int,
              gx: float, gy: float, dx: float, dy: float, max_cells: float) -> float:
     """Distance [cells] along the unit direction (dx, dy) from (gx, gy) to the first occupied cell.
 
     Args:
-        grid: Flat byte grids of all runs; cell (ix, iy) of this run is ``grid[base + iy*width + ix]``.
-        base: Offset of this run's grid in ``grid``.
+        grid: One map's byte grid (a row of the engine's (maps, cells) array, never an offset into
+            all maps together: that index would pass int32); cell (ix, iy) is ``grid[iy*width + ix]``.
         width: Cells along x.
         height: Cells along y.
         gx: Ray origin x [cells].
@@ -81,7 +81,7 @@ def cast_ray(grid: wp.array(dtype=wp.uint8), base: int, width: int, height: int,
         t_next_y = t_min + (float(iy) - py) * inv_dy
         sy = -1
         step_y = -width
-    idx = base + iy * width + ix
+    idx = iy * width + ix
     t = t_min
     while t < t_max:
         if grid[idx] != wp.uint8(0):
@@ -111,7 +111,7 @@ def cast_rays_kernel(grid: wp.array(dtype=wp.uint8), width: int, height: int,
     i = wp.tid()
     q = queries[i]
     inv = 1.0 / cell_size
-    t = cast_ray(grid, 0, width, height, (q[0] - origin_x) * inv, (q[1] - origin_y) * inv,
+    t = cast_ray(grid, width, height, (q[0] - origin_x) * inv, (q[1] - origin_y) * inv,
                  wp.cos(q[2]), wp.sin(q[2]), max_range * inv)
     ranges[i] = t * cell_size
 
