@@ -58,7 +58,7 @@ def forked_row(recordings, workers: int) -> list:
     """Every recording scored on the CPU in one process, then (those that need it) in pieces over
     ``workers`` forked processes (fresh copies each time); the scores must be equal."""
     from magslam_warp.engine import FilterConfig
-    from magslam_warp.engine.odometry_sign import sign_scores
+    from magslam_warp.engine.odometry_sign import scores_key, sign_scores
     from magslam_warp.recording import derived_values
     from magslam_warp.sweep.runner import score_signs_forked
 
@@ -71,7 +71,7 @@ def forked_row(recordings, workers: int) -> list:
     t0 = time.perf_counter()
     done = score_signs_forked(forked, FilterConfig(), workers)
     many = time.perf_counter() - t0
-    key = ("odometry_sign.scores", "cpu")
+    key = scores_key("cpu")
     # a recording whose odometry has a sign is not scored by the sweep (it needs no scores)
     same = all(np.array_equal(derived_values(a)[key][0], derived_values(b)[key][0])
                for a, b in zip(turn, forked) if key in derived_values(b))

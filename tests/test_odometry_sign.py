@@ -364,7 +364,7 @@ def test_a_pickled_recording_takes_its_scores_along(monkeypatch):
     np.testing.assert_array_equal(got[0], best)
     np.testing.assert_array_equal(got[1], pairs)
     np.testing.assert_array_equal(decide_signs(copy, 0.1).reversed, true_back())
-    assert set(derived_values(copy)) == {("odometry_sign.scores", "cpu")}
+    assert set(derived_values(copy)) == {odometry_sign.scores_key()}
     with pytest.raises(AssertionError, match="scored again"):
         sign_scores(dataclasses.replace(rec))
     with pytest.raises(AssertionError, match="scored again"):
@@ -383,7 +383,7 @@ def test_the_signed_recording_is_its_own_motion_recording(monkeypatch):
 
 def scored_run_batch(recording, config, runs, **kw):
     """The stand-in engine, after checking that the recording it got came with the sweep's scores."""
-    if ("odometry_sign.scores", "cpu") not in derived_values(recording):
+    if odometry_sign.scores_key() not in derived_values(recording):
         raise MagslamError("the recording came without its odometry sign scores")
     return fake_run_batch(recording, config, runs, **kw)
 
@@ -414,7 +414,7 @@ def _events(monkeypatch) -> list:
 
 def _same_scores(rec):
     """The recording's kept CPU scores equal the scores of a fresh copy scored in one process."""
-    kept = derived_values(rec)[("odometry_sign.scores", "cpu")]
+    kept = derived_values(rec)[odometry_sign.scores_key()]
     fresh = sign_scores(dataclasses.replace(rec))
     np.testing.assert_array_equal(kept[0], fresh[0])
     np.testing.assert_array_equal(kept[1], fresh[1])
@@ -443,7 +443,7 @@ def test_pieces_scored_in_forked_processes_are_the_scores_of_one_process():
     assert runner.score_signs_forked(recs, FilterConfig(), 3)
     for rec in recs[:2]:
         _same_scores(rec)
-    assert ("odometry_sign.scores", "cpu") not in derived_values(recs[2])     # it has a sign: nothing scored
+    assert odometry_sign.scores_key() not in derived_values(recs[2])     # it has a sign: nothing scored
     assert not runner.score_signs_forked(recs, FilterConfig(), 3)              # nothing left to score
 
 

@@ -157,7 +157,7 @@ def sign_scores(recording: Recording, device=None) -> tuple[np.ndarray, np.ndarr
     scans of more than :data:`CHUNK_BYTES` of ranges are scored in pieces (:func:`step_pieces`),
     each thread's arithmetic the same.
     """
-    cached = derived_values(recording).get(_memo_key(device))
+    cached = derived_values(recording).get(scores_key(device))
     if cached is not None:
         return cached
     best = np.zeros((recording.step_count, 2), np.float64)
@@ -168,14 +168,16 @@ def sign_scores(recording: Recording, device=None) -> tuple[np.ndarray, np.ndarr
     return keep_scores(recording, best, device)
 
 
-def _memo_key(device) -> tuple[str, str]:
+def scores_key(device=None) -> tuple[str, str]:
+    """The key of the scores of ``device``'s class (None: the CPU) in the recording's
+    :func:`~magslam_warp.recording.derived_values`."""
     return ("odometry_sign.scores", score_class(device))
 
 
 def needs_scores(recording: Recording, config: FilterConfig, device=None) -> bool:
     """Whether :func:`motion_recording` would score ``recording``'s scans on ``device``'s class and
     they are not kept yet (a sweep may score the pieces of many recordings at once)."""
-    return (config.odometry_sign == "auto" and _memo_key(device) not in derived_values(recording)
+    return (config.odometry_sign == "auto" and scores_key(device) not in derived_values(recording)
             and recording.has_laser and recording.step_count > 1 and even_beams(recording) is not None
             and unsigned_speeds(recording) is None and not moves_backwards(recording))
 
@@ -221,8 +223,8 @@ def keep_scores(recording: Recording, best: np.ndarray, device=None) -> tuple[np
     best.flags.writeable = False
     pairs.flags.writeable = False
     memo = derived_values(recording)
-    memo[_memo_key(device)] = (best, pairs)
-    return memo[_memo_key(device)]
+    memo[scores_key(device)] = (best, pairs)
+    return memo[scores_key(device)]
 
 
 def decide_signs(recording: Recording, margin: float, device=None) -> SignDecision:
