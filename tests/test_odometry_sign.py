@@ -354,7 +354,7 @@ def _no_scoring(*args, **kwargs):
 
 def test_a_pickled_recording_takes_its_scores_along(monkeypatch):
     """A sweep's worker processes and Ray tasks get the recording pickled: its scores come with it,
-    of the device class they were computed for, and a new recording made from it has none."""
+    of the device class they were computed for, read-only, and a new recording made from it has none."""
     rec, _ = reversing_log()
     best, pairs = sign_scores(rec)
     copy = pickle.loads(pickle.dumps(rec))
@@ -363,6 +363,9 @@ def test_a_pickled_recording_takes_its_scores_along(monkeypatch):
     got = sign_scores(copy)
     np.testing.assert_array_equal(got[0], best)
     np.testing.assert_array_equal(got[1], pairs)
+    # read-only as kept in the sweep's process (an unpickled array is writeable): no caller in a
+    # worker can change the scores every later decision there reads
+    assert not any(a.flags.writeable for a in (best, pairs, *got))
     np.testing.assert_array_equal(decide_signs(copy, 0.1).reversed, true_back())
     assert set(derived_values(copy)) == {odometry_sign.scores_key()}
     with pytest.raises(AssertionError, match="scored again"):
