@@ -180,7 +180,7 @@ class Recording:
     def __setstate__(self, state) -> None:
         if isinstance(state, tuple):
             state, memo = state
-            _DERIVED[self] = dict(memo)
+            _DERIVED[self] = {key: _read_only(value) for key, value in memo.items()}
         self.__dict__.update(state)
 
     # --- derived views -------------------------------------------------------------------
@@ -299,14 +299,24 @@ class Recording:
                 == (other.range_min, other.range_max, other.no_return, other.laser_offset))
 
 
+def _read_only(value):
+    """``value`` with its arrays (alone or in a tuple) read-only again, as they were kept: an
+    unpickled array is writeable."""
+    for a in value if isinstance(value, tuple) else (value,):
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    return value
+
+
 def derived_values(recording: Recording) -> dict:
     """The memo of values that pure functions derive from ``recording``'s arrays and that cost
     enough to compute once (the engine's odometry sign scores, :mod:`magslam_warp.engine.odometry_sign`):
     each function keeps its values under its own keys. One memo per recording object, never
     shared with a new recording (``dataclasses.replace``, :meth:`Recording.select`), and carried
     with the recording when it is pickled (a sweep's worker processes and Ray tasks get the
-    sweep's values instead of computing them again). A recording's arrays are not changed in
-    place once it is made (what changes one makes a new recording), so its values stay true."""
+    sweep's values instead of computing them again; arrays come back read-only). A recording's
+    arrays are not changed in place once it is made (what changes one makes a new recording), so
+    its values stay true."""
     memo = _DERIVED.get(recording)
     if memo is None:
         memo = _DERIVED[recording] = {}
