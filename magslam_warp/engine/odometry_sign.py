@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from magslam_warp.devices import device_class
 from magslam_warp.engine.config import FilterConfig
 from magslam_warp.kernels.odometry_sign import launch_sign_scores
 from magslam_warp.recording import Recording, derived_values
@@ -144,8 +145,9 @@ def even_beams(recording: Recording) -> tuple[float, float] | None:
 
 
 def score_class(device=None) -> str:
-    """``"cuda"`` or ``"cpu"``: the device class whose decision a filter on ``device`` uses (None: the CPU)."""
-    return "cuda" if device is not None and wp.get_device(device).is_cuda else "cpu"
+    """``"cuda"`` or ``"cpu"``: the device class (:func:`~magslam_warp.devices.device_class`) whose
+    decision a filter on ``device`` (a Warp device or its name; None: the CPU) uses."""
+    return "cpu" if device is None else device_class(wp.get_device(device).alias)
 
 
 def sign_scores(recording: Recording, device=None) -> tuple[np.ndarray, np.ndarray]:
