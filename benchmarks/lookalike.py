@@ -67,27 +67,30 @@ class ProbeEngine(Engine):
         watch: run index -> (first entry, stop entry) to record.
     """
 
-    def __init__(self, *args, watch: dict[int, tuple[int, int]], **kwargs):
-        super().__init__(*args, **kwargs)
+    def __init__(self, recording, config: FilterConfig, runs, *, watch: dict[int, tuple[int, int]], **kwargs):
+        # no captured step: _main_rest must run at every entry to see the weights
+        super().__init__(recording, config.replace(graph=False), runs, **kwargs)
         self.watch = watch
         self.records: dict[int, list[dict]] = {r: [] for r in watch}
         self.maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
-    def _main_rest(self, timings) -> None:
+    def _main_rest(self, timings, slots: int | None = None) -> None:
         e = self.entry_index
         s = self.state
         live = [r for r, (a, b) in self.watch.items() if a <= e < b]
-        pre = s.particles.numpy() if live else None
-        n = s.n_active.numpy() if live else None
-        super()._main_rest(timings)
+        # copies: on the CPU numpy() is a view, and _main_rest resamples the particles in place
+        pre = s.particles.numpy().copy() if live else None
+        n = s.n_active.numpy().copy() if live else None
+        super()._main_rest(timings, slots)
         if not live:
             return
         laser, mag = s.logw_laser.numpy(), s.logw_mag.numpy()
         reloc, ess = s.relocalizing.numpy(), s.ess.numpy()
-        cells = self.grid.cells
         for r in live:
             if r not in self.maps:   # maps are frozen while relocalizing: the parent's at the hijack
-                self.maps[r] = (s.cast.numpy()[r * cells:(r + 1) * cells].copy(), s.mag_fill.numpy()[r].copy())
+                # the run's map row (the map arrays hold a map a row); the shared design's one map a run
+                row = r * self.maps_per_run
+                self.maps[r] = (s.cast.numpy()[row].copy(), s.mag_fill.numpy()[row].copy())
             k = int(n[r])
             self.records[r].append({"entry": e, "poses": pre[r, :k].astype(np.float64), "laser": laser[r, :k].copy(),
                                     "mag": mag[r, :k].copy(), "reloc": bool(reloc[r]), "ess": float(ess[r])})
@@ -111,7 +114,7 @@ def score_poses(engine: Engine, maps: tuple[np.ndarray, np.ndarray], steps: np.n
     schedule = wp.array(np.asarray(steps, np.int32).reshape(w, 1), device=d)
     entry = wp.zeros(1, dtype=wp.int32, device=d)
     index = wp.zeros((w, p), dtype=wp.int32, device=d)
-    grid = wp.array(cast, dtype=wp.uint8, device=d)
+    grid = wp.array(cast[None], dtype=wp.uint8, device=d)      # one map row: map_index 0, maps_per_run 0
     mag_fill = wp.array(fill[None], dtype=wp.float32, device=d)
     out = {}
     for key, reloc in (("laser", ones), ("laser_map", zeros)):

@@ -445,6 +445,7 @@ def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
     runs go in chunks of 2 and give the results of one chunk of 5; a fork tree over the cap is
     refused; a grid whose one row would be over an int32 stride is refused."""
     import magslam_warp.engine.batch as batch
+    import magslam_warp.engine.state as state_mod
     from magslam_warp.engine.engine import storage_grids
 
     assert batch.max_runs_per_chunk(plain, CONFIG) == (2**31 - 1) // CONFIG.maps_per_run
@@ -453,10 +454,10 @@ def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
     specs = [RunSpec(seed=s, mode="laser") for s in range(5)]
     whole = run(plain, specs)
     grid, _ = storage_grids(plain, CONFIG)
-    monkeypatch.setattr(batch, "MAX_STRIDE_BYTES", grid.cells * batch.ROW_BYTES_PER_CELL - 1)
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", grid.cells * state_mod.ROW_BYTES_PER_CELL - 1)
     with pytest.raises(MagslamError, match=f"a map of {grid.width} x {grid.height} cells is over"):
         batch.max_runs_per_chunk(plain, CONFIG)
-    monkeypatch.setattr(batch, "MAX_STRIDE_BYTES", 2**31 - 1)
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", 2**31 - 1)
     monkeypatch.setattr(batch, "MAX_ELEMENTS", int(2.5 * CONFIG.maps_per_run))
     assert batch.max_runs_per_chunk(plain, CONFIG) == 2
     sizes = []
@@ -471,6 +472,21 @@ def test_chunks_keep_their_map_rows_within_int32_indices(plain, monkeypatch):
     tree = [RunSpec(seed=1, mode="laser")] + [RunSpec(seed=1, mode="laser", hijack=flags, fork_of=0, fork_at=30)] * 2
     with pytest.raises(MagslamError, match="more maps than one engine can index"):
         run(plain, tree)
+
+
+def test_an_engine_made_directly_refuses_a_row_over_an_int32_stride(plain, monkeypatch):
+    """Not only run_batch's planner: an Engine made by hand (as localize makes one) refuses a grid
+    whose one row would be over an int32 stride, before it allocates (Warp would wrap the stride
+    and alias the rows of its runs' maps without a word)."""
+    import magslam_warp.engine.state as state_mod
+    from magslam_warp.engine.engine import storage_grids
+
+    grid, _ = storage_grids(plain, CONFIG)
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", grid.cells * state_mod.ROW_BYTES_PER_CELL - 1)
+    with pytest.raises(MagslamError, match=f"a map of {grid.width} x {grid.height} cells is over"):
+        Engine(plain, CONFIG, [RunSpec(seed=0, mode="laser"), RunSpec(seed=1, mode="laser")], device="cpu")
+    monkeypatch.setattr(state_mod, "MAX_STRIDE_BYTES", grid.cells * state_mod.ROW_BYTES_PER_CELL)
+    Engine(plain, CONFIG, [RunSpec(seed=0, mode="laser")], device="cpu")       # a row just within: made
 
 
 def test_every_real_valued_field_must_fit_the_kernels_float32():
