@@ -21,6 +21,7 @@ from magslam_warp.engine import FilterConfig, RunSpec, run_batch
 from magslam_warp.io import load_recording
 from magslam_warp.modes import PAPER_MODES
 from magslam_warp.recording import wrap_angle
+from magslam_warp.sweep.plan import injected_fork
 from magslam_warp.warp_setup import init_warp
 
 ITERATIONS = (0, 30, 60, 100, 150, 250)
@@ -39,10 +40,7 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     for step in (int(s) for s in args.steps.split(",")):
         h = step - args.gap
-        full = np.arange(rec.step_count)
-        schedule = np.concatenate([full[:h], full[h + args.gap:]])
-        flags = np.zeros(schedule.size, bool)
-        flags[h] = True
+        schedule, flags = injected_fork(np.arange(rec.step_count), h, args.gap)
         specs = []
         for seed in seeds:
             for mode in PAPER_MODES:

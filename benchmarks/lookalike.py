@@ -54,6 +54,7 @@ from magslam_warp.kernels.laser import launch_laser_score
 from magslam_warp.kernels.magnetic import launch_mag_fill, launch_mag_likelihood, launch_mag_lookup
 from magslam_warp.modes import PAPER_MODES
 from magslam_warp.recording import wrap_angle
+from magslam_warp.sweep.plan import injected_fork
 from magslam_warp.warp_setup import init_warp
 
 EARLY = (1, 3, 10, 30)
@@ -293,10 +294,7 @@ def run_point(rec, config: FilterConfig, step: int, gap: int, seeds: list[int], 
     h = step - gap
     stop = min(rec.step_count, step + config.reloc_iterations + 2)
     piece = rec.slice(0, stop)
-    full = np.arange(stop)
-    schedule = np.concatenate([full[:h], full[step:]])
-    flags = np.zeros(schedule.size, bool)
-    flags[h] = True
+    schedule, flags = injected_fork(np.arange(stop), h, gap)
     specs, watch = [], {}
     for seed in seeds:
         for mode in modes:

@@ -18,11 +18,13 @@ import argparse
 
 import numpy as np
 
+from magslam_warp.cli.common import parse_config_overrides
 from magslam_warp.engine import RunSpec
 from magslam_warp.engine.config import design_config
 from magslam_warp.engine.engine import Engine
 from magslam_warp.io import load_recording
 from magslam_warp.recording import wrap_angle
+from magslam_warp.sweep.plan import injected_fork
 from magslam_warp.warp_setup import init_warp
 
 ITERATIONS = (0, 1, 5, 10, 30, 60, 100)
@@ -42,13 +44,7 @@ def main() -> None:
     args = ap.parse_args()
     init_warp()
     rec = load_recording(args.recording)
-    changes = {"reloc_global_search": True}
-    for item in args.set:
-        k, v = item.split("=", 1)
-        changes[k] = {"true": True, "false": False}.get(v.lower(), None)
-        if changes[k] is None:
-            changes[k] = float(v) if "." in v or "e" in v else int(v)
-    config = design_config(args.map).replace(**changes)
+    config = design_config(args.map).replace(**{"reloc_global_search": True, **parse_config_overrides(args.set)})
     seeds = [int(s) for s in args.seeds.split(",")]
     specs, forks = [], []
     for seed in seeds:
@@ -56,10 +52,7 @@ def main() -> None:
         specs.append(RunSpec(seed=seed, mode=args.mode))
         for step in (int(s) for s in args.steps.split(",")):
             h = step - args.gap
-            full = np.arange(rec.step_count)
-            schedule = np.concatenate([full[:h], full[h + args.gap:]])
-            flags = np.zeros(schedule.size, bool)
-            flags[h] = True
+            schedule, flags = injected_fork(np.arange(rec.step_count), h, args.gap)
             forks.append((len(specs), parent, h, step))
             specs.append(RunSpec(seed=seed, mode=args.mode, schedule=schedule, hijack=flags, fork_of=parent, fork_at=h))
     engine = Engine(rec, config, specs, device=args.device)

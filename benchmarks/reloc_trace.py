@@ -22,6 +22,7 @@ import argparse
 
 import numpy as np
 
+from magslam_warp.cli.common import parse_config_overrides
 from magslam_warp.engine import RunSpec
 from magslam_warp.engine.config import design_config
 from magslam_warp.engine.engine import Engine
@@ -30,20 +31,8 @@ from magslam_warp.evaluation.metrics import (HOLD_STEPS, POSITION_THRESHOLD_M, Y
 from magslam_warp.io import load_recording
 from magslam_warp.io.reference import with_reference
 from magslam_warp.recording import wrap_angle
+from magslam_warp.sweep.plan import injected_fork
 from magslam_warp.warp_setup import init_warp
-
-
-def parse_value(v: str):
-    low = v.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    try:
-        return int(v)
-    except ValueError:
-        try:
-            return float(v)
-        except ValueError:
-            return v
 
 
 def main() -> None:
@@ -67,18 +56,14 @@ def main() -> None:
     args = ap.parse_args()
     init_warp()
     rec = with_reference(load_recording(args.recording), args.recording)
-    config = design_config(args.map).replace(**{k: parse_value(v) for k, v in
-                                                (item.split("=", 1) for item in args.set)})
+    config = design_config(args.map).replace(**parse_config_overrides(args.set))
     specs, forks = [], []
     for seed in (int(s) for s in args.seeds.split(",")):
         parent = len(specs)
         specs.append(RunSpec(seed=seed, mode=args.mode))
         for step in (int(s) for s in args.steps.split(",")):
             h = step - args.gap
-            full = np.arange(rec.step_count)
-            schedule = np.concatenate([full[:h], full[h + args.gap:]])
-            flags = np.zeros(schedule.size, bool)
-            flags[h] = True
+            schedule, flags = injected_fork(np.arange(rec.step_count), h, args.gap)
             forks.append((len(specs), parent, h, step))
             specs.append(RunSpec(seed=seed, mode=args.mode, schedule=schedule, hijack=flags,
                                  fork_of=parent, fork_at=h))

@@ -420,6 +420,23 @@ def injected_hijack_steps(step_count: int, count: int, gap: int) -> list[int]:
     return steps
 
 
+def injected_fork(full: np.ndarray, entry: int, gap: int) -> tuple[np.ndarray, np.ndarray]:
+    """The schedule and hijack flags of a fork whose robot vanishes for ``gap`` steps at ``entry``.
+
+    Args:
+        full: The parent's schedule (its steps, in order).
+        entry: The fork's entry of the reappearance: the parent's first ``entry`` steps are kept.
+        gap: Steps dropped after them (the robot moved with no data).
+
+    Returns:
+        ``full`` without entries ``entry .. entry + gap - 1``, and flags marking only its entry ``entry``.
+    """
+    schedule = np.concatenate([full[:entry], full[entry + gap:]])
+    flags = np.zeros(schedule.size, bool)
+    flags[entry] = True
+    return schedule, flags
+
+
 def usable_modes(recording: Recording, modes: Sequence[str]) -> tuple[str, ...]:
     """The ``modes`` the recording has the sensors for: a magnetic mode needs magnetometer readings,
     a laser mode needs scans."""
@@ -480,12 +497,8 @@ def _plan_recording(source: RecordingSource, recording: Recording, config: Sweep
                    for k, h in enumerate(hs))
     full = np.arange(piece, dtype=np.int64)
     no_flags = np.zeros(piece, bool)
-    forks = []  # (schedule, flags) per point, shared by every seed and mode: plan memory is O(points x steps)
-    for p in points:
-        schedule = np.concatenate([full[:p.entry], full[p.entry + gap:]])
-        flags = np.zeros(schedule.size, bool)
-        flags[p.entry] = True
-        forks.append((schedule, flags))
+    # (schedule, flags) per point, shared by every seed and mode: plan memory is O(points x steps)
+    forks = [injected_fork(full, p.entry, gap) for p in points]
     for shared in (full, no_flags, *(a for f in forks for a in f)):
         shared.flags.writeable = False
     for seed in config.seeds:
