@@ -4,31 +4,17 @@ distance-field kernels are tested in test_raycast_variants.py)."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import warp as wp
 from typer.testing import CliRunner
 
+from bench_support import load_benchmark
 from magslam_warp.cli.main import app
 from magslam_warp.errors import MagslamError
 from magslam_warp.kernels.raycast import launch_cast_rays
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"test_{name}", BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-br = _load("bench_raycast")
+br = load_benchmark("bench_raycast")
 
 
 def _random_map(rng, h=37, w=53, density=0.08):
@@ -178,7 +164,7 @@ def test_bench_report_replicates_a_store_to_more_seeds_with_the_reports_inputs(t
     from magslam_warp.report import load_store, summarize
     from report_fixtures import write_fake_store
 
-    rb = _load("bench_report")
+    rb = load_benchmark("bench_report")
     source = write_fake_store(tmp_path / "src")
     src = load_store(source)
     n = rb.replicate_store(source, tmp_path / "big", seeds=7)
@@ -199,7 +185,7 @@ def test_compare_stores_ignores_elapsed_s_only(tmp_path, capsys):
 
     from report_fixtures import write_fake_store
 
-    cs = _load("compare_stores")
+    cs = load_benchmark("compare_stores")
     a = write_fake_store(tmp_path / "a")
     shutil.copytree(a, tmp_path / "b")
     runs = tmp_path / "b" / "runs.jsonl"

@@ -3,31 +3,18 @@ offline scores of the particles the fork weighed are the fork's own log-weights 
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from magslam_warp.engine import FilterConfig, RunSpec
+from bench_support import load_benchmark
 from test_engine_support import make_recording
-
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"test_{name}", BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def test_a_watched_forks_offline_scores_are_its_own_laser_weights():
     """Run 1 of three (a fork, as lookalike's run_point makes them): its kept map scores the
     particles it weighed while relocalizing as the engine did (the map is frozen then), paired with
     the poses as they were scored, not as resampled after."""
-    la = _load("lookalike")
+    la = load_benchmark("lookalike")
     rec = make_recording(36, seed=1)
     config = FilterConfig(particle_count=8, hijack_particle_count=16, reloc_iterations=3)
     h = 24

@@ -3,29 +3,16 @@ and its climb brings the particles closer to the poses the scans were cast from.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
 import scanmatch_refs as ref
-
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"test_{name}", BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
+from bench_support import load_benchmark
 
 def test_bench_scanmatch_runs_and_the_climb_helps(tmp_path):
     """Whole-log map and per-scan local maps (``--local``): both kernels timed, the climb helps."""
-    bench = _load("bench_scanmatch")
+    bench = load_benchmark("bench_scanmatch")
     segments = ref.box(-3.013, -2.017, 3.021, 2.033) + ref.box(-0.987, -0.511, -0.402, 0.213)
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
     poses = np.array([[1.0, 0.5, 0.2], [1.5, 1.0, 2.0], [-1.8, 1.2, -1.0], [2.0, -1.2, 3.0]])

@@ -7,31 +7,21 @@ against the one-ray-per-thread march bit for bit.
 
 from __future__ import annotations
 
-import importlib.util
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import warp as wp
 
 import kernel_refs as ref
+from bench_support import BENCH, load_benchmark
 from magslam_warp.kernels.raycast import launch_cast_rays
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 import raycast_variants as rv  # noqa: E402
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"test_variants_{name}", BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-br = _load("bench_raycast")
+br = load_benchmark("bench_raycast", prefix="test_variants_")
 ORIGIN = (-1.3, 0.7)
 CELL = 0.1
 
