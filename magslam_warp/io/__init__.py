@@ -45,6 +45,16 @@ _WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
     "text": write_text, "mcap": write_mcap, "carmen": write_carmen}
 _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|RAWLASER[1-4])\s", re.M)
 _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
+_OTHER_CONTAINERS = (
+    (b"BZh", "a bzip2 file (only gzip is read): decompress it first (bunzip2)"),
+    (b"\xfd7zXZ\x00", "an xz file (only gzip is read): decompress it first (unxz)"),
+    (b"\x28\xb5\x2f\xfd", "a zstd file (only gzip is read): decompress it first (unzstd)"),
+    (b"PK\x03\x04", "a zip archive: extract the recording from it first"),
+    (b"#ROSBAG V", "a ROS 1 bag; convert it to a ROS 2 MCAP first (e.g. rosbags-convert)"),
+    (b"SQLite format 3\x00", "an SQLite file (a rosbag2 .db3 bag?); convert it to MCAP first "
+                              "(ros2 bag convert)"),
+)
+"""Files that are none of the formats but whose first bytes say what they are (the message says so)."""
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
            "reader_options", "parse_reader_options", "dropped_fields", "refuse_same_file",
@@ -93,6 +103,9 @@ def detect_format(path: str | os.PathLike) -> str:
         return "carmen"
     if _TEXT_LINE.search(head):
         return "text"
+    for magic, what in _OTHER_CONTAINERS:
+        if head.startswith(magic):
+            raise MagslamError(f"{os.fspath(path)}: {what}")
     raise MagslamError(f"{os.fspath(path)}: unknown format (expected MCAP magic, CARMEN messages or "
                        f"Laser/CTRMAG lines); name it with format=")
 

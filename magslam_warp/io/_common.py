@@ -8,8 +8,10 @@ reproduces the float32 array exactly, else as an explicit list.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import re
 import stat
 import warnings
 import zlib
@@ -47,7 +49,14 @@ def open_input(path: str | os.PathLike):
         if not stat.S_ISREG(mode):
             kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
                     else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket or special file")
-            raise MagslamError(f"{os.fspath(path)}: not a regular file ({kind}); recordings are read from files")
+            hint = ""
+            if stat.S_ISDIR(mode):   # a rosbag2 bag is a folder of metadata.yaml and its .mcap files
+                with contextlib.suppress(OSError):
+                    parts = sorted(p.name for p in Path(path).glob("*.mcap"))
+                    if parts:
+                        hint = (f"; name its .mcap file ({', '.join(parts[:3])}{', ...' if len(parts) > 3 else ''})"
+                                if len(parts) > 1 else f"; name its .mcap file ({parts[0]})")
+            raise MagslamError(f"{os.fspath(path)}: not a regular file ({kind}); recordings are read from files{hint}")
         return open(path, "rb", buffering=1 << 20)
     except FileNotFoundError:
         raise MagslamError(f"{os.fspath(path)}: no such file") from None
@@ -278,6 +287,31 @@ def motion_from_poses(time: np.ndarray, poses: np.ndarray) -> np.ndarray:
 
 
 GZIP_MAGIC = b"\x1f\x8b"
+_LINE_END = re.compile(r"\r\n|\r|\n")
+_ASCII_SPACE = re.compile(r"[ \t\n\r\x0b\x0c]+")
+_ASCII_SEPARATOR = re.compile(r"[\x1c-\x1f]")
+ASCII_WHITESPACE = " \t\n\r\x0b\x0c"
+"""What C's ``isspace`` (and so CARMEN's own reader) separates fields at."""
+
+
+def text_lines(text: str) -> list[str]:
+    """The lines of a decoded text file, split at LF, CRLF and CR only.
+
+    ``str.splitlines`` also splits at NEL (U+0085, which the byte 0x85 of a cp1252 ellipsis
+    becomes when read as Latin-1), U+2028, form feed and the ASCII separators 0x1c-0x1e: a
+    host name or comment holding one became two lines, every later line number was off by one
+    and the second half was read as a message of its own.
+    """
+    return _LINE_END.split(text)
+
+
+def line_fields(line: str) -> list[str]:
+    """The fields of a line, separated at ASCII whitespace only, as C's ``isspace`` (``str.split``
+    also separates at the ASCII separators 0x1c-0x1f, NEL, no-break space and other Unicode
+    spaces, which a Latin-1 host name may hold)."""
+    if line.isascii() and not _ASCII_SEPARATOR.search(line):
+        return line.split()
+    return _ASCII_SPACE.split(line.strip(ASCII_WHITESPACE))
 
 
 def is_gzip_name(path: str | os.PathLike) -> bool:
@@ -306,7 +340,10 @@ def read_input_bytes(path: str | os.PathLike) -> bytes:
 
     Decompression is capped by what the file declares: the gzip trailer's ISIZE (the
     uncompressed size modulo 2**32) of a single-member file. A stream that inflates past it
-    (a bomb, or a concatenation of members) is an error, never an unbounded allocation.
+    (a bomb, or a concatenation of members) is an error, never an unbounded allocation. So are
+    bytes after the end of the first member: another member (``cat a.gz b.gz``), whose trailer is
+    the one read, so the cap would not hold, or trailing garbage; reading only the first member
+    would drop the rest of the log silently.
 
     Raises:
         MagslamError: ``<file>: cannot read: ...`` or ``<file>: gzip ...`` for a broken stream.
@@ -332,6 +369,12 @@ def read_input_bytes(path: str | os.PathLike) -> bytes:
                            "(a multi-member or hostile file; gunzip it first)")
     if not inflater.eof:
         raise MagslamError(f"{name}: gzip stream is truncated after {len(out)} bytes")
+    if inflater.unused_data:
+        end = len(data) - len(inflater.unused_data)
+        what = ("another gzip member (a concatenation of .gz files): gunzip it, which joins them, and read the "
+                "result" if inflater.unused_data.startswith(GZIP_MAGIC) else
+                f"{len(inflater.unused_data)} bytes that are not gzip data")
+        raise MagslamError(f"{name}: the gzip stream ends at byte {end}, followed by {what}")
     return out
 
 

@@ -77,6 +77,9 @@ spaced, ``range_min`` and ``no_return`` travel in this package's own PARAMs
 
 from __future__ import annotations
 
+import contextlib
+import gzip
+import io
 import os
 import re
 import warnings
@@ -87,8 +90,9 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
-                                     float32_rows, format_float64, interpolate, is_number, linspace_angles,
-                                     make_recording, motion_from_poses, parse_float, read_input_bytes)
+                                     float32_rows, format_float64, interpolate, is_gzip_name, is_number, line_fields,
+                                     linspace_angles, make_recording, motion_from_poses, parse_float,
+                                     read_input_bytes, text_lines)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, odometry_staleness,
                                             repair_stamps, scan_geometry, unobserved_motion, usual_period)
@@ -106,6 +110,11 @@ READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source"
 """Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
 POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
+MAX_LINE_CHARS = 1 << 20
+"""Longest line read [characters]: ten times the 100,000 of CARMEN's own playback
+(``logger/playback.c`` ``MAX_LINE_LENGTH``), over 100,000 readings at the logger's ``%.3f``. A line
+is split into Python strings (about 60 bytes per field), so without a bound one line of a
+40 KB gzipped log (20 million readings) cost a gigabyte; with it, a line costs at most ~40 MB."""
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
 CARMEN_KNOWN_BEAMS = (180, 181, 360, 361, 400, 401)
@@ -212,9 +221,12 @@ class _CarmenParser:
         return input_error(self.path, f"PARAM {name}{msg}", line=self.param_lines.get(name))
 
     def parse(self, text: str) -> Recording:
-        for number, raw in enumerate(text.splitlines(), start=1):
-            tokens = raw.split()
-            if not tokens:
+        for number, raw in enumerate(text_lines(text), start=1):
+            if len(raw) > MAX_LINE_CHARS:
+                raise self.err(number, f"line of {len(raw)} characters, longer than the {MAX_LINE_CHARS} read "
+                                       f"(CARMEN's own playback reads 100000; no laser gives so many readings)")
+            tokens = line_fields(raw)
+            if not tokens or not tokens[0]:
                 continue
             kind = tokens[0]
             if kind.startswith("#"):
@@ -884,8 +896,24 @@ class _CarmenParser:
             unobserved_motion=unobserved, odometry=increments)
 
 
+@contextlib.contextmanager
+def _text_sink(raw, path: str | os.PathLike):
+    """UTF-8 text into the binary file ``raw``, gzipped when ``path`` ends in ``.gz`` (``run.log.gz``,
+    as the reader takes it; before, such a name got plain text that gunzip refuses). The gzip header
+    names the file without ``.gz`` and no time, so the same recording gives the same bytes; ``raw``
+    stays open for :func:`~magslam_warp.atomic.atomic_write` to sync and rename."""
+    packed = (gzip.GzipFile(filename=os.path.basename(os.fspath(path))[:-3], mode="wb", fileobj=raw, mtime=0)
+              if is_gzip_name(path) else None)
+    fh = io.TextIOWrapper(raw if packed is None else packed, encoding="utf-8", newline="\n")
+    yield fh
+    fh.detach()                  # flushes the text; leaves ``raw`` open
+    if packed is not None:
+        packed.close()           # the gzip trailer (a GzipFile given a file object never closes it)
+
+
 def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "magslam") -> None:
-    """Write ``recording`` as a CARMEN log with PARAM, ODOM, TRUEPOS and FLASER lines (atomically)."""
+    """Write ``recording`` as a CARMEN log with PARAM, ODOM, TRUEPOS and FLASER lines (atomically);
+    gzipped when ``path`` ends in ``.gz``."""
     rec = checked(recording, path)
     lines = ["# CARMEN Logfile", "# file format is one message per line",
              "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp",
@@ -934,7 +962,7 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
             truth = text
         else:
             reference = text
-    with atomic_write(path, "w") as fh:
+    with atomic_write(path, "wb") as raw, _text_sink(raw, path) as fh:
         fh.write("\n".join(lines) + "\n")
         for i in range(rec.step_count):
             ts = format_float64(rec.time[i])
@@ -947,4 +975,8 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
                 fh.write(f"TRUEPOS {' '.join(truth[i])} {ox} {oy} {oth} {tail}\n")
             lx, ly, lth = (laser_text[i] if laser_text is not None else (ox, oy, oth)) if reference is None \
                 else reference[i]
-            fh.write(f"FLASER {rec.beam_count} {' '.join(range_text[i])} {lx} {ly} {lth} {ox} {oy} {oth} {tail}\n")
+            line = f"FLASER {rec.beam_count} {' '.join(range_text[i])} {lx} {ly} {lth} {ox} {oy} {oth} {tail}\n"
+            if len(line) > MAX_LINE_CHARS:    # what the reader would refuse (atomic_write leaves no file)
+                raise MagslamError(f"{os.fspath(path)}: cannot write: the FLASER line of step {i} has {len(line)} "
+                                   f"characters, more than the {MAX_LINE_CHARS} a CARMEN reader takes")
+            fh.write(line)

@@ -1,0 +1,155 @@
+"""Real-world quirks and hostile files that the readers got wrong (session 10's input probe).
+
+Each test is a few bytes in the shape a real tool writes (``cat a.gz b.gz``, a cp1252 host name or
+spreadsheet header, a driver that never stamps its scans, a ROS 1 bag converted to MCAP) or a
+hostile one (a gzipped line of twenty million readings), and asserts what the reader must make of
+it: the same recording as the clean file, or one ``MagslamError`` line naming the file and place.
+"""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import lzma
+import tracemalloc
+import warnings
+
+import numpy as np
+import pytest
+
+from magslam_warp.errors import MagslamError
+from magslam_warp.io import detect_format, load_recording, save_recording
+from magslam_warp.io.carmen import MAX_LINE_CHARS, read_carmen
+from magslam_warp.recording import Recording
+
+
+def carmen_log(scans: int = 6, host: str = "nohost") -> str:
+    """ODOM + FLASER lines of a robot driving along +x (5 readings a scan)."""
+    lines = []
+    for k in range(scans):
+        t = 1.0 + 0.2 * k
+        lines.append(f"ODOM {0.1 * k:.3f} 0 0 0.5 0 0 {t - 0.1:.3f} {host} {t - 0.1:.3f}")
+        lines.append(f"FLASER 5 2 2.5 3 2.5 2 {0.1 * k:.3f} 0 0 {0.1 * k:.3f} 0 0 {t:.3f} {host} {t:.3f}")
+    return "\n".join(lines) + "\n"
+
+
+def _write(path, text: str):
+    path.write_text(text)
+    return path
+
+
+def quiet(read, *args, **kwargs):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return read(*args, **kwargs)
+
+
+# --- gzip -----------------------------------------------------------------------------------------
+def test_a_concatenation_of_gzip_members_is_refused_not_cut_to_its_first(tmp_path):
+    # `cat day1.log.gz day2.log.gz > all.log.gz` is a valid gzip file (gunzip joins the members);
+    # the reader read the first member only and silently dropped the rest of the log
+    text = carmen_log(6).encode()
+    half = text.index(b"ODOM", len(text) // 2)
+    first = gzip.compress(text[:half])
+    path = tmp_path / "all.log.gz"
+    path.write_bytes(first + gzip.compress(text[half:]))
+    with pytest.raises(MagslamError, match=rf"all\.log\.gz: the gzip stream ends at byte {len(first)}, followed by "
+                                           r"another gzip member \(a concatenation of \.gz files\): gunzip it"):
+        load_recording(path)
+    one = tmp_path / "one.log.gz"
+    one.write_bytes(gzip.compress(text))
+    assert quiet(load_recording, one).step_count == 6
+
+
+def test_bytes_after_the_gzip_stream_are_an_error(tmp_path):
+    # the trailer read is then not the stream's: it no longer caps the inflated size either
+    path = tmp_path / "padded.log.gz"
+    path.write_bytes(gzip.compress(carmen_log().encode()) + b"\x07" * 8)
+    with pytest.raises(MagslamError, match=r"padded\.log\.gz: the gzip stream ends at byte \d+, followed by 8 bytes "
+                                           r"that are not gzip data"):
+        load_recording(path)
+
+
+def test_a_gzipped_line_of_millions_of_readings_costs_what_its_text_costs(tmp_path):
+    # 1.4 MB of '0 ' that gzips to 1.5 KB: splitting it into Python strings cost ~60 bytes a
+    # reading (the 40 KB version of this file, 20 million readings, took 950 MB); a line longer
+    # than MAX_LINE_CHARS is refused at its line before it is split
+    n = MAX_LINE_CHARS // 2 + 1000
+    body = b"FLASER %d " % n + b"0 " * n + b"0 0 0 0 0 0 1 nohost 1\n"
+    path = tmp_path / "bomb.log.gz"
+    path.write_bytes(gzip.compress(body))
+    tracemalloc.start()
+    try:
+        with pytest.raises(MagslamError, match=rf"bomb\.log\.gz:1: line of {len(body) - 1} characters, longer than "
+                                               rf"the {MAX_LINE_CHARS} read"):
+            read_carmen(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 6 * len(body), peak      # the bytes, their text and its line (was ~40x: 60 MB)
+
+
+def test_a_writer_never_writes_a_line_the_reader_refuses(tmp_path):
+    beams = MAX_LINE_CHARS // 7
+    rng = np.random.default_rng(0)
+    rec = Recording(time=np.array([0.0]), range_min=0.0, ranges=rng.uniform(1, 9, (1, beams)).astype(np.float32),
+                    beam_angles=np.linspace(-1.5, 1.5, beams).astype(np.float32), range_max=10.0, no_return=10.0,
+                    control=np.zeros((1, 3), np.float32))
+    with pytest.raises(MagslamError, match=rf"wide\.log: cannot write: the FLASER line of step 0 has \d+ characters, "
+                                           rf"more than the {MAX_LINE_CHARS} a CARMEN reader takes"):
+        save_recording(rec, tmp_path / "wide.log")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_carmen_log_named_gz_is_written_gzipped(tmp_path):
+    # before, `convert run.txt out.log.gz` wrote plain text under a .gz name (gunzip refused it)
+    rec = quiet(read_carmen, _write(tmp_path / "in.log", carmen_log()))
+    save_recording(rec, tmp_path / "out.log")
+    save_recording(rec, tmp_path / "out.log.gz")
+    packed = (tmp_path / "out.log.gz").read_bytes()
+    assert packed[:2] == b"\x1f\x8b"
+    assert gzip.decompress(packed) == (tmp_path / "out.log").read_bytes()
+    assert quiet(load_recording, tmp_path / "out.log.gz").equals(quiet(load_recording, tmp_path / "out.log"))
+    assert packed[4:8] == b"\x00\x00\x00\x00" and packed[10:17] == b"out.log"   # no time; the inner name
+    save_recording(rec, tmp_path / "out.log.gz")               # so the same recording gives the same bytes
+    assert (tmp_path / "out.log.gz").read_bytes() == packed
+
+
+# --- text encodings -------------------------------------------------------------------------------
+@pytest.mark.parametrize("byte", [b"\x85", b"\xa0", b"\x1c", b"\xe2\x80\xa8"], ids=["nel", "nbsp", "fs", "u2028"])
+def test_a_host_name_with_a_line_or_space_character_of_unicode_reads_like_a_plain_one(tmp_path, byte):
+    # cp1252's ellipsis 0x85 read as Latin-1 is NEL, which str.splitlines splits a line at (as it
+    # does at 0x1c and U+2028); str.split separates fields at them and at no-break space, where
+    # C's isspace (CARMEN's reader) does not: the line became two and every later line number was off
+    plain = quiet(read_carmen, _write(tmp_path / "plain.log", carmen_log()))
+    odd = tmp_path / "odd.log"
+    odd.write_bytes(carmen_log().replace("nohost", "caf").encode().replace(b"caf", b"caf" + byte + b"x"))
+    assert quiet(read_carmen, odd).equals(plain)
+    broken = odd.read_bytes().replace(b"FLASER 5 2 2.5 3 2.5 2 0.300", b"FLASER 5 2 2.5 3 -1 2 0.300")
+    odd.write_bytes(broken)
+    with pytest.raises(MagslamError, match=r"odd\.log:8: FLASER ranges must be >= 0"):
+        read_carmen(odd)
+
+
+# --- other containers -----------------------------------------------------------------------------
+@pytest.mark.parametrize("name, data, message", [
+    ("run.log.bz2", bz2.compress(b"FLASER 3 1 2 3"), r"a bzip2 file \(only gzip is read\): decompress it first"),
+    ("run.log.xz", lzma.compress(b"FLASER 3 1 2 3"), r"an xz file \(only gzip is read\)"),
+    ("run.bag", b"#ROSBAG V2.0\n" + bytes(64), r"a ROS 1 bag; convert it to a ROS 2 MCAP first"),
+    ("run_0.db3", b"SQLite format 3\x00" + bytes(64), r"an SQLite file \(a rosbag2 \.db3 bag\?\)"),
+], ids=["bzip2", "xz", "ros1-bag", "sqlite"])
+def test_a_file_in_another_container_is_named_as_one(tmp_path, name, data, message):
+    path = tmp_path / name
+    path.write_bytes(data)
+    with pytest.raises(MagslamError, match=rf"{name.replace('.', '[.]')}: {message}"):
+        detect_format(path)
+
+
+def test_a_rosbag2_folder_names_its_mcap_file(tmp_path):
+    bag = tmp_path / "rosbag2_2024_05_01"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    (bag / "rosbag2_2024_05_01_0.mcap").write_bytes(b"")
+    with pytest.raises(MagslamError, match=r"rosbag2_2024_05_01: not a regular file \(a folder\); recordings are "
+                                           r"read from files; name its \.mcap file \(rosbag2_2024_05_01_0\.mcap\)"):
+        load_recording(bag)
