@@ -20,6 +20,7 @@ import pytest
 from magslam_warp.errors import MagslamError
 from magslam_warp.io import detect_format, load_recording, save_recording
 from magslam_warp.io.carmen import MAX_LINE_CHARS, read_carmen
+from magslam_warp.io.magcsv import read_magnetic_csv
 from magslam_warp.recording import Recording
 
 
@@ -153,3 +154,42 @@ def test_a_rosbag2_folder_names_its_mcap_file(tmp_path):
     with pytest.raises(MagslamError, match=r"rosbag2_2024_05_01: not a regular file \(a folder\); recordings are "
                                            r"read from files; name its \.mcap file \(rosbag2_2024_05_01_0\.mcap\)"):
         load_recording(bag)
+
+
+# --- magnetic CSV ---------------------------------------------------------------------------------
+def _sequence(tmp_path, stem="s", times=None, mag=b"", n=40):
+    times = np.arange(n) * 0.02 if times is None else times
+    (tmp_path / f"{stem}-time.csv").write_text("".join(f"{float(t)!r}\n" for t in times))
+    (tmp_path / f"{stem}-loc.csv").write_text("".join(f"{0.01 * k},0.5\n" for k in range(n)))
+    (tmp_path / f"{stem}-mag.csv").write_bytes(mag or b"30,10,-40\n" * n)
+    return tmp_path / f"{stem}-mag.csv"
+
+
+def test_a_spreadsheet_header_in_cp1252_reads_with_its_unit(tmp_path):
+    # Excel on Windows saves 'Bx (µT)' with the byte 0xB5; it was "not UTF-8 text"
+    latin = _sequence(tmp_path, "w", mag=b"Bx (\xb5T),By (\xb5T),Bz (\xb5T)\n" + b"30,10,-40\n" * 40)
+    plain = _sequence(tmp_path, "p")
+    assert read_magnetic_csv(latin).mag.tolist() == read_magnetic_csv(plain).mag.tolist()
+    nano = _sequence(tmp_path, "n", mag=b"Bx (nT);By (nT);Bz (nT)\n" + b"30000;10000;-40000\n" * 40)
+    np.testing.assert_allclose(read_magnetic_csv(nano).mag, read_magnetic_csv(plain).mag)
+
+
+def test_a_field_beyond_float32_is_an_error_at_its_line_and_nothing_else(tmp_path):
+    path = _sequence(tmp_path, mag=b"30,10,-40\n" * 5 + b"1e300,10,-40\n" + b"30,10,-40\n" * 34)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")      # before: NumPy's 'overflow encountered in multiply' came first
+        with pytest.raises(MagslamError, match=r"s-mag\.csv:6: a value beyond float32 \(3\.402823e\+38\) in "
+                                               r"'1e300,10,-40'"):
+            read_magnetic_csv(path)
+
+
+def test_times_without_resolution_are_refused(tmp_path):
+    # a time column rounded to whole seconds (or one constant): every step had dt = 0 and lost the
+    # motion between its positions, silently
+    path = _sequence(tmp_path, times=np.floor(np.arange(40) * 0.02))
+    with pytest.raises(MagslamError, match=r"s-time\.csv: 39 of 39 samples have the time of the one before; the "
+                                           r"times have no usable resolution"):
+        read_magnetic_csv(path)
+    repeated = np.arange(40) * 0.02
+    repeated[1::4] = repeated[0::4]                 # a quarter of the samples repeat a time: still read
+    assert read_magnetic_csv(_sequence(tmp_path, "h", times=repeated)).step_count == 40

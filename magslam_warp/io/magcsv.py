@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import make_recording, motion_from_poses, parse_float
+from magslam_warp.io._common import FLOAT32_MAX, make_recording, motion_from_poses, parse_float
 from magslam_warp.recording import Recording
 
 HEADING_MIN_STEP_M = 0.01
@@ -99,41 +99,54 @@ def read_rows(path: str | os.PathLike, columns: int, kind: str = "", lines: list
     """
     path = Path(path)
     try:
-        fh = open(path, "r", encoding="utf-8-sig", errors="strict", newline="")
+        return _read_rows(path, columns, kind, lines, "utf-8-sig")
+    except UnicodeDecodeError:
+        # a spreadsheet saved on Windows writes cp1252 / Latin-1 ('Bx (\xb5T)' with the byte 0xB5);
+        # numbers are ASCII in either, and every byte is a Latin-1 character
+        if lines is not None:
+            lines.clear()
+        return _read_rows(path, columns, kind, lines, "latin-1")
+
+
+def _read_rows(path: Path, columns: int, kind: str, lines: list[int] | None, encoding: str) -> np.ndarray:
+    """:func:`read_rows` in one text encoding (UnicodeDecodeError where the file is not in it)."""
+    try:
+        fh = open(path, "r", encoding=encoding, errors="strict", newline="")
     except OSError as exc:
         raise MagslamError(f"{path}: cannot read: {exc.strerror or exc}") from None
     rows: list[list[float]] = []
     separator = None
     scale = 1.0
     with fh:
-        try:
-            for number, line in enumerate(fh, start=1):
-                text = line.strip()
-                if not text or text.startswith("#"):
+        for number, line in enumerate(fh, start=1):
+            text = line.strip()
+            if not text or text.startswith("#"):
+                continue
+            if separator is None:   # in a file of one column a comma can only be a decimal comma
+                separator = "" if columns == 1 else ";" if ";" in text else "\t" if "\t" in text else ","
+                header = _header(path, number, text, separator, columns, kind)
+                if header is not None:
+                    scale = header
                     continue
-                if separator is None:   # in a file of one column a comma can only be a decimal comma
-                    separator = "" if columns == 1 else ";" if ";" in text else "\t" if "\t" in text else ","
-                    header = _header(path, number, text, separator, columns, kind)
-                    if header is not None:
-                        scale = header
-                        continue
-                parts = _fields(text, separator)
-                if len(parts) != columns:
-                    hint = " (a decimal comma needs ';' or tab separators)" if separator == "," and \
-                        len(parts) == 2 * columns else ""
-                    raise input_error(path, f"expected {columns} {_SEPARATOR_NAMES[separator]}-separated number(s), "
-                                            f"got {len(parts)}{hint}", line=number)
-                try:
-                    values = [parse_float(p) for p in parts]
-                except ValueError:
-                    raise input_error(path, f"not a number in {text[:60]!r}", line=number) from None
-                if not all(np.isfinite(values)):
-                    raise input_error(path, f"non-finite value in {text[:60]!r}", line=number)
-                rows.append(values)
-                if lines is not None:
-                    lines.append(number)
-        except UnicodeDecodeError as exc:
-            raise MagslamError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+            parts = _fields(text, separator)
+            if len(parts) != columns:
+                hint = " (a decimal comma needs ';' or tab separators)" if separator == "," and \
+                    len(parts) == 2 * columns else ""
+                raise input_error(path, f"expected {columns} {_SEPARATOR_NAMES[separator]}-separated number(s), "
+                                        f"got {len(parts)}{hint}", line=number)
+            try:
+                values = [parse_float(p) for p in parts]
+            except ValueError:
+                raise input_error(path, f"not a number in {text[:60]!r}", line=number) from None
+            if not all(np.isfinite(values)):
+                raise input_error(path, f"non-finite value in {text[:60]!r}", line=number)
+            if kind != "time" and any(abs(v) * scale > FLOAT32_MAX for v in values):
+                # the Recording holds positions and fields as float32 (and the magnitude check
+                # would overflow before it said so)
+                raise input_error(path, f"a value beyond float32 ({FLOAT32_MAX:.7g}) in {text[:60]!r}", line=number)
+            rows.append(values)
+            if lines is not None:
+                lines.append(number)
     if not rows:
         raise MagslamError(f"{path}: no rows")
     out = np.asarray(rows, dtype=np.float64).reshape(-1, columns)
@@ -195,6 +208,13 @@ def _check_plausible(t_path: Path, loc_path: Path, mag_path: Path, time: np.ndar
                            f"25-65 uT; plausible {lo:g}-{hi:g}); it looks like {looks}: state the unit in a header "
                            "line ('Bx (T),By (T),Bz (T)') or convert the file")
     steps = np.diff(time)
+    repeats = int(np.count_nonzero(steps == 0))
+    if steps.size and 2 * repeats > steps.size:
+        # as for CARMEN stamps: most samples on the time of the one before is a clock without
+        # resolution (rounded to seconds, or one constant), not a sensor; every such step's motion
+        # between its positions would be lost (dt = 0)
+        raise MagslamError(f"{t_path}: {repeats} of {steps.size} samples have the time of the one before; the "
+                           "times have no usable resolution: give them in full precision")
     steps = steps[steps > 0]
     if steps.size:
         interval = float(np.median(steps))
