@@ -21,6 +21,7 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.io import detect_format, load_recording, save_recording
 from magslam_warp.io.carmen import MAX_LINE_CHARS, read_carmen
 from magslam_warp.io.magcsv import read_magnetic_csv
+from magslam_warp.io.mcap_ros2 import read_mcap
 from magslam_warp.recording import Recording
 
 
@@ -193,3 +194,63 @@ def test_times_without_resolution_are_refused(tmp_path):
     repeated = np.arange(40) * 0.02
     repeated[1::4] = repeated[0::4]                 # a quarter of the samples repeat a time: still read
     assert read_magnetic_csv(_sequence(tmp_path, "h", times=repeated)).step_count == 40
+
+
+# --- MCAP -----------------------------------------------------------------------------------------
+def _bag(path, *, scan_encoding="cdr", scan_stamp=lambda k: 10 * 10**9 + k * 10**8,
+         odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 5 * 10**7, scans=8):
+    """/scan (5 beams) at 10 Hz with log times 10 s + k/10, /odom at 50 Hz driving at 0.5 m/s."""
+    from mcap.writer import Writer
+
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
+
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
+        scan = w.register_channel("/scan", scan_encoding, sid)
+        odom = w.register_channel("/odom", "cdr", oid)
+        for j in range(5 * scans + 5):
+            w.add_message(odom, 10 * 10**9 + j * 2 * 10**7, cdr.odometry(odom_stamp(j), "odom", "base_link",
+                                                                        (0.01 * j, 0, 0), 0.5, 0.0), 0)
+            if j % 5 == 4 and j // 5 < scans:
+                k = j // 5
+                log = 10 * 10**9 + k * 10**8
+                w.add_message(scan, log, cdr.laser_scan(scan_stamp(k), "laser", -1, 1, 0.5, 0.1, 0.05, 9,
+                                                        np.full(5, 2.0 + k, np.float32)), log)
+        w.finish()
+    return path
+
+
+def test_a_laserscan_in_another_encoding_is_named(tmp_path):
+    # a ROS 1 bag converted with `mcap convert` keeps 'ros1' messages; before: "no LaserScan messages"
+    path = _bag(tmp_path / "ros1.mcap", scan_encoding="ros1")
+    with pytest.raises(MagslamError, match=r"ros1\.mcap: LaserScan on /scan \(ros1 encoding\); only ROS 2 messages "
+                                           r"\('cdr'\) are read"):
+        read_mcap(path)
+
+
+def test_scans_whose_header_stamps_are_never_set_take_their_log_times(tmp_path):
+    stamped = quiet(read_mcap, _bag(tmp_path / "stamped.mcap", scan_stamp=lambda k: 10 * 10**9 + k * 10**8))
+    with pytest.warns(UserWarning, match=r"unset\.mcap: LaserScan on /scan: 8 scans on 1 distinct header stamps "
+                                         r"\(a driver that leaves header\.stamp unset\?\); their log times"):
+        unset = read_mcap(_bag(tmp_path / "unset.mcap", scan_stamp=lambda k: 0))
+    np.testing.assert_array_equal(unset.time, stamped.time)
+    np.testing.assert_array_equal(unset.control, stamped.control)
+    assert np.all(unset.control[1:, 0] > 0) and np.all(unset.control[:, 1] == np.float32(0.5))
+
+
+def test_odometry_on_another_clock_is_refused(tmp_path):
+    # odometry stamped in sim time (from 0) beside scans in wall time: clamped to its last message,
+    # every scan took one twist
+    path = _bag(tmp_path / "clocks.mcap", odom_stamp=lambda j: j * 2 * 10**7)
+    with pytest.raises(MagslamError, match=r"clocks\.mcap: odometry on /odom \(0\.000 \.\. 0\.880 s\) and the scans "
+                                           r"\(10\.000 \.\. 10\.700 s\) do not overlap in time"):
+        read_mcap(path)
+    # an odometry stream that stops a little before the scans is no other clock: clamped, as documented
+    late = _bag(tmp_path / "late.mcap", odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 10**9)
+    assert quiet(read_mcap, late).step_count == 8
+

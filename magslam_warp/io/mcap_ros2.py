@@ -194,6 +194,7 @@ class _Scans:
     fill: int = 0
     allocated: int = 0
     stamps: array = field(default_factory=lambda: array("d"))
+    log_times: array = field(default_factory=lambda: array("Q"))  # ns, when the recorder received each
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
@@ -212,7 +213,7 @@ class _Scans:
         self.fill += 1
         return out
 
-    def extend(self, ranges: np.ndarray, stamps: np.ndarray) -> None:
+    def extend(self, ranges: np.ndarray, stamps: np.ndarray, log_times) -> None:
         at = 0
         while at < ranges.shape[0]:
             self._room()
@@ -222,6 +223,7 @@ class _Scans:
             self.fill += take
             at += take
         self.stamps.frombytes(np.ascontiguousarray(stamps, dtype=np.float64).tobytes())
+        self.log_times.extend(log_times)
 
     def count(self) -> int:
         return len(self.stamps)
@@ -720,7 +722,7 @@ class _McapIngest:
                                                  self._first_rows(cid, ranges.shape[1]), self._place())
             elif ranges.shape[1] != scans.beams:
                 return False
-            scans.extend(ranges, stamps)
+            scans.extend(ranges, stamps, log_times)
             return True
         return handle
 
@@ -742,6 +744,7 @@ class _McapIngest:
                                f"ranges must be >= 0 (NaN is a dropout, +Inf no return, -Inf too close)")
             scans.row()[:] = ranges
             scans.stamps.append(stamp)
+            scans.log_times.append(log_time)
         return handle
 
     def _generic_decoder(self, cid: int, ch: _Channel):
@@ -832,6 +835,11 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
         found = sorted({c.topic for c in ingest.channels.values() if c.schema == LASERSCAN})
         if scan_topic is not None and found:
             raise MagslamError(f"{os.fspath(path)}: no scan topic {scan_topic!r} (found: {', '.join(found)})")
+        other = sorted({f"{c.topic} ({c.encoding or 'no'} encoding)" for c in ingest.channels.values()
+                        if c.schema == LASERSCAN and c.encoding != "cdr"})
+        if other:   # a ROS 1 bag converted to MCAP ('ros1'), Foxglove's 'json' or 'protobuf'
+            raise MagslamError(f"{os.fspath(path)}: LaserScan on {', '.join(other)}; only ROS 2 messages ('cdr') "
+                               "are read (a ROS 1 bag converts with rosbags-convert)")
         raise MagslamError(f"{os.fspath(path)}: no LaserScan messages (expected a {LASERSCAN} channel with data)")
     scan_cid = _choose(path, "scan", scans_of, scan_topic, ("/scan",), required=True)
     return _assemble(path, ingest, scan_cid, odom_topic, mag_topic, truth_topic, hijack_topic, motion, mag_max_gap)
@@ -841,7 +849,7 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
               motion: str, mag_max_gap: float) -> Recording:
     meta = ingest.metadata
     scans = ingest.scans.pop(scan_cid)
-    time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
+    time = _scan_times(path, ingest.channels[scan_cid].topic, scans)
     ranges = scans.ranges()
     del scans.blocks
     if np.any(np.diff(time) < 0):
@@ -923,6 +931,13 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         raise MagslamError(f"{os.fspath(path)}: {what} (looked for {ODOMETRY} not named like ground truth, "
                            f"then {TWIST}); name the motion topic with odom_topic=")
     table = _sorted(ingest.series[odom_cid].table())
+    apart = max(table[0, 0] - time[-1], time[0] - table[-1, 0])   # > 0: the two spans do not overlap
+    if apart > max(time[-1] - time[0], table[-1, 0] - table[0, 0], 1.0):
+        # farther apart than either lasts: not a stream that stops early but another clock; clamped
+        # to one end, every scan would take the same twist (or no motion from poses)
+        raise MagslamError(f"{os.fspath(path)}: odometry on {topics[odom_cid]} ({table[0, 0]:.3f} .. {table[-1, 0]:.3f} "
+                           f"s) and the scans ({time[0]:.3f} .. {time[-1]:.3f} s) do not overlap in time: stamps "
+                           "from different clocks (sim time against wall time, or a header.stamp left 0)?")
     twist_cols = {"twist linear.x": 7, "twist angular.z": 8} if schema_of[odom_cid] == ODOMETRY else \
         {"twist linear.x": 1, "twist angular.z": 2}
     _check_values(path, topics[odom_cid], table, twist_cols, nan=False)
@@ -980,6 +995,31 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
                           range_max=range_max, no_return=no_return,
                           control=np.column_stack([dt, speed_turn.astype(np.float32)]), mag=mag,
                           hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata)
+
+
+def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
+    """The scans' times [s]: their header stamps, or the log times where the stamps have no resolution.
+
+    A driver that never sets ``header.stamp`` publishes every scan at 0 (or at one constant): read
+    as it is, every step had dt = 0 and the odometry was clamped to its first message, so the
+    filter saw a robot that never moved. Where fewer distinct stamps than half the scans come,
+    the messages' log times (when the recorder received them, rosbag2's receive time) have the
+    resolution the stamps lack, and are taken instead, with a warning; where they have none
+    either, the file is refused.
+    """
+    time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
+    n = time.size
+    if n < 2 or 2 * np.unique(time).size >= n:
+        return time
+    log_ns = np.frombuffer(scans.log_times, dtype=np.uint64)
+    distinct = np.unique(time).size
+    if 2 * np.unique(log_ns).size < n:
+        raise MagslamError(f"{os.fspath(path)}: LaserScan on {topic}: {n} scans on {distinct} distinct header "
+                           f"stamps and as few distinct log times: the scans have no usable times")
+    warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {n} scans on {distinct} distinct header stamps "
+                  f"(a driver that leaves header.stamp unset?); their log times (when the recorder received "
+                  f"them) are used instead", stacklevel=3)
+    return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9
 
 
 def _check_values(path, topic: str, table: np.ndarray, columns: dict[str, int], *, nan: bool,
