@@ -117,6 +117,21 @@ def test_a_carmen_log_named_gz_is_written_gzipped(tmp_path):
     assert (tmp_path / "out.log.gz").read_bytes() == packed
 
 
+def test_a_log_cut_inside_its_last_line_reads_the_lines_before_it(tmp_path):
+    # a logger killed mid-write (a robot whose battery died) leaves a last line without its end;
+    # the whole log was refused for it, where an MCAP without its footer reads up to there
+    text = carmen_log(6)
+    whole = quiet(read_carmen, _write(tmp_path / "whole.log", text))
+    cut = _write(tmp_path / "cut.log", text[:-40])
+    with pytest.warns(UserWarning, match=r"cut\.log: the log ends inside line 12 \(no line end after it: the logger "
+                                         r"was cut off\) and that message is incomplete; it is skipped"):
+        rec = read_carmen(cut)
+    assert rec.equals(whole.select(np.arange(5)))
+    with pytest.raises(MagslamError, match=r"ended\.log:12: FLASER"):     # with its line end it is an error
+        read_carmen(_write(tmp_path / "ended.log", text[:-40] + "\n"))
+    assert quiet(read_carmen, _write(tmp_path / "noend.log", text[:-1])).equals(whole)   # only the line end lost
+
+
 # --- text encodings -------------------------------------------------------------------------------
 @pytest.mark.parametrize("byte", [b"\x85", b"\xa0", b"\x1c", b"\xe2\x80\xa8"], ids=["nel", "nbsp", "fs", "u2028"])
 def test_a_host_name_with_a_line_or_space_character_of_unicode_reads_like_a_plain_one(tmp_path, byte):

@@ -221,52 +221,23 @@ class _CarmenParser:
         return input_error(self.path, f"PARAM {name}{msg}", line=self.param_lines.get(name))
 
     def parse(self, text: str) -> Recording:
-        for number, raw in enumerate(text_lines(text), start=1):
+        lines = text_lines(text)
+        cut = not text.endswith(("\n", "\r"))   # a logger killed mid-write ends inside a line
+        for number, raw in enumerate(lines, start=1):
             if len(raw) > MAX_LINE_CHARS:
                 raise self.err(number, f"line of {len(raw)} characters, longer than the {MAX_LINE_CHARS} read "
                                        f"(CARMEN's own playback reads 100000; no laser gives so many readings)")
             tokens = line_fields(raw)
             if not tokens or not tokens[0]:
                 continue
-            kind = tokens[0]
-            if kind.startswith("#"):
-                if " ".join(tokens).lstrip("#").strip().upper() == "HIJACK":
-                    self._mark_hijack(number)
-                continue
-            if kind in ("FLASER", "RLASER"):
-                if kind == self.laser_names[0]:
-                    self._flaser(number, tokens)
-                else:
-                    self.skipped[kind] += 1
-            elif kind in ("ROBOTLASER1", "ROBOTLASER2"):
-                if kind == self.laser_names[1]:
-                    self._robotlaser(number, tokens)
-                else:
-                    self.skipped[kind] += 1
-            elif kind == self.raw_name:
-                self._rawlaser(number, tokens)
-            elif kind == "ODOM":
-                v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
-                self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
-                self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
-                self.odom_logger.append(_logger_stamp(tokens, 7))
-            elif kind == "TRUEPOS":
-                v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
-                                                        "timestamp", nan_ok=(0, 1, 2))
-                self.truepos.append((v[6], v[0], v[1], v[2]))
-                self.truepos_logger.append(_logger_stamp(tokens, 7))
-            elif kind == "PARAM":
-                if len(tokens) < 3:
-                    raise self.err(number, "PARAM needs a name and a value")
-                self.params[tokens[1]] = tokens[2]
-                self.param_lines[tokens[1]] = number
-            elif kind == "HIJACK":
-                self._mark_hijack(number)
-            elif _MESSAGE_NAME.match(kind):
-                self.skipped[kind] += 1
-            else:
-                raise self.err(number, f"expected a CARMEN message name (FLASER, ROBOTLASER1, ODOM, "
-                                       f"TRUEPOS, PARAM, ...), got {kind[:40]!r}")
+            try:
+                self._message(number, tokens)
+            except MagslamError:
+                if not (cut and number == len(lines)):
+                    raise
+                # as for an MCAP without its footer: what came before is the log
+                self.repairs.append(f"the log ends inside line {number} (no line end after it: the logger was cut "
+                                    "off) and that message is incomplete; it is skipped")
         self._select_stream(max(1, text.count("\n")))
         if self.stream.pending:
             self.repairs.append(f"HIJACK at line {self.hijack_lines[-1]} follows the last laser scan: there is no "
@@ -275,6 +246,49 @@ class _CarmenParser:
             self.repairs.append(f"{self.doubled_hijacks} HIJACK mark(s) repeat one before the same scan; a scan "
                                 "can follow one hijack only, so each run of marks counts once")
         return self._build()
+
+    def _message(self, number: int, tokens: list[str]) -> None:
+        """Read one message (a line's fields); errors name line ``number``. Nothing is kept of a line
+        that raises."""
+        kind = tokens[0]
+        if kind.startswith("#"):
+            if " ".join(tokens).lstrip("#").strip().upper() == "HIJACK":
+                self._mark_hijack(number)
+            return
+        if kind in ("FLASER", "RLASER"):
+            if kind == self.laser_names[0]:
+                self._flaser(number, tokens)
+            else:
+                self.skipped[kind] += 1
+        elif kind in ("ROBOTLASER1", "ROBOTLASER2"):
+            if kind == self.laser_names[1]:
+                self._robotlaser(number, tokens)
+            else:
+                self.skipped[kind] += 1
+        elif kind == self.raw_name:
+            self._rawlaser(number, tokens)
+        elif kind == "ODOM":
+            v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
+            self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
+            self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
+            self.odom_logger.append(_logger_stamp(tokens, 7))
+        elif kind == "TRUEPOS":
+            v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
+                                                    "timestamp", nan_ok=(0, 1, 2))
+            self.truepos.append((v[6], v[0], v[1], v[2]))
+            self.truepos_logger.append(_logger_stamp(tokens, 7))
+        elif kind == "PARAM":
+            if len(tokens) < 3:
+                raise self.err(number, "PARAM needs a name and a value")
+            self.params[tokens[1]] = tokens[2]
+            self.param_lines[tokens[1]] = number
+        elif kind == "HIJACK":
+            self._mark_hijack(number)
+        elif _MESSAGE_NAME.match(kind):
+            self.skipped[kind] += 1
+        else:
+            raise self.err(number, f"expected a CARMEN message name (FLASER, ROBOTLASER1, ODOM, "
+                                   f"TRUEPOS, PARAM, ...), got {kind[:40]!r}")
 
     def _mark_hijack(self, number: int) -> None:
         if self.hijack_next:
