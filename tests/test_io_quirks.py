@@ -132,6 +132,14 @@ def test_a_log_cut_inside_its_last_line_reads_the_lines_before_it(tmp_path):
     assert quiet(read_carmen, _write(tmp_path / "noend.log", text[:-1])).equals(whole)   # only the line end lost
 
 
+@pytest.mark.parametrize("value", ["0", "-5"])
+def test_a_laser_max_that_is_no_range_is_named_at_its_param(tmp_path, value):
+    # was "Recording: need 0 <= range_min < range_max, got 0.0, -5.0", without the line
+    path = _write(tmp_path / "p.log", f"PARAM robot_front_laser_max {value} nohost 0\n" + carmen_log())
+    with pytest.raises(MagslamError, match=rf"p\.log:1: PARAM robot_front_laser_max must be > 0 \[m\], got '{value}'"):
+        read_carmen(path)
+
+
 # --- text encodings -------------------------------------------------------------------------------
 @pytest.mark.parametrize("byte", [b"\x85", b"\xa0", b"\x1c", b"\xe2\x80\xa8"], ids=["nel", "nbsp", "fs", "u2028"])
 def test_a_host_name_with_a_line_or_space_character_of_unicode_reads_like_a_plain_one(tmp_path, byte):
@@ -209,6 +217,29 @@ def test_times_without_resolution_are_refused(tmp_path):
     repeated = np.arange(40) * 0.02
     repeated[1::4] = repeated[0::4]                 # a quarter of the samples repeat a time: still read
     assert read_magnetic_csv(_sequence(tmp_path, "h", times=repeated)).step_count == 40
+
+
+def test_a_magnetic_map_declaring_more_cells_than_it_holds_is_refused_before_allocating(tmp_path):
+    # NumPy allocates a member's declared shape before reading it: a 2 KB file declaring
+    # 200000 x 200000 float32 asked for 149 GiB (MemoryError: "out of memory", exit 1)
+    import io
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    from magslam_warp.io.magmap import MagneticMap, read_magnetic_map, write_magnetic_map
+
+    good = write_magnetic_map(tmp_path / "good.npz", MagneticMap(np.full((2, 3), 40.0, np.float32),
+                                                                 np.ones((2, 3), np.int32), 0.0, 0.0, 0.5, "uT"))
+    assert read_magnetic_map(good).mean.shape == (2, 3)
+    head = io.BytesIO()
+    npformat.write_array_header_1_0(head, {"descr": "<f4", "fortran_order": False, "shape": (200000, 200000)})
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(tmp_path / "bomb.npz", "w", zipfile.ZIP_STORED) as dst:
+        for name in src.namelist():
+            dst.writestr(name, head.getvalue() + bytes(24) if name == "mean.npy" else src.read(name))
+    with pytest.raises(MagslamError, match=r"bomb\.npz: member mean\.npy declares shape \(200000, 200000\) "
+                                           r"\(160000000000 bytes\) but holds 24 bytes"):
+        read_magnetic_map(tmp_path / "bomb.npz")
 
 
 # --- MCAP -----------------------------------------------------------------------------------------

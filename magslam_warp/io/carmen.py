@@ -616,6 +616,8 @@ class _CarmenParser:
         if config is not None:
             range_max, source = config[2], f"{self.stream_name} max_range"
         elif range_max is not None:
+            if range_max <= 0:
+                raise self.param_err(name, f" must be > 0 [m], got {self.params[name][:40]!r}")
             source = f"PARAM {name}"
             spike = find_no_return(ranges)
             if spike is not None and spike.high < range_max:
