@@ -156,6 +156,40 @@ def test_a_host_name_with_a_line_or_space_character_of_unicode_reads_like_a_plai
         read_carmen(odd)
 
 
+def test_a_reference_line_of_millions_of_fields_is_refused_without_splitting_it(tmp_path):
+    # a reference line holds 5 or 8 numbers; it was split whole first (a gzipped few KB of '0 '
+    # became millions of Python strings)
+    from magslam_warp.io.reference import read_reference
+
+    rec = quiet(read_carmen, _write(tmp_path / "run.log", carmen_log()))
+    path = tmp_path / "ref.txt.gz"
+    path.write_bytes(gzip.compress(b"0 " * 2_000_000 + b"\n"))
+    tracemalloc.start()
+    try:
+        with pytest.raises(MagslamError, match=r"ref\.txt\.gz:1: expected 5 numbers \(index timestamp x y theta\) or 8 "
+                                               r"\(TUM: .*\), got more than 8"):
+            read_reference(path, rec)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 20 * 2**20, peak                     # 4 MB of text (was ~130 MB)
+    short = tmp_path / "short.txt"
+    short.write_text("0 1.0 0 0 0 7 7 7 7\n")
+    with pytest.raises(MagslamError, match=r"short\.txt:1: expected 5 numbers .* got 9"):
+        read_reference(short, rec)
+
+
+def test_a_reference_comment_holding_a_unicode_line_separator_stays_one_line(tmp_path):
+    from magslam_warp.io.reference import read_reference
+
+    rec = quiet(read_carmen, _write(tmp_path / "run.log", carmen_log()))
+    rows = "".join(f"{k} {1.0 + 0.2 * k:.3f} {0.1 * k:.3f} 0 0\n" for k in range(6))
+    plain, odd = tmp_path / "plain_ref.txt", tmp_path / "odd_ref.txt"
+    plain.write_text("# reference poses\n" + rows)
+    odd.write_text("# reference poses \u2028 by hand\n" + rows)
+    np.testing.assert_array_equal(read_reference(odd, rec).pose, read_reference(plain, rec).pose)
+
+
 # --- other containers -----------------------------------------------------------------------------
 @pytest.mark.parametrize("name, data, message", [
     ("run.log.bz2", bz2.compress(b"FLASER 3 1 2 3"), r"a bzip2 file \(only gzip is read\): decompress it first"),

@@ -305,13 +305,15 @@ def text_lines(text: str) -> list[str]:
     return _LINE_END.split(text)
 
 
-def line_fields(line: str) -> list[str]:
+def line_fields(line: str, most: int = -1) -> list[str]:
     """The fields of a line, separated at ASCII whitespace only, as C's ``isspace`` (``str.split``
     also separates at the ASCII separators 0x1c-0x1f, NEL, no-break space and other Unicode
-    spaces, which a Latin-1 host name may hold)."""
+    spaces, which a Latin-1 host name may hold). With ``most`` >= 0, at most ``most`` splits are
+    made (``str.split``'s ``maxsplit``): the rest of the line is the last field."""
     if line.isascii() and not _ASCII_SEPARATOR.search(line):
-        return line.split()
-    return _ASCII_SPACE.split(line.strip(ASCII_WHITESPACE))
+        return line.split(None, most)
+    line = line.strip(ASCII_WHITESPACE)
+    return _ASCII_SPACE.split(line, max(most, 0)) if line else []
 
 
 def is_gzip_name(path: str | os.PathLike) -> bool:

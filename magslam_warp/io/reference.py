@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from magslam_warp.errors import MagslamError, input_error
-from magslam_warp.io._common import interpolate, is_number, parse_float, read_input_bytes
+from magslam_warp.io._common import interpolate, is_number, line_fields, parse_float, read_input_bytes, text_lines
 from magslam_warp.io.carmen import read_carmen
 from magslam_warp.recording import Recording
 
@@ -97,10 +97,16 @@ def _rows(path: Path) -> list[tuple[int, list[float]]]:
         raise input_error(path, "not UTF-8 text (expected reference poses)") from None
     rows = []
     width = None
-    for number, line in enumerate(text.splitlines(), start=1):
-        tokens = line.split()
+    for number, line in enumerate(text_lines(text), start=1):
+        # at most 9 fields are split off: a line of millions of fields (a gzipped few KB) costs no
+        # Python string per field
+        tokens = line_fields(line, 8)
         if not tokens or tokens[0].startswith("#"):
             continue
+        if len(tokens) > 8:
+            more = len(line_fields(line)) if len(line) <= 4096 else None
+            raise input_error(path, f"expected 5 numbers (index timestamp x y theta) or 8 (TUM: timestamp tx ty "
+                                    f"tz qx qy qz qw), got {more or 'more than 8'}", line=number)
         if len(tokens) not in (5, 8):
             hint = {3: " (x y theta without a stamp or scan index cannot be matched to the scans)",
                     4: " ('timestamp x y theta'? give the scan index first, or write it as TUM)"}.get(len(tokens), "")
