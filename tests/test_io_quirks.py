@@ -278,8 +278,9 @@ def test_a_magnetic_map_declaring_more_cells_than_it_holds_is_refused_before_all
 
 # --- MCAP -----------------------------------------------------------------------------------------
 def _bag(path, *, scan_encoding="cdr", scan_stamp=lambda k: 10 * 10**9 + k * 10**8,
-         odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 5 * 10**7, scans=8):
-    """/scan (5 beams) at 10 Hz with log times 10 s + k/10, /odom at 50 Hz driving at 0.5 m/s."""
+         odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 5 * 10**7, scans=8, field=None):
+    """/scan (5 beams) at 10 Hz with log times 10 s + k/10, /odom at 50 Hz driving at 0.5 m/s, and
+    with ``field`` (x, y, z) a /imu/mag MagneticField of that value beside each odometry message."""
     from mcap.writer import Writer
 
     from magslam_warp.ros2 import cdr
@@ -293,7 +294,13 @@ def _bag(path, *, scan_encoding="cdr", scan_stamp=lambda k: 10 * 10**9 + k * 10*
         oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
         scan = w.register_channel("/scan", scan_encoding, sid)
         odom = w.register_channel("/odom", "cdr", oid)
+        if field is not None:
+            mid = w.register_schema("sensor_msgs/msg/MagneticField", "ros2msg",
+                                    full_definition("sensor_msgs/msg/MagneticField").encode())
+            mag = w.register_channel("/imu/mag", "cdr", mid)
         for j in range(5 * scans + 5):
+            if field is not None:
+                w.add_message(mag, 10 * 10**9 + j * 2 * 10**7, cdr.magnetic_field(odom_stamp(j), "imu", field), 0)
             w.add_message(odom, 10 * 10**9 + j * 2 * 10**7, cdr.odometry(odom_stamp(j), "odom", "base_link",
                                                                         (0.01 * j, 0, 0), 0.5, 0.0), 0)
             if j % 5 == 4 and j // 5 < scans:
@@ -334,3 +341,15 @@ def test_odometry_on_another_clock_is_refused(tmp_path):
     late = _bag(tmp_path / "late.mcap", odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 10**9)
     assert quiet(read_mcap, late).step_count == 8
 
+
+def test_a_magnetometer_publishing_microtesla_as_tesla_is_left_out_and_said(tmp_path):
+    # sensor_msgs/MagneticField holds tesla; a driver publishing uT in it read as a 4.5e7 uT field
+    tesla = quiet(read_mcap, _bag(tmp_path / "tesla.mcap", field=(20e-6, -5e-6, -40e-6)))
+    np.testing.assert_allclose(tesla.mag[0], [20, -5, -40], rtol=1e-6)
+    with pytest.warns(UserWarning, match=r"micro\.mcap: MagneticField on /imu/mag: median magnitude 45, read as "
+                                         r"tesla 4\.5e\+07 uT, is no Earth's field .* the driver seems to publish "
+                                         r"microtesla where the message holds tesla; the magnetometer is left out"):
+        micro = read_mcap(_bag(tmp_path / "micro.mcap", field=(20.0, -5.0, -40.0)))
+    assert not micro.has_mag and micro.step_count == tesla.step_count
+    with pytest.warns(UserWarning, match=r"the driver seems to publish gauss"):
+        read_mcap(_bag(tmp_path / "gauss.mcap", field=(0.2, -0.05, -0.4)))

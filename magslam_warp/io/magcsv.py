@@ -50,13 +50,11 @@ import numpy as np
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import FLOAT32_MAX, make_recording, motion_from_poses, parse_float
 from magslam_warp.recording import Recording
+from magslam_warp.ros2.magnetic import FIELD_RANGE_UT, unit_it_looks_like
 
 HEADING_MIN_STEP_M = 0.01
 """Least displacement over the heading window [m] for the tangent to set the heading."""
 SUFFIXES = ("-mag.csv", "-loc.csv", "-time.csv")
-FIELD_RANGE_UT = (1.0, 5000.0)
-"""Plausible median field magnitude [uT]: the Earth's 25-65 uT, indoor anomalies and a phone's
-uncalibrated offsets stay inside; tesla (5e-5), gauss (0.5) and nT (5e4) fall far outside."""
 INTERVAL_RANGE_S = (1e-5, 10.0)
 """Plausible median sample interval [s] of a magnetometer used for localisation."""
 MAX_SPEED_M_S = 10.0
@@ -201,9 +199,7 @@ def _check_plausible(t_path: Path, loc_path: Path, mag_path: Path, time: np.ndar
     field = float(np.median(np.linalg.norm(mag, axis=1)))
     lo, hi = FIELD_RANGE_UT
     if not lo <= field <= hi:
-        looks = min(((abs(np.log10(field * f / 48.0)), name) for name, f in
-                     (("tesla", 1e6), ("gauss", 100.0), ("nanotesla", 1e-3), ("millitesla", 1e3))),
-                    default=(0, ""))[1] if field > 0 else "no field at all"
+        looks = unit_it_looks_like(field)
         raise MagslamError(f"{mag_path}: median field magnitude {field:.3g} is not microtesla (the Earth's field is "
                            f"25-65 uT; plausible {lo:g}-{hi:g}); it looks like {looks}: state the unit in a header "
                            "line ('Bx (T),By (T),Bz (T)') or convert the file")

@@ -84,7 +84,7 @@ from magslam_warp.errors import MagslamError, where
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float64,
                                      interpolate, make_recording, motion_from_poses, open_input, parse_float)
 from magslam_warp.ros2 import cdr
-from magslam_warp.ros2.magnetic import tesla_per_unit, unit_per_tesla
+from magslam_warp.ros2.magnetic import FIELD_RANGE_UT, tesla_per_unit, unit_it_looks_like, unit_per_tesla
 from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.recording import Recording, wrap_angle
 
@@ -966,6 +966,9 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         _check_values(path, topics[mag_cid], table, {"magnetic_field.x": 1, "magnetic_field.y": 2,
                                                      "magnetic_field.z": 3}, nan=True, scale=unit_per_tesla(mag_unit),
                       unit=f" [{mag_unit}]")
+        if "mag_unit" not in meta and table.shape[0]:     # a foreign bag: its driver's tesla is checked
+            mag_cid = _plausible_field(path, topics[mag_cid], table, mag_cid)
+    if mag_cid is not None:
         mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap)
                * unit_per_tesla(mag_unit)).astype(np.float32)
     pose, pose_kind = None, None
@@ -1020,6 +1023,32 @@ def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
                   f"(a driver that leaves header.stamp unset?); their log times (when the recorder received "
                   f"them) are used instead", stacklevel=3)
     return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9
+
+
+def _plausible_field(path, topic: str, table: np.ndarray, cid: int | None) -> int | None:
+    """``cid``, or None (no magnetometer, with a warning) where the field of a foreign bag is no tesla.
+
+    ``sensor_msgs/MagneticField`` holds tesla, but drivers publish microtesla or gauss in it as
+    well; read as tesla, a 48 uT field became 4.8e7 uT and the magnetic weight saw noise a million
+    times the signal. The median magnitude is checked against the Earth's field, as for a magnetic
+    CSV (:data:`~magslam_warp.ros2.magnetic.FIELD_RANGE_UT`); outside it the magnetometer is left
+    out, so the recording stays usable for the laser, and the warning says what the unit looks like.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.linalg.norm(table[:, 1:4], axis=1) * 1e6
+    norms = norms[np.isfinite(norms)]
+    if not norms.size:
+        return cid
+    field_ut = float(np.median(norms))
+    lo, hi = FIELD_RANGE_UT
+    if lo <= field_ut <= hi:
+        return cid
+    raw = field_ut * 1e-6
+    warnings.warn(f"{os.fspath(path)}: MagneticField on {topic}: median magnitude {raw:.3g}, read as tesla "
+                  f"{field_ut:.3g} uT, is no Earth's field (25-65 uT; plausible {lo:g}-{hi:g}): the driver seems to "
+                  f"publish {unit_it_looks_like(raw)} where the message holds tesla; the magnetometer is left out",
+                  stacklevel=3)
+    return None
 
 
 def _check_values(path, topic: str, table: np.ndarray, columns: dict[str, int], *, nan: bool,
