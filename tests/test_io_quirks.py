@@ -204,6 +204,13 @@ def test_a_file_in_another_container_is_named_as_one(tmp_path, name, data, messa
         detect_format(path)
 
 
+def test_an_empty_file_of_no_known_extension_is_named_empty(tmp_path):
+    # standard input with nothing piped into it, or a download that never started
+    (tmp_path / "stdin").write_bytes(b"")
+    with pytest.raises(MagslamError, match=r"stdin: empty file \(0 bytes\)"):
+        load_recording(tmp_path / "stdin")
+
+
 def test_a_rosbag2_folder_names_its_mcap_file(tmp_path):
     bag = tmp_path / "rosbag2_2024_05_01"
     bag.mkdir()

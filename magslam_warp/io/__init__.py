@@ -92,6 +92,8 @@ def detect_format(path: str | os.PathLike) -> str:
             head = fh.read(65536)
         except OSError as exc:
             raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    if not head:
+        raise MagslamError(f"{os.fspath(path)}: empty file (0 bytes); a recording holds at least one scan")
     if head.startswith(GZIP_MAGIC):
         if _CARMEN_LINE.search(gunzip_head(head, 65536)):
             return "carmen"
