@@ -290,6 +290,9 @@ GZIP_MAGIC = b"\x1f\x8b"
 _LINE_END = re.compile(r"\r\n|\r|\n")
 _ASCII_SPACE = re.compile(r"[ \t\n\r\x0b\x0c]+")
 _ASCII_SEPARATOR = re.compile(r"[\x1c-\x1f]")
+_ODD_ASCII = "\x0b\x0c\x1c\x1d\x1e\x1f"
+"""Where str.splitlines breaks an ASCII text besides CR / LF (the first five) or str.split separates
+it besides C's whitespace (0x1c-0x1f)."""
 ASCII_WHITESPACE = " \t\n\r\x0b\x0c"
 """What C's ``isspace`` (and so CARMEN's own reader) separates fields at."""
 
@@ -302,7 +305,18 @@ def text_lines(text: str) -> list[str]:
     host name or comment holding one became two lines, every later line number was off by one
     and the second half was read as a message of its own.
     """
+    if text.isascii() and not any(ch in text for ch in _ODD_ASCII[:5]):
+        return text.splitlines()        # the same lines, faster (no trailing "" after a final line end)
     return _LINE_END.split(text)
+
+
+def text_lines_and_fields(text: str):
+    """``(lines, fields)``: :func:`text_lines` of ``text`` and the function that splits one of them
+    as :func:`line_fields` does (``str.split`` itself where the whole text is ASCII without the
+    characters it would differ at, so a large log pays for the check once, not per line)."""
+    if text.isascii() and not any(ch in text for ch in _ODD_ASCII):     # `in`: a fast memchr-like search
+        return text.splitlines(), str.split
+    return _LINE_END.split(text), line_fields
 
 
 def line_fields(line: str, most: int = -1) -> list[str]:

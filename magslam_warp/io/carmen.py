@@ -90,9 +90,9 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
-                                     float32_rows, format_float64, interpolate, is_gzip_name, is_number, line_fields,
+                                     float32_rows, format_float64, interpolate, is_gzip_name, is_number,
                                      linspace_angles, make_recording, motion_from_poses, parse_float,
-                                     read_input_bytes, text_lines)
+                                     read_input_bytes, text_lines_and_fields)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, odometry_staleness,
                                             repair_stamps, scan_geometry, unobserved_motion, usual_period)
@@ -221,13 +221,13 @@ class _CarmenParser:
         return input_error(self.path, f"PARAM {name}{msg}", line=self.param_lines.get(name))
 
     def parse(self, text: str) -> Recording:
-        lines = text_lines(text)
+        lines, fields = text_lines_and_fields(text)
         cut = not text.endswith(("\n", "\r"))   # a logger killed mid-write ends inside a line
         for number, raw in enumerate(lines, start=1):
             if len(raw) > MAX_LINE_CHARS:
                 raise self.err(number, f"line of {len(raw)} characters, longer than the {MAX_LINE_CHARS} read "
                                        f"(CARMEN's own playback reads 100000; no laser gives so many readings)")
-            tokens = line_fields(raw)
+            tokens = fields(raw)
             if not tokens or not tokens[0]:
                 continue
             try:
