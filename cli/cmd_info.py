@@ -44,8 +44,10 @@ def _text(summary: dict, path: str) -> str:
         rows.append(("poses", s["pose_source"]))
     if s.get("laser_offset_m"):
         side = "ahead of" if s["laser_offset_m"] > 0 else "behind"
-        rows.append(("laser offset", f"{abs(s['laser_offset_m']):g} m {side} the robot centre (rays are cast from "
-                                     "the centre)"))
+        rows.append(("laser offset", f"{abs(s['laser_offset_m']):g} m {side} the robot centre (each scan is cast "
+                                     "from the laser's position)"))
+    if (s.get("metadata") or {}).get("laser_mount"):
+        rows.append(("laser mount", s["metadata"]["laser_mount"]))
     if s.get("odometry_gaps"):
         rows.append(("odometry gaps", s["odometry_gaps"]))
     if s.get("odometry_sign"):

@@ -285,9 +285,11 @@ def test_a_magnetic_map_declaring_more_cells_than_it_holds_is_refused_before_all
 
 # --- MCAP -----------------------------------------------------------------------------------------
 def _bag(path, *, scan_encoding="cdr", scan_stamp=lambda k: 10 * 10**9 + k * 10**8,
-         odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 5 * 10**7, scans=8, field=None):
+         odom_stamp=lambda j: 10 * 10**9 + j * 2 * 10**7 - 5 * 10**7, scans=8, field=None, static_tf=(),
+         scan_frame="laser"):
     """/scan (5 beams) at 10 Hz with log times 10 s + k/10, /odom at 50 Hz driving at 0.5 m/s, and
-    with ``field`` (x, y, z) a /imu/mag MagneticField of that value beside each odometry message."""
+    with ``field`` (x, y, z) a /imu/mag MagneticField of that value beside each odometry message;
+    ``static_tf``: (parent, child, (x, y, z), (qx, qy, qz, qw)) transforms published on /tf_static."""
     from mcap.writer import Writer
 
     from magslam_warp.ros2 import cdr
@@ -301,6 +303,16 @@ def _bag(path, *, scan_encoding="cdr", scan_stamp=lambda k: 10 * 10**9 + k * 10*
         oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
         scan = w.register_channel("/scan", scan_encoding, sid)
         odom = w.register_channel("/odom", "cdr", oid)
+        if static_tf:
+            from mcap_ros2._dynamic import serialize_dynamic
+
+            tf_type = "tf2_msgs/msg/TFMessage"
+            tid = w.register_schema(tf_type, "ros2msg", full_definition(tf_type).encode())
+            encode = serialize_dynamic(tf_type, full_definition(tf_type))[tf_type]
+            w.add_message(w.register_channel("/tf_static", "cdr", tid), 10 * 10**9, encode({"transforms": [
+                {"header": {"stamp": {"sec": 10, "nanosec": 0}, "frame_id": parent}, "child_frame_id": child,
+                 "transform": {"translation": dict(zip("xyz", t)), "rotation": dict(zip("xyzw", q))}}
+                for parent, child, t, q in static_tf]}), 0)
         if field is not None:
             mid = w.register_schema("sensor_msgs/msg/MagneticField", "ros2msg",
                                     full_definition("sensor_msgs/msg/MagneticField").encode())
@@ -313,8 +325,8 @@ def _bag(path, *, scan_encoding="cdr", scan_stamp=lambda k: 10 * 10**9 + k * 10*
             if j % 5 == 4 and j // 5 < scans:
                 k = j // 5
                 log = 10 * 10**9 + k * 10**8
-                w.add_message(scan, log, cdr.laser_scan(scan_stamp(k), "laser", -1, 1, 0.5, 0.1, 0.05, 9,
-                                                        np.full(5, 2.0 + k, np.float32)), log)
+                w.add_message(scan, log, cdr.laser_scan(scan_stamp(k), scan_frame, -1, 1, 0.5, 0.1, 0.05, 9,
+                                                        2.0 + k + 0.25 * np.arange(5, dtype=np.float32)), log)
         w.finish()
     return path
 
@@ -335,6 +347,7 @@ def test_scans_whose_header_stamps_are_never_set_take_their_log_times(tmp_path):
     np.testing.assert_array_equal(unset.time, stamped.time)
     np.testing.assert_array_equal(unset.control, stamped.control)
     assert np.all(unset.control[1:, 0] > 0) and np.all(unset.control[:, 1] == np.float32(0.5))
+    np.testing.assert_array_equal(unset.ranges, stamped.ranges)
 
 
 def test_odometry_on_another_clock_is_refused(tmp_path):
@@ -360,3 +373,77 @@ def test_a_magnetometer_publishing_microtesla_as_tesla_is_left_out_and_said(tmp_
     assert not micro.has_mag and micro.step_count == tesla.step_count
     with pytest.warns(UserWarning, match=r"the driver seems to publish gauss"):
         read_mcap(_bag(tmp_path / "gauss.mcap", field=(0.2, -0.05, -0.4)))
+
+
+def _quat(roll=0.0, pitch=0.0, yaw=0.0):
+    """(qx, qy, qz, qw) of the rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (roll, pitch, yaw) for f in (np.cos, np.sin))
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
+
+
+def _hits_in_base(rec: Recording) -> np.ndarray:
+    """Each reading's point in the robot frame as the Recording has it: (steps, beams, 2)."""
+    a = rec.beam_angles.astype(np.float64)
+    r = rec.ranges.astype(np.float64)
+    return np.stack([rec.laser_offset + r * np.cos(a), r * np.sin(a)], axis=-1)
+
+
+def _hits_by_tf(rec_plain: Recording, rotation: np.ndarray, t) -> np.ndarray:
+    """The same points from the laser-frame readings (a level laser: angles as published) moved by
+    the mount (R, t) with NumPy: the reference."""
+    a = rec_plain.beam_angles.astype(np.float64)
+    r = rec_plain.ranges.astype(np.float64)
+    p = np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r)], axis=-1)
+    return (p @ rotation.T + np.asarray(t))[..., :2]
+
+
+def _matrix(roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) Rx(roll), from the axis rotations (independent of any quaternion formula)."""
+    c, s_ = np.cos, np.sin
+    rx = np.array([[1, 0, 0], [0, c(roll), -s_(roll)], [0, s_(roll), c(roll)]])
+    ry = np.array([[c(pitch), 0, s_(pitch)], [0, 1, 0], [-s_(pitch), 0, c(pitch)]])
+    rz = np.array([[c(yaw), -s_(yaw), 0], [s_(yaw), c(yaw), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _as_set(points: np.ndarray) -> np.ndarray:
+    """The (x, y) points of every reading in one canonical order, to compare two readings' sets."""
+    pts = points.reshape(-1, 2)
+    return pts[np.lexsort((np.round(pts[:, 1], 5), np.round(pts[:, 0], 5)))]
+
+
+@pytest.mark.parametrize("name, chain", [   # (parent, child, translation, (roll, pitch, yaw))
+    ("backwards", [("base_link", "laser", (-0.2, 0.0, 0.3), (0, 0, np.pi))]),
+    ("sideways", [("base_link", "laser", (0.1, 0.0, 0.3), (0, 0, np.pi / 2))]),
+    ("upside-down", [("base_link", "laser", (0.15, 0.0, 0.3), (np.pi, 0, 0))]),
+    ("via-mount", [("base_footprint", "base_link", (0.0, 0.0, 0.05), (0, 0, 0)),
+                   ("base_link", "mount", (0.1, 0.0, 0.2), (0, 0, 0.3)),
+                   ("mount", "laser", (0.0, 0.0, 0.1), (np.pi, 0, 0.2))]),
+])
+def test_a_laser_mount_in_tf_static_turns_and_shifts_its_beams_onto_the_robot(tmp_path, name, chain):
+    # ROS gives a laser's mount only in tf: a laser turned backwards or hung upside down was read
+    # as if it looked forward from the robot's centre (its map turned or mirrored against the motion)
+    plain = quiet(read_mcap, _bag(tmp_path / "plain.mcap"))
+    assert plain.laser_offset == 0 and "laser_mount" not in plain.metadata
+    rec = quiet(read_mcap, _bag(tmp_path / f"{name}.mcap",
+                                static_tf=[(a, b, t, _quat(*rpy)) for a, b, t, rpy in chain]))
+    rotation, t = np.eye(3), np.zeros(3)
+    for _parent, _child, tc, rpy in reversed(chain):          # compose from the laser up, by hand
+        rotation, t = _matrix(*rpy) @ rotation, _matrix(*rpy) @ t + np.asarray(tc)
+    np.testing.assert_allclose(_as_set(_hits_in_base(rec)), _as_set(_hits_by_tf(plain, rotation, t)), atol=1e-5)
+    assert np.all(np.diff(rec.beam_angles) > 0) and rec.laser_offset == pytest.approx(t[0])
+    assert rec.metadata["laser_mount"].startswith(f"/tf_static {chain[0][0]} -> laser: x {t[0]:.3f} m")
+
+
+def test_a_laser_off_the_robot_axis_or_tilted_is_said(tmp_path):
+    with pytest.warns(UserWarning, match=r"side\.mcap: the laser laser has a lateral offset of 0\.200 m, which the "
+                                         r"recording cannot hold .* and a tilt of 10\.0 deg"):
+        read_mcap(_bag(tmp_path / "side.mcap",
+                       static_tf=[("base_link", "laser", (0.1, 0.2, 0.3), _quat(pitch=np.radians(10)))]))
+    # no chain to a body frame, or a broken rotation: the scans are read as published
+    lone = quiet(read_mcap, _bag(tmp_path / "lone.mcap", static_tf=[("chassis", "laser", (1, 0, 0), _quat(yaw=1))]))
+    assert lone.laser_offset == 0 and "laser_mount" not in lone.metadata
+    with pytest.warns(UserWarning, match=r"bad\.mcap: /tf_static base_link -> laser: rotation .* is no unit quaternion"):
+        bad = read_mcap(_bag(tmp_path / "bad.mcap", static_tf=[("base_link", "laser", (1, 0, 0), (0, 0, 0, 3.0))]))
+    assert bad.laser_offset == 0

@@ -96,6 +96,13 @@ TWIST = "geometry_msgs/msg/TwistStamped"
 POSE = "geometry_msgs/msg/PoseStamped"
 HEADER = "std_msgs/msg/Header"
 EMPTY = "std_msgs/msg/Empty"
+TFMESSAGE = "tf2_msgs/msg/TFMessage"
+STATIC_TF_TOPIC = "/tf_static"
+BASE_FRAMES = ("base_link", "base_footprint")
+"""The robot's body frames (REP 105) that a laser's mount is looked up against in /tf_static."""
+MAX_STATIC_FRAMES = 4096  # most child frames kept from /tf_static (robots have tens)
+LEVEL_TOLERANCE_DEG = 5.0
+"""A laser tilted more than this from level is reported: its ranges overstate the floor distance."""
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
 BATCH_MESSAGES = 512  # most messages per NumPy batch decode ...
@@ -195,6 +202,7 @@ class _Scans:
     allocated: int = 0
     stamps: array = field(default_factory=lambda: array("d"))
     log_times: array = field(default_factory=lambda: array("Q"))  # ns, when the recorder received each
+    frame_id: str | None = None  # the first scan's header.frame_id (None: not decoded by the fast decoder)
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
@@ -399,7 +407,7 @@ def _pieces(compression: str, records, size: int):
 class _McapIngest:
     """One streaming pass over an MCAP file."""
 
-    WANTED = (LASERSCAN, ODOMETRY, MAGNETIC, TWIST, POSE, HEADER, EMPTY)
+    WANTED = (LASERSCAN, ODOMETRY, MAGNETIC, TWIST, POSE, HEADER, EMPTY, TFMESSAGE)
 
     def __init__(self, path, fh, size: int, scan_topic: str | None):
         self.path, self.fh, self.size = path, fh, size
@@ -419,6 +427,7 @@ class _McapIngest:
         self.generic = None
         self.batched: dict[int, object] = {}
         self.message_counts: dict[int, int] = {}
+        self.static_tf: dict[str, tuple[str, tuple, tuple]] = {}  # child frame -> (parent, translation, rotation)
 
     def _place(self) -> str:
         return where(self.path, record=self.record, offset=self.offset)
@@ -665,6 +674,11 @@ class _McapIngest:
             return
         if ch.schema == LASERSCAN and self.scan_topic is not None and ch.topic != self.scan_topic:
             return
+        if ch.schema == TFMESSAGE:
+            if ch.topic == STATIC_TF_TOPIC:          # the laser's mount; /tf itself is never decoded
+                self.handlers[cid] = self._static_tf
+                self.batched[cid] = lambda rows, log_times: False   # a few latched messages: one by one
+            return
         fast = _decoder_for(ch.schema)
         schema = ch.schema
 
@@ -700,6 +714,13 @@ class _McapIngest:
                 return True
             self.batched[cid] = series_batch
 
+    def _static_tf(self, data, log_time) -> None:
+        transforms = cdr.decode_tf_message(data)
+        for parent, child, translation, rotation in transforms or ():
+            child = child.lstrip("/")
+            if child in self.static_tf or len(self.static_tf) < MAX_STATIC_FRAMES:
+                self.static_tf[child] = (parent.lstrip("/"), translation, rotation)
+
     def _first_rows(self, cid: int, beams: int) -> int:
         """Rows of the first block of a scan channel: the announced count when its rows fit in 4x the
         file size (or in BLOCK_BYTES), else 0 (blocks grow with the scans read)."""
@@ -719,7 +740,8 @@ class _McapIngest:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
                 scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
-                                                 self._first_rows(cid, ranges.shape[1]), self._place())
+                                                 self._first_rows(cid, ranges.shape[1]), self._place(),
+                                                 frame_id=cdr.header_frame_id(rows[0].tobytes()))
             elif ranges.shape[1] != scans.beams:
                 return False
             scans.extend(ranges, stamps, log_times)
@@ -733,7 +755,8 @@ class _McapIngest:
             if scans is None:
                 if ranges.size < 2:
                     raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
-                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place())
+                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place(),
+                                                 frame_id=cdr.header_frame_id(data))
             elif ranges.size != scans.beams:
                 raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
                                  f"{scans.beams} like the first scan")
@@ -901,6 +924,17 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
             raise MagslamError(f"{first}: angle_min {angle_min!r} + k * angle_increment {increment!r} must give "
                                f"finite, increasing beam angles (angle_increment != 0; a negative one is read in "
                                f"reverse)")
+    mount = _laser_mount(path, ingest.static_tf, scans.frame_id)
+    laser_offset = 0.0
+    if mount is not None:
+        # the beams as the robot sees them: turned by the mount's yaw, mirrored when it hangs
+        # upside down (then read in reverse, so the angles still increase), shifted forward
+        laser_offset, yaw, flipped, text = mount
+        if flipped:
+            angles = (-angles[::-1]).copy()
+            for lo in range(0, ranges.shape[0], 4096):
+                ranges[lo:lo + 4096] = ranges[lo:lo + 4096, ::-1]
+        angles = (angles.astype(np.float64) + yaw).astype(np.float32)
     steps = time.size
     dt = np.zeros(steps, np.float32)
     dt[1:] = np.diff(time).astype(np.float32)
@@ -989,6 +1023,8 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         idx = np.searchsorted(time, stamps, side="left")
         hijack[idx[idx < steps]] = True
     metadata = {"source": "mcap", "scan_topic": ingest.channels[scan_cid].topic}
+    if mount is not None:
+        metadata["laser_mount"] = mount[3]
     if mag is not None:
         metadata["mag_unit"] = mag_unit
     for key, value in meta.items():
@@ -997,7 +1033,64 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     return make_recording(path, time=time, ranges=ranges, beam_angles=angles, range_min=range_min,
                           range_max=range_max, no_return=no_return,
                           control=np.column_stack([dt, speed_turn.astype(np.float32)]), mag=mag,
-                          hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata)
+                          hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata,
+                          laser_offset=laser_offset)
+
+
+def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float, bool, str] | None:
+    """(forward offset [m], yaw [rad], upside down?, description) of the scan frame on the robot,
+    from the /tf_static chain up to its body frame (:data:`BASE_FRAMES`), or None without one.
+
+    ROS gives a laser's mount only in tf (REP 105): a laser turned backwards, sideways or hung
+    upside down publishes increasing angles in its own frame, and read as they are, its scans were
+    mapped turned or mirrored against the motion (slam_gmapping and slam_toolbox look the mount up
+    in tf). A lateral offset cannot be held (the Recording's laser sits on the robot's axis) and a
+    tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about.
+    """
+    frame = (frame or "").lstrip("/")
+    if not frame or frame in BASE_FRAMES or frame not in static_tf:
+        return None
+    rotation, translation = np.eye(3), np.zeros(3)      # of the laser frame in the frame reached so far
+    seen, top = {frame}, frame
+    while top in static_tf and not (top in BASE_FRAMES and static_tf[top][0] not in BASE_FRAMES):
+        parent, t, q = static_tf[top]
+        if parent in seen or len(seen) > 64:
+            return None
+        r = _rotation(q)
+        if r is None:
+            warnings.warn(f"{os.fspath(path)}: /tf_static {parent} -> {top}: rotation {q} is no unit quaternion; "
+                          "the laser's mount is not used", stacklevel=4)
+            return None
+        rotation, translation = r @ rotation, r @ translation + np.asarray(t, np.float64)
+        seen.add(parent)
+        top = parent
+    if top not in BASE_FRAMES or not np.all(np.isfinite(translation)):
+        return None
+    x, y = float(translation[0]), float(translation[1])
+    yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+    flipped = bool(rotation[2, 2] < 0)
+    tilt = math.degrees(math.acos(min(1.0, abs(float(rotation[2, 2])))))
+    text = (f"/tf_static {top} -> {frame}: x {x:.3f} m, y {y:.3f} m, yaw {math.degrees(yaw):.1f} deg"
+            + (", upside down" if flipped else "") + (f", tilted {tilt:.1f} deg" if tilt > 0.5 else ""))
+    if abs(y) > 0.01 or tilt > LEVEL_TOLERANCE_DEG:
+        what = [f"a lateral offset of {y:.3f} m, which the recording cannot hold (the laser is taken on the "
+                "robot's axis)"] if abs(y) > 0.01 else []
+        if tilt > LEVEL_TOLERANCE_DEG:
+            what.append(f"a tilt of {tilt:.1f} deg (its ranges are read as level)")
+        warnings.warn(f"{os.fspath(path)}: the laser {frame} has {' and '.join(what)} ({text})", stacklevel=4)
+    return x, yaw, flipped, text
+
+
+def _rotation(q) -> np.ndarray | None:
+    """The rotation matrix of quaternion (x, y, z, w), or None where it is not one (norm off by > 1 %)."""
+    qx, qy, qz, qw = (float(v) for v in q)
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not (math.isfinite(n) and abs(n - 1.0) <= 0.01):
+        return None
+    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+    return np.array([[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                     [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                     [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]])
 
 
 def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:

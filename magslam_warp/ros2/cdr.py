@@ -131,6 +131,48 @@ def decode_pose_stamped(data):
     return stamp, x, y, qx, qy, qz, qw
 
 
+def header_frame_id(data) -> str | None:
+    """The ``header.frame_id`` of a message that starts with std_msgs/Header, or None for a
+    non-CDR_LE buffer (ValueError for one too short for what it declares)."""
+    if not is_little_endian_cdr(data):
+        return None
+    _, end = _header(data)
+    return bytes(data[16:end]).rstrip(b"\0").decode("utf-8", "replace")
+
+
+def _string(data, pos: int) -> tuple[str, int]:
+    """(text, position after it) of the CDR string at ``pos``."""
+    end = _string_end(data, pos)
+    start = _align(pos, 4) + 4
+    return bytes(data[start:end]).rstrip(b"\0").decode("utf-8", "replace"), end
+
+
+_TRANSFORM_MIN_BYTES = 8 + 5 + 3 + 5 + 7 + 56
+"""Fewest bytes of one TransformStamped: stamp, two strings of only their NUL (with padding), Transform."""
+
+
+def decode_tf_message(data):
+    """tf2_msgs/TFMessage -> [(parent frame, child frame, (x, y, z), (qx, qy, qz, qw)), ...], or None
+    for a non-CDR_LE buffer. The declared count is checked against the bytes there before the loop."""
+    if not is_little_endian_cdr(data):
+        return None
+    _need(data, 8, "TFMessage count")
+    (count,) = _U32.unpack_from(data, 4)
+    _need(data, 8 + count * (_TRANSFORM_MIN_BYTES - 8), "TFMessage transforms")
+    out, pos = [], 8
+    for _ in range(count):
+        pos = _align(pos, 4) + 8                      # header.stamp
+        _need(data, pos, "TransformStamped stamp")
+        parent, pos = _string(data, pos)
+        child, pos = _string(data, pos)
+        pos = _align(pos, 8)
+        _need(data, pos + 56, "TransformStamped transform")
+        tx, ty, tz, qx, qy, qz, qw = _F64X7.unpack_from(data, pos)
+        pos += 56
+        out.append((parent, child, (tx, ty, tz), (qx, qy, qz, qw)))
+    return out
+
+
 def decode_header(data):
     """std_msgs/Header -> (stamp,) or None."""
     if not is_little_endian_cdr(data):
