@@ -410,8 +410,8 @@ def test_laser_offset_round_trips_through_carmen_and_is_named_where_dropped(tmp_
         back, caught = read(tmp_path / "off.log")
         assert rec.equals(back), describe_difference(rec, back)
         assert back.laser_offset == 0.25 and back.pose_kind == kind and caught == []
-    assert "laser offset" in dropped_fields(rec, "text") and "laser offset" in dropped_fields(rec, "mcap")
-    assert "laser offset" not in dropped_fields(rec, "carmen")
+    assert "laser offset" in dropped_fields(rec, "text")
+    assert "laser offset" not in dropped_fields(rec, "carmen") and "laser offset" not in dropped_fields(rec, "mcap")
 
 
 def test_info_reports_what_was_repaired(tmp_path):

@@ -447,3 +447,17 @@ def test_a_laser_off_the_robot_axis_or_tilted_is_said(tmp_path):
     with pytest.warns(UserWarning, match=r"bad\.mcap: /tf_static base_link -> laser: rotation .* is no unit quaternion"):
         bad = read_mcap(_bag(tmp_path / "bad.mcap", static_tf=[("base_link", "laser", (1, 0, 0), (0, 0, 0, 3.0))]))
     assert bad.laser_offset == 0
+
+
+def test_a_laser_offset_round_trips_through_mcap_as_tf_static(tmp_path):
+    import dataclasses
+
+    from io_fixtures import describe_difference, make_recording
+
+    rec = dataclasses.replace(make_recording(ns_time=True, compass=False, dt_from_time=True), laser_offset=-0.25)
+    save_recording(rec, tmp_path / "off.mcap")
+    back = quiet(load_recording, tmp_path / "off.mcap")
+    assert back.laser_offset == -0.25 and back.metadata["laser_mount"].startswith("/tf_static base_link -> laser")
+    assert rec.equals(back), describe_difference(rec, back)
+    save_recording(back, tmp_path / "again.mcap")           # the mount line is the reader's, not copied
+    assert quiet(load_recording, tmp_path / "again.mcap").metadata["laser_mount"] == back.metadata["laser_mount"]

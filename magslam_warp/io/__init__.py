@@ -191,9 +191,10 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     """What of ``recording`` a file in ``format`` cannot hold (empty when nothing is lost).
 
     MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
-    read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
-    carries a laser offset. No writer carries odometry gaps (``Recording.unobserved_motion``, what
-    the CARMEN reader infers from a stream of ODOM messages that stops): the CARMEN writer puts one
+    read: the stamps hold only differences); CARMEN also has no magnetometer; the text log has no
+    laser offset (CARMEN carries it in a PARAM, MCAP in /tf_static). No writer carries odometry
+    gaps (``Recording.unobserved_motion``, what the CARMEN reader infers from a stream of ODOM
+    messages that stops): the CARMEN writer puts one
     ODOM at each scan, which reads back as odometry without gaps. Only CARMEN carries the
     odometry's exact increments (``Recording.odometry``: its laser lines' odometry poses); the text
     and MCAP formats hold the control's arcs.
@@ -202,7 +203,7 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     lost = []
     if fmt == "carmen" and recording.has_mag:
         lost.append("magnetometer")
-    if fmt in ("text", "mcap") and recording.laser_offset:
+    if fmt == "text" and recording.laser_offset:
         lost.append("laser offset")
     if fmt in ("mcap", "carmen"):
         if recording.has_compass:

@@ -106,7 +106,7 @@ DEFAULT_MAX_R_VEL = 0.8
 """Robot turn-rate limit [rad/s] for the derived clock without PARAM robot_max_r_vel."""
 TIME_POLICIES = ("repair", "strict")
 READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs",
-                   "odometry_gaps")
+                   "odometry_gaps", "laser_mount")
 """Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
 POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""

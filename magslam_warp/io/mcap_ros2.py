@@ -55,7 +55,8 @@ read as far as its last complete record, with a warning naming the file; broken 
 
 The writer puts one Odometry (``/odom``), MagneticField (``/imu/mag``, when the recording has a
 magnetometer) and ground-truth Odometry (``/ground_truth``; ``/reference_pose`` for a reference)
-message at every scan stamp, so reading the file back gives the same arrays. Lost on the way:
+message at every scan stamp (and the laser offset as a /tf_static base_link -> laser transform), so
+reading the file back gives the same arrays. Lost on the way:
 the compass, dt[0] (always 0), dt values that are not the float32 stamp differences, time below
 1 ns, and yaw outside [-pi, pi]. A magnetometer whose unit is not uT is written as if it were uT
 (the unit name is kept in the metadata record).
@@ -1213,7 +1214,7 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
     if rec.pose is not None:
         meta["pose_kind"] = rec.pose_kind
     for key, value in rec.metadata.items():
-        if key not in ("source", "format", "scan_topic"):
+        if key not in ("source", "format", "scan_topic", "laser_mount"):   # the mount is the reader's finding
             meta[f"meta.{key}"] = str(value)
     scan_time = float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0
     fields = (float(angles[0]), float(angles[-1]), float(increment), scan_time,
@@ -1236,6 +1237,10 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
             truth_ch = channel("/ground_truth" if rec.pose_kind == "ground_truth" else "/reference_pose", ODOMETRY)
         hijack_ch = channel(HIJACK_TOPIC, HEADER) if rec.hijack.any() else None
         writer.add_metadata("magslam", meta)
+        if rec.laser_offset and stamps:       # where the laser sits, as ROS says it (see _laser_mount)
+            first = max(0, stamps[0][0] * 1_000_000_000 + stamps[0][1])
+            writer.add_message(channel(STATIC_TF_TOPIC, TFMESSAGE), first, cdr.tf_message(
+                [(first, BASE_FRAMES[0], frame_id, (float(rec.laser_offset), 0.0, 0.0))]), first, 0)
         speed = rec.control[:, 1].astype(np.float64)
         turn = rec.control[:, 2].astype(np.float64)
         mag = rec.mag.astype(np.float64) * tesla_per_unit(meta["mag_unit"])
