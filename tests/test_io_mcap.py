@@ -331,12 +331,15 @@ def test_raw_cdr_scans_read(tmp_path):
     assert not rec.has_mag and rec.pose is None and not np.any(rec.control[:, 1:])
 
 
-def test_laser_scan_with_a_different_beam_count_is_an_error(tmp_path):
+def test_laser_scans_of_another_beam_count_than_most_are_dropped(tmp_path):
+    # slam_gmapping and slam_toolbox drop a scan whose count differs; so does the reader, against
+    # the most common count (before: the whole file was refused); more is in test_io_quirks.py
     _raw_scans(tmp_path / "w.mcap", [5, 5, 4])
-    with pytest.raises(MagslamError, match=r"w\.mcap: record \d+ at byte \d+ \(chunk record \d+ at chunk byte \d+\): "
-                                           r"undecodable message on /scan: LaserScan on /scan has 4 ranges, "
-                                           r"expected 5 like the first scan"):
-        read_mcap(tmp_path / "w.mcap")
+    with pytest.warns(UserWarning, match=r"w\.mcap: LaserScan on /scan: 1 of 3 scans have another beam count than the "
+                                         r"5 of most \(5 beams: 2, 4 beams: 1\); they are dropped"):
+        rec = read_mcap(tmp_path / "w.mcap")
+    assert rec.ranges.shape == (2, 5)
+    np.testing.assert_array_equal(rec.time, [100, 101])
 
 
 @pytest.mark.parametrize("batched", [True, False])

@@ -102,6 +102,7 @@ STATIC_TF_TOPIC = "/tf_static"
 BASE_FRAMES = ("base_link", "base_footprint")
 """The robot's body frames (REP 105) that a laser's mount is looked up against in /tf_static."""
 MAX_STATIC_FRAMES = 4096  # most child frames kept from /tf_static (robots have tens)
+MAX_BEAM_COUNTS = 16  # most beam counts kept apart on one scan topic (a varying driver gives a few)
 LEVEL_TOLERANCE_DEG = 5.0
 """A laser tilted more than this from level is reported: its ranges overstate the floor distance."""
 HIJACK_TOPIC = "/magslam/hijack"
@@ -417,6 +418,7 @@ class _McapIngest:
         self.channels: dict[int, _Channel] = {}
         self.handlers: dict[int, object] = {}
         self.scans: dict[int, _Scans] = {}
+        self.odd_scans: dict[int, dict[int, _Scans]] = {}  # scans of another beam count than the first, by count
         self.series: dict[int, _Series] = {}
         self.metadata: dict[str, str] = {}
         self.record = 0
@@ -759,8 +761,7 @@ class _McapIngest:
                 scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place(),
                                                  frame_id=cdr.header_frame_id(data))
             elif ranges.size != scans.beams:
-                raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
-                                 f"{scans.beams} like the first scan")
+                scans = self._odd_scans(cid, ch.topic, ranges.size, fields, data)
             bad = np.flatnonzero(_negative(ranges))
             if bad.size:
                 raise _Corrupt(f"LaserScan on {ch.topic} (scan {scans.count()} in file order, stamp {stamp:.9f} s): "
@@ -770,6 +771,19 @@ class _McapIngest:
             scans.stamps.append(stamp)
             scans.log_times.append(log_time)
         return handle
+
+    def _odd_scans(self, cid: int, topic: str, beams: int, fields, data) -> _Scans:
+        """The block of ``cid``'s scans of ``beams`` beams, another count than its first scan's (a
+        driver that varies its count; the most common count wins in :func:`_majority`)."""
+        if beams < 2:
+            raise ValueError(f"LaserScan on {topic} has {beams} ranges, expected at least 2")
+        odd = self.odd_scans.setdefault(cid, {})
+        if beams not in odd:
+            if len(odd) >= MAX_BEAM_COUNTS:
+                raise ValueError(f"LaserScan on {topic} has scans of more than {MAX_BEAM_COUNTS + 1} beam counts")
+            odd[beams] = _Scans(beams, tuple(float(v) for v in fields), 0, self._place(),
+                                frame_id=cdr.header_frame_id(data))
+        return odd[beams]
 
     def _generic_decoder(self, cid: int, ch: _Channel):
         if self.generic is None:
@@ -872,7 +886,8 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
 def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, truth_topic, hijack_topic,
               motion: str, mag_max_gap: float) -> Recording:
     meta = ingest.metadata
-    scans = ingest.scans.pop(scan_cid)
+    scans = _majority(path, ingest.channels[scan_cid].topic, ingest.scans.pop(scan_cid),
+                      ingest.odd_scans.pop(scan_cid, {}))
     time = _scan_times(path, ingest.channels[scan_cid].topic, scans)
     ranges = scans.ranges()
     del scans.blocks
@@ -1092,6 +1107,30 @@ def _rotation(q) -> np.ndarray | None:
     return np.array([[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
                      [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
                      [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]])
+
+
+def _majority(path, topic: str, first: _Scans, odd: dict[int, _Scans]) -> _Scans:
+    """The scans of the most common beam count; the others are dropped with a warning.
+
+    A driver may vary its count (RPLIDAR without angle compensation) or restart with other
+    settings; slam_gmapping and slam_toolbox drop a scan whose count differs from what they were
+    configured with, and so is done here, against the most common count (ties: the first scan's).
+    Where that count holds under half the scans, dropping would lose most of the run: refused.
+    """
+    if not odd:
+        return first
+    groups = [first, *odd.values()]
+    best = max(groups, key=lambda g: g.count())          # max keeps the first of equal counts
+    total = sum(g.count() for g in groups)
+    counts = ", ".join(f"{g.beams} beams: {g.count()}" for g in sorted(groups, key=lambda g: -g.count())[:6])
+    if 2 * best.count() < total:
+        raise MagslamError(f"{os.fspath(path)}: LaserScan on {topic}: scans of {len(groups)} beam counts ({counts}); "
+                           f"the most common holds only {best.count()} of {total} scans (a driver that varies its "
+                           "count: RPLIDAR's angle_compensate gives a fixed one)")
+    warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {total - best.count()} of {total} scans have another beam "
+                  f"count than the {best.beams} of most ({counts}); they are dropped, as slam_gmapping and slam_toolbox "
+                  "drop them", stacklevel=3)
+    return best
 
 
 def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
