@@ -69,17 +69,18 @@ def main() -> None:
                                  fork_of=parent, fork_at=h))
     engine = Engine(rec, config, specs, device="cpu")
     if args.prior_noise_after_hijack:
-        copy_slot = engine._copy_slot
+        copy_forks = engine._copy_forks
 
-        def copy_then_forget(parent: int, child: int) -> None:
-            copy_slot(parent, child)
+        def copy_then_forget(e: int) -> None:
+            copy_forks(e)
             st = engine.state
             for name, value in (("odom_scale", 1.0), ("odom_error", 0.0), ("odom_count", 0)):
                 a = getattr(st, name).numpy()
-                a[child] = value
+                for _, child in engine.forks_at[e]:
+                    a[child] = value
                 getattr(st, name).assign(a)
 
-        engine._copy_slot = copy_then_forget
+        engine._copy_forks = copy_then_forget
     scale = np.ones((engine.entries, len(specs)), np.float32)
     while engine.entry_index < engine.entries:
         e = engine.entry_index

@@ -186,22 +186,23 @@ def copy_maps_kernel(copy_src: wp.array2d(dtype=wp.int32), maps_per_run: int, wi
 
 
 @wp.kernel(enable_backward=False)
-def fork_maps_kernel(parent: int, child: int, maps_per_run: int, width: int, height: int, mag_width: int,
-                     mag_height: int, mag_ratio: float, mag_reach: int, lanes: int,
-                     occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8),
+def fork_maps_kernel(parents: wp.array(dtype=wp.int32), children: wp.array(dtype=wp.int32), maps_per_run: int,
+                     width: int, height: int, mag_width: int, mag_height: int, mag_ratio: float, mag_reach: int,
+                     lanes: int, occupancy: wp.array2d(dtype=wp.float32), cast: wp.array2d(dtype=wp.uint8),
                      bbox: wp.array2d(dtype=wp.int32), mag_sum: wp.array2d(dtype=wp.float32),
                      mag_count: wp.array2d(dtype=wp.int32), mag_fill: wp.array2d(dtype=wp.float32),
                      since: wp.array2d(dtype=wp.uint16)):
-    m, lane = wp.tid()
-    copy_map_row(parent * maps_per_run + m, child * maps_per_run + m, lane, width, height, mag_width, mag_height,
-                 mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, since)
+    f, m, lane = wp.tid()
+    copy_map_row(parents[f] * maps_per_run + m, children[f] * maps_per_run + m, lane, width, height, mag_width,
+                 mag_height, mag_ratio, mag_reach, lanes, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, since)
 
 
 @wp.kernel(enable_backward=False)
-def fork_boxes_kernel(parent: int, child: int, maps_per_run: int, bbox: wp.array2d(dtype=wp.int32)):
-    m = wp.tid()
+def fork_boxes_kernel(parents: wp.array(dtype=wp.int32), children: wp.array(dtype=wp.int32), maps_per_run: int,
+                      bbox: wp.array2d(dtype=wp.int32)):
+    f, m = wp.tid()
     for k in range(4):
-        bbox[child * maps_per_run + m, k] = bbox[parent * maps_per_run + m, k]
+        bbox[children[f] * maps_per_run + m, k] = bbox[parents[f] * maps_per_run + m, k]
 
 
 @wp.kernel(enable_backward=False)
@@ -325,24 +326,28 @@ def launch_copy_maps(copy_src, occupancy, cast, bbox, mag_sum, mag_count, mag_fi
     wp.launch(copy_boxes_kernel, dim=copy_src.shape, device=device, inputs=[copy_src, int(maps_per_run), bbox])
 
 
-def launch_fork_maps(parent: int, child: int, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *,
+def launch_fork_maps(parents, children, occupancy, cast, bbox, mag_sum, mag_count, mag_fill, *,
                      maps_per_run: int, width: int, height: int, mag_ratio: float, mag_reach: int, since=None,
                      device) -> None:
-    """Copy every map of run ``parent`` over the same map of run ``child`` (a fork), then the boxes.
+    """Copy every map of run ``parents[f]`` over the same map of run ``children[f]`` (the forks of
+    an entry, all in one launch), then the boxes.
 
     The same copy as :func:`launch_copy_maps`, between runs: map ``m`` of the parent goes to map
     ``m`` of the child inside the union of their known boxes (a fork's maps are blank before its
     fork entry, so that is the parent's box), instead of a copy of every cell of all of them.
-    Arrays as in :func:`launch_copy_maps`.
+    ``parents`` and ``children`` are int32 arrays of the forks, shape (forks,); no child may also
+    be a parent of the same launch (the copies run in any order). Other arrays as in
+    :func:`launch_copy_maps`.
     """
     since = no_since(device) if since is None else since
     m = int(maps_per_run)
     lanes = copy_lanes(device)
-    wp.launch(fork_maps_kernel, dim=(m, lanes), device=device,
-              inputs=[int(parent), int(child), m, int(width), int(height), int(mag_sum.shape[2]),
+    forks = parents.shape[0]
+    wp.launch(fork_maps_kernel, dim=(forks, m, lanes), device=device,
+              inputs=[parents, children, m, int(width), int(height), int(mag_sum.shape[2]),
                       int(mag_sum.shape[1]), float(mag_ratio), int(mag_reach), lanes, occupancy, cast,
                       bbox, map_rows(mag_sum), map_rows(mag_count), map_rows(mag_fill), since])
-    wp.launch(fork_boxes_kernel, dim=m, device=device, inputs=[int(parent), int(child), m, bbox])
+    wp.launch(fork_boxes_kernel, dim=(forks, m), device=device, inputs=[parents, children, m, bbox])
 
 
 def launch_map_poses(particles, n_active, map_index, mapping, map_pose, row_mapping, *, maps_per_run: int,

@@ -1,6 +1,7 @@
 """The engine step issues device work only: no synchronisation and no read-back to the host at any
 entry, and host-scheduled copies only at the fork and snapshot entries it planned (CPU; on a GPU
-the same code path is one stream of graph launches and device-to-device copies)."""
+the same code path is one stream of graph launches, the forks' copy launches and device-to-device
+copies)."""
 
 from __future__ import annotations
 
@@ -37,6 +38,13 @@ def test_a_step_never_synchronises_or_reads_back_and_copies_only_where_planned(m
         return real_copy(*args, **kwargs)
 
     monkeypatch.setattr(wp, "copy", copy)
+    real_forks = engine._copy_forks
+
+    def forks(e):          # an entry's fork copies: launches over its planned (source, fork) pairs
+        copies[engine.entry_index] = copies.get(engine.entry_index, 0) + 1
+        return real_forks(e)
+
+    monkeypatch.setattr(engine, "_copy_forks", forks)
     while engine.entry_index < engine.entries:
         engine.step()
     assert calls == {"sync": 0, "numpy": 0}

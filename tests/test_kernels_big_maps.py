@@ -157,8 +157,8 @@ def test_a_fork_copies_a_map_into_a_row_past_two_to_the_31_cells(lanes):
     since[0].reshape(SIDE, SIDE)[box[1]:, box[0]:] = 7
     bbox = np.array([box] + [[2**30, 2**30, -1, -1]] * (ROWS - 1), np.int32)
     mag = [wp.zeros((ROWS, 4, 4), dtype=t, device="cpu") for t in (wp.float32, wp.int32, wp.float32)]
-    wp.launch(fork_maps_kernel, dim=(1, lanes), device="cpu",
-              inputs=[0, ROW, 1, SIDE, SIDE, 4, 4, 2.0**-13, 0, lanes, wp.array(occ, dtype=wp.float32, copy=False),
+    wp.launch(fork_maps_kernel, dim=(1, 1, lanes), device="cpu",
+              inputs=[wp.array([0], dtype=wp.int32), wp.array([ROW], dtype=wp.int32), 1, SIDE, SIDE, 4, 4, 2.0**-13, 0, lanes, wp.array(occ, dtype=wp.float32, copy=False),
                       wp.zeros((1, 1), dtype=wp.uint8, device="cpu"), wp.array(bbox, dtype=wp.int32, device="cpu"),
                       map_rows(mag[0]), map_rows(mag[1]), map_rows(mag[2]),
                       wp.array(since, dtype=wp.uint16, copy=False)])

@@ -217,7 +217,7 @@ def test_a_fork_copies_every_map_of_its_parent_inside_the_known_boxes(device, ch
                msum=wp.array(host["msum"], dtype=wp.float32, device=device),
                mcount=wp.array(host["mcount"], dtype=wp.int32, device=device),
                mfill=wp.array(host["mfill"], dtype=wp.float32, device=device))
-    launch_fork_maps(0, 2, dev["occ"], dev["cast"], dev["bbox"], dev["msum"], dev["mcount"], dev["mfill"],
+    launch_fork_maps(i32([0], device), i32([2], device), dev["occ"], dev["cast"], dev["bbox"], dev["msum"], dev["mcount"], dev["mfill"],
                      maps_per_run=maps, width=wide, height=H, mag_ratio=0.5, mag_reach=1, device=device)
     for k, a in dev.items():
         got = a.numpy().reshape(want[k].shape)
@@ -239,7 +239,7 @@ def test_copies_leave_a_placeholder_cast_array_alone(device):
     count = wp.array(np.ones((4, MH, MW), np.int32), dtype=wp.int32, device=device)
     launch_copy_maps(i32([[-1, 0], [-1, -1]], device), occ, cast, bbox, mag[0], count, mag[1], maps_per_run=2,
                      width=W, height=H, mag_ratio=0.5, mag_reach=1, device=device)
-    launch_fork_maps(0, 1, occ, cast, bbox, mag[0], count, mag[1], maps_per_run=2, width=W, height=H,
+    launch_fork_maps(i32([0], device), i32([1], device), occ, cast, bbox, mag[0], count, mag[1], maps_per_run=2, width=W, height=H,
                      mag_ratio=0.5, mag_reach=1, device=device)
     got = occ.numpy().reshape(4, -1)
     for m in range(4):
@@ -269,8 +269,8 @@ def test_the_gpus_interleaved_copy_lanes_copy_what_the_cpus_single_lane_copies()
         ages[maps * H * wide:] = 0
         since = wp.array(ages.reshape(2 * maps, -1), dtype=wp.uint16, device="cpu")
         rng = np.random.default_rng(2)           # the same inputs for both lane counts
-        wp.launch(fork_maps_kernel, dim=(maps, lanes), device="cpu",
-                  inputs=[0, 1, maps, wide, H, 7, MH, 0.5, 1, lanes, occ, cast, bbox, map_rows(mag[0]),
+        wp.launch(fork_maps_kernel, dim=(1, maps, lanes), device="cpu",
+                  inputs=[i32([0], "cpu"), i32([1], "cpu"), maps, wide, H, 7, MH, 0.5, 1, lanes, occ, cast, bbox, map_rows(mag[0]),
                           map_rows(count), map_rows(mag[1]), since])
         out.append([a.numpy() for a in (occ, cast, mag[0], count, mag[1], since)])
     child = out[0][5].reshape(2 * maps, H, wide)[maps]

@@ -43,6 +43,7 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
                                        bytes_per_run_for)
 from magslam_warp.kernels.estimate import launch_estimate
+from magslam_warp.kernels.fork_copy import launch_copy_slabs, slab_groups
 from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_params, launch_gap_search
 from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
@@ -305,6 +306,7 @@ class Engine:
                                                  loop_ages=keeps_wall_ages(recording, config),
                                                  motion_slots=motion_slots)
         self.age_refresh_entries = AGE_REFRESH_SCANS
+        self._plan_fork_copies()
         self._plan_tables()
         self._plan_match_width()
         self._plan_global_search()
@@ -337,6 +339,33 @@ class Engine:
                 if taken >= start:
                     self.snapshots_at[(taken, phase)].append((i, len(self.snapshot_slots)))
                     self.snapshot_slots.append((i, h, k))
+
+    def _plan_fork_copies(self) -> None:
+        """The forks of each entry as device index arrays (source runs, destination runs), and the
+        forked arrays' slabs (:func:`~magslam_warp.kernels.fork_copy.slab_groups`): an entry's forks
+        are copied in one launch per unit group, not one copy per array and fork (34 copies of tens
+        of microseconds of Python each, and about 200 forks at one entry of a large sweep batch).
+
+        A fork whose parent forks at the same entry copies from that parent's own source: the
+        sequential copies (parents first) would have given the parent that source's state, inside
+        the maps' known boxes too (a fork's maps are blank before its fork entry), so the result
+        is the same and no destination of a launch is also its source.
+        """
+        self._fork_runs: dict[int, tuple[wp.array, wp.array]] = {}
+        for e, pairs in self.forks_at.items():
+            forked_here = {child: parent for parent, child in pairs}
+            sources = []
+            for parent, _ in pairs:
+                while parent in forked_here:
+                    parent = forked_here[parent]
+                sources.append(parent)
+            self._fork_runs[e] = (wp.array(np.array(sources, np.int32), dtype=wp.int32, device=self.device),
+                                  wp.array(np.array([c for _, c in pairs], np.int32), dtype=wp.int32,
+                                           device=self.device))
+        skip = FilterState.MAPS if self.per_particle else ()
+        self._fork_slabs = (slab_groups([getattr(self.state, n) for n in FilterState.FORKED if n not in skip],
+                                        self.run_count, max_forks=max(map(len, self.forks_at.values()), default=1),
+                                        device=self.device) if self.forks_at else [])
 
     def _plan_tables(self) -> None:
         """The entries at which runs (re)build their match table, with a device flag array each:
@@ -718,9 +747,9 @@ class Engine:
         e = self.entry_index
         if e >= self.entries:
             raise RuntimeError("Engine.step: every schedule is finished")
-        for parent, child in self.forks_at.get(e, ()):
+        if e in self._fork_runs:
             with self._stage(timings, "fork"):
-                self._copy_slot(parent, child)
+                self._copy_forks(e)
         self._refresh_ages(e, timings)
         reset = e in self.reset_entries
         if self._graphs is not None and timings is None:
@@ -748,27 +777,19 @@ class Engine:
         return self.results()
 
     # --- host-scheduled copies ---------------------------------------------------------
-    def _copy_slot(self, parent: int, child: int) -> None:
-        skip = ()
+    def _copy_forks(self, e: int) -> None:
+        """Every fork of entry ``e`` takes its parent's state (the planned launches, :meth:`_plan_fork_copies`)."""
+        sources, children = self._fork_runs[e]
         if self.per_particle:
             # a fork's maps are blank until its fork entry: its parent's maps are copied inside
             # their known boxes (kernels.particle_maps), not cell by cell over the whole grid
             # (30 maps a run; 0.4 GB a fork on hallway.mcap)
             s, g, mg, c = self.state, self.grid, self.mag_grid, self.config
-            launch_fork_maps(parent, child, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
+            launch_fork_maps(sources, children, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
                              maps_per_run=self.maps_per_run, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
                              mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, since=s.loop_since,
                              device=self.device)
-            skip = FilterState.MAPS
-        for name in FilterState.FORKED:
-            if name in skip:
-                continue
-            a = getattr(self.state, name)
-            rows = a.shape[0] // self.run_count      # a run's rows: 1, or its maps (a map a row)
-            if rows == 0:       # a placeholder (the cast bytes where nothing ray-casts)
-                continue
-            # the runs' rows as views, not one flat index over the whole array (over 2^31 cells with many maps)
-            wp.copy(a[child * rows:(child + 1) * rows], a[parent * rows:(parent + 1) * rows])
+        launch_copy_slabs(self._fork_slabs, sources, children, device=self.device)
 
     def _refresh_ages(self, e: int, timings) -> None:
         """Every ``age_refresh_entries`` entries, the wall ages' stamps brought forward

@@ -1,0 +1,79 @@
+"""The forks of an entry copied together (Engine._copy_forks over kernels.fork_copy): the state after
+a fork entry's copies equals copying each fork's slabs in turn, parents first, with NumPy, in both
+map designs and with a fork of a fork at the same entry; and the launches an entry issues do not
+grow with its forks (tiny recordings, CPU)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import warp as wp
+
+from magslam_warp.engine import Engine, RunSpec
+from magslam_warp.engine.state import FilterState
+from test_engine import SNAPS
+from test_engine_support import make_recording
+from test_engine_widths import CONFIG, DESIGNS
+
+FORK_AT = 20
+
+
+@pytest.fixture(scope="module")
+def hijacked():
+    return make_recording(40, seed=1, hijack_at=30)
+
+
+def specs(recording, forks: int):
+    """Run 0 and ``forks`` forks of it at FORK_AT (each with a hijack there), then a fork of the
+    first fork at the same entry (listed before its parent) and a run of its own."""
+    flags = recording.hijack.copy()
+    flags[FORK_AT] = True
+    out = [RunSpec(seed=3, mode="laser+mag"), RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=3,
+                                                      fork_at=FORK_AT), RunSpec(seed=5, mode="laser")]
+    out += [RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=0, fork_at=FORK_AT) for _ in range(forks)]
+    return out
+
+
+def arrays(state):
+    return {f.name: getattr(state, f.name) for f in dataclasses.fields(state)
+            if isinstance(getattr(state, f.name), wp.array)}
+
+
+@pytest.mark.parametrize("design", DESIGNS[:3])
+def test_an_entrys_forks_leave_the_state_of_copying_each_in_turn(hijacked, design):
+    engine = Engine(hijacked, CONFIG.replace(**design), specs(hijacked, 3), device="cpu", snapshot_iterations=SNAPS)
+    assert engine.forks_at[FORK_AT][-1] == (3, 1)          # the fork of a fork goes last
+    while engine.entry_index < FORK_AT:
+        engine.step()
+    before = {k: a.numpy().copy() for k, a in arrays(engine.state).items()}
+    assert before["bbox"].reshape(engine.run_count, -1, 4)[0, :, 0].max() < 2**30    # the parent has mapped
+    engine._copy_forks(FORK_AT)
+    want = {k: v.copy() for k, v in before.items()}
+    for name in FilterState.FORKED:
+        v = want[name]
+        rows = v.shape[0] // engine.run_count
+        for parent, child in engine.forks_at[FORK_AT]:
+            v[child * rows:(child + 1) * rows] = v[parent * rows:(parent + 1) * rows]
+    for k, a in arrays(engine.state).items():
+        np.testing.assert_array_equal(a.numpy(), want[k], err_msg=k)
+    changed = {k for k in before if not np.array_equal(before[k], want[k])}
+    assert {"particles", "trajectory", "occupancy", "mag_sum", "bbox"} <= changed
+
+
+@pytest.mark.parametrize("design", DESIGNS[:2])
+def test_an_entry_issues_the_same_launches_for_one_fork_as_for_many(hijacked, design, monkeypatch):
+    counts = []
+    for forks in (1, 6):
+        engine = Engine(hijacked, CONFIG.replace(**design), specs(hijacked, forks), device="cpu",
+                        snapshot_iterations=SNAPS)
+        while engine.entry_index < FORK_AT:
+            engine.step()
+        calls = []
+        with monkeypatch.context() as m:
+            for name in ("launch", "copy"):
+                m.setattr(wp, name, lambda *a, _f=getattr(wp, name), _n=name, **kw: (calls.append(_n), _f(*a, **kw))[1])
+            engine._copy_forks(FORK_AT)
+        counts.append(len(calls))
+    assert counts[0] == counts[1] <= 8
