@@ -3,8 +3,10 @@ and evaluation beside the next batch giving the same store as evaluation in turn
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
+import numpy as np
 import pytest
 
 from magslam_warp.engine import FilterConfig, RunSpec, bytes_per_run, run_batch
@@ -13,7 +15,8 @@ from magslam_warp.sweep import tasks as ex
 from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep import schedule
 from magslam_warp.sweep.plan import RecordingSource, plan_recording
-from sweep_compare import assert_same_store
+from magslam_warp.sweep.worker_task import execute
+from sweep_compare import assert_same_store, npz_folder, records
 from test_sweep_fakes import FAKE_ENGINE, FakeFilterConfig, hallway
 
 SMALL = FilterConfig(particle_count=16, hijack_particle_count=64)
@@ -163,3 +166,87 @@ def test_modes_mixed_in_one_engine_batch_give_the_records_of_one_mode_per_batch(
                          executor=LocalExecutor(), load=lambda s: rec)
     assert len(mixed.records) == 2
     assert_same_store(tmp_path / "mixed", tmp_path / "single")
+
+
+class GpuWorkersElsewhere(LocalExecutor):
+    """A stand-in of a Ray executor whose tasks go to GPU workers from a process without a GPU: it
+    describes CUDA tasks over two GPUs (as RayExecutor does) and runs each task as a worker would
+    (worker_task.execute on the worker's device), here in this process and on the CPU; ``where``
+    says which side is running (config.json then names the CUDA class: the records are compared,
+    not the store's description)."""
+
+    def __init__(self):
+        super().__init__(overlap=False)
+        self.where = "driver"
+
+    def describe(self, config):
+        return {"kind": "stand-in", "gpus": 2.0, "device_class": "cuda"}
+
+    def map(self, tasks, load):
+        for task in tasks:
+            assert task.sized_by_worker
+            self.where = "worker"
+            yield execute(task, load(task.source), device="cpu")
+            self.where = "driver"
+
+
+def test_a_driver_without_the_tasks_device_leaves_the_sizing_and_the_sign_scoring_to_the_workers(tmp_path,
+                                                                                                   monkeypatch):
+    """The odometry never moves backwards (the sign test scores every scan pair): a sweep whose
+    tasks go to GPU workers from a process without a GPU never scores here; each worker cuts its
+    share (half the runs: two GPUs) into the batches its host holds (here 2 runs), scores the
+    signs on its device, and the store equals a local CPU sweep's."""
+    import magslam_warp.engine as engine_mod
+    from magslam_warp.engine import odometry_sign
+
+    rec = hallway(60, hijack_at=(30,))
+    assert odometry_sign.needs_scores(rec, SMALL)
+    per = schedule.host_bytes_per_run(dataclasses.replace(rec), SMALL)      # on a copy: nothing kept on rec
+    cfg = dict(seeds=(0, 1, 2), hijacks="marked", modes=("laser", "laser+mag"), filter=SMALL)
+    source = [RecordingSource("hall", "hall.txt", "text", "0" * 64)]
+    local = tmp_path / "local"
+    run_sources(SweepConfig(out_dir=local, device="cpu", **cfg), source, executor=LocalExecutor(),
+                load=lambda s: dataclasses.replace(rec))
+    executor = GpuWorkersElsewhere()
+    scored, batches = [], []
+    launch, real_batch = odometry_sign.launch_sign_scores, engine_mod.run_batch
+    monkeypatch.setattr(odometry_sign, "launch_sign_scores",
+                        lambda *a, **kw: (scored.append(executor.where), launch(*a, **kw))[1])
+    monkeypatch.setattr(engine_mod, "run_batch", lambda r, c, specs, **kw: (batches.append(len(specs)),
+                                                                             real_batch(r, c, specs, **kw))[1])
+    monkeypatch.setattr(schedule, "available_host_memory",
+                        lambda: int(2 * schedule.LIVE_BATCHES * per / schedule.HOST_FRACTION) + 64)
+    remote = tmp_path / "remote"
+    run_sources(SweepConfig(out_dir=remote, device="auto", **cfg), source, executor=executor, load=lambda s: rec)
+    assert scored and set(scored) == {"worker"}
+    assert batches == [2, 1, 2, 1]               # two shares of 3 runs, each cut into batches of 2
+    # the same records, curves and figure data (config.json says where each ran: its device class too)
+    assert records(local) == records(remote) and len(records(local)) == 6
+    for sub in ("curves", "figdata"):
+        a, b = npz_folder(local / sub), npz_folder(remote / sub)
+        assert sorted(a) == sorted(b) and a
+        for name in a:
+            assert sorted(a[name]) == sorted(b[name])
+            for key in a[name]:
+                np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
+
+
+def test_worker_shares_split_a_recordings_runs_over_the_devices_that_run_at_once():
+    assert schedule.worker_shares(10, 2.0) == schedule.BatchSize(5, 0, 0, "worker")
+    assert schedule.worker_shares(11, 4).runs == 3 and schedule.worker_shares(3, 8).runs == 1
+    assert schedule.worker_shares(10, None).runs == 10 and schedule.worker_shares(10, 0.5).runs == 10
+
+
+def test_pack_families_repeats_the_parent_in_every_piece_of_a_family_over_the_limit():
+    rec = hallway(200)
+    cfg = SweepConfig(seeds=(0, 1), hijacks=3, hijack_rule="even", modes=("laser",), batch_runs=64,
+                      filter=FakeFilterConfig())
+    plan = plan_recording(RecordingSource("h", "h.txt", "text", "0" * 64), rec, cfg)
+    fams = list(plan.families)
+    assert [len(f.runs) for f in fams] == [4, 4]                 # a parent and three forks each
+    batches = ex.pack_families(fams, 3)
+    assert [[len(f.runs) for f in b] for b in batches] == [[3], [2], [3], [2]]
+    for b in batches:
+        assert not b[0].runs[0].points and all(r.points for r in b[0].runs[1:])
+    assert [r.key for b in batches[:2] for r in b[0].runs[1:]] == [r.key for r in fams[0].runs[1:]]
+    assert [[len(f.runs) for f in b] for b in ex.pack_families(fams, 8)] == [[4, 4]]

@@ -49,7 +49,7 @@ from magslam_warp.sweep.executors import LocalExecutor
 from magslam_warp.sweep.tasks import SweepTask, TaskOutput, make_tasks, reference_path
 from magslam_warp.sweep.plan import (RecordingPlan, RecordingSource, SweepConfig, discover_recordings,
                                      plan_recording)
-from magslam_warp.sweep.schedule import batch_size
+from magslam_warp.sweep.schedule import batch_size, worker_shares
 from magslam_warp.sweep.store import STORE_FORMAT, ResultsStore
 
 # progress(runs done, runs planned, tasks=(tasks done, tasks planned)); tasks count this call's batches
@@ -302,11 +302,17 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
                 score_signs_forked(wanted, config.filter, os.cpu_count() or 1)
             for recording in wanted:    # once here, not in every worker: the scores travel with the recording
                 motion_recording(recording, config.filter, scorer)
-        sizes = {p.source.name: batch_size(recordings[p.source.name], config, devices=described.get("devices"),
-                                           workers=described.get("workers") or 1,
-                                           plan_runs=sum(len(f.runs) for f in p.families))
+        # where this process has no device of the batches' class, the workers size them (sizing here
+        # would decide every recording's odometry signs on this CPU, for another device class)
+        deferred = scorer is None and isinstance(config.filter, FilterConfig) and config.batch_runs is None
+        sizes = {p.source.name: (worker_shares(sum(len(f.runs) for f in p.families), described.get("gpus"))
+                                 if deferred else
+                                 batch_size(recordings[p.source.name], config, devices=described.get("devices"),
+                                            workers=described.get("workers") or 1,
+                                            plan_runs=sum(len(f.runs) for f in p.families)))
                  for p in plans if p.families}
-        tasks = [t for p in plans if p.families for t in make_tasks(p, config, done, sizes[p.source.name].runs)]
+        tasks = [t for p in plans if p.families
+                 for t in make_tasks(p, config, done, sizes[p.source.name].runs, sized_by_worker=deferred)]
         if progress:
             progress(len(done), total, tasks=(0, len(tasks)))
         counts = {"new": 0, "finished": 0}

@@ -19,6 +19,15 @@ With several workers, a recording's runs are also split into at least one batch 
 that every worker gets a share (on the CPU the batch size does not change the speed, but idle
 workers do).
 
+Where the sweep's process has no device of the class the batches run on (a Ray driver without a
+GPU whose tasks go to GPU workers), it does not size them: a batch's grid depends on the
+odometry's signs as the batches' device class decides them (:mod:`magslam_warp.engine.odometry_sign`;
+for a log without signs, a scoring of every scan pair), its memory on the worker's device and host.
+The sweep then gives each task a share of a recording's runs (:func:`worker_shares`), and the
+worker cuts its share into the batches that its own device and host hold, with :func:`batch_size`
+there (:func:`magslam_warp.sweep.tasks.run_task`), scoring the signs once on its device, as its
+engine does anyway.
+
 Whatever the batch size, a run's numbers are the same (the engine makes every run independent of
 its batch), so the size changes the speed and the memory, never a record.
 """
@@ -78,13 +87,24 @@ class BatchSize:
         device_bytes_per_run: The engine's device bytes per run (0 when not asked).
         host_bytes_per_run: Host bytes per run (:func:`host_bytes_per_run`).
         limit: ``"option"`` (``--batch-runs``), ``"device"``, ``"host"`` or ``"workers"``: what
-            set ``runs`` (``"stand-in"``: :data:`STAND_IN_BATCH_RUNS`, no memory model to size from).
+            set ``runs`` (``"stand-in"``: :data:`STAND_IN_BATCH_RUNS`, no memory model to size from;
+            ``"worker"``: a share of the runs that the worker sizes, :func:`worker_shares`).
     """
 
     runs: int
     device_bytes_per_run: int
     host_bytes_per_run: int
     limit: str
+
+
+def worker_shares(plan_runs: int, slots: float | None = None) -> BatchSize:
+    """Runs per task where the workers size the engine batches themselves
+    (:attr:`~magslam_warp.sweep.tasks.SweepTask.sized_by_worker`): a recording's runs split
+    evenly over the ``slots`` devices that run tasks at once (a Ray cluster's GPUs; None or
+    fewer than one: one), with no memory model here: each worker cuts its share into the batches
+    its device and host hold (:func:`batch_size` there)."""
+    shares = max(1, int(slots or 1))
+    return BatchSize(max(1, -(-int(plan_runs) // shares)), 0, 0, "worker")
 
 
 def batch_size(recording: Recording, config, *, devices: list[str] | None = None, workers: int = 1,

@@ -14,7 +14,7 @@ The executors that run tasks are in :mod:`.executors`.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -26,6 +26,7 @@ from magslam_warp.modes import PAPER_MODES
 from magslam_warp.recording import Recording, path_distance
 from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
                                      filter_hijack_particles, filter_particles)
+from magslam_warp.sweep.schedule import batch_size
 from magslam_warp.sweep.store import safe_name
 from magslam_warp.writers.replay import ReplayConfig, map_before
 
@@ -41,6 +42,12 @@ class SweepTask:
         wanted: Run ids to produce records for (others in the batch are already recorded).
         config: The sweep configuration.
         figures: Produce figure data (first seed, first hijack) in this task.
+        sized_by_worker: The task is a share of its recording's runs, not a batch sized for a
+            device: the process that planned it has no device of the class the batches run on (a
+            Ray driver without a GPU), and sizing there would mean deciding the odometry's signs
+            (the grid's extent depends on them) on that process's CPU, for another device class.
+            The worker that runs it sizes its engine batches for its own device and host
+            (:func:`run_task`).
     """
 
     source: RecordingSource
@@ -50,6 +57,7 @@ class SweepTask:
     wanted: frozenset[str]
     config: SweepConfig
     figures: bool = False
+    sized_by_worker: bool = False
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -83,21 +91,21 @@ class TaskOutput:
 
 
 def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
-               batch_runs: int | None = None) -> list[SweepTask]:
+               batch_runs: int | None = None, *, sized_by_worker: bool = False) -> list[SweepTask]:
     """Engine batches for the runs of ``plan`` that are not ``done``.
 
     Runs of one recording are packed mode after mode, seed after seed, into batches of at most
     ``batch_runs`` engine runs (default ``config.batch_runs``; the sweep sizes them with
     :func:`magslam_warp.sweep.schedule.batch_size`): a batch holds several modes when they fit,
-    since the engine runs every run with its own mode. A family larger than a batch is split into
-    pieces that each repeat the parent. Forks whose records are all done are left out; a family
-    with nothing left is skipped whole. The figure tasks are those holding the first seed of a
-    figure mode.
+    since the engine runs every run with its own mode (:func:`pack_families`). Forks whose records
+    are all done are left out; a family with nothing left is skipped whole. The figure tasks are
+    those holding the first seed of a figure mode. ``sized_by_worker``: the tasks are shares of the
+    recording's runs that the worker cuts into the batches its device holds
+    (:attr:`SweepTask.sized_by_worker`).
     """
     limit = int(batch_runs if batch_runs is not None else config.batch_runs)
-    tasks: list[SweepTask] = []
     first_seed = config.seeds[0]
-    pieces: list[Family] = []
+    left: list[Family] = []
     for mode in config.modes:
         for fam in plan.families:
             if fam.mode != mode:
@@ -106,26 +114,43 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
             if not todo:
                 continue
             parent = [r for r in fam.runs if not r.points]
-            room = max(1, limit - len(parent))
-            for i in range(0, len(todo), room):
-                pieces.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo[i:i + room])))
+            left.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo)))
+    return [_task(plan, config, batch, done, first_seed, sized_by_worker) for batch in pack_families(left, limit)]
+
+
+def pack_families(families: Sequence[Family], limit: int) -> list[list[Family]]:
+    """``families`` in order, packed into batches of at most ``limit`` engine runs.
+
+    A family larger than a batch is split into pieces that each repeat the parent (its runs
+    without hijack points); a piece goes into the current batch while the batch has room, else it
+    starts the next. A run's result does not depend on its batch, so every packing gives the same
+    records.
+    """
+    pieces: list[Family] = []
+    for fam in families:
+        parent = [r for r in fam.runs if not r.points]
+        rest = [r for r in fam.runs if r.points]
+        room = max(1, int(limit) - len(parent))
+        for i in range(0, len(rest), room):
+            pieces.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + rest[i:i + room])))
+    batches: list[list[Family]] = []
     batch: list[Family] = []
     for piece in pieces:
         if batch and sum(len(f.runs) for f in batch) + len(piece.runs) > limit:
-            tasks.append(_task(plan, config, batch, done, first_seed))
+            batches.append(batch)
             batch = []
         batch.append(piece)
     if batch:
-        tasks.append(_task(plan, config, batch, done, first_seed))
-    return tasks
+        batches.append(batch)
+    return batches
 
 
-def _task(plan, config, families, done, first_seed) -> SweepTask:
+def _task(plan, config, families, done, first_seed, sized_by_worker: bool = False) -> SweepTask:
     wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
     figures = any(f.mode in PAPER_MODES and f.seed == first_seed
                   and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
     modes = tuple(dict.fromkeys(f.mode for f in families))
-    return SweepTask(plan.source, plan.hijack_kind, modes, tuple(families), wanted, config, figures)
+    return SweepTask(plan.source, plan.hijack_kind, modes, tuple(families), wanted, config, figures, sized_by_worker)
 
 
 def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | None:
@@ -155,9 +180,28 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     :func:`run_engine`.
 
     Records get ``elapsed_s`` = the batch's wall time divided evenly among the records it
-    produced, and ``curve`` = the store path their curve goes to.
+    produced, and ``curve`` = the store path their curve goes to. A task
+    :attr:`~SweepTask.sized_by_worker` is first cut into the batches this process's device and
+    host hold (:func:`~magslam_warp.sweep.schedule.batch_size` on the task's device, which scores
+    the odometry's signs here, on that device, as its engine then does), each run and evaluated in
+    turn (its results gone before the next); the records are those of one batch.
     """
-    return evaluate_task(task, recording, run_engine(task, recording, engine=engine))
+    if not task.sized_by_worker:
+        return evaluate_task(task, recording, run_engine(task, recording, engine=engine))
+    limit = batch_size(recording, task.config).runs
+    parts = []
+    for families in pack_families(task.families, limit):
+        part = replace(task, modes=tuple(dict.fromkeys(f.mode for f in families)), families=tuple(families),
+                       sized_by_worker=False)
+        parts.append(evaluate_task(part, recording, run_engine(part, recording, engine=engine)))
+    out = TaskOutput(task, [], {})
+    for part in parts:
+        out.records.extend(part.records)
+        out.curves.update(part.curves)
+        out.figdata.update(part.figdata)
+        out.elapsed_s += part.elapsed_s
+        out.evaluate_s += part.evaluate_s
+    return out
 
 
 def run_engine(task: SweepTask, recording: Recording, *, engine: Any = None) -> EngineBatch:
