@@ -11,14 +11,26 @@
 #             default batch size (sized from memory), nvidia-smi sampled every 200 ms
 #   sweep64   the same with --batch-runs 64 (the old fixed size), and whether the two stores hold the same records
 #             field by field (run after sweep)
+#   sweep512  the same with --batch-runs 512 (the 2026-12-13 H200 row of BENCHMARKS.md's *Sweep*), records compared
+#             with sweep's (run after sweep)
+#   executors bench_sweep_executors.py: `sweep DATASETS --seeds 20 --map shared` in this process on cuda:0 and with 1, 2
+#             and 4 worker processes on the GPU, fresh processes, records compared, after a tiny sweep's records on the CPU
+#             and each configuration (--check; docs/CLUSTER.md's table, BENCHMARKS.md *Sweep on CPU workers and one GPU*);
+#             JSON in $OUT/bench_sweep_executors.json
 #   schedule  bench_schedule.py: the same sweep in process, engine time against evaluation time, overlap on/off
 #   hostsync  bench_hostsync.py: host enqueue time against device time of the step loop at sweep batch sizes
 #   raycast   every ray-casting variant (16.8 M queries), the fast ones at 64 and 128 threads a block, the fastest
 #             with host transfers (pageable, pinned, pinned + CUDA graph) at 1e4, 2e5 and 1e6 queries, one CPU thread
-#   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles)
+#   raycastx  the 2026-12-13 ray-casting extras (BENCHMARKS.md *Ray casting*): march-exit at 512 threads a block, dda and
+#             march-exit on 67,108,864 queries, the RangeLibc-sized 200,000 queries (march-exit-tiled kernel time and with
+#             pageable transfers), and the CPU thread's march-exit-tiled, two-level and persistent
+#   step      bench step (the full filter step, 1 x 100 up to 4000 x 1000 runs x particles) and its curve
+#             ($OUT/step-curve.png, as benchmarks/step-curve-h100.png)
 #   particle  the same 100-seed sweep with the per-particle-map design (`--map particle`), end to end
 #   reallog   `sweep LOG --seeds 100 --hijacks 3 --map particle` of real CARMEN logs (REALLOGS, default csail fhw)
-#   hijackp   the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, `--map particle` (issue 11 item 6)
+#   hijackp   the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, `--map particle` (issue 11 item 6);
+#             with HIJACKP_PROFILE=1 under cProfile (session 5's row: the time in Engine.results' copies), the
+#             profile's top functions in $OUT/hijackp.log and the profile in $OUT/hijackp.prof
 #   evalgpu   `eval` of every CARMEN log, 10 seeds, `--map particle` (issue 11's accuracy table on the GPU)
 #   study     benchmarks/study.sh (issue 14) with STUDY_SEEDS (100) and STUDY_SETS ("shipped heldout"); recordings
 #             simulated beforehand (study.sh's layout) may be carried in .dev-wheels/study/recordings
@@ -127,6 +139,18 @@ for part in "$@"; do
       smi_stop b64
       compare /tmp/bauto/sweep-100 /tmp/b64/sweep-100
       ;;
+    sweep512)
+      smi_start b512
+      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--map shared --batch-runs 512" \
+        --out-dir /tmp/b512 --timeout ${SWEEP512_TIMEOUT:-200} --append $B 2>&1 | tee -a $OUT/sweep.log
+      smi_stop b512
+      compare /tmp/bauto/sweep-100 /tmp/b512/sweep-100
+      ;;
+    executors)  # in process against 1, 2 and 4 worker processes on the one GPU (docs/CLUSTER.md)
+      timeout ${EXECUTORS_TIMEOUT:-480} python3 $R/benchmarks/bench_sweep_executors.py "$DATASETS" --seeds 20 \
+        --extra "--map shared" --configs "cuda:0;auto@1;auto@2;auto@4" --budget-s ${EXECUTORS_BUDGET:-420} --check \
+        --out $OUT 2>&1 | tee -a $OUT/executors.log
+      ;;
     schedule)
       timeout 300 python3 $R/benchmarks/bench_schedule.py "$DATASETS" --seeds 100 --device cuda:0 --batch-runs auto \
         --overlap on,off --out-dir /tmp/bsched --timeout 140 --append $B 2>&1 | tee -a $OUT/schedule.log
@@ -145,6 +169,16 @@ for part in "$@"; do
       timeout 100 python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 3 --transfer-rays 0 \
         --methods dda,march,march-exit,interleave4,march-quad --append $B 2>&1 | tee -a $OUT/raycast.log
       ;;
+    raycastx)   # the 2026-12-13 measurements that the raycast part does not repeat
+      timeout 100 python3 $R/benchmarks/bench_raycast.py --device cuda:0 --block-dim 512 --transfer-rays 0 \
+        --methods march-exit --append $B 2>&1 | tee -a $OUT/raycast.log
+      timeout 150 python3 $R/benchmarks/bench_raycast.py --device cuda:0 --rays 67108864 --transfer-rays 0 \
+        --methods dda,march-exit --append $B 2>&1 | tee -a $OUT/raycast.log
+      timeout 100 python3 $R/benchmarks/bench_raycast.py --device cuda:0 --rays 200000 --transfer-rays 200000 \
+        --methods march-exit-tiled --append $B 2>&1 | tee -a $OUT/raycast.log
+      timeout 100 python3 $R/benchmarks/bench_raycast.py --device cpu --rays 262144 --repeats 3 --transfer-rays 0 \
+        --methods march-exit-tiled,two-level,persistent --append $B 2>&1 | tee -a $OUT/raycast.log
+      ;;
     report)     # the report alone on the sweep part's 1400-record store, fresh processes (run after sweep)
       timeout 200 python3 $R/benchmarks/bench_report.py /tmp/bauto/sweep-100 --seeds 100 --store /tmp/brep \
         --repeat 3 --figure-parts 16 --append $B 2>&1 | tee -a $OUT/report.log
@@ -154,6 +188,8 @@ for part in "$@"; do
       ;;
     step)
       timeout 300 python3 $R/benchmarks/bench_step.py --device cuda:0 --append $B 2>&1 | tee -a $OUT/step.log
+      python3 $R/benchmarks/plot_step_curve.py $B $OUT/step-curve.png --title "bench step, $(nvidia-smi --query-gpu=name \
+        --format=csv,noheader | head -1)" 2>&1 | tee -a $OUT/step.log
       ;;
     particle)   # the per-particle-map design (GMapping's filter, `--map particle`) on the same 100-seed sweep
       smi_start particle
@@ -174,8 +210,11 @@ for part in "$@"; do
       done
       ;;
     hijackp)    # issue 11 item 6: the marked hijack of hallway-elevator, HIJACKP_SEEDS (10) seeds, the full particle design
-      timeout ${HIJACKP_TIMEOUT:-300} python3 -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds ${HIJACKP_SEEDS:-10} --hijacks marked \
+      prof=""; [ "${HIJACKP_PROFILE:-0}" = 1 ] && prof="-m cProfile -o $OUT/hijackp.prof"
+      timeout ${HIJACKP_TIMEOUT:-300} python3 $prof -m magslam_warp.cli.main sweep "$DATASETS/hallway-elevator.txt" --seeds ${HIJACKP_SEEDS:-10} --hijacks marked \
         --map particle --device cuda:0 --out /tmp/bhijackp 2>&1 | tail -12 | tee -a $OUT/hijackp.log; records_rate /tmp/bhijackp | tee -a $OUT/hijackp.log; cp /tmp/bhijackp/report/report.md $OUT/hijackp-report.md 2>/dev/null
+      [ -n "$prof" ] && python3 -c "import pstats; pstats.Stats('$OUT/hijackp.prof').sort_stats('tottime').print_stats(25)" \
+        2>&1 | tail -40 | tee -a $OUT/hijackp.log
       ;;
     evalgpu)    # issue 11's accuracy table on the GPU: 10 seeds of every CARMEN log, per-particle maps
       timeout ${EVAL_TIMEOUT:-400} python3 -m magslam_warp.cli.main eval $CARMEN/*_raw.log.gz --seeds 10 --mode laser \
