@@ -1,4 +1,4 @@
-"""Fork-copy benchmark: the host and device time of one entry's forks (Engine._copy_forks).
+"""Fork- and snapshot-copy benchmark: the host and device time of one entry's forks and snapshots.
 
 A sweep's forks cluster at the injected hijacks' entries: every seed of every recording forks at
 the same entry (about 200 forks at one entry of an 800-run batch). This script builds an engine
@@ -8,9 +8,12 @@ copies in two ways, alternating, ``--repeat`` times each (a copy only assigns: r
 leaves the same state):
 
 - ``batched``: the engine's own ``_copy_forks`` (one launch per unit group of the forked arrays,
-  kernels.fork_copy, and with a map per particle one maps launch for every fork);
-- ``per-fork``: the former implementation, kept here for the comparison: for every fork one maps
+  kernels.slab_copy, and with a map per particle one maps launch for every fork);
+- ``former``: the former implementation, kept here for the comparison: for every fork one maps
   launch (a map per particle) and one ``wp.copy`` of the run's rows per forked array.
+
+and then, the same way, the entry and phase of the engine's plan with the most particle snapshots
+(``Engine._take_snapshots``: one launch per unit group; formerly two ``wp.copy`` calls a snapshot).
 
 ``host`` is the time until the call returns (what a GPU's host spends: launches are
 asynchronous there), ``total`` adds the device synchronisation after it; on the CPU both are the
@@ -107,6 +110,33 @@ def calls(fn) -> int:
     return count[0]
 
 
+def per_snapshot_copies(engine: Engine, todo) -> None:
+    """The former snapshot copy: two ``wp.copy`` calls (the cloud, its count) per (run, slot)."""
+    s, n = engine.state, engine.slots
+    for run, slot in todo:
+        wp.copy(s.snapshots.flatten(), s.particles.flatten(), dest_offset=slot * n, src_offset=run * n, count=n)
+        wp.copy(s.snapshot_counts, s.n_active, dest_offset=slot, src_offset=run, count=1)
+
+
+def ab_rows(engine: Engine, what: str, copies: int, batched, former, names, repeat: int) -> list[list]:
+    """Table rows of ``batched`` (the engine's) against ``former``, alternating, best of ``repeat``;
+    the state arrays ``names`` after both compared byte for byte with those after ``batched``."""
+    batched()             # kernels loaded, the state copied once
+    after = {n: getattr(engine.state, n).numpy().copy() for n in names}
+    issued = {"batched": calls(batched), "former": calls(former)}
+    times = {"batched": [], "former": []}
+    for _ in range(repeat):
+        times["batched"].append(timed(batched, engine.device))
+        times["former"].append(timed(former, engine.device))
+    same = all(getattr(engine.state, n).numpy().tobytes() == after[n].tobytes() for n in names)
+    rows = []
+    for way, t in times.items():
+        host, total = min(h for h, _ in t), min(w for _, w in t)
+        rows.append([what, copies, way, issued[way], f"{host * 1e3:.2f}", f"{total * 1e3:.2f}",
+                     f"{host / max(1, copies) * 1e6:.0f}", "yes" if same else "NO"])
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("recording")
@@ -127,28 +157,21 @@ def main(argv=None) -> int:
     for parents in (int(p) for p in args.parents.split(",")):
         engine, pairs = engine_for(recording, config, parents, args.entry, args.device)
         e = args.entry
-        engine._copy_forks(e)             # kernels loaded, the state forked once
-        after = {n: getattr(engine.state, n).numpy().copy() for n in FilterState.FORKED}
-        times = {"batched": [], "per-fork": []}
-        issued = {"batched": calls(lambda: engine._copy_forks(e)),
-                  "per-fork": calls(lambda: per_fork_copies(engine, pairs))}
-        for _ in range(args.repeat):
-            times["batched"].append(timed(lambda: engine._copy_forks(e), engine.device))
-            times["per-fork"].append(timed(lambda: per_fork_copies(engine, pairs), engine.device))
-        same = all(getattr(engine.state, n).numpy().tobytes() == after[n].tobytes() for n in FilterState.FORKED)
-        for way, t in times.items():
-            host = min(h for h, _ in t)
-            total = min(w for _, w in t)
-            rows.append([args.map, parents, way, issued[way], f"{host * 1e3:.2f}", f"{total * 1e3:.2f}",
-                         f"{host / parents * 1e6:.0f}", "yes" if same else "NO"])
+        rows.append(ab_rows(engine, "forks", parents, lambda: engine._copy_forks(e),
+                            lambda: per_fork_copies(engine, pairs), FilterState.FORKED, args.repeat))
+        key = max(engine.snapshots_at, key=lambda k: len(engine.snapshots_at[k]))
+        todo = engine.snapshots_at[key]
+        rows.append(ab_rows(engine, "snapshots", len(todo), lambda: engine._take_snapshots(*key, None),
+                            lambda: per_snapshot_copies(engine, todo), ("snapshots", "snapshot_counts"), args.repeat))
         del engine
-    table = format_table(["map", "forks at the entry", "copies", "launches + copies", "host [ms]", "total [ms]",
-                          "host per fork [us]", "same state"], rows)
+    rows = [[args.map, *r] for pair in rows for r in pair]
+    table = format_table(["map", "copies of", "at the entry", "way", "launches + copies", "host [ms]", "total [ms]",
+                          "host per copy [us]", "same state"], rows)
     print(stamp(args.device))
     print(f"{args.recording}, entry {args.entry}, best of {args.repeat}")
     print(table)
     if args.append:
-        append_markdown(args.append, "Fork copies at one entry", args.device, table,
+        append_markdown(args.append, "Fork and snapshot copies at one entry", args.device, table,
                         f"`benchmarks/bench_forks.py {args.recording} --parents {args.parents} --map {args.map}`")
     return 0 if all(r[-1] == "yes" for r in rows) else 1
 

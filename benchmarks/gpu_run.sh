@@ -56,10 +56,11 @@
 #             one process against 16 forked ones
 #   cudatests issue 15 (session 9): the kernel tests of the map-a-row layout and the sign test on cuda:0 (each
 #             kernel against its NumPy reference, both devices; the six 23170^2 maps past cell 2^31 on the GPU, 17 GB);
-#             since session 10 also the forks' slab copies (test_kernels_fork_copy.py)
+#             since session 10 also the slab copies of forks and snapshots (test_kernels_slab_copy.py)
 #   forks     issue 15 (session 10): bench_forks.py on cuda:0: one entry's forks (1, 25, 200 with one map a run; 1, 25,
-#             100 with a map per particle) copied by the engine's batched launches against the former per-fork copies,
-#             host time (until the call returns) and total (synchronised), the state compared byte for byte
+#             100 with a map per particle), then its snapshots, copied by the engine's batched launches against the former
+#             per-fork and per-snapshot copies, host time (until the call returns) and total (synchronised), the state
+#             compared byte for byte
 # DATASETS defaults to $R/datasets. Tables are appended to $OUT/BENCH.md, logs go to $OUT/*.log.
 set -uo pipefail
 R=$1; shift
@@ -280,11 +281,11 @@ for part in "$@"; do
       (cd $R && timeout ${CUDATESTS_TIMEOUT:-400} python3 -m pytest -q -p no:cacheprovider tests/test_kernels_big_maps.py \
         tests/test_odometry_sign.py tests/test_kernels_mapping.py tests/test_kernels_particle_maps.py \
         tests/test_kernels_laser.py tests/test_kernels_hijack.py tests/test_kernels_map_readback.py \
-        tests/test_kernels_globalsearch.py tests/test_kernels_loopsearch.py tests/test_kernels_fork_copy.py \
+        tests/test_kernels_globalsearch.py tests/test_kernels_loopsearch.py tests/test_kernels_slab_copy.py \
         tests/test_engine.py 2>&1 | tail -15) \
         | tee -a $OUT/cudatests.log
       ;;
-    forks)      # an entry's fork copies on the GPU (issue 15, session 10): batched launches against per-fork copies
+    forks)      # an entry's fork and snapshot copies on the GPU (issue 15, session 10): batched against the former copies
       timeout ${FORKS_TIMEOUT:-150} python3 $R/benchmarks/bench_forks.py "$DATASETS/office-loop.mcap" --device cuda:0 \
         --map shared --parents 1,25,200 --repeat 5 --append $B 2>&1 | tee -a $OUT/forks.log
       timeout ${FORKS_TIMEOUT:-150} python3 $R/benchmarks/bench_forks.py "$DATASETS/office-loop.mcap" --device cuda:0 \

@@ -1,7 +1,8 @@
-"""The forks of an entry copied together (Engine._copy_forks over kernels.fork_copy): the state after
-a fork entry's copies equals copying each fork's slabs in turn, parents first, with NumPy, in both
-map designs and with a fork of a fork at the same entry; and the launches an entry issues do not
-grow with its forks (tiny recordings, CPU)."""
+"""The forks and snapshots of an entry copied together (Engine._copy_forks and _take_snapshots over
+kernels.slab_copy): the state after a fork entry's copies equals copying each fork's slabs in turn,
+parents first, with NumPy, in three designs and with a fork of a fork at the same entry; a snapshot
+entry's slots hold their runs' clouds and counts; and the launches an entry issues do not grow with
+its forks or snapshots (tiny recordings, CPU)."""
 
 from __future__ import annotations
 
@@ -77,3 +78,33 @@ def test_an_entry_issues_the_same_launches_for_one_fork_as_for_many(hijacked, de
             engine._copy_forks(FORK_AT)
         counts.append(len(calls))
     assert counts[0] == counts[1] <= 8
+
+
+def test_an_entrys_snapshots_are_the_runs_clouds_and_counts_in_their_slots(hijacked, monkeypatch):
+    """At the marked hijack's entry every run (the forks, their parent, the chain, a run of its own)
+    takes its phase-0 snapshot: each slot then holds its run's cloud and count (NumPy), in the same
+    launches whatever the number of runs (as for the forks)."""
+    counts = []
+    for forks in (1, 4):
+        engine = Engine(hijacked, CONFIG, specs(hijacked, forks), device="cpu", snapshot_iterations=SNAPS)
+        e = 30
+        todo = engine.snapshots_at[(e, 0)]
+        assert len(todo) == engine.run_count
+        while engine.entry_index < e:
+            engine.step()
+        s = engine.state
+        particles, n_active = s.particles.numpy(), s.n_active.numpy()
+        before, before_counts = s.snapshots.numpy(), s.snapshot_counts.numpy()
+        calls = []
+        with monkeypatch.context() as m:
+            for name in ("launch", "copy"):
+                m.setattr(wp, name, lambda *a, _f=getattr(wp, name), _n=name, **kw: (calls.append(_n), _f(*a, **kw))[1])
+            engine._take_snapshots(e, 0, None)
+        counts.append(len(calls))
+        want, want_counts = before.copy(), before_counts.copy()
+        for run, slot in todo:
+            want[slot], want_counts[slot] = particles[run], n_active[run]
+        np.testing.assert_array_equal(s.snapshots.numpy(), want)
+        np.testing.assert_array_equal(s.snapshot_counts.numpy(), want_counts)
+        assert len({slot for _, slot in todo}) == len(todo) and want_counts[[k for _, k in todo]].min() > 0
+    assert counts[0] == counts[1] <= 2

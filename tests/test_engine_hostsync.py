@@ -1,13 +1,13 @@
 """The engine step issues device work only: no synchronisation and no read-back to the host at any
 entry, and host-scheduled copies only at the fork and snapshot entries it planned (CPU; on a GPU
-the same code path is one stream of graph launches, the forks' copy launches and device-to-device
-copies)."""
+the same code path is one stream of graph launches and the forks' and snapshots' copy launches)."""
 
 from __future__ import annotations
 
 import pytest
 import warp as wp
 
+import magslam_warp.engine.engine as engine_module
 from magslam_warp.engine import Engine
 from test_engine import SNAPS
 from test_engine_widths import CONFIG, DESIGNS, specs_for
@@ -38,13 +38,13 @@ def test_a_step_never_synchronises_or_reads_back_and_copies_only_where_planned(m
         return real_copy(*args, **kwargs)
 
     monkeypatch.setattr(wp, "copy", copy)
-    real_forks = engine._copy_forks
+    real_slabs = engine_module.launch_copy_slabs
 
-    def forks(e):          # an entry's fork copies: launches over its planned (source, fork) pairs
+    def slabs(*args, **kwargs):     # an entry's fork and snapshot copies: launches over its planned pairs
         copies[engine.entry_index] = copies.get(engine.entry_index, 0) + 1
-        return real_forks(e)
+        return real_slabs(*args, **kwargs)
 
-    monkeypatch.setattr(engine, "_copy_forks", forks)
+    monkeypatch.setattr(engine_module, "launch_copy_slabs", slabs)
     while engine.entry_index < engine.entries:
         engine.step()
     assert calls == {"sync": 0, "numpy": 0}

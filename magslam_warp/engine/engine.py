@@ -43,7 +43,6 @@ from magslam_warp.errors import MagslamError
 from magslam_warp.engine.state import (FilterState, RecordingArrays, RunArrays, allocate_state,
                                        bytes_per_run_for)
 from magslam_warp.kernels.estimate import launch_estimate
-from magslam_warp.kernels.fork_copy import launch_copy_slabs, slab_groups
 from magslam_warp.kernels.gapsearch import GapSearchParams, gap_search_params, launch_gap_search
 from magslam_warp.kernels.hijack import launch_hijack_reset
 from magslam_warp.kernels.laser import LASER_MODELS, launch_laser_score
@@ -64,6 +63,7 @@ from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, laun
 from magslam_warp.kernels.scanmatch import (TABLE_KERNEL_SIZE, launch_match_table, launch_scan_match,
                                             scan_match_params)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
+from magslam_warp.kernels.slab_copy import SlabPair, launch_copy_slabs, run_slabs, slab_groups
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
 from magslam_warp.modes import MODE_BITS
@@ -306,7 +306,7 @@ class Engine:
                                                  loop_ages=keeps_wall_ages(recording, config),
                                                  motion_slots=motion_slots)
         self.age_refresh_entries = AGE_REFRESH_SCANS
-        self._plan_fork_copies()
+        self._plan_copies()
         self._plan_tables()
         self._plan_match_width()
         self._plan_global_search()
@@ -340,11 +340,13 @@ class Engine:
                     self.snapshots_at[(taken, phase)].append((i, len(self.snapshot_slots)))
                     self.snapshot_slots.append((i, h, k))
 
-    def _plan_fork_copies(self) -> None:
-        """The forks of each entry as device index arrays (source runs, destination runs), and the
-        forked arrays' slabs (:func:`~magslam_warp.kernels.fork_copy.slab_groups`): an entry's forks
-        are copied in one launch per unit group, not one copy per array and fork (34 copies of tens
-        of microseconds of Python each, and about 200 forks at one entry of a large sweep batch).
+    def _plan_copies(self) -> None:
+        """The host-scheduled copies of each entry as device index arrays, and the arrays' slabs
+        (:mod:`~magslam_warp.kernels.slab_copy`): an entry's forks (source runs, destination runs:
+        every forked array's run slab) and its particle snapshots (runs, snapshot slots: the cloud
+        and its count) are copied in one launch per unit group each, not one copy per array and
+        fork or snapshot (tens of microseconds of Python each; about 200 forks at one entry of a
+        large sweep batch, and their snapshots at the same iterations after it).
 
         A fork whose parent forks at the same entry copies from that parent's own source: the
         sequential copies (parents first) would have given the parent that source's state, inside
@@ -359,13 +361,23 @@ class Engine:
                 while parent in forked_here:
                     parent = forked_here[parent]
                 sources.append(parent)
-            self._fork_runs[e] = (wp.array(np.array(sources, np.int32), dtype=wp.int32, device=self.device),
-                                  wp.array(np.array([c for _, c in pairs], np.int32), dtype=wp.int32,
-                                           device=self.device))
+            self._fork_runs[e] = (self._indices(sources), self._indices([c for _, c in pairs]))
         skip = FilterState.MAPS if self.per_particle else ()
-        self._fork_slabs = (slab_groups([getattr(self.state, n) for n in FilterState.FORKED if n not in skip],
-                                        self.run_count, max_forks=max(map(len, self.forks_at.values()), default=1),
-                                        device=self.device) if self.forks_at else [])
+        s = self.state
+        self._fork_slabs = (slab_groups(run_slabs([getattr(s, n) for n in FilterState.FORKED if n not in skip],
+                                                  self.run_count),
+                                        max_copies=max(map(len, self.forks_at.values())), device=self.device)
+                            if self.forks_at else [])
+        self._snapshot_copies = {key: (self._indices([r for r, _ in todo]), self._indices([k for _, k in todo]))
+                                 for key, todo in self.snapshots_at.items() if todo}
+        rows = s.particles.strides[0]
+        self._snapshot_slabs = (slab_groups([SlabPair(s.particles, s.snapshots, rows, s.snapshots.strides[0], rows),
+                                             SlabPair(s.n_active, s.snapshot_counts, 4, 4, 4)],
+                                            max_copies=max(map(len, self.snapshots_at.values())), device=self.device)
+                                if self._snapshot_copies else [])
+
+    def _indices(self, values) -> wp.array:
+        return wp.array(np.asarray(values, np.int32), dtype=wp.int32, device=self.device)
 
     def _plan_tables(self) -> None:
         """The entries at which runs (re)build their match table, with a device flag array each:
@@ -778,7 +790,7 @@ class Engine:
 
     # --- host-scheduled copies ---------------------------------------------------------
     def _copy_forks(self, e: int) -> None:
-        """Every fork of entry ``e`` takes its parent's state (the planned launches, :meth:`_plan_fork_copies`)."""
+        """Every fork of entry ``e`` takes its parent's state (the planned launches, :meth:`_plan_copies`)."""
         sources, children = self._fork_runs[e]
         if self.per_particle:
             # a fork's maps are blank until its fork entry: its parent's maps are copied inside
@@ -808,12 +820,8 @@ class Engine:
         todo = self.snapshots_at.get((e, phase))
         if not todo:
             return
-        s = self.state
         with self._stage(timings, "snapshot"):
-            for run, slot in todo:
-                wp.copy(s.snapshots.flatten(), s.particles.flatten(), dest_offset=slot * self.slots, src_offset=run * self.slots,
-                        count=self.slots)
-                wp.copy(s.snapshot_counts, s.n_active, dest_offset=slot, src_offset=run, count=1)
+            launch_copy_slabs(self._snapshot_slabs, *self._snapshot_copies[(e, phase)], device=self.device)
 
     # --- results -------------------------------------------------------------------------
     def results(self) -> list[RunResult]:

@@ -1,5 +1,6 @@
-"""Forks' slab copies (kernels.fork_copy) against NumPy: every array's run slab copied from its
-source run, other runs untouched, every unit width, chunked slabs, the GPU's interleaved lanes."""
+"""Slab copies (kernels.slab_copy) against NumPy: forks (every array's run slab copied from its
+source run, other runs untouched) and snapshots (rows of one array into slots of another), every
+unit width, chunked slabs, the GPU's interleaved lanes."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-import magslam_warp.kernels.fork_copy as fc
-from magslam_warp.kernels.fork_copy import SLAB_KERNELS, launch_copy_slabs, slab_groups, slab_unit
+import magslam_warp.kernels.slab_copy as sc
+from magslam_warp.kernels.slab_copy import SLAB_KERNELS, SlabPair, launch_copy_slabs, run_slabs, slab_groups, slab_unit
 
 RUNS = 6
 
@@ -50,22 +51,23 @@ def test_every_slab_of_every_fork_is_its_sources(device, forks):
     host = host_arrays(np.random.default_rng(3))
     dev = device_arrays(host, device)
     sources, destinations = forks
-    groups = slab_groups(list(dev.values()), RUNS, max_forks=len(sources), device=device)
+    groups = slab_groups(run_slabs(list(dev.values()), RUNS), max_copies=len(sources), device=device)
     assert [g.unit for g in groups] == sorted({g.unit for g in groups}, reverse=True)
     launch_copy_slabs(groups, wp.array(sources, dtype=wp.int32, device=device),
                       wp.array(destinations, dtype=wp.int32, device=device), device=device)
     want = reference(host, sources, destinations)
     for k, a in dev.items():
         np.testing.assert_array_equal(a.numpy().reshape(want[k].shape), want[k], err_msg=k)
-    assert sum(len(g.arrays) for g in groups) == len(dev) - 1          # the placeholder is left alone
+    assert sum(len(g.arrays) for g in groups) == 2 * (len(dev) - 1)       # the placeholder is left alone
 
 
 def test_units_are_the_widest_that_divide_address_and_slab():
     assert slab_unit(4096, 48) == 16 and slab_unit(4096, 40) == 8 and slab_unit(4096, 12) == 4
     assert slab_unit(4096, 26) == 2 and slab_unit(4096, 13) == 1 and slab_unit(4100, 48) == 4
+    assert slab_unit(4096, 8192, 48, 32, 48) == 16 and slab_unit(4096, 8200, 48, 48, 48) == 8
     host = host_arrays(np.random.default_rng(0))
     dev = device_arrays(host, "cpu")
-    units = {id(a): g.unit for g in slab_groups(list(dev.values()), RUNS, device="cpu") for a in g.arrays}
+    units = {id(a): g.unit for g in slab_groups(run_slabs(list(dev.values()), RUNS), device="cpu") for a in g.arrays}
     assert units[id(dev["bytes"])] == 2 and units[id(dev["ages"])] == 2     # 26 and 18 bytes a run
     assert units[id(dev["mat33"])] == 4 and units[id(dev["int64"])] == 8     # 36 and 24 bytes
     assert units[id(dev["hist"])] == 4 and units[id(dev["vec3"])] == 4       # 60 and 84 bytes
@@ -77,10 +79,10 @@ def test_wide_slabs_are_cut_into_chunks_and_wider_chunks_keep_the_thread_cap(mon
     widen (fewer of them) and the copy is the same."""
     host = host_arrays(np.random.default_rng(4))
     out = []
-    for cap in (fc.MAX_THREADS, 8):
-        monkeypatch.setattr(fc, "MAX_THREADS", cap)
+    for cap in (sc.MAX_THREADS, 8):
+        monkeypatch.setattr(sc, "MAX_THREADS", cap)
         dev = device_arrays(host, "cpu")
-        groups = slab_groups([dev["wide"]], RUNS, max_forks=3, device="cpu")
+        groups = slab_groups(run_slabs([dev["wide"]], RUNS), max_copies=3, device="cpu")
         counts = groups[0].chunk_count.numpy()
         assert groups[0].unit == 4 and counts.sum() == 3 * 4096 + 5
         out.append((len(counts), counts.max()))
@@ -97,9 +99,10 @@ def test_the_gpus_interleaved_lanes_copy_what_the_cpus_single_lane_copies():
     dev = device_arrays(host, "cpu")
     sources, destinations = [2, 5], [1, 4]
     src, dst = wp.array(sources, dtype=wp.int32), wp.array(destinations, dtype=wp.int32)
-    for g in slab_groups(list(dev.values()), RUNS, device="cpu"):
-        wp.launch(SLAB_KERNELS[g.unit], dim=(2, g.chunk_array.shape[0], 5), device="cpu",
-                  inputs=[src, dst, g.bases, g.strides, g.chunk_array, g.chunk_start, g.chunk_count, 5])
+    for g in slab_groups(run_slabs(list(dev.values()), RUNS), device="cpu"):
+        wp.launch(SLAB_KERNELS[g.unit], dim=(2, g.chunk_pair.shape[0], 5), device="cpu",
+                  inputs=[src, dst, g.source_bases, g.source_strides, g.destination_bases, g.destination_strides,
+                          g.chunk_pair, g.chunk_start, g.chunk_count, 5])
     want = reference(host, sources, destinations)
     for k, a in dev.items():
         np.testing.assert_array_equal(a.numpy().reshape(want[k].shape), want[k], err_msg=k)
@@ -108,4 +111,28 @@ def test_the_gpus_interleaved_lanes_copy_what_the_cpus_single_lane_copies():
 def test_a_strided_view_is_refused():
     a = wp.zeros((RUNS, 8), dtype=wp.float32)
     with pytest.raises(ValueError, match="contiguous"):
-        slab_groups([a[:, ::2]], RUNS, device="cpu")
+        run_slabs([a[:, ::2]], RUNS)
+    with pytest.raises(ValueError, match="contiguous"):
+        slab_groups([SlabPair(a[:, ::2], a, 16, 16, 16)], device="cpu")
+
+
+def test_snapshots_copy_rows_of_one_array_into_slots_of_another(device):
+    """A cloud of 7 vec3 per run into snapshot slots, and each run's count into the slots' counts:
+    rows of two different arrays of different row counts, as Engine._take_snapshots copies them."""
+    rng = np.random.default_rng(8)
+    clouds = rng.normal(size=(RUNS, 7, 3)).astype(np.float32)
+    counts = rng.integers(1, 7, size=RUNS).astype(np.int32)
+    particles = wp.array(clouds, dtype=wp.vec3, device=device)
+    n_active = wp.array(counts, dtype=wp.int32, device=device)
+    snaps = wp.zeros((9, 7), dtype=wp.vec3, device=device)
+    snap_counts = wp.full(9, -1, dtype=wp.int32, device=device)
+    groups = slab_groups([SlabPair(particles, snaps, particles.strides[0], snaps.strides[0], particles.strides[0]),
+                          SlabPair(n_active, snap_counts, 4, 4, 4)], max_copies=3, device=device)
+    runs, slots = [4, 0, 4], [8, 2, 5]
+    launch_copy_slabs(groups, wp.array(runs, dtype=wp.int32, device=device),
+                      wp.array(slots, dtype=wp.int32, device=device), device=device)
+    want, want_counts = np.zeros((9, 7, 3), np.float32), np.full(9, -1, np.int32)
+    want[slots], want_counts[slots] = clouds[runs], counts[runs]
+    np.testing.assert_array_equal(snaps.numpy(), want)
+    np.testing.assert_array_equal(snap_counts.numpy(), want_counts)
+    np.testing.assert_array_equal(particles.numpy(), clouds)
