@@ -197,3 +197,26 @@ def test_compare_stores_ignores_elapsed_s_only(tmp_path, capsys):
     runs.write_text("".join(json.dumps(r) + "\n" for r in recs))
     assert cs.main([str(a), str(tmp_path / "b")]) == 1
     assert recs[0]["run_id"] in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("design", ["shared", "particle"])
+def test_bench_forks_finds_the_engines_copies_equal_to_the_former_ones(tmp_path, design):
+    """bench_forks.py on a tiny recording: the engine's batched fork and snapshot copies and the
+    former per-copy ones (kept in the script) leave the same state byte for byte (exit 0), with 3
+    (5 with a map per particle) launches for 3 forks against 34 (30) calls a fork."""
+    from magslam_warp.io import save_recording
+    from test_engine_support import make_recording
+
+    path = tmp_path / "tiny.txt"
+    save_recording(make_recording(30, seed=1), path)
+    md = tmp_path / "B.md"
+    bf = load_benchmark("bench_forks")
+    assert bf.main([str(path), "--map", design, "--parents", "3", "--entry", "6", "--repeat", "1", "--append",
+                    str(md), "--set", "particle_count=8", "--set", "hijack_particle_count=32"]) == 0
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in md.read_text().splitlines()
+            if line.startswith(f"| {design}")]
+    calls = {(r[1], r[3]): int(r[4]) for r in rows}
+    per_fork = 30 if design == "particle" else 34
+    assert calls[("forks", "batched")] == (5 if design == "particle" else 3)
+    assert calls[("forks", "former")] == 3 * per_fork
+    assert calls[("snapshots", "batched")] <= 2 and all(r[-1] == "yes" for r in rows)
