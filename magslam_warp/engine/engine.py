@@ -63,6 +63,7 @@ from magslam_warp.kernels.entry import (launch_advance, launch_begin_entry, laun
 from magslam_warp.kernels.scanmatch import (TABLE_KERNEL_SIZE, launch_match_table, launch_scan_match,
                                             scan_match_params)
 from magslam_warp.kernels.resample import launch_commit, launch_prefix_sum, launch_sample, resampler_code
+from magslam_warp.kernels.slab_copy import SlabPair, launch_copy_slabs, run_slabs, slab_groups
 from magslam_warp.kernels.tiles import padded
 from magslam_warp.kernels.weights import launch_combine, launch_normalize, launch_tempered
 from magslam_warp.modes import MODE_BITS
@@ -305,6 +306,7 @@ class Engine:
                                                  loop_ages=keeps_wall_ages(recording, config),
                                                  motion_slots=motion_slots)
         self.age_refresh_entries = AGE_REFRESH_SCANS
+        self._plan_copies()
         self._plan_tables()
         self._plan_match_width()
         self._plan_global_search()
@@ -337,6 +339,45 @@ class Engine:
                 if taken >= start:
                     self.snapshots_at[(taken, phase)].append((i, len(self.snapshot_slots)))
                     self.snapshot_slots.append((i, h, k))
+
+    def _plan_copies(self) -> None:
+        """The host-scheduled copies of each entry as device index arrays, and the arrays' slabs
+        (:mod:`~magslam_warp.kernels.slab_copy`): an entry's forks (source runs, destination runs:
+        every forked array's run slab) and its particle snapshots (runs, snapshot slots: the cloud
+        and its count) are copied in one launch per unit group each, not one copy per array and
+        fork or snapshot (tens of microseconds of Python each; about 200 forks at one entry of a
+        large sweep batch, and their snapshots at the same iterations after it).
+
+        A fork whose parent forks at the same entry copies from that parent's own source: the
+        sequential copies (parents first) would have given the parent that source's state, inside
+        the maps' known boxes too (a fork's maps are blank before its fork entry), so the result
+        is the same and no destination of a launch is also its source.
+        """
+        self._fork_runs: dict[int, tuple[wp.array, wp.array]] = {}
+        for e, pairs in self.forks_at.items():
+            forked_here = {child: parent for parent, child in pairs}
+            sources = []
+            for parent, _ in pairs:
+                while parent in forked_here:
+                    parent = forked_here[parent]
+                sources.append(parent)
+            self._fork_runs[e] = (self._indices(sources), self._indices([c for _, c in pairs]))
+        skip = FilterState.MAPS if self.per_particle else ()
+        s = self.state
+        self._fork_slabs = (slab_groups(run_slabs([getattr(s, n) for n in FilterState.FORKED if n not in skip],
+                                                  self.run_count),
+                                        max_copies=max(map(len, self.forks_at.values())), device=self.device)
+                            if self.forks_at else [])
+        self._snapshot_copies = {key: (self._indices([r for r, _ in todo]), self._indices([k for _, k in todo]))
+                                 for key, todo in self.snapshots_at.items() if todo}
+        rows = s.particles.strides[0]
+        self._snapshot_slabs = (slab_groups([SlabPair(s.particles, s.snapshots, rows, s.snapshots.strides[0], rows),
+                                             SlabPair(s.n_active, s.snapshot_counts, 4, 4, 4)],
+                                            max_copies=max(map(len, self.snapshots_at.values())), device=self.device)
+                                if self._snapshot_copies else [])
+
+    def _indices(self, values) -> wp.array:
+        return wp.array(np.asarray(values, np.int32), dtype=wp.int32, device=self.device)
 
     def _plan_tables(self) -> None:
         """The entries at which runs (re)build their match table, with a device flag array each:
@@ -718,9 +759,9 @@ class Engine:
         e = self.entry_index
         if e >= self.entries:
             raise RuntimeError("Engine.step: every schedule is finished")
-        for parent, child in self.forks_at.get(e, ()):
+        if e in self._fork_runs:
             with self._stage(timings, "fork"):
-                self._copy_slot(parent, child)
+                self._copy_forks(e)
         self._refresh_ages(e, timings)
         reset = e in self.reset_entries
         if self._graphs is not None and timings is None:
@@ -748,27 +789,19 @@ class Engine:
         return self.results()
 
     # --- host-scheduled copies ---------------------------------------------------------
-    def _copy_slot(self, parent: int, child: int) -> None:
-        skip = ()
+    def _copy_forks(self, e: int) -> None:
+        """Every fork of entry ``e`` takes its parent's state (the planned launches, :meth:`_plan_copies`)."""
+        sources, children = self._fork_runs[e]
         if self.per_particle:
             # a fork's maps are blank until its fork entry: its parent's maps are copied inside
             # their known boxes (kernels.particle_maps), not cell by cell over the whole grid
             # (30 maps a run; 0.4 GB a fork on hallway.mcap)
             s, g, mg, c = self.state, self.grid, self.mag_grid, self.config
-            launch_fork_maps(parent, child, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
+            launch_fork_maps(sources, children, s.occupancy, s.cast, s.bbox, s.mag_sum, s.mag_count, s.mag_fill,
                              maps_per_run=self.maps_per_run, width=g.width, height=g.height, mag_ratio=self.mag_ratio,
                              mag_reach=int(c.mag_fill_radius / mg.cell_size) + 1, since=s.loop_since,
                              device=self.device)
-            skip = FilterState.MAPS
-        for name in FilterState.FORKED:
-            if name in skip:
-                continue
-            a = getattr(self.state, name)
-            rows = a.shape[0] // self.run_count      # a run's rows: 1, or its maps (a map a row)
-            if rows == 0:       # a placeholder (the cast bytes where nothing ray-casts)
-                continue
-            # the runs' rows as views, not one flat index over the whole array (over 2^31 cells with many maps)
-            wp.copy(a[child * rows:(child + 1) * rows], a[parent * rows:(parent + 1) * rows])
+        launch_copy_slabs(self._fork_slabs, sources, children, device=self.device)
 
     def _refresh_ages(self, e: int, timings) -> None:
         """Every ``age_refresh_entries`` entries, the wall ages' stamps brought forward
@@ -787,12 +820,8 @@ class Engine:
         todo = self.snapshots_at.get((e, phase))
         if not todo:
             return
-        s = self.state
         with self._stage(timings, "snapshot"):
-            for run, slot in todo:
-                wp.copy(s.snapshots.flatten(), s.particles.flatten(), dest_offset=slot * self.slots, src_offset=run * self.slots,
-                        count=self.slots)
-                wp.copy(s.snapshot_counts, s.n_active, dest_offset=slot, src_offset=run, count=1)
+            launch_copy_slabs(self._snapshot_slabs, *self._snapshot_copies[(e, phase)], device=self.device)
 
     # --- results -------------------------------------------------------------------------
     def results(self) -> list[RunResult]:
