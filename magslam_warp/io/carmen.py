@@ -90,8 +90,9 @@ from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, 
                                      float32_rows, format_float64, interpolate, is_number, linspace_angles,
                                      make_recording, motion_from_poses, parse_float, read_input_bytes)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
-                                            clock_period_from_motion, find_no_return, odometry_staleness,
-                                            repair_stamps, scan_geometry, unobserved_motion, usual_period)
+                                            clock_period_from_motion, find_no_return, frozen_silences,
+                                            odometry_staleness, repair_stamps, scan_geometry, unobserved_motion,
+                                            usual_period)
 from magslam_warp.recording import Recording, arc_increments, pose_increments, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
@@ -786,21 +787,31 @@ class _CarmenParser:
         """The steps' unobserved motion (None: no ODOM stream with usable stamps) and a line for ``info``."""
         if not self.odom or time_repair == "clock":
             return None, None
-        odom_t = np.array([r[0] for r in self.odom])
+        odom = np.array(sorted(r[:4] for r in self.odom), dtype=np.float64)
+        odom_t = odom[:, 0]
         if np.unique(odom_t).size * 2 < odom_t.size:
             return None, None
         staleness = odometry_staleness(time, odom_t)
         period = usual_period(odom_t)
         (v_name, v_max), (w_name, w_max) = self._velocity_limits()
-        bound = unobserved_motion(staleness, period, v_max, w_max)
+        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max)
+        bound = unobserved_motion(staleness, period, v_max, w_max, frozen)
         stale = np.flatnonzero(staleness > STALE_FACTOR * period) if period > 0 else np.zeros(0, int)
-        if not stale.size:
-            return bound, None
-        worst = int(stale[np.argmax(staleness[stale])])
-        return bound, (f"{stale.size} scan(s) (first {int(stale[0])}) with odometry older than {STALE_FACTOR:g} "
-                       f"periods of the ODOM stream ({period:.3g} s), up to {staleness[worst]:.3g} s at scan {worst}: "
-                       f"the moves into it and the next may be off by up to {bound[worst, 0]:.3g} m and "
-                       f"{bound[worst, 1]:.3g} rad (limits {v_max:g} m/s, {v_name}; {w_max:g} rad/s, {w_name})")
+        notes = []
+        limits = f"limits {v_max:g} m/s, {v_name}; {w_max:g} rad/s, {w_name}"
+        if stale.size:
+            worst = int(stale[np.argmax(staleness[stale])])
+            notes.append(f"{stale.size} scan(s) (first {int(stale[0])}) with odometry older than {STALE_FACTOR:g} "
+                         f"periods of the ODOM stream ({period:.3g} s), up to {staleness[worst]:.3g} s at scan "
+                         f"{worst}: the moves into it and the next may be off by up to {bound[worst, 0]:.3g} m and "
+                         f"{bound[worst, 1]:.3g} rad ({limits})")
+        if silences:
+            step, seconds = max(silences, key=lambda s: s[1])
+            notes.append(f"{len(silences)} ODOM silence(s) inside a step (first into scan {silences[0][0]}) after "
+                         f"which the odometry resumed without the motion it showed on both sides, up to "
+                         f"{seconds:.3g} s into scan {step}: that move may be off by up to {bound[step, 0]:.3g} m "
+                         f"and {bound[step, 1]:.3g} rad ({limits})")
+        return bound, ("; ".join(notes) or None)
 
     @staticmethod
     def _odometry_increments(odom_pose: np.ndarray, control: np.ndarray) -> np.ndarray | None:

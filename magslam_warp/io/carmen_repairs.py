@@ -240,7 +240,78 @@ def usual_period(odom_times: np.ndarray) -> float:
     return float(np.median(steps)) if steps.size else 0.0
 
 
-def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, max_turn_rate: float) -> np.ndarray:
+def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: np.ndarray, period: float,
+                    max_speed: float, max_turn_rate: float) -> tuple[np.ndarray, list[tuple[int, float]]]:
+    """Seconds per step of ODOM silences inside the step after which the odometry resumed without the
+    robot's motion, and ``(step, seconds)`` of each such silence.
+
+    :func:`odometry_staleness` sees a silence only where it covers a scan's time. One that begins
+    and ends between two scans leaves both scans' odometry fresh, so the step's move is the
+    odometry's increment across the silence: right where the counter went on counting while no
+    message came, short of the robot's motion where the counter lost it (seattle's 3.2 s silence
+    before its scan 27 reports 4 deg of an 81-deg turn). The two look alike in length (a silence
+    longer than :data:`STALE_FACTOR` periods is no evidence of a loss: seattle's 0.06 s stream has
+    118 of 19,070 intervals above it, each of them counted through); they differ in what the
+    counter reports. A silence (an interval longer than :data:`STALE_FACTOR` usual periods) has
+    *frozen* where the odometry reports across it no more than the robot can do in that ordinary
+    latency at its velocity limits (``STALE_FACTOR * period`` at ``max_speed`` and at
+    ``max_turn_rate``: the motion model's to cover), while the odometry moved on both sides of it,
+    at rates which over the silence's length come to more than that: the counter stood still
+    where the robot, by its motion before and after, did not (each rate the odometry's over as
+    many seconds of ordinary intervals on its side as the silence lasted, other silences skipped;
+    the slower side's counts, per axis). A counter that reports a move across the silence was
+    counting (seattle's 2.8 s silence before its scan 26 reports 36 deg and is right). A robot
+    that stopped for exactly the silence looks frozen too (seattle's 4 s and 1.4 s before its
+    scan 61): that costs a search over the window, which finds the odometry's own pose where
+    nothing was lost and the map is clear.
+
+    Args:
+        scan_times: Scan times [s], shape (steps,), increasing.
+        odom_times: ODOM message times [s], shape (m,), increasing.
+        odom_poses: The messages' odometry poses (x, y, theta), shape (m, 3).
+        period: The stream's usual period [s] (:func:`usual_period`).
+        max_speed: Speed limit [m/s].
+        max_turn_rate: Turn-rate limit [rad/s].
+    """
+    scan_times = np.asarray(scan_times, np.float64)
+    times = np.asarray(odom_times, np.float64)
+    poses = np.asarray(odom_poses, np.float64)
+    seconds = np.zeros(scan_times.size)
+    if period <= 0 or times.size < 2:
+        return seconds, []
+    lengths = np.diff(times)
+    moves = np.diff(poses, axis=0)
+    dist, turn = np.hypot(moves[:, 0], moves[:, 1]), np.abs(wrap_angle(moves[:, 2]))
+    silent = lengths > STALE_FACTOR * period
+    k = np.flatnonzero(silent)
+    step = np.searchsorted(scan_times, times[k], side="right")
+    inside = (step > 0) & (step < scan_times.size)       # not before the first scan, nor after the last
+    inside[inside] = times[k[inside] + 1] <= scan_times[step[inside]]   # over a scan: staleness's
+    k, step = k[inside], step[inside]
+    if not k.size:
+        return seconds, []
+    ordinary = ~silent
+    sums = [np.concatenate([[0.0], np.cumsum(np.where(ordinary, x, 0.0))]) for x in (lengths, dist, turn)]
+    span = lengths[k]
+    # the nearest ordinary intervals before the silence (from a on) and after it (up to b) that last `span`
+    a = np.maximum(np.searchsorted(sums[0], sums[0][k] - span, side="right") - 1, 0)
+    b = np.minimum(np.searchsorted(sums[0], sums[0][k + 1] + span, side="left"), lengths.size)
+    before = [c[k] - c[a] for c in sums]
+    after = [c[b] - c[k + 1] for c in sums]
+    known = (before[0] > 0) & (after[0] > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.minimum(before[1] / before[0], after[1] / after[0])
+        rate = np.minimum(before[2] / before[0], after[2] / after[0])
+    latency = STALE_FACTOR * period
+    still = (dist[k] <= latency * max_speed) & (turn[k] <= latency * max_turn_rate)
+    lost = (speed * span - dist[k] > latency * max_speed) | (rate * span - turn[k] > latency * max_turn_rate)
+    frozen = known & still & lost
+    np.add.at(seconds, step[frozen], span[frozen])
+    return seconds, [(int(i), float(t)) for i, t in zip(step[frozen], span[frozen])]
+
+
+def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, max_turn_rate: float,
+                      frozen: np.ndarray | None = None) -> np.ndarray:
     """How far [m] and how much [rad] the robot may have moved unseen in each step, (steps, 2) float32.
 
     A scan whose odometry is older than :data:`STALE_FACTOR` usual periods (the stream stopped
@@ -249,13 +320,17 @@ def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, ma
     late (a cumulative counter that resumes) or never (one that lost it; both look the same). So
     step ``i`` may be off by what the robot can do, at its velocity limits, in the stale time of
     scan ``i`` plus that of scan ``i - 1``. Elsewhere 0: ordinary latency, within a period or two,
-    is the motion model's to cover.
+    is the motion model's to cover. ``frozen`` (seconds per step, :func:`frozen_silences`) adds the
+    silences inside a step after which the odometry resumed without the robot's motion: only that
+    step's move misses it.
     """
     staleness = np.asarray(staleness, np.float64)
     stale = np.where((period > 0) & (staleness > STALE_FACTOR * period), staleness, 0.0)
     unseen = stale.copy()
     unseen[1:] += stale[:-1]
     unseen[0] = 0.0
+    if frozen is not None:
+        unseen += np.asarray(frozen, np.float64)
     out = np.zeros((staleness.size, 2), np.float32)
     out[:, 0] = unseen * max_speed
     out[:, 1] = unseen * max_turn_rate
