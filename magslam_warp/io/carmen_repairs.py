@@ -280,8 +280,9 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
     if period <= 0 or times.size < 2:
         return seconds, []
     lengths = np.diff(times)
-    moves = np.diff(poses, axis=0)
-    dist, turn = np.hypot(moves[:, 0], moves[:, 1]), np.abs(wrap_angle(moves[:, 2]))
+    with np.errstate(all="ignore"):
+        moves = np.diff(poses, axis=0)
+        dist, turn = np.hypot(moves[:, 0], moves[:, 1]), np.abs(wrap_angle(moves[:, 2]))
     silent = lengths > STALE_FACTOR * period
     k = np.flatnonzero(silent)
     step = np.searchsorted(scan_times, times[k], side="right")
@@ -291,20 +292,20 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
     if not k.size:
         return seconds, []
     ordinary = ~silent
-    sums = [np.concatenate([[0.0], np.cumsum(np.where(ordinary, x, 0.0))]) for x in (lengths, dist, turn)]
     span = lengths[k]
-    # the nearest ordinary intervals before the silence (from a on) and after it (up to b) that last `span`
-    a = np.maximum(np.searchsorted(sums[0], sums[0][k] - span, side="right") - 1, 0)
-    b = np.minimum(np.searchsorted(sums[0], sums[0][k + 1] + span, side="left"), lengths.size)
-    before = [c[k] - c[a] for c in sums]
-    after = [c[b] - c[k + 1] for c in sums]
-    known = (before[0] > 0) & (after[0] > 0)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    latency = STALE_FACTOR * period
+    with np.errstate(all="ignore"):          # a file's huge or non-finite poses compare False: no flag
+        sums = [np.concatenate([[0.0], np.cumsum(np.where(ordinary, x, 0.0))]) for x in (lengths, dist, turn)]
+        # the nearest ordinary intervals before the silence (from a on) and after it (up to b) lasting `span`
+        a = np.maximum(np.searchsorted(sums[0], sums[0][k] - span, side="right") - 1, 0)
+        b = np.minimum(np.searchsorted(sums[0], sums[0][k + 1] + span, side="left"), lengths.size)
+        before = [c[k] - c[a] for c in sums]
+        after = [c[b] - c[k + 1] for c in sums]
+        known = (before[0] > 0) & (after[0] > 0)
         speed = np.minimum(before[1] / before[0], after[1] / after[0])
         rate = np.minimum(before[2] / before[0], after[2] / after[0])
-    latency = STALE_FACTOR * period
-    still = (dist[k] <= latency * max_speed) & (turn[k] <= latency * max_turn_rate)
-    lost = (speed * span - dist[k] > latency * max_speed) | (rate * span - turn[k] > latency * max_turn_rate)
+        still = (dist[k] <= latency * max_speed) & (turn[k] <= latency * max_turn_rate)
+        lost = (speed * span - dist[k] > latency * max_speed) | (rate * span - turn[k] > latency * max_turn_rate)
     frozen = known & still & lost
     np.add.at(seconds, step[frozen], span[frozen])
     return seconds, [(int(i), float(t)) for i, t in zip(step[frozen], span[frozen])]
