@@ -251,8 +251,8 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
     message came, short of the robot's motion where the counter lost it (seattle's 3.2 s silence
     before its scan 27 reports 4 deg of an 81-deg turn). The two look alike in length (a silence
     longer than :data:`STALE_FACTOR` periods is no evidence of a loss: seattle's 0.06 s stream has
-    118 of 19,070 intervals above it, each of them counted through); they differ in what the
-    counter reports. A silence (an interval longer than :data:`STALE_FACTOR` usual periods) has
+    135 of 19,069 intervals above it, nearly all 0.12-0.19 s of jitter that the counter counted
+    through); they differ in what the counter reports. A silence (an interval longer than :data:`STALE_FACTOR` usual periods) has
     *frozen* where the odometry reports across it no more than the robot can do in that ordinary
     latency at its velocity limits (``STALE_FACTOR * period`` at ``max_speed`` and at
     ``max_turn_rate``: the motion model's to cover), while the odometry moved on both sides of it,
