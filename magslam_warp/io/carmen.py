@@ -77,6 +77,9 @@ spaced, ``range_min`` and ``no_return`` travel in this package's own PARAMs
 
 from __future__ import annotations
 
+import contextlib
+import gzip
+import io
 import os
 import re
 import warnings
@@ -87,8 +90,9 @@ import numpy as np
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float32_array,
-                                     float32_rows, format_float64, interpolate, is_number, linspace_angles,
-                                     make_recording, motion_from_poses, parse_float, read_input_bytes)
+                                     float32_rows, format_float64, interpolate, is_gzip_name, is_number,
+                                     linspace_angles, make_recording, motion_from_poses, parse_float,
+                                     read_input_bytes, text_lines_and_fields)
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, frozen_silences,
                                             odometry_staleness, repair_stamps, scan_geometry, unobserved_motion,
@@ -103,10 +107,15 @@ DEFAULT_MAX_R_VEL = 0.8
 """Robot turn-rate limit [rad/s] for the derived clock without PARAM robot_max_r_vel."""
 TIME_POLICIES = ("repair", "strict")
 READER_FINDINGS = ("source", "carmen_skipped", "time_repair", "no_return_source", "pose_source", "repairs",
-                   "odometry_gaps")
+                   "odometry_gaps", "laser_mount")
 """Metadata the reader derives from a log, not written back (the written log has none of those defects)."""
 POSE_TOLERANCE_M = 1e-3
 """Laser and odometry poses printed to a log agree to this [m] (and rad) when they are the same pose."""
+MAX_LINE_CHARS = 1 << 20
+"""Longest line read [characters]: ten times the 100,000 of CARMEN's own playback
+(``logger/playback.c`` ``MAX_LINE_LENGTH``), over 100,000 readings at the logger's ``%.3f``. A line
+is split into Python strings (about 60 bytes per field), so without a bound one line of a
+40 KB gzipped log (20 million readings) cost a gigabyte; with it, a line costs at most ~40 MB."""
 _MESSAGE_NAME = re.compile(r"^[A-Z][A-Z0-9_]*$")
 LASER_TYPES = {"front": ("FLASER", "ROBOTLASER1"), "rear": ("RLASER", "ROBOTLASER2")}
 CARMEN_KNOWN_BEAMS = (180, 181, 360, 361, 400, 401)
@@ -213,49 +222,23 @@ class _CarmenParser:
         return input_error(self.path, f"PARAM {name}{msg}", line=self.param_lines.get(name))
 
     def parse(self, text: str) -> Recording:
-        for number, raw in enumerate(text.splitlines(), start=1):
-            tokens = raw.split()
-            if not tokens:
+        lines, fields = text_lines_and_fields(text)
+        cut = not text.endswith(("\n", "\r"))   # a logger killed mid-write ends inside a line
+        for number, raw in enumerate(lines, start=1):
+            if len(raw) > MAX_LINE_CHARS:
+                raise self.err(number, f"line of {len(raw)} characters, longer than the {MAX_LINE_CHARS} read "
+                                       f"(CARMEN's own playback reads 100000; no laser gives so many readings)")
+            tokens = fields(raw)
+            if not tokens or not tokens[0]:
                 continue
-            kind = tokens[0]
-            if kind.startswith("#"):
-                if " ".join(tokens).lstrip("#").strip().upper() == "HIJACK":
-                    self._mark_hijack(number)
-                continue
-            if kind in ("FLASER", "RLASER"):
-                if kind == self.laser_names[0]:
-                    self._flaser(number, tokens)
-                else:
-                    self.skipped[kind] += 1
-            elif kind in ("ROBOTLASER1", "ROBOTLASER2"):
-                if kind == self.laser_names[1]:
-                    self._robotlaser(number, tokens)
-                else:
-                    self.skipped[kind] += 1
-            elif kind == self.raw_name:
-                self._rawlaser(number, tokens)
-            elif kind == "ODOM":
-                v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
-                self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
-                self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
-                self.odom_logger.append(_logger_stamp(tokens, 7))
-            elif kind == "TRUEPOS":
-                v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
-                                                        "timestamp", nan_ok=(0, 1, 2))
-                self.truepos.append((v[6], v[0], v[1], v[2]))
-                self.truepos_logger.append(_logger_stamp(tokens, 7))
-            elif kind == "PARAM":
-                if len(tokens) < 3:
-                    raise self.err(number, "PARAM needs a name and a value")
-                self.params[tokens[1]] = tokens[2]
-                self.param_lines[tokens[1]] = number
-            elif kind == "HIJACK":
-                self._mark_hijack(number)
-            elif _MESSAGE_NAME.match(kind):
-                self.skipped[kind] += 1
-            else:
-                raise self.err(number, f"expected a CARMEN message name (FLASER, ROBOTLASER1, ODOM, "
-                                       f"TRUEPOS, PARAM, ...), got {kind[:40]!r}")
+            try:
+                self._message(number, tokens)
+            except MagslamError:
+                if not (cut and number == len(lines)):
+                    raise
+                # as for an MCAP without its footer: what came before is the log
+                self.repairs.append(f"the log ends inside line {number} (no line end after it: the logger was cut "
+                                    "off) and that message is incomplete; it is skipped")
         self._select_stream(max(1, text.count("\n")))
         if self.stream.pending:
             self.repairs.append(f"HIJACK at line {self.hijack_lines[-1]} follows the last laser scan: there is no "
@@ -264,6 +247,49 @@ class _CarmenParser:
             self.repairs.append(f"{self.doubled_hijacks} HIJACK mark(s) repeat one before the same scan; a scan "
                                 "can follow one hijack only, so each run of marks counts once")
         return self._build()
+
+    def _message(self, number: int, tokens: list[str]) -> None:
+        """Read one message (a line's fields); errors name line ``number``. Nothing is kept of a line
+        that raises."""
+        kind = tokens[0]
+        if kind.startswith("#"):
+            if " ".join(tokens).lstrip("#").strip().upper() == "HIJACK":
+                self._mark_hijack(number)
+            return
+        if kind in ("FLASER", "RLASER"):
+            if kind == self.laser_names[0]:
+                self._flaser(number, tokens)
+            else:
+                self.skipped[kind] += 1
+        elif kind in ("ROBOTLASER1", "ROBOTLASER2"):
+            if kind == self.laser_names[1]:
+                self._robotlaser(number, tokens)
+            else:
+                self.skipped[kind] += 1
+        elif kind == self.raw_name:
+            self._rawlaser(number, tokens)
+        elif kind == "ODOM":
+            v = self._floats(number, tokens, 1, 7, "ODOM x y theta tv rv accel timestamp")
+            self._check_tail(number, tokens, 7, "ODOM x y theta tv rv accel")
+            self.odom.append((v[6], v[0], v[1], v[2], v[3], v[4]))
+            self.odom_logger.append(_logger_stamp(tokens, 7))
+        elif kind == "TRUEPOS":
+            v = self._floats(number, tokens, 1, 7, "TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta "
+                                                    "timestamp", nan_ok=(0, 1, 2))
+            self.truepos.append((v[6], v[0], v[1], v[2]))
+            self.truepos_logger.append(_logger_stamp(tokens, 7))
+        elif kind == "PARAM":
+            if len(tokens) < 3:
+                raise self.err(number, "PARAM needs a name and a value")
+            self.params[tokens[1]] = tokens[2]
+            self.param_lines[tokens[1]] = number
+        elif kind == "HIJACK":
+            self._mark_hijack(number)
+        elif _MESSAGE_NAME.match(kind):
+            self.skipped[kind] += 1
+        else:
+            raise self.err(number, f"expected a CARMEN message name (FLASER, ROBOTLASER1, ODOM, "
+                                   f"TRUEPOS, PARAM, ...), got {kind[:40]!r}")
 
     def _mark_hijack(self, number: int) -> None:
         if self.hijack_next:
@@ -591,6 +617,8 @@ class _CarmenParser:
         if config is not None:
             range_max, source = config[2], f"{self.stream_name} max_range"
         elif range_max is not None:
+            if range_max <= 0:
+                raise self.param_err(name, f" must be > 0 [m], got {self.params[name][:40]!r}")
             source = f"PARAM {name}"
             spike = find_no_return(ranges)
             if spike is not None and spike.high < range_max:
@@ -895,8 +923,24 @@ class _CarmenParser:
             unobserved_motion=unobserved, odometry=increments)
 
 
+@contextlib.contextmanager
+def _text_sink(raw, path: str | os.PathLike):
+    """UTF-8 text into the binary file ``raw``, gzipped when ``path`` ends in ``.gz`` (``run.log.gz``,
+    as the reader takes it; before, such a name got plain text that gunzip refuses). The gzip header
+    names the file without ``.gz`` and no time, so the same recording gives the same bytes; ``raw``
+    stays open for :func:`~magslam_warp.atomic.atomic_write` to sync and rename."""
+    packed = (gzip.GzipFile(filename=os.path.basename(os.fspath(path))[:-3], mode="wb", fileobj=raw, mtime=0)
+              if is_gzip_name(path) else None)
+    fh = io.TextIOWrapper(raw if packed is None else packed, encoding="utf-8", newline="\n")
+    yield fh
+    fh.detach()                  # flushes the text; leaves ``raw`` open
+    if packed is not None:
+        packed.close()           # the gzip trailer (a GzipFile given a file object never closes it)
+
+
 def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "magslam") -> None:
-    """Write ``recording`` as a CARMEN log with PARAM, ODOM, TRUEPOS and FLASER lines (atomically)."""
+    """Write ``recording`` as a CARMEN log with PARAM, ODOM, TRUEPOS and FLASER lines (atomically);
+    gzipped when ``path`` ends in ``.gz``."""
     rec = checked(recording, path)
     lines = ["# CARMEN Logfile", "# file format is one message per line",
              "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp",
@@ -945,7 +989,7 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
             truth = text
         else:
             reference = text
-    with atomic_write(path, "w") as fh:
+    with atomic_write(path, "wb") as raw, _text_sink(raw, path) as fh:
         fh.write("\n".join(lines) + "\n")
         for i in range(rec.step_count):
             ts = format_float64(rec.time[i])
@@ -958,4 +1002,8 @@ def write_carmen(recording: Recording, path: str | os.PathLike, *, host: str = "
                 fh.write(f"TRUEPOS {' '.join(truth[i])} {ox} {oy} {oth} {tail}\n")
             lx, ly, lth = (laser_text[i] if laser_text is not None else (ox, oy, oth)) if reference is None \
                 else reference[i]
-            fh.write(f"FLASER {rec.beam_count} {' '.join(range_text[i])} {lx} {ly} {lth} {ox} {oy} {oth} {tail}\n")
+            line = f"FLASER {rec.beam_count} {' '.join(range_text[i])} {lx} {ly} {lth} {ox} {oy} {oth} {tail}\n"
+            if len(line) > MAX_LINE_CHARS:    # what the reader would refuse (atomic_write leaves no file)
+                raise MagslamError(f"{os.fspath(path)}: cannot write: the FLASER line of step {i} has {len(line)} "
+                                   f"characters, more than the {MAX_LINE_CHARS} a CARMEN reader takes")
+            fh.write(line)
