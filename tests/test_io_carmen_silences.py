@@ -161,3 +161,39 @@ def test_the_engine_recovers_a_turn_lost_inside_a_step(tmp_path, map_design):
     blind = type(rec)(**{**rec.__dict__, "unobserved_motion": np.zeros_like(rec.unobserved_motion)})
     assert heading_error(blind)[-1] > TURN - 0.2
     assert heading_error(rec)[GAP_AT:].max() < np.radians(3.0)
+
+
+def tied_stamp_log(tmp_path, sign: int):
+    """A robot driving at 0.5 m/s along +x (``sign`` 1) or -x (-1, heading pi), ODOM every 0.05 s
+    with stamps of 0.1 s resolution (each two messages share a stamp), a 0.5 s silence from 2.0 s
+    inside the step into scan 3 after which the counter reports 0.09 m of the 0.25 m driven."""
+    k = np.arange(80)
+    t = k * 0.05
+    t = t[~((t > 2.0 + 1e-9) & (t < 2.5 - 1e-9))]
+    x = 0.5 * t - np.where(t >= 2.5 - 1e-9, 0.25 - 0.09, 0.0)
+    stamps = np.round(np.floor(t / 0.1 + 1e-9) * 0.1, 6)
+    heading = 0.0 if sign > 0 else round(np.pi, 6)
+    messages = [(s, round(sign * v, 6)) for s, v in zip(stamps, x)]
+    scans = (0.001, 1.001, 1.901, 2.901, 3.901)
+    lines = ["# CARMEN Logfile", "PARAM robot_front_laser_max 8.0 host 0"]
+    events = sorted([(s, 0, i) for i, (s, _) in enumerate(messages)] + [(s, 1, i) for i, s in enumerate(scans)])
+    newest = messages[0][1]
+    for when, kind, i in events:
+        if kind == 0:
+            newest = messages[i][1]
+            lines.append(odom(when, newest, 0.0, heading, 0, 0))
+        else:
+            lines.append(flaser(when, [2.0] * 31, (newest, 0.0, heading), (newest, 0.0, heading)))
+    return write(tmp_path, lines, name=f"tied{sign}.log")
+
+
+def test_odom_messages_sharing_a_stamp_keep_their_file_order_so_a_mirrored_drive_flags_the_same(tmp_path):
+    """ODOM messages with equal stamps are taken in file order (the stream's own order), not by
+    their pose values: ordered by x, a drive along -x would go back and forth between each two
+    messages of a stamp, doubling the rates the rule compares against, and flag otherwise than
+    the same drive along +x. Both directions flag the 0.5 s silence of the step into scan 3."""
+    got = [read_carmen(tied_stamp_log(tmp_path, sign)).unobserved_motion for sign in (1, -1)]
+    want = np.zeros((5, 2), np.float32)
+    want[3] = (0.5 * 0.5, 0.8 * 0.5)
+    np.testing.assert_allclose(got[0], want, atol=1e-5)
+    np.testing.assert_allclose(got[1], want, atol=1e-5)

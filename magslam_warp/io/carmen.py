@@ -476,6 +476,12 @@ class _CarmenParser:
         if kept is not None:          # corrected laser poses stay: only the odometry comes from ODOM
             stream.rows = [(row[0], *lp, *row[4:7]) for row, lp in zip(stream.rows, kept)]
 
+    def _odometry_by_time(self) -> np.ndarray:
+        """The ODOM messages (time [s], x [m], y [m], theta [rad], tv, rv) in time order, shape (m, 6):
+        a stable sort, so messages that share a stamp keep the stream's (file) order, never an
+        order of their pose values (which would make a drive go back and forth within a stamp)."""
+        return np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
+
     def _rawlaser_poses(self, stream: _Stream, what: str | None = None) -> None:
         """The poses of RAWLASER scans: the ODOM pose interpolated to each scan's stamp, as CARMEN's
         robot module builds a ROBOTLASER from the two; the laser pose is that pose shifted by the
@@ -485,7 +491,7 @@ class _CarmenParser:
                                             "give one (expected FLASER / ROBOTLASER lines, or ODOM beside RAWLASER)")
         stamps = np.array([row[0] for row in stream.rows])
         if np.unique(stamps).size * 2 >= stamps.size:
-            odom = np.array(sorted(self.odom, key=lambda r: r[0]), dtype=np.float64)
+            odom = self._odometry_by_time()
             pose = interpolate(odom[:, 0], odom[:, 1:4], stamps, angle_columns=(2,), outside="clamp")
             outside = int(np.count_nonzero((stamps < odom[0, 0]) | (stamps > odom[-1, 0])))
             how = "interpolated to its stamp" + (f" ({outside} outside the ODOM stream's time span hold its "
@@ -787,7 +793,7 @@ class _CarmenParser:
         """The steps' unobserved motion (None: no ODOM stream with usable stamps) and a line for ``info``."""
         if not self.odom or time_repair == "clock":
             return None, None
-        odom = np.array(sorted(r[:4] for r in self.odom), dtype=np.float64)
+        odom = self._odometry_by_time()
         odom_t = odom[:, 0]
         if np.unique(odom_t).size * 2 < odom_t.size:
             return None, None
