@@ -18,7 +18,7 @@ lane): on a GPU the :data:`~magslam_warp.kernels.particle_maps.COPY_LANES` lanes
 every lanes-th unit (neighbouring threads, neighbouring addresses), on the CPU one lane copies a
 chunk in order. No destination slab may be a source slab of the same launch (the engine resolves a
 fork of a fork at the same entry to the first run not forked there), so the order of the threads
-is free. Addresses are 64-bit (no index ever spans the whole array), each slab's unit index int32.
+is free. Addresses are 64-bit (no index ever spans the whole array), each slab's unit index int32 (a slab at most :data:`MAX_SLAB_UNITS` units).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 import warp as wp
 
-from magslam_warp.kernels.particle_maps import copy_lanes
+from magslam_warp.kernels.particle_maps import COPY_LANES, copy_lanes
 
 UNIT_TYPES = {16: wp.vec4i, 8: wp.int64, 4: wp.int32, 2: wp.uint16, 1: wp.uint8}
 """The Warp type a slab is copied in, by its size in bytes (widest first)."""
@@ -39,6 +39,11 @@ CHUNK_UNITS = 4096
 
 MAX_THREADS = 2**30
 """Most threads of one launch: wider chunks where many copies times many chunks would pass it."""
+
+MAX_SLAB_UNITS = 2**31 - 1 - COPY_LANES
+"""Most units of one slab: a lane's int32 unit index steps by the lanes past the slab's last unit
+before its loop ends, so the slab must end that far below 2^31 (a step past it would wrap the index
+negative and the loop would go on writing before the slab)."""
 
 
 def _slab_kernel(size: int):
@@ -145,7 +150,7 @@ def slab_groups(pairs: list[SlabPair], *, max_copies: int = 1, device) -> list[S
         One group per unit size that occurs, widest first.
 
     Raises:
-        ValueError: An array is not contiguous, or a slab passes 2^31 units.
+        ValueError: An array is not contiguous, or a slab passes :data:`MAX_SLAB_UNITS` units.
     """
     lanes = copy_lanes(device)
     found: dict[int, list[SlabPair]] = {}
@@ -153,8 +158,8 @@ def slab_groups(pairs: list[SlabPair], *, max_copies: int = 1, device) -> list[S
         if not (p.source.is_contiguous and p.destination.is_contiguous):
             raise ValueError("slab_groups: a copied array must be contiguous")
         unit = slab_unit(p.source.ptr, p.destination.ptr, p.source_stride, p.destination_stride, p.size)
-        if p.size // unit >= 2**31:
-            raise ValueError(f"slab_groups: a slab of {p.size} bytes passes 2^31 units of {unit} bytes")
+        if p.size // unit > MAX_SLAB_UNITS:
+            raise ValueError(f"slab_groups: a slab of {p.size} bytes passes {MAX_SLAB_UNITS} units of {unit} bytes")
         found.setdefault(unit, []).append(p)
     groups = []
     for unit, members in sorted(found.items(), reverse=True):

@@ -136,3 +136,18 @@ def test_snapshots_copy_rows_of_one_array_into_slots_of_another(device):
     np.testing.assert_array_equal(snaps.numpy(), want)
     np.testing.assert_array_equal(snap_counts.numpy(), want_counts)
     np.testing.assert_array_equal(particles.numpy(), clouds)
+
+
+def test_a_slab_whose_last_lane_step_would_pass_int32_is_refused(monkeypatch):
+    """A lane's int32 unit index steps by the lanes (COPY_LANES on a GPU) past the slab's end before
+    its loop stops: a slab within that of 2^31 units would wrap the index negative on a GPU, so it is
+    refused whatever the device; one at the limit is described (chunks made wide here: few of them).
+    The sizes are only described, never launched."""
+    a = wp.zeros(16, dtype=wp.uint8)
+    monkeypatch.setattr(sc, "CHUNK_UNITS", 2**30)
+    for units in (2**31 - 1, 2**31 - 101, 2**31 - 255):     # odd sizes: 1-byte units
+        with pytest.raises(ValueError, match="units of 1 bytes"):
+            slab_groups([SlabPair(a, a, units, units, units)], device="cpu")
+    units = sc.MAX_SLAB_UNITS - (sc.MAX_SLAB_UNITS + 1) % 2                # the largest odd size accepted
+    group, = slab_groups([SlabPair(a, a, units, units, units)], device="cpu")
+    assert group.unit == 1 and group.chunk_count.numpy().sum() == units
