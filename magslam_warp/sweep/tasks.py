@@ -1,7 +1,10 @@
-"""Sweep tasks: one engine batch each, and the pure function that runs and evaluates one.
+"""Sweep tasks: one engine batch each (or a share of runs its worker cuts into batches), and the
+pure function that runs and evaluates one.
 
 A :class:`SweepTask` is one engine batch: one recording, a chunk of its (mode, seed) run families
-(an injected-hijack parent with its forks, or one marked-hijack run), modes mixed where they fit.
+(an injected-hijack parent with its forks, or one marked-hijack run), modes mixed where they fit;
+a task :attr:`~SweepTask.sized_by_worker` is instead a share of the recording's runs that
+:func:`run_task` cuts into the batches its own device and host hold.
 :func:`run_task` turns a task into a :class:`TaskOutput` (records, curves, figure data) and is a pure
 function of the task and the recording: it writes nothing, so any executor can run it anywhere and
 hand the output back to the process that owns the results store. It is :func:`run_engine` (the
@@ -32,7 +35,7 @@ from magslam_warp.writers.replay import ReplayConfig, map_before
 
 @dataclass(frozen=True)
 class SweepTask:
-    """One engine batch.
+    """One engine batch (or, :attr:`sized_by_worker`, a share of runs cut into batches by its worker).
 
     Attributes:
         source: The recording file.
