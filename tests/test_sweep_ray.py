@@ -14,7 +14,7 @@ import test_sweep_fakes  # noqa: E402
 from magslam_warp.cli.main import app  # noqa: E402
 from magslam_warp.errors import MagslamError  # noqa: E402
 from magslam_warp.sweep.executors import LocalExecutor  # noqa: E402
-from magslam_warp.sweep.ray_executor import RayExecutor  # noqa: E402
+from magslam_warp.sweep.ray_executor import RayExecutor, gpus_per_node  # noqa: E402
 from magslam_warp.sweep.worker_task import INJECT_ENV  # noqa: E402
 from sweep_compare import assert_same_store, records, report_of  # noqa: E402
 from test_sweep_executors import ARGS, fake_sweep  # noqa: E402
@@ -97,4 +97,12 @@ def test_ray_device_choices(cluster):
         RayExecutor(device="cuda:0,cuda:1")
     with pytest.raises(MagslamError, match="the Ray cluster has no GPUs"):
         RayExecutor(device="cuda").describe()
-    assert RayExecutor(device="auto").describe()["task_resources"] == {"num_cpus": 1}
+    described = RayExecutor(device="auto").describe()
+    assert described["task_resources"] == {"num_cpus": 1} and described["gpus_per_node"] == 0.0
+
+
+def test_gpus_per_node_is_the_most_gpus_of_one_live_node():
+    nodes = [{"Alive": True, "Resources": {"CPU": 64.0, "GPU": 8.0}}, {"Alive": True, "Resources": {"GPU": 2.0}},
+             {"Alive": False, "Resources": {"GPU": 16.0}}, {"Alive": True, "Resources": {"CPU": 4.0}}]
+    assert gpus_per_node(nodes) == 8.0 and gpus_per_node(nodes[1:]) == 2.0 and gpus_per_node(nodes[3:]) == 0.0
+    assert gpus_per_node([]) == 0.0

@@ -175,12 +175,14 @@ class GpuWorkersElsewhere(LocalExecutor):
     says which side is running (config.json then names the CUDA class: the records are compared,
     not the store's description)."""
 
-    def __init__(self):
+    def __init__(self, gpus_per_node=None):
         super().__init__(overlap=False)
         self.where = "driver"
+        self.gpus_per_node = gpus_per_node
 
     def describe(self, config):
-        return {"kind": "stand-in", "gpus": 2.0, "device_class": "cuda"}
+        out = {"kind": "stand-in", "gpus": 2.0, "device_class": "cuda"}
+        return out if self.gpus_per_node is None else {**out, "gpus_per_node": self.gpus_per_node}
 
     def map(self, tasks, load):
         for task in tasks:
@@ -190,12 +192,14 @@ class GpuWorkersElsewhere(LocalExecutor):
             self.where = "driver"
 
 
-def test_a_driver_without_the_tasks_device_leaves_the_sizing_and_the_sign_scoring_to_the_workers(tmp_path,
-                                                                                                   monkeypatch):
+@pytest.mark.parametrize("gpus_per_node, cut", [(None, [2, 1, 2, 1]), (1.0, [2, 1, 2, 1]), (2.0, [1] * 6)])
+def test_a_driver_without_the_tasks_device_leaves_the_sizing_and_the_sign_scoring_to_the_workers(
+        tmp_path, monkeypatch, gpus_per_node, cut):
     """The odometry never moves backwards (the sign test scores every scan pair): a sweep whose
     tasks go to GPU workers from a process without a GPU never scores here; each worker cuts its
-    share (half the runs: two GPUs) into the batches its host holds (here 2 runs), scores the
-    signs on its device, and the store equals a local CPU sweep's."""
+    share (half the runs: two GPUs) into the batches its host holds (here 2 runs; 1 where both
+    GPUs are on one node, whose two tasks at once share its host memory), scores the signs on its
+    device, and the store equals a local CPU sweep's."""
     import magslam_warp.engine as engine_mod
     from magslam_warp.engine import odometry_sign
 
@@ -207,7 +211,7 @@ def test_a_driver_without_the_tasks_device_leaves_the_sizing_and_the_sign_scorin
     local = tmp_path / "local"
     run_sources(SweepConfig(out_dir=local, device="cpu", **cfg), source, executor=LocalExecutor(),
                 load=lambda s: dataclasses.replace(rec))
-    executor = GpuWorkersElsewhere()
+    executor = GpuWorkersElsewhere(gpus_per_node)
     scored, batches = [], []
     launch, real_batch = odometry_sign.launch_sign_scores, engine_mod.run_batch
     monkeypatch.setattr(odometry_sign, "launch_sign_scores",
@@ -219,7 +223,7 @@ def test_a_driver_without_the_tasks_device_leaves_the_sizing_and_the_sign_scorin
     remote = tmp_path / "remote"
     run_sources(SweepConfig(out_dir=remote, device="auto", **cfg), source, executor=executor, load=lambda s: rec)
     assert scored and set(scored) == {"worker"}
-    assert batches == [2, 1, 2, 1]               # two shares of 3 runs, each cut into batches of 2
+    assert batches == cut                        # two shares of 3 runs, each cut into batches of 2 (or 1)
     # the same records, curves and figure data (config.json says where each ran: its device class too)
     assert records(local) == records(remote) and len(records(local)) == 6
     for sub in ("curves", "figdata"):

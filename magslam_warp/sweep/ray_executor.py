@@ -30,6 +30,12 @@ from magslam_warp.warp_setup import quiet_warp
 INSTALL_HINT = "install it with: pip install 'magslam-warp[ray]'"
 
 
+def gpus_per_node(nodes) -> float:
+    """The most GPUs of one live node of a cluster (``ray.nodes()``; 0 without any): the GPU tasks
+    that may run at once on one host and share its memory (:attr:`~magslam_warp.sweep.tasks.SweepTask.node_tasks`)."""
+    return max((float(n.get("Resources", {}).get("GPU", 0)) for n in nodes if n.get("Alive", True)), default=0.0)
+
+
 def import_ray():
     """The ``ray`` module.
 
@@ -76,6 +82,7 @@ class RayExecutor:
         self.inject = injection_from_env() if inject == "env" else inject
         self._owns = False
         self._resources: dict | None = None
+        self._node_gpus = 0.0
 
     def _connect(self) -> None:
         ray = self.ray
@@ -87,6 +94,7 @@ class RayExecutor:
                                           f"({exc})") from None
             self._owns = True
         self._resources = dict(ray.cluster_resources())
+        self._node_gpus = gpus_per_node(ray.nodes())
 
     @property
     def use_gpus(self) -> bool:
@@ -103,6 +111,7 @@ class RayExecutor:
         gpu = self.use_gpus
         res = self._resources or {}
         return {"kind": "ray", "address": self.address, "gpus": float(res.get("GPU", 0)),
+                "gpus_per_node": self._node_gpus,
                 "cpus": float(res.get("CPU", 0)), "task_resources": {"num_gpus": 1} if gpu else {"num_cpus": 1},
                 "device_class": "cuda" if gpu else "cpu"}
 

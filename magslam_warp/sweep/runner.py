@@ -312,7 +312,8 @@ def _run_started(config, sources, resume, progress, executor, load) -> SweepResu
                                             plan_runs=sum(len(f.runs) for f in p.families)))
                  for p in plans if p.families}
         tasks = [t for p in plans if p.families
-                 for t in make_tasks(p, config, done, sizes[p.source.name].runs, sized_by_worker=deferred)]
+                 for t in make_tasks(p, config, done, sizes[p.source.name].runs, sized_by_worker=deferred,
+                                     node_tasks=int(described.get("gpus_per_node") or 1))]
         if progress:
             progress(len(done), total, tasks=(0, len(tasks)))
         counts = {"new": 0, "finished": 0}

@@ -29,7 +29,7 @@ from magslam_warp.modes import PAPER_MODES
 from magslam_warp.recording import Recording, path_distance
 from magslam_warp.sweep.plan import (Family, PlannedRun, RecordingPlan, RecordingSource, SweepConfig,
                                      filter_hijack_particles, filter_particles)
-from magslam_warp.sweep.schedule import batch_size
+from magslam_warp.sweep import schedule
 from magslam_warp.sweep.store import safe_name
 from magslam_warp.writers.replay import ReplayConfig, map_before
 
@@ -51,6 +51,9 @@ class SweepTask:
             (the grid's extent depends on them) on that process's CPU, for another device class.
             The worker that runs it sizes its engine batches for its own device and host
             (:func:`run_task`).
+        node_tasks: Tasks that run at once on the node of the worker that sizes this one (a Ray
+            node's GPUs): their batches share its host memory, so a worker sizes against its share
+            (only read where :attr:`sized_by_worker`).
     """
 
     source: RecordingSource
@@ -61,6 +64,7 @@ class SweepTask:
     config: SweepConfig
     figures: bool = False
     sized_by_worker: bool = False
+    node_tasks: int = 1
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -94,7 +98,8 @@ class TaskOutput:
 
 
 def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
-               batch_runs: int | None = None, *, sized_by_worker: bool = False) -> list[SweepTask]:
+               batch_runs: int | None = None, *, sized_by_worker: bool = False,
+               node_tasks: int = 1) -> list[SweepTask]:
     """Engine batches for the runs of ``plan`` that are not ``done``.
 
     Runs of one recording are packed mode after mode, seed after seed, into batches of at most
@@ -104,7 +109,8 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
     are all done are left out; a family with nothing left is skipped whole. The figure tasks are
     those holding the first seed of a figure mode. ``sized_by_worker``: the tasks are shares of the
     recording's runs that the worker cuts into the batches its device holds
-    (:attr:`SweepTask.sized_by_worker`).
+    (:attr:`SweepTask.sized_by_worker`), beside ``node_tasks`` tasks at once on its node
+    (:attr:`SweepTask.node_tasks`).
     """
     limit = int(batch_runs if batch_runs is not None else config.batch_runs)
     first_seed = config.seeds[0]
@@ -118,7 +124,8 @@ def make_tasks(plan: RecordingPlan, config: SweepConfig, done: set[str],
                 continue
             parent = [r for r in fam.runs if not r.points]
             left.append(Family(fam.recording, fam.seed, fam.mode, tuple(parent + todo)))
-    return [_task(plan, config, batch, done, first_seed, sized_by_worker) for batch in pack_families(left, limit)]
+    return [_task(plan, config, batch, done, first_seed, sized_by_worker, node_tasks)
+            for batch in pack_families(left, limit)]
 
 
 def pack_families(families: Sequence[Family], limit: int) -> list[list[Family]]:
@@ -148,12 +155,13 @@ def pack_families(families: Sequence[Family], limit: int) -> list[list[Family]]:
     return batches
 
 
-def _task(plan, config, families, done, first_seed, sized_by_worker: bool = False) -> SweepTask:
+def _task(plan, config, families, done, first_seed, sized_by_worker: bool = False, node_tasks: int = 1) -> SweepTask:
     wanted = frozenset(i for f in families for i in f.run_ids if i not in done)
     figures = any(f.mode in PAPER_MODES and f.seed == first_seed
                   and any(r.points and r.points[0].index == 0 for r in f.runs) for f in families)
     modes = tuple(dict.fromkeys(f.mode for f in families))
-    return SweepTask(plan.source, plan.hijack_kind, modes, tuple(families), wanted, config, figures, sized_by_worker)
+    return SweepTask(plan.source, plan.hijack_kind, modes, tuple(families), wanted, config, figures, sized_by_worker,
+                     max(1, int(node_tasks)))
 
 
 def reference_poses(recording: Recording, steps: np.ndarray) -> np.ndarray | None:
@@ -186,12 +194,14 @@ def run_task(task: SweepTask, recording: Recording, *, engine: Any = None) -> Ta
     produced, and ``curve`` = the store path their curve goes to. A task
     :attr:`~SweepTask.sized_by_worker` is first cut into the batches this process's device and
     host hold (:func:`~magslam_warp.sweep.schedule.batch_size` on the task's device, which scores
-    the odometry's signs here, on that device, as its engine then does), each run and evaluated in
-    turn (its results gone before the next); the records are those of one batch.
+    the odometry's signs here, on that device, as its engine then does; against this node's
+    available host memory divided among its :attr:`~SweepTask.node_tasks` tasks at once), each run
+    and evaluated in turn (its results gone before the next); the records are those of one batch.
     """
     if not task.sized_by_worker:
         return evaluate_task(task, recording, run_engine(task, recording, engine=engine))
-    limit = batch_size(recording, task.config).runs
+    host = schedule.available_host_memory() // max(1, int(task.node_tasks))
+    limit = schedule.batch_size(recording, task.config, host_bytes=host).runs
     parts = []
     for families in pack_families(task.families, limit):
         part = replace(task, modes=tuple(dict.fromkeys(f.mode for f in families)), families=tuple(families),
