@@ -8,6 +8,8 @@ the reader flags and that the engine's gap search then recovers the turn.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -197,3 +199,24 @@ def test_odom_messages_sharing_a_stamp_keep_their_file_order_so_a_mirrored_drive
     want[3] = (0.5 * 0.5, 0.8 * 0.5)
     np.testing.assert_allclose(got[0], want, atol=1e-5)
     np.testing.assert_allclose(got[1], want, atol=1e-5)
+
+
+def test_velocity_limits_too_large_for_float32_give_the_largest_bound_not_a_refused_recording(tmp_path):
+    """A log whose PARAM limits are finite but huge (1e300 m/s): the stale scans' bound at those
+    limits passes float32, and the reader gave the Recording inf, which it refused ("unobserved_motion
+    must be finite", naming no line, after an overflow warning). The bound is the float32 maximum
+    instead (no bound: the gap search caps its window at gap_max_shift and a full turn)."""
+    path, _ = silence_log(tmp_path, counted=True)
+    lines = [ln for ln in path.read_text().splitlines()           # no ODOM from 1 to 2 s: scans 4-7 stale
+             if not (ln.startswith("ODOM") and 1.0 < float(ln.split()[7]) < 2.0)]
+    lines[2:2] = ["PARAM robot_max_t_vel 1e300 host 0", "PARAM robot_max_r_vel 1e300 host 0"]
+    path.write_text("\n".join(lines) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = read_carmen(path)
+    stale = rec.unobserved_motion.any(axis=1)
+    assert stale.sum() >= 4 and np.all(rec.unobserved_motion[stale] == np.finfo(np.float32).max)
+    assert np.all(rec.unobserved_motion[~stale] == 0)
+    got = unobserved_motion(np.array([0.0, 3.0, 0.0]), 0.1, 1e300, 0.5)
+    np.testing.assert_array_equal(got, np.array([[0, 0], [np.finfo(np.float32).max, 1.5],
+                                                 [np.finfo(np.float32).max, 1.5]], np.float32))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magslam_warp.errors import MagslamError
-from magslam_warp.io._common import linspace_angles
+from magslam_warp.io._common import FLOAT32_MAX, linspace_angles
 from magslam_warp.recording import wrap_angle
 
 CLOCK_QUANTILE = 95.0
@@ -323,7 +323,8 @@ def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, ma
     scan ``i`` plus that of scan ``i - 1``. Elsewhere 0: ordinary latency, within a period or two,
     is the motion model's to cover. ``frozen`` (seconds per step, :func:`frozen_silences`) adds the
     silences inside a step after which the odometry resumed without the robot's motion: only that
-    step's move misses it.
+    step's move misses it. A bound past float32 (a file's huge limits) is the float32 maximum: no
+    bound (the gap search caps its window), not an overflow to inf.
     """
     staleness = np.asarray(staleness, np.float64)
     stale = np.where((period > 0) & (staleness > STALE_FACTOR * period), staleness, 0.0)
@@ -333,6 +334,6 @@ def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, ma
     if frozen is not None:
         unseen += np.asarray(frozen, np.float64)
     out = np.zeros((staleness.size, 2), np.float32)
-    out[:, 0] = unseen * max_speed
-    out[:, 1] = unseen * max_turn_rate
+    out[:, 0] = np.minimum(unseen * float(max_speed), FLOAT32_MAX)
+    out[:, 1] = np.minimum(unseen * float(max_turn_rate), FLOAT32_MAX)
     return out
