@@ -108,3 +108,39 @@ def test_an_entrys_snapshots_are_the_runs_clouds_and_counts_in_their_slots(hijac
         np.testing.assert_array_equal(s.snapshot_counts.numpy(), want_counts)
         assert len({slot for _, slot in todo}) == len(todo) and want_counts[[k for _, k in todo]].min() > 0
     assert counts[0] == counts[1] <= 2
+
+
+def same_result(a, b) -> bool:
+    return (np.array_equal(a.trajectory, b.trajectory) and a.snapshots.keys() == b.snapshots.keys()
+            and all(a.snapshots[h].keys() == b.snapshots[h].keys()
+                    and all(np.array_equal(a.snapshots[h][k], b.snapshots[h][k]) for k in a.snapshots[h])
+                    for h in a.snapshots))
+
+
+@pytest.mark.parametrize("design", [DESIGNS[0], DESIGNS[2]])
+def test_a_fork_of_a_fork_at_the_same_entry_does_not_depend_on_its_batch(hijacked, design):
+    """A fork of a fork at the parent's own fork entry is its grandparent's state there (the fork
+    took it that entry): the same trajectory and snapshots as a direct fork in a batch of two,
+    whatever else the batch holds and in whichever order the chain is listed (child first, a
+    chain of four, a run of another mode between). The CPU runs a launch's copies in order, so
+    the launch's own order-freedom is checked on the plan: no destination of the entry's copies is
+    also one of its sources (on a GPU they run at once)."""
+    from magslam_warp.engine import run_batch
+
+    cfg = CONFIG.replace(**design)
+    flags = hijacked.hijack.copy()
+    flags[FORK_AT] = True
+    root = RunSpec(seed=3, mode="laser+mag")
+
+    def fork(parent):
+        return RunSpec(seed=3, mode="laser+mag", hijack=flags, fork_of=parent, fork_at=FORK_AT)
+
+    alone = run_batch(hijacked, cfg, [root, fork(0)], device="cpu", snapshot_iterations=SNAPS)
+    mixed = run_batch(hijacked, cfg, [fork(2), RunSpec(seed=9, mode="mag"), fork(3), root, fork(0)],
+                      device="cpu", snapshot_iterations=SNAPS)
+    specs = [fork(2), RunSpec(seed=9, mode="mag"), fork(3), root, fork(0)]
+    sources, children = (a.numpy().tolist() for a in Engine(hijacked, cfg, specs, device="cpu")._fork_runs[FORK_AT])
+    assert sorted(children) == [0, 2, 4] and sources == [3, 3, 3]
+    assert same_result(mixed[3], alone[0])
+    for i in (0, 2, 4):                     # run 0 forks run 2, which forks run 3, the root
+        assert same_result(mixed[i], alone[1]), i
