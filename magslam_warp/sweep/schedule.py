@@ -144,6 +144,7 @@ def batch_size(recording: Recording, config, *, devices: list[str] | None = None
         runs_device = max(1, budget // per_device)
         size = BatchSize(min(runs_device, runs_host), per_device, per_host,
                          "device" if runs_device <= runs_host else "host")
-    if workers > 1 and plan_runs and -(-int(plan_runs) // workers) < size.runs:
-        size = BatchSize(max(1, -(-int(plan_runs) // workers)), size.device_bytes_per_run, per_host, "workers")
+    share = worker_shares(plan_runs, workers).runs if plan_runs else size.runs
+    if workers > 1 and share < size.runs:
+        size = BatchSize(share, size.device_bytes_per_run, per_host, "workers")
     return size
