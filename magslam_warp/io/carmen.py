@@ -93,10 +93,10 @@ from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, 
                                      float32_rows, format_float64, interpolate, is_gzip_name, is_number,
                                      linspace_angles, make_recording, motion_from_poses, parse_float,
                                      read_input_bytes, text_lines_and_fields)
-from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
+from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, RATE_WINDOW, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, frozen_silences,
-                                            odometry_staleness, repair_stamps, scan_geometry, unobserved_motion,
-                                            usual_period)
+                                            odometry_rate_limits, odometry_staleness, repair_stamps, scan_geometry,
+                                            unobserved_motion, usual_period)
 from magslam_warp.recording import Recording, arc_increments, pose_increments, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
@@ -807,15 +807,21 @@ class _CarmenParser:
                                    "reference poses are matched by scan index")
         return times, "clock"
 
-    def _velocity_limits(self) -> tuple[tuple[str, float], tuple[str, float]]:
-        """((source, speed limit [m/s]), (source, turn-rate limit [rad/s])): the PARAMs, else defaults."""
-        v_name, v_max = "PARAM robot_max_t_vel", self._param_float("robot_max_t_vel")
-        w_name, w_max = "PARAM robot_max_r_vel", self._param_float("robot_max_r_vel")
-        if not v_max or v_max <= 0:
-            v_name, v_max = "default", DEFAULT_MAX_T_VEL
-        if not w_max or w_max <= 0:
-            w_name, w_max = "default", DEFAULT_MAX_R_VEL
-        return (v_name, float(v_max)), (w_name, float(w_max))
+    def _velocity_limits(self, shown: tuple[float, float] | None = None
+                         ) -> tuple[tuple[str, float], tuple[str, float]]:
+        """((source, speed limit [m/s]), (source, turn-rate limit [rad/s])): the PARAMs, else defaults;
+        ``shown`` (the odometry's own fastest rates, :func:`odometry_rate_limits`) raises a limit it
+        exceeds (a missing PARAM's default, or a PARAM the robot drove past)."""
+        limits = []
+        for param, default, rate in (("robot_max_t_vel", DEFAULT_MAX_T_VEL, None if shown is None else shown[0]),
+                                     ("robot_max_r_vel", DEFAULT_MAX_R_VEL, None if shown is None else shown[1])):
+            name, value = f"PARAM {param}", self._param_float(param)
+            if not value or value <= 0:
+                name, value = "default", default
+            if rate is not None and rate > value:
+                name, value = f"the odometry's own, above {value:g} ({name})", rate
+            limits.append((name, float(value)))
+        return limits[0], limits[1]
 
     def _odometry_gaps(self, time: np.ndarray, time_repair: str) -> tuple[np.ndarray | None, str | None]:
         """The steps' unobserved motion (None: no ODOM stream with usable stamps) and a line for ``info``."""
@@ -827,8 +833,18 @@ class _CarmenParser:
             return None, None
         staleness = odometry_staleness(time, odom_t)
         period = usual_period(odom_t)
-        (v_name, v_max), (w_name, w_max) = self._velocity_limits()
-        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max)
+        shown = odometry_rate_limits(odom_t, odom[:, 1:4], period)
+        (v_name, v_max), (w_name, w_max) = self._velocity_limits(shown)
+        raised = [f"{what} limit {value:.3g} {unit}: {name}" for what, unit, (name, value) in
+                  (("speed", "m/s", (v_name, v_max)), ("turn-rate", "rad/s", (w_name, w_max)))
+                  if name.startswith("the odometry")]
+        if raised:
+            self.repairs.append(f"the ODOM stream moves faster than the robot's velocity limits: {'; '.join(raised)} "
+                                f"(the fastest it sustains over {RATE_WINDOW} ODOM intervals, whichever one message is "
+                                "struck out); the odometry-gap bounds use it")
+        carries_velocities = bool(np.any(odom[:, 4:6] != 0))
+        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max,
+                                           odom[:, 4:6] if carries_velocities else None)
         bound = unobserved_motion(staleness, period, v_max, w_max, frozen)
         stale = np.flatnonzero(staleness > STALE_FACTOR * period) if period > 0 else np.zeros(0, int)
         notes = []

@@ -240,8 +240,77 @@ def usual_period(odom_times: np.ndarray) -> float:
     return float(np.median(steps)) if steps.size else 0.0
 
 
+RATE_WINDOW = 10
+"""The odometry's own rates are taken over this many consecutive ordinary ODOM intervals: a stamp
+late or early by up to a period (the logger stamps a message when it arrives) moves a window's rate
+by at most 2 / RATE_WINDOW of it, where one interval's rate can double (freiburg-079's reach 2.0 m/s
+under its PARAM 0.5 m/s)."""
+
+
+def odometry_rate_limits(odom_times: np.ndarray, odom_poses: np.ndarray, period: float) -> tuple[float, float]:
+    """The fastest speed [m/s] and turn rate [rad/s] the odometry itself shows, (0, 0) where it shows none.
+
+    Each is a window's rate: the path (summed chord lengths; summed absolute heading changes) over
+    the duration of :data:`RATE_WINDOW` consecutive ordinary intervals (positive and at most
+    :data:`STALE_FACTOR` usual periods: a silence is no measure of a rate, a tied stamp none at
+    all), windows sliding by one message. The statistic is the largest window rate that is still
+    there when any single ODOM message is struck out: the minimum, over the messages of the fastest
+    window, of the largest rate among the windows that do not contain that message. One glitched
+    message (a pose that jumps and comes back, a stamp far off, an odometry reset) raises only the
+    windows that hold it, so it cannot raise this; a robot that really drove at a speed did so over
+    many overlapping windows, so it keeps it (within one window's share of the top rate). A
+    velocity limit that the robot's own odometry exceeds is wrong for the bounds that use it
+    (:func:`unobserved_motion`, :func:`frozen_silences`).
+
+    Args:
+        odom_times: ODOM message times [s], shape (m,), increasing.
+        odom_poses: The messages' odometry poses (x, y, theta), shape (m, 3).
+        period: The stream's usual period [s] (:func:`usual_period`).
+    """
+    times = np.asarray(odom_times, np.float64)
+    poses = np.asarray(odom_poses, np.float64)
+    n = times.size - 1                      # intervals
+    if period <= 0 or n < RATE_WINDOW:
+        return 0.0, 0.0
+    lengths = np.diff(times)
+    with np.errstate(all="ignore"):         # a file's huge poses: inf / nan rates, never chosen below
+        moves = np.diff(poses, axis=0)
+        paths = (np.hypot(moves[:, 0], moves[:, 1]), np.abs(wrap_angle(moves[:, 2])))
+        ordinary = (lengths > 0) & (lengths <= STALE_FACTOR * period)
+        sums = [np.concatenate([[0.0], np.cumsum(np.where(ordinary, x, 0.0))]) for x in (lengths, *paths)]
+        count = np.concatenate([[0], np.cumsum(ordinary)])
+        start = np.arange(n - RATE_WINDOW + 1)
+        end = start + RATE_WINDOW
+        whole = count[end] - count[start] == RATE_WINDOW            # windows of ordinary intervals only
+        out = []
+        for c in sums[1:]:
+            rate = np.where(whole, (c[end] - c[start]) / (sums[0][end] - sums[0][start]), -np.inf)
+            rate[~np.isfinite(rate)] = -np.inf
+            out.append(_robust_max(rate))
+    return out[0], out[1]
+
+
+def _robust_max(rate: np.ndarray) -> float:
+    """The largest of the sliding windows' ``rate`` (window ``s`` holds messages ``s .. s +
+    RATE_WINDOW``; -inf: no window) left when any one message is struck out, 0 when none is left."""
+    if not rate.size or not np.isfinite(rate.max()):
+        return 0.0
+    windows = rate.size
+    before = np.maximum.accumulate(rate)                        # best window starting at or before s
+    after = np.maximum.accumulate(rate[::-1])[::-1]             # ... at or after s
+    top = int(np.argmax(rate))
+    worst = np.inf
+    for m in range(top, top + RATE_WINDOW + 1):                 # only the fastest window's messages matter
+        # windows holding message m start in [m - RATE_WINDOW, m]
+        left = before[m - RATE_WINDOW - 1] if m - RATE_WINDOW - 1 >= 0 else -np.inf
+        right = after[m + 1] if m + 1 < windows else -np.inf
+        worst = min(worst, max(left, right))
+    return float(worst) if np.isfinite(worst) else 0.0
+
+
 def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: np.ndarray, period: float,
-                    max_speed: float, max_turn_rate: float) -> tuple[np.ndarray, list[tuple[int, float]]]:
+                    max_speed: float, max_turn_rate: float,
+                    velocities: np.ndarray | None = None) -> tuple[np.ndarray, list[tuple[int, float]]]:
     """Seconds per step of ODOM silences inside the step after which the odometry resumed without the
     robot's motion, and ``(step, seconds)`` of each such silence.
 
@@ -272,6 +341,12 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
         period: The stream's usual period [s] (:func:`usual_period`).
         max_speed: Speed limit [m/s].
         max_turn_rate: Turn-rate limit [rad/s].
+        velocities: The messages' reported velocities (tv [m/s], rv [rad/s]), shape (m, 2), where the
+            log carries them (None: it does not, CARMEN's converters write 0). A silence both of whose
+            ends report velocities that over its length come to no more than the latency's motion at
+            the limits (per axis, as "still") is a stop, not a loss: a base that publishes ODOM only
+            while it moves falls silent whenever it stands, and its poses alone cannot tell that
+            from a counter that lost a motion.
     """
     scan_times = np.asarray(scan_times, np.float64)
     times = np.asarray(odom_times, np.float64)
@@ -307,6 +382,12 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
         still = (dist[k] <= latency * max_speed) & (turn[k] <= latency * max_turn_rate)
         lost = (speed * span - dist[k] > latency * max_speed) | (rate * span - turn[k] > latency * max_turn_rate)
     frozen = known & still & lost
+    if velocities is not None:
+        vel = np.abs(np.asarray(velocities, np.float64))
+        with np.errstate(all="ignore"):
+            ends = np.maximum(vel[k], vel[k + 1])                # the messages before and after the silence
+            stop = (ends[:, 0] * span <= latency * max_speed) & (ends[:, 1] * span <= latency * max_turn_rate)
+        frozen &= ~stop
     np.add.at(seconds, step[frozen], span[frozen])
     return seconds, [(int(i), float(t)) for i, t in zip(step[frozen], span[frozen])]
 
