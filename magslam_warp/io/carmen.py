@@ -60,6 +60,12 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why. A rear laser
   looks backwards (CARMEN writes its pose as the odometry turned by pi, shifted along that
   heading): its beam angles are turned by pi and its offset is negative along the robot's heading.
+* Odometry gaps (``Recording.unobserved_motion``): steps whose odometry may have missed motion
+  (stale scans, :func:`odometry_staleness`; frozen ODOM silences inside a step,
+  :func:`frozen_silences`, where a silence between two messages that report zero velocity is a
+  stop, not a loss) get their unobserved time at the velocity limits: the PARAMs, else 0.5 m/s
+  and 0.8 rad/s, raised to the odometry's own fastest rates (:func:`odometry_rate_limits`) where
+  those are higher, reported.
 * A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
   marks after the last scan, or repeated before one scan, are reported.
 * Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER3/4, LASER3,

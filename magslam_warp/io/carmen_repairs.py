@@ -4,7 +4,10 @@
 count; :func:`find_no_return` finds a sensor's no-return value as a spike at the readings'
 maximum; :func:`repair_stamps` moves stamps that go backwards or stall; and
 :func:`clock_period_from_motion` derives a clock's period from the robot's velocity limits
-where the stamps have no resolution. :mod:`magslam_warp.io.carmen` applies them and reports each
+where the stamps have no resolution; :func:`odometry_rate_limits` measures the fastest rates the
+odometry itself shows (the gap bounds' limits are never below them); :func:`odometry_staleness`,
+:func:`frozen_silences` and :func:`unobserved_motion` find the steps whose odometry may have
+missed motion. :mod:`magslam_warp.io.carmen` applies them and reports each
 repair; docs/FORMATS.md gives the policies with the numbers of the public logs.
 """
 
