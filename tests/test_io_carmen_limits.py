@@ -153,11 +153,13 @@ def test_a_param_limit_the_odometry_exceeds_is_raised_and_one_it_keeps_within_st
 
 def test_a_silence_between_two_zero_velocity_messages_is_a_stop_where_the_log_reports_velocities(tmp_path):
     """The robot stood still for the silence: its ODOM messages at both ends report tv = rv = 0
-    while it reported 0.4 m/s elsewhere: a stop, nothing flagged. Without velocities (tv = rv = 0
+    while it reported 0.4 m/s elsewhere: a stop, nothing flagged (info counts it). Without velocities (tv = rv = 0
     throughout, as in the shared logs) the same poses are flagged as before; with velocities and a
     silence whose ends report 0.4 m/s (the counter lost the drive) the step is flagged."""
     stop = read_carmen(drive_log(tmp_path, speed=0.4, stop=True, velocities=True))
-    assert not stop.unobserved_motion.any() and "odometry_gaps" not in stop.metadata
+    assert not stop.unobserved_motion.any()
+    assert stop.metadata["odometry_gaps"] == ("0 stale scan(s) and 1 silence(s) inside a step lie between ODOM "
+                                              "messages that report the robot standing (tv, rv): stops, not gaps")
     blind = read_carmen(drive_log(tmp_path, speed=0.4, stop=True, velocities=False, name="blind.log"))
     assert np.flatnonzero(blind.unobserved_motion.any(axis=1)).tolist() == [GAP_AT]
     lost = read_carmen(drive_log(tmp_path, speed=0.4, stop=False, velocities=True, name="lost.log"))
@@ -185,3 +187,31 @@ def test_frozen_silences_a_stop_by_the_reported_velocities():
     assert frozen_silences(scans, t, poses, 0.1, 0.5, 0.5, vel)[1] == [(2, pytest.approx(0.8))]
     vel[k + 1] = (0.0, 0.3)                                                # turning at an end: 0.24 rad
     assert frozen_silences(scans, t, poses, 0.1, 0.5, 0.5, vel)[1] == [(2, pytest.approx(0.8))]
+
+
+def test_a_stale_scan_between_two_messages_of_a_standing_robot_is_no_gap(tmp_path):
+    """The ODOM stream pauses over scans 8-11 (1.9-2.9 s) while the robot stands, its messages at
+    both ends reporting tv = 0 (0.4 m/s elsewhere): stops, so no step gets a bound, and info counts
+    them; the same poses without velocities flag the stale scans and the steps after them, as before."""
+    def log(velocities, name):
+        lines = ["# CARMEN Logfile", "PARAM robot_front_laser_max 8.0 host 0"]
+        t = np.round(np.concatenate([np.arange(0.0, 1.91, PERIOD), np.arange(2.9, 5.01, PERIOD)]), 6)
+        x = 0.4 * np.minimum(t, 1.9) + 0.4 * np.maximum(t - 2.9, 0.0)
+        tv = np.where((t == 1.9) | (t == 2.9), 0.0, 0.4) if velocities else np.zeros_like(t)
+        scans = np.round(np.arange(0.0, 5.0, STEP) + 1e-3, 6)
+        events = sorted([(w, 0, k) for k, w in enumerate(t)] + [(w, 1, k) for k, w in enumerate(scans)])
+        newest = 0
+        for when, kind, k in events:
+            if kind == 0:
+                newest = k
+                lines.append(odom(when, round(x[k], 6), 0.0, 0.0, tv[k], 0.0))
+            else:
+                pose = (round(x[newest], 6), 0.0, 0.0)
+                lines.append(flaser(when, [round(3.0 + 0.1 * np.sin(j + k), 3) for j in range(31)], pose, pose))
+        return read_carmen(write(tmp_path, lines, name=name))
+
+    standing = log(True, "standing.log")
+    assert not standing.unobserved_motion.any()
+    assert standing.metadata["odometry_gaps"].startswith("4 stale scan(s) and 0 silence(s) inside a step lie between")
+    blind = log(False, "blind.log")
+    assert np.flatnonzero(blind.unobserved_motion.any(axis=1)).tolist() == [8, 9, 10, 11, 12]

@@ -62,10 +62,11 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   heading): its beam angles are turned by pi and its offset is negative along the robot's heading.
 * Odometry gaps (``Recording.unobserved_motion``): steps whose odometry may have missed motion
   (stale scans, :func:`odometry_staleness`; frozen ODOM silences inside a step,
-  :func:`frozen_silences`, where a silence between two messages that report zero velocity is a
-  stop, not a loss) get their unobserved time at the velocity limits: the PARAMs, else 0.5 m/s
-  and 0.8 rad/s, raised to the odometry's own fastest rates (:func:`odometry_rate_limits`) where
-  those are higher, reported.
+  :func:`frozen_silences`) get their unobserved time at the velocity limits: the PARAMs, else
+  0.5 m/s and 0.8 rad/s, raised to the odometry's own fastest rates
+  (:func:`odometry_rate_limits`) where those are higher, reported. Where the ODOM lines carry
+  velocities, a silence (stale or inside a step) between two messages that report the robot
+  standing is a stop, not a gap (:func:`stopped`, :func:`stale_stops`).
 * A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
   marks after the last scan, or repeated before one scan, are reported.
 * Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER3/4, LASER3,
@@ -102,7 +103,7 @@ from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, 
 from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, RATE_WINDOW, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, frozen_silences,
                                             odometry_rate_limits, odometry_staleness, repair_stamps, scan_geometry,
-                                            unobserved_motion, usual_period)
+                                            stale_stops, unobserved_motion, usual_period)
 from magslam_warp.recording import Recording, arc_increments, pose_increments, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
@@ -848,9 +849,15 @@ class _CarmenParser:
             self.repairs.append(f"the ODOM stream moves faster than the robot's velocity limits: {'; '.join(raised)} "
                                 f"(the fastest it sustains over {RATE_WINDOW} ODOM intervals, whichever one message is "
                                 "struck out); the odometry-gap bounds use it")
-        carries_velocities = bool(np.any(odom[:, 4:6] != 0))
-        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max,
-                                           odom[:, 4:6] if carries_velocities else None)
+        velocities = odom[:, 4:6] if np.any(odom[:, 4:6] != 0) else None     # a log that carries them
+        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max, velocities)
+        stops = (0, 0)
+        if velocities is not None:      # a stale scan between two messages of a robot standing: no gap
+            standing = stale_stops(time, odom_t, velocities, period, v_max, w_max)
+            by_poses = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max)[1]
+            stops = (int(np.count_nonzero(standing & (staleness > STALE_FACTOR * period))) if period > 0 else 0,
+                     len(by_poses) - len(silences))
+            staleness = np.where(standing, 0.0, staleness)
         bound = unobserved_motion(staleness, period, v_max, w_max, frozen)
         stale = np.flatnonzero(staleness > STALE_FACTOR * period) if period > 0 else np.zeros(0, int)
         notes = []
@@ -867,6 +874,9 @@ class _CarmenParser:
                          f"which the odometry resumed without the motion it showed on both sides, up to "
                          f"{seconds:.3g} s into scan {step}: that move may be off by up to {bound[step, 0]:.3g} m "
                          f"and {bound[step, 1]:.3g} rad ({limits})")
+        if any(stops):
+            notes.append(f"{stops[0]} stale scan(s) and {stops[1]} silence(s) inside a step lie between ODOM messages "
+                         "that report the robot standing (tv, rv): stops, not gaps")
         return bound, ("; ".join(notes) or None)
 
     @staticmethod

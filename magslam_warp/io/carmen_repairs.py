@@ -7,7 +7,8 @@ maximum; :func:`repair_stamps` moves stamps that go backwards or stall; and
 where the stamps have no resolution; :func:`odometry_rate_limits` measures the fastest rates the
 odometry itself shows (the gap bounds' limits are never below them); :func:`odometry_staleness`,
 :func:`frozen_silences` and :func:`unobserved_motion` find the steps whose odometry may have
-missed motion. :mod:`magslam_warp.io.carmen` applies them and reports each
+missed motion, and :func:`stopped` / :func:`stale_stops` the silences in which, by the velocities
+the ODOM messages report, the robot stood. :mod:`magslam_warp.io.carmen` applies them and reports each
 repair; docs/FORMATS.md gives the policies with the numbers of the public logs.
 """
 
@@ -386,13 +387,62 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
         lost = (speed * span - dist[k] > latency * max_speed) | (rate * span - turn[k] > latency * max_turn_rate)
     frozen = known & still & lost
     if velocities is not None:
-        vel = np.abs(np.asarray(velocities, np.float64))
-        with np.errstate(all="ignore"):
-            ends = np.maximum(vel[k], vel[k + 1])                # the messages before and after the silence
-            stop = (ends[:, 0] * span <= latency * max_speed) & (ends[:, 1] * span <= latency * max_turn_rate)
-        frozen &= ~stop
+        frozen &= ~stopped(velocities, k, span, period, max_speed, max_turn_rate)
     np.add.at(seconds, step[frozen], span[frozen])
     return seconds, [(int(i), float(t)) for i, t in zip(step[frozen], span[frozen])]
+
+
+def stopped(velocities: np.ndarray, before: np.ndarray, seconds: np.ndarray, period: float, max_speed: float,
+            max_turn_rate: float) -> np.ndarray:
+    """Per silence, whether the robot stood through it by the velocities its ODOM messages report.
+
+    A silence between messages ``before`` and ``before + 1`` is a stop where both report velocities
+    that over its ``seconds`` come to no more than the ordinary latency's motion at the limits
+    (:data:`STALE_FACTOR` periods at ``max_speed`` and at ``max_turn_rate``, per axis: what the
+    motion model covers anyway). A base that publishes ODOM only while it moves falls silent
+    whenever it stands; its poses alone cannot tell that from a counter that lost a motion, its
+    reported velocities can. Only for logs that carry velocities (CARMEN's converters write 0).
+
+    Args:
+        velocities: The messages' (tv [m/s], rv [rad/s]), shape (m, 2).
+        before: Index of the message before each silence, shape (k,); ``before + 1 < m``.
+        seconds: Each silence's length [s], shape (k,).
+        period: The stream's usual period [s].
+        max_speed: Speed limit [m/s].
+        max_turn_rate: Turn-rate limit [rad/s].
+    """
+    vel = np.abs(np.asarray(velocities, np.float64))
+    before = np.asarray(before, np.intp)
+    seconds = np.asarray(seconds, np.float64)
+    latency = STALE_FACTOR * period
+    with np.errstate(all="ignore"):
+        ends = np.maximum(vel[before], vel[before + 1])
+        return (ends[:, 0] * seconds <= latency * max_speed) & (ends[:, 1] * seconds <= latency * max_turn_rate)
+
+
+def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, velocities: np.ndarray, period: float,
+                max_speed: float, max_turn_rate: float) -> np.ndarray:
+    """Per scan, whether its stale odometry (:func:`odometry_staleness`) is a stop by :func:`stopped`:
+    the ODOM messages before and after the scan's silence both report the robot standing. False
+    where no message follows the scan (the stream ended: nothing says how it ended).
+
+    Args:
+        scan_times: Scan times [s], shape (steps,).
+        odom_times: ODOM message times [s], shape (m,), increasing.
+        velocities: The messages' (tv, rv), shape (m, 2).
+        period: The stream's usual period [s].
+        max_speed: Speed limit [m/s].
+        max_turn_rate: Turn-rate limit [rad/s].
+    """
+    scan_times = np.asarray(scan_times, np.float64)
+    times = np.asarray(odom_times, np.float64)
+    k = np.searchsorted(times, scan_times, side="right") - 1        # the newest message at or before the scan
+    known = (k >= 0) & (k + 1 < times.size)
+    out = np.zeros(scan_times.size, bool)
+    if known.any():
+        kk = k[known]
+        out[known] = stopped(velocities, kk, times[kk + 1] - times[kk], period, max_speed, max_turn_rate)
+    return out
 
 
 def unobserved_motion(staleness: np.ndarray, period: float, max_speed: float, max_turn_rate: float,
