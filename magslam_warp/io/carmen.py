@@ -60,6 +60,13 @@ logs; each repair is one ``UserWarning`` and a line of ``metadata["repairs"]``):
   in ``Recording.laser_offset``; ``metadata["pose_source"]`` says which and why. A rear laser
   looks backwards (CARMEN writes its pose as the odometry turned by pi, shifted along that
   heading): its beam angles are turned by pi and its offset is negative along the robot's heading.
+* Odometry gaps (``Recording.unobserved_motion``): steps whose odometry may have missed motion
+  (stale scans, :func:`odometry_staleness`; frozen ODOM silences inside a step,
+  :func:`frozen_silences`) get their unobserved time at the velocity limits: the PARAMs, else
+  0.5 m/s and 0.8 rad/s, raised to the odometry's own fastest rates
+  (:func:`odometry_rate_limits`) where those are higher, reported. Where the ODOM lines carry
+  velocities, a silence (stale or inside a step) between two messages that report the robot
+  standing is a stop, not a gap (:func:`stopped`, :func:`stale_stops`).
 * A ``# HIJACK`` comment (or a bare ``HIJACK`` line, as in the paper's logs) flags the next step;
   marks after the last scan, or repeated before one scan, are reported.
 * Other CARMEN messages (SONAR, BUMPER, GPSNMEA, NMEAGGA, SYNC, VERSION, RAWLASER3/4, LASER3,
@@ -93,10 +100,10 @@ from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, 
                                      float32_rows, format_float64, interpolate, is_gzip_name, is_number,
                                      linspace_angles, make_recording, motion_from_poses, parse_float,
                                      read_input_bytes, text_lines_and_fields)
-from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, STALE_FACTOR, carmen_guess_angles,
+from magslam_warp.io.carmen_repairs import (CLOCK_QUANTILE, RATE_WINDOW, STALE_FACTOR, carmen_guess_angles,
                                             clock_period_from_motion, find_no_return, frozen_silences,
-                                            odometry_staleness, repair_stamps, scan_geometry, unobserved_motion,
-                                            usual_period)
+                                            odometry_rate_limits, odometry_staleness, repair_stamps, scan_geometry,
+                                            stale_stops, unobserved_motion, usual_period)
 from magslam_warp.recording import Recording, arc_increments, pose_increments, wrap_angle
 
 DEFAULT_RANGE_MAX = 80.0
@@ -807,15 +814,21 @@ class _CarmenParser:
                                    "reference poses are matched by scan index")
         return times, "clock"
 
-    def _velocity_limits(self) -> tuple[tuple[str, float], tuple[str, float]]:
-        """((source, speed limit [m/s]), (source, turn-rate limit [rad/s])): the PARAMs, else defaults."""
-        v_name, v_max = "PARAM robot_max_t_vel", self._param_float("robot_max_t_vel")
-        w_name, w_max = "PARAM robot_max_r_vel", self._param_float("robot_max_r_vel")
-        if not v_max or v_max <= 0:
-            v_name, v_max = "default", DEFAULT_MAX_T_VEL
-        if not w_max or w_max <= 0:
-            w_name, w_max = "default", DEFAULT_MAX_R_VEL
-        return (v_name, float(v_max)), (w_name, float(w_max))
+    def _velocity_limits(self, shown: tuple[float, float] | None = None
+                         ) -> tuple[tuple[str, float], tuple[str, float]]:
+        """((source, speed limit [m/s]), (source, turn-rate limit [rad/s])): the PARAMs, else defaults;
+        ``shown`` (the odometry's own fastest rates, :func:`odometry_rate_limits`) raises a limit it
+        exceeds (a missing PARAM's default, or a PARAM the robot drove past)."""
+        limits = []
+        for param, default, rate in (("robot_max_t_vel", DEFAULT_MAX_T_VEL, None if shown is None else shown[0]),
+                                     ("robot_max_r_vel", DEFAULT_MAX_R_VEL, None if shown is None else shown[1])):
+            name, value = f"PARAM {param}", self._param_float(param)
+            if not value or value <= 0:
+                name, value = "default", default
+            if rate is not None and rate > value:
+                name, value = f"the odometry's own, above {value:g} ({name})", rate
+            limits.append((name, float(value)))
+        return limits[0], limits[1]
 
     def _odometry_gaps(self, time: np.ndarray, time_repair: str) -> tuple[np.ndarray | None, str | None]:
         """The steps' unobserved motion (None: no ODOM stream with usable stamps) and a line for ``info``."""
@@ -827,8 +840,24 @@ class _CarmenParser:
             return None, None
         staleness = odometry_staleness(time, odom_t)
         period = usual_period(odom_t)
-        (v_name, v_max), (w_name, w_max) = self._velocity_limits()
-        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max)
+        shown = odometry_rate_limits(odom_t, odom[:, 1:4], period)
+        (v_name, v_max), (w_name, w_max) = self._velocity_limits(shown)
+        raised = [f"{what} limit {value:.3g} {unit}: {name}" for what, unit, (name, value) in
+                  (("speed", "m/s", (v_name, v_max)), ("turn-rate", "rad/s", (w_name, w_max)))
+                  if name.startswith("the odometry")]
+        if raised:
+            self.repairs.append(f"the ODOM stream moves faster than the robot's velocity limits: {'; '.join(raised)} "
+                                f"(the fastest it sustains over {RATE_WINDOW} ODOM intervals, whichever one message is "
+                                "struck out); the odometry-gap bounds use it")
+        velocities = odom[:, 4:6] if np.any(odom[:, 4:6] != 0) else None     # a log that carries them
+        frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max, velocities)
+        stops = (0, 0)
+        if velocities is not None:      # a stale scan between two messages of a robot standing: no gap
+            standing = stale_stops(time, odom_t, velocities, period, v_max, w_max)
+            by_poses = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max)[1]
+            stops = (int(np.count_nonzero(standing & (staleness > STALE_FACTOR * period))) if period > 0 else 0,
+                     len(by_poses) - len(silences))
+            staleness = np.where(standing, 0.0, staleness)
         bound = unobserved_motion(staleness, period, v_max, w_max, frozen)
         stale = np.flatnonzero(staleness > STALE_FACTOR * period) if period > 0 else np.zeros(0, int)
         notes = []
@@ -845,6 +874,9 @@ class _CarmenParser:
                          f"which the odometry resumed without the motion it showed on both sides, up to "
                          f"{seconds:.3g} s into scan {step}: that move may be off by up to {bound[step, 0]:.3g} m "
                          f"and {bound[step, 1]:.3g} rad ({limits})")
+        if any(stops):
+            notes.append(f"{stops[0]} stale scan(s) and {stops[1]} silence(s) inside a step lie between ODOM messages "
+                         "that report the robot standing (tv, rv): stops, not gaps")
         return bound, ("; ".join(notes) or None)
 
     @staticmethod
