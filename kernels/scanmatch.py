@@ -70,7 +70,13 @@ Where this differs from GMapping, and why:
   the translation along the scan's weakest direction is the Gaussian product of the climbed pose
   and the particle's motion draw (:func:`degeneracy_remap`: Grisetti et al.'s proposal, scan
   likelihood times motion model, along that direction; Zhang, Kaess & Singh 2016's remapping keeps
-  the prediction where the scan is degenerate), the terms then taken at the remapped pose.
+  the prediction where the scan is degenerate). The particle moves to the remapped pose but keeps
+  the climbed pose's terms (score, log-likelihood, matched beams): the improved proposal's weight is
+  the likelihood around its mode (Grisetti et al.: ``eta``, the normaliser of likelihood times motion
+  model), whatever sample is then drawn from it, and the loop search reads the same score as the fit.
+  Taken at the remapped pose (session 7), the terms marked a sample that the weakest direction moved
+  off the scan's mode as a misfit, so in open halls the loop search fired at most scans and the
+  weights spread (BENCHMARKS.md, *The degeneracy remap on session 9's default*).
 * The output yaw is wrapped to [-pi, pi).
 
 ``launch_scan_likelihood`` evaluates the same terms at given poses without climbing: the
@@ -761,8 +767,10 @@ def scan_match_kernel(
         info = scan_information(occupancy, row, grid, prm, ranges, step, beam_angles, current, lane, lanes)
         remapped = degeneracy_remap(current, start, info, 2.0 / prm.likelihood_sigma, prior_xy)
         if remapped[0] != current[0] or remapped[1] != current[1]:
+            # the particle moves to the remapped sample; its terms (the weight, the fit the loop
+            # search reads) stay the climbed mode's: the improved proposal's weight is the
+            # likelihood around the mode, the same wherever along the flat direction the sample lies
             current = remapped
-            current_terms = match_terms(occupancy, row, grid, prm, ranges, step, beam_angles, current, lane, lanes)
             if bounded == 1:
                 current_d2 = prior_distance2(current, prm.laser_offset, mean, information)
     if lane != 0:

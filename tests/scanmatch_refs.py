@@ -307,7 +307,7 @@ def degeneracy_remap(climbed, start, information: np.ndarray, beam_information: 
 
 
 def remapped_climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, anchor, cov, prior=None):
-    """:func:`climb`, then (``prm.degeneracy``) the remap with the terms at the remapped pose:
+    """:func:`climb`, then (``prm.degeneracy``) the remap, the terms kept the climbed pose's:
     (pose, score, log-likelihood, matched, fragile)."""
     out, score, like, matched, fragile = climb(log_odds, origin, cell, prm, ranges, angles, pose, prior=prior)
     if not prm.degeneracy or score <= prm.minimum_score:
@@ -316,10 +316,7 @@ def remapped_climb(log_odds, origin, cell, prm: Params, ranges, angles, pose, an
     info = scan_information(log_odds, origin, cell, prm, ranges, angles, out)
     prior_xy = translation_information(anchor, cov, prm.linear_step * 0.5 ** prm.iterations)
     moved = degeneracy_remap(out, start, info, 2.0 / prm.likelihood_sigma, prior_xy)
-    t = terms(log_odds, origin, cell, prm, ranges, angles, moved)
-    if t[0] <= prm.minimum_score:
-        return start, *terms(log_odds, origin, cell, prm, ranges, angles, start)[:3], fragile or t[3]
-    return moved, t[0], t[1], t[2], fragile or t[3]
+    return moved, score, like, matched, fragile
 
 
 def log_odds_of(occupied: np.ndarray, hit: float = 2.0, free: float = -2.0) -> np.ndarray:

@@ -654,7 +654,7 @@ def test_the_degeneracy_remap_equals_the_reference(device, world):
     room of the other tests, where every direction is seen, and in a corridor whose walls are
     mapped only behind the robot): the kernel's pose equals the reference's climb followed by the
     Gaussian product along the scan's weakest direction (1e-4 m, 1e-4 rad), its score and
-    log-likelihood those at the remapped pose (1e-5 relative), for every particle whose climb made
+    log-likelihood the climbed pose's (1e-5 relative), for every particle whose climb made
     no comparison float32 could decide the other way; at least 12 agree, and in the corridor the
     remap moved at least 8 of them by more than a centimetre (so it acts)."""
     rng = np.random.default_rng(5)
