@@ -181,13 +181,13 @@ def progress_bar(stream, unit: str, extra: str | None = None) -> Progress:
 
 DEFAULT_MAP_DESIGN = "particle"
 """The commands' map design when --map is not given: the one that measures best on real logs
-(BENCHMARKS.md, issue 11: its median ATE beats GMapping's on three of the four CARMEN logs and is
-within 4 mm of it on csail, the paper's design is metres off on three). ``FilterConfig()`` itself stays the paper's filter; ``--map shared``
+(BENCHMARKS.md, issue 11: its median ATE beats GMapping's on all four CARMEN logs since session 10's
+degeneracy remap, csail's by 2.5 cm; the paper's design is metres off on three). ``FilterConfig()`` itself stays the paper's filter; ``--map shared``
 selects it."""
 
 MAP_HELP = ("Map design: 'particle' (the default: GMapping's Rao-Blackwellized filter, a map per particle, "
             "scan-matched proposal, 30 particles, odometry motion model (the odometry's own pose differences) with its heading noise learned per run, "
-            "selective resampling, a scan every 0.5 m or 0.5 rad; the best measured on real logs) or 'shared' (the paper's filter: one map per run, "
+            "the motion draw kept along the direction a scan constrains least, selective resampling, a scan every 0.5 m or 0.5 rad; the best measured on real logs) or 'shared' (the paper's filter: one map per run, "
             "written from the mean pose; what reproduces the paper).")
 PROPOSAL_HELP = ("Proposal: 'none' (motion model, weighted by the laser model) or 'scanmatch' (each particle "
                  "hill-climbed against its map, weighted by the matched likelihood); default: the design's.")

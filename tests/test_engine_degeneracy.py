@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from bench_support import load_benchmark
-from magslam_warp.engine.config import design_config
+from magslam_warp.engine.config import PARTICLE_DESIGN, design_config
 from magslam_warp.evaluation.accuracy import AccuracyCase, evaluate_accuracy
 from magslam_warp.sim import simulate
 
@@ -32,12 +32,12 @@ without it 0.111-0.116 m; the odometry's own 0.01-0.03 m. The particles carry GM
 remap's windows cannot be as good as the odometry's; 7 cm lies between the two with margin either way."""
 
 
-def along_track_rms(match_degeneracy: bool, seed: int = 0) -> tuple[float, float]:
+def along_track_rms(changes: dict, seed: int = 0) -> tuple[float, float]:
     """(estimate's, odometry's) along-track RMS error per 1 m window of the bare corridor, the
-    particle design with the remap on or off."""
+    particle design (``design_config("particle")``) with ``changes``."""
     rec = simulate("hallway", seed, **BARE)
     truth = rec.pose.astype(np.float64)
-    config = design_config("particle").replace(match_degeneracy=match_degeneracy)
+    config = design_config("particle").replace(**changes)
     result = evaluate_accuracy([AccuracyCase("bare", rec, truth, source="simulated bare corridor")], config, [seed],
                                device="cpu", isolate=False)
     row = corridor.drift_row(result.runs[0].trajectory, rec.dead_reckoning(restart_at_hijack=False), truth, 1.0)
@@ -46,10 +46,12 @@ def along_track_rms(match_degeneracy: bool, seed: int = 0) -> tuple[float, float
 
 
 @pytest.mark.slow
-def test_in_a_bare_corridor_the_remap_keeps_the_odometry_along_the_axis():
-    """With the remap, the estimate's along-track error per metre stays within WINDOW_RMS; without it
-    the climb moves the particles along the axis by more (the degeneracy the remap is for)."""
-    with_remap, odometry = along_track_rms(True)
-    without, _ = along_track_rms(False)
+def test_in_a_bare_corridor_the_particle_design_keeps_the_odometry_along_the_axis():
+    """The particle design remaps (since session 10): its estimate's along-track error per metre stays
+    within WINDOW_RMS; with the remap off the climb moves the particles along the axis by more (the
+    degeneracy the remap is for)."""
+    assert PARTICLE_DESIGN["match_degeneracy"] is True
+    design, odometry = along_track_rms({})
+    without, _ = along_track_rms({"match_degeneracy": False})
     assert odometry < 0.03
-    assert with_remap < WINDOW_RMS < without
+    assert design < WINDOW_RMS < without

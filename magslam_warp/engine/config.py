@@ -324,38 +324,38 @@ class FilterConfig:
             0.170 0.229 0.169 0.158 0.249 m with the (pose) bound alone.
         match_degeneracy: After the climb, along the direction the scan constrains least, take the
             information-weighted mean of the climbed translation and the particle's motion-model draw
-            (default False; the scan-matched proposal, where the run's motion prior is on, see
-            ``match_motion_bound``). Along a corridor the walls fit anywhere along its axis, but
-            the map behind the robot is denser than ahead of it (grazing beams mark a far wall only
-            every metre or two), so GMapping's climb, which takes any gain, walks back along the axis:
-            on a bare simulated 80 m corridor (``benchmarks/corridor_drift.py sim``) the estimate
-            drives 8 % short (12 m over 157 m; odometry 1.5 m). Per particle
-            (kernels/scanmatch.py ``degeneracy_remap``) the scan's information is the point-to-line
-            fit's, ``sum n n^T`` over the matched beams (``n`` the hit surface's normal, from the
-            beam's neighbours) times the matched log-likelihood's curvature per beam,
-            2 / ``match_likelihood_sigma`` (the likelihood the weight uses); the motion model's is
+            (default False; the particle design, :data:`PARTICLE_DESIGN`, sets True since session 10;
+            the scan-matched proposal, where the run's motion prior is on, see ``match_motion_bound``).
+            Along a corridor the walls fit anywhere along its axis, but the map behind the robot is
+            denser than ahead of it (grazing beams mark a far wall only every metre or two), so
+            GMapping's climb, which takes any gain, walks back along the axis: on a bare simulated
+            80 m corridor driven there and back (``benchmarks/corridor_drift.py sim``, 10 seeds) the
+            estimate comes out 4-18 m short over 157 m (odometry -4 to +5 m) and 3 seeds of 10 end
+            worse than their odometry. Per particle (kernels/scanmatch.py ``degeneracy_remap``) the
+            scan's information is the point-to-line fit's, ``sum n n^T`` over the matched beams
+            (``n`` the hit surface's normal, from the beam's neighbours) times the matched
+            log-likelihood's curvature per beam, 2 / ``match_likelihood_sigma``; the motion model's is
             its propagated covariance's translation block (the ``odom_*`` noise); along the weakest
-            direction the output is their Gaussian product. Zhang, Kaess & Singh (2016) keep the
-            prediction along degenerate directions; Grisetti et al. (2007) sample the product of
-            the scan likelihood and the motion model: this is that product along the weakest
-            direction only (along the others the climb's mode stands, as in GMapping, because the
-            odometry model's lateral term is tighter than real odometry: ``match_motion_bound_axes``).
-            Measured (10 seeds each, the particle design; BENCHMARKS.md, *Along the corridor*):
-            the bare corridor's shortfall falls from 9-12 m to 1-6 m over 157 m (3 seeds), every
-            shared log's median improves (csail 0.157 -> 0.141, fhw 0.194 -> 0.174, freiburg-079
-            0.161 -> 0.150, seattle 0.102 -> 0.083 m) and fhw seed 6 is fixed (5.35 -> 0.23 m), but
-            freiburg-079 loses its return in 3 seeds of 10 instead of 1 (2.35-5.29 m, against 4.57
-            m; over 20 seeds 7 against 4, Fisher p 0.48, the medians 0.152 m both), and fhw in one
-            still (3.65 m): off by default until the scan-matched shared map
-            (the same preset) and the README's jobs are re-measured with it. Why freiburg-079's
-            seeds fail is not established: the failing seed 8 is not short along its corridors
-            (+1.25 m over its straight windows; odometry +2.73); one climb walks 1.7 m along a
-            corridor onto a look-alike at scans 908-916 (where main's seed 8 walks 1.2 m and a loop
-            closure takes it back), which the remap cannot undo, and the loop search, triggered 2.5
-            times as often, does not take back. Weighting a beam by the map's
-            quantisation instead (12 / cell_size^2, 45 times more) kept the bare corridor's drift
-            (the laser noise in the normals of near beams is information enough at that weight) and
-            lost freiburg-079 seed 4 too.
+            direction the particle moves to their Gaussian product, and keeps the climbed pose's
+            score and likelihood (the improved proposal's weight is the likelihood around its mode,
+            whatever sample is drawn from it). Zhang, Kaess & Singh (2016) keep the prediction along
+            degenerate directions; Grisetti et al. (2007) sample the product of the scan likelihood
+            and the motion model: this is that product along the weakest direction only (along the
+            others the climb's mode stands, as in GMapping). Measured with session 9's default
+            (BENCHMARKS.md, *The degeneracy remap on session 9's default*): the bare corridor's median
+            ATE 1.87 -> 0.53 m (odometry 6.57), no seed of 10 worse than odometry (3 before), the
+            shortfall -4..-18 m -> -5.5..+2.2 m; the four CARMEN logs' medians over 10 seeds csail
+            0.167 -> 0.138 m (GMapping 0.163), fhw 0.164 -> 0.160, seattle 0.102 -> 0.077,
+            freiburg-079 0.106 -> 0.107. What limits it: the draw's along-track noise is GMapping's
+            10 % a metre (the learned noise is the heading's only), several times real odometry's, and
+            the remap keeps it wherever the scan is degenerate: on fhw seed 5 a 22 m straight stretch
+            spread the cloud to 0.9 m and, each particle consistent with its own map, to 2-3 m, and
+            the weights then took a wrong mode (5.40 m, odometry 26 m; every other seed of the four
+            logs below 0.22 m). With the terms taken at the remapped pose (session 7's version) fhw
+            lost 2 seeds (1.87, 2.21 m): the remapped sample read as a misfit, the loop search fired at
+            most scans and took a wrong closure. Weighting a beam by the map's quantisation instead
+            (12 / cell_size^2, 45 times more) kept the bare corridor's drift (the laser noise in the
+            normals of near beams is information enough at that weight).
         gap_search: Where the recording says the odometry fell silent for a step
             (``Recording.unobserved_motion`` beyond one first climb step, ``match_linear_step`` or
             ``match_angular_step``), search the whole window the robot's velocity limits leave open
@@ -714,6 +714,7 @@ PARTICLE_DESIGN = {
     "reloc_min_travel": 1.5,
     "odom_noise_prior": 10.0,
     "exact_odometry": True,
+    "match_degeneracy": True,
 }
 """What ``--map particle`` selects: GMapping's filter (Grisetti, Stachniss & Burgard 2007, as
 openslam_gmapping and ROS slam_gmapping run it): a map per particle, the scan-matched proposal,
@@ -724,7 +725,9 @@ turns between two scans, by metres at half csail's scan rate), selective
 resampling at ESS < 0.5 N, and a scan processed after 0.5 m or 0.5 rad of odometry (GMapping's
 linearUpdate, angularUpdate; ROS's defaults are 1.0 m and 0.5 rad), with the heading noise of the
 draw learned per run from its own matches (``odom_noise_prior`` 10, Eliazar & Parr 2004; GMapping's
-coefficients are its prior); see the FilterConfig fields for why each matters on real logs. After a hijack (which GMapping does not handle) the relocalising cloud
+coefficients are its prior), and along the direction a scan constrains least the particle keeping its
+motion draw rather than the climb's (``match_degeneracy``, Zhang, Kaess & Singh 2016's remapping: GMapping's
+climb drives a long bare corridor short); see the FilterConfig fields for why each matters on real logs. After a hijack (which GMapping does not handle) the relocalising cloud
 is scored by the likelihood field at its sampled poses without climbing (``reloc_scan_match``
 False, as AMCL's global localisation), at a tenth of the climbing version's CPU time; it is seeded by
 the global search at the reappearance (``reloc_global_search``) and moved by the odometry model's own
