@@ -45,6 +45,16 @@ _WRITERS: dict[str, Callable[[Recording, str | os.PathLike], None]] = {
     "text": write_text, "mcap": write_mcap, "carmen": write_carmen}
 _CARMEN_LINE = re.compile(rb"^(FLASER|RLASER|ROBOTLASER[12]|ODOM|TRUEPOS|PARAM|RAWLASER[1-4])\s", re.M)
 _TEXT_LINE = re.compile(rb"^\s*(Laser|LASER|CTRMAG)\s", re.M)
+_OTHER_CONTAINERS = (
+    (b"BZh", "a bzip2 file (only gzip is read): decompress it first (bunzip2)"),
+    (b"\xfd7zXZ\x00", "an xz file (only gzip is read): decompress it first (unxz)"),
+    (b"\x28\xb5\x2f\xfd", "a zstd file (only gzip is read): decompress it first (unzstd)"),
+    (b"PK\x03\x04", "a zip archive: extract the recording from it first"),
+    (b"#ROSBAG V", "a ROS 1 bag; convert it to a ROS 2 MCAP first (e.g. rosbags-convert)"),
+    (b"SQLite format 3\x00", "an SQLite file (a rosbag2 .db3 bag?); convert it to MCAP first "
+                              "(ros2 bag convert)"),
+)
+"""Files that are none of the formats but whose first bytes say what they are (the message says so)."""
 
 __all__ = ["FORMATS", "load_recording", "save_recording", "detect_format", "convert_file", "summarize",
            "reader_options", "parse_reader_options", "dropped_fields", "refuse_same_file",
@@ -82,6 +92,8 @@ def detect_format(path: str | os.PathLike) -> str:
             head = fh.read(65536)
         except OSError as exc:
             raise MagslamError(f"{os.fspath(path)}: cannot read: {exc.strerror or exc}") from None
+    if not head:
+        raise MagslamError(f"{os.fspath(path)}: empty file (0 bytes); a recording holds at least one scan")
     if head.startswith(GZIP_MAGIC):
         if _CARMEN_LINE.search(gunzip_head(head, 65536)):
             return "carmen"
@@ -93,6 +105,9 @@ def detect_format(path: str | os.PathLike) -> str:
         return "carmen"
     if _TEXT_LINE.search(head):
         return "text"
+    for magic, what in _OTHER_CONTAINERS:
+        if head.startswith(magic):
+            raise MagslamError(f"{os.fspath(path)}: {what}")
     raise MagslamError(f"{os.fspath(path)}: unknown format (expected MCAP magic, CARMEN messages or "
                        f"Laser/CTRMAG lines); name it with format=")
 
@@ -176,9 +191,10 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     """What of ``recording`` a file in ``format`` cannot hold (empty when nothing is lost).
 
     MCAP has no compass (the reader leaves it NaN) and no dt[0] (the first step's dt is 0 on
-    read: the stamps hold only differences); CARMEN also has no magnetometer; only CARMEN
-    carries a laser offset. No writer carries odometry gaps (``Recording.unobserved_motion``, what
-    the CARMEN reader infers from a stream of ODOM messages that stops): the CARMEN writer puts one
+    read: the stamps hold only differences); CARMEN also has no magnetometer; the text log has no
+    laser offset (CARMEN carries it in a PARAM, MCAP in /tf_static). No writer carries odometry
+    gaps (``Recording.unobserved_motion``, what the CARMEN reader infers from a stream of ODOM
+    messages that stops): the CARMEN writer puts one
     ODOM at each scan, which reads back as odometry without gaps. Only CARMEN carries the
     odometry's exact increments (``Recording.odometry``: its laser lines' odometry poses); the text
     and MCAP formats hold the control's arcs.
@@ -187,7 +203,7 @@ def dropped_fields(recording: Recording, format: str) -> list[str]:
     lost = []
     if fmt == "carmen" and recording.has_mag:
         lost.append("magnetometer")
-    if fmt in ("text", "mcap") and recording.laser_offset:
+    if fmt == "text" and recording.laser_offset:
         lost.append("laser offset")
     if fmt in ("mcap", "carmen"):
         if recording.has_compass:

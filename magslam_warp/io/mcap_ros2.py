@@ -55,7 +55,8 @@ read as far as its last complete record, with a warning naming the file; broken 
 
 The writer puts one Odometry (``/odom``), MagneticField (``/imu/mag``, when the recording has a
 magnetometer) and ground-truth Odometry (``/ground_truth``; ``/reference_pose`` for a reference)
-message at every scan stamp, so reading the file back gives the same arrays. Lost on the way:
+message at every scan stamp (and the laser offset as a /tf_static base_link -> laser transform), so
+reading the file back gives the same arrays. Lost on the way:
 the compass, dt[0] (always 0), dt values that are not the float32 stamp differences, time below
 1 ns, and yaw outside [-pi, pi]. A magnetometer whose unit is not uT is written as if it were uT
 (the unit name is kept in the metadata record).
@@ -84,7 +85,7 @@ from magslam_warp.errors import MagslamError, where
 from magslam_warp.io._common import (FLOAT32_MAX, angles_are_linspace, checked, format_float32, format_float64,
                                      interpolate, make_recording, motion_from_poses, open_input, parse_float)
 from magslam_warp.ros2 import cdr
-from magslam_warp.ros2.magnetic import tesla_per_unit, unit_per_tesla
+from magslam_warp.ros2.magnetic import FIELD_RANGE_UT, tesla_per_unit, unit_it_looks_like, unit_per_tesla
 from magslam_warp.ros2.msgdefs import full_definition
 from magslam_warp.recording import Recording, wrap_angle
 
@@ -96,6 +97,14 @@ TWIST = "geometry_msgs/msg/TwistStamped"
 POSE = "geometry_msgs/msg/PoseStamped"
 HEADER = "std_msgs/msg/Header"
 EMPTY = "std_msgs/msg/Empty"
+TFMESSAGE = "tf2_msgs/msg/TFMessage"
+STATIC_TF_TOPIC = "/tf_static"
+BASE_FRAMES = ("base_link", "base_footprint")
+"""The robot's body frames (REP 105) that a laser's mount is looked up against in /tf_static."""
+MAX_STATIC_FRAMES = 4096  # most child frames kept from /tf_static (robots have tens)
+MAX_BEAM_COUNTS = 16  # most beam counts kept apart on one scan topic (a varying driver gives a few)
+LEVEL_TOLERANCE_DEG = 5.0
+"""A laser tilted more than this from level is reported: its ranges overstate the floor distance."""
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
 BATCH_MESSAGES = 512  # most messages per NumPy batch decode ...
@@ -194,6 +203,8 @@ class _Scans:
     fill: int = 0
     allocated: int = 0
     stamps: array = field(default_factory=lambda: array("d"))
+    log_times: array = field(default_factory=lambda: array("Q"))  # ns, when the recorder received each
+    frame_id: str | None = None  # the first scan's header.frame_id (None: not decoded by the fast decoder)
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
@@ -212,7 +223,7 @@ class _Scans:
         self.fill += 1
         return out
 
-    def extend(self, ranges: np.ndarray, stamps: np.ndarray) -> None:
+    def extend(self, ranges: np.ndarray, stamps: np.ndarray, log_times) -> None:
         at = 0
         while at < ranges.shape[0]:
             self._room()
@@ -222,6 +233,7 @@ class _Scans:
             self.fill += take
             at += take
         self.stamps.frombytes(np.ascontiguousarray(stamps, dtype=np.float64).tobytes())
+        self.log_times.extend(log_times)
 
     def count(self) -> int:
         return len(self.stamps)
@@ -397,7 +409,7 @@ def _pieces(compression: str, records, size: int):
 class _McapIngest:
     """One streaming pass over an MCAP file."""
 
-    WANTED = (LASERSCAN, ODOMETRY, MAGNETIC, TWIST, POSE, HEADER, EMPTY)
+    WANTED = (LASERSCAN, ODOMETRY, MAGNETIC, TWIST, POSE, HEADER, EMPTY, TFMESSAGE)
 
     def __init__(self, path, fh, size: int, scan_topic: str | None):
         self.path, self.fh, self.size = path, fh, size
@@ -406,6 +418,7 @@ class _McapIngest:
         self.channels: dict[int, _Channel] = {}
         self.handlers: dict[int, object] = {}
         self.scans: dict[int, _Scans] = {}
+        self.odd_scans: dict[int, dict[int, _Scans]] = {}  # scans of another beam count than the first, by count
         self.series: dict[int, _Series] = {}
         self.metadata: dict[str, str] = {}
         self.record = 0
@@ -417,6 +430,7 @@ class _McapIngest:
         self.generic = None
         self.batched: dict[int, object] = {}
         self.message_counts: dict[int, int] = {}
+        self.static_tf: dict[str, tuple[str, tuple, tuple]] = {}  # child frame -> (parent, translation, rotation)
 
     def _place(self) -> str:
         return where(self.path, record=self.record, offset=self.offset)
@@ -663,6 +677,11 @@ class _McapIngest:
             return
         if ch.schema == LASERSCAN and self.scan_topic is not None and ch.topic != self.scan_topic:
             return
+        if ch.schema == TFMESSAGE:
+            if ch.topic == STATIC_TF_TOPIC:          # the laser's mount; /tf itself is never decoded
+                self.handlers[cid] = self._static_tf
+                self.batched[cid] = lambda rows, log_times: False   # a few latched messages: one by one
+            return
         fast = _decoder_for(ch.schema)
         schema = ch.schema
 
@@ -698,6 +717,13 @@ class _McapIngest:
                 return True
             self.batched[cid] = series_batch
 
+    def _static_tf(self, data, log_time) -> None:
+        transforms = cdr.decode_tf_message(data)
+        for parent, child, translation, rotation in transforms or ():
+            child = child.lstrip("/")
+            if child in self.static_tf or len(self.static_tf) < MAX_STATIC_FRAMES:
+                self.static_tf[child] = (parent.lstrip("/"), translation, rotation)
+
     def _first_rows(self, cid: int, beams: int) -> int:
         """Rows of the first block of a scan channel: the announced count when its rows fit in 4x the
         file size (or in BLOCK_BYTES), else 0 (blocks grow with the scans read)."""
@@ -717,10 +743,11 @@ class _McapIngest:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
                 scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
-                                                 self._first_rows(cid, ranges.shape[1]), self._place())
+                                                 self._first_rows(cid, ranges.shape[1]), self._place(),
+                                                 frame_id=cdr.header_frame_id(rows[0].tobytes()))
             elif ranges.shape[1] != scans.beams:
                 return False
-            scans.extend(ranges, stamps)
+            scans.extend(ranges, stamps, log_times)
             return True
         return handle
 
@@ -731,10 +758,10 @@ class _McapIngest:
             if scans is None:
                 if ranges.size < 2:
                     raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected at least 2")
-                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place())
+                scans = self.scans[cid] = _Scans(ranges.size, fields, self._first_rows(cid, ranges.size), self._place(),
+                                                 frame_id=cdr.header_frame_id(data))
             elif ranges.size != scans.beams:
-                raise ValueError(f"LaserScan on {ch.topic} has {ranges.size} ranges, expected "
-                                 f"{scans.beams} like the first scan")
+                scans = self._odd_scans(cid, ch.topic, ranges.size, fields, data)
             bad = np.flatnonzero(_negative(ranges))
             if bad.size:
                 raise _Corrupt(f"LaserScan on {ch.topic} (scan {scans.count()} in file order, stamp {stamp:.9f} s): "
@@ -742,7 +769,21 @@ class _McapIngest:
                                f"ranges must be >= 0 (NaN is a dropout, +Inf no return, -Inf too close)")
             scans.row()[:] = ranges
             scans.stamps.append(stamp)
+            scans.log_times.append(log_time)
         return handle
+
+    def _odd_scans(self, cid: int, topic: str, beams: int, fields, data) -> _Scans:
+        """The block of ``cid``'s scans of ``beams`` beams, another count than its first scan's (a
+        driver that varies its count; the most common count wins in :func:`_majority`)."""
+        if beams < 2:
+            raise ValueError(f"LaserScan on {topic} has {beams} ranges, expected at least 2")
+        odd = self.odd_scans.setdefault(cid, {})
+        if beams not in odd:
+            if len(odd) >= MAX_BEAM_COUNTS:
+                raise ValueError(f"LaserScan on {topic} has scans of more than {MAX_BEAM_COUNTS + 1} beam counts")
+            odd[beams] = _Scans(beams, tuple(float(v) for v in fields), 0, self._place(),
+                                frame_id=cdr.header_frame_id(data))
+        return odd[beams]
 
     def _generic_decoder(self, cid: int, ch: _Channel):
         if self.generic is None:
@@ -832,6 +873,11 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
         found = sorted({c.topic for c in ingest.channels.values() if c.schema == LASERSCAN})
         if scan_topic is not None and found:
             raise MagslamError(f"{os.fspath(path)}: no scan topic {scan_topic!r} (found: {', '.join(found)})")
+        other = sorted({f"{c.topic} ({c.encoding or 'no'} encoding)" for c in ingest.channels.values()
+                        if c.schema == LASERSCAN and c.encoding != "cdr"})
+        if other:   # a ROS 1 bag converted to MCAP ('ros1'), Foxglove's 'json' or 'protobuf'
+            raise MagslamError(f"{os.fspath(path)}: LaserScan on {', '.join(other)}; only ROS 2 messages ('cdr') "
+                               "are read (a ROS 1 bag converts with rosbags-convert)")
         raise MagslamError(f"{os.fspath(path)}: no LaserScan messages (expected a {LASERSCAN} channel with data)")
     scan_cid = _choose(path, "scan", scans_of, scan_topic, ("/scan",), required=True)
     return _assemble(path, ingest, scan_cid, odom_topic, mag_topic, truth_topic, hijack_topic, motion, mag_max_gap)
@@ -840,8 +886,9 @@ def read_mcap(path: str | os.PathLike, *, scan_topic: str | None = None, odom_to
 def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, truth_topic, hijack_topic,
               motion: str, mag_max_gap: float) -> Recording:
     meta = ingest.metadata
-    scans = ingest.scans.pop(scan_cid)
-    time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
+    scans = _majority(path, ingest.channels[scan_cid].topic, ingest.scans.pop(scan_cid),
+                      ingest.odd_scans.pop(scan_cid, {}))
+    time = _scan_times(path, ingest.channels[scan_cid].topic, scans)
     ranges = scans.ranges()
     del scans.blocks
     if np.any(np.diff(time) < 0):
@@ -893,6 +940,17 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
             raise MagslamError(f"{first}: angle_min {angle_min!r} + k * angle_increment {increment!r} must give "
                                f"finite, increasing beam angles (angle_increment != 0; a negative one is read in "
                                f"reverse)")
+    mount = _laser_mount(path, ingest.static_tf, scans.frame_id)
+    laser_offset = 0.0
+    if mount is not None:
+        # the beams as the robot sees them: turned by the mount's yaw, mirrored when it hangs
+        # upside down (then read in reverse, so the angles still increase), shifted forward
+        laser_offset, yaw, flipped, text = mount
+        if flipped:
+            angles = (-angles[::-1]).copy()
+            for lo in range(0, ranges.shape[0], 4096):
+                ranges[lo:lo + 4096] = ranges[lo:lo + 4096, ::-1]
+        angles = (angles.astype(np.float64) + yaw).astype(np.float32)
     steps = time.size
     dt = np.zeros(steps, np.float32)
     dt[1:] = np.diff(time).astype(np.float32)
@@ -923,6 +981,13 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         raise MagslamError(f"{os.fspath(path)}: {what} (looked for {ODOMETRY} not named like ground truth, "
                            f"then {TWIST}); name the motion topic with odom_topic=")
     table = _sorted(ingest.series[odom_cid].table())
+    apart = max(table[0, 0] - time[-1], time[0] - table[-1, 0])   # > 0: the two spans do not overlap
+    if apart > max(time[-1] - time[0], table[-1, 0] - table[0, 0], 1.0):
+        # farther apart than either lasts: not a stream that stops early but another clock; clamped
+        # to one end, every scan would take the same twist (or no motion from poses)
+        raise MagslamError(f"{os.fspath(path)}: odometry on {topics[odom_cid]} ({table[0, 0]:.3f} .. {table[-1, 0]:.3f} "
+                           f"s) and the scans ({time[0]:.3f} .. {time[-1]:.3f} s) do not overlap in time: stamps "
+                           "from different clocks (sim time against wall time, or a header.stamp left 0)?")
     twist_cols = {"twist linear.x": 7, "twist angular.z": 8} if schema_of[odom_cid] == ODOMETRY else \
         {"twist linear.x": 1, "twist angular.z": 2}
     _check_values(path, topics[odom_cid], table, twist_cols, nan=False)
@@ -951,6 +1016,9 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         _check_values(path, topics[mag_cid], table, {"magnetic_field.x": 1, "magnetic_field.y": 2,
                                                      "magnetic_field.z": 3}, nan=True, scale=unit_per_tesla(mag_unit),
                       unit=f" [{mag_unit}]")
+        if "mag_unit" not in meta and table.shape[0]:     # a foreign bag: its driver's tesla is checked
+            mag_cid = _plausible_field(path, topics[mag_cid], table, mag_cid)
+    if mag_cid is not None:
         mag = (interpolate(table[:, 0], table[:, 1:4], time, max_gap=mag_max_gap)
                * unit_per_tesla(mag_unit)).astype(np.float32)
     pose, pose_kind = None, None
@@ -971,6 +1039,8 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
         idx = np.searchsorted(time, stamps, side="left")
         hijack[idx[idx < steps]] = True
     metadata = {"source": "mcap", "scan_topic": ingest.channels[scan_cid].topic}
+    if mount is not None:
+        metadata["laser_mount"] = mount[3]
     if mag is not None:
         metadata["mag_unit"] = mag_unit
     for key, value in meta.items():
@@ -979,7 +1049,139 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     return make_recording(path, time=time, ranges=ranges, beam_angles=angles, range_min=range_min,
                           range_max=range_max, no_return=no_return,
                           control=np.column_stack([dt, speed_turn.astype(np.float32)]), mag=mag,
-                          hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata)
+                          hijack=hijack, pose=pose, pose_kind=pose_kind, metadata=metadata,
+                          laser_offset=laser_offset)
+
+
+def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float, bool, str] | None:
+    """(forward offset [m], yaw [rad], upside down?, description) of the scan frame on the robot,
+    from the /tf_static chain up to its body frame (:data:`BASE_FRAMES`), or None without one.
+
+    ROS gives a laser's mount only in tf (REP 105): a laser turned backwards, sideways or hung
+    upside down publishes increasing angles in its own frame, and read as they are, its scans were
+    mapped turned or mirrored against the motion (slam_gmapping and slam_toolbox look the mount up
+    in tf). A lateral offset cannot be held (the Recording's laser sits on the robot's axis) and a
+    tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about.
+    """
+    frame = (frame or "").lstrip("/")
+    if not frame or frame in BASE_FRAMES or frame not in static_tf:
+        return None
+    rotation, translation = np.eye(3), np.zeros(3)      # of the laser frame in the frame reached so far
+    seen, top = {frame}, frame
+    while top in static_tf and not (top in BASE_FRAMES and static_tf[top][0] not in BASE_FRAMES):
+        parent, t, q = static_tf[top]
+        if parent in seen or len(seen) > 64:
+            return None
+        r = _rotation(q)
+        if r is None:
+            warnings.warn(f"{os.fspath(path)}: /tf_static {parent} -> {top}: rotation {q} is no unit quaternion; "
+                          "the laser's mount is not used", stacklevel=4)
+            return None
+        rotation, translation = r @ rotation, r @ translation + np.asarray(t, np.float64)
+        seen.add(parent)
+        top = parent
+    if top not in BASE_FRAMES or not np.all(np.isfinite(translation)):
+        return None
+    x, y = float(translation[0]), float(translation[1])
+    yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+    flipped = bool(rotation[2, 2] < 0)
+    tilt = math.degrees(math.acos(min(1.0, abs(float(rotation[2, 2])))))
+    text = (f"/tf_static {top} -> {frame}: x {x:.3f} m, y {y:.3f} m, yaw {math.degrees(yaw):.1f} deg"
+            + (", upside down" if flipped else "") + (f", tilted {tilt:.1f} deg" if tilt > 0.5 else ""))
+    if abs(y) > 0.01 or tilt > LEVEL_TOLERANCE_DEG:
+        what = [f"a lateral offset of {y:.3f} m, which the recording cannot hold (the laser is taken on the "
+                "robot's axis)"] if abs(y) > 0.01 else []
+        if tilt > LEVEL_TOLERANCE_DEG:
+            what.append(f"a tilt of {tilt:.1f} deg (its ranges are read as level)")
+        warnings.warn(f"{os.fspath(path)}: the laser {frame} has {' and '.join(what)} ({text})", stacklevel=4)
+    return x, yaw, flipped, text
+
+
+def _rotation(q) -> np.ndarray | None:
+    """The rotation matrix of quaternion (x, y, z, w), or None where it is not one (norm off by > 1 %)."""
+    qx, qy, qz, qw = (float(v) for v in q)
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not (math.isfinite(n) and abs(n - 1.0) <= 0.01):
+        return None
+    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+    return np.array([[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                     [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                     [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]])
+
+
+def _majority(path, topic: str, first: _Scans, odd: dict[int, _Scans]) -> _Scans:
+    """The scans of the most common beam count; the others are dropped with a warning.
+
+    A driver may vary its count (RPLIDAR without angle compensation) or restart with other
+    settings; slam_gmapping and slam_toolbox drop a scan whose count differs from what they were
+    configured with, and so is done here, against the most common count (ties: the first scan's).
+    Where that count holds under half the scans, dropping would lose most of the run: refused.
+    """
+    if not odd:
+        return first
+    groups = [first, *odd.values()]
+    best = max(groups, key=lambda g: g.count())          # max keeps the first of equal counts
+    total = sum(g.count() for g in groups)
+    counts = ", ".join(f"{g.beams} beams: {g.count()}" for g in sorted(groups, key=lambda g: -g.count())[:6])
+    if 2 * best.count() < total:
+        raise MagslamError(f"{os.fspath(path)}: LaserScan on {topic}: scans of {len(groups)} beam counts ({counts}); "
+                           f"the most common holds only {best.count()} of {total} scans (a driver that varies its "
+                           "count: RPLIDAR's angle_compensate gives a fixed one)")
+    warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {total - best.count()} of {total} scans have another beam "
+                  f"count than the {best.beams} of most ({counts}); they are dropped, as slam_gmapping and slam_toolbox "
+                  "drop them", stacklevel=3)
+    return best
+
+
+def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
+    """The scans' times [s]: their header stamps, or the log times where the stamps have no resolution.
+
+    A driver that never sets ``header.stamp`` publishes every scan at 0 (or at one constant): read
+    as it is, every step had dt = 0 and the odometry was clamped to its first message, so the
+    filter saw a robot that never moved. Where fewer distinct stamps than half the scans come,
+    the messages' log times (when the recorder received them, rosbag2's receive time) have the
+    resolution the stamps lack, and are taken instead, with a warning; where they have none
+    either, the file is refused.
+    """
+    time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
+    n = time.size
+    if n < 2 or 2 * np.unique(time).size >= n:
+        return time
+    log_ns = np.frombuffer(scans.log_times, dtype=np.uint64)
+    distinct = np.unique(time).size
+    if 2 * np.unique(log_ns).size < n:
+        raise MagslamError(f"{os.fspath(path)}: LaserScan on {topic}: {n} scans on {distinct} distinct header "
+                           f"stamps and as few distinct log times: the scans have no usable times")
+    warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {n} scans on {distinct} distinct header stamps "
+                  f"(a driver that leaves header.stamp unset?); their log times (when the recorder received "
+                  f"them) are used instead", stacklevel=3)
+    return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9
+
+
+def _plausible_field(path, topic: str, table: np.ndarray, cid: int | None) -> int | None:
+    """``cid``, or None (no magnetometer, with a warning) where the field of a foreign bag is no tesla.
+
+    ``sensor_msgs/MagneticField`` holds tesla, but drivers publish microtesla or gauss in it as
+    well; read as tesla, a 48 uT field became 4.8e7 uT and the magnetic weight saw noise a million
+    times the signal. The median magnitude is checked against the Earth's field, as for a magnetic
+    CSV (:data:`~magslam_warp.ros2.magnetic.FIELD_RANGE_UT`); outside it the magnetometer is left
+    out, so the recording stays usable for the laser, and the warning says what the unit looks like.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.linalg.norm(table[:, 1:4], axis=1) * 1e6
+    norms = norms[np.isfinite(norms)]
+    if not norms.size:
+        return cid
+    field_ut = float(np.median(norms))
+    lo, hi = FIELD_RANGE_UT
+    if lo <= field_ut <= hi:
+        return cid
+    raw = field_ut * 1e-6
+    warnings.warn(f"{os.fspath(path)}: MagneticField on {topic}: median magnitude {raw:.3g}, read as tesla "
+                  f"{field_ut:.3g} uT, is no Earth's field (25-65 uT; plausible {lo:g}-{hi:g}): the driver seems to "
+                  f"publish {unit_it_looks_like(raw)} where the message holds tesla; the magnetometer is left out",
+                  stacklevel=3)
+    return None
 
 
 def _check_values(path, topic: str, table: np.ndarray, columns: dict[str, int], *, nan: bool,
@@ -1051,7 +1253,7 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
     if rec.pose is not None:
         meta["pose_kind"] = rec.pose_kind
     for key, value in rec.metadata.items():
-        if key not in ("source", "format", "scan_topic"):
+        if key not in ("source", "format", "scan_topic", "laser_mount"):   # the mount is the reader's finding
             meta[f"meta.{key}"] = str(value)
     scan_time = float(np.median(rec.control[1:, 0])) if rec.step_count > 1 else 0.0
     fields = (float(angles[0]), float(angles[-1]), float(increment), scan_time,
@@ -1074,6 +1276,10 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, compression: st
             truth_ch = channel("/ground_truth" if rec.pose_kind == "ground_truth" else "/reference_pose", ODOMETRY)
         hijack_ch = channel(HIJACK_TOPIC, HEADER) if rec.hijack.any() else None
         writer.add_metadata("magslam", meta)
+        if rec.laser_offset and stamps:       # where the laser sits, as ROS says it (see _laser_mount)
+            first = max(0, stamps[0][0] * 1_000_000_000 + stamps[0][1])
+            writer.add_message(channel(STATIC_TF_TOPIC, TFMESSAGE), first, cdr.tf_message(
+                [(first, BASE_FRAMES[0], frame_id, (float(rec.laser_offset), 0.0, 0.0))]), first, 0)
         speed = rec.control[:, 1].astype(np.float64)
         turn = rec.control[:, 2].astype(np.float64)
         mag = rec.mag.astype(np.float64) * tesla_per_unit(meta["mag_unit"])
