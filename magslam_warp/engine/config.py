@@ -345,9 +345,9 @@ class FilterConfig:
             (BENCHMARKS.md, *The degeneracy remap on session 9's default*): the bare corridor's median
             ATE 1.87 -> 0.53 m (odometry 6.57), no seed of 10 worse than odometry (3 before), the
             shortfall -4..-18 m -> -5.5..+2.2 m; the four CARMEN logs' medians over 10 seeds csail
-            0.167 -> 0.138 m (GMapping 0.163), fhw 0.164 -> 0.160, seattle 0.102 -> 0.077,
+            0.167 -> 0.138 m (GMapping 0.163), fhw 0.164 -> 0.160, seattle 0.089 -> 0.089 (largest 0.157 -> 0.136),
             freiburg-079 0.106 -> 0.107. What limits it: the draw's along-track noise is GMapping's
-            10 % a metre (the learned noise is the heading's only), several times real odometry's, and
+            10 % a metre (the learned noise is the heading's only), wider than real odometry's, and
             the remap keeps it wherever the scan is degenerate: on fhw seed 5 a 22 m straight stretch
             spread the cloud to 0.9 m and, each particle consistent with its own map, to 2-3 m, and
             the weights then took a wrong mode (5.40 m, odometry 26 m; every other seed of the four
@@ -735,7 +735,7 @@ noise (``reloc_noise_scale`` 1: 12 times GMapping's per-metre noise scattered ev
 scan every metre); a converged cloud ends its relocalisation once the robot has driven 1.5 m
 (``reloc_min_travel``; 60 scans were 1.4 m of the simulated corridor but 50-60 m of a CARMEN log).
 Injected hijacks on three CARMEN logs, 2 seeds: 16/18 relocalised (12/18 with the 60-scan minimum);
-hallway-elevator's marked hijack, 10 seeds: laser + magnetic 10/10 (median 9 iterations), laser alone
+hallway-elevator's marked hijack, 10 seeds: laser + magnetic 10/10 (median 7 iterations with the remap, 9 before), laser alone
 10/10, every one only when the 150-iteration window ends (BENCHMARKS.md, issue 11 item 6 and
 *Injected hijacks on real logs*)."""
 
