@@ -734,7 +734,7 @@ the global search at the reappearance (``reloc_global_search``) and moved by the
 noise (``reloc_noise_scale`` 1: 12 times GMapping's per-metre noise scattered every cloud on logs that
 scan every metre); a converged cloud ends its relocalisation once the robot has driven 1.5 m
 (``reloc_min_travel``; 60 scans were 1.4 m of the simulated corridor but 50-60 m of a CARMEN log).
-Injected hijacks on three CARMEN logs, 2 seeds: 16/18 relocalised (12/18 with the 60-scan minimum);
+Injected hijacks on three CARMEN logs, 2 seeds: 18/18 relocalised (session 9's default and with the remap; 12/18 with the 60-scan minimum);
 hallway-elevator's marked hijack, 10 seeds: laser + magnetic 10/10 (median 7 iterations with the remap, 9 before), laser alone
 10/10, every one only when the 150-iteration window ends (BENCHMARKS.md, issue 11 item 6 and
 *Injected hijacks on real logs*)."""
