@@ -26,7 +26,7 @@ BARE = {"length": 40.0, "furniture": False, "return_trip": False, "speed": 0.4, 
 that the middle 24 m show no end wall; the simulator's odometry noise (3 % a step, a 2 % scale error)."""
 
 WINDOW_RMS = 0.07
-"""Along-track error per 1 m window, RMS [m]. Measured (seeds 0-3): with the remap 0.031-0.041 m,
+"""Along-track error per 1 m window, RMS [m]. Measured (seeds 0-3): with the remap 0.028-0.040 m,
 without it 0.111-0.116 m; the odometry's own 0.01-0.03 m. The particles carry GMapping's motion noise
 (10 % a metre, over five draws between processed scans: about 4.5 cm a processed scan), so the
 remap's windows cannot be as good as the odometry's; 7 cm lies between the two with margin either way."""
