@@ -498,3 +498,25 @@ def test_scans_of_the_most_common_beam_count_are_kept_whatever_the_first_has(tmp
         read_mcap(_counted_scans(tmp_path / "vary.mcap", [360, 361, 362, 361, 360]))
     with pytest.raises(MagslamError, match=r"many\.mcap: .*LaserScan on /scan has scans of more than 17 beam counts"):
         read_mcap(_counted_scans(tmp_path / "many.mcap", [10 + k for k in range(20)]))
+
+
+def test_scans_stamped_zero_beside_stamped_ones_are_dropped_not_sorted_to_the_start(tmp_path):
+    # a driver that leaves header.stamp unset on some scans (a restart, a second node): sorted by
+    # stamp, those scans moved to t = 0 ahead of the run and one step took the whole clock's
+    # offset as its dt (10 s here; 1.7e9 s on wall time)
+    stamped = quiet(read_mcap, _bag(tmp_path / "stamped.mcap"))
+    for name, unset in (("tail", {5, 6, 7}), ("head", {0, 1, 2}), ("middle", {3})):
+        path = _bag(tmp_path / f"{name}.mcap", scan_stamp=lambda k: 0 if k in unset else 10 * 10**9 + k * 10**8)
+        with pytest.warns(UserWarning, match=rf"{name}\.mcap: LaserScan on /scan: {len(unset)} of 8 scans have "
+                                             r"header\.stamp 0 \(unset\) beside stamped ones; they are dropped"):
+            rec = read_mcap(path)
+        kept = [k for k in range(8) if k not in unset]
+        np.testing.assert_array_equal(rec.time, stamped.time[kept])
+        np.testing.assert_array_equal(rec.ranges, stamped.ranges[kept])
+        assert np.all(rec.control[1:, 0] > 0) and np.all(rec.control[1:, 0] <= np.float32(0.31))
+    # most scans unset: the log times, for all of them (one clock), as where none is stamped
+    path = _bag(tmp_path / "most.mcap", scan_stamp=lambda k: 0 if k < 5 else 10 * 10**9 + k * 10**8)
+    with pytest.warns(UserWarning, match=r"most\.mcap: LaserScan on /scan: 8 scans on 4 distinct header stamps"):
+        most = read_mcap(path)
+    np.testing.assert_array_equal(most.time, stamped.time)
+    np.testing.assert_array_equal(most.ranges, stamped.ranges)

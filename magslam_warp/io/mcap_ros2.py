@@ -888,9 +888,11 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     meta = ingest.metadata
     scans = _majority(path, ingest.channels[scan_cid].topic, ingest.scans.pop(scan_cid),
                       ingest.odd_scans.pop(scan_cid, {}))
-    time = _scan_times(path, ingest.channels[scan_cid].topic, scans)
+    time, keep = _scan_times(path, ingest.channels[scan_cid].topic, scans)
     ranges = scans.ranges()
     del scans.blocks
+    if keep is not None:
+        ranges = ranges[keep]
     if np.any(np.diff(time) < 0):
         order = np.argsort(time, kind="stable")
         time, ranges = time[order], ranges[order]
@@ -1133,20 +1135,32 @@ def _majority(path, topic: str, first: _Scans, odd: dict[int, _Scans]) -> _Scans
     return best
 
 
-def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
-    """The scans' times [s]: their header stamps, or the log times where the stamps have no resolution.
+def _scan_times(path, topic: str, scans: _Scans) -> tuple[np.ndarray, np.ndarray | None]:
+    """(times [s], the scans kept or None for all): their header stamps, or the log times where the
+    stamps have no resolution.
 
     A driver that never sets ``header.stamp`` publishes every scan at 0 (or at one constant): read
     as it is, every step had dt = 0 and the odometry was clamped to its first message, so the
     filter saw a robot that never moved. Where fewer distinct stamps than half the scans come,
     the messages' log times (when the recorder received them, rosbag2's receive time) have the
     resolution the stamps lack, and are taken instead, with a warning; where they have none
-    either, the file is refused.
+    either, the file is refused. Where only some scans are stamped 0 (an unset header beside set
+    ones: a restarted or second driver), their times are unknown: sorted by stamp they went ahead
+    of the run at t = 0 and one step took the clock's whole offset as its dt. Where they are at
+    most half the scans they are dropped, with a warning (the stamps of the others are not mixed
+    with log times, another clock); where more, the log times are taken for all, as above.
     """
     time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
     n = time.size
-    if n < 2 or 2 * np.unique(time).size >= n:
-        return time
+    unset = time == 0.0
+    if n < 2 or (2 * np.unique(time).size >= n and 2 * int(unset.sum()) <= n):   # most scans stamped
+        if not unset.any() or unset.all():
+            return time, None
+        keep = ~unset
+        warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {int(unset.sum())} of {n} scans have header.stamp 0 "
+                      f"(unset) beside stamped ones; they are dropped (first in file order: scan "
+                      f"{int(np.flatnonzero(unset)[0])})", stacklevel=3)
+        return time[keep], keep
     log_ns = np.frombuffer(scans.log_times, dtype=np.uint64)
     distinct = np.unique(time).size
     if 2 * np.unique(log_ns).size < n:
@@ -1155,7 +1169,7 @@ def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
     warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {n} scans on {distinct} distinct header stamps "
                   f"(a driver that leaves header.stamp unset?); their log times (when the recorder received "
                   f"them) are used instead", stacklevel=3)
-    return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9
+    return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9, None
 
 
 def _plausible_field(path, topic: str, table: np.ndarray, cid: int | None) -> int | None:
