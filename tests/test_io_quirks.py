@@ -520,3 +520,19 @@ def test_scans_stamped_zero_beside_stamped_ones_are_dropped_not_sorted_to_the_st
         most = read_mcap(path)
     np.testing.assert_array_equal(most.time, stamped.time)
     np.testing.assert_array_equal(most.ranges, stamped.ranges)
+
+
+def test_a_laser_frame_whose_static_chain_misses_the_robot_is_said_not_read_as_forward(tmp_path):
+    # the laser's /tf_static parent is a frame published on /tf (a pan joint) or a body frame of
+    # another name: its mount cannot be composed, and read as a forward laser at the centre
+    # without a word, a backwards laser's map was turned against the motion
+    for name, tf in (("pan", [("pan", "laser", (0.1, 0, 0.3), _quat(yaw=np.pi))]),
+                     ("chassis", [("chassis", "laser", (1, 0, 0), _quat(yaw=1))]),
+                     ("elsewhere", [("base_link", "imu", (0, 0, 0.1), _quat())])):
+        with pytest.warns(UserWarning, match=rf"{name}\.mcap: the scans' frame laser has no /tf_static chain to "
+                                             r"base_link or base_footprint .*; the scans are read as published"):
+            rec = read_mcap(_bag(tmp_path / f"{name}.mcap", static_tf=tf))
+        assert rec.laser_offset == 0 and "laser_mount" not in rec.metadata
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                      # no /tf_static at all: nothing to say
+        read_mcap(_bag(tmp_path / "none.mcap"))

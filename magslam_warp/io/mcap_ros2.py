@@ -1066,14 +1066,25 @@ def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float
     tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about.
     """
     frame = (frame or "").lstrip("/")
-    if not frame or frame in BASE_FRAMES or frame not in static_tf:
+    if not frame or frame in BASE_FRAMES or not static_tf:
         return None
+
+    def unknown(why: str) -> None:
+        # a /tf_static that does not place the laser: read as published, but said (a backwards laser
+        # read as a forward one maps its scans turned against the motion)
+        warnings.warn(f"{os.fspath(path)}: the scans' frame {frame} has no /tf_static chain to "
+                      f"{' or '.join(BASE_FRAMES)} ({why}; a mount on /tf is not read); the scans are read as "
+                      "published, from the robot's centre", stacklevel=5)
+        return None
+
+    if frame not in static_tf:
+        return unknown(f"/tf_static holds {len(static_tf)} other frame(s)")
     rotation, translation = np.eye(3), np.zeros(3)      # of the laser frame in the frame reached so far
     seen, top = {frame}, frame
     while top in static_tf and not (top in BASE_FRAMES and static_tf[top][0] not in BASE_FRAMES):
         parent, t, q = static_tf[top]
         if parent in seen or len(seen) > 64:
-            return None
+            return unknown(f"a loop through {parent}" if parent in seen else "a chain of more than 64 frames")
         r = _rotation(q)
         if r is None:
             warnings.warn(f"{os.fspath(path)}: /tf_static {parent} -> {top}: rotation {q} is no unit quaternion; "
@@ -1082,8 +1093,10 @@ def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float
         rotation, translation = r @ rotation, r @ translation + np.asarray(t, np.float64)
         seen.add(parent)
         top = parent
-    if top not in BASE_FRAMES or not np.all(np.isfinite(translation)):
-        return None
+    if top not in BASE_FRAMES:
+        return unknown(f"it ends at {top}")
+    if not np.all(np.isfinite(translation)):
+        return unknown("its translation is not finite")
     x, y = float(translation[0]), float(translation[1])
     yaw = math.atan2(rotation[1, 0], rotation[0, 0])
     flipped = bool(rotation[2, 2] < 0)
