@@ -536,3 +536,19 @@ def test_a_laser_frame_whose_static_chain_misses_the_robot_is_said_not_read_as_f
     with warnings.catch_warnings():
         warnings.simplefilter("error")                      # no /tf_static at all: nothing to say
         read_mcap(_bag(tmp_path / "none.mcap"))
+
+
+@pytest.mark.parametrize("roll, pitch, tilt", [(0, 90, 90), (60, 0, 60), (120, 0, 60), (-30, 30, 41.4)])
+def test_a_laser_whose_scan_plane_is_nearer_vertical_than_level_is_refused(tmp_path, roll, pitch, tilt):
+    # a vertical laser (a wall or 3-D scanner) read as level gave a map of nothing that is there,
+    # with a warning only; slam_gmapping refuses any mount off level by more than 0.001 in its z
+    path = _bag(tmp_path / "vertical.mcap",
+                static_tf=[("base_link", "laser", (0.1, 0, 0.3), _quat(np.radians(roll), np.radians(pitch)))])
+    if tilt < 45:        # below 45 deg it is read, with the tilt warned about (as before)
+        with pytest.warns(UserWarning, match=rf"a tilt of {tilt:.1f} deg"):
+            read_mcap(path)
+        return
+    with pytest.raises(MagslamError, match=rf"vertical\.mcap: the laser laser is tilted {tilt:.1f} deg from level "
+                                           r"\(/tf_static base_link -> laser: .*\); its scans do not lie in the floor's "
+                                           r"plane"):
+        read_mcap(path)

@@ -105,6 +105,9 @@ MAX_STATIC_FRAMES = 4096  # most child frames kept from /tf_static (robots have 
 MAX_BEAM_COUNTS = 16  # most beam counts kept apart on one scan topic (a varying driver gives a few)
 LEVEL_TOLERANCE_DEG = 5.0
 """A laser tilted more than this from level is reported: its ranges overstate the floor distance."""
+MAX_TILT_DEG = 45.0
+"""A laser tilted more than this scans a plane nearer vertical than level (a wall or 3-D scanner):
+refused, not read as level (slam_gmapping refuses any mount whose z axis is off by 0.001)."""
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
 BATCH_MESSAGES = 512  # most messages per NumPy batch decode ...
@@ -1063,7 +1066,8 @@ def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float
     upside down publishes increasing angles in its own frame, and read as they are, its scans were
     mapped turned or mirrored against the motion (slam_gmapping and slam_toolbox look the mount up
     in tf). A lateral offset cannot be held (the Recording's laser sits on the robot's axis) and a
-    tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about.
+    tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about;
+    a tilt above MAX_TILT_DEG (a scan plane nearer vertical than level) is a MagslamError.
     """
     frame = (frame or "").lstrip("/")
     if not frame or frame in BASE_FRAMES or not static_tf:
@@ -1103,6 +1107,10 @@ def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float
     tilt = math.degrees(math.acos(min(1.0, abs(float(rotation[2, 2])))))
     text = (f"/tf_static {top} -> {frame}: x {x:.3f} m, y {y:.3f} m, yaw {math.degrees(yaw):.1f} deg"
             + (", upside down" if flipped else "") + (f", tilted {tilt:.1f} deg" if tilt > 0.5 else ""))
+    if tilt > MAX_TILT_DEG:
+        raise MagslamError(f"{os.fspath(path)}: the laser {frame} is tilted {tilt:.1f} deg from level ({text}); its "
+                           f"scans do not lie in the floor's plane (at most {MAX_TILT_DEG:g} deg is read; a level laser "
+                           "on another topic is chosen with scan_topic=)")
     if abs(y) > 0.01 or tilt > LEVEL_TOLERANCE_DEG:
         what = [f"a lateral offset of {y:.3f} m, which the recording cannot hold (the laser is taken on the "
                 "robot's axis)"] if abs(y) > 0.01 else []
