@@ -193,10 +193,10 @@ def test_a_stale_scan_between_two_messages_of_a_standing_robot_is_no_gap(tmp_pat
     """The ODOM stream pauses over scans 8-11 (1.9-2.9 s) while the robot stands, its messages at
     both ends reporting tv = 0 (0.4 m/s elsewhere): stops, so no step gets a bound, and info counts
     them; the same poses without velocities flag the stale scans and the steps after them, as before."""
-    def log(velocities, name):
+    def log(velocities, name, moved=0.0):
         lines = ["# CARMEN Logfile", "PARAM robot_front_laser_max 8.0 host 0"]
         t = np.round(np.concatenate([np.arange(0.0, 1.91, PERIOD), np.arange(2.9, 5.01, PERIOD)]), 6)
-        x = 0.4 * np.minimum(t, 1.9) + 0.4 * np.maximum(t - 2.9, 0.0)
+        x = 0.4 * np.minimum(t, 1.9) + 0.4 * np.maximum(t - 2.9, 0.0) + moved * (t >= 2.9)
         tv = np.where((t == 1.9) | (t == 2.9), 0.0, 0.4) if velocities else np.zeros_like(t)
         scans = np.round(np.arange(0.0, 5.0, STEP) + 1e-3, 6)
         events = sorted([(w, 0, k) for k, w in enumerate(t)] + [(w, 1, k) for k, w in enumerate(scans)])
@@ -215,3 +215,8 @@ def test_a_stale_scan_between_two_messages_of_a_standing_robot_is_no_gap(tmp_pat
     assert standing.metadata["odometry_gaps"].startswith("4 stale scan(s) and 0 silence(s) inside a step lie between")
     blind = log(False, "blind.log")
     assert np.flatnonzero(blind.unobserved_motion.any(axis=1)).tolist() == [8, 9, 10, 11, 12]
+    # both ends report tv = 0 but the poses moved 0.4 m across the silence (stop, unlogged drive,
+    # stop): the velocities contradict the poses, so it is no stop; flagged as without velocities
+    drove = log(True, "drove.log", moved=0.4)
+    assert np.flatnonzero(drove.unobserved_motion.any(axis=1)).tolist() == [8, 9, 10, 11, 12]
+    np.testing.assert_array_equal(drove.unobserved_motion, log(False, "drove-blind.log", moved=0.4).unobserved_motion)

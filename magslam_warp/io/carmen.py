@@ -853,7 +853,7 @@ class _CarmenParser:
         frozen, silences = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max, velocities)
         stops = (0, 0)
         if velocities is not None:      # a stale scan between two messages of a robot standing: no gap
-            standing = stale_stops(time, odom_t, velocities, period, v_max, w_max)
+            standing = stale_stops(time, odom_t, odom[:, 1:4], velocities, period, v_max, w_max)
             by_poses = frozen_silences(time, odom_t, odom[:, 1:4], period, v_max, w_max)[1]
             stops = (int(np.count_nonzero(standing & (staleness > STALE_FACTOR * period))) if period > 0 else 0,
                      len(by_poses) - len(silences))

@@ -420,15 +420,19 @@ def stopped(velocities: np.ndarray, before: np.ndarray, seconds: np.ndarray, per
         return (ends[:, 0] * seconds <= latency * max_speed) & (ends[:, 1] * seconds <= latency * max_turn_rate)
 
 
-def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, velocities: np.ndarray, period: float,
-                max_speed: float, max_turn_rate: float) -> np.ndarray:
+def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: np.ndarray, velocities: np.ndarray,
+                period: float, max_speed: float, max_turn_rate: float) -> np.ndarray:
     """Per scan, whether its stale odometry (:func:`odometry_staleness`) is a stop by :func:`stopped`:
-    the ODOM messages before and after the scan's silence both report the robot standing. False
-    where no message follows the scan (the stream ended: nothing says how it ended).
+    the ODOM messages before and after the scan's silence both report the robot standing, and their
+    poses agree (moved no more than the latency's motion at the limits, per axis, as "still" in
+    :func:`frozen_silences`): a base that reports 0 at both ends of a silence over which its poses
+    moved drove unlogged between two stops, and that silence is a gap. False where no message
+    follows the scan (the stream ended: nothing says how it ended).
 
     Args:
         scan_times: Scan times [s], shape (steps,).
         odom_times: ODOM message times [s], shape (m,), increasing.
+        odom_poses: The messages' odometry poses (x, y, theta), shape (m, 3).
         velocities: The messages' (tv, rv), shape (m, 2).
         period: The stream's usual period [s].
         max_speed: Speed limit [m/s].
@@ -441,7 +445,13 @@ def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, velocities: np.n
     out = np.zeros(scan_times.size, bool)
     if known.any():
         kk = k[known]
-        out[known] = stopped(velocities, kk, times[kk + 1] - times[kk], period, max_speed, max_turn_rate)
+        poses = np.asarray(odom_poses, np.float64)
+        latency = STALE_FACTOR * period
+        with np.errstate(all="ignore"):          # a file's huge or non-finite poses compare False: no stop
+            move = poses[kk + 1] - poses[kk]
+            still = ((np.hypot(move[:, 0], move[:, 1]) <= latency * max_speed)
+                     & (np.abs(wrap_angle(move[:, 2])) <= latency * max_turn_rate))
+        out[known] = still & stopped(velocities, kk, times[kk + 1] - times[kk], period, max_speed, max_turn_rate)
     return out
 
 
