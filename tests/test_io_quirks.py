@@ -552,3 +552,19 @@ def test_a_laser_whose_scan_plane_is_nearer_vertical_than_level_is_refused(tmp_p
                                            r"\(/tf_static base_link -> laser: .*\); its scans do not lie in the floor's "
                                            r"plane"):
         read_mcap(path)
+
+
+def test_a_spreadsheet_saved_as_unicode_text_reads_and_nul_bytes_are_no_text(tmp_path):
+    # Excel's "Unicode Text" is UTF-16 with a byte-order mark: read as Latin-1 (the cp1252 fallback)
+    # its header passed as a header and line 2 was "not a number in '\x002\x000...'"
+    plain = read_magnetic_csv(_sequence(tmp_path, "p"))
+    text = "Bx (µT)\tBy (µT)\tBz (µT)\n" + "30\t10\t-40\n" * 40
+    for codec in ("utf-16", "utf-16-be"):
+        data = text.encode(codec) if codec == "utf-16" else b"\xfe\xff" + text.encode(codec)
+        rec = read_magnetic_csv(_sequence(tmp_path, codec.replace("-", ""), mag=data))
+        assert rec.mag.tolist() == plain.mag.tolist()
+    # NUL bytes without a byte-order mark are no text in any 8-bit code page: named, not parsed
+    for stem, data in (("nul", text.encode("utf-16-le")), ("ascii", "Bx,By,Bz\n30,10,-40\n".encode("utf-16-le"))):
+        with pytest.raises(MagslamError, match=rf"{stem}-mag\.csv:1: a NUL byte: not text \(UTF-16 without its "
+                                               r"byte-order mark\?\); save it as UTF-8"):
+            read_magnetic_csv(_sequence(tmp_path, stem, mag=data))

@@ -97,6 +97,15 @@ def read_rows(path: str | os.PathLike, columns: int, kind: str = "", lines: list
     """
     path = Path(path)
     try:
+        with open(path, "rb") as fh:
+            head = fh.read(2)
+    except OSError as exc:
+        raise MagslamError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if head in (b"\xff\xfe", b"\xfe\xff"):
+        # a byte-order mark of UTF-16: a spreadsheet's "Unicode Text" export (Latin-1 would read it
+        # as NUL-separated characters); the codec takes the mark's byte order
+        return _read_rows(path, columns, kind, lines, "utf-16")
+    try:
         return _read_rows(path, columns, kind, lines, "utf-8-sig")
     except UnicodeDecodeError:
         # a spreadsheet saved on Windows writes cp1252 / Latin-1 ('Bx (\xb5T)' with the byte 0xB5);
@@ -117,6 +126,9 @@ def _read_rows(path: Path, columns: int, kind: str, lines: list[int] | None, enc
     scale = 1.0
     with fh:
         for number, line in enumerate(fh, start=1):
+            if "\0" in line:       # no character of a CSV; UTF-16 read as 8-bit text is every other byte
+                raise input_error(path, "a NUL byte: not text (UTF-16 without its byte-order mark?); save it as "
+                                        "UTF-8", line=number)
             text = line.strip()
             if not text or text.startswith("#"):
                 continue
