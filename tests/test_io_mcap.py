@@ -437,8 +437,8 @@ def test_messages_of_varying_layout_in_one_chunk(tmp_path):
     from magslam_warp.ros2 import cdr
 
     with _scan_writer(tmp_path / "mixed.mcap") as (w, cid):
-        for k in range(6):  # frame ids of different lengths: the batch is not uniform
-            data = cdr.laser_scan((10 + k) * 10**9 + 5, "laser" + "_x" * (k % 3), -1, 1, 1, 0.1, 0, 5,
+        for k in range(6):  # frame ids of different lengths (one frame, ROS 1 slashes): the batch is not uniform
+            data = cdr.laser_scan((10 + k) * 10**9 + 5, "/" * (k % 3) + "laser", -1, 1, 1, 0.1, 0, 5,
                                   np.full(3, k + 1, np.float32))
             w.add_message(cid, (10 + k) * 10**9, data, (10 + k) * 10**9)
         _still_odometry(w, [10])

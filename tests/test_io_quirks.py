@@ -568,3 +568,38 @@ def test_a_spreadsheet_saved_as_unicode_text_reads_and_nul_bytes_are_no_text(tmp
         with pytest.raises(MagslamError, match=rf"{stem}-mag\.csv:1: a NUL byte: not text \(UTF-16 without its "
                                                r"byte-order mark\?\); save it as UTF-8"):
             read_magnetic_csv(_sequence(tmp_path, stem, mag=data))
+
+
+def _framed_scans(path, frames):
+    """/scan messages (5 beams, one a second) of the given header.frame_ids beside /odom."""
+    from mcap.writer import Writer
+
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
+
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
+        scan, odom = w.register_channel("/scan", "cdr", sid), w.register_channel("/odom", "cdr", oid)
+        for k, frame in enumerate(frames):
+            t = (100 + k) * 10**9
+            w.add_message(odom, t, cdr.odometry(t, "odom", "base_link", (0.1 * k, 0, 0), 0.1, 0), t)
+            w.add_message(scan, t, cdr.laser_scan(t, frame, -1, 1, 0.5, 0.1, 0.05, 9,
+                                                  np.full(5, 1.0 + k, np.float32)), t)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("frames", [["front", "rear"] * 4, ["front"] * 6 + ["rear_", "front"], ["laser"] * 7 + ["lidar"]])
+def test_scans_of_two_frames_on_one_topic_are_refused_not_read_as_one_laser(tmp_path, frames):
+    # two lasers publishing on one /scan (or a driver renamed midway): their scans interleaved were
+    # read as one laser, at the first scan's mount, in silence
+    others = len(frames) - frames.count(frames[0])
+    with pytest.raises(MagslamError, match=rf"two\.mcap: LaserScan on /scan: {others} of {len(frames)} scans have "
+                                           rf"another header\.frame_id than the first's {frames[0]!r}"):
+        read_mcap(_framed_scans(tmp_path / "two.mcap", frames))
+    # one frame, with or without ROS 1's leading slash, reads
+    assert quiet(read_mcap, _framed_scans(tmp_path / "one.mcap", ["laser", "/laser"] * 4)).step_count == 8

@@ -208,6 +208,16 @@ class _Scans:
     stamps: array = field(default_factory=lambda: array("d"))
     log_times: array = field(default_factory=lambda: array("Q"))  # ns, when the recorder received each
     frame_id: str | None = None  # the first scan's header.frame_id (None: not decoded by the fast decoder)
+    other_frames: int = 0  # scans whose header.frame_id is not the first's (two lasers on one topic)
+    other_frame: str | None = None  # the first such frame_id
+
+    def see_frame(self, frame: str | None, scans: int = 1) -> None:
+        """Count ``scans`` scans of header.frame_id ``frame`` against the first scan's (a leading
+        slash, ROS 1's, aside)."""
+        if (frame or "").lstrip("/") != (self.frame_id or "").lstrip("/"):
+            self.other_frames += scans
+            if self.other_frame is None:
+                self.other_frame = frame
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
@@ -741,15 +751,20 @@ class _McapIngest:
             stamps, fields, ranges = out
             if _negative(ranges).any():
                 return False  # the one-by-one handler names the message
+            first = rows[0].tobytes()
+            end = 16 + int.from_bytes(first[12:16], "little")       # the frame_id's length and text
+            if not np.array_equal(rows[:, 12:end], np.broadcast_to(rows[0, 12:end], rows[:, 12:end].shape)):
+                return False  # frames differ within the batch: the one-by-one handler counts them
             scans = self.scans.get(cid)
             if scans is None:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
                 scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
                                                  self._first_rows(cid, ranges.shape[1]), self._place(),
-                                                 frame_id=cdr.header_frame_id(rows[0].tobytes()))
+                                                 frame_id=cdr.header_frame_id(first))
             elif ranges.shape[1] != scans.beams:
                 return False
+            scans.see_frame(cdr.header_frame_id(first), rows.shape[0])
             scans.extend(ranges, stamps, log_times)
             return True
         return handle
@@ -765,6 +780,10 @@ class _McapIngest:
                                                  frame_id=cdr.header_frame_id(data))
             elif ranges.size != scans.beams:
                 scans = self._odd_scans(cid, ch.topic, ranges.size, fields, data)
+                if scans.count():
+                    scans.see_frame(cdr.header_frame_id(data))
+            else:
+                scans.see_frame(cdr.header_frame_id(data))
             bad = np.flatnonzero(_negative(ranges))
             if bad.size:
                 raise _Corrupt(f"LaserScan on {ch.topic} (scan {scans.count()} in file order, stamp {stamp:.9f} s): "
@@ -891,6 +910,12 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     meta = ingest.metadata
     scans = _majority(path, ingest.channels[scan_cid].topic, ingest.scans.pop(scan_cid),
                       ingest.odd_scans.pop(scan_cid, {}))
+    if scans.other_frames:
+        # two lasers on one topic (or a driver renamed midway): interleaved, they were read as one
+        # laser at the first scan's mount
+        raise MagslamError(f"{os.fspath(path)}: LaserScan on {ingest.channels[scan_cid].topic}: {scans.other_frames} of "
+                           f"{scans.count()} scans have another header.frame_id than the first's {scans.frame_id!r} "
+                           f"({scans.other_frame!r}): two lasers on one topic? Only one laser's scans are read")
     time, keep = _scan_times(path, ingest.channels[scan_cid].topic, scans)
     ranges = scans.ranges()
     del scans.blocks
