@@ -383,13 +383,23 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
         known = (before[0] > 0) & (after[0] > 0)
         speed = np.minimum(before[1] / before[0], after[1] / after[0])
         rate = np.minimum(before[2] / before[0], after[2] / after[0])
-        still = (dist[k] <= latency * max_speed) & (turn[k] <= latency * max_turn_rate)
+        still = within_latency(dist[k], turn[k], period, max_speed, max_turn_rate)
         lost = (speed * span - dist[k] > latency * max_speed) | (rate * span - turn[k] > latency * max_turn_rate)
     frozen = known & still & lost
     if velocities is not None:
         frozen &= ~stopped(velocities, k, span, period, max_speed, max_turn_rate)
     np.add.at(seconds, step[frozen], span[frozen])
     return seconds, [(int(i), float(t)) for i, t in zip(step[frozen], span[frozen])]
+
+
+def within_latency(dist: np.ndarray, turn: np.ndarray, period: float, max_speed: float,
+                   max_turn_rate: float) -> np.ndarray:
+    """Whether a motion of ``dist`` [m] and ``turn`` [rad] is no more than the ordinary latency's at
+    the velocity limits (:data:`STALE_FACTOR` periods at ``max_speed`` and at ``max_turn_rate``, per
+    axis: what the motion model covers anyway). NaN compares False."""
+    latency = STALE_FACTOR * period
+    with np.errstate(all="ignore"):
+        return (np.asarray(dist) <= latency * max_speed) & (np.asarray(turn) <= latency * max_turn_rate)
 
 
 def stopped(velocities: np.ndarray, before: np.ndarray, seconds: np.ndarray, period: float, max_speed: float,
@@ -414,10 +424,9 @@ def stopped(velocities: np.ndarray, before: np.ndarray, seconds: np.ndarray, per
     vel = np.abs(np.asarray(velocities, np.float64))
     before = np.asarray(before, np.intp)
     seconds = np.asarray(seconds, np.float64)
-    latency = STALE_FACTOR * period
     with np.errstate(all="ignore"):
         ends = np.maximum(vel[before], vel[before + 1])
-        return (ends[:, 0] * seconds <= latency * max_speed) & (ends[:, 1] * seconds <= latency * max_turn_rate)
+        return within_latency(ends[:, 0] * seconds, ends[:, 1] * seconds, period, max_speed, max_turn_rate)
 
 
 def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: np.ndarray, velocities: np.ndarray,
@@ -446,11 +455,10 @@ def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: np.n
     if known.any():
         kk = k[known]
         poses = np.asarray(odom_poses, np.float64)
-        latency = STALE_FACTOR * period
         with np.errstate(all="ignore"):          # a file's huge or non-finite poses compare False: no stop
             move = poses[kk + 1] - poses[kk]
-            still = ((np.hypot(move[:, 0], move[:, 1]) <= latency * max_speed)
-                     & (np.abs(wrap_angle(move[:, 2])) <= latency * max_turn_rate))
+            still = within_latency(np.hypot(move[:, 0], move[:, 1]), np.abs(wrap_angle(move[:, 2])), period,
+                                   max_speed, max_turn_rate)
         out[known] = still & stopped(velocities, kk, times[kk + 1] - times[kk], period, max_speed, max_turn_rate)
     return out
 
