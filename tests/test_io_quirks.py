@@ -603,3 +603,14 @@ def test_scans_of_two_frames_on_one_topic_are_refused_not_read_as_one_laser(tmp_
         read_mcap(_framed_scans(tmp_path / "two.mcap", frames))
     # one frame, with or without ROS 1's leading slash, reads
     assert quiet(read_mcap, _framed_scans(tmp_path / "one.mcap", ["laser", "/laser"] * 4)).step_count == 8
+
+
+def test_one_scan_stamped_zero_first_is_a_time_not_an_unset_stamp(tmp_path):
+    # sim time from 0, or a recording whose clock starts at 0 written by write_mcap: its first scan
+    # at t = 0 is a time; only zeros out of order or repeated are unset stamps
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        rec = read_mcap(_bag(tmp_path / "sim.mcap", scan_stamp=lambda k: k * 10**8,
+                             odom_stamp=lambda j: j * 2 * 10**7))
+    assert rec.step_count == 8 and rec.time[0] == 0.0
+    np.testing.assert_allclose(rec.time, np.arange(8) * 0.1)

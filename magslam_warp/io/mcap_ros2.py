@@ -1191,7 +1191,8 @@ def _scan_times(path, topic: str, scans: _Scans) -> tuple[np.ndarray, np.ndarray
     the messages' log times (when the recorder received them, rosbag2's receive time) have the
     resolution the stamps lack, and are taken instead, with a warning; where they have none
     either, the file is refused. Where only some scans are stamped 0 (an unset header beside set
-    ones: a restarted or second driver), their times are unknown: sorted by stamp they went ahead
+    ones: a restarted or second driver; one scan at 0 that comes first is a clock starting there,
+    as sim time does, and is read), their times are unknown: sorted by stamp they went ahead
     of the run at t = 0 and one step took the clock's whole offset as its dt. Where they are at
     most half the scans they are dropped, with a warning (the stamps of the others are not mixed
     with log times, another clock); where more, the log times are taken for all, as above.
@@ -1199,6 +1200,8 @@ def _scan_times(path, topic: str, scans: _Scans) -> tuple[np.ndarray, np.ndarray
     time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
     n = time.size
     unset = time == 0.0
+    if n and unset[0] and not unset[1:].any():
+        unset[0] = False        # one scan at 0, the first: a clock that starts there (sim time), a time
     if n < 2 or (2 * np.unique(time).size >= n and 2 * int(unset.sum()) <= n):   # most scans stamped
         if not unset.any() or unset.all():
             return time, None
