@@ -614,3 +614,30 @@ def test_one_scan_stamped_zero_first_is_a_time_not_an_unset_stamp(tmp_path):
                              odom_stamp=lambda j: j * 2 * 10**7))
     assert rec.step_count == 8 and rec.time[0] == 0.0
     np.testing.assert_allclose(rec.time, np.arange(8) * 0.1)
+
+
+def test_figure_data_declaring_more_cells_than_it_holds_is_a_note_before_allocating(tmp_path):
+    # the report reads a results folder's figdata/*.npz (untrusted, deflated as np.savez_compressed
+    # writes them) with np.load, which allocates a member's declared shape before reading it
+    import io
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    from magslam_warp.report.load import _read_figdata
+
+    head = io.BytesIO()
+    npformat.write_array_header_1_0(head, {"descr": "<f4", "fortran_order": False, "shape": (100000, 100000)})
+    with zipfile.ZipFile(tmp_path / "run.npz", "w", zipfile.ZIP_DEFLATED) as dst:
+        dst.writestr("occupancy.npy", head.getvalue() + bytes(64))
+        grid = io.BytesIO()
+        np.save(grid, np.array([0.0, 0.0, 0.1]))
+        dst.writestr("grid.npy", grid.getvalue())
+    tracemalloc.start()
+    try:
+        with pytest.raises(MagslamError, match=r"run\.npz: member occupancy\.npy declares shape \(100000, 100000\) "
+                                               r"\(40000000000 bytes\) but holds 64 bytes"):
+            _read_figdata(tmp_path / "run.npz")
+        assert tracemalloc.get_traced_memory()[1] < 50 * 2**20
+    finally:
+        tracemalloc.stop()

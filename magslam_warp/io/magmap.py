@@ -23,17 +23,16 @@ when the map is loaded into the filter (``mag_fill_radius``), as while mapping.
 from __future__ import annotations
 
 import io
-import math
 import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.lib import format as npformat
 
 from magslam_warp.atomic import atomic_write
 from magslam_warp.errors import MagslamError
+from magslam_warp.npz_check import check_npy_member
 
 FORMAT_NAME = "magslam-warp magnetic map"
 FORMAT_VERSION = 1
@@ -114,25 +113,6 @@ def write_magnetic_map(path: str | os.PathLike, m: MagneticMap) -> Path:
     return path
 
 
-def _check_declared_shape(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> None:
-    """A ``.npy`` member's header must not declare more data than the member holds: NumPy allocates
-    the declared shape before it reads (a 2 KB file declaring 200000 x 200000 float32 asked for
-    149 GiB and raised MemoryError instead of naming the file)."""
-    if not info.filename.endswith(".npy"):
-        return
-    with zf.open(info) as fh:
-        version = npformat.read_magic(fh)
-        if version not in ((1, 0), (2, 0)):
-            raise MagslamError(f"{path}: member {info.filename} is a .npy of version {version}; maps are 1.0 or 2.0")
-        read_header = npformat.read_array_header_1_0 if version == (1, 0) else npformat.read_array_header_2_0
-        shape, _, dtype = read_header(fh)
-        need = math.prod(shape) * dtype.itemsize
-        have = info.file_size - fh.tell()
-    if need > have:
-        raise MagslamError(f"{path}: member {info.filename} declares shape {shape} ({need} bytes) but holds {have} "
-                           "bytes")
-
-
 def read_magnetic_map(path: str | os.PathLike) -> MagneticMap:
     """Read a magnetic map written by :func:`write_magnetic_map`.
 
@@ -148,7 +128,7 @@ def read_magnetic_map(path: str | os.PathLike) -> MagneticMap:
                 if info.compress_type != zipfile.ZIP_STORED or info.file_size > size:
                     raise MagslamError(f"{path}: member {info.filename} is compressed or larger than the file; "
                                        "magnetic maps are stored uncompressed")
-                _check_declared_shape(path, zf, info)
+                check_npy_member(path, zf, info)
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except MagslamError:

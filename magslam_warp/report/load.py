@@ -36,6 +36,7 @@ import numpy as np
 
 from magslam_warp.errors import MagslamError, input_error
 from magslam_warp.io import load_recording
+from magslam_warp.npz_check import check_npz
 from magslam_warp.runs_file import read_runs_file
 
 REQUIRED_KEYS = ("run_id", "recording", "seed", "mode", "hijack_index")
@@ -160,11 +161,12 @@ def load_curve(store: Store, record: dict) -> dict[str, np.ndarray] | None:
     if path.parent != folder or not path.is_file():
         return None
     try:
-        with np.load(path) as data:
+        check_npz(path)                      # np.load allocates a member's declared shape first
+        with np.load(path, allow_pickle=False) as data:
             out = {k: np.asarray(data[k], dtype=np.float64) for k in ("iteration", "position_error_m")}
             out["yaw_error_deg"] = (np.asarray(data["yaw_error_deg"], dtype=np.float64)
                                     if "yaw_error_deg" in data else np.full_like(out["position_error_m"], np.nan))
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, ValueError, MagslamError):
         return None
     return out
 
@@ -219,6 +221,7 @@ def _scalar(data, key, cast, default=None):
 
 
 def _read_figdata(path: Path) -> FigData:
+    check_npz(path)                          # np.load allocates a member's declared shape first
     with np.load(path, allow_pickle=False) as data:
         if "occupancy" not in data:
             raise input_error(path, "figure data lacks the 'occupancy' map")
@@ -373,6 +376,7 @@ def load_profiles(store: Store) -> tuple[dict[str, Profile], list[str]]:
         meta = index.get(f"mag_profile/{path.name}", {}) if isinstance(index, dict) else {}
         name = str(meta.get("recording", path.stem)) if isinstance(meta, dict) else path.stem
         try:
+            check_npz(path)
             with np.load(path, allow_pickle=False) as data:
                 out[name] = Profile(
                     name=name, s_m=np.asarray(data["s_m"], np.float64), mag_planar=np.asarray(data["mag_planar"], np.float64),
@@ -380,6 +384,8 @@ def load_profiles(store: Store) -> tuple[dict[str, Profile], list[str]]:
                     metadata={"mag_unit": str(meta.get("mag_unit", "") or "sensor units") if isinstance(meta, dict)
                               else "sensor units"},
                     pose_kind=pose_kinds.get(name))
+        except MagslamError as exc:
+            notes.append(f"unreadable magnetic profile: {exc}")
         except (OSError, KeyError, ValueError) as exc:
             notes.append(f"{path}: unreadable magnetic profile ({exc})")
     return out, notes
