@@ -498,3 +498,146 @@ def test_scans_of_the_most_common_beam_count_are_kept_whatever_the_first_has(tmp
         read_mcap(_counted_scans(tmp_path / "vary.mcap", [360, 361, 362, 361, 360]))
     with pytest.raises(MagslamError, match=r"many\.mcap: .*LaserScan on /scan has scans of more than 17 beam counts"):
         read_mcap(_counted_scans(tmp_path / "many.mcap", [10 + k for k in range(20)]))
+
+
+def test_scans_stamped_zero_beside_stamped_ones_are_dropped_not_sorted_to_the_start(tmp_path):
+    # a driver that leaves header.stamp unset on some scans (a restart, a second node): sorted by
+    # stamp, those scans moved to t = 0 ahead of the run and one step took the whole clock's
+    # offset as its dt (10 s here; 1.7e9 s on wall time)
+    stamped = quiet(read_mcap, _bag(tmp_path / "stamped.mcap"))
+    for name, unset in (("tail", {5, 6, 7}), ("head", {0, 1, 2}), ("middle", {3})):
+        path = _bag(tmp_path / f"{name}.mcap", scan_stamp=lambda k: 0 if k in unset else 10 * 10**9 + k * 10**8)
+        with pytest.warns(UserWarning, match=rf"{name}\.mcap: LaserScan on /scan: {len(unset)} of 8 scans have "
+                                             r"header\.stamp 0 \(unset\) beside stamped ones; they are dropped"):
+            rec = read_mcap(path)
+        kept = [k for k in range(8) if k not in unset]
+        np.testing.assert_array_equal(rec.time, stamped.time[kept])
+        np.testing.assert_array_equal(rec.ranges, stamped.ranges[kept])
+        assert np.all(rec.control[1:, 0] > 0) and np.all(rec.control[1:, 0] <= np.float32(0.31))
+    # most scans unset: the log times, for all of them (one clock), as where none is stamped
+    path = _bag(tmp_path / "most.mcap", scan_stamp=lambda k: 0 if k < 5 else 10 * 10**9 + k * 10**8)
+    with pytest.warns(UserWarning, match=r"most\.mcap: LaserScan on /scan: 8 scans on 4 distinct header stamps"):
+        most = read_mcap(path)
+    np.testing.assert_array_equal(most.time, stamped.time)
+    np.testing.assert_array_equal(most.ranges, stamped.ranges)
+
+
+def test_a_laser_frame_whose_static_chain_misses_the_robot_is_said_not_read_as_forward(tmp_path):
+    # the laser's /tf_static parent is a frame published on /tf (a pan joint) or a body frame of
+    # another name: its mount cannot be composed, and read as a forward laser at the centre
+    # without a word, a backwards laser's map was turned against the motion
+    for name, tf in (("pan", [("pan", "laser", (0.1, 0, 0.3), _quat(yaw=np.pi))]),
+                     ("chassis", [("chassis", "laser", (1, 0, 0), _quat(yaw=1))]),
+                     ("elsewhere", [("base_link", "imu", (0, 0, 0.1), _quat())])):
+        with pytest.warns(UserWarning, match=rf"{name}\.mcap: the scans' frame laser has no /tf_static chain to "
+                                             r"base_link or base_footprint .*; the scans are read as published"):
+            rec = read_mcap(_bag(tmp_path / f"{name}.mcap", static_tf=tf))
+        assert rec.laser_offset == 0 and "laser_mount" not in rec.metadata
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                      # no /tf_static at all: nothing to say
+        read_mcap(_bag(tmp_path / "none.mcap"))
+
+
+@pytest.mark.parametrize("roll, pitch, tilt", [(0, 90, 90), (60, 0, 60), (120, 0, 60), (-30, 30, 41.4)])
+def test_a_laser_whose_scan_plane_is_nearer_vertical_than_level_is_refused(tmp_path, roll, pitch, tilt):
+    # a vertical laser (a wall or 3-D scanner) read as level gave a map of nothing that is there,
+    # with a warning only; slam_gmapping refuses any mount off level by more than 0.001 in its z
+    path = _bag(tmp_path / "vertical.mcap",
+                static_tf=[("base_link", "laser", (0.1, 0, 0.3), _quat(np.radians(roll), np.radians(pitch)))])
+    if tilt < 45:        # below 45 deg it is read, with the tilt warned about (as before)
+        with pytest.warns(UserWarning, match=rf"a tilt of {tilt:.1f} deg"):
+            read_mcap(path)
+        return
+    with pytest.raises(MagslamError, match=rf"vertical\.mcap: the laser laser is tilted {tilt:.1f} deg from level "
+                                           r"\(/tf_static base_link -> laser: .*\); its scans do not lie in the floor's "
+                                           r"plane"):
+        read_mcap(path)
+
+
+def test_a_spreadsheet_saved_as_unicode_text_reads_and_nul_bytes_are_no_text(tmp_path):
+    # Excel's "Unicode Text" is UTF-16 with a byte-order mark: read as Latin-1 (the cp1252 fallback)
+    # its header passed as a header and line 2 was "not a number in '\x002\x000...'"
+    plain = read_magnetic_csv(_sequence(tmp_path, "p"))
+    text = "Bx (µT)\tBy (µT)\tBz (µT)\n" + "30\t10\t-40\n" * 40
+    for codec in ("utf-16", "utf-16-be"):
+        data = text.encode(codec) if codec == "utf-16" else b"\xfe\xff" + text.encode(codec)
+        rec = read_magnetic_csv(_sequence(tmp_path, codec.replace("-", ""), mag=data))
+        assert rec.mag.tolist() == plain.mag.tolist()
+    # NUL bytes without a byte-order mark are no text in any 8-bit code page: named, not parsed
+    for stem, data in (("nul", text.encode("utf-16-le")), ("ascii", "Bx,By,Bz\n30,10,-40\n".encode("utf-16-le"))):
+        with pytest.raises(MagslamError, match=rf"{stem}-mag\.csv:1: a NUL byte: not text \(UTF-16 without its "
+                                               r"byte-order mark\?\); save it as UTF-8"):
+            read_magnetic_csv(_sequence(tmp_path, stem, mag=data))
+
+
+def _framed_scans(path, frames):
+    """/scan messages (5 beams, one a second) of the given header.frame_ids beside /odom."""
+    from mcap.writer import Writer
+
+    from magslam_warp.ros2 import cdr
+    from magslam_warp.ros2.msgdefs import full_definition
+
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
+                                full_definition("sensor_msgs/msg/LaserScan").encode())
+        oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
+        scan, odom = w.register_channel("/scan", "cdr", sid), w.register_channel("/odom", "cdr", oid)
+        for k, frame in enumerate(frames):
+            t = (100 + k) * 10**9
+            w.add_message(odom, t, cdr.odometry(t, "odom", "base_link", (0.1 * k, 0, 0), 0.1, 0), t)
+            w.add_message(scan, t, cdr.laser_scan(t, frame, -1, 1, 0.5, 0.1, 0.05, 9,
+                                                  np.full(5, 1.0 + k, np.float32)), t)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("frames", [["front", "rear"] * 4, ["front"] * 6 + ["rear_", "front"], ["laser"] * 7 + ["lidar"]])
+def test_scans_of_two_frames_on_one_topic_are_refused_not_read_as_one_laser(tmp_path, frames):
+    # two lasers publishing on one /scan (or a driver renamed midway): their scans interleaved were
+    # read as one laser, at the first scan's mount, in silence
+    others = len(frames) - frames.count(frames[0])
+    with pytest.raises(MagslamError, match=rf"two\.mcap: LaserScan on /scan: {others} of {len(frames)} scans have "
+                                           rf"another header\.frame_id than the first's {frames[0]!r}"):
+        read_mcap(_framed_scans(tmp_path / "two.mcap", frames))
+    # one frame, with or without ROS 1's leading slash, reads
+    assert quiet(read_mcap, _framed_scans(tmp_path / "one.mcap", ["laser", "/laser"] * 4)).step_count == 8
+
+
+def test_one_scan_stamped_zero_first_is_a_time_not_an_unset_stamp(tmp_path):
+    # sim time from 0, or a recording whose clock starts at 0 written by write_mcap: its first scan
+    # at t = 0 is a time; only zeros out of order or repeated are unset stamps
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        rec = read_mcap(_bag(tmp_path / "sim.mcap", scan_stamp=lambda k: k * 10**8,
+                             odom_stamp=lambda j: j * 2 * 10**7))
+    assert rec.step_count == 8 and rec.time[0] == 0.0
+    np.testing.assert_allclose(rec.time, np.arange(8) * 0.1)
+
+
+def test_figure_data_declaring_more_cells_than_it_holds_is_a_note_before_allocating(tmp_path):
+    # the report reads a results folder's figdata/*.npz (untrusted, deflated as np.savez_compressed
+    # writes them) with np.load, which allocates a member's declared shape before reading it
+    import io
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    from magslam_warp.report.load import _read_figdata
+
+    head = io.BytesIO()
+    npformat.write_array_header_1_0(head, {"descr": "<f4", "fortran_order": False, "shape": (100000, 100000)})
+    with zipfile.ZipFile(tmp_path / "run.npz", "w", zipfile.ZIP_DEFLATED) as dst:
+        dst.writestr("occupancy.npy", head.getvalue() + bytes(64))
+        grid = io.BytesIO()
+        np.save(grid, np.array([0.0, 0.0, 0.1]))
+        dst.writestr("grid.npy", grid.getvalue())
+    tracemalloc.start()
+    try:
+        with pytest.raises(MagslamError, match=r"run\.npz: member occupancy\.npy declares shape \(100000, 100000\) "
+                                               r"\(40000000000 bytes\) but holds 64 bytes"):
+            _read_figdata(tmp_path / "run.npz")
+        assert tracemalloc.get_traced_memory()[1] < 50 * 2**20
+    finally:
+        tracemalloc.stop()

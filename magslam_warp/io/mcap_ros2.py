@@ -105,6 +105,9 @@ MAX_STATIC_FRAMES = 4096  # most child frames kept from /tf_static (robots have 
 MAX_BEAM_COUNTS = 16  # most beam counts kept apart on one scan topic (a varying driver gives a few)
 LEVEL_TOLERANCE_DEG = 5.0
 """A laser tilted more than this from level is reported: its ranges overstate the floor distance."""
+MAX_TILT_DEG = 45.0
+"""A laser tilted more than this scans a plane nearer vertical than level (a wall or 3-D scanner):
+refused, not read as level (slam_gmapping refuses any mount whose z axis is off by 0.001)."""
 HIJACK_TOPIC = "/magslam/hijack"
 BLOCK_ROWS = 8192
 BATCH_MESSAGES = 512  # most messages per NumPy batch decode ...
@@ -205,6 +208,16 @@ class _Scans:
     stamps: array = field(default_factory=lambda: array("d"))
     log_times: array = field(default_factory=lambda: array("Q"))  # ns, when the recorder received each
     frame_id: str | None = None  # the first scan's header.frame_id (None: not decoded by the fast decoder)
+    other_frames: int = 0  # scans whose header.frame_id is not the first's (two lasers on one topic)
+    other_frame: str | None = None  # the first such frame_id
+
+    def see_frame(self, frame: str | None, scans: int = 1) -> None:
+        """Count ``scans`` scans of header.frame_id ``frame`` against the first scan's (a leading
+        slash, ROS 1's, aside)."""
+        if (frame or "").lstrip("/") != (self.frame_id or "").lstrip("/"):
+            self.other_frames += scans
+            if self.other_frame is None:
+                self.other_frame = frame
 
     def _room(self) -> None:
         if not self.blocks or self.fill == self.blocks[-1].shape[0]:
@@ -738,15 +751,20 @@ class _McapIngest:
             stamps, fields, ranges = out
             if _negative(ranges).any():
                 return False  # the one-by-one handler names the message
+            first = rows[0].tobytes()
+            end = 16 + int.from_bytes(first[12:16], "little")       # the frame_id's length and text
+            if not np.array_equal(rows[:, 12:end], np.broadcast_to(rows[0, 12:end], rows[:, 12:end].shape)):
+                return False  # frames differ within the batch: the one-by-one handler counts them
             scans = self.scans.get(cid)
             if scans is None:
                 if ranges.shape[1] < 2:
                     return False  # the one-by-one decoder reports it
                 scans = self.scans[cid] = _Scans(ranges.shape[1], tuple(float(v) for v in fields[0]),
                                                  self._first_rows(cid, ranges.shape[1]), self._place(),
-                                                 frame_id=cdr.header_frame_id(rows[0].tobytes()))
+                                                 frame_id=cdr.header_frame_id(first))
             elif ranges.shape[1] != scans.beams:
                 return False
+            scans.see_frame(cdr.header_frame_id(first), rows.shape[0])
             scans.extend(ranges, stamps, log_times)
             return True
         return handle
@@ -762,6 +780,10 @@ class _McapIngest:
                                                  frame_id=cdr.header_frame_id(data))
             elif ranges.size != scans.beams:
                 scans = self._odd_scans(cid, ch.topic, ranges.size, fields, data)
+                if scans.count():
+                    scans.see_frame(cdr.header_frame_id(data))
+            else:
+                scans.see_frame(cdr.header_frame_id(data))
             bad = np.flatnonzero(_negative(ranges))
             if bad.size:
                 raise _Corrupt(f"LaserScan on {ch.topic} (scan {scans.count()} in file order, stamp {stamp:.9f} s): "
@@ -888,9 +910,17 @@ def _assemble(path, ingest: _McapIngest, scan_cid: int, odom_topic, mag_topic, t
     meta = ingest.metadata
     scans = _majority(path, ingest.channels[scan_cid].topic, ingest.scans.pop(scan_cid),
                       ingest.odd_scans.pop(scan_cid, {}))
-    time = _scan_times(path, ingest.channels[scan_cid].topic, scans)
+    if scans.other_frames:
+        # two lasers on one topic (or a driver renamed midway): interleaved, they were read as one
+        # laser at the first scan's mount
+        raise MagslamError(f"{os.fspath(path)}: LaserScan on {ingest.channels[scan_cid].topic}: {scans.other_frames} of "
+                           f"{scans.count()} scans have another header.frame_id than the first's {scans.frame_id!r} "
+                           f"({scans.other_frame!r}): two lasers on one topic? Only one laser's scans are read")
+    time, keep = _scan_times(path, ingest.channels[scan_cid].topic, scans)
     ranges = scans.ranges()
     del scans.blocks
+    if keep is not None:
+        ranges = ranges[keep]
     if np.any(np.diff(time) < 0):
         order = np.argsort(time, kind="stable")
         time, ranges = time[order], ranges[order]
@@ -1061,17 +1091,29 @@ def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float
     upside down publishes increasing angles in its own frame, and read as they are, its scans were
     mapped turned or mirrored against the motion (slam_gmapping and slam_toolbox look the mount up
     in tf). A lateral offset cannot be held (the Recording's laser sits on the robot's axis) and a
-    tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about.
+    tilt above LEVEL_TOLERANCE_DEG makes ranges overstate floor distances: both are warned about;
+    a tilt above MAX_TILT_DEG (a scan plane nearer vertical than level) is a MagslamError.
     """
     frame = (frame or "").lstrip("/")
-    if not frame or frame in BASE_FRAMES or frame not in static_tf:
+    if not frame or frame in BASE_FRAMES or not static_tf:
         return None
+
+    def unknown(why: str) -> None:
+        # a /tf_static that does not place the laser: read as published, but said (a backwards laser
+        # read as a forward one maps its scans turned against the motion)
+        warnings.warn(f"{os.fspath(path)}: the scans' frame {frame} has no /tf_static chain to "
+                      f"{' or '.join(BASE_FRAMES)} ({why}; a mount on /tf is not read); the scans are read as "
+                      "published, from the robot's centre", stacklevel=5)
+        return None
+
+    if frame not in static_tf:
+        return unknown(f"/tf_static holds {len(static_tf)} other frame(s)")
     rotation, translation = np.eye(3), np.zeros(3)      # of the laser frame in the frame reached so far
     seen, top = {frame}, frame
     while top in static_tf and not (top in BASE_FRAMES and static_tf[top][0] not in BASE_FRAMES):
         parent, t, q = static_tf[top]
         if parent in seen or len(seen) > 64:
-            return None
+            return unknown(f"a loop through {parent}" if parent in seen else "a chain of more than 64 frames")
         r = _rotation(q)
         if r is None:
             warnings.warn(f"{os.fspath(path)}: /tf_static {parent} -> {top}: rotation {q} is no unit quaternion; "
@@ -1080,14 +1122,20 @@ def _laser_mount(path, static_tf: dict, frame: str | None) -> tuple[float, float
         rotation, translation = r @ rotation, r @ translation + np.asarray(t, np.float64)
         seen.add(parent)
         top = parent
-    if top not in BASE_FRAMES or not np.all(np.isfinite(translation)):
-        return None
+    if top not in BASE_FRAMES:
+        return unknown(f"it ends at {top}")
+    if not np.all(np.isfinite(translation)):
+        return unknown("its translation is not finite")
     x, y = float(translation[0]), float(translation[1])
     yaw = math.atan2(rotation[1, 0], rotation[0, 0])
     flipped = bool(rotation[2, 2] < 0)
     tilt = math.degrees(math.acos(min(1.0, abs(float(rotation[2, 2])))))
     text = (f"/tf_static {top} -> {frame}: x {x:.3f} m, y {y:.3f} m, yaw {math.degrees(yaw):.1f} deg"
             + (", upside down" if flipped else "") + (f", tilted {tilt:.1f} deg" if tilt > 0.5 else ""))
+    if tilt > MAX_TILT_DEG:
+        raise MagslamError(f"{os.fspath(path)}: the laser {frame} is tilted {tilt:.1f} deg from level ({text}); its "
+                           f"scans do not lie in the floor's plane (at most {MAX_TILT_DEG:g} deg is read; a level laser "
+                           "on another topic is chosen with scan_topic=)")
     if abs(y) > 0.01 or tilt > LEVEL_TOLERANCE_DEG:
         what = [f"a lateral offset of {y:.3f} m, which the recording cannot hold (the laser is taken on the "
                 "robot's axis)"] if abs(y) > 0.01 else []
@@ -1133,20 +1181,35 @@ def _majority(path, topic: str, first: _Scans, odd: dict[int, _Scans]) -> _Scans
     return best
 
 
-def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
-    """The scans' times [s]: their header stamps, or the log times where the stamps have no resolution.
+def _scan_times(path, topic: str, scans: _Scans) -> tuple[np.ndarray, np.ndarray | None]:
+    """(times [s], the scans kept or None for all): their header stamps, or the log times where the
+    stamps have no resolution.
 
     A driver that never sets ``header.stamp`` publishes every scan at 0 (or at one constant): read
     as it is, every step had dt = 0 and the odometry was clamped to its first message, so the
     filter saw a robot that never moved. Where fewer distinct stamps than half the scans come,
     the messages' log times (when the recorder received them, rosbag2's receive time) have the
     resolution the stamps lack, and are taken instead, with a warning; where they have none
-    either, the file is refused.
+    either, the file is refused. Where only some scans are stamped 0 (an unset header beside set
+    ones: a restarted or second driver; one scan at 0 that comes first is a clock starting there,
+    as sim time does, and is read), their times are unknown: sorted by stamp they went ahead
+    of the run at t = 0 and one step took the clock's whole offset as its dt. Where they are at
+    most half the scans they are dropped, with a warning (the stamps of the others are not mixed
+    with log times, another clock); where more, the log times are taken for all, as above.
     """
     time = np.frombuffer(scans.stamps, dtype=np.float64).copy()
     n = time.size
-    if n < 2 or 2 * np.unique(time).size >= n:
-        return time
+    unset = time == 0.0
+    if n and unset[0] and not unset[1:].any():
+        unset[0] = False        # one scan at 0, the first: a clock that starts there (sim time), a time
+    if n < 2 or (2 * np.unique(time).size >= n and 2 * int(unset.sum()) <= n):   # most scans stamped
+        if not unset.any() or unset.all():
+            return time, None
+        keep = ~unset
+        warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {int(unset.sum())} of {n} scans have header.stamp 0 "
+                      f"(unset) beside stamped ones; they are dropped (first in file order: scan "
+                      f"{int(np.flatnonzero(unset)[0])})", stacklevel=3)
+        return time[keep], keep
     log_ns = np.frombuffer(scans.log_times, dtype=np.uint64)
     distinct = np.unique(time).size
     if 2 * np.unique(log_ns).size < n:
@@ -1155,7 +1218,7 @@ def _scan_times(path, topic: str, scans: _Scans) -> np.ndarray:
     warnings.warn(f"{os.fspath(path)}: LaserScan on {topic}: {n} scans on {distinct} distinct header stamps "
                   f"(a driver that leaves header.stamp unset?); their log times (when the recorder received "
                   f"them) are used instead", stacklevel=3)
-    return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9
+    return (log_ns // 10**9).astype(np.float64) + (log_ns % 10**9).astype(np.float64) * 1e-9, None
 
 
 def _plausible_field(path, topic: str, table: np.ndarray, cid: int | None) -> int | None:
