@@ -11,7 +11,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FLOORS = [  # bottom first; rooms on one floor may not import each other, except on the base floor
-    ["errors", "atomic", "warp_setup", "modes", "recording", "runs_file", "devices", "__init__"],
+    ["errors", "atomic", "warp_setup", "modes", "recording", "runs_file", "npz_check", "devices", "__init__"],
     ["kernels"],
     ["ros2"],
     ["io", "sim"],
