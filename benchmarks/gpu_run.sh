@@ -277,12 +277,13 @@ for part in "$@"; do
       timeout ${SIGNS_TIMEOUT:-300} python3 $R/benchmarks/bench_odometry_sign.py "$DATASETS"/*.txt "$DATASETS"/*.mcap \
         $CARMEN/*_raw.log.gz --devices cpu,cuda:0 --long 432000,1081 --forked 16 --append $B 2>&1 | tee -a $OUT/signs.log
       ;;
-    cudatests)  # the kernels that index maps, and the sign test, on the GPU (issue 15, session 9)
-      (cd $R && timeout ${CUDATESTS_TIMEOUT:-400} python3 -m pytest -q -p no:cacheprovider tests/test_kernels_big_maps.py \
-        tests/test_odometry_sign.py tests/test_kernels_mapping.py tests/test_kernels_particle_maps.py \
-        tests/test_kernels_laser.py tests/test_kernels_hijack.py tests/test_kernels_map_readback.py \
-        tests/test_kernels_globalsearch.py tests/test_kernels_loopsearch.py tests/test_kernels_slab_copy.py \
-        tests/test_engine.py 2>&1 | tail -15) \
+    cudatests)  # the kernels that index maps, and the sign test, on the GPU (issue 15, session 9); run from /tmp so that
+                # the installed package, with kernels/ mapped in, is imported rather than the checkout's magslam_warp/
+      (cd /tmp && timeout ${CUDATESTS_TIMEOUT:-400} python3 -m pytest -q -p no:cacheprovider $R/tests/test_kernels_big_maps.py \
+        $R/tests/test_odometry_sign.py $R/tests/test_kernels_mapping.py $R/tests/test_kernels_particle_maps.py \
+        $R/tests/test_kernels_laser.py $R/tests/test_kernels_hijack.py $R/tests/test_kernels_map_readback.py \
+        $R/tests/test_kernels_globalsearch.py $R/tests/test_kernels_loopsearch.py $R/tests/test_kernels_slab_copy.py $R/tests/test_engine_forks.py \
+        $R/tests/test_engine.py 2>&1 | tail -15) \
         | tee -a $OUT/cudatests.log
       ;;
     forks)      # an entry's fork and snapshot copies on the GPU (issue 15, session 10): batched against the former copies

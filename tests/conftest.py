@@ -14,6 +14,9 @@ def _devices() -> list[str]:
 
     wp.config.log_level = wp.LOG_WARNING  # Warp 1.19 dropped config.quiet
     wp.init()
+    # An array or launch that names no device is on the CPU here on a GPU machine too: a CPU test's
+    # index arrays on cuda:0 handed to a CPU launch read device memory (a segfault on the H200, session 10).
+    wp.set_device("cpu")
     return ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 
 

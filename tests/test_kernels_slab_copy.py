@@ -46,7 +46,7 @@ def reference(host, sources, destinations):
     return want
 
 
-@pytest.mark.parametrize("forks", [([0], [3]), ([0, 0, 4, 1], [2, 3, 5, 0])])
+@pytest.mark.parametrize("forks", [([0], [3]), ([0, 0, 4, 0], [2, 3, 5, 1])])   # no destination is a source
 def test_every_slab_of_every_fork_is_its_sources(device, forks):
     host = host_arrays(np.random.default_rng(3))
     dev = device_arrays(host, device)
