@@ -463,13 +463,15 @@ def test_a_laser_offset_round_trips_through_mcap_as_tf_static(tmp_path):
     assert quiet(load_recording, tmp_path / "again.mcap").metadata["laser_mount"] == back.metadata["laser_mount"]
 
 
-def _counted_scans(path, counts):
-    """/scan messages of the given beam counts (readings 1 + k, one scan a second) beside /odom."""
+def _scans(path, counts, frames=None):
+    """/scan messages of the given beam counts (readings 1 + k, one scan a second, from -1 to 1 rad) in the
+    given header.frame_ids ("laser" for all by default) beside /odom."""
     from mcap.writer import Writer
 
     from magslam_warp.ros2 import cdr
     from magslam_warp.ros2.msgdefs import full_definition
 
+    frames = frames or ["laser"] * len(counts)
     with open(path, "wb") as fh:
         w = Writer(fh)
         w.start(profile="ros2", library="test")
@@ -477,10 +479,10 @@ def _counted_scans(path, counts):
                                 full_definition("sensor_msgs/msg/LaserScan").encode())
         oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
         scan, odom = w.register_channel("/scan", "cdr", sid), w.register_channel("/odom", "cdr", oid)
-        for k, n in enumerate(counts):
+        for k, (n, frame) in enumerate(zip(counts, frames)):
             t = (100 + k) * 10**9
             w.add_message(odom, t, cdr.odometry(t, "odom", "base_link", (0.1 * k, 0, 0), 0.1, 0), t)
-            w.add_message(scan, t, cdr.laser_scan(t, "laser", -1, 1, 2 / (n - 1), 0.1, 0.05, 9,
+            w.add_message(scan, t, cdr.laser_scan(t, frame, -1, 1, 2 / (n - 1), 0.1, 0.05, 9,
                                                   np.full(n, 1.0 + k, np.float32)), t)
         w.finish()
     return path
@@ -489,15 +491,15 @@ def _counted_scans(path, counts):
 def test_scans_of_the_most_common_beam_count_are_kept_whatever_the_first_has(tmp_path):
     with pytest.warns(UserWarning, match=r"odd\.mcap: LaserScan on /scan: 2 of 6 scans have another beam count than "
                                          r"the 361 of most \(361 beams: 4, 360 beams: 1, 359 beams: 1\)"):
-        rec = read_mcap(_counted_scans(tmp_path / "odd.mcap", [360, 361, 361, 359, 361, 361]))
+        rec = read_mcap(_scans(tmp_path / "odd.mcap", [360, 361, 361, 359, 361, 361]))
     assert rec.ranges.shape == (4, 361)
     np.testing.assert_array_equal(rec.ranges[:, 0], [2, 3, 5, 6])       # scans 1, 2, 4, 5, in order
     np.testing.assert_allclose(rec.beam_angles[[0, -1]], [-1, 1], atol=1e-6)
     with pytest.raises(MagslamError, match=r"vary\.mcap: LaserScan on /scan: scans of 3 beam counts .*; the most "
                                            r"common holds only 2 of 5 scans"):
-        read_mcap(_counted_scans(tmp_path / "vary.mcap", [360, 361, 362, 361, 360]))
+        read_mcap(_scans(tmp_path / "vary.mcap", [360, 361, 362, 361, 360]))
     with pytest.raises(MagslamError, match=r"many\.mcap: .*LaserScan on /scan has scans of more than 17 beam counts"):
-        read_mcap(_counted_scans(tmp_path / "many.mcap", [10 + k for k in range(20)]))
+        read_mcap(_scans(tmp_path / "many.mcap", [10 + k for k in range(20)]))
 
 
 def test_scans_stamped_zero_beside_stamped_ones_are_dropped_not_sorted_to_the_start(tmp_path):
@@ -572,25 +574,7 @@ def test_a_spreadsheet_saved_as_unicode_text_reads_and_nul_bytes_are_no_text(tmp
 
 def _framed_scans(path, frames):
     """/scan messages (5 beams, one a second) of the given header.frame_ids beside /odom."""
-    from mcap.writer import Writer
-
-    from magslam_warp.ros2 import cdr
-    from magslam_warp.ros2.msgdefs import full_definition
-
-    with open(path, "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="test")
-        sid = w.register_schema("sensor_msgs/msg/LaserScan", "ros2msg",
-                                full_definition("sensor_msgs/msg/LaserScan").encode())
-        oid = w.register_schema("nav_msgs/msg/Odometry", "ros2msg", full_definition("nav_msgs/msg/Odometry").encode())
-        scan, odom = w.register_channel("/scan", "cdr", sid), w.register_channel("/odom", "cdr", oid)
-        for k, frame in enumerate(frames):
-            t = (100 + k) * 10**9
-            w.add_message(odom, t, cdr.odometry(t, "odom", "base_link", (0.1 * k, 0, 0), 0.1, 0), t)
-            w.add_message(scan, t, cdr.laser_scan(t, frame, -1, 1, 0.5, 0.1, 0.05, 9,
-                                                  np.full(5, 1.0 + k, np.float32)), t)
-        w.finish()
-    return path
+    return _scans(path, [5] * len(frames), frames)
 
 
 @pytest.mark.parametrize("frames", [["front", "rear"] * 4, ["front"] * 6 + ["rear_", "front"], ["laser"] * 7 + ["lidar"]])
