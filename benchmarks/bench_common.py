@@ -57,3 +57,28 @@ def append_markdown(path: str | os.PathLike, title: str, device: str, table: str
     if notes:
         block += f"\n{notes.strip()}\n"
     atomic_write_text(target, old.rstrip("\n") + "\n" + block)
+
+
+def injected_specs(step_count: int, seeds, steps, gap: int, mode: str):
+    """Per seed a parent run and, per reappearance step, a fork of it hijacked ``gap`` steps before
+    (:func:`magslam_warp.sweep.plan.injected_fork`), as the probe scripts run them.
+
+    Returns:
+        The RunSpecs (each parent before its forks) and per fork (its index, its parent's index,
+        its entry, the reappearance step).
+    """
+    import numpy as np
+
+    from magslam_warp.engine import RunSpec
+    from magslam_warp.sweep.plan import injected_fork
+
+    specs, forks = [], []
+    for seed in seeds:
+        parent = len(specs)
+        specs.append(RunSpec(seed=seed, mode=mode))
+        for step in steps:
+            h = step - gap
+            schedule, flags = injected_fork(np.arange(step_count), h, gap)
+            forks.append((len(specs), parent, h, step))
+            specs.append(RunSpec(seed=seed, mode=mode, schedule=schedule, hijack=flags, fork_of=parent, fork_at=h))
+    return specs, forks

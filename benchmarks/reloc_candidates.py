@@ -19,13 +19,13 @@ import argparse
 import numpy as np
 
 from magslam_warp.cli.common import parse_config_overrides
-from magslam_warp.engine import RunSpec
 from magslam_warp.engine.config import design_config
 from magslam_warp.engine.engine import Engine
 from magslam_warp.io import load_recording
 from magslam_warp.recording import wrap_angle
-from magslam_warp.sweep.plan import injected_fork
 from magslam_warp.warp_setup import init_warp
+
+from bench_common import injected_specs
 
 ITERATIONS = (0, 1, 5, 10, 30, 60, 100)
 
@@ -45,16 +45,8 @@ def main() -> None:
     init_warp()
     rec = load_recording(args.recording)
     config = design_config(args.map).replace(**{"reloc_global_search": True, **parse_config_overrides(args.set)})
-    seeds = [int(s) for s in args.seeds.split(",")]
-    specs, forks = [], []
-    for seed in seeds:
-        parent = len(specs)
-        specs.append(RunSpec(seed=seed, mode=args.mode))
-        for step in (int(s) for s in args.steps.split(",")):
-            h = step - args.gap
-            schedule, flags = injected_fork(np.arange(rec.step_count), h, args.gap)
-            forks.append((len(specs), parent, h, step))
-            specs.append(RunSpec(seed=seed, mode=args.mode, schedule=schedule, hijack=flags, fork_of=parent, fork_at=h))
+    specs, forks = injected_specs(rec.step_count, [int(s) for s in args.seeds.split(",")],
+                                  [int(s) for s in args.steps.split(",")], args.gap, args.mode)
     engine = Engine(rec, config, specs, device=args.device)
     if args.timings:
         timings: dict = {}

@@ -23,7 +23,6 @@ import argparse
 import numpy as np
 
 from magslam_warp.cli.common import parse_config_overrides
-from magslam_warp.engine import RunSpec
 from magslam_warp.engine.config import design_config
 from magslam_warp.engine.engine import Engine
 from magslam_warp.evaluation.metrics import (HOLD_STEPS, POSITION_THRESHOLD_M, YAW_THRESHOLD_DEG,
@@ -31,8 +30,9 @@ from magslam_warp.evaluation.metrics import (HOLD_STEPS, POSITION_THRESHOLD_M, Y
 from magslam_warp.io import load_recording
 from magslam_warp.io.reference import with_reference
 from magslam_warp.recording import wrap_angle
-from magslam_warp.sweep.plan import injected_fork
 from magslam_warp.warp_setup import init_warp
+
+from bench_common import injected_specs
 
 
 def main() -> None:
@@ -57,16 +57,8 @@ def main() -> None:
     init_warp()
     rec = with_reference(load_recording(args.recording), args.recording)
     config = design_config(args.map).replace(**parse_config_overrides(args.set))
-    specs, forks = [], []
-    for seed in (int(s) for s in args.seeds.split(",")):
-        parent = len(specs)
-        specs.append(RunSpec(seed=seed, mode=args.mode))
-        for step in (int(s) for s in args.steps.split(",")):
-            h = step - args.gap
-            schedule, flags = injected_fork(np.arange(rec.step_count), h, args.gap)
-            forks.append((len(specs), parent, h, step))
-            specs.append(RunSpec(seed=seed, mode=args.mode, schedule=schedule, hijack=flags,
-                                 fork_of=parent, fork_at=h))
+    specs, forks = injected_specs(rec.step_count, [int(s) for s in args.seeds.split(",")],
+                                  [int(s) for s in args.steps.split(",")], args.gap, args.mode)
     engine = Engine(rec, config, specs, device="cpu")
     if args.prior_noise_after_hijack:
         copy_forks = engine._copy_forks
