@@ -46,6 +46,7 @@ import math
 import numpy as np
 import warp as wp
 
+from magslam_warp.cli.common import parse_config_overrides
 from magslam_warp.engine import FilterConfig, RunSpec
 from magslam_warp.engine.engine import Engine
 from magslam_warp.evaluation.frames import reference_in_slam_frame
@@ -369,12 +370,7 @@ def main() -> None:
     args = ap.parse_args()
     init_warp()
     rec = load_recording(args.recording)
-    changes = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        default = getattr(FilterConfig(), key)
-        changes[key] = type(default)(value) if not isinstance(default, bool) else value.lower() in ("1", "true")
-    config = FilterConfig(graph=False).replace(**changes)
+    config = FilterConfig(graph=False).replace(**parse_config_overrides(args.set))
     seeds = [int(s) for s in args.seeds.split(",")]
     modes = tuple(args.modes.split(","))
     rows = []
