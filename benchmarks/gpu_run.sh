@@ -118,6 +118,13 @@ print(f"records: {sys.argv[1]} {len(a)}, {sys.argv[2]} {len(b)}, in both and ide
       + (f"; first differing: {diff}" if diff else ""))
 PY
 }
+sweep_batch() { # the paper sweep at a fixed batch of $1 runs (limit $2 s), its records against the default batch's
+  smi_start b$1
+  timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--map shared --batch-runs $1" \
+    --out-dir /tmp/b$1 --timeout $2 --append $B 2>&1 | tee -a $OUT/sweep.log
+  smi_stop b$1
+  compare /tmp/bauto/sweep-100 /tmp/b$1/sweep-100
+}
 
 for part in "$@"; do
   case $part in
@@ -134,18 +141,10 @@ for part in "$@"; do
       smi_stop auto
       ;;
     sweep64)
-      smi_start b64
-      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--map shared --batch-runs 64" \
-        --out-dir /tmp/b64 --timeout ${SWEEP64_TIMEOUT:-200} --append $B 2>&1 | tee -a $OUT/sweep.log
-      smi_stop b64
-      compare /tmp/bauto/sweep-100 /tmp/b64/sweep-100
+      sweep_batch 64 ${SWEEP64_TIMEOUT:-200}
       ;;
     sweep512)
-      smi_start b512
-      timeout 300 python3 $R/benchmarks/bench_sweep.py "$DATASETS" --device cuda:0 --jobs sweep --extra "--map shared --batch-runs 512" \
-        --out-dir /tmp/b512 --timeout ${SWEEP512_TIMEOUT:-200} --append $B 2>&1 | tee -a $OUT/sweep.log
-      smi_stop b512
-      compare /tmp/bauto/sweep-100 /tmp/b512/sweep-100
+      sweep_batch 512 ${SWEEP512_TIMEOUT:-200}
       ;;
     executors)  # in process against 1, 2 and 4 worker processes on the one GPU (docs/CLUSTER.md)
       timeout ${EXECUTORS_TIMEOUT:-480} python3 $R/benchmarks/bench_sweep_executors.py "$DATASETS" --seeds 20 \
