@@ -209,8 +209,7 @@ def clock_period_from_motion(poses: np.ndarray, max_speed: float, max_turn_rate:
     p = np.asarray(poses, dtype=np.float64)
     if p.shape[0] < 2:
         return 1.0
-    dist = np.hypot(*np.diff(p[:, :2], axis=0).T)
-    turn = np.abs(wrap_angle(np.diff(p[:, 2])))
+    dist, turn = pose_moves(p[:-1], p[1:])
     need = np.maximum(dist / max_speed, turn / max_turn_rate)
     need = need[np.isfinite(need) & (need > 0)]
     return float(np.percentile(need, CLOCK_QUANTILE)) if need.size else 1.0
@@ -278,8 +277,7 @@ def odometry_rate_limits(odom_times: np.ndarray, odom_poses: np.ndarray, period:
         return 0.0, 0.0
     lengths = np.diff(times)
     with np.errstate(all="ignore"):         # a file's huge poses: inf / nan rates, never chosen below
-        moves = np.diff(poses, axis=0)
-        paths = (np.hypot(moves[:, 0], moves[:, 1]), np.abs(wrap_angle(moves[:, 2])))
+        paths = pose_moves(poses[:-1], poses[1:])
         ordinary = (lengths > 0) & (lengths <= STALE_FACTOR * period)
         sums = [np.concatenate([[0.0], np.cumsum(np.where(ordinary, x, 0.0))]) for x in (lengths, *paths)]
         count = np.concatenate([[0], np.cumsum(ordinary)])
@@ -360,8 +358,7 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
         return seconds, []
     lengths = np.diff(times)
     with np.errstate(all="ignore"):
-        moves = np.diff(poses, axis=0)
-        dist, turn = np.hypot(moves[:, 0], moves[:, 1]), np.abs(wrap_angle(moves[:, 2]))
+        dist, turn = pose_moves(poses[:-1], poses[1:])
     silent = lengths > STALE_FACTOR * period
     k = np.flatnonzero(silent)
     step = np.searchsorted(scan_times, times[k], side="right")
@@ -390,6 +387,13 @@ def frozen_silences(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: 
         frozen &= ~stopped(velocities, k, span, period, max_speed, max_turn_rate)
     np.add.at(seconds, step[frozen], span[frozen])
     return seconds, [(int(i), float(t)) for i, t in zip(step[frozen], span[frozen])]
+
+
+def pose_moves(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The chord length [m] and the absolute heading change [rad] from each pose (x, y, theta) of
+    ``start`` to the same row of ``end``: the motion the odometry reports between two messages."""
+    move = end - start
+    return np.hypot(move[:, 0], move[:, 1]), np.abs(wrap_angle(move[:, 2]))
 
 
 def within_latency(dist: np.ndarray, turn: np.ndarray, period: float, max_speed: float,
@@ -456,9 +460,7 @@ def stale_stops(scan_times: np.ndarray, odom_times: np.ndarray, odom_poses: np.n
         kk = k[known]
         poses = np.asarray(odom_poses, np.float64)
         with np.errstate(all="ignore"):          # a file's huge or non-finite poses compare False: no stop
-            move = poses[kk + 1] - poses[kk]
-            still = within_latency(np.hypot(move[:, 0], move[:, 1]), np.abs(wrap_angle(move[:, 2])), period,
-                                   max_speed, max_turn_rate)
+            still = within_latency(*pose_moves(poses[kk], poses[kk + 1]), period, max_speed, max_turn_rate)
         out[known] = still & stopped(velocities, kk, times[kk + 1] - times[kk], period, max_speed, max_turn_rate)
     return out
 
